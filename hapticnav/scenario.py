@@ -1,0 +1,564 @@
+"""The scenario: one YAML file loaded into typed dataclasses.
+
+As Drake's ``examples/hardware_sim``: every field has a comment and a default (the paper's number
+where the paper gives one), the file is read with ``pydrake.common.yaml.yaml_load_typed`` and the
+resolved scenario is written back with ``yaml_dump_typed``.
+
+Before anything is built, :func:`load_scenario` checks the raw YAML against the schema (unknown
+keys, wrong types) and then :meth:`Scenario.validate` checks the values (positive rates, masses and
+sizes, files that exist, obstacles inside the room). Every problem is a :class:`ConfigError` whose
+one-line message names the dotted field, the bad value and what is allowed.
+
+Paths (``package://hapticnav/...`` or relative to the scenario file) are resolved by
+:func:`resolve_path`.
+"""
+
+
+import copy
+import dataclasses
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from hapticnav.errors import (
+    ConfigError,
+    check_choice,
+    check_finite,
+    check_nonnegative,
+    check_positive,
+    check_range,
+    check_vector,
+)
+
+#: The repository root: ``package://hapticnav/`` points here (models/, scenarios/).
+PACKAGE_ROOT = Path(__file__).resolve().parent.parent
+#: The default scenario, run by ``hapticnav simulate`` without arguments.
+DEFAULT_SCENARIO = PACKAGE_ROOT / "scenarios" / "default.yaml"
+
+
+def resolve_path(path: str, base_dir: Path | None = None) -> Path:
+    """Resolves ``package://hapticnav/<rel>`` or a path relative to ``base_dir``."""
+    prefix = "package://hapticnav/"
+    if path.startswith(prefix):
+        return PACKAGE_ROOT / path[len(prefix) :]
+    if path.startswith("package://"):
+        raise ConfigError(f"path {path!r}: unknown package; allowed: package://hapticnav/...")
+    p = Path(path).expanduser()
+    if not p.is_absolute() and base_dir is not None:
+        p = base_dir / p
+    return p
+
+
+# --------------------------------------------------------------------------------------------
+# The world: room, obstacles, target.
+
+
+@dataclass
+class Room:
+    """The indoor room (paper, Experiments: capture area 7 x 9 m), floor at z = 0, centred in x, y."""
+
+    # Inner size [x, y, z] in m. Paper: a 7 x 9 m^2 capture area; 3 m ceiling (our choice).
+    size_m: list[float] = field(default_factory=lambda: [9.0, 7.0, 3.0])
+    # Wall (and ceiling) thickness in m.
+    wall_thickness_m: float = 0.1
+    # Wall texture image (low contrast, few corners): package:// or relative to the scenario.
+    wall_texture: str = "package://hapticnav/models/textures/wall.png"
+    # Floor texture image.
+    floor_texture: str = "package://hapticnav/models/textures/floor.png"
+    # Whether to build the ceiling (the forward camera rarely sees it).
+    ceiling: bool = True
+
+
+@dataclass
+class Obstacle:
+    """A textured obstacle welded to the world (collision + visual + perception geometry)."""
+
+    # Unique name (used for geometry names and metrics).
+    name: str = "obstacle"
+    # "box" (size_m is [x, y, z]) or "cylinder" (radius_m, length_m; axis along local z).
+    shape: str = "box"
+    # Box size [x, y, z] in m.
+    size_m: list[float] = field(default_factory=lambda: [0.8, 0.8, 2.0])
+    # Cylinder radius in m.
+    radius_m: float = 0.3
+    # Cylinder length in m.
+    length_m: float = 2.4
+    # Position of the obstacle's centre in W, m.
+    position_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 1.0])
+    # Orientation as roll, pitch, yaw in degrees (Drake's RollPitchYaw).
+    rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    # Texture image (must carry corner structure for Shi-Tomasi).
+    texture: str = "package://hapticnav/models/textures/box_obstacle.png"
+    # Diffuse colour for the illustration (Meshcat) role, RGBA in [0, 1].
+    color_rgba: list[float] = field(default_factory=lambda: [0.8, 0.5, 0.2, 1.0])
+
+
+@dataclass
+class Target:
+    """The target image on a wall (paper: the AIRobots logo; here our own emblem)."""
+
+    # Whether the room has a target at all.
+    enabled: bool = True
+    # Target image file.
+    image: str = "package://hapticnav/models/textures/target.png"
+    # Centre of the image plate in W, m.
+    position_m: list[float] = field(default_factory=lambda: [4.49, 0.4, 1.2])
+    # Orientation (roll, pitch, yaw) in degrees of the plate; its local +x is the plate normal,
+    # pointing into the room (yaw 180 for a plate on the +x wall).
+    rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 180.0])
+    # Plate width and height in m.
+    size_m: list[float] = field(default_factory=lambda: [0.6, 0.6])
+
+
+# --------------------------------------------------------------------------------------------
+# The vehicle and its low-level controller.
+
+
+@dataclass
+class Vehicle:
+    """The quadrotor (paper, Experiments: AscTec Pelican, 50 x 50 x 20 cm, 0.75 kg)."""
+
+    # Model file (SDF): one body "base_link", frames rotor_0..rotor_3 and camera_optical.
+    model: str = "package://hapticnav/models/quadrotor/pelican.sdf"
+    # Rotor drag moment per unit thrust in m (Drake QuadrotorPlant's kM / kF); typical of a
+    # 10-inch propeller: 0.016 m.
+    moment_ratio_m: float = 0.016
+    # Maximum total thrust over weight; each rotor saturates at ratio * m g / 4 (Pelican-like
+    # thrust-to-weight of about 2).
+    thrust_to_weight: float = 2.0
+    # Initial position of the centre of mass in W, m (on the floor: z = half the box height).
+    initial_position_m: list[float] = field(default_factory=lambda: [-3.5, 0.0, 0.1])
+    # Initial (and held) yaw in degrees.
+    initial_yaw_deg: float = 0.0
+
+
+@dataclass
+class PlantParams:
+    """The discrete MultibodyPlant."""
+
+    # Plant update rate in Hz (discrete MultibodyPlant time step = 1 / rate_hz).
+    rate_hz: float = 1000.0
+    # Point-contact stiffness in N/m for vehicle/world contact (penalty of the discrete solver).
+    contact_stiffness_N_per_m: float = 2.0e4
+    # Hunt-Crossley dissipation in s/m.
+    contact_dissipation_s_per_m: float = 1.0
+
+
+@dataclass
+class LowLevelControllerParams:
+    """Position loop -> attitude + collective thrust -> rotor thrusts (like the AscTec autopilot)."""
+
+    # Update rate in Hz (DESIGN.md: 500 Hz).
+    rate_hz: float = 500.0
+    # Position-loop natural frequency in rad/s (per axis).
+    position_natural_frequency_rad_per_s: float = 2.5
+    # Position-loop damping ratio.
+    position_damping_ratio: float = 0.9
+    # Attitude-loop natural frequency in rad/s.
+    attitude_natural_frequency_rad_per_s: float = 20.0
+    # Attitude-loop damping ratio.
+    attitude_damping_ratio: float = 0.9
+    # Maximum tilt of the thrust direction from vertical, degrees.
+    max_tilt_deg: float = 30.0
+    # Coupling stiffness K_c in N/m of F_c = K_c (x_r - x_v) + B_c (v_r - v_v).
+    coupling_stiffness_N_per_m: float = 5.0
+    # Coupling damping B_c in N s/m.
+    coupling_damping_N_s_per_m: float = 2.0
+
+
+# --------------------------------------------------------------------------------------------
+# The scripted reference (a placeholder for the teleoperation loop).
+
+
+@dataclass
+class ScriptedReferenceParams:
+    """Take-off, an elliptic loop through the room at constant speed, landing."""
+
+    # Time on the ground before take-off, s.
+    wait_s: float = 1.0
+    # Take-off (and landing) duration, s.
+    takeoff_s: float = 4.0
+    # Flight altitude, m.
+    altitude_m: float = 1.0
+    # Centre of the loop [x, y] in W, m.
+    loop_center_m: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    # Semi-axes of the elliptic loop [a_x, b_y], m.
+    loop_semi_axes_m: list[float] = field(default_factory=lambda: [3.0, 2.6])
+    # Cruise speed along the loop, m/s.
+    loop_speed_m_per_s: float = 0.5
+    # Fraction of the loop time spent accelerating (and as much decelerating).
+    loop_ramp_fraction: float = 0.1
+    # Duration of the transits between the take-off point and the loop, s.
+    transit_s: float = 3.0
+
+
+# --------------------------------------------------------------------------------------------
+# Outputs.
+
+
+@dataclass
+class LoggingParams:
+    """What a run writes."""
+
+    # Sample rate of the logged signals in Hz.
+    rate_hz: float = 100.0
+    # Rate of the clearance monitor (signed distances from SceneGraph) in Hz.
+    clearance_rate_hz: float = 100.0
+    # Distances beyond this are not computed (reported as this value), m.
+    clearance_max_distance_m: float = 3.0
+    # Write PNG plots.
+    plots: bool = True
+
+
+@dataclass
+class Scenario:
+    """Everything a run needs. Defaults reproduce the paper where the paper gives a number."""
+
+    # Simulated duration in s (paper, Experiments: 50 s).
+    duration_s: float = 50.0
+    # Seed of every random process (noise, packet loss).
+    random_seed: int = 0
+    # Where the vehicle's reference comes from: "scripted" (take-off, loop, landing).
+    reference_source: str = "scripted"
+    # The room.
+    room: Room = field(default_factory=Room)
+    # Obstacles welded to the world.
+    obstacles: list[Obstacle] = field(default_factory=list)
+    # The target image on a wall.
+    target: Target = field(default_factory=Target)
+    # The vehicle.
+    vehicle: Vehicle = field(default_factory=Vehicle)
+    # The discrete MultibodyPlant.
+    plant: PlantParams = field(default_factory=PlantParams)
+    # The low-level controller.
+    low_level_controller: LowLevelControllerParams = field(
+        default_factory=LowLevelControllerParams
+    )
+    # The scripted reference (reference_source: scripted).
+    scripted_reference: ScriptedReferenceParams = field(default_factory=ScriptedReferenceParams)
+    # Logging and outputs.
+    logging: LoggingParams = field(default_factory=LoggingParams)
+
+    # Directory the relative paths are resolved against (set by load_scenario; not a YAML field
+    # in practice, but harmless if given).
+    base_dir: str = ""
+
+    # ----------------------------------------------------------------------------------------
+    def path(self, value: str) -> Path:
+        """Resolves a model/texture path of this scenario."""
+        return resolve_path(value, Path(self.base_dir) if self.base_dir else None)
+
+    def validate(self) -> None:
+        """Checks every value; raises ConfigError naming the first bad field."""
+        check_positive("duration_s", self.duration_s)
+        if not isinstance(self.random_seed, int) or self.random_seed < 0:
+            raise ConfigError(f"random_seed: got {self.random_seed!r}; allowed: an integer >= 0")
+        check_choice("reference_source", self.reference_source, REFERENCE_SOURCES)
+
+        room = self.room
+        check_vector("room.size_m", room.size_m, 3)
+        for i, s in enumerate(room.size_m):
+            check_positive(f"room.size_m[{i}]", s)
+        check_positive("room.wall_thickness_m", room.wall_thickness_m)
+        self._check_file("room.wall_texture", room.wall_texture)
+        self._check_file("room.floor_texture", room.floor_texture)
+
+        names = set()
+        for i, ob in enumerate(self.obstacles):
+            p = f"obstacles[{i}]"
+            if ob.name in names:
+                raise ConfigError(f"{p}.name: got {ob.name!r}; allowed: a name not used before")
+            names.add(ob.name)
+            check_choice(f"{p}.shape", ob.shape, ("box", "cylinder"))
+            check_vector(f"{p}.position_m", ob.position_m, 3)
+            check_vector(f"{p}.rpy_deg", ob.rpy_deg, 3)
+            check_vector(f"{p}.color_rgba", ob.color_rgba, 4)
+            for j, c in enumerate(ob.color_rgba):
+                check_range(f"{p}.color_rgba[{j}]", c, 0.0, 1.0)
+            if ob.shape == "box":
+                check_vector(f"{p}.size_m", ob.size_m, 3)
+                for j, s in enumerate(ob.size_m):
+                    check_positive(f"{p}.size_m[{j}]", s)
+            else:
+                check_positive(f"{p}.radius_m", ob.radius_m)
+                check_positive(f"{p}.length_m", ob.length_m)
+            self._check_file(f"{p}.texture", ob.texture)
+            self._check_inside_room(p, ob)
+
+        t = self.target
+        check_vector("target.position_m", t.position_m, 3)
+        check_vector("target.rpy_deg", t.rpy_deg, 3)
+        check_vector("target.size_m", t.size_m, 2)
+        for j, s in enumerate(t.size_m):
+            check_positive(f"target.size_m[{j}]", s)
+        if t.enabled:
+            self._check_file("target.image", t.image)
+            half = [0.5 * s for s in room.size_m]
+            for j in range(2):
+                if abs(t.position_m[j]) > half[j] + 1e-9:
+                    raise ConfigError(
+                        f"target.position_m[{j}]: got {t.position_m[j]!r}; allowed: "
+                        f"inside the room, |value| <= {half[j]}"
+                    )
+
+        v = self.vehicle
+        self._check_file("vehicle.model", v.model)
+        check_nonnegative("vehicle.moment_ratio_m", v.moment_ratio_m)
+        check_range("vehicle.thrust_to_weight", v.thrust_to_weight, 1.05, 10.0)
+        check_vector("vehicle.initial_position_m", v.initial_position_m, 3)
+        check_finite("vehicle.initial_yaw_deg", v.initial_yaw_deg)
+        for j in range(2):
+            limit = 0.5 * room.size_m[j] - 0.25
+            if abs(v.initial_position_m[j]) > limit:
+                raise ConfigError(
+                    f"vehicle.initial_position_m[{j}]: got {v.initial_position_m[j]!r}; "
+                    f"allowed: inside the room, |value| <= {limit}"
+                )
+
+        check_positive("plant.rate_hz", self.plant.rate_hz)
+        check_positive("plant.contact_stiffness_N_per_m", self.plant.contact_stiffness_N_per_m)
+        check_nonnegative(
+            "plant.contact_dissipation_s_per_m", self.plant.contact_dissipation_s_per_m
+        )
+
+        c = self.low_level_controller
+        check_positive("low_level_controller.rate_hz", c.rate_hz)
+        check_positive(
+            "low_level_controller.position_natural_frequency_rad_per_s",
+            c.position_natural_frequency_rad_per_s,
+        )
+        check_positive("low_level_controller.position_damping_ratio", c.position_damping_ratio)
+        check_positive(
+            "low_level_controller.attitude_natural_frequency_rad_per_s",
+            c.attitude_natural_frequency_rad_per_s,
+        )
+        check_positive("low_level_controller.attitude_damping_ratio", c.attitude_damping_ratio)
+        check_range("low_level_controller.max_tilt_deg", c.max_tilt_deg, 1.0, 80.0)
+        check_nonnegative(
+            "low_level_controller.coupling_stiffness_N_per_m", c.coupling_stiffness_N_per_m
+        )
+        check_nonnegative(
+            "low_level_controller.coupling_damping_N_s_per_m", c.coupling_damping_N_s_per_m
+        )
+
+        r = self.scripted_reference
+        check_nonnegative("scripted_reference.wait_s", r.wait_s)
+        check_positive("scripted_reference.takeoff_s", r.takeoff_s)
+        check_positive("scripted_reference.transit_s", r.transit_s)
+        check_range("scripted_reference.altitude_m", r.altitude_m, 0.2, room.size_m[2] - 0.2)
+        check_vector("scripted_reference.loop_center_m", r.loop_center_m, 2)
+        check_vector("scripted_reference.loop_semi_axes_m", r.loop_semi_axes_m, 2)
+        for j in range(2):
+            check_positive(f"scripted_reference.loop_semi_axes_m[{j}]", r.loop_semi_axes_m[j])
+        check_positive("scripted_reference.loop_speed_m_per_s", r.loop_speed_m_per_s)
+        check_range("scripted_reference.loop_ramp_fraction", r.loop_ramp_fraction, 0.0, 0.5)
+
+        lg = self.logging
+        check_positive("logging.rate_hz", lg.rate_hz)
+        check_positive("logging.clearance_rate_hz", lg.clearance_rate_hz)
+        check_positive("logging.clearance_max_distance_m", lg.clearance_max_distance_m)
+
+    def _check_file(self, field_name: str, value: str) -> None:
+        p = self.path(value)
+        if not p.is_file():
+            raise ConfigError(f"{field_name}: got {value!r} ({p}); allowed: an existing file")
+
+    def _check_inside_room(self, prefix: str, ob: Obstacle) -> None:
+        # Conservative: the bounding sphere of the obstacle's extent must fit in x, y; the
+        # obstacle's footprint may touch the floor.
+        if ob.shape == "box":
+            half_extent = 0.5 * math.sqrt(sum(s * s for s in ob.size_m))
+            half_xy = 0.5 * math.hypot(ob.size_m[0], ob.size_m[1])
+        else:
+            half_extent = math.hypot(ob.radius_m, 0.5 * ob.length_m)
+            half_xy = ob.radius_m
+        if all(abs(a) < 1e-9 for a in ob.rpy_deg):
+            reach = [half_xy, half_xy]
+        else:
+            reach = [half_extent, half_extent]
+        half_room = [0.5 * s for s in self.room.size_m]
+        for j in range(2):
+            if abs(ob.position_m[j]) + reach[j] > half_room[j] + 1e-9:
+                raise ConfigError(
+                    f"{prefix}.position_m[{j}]: got {ob.position_m[j]!r}; allowed: the obstacle "
+                    f"inside the room, |value| <= {half_room[j] - reach[j]:.3f}"
+                )
+        if ob.position_m[2] < 0.0 or ob.position_m[2] > self.room.size_m[2]:
+            raise ConfigError(
+                f"{prefix}.position_m[2]: got {ob.position_m[2]!r}; allowed: "
+                f"0 <= value <= {self.room.size_m[2]} (inside the room)"
+            )
+
+
+#: Allowed values of Scenario.reference_source.
+REFERENCE_SOURCES = ("scripted",)
+
+
+# --------------------------------------------------------------------------------------------
+# Loading.
+
+
+def _type_name(tp) -> str:
+    return getattr(tp, "__name__", str(tp))
+
+
+def _check_schema(data, tp, where: str) -> None:
+    """Checks raw YAML data against a dataclass schema, with dotted field names in errors."""
+    origin = typing.get_origin(tp)
+    label = where or "<scenario>"
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(data, dict):
+            raise ConfigError(f"{label}: got {data!r}; allowed: a mapping of {_type_name(tp)}")
+        hints = typing.get_type_hints(tp)
+        for key, value in data.items():
+            sub = f"{where}.{key}" if where else str(key)
+            if key not in hints:
+                allowed = ", ".join(hints)
+                raise ConfigError(f"{sub}: unknown field; allowed: {allowed}")
+            _check_schema(value, hints[key], sub)
+        return
+    if origin is list:
+        (item_tp,) = typing.get_args(tp)
+        if not isinstance(data, list):
+            raise ConfigError(f"{label}: got {data!r}; allowed: a list")
+        for i, item in enumerate(data):
+            _check_schema(item, item_tp, f"{where}[{i}]")
+        return
+    if origin in (typing.Union, types.UnionType):
+        raise ConfigError(f"{label}: union fields are not supported")
+    if tp is float:
+        ok = isinstance(data, (int, float)) and not isinstance(data, bool)
+        allowed = "a number"
+    elif tp is int:
+        ok = isinstance(data, int) and not isinstance(data, bool)
+        allowed = "an integer"
+    elif tp is bool:
+        ok = isinstance(data, bool)
+        allowed = "true or false"
+    elif tp is str:
+        ok = isinstance(data, str)
+        allowed = "a string"
+    else:
+        ok, allowed = True, ""
+    if not ok:
+        raise ConfigError(f"{label}: got {data!r}; allowed: {allowed}")
+
+
+def _set_dotted(data: dict, dotted: str, value) -> None:
+    """Sets ``a.b[2].c`` (or ``a.b.2.c``) in nested dicts/lists, creating mappings as needed."""
+    parts: list[str | int] = []
+    for token in dotted.replace("]", "").replace("[", ".").split("."):
+        if token == "":
+            raise ConfigError(f"--set {dotted}: empty field name")
+        parts.append(int(token) if token.isdigit() else token)
+    node = data
+    for i, part in enumerate(parts):
+        last = i == len(parts) - 1
+        here = ".".join(str(p) for p in parts[: i + 1])
+        if isinstance(part, int):
+            if not isinstance(node, list) or part >= len(node):
+                size = len(node) if isinstance(node, list) else 0
+                raise ConfigError(
+                    f"--set {dotted}: index {part} at {here!r} is out of range; allowed: "
+                    f"0 <= index < {size}"
+                )
+        elif not isinstance(node, dict):
+            raise ConfigError(f"--set {dotted}: {here!r} is not a mapping")
+        if last:
+            node[part] = value
+        else:
+            if isinstance(part, str) and part not in node:
+                node[part] = {}
+            node = node[part]
+
+
+def parse_overrides(overrides: list[str]) -> list[tuple[str, object]]:
+    """Parses ``dotted.field=VALUE`` strings (VALUE is YAML: 1.5, true, [1, 2, 3], text)."""
+    result = []
+    for item in overrides:
+        if "=" not in item:
+            raise ConfigError(f"--set {item!r}: allowed form: dotted.field=VALUE")
+        key, raw = item.split("=", 1)
+        try:
+            value = yaml.safe_load(raw) if raw.strip() else ""
+        except yaml.YAMLError as e:
+            raise ConfigError(f"--set {key}: value {raw!r} is not valid YAML ({e})") from None
+        result.append((key.strip(), value))
+    return result
+
+
+def _defaults_as_data() -> dict:
+    from pydrake.common.yaml import yaml_dump_typed
+
+    return yaml.safe_load(yaml_dump_typed(Scenario()))
+
+
+def load_scenario(
+    filename: str | Path | None = None,
+    *,
+    data: str | None = None,
+    overrides: list[str] | None = None,
+) -> Scenario:
+    """Loads, overrides and validates a scenario.
+
+    Args:
+        filename: a YAML file (default: ``scenarios/default.yaml``) unless ``data`` is given.
+        data: YAML text instead of a file (relative paths then resolve against the cwd).
+        overrides: ``dotted.field=VALUE`` strings applied on top (``--set`` of the CLI).
+
+    Raises:
+        ConfigError: on an unknown field, a wrong type or a bad value (message names it).
+    """
+    from pydrake.common.yaml import yaml_dump, yaml_load_typed
+
+    base_dir = Path.cwd()
+    if data is None:
+        path = Path(filename) if filename is not None else DEFAULT_SCENARIO
+        if not path.is_file():
+            raise ConfigError(f"scenario: got {str(path)!r}; allowed: an existing YAML file")
+        text = path.read_text()
+        base_dir = path.resolve().parent
+    else:
+        text = data
+    try:
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        first = str(e).splitlines()[0] if str(e) else "syntax error"
+        raise ConfigError(f"scenario: not valid YAML ({first})") from None
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        raise ConfigError(f"scenario: got {type(raw).__name__}; allowed: a YAML mapping")
+    _check_schema(raw, Scenario, "")
+
+    merged = _defaults_as_data()
+    _deep_merge(merged, raw)
+    for key, value in parse_overrides(overrides or []):
+        _set_dotted(merged, key, value)
+    _check_schema(merged, Scenario, "")
+    merged["base_dir"] = str(base_dir) if not raw.get("base_dir") else raw["base_dir"]
+    try:
+        scenario = yaml_load_typed(schema=Scenario, data=yaml_dump(merged), defaults=Scenario())
+    except (RuntimeError, ValueError) as e:
+        raise ConfigError(f"scenario: {str(e).splitlines()[0]}") from None
+    scenario.validate()
+    return scenario
+
+
+def _deep_merge(base: dict, update: dict) -> None:
+    for key, value in update.items():
+        if isinstance(value, dict) and isinstance(base.get(key), dict):
+            _deep_merge(base[key], value)
+        else:
+            base[key] = copy.deepcopy(value)
+
+
+def dump_scenario(scenario: Scenario) -> str:
+    """The resolved scenario as YAML (Drake's ``yaml_dump_typed``)."""
+    from pydrake.common.yaml import yaml_dump_typed
+
+    return yaml_dump_typed(scenario)

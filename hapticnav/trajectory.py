@@ -1,0 +1,120 @@
+"""The scripted reference: take-off, an elliptic loop at constant speed, landing (no Drake).
+
+A placeholder for the teleoperation loop (and a benchmark path for the controller): position is
+analytic in time; velocity and acceleration are central differences of it (step 1e-4 s), exact
+enough for a feed-forward.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def _min_jerk(s: float) -> float:
+    """Minimum-jerk blend 10 s^3 - 15 s^4 + 6 s^5 on [0, 1], clamped."""
+    s = min(max(s, 0.0), 1.0)
+    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+
+
+def _ellipse_perimeter(a: float, b: float) -> float:
+    """Ramanujan's approximation of an ellipse's perimeter, m."""
+    h = ((a - b) / (a + b)) ** 2
+    return math.pi * (a + b) * (1.0 + 3.0 * h / (10.0 + math.sqrt(4.0 - 3.0 * h)))
+
+
+class ScriptedLoop:
+    """Take-off from ``start`` to ``altitude``, transit to the loop, one loop, back, land.
+
+    Args:
+        start_m: the vehicle's initial position (3,).
+        wait_s: time on the ground before take-off.
+        takeoff_s: take-off (and landing) duration.
+        altitude_m: flight altitude.
+        center_m: loop centre [x, y].
+        semi_axes_m: loop semi-axes [a, b]; the loop starts and ends at centre - [a, 0].
+        speed_m_per_s: cruise speed on the loop.
+        ramp_fraction: fraction of the loop time used to accelerate (and decelerate).
+        transit_s: duration of each transit between the take-off point and the loop.
+    """
+
+    def __init__(
+        self,
+        *,
+        start_m,
+        wait_s: float,
+        takeoff_s: float,
+        altitude_m: float,
+        center_m,
+        semi_axes_m,
+        speed_m_per_s: float,
+        ramp_fraction: float,
+        transit_s: float,
+    ):
+        self.start = np.asarray(start_m, dtype=float)
+        self.air = np.array([self.start[0], self.start[1], altitude_m])
+        self.center = np.array([center_m[0], center_m[1], altitude_m])
+        self.a, self.b = float(semi_axes_m[0]), float(semi_axes_m[1])
+        self.loop_start = self.center - np.array([self.a, 0.0, 0.0])
+        self.r = float(ramp_fraction)
+        perimeter = _ellipse_perimeter(self.a, self.b)
+        # Cruise speed is reached on the middle part; ramps cost half their time each.
+        self.loop_s = perimeter / speed_m_per_s / (1.0 - self.r)
+        t = [wait_s]
+        t.append(t[-1] + takeoff_s)
+        t.append(t[-1] + transit_s)
+        t.append(t[-1] + self.loop_s)
+        t.append(t[-1] + transit_s)
+        t.append(t[-1] + takeoff_s)
+        self.times = t  # end of each phase
+        self.wait_s, self.takeoff_s, self.transit_s = wait_s, takeoff_s, transit_s
+
+    @property
+    def end_time_s(self) -> float:
+        """Time at which the vehicle is back on the ground."""
+        return self.times[-1]
+
+    def _loop_phase(self, u: float) -> float:
+        """Fraction of the loop angle covered at time fraction u, with smooth-step ramps."""
+        r = self.r
+        u = min(max(u, 0.0), 1.0)
+        if r <= 0.0:
+            return u
+
+        def ramp_area(x):  # integral of 3x^2 - 2x^3 from 0 to x, times r
+            return r * (x**3 - 0.5 * x**4)
+
+        if u < r:
+            area = ramp_area(u / r)
+        elif u > 1.0 - r:
+            area = (1.0 - r) - ramp_area((1.0 - u) / r)
+        else:
+            area = 0.5 * r + (u - r)
+        return area / (1.0 - r)
+
+    def position(self, t: float) -> np.ndarray:
+        """Reference position at time t, m."""
+        T = self.times
+        if t <= T[0]:
+            return self.start.copy()
+        if t <= T[1]:
+            return self.start + _min_jerk((t - T[0]) / self.takeoff_s) * (self.air - self.start)
+        if t <= T[2]:
+            s = _min_jerk((t - T[1]) / self.transit_s)
+            return self.air + s * (self.loop_start - self.air)
+        if t <= T[3]:
+            theta = math.pi + 2.0 * math.pi * self._loop_phase((t - T[2]) / self.loop_s)
+            return self.center + np.array([self.a * math.cos(theta), self.b * math.sin(theta), 0])
+        if t <= T[4]:
+            s = _min_jerk((t - T[3]) / self.transit_s)
+            return self.loop_start + s * (self.air - self.loop_start)
+        s = _min_jerk((t - T[4]) / self.takeoff_s)
+        return self.air + s * (self.start - self.air)
+
+    def evaluate(self, t: float, h: float = 1e-4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(position m, velocity m/s, acceleration m/s^2) at time t."""
+        p0 = self.position(t)
+        p_plus = self.position(t + h)
+        p_minus = self.position(t - h)
+        return p0, (p_plus - p_minus) / (2 * h), (p_plus - 2 * p0 + p_minus) / (h * h)

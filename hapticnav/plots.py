@@ -1,0 +1,83 @@
+"""PNG plots of a run (matplotlib, Agg backend; no Drake import)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def _outline_room(ax, scenario) -> None:
+    sx, sy, _ = scenario.room.size_m
+    ax.plot(
+        [-sx / 2, sx / 2, sx / 2, -sx / 2, -sx / 2],
+        [-sy / 2, -sy / 2, sy / 2, sy / 2, -sy / 2],
+        color="0.3",
+        lw=1.5,
+    )
+    for ob in scenario.obstacles:
+        x, y = ob.position_m[0], ob.position_m[1]
+        if ob.shape == "cylinder":
+            ax.add_patch(plt.Circle((x, y), ob.radius_m, color=ob.color_rgba[:3], alpha=0.6))
+        else:
+            w, d = ob.size_m[0], ob.size_m[1]
+            yaw = np.radians(ob.rpy_deg[2])
+            c, s = np.cos(yaw), np.sin(yaw)
+            corners = np.array([[-w, -d], [w, -d], [w, d], [-w, d], [-w, -d]]) / 2
+            rot = corners @ np.array([[c, s], [-s, c]])
+            ax.fill(rot[:, 0] + x, rot[:, 1] + y, color=ob.color_rgba[:3], alpha=0.6)
+    if scenario.target.enabled:
+        ax.plot(*scenario.target.position_m[:2], marker="*", ms=14, color="green")
+
+
+def write_plots(out_dir: Path, logs: dict[str, np.ndarray], scenario) -> list[Path]:
+    """Writes ``trajectory.png`` (top view) and ``tracking.png`` (per axis, thrusts)."""
+    written = []
+    state = logs.get("plant.vehicle_state")
+    t_state = logs.get("plant.vehicle_state.time")
+    ref = logs.get("reference.x_desired")
+    if state is None or len(state) == 0:
+        return written
+
+    fig, ax = plt.subplots(figsize=(7, 5.5))
+    _outline_room(ax, scenario)
+    if ref is not None and len(ref):
+        ax.plot(ref[:, 0], ref[:, 1], "--", color="tab:red", label="reference")
+    ax.plot(state[:, 4], state[:, 5], color="tab:blue", label="vehicle")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title("Top view")
+    ax.legend(loc="upper right")
+    path = Path(out_dir) / "trajectory.png"
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    written.append(path)
+
+    fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    for i, name in enumerate("xyz"):
+        if ref is not None and len(ref):
+            t_ref = logs["reference.x_desired.time"]
+            axes[i].plot(t_ref, ref[:, i], color="tab:red", label="reference")
+        axes[i].plot(t_state, state[:, 4 + i], color="tab:blue", label="vehicle")
+        axes[i].set_ylabel(f"{name} [m]")
+        axes[i].grid(alpha=0.3)
+    axes[0].legend(loc="upper right")
+    thrusts = logs.get("low_level_controller.rotor_thrusts")
+    if thrusts is not None and len(thrusts):
+        t_thr = logs["low_level_controller.rotor_thrusts.time"]
+        for k in range(thrusts.shape[1]):
+            axes[3].plot(t_thr, thrusts[:, k], label=f"rotor {k}")
+        axes[3].set_ylabel("thrust [N]")
+        axes[3].legend(loc="upper right", ncol=4)
+        axes[3].grid(alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
+    path = Path(out_dir) / "tracking.png"
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    written.append(path)
+    return written

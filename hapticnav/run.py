@@ -1,0 +1,183 @@
+"""A run: build the diagram of a scenario, simulate it, and write the run folder.
+
+The run folder holds:
+
+- ``scenario.yaml``: the resolved scenario (``yaml_dump_typed``), written before simulating;
+- ``logs.npz``: every logged signal, readable with plain numpy: for a signal ``name``
+  (``subsystem.port``), ``name`` is a ``(N, size)`` array and ``name.time`` its ``(N,)`` sample
+  times in s;
+- ``signals.json``: for each signal its column labels and unit;
+- ``metrics.json``: the run's figures (see :func:`compute_metrics`), with ``status``
+  ("completed" or "failed") and, after a failure, ``stopped_at_s`` and ``error``;
+- ``*.png``: plots.
+
+A run that fails midway (an exception or a NaN in the vehicle state) writes what it logged so far,
+marks ``metrics.json`` as failed and re-raises :class:`RunFailed` naming the time it stopped at.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import EventStatus
+
+from hapticnav.builder import BuiltDiagram, build_diagram
+from hapticnav.scenario import Scenario, dump_scenario
+
+
+class RunFailed(RuntimeError):
+    """A simulation stopped before its end; what it had logged is written."""
+
+
+@dataclass
+class RunResult:
+    """What :func:`run` returns."""
+
+    out_dir: Path
+    metrics: dict
+    logs: dict[str, np.ndarray]
+
+
+def collect_logs(built: BuiltDiagram, root_context) -> dict[str, np.ndarray]:
+    """All logged signals as ``{name: (N, size) array, name + '.time': (N,) array}``."""
+    logs = {}
+    for s in built.signals:
+        log = s.logger.FindLog(root_context)
+        logs[s.name] = np.asarray(log.data()).T.copy()
+        logs[s.name + ".time"] = np.asarray(log.sample_times()).copy()
+    return logs
+
+
+def compute_metrics(logs: dict[str, np.ndarray], *, duration_s: float, wall_time_s: float) -> dict:
+    """Figures of a run from its logs.
+
+    - ``duration_s``: simulated time reached, s; ``wall_time_s``; ``real_time_factor``
+      (simulated s per wall s).
+    - ``min_clearance_m``: minimum signed distance between the vehicle's collision box and any
+      obstacle or wall (SceneGraph; the floor is excluded — the vehicle takes off from and lands
+      on it); ``collisions``: number of clearance updates (100 Hz by default) with penetration.
+    - ``tracking_rms_m`` / ``tracking_max_m``: RMS and maximum of ``|p_WB - x_desired|`` over
+      the logged samples.
+    """
+    metrics = {
+        "duration_s": float(duration_s),
+        "wall_time_s": float(wall_time_s),
+        "real_time_factor": float(duration_s / wall_time_s) if wall_time_s > 0 else math.inf,
+    }
+    clearance = logs.get("clearance_monitor.clearance")
+    if clearance is not None and len(clearance):
+        metrics["min_clearance_m"] = float(clearance[:, 1].min())
+        metrics["collisions"] = int(clearance[-1, 2])
+    state = logs.get("plant.vehicle_state")
+    ref = logs.get("reference.x_desired")
+    if state is not None and ref is not None and len(state) and len(ref):
+        n = min(len(state), len(ref))
+        err = np.linalg.norm(state[:n, 4:7] - ref[:n], axis=1)
+        metrics["tracking_rms_m"] = float(np.sqrt(np.mean(err**2)))
+        metrics["tracking_max_m"] = float(err.max())
+    return metrics
+
+
+def write_logs(out_dir: Path, built: BuiltDiagram, logs: dict[str, np.ndarray]) -> None:
+    """Writes ``logs.npz`` and ``signals.json``."""
+    np.savez_compressed(out_dir / "logs.npz", **logs)
+    meta = {s.name: {"labels": s.labels, "unit": s.unit} for s in built.signals}
+    (out_dir / "signals.json").write_text(json.dumps(meta, indent=2) + "\n")
+
+
+class _Progress:
+    """A one-line progress bar on stderr (no dependency)."""
+
+    def __init__(self, total_s: float, enabled: bool):
+        self.total = total_s
+        self.enabled = enabled
+        self.start = time.perf_counter()
+
+    def update(self, t: float) -> None:
+        if not self.enabled:
+            return
+        frac = min(t / self.total, 1.0) if self.total > 0 else 1.0
+        wall = time.perf_counter() - self.start
+        rtf = t / wall if wall > 0 else 0.0
+        bar = "#" * int(30 * frac)
+        sys.stderr.write(f"\r[{bar:<30}] {t:7.2f}/{self.total:.2f} s  x{rtf:5.2f} real time")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+def _nan_monitor(built: BuiltDiagram):
+    plant = built.quadrotor.plant
+    diagram = built.diagram
+
+    def monitor(root_context):
+        plant_context = plant.GetMyContextFromRoot(root_context)
+        x = plant.GetPositionsAndVelocities(plant_context)
+        if not np.all(np.isfinite(x)):
+            return EventStatus.Failed(diagram, "vehicle state is not finite (NaN or inf)")
+        return EventStatus.DidNothing()
+
+    return monitor
+
+
+def run(
+    scenario: Scenario,
+    *,
+    out_dir: str | Path,
+    progress: bool = True,
+    chunk_s: float = 1.0,
+) -> RunResult:
+    """Builds and simulates ``scenario`` for ``scenario.duration_s``, writing ``out_dir``.
+
+    Raises:
+        RunFailed: the simulation stopped early; ``out_dir`` holds what was logged until then.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "scenario.yaml").write_text(dump_scenario(scenario))
+
+    built = build_diagram(scenario)
+    simulator = Simulator(built.diagram)
+    simulator.set_monitor(_nan_monitor(built))
+    simulator.Initialize()
+    context = simulator.get_context()
+    bar = _Progress(scenario.duration_s, progress)
+    start = time.perf_counter()
+    error = None
+    t = 0.0
+    try:
+        while t < scenario.duration_s - 1e-12:
+            t = min(t + chunk_s, scenario.duration_s)
+            simulator.AdvanceTo(t)
+            bar.update(context.get_time())
+    except Exception as e:  # noqa: BLE001 - any failure is reported with where it stopped
+        error = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+    finally:
+        bar.close()
+    wall = time.perf_counter() - start
+    reached = context.get_time()
+
+    logs = collect_logs(built, context)
+    write_logs(out, built, logs)
+    metrics = compute_metrics(logs, duration_s=reached, wall_time_s=wall)
+    metrics["status"] = "completed" if error is None else "failed"
+    if error is not None:
+        metrics["stopped_at_s"] = reached
+        metrics["error"] = error
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+    if scenario.logging.plots:
+        from hapticnav.plots import write_plots
+
+        write_plots(out, logs, scenario)
+    if error is not None:
+        raise RunFailed(f"simulation stopped at t = {reached:.3f} s: {error}; logs in {out}")
+    return RunResult(out_dir=out, metrics=metrics, logs=logs)

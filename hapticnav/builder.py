@@ -122,7 +122,9 @@ def build_diagram(scenario: Scenario, *, meshcat=None) -> BuiltDiagram:
         )
 
     signals = [
-        Signal("plant.vehicle_state", vehicle_state, STATE_LABELS, "SI (quaternion, m, rad/s, m/s)"),
+        Signal(
+            "plant.vehicle_state", vehicle_state, STATE_LABELS, "SI (quaternion, m, rad/s, m/s)"
+        ),
         Signal("reference.x_desired", reference.GetOutputPort("x_desired"), XYZ, "m"),
         Signal("reference.v_desired", reference.GetOutputPort("v_desired"), XYZ, "m/s"),
         Signal(

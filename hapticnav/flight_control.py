@@ -14,6 +14,7 @@ B in W expressed in W, translational velocity in W.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,7 +25,8 @@ E3 = np.array([0.0, 0.0, 1.0])
 
 def quaternion_to_rotation(q: np.ndarray) -> np.ndarray:
     """R_WB from a (not necessarily unit) quaternion [w, x, y, z]."""
-    w, x, y, z = q / np.linalg.norm(q)
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    w, x, y, z = q[0] / n, q[1] / n, q[2] / n, q[3] / n
     return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
@@ -32,6 +34,17 @@ def quaternion_to_rotation(q: np.ndarray) -> np.ndarray:
             [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
         ]
     )
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b for 3-vectors (np.cross is ~20 us a call; this is ~1 us)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+def _norm3(a: np.ndarray) -> float:
+    return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
 
 
 def mixer_matrix(arm_length_m: float, moment_ratio_m: float) -> np.ndarray:
@@ -107,7 +120,7 @@ class CascadedFlightController:
         f = m * (a + GRAVITY_M_PER_S2 * E3)
         # Keep some upward thrust, and limit the tilt by shrinking the horizontal part.
         f[2] = max(f[2], 0.2 * m * GRAVITY_M_PER_S2)
-        horizontal = np.hypot(f[0], f[1])
+        horizontal = math.hypot(f[0], f[1])
         limit = self.tan_max_tilt * f[2]
         if horizontal > limit:
             f[0:2] *= limit / horizontal
@@ -123,15 +136,15 @@ class CascadedFlightController:
         f = self.desired_force(p, v, p_d, v_d, a_d)
         thrust = float(f @ R[:, 2])
 
-        b3d = f / np.linalg.norm(f)
-        b2d = np.cross(b3d, self._b1c)
-        b2d /= np.linalg.norm(b2d)
-        b1d = np.cross(b2d, b3d)
+        b3d = f / _norm3(f)
+        b2d = cross(b3d, self._b1c)
+        b2d /= _norm3(b2d)
+        b1d = cross(b2d, b3d)
         Rd = np.column_stack((b1d, b2d, b3d))
         E = Rd.T @ R - R.T @ Rd
         e_R = 0.5 * np.array([E[2, 1], E[0, 2], E[1, 0]])
         w_B = R.T @ w_W
-        moment = -self.kR * e_R - self.kw * w_B + np.cross(w_B, self.J * w_B)
+        moment = -self.kR * e_R - self.kw * w_B + cross(w_B, self.J * w_B)
 
         thrusts = self.A_inv @ np.array([thrust, moment[0], moment[1], moment[2]])
         return np.clip(thrusts, 0.0, self.vehicle.max_rotor_thrust_N)

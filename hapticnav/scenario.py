@@ -13,7 +13,6 @@ Paths (``package://hapticnav/...`` or relative to the scenario file) are resolve
 :func:`resolve_path`.
 """
 
-
 import copy
 import dataclasses
 import math
@@ -59,7 +58,7 @@ def resolve_path(path: str, base_dir: Path | None = None) -> Path:
 
 @dataclass
 class Room:
-    """The indoor room (paper, Experiments: capture area 7 x 9 m), floor at z = 0, centred in x, y."""
+    """The indoor room (paper, Experiments: a 7 x 9 m capture area); floor at z = 0, centred."""
 
     # Inner size [x, y, z] in m. Paper: a 7 x 9 m^2 capture area; 3 m ceiling (our choice).
     size_m: list[float] = field(default_factory=lambda: [9.0, 7.0, 3.0])
@@ -124,6 +123,12 @@ class Vehicle:
 
     # Model file (SDF): one body "base_link", frames rotor_0..rotor_3 and camera_optical.
     model: str = "package://hapticnav/models/quadrotor/pelican.sdf"
+    # Mass in kg; overrides the model file's base_link mass (paper, Experiments: 750 g;
+    # maximum payload 500 g).
+    mass_kg: float = 0.75
+    # Principal moments of inertia [Ixx, Iyy, Izz] about the centre of mass in kg m^2;
+    # override the model file's (defaults: hub + four motor masses, see pelican.sdf).
+    inertia_kg_m2: list[float] = field(default_factory=lambda: [0.00784, 0.00784, 0.01492])
     # Rotor drag moment per unit thrust in m (Drake QuadrotorPlant's kM / kF); typical of a
     # 10-inch propeller: 0.016 m.
     moment_ratio_m: float = 0.016
@@ -150,7 +155,7 @@ class PlantParams:
 
 @dataclass
 class LowLevelControllerParams:
-    """Position loop -> attitude + collective thrust -> rotor thrusts (like the AscTec autopilot)."""
+    """Position loop -> attitude + collective thrust -> rotor thrusts (as the AscTec autopilot)."""
 
     # Update rate in Hz (DESIGN.md: 500 Hz).
     rate_hz: float = 500.0
@@ -235,9 +240,7 @@ class Scenario:
     # The discrete MultibodyPlant.
     plant: PlantParams = field(default_factory=PlantParams)
     # The low-level controller.
-    low_level_controller: LowLevelControllerParams = field(
-        default_factory=LowLevelControllerParams
-    )
+    low_level_controller: LowLevelControllerParams = field(default_factory=LowLevelControllerParams)
     # The scripted reference (reference_source: scripted).
     scripted_reference: ScriptedReferenceParams = field(default_factory=ScriptedReferenceParams)
     # Logging and outputs.
@@ -307,6 +310,16 @@ class Scenario:
 
         v = self.vehicle
         self._check_file("vehicle.model", v.model)
+        check_range("vehicle.mass_kg", v.mass_kg, 1e-3, 100.0)
+        check_vector("vehicle.inertia_kg_m2", v.inertia_kg_m2, 3)
+        for j, inertia in enumerate(v.inertia_kg_m2):
+            check_positive(f"vehicle.inertia_kg_m2[{j}]", inertia)
+        a, b, c = v.inertia_kg_m2
+        if a + b < c or b + c < a or a + c < b:
+            raise ConfigError(
+                f"vehicle.inertia_kg_m2: got {v.inertia_kg_m2!r}; allowed: principal moments "
+                "that satisfy the triangle inequality (Ixx + Iyy >= Izz, ...)"
+            )
         check_nonnegative("vehicle.moment_ratio_m", v.moment_ratio_m)
         check_range("vehicle.thrust_to_weight", v.thrust_to_weight, 1.05, 10.0)
         check_vector("vehicle.initial_position_m", v.initial_position_m, 3)

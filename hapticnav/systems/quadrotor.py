@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.geometry import (
+    AddContactMaterial,
     Box,
     Cylinder,
     GeometryId,
@@ -45,10 +46,10 @@ from pydrake.multibody.plant import (
     PropellerInfo,
 )
 from pydrake.multibody.tree import ModelInstanceIndex, RigidBody
-from pydrake.geometry import AddContactMaterial
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Saturation
 
+from hapticnav.errors import ConfigError
 from hapticnav.flight_control import GRAVITY_M_PER_S2, VehicleProperties
 from hapticnav.scenario import PACKAGE_ROOT, Scenario
 
@@ -195,10 +196,43 @@ def AddRoom(plant: MultibodyPlant, scenario: Scenario, handles: QuadrotorHandles
         )
 
 
-def AddQuadrotorPlant(builder: DiagramBuilder, scenario: Scenario) -> QuadrotorHandles:
-    """Adds ``plant``, ``scene_graph``, ``rotor_saturation`` and ``propellers`` (see module)."""
+def _vehicle_sdf(scenario: Scenario) -> str:
+    """The vehicle's SDF text with base_link's mass and inertia taken from the scenario."""
+    import xml.etree.ElementTree as ET
+
+    path = scenario.path(scenario.vehicle.model)
+    root = ET.fromstring(path.read_text())
+    inertial = root.find(".//link[@name='base_link']/inertial")
+    if inertial is None:
+        raise ConfigError(
+            f"vehicle.model: got {str(path)!r}; allowed: an SDF with a link 'base_link' that has "
+            "an <inertial> element"
+        )
+    mass = inertial.find("mass")
+    mass.text = repr(float(scenario.vehicle.mass_kg))
+    inertia = inertial.find("inertia")
+    for tag, value in zip(("ixx", "iyy", "izz"), scenario.vehicle.inertia_kg_m2, strict=True):
+        inertia.find(tag).text = repr(float(value))
+    for tag in ("ixy", "ixz", "iyz"):
+        inertia.find(tag).text = "0"
+    return ET.tostring(root, encoding="unicode")
+
+
+def AddQuadrotorPlant(
+    builder: DiagramBuilder, scenario: Scenario, *, time_step_s: float | None = None
+) -> QuadrotorHandles:
+    """Adds ``plant``, ``scene_graph``, ``rotor_saturation`` and ``propellers`` (see module).
+
+    Args:
+        builder: the builder.
+        scenario: a validated scenario.
+        time_step_s: overrides ``1 / scenario.plant.rate_hz``; 0 gives a continuous plant
+            (used by the cross-check against Drake's QuadrotorPlant).
+    """
+    if time_step_s is None:
+        time_step_s = 1.0 / scenario.plant.rate_hz
     config = MultibodyPlantConfig(
-        time_step=1.0 / scenario.plant.rate_hz,
+        time_step=time_step_s,
         contact_model="point",
         discrete_contact_approximation="sap",
     )
@@ -207,7 +241,7 @@ def AddQuadrotorPlant(builder: DiagramBuilder, scenario: Scenario) -> QuadrotorH
     scene_graph.set_name("scene_graph")
     parser = Parser(plant)
     parser.package_map().Add("hapticnav", str(PACKAGE_ROOT))
-    (model_instance,) = parser.AddModels(str(scenario.path(scenario.vehicle.model)))
+    (model_instance,) = parser.AddModelsFromString(_vehicle_sdf(scenario), "sdf")
     body = plant.GetBodyByName("base_link", model_instance)
     handles = QuadrotorHandles(
         plant=plant,

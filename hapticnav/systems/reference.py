@@ -46,5 +46,3 @@ class ScriptedReference(LeafSystem):
         discrete_state.set_value(self._x, p)
         discrete_state.set_value(self._v, v)
         discrete_state.set_value(self._a, a)
-
-

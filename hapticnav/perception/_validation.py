@@ -1,0 +1,158 @@
+"""Argument checks shared by the perception modules.
+
+Every check raises ``ValueError`` naming the argument, the offending value (or its shape/dtype)
+and what is allowed, as the project's bad-input convention requires.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Tolerance on ``R^T R - I`` and ``det(R) - 1`` when a 4x4 matrix is checked to be a rigid
+#: transform (dimensionless; odometry poses in float64 are orthonormal to ~1e-12).
+RIGID_TOLERANCE = 1e-6
+
+
+def _describe(value) -> str:
+    """Short description of an array-like value for error messages."""
+    if isinstance(value, np.ndarray):
+        if value.size <= 6:
+            return f"array {value.tolist()!r} (dtype {value.dtype})"
+        return f"array of shape {value.shape} (dtype {value.dtype})"
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def as_points(value, name: str, dim: int = 3, allow_empty: bool = True) -> np.ndarray:
+    """Return ``value`` as a finite float64 array of shape (N, dim); raise ValueError otherwise."""
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise ValueError(
+            f"{name} must be a numeric array of shape (N, {dim}); got {_describe(value)}"
+        ) from error
+    if array.ndim == 1 and array.size == 0:
+        array = array.reshape(0, dim)
+    if array.ndim != 2 or array.shape[1] != dim:
+        raise ValueError(f"{name} must have shape (N, {dim}); got shape {array.shape}")
+    if not allow_empty and array.shape[0] == 0:
+        raise ValueError(f"{name} must hold at least one row; got shape {array.shape}")
+    if not np.all(np.isfinite(array)):
+        bad = int(np.count_nonzero(~np.isfinite(array)))
+        raise ValueError(f"{name} must be finite; got {bad} NaN/inf entries in {_describe(array)}")
+    return array
+
+
+def as_vector(value, name: str, size: int = 3) -> np.ndarray:
+    """Return ``value`` as a finite float64 vector of shape (size,); raise ValueError otherwise."""
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise ValueError(
+            f"{name} must be a numeric vector of shape ({size},); got {_describe(value)}"
+        ) from error
+    if array.shape != (size,):
+        raise ValueError(f"{name} must have shape ({size},); got shape {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} must be finite; got {_describe(array)}")
+    return array
+
+
+def as_pose(value, name: str) -> np.ndarray:
+    """Return ``value`` as a float64 4x4 rigid transform; raise ValueError if it is not one.
+
+    A rigid transform has a rotation block with ``R^T R = I`` and ``det R = +1`` (within
+    :data:`RIGID_TOLERANCE`), a finite translation and a last row ``[0, 0, 0, 1]``.
+    """
+    try:
+        X = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise ValueError(
+            f"{name} must be a 4x4 homogeneous rigid transform; got {_describe(value)}"
+        ) from error
+    if X.shape != (4, 4):
+        raise ValueError(f"{name} must be a 4x4 homogeneous rigid transform; got shape {X.shape}")
+    if not np.all(np.isfinite(X)):
+        raise ValueError(f"{name} must be finite; got {X.tolist()!r}")
+    R = X[:3, :3]
+    orthonormal_error = float(np.max(np.abs(R.T @ R - np.eye(3))))
+    determinant = float(np.linalg.det(R))
+    if (
+        orthonormal_error > RIGID_TOLERANCE
+        or abs(determinant - 1.0) > RIGID_TOLERANCE
+        or np.max(np.abs(X[3] - np.array([0.0, 0.0, 0.0, 1.0]))) > RIGID_TOLERANCE
+    ):
+        raise ValueError(
+            f"{name} must be a rigid transform (R^T R = I, det R = 1, last row [0 0 0 1]); "
+            f"got |R^T R - I|max = {orthonormal_error:.3g}, det R = {determinant:.6g}, "
+            f"last row {X[3].tolist()!r}"
+        )
+    return X
+
+
+def as_gray_image(value, name: str) -> np.ndarray:
+    """Return ``value`` as a C-contiguous 2-D uint8 image; raise ValueError otherwise."""
+    if not isinstance(value, np.ndarray):
+        raise ValueError(f"{name} must be a numpy uint8 array of shape (H, W); got {type(value)}")
+    if value.dtype != np.uint8:
+        raise ValueError(
+            f"{name} must have dtype uint8 (a grayscale image); got dtype {value.dtype}"
+        )
+    if value.ndim != 2:
+        raise ValueError(
+            f"{name} must be a 2-D grayscale image of shape (H, W); got shape {value.shape}"
+        )
+    if value.shape[0] < 1 or value.shape[1] < 1:
+        raise ValueError(f"{name} must not be empty; got shape {value.shape}")
+    return np.ascontiguousarray(value)
+
+
+def positive(value, name: str) -> float:
+    """Return ``value`` as a float if it is finite and > 0; raise ValueError otherwise."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{name} must be a positive number; got {value!r}") from error
+    if not np.isfinite(number) or number <= 0.0:
+        raise ValueError(f"{name} must be a finite number > 0; got {value!r}")
+    return number
+
+
+def positive_or_inf(value, name: str) -> float:
+    """Return ``value`` as a float if it is > 0 (``inf`` allowed); raise ValueError otherwise."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{name} must be a positive number or inf; got {value!r}") from error
+    if np.isnan(number) or number <= 0.0:
+        raise ValueError(f"{name} must be > 0 (inf allowed); got {value!r}")
+    return number
+
+
+def non_negative(value, name: str) -> float:
+    """Return ``value`` as a float if it is finite and >= 0; raise ValueError otherwise."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{name} must be a number >= 0; got {value!r}") from error
+    if not np.isfinite(number) or number < 0.0:
+        raise ValueError(f"{name} must be a finite number >= 0; got {value!r}")
+    return number
+
+
+def positive_int(value, name: str) -> int:
+    """Return ``value`` as an int if it is an integer >= 1; raise ValueError otherwise."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValueError(f"{name} must be an integer >= 1; got {value!r}")
+    return int(value)
+
+
+def finite(value, name: str) -> float:
+    """Return ``value`` as a finite float; raise ValueError otherwise."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{name} must be a finite number; got {value!r}") from error
+    if not np.isfinite(number):
+        raise ValueError(f"{name} must be a finite number; got {value!r}")
+    return number

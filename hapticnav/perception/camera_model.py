@@ -1,0 +1,224 @@
+"""Pinhole camera model and pose helpers (paper, "Camera Model").
+
+The paper projects a world point ``p`` to pixels with ``lambda [X_f, Y_f, 1]^T =
+Omega [I 0] T_b^c p~``. Here the calibration matrix ``Omega`` is :attr:`CameraIntrinsics.K`
+and the extrinsic chain ``T_b^c = T_v^c (T_v^b)^-1`` is the inverse of the camera pose
+``X_WC`` (a 4x4 homogeneous matrix: the pose of camera frame C in world frame W, so
+``p_W = X_WC @ [p_C, 1]``). The camera frame follows the Drake/OpenCV convention: x right,
+y down, z forward along the optical axis. Pixel centres sit at integer coordinates (OpenCV's
+and Drake's convention), so the principal point of an ideal camera is
+``((width - 1) / 2, (height - 1) / 2)`` px.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from hapticnav.perception._validation import as_points, as_pose, positive, positive_int
+
+#: Paper camera (section "System Overview"/"Experiments"): 752 x 480 px, 71 x 49 deg FOV.
+PAPER_WIDTH_PX = 752
+PAPER_HEIGHT_PX = 480
+PAPER_FOV_X_DEG = 71.0
+PAPER_FOV_Y_DEG = 49.0
+
+
+@dataclass(frozen=True)
+class CameraIntrinsics:
+    """Pinhole intrinsics (no distortion) of a camera; all fields in pixels.
+
+    Attributes:
+        width: image width in px (number of columns).
+        height: image height in px (number of rows).
+        fx: focal length along x (columns), px (the paper's ``f alpha_x``).
+        fy: focal length along y (rows), px (the paper's ``f alpha_y``).
+        cx: principal point column, px (the paper's ``X_0``).
+        cy: principal point row, px (the paper's ``Y_0``).
+    """
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    def __post_init__(self):
+        positive_int(self.width, "width")
+        positive_int(self.height, "height")
+        positive(self.fx, "fx")
+        positive(self.fy, "fy")
+        for name in ("cx", "cy"):
+            value = getattr(self, name)
+            if not isinstance(value, int | float | np.floating | np.integer) or not math.isfinite(
+                value
+            ):
+                raise ValueError(f"{name} must be a finite number of pixels; got {value!r}")
+
+    @classmethod
+    def from_fov(
+        cls,
+        width_px: int = PAPER_WIDTH_PX,
+        height_px: int = PAPER_HEIGHT_PX,
+        fov_x_deg: float = PAPER_FOV_X_DEG,
+        fov_y_deg: float = PAPER_FOV_Y_DEG,
+    ) -> CameraIntrinsics:
+        """Ideal intrinsics from image size (px) and full fields of view (deg).
+
+        ``fx = (width / 2) / tan(fov_x / 2)``, ``fy = (height / 2) / tan(fov_y / 2)``, principal
+        point at the image centre ``((width - 1) / 2, (height - 1) / 2)`` px (Drake's
+        ``CameraInfo`` convention). Defaults are the paper's camera: 752 x 480 px, 71 x 49 deg.
+        """
+        positive_int(width_px, "width_px")
+        positive_int(height_px, "height_px")
+        for name, fov in (("fov_x_deg", fov_x_deg), ("fov_y_deg", fov_y_deg)):
+            if not isinstance(fov, int | float | np.floating | np.integer) or not (
+                0.0 < float(fov) < 180.0
+            ):
+                raise ValueError(f"{name} must be in (0, 180) degrees; got {fov!r}")
+        fx = 0.5 * width_px / math.tan(math.radians(fov_x_deg) / 2.0)
+        fy = 0.5 * height_px / math.tan(math.radians(fov_y_deg) / 2.0)
+        return cls(
+            width=int(width_px),
+            height=int(height_px),
+            fx=fx,
+            fy=fy,
+            cx=0.5 * width_px - 0.5,
+            cy=0.5 * height_px - 0.5,
+        )
+
+    @classmethod
+    def from_matrix(cls, K, width_px: int, height_px: int) -> CameraIntrinsics:
+        """Intrinsics from a 3x3 calibration matrix ``K`` (px) and the image size (px)."""
+        K = np.asarray(K, dtype=np.float64)
+        if K.shape != (3, 3) or not np.all(np.isfinite(K)):
+            raise ValueError(f"K must be a finite 3x3 matrix; got shape {K.shape}")
+        if abs(K[0, 1]) > 1e-9 or np.any(np.abs(K[2] - [0.0, 0.0, 1.0]) > 1e-9) or K[1, 0] != 0:
+            raise ValueError(f"K must be [[fx,0,cx],[0,fy,cy],[0,0,1]] (no skew); got {K.tolist()}")
+        return cls(
+            width=int(width_px),
+            height=int(height_px),
+            fx=float(K[0, 0]),
+            fy=float(K[1, 1]),
+            cx=float(K[0, 2]),
+            cy=float(K[1, 2]),
+        )
+
+    @property
+    def K(self) -> np.ndarray:
+        """The 3x3 calibration matrix (the paper's ``Omega``), px."""
+        return np.array(
+            [[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]], dtype=np.float64
+        )
+
+    @property
+    def focal_mean_px(self) -> float:
+        """Mean focal length ``(fx + fy) / 2``, px: converts pixel thresholds to normalised ones."""
+        return 0.5 * (self.fx + self.fy)
+
+    def normalize(self, pixels) -> np.ndarray:
+        """Normalised image coordinates (N, 2) of pixel coordinates ``pixels`` (N, 2) px.
+
+        ``x_n = (u - cx) / fx``, ``y_n = (v - cy) / fy``: the point ``[x_n, y_n, 1]`` lies on the
+        pixel's optical ray in the camera frame, at unit depth.
+        """
+        uv = as_points(pixels, "pixels", dim=2)
+        return np.column_stack(((uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy))
+
+    def denormalize(self, xn) -> np.ndarray:
+        """Pixel coordinates (N, 2) px of normalised image coordinates ``xn`` (N, 2)."""
+        xy = as_points(xn, "xn", dim=2)
+        return np.column_stack((xy[:, 0] * self.fx + self.cx, xy[:, 1] * self.fy + self.cy))
+
+    def project(self, p_C) -> np.ndarray:
+        """Pixel coordinates (N, 2) px of camera-frame points ``p_C`` (N, 3) m.
+
+        Points at or behind the image plane (``z <= 0``) project to NaN.
+        """
+        p = as_points(p_C, "p_C", dim=3)
+        z = p[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = np.column_stack((self.fx * p[:, 0] / z + self.cx, self.fy * p[:, 1] / z + self.cy))
+        uv[z <= 0.0] = np.nan
+        return uv
+
+    def in_image(self, pixels, margin_px: float = 0.0) -> np.ndarray:
+        """Boolean mask (N,) of pixels (N, 2) px inside the image by at least ``margin_px``."""
+        uv = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+        with np.errstate(invalid="ignore"):
+            return (
+                (uv[:, 0] >= -0.5 + margin_px)
+                & (uv[:, 0] <= self.width - 0.5 - margin_px)
+                & (uv[:, 1] >= -0.5 + margin_px)
+                & (uv[:, 1] <= self.height - 0.5 - margin_px)
+            )
+
+    def scaled(self, factor: float) -> CameraIntrinsics:
+        """Intrinsics of the same camera with the image resized by ``factor`` (e.g. 0.5)."""
+        factor = positive(factor, "factor")
+        width = max(1, round(self.width * factor))
+        height = max(1, round(self.height * factor))
+        return CameraIntrinsics(
+            width=width,
+            height=height,
+            fx=self.fx * factor,
+            fy=self.fy * factor,
+            cx=(self.cx + 0.5) * factor - 0.5,
+            cy=(self.cy + 0.5) * factor - 0.5,
+        )
+
+
+def invert_pose(X_AB) -> np.ndarray:
+    """Inverse ``X_BA`` of the 4x4 rigid transform ``X_AB`` (exact, via ``R^T``)."""
+    X = as_pose(X_AB, "X_AB")
+    X_inv = np.eye(4)
+    X_inv[:3, :3] = X[:3, :3].T
+    X_inv[:3, 3] = -X[:3, :3].T @ X[:3, 3]
+    return X_inv
+
+
+def relative_pose(X_WC1, X_WC2) -> np.ndarray:
+    """Pose ``X_C1C2`` of camera 2 in camera 1 from the two world poses (4x4)."""
+    return invert_pose(X_WC1) @ as_pose(X_WC2, "X_WC2")
+
+
+def pose_from_rotation_translation(R_AB, p_AB) -> np.ndarray:
+    """4x4 homogeneous transform from a 3x3 rotation and a 3-vector translation (m)."""
+    X = np.eye(4)
+    X[:3, :3] = np.asarray(R_AB, dtype=np.float64)
+    X[:3, 3] = np.asarray(p_AB, dtype=np.float64).reshape(3)
+    return as_pose(X, "X_AB")
+
+
+def look_at(p_WC, p_W_target, up_W=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """Camera pose ``X_WC`` at ``p_WC`` (m) looking at ``p_W_target`` (m), image-up along ``up_W``.
+
+    Camera axes: z towards the target, x right, y down (so ``-y`` is as close to ``up_W`` as
+    possible). Raises ValueError if the viewing direction is parallel to ``up_W``.
+    """
+    p_WC = np.asarray(p_WC, dtype=np.float64).reshape(3)
+    z = np.asarray(p_W_target, dtype=np.float64).reshape(3) - p_WC
+    norm = np.linalg.norm(z)
+    if not np.isfinite(norm) or norm <= 0.0:
+        raise ValueError(f"p_W_target must differ from p_WC; got distance {norm!r} m")
+    z = z / norm
+    up = np.asarray(up_W, dtype=np.float64).reshape(3)
+    x = np.cross(z, up)
+    if np.linalg.norm(x) < 1e-9:
+        raise ValueError(f"up_W {up.tolist()} must not be parallel to the viewing direction")
+    x = x / np.linalg.norm(x)
+    y = np.cross(z, x)
+    return pose_from_rotation_translation(np.column_stack((x, y, z)), p_WC)
+
+
+def pixel_rays_W(intrinsics: CameraIntrinsics, X_WC, pixels) -> tuple[np.ndarray, np.ndarray]:
+    """World rays of pixels: origin ``p_WC`` (3,) m and unit directions (N, 3) in W."""
+    X = as_pose(X_WC, "X_WC")
+    xn = intrinsics.normalize(pixels)
+    d_C = np.column_stack((xn, np.ones(len(xn))))
+    d_W = d_C @ X[:3, :3].T
+    d_W /= np.linalg.norm(d_W, axis=1, keepdims=True)
+    return X[:3, 3].copy(), d_W

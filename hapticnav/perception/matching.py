@@ -1,0 +1,406 @@
+"""Keyframe matching: pyramidal Lucas-Kanade, RANSAC on the epipolar constraint, known-pose gate.
+
+Paper, "Obstacle Localization": the keypoints of the first keyframe are matched into the second
+"using a Pyramidal Lucas-Kanade algorithm [14]"; outliers are reduced by "a RANSAC-based outlier
+rejection algorithm on the epipolar constraint [17]"; then normalised image coordinates are
+computed. Here:
+
+1. ``cv2.calcOpticalFlowPyrLK`` tracks the first keyframe's corners into the second image, and
+   back (forward-backward check: a track is kept if it returns within ``fb_max_error_px``).
+2. ``cv2.findEssentialMat`` with a USAC variant (MAGSAC++ or USAC_FAST; plain RANSAC at
+   p = 0.999 is slow with many outliers) on normalised coordinates rejects matches off the
+   estimated epipolar geometry.
+3. The relative pose is known from the odometry, so the essential matrix ``E = [t]x R`` of the
+   two poses gates every match by its Sampson distance (converted to pixels).
+
+Too few points never raise: the result is simply empty (``ok`` False) with the reason in
+``diagnostics``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from hapticnav.perception._validation import (
+    non_negative,
+    positive,
+    positive_int,
+    positive_or_inf,
+)
+from hapticnav.perception.camera_model import CameraIntrinsics, relative_pose
+from hapticnav.perception.keyframes import Keyframe
+
+#: ``ransac_method`` names accepted by :class:`MatchParams` and the OpenCV flag of each.
+RANSAC_METHODS = {
+    "magsac": cv2.USAC_MAGSAC,
+    "fast": cv2.USAC_FAST,
+    "accurate": cv2.USAC_ACCURATE,
+    "ransac": cv2.RANSAC,
+    "none": None,
+}
+
+
+@dataclass
+class MatchParams:
+    """Parameters of :func:`match_keyframes` (all pixel quantities at full resolution)."""
+
+    # Side of the LK search window, px (OpenCV default 21; 15 halves the per-point cost, and
+    # the depth-prior starting guess leaves LK only a small residual motion to find).
+    lk_window_px: int = 15
+    # Number of pyramid levels used by LK (3 = levels 0..2, i.e. cv2 maxLevel=2); each level
+    # doubles the trackable motion (~window/2 * 2^(levels-1) ~ 30 px here).
+    lk_levels: int = 3
+    # LK iteration stop: at most this many iterations per level...
+    lk_max_iterations: int = 10
+    # ... or when the update is below this many pixels.
+    lk_epsilon_px: float = 0.03
+    # LK tracks whose minimum eigenvalue of the spatial gradient matrix is below this are
+    # dropped (cv2 minEigThreshold, normalised by the window area; OpenCV default 1e-4).
+    lk_min_eigen_threshold: float = 1e-4
+    # Start LK at the position predicted by the known relative pose and a depth prior, so
+    # rotational image motion and most of the disparity do not consume the pyramid's range.
+    lk_predict_motion: bool = True
+    # Depth assumed for the LK starting guess when no per-corner prior is given, m: the guess
+    # is the corner back-projected at this depth in camera 1 and projected into camera 2, so
+    # only the disparity error f * b * |1/z - 1/z_prior| is left to the pyramid (inf = the
+    # rotation-only prediction). Used only with lk_predict_motion.
+    depth_prior_m: float = 2.0
+    # Forward-backward check: a track is kept if tracking it back lands within this many
+    # pixels of where it started.
+    fb_max_error_px: float = 1.0
+    # Epipolar RANSAC variant: "magsac" (USAC MAGSAC++), "fast" (USAC_FAST), "accurate",
+    # "ransac" (plain, slow with many outliers, see MEASURED.md) or "none" (skip the step and
+    # rely on the known-pose gate only).
+    ransac_method: str = "magsac"
+    # RANSAC inlier threshold on the epipolar distance, px (converted to normalised
+    # coordinates by the mean focal length).
+    ransac_threshold_px: float = 1.0
+    # RANSAC confidence (probability that the returned model is outlier-free).
+    ransac_confidence: float = 0.999
+    # RANSAC iteration cap.
+    ransac_max_iterations: int = 1000
+    # Gate on the known essential matrix from the two poses: a match is kept when its Sampson
+    # distance is below this many pixels (0 disables the gate). It absorbs odometry error, so
+    # it is looser than the RANSAC threshold.
+    known_pose_gate_px: float = 2.0
+    # The known-pose gate is skipped when the baseline is below this, m (E is then ill-posed).
+    known_pose_min_baseline_m: float = 1e-3
+    # Fewer surviving matches than this = "no matches": the pair fails (the 5-point solver
+    # needs 5; 8 gives a margin).
+    min_matches: int = 8
+
+    def __post_init__(self):
+        self.lk_window_px = positive_int(self.lk_window_px, "lk_window_px")
+        if self.lk_window_px < 3:
+            raise ValueError(f"lk_window_px must be >= 3; got {self.lk_window_px}")
+        self.lk_levels = positive_int(self.lk_levels, "lk_levels")
+        self.lk_max_iterations = positive_int(self.lk_max_iterations, "lk_max_iterations")
+        self.lk_epsilon_px = positive(self.lk_epsilon_px, "lk_epsilon_px")
+        self.lk_min_eigen_threshold = positive(
+            self.lk_min_eigen_threshold, "lk_min_eigen_threshold"
+        )
+        self.depth_prior_m = positive_or_inf(self.depth_prior_m, "depth_prior_m")
+        self.fb_max_error_px = positive(self.fb_max_error_px, "fb_max_error_px")
+        if self.ransac_method not in RANSAC_METHODS:
+            raise ValueError(
+                f"ransac_method must be one of {sorted(RANSAC_METHODS)}; got {self.ransac_method!r}"
+            )
+        self.ransac_threshold_px = positive(self.ransac_threshold_px, "ransac_threshold_px")
+        if not (0.0 < float(self.ransac_confidence) < 1.0):
+            raise ValueError(f"ransac_confidence must be in (0, 1); got {self.ransac_confidence}")
+        self.ransac_max_iterations = positive_int(
+            self.ransac_max_iterations, "ransac_max_iterations"
+        )
+        self.known_pose_gate_px = non_negative(self.known_pose_gate_px, "known_pose_gate_px")
+        self.known_pose_min_baseline_m = non_negative(
+            self.known_pose_min_baseline_m, "known_pose_min_baseline_m"
+        )
+        self.min_matches = positive_int(self.min_matches, "min_matches")
+        if self.min_matches < 5:
+            raise ValueError(f"min_matches must be >= 5 (5-point solver); got {self.min_matches}")
+
+
+@dataclass
+class MatchDiagnostics:
+    """Counts at every stage of :func:`match_keyframes` (and why it failed, if it did)."""
+
+    n_corners: int = 0  # corners of the first keyframe
+    n_tracked: int = 0  # LK forward status OK and inside the second image
+    n_fb_ok: int = 0  # ... and passing the forward-backward check
+    n_ransac_inliers: int = 0  # ... and inliers of the estimated essential matrix
+    n_gate_inliers: int = 0  # ... and within the known-pose Sampson gate (= final inliers)
+    failure: str = ""  # empty on success, else a short reason
+
+
+@dataclass
+class MatchResult:
+    """Matches between two keyframes.
+
+    Attributes:
+        pts1: (M, 2) float64 pixels in the first keyframe of tracks passing the
+            forward-backward check.
+        pts2: (M, 2) float64 pixels of the same tracks in the second keyframe.
+        inliers: (M,) bool, True for matches that also pass RANSAC and the known-pose gate.
+        E_estimated: the RANSAC essential matrix (3x3, ``x2^T E x1 = 0`` on normalised
+            coordinates), or None when RANSAC was skipped or failed.
+        diagnostics: counts per stage.
+    """
+
+    pts1: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    pts2: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    inliers: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    E_estimated: np.ndarray | None = None
+    diagnostics: MatchDiagnostics = field(default_factory=MatchDiagnostics)
+
+    @property
+    def ok(self) -> bool:
+        """True when the pair produced inlier matches (``diagnostics.failure`` empty)."""
+        return not self.diagnostics.failure
+
+    @property
+    def n_inliers(self) -> int:
+        """Number of inlier matches."""
+        return int(np.count_nonzero(self.inliers))
+
+    @property
+    def uv_1(self) -> np.ndarray:
+        """(N, 2) inlier pixels in the first image."""
+        return self.pts1[self.inliers]
+
+    @property
+    def uv_2(self) -> np.ndarray:
+        """(N, 2) inlier pixels in the second image."""
+        return self.pts2[self.inliers]
+
+
+def skew(v) -> np.ndarray:
+    """3x3 cross-product matrix ``[v]x`` with ``[v]x w = v x w``."""
+    x, y, z = np.asarray(v, dtype=np.float64).reshape(3)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def essential_from_poses(X_WC1, X_WC2) -> np.ndarray:
+    """Essential matrix with ``x2^T E x1 = 0`` for normalised points ``x1``, ``x2`` (3-vectors).
+
+    With ``X_C2C1 = (R, t)`` (so ``p_C2 = R p_C1 + t``), ``E = [t]x R`` (OpenCV's convention);
+    ``t`` is normalised to unit length (E is defined up to scale). Returns zeros if the two
+    camera positions coincide.
+    """
+    X_C2C1 = relative_pose(X_WC2, X_WC1)
+    R, t = X_C2C1[:3, :3], X_C2C1[:3, 3]
+    norm = np.linalg.norm(t)
+    if norm == 0.0:
+        return np.zeros((3, 3))
+    return skew(t / norm) @ R
+
+
+def sampson_distance_px(F: np.ndarray, pts1_px: np.ndarray, pts2_px: np.ndarray) -> np.ndarray:
+    """Sampson distance (N,) px of pixel matches to the fundamental matrix ``F`` (``x2^T F x1``).
+
+    ``d = |x2^T F x1| / sqrt((F x1)_1^2 + (F x1)_2^2 + (F^T x2)_1^2 + (F^T x2)_2^2)``: the
+    first-order geometric distance of the match to the epipolar constraint, in pixels: the
+    smallest joint displacement of both points that satisfies it (an error of ``e`` px in one
+    image only gives ~``e / sqrt(2)``).
+    """
+    n = len(pts1_px)
+    x1 = np.column_stack((pts1_px, np.ones(n)))
+    x2 = np.column_stack((pts2_px, np.ones(n)))
+    Fx1 = x1 @ F.T
+    Ftx2 = x2 @ F
+    numerator = np.abs(np.einsum("ij,ij->i", x2, Fx1))
+    denominator = np.sqrt(Fx1[:, 0] ** 2 + Fx1[:, 1] ** 2 + Ftx2[:, 0] ** 2 + Ftx2[:, 1] ** 2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        distance = numerator / denominator
+    distance[~np.isfinite(distance)] = np.inf
+    return distance
+
+
+def fundamental_from_essential(E: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:
+    """Fundamental matrix ``F = K^-T E K^-1`` (pixels) of a camera with one set of intrinsics."""
+    K_inv = np.linalg.inv(intrinsics.K)
+    return K_inv.T @ E @ K_inv
+
+
+def rotation_homography(intrinsics: CameraIntrinsics, X_WC_from, X_WC_to) -> np.ndarray:
+    """Infinite-depth homography ``K R K^-1`` (px -> px) from one camera pose to another."""
+    R = relative_pose(X_WC_to, X_WC_from)[:3, :3]
+    return intrinsics.K @ R @ np.linalg.inv(intrinsics.K)
+
+
+def predict_pixels(
+    intrinsics: CameraIntrinsics, X_WC_from, X_WC_to, pixels, depths_m
+) -> np.ndarray:
+    """Where ``pixels`` (N, 2) of one camera appear in another, for given depths (N,) m.
+
+    Each pixel is back-projected at its depth (camera-frame z; ``inf`` = a point at infinity,
+    i.e. the rotation-only homography) and projected into the other camera. Points that land
+    behind the other camera keep their input position. Returns (N, 2) float64 pixels.
+    """
+    uv = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+    depths = np.broadcast_to(np.asarray(depths_m, dtype=np.float64), (len(uv),))
+    X_to_from = relative_pose(X_WC_to, X_WC_from)
+    R, t = X_to_from[:3, :3], X_to_from[:3, 3]
+    xn = intrinsics.normalize(uv)
+    rays = np.column_stack((xn, np.ones(len(uv))))
+    finite_depth = np.isfinite(depths)
+    # p_to = R (z ray) + t; divide by z: R ray + t / z (t / z -> 0 at infinity).
+    inverse_depth = np.where(finite_depth, 1.0 / np.where(finite_depth, depths, 1.0), 0.0)
+    p = rays @ R.T + inverse_depth[:, None] * t
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mapped = intrinsics.project(np.where(p[:, 2:] > 1e-9, p, np.nan))
+    bad = ~np.all(np.isfinite(mapped), axis=1)
+    mapped[bad] = uv[bad]
+    return mapped
+
+
+def _predict(
+    points: np.ndarray, intrinsics: CameraIntrinsics, X_WC_from, X_WC_to, depths_m
+) -> np.ndarray:
+    """LK starting guess (N,1,2 float32) in the other image, clamped into the image."""
+    mapped = predict_pixels(intrinsics, X_WC_from, X_WC_to, points.reshape(-1, 2), depths_m)
+    mapped[:, 0] = np.clip(mapped[:, 0], 0.0, intrinsics.width - 1.0)
+    mapped[:, 1] = np.clip(mapped[:, 1], 0.0, intrinsics.height - 1.0)
+    return mapped.reshape(-1, 1, 2).astype(np.float32)
+
+
+def _lk(image_from, image_to, points, params: MatchParams, initial=None):
+    """Track ``points`` (N,1,2 float32) from ``image_from`` into ``image_to``: (points, ok).
+
+    ``initial`` (N,1,2 float32), if given, is the starting guess in ``image_to``.
+    """
+    criteria = (
+        cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT,
+        params.lk_max_iterations,
+        params.lk_epsilon_px,
+    )
+    flags = 0 if initial is None else cv2.OPTFLOW_USE_INITIAL_FLOW
+    tracked, status, _ = cv2.calcOpticalFlowPyrLK(
+        image_from,
+        image_to,
+        points,
+        None if initial is None else initial.copy(),
+        winSize=(params.lk_window_px, params.lk_window_px),
+        maxLevel=params.lk_levels - 1,
+        criteria=criteria,
+        minEigThreshold=params.lk_min_eigen_threshold,
+        flags=flags,
+    )
+    return tracked, status.reshape(-1).astype(bool)
+
+
+def match_keyframes(
+    kf1: Keyframe,
+    kf2: Keyframe,
+    intrinsics: CameraIntrinsics,
+    params: MatchParams | None = None,
+    *,
+    corner_depths_m=None,
+) -> MatchResult:
+    """Match ``kf1``'s corners into ``kf2`` (LK + forward-backward + USAC + known-pose gate).
+
+    Args:
+        kf1: first keyframe (its corners are tracked; detected now if missing).
+        kf2: second keyframe; its image must have the same size as ``kf1``'s.
+        intrinsics: the camera intrinsics (same camera for both keyframes).
+        params: matching parameters (defaults: :class:`MatchParams`).
+        corner_depths_m: optional (N,) depth prior (camera-1 z, m; inf allowed) of each of
+            ``kf1``'s corners for the LK starting guess (default ``params.depth_prior_m``).
+
+    Returns:
+        A :class:`MatchResult`; empty with ``diagnostics.failure`` set (never raises) when
+        there are too few corners, tracks or inliers (e.g. a textureless image).
+    """
+    params = params or MatchParams()
+    if not isinstance(kf1, Keyframe) or not isinstance(kf2, Keyframe):
+        raise ValueError(f"kf1 and kf2 must be Keyframe; got {type(kf1)}, {type(kf2)}")
+    if not isinstance(intrinsics, CameraIntrinsics):
+        raise ValueError(f"intrinsics must be CameraIntrinsics; got {type(intrinsics)}")
+    expected = (intrinsics.height, intrinsics.width)
+    for name, kf in (("kf1", kf1), ("kf2", kf2)):
+        if kf.gray.shape != expected:
+            raise ValueError(
+                f"{name}.gray must match the intrinsics' size {expected} (rows, cols); "
+                f"got {kf.gray.shape}"
+            )
+
+    result = MatchResult()
+    diag = result.diagnostics
+    corners = kf1.ensure_corners()
+    diag.n_corners = len(corners)
+    if len(corners) < params.min_matches:
+        diag.failure = f"too few corners ({len(corners)} < {params.min_matches})"
+        return result
+
+    p0 = corners.reshape(-1, 1, 2).astype(np.float32)
+    predict = params.lk_predict_motion
+    if corner_depths_m is None:
+        depths_1 = np.full(len(p0), params.depth_prior_m)
+    else:
+        depths_1 = np.asarray(corner_depths_m, dtype=np.float64).reshape(-1)
+        if depths_1.shape != (len(p0),) or np.any(np.isnan(depths_1)) or np.any(depths_1 <= 0):
+            raise ValueError(
+                f"corner_depths_m must hold one positive depth (m, inf allowed) per corner "
+                f"({len(p0)}); got shape {depths_1.shape}"
+            )
+    initial = _predict(p0, intrinsics, kf1.X_WC, kf2.X_WC, depths_1) if predict else None
+    p1, ok_forward = _lk(kf1.gray, kf2.gray, p0, params, initial)
+    inside = intrinsics.in_image(p1.reshape(-1, 2))
+    ok_forward &= inside
+    diag.n_tracked = int(np.count_nonzero(ok_forward))
+    if diag.n_tracked < params.min_matches:
+        diag.failure = f"too few LK tracks ({diag.n_tracked} < {params.min_matches})"
+        return result
+
+    p0, p1 = p0[ok_forward], p1[ok_forward]
+    # Backward guess: the forward track's disparity undone at the same prior depth (its
+    # depth in camera 2 is approximated by the prior depth in camera 1).
+    initial = (
+        _predict(p1, intrinsics, kf2.X_WC, kf1.X_WC, depths_1[ok_forward]) if predict else None
+    )
+    p0_back, ok_backward = _lk(kf2.gray, kf1.gray, p1, params, initial)
+    fb_error = np.linalg.norm((p0_back - p0).reshape(-1, 2), axis=1)
+    keep = ok_backward & (fb_error < params.fb_max_error_px)
+    diag.n_fb_ok = int(np.count_nonzero(keep))
+    if diag.n_fb_ok < params.min_matches:
+        diag.failure = f"too few forward-backward tracks ({diag.n_fb_ok} < {params.min_matches})"
+        return result
+
+    pts1 = p0[keep].reshape(-1, 2).astype(np.float64)
+    pts2 = p1[keep].reshape(-1, 2).astype(np.float64)
+    result.pts1, result.pts2 = pts1, pts2
+    inliers = np.ones(len(pts1), bool)
+
+    method = RANSAC_METHODS[params.ransac_method]
+    if method is not None:
+        xn1 = intrinsics.normalize(pts1)
+        xn2 = intrinsics.normalize(pts2)
+        E, mask = cv2.findEssentialMat(
+            xn1,
+            xn2,
+            cameraMatrix=np.eye(3),
+            method=method,
+            prob=params.ransac_confidence,
+            threshold=params.ransac_threshold_px / intrinsics.focal_mean_px,
+            maxIters=params.ransac_max_iterations,
+        )
+        if E is None or mask is None or E.shape[0] < 3:
+            inliers[:] = False
+        else:
+            result.E_estimated = E[:3].copy()
+            inliers &= mask.reshape(-1).astype(bool)
+    diag.n_ransac_inliers = int(np.count_nonzero(inliers))
+
+    if params.known_pose_gate_px > 0.0:
+        baseline = np.linalg.norm(kf1.X_WC[:3, 3] - kf2.X_WC[:3, 3])
+        if baseline >= params.known_pose_min_baseline_m:
+            F = fundamental_from_essential(essential_from_poses(kf1.X_WC, kf2.X_WC), intrinsics)
+            inliers &= sampson_distance_px(F, pts1, pts2) < params.known_pose_gate_px
+    diag.n_gate_inliers = int(np.count_nonzero(inliers))
+    result.inliers = inliers
+    if diag.n_gate_inliers < params.min_matches:
+        diag.failure = f"too few inliers ({diag.n_gate_inliers} < {params.min_matches})"
+        result.inliers = np.zeros(len(pts1), bool)
+    return result

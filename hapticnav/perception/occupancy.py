@@ -1,0 +1,453 @@
+"""Sparse 3-D occupancy map of cubes with the paper's five states.
+
+Paper, "3-D Occupancy Map": the workspace is discretised into cubes of equal edge (10 cm, the
+smallest half-dimension of the 50 x 50 x 20 cm vehicle). Each cube stores the number of inliers
+(3-D triangulated points) that fell into it, the last camera position from which an inlier was
+found, and its state FREE / OCCUPIED / OBSTACLE / IGNORED / TARGET. A cube becomes OCCUPIED at its
+first inlier and OBSTACLE when the count reaches a threshold; "the last camera position is
+required in case of hovering to prevent the same image features from generating several wrong
+inliers". A sparse representation is used "together with a spatial/temporal vanishing
+criterion" based on the distance from the vehicle and the time since the last update.
+
+Storage: parallel numpy arrays sorted by a 63-bit integer code of the cube key
+``k = floor(p / cube_size)`` (21 bits per axis, so keys are limited to +-2^20 cubes, i.e.
++-104 km at 10 cm). Lookups are ``np.searchsorted``; an insertion is ``np.unique`` over the
+points' codes plus one merge, with no Python loop over points or cubes. Only non-FREE cubes are
+stored: FREE means "absent".
+
+Counting rule (our precise reading of the paper): points are processed as one batch per camera
+position. Each cube hit by the batch counts at most one inlier (the batch comes from one camera
+position, and a second point from that same position is by the paper's rule "from the same
+camera position as the last one"), and none if the cube's last counting camera position is
+within ``same_viewpoint_m`` of the batch's. Any hit (counted or not) refreshes the cube's time.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from hapticnav.perception._validation import (
+    as_points,
+    as_vector,
+    finite,
+    non_negative,
+    positive,
+    positive_int,
+    positive_or_inf,
+)
+
+
+class CubeState(enum.IntEnum):
+    """State of an occupancy cube (paper, 3-D Occupancy Map)."""
+
+    FREE = 0  # nothing seen (not stored)
+    OCCUPIED = 1  # at least one inlier, fewer than the threshold
+    OBSTACLE = 2  # inlier count reached the threshold: repels the vehicle
+    IGNORED = 3  # on an observation ray of the target: kept free for the way to it
+    TARGET = 4  # the cube of the localised target: attracts the vehicle
+
+
+@dataclass
+class OccupancyParams:
+    """Parameters of :class:`OccupancyMap`."""
+
+    # Cube edge, m (paper: 10 cm, the smallest half-dimension of the 50x50x20 cm vehicle;
+    # "should be less than half the size of the vehicle along any direction").
+    cube_size_m: float = 0.10
+    # Inliers (from distinct viewpoints) at which an OCCUPIED cube becomes OBSTACLE (the paper
+    # gives no number; 3 distinct viewpoints reject isolated mismatches while a wall in view
+    # for ~1 s at 30 Hz reaches it).
+    obstacle_threshold: int = 3
+    # A point whose camera position is within this of the cube's last counting camera
+    # position is not counted, m (paper: "in case of hovering to prevent the same image
+    # features from generating several wrong inliers"; 5 cm is a third of the 15 cm baseline).
+    same_viewpoint_m: float = 0.05
+    # Cubes whose centre is farther than this from the vehicle are dropped by vanish(), m
+    # (paper, spatial vanishing; 8 m keeps the 5 m triangulation range plus margin; inf = off).
+    vanish_distance_m: float = 8.0
+    # Cubes not refreshed for longer than this are dropped by vanish(), s (paper, temporal
+    # vanishing; inf = off, the default for a small indoor room with a good odometry).
+    vanish_age_s: float = math.inf
+
+    def __post_init__(self):
+        self.cube_size_m = positive(self.cube_size_m, "cube_size_m")
+        self.obstacle_threshold = positive_int(self.obstacle_threshold, "obstacle_threshold")
+        self.same_viewpoint_m = non_negative(self.same_viewpoint_m, "same_viewpoint_m")
+        self.vanish_distance_m = positive_or_inf(self.vanish_distance_m, "vanish_distance_m")
+        self.vanish_age_s = positive_or_inf(self.vanish_age_s, "vanish_age_s")
+
+
+_BITS = 21
+_OFFSET = 1 << (_BITS - 1)
+_MASK = (1 << _BITS) - 1
+_STATES = tuple(CubeState)
+
+
+def _encode(keys: np.ndarray) -> np.ndarray:
+    """63-bit codes (N,) int64 of integer cube keys (N, 3); ValueError if out of range."""
+    if keys.size and (keys.min() < -_OFFSET or keys.max() >= _OFFSET):
+        raise ValueError(
+            f"cube keys must lie in [-{_OFFSET}, {_OFFSET}); got range "
+            f"[{int(keys.min())}, {int(keys.max())}] (points too far from the origin)"
+        )
+    shifted = keys + _OFFSET
+    return (shifted[:, 0] << (2 * _BITS)) | (shifted[:, 1] << _BITS) | shifted[:, 2]
+
+
+def _decode(codes: np.ndarray) -> np.ndarray:
+    """Integer cube keys (N, 3) int64 of codes (N,)."""
+    return (
+        np.column_stack(((codes >> (2 * _BITS)) & _MASK, (codes >> _BITS) & _MASK, codes & _MASK))
+        - _OFFSET
+    )
+
+
+class OccupancyMap:
+    """Sparse occupancy map of cubes (see the module docstring for the rules).
+
+    Args:
+        params: map parameters (default :class:`OccupancyParams`).
+        cube_size: shortcut to override ``params.cube_size_m``, m.
+
+    Attributes:
+        params: the parameters in use.
+        version: incremented on every change, so consumers can cache derived data.
+    """
+
+    def __init__(self, params: OccupancyParams | None = None, *, cube_size: float | None = None):
+        if params is None:
+            params = OccupancyParams()
+        if not isinstance(params, OccupancyParams):
+            raise ValueError(f"params must be OccupancyParams; got {type(params)}")
+        if cube_size is not None:
+            params = OccupancyParams(**{**params.__dict__, "cube_size_m": cube_size})
+        self.params = params
+        self.version = 0
+        self._codes = np.zeros(0, np.int64)  # sorted, unique
+        self._count = np.zeros(0, np.int64)  # inliers counted
+        self._last_camera = np.zeros((0, 3))  # last counting camera position, m (NaN: none)
+        self._time = np.zeros(0)  # last update time, s
+        self._state = np.zeros(0, np.int8)
+        self._cache_version = -1
+        self._cache: dict = {}
+
+    # ------------------------------------------------------------------ basics
+    @property
+    def cube_size(self) -> float:
+        """Cube edge, m."""
+        return self.params.cube_size_m
+
+    def __len__(self) -> int:
+        """Number of stored (non-FREE) cubes."""
+        return len(self._codes)
+
+    def copy(self) -> OccupancyMap:
+        """Independent deep copy (same version number)."""
+        other = OccupancyMap(OccupancyParams(**self.params.__dict__))
+        other.version = self.version
+        other._codes = self._codes.copy()
+        other._count = self._count.copy()
+        other._last_camera = self._last_camera.copy()
+        other._time = self._time.copy()
+        other._state = self._state.copy()
+        return other
+
+    def keys(self, points_W) -> np.ndarray:
+        """Integer cube keys (N, 3) int64 ``floor(p / cube_size)`` of points (N, 3) m."""
+        points = as_points(points_W, "points_W")
+        return np.floor(points / self.cube_size).astype(np.int64)
+
+    def key_centers(self, keys) -> np.ndarray:
+        """Centres (N, 3) m of integer cube keys (N, 3): ``(key + 0.5) * cube_size``."""
+        keys = np.asarray(keys, dtype=np.int64).reshape(-1, 3)
+        return (keys + 0.5) * self.cube_size
+
+    def _touch(self) -> None:
+        self.version += 1
+
+    def _lookup(self, codes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Indices into the storage of ``codes`` and a mask of those found."""
+        index = np.searchsorted(self._codes, codes)
+        index_clipped = np.minimum(index, max(len(self._codes) - 1, 0))
+        found = (index < len(self._codes)) & (
+            self._codes[index_clipped] == codes if len(self._codes) else False
+        )
+        return index_clipped, np.asarray(found, bool)
+
+    def _append(self, codes, count, last_camera, time, state) -> None:
+        """Add new cubes (codes not yet stored, unique) and restore the sort order."""
+        if len(codes) == 0:
+            return
+        all_codes = np.concatenate((self._codes, codes))
+        order = np.argsort(all_codes, kind="stable")
+        self._codes = all_codes[order]
+        self._count = np.concatenate((self._count, count))[order]
+        self._last_camera = np.concatenate((self._last_camera, last_camera))[order]
+        self._time = np.concatenate((self._time, time))[order]
+        self._state = np.concatenate((self._state, state))[order]
+
+    def _remove(self, remove_mask: np.ndarray) -> int:
+        keep = ~remove_mask
+        removed = int(np.count_nonzero(remove_mask))
+        if removed:
+            self._codes = self._codes[keep]
+            self._count = self._count[keep]
+            self._last_camera = self._last_camera[keep]
+            self._time = self._time[keep]
+            self._state = self._state[keep]
+        return removed
+
+    # ------------------------------------------------------------------ updates
+    def insert_points(self, points_W, p_WC, time_s: float) -> int:
+        """Insert triangulated inlier points seen from camera position ``p_WC``.
+
+        Args:
+            points_W: (N, 3) world points, m.
+            p_WC: (3,) camera position (the newest keyframe's), m.
+            time_s: time of the observation, s.
+
+        Returns:
+            The number of counted inliers: cubes whose count was incremented (at most one per
+            cube per call; none for cubes last counted from within ``same_viewpoint_m``).
+            FREE -> OCCUPIED at the first inlier, -> OBSTACLE when the count reaches
+            ``obstacle_threshold``; IGNORED and TARGET cubes are left as they are.
+        """
+        codes = _encode(self.keys(points_W))
+        p_WC = as_vector(p_WC, "p_WC")
+        time_s = finite(time_s, "time_s")
+        if len(codes) == 0:
+            return 0
+        codes = np.unique(codes)
+        index, found = self._lookup(codes)
+        threshold = self.params.obstacle_threshold
+
+        # Existing cubes.
+        existing = index[found]
+        states = self._state[existing]
+        mutable = (states == CubeState.OCCUPIED) | (states == CubeState.OBSTACLE)
+        mutable |= states == CubeState.FREE
+        existing = existing[mutable]
+        last = self._last_camera[existing]
+        with np.errstate(invalid="ignore"):
+            moved = ~(np.linalg.norm(last - p_WC, axis=1) <= self.params.same_viewpoint_m)
+        counted = existing[moved]
+        self._time[existing] = time_s
+        self._count[counted] += 1
+        self._last_camera[counted] = p_WC
+        self._state[counted] = np.where(
+            self._count[counted] >= threshold, CubeState.OBSTACLE, CubeState.OCCUPIED
+        ).astype(np.int8)
+
+        # New cubes.
+        new_codes = codes[~found]
+        n_new = len(new_codes)
+        self._append(
+            new_codes,
+            np.ones(n_new, np.int64),
+            np.tile(p_WC, (n_new, 1)),
+            np.full(n_new, time_s),
+            np.full(n_new, CubeState.OBSTACLE if threshold <= 1 else CubeState.OCCUPIED, np.int8),
+        )
+        n_counted = len(counted) + n_new
+        if len(existing) or n_new:
+            self._touch()
+        return n_counted
+
+    def set_state(self, points_W, state: CubeState, time_s: float = 0.0) -> None:
+        """Set the cubes containing ``points_W`` (N, 3) m to ``state`` (bulk; e.g. ground truth).
+
+        FREE removes the cubes. Other states keep the stored count and camera position of
+        existing cubes (new cubes get count 0) and set their time to ``time_s`` s.
+        """
+        state = CubeState(state)
+        codes = np.unique(_encode(self.keys(points_W)))
+        time_s = finite(time_s, "time_s")
+        if len(codes) == 0:
+            return
+        index, found = self._lookup(codes)
+        if state == CubeState.FREE:
+            mask = np.zeros(len(self._codes), bool)
+            mask[index[found]] = True
+            if self._remove(mask):
+                self._touch()
+            return
+        self._state[index[found]] = state
+        self._time[index[found]] = time_s
+        new_codes = codes[~found]
+        n_new = len(new_codes)
+        self._append(
+            new_codes,
+            np.zeros(n_new, np.int64),
+            np.full((n_new, 3), np.nan),
+            np.full(n_new, time_s),
+            np.full(n_new, state, np.int8),
+        )
+        self._touch()
+
+    def _set_codes(self, codes: np.ndarray, state: CubeState, time_s: float) -> None:
+        index, found = self._lookup(codes)
+        self._state[index[found]] = state
+        self._time[index[found]] = time_s
+        n_new = int(np.count_nonzero(~found))
+        self._append(
+            codes[~found],
+            np.zeros(n_new, np.int64),
+            np.full((n_new, 3), np.nan),
+            np.full(n_new, time_s),
+            np.full(n_new, state, np.int8),
+        )
+
+    def set_target(self, p_W_target, ray_origins_W, ray_dirs_W, time_s: float) -> None:
+        """Mark the target cube TARGET and the cubes along the observation rays IGNORED.
+
+        Args:
+            p_W_target: (3,) estimated target position, m. Its cube becomes TARGET whatever its
+                state; any previous TARGET cube is cleared (FREE), so there is one TARGET cube.
+            ray_origins_W: (M, 3) observation ray origins (camera positions), m.
+            ray_dirs_W: (M, 3) ray directions in W (any non-zero length).
+            time_s: time, s.
+
+        Each ray is sampled from its origin up to its closest approach to the target every
+        quarter cube edge; the cubes of the samples, except the target cube, become IGNORED
+        (paper: "all the cubes laying along these optical rays are set to IGNORED"; a path
+        free to the target).
+        """
+        target = as_vector(p_W_target, "p_W_target")
+        origins = as_points(ray_origins_W, "ray_origins_W")
+        dirs = as_points(ray_dirs_W, "ray_dirs_W")
+        time_s = finite(time_s, "time_s")
+        if len(origins) != len(dirs):
+            raise ValueError(
+                f"ray_origins_W and ray_dirs_W must have the same length; got {len(origins)} "
+                f"and {len(dirs)}"
+            )
+        norms = np.linalg.norm(dirs, axis=1)
+        if np.any(norms <= 0.0):
+            raise ValueError("ray_dirs_W must be non-zero vectors; got a zero row")
+        target_code = _encode(self.keys(target[None]))
+
+        # Clear the previous TARGET cube(s).
+        old = (self._state == CubeState.TARGET) & (self._codes != target_code[0])
+        self._remove(old)
+
+        if len(origins):
+            unit = dirs / norms[:, None]
+            lengths = np.maximum(np.einsum("ij,ij->i", target - origins, unit), 0.0)
+            step = 0.25 * self.cube_size
+            n_steps = np.ceil(lengths / step).astype(np.int64) + 1
+            total = int(n_steps.sum())
+            ray_index = np.repeat(np.arange(len(origins)), n_steps)
+            start = np.cumsum(n_steps) - n_steps
+            local = np.arange(total) - np.repeat(start, n_steps)
+            fraction = np.minimum(local * step, np.repeat(lengths, n_steps))
+            samples = origins[ray_index] + fraction[:, None] * unit[ray_index]
+            codes = np.unique(_encode(self.keys(samples)))
+            codes = codes[codes != target_code[0]]
+            self._set_codes(codes, CubeState.IGNORED, time_s)
+        self._set_codes(target_code, CubeState.TARGET, time_s)
+        self._touch()
+
+    def clear_target(self) -> None:
+        """Remove the TARGET cube (if any)."""
+        if self._remove(self._state == CubeState.TARGET):
+            self._touch()
+
+    def vanish(self, p_W_vehicle, time_s: float) -> int:
+        """Drop cubes farther than ``vanish_distance_m`` or older than ``vanish_age_s``.
+
+        Args:
+            p_W_vehicle: (3,) current vehicle (or camera) position, m; distance is measured to
+                each cube's centre.
+            time_s: current time, s; age is ``time_s`` minus the cube's last update time.
+
+        Returns:
+            The number of cubes removed.
+        """
+        p = as_vector(p_W_vehicle, "p_W_vehicle")
+        time_s = finite(time_s, "time_s")
+        if len(self._codes) == 0:
+            return 0
+        remove = np.zeros(len(self._codes), bool)
+        if math.isfinite(self.params.vanish_distance_m):
+            centers = self.key_centers(_decode(self._codes))
+            remove |= np.linalg.norm(centers - p, axis=1) > self.params.vanish_distance_m
+        if math.isfinite(self.params.vanish_age_s):
+            remove |= (time_s - self._time) > self.params.vanish_age_s
+        removed = self._remove(remove)
+        if removed:
+            self._touch()
+        return removed
+
+    def clear(self) -> None:
+        """Remove every cube."""
+        if len(self._codes):
+            self._remove(np.ones(len(self._codes), bool))
+            self._touch()
+
+    # ------------------------------------------------------------------ queries
+    def _cached(self) -> dict:
+        if self._cache_version != self.version:
+            self._cache = {}
+            self._cache_version = self.version
+        return self._cache
+
+    def centers(self, state: CubeState) -> np.ndarray:
+        """(N, 3) float64 centres (m) of the cubes in ``state`` (FREE: empty), cached.
+
+        The array is recomputed only after a change (``version`` moved): repeated calls on an
+        unchanged map are O(1) and return the same (read-only) array object.
+        """
+        state = CubeState(state)
+        cache = self._cached()
+        if state not in cache:
+            mask = self._state == state
+            centers = self.key_centers(_decode(self._codes[mask]))
+            centers.setflags(write=False)
+            cache[state] = centers
+        return cache[state]
+
+    def counts(self) -> dict[CubeState, int]:
+        """Number of cubes per state (FREE is always 0: free cubes are not stored)."""
+        cache = self._cached()
+        if "counts" not in cache:
+            histogram = np.bincount(self._state.astype(np.int64), minlength=len(_STATES))
+            cache["counts"] = {state: int(histogram[state]) for state in _STATES}
+        return dict(cache["counts"])
+
+    def keys_and_states(self) -> tuple[np.ndarray, np.ndarray]:
+        """All stored cubes: keys (N, 3) int64 and states (N,) int8 (copies)."""
+        return _decode(self._codes), self._state.copy()
+
+    def states_at(self, points_W) -> np.ndarray:
+        """States (N,) int8 of the cubes containing ``points_W`` (N, 3) m (FREE if absent)."""
+        codes = _encode(self.keys(points_W))
+        index, found = self._lookup(codes)
+        states = np.zeros(len(codes), np.int8)
+        states[found] = self._state[index[found]]
+        return states
+
+    def cube_records(self, points_W) -> dict[str, np.ndarray]:
+        """Stored data of the cubes containing ``points_W`` (N, 3) m.
+
+        Returns a dict of arrays with N rows: ``state`` (int8), ``count`` (int64),
+        ``last_camera_W`` (N, 3) m (NaN if none), ``time_s`` (NaN if absent) and ``found``.
+        """
+        codes = _encode(self.keys(points_W))
+        index, found = self._lookup(codes)
+        n = len(codes)
+        record = {
+            "found": found,
+            "state": np.zeros(n, np.int8),
+            "count": np.zeros(n, np.int64),
+            "last_camera_W": np.full((n, 3), np.nan),
+            "time_s": np.full(n, np.nan),
+        }
+        record["state"][found] = self._state[index[found]]
+        record["count"][found] = self._count[index[found]]
+        record["last_camera_W"][found] = self._last_camera[index[found]]
+        record["time_s"][found] = self._time[index[found]]
+        return record

@@ -1,0 +1,516 @@
+"""The per-frame perception flow on posed grayscale images (paper, Fig. 9 "Perception").
+
+For every image with its camera pose ``X_WC`` (from the odometry, synchronised):
+
+1. Shi-Tomasi corners; the frame becomes the newest keyframe of the buffer.
+2. Pair selection (newest + latest keyframe beyond the baseline threshold, then a finite number
+   of older ones); for each candidate pair until one succeeds: LK + forward-backward + USAC +
+   known-pose gate, triangulation, filtering (behind, parallax, > 5 m, floor), insertion into
+   the occupancy map with the newest camera position. If every pair fails, the map is not
+   updated this step.
+3. Target: detection in the image; the observation ray of the detection is buffered; once the
+   rays' spread suffices, the least-squares target estimate with outlier rejection; the map's
+   target cube becomes TARGET and the cubes along the rays IGNORED.
+4. Spatial/temporal vanishing around the camera position.
+
+Depth prior for LK (our addition; the paper is silent on it). With the paper's 15-20 cm
+baselines, an obstacle at 1 m moves ~80-100 px between the two keyframes, beyond what pyramidal
+LK reliably recovers from a zero-motion start on repetitive texture. Each corner's LK search
+therefore starts where the known relative pose puts it at a prior depth: the mean inverse depth,
+in its 32-px image cell, of the last frame's triangulated points and of the map's OBSTACLE cubes
+(else the median of them, else ``MatchParams.depth_prior_m``). When no such point is in view,
+a *bootstrap* pair with a short baseline (~5 cm, small disparity) is matched first; its points
+only seed the prior and are not inserted into the map.
+
+This is the public API for real images with real poses; the Drake ``perception`` LeafSystem
+wraps it.
+"""
+
+from __future__ import annotations
+
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+from hapticnav.perception._validation import (
+    as_gray_image,
+    as_pose,
+    finite,
+    positive,
+    positive_int,
+)
+from hapticnav.perception.camera_model import CameraIntrinsics, pixel_rays_W
+from hapticnav.perception.keyframes import Keyframe, KeyframeBuffer, detect_corners
+from hapticnav.perception.matching import MatchParams, MatchResult, match_keyframes
+from hapticnav.perception.occupancy import CubeState, OccupancyMap, OccupancyParams
+from hapticnav.perception.target import (
+    LocalizerParams,
+    TargetDetection,
+    TargetDetector,
+    TargetLocalizer,
+    TargetParams,
+)
+from hapticnav.perception.triangulation import (
+    TriangulationFilter,
+    filter_points,
+    triangulate_rays,
+)
+
+
+@dataclass
+class CornerParams:
+    """Shi-Tomasi corner extraction of every frame (see :func:`detect_corners`)."""
+
+    # Corners per frame (strongest first); ~300 keeps LK + the check under budget.
+    max_corners: int = 300
+    # Minimum corner response relative to the strongest one (OpenCV qualityLevel).
+    quality: float = 0.01
+    # Minimum distance between corners, px.
+    min_distance_px: float = 7.0
+    # Detect on the image shrunk by this integer factor (2: ~4x cheaper; LK tracks the
+    # corners at full resolution, so their sub-pixel location does not matter).
+    downscale: int = 2
+
+    def __post_init__(self):
+        self.max_corners = positive_int(self.max_corners, "max_corners")
+        self.min_distance_px = positive(self.min_distance_px, "min_distance_px")
+        self.downscale = positive_int(self.downscale, "downscale")
+
+
+@dataclass
+class KeyframeParams:
+    """Keyframe buffer and pair selection (see :class:`KeyframeBuffer`)."""
+
+    # Keyframes kept (30 Hz x 2 s).
+    capacity: int = 60
+    # Minimum pair baseline, m (paper, Obstacle Localization: 15-20 cm).
+    baseline_min_m: float = 0.15
+    # Maximum pair baseline, m (our addition: LK and odometry drift degrade beyond it).
+    baseline_max_m: float = 0.6
+    # Pairs tried per step (the first + the paper's "finite number of next images").
+    max_candidates: int = 3
+    # Baseline of the bootstrap pair that seeds the LK depth prior when no triangulated point
+    # is in view, m (small, so that the disparity stays within the LK pyramid's range).
+    bootstrap_baseline_m: float = 0.05
+
+
+@dataclass
+class PerceptionParams:
+    """All parameters of :class:`PerceptionPipeline` (every sub-block with paper defaults)."""
+
+    # Shi-Tomasi corners per frame.
+    corners: CornerParams = field(default_factory=CornerParams)
+    # Keyframe buffer and pair selection.
+    keyframes: KeyframeParams = field(default_factory=KeyframeParams)
+    # LK, RANSAC and known-pose gate.
+    matching: MatchParams = field(default_factory=MatchParams)
+    # Rejection of triangulated points (behind, parallax, 5 m range, floor).
+    triangulation: TriangulationFilter = field(default_factory=TriangulationFilter)
+    # The occupancy map (10 cm cubes, threshold, same-viewpoint guard, vanishing).
+    occupancy: OccupancyParams = field(default_factory=OccupancyParams)
+    # Target detector (ORB + homography, identification threshold).
+    target: TargetParams = field(default_factory=TargetParams)
+    # Target localiser (ray buffer, spread, outlier rejection).
+    localizer: LocalizerParams = field(default_factory=LocalizerParams)
+    # Run the target detector on every n-th frame (1 = every frame).
+    target_every_n_frames: int = 1
+    # Pixel of a detection that defines its observation ray: "center" (the target image's
+    # centre through the homography: the same physical point in every view) or "centroid"
+    # (the paper's centre of mass of the matched keypoints; varies with which keypoints match).
+    target_ray_pixel: str = "center"
+    # Apply the map's spatial/temporal vanishing around the camera every frame.
+    vanish: bool = True
+    # Run the target detector in a worker thread, overlapping the map update (OpenCV releases
+    # the GIL; results are identical to the sequential order). Off by default: OpenCV already
+    # parallelises LK and ORB over the 2 cores, and on a loaded machine the thread was slower
+    # (benchmarks/bench_perception.py compares both).
+    parallel_target: bool = False
+    # Side of the image cells over which the LK depth prior is averaged, px.
+    depth_prior_cell_px: int = 32
+
+    def __post_init__(self):
+        self.target_every_n_frames = positive_int(
+            self.target_every_n_frames, "target_every_n_frames"
+        )
+        self.depth_prior_cell_px = positive_int(self.depth_prior_cell_px, "depth_prior_cell_px")
+        if self.target_ray_pixel not in ("center", "centroid"):
+            raise ValueError(
+                f"target_ray_pixel must be 'center' or 'centroid'; got {self.target_ray_pixel!r}"
+            )
+
+
+@dataclass
+class FrameDiagnostics:
+    """What :meth:`PerceptionPipeline.process` did with one frame (counts, times in ms)."""
+
+    time_s: float = 0.0
+    n_corners: int = 0  # Shi-Tomasi corners of the frame
+    n_pairs_tried: int = 0  # candidate pairs matched this frame
+    bootstrapped: bool = False  # a bootstrap pair seeded the LK depth prior this frame
+    n_depth_prior: int = 0  # corners whose LK depth prior came from triangulated data
+    map_updated: bool = False  # a pair succeeded and its points were inserted
+    baseline_m: float = float("nan")  # baseline of the successful pair, m
+    n_tracked: int = 0  # LK tracks of the last pair tried
+    n_fb_ok: int = 0  # ... after the forward-backward check
+    n_ransac_inliers: int = 0  # ... after RANSAC
+    n_inliers: int = 0  # ... after the known-pose gate (final matches)
+    n_points: int = 0  # triangulated points passing the filters
+    n_counted: int = 0  # cubes whose inlier count was incremented
+    n_vanished: int = 0  # cubes removed by vanishing
+    target_detected: bool = False  # target identified in this frame
+    target_inliers: int = 0  # homography inliers of the detection
+    target_valid: bool = False  # a target estimate exists (after this frame)
+    n_target_rays: int = 0  # rays used by the target estimate
+    failure: str = ""  # reason the map was not updated, if it was not
+    ms_corners: float = 0.0
+    ms_matching: float = 0.0  # matching + triangulation + insertion
+    ms_target: float = 0.0
+    ms_total: float = 0.0
+
+
+class PerceptionPipeline:
+    """Monocular obstacle mapping and target localisation on posed grayscale images.
+
+    Args:
+        intrinsics: the camera's pinhole intrinsics (images must have its size).
+        params: all parameters (default :class:`PerceptionParams`).
+        target_image: optional uint8 grayscale image of the target; without it no target is
+            searched.
+
+    Attributes:
+        map: the :class:`OccupancyMap`.
+        target_estimate: (3,) estimated target position in W, m, or None.
+        n_target_rays: rays used by the estimate.
+        last_match: the :class:`MatchResult` of the last pair tried (for inspection).
+        last_detection: the last :class:`TargetDetection` (or None).
+    """
+
+    def __init__(
+        self,
+        intrinsics: CameraIntrinsics,
+        params: PerceptionParams | None = None,
+        target_image: np.ndarray | None = None,
+    ):
+        if not isinstance(intrinsics, CameraIntrinsics):
+            raise ValueError(f"intrinsics must be CameraIntrinsics; got {type(intrinsics)}")
+        self.intrinsics = intrinsics
+        self.params = params or PerceptionParams()
+        kp = self.params.keyframes
+        self.keyframes = KeyframeBuffer(
+            capacity=kp.capacity,
+            baseline_min_m=kp.baseline_min_m,
+            max_candidates=kp.max_candidates,
+            baseline_max_m=kp.baseline_max_m,
+        )
+        self.map = OccupancyMap(self.params.occupancy)
+        self.detector = (
+            None if target_image is None else TargetDetector(target_image, self.params.target)
+        )
+        self.localizer = TargetLocalizer(self.params.localizer)
+        self.target_estimate: np.ndarray | None = None
+        self.n_target_rays = 0
+        self.last_match: MatchResult | None = None
+        self.last_detection: TargetDetection | None = None
+        self._frame_index = 0
+        self._target_marked_rays = 0
+        self._seed_points_W = np.zeros((0, 3))
+        self._executor = (
+            ThreadPoolExecutor(max_workers=1, thread_name_prefix="target")
+            if self.detector is not None and self.params.parallel_target
+            else None
+        )
+
+    def close(self) -> None:
+        """Stop the target worker thread (the pipeline can still be used, sequentially)."""
+        if self._executor is not None:
+            self._executor.shutdown(wait=True)
+            self._executor = None
+
+    def __del__(self):
+        executor = getattr(self, "_executor", None)
+        if executor is not None:
+            executor.shutdown(wait=False)
+
+    def process(self, time_s: float, gray: np.ndarray, X_WC) -> FrameDiagnostics:
+        """Process one frame: uint8 grayscale image at ``time_s`` s seen from pose ``X_WC``.
+
+        Returns the frame's :class:`FrameDiagnostics`; the map and target estimate are
+        updated in place.
+        """
+        start = time.perf_counter()
+        time_s = finite(time_s, "time_s")
+        gray = as_gray_image(gray, "gray")
+        X_WC = as_pose(X_WC, "X_WC")
+        expected = (self.intrinsics.height, self.intrinsics.width)
+        if gray.shape != expected:
+            raise ValueError(
+                f"gray must have the intrinsics' size {expected} (rows, cols); got {gray.shape}"
+            )
+        diag = FrameDiagnostics(time_s=time_s)
+        cp = self.params.corners
+
+        corners = detect_corners(
+            gray,
+            max_corners=cp.max_corners,
+            quality=cp.quality,
+            min_distance_px=cp.min_distance_px,
+            downscale=cp.downscale,
+        )
+        diag.n_corners = len(corners)
+        keyframe = Keyframe(time_s=time_s, gray=gray, X_WC=X_WC, corners=corners)
+        self.keyframes.add(keyframe)
+        t_corners = time.perf_counter()
+        diag.ms_corners = 1e3 * (t_corners - start)
+
+        run_target = (
+            self.detector is not None and self._frame_index % self.params.target_every_n_frames == 0
+        )
+        future = None
+        if run_target and self._executor is not None:
+            future = self._executor.submit(self._timed_detect, gray)
+        self._update_map(diag)
+        t_map = time.perf_counter()
+        diag.ms_matching = 1e3 * (t_map - t_corners)
+
+        if run_target:
+            if future is not None:
+                detection, diag.ms_target = future.result()
+            else:
+                detection, diag.ms_target = self._timed_detect(gray)
+            self._update_target(diag, time_s, detection, X_WC)
+        diag.target_valid = self.target_estimate is not None
+        diag.n_target_rays = self.n_target_rays
+
+        if self.params.vanish:
+            diag.n_vanished = self.map.vanish(X_WC[:3, 3], time_s)
+        self._frame_index += 1
+        diag.ms_total = 1e3 * (time.perf_counter() - start)
+        return diag
+
+    def _timed_detect(self, gray):
+        start = time.perf_counter()
+        detection = self.detector.detect(gray)
+        return detection, 1e3 * (time.perf_counter() - start)
+
+    def _depth_prior(self, keyframe: Keyframe) -> tuple[np.ndarray, int]:
+        """Per-corner LK depth prior (m) from seeds and OBSTACLE cubes; and how many had data."""
+        corners = keyframe.corners
+        default = self.params.matching.depth_prior_m
+        points = self._seed_points_W
+        obstacles = self.map.centers(CubeState.OBSTACLE)
+        if len(obstacles):
+            points = np.concatenate((points, obstacles))
+        if len(points) == 0 or len(corners) == 0:
+            return np.full(len(corners), default), 0
+        X = keyframe.X_WC
+        p_C = (points - X[:3, 3]) @ X[:3, :3]
+        p_C = p_C[p_C[:, 2] > 0.05]
+        uv = self.intrinsics.project(p_C) if len(p_C) else np.zeros((0, 2))
+        inside = self.intrinsics.in_image(uv)
+        uv, inverse_depth = uv[inside], 1.0 / p_C[inside, 2]
+        if len(uv) == 0:
+            return np.full(len(corners), default), 0
+        cell = self.params.depth_prior_cell_px
+        n_cols = -(-self.intrinsics.width // cell)
+        n_rows = -(-self.intrinsics.height // cell)
+
+        def cell_index(pixels):
+            cols = np.clip((pixels[:, 0] + 0.5) // cell, 0, n_cols - 1).astype(np.int64)
+            rows = np.clip((pixels[:, 1] + 0.5) // cell, 0, n_rows - 1).astype(np.int64)
+            return rows * n_cols + cols
+
+        cells = cell_index(uv)
+        sums = np.bincount(cells, weights=inverse_depth, minlength=n_rows * n_cols)
+        counts = np.bincount(cells, minlength=n_rows * n_cols)
+        corner_cells = cell_index(corners.astype(np.float64))
+        have = counts[corner_cells] > 0
+        inverse = np.full(len(corners), np.median(inverse_depth))
+        inverse[have] = sums[corner_cells[have]] / counts[corner_cells[have]]
+        return 1.0 / inverse, int(np.count_nonzero(have))
+
+    def _bootstrap(self, diag: FrameDiagnostics) -> None:
+        """Seed the depth prior from a short-baseline pair (points not inserted in the map)."""
+        frames = list(self.keyframes)
+        newest = frames[-1]
+        older = frames[-2::-1]
+        if not older:
+            return
+        distances = np.array([np.linalg.norm(f.X_WC[:3, 3] - newest.X_WC[:3, 3]) for f in older])
+        target = self.params.keyframes.bootstrap_baseline_m
+        eligible = np.flatnonzero(distances >= 0.5 * target)
+        if len(eligible) == 0:
+            return
+        partner = older[eligible[np.argmin(np.abs(distances[eligible] - target))]]
+        match = match_keyframes(newest, partner, self.intrinsics, self.params.matching)
+        if not match.ok:
+            return
+        triangulation = triangulate_rays(
+            newest.X_WC,
+            partner.X_WC,
+            self.intrinsics.normalize(match.uv_1),
+            self.intrinsics.normalize(match.uv_2),
+        )
+        seed_filter = TriangulationFilter(
+            **{**self.params.triangulation.__dict__, "min_parallax_deg": 0.2}
+        )
+        keep = filter_points(triangulation, seed_filter)
+        if np.any(keep):
+            self._seed_points_W = triangulation.points_W[keep]
+            diag.bootstrapped = True
+
+    def _update_map(self, diag: FrameDiagnostics) -> None:
+        pairs = self.keyframes.candidate_pairs()
+        if not pairs:
+            diag.failure = "no keyframe beyond the baseline threshold"
+            return
+        newest = pairs[0][0]
+        depths, diag.n_depth_prior = self._depth_prior(newest)
+        if diag.n_depth_prior == 0:
+            self._bootstrap(diag)
+            depths, diag.n_depth_prior = self._depth_prior(newest)
+        for first, second in pairs:
+            diag.n_pairs_tried += 1
+            match = match_keyframes(
+                first, second, self.intrinsics, self.params.matching, corner_depths_m=depths
+            )
+            self.last_match = match
+            d = match.diagnostics
+            diag.n_tracked, diag.n_fb_ok = d.n_tracked, d.n_fb_ok
+            diag.n_ransac_inliers, diag.n_inliers = d.n_ransac_inliers, d.n_gate_inliers
+            if not match.ok:
+                diag.failure = d.failure
+                continue
+            triangulation = triangulate_rays(
+                first.X_WC,
+                second.X_WC,
+                self.intrinsics.normalize(match.uv_1),
+                self.intrinsics.normalize(match.uv_2),
+            )
+            keep = filter_points(triangulation, self.params.triangulation)
+            points = triangulation.points_W[keep]
+            diag.n_points = len(points)
+            if len(points) == 0:
+                diag.failure = "no triangulated point passed the filters"
+                continue
+            diag.n_counted = self.map.insert_points(points, first.X_WC[:3, 3], first.time_s)
+            self._seed_points_W = points
+            diag.map_updated = True
+            diag.baseline_m = float(np.linalg.norm(first.X_WC[:3, 3] - second.X_WC[:3, 3]))
+            diag.failure = ""
+            return
+
+    def _update_target(self, diag, time_s, detection, X_WC) -> None:
+        self.last_detection = detection
+        if detection is None:
+            return
+        diag.target_detected = True
+        diag.target_inliers = detection.inliers
+        pixel = (
+            detection.center_uv
+            if self.params.target_ray_pixel == "center"
+            else (detection.centroid_uv)
+        )
+        origin, direction = pixel_rays_W(self.intrinsics, X_WC, pixel.reshape(1, 2))
+        self.localizer.add_ray(origin, direction[0], time_s)
+        estimate, n_used = self.localizer.estimate()
+        self.target_estimate, self.n_target_rays = estimate, n_used
+        if estimate is None:
+            return
+        origins, dirs = self.localizer.used_rays()
+        # IGNORED cubes: all rays at the first estimate, then only the newest ray (the earlier
+        # ones are already marked; re-marking hundreds of rays every frame would cost ms).
+        if self._target_marked_rays == 0:
+            self.map.set_target(estimate, origins, dirs, time_s)
+        else:
+            self.map.set_target(estimate, origin.reshape(1, 3), direction, time_s)
+        self._target_marked_rays = len(origins)
+
+    def reset(self) -> None:
+        """Forget keyframes, map, rays and estimate."""
+        self.keyframes.clear()
+        self.map.clear()
+        self.localizer.clear()
+        self.target_estimate = None
+        self.n_target_rays = 0
+        self._frame_index = 0
+        self._target_marked_rays = 0
+        self._seed_points_W = np.zeros((0, 3))
+
+
+@dataclass
+class TwoViewResult:
+    """Result of :func:`match_and_triangulate`.
+
+    Attributes:
+        p_W: (N, 3) world points of the inlier matches that pass the filters, m.
+        uv_1: (N, 2) their pixels in image 1.
+        uv_2: (N, 2) their pixels in image 2.
+        match: the full :class:`MatchResult` (all tracks, masks, diagnostics).
+    """
+
+    p_W: np.ndarray
+    uv_1: np.ndarray
+    uv_2: np.ndarray
+    match: MatchResult
+
+
+def match_and_triangulate(image_1, image_2, K, X_WC1, X_WC2, **options) -> TwoViewResult:
+    """Match two posed grayscale images and triangulate the inlier matches.
+
+    Args:
+        image_1: uint8 grayscale image (H, W) seen from ``X_WC1``; its corners are tracked.
+        image_2: uint8 grayscale image of the same size seen from ``X_WC2``.
+        K: 3x3 intrinsic matrix (px) of the camera.
+        X_WC1: 4x4 world-from-camera pose of image 1 (camera: x right, y down, z forward).
+        X_WC2: 4x4 world-from-camera pose of image 2.
+        **options: any field of :class:`CornerParams`, :class:`MatchParams` or
+            :class:`TriangulationFilter` (e.g. ``max_corners=500``, ``ransac_method="fast"``,
+            ``max_range_m=8.0``, ``z_floor_min_m=-inf``).
+
+    Returns:
+        A :class:`TwoViewResult` (empty arrays when nothing matches).
+    """
+    image_1 = as_gray_image(image_1, "image_1")
+    image_2 = as_gray_image(image_2, "image_2")
+    if image_1.shape != image_2.shape:
+        raise ValueError(
+            f"image_2 must have the shape of image_1 {image_1.shape}; got {image_2.shape}"
+        )
+    X_WC1 = as_pose(X_WC1, "X_WC1")
+    X_WC2 = as_pose(X_WC2, "X_WC2")
+    intrinsics = CameraIntrinsics.from_matrix(K, image_1.shape[1], image_1.shape[0])
+    groups = {CornerParams: {}, MatchParams: {}, TriangulationFilter: {}}
+    for name, value in options.items():
+        for cls, values in groups.items():
+            if name in {f.name for f in fields(cls)}:
+                values[name] = value
+                break
+        else:
+            allowed = sorted(f.name for cls in groups for f in fields(cls))
+            raise ValueError(f"unknown option {name!r}; allowed: {allowed}")
+    corner_params = CornerParams(**groups[CornerParams])
+    match_params = MatchParams(**groups[MatchParams])
+    filter_params = TriangulationFilter(**groups[TriangulationFilter])
+    corners = detect_corners(
+        image_1,
+        max_corners=corner_params.max_corners,
+        quality=corner_params.quality,
+        min_distance_px=corner_params.min_distance_px,
+        downscale=corner_params.downscale,
+    )
+    kf1 = Keyframe(time_s=0.0, gray=image_1, X_WC=X_WC1, corners=corners)
+    kf2 = Keyframe(time_s=0.0, gray=image_2, X_WC=X_WC2)
+    match = match_keyframes(kf1, kf2, intrinsics, match_params)
+    if not match.ok:
+        empty = np.zeros((0, 2))
+        return TwoViewResult(p_W=np.zeros((0, 3)), uv_1=empty, uv_2=empty.copy(), match=match)
+    uv_1, uv_2 = match.uv_1, match.uv_2
+    triangulation = triangulate_rays(
+        kf1.X_WC, kf2.X_WC, intrinsics.normalize(uv_1), intrinsics.normalize(uv_2)
+    )
+    keep = filter_points(triangulation, filter_params)
+    return TwoViewResult(
+        p_W=triangulation.points_W[keep], uv_1=uv_1[keep], uv_2=uv_2[keep], match=match
+    )

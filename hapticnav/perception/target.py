@@ -1,0 +1,486 @@
+"""Image-target identification (descriptors + RANSAC homography) and ray-based localisation.
+
+Paper, "Image-Target Localization": keypoints and descriptors of the target image are computed
+off-line (SURF or BRIEF in the paper; here ORB, i.e. oriented FAST + rotated BRIEF, by default,
+SIFT optionally; SURF is non-free in OpenCV); in each image they are matched "with a
+RANSAC-based algorithm", and the target is "statistically identified" when the number of inliers
+exceeds a threshold that "depends on the dimension and on the texture appearance of the target
+(i.e. on the number of features extracted off-line ...)": 20 for a target with about 30
+features. Then "the center of mass of the matching keypoints" gives an observation ray; the rays
+are buffered and, once they have "a suitable spatial distribution", a least-squares point nearest
+to all rays is the target; rays "far from the current estimation with respect to the
+measurements' standard deviation" are discarded and the estimate repeated; new rays refine it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from hapticnav.perception._validation import (
+    as_gray_image,
+    as_vector,
+    finite,
+    non_negative,
+    positive,
+    positive_int,
+)
+
+
+@dataclass
+class TargetParams:
+    """Parameters of :class:`TargetDetector`."""
+
+    # Descriptor: "orb" (default: binary, ~5 ms per 752x480 frame) or "sift" (50-100 ms per
+    # frame on 2 cores, see MEASURED.md: too slow for 30 Hz, offered for off-line use).
+    feature: str = "orb"
+    # Keypoints extracted off-line from the target image (ORB nfeatures / SIFT nfeatures).
+    target_features: int = 500
+    # The target image is described at these scales (a "collection of images of the desired
+    # target", paper): ORB's own pyramid covers a 1.2^7 ~ 3.6x range per scale, so 0.5 extends
+    # detection to targets seen ~2x farther. Keypoints are mapped back to full-scale pixels.
+    target_scales: tuple[float, ...] = (1.0, 0.5)
+    # Keypoints extracted from each camera image.
+    scene_features: int = 1000
+    # ORB pyramid levels and scale factor (scale invariance range 1.2^7 ~ 3.6).
+    orb_levels: int = 8
+    orb_scale_factor: float = 1.2
+    # ORB FAST threshold (intensity difference, grey levels 0..255).
+    orb_fast_threshold: int = 20
+    # Lowe ratio test: best match kept if its distance < ratio * second-best distance.
+    ratio: float = 0.8
+    # RANSAC homography inlier threshold, px.
+    ransac_reprojection_px: float = 4.0
+    # Identification threshold on the homography inliers (identified when inliers exceed it).
+    # None = derived from the target's keypoint count: max(min_inliers_floor,
+    # ceil(min_inlier_fraction * n_target_keypoints)). The paper uses 20 for ~30 target
+    # features (2/3), with SURF/BRIEF on a small logo; ORB extracts hundreds of keypoints on a
+    # textured target and far fewer survive at a distance, hence a lower fraction with a floor
+    # that random matches in a target-free image essentially never reach.
+    min_inliers: int | None = None
+    min_inlier_fraction: float = 0.05
+    min_inliers_floor: int = 15
+    # The projected target outline must cover at least this many pixels (area, px^2) ...
+    min_area_px2: float = 100.0
+    # ... and the homography must keep orientation (det of its 2x2 block > 0) and map the
+    # target to a convex quadrilateral.
+
+    def __post_init__(self):
+        if self.feature not in ("orb", "sift"):
+            raise ValueError(f"feature must be 'orb' or 'sift'; got {self.feature!r}")
+        self.target_features = positive_int(self.target_features, "target_features")
+        self.scene_features = positive_int(self.scene_features, "scene_features")
+        self.orb_levels = positive_int(self.orb_levels, "orb_levels")
+        if not float(self.orb_scale_factor) > 1.0:
+            raise ValueError(f"orb_scale_factor must be > 1; got {self.orb_scale_factor}")
+        self.orb_fast_threshold = positive_int(self.orb_fast_threshold, "orb_fast_threshold")
+        self.target_scales = tuple(float(x) for x in self.target_scales)
+        if not self.target_scales or any(not (0.0 < x <= 1.0) for x in self.target_scales):
+            raise ValueError(f"target_scales must be values in (0, 1]; got {self.target_scales}")
+        if not (0.0 < float(self.ratio) <= 1.0):
+            raise ValueError(f"ratio must be in (0, 1]; got {self.ratio}")
+        self.ransac_reprojection_px = positive(
+            self.ransac_reprojection_px, "ransac_reprojection_px"
+        )
+        if self.min_inliers is not None:
+            self.min_inliers = positive_int(self.min_inliers, "min_inliers")
+            if self.min_inliers < 4:
+                raise ValueError(f"min_inliers must be >= 4 (homography); got {self.min_inliers}")
+        if not (0.0 <= float(self.min_inlier_fraction) <= 1.0):
+            raise ValueError(
+                f"min_inlier_fraction must be in [0, 1]; got {self.min_inlier_fraction}"
+            )
+        self.min_inliers_floor = positive_int(self.min_inliers_floor, "min_inliers_floor")
+        if self.min_inliers_floor < 4:
+            raise ValueError(f"min_inliers_floor must be >= 4; got {self.min_inliers_floor}")
+        self.min_area_px2 = non_negative(self.min_area_px2, "min_area_px2")
+
+
+@dataclass
+class TargetDetection:
+    """An identified target in one image.
+
+    Attributes:
+        centroid_uv: (2,) centroid of the inlier keypoints in the image, px (the paper's
+            "center of mass of the matching keypoints").
+        center_uv: (2,) the target image's centre mapped by the homography, px: the same
+            physical point in every view (used by default for the observation ray).
+        inliers: number of homography inliers.
+        n_matches: number of ratio-test matches fed to RANSAC.
+        homography: 3x3 homography from target-image pixels to image pixels.
+        corners_uv: (4, 2) the target image's corners in the image, px.
+        inlier_uv: (inliers, 2) the inlier keypoints in the image, px.
+    """
+
+    centroid_uv: np.ndarray
+    center_uv: np.ndarray
+    inliers: int
+    n_matches: int
+    homography: np.ndarray
+    corners_uv: np.ndarray
+    inlier_uv: np.ndarray
+
+
+def _is_convex_quad(corners: np.ndarray) -> bool:
+    """True if the 4 corners (in order) form a convex, non-degenerate quadrilateral."""
+    edges = np.roll(corners, -1, axis=0) - corners
+    following = np.roll(edges, -1, axis=0)
+    cross = edges[:, 0] * following[:, 1] - edges[:, 1] * following[:, 0]
+    return bool(np.all(cross > 0) or np.all(cross < 0))
+
+
+class TargetDetector:
+    """Identifies a known planar target image in camera images.
+
+    Args:
+        target_gray_image: uint8 grayscale image of the target (computed once, off-line).
+        params: detector parameters (default :class:`TargetParams`).
+
+    Attributes:
+        n_target_keypoints: keypoints found on the target image at its largest scale (the
+            identification threshold is relative to it).
+        threshold: identification threshold: a detection needs more inliers than this.
+    """
+
+    def __init__(self, target_gray_image: np.ndarray, params: TargetParams | None = None):
+        self.params = params or TargetParams()
+        image = as_gray_image(target_gray_image, "target_gray_image")
+        p = self.params
+        if p.feature == "orb":
+            self._target_extractor = cv2.ORB_create(
+                nfeatures=p.target_features,
+                scaleFactor=p.orb_scale_factor,
+                nlevels=p.orb_levels,
+                fastThreshold=p.orb_fast_threshold,
+            )
+            self._scene_extractor = cv2.ORB_create(
+                nfeatures=p.scene_features,
+                scaleFactor=p.orb_scale_factor,
+                nlevels=p.orb_levels,
+                fastThreshold=p.orb_fast_threshold,
+            )
+            norm = cv2.NORM_HAMMING
+        else:
+            self._target_extractor = cv2.SIFT_create(nfeatures=p.target_features)
+            self._scene_extractor = cv2.SIFT_create(nfeatures=p.scene_features)
+            norm = cv2.NORM_L2
+        self._norm = norm
+        points, descriptor_sets, n_full_scale = [], [], 0
+        for scale in p.target_scales:
+            scaled = image
+            if scale != 1.0:
+                size = (
+                    max(8, round(image.shape[1] * scale)),
+                    max(8, round(image.shape[0] * scale)),
+                )
+                scaled = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+            keypoints, descriptors = self._target_extractor.detectAndCompute(scaled, None)
+            if descriptors is None or len(keypoints) == 0:
+                continue
+            factor = np.array([image.shape[1] / scaled.shape[1], image.shape[0] / scaled.shape[0]])
+            pts = (cv2.KeyPoint_convert(keypoints).astype(np.float64) + 0.5) * factor - 0.5
+            points.append(pts.astype(np.float32))
+            descriptor_sets.append(descriptors)
+            if scale == max(p.target_scales):
+                n_full_scale = len(keypoints)
+        if n_full_scale < 4:
+            raise ValueError(
+                f"target_gray_image has too little texture: {n_full_scale} keypoints "
+                f"found, at least 4 needed"
+            )
+        self._target_points = np.concatenate(points)
+        self._target_descriptors = np.concatenate(descriptor_sets)
+        height, width = image.shape
+        self.target_size_px = (width, height)
+        self._target_corners = np.array(
+            [[-0.5, -0.5], [width - 0.5, -0.5], [width - 0.5, height - 0.5], [-0.5, height - 0.5]],
+            np.float64,
+        )
+        self._target_center = np.array([(width - 1) / 2.0, (height - 1) / 2.0])
+        self.n_target_keypoints = n_full_scale
+        if p.min_inliers is not None:
+            self.threshold = p.min_inliers
+        else:
+            self.threshold = max(
+                p.min_inliers_floor, math.ceil(p.min_inlier_fraction * self.n_target_keypoints)
+            )
+
+    def detect(self, gray: np.ndarray) -> TargetDetection | None:
+        """The target in ``gray`` (uint8 image), or None when it is not identified."""
+        gray = as_gray_image(gray, "gray")
+        keypoints, descriptors = self._scene_extractor.detectAndCompute(gray, None)
+        if descriptors is None or len(keypoints) < self.threshold:
+            return None
+        if len(keypoints) < 2:
+            return None
+        # Two nearest scene descriptors of every target descriptor, in one vectorised call.
+        distances, nearest = cv2.batchDistance(
+            self._target_descriptors,
+            descriptors,
+            dtype=cv2.CV_32S if self._norm == cv2.NORM_HAMMING else cv2.CV_32F,
+            normType=self._norm,
+            K=2,
+        )
+        good = (nearest[:, 0] >= 0) & (distances[:, 0] < self.params.ratio * distances[:, 1])
+        n_matches = int(np.count_nonzero(good))
+        if n_matches <= self.threshold:
+            return None
+        scene_points = cv2.KeyPoint_convert(keypoints).astype(np.float32)
+        source = self._target_points[good]
+        destination = scene_points[nearest[good, 0]]
+        H, mask = cv2.findHomography(
+            source, destination, cv2.USAC_MAGSAC, self.params.ransac_reprojection_px
+        )
+        if H is None or mask is None:
+            return None
+        inlier_mask = mask.reshape(-1).astype(bool)
+        n_inliers = int(np.count_nonzero(inlier_mask))
+        if n_inliers <= self.threshold:
+            return None
+        if np.linalg.det(H[:2, :2]) <= 0:
+            return None
+        corners = cv2.perspectiveTransform(self._target_corners.reshape(-1, 1, 2), H).reshape(4, 2)
+        if not np.all(np.isfinite(corners)) or not _is_convex_quad(corners):
+            return None
+        if cv2.contourArea(corners.astype(np.float32)) < self.params.min_area_px2:
+            return None
+        center = cv2.perspectiveTransform(self._target_center.reshape(1, 1, 2), H).reshape(2)
+        inlier_uv = destination[inlier_mask].astype(np.float64)
+        return TargetDetection(
+            centroid_uv=inlier_uv.mean(axis=0),
+            center_uv=center,
+            inliers=n_inliers,
+            n_matches=n_matches,
+            homography=H,
+            corners_uv=corners,
+            inlier_uv=inlier_uv,
+        )
+
+
+@dataclass
+class LocalizerParams:
+    """Parameters of :class:`TargetLocalizer`."""
+
+    # Rays needed before the first estimate (paper: "a number of observation rays").
+    min_rays: int = 5
+    # "Suitable spatial distribution" (paper), both required: RMS angle of the rays about the
+    # least-squares direction, deg ...
+    min_spread_deg: float = 2.0
+    # ... and largest distance between two ray origins, m.
+    min_baseline_m: float = 0.2
+    # A ray is discarded when its distance to the estimate exceeds this many standard
+    # deviations of the other rays' distances (paper: "far from the current estimation with
+    # respect to the measurements' standard deviation") ...
+    reject_sigma: float = 3.0
+    # ... and this absolute floor, m (so noise-free rays are never discarded).
+    reject_floor_m: float = 0.01
+    # Rays kept in the buffer (the oldest are dropped first).
+    max_rays: int = 300
+
+    def __post_init__(self):
+        self.min_rays = positive_int(self.min_rays, "min_rays")
+        if self.min_rays < 2:
+            raise ValueError(f"min_rays must be >= 2; got {self.min_rays}")
+        self.min_spread_deg = non_negative(self.min_spread_deg, "min_spread_deg")
+        self.min_baseline_m = non_negative(self.min_baseline_m, "min_baseline_m")
+        self.reject_sigma = positive(self.reject_sigma, "reject_sigma")
+        self.reject_floor_m = non_negative(self.reject_floor_m, "reject_floor_m")
+        self.max_rays = positive_int(self.max_rays, "max_rays")
+        if self.max_rays < self.min_rays:
+            raise ValueError(f"max_rays must be >= min_rays {self.min_rays}; got {self.max_rays}")
+
+
+def nearest_point_to_rays(origins: np.ndarray, dirs_unit: np.ndarray) -> np.ndarray:
+    """Least-squares point (3,) m minimising the summed squared distances to the rays.
+
+    Solves ``sum_i (I - d_i d_i^T) p = sum_i (I - d_i d_i^T) o_i`` (lines, unit ``d_i``).
+    """
+    eye = np.eye(3)
+    projectors = eye[None] - dirs_unit[:, :, None] * dirs_unit[:, None, :]
+    A = projectors.sum(axis=0)
+    b = np.einsum("nij,nj->i", projectors, origins)
+    return np.linalg.solve(A, b)
+
+
+def ray_distances(point: np.ndarray, origins: np.ndarray, dirs_unit: np.ndarray) -> np.ndarray:
+    """Distances (N,) m from ``point`` to the lines through ``origins`` along ``dirs_unit``."""
+    offset = point - origins
+    along = np.einsum("ij,ij->i", offset, dirs_unit)
+    return np.linalg.norm(offset - along[:, None] * dirs_unit, axis=1)
+
+
+class TargetLocalizer:
+    """Least-squares intersection of buffered observation rays with iterative outlier rejection.
+
+    Args:
+        params: localiser parameters (default :class:`LocalizerParams`).
+    """
+
+    def __init__(self, params: LocalizerParams | None = None):
+        self.params = params or LocalizerParams()
+        self._origins: deque = deque(maxlen=self.params.max_rays)
+        self._dirs: deque = deque(maxlen=self.params.max_rays)
+        self._times: deque = deque(maxlen=self.params.max_rays)
+        self._estimate: np.ndarray | None = None
+        self._used = np.zeros(0, bool)
+        self._dirty = False
+
+    def __len__(self) -> int:
+        """Number of buffered rays."""
+        return len(self._origins)
+
+    def clear(self) -> None:
+        """Forget every ray and the estimate."""
+        self._origins.clear()
+        self._dirs.clear()
+        self._times.clear()
+        self._estimate = None
+        self._used = np.zeros(0, bool)
+        self._dirty = False
+
+    def add_ray(self, origin_W, dir_W, time_s: float) -> None:
+        """Buffer an observation ray: origin (3,) m (camera position) and direction (3,) in W."""
+        origin = as_vector(origin_W, "origin_W")
+        direction = as_vector(dir_W, "dir_W")
+        norm = np.linalg.norm(direction)
+        if norm <= 0.0:
+            raise ValueError(f"dir_W must be a non-zero vector; got {direction.tolist()}")
+        self._origins.append(origin)
+        self._dirs.append(direction / norm)
+        self._times.append(finite(time_s, "time_s"))
+        self._dirty = True
+
+    def rays(self) -> tuple[np.ndarray, np.ndarray]:
+        """All buffered rays: origins (N, 3) m and unit directions (N, 3)."""
+        if not self._origins:
+            return np.zeros((0, 3)), np.zeros((0, 3))
+        return np.array(self._origins), np.array(self._dirs)
+
+    def used_rays(self) -> tuple[np.ndarray, np.ndarray]:
+        """The rays used by the current estimate (not discarded): origins, unit directions."""
+        self.estimate()
+        origins, dirs = self.rays()
+        if len(self._used) != len(origins):
+            return np.zeros((0, 3)), np.zeros((0, 3))
+        return origins[self._used], dirs[self._used]
+
+    def spread(self) -> tuple[float, float]:
+        """Spread of the buffered rays: (RMS angle about the mean direction, deg; baseline, m).
+
+        The angle is ``asin(sqrt(lambda_min / N))`` with ``lambda_min`` the smallest eigenvalue
+        of ``sum (I - d d^T)``; the baseline is the largest distance between two origins.
+        """
+        origins, dirs = self.rays()
+        return self._spread(origins, dirs)
+
+    @staticmethod
+    def _spread(origins, dirs) -> tuple[float, float]:
+        n = len(origins)
+        if n < 2:
+            return 0.0, 0.0
+        A = n * np.eye(3) - dirs.T @ dirs
+        lam = max(float(np.linalg.eigvalsh(A)[0]), 0.0)
+        angle = math.degrees(math.asin(min(1.0, math.sqrt(lam / n))))
+        centred = origins - origins.mean(axis=0)
+        # Extent of the origins along their principal axis (O(N); <= the largest pairwise
+        # distance, and equal to it for origins on a line).
+        _, _, vt = np.linalg.svd(centred, full_matrices=False)
+        extent = centred @ vt[0]
+        baseline = float(extent.max() - extent.min())
+        return angle, baseline
+
+    def estimate(self) -> tuple[np.ndarray | None, int]:
+        """Target position (3,) m, or None before the rays' spread suffices; and rays used.
+
+        Re-estimates from all buffered rays when rays were added: rays far from a robust first
+        guess are set aside (``reject_sigma`` robust standard deviations); then the
+        least-squares point, and the ray farthest from it is discarded while its distance
+        exceeds ``reject_sigma`` standard deviations (RMS) of the other rays' distances and
+        ``reject_floor_m``; repeated until no ray is discarded (at least ``min_rays`` kept).
+        """
+        if not self._dirty:
+            return (None if self._estimate is None else self._estimate.copy()), int(
+                self._used.sum()
+            )
+        self._dirty = False
+        p = self.params
+        origins, dirs = self.rays()
+        n = len(origins)
+        self._estimate = None
+        self._used = np.zeros(n, bool)
+        if n < p.min_rays:
+            return None, 0
+        angle, baseline = self._spread(origins, dirs)
+        if angle < p.min_spread_deg or baseline < p.min_baseline_m:
+            return None, 0
+        used = self._robust_initial_inliers(origins, dirs)
+        if np.count_nonzero(used) < p.min_rays:
+            used = np.ones(n, bool)
+        for _ in range(n):
+            index = np.flatnonzero(used)
+            try:
+                point = nearest_point_to_rays(origins[index], dirs[index])
+            except np.linalg.LinAlgError:
+                return None, 0
+            distances = ray_distances(point, origins[index], dirs[index])
+            if len(index) <= p.min_rays:
+                break
+            worst = int(np.argmax(distances))
+            others = np.delete(distances, worst)
+            sigma = float(np.sqrt(np.mean(others**2)))
+            if distances[worst] > max(p.reject_sigma * sigma, p.reject_floor_m):
+                used[index[worst]] = False
+            else:
+                break
+        index = np.flatnonzero(used)
+        point = nearest_point_to_rays(origins[index], dirs[index])
+        angle, _ = self._spread(origins[index], dirs[index])
+        if angle < p.min_spread_deg:
+            return None, 0
+        self._estimate = point
+        self._used = used
+        return point.copy(), int(used.sum())
+
+    def _robust_initial_inliers(self, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+        """Rays consistent with a robust first guess (median of pairwise ray midpoints).
+
+        A least-squares start can be dragged far along the viewing direction by a few gross
+        outliers (depth is the poorly constrained direction), after which inliers and outliers
+        have similar distances; the median of up to 256 pairwise "intersections" (pairs with
+        at least 1 deg between them; fixed seed, so results are reproducible) is not.
+        """
+        p = self.params
+        n = len(origins)
+        rng = np.random.default_rng(0)
+        n_pairs = min(256, n * (n - 1) // 2)
+        i = rng.integers(0, n, size=4 * n_pairs)
+        j = rng.integers(0, n, size=4 * n_pairs)
+        cos = np.einsum("ij,ij->i", dirs[i], dirs[j])
+        keep = (i != j) & (cos < math.cos(math.radians(1.0)))
+        i, j = i[keep][:n_pairs], j[keep][:n_pairs]
+        if len(i) == 0:
+            return np.ones(n, bool)
+        d1, d2, w = dirs[i], dirs[j], origins[i] - origins[j]
+        b = np.einsum("ij,ij->i", d1, d2)
+        d = np.einsum("ij,ij->i", d1, w)
+        e = np.einsum("ij,ij->i", d2, w)
+        denominator = 1.0 - b * b
+        s = (b * e - d) / denominator
+        t = (e - b * d) / denominator
+        midpoints = 0.5 * (origins[i] + s[:, None] * d1 + origins[j] + t[:, None] * d2)
+        guess = np.median(midpoints, axis=0)
+        distances = ray_distances(guess, origins, dirs)
+        sigma = 1.4826 * float(np.median(distances))
+        return distances <= max(p.reject_sigma * sigma, p.reject_floor_m)
+
+    def residual_rms_m(self) -> float:
+        """RMS distance (m) of the used rays to the estimate (NaN without an estimate)."""
+        estimate, _ = self.estimate()
+        if estimate is None:
+            return math.nan
+        origins, dirs = self.used_rays()
+        return float(np.sqrt(np.mean(ray_distances(estimate, origins, dirs) ** 2)))

@@ -1,0 +1,174 @@
+"""Two-view triangulation of normalised image points with known camera poses, and filters.
+
+Paper, "Obstacle Localization": the pairs of normalised image points are triangulated with "a
+robust least-squares solution [22]" given the two camera poses; points farther than 5 m from the
+camera and points close to the floor are discarded ("3-D Occupancy Map"). We use the midpoint
+method: the closed-form least-squares point of the two rays (the 2x2 normal equations of
+``min_{s,t} |o1 + s d1 - o2 - t d2|^2``, vectorised over N), exact on noise-free data and
+well-behaved with noise; degenerate (parallel) rays give NaN and are rejected by the parallax
+filter.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hapticnav.perception._validation import as_points, as_pose, non_negative, positive
+
+
+@dataclass
+class Triangulation:
+    """Triangulated points and per-point quality measures (all arrays have N rows).
+
+    Attributes:
+        points_W: (N, 3) world points, m (NaN for parallel rays).
+        parallax_rad: (N,) angle between the two viewing rays, rad.
+        depth_1_m: (N,) z of the point in camera 1's frame, m (negative = behind).
+        depth_2_m: (N,) z of the point in camera 2's frame, m.
+        ray_gap_m: (N,) distance between the two rays at their closest points, m.
+        p_WC1: (3,) position of camera 1, m.
+        p_WC2: (3,) position of camera 2, m.
+    """
+
+    points_W: np.ndarray
+    parallax_rad: np.ndarray
+    depth_1_m: np.ndarray
+    depth_2_m: np.ndarray
+    ray_gap_m: np.ndarray
+    p_WC1: np.ndarray
+    p_WC2: np.ndarray
+
+    def __len__(self) -> int:
+        """Number of triangulated points."""
+        return len(self.points_W)
+
+
+@dataclass
+class TriangulationFilter:
+    """Rejection thresholds of :func:`filter_points`."""
+
+    # Points closer than this to camera 1 or 2 along its optical axis are rejected, m
+    # (> 0 also rejects points behind either camera).
+    min_depth_m: float = 0.1
+    # Minimum angle between the two viewing rays, deg (low parallax = ill-conditioned depth:
+    # 1 deg at a 0.15 m baseline is ~8.6 m away).
+    min_parallax_deg: float = 1.0
+    # Points farther than this from camera 1 (the newest keyframe, i.e. the current
+    # vehicle position) are rejected, m (paper, 3-D Occupancy Map: 5 m).
+    max_range_m: float = 5.0
+    # Points with world height z at or below this are "near the floor" and rejected, m
+    # (paper, 3-D Occupancy Map: "all the points that are close to the floor have been
+    # discarded"). Use -inf to keep everything.
+    z_floor_min_m: float = 0.05
+    # Maximum distance between the two rays relative to the depth (rad-like, dimensionless):
+    # the midpoint's two rays must nearly intersect; 0.01 = 1 cm at 1 m.
+    max_ray_gap_per_depth: float = 0.01
+
+    def __post_init__(self):
+        self.min_depth_m = non_negative(self.min_depth_m, "min_depth_m")
+        self.min_parallax_deg = non_negative(self.min_parallax_deg, "min_parallax_deg")
+        self.max_range_m = positive(self.max_range_m, "max_range_m")
+        z = float(self.z_floor_min_m)
+        if np.isnan(z) or z == np.inf:
+            raise ValueError(f"z_floor_min_m must be a number or -inf; got {self.z_floor_min_m}")
+        self.z_floor_min_m = z
+        self.max_ray_gap_per_depth = positive(self.max_ray_gap_per_depth, "max_ray_gap_per_depth")
+
+
+def triangulate_rays(X_WC1, X_WC2, xn1, xn2) -> Triangulation:
+    """Least-squares (midpoint) triangulation of normalised image points from two posed cameras.
+
+    Args:
+        X_WC1: 4x4 pose of camera 1 in W (camera frame: x right, y down, z forward).
+        X_WC2: 4x4 pose of camera 2 in W.
+        xn1: (N, 2) normalised image coordinates in camera 1 (``[x, y, 1]`` is on the ray).
+        xn2: (N, 2) normalised image coordinates in camera 2, same order as ``xn1``.
+
+    Returns:
+        A :class:`Triangulation`; exact (to rounding) for noise-free correspondences.
+    """
+    X1 = as_pose(X_WC1, "X_WC1")
+    X2 = as_pose(X_WC2, "X_WC2")
+    a1 = as_points(xn1, "xn1", dim=2)
+    a2 = as_points(xn2, "xn2", dim=2)
+    if len(a1) != len(a2):
+        raise ValueError(f"xn1 and xn2 must have the same length; got {len(a1)} and {len(a2)}")
+    n = len(a1)
+    o1, o2 = X1[:3, 3], X2[:3, 3]
+    d1 = np.column_stack((a1, np.ones(n))) @ X1[:3, :3].T  # unit-depth ray directions in W
+    d2 = np.column_stack((a2, np.ones(n))) @ X2[:3, :3].T
+    w = o1 - o2
+    a = np.einsum("ij,ij->i", d1, d1)
+    b = np.einsum("ij,ij->i", d1, d2)
+    c = np.einsum("ij,ij->i", d2, d2)
+    d = d1 @ w
+    e = d2 @ w
+    denominator = a * c - b * b
+    cos_parallax = np.clip(b / np.sqrt(a * c), -1.0, 1.0)
+    parallax = np.arccos(cos_parallax)
+    degenerate = denominator <= 1e-15 * a * c
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(degenerate, np.nan, (b * e - c * d) / denominator)
+        t = np.where(degenerate, np.nan, (a * e - b * d) / denominator)
+    closest_1 = o1 + s[:, None] * d1
+    closest_2 = o2 + t[:, None] * d2
+    points = 0.5 * (closest_1 + closest_2)
+    gap = np.linalg.norm(closest_1 - closest_2, axis=1)
+    depth_1 = (points - o1) @ X1[:3, 2]
+    depth_2 = (points - o2) @ X2[:3, 2]
+    return Triangulation(
+        points_W=points,
+        parallax_rad=parallax,
+        depth_1_m=depth_1,
+        depth_2_m=depth_2,
+        ray_gap_m=gap,
+        p_WC1=o1.copy(),
+        p_WC2=o2.copy(),
+    )
+
+
+def filter_points(
+    triangulation: Triangulation, params: TriangulationFilter | None = None
+) -> np.ndarray:
+    """Boolean mask (N,) of the triangulated points that pass every filter.
+
+    A point is rejected when it is behind (or closer than ``min_depth_m`` to) either camera,
+    when its parallax is below ``min_parallax_deg``, when it is farther than ``max_range_m``
+    from camera 1, when its height is at or below ``z_floor_min_m``, when its two rays miss
+    each other by more than ``max_ray_gap_per_depth`` times its depth, or when it is NaN.
+    """
+    if not isinstance(triangulation, Triangulation):
+        raise ValueError(f"triangulation must be a Triangulation; got {type(triangulation)}")
+    params = params or TriangulationFilter()
+    points = triangulation.points_W
+    with np.errstate(invalid="ignore"):
+        keep = np.all(np.isfinite(points), axis=1)
+        keep &= triangulation.depth_1_m > params.min_depth_m
+        keep &= triangulation.depth_2_m > params.min_depth_m
+        keep &= triangulation.parallax_rad >= np.radians(params.min_parallax_deg)
+        keep &= np.linalg.norm(points - triangulation.p_WC1, axis=1) <= params.max_range_m
+        keep &= points[:, 2] > params.z_floor_min_m
+        keep &= triangulation.ray_gap_m <= params.max_ray_gap_per_depth * np.abs(
+            triangulation.depth_1_m
+        )
+    return keep
+
+
+def reprojection_error_px(points_W, X_WC, intrinsics, pixels) -> np.ndarray:
+    """Pixel distance (N,) between the projections of ``points_W`` (N, 3) m and ``pixels``."""
+    X = as_pose(X_WC, "X_WC")
+    p = as_points(points_W, "points_W", dim=3)
+    p_C = (p - X[:3, 3]) @ X[:3, :3]
+    uv = intrinsics.project(p_C)
+    return np.linalg.norm(uv - np.asarray(pixels, dtype=np.float64), axis=1)
+
+
+__all__ = [
+    "Triangulation",
+    "TriangulationFilter",
+    "filter_points",
+    "reprojection_error_px",
+    "triangulate_rays",
+]

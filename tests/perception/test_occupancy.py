@@ -1,0 +1,217 @@
+"""Occupancy map: every transition, the same-viewpoint guard, vanishing, caching, targets."""
+
+import math
+
+import numpy as np
+import pytest
+
+from hapticnav.perception.occupancy import CubeState, OccupancyMap, OccupancyParams
+
+P = np.array([[1.03, 2.04, 0.55]])  # inside cube key (10, 20, 5)
+CAMERAS = [np.array([0.0, 0.0, 1.0]) + [0.0, 0.1 * i, 0.0] for i in range(5)]
+
+
+def test_keys_and_centres():
+    m = OccupancyMap()
+    assert m.cube_size == 0.10
+    np.testing.assert_array_equal(
+        m.keys([[1.03, 2.04, 0.55], [-0.01, 0.0, 0.0]]), [[10, 20, 5], [-1, 0, 0]]
+    )
+    np.testing.assert_allclose(m.key_centers([[10, 20, 5]]), [[1.05, 2.05, 0.55]])
+    assert OccupancyMap(cube_size=0.2).cube_size == 0.2
+
+
+def test_free_occupied_obstacle_transitions():
+    m = OccupancyMap(OccupancyParams(obstacle_threshold=3))
+    assert m.states_at(P)[0] == CubeState.FREE and len(m) == 0
+    assert m.insert_points(P, CAMERAS[0], 0.0) == 1
+    assert m.states_at(P)[0] == CubeState.OCCUPIED
+    assert m.insert_points(P, CAMERAS[1], 0.1) == 1
+    assert m.states_at(P)[0] == CubeState.OCCUPIED
+    assert m.insert_points(P, CAMERAS[2], 0.2) == 1
+    assert m.states_at(P)[0] == CubeState.OBSTACLE
+    record = m.cube_records(P)
+    assert record["count"][0] == 3
+    np.testing.assert_allclose(record["last_camera_W"][0], CAMERAS[2])
+    assert record["time_s"][0] == 0.2
+    # Stays OBSTACLE with more inliers.
+    m.insert_points(P, CAMERAS[3], 0.3)
+    assert m.states_at(P)[0] == CubeState.OBSTACLE
+    np.testing.assert_allclose(m.centers(CubeState.OBSTACLE), [[1.05, 2.05, 0.55]])
+
+
+def test_threshold_one_goes_straight_to_obstacle():
+    m = OccupancyMap(OccupancyParams(obstacle_threshold=1))
+    m.insert_points(P, CAMERAS[0], 0.0)
+    assert m.states_at(P)[0] == CubeState.OBSTACLE
+
+
+def test_same_viewpoint_guard():
+    m = OccupancyMap(OccupancyParams(same_viewpoint_m=0.05, obstacle_threshold=3))
+    m.insert_points(P, CAMERAS[0], 0.0)
+    # Hovering: many frames from (nearly) the same camera position do not count.
+    for i in range(10):
+        counted = m.insert_points(P, CAMERAS[0] + [0.0, 0.004 * i, 0.0], 0.1 * (i + 1))
+        assert counted == 0
+    record = m.cube_records(P)
+    assert record["count"][0] == 1 and m.states_at(P)[0] == CubeState.OCCUPIED
+    assert record["time_s"][0] == pytest.approx(1.0)  # refreshed though not counted
+    # A camera 6 cm away counts.
+    assert m.insert_points(P, CAMERAS[0] + [0.06, 0.0, 0.0], 2.0) == 1
+    assert m.cube_records(P)["count"][0] == 2
+
+
+def test_many_points_in_one_cube_count_once_per_viewpoint():
+    m = OccupancyMap()
+    points = np.array([[1.01, 2.01, 0.51], [1.09, 2.09, 0.59], [1.05, 2.02, 0.53], [0.5, 0.5, 0.5]])
+    assert m.insert_points(points, CAMERAS[0], 0.0) == 2
+    assert len(m) == 2
+    np.testing.assert_array_equal(m.cube_records(points)["count"], [1, 1, 1, 1])
+
+
+def test_insertion_is_vectorised_and_matches_a_reference():
+    rng = np.random.default_rng(3)
+    m = OccupancyMap(OccupancyParams(obstacle_threshold=3, same_viewpoint_m=0.05))
+    reference: dict = {}
+    for step in range(8):
+        camera = np.array([0.0, 0.03 * step, 1.0])  # every other step within 5 cm
+        points = rng.uniform([0.0, 0.0, 0.0], [1.0, 1.0, 1.0], size=(2000, 3))
+        counted = m.insert_points(points, camera, float(step))
+        expected = 0
+        for key in {tuple(k) for k in np.floor(points / 0.1).astype(int)}:
+            record = reference.get(key)
+            if record is None:
+                reference[key] = [1, camera]
+                expected += 1
+            elif np.linalg.norm(record[1] - camera) > 0.05:
+                record[0] += 1
+                record[1] = camera
+                expected += 1
+        assert counted == expected
+    keys, states = m.keys_and_states()
+    assert keys.dtype == np.int64 and states.dtype == np.int8 and len(keys) == len(reference)
+    for key, state in zip(map(tuple, keys), states, strict=True):
+        count = reference[key][0]
+        assert state == (CubeState.OBSTACLE if count >= 3 else CubeState.OCCUPIED)
+
+
+def test_ignored_and_target_are_not_changed_by_insertion():
+    m = OccupancyMap(OccupancyParams(obstacle_threshold=1))
+    q = np.array([[3.05, 0.05, 0.05]])
+    m.set_state(P, CubeState.IGNORED)
+    m.set_state(q, CubeState.TARGET)
+    for camera in CAMERAS:
+        m.insert_points(np.concatenate((P, q)), camera, 1.0)
+    assert m.states_at(P)[0] == CubeState.IGNORED and m.states_at(q)[0] == CubeState.TARGET
+    # FREE removes.
+    m.set_state(P, CubeState.FREE)
+    assert m.states_at(P)[0] == CubeState.FREE and len(m) == 1
+
+
+def test_set_target_marks_rays_and_keeps_a_single_target():
+    m = OccupancyMap()
+    m.set_state([[1.55, 0.05, 1.05]], CubeState.OBSTACLE)  # an obstacle on the ray
+    target = np.array([3.05, 0.05, 1.05])
+    origins = np.array([[0.05, 0.05, 1.05], [0.05, 1.05, 1.05]])
+    m.set_target(target, origins, target - origins, time_s=1.0)
+    assert m.counts()[CubeState.TARGET] == 1
+    np.testing.assert_allclose(m.centers(CubeState.TARGET), [target])
+    assert m.states_at([[1.55, 0.05, 1.05]])[0] == CubeState.IGNORED
+    ignored = m.centers(CubeState.IGNORED)
+    # First ray along x at y = z = 0.05..: 30 cubes from x=0 to x=2.9 (target cube excluded).
+    on_first_ray = ignored[
+        (np.abs(ignored[:, 1] - 0.05) < 1e-9) & (np.abs(ignored[:, 2] - 1.05) < 1e-9)
+    ]
+    assert len(on_first_ray) == 30
+    assert not np.any(np.all(np.isclose(ignored, target), axis=1))
+    # Every ignored cube is within a cube diagonal of one of the rays.
+    d = target - origins
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    offsets = ignored[:, None, :] - origins[None]
+    along = np.einsum("nkj,kj->nk", offsets, d)
+    distance = np.linalg.norm(offsets - along[..., None] * d[None], axis=2).min(axis=1)
+    assert np.all(distance <= math.sqrt(3) * 0.05 + 1e-9)
+    # A new target moves the TARGET cube: only one remains.
+    new_target = np.array([3.05, 0.55, 1.05])
+    m.set_target(new_target, origins[:1], new_target - origins[:1], time_s=2.0)
+    np.testing.assert_allclose(m.centers(CubeState.TARGET), [new_target])
+
+
+def test_vanishing_by_distance_and_age():
+    m = OccupancyMap(OccupancyParams(vanish_distance_m=2.0, vanish_age_s=5.0))
+    near_old = [[0.55, 0.05, 0.05]]
+    near_new = [[0.05, 0.55, 0.05]]
+    far_new = [[3.05, 0.05, 0.05]]
+    m.insert_points(near_old, CAMERAS[0], 0.0)
+    m.insert_points(np.concatenate((near_new, far_new)), CAMERAS[0], 4.0)
+    assert m.vanish([0.0, 0.0, 0.0], 4.5) == 1  # far_new (3.05 m > 2 m)
+    assert m.states_at(far_new)[0] == CubeState.FREE
+    assert m.vanish([0.0, 0.0, 0.0], 5.5) == 1  # near_old, 5.5 s old
+    assert m.states_at(near_old)[0] == CubeState.FREE
+    assert m.states_at(near_new)[0] == CubeState.OCCUPIED
+    assert m.vanish([0.0, 0.0, 0.0], 5.5) == 0
+    # Defaults: distance 8 m, no age limit.
+    d = OccupancyMap()
+    d.insert_points([[7.9, 0.0, 0.0], [8.2, 0.0, 0.0]], CAMERAS[0], 0.0)
+    assert d.vanish([0.0, 0.0, 0.0], 1e6) == 1 and len(d) == 1
+
+
+def test_centers_cached_until_a_change():
+    m = OccupancyMap(OccupancyParams(obstacle_threshold=1))
+    v0 = m.version
+    m.insert_points(P, CAMERAS[0], 0.0)
+    assert m.version > v0
+    first = m.centers(CubeState.OBSTACLE)
+    assert m.centers(CubeState.OBSTACLE) is first  # O(1): the same cached object
+    assert not first.flags.writeable
+    v1 = m.version
+    m.insert_points(P, CAMERAS[0], 0.1)  # guarded, but the time refresh is a change
+    m.vanish([0.0, 0.0, 0.0], 0.2)  # nothing removed: no version bump
+    v2 = m.version
+    m.vanish([0.0, 0.0, 0.0], 0.3)
+    assert m.version == v2 >= v1
+    m.insert_points([[0.05, 0.05, 0.05]], CAMERAS[1], 1.0)
+    second = m.centers(CubeState.OBSTACLE)
+    assert second is not first and len(second) == 2
+    assert m.counts() == {
+        CubeState.FREE: 0,
+        CubeState.OCCUPIED: 0,
+        CubeState.OBSTACLE: 2,
+        CubeState.IGNORED: 0,
+        CubeState.TARGET: 0,
+    }
+    assert m.centers(CubeState.FREE).shape == (0, 3)
+
+
+def test_copy_is_independent():
+    m = OccupancyMap()
+    m.insert_points(P, CAMERAS[0], 0.0)
+    c = m.copy()
+    c.insert_points([[0.05, 0.05, 0.05]], CAMERAS[0], 0.0)
+    assert len(m) == 1 and len(c) == 2 and c.version > m.version
+
+
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda m: m.insert_points(np.zeros((2, 2)), np.zeros(3), 0.0), "points_W"),
+        (lambda m: m.insert_points([[np.nan, 0, 0]], np.zeros(3), 0.0), "points_W"),
+        (lambda m: m.insert_points(P, np.zeros(2), 0.0), "p_WC"),
+        (lambda m: m.insert_points(P, np.zeros(3), math.nan), "time_s"),
+        (lambda m: m.vanish(np.zeros(3), math.inf), "time_s"),
+        (lambda m: m.insert_points([[1e9, 0, 0]], np.zeros(3), 0.0), "cube keys"),
+        (lambda m: m.set_target(np.zeros(3), np.zeros((1, 3)), np.zeros((1, 3)), 0.0), "non-zero"),
+    ],
+)
+def test_bad_inputs(call, match):
+    with pytest.raises(ValueError, match=match):
+        call(OccupancyMap())
+
+
+def test_bad_params():
+    with pytest.raises(ValueError, match="cube_size_m"):
+        OccupancyParams(cube_size_m=0.0)
+    with pytest.raises(ValueError, match="obstacle_threshold"):
+        OccupancyParams(obstacle_threshold=0)
+    with pytest.raises(ValueError, match="vanish_distance_m"):
+        OccupancyParams(vanish_distance_m=-1.0)

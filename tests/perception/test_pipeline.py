@@ -1,0 +1,89 @@
+"""End-to-end pipeline on a rendered sequence: the wall appears in the map, the target is found."""
+
+import numpy as np
+import pytest
+
+from hapticnav.perception.camera_model import CameraIntrinsics, look_at
+from hapticnav.perception.groundtruth import map_precision_recall, surface_cubes
+from hapticnav.perception.occupancy import CubeState
+from hapticnav.perception.pipeline import PerceptionParams, PerceptionPipeline
+from hapticnav.perception.synthetic import TexturedPlane, random_logo, render_planes, wall_plane
+
+WALL_X_M = 2.5
+LOGO_CENTRE_W = np.array([WALL_X_M - 0.001, 0.3, 1.3])
+
+
+def _logo_plane(logo):
+    pixel = 0.0015  # 320 x 240 px -> 0.48 x 0.36 m
+    height, width = logo.shape
+    origin = LOGO_CENTRE_W + [0.0, pixel * (width - 1) / 2, pixel * (height - 1) / 2]
+    return TexturedPlane(logo, origin, [0.0, -1.0, 0.0], [0.0, 0.0, -1.0], pixel)
+
+
+@pytest.fixture(scope="module")
+def sequence():
+    intrinsics = CameraIntrinsics.from_fov()
+    logo = random_logo(240, 320, seed=11)
+    planes = [
+        wall_plane(x_m=WALL_X_M, y_range_m=(-2.5, 2.5), z_range_m=(0.0, 2.5), seed=3),
+        _logo_plane(logo),
+    ]
+    frames = []
+    for i in range(75):
+        s = i / 74.0
+        p_WC = np.array([0.3 * s, -0.5 + 1.0 * s, 1.2 + 0.1 * np.sin(3 * s)])
+        X_WC = look_at(p_WC, [WALL_X_M, 0.5 * p_WC[1] + 0.1, 1.2])
+        image, _ = render_planes(planes, intrinsics, X_WC)
+        frames.append((i / 30.0, image, X_WC))
+    return intrinsics, logo, frames
+
+
+def test_pipeline_maps_the_wall_and_localises_the_target(sequence):
+    intrinsics, logo, frames = sequence
+    pipeline = PerceptionPipeline(intrinsics, PerceptionParams(), target_image=logo)
+    diagnostics = [pipeline.process(t, image, X_WC) for t, image, X_WC in frames]
+    pipeline.close()
+    updated = [d for d in diagnostics if d.map_updated]
+    assert len(updated) > 40
+    assert np.median([d.n_inliers for d in updated]) > 150
+    counts = pipeline.map.counts()
+    assert counts[CubeState.OBSTACLE] > 300
+    # The OBSTACLE cubes are the wall's surface: x key 24 or 25 (x in [2.4, 2.6)).
+    obstacles = pipeline.map.centers(CubeState.OBSTACLE)
+    on_wall = np.abs(obstacles[:, 0] - WALL_X_M) < 0.1 + 1e-9
+    assert np.mean(on_wall) > 0.97
+    # Precision against the wall surface cubes (Chebyshev-1 tolerance).
+    ys, zs = np.meshgrid(np.arange(-2.5, 2.5, 0.02), np.arange(0.0, 2.5, 0.02))
+    wall_points = np.column_stack((np.full(ys.size, WALL_X_M), ys.ravel(), zs.ravel()))
+    precision, _ = map_precision_recall(pipeline.map, surface_cubes(wall_points, 0.1))
+    assert precision > 0.97
+    # The target: identified, localised within 3 cm, its cube TARGET, rays IGNORED.
+    assert sum(d.target_detected for d in diagnostics) > 30
+    assert pipeline.target_estimate is not None
+    assert np.linalg.norm(pipeline.target_estimate - LOGO_CENTRE_W) < 0.03
+    assert counts[CubeState.TARGET] == 1 and counts[CubeState.IGNORED] > 20
+    target_cube = pipeline.map.centers(CubeState.TARGET)[0]
+    assert np.max(np.abs(target_cube - LOGO_CENTRE_W)) < 0.1
+
+
+def test_pipeline_hovering_adds_no_counts_and_handles_textureless(sequence):
+    intrinsics, _, frames = sequence
+    pipeline = PerceptionPipeline(intrinsics)
+    for t, image, X_WC in frames[:40]:
+        pipeline.process(t, image, X_WC)
+    before = pipeline.map.copy()
+    t_last, image_last, X_last = frames[39]
+    # Hovering: the same view for 1 s; the buffer still holds older keyframes, but every
+    # inlier comes from the same camera position as its cube's last one.
+    for k in range(30):
+        d = pipeline.process(t_last + (k + 1) / 30.0, image_last, X_last)
+        assert d.n_counted == 0
+    assert pipeline.map.counts() == before.counts()
+    # A textureless frame never raises and does not update the map.
+    flat = np.full_like(image_last, 77)
+    d = pipeline.process(t_last + 2.0, flat, frames[0][2])
+    assert not d.map_updated and d.n_corners == 0
+    with pytest.raises(ValueError, match="gray"):
+        pipeline.process(10.0, image_last[:10], X_last)
+    with pytest.raises(ValueError, match="X_WC"):
+        pipeline.process(10.0, image_last, np.zeros((4, 4)))

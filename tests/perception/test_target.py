@@ -1,0 +1,144 @@
+"""Target detector on warped / occluded / absent targets; ray localisation with outliers."""
+
+import cv2
+import numpy as np
+import pytest
+
+from hapticnav.perception.synthetic import random_logo, random_texture
+from hapticnav.perception.target import (
+    LocalizerParams,
+    TargetDetector,
+    TargetLocalizer,
+    TargetParams,
+)
+
+
+@pytest.fixture(scope="module")
+def logo():
+    return random_logo(240, 320, seed=11)
+
+
+@pytest.fixture(scope="module")
+def detector(logo):
+    return TargetDetector(logo)
+
+
+def _scene(logo, seed=5):
+    background = random_texture(480, 752, seed=seed, block_px=10)
+    source = np.float32([[0, 0], [319, 0], [319, 239], [0, 239]])
+    destination = np.float32([[300, 120], [520, 150], [510, 330], [290, 300]])
+    H = cv2.getPerspectiveTransform(source, destination)
+    warped = cv2.warpPerspective(logo, H, (752, 480))
+    mask = cv2.warpPerspective(np.full_like(logo, 255), H, (752, 480))
+    scene = np.where(mask > 0, warped, background).astype(np.uint8)
+    centre = cv2.perspectiveTransform(np.float64([[[159.5, 119.5]]]), H).reshape(2)
+    return scene, H, centre, destination
+
+
+def test_threshold_is_relative_to_target_features(detector, logo):
+    assert detector.n_target_keypoints > 100
+    expected = max(15, int(np.ceil(0.05 * detector.n_target_keypoints)))
+    assert detector.threshold == expected
+    assert TargetDetector(logo, TargetParams(min_inliers=40)).threshold == 40
+
+
+def test_detects_warped_and_partly_occluded_target(detector, logo):
+    scene, H, centre, outline = _scene(logo)
+    occluded = scene.copy()
+    occluded[100:250, 420:560] = 100  # hides about a third of the target
+    for image in (scene, occluded):
+        detection = detector.detect(image)
+        assert detection is not None
+        assert detection.inliers > detector.threshold
+        # The homography-mapped centre is within 3 px of the truth; the keypoint centroid lies
+        # inside the target's outline.
+        assert np.linalg.norm(detection.center_uv - centre) < 3.0
+        inside = cv2.pointPolygonTest(outline.reshape(-1, 1, 2), detection.centroid_uv, False)
+        assert inside > 0
+        # The outline is extrapolated from the inliers: a few px off at the far corners.
+        np.testing.assert_allclose(detection.corners_uv, outline, atol=20.0)
+        assert len(detection.inlier_uv) == detection.inliers
+
+
+def test_not_detected_without_the_target(detector):
+    for seed in range(3):
+        assert (
+            detector.detect(random_texture(480, 752, seed=100 + seed, block_px=6 + 4 * seed))
+            is None
+        )
+    assert detector.detect(random_logo(480, 752, seed=42, n_shapes=150)) is None
+    assert detector.detect(np.full((480, 752), 128, np.uint8)) is None
+
+
+def test_detector_bad_inputs(logo):
+    with pytest.raises(ValueError, match="target_gray_image"):
+        TargetDetector(np.full((50, 50), 7, np.uint8))
+    with pytest.raises(ValueError, match="target_gray_image"):
+        TargetDetector(logo.astype(np.float32))
+    with pytest.raises(ValueError, match="feature"):
+        TargetParams(feature="surf")
+    with pytest.raises(ValueError, match="gray"):
+        TargetDetector(logo).detect(np.zeros((480, 752, 3), np.uint8))
+
+
+def _rays(rng, target, n, noise_m=0.0):
+    origins = rng.uniform([0.0, -1.0, 0.8], [1.0, 1.0, 1.6], size=(n, 3))
+    aim = target + rng.normal(scale=noise_m, size=(n, 3)) if noise_m else np.tile(target, (n, 1))
+    return origins, aim - origins
+
+
+def test_localizer_waits_for_spread_then_is_exact():
+    target = np.array([3.0, 0.2, 1.4])
+    localizer = TargetLocalizer(LocalizerParams(min_rays=5, min_spread_deg=2.0, min_baseline_m=0.2))
+    # Rays from almost the same place: no estimate.
+    for i in range(10):
+        origin = np.array([0.0, 0.001 * i, 1.0])
+        localizer.add_ray(origin, target - origin, 0.1 * i)
+    assert localizer.estimate() == (None, 0)
+    rng = np.random.default_rng(0)
+    origins, dirs = _rays(rng, target, 20)
+    for i, (o, d) in enumerate(zip(origins, dirs, strict=True)):
+        localizer.add_ray(o, d, 1.0 + i)
+    estimate, n_used = localizer.estimate()
+    assert n_used == 30 and np.linalg.norm(estimate - target) < 1e-9
+
+
+def test_localizer_rejects_outlier_rays():
+    target = np.array([3.0, 0.2, 1.4])
+    rng = np.random.default_rng(1)
+    origins, dirs = _rays(rng, target, 40, noise_m=0.01)
+    # Eight outliers aimed 0.5-1.5 m away from the target.
+    bad_origins, bad_dirs = _rays(rng, target, 8)
+    bad_dirs += rng.uniform(0.5, 1.5, (8, 3)) * rng.choice([-1, 1], (8, 3))
+    localizer = TargetLocalizer()
+    all_origins = np.concatenate((origins[:20], bad_origins, origins[20:]))
+    all_dirs = np.concatenate((dirs[:20], bad_dirs, dirs[20:]))
+    for i, (o, d) in enumerate(zip(all_origins, all_dirs, strict=True)):
+        localizer.add_ray(o, d, float(i))
+    estimate, n_used = localizer.estimate()
+    assert np.linalg.norm(estimate - target) < 0.01
+    assert 36 <= n_used <= 40  # the outliers and at most a few tail inliers are discarded
+    used_origins, _ = localizer.used_rays()
+    assert not any(np.any(np.all(np.isclose(used_origins, b), axis=1)) for b in bad_origins)
+    # A plain least-squares estimate with the outliers would be far off.
+    from hapticnav.perception.target import nearest_point_to_rays
+
+    unit = all_dirs / np.linalg.norm(all_dirs, axis=1, keepdims=True)
+    assert np.linalg.norm(nearest_point_to_rays(all_origins, unit) - target) > 0.05
+    # New rays refine: more good rays keep the estimate within 1 cm.
+    more_origins, more_dirs = _rays(rng, target, 40, noise_m=0.01)
+    for o, d in zip(more_origins, more_dirs, strict=True):
+        localizer.add_ray(o, d, 100.0)
+    refined, n_refined = localizer.estimate()
+    assert n_refined > n_used and np.linalg.norm(refined - target) < 0.01
+    assert localizer.residual_rms_m() < 0.02
+
+
+def test_localizer_bad_inputs():
+    localizer = TargetLocalizer()
+    with pytest.raises(ValueError, match="dir_W"):
+        localizer.add_ray(np.zeros(3), np.zeros(3), 0.0)
+    with pytest.raises(ValueError, match="origin_W"):
+        localizer.add_ray([np.nan, 0, 0], [1, 0, 0], 0.0)
+    with pytest.raises(ValueError, match="min_rays"):
+        LocalizerParams(min_rays=1)

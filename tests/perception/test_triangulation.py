@@ -1,0 +1,118 @@
+"""Triangulation: exact on noise-free data, smooth degradation with pixel noise, filters."""
+
+import numpy as np
+import pytest
+
+from hapticnav.perception.camera_model import CameraIntrinsics, look_at
+from hapticnav.perception.triangulation import (
+    Triangulation,
+    TriangulationFilter,
+    filter_points,
+    reprojection_error_px,
+    triangulate_rays,
+)
+
+K = CameraIntrinsics.from_fov()
+
+
+def _scene(n=400, seed=0):
+    rng = np.random.default_rng(seed)
+    X1 = look_at([0.0, 0.0, 1.2], [3.0, 0.1, 1.0])
+    X2 = look_at([0.05, 0.18, 1.25], [3.0, 0.3, 1.1])
+    points = np.column_stack(
+        (rng.uniform(1.0, 4.5, n), rng.uniform(-1.0, 1.0, n), rng.uniform(0.3, 2.0, n))
+    )
+    return X1, X2, points
+
+
+def _project(X_WC, points):
+    p_C = (points - X_WC[:3, 3]) @ X_WC[:3, :3]
+    return p_C[:, :2] / p_C[:, 2:], p_C[:, 2]
+
+
+def test_noise_free_is_exact():
+    X1, X2, points = _scene()
+    xn1, z1 = _project(X1, points)
+    xn2, z2 = _project(X2, points)
+    tri = triangulate_rays(X1, X2, xn1, xn2)
+    assert isinstance(tri, Triangulation) and len(tri) == len(points)
+    assert np.max(np.linalg.norm(tri.points_W - points, axis=1)) < 1e-9
+    np.testing.assert_allclose(tri.depth_1_m, z1, atol=1e-9)
+    np.testing.assert_allclose(tri.depth_2_m, z2, atol=1e-9)
+    assert np.max(tri.ray_gap_m) < 1e-9
+    # Parallax = angle subtended by the baseline at the point.
+    v1 = X1[:3, 3] - points
+    v2 = X2[:3, 3] - points
+    cos = np.einsum("ij,ij->i", v1, v2) / np.linalg.norm(v1, axis=1) / np.linalg.norm(v2, axis=1)
+    np.testing.assert_allclose(tri.parallax_rad, np.arccos(cos), atol=1e-9)
+
+
+def test_error_grows_smoothly_with_pixel_noise():
+    X1, X2, points = _scene(n=2000, seed=1)
+    xn1, _ = _project(X1, points)
+    xn2, _ = _project(X2, points)
+    rng = np.random.default_rng(2)
+    noise_1 = rng.normal(size=xn1.shape)
+    noise_2 = rng.normal(size=xn2.shape)
+    medians = []
+    for sigma_px in (0.0, 0.1, 0.3, 1.0, 3.0):
+        tri = triangulate_rays(
+            X1, X2, xn1 + sigma_px * noise_1 / K.fx, xn2 + sigma_px * noise_2 / K.fx
+        )
+        error = np.linalg.norm(tri.points_W - points, axis=1)
+        medians.append(np.median(error))
+    medians = np.array(medians)
+    assert medians[0] < 1e-9
+    assert np.all(np.diff(medians) > 0)  # monotone
+    # Linear in the noise (first order): error / sigma nearly constant for small sigma.
+    ratios = medians[1:] / np.array([0.1, 0.3, 1.0, 3.0])
+    assert ratios.max() / ratios.min() < 1.3
+    # Bounded: 1 px noise at 1-4.5 m with an ~18 cm baseline -> a few cm median.
+    assert medians[3] < 0.08
+
+
+def test_parallel_rays_are_nan_and_filtered():
+    X1 = look_at([0.0, 0.0, 1.0], [3.0, 0.0, 1.0])
+    X2 = X1.copy()
+    X2[:3, 3] += [0.0, 0.2, 0.0]
+    tri = triangulate_rays(X1, X2, [[0.0, 0.0]], [[0.0, 0.0]])
+    assert np.all(np.isnan(tri.points_W))
+    assert not filter_points(tri)[0]
+
+
+def test_filters_reject_each_case():
+    X1 = look_at([0.0, 0.0, 1.0], [3.0, 0.0, 1.0])
+    X2 = look_at([0.0, 0.3, 1.0], [3.0, 0.3, 1.0])
+    points = np.array(
+        [
+            [2.0, 0.1, 1.0],  # good
+            [-2.0, 0.1, 1.0],  # behind both cameras
+            [6.0, 0.1, 1.0],  # farther than 5 m
+            [2.0, 0.1, 0.02],  # near the floor
+            [4.9, 0.1, 1.0],  # parallax 3.5 deg: kept by default, rejected at 5 deg
+        ]
+    )
+    xn1 = np.column_stack(
+        ((points - X1[:3, 3]) @ X1[:3, :3])[:, :2].T / ((points - X1[:3, 3]) @ X1[:3, :3])[:, 2]
+    )
+    xn2 = np.column_stack(
+        ((points - X2[:3, 3]) @ X2[:3, :3])[:, :2].T / ((points - X2[:3, 3]) @ X2[:3, :3])[:, 2]
+    )
+    tri = triangulate_rays(X1, X2, xn1, xn2)
+    np.testing.assert_allclose(tri.points_W, points, atol=1e-9)
+    np.testing.assert_array_equal(filter_points(tri), [True, False, False, False, True])
+    strict = TriangulationFilter(min_parallax_deg=5.0)
+    np.testing.assert_array_equal(filter_points(tri, strict), [True, False, False, False, False])
+    assert reprojection_error_px(points[:1], X1, K, K.denormalize(xn1[:1]))[0] < 1e-6
+
+
+def test_bad_inputs():
+    X1 = np.eye(4)
+    with pytest.raises(ValueError, match="xn1"):
+        triangulate_rays(X1, X1, np.zeros((3, 3)), np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="same length"):
+        triangulate_rays(X1, X1, np.zeros((3, 2)), np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="X_WC2"):
+        triangulate_rays(X1, np.zeros((4, 4)), np.zeros((1, 2)), np.zeros((1, 2)))
+    with pytest.raises(ValueError, match="max_range_m"):
+        TriangulationFilter(max_range_m=0.0)

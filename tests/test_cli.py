@@ -1,0 +1,78 @@
+"""The CLI end to end: a short run writes every promised file; the diagram command."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import hapticnav.run as run_module
+from hapticnav.run import RunFailed, run
+from hapticnav.scenario import load_scenario
+
+
+def test_simulate_writes_the_run_folder(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.run(
+        [sys.executable, "-m", "hapticnav.cli", "simulate", "--duration", "1.0", "--out", str(out)],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, proc.stderr
+    for name in ("scenario.yaml", "logs.npz", "signals.json", "metrics.json"):
+        assert (out / name).is_file(), name
+    for name in ("trajectory.png", "tracking.png"):
+        assert (out / name).stat().st_size > 10_000, name
+    metrics = json.loads((out / "metrics.json").read_text())
+    for key in (
+        "duration_s",
+        "wall_time_s",
+        "real_time_factor",
+        "min_clearance_m",
+        "collisions",
+        "tracking_rms_m",
+    ):
+        assert key in metrics, key
+    assert metrics["status"] == "completed"
+    assert metrics["duration_s"] == pytest.approx(1.0)
+    # The logs are readable with numpy alone, with the documented layout.
+    signals = json.loads((out / "signals.json").read_text())
+    with np.load(out / "logs.npz") as logs:
+        for name, meta in signals.items():
+            data, t = logs[name], logs[name + ".time"]
+            assert data.shape == (len(t), len(meta["labels"]))
+        assert logs["plant.vehicle_state.time"][-1] == pytest.approx(1.0)
+    # The resolved scenario reloads to the same run.
+    again = load_scenario(out / "scenario.yaml")
+    assert again.duration_s == 1.0
+
+
+def test_diagram_writes_dot_with_the_named_blocks(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "hapticnav.cli", "diagram", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, proc.stderr
+    dot = (tmp_path / "hapticnav.dot").read_text()
+    for name in ("plant", "low_level_controller", "propellers", "scene_graph"):
+        assert name in dot, name
+
+
+def test_a_run_that_fails_midway_keeps_its_logs(tmp_path, monkeypatch, make_scenario):
+    class FailingSimulator(run_module.Simulator):
+        def AdvanceTo(self, t):
+            if t > 0.5:
+                raise RuntimeError("injected failure")
+            return super().AdvanceTo(t)
+
+    monkeypatch.setattr(run_module, "Simulator", FailingSimulator)
+    scenario = make_scenario("duration_s=2", "logging.plots=false")
+    with pytest.raises(RunFailed, match=r"stopped at t = 0\.500 s: RuntimeError: injected"):
+        run(scenario, out_dir=tmp_path, progress=False, chunk_s=0.5)
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["status"] == "failed"
+    assert metrics["stopped_at_s"] == pytest.approx(0.5)
+    with np.load(tmp_path / "logs.npz") as logs:
+        assert logs["plant.vehicle_state.time"][-1] == pytest.approx(0.5)

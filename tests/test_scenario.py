@@ -1,0 +1,111 @@
+"""Scenario loading: defaults, overrides, and every bad-input case with its named error."""
+
+import subprocess
+import sys
+
+import pytest
+
+from hapticnav.errors import ConfigError
+from hapticnav.scenario import DEFAULT_SCENARIO, Scenario, dump_scenario, load_scenario
+
+
+def test_default_scenario_is_the_paper_room():
+    s = load_scenario()
+    assert s.room.size_m == [9.0, 7.0, 3.0]
+    assert [o.shape for o in s.obstacles] == ["box", "cylinder"]
+    assert s.vehicle.mass_kg == 0.75
+    assert s.duration_s == 50.0
+
+
+def test_dump_and_reload_round_trip(tmp_path):
+    s = load_scenario(overrides=["low_level_controller.rate_hz=250", "obstacles[1].radius_m=0.35"])
+    path = tmp_path / "resolved.yaml"
+    path.write_text(dump_scenario(s))
+    again = load_scenario(path)
+    assert again.low_level_controller.rate_hz == 250.0
+    assert again.obstacles[1].radius_m == 0.35
+    assert dump_scenario(again) == dump_scenario(s)
+
+
+def test_overrides_accept_yaml_values():
+    s = load_scenario(
+        overrides=["vehicle.initial_position_m=[0.5, 1.0, 0.1]", "target.enabled=false"]
+    )
+    assert s.vehicle.initial_position_m == [0.5, 1.0, 0.1]
+    assert s.target.enabled is False
+
+
+@pytest.mark.parametrize(
+    "yaml_text, field, allowed",
+    [
+        ("duraton_s: 3", "duraton_s", "unknown field"),
+        ("vehicle: {mass: 3}", "vehicle.mass", "unknown field"),
+        ("duration_s: abc", "duration_s", "a number"),
+        ("target: {enabled: 3}", "target.enabled", "true or false"),
+        ("obstacles: {name: a}", "obstacles", "a list"),
+        ("plant: {rate_hz: 0}", "plant.rate_hz", "> 0"),
+        ("low_level_controller: {rate_hz: -5}", "low_level_controller.rate_hz", "> 0"),
+        ("vehicle: {mass_kg: 0}", "vehicle.mass_kg", "<= value <="),
+        ("vehicle: {inertia_kg_m2: [0.01, 0.01, 0.5]}", "vehicle.inertia_kg_m2", "triangle"),
+        ("room: {size_m: [9, 7]}", "room.size_m", "3 numbers"),
+        ("vehicle: {model: nowhere.sdf}", "vehicle.model", "an existing file"),
+        (
+            "obstacles: [{name: a, texture: missing.png}]",
+            "obstacles[0].texture",
+            "an existing file",
+        ),
+        (
+            "obstacles: [{name: a, position_m: [4.3, 0, 1]}]",
+            "obstacles[0].position_m[0]",
+            "inside the room",
+        ),
+        (
+            "obstacles: [{name: a, shape: cone}]",
+            "obstacles[0].shape",
+            "one of",
+        ),
+        ("reference_source: joystick", "reference_source", "one of"),
+    ],
+)
+def test_bad_input_names_field_value_and_allowed(yaml_text, field, allowed):
+    with pytest.raises(ConfigError) as info:
+        load_scenario(data=yaml_text)
+    message = str(info.value)
+    assert message.startswith(field + ":"), message
+    assert allowed in message, message
+    assert "\n" not in message
+
+
+def test_bad_override_is_refused():
+    with pytest.raises(ConfigError, match=r"^plant\.rate_hz: got -1"):
+        load_scenario(overrides=["plant.rate_hz=-1"])
+    with pytest.raises(ConfigError, match=r"index 7"):
+        load_scenario(overrides=["obstacles[7].radius_m=1"])
+    with pytest.raises(ConfigError, match="dotted.field=VALUE"):
+        load_scenario(overrides=["plant.rate_hz"])
+
+
+def test_cli_bad_input_exits_2_without_traceback(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("plant: {rate_hz: 0}\n")
+    for args in (
+        [str(bad)],
+        ["--set", "vehicle.mass_kg=-1"],
+        ["--duration", "-3"],
+        [str(tmp_path / "missing.yaml")],
+    ):
+        proc = subprocess.run(
+            [sys.executable, "-m", "hapticnav.cli", "simulate", *args, "--out", str(tmp_path)],
+            capture_output=True,
+            text=True,
+        )
+        assert proc.returncode == 2, (args, proc.stderr)
+        assert "Traceback" not in proc.stderr
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("hapticnav: error: "), proc.stderr
+    # Nothing was simulated into the folder.
+    assert not (tmp_path / "logs.npz").exists()
+
+
+def test_scenario_defaults_dataclass_validates():
+    Scenario(base_dir=str(DEFAULT_SCENARIO.parent)).validate()

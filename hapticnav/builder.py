@@ -7,17 +7,26 @@ logs and the drawing in ``diagrams/`` use the same names.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
-from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
+from pydrake.systems.primitives import LogVectorOutput, MatrixGain, VectorLogSink
 
 from hapticnav.scenario import Scenario
+from hapticnav.systems.channel import Channel
 from hapticnav.systems.clearance import ClearanceMonitor
+from hapticnav.systems.haptic_device import HapticDevice
 from hapticnav.systems.low_level import LowLevelController
+from hapticnav.systems.map_source import GroundTruthMapSource
+from hapticnav.systems.master import MasterController
+from hapticnav.systems.operator import Operator
+from hapticnav.systems.passivity import PassivitySupervisor
 from hapticnav.systems.quadrotor import AddQuadrotorPlant, QuadrotorHandles
 from hapticnav.systems.reference import ScriptedReference
+from hapticnav.systems.virtual_slave import VirtualSlave
+from hapticnav.systems.vision_force import VisionForce
 from hapticnav.trajectory import ScriptedLoop
 
 #: Column labels of the vehicle's 13-vector state.
@@ -81,24 +90,12 @@ def build_diagram(scenario: Scenario, *, meshcat=None) -> BuiltDiagram:
         controller.GetOutputPort("rotor_thrusts"), quad.rotor_saturation.get_input_port()
     )
 
-    r = scenario.scripted_reference
-    path = ScriptedLoop(
-        start_m=scenario.vehicle.initial_position_m,
-        wait_s=r.wait_s,
-        takeoff_s=r.takeoff_s,
-        altitude_m=r.altitude_m,
-        center_m=r.loop_center_m,
-        semi_axes_m=r.loop_semi_axes_m,
-        speed_m_per_s=r.loop_speed_m_per_s,
-        ramp_fraction=r.loop_ramp_fraction,
-        transit_s=r.transit_s,
-    )
-    reference = builder.AddSystem(
-        ScriptedReference(path=path, rate_hz=scenario.low_level_controller.rate_hz)
-    )
-    reference.set_name("reference")
-    for port in ("x_desired", "v_desired", "a_desired"):
-        builder.Connect(reference.GetOutputPort(port), controller.GetInputPort(port))
+    signals: list[Signal] = []
+    if scenario.reference_source == "scripted":
+        reference = _add_scripted_reference(builder, scenario, controller, signals)
+    else:
+        reference = None
+        _add_teleoperation(builder, scenario, quad, controller, vehicle_state, signals)
 
     clearance = builder.AddSystem(
         ClearanceMonitor(
@@ -121,12 +118,10 @@ def build_diagram(scenario: Scenario, *, meshcat=None) -> BuiltDiagram:
             MeshcatVisualizerParams(role=Role.kIllustration, prefix="illustration"),
         )
 
-    signals = [
+    signals += [
         Signal(
             "plant.vehicle_state", vehicle_state, STATE_LABELS, "SI (quaternion, m, rad/s, m/s)"
         ),
-        Signal("reference.x_desired", reference.GetOutputPort("x_desired"), XYZ, "m"),
-        Signal("reference.v_desired", reference.GetOutputPort("v_desired"), XYZ, "m/s"),
         Signal(
             "low_level_controller.rotor_thrusts",
             controller.GetOutputPort("rotor_thrusts"),
@@ -151,3 +146,114 @@ def build_diagram(scenario: Scenario, *, meshcat=None) -> BuiltDiagram:
     return BuiltDiagram(
         diagram=diagram, scenario=scenario, quadrotor=quad, signals=signals, reference=reference
     )
+
+
+def _add_scripted_reference(builder, scenario, controller, signals) -> ScriptedReference:
+    r = scenario.scripted_reference
+    path = ScriptedLoop(
+        start_m=scenario.vehicle.initial_position_m,
+        wait_s=r.wait_s,
+        takeoff_s=r.takeoff_s,
+        altitude_m=r.altitude_m,
+        center_m=r.loop_center_m,
+        semi_axes_m=r.loop_semi_axes_m,
+        speed_m_per_s=r.loop_speed_m_per_s,
+        ramp_fraction=r.loop_ramp_fraction,
+        transit_s=r.transit_s,
+    )
+    reference = builder.AddSystem(
+        ScriptedReference(path=path, rate_hz=scenario.low_level_controller.rate_hz)
+    )
+    reference.set_name("reference")
+    for port in ("x_desired", "v_desired", "a_desired"):
+        builder.Connect(reference.GetOutputPort(port), controller.GetInputPort(port))
+    signals += [
+        Signal("reference.x_desired", reference.GetOutputPort("x_desired"), XYZ, "m"),
+        Signal("reference.v_desired", reference.GetOutputPort("v_desired"), XYZ, "m/s"),
+    ]
+    return reference
+
+
+def _add_teleoperation(builder, scenario, quad, controller, vehicle_state, signals) -> None:
+    """The paper's Fig. 9: operator, master, channel, virtual slave, supervisor, vision force."""
+    operator = builder.AddSystem(Operator(params=scenario.operator))
+    device = builder.AddSystem(HapticDevice(params=scenario.haptic_device))
+    master = builder.AddSystem(MasterController(params=scenario.master))
+    channel = builder.AddSystem(Channel(params=scenario.channel))
+    slave_params = dataclasses.replace(
+        scenario.virtual_slave, initial_position_m=list(scenario.vehicle.initial_position_m)
+    )
+    slave = builder.AddSystem(VirtualSlave(params=slave_params))
+    supervisor = builder.AddSystem(
+        PassivitySupervisor(params=scenario.passivity, slave_params=slave_params)
+    )
+    vision = builder.AddSystem(VisionForce(params=scenario.vision_force))
+    map_source = builder.AddSystem(
+        GroundTruthMapSource(scenario=scenario, params=scenario.occupancy)
+    )
+    select_position = builder.AddSystem(MatrixGain(np.eye(13)[4:7]))
+    select_position.set_name("vehicle_position")
+
+    c = builder.Connect
+    # Operator <-> haptic device.
+    c(device.GetOutputPort("p_m"), operator.GetInputPort("p_m"))
+    c(device.GetOutputPort("v_m"), operator.GetInputPort("v_m"))
+    c(operator.GetOutputPort("f_h"), device.GetInputPort("f_h"))
+    c(operator.GetOutputPort("haptic_on"), device.GetInputPort("haptic_on"))
+    c(operator.GetOutputPort("clutch"), device.GetInputPort("clutch"))
+    # Haptic device <-> master controller.
+    c(device.GetOutputPort("p_m"), master.GetInputPort("p_m"))
+    c(device.GetOutputPort("v_m"), master.GetInputPort("v_m"))
+    c(device.GetOutputPort("clutch_engaged"), master.GetInputPort("clutch_engaged"))
+    c(operator.GetOutputPort("haptic_on"), master.GetInputPort("haptic_on"))
+    c(master.GetOutputPort("f_f"), device.GetInputPort("f_f"))
+    # Master -> channel -> virtual slave, and back.
+    c(master.GetOutputPort("v_star"), channel.GetInputPort("v_star_in"))
+    c(master.GetOutputPort("energy_packet"), channel.GetInputPort("energy_packet_in"))
+    c(slave.GetOutputPort("v_v"), channel.GetInputPort("v_v_in"))
+    c(channel.GetOutputPort("v_v_out"), master.GetInputPort("v_v"))
+    c(channel.GetOutputPort("v_star_out"), slave.GetInputPort("v_star"))
+    # Forces on the virtual slave, metered and scaled by the supervisor.
+    c(controller.GetOutputPort("F_c"), slave.GetInputPort("F_c"))
+    c(vision.GetOutputPort("F_V"), slave.GetInputPort("F_V"))
+    c(slave.GetOutputPort("v_v"), supervisor.GetInputPort("v_v"))
+    c(channel.GetOutputPort("v_star_out"), supervisor.GetInputPort("v_star"))
+    c(controller.GetOutputPort("F_c"), supervisor.GetInputPort("F_c"))
+    c(vision.GetOutputPort("F_V"), supervisor.GetInputPort("F_V"))
+    c(channel.GetOutputPort("energy_packet_out"), supervisor.GetInputPort("energy_packet"))
+    c(supervisor.GetOutputPort("scaling"), slave.GetInputPort("scaling"))
+    # Vision force from the map and the vehicle's position.
+    c(map_source.GetOutputPort("map"), vision.GetInputPort("map"))
+    c(vehicle_state, select_position.get_input_port())
+    c(select_position.get_output_port(), vision.GetInputPort("p_WR"))
+    # The virtual slave is the low-level controller's reference.
+    c(slave.GetOutputPort("x_v"), controller.GetInputPort("x_desired"))
+    c(slave.GetOutputPort("v_v"), controller.GetInputPort("v_desired"))
+
+    def sig(system, port, labels, unit):
+        signals.append(
+            Signal(f"{system.get_name()}.{port}", system.GetOutputPort(port), labels, unit)
+        )
+
+    sig(operator, "f_h", XYZ, "N")
+    sig(operator, "haptic_on", ["on"], "1")
+    sig(device, "p_m", XYZ, "m")
+    sig(device, "kinetic_energy", ["E"], "J")
+    sig(device, "port_powers", ["operator", "feedback"], "W")
+    sig(master, "v_star", XYZ, "m/s")
+    sig(master, "f_f", XYZ, "N")
+    sig(master, "energy_packet", ["sent"], "J")
+    sig(channel, "energy_in_transit", ["E"], "J")
+    sig(slave, "x_v", XYZ, "m")
+    sig(slave, "v_v", XYZ, "m/s")
+    sig(slave, "kinetic_energy", ["E"], "J")
+    sig(slave, "port_powers", ["master", "coupling", "vision"], "W")
+    sig(supervisor, "tank_energy", ["T"], "J")
+    sig(supervisor, "scaling", ["master", "coupling", "vision"], "1")
+    sig(supervisor, "dissipated_power", ["P"], "W")
+    sig(supervisor, "received_power", ["P"], "W")
+    sig(supervisor, "injected_power", ["P"], "W")
+    sig(vision, "F_V", XYZ, "N")
+    sig(vision, "F_repulsive", XYZ, "N")
+    sig(vision, "F_attractive", XYZ, "N")
+    sig(vision, "n_obstacles_acting", ["n"], "1")

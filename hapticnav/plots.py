@@ -39,7 +39,8 @@ def write_plots(out_dir: Path, logs: dict[str, np.ndarray], scenario) -> list[Pa
     written = []
     state = logs.get("plant.vehicle_state")
     t_state = logs.get("plant.vehicle_state.time")
-    ref = logs.get("reference.x_desired")
+    ref = logs.get("reference.x_desired", logs.get("virtual_slave.x_v"))
+    t_ref = logs.get("reference.x_desired.time", logs.get("virtual_slave.x_v.time"))
     if state is None or len(state) == 0:
         return written
 
@@ -61,7 +62,6 @@ def write_plots(out_dir: Path, logs: dict[str, np.ndarray], scenario) -> list[Pa
     fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
     for i, name in enumerate("xyz"):
         if ref is not None and len(ref):
-            t_ref = logs["reference.x_desired.time"]
             axes[i].plot(t_ref, ref[:, i], color="tab:red", label="reference")
         axes[i].plot(t_state, state[:, 4 + i], color="tab:blue", label="vehicle")
         axes[i].set_ylabel(f"{name} [m]")
@@ -78,6 +78,87 @@ def write_plots(out_dir: Path, logs: dict[str, np.ndarray], scenario) -> list[Pa
     axes[-1].set_xlabel("t [s]")
     path = Path(out_dir) / "tracking.png"
     fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    written.append(path)
+    return written
+
+
+def write_teleoperation_plots(out_dir: Path, logs: dict[str, np.ndarray]) -> list[Path]:
+    """Writes ``teleop_x.png``, ``teleop_y.png``, ``teleop_z.png`` in the manner of the paper's
+    Figs. 10-12 (position and velocity of the virtual slave and of the vehicle; haptic state,
+    attractive, repulsive and feedback forces) and ``energy.png`` (tank energy, port powers)."""
+    written = []
+    if "virtual_slave.x_v" not in logs:
+        return written
+    t_state = logs["plant.vehicle_state.time"]
+    state = logs["plant.vehicle_state"]
+    t_v = logs["virtual_slave.x_v.time"]
+    for axis, name in enumerate("xyz"):
+        fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+        axes[0].plot(
+            t_v, logs["virtual_slave.x_v"][:, axis], color="tab:red", label="virtual slave"
+        )
+        axes[0].plot(t_state, state[:, 4 + axis], color="tab:blue", label="vehicle")
+        axes[0].set_ylabel(f"{name} [m]")
+        axes[0].legend(loc="upper right")
+        axes[1].plot(t_v, logs["virtual_slave.v_v"][:, axis], color="tab:red")
+        axes[1].plot(t_state, state[:, 10 + axis], color="tab:blue")
+        axes[1].set_ylabel(f"v_{name} [m/s]")
+        ax = axes[2]
+        ax.plot(
+            logs["operator.haptic_on.time"],
+            logs["operator.haptic_on"][:, 0],
+            color="red",
+            label="haptic on",
+        )
+        ax.plot(
+            logs["vision_force.F_attractive.time"],
+            logs["vision_force.F_attractive"][:, axis],
+            color="green",
+            label="attractive",
+        )
+        ax.plot(
+            logs["vision_force.F_repulsive.time"],
+            logs["vision_force.F_repulsive"][:, axis],
+            color="purple",
+            label="repulsive",
+        )
+        ax.plot(
+            logs["master_controller.f_f.time"],
+            logs["master_controller.f_f"][:, axis],
+            color="tab:blue",
+            label="feedback f_f",
+        )
+        ax.set_ylabel(f"F_{name} [N]")
+        ax.legend(loc="upper right", ncol=4, fontsize=8)
+        for a in axes:
+            a.grid(alpha=0.3)
+            for boundary in (4.0, 29.5, 33.0, 40.5):
+                a.axvline(boundary, color="0.5", lw=0.8, ls=":")
+        axes[-1].set_xlabel("t [s]")
+        path = Path(out_dir) / f"teleop_{name}.png"
+        fig.savefig(path, dpi=100, bbox_inches="tight")
+        plt.close(fig)
+        written.append(path)
+
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    axes[0].plot(
+        logs["passivity_supervisor.tank_energy.time"],
+        logs["passivity_supervisor.tank_energy"][:, 0],
+        label="tank T",
+    )
+    axes[0].set_ylabel("energy [J]")
+    axes[0].legend(loc="upper right")
+    powers = logs["virtual_slave.port_powers"]
+    for k, label in enumerate(["master", "coupling", "vision"]):
+        axes[1].plot(logs["virtual_slave.port_powers.time"], powers[:, k], label=label)
+    axes[1].set_ylabel("port power [W]")
+    axes[1].set_xlabel("t [s]")
+    axes[1].legend(loc="upper right", ncol=3)
+    for a in axes:
+        a.grid(alpha=0.3)
+    path = Path(out_dir) / "energy.png"
+    fig.savefig(path, dpi=100, bbox_inches="tight")
     plt.close(fig)
     written.append(path)
     return written

@@ -55,7 +55,13 @@ def collect_logs(built: BuiltDiagram, root_context) -> dict[str, np.ndarray]:
     return logs
 
 
-def compute_metrics(logs: dict[str, np.ndarray], *, duration_s: float, wall_time_s: float) -> dict:
+def compute_metrics(
+    logs: dict[str, np.ndarray],
+    *,
+    duration_s: float,
+    wall_time_s: float,
+    scenario: Scenario | None = None,
+) -> dict:
     """Figures of a run from its logs.
 
     - ``duration_s``: simulated time reached, s; ``wall_time_s``; ``real_time_factor``
@@ -64,7 +70,10 @@ def compute_metrics(logs: dict[str, np.ndarray], *, duration_s: float, wall_time
       obstacle or wall (SceneGraph; the floor is excluded — the vehicle takes off from and lands
       on it); ``collisions``: number of clearance updates (100 Hz by default) with penetration.
     - ``tracking_rms_m`` / ``tracking_max_m``: RMS and maximum of ``|p_WB - x_desired|`` over
-      the logged samples.
+      the logged samples (x_desired: the scripted reference or the virtual slave's x_v).
+    - teleoperation runs: ``final_target_distance_m`` (vehicle centre to the target plate's
+      centre at the end), ``tank_min_J`` / ``tank_floor_J`` (the supervisor's tank energy minimum
+      and its floor epsilon), ``max_repulsive_force_N``, ``max_feedback_force_N``.
     """
     metrics = {
         "duration_s": float(duration_s),
@@ -76,12 +85,27 @@ def compute_metrics(logs: dict[str, np.ndarray], *, duration_s: float, wall_time
         metrics["min_clearance_m"] = float(clearance[:, 1].min())
         metrics["collisions"] = int(clearance[-1, 2])
     state = logs.get("plant.vehicle_state")
-    ref = logs.get("reference.x_desired")
+    ref = logs.get("reference.x_desired", logs.get("virtual_slave.x_v"))
     if state is not None and ref is not None and len(state) and len(ref):
         n = min(len(state), len(ref))
         err = np.linalg.norm(state[:n, 4:7] - ref[:n], axis=1)
         metrics["tracking_rms_m"] = float(np.sqrt(np.mean(err**2)))
         metrics["tracking_max_m"] = float(err.max())
+    if scenario is not None and state is not None and len(state) and scenario.target.enabled:
+        if "virtual_slave.x_v" in logs:
+            target = np.asarray(scenario.target.position_m)
+            metrics["final_target_distance_m"] = float(np.linalg.norm(state[-1, 4:7] - target))
+    tank = logs.get("passivity_supervisor.tank_energy")
+    if tank is not None and len(tank):
+        metrics["tank_min_J"] = float(tank.min())
+        if scenario is not None:
+            metrics["tank_floor_J"] = float(scenario.passivity.min_energy_J)
+    for key, name in (
+        ("vision_force.F_repulsive", "max_repulsive_force_N"),
+        ("master_controller.f_f", "max_feedback_force_N"),
+    ):
+        if key in logs and len(logs[key]):
+            metrics[name] = float(np.linalg.norm(logs[key], axis=1).max())
     return metrics
 
 
@@ -168,16 +192,17 @@ def run(
 
     logs = collect_logs(built, context)
     write_logs(out, built, logs)
-    metrics = compute_metrics(logs, duration_s=reached, wall_time_s=wall)
+    metrics = compute_metrics(logs, duration_s=reached, wall_time_s=wall, scenario=scenario)
     metrics["status"] = "completed" if error is None else "failed"
     if error is not None:
         metrics["stopped_at_s"] = reached
         metrics["error"] = error
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
     if scenario.logging.plots:
-        from hapticnav.plots import write_plots
+        from hapticnav.plots import write_plots, write_teleoperation_plots
 
         write_plots(out, logs, scenario)
+        write_teleoperation_plots(out, logs)
     if error is not None:
         raise RunFailed(f"simulation stopped at t = {reached:.3f} s: {error}; logs in {out}")
     return RunResult(out_dir=out, metrics=metrics, logs=logs)

@@ -32,6 +32,13 @@ from hapticnav.errors import (
     check_range,
     check_vector,
 )
+from hapticnav.perception.occupancy import OccupancyParams
+from hapticnav.teleop.channel import ChannelParams
+from hapticnav.teleop.forcefield import VisionForceParams
+from hapticnav.teleop.haptic import HapticDeviceParams, MasterParams
+from hapticnav.teleop.operator_model import OperatorParams
+from hapticnav.teleop.tank import PassivityParams
+from hapticnav.teleop.virtual_slave import VirtualSlaveParams
 
 #: The repository root: ``package://hapticnav/`` points here (models/, scenarios/).
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent
@@ -227,8 +234,12 @@ class Scenario:
     duration_s: float = 50.0
     # Seed of every random process (noise, packet loss).
     random_seed: int = 0
-    # Where the vehicle's reference comes from: "scripted" (take-off, loop, landing).
-    reference_source: str = "scripted"
+    # Where the vehicle's reference comes from: "teleoperation" (operator -> haptic master ->
+    # channel -> virtual slave, the paper's Fig. 9) or "scripted" (take-off, loop, landing).
+    reference_source: str = "teleoperation"
+    # The map the vision force reads: "ground_truth" (the scenario's obstacles voxelised into
+    # OBSTACLE cubes and the target cube; the oracle for tests and ablations).
+    map_source: str = "ground_truth"
     # The room.
     room: Room = field(default_factory=Room)
     # Obstacles welded to the world.
@@ -243,6 +254,22 @@ class Scenario:
     low_level_controller: LowLevelControllerParams = field(default_factory=LowLevelControllerParams)
     # The scripted reference (reference_source: scripted).
     scripted_reference: ScriptedReferenceParams = field(default_factory=ScriptedReferenceParams)
+    # The scripted human operator (reference_source: teleoperation).
+    operator: OperatorParams = field(default_factory=OperatorParams)
+    # The haptic master device (Omega.6-like).
+    haptic_device: HapticDeviceParams = field(default_factory=HapticDeviceParams)
+    # The master controller: v* = alpha p_m, f_f = k_f (v_v / alpha - p_m).
+    master: MasterParams = field(default_factory=MasterParams)
+    # The master <-> slave link (delay, jitter, loss).
+    channel: ChannelParams = field(default_factory=ChannelParams)
+    # The virtual slave, eq. (2). Its initial position is the vehicle's (the field is ignored).
+    virtual_slave: VirtualSlaveParams = field(default_factory=VirtualSlaveParams)
+    # The passivity supervisor (energy tank).
+    passivity: PassivityParams = field(default_factory=PassivityParams)
+    # The virtual force field, eq. (1).
+    vision_force: VisionForceParams = field(default_factory=VisionForceParams)
+    # The occupancy map's cubes (used by the ground-truth map source).
+    occupancy: OccupancyParams = field(default_factory=OccupancyParams)
     # Logging and outputs.
     logging: LoggingParams = field(default_factory=LoggingParams)
 
@@ -261,6 +288,23 @@ class Scenario:
         if not isinstance(self.random_seed, int) or self.random_seed < 0:
             raise ConfigError(f"random_seed: got {self.random_seed!r}; allowed: an integer >= 0")
         check_choice("reference_source", self.reference_source, REFERENCE_SOURCES)
+        check_choice("map_source", self.map_source, MAP_SOURCES)
+        for name in (
+            "operator",
+            "haptic_device",
+            "master",
+            "channel",
+            "virtual_slave",
+            "passivity",
+            "vision_force",
+        ):
+            getattr(self, name).validate(name)
+        if self.passivity.rate_hz != self.virtual_slave.rate_hz:
+            raise ConfigError(
+                f"passivity.rate_hz: got {self.passivity.rate_hz!r}; allowed: equal to "
+                f"virtual_slave.rate_hz = {self.virtual_slave.rate_hz!r}"
+            )
+        check_positive("occupancy.cube_size_m", self.occupancy.cube_size_m)
 
         room = self.room
         check_vector("room.size_m", room.size_m, 3)
@@ -408,7 +452,9 @@ class Scenario:
 
 
 #: Allowed values of Scenario.reference_source.
-REFERENCE_SOURCES = ("scripted",)
+REFERENCE_SOURCES = ("teleoperation", "scripted")
+#: Allowed values of Scenario.map_source.
+MAP_SOURCES = ("ground_truth",)
 
 
 # --------------------------------------------------------------------------------------------

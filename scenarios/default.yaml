@@ -4,7 +4,10 @@
 # hapticnav/scenario.py (the paper's numbers where the paper gives them).
 duration_s: 50.0
 random_seed: 0
-reference_source: scripted
+# The paper's Fig. 9 loop: the scripted operator steers the virtual slave through the haptic
+# master; the field of the ground-truth map acts on the virtual slave and is felt at the hand.
+reference_source: teleoperation
+map_source: ground_truth
 room:
   size_m: [9.0, 7.0, 3.0]
 obstacles:
@@ -26,6 +29,31 @@ target:
   image: package://hapticnav/models/textures/target.png
   position_m: [4.49, 0.4, 1.2]
   rpy_deg: [0.0, 0.0, 180.0]
-  size_m: [0.6, 0.6]
+  size_m: [1.0, 1.0]
 vehicle:
   initial_position_m: [-3.5, 0.0, 0.1]
+# The paper's four periods (Experiments; Figs. 10-12). Hand targets p_des are in the master's
+# workspace frame (aligned with W), m; the master maps them to v* = alpha p_m with
+# alpha = 12.5 1/s (1 m/s over the 80 mm workspace), so 0.02 m asks for 0.25 m/s.
+operator:
+  segments:
+    # Take-off (before the inspection).
+    - {t_start_s: 0.5, t_end_s: 4.0, hand_on: true, haptic_on: true,
+       p_des_start_m: [0.0, 0.0, 0.02], p_des_end_m: [0.0, 0.0, 0.02]}
+    # Period 1 (4-29.5 s): shared inspection with haptic feedback on.
+    - {t_start_s: 4.0, t_end_s: 10.0, hand_on: true, haptic_on: true,
+       p_des_start_m: [0.0, -0.02, 0.0], p_des_end_m: [0.0, -0.02, 0.0]}
+    - {t_start_s: 10.0, t_end_s: 17.0, hand_on: true, haptic_on: true,
+       p_des_start_m: [0.02, 0.0, 0.0], p_des_end_m: [0.02, 0.0, 0.0]}
+    - {t_start_s: 17.0, t_end_s: 24.0, hand_on: true, haptic_on: true,
+       p_des_start_m: [0.0, 0.032, 0.0], p_des_end_m: [0.0, 0.032, 0.0]}
+    - {t_start_s: 24.0, t_end_s: 29.5, hand_on: true, haptic_on: true,
+       p_des_start_m: [0.028, 0.0, 0.0], p_des_end_m: [0.028, 0.0, 0.0]}
+    # Period 2 (29.5-33 s): hover, hands off, haptic off; the field still acts.
+    - {t_start_s: 29.5, t_end_s: 33.0, hand_on: false, haptic_on: false,
+       p_des_start_m: [0.0, 0.0, 0.0], p_des_end_m: [0.0, 0.0, 0.0]}
+    # Period 3 (33-40.5 s): piloted close to the cylinder, into the target's attractive area.
+    - {t_start_s: 33.0, t_end_s: 40.5, hand_on: true, haptic_on: true,
+       p_des_start_m: [0.012, 0.0, 0.0], p_des_end_m: [0.012, 0.0, 0.0]}
+    # Period 4 (40.5-50 s): no human input (no segment): the field alone brings the vehicle to
+    # the target and stops it at the safety distance (0.5 m).

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hapticnav.perception._schema import yaml_schema
 from hapticnav.perception._validation import as_points, as_pose, positive, positive_int
 
 #: Paper camera (section "System Overview"/"Experiments"): 752 x 480 px, 71 x 49 deg FOV.
@@ -222,3 +223,83 @@ def pixel_rays_W(intrinsics: CameraIntrinsics, X_WC, pixels) -> tuple[np.ndarray
     d_W = d_C @ X[:3, :3].T
     d_W /= np.linalg.norm(d_W, axis=1, keepdims=True)
     return X[:3, 3].copy(), d_W
+
+
+#: Highest camera rate, Hz (paper, "Camera Model": the camera delivers up to 87 fps).
+MAX_CAMERA_RATE_HZ = 87.0
+
+
+@yaml_schema
+@dataclass
+class CameraParams:
+    """The forward camera of the vehicle (scenario ``camera``; plain data, no Drake).
+
+    Paper, "Camera Model" / "Experiments": a monocular 752 x 480 px camera with a 71 x 49 deg
+    field of view, up to 87 fps. :meth:`intrinsics` gives the ideal pinhole model the Drake
+    camera is built from (``hapticnav.systems.camera.AddCamera``).
+    """
+
+    # Frame rate in Hz (images rendered and processed per second); 0 < rate <= 87 (paper).
+    rate_hz: float = 30.0
+    # Image width in px (paper: 752).
+    width_px: int = PAPER_WIDTH_PX
+    # Image height in px (paper: 480).
+    height_px: int = PAPER_HEIGHT_PX
+    # Full horizontal field of view in degrees (paper: 71).
+    fov_x_deg: float = PAPER_FOV_X_DEG
+    # Full vertical field of view in degrees (paper: 49).
+    fov_y_deg: float = PAPER_FOV_Y_DEG
+    # Also render a depth image (float32, m). Off by default: depth adds ~5 ms per frame and
+    # the perception uses the colour image only.
+    depth: bool = False
+    # Near and far clipping planes of the colour camera, m.
+    clip_near_m: float = 0.05
+    clip_far_m: float = 30.0
+    # Valid range of the depth image, m (outside: 0 / inf as Drake encodes it).
+    depth_min_m: float = 0.1
+    depth_max_m: float = 10.0
+
+    def intrinsics(self) -> CameraIntrinsics:
+        """The ideal pinhole intrinsics (:meth:`CameraIntrinsics.from_fov`) of this camera."""
+        return CameraIntrinsics.from_fov(
+            self.width_px, self.height_px, self.fov_x_deg, self.fov_y_deg
+        )
+
+    def validate(self, prefix: str = "camera") -> None:
+        """Check every value; raises ConfigError naming ``prefix.field``, value and range."""
+        from hapticnav.errors import ConfigError
+
+        def fail(name, value, allowed):
+            raise ConfigError(f"{prefix}.{name}: got {value!r}; allowed: {allowed}")
+
+        def number(name):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                fail(name, value, "a number")
+            if not math.isfinite(value):
+                fail(name, value, "a finite number")
+            return float(value)
+
+        if not 0.0 < number("rate_hz") <= MAX_CAMERA_RATE_HZ:
+            fail("rate_hz", self.rate_hz, f"0 < value <= {MAX_CAMERA_RATE_HZ} (paper: 87 fps)")
+        for name in ("width_px", "height_px"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not 8 <= value <= 8192:
+                fail(name, value, "an integer, 8 <= value <= 8192")
+        for name in ("fov_x_deg", "fov_y_deg"):
+            if not 0.0 < number(name) < 180.0:
+                fail(name, getattr(self, name), "0 < value < 180 (degrees)")
+        if not isinstance(self.depth, bool):
+            fail("depth", self.depth, "true or false")
+        if not number("clip_near_m") > 0.0:
+            fail("clip_near_m", self.clip_near_m, "a number > 0")
+        if not number("clip_far_m") > self.clip_near_m:
+            fail("clip_far_m", self.clip_far_m, f"a number > clip_near_m ({self.clip_near_m})")
+        if not number("depth_min_m") >= self.clip_near_m:
+            fail("depth_min_m", self.depth_min_m, f"a number >= clip_near_m ({self.clip_near_m})")
+        if not self.depth_min_m < number("depth_max_m") <= self.clip_far_m:
+            fail(
+                "depth_max_m",
+                self.depth_max_m,
+                f"depth_min_m ({self.depth_min_m}) < value <= clip_far_m ({self.clip_far_m})",
+            )

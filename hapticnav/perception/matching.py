@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from hapticnav.perception._schema import yaml_schema
 from hapticnav.perception._validation import (
     non_negative,
     positive,
@@ -43,6 +44,7 @@ RANSAC_METHODS = {
 }
 
 
+@yaml_schema
 @dataclass
 class MatchParams:
     """Parameters of :func:`match_keyframes` (all pixel quantities at full resolution)."""

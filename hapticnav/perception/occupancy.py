@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hapticnav.perception._schema import yaml_schema
 from hapticnav.perception._validation import (
     as_points,
     as_vector,
@@ -51,6 +52,7 @@ class CubeState(enum.IntEnum):
     TARGET = 4  # the cube of the localised target: attracts the vehicle
 
 
+@yaml_schema
 @dataclass
 class OccupancyParams:
     """Parameters of :class:`OccupancyMap`."""

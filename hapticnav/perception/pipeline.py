@@ -28,12 +28,15 @@ wraps it.
 
 from __future__ import annotations
 
+import math
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from hapticnav.errors import ConfigError
+from hapticnav.perception._schema import validate_dataclass, yaml_schema
 from hapticnav.perception._validation import (
     as_gray_image,
     as_pose,
@@ -59,6 +62,7 @@ from hapticnav.perception.triangulation import (
 )
 
 
+@yaml_schema
 @dataclass
 class CornerParams:
     """Shi-Tomasi corner extraction of every frame (see :func:`detect_corners`)."""
@@ -79,6 +83,7 @@ class CornerParams:
         self.downscale = positive_int(self.downscale, "downscale")
 
 
+@yaml_schema
 @dataclass
 class KeyframeParams:
     """Keyframe buffer and pair selection (see :class:`KeyframeBuffer`)."""
@@ -96,6 +101,7 @@ class KeyframeParams:
     bootstrap_baseline_m: float = 0.05
 
 
+@yaml_schema
 @dataclass
 class PerceptionParams:
     """All parameters of :class:`PerceptionPipeline` (every sub-block with paper defaults)."""
@@ -139,6 +145,42 @@ class PerceptionParams:
             raise ValueError(
                 f"target_ray_pixel must be 'center' or 'centroid'; got {self.target_ray_pixel!r}"
             )
+
+    def validate(self, prefix: str = "perception") -> None:
+        """Check every value (e.g. after ``yaml_load_typed``, which bypasses ``__post_init__``).
+
+        Raises:
+            ConfigError: naming the dotted field (``prefix`` + field path), the value and what
+                is allowed, e.g. ``perception.occupancy.cube_size_m: got -0.1; allowed: a
+                finite number > 0``.
+        """
+        validate_dataclass(self, prefix)
+        k = self.keyframes
+        checks = (
+            (
+                "capacity",
+                k.capacity,
+                k.capacity >= 2 and not isinstance(k.capacity, bool),
+                "an integer >= 2",
+            ),
+            ("baseline_min_m", k.baseline_min_m, k.baseline_min_m > 0, "a number > 0"),
+            (
+                "baseline_max_m",
+                k.baseline_max_m,
+                k.baseline_max_m > k.baseline_min_m,
+                f"a number > baseline_min_m ({k.baseline_min_m}), inf allowed",
+            ),
+            ("max_candidates", k.max_candidates, k.max_candidates >= 1, "an integer >= 1"),
+            (
+                "bootstrap_baseline_m",
+                k.bootstrap_baseline_m,
+                0 < k.bootstrap_baseline_m < k.baseline_min_m,
+                f"0 < value < baseline_min_m ({k.baseline_min_m})",
+            ),
+        )
+        for name, value, ok, allowed in checks:
+            if not ok or math.isnan(value) or (name != "baseline_max_m" and math.isinf(value)):
+                raise ConfigError(f"{prefix}.keyframes.{name}: got {value!r}; allowed: {allowed}")
 
 
 @dataclass

@@ -16,11 +16,12 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
+from hapticnav.perception._schema import yaml_schema
 from hapticnav.perception._validation import (
     as_gray_image,
     as_vector,
@@ -31,6 +32,7 @@ from hapticnav.perception._validation import (
 )
 
 
+@yaml_schema
 @dataclass
 class TargetParams:
     """Parameters of :class:`TargetDetector`."""
@@ -43,7 +45,7 @@ class TargetParams:
     # The target image is described at these scales (a "collection of images of the desired
     # target", paper): ORB's own pyramid covers a 1.2^7 ~ 3.6x range per scale, so 0.5 extends
     # detection to targets seen ~2x farther. Keypoints are mapped back to full-scale pixels.
-    target_scales: tuple[float, ...] = (1.0, 0.5)
+    target_scales: list[float] = field(default_factory=lambda: [1.0, 0.5])
     # Keypoints extracted from each camera image.
     scene_features: int = 1000
     # ORB pyramid levels and scale factor (scale invariance range 1.2^7 ~ 3.6).
@@ -56,12 +58,12 @@ class TargetParams:
     # RANSAC homography inlier threshold, px.
     ransac_reprojection_px: float = 4.0
     # Identification threshold on the homography inliers (identified when inliers exceed it).
-    # None = derived from the target's keypoint count: max(min_inliers_floor,
+    # 0 = automatic: derived from the target's keypoint count: max(min_inliers_floor,
     # ceil(min_inlier_fraction * n_target_keypoints)). The paper uses 20 for ~30 target
     # features (2/3), with SURF/BRIEF on a small logo; ORB extracts hundreds of keypoints on a
     # textured target and far fewer survive at a distance, hence a lower fraction with a floor
     # that random matches in a target-free image essentially never reach.
-    min_inliers: int | None = None
+    min_inliers: int = 0
     min_inlier_fraction: float = 0.05
     min_inliers_floor: int = 15
     # The projected target outline must cover at least this many pixels (area, px^2) ...
@@ -78,7 +80,7 @@ class TargetParams:
         if not float(self.orb_scale_factor) > 1.0:
             raise ValueError(f"orb_scale_factor must be > 1; got {self.orb_scale_factor}")
         self.orb_fast_threshold = positive_int(self.orb_fast_threshold, "orb_fast_threshold")
-        self.target_scales = tuple(float(x) for x in self.target_scales)
+        self.target_scales = [float(x) for x in self.target_scales]
         if not self.target_scales or any(not (0.0 < x <= 1.0) for x in self.target_scales):
             raise ValueError(f"target_scales must be values in (0, 1]; got {self.target_scales}")
         if not (0.0 < float(self.ratio) <= 1.0):
@@ -86,10 +88,12 @@ class TargetParams:
         self.ransac_reprojection_px = positive(
             self.ransac_reprojection_px, "ransac_reprojection_px"
         )
-        if self.min_inliers is not None:
-            self.min_inliers = positive_int(self.min_inliers, "min_inliers")
-            if self.min_inliers < 4:
-                raise ValueError(f"min_inliers must be >= 4 (homography); got {self.min_inliers}")
+        if isinstance(self.min_inliers, bool) or not isinstance(self.min_inliers, int):
+            raise ValueError(f"min_inliers must be 0 (automatic) or >= 4; got {self.min_inliers!r}")
+        if self.min_inliers != 0 and self.min_inliers < 4:
+            raise ValueError(
+                f"min_inliers must be 0 (automatic) or >= 4 (homography); got {self.min_inliers}"
+            )
         if not (0.0 <= float(self.min_inlier_fraction) <= 1.0):
             raise ValueError(
                 f"min_inlier_fraction must be in [0, 1]; got {self.min_inlier_fraction}"
@@ -202,7 +206,7 @@ class TargetDetector:
         )
         self._target_center = np.array([(width - 1) / 2.0, (height - 1) / 2.0])
         self.n_target_keypoints = n_full_scale
-        if p.min_inliers is not None:
+        if p.min_inliers != 0:
             self.threshold = p.min_inliers
         else:
             self.threshold = max(
@@ -261,6 +265,7 @@ class TargetDetector:
         )
 
 
+@yaml_schema
 @dataclass
 class LocalizerParams:
     """Parameters of :class:`TargetLocalizer`."""

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hapticnav.perception._schema import yaml_schema
 from hapticnav.perception._validation import as_points, as_pose, non_negative, positive
 
 
@@ -45,6 +46,7 @@ class Triangulation:
         return len(self.points_W)
 
 
+@yaml_schema
 @dataclass
 class TriangulationFilter:
     """Rejection thresholds of :func:`filter_points`."""

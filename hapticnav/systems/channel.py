@@ -1,0 +1,92 @@
+"""The ``channel``: the master <-> slave link (delay, jitter, loss), both directions."""
+
+from __future__ import annotations
+
+from pydrake.systems.framework import LeafSystem
+
+from hapticnav.teleop.channel import ChannelModel, ChannelParams
+
+
+class Channel(LeafSystem):
+    """Sampled, delayed, lossy link carrying ``v*`` and energy packets m->s, ``v_v`` s->m.
+
+    .. pydrake_system::
+
+        name: channel
+        input_ports:
+        - v_star_in
+        - v_v_in
+        - energy_packet_in (optional)
+        output_ports:
+        - v_star_out
+        - v_v_out
+        - energy_packet_out
+        - energy_in_transit
+        - energy_lost
+
+    At each tick (period ``1 / params.rate_hz``, default 1 kHz) both directions sample their
+    inputs into one packet each; a packet arrives after ``k = round(delay_s * rate_hz)`` ticks
+    plus a uniform jitter of ``0 .. round(jitter_s * rate_hz)`` ticks, or is lost with
+    probability ``loss_probability`` (seeded, reproducible). See
+    :mod:`hapticnav.teleop.channel` for the exact rules. In short:
+
+    - ``v_star_in`` -> ``v_star_out`` (3, m/s) and ``v_v_in`` -> ``v_v_out`` (3, m/s): the newest
+      arrived sample, held on loss (zero-order hold), never NaN; before the first packet
+      arrives, the first sample (handshake), so no jump from zero.
+    - ``energy_packet_in`` (1, optional): the master's *cumulative* metered energy, J;
+      unconnected = no energy is sent.
+    - ``energy_packet_out`` (1): cumulative energy delivered, J; increments only when a packet
+      with energy arrives (held values deliver nothing, lost packets' energy is lost).
+    - ``energy_in_transit`` (1): energy in packets on their way, J.
+    - ``energy_lost`` (1): cumulative energy in lost packets, J. Ledger:
+      ``sent = energy_packet_out + energy_in_transit + energy_lost`` exactly.
+
+    With the default zero delay, the output after the tick at ``t`` is the input at ``t``.
+
+    Args:
+        params: rate, delay, jitter, loss, seed (scenario ``channel``).
+    """
+
+    def __init__(self, *, params: ChannelParams):
+        super().__init__()
+        self.set_name("channel")
+        self._model = ChannelModel(params)
+        self._v_star_in = self.DeclareVectorInputPort("v_star_in", 3)
+        self._v_v_in = self.DeclareVectorInputPort("v_v_in", 3)
+        self._energy_in = self.DeclareVectorInputPort("energy_packet_in", 1)
+        self._buffer = self.DeclareDiscreteState(self._model.initial_state())
+        self._v_star_out = self.DeclareDiscreteState(3)
+        self._v_v_out = self.DeclareDiscreteState(3)
+        self._delivered = self.DeclareDiscreteState(1)
+        self._transit = self.DeclareDiscreteState(1)
+        self._lost = self.DeclareDiscreteState(1)
+        self.DeclareStateOutputPort("v_star_out", self._v_star_out)
+        self.DeclareStateOutputPort("v_v_out", self._v_v_out)
+        self.DeclareStateOutputPort("energy_packet_out", self._delivered)
+        self.DeclareStateOutputPort("energy_in_transit", self._transit)
+        self.DeclareStateOutputPort("energy_lost", self._lost)
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            period_sec=1.0 / params.rate_hz, offset_sec=0.0, update=self._update
+        )
+        # The same step on demand (CalcForcedDiscreteVariableUpdate), e.g. in tests.
+        self.DeclareForcedDiscreteUpdateEvent(self._update)
+
+    @property
+    def model(self) -> ChannelModel:
+        """The wrapped maths."""
+        return self._model
+
+    def _update(self, context, discrete_state):
+        model = self._model
+        x = discrete_state.get_mutable_vector(self._buffer).get_mutable_value()
+        energy = 0.0
+        if self._energy_in.HasValue(context):
+            energy = self._energy_in.Eval(context)[0]
+        else:
+            energy = model.energy_sent(x)
+        model.step(x, self._v_star_in.Eval(context), self._v_v_in.Eval(context), energy)
+        discrete_state.get_mutable_vector(self._v_star_out).set_value(model.v_star_out(x))
+        discrete_state.get_mutable_vector(self._v_v_out).set_value(model.v_v_out(x))
+        discrete_state.get_mutable_vector(self._delivered)[0] = model.energy_delivered(x)
+        discrete_state.get_mutable_vector(self._transit)[0] = model.energy_in_transit(x)
+        discrete_state.get_mutable_vector(self._lost)[0] = model.energy_lost(x)

@@ -1,0 +1,101 @@
+"""The ``master_controller``: velocity command, force feedback and the master's energy meter."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+from hapticnav.teleop.haptic import MasterLaw, MasterParams
+
+
+class MasterController(LeafSystem):
+    """Position-to-velocity master law with position-error force feedback.
+
+    .. pydrake_system::
+
+        name: master_controller
+        input_ports:
+        - p_m
+        - v_m
+        - v_v
+        - clutch_engaged (optional)
+        - haptic_on (optional)
+        output_ports:
+        - v_star
+        - f_f
+        - energy_packet
+
+    Paper, The Master System, with ``alpha = v_max / p_max`` (DESIGN.md)::
+
+        v* = alpha p_m   (0 while the clutch is released)
+        f_f = sat_{f_max}( k_f (v_v / alpha - p_m) )
+
+    and the master side's energy meter for the slave's tank (DESIGN.md section 1)::
+
+        E_sent += h ( max(-f_f,displayed . v_m, 0) + P_budget engaged )
+
+    i.e. the work the operator does against the displayed feedback (the energy entering the
+    master controller through the device) plus an optional bounded power budget.
+
+    - ``p_m``, ``v_m`` (3 each): the device's handle position (m) and velocity (m/s).
+    - ``v_v`` (3): the virtual slave's velocity as received over the channel, m/s.
+    - ``clutch_engaged`` (1, optional): below 0.5 the command is zero; unconnected = engaged.
+    - ``haptic_on`` (1, optional): below 0.5 the feedback is not displayed, so no work is
+      metered through it; unconnected = on. (``f_f`` is output either way.)
+    - ``v_star`` (3): the velocity command, m/s (held between ticks).
+    - ``f_f`` (3): the feedback force, N (held between ticks).
+    - ``energy_packet`` (1): cumulative energy sent to the slave side, J (non-decreasing; the
+      channel cuts it into packets, see :mod:`hapticnav.teleop.channel`).
+
+    Args:
+        params: gains, limits, rate (scenario ``master``).
+    """
+
+    def __init__(self, *, params: MasterParams):
+        super().__init__()
+        self.set_name("master_controller")
+        self._law = MasterLaw(params)
+        self._p_m = self.DeclareVectorInputPort("p_m", 3)
+        self._v_m = self.DeclareVectorInputPort("v_m", 3)
+        self._v_v = self.DeclareVectorInputPort("v_v", 3)
+        self._clutch = self.DeclareVectorInputPort("clutch_engaged", 1)
+        self._haptic_on = self.DeclareVectorInputPort("haptic_on", 1)
+        self._v_star = self.DeclareDiscreteState(3)
+        self._f_f = self.DeclareDiscreteState(3)
+        self._energy = self.DeclareDiscreteState(1)
+        self.DeclareStateOutputPort("v_star", self._v_star)
+        self.DeclareStateOutputPort("f_f", self._f_f)
+        self.DeclareStateOutputPort("energy_packet", self._energy)
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            period_sec=1.0 / params.rate_hz, offset_sec=0.0, update=self._update
+        )
+        # The same step on demand (CalcForcedDiscreteVariableUpdate), e.g. in tests.
+        self.DeclareForcedDiscreteUpdateEvent(self._update)
+        self._vs = np.zeros(3)
+        self._ff = np.zeros(3)
+
+    @property
+    def law(self) -> MasterLaw:
+        """The wrapped maths."""
+        return self._law
+
+    def _update(self, context, discrete_state):
+        engaged = True
+        if self._clutch.HasValue(context):
+            engaged = self._clutch.Eval(context)[0] >= 0.5
+        displayed = True
+        if self._haptic_on.HasValue(context):
+            displayed = self._haptic_on.Eval(context)[0] >= 0.5
+        p_m = self._p_m.Eval(context)
+        law = self._law
+        energy = 0.0
+        if displayed:
+            f_f_now = context.get_discrete_state(self._f_f).get_value()
+            energy = law.metered_energy(f_f_now, self._v_m.Eval(context), engaged)
+        elif engaged:
+            energy = law.budget * law.h
+        law.velocity_command(p_m, engaged, self._vs)
+        law.feedback_force(p_m, self._v_v.Eval(context), self._ff)
+        discrete_state.get_mutable_vector(self._v_star).set_value(self._vs)
+        discrete_state.get_mutable_vector(self._f_f).set_value(self._ff)
+        discrete_state.get_mutable_vector(self._energy)[0] += energy

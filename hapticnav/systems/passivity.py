@@ -1,0 +1,137 @@
+"""The ``passivity_supervisor``: the virtual slave's energy tank."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from hapticnav.errors import ConfigError
+from hapticnav.teleop.tank import EnergyTank, PassivityParams
+from hapticnav.teleop.virtual_slave import VirtualSlaveDynamics, VirtualSlaveParams
+
+
+class PassivitySupervisor(LeafSystem):
+    """Energy tank that meters every port of the virtual slave and scales the active forces.
+
+    .. pydrake_system::
+
+        name: passivity_supervisor
+        input_ports:
+        - v_v
+        - v_star
+        - F_c (optional)
+        - F_V (optional)
+        - energy_packet (optional)
+        - coupling_dissipation (optional)
+        output_ports:
+        - scaling
+        - tank_energy
+        - port_powers
+        - dissipated_power
+        - received_power
+        - injected_power
+        - spilled_power
+
+    The maths is :mod:`hapticnav.teleop.tank` (DESIGN.md section 1)::
+
+        T+ = min( T + h (D + D_c) + E_r - h sum_i max(P_i, 0), T_max ),   T >= epsilon
+
+    It runs at the virtual slave's rate and instants and holds its own copy of the slave's step
+    (same parameters): from the slave's pre-update velocity and the same held inputs it knows
+    the step's ``v_mid`` and every power *exactly*. ``scaling`` is the one direct-feedthrough
+    output: the factors the slave applies in the step starting now (connect it to
+    ``virtual_slave.scaling``; the slave's outputs are state, so there is no algebraic loop).
+    Every other output is state and describes the last completed step.
+
+    - ``v_v`` (3): the virtual slave's velocity (its state output), m/s.
+    - ``v_star``, ``F_c``, ``F_V`` (3 each): the same signals the virtual slave receives;
+      unconnected ``F_c`` / ``F_V`` = 0 (connect them if and only if the slave's are).
+    - ``energy_packet`` (1, optional): cumulative energy delivered by the channel, J; the
+      increase since the last tick is the received energy ``E_r``; unconnected = none.
+    - ``coupling_dissipation`` (1, optional): the coupling damper's dissipation
+      ``B_c |v_r - v_v|^2`` (W, negative values are clipped to 0); unconnected = 0.
+    - ``scaling`` (3): ``(s_master, s_coupling, s_vision)`` in [0, 1] for the current step.
+    - ``tank_energy`` (1): T, J.
+    - ``port_powers`` (3): the active ports' powers ``s_i F_i . v_mid`` over the last step, W
+      (master = ``s_m b_v v* . v_mid``, without the slave's damper).
+    - ``dissipated_power`` (1): ``D + D_c``, W. ``received_power`` (1): ``E_r / h``, W.
+      ``injected_power`` (1): ``sum_i max(P_i, 0)``, W. ``spilled_power`` (1): lost above T_max.
+      Ledger: ``T+ - T = h (dissipated + received - injected - spilled)`` to rounding.
+
+    Args:
+        params: tank parameters (scenario ``passivity``).
+        slave_params: the virtual slave's parameters (mass, damper, rate), for the exact step.
+    """
+
+    def __init__(self, *, params: PassivityParams, slave_params: VirtualSlaveParams):
+        super().__init__()
+        self.set_name("passivity_supervisor")
+        params.validate("passivity")
+        if params.rate_hz != slave_params.rate_hz:
+            raise ConfigError(
+                f"passivity.rate_hz: got {params.rate_hz!r}; allowed: equal to "
+                f"virtual_slave.rate_hz = {slave_params.rate_hz!r} (same instants, exact ledger)"
+            )
+        self._tank = EnergyTank(params, VirtualSlaveDynamics(slave_params))
+        self._v_v = self.DeclareVectorInputPort("v_v", 3)
+        self._v_star = self.DeclareVectorInputPort("v_star", 3)
+        self._F_c = self.DeclareVectorInputPort("F_c", 3)
+        self._F_V = self.DeclareVectorInputPort("F_V", 3)
+        self._packet = self.DeclareVectorInputPort("energy_packet", 1)
+        self._coupling_dissipation = self.DeclareVectorInputPort("coupling_dissipation", 1)
+        self._T = self.DeclareDiscreteState([float(params.initial_energy_J)])
+        self._seen = self.DeclareDiscreteState(1)  # cumulative packet energy credited, J
+        self._powers = self.DeclareDiscreteState(3)
+        self._dissipated = self.DeclareDiscreteState(1)
+        self._received = self.DeclareDiscreteState(1)
+        self._injected = self.DeclareDiscreteState(1)
+        self._spilled = self.DeclareDiscreteState(1)
+        self._scaling = self.DeclareVectorOutputPort("scaling", 3, self._calc_scaling)
+        self.DeclareStateOutputPort("tank_energy", self._T)
+        self.DeclareStateOutputPort("port_powers", self._powers)
+        self.DeclareStateOutputPort("dissipated_power", self._dissipated)
+        self.DeclareStateOutputPort("received_power", self._received)
+        self.DeclareStateOutputPort("injected_power", self._injected)
+        self.DeclareStateOutputPort("spilled_power", self._spilled)
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            period_sec=1.0 / params.rate_hz, offset_sec=0.0, update=self._update
+        )
+        # The same step on demand (CalcForcedDiscreteVariableUpdate), e.g. in tests.
+        self.DeclareForcedDiscreteUpdateEvent(self._update)
+        self._zero3 = np.zeros(3)
+
+    @property
+    def tank(self) -> EnergyTank:
+        """The wrapped maths."""
+        return self._tank
+
+    def _inputs(self, context):
+        F_c = self._F_c.Eval(context) if self._F_c.HasValue(context) else self._zero3
+        F_V = self._F_V.Eval(context) if self._F_V.HasValue(context) else self._zero3
+        D_c = 0.0
+        if self._coupling_dissipation.HasValue(context):
+            D_c = max(float(self._coupling_dissipation.Eval(context)[0]), 0.0)
+        seen = context.get_discrete_state(self._seen)[0]
+        E_r = 0.0
+        if self._packet.HasValue(context):
+            E_r = max(float(self._packet.Eval(context)[0]) - seen, 0.0)
+        T = context.get_discrete_state(self._T)[0]
+        return T, self._v_v.Eval(context), self._v_star.Eval(context), F_c, F_V, D_c, E_r
+
+    def _calc_scaling(self, context, output: BasicVector):
+        output.SetFromVector(self._tank.decide(*self._inputs(context)))
+
+    def _update(self, context, discrete_state):
+        T, v, v_star, F_c, F_V, D_c, E_r = self._inputs(context)
+        scaling = self._scaling.Eval(context)
+        tank = self._tank
+        T_raw, D, injected = tank.evaluate(T, v, v_star, F_c, F_V, scaling, D_c, E_r)
+        T_next, spilled = tank.account(T_raw)
+        h = tank.h
+        discrete_state.get_mutable_vector(self._T)[0] = T_next
+        discrete_state.get_mutable_vector(self._seen)[0] += E_r
+        discrete_state.get_mutable_vector(self._powers).set_value(tank.dynamics.powers)
+        discrete_state.get_mutable_vector(self._dissipated)[0] = D + D_c
+        discrete_state.get_mutable_vector(self._received)[0] = E_r / h
+        discrete_state.get_mutable_vector(self._injected)[0] = injected
+        discrete_state.get_mutable_vector(self._spilled)[0] = spilled / h

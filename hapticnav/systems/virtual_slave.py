@@ -1,0 +1,113 @@
+"""The ``virtual_slave``: the point mass whose state is the vehicle's reference."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+from hapticnav.teleop.virtual_slave import VirtualSlaveDynamics, VirtualSlaveParams
+
+
+class VirtualSlave(LeafSystem):
+    """Point mass in gravity-less, friction-less space driven by eq. (2).
+
+    .. pydrake_system::
+
+        name: virtual_slave
+        input_ports:
+        - v_star
+        - F_c (optional)
+        - F_V (optional)
+        - scaling (optional)
+        output_ports:
+        - x_v
+        - v_v
+        - kinetic_energy
+        - port_powers
+
+    Paper, The Virtual Slave::
+
+        m_v dv_v/dt = s_m b_v v* + s_c F_c + s_V F_V - b_v v_v     (= F_c + F_V + f_v^m at s = 1)
+
+    with the supervisor's scale factors ``s = (s_m, s_c, s_V)`` on the active parts of the three
+    ports (the damper ``-b_v v_v`` of ``f_v^m`` is never scaled). Integrated at
+    ``params.rate_hz`` (default 1 kHz) by the scheme of :mod:`hapticnav.teleop.virtual_slave`:
+    damper at the step midpoint, position with the new velocity; every power uses
+    ``v_mid = (v + v+) / 2`` so that ``KE+ - KE = h sum(port_powers)`` to rounding.
+
+    - ``v_star`` (3): the master's velocity command as received over the channel, m/s.
+    - ``F_c`` (3, optional): the coupling force from the low-level controller, N; unconnected
+      = 0 (a free slave).
+    - ``F_V`` (3, optional): the vision force of eq. (1), N; unconnected = 0.
+    - ``scaling`` (3, optional): the passivity supervisor's factors in [0, 1] for (master,
+      coupling, vision); unconnected = 1 (no supervisor).
+    - ``x_v``, ``v_v`` (3 each): position (m) and velocity (m/s) in W, the vehicle's reference.
+    - ``kinetic_energy`` (1): ``m_v |v_v|^2 / 2``, J.
+    - ``port_powers`` (3): over the last step, W, positive into the slave:
+      ``[f_v^m . v_mid, s_c F_c . v_mid, s_V F_V . v_mid]`` with
+      ``f_v^m = s_m b_v v* - b_v v_mid`` (the master port including its damper).
+
+    Wire it with the ``passivity_supervisor`` (same rate, same instants): the supervisor's
+    ``scaling`` output (computed from this block's state and the same inputs) feeds ``scaling``
+    here; this block's outputs are state, so there is no algebraic loop.
+
+    Args:
+        params: mass, damper, rate, initial state (scenario ``virtual_slave``).
+    """
+
+    def __init__(self, *, params: VirtualSlaveParams):
+        super().__init__()
+        self.set_name("virtual_slave")
+        self._dyn = VirtualSlaveDynamics(params)
+        self._v_star = self.DeclareVectorInputPort("v_star", 3)
+        self._F_c = self.DeclareVectorInputPort("F_c", 3)
+        self._F_V = self.DeclareVectorInputPort("F_V", 3)
+        self._scaling = self.DeclareVectorInputPort("scaling", 3)
+        v0 = np.asarray(params.initial_velocity_m_per_s, float)
+        self._x = self.DeclareDiscreteState(np.asarray(params.initial_position_m, float))
+        self._v = self.DeclareDiscreteState(v0)
+        self._ke = self.DeclareDiscreteState([self._dyn.kinetic_energy(v0)])
+        self._powers = self.DeclareDiscreteState(3)
+        self.DeclareStateOutputPort("x_v", self._x)
+        self.DeclareStateOutputPort("v_v", self._v)
+        self.DeclareStateOutputPort("kinetic_energy", self._ke)
+        self.DeclareStateOutputPort("port_powers", self._powers)
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            period_sec=1.0 / params.rate_hz, offset_sec=0.0, update=self._update
+        )
+        # The same step on demand (CalcForcedDiscreteVariableUpdate), e.g. in tests.
+        self.DeclareForcedDiscreteUpdateEvent(self._update)
+        self._zero3 = np.zeros(3)
+        self._ones3 = np.ones(3)
+        self._x_next = np.zeros(3)
+        self._v_next = np.zeros(3)
+        self._pp = np.zeros(3)
+
+    @property
+    def dynamics(self) -> VirtualSlaveDynamics:
+        """The wrapped maths."""
+        return self._dyn
+
+    def set_state(self, context, *, x_v, v_v=(0.0, 0.0, 0.0)) -> None:
+        """Sets the slave's position and velocity (and its kinetic energy) in ``context``."""
+        v_v = np.asarray(v_v, float)
+        context.get_mutable_discrete_state(self._x).SetFromVector(np.asarray(x_v, float))
+        context.get_mutable_discrete_state(self._v).SetFromVector(v_v)
+        context.get_mutable_discrete_state(self._ke).SetFromVector([self._dyn.kinetic_energy(v_v)])
+
+    def _update(self, context, discrete_state):
+        dyn = self._dyn
+        F_c = self._F_c.Eval(context) if self._F_c.HasValue(context) else self._zero3
+        F_V = self._F_V.Eval(context) if self._F_V.HasValue(context) else self._zero3
+        s = self._scaling.Eval(context) if self._scaling.HasValue(context) else self._ones3
+        forces = dyn.scaled_forces(self._v_star.Eval(context), F_c, F_V, s)
+        x = context.get_discrete_state(self._x).get_value()
+        v = context.get_discrete_state(self._v).get_value()
+        D = dyn.step(x, v, forces, self._x_next, self._v_next)
+        pp = self._pp
+        pp[:] = dyn.powers
+        pp[0] -= D
+        discrete_state.get_mutable_vector(self._x).set_value(self._x_next)
+        discrete_state.get_mutable_vector(self._v).set_value(self._v_next)
+        discrete_state.get_mutable_vector(self._ke)[0] = dyn.kinetic_energy(self._v_next)
+        discrete_state.get_mutable_vector(self._powers).set_value(pp)

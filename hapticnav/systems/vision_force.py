@@ -1,0 +1,111 @@
+"""The ``vision_force``: the virtual force field of eq. (1) from the occupancy map."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+
+from hapticnav.teleop.forcefield import ForceField, VisionForceParams
+
+_OBSTACLE = 2  # CubeState.OBSTACLE
+_TARGET = 4  # CubeState.TARGET
+
+
+def _map_model_value() -> AbstractValue:
+    """The abstract port's model: an empty ``OccupancyMap`` (or a bare object if the
+    perception package is unavailable; any object with ``centers(state)`` is accepted)."""
+    try:
+        from hapticnav.perception.occupancy import OccupancyMap
+    except ImportError:  # pragma: no cover - the perception package is part of hapticnav
+        return AbstractValue.Make(object())
+    return AbstractValue.Make(OccupancyMap())
+
+
+class VisionForce(LeafSystem):
+    """Mean sigmoid repulsion of the OBSTACLE cubes within d_t plus the TARGET's attraction.
+
+    .. pydrake_system::
+
+        name: vision_force
+        input_ports:
+        - map (optional)
+        - p_WR
+        output_ports:
+        - F_V
+        - F_repulsive
+        - F_attractive
+        - n_obstacles_acting
+
+    Eq. (1) as :mod:`hapticnav.teleop.forcefield` reads it (DESIGN.md)::
+
+        F_V = (1/n) sum_{|r_ro,i| < d_t} f_o(p_r, p_o,i) + f_T(p_r, p_T)
+
+    evaluated at ``params.rate_hz`` (default 100 Hz), vectorised over the map's cubes.
+
+    - ``map`` (abstract, optional): a ``hapticnav.perception.occupancy.OccupancyMap`` (any object
+      with ``centers(state) -> (N, 3)`` works); OBSTACLE cubes repel, the mean of the TARGET
+      cubes' centres attracts. Unconnected = an empty map (no force). The cube centres are
+      re-read when the map's ``version`` or size changes (a map without ``version`` is re-read
+      at every tick).
+    - ``p_WR`` (3): the vehicle's position in W, m.
+    - ``F_V`` (3): the total vision force, N, in W. ``F_repulsive``, ``F_attractive`` (3 each):
+      its two terms. ``n_obstacles_acting`` (1): n, the OBSTACLE cubes within d_t. All held
+      between ticks.
+
+    Args:
+        params: gains, distances and sigmoid shapes (scenario ``vision_force``).
+    """
+
+    def __init__(self, *, params: VisionForceParams):
+        super().__init__()
+        self.set_name("vision_force")
+        self._field = ForceField(params)
+        self._map = self.DeclareAbstractInputPort("map", _map_model_value())
+        self._p = self.DeclareVectorInputPort("p_WR", 3)
+        self._F = self.DeclareDiscreteState(3)
+        self._F_rep = self.DeclareDiscreteState(3)
+        self._F_att = self.DeclareDiscreteState(3)
+        self._n = self.DeclareDiscreteState(1)
+        self.DeclareStateOutputPort("F_V", self._F)
+        self.DeclareStateOutputPort("F_repulsive", self._F_rep)
+        self.DeclareStateOutputPort("F_attractive", self._F_att)
+        self.DeclareStateOutputPort("n_obstacles_acting", self._n)
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            period_sec=1.0 / params.rate_hz, offset_sec=0.0, update=self._update
+        )
+        # The same step on demand (CalcForcedDiscreteVariableUpdate), e.g. in tests.
+        self.DeclareForcedDiscreteUpdateEvent(self._update)
+        self._empty = np.zeros((0, 3))
+        self._key = None
+        self._cached = (self._empty, None)
+
+    def _query(self, occupancy):
+        # Drake may hand us a fresh clone of the same map at every tick (a ConstantValueSource's
+        # output is recomputed when time moves): reuse the arrays while the map's type, version
+        # and size are unchanged, instead of letting each clone rebuild its cache.
+        size = len(occupancy) if hasattr(occupancy, "__len__") else None
+        key = (type(occupancy), getattr(occupancy, "version", None), size)
+        if key[1] is None or key != self._key:
+            obstacles = np.asarray(occupancy.centers(_OBSTACLE), float).reshape(-1, 3)
+            targets = np.asarray(occupancy.centers(_TARGET), float).reshape(-1, 3)
+            target = targets.mean(axis=0) if len(targets) else None
+            self._key, self._cached = key, (obstacles, target)
+        return self._cached
+
+    @property
+    def force_field(self) -> ForceField:
+        """The wrapped maths."""
+        return self._field
+
+    def _update(self, context, discrete_state):
+        obstacles, target = self._empty, None
+        if self._map.HasValue(context):
+            occupancy = self._map.Eval(context)
+            if hasattr(occupancy, "centers"):
+                obstacles, target = self._query(occupancy)
+        F, F_rep, F_att, n = self._field(self._p.Eval(context), obstacles, target)
+        discrete_state.get_mutable_vector(self._F).set_value(F)
+        discrete_state.get_mutable_vector(self._F_rep).set_value(F_rep)
+        discrete_state.get_mutable_vector(self._F_att).set_value(F_att)
+        discrete_state.get_mutable_vector(self._n)[0] = n

@@ -1,0 +1,241 @@
+"""The master side: the Omega.6-like haptic device and the master law (no Drake import).
+
+Device (block ``haptic_device``): three actuated translational axes, each a handle mass with
+viscous damping (paper, Experiments: "three of which are translational actuated axes")::
+
+    m_h dv_m/dt = f_h + f_f,displayed - b_h v_m,     dp_m/dt = v_m
+
+inside a finite workspace W_H, a ball of radius ``workspace_radius_m`` (~80 mm, the Omega.6's
+usable translational range is about 160 mm across). The displayed feedback is saturated to the
+device's force limit (~12 N, the Omega.6's continuous translational force).
+
+Scheme (period h, inputs held over the step): semi-implicit Euler with the damper at the step
+midpoint, i.e. velocity first, then position with the *new* velocity::
+
+    v+ = ((m_h - h b_h / 2) v + h (f_h + f_f)) / (m_h + h b_h / 2)
+    p+ = p + h v+
+
+then the workspace clamp: if ``|p+| > R``, ``p+ <- R p+/|p+|`` and the outward radial component
+of ``v+`` is removed (a perfectly plastic wall). With ``v_mid = (v + v+) / 2`` (before the clamp)
+the kinetic-energy balance is exact to rounding::
+
+    KE+ - KE = h (f_h . v_mid + f_f . v_mid - b_h |v_mid|^2) - E_wall
+
+Master law (block ``master_controller``; paper, The Master System)::
+
+    v* = alpha p_m              (zero when the clutch / dead-man is released)
+    f_f = sat_{f_max}( k_f (v_v / alpha - p_m) )
+
+with ``alpha = v_max / p_max`` in 1/s (DESIGN.md: the paper prints v_max / f_max, which is not
+dimensionally a speed per metre; we use the maximum speed over the workspace radius).
+
+The master side also meters the energy it sends to the slave's tank (DESIGN.md section 1):
+cumulatively, ``E_sent += h (max(-f_f,displayed . v_m, 0) + P_budget engaged)`` — the mechanical
+work the operator does against the feedback (the energy absorbed by the master controller's
+port) plus an optional bounded power budget while the hand holds the handle.
+"""
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hapticnav.errors import ConfigError, check_nonnegative, check_positive, check_vector
+from hapticnav.teleop import dotted
+
+
+@dataclass
+class HapticDeviceParams:
+    """The Omega.6-like master device (block ``haptic_device``)."""
+
+    # Update rate, Hz (paper, Experiments: "The local controller runs ... at about 2.5 kHz").
+    rate_hz: float = 2500.0
+    # Effective translational mass of the handle m_h, kg (not in the paper; a delta-type
+    # device with gravity compensation, assumed).
+    handle_mass_kg: float = 0.2
+    # Viscous damping of the handle b_h, N s/m (the device's own friction plus the local
+    # controller's damping; assumed).
+    damping_N_s_per_m: float = 2.0
+    # Radius of the ball-shaped workspace W_H about the centre, m (DESIGN.md: about +-80 mm).
+    workspace_radius_m: float = 0.08
+    # Force limit on the displayed feedback f_f, N (Omega.6: ~12 N continuous).
+    max_force_N: float = 12.0
+    # Initial handle position, m (inside the workspace).
+    initial_position_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+    def validate(self, prefix: str) -> None:
+        """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""
+        check_positive(dotted(prefix, "rate_hz"), self.rate_hz)
+        check_positive(dotted(prefix, "handle_mass_kg"), self.handle_mass_kg)
+        check_nonnegative(dotted(prefix, "damping_N_s_per_m"), self.damping_N_s_per_m)
+        check_positive(dotted(prefix, "workspace_radius_m"), self.workspace_radius_m)
+        check_positive(dotted(prefix, "max_force_N"), self.max_force_N)
+        check_vector(dotted(prefix, "initial_position_m"), self.initial_position_m, 3)
+        norm = math.sqrt(sum(float(v) ** 2 for v in self.initial_position_m))
+        if norm > self.workspace_radius_m:
+            raise ConfigError(
+                f"{dotted(prefix, 'initial_position_m')}: got {self.initial_position_m!r}; "
+                f"allowed: a point within workspace_radius_m = {self.workspace_radius_m!r}"
+            )
+
+
+@dataclass
+class MasterParams:
+    """The master controller (block ``master_controller``)."""
+
+    # Update rate, Hz (the device's local loop: paper, Experiments, "about 2.5 kHz").
+    rate_hz: float = 2500.0
+    # Maximum commanded speed of the virtual slave v_max, m/s (paper: "the maximum velocity
+    # imposed by the user"; 1 m/s suits a 7 x 9 m indoor capture area).
+    max_speed_m_per_s: float = 1.0
+    # Master displacement that commands v_max, m (p_max; the workspace radius of the device).
+    max_position_m: float = 0.08
+    # Feedback stiffness k_f, N/m ("a proportional gain in units of a spring"). 150 N/m gives
+    # the 12 N limit at the full 80 mm stroke when the slave does not move.
+    feedback_stiffness_N_per_m: float = 150.0
+    # Saturation of f_f, N (the device's force limit, ~12 N).
+    max_force_N: float = 12.0
+    # Meter the operator's work against the displayed feedback into the energy packets.
+    meter_operator_work: bool = True
+    # Power budget added to the packets while the clutch is engaged, W (0: only metered work).
+    # A rate-control master holding a constant displacement does no work, so a vehicle fighting
+    # drag needs a budget; keep it small (it bounds the energy growth rate of the slave side).
+    energy_budget_power_W: float = 0.0
+
+    def validate(self, prefix: str) -> None:
+        """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""
+        check_positive(dotted(prefix, "rate_hz"), self.rate_hz)
+        check_positive(dotted(prefix, "max_speed_m_per_s"), self.max_speed_m_per_s)
+        check_positive(dotted(prefix, "max_position_m"), self.max_position_m)
+        check_nonnegative(
+            dotted(prefix, "feedback_stiffness_N_per_m"), self.feedback_stiffness_N_per_m
+        )
+        check_positive(dotted(prefix, "max_force_N"), self.max_force_N)
+        if not isinstance(self.meter_operator_work, bool):
+            raise ConfigError(
+                f"{dotted(prefix, 'meter_operator_work')}: got {self.meter_operator_work!r}; "
+                "allowed: true or false"
+            )
+        check_nonnegative(dotted(prefix, "energy_budget_power_W"), self.energy_budget_power_W)
+
+    @property
+    def alpha(self) -> float:
+        """Velocity scaling alpha = v_max / p_max, 1/s."""
+        return self.max_speed_m_per_s / self.max_position_m
+
+
+def saturate(force: np.ndarray, limit: float) -> float:
+    """Scales ``force`` in place to ``|force| <= limit`` (direction kept); returns the factor."""
+    norm = math.sqrt(float(force @ force))
+    if norm > limit:
+        factor = limit / norm
+        force *= factor
+        return factor
+    return 1.0
+
+
+class HapticDeviceModel:
+    """One step of the device dynamics (see the module docstring for the scheme).
+
+    Args:
+        params: :class:`HapticDeviceParams`.
+        period_s: step h, s (default ``1 / params.rate_hz``).
+    """
+
+    def __init__(self, params: HapticDeviceParams, period_s: float | None = None):
+        params.validate("haptic_device")
+        self.params = params
+        self.h = 1.0 / params.rate_hz if period_s is None else float(period_s)
+        m, b, h = params.handle_mass_kg, params.damping_N_s_per_m, self.h
+        self.mass = m
+        self.damping = b
+        self._a = (m - 0.5 * h * b) / (m + 0.5 * h * b)
+        self._c = h / (m + 0.5 * h * b)
+        self.radius = params.workspace_radius_m
+        self.max_force = params.max_force_N
+        self._f = np.zeros(3)
+        self.v_mid = np.zeros(3)
+        self.f_displayed = np.zeros(3)
+
+    def step(self, p, v, f_h, f_f, display: bool, p_out, v_out) -> tuple[float, float, float]:
+        """Advances one period; writes p+, v+ into ``p_out``, ``v_out``.
+
+        Returns ``(P_operator, P_feedback, P_dissipated)`` in W over the step: the operator's
+        and the displayed feedback's power ``f . v_mid`` and the damper + wall loss, so that
+        ``KE+ - KE = h (P_operator + P_feedback - P_dissipated)`` to rounding. The displayed
+        (saturated, possibly zeroed) feedback is left in ``self.f_displayed``.
+        """
+        fd = self.f_displayed
+        if display:
+            fd[:] = f_f
+            saturate(fd, self.max_force)
+        else:
+            fd[:] = 0.0
+        f = self._f
+        np.add(f_h, fd, out=f)
+        # v+ = a v + c f
+        np.multiply(v, self._a, out=v_out)
+        v_out += self._c * f
+        vm = self.v_mid
+        np.add(v, v_out, out=vm)
+        vm *= 0.5
+        p_op = float(np.dot(f_h, vm))
+        p_fb = float(np.dot(fd, vm))
+        p_diss = self.damping * float(vm @ vm)
+        ke_before_clamp = 0.5 * self.mass * float(v_out @ v_out)
+        np.multiply(v_out, self.h, out=p_out)
+        p_out += p
+        r = math.sqrt(float(p_out @ p_out))
+        if r > self.radius:
+            p_out *= self.radius / r
+            n = p_out / self.radius
+            radial = float(v_out @ n)
+            if radial > 0.0:
+                v_out -= radial * n
+                ke_after = 0.5 * self.mass * float(v_out @ v_out)
+                p_diss += (ke_before_clamp - ke_after) / self.h
+        return p_op, p_fb, p_diss
+
+
+class MasterLaw:
+    """The master controller's maths (see the module docstring).
+
+    Args:
+        params: :class:`MasterParams`.
+        period_s: step h for the energy metering, s (default ``1 / params.rate_hz``).
+    """
+
+    def __init__(self, params: MasterParams, period_s: float | None = None):
+        params.validate("master")
+        self.params = params
+        self.h = 1.0 / params.rate_hz if period_s is None else float(period_s)
+        self.alpha = params.alpha
+        self.k_f = params.feedback_stiffness_N_per_m
+        self.max_force = params.max_force_N
+        self.budget = params.energy_budget_power_W
+        self.meter = params.meter_operator_work
+
+    def velocity_command(self, p_m, engaged: bool, out: np.ndarray) -> np.ndarray:
+        """``v* = alpha p_m`` (zero when the clutch is released), into ``out``."""
+        if engaged:
+            np.multiply(p_m, self.alpha, out=out)
+        else:
+            out[:] = 0.0
+        return out
+
+    def feedback_force(self, p_m, v_v, out: np.ndarray) -> np.ndarray:
+        """``f_f = sat(k_f (v_v / alpha - p_m))``, into ``out``."""
+        np.multiply(v_v, 1.0 / self.alpha, out=out)
+        out -= p_m
+        out *= self.k_f
+        saturate(out, self.max_force)
+        return out
+
+    def metered_energy(self, f_f_displayed, v_m, engaged: bool) -> float:
+        """Energy (J, >= 0) the master side puts into the packets over one period."""
+        energy = 0.0
+        if self.meter:
+            energy = max(-float(np.dot(f_f_displayed, v_m)), 0.0) * self.h
+        if engaged:
+            energy += self.budget * self.h
+        return energy

@@ -1,0 +1,201 @@
+"""The passivity supervisor of the virtual slave: an energy tank (no Drake import).
+
+DESIGN.md section 1 (after Franken et al. T-RO 2011, Ferraguti et al. T-RO 2015; the paper's
+"passivity-enforcing supervisor" of [28]). The tank holds ``T = x_t^2 / 2`` (J). Over one step
+of the virtual slave (period h, see :mod:`hapticnav.teleop.virtual_slave` for the scheme and
+``v_mid``)::
+
+    T+ = min( T + h (D + D_c) + E_r - h sum_i max(P_i, 0),  T_max )
+
+- ``D = b_v |v_mid|^2``: the slave's damper b_v (always >= 0);
+- ``D_c >= 0``: the coupling damper's dissipation ``B_c |v_r - v_v|^2`` if the low-level side
+  provides it (optional input; zero otherwise);
+- ``E_r``: energy received from the master side in packets over the channel this step;
+- ``P_i = s_i F_i . v_mid`` for the active ports i = master (``b_v v*``), coupling (``F_c``),
+  vision (``F_V``): a port that injects energy (``P_i > 0``) is paid from the tank; a port that
+  takes energy out of the slave is not credited (that energy went to the vehicle or the master,
+  crediting it would count it twice);
+- above ``T_max`` the surplus is spilled (logged as ``spilled``).
+
+Floor. Before the step, the supervisor checks the unscaled step (all ``s_i = 1``); if it would
+leave ``T+ < epsilon`` it scales the injecting ports by a common factor ``lambda in [0, 1)``,
+the largest for which ``T+ >= epsilon``. ``T+(lambda)`` is a concave quadratic (``v_mid`` is
+affine in the forces), so ``lambda`` is its root, solved in closed form, then *verified* by the
+same arithmetic the slave uses (a rounding shortfall backs ``lambda`` off; a port changing the
+sign of its power falls back to scaling every port, for which ``lambda = 0`` is always feasible).
+Hence, exactly as computed: ``T >= epsilon`` at every step, and::
+
+    T(t) - T(0) = sum_steps h (D + D_c + E_r / h - sum_i max(P_i, 0) - spilled)
+
+and, with ``KE = m_v |v_v|^2 / 2``, the virtual slave + tank is passive::
+
+    KE(t) + T(t) <= KE(0) + T(0) + E_received(t) + integral D_c dt
+
+because ``KE+ - KE = h (sum_i P_i - D)`` and the ports' negative powers only lower the sum.
+With ``enabled = false`` the forces pass unscaled and the tank is a ledger only (it may go below
+epsilon or negative).
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from hapticnav.errors import ConfigError, check_choice, check_positive
+from hapticnav.teleop import dotted
+from hapticnav.teleop.virtual_slave import VirtualSlaveDynamics
+
+#: Strategies of the passivity supervisor ("tdpa", a time-domain passivity observer/controller,
+#: is reserved for the same ports).
+STRATEGIES = ("tank",)
+_RESERVED = ("tdpa",)
+
+
+@dataclass
+class PassivityParams:
+    """The energy-tank passivity supervisor (block ``passivity_supervisor``)."""
+
+    # Update rate, Hz; must equal the virtual slave's (DESIGN.md: 1 kHz), both update at the
+    # same instants from the same values so that the accounting is exact.
+    rate_hz: float = 1000.0
+    # True: scale the injecting forces to keep T >= min_energy_J; false: forces pass unscaled,
+    # the tank is only a ledger.
+    enabled: bool = True
+    # "tank" (energy tank; "tdpa" is reserved for a time-domain passivity controller).
+    strategy: str = "tank"
+    # Initial tank energy T(0), J: the bounded initial budget (about what the slave needs to
+    # accelerate to 1 m/s, 0.375 J, plus margin).
+    initial_energy_J: float = 1.0
+    # Floor epsilon > 0, J: below it the tank would be singular (x_t = 0).
+    min_energy_J: float = 0.01
+    # Cap T_max, J: energy above it is spilled (bounds what an active port can be given).
+    max_energy_J: float = 2.0
+
+    def validate(self, prefix: str) -> None:
+        """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""
+        check_positive(dotted(prefix, "rate_hz"), self.rate_hz)
+        if not isinstance(self.enabled, bool):
+            raise ConfigError(
+                f"{dotted(prefix, 'enabled')}: got {self.enabled!r}; allowed: true or false"
+            )
+        if self.strategy in _RESERVED:
+            raise ConfigError(
+                f"{dotted(prefix, 'strategy')}: got {self.strategy!r}; allowed: one of "
+                f"{list(STRATEGIES)} ({self.strategy!r} is not implemented yet)"
+            )
+        check_choice(dotted(prefix, "strategy"), self.strategy, STRATEGIES)
+        check_positive(dotted(prefix, "min_energy_J"), self.min_energy_J)
+        check_positive(dotted(prefix, "initial_energy_J"), self.initial_energy_J)
+        check_positive(dotted(prefix, "max_energy_J"), self.max_energy_J)
+        if not self.min_energy_J <= self.initial_energy_J <= self.max_energy_J:
+            raise ConfigError(
+                f"{dotted(prefix, 'initial_energy_J')}: got {self.initial_energy_J!r}; allowed: "
+                f"min_energy_J = {self.min_energy_J!r} <= value <= max_energy_J = "
+                f"{self.max_energy_J!r}"
+            )
+
+
+class EnergyTank:
+    """The tank's decision and bookkeeping for one step of the virtual slave.
+
+    Args:
+        params: :class:`PassivityParams`.
+        dynamics: the virtual slave's step (its own instance; same params as the slave's).
+    """
+
+    def __init__(self, params: PassivityParams, dynamics: VirtualSlaveDynamics):
+        params.validate("passivity")
+        self.params = params
+        self.dynamics = dynamics
+        self.h = dynamics.h
+        self.eps = float(params.min_energy_J)
+        self.T_max = float(params.max_energy_J)
+        self.enabled = params.enabled
+        self._ones = np.ones(3)
+        self._s = np.ones(3)
+        self._work = np.zeros(3)
+        self.scale_events = 0  # how many times decide() had to scale (diagnostics only)
+
+    # -------------------------------------------------------------------------------------
+    def evaluate(self, T, v, v_star, F_c, F_V, scaling, D_c, E_r):
+        """The step's bookkeeping for a given ``scaling``.
+
+        Returns ``(T_raw, D, injected)`` with ``T_raw = T + h (D + D_c) + E_r - h injected``
+        (before the cap); the active powers are left in ``self.dynamics.powers``.
+        """
+        dyn = self.dynamics
+        forces = dyn.scaled_forces(v_star, F_c, F_V, scaling)
+        v_mid = dyn.midpoint(v, forces)
+        powers = np.dot(forces, v_mid, out=dyn.powers)
+        D = dyn.damping * float(v_mid @ v_mid)
+        injected = float(np.maximum(powers, 0.0).sum())
+        T_raw = T + self.h * (D + D_c) + E_r - self.h * injected
+        return T_raw, D, injected
+
+    def decide(self, T, v, v_star, F_c, F_V, D_c=0.0, E_r=0.0) -> np.ndarray:
+        """Scale factors (3: master, coupling, vision) for this step (a reused array)."""
+        s = self._s
+        s[:] = 1.0
+        if not self.enabled:
+            return s
+        T_raw, _, _ = self.evaluate(T, v, v_star, F_c, F_V, s, D_c, E_r)
+        if T_raw >= self.eps:
+            return s
+        self.scale_events += 1
+        powers = self.dynamics.powers.copy()
+        mask = powers > 0.0
+        lam = self._solve(T, v, v_star, F_c, F_V, D_c, E_r, mask)
+        if lam is None:
+            mask = np.any(self.dynamics.scaled_forces(v_star, F_c, F_V, self._ones) != 0.0, axis=1)
+            lam = self._solve(T, v, v_star, F_c, F_V, D_c, E_r, mask)
+        s[:] = 1.0
+        s[mask] = 0.0 if lam is None else lam
+        return s
+
+    def _slack(self, T, v, v_star, F_c, F_V, D_c, E_r, mask, lam) -> float:
+        s = self._work
+        s[:] = 1.0
+        s[mask] = lam
+        T_raw, _, _ = self.evaluate(T, v, v_star, F_c, F_V, s, D_c, E_r)
+        return T_raw - self.eps
+
+    def _solve(self, T, v, v_star, F_c, F_V, D_c, E_r, mask) -> float | None:
+        """Largest verified ``lambda`` in [0, 1] scaling the ports in ``mask``; None if even
+        ``lambda = 0`` is infeasible (a port outside ``mask`` changed sign)."""
+        if self._slack(T, v, v_star, F_c, F_V, D_c, E_r, mask, 0.0) < 0.0:
+            return None
+        dyn, h, b = self.dynamics, self.h, self.dynamics.damping
+        forces = dyn.scaled_forces(v_star, F_c, F_V, self._ones).copy()
+        F_I = forces[mask].sum(axis=0)
+        w0 = dyn.a_mid * np.asarray(v, float) + dyn.c * forces[~mask].sum(axis=0)
+        w1 = dyn.c * F_I
+        q0 = T - self.eps + h * D_c + E_r + h * b * float(w0 @ w0)
+        q1 = h * (2.0 * b * float(w0 @ w1) - float(F_I @ w0))
+        q2 = h * (b * float(w1 @ w1) - float(F_I @ w1))
+        lam = 0.0
+        if q2 < 0.0:
+            disc = max(q1 * q1 - 4.0 * q2 * q0, 0.0)
+            root = math.sqrt(disc)
+            lam = (q1 + root) / (-2.0 * q2) if q1 >= 0.0 else 2.0 * q0 / (root - q1)
+        elif q1 < 0.0:
+            lam = q0 / -q1
+        lam = min(max(lam, 0.0), 1.0)
+        # Verify with the exact step; back off a rounding shortfall, else bisect.
+        for _ in range(3):
+            if self._slack(T, v, v_star, F_c, F_V, D_c, E_r, mask, lam) >= 0.0:
+                return lam
+            lam *= 1.0 - 1e-9
+        lo, hi = 0.0, lam
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            if self._slack(T, v, v_star, F_c, F_V, D_c, E_r, mask, mid) >= 0.0:
+                lo = mid
+            else:
+                hi = mid
+        return lo
+
+    def account(self, T_raw: float) -> tuple[float, float]:
+        """Applies the cap: returns ``(T+, spilled energy J)``."""
+        if T_raw > self.T_max:
+            return self.T_max, T_raw - self.T_max
+        return T_raw, 0.0

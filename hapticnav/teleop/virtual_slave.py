@@ -1,0 +1,125 @@
+"""The virtual slave: a point mass in gravity-less, friction-less space (no Drake import).
+
+Paper, The Virtual Slave, eq. (2)::
+
+    m_v dv_v/dt = F_c + F_V + f_v^m,      f_v^m = b_v (v* - v_v)
+
+We split the master force into its *active* part ``u_m = b_v v*`` (a force source driven by the
+master's command) and the damper ``-b_v v_v`` that belongs to the slave (it dissipates and is
+never scaled). The passivity supervisor may scale each active force by ``s_i in [0, 1]``::
+
+    m_v dv_v/dt = s_m u_m + s_c F_c + s_V F_V - b_v v_v
+
+Scheme (period h, the inputs and scale factors held over the step): the damper at the step
+midpoint (trapezoidal, A-stable for any ``h b_v / m_v``), then the position with the new
+velocity (semi-implicit Euler)::
+
+    v+ = ((m_v - h b_v / 2) v + h F_a) / (m_v + h b_v / 2),   F_a = s_m u_m + s_c F_c + s_V F_V
+    x+ = x + h v+
+
+With ``v_mid = (v + v+) / 2`` every power is ``force . v_mid`` and the discrete energy balance
+is exact to rounding (``m_v (v+ - v) = h (F_a - b_v v_mid)``)::
+
+    KE+ - KE = h (P_m + P_c + P_V - D),   P_i = s_i F_i . v_mid,   D = b_v |v_mid|^2 >= 0
+
+The slave's *port* powers (what its ``port_powers`` output shows) are the physical ones: the
+master port carries ``f_v^m = s_m u_m - b_v v_mid`` so ``P_master = f_v^m . v_mid = P_m - D``,
+and ``KE+ - KE = h (P_master + P_c + P_V)``.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hapticnav.errors import check_nonnegative, check_positive, check_vector
+from hapticnav.teleop import dotted
+
+#: Order of the active ports in every per-port vector (scaling, powers).
+PORT_NAMES = ("master", "coupling", "vision")
+
+
+@dataclass
+class VirtualSlaveParams:
+    """The point-mass virtual slave (block ``virtual_slave``)."""
+
+    # Update rate, Hz (DESIGN.md: 1 kHz).
+    rate_hz: float = 1000.0
+    # Mass m_v, kg (the paper gives none; the vehicle's 0.75 kg, so that the slave's dynamics
+    # are a reference the real vehicle can follow).
+    mass_kg: float = 0.75
+    # Master damper b_v of eq. (2), N s/m. 3 N s/m gives a 0.25 s time constant with 0.75 kg,
+    # and a master force of a few newtons (b_v v_max = 3 N at 1 m/s).
+    damping_N_s_per_m: float = 3.0
+    # Initial position x_v(0) in W, m (the builder sets the vehicle's initial position).
+    initial_position_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    # Initial velocity v_v(0) in W, m/s.
+    initial_velocity_m_per_s: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+    def validate(self, prefix: str) -> None:
+        """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""
+        check_positive(dotted(prefix, "rate_hz"), self.rate_hz)
+        check_positive(dotted(prefix, "mass_kg"), self.mass_kg)
+        check_nonnegative(dotted(prefix, "damping_N_s_per_m"), self.damping_N_s_per_m)
+        check_vector(dotted(prefix, "initial_position_m"), self.initial_position_m, 3)
+        check_vector(dotted(prefix, "initial_velocity_m_per_s"), self.initial_velocity_m_per_s, 3)
+
+
+class VirtualSlaveDynamics:
+    """The step of the module docstring, with its constants precomputed.
+
+    ``v+ = a v + c2 F_a`` and ``v_mid = a_mid v + c F_a`` with ``a = (m - h b/2)/(m + h b/2)``,
+    ``c2 = h / (m + h b/2)``, ``a_mid = (1 + a)/2``, ``c = c2 / 2``.
+
+    Args:
+        params: :class:`VirtualSlaveParams`.
+        period_s: step h, s (default ``1 / params.rate_hz``).
+    """
+
+    def __init__(self, params: VirtualSlaveParams, period_s: float | None = None):
+        params.validate("virtual_slave")
+        self.params = params
+        self.h = 1.0 / params.rate_hz if period_s is None else float(period_s)
+        m, b, h = params.mass_kg, params.damping_N_s_per_m, self.h
+        self.mass = m
+        self.damping = b
+        self.a = (m - 0.5 * h * b) / (m + 0.5 * h * b)
+        self.c2 = h / (m + 0.5 * h * b)
+        self.a_mid = 0.5 * (1.0 + self.a)
+        self.c = 0.5 * self.c2
+        self.forces = np.zeros((3, 3))  # rows: scaled master, coupling, vision forces
+        self.F_a = np.zeros(3)
+        self.v_mid = np.zeros(3)
+        self.powers = np.zeros(3)
+
+    def scaled_forces(self, v_star, F_c, F_V, scaling) -> np.ndarray:
+        """Fills ``self.forces`` with ``s_m b_v v*``, ``s_c F_c``, ``s_V F_V``; returns it."""
+        forces = self.forces
+        np.multiply(v_star, self.damping * scaling[0], out=forces[0])
+        np.multiply(F_c, scaling[1], out=forces[1])
+        np.multiply(F_V, scaling[2], out=forces[2])
+        return forces
+
+    def midpoint(self, v, forces: np.ndarray) -> np.ndarray:
+        """``v_mid`` for the given active forces (3 x 3 rows), into ``self.v_mid``."""
+        np.sum(forces, axis=0, out=self.F_a)
+        np.multiply(v, self.a_mid, out=self.v_mid)
+        self.v_mid += self.c * self.F_a
+        return self.v_mid
+
+    def step(self, x, v, forces: np.ndarray, x_out, v_out) -> float:
+        """Advances one period with the active forces ``forces`` (rows as in ``scaled_forces``).
+
+        Writes ``x+``, ``v+``; leaves ``v_mid`` in ``self.v_mid`` and the active powers
+        ``F_i . v_mid`` in ``self.powers``; returns the damper's dissipation ``D = b_v |v_mid|^2``.
+        """
+        v_mid = self.midpoint(v, forces)
+        np.multiply(v_mid, 2.0, out=v_out)
+        v_out -= v
+        np.multiply(v_out, self.h, out=x_out)
+        x_out += x
+        np.dot(forces, v_mid, out=self.powers)
+        return self.damping * float(v_mid @ v_mid)
+
+    def kinetic_energy(self, v) -> float:
+        """``0.5 m_v |v|^2``, J."""
+        return 0.5 * self.mass * float(np.dot(v, v))

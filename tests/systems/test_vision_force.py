@@ -1,0 +1,78 @@
+import numpy as np
+import pytest
+from pydrake.common.value import AbstractValue
+
+from hapticnav.perception.occupancy import CubeState, OccupancyMap
+from hapticnav.systems.vision_force import VisionForce
+from hapticnav.teleop.forcefield import VisionForceParams, sigmoid
+
+
+class DuckMap:
+    """A tiny stand-in with the OccupancyMap query API."""
+
+    def __init__(self, obstacles, target):
+        self._c = {2: np.asarray(obstacles, float).reshape(-1, 3),
+                   4: np.asarray(target, float).reshape(-1, 3)}  # fmt: skip
+        self.version = 0
+        self.cube_size = 0.1
+
+    def centers(self, state):
+        return self._c.get(int(state), np.zeros((0, 3)))
+
+
+def _step(system, context):
+    ds = system.AllocateDiscreteVariables()
+    system.CalcForcedDiscreteVariableUpdate(context, ds)
+    context.get_mutable_discrete_state().SetFrom(ds)
+
+
+@pytest.mark.parametrize("kind", ["occupancy", "duck"])
+def test_field_from_map(kind):
+    params = VisionForceParams()
+    vf = VisionForce(params=params)
+    assert vf.get_name() == "vision_force"
+    c = vf.CreateDefaultContext()
+    obstacle, target = np.array([0.05, 0.05, 0.05]), np.array([3.05, 0.05, 0.05])
+    if kind == "occupancy":
+        m = OccupancyMap()
+        m.set_state(obstacle[None], CubeState.OBSTACLE)
+        m.set_state(target[None], CubeState.TARGET)
+        np.testing.assert_allclose(m.centers(CubeState.OBSTACLE), obstacle[None])
+    else:
+        m = DuckMap(obstacle, target)
+    vf.GetInputPort("map").FixValue(c, AbstractValue.Make(m))
+    p = obstacle + [0.0, 0.6, 0.0]  # 0.6 m from the obstacle, 3.05 m from the target
+    vf.GetInputPort("p_WR").FixValue(c, p)
+    _step(vf, c)
+    F_rep = vf.GetOutputPort("F_repulsive").Eval(c)
+    np.testing.assert_allclose(F_rep, [0, sigmoid(0.6, 15.0, params.repulsive_shape), 0])
+    r = p - target
+    d = np.linalg.norm(r)
+    F_att = vf.GetOutputPort("F_attractive").Eval(c)
+    np.testing.assert_allclose(F_att, -sigmoid(d, 1.5, params.far_attractive_shape) * r / d)
+    np.testing.assert_allclose(vf.GetOutputPort("F_V").Eval(c), F_rep + F_att)
+    assert vf.GetOutputPort("n_obstacles_acting").Eval(c)[0] == 1.0
+
+
+def test_unconnected_map_is_empty():
+    vf = VisionForce(params=VisionForceParams())
+    c = vf.CreateDefaultContext()
+    vf.GetInputPort("p_WR").FixValue(c, [0.0, 0.0, 0.0])
+    _step(vf, c)
+    assert np.all(vf.GetOutputPort("F_V").Eval(c) == 0.0)
+
+
+def test_map_changes_are_seen():
+    vf = VisionForce(params=VisionForceParams())
+    c = vf.CreateDefaultContext()
+    m = OccupancyMap()
+    m.set_state(np.array([[0.05, 0.05, 0.05]]), CubeState.OBSTACLE)
+    vf.GetInputPort("map").FixValue(c, AbstractValue.Make(m))
+    vf.GetInputPort("p_WR").FixValue(c, [0.05, 0.55, 0.05])
+    _step(vf, c)
+    assert vf.GetOutputPort("n_obstacles_acting").Eval(c)[0] == 1.0
+    m.set_state(np.array([[0.05, 1.05, 0.05]]), CubeState.OBSTACLE)  # version moves
+    vf.GetInputPort("map").FixValue(c, AbstractValue.Make(m))
+    _step(vf, c)
+    assert vf.GetOutputPort("n_obstacles_acting").Eval(c)[0] == 2.0
+    assert abs(vf.GetOutputPort("F_repulsive").Eval(c)[1]) < 1e-12  # symmetric: cancels

@@ -29,8 +29,10 @@ def test_vehicle_follows_the_commanded_velocity(short_run):
     p_m = _at(logs, "haptic_device.p_m", 8.0)
     np.testing.assert_allclose(v_star, alpha * p_m, atol=1e-6)
     assert v_star[1] == pytest.approx(-0.25, rel=0.1)
-    v_vehicle = _at(logs, "plant.vehicle_state", 8.0)[10:13]
-    np.testing.assert_allclose(v_vehicle, v_star, atol=0.03)
+    # In free space the vehicle reaches the steady speed alpha p_m within 2 %.
+    v_command = alpha * _at(logs, "haptic_device.p_m", 9.8)
+    v_vehicle = _at(logs, "plant.vehicle_state", 9.8)[10:13]
+    assert np.linalg.norm(v_vehicle - v_command) < 0.02 * np.linalg.norm(v_command)
     # It took off to about 1 m first.
     assert _at(logs, "plant.vehicle_state", 4.0)[6] > 0.6
 

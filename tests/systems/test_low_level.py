@@ -69,7 +69,7 @@ def test_one_metre_step_settles_with_bounded_overshoot(make_scenario):
 @pytest.mark.slow
 def test_scripted_loop_tracking(make_scenario, tmp_path):
     """Documented: the scripted loop at 0.5 m/s is tracked with an RMS error < 5 cm."""
-    scenario = make_scenario("duration_s=50", "logging.plots=false")
+    scenario = make_scenario("reference_source=scripted", "duration_s=57", "logging.plots=false")
     result = run(scenario, out_dir=tmp_path, progress=False)
     m = result.metrics
     assert m["status"] == "completed"

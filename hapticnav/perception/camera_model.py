@@ -252,11 +252,13 @@ class CameraParams:
     # Also render a depth image (float32, m). Off by default: depth adds ~5 ms per frame and
     # the perception uses the colour image only.
     depth: bool = False
-    # Near and far clipping planes of the colour camera, m.
+    # Near clipping plane of the camera, m (nothing closer is rendered).
     clip_near_m: float = 0.05
+    # Far clipping plane, m (the 9 m room's diagonal is ~12 m).
     clip_far_m: float = 30.0
-    # Valid range of the depth image, m (outside: 0 / inf as Drake encodes it).
+    # Nearest valid depth of the depth image, m (closer: 0, as Drake encodes it).
     depth_min_m: float = 0.1
+    # Farthest valid depth of the depth image, m (farther: inf).
     depth_max_m: float = 10.0
 
     def intrinsics(self) -> CameraIntrinsics:

@@ -1,0 +1,200 @@
+"""The ``camera``: the vehicle's forward monocular camera (Drake ``RgbdSensor``, headless VTK).
+
+Paper, "Camera Model" / "Experiments": 752 x 480 px, 71 x 49 deg field of view, up to 87 fps;
+here rendered by Drake's ``RenderEngineVtk`` (headless, Mesa EGL on the CPU; ~21-24 ms per
+752 x 480 colour frame on 2 cores, see MEASURED.md).
+
+:func:`AddCamera` adds one subsystem named ``camera``: a small Diagram holding
+
+- ``rgbd_sensor``: a continuous Drake ``RgbdSensor`` on the vehicle body at ``X_BC`` (the
+  Drake camera convention: x right, y down, z forward along the optical axis);
+- ``color_hold``: a ``ZeroOrderHold`` of the colour image at ``params.rate_hz`` (offset 0), so
+  that one image is rendered per period, at the sample instant ``t_k = k / rate_hz``, from the
+  scene's pose at ``t_k`` (the pre-update state at ``t_k``, as every discrete sampler reads);
+- ``depth_hold`` (only when ``params.depth``): the same for the float32 depth image.
+
+Why not ``RgbdSensorDiscrete``: it always holds (and so renders) the depth images too, which
+costs render time the perception does not use. Why not ``RgbdSensorAsync``: Drake documents it
+for the out-of-process glTF engine only (VTK is not thread safe there). This diagram is
+``RgbdSensorDiscrete`` with only the holds that are asked for.
+
+Exported ports of ``camera``:
+
+- input ``geometry_query``: connect ``scene_graph.get_query_output_port()`` (done here).
+- output ``color_image``: ``ImageRgba8U`` (width x height), the image captured at the last
+  sample instant ``t_k <= t``. Before the first sample it is a black image.
+- output ``depth_image_32f``: ``ImageDepth32F`` (only with ``params.depth``), m.
+
+Lighting: Drake's default VTK light is a single headlight, which leaves the floor and any face
+seen at a grazing angle nearly black. :data:`LIGHTS` is a dim headlight plus two world
+directional lights falling obliquely from above from two opposite horizontal diagonals, so
+every wall, the floor and every side face of an obstacle is lit from at least one of them.
+
+Timing contract for consumers (the ``perception`` system): an image read at time ``t`` was
+captured at ``floor(t * rate_hz) / rate_hz``; a consumer updating at the same instants as the
+hold reads the *previous* image (pre-update values), so it must read the image slightly after
+the sample instant and take the pose it sampled *at* the instant (see
+``hapticnav.systems.perception``).
+"""
+
+from __future__ import annotations
+
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import (
+    ClippingRange,
+    ColorRenderCamera,
+    DepthRange,
+    DepthRenderCamera,
+    LightParameter,
+    MakeRenderEngineVtk,
+    RenderCameraCore,
+    RenderEngineVtkParams,
+    Rgba,
+    Role,
+    SceneGraph,
+)
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import RigidBody
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import ZeroOrderHold
+from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageRgba8U, RgbdSensor
+
+from hapticnav.perception.camera_model import CameraIntrinsics, CameraParams
+
+#: Name of the render engine registered in SceneGraph for the camera.
+RENDERER_NAME = "camera_vtk"
+
+
+def _light(direction, intensity: float, frame: str = "world") -> LightParameter:
+    return LightParameter(
+        type="directional",
+        color=Rgba(1.0, 1.0, 1.0, 1.0),
+        intensity=intensity,
+        direction=list(direction),
+        frame=frame,
+    )
+
+
+#: Lights of the camera's render engine: a dim headlight (directional along the optical axis,
+#: camera frame) and two world directional lights falling obliquely from above from opposite
+#: horizontal diagonals, (+1, +1) and (-1, -1). A face with outward normal n is lit by a light
+#: of direction d when n . d < 0: the floor by both, faces with normals -x or -y by the first,
+#: +x or +y by the second, so every wall and every side face of an obstacle is lit. Each light
+#: costs render time (measured here: 1 light ~50 ms, 6 lights ~68 ms per 752 x 480 frame on a
+#: loaded machine), hence three.
+LIGHTS = [
+    _light([0.0, 0.0, 1.0], 0.4, frame="camera"),
+    _light([1.0, 1.0, -1.2], 0.6),
+    _light([-1.0, -1.0, -1.2], 0.6),
+]
+
+
+def camera_info(params: CameraParams) -> tuple[CameraInfo, CameraIntrinsics]:
+    """Drake ``CameraInfo`` and our :class:`CameraIntrinsics` of ``params`` (the same numbers).
+
+    Drake's ``CameraInfo(width, height, fov_y)`` would force ``fx = fy``; the paper's camera has
+    71 x 49 deg over 752 x 480 px, i.e. ``fx = 376 / tan(35.5 deg) = 527.9`` px and ``fy = 240 /
+    tan(24.5 deg) = 526.4`` px, so both focal lengths come from their own FOV and the principal
+    point is the image centre ``((w - 1) / 2, (h - 1) / 2)`` (:meth:`CameraIntrinsics.from_fov`).
+    """
+    params.validate("camera")
+    intrinsics = params.intrinsics()
+    info = CameraInfo(
+        width=intrinsics.width,
+        height=intrinsics.height,
+        focal_x=intrinsics.fx,
+        focal_y=intrinsics.fy,
+        center_x=intrinsics.cx,
+        center_y=intrinsics.cy,
+    )
+    return info, intrinsics
+
+
+def AddCameraRenderer(scene_graph: SceneGraph, name: str = RENDERER_NAME) -> str:
+    """Adds the headless VTK render engine with :data:`LIGHTS` to ``scene_graph`` (once)."""
+    if not scene_graph.HasRenderer(name):
+        scene_graph.AddRenderer(
+            name,
+            MakeRenderEngineVtk(
+                RenderEngineVtkParams(lights=LIGHTS, default_clear_color=[0.0, 0.0, 0.0])
+            ),
+        )
+    return name
+
+
+def AddCamera(
+    builder: DiagramBuilder,
+    *,
+    plant: MultibodyPlant,
+    scene_graph: SceneGraph,
+    body: RigidBody,
+    X_BC: RigidTransform,
+    params: CameraParams,
+    name: str = "camera",
+    hide_body: bool = True,
+) -> tuple[Diagram, CameraIntrinsics]:
+    """Adds the ``camera`` subsystem (see the module docstring) and connects its query input.
+
+    Args:
+        builder: the builder that holds ``plant`` and ``scene_graph``.
+        plant: the (finalised or not) plant; ``body`` must be registered with ``scene_graph``.
+        scene_graph: the scene graph; a VTK render engine named :data:`RENDERER_NAME` is added
+            if it has none of that name.
+        body: the vehicle body B the camera is fixed to.
+        X_BC: pose of the camera frame C (x right, y down, z forward) in B; for the Pelican
+            model ``X_BC = RigidTransform(RollPitchYaw(-pi/2, 0, -pi/2), [0.15, 0, 0])``
+            (the model's ``camera_optical`` frame).
+        params: rate, size, field of view, depth on/off, clipping (validated here).
+        name: the subsystem's name.
+        hide_body: remove the perception role from ``body``'s own visual geometry, so the
+            camera does not see the vehicle (with the Pelican model the camera sits inside the
+            forward arm, whose end face would fill the image centre, and the front rotor disc
+            would cross the top). Illustration (Meshcat) is unaffected.
+
+    Returns:
+        ``(camera, intrinsics)``: the camera Diagram (ports ``geometry_query``,
+        ``color_image`` and, with depth, ``depth_image_32f``) and the pinhole intrinsics that
+        describe its images exactly.
+
+    Raises:
+        ConfigError: on a bad ``params`` field.
+    """
+    info, intrinsics = camera_info(params)
+    renderer = AddCameraRenderer(scene_graph)
+    if hide_body:
+        inspector = scene_graph.model_inspector()
+        for geometry_id in plant.GetVisualGeometriesForBody(body):
+            if inspector.GetPerceptionProperties(geometry_id) is not None:
+                scene_graph.RemoveRole(plant.get_source_id(), geometry_id, Role.kPerception)
+    core = RenderCameraCore(
+        renderer, info, ClippingRange(params.clip_near_m, params.clip_far_m), RigidTransform()
+    )
+    color = ColorRenderCamera(core, show_window=False)
+    depth = DepthRenderCamera(core, DepthRange(params.depth_min_m, params.depth_max_m))
+    parent_id = plant.GetBodyFrameIdOrThrow(body.index())
+    period = 1.0 / params.rate_hz
+
+    inner = DiagramBuilder()
+    sensor = inner.AddSystem(RgbdSensor(parent_id, X_BC, color, depth))
+    sensor.set_name("rgbd_sensor")
+    inner.ExportInput(sensor.query_object_input_port(), "geometry_query")
+    color_hold = inner.AddSystem(
+        ZeroOrderHold(period, AbstractValue.Make(ImageRgba8U(intrinsics.width, intrinsics.height)))
+    )
+    color_hold.set_name("color_hold")
+    inner.Connect(sensor.color_image_output_port(), color_hold.get_input_port())
+    inner.ExportOutput(color_hold.get_output_port(), "color_image")
+    if params.depth:
+        depth_hold = inner.AddSystem(
+            ZeroOrderHold(
+                period, AbstractValue.Make(ImageDepth32F(intrinsics.width, intrinsics.height))
+            )
+        )
+        depth_hold.set_name("depth_hold")
+        inner.Connect(sensor.depth_image_32F_output_port(), depth_hold.get_input_port())
+        inner.ExportOutput(depth_hold.get_output_port(), "depth_image_32f")
+    camera = builder.AddSystem(inner.Build())
+    camera.set_name(name)
+    builder.Connect(scene_graph.get_query_output_port(), camera.GetInputPort("geometry_query"))
+    return camera, intrinsics

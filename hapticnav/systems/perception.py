@@ -1,0 +1,325 @@
+"""The ``perception`` block: the Drake wrapper of :class:`hapticnav.perception.PerceptionPipeline`.
+
+The algorithms (keyframes, LK + USAC matching, triangulation, occupancy map, target) live in
+:mod:`hapticnav.perception` with no Drake import; this LeafSystem only feeds them posed
+grayscale images at the camera's rate and publishes the map and the target estimate.
+"""
+
+from __future__ import annotations
+
+import time
+
+import cv2
+import numpy as np
+from pydrake.common.eigen_geometry import Quaternion
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import LeafSystem
+from pydrake.systems.sensors import ImageRgba8U
+
+from hapticnav.perception.camera_model import CameraIntrinsics
+from hapticnav.perception.occupancy import CubeState, OccupancyMap
+from hapticnav.perception.pipeline import FrameDiagnostics, PerceptionParams, PerceptionPipeline
+
+#: Entries of the ``target_estimate`` output.
+TARGET_ESTIMATE_LABELS = ["x", "y", "z", "valid", "n_rays"]
+
+#: Entries of the ``diagnostics`` output (counts; times in s and ms). ``image_time_s`` is the
+#: capture time of the last processed image and ``pose_time_s`` the time its pose was sampled
+#: (equal by construction: see the class docstring).
+DIAGNOSTICS_LABELS = [
+    "image_time_s",
+    "pose_time_s",
+    "n_corners",
+    "n_pairs_tried",
+    "n_tracked",
+    "n_ransac_inliers",
+    "n_inliers",
+    "n_points",
+    "n_counted",
+    "map_updated",
+    "baseline_m",
+    "target_detected",
+    "target_inliers",
+    "n_occupied",
+    "n_obstacle",
+    "n_ignored",
+    "n_target",
+    "ms_total",
+    "ms_corners",
+    "ms_matching",
+    "ms_target",
+    "frames",
+]
+
+# Layout of the discrete "capture" state: [t, qw, qx, qy, qz, x, y, z, valid].
+_CAPTURE_SIZE = 9
+
+
+class _PipelineHolder:
+    """Holds the mutable pipeline *by reference* in the abstract state.
+
+    pydrake deep-copies a Python abstract state value twice per unrestricted update (into the
+    scratch state and back; measured here) and the pipeline holds up to 60 keyframe images, so
+    a real copy would cost milliseconds per frame. The holder's ``__deepcopy__`` returns itself:
+    the pipeline is updated in place. Each ``Simulator.Initialize`` installs a fresh holder (an
+    initialization event), so simulations do not share a map; clones of one initialised
+    context do share it.
+    """
+
+    def __init__(self, pipeline: PerceptionPipeline | None = None):
+        self.pipeline = pipeline
+
+    def __deepcopy__(self, memo):
+        return self
+
+    def __copy__(self):
+        return self
+
+
+def _as_rigid_transform(X, name: str) -> RigidTransform:
+    if isinstance(X, RigidTransform):
+        return X
+    array = np.asarray(X, dtype=float)
+    if array.shape != (4, 4) or not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} must be a RigidTransform or a finite 4x4 matrix; got {X!r}")
+    R = array[:3, :3]
+    if np.max(np.abs(R.T @ R - np.eye(3))) > 1e-6 or abs(np.linalg.det(R) - 1.0) > 1e-6:
+        raise ValueError(f"{name} must be a rigid transform (orthonormal R, det 1)")
+    return RigidTransform(array)
+
+
+class Perception(LeafSystem):
+    """Obstacle map and target estimate from the camera images and the vehicle's pose.
+
+    .. pydrake_system::
+
+        name: perception
+        input_ports:
+        - color_image
+        - vehicle_state
+        output_ports:
+        - map
+        - target_estimate
+        - diagnostics
+
+    - ``color_image`` (abstract ``ImageRgba8U``, width x height of ``intrinsics``): the
+      ``camera``'s held image (``hapticnav.systems.camera.AddCamera``), converted to gray with
+      ``cv2.cvtColor``.
+    - ``vehicle_state`` (13): ``[q_WB (w, x, y, z), p_WB, w_WB, v_WB]`` — the layout of the
+      plant's state output for the vehicle and of the ``low_level_controller``'s input; only
+      the pose is used. Ground truth now; the odometry estimate replaces it on the same port.
+      The camera pose is ``X_WC = X_WB X_BC`` with the constant ``X_BC`` given here.
+    - ``map`` (abstract ``OccupancyMap``): a copy of the pipeline's map, renewed when it
+      changes (same ``version`` number as the pipeline's map; consumers cache on it).
+    - ``target_estimate`` (5): ``[x, y, z, valid, n_rays]``; position in W, m (zeros while
+      ``valid`` is 0), the number of observation rays in the estimate.
+    - ``diagnostics`` (:data:`DIAGNOSTICS_LABELS`): per-frame counts and times of the last
+      processed frame, and the map's cube counts per state.
+
+    Timing (image and pose synchronised, paper: "synchronized with the odometry"). The camera
+    holds an image rendered from the scene at each sample instant ``t_k = offset + k / rate``.
+    Discrete samplers in Drake read pre-update values, so a block updating *at* ``t_k`` would
+    read the image of ``t_(k-1)`` with the pose of ``t_k`` (33 ms of motion at 30 Hz). Here:
+
+    1. at ``t_k`` a discrete update samples ``vehicle_state`` into the ``capture`` state — the
+       same pre-update state the camera's hold renders from at ``t_k``;
+    2. at ``t_k + processing_delay_s`` an unrestricted update reads the image (now the one
+       captured at ``t_k``), pairs it with the sampled pose, and runs the pipeline with
+       ``time_s = t_k``. The outputs change at ``t_k + processing_delay_s``.
+
+    ``rate_hz`` and ``capture_offset_s`` must be the camera's (the builder passes
+    ``scenario.camera.rate_hz``). The pipeline's state (keyframes, map, rays) is abstract state
+    held by reference (see ``_PipelineHolder``) and is fresh after each
+    ``Simulator.Initialize``; :meth:`pipeline` returns it.
+
+    Args:
+        intrinsics: the camera's pinhole intrinsics (the ``AddCamera`` return value).
+        X_BC: pose of the camera frame in the vehicle body frame (RigidTransform or 4x4).
+        params: the pipeline's parameters (scenario ``perception``; validated here).
+        rate_hz: the camera rate, Hz (paper: 30 Hz processed, up to 87 fps).
+        target_image: uint8 grayscale image of the target to search for, or None (no
+            target search). Give it even when the room has no target: the detector then
+            reports none.
+        capture_offset_s: the camera's first sample time, s.
+        processing_delay_s: time from capture to the pipeline update, s, in
+            (0, 1 / rate_hz); the map and estimate appear this long after the capture.
+    """
+
+    def __init__(
+        self,
+        *,
+        intrinsics: CameraIntrinsics,
+        X_BC,
+        params: PerceptionParams | None = None,
+        rate_hz: float = 30.0,
+        target_image: np.ndarray | None = None,
+        capture_offset_s: float = 0.0,
+        processing_delay_s: float = 1e-3,
+    ):
+        super().__init__()
+        if not isinstance(intrinsics, CameraIntrinsics):
+            raise ValueError(f"intrinsics must be CameraIntrinsics; got {type(intrinsics)}")
+        params = params if params is not None else PerceptionParams()
+        if not isinstance(params, PerceptionParams):
+            raise ValueError(f"params must be PerceptionParams; got {type(params)}")
+        params.validate("perception")
+        if not (np.isfinite(rate_hz) and rate_hz > 0):
+            raise ValueError(f"rate_hz must be a finite number > 0; got {rate_hz!r}")
+        period = 1.0 / float(rate_hz)
+        if not (np.isfinite(capture_offset_s) and capture_offset_s >= 0):
+            raise ValueError(f"capture_offset_s must be >= 0; got {capture_offset_s!r}")
+        if not (0.0 < processing_delay_s < period):
+            raise ValueError(
+                f"processing_delay_s must be in (0, {period}) s (one camera period); "
+                f"got {processing_delay_s!r}"
+            )
+        if target_image is not None:
+            target_image = np.asarray(target_image)
+            if target_image.dtype != np.uint8 or target_image.ndim != 2:
+                raise ValueError(
+                    "target_image must be a uint8 grayscale image (H, W); got dtype "
+                    f"{target_image.dtype}, shape {target_image.shape}"
+                )
+        self.set_name("perception")
+        self._intrinsics = intrinsics
+        self._params = params
+        self._target_image = target_image
+        self._X_BC = _as_rigid_transform(X_BC, "X_BC")
+        self._period = period
+
+        self._image = self.DeclareAbstractInputPort(
+            "color_image", AbstractValue.Make(ImageRgba8U(intrinsics.width, intrinsics.height))
+        )
+        self._state = self.DeclareVectorInputPort("vehicle_state", 13)
+
+        self._capture = self.DeclareDiscreteState(_CAPTURE_SIZE)
+        self._estimate = self.DeclareDiscreteState(len(TARGET_ESTIMATE_LABELS))
+        self._diagnostics = self.DeclareDiscreteState(len(DIAGNOSTICS_LABELS))
+        self._holder = self.DeclareAbstractState(AbstractValue.Make(_PipelineHolder()))
+        self._map = self.DeclareAbstractState(AbstractValue.Make(OccupancyMap(params.occupancy)))
+
+        self.DeclareStateOutputPort("map", self._map)
+        self.DeclareStateOutputPort("target_estimate", self._estimate)
+        self.DeclareStateOutputPort("diagnostics", self._diagnostics)
+
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            period_sec=period, offset_sec=capture_offset_s, update=self._sample_pose
+        )
+        self.DeclarePeriodicUnrestrictedUpdateEvent(
+            period_sec=period,
+            offset_sec=capture_offset_s + processing_delay_s,
+            update=self._process,
+        )
+        # The same two steps on demand (CalcForcedDiscreteVariableUpdate samples the pose,
+        # CalcForcedUnrestrictedUpdate processes the image), e.g. in tests.
+        self.DeclareForcedDiscreteUpdateEvent(self._sample_pose)
+        self.DeclareForcedUnrestrictedUpdateEvent(self._process)
+
+    # ------------------------------------------------------------------ accessors
+    @property
+    def X_BC(self) -> RigidTransform:
+        """The camera's pose in the body frame."""
+        return self._X_BC
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        """The camera intrinsics the pipeline uses."""
+        return self._intrinsics
+
+    def pipeline(self, context) -> PerceptionPipeline | None:
+        """The pipeline of this system's ``context`` (None before the first update)."""
+        return context.get_abstract_state(self._holder).get_value().pipeline
+
+    def _new_pipeline(self) -> PerceptionPipeline:
+        return PerceptionPipeline(self._intrinsics, self._params, self._target_image)
+
+    # ------------------------------------------------------------------ events
+    def _initialize(self, context, state):
+        holder = _PipelineHolder(self._new_pipeline())
+        state.get_mutable_abstract_state(self._holder).set_value(holder)
+        state.get_mutable_abstract_state(self._map).set_value(holder.pipeline.map.copy())
+
+    def _sample_pose(self, context, discrete_state):
+        x = self._state.Eval(context)
+        capture = np.empty(_CAPTURE_SIZE)
+        capture[0] = context.get_time()
+        capture[1:8] = x[:7]
+        capture[8] = 1.0
+        discrete_state.set_value(self._capture, capture)
+
+    def X_WC_from_state(self, vehicle_state) -> np.ndarray:
+        """Camera pose 4x4 ``X_WB X_BC`` from a 13-vector (or 7-vector) ``[q_WB, p_WB, ...]``."""
+        x = np.asarray(vehicle_state, dtype=float)
+        q = x[:4] / np.linalg.norm(x[:4])
+        X_WB = RigidTransform(Quaternion(q), x[4:7])
+        return (X_WB @ self._X_BC).GetAsMatrix4()
+
+    def _process(self, context, state):
+        start = time.perf_counter()
+        capture = context.get_discrete_state(self._capture).get_value()
+        if capture[8] < 0.5:
+            return  # no image captured yet
+        holder = state.get_mutable_abstract_state(self._holder).get_value()
+        if holder.pipeline is None:  # a context that was not initialised by a Simulator
+            holder = _PipelineHolder(self._new_pipeline())
+            state.get_mutable_abstract_state(self._holder).set_value(holder)
+        pipeline = holder.pipeline
+        image = self._image.Eval(context)
+        rgba = image.data
+        if rgba.shape[0] != self._intrinsics.height or rgba.shape[1] != self._intrinsics.width:
+            raise ValueError(
+                f"color_image must be {self._intrinsics.width} x {self._intrinsics.height} px "
+                f"(the intrinsics); got {rgba.shape[1]} x {rgba.shape[0]}"
+            )
+        gray = cv2.cvtColor(rgba, cv2.COLOR_RGBA2GRAY)
+        X_WC = self.X_WC_from_state(capture[1:8])
+        diag = pipeline.process(float(capture[0]), gray, X_WC)
+
+        map_state = state.get_mutable_abstract_state(self._map)
+        if map_state.get_value().version != pipeline.map.version:
+            map_state.set_value(pipeline.map.copy())
+
+        estimate = np.zeros(len(TARGET_ESTIMATE_LABELS))
+        if pipeline.target_estimate is not None:
+            estimate[:3] = pipeline.target_estimate
+            estimate[3] = 1.0
+        estimate[4] = pipeline.n_target_rays
+        state.get_mutable_discrete_state(self._estimate).set_value(estimate)
+        previous = context.get_discrete_state(self._diagnostics).get_value()
+        state.get_mutable_discrete_state(self._diagnostics).set_value(
+            self._diagnostics_vector(diag, pipeline.map, capture[0], previous[-1] + 1, start)
+        )
+
+    @staticmethod
+    def _diagnostics_vector(
+        diag: FrameDiagnostics, occupancy: OccupancyMap, pose_time_s, frames, start
+    ) -> np.ndarray:
+        counts = occupancy.counts()
+        values = {
+            "image_time_s": diag.time_s,
+            "pose_time_s": pose_time_s,
+            "n_corners": diag.n_corners,
+            "n_pairs_tried": diag.n_pairs_tried,
+            "n_tracked": diag.n_tracked,
+            "n_ransac_inliers": diag.n_ransac_inliers,
+            "n_inliers": diag.n_inliers,
+            "n_points": diag.n_points,
+            "n_counted": diag.n_counted,
+            "map_updated": float(diag.map_updated),
+            "baseline_m": 0.0 if np.isnan(diag.baseline_m) else diag.baseline_m,
+            "target_detected": float(diag.target_detected),
+            "target_inliers": diag.target_inliers,
+            "n_occupied": counts[CubeState.OCCUPIED],
+            "n_obstacle": counts[CubeState.OBSTACLE],
+            "n_ignored": counts[CubeState.IGNORED],
+            "n_target": counts[CubeState.TARGET],
+            # The whole update: gray conversion + pipeline + map copy.
+            "ms_total": 1e3 * (time.perf_counter() - start),
+            "ms_corners": diag.ms_corners,
+            "ms_matching": diag.ms_matching,
+            "ms_target": diag.ms_target,
+            "frames": frames,
+        }
+        return np.array([float(values[label]) for label in DIAGNOSTICS_LABELS])

@@ -1,0 +1,170 @@
+"""The ``camera``: the default room renders textured and lit, and images follow the pinhole
+model of ``CameraIntrinsics`` with the vehicle's ``X_BC`` (frame conventions, FOVs)."""
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
+
+from hapticnav.errors import ConfigError
+from hapticnav.evaluation import obstacle_pose
+from hapticnav.perception.camera_model import CameraParams
+from hapticnav.scenario import load_scenario
+from hapticnav.systems.camera import AddCamera, camera_info
+from hapticnav.systems.quadrotor import OBSTACLE_LABEL_BASE, AddQuadrotorPlant
+
+
+class Rig:
+    """The default room, the vehicle (rotors off) and the camera; renders on demand."""
+
+    def __init__(self, params=None):
+        self.scenario = load_scenario()
+        builder = DiagramBuilder()
+        self.quad = AddQuadrotorPlant(builder, self.scenario)
+        off = builder.AddSystem(ConstantVectorSource(np.zeros(4)))
+        builder.Connect(off.get_output_port(), self.quad.rotor_saturation.get_input_port())
+        plant = self.quad.plant
+        frame = plant.GetFrameByName("camera_optical", self.quad.model_instance)
+        self.X_BC = frame.GetFixedPoseInBodyFrame()
+        self.params = params or CameraParams()
+        self.camera, self.intrinsics = AddCamera(
+            builder,
+            plant=plant,
+            scene_graph=self.quad.scene_graph,
+            body=self.quad.body,
+            X_BC=self.X_BC,
+            params=self.params,
+        )
+        self.diagram = builder.Build()
+        self.context = self.diagram.CreateDefaultContext()
+        self.sensor = self.camera.GetSubsystemByName("rgbd_sensor")
+
+    def place(self, p_WB, yaw_deg=0.0):
+        X_WB = RigidTransform(RollPitchYaw(0.0, 0.0, math.radians(yaw_deg)), p_WB)
+        plant_context = self.quad.plant.GetMyMutableContextFromRoot(self.context)
+        self.quad.plant.SetFreeBodyPose(plant_context, self.quad.body, X_WB)
+        return X_WB
+
+    def _sensor_context(self):
+        return self.sensor.GetMyContextFromRoot(self.context)
+
+    def gray(self):
+        rgba = self.sensor.color_image_output_port().Eval(self._sensor_context()).data
+        return cv2.cvtColor(rgba, cv2.COLOR_RGBA2GRAY)
+
+    def labels(self):
+        return self.sensor.label_image_output_port().Eval(self._sensor_context()).data[:, :, 0]
+
+
+@pytest.fixture(scope="module")
+def rig():
+    return Rig()
+
+
+def test_camera_info_matches_the_paper_camera():
+    info, intrinsics = camera_info(CameraParams())
+    assert (info.width(), info.height()) == (752, 480)
+    assert info.focal_x() == pytest.approx(376.0 / math.tan(math.radians(35.5)))
+    assert info.focal_y() == pytest.approx(240.0 / math.tan(math.radians(24.5)))
+    assert (info.center_x(), info.center_y()) == (375.5, 239.5)
+    np.testing.assert_allclose(info.intrinsic_matrix(), intrinsics.K)
+    # Drake's own FOVs of the CameraInfo are the paper's.
+    assert math.degrees(info.fov_x()) == pytest.approx(71.0)
+    assert math.degrees(info.fov_y()) == pytest.approx(49.0)
+
+
+def test_the_textured_box_renders_with_corners(rig):
+    box = rig.scenario.obstacles[0]
+    assert box.name == "box_obstacle"
+    # 1.1 m in front of the box's -x face, looking at it.
+    rig.place([box.position_m[0] - 0.4 - 1.1 - 0.15, box.position_m[1], 1.0])
+    gray = rig.gray()
+    on_box = rig.labels() == OBSTACLE_LABEL_BASE
+    assert on_box.mean() > 0.3  # the face fills a good part of the image
+    assert gray[on_box].std() > 30.0  # texture, not a flat colour
+    mask = np.where(on_box, 255, 0).astype(np.uint8)
+    corners = cv2.goodFeaturesToTrack(gray, 300, 0.01, 7, mask=mask)
+    assert corners is not None and len(corners) >= 150
+
+
+def test_walls_floor_and_side_faces_are_lit(rig):
+    # Looking diagonally at the box: its -x face, its -y side face, the floor and the walls.
+    rig.place([-1.3, -2.9, 1.0], yaw_deg=45.0)
+    gray = rig.gray().astype(float)
+    labels = rig.labels()
+    box = labels == OBSTACLE_LABEL_BASE
+    floor, walls = labels == 1, labels == 2
+    assert box.mean() > 0.05 and floor.mean() > 0.05 and walls.mean() > 0.05
+    # No part of the scene is left black (the default headlight-only light would leave the
+    # floor and grazing faces dark).
+    assert gray[floor].mean() > 80.0
+    assert gray[walls].mean() > 40.0
+    # Both visible faces of the box are lit: split the box pixels at the vertical edge
+    # between its -x and -y faces (the column of the edge's projection).
+    b = rig.scenario.obstacles[0]
+    edge_W = np.array([b.position_m[0] - 0.4, b.position_m[1] - 0.4, 1.0])
+    X_WC = (rig.place([-1.3, -2.9, 1.0], yaw_deg=45.0) @ rig.X_BC).GetAsMatrix4()
+    p_C = np.linalg.solve(X_WC, np.r_[edge_W, 1.0])[:3]
+    u_edge = rig.intrinsics.project(p_C[None])[0, 0]
+    columns = np.arange(gray.shape[1])[None, :].repeat(gray.shape[0], 0)
+    left, right = box & (columns < u_edge - 3), box & (columns > u_edge + 3)
+    assert left.sum() > 500 and right.sum() > 500
+    assert gray[left].mean() > 60.0 and gray[right].mean() > 60.0
+
+
+@pytest.mark.parametrize(
+    ("p_WB", "yaw_deg"),
+    [([-3.4, -1.5, 1.0], 0.0), ([-3.6, -1.0, 1.15], -10.0), ([-3.5, -2.3, 0.85], 15.0)],
+)
+def test_obstacle_appears_where_the_pinhole_model_predicts(rig, p_WB, yaw_deg):
+    """The box's silhouette in the label image has the bounding box of its 8 corners
+    projected with CameraIntrinsics and X_WC = X_WB X_BC (camera looks along body +x)."""
+    box = rig.scenario.obstacles[0]
+    X_WB = rig.place(p_WB, yaw_deg)
+    X_WC = (X_WB @ rig.X_BC).GetAsMatrix4()
+    half = 0.5 * np.asarray(box.size_m)
+    signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
+    X_WO = obstacle_pose(box)
+    corners_W = (signs * half) @ X_WO[:3, :3].T + X_WO[:3, 3]
+    p_C = (corners_W - X_WC[:3, 3]) @ X_WC[:3, :3]
+    assert np.all(p_C[:, 2] > 0.5)
+    uv = rig.intrinsics.project(p_C)
+    assert rig.intrinsics.in_image(uv, margin_px=2).all()
+    rows, cols = np.nonzero(rig.labels() == OBSTACLE_LABEL_BASE)
+    # Pixel centres inside the silhouette: min/max within about a pixel of the projection.
+    measured = np.array([cols.min(), rows.min(), cols.max(), rows.max()], float)
+    predicted = np.array([uv[:, 0].min(), uv[:, 1].min(), uv[:, 0].max(), uv[:, 1].max()])
+    np.testing.assert_allclose(measured, predicted, atol=1.5)
+
+
+def test_held_outputs_and_depth():
+    rig = Rig(CameraParams(depth=True, rate_hz=30.0))
+    box = rig.scenario.obstacles[0]
+    rig.place([-2.0, box.position_m[1], 1.0])
+    before = rig.gray()  # rendered from the initial state
+    simulator = Simulator(rig.diagram, rig.context)
+    simulator.AdvanceTo(0.0)  # the holds sample at t = 0 (pre-update state), then the plant steps
+    camera_context = rig.camera.GetMyContextFromRoot(rig.context)
+    color = rig.camera.GetOutputPort("color_image").Eval(camera_context)
+    depth = rig.camera.GetOutputPort("depth_image_32f").Eval(camera_context).data[:, :, 0]
+    assert (color.width(), color.height()) == (752, 480)
+    # The held image is the one rendered from the state at the sample time (pre-update).
+    np.testing.assert_array_equal(cv2.cvtColor(color.data, cv2.COLOR_RGBA2GRAY), before)
+    # Centre pixel: the box's -x face at x = -0.4, the camera at x = -2.0 + 0.15.
+    assert depth[239:241, 375:377].mean() == pytest.approx(-0.4 - (-2.0 + 0.15), abs=2e-3)
+    # Colour only by default: no depth port.
+    assert not Rig().camera.HasOutputPort("depth_image_32f")
+
+
+def test_bad_camera_parameters_are_named():
+    with pytest.raises(ConfigError, match=r"camera\.rate_hz: got 120"):
+        camera_info(CameraParams(rate_hz=120.0))
+    with pytest.raises(ConfigError, match=r"camera\.fov_y_deg"):
+        camera_info(CameraParams(fov_y_deg=0.0))
+    with pytest.raises(ConfigError, match=r"camera\.width_px"):
+        camera_info(CameraParams(width_px=3))

@@ -1,0 +1,148 @@
+"""The ``perception`` block in short camera flights with ground-truth poses.
+
+Each flight is a minimum-jerk line at constant yaw flown by the low-level controller, the
+camera at 30 Hz, the perception block on its images (render ~25 ms per frame, so flights are
+kept to 1.5-2.5 simulated seconds and shared through module fixtures).
+"""
+
+import numpy as np
+import pytest
+from perception_flight import fly, target_gray
+from pydrake.math import RigidTransform
+from pydrake.systems.sensors import ImageRgba8U
+
+from hapticnav.evaluation import target_error_m, true_surface_keys
+from hapticnav.perception.camera_model import CameraParams
+from hapticnav.perception.groundtruth import map_precision_recall
+from hapticnav.perception.occupancy import CubeState, OccupancyMap
+from hapticnav.perception.pipeline import PerceptionParams
+from hapticnav.systems.perception import DIAGNOSTICS_LABELS, TARGET_ESTIMATE_LABELS, Perception
+
+# 1.2 m in front of the box obstacle's -x face (box: centre [0, -1.5], 0.8 x 0.8 x 2 m), flying
+# along +y across it at up to ~1 m/s.
+BOX_START = [-1.6, -2.3, 1.0]
+BOX_END = [-1.6, -0.7, 1.0]
+# 2.1 m in front of the target plate on the +x wall (centre [4.49, 0.4, 1.2]), flying along +y.
+TARGET_START = [2.4, 0.0, 1.2]
+TARGET_END = [2.4, 0.8, 1.2]
+
+
+@pytest.fixture(scope="module")
+def box_flight():
+    from hapticnav.scenario import load_scenario
+
+    scenario = load_scenario(overrides=[f"vehicle.initial_position_m={BOX_START}"])
+    return scenario, fly(scenario, BOX_START, BOX_END, 2.5, target_image=target_gray(scenario))
+
+
+def _diagnostics(flight, label):
+    log = flight.diagnostics_log.FindLog(flight.context)
+    return log.data()[DIAGNOSTICS_LABELS.index(label)]
+
+
+def test_flight_past_the_box_maps_its_surface(box_flight):
+    scenario, flight = box_flight
+    occupancy = flight.output("map")
+    assert isinstance(occupancy, OccupancyMap)
+    n_obstacle = occupancy.counts()[CubeState.OBSTACLE]
+    # The box's 0.8 x 2 m front face is 8 x 20 cubes; most of it is seen.
+    assert n_obstacle >= 80, occupancy.counts()
+    precision, _ = map_precision_recall(occupancy, true_surface_keys(scenario, 0.1))
+    assert precision >= 0.9
+    # The OBSTACLE cubes lie on the face the camera looked at (x = -0.4 m).
+    centers = occupancy.centers(CubeState.OBSTACLE)
+    assert np.median(np.abs(centers[:, 0] + 0.4)) < 0.1
+    # The output is a copy carrying the pipeline's version number.
+    pipeline = flight.pipeline()
+    assert occupancy is not pipeline.map and occupancy.version == pipeline.map.version
+    assert _diagnostics(flight, "map_updated").sum() > 30
+
+
+def test_image_and_pose_are_sampled_at_the_same_instant(box_flight):
+    """Each keyframe's image is re-rendered from its pose: identical (same plant step), while
+    the pose of one camera period earlier (the naive pairing) gives a visibly shifted image."""
+    _, flight = box_flight
+    keyframes = list(flight.pipeline().keyframes)[-6:]
+    X_CB = flight.perception.X_BC.inverse()
+    log = flight.state_log.FindLog(flight.context)
+    times, positions = log.sample_times(), log.data()[4:7].T
+    for previous, keyframe in zip(keyframes[:-1], keyframes[1:], strict=True):
+        X_WB = RigidTransform(keyframe.X_WC) @ X_CB
+        same = flight.render_gray(X_WB).astype(float)
+        error_same = np.mean(np.abs(same - keyframe.gray))
+        X_WB_previous = RigidTransform(previous.X_WC) @ X_CB
+        shifted = flight.render_gray(X_WB_previous).astype(float)
+        error_previous = np.mean(np.abs(shifted - keyframe.gray))
+        assert error_same < 0.5, error_same
+        assert error_previous > 5.0 * max(error_same, 0.5), (error_same, error_previous)
+        # The pose is the plant's at the image time: the logged trajectory (1 kHz; a publish at
+        # t logs the post-update state, i.e. the pre-update state of t + 1 ms) passes through
+        # it within 2 ms of the keyframe time.
+        distance = np.linalg.norm(positions - X_WB.translation(), axis=1)
+        best = int(np.argmin(distance))
+        assert distance[best] < 1e-9
+        assert abs(times[best] - keyframe.time_s) < 2e-3
+    # The pose time and image time reported per frame coincide, at the camera's sample times.
+    image_time = _diagnostics(flight, "image_time_s")
+    np.testing.assert_array_equal(image_time, _diagnostics(flight, "pose_time_s"))
+    frames = image_time[image_time > 0]
+    np.testing.assert_allclose(frames * 30.0, np.round(frames * 30.0), atol=1e-6)
+
+
+def test_no_target_is_identified_in_a_room_without_one():
+    from hapticnav.scenario import load_scenario
+
+    scenario = load_scenario(
+        overrides=[f"vehicle.initial_position_m={TARGET_START}", "target.enabled=false"]
+    )
+    flight = fly(scenario, TARGET_START, TARGET_END, 1.5, target_image=target_gray(scenario))
+    estimate = flight.output("target_estimate")
+    assert estimate[TARGET_ESTIMATE_LABELS.index("valid")] == 0.0
+    assert _diagnostics(flight, "target_detected").max() == 0.0
+    assert flight.output("map").counts()[CubeState.TARGET] == 0
+    assert np.isnan(target_error_m(estimate, scenario))
+
+
+def test_target_is_localised_when_flown_in_front_of_it():
+    from hapticnav.scenario import load_scenario
+
+    scenario = load_scenario(overrides=[f"vehicle.initial_position_m={TARGET_START}"])
+    flight = fly(scenario, TARGET_START, TARGET_END, 2.0, target_image=target_gray(scenario))
+    estimate = flight.output("target_estimate")
+    assert estimate[3] == 1.0 and estimate[4] >= 5
+    assert target_error_m(estimate, scenario) < 0.05
+    occupancy = flight.output("map")
+    assert occupancy.counts()[CubeState.TARGET] == 1
+    assert occupancy.counts()[CubeState.IGNORED] > 0
+
+
+def test_ports_and_bad_arguments():
+    params = CameraParams()
+    intrinsics = params.intrinsics()
+    system = Perception(intrinsics=intrinsics, X_BC=RigidTransform(), rate_hz=params.rate_hz)
+    assert system.get_name() == "perception"
+    assert system.GetInputPort("vehicle_state").size() == 13
+    assert system.GetOutputPort("target_estimate").size() == len(TARGET_ESTIMATE_LABELS)
+    assert system.GetOutputPort("diagnostics").size() == len(DIAGNOSTICS_LABELS)
+    context = system.CreateDefaultContext()
+    assert system.GetOutputPort("map").Eval(context).counts()[CubeState.OBSTACLE] == 0
+    # Before a capture, an update does nothing; a wrong-size image is rejected by name.
+    system.GetInputPort("color_image").FixValue(context, ImageRgba8U(100, 100))
+    system.GetInputPort("vehicle_state").FixValue(context, np.r_[1.0, np.zeros(12)])
+    state = context.get_mutable_state()
+    system.CalcForcedUnrestrictedUpdate(context, state)
+    assert context.get_discrete_state(2).get_value()[-1] == 0.0  # no frame processed
+    system.CalcForcedDiscreteVariableUpdate(context, context.get_mutable_discrete_state())
+    assert context.get_discrete_state(0).get_value()[-1] == 1.0  # pose captured
+    with pytest.raises(ValueError, match="color_image must be 752 x 480"):
+        system.CalcForcedUnrestrictedUpdate(context, state)
+    with pytest.raises(ValueError, match="processing_delay_s"):
+        Perception(intrinsics=intrinsics, X_BC=RigidTransform(), processing_delay_s=0.05)
+    with pytest.raises(ValueError, match="X_BC"):
+        Perception(intrinsics=intrinsics, X_BC=np.ones((4, 4)))
+    with pytest.raises(ValueError, match="target_image"):
+        Perception(intrinsics=intrinsics, X_BC=RigidTransform(), target_image=np.zeros((5, 5, 3)))
+    bad = PerceptionParams()
+    bad.occupancy.cube_size_m = -1.0
+    with pytest.raises(ValueError, match=r"perception\.occupancy\.cube_size_m"):
+        Perception(intrinsics=intrinsics, X_BC=RigidTransform(), params=bad)

@@ -14,6 +14,7 @@ import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
 from pydrake.systems.primitives import LogVectorOutput, MatrixGain, VectorLogSink
 
+from hapticnav.perception_run import PerceptionHandles, add_camera_and_perception
 from hapticnav.scenario import Scenario
 from hapticnav.systems.channel import Channel
 from hapticnav.systems.clearance import ClearanceMonitor
@@ -68,6 +69,8 @@ class BuiltDiagram:
     quadrotor: QuadrotorHandles
     signals: list[Signal] = field(default_factory=list)
     reference: ScriptedReference | None = None
+    # The camera + perception pair (map_source: perception), else None.
+    perception: PerceptionHandles | None = None
 
 
 def build_diagram(scenario: Scenario, *, meshcat=None) -> BuiltDiagram:
@@ -91,11 +94,12 @@ def build_diagram(scenario: Scenario, *, meshcat=None) -> BuiltDiagram:
     )
 
     signals: list[Signal] = []
+    perception = None
     if scenario.reference_source == "scripted":
         reference = _add_scripted_reference(builder, scenario, controller, signals)
     else:
         reference = None
-        _add_teleoperation(builder, scenario, quad, controller, vehicle_state, signals)
+        perception = _add_teleoperation(builder, scenario, quad, controller, vehicle_state, signals)
 
     clearance = builder.AddSystem(
         ClearanceMonitor(
@@ -144,7 +148,12 @@ def build_diagram(scenario: Scenario, *, meshcat=None) -> BuiltDiagram:
     diagram = builder.Build()
     diagram.set_name("hapticnav")
     return BuiltDiagram(
-        diagram=diagram, scenario=scenario, quadrotor=quad, signals=signals, reference=reference
+        diagram=diagram,
+        scenario=scenario,
+        quadrotor=quad,
+        signals=signals,
+        reference=reference,
+        perception=perception,
     )
 
 
@@ -174,8 +183,11 @@ def _add_scripted_reference(builder, scenario, controller, signals) -> ScriptedR
     return reference
 
 
-def _add_teleoperation(builder, scenario, quad, controller, vehicle_state, signals) -> None:
-    """The paper's Fig. 9: operator, master, channel, virtual slave, supervisor, vision force."""
+def _add_teleoperation(
+    builder, scenario, quad, controller, vehicle_state, signals
+) -> PerceptionHandles | None:
+    """The paper's Fig. 9: operator, master, channel, virtual slave, supervisor, vision force;
+    the map from ``map_source`` or from ``camera`` + ``perception`` (returned, else None)."""
     operator = builder.AddSystem(Operator(params=scenario.operator))
     device = builder.AddSystem(HapticDevice(params=scenario.haptic_device))
     master = builder.AddSystem(MasterController(params=scenario.master))
@@ -188,9 +200,19 @@ def _add_teleoperation(builder, scenario, quad, controller, vehicle_state, signa
         PassivitySupervisor(params=scenario.passivity, slave_params=slave_params)
     )
     vision = builder.AddSystem(VisionForce(params=scenario.vision_force))
-    map_source = builder.AddSystem(
-        GroundTruthMapSource(scenario=scenario, params=scenario.occupancy)
-    )
+    # The system whose output port "map" the vision force reads: "perception" or "map_source".
+    perception = None
+    if scenario.map_source == "perception":
+        perception = add_camera_and_perception(builder, scenario, quad)
+        map_system = perception.perception
+        # The vehicle state paired with each image (only its pose is used): ground truth
+        # from the plant; the odometry's estimate replaces it here.
+        perception_vehicle_state = vehicle_state
+        builder.Connect(perception_vehicle_state, map_system.GetInputPort("vehicle_state"))
+    else:
+        map_system = builder.AddSystem(
+            GroundTruthMapSource(scenario=scenario, params=scenario.perception.occupancy)
+        )
     select_position = builder.AddSystem(MatrixGain(np.eye(13)[4:7]))
     select_position.set_name("vehicle_position")
 
@@ -223,7 +245,7 @@ def _add_teleoperation(builder, scenario, quad, controller, vehicle_state, signa
     c(channel.GetOutputPort("energy_packet_out"), supervisor.GetInputPort("energy_packet"))
     c(supervisor.GetOutputPort("scaling"), slave.GetInputPort("scaling"))
     # Vision force from the map and the vehicle's position.
-    c(map_source.GetOutputPort("map"), vision.GetInputPort("map"))
+    c(map_system.GetOutputPort("map"), vision.GetInputPort("map"))
     c(vehicle_state, select_position.get_input_port())
     c(select_position.get_output_port(), vision.GetInputPort("p_WR"))
     # The virtual slave is the low-level controller's reference.
@@ -257,3 +279,9 @@ def _add_teleoperation(builder, scenario, quad, controller, vehicle_state, signa
     sig(vision, "F_repulsive", XYZ, "N")
     sig(vision, "F_attractive", XYZ, "N")
     sig(vision, "n_obstacles_acting", ["n"], "1")
+    if perception is not None:
+        from hapticnav.systems.perception import DIAGNOSTICS_LABELS, TARGET_ESTIMATE_LABELS
+
+        sig(map_system, "target_estimate", TARGET_ESTIMATE_LABELS, "m, m, m, 1, count")
+        sig(map_system, "diagnostics", DIAGNOSTICS_LABELS, "s, count, m, ms (see labels)")
+    return perception

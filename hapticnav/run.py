@@ -29,6 +29,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import EventStatus
 
 from hapticnav.builder import BuiltDiagram, build_diagram
+from hapticnav.perception_run import MapSnapshot
 from hapticnav.scenario import Scenario, dump_scenario
 
 
@@ -175,13 +176,15 @@ def run(
     simulator.Initialize()
     context = simulator.get_context()
     bar = _Progress(scenario.duration_s, progress)
+    snapshot = MapSnapshot(built)  # map_source perception: the map at the end of inspection
     start = time.perf_counter()
     error = None
     t = 0.0
     try:
         while t < scenario.duration_s - 1e-12:
-            t = min(t + chunk_s, scenario.duration_s)
+            t = snapshot.clip(t, min(t + chunk_s, scenario.duration_s))
             simulator.AdvanceTo(t)
+            snapshot.take(context)
             bar.update(context.get_time())
     except Exception as e:  # noqa: BLE001 - any failure is reported with where it stopped
         error = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
@@ -193,6 +196,7 @@ def run(
     logs = collect_logs(built, context)
     write_logs(out, built, logs)
     metrics = compute_metrics(logs, duration_s=reached, wall_time_s=wall, scenario=scenario)
+    metrics.update(snapshot.metrics(logs, context))
     metrics["status"] = "completed" if error is None else "failed"
     if error is not None:
         metrics["stopped_at_s"] = reached
@@ -203,6 +207,7 @@ def run(
 
         write_plots(out, logs, scenario)
         write_teleoperation_plots(out, logs)
+        snapshot.write_plot(out, context)
     if error is not None:
         raise RunFailed(f"simulation stopped at t = {reached:.3f} s: {error}; logs in {out}")
     return RunResult(out_dir=out, metrics=metrics, logs=logs)

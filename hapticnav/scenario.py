@@ -32,7 +32,8 @@ from hapticnav.errors import (
     check_range,
     check_vector,
 )
-from hapticnav.perception.occupancy import OccupancyParams
+from hapticnav.perception.camera_model import CameraParams
+from hapticnav.perception.pipeline import PerceptionParams
 from hapticnav.teleop.channel import ChannelParams
 from hapticnav.teleop.forcefield import VisionForceParams
 from hapticnav.teleop.haptic import HapticDeviceParams, MasterParams
@@ -238,7 +239,8 @@ class Scenario:
     # channel -> virtual slave, the paper's Fig. 9) or "scripted" (take-off, loop, landing).
     reference_source: str = "teleoperation"
     # The map the vision force reads: "ground_truth" (the scenario's obstacles voxelised into
-    # OBSTACLE cubes and the target cube; the oracle for tests and ablations).
+    # OBSTACLE cubes and the target cube; the oracle for tests and ablations) or "perception"
+    # (the onboard camera's images through the perception block: the paper's system).
     map_source: str = "ground_truth"
     # The room.
     room: Room = field(default_factory=Room)
@@ -268,8 +270,11 @@ class Scenario:
     passivity: PassivityParams = field(default_factory=PassivityParams)
     # The virtual force field, eq. (1).
     vision_force: VisionForceParams = field(default_factory=VisionForceParams)
-    # The occupancy map's cubes (used by the ground-truth map source).
-    occupancy: OccupancyParams = field(default_factory=OccupancyParams)
+    # The vehicle's forward camera (map_source: perception; paper: 752 x 480 px, 71 x 49 deg).
+    camera: CameraParams = field(default_factory=CameraParams)
+    # The perception pipeline: keyframes, matching, triangulation, the occupancy map (its
+    # cube size is also the ground-truth map's) and the target. Its rate is camera.rate_hz.
+    perception: PerceptionParams = field(default_factory=PerceptionParams)
     # Logging and outputs.
     logging: LoggingParams = field(default_factory=LoggingParams)
 
@@ -304,7 +309,8 @@ class Scenario:
                 f"passivity.rate_hz: got {self.passivity.rate_hz!r}; allowed: equal to "
                 f"virtual_slave.rate_hz = {self.virtual_slave.rate_hz!r}"
             )
-        check_positive("occupancy.cube_size_m", self.occupancy.cube_size_m)
+        self.camera.validate("camera")
+        self.perception.validate("perception")
 
         room = self.room
         check_vector("room.size_m", room.size_m, 3)
@@ -454,7 +460,7 @@ class Scenario:
 #: Allowed values of Scenario.reference_source.
 REFERENCE_SOURCES = ("teleoperation", "scripted")
 #: Allowed values of Scenario.map_source.
-MAP_SOURCES = ("ground_truth",)
+MAP_SOURCES = ("ground_truth", "perception")
 
 
 # --------------------------------------------------------------------------------------------

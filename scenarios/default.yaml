@@ -7,6 +7,7 @@ random_seed: 0
 # The paper's Fig. 9 loop: the scripted operator steers the virtual slave through the haptic
 # master; the field of the ground-truth map acts on the virtual slave and is felt at the hand.
 reference_source: teleoperation
+# The map the vision force reads: ground_truth (the oracle) or perception (the camera).
 map_source: ground_truth
 room:
   size_m: [9.0, 7.0, 3.0]
@@ -57,3 +58,14 @@ operator:
        p_des_start_m: [0.012, 0.0, 0.0], p_des_end_m: [0.012, 0.0, 0.0]}
     # Period 4 (40.5-50 s): no human input (no segment): the field alone brings the vehicle to
     # the target and stops it at the safety distance (0.5 m).
+# The forward camera (paper, Camera Model / Experiments): 752 x 480 px, 71 x 49 deg, 30 Hz.
+camera:
+  rate_hz: 30.0
+  width_px: 752
+  height_px: 480
+# The perception pipeline (map_source: perception); every other field: hapticnav/perception/.
+perception:
+  keyframes:
+    baseline_min_m: 0.15  # paper: pairs 15-20 cm apart
+  occupancy:
+    cube_size_m: 0.1  # paper: 10 cm cubes

@@ -1,0 +1,232 @@
+"""The camera and the ``perception`` block in a run: wiring helper and run metrics.
+
+:func:`add_camera_and_perception` adds the ``camera`` and ``perception`` subsystems of a
+scenario to a builder (``map_source: perception``); the builder connects the perception's
+``vehicle_state`` input and its ``map`` output. :func:`perception_metrics` turns the logs of a
+run and the map snapshot taken at the end of the inspection period (:func:`inspection_end_s`)
+into the figures of ``metrics.json``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from hapticnav.evaluation import evaluate_map, target_error_m
+from hapticnav.perception.camera_model import CameraIntrinsics
+from hapticnav.perception.occupancy import OccupancyMap
+from hapticnav.systems.perception import DIAGNOSTICS_LABELS, TARGET_ESTIMATE_LABELS
+
+#: Name of the SDF frame of the vehicle model that is the camera frame C.
+CAMERA_FRAME = "camera_optical"
+
+
+@dataclass
+class PerceptionHandles:
+    """What the builder and a run need of the camera + perception pair."""
+
+    camera: object  # the ``camera`` Diagram (output ``color_image``)
+    perception: object  # the ``perception`` LeafSystem
+    intrinsics: CameraIntrinsics
+    X_BC: np.ndarray  # 4x4 pose of the camera frame in the body frame
+
+
+def target_gray_image(scenario) -> np.ndarray | None:
+    """The scenario's target image as uint8 gray, or None if the file is absent.
+
+    Given to the perception block even when the room has no target (``target.enabled``
+    false): the detector then has something to search for and must report none.
+    """
+    path = scenario.path(scenario.target.image)
+    if not path.is_file():
+        if scenario.target.enabled:
+            raise ValueError(f"target.image: got {scenario.target.image!r}; not a file ({path})")
+        return None
+    image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if image is None:
+        raise ValueError(f"target.image: {path} is not an image OpenCV can read")
+    return image
+
+
+def add_camera_and_perception(builder, scenario, quad) -> PerceptionHandles:
+    """Adds ``camera`` (colour only, at ``scenario.camera``) on the vehicle at its
+    ``camera_optical`` frame and ``perception`` fed by its images.
+
+    Connected here: scene graph -> camera -> perception ``color_image``. Left to the caller:
+    the perception's ``vehicle_state`` input (the pose paired with each image) and its
+    outputs.
+    """
+    from hapticnav.systems.camera import AddCamera
+    from hapticnav.systems.perception import Perception
+
+    plant = quad.plant
+    X_BC = plant.GetFrameByName(CAMERA_FRAME, quad.model_instance).GetFixedPoseInBodyFrame()
+    camera, intrinsics = AddCamera(
+        builder,
+        plant=plant,
+        scene_graph=quad.scene_graph,
+        body=quad.body,
+        X_BC=X_BC,
+        params=scenario.camera,
+    )
+    perception = builder.AddSystem(
+        Perception(
+            intrinsics=intrinsics,
+            X_BC=X_BC,
+            params=scenario.perception,
+            rate_hz=scenario.camera.rate_hz,
+            target_image=target_gray_image(scenario),
+        )
+    )
+    perception.set_name("perception")
+    builder.Connect(camera.GetOutputPort("color_image"), perception.GetInputPort("color_image"))
+    return PerceptionHandles(
+        camera=camera, perception=perception, intrinsics=intrinsics, X_BC=X_BC.GetAsMatrix4()
+    )
+
+
+def inspection_end_s(scenario) -> float:
+    """End of the inspection period, s: the end of the first run of back-to-back hands-on
+    operator segments (default scenario: 4-29.5 s, so 29.5 s), capped at the duration.
+
+    Without hands-on segments (or a scripted reference): the duration.
+    """
+    segments = sorted(scenario.operator.segments, key=lambda s: s.t_start_s)
+    end = None
+    for segment in segments:
+        if not segment.hand_on:
+            if end is not None:
+                break
+            continue
+        if end is not None and segment.t_start_s > end + 1e-9:
+            break
+        end = segment.t_end_s
+    if scenario.reference_source != "teleoperation" or end is None:
+        return float(scenario.duration_s)
+    return float(min(end, scenario.duration_s))
+
+
+def _quaternion_matrices(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (N, 3, 3) of quaternions (N, 4) w, x, y, z (normalised here)."""
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=1,
+    )
+
+
+def camera_poses(states: np.ndarray, X_BC: np.ndarray) -> np.ndarray:
+    """Camera poses ``X_WC = X_WB X_BC`` (N, 4, 4) of vehicle states (N, 13) or (N, 7)."""
+    states = np.asarray(states, dtype=float)
+    X_WB = np.tile(np.eye(4), (len(states), 1, 1))
+    X_WB[:, :3, :3] = _quaternion_matrices(states[:, :4])
+    X_WB[:, :3, 3] = states[:, 4:7]
+    return X_WB @ np.asarray(X_BC, dtype=float)
+
+
+def frame_times_ms(diagnostics: np.ndarray) -> np.ndarray:
+    """Per-frame ``ms_total`` of logged ``perception.diagnostics`` rows (one per frame).
+
+    The log samples faster than the camera, so a frame appears in several rows; rows are
+    kept where the ``frames`` counter changes.
+    """
+    if diagnostics is None or len(diagnostics) == 0:
+        return np.zeros(0)
+    frames = diagnostics[:, DIAGNOSTICS_LABELS.index("frames")]
+    new = np.flatnonzero(np.diff(np.concatenate(([0.0], frames))) > 0)
+    return diagnostics[new, DIAGNOSTICS_LABELS.index("ms_total")]
+
+
+def perception_metrics(
+    logs: dict, scenario, *, map_at_inspection: OccupancyMap | None, handles: PerceptionHandles
+) -> dict:
+    """The perception figures of a run (``map_source: perception``).
+
+    - ``map_precision``, ``map_recall`` (and ``map_recall_all``, the cube counts): the map at
+      ``inspection_end_s`` (:func:`inspection_end_s`) scored by
+      :func:`hapticnav.evaluation.evaluate_map` against the camera poses logged until then;
+    - ``inspection_end_s``;
+    - ``target_identified``: whether a target estimate was valid at any logged time;
+      ``target_error_m``: the final estimate's distance to the true target (NaN without a
+      valid estimate or a target); ``target_rays``: rays in the final estimate;
+    - ``perception_ms_per_frame`` (median) and ``perception_ms_per_frame_p95``, and
+      ``perception_frames``.
+    """
+    metrics: dict = {}
+    end = inspection_end_s(scenario)
+    metrics["inspection_end_s"] = end
+    state = logs.get("plant.vehicle_state")
+    state_time = logs.get("plant.vehicle_state.time")
+    if map_at_inspection is not None and state is not None and len(state):
+        poses = camera_poses(state[state_time <= end + 1e-9], handles.X_BC)
+        for key, value in evaluate_map(
+            map_at_inspection, scenario, poses, handles.intrinsics
+        ).items():
+            metrics[key] = value if isinstance(value, int) else float(value)
+    estimate = logs.get("perception.target_estimate")
+    if estimate is not None and len(estimate):
+        valid = estimate[:, TARGET_ESTIMATE_LABELS.index("valid")] > 0.5
+        metrics["target_identified"] = bool(valid.any())
+        metrics["target_error_m"] = target_error_m(estimate[-1], scenario)
+        metrics["target_rays"] = int(estimate[-1, TARGET_ESTIMATE_LABELS.index("n_rays")])
+    times = frame_times_ms(logs.get("perception.diagnostics"))
+    metrics["perception_frames"] = len(times)
+    if len(times):
+        metrics["perception_ms_per_frame"] = float(np.median(times))
+        metrics["perception_ms_per_frame_p95"] = float(np.percentile(times, 95))
+    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in metrics.items()}
+
+
+class MapSnapshot:
+    """Keeps the ``perception`` map at the end of the inspection period of a run.
+
+    The run loop stops the simulator exactly at :func:`inspection_end_s` (:meth:`clip`) and
+    reads the map output there (:meth:`take`): no event, no per-step cost. Without perception
+    (``built.perception`` None) every method does nothing.
+    """
+
+    def __init__(self, built):
+        self.handles: PerceptionHandles | None = built.perception
+        self.scenario = built.scenario
+        self.time_s = inspection_end_s(built.scenario) if self.handles else math.inf
+        self.map: OccupancyMap | None = None
+
+    def clip(self, t_from: float, t_to: float) -> float:
+        """The next stop of a loop going from ``t_from`` to ``t_to``: the snapshot time if it
+        lies in between and is not taken yet."""
+        if self.map is None and t_from < self.time_s < t_to:
+            return self.time_s
+        return t_to
+
+    def _map_output(self, context) -> OccupancyMap:
+        perception = self.handles.perception
+        return perception.GetOutputPort("map").Eval(perception.GetMyContextFromRoot(context))
+
+    def take(self, context) -> None:
+        """Store a copy of the map if ``context`` has reached the snapshot time."""
+        if self.handles and self.map is None and context.get_time() >= self.time_s - 1e-9:
+            self.map = self._map_output(context).copy()
+
+    def metrics(self, logs: dict, context) -> dict:
+        """:func:`perception_metrics` of the run (empty without perception)."""
+        if not self.handles:
+            return {}
+        return perception_metrics(
+            logs, self.scenario, map_at_inspection=self.map, handles=self.handles
+        )
+
+    def write_plot(self, out_dir, context):
+        """``map.png``: the final map (Fig. 6 style); None without perception."""
+        if not self.handles:
+            return None
+        from hapticnav.plots_map import write_map_plot
+
+        return write_map_plot(out_dir, self._map_output(context), self.scenario)

@@ -1,0 +1,395 @@
+"""Error-state EKF fusing an IMU with a (delayed) visual pose (plain numpy, no Drake).
+
+Nominal state: position ``p_WB`` (m), velocity ``v_WB`` (m/s, in W), attitude ``q_WB``
+([w, x, y, z], body to world), accelerometer bias ``b_a`` (m/s^2, B) and gyroscope bias ``b_g``
+(rad/s, B). The error state (15) is ``[dp, dv, dth, db_a, db_g]`` with the attitude error a
+local (body-frame) rotation vector: ``R_true = R exp([dth]x)`` (Solà, "Quaternion kinematics
+for the error-state Kalman filter", 2017, sections 5 and 7).
+
+Prediction (each IMU sample, measured specific force ``f_m`` and rate ``w_m`` in B)::
+
+    a_W = R_mid (f_m - b_a) + g    p += v dt + a_W dt^2 / 2     v += a_W dt
+    q = q ⊗ Exp((w_m - b_g) dt)    P = F P F^T + Q
+
+with ``R_mid`` the attitude half-way through the step.
+
+The sample used over ``[t_(k-1), t_k]`` is the mean of the samples at both ends (trapezoid).
+``Q`` follows from the IMU's noise densities and bias random walks.
+
+Correction by a pose ``(p_m, q_m)`` with stds ``sigma_p`` (m), ``sigma_th`` (rad): residual
+``[p_m - p, Log(R^T R_m)]``, Joseph-form update, error injection and the reset Jacobian. A
+measurement whose squared Mahalanobis distance exceeds ``outlier_chi2`` is rejected, unless
+``max_consecutive_rejections`` were rejected in a row.
+
+Latency: the image is taken before its pose is known. Every prediction is stored in a buffer
+(time, IMU sample, state, covariance) of ``history_s``; a pose captured at ``t_c`` is applied
+to the state at ``t_c`` (propagated from the last buffered step before it) and the buffered IMU
+samples after ``t_c`` are re-integrated up to now. Without latency compensation the pose is
+applied to the current state as if it had been captured now.
+
+Bad input is refused and counted, never propagated: a non-finite IMU sample is replaced by the
+last good one (time still advances); a pose with NaN, a non-unit quaternion, a non-positive std,
+a capture time in the future or older than the buffer is rejected with a reason.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from hapticnav.odometry.rotation import (
+    is_unit_quaternion,
+    quat_from_rotvec,
+    quat_multiply,
+    quat_to_rotation,
+    quat_to_rotvec,
+    skew,
+)
+
+#: Gravity in W, m/s^2 (Drake's default and ``hapticnav.flight_control``'s).
+GRAVITY_W = np.array([0.0, 0.0, -9.81])
+
+#: Reasons a pose correction can return (``PoseUpdate.status``).
+ACCEPTED = "accepted"
+REJECTED_INPUT = "rejected_input"
+REJECTED_OUTLIER = "rejected_outlier"
+REJECTED_TOO_OLD = "rejected_too_old"
+REJECTED_FUTURE = "rejected_future"
+
+
+@dataclass
+class EkfNoise:
+    """Continuous-time IMU noise of the filter's process model (see ``ImuParams``)."""
+
+    accel_noise_density: float = 2.0e-3  # m/s^2/sqrt(Hz)
+    accel_bias_random_walk: float = 3.0e-3  # m/s^3/sqrt(Hz)
+    gyro_noise_density: float = 1.6968e-4  # rad/s/sqrt(Hz)
+    gyro_bias_random_walk: float = 1.9393e-5  # rad/s^2/sqrt(Hz)
+
+
+@dataclass
+class NominalState:
+    """The filter's nominal state (all in SI, see the module docstring)."""
+
+    p: np.ndarray
+    v: np.ndarray
+    q: np.ndarray
+    b_a: np.ndarray
+    b_g: np.ndarray
+
+    def copy(self) -> NominalState:
+        return NominalState(
+            self.p.copy(), self.v.copy(), self.q.copy(), self.b_a.copy(), self.b_g.copy()
+        )
+
+    @property
+    def R(self) -> np.ndarray:
+        """R_WB."""
+        return quat_to_rotation(self.q)
+
+
+@dataclass
+class PoseUpdate:
+    """Outcome of :meth:`ErrorStateEkf.correct_pose`."""
+
+    status: str
+    # Squared Mahalanobis distance of the residual (NaN when not computed).
+    chi2: float = math.nan
+    # Residual [dp (m), dth (rad)] at the capture time, before the update.
+    residual: np.ndarray | None = None
+    # Number of buffered IMU steps re-integrated after the update.
+    n_repropagated: int = 0
+
+    @property
+    def accepted(self) -> bool:
+        return self.status == ACCEPTED
+
+
+class _Step:
+    """One buffered prediction: state and covariance at ``t`` and the IMU sample at ``t``."""
+
+    __slots__ = ("t", "f", "w", "x", "P")
+
+    def __init__(self, t, f, w, x, P):
+        self.t, self.f, self.w, self.x, self.P = t, f, w, x, P
+
+
+class ErrorStateEkf:
+    """The filter (see the module docstring).
+
+    Args:
+        t0_s: time of the initial state, s.
+        x0: the initial nominal state.
+        sigma0: initial stds (15,) of ``[dp, dv, dth, db_a, db_g]`` (m, m/s, rad, m/s^2, rad/s).
+        noise: the IMU's noise model.
+        history_s: length of the state/IMU buffer used for latency compensation, s.
+        latency_compensation: re-propagate from the capture time (True) or not.
+        outlier_chi2: squared-Mahalanobis gate of pose measurements (0 = no gate).
+        max_consecutive_rejections: accept after this many outliers in a row.
+        gravity_W: gravity in W, m/s^2.
+    """
+
+    def __init__(
+        self,
+        *,
+        t0_s: float,
+        x0: NominalState,
+        sigma0,
+        noise: EkfNoise | None = None,
+        history_s: float = 0.5,
+        latency_compensation: bool = True,
+        outlier_chi2: float = 200.0,
+        max_consecutive_rejections: int = 10,
+        gravity_W=GRAVITY_W,
+    ):
+        sigma0 = np.asarray(sigma0, dtype=float).reshape(-1)
+        if sigma0.shape != (15,) or not np.all(np.isfinite(sigma0)) or np.any(sigma0 <= 0):
+            raise ValueError(f"sigma0 must be 15 finite stds > 0; got {sigma0.tolist()}")
+        if not is_unit_quaternion(x0.q):
+            raise ValueError(f"x0.q must be a unit quaternion [w, x, y, z]; got {x0.q!r}")
+        for name in ("p", "v", "b_a", "b_g"):
+            value = np.asarray(getattr(x0, name), dtype=float)
+            if value.shape != (3,) or not np.all(np.isfinite(value)):
+                raise ValueError(f"x0.{name} must be 3 finite numbers; got {value!r}")
+        if not (history_s > 0 and math.isfinite(history_s)):
+            raise ValueError(f"history_s must be > 0; got {history_s!r}")
+        self.noise = noise if noise is not None else EkfNoise()
+        self.history_s = float(history_s)
+        self.latency_compensation = bool(latency_compensation)
+        self.outlier_chi2 = float(outlier_chi2)
+        self.max_consecutive_rejections = int(max_consecutive_rejections)
+        self.g = np.asarray(gravity_W, dtype=float)
+        self.t = float(t0_s)
+        x0 = x0.copy()
+        x0.q = x0.q / np.linalg.norm(x0.q)
+        self.x = x0
+        self.P = np.diag(sigma0**2)
+        self._f = None  # last good IMU sample
+        self._w = None
+        self._buffer: deque[_Step] = deque()
+        self.n_predictions = 0
+        self.n_bad_imu = 0
+        self.n_accepted = 0
+        self.n_rejected = 0
+        self.consecutive_rejections = 0
+        self.last_accepted_capture_s = -math.inf
+
+    # ------------------------------------------------------------------ prediction
+    def _propagate(self, x: NominalState, P: np.ndarray, f, w, dt: float):
+        """One step of length ``dt`` with the (bias-uncorrected) sample ``f``, ``w``."""
+        if dt <= 0.0:
+            return x, P
+        R = quat_to_rotation(x.q)
+        f_c = f - x.b_a
+        w_c = w - x.b_g
+        # Specific force rotated with the mid-step attitude (second order in w dt).
+        a_W = quat_to_rotation(quat_multiply(x.q, quat_from_rotvec(0.5 * dt * w_c))) @ f_c + self.g
+        xn = NominalState(
+            x.p + x.v * dt + 0.5 * a_W * dt * dt,
+            x.v + a_W * dt,
+            quat_multiply(x.q, quat_from_rotvec(w_c * dt)),
+            x.b_a.copy(),
+            x.b_g.copy(),
+        )
+        xn.q /= np.linalg.norm(xn.q)
+        F = np.eye(15)
+        F[0:3, 3:6] = np.eye(3) * dt
+        F[3:6, 6:9] = -R @ skew(f_c) * dt
+        F[3:6, 9:12] = -R * dt
+        F[6:9, 6:9] = quat_to_rotation(quat_from_rotvec(w_c * dt)).T
+        F[6:9, 12:15] = -np.eye(3) * dt
+        n = self.noise
+        q = np.empty(15)
+        q[0:3] = 0.0
+        q[3:6] = n.accel_noise_density**2 * dt
+        q[6:9] = n.gyro_noise_density**2 * dt
+        q[9:12] = n.accel_bias_random_walk**2 * dt
+        q[12:15] = n.gyro_bias_random_walk**2 * dt
+        Pn = F @ P @ F.T
+        Pn[np.diag_indices(15)] += q
+        Pn = 0.5 * (Pn + Pn.T)
+        return xn, Pn
+
+    def predict(self, t_s: float, f_B, w_B) -> bool:
+        """Advances to ``t_s`` with the IMU sample taken at ``t_s``; False if it was refused.
+
+        A refused sample (non-finite, wrong size) is replaced by the last good one.
+        """
+        f = np.asarray(f_B, dtype=float).reshape(-1)
+        w = np.asarray(w_B, dtype=float).reshape(-1)
+        good = f.shape == (3,) and w.shape == (3,) and np.all(np.isfinite(f))
+        good = good and bool(np.all(np.isfinite(w)))
+        if not good:
+            self.n_bad_imu += 1
+            if self._f is None:
+                f, w = -quat_to_rotation(self.x.q).T @ self.g + self.x.b_a, self.x.b_g.copy()
+            else:
+                f, w = self._f, self._w
+        if not math.isfinite(t_s) or t_s < self.t:
+            self.n_bad_imu += 1
+            return False
+        if self._f is None:
+            f_mid, w_mid = f, w
+        else:
+            f_mid, w_mid = 0.5 * (self._f + f), 0.5 * (self._w + w)
+        self.x, self.P = self._propagate(self.x, self.P, f_mid, w_mid, t_s - self.t)
+        self.t = float(t_s)
+        self._f, self._w = f.copy(), w.copy()
+        self._buffer.append(_Step(self.t, self._f, self._w, self.x.copy(), self.P.copy()))
+        while self._buffer and self._buffer[0].t < self.t - self.history_s:
+            self._buffer.popleft()
+        self.n_predictions += 1
+        return bool(good)
+
+    # ------------------------------------------------------------------ correction
+    def _update(self, x: NominalState, P: np.ndarray, p_m, q_m, sigma_p, sigma_th):
+        residual = np.empty(6)
+        residual[0:3] = p_m - x.p
+        residual[3:6] = quat_to_rotvec(quat_multiply(_conj(x.q), q_m))
+        # H selects dp and dth.
+        S = np.empty((6, 6))
+        idx = np.r_[0:3, 6:9]
+        S[:, :] = P[np.ix_(idx, idx)]
+        R_meas = np.r_[np.full(3, sigma_p**2), np.full(3, sigma_th**2)]
+        S[np.diag_indices(6)] += R_meas
+        S_inv = np.linalg.inv(S)
+        chi2 = float(residual @ S_inv @ residual)
+        PHt = P[:, idx]
+        K = PHt @ S_inv
+        dx = K @ residual
+        IKH = np.eye(15)
+        IKH[:, idx] -= K
+        Pn = IKH @ P @ IKH.T + (K * R_meas) @ K.T
+        xn = NominalState(
+            x.p + dx[0:3],
+            x.v + dx[3:6],
+            quat_multiply(x.q, quat_from_rotvec(dx[6:9])),
+            x.b_a + dx[9:12],
+            x.b_g + dx[12:15],
+        )
+        xn.q /= np.linalg.norm(xn.q)
+        G = np.eye(15)
+        G[6:9, 6:9] -= skew(0.5 * dx[6:9])
+        Pn = G @ Pn @ G.T
+        Pn = 0.5 * (Pn + Pn.T)
+        return xn, Pn, chi2, residual
+
+    def correct_pose(
+        self, t_capture_s: float, p_WB, q_WB, sigma_p_m: float, sigma_th_rad: float
+    ) -> PoseUpdate:
+        """Corrects with a pose captured at ``t_capture_s`` (see the module docstring)."""
+        p_m = np.asarray(p_WB, dtype=float).reshape(-1)
+        q_m = np.asarray(q_WB, dtype=float).reshape(-1)
+        ok = (
+            p_m.shape == (3,)
+            and bool(np.all(np.isfinite(p_m)))
+            and is_unit_quaternion(q_m)
+            and math.isfinite(sigma_p_m)
+            and math.isfinite(sigma_th_rad)
+            and sigma_p_m > 0
+            and sigma_th_rad > 0
+            and math.isfinite(t_capture_s)
+        )
+        if not ok:
+            self.n_rejected += 1
+            return PoseUpdate(REJECTED_INPUT)
+        q_m = q_m / np.linalg.norm(q_m)
+        if t_capture_s > self.t + 1e-9:
+            self.n_rejected += 1
+            return PoseUpdate(REJECTED_FUTURE)
+        if not self.latency_compensation or not self._buffer:
+            return self._finish_update(self.x, self.P, p_m, q_m, sigma_p_m, sigma_th_rad, [])
+        buf = self._buffer
+        if t_capture_s < buf[0].t - 1e-9:
+            self.n_rejected += 1
+            return PoseUpdate(REJECTED_TOO_OLD)
+        # Last buffered step at or before the capture.
+        i = len(buf) - 1
+        while i > 0 and buf[i].t > t_capture_s + 1e-9:
+            i -= 1
+        base = buf[i]
+        later = [buf[j] for j in range(i + 1, len(buf))]
+        x, P = base.x, base.P
+        if later:
+            f_mid = base.f + (later[0].f - base.f) * 0.5 * (t_capture_s - base.t) / max(
+                later[0].t - base.t, 1e-12
+            )
+            w_mid = base.w + (later[0].w - base.w) * 0.5 * (t_capture_s - base.t) / max(
+                later[0].t - base.t, 1e-12
+            )
+            x, P = self._propagate(x, P, f_mid, w_mid, t_capture_s - base.t)
+        return self._finish_update(
+            x, P, p_m, q_m, sigma_p_m, sigma_th_rad, later, t_capture_s, base
+        )
+
+    def _finish_update(self, x, P, p_m, q_m, sigma_p, sigma_th, later, t_c=None, base=None):
+        xn, Pn, chi2, residual = self._update(x, P, p_m, q_m, sigma_p, sigma_th)
+        if (
+            self.outlier_chi2 > 0
+            and chi2 > self.outlier_chi2
+            and self.consecutive_rejections < self.max_consecutive_rejections
+        ):
+            self.n_rejected += 1
+            self.consecutive_rejections += 1
+            return PoseUpdate(REJECTED_OUTLIER, chi2=chi2, residual=residual)
+        self.consecutive_rejections = 0
+        self.n_accepted += 1
+        self.last_accepted_capture_s = self.t if t_c is None else t_c
+        if t_c is None:
+            self.x, self.P = xn, Pn
+            if self._buffer:
+                self._buffer[-1].x, self._buffer[-1].P = xn.copy(), Pn.copy()
+            return PoseUpdate(ACCEPTED, chi2=chi2, residual=residual)
+        # Re-integrate the buffered samples after the capture time.
+        x, P, t_prev = xn, Pn, t_c
+        f_prev = base.f
+        w_prev = base.w
+        if later:
+            frac = (t_c - base.t) / max(later[0].t - base.t, 1e-12)
+            f_prev = base.f + frac * (later[0].f - base.f)
+            w_prev = base.w + frac * (later[0].w - base.w)
+        else:
+            # The capture lies after the last IMU step (within 1e-9 s): nothing to replay.
+            self.x, self.P = x, P
+            self._buffer[-1].x, self._buffer[-1].P = x.copy(), P.copy()
+            return PoseUpdate(ACCEPTED, chi2=chi2, residual=residual)
+        for step in later:
+            x, P = self._propagate(
+                x, P, 0.5 * (f_prev + step.f), 0.5 * (w_prev + step.w), step.t - t_prev
+            )
+            step.x, step.P = x.copy(), P.copy()
+            t_prev, f_prev, w_prev = step.t, step.f, step.w
+        self.x, self.P = x, P
+        return PoseUpdate(ACCEPTED, chi2=chi2, residual=residual, n_repropagated=len(later))
+
+    # ------------------------------------------------------------------ outputs
+    def state_at(self, t_s: float) -> NominalState | None:
+        """The buffered nominal state at the last IMU step at or before ``t_s`` (or None)."""
+        best = None
+        for step in self._buffer:
+            if step.t <= t_s + 1e-9:
+                best = step
+            else:
+                break
+        return None if best is None else best.x.copy()
+
+    def angular_velocity_W(self) -> np.ndarray:
+        """Bias-corrected angular velocity of B in W, expressed in W, rad/s."""
+        if self._w is None:
+            return np.zeros(3)
+        return self.x.R @ (self._w - self.x.b_g)
+
+    def vehicle_state(self) -> np.ndarray:
+        """The estimate as the plant's 13-vector ``[q_wxyz, p_WB, w_WB_W, v_WB_W]``."""
+        return np.concatenate([self.x.q, self.x.p, self.angular_velocity_W(), self.x.v])
+
+    def position_sigma_m(self) -> float:
+        """Largest position std (sqrt of the largest eigenvalue of the position block), m."""
+        return float(math.sqrt(max(np.linalg.eigvalsh(self.P[0:3, 0:3]).max(), 0.0)))
+
+
+def _conj(q) -> np.ndarray:
+    return np.array([q[0], -q[1], -q[2], -q[3]])

@@ -1,0 +1,281 @@
+"""Scenario sections ``imu:`` and ``odometry:`` (plain dataclasses, no Drake import).
+
+No ``from __future__ import annotations`` here: Drake's ``yaml_load_typed`` reads the field
+types of dataclasses nested in ``Scenario`` and rejects string annotations.
+
+IMU defaults are those of a MEMS IMU of the class the paper's vehicle carries: the Kalibr noise
+model of the EuRoC MAV data set's ADIS16448 on an AscTec Firefly (Burri et al., IJRR 2016,
+``sensor.yaml`` of every EuRoC sequence): accelerometer noise density 2.0e-3 m/s^2/sqrt(Hz),
+accelerometer bias random walk 3.0e-3 m/s^3/sqrt(Hz), gyroscope noise density 1.6968e-4
+rad/s/sqrt(Hz), gyroscope bias random walk 1.9393e-5 rad/s^2/sqrt(Hz), at 200 Hz there (500 Hz
+here, DESIGN.md). The discrete white noise of a sample is ``density * sqrt(rate_hz)``; the bias
+advances per sample by ``random_walk / sqrt(rate_hz)`` times a unit normal.
+"""
+
+import math
+from dataclasses import dataclass, field
+
+from hapticnav.errors import (
+    ConfigError,
+    check_choice,
+    check_nonnegative,
+    check_positive,
+    check_range,
+    check_vector,
+)
+
+#: Allowed values of ``odometry.pose_source``.
+POSE_SOURCES = ("ground_truth", "mocap", "noisy_truth", "visual_odometry")
+#: Allowed values of ``odometry.feedback``.
+FEEDBACK_CHOICES = ("ground_truth", "estimate")
+
+
+@dataclass
+class ImuParams:
+    """The IMU on the vehicle body: Drake's Accelerometer and Gyroscope plus our noise model."""
+
+    # Sample rate in Hz (DESIGN.md: 500 Hz).
+    rate_hz: float = 500.0
+    # Accelerometer white-noise density, m/s^2/sqrt(Hz) (EuRoC ADIS16448: 2.0e-3).
+    accel_noise_density: float = 2.0e-3
+    # Accelerometer bias random walk, m/s^3/sqrt(Hz) (EuRoC ADIS16448: 3.0e-3).
+    accel_bias_random_walk: float = 3.0e-3
+    # Gyroscope white-noise density, rad/s/sqrt(Hz) (EuRoC ADIS16448: 1.6968e-4).
+    gyro_noise_density: float = 1.6968e-4
+    # Gyroscope bias random walk, rad/s^2/sqrt(Hz) (EuRoC ADIS16448: 1.9393e-5).
+    gyro_bias_random_walk: float = 1.9393e-5
+    # Accelerometer bias at t = 0 in the body frame, m/s^2 (a residual turn-on bias of a
+    # calibrated MEMS accelerometer, a few centi-m/s^2).
+    accel_initial_bias_m_per_s2: list[float] = field(default_factory=lambda: [0.03, -0.02, 0.05])
+    # Gyroscope bias at t = 0 in the body frame, rad/s (~0.1 deg/s).
+    gyro_initial_bias_rad_per_s: list[float] = field(
+        default_factory=lambda: [0.002, -0.0015, 0.001]
+    )
+
+    def validate(self, prefix: str = "imu") -> None:
+        """Checks every value; raises ConfigError naming ``prefix.field``."""
+        check_range(f"{prefix}.rate_hz", self.rate_hz, 1.0, 10000.0)
+        for name in (
+            "accel_noise_density",
+            "accel_bias_random_walk",
+            "gyro_noise_density",
+            "gyro_bias_random_walk",
+        ):
+            check_nonnegative(f"{prefix}.{name}", getattr(self, name))
+        check_vector(f"{prefix}.accel_initial_bias_m_per_s2", self.accel_initial_bias_m_per_s2, 3)
+        check_vector(f"{prefix}.gyro_initial_bias_rad_per_s", self.gyro_initial_bias_rad_per_s, 3)
+
+
+@dataclass
+class MocapParams:
+    """``pose_source: mocap``: the external motion-capture tracker of the paper's experiments."""
+
+    # Measurement rate in Hz.
+    rate_hz: float = 100.0
+    # White noise of each position coordinate, m (issue 5: 0.5 mm).
+    position_noise_m: float = 0.0005
+    # White noise of each attitude axis, deg (a marker constellation of ~0.3 m: ~0.1 deg).
+    attitude_noise_deg: float = 0.1
+    # Time from the capture to the measurement's delivery to the EKF, s.
+    latency_s: float = 0.005
+
+    def validate(self, prefix: str) -> None:
+        """Checks every value; raises ConfigError naming ``prefix.field``."""
+        _check_source(prefix, self)
+
+
+@dataclass
+class NoisyTruthParams:
+    """``pose_source: noisy_truth``: ground truth + white noise + a random-walk drift.
+
+    A stand-in for a visual pose whose error statistics are set here: the measurement is
+    ``p + d_p + n_p`` and ``R exp(d_th + n_th)``, with white ``n`` (std below) and drifts ``d``
+    that random-walk with the given density (std grows as ``density * sqrt(t)``).
+    """
+
+    # Measurement rate in Hz (the camera's 30 Hz).
+    rate_hz: float = 30.0
+    # White noise of each position coordinate, m.
+    position_noise_m: float = 0.005
+    # White noise of each attitude axis, deg.
+    attitude_noise_deg: float = 0.3
+    # Position drift random walk, m/sqrt(s) (1 cm after 25 s).
+    position_drift_m_per_sqrt_s: float = 0.002
+    # Attitude drift random walk, deg/sqrt(s).
+    attitude_drift_deg_per_sqrt_s: float = 0.02
+    # Time from the image capture to the measurement's delivery, s (one camera period).
+    latency_s: float = 0.033
+
+    def validate(self, prefix: str) -> None:
+        """Checks every value; raises ConfigError naming ``prefix.field``."""
+        _check_source(prefix, self)
+        check_nonnegative(f"{prefix}.position_drift_m_per_sqrt_s", self.position_drift_m_per_sqrt_s)
+        check_nonnegative(
+            f"{prefix}.attitude_drift_deg_per_sqrt_s", self.attitude_drift_deg_per_sqrt_s
+        )
+
+
+def _check_source(prefix: str, p) -> None:
+    check_range(f"{prefix}.rate_hz", p.rate_hz, 0.1, 1000.0)
+    check_nonnegative(f"{prefix}.position_noise_m", p.position_noise_m)
+    check_nonnegative(f"{prefix}.attitude_noise_deg", p.attitude_noise_deg)
+    check_range(f"{prefix}.latency_s", p.latency_s, 0.0, 0.4)
+
+
+@dataclass
+class VisualOdometryParams:
+    """``pose_source: visual_odometry``: the PTAM-like monocular VO on the camera images."""
+
+    # Shi-Tomasi corners detected per keyframe (new landmarks are seeded from these).
+    max_corners: int = 400
+    # Shi-Tomasi quality level (fraction of the best corner's score).
+    corner_quality: float = 0.01
+    # Minimum distance between corners, px.
+    corner_min_distance_px: float = 12.0
+    # LK window side, px.
+    lk_window_px: int = 21
+    # LK pyramid levels.
+    lk_levels: int = 4
+    # Forward-backward LK check, px.
+    fb_max_error_px: float = 1.0
+    # Initialisation: the second keyframe is taken once the EKF's IMU-propagated position
+    # moved this far from the first one, m (sets the metric scale of the map).
+    init_baseline_m: float = 0.15
+    # Before the map exists, median image motion of the tracked corners below this means the
+    # camera has not moved: the first keyframe's pose is reported as the measurement, px.
+    static_threshold_px: float = 0.3
+    # A new keyframe is taken when the camera is this far from the nearest keyframe, m...
+    keyframe_baseline_m: float = 0.25
+    # ... or when fewer landmarks than this are tracked.
+    keyframe_min_tracked: int = 80
+    # PnP RANSAC inlier threshold, px.
+    pnp_threshold_px: float = 2.0
+    # Tracking is lost below this many PnP inliers (the VO then re-initialises).
+    min_inliers: int = 20
+    # Map points farther than this from the camera at triangulation are not added, m.
+    max_depth_m: float = 8.0
+    # Minimum parallax of a new landmark's two rays, deg.
+    min_parallax_deg: float = 2.0
+    # Position std reported with each VO pose (the EKF's measurement noise), m.
+    position_sigma_m: float = 0.01
+    # Attitude std reported with each VO pose, deg.
+    attitude_sigma_deg: float = 0.5
+    # Time from the capture to the pose's delivery to the EKF (the processing latency), s.
+    latency_s: float = 0.03
+
+    def validate(self, prefix: str) -> None:
+        """Checks every value; raises ConfigError naming ``prefix.field``."""
+        for name in ("max_corners", "lk_window_px", "lk_levels", "keyframe_min_tracked"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(f"{prefix}.{name}: got {value!r}; allowed: an integer >= 1")
+        if self.min_inliers < 6:
+            raise ConfigError(
+                f"{prefix}.min_inliers: got {self.min_inliers!r}; allowed: an integer >= 6"
+            )
+        check_range(f"{prefix}.corner_quality", self.corner_quality, 1e-4, 1.0)
+        for name in (
+            "corner_min_distance_px",
+            "fb_max_error_px",
+            "init_baseline_m",
+            "static_threshold_px",
+            "keyframe_baseline_m",
+            "pnp_threshold_px",
+            "max_depth_m",
+            "min_parallax_deg",
+            "position_sigma_m",
+            "attitude_sigma_deg",
+        ):
+            check_positive(f"{prefix}.{name}", getattr(self, name))
+        check_range(f"{prefix}.latency_s", self.latency_s, 0.0, 0.4)
+
+
+@dataclass
+class OdometryParams:
+    """The ``odometry`` block: the EKF fusing the IMU with a visual pose (paper: PTAM's role)."""
+
+    # Where the pose measurement comes from: "ground_truth" (the EKF is bypassed: the plant's
+    # state goes straight to the consumers; the ablation), "mocap" (the experiments' external
+    # tracker), "noisy_truth" (truth + noise + drift) or "visual_odometry" (monocular VO on the
+    # camera images).
+    pose_source: str = "mocap"
+    # What the low-level controller, the vision force and the perception read: "estimate"
+    # (the EKF's 13-vector) or "ground_truth" (the plant state; the EKF still runs and is
+    # logged). Ignored with pose_source ground_truth.
+    feedback: str = "estimate"
+    # Re-propagate from the measurement's capture time (true) or apply it as if it were taken
+    # now (false; for the comparison).
+    latency_compensation: bool = True
+    # Length of the buffer of past states and IMU samples, s (longer than any latency).
+    history_s: float = 0.5
+    # Initial standard deviations of the EKF (the start pose is known).
+    initial_position_sigma_m: float = 0.005
+    # Initial velocity std, m/s.
+    initial_velocity_sigma_m_per_s: float = 0.02
+    # Initial attitude std, deg.
+    initial_attitude_sigma_deg: float = 0.5
+    # Initial accelerometer-bias std, m/s^2.
+    initial_accel_bias_sigma_m_per_s2: float = 0.1
+    # Initial gyroscope-bias std, rad/s.
+    initial_gyro_bias_sigma_rad_per_s: float = 0.01
+    # Measurements with a squared Mahalanobis distance above this are rejected as outliers
+    # (6 dof; 0 disables the gate)...
+    outlier_chi2: float = 200.0
+    # ... unless this many were rejected in a row (then the filter accepts and re-converges).
+    max_consecutive_rejections: int = 10
+    # The ``valid`` output drops to 0 when no pose was accepted for this long, s.
+    max_correction_age_s: float = 1.0
+    # The external tracker.
+    mocap: MocapParams = field(default_factory=MocapParams)
+    # The noisy stand-in.
+    noisy_truth: NoisyTruthParams = field(default_factory=NoisyTruthParams)
+    # The monocular visual odometry.
+    visual_odometry: VisualOdometryParams = field(default_factory=VisualOdometryParams)
+
+    def validate(self, prefix: str = "odometry") -> None:
+        """Checks every value; raises ConfigError naming ``prefix.field``."""
+        check_choice(f"{prefix}.pose_source", self.pose_source, POSE_SOURCES)
+        check_choice(f"{prefix}.feedback", self.feedback, FEEDBACK_CHOICES)
+        if not isinstance(self.latency_compensation, bool):
+            raise ConfigError(
+                f"{prefix}.latency_compensation: got {self.latency_compensation!r}; "
+                "allowed: true or false"
+            )
+        check_range(f"{prefix}.history_s", self.history_s, 0.01, 5.0)
+        for name in (
+            "initial_position_sigma_m",
+            "initial_velocity_sigma_m_per_s",
+            "initial_attitude_sigma_deg",
+            "initial_accel_bias_sigma_m_per_s2",
+            "initial_gyro_bias_sigma_rad_per_s",
+            "max_correction_age_s",
+        ):
+            check_positive(f"{prefix}.{name}", getattr(self, name))
+        check_nonnegative(f"{prefix}.outlier_chi2", self.outlier_chi2)
+        if (
+            isinstance(self.max_consecutive_rejections, bool)
+            or not isinstance(self.max_consecutive_rejections, int)
+            or self.max_consecutive_rejections < 1
+        ):
+            raise ConfigError(
+                f"{prefix}.max_consecutive_rejections: got {self.max_consecutive_rejections!r}; "
+                "allowed: an integer >= 1"
+            )
+        self.mocap.validate(f"{prefix}.mocap")
+        self.noisy_truth.validate(f"{prefix}.noisy_truth")
+        self.visual_odometry.validate(f"{prefix}.visual_odometry")
+        latency = {
+            "mocap": self.mocap.latency_s,
+            "noisy_truth": self.noisy_truth.latency_s,
+            "visual_odometry": self.visual_odometry.latency_s,
+        }.get(self.pose_source, 0.0)
+        if latency >= self.history_s:
+            raise ConfigError(
+                f"{prefix}.history_s: got {self.history_s!r}; allowed: longer than the pose "
+                f"source's latency_s ({latency!r})"
+            )
+
+
+def imu_white_noise_std(density: float, rate_hz: float) -> float:
+    """Std of one discrete sample of white noise with ``density`` (unit/sqrt(Hz))."""
+    return density * math.sqrt(rate_hz)

@@ -1,0 +1,196 @@
+"""The error-state EKF on synthetic IMU data with known ground truth."""
+
+import math
+
+import numpy as np
+import pytest
+
+from hapticnav.odometry.ekf import (
+    ACCEPTED,
+    GRAVITY_W,
+    REJECTED_FUTURE,
+    REJECTED_INPUT,
+    EkfNoise,
+    ErrorStateEkf,
+    NominalState,
+)
+from hapticnav.odometry.rotation import (
+    quat_from_rotvec,
+    quat_multiply,
+    quat_to_rotation,
+    rotation_angle_rad,
+)
+
+RATE = 500.0
+NOISE = EkfNoise()
+
+
+def make_ekf(p0=(0, 0, 1), v0=(0, 0, 0), q0=(1, 0, 0, 0), **kw):
+    x0 = NominalState(
+        np.array(p0, float), np.array(v0, float), np.array(q0, float), np.zeros(3), np.zeros(3)
+    )
+    sigma0 = np.r_[np.full(3, 0.01), np.full(3, 0.05), np.full(3, 0.01), np.full(3, 0.2),
+                   np.full(3, 0.02)]
+    return ErrorStateEkf(t0_s=0.0, x0=x0, sigma0=sigma0, noise=NOISE, **kw)
+
+
+def imu_sample(R, a_W, w_B, b_a, b_g, rng):
+    f = R.T @ (a_W - GRAVITY_W) + b_a
+    w = np.asarray(w_B) + b_g
+    if rng is not None:
+        f = f + rng.normal(0, NOISE.accel_noise_density * math.sqrt(RATE), 3)
+        w = w + rng.normal(0, NOISE.gyro_noise_density * math.sqrt(RATE), 3)
+    return f, w
+
+
+def test_static_vehicle_with_biased_imu_converges_and_estimates_the_bias():
+    rng = np.random.default_rng(1)
+    b_a = np.array([0.08, -0.05, 0.12])
+    b_g = np.array([0.004, -0.003, 0.002])
+    ekf = make_ekf()
+    R = np.eye(3)
+    sp, sth = 0.002, math.radians(0.2)
+    for k in range(1, int(20 * RATE) + 1):
+        t = k / RATE
+        f, w = imu_sample(R, np.zeros(3), np.zeros(3), b_a, b_g, rng)
+        ekf.predict(t, f, w)
+        if k % 17 == 0:  # ~30 Hz poses
+            q_m = quat_from_rotvec(rng.normal(0, sth, 3))
+            p_m = np.array([0, 0, 1.0]) + rng.normal(0, sp, 3)
+            assert ekf.correct_pose(t, p_m, q_m, sp, sth).status == ACCEPTED
+    assert np.linalg.norm(ekf.x.b_g - b_g) < 3e-4
+    assert abs(ekf.x.b_a[2] - b_a[2]) < 5e-3
+    assert np.linalg.norm(ekf.x.b_a - b_a) < 0.02
+    assert np.linalg.norm(ekf.x.p - [0, 0, 1]) < 3e-3
+    assert np.linalg.norm(ekf.x.v) < 5e-3
+    # The estimated bias lies within ~3 sigma of the filter's own covariance.
+    sig = np.sqrt(np.diag(ekf.P))
+    assert np.all(np.abs(ekf.x.b_g - b_g) < 4 * sig[12:15] + 1e-5)
+
+
+def truth(t, a, w, v0, p0, q0):
+    p = p0 + v0 * t + 0.5 * a * t * t
+    v = v0 + a * t
+    q = quat_multiply(q0, quat_from_rotvec(np.asarray(w) * t))
+    return p, v, q
+
+
+def test_constant_acceleration_motion_is_tracked_by_imu_only():
+    a = np.array([0.5, -0.3, 0.2])
+    w_B = np.array([0.05, -0.02, 0.3])
+    p0, v0, q0 = np.array([0.0, 0.0, 1.0]), np.array([0.2, 0.1, 0.0]), np.array([1.0, 0, 0, 0])
+    ekf = make_ekf(p0, v0, q0)
+    for k in range(1, int(5 * RATE) + 1):
+        t = k / RATE
+        _, _, q = truth(t, a, w_B, v0, p0, q0)
+        f, w = imu_sample(quat_to_rotation(q), a, w_B, 0, 0, None)
+        ekf.predict(t, f, w)
+    p, v, q = truth(5.0, a, w_B, v0, p0, q0)
+    # Noise-free IMU: only the integration error is left (trapezoid at 500 Hz).
+    assert np.linalg.norm(ekf.x.p - p) < 2e-3
+    assert np.linalg.norm(ekf.x.v - v) < 1e-3
+    assert rotation_angle_rad(ekf.x.R, quat_to_rotation(q)) < 1e-4
+
+
+def test_constant_acceleration_with_noise_and_poses_stays_within_3_sigma():
+    rng = np.random.default_rng(2)
+    a = np.array([0.3, 0.2, -0.1])
+    w_B = np.array([0.0, 0.0, 0.2])
+    p0, v0, q0 = np.array([0.0, 0.0, 1.0]), np.zeros(3), np.array([1.0, 0, 0, 0])
+    b_a, b_g = np.array([0.05, 0.02, -0.04]), np.array([0.001, 0.002, -0.001])
+    ekf = make_ekf(p0, v0, q0)
+    sp, sth = 0.005, math.radians(0.3)
+    errors = []
+    for k in range(1, int(10 * RATE) + 1):
+        t = k / RATE
+        p, v, q = truth(t, a, w_B, v0, p0, q0)
+        f, w = imu_sample(quat_to_rotation(q), a, w_B, b_a, b_g, rng)
+        ekf.predict(t, f, w)
+        if k % 17 == 0:
+            q_m = quat_multiply(q, quat_from_rotvec(rng.normal(0, sth, 3)))
+            ekf.correct_pose(t, p + rng.normal(0, sp, 3), q_m, sp, sth)
+        if k > RATE:
+            errors.append(np.linalg.norm(ekf.x.p - p) / max(ekf.position_sigma_m(), 1e-9))
+        P = ekf.P
+        assert np.allclose(P, P.T, atol=1e-15)
+    # Covariance stays positive definite, and the errors are consistent with it.
+    assert np.linalg.eigvalsh(ekf.P).min() > 0
+    errors = np.array(errors)
+    assert np.percentile(errors, 99) < 4.0
+    p, v, q = truth(10.0, a, w_B, v0, p0, q0)
+    assert np.linalg.norm(ekf.x.p - p) < 0.01
+    assert np.linalg.norm(ekf.x.v - v) < 0.02
+
+
+@pytest.mark.parametrize("latency_steps", [40])
+def test_latency_compensation_beats_its_absence(latency_steps):
+    """Poses delayed by 80 ms during an accelerated, rotating flight: re-propagation wins."""
+    rng = np.random.default_rng(3)
+
+    def a_of(t):
+        return np.array([0.8 * math.sin(1.5 * t), 0.6 * math.cos(1.1 * t), 0.3 * math.sin(t)])
+
+    def v_of(t):
+        return np.array(
+            [0.8 / 1.5 * (1 - math.cos(1.5 * t)), 0.6 / 1.1 * math.sin(1.1 * t), 0.3 * (1 - math.cos(t))]
+        )
+
+    def p_of(t):
+        return np.array(
+            [
+                0.8 / 1.5 * (t - math.sin(1.5 * t) / 1.5),
+                0.6 / 1.1**2 * (1 - math.cos(1.1 * t)),
+                1.0 + 0.3 * (t - math.sin(t)),
+            ]
+        )
+
+    w_B = np.array([0.0, 0.0, 0.4])
+    results = {}
+    for compensate in (True, False):
+        ekf = make_ekf(p_of(0), v_of(0), latency_compensation=compensate)
+        pending = []
+        errs = []
+        sp, sth = 0.002, math.radians(0.2)
+        for k in range(1, int(8 * RATE) + 1):
+            t = k / RATE
+            q = quat_from_rotvec(w_B * t)
+            f, w = imu_sample(quat_to_rotation(q), a_of(t), w_B, 0, 0, rng)
+            ekf.predict(t, f, w)
+            if k % 17 == 0:
+                pending.append((k + latency_steps, t, p_of(t) + rng.normal(0, sp, 3), q))
+            while pending and pending[0][0] == k:
+                _, t_c, p_m, q_m = pending.pop(0)
+                ekf.correct_pose(t_c, p_m, q_m, sp, sth)
+            if t > 2.0:
+                errs.append(np.linalg.norm(ekf.x.p - p_of(t)))
+        results[compensate] = float(np.sqrt(np.mean(np.square(errs))))
+    assert results[True] < 0.5 * results[False], results
+    assert results[True] < 0.005
+
+
+def test_bad_imu_and_pose_input_is_refused_and_never_propagated():
+    ekf = make_ekf()
+    f0 = -GRAVITY_W
+    for k in range(1, 51):
+        ekf.predict(k / RATE, f0, np.zeros(3))
+    x_before = ekf.x.copy()
+    assert ekf.predict(51 / RATE, [np.nan, 0, 9.81], [0, 0, 0]) is False
+    assert ekf.predict(52 / RATE, [0, 0, 9.81], [np.inf, 0, 0]) is False
+    assert ekf.n_bad_imu == 2
+    assert np.all(np.isfinite(ekf.P)) and np.all(np.isfinite(ekf.x.p))
+    # The held last good sample kept the vehicle where it was.
+    assert np.linalg.norm(ekf.x.p - x_before.p) < 1e-6
+    t = ekf.t
+    for bad in (
+        ([np.nan, 0, 1], [1, 0, 0, 0], 0.01, 0.01),
+        ([0, 0, 1], [2.0, 0, 0, 0], 0.01, 0.01),  # not a unit quaternion
+        ([0, 0, 1], [1, 0, 0, np.nan], 0.01, 0.01),
+        ([0, 0, 1], [1, 0, 0, 0], -0.01, 0.01),
+        ([0, 0, 1], [1, 0, 0, 0], 0.01, 0.0),
+    ):
+        assert ekf.correct_pose(t, *bad).status == REJECTED_INPUT
+    assert ekf.correct_pose(t + 1.0, [0, 0, 1], [1, 0, 0, 0], 0.01, 0.01).status == REJECTED_FUTURE
+    assert ekf.n_accepted == 0 and ekf.n_rejected == 6
+    assert np.linalg.norm(ekf.x.p - x_before.p) < 1e-6
+    with pytest.raises(ValueError, match="unit quaternion"):
+        make_ekf(q0=(1, 1, 0, 0))

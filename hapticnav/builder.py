@@ -14,6 +14,7 @@ import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
 from pydrake.systems.primitives import LogVectorOutput, MatrixGain, VectorLogSink
 
+from hapticnav.odometry_run import add_odometry
 from hapticnav.perception_run import PerceptionHandles, add_camera_and_perception
 from hapticnav.scenario import Scenario
 from hapticnav.systems.channel import Channel
@@ -79,6 +80,10 @@ def build_diagram(scenario: Scenario, *, meshcat=None) -> BuiltDiagram:
     quad = AddQuadrotorPlant(builder, scenario)
     plant = quad.plant
     vehicle_state = plant.get_state_output_port(quad.model_instance)
+    signals: list[Signal] = []
+    # The 13-vector the controller, the vision force and the perception read (the EKF's
+    # estimate or the plant's state, scenario odometry).
+    feedback_state = _add_odometry(builder, scenario, quad, vehicle_state, signals)
 
     controller = builder.AddSystem(
         LowLevelController(
@@ -88,18 +93,19 @@ def build_diagram(scenario: Scenario, *, meshcat=None) -> BuiltDiagram:
         )
     )
     controller.set_name("low_level_controller")
-    builder.Connect(vehicle_state, controller.GetInputPort("vehicle_state"))
+    builder.Connect(feedback_state, controller.GetInputPort("vehicle_state"))
     builder.Connect(
         controller.GetOutputPort("rotor_thrusts"), quad.rotor_saturation.get_input_port()
     )
 
-    signals: list[Signal] = []
     perception = None
     if scenario.reference_source == "scripted":
         reference = _add_scripted_reference(builder, scenario, controller, signals)
     else:
         reference = None
-        perception = _add_teleoperation(builder, scenario, quad, controller, vehicle_state, signals)
+        perception = _add_teleoperation(
+            builder, scenario, quad, controller, feedback_state, signals
+        )
 
     clearance = builder.AddSystem(
         ClearanceMonitor(
@@ -113,14 +119,11 @@ def build_diagram(scenario: Scenario, *, meshcat=None) -> BuiltDiagram:
     builder.Connect(quad.scene_graph.get_query_output_port(), clearance.get_input_port())
 
     if meshcat is not None:
-        from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
+        # Drake's MeshcatVisualizer (room, vehicle) + our scene (map, ghost, forces, frustum,
+        # target estimate, trajectories), wired from the subsystems' names.
+        from hapticnav.viz.meshcat_scene import AddMeshcatScene
 
-        MeshcatVisualizer.AddToBuilder(
-            builder,
-            quad.scene_graph,
-            meshcat,
-            MeshcatVisualizerParams(role=Role.kIllustration, prefix="illustration"),
-        )
+        AddMeshcatScene(builder, meshcat, scenario=scenario, vehicle_state=vehicle_state)
 
     signals += [
         Signal(
@@ -155,6 +158,14 @@ def build_diagram(scenario: Scenario, *, meshcat=None) -> BuiltDiagram:
         reference=reference,
         perception=perception,
     )
+
+
+def _add_odometry(builder, scenario, quad, vehicle_state, signals) -> OutputPort:
+    """IMU, pose source and EKF (scenario ``imu``, ``odometry``; see
+    :func:`hapticnav.odometry_run.add_odometry`); returns the 13-vector port the consumers read."""
+    handles = add_odometry(builder, scenario, quad, vehicle_state)
+    signals += [Signal(*entry) for entry in handles.signals]
+    return handles.feedback_state
 
 
 def _add_scripted_reference(builder, scenario, controller, signals) -> ScriptedReference:

@@ -1,6 +1,7 @@
 """The ``hapticnav`` command line.
 
-- ``hapticnav simulate [SCENARIO] [--out DIR] [--duration S] [--set dotted.field=VALUE ...]``
+- ``hapticnav simulate [SCENARIO] [--out DIR] [--duration S] [--set dotted.field=VALUE ...]
+  [--meshcat] [--realtime] [--no-record]``
 - ``hapticnav diagram [SCENARIO] [--out DIR] [--max-depth N]``
 
 Bad input (scenario file, ``--set``, arguments) prints one line naming the field, the value and
@@ -40,6 +41,15 @@ def _parser() -> argparse.ArgumentParser:
         help="override any scenario field, e.g. --set low_level_controller.rate_hz=250",
     )
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
+    sim.add_argument(
+        "--meshcat", action="store_true", help="serve the Meshcat scene live (URL printed)"
+    )
+    sim.add_argument("--realtime", action="store_true", help="pace the simulation to real time")
+    sim.add_argument(
+        "--no-record",
+        action="store_true",
+        help="do not record meshcat.html (same as --set viewer.record=false)",
+    )
 
     dia = sub.add_parser("diagram", help="write the graphviz drawing of the built Diagram")
     dia.add_argument("scenario", nargs="?", help="scenario YAML (default: scenarios/default.yaml)")
@@ -53,6 +63,8 @@ def _load(args):
     from hapticnav.scenario import load_scenario
 
     overrides = list(args.set)
+    if getattr(args, "no_record", False):
+        overrides.append("viewer.record=false")
     if getattr(args, "duration", None) is not None:
         if not args.duration > 0:
             raise ConfigError(f"--duration: got {args.duration!r}; allowed: a number > 0")
@@ -69,8 +81,20 @@ def _simulate(args) -> int:
     else:
         stem = Path(args.scenario).stem if args.scenario else "default"
         out = Path("runs") / f"{stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+    meshcat = None
+    if args.meshcat:
+        from hapticnav.viz.recording import new_meshcat
+
+        meshcat = new_meshcat()
+        print(f"meshcat: {meshcat.web_url()}", flush=True)
     try:
-        result = run(scenario, out_dir=out, progress=not args.quiet)
+        result = run(
+            scenario,
+            out_dir=out,
+            progress=not args.quiet,
+            meshcat=meshcat,
+            realtime_rate=1.0 if args.realtime else 0.0,
+        )
     except RunFailed as e:
         print(f"hapticnav: {e}", file=sys.stderr)
         return 1
@@ -79,6 +103,8 @@ def _simulate(args) -> int:
     for key in ("duration_s", "real_time_factor", "min_clearance_m", "collisions"):
         if key in m:
             print(f"  {key}: {m[key]:.4g}" if isinstance(m[key], float) else f"  {key}: {m[key]}")
+    if meshcat is not None and sys.stdin.isatty():
+        input(f"meshcat: {meshcat.web_url()} holds the scene (and its replay); Enter to exit ")
     return 0
 
 

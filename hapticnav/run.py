@@ -9,7 +9,11 @@ The run folder holds:
 - ``signals.json``: for each signal its column labels and unit;
 - ``metrics.json``: the run's figures (see :func:`compute_metrics`), with ``status``
   ("completed" or "failed") and, after a failure, ``stopped_at_s`` and ``error``;
-- ``*.png``: plots.
+- ``*.png``: plots (``forcefield.png``: the paper's Fig. 8; ``map.png``: Fig. 6, the
+  perception's map);
+- ``map.npz`` (``map_source: perception``): the final map and the map at the end of the
+  inspection period (:class:`hapticnav.perception_run.MapSnapshot`);
+- ``meshcat.html``: the Meshcat recording as one standalone page (``viewer.record``).
 
 A run that fails midway (an exception or a NaN in the vehicle state) writes what it logged so far,
 marks ``metrics.json`` as failed and re-raises :class:`RunFailed` naming the time it stopped at.
@@ -31,6 +35,7 @@ from pydrake.systems.framework import EventStatus
 from hapticnav.builder import BuiltDiagram, build_diagram
 from hapticnav.perception_run import MapSnapshot
 from hapticnav.scenario import Scenario, dump_scenario
+from hapticnav.viz.recording import RunViewer
 
 
 class RunFailed(RuntimeError):
@@ -160,8 +165,14 @@ def run(
     out_dir: str | Path,
     progress: bool = True,
     chunk_s: float = 1.0,
+    meshcat=None,
+    realtime_rate: float = 0.0,
 ) -> RunResult:
     """Builds and simulates ``scenario`` for ``scenario.duration_s``, writing ``out_dir``.
+
+    ``meshcat``: a ``pydrake.geometry.Meshcat`` to draw in live (else one is created when
+    ``scenario.viewer.record``: the run is recorded into ``meshcat.html``). ``realtime_rate``:
+    the simulator's target real-time rate (0: as fast as possible; 1: real time).
 
     Raises:
         RunFailed: the simulation stopped early; ``out_dir`` holds what was logged until then.
@@ -170,9 +181,12 @@ def run(
     out.mkdir(parents=True, exist_ok=True)
     (out / "scenario.yaml").write_text(dump_scenario(scenario))
 
-    built = build_diagram(scenario)
+    viewer = RunViewer(scenario.viewer, meshcat=meshcat)
+    built = build_diagram(scenario, meshcat=viewer.meshcat)
     simulator = Simulator(built.diagram)
     simulator.set_monitor(_nan_monitor(built))
+    simulator.set_target_realtime_rate(realtime_rate)
+    viewer.start()
     simulator.Initialize()
     context = simulator.get_context()
     bar = _Progress(scenario.duration_s, progress)
@@ -196,7 +210,15 @@ def run(
     logs = collect_logs(built, context)
     write_logs(out, built, logs)
     metrics = compute_metrics(logs, duration_s=reached, wall_time_s=wall, scenario=scenario)
+    # Odometry: TUM trajectories (truth, estimate), ATE and final error, VO (re)initialisations.
+    from hapticnav.odometry_run import odometry_metrics, write_tum_trajectories
+
+    write_tum_trajectories(out, logs)
+    metrics.update(odometry_metrics(logs))
     metrics.update(snapshot.metrics(logs, context))
+    snapshot.write_maps(out, context)  # map.npz: the final and the inspection-end maps
+    if viewer.save(out) is not None:
+        metrics["meshcat_html_write_s"] = viewer.seconds
     metrics["status"] = "completed" if error is None else "failed"
     if error is not None:
         metrics["stopped_at_s"] = reached
@@ -204,10 +226,12 @@ def run(
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
     if scenario.logging.plots:
         from hapticnav.plots import write_plots, write_teleoperation_plots
+        from hapticnav.viz.forcefield_plot import map_of_run, write_forcefield_plot
 
         write_plots(out, logs, scenario)
         write_teleoperation_plots(out, logs)
         snapshot.write_plot(out, context)
+        write_forcefield_plot(out, logs, scenario, map_of_run(built, context))  # Fig. 8
     if error is not None:
         raise RunFailed(f"simulation stopped at t = {reached:.3f} s: {error}; logs in {out}")
     return RunResult(out_dir=out, metrics=metrics, logs=logs)

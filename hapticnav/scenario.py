@@ -32,6 +32,7 @@ from hapticnav.errors import (
     check_range,
     check_vector,
 )
+from hapticnav.odometry.params import ImuParams, OdometryParams
 from hapticnav.perception.camera_model import CameraParams
 from hapticnav.perception.pipeline import PerceptionParams
 from hapticnav.teleop.channel import ChannelParams
@@ -40,6 +41,7 @@ from hapticnav.teleop.haptic import HapticDeviceParams, MasterParams
 from hapticnav.teleop.operator_model import OperatorParams
 from hapticnav.teleop.tank import PassivityParams
 from hapticnav.teleop.virtual_slave import VirtualSlaveParams
+from hapticnav.viz.params import ViewerParams
 
 #: The repository root: ``package://hapticnav/`` points here (models/, scenarios/).
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent
@@ -275,8 +277,15 @@ class Scenario:
     # The perception pipeline: keyframes, matching, triangulation, the occupancy map (its
     # cube size is also the ground-truth map's) and the target. Its rate is camera.rate_hz.
     perception: PerceptionParams = field(default_factory=PerceptionParams)
+    # The IMU on the vehicle body (Drake Accelerometer + Gyroscope + noise; MEMS-class).
+    imu: ImuParams = field(default_factory=ImuParams)
+    # The odometry: the EKF fusing the IMU with a pose source (mocap, noisy truth, visual
+    # odometry) and what the controller, vision force and perception read (feedback).
+    odometry: OdometryParams = field(default_factory=OdometryParams)
     # Logging and outputs.
     logging: LoggingParams = field(default_factory=LoggingParams)
+    # The Meshcat scene and its recording (meshcat.html in the run folder).
+    viewer: ViewerParams = field(default_factory=ViewerParams)
 
     # Directory the relative paths are resolved against (set by load_scenario; not a YAML field
     # in practice, but harmless if given).
@@ -302,6 +311,7 @@ class Scenario:
             "virtual_slave",
             "passivity",
             "vision_force",
+            "viewer",
         ):
             getattr(self, name).validate(name)
         if self.passivity.rate_hz != self.virtual_slave.rate_hz:
@@ -311,6 +321,8 @@ class Scenario:
             )
         self.camera.validate("camera")
         self.perception.validate("perception")
+        self.imu.validate("imu")
+        self.odometry.validate("odometry")
 
         room = self.room
         check_vector("room.size_m", room.size_m, 3)

@@ -69,3 +69,8 @@ perception:
     baseline_min_m: 0.15  # paper: pairs 15-20 cm apart
   occupancy:
     cube_size_m: 0.1  # paper: 10 cm cubes
+# The Meshcat scene (hapticnav/viz/): every run is recorded and saved as meshcat.html in the run
+# folder (record: false to skip; hapticnav simulate --meshcat serves it live).
+viewer:
+  record: true
+  rate_hz: 10.0

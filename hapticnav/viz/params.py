@@ -1,0 +1,71 @@
+"""The scenario's ``viewer`` section (no Drake import; no ``from __future__ import annotations``:
+the dataclass is nested in ``Scenario`` and loaded by Drake's ``yaml_load_typed``)."""
+
+from dataclasses import dataclass, field
+
+from hapticnav.errors import ConfigError, check_positive, check_vector
+from hapticnav.teleop import dotted
+
+
+@dataclass
+class ViewerParams:
+    """The Meshcat scene of a run and its recording (``hapticnav.viz.meshcat_scene``)."""
+
+    # Record every run in Meshcat and save it as one standalone page, meshcat.html, in the run
+    # folder (Meshcat.StaticHtml after StartRecording / PublishRecording). false: no Meshcat
+    # at all unless one is served live (hapticnav simulate --meshcat).
+    record: bool = True
+    # Publish rate of the scene (map, ghost, forces, frustum, target estimate, trajectories)
+    # and of Drake's MeshcatVisualizer (the room and the vehicle), Hz; also the recording's
+    # frame rate.
+    rate_hz: float = 10.0
+    # Length of the force arrows per newton, m/N (a 3 N push is a 0.45 m arrow).
+    force_scale_m_per_N: float = 0.15
+    # Depth of the drawn camera frustum along the optical axis, m.
+    frustum_depth_m: float = 0.8
+    # In a recording, the map is stored as one snapshot per period at most, s (the live scene
+    # is re-sent on every change of the map's version). Snapshots are point clouds, ~15 bytes
+    # per cube.
+    map_snapshot_period_s: float = 1.0
+    # Trajectory polylines (vehicle and virtual slave): points kept, sampled at rate_hz; the
+    # oldest are dropped beyond (3000 points = 300 s at 10 Hz).
+    trail_max_points: int = 3000
+    # The polylines grow in pieces of this duration, s (each piece appears in a recording at
+    # the end of its interval).
+    trail_chunk_s: float = 0.5
+    # The browser camera's initial position in W, m (above and behind the take-off point).
+    camera_position_m: list[float] = field(default_factory=lambda: [-6.0, -7.5, 8.0])
+    # The point the browser camera looks at, in W, m.
+    camera_target_m: list[float] = field(default_factory=lambda: [0.5, 0.0, 0.5])
+
+    def validate(self, prefix: str = "viewer") -> None:
+        """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""
+        if not isinstance(self.record, bool):
+            raise ConfigError(
+                f"{dotted(prefix, 'record')}: got {self.record!r}; allowed: true or false"
+            )
+        check_positive(dotted(prefix, "rate_hz"), self.rate_hz)
+        if self.rate_hz > 100.0:
+            raise ConfigError(
+                f"{dotted(prefix, 'rate_hz')}: got {self.rate_hz!r}; allowed: 0 < value <= 100"
+            )
+        check_positive(dotted(prefix, "force_scale_m_per_N"), self.force_scale_m_per_N)
+        check_positive(dotted(prefix, "frustum_depth_m"), self.frustum_depth_m)
+        check_positive(dotted(prefix, "map_snapshot_period_s"), self.map_snapshot_period_s)
+        if (
+            not isinstance(self.trail_max_points, int)
+            or isinstance(self.trail_max_points, bool)
+            or self.trail_max_points < 2
+        ):
+            raise ConfigError(
+                f"{dotted(prefix, 'trail_max_points')}: got {self.trail_max_points!r}; "
+                "allowed: an integer >= 2"
+            )
+        check_positive(dotted(prefix, "trail_chunk_s"), self.trail_chunk_s)
+        check_vector(dotted(prefix, "camera_position_m"), self.camera_position_m, 3)
+        check_vector(dotted(prefix, "camera_target_m"), self.camera_target_m, 3)
+        if list(self.camera_position_m) == list(self.camera_target_m):
+            raise ConfigError(
+                f"{dotted(prefix, 'camera_target_m')}: got {self.camera_target_m!r}; allowed: "
+                "a point other than camera_position_m"
+            )

@@ -1,0 +1,66 @@
+"""A run's Meshcat: created when the run is recorded or served live, saved as ``meshcat.html``.
+
+:class:`RunViewer` is what :func:`hapticnav.run.run` uses: it owns (or borrows) the
+``Meshcat``, starts the recording before the simulator is initialised and, after the
+simulation, publishes it (a live browser gets the animation with its play controls) and writes
+the standalone page ``Meshcat.StaticHtml()`` — the viewer's JavaScript inlined, ~2.3 MB plus the
+recording, opened offline with any browser.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+#: File name of the saved recording in a run folder.
+HTML_NAME = "meshcat.html"
+
+
+def new_meshcat():
+    """A ``Meshcat`` server on localhost (first free port from 7000)."""
+    from pydrake.geometry import Meshcat
+
+    return Meshcat()
+
+
+class RunViewer:
+    """The Meshcat of one run.
+
+    Args:
+        params: the scenario's ``viewer`` section (``record``, ``rate_hz``).
+        meshcat: a ``Meshcat`` to draw in live (``hapticnav simulate --meshcat``); None: one is
+            created only when ``params.record``.
+
+    Attributes:
+        meshcat: the ``Meshcat`` in use, or None (nothing drawn, nothing saved).
+        seconds: wall time spent publishing and writing the recording, s.
+    """
+
+    def __init__(self, params, *, meshcat=None):
+        self.params = params
+        self.live = meshcat is not None
+        self.record = bool(params.record)
+        self.meshcat = meshcat if meshcat is not None else (new_meshcat() if self.record else None)
+        self.seconds = 0.0
+
+    def start(self) -> None:
+        """Starts the recording (call before ``Simulator.Initialize``)."""
+        if self.meshcat is not None and self.record:
+            # Without a live browser nothing needs to be sent while recording.
+            self.meshcat.StartRecording(
+                frames_per_second=self.params.rate_hz,
+                set_visualizations_while_recording=self.live,
+            )
+
+    def save(self, out_dir: str | Path) -> Path | None:
+        """Stops and publishes the recording, writes ``out_dir/meshcat.html``; returns its path
+        (None when not recording)."""
+        if self.meshcat is None or not self.record:
+            return None
+        start = time.perf_counter()
+        self.meshcat.StopRecording()
+        self.meshcat.PublishRecording()
+        path = Path(out_dir) / HTML_NAME
+        path.write_text(self.meshcat.StaticHtml())
+        self.seconds = time.perf_counter() - start
+        return path

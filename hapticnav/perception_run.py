@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -64,14 +65,18 @@ def add_camera_and_perception(builder, scenario, quad) -> PerceptionHandles:
 
     plant = quad.plant
     X_BC = plant.GetFrameByName(CAMERA_FRAME, quad.model_instance).GetFixedPoseInBodyFrame()
-    camera, intrinsics = AddCamera(
-        builder,
-        plant=plant,
-        scene_graph=quad.scene_graph,
-        body=quad.body,
-        X_BC=X_BC,
-        params=scenario.camera,
-    )
+    if builder.HasSubsystemNamed("camera"):  # already added (the odometry's visual odometry)
+        camera = builder.GetMutableSubsystemByName("camera")
+        intrinsics = scenario.camera.intrinsics()
+    else:
+        camera, intrinsics = AddCamera(
+            builder,
+            plant=plant,
+            scene_graph=quad.scene_graph,
+            body=quad.body,
+            X_BC=X_BC,
+            params=scenario.camera,
+        )
     perception = builder.AddSystem(
         Perception(
             intrinsics=intrinsics,
@@ -230,3 +235,19 @@ class MapSnapshot:
         from hapticnav.plots_map import write_map_plot
 
         return write_map_plot(out_dir, self._map_output(context), self.scenario)
+
+    def write_maps(self, out_dir, context):
+        """``map.npz``: integer cube keys and states of the final map (``final_keys``,
+        ``final_states``) and of the inspection-end map (``inspection_keys``, ...), with
+        ``cube_size_m`` and ``inspection_end_s``; None without perception."""
+        if not self.handles:
+            return None
+        final = self._map_output(context)
+        arrays = {"cube_size_m": final.cube_size, "inspection_end_s": self.time_s}
+        for label, occupancy in (("final", final), ("inspection", self.map)):
+            if occupancy is not None:
+                keys, states = occupancy.keys_and_states()
+                arrays[f"{label}_keys"], arrays[f"{label}_states"] = keys, states
+        path = Path(out_dir) / "map.npz"
+        np.savez_compressed(path, **arrays)
+        return path

@@ -97,8 +97,10 @@ def rotation_exp(phi) -> np.ndarray:
 def is_unit_quaternion(q, tolerance: float = ROTATION_TOLERANCE) -> bool:
     """True if ``q`` is 4 finite numbers with | |q| - 1 | <= tolerance."""
     q = np.asarray(q, dtype=float)
-    return q.shape == (4,) and bool(np.all(np.isfinite(q))) and abs(np.linalg.norm(q) - 1.0) <= (
-        tolerance
+    return (
+        q.shape == (4,)
+        and bool(np.all(np.isfinite(q)))
+        and abs(np.linalg.norm(q) - 1.0) <= (tolerance)
     )
 
 

@@ -29,8 +29,9 @@ def make_ekf(p0=(0, 0, 1), v0=(0, 0, 0), q0=(1, 0, 0, 0), **kw):
     x0 = NominalState(
         np.array(p0, float), np.array(v0, float), np.array(q0, float), np.zeros(3), np.zeros(3)
     )
-    sigma0 = np.r_[np.full(3, 0.01), np.full(3, 0.05), np.full(3, 0.01), np.full(3, 0.2),
-                   np.full(3, 0.02)]
+    sigma0 = np.r_[
+        np.full(3, 0.01), np.full(3, 0.05), np.full(3, 0.01), np.full(3, 0.2), np.full(3, 0.02)
+    ]
     return ErrorStateEkf(t0_s=0.0, x0=x0, sigma0=sigma0, noise=NOISE, **kw)
 
 
@@ -132,7 +133,11 @@ def test_latency_compensation_beats_its_absence(latency_steps):
 
     def v_of(t):
         return np.array(
-            [0.8 / 1.5 * (1 - math.cos(1.5 * t)), 0.6 / 1.1 * math.sin(1.1 * t), 0.3 * (1 - math.cos(t))]
+            [
+                0.8 / 1.5 * (1 - math.cos(1.5 * t)),
+                0.6 / 1.1 * math.sin(1.1 * t),
+                0.3 * (1 - math.cos(t)),
+            ]
         )
 
     def p_of(t):

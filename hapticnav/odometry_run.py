@@ -1,0 +1,245 @@
+"""The IMU, the pose source and the ``odometry`` EKF in a run: wiring helper, TUM files, metrics.
+
+:func:`add_odometry` adds (scenario ``imu`` and ``odometry``):
+
+- ``pose_source: ground_truth``: nothing; the plant's state is what the consumers read (the
+  ablation without any estimator).
+- otherwise: ``accelerometer``, ``gyroscope``, ``imu`` (:func:`hapticnav.systems.imu.AddImu`),
+  the pose source (``mocap`` / ``noisy_truth``: :class:`~hapticnav.systems.pose_source.
+  TruthPoseSource` on the plant state; ``visual_odometry``: the ``camera`` and
+  :class:`~hapticnav.systems.visual_odometry.VisualOdometry` on its images) and ``odometry``
+  (:class:`~hapticnav.systems.odometry.Odometry`). With ``odometry.feedback: estimate`` the
+  EKF's 13-vector is returned for the consumers, else the plant's state (the EKF still runs
+  and is logged).
+
+:func:`write_tum_trajectories` writes ``trajectory_truth.tum`` / ``trajectory_estimate.tum``
+(``timestamp tx ty tz qx qy qz qw``, readable by ``evo``) and :func:`odometry_metrics` the
+figures of ``metrics.json``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+#: The log of the plant's state and of the estimate (names of ``logs.npz``).
+TRUTH_LOG = "plant.vehicle_state"
+ESTIMATE_LOG = "odometry.vehicle_state_estimate"
+VO_DIAGNOSTICS_LOG = "visual_odometry.diagnostics"
+
+
+@dataclass
+class OdometryHandles:
+    """What :func:`add_odometry` added (None where absent)."""
+
+    feedback_state: object  # the 13-vector OutputPort the consumers read
+    estimate_state: object  # the EKF's (or the plant's, with ground_truth) 13-vector
+    imu: object = None
+    pose_source: object = None
+    odometry: object = None
+    camera: object = None
+    signals: list = field(default_factory=list)  # (name, port, labels, unit)
+
+
+def add_camera(builder, scenario, quad):
+    """The ``camera`` subsystem on the vehicle's ``camera_optical`` frame (shared by the VO and
+    the perception): returns ``(camera, intrinsics, X_BC)``; reused if the builder has one."""
+    from hapticnav.systems.camera import AddCamera
+
+    X_BC = quad.plant.GetFrameByName(
+        "camera_optical", quad.model_instance
+    ).GetFixedPoseInBodyFrame()
+    if builder.HasSubsystemNamed("camera"):
+        return builder.GetMutableSubsystemByName("camera"), scenario.camera.intrinsics(), X_BC
+    camera, intrinsics = AddCamera(
+        builder,
+        plant=quad.plant,
+        scene_graph=quad.scene_graph,
+        body=quad.body,
+        X_BC=X_BC,
+        params=scenario.camera,
+    )
+    return camera, intrinsics, X_BC
+
+
+def add_odometry(builder, scenario, quad, vehicle_state) -> OdometryHandles:
+    """Adds the IMU, the pose source and the EKF of ``scenario`` (see the module docstring)."""
+    from hapticnav.systems.imu import BIAS_LABELS, IMU_LABELS, AddImu
+    from hapticnav.systems.odometry import (
+        ODOMETRY_DIAGNOSTICS_LABELS,
+        POSE_MEASUREMENT_LABELS,
+        SIGMA_LABELS,
+        Odometry,
+    )
+    from hapticnav.systems.pose_source import TruthPoseSource
+
+    params = scenario.odometry
+    if params.pose_source == "ground_truth":
+        return OdometryHandles(feedback_state=vehicle_state, estimate_state=vehicle_state)
+    imu = AddImu(
+        builder, plant=quad.plant, body=quad.body, params=scenario.imu, seed=scenario.random_seed
+    )
+    odometry = builder.AddSystem(
+        Odometry(
+            params=params,
+            imu=scenario.imu,
+            initial_position_m=scenario.vehicle.initial_position_m,
+            initial_yaw_rad=math.radians(scenario.vehicle.initial_yaw_deg),
+        )
+    )
+    odometry.set_name("odometry")
+    builder.Connect(imu.GetOutputPort("imu_measurement"), odometry.GetInputPort("imu_measurement"))
+    estimate = odometry.GetOutputPort("vehicle_state_estimate")
+    handles = OdometryHandles(
+        feedback_state=estimate if params.feedback == "estimate" else vehicle_state,
+        estimate_state=estimate,
+        imu=imu,
+        odometry=odometry,
+    )
+    if params.pose_source in ("mocap", "noisy_truth"):
+        p = getattr(params, params.pose_source)
+        drift_p = getattr(p, "position_drift_m_per_sqrt_s", 0.0)
+        drift_th = math.radians(getattr(p, "attitude_drift_deg_per_sqrt_s", 0.0))
+        source = builder.AddSystem(
+            TruthPoseSource(
+                rate_hz=p.rate_hz,
+                position_noise_m=p.position_noise_m,
+                attitude_noise_rad=math.radians(p.attitude_noise_deg),
+                position_drift_m_per_sqrt_s=drift_p,
+                attitude_drift_rad_per_sqrt_s=drift_th,
+                latency_s=p.latency_s,
+                seed=scenario.random_seed,
+                name=params.pose_source,
+            )
+        )
+        builder.Connect(vehicle_state, source.GetInputPort("vehicle_state"))
+    else:
+        from hapticnav.systems.visual_odometry import VO_DIAGNOSTICS_LABELS, VisualOdometry
+
+        camera, intrinsics, X_BC = add_camera(builder, scenario, quad)
+        source = builder.AddSystem(
+            VisualOdometry(
+                intrinsics=intrinsics,
+                X_BC=X_BC.GetAsMatrix4(),
+                params=params.visual_odometry,
+                rate_hz=scenario.camera.rate_hz,
+            )
+        )
+        builder.Connect(camera.GetOutputPort("color_image"), source.GetInputPort("color_image"))
+        builder.Connect(estimate, source.GetInputPort("vehicle_state_prior"))
+        handles.camera = camera
+        handles.signals.append(
+            (VO_DIAGNOSTICS_LOG, source.GetOutputPort("diagnostics"), VO_DIAGNOSTICS_LABELS, "1")
+        )
+    builder.Connect(
+        source.GetOutputPort("pose_measurement"), odometry.GetInputPort("pose_measurement")
+    )
+    handles.pose_source = source
+    name = source.get_name()
+    state_labels = ["qw", "qx", "qy", "qz", "x", "y", "z", "wx", "wy", "wz", "vx", "vy", "vz"]
+    handles.signals += [
+        (ESTIMATE_LOG, estimate, state_labels, "SI (quaternion, m, rad/s, m/s)"),
+        (
+            "odometry.sigma",
+            odometry.GetOutputPort("sigma"),
+            SIGMA_LABELS,
+            "m, m/s, rad, m/s^2, rad/s",
+        ),
+        ("odometry.valid", odometry.GetOutputPort("valid"), ["valid"], "1"),
+        (
+            "odometry.diagnostics",
+            odometry.GetOutputPort("diagnostics"),
+            ODOMETRY_DIAGNOSTICS_LABELS,
+            "count, m, m/s^2, rad/s, s",
+        ),
+        ("imu.imu_measurement", imu.GetOutputPort("imu_measurement"), IMU_LABELS, "m/s^2, rad/s"),
+        ("imu.bias", imu.GetOutputPort("bias"), BIAS_LABELS, "m/s^2, rad/s"),
+        (
+            f"{name}.pose_measurement",
+            source.GetOutputPort("pose_measurement"),
+            POSE_MEASUREMENT_LABELS,
+            "s, 1, m, m, rad, 1, count",
+        ),
+    ]
+    return handles
+
+
+# ---------------------------------------------------------------------------------- outputs
+
+
+def _estimate(logs: dict):
+    """(times, 13-vectors) of the estimate: the EKF's, or the truth without an EKF."""
+    key = ESTIMATE_LOG if ESTIMATE_LOG in logs else TRUTH_LOG
+    return logs.get(key + ".time"), logs.get(key)
+
+
+def write_tum(path: Path, times, states) -> None:
+    """Writes ``timestamp tx ty tz qx qy qz qw`` lines (TUM RGB-D format) of 13-vectors."""
+    states = np.asarray(states)
+    rows = np.column_stack([np.asarray(times), states[:, 4:7], states[:, 1:4], states[:, 0:1]])
+    np.savetxt(path, rows, fmt="%.6f", header="timestamp tx ty tz qx qy qz qw", comments="# ")
+
+
+def read_tum(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(times (N,), rows (N, 7) [tx ty tz qx qy qz qw]) of a TUM file."""
+    data = np.loadtxt(path, comments="#", ndmin=2)
+    return data[:, 0], data[:, 1:8]
+
+
+def write_tum_trajectories(out_dir: Path, logs: dict) -> list[Path]:
+    """``trajectory_truth.tum`` and ``trajectory_estimate.tum`` in ``out_dir`` (if logged)."""
+    written = []
+    truth = logs.get(TRUTH_LOG)
+    t_est, est = _estimate(logs)
+    if truth is None or est is None or not len(truth) or not len(est):
+        return written
+    for name, times, states in (
+        ("trajectory_truth.tum", logs[TRUTH_LOG + ".time"], truth),
+        ("trajectory_estimate.tum", t_est, est),
+    ):
+        path = Path(out_dir) / name
+        write_tum(path, times, states)
+        written.append(path)
+    return written
+
+
+def position_errors(logs: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(times, |p_est - p_true|) at the logged samples (same logger rate)."""
+    truth = logs.get(TRUTH_LOG)
+    t_est, est = _estimate(logs)
+    n = min(len(truth), len(est))
+    return np.asarray(t_est[:n]), np.linalg.norm(est[:n, 4:7] - truth[:n, 4:7], axis=1)
+
+
+def odometry_metrics(logs: dict) -> dict:
+    """``odometry_ate_m`` (RMS position error, no alignment: the start pose is known),
+    ``odometry_final_error_m``, ``odometry_max_error_m``; with an EKF the pose counts;
+    with the VO its (re)initialisations and lost-tracking frames."""
+    metrics = {}
+    truth = logs.get(TRUTH_LOG)
+    _, est = _estimate(logs)
+    if truth is None or est is None or not len(truth) or not len(est):
+        return metrics
+    _, err = position_errors(logs)
+    metrics["odometry_ate_m"] = float(np.sqrt(np.mean(err**2)))
+    metrics["odometry_final_error_m"] = float(err[-1])
+    metrics["odometry_max_error_m"] = float(err.max())
+    diag = logs.get("odometry.diagnostics")
+    if diag is not None and len(diag):
+        metrics["odometry_poses_accepted"] = int(diag[-1, 0])
+        metrics["odometry_poses_rejected"] = int(diag[-1, 1])
+        metrics["odometry_imu_refused"] = int(diag[-1, 2])
+    vo = logs.get(VO_DIAGNOSTICS_LOG)
+    if vo is not None and len(vo):
+        from hapticnav.systems.visual_odometry import VO_DIAGNOSTICS_LABELS
+
+        col = {name: i for i, name in enumerate(VO_DIAGNOSTICS_LABELS)}
+        metrics["vo_initialisations"] = int(vo[-1, col["n_initialisations"]])
+        metrics["vo_reinitialisations"] = max(0, int(vo[-1, col["n_initialisations"]]) - 1)
+        metrics["vo_tracking_lost"] = int(vo[-1, col["n_lost"]])
+        metrics["vo_keyframes"] = int(vo[-1, col["n_keyframes"]])
+        metrics["vo_landmarks"] = int(vo[-1, col["n_landmarks"]])
+    return metrics

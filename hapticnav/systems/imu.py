@@ -1,0 +1,179 @@
+"""The ``imu``: Drake's ``Accelerometer`` and ``Gyroscope`` on the vehicle body plus a noise model.
+
+:func:`AddImu` adds three subsystems:
+
+- ``accelerometer``: Drake ``Accelerometer`` on the body B at its origin (the centre of mass),
+  gravity ``[0, 0, -9.81]`` m/s^2: the ideal specific force ``R_BW (a_WB - g)`` in B (a
+  hovering vehicle reads ``+9.81`` along its z);
+- ``gyroscope``: Drake ``Gyroscope`` on B: the ideal angular rate ``w_WB`` expressed in B;
+- ``imu``: :class:`ImuNoise`, which adds white noise and a random-walk bias to both.
+
+The EKF (``odometry``) samples ``imu.imu_measurement`` at the IMU rate at the IMU's own
+instants ``t_k = k / rate_hz``, so the measurement it reads is the ideal value at ``t_k`` plus the
+noise held over ``[t_k, t_(k+1))``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
+from pydrake.systems.sensors import Accelerometer, Gyroscope
+
+from hapticnav.odometry.params import ImuParams, imu_white_noise_std
+
+#: Column labels of ``imu.imu_measurement`` (specific force m/s^2, angular rate rad/s, in B).
+IMU_LABELS = ["fx", "fy", "fz", "wx", "wy", "wz"]
+#: Column labels of ``imu.bias`` (true accelerometer then gyroscope bias, in B).
+BIAS_LABELS = ["bax", "bay", "baz", "bgx", "bgy", "bgz"]
+
+
+class _RngHolder:
+    """A numpy Generator held by reference in abstract state (deep copies return itself)."""
+
+    def __init__(self, rng=None):
+        self.rng = rng
+
+    def __deepcopy__(self, memo):
+        return self
+
+    def __copy__(self):
+        return self
+
+
+class ImuNoise(LeafSystem):
+    """White noise and bias random walk on an ideal IMU (MEMS-class defaults, see ImuParams).
+
+    .. pydrake_system::
+
+        name: imu
+        input_ports:
+        - specific_force_ideal
+        - angular_rate_ideal
+        output_ports:
+        - imu_measurement
+        - bias
+
+    - ``specific_force_ideal`` (3): the ``accelerometer``'s measurement, m/s^2, in B.
+    - ``angular_rate_ideal`` (3): the ``gyroscope``'s measurement, rad/s, in B.
+    - ``imu_measurement`` (6): ``[f_B + b_a + n_a, w_B + b_g + n_g]`` (direct feedthrough of
+      the ideal values plus the held noise).
+    - ``bias`` (6): the true biases ``[b_a, b_g]`` (for logs and tests).
+
+    Per sample (period ``1 / rate_hz``) the biases take a random-walk step
+    ``b += random_walk / sqrt(rate_hz) * N(0, 1)`` and new white noise
+    ``n = density * sqrt(rate_hz) * N(0, 1)`` is drawn. The generator is seeded with ``seed``
+    at each ``Simulator.Initialize`` (reproducible runs).
+
+    Args:
+        params: scenario ``imu``.
+        seed: the random seed (scenario ``random_seed``).
+    """
+
+    def __init__(self, *, params: ImuParams, seed: int = 0):
+        super().__init__()
+        params.validate("imu")
+        self._params = params
+        self._seed = int(seed)
+        rate = params.rate_hz
+        self._white = np.r_[
+            np.full(3, imu_white_noise_std(params.accel_noise_density, rate)),
+            np.full(3, imu_white_noise_std(params.gyro_noise_density, rate)),
+        ]
+        self._walk = np.r_[
+            np.full(3, params.accel_bias_random_walk / np.sqrt(rate)),
+            np.full(3, params.gyro_bias_random_walk / np.sqrt(rate)),
+        ]
+        self._f = self.DeclareVectorInputPort("specific_force_ideal", 3)
+        self._w = self.DeclareVectorInputPort("angular_rate_ideal", 3)
+        initial = np.r_[params.accel_initial_bias_m_per_s2, params.gyro_initial_bias_rad_per_s]
+        # Discrete state: [bias (6), white noise (6)].
+        self._noise = self.DeclareDiscreteState(BasicVector(np.r_[initial, np.zeros(6)]))
+        self._rng = self.DeclareAbstractState(AbstractValue.Make(_RngHolder()))
+        self.DeclareVectorOutputPort(
+            "imu_measurement",
+            6,
+            self._calc_measurement,
+            prerequisites_of_calc={self.all_input_ports_ticket(), self.xd_ticket()},
+        )
+        self.DeclareVectorOutputPort(
+            "bias", 6, self._calc_bias, prerequisites_of_calc={self.xd_ticket()}
+        )
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            period_sec=1.0 / rate, offset_sec=0.0, update=self._update
+        )
+
+    @property
+    def rate_hz(self) -> float:
+        return self._params.rate_hz
+
+    def _initialize(self, context, state):
+        rng = np.random.default_rng([self._seed, 0x1A0])
+        state.get_mutable_abstract_state(self._rng).set_value(_RngHolder(rng))
+        noise = np.r_[
+            self._params.accel_initial_bias_m_per_s2,
+            self._params.gyro_initial_bias_rad_per_s,
+            self._white * rng.standard_normal(6),
+        ]
+        state.get_mutable_discrete_state(self._noise).set_value(noise)
+
+    def _update(self, context, discrete_state):
+        holder = context.get_abstract_state(self._rng).get_value()
+        if holder.rng is None:  # a context not initialised by a Simulator
+            holder.rng = np.random.default_rng([self._seed, 0x1A0])
+        z = holder.rng.standard_normal(12)
+        x = context.get_discrete_state(self._noise).get_value()
+        new = np.empty(12)
+        new[:6] = x[:6] + self._walk * z[:6]
+        new[6:] = self._white * z[6:]
+        discrete_state.set_value(self._noise, new)
+
+    def _calc_measurement(self, context, output):
+        x = context.get_discrete_state(self._noise).get_value()
+        y = np.empty(6)
+        y[:3] = self._f.Eval(context)
+        y[3:] = self._w.Eval(context)
+        output.set_value(y + x[:6] + x[6:])
+
+    def _calc_bias(self, context, output):
+        output.set_value(context.get_discrete_state(self._noise).get_value()[:6])
+
+
+def AddImu(builder: DiagramBuilder, *, plant, body, params: ImuParams, seed: int = 0) -> ImuNoise:
+    """Adds ``accelerometer``, ``gyroscope`` (Drake) and ``imu`` (:class:`ImuNoise`), connected.
+
+    Args:
+        builder: the builder holding ``plant``.
+        plant: the (finalised) MultibodyPlant.
+        body: the vehicle body B; the sensor frame is B itself (origin at the centre of mass).
+        params: scenario ``imu``.
+        seed: scenario ``random_seed``.
+
+    Returns:
+        the ``imu`` system (output ``imu_measurement``).
+    """
+    accelerometer = builder.AddSystem(
+        Accelerometer(body, RigidTransform(), plant.gravity_field().gravity_vector())
+    )
+    accelerometer.set_name("accelerometer")
+    gyroscope = builder.AddSystem(Gyroscope(body, RigidTransform()))
+    gyroscope.set_name("gyroscope")
+    c = builder.Connect
+    c(plant.get_body_poses_output_port(), accelerometer.get_body_poses_input_port())
+    c(
+        plant.get_body_spatial_velocities_output_port(),
+        accelerometer.get_body_velocities_input_port(),
+    )
+    c(
+        plant.get_body_spatial_accelerations_output_port(),
+        accelerometer.get_body_accelerations_input_port(),
+    )
+    c(plant.get_body_poses_output_port(), gyroscope.get_body_poses_input_port())
+    c(plant.get_body_spatial_velocities_output_port(), gyroscope.get_body_velocities_input_port())
+    imu = builder.AddSystem(ImuNoise(params=params, seed=seed))
+    imu.set_name("imu")
+    c(accelerometer.get_measurement_output_port(), imu.GetInputPort("specific_force_ideal"))
+    c(gyroscope.get_measurement_output_port(), imu.GetInputPort("angular_rate_ideal"))
+    return imu

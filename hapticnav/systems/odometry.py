@@ -1,0 +1,275 @@
+"""The ``odometry`` block: the Drake wrapper of :class:`hapticnav.odometry.ekf.ErrorStateEkf`."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydrake.common.eigen_geometry import Quaternion
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import LeafSystem
+
+from hapticnav.odometry.ekf import ACCEPTED, EkfNoise, ErrorStateEkf, NominalState
+from hapticnav.odometry.params import ImuParams, OdometryParams
+from hapticnav.odometry.rotation import quat_from_rotvec
+
+#: Layout of a pose measurement (``pose_measurement`` ports of every pose source): capture
+#: time s, q_WB (w, x, y, z), p_WB m, position std m, attitude std rad, valid (0/1), sequence
+#: number (increments with each new measurement).
+POSE_MEASUREMENT_LABELS = [
+    "t_capture",
+    "qw",
+    "qx",
+    "qy",
+    "qz",
+    "x",
+    "y",
+    "z",
+    "sigma_p",
+    "sigma_th",
+    "valid",
+    "seq",
+]
+POSE_MEASUREMENT_SIZE = len(POSE_MEASUREMENT_LABELS)
+
+#: Entries of ``odometry.diagnostics``.
+ODOMETRY_DIAGNOSTICS_LABELS = [
+    "n_accepted",
+    "n_rejected",
+    "n_bad_imu",
+    "last_chi2",
+    "sigma_position_m",
+    "bax",
+    "bay",
+    "baz",
+    "bgx",
+    "bgy",
+    "bgz",
+    "last_capture_s",
+]
+#: Labels of ``odometry.sigma`` (stds of the error state).
+SIGMA_LABELS = [
+    f"{block}{axis}" for block in ("p", "v", "th", "ba", "bg") for axis in ("x", "y", "z")
+]
+
+# Discrete-state layout: [vehicle_state (13), sigma (15), valid (1), diagnostics (...)]
+_N_DIAG = len(ODOMETRY_DIAGNOSTICS_LABELS)
+_SIZE = 13 + 15 + 1 + _N_DIAG
+
+
+class _EkfHolder:
+    """The mutable filter held by reference in abstract state (see ``_PipelineHolder``)."""
+
+    def __init__(self, ekf: ErrorStateEkf | None = None):
+        self.ekf = ekf
+        self.last_seq = 0.0
+        self.last_chi2 = math.nan
+
+    def __deepcopy__(self, memo):
+        return self
+
+    def __copy__(self):
+        return self
+
+
+class Odometry(LeafSystem):
+    """EKF fusing the IMU with a visual pose measurement (paper: the PTAM + IMU fusion).
+
+    .. pydrake_system::
+
+        name: odometry
+        input_ports:
+        - imu_measurement
+        - pose_measurement
+        output_ports:
+        - vehicle_state_estimate
+        - X_WB
+        - v_WB
+        - sigma
+        - covariance
+        - valid
+        - diagnostics
+
+    - ``imu_measurement`` (6): ``[f_B, w_B]`` from ``imu``, sampled at ``imu.rate_hz`` at the
+      IMU's instants (prediction).
+    - ``pose_measurement`` (:data:`POSE_MEASUREMENT_LABELS`): a pose source's latest pose; a new
+      one (sequence number changed, ``valid`` 1) is applied at the next IMU instant at its
+      capture time (latency compensation, see :mod:`hapticnav.odometry.ekf`). Unconnected:
+      IMU-only dead reckoning.
+    - ``vehicle_state_estimate`` (13): ``[q_WB, p_WB, w_WB (W), v_WB (W)]``, the plant state's
+      layout: it replaces the ground truth at the ``low_level_controller``, the vision force
+      and the perception with one connection each.
+    - ``X_WB`` (abstract ``RigidTransform``), ``v_WB`` (3, m/s).
+    - ``sigma`` (15): stds of ``[p, v, th, b_a, b_g]``; ``covariance`` (225): the 15 x 15
+      error-state covariance, row-major.
+    - ``valid`` (1): 1 once a pose was accepted within ``max_correction_age_s``, else 0.
+    - ``diagnostics`` (:data:`ODOMETRY_DIAGNOSTICS_LABELS`): counts of accepted / rejected poses
+      and refused IMU samples, the last chi-square, the position std, the bias estimates.
+
+    All outputs are discrete state updated at the IMU rate (held between updates).
+
+    Args:
+        params: scenario ``odometry``.
+        imu: scenario ``imu`` (rate and the noise model of the filter).
+        initial_position_m: the known start position of B in W, m.
+        initial_yaw_rad: the known start yaw, rad.
+    """
+
+    def __init__(
+        self,
+        *,
+        params: OdometryParams,
+        imu: ImuParams,
+        initial_position_m,
+        initial_yaw_rad: float = 0.0,
+    ):
+        super().__init__()
+        params.validate("odometry")
+        imu.validate("imu")
+        self._params = params
+        self._imu_params = imu
+        self._p0 = np.asarray(initial_position_m, dtype=float).reshape(3)
+        self._q0 = quat_from_rotvec([0.0, 0.0, float(initial_yaw_rad)])
+        self._imu = self.DeclareVectorInputPort("imu_measurement", 6)
+        self._pose = self.DeclareVectorInputPort("pose_measurement", POSE_MEASUREMENT_SIZE)
+        self._holder = self.DeclareAbstractState(AbstractValue.Make(_EkfHolder()))
+        self._x = self.DeclareDiscreteState(self._initial_vector())
+        self.DeclareVectorOutputPort(
+            "vehicle_state_estimate", 13, self._calc_state, {self.xd_ticket()}
+        )
+        self.DeclareAbstractOutputPort(
+            "X_WB",
+            lambda: AbstractValue.Make(RigidTransform()),
+            self._calc_X_WB,
+            {self.xd_ticket()},
+        )
+        self.DeclareVectorOutputPort("v_WB", 3, self._calc_v, {self.xd_ticket()})
+        self.DeclareVectorOutputPort("sigma", 15, self._calc_sigma, {self.xd_ticket()})
+        self.DeclareVectorOutputPort(
+            "covariance", 225, self._calc_covariance, {self.all_state_ticket()}
+        )
+        self.DeclareVectorOutputPort("valid", 1, self._calc_valid, {self.xd_ticket()})
+        self.DeclareVectorOutputPort(
+            "diagnostics", _N_DIAG, self._calc_diagnostics, {self.xd_ticket()}
+        )
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(
+            period_sec=1.0 / imu.rate_hz, offset_sec=0.0, update=self._update
+        )
+        self.DeclareForcedUnrestrictedUpdateEvent(self._update)
+
+    # ------------------------------------------------------------------ helpers
+    def _sigma0(self) -> np.ndarray:
+        p = self._params
+        return np.r_[
+            np.full(3, p.initial_position_sigma_m),
+            np.full(3, p.initial_velocity_sigma_m_per_s),
+            np.full(3, math.radians(p.initial_attitude_sigma_deg)),
+            np.full(3, p.initial_accel_bias_sigma_m_per_s2),
+            np.full(3, p.initial_gyro_bias_sigma_rad_per_s),
+        ]
+
+    def _initial_vector(self) -> np.ndarray:
+        x = np.zeros(_SIZE)
+        x[0:4] = self._q0
+        x[4:7] = self._p0
+        x[13:28] = self._sigma0()
+        return x
+
+    def new_filter(self, t0_s: float = 0.0) -> ErrorStateEkf:
+        """A fresh filter at the known start pose (what each ``Simulator.Initialize`` installs)."""
+        p, imu = self._params, self._imu_params
+        return ErrorStateEkf(
+            t0_s=t0_s,
+            x0=NominalState(
+                self._p0.copy(), np.zeros(3), self._q0.copy(), np.zeros(3), np.zeros(3)
+            ),
+            sigma0=self._sigma0(),
+            noise=EkfNoise(
+                accel_noise_density=imu.accel_noise_density,
+                accel_bias_random_walk=imu.accel_bias_random_walk,
+                gyro_noise_density=imu.gyro_noise_density,
+                gyro_bias_random_walk=imu.gyro_bias_random_walk,
+            ),
+            history_s=p.history_s,
+            latency_compensation=p.latency_compensation,
+            outlier_chi2=p.outlier_chi2,
+            max_consecutive_rejections=p.max_consecutive_rejections,
+        )
+
+    def ekf(self, context) -> ErrorStateEkf | None:
+        """The filter of this system's ``context`` (None before initialisation)."""
+        return context.get_abstract_state(self._holder).get_value().ekf
+
+    # ------------------------------------------------------------------ events
+    def _initialize(self, context, state):
+        state.get_mutable_abstract_state(self._holder).set_value(
+            _EkfHolder(self.new_filter(context.get_time()))
+        )
+        state.get_mutable_discrete_state(self._x).set_value(self._initial_vector())
+
+    def _update(self, context, state):
+        holder = context.get_abstract_state(self._holder).get_value()
+        if holder.ekf is None:
+            holder = _EkfHolder(self.new_filter(context.get_time()))
+            state.get_mutable_abstract_state(self._holder).set_value(holder)
+        ekf = holder.ekf
+        t = context.get_time()
+        u = self._imu.Eval(context)
+        if t > ekf.t:
+            ekf.predict(t, u[:3], u[3:])
+        if self._pose.HasValue(context):
+            z = self._pose.Eval(context)
+            if z[11] != holder.last_seq and z[10] > 0.5:
+                holder.last_seq = float(z[11])
+                result = ekf.correct_pose(float(z[0]), z[5:8], z[1:5], float(z[8]), float(z[9]))
+                holder.last_chi2 = result.chi2
+        x = np.empty(_SIZE)
+        x[0:13] = ekf.vehicle_state()
+        x[13:28] = np.sqrt(np.maximum(np.diag(ekf.P), 0.0))
+        age = t - ekf.last_accepted_capture_s
+        x[28] = 1.0 if age <= self._params.max_correction_age_s else 0.0
+        d = x[29:]
+        d[0] = ekf.n_accepted
+        d[1] = ekf.n_rejected
+        d[2] = ekf.n_bad_imu
+        d[3] = holder.last_chi2 if math.isfinite(holder.last_chi2) else -1.0
+        d[4] = ekf.position_sigma_m()
+        d[5:8] = ekf.x.b_a
+        d[8:11] = ekf.x.b_g
+        d[11] = ekf.last_accepted_capture_s if ekf.n_accepted else -1.0
+        state.get_mutable_discrete_state(self._x).set_value(x)
+
+    # ------------------------------------------------------------------ outputs
+    def _xd(self, context) -> np.ndarray:
+        return context.get_discrete_state(self._x).get_value()
+
+    def _calc_state(self, context, output):
+        output.set_value(self._xd(context)[0:13])
+
+    def _calc_X_WB(self, context, output):
+        x = self._xd(context)
+        output.set_value(RigidTransform(Quaternion(x[0:4] / np.linalg.norm(x[0:4])), x[4:7]))
+
+    def _calc_v(self, context, output):
+        output.set_value(self._xd(context)[10:13])
+
+    def _calc_sigma(self, context, output):
+        output.set_value(self._xd(context)[13:28])
+
+    def _calc_covariance(self, context, output):
+        ekf = self.ekf(context)
+        P = ekf.P if ekf is not None else np.diag(self._sigma0() ** 2)
+        output.set_value(P.reshape(-1))
+
+    def _calc_valid(self, context, output):
+        output.set_value(self._xd(context)[28:29])
+
+    def _calc_diagnostics(self, context, output):
+        output.set_value(self._xd(context)[29:])
+
+
+def accepted(status: str) -> bool:
+    """True for an accepted correction status."""
+    return status == ACCEPTED

@@ -227,6 +227,9 @@ class PerceptionPipeline:
         n_target_rays: rays used by the estimate.
         last_match: the :class:`MatchResult` of the last pair tried (for inspection).
         last_detection: the last :class:`TargetDetection` (or None).
+        last_points_W: (N, 3) the points inserted into the map by the last frame (empty
+            when it did not update the map), m; ``last_points_origin_W`` (3,) the camera
+            position they were inserted with (e.g. to feed another map with the same points).
     """
 
     def __init__(
@@ -255,6 +258,8 @@ class PerceptionPipeline:
         self.n_target_rays = 0
         self.last_match: MatchResult | None = None
         self.last_detection: TargetDetection | None = None
+        self.last_points_W = np.zeros((0, 3))
+        self.last_points_origin_W = np.zeros(3)
         self._frame_index = 0
         self._target_marked_rays = 0
         self._seed_points_W = np.zeros((0, 3))
@@ -292,6 +297,7 @@ class PerceptionPipeline:
             )
         diag = FrameDiagnostics(time_s=time_s)
         cp = self.params.corners
+        self.last_points_W = np.zeros((0, 3))
 
         corners = detect_corners(
             gray,
@@ -438,6 +444,8 @@ class PerceptionPipeline:
                 continue
             diag.n_counted = self.map.insert_points(points, first.X_WC[:3, 3], first.time_s)
             self._seed_points_W = points
+            self.last_points_W = points
+            self.last_points_origin_W = first.X_WC[:3, 3].copy()
             diag.map_updated = True
             diag.baseline_m = float(np.linalg.norm(first.X_WC[:3, 3] - second.X_WC[:3, 3]))
             diag.failure = ""
@@ -455,11 +463,14 @@ class PerceptionPipeline:
             else (detection.centroid_uv)
         )
         origin, direction = pixel_rays_W(self.intrinsics, X_WC, pixel.reshape(1, 2))
-        self.localizer.add_ray(origin, direction[0], time_s)
+        if not self.localizer.add_ray(origin, direction[0], time_s):
+            return  # from (nearly) the viewpoint of the last ray: nothing new
         estimate, n_used = self.localizer.estimate()
-        self.target_estimate, self.n_target_rays = estimate, n_used
         if estimate is None:
+            # Too little spread (yet, or among the buffered rays after older ones left the
+            # buffer): an earlier estimate is kept, later rays refine it.
             return
+        self.target_estimate, self.n_target_rays = estimate, n_used
         origins, dirs = self.localizer.used_rays()
         # IGNORED cubes: all rays at the first estimate, then only the newest ray (the earlier
         # ones are already marked; re-marking hundreds of rays every frame would cost ms).

@@ -285,6 +285,10 @@ class LocalizerParams:
     reject_floor_m: float = 0.01
     # Rays kept in the buffer (the oldest are dropped first).
     max_rays: int = 300
+    # A ray whose origin lies within this of the last buffered ray's origin is not buffered,
+    # m (as the map's same-viewpoint guard: hovering in front of the target must not flood
+    # the buffer with one viewpoint and squeeze out the spread; 0 = buffer every ray).
+    min_ray_spacing_m: float = 0.02
 
     def __post_init__(self):
         self.min_rays = positive_int(self.min_rays, "min_rays")
@@ -295,6 +299,7 @@ class LocalizerParams:
         self.reject_sigma = positive(self.reject_sigma, "reject_sigma")
         self.reject_floor_m = non_negative(self.reject_floor_m, "reject_floor_m")
         self.max_rays = positive_int(self.max_rays, "max_rays")
+        self.min_ray_spacing_m = non_negative(self.min_ray_spacing_m, "min_ray_spacing_m")
         if self.max_rays < self.min_rays:
             raise ValueError(f"max_rays must be >= min_rays {self.min_rays}; got {self.max_rays}")
 
@@ -347,17 +352,27 @@ class TargetLocalizer:
         self._used = np.zeros(0, bool)
         self._dirty = False
 
-    def add_ray(self, origin_W, dir_W, time_s: float) -> None:
-        """Buffer an observation ray: origin (3,) m (camera position) and direction (3,) in W."""
+    def add_ray(self, origin_W, dir_W, time_s: float) -> bool:
+        """Buffer an observation ray: origin (3,) m (camera position) and direction (3,) in W.
+
+        Returns False (ray not buffered) when its origin is within ``min_ray_spacing_m`` of
+        the last buffered ray's origin.
+        """
         origin = as_vector(origin_W, "origin_W")
         direction = as_vector(dir_W, "dir_W")
         norm = np.linalg.norm(direction)
         if norm <= 0.0:
             raise ValueError(f"dir_W must be a non-zero vector; got {direction.tolist()}")
+        time_s = finite(time_s, "time_s")
+        spacing = self.params.min_ray_spacing_m
+        if spacing > 0 and self._origins:
+            if np.linalg.norm(origin - self._origins[-1]) < spacing:
+                return False
         self._origins.append(origin)
         self._dirs.append(direction / norm)
-        self._times.append(finite(time_s, "time_s"))
+        self._times.append(time_s)
         self._dirty = True
+        return True
 
     def rays(self) -> tuple[np.ndarray, np.ndarray]:
         """All buffered rays: origins (N, 3) m and unit directions (N, 3)."""

@@ -95,12 +95,14 @@ def test_localizer_waits_for_spread_then_is_exact():
         origin = np.array([0.0, 0.001 * i, 1.0])
         localizer.add_ray(origin, target - origin, 0.1 * i)
     assert localizer.estimate() == (None, 0)
+    # The same-viewpoint guard: rays within 2 cm of the last buffered origin are not buffered.
+    assert len(localizer) == 1
     rng = np.random.default_rng(0)
     origins, dirs = _rays(rng, target, 20)
     for i, (o, d) in enumerate(zip(origins, dirs, strict=True)):
         localizer.add_ray(o, d, 1.0 + i)
     estimate, n_used = localizer.estimate()
-    assert n_used == 30 and np.linalg.norm(estimate - target) < 1e-9
+    assert n_used == 21 and np.linalg.norm(estimate - target) < 1e-9
 
 
 def test_localizer_rejects_outlier_rays():

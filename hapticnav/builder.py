@@ -24,12 +24,12 @@ from hapticnav.systems.low_level import LowLevelController
 from hapticnav.systems.map_source import GroundTruthMapSource
 from hapticnav.systems.master import MasterController
 from hapticnav.systems.operator import Operator
-from hapticnav.systems.passivity import PassivitySupervisor
+from hapticnav.systems.passivity import MakePassivitySupervisor
 from hapticnav.systems.quadrotor import AddQuadrotorPlant, QuadrotorHandles
 from hapticnav.systems.reference import ScriptedReference
 from hapticnav.systems.virtual_slave import VirtualSlave
 from hapticnav.systems.vision_force import VisionForce
-from hapticnav.trajectory import ScriptedLoop
+from hapticnav.trajectory import ScriptedLoop, ScriptedSpiral
 
 #: Column labels of the vehicle's 13-vector state.
 STATE_LABELS = [
@@ -170,17 +170,29 @@ def _add_odometry(builder, scenario, quad, vehicle_state, signals) -> OutputPort
 
 def _add_scripted_reference(builder, scenario, controller, signals) -> ScriptedReference:
     r = scenario.scripted_reference
-    path = ScriptedLoop(
-        start_m=scenario.vehicle.initial_position_m,
-        wait_s=r.wait_s,
-        takeoff_s=r.takeoff_s,
-        altitude_m=r.altitude_m,
-        center_m=r.loop_center_m,
-        semi_axes_m=r.loop_semi_axes_m,
-        speed_m_per_s=r.loop_speed_m_per_s,
-        ramp_fraction=r.loop_ramp_fraction,
-        transit_s=r.transit_s,
-    )
+    if r.path == "spiral":
+        path = ScriptedSpiral(
+            start_m=scenario.vehicle.initial_position_m,
+            wait_s=r.wait_s,
+            takeoff_s=r.takeoff_s,
+            altitude_m=r.altitude_m,
+            length_m=r.spiral_length_m,
+            turns=r.spiral_turns,
+            height_m=r.spiral_height_m,
+            duration_s=r.spiral_duration_s,
+        )
+    else:
+        path = ScriptedLoop(
+            start_m=scenario.vehicle.initial_position_m,
+            wait_s=r.wait_s,
+            takeoff_s=r.takeoff_s,
+            altitude_m=r.altitude_m,
+            center_m=r.loop_center_m,
+            semi_axes_m=r.loop_semi_axes_m,
+            speed_m_per_s=r.loop_speed_m_per_s,
+            ramp_fraction=r.loop_ramp_fraction,
+            transit_s=r.transit_s,
+        )
     reference = builder.AddSystem(
         ScriptedReference(path=path, rate_hz=scenario.low_level_controller.rate_hz)
     )
@@ -208,7 +220,7 @@ def _add_teleoperation(
     )
     slave = builder.AddSystem(VirtualSlave(params=slave_params))
     supervisor = builder.AddSystem(
-        PassivitySupervisor(params=scenario.passivity, slave_params=slave_params)
+        MakePassivitySupervisor(params=scenario.passivity, slave_params=slave_params)
     )
     vision = builder.AddSystem(VisionForce(params=scenario.vision_force))
     # The system whose output port "map" the vision force reads: "perception" or "map_source".
@@ -262,6 +274,7 @@ def _add_teleoperation(
     # The virtual slave is the low-level controller's reference.
     c(slave.GetOutputPort("x_v"), controller.GetInputPort("x_desired"))
     c(slave.GetOutputPort("v_v"), controller.GetInputPort("v_desired"))
+    c(slave.GetOutputPort("a_v"), controller.GetInputPort("a_desired"))
 
     def sig(system, port, labels, unit):
         signals.append(
@@ -273,10 +286,13 @@ def _add_teleoperation(
     sig(device, "p_m", XYZ, "m")
     sig(device, "kinetic_energy", ["E"], "J")
     sig(device, "port_powers", ["operator", "feedback"], "W")
+    sig(device, "dissipated_power", ["P"], "W")
     sig(master, "v_star", XYZ, "m/s")
     sig(master, "f_f", XYZ, "N")
     sig(master, "energy_packet", ["sent"], "J")
     sig(channel, "energy_in_transit", ["E"], "J")
+    sig(channel, "energy_packet_out", ["delivered"], "J")
+    sig(channel, "energy_lost", ["E"], "J")
     sig(slave, "x_v", XYZ, "m")
     sig(slave, "v_v", XYZ, "m/s")
     sig(slave, "kinetic_energy", ["E"], "J")
@@ -286,6 +302,7 @@ def _add_teleoperation(
     sig(supervisor, "dissipated_power", ["P"], "W")
     sig(supervisor, "received_power", ["P"], "W")
     sig(supervisor, "injected_power", ["P"], "W")
+    sig(supervisor, "spilled_power", ["P"], "W")
     sig(vision, "F_V", XYZ, "N")
     sig(vision, "F_repulsive", XYZ, "N")
     sig(vision, "F_attractive", XYZ, "N")

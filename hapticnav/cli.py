@@ -3,6 +3,8 @@
 - ``hapticnav simulate [SCENARIO] [--out DIR] [--duration S] [--set dotted.field=VALUE ...]
   [--meshcat] [--realtime] [--no-record]``
 - ``hapticnav diagram [SCENARIO] [--out DIR] [--max-depth N]``
+- ``hapticnav energy RUN_DIR`` and ``hapticnav sweep [SCENARIO] --param FIELD=V1,V2 ...``
+  (:mod:`hapticnav.energy_cli`)
 
 Bad input (scenario file, ``--set``, arguments) prints one line naming the field, the value and
 what is allowed, and exits with code 2; a simulation that fails midway exits with code 1 after
@@ -56,6 +58,10 @@ def _parser() -> argparse.ArgumentParser:
     dia.add_argument("--out", default="diagrams", help="output folder (default: diagrams)")
     dia.add_argument("--max-depth", type=int, default=1, help="graphviz nesting depth")
     dia.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE")
+
+    from hapticnav.energy_cli import add_commands
+
+    add_commands(sub)  # energy, sweep
     return p
 
 
@@ -143,6 +149,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "simulate":
             return _simulate(args)
+        if args.command in ("energy", "sweep"):
+            from hapticnav.energy_cli import run_command
+
+            return run_command(args)
         return _diagram(args)
     except ConfigError as e:
         print(f"hapticnav: error: {e}", file=sys.stderr)

@@ -1,4 +1,4 @@
-"""The ``passivity_supervisor``: the virtual slave's energy tank."""
+"""The ``passivity_supervisor``: the virtual slave's energy tank (and the strategy factory)."""
 
 from __future__ import annotations
 
@@ -67,6 +67,11 @@ class PassivitySupervisor(LeafSystem):
         super().__init__()
         self.set_name("passivity_supervisor")
         params.validate("passivity")
+        if params.strategy != "tank":
+            raise ConfigError(
+                f"passivity.strategy: got {params.strategy!r}; allowed: 'tank' for this system "
+                "(use MakePassivitySupervisor to select the strategy)"
+            )
         if params.rate_hz != slave_params.rate_hz:
             raise ConfigError(
                 f"passivity.rate_hz: got {params.rate_hz!r}; allowed: equal to "
@@ -135,3 +140,15 @@ class PassivitySupervisor(LeafSystem):
         discrete_state.get_mutable_vector(self._received)[0] = E_r / h
         discrete_state.get_mutable_vector(self._injected)[0] = injected
         discrete_state.get_mutable_vector(self._spilled)[0] = spilled / h
+
+
+def MakePassivitySupervisor(*, params: PassivityParams, slave_params: VirtualSlaveParams):
+    """The ``passivity_supervisor`` of ``params.strategy``: the energy tank
+    (:class:`PassivitySupervisor`) or the time-domain passivity observer/controller
+    (:class:`hapticnav.systems.passivity_tdpa.TimeDomainPassivitySupervisor`); same ports."""
+    params.validate("passivity")
+    if params.strategy == "tdpa":
+        from hapticnav.systems.passivity_tdpa import TimeDomainPassivitySupervisor
+
+        return TimeDomainPassivitySupervisor(params=params, slave_params=slave_params)
+    return PassivitySupervisor(params=params, slave_params=slave_params)

@@ -34,6 +34,9 @@ and, with ``KE = m_v |v_v|^2 / 2``, the virtual slave + tank is passive::
 because ``KE+ - KE = h (sum_i P_i - D)`` and the ports' negative powers only lower the sum.
 With ``enabled = false`` the forces pass unscaled and the tank is a ledger only (it may go below
 epsilon or negative).
+
+``strategy: tdpa`` selects the time-domain passivity observer/controller of
+:mod:`hapticnav.teleop.tdpa` instead, behind the same ports (its ``tdpa_*`` fields below).
 """
 
 import math
@@ -41,14 +44,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hapticnav.errors import ConfigError, check_choice, check_positive
+from hapticnav.errors import ConfigError, check_choice, check_nonnegative, check_positive
 from hapticnav.teleop import dotted
 from hapticnav.teleop.virtual_slave import VirtualSlaveDynamics
 
-#: Strategies of the passivity supervisor ("tdpa", a time-domain passivity observer/controller,
-#: is reserved for the same ports).
-STRATEGIES = ("tank",)
-_RESERVED = ("tdpa",)
+#: Strategies of the passivity supervisor: the energy tank, or the Hannaford-Ryu time-domain
+#: passivity observer + controller (:mod:`hapticnav.teleop.tdpa`), behind the same ports.
+STRATEGIES = ("tank", "tdpa")
+_RESERVED = ()
 
 
 @dataclass
@@ -61,7 +64,8 @@ class PassivityParams:
     # True: scale the injecting forces to keep T >= min_energy_J; false: forces pass unscaled,
     # the tank is only a ledger.
     enabled: bool = True
-    # "tank" (energy tank; "tdpa" is reserved for a time-domain passivity controller).
+    # "tank" (the energy tank of this module) or "tdpa" (time-domain passivity: a windowed
+    # Hannaford-Ryu passivity observer and controller, hapticnav/teleop/tdpa.py).
     strategy: str = "tank"
     # Initial tank energy T(0), J: the bounded initial budget (about what the slave needs to
     # accelerate to 1 m/s, 0.375 J, plus margin).
@@ -70,6 +74,13 @@ class PassivityParams:
     min_energy_J: float = 0.01
     # Cap T_max, J: energy above it is spilled (bounds what an active port can be given).
     max_energy_J: float = 2.0
+    # tdpa only: length of the observer's sliding window, s (energy older than this is
+    # forgotten; 0 = no window, the plain observer over the whole run). initial_energy_J is the
+    # observer's initial credit (it leaves the window like any other entry).
+    tdpa_window_s: float = 2.0
+    # tdpa only: velocity floor, m/s: below it the passivity controller does not act (its
+    # damper alpha = -E / (h |v|^2) would be unbounded); the debt stays in the observer.
+    tdpa_velocity_floor_m_per_s: float = 0.005
 
     def validate(self, prefix: str) -> None:
         """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""
@@ -87,6 +98,15 @@ class PassivityParams:
         check_positive(dotted(prefix, "min_energy_J"), self.min_energy_J)
         check_positive(dotted(prefix, "initial_energy_J"), self.initial_energy_J)
         check_positive(dotted(prefix, "max_energy_J"), self.max_energy_J)
+        check_nonnegative(dotted(prefix, "tdpa_window_s"), self.tdpa_window_s)
+        if self.tdpa_window_s * self.rate_hz > 1e5:
+            raise ConfigError(
+                f"{dotted(prefix, 'tdpa_window_s')}: got {self.tdpa_window_s!r}; allowed: at "
+                "most 1e5 periods of the supervisor"
+            )
+        check_nonnegative(
+            dotted(prefix, "tdpa_velocity_floor_m_per_s"), self.tdpa_velocity_floor_m_per_s
+        )
         if not self.min_energy_J <= self.initial_energy_J <= self.max_energy_J:
             raise ConfigError(
                 f"{dotted(prefix, 'initial_energy_J')}: got {self.initial_energy_J!r}; allowed: "

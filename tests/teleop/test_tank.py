@@ -94,8 +94,9 @@ def test_scaling_is_the_largest_feasible():
 
 
 def test_validation():
-    with pytest.raises(ConfigError, match=r"passivity\.strategy: got 'tdpa'.*not implemented"):
-        PassivityParams(strategy="tdpa").validate("passivity")
+    PassivityParams(strategy="tdpa").validate("passivity")  # implemented (teleop/tdpa.py)
+    with pytest.raises(ConfigError, match=r"passivity\.tdpa_window_s: got -1"):
+        PassivityParams(strategy="tdpa", tdpa_window_s=-1.0).validate("passivity")
     with pytest.raises(ConfigError, match=r"passivity\.strategy: got 'x'"):
         PassivityParams(strategy="x").validate("passivity")
     with pytest.raises(ConfigError, match=r"passivity\.initial_energy_J"):

@@ -126,6 +126,7 @@ def add_odometry(builder, scenario, quad, vehicle_state) -> OdometryHandles:
                 X_BC=X_BC.GetAsMatrix4(),
                 params=params.visual_odometry,
                 rate_hz=scenario.camera.rate_hz,
+                prior_period_s=1.0 / scenario.imu.rate_hz,
             )
         )
         builder.Connect(camera.GetOutputPort("color_image"), source.GetInputPort("color_image"))

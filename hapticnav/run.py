@@ -230,6 +230,9 @@ def run(
 
         write_plots(out, logs, scenario)
         write_teleoperation_plots(out, logs)
+        from hapticnav.odometry_plots import write_odometry_plot
+
+        write_odometry_plot(out, logs)  # Fig. 2 style: path, x/y/z vs time, error
         snapshot.write_plot(out, context)
         write_forcefield_plot(out, logs, scenario, map_of_run(built, context))  # Fig. 8
     if error is not None:

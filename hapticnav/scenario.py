@@ -209,6 +209,19 @@ class ScriptedReferenceParams:
     loop_ramp_fraction: float = 0.1
     # Duration of the transits between the take-off point and the loop, s.
     transit_s: float = 3.0
+    # The path: "loop" (take-off, the elliptic loop, landing) or "spiral" (take-off straight
+    # up, the closed spiral of the paper's Fig. 2 from the hover point back to it, hover;
+    # hapticnav.trajectory.ScriptedSpiral). The spiral uses wait_s, takeoff_s, altitude_m and
+    # the spiral_* fields.
+    path: str = "loop"
+    # Length of the closed spiral, m (paper, Fig. 2: 11.3 m).
+    spiral_length_m: float = 11.3
+    # Number of turns of the spiral.
+    spiral_turns: float = 2.0
+    # Climb of the spiral at its middle, m.
+    spiral_height_m: float = 0.4
+    # Duration of the spiral (minimum-jerk timing), s.
+    spiral_duration_s: float = 45.0
 
 
 # --------------------------------------------------------------------------------------------
@@ -431,6 +444,11 @@ class Scenario:
             check_positive(f"scripted_reference.loop_semi_axes_m[{j}]", r.loop_semi_axes_m[j])
         check_positive("scripted_reference.loop_speed_m_per_s", r.loop_speed_m_per_s)
         check_range("scripted_reference.loop_ramp_fraction", r.loop_ramp_fraction, 0.0, 0.5)
+        check_choice("scripted_reference.path", r.path, ("loop", "spiral"))
+        check_positive("scripted_reference.spiral_length_m", r.spiral_length_m)
+        check_positive("scripted_reference.spiral_turns", r.spiral_turns)
+        check_nonnegative("scripted_reference.spiral_height_m", r.spiral_height_m)
+        check_positive("scripted_reference.spiral_duration_s", r.spiral_duration_s)
 
         lg = self.logging
         check_positive("logging.rate_hz", lg.rate_hz)

@@ -118,3 +118,94 @@ class ScriptedLoop:
         p_plus = self.position(t + h)
         p_minus = self.position(t - h)
         return p0, (p_plus - p_minus) / (2 * h), (p_plus - 2 * p0 + p_minus) / (h * h)
+
+
+class ScriptedSpiral:
+    """The closed spiral-like path of the paper's Fig. 2 benchmark (start pose = end pose).
+
+    Take-off from ``start`` straight up to ``altitude`` (the hover point A), then one closed
+    spiral from A back to A, then hover at A. The spiral, for ``s`` in [0, 1]::
+
+        r(s) = R sin(pi s)      theta(s) = 2 pi turns s
+        p(s) = A + [r cos theta, r sin theta, height sin(pi s)]
+
+    winds out and back in (``turns`` turns) while climbing by ``height`` and descending again;
+    ``R`` is solved so that the spiral's length is ``length_m`` (paper, Fig. 2: 11.3 m).
+    ``s`` follows a minimum-jerk profile in time over ``duration_s`` (zero velocity and
+    acceleration at both ends). The yaw is held by the controller: the forward camera keeps
+    looking along +x.
+
+    Args:
+        start_m: the vehicle's initial position (3,).
+        wait_s: time on the ground before take-off, s.
+        takeoff_s: take-off duration, s.
+        altitude_m: altitude of A, m.
+        length_m: length of the closed spiral, m.
+        turns: number of turns.
+        height_m: climb of the spiral at its middle, m.
+        duration_s: duration of the spiral, s.
+    """
+
+    def __init__(
+        self,
+        *,
+        start_m,
+        wait_s: float,
+        takeoff_s: float,
+        altitude_m: float,
+        length_m: float = 11.3,
+        turns: float = 2.0,
+        height_m: float = 0.4,
+        duration_s: float = 40.0,
+    ):
+        self.start = np.asarray(start_m, dtype=float)
+        self.A = np.array([self.start[0], self.start[1], altitude_m])
+        self.turns, self.height = float(turns), float(height_m)
+        self.wait_s, self.takeoff_s, self.duration_s = wait_s, takeoff_s, duration_s
+        self.times = [wait_s, wait_s + takeoff_s, wait_s + takeoff_s + duration_s]
+        # Solve R for the length (the length grows monotonically with R).
+        lo, hi = 0.0, max(length_m, 1.0)
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            if self._length(mid) < length_m:
+                lo = mid
+            else:
+                hi = mid
+        self.radius_m = 0.5 * (lo + hi)
+        self.length_m = self._length(self.radius_m)
+
+    def _spiral(self, s, radius):
+        s = np.asarray(s, dtype=float)
+        r = radius * np.sin(math.pi * s)
+        theta = 2.0 * math.pi * self.turns * s
+        return np.stack(
+            [r * np.cos(theta), r * np.sin(theta), self.height * np.sin(math.pi * s)], axis=-1
+        )
+
+    def _length(self, radius: float, n: int = 4001) -> float:
+        p = self._spiral(np.linspace(0.0, 1.0, n), radius)
+        return float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)))
+
+    @property
+    def end_time_s(self) -> float:
+        """Time at which the spiral ends (back at A)."""
+        return self.times[-1]
+
+    def position(self, t: float) -> np.ndarray:
+        """Reference position at time t, m."""
+        T = self.times
+        if t <= T[0]:
+            return self.start.copy()
+        if t <= T[1]:
+            return self.start + _min_jerk((t - T[0]) / self.takeoff_s) * (self.A - self.start)
+        if t <= T[2]:
+            s = _min_jerk((t - T[1]) / self.duration_s)
+            return self.A + self._spiral(s, self.radius_m)
+        return self.A.copy()
+
+    def evaluate(self, t: float, h: float = 1e-4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(position m, velocity m/s, acceleration m/s^2) at time t."""
+        p0 = self.position(t)
+        p_plus = self.position(t + h)
+        p_minus = self.position(t - h)
+        return p0, (p_plus - p_minus) / (2 * h), (p_plus - 2 * p0 + p_minus) / (h * h)

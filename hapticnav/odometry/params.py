@@ -143,7 +143,12 @@ class VisualOdometryParams:
     init_baseline_m: float = 0.15
     # Before the map exists, median image motion of the tracked corners below this means the
     # camera has not moved: the first keyframe's pose is reported as the measurement, px.
-    static_threshold_px: float = 0.3
+    static_threshold_px: float = 0.5
+    # Stds reported with a static frame's pose: the image has moved by less than the static
+    # threshold (0.5 px ~ 1 mrad at f = 528 px; ~1 mm at 1 m), m and deg.
+    static_position_sigma_m: float = 0.001
+    # Attitude std of a static frame, deg.
+    static_attitude_sigma_deg: float = 0.06
     # A new keyframe is taken when the camera is this far from the nearest keyframe, m...
     keyframe_baseline_m: float = 0.25
     # ... or when fewer landmarks than this are tracked.
@@ -185,6 +190,8 @@ class VisualOdometryParams:
             "min_parallax_deg",
             "position_sigma_m",
             "attitude_sigma_deg",
+            "static_position_sigma_m",
+            "static_attitude_sigma_deg",
         ):
             check_positive(f"{prefix}.{name}", getattr(self, name))
         check_range(f"{prefix}.latency_s", self.latency_s, 0.0, 0.4)

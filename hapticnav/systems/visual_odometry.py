@@ -1,0 +1,205 @@
+"""The ``visual_odometry`` pose source: the Drake wrapper of :class:`hapticnav.odometry.vo.MonocularVO`."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+from pydrake.systems.sensors import ImageRgba8U
+
+from hapticnav.odometry.params import VisualOdometryParams
+from hapticnav.odometry.rotation import quat_to_rotation, rotation_to_quat
+from hapticnav.odometry.vo import STATUS_CODES, MonocularVO
+from hapticnav.perception.camera_model import CameraIntrinsics, invert_pose
+from hapticnav.systems.odometry import POSE_MEASUREMENT_SIZE
+
+#: Entries of ``visual_odometry.diagnostics`` (status code: see ``vo.STATUS_CODES``).
+VO_DIAGNOSTICS_LABELS = [
+    "capture_s",
+    "status",
+    "n_tracked",
+    "n_refound",
+    "n_inliers",
+    "reprojection_rms_px",
+    "n_landmarks",
+    "n_keyframes",
+    "n_initialisations",
+    "n_lost",
+    "ms",
+    "frames",
+]
+
+
+class _VoHolder:
+    """The mutable VO held by reference in abstract state (see ``_PipelineHolder``)."""
+
+    def __init__(self, vo: MonocularVO | None = None):
+        self.vo = vo
+        self.seq = 0
+
+    def __deepcopy__(self, memo):
+        return self
+
+    def __copy__(self):
+        return self
+
+
+class VisualOdometry(LeafSystem):
+    """Monocular visual odometry on the camera images: a pose source of the ``odometry``.
+
+    .. pydrake_system::
+
+        name: visual_odometry
+        input_ports:
+        - color_image
+        - vehicle_state_prior
+        output_ports:
+        - pose_measurement
+        - diagnostics
+
+    - ``color_image``: the ``camera``'s held ``ImageRgba8U`` (converted to gray).
+    - ``vehicle_state_prior`` (13): the ``odometry``'s estimate (the EKF's IMU-propagated
+      prediction): LK starting guesses, the first keyframe's pose and the metric scale at
+      initialisation (:mod:`hapticnav.odometry.vo`).
+    - ``pose_measurement`` (:data:`hapticnav.systems.odometry.POSE_MEASUREMENT_LABELS`): the
+      body pose ``X_WB = X_WC X_BC^-1`` with its capture time; ``valid`` is 0 on frames without a
+      pose (initialising, lost).
+    - ``diagnostics`` (:data:`VO_DIAGNOSTICS_LABELS`): status, counts, (re)initialisations,
+      losses, processing time. A loss is never silent: ``n_lost`` counts it and the status is 5.
+
+    Timing as the ``perception`` block: at each camera instant ``t_k`` the prior is sampled
+    (the same pre-update state the camera renders from); at ``t_k + latency_s`` the image
+    captured at ``t_k`` is processed and the pose released with capture time ``t_k`` (the EKF
+    applies it at ``t_k``: latency compensation).
+
+    Args:
+        intrinsics: the camera's intrinsics.
+        X_BC: 4x4 pose of the camera frame in the body frame.
+        params: scenario ``odometry.visual_odometry``.
+        rate_hz: the camera rate, Hz.
+        capture_offset_s: the camera's first sample time, s.
+        prior_period_s: update period of the prior's source (the EKF's IMU period), s; the
+            prior's position is extrapolated over the time it has been held (0: no).
+    """
+
+    def __init__(
+        self,
+        *,
+        intrinsics: CameraIntrinsics,
+        X_BC,
+        params: VisualOdometryParams | None = None,
+        rate_hz: float = 30.0,
+        capture_offset_s: float = 0.0,
+        prior_period_s: float = 0.0,
+    ):
+        super().__init__()
+        self._prior_period = float(prior_period_s)
+        params = params if params is not None else VisualOdometryParams()
+        params.validate("odometry.visual_odometry")
+        period = 1.0 / float(rate_hz)
+        if not 0.0 < params.latency_s < period:
+            raise ValueError(
+                f"odometry.visual_odometry.latency_s must be in (0, {period:.4f}) s (one camera "
+                f"period); got {params.latency_s!r}"
+            )
+        self.set_name("visual_odometry")
+        self._intrinsics = intrinsics
+        self._params = params
+        self._X_BC = np.asarray(X_BC, dtype=float)
+        self._X_CB = invert_pose(self._X_BC)
+        self._image = self.DeclareAbstractInputPort(
+            "color_image", AbstractValue.Make(ImageRgba8U(intrinsics.width, intrinsics.height))
+        )
+        self._prior = self.DeclareVectorInputPort("vehicle_state_prior", 13)
+        self._capture = self.DeclareDiscreteState(9)  # [t, q (4), p (3), valid]
+        self._out = self.DeclareDiscreteState(POSE_MEASUREMENT_SIZE)
+        self._diag = self.DeclareDiscreteState(len(VO_DIAGNOSTICS_LABELS))
+        self._holder = self.DeclareAbstractState(AbstractValue.Make(_VoHolder()))
+        self.DeclareStateOutputPort("pose_measurement", self._out)
+        self.DeclareStateOutputPort("diagnostics", self._diag)
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, capture_offset_s, self._sample_prior)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(
+            period, capture_offset_s + params.latency_s, self._process
+        )
+
+    def vo(self, context) -> MonocularVO | None:
+        """The VO of this system's ``context``."""
+        return context.get_abstract_state(self._holder).get_value().vo
+
+    def _initialize(self, context, state):
+        state.get_mutable_abstract_state(self._holder).set_value(
+            _VoHolder(MonocularVO(self._intrinsics, self._params))
+        )
+
+    def _sample_prior(self, context, discrete_state):
+        x = self._prior.Eval(context)
+        t = context.get_time()
+        capture = np.empty(9)
+        capture[0] = t
+        capture[1:8] = x[:7]
+        if self._prior_period > 0:
+            # The EKF's estimate is held from its last update at floor(t / period) * period:
+            # extrapolate the position with its velocity to the capture instant.
+            held = t - math.floor(t / self._prior_period + 1e-9) * self._prior_period
+            capture[5:8] += x[10:13] * held
+        capture[8] = 1.0
+        discrete_state.set_value(self._capture, capture)
+
+    def _process(self, context, state):
+        capture = context.get_discrete_state(self._capture).get_value()
+        if capture[8] < 0.5:
+            return
+        holder = context.get_abstract_state(self._holder).get_value()
+        if holder.vo is None:
+            holder = _VoHolder(MonocularVO(self._intrinsics, self._params))
+            state.get_mutable_abstract_state(self._holder).set_value(holder)
+        vo = holder.vo
+        gray = cv2.cvtColor(self._image.Eval(context).data, cv2.COLOR_RGBA2GRAY)
+        q = capture[1:5] / np.linalg.norm(capture[1:5])
+        X_WB = np.eye(4)
+        X_WB[:3, :3] = quat_to_rotation(q)
+        X_WB[:3, 3] = capture[5:8]
+        result = vo.process(float(capture[0]), gray, X_WB @ self._X_BC)
+        if result.X_WC is not None:
+            X = result.X_WC @ self._X_CB
+            holder.seq += 1
+            out = np.empty(POSE_MEASUREMENT_SIZE)
+            out[0] = capture[0]
+            out[1:5] = rotation_to_quat(X[:3, :3])
+            out[5:8] = X[:3, 3]
+            if result.static:
+                out[8] = self._params.static_position_sigma_m
+                out[9] = math.radians(self._params.static_attitude_sigma_deg)
+            else:
+                out[8] = self._params.position_sigma_m
+                out[9] = math.radians(self._params.attitude_sigma_deg)
+            out[10] = 1.0
+            out[11] = holder.seq
+            state.get_mutable_discrete_state(self._out).set_value(out)
+        else:
+            out = context.get_discrete_state(self._out).get_value().copy()
+            out[10] = 0.0
+            state.get_mutable_discrete_state(self._out).set_value(out)
+        previous = context.get_discrete_state(self._diag).get_value()
+        diag = np.array(
+            [
+                capture[0],
+                STATUS_CODES[result.status],
+                result.n_tracked,
+                result.n_refound,
+                result.n_inliers,
+                result.reprojection_rms_px if math.isfinite(result.reprojection_rms_px) else -1,
+                vo.n_landmarks,
+                vo.n_keyframes,
+                vo.n_initialisations,
+                vo.n_lost,
+                result.ms,
+                previous[-1] + 1,
+            ],
+            dtype=float,
+        )
+        state.get_mutable_discrete_state(self._diag).set_value(diag)

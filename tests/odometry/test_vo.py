@@ -1,0 +1,130 @@
+"""The monocular VO on synthetic rendered sequences with known camera poses.
+
+Scene: two textured planes at different depths (a wall 3.5 m ahead, a panel 2 m ahead on the
+left), rendered exactly by homographies (``hapticnav.perception.synthetic``) at 376 x 240 px
+(half the paper's resolution). The camera starts at rest (static frames), rises 0.3 m (the
+initialisation), then moves sideways and back. The prior handed to the VO is the true pose
+corrupted as an EKF's IMU-propagated prediction would be (a few cm, a few tenths of a degree).
+
+Documented bound: after initialisation every pose is within 1.5 cm and 0.3 deg of the truth
+(the scale comes from the prior's displacement, itself 2 % off here).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from hapticnav.odometry.params import VisualOdometryParams
+from hapticnav.odometry.rotation import rotation_angle_rad, rotation_exp
+from hapticnav.odometry.vo import MonocularVO
+from hapticnav.perception.camera_model import CameraIntrinsics, look_at
+from hapticnav.perception.synthetic import TexturedPlane, random_texture, render_planes, wall_plane
+
+INTRINSICS = CameraIntrinsics.from_fov(376, 240)
+POSITION_BOUND_M = 0.015
+ANGLE_BOUND_RAD = math.radians(0.3)
+
+
+@pytest.fixture(scope="module")
+def planes():
+    wall = wall_plane(x_m=3.5, y_range_m=(-3.0, 3.0), z_range_m=(0.0, 3.0), seed=3, block_px=6)
+    panel = TexturedPlane(
+        texture=random_texture(200, 160, seed=5, block_px=5),
+        origin_W=np.array([2.0, 1.2, 1.6]),
+        axis_u_W=np.array([0.0, -1.0, 0.0]),
+        axis_v_W=np.array([0.0, 0.0, -1.0]),
+        pixel_size_m=0.005,
+    )
+    return [wall, panel]
+
+
+def camera_pose(p):
+    return look_at(p, np.asarray(p) + [1.0, 0.0, 0.0])
+
+
+def trajectory(n_static=6, n_rise=30, n_side=45):
+    """Camera positions: static, rise by 0.3 m, then a sideways arc and back."""
+    p0 = np.array([0.0, 0.0, 1.0])
+    poses = [p0] * n_static
+    for k in range(1, n_rise + 1):
+        poses.append(p0 + [0, 0, 0.3 * k / n_rise])
+    top = poses[-1]
+    for k in range(1, n_side + 1):
+        a = 2 * math.pi * k / n_side
+        poses.append(top + [0.15 * (1 - math.cos(a)), 0.4 * math.sin(a), 0.1 * math.sin(a)])
+    return [camera_pose(p) for p in poses]
+
+
+def prior_of(X_true, k, rng):
+    """An EKF-like prediction: the truth scaled by 2 % about the start plus a small rotation."""
+    X = X_true.copy()
+    X[:3, 3] = [0, 0, 1.0] + 1.02 * (X_true[:3, 3] - [0, 0, 1.0]) + rng.normal(0, 0.002, 3)
+    X[:3, :3] = X_true[:3, :3] @ rotation_exp(rng.normal(0, math.radians(0.2), 3))
+    return X
+
+
+def test_vo_poses_match_the_known_poses_within_the_bound(planes):
+    rng = np.random.default_rng(0)
+    vo = MonocularVO(INTRINSICS, VisualOdometryParams(max_corners=300, corner_min_distance_px=8))
+    statuses = []
+    errors = []
+    for k, X in enumerate(trajectory()):
+        gray, _ = render_planes(planes, INTRINSICS, X, background=90)
+        r = vo.process(k / 30.0, gray, prior_of(X, k, rng))
+        statuses.append(r.status)
+        if r.status in ("initialised", "tracking"):
+            errors.append(
+                (
+                    np.linalg.norm(r.X_WC[:3, 3] - X[:3, 3]),
+                    rotation_angle_rad(r.X_WC[:3, :3], X[:3, :3]),
+                )
+            )
+        if r.status == "static":
+            assert np.allclose(r.X_WC, vo.keyframes[0].X_WC)
+    assert statuses[:6] == ["static"] * 6
+    assert "initialised" in statuses and statuses[-1] == "tracking"
+    assert vo.n_initialisations == 1 and vo.n_lost == 0
+    assert vo.n_keyframes >= 3  # new keyframes (and points) were added on the way
+    errors = np.array(errors)
+    assert len(errors) > 40
+    assert errors[:, 0].max() < POSITION_BOUND_M, errors[:, 0].max()
+    assert errors[:, 1].max() < ANGLE_BOUND_RAD, np.degrees(errors[:, 1].max())
+
+
+def test_tracking_loss_is_reported_and_the_vo_reinitialises(planes):
+    rng = np.random.default_rng(1)
+    vo = MonocularVO(INTRINSICS, VisualOdometryParams(max_corners=300, corner_min_distance_px=8))
+    poses = trajectory(n_side=0)
+    k = 0
+    for X in poses:
+        gray, _ = render_planes(planes, INTRINSICS, X, background=90)
+        vo.process(k / 30.0, gray, prior_of(X, k, rng))
+        k += 1
+    assert vo.state == "tracking" and vo.n_initialisations == 1
+    # The camera is covered (a textureless frame): the VO reports the loss, no pose.
+    blank = np.full((INTRINSICS.height, INTRINSICS.width), 90, np.uint8)
+    r = vo.process(k / 30.0, blank, prior_of(poses[-1], k, rng))
+    k += 1
+    assert r.status == "lost" and r.X_WC is None
+    assert vo.n_lost == 1 and vo.n_landmarks == 0
+    # Images again: a new first keyframe at the prior, static, then a new initialisation.
+    X_top = poses[-1]
+    statuses = []
+    for j in range(40):
+        p = X_top[:3, 3] + [0, 0.3 * min(j, 30) / 30.0, 0]
+        X = camera_pose(p)
+        gray, _ = render_planes(planes, INTRINSICS, X, background=90)
+        statuses.append(vo.process(k / 30.0, gray, prior_of(X, k, rng)).status)
+        k += 1
+    assert statuses[0] == "static"
+    assert "initialised" in statuses and vo.n_initialisations == 2
+    assert statuses[-1] == "tracking"
+
+
+def test_vo_rejects_bad_input():
+    vo = MonocularVO(INTRINSICS)
+    with pytest.raises(ValueError, match="gray must be uint8"):
+        vo.process(0.0, np.zeros((10, 10), np.uint8), np.eye(4))
+    with pytest.raises(ValueError, match="X_WC_prior"):
+        vo.process(0.0, np.zeros((240, 376), np.uint8), np.full((4, 4), np.nan))

@@ -267,7 +267,9 @@ def _point_metrics(out: Path, scenario, metrics: dict, energy_bound, error_bound
     err = math.inf
     if "virtual_slave.x_v" in logs and "plant.vehicle_state" in logs:
         n = min(len(logs["virtual_slave.x_v"]), len(logs["plant.vehicle_state"]))
-        e = np.linalg.norm(logs["plant.vehicle_state"][:n, 4:7] - logs["virtual_slave.x_v"][:n], 1)
+        e = np.linalg.norm(
+            logs["plant.vehicle_state"][:n, 4:7] - logs["virtual_slave.x_v"][:n], axis=1
+        )
         err = float(np.max(e)) if n and np.all(np.isfinite(e)) else math.inf
     row["max_position_error_m"] = err
     row["stable"] = bool(
@@ -324,15 +326,25 @@ def _finished(path: Path, point: GridPoint, spec: SweepSpec) -> dict | None:
     return row
 
 
-def run_sweep(spec: SweepSpec, *, scheduler: str | None = None, workers: int | None = None,
-              progress=print) -> list[dict]:  # fmt: skip
+def run_sweep(
+    spec: SweepSpec,
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    processes: bool = True,
+    progress=print,
+    point_fn=None,
+) -> list[dict]:
     """Runs the grid of ``spec`` on Dask; returns one row per grid point (in grid order).
 
     Args:
         spec: the sweep.
         scheduler: address of an existing Dask scheduler (else an embedded LocalCluster).
-        workers: LocalCluster worker processes (default: all cores).
+        workers: LocalCluster workers (default: all cores).
+        processes: LocalCluster workers are processes (default; each simulation holds the GIL)
+            or threads of this process.
         progress: called with one line per event (``print`` by default; None: silent).
+        point_fn: what runs one grid point (default :func:`run_point`, same signature).
     """
     from hapticnav.scenario import load_scenario
 
@@ -369,13 +381,14 @@ def run_sweep(spec: SweepSpec, *, scheduler: str | None = None, workers: int | N
     say(f"sweep: {len(points)} grid points, {len(points) - len(todo)} already done, "
         f"{len(todo)} to run -> {out}")  # fmt: skip
     if todo:
-        _run_on_dask(spec, points, todo, rows, out, scheduler, workers, say)
+        fn = point_fn or run_point
+        _run_on_dask(spec, points, todo, rows, out, scheduler, workers, processes, say, fn)
     ordered = [rows[p.key] for p in points if p.key in rows]
     write_tables(out, spec, points, ordered)
     return ordered
 
 
-def _run_on_dask(spec, points, todo, rows, out, scheduler, workers, say) -> None:
+def _run_on_dask(spec, points, todo, rows, out, scheduler, workers, processes, say, fn) -> None:
     from dask.distributed import Client, LocalCluster, as_completed
 
     cluster = None
@@ -384,7 +397,7 @@ def _run_on_dask(spec, points, todo, rows, out, scheduler, workers, say) -> None
     else:
         n = workers or os.cpu_count() or 1
         cluster = LocalCluster(
-            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None
+            n_workers=n, threads_per_worker=1, processes=processes, dashboard_address=None
         )
         client = Client(cluster)
     say(f"sweep: dask {'scheduler ' + scheduler if scheduler else 'LocalCluster'} with "
@@ -393,7 +406,7 @@ def _run_on_dask(spec, points, todo, rows, out, scheduler, workers, say) -> None
         futures = {}
         for p in todo:
             fut = client.submit(
-                run_point,
+                fn,
                 spec.scenario,
                 p.overrides(),
                 str((out / "points" / p.slug).resolve()),
@@ -581,3 +594,38 @@ def main_progress(line: str) -> None:
     """Progress printer for the CLI (stderr, flushed)."""
     sys.stderr.write(line + "\n")
     sys.stderr.flush()
+
+
+def pivot_table(
+    rows: list[dict], row_field: str, col_fields: list[str], cells, title: str = ""
+) -> str:
+    """A Markdown table with one row per value of ``row_field`` and one column per combination
+    of ``col_fields``; ``cells(row) -> str`` formats a grid point (seeds: the first one)."""
+    table: dict[str, dict[str, str]] = {}
+    columns: list[str] = []
+    for row in rows:
+        values = {}
+        for item in row.get("overrides", []):
+            k, v = item.split("=", 1)
+            values[k] = v
+        col = ", ".join(f"{f.split('.')[-1]}={values.get(f, '')}" for f in col_fields)
+        if col not in columns:
+            columns.append(col)
+        table.setdefault(values.get(row_field, ""), {}).setdefault(col, cells(row))
+    head = [title or row_field] + columns
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for key, by_col in table.items():
+        lines.append("| " + " | ".join([key] + [by_col.get(c, "") for c in columns]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def stability_cell(row: dict) -> str:
+    """``stable`` / ``UNSTABLE`` with the figures behind it (for :func:`pivot_table`)."""
+    if row.get("status") != "completed" and not row.get("max_energy_J"):
+        return "failed"
+    verdict = "stable" if row.get("stable") else "**UNSTABLE**"
+    return (
+        f"{verdict}: KE {_fmt(row.get('max_energy_J'))} J, err "
+        f"{_fmt(row.get('max_position_error_m'))} m, margin "
+        f"{_fmt(row.get('passivity_margin_J'))} J, transp. {_fmt(row.get('transparency_rms_N'))} N"
+    )

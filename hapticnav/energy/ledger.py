@@ -24,7 +24,7 @@ at 1-2.5 kHz), and integrals of sampled powers are trapezoidal, so (1) is checke
     margin(t) >= -(rtol * scale + atol_J),   scale = max_t |E(t) - E(0)| + sum_f sum |dW_f|
 
 i.e. relative to the energies involved (the stored energy's excursion plus the total energy
-through every port, in either direction). Defaults ``rtol = 0.02``, ``atol_J = 1e-4``: the
+through every port, in either direction). Defaults ``rtol = 0.02``, ``atol_J = 2e-5``: the
 integration residual of lossless balances measured on default runs is below 0.5 % of the
 throughput (``virtual_slave``: see the README). Flows taken from the blocks' own cumulative
 counters (energy packets sent, delivered, lost; the tank) are exact, and blocks made only of
@@ -39,7 +39,7 @@ from hapticnav.energy.powers import coupling_powers, cumulative, rotor_power
 
 #: Relative and absolute tolerance of the passivity checks (module docstring).
 RTOL = 0.02
-ATOL_J = 1e-4
+ATOL_J = 2e-5
 EXACT_RTOL = 1e-9
 
 

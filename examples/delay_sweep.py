@@ -1,0 +1,65 @@
+"""Delay sweep: how the channel delay affects stability, passivity and transparency.
+
+The sweep of the README's "Passivity and energy" section as a script to adapt: every
+combination of the channel delays, supervisor on/off and supervisor strategy (energy tank /
+time-domain passivity) is one full simulation of the scenario, run in parallel on Dask
+(an embedded LocalCluster over all cores, or ``--scheduler tcp://host:port``). Each grid
+point's run folder, ``sweep.csv``, ``sweep.md``, ``sweep.png`` and a delay x configuration
+table ``delay_table.md`` land in ``--out``; re-running the same command resumes (finished
+points are skipped). Run::
+
+    python examples/delay_sweep.py [--scenario FILE] [--delays 0,0.05,0.1,0.2,0.5,1.0]
+        [--supervisor true,false] [--strategy tank,tdpa] [--duration 40] [--set FIELD=VALUE]
+        [--out runs/delay_sweep] [--workers N] [--scheduler ADDRESS]
+
+Change ``--set`` to sweep a stiffer loop (e.g. ``--set master.feedback_stiffness_N_per_m=600``)
+or pass more ``--param``-style fields through :class:`hapticnav.sweep.SweepParam` below.
+"""
+
+import argparse
+from pathlib import Path
+
+from hapticnav.sweep import (
+    DEFAULT_BASE_OVERRIDES,
+    SweepSpec,
+    parse_param,
+    pivot_table,
+    run_sweep,
+    stability_cell,
+)
+
+
+def main(argv=None) -> list[dict]:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", help="scenario YAML (default: scenarios/default.yaml)")
+    parser.add_argument("--delays", default="0,0.05,0.1,0.2,0.5,1.0", help="one-way delays, s")
+    parser.add_argument("--supervisor", default="true,false", help="passivity.enabled values")
+    parser.add_argument("--strategy", default="tank", help="passivity.strategy values")
+    parser.add_argument("--duration", type=float, default=40.0, help="simulated s per run")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE")
+    parser.add_argument("--out", type=Path, default=Path("runs/delay_sweep"))
+    parser.add_argument("--workers", type=int, help="LocalCluster workers (default: all cores)")
+    parser.add_argument("--scheduler", help="an existing Dask scheduler's address")
+    args = parser.parse_args(argv)
+
+    params = [
+        parse_param(f"channel.delay_s={args.delays}"),
+        parse_param(f"passivity.enabled={args.supervisor}"),
+    ]
+    if "," in args.strategy:
+        params.append(parse_param(f"passivity.strategy={args.strategy}"))
+    base = list(DEFAULT_BASE_OVERRIDES) + [f"duration_s={args.duration}"] + list(args.set)
+    if "," not in args.strategy:
+        base.append(f"passivity.strategy={args.strategy}")
+    spec = SweepSpec(scenario=args.scenario, params=params, out_dir=args.out, base_overrides=base)
+    rows = run_sweep(spec, scheduler=args.scheduler, workers=args.workers)
+
+    columns = [p.field for p in params[1:]]
+    table = pivot_table(rows, "channel.delay_s", columns, stability_cell, title="delay (s)")
+    (args.out / "delay_table.md").write_text(table)
+    print(table)
+    return rows
+
+
+if __name__ == "__main__":
+    main()

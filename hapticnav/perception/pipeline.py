@@ -120,8 +120,14 @@ class PerceptionParams:
     target: TargetParams = field(default_factory=TargetParams)
     # Target localiser (ray buffer, spread, outlier rejection).
     localizer: LocalizerParams = field(default_factory=LocalizerParams)
-    # Run the target detector on every n-th frame (1 = every frame).
-    target_every_n_frames: int = 1
+    # Run the target detector on every n-th frame (1 = every frame). 3 (10 Hz at 30 Hz):
+    # ORB on a 752 x 480 frame costs about as much as the whole map update, and rays from
+    # consecutive frames are nearly identical anyway (the paper gives no rate).
+    target_every_n_frames: int = 3
+    # Once the target is localised, the detector runs only when the estimate projects into
+    # the image enlarged by this fraction of its size on each side (and lies in front of the
+    # camera, within the triangulation range + 1 m); inf = always run it.
+    target_view_margin: float = 0.25
     # Pixel of a detection that defines its observation ray: "center" (the target image's
     # centre through the homography: the same physical point in every view) or "centroid"
     # (the paper's centre of mass of the matched keypoints; varies with which keypoints match).
@@ -141,6 +147,10 @@ class PerceptionParams:
             self.target_every_n_frames, "target_every_n_frames"
         )
         self.depth_prior_cell_px = positive_int(self.depth_prior_cell_px, "depth_prior_cell_px")
+        margin = float(self.target_view_margin)
+        if math.isnan(margin) or margin < 0:
+            raise ValueError(f"target_view_margin must be >= 0 (inf allowed); got {margin!r}")
+        self.target_view_margin = margin
         if self.target_ray_pixel not in ("center", "centroid"):
             raise ValueError(
                 f"target_ray_pixel must be 'center' or 'centroid'; got {self.target_ray_pixel!r}"
@@ -313,7 +323,9 @@ class PerceptionPipeline:
         diag.ms_corners = 1e3 * (t_corners - start)
 
         run_target = (
-            self.detector is not None and self._frame_index % self.params.target_every_n_frames == 0
+            self.detector is not None
+            and self._frame_index % self.params.target_every_n_frames == 0
+            and self._target_may_be_in_view(X_WC)
         )
         future = None
         if run_target and self._executor is not None:
@@ -336,6 +348,21 @@ class PerceptionPipeline:
         self._frame_index += 1
         diag.ms_total = 1e3 * (time.perf_counter() - start)
         return diag
+
+    def _target_may_be_in_view(self, X_WC) -> bool:
+        """False only when a target estimate exists and projects outside the image (by more
+        than ``target_view_margin`` of its size) or lies behind the camera or beyond the
+        triangulation range: the detector is then not run (it cannot see the target)."""
+        margin = self.params.target_view_margin
+        if self.target_estimate is None or not math.isfinite(margin):
+            return True
+        p_C = (self.target_estimate - X_WC[:3, 3]) @ X_WC[:3, :3]
+        if p_C[2] <= 0.05 or np.linalg.norm(p_C) > self.params.triangulation.max_range_m + 1.0:
+            return False
+        uv = self.intrinsics.project(p_C.reshape(1, 3))
+        w, h = self.intrinsics.width, self.intrinsics.height
+        u, v = uv[0]
+        return bool(-margin * w <= u <= (1 + margin) * w and -margin * h <= v <= (1 + margin) * h)
 
     def _timed_detect(self, gray):
         start = time.perf_counter()
@@ -401,9 +428,13 @@ class PerceptionPipeline:
             self.intrinsics.normalize(match.uv_2),
         )
         seed_filter = TriangulationFilter(
-            **{**self.params.triangulation.__dict__, "min_parallax_deg": 0.2}
+            **{
+                **self.params.triangulation.__dict__,
+                "min_parallax_deg": 0.2,
+                "max_range_error_m": math.inf,  # seeds only start LK: accuracy is not needed
+            }
         )
-        keep = filter_points(triangulation, seed_filter)
+        keep = filter_points(triangulation, seed_filter, focal_px=self.intrinsics.focal_mean_px)
         if np.any(keep):
             self._seed_points_W = triangulation.points_W[keep]
             diag.bootstrapped = True
@@ -436,7 +467,11 @@ class PerceptionPipeline:
                 self.intrinsics.normalize(match.uv_1),
                 self.intrinsics.normalize(match.uv_2),
             )
-            keep = filter_points(triangulation, self.params.triangulation)
+            keep = filter_points(
+                triangulation,
+                self.params.triangulation,
+                focal_px=self.intrinsics.focal_mean_px,
+            )
             points = triangulation.points_W[keep]
             diag.n_points = len(points)
             if len(points) == 0:
@@ -563,7 +598,7 @@ def match_and_triangulate(image_1, image_2, K, X_WC1, X_WC2, **options) -> TwoVi
     triangulation = triangulate_rays(
         kf1.X_WC, kf2.X_WC, intrinsics.normalize(uv_1), intrinsics.normalize(uv_2)
     )
-    keep = filter_points(triangulation, filter_params)
+    keep = filter_points(triangulation, filter_params, focal_px=intrinsics.focal_mean_px)
     return TwoViewResult(
         p_W=triangulation.points_W[keep], uv_1=uv_1[keep], uv_2=uv_2[keep], match=match
     )

@@ -16,7 +16,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from hapticnav.perception._schema import yaml_schema
-from hapticnav.perception._validation import as_points, as_pose, non_negative, positive
+from hapticnav.perception._validation import (
+    as_points,
+    as_pose,
+    non_negative,
+    positive,
+    positive_or_inf,
+)
 
 
 @dataclass
@@ -67,6 +73,15 @@ class TriangulationFilter:
     # Maximum distance between the two rays relative to the depth (rad-like, dimensionless):
     # the midpoint's two rays must nearly intersect; 0.01 = 1 cm at 1 m.
     max_ray_gap_per_depth: float = 0.01
+    # Points whose range error along camera 1's ray, for an angular error of
+    # ``angular_noise_px`` on the other ray, exceeds this are rejected, m (inf = off). The
+    # error is ``range * (angular_noise_px / f) / sin(parallax)``: it grows with the square
+    # of the distance at a fixed baseline, so far points, which land in the wrong cube, are
+    # dropped while near ones (the ones the force field acts on) are kept.
+    max_range_error_m: float = float("inf")
+    # Angular error of a match used by ``max_range_error_m``, px (LK's typical accuracy;
+    # converted to an angle with the focal length given to :func:`filter_points`).
+    angular_noise_px: float = 0.5
 
     def __post_init__(self):
         self.min_depth_m = non_negative(self.min_depth_m, "min_depth_m")
@@ -77,6 +92,8 @@ class TriangulationFilter:
             raise ValueError(f"z_floor_min_m must be a number or -inf; got {self.z_floor_min_m}")
         self.z_floor_min_m = z
         self.max_ray_gap_per_depth = positive(self.max_ray_gap_per_depth, "max_ray_gap_per_depth")
+        self.max_range_error_m = positive_or_inf(self.max_range_error_m, "max_range_error_m")
+        self.angular_noise_px = positive(self.angular_noise_px, "angular_noise_px")
 
 
 def triangulate_rays(X_WC1, X_WC2, xn1, xn2) -> Triangulation:
@@ -132,14 +149,19 @@ def triangulate_rays(X_WC1, X_WC2, xn1, xn2) -> Triangulation:
 
 
 def filter_points(
-    triangulation: Triangulation, params: TriangulationFilter | None = None
+    triangulation: Triangulation,
+    params: TriangulationFilter | None = None,
+    *,
+    focal_px: float = 528.0,
 ) -> np.ndarray:
     """Boolean mask (N,) of the triangulated points that pass every filter.
 
     A point is rejected when it is behind (or closer than ``min_depth_m`` to) either camera,
     when its parallax is below ``min_parallax_deg``, when it is farther than ``max_range_m``
     from camera 1, when its height is at or below ``z_floor_min_m``, when its two rays miss
-    each other by more than ``max_ray_gap_per_depth`` times its depth, or when it is NaN.
+    each other by more than ``max_ray_gap_per_depth`` times its depth, when its range error
+    (``max_range_error_m``, with ``focal_px``: the camera's focal length, px; default the
+    paper's camera, 752 px over 71 deg) is too large, or when it is NaN.
     """
     if not isinstance(triangulation, Triangulation):
         raise ValueError(f"triangulation must be a Triangulation; got {type(triangulation)}")
@@ -155,6 +177,11 @@ def filter_points(
         keep &= triangulation.ray_gap_m <= params.max_ray_gap_per_depth * np.abs(
             triangulation.depth_1_m
         )
+        if np.isfinite(params.max_range_error_m):
+            sigma_rad = params.angular_noise_px / focal_px
+            ranges = np.linalg.norm(points - triangulation.p_WC1, axis=1)
+            error = ranges * sigma_rad / np.maximum(np.sin(triangulation.parallax_rad), 1e-12)
+            keep &= error <= params.max_range_error_m
     return keep
 
 

@@ -11,7 +11,7 @@ state         RGBA                    hue, deg  drawn as
 OCCUPIED      (1.00, 0.75, 0.00, 0.7) 45        points of 0.6 x the cube edge (candidates)
 OBSTACLE      (0.90, 0.05, 0.05, 1.0) 0         points of one cube edge
 IGNORED       (0.60, 0.60, 0.70, 0.4) 240       points of 0.4 x the cube edge (grey-blue)
-TARGET        (0.05, 0.85, 0.05, 1.0) 120       points of 2 x the cube edge (one cube: made
+TARGET        (0.05, 0.85, 0.05, 1.0) 120       points of 3 x the cube edge (one cube: made
                                                 visible from across the room)
 ============  ======================  ========  ===============================================
 
@@ -33,7 +33,7 @@ CUBE_STATE_POINT_SCALE: dict[CubeState, float] = {
     CubeState.OCCUPIED: 0.6,
     CubeState.OBSTACLE: 1.0,
     CubeState.IGNORED: 0.4,
-    CubeState.TARGET: 2.0,
+    CubeState.TARGET: 3.0,
 }
 
 #: Hue (deg, HSV) of each drawn state's colour, what a screenshot test looks for.

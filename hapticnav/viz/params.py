@@ -33,10 +33,10 @@ class ViewerParams:
     # The polylines grow in pieces of this duration, s (each piece appears in a recording at
     # the end of its interval).
     trail_chunk_s: float = 0.5
-    # The browser camera's initial position in W, m (above and behind the take-off point).
-    camera_position_m: list[float] = field(default_factory=lambda: [-6.0, -7.5, 8.0])
+    # The browser camera's initial position in W, m (high above the room's -y wall).
+    camera_position_m: list[float] = field(default_factory=lambda: [-1.5, -5.0, 8.5])
     # The point the browser camera looks at, in W, m.
-    camera_target_m: list[float] = field(default_factory=lambda: [0.5, 0.0, 0.5])
+    camera_target_m: list[float] = field(default_factory=lambda: [0.3, 0.2, 0.5])
 
     def validate(self, prefix: str = "viewer") -> None:
         """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""

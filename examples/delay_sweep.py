@@ -9,11 +9,13 @@ table ``delay_table.md`` land in ``--out``; re-running the same command resumes 
 points are skipped). Run::
 
     python examples/delay_sweep.py [--scenario FILE] [--delays 0,0.05,0.1,0.2,0.5,1.0]
-        [--supervisor true,false] [--strategy tank,tdpa] [--duration 40] [--set FIELD=VALUE]
+        [--supervisor true,false] [--strategy tank,tdpa] [--master-side false,true]
+        [--duration 40] [--set FIELD=VALUE]
         [--out runs/delay_sweep] [--workers N] [--scheduler ADDRESS]
 
-Change ``--set`` to sweep a stiffer loop (e.g. ``--set master.feedback_stiffness_N_per_m=600``)
-or pass more ``--param``-style fields through :class:`hapticnav.sweep.SweepParam` below.
+``--set`` fixes any other field, e.g. the stiff master-slave coupling of the README's unstable
+case: ``--set master.feedback_stiffness_N_per_m=2000 --set virtual_slave.damping_N_s_per_m=100``;
+add more swept fields with :func:`hapticnav.sweep.parse_param` below.
 """
 
 import argparse
@@ -35,6 +37,9 @@ def main(argv=None) -> list[dict]:
     parser.add_argument("--delays", default="0,0.05,0.1,0.2,0.5,1.0", help="one-way delays, s")
     parser.add_argument("--supervisor", default="true,false", help="passivity.enabled values")
     parser.add_argument("--strategy", default="tank", help="passivity.strategy values")
+    parser.add_argument(
+        "--master-side", default="false", help="passivity.master_side values (two-layer tanks)"
+    )
     parser.add_argument("--duration", type=float, default=40.0, help="simulated s per run")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE")
     parser.add_argument("--out", type=Path, default=Path("runs/delay_sweep"))
@@ -46,11 +51,12 @@ def main(argv=None) -> list[dict]:
         parse_param(f"channel.delay_s={args.delays}"),
         parse_param(f"passivity.enabled={args.supervisor}"),
     ]
-    if "," in args.strategy:
-        params.append(parse_param(f"passivity.strategy={args.strategy}"))
     base = list(DEFAULT_BASE_OVERRIDES) + [f"duration_s={args.duration}"] + list(args.set)
-    if "," not in args.strategy:
-        base.append(f"passivity.strategy={args.strategy}")
+    for name, values in (("strategy", args.strategy), ("master_side", args.master_side)):
+        if "," in values:  # swept
+            params.append(parse_param(f"passivity.{name}={values}"))
+        else:  # fixed
+            base.append(f"passivity.{name}={values}")
     spec = SweepSpec(scenario=args.scenario, params=params, out_dir=args.out, base_overrides=base)
     rows = run_sweep(spec, scheduler=args.scheduler, workers=args.workers)
 

@@ -23,6 +23,7 @@ from hapticnav.systems.haptic_device import HapticDevice
 from hapticnav.systems.low_level import LowLevelController
 from hapticnav.systems.map_source import GroundTruthMapSource
 from hapticnav.systems.master import MasterController
+from hapticnav.systems.master_passivity import MasterSupervisor
 from hapticnav.systems.operator import Operator
 from hapticnav.systems.passivity import MakePassivitySupervisor
 from hapticnav.systems.quadrotor import AddQuadrotorPlant, QuadrotorHandles
@@ -180,6 +181,7 @@ def _add_scripted_reference(builder, scenario, controller, signals) -> ScriptedR
             turns=r.spiral_turns,
             height_m=r.spiral_height_m,
             duration_s=r.spiral_duration_s,
+            land=r.spiral_land,
         )
     else:
         path = ScriptedLoop(
@@ -251,10 +253,15 @@ def _add_teleoperation(
     c(device.GetOutputPort("v_m"), master.GetInputPort("v_m"))
     c(device.GetOutputPort("clutch_engaged"), master.GetInputPort("clutch_engaged"))
     c(operator.GetOutputPort("haptic_on"), master.GetInputPort("haptic_on"))
-    c(master.GetOutputPort("f_f"), device.GetInputPort("f_f"))
+    # The feedback and the energy packets pass the master-side tank if passivity.master_side.
+    feedback, packets = MasterSupervisor.AddToBuilder(
+        builder, scenario, master=master, device=device, operator=operator, signals=signals,
+        signal_type=Signal,
+    )  # fmt: skip
+    c(feedback, device.GetInputPort("f_f"))
     # Master -> channel -> virtual slave, and back.
     c(master.GetOutputPort("v_star"), channel.GetInputPort("v_star_in"))
-    c(master.GetOutputPort("energy_packet"), channel.GetInputPort("energy_packet_in"))
+    c(packets, channel.GetInputPort("energy_packet_in"))
     c(slave.GetOutputPort("v_v"), channel.GetInputPort("v_v_in"))
     c(channel.GetOutputPort("v_v_out"), master.GetInputPort("v_v"))
     c(channel.GetOutputPort("v_star_out"), slave.GetInputPort("v_star"))

@@ -44,6 +44,8 @@ def add_commands(sub) -> None:
     sw.add_argument("--retry-failed", action="store_true", help="re-run failed grid points")
     sw.add_argument("--energy-bound", type=float, help="stability bound on max KE, J (5)")
     sw.add_argument("--error-bound", type=float, help="stability bound on max error, m (1)")
+    sw.add_argument("--haptic-power-bound", type=float,
+                    help="stability bound on the RMS power at the hand, W (1)")  # fmt: skip
 
 
 def run_command(args) -> int:
@@ -96,13 +98,15 @@ def _sweep(args) -> int:
         base_overrides=base,
         retry_failed=args.retry_failed,
     )
-    for name, value in (("--energy-bound", args.energy_bound), ("--error-bound", args.error_bound)):
-        if value is not None and not value > 0:
-            raise ConfigError(f"{name}: got {value!r}; allowed: a number > 0")
-    if args.energy_bound:
-        spec.energy_bound_J = args.energy_bound
-    if args.error_bound:
-        spec.error_bound_m = args.error_bound
+    for name, attr, value in (
+        ("--energy-bound", "energy_bound_J", args.energy_bound),
+        ("--error-bound", "error_bound_m", args.error_bound),
+        ("--haptic-power-bound", "haptic_power_bound_W", args.haptic_power_bound),
+    ):
+        if value is not None:
+            if not value > 0:
+                raise ConfigError(f"{name}: got {value!r}; allowed: a number > 0")
+            setattr(spec, attr, value)
     rows = run_sweep(spec, scheduler=args.scheduler, workers=args.workers, progress=main_progress)
     failed = sum(1 for r in rows if r.get("status") != "completed")
     print(f"sweep folder: {out}  ({len(rows)} points, {failed} failed)")

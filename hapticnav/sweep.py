@@ -5,14 +5,19 @@ runs every combination of the values (times ``--seeds N`` seeds), each a complet
 :func:`hapticnav.run.run` in its own run folder, and tabulates per grid point:
 
 - stability: ``stable`` = the run completed, no collision, the largest kinetic energy of the
-  virtual slave + vehicle stayed below ``energy_bound_J`` and the largest vehicle-to-slave
-  position error below ``error_bound_m`` (``max_energy_J``, ``max_position_error_m``,
-  ``collisions``);
+  virtual slave + vehicle stayed below ``energy_bound_J``, the largest vehicle-to-slave
+  position error below ``error_bound_m``, and the RMS power through the haptic feedback port
+  (haptic-on samples) below ``haptic_power_bound_W`` (``max_energy_J``,
+  ``max_position_error_m``, ``collisions``, ``haptic_power_rms_W``). The last one catches the
+  typical instability of a delayed haptic loop: a saturated limit cycle ("buzz") at the hand,
+  which the force limit and the workspace keep bounded but which pumps watts through the
+  handle (a stable run exchanges tens of mW);
 - passivity: the worst margin of the supervised slave (virtual slave + supervisor, the element
   the supervisor makes passive; :mod:`hapticnav.energy.ledger`) and the blocks that failed
   their check;
 - transparency: RMS over the haptic-on samples of ``|f_f - (F_c + F_V)|``, the feedback force
-  the operator feels against the environment force on the virtual slave
+  the operator feels (scaled by the master-side tank when there is one) against the
+  environment force on the virtual slave
   (``transparency_rms_N``, and relative to the RMS environment force);
 - the supervisor's activity: ``tank_min_J``, ``supervisor_active_fraction`` (samples with a
   scale factor below 1).
@@ -55,6 +60,9 @@ DEFAULT_BASE_OVERRIDES = ["viewer.record=false", "logging.plots=false"]
 #: tracking error of the default run.
 ENERGY_BOUND_J = 5.0
 ERROR_BOUND_M = 1.0
+#: RMS power through the haptic feedback port, W: the default run exchanges ~0.035 W, a
+#: delayed stiff loop's limit cycle ~6 W.
+HAPTIC_POWER_BOUND_W = 1.0
 
 COLUMNS = [
     "status",
@@ -62,6 +70,7 @@ COLUMNS = [
     "max_energy_J",
     "max_position_error_m",
     "collisions",
+    "haptic_power_rms_W",
     "passivity_margin_J",
     "passivity_margin_rel",
     "non_passive_blocks",
@@ -177,6 +186,7 @@ class SweepSpec:
     base_overrides: list[str] = field(default_factory=lambda: list(DEFAULT_BASE_OVERRIDES))
     energy_bound_J: float = ENERGY_BOUND_J
     error_bound_m: float = ERROR_BOUND_M
+    haptic_power_bound_W: float = HAPTIC_POWER_BOUND_W
     # Re-run grid points whose earlier run failed (default: a failure is a finished point).
     retry_failed: bool = False
 
@@ -193,6 +203,7 @@ def run_point(
     base_overrides: list[str],
     energy_bound_J: float = ENERGY_BOUND_J,
     error_bound_m: float = ERROR_BOUND_M,
+    haptic_power_bound_W: float = HAPTIC_POWER_BOUND_W,
 ) -> dict:
     """Simulates one grid point into ``out_dir`` and returns (and writes) its result row.
 
@@ -216,7 +227,8 @@ def run_point(
             metrics = json.loads((out / "metrics.json").read_text())
             status, error = "failed", str(e)
         row.update(status=status, error=error)
-        row.update(_point_metrics(out, sc, metrics, energy_bound_J, error_bound_m, status))
+        bounds = (energy_bound_J, error_bound_m, haptic_power_bound_W)
+        row.update(_point_metrics(out, sc, metrics, bounds, status))
         report = run_energy_report(out, plots=False, scenario=sc)
         row.update(_passivity_metrics(report))
     except Exception as e:  # noqa: BLE001 - any failure becomes a row
@@ -243,7 +255,8 @@ def _jsonable(obj):
     return obj
 
 
-def _point_metrics(out: Path, scenario, metrics: dict, energy_bound, error_bound, status) -> dict:
+def _point_metrics(out: Path, scenario, metrics: dict, bounds, status) -> dict:
+    energy_bound, error_bound, haptic_bound = bounds
     with np.load(out / "logs.npz") as data:
         logs = {k: data[k] for k in data.files}
     row = {
@@ -272,16 +285,28 @@ def _point_metrics(out: Path, scenario, metrics: dict, energy_bound, error_bound
         )
         err = float(np.max(e)) if n and np.all(np.isfinite(e)) else math.inf
     row["max_position_error_m"] = err
+    haptic = 0.0
+    if "haptic_device.port_powers" in logs and len(logs["haptic_device.port_powers"]):
+        p_fb = logs["haptic_device.port_powers"][:, 1]
+        on = np.ones(len(p_fb), bool)
+        if "operator.haptic_on" in logs and len(logs["operator.haptic_on"]) == len(p_fb):
+            on = logs["operator.haptic_on"][:, 0] >= 0.5
+        haptic = float(np.sqrt(np.mean(p_fb[on] ** 2))) if on.any() else 0.0
+        haptic = haptic if math.isfinite(haptic) else math.inf
+    row["haptic_power_rms_W"] = haptic
     row["stable"] = bool(
         status == "completed"
         and row["collisions"] == 0
         and row["max_energy_J"] < energy_bound
         and err < error_bound
+        and haptic < haptic_bound
     )
     keys = ("master_controller.f_f", "low_level_controller.F_c", "vision_force.F_V")
     if all(k in logs for k in keys):
         n = min(len(logs[k]) for k in keys)
         f_f = logs["master_controller.f_f"][:n]
+        if "master_supervisor.scaling" in logs:
+            f_f = f_f * logs["master_supervisor.scaling"][:n]
         F_env = logs["low_level_controller.F_c"][:n] + logs["vision_force.F_V"][:n]
         on = np.ones(n, bool)
         if "operator.haptic_on" in logs:
@@ -364,6 +389,7 @@ def run_sweep(
                 "base_overrides": spec.base_overrides,
                 "energy_bound_J": spec.energy_bound_J,
                 "error_bound_m": spec.error_bound_m,
+                "haptic_power_bound_W": spec.haptic_power_bound_W,
                 "points": [p.key for p in points],
             },
             indent=1,
@@ -414,6 +440,7 @@ def _run_on_dask(spec, points, todo, rows, out, scheduler, workers, processes, s
                 list(spec.base_overrides),
                 spec.energy_bound_J,
                 spec.error_bound_m,
+                spec.haptic_power_bound_W,
                 key=f"hapticnav-sweep-{p.slug}-{time.time_ns()}",
                 pure=False,
             )
@@ -489,6 +516,7 @@ MD_COLUMNS = [
     ("max_energy_J", "max KE (J)"),
     ("max_position_error_m", "max error (m)"),
     ("collisions", "collisions"),
+    ("haptic_power_rms_W", "hand power RMS (W)"),
     ("passivity_margin_J", "worst margin (J)"),
     ("transparency_rms_N", "transparency RMS (N)"),
     ("tank_min_J", "tank min (J)"),
@@ -531,10 +559,12 @@ def write_sweep_plot(path: Path, spec: SweepSpec, rows: list[dict]) -> None:
     x_field = spec.params[0].field
     others = [p.field for p in spec.params[1:]]
     metrics = [
-        ("max_energy_J", "max KE of slave + vehicle (J)", True),
+        ("haptic_power_rms_W", "RMS power at the hand (W)", True),
         ("max_position_error_m", "max |x_r - x_v| (m)", True),
+        ("max_energy_J", "max KE of slave + vehicle (J)", True),
         ("passivity_margin_J", "worst passivity margin,\nsupervised slave (J)", False),
         ("transparency_rms_N", "transparency: RMS |f_f - F_env| (N)", False),
+        ("supervisor_active_fraction", "slave supervisor scaling (fraction)", False),
     ]
     groups: dict[tuple, list] = {}
     for row in rows:
@@ -542,7 +572,7 @@ def write_sweep_plot(path: Path, spec: SweepSpec, rows: list[dict]) -> None:
         groups.setdefault(tuple(values.get(k, "") for k in others), []).append((values, row))
     x_values = [str(_yaml_text(v)) for v in spec.params[0].values]
     numeric = all(_as_number(v) is not None for v in x_values)
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
+    fig, axes = plt.subplots(2, 3, figsize=(15, 7.5))
     for ax, (key, label, log) in zip(axes.flat, metrics, strict=True):
         for group, items in groups.items():
             by_x: dict[str, list] = {}
@@ -573,6 +603,8 @@ def write_sweep_plot(path: Path, spec: SweepSpec, rows: list[dict]) -> None:
             ax.axhline(spec.energy_bound_J, color="red", lw=0.8, ls=":")
         if key == "max_position_error_m":
             ax.axhline(spec.error_bound_m, color="red", lw=0.8, ls=":")
+        if key == "haptic_power_rms_W":
+            ax.axhline(spec.haptic_power_bound_W, color="red", lw=0.8, ls=":")
         if key == "passivity_margin_J":
             ax.axhline(0.0, color="k", lw=0.8)
             ax.set_yscale("symlog", linthresh=1e-2)
@@ -583,7 +615,10 @@ def write_sweep_plot(path: Path, spec: SweepSpec, rows: list[dict]) -> None:
         if not numeric:
             ax.set_xticks(range(len(x_values)), x_values)
         ax.grid(alpha=0.3)
-    axes.flat[0].legend(fontsize=8, loc="best")
+    for ax in axes.flat:
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8, loc="best")
+            break
     fig.suptitle("Sweep (red x: unstable or failed; dotted: stability bound)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -625,7 +660,7 @@ def stability_cell(row: dict) -> str:
         return "failed"
     verdict = "stable" if row.get("stable") else "**UNSTABLE**"
     return (
-        f"{verdict}: KE {_fmt(row.get('max_energy_J'))} J, err "
-        f"{_fmt(row.get('max_position_error_m'))} m, margin "
-        f"{_fmt(row.get('passivity_margin_J'))} J, transp. {_fmt(row.get('transparency_rms_N'))} N"
+        f"{verdict}: hand {_fmt(row.get('haptic_power_rms_W'))} W, err "
+        f"{_fmt(row.get('max_position_error_m'))} m, transp. "
+        f"{_fmt(row.get('transparency_rms_N'))} N"
     )

@@ -230,14 +230,26 @@ def build_ledgers(
         )
 
     # --- master controller: memoryless; takes -f_f . v_m from the device, sends packets.
-    if L.has("haptic_device.port_powers", "master_controller.energy_packet"):
+    # With the master-side tank (passivity.master_side) the block includes that tank: stored
+    # T_m, packets = what the tank forwards to the channel.
+    sent_key = (
+        "master_supervisor.energy_packet"
+        if L.has("master_supervisor.energy_packet", "master_supervisor.tank_energy")
+        else "master_controller.energy_packet"
+    )
+    if L.has("haptic_device.port_powers", sent_key):
         pp = L.get("haptic_device.port_powers")
-        sent = L.get("master_controller.energy_packet")[:, 0]
+        sent = L.get(sent_key)[:, 0]
+        stored = np.zeros(len(t))
+        description = "memoryless law; ports -f_f . v_m (device) and the packets sent (channel)"
+        if sent_key.startswith("master_supervisor"):
+            stored = L.get("master_supervisor.tank_energy")[:, 0]
+            description = "master law + master-side tank T_m; ports -f_f . v_m and packets"
         out["master_controller"] = BlockLedger(
             "master_controller",
-            "memoryless law; ports -f_f . v_m (device) and the energy packets sent (channel)",
+            description,
             t,
-            np.zeros(len(t)),
+            stored,
             {"device": cum(-pp[:, 1]), "channel": -(sent - sent[0])},
         )
         if "haptic_device" in out:
@@ -255,8 +267,8 @@ def build_ledgers(
             )
 
     # --- channel: energy packets in transit.
-    if L.has("master_controller.energy_packet", "channel.energy_in_transit"):
-        sent = L.get("master_controller.energy_packet")[:, 0]
+    if L.has(sent_key, "channel.energy_in_transit"):
+        sent = L.get(sent_key)[:, 0]
         flows = {"sent": sent - sent[0]}
         if L.has("channel.energy_packet_out"):
             delivered = L.get("channel.energy_packet_out")[:, 0]
@@ -408,11 +420,13 @@ def channel_balance(logs, params: LedgerParams) -> dict | None:
     - ``sent_J``, ``delivered_J``, ``in_transit_J``, ``lost_J`` at the end.
     """
     L = _Logs(logs)
-    needed = ("master_controller.energy_packet", "channel.energy_packet_out")
-    if not L.has(*needed, "channel.energy_in_transit"):
+    sent_key = "master_controller.energy_packet"
+    if L.has("master_supervisor.energy_packet"):
+        sent_key = "master_supervisor.energy_packet"
+    if not L.has(sent_key, "channel.energy_packet_out", "channel.energy_in_transit"):
         return None
     t = L.t
-    sent = L.get("master_controller.energy_packet")[:, 0]
+    sent = L.get(sent_key)[:, 0]
     delivered = L.get("channel.energy_packet_out")[:, 0]
     transit = L.get("channel.energy_in_transit")[:, 0]
     lost = L.get("channel.energy_lost")[:, 0] if L.has("channel.energy_lost") else 0.0 * t

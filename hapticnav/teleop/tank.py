@@ -74,6 +74,17 @@ class PassivityParams:
     min_energy_J: float = 0.01
     # Cap T_max, J: energy above it is spilled (bounds what an active port can be given).
     max_energy_J: float = 2.0
+    # Two-layer operation (Franken et al. 2011): also guard the master side with a master-side
+    # tank (block master_supervisor, hapticnav/teleop/master_tank.py) that pays the feedback
+    # force's positive work on the handle and forwards only its surplus to the slave side. The
+    # slave-side supervisor alone cannot stop a delay-induced oscillation created by the
+    # master's feedback (see the README, "Passivity and energy").
+    master_side: bool = False
+    # Master-side tank: initial energy, floor and the level above which its energy is sent to
+    # the slave side as packets, J.
+    master_initial_energy_J: float = 0.05
+    master_min_energy_J: float = 0.001
+    master_send_threshold_J: float = 0.1
     # tdpa only: length of the observer's sliding window, s (energy older than this is
     # forgotten; 0 = no window, the plain observer over the whole run). initial_energy_J is the
     # observer's initial credit (it leaves the window like any other entry).
@@ -98,6 +109,19 @@ class PassivityParams:
         check_positive(dotted(prefix, "min_energy_J"), self.min_energy_J)
         check_positive(dotted(prefix, "initial_energy_J"), self.initial_energy_J)
         check_positive(dotted(prefix, "max_energy_J"), self.max_energy_J)
+        if not isinstance(self.master_side, bool):
+            raise ConfigError(
+                f"{dotted(prefix, 'master_side')}: got {self.master_side!r}; allowed: true or false"
+            )
+        check_positive(dotted(prefix, "master_min_energy_J"), self.master_min_energy_J)
+        for name in ("master_initial_energy_J", "master_send_threshold_J"):
+            value = getattr(self, name)
+            check_positive(dotted(prefix, name), value)
+            if value < self.master_min_energy_J:
+                raise ConfigError(
+                    f"{dotted(prefix, name)}: got {value!r}; allowed: >= master_min_energy_J = "
+                    f"{self.master_min_energy_J!r}"
+                )
         check_nonnegative(dotted(prefix, "tdpa_window_s"), self.tdpa_window_s)
         if self.tdpa_window_s * self.rate_hz > 1e5:
             raise ConfigError(

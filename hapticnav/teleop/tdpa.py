@@ -28,6 +28,10 @@ Step bookkeeping (the LeafSystem): with ``x`` the entry leaving the window (0 wi
 ``E+ = E_raw(E - x)`` (the step of :meth:`TimeDomainPassivity.evaluate` from ``E - x``), the
 new entry ``e_k = E+ - (E - x)`` takes the freed slot.
 
+Windowing has two sides: forgotten surplus cannot be spent, but when a credit leaves the
+window the debits it paid for may still be inside, so ``E_obs`` can be negative for up to one
+window (at most the forgotten credit); the PC then holds the injecting ports at zero.
+
 Ledger (the supervisor's output ports, identical to the tank's): ``tank_energy`` = ``E_obs``,
 ``spilled_power`` = the energy leaving the window this step over h (negative when a forgotten
 entry was a debt), so ``E_obs+ - E_obs = h (dissipated + received - injected - spilled)``

@@ -42,7 +42,7 @@ def test_parse_and_expand_grid():
 CALLS = []
 
 
-def fake_point(scenario, overrides, out_dir, key, base, energy_bound, error_bound):
+def fake_point(scenario, overrides, out_dir, key, base, *bounds):
     """Stands in for a simulation: fails at delay 0.2, else a stable row."""
     CALLS.append(key)
     if "channel.delay_s=0.2" in overrides:

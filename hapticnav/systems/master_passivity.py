@@ -1,0 +1,151 @@
+"""The ``master_supervisor``: the master-side tank of the two-layer approach."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from hapticnav.teleop.haptic import HapticDeviceParams
+from hapticnav.teleop.master_tank import MasterTank
+from hapticnav.teleop.tank import PassivityParams
+
+
+class MasterSupervisor(LeafSystem):
+    """Meters and limits the master controller's feedback work on the handle (two-layer tank).
+
+    .. pydrake_system::
+
+        name: master_supervisor
+        input_ports:
+        - f_f
+        - v_m
+        - f_h
+        - haptic_on (optional)
+        - energy_metered (optional)
+        output_ports:
+        - f_f_out
+        - energy_packet
+        - tank_energy
+        - scaling
+        - feedback_work_power
+
+    The maths is :mod:`hapticnav.teleop.master_tank`::
+
+        T_m+ = T_m + dE_metered - h max(s f_f . v_mid, 0) - sent,   T_m >= epsilon_m
+
+    It runs at the haptic device's rate and instants (DESIGN.md: 2.5 kHz) and replicates the
+    device's step midpoint, so the work it pays is exactly the work the device receives.
+    ``f_f_out`` is direct feedthrough (the scaled, saturated feedback for the step starting
+    now, computed from the master's, device's and operator's state outputs: no algebraic
+    loop); the other outputs are state.
+
+    - ``f_f`` (3): the master controller's feedback force, N.
+    - ``v_m`` (3): the device's handle velocity (its state output), m/s.
+    - ``f_h`` (3): the operator's force (its state output), N.
+    - ``haptic_on`` (1, optional): below 0.5 nothing is displayed (nothing to pay); unconnected
+      = on.
+    - ``energy_metered`` (1, optional): the master controller's cumulative metered energy
+      (``master_controller.energy_packet``), J; its increment fills the tank.
+    - ``f_f_out`` (3): ``s sat(f_f)``, N (to ``haptic_device.f_f``).
+    - ``energy_packet`` (1): cumulative energy sent to the slave side, J (to the channel).
+    - ``tank_energy`` (1): T_m, J. ``scaling`` (1): s of the last step.
+    - ``feedback_work_power`` (1): the positive work paid over the last step, W.
+
+    Args:
+        params: scenario ``passivity`` (``master_*`` fields, ``enabled``).
+        device_params: scenario ``haptic_device`` (mass, damping, rate, force limit).
+    """
+
+    def __init__(self, *, params: PassivityParams, device_params: HapticDeviceParams):
+        super().__init__()
+        self.set_name("master_supervisor")
+        self._tank = MasterTank(params, device_params)
+        self._f_f = self.DeclareVectorInputPort("f_f", 3)
+        self._v_m = self.DeclareVectorInputPort("v_m", 3)
+        self._f_h = self.DeclareVectorInputPort("f_h", 3)
+        self._haptic_on = self.DeclareVectorInputPort("haptic_on", 1)
+        self._metered = self.DeclareVectorInputPort("energy_metered", 1)
+        self._T = self.DeclareDiscreteState([self._tank.initial])
+        self._seen = self.DeclareDiscreteState(1)
+        self._sent = self.DeclareDiscreteState(1)
+        self._s = self.DeclareDiscreteState([1.0])
+        self._paid = self.DeclareDiscreteState(1)
+        self._out = self.DeclareVectorOutputPort("f_f_out", 3, self._calc_force)
+        self.DeclareStateOutputPort("energy_packet", self._sent)
+        self.DeclareStateOutputPort("tank_energy", self._T)
+        self.DeclareStateOutputPort("scaling", self._s)
+        self.DeclareStateOutputPort("feedback_work_power", self._paid)
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            period_sec=1.0 / device_params.rate_hz, offset_sec=0.0, update=self._update
+        )
+        self.DeclareForcedDiscreteUpdateEvent(self._update)
+        self._force = np.zeros(3)
+
+    @property
+    def tank(self) -> MasterTank:
+        """The wrapped maths."""
+        return self._tank
+
+    def _inputs(self, context):
+        display = True
+        if self._haptic_on.HasValue(context):
+            display = self._haptic_on.Eval(context)[0] >= 0.5
+        E_in = 0.0
+        if self._metered.HasValue(context):
+            seen = context.get_discrete_state(self._seen)[0]
+            E_in = max(float(self._metered.Eval(context)[0]) - seen, 0.0)
+        T = context.get_discrete_state(self._T)[0]
+        return T, E_in, self._v_m.Eval(context), self._f_h.Eval(context), display
+
+    def _decide(self, context):
+        T, E_in, v_m, f_h, display = self._inputs(context)
+        f_f = self._f_f.Eval(context)
+        s = self._tank.decide(T, E_in, v_m, f_h, f_f, display)
+        return s, T, E_in, v_m, f_h, display
+
+    def _calc_force(self, context, output: BasicVector):
+        s, *_ = self._decide(context)
+        f_f = self._f_f.Eval(context)
+        np.multiply(self._tank.displayed(f_f, True), s, out=self._force)
+        output.SetFromVector(self._force)
+
+    def _update(self, context, discrete_state):
+        s, T, E_in, v_m, f_h, display = self._decide(context)
+        tank = self._tank
+        f = tank.displayed(self._f_f.Eval(context), display)
+        work = tank.work(s, f, v_m, f_h)
+        T_next, paid, sent = tank.step(T, E_in, work)
+        discrete_state.get_mutable_vector(self._T)[0] = T_next
+        discrete_state.get_mutable_vector(self._seen)[0] += E_in
+        discrete_state.get_mutable_vector(self._sent)[0] += sent
+        discrete_state.get_mutable_vector(self._s)[0] = s
+        discrete_state.get_mutable_vector(self._paid)[0] = paid / tank.h
+
+    @staticmethod
+    def AddToBuilder(builder, scenario, *, master, device, operator, signals, signal_type):
+        """Adds the block when ``scenario.passivity.master_side`` and wires its inputs.
+
+        Returns ``(feedback_port, packet_port)``: what to connect to ``haptic_device.f_f`` and
+        ``channel.energy_packet_in`` — the master controller's own ports without the block.
+        """
+        if not scenario.passivity.master_side:
+            return master.GetOutputPort("f_f"), master.GetOutputPort("energy_packet")
+        sup = builder.AddSystem(
+            MasterSupervisor(params=scenario.passivity, device_params=scenario.haptic_device)
+        )
+        c = builder.Connect
+        c(master.GetOutputPort("f_f"), sup.GetInputPort("f_f"))
+        c(master.GetOutputPort("energy_packet"), sup.GetInputPort("energy_metered"))
+        c(device.GetOutputPort("v_m"), sup.GetInputPort("v_m"))
+        c(operator.GetOutputPort("f_h"), sup.GetInputPort("f_h"))
+        c(operator.GetOutputPort("haptic_on"), sup.GetInputPort("haptic_on"))
+        for port, labels, unit in (
+            ("tank_energy", ["T"], "J"),
+            ("energy_packet", ["sent"], "J"),
+            ("scaling", ["s"], "1"),
+            ("feedback_work_power", ["P"], "W"),
+        ):
+            signals.append(
+                signal_type(f"master_supervisor.{port}", sup.GetOutputPort(port), labels, unit)
+            )
+        return sup.GetOutputPort("f_f_out"), sup.GetOutputPort("energy_packet")

@@ -86,10 +86,25 @@ COLUMNS = [
 
 @dataclass
 class SweepParam:
-    """One swept scenario field and its values (parsed as YAML)."""
+    """One swept scenario field and its values (parsed as YAML).
+
+    Linked fields: ``field = "a+b"`` sweeps several fields together, each value a list with
+    one entry per field (``passivity.enabled+passivity.strategy=[false,tank],[true,tdpa]``),
+    for grids that are not full products (named configurations).
+    """
 
     field: str
     values: list
+
+    @property
+    def fields(self) -> list[str]:
+        return [f.strip() for f in self.field.split("+")]
+
+    def assignments(self, value) -> dict:
+        """``{field: value}`` for one of the values."""
+        if len(self.fields) == 1:
+            return {self.field: value}
+        return dict(zip(self.fields, value, strict=True))
 
 
 def _split_top_level(text: str) -> list[str]:
@@ -125,7 +140,15 @@ def parse_param(text: str) -> SweepParam:
             values.append(yaml.safe_load(item))
         except yaml.YAMLError:
             raise ConfigError(f"--param {name}: value {item!r} is not valid YAML") from None
-    return SweepParam(name, values)
+    param = SweepParam(name, values)
+    n = len(param.fields)
+    if n > 1:
+        for v in values:
+            if not isinstance(v, list) or len(v) != n:
+                raise ConfigError(
+                    f"--param {name}: got {v!r}; allowed: a list of {n} values, one per field"
+                )
+    return param
 
 
 def _yaml_text(value) -> str:
@@ -162,15 +185,18 @@ class GridPoint:
 
 def expand_grid(params: list[SweepParam], seeds: int | None = None) -> list[GridPoint]:
     """Every combination of the values, in order (last parameter fastest), times the seeds."""
-    names = [p.field for p in params]
+    names = [f for p in params for f in p.fields]
     if len(set(names)) != len(names):
         raise ConfigError(f"--param: a field is swept twice ({names}); allowed: each once")
     if seeds is not None and (not isinstance(seeds, int) or seeds < 1):
         raise ConfigError(f"--seeds: got {seeds!r}; allowed: an integer >= 1")
     points = []
     for combo in itertools.product(*[p.values for p in params]):
+        values = {}
+        for p, v in zip(params, combo, strict=True):
+            values.update(p.assignments(v))
         for seed in range(seeds) if seeds else [None]:
-            points.append(GridPoint(dict(zip(names, combo, strict=True)), seed))
+            points.append(GridPoint(dict(values), seed))
     return points
 
 
@@ -494,7 +520,7 @@ def _fmt(value) -> str:
 
 def write_tables(out: Path, spec: SweepSpec, points, rows: list[dict], plots: bool = True):
     """Writes ``sweep.csv``, ``sweep.md`` (and ``sweep.png``) from the rows so far."""
-    fields = [p.field for p in spec.params] + (["seed"] if spec.seeds else [])
+    fields = [f for p in spec.params for f in p.fields] + (["seed"] if spec.seeds else [])
     with open(out / "sweep.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(fields + COLUMNS)
@@ -525,7 +551,7 @@ MD_COLUMNS = [
 
 
 def markdown_table(spec: SweepSpec, rows: list[dict]) -> str:
-    fields = [p.field for p in spec.params] + (["random_seed"] if spec.seeds else [])
+    fields = [f for p in spec.params for f in p.fields] + (["random_seed"] if spec.seeds else [])
     head = fields + [h for _, h in MD_COLUMNS]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in rows:
@@ -557,7 +583,7 @@ def write_sweep_plot(path: Path, spec: SweepSpec, rows: list[dict]) -> None:
     import matplotlib.pyplot as plt
 
     x_field = spec.params[0].field
-    others = [p.field for p in spec.params[1:]]
+    others = [f for p in spec.params[1:] for f in p.fields]
     metrics = [
         ("haptic_power_rms_W", "RMS power at the hand (W)", True),
         ("max_position_error_m", "max |x_r - x_v| (m)", True),

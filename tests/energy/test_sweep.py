@@ -31,6 +31,14 @@ def test_parse_and_expand_grid():
     seeded = expand_grid([enabled], seeds=3)
     assert len(seeded) == 6
     assert seeded[2].overrides() == ["passivity.enabled=true", "random_seed=2", "channel.seed=2"]
+    linked = parse_param("passivity.enabled+passivity.strategy=[false, tank],[true, tdpa]")
+    points = expand_grid([delay, linked])
+    assert len(points) == 6
+    assert points[1].values == {
+        "channel.delay_s": 0, "passivity.enabled": True, "passivity.strategy": "tdpa"
+    }  # fmt: skip
+    with pytest.raises(ConfigError, match="a list of 2 values"):
+        parse_param("passivity.enabled+passivity.strategy=true,[true, tdpa]")
     with pytest.raises(ConfigError, match="--param"):
         parse_param("channel.delay_s")
     with pytest.raises(ConfigError, match="swept twice"):

@@ -22,42 +22,47 @@ obstacles:
     shape: cylinder
     radius_m: 0.3
     length_m: 2.4
-    position_m: [1.8, 0.6, 1.2]
+    position_m: [2.0, 0.25, 1.2]
     texture: package://hapticnav/models/textures/cylinder_obstacle.png
     color_rgba: [0.2, 0.55, 0.85, 1.0]
 target:
   enabled: true
   image: package://hapticnav/models/textures/target.png
-  position_m: [4.49, 0.4, 1.2]
+  position_m: [4.49, 0.7, 1.2]
   rpy_deg: [0.0, 0.0, 180.0]
   size_m: [1.0, 1.0]
 vehicle:
   initial_position_m: [-3.5, 0.0, 0.1]
 # The paper's four periods (Experiments; Figs. 10-12). Hand targets p_des are in the master's
 # workspace frame (aligned with W), m; the master maps them to v* = alpha p_m with
-# alpha = 12.5 1/s (1 m/s over the 80 mm workspace), so 0.02 m asks for 0.25 m/s.
+# alpha = 12.5 1/s (1 m/s over the 80 mm workspace), so 0.02 m asks for 0.25 m/s. The camera
+# looks along +x (yaw held at 0): the inspection flies sideways in front of the obstacles.
 operator:
   segments:
-    # Take-off (before the inspection).
+    # Take-off to about 1.2 m (before the inspection).
     - {t_start_s: 0.5, t_end_s: 4.0, hand_on: true, haptic_on: true,
-       p_des_start_m: [0.0, 0.0, 0.02], p_des_end_m: [0.0, 0.0, 0.02]}
-    # Period 1 (4-29.5 s): shared inspection with haptic feedback on.
-    - {t_start_s: 4.0, t_end_s: 10.0, hand_on: true, haptic_on: true,
-       p_des_start_m: [0.0, -0.02, 0.0], p_des_end_m: [0.0, -0.02, 0.0]}
-    - {t_start_s: 10.0, t_end_s: 17.0, hand_on: true, haptic_on: true,
-       p_des_start_m: [0.02, 0.0, 0.0], p_des_end_m: [0.02, 0.0, 0.0]}
-    - {t_start_s: 17.0, t_end_s: 24.0, hand_on: true, haptic_on: true,
-       p_des_start_m: [0.0, 0.032, 0.0], p_des_end_m: [0.0, 0.032, 0.0]}
-    - {t_start_s: 24.0, t_end_s: 29.5, hand_on: true, haptic_on: true,
-       p_des_start_m: [0.028, 0.0, 0.0], p_des_end_m: [0.028, 0.0, 0.0]}
-    # Period 2 (29.5-33 s): hover, hands off, haptic off; the field still acts.
+       p_des_start_m: [0.0, 0.0, 0.026], p_des_end_m: [0.0, 0.0, 0.026]}
+    # Period 1 (4-29.5 s): shared inspection with haptic feedback on: -y, +x towards the box,
+    # a long +y pass in front of both obstacles (parallax for the map), a slow +x.
+    - {t_start_s: 4.0, t_end_s: 9.0, hand_on: true, haptic_on: true,
+       p_des_start_m: [0.0, -0.024, 0.0], p_des_end_m: [0.0, -0.024, 0.0]}
+    - {t_start_s: 9.0, t_end_s: 15.0, hand_on: true, haptic_on: true,
+       p_des_start_m: [0.024, 0.0, 0.0], p_des_end_m: [0.024, 0.0, 0.0]}
+    - {t_start_s: 15.0, t_end_s: 25.0, hand_on: true, haptic_on: true,
+       p_des_start_m: [0.0, 0.028, 0.0], p_des_end_m: [0.0, 0.028, 0.0]}
+    - {t_start_s: 25.0, t_end_s: 29.5, hand_on: true, haptic_on: true,
+       p_des_start_m: [0.012, 0.0, 0.0], p_des_end_m: [0.012, 0.0, 0.0]}
+    # Period 2 (29.5-33 s): hover, hands off, haptic off; the field still acts (the vehicle is
+    # about 5.8 m from the target, outside its attractive area).
     - {t_start_s: 29.5, t_end_s: 33.0, hand_on: false, haptic_on: false,
        p_des_start_m: [0.0, 0.0, 0.0], p_des_end_m: [0.0, 0.0, 0.0]}
-    # Period 3 (33-40.5 s): piloted close to the cylinder, into the target's attractive area.
+    # Period 3 (33-40.5 s): piloted towards the cylinder (within the repulsion threshold at the
+    # end) and into the target's attractive area (about 3.7 m from the target at 40.5 s).
     - {t_start_s: 33.0, t_end_s: 40.5, hand_on: true, haptic_on: true,
-       p_des_start_m: [0.012, 0.0, 0.0], p_des_end_m: [0.012, 0.0, 0.0]}
+       p_des_start_m: [0.0168, -0.0157, 0.0], p_des_end_m: [0.0168, -0.0157, 0.0]}
     # Period 4 (40.5-50 s): no human input (no segment): the field alone brings the vehicle to
-    # the target and stops it at the safety distance (0.5 m).
+    # the target, around the cylinder (x stops growing and y grows at about 42-43 s), and stops
+    # it at the safety distance (0.5 m).
 # The forward camera (paper, Camera Model / Experiments): 752 x 480 px, 71 x 49 deg, 30 Hz.
 camera:
   rate_hz: 30.0

@@ -136,6 +136,7 @@ class OccupancyMap:
         self._state = np.zeros(0, np.int8)
         self._cache_version = -1
         self._cache: dict = {}
+        self._target_point: np.ndarray | None = None  # the estimate given to set_target
 
     # ------------------------------------------------------------------ basics
     @property
@@ -156,6 +157,8 @@ class OccupancyMap:
         other._last_camera = self._last_camera.copy()
         other._time = self._time.copy()
         other._state = self._state.copy()
+        if self._target_point is not None:
+            other._target_point = self._target_point.copy()
         return other
 
     def keys(self, points_W) -> np.ndarray:
@@ -351,7 +354,19 @@ class OccupancyMap:
             codes = codes[codes != target_code[0]]
             self._set_codes(codes, CubeState.IGNORED, time_s)
         self._set_codes(target_code, CubeState.TARGET, time_s)
+        self._target_point = target.copy()
         self._touch()
+
+    def target_point(self) -> np.ndarray | None:
+        """The target position given to :meth:`set_target` while its TARGET cube exists, m.
+
+        Finer than the TARGET cube's centre (up to half a cube diagonal, 8.7 cm at 10 cm, away):
+        the vision force attracts to this point so the commanded 0.5 m stop is kept to a few
+        centimetres. None when there is no TARGET cube or it was set by :meth:`set_state`.
+        """
+        if self._target_point is None or not np.any(self._state == CubeState.TARGET):
+            return None
+        return self._target_point
 
     def clear_target(self) -> None:
         """Remove the TARGET cube (if any)."""

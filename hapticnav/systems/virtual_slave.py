@@ -22,6 +22,7 @@ class VirtualSlave(LeafSystem):
         output_ports:
         - x_v
         - v_v
+        - a_v
         - kinetic_energy
         - port_powers
 
@@ -42,6 +43,10 @@ class VirtualSlave(LeafSystem):
     - ``scaling`` (3, optional): the passivity supervisor's factors in [0, 1] for (master,
       coupling, vision); unconnected = 1 (no supervisor).
     - ``x_v``, ``v_v`` (3 each): position (m) and velocity (m/s) in W, the vehicle's reference.
+    - ``a_v`` (3): the acceleration of the last step, ``(v+ - v) / h``, m/s^2: the reference's
+      acceleration feed-forward for the low-level controller (without it the vehicle lags while
+      the slave accelerates and runs ahead while it brakes, and the coupling force of that
+      tracking error pushes the slave past where the field stopped it).
     - ``kinetic_energy`` (1): ``m_v |v_v|^2 / 2``, J.
     - ``port_powers`` (3): over the last step, W, positive into the slave:
       ``[f_v^m . v_mid, s_c F_c . v_mid, s_V F_V . v_mid]`` with
@@ -66,10 +71,12 @@ class VirtualSlave(LeafSystem):
         v0 = np.asarray(params.initial_velocity_m_per_s, float)
         self._x = self.DeclareDiscreteState(np.asarray(params.initial_position_m, float))
         self._v = self.DeclareDiscreteState(v0)
+        self._a = self.DeclareDiscreteState(3)
         self._ke = self.DeclareDiscreteState([self._dyn.kinetic_energy(v0)])
         self._powers = self.DeclareDiscreteState(3)
         self.DeclareStateOutputPort("x_v", self._x)
         self.DeclareStateOutputPort("v_v", self._v)
+        self.DeclareStateOutputPort("a_v", self._a)
         self.DeclareStateOutputPort("kinetic_energy", self._ke)
         self.DeclareStateOutputPort("port_powers", self._powers)
         self.DeclarePeriodicDiscreteUpdateEvent(
@@ -81,6 +88,8 @@ class VirtualSlave(LeafSystem):
         self._ones3 = np.ones(3)
         self._x_next = np.zeros(3)
         self._v_next = np.zeros(3)
+        self._a_next = np.zeros(3)
+        self._rate = 1.0 / self._dyn.h
         self._pp = np.zeros(3)
 
     @property
@@ -109,5 +118,8 @@ class VirtualSlave(LeafSystem):
         pp[0] -= D
         discrete_state.get_mutable_vector(self._x).set_value(self._x_next)
         discrete_state.get_mutable_vector(self._v).set_value(self._v_next)
+        np.subtract(self._v_next, v, out=self._a_next)
+        self._a_next *= self._rate
+        discrete_state.get_mutable_vector(self._a).set_value(self._a_next)
         discrete_state.get_mutable_vector(self._ke)[0] = dyn.kinetic_energy(self._v_next)
         discrete_state.get_mutable_vector(self._powers).set_value(pp)

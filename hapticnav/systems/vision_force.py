@@ -44,8 +44,9 @@ class VisionForce(LeafSystem):
     evaluated at ``params.rate_hz`` (default 100 Hz), vectorised over the map's cubes.
 
     - ``map`` (abstract, optional): a ``hapticnav.perception.occupancy.OccupancyMap`` (any object
-      with ``centers(state) -> (N, 3)`` works); OBSTACLE cubes repel, the mean of the TARGET
-      cubes' centres attracts. Unconnected = an empty map (no force). The cube centres are
+      with ``centers(state) -> (N, 3)`` works); OBSTACLE cubes repel; the target attracts: the
+      map's ``target_point()`` (the localised target) when it has one, else the mean of the
+      TARGET cubes' centres. Unconnected = an empty map (no force). The cube centres are
       re-read when the map's ``version`` or size changes (a map without ``version`` is re-read
       at every tick).
     - ``p_WR`` (3): the vehicle's position in W, m.
@@ -88,8 +89,12 @@ class VisionForce(LeafSystem):
         key = (type(occupancy), getattr(occupancy, "version", None), size)
         if key[1] is None or key != self._key:
             obstacles = np.asarray(occupancy.centers(_OBSTACLE), float).reshape(-1, 3)
-            targets = np.asarray(occupancy.centers(_TARGET), float).reshape(-1, 3)
-            target = targets.mean(axis=0) if len(targets) else None
+            point = occupancy.target_point() if hasattr(occupancy, "target_point") else None
+            if point is not None:
+                target = np.asarray(point, float).reshape(3)
+            else:
+                targets = np.asarray(occupancy.centers(_TARGET), float).reshape(-1, 3)
+                target = targets.mean(axis=0) if len(targets) else None
             self._key, self._cached = key, (obstacles, target)
         return self._cached
 

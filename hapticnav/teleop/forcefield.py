@@ -31,14 +31,17 @@ is pushed by the master damper ``b_v (v* - v_v)``, up to ``b_v v_max = 3 N``:
   0.7 m, 0.2 N at 1 m; a 0.2 m-radius cylinder gives 4.9, 3.1, 1.4, 0.3 N at 0.3, 0.5, 0.7,
   1.0 m. So a slave commanded at v_max stops about 0.4-0.5 m from a wall surface (the vehicle's
   0.25 m half-width plus a margin) and a slower command stops it farther away;
-- attraction ``k_a = 1.5 N`` (NOT equal to k_r, a deliberate departure from DESIGN.md's "default
-  equal"): the target is one cube and is not averaged, so k_a = 15 N would drive the slave at
-  ``k_a / b_v = 5 m/s``; 1.5 N gives 0.5 m/s. With the paper's safety distance ``t_s = 0.5 m`` and
-  ``t_z = 1.5 m``: ``b = (1, -10 /m, -8)`` rises from 8 % at 0.55 m through half at 0.8 m to
-  88 % at 1.0 m, so the slave slows down before t_s and creeps to 0.5 m instead of coasting in
-  (its damper stops it in ``m_v v / b_v``, 1 cm at 0.04 m/s); ``c = (1, 4 /m, 12)`` is ~100 % at
-  t_z (continuous with the b-branch) and fades to half at 3 m and 2 % at 4 m: the target's
-  attractive area.
+- attraction ``k_a = 2.5 N`` (NOT equal to k_r, a deliberate departure from DESIGN.md's "default
+  equal"): the target is one cube (one point) and is not averaged, so k_a = 15 N would drive
+  the slave at ``k_a / b_v = 5 m/s``; 2.5 N gives 0.83 m/s, enough to cover the ~4 m of the
+  hands-off period (9.5 s) with the detour around the cylinder. With the paper's safety distance
+  ``t_s = 0.5 m`` and ``t_z = 3.5 m``: ``b = (1, -10 /m, -8)`` rises from 8 % at 0.55 m through
+  half at 0.8 m to 88 % at 1.0 m and is flat (the paper's "almost constant" pull) out to t_z, so
+  the slave slows down before t_s and creeps to 0.5 m instead of coasting in (its damper stops
+  it in ``m_v v / b_v``, 1 cm at 0.04 m/s; the low-level controller's acceleration feed-forward
+  keeps the coupling force from pushing it on); ``c = (1, 8 /m, 32)`` is 98 % at t_z
+  (continuous with the b-branch), half at 4.0 m and 2 % at 4.5 m: the target's attractive
+  area is a ball of about 4 m around it, so a vehicle hovering farther away is not pulled.
 """
 
 from dataclasses import dataclass, field
@@ -62,7 +65,7 @@ class VisionForceParams:
     repulsive_gain_N: float = 15.0
     # Attractive gain k_a, N (the paper's k_r of f_T; kept separate and smaller: the target
     # is one cube, not averaged like the obstacles; see the module docstring).
-    attractive_gain_N: float = 1.5
+    attractive_gain_N: float = 2.5
     # Threshold distance d_t under which an OBSTACLE cube repels, m.
     threshold_distance_m: float = 1.2
     # Repulsion sigmoid shape [a1, a2 (1/m), a3]: k_r / (1 + a1 exp(a2 |r| - a3)).
@@ -70,11 +73,11 @@ class VisionForceParams:
     # Safety distance t_s from the target inside which there is no attraction, m (paper: 50 cm).
     safety_distance_m: float = 0.5
     # Distance t_z splitting the two attractive branches, m.
-    attraction_split_distance_m: float = 1.5
+    attraction_split_distance_m: float = 3.5
     # Near attractive branch shape [b1, b2 (1/m), b3] (t_s < |r| < t_z).
     near_attractive_shape: list[float] = field(default_factory=lambda: [1.0, -10.0, -8.0])
     # Far attractive branch shape [c1, c2 (1/m), c3] (|r| >= t_z).
-    far_attractive_shape: list[float] = field(default_factory=lambda: [1.0, 4.0, 12.0])
+    far_attractive_shape: list[float] = field(default_factory=lambda: [1.0, 8.0, 32.0])
 
     def validate(self, prefix: str) -> None:
         """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""

@@ -29,14 +29,17 @@ def test_output_is_the_voxelised_room():
     # Hollow: the box's centre is FREE; a point on its face is OBSTACLE.
     states = occupancy.states_at([[0.0, -1.5, 1.0], [-0.39, -1.5, 1.0]])
     assert states.tolist() == [CubeState.FREE, CubeState.OBSTACLE]
-    # Cylinder (r = 0.3 m at [1.8, 0.6]): surface cubes at the radius, none on the axis.
-    assert occupancy.states_at([[1.8 + 0.29, 0.6, 1.2]])[0] == CubeState.OBSTACLE
-    assert occupancy.states_at([[1.8, 0.6, 1.2]])[0] == CubeState.FREE
+    # Cylinder (r = 0.3 m): surface cubes at the radius, none on the axis.
+    cx, cy, cz = scenario.obstacles[1].position_m
+    assert occupancy.states_at([[cx + 0.29, cy, cz]])[0] == CubeState.OBSTACLE
+    assert occupancy.states_at([[cx, cy, cz]])[0] == CubeState.FREE
     # The target's cube.
     assert counts[CubeState.TARGET] == 1
     np.testing.assert_allclose(
         occupancy.centers(CubeState.TARGET)[0], scenario.target.position_m, atol=0.05 * np.sqrt(3)
     )
+    # ... and the exact point, which the vision force attracts to.
+    np.testing.assert_allclose(occupancy.target_point(), scenario.target.position_m)
     # Constant: the same version at a later time.
     context.SetTime(10.0)
     assert source.GetOutputPort("map").Eval(context).version == occupancy.version

@@ -35,6 +35,10 @@ def test_step_hand_computed_and_port_powers():
     np.testing.assert_allclose(powers, expected, rtol=1e-12)
     ke1 = slave.GetOutputPort("kinetic_energy").Eval(c)[0]
     assert ke1 - ke0 == pytest.approx(h * powers.sum(), abs=1e-16)
+    # The acceleration feed-forward is the step's (v+ - v) / h = (F_a - b_v v_mid) / m_v.
+    a_v = slave.GetOutputPort("a_v").Eval(c)
+    np.testing.assert_allclose(a_v, (v1 - v0) / h, rtol=1e-9)
+    np.testing.assert_allclose(a_v, (F_a - b * v_mid) / m, rtol=1e-9)
 
 
 def test_optional_ports_default_to_free_unscaled_slave():

@@ -49,9 +49,33 @@ def test_field_from_map(kind):
     r = p - target
     d = np.linalg.norm(r)
     F_att = vf.GetOutputPort("F_attractive").Eval(c)
-    np.testing.assert_allclose(F_att, -sigmoid(d, 1.5, params.far_attractive_shape) * r / d)
+    assert params.safety_distance_m < d < params.attraction_split_distance_m  # the near branch
+    k_a = params.attractive_gain_N
+    np.testing.assert_allclose(F_att, -sigmoid(d, k_a, params.near_attractive_shape) * r / d)
     np.testing.assert_allclose(vf.GetOutputPort("F_V").Eval(c), F_rep + F_att)
     assert vf.GetOutputPort("n_obstacles_acting").Eval(c)[0] == 1.0
+
+
+def test_attracts_to_the_localised_target_point_not_the_cube_centre():
+    params = VisionForceParams()
+    vf = VisionForce(params=params)
+    c = vf.CreateDefaultContext()
+    m = OccupancyMap()
+    target = np.array([4.49, 0.7, 1.2])  # its cube's centre is (4.45, 0.75, 1.25)
+    m.set_target(target, np.zeros((0, 3)), np.zeros((0, 3)), 0.0)
+    np.testing.assert_allclose(m.target_point(), target)
+    vf.GetInputPort("map").FixValue(c, AbstractValue.Make(m))
+    p = target + [-2.0, 0.0, 0.0]
+    vf.GetInputPort("p_WR").FixValue(c, p)
+    _step(vf, c)
+    F_att = vf.GetOutputPort("F_attractive").Eval(c)
+    # Exactly along +x, towards the point (the cube centre would tilt it by ~2 deg).
+    expected = sigmoid(2.0, params.attractive_gain_N, params.near_attractive_shape)
+    np.testing.assert_allclose(F_att, [expected, 0.0, 0.0], atol=1e-12)
+    # A copy keeps the point; clearing the target drops it.
+    np.testing.assert_allclose(m.copy().target_point(), target)
+    m.clear_target()
+    assert m.target_point() is None
 
 
 def test_unconnected_map_is_empty():

@@ -99,34 +99,52 @@ def read_rgb(png: str | Path) -> np.ndarray:
     return bgr[:, :, ::-1].copy()
 
 
+def hue_deg(rgb) -> np.ndarray:
+    """HSV hue in degrees [0, 360) of RGB values (..., 3) in 0-255 (0 for greys)."""
+    rgb = np.asarray(rgb, dtype=float) / 255.0
+    high = rgb.max(axis=-1)
+    chroma = high - rgb.min(axis=-1)
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    safe = np.where(chroma > 0, chroma, 1.0)
+    hue = np.select(
+        [chroma == 0, high == r, high == g],
+        [0.0, ((g - b) / safe) % 6.0, (b - r) / safe + 2.0],
+        (r - g) / safe + 4.0,
+    )
+    return 60.0 * hue
+
+
 def hue_mask(
     rgb: np.ndarray,
-    hue_deg: float,
+    hue: float,
     *,
-    tolerance_deg: float = 12.0,
-    min_saturation: float = 0.55,
-    min_value: float = 0.25,
+    tolerance_deg: float = 8.0,
+    min_saturation: float = 0.4,
+    min_value: float = 0.2,
 ) -> np.ndarray:
-    """Pixels (H, W) bool of ``rgb`` whose HSV hue is within ``tolerance_deg`` of ``hue_deg``
-    and that are saturated and bright enough to be a drawn colour (not a grey or a shadow)."""
-    rgb = np.asarray(rgb, dtype=float) / 255.0
-    high = rgb.max(axis=2)
-    low = rgb.min(axis=2)
-    chroma = high - low
-    with np.errstate(divide="ignore", invalid="ignore"):
-        saturation = np.where(high > 0, chroma / high, 0.0)
-        r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
-        safe = np.where(chroma > 0, chroma, 1.0)
-        hue = np.select(
-            [high == r, high == g],
-            [((g - b) / safe) % 6.0, (b - r) / safe + 2.0],
-            (r - g) / safe + 4.0,
-        )
-    hue = 60.0 * hue
-    distance = np.abs((hue - hue_deg + 180.0) % 360.0 - 180.0)
-    return (
-        (chroma > 0)
-        & (distance <= tolerance_deg)
-        & (saturation >= min_saturation)
-        & (high >= min_value)
-    )
+    """Pixels (H, W) bool of ``rgb`` (H, W, 3) uint8 of hue ``hue`` (deg) within
+    ``tolerance_deg``, saturated and bright enough to be a drawn colour.
+
+    Hue is what survives the browser's distance fog (a mix with grey keeps the hue and lowers
+    the saturation) and the shading of points: compare with a reference colour's
+    :func:`hue_deg`, not with RGB values."""
+    rgb = np.asarray(rgb)
+    value = rgb.max(axis=-1) / 255.0
+    chroma = (rgb.max(axis=-1).astype(float) - rgb.min(axis=-1)) / 255.0
+    saturation = np.where(value > 0, chroma / np.maximum(value, 1e-12), 0.0)
+    distance = np.abs((hue_deg(rgb) - hue + 180.0) % 360.0 - 180.0)
+    return (distance <= tolerance_deg) & (saturation >= min_saturation) & (value >= min_value)
+
+
+def dominant_colour(rgb: np.ndarray, region=None, *, min_chroma: int = 60) -> np.ndarray:
+    """The most frequent saturated colour (max - min channel >= ``min_chroma``) of ``rgb``
+    within the bool mask ``region`` (default: everywhere), as 3 uint8; ValueError if none."""
+    rgb = np.asarray(rgb)
+    pixels = rgb.reshape(-1, 3) if region is None else rgb[np.asarray(region, bool)]
+    pixels = pixels.astype(int)
+    chroma = pixels.max(axis=1) - pixels.min(axis=1)
+    pixels = pixels[chroma >= min_chroma]
+    if len(pixels) == 0:
+        raise ValueError("no saturated pixel in the region")
+    values, counts = np.unique(pixels, axis=0, return_counts=True)
+    return values[np.argmax(counts)].astype(np.uint8)

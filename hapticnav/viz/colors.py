@@ -15,7 +15,10 @@ TARGET        (0.05, 0.85, 0.05, 1.0) 120       points of 3 x the cube edge (one
                                                 visible from across the room)
 ============  ======================  ========  ===============================================
 
-FREE cubes are not stored and not drawn.
+FREE cubes are not stored and not drawn. The browser renders a point cloud's colour through its
+own colour pipeline (tone mapping: the TARGET green comes out about (97, 173, 63) on screen), so
+a screenshot test compares with the colours of a reference page drawn the same way
+(``tests/viz/test_run_artifacts.py``), not with these numbers.
 """
 
 from hapticnav.perception.occupancy import CubeState
@@ -36,18 +39,12 @@ CUBE_STATE_POINT_SCALE: dict[CubeState, float] = {
     CubeState.TARGET: 3.0,
 }
 
-#: Hue (deg, HSV) of each drawn state's colour, what a screenshot test looks for.
-CUBE_STATE_HUE_DEG: dict[CubeState, float] = {
-    CubeState.OCCUPIED: 45.0,
-    CubeState.OBSTACLE: 0.0,
-    CubeState.IGNORED: 240.0,
-    CubeState.TARGET: 120.0,
-}
-
 #: RGBA of the other scene elements.
-GHOST_RGBA = (1.0, 0.35, 0.35, 0.3)  # the virtual slave: a translucent vehicle-sized box
+# The virtual slave: a translucent vehicle-sized box and its trajectory, pink (not the red of
+# OBSTACLE cubes).
+GHOST_RGBA = (0.95, 0.40, 0.85, 0.35)
 VEHICLE_TRAIL_RGBA = (0.10, 0.30, 0.95, 1.0)  # the flown trajectory (blue, as in the plots)
-SLAVE_TRAIL_RGBA = (0.90, 0.20, 0.20, 1.0)  # the virtual slave's trajectory (red)
+SLAVE_TRAIL_RGBA = (0.95, 0.40, 0.85, 1.0)
 FRUSTUM_RGBA = (0.95, 0.85, 0.10, 1.0)  # the camera's field of view (yellow lines)
 TARGET_ESTIMATE_RGBA = (0.0, 0.55, 0.0, 0.6)  # the perception's target estimate (sphere)
 #: Force arrows: the total vision force, its repulsive and attractive terms, the feedback

@@ -38,7 +38,7 @@ from pydrake.geometry import (
     Role,
     Sphere,
 )
-from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.perception import PointCloud
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
@@ -278,14 +278,7 @@ class MeshcatScene(LeafSystem):
             centers = np.asarray(occupancy.centers(state), float).reshape(-1, 3)
             if len(centers) == 0:
                 continue
-            cloud = PointCloud(len(centers))
-            cloud.mutable_xyzs()[:] = centers.T
-            m.SetObject(
-                f"{path}/{state.name}",
-                cloud,
-                point_size=colors.CUBE_STATE_POINT_SCALE[state] * self._cube_size,
-                rgba=_rgba(colors.CUBE_STATE_RGBA[state]),
-            )
+            set_cube_cloud(m, f"{path}/{state.name}", centers, state, self._cube_size)
         # Hidden before its time, shown from now on; the previous snapshot hidden from now on.
         m.SetProperty(path, "visible", False, 0.0)
         m.SetProperty(path, "visible", True, t)
@@ -312,6 +305,20 @@ class MeshcatScene(LeafSystem):
             self._meshcat.SetProperty(path, "visible", True, t)
             self._pieces[name] += 1
             self._trail_sent[name] = count
+
+
+def set_cube_cloud(meshcat, path: str, centers, state: CubeState, cube_size_m: float) -> None:
+    """Draws the cube centres (N, 3) m of one state as ONE point cloud at ``path``, in the
+    state's colour and point size (:mod:`hapticnav.viz.colors`)."""
+    centers = np.asarray(centers, float).reshape(-1, 3)
+    cloud = PointCloud(len(centers))
+    cloud.mutable_xyzs()[:] = centers.T
+    meshcat.SetObject(
+        path,
+        cloud,
+        point_size=colors.CUBE_STATE_POINT_SCALE[state] * cube_size_m,
+        rgba=_rgba(colors.CUBE_STATE_RGBA[state]),
+    )
 
 
 def _optional_port(builder: DiagramBuilder, system_name: str, port_name: str):
@@ -406,4 +413,4 @@ def AddMeshcatScene(
     return scene
 
 
-__all__ = ["AddMeshcatScene", "MeshcatScene", "ROOT", "RollPitchYaw"]
+__all__ = ["AddMeshcatScene", "MeshcatScene", "ROOT", "set_cube_cloud"]

@@ -64,3 +64,16 @@ class RunViewer:
         path.write_text(self.meshcat.StaticHtml())
         self.seconds = time.perf_counter() - start
         return path
+
+
+def embedded_commands(html: str) -> bytes:
+    """The Meshcat commands a saved page replays (its base64 ``data:`` payloads, decoded and
+    concatenated; msgpack, so object paths appear as plain bytes). Used to check a page holds
+    the scene without a browser."""
+    import base64
+    import re
+
+    payloads = re.findall(
+        r'fetch\("data:application/octet-binary;base64,([A-Za-z0-9+/=]*)"\)', html
+    )
+    return b"".join(base64.b64decode(p) for p in payloads)

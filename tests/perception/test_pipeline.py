@@ -58,7 +58,11 @@ def test_pipeline_maps_the_wall_and_localises_the_target(sequence):
     precision, _ = map_precision_recall(pipeline.map, surface_cubes(wall_points, 0.1))
     assert precision > 0.97
     # The target: identified, localised within 3 cm, its cube TARGET, rays IGNORED.
-    assert sum(d.target_detected for d in diagnostics) > 30
+    # The detector runs on every 3rd frame (target_every_n_frames) and finds the target in
+    # most of them.
+    tried = [d for d in diagnostics if d.ms_target > 0]
+    assert len(tried) == 25
+    assert sum(d.target_detected for d in tried) > 10
     assert pipeline.target_estimate is not None
     assert np.linalg.norm(pipeline.target_estimate - LOGO_CENTRE_W) < 0.03
     assert counts[CubeState.TARGET] == 1 and counts[CubeState.IGNORED] > 20
@@ -87,3 +91,25 @@ def test_pipeline_hovering_adds_no_counts_and_handles_textureless(sequence):
         pipeline.process(10.0, image_last[:10], X_last)
     with pytest.raises(ValueError, match="X_WC"):
         pipeline.process(10.0, image_last, np.zeros((4, 4)))
+
+
+def test_target_search_is_skipped_while_the_localised_target_is_out_of_view(sequence):
+    intrinsics, logo, frames = sequence
+    params = PerceptionParams(target_every_n_frames=1)
+    pipeline = PerceptionPipeline(intrinsics, params, target_image=logo)
+    t, image, X_WC = frames[10]
+    p_WC = X_WC[:3, 3]
+    away = look_at(p_WC, p_WC - np.array([1.0, 0.0, 0.0]))  # the wall and target behind
+    # Not localised yet: every frame is searched, even one that cannot see the target.
+    assert pipeline.process(t, image, away).ms_target > 0
+    pipeline.target_estimate = LOGO_CENTRE_W.copy()
+    assert pipeline.process(t + 0.1, image, away).ms_target == 0
+    # In view again (the estimate projects into the image): searched and found.
+    diag = pipeline.process(t + 0.2, image, X_WC)
+    assert diag.ms_target > 0 and diag.target_detected
+    # margin inf: always searched.
+    always = PerceptionPipeline(
+        intrinsics, PerceptionParams(target_view_margin=float("inf")), target_image=logo
+    )
+    always.target_estimate = LOGO_CENTRE_W.copy()
+    assert always.process(t, image, away).ms_target > 0

@@ -214,8 +214,12 @@ class ScriptedReferenceParams:
     # hapticnav.trajectory.ScriptedSpiral). The spiral uses wait_s, takeoff_s, altitude_m and
     # the spiral_* fields.
     path: str = "loop"
-    # Length of the closed spiral, m (paper, Fig. 2: 11.3 m).
+    # Length of the closed path from the start pose back to it, m (paper, Fig. 2: 11.3 m):
+    # take-off + spiral + landing with spiral_land, else the spiral from the hover point.
     spiral_length_m: float = 11.3
+    # Land back on the start position after the spiral (start pose = end pose), else hover
+    # at the hover point (the spiral's start and end).
+    spiral_land: bool = True
     # Number of turns of the spiral.
     spiral_turns: float = 2.0
     # Climb of the spiral at its middle, m.
@@ -445,7 +449,12 @@ class Scenario:
         check_positive("scripted_reference.loop_speed_m_per_s", r.loop_speed_m_per_s)
         check_range("scripted_reference.loop_ramp_fraction", r.loop_ramp_fraction, 0.0, 0.5)
         check_choice("scripted_reference.path", r.path, ("loop", "spiral"))
-        check_positive("scripted_reference.spiral_length_m", r.spiral_length_m)
+        climb = abs(r.altitude_m - self.vehicle.initial_position_m[2]) if r.spiral_land else 0.0
+        if not r.spiral_length_m > 2.0 * climb:
+            raise ConfigError(
+                f"scripted_reference.spiral_length_m: got {r.spiral_length_m!r}; allowed: a "
+                f"length > take-off + landing ({2.0 * climb:.3f} m)"
+            )
         check_positive("scripted_reference.spiral_turns", r.spiral_turns)
         check_nonnegative("scripted_reference.spiral_height_m", r.spiral_height_m)
         check_positive("scripted_reference.spiral_duration_s", r.spiral_duration_s)

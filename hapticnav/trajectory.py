@@ -123,14 +123,17 @@ class ScriptedLoop:
 class ScriptedSpiral:
     """The closed spiral-like path of the paper's Fig. 2 benchmark (start pose = end pose).
 
-    Take-off from ``start`` straight up to ``altitude`` (the hover point A), then one closed
-    spiral from A back to A, then hover at A. The spiral, for ``s`` in [0, 1]::
+    Take-off from ``start`` straight up to ``altitude`` (the hover point A), one closed spiral
+    from A back to A, then (``land``) straight down back to ``start`` in ``takeoff_s`` and
+    hold there, or hover at A. The spiral, for ``s`` in [0, 1]::
 
         r(s) = R sin(pi s)      theta(s) = 2 pi turns s
         p(s) = A + [r cos theta, r sin theta, height sin(pi s)]
 
     winds out and back in (``turns`` turns) while climbing by ``height`` and descending again;
-    ``R`` is solved so that the spiral's length is ``length_m`` (paper, Fig. 2: 11.3 m).
+    ``R`` is solved so that the closed path from the start pose back to it is ``length_m``
+    long (paper, Fig. 2: 11.3 m): with ``land`` that is take-off + spiral + landing, else the
+    spiral alone (A is then the start and end pose).
     ``s`` follows a minimum-jerk profile in time over ``duration_s`` (zero velocity and
     acceleration at both ends). The yaw is held by the controller: the forward camera keeps
     looking along +x.
@@ -140,7 +143,8 @@ class ScriptedSpiral:
         wait_s: time on the ground before take-off, s.
         takeoff_s: take-off duration, s.
         altitude_m: altitude of A, m.
-        length_m: length of the closed spiral, m.
+        length_m: length of the closed path, m (see above).
+        land: land back on ``start`` after the spiral (the start pose is the end pose).
         turns: number of turns.
         height_m: climb of the spiral at its middle, m.
         duration_s: duration of the spiral, s.
@@ -157,22 +161,33 @@ class ScriptedSpiral:
         turns: float = 2.0,
         height_m: float = 0.4,
         duration_s: float = 40.0,
+        land: bool = True,
     ):
         self.start = np.asarray(start_m, dtype=float)
         self.A = np.array([self.start[0], self.start[1], altitude_m])
         self.turns, self.height = float(turns), float(height_m)
         self.wait_s, self.takeoff_s, self.duration_s = wait_s, takeoff_s, duration_s
+        self.land = bool(land)
         self.times = [wait_s, wait_s + takeoff_s, wait_s + takeoff_s + duration_s]
+        if self.land:
+            self.times.append(self.times[-1] + takeoff_s)
+        climb = float(np.linalg.norm(self.A - self.start)) if self.land else 0.0
+        spiral_length = length_m - 2.0 * climb
+        if spiral_length <= 0.0:
+            raise ValueError(
+                f"length_m ({length_m} m) must exceed take-off + landing ({2 * climb:.3f} m)"
+            )
         # Solve R for the length (the length grows monotonically with R).
         lo, hi = 0.0, max(length_m, 1.0)
         for _ in range(60):
             mid = 0.5 * (lo + hi)
-            if self._length(mid) < length_m:
+            if self._length(mid) < spiral_length:
                 lo = mid
             else:
                 hi = mid
         self.radius_m = 0.5 * (lo + hi)
-        self.length_m = self._length(self.radius_m)
+        #: Length of the closed path (take-off + spiral + landing, or the spiral), m.
+        self.length_m = self._length(self.radius_m) + 2.0 * climb
 
     def _spiral(self, s, radius):
         s = np.asarray(s, dtype=float)
@@ -188,7 +203,7 @@ class ScriptedSpiral:
 
     @property
     def end_time_s(self) -> float:
-        """Time at which the spiral ends (back at A)."""
+        """Time at which the path ends (landed on the start, or back at A)."""
         return self.times[-1]
 
     def position(self, t: float) -> np.ndarray:
@@ -201,7 +216,11 @@ class ScriptedSpiral:
         if t <= T[2]:
             s = _min_jerk((t - T[1]) / self.duration_s)
             return self.A + self._spiral(s, self.radius_m)
-        return self.A.copy()
+        if not self.land:
+            return self.A.copy()
+        if t <= T[3]:
+            return self.A + _min_jerk((t - T[2]) / self.takeoff_s) * (self.start - self.A)
+        return self.start.copy()
 
     def evaluate(self, t: float, h: float = 1e-4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(position m, velocity m/s, acceleration m/s^2) at time t."""

@@ -3,21 +3,23 @@
 # by the monocular visual odometry fused with the IMU in the EKF; the final residual position
 # error is the figure of merit (paper: 2.8 cm). Run: hapticnav simulate scenarios/spiral.yaml
 # (or benchmarks/bench_odometry_spiral.py for several seeds).
-duration_s: 53.0
+duration_s: 52.0
 random_seed: 0
 reference_source: scripted
 map_source: ground_truth
 scripted_reference:
   path: spiral
   # 2 s on the floor (the VO sees a static image: the EKF learns the IMU biases), 4 s take-off
-  # straight up to the hover point A at 1.2 m, the 45 s spiral from A back to A, 2 s hover.
+  # straight up to the hover point at 1.2 m, the 40 s spiral back to it, 4 s landing on the
+  # start position, 2 s on the floor. Take-off + spiral + landing: the closed 11.3 m path.
   wait_s: 2.0
   takeoff_s: 4.0
   altitude_m: 1.2
   spiral_length_m: 11.3
+  spiral_land: true
   spiral_turns: 2.0
   spiral_height_m: 0.4
-  spiral_duration_s: 45.0
+  spiral_duration_s: 40.0
 room:
   size_m: [9.0, 7.0, 3.0]
 # The default room's two obstacles plus two textured crates, all in front of the forward camera
@@ -38,14 +40,14 @@ obstacles:
     color_rgba: [0.2, 0.55, 0.85, 1.0]
   - name: crate_left
     shape: box
-    size_m: [0.8, 0.8, 1.4]
-    position_m: [0.8, 1.7, 0.7]
+    size_m: [0.8, 0.8, 2.2]
+    position_m: [0.8, 1.7, 1.1]
     texture: package://hapticnav/models/textures/box_obstacle.png
     color_rgba: [0.6, 0.6, 0.2, 1.0]
   - name: crate_far
     shape: box
-    size_m: [0.6, 1.2, 1.6]
-    position_m: [3.0, -0.7, 0.8]
+    size_m: [0.6, 1.2, 2.2]
+    position_m: [3.0, -0.7, 1.1]
     texture: package://hapticnav/models/textures/box_obstacle.png
     color_rgba: [0.5, 0.3, 0.6, 1.0]
 target:

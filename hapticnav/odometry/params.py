@@ -141,8 +141,9 @@ class VisualOdometryParams:
     # Initialisation: the second keyframe is taken once the EKF's IMU-propagated position
     # moved this far from the first one, m (sets the metric scale of the map).
     init_baseline_m: float = 0.15
-    # Before the map exists, median image motion of the tracked corners below this means the
-    # camera has not moved: the first keyframe's pose is reported as the measurement, px.
+    # Before the map exists, a median image motion of the tracked corners below this, once the
+    # best pure rotation is taken out, means the camera has not translated: the first
+    # keyframe's position (with that rotation) is reported as the measurement, px.
     static_threshold_px: float = 0.5
     # Stds reported with a static frame's pose: the image has moved by less than the static
     # threshold (0.5 px ~ 1 mrad at f = 528 px; ~1 mm at 1 m), m and deg.

@@ -8,9 +8,10 @@ version of that idea with the perception package's building blocks:
   EKF's estimate (the known start pose at t = 0). Its Shi-Tomasi corners
   (:func:`hapticnav.perception.keyframes.detect_corners`) are tracked frame to frame by
   pyramidal LK with a forward-backward check. While their median image motion stays below
-  ``static_threshold_px`` the camera has not moved, and keyframe 0's pose is the measurement
-  ("static"). Once the EKF's IMU-propagated position moved ``init_baseline_m`` from keyframe 0,
-  the essential matrix (USAC MAGSAC++) and ``cv2.recoverPose`` give the rotation and the
+  ``static_threshold_px`` after the best pure rotation is taken out (Kabsch on the bearing
+  vectors), the camera has not translated: keyframe 0's position with that rotation is the
+  measurement ("static"; a vehicle rocking on the floor only rotates). Once the EKF's
+  IMU-propagated position moved ``init_baseline_m`` from keyframe 0, the essential matrix (USAC MAGSAC++) and ``cv2.recoverPose`` give the rotation and the
   direction of the translation; its length is the EKF's displacement (the metric scale). The
   tracked corners are triangulated (:func:`hapticnav.perception.triangulation.triangulate_rays`,
   :func:`~hapticnav.perception.triangulation.filter_points`) into the first map points.
@@ -70,6 +71,10 @@ MAX_JUMP_RAD = math.radians(20.0)
 REFIND_KEYFRAMES = 3
 #: Depth assumed for LK predictions before the map has points, m.
 DEFAULT_DEPTH_M = 3.0
+#: Keyframes searched (newest first) for the partner of a new keyframe.
+PARTNER_SEARCH = 12
+#: A keyframe taken for too few tracks needs at least this distance to the nearest one, m.
+MIN_KEYFRAME_SPACING_M = 0.05
 
 
 @dataclass
@@ -265,9 +270,12 @@ class MonocularVO:
         if n < 2 * p.min_inliers:
             self.reset()  # too few corners survived: start again from the next frame
             return VoFrameResult(t, "initialising", n_tracked=n)
-        motion = float(np.median(np.linalg.norm(self._init_uv - self._init_uv0, axis=1)))
-        if motion < p.static_threshold_px:
-            return VoFrameResult(t, "static", X_WC=kf0.X_WC.copy(), n_tracked=n, static=True)
+        R_C1C0, residual = self._rotation_only(self._init_uv0, self._init_uv)
+        if residual < p.static_threshold_px:
+            # No translation: the camera only rotated (a vehicle rocking on the floor).
+            X_WC = kf0.X_WC.copy()
+            X_WC[:3, :3] = kf0.X_WC[:3, :3] @ R_C1C0.T
+            return VoFrameResult(t, "static", X_WC=X_WC, n_tracked=n, static=True)
         baseline = float(np.linalg.norm(X_prior[:3, 3] - kf0.X_WC[:3, 3]))
         if baseline < p.init_baseline_m:
             return VoFrameResult(t, "initialising", n_tracked=n)
@@ -327,6 +335,19 @@ class MonocularVO:
             new_keyframe=True,
             n_new_points=len(pts),
         )
+
+    def _rotation_only(self, uv0, uv1):
+        """Best pure rotation ``R_C1C0`` between two views of the same corners (Kabsch on
+        the bearing vectors) and the median pixel residual of that model."""
+        b0 = np.column_stack((self.intrinsics.normalize(uv0), np.ones(len(uv0))))
+        b1 = np.column_stack((self.intrinsics.normalize(uv1), np.ones(len(uv1))))
+        b0 /= np.linalg.norm(b0, axis=1, keepdims=True)
+        b1 /= np.linalg.norm(b1, axis=1, keepdims=True)
+        U, _, Vt = np.linalg.svd(b0.T @ b1)
+        D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+        R = Vt.T @ D @ U.T
+        predicted = self.intrinsics.project(b0 @ R.T)
+        return R, float(np.median(np.linalg.norm(predicted - uv1, axis=1)))
 
     def _lost(self, t, n_tracked=0, n_refound=0, n_inliers=0) -> VoFrameResult:
         self.n_lost += 1
@@ -398,7 +419,8 @@ class MonocularVO:
         )
         # 4. A new keyframe (and new map points) when far from all keyframes or few tracks.
         dist = min(np.linalg.norm(kf.X_WC[:3, 3] - X_WC[:3, 3]) for kf in self.keyframes)
-        if dist > p.keyframe_baseline_m or len(inl) < p.keyframe_min_tracked:
+        few = len(inl) < p.keyframe_min_tracked and dist > MIN_KEYFRAME_SPACING_M
+        if dist > p.keyframe_baseline_m or few:
             result.new_keyframe = True
             result.n_new_points = self._add_keyframe(t, gray, X_WC)
         return result
@@ -439,10 +461,16 @@ class MonocularVO:
 
     def _add_keyframe(self, t, gray, X_WC) -> int:
         p = self.params
-        partner = self.keyframes[-1]
-        if np.linalg.norm(partner.X_WC[:3, 3] - X_WC[:3, 3]) < 0.5 * p.keyframe_baseline_m:
-            if len(self.keyframes) >= 2:
-                partner = self.keyframes[-2]
+        # Partner: the newest keyframe at least half the keyframe baseline away (enough
+        # parallax to triangulate), else the farthest of the last few.
+        partner = None
+        recent = self.keyframes[-PARTNER_SEARCH:]
+        for kf in reversed(recent):
+            if np.linalg.norm(kf.X_WC[:3, 3] - X_WC[:3, 3]) >= 0.5 * p.keyframe_baseline_m:
+                partner = kf
+                break
+        if partner is None:
+            partner = max(recent, key=lambda kf: np.linalg.norm(kf.X_WC[:3, 3] - X_WC[:3, 3]))
         self.keyframes.append(_Kf(t, gray, X_WC.copy()))
         k_new = len(self.keyframes) - 1
         corners = self._detect(gray, exclude_uv=self.track_uv)

@@ -10,7 +10,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 
-from hapticnav.odometry.ekf import ACCEPTED, EkfNoise, ErrorStateEkf, NominalState
+from hapticnav.odometry.ekf import EkfNoise, ErrorStateEkf, NominalState
 from hapticnav.odometry.params import ImuParams, OdometryParams
 from hapticnav.odometry.rotation import quat_from_rotvec
 
@@ -268,8 +268,3 @@ class Odometry(LeafSystem):
 
     def _calc_diagnostics(self, context, output):
         output.set_value(self._xd(context)[29:])
-
-
-def accepted(status: str) -> bool:
-    """True for an accepted correction status."""
-    return status == ACCEPTED

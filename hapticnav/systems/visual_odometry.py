@@ -1,4 +1,5 @@
-"""The ``visual_odometry`` pose source: the Drake wrapper of :class:`hapticnav.odometry.vo.MonocularVO`."""
+"""The ``visual_odometry`` pose source: the Drake wrapper of the monocular VO
+(:class:`hapticnav.odometry.vo.MonocularVO`)."""
 
 from __future__ import annotations
 

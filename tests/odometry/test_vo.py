@@ -81,7 +81,10 @@ def test_vo_poses_match_the_known_poses_within_the_bound(planes):
                 )
             )
         if r.status == "static":
-            assert np.allclose(r.X_WC, vo.keyframes[0].X_WC)
+            # The first keyframe's pose (the camera did not move: no rotation either).
+            assert np.allclose(r.X_WC, vo.keyframes[0].X_WC, atol=1e-4), (
+                r.X_WC - vo.keyframes[0].X_WC
+            )
     assert statuses[:6] == ["static"] * 6
     assert "initialised" in statuses and statuses[-1] == "tracking"
     assert vo.n_initialisations == 1 and vo.n_lost == 0

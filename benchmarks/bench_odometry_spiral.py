@@ -1,0 +1,78 @@
+"""The paper's Fig. 2 benchmark: the closed 11.3 m spiral with the monocular VO + IMU EKF.
+
+For each seed (the IMU's noise and bias walk, the scenario's ``random_seed``) it runs
+``scenarios/spiral.yaml`` (visual_odometry pose source, the controller flying on the
+estimate, default IMU noise) and prints the final residual position error against the paper's
+2.8 cm, the ATE, the VO's (re)initialisations and losses, and the wall time. Each run folder
+(logs, ``metrics.json``, ``trajectory_*.tum``, the Fig. 2-style ``odometry.png``) is kept under
+``--out``. Also runs the same path with the mocap pose source for comparison (``--mocap``).
+
+Run: python benchmarks/bench_odometry_spiral.py [--seeds 0 1 2] [--out /tmp/bench_spiral]
+[--set field=value ...]. One run is ~53 simulated s with 752 x 480 images at 30 Hz: several
+minutes of wall time on 2 shared cores.
+"""
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from hapticnav.run import run
+from hapticnav.scenario import PACKAGE_ROOT, load_scenario
+
+PAPER_FINAL_ERROR_M = 0.028
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--out", default="/tmp/bench_odometry_spiral")
+    parser.add_argument("--mocap", action="store_true", help="also run with the mocap source")
+    parser.add_argument("--set", dest="overrides", action="append", default=[])
+    args = parser.parse_args()
+    scenario_file = PACKAGE_ROOT / "scenarios" / "spiral.yaml"
+    rows = []
+    sources = ["visual_odometry"] + (["mocap"] if args.mocap else [])
+    for source in sources:
+        for seed in args.seeds:
+            overrides = [f"random_seed={seed}", f"odometry.pose_source={source}", *args.overrides]
+            scenario = load_scenario(scenario_file, overrides=overrides)
+            out = Path(args.out) / f"{source}_seed{seed}"
+            start = time.perf_counter()
+            result = run(scenario, out_dir=out, progress=False)
+            m = result.metrics
+            row = {
+                "source": source,
+                "seed": seed,
+                "final_error_m": m.get("odometry_final_error_m"),
+                "ate_m": m.get("odometry_ate_m"),
+                "max_error_m": m.get("odometry_max_error_m"),
+                "vo_initialisations": m.get("vo_initialisations", 0),
+                "vo_reinitialisations": m.get("vo_reinitialisations", 0),
+                "vo_tracking_lost": m.get("vo_tracking_lost", 0),
+                "wall_s": time.perf_counter() - start,
+                "out": str(out),
+            }
+            rows.append(row)
+            verdict = "meets" if row["final_error_m"] <= PAPER_FINAL_ERROR_M else "MISSES"
+            print(
+                f"{source:16s} seed {seed}: final error {100 * row['final_error_m']:.2f} cm "
+                f"(paper 2.8 cm; {verdict}"
+                f"), ATE {100 * row['ate_m']:.2f} cm, max {100 * row['max_error_m']:.2f} cm, "
+                f"VO inits {row['vo_initialisations']} (re-inits {row['vo_reinitialisations']}, "
+                f"lost {row['vo_tracking_lost']}), wall {row['wall_s']:.0f} s",
+                flush=True,
+            )
+    print("\nsource           seed  final [cm]  ATE [cm]  re-inits  paper 2.8 cm")
+    for r in rows:
+        ok = "yes" if r["final_error_m"] <= PAPER_FINAL_ERROR_M else "no"
+        print(
+            f"{r['source']:16s} {r['seed']:4d}  {100 * r['final_error_m']:10.2f}  "
+            f"{100 * r['ate_m']:8.2f}  {r['vo_reinitialisations']:8d}  {ok}"
+        )
+    Path(args.out).mkdir(parents=True, exist_ok=True)
+    (Path(args.out) / "summary.json").write_text(json.dumps(rows, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()

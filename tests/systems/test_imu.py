@@ -1,0 +1,92 @@
+"""The IMU: Drake's ideal sensors on the flying vehicle, and our noise model's statistics."""
+
+import math
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
+
+from hapticnav.builder import build_diagram
+from hapticnav.odometry.params import ImuParams
+from hapticnav.odometry.rotation import quat_to_rotation
+from hapticnav.run import collect_logs
+from hapticnav.scenario import load_scenario
+from hapticnav.systems.imu import ImuNoise
+
+
+def test_noise_model_has_the_documented_white_noise_and_bias_random_walk():
+    params = ImuParams()
+    builder = DiagramBuilder()
+    f_true, w_true = np.array([0.1, -0.2, 9.81]), np.array([0.01, 0.02, -0.03])
+    imu = builder.AddSystem(ImuNoise(params=params, seed=3))
+    for port, value in (("specific_force_ideal", f_true), ("angular_rate_ideal", w_true)):
+        src = builder.AddSystem(ConstantVectorSource(value))
+        builder.Connect(src.get_output_port(), imu.GetInputPort(port))
+    period = 1.0 / params.rate_hz
+    meas = LogVectorOutput(imu.GetOutputPort("imu_measurement"), builder, publish_period=period)
+    bias = LogVectorOutput(imu.GetOutputPort("bias"), builder, publish_period=period)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    simulator.Initialize()
+    simulator.AdvanceTo(20.0)
+    ctx = simulator.get_context()
+    y = meas.FindLog(ctx).data().T[1:]
+    b = bias.FindLog(ctx).data().T[1:]
+    white = y - np.r_[f_true, w_true] - b
+    expected_white = np.r_[
+        np.full(3, params.accel_noise_density), np.full(3, params.gyro_noise_density)
+    ] * math.sqrt(params.rate_hz)
+    assert np.allclose(white.std(axis=0), expected_white, rtol=0.05)
+    assert np.all(np.abs(white.mean(axis=0)) < 4 * expected_white / math.sqrt(len(white)))
+    steps = np.diff(b, axis=0)
+    expected_step = np.r_[
+        np.full(3, params.accel_bias_random_walk), np.full(3, params.gyro_bias_random_walk)
+    ] / math.sqrt(params.rate_hz)
+    assert np.allclose(steps.std(axis=0), expected_step, rtol=0.05)
+    assert np.allclose(
+        b[0],
+        np.r_[params.accel_initial_bias_m_per_s2, params.gyro_initial_bias_rad_per_s],
+        atol=5 * expected_step.max(),
+    )
+    # Same seed, same noise: reproducible runs.
+    simulator2 = Simulator(diagram)
+    simulator2.Initialize()
+    simulator2.AdvanceTo(0.1)
+    y2 = meas.FindLog(simulator2.get_context()).data().T[1:]
+    assert np.allclose(y2, y[: len(y2)])
+
+
+def test_ideal_sensors_measure_the_flying_vehicles_specific_force_and_rate():
+    scenario = load_scenario(
+        overrides=[
+            "reference_source=scripted",
+            "duration_s=4.0",
+            "scripted_reference.wait_s=0.5",
+            "scripted_reference.takeoff_s=2.5",
+            "logging.rate_hz=500",
+            "odometry.feedback=ground_truth",
+        ]
+    )
+    built = build_diagram(scenario)
+    simulator = Simulator(built.diagram)
+    simulator.Initialize()
+    simulator.AdvanceTo(scenario.duration_s)
+    logs = collect_logs(built, simulator.get_context())
+    x = logs["plant.vehicle_state"]
+    t = logs["plant.vehicle_state.time"]
+    meas = logs["imu.imu_measurement"]
+    bias = logs["imu.bias"]
+    ideal = meas - bias  # plus white noise only
+    # Specific force from the plant's velocity (central differences), in B.
+    dt = np.diff(t).mean()
+    a_W = (x[2:, 10:13] - x[:-2, 10:13]) / (2 * dt)
+    f_B = np.array(
+        [quat_to_rotation(q).T @ (a + [0, 0, 9.81]) for q, a in zip(x[1:-1, 0:4], a_W, strict=True)]
+    )
+    flying = (t[1:-1] > 0.8) & (t[1:-1] < 3.8)
+    err = ideal[1:-1][flying, :3] - f_B[flying]
+    assert np.sqrt(np.mean(err**2)) < 0.15  # m/s^2; white noise alone is 0.045
+    assert abs(np.mean(ideal[1:-1][flying, 2]) - 9.81) < 0.3  # climbing: near 1 g
+    w_B = np.array([quat_to_rotation(q).T @ w for q, w in zip(x[:, 0:4], x[:, 7:10], strict=True)])
+    assert np.sqrt(np.mean((ideal[:, 3:] - w_B) ** 2)) < 0.01  # rad/s; white noise is 0.004

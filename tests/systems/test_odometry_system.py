@@ -1,0 +1,140 @@
+"""The odometry EKF in the diagram: mocap flight ATE, latency, bypass, bad pose input."""
+
+import math
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from hapticnav.builder import build_diagram
+from hapticnav.odometry.params import ImuParams, OdometryParams
+from hapticnav.odometry_run import odometry_metrics, read_tum, write_tum_trajectories
+from hapticnav.run import collect_logs
+from hapticnav.scenario import load_scenario
+from hapticnav.systems.odometry import ODOMETRY_DIAGNOSTICS_LABELS, Odometry
+
+SHORT_FLIGHT = [
+    "reference_source=scripted",
+    "duration_s=9.0",
+    "scripted_reference.wait_s=0.5",
+    "scripted_reference.takeoff_s=2.5",
+    "scripted_reference.transit_s=2.5",
+]
+
+
+def simulate(overrides):
+    scenario = load_scenario(overrides=overrides)
+    built = build_diagram(scenario)
+    simulator = Simulator(built.diagram)
+    simulator.Initialize()
+    simulator.AdvanceTo(scenario.duration_s)
+    return built, collect_logs(built, simulator.get_context())
+
+
+@pytest.fixture(scope="module")
+def mocap_flight():
+    return simulate(SHORT_FLIGHT + ["odometry.pose_source=mocap", "odometry.feedback=estimate"])
+
+
+def test_mocap_ekf_in_the_loop_keeps_the_ate_under_5_mm(mocap_flight, tmp_path):
+    built, logs = mocap_flight
+    m = odometry_metrics(logs)
+    assert m["odometry_ate_m"] < 0.005, m
+    assert m["odometry_final_error_m"] < 0.005, m
+    # ~100 Hz poses accepted, none refused.
+    assert m["odometry_poses_accepted"] > 800
+    assert m["odometry_imu_refused"] == 0
+    # The vehicle flew (climbed to 1 m) on the estimate.
+    assert logs["plant.vehicle_state"][:, 6].max() > 0.9
+    # The estimated gyro bias approaches the true one (~0.1 deg/s).
+    diag = logs["odometry.diagnostics"][-1]
+    b_g = diag[
+        ODOMETRY_DIAGNOSTICS_LABELS.index("bgx") : ODOMETRY_DIAGNOSTICS_LABELS.index("bgz") + 1
+    ]
+    assert np.linalg.norm(b_g - logs["imu.bias"][-1, 3:]) < 1e-3
+    assert logs["odometry.valid"][-1, 0] == 1.0
+    # TUM files: timestamp tx ty tz qx qy qz qw, truth and estimate.
+    paths = write_tum_trajectories(tmp_path, logs)
+    assert [p.name for p in paths] == ["trajectory_truth.tum", "trajectory_estimate.tum"]
+    t, rows = read_tum(tmp_path / "trajectory_estimate.tum")
+    assert rows.shape[1] == 7 and np.allclose(np.linalg.norm(rows[:, 3:7], axis=1), 1, atol=1e-5)
+    est = logs["odometry.vehicle_state_estimate"]
+    assert np.allclose(rows[:, 0:3], est[:, 4:7], atol=2e-6)
+    assert np.allclose(rows[:, 6], est[:, 0], atol=2e-6)  # qw last
+
+
+def test_mocap_measurements_are_delivered_late_with_their_capture_time(mocap_flight):
+    built, logs = mocap_flight
+    z = logs["mocap.pose_measurement"]
+    t = logs["mocap.pose_measurement.time"]
+    fresh = z[:, 10] > 0.5
+    age = t[fresh] - z[fresh, 0]
+    latency = built.scenario.odometry.mocap.latency_s
+    # The log (100 Hz) sees each pose 0 .. 10 ms after release; release = capture + latency.
+    assert age.min() >= latency - 1e-9
+    # The capture-time pose is the truth at the capture instant (+ 0.5 mm noise).
+    truth_t = logs["plant.vehicle_state.time"]
+    truth = logs["plant.vehicle_state"]
+    idx = np.searchsorted(truth_t, z[fresh, 0] - 1e-9)
+    ok = np.abs(truth_t[np.minimum(idx, len(truth_t) - 1)] - z[fresh, 0]) < 1e-9
+    err = np.linalg.norm(z[fresh][ok, 5:8] - truth[idx[ok], 4:7], axis=1)
+    assert np.sqrt(np.mean(err**2)) < 3 * 0.0005 * math.sqrt(3)
+
+
+def test_ground_truth_source_bypasses_the_ekf():
+    built, logs = simulate(
+        SHORT_FLIGHT[:2] + ["duration_s=0.5", "odometry.pose_source=ground_truth"]
+    )
+    names = [
+        built.diagram.GetSystems()[i].get_name() for i in range(len(built.diagram.GetSystems()))
+    ]
+    assert "odometry" not in names and "imu" not in names
+    m = odometry_metrics(logs)
+    assert m["odometry_ate_m"] == 0.0
+
+
+def test_bad_pose_input_is_refused_and_never_propagated():
+    system = Odometry(params=OdometryParams(), imu=ImuParams(), initial_position_m=[0, 0, 1])
+    context = system.CreateDefaultContext()
+    system.GetInputPort("imu_measurement").FixValue(context, np.r_[0, 0, 9.81, 0, 0, 0])
+    pose = np.zeros(12)
+    for k, bad in enumerate(
+        (
+            np.r_[0.0, 1, 0, 0, 0, np.nan, 0, 1, 0.01, 0.01, 1, 1],  # NaN position
+            np.r_[0.0, 2, 0, 0, 0, 0, 0, 1, 0.01, 0.01, 1, 2],  # not a rotation
+            np.r_[0.0, 1, 0, 0, 0, 0, 0, 1, -1.0, 0.01, 1, 3],  # negative std
+        )
+    ):
+        pose[:] = bad
+        system.GetInputPort("pose_measurement").FixValue(context, pose)
+        context.SetTime(0.002 * (k + 1))
+        state = context.get_mutable_state()
+        system.CalcForcedUnrestrictedUpdate(context, state)
+    diag = system.GetOutputPort("diagnostics").Eval(context)
+    assert diag[ODOMETRY_DIAGNOSTICS_LABELS.index("n_rejected")] == 3
+    assert diag[ODOMETRY_DIAGNOSTICS_LABELS.index("n_accepted")] == 0
+    x = system.GetOutputPort("vehicle_state_estimate").Eval(context)
+    assert np.all(np.isfinite(x)) and np.allclose(x[4:7], [0, 0, 1], atol=1e-4)
+    assert system.GetOutputPort("valid").Eval(context)[0] == 0.0
+    # A NaN IMU sample is refused too (counted), the state stays finite.
+    system.GetInputPort("imu_measurement").FixValue(context, np.full(6, np.nan))
+    context.SetTime(0.01)
+    system.CalcForcedUnrestrictedUpdate(context, context.get_mutable_state())
+    diag = system.GetOutputPort("diagnostics").Eval(context)
+    assert diag[ODOMETRY_DIAGNOSTICS_LABELS.index("n_bad_imu")] == 1
+    assert np.all(np.isfinite(system.GetOutputPort("vehicle_state_estimate").Eval(context)))
+
+
+def test_scenario_rejects_bad_odometry_fields():
+    from hapticnav.errors import ConfigError
+
+    for override, field in (
+        ("odometry.pose_source=lidar", "odometry.pose_source"),
+        ("odometry.feedback=maybe", "odometry.feedback"),
+        ("imu.accel_noise_density=-1", "imu.accel_noise_density"),
+        ("odometry.mocap.latency_s=0.9", "odometry.mocap.latency_s"),
+        ("odometry.history_s=0.001", "odometry.history_s"),
+        ("scripted_reference.path=zigzag", "scripted_reference.path"),
+    ):
+        with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+            load_scenario(overrides=[override])

@@ -1,0 +1,72 @@
+"""The visual odometry in the closed loop on Drake-rendered images (the spiral scenario's start).
+
+The spiral scenario at half the paper's resolution (376 x 240 px), cut after the take-off: the
+vehicle waits 1.5 s on the floor (static frames), takes off, the VO initialises with the EKF's
+IMU-propagated scale and tracks; the controller flies on the EKF's estimate throughout.
+Documented bound: the estimate stays within 3 cm of the truth, and the VO's poses within 3 cm
+and 1 deg of the truth at their capture instants.
+"""
+
+import math
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+
+from hapticnav.builder import build_diagram
+from hapticnav.odometry.rotation import quat_to_rotation, rotation_angle_rad
+from hapticnav.odometry.vo import STATUS_CODES
+from hapticnav.odometry_run import odometry_metrics
+from hapticnav.run import collect_logs
+from hapticnav.scenario import PACKAGE_ROOT, load_scenario
+from hapticnav.systems.visual_odometry import VO_DIAGNOSTICS_LABELS
+
+
+def test_vo_initialises_and_tracks_in_the_loop():
+    scenario = load_scenario(
+        PACKAGE_ROOT / "scenarios" / "spiral.yaml",
+        overrides=[
+            "duration_s=4.5",
+            "scripted_reference.wait_s=1.5",
+            "camera.width_px=376",
+            "camera.height_px=240",
+            "logging.rate_hz=100",
+        ],
+    )
+    built = build_diagram(scenario)
+    simulator = Simulator(built.diagram)
+    simulator.Initialize()
+    simulator.AdvanceTo(scenario.duration_s)
+    logs = collect_logs(built, simulator.get_context())
+    col = {name: i for i, name in enumerate(VO_DIAGNOSTICS_LABELS)}
+    diag = logs["visual_odometry.diagnostics"]
+    frames = diag[np.r_[True, np.diff(diag[:, col["frames"]]) > 0]]
+    status = frames[:, col["status"]]
+    on_floor = frames[:, col["capture_s"]] < 1.4
+    assert np.all(status[on_floor & (frames[:, col["frames"]] > 0)] == STATUS_CODES["static"])
+    assert frames[-1, col["n_initialisations"]] == 1
+    assert frames[-1, col["n_lost"]] == 0
+    assert status[-1] == STATUS_CODES["tracking"]
+    # The VO's body poses against the truth at their capture instants.
+    z = logs["visual_odometry.pose_measurement"]
+    fresh = (z[:, 10] > 0.5) & np.r_[True, np.diff(z[:, 11]) > 0]
+    truth_t = logs["plant.vehicle_state.time"]
+    truth = logs["plant.vehicle_state"]
+    errors = []
+    for row in z[fresh]:
+        i = int(np.argmin(np.abs(truth_t - row[0])))
+        if abs(truth_t[i] - row[0]) < 1e-6:
+            errors.append(
+                (
+                    np.linalg.norm(row[5:8] - truth[i, 4:7]),
+                    rotation_angle_rad(quat_to_rotation(row[1:5]), quat_to_rotation(truth[i, 0:4])),
+                )
+            )
+    errors = np.array(errors)
+    assert len(errors) > 10
+    assert errors[:, 0].max() < 0.03, errors[:, 0].max()
+    assert errors[:, 1].max() < math.radians(1.0)
+    m = odometry_metrics(logs)
+    assert m["odometry_max_error_m"] < 0.03, m
+    assert m["vo_reinitialisations"] == 0
+    # The vehicle did take off (on the estimate).
+    assert truth[-1, 6] > 0.5

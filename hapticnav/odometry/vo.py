@@ -11,9 +11,10 @@ version of that idea with the perception package's building blocks:
   ``static_threshold_px`` after the best pure rotation is taken out (Kabsch on the bearing
   vectors), the camera has not translated: keyframe 0's position with that rotation is the
   measurement ("static"; a vehicle rocking on the floor only rotates). Once the EKF's
-  IMU-propagated position moved ``init_baseline_m`` from keyframe 0, the essential matrix (USAC MAGSAC++) and ``cv2.recoverPose`` give the rotation and the
-  direction of the translation; its length is the EKF's displacement (the metric scale). The
-  tracked corners are triangulated (:func:`hapticnav.perception.triangulation.triangulate_rays`,
+  IMU-propagated position moved ``init_baseline_m`` from keyframe 0, the essential matrix
+  (USAC MAGSAC++) and ``cv2.recoverPose`` give the rotation and the direction of the
+  translation; its length is the EKF's displacement (the metric scale). The tracked corners
+  are triangulated (:func:`hapticnav.perception.triangulation.triangulate_rays`,
   :func:`~hapticnav.perception.triangulation.filter_points`) into the first map points.
 - **Tracking**. Each frame, the map points tracked in the previous frame are followed by LK,
   starting at their projection with the EKF's predicted pose; map points not tracked any more

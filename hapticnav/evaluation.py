@@ -10,7 +10,9 @@ DESIGN.md section 5 and issue 4 define the metrics:
 
 True surface cubes (:func:`true_surface_keys`): the obstacles' surfaces (box faces; cylinder
 side and caps) sampled every 2 cm (:mod:`hapticnav.perception.groundtruth`) and voxelised at
-the map's cube size, ``key = floor(p / cube_size)``.
+the map's cube size, ``key = floor(p / cube_size)``. For the precision's tolerance, a sample
+exactly on a cube boundary (a face at x = -0.4 m with 10 cm cubes) belongs to the cubes on
+both sides, so the tolerance reaches one cube beyond the surface on either side.
 
 Seen cubes (:func:`seen_surface_keys`). A true surface cube counts as seen when, for at least
 one logged camera pose ``X_WC``, its representative surface point ``p`` (the mean of its
@@ -106,14 +108,48 @@ def _surface_samples(obstacle, spacing_m: float) -> tuple[np.ndarray, np.ndarray
     return points, n_O @ R.T
 
 
-def true_surface_keys(scenario, cube_size: float) -> np.ndarray:
+#: A surface sample closer than this to a cube boundary (in cube edges) lies on it.
+BOUNDARY_TOLERANCE = 1e-6
+
+
+def _keys_on_both_sides(samples, normals, cube_size):
+    """Cube keys of surface samples; a sample on a cube boundary belongs to both cubes.
+
+    A face that lies exactly on a boundary (the default box's faces at x = -0.4 m, y = -1.1 m,
+    ...) touches the cubes on both of its sides; ``floor`` alone would give it to one side,
+    chosen by rounding, and the Chebyshev-1 tolerance of the precision would then reach two
+    cubes out on one side and one on the other. Returns keys (M, 3) with the samples and
+    normals repeated for the extra keys.
+    """
+    scaled = samples / cube_size
+    keys = np.floor(scaled).astype(np.int64)
+    fraction = scaled - keys
+    all_keys, all_samples, all_normals = [keys], [samples], [normals]
+    for axis in range(3):
+        low = fraction[:, axis] < BOUNDARY_TOLERANCE
+        high = fraction[:, axis] > 1.0 - BOUNDARY_TOLERANCE
+        for on, step in ((low, -1), (high, 1)):
+            if np.any(on):
+                other = keys[on].copy()
+                other[:, axis] += step
+                all_keys.append(other)
+                all_samples.append(samples[on])
+                all_normals.append(normals[on])
+    return np.concatenate(all_keys), np.concatenate(all_samples), np.concatenate(all_normals)
+
+
+def true_surface_keys(scenario, cube_size: float, *, both_sides: bool = False) -> np.ndarray:
     """Unique integer keys (K, 3) of the cubes (edge ``cube_size`` m) on the obstacles'
-    surfaces of ``scenario`` (``hapticnav.scenario.Scenario`` or anything with ``obstacles``)."""
-    codes = _surface_cubes(scenario, cube_size)[0]
+    surfaces of ``scenario`` (``hapticnav.scenario.Scenario`` or anything with ``obstacles``).
+
+    ``both_sides``: a surface lying exactly on a cube boundary gives the cubes on both sides
+    (the reference of the precision's one-cube tolerance); else one side, ``floor(p / c)``
+    (one layer: the ground-truth map, the recall's reference)."""
+    codes = _surface_cubes(scenario, cube_size, both_sides=both_sides)[0]
     return _decode(np.unique(codes))
 
 
-def _surface_cubes(scenario, cube_size: float):
+def _surface_cubes(scenario, cube_size: float, *, both_sides: bool = False):
     """Per (obstacle, surface cube): code (K,), representative point (K, 3) m, mean outward
     unit normal (K, 3) and obstacle index (K,). A cube on two obstacles appears twice."""
     if isinstance(cube_size, bool) or not (
@@ -126,7 +162,13 @@ def _surface_cubes(scenario, cube_size: float):
     for i, obstacle in enumerate(scenario.obstacles):
         _check_shape(obstacle, f"scenario.obstacles[{i}]")
         samples, sample_normals = _surface_samples(obstacle, min(SAMPLE_SPACING_M, 0.2 * cube_size))
-        sample_codes = _encode(np.floor(samples / cube_size).astype(np.int64))
+        if both_sides:
+            sample_keys, samples, sample_normals = _keys_on_both_sides(
+                samples, sample_normals, cube_size
+            )
+        else:
+            sample_keys = np.floor(samples / cube_size).astype(np.int64)
+        sample_codes = _encode(sample_keys)
         unique, inverse = np.unique(sample_codes, return_inverse=True)
         counts = np.bincount(inverse).astype(float)[:, None]
         mean_point = np.zeros((len(unique), 3))
@@ -317,7 +359,10 @@ def evaluate_map(
         max_range_m=max_range_m,
         max_incidence_deg=max_incidence_deg,
     )
-    precision, recall = map_precision_recall(occupancy_map, true_keys, seen)
+    precision, _ = map_precision_recall(
+        occupancy_map, true_surface_keys(scenario, cube, both_sides=True)
+    )
+    _, recall = map_precision_recall(occupancy_map, true_keys, seen)
     _, recall_all = map_precision_recall(occupancy_map, true_keys)
     counts = occupancy_map.counts()
     n_obstacle = counts[CubeState.OBSTACLE]

@@ -135,3 +135,24 @@ def test_target_error():
     assert math.isnan(target_error_m([4.49, 0.4, 1.2], _room()))  # no target in the room
     with pytest.raises(ValueError, match="estimate"):
         target_error_m([1.0, 2.0], room)
+
+
+def test_precision_tolerance_is_one_cube_on_both_sides_of_a_boundary_face():
+    """The box's -x face lies on the cube boundary x = -0.4 m: an OBSTACLE cube one cube in
+    front of the face's cubes ([-0.6, -0.5)) and one behind ([-0.2, -0.1)) are equally far
+    (10-20 cm) from the surface, and both count; two cubes out on either side do not."""
+    room = _room(BOX)
+    pose = look_at([-2.0, 0.0, 1.0], [0.0, 0.0, 1.0])[None]
+
+    def precision(x):
+        occupancy = OccupancyMap()
+        occupancy.set_state([[x, 0.05, 1.05]], CubeState.OBSTACLE, 0.0)
+        return evaluate_map(occupancy, room, pose, K)["map_precision"]
+
+    assert precision(-0.45) == 1.0 and precision(-0.35) == 1.0  # on the face
+    assert precision(-0.55) == 1.0 and precision(-0.25) == 1.0  # one cube out / in
+    assert precision(-0.65) == 0.0 and precision(-0.15) == 0.0  # two cubes out / in
+    # The one-layer keys (ground-truth map, recall) keep floor(p / c): one side only.
+    one = {tuple(k) for k in true_surface_keys(room, 0.1)}
+    both = {tuple(k) for k in true_surface_keys(room, 0.1, both_sides=True)}
+    assert one < both and (-5, 0, 10) in both

@@ -67,9 +67,13 @@ def bench_pipeline(frames_n: int) -> list[tuple]:
         frames = _frames(intrinsics, planes, frames_n)
         for label, target, params in (
             ("map only", None, PerceptionParams()),
-            ("map + target (sequential)", logo, PerceptionParams()),
-            ("map + target (thread)", logo, PerceptionParams(parallel_target=True)),
-            ("map + target every 3rd", logo, PerceptionParams(target_every_n_frames=3)),
+            ("map + target every frame", logo, PerceptionParams(target_every_n_frames=1)),
+            (
+                "map + target every frame, thread",
+                logo,
+                PerceptionParams(target_every_n_frames=1, parallel_target=True),
+            ),
+            ("map + target every 3rd (default)", logo, PerceptionParams()),
         ):
             pipeline = PerceptionPipeline(intrinsics, params, target_image=target)
             diagnostics = [pipeline.process(t, g, X) for t, g, X in frames]
@@ -158,13 +162,13 @@ def main() -> None:
 
     print(f"Per-frame pipeline cost (ms; target: median < {TARGET_MS} ms at 752x480)")
     header = (
-        f"{'image':>8} {'variant':<27} {'median':>7} {'p95':>7} {'corners':>8} {'match':>7} "
+        f"{'image':>8} {'variant':<33} {'median':>7} {'p95':>7} {'corners':>8} {'match':>7} "
         f"{'target':>7} {'inliers':>8} {'OBSTACLE':>9} {'tgt err cm':>10}"
     )
     print(header)
     for row in bench_pipeline(args.frames):
         print(
-            f"{row[0]:>8} {row[1]:<27} {row[2]:7.2f} {row[3]:7.2f} {row[4]:8.2f} {row[5]:7.2f} "
+            f"{row[0]:>8} {row[1]:<33} {row[2]:7.2f} {row[3]:7.2f} {row[4]:8.2f} {row[5]:7.2f} "
             f"{row[6]:7.2f} {row[7]:8.0f} {row[8]:9d} {row[9]:10.2f}"
         )
     print("\nMap insertion into a map of ~15k cubes (ms)")

@@ -106,6 +106,46 @@ def test_filters_reject_each_case():
     assert reprojection_error_px(points[:1], X1, K, K.denormalize(xn1[:1]))[0] < 1e-6
 
 
+def test_range_error_filter_keeps_the_points_it_predicts_accurate():
+    """The predicted range error ``r sigma / sin(parallax)`` is a one-sigma figure of the
+    actual error: with 0.5 px noise on both rays, two thirds of the kept points are within
+    the threshold; the rejected ones are the far, low-parallax points with larger errors."""
+    X1, X2, points = _scene(n=3000, seed=3)
+    xn1, _ = _project(X1, points)
+    xn2, _ = _project(X2, points)
+    rng = np.random.default_rng(4)
+    sigma_px = 0.5
+    tri = triangulate_rays(
+        X1,
+        X2,
+        xn1 + sigma_px * rng.normal(size=xn1.shape) / K.fx,
+        xn2 + sigma_px * rng.normal(size=xn2.shape) / K.fx,
+    )
+    error = np.linalg.norm(tri.points_W - points, axis=1)
+    base = TriangulationFilter(min_parallax_deg=0.0, z_floor_min_m=-np.inf)
+    loose = filter_points(tri, base, focal_px=K.fx)
+    strict = filter_points(
+        tri,
+        TriangulationFilter(
+            min_parallax_deg=0.0,
+            z_floor_min_m=-np.inf,
+            max_range_error_m=0.1,
+            angular_noise_px=sigma_px,
+        ),
+        focal_px=K.fx,
+    )
+    rejected = loose & ~strict
+    assert np.count_nonzero(strict) > 0.3 * len(points) and np.count_nonzero(rejected) > 50
+    assert np.percentile(error[strict], 68) < 0.1
+    assert np.median(error[rejected]) > np.median(error[strict])
+    range_1 = np.linalg.norm(points - X1[:3, 3], axis=1)
+    assert np.median(range_1[rejected]) > np.median(range_1[strict])
+    # Off by default (inf).
+    np.testing.assert_array_equal(filter_points(tri, base), loose)
+    with pytest.raises(ValueError, match="max_range_error_m"):
+        TriangulationFilter(max_range_error_m=-1.0)
+
+
 def test_bad_inputs():
     X1 = np.eye(4)
     with pytest.raises(ValueError, match="xn1"):

@@ -141,13 +141,15 @@ class VisualOdometryParams:
     # Initialisation: the second keyframe is taken once the EKF's IMU-propagated position
     # moved this far from the first one, m (sets the metric scale of the map).
     init_baseline_m: float = 0.15
-    # Before the map exists, a median image motion of the tracked corners below this, once the
-    # best pure rotation is taken out, means the camera has not translated: the first
-    # keyframe's position (with that rotation) is reported as the measurement, px.
-    static_threshold_px: float = 0.5
-    # Stds reported with a static frame's pose: the image has moved by less than the static
-    # threshold (0.5 px ~ 1 mrad at f = 528 px; ~1 mm at 1 m), m and deg.
-    static_position_sigma_m: float = 0.001
+    # Before the map exists, an image motion of the tracked corners below this (90th
+    # percentile), once the best pure rotation is taken out, means the camera has not
+    # translated: the first keyframe's position (with that rotation) is reported as the
+    # measurement, px. (A rocking vehicle leaves ~0.01 px; 1 cm of climb in front of a wall
+    # 3.5 m away with a panel at 2 m leaves 0.23 px.)
+    static_threshold_px: float = 0.2
+    # Stds reported with a static frame's pose (a translation the threshold cannot see is a
+    # few mm at most in a room with near and far texture), m and deg.
+    static_position_sigma_m: float = 0.002
     # Attitude std of a static frame, deg.
     static_attitude_sigma_deg: float = 0.06
     # A new keyframe is taken when the camera is this far from the nearest keyframe, m...

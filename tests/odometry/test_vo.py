@@ -81,10 +81,11 @@ def test_vo_poses_match_the_known_poses_within_the_bound(planes):
                 )
             )
         if r.status == "static":
-            # The first keyframe's pose (the camera did not move: no rotation either).
-            assert np.allclose(r.X_WC, vo.keyframes[0].X_WC, atol=1e-4), (
-                r.X_WC - vo.keyframes[0].X_WC
-            )
+            # The first keyframe's position; the camera really is there (within the bound: a
+            # translation too small to be told from a rotation may still count as static).
+            assert np.allclose(r.X_WC[:3, 3], vo.keyframes[0].X_WC[:3, 3])
+            assert np.linalg.norm(X[:3, 3] - r.X_WC[:3, 3]) < POSITION_BOUND_M
+            assert rotation_angle_rad(r.X_WC[:3, :3], X[:3, :3]) < ANGLE_BOUND_RAD
     assert statuses[:6] == ["static"] * 6
     assert "initialised" in statuses and statuses[-1] == "tracking"
     assert vo.n_initialisations == 1 and vo.n_lost == 0
@@ -93,6 +94,26 @@ def test_vo_poses_match_the_known_poses_within_the_bound(planes):
     assert len(errors) > 40
     assert errors[:, 0].max() < POSITION_BOUND_M, errors[:, 0].max()
     assert errors[:, 1].max() < ANGLE_BOUND_RAD, np.degrees(errors[:, 1].max())
+
+
+def test_a_rotating_but_not_translating_camera_is_static_with_the_rotation(planes):
+    """A vehicle rocking on the floor: the camera rotates by up to 0.5 deg, never translates."""
+    rng = np.random.default_rng(4)
+    vo = MonocularVO(INTRINSICS, VisualOdometryParams(max_corners=300, corner_min_distance_px=8))
+    X0 = camera_pose([0.0, 0.0, 1.0])
+    for k in range(20):
+        X = X0.copy()
+        X[:3, :3] = X0[:3, :3] @ rotation_exp(
+            min(k, 1) * math.radians(0.5) * np.array([math.sin(k), 0.3, math.cos(k)]) / 1.1
+        )
+        gray, _ = render_planes(planes, INTRINSICS, X, background=90)
+        r = vo.process(k / 30.0, gray, prior_of(X, k, rng))
+        assert r.status == "static"
+        assert np.allclose(r.X_WC[:3, 3], vo.keyframes[0].X_WC[:3, 3])
+        # The rotation relative to the first keyframe is the true one (the first keyframe's
+        # own attitude is the prior's).
+        R_rel = vo.keyframes[0].X_WC[:3, :3].T @ r.X_WC[:3, :3]
+        assert rotation_angle_rad(R_rel, X0[:3, :3].T @ X[:3, :3]) < math.radians(0.02)
 
 
 def test_tracking_loss_is_reported_and_the_vo_reinitialises(planes):

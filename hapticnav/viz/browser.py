@@ -37,8 +37,8 @@ def screenshot(
     out_png: str | Path,
     *,
     window_px: tuple[int, int] = (1000, 700),
-    virtual_time_ms: int = 8000,
-    timeout_s: float = 60.0,
+    virtual_time_ms: int = 4000,
+    timeout_s: float = 45.0,
     chromium: str | None = None,
 ) -> Path:
     """Opens ``page`` (a file path or a URL) in headless Chromium and writes a PNG screenshot.
@@ -67,6 +67,9 @@ def screenshot(
             "--disable-component-update",
             "--disable-sync",
             "--hide-scrollbars",
+            # Under load, without these two a screenshot hung about once in six here.
+            "--disable-dev-shm-usage",
+            "--run-all-compositor-stages-before-draw",
             f"--user-data-dir={profile}",
             f"--window-size={window_px[0]},{window_px[1]}",
             f"--virtual-time-budget={int(virtual_time_ms)}",

@@ -76,9 +76,11 @@ class TriangulationFilter:
     # Points whose range error along camera 1's ray, for an angular error of
     # ``angular_noise_px`` on the other ray, exceeds this are rejected, m (inf = off). The
     # error is ``range * (angular_noise_px / f) / sin(parallax)``: it grows with the square
-    # of the distance at a fixed baseline, so far points, which land in the wrong cube, are
-    # dropped while near ones (the ones the force field acts on) are kept.
-    max_range_error_m: float = float("inf")
+    # of the distance at a fixed baseline, so far points, which would land in the wrong
+    # cube, are dropped while near ones (those the force field acts on) are kept. Default:
+    # one 10 cm cube (our addition; the paper only rejects low parallax and > 5 m). With the
+    # paper's 15 cm baseline it keeps points seen square-on up to ~4 m.
+    max_range_error_m: float = 0.1
     # Angular error of a match used by ``max_range_error_m``, px (LK's typical accuracy;
     # converted to an angle with the focal length given to :func:`filter_points`).
     angular_noise_px: float = 0.5

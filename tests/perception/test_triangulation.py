@@ -122,7 +122,9 @@ def test_range_error_filter_keeps_the_points_it_predicts_accurate():
         xn2 + sigma_px * rng.normal(size=xn2.shape) / K.fx,
     )
     error = np.linalg.norm(tri.points_W - points, axis=1)
-    base = TriangulationFilter(min_parallax_deg=0.0, z_floor_min_m=-np.inf)
+    base = TriangulationFilter(
+        min_parallax_deg=0.0, z_floor_min_m=-np.inf, max_range_error_m=np.inf
+    )
     loose = filter_points(tri, base, focal_px=K.fx)
     strict = filter_points(
         tri,
@@ -140,8 +142,9 @@ def test_range_error_filter_keeps_the_points_it_predicts_accurate():
     assert np.median(error[rejected]) > np.median(error[strict])
     range_1 = np.linalg.norm(points - X1[:3, 3], axis=1)
     assert np.median(range_1[rejected]) > np.median(range_1[strict])
-    # Off by default (inf).
-    np.testing.assert_array_equal(filter_points(tri, base), loose)
+    # inf: off.
+    off = TriangulationFilter(min_parallax_deg=0.0, z_floor_min_m=-np.inf, max_range_error_m=np.inf)
+    assert np.all(filter_points(tri, off)[np.all(np.isfinite(tri.points_W), axis=1)])
     with pytest.raises(ValueError, match="max_range_error_m"):
         TriangulationFilter(max_range_error_m=-1.0)
 

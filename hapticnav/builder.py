@@ -75,8 +75,18 @@ class BuiltDiagram:
     perception: PerceptionHandles | None = None
 
 
-def build_diagram(scenario: Scenario, *, meshcat=None) -> BuiltDiagram:
-    """Builds the Diagram of ``scenario`` (validated), optionally visualised in ``meshcat``."""
+def build_diagram(scenario: Scenario, *, meshcat=None, controller_factory=None) -> BuiltDiagram:
+    """Builds the Diagram of ``scenario`` (validated), optionally visualised in ``meshcat``.
+
+    ``controller_factory`` (optional) replaces our low-level controller: a callable
+    ``(scenario, vehicle) -> LeafSystem`` (``vehicle``: the plant's
+    ``hapticnav.flight_control.VehicleProperties``: mass, inertia, arm, rotor limits) returning
+    a system with the ports of ``low_level_controller``: inputs ``vehicle_state`` (13),
+    ``x_desired``, ``v_desired`` (3 each; also ``a_desired`` with the scripted reference);
+    outputs ``rotor_thrusts`` (4, N) and ``F_c`` (3, N, the coupling force on the virtual
+    slave). It is named ``low_level_controller`` and wired in its place
+    (``examples/swap_controller.py``).
+    """
     builder = DiagramBuilder()
     quad = AddQuadrotorPlant(builder, scenario)
     plant = quad.plant
@@ -86,13 +96,8 @@ def build_diagram(scenario: Scenario, *, meshcat=None) -> BuiltDiagram:
     # estimate or the plant's state, scenario odometry).
     feedback_state = _add_odometry(builder, scenario, quad, vehicle_state, signals)
 
-    controller = builder.AddSystem(
-        LowLevelController(
-            params=scenario.low_level_controller,
-            vehicle=quad.vehicle,
-            yaw_rad=np.radians(scenario.vehicle.initial_yaw_deg),
-        )
-    )
+    make_controller = controller_factory or _default_controller
+    controller = builder.AddSystem(make_controller(scenario, quad.vehicle))
     controller.set_name("low_level_controller")
     builder.Connect(feedback_state, controller.GetInputPort("vehicle_state"))
     builder.Connect(
@@ -169,6 +174,14 @@ def _add_odometry(builder, scenario, quad, vehicle_state, signals) -> OutputPort
     return handles.feedback_state
 
 
+def _default_controller(scenario: Scenario, vehicle) -> LowLevelController:
+    return LowLevelController(
+        params=scenario.low_level_controller,
+        vehicle=vehicle,
+        yaw_rad=np.radians(scenario.vehicle.initial_yaw_deg),
+    )
+
+
 def _add_scripted_reference(builder, scenario, controller, signals) -> ScriptedReference:
     r = scenario.scripted_reference
     if r.path == "spiral":
@@ -230,8 +243,8 @@ def _add_teleoperation(
     if scenario.map_source == "perception":
         perception = add_camera_and_perception(builder, scenario, quad)
         map_system = perception.perception
-        # The vehicle state paired with each image (only its pose is used): ground truth
-        # from the plant; the odometry's estimate replaces it here.
+        # The vehicle state paired with each image (only its pose is used): the 13-vector
+        # given to this function (the odometry's estimate, or the plant's state).
         perception_vehicle_state = vehicle_state
         builder.Connect(perception_vehicle_state, map_system.GetInputPort("vehicle_state"))
     else:

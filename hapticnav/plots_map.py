@@ -22,9 +22,17 @@ from hapticnav.perception.occupancy import CubeState, OccupancyMap  # noqa: E402
 #: Face colour (RGBA) per cube state; FREE cubes are not stored and not drawn.
 STATE_COLORS = {
     CubeState.OBSTACLE: (0.80, 0.15, 0.10, 0.85),
-    CubeState.OCCUPIED: (0.95, 0.75, 0.20, 0.35),
+    CubeState.OCCUPIED: (0.95, 0.75, 0.20, 0.30),
     CubeState.IGNORED: (0.55, 0.55, 0.60, 0.12),
     CubeState.TARGET: (0.10, 0.70, 0.20, 1.0),
+}
+#: Drawn cube edge per state, in cube edges (the uncertain states smaller, so they do not
+#: hide the OBSTACLE cubes).
+STATE_SIZES = {
+    CubeState.OBSTACLE: 0.9,
+    CubeState.OCCUPIED: 0.5,
+    CubeState.IGNORED: 0.5,
+    CubeState.TARGET: 1.0,
 }
 #: At most this many cubes per state are drawn (the strongest states are never thinned below
 #: it); beyond, a random subset, so a large map still plots in a few seconds.
@@ -68,6 +76,19 @@ def _obstacle_outline(ax, obstacle) -> None:
         ax.plot(*seg.T, color=color, lw=0.8)
 
 
+def _target_outline(ax, target) -> None:
+    """The target plate's outline (its local y-z square) and a star at its centre."""
+    from hapticnav.evaluation import rotation_rpy_deg
+
+    R = rotation_rpy_deg(target.rpy_deg)
+    half_w, half_h = 0.5 * np.asarray(target.size_m, dtype=float)
+    local = np.array([[0, -half_w, -half_h], [0, half_w, -half_h], [0, half_w, half_h]])
+    local = np.vstack((local, [[0, -half_w, half_h], [0, -half_w, -half_h]]))
+    outline = local @ R.T + np.asarray(target.position_m, dtype=float)
+    ax.plot(*outline.T, color="green", lw=1.5)
+    ax.scatter(*target.position_m, marker="*", s=100, color="green")
+
+
 def plot_map(ax, occupancy: OccupancyMap, scenario=None, *, seed: int = 0) -> dict:
     """Draw ``occupancy`` into a 3-D axis; outlines of ``scenario``'s obstacles and room.
 
@@ -83,7 +104,7 @@ def plot_map(ax, occupancy: OccupancyMap, scenario=None, *, seed: int = 0) -> di
         drawn[state.name] = len(centers)
         if len(centers) == 0:
             continue
-        shrink = 0.9 * size
+        shrink = STATE_SIZES[state] * size
         faces = cube_faces(centers - 0.5 * shrink, shrink)
         ax.add_collection3d(
             Poly3DCollection(faces, facecolors=color, edgecolors=(0, 0, 0, 0.15), linewidths=0.2)
@@ -101,7 +122,7 @@ def plot_map(ax, occupancy: OccupancyMap, scenario=None, *, seed: int = 0) -> di
         for obstacle in scenario.obstacles:
             _obstacle_outline(ax, obstacle)
         if scenario.target.enabled:
-            ax.scatter(*scenario.target.position_m, marker="*", s=120, color="green")
+            _target_outline(ax, scenario.target)
         ax.set_xlim(-sx / 2, sx / 2)
         ax.set_ylim(-sy / 2, sy / 2)
         ax.set_zlim(0.0, sz)

@@ -1,0 +1,69 @@
+"""Cost of recording a run in Meshcat (meshcat.html): the default run with and without it.
+
+Runs ``hapticnav.run.run`` on the default scenario (``--duration`` s, default the full 50 s)
+with ``viewer.record`` false, then true at ``--rates`` Hz (default 10 and 20), interleaved for
+``--runs`` rounds, and prints per variant the median wall time of the simulation, the real-time
+factor, the extra wall time over the run without recording (the scene's and MeshcatVisualizer's
+publishes, which a recording stores), the time to publish and write the page, and the page's
+size. Plots are off (the same in every variant).
+
+Usage: ``python benchmarks/bench_meshcat_recording.py [--duration 50] [--runs 1]
+[--rates 10 20] [--set FIELD=VALUE ...]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+from pathlib import Path
+
+from hapticnav.run import run
+from hapticnav.scenario import load_scenario
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=50.0)
+    parser.add_argument("--runs", type=int, default=1)
+    parser.add_argument("--rates", type=float, nargs="+", default=[10.0, 20.0])
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE")
+    args = parser.parse_args()
+
+    variants = [("no recording", ["viewer.record=false"])]
+    for rate in args.rates:
+        variants.append((f"record {rate:g} Hz", ["viewer.record=true", f"viewer.rate_hz={rate}"]))
+    results = {name: [] for name, _ in variants}
+    with tempfile.TemporaryDirectory() as tmp:
+        for round_ in range(args.runs):
+            for name, overrides in variants:
+                scenario = load_scenario(
+                    overrides=[f"duration_s={args.duration}", "logging.plots=false"]
+                    + args.set
+                    + overrides
+                )
+                out = Path(tmp) / f"{round_}-{name.replace(' ', '_')}"
+                metrics = run(scenario, out_dir=out, progress=False).metrics
+                page = out / "meshcat.html"
+                results[name].append(
+                    (
+                        metrics["wall_time_s"],
+                        metrics.get("meshcat_html_write_s", 0.0),
+                        page.stat().st_size if page.exists() else 0,
+                    )
+                )
+                print(f"  {name}: wall {metrics['wall_time_s']:.1f} s", flush=True)
+    base = statistics.median(r[0] for r in results["no recording"])
+    print(f"\ndefault scenario, {args.duration:g} s simulated, median of {args.runs} run(s)")
+    print(f"{'variant':<16}{'wall s':>9}{'RTF':>7}{'extra':>9}{'page write s':>14}{'page MB':>9}")
+    for name, rows in results.items():
+        wall = statistics.median(r[0] for r in rows)
+        write = statistics.median(r[1] for r in rows)
+        size = statistics.median(r[2] for r in rows) / 1e6
+        extra = f"{100 * (wall / base - 1):+.1f} %"
+        rtf = args.duration / wall
+        print(f"{name:<16}{wall:>9.1f}{rtf:>7.2f}{extra:>9}{write:>14.2f}{size:>9.2f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -47,9 +47,8 @@ from hapticnav.perception.occupancy import CubeState, OccupancyMap
 from hapticnav.viz import colors
 from hapticnav.viz.geometry import frustum_segments_C, quaternion_wxyz_to_matrix, rotation_z_to
 from hapticnav.viz.params import ViewerParams
+from hapticnav.viz.recording import SCENE_ROOT as ROOT  # every path this scene draws
 
-#: Root of every path this scene draws in Meshcat.
-ROOT = "/hapticnav"
 #: The force arrows drawn: input port name -> where it is drawn.
 FORCE_PORTS = ("F_V", "F_repulsive", "F_attractive", "f_f")
 #: Cube states drawn, in drawing order.

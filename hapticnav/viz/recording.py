@@ -9,11 +9,14 @@ recording, opened offline with any browser.
 
 from __future__ import annotations
 
+import threading
 import time
 from pathlib import Path
 
 #: File name of the saved recording in a run folder.
 HTML_NAME = "meshcat.html"
+#: Root of the scene's own paths (``hapticnav.viz.meshcat_scene.ROOT``).
+SCENE_ROOT = "/hapticnav"
 
 
 def new_meshcat():
@@ -23,13 +26,44 @@ def new_meshcat():
     return Meshcat()
 
 
+# Meshcat servers of finished runs, reused: a Meshcat is not freed while pydrake holds it, and
+# a process can open only ports 7000-7099, so a test session or a sweep of hundreds of runs
+# would run out. One server per concurrently recorded run at most.
+_IDLE: list = []
+_LOCK = threading.Lock()
+
+
+def _clear(meshcat) -> None:
+    meshcat.DeleteRecording()
+    meshcat.Delete()  # /drake (Drake's visualizers)
+    meshcat.Delete(SCENE_ROOT)
+
+
+def acquire_meshcat():
+    """An idle pooled ``Meshcat`` (cleared), or a new one."""
+    with _LOCK:
+        meshcat = _IDLE.pop() if _IDLE else None
+    if meshcat is None:
+        return new_meshcat()
+    _clear(meshcat)
+    return meshcat
+
+
+def release_meshcat(meshcat) -> None:
+    """Returns a ``Meshcat`` from :func:`acquire_meshcat` to the pool (cleared)."""
+    _clear(meshcat)
+    with _LOCK:
+        _IDLE.append(meshcat)
+
+
 class RunViewer:
     """The Meshcat of one run.
 
     Args:
         params: the scenario's ``viewer`` section (``record``, ``rate_hz``).
-        meshcat: a ``Meshcat`` to draw in live (``hapticnav simulate --meshcat``); None: one is
-            created only when ``params.record``.
+        meshcat: a ``Meshcat`` to draw in live (``hapticnav simulate --meshcat``); None: a
+            pooled one (:func:`acquire_meshcat`) only when ``params.record``, returned to the
+            pool by :meth:`save`.
 
     Attributes:
         meshcat: the ``Meshcat`` in use, or None (nothing drawn, nothing saved).
@@ -40,7 +74,8 @@ class RunViewer:
         self.params = params
         self.live = meshcat is not None
         self.record = bool(params.record)
-        self.meshcat = meshcat if meshcat is not None else (new_meshcat() if self.record else None)
+        self._pooled = meshcat is None and self.record
+        self.meshcat = meshcat if not self._pooled else acquire_meshcat()
         self.seconds = 0.0
 
     def start(self) -> None:
@@ -63,6 +98,9 @@ class RunViewer:
         path = Path(out_dir) / HTML_NAME
         path.write_text(self.meshcat.StaticHtml())
         self.seconds = time.perf_counter() - start
+        if self._pooled:  # the page is written: the server can serve the next run
+            release_meshcat(self.meshcat)
+            self.meshcat, self._pooled = None, False
         return path
 
 

@@ -139,14 +139,15 @@ class VisualOdometryParams:
     # Forward-backward LK check, px.
     fb_max_error_px: float = 1.0
     # Initialisation: the second keyframe is taken once the EKF's IMU-propagated position
-    # moved this far from the first one, m (sets the metric scale of the map).
-    init_baseline_m: float = 0.15
-    # Before the map exists, an image motion of the tracked corners below this (90th
-    # percentile), once the best pure rotation is taken out, means the camera has not
-    # translated: the first keyframe's position (with that rotation) is reported as the
-    # measurement, px. (A rocking vehicle leaves ~0.01 px; 1 cm of climb in front of a wall
-    # 3.5 m away with a panel at 2 m leaves 0.23 px.)
-    static_threshold_px: float = 0.2
+    # moved this far from the first one, m (sets the metric scale of the map: a longer
+    # baseline dilutes the EKF's error, a shorter one gives it less time to grow).
+    init_baseline_m: float = 0.25
+    # Before the map exists, a median image motion of the tracked corners below this, once
+    # the best pure rotation is taken out, means the camera has not translated: the first
+    # keyframe's position (with that rotation) is reported as the measurement, px. (Measured
+    # in the spiral scenario: a vehicle rocking and sliding ~1 mm on the floor leaves
+    # 0.02-0.17 px; 4 mm of climb 0.29 px, 1 cm 0.55 px.)
+    static_threshold_px: float = 0.25
     # Stds reported with a static frame's pose (a translation the threshold cannot see is a
     # few mm at most in a room with near and far texture), m and deg.
     static_position_sigma_m: float = 0.002

@@ -8,8 +8,8 @@ version of that idea with the perception package's building blocks:
   EKF's estimate (the known start pose at t = 0). Its Shi-Tomasi corners
   (:func:`hapticnav.perception.keyframes.detect_corners`) are tracked frame to frame by
   pyramidal LK with a forward-backward check. While their image motion stays below
-  ``static_threshold_px`` (90th percentile) after the best pure rotation is taken out (Kabsch
-  on the bearing vectors), the camera has not translated: keyframe 0's position with that rotation is the
+  ``static_threshold_px`` (median) after the best pure rotation is taken out (Kabsch on
+  the bearing vectors), the camera has not translated: keyframe 0's position with that rotation is the
   measurement ("static"; a vehicle rocking on the floor only rotates). Once the EKF's
   IMU-propagated position moved ``init_baseline_m`` from keyframe 0, the essential matrix
   (USAC MAGSAC++) and ``cv2.recoverPose`` give the rotation and the direction of the
@@ -72,8 +72,9 @@ MAX_JUMP_RAD = math.radians(20.0)
 REFIND_KEYFRAMES = 3
 #: Depth assumed for LK predictions before the map has points, m.
 DEFAULT_DEPTH_M = 3.0
-#: Percentile of the rotation-only residuals compared with ``static_threshold_px``.
-STATIC_PERCENTILE = 90.0
+#: Percentile of the rotation-only residuals compared with ``static_threshold_px`` (the
+#: median: near floor points at a few decimetres magnify a mm of sliding on the floor).
+STATIC_PERCENTILE = 50.0
 #: Keyframes searched (newest first) for the partner of a new keyframe.
 PARTNER_SEARCH = 12
 #: A keyframe taken for too few tracks needs at least this distance to the nearest one, m.
@@ -351,8 +352,6 @@ class MonocularVO:
         D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
         R = Vt.T @ D @ U.T
         predicted = self.intrinsics.project(b0 @ R.T)
-        # A high percentile, not the median: near points (the few that show a translation
-        # against a far background) must fit too.
         residual = np.linalg.norm(predicted - uv1, axis=1)
         return R, float(np.percentile(residual, STATIC_PERCENTILE))
 

@@ -1,13 +1,15 @@
 """The monocular VO on synthetic rendered sequences with known camera poses.
 
-Scene: two textured planes at different depths (a wall 3.5 m ahead, a panel 2 m ahead on the
-left), rendered exactly by homographies (``hapticnav.perception.synthetic``) at 376 x 240 px
+Scene: textured planes at different depths (a wall 3.5 m ahead, a panel 2 m ahead on the
+left, the floor 0.4 m below the camera), rendered exactly by homographies (``hapticnav.perception.synthetic``) at 376 x 240 px
 (half the paper's resolution). The camera starts at rest (static frames), rises 0.3 m (the
 initialisation), then moves sideways and back. The prior handed to the VO is the true pose
 corrupted as an EKF's IMU-propagated prediction would be (a few cm, a few tenths of a degree).
 
-Documented bound: after initialisation every pose is within 1.5 cm and 0.3 deg of the truth
-(the scale comes from the prior's displacement, itself 2 % off here).
+Documented bound: after initialisation every pose is within 3 cm and 0.5 deg of the truth
+(the scale comes from the prior's displacement over the 0.25 m initialisation baseline, itself
+2 % off here, and the camera goes up to 0.6 m from the first keyframe; the first keyframe's
+attitude is the prior's, 0.35 deg off, and the map inherits it).
 """
 
 import math
@@ -22,8 +24,14 @@ from hapticnav.perception.camera_model import CameraIntrinsics, look_at
 from hapticnav.perception.synthetic import TexturedPlane, random_texture, render_planes, wall_plane
 
 INTRINSICS = CameraIntrinsics.from_fov(376, 240)
-POSITION_BOUND_M = 0.015
-ANGLE_BOUND_RAD = math.radians(0.3)
+POSITION_BOUND_M = 0.03
+ANGLE_BOUND_RAD = math.radians(0.5)
+#: A static frame's claim: here most corners lie on the far wall, whose image a 2 cm climb
+#: barely moves once a rotation is fitted (median residual 0.18 px < 0.25 px), so up to ~2 cm
+#: of motion can still read as static (in the Drake room, with the floor a few dm away, 4 mm).
+STATIC_BOUND_M = 0.025
+#: The camera's start position (0.4 m above the floor, as a vehicle's camera on the ground).
+P0 = np.array([0.0, 0.0, 0.4])
 
 
 @pytest.fixture(scope="module")
@@ -31,12 +39,20 @@ def planes():
     wall = wall_plane(x_m=3.5, y_range_m=(-3.0, 3.0), z_range_m=(0.0, 3.0), seed=3, block_px=6)
     panel = TexturedPlane(
         texture=random_texture(200, 160, seed=5, block_px=5),
-        origin_W=np.array([2.0, 1.2, 1.6]),
+        origin_W=np.array([2.0, 1.2, 1.0]),
         axis_u_W=np.array([0.0, -1.0, 0.0]),
         axis_v_W=np.array([0.0, 0.0, -1.0]),
         pixel_size_m=0.005,
     )
-    return [wall, panel]
+    # The floor (z = 0) from x = 0.4 m to the wall: near texture, as in the room.
+    floor = TexturedPlane(
+        texture=random_texture(310, 600, seed=9, block_px=4),
+        origin_W=np.array([3.5, 3.0, 0.0]),
+        axis_u_W=np.array([0.0, -1.0, 0.0]),
+        axis_v_W=np.array([-1.0, 0.0, 0.0]),
+        pixel_size_m=0.01,
+    )
+    return [wall, panel, floor]
 
 
 def camera_pose(p):
@@ -45,10 +61,9 @@ def camera_pose(p):
 
 def trajectory(n_static=6, n_rise=30, n_side=45):
     """Camera positions: static, rise by 0.3 m, then a sideways arc and back."""
-    p0 = np.array([0.0, 0.0, 1.0])
-    poses = [p0] * n_static
+    poses = [P0] * n_static
     for k in range(1, n_rise + 1):
-        poses.append(p0 + [0, 0, 0.3 * k / n_rise])
+        poses.append(P0 + [0, 0, 0.3 * k / n_rise])
     top = poses[-1]
     for k in range(1, n_side + 1):
         a = 2 * math.pi * k / n_side
@@ -59,7 +74,7 @@ def trajectory(n_static=6, n_rise=30, n_side=45):
 def prior_of(X_true, k, rng):
     """An EKF-like prediction: the truth scaled by 2 % about the start plus a small rotation."""
     X = X_true.copy()
-    X[:3, 3] = [0, 0, 1.0] + 1.02 * (X_true[:3, 3] - [0, 0, 1.0]) + rng.normal(0, 0.002, 3)
+    X[:3, 3] = P0 + 1.02 * (X_true[:3, 3] - P0) + rng.normal(0, 0.002, 3)
     X[:3, :3] = X_true[:3, :3] @ rotation_exp(rng.normal(0, math.radians(0.2), 3))
     return X
 
@@ -84,8 +99,10 @@ def test_vo_poses_match_the_known_poses_within_the_bound(planes):
             # The first keyframe's position; the camera really is there (within the bound: a
             # translation too small to be told from a rotation may still count as static).
             assert np.allclose(r.X_WC[:3, 3], vo.keyframes[0].X_WC[:3, 3])
-            assert np.linalg.norm(X[:3, 3] - r.X_WC[:3, 3]) < POSITION_BOUND_M
-            assert rotation_angle_rad(r.X_WC[:3, :3], X[:3, :3]) < ANGLE_BOUND_RAD
+            assert np.linalg.norm(X[:3, 3] - r.X_WC[:3, 3]) < STATIC_BOUND_M
+            # The first keyframe's attitude is the prior's (0.35 deg off) and the fitted
+            # rotation absorbs the unseen climb (0.3 deg).
+            assert rotation_angle_rad(r.X_WC[:3, :3], X[:3, :3]) < math.radians(0.8)
     assert statuses[:6] == ["static"] * 6
     assert "initialised" in statuses and statuses[-1] == "tracking"
     assert vo.n_initialisations == 1 and vo.n_lost == 0
@@ -100,7 +117,7 @@ def test_a_rotating_but_not_translating_camera_is_static_with_the_rotation(plane
     """A vehicle rocking on the floor: the camera rotates by up to 0.5 deg, never translates."""
     rng = np.random.default_rng(4)
     vo = MonocularVO(INTRINSICS, VisualOdometryParams(max_corners=300, corner_min_distance_px=8))
-    X0 = camera_pose([0.0, 0.0, 1.0])
+    X0 = camera_pose(P0)
     for k in range(20):
         X = X0.copy()
         X[:3, :3] = X0[:3, :3] @ rotation_exp(

@@ -8,9 +8,9 @@ version of that idea with the perception package's building blocks:
   EKF's estimate (the known start pose at t = 0). Its Shi-Tomasi corners
   (:func:`hapticnav.perception.keyframes.detect_corners`) are tracked frame to frame by
   pyramidal LK with a forward-backward check. While their image motion stays below
-  ``static_threshold_px`` (median) after the best pure rotation is taken out (Kabsch on
-  the bearing vectors), the camera has not translated: keyframe 0's position with that rotation is the
-  measurement ("static"; a vehicle rocking on the floor only rotates). Once the EKF's
+  ``static_threshold_px`` (median) after the best pure rotation is taken out (Kabsch on the
+  bearing vectors), the camera has not translated: keyframe 0's position with that rotation
+  is the measurement ("static"; a vehicle rocking on the floor only rotates). Once the EKF's
   IMU-propagated position moved ``init_baseline_m`` from keyframe 0, the essential matrix
   (USAC MAGSAC++) and ``cv2.recoverPose`` give the rotation and the direction of the
   translation; its length is the EKF's displacement (the metric scale). The tracked corners

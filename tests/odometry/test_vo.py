@@ -1,9 +1,10 @@
 """The monocular VO on synthetic rendered sequences with known camera poses.
 
 Scene: textured planes at different depths (a wall 3.5 m ahead, a panel 2 m ahead on the
-left, the floor 0.4 m below the camera), rendered exactly by homographies (``hapticnav.perception.synthetic``) at 376 x 240 px
-(half the paper's resolution). The camera starts at rest (static frames), rises 0.3 m (the
-initialisation), then moves sideways and back. The prior handed to the VO is the true pose
+left, the floor 0.4 m below the camera), rendered exactly by homographies
+(``hapticnav.perception.synthetic``) at 376 x 240 px (half the paper's resolution). The
+camera starts at rest (static frames), rises 0.3 m (the initialisation), then moves sideways
+and back. The prior handed to the VO is the true pose
 corrupted as an EKF's IMU-propagated prediction would be (a few cm, a few tenths of a degree).
 
 Documented bound: after initialisation every pose is within 3 cm and 0.5 deg of the truth

@@ -74,6 +74,13 @@ class OccupancyParams:
     # Cubes not refreshed for longer than this are dropped by vanish(), s (paper, temporal
     # vanishing; inf = off, the default for a small indoor room with a good odometry).
     vanish_age_s: float = math.inf
+    # Radius of the target's own surface around the localised target, m: OCCUPIED and
+    # OBSTACLE cubes within it become IGNORED when the target is set (and, being IGNORED, are
+    # not raised again), since the textured target image is triangulated like any surface but
+    # is where the vehicle is sent, not an obstacle. 0.75 m covers the default 1 m x 1 m plate
+    # (half-diagonal 0.71 m); set it to your target's size (0 = off). The paper's IGNORED rays
+    # keep the way free; this keeps the goal itself free.
+    target_clear_radius_m: float = 0.75
 
     def __post_init__(self):
         self.cube_size_m = positive(self.cube_size_m, "cube_size_m")
@@ -81,6 +88,9 @@ class OccupancyParams:
         self.same_viewpoint_m = non_negative(self.same_viewpoint_m, "same_viewpoint_m")
         self.vanish_distance_m = positive_or_inf(self.vanish_distance_m, "vanish_distance_m")
         self.vanish_age_s = positive_or_inf(self.vanish_age_s, "vanish_age_s")
+        self.target_clear_radius_m = non_negative(
+            self.target_clear_radius_m, "target_clear_radius_m"
+        )
 
 
 _BITS = 21
@@ -319,7 +329,8 @@ class OccupancyMap:
         Each ray is sampled from its origin up to its closest approach to the target every
         quarter cube edge; the cubes of the samples, except the target cube, become IGNORED
         (paper: "all the cubes laying along these optical rays are set to IGNORED"; a path
-        free to the target).
+        free to the target). OCCUPIED and OBSTACLE cubes whose centre lies within
+        ``params.target_clear_radius_m`` of the target (its own surface) become IGNORED too.
         """
         target = as_vector(p_W_target, "p_W_target")
         origins = as_points(ray_origins_W, "ray_origins_W")
@@ -353,6 +364,14 @@ class OccupancyMap:
             codes = np.unique(_encode(self.keys(samples)))
             codes = codes[codes != target_code[0]]
             self._set_codes(codes, CubeState.IGNORED, time_s)
+        radius = self.params.target_clear_radius_m
+        if radius > 0.0 and len(self._codes):
+            near = np.linalg.norm(self.key_centers(_decode(self._codes)) - target, axis=1)
+            surface = (near <= radius) & (
+                (self._state == CubeState.OCCUPIED) | (self._state == CubeState.OBSTACLE)
+            )
+            if np.any(surface):
+                self._set_codes(self._codes[surface], CubeState.IGNORED, time_s)
         self._set_codes(target_code, CubeState.TARGET, time_s)
         self._target_point = target.copy()
         self._touch()

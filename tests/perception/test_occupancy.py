@@ -137,6 +137,34 @@ def test_set_target_marks_rays_and_keeps_a_single_target():
     np.testing.assert_allclose(m.centers(CubeState.TARGET), [new_target])
 
 
+def test_target_surface_becomes_ignored_and_stays_free():
+    params = OccupancyParams(obstacle_threshold=1, target_clear_radius_m=0.5)
+    m = OccupancyMap(params)
+    target = np.array([4.45, 0.75, 1.25])
+    # A textured target plate in the plane x = 4.45 (triangulated like any surface), and a
+    # real obstacle 1 m in front of it.
+    ys, zs = np.meshgrid(np.arange(0.35, 1.2, 0.1), np.arange(0.85, 1.7, 0.1))
+    plate = np.column_stack([np.full(ys.size, 4.45), ys.ravel(), zs.ravel()])
+    obstacle = np.array([[3.45, 0.75, 1.25]])
+    m.insert_points(np.vstack([plate, obstacle]), [0.0, 0.0, 1.2], 0.0)
+    m.set_target(target, np.zeros((0, 3)), np.zeros((0, 3)), 1.0)
+    distance = np.linalg.norm(m.key_centers(m.keys(plate)) - target, axis=1)
+    near = distance <= 0.5
+    states = m.states_at(plate)
+    assert np.all(states[near & (distance > 1e-9)] == CubeState.IGNORED)
+    assert np.all(states[~near] == CubeState.OBSTACLE)
+    assert m.states_at(obstacle)[0] == CubeState.OBSTACLE
+    assert m.states_at(target[None])[0] == CubeState.TARGET
+    # Later points on the plate do not raise its cubes again.
+    m.insert_points(plate, [1.0, 0.0, 1.2], 2.0)
+    assert np.all(m.states_at(plate)[near] != CubeState.OBSTACLE)
+    # Radius 0: the plate stays an obstacle.
+    off = OccupancyMap(OccupancyParams(obstacle_threshold=1, target_clear_radius_m=0.0))
+    off.insert_points(plate, [0.0, 0.0, 1.2], 0.0)
+    off.set_target(target, np.zeros((0, 3)), np.zeros((0, 3)), 1.0)
+    assert np.count_nonzero(off.states_at(plate) == CubeState.OBSTACLE) == len(plate) - 1
+
+
 def test_vanishing_by_distance_and_age():
     m = OccupancyMap(OccupancyParams(vanish_distance_m=2.0, vanish_age_s=5.0))
     near_old = [[0.55, 0.05, 0.05]]

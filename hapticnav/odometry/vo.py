@@ -72,6 +72,8 @@ MAX_JUMP_RAD = math.radians(20.0)
 REFIND_KEYFRAMES = 3
 #: Depth assumed for LK predictions before the map has points, m.
 DEFAULT_DEPTH_M = 3.0
+#: Mean focal length of the paper's camera (752 x 480 px, 71 x 49 deg), px.
+PAPER_FOCAL_PX = 526.9
 #: Percentile of the rotation-only residuals compared with ``static_threshold_px`` (the
 #: median: near floor points at a few decimetres magnify a mm of sliding on the floor).
 STATIC_PERCENTILE = 50.0
@@ -145,6 +147,11 @@ class MonocularVO:
             lk_levels=p.lk_levels,
             fb_max_error_px=p.fb_max_error_px,
             known_pose_gate_px=2.0,
+        )
+        # The static threshold is given for the paper's camera (f = 528 px): scaled with the
+        # focal length, it is the same angle at any resolution.
+        self._static_threshold_px = (
+            p.static_threshold_px * intrinsics.focal_mean_px / PAPER_FOCAL_PX
         )
         self.n_initialisations = 0
         self.n_lost = 0
@@ -275,7 +282,7 @@ class MonocularVO:
             self.reset()  # too few corners survived: start again from the next frame
             return VoFrameResult(t, "initialising", n_tracked=n)
         R_C1C0, residual = self._rotation_only(self._init_uv0, self._init_uv)
-        if residual < p.static_threshold_px:
+        if residual < self._static_threshold_px:
             # No translation: the camera only rotated (a vehicle rocking on the floor).
             X_WC = kf0.X_WC.copy()
             X_WC[:3, :3] = kf0.X_WC[:3, :3] @ R_C1C0.T

@@ -49,9 +49,11 @@ RANSAC_METHODS = {
 class MatchParams:
     """Parameters of :func:`match_keyframes` (all pixel quantities at full resolution)."""
 
-    # Side of the LK search window, px (OpenCV default 21; 15 halves the per-point cost, and
-    # the depth-prior starting guess leaves LK only a small residual motion to find).
-    lk_window_px: int = 15
+    # Side of the LK search window, px (OpenCV default 21; 11 costs a quarter of it: LK is
+    # the largest cost of the map update, and the depth-prior starting guess leaves LK only a
+    # small residual motion to find. Replayed default-scenario flight: 15 -> 11 px halves the
+    # LK time for precision 0.998 -> 0.994, recall 0.81 -> 0.79).
+    lk_window_px: int = 11
     # Number of pyramid levels used by LK (3 = levels 0..2, i.e. cv2 maxLevel=2); each level
     # doubles the trackable motion (~window/2 * 2^(levels-1) ~ 30 px here).
     lk_levels: int = 3

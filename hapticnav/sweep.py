@@ -619,7 +619,8 @@ def write_sweep_plot(path: Path, spec: SweepSpec, rows: list[dict]) -> None:
                 bad.append(not all(r.get("stable") for _, r in by_x[xv]))
             if not xs:
                 continue
-            name = ", ".join(f"{k}={v}" for k, v in zip(others, group, strict=True)) or "all"
+            name = ", ".join(f"{k.split('.')[-1]}={v}" for k, v in zip(others, group, strict=True))
+            name = name or "all"
             (line,) = ax.plot(xs, ys, "-o", label=name)
             bx = [x for x, b in zip(xs, bad, strict=True) if b]
             by = [y for y, b in zip(ys, bad, strict=True) if b]
@@ -642,11 +643,13 @@ def write_sweep_plot(path: Path, spec: SweepSpec, rows: list[dict]) -> None:
             ax.set_xticks(range(len(x_values)), x_values)
         ax.grid(alpha=0.3)
     for ax in axes.flat:
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=8, loc="best")
+        handles, labels = ax.get_legend_handles_labels()
+        if handles:
+            fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 3), fontsize=9)
             break
     fig.suptitle("Sweep (red x: unstable or failed; dotted: stability bound)")
-    fig.tight_layout()
+    rows_of_legend = (len(groups) + 2) // 3
+    fig.tight_layout(rect=(0, 0.04 * rows_of_legend + 0.01, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 

@@ -23,6 +23,8 @@ from hapticnav.systems.perception import DIAGNOSTICS_LABELS, TARGET_ESTIMATE_LAB
 
 #: Name of the SDF frame of the vehicle model that is the camera frame C.
 CAMERA_FRAME = "camera_optical"
+#: The stored (non-FREE) cube states counted in the map's memory (diagnostics ``n_<state>``).
+MAP_STATES = ("occupied", "obstacle", "ignored", "target")
 
 
 @dataclass
@@ -163,7 +165,9 @@ def perception_metrics(
       ``target_error_m``: the final estimate's distance to the true target (NaN without a
       valid estimate or a target); ``target_rays``: rays in the final estimate;
     - ``perception_ms_per_frame`` (median) and ``perception_ms_per_frame_p95``, and
-      ``perception_frames``.
+      ``perception_frames``;
+    - ``map_cubes_max``, ``map_cubes_final``: stored cubes (every state but FREE) at most and
+      at the end (the map's memory; bounded by vanishing on long flights).
     """
     metrics: dict = {}
     end = inspection_end_s(scenario)
@@ -182,7 +186,14 @@ def perception_metrics(
         metrics["target_identified"] = bool(valid.any())
         metrics["target_error_m"] = target_error_m(estimate[-1], scenario)
         metrics["target_rays"] = int(estimate[-1, TARGET_ESTIMATE_LABELS.index("n_rays")])
-    times = frame_times_ms(logs.get("perception.diagnostics"))
+    diagnostics = logs.get("perception.diagnostics")
+    if diagnostics is not None and len(diagnostics):
+        # The map's memory: stored (non-FREE) cubes over time (bounded with vanishing on).
+        columns = [DIAGNOSTICS_LABELS.index(f"n_{s}") for s in MAP_STATES]
+        cubes = diagnostics[:, columns].sum(axis=1)
+        metrics["map_cubes_max"] = int(cubes.max())
+        metrics["map_cubes_final"] = int(cubes[-1])
+    times = frame_times_ms(diagnostics)
     metrics["perception_frames"] = len(times)
     if len(times):
         metrics["perception_ms_per_frame"] = float(np.median(times))

@@ -7,6 +7,11 @@ Prints medians and 95th percentiles (ms) of:
   * centers() on an unchanged map (the 100 Hz force-field query),
   * target detection cost per frame.
 
+Columns: wall-clock median and p95 per frame, ``cpu`` the median process CPU time per frame
+(all threads: OpenCV uses both cores, so on an idle machine the wall time lies between cpu/2
+and cpu; unlike the wall time it hardly moves when other processes load the machine), then
+the medians of the stages (corners, matching + triangulation + insertion, target).
+
 Run: python benchmarks/bench_perception.py [--frames N]. Timings on a shared 2-core machine
 vary by +-30 %; compare the columns of one run, not runs with each other.
 """
@@ -76,9 +81,14 @@ def bench_pipeline(frames_n: int) -> list[tuple]:
             ("map + target every 3rd (default)", logo, PerceptionParams()),
         ):
             pipeline = PerceptionPipeline(intrinsics, params, target_image=target)
-            diagnostics = [pipeline.process(t, g, X) for t, g, X in frames]
+            diagnostics, cpu_ms = [], []
+            for t, g, X in frames:
+                start_cpu = time.process_time()
+                diagnostics.append(pipeline.process(t, g, X))
+                cpu_ms.append(1e3 * (time.process_time() - start_cpu))
             pipeline.close()
             steady = [d for d in diagnostics[15:]]  # after the buffer reaches the baseline
+            cpu = _stats(cpu_ms[15:])
             total = _stats([d.ms_total for d in steady])
             corners = _stats([d.ms_corners for d in steady])
             matching = _stats([d.ms_matching for d in steady])
@@ -94,6 +104,7 @@ def bench_pipeline(frames_n: int) -> list[tuple]:
                     f"{intrinsics.width}x{intrinsics.height}",
                     label,
                     *total,
+                    cpu[0],
                     corners[0],
                     matching[0],
                     target_ms[0],
@@ -162,14 +173,14 @@ def main() -> None:
 
     print(f"Per-frame pipeline cost (ms; target: median < {TARGET_MS} ms at 752x480)")
     header = (
-        f"{'image':>8} {'variant':<33} {'median':>7} {'p95':>7} {'corners':>8} {'match':>7} "
-        f"{'target':>7} {'inliers':>8} {'OBSTACLE':>9} {'tgt err cm':>10}"
+        f"{'image':>8} {'variant':<33} {'median':>7} {'p95':>7} {'cpu':>6} {'corners':>8} "
+        f"{'match':>7} {'target':>7} {'inliers':>8} {'OBSTACLE':>9} {'tgt err cm':>10}"
     )
     print(header)
     for row in bench_pipeline(args.frames):
         print(
-            f"{row[0]:>8} {row[1]:<33} {row[2]:7.2f} {row[3]:7.2f} {row[4]:8.2f} {row[5]:7.2f} "
-            f"{row[6]:7.2f} {row[7]:8.0f} {row[8]:9d} {row[9]:10.2f}"
+            f"{row[0]:>8} {row[1]:<33} {row[2]:7.2f} {row[3]:7.2f} {row[4]:6.1f} {row[5]:8.2f} "
+            f"{row[6]:7.2f} {row[7]:7.2f} {row[8]:8.0f} {row[9]:9d} {row[10]:10.2f}"
         )
     print("\nMap insertion into a map of ~15k cubes (ms)")
     print(f"{'points':>8} {'median':>8} {'p95':>8} {'cubes':>8}")

@@ -50,6 +50,7 @@ DIAGNOSTICS_LABELS = [
     "ms_matching",
     "ms_target",
     "frames",
+    "cpu_ms_total",
 ]
 
 # Layout of the discrete "capture" state: [t, qw, qx, qy, qz, x, y, z, valid].
@@ -258,6 +259,7 @@ class Perception(LeafSystem):
 
     def _process(self, context, state):
         start = time.perf_counter()
+        start_cpu = time.process_time()
         capture = context.get_discrete_state(self._capture).get_value()
         if capture[8] < 0.5:
             return  # no image captured yet
@@ -289,12 +291,19 @@ class Perception(LeafSystem):
         state.get_mutable_discrete_state(self._estimate).set_value(estimate)
         previous = context.get_discrete_state(self._diagnostics).get_value()
         state.get_mutable_discrete_state(self._diagnostics).set_value(
-            self._diagnostics_vector(diag, pipeline.map, capture[0], previous[-1] + 1, start)
+            self._diagnostics_vector(
+                diag,
+                pipeline.map,
+                capture[0],
+                previous[DIAGNOSTICS_LABELS.index("frames")] + 1,
+                start,
+                start_cpu,
+            )
         )
 
     @staticmethod
     def _diagnostics_vector(
-        diag: FrameDiagnostics, occupancy: OccupancyMap, pose_time_s, frames, start
+        diag: FrameDiagnostics, occupancy: OccupancyMap, pose_time_s, frames, start, start_cpu
     ) -> np.ndarray:
         counts = occupancy.counts()
         values = {
@@ -321,5 +330,8 @@ class Perception(LeafSystem):
             "ms_matching": diag.ms_matching,
             "ms_target": diag.ms_target,
             "frames": frames,
+            # The same in process CPU time (all threads; OpenCV uses several): unlike the
+            # wall time it barely grows when other processes load the machine.
+            "cpu_ms_total": 1e3 * (time.process_time() - start_cpu),
         }
         return np.array([float(values[label]) for label in DIAGNOSTICS_LABELS])

@@ -131,7 +131,8 @@ def test_ports_and_bad_arguments():
     system.GetInputPort("vehicle_state").FixValue(context, np.r_[1.0, np.zeros(12)])
     state = context.get_mutable_state()
     system.CalcForcedUnrestrictedUpdate(context, state)
-    assert context.get_discrete_state(2).get_value()[-1] == 0.0  # no frame processed
+    frames = DIAGNOSTICS_LABELS.index("frames")
+    assert context.get_discrete_state(2).get_value()[frames] == 0.0  # no frame processed
     system.CalcForcedDiscreteVariableUpdate(context, context.get_mutable_discrete_state())
     assert context.get_discrete_state(0).get_value()[-1] == 1.0  # pose captured
     with pytest.raises(ValueError, match="color_image must be 752 x 480"):

@@ -139,8 +139,9 @@ def camera_poses(states: np.ndarray, X_BC: np.ndarray) -> np.ndarray:
     return X_WB @ np.asarray(X_BC, dtype=float)
 
 
-def frame_times_ms(diagnostics: np.ndarray) -> np.ndarray:
-    """Per-frame ``ms_total`` of logged ``perception.diagnostics`` rows (one per frame).
+def frame_times_ms(diagnostics: np.ndarray, column: str = "ms_total") -> np.ndarray:
+    """Per-frame ``column`` (``ms_total``: wall time; ``cpu_ms_total``: CPU time) of logged
+    ``perception.diagnostics`` rows (one per frame).
 
     The log samples faster than the camera, so a frame appears in several rows; rows are
     kept where the ``frames`` counter changes.
@@ -149,7 +150,7 @@ def frame_times_ms(diagnostics: np.ndarray) -> np.ndarray:
         return np.zeros(0)
     frames = diagnostics[:, DIAGNOSTICS_LABELS.index("frames")]
     new = np.flatnonzero(np.diff(np.concatenate(([0.0], frames))) > 0)
-    return diagnostics[new, DIAGNOSTICS_LABELS.index("ms_total")]
+    return diagnostics[new, DIAGNOSTICS_LABELS.index(column)]
 
 
 def perception_metrics(
@@ -165,7 +166,8 @@ def perception_metrics(
       ``target_error_m``: the final estimate's distance to the true target (NaN without a
       valid estimate or a target); ``target_rays``: rays in the final estimate;
     - ``perception_ms_per_frame`` (median) and ``perception_ms_per_frame_p95``, and
-      ``perception_frames``;
+      ``perception_frames``; ``perception_cpu_ms_per_frame``: the median in process CPU time
+      (all threads; robust to a loaded machine);
     - ``map_cubes_max``, ``map_cubes_final``: stored cubes (every state but FREE) at most and
       at the end (the map's memory; bounded by vanishing on long flights).
     """
@@ -198,6 +200,8 @@ def perception_metrics(
     if len(times):
         metrics["perception_ms_per_frame"] = float(np.median(times))
         metrics["perception_ms_per_frame_p95"] = float(np.percentile(times, 95))
+        cpu = frame_times_ms(diagnostics, "cpu_ms_total")
+        metrics["perception_cpu_ms_per_frame"] = float(np.median(cpu))
     return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in metrics.items()}
 
 

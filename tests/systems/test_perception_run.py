@@ -82,6 +82,7 @@ def test_wired_perception_maps_the_box_and_localises_the_target(flight):
         m["perception_ms_per_frame"] > 0
         and m["perception_ms_per_frame_p95"] >= (m["perception_ms_per_frame"])
     )
+    assert m["perception_cpu_ms_per_frame"] > 0
     # The logged estimate and the saved map agree with the metrics.
     estimate = result.logs["perception.target_estimate"][-1]
     assert estimate[3] == 1.0

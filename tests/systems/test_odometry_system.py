@@ -138,3 +138,46 @@ def test_scenario_rejects_bad_odometry_fields():
     ):
         with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
             load_scenario(overrides=[override])
+
+
+def test_noisy_truth_source_has_its_documented_noise_drift_and_latency():
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    from hapticnav.systems.pose_source import TruthPoseSource
+
+    truth = np.r_[1.0, 0, 0, 0, 0.5, -0.2, 1.0, np.zeros(6)]
+    errors = []
+    for seed in range(8):
+        builder = DiagramBuilder()
+        source = builder.AddSystem(
+            TruthPoseSource(
+                rate_hz=30.0,
+                position_noise_m=0.005,
+                attitude_noise_rad=math.radians(0.3),
+                position_drift_m_per_sqrt_s=0.002,
+                attitude_drift_rad_per_sqrt_s=math.radians(0.02),
+                latency_s=0.033,
+                seed=seed,
+            )
+        )
+        const = builder.AddSystem(ConstantVectorSource(truth))
+        builder.Connect(const.get_output_port(), source.GetInputPort("vehicle_state"))
+        diagram = builder.Build()
+        simulator = Simulator(diagram)
+        simulator.Initialize()
+        context = source.GetMyContextFromRoot(simulator.get_context())
+        seen = {}
+        for k in range(1, 30 * 16):
+            simulator.AdvanceTo(k / 30.0 + 0.04)
+            z = source.GetOutputPort("pose_measurement").Eval(context)
+            # Released 33 ms after its capture, stamped with the capture time.
+            assert simulator.get_context().get_time() - z[0] >= 0.033 - 1e-9
+            seen[int(z[11])] = z[5:8] - truth[4:7]
+        errors.append(np.array([seen[i] for i in sorted(seen)]))
+    e = np.array([err[: min(len(x) for x in errors)] for err in errors])  # (seeds, N, 3)
+    # Early on: white noise dominates (std 5 mm per axis).
+    assert 0.0035 < e[:, :30].std() < 0.0065
+    # After ~15 s the drift adds 0.002 * sqrt(15) = 7.7 mm std per axis: total ~9 mm.
+    late = e[:, -30:].std()
+    assert 0.006 < late < 0.013, late

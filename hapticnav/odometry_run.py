@@ -241,6 +241,7 @@ def odometry_metrics(logs: dict) -> dict:
         metrics["vo_initialisations"] = int(vo[-1, col["n_initialisations"]])
         metrics["vo_reinitialisations"] = max(0, int(vo[-1, col["n_initialisations"]]) - 1)
         metrics["vo_tracking_lost"] = int(vo[-1, col["n_lost"]])
+        metrics["vo_relocalisations"] = int(vo[-1, col["n_relocalised"]])
         metrics["vo_keyframes"] = int(vo[-1, col["n_keyframes"]])
         metrics["vo_landmarks"] = int(vo[-1, col["n_landmarks"]])
     return metrics

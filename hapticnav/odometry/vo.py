@@ -27,10 +27,13 @@ version of that idea with the perception package's building blocks:
   the tracked ones) are matched into the previous keyframe with
   :func:`hapticnav.perception.matching.match_keyframes` (LK + USAC + the known-pose gate) and
   triangulated with the two VO poses.
-- **Loss and re-initialisation**. Fewer than ``min_inliers`` PnP inliers, or a pose that jumps
-  more than 0.5 m / 20 deg from the prediction, is a loss: the frame reports ``lost`` (no
-  pose), the map is dropped and the VO re-initialises from the next frame as above (counted in
-  :attr:`MonocularVO.n_lost` and :attr:`MonocularVO.n_initialisations`; never silent).
+- **Loss, relocalisation and re-initialisation**. Fewer than ``min_inliers`` PnP inliers, or
+  a pose that jumps more than 0.5 m / 20 deg from the prediction, is a loss: the frame reports
+  ``lost`` (no pose). As PTAM does, the VO first tries to relocalise against its map (map
+  points re-found from the nearest keyframes at the EKF's predicted pose; a success reports
+  ``relocalised``); after :data:`RELOCALISE_FRAMES` failed frames it drops the map and
+  re-initialises as above. Counted in :attr:`MonocularVO.n_lost`,
+  :attr:`MonocularVO.n_relocalised` and :attr:`MonocularVO.n_initialisations`; never silent.
 
 No bundle adjustment (PTAM's mapping thread): the map points keep their triangulated positions.
 """
@@ -64,12 +67,18 @@ STATUS_CODES = {
     "initialised": 3,
     "tracking": 4,
     "lost": 5,
+    "relocalised": 6,
 }
 #: Largest jump from the predicted pose a tracked pose may make (else: lost), m and rad.
 MAX_JUMP_M = 0.5
 MAX_JUMP_RAD = math.radians(20.0)
-#: Keyframes searched for map points to re-find, per frame (the nearest ones).
+#: Keyframes searched for map points to re-find, per frame (the nearest ones), and when
+#: few points are tracked (or relocalising).
 REFIND_KEYFRAMES = 3
+REFIND_KEYFRAMES_FEW = 8
+#: Frames after a loss during which the VO tries to relocalise against its map before it
+#: drops the map and re-initialises (0.5 s at 30 Hz).
+RELOCALISE_FRAMES = 15
 #: Depth assumed for LK predictions before the map has points, m.
 DEFAULT_DEPTH_M = 3.0
 #: Mean focal length of the paper's camera (752 x 480 px, 71 x 49 deg), px.
@@ -155,6 +164,7 @@ class MonocularVO:
         )
         self.n_initialisations = 0
         self.n_lost = 0
+        self.n_relocalised = 0
         self.n_frames = 0
         self.reset()
 
@@ -172,6 +182,7 @@ class MonocularVO:
         self.prev_X_WC = None
         self._init_uv0 = None
         self._init_uv = None
+        self._lost_frames = 0
 
     @property
     def n_landmarks(self) -> int:
@@ -363,8 +374,16 @@ class MonocularVO:
         return R, float(np.percentile(residual, STATIC_PERCENTILE))
 
     def _lost(self, t, n_tracked=0, n_refound=0, n_inliers=0) -> VoFrameResult:
-        self.n_lost += 1
-        self.reset()
+        # PTAM-like recovery: keep the map and try to relocalise against it (re-finding map
+        # points from the nearest keyframes at the EKF's predicted pose) for a few frames;
+        # only then drop it and re-initialise.
+        if self._lost_frames == 0:
+            self.n_lost += 1
+        self._lost_frames += 1
+        self.track_ids = np.zeros(0, dtype=int)
+        self.track_uv = np.zeros((0, 2), np.float32)
+        if self._lost_frames > RELOCALISE_FRAMES:
+            self.reset()
         return VoFrameResult(
             t, "lost", n_tracked=n_tracked, n_refound=n_refound, n_inliers=n_inliers
         )
@@ -421,9 +440,14 @@ class MonocularVO:
         rms = float(np.sqrt(np.mean(err**2)))
         self.track_ids = all_ids[inl]
         self.track_uv = all_uv[inl].astype(np.float32)
+        status = "tracking"
+        if self._lost_frames:
+            status = "relocalised"
+            self.n_relocalised += 1
+            self._lost_frames = 0
         result = VoFrameResult(
             t,
-            "tracking",
+            status,
             X_WC=X_WC,
             n_tracked=n_tracked,
             n_refound=len(refound_ids),
@@ -452,7 +476,10 @@ class MonocularVO:
             return empty
         p_now = X_prior[:3, 3]
         kf_dist = np.array([np.linalg.norm(kf.X_WC[:3, 3] - p_now) for kf in self.keyframes])
-        near = set(np.argsort(kf_dist)[:REFIND_KEYFRAMES].tolist())
+        n_kf = REFIND_KEYFRAMES
+        if len(tracked_ids) < self.params.keyframe_min_tracked:
+            n_kf = REFIND_KEYFRAMES_FEW
+        near = set(np.argsort(kf_dist)[:n_kf].tolist())
         out_ids, out_uv = [], []
         for k in near:
             sel = np.nonzero(candidate & (self.anchor_kf == k))[0]

@@ -29,6 +29,7 @@ VO_DIAGNOSTICS_LABELS = [
     "n_keyframes",
     "n_initialisations",
     "n_lost",
+    "n_relocalised",
     "ms",
     "frames",
 ]
@@ -198,6 +199,7 @@ class VisualOdometry(LeafSystem):
                 vo.n_keyframes,
                 vo.n_initialisations,
                 vo.n_lost,
+                vo.n_relocalised,
                 result.ms,
                 previous[-1] + 1,
             ],

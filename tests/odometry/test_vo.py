@@ -20,7 +20,7 @@ import pytest
 
 from hapticnav.odometry.params import VisualOdometryParams
 from hapticnav.odometry.rotation import rotation_angle_rad, rotation_exp
-from hapticnav.odometry.vo import MonocularVO
+from hapticnav.odometry.vo import RELOCALISE_FRAMES, MonocularVO
 from hapticnav.perception.camera_model import CameraIntrinsics, look_at
 from hapticnav.perception.synthetic import TexturedPlane, random_texture, render_planes, wall_plane
 
@@ -134,7 +134,7 @@ def test_a_rotating_but_not_translating_camera_is_static_with_the_rotation(plane
         assert rotation_angle_rad(R_rel, X0[:3, :3].T @ X[:3, :3]) < math.radians(0.02)
 
 
-def test_tracking_loss_is_reported_and_the_vo_reinitialises(planes):
+def test_tracking_loss_is_reported_relocalised_and_reinitialised(planes):
     rng = np.random.default_rng(1)
     vo = MonocularVO(INTRINSICS, VisualOdometryParams(max_corners=300, corner_min_distance_px=8))
     poses = trajectory(n_side=0)
@@ -144,14 +144,31 @@ def test_tracking_loss_is_reported_and_the_vo_reinitialises(planes):
         vo.process(k / 30.0, gray, prior_of(X, k, rng))
         k += 1
     assert vo.state == "tracking" and vo.n_initialisations == 1
-    # The camera is covered (a textureless frame): the VO reports the loss, no pose.
-    blank = np.full((INTRINSICS.height, INTRINSICS.width), 90, np.uint8)
-    r = vo.process(k / 30.0, blank, prior_of(poses[-1], k, rng))
-    k += 1
-    assert r.status == "lost" and r.X_WC is None
-    assert vo.n_lost == 1 and vo.n_landmarks == 0
-    # Images again: a new first keyframe at the prior, static, then a new initialisation.
+    n_points = vo.n_landmarks
     X_top = poses[-1]
+    blank = np.full((INTRINSICS.height, INTRINSICS.width), 90, np.uint8)
+
+    # 1. The camera is covered for 3 frames: each reports the loss (no pose), counted once;
+    # the map is kept, and the next image relocalises against it (no re-initialisation).
+    for _ in range(3):
+        r = vo.process(k / 30.0, blank, prior_of(X_top, k, rng))
+        k += 1
+        assert r.status == "lost" and r.X_WC is None
+    assert vo.n_lost == 1 and vo.n_landmarks == n_points
+    gray, _ = render_planes(planes, INTRINSICS, X_top, background=90)
+    r = vo.process(k / 30.0, gray, prior_of(X_top, k, rng))
+    k += 1
+    assert r.status == "relocalised" and vo.n_relocalised == 1
+    assert np.linalg.norm(r.X_WC[:3, 3] - X_top[:3, 3]) < POSITION_BOUND_M
+    assert vo.n_initialisations == 1
+
+    # 2. Covered for longer than RELOCALISE_FRAMES: the map is dropped, a new first keyframe
+    # at the prior, static frames, then a new initialisation.
+    for _ in range(RELOCALISE_FRAMES + 1):
+        r = vo.process(k / 30.0, blank, prior_of(X_top, k, rng))
+        k += 1
+        assert r.status == "lost"
+    assert vo.n_lost == 2 and vo.n_landmarks == 0
     statuses = []
     for j in range(40):
         p = X_top[:3, 3] + [0, 0.3 * min(j, 30) / 30.0, 0]

@@ -449,7 +449,7 @@ def _run_on_dask(spec, points, todo, rows, out, scheduler, workers, processes, s
     else:
         n = workers or os.cpu_count() or 1
         cluster = LocalCluster(
-            n_workers=n, threads_per_worker=1, processes=processes, dashboard_address=None
+            n_workers=n, threads_per_worker=1, processes=processes, dashboard_address=":0"
         )
         client = Client(cluster)
     say(f"sweep: dask {'scheduler ' + scheduler if scheduler else 'LocalCluster'} with "

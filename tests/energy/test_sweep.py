@@ -62,20 +62,32 @@ def fake_point(scenario, overrides, out_dir, key, base, *bounds):
     return row
 
 
-def test_failed_runs_are_recorded_and_sweeps_resume(tmp_path):
+@pytest.fixture(scope="module")
+def threads_cluster():
+    """One in-process Dask cluster (threads) reused by the fake-point sweeps."""
+    from dask.distributed import LocalCluster
+
+    cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                           dashboard_address=":0")  # fmt: skip
+    yield cluster.scheduler_address
+    cluster.close()
+
+
+def test_failed_runs_are_recorded_and_sweeps_resume(tmp_path, threads_cluster):
     spec = SweepSpec(
         scenario=None,
         params=[parse_param("channel.delay_s=0,0.1,0.2")],
         out_dir=tmp_path,
         base_overrides=["duration_s=1.0"],
     )
-    kw = dict(workers=1, processes=False, progress=None, point_fn=fake_point)
+    kw = dict(scheduler=threads_cluster, progress=None, point_fn=fake_point)
     CALLS.clear()
     rows = run_sweep(spec, **kw)
     assert len(CALLS) == 3
     assert [r["status"] for r in rows] == ["completed", "completed", "failed"]
     assert "worker died" in rows[2]["error"]
-    table = list(csv.DictReader(open(tmp_path / "sweep.csv")))
+    with open(tmp_path / "sweep.csv") as f:
+        table = list(csv.DictReader(f))
     assert [r["status"] for r in table] == ["completed", "completed", "failed"]
     assert "failed: RuntimeError: worker died" in (tmp_path / "sweep.md").read_text()
     # Resume: nothing finished is run again (a failure is a finished point by default).

@@ -5,10 +5,12 @@
 duration_s: 50.0
 random_seed: 0
 # The paper's Fig. 9 loop: the scripted operator steers the virtual slave through the haptic
-# master; the field of the ground-truth map acts on the virtual slave and is felt at the hand.
+# master; the field of the map the camera builds acts on the virtual slave and is felt at the
+# hand; the EKF (IMU + mocap pose) is the vehicle's feedback.
 reference_source: teleoperation
-# The map the vision force reads: ground_truth (the oracle) or perception (the camera).
-map_source: ground_truth
+# The map the vision force reads: perception (the camera's map, the paper's system) or
+# ground_truth (the oracle: the obstacles voxelised; --set map_source=ground_truth).
+map_source: perception
 room:
   size_m: [9.0, 7.0, 3.0]
 obstacles:

@@ -1,0 +1,64 @@
+"""The paper's experiment (default scenario) over several seeds: outcomes and cost.
+
+Runs the default scenario (camera map, EKF, 50 s) for each seed and prints one row per seed
+with the issue's targets side by side (collisions, clearance, final distance to the target,
+map precision / recall at the end of the inspection, target error, tank minimum) and the real-
+time factor with the perception's share of the wall time::
+
+    python benchmarks/bench_paper_experiment.py [--seeds 0 1 2 3 4] [--duration 50]
+
+The seed (``random_seed``) drives the IMU and mocap noise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+
+from hapticnav.run import run
+from hapticnav.scenario import load_scenario
+
+COLUMNS = [
+    ("collisions", "{:d}"),
+    ("min_clearance_m", "{:.3f}"),
+    ("final_target_distance_m", "{:.3f}"),
+    ("map_precision", "{:.3f}"),
+    ("map_recall", "{:.3f}"),
+    ("target_error_m", "{:.3f}"),
+    ("tank_min_J", "{:.3f}"),
+    ("odometry_ate_m", "{:.4f}"),
+    ("real_time_factor", "{:.2f}"),
+    ("perception_ms_per_frame", "{:.1f}"),
+]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    parser.add_argument("--duration", type=float, default=50.0)
+    args = parser.parse_args()
+    print(
+        "targets: collisions 0, clearance >= 0.10, final 0.50 +- 0.05, precision >= 0.9, "
+        "recall >= 0.5, target error <= 0.10, tank >= 0.01, RTF >= 1"
+    )
+    print("seed " + " ".join(f"{name:>24}" for name, _ in COLUMNS))
+    for seed in args.seeds:
+        scenario = load_scenario(
+            overrides=[
+                f"random_seed={seed}",
+                f"duration_s={args.duration}",
+                "logging.plots=false",
+                "viewer.record=false",
+            ]
+        )
+        with tempfile.TemporaryDirectory() as out:
+            m = run(scenario, out_dir=out, progress=False).metrics
+        cells = []
+        for name, fmt in COLUMNS:
+            value = m.get(name)
+            cells.append(f"{'-' if value is None else fmt.format(value):>24}")
+        print(f"{seed:4d} " + " ".join(cells), flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -22,3 +22,22 @@ for the device's own ports).
 def dotted(prefix: str, name: str) -> str:
     """``prefix.name`` (or ``name`` when ``prefix`` is empty): the field path in errors."""
     return f"{prefix}.{name}" if prefix else name
+
+
+class DampedMassStep:
+    """The constants of one step of ``m dv/dt = F - b v`` with the damper at the step midpoint.
+
+    ``v+ = a v + c2 F`` with ``a = (m - h b/2) / (m + h b/2)`` and ``c2 = h / (m + h b/2)``
+    (trapezoidal in the damper: A-stable for any ``h b / m``, and the damper's dissipation is
+    exactly ``b |v_mid|^2`` with ``v_mid = (v + v+) / 2``). Shared by the haptic device's handle
+    and the virtual slave.
+
+    Args:
+        mass: m, kg. damping: b, N s/m. period_s: h, s.
+    """
+
+    def __init__(self, mass: float, damping: float, period_s: float):
+        m, b, h = float(mass), float(damping), float(period_s)
+        self.mass, self.damping, self.h = m, b, h
+        self.a = (m - 0.5 * h * b) / (m + 0.5 * h * b)
+        self.c2 = h / (m + 0.5 * h * b)

@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hapticnav.errors import ConfigError, check_nonnegative, check_positive, check_vector
-from hapticnav.teleop import dotted
+from hapticnav.teleop import DampedMassStep, dotted
 
 
 @dataclass
@@ -145,12 +145,10 @@ class HapticDeviceModel:
     def __init__(self, params: HapticDeviceParams, period_s: float | None = None):
         params.validate("haptic_device")
         self.params = params
-        self.h = 1.0 / params.rate_hz if period_s is None else float(period_s)
-        m, b, h = params.handle_mass_kg, params.damping_N_s_per_m, self.h
-        self.mass = m
-        self.damping = b
-        self._a = (m - 0.5 * h * b) / (m + 0.5 * h * b)
-        self._c = h / (m + 0.5 * h * b)
+        h = 1.0 / params.rate_hz if period_s is None else float(period_s)
+        step = DampedMassStep(params.handle_mass_kg, params.damping_N_s_per_m, h)
+        self.h, self.mass, self.damping = step.h, step.mass, step.damping
+        self._a, self._c = step.a, step.c2
         self.radius = params.workspace_radius_m
         self.max_force = params.max_force_N
         self._f = np.zeros(3)

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hapticnav.errors import check_nonnegative, check_positive, check_vector
-from hapticnav.teleop import dotted
+from hapticnav.teleop import DampedMassStep, dotted
 
 #: Order of the active ports in every per-port vector (scaling, powers).
 PORT_NAMES = ("master", "coupling", "vision")
@@ -78,12 +78,10 @@ class VirtualSlaveDynamics:
     def __init__(self, params: VirtualSlaveParams, period_s: float | None = None):
         params.validate("virtual_slave")
         self.params = params
-        self.h = 1.0 / params.rate_hz if period_s is None else float(period_s)
-        m, b, h = params.mass_kg, params.damping_N_s_per_m, self.h
-        self.mass = m
-        self.damping = b
-        self.a = (m - 0.5 * h * b) / (m + 0.5 * h * b)
-        self.c2 = h / (m + 0.5 * h * b)
+        h = 1.0 / params.rate_hz if period_s is None else float(period_s)
+        step = DampedMassStep(params.mass_kg, params.damping_N_s_per_m, h)
+        self.h, self.mass, self.damping = step.h, step.mass, step.damping
+        self.a, self.c2 = step.a, step.c2
         self.a_mid = 0.5 * (1.0 + self.a)
         self.c = 0.5 * self.c2
         self.forces = np.zeros((3, 3))  # rows: scaled master, coupling, vision forces

@@ -5,7 +5,8 @@ with ``viewer.record`` false, then true at ``--rates`` Hz (default 10 and 20), i
 ``--runs`` rounds, and prints per variant the median wall time of the simulation, the real-time
 factor, the extra wall time over the run without recording (the scene's and MeshcatVisualizer's
 publishes, which a recording stores), the time to publish and write the page, and the page's
-size. Plots are off (the same in every variant).
+size, and the process CPU time (all threads; less sensitive than the wall time to other load on
+a shared machine). Plots are off (the same in every variant).
 
 Usage: ``python benchmarks/bench_meshcat_recording.py [--duration 50] [--runs 1]
 [--rates 10 20] [--set FIELD=VALUE ...]``.
@@ -16,6 +17,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import tempfile
+import time
 from pathlib import Path
 
 from hapticnav.run import run
@@ -43,26 +45,36 @@ def main() -> None:
                     + overrides
                 )
                 out = Path(tmp) / f"{round_}-{name.replace(' ', '_')}"
+                cpu = time.process_time()
                 metrics = run(scenario, out_dir=out, progress=False).metrics
+                cpu = time.process_time() - cpu
                 page = out / "meshcat.html"
                 results[name].append(
                     (
                         metrics["wall_time_s"],
                         metrics.get("meshcat_html_write_s", 0.0),
                         page.stat().st_size if page.exists() else 0,
+                        cpu,
                     )
                 )
-                print(f"  {name}: wall {metrics['wall_time_s']:.1f} s", flush=True)
+                print(f"  {name}: wall {metrics['wall_time_s']:.1f} s, CPU {cpu:.1f} s", flush=True)
     base = statistics.median(r[0] for r in results["no recording"])
+    base_cpu = statistics.median(r[3] for r in results["no recording"])
     print(f"\ndefault scenario, {args.duration:g} s simulated, median of {args.runs} run(s)")
-    print(f"{'variant':<16}{'wall s':>9}{'RTF':>7}{'extra':>9}{'page write s':>14}{'page MB':>9}")
+    header = f"{'variant':<16}{'wall s':>8}{'RTF':>6}{'extra':>9}{'CPU s':>8}{'extra':>9}"
+    print(header + f"{'page write s':>14}{'page MB':>9}")
     for name, rows in results.items():
         wall = statistics.median(r[0] for r in rows)
         write = statistics.median(r[1] for r in rows)
         size = statistics.median(r[2] for r in rows) / 1e6
+        cpu = statistics.median(r[3] for r in rows)
         extra = f"{100 * (wall / base - 1):+.1f} %"
+        extra_cpu = f"{100 * (cpu / base_cpu - 1):+.1f} %"
         rtf = args.duration / wall
-        print(f"{name:<16}{wall:>9.1f}{rtf:>7.2f}{extra:>9}{write:>14.2f}{size:>9.2f}")
+        print(
+            f"{name:<16}{wall:>8.1f}{rtf:>6.2f}{extra:>9}{cpu:>8.1f}{extra_cpu:>9}"
+            f"{write:>14.2f}{size:>9.2f}"
+        )
 
 
 if __name__ == "__main__":

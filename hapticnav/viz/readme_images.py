@@ -7,12 +7,14 @@ Usage (from the repository root)::
 
 writes ``docs/images/run_<name>.png`` for every ``<name>.png`` of the run folder (at most
 ``--width`` px wide) and ``docs/images/run_meshcat.png``, a headless-Chromium screenshot of the
-run's ``meshcat.html`` (skipped, with a message, when no Chromium is installed). No Drake import.
+run's ``meshcat.html`` at the end of its recording (skipped, with a message, when no Chromium is
+installed). No Drake import.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -20,17 +22,18 @@ from pathlib import Path
 PREFIX = "run_"
 
 
-def shrink(src: Path, dst: Path, width: int) -> Path:
-    """Writes ``src`` scaled down (area interpolation) to at most ``width`` px wide as ``dst``."""
-    import cv2
+def shrink(src: Path, dst: Path, width: int, colours: int = 96) -> Path:
+    """Writes ``src`` scaled down (Lanczos) to at most ``width`` px wide as ``dst``, reduced to
+    a palette of ``colours`` (a plot needs few; the file stays small). Pillow comes with
+    matplotlib."""
+    from PIL import Image
 
-    image = cv2.imread(str(src), cv2.IMREAD_COLOR)
-    if image is None:
-        raise ValueError(f"not a readable image: {src}")
-    if image.shape[1] > width:
-        height = round(image.shape[0] * width / image.shape[1])
-        image = cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA)
-    cv2.imwrite(str(dst), image, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    with Image.open(src) as image:
+        image = image.convert("RGB")
+        if image.width > width:
+            height = round(image.height * width / image.width)
+            image = image.resize((width, height), Image.Resampling.LANCZOS)
+        image.quantize(colors=colours, dither=Image.Dither.NONE).save(dst, optimize=True)
     return dst
 
 
@@ -46,8 +49,17 @@ def write_readme_images(run_dir: Path, out_dir: Path, width: int = 640) -> list[
     ]
     page = run_dir / HTML_NAME
     if page.is_file() and find_chromium() is not None:
-        shot = screenshot(page, out_dir / f"{PREFIX}meshcat_full.png", window_px=(1000, 700))
-        written.append(shrink(shot, out_dir / f"{PREFIX}meshcat.png", width))
+        # Let the recording play to its end (its animation starts at t = 0 when the page opens).
+        metrics = run_dir / "metrics.json"
+        duration = json.loads(metrics.read_text())["duration_s"] if metrics.is_file() else 0.0
+        shot = screenshot(
+            page,
+            out_dir / f"{PREFIX}meshcat_full.png",
+            window_px=(1000, 700),
+            virtual_time_ms=int(1000 * duration) + 4000,
+            timeout_s=120.0 + 10.0 * duration,
+        )
+        written.append(shrink(shot, out_dir / f"{PREFIX}meshcat.png", width, colours=256))
         shot.unlink()
     elif page.is_file():
         print("no chromium: run_meshcat.png not written (apt-get install chromium)")

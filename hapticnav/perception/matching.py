@@ -253,10 +253,10 @@ def predict_pixels(
     # p_to = R (z ray) + t; divide by z: R ray + t / z (t / z -> 0 at infinity).
     inverse_depth = np.where(finite_depth, 1.0 / np.where(finite_depth, depths, 1.0), 0.0)
     p = rays @ R.T + inverse_depth[:, None] * t
-    with np.errstate(divide="ignore", invalid="ignore"):
-        mapped = intrinsics.project(np.where(p[:, 2:] > 1e-9, p, np.nan))
-    bad = ~np.all(np.isfinite(mapped), axis=1)
-    mapped[bad] = uv[bad]
+    mapped = uv.copy()  # points behind the other camera keep their input position
+    ahead = p[:, 2] > 1e-9
+    if np.any(ahead):
+        mapped[ahead] = intrinsics.project(p[ahead])
     return mapped
 
 

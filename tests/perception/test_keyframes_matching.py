@@ -10,6 +10,7 @@ from hapticnav.perception.matching import (
     essential_from_poses,
     fundamental_from_essential,
     match_keyframes,
+    predict_pixels,
     sampson_distance_px,
 )
 from hapticnav.perception.pipeline import match_and_triangulate
@@ -149,3 +150,16 @@ def test_match_and_triangulate_public_api(wall, intrinsics):
         match_and_triangulate(image_1, image_2.astype(float), intrinsics.K, X1, X2)
     with pytest.raises(ValueError, match="X_WC1"):
         match_and_triangulate(image_1, image_2, intrinsics.K, np.ones((4, 4)), X2)
+
+
+def test_predicted_pixels_behind_the_other_camera_keep_their_position(intrinsics):
+    # The second camera stands 2 m ahead of the first, past a point 1 m in front of the first:
+    # that point is behind it (it once raised on the NaN it projected to).
+    X_a = look_at([0.0, 0.0, 1.0], [5.0, 0.0, 1.0])
+    X_b = look_at([2.0, 0.0, 1.0], [5.0, 0.0, 1.0])
+    uv = np.array([[intrinsics.cx, intrinsics.cy], [intrinsics.cx + 50.0, intrinsics.cy]])
+    out = predict_pixels(intrinsics, X_a, X_b, uv, np.array([1.0, 4.0]))
+    np.testing.assert_allclose(out[0], uv[0])  # behind camera b: unchanged
+    # 4 m ahead of a is 2 m ahead of b: the offset from the centre doubles (pinhole).
+    np.testing.assert_allclose(out[1], [intrinsics.cx + 100.0, intrinsics.cy], atol=1e-9)
+    assert np.all(np.isfinite(out))

@@ -81,3 +81,14 @@ perception:
 viewer:
   record: true
   rate_hz: 10.0
+# The IMU on the body (Drake Accelerometer + Gyroscope + MEMS noise; EuRoC ADIS16448 values,
+# every field: hapticnav/odometry/params.py).
+imu:
+  rate_hz: 500.0
+# The odometry EKF (IMU + pose). The external tracker of the paper's experiments (mocap:
+# 0.5 mm, 100 Hz) is the pose source; the controller, vision force and perception read the
+# EKF's estimate. pose_source: ground_truth bypasses the EKF (the ablation); visual_odometry
+# runs the monocular VO on the camera images (scenarios/spiral.yaml).
+odometry:
+  pose_source: mocap
+  feedback: estimate

@@ -25,7 +25,8 @@ runs every combination of the values (times ``--seeds N`` seeds), each a complet
 Folder layout (``--out DIR``): ``points/<point>/`` (a run folder + ``result.json``),
 ``sweep.csv``, ``sweep.md``, ``sweep.png``, ``sweep.json`` (the grid). Results are written as
 each run finishes, so an interrupted sweep keeps what finished; re-running the same command
-skips the grid points whose ``result.json`` matches (same overrides and base settings); a
+skips the grid points whose ``result.json`` matches (same overrides, base settings and resolved
+scenario content); a
 failed run is a row with its error and does not stop the others.
 
 Dask: an embedded ``LocalCluster`` (one single-threaded worker process per core by default) or
@@ -213,6 +214,9 @@ class SweepSpec:
     energy_bound_J: float = ENERGY_BOUND_J
     error_bound_m: float = ERROR_BOUND_M
     haptic_power_bound_W: float = HAPTIC_POWER_BOUND_W
+    # SHA-256 of the resolved base scenario (set by run_sweep): results of another scenario
+    # content are not resumed.
+    scenario_sha: str = ""
     # Re-run grid points whose earlier run failed (default: a failure is a finished point).
     retry_failed: bool = False
 
@@ -230,6 +234,7 @@ def run_point(
     energy_bound_J: float = ENERGY_BOUND_J,
     error_bound_m: float = ERROR_BOUND_M,
     haptic_power_bound_W: float = HAPTIC_POWER_BOUND_W,
+    scenario_sha: str = "",
 ) -> dict:
     """Simulates one grid point into ``out_dir`` and returns (and writes) its result row.
 
@@ -239,7 +244,8 @@ def run_point(
     start = time.perf_counter()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    row = {"key": key, "overrides": overrides, "base_overrides": base_overrides}
+    row = {"key": key, "overrides": overrides, "base_overrides": base_overrides,
+           "scenario_sha": scenario_sha}  # fmt: skip
     try:
         from hapticnav.energy import run_energy_report
         from hapticnav.run import RunFailed, run
@@ -372,6 +378,8 @@ def _finished(path: Path, point: GridPoint, spec: SweepSpec) -> dict | None:
         return None
     if row.get("key") != point.key or row.get("base_overrides") != list(spec.base_overrides):
         return None
+    if row.get("scenario_sha") != spec.scenario_sha:  # the scenario file changed since
+        return None
     if row.get("status") == "failed" and spec.retry_failed:
         return None
     return row
@@ -401,6 +409,12 @@ def run_sweep(
 
     say = progress or (lambda *_: None)
     points = expand_grid(spec.params, spec.seeds)
+    import hashlib
+
+    from hapticnav.scenario import dump_scenario
+
+    base_scenario = load_scenario(spec.scenario, overrides=list(spec.base_overrides))
+    spec.scenario_sha = hashlib.sha256(dump_scenario(base_scenario).encode()).hexdigest()
     # Validate every point's overrides before starting anything (one clear error, no cluster).
     for p in points:
         load_scenario(spec.scenario, overrides=list(spec.base_overrides) + p.overrides())
@@ -413,6 +427,7 @@ def run_sweep(
                 "params": [{"field": p.field, "values": p.values} for p in spec.params],
                 "seeds": spec.seeds,
                 "base_overrides": spec.base_overrides,
+                "scenario_sha": spec.scenario_sha,
                 "energy_bound_J": spec.energy_bound_J,
                 "error_bound_m": spec.error_bound_m,
                 "haptic_power_bound_W": spec.haptic_power_bound_W,
@@ -467,6 +482,7 @@ def _run_on_dask(spec, points, todo, rows, out, scheduler, workers, processes, s
                 spec.energy_bound_J,
                 spec.error_bound_m,
                 spec.haptic_power_bound_W,
+                spec.scenario_sha,
                 key=f"hapticnav-sweep-{p.slug}-{time.time_ns()}",
                 pure=False,
             )
@@ -479,6 +495,7 @@ def _run_on_dask(spec, points, todo, rows, out, scheduler, workers, processes, s
             except Exception as e:  # noqa: BLE001 - a lost worker etc.: recorded, not fatal
                 row = {"key": p.key, "overrides": p.overrides(), "status": "failed",
                        "stable": False, "base_overrides": list(spec.base_overrides),
+                       "scenario_sha": spec.scenario_sha,
                        "error": f"{type(e).__name__}: {e}"}  # fmt: skip
                 path = out / "points" / p.slug
                 path.mkdir(parents=True, exist_ok=True)

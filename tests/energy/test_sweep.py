@@ -50,13 +50,14 @@ def test_parse_and_expand_grid():
 CALLS = []
 
 
-def fake_point(scenario, overrides, out_dir, key, base, *bounds):
+def fake_point(scenario, overrides, out_dir, key, base, *bounds_and_sha):
     """Stands in for a simulation: fails at delay 0.2, else a stable row."""
     CALLS.append(key)
     if "channel.delay_s=0.2" in overrides:
         raise RuntimeError("worker died")
     row = {"key": key, "overrides": overrides, "base_overrides": base, "status": "completed",
-           "stable": True, "max_energy_J": 0.1, "passivity_margin_J": 0.5}  # fmt: skip
+           "stable": True, "max_energy_J": 0.1, "passivity_margin_J": 0.5,
+           "scenario_sha": bounds_and_sha[-1]}  # fmt: skip
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     (Path(out_dir) / "result.json").write_text(json.dumps(row))
     return row
@@ -102,8 +103,19 @@ def test_failed_runs_are_recorded_and_sweeps_resume(tmp_path, threads_cluster):
     CALLS.clear()
     run_sweep(spec, **kw)
     assert CALLS == ["channel.delay_s=0.2"]
-    # Other base settings (e.g. another duration) do not reuse the old results.
+    # Other base settings (e.g. another duration) do not reuse the old results, nor does a
+    # changed scenario file.
     spec.base_overrides = ["duration_s=2.0"]
+    CALLS.clear()
+    run_sweep(spec, **kw)
+    assert len(CALLS) == 4
+    scenario = tmp_path / "scenario.yaml"
+    scenario.write_text("duration_s: 5.0\n")
+    spec.scenario = str(scenario)
+    CALLS.clear()
+    run_sweep(spec, **kw)
+    assert len(CALLS) == 4
+    scenario.write_text("duration_s: 5.0\nchannel:\n  rate_hz: 500.0\n")
     CALLS.clear()
     run_sweep(spec, **kw)
     assert len(CALLS) == 4

@@ -36,6 +36,7 @@ def test_map_memory_is_bounded_by_vanishing(outdoor_run):
     logs, m = result.logs, result.metrics
     assert m["status"] == "completed"
     assert m["collisions"] == 0
+    assert m["target_identified"] is False  # the field has no target: nothing may attract
     columns = [DIAGNOSTICS_LABELS.index(f"n_{s}") for s in MAP_STATES]
     cubes = logs["perception.diagnostics"][:, columns].sum(axis=1)
     t = logs["perception.diagnostics.time"]

@@ -62,10 +62,13 @@ class TargetParams:
     # ceil(min_inlier_fraction * n_target_keypoints)). The paper uses 20 for ~30 target
     # features (2/3), with SURF/BRIEF on a small logo; ORB extracts hundreds of keypoints on a
     # textured target and far fewer survive at a distance, hence a lower fraction with a floor
-    # that random matches in a target-free image essentially never reach.
+    # that chance matches do not reach: on the default flight the true detections have 19-98
+    # inliers (median 47), while the obstacle texture seen close up in the outdoor scenario
+    # gave false ones with 18-21 (a floor of 15 let them localise a phantom target); 25 keeps
+    # three quarters of the true detections and none of the false.
     min_inliers: int = 0
     min_inlier_fraction: float = 0.05
-    min_inliers_floor: int = 15
+    min_inliers_floor: int = 25
     # The projected target outline must cover at least this many pixels (area, px^2) ...
     min_area_px2: float = 100.0
     # ... and the homography must keep orientation (det of its 2x2 block > 0) and map the

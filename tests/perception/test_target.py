@@ -23,6 +23,10 @@ def detector(logo):
     return TargetDetector(logo)
 
 
+def len_kp(detector):
+    return detector.n_target_keypoints
+
+
 def _scene(logo, seed=5):
     background = random_texture(480, 752, seed=seed, block_px=10)
     source = np.float32([[0, 0], [319, 0], [319, 239], [0, 239]])
@@ -37,7 +41,9 @@ def _scene(logo, seed=5):
 
 def test_threshold_is_relative_to_target_features(detector, logo):
     assert detector.n_target_keypoints > 100
-    expected = max(15, int(np.ceil(0.05 * detector.n_target_keypoints)))
+    p = TargetParams()
+    assert p.min_inliers_floor == 25
+    expected = max(p.min_inliers_floor, int(np.ceil(p.min_inlier_fraction * len_kp(detector))))
     assert detector.threshold == expected
     assert TargetDetector(logo, TargetParams(min_inliers=40)).threshold == 40
 

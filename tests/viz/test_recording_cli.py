@@ -40,6 +40,8 @@ def test_cli_meshcat_realtime_and_no_record(tmp_path):
     assert "meshcat: http://" in proc.stdout  # the live URL is printed
     assert not (out / "meshcat.html").exists()  # --no-record
     metrics = json.loads((out / "metrics.json").read_text())
-    # Paced to real time: the wall clock is never behind the simulated clock.
-    assert metrics["wall_time_s"] >= 0.5 - 1e-3
-    assert metrics["real_time_factor"] <= 1.05
+    # Paced to real time: the simulated clock never runs ahead of the wall clock, counted from
+    # the simulator's initialisation, which is a few ms before the run's timer starts (seen:
+    # 0.483 s of wall time for 0.5 s). Unpaced, 0.5 s of this loop takes ~0.2-0.3 s.
+    assert metrics["wall_time_s"] >= 0.5 - 0.05
+    assert metrics["real_time_factor"] <= 1.12

@@ -22,9 +22,11 @@ def outdoor_run(tmp_path_factory):
         overrides=[
             "duration_s=36",
             "vehicle.initial_position_m=[-3.0, -31.0, 0.1]",
-            # A quarter of the pixels: the property is the map's memory, not its detail.
+            # A quarter of the pixels at half the rate: the property is the map's memory, not
+            # its detail (the render is most of this test's cost).
             "camera.width_px=376",
             "camera.height_px=240",
+            "camera.rate_hz=15",
             "logging.plots=false",
         ],
     )

@@ -19,6 +19,7 @@ vary by +-30 %; compare the columns of one run, not runs with each other.
 from __future__ import annotations
 
 import argparse
+import math
 import time
 
 import numpy as np
@@ -63,55 +64,72 @@ def _frames(intrinsics, planes, n):
     return frames
 
 
-def bench_pipeline(frames_n: int) -> list[tuple]:
+#: Variants of the per-frame benchmark: label, with target?, parameters. "before" is the
+#: default until the windowed target search (every search on the full frame).
+VARIANTS = (
+    ("map only", False, PerceptionParams()),
+    (
+        "target every frame, full frame",
+        True,
+        PerceptionParams(target_every_n_frames=1, target_roi_margin=math.inf),
+    ),
+    ("every 3rd, full frame (before)", True, PerceptionParams(target_roi_margin=math.inf)),
+    ("every 3rd, window (default)", True, PerceptionParams()),
+    ("every 3rd, window, thread", True, PerceptionParams(parallel_target=True)),
+)
+BEFORE, DEFAULT = 2, 3  # indices into VARIANTS
+
+
+def bench_pipeline(frames_n: int) -> list[dict]:
+    """Every variant on the same frames, interleaved frame by frame (a load change on the
+    shared machine then hits every variant alike)."""
     logo = random_logo(240, 320, seed=11)
     planes = _scene(logo)
     rows = []
     for scale in (1.0, 0.5):
         intrinsics = CameraIntrinsics.from_fov().scaled(scale)
         frames = _frames(intrinsics, planes, frames_n)
-        for label, target, params in (
-            ("map only", None, PerceptionParams()),
-            ("map + target every frame", logo, PerceptionParams(target_every_n_frames=1)),
-            (
-                "map + target every frame, thread",
-                logo,
-                PerceptionParams(target_every_n_frames=1, parallel_target=True),
-            ),
-            ("map + target every 3rd (default)", logo, PerceptionParams()),
-        ):
-            pipeline = PerceptionPipeline(intrinsics, params, target_image=target)
-            diagnostics, cpu_ms = [], []
-            for t, g, X in frames:
+        pipelines = [
+            PerceptionPipeline(intrinsics, params, target_image=logo if target else None)
+            for _, target, params in VARIANTS
+        ]
+        diagnostics = [[] for _ in VARIANTS]
+        cpu_ms = [[] for _ in VARIANTS]
+        for t, g, X in frames:
+            for k, pipeline in enumerate(pipelines):
                 start_cpu = time.process_time()
-                diagnostics.append(pipeline.process(t, g, X))
-                cpu_ms.append(1e3 * (time.process_time() - start_cpu))
+                diagnostics[k].append(pipeline.process(t, g, X))
+                cpu_ms[k].append(1e3 * (time.process_time() - start_cpu))
+        for (label, target, _), pipeline, diags, cpu in zip(
+            VARIANTS, pipelines, diagnostics, cpu_ms, strict=True
+        ):
             pipeline.close()
-            steady = [d for d in diagnostics[15:]]  # after the buffer reaches the baseline
-            cpu = _stats(cpu_ms[15:])
-            total = _stats([d.ms_total for d in steady])
-            corners = _stats([d.ms_corners for d in steady])
-            matching = _stats([d.ms_matching for d in steady])
-            target_ms = _stats([d.ms_target for d in steady]) if target is not None else (0, 0)
-            inliers = np.median([d.n_inliers for d in steady])
+            steady = diags[15:]  # after the buffer reaches the baseline
+            total = [d.ms_total for d in steady]
+            searched = [d for d in steady if d.target_searched]
             error = (
                 np.linalg.norm(pipeline.target_estimate - [2.499, 0.3, 1.3])
                 if pipeline.target_estimate is not None
                 else float("nan")
             )
             rows.append(
-                (
-                    f"{intrinsics.width}x{intrinsics.height}",
-                    label,
-                    *total,
-                    cpu[0],
-                    corners[0],
-                    matching[0],
-                    target_ms[0],
-                    inliers,
-                    pipeline.map.counts()[CubeState.OBSTACLE],
-                    error * 100,
-                )
+                {
+                    "image": f"{intrinsics.width}x{intrinsics.height}",
+                    "label": label,
+                    "median": float(np.median(total)),
+                    "p95": float(np.percentile(total, 95)),
+                    "mean": float(np.mean(total)),
+                    "cpu": float(np.median(cpu[15:])),
+                    "cpu_mean": float(np.mean(cpu[15:])),
+                    "corners": float(np.median([d.ms_corners for d in steady])),
+                    "match": float(np.median([d.ms_matching for d in steady])),
+                    "target": float(np.median([d.ms_target for d in searched])) if target else 0,
+                    "searches": f"{len(searched)}/{sum(d.target_roi for d in searched)}",
+                    "found": sum(d.target_detected for d in searched),
+                    "inliers": float(np.median([d.n_inliers for d in steady])),
+                    "obstacle": pipeline.map.counts()[CubeState.OBSTACLE],
+                    "error_cm": error * 100,
+                }
             )
     return rows
 
@@ -155,14 +173,37 @@ def bench_target(n: int = 40) -> list[tuple]:
     frames = _frames(intrinsics, _scene(logo), n)
     empty = _frames(intrinsics, [wall_plane(x_m=2.5, seed=3)], 10)
     rows = []
-    for label, images in (("with target", frames), ("without target", empty)):
+    for label, images, windowed in (
+        ("with target", frames, False),
+        ("with target, window", frames, True),
+        ("without target", empty, False),
+    ):
         samples, hits = [], 0
-        for _, gray, _ in images:
+        for _, gray, X_WC in images:
+            roi = _target_window(intrinsics, X_WC) if windowed else None
             start = time.perf_counter()
-            hits += detector.detect(gray) is not None
+            hits += detector.detect(gray, roi) is not None
             samples.append(1e3 * (time.perf_counter() - start))
         rows.append((label, *_stats(samples), hits, len(images)))
     return rows
+
+
+def _target_window(intrinsics, X_WC) -> tuple[int, int, int, int]:
+    """The target's true outline in the image, enlarged on each side by half its larger side
+    (the default ``target_roi_margin``), clipped to the image."""
+    half_w, half_h = 0.002 * 320 / 2, 0.002 * 240 / 2
+    corners_W = np.array(
+        [[2.499, 0.3 + dy, 1.3 + dz] for dy in (-half_w, half_w) for dz in (-half_h, half_h)]
+    )
+    uv = intrinsics.project((corners_W - X_WC[:3, 3]) @ X_WC[:3, :3])
+    low, high = uv.min(axis=0), uv.max(axis=0)
+    pad = max(0.5 * float(np.max(high - low)), 32)
+    return (
+        max(0, math.floor(low[0] - pad)),
+        max(0, math.floor(low[1] - pad)),
+        min(intrinsics.width, math.ceil(high[0] + pad)),
+        min(intrinsics.height, math.ceil(high[1] + pad)),
+    )
 
 
 def main() -> None:
@@ -173,14 +214,32 @@ def main() -> None:
 
     print(f"Per-frame pipeline cost (ms; target: median < {TARGET_MS} ms at 752x480)")
     header = (
-        f"{'image':>8} {'variant':<33} {'median':>7} {'p95':>7} {'cpu':>6} {'corners':>8} "
-        f"{'match':>7} {'target':>7} {'inliers':>8} {'OBSTACLE':>9} {'tgt err cm':>10}"
+        f"{'image':>8} {'variant':<31} {'median':>7} {'p95':>7} {'mean':>6} {'cpu':>5} "
+        f"{'cpu mean':>8} {'corners':>7} {'match':>6} {'target':>6} {'srch/win':>8} "
+        f"{'found':>5} {'inliers':>7} {'OBSTACLE':>8} {'tgt err cm':>10}"
     )
     print(header)
-    for row in bench_pipeline(args.frames):
+    rows = bench_pipeline(args.frames)
+    for r in rows:
         print(
-            f"{row[0]:>8} {row[1]:<33} {row[2]:7.2f} {row[3]:7.2f} {row[4]:6.1f} {row[5]:8.2f} "
-            f"{row[6]:7.2f} {row[7]:7.2f} {row[8]:8.0f} {row[9]:9d} {row[10]:10.2f}"
+            f"{r['image']:>8} {r['label']:<31} {r['median']:7.2f} {r['p95']:7.2f} "
+            f"{r['mean']:6.2f} {r['cpu']:5.1f} {r['cpu_mean']:8.1f} {r['corners']:7.2f} "
+            f"{r['match']:6.2f} {r['target']:6.2f} {r['searches']:>8} {r['found']:5d} "
+            f"{r['inliers']:7.0f} {r['obstacle']:8d} {r['error_cm']:10.2f}"
+        )
+    print(
+        "(target: median ms of the searches; srch/win: searches / of them in a window; "
+        "found: searches that identified the target)"
+    )
+    n = len(VARIANTS)
+    for block in range(0, len(rows), n):
+        before, after = rows[block + BEFORE], rows[block + DEFAULT]
+        print(
+            f"{after['image']} default: median {after['median']:.2f} ms, p95 {after['p95']:.2f} "
+            f"ms (before: {before['median']:.2f}, {before['p95']:.2f}); before/after: median "
+            f"{before['median'] / after['median']:.2f}x, p95 {before['p95'] / after['p95']:.2f}x, "
+            f"mean {before['mean'] / after['mean']:.2f}x, cpu mean "
+            f"{before['cpu_mean'] / after['cpu_mean']:.2f}x"
         )
     print("\nMap insertion into a map of ~15k cubes (ms)")
     print(f"{'points':>8} {'median':>8} {'p95':>8} {'cubes':>8}")

@@ -6,6 +6,8 @@ and what is allowed, as the project's bad-input convention requires.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 #: Tolerance on ``R^T R - I`` and ``det(R) - 1`` when a 4x4 matrix is checked to be a rigid
@@ -72,20 +74,29 @@ def as_pose(value, name: str) -> np.ndarray:
         ) from error
     if X.shape != (4, 4):
         raise ValueError(f"{name} must be a 4x4 homogeneous rigid transform; got shape {X.shape}")
-    if not np.all(np.isfinite(X)):
-        raise ValueError(f"{name} must be finite; got {X.tolist()!r}")
-    R = X[:3, :3]
-    orthonormal_error = float(np.max(np.abs(R.T @ R - np.eye(3))))
-    determinant = float(np.linalg.det(R))
+    # Pure-Python arithmetic on the 16 entries: ~5x faster than numpy calls on a 4x4 (this
+    # check runs on every pose of the per-frame path).
+    rows = X.tolist()
+    if not all(math.isfinite(v) for row in rows for v in row):
+        raise ValueError(f"{name} must be finite; got {rows!r}")
+    (a, b, c, _), (d, e, f, _), (g, h, i, _), last = rows
+    columns = ((a, d, g), (b, e, h), (c, f, i))
+    orthonormal_error = max(
+        abs(sum(p * q for p, q in zip(u, v, strict=True)) - (1.0 if j == k else 0.0))
+        for j, u in enumerate(columns)
+        for k, v in enumerate(columns)
+    )
+    determinant = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    last_row_error = max(abs(last[0]), abs(last[1]), abs(last[2]), abs(last[3] - 1.0))
     if (
         orthonormal_error > RIGID_TOLERANCE
         or abs(determinant - 1.0) > RIGID_TOLERANCE
-        or np.max(np.abs(X[3] - np.array([0.0, 0.0, 0.0, 1.0]))) > RIGID_TOLERANCE
+        or last_row_error > RIGID_TOLERANCE
     ):
         raise ValueError(
             f"{name} must be a rigid transform (R^T R = I, det R = 1, last row [0 0 0 1]); "
             f"got |R^T R - I|max = {orthonormal_error:.3g}, det R = {determinant:.6g}, "
-            f"last row {X[3].tolist()!r}"
+            f"last row {last!r}"
         )
     return X
 

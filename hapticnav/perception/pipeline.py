@@ -46,9 +46,15 @@ from hapticnav.perception._validation import (
 )
 from hapticnav.perception.camera_model import CameraIntrinsics, pixel_rays_W
 from hapticnav.perception.keyframes import Keyframe, KeyframeBuffer, detect_corners
-from hapticnav.perception.matching import MatchParams, MatchResult, match_keyframes
+from hapticnav.perception.matching import (
+    MatchParams,
+    MatchResult,
+    match_keyframes,
+    predict_pixels,
+)
 from hapticnav.perception.occupancy import CubeState, OccupancyMap, OccupancyParams
 from hapticnav.perception.target import (
+    MIN_ROI_PX,
     LocalizerParams,
     TargetDetection,
     TargetDetector,
@@ -60,6 +66,12 @@ from hapticnav.perception.triangulation import (
     filter_points,
     triangulate_rays,
 )
+
+#: Smallest padding of the target search window around the predicted outline, px (one ORB
+#: border: keypoints closer than 31 px to a window edge are not extracted).
+TARGET_ROI_MIN_PAD_PX = 32
+#: A search window covering more than this share of the image is replaced by the full frame.
+TARGET_ROI_MAX_SHARE = 0.7
 
 
 @yaml_schema
@@ -128,6 +140,16 @@ class PerceptionParams:
     # the image enlarged by this fraction of its size on each side (and lies in front of the
     # camera, within the triangulation range + 1 m); inf = always run it.
     target_view_margin: float = 0.25
+    # Once the previous target search identified the target, the next one runs the detector
+    # only in a window: the last detection's outline moved into the current view by the known
+    # relative pose (at the target estimate's depth, else ``matching.depth_prior_m``),
+    # enlarged on each side by this fraction of the outline's larger side (at least
+    # ``TARGET_ROI_MIN_PAD_PX``), with the ORB budget scaled to the window's area (the
+    # full-frame keypoint density). ORB's cost is roughly proportional to the area: ~3-5 ms
+    # instead of ~18 ms at 752 x 480, the largest per-frame saving. A miss returns to the
+    # full frame at the next search. 0.5 tolerates a ~50 % error of the predicted outline
+    # (depth, odometry, a 1.5x closer view); inf = always search the full frame.
+    target_roi_margin: float = 0.5
     # Pixel of a detection that defines its observation ray: "center" (the target image's
     # centre through the homography: the same physical point in every view) or "centroid"
     # (the paper's centre of mass of the matched keypoints; varies with which keypoints match).
@@ -151,6 +173,12 @@ class PerceptionParams:
         if math.isnan(margin) or margin < 0:
             raise ValueError(f"target_view_margin must be >= 0 (inf allowed); got {margin!r}")
         self.target_view_margin = margin
+        roi_margin = float(self.target_roi_margin)
+        if math.isnan(roi_margin) or roi_margin < 0:
+            raise ValueError(
+                f"target_roi_margin must be >= 0 (inf = full frame); got {roi_margin!r}"
+            )
+        self.target_roi_margin = roi_margin
         if self.target_ray_pixel not in ("center", "centroid"):
             raise ValueError(
                 f"target_ray_pixel must be 'center' or 'centroid'; got {self.target_ray_pixel!r}"
@@ -211,6 +239,8 @@ class FrameDiagnostics:
     n_points: int = 0  # triangulated points passing the filters
     n_counted: int = 0  # cubes whose inlier count was incremented
     n_vanished: int = 0  # cubes removed by vanishing
+    target_searched: bool = False  # the target detector ran on this frame
+    target_roi: bool = False  # ... on a window around the predicted target, not the full frame
     target_detected: bool = False  # target identified in this frame
     target_inliers: int = 0  # homography inliers of the detection
     target_valid: bool = False  # a target estimate exists (after this frame)
@@ -237,6 +267,8 @@ class PerceptionPipeline:
         n_target_rays: rays used by the estimate.
         last_match: the :class:`MatchResult` of the last pair tried (for inspection).
         last_detection: the last :class:`TargetDetection` (or None).
+        last_target_roi: the window ``(u0, v0, u1, v1)`` px of the last target search, or
+            None when it searched the full frame (see ``PerceptionParams.target_roi_margin``).
         last_points_W: (N, 3) the points inserted into the map by the last frame (empty
             when it did not update the map), m; ``last_points_origin_W`` (3,) the camera
             position they were inserted with (e.g. to feed another map with the same points).
@@ -268,10 +300,13 @@ class PerceptionPipeline:
         self.n_target_rays = 0
         self.last_match: MatchResult | None = None
         self.last_detection: TargetDetection | None = None
+        self.last_target_roi: tuple[int, int, int, int] | None = None
         self.last_points_W = np.zeros((0, 3))
         self.last_points_origin_W = np.zeros(3)
         self._frame_index = 0
         self._target_marked_rays = 0
+        # (frame index, X_WC, outline corners (4, 2) px) of the last search's detection.
+        self._target_track = None
         self._seed_points_W = np.zeros((0, 3))
         self._executor = (
             ThreadPoolExecutor(max_workers=1, thread_name_prefix="target")
@@ -328,8 +363,12 @@ class PerceptionPipeline:
             and self._target_may_be_in_view(X_WC)
         )
         future = None
+        roi = None
+        if run_target:
+            roi = self.last_target_roi = self._target_roi(X_WC)
+            diag.target_searched, diag.target_roi = True, roi is not None
         if run_target and self._executor is not None:
-            future = self._executor.submit(self._timed_detect, gray)
+            future = self._executor.submit(self._timed_detect, gray, roi)
         self._update_map(diag)
         t_map = time.perf_counter()
         diag.ms_matching = 1e3 * (t_map - t_corners)
@@ -338,7 +377,7 @@ class PerceptionPipeline:
             if future is not None:
                 detection, diag.ms_target = future.result()
             else:
-                detection, diag.ms_target = self._timed_detect(gray)
+                detection, diag.ms_target = self._timed_detect(gray, roi)
             self._update_target(diag, time_s, detection, X_WC)
         diag.target_valid = self.target_estimate is not None
         diag.n_target_rays = self.n_target_rays
@@ -364,10 +403,39 @@ class PerceptionPipeline:
         u, v = uv[0]
         return bool(-margin * w <= u <= (1 + margin) * w and -margin * h <= v <= (1 + margin) * h)
 
-    def _timed_detect(self, gray):
+    def _timed_detect(self, gray, roi=None):
         start = time.perf_counter()
-        detection = self.detector.detect(gray)
+        detection = self.detector.detect(gray, roi)
         return detection, 1e3 * (time.perf_counter() - start)
+
+    def _target_roi(self, X_WC) -> tuple[int, int, int, int] | None:
+        """Search window ``(u0, v0, u1, v1)`` for this frame's target search, or None for the
+        full frame: see ``PerceptionParams.target_roi_margin``."""
+        margin = self.params.target_roi_margin
+        track = self._target_track
+        if track is None or not math.isfinite(margin):
+            return None
+        index, X_then, corners = track
+        if self._frame_index - index > self.params.target_every_n_frames:
+            return None  # not found by the previous search (skipped out of view since)
+        depth = self.params.matching.depth_prior_m
+        if self.target_estimate is not None:
+            z = float((self.target_estimate - X_then[:3, 3]) @ X_then[:3, 2])
+            if z > 0.05:
+                depth = z
+        uv = predict_pixels(self.intrinsics, X_then, X_WC, corners, depth)
+        if not np.all(np.isfinite(uv)):
+            return None
+        low, high = uv.min(axis=0), uv.max(axis=0)
+        pad = max(margin * float(np.max(high - low)), TARGET_ROI_MIN_PAD_PX)
+        w, h = self.intrinsics.width, self.intrinsics.height
+        u0, v0 = max(0, math.floor(low[0] - pad)), max(0, math.floor(low[1] - pad))
+        u1, v1 = min(w, math.ceil(high[0] + pad)), min(h, math.ceil(high[1] + pad))
+        if u1 - u0 < MIN_ROI_PX or v1 - v0 < MIN_ROI_PX:
+            return None  # predicted (almost) outside the image: search it all
+        if (u1 - u0) * (v1 - v0) > TARGET_ROI_MAX_SHARE * w * h:
+            return None  # hardly cheaper than the full frame
+        return u0, v0, u1, v1
 
     def _depth_prior(self, keyframe: Keyframe) -> tuple[np.ndarray, int]:
         """Per-corner LK depth prior (m) from seeds and OBSTACLE cubes; and how many had data."""
@@ -489,7 +557,9 @@ class PerceptionPipeline:
     def _update_target(self, diag, time_s, detection, X_WC) -> None:
         self.last_detection = detection
         if detection is None:
+            self._target_track = None
             return
+        self._target_track = (self._frame_index, X_WC, detection.corners_uv)
         diag.target_detected = True
         diag.target_inliers = detection.inliers
         pixel = (
@@ -524,6 +594,8 @@ class PerceptionPipeline:
         self.n_target_rays = 0
         self._frame_index = 0
         self._target_marked_rays = 0
+        self._target_track = None
+        self.last_target_roi = None
         self._seed_points_W = np.zeros((0, 3))
 
 

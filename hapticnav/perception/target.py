@@ -132,6 +132,32 @@ class TargetDetection:
     inlier_uv: np.ndarray
 
 
+#: Smallest side of a search window of :meth:`TargetDetector.detect`, px (ORB ignores a 31 px
+#: border of every pyramid level, so a smaller window holds almost no keypoints).
+MIN_ROI_PX = 64
+#: Smallest feature budget of a search window (a small window keeps enough keypoints for the
+#: identification threshold).
+MIN_ROI_FEATURES = 100
+
+
+def _check_roi(roi, shape) -> tuple[int, int, int, int]:
+    """``roi`` as four ints ``(u0, v0, u1, v1)`` inside an image of ``shape``; else ValueError."""
+    try:
+        values = [int(x) for x in roi]
+        exact = all(float(x) == int(x) for x in roi)
+    except (TypeError, ValueError, OverflowError) as error:
+        raise ValueError(f"roi must be 4 integers (u0, v0, u1, v1); got {roi!r}") from error
+    height, width = shape
+    if len(values) != 4 or not exact:
+        raise ValueError(f"roi must be 4 integers (u0, v0, u1, v1); got {roi!r}")
+    u0, v0, u1, v1 = values
+    if not (0 <= u0 and u1 <= width and 0 <= v0 and v1 <= height):
+        raise ValueError(f"roi must lie inside the {width} x {height} image; got {values}")
+    if u1 - u0 < MIN_ROI_PX or v1 - v0 < MIN_ROI_PX:
+        raise ValueError(f"roi sides must be at least {MIN_ROI_PX} px; got {values}")
+    return u0, v0, u1, v1
+
+
 def _is_convex_quad(corners: np.ndarray) -> bool:
     """True if the 4 corners (in order) form a convex, non-degenerate quadrilateral."""
     edges = np.roll(corners, -1, axis=0) - corners
@@ -216,10 +242,33 @@ class TargetDetector:
                 p.min_inliers_floor, math.ceil(p.min_inlier_fraction * self.n_target_keypoints)
             )
 
-    def detect(self, gray: np.ndarray) -> TargetDetection | None:
-        """The target in ``gray`` (uint8 image), or None when it is not identified."""
+    def detect(self, gray: np.ndarray, roi=None) -> TargetDetection | None:
+        """The target in ``gray`` (uint8 image), or None when it is not identified.
+
+        Args:
+            gray: uint8 grayscale image (H, W).
+            roi: optional search window ``(u0, v0, u1, v1)`` (integer pixel bounds, half-open:
+                columns ``u0..u1-1``, rows ``v0..v1-1``, inside the image, each side at least
+                :data:`MIN_ROI_PX`): keypoints are extracted only there, with the scene
+                feature budget scaled by the window's share of the image area (the keypoint
+                density of a full-frame search, so the identification threshold keeps its
+                meaning), at a cost roughly proportional to the area. Everything returned is
+                in full-image pixels.
+        """
         gray = as_gray_image(gray, "gray")
-        keypoints, descriptors = self._scene_extractor.detectAndCompute(gray, None)
+        u0 = v0 = 0
+        image = gray
+        n_features = self.params.scene_features
+        if roi is not None:
+            u0, v0, u1, v1 = _check_roi(roi, gray.shape)
+            image = gray[v0:v1, u0:u1]
+            share = (u1 - u0) * (v1 - v0) / float(gray.size)
+            n_features = max(MIN_ROI_FEATURES, math.ceil(share * n_features))
+        if self.params.feature == "orb":
+            self._scene_extractor.setMaxFeatures(n_features)
+        else:
+            self._scene_extractor.setNFeatures(n_features)
+        keypoints, descriptors = self._scene_extractor.detectAndCompute(image, None)
         if descriptors is None or len(keypoints) < self.threshold:
             return None
         if len(keypoints) < 2:
@@ -237,6 +286,8 @@ class TargetDetector:
         if n_matches <= self.threshold:
             return None
         scene_points = cv2.KeyPoint_convert(keypoints).astype(np.float32)
+        if u0 or v0:
+            scene_points += np.float32([u0, v0])
         source = self._target_points[good]
         destination = scene_points[nearest[good, 0]]
         H, mask = cv2.findHomography(

@@ -113,3 +113,72 @@ def test_target_search_is_skipped_while_the_localised_target_is_out_of_view(sequ
     )
     always.target_estimate = LOGO_CENTRE_W.copy()
     assert always.process(t, image, away).ms_target > 0
+
+
+def test_target_search_window_follows_the_target(sequence):
+    intrinsics, logo, frames = sequence
+    pipeline = PerceptionPipeline(intrinsics, PerceptionParams(), target_image=logo)
+    searches = []  # (diagnostics, window, true centre pixel)
+    for t, image, X_WC in frames:
+        diag = pipeline.process(t, image, X_WC)
+        if diag.target_searched:
+            p_C = (LOGO_CENTRE_W - X_WC[:3, 3]) @ X_WC[:3, :3]
+            searches.append((diag, pipeline.last_target_roi, intrinsics.project(p_C[None])[0]))
+    first = next(i for i, (d, _, _) in enumerate(searches) if d.target_detected)
+    assert all(d.target_roi is False for d, _, _ in searches[: first + 1])
+    pairs = zip(searches[first:-1], searches[first + 1 :], strict=True)
+    for (previous, _, _), (diag, window, centre) in pairs:
+        # Windowed exactly when the previous search found the target ...
+        assert diag.target_roi == previous.target_detected
+        if window is not None:
+            # ... around where the target is, and much smaller than the image.
+            u0, v0, u1, v1 = window
+            assert u0 < centre[0] < u1 and v0 < centre[1] < v1
+            assert (u1 - u0) * (v1 - v0) < 0.5 * intrinsics.width * intrinsics.height
+    # The target is small here (~100 x 80 px) and its detections marginal (30-50 inliers for a
+    # threshold of 25): a full-frame search finds it in about half the frames, and so does a
+    # window (a window that missed the target would find it in none).
+    windowed = [d for d, window, _ in searches if window is not None]
+    assert len(windowed) >= 8 and sum(d.target_detected for d in windowed) >= 0.4 * len(windowed)
+    assert sum(d.target_detected for d, _, _ in searches) > 10
+    assert np.linalg.norm(pipeline.target_estimate - LOGO_CENTRE_W) < 0.03
+
+    # A miss (the target occluded) returns to the full frame at the next search.
+    t_last, _, _ = frames[-1]
+    _, image, X_WC = frames[66]  # a view in which both searches find the target
+
+    def next_search(gray):
+        nonlocal t_last
+        while True:
+            t_last += 1 / 30.0
+            diag = pipeline.process(t_last, gray, X_WC)
+            if diag.target_searched:
+                return diag
+
+    diag = next_search(image)
+    if not diag.target_detected:
+        diag = next_search(image)
+    assert diag.target_detected
+    diag = next_search(np.full_like(image, 90))
+    assert diag.target_roi and not diag.target_detected
+    diag = next_search(image)
+    assert not diag.target_roi
+    # target_roi_margin inf: always the full frame.
+    full = PerceptionPipeline(
+        intrinsics, PerceptionParams(target_roi_margin=float("inf")), target_image=logo
+    )
+    diagnostics = [full.process(t, image, X_WC) for t, image, X_WC in frames]
+    assert not any(d.target_roi for d in diagnostics)
+    assert sum(d.target_searched for d in diagnostics) == 25
+
+
+def test_target_roi_margin_is_validated():
+    from hapticnav.errors import ConfigError
+
+    for bad in (-0.1, float("nan")):
+        with pytest.raises(ValueError, match="target_roi_margin"):
+            PerceptionParams(target_roi_margin=bad)
+        params = PerceptionParams()
+        params.target_roi_margin = bad  # as yaml_load_typed assigns it
+        with pytest.raises(ConfigError, match=r"perception\.target_roi_margin: got"):
+            params.validate("perception")

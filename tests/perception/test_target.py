@@ -150,3 +150,37 @@ def test_localizer_bad_inputs():
         localizer.add_ray([np.nan, 0, 0], [1, 0, 0], 0.0)
     with pytest.raises(ValueError, match="min_rays"):
         LocalizerParams(min_rays=1)
+
+
+def test_detection_in_a_window_matches_the_full_frame(detector, logo):
+    scene, _, centre, outline = _scene(logo)
+    full = detector.detect(scene)
+    # A window around the target (~1/3 of the image): the same detection, in full-image
+    # pixels (the window's offset is added back).
+    window = (230, 60, 580, 390)
+    detection = detector.detect(scene, roi=window)
+    assert detection is not None and detection.inliers > detector.threshold
+    assert np.linalg.norm(detection.center_uv - centre) < 3.0
+    assert np.linalg.norm(detection.center_uv - full.center_uv) < 3.0
+    np.testing.assert_allclose(detection.corners_uv, outline, atol=20.0)
+    u0, v0, u1, v1 = window
+    assert np.all((detection.inlier_uv >= [u0, v0]) & (detection.inlier_uv < [u1, v1]))
+    # The feature budget follows the window's area (the full-frame keypoint density), so
+    # a window is not a way to find more keypoints on the target than the full frame has.
+    assert detection.inliers < 1.6 * full.inliers
+    # A window beside the target: nothing.
+    assert detector.detect(scene, roi=(0, 0, 250, 480)) is None
+
+
+def test_detection_window_bad_inputs(detector, logo):
+    scene, *_ = _scene(logo)
+    for roi, message in (
+        ((0, 0, 800, 480), "inside"),
+        ((-1, 0, 100, 100), "inside"),
+        ((0, 0, 40, 480), "at least 64"),
+        ((0, 0, 100), "4 integers"),
+        ((0.5, 0, 100, 100), "4 integers"),
+        ("abcd", "4 integers"),
+    ):
+        with pytest.raises(ValueError, match=rf"roi.*{message}"):
+            detector.detect(scene, roi=roi)

@@ -4,10 +4,11 @@ For every image with its camera pose ``X_WC`` (from the odometry, synchronised):
 
 1. Shi-Tomasi corners; the frame becomes the newest keyframe of the buffer.
 2. Pair selection (newest + latest keyframe beyond the baseline threshold, then a finite number
-   of older ones); for each candidate pair until one succeeds: LK + forward-backward + USAC +
+   of older ones); for each candidate pair until one matches: LK + forward-backward + USAC +
    known-pose gate, triangulation, filtering (behind, parallax, > 5 m, floor), insertion into
-   the occupancy map with the newest camera position. If every pair fails, the map is not
-   updated this step.
+   the occupancy map with the newest camera position. If every pair fails to match, or the
+   matched pair's points all fail the filters (``KeyframeParams.retry_after_filter_failure``),
+   the map is not updated this step.
 3. Target: detection in the image; the observation ray of the detection is buffered; once the
    rays' spread suffices, the least-squares target estimate with outlier rejection; the map's
    target cube becomes TARGET and the cubes along the rays IGNORED.
@@ -108,6 +109,16 @@ class KeyframeParams:
     baseline_max_m: float = 0.6
     # Pairs tried per step (the first + the paper's "finite number of next images").
     max_candidates: int = 3
+    # Also try the next candidate when a pair matched but none of its triangulated points
+    # passed the filters (a scene beyond the 5 m range, or too little parallax for it). The
+    # paper moves on to the next images "if no matches are found"; these are the next older
+    # keyframes, a frame or two farther (~1 cm at 0.3 m/s), so they almost always fail the
+    # same way, at ~4-5 ms of LK + RANSAC each. Off by default: on the replayed default
+    # flight (ground-truth poses) precision and recall at the end of the inspection were
+    # identical (0.996, 0.807; 904 vs 905 OBSTACLE cubes, all shared), 5 % fewer frames
+    # updated the map, and the per-frame mean fell by 16 % (the frames looking at the far
+    # end of the room cost 1 pair instead of 3).
+    retry_after_filter_failure: bool = False
     # Baseline of the bootstrap pair that seeds the LK depth prior when no triangulated point
     # is in view, m (small, so that the disparity stays within the LK pyramid's range).
     bootstrap_baseline_m: float = 0.05
@@ -544,7 +555,9 @@ class PerceptionPipeline:
             diag.n_points = len(points)
             if len(points) == 0:
                 diag.failure = "no triangulated point passed the filters"
-                continue
+                if self.params.keyframes.retry_after_filter_failure:
+                    continue
+                return
             diag.n_counted = self.map.insert_points(points, first.X_WC[:3, 3], first.time_s)
             self._seed_points_W = points
             self.last_points_W = points

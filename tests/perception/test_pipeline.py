@@ -182,3 +182,22 @@ def test_target_roi_margin_is_validated():
         params.target_roi_margin = bad  # as yaml_load_typed assigns it
         with pytest.raises(ConfigError, match=r"perception\.target_roi_margin: got"):
             params.validate("perception")
+
+
+def test_a_matched_pair_whose_points_all_fail_the_filters_ends_the_step(sequence):
+    intrinsics, _, frames = sequence
+    results = {}
+    for retry in (False, True):
+        params = PerceptionParams()
+        params.triangulation.max_range_m = 1.0  # the wall is ~2.5 m away: every point fails
+        params.keyframes.retry_after_filter_failure = retry
+        pipeline = PerceptionPipeline(intrinsics, params)
+        results[retry] = [pipeline.process(t, image, X_WC) for t, image, X_WC in frames[:40]]
+        assert len(pipeline.map) == 0
+    for without, with_retry in zip(results[False][20:], results[True][20:], strict=True):
+        # The pair matched (inliers), its points were all rejected: the map is not updated;
+        # without retry only the first candidate is matched, with it all three.
+        for diag in (without, with_retry):
+            assert diag.n_inliers > 100 and not diag.map_updated
+            assert diag.failure == "no triangulated point passed the filters"
+        assert without.n_pairs_tried == 1 and with_retry.n_pairs_tried == 3

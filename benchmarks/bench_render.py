@@ -3,10 +3,14 @@
 Renders the default room from a moving vehicle pose (so nothing is cached) and prints the
 median and 95th percentile (ms) per frame for 752 x 480 and 376 x 240, colour only and colour
 + depth (both outputs of the continuous RgbdSensor evaluated per frame, as the camera's holds
-do). Run: python benchmarks/bench_render.py [--frames N]. The machine is shared: +-30 %.
+do). Also the process CPU time per frame (all threads: Mesa renders on every core) and the
+bound it puts on the real-time factor of a 30 Hz camera: cores / (30 x CPU s per frame), the
+rate at which this machine could render even with nothing else to do.
+Run: python benchmarks/bench_render.py [--frames N]. The machine is shared: +-30 %.
 """
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -38,33 +42,40 @@ def _bench(width, height, depth, frames):
     plant_context = quad.plant.GetMyMutableContextFromRoot(context)
     sensor = camera.GetSubsystemByName("rgbd_sensor")
     sensor_context = sensor.GetMyContextFromRoot(context)
-    samples = []
+    samples, cpu = [], []
     for i in range(frames + 3):
         # Along the box obstacle at 1.2 m, 1 cm per frame.
         quad.plant.SetFreeBodyPose(
             plant_context, quad.body, RigidTransform([-1.6, -2.3 + 0.01 * i, 1.0])
         )
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         sensor.color_image_output_port().Eval(sensor_context)
         if depth:
             sensor.depth_image_32F_output_port().Eval(sensor_context)
         if i >= 3:  # the first renders load textures
             samples.append(1e3 * (time.perf_counter() - start))
-    return float(np.median(samples)), float(np.percentile(samples, 95))
+            cpu.append(1e3 * (time.process_time() - start_cpu))
+    return float(np.median(samples)), float(np.percentile(samples, 95)), float(np.median(cpu))
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description="camera render cost per frame")
     parser.add_argument("--frames", type=int, default=40)
     args = parser.parse_args(argv)
-    print(f"{'image':>10} {'output':>14} {'median ms':>10} {'p95 ms':>8} {'s per sim s @30Hz':>18}")
+    cores = os.cpu_count() or 1
+    print(
+        f"{'image':>10} {'output':>14} {'median ms':>10} {'p95 ms':>8} {'cpu ms':>7} "
+        f"{'wall s/sim s @30Hz':>19} {'cpu s/sim s @30Hz':>18} {'RTF bound':>10}"
+    )
     for width, height in ((752, 480), (376, 240)):
         for depth in (False, True):
-            median, p95 = _bench(width, height, depth, args.frames)
+            median, p95, cpu = _bench(width, height, depth, args.frames)
             label = "colour+depth" if depth else "colour"
+            # With every core rendering, no schedule runs faster than cpu / cores.
+            bound = cores / (30 * cpu / 1e3)
             print(
-                f"{width:>4} x {height:<3} {label:>14} {median:>10.1f} {p95:>8.1f} "
-                f"{30 * median / 1e3:>18.2f}"
+                f"{width:>4} x {height:<3} {label:>14} {median:>10.1f} {p95:>8.1f} {cpu:>7.1f} "
+                f"{30 * median / 1e3:>19.2f} {30 * cpu / 1e3:>18.2f} {bound:>10.2f}"
             )
 
 

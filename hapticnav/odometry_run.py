@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hapticnav.errors import ConfigError
+
 #: The log of the plant's state and of the estimate (names of ``logs.npz``).
 TRUTH_LOG = "plant.vehicle_state"
 ESTIMATE_LOG = "odometry.vehicle_state_estimate"
@@ -119,6 +121,13 @@ def add_odometry(builder, scenario, quad, vehicle_state) -> OdometryHandles:
     else:
         from hapticnav.systems.visual_odometry import VO_DIAGNOSTICS_LABELS, VisualOdometry
 
+        render_delay = scenario.camera.render_delay_s
+        if params.visual_odometry.latency_s <= render_delay:
+            raise ConfigError(
+                f"odometry.visual_odometry.latency_s: got {params.visual_odometry.latency_s!r}; "
+                f"allowed: a value > camera.render_delay_s ({render_delay!r} s: the image of "
+                "a capture is not there before)"
+            )
         camera, intrinsics, X_BC = add_camera(builder, scenario, quad)
         source = builder.AddSystem(
             VisualOdometry(

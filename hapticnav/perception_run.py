@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from hapticnav.evaluation import evaluate_map, target_error_m
-from hapticnav.perception.camera_model import CameraIntrinsics
+from hapticnav.perception.camera_model import RENDER_DELAY_MARGIN_S, CameraIntrinsics
 from hapticnav.perception.occupancy import OccupancyMap
 from hapticnav.systems.perception import DIAGNOSTICS_LABELS, TARGET_ESTIMATE_LABELS
 
@@ -86,6 +86,8 @@ def add_camera_and_perception(builder, scenario, quad) -> PerceptionHandles:
             params=scenario.perception,
             rate_hz=scenario.camera.rate_hz,
             target_image=target_gray_image(scenario),
+            # The image of t_k is there from t_k + render_delay_s on (0: at once).
+            processing_delay_s=scenario.camera.render_delay_s + RENDER_DELAY_MARGIN_S,
         )
     )
     perception.set_name("perception")

@@ -229,6 +229,11 @@ def pixel_rays_W(intrinsics: CameraIntrinsics, X_WC, pixels) -> tuple[np.ndarray
 MAX_CAMERA_RATE_HZ = 87.0
 
 
+#: Time left, within one camera period, between an image's appearance and the next capture
+#: (the perception processes the image this long after it appears), s.
+RENDER_DELAY_MARGIN_S = 1e-3
+
+
 @yaml_schema
 @dataclass
 class CameraParams:
@@ -260,6 +265,12 @@ class CameraParams:
     depth_min_m: float = 0.1
     # Farthest valid depth of the depth image, m (farther: inf).
     depth_max_m: float = 10.0
+    # Render latency, s. 0: each image is rendered at its capture instant t_k, in the
+    # simulation's own thread (RgbdSensor + hold). > 0: Drake RgbdSensorAsync renders the scene
+    # of t_k on a background thread while the simulation goes on, and the image appears at
+    # t_k + render_delay_s (the perception processes it then). The images are the same; the
+    # render overlaps the control loop instead of stopping it. 0 <= value < 1 / rate_hz - 1 ms.
+    render_delay_s: float = 0.0
 
     def intrinsics(self) -> CameraIntrinsics:
         """The ideal pinhole intrinsics (:meth:`CameraIntrinsics.from_fov`) of this camera."""
@@ -299,6 +310,14 @@ class CameraParams:
             fail("clip_far_m", self.clip_far_m, f"a number > clip_near_m ({self.clip_near_m})")
         if not number("depth_min_m") >= self.clip_near_m:
             fail("depth_min_m", self.depth_min_m, f"a number >= clip_near_m ({self.clip_near_m})")
+        max_delay = 1.0 / self.rate_hz - RENDER_DELAY_MARGIN_S
+        if not 0.0 <= number("render_delay_s") < max_delay:
+            fail(
+                "render_delay_s",
+                self.render_delay_s,
+                f"0 <= value < {max_delay:.4f} s (one camera period at rate_hz "
+                f"{self.rate_hz} less {1e3 * RENDER_DELAY_MARGIN_S:.0f} ms for the processing)",
+            )
         if not self.depth_min_m < number("depth_max_m") <= self.clip_far_m:
             fail(
                 "depth_max_m",

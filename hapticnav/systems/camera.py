@@ -14,9 +14,17 @@ here rendered by Drake's ``RenderEngineVtk`` (headless, Mesa EGL on the CPU; ~21
 - ``depth_hold`` (only when ``params.depth``): the same for the float32 depth image.
 
 Why not ``RgbdSensorDiscrete``: it always holds (and so renders) the depth images too, which
-costs render time the perception does not use. Why not ``RgbdSensorAsync``: Drake documents it
-for the out-of-process glTF engine only (VTK is not thread safe there). This diagram is
-``RgbdSensorDiscrete`` with only the holds that are asked for.
+costs render time the perception does not use. This diagram is ``RgbdSensorDiscrete`` with only
+the holds that are asked for.
+
+With ``params.render_delay_s > 0`` the ``camera`` is instead Drake's ``RgbdSensorAsync`` (same
+port names): it captures the scene at ``t_k`` and renders it on a background C++ thread, so the
+render (no Python, no GIL) overlaps the control loop's Python blocks; the image of ``t_k`` is
+output from ``t_k + render_delay_s`` on (before the first one: an empty, zero-sized image).
+Drake marks the class experimental and documents it for its glTF client engine; with this VTK
+engine (EGL) it renders the same images as the synchronous camera (the perception tests and
+``benchmarks/bench_closed_loop.py`` compare both). VTK prints one ``eglMakeCurrent`` warning
+when the worker thread first takes over the engine's context.
 
 Exported ports of ``camera``:
 
@@ -58,7 +66,13 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import RigidBody
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ZeroOrderHold
-from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageRgba8U, RgbdSensor
+from pydrake.systems.sensors import (
+    CameraInfo,
+    ImageDepth32F,
+    ImageRgba8U,
+    RgbdSensor,
+    RgbdSensorAsync,
+)
 
 from hapticnav.perception.camera_model import CameraIntrinsics, CameraParams
 
@@ -174,6 +188,22 @@ def AddCamera(
     depth = DepthRenderCamera(core, DepthRange(params.depth_min_m, params.depth_max_m))
     parent_id = plant.GetBodyFrameIdOrThrow(body.index())
     period = 1.0 / params.rate_hz
+    if params.render_delay_s > 0.0:
+        camera = builder.AddSystem(
+            RgbdSensorAsync(
+                scene_graph,
+                parent_id,
+                X_BC,
+                params.rate_hz,
+                0.0,
+                params.render_delay_s,
+                color,
+                depth if params.depth else None,
+            )
+        )
+        camera.set_name(name)
+        builder.Connect(scene_graph.get_query_output_port(), camera.get_input_port())
+        return camera, intrinsics
 
     inner = DiagramBuilder()
     sensor = inner.AddSystem(RgbdSensor(parent_id, X_BC, color, depth))

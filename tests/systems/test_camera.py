@@ -42,7 +42,9 @@ class Rig:
         )
         self.diagram = builder.Build()
         self.context = self.diagram.CreateDefaultContext()
-        self.sensor = self.camera.GetSubsystemByName("rgbd_sensor")
+        # The synchronous camera is a Diagram around an RgbdSensor; the async one a LeafSystem.
+        sync = self.params.render_delay_s == 0.0
+        self.sensor = self.camera.GetSubsystemByName("rgbd_sensor") if sync else None
 
     def place(self, p_WB, yaw_deg=0.0):
         X_WB = RigidTransform(RollPitchYaw(0.0, 0.0, math.radians(yaw_deg)), p_WB)
@@ -161,6 +163,36 @@ def test_held_outputs_and_depth():
     assert not Rig().camera.HasOutputPort("depth_image_32f")
 
 
+def test_async_camera_outputs_the_same_image_after_its_render_delay():
+    """render_delay_s > 0 (RgbdSensorAsync on a background thread): the image of the scene at
+    the capture instant t_k, output from t_k + render_delay_s on, is the synchronous camera's."""
+    box = obstacle_pose(load_scenario().obstacles[0])
+    p_WB = [-2.0, float(box[1, 3]), 1.0]
+    sync = Rig()
+    sync.place(p_WB)
+    expected = sync.gray()
+    delay = 0.02
+    rig = Rig(CameraParams(render_delay_s=delay))
+    assert not rig.camera.HasOutputPort("depth_image_32f")
+    rig.place(p_WB)
+    simulator = Simulator(rig.diagram, rig.context)
+    camera_context = rig.camera.GetMyContextFromRoot(rig.context)
+    port = rig.camera.GetOutputPort("color_image")
+    simulator.AdvanceTo(0.5 * delay)
+    assert port.Eval(camera_context).width() == 0  # nothing before the first render is done
+    simulator.AdvanceTo(delay + 1e-3)
+    image = port.Eval(camera_context)
+    assert (image.width(), image.height()) == (752, 480)
+    gray = cv2.cvtColor(image.data, cv2.COLOR_RGBA2GRAY)
+    # The same scene through another render engine instance: equal up to rasterisation noise.
+    differs = np.abs(gray.astype(int) - expected.astype(int)) > 2
+    assert differs.mean() < 1e-3
+    # The vehicle (rotors off) falls meanwhile; the next capture (t = 1/30 s) shows it lower.
+    simulator.AdvanceTo(1.0 / 30.0 + delay + 1e-3)
+    later = cv2.cvtColor(port.Eval(camera_context).data, cv2.COLOR_RGBA2GRAY)
+    assert np.abs(later.astype(int) - expected.astype(int)).mean() > 0.5
+
+
 def test_bad_camera_parameters_are_named():
     with pytest.raises(ConfigError, match=r"camera\.rate_hz: got 120"):
         camera_info(CameraParams(rate_hz=120.0))
@@ -168,3 +200,7 @@ def test_bad_camera_parameters_are_named():
         camera_info(CameraParams(fov_y_deg=0.0))
     with pytest.raises(ConfigError, match=r"camera\.width_px"):
         camera_info(CameraParams(width_px=3))
+    with pytest.raises(ConfigError, match=r"camera\.render_delay_s: got 0\.04; allowed: 0 <="):
+        camera_info(CameraParams(render_delay_s=0.04))  # longer than the 33 ms period
+    with pytest.raises(ConfigError, match=r"camera\.render_delay_s"):
+        camera_info(CameraParams(render_delay_s=-0.01))

@@ -1,0 +1,183 @@
+"""Cost of the closed loop (the default scenario: camera map, EKF): where the wall time goes.
+
+Issue 6 asks for a whole-run real-time factor >= 1 at the paper's rates and resolution and for
+the cost shares of render, perception and control. This prints, for the first ``--duration``
+simulated seconds of the default scenario (take-off and inspection: the camera sees both
+obstacles and the target):
+
+1. one row per configuration, uninstrumented: wall s per simulated s, process CPU s per
+   simulated s (all threads: Mesa renders on both cores), real-time factor, and the ratio to the
+   synchronous camera:
+   - ``camera sync``: the default camera (render at the capture instant, in the sim thread);
+   - ``camera async``: ``camera.render_delay_s`` > 0 (Drake ``RgbdSensorAsync``: the render
+     runs on a background thread while the control loop goes on);
+   - ``no camera``: ``map_source: ground_truth`` (the control loop and plant alone);
+2. the cost shares of one instrumented synchronous run: the render (timed around the camera's
+   hold, which is where the image is rendered), each Python block's callbacks (outermost call
+   only, so a block that evaluates another's output port carries that cost), and the rest
+   (plant, Drake's framework, C++ blocks, logging);
+3. the render alone: its CPU seconds per simulated second, which bound the real-time factor of
+   any schedule on this machine (CPU available: ``os.cpu_count()`` core-seconds per second).
+
+Run: ``python benchmarks/bench_closed_loop.py [--duration 8] [--render-delay 0.03]``. The
+machine is shared: compare the rows of one run, not runs with each other.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import importlib
+import inspect
+import os
+import pkgutil
+import tempfile
+import time
+from collections import defaultdict
+
+from pydrake.systems.framework import LeafSystem
+
+import hapticnav.systems
+import hapticnav.systems.camera as camera_module
+from hapticnav.run import run
+from hapticnav.scenario import load_scenario
+
+_BASE = ["logging.plots=false", "viewer.record=false"]
+
+
+def _scenario(duration: float, extra: list[str]):
+    return load_scenario(overrides=[f"duration_s={duration}", *_BASE, *extra])
+
+
+def _timed_run(duration: float, extra: list[str]) -> dict:
+    scenario = _scenario(duration, extra)
+    with tempfile.TemporaryDirectory() as out:
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        metrics = run(scenario, out_dir=out, progress=False).metrics
+        wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    # The run's own figure excludes building the diagram; the CPU time includes it.
+    return {
+        "rtf": metrics["real_time_factor"],
+        "wall_per_s": 1.0 / metrics["real_time_factor"],
+        "cpu_per_s": cpu / duration,
+        "total_wall_s": wall,
+        "metrics": metrics,
+    }
+
+
+class _Accounts:
+    def __init__(self):
+        self.seconds = defaultdict(float)
+        self.calls = defaultdict(int)
+        self.depth = 0
+
+
+ACCOUNTS = _Accounts()
+
+
+def _wrap(name: str, fn):
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        if ACCOUNTS.depth:
+            return fn(*args, **kwargs)
+        ACCOUNTS.depth += 1
+        start = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            ACCOUNTS.seconds[name] += time.perf_counter() - start
+            ACCOUNTS.calls[name] += 1
+            ACCOUNTS.depth -= 1
+
+    return wrapper
+
+
+def _instrument_blocks() -> None:
+    """Wraps every method of every LeafSystem class in ``hapticnav.systems`` (before the
+    diagram is built, so the callbacks Drake stores are the wrapped ones)."""
+    for info in pkgutil.iter_modules(hapticnav.systems.__path__):
+        module = importlib.import_module(f"hapticnav.systems.{info.name}")
+        for _, cls in inspect.getmembers(module, inspect.isclass):
+            if cls.__module__ != module.__name__ or not issubclass(cls, LeafSystem):
+                continue
+            for attr, value in list(vars(cls).items()):
+                if inspect.isfunction(value) and not attr.startswith("__"):
+                    setattr(cls, attr, _wrap(f"{info.name}.{cls.__name__}", value))
+
+
+class _TimedHold(LeafSystem):
+    """Stands in for the camera's ``ZeroOrderHold`` of an abstract image: latches its input
+    (evaluating it renders the image) at the same period, timing the evaluation."""
+
+    def __init__(self, period_sec, abstract_model_value):
+        super().__init__()
+        self._u = self.DeclareAbstractInputPort("u", abstract_model_value)
+        self._x = self.DeclareAbstractState(abstract_model_value)
+        self.DeclareStateOutputPort("y", self._x)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec, 0.0, self._latch)
+
+    def _latch(self, context, state):
+        start = time.perf_counter()
+        value = self._u.Eval(context)
+        ACCOUNTS.seconds["render (camera)"] += time.perf_counter() - start
+        ACCOUNTS.calls["render (camera)"] += 1
+        state.get_mutable_abstract_state(self._x).set_value(value)
+
+
+def _instrumented(duration: float) -> tuple[float, dict, dict]:
+    _instrument_blocks()
+    camera_module.ZeroOrderHold = _TimedHold
+    result = _timed_run(duration, [])
+    wall = result["wall_per_s"] * duration
+    return wall, dict(ACCOUNTS.seconds), dict(ACCOUNTS.calls)
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=8.0, help="simulated s per run")
+    parser.add_argument(
+        "--render-delay", type=float, default=0.03, help="camera.render_delay_s of the async row"
+    )
+    args = parser.parse_args(argv)
+    d = args.duration
+    cores = os.cpu_count() or 1
+    print(f"default scenario, first {d:g} s; {cores} cores; load {os.getloadavg()[0]:.1f}")
+    rows = [
+        ("camera sync", []),
+        ("camera async", [f"camera.render_delay_s={args.render_delay}"]),
+        ("no camera", ["map_source=ground_truth"]),
+    ]
+    print(f"{'configuration':>14} {'wall s/s':>9} {'cpu s/s':>8} {'RTF':>6} {'vs sync':>8}")
+    base = None
+    for label, extra in rows:
+        r = _timed_run(d, extra)
+        base = base or r["wall_per_s"]
+        print(
+            f"{label:>14} {r['wall_per_s']:>9.2f} {r['cpu_per_s']:>8.2f} {r['rtf']:>6.2f} "
+            f"{base / r['wall_per_s']:>7.2f}x",
+            flush=True,
+        )
+
+    wall, seconds, calls = _instrumented(d)
+    print(f"\ncost shares, instrumented sync run ({wall / d:.2f} wall s per simulated s)")
+    print(f"{'block':>44} {'calls/s':>8} {'us/call':>9} {'s per s':>8} {'share':>6}")
+    for name, s in sorted(seconds.items(), key=lambda kv: -kv[1]):
+        print(
+            f"{name:>44} {calls[name] / d:>8.0f} {1e6 * s / calls[name]:>9.1f} "
+            f"{s / d:>8.3f} {s / wall:>6.1%}"
+        )
+    rest = wall - sum(seconds.values())
+    print(
+        f"{'rest (plant, framework, C++ blocks, logs)':>44} {'':>8} {'':>9} {rest / d:>8.3f} "
+        f"{rest / wall:>6.1%}"
+    )
+    render_s = seconds.get("render (camera)", 0.0) / d
+    print(
+        f"\nrender alone: {render_s:.2f} wall s per simulated s (bench_render.py gives its CPU "
+        f"time: Mesa uses every core, so with {cores} cores the render's CPU s per simulated s "
+        f"over {cores} bounds the real-time factor of any schedule)"
+    )
+
+
+if __name__ == "__main__":
+    main()

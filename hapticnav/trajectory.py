@@ -24,7 +24,45 @@ def _ellipse_perimeter(a: float, b: float) -> float:
     return math.pi * (a + b) * (1.0 + 3.0 * h / (10.0 + math.sqrt(4.0 - 3.0 * h)))
 
 
-class ScriptedLoop:
+def _blend(a: np.ndarray, b: np.ndarray, u: float) -> np.ndarray:
+    """Minimum-jerk transit from ``a`` (u <= 0) to ``b`` (u >= 1)."""
+    return a + _min_jerk(u) * (b - a)
+
+
+class _ScriptedPath:
+    """What the scripted paths share: phase end times ``times`` (the first two: on the ground
+    until ``times[0]``, take-off to the air point until ``times[1]``) and the finite-difference
+    velocity and acceleration of :meth:`position`."""
+
+    start: np.ndarray
+    times: list[float]
+    takeoff_s: float
+
+    def position(self, t: float) -> np.ndarray:
+        raise NotImplementedError
+
+    def _on_ground_or_taking_off(self, t: float, air: np.ndarray) -> np.ndarray | None:
+        """The position during the first two phases; None after the take-off."""
+        if t <= self.times[0]:
+            return self.start.copy()
+        if t <= self.times[1]:
+            return _blend(self.start, air, (t - self.times[0]) / self.takeoff_s)
+        return None
+
+    @property
+    def end_time_s(self) -> float:
+        """Time at which the path ends."""
+        return self.times[-1]
+
+    def evaluate(self, t: float, h: float = 1e-4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(position m, velocity m/s, acceleration m/s^2) at time t."""
+        p0 = self.position(t)
+        p_plus = self.position(t + h)
+        p_minus = self.position(t - h)
+        return p0, (p_plus - p_minus) / (2 * h), (p_plus - 2 * p0 + p_minus) / (h * h)
+
+
+class ScriptedLoop(_ScriptedPath):
     """Take-off from ``start`` to ``altitude``, transit to the loop, one loop, back, land.
 
     Args:
@@ -70,11 +108,6 @@ class ScriptedLoop:
         self.times = t  # end of each phase
         self.wait_s, self.takeoff_s, self.transit_s = wait_s, takeoff_s, transit_s
 
-    @property
-    def end_time_s(self) -> float:
-        """Time at which the vehicle is back on the ground."""
-        return self.times[-1]
-
     def _loop_phase(self, u: float) -> float:
         """Fraction of the loop angle covered at time fraction u, with smooth-step ramps."""
         r = self.r
@@ -95,32 +128,21 @@ class ScriptedLoop:
 
     def position(self, t: float) -> np.ndarray:
         """Reference position at time t, m."""
+        p = self._on_ground_or_taking_off(t, self.air)
+        if p is not None:
+            return p
         T = self.times
-        if t <= T[0]:
-            return self.start.copy()
-        if t <= T[1]:
-            return self.start + _min_jerk((t - T[0]) / self.takeoff_s) * (self.air - self.start)
         if t <= T[2]:
-            s = _min_jerk((t - T[1]) / self.transit_s)
-            return self.air + s * (self.loop_start - self.air)
+            return _blend(self.air, self.loop_start, (t - T[1]) / self.transit_s)
         if t <= T[3]:
             theta = math.pi + 2.0 * math.pi * self._loop_phase((t - T[2]) / self.loop_s)
             return self.center + np.array([self.a * math.cos(theta), self.b * math.sin(theta), 0])
         if t <= T[4]:
-            s = _min_jerk((t - T[3]) / self.transit_s)
-            return self.loop_start + s * (self.air - self.loop_start)
-        s = _min_jerk((t - T[4]) / self.takeoff_s)
-        return self.air + s * (self.start - self.air)
-
-    def evaluate(self, t: float, h: float = 1e-4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(position m, velocity m/s, acceleration m/s^2) at time t."""
-        p0 = self.position(t)
-        p_plus = self.position(t + h)
-        p_minus = self.position(t - h)
-        return p0, (p_plus - p_minus) / (2 * h), (p_plus - 2 * p0 + p_minus) / (h * h)
+            return _blend(self.loop_start, self.air, (t - T[3]) / self.transit_s)
+        return _blend(self.air, self.start, (t - T[4]) / self.takeoff_s)
 
 
-class ScriptedSpiral:
+class ScriptedSpiral(_ScriptedPath):
     """The closed spiral-like path of the paper's Fig. 2 benchmark (start pose = end pose).
 
     Take-off from ``start`` straight up to ``altitude`` (the hover point A), one closed spiral
@@ -201,30 +223,17 @@ class ScriptedSpiral:
         p = self._spiral(np.linspace(0.0, 1.0, n), radius)
         return float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)))
 
-    @property
-    def end_time_s(self) -> float:
-        """Time at which the path ends (landed on the start, or back at A)."""
-        return self.times[-1]
-
     def position(self, t: float) -> np.ndarray:
         """Reference position at time t, m."""
+        p = self._on_ground_or_taking_off(t, self.A)
+        if p is not None:
+            return p
         T = self.times
-        if t <= T[0]:
-            return self.start.copy()
-        if t <= T[1]:
-            return self.start + _min_jerk((t - T[0]) / self.takeoff_s) * (self.A - self.start)
         if t <= T[2]:
             s = _min_jerk((t - T[1]) / self.duration_s)
             return self.A + self._spiral(s, self.radius_m)
         if not self.land:
             return self.A.copy()
         if t <= T[3]:
-            return self.A + _min_jerk((t - T[2]) / self.takeoff_s) * (self.start - self.A)
+            return _blend(self.A, self.start, (t - T[2]) / self.takeoff_s)
         return self.start.copy()
-
-    def evaluate(self, t: float, h: float = 1e-4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(position m, velocity m/s, acceleration m/s^2) at time t."""
-        p0 = self.position(t)
-        p_plus = self.position(t + h)
-        p_minus = self.position(t - h)
-        return p0, (p_plus - p_minus) / (2 * h), (p_plus - 2 * p0 + p_minus) / (h * h)

@@ -1,11 +1,18 @@
 """Benchmark of the perception algorithms (hapticnav.perception) on synthetic frames.
 
 Prints medians and 95th percentiles (ms) of:
-  * the per-frame pipeline cost at 752 x 480 and 376 x 240 (with and without the target
-    detector; a textured wall with a target logo, camera sweeping at ~0.4 m/s, 30 Hz),
+  * the per-frame pipeline cost at 752 x 480 and 376 x 240 (a textured wall with a target
+    logo, camera sweeping at ~0.4 m/s, 30 Hz): map only, the target searched on every frame,
+    and every 3rd frame (the default) on the full frame (the previous default, "before") or
+    in a window around the target once found (the default); one line per image size gives the
+    default's median and p95 with the before/after ratios. The variants run interleaved frame
+    by frame, so a load change on the machine hits them alike. With the search on every 3rd
+    frame the median is the ~75th percentile of the frames without a search (the third of the
+    frames with one all lie above it): it follows the map update's cost, the search cost
+    shows in the p95 and the mean,
   * map insertion cost against the number of points (100, 1k, 10k) into a populated map,
   * centers() on an unchanged map (the 100 Hz force-field query),
-  * target detection cost per frame.
+  * target detection cost per frame (full frame, in a window around the target, no target).
 
 Columns: wall-clock median and p95 per frame, ``cpu`` the median process CPU time per frame
 (all threads: OpenCV uses both cores, so on an idle machine the wall time lies between cpu/2
@@ -27,6 +34,7 @@ import numpy as np
 from hapticnav.perception import (
     CameraIntrinsics,
     CubeState,
+    KeyframeParams,
     OccupancyMap,
     PerceptionParams,
     PerceptionPipeline,
@@ -65,7 +73,9 @@ def _frames(intrinsics, planes, n):
 
 
 #: Variants of the per-frame benchmark: label, with target?, parameters. "before" is the
-#: default until the windowed target search (every search on the full frame).
+#: default until the windowed target search (every search on the full frame) and the end of
+#: the step after a pair whose points all fail the filters (no such pair on this wall, 2.5 m
+#: away: the rows differ by the target search).
 VARIANTS = (
     ("map only", False, PerceptionParams()),
     (
@@ -73,7 +83,14 @@ VARIANTS = (
         True,
         PerceptionParams(target_every_n_frames=1, target_roi_margin=math.inf),
     ),
-    ("every 3rd, full frame (before)", True, PerceptionParams(target_roi_margin=math.inf)),
+    (
+        "every 3rd, full frame (before)",
+        True,
+        PerceptionParams(
+            target_roi_margin=math.inf,
+            keyframes=KeyframeParams(retry_after_filter_failure=True),
+        ),
+    ),
     ("every 3rd, window (default)", True, PerceptionParams()),
     ("every 3rd, window, thread", True, PerceptionParams(parallel_target=True)),
 )

@@ -149,10 +149,15 @@ def _nan_monitor(built: BuiltDiagram):
     plant = built.quadrotor.plant
     diagram = built.diagram
 
+    cache = [None, None]  # the simulator's root context and the plant's (called every step)
+
     def monitor(root_context):
-        plant_context = plant.GetMyContextFromRoot(root_context)
-        x = plant.GetPositionsAndVelocities(plant_context)
-        if not np.all(np.isfinite(x)):
+        if cache[0] is not root_context:
+            cache[:] = [root_context, plant.GetMyContextFromRoot(root_context)]
+        plant_context = cache[1]
+        # The sum of the state is finite if and only if every entry is (any NaN or inf
+        # propagates; finite entries this large do not occur in a vehicle's state).
+        if not math.isfinite(plant.GetPositionsAndVelocities(plant_context).sum()):
             return EventStatus.Failed(diagram, "vehicle state is not finite (NaN or inf)")
         return EventStatus.DidNothing()
 

@@ -68,6 +68,9 @@ operator:
 # The forward camera (paper, Camera Model / Experiments): 752 x 480 px, 71 x 49 deg, 30 Hz.
 camera:
   rate_hz: 30.0
+  # Rendered on a background thread while the simulation goes on; each image is output
+  # 25 ms after its capture (the perception processes it then). 0: render in the sim thread.
+  render_delay_s: 0.025
   width_px: 752
   height_px: 480
 # The perception pipeline (map_source: perception); every other field: hapticnav/perception/.

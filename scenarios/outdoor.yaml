@@ -52,6 +52,9 @@ operator:
        p_des_start_m: [0.0, 0.04, 0.0], p_des_end_m: [0.0, 0.04, 0.0]}
 camera:
   rate_hz: 30.0
+  # Rendered on a background thread while the simulation goes on; each image is output
+  # 25 ms after its capture (the perception processes it then). 0: render in the sim thread.
+  render_delay_s: 0.025
   width_px: 752
   height_px: 480
 perception:

@@ -61,6 +61,9 @@ vehicle:
 # The paper's camera (752 x 480 px, 71 x 49 deg) at 30 Hz.
 camera:
   rate_hz: 30.0
+  # Rendered on a background thread while the simulation goes on; each image is output
+  # 25 ms after its capture (the perception processes it then). 0: render in the sim thread.
+  render_delay_s: 0.025
 imu:
   rate_hz: 500.0
 odometry:

@@ -8,9 +8,10 @@ obstacles and the target):
 1. one row per configuration, uninstrumented: wall s per simulated s, process CPU s per
    simulated s (all threads: Mesa renders on both cores), real-time factor, and the ratio to the
    synchronous camera:
-   - ``camera sync``: the default camera (render at the capture instant, in the sim thread);
-   - ``camera async``: ``camera.render_delay_s`` > 0 (Drake ``RgbdSensorAsync``: the render
-     runs on a background thread while the control loop goes on);
+   - ``camera sync``: ``camera.render_delay_s: 0`` (render at the capture instant, in the
+     simulation's thread);
+   - ``camera async``: ``camera.render_delay_s`` > 0, as the default scenario (Drake
+     ``RgbdSensorAsync``: the render runs on a background thread while the loop goes on);
    - ``no camera``: ``map_source: ground_truth`` (the control loop and plant alone);
 2. the cost shares of one instrumented synchronous run: the render (timed around the camera's
    hold, which is where the image is rendered), each Python block's callbacks (outermost call
@@ -19,7 +20,7 @@ obstacles and the target):
 3. the render alone: its CPU seconds per simulated second, which bound the real-time factor of
    any schedule on this machine (CPU available: ``os.cpu_count()`` core-seconds per second).
 
-Run: ``python benchmarks/bench_closed_loop.py [--duration 8] [--render-delay 0.03]``. The
+Run: ``python benchmarks/bench_closed_loop.py [--duration 8] [--render-delay 0.025]``. The
 machine is shared: compare the rows of one run, not runs with each other.
 """
 
@@ -127,7 +128,7 @@ class _TimedHold(LeafSystem):
 def _instrumented(duration: float) -> tuple[float, dict, dict]:
     _instrument_blocks()
     camera_module.ZeroOrderHold = _TimedHold
-    result = _timed_run(duration, [])
+    result = _timed_run(duration, ["camera.render_delay_s=0"])
     wall = result["wall_per_s"] * duration
     return wall, dict(ACCOUNTS.seconds), dict(ACCOUNTS.calls)
 
@@ -136,14 +137,14 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=8.0, help="simulated s per run")
     parser.add_argument(
-        "--render-delay", type=float, default=0.03, help="camera.render_delay_s of the async row"
+        "--render-delay", type=float, default=0.025, help="camera.render_delay_s of the async row"
     )
     args = parser.parse_args(argv)
     d = args.duration
     cores = os.cpu_count() or 1
     print(f"default scenario, first {d:g} s; {cores} cores; load {os.getloadavg()[0]:.1f}")
     rows = [
-        ("camera sync", []),
+        ("camera sync", ["camera.render_delay_s=0"]),
         ("camera async", [f"camera.render_delay_s={args.render_delay}"]),
         ("no camera", ["map_source=ground_truth"]),
     ]

@@ -130,9 +130,13 @@ class Perception(LeafSystem):
        ``time_s = t_k``. The outputs change at ``t_k + processing_delay_s``.
 
     ``rate_hz`` and ``capture_offset_s`` must be the camera's (the builder passes
-    ``scenario.camera.rate_hz``). The pipeline's state (keyframes, map, rays) is abstract state
-    held by reference (see ``_PipelineHolder``) and is fresh after each
-    ``Simulator.Initialize``; :meth:`pipeline` returns it.
+    ``scenario.camera.rate_hz``). With the background-thread camera (``camera.render_delay_s``
+    > 0: the image of ``t_k`` is output from ``t_k + render_delay_s`` on) the processing delay
+    must be longer than the render delay; the builder passes ``render_delay_s + 1 ms``.
+
+    The pipeline's state (keyframes, map, rays) is abstract state held by reference (see
+    ``_PipelineHolder``) and is fresh after each ``Simulator.Initialize``; :meth:`pipeline`
+    returns it.
 
     Args:
         intrinsics: the camera's pinhole intrinsics (the ``AddCamera`` return value).

@@ -169,7 +169,8 @@ def perception_metrics(
       valid estimate or a target); ``target_rays``: rays in the final estimate;
     - ``perception_ms_per_frame`` (median) and ``perception_ms_per_frame_p95``, and
       ``perception_frames``; ``perception_cpu_ms_per_frame``: the median in process CPU time
-      (all threads; robust to a loaded machine);
+      (all threads, so with the background render, ``camera.render_delay_s`` > 0, it also
+      counts the render's CPU in that interval; robust to a loaded machine);
     - ``map_cubes_max``, ``map_cubes_final``: stored cubes (every state but FREE) at most and
       at the end (the map's memory; bounded by vanishing on long flights).
     """

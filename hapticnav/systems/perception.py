@@ -51,6 +51,8 @@ DIAGNOSTICS_LABELS = [
     "ms_target",
     "frames",
     "cpu_ms_total",
+    "target_searched",
+    "target_roi",
 ]
 
 # Layout of the discrete "capture" state: [t, qw, qx, qy, qz, x, y, z, valid].
@@ -334,8 +336,12 @@ class Perception(LeafSystem):
             "ms_matching": diag.ms_matching,
             "ms_target": diag.ms_target,
             "frames": frames,
-            # The same in process CPU time (all threads; OpenCV uses several): unlike the
-            # wall time it barely grows when other processes load the machine.
+            # The same in process CPU time (all threads: OpenCV uses several, and it also
+            # counts the background render's when camera.render_delay_s > 0): unlike the wall
+            # time it barely grows when other processes load the machine.
             "cpu_ms_total": 1e3 * (time.process_time() - start_cpu),
+            # The target detector ran on this frame; on a window, not the full frame.
+            "target_searched": float(diag.target_searched),
+            "target_roi": float(diag.target_roi),
         }
         return np.array([float(values[label]) for label in DIAGNOSTICS_LABELS])

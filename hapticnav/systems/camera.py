@@ -1,10 +1,13 @@
-"""The ``camera``: the vehicle's forward monocular camera (Drake ``RgbdSensor``, headless VTK).
+"""The ``camera``: the vehicle's forward monocular camera (Drake ``RgbdSensor`` or
+``RgbdSensorAsync``, headless VTK).
 
 Paper, "Camera Model" / "Experiments": 752 x 480 px, 71 x 49 deg field of view, up to 87 fps;
-here rendered by Drake's ``RenderEngineVtk`` (headless, Mesa EGL on the CPU; ~21-24 ms per
-752 x 480 colour frame on 2 cores, see MEASURED.md).
+here rendered by Drake's ``RenderEngineVtk`` (headless, Mesa EGL on the CPU: the lit, textured
+room costs ~40 ms of wall time and ~73 ms of CPU time per 752 x 480 colour frame on 2 cores,
+``benchmarks/bench_render.py``).
 
-:func:`AddCamera` adds one subsystem named ``camera``: a small Diagram holding
+With ``params.render_delay_s == 0`` :func:`AddCamera` adds one subsystem named ``camera``: a
+small Diagram holding
 
 - ``rgbd_sensor``: a continuous Drake ``RgbdSensor`` on the vehicle body at ``X_BC`` (the
   Drake camera convention: x right, y down, z forward along the optical axis);
@@ -22,15 +25,18 @@ port names): it captures the scene at ``t_k`` and renders it on a background C++
 render (no Python, no GIL) overlaps the control loop's Python blocks; the image of ``t_k`` is
 output from ``t_k + render_delay_s`` on (before the first one: an empty, zero-sized image).
 Drake marks the class experimental and documents it for its glTF client engine; with this VTK
-engine (EGL) it renders the same images as the synchronous camera (the perception tests and
-``benchmarks/bench_closed_loop.py`` compare both). VTK prints one ``eglMakeCurrent`` warning
-when the worker thread first takes over the engine's context.
+engine (EGL) it renders the same images as the synchronous camera
+(``tests/systems/test_camera.py`` compares them; ``benchmarks/bench_closed_loop.py`` measures
+what the overlap gains). VTK prints one ``eglMakeCurrent`` warning when the worker thread first
+takes over the engine's context. It also has the outputs ``body_pose_in_world`` and
+``image_time`` (the capture time of the image on ``color_image``).
 
 Exported ports of ``camera``:
 
 - input ``geometry_query``: connect ``scene_graph.get_query_output_port()`` (done here).
 - output ``color_image``: ``ImageRgba8U`` (width x height), the image captured at the last
-  sample instant ``t_k <= t``. Before the first sample it is a black image.
+  sample instant ``t_k <= t`` (async: ``t_k <= t - render_delay_s``). Before the first sample
+  it is a black image (async: an empty one).
 - output ``depth_image_32f``: ``ImageDepth32F`` (only with ``params.depth``), m.
 
 Lighting: Drake's default VTK light is a single headlight, which leaves the floor and any face

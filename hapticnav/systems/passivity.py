@@ -39,6 +39,7 @@ class _SlaveSupervisor(LeafSystem):
         self._F_V = self.DeclareVectorInputPort("F_V", 3)
         self._packet = self.DeclareVectorInputPort("energy_packet", 1)
         self._coupling_dissipation = self.DeclareVectorInputPort("coupling_dissipation", 1)
+        self._h = 1.0 / slave_params.rate_hz  # the step, s
         self._E = self.DeclareDiscreteState([float(params.initial_energy_J)])
         self._declare_strategy_state(params, slave_params)
         self._seen = self.DeclareDiscreteState(1)  # cumulative packet energy credited, J
@@ -86,7 +87,7 @@ class _SlaveSupervisor(LeafSystem):
 
     def _write_ledger(self, discrete_state, *, E_next, E_r, powers, D, D_c, injected, spilled_W):
         """Stores the step's energy and its ledger entries (W, over the step ``h``)."""
-        h = 1.0 / self._rate_hz
+        h = self._h
         discrete_state.get_mutable_vector(self._E)[0] = E_next
         discrete_state.get_mutable_vector(self._seen)[0] += E_r
         discrete_state.get_mutable_vector(self._powers).set_value(powers)
@@ -154,7 +155,6 @@ class PassivitySupervisor(_SlaveSupervisor):
 
     def _declare_strategy_state(self, params, slave_params) -> None:
         self._tank = EnergyTank(params, VirtualSlaveDynamics(slave_params))
-        self._rate_hz = slave_params.rate_hz
 
     @property
     def tank(self) -> EnergyTank:

@@ -56,7 +56,6 @@ class TimeDomainPassivitySupervisor(_SlaveSupervisor):
 
     def _declare_strategy_state(self, params, slave_params) -> None:
         self._pc = TimeDomainPassivity(params, VirtualSlaveDynamics(slave_params))
-        self._rate_hz = slave_params.rate_hz
         self._ring = self.DeclareDiscreteState(self._pc.initial_ring())
         self._index = self.DeclareDiscreteState(1)
 

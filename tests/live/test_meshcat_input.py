@@ -224,3 +224,32 @@ def test_pure_input_maths():
 def test_bad_input_params(kwargs, pattern):
     with pytest.raises(ConfigError, match=pattern):
         H.HandInputParams(**kwargs).validate()
+
+
+def test_browser_master_stands_for_the_operator_and_device(meshcat, page):
+    """The one-block pair: a slider target with the dead-man held moves the handle there
+    against a feedback force, by the hand's spring: p = p_des + f_f / K_h."""
+    from hapticnav.live.browser_master import MakeBrowserMaster
+
+    builder = DiagramBuilder()
+    master = builder.AddSystem(
+        MakeBrowserMaster(
+            meshcat=meshcat,
+            operator=OperatorParams(stiffness_N_per_m=K_H, damping_N_s_per_m=B_H),
+        )
+    )
+    f_f = np.array([-1.0, 0.0, 0.0])
+    source = builder.AddSystem(ConstantVectorSource(f_f))
+    builder.Connect(source.get_output_port(), master.GetInputPort("f_f"))
+    simulator = Simulator(builder.Build())
+    simulator.Initialize()
+    meshcat.SetSliderValue(MO.SLIDER_NAMES["x"], 0.04)
+    page.click(MO.HAND_BUTTON)
+    wait_for(lambda: meshcat.GetButtonClicks(MO.HAND_BUTTON) == 1)
+    simulator.AdvanceTo(2.0)
+    context = master.GetMyContextFromRoot(simulator.get_context())
+    p_m = master.GetOutputPort("p_m").Eval(context)
+    np.testing.assert_allclose(p_m, [0.04 + f_f[0] / K_H, 0.0, 0.0], atol=1e-4)
+    assert master.GetOutputPort("clutch_engaged").Eval(context)[0] == 1.0
+    assert master.GetOutputPort("haptic_on").Eval(context)[0] == 1.0
+    assert master.GetOutputPort("period").Eval(context)[0] == 1.0

@@ -10,6 +10,7 @@ the simulator's monitor reads, so the run ends between two steps with everything
 from __future__ import annotations
 
 import math
+import os
 import signal
 import sys
 import time
@@ -19,6 +20,13 @@ from collections import deque
 def _stderr(message: str) -> None:
     sys.stderr.write(message + "\n")
     sys.stderr.flush()
+
+
+def _load() -> float:
+    try:
+        return os.getloadavg()[0]
+    except OSError:
+        return math.nan
 
 
 class RealtimeMonitor:
@@ -35,6 +43,7 @@ class RealtimeMonitor:
         warn: where the warnings go (default: one line on stderr).
         clock: the wall clock in s (default ``time.monotonic``).
         min_warning_interval_s: see ``warn_lag_s``.
+        hint: what the warning suggests (appended to it).
     """
 
     def __init__(
@@ -45,6 +54,7 @@ class RealtimeMonitor:
         warn=_stderr,
         clock=time.monotonic,
         min_warning_interval_s: float = 2.0,
+        hint: str = "",
     ):
         for name, value in (("warn_lag_s", warn_lag_s), ("window_s", window_s)):
             if not (math.isfinite(value) and value > 0):
@@ -54,6 +64,7 @@ class RealtimeMonitor:
         self._warn = warn
         self._clock = clock
         self._interval = float(min_warning_interval_s)
+        self._hint = f"; {hint}" if hint else ""
         self._wall0 = None
         self._t0 = 0.0
         self.lag_s = 0.0
@@ -97,8 +108,9 @@ class RealtimeMonitor:
             self._warn(
                 f"hapticnav teleop: warning: {lag:.2f} s behind real time at t = {t:.2f} s "
                 f"(real-time factor {self.recent_factor():.2f} over the last "
-                f"{min(self._window, wall - self._wall0):.1f} s): this machine cannot keep up "
-                "with this scenario (try scenarios/live.yaml or --set map_source=ground_truth)"
+                f"{min(self._window, wall - self._wall0):.1f} s; load average "
+                f"{_load():.1f} on {os.cpu_count()} cores): this machine cannot keep up"
+                f"{self._hint}"
             )
         return lag
 

@@ -1,0 +1,56 @@
+# hapticnav live scenario: the paper's indoor room for a person in the loop
+# (hapticnav teleop scenarios/live.yaml [--input keyboard|gamepad|udp:PORT]).
+# The same room, vehicle, master, channel, passivity and odometry as scenarios/default.yaml;
+# what differs is what real time needs on a CPU-only machine:
+# - no scripted operator: the person at the page (or the device) is the operator;
+# - the oracle map (the obstacles voxelised) instead of the camera's: rendering the lit room at
+#   752 x 480 and 30 Hz costs more CPU time than two cores have in real time (README, "The cost
+#   of the closed loop"). For the camera's map live, add e.g.
+#   --set map_source=perception --set camera.width_px=376 --set camera.height_px=240
+#   and check the real-time factor the command prints.
+# duration_s only bounds hapticnav simulate on this file; hapticnav teleop runs until Ctrl-C
+# (or --duration).
+duration_s: 60.0
+random_seed: 0
+reference_source: teleoperation
+map_source: ground_truth
+room:
+  size_m: [9.0, 7.0, 3.0]
+obstacles:
+  - name: box_obstacle
+    shape: box
+    size_m: [0.8, 0.8, 2.0]
+    position_m: [0.0, -1.5, 1.0]
+    texture: package://hapticnav/models/textures/box_obstacle.png
+    color_rgba: [0.85, 0.45, 0.15, 1.0]
+  - name: cylinder
+    shape: cylinder
+    radius_m: 0.3
+    length_m: 2.4
+    position_m: [2.0, 0.25, 1.2]
+    texture: package://hapticnav/models/textures/cylinder_obstacle.png
+    color_rgba: [0.2, 0.55, 0.85, 1.0]
+target:
+  enabled: true
+  image: package://hapticnav/models/textures/target.png
+  position_m: [4.49, 0.7, 1.2]
+  rpy_deg: [0.0, 0.0, 180.0]
+  size_m: [1.0, 1.0]
+vehicle:
+  initial_position_m: [-3.5, 0.0, 0.1]
+# No schedule: the live operator's controls, or nobody (hands off) under hapticnav simulate.
+operator:
+  segments: []
+# The oracle map (map_source: ground_truth) uses the perception's cube size.
+perception:
+  occupancy:
+    cube_size_m: 0.1  # paper: 10 cm cubes
+# The page: recorded and saved as meshcat.html in the run folder, drawn live at 10 Hz.
+viewer:
+  record: true
+  rate_hz: 10.0
+imu:
+  rate_hz: 500.0
+odometry:
+  pose_source: mocap
+  feedback: estimate

@@ -40,8 +40,8 @@ from pydrake.systems.framework import LeafSystem
 
 import hapticnav.systems
 import hapticnav.systems.camera as camera_module
-from hapticnav.run import run
-from hapticnav.scenario import load_scenario
+from hapticnav.config.scenario import load_scenario
+from hapticnav.simulation.run import run
 
 _BASE = ["logging.plots=false", "viewer.record=false"]
 

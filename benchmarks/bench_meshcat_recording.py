@@ -1,6 +1,6 @@
 """Cost of recording a run in Meshcat (meshcat.html): the default run with and without it.
 
-Runs ``hapticnav.run.run`` on the default scenario (``--duration`` s, default the full 50 s)
+Runs ``hapticnav.simulation.run.run`` on the default scenario (``--duration`` s, default the full 50 s)
 with ``viewer.record`` false, then true at ``--rates`` Hz (default 10 and 20), interleaved for
 ``--runs`` rounds, and prints per variant the median wall time of the simulation, the real-time
 factor, the extra wall time over the run without recording (the scene's and MeshcatVisualizer's
@@ -20,8 +20,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from hapticnav.run import run
-from hapticnav.scenario import load_scenario
+from hapticnav.config.scenario import load_scenario
+from hapticnav.simulation.run import run
 
 
 def main() -> None:

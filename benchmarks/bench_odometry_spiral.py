@@ -17,8 +17,8 @@ import json
 import time
 from pathlib import Path
 
-from hapticnav.run import run
-from hapticnav.scenario import PACKAGE_ROOT, load_scenario
+from hapticnav.config.scenario import PACKAGE_ROOT, load_scenario
+from hapticnav.simulation.run import run
 
 PAPER_FINAL_ERROR_M = 0.028
 

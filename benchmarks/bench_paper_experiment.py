@@ -15,8 +15,8 @@ from __future__ import annotations
 import argparse
 import tempfile
 
-from hapticnav.run import run
-from hapticnav.scenario import load_scenario
+from hapticnav.config.scenario import load_scenario
+from hapticnav.simulation.run import run
 
 COLUMNS = [
     ("collisions", "{:d}"),

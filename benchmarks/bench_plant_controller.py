@@ -14,8 +14,8 @@ import time
 
 from pydrake.systems.analysis import Simulator
 
-from hapticnav.builder import build_diagram
-from hapticnav.scenario import load_scenario
+from hapticnav.config.scenario import load_scenario
+from hapticnav.diagram.builder import build_diagram
 
 
 def measure(overrides, seconds, repeats):

@@ -17,8 +17,8 @@ import numpy as np
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import DiagramBuilder
 
+from hapticnav.config.scenario import load_scenario
 from hapticnav.perception.camera_model import CameraParams
-from hapticnav.scenario import load_scenario
 from hapticnav.systems.camera import AddCamera
 from hapticnav.systems.quadrotor import AddQuadrotorPlant
 

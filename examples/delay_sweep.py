@@ -15,13 +15,13 @@ points are skipped). Run::
 
 ``--set`` fixes any other field, e.g. the stiff master-slave coupling of the README's unstable
 case: ``--set master.feedback_stiffness_N_per_m=2000 --set virtual_slave.damping_N_s_per_m=100``;
-add more swept fields with :func:`hapticnav.sweep.parse_param` below.
+add more swept fields with :func:`hapticnav.simulation.sweep.parse_param` below.
 """
 
 import argparse
 from pathlib import Path
 
-from hapticnav.sweep import (
+from hapticnav.simulation.sweep import (
     DEFAULT_BASE_OVERRIDES,
     SweepSpec,
     parse_param,

@@ -21,11 +21,11 @@ from pathlib import Path
 from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
 
-from hapticnav.builder import build_diagram
-from hapticnav.plots import write_plots, write_teleoperation_plots
-from hapticnav.run import collect_logs, compute_metrics, write_logs
-from hapticnav.scenario import load_scenario
-from hapticnav.viz.forcefield_plot import map_of_run, write_forcefield_plot
+from hapticnav.config.scenario import load_scenario
+from hapticnav.diagram.builder import build_diagram
+from hapticnav.plots.forcefield import map_of_run, write_forcefield_plot
+from hapticnav.plots.run import write_plots, write_teleoperation_plots
+from hapticnav.simulation.run import collect_logs, compute_metrics, write_logs
 
 
 def main(argv=None) -> dict:

@@ -31,10 +31,10 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from hapticnav.builder import build_diagram
-from hapticnav.flight_control import coupling_force
-from hapticnav.run import collect_logs, compute_metrics
-from hapticnav.scenario import load_scenario
+from hapticnav.config.scenario import load_scenario
+from hapticnav.control.flight import coupling_force
+from hapticnav.diagram.builder import build_diagram
+from hapticnav.simulation.run import collect_logs, compute_metrics
 
 GRAVITY = 9.81
 
@@ -52,7 +52,7 @@ class NearHoverController(LeafSystem):
     """A small-angle PD position + attitude controller with the low_level_controller's ports.
 
     Args:
-        vehicle: ``hapticnav.flight_control.VehicleProperties`` (mass, inertia, arm, ratio).
+        vehicle: ``hapticnav.control.flight.VehicleProperties`` (mass, inertia, arm, ratio).
         yaw_rad: the held yaw.
         coupling: ``(K_c, B_c)`` of the coupling force F_c, N/m and N s/m.
         rate_hz: update rate.

@@ -2,7 +2,7 @@
 
 import pytest
 
-from hapticnav.scenario import load_scenario
+from hapticnav.config.scenario import load_scenario
 
 
 @pytest.fixture

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from pydrake.systems.framework import EventStatus
 
-import hapticnav.run as run_module
-from hapticnav.run import RunFailed, run
-from hapticnav.scenario import load_scenario
+import hapticnav.simulation.run as run_module
+from hapticnav.config.scenario import load_scenario
+from hapticnav.simulation.run import RunFailed, run
 
 
 def test_simulate_writes_the_run_folder(tmp_path):
@@ -108,7 +108,7 @@ def test_a_nan_in_the_vehicle_state_stops_the_run_at_that_step(
 
 
 def test_the_nan_monitor_fails_on_a_non_finite_vehicle_state(make_scenario):
-    from hapticnav.builder import build_diagram
+    from hapticnav.diagram.builder import build_diagram
 
     built = build_diagram(make_scenario("duration_s=1"))
     monitor = run_module._nan_monitor(built)

@@ -1,20 +1,15 @@
-"""Map and target metrics against ground truth (hapticnav.evaluation) on hand-made rooms."""
+"""Map and target metrics against ground truth (hapticnav.analysis.map) on hand-made rooms."""
 
 import math
 
 import numpy as np
 import pytest
 
-from hapticnav.evaluation import (
-    evaluate_map,
-    rotation_rpy_deg,
-    seen_surface_keys,
-    target_error_m,
-    true_surface_keys,
-)
+from hapticnav.analysis.map import evaluate_map, seen_surface_keys, target_error_m
+from hapticnav.config.scenario import Obstacle, Scenario, Target
 from hapticnav.perception.camera_model import CameraIntrinsics, look_at
 from hapticnav.perception.occupancy import CubeState, OccupancyMap
-from hapticnav.scenario import Obstacle, Scenario, Target
+from hapticnav.world.geometry import rotation_rpy_deg, true_surface_keys
 
 K = CameraIntrinsics.from_fov()
 

@@ -9,9 +9,9 @@ the map's memory does not grow with the distance flown.
 import numpy as np
 import pytest
 
-from hapticnav.perception_run import MAP_STATES
-from hapticnav.run import run
-from hapticnav.scenario import PACKAGE_ROOT, load_scenario
+from hapticnav.analysis.perception import MAP_STATES
+from hapticnav.config.scenario import PACKAGE_ROOT, load_scenario
+from hapticnav.simulation.run import run
 from hapticnav.systems.perception import DIAGNOSTICS_LABELS
 
 

@@ -11,8 +11,8 @@ five seeds: ``benchmarks/bench_paper_experiment.py``.
 
 import pytest
 
-from hapticnav.run import run
-from hapticnav.scenario import load_scenario
+from hapticnav.config.scenario import load_scenario
+from hapticnav.simulation.run import run
 
 
 @pytest.fixture(scope="module")

@@ -5,8 +5,8 @@ import sys
 
 import pytest
 
-from hapticnav.errors import ConfigError
-from hapticnav.scenario import DEFAULT_SCENARIO, Scenario, dump_scenario, load_scenario
+from hapticnav.common.errors import ConfigError
+from hapticnav.config.scenario import DEFAULT_SCENARIO, Scenario, dump_scenario, load_scenario
 
 
 def test_default_scenario_is_the_paper_room():

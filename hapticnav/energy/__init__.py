@@ -3,7 +3,7 @@
 The ledger and the checks (:mod:`hapticnav.energy.ledger`, :mod:`hapticnav.energy.powers`) are
 plain numpy and work on any ``logs.npz``-like dict. :func:`run_energy_report` is what
 ``hapticnav energy RUN_DIR`` does: it also rebuilds the run's plant to evaluate the vehicle's
-kinetic and potential energy with Drake (:mod:`hapticnav.vehicle_energy`).
+kinetic and potential energy with Drake (:mod:`hapticnav.analysis.vehicle_energy`).
 """
 
 from pathlib import Path
@@ -25,7 +25,7 @@ def load_logs(run_dir) -> dict[str, np.ndarray]:
     """The run folder's ``logs.npz`` as a dict."""
     path = Path(run_dir) / "logs.npz"
     if not path.is_file():
-        from hapticnav.errors import ConfigError
+        from hapticnav.common.errors import ConfigError
 
         raise ConfigError(f"RUN_DIR: got {str(run_dir)!r}; allowed: a run folder with logs.npz")
     with np.load(path) as data:
@@ -38,8 +38,8 @@ def run_energy_report(run_dir, *, plots: bool = True, scenario=None) -> dict:
     The vehicle's energies come from Drake (the plant rebuilt from ``scenario.yaml``, or from
     ``scenario`` when given).
     """
-    from hapticnav.scenario import load_scenario
-    from hapticnav.vehicle_energy import vehicle_energies
+    from hapticnav.analysis.vehicle_energy import vehicle_energies
+    from hapticnav.config.scenario import load_scenario
 
     run_dir = Path(run_dir)
     logs = load_logs(run_dir)

@@ -66,7 +66,7 @@ class LedgerParams:
 
     @classmethod
     def from_scenario(cls, scenario, rotor_positions_B=None, moment_ratios_m=None):
-        """From a :class:`hapticnav.scenario.Scenario` (duck-typed; no Drake needed)."""
+        """From a :class:`hapticnav.config.scenario.Scenario` (duck-typed; no Drake needed)."""
         llc = scenario.low_level_controller
         return cls(
             coupling_stiffness_N_per_m=float(llc.coupling_stiffness_N_per_m),
@@ -205,7 +205,7 @@ def build_ledgers(
         params: :class:`LedgerParams`.
         vehicle_energy: ``(kinetic, potential)`` of the vehicle (J, on the time grid of
             ``plant.vehicle_state``), from Drake's ``MultibodyPlant`` (see
-            :mod:`hapticnav.vehicle_energy`); None skips the vehicle.
+            :mod:`hapticnav.analysis.vehicle_energy`); None skips the vehicle.
     """
     L = _Logs(logs)
     t = L.t

@@ -1,28 +1,12 @@
 """Port powers the blocks do not publish, computed from logged signals (numpy only).
 
-Every power is ``force . velocity`` in W (DESIGN.md section 2), positive *into* the block named.
+Every power is ``force . velocity`` in W (``docs/design.md``, "Frames, units and signs"), positive *into* the block named.
 All functions are vectorised over samples: arrays have a leading time axis ``N``.
 """
 
 import numpy as np
 
-
-def quaternion_to_rotations(q_wxyz: np.ndarray) -> np.ndarray:
-    """``R_WB`` for each row of ``q_wxyz`` (N, 4), normalised first; returns (N, 3, 3)."""
-    q = np.asarray(q_wxyz, float)
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    R = np.empty((len(q), 3, 3))
-    R[:, 0, 0] = 1 - 2 * (y * y + z * z)
-    R[:, 0, 1] = 2 * (x * y - w * z)
-    R[:, 0, 2] = 2 * (x * z + w * y)
-    R[:, 1, 0] = 2 * (x * y + w * z)
-    R[:, 1, 1] = 1 - 2 * (x * x + z * z)
-    R[:, 1, 2] = 2 * (y * z - w * x)
-    R[:, 2, 0] = 2 * (x * z - w * y)
-    R[:, 2, 1] = 2 * (y * z + w * x)
-    R[:, 2, 2] = 1 - 2 * (x * x + y * y)
-    return R
+from hapticnav.common.rotation import quaternion_matrices
 
 
 def rotor_power(
@@ -47,7 +31,7 @@ def rotor_power(
     """
     x = np.asarray(vehicle_state, float)
     T = np.asarray(thrusts, float)
-    R = quaternion_to_rotations(x[:, 0:4])
+    R = quaternion_matrices(x[:, 0:4])
     w = x[:, 7:10]
     v = x[:, 10:13]
     z = R[:, :, 2]

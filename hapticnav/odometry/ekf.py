@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hapticnav.odometry.rotation import (
+from hapticnav.common.rotation import (
     is_unit_quaternion,
     quat_from_rotvec,
     quat_multiply,
@@ -49,7 +49,7 @@ from hapticnav.odometry.rotation import (
     skew,
 )
 
-#: Gravity in W, m/s^2 (Drake's default and ``hapticnav.flight_control``'s).
+#: Gravity in W, m/s^2 (Drake's default and ``hapticnav.control.flight``'s).
 GRAVITY_W = np.array([0.0, 0.0, -9.81])
 
 #: Reasons a pose correction can return (``PoseUpdate.status``).

@@ -15,7 +15,7 @@ advances per sample by ``random_walk / sqrt(rate_hz)`` times a unit normal.
 import math
 from dataclasses import dataclass, field
 
-from hapticnav.errors import (
+from hapticnav.common.errors import (
     ConfigError,
     check_choice,
     check_nonnegative,

@@ -47,8 +47,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from hapticnav.common.rotation import rotation_angle_rad
 from hapticnav.odometry.params import VisualOdometryParams
-from hapticnav.odometry.rotation import rotation_angle_rad
 from hapticnav.perception.camera_model import CameraIntrinsics, invert_pose
 from hapticnav.perception.keyframes import Keyframe, detect_corners
 from hapticnav.perception.matching import MatchParams, match_keyframes, predict_pixels

@@ -280,7 +280,7 @@ class CameraParams:
 
     def validate(self, prefix: str = "camera") -> None:
         """Check every value; raises ConfigError naming ``prefix.field``, value and range."""
-        from hapticnav.errors import ConfigError
+        from hapticnav.common.errors import ConfigError
 
         def fail(name, value, allowed):
             raise ConfigError(f"{prefix}.{name}: got {value!r}; allowed: {allowed}")

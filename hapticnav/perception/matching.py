@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from hapticnav.common.rotation import skew
 from hapticnav.perception._schema import yaml_schema
 from hapticnav.perception._validation import (
     non_negative,
@@ -180,12 +181,6 @@ class MatchResult:
         return self.pts2[self.inliers]
 
 
-def skew(v) -> np.ndarray:
-    """3x3 cross-product matrix ``[v]x`` with ``[v]x w = v x w``."""
-    x, y, z = np.asarray(v, dtype=np.float64).reshape(3)
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-
-
 def essential_from_poses(X_WC1, X_WC2) -> np.ndarray:
     """Essential matrix with ``x2^T E x1 = 0`` for normalised points ``x1``, ``x2`` (3-vectors).
 
@@ -226,12 +221,6 @@ def fundamental_from_essential(E: np.ndarray, intrinsics: CameraIntrinsics) -> n
     """Fundamental matrix ``F = K^-T E K^-1`` (pixels) of a camera with one set of intrinsics."""
     K_inv = np.linalg.inv(intrinsics.K)
     return K_inv.T @ E @ K_inv
-
-
-def rotation_homography(intrinsics: CameraIntrinsics, X_WC_from, X_WC_to) -> np.ndarray:
-    """Infinite-depth homography ``K R K^-1`` (px -> px) from one camera pose to another."""
-    R = relative_pose(X_WC_to, X_WC_from)[:3, :3]
-    return intrinsics.K @ R @ np.linalg.inv(intrinsics.K)
 
 
 def predict_pixels(

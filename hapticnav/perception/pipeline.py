@@ -36,7 +36,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from hapticnav.errors import ConfigError
+from hapticnav.common.errors import ConfigError
 from hapticnav.perception._schema import validate_dataclass, yaml_schema
 from hapticnav.perception._validation import (
     as_gray_image,

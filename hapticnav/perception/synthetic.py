@@ -183,18 +183,6 @@ def render_planes(
     return image, depth
 
 
-def backproject_depth(intrinsics: CameraIntrinsics, X_WC, pixels, depth_image) -> np.ndarray:
-    """World points (N, 3) m of integer-rounded ``pixels`` (N, 2) px using a depth image (m)."""
-    X_WC = as_pose(X_WC, "X_WC")
-    uv = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
-    cols = np.clip(np.rint(uv[:, 0]).astype(int), 0, intrinsics.width - 1)
-    rows = np.clip(np.rint(uv[:, 1]).astype(int), 0, intrinsics.height - 1)
-    z = depth_image[rows, cols]
-    xn = intrinsics.normalize(np.column_stack((cols, rows)).astype(np.float64))
-    p_C = np.column_stack((xn * z[:, None], z))
-    return p_C @ X_WC[:3, :3].T + X_WC[:3, 3]
-
-
 def wall_plane(
     x_m: float = 3.0,
     y_range_m: tuple[float, float] = (-2.0, 2.0),

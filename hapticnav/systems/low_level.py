@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from hapticnav.flight_control import CascadedFlightController, VehicleProperties, coupling_force
-from hapticnav.scenario import LowLevelControllerParams
+from hapticnav.config.scenario import LowLevelControllerParams
+from hapticnav.control.flight import CascadedFlightController, VehicleProperties, coupling_force
 
 
 class LowLevelController(LeafSystem):
@@ -24,7 +24,7 @@ class LowLevelController(LeafSystem):
         - rotor_thrusts
         - F_c
 
-    The maths is :class:`hapticnav.flight_control.CascadedFlightController` (a geometric
+    The maths is :class:`hapticnav.control.flight.CascadedFlightController` (a geometric
     attitude loop on SO(3) under a PD position loop, yaw held at ``yaw_rad``): like the AscTec
     autopilot of the paper's vehicle it regulates attitude and total thrust, and here also the
     position (paper, Low-Level Control: "track the desired state of the virtual slave").

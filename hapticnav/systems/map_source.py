@@ -6,15 +6,15 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from hapticnav.evaluation import obstacle_pose, true_surface_keys
 from hapticnav.perception.occupancy import CubeState, OccupancyMap, OccupancyParams
+from hapticnav.world.geometry import obstacle_pose, true_surface_keys
 
 
 def ground_truth_map(scenario, params: OccupancyParams | None = None) -> OccupancyMap:
     """The scenario's obstacles voxelised as OBSTACLE, the target's cube as TARGET.
 
     OBSTACLE cubes are the obstacles' *surface* cubes at ``params.cube_size_m``
-    (:func:`hapticnav.evaluation.true_surface_keys`: box faces, cylinder side and caps), as a
+    (:func:`hapticnav.world.geometry.true_surface_keys`: box faces, cylinder side and caps), as a
     perfect perception would map them; the inside of an obstacle stays FREE (the vision force
     acts from the surface). With ``scenario.target.enabled`` the cube containing
     ``target.position_m`` is TARGET (no IGNORED cubes: there are no observation rays).
@@ -56,7 +56,7 @@ class GroundTruthMapSource(LeafSystem):
     map, and the reference the perception map is scored against.
 
     Args:
-        scenario: a ``hapticnav.scenario.Scenario`` (``obstacles``: shape "box" with
+        scenario: a ``hapticnav.config.scenario.Scenario`` (``obstacles``: shape "box" with
             ``size_m`` or "cylinder" with ``radius_m`` and ``length_m``, ``position_m``,
             ``rpy_deg``; ``target.enabled``, ``target.position_m``).
         params: the map parameters (cube size; default :class:`OccupancyParams`, 10 cm).

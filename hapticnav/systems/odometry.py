@@ -10,9 +10,9 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 
+from hapticnav.common.rotation import quat_from_rotvec
 from hapticnav.odometry.ekf import EkfNoise, ErrorStateEkf, NominalState
 from hapticnav.odometry.params import ImuParams, OdometryParams
-from hapticnav.odometry.rotation import quat_from_rotvec
 
 #: Layout of a pose measurement (``pose_measurement`` ports of every pose source): capture
 #: time s, q_WB (w, x, y, z), p_WB m, position std m, attitude std rad, valid (0/1), sequence

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from hapticnav.errors import ConfigError
+from hapticnav.common.errors import ConfigError
 from hapticnav.teleop.tank import EnergyTank, PassivityParams
 from hapticnav.teleop.virtual_slave import VirtualSlaveDynamics, VirtualSlaveParams
 

@@ -13,7 +13,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from hapticnav.odometry.rotation import quat_from_rotvec, quat_multiply
+from hapticnav.common.rotation import quat_from_rotvec, quat_multiply
 from hapticnav.systems.imu import _RngHolder
 from hapticnav.systems.odometry import POSE_MEASUREMENT_SIZE
 

@@ -49,9 +49,9 @@ from pydrake.multibody.tree import ModelInstanceIndex, RigidBody
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Saturation
 
-from hapticnav.errors import ConfigError
-from hapticnav.flight_control import GRAVITY_M_PER_S2, VehicleProperties
-from hapticnav.scenario import PACKAGE_ROOT, Scenario
+from hapticnav.common.errors import ConfigError
+from hapticnav.config.scenario import PACKAGE_ROOT, Scenario
+from hapticnav.control.flight import GRAVITY_M_PER_S2, VehicleProperties
 
 #: Sign of each rotor's drag moment (Drake QuadrotorPlant: uM0 - uM1 + uM2 - uM3).
 ROTOR_SPIN_SIGNS = (1.0, -1.0, 1.0, -1.0)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pydrake.systems.framework import LeafSystem
 
-from hapticnav.trajectory import ScriptedLoop
+from hapticnav.control.trajectory import ScriptedLoop
 
 
 class ScriptedReference(LeafSystem):
@@ -18,7 +18,7 @@ class ScriptedReference(LeafSystem):
         - v_desired
         - a_desired
 
-    The path is :class:`hapticnav.trajectory.ScriptedLoop` (take-off, one elliptic loop through
+    The path is :class:`hapticnav.control.trajectory.ScriptedLoop` (take-off, one elliptic loop through
     the room at constant speed, landing). Outputs are discrete state updated at ``rate_hz`` (the
     controller's rate), so the path is evaluated once per controller step.
 

@@ -11,8 +11,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
+from hapticnav.common.rotation import quat_to_rotation, rotation_to_quat
 from hapticnav.odometry.params import VisualOdometryParams
-from hapticnav.odometry.rotation import quat_to_rotation, rotation_to_quat
 from hapticnav.odometry.vo import STATUS_CODES, MonocularVO
 from hapticnav.perception.camera_model import CameraIntrinsics, invert_pose
 from hapticnav.systems.odometry import POSE_MEASUREMENT_SIZE

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hapticnav.errors import (
+from hapticnav.common.errors import (
     ConfigError,
     check_nonnegative,
     check_positive,

@@ -48,7 +48,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hapticnav.errors import ConfigError, check_finite, check_positive, check_vector
+from hapticnav.common.errors import ConfigError, check_finite, check_positive, check_vector
 from hapticnav.teleop import dotted
 
 #: Largest exponent passed to exp (avoids overflow warnings; exp(700) ~ 1e304).

@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hapticnav.errors import ConfigError, check_nonnegative, check_positive, check_vector
+from hapticnav.common.errors import ConfigError, check_nonnegative, check_positive, check_vector
 from hapticnav.teleop import DampedMassStep, dotted
 
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hapticnav.errors import (
+from hapticnav.common.errors import (
     ConfigError,
     check_finite,
     check_nonnegative,

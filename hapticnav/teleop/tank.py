@@ -44,7 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hapticnav.errors import ConfigError, check_choice, check_nonnegative, check_positive
+from hapticnav.common.errors import ConfigError, check_choice, check_nonnegative, check_positive
 from hapticnav.teleop import dotted
 from hapticnav.teleop.virtual_slave import VirtualSlaveDynamics
 

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hapticnav.errors import check_nonnegative, check_positive, check_vector
+from hapticnav.common.errors import check_nonnegative, check_positive, check_vector
 from hapticnav.teleop import DampedMassStep, dotted
 
 #: Order of the active ports in every per-port vector (scaling, powers).

@@ -6,7 +6,7 @@
 - :mod:`~hapticnav.viz.meshcat_scene`: the ``meshcat_scene`` LeafSystem and
   :func:`~hapticnav.viz.meshcat_scene.AddMeshcatScene` (Drake).
 - :mod:`~hapticnav.viz.recording`: record a run and save ``meshcat.html`` (Drake).
-- :mod:`~hapticnav.viz.forcefield_plot`: ``forcefield.png``, the paper's Fig. 8 (no Drake).
+- :mod:`~hapticnav.plots.forcefield`: ``forcefield.png``, the paper's Fig. 8 (no Drake).
 - :mod:`~hapticnav.viz.browser`: headless Chromium screenshots of a saved page (no Drake).
 
 This package's ``__init__`` imports nothing, so the scenario can import the parameters without

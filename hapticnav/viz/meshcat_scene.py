@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from pydrake.common.eigen_geometry import Quaternion
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import (
     Box,
@@ -45,7 +46,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from hapticnav.perception.camera_model import CameraParams
 from hapticnav.perception.occupancy import CubeState, OccupancyMap
 from hapticnav.viz import colors
-from hapticnav.viz.geometry import frustum_segments_C, quaternion_wxyz_to_matrix, rotation_z_to
+from hapticnav.viz.geometry import frustum_segments_C, rotation_z_to
 from hapticnav.viz.params import ViewerParams
 from hapticnav.viz.recording import SCENE_ROOT as ROOT  # every path this scene draws
 
@@ -219,7 +220,9 @@ class MeshcatScene(LeafSystem):
         t = context.get_time()
         state = self._state.Eval(context)
         p_WB = np.asarray(state[4:7], float)
-        X_WB = RigidTransform(RotationMatrix(quaternion_wxyz_to_matrix(state[0:4])), p_WB)
+        X_WB = RigidTransform(
+            RotationMatrix(Quaternion(state[0:4] / np.linalg.norm(state[0:4]))), p_WB
+        )
         m.SetTransform(f"{ROOT}/camera", X_WB @ self._X_BC, t)
 
         x_v = None

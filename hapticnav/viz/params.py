@@ -3,7 +3,7 @@ the dataclass is nested in ``Scenario`` and loaded by Drake's ``yaml_load_typed`
 
 from dataclasses import dataclass, field
 
-from hapticnav.errors import ConfigError, check_positive, check_vector
+from hapticnav.common.errors import ConfigError, check_positive, check_vector
 from hapticnav.teleop import dotted
 
 

@@ -1,6 +1,6 @@
 """A run's Meshcat: created when the run is recorded or served live, saved as ``meshcat.html``.
 
-:class:`RunViewer` is what :func:`hapticnav.run.run` uses: it owns (or borrows) the
+:class:`RunViewer` is what :func:`hapticnav.simulation.run.run` uses: it owns (or borrows) the
 ``Meshcat``, starts the recording before the simulator is initialised and, after the
 simulation, publishes it (a live browser gets the animation with its play controls) and writes
 the standalone page ``Meshcat.StaticHtml()`` — the viewer's JavaScript inlined, ~2.3 MB plus the

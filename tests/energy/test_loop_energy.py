@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from hapticnav.cli import main
+from hapticnav.config.scenario import load_scenario
 from hapticnav.energy import run_energy_report
-from hapticnav.run import run
-from hapticnav.scenario import load_scenario
+from hapticnav.simulation.run import run
 
 SHORT = ["duration_s=3.0", "viewer.record=false", "logging.plots=false"]
 #: Blocks passive by construction (the master controller is not: its feedback does work on the

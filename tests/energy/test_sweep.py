@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from hapticnav.errors import ConfigError
-from hapticnav.sweep import SweepSpec, expand_grid, parse_param, run_sweep
+from hapticnav.common.errors import ConfigError
+from hapticnav.simulation.sweep import SweepSpec, expand_grid, parse_param, run_sweep
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "delay_sweep.py"
 

@@ -5,6 +5,12 @@ import math
 import numpy as np
 import pytest
 
+from hapticnav.common.rotation import (
+    quat_from_rotvec,
+    quat_multiply,
+    quat_to_rotation,
+    rotation_angle_rad,
+)
 from hapticnav.odometry.ekf import (
     ACCEPTED,
     GRAVITY_W,
@@ -13,12 +19,6 @@ from hapticnav.odometry.ekf import (
     EkfNoise,
     ErrorStateEkf,
     NominalState,
-)
-from hapticnav.odometry.rotation import (
-    quat_from_rotvec,
-    quat_multiply,
-    quat_to_rotation,
-    rotation_angle_rad,
 )
 
 RATE = 500.0

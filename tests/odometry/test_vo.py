@@ -18,8 +18,8 @@ import math
 import numpy as np
 import pytest
 
+from hapticnav.common.rotation import rotation_angle_rad, rotation_exp
 from hapticnav.odometry.params import VisualOdometryParams
-from hapticnav.odometry.rotation import rotation_angle_rad, rotation_exp
 from hapticnav.odometry.vo import RELOCALISE_FRAMES, MonocularVO
 from hapticnav.perception.camera_model import CameraIntrinsics, look_at
 from hapticnav.perception.synthetic import TexturedPlane, random_texture, render_planes, wall_plane

@@ -173,7 +173,7 @@ def test_target_search_window_follows_the_target(sequence):
 
 
 def test_target_roi_margin_is_validated():
-    from hapticnav.errors import ConfigError
+    from hapticnav.common.errors import ConfigError
 
     for bad in (-0.1, float("nan")):
         with pytest.raises(ValueError, match="target_roi_margin"):

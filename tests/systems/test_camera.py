@@ -11,12 +11,12 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from hapticnav.errors import ConfigError
-from hapticnav.evaluation import obstacle_pose
+from hapticnav.common.errors import ConfigError
+from hapticnav.config.scenario import load_scenario
 from hapticnav.perception.camera_model import CameraParams
-from hapticnav.scenario import load_scenario
 from hapticnav.systems.camera import AddCamera, camera_info
 from hapticnav.systems.quadrotor import OBSTACLE_LABEL_BASE, AddQuadrotorPlant
+from hapticnav.world.geometry import obstacle_pose
 
 
 class Rig:

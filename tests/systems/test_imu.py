@@ -7,11 +7,11 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
-from hapticnav.builder import build_diagram
+from hapticnav.common.rotation import quat_to_rotation
+from hapticnav.config.scenario import load_scenario
+from hapticnav.diagram.builder import build_diagram
 from hapticnav.odometry.params import ImuParams
-from hapticnav.odometry.rotation import quat_to_rotation
-from hapticnav.run import collect_logs
-from hapticnav.scenario import load_scenario
+from hapticnav.simulation.run import collect_logs
 from hapticnav.systems.imu import ImuNoise
 
 

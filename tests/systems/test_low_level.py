@@ -6,8 +6,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
-from hapticnav.flight_control import GRAVITY_M_PER_S2
-from hapticnav.run import run
+from hapticnav.control.flight import GRAVITY_M_PER_S2
+from hapticnav.simulation.run import run
 from hapticnav.systems.low_level import LowLevelController
 from hapticnav.systems.quadrotor import AddQuadrotorPlant
 

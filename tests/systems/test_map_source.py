@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from hapticnav.evaluation import true_surface_keys
+from hapticnav.config.scenario import load_scenario
 from hapticnav.perception.groundtruth import map_precision_recall
 from hapticnav.perception.occupancy import CubeState, OccupancyMap, OccupancyParams
-from hapticnav.scenario import load_scenario
 from hapticnav.systems.map_source import GroundTruthMapSource, ground_truth_map
+from hapticnav.world.geometry import true_surface_keys
 
 
 def test_output_is_the_voxelised_room():

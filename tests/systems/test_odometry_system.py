@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from hapticnav.builder import build_diagram
+from hapticnav.analysis.odometry import odometry_metrics, read_tum, write_tum_trajectories
+from hapticnav.config.scenario import load_scenario
+from hapticnav.diagram.builder import build_diagram
 from hapticnav.odometry.params import ImuParams, OdometryParams
-from hapticnav.odometry_run import odometry_metrics, read_tum, write_tum_trajectories
-from hapticnav.run import collect_logs
-from hapticnav.scenario import load_scenario
+from hapticnav.simulation.run import collect_logs
 from hapticnav.systems.odometry import ODOMETRY_DIAGNOSTICS_LABELS, Odometry
 
 SHORT_FLIGHT = [
@@ -126,7 +126,7 @@ def test_bad_pose_input_is_refused_and_never_propagated():
 
 
 def test_scenario_rejects_bad_odometry_fields():
-    from hapticnav.errors import ConfigError
+    from hapticnav.common.errors import ConfigError
 
     for override, field in (
         ("odometry.pose_source=lidar", "odometry.pose_source"),

@@ -12,12 +12,12 @@ import math
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
-from hapticnav.builder import build_diagram
-from hapticnav.odometry.rotation import quat_to_rotation, rotation_angle_rad
+from hapticnav.analysis.odometry import odometry_metrics
+from hapticnav.common.rotation import quat_to_rotation, rotation_angle_rad
+from hapticnav.config.scenario import PACKAGE_ROOT, load_scenario
+from hapticnav.diagram.builder import build_diagram
 from hapticnav.odometry.vo import STATUS_CODES
-from hapticnav.odometry_run import odometry_metrics
-from hapticnav.run import collect_logs
-from hapticnav.scenario import PACKAGE_ROOT, load_scenario
+from hapticnav.simulation.run import collect_logs
 from hapticnav.systems.visual_odometry import VO_DIAGNOSTICS_LABELS
 
 

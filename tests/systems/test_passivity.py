@@ -4,7 +4,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
-from hapticnav.errors import ConfigError
+from hapticnav.common.errors import ConfigError
 from hapticnav.systems.passivity import PassivitySupervisor
 from hapticnav.systems.virtual_slave import VirtualSlave
 from hapticnav.teleop.tank import PassivityParams

@@ -1,6 +1,6 @@
 """The wired diagram with ``map_source: perception``: a short teleoperated flight, scored.
 
-The whole run (``hapticnav.run.run``: camera -> perception -> vision force inside the
+The whole run (``hapticnav.simulation.run.run``: camera -> perception -> vision force inside the
 teleoperation loop, metrics, map plot) on a shortened scenario: one textured box 1.1 m in
 front of the take-off point, the target plate on the +x wall 4.5 m away; the operator takes
 off (0.5-4 s) and flies sideways along +y at 0.3 m/s (4-11 s) with the camera looking +x, so
@@ -12,10 +12,10 @@ import json
 import numpy as np
 import pytest
 
+from hapticnav.analysis.perception import inspection_end_s
+from hapticnav.config.scenario import load_scenario
 from hapticnav.perception.occupancy import CubeState
-from hapticnav.perception_run import inspection_end_s
-from hapticnav.run import run
-from hapticnav.scenario import load_scenario
+from hapticnav.simulation.run import run
 
 SCENARIO = """
 duration_s: 11.0

@@ -11,12 +11,13 @@ from perception_flight import fly, target_gray
 from pydrake.math import RigidTransform
 from pydrake.systems.sensors import ImageRgba8U
 
-from hapticnav.evaluation import target_error_m, true_surface_keys
+from hapticnav.analysis.map import target_error_m
 from hapticnav.perception.camera_model import CameraParams
 from hapticnav.perception.groundtruth import map_precision_recall
 from hapticnav.perception.occupancy import CubeState, OccupancyMap
 from hapticnav.perception.pipeline import PerceptionParams
 from hapticnav.systems.perception import DIAGNOSTICS_LABELS, TARGET_ESTIMATE_LABELS, Perception
+from hapticnav.world.geometry import true_surface_keys
 
 # 1.2 m in front of the box obstacle's -x face (box: centre [0, -1.5], 0.8 x 0.8 x 2 m), flying
 # along +y across it at up to ~1 m/s.
@@ -29,7 +30,7 @@ TARGET_END = [2.4, 0.8, 1.2]
 
 @pytest.fixture(scope="module")
 def box_flight():
-    from hapticnav.scenario import load_scenario
+    from hapticnav.config.scenario import load_scenario
 
     scenario = load_scenario(overrides=[f"vehicle.initial_position_m={BOX_START}"])
     return scenario, fly(scenario, BOX_START, BOX_END, 2.5, target_image=target_gray(scenario))
@@ -90,7 +91,7 @@ def test_image_and_pose_are_sampled_at_the_same_instant(box_flight):
 
 
 def test_no_target_is_identified_in_a_room_without_one():
-    from hapticnav.scenario import load_scenario
+    from hapticnav.config.scenario import load_scenario
 
     scenario = load_scenario(
         overrides=[f"vehicle.initial_position_m={TARGET_START}", "target.enabled=false"]
@@ -104,7 +105,7 @@ def test_no_target_is_identified_in_a_room_without_one():
 
 
 def test_target_is_localised_when_flown_in_front_of_it():
-    from hapticnav.scenario import load_scenario
+    from hapticnav.config.scenario import load_scenario
 
     scenario = load_scenario(overrides=[f"vehicle.initial_position_m={TARGET_START}"])
     flight = fly(scenario, TARGET_START, TARGET_END, 2.0, target_image=target_gray(scenario))

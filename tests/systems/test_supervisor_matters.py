@@ -13,8 +13,8 @@ the feedback can only return energy the operator put in, and the loop stays quie
 import numpy as np
 import pytest
 
-from hapticnav.run import run
-from hapticnav.scenario import load_scenario
+from hapticnav.config.scenario import load_scenario
+from hapticnav.simulation.run import run
 
 STIFF_DELAYED = [
     "duration_s=8",

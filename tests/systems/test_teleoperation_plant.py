@@ -8,7 +8,7 @@ the cylinder to the target and stops it at the safety distance.
 import numpy as np
 import pytest
 
-from hapticnav.run import run
+from hapticnav.simulation.run import run
 
 #: Documented clearance margin of the experiment (issue 6's target): the vehicle's box stays at
 #: least this far from every obstacle and wall (ground truth, SceneGraph signed distance).
@@ -17,7 +17,7 @@ CLEARANCE_MARGIN_M = 0.10
 
 @pytest.fixture(scope="module")
 def short_run(tmp_path_factory):
-    from hapticnav.scenario import load_scenario
+    from hapticnav.config.scenario import load_scenario
 
     scenario = load_scenario(
         overrides=["map_source=ground_truth", "logging.plots=false", "viewer.record=false"]

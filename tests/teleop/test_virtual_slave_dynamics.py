@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from hapticnav.errors import ConfigError
+from hapticnav.common.errors import ConfigError
 from hapticnav.teleop.virtual_slave import VirtualSlaveDynamics, VirtualSlaveParams
 
 

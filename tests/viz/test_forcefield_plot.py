@@ -3,15 +3,15 @@
 import numpy as np
 import pytest
 
-from hapticnav.systems.map_source import ground_truth_map
-from hapticnav.teleop.forcefield import ForceField, VisionForceParams
-from hapticnav.viz.browser import read_rgb
-from hapticnav.viz.forcefield_plot import (
+from hapticnav.plots.forcefield import (
     field_on_points,
     flight_altitude_m,
     slice_field,
     write_forcefield_plot,
 )
+from hapticnav.systems.map_source import ground_truth_map
+from hapticnav.teleop.forcefield import ForceField, VisionForceParams
+from hapticnav.viz.browser import read_rgb
 
 
 def test_grid_field_equals_the_force_field_at_every_point(make_scenario):

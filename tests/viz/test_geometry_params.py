@@ -5,9 +5,10 @@ import pytest
 from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RotationMatrix
 
-from hapticnav.errors import ConfigError
+from hapticnav.common.errors import ConfigError
+from hapticnav.common.rotation import quat_to_rotation, quaternion_matrices
 from hapticnav.perception.camera_model import CameraIntrinsics
-from hapticnav.viz.geometry import frustum_segments_C, quaternion_wxyz_to_matrix, rotation_z_to
+from hapticnav.viz.geometry import frustum_segments_C, rotation_z_to
 from hapticnav.viz.params import ViewerParams
 
 
@@ -44,13 +45,14 @@ def test_rotation_z_to_refuses_a_zero_vector():
         rotation_z_to([0.0, 0.0, 0.0])
 
 
-def test_quaternion_matrix_matches_drake():
+def test_quaternion_matrices_match_drake():
     rng = np.random.default_rng(3)
-    for _ in range(5):
-        q = rng.normal(size=4)
-        q /= np.linalg.norm(q)
-        expected = RotationMatrix(Quaternion(q)).matrix()
-        np.testing.assert_allclose(quaternion_wxyz_to_matrix(q), expected, atol=1e-12)
+    qs = rng.normal(size=(5, 4))  # not unit: both helpers normalise
+    batch = quaternion_matrices(qs)
+    for q, R in zip(qs, batch, strict=True):
+        expected = RotationMatrix(Quaternion(q / np.linalg.norm(q))).matrix()
+        np.testing.assert_allclose(quat_to_rotation(q), expected, atol=1e-12)
+        np.testing.assert_allclose(R, expected, atol=1e-12)
 
 
 @pytest.mark.parametrize(

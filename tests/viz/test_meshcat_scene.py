@@ -16,7 +16,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
-from hapticnav.builder import build_diagram
+from hapticnav.diagram.builder import build_diagram
 from hapticnav.perception.occupancy import CubeState, OccupancyMap
 from hapticnav.viz.meshcat_scene import ROOT, MeshcatScene
 from hapticnav.viz.params import ViewerParams

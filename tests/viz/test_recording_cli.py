@@ -4,7 +4,7 @@ import json
 import subprocess
 import sys
 
-from hapticnav.run import run
+from hapticnav.simulation.run import run
 from hapticnav.viz.meshcat_scene import ROOT
 from hapticnav.viz.recording import embedded_commands
 

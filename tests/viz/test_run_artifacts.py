@@ -9,9 +9,9 @@ import pytest
 from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
 
-from hapticnav.builder import build_diagram
+from hapticnav.config.scenario import load_scenario
+from hapticnav.diagram.builder import build_diagram
 from hapticnav.perception.occupancy import CubeState
-from hapticnav.scenario import load_scenario
 from hapticnav.viz.browser import (
     dominant_colour,
     find_chromium,

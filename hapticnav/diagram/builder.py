@@ -14,9 +14,10 @@ import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
 from pydrake.systems.primitives import LogVectorOutput, MatrixGain, VectorLogSink
 
-from hapticnav.odometry_run import add_odometry
-from hapticnav.perception_run import PerceptionHandles, add_camera_and_perception
-from hapticnav.scenario import Scenario
+from hapticnav.config.scenario import Scenario
+from hapticnav.control.trajectory import ScriptedLoop, ScriptedSpiral
+from hapticnav.diagram.odometry import add_odometry
+from hapticnav.diagram.perception import PerceptionHandles, add_camera_and_perception
 from hapticnav.systems.channel import Channel
 from hapticnav.systems.clearance import ClearanceMonitor
 from hapticnav.systems.haptic_device import HapticDevice
@@ -30,7 +31,6 @@ from hapticnav.systems.quadrotor import AddQuadrotorPlant, QuadrotorHandles
 from hapticnav.systems.reference import ScriptedReference
 from hapticnav.systems.virtual_slave import VirtualSlave
 from hapticnav.systems.vision_force import VisionForce
-from hapticnav.trajectory import ScriptedLoop, ScriptedSpiral
 
 #: Column labels of the vehicle's 13-vector state.
 STATE_LABELS = [
@@ -80,7 +80,7 @@ def build_diagram(scenario: Scenario, *, meshcat=None, controller_factory=None) 
 
     ``controller_factory`` (optional) replaces our low-level controller: a callable
     ``(scenario, vehicle) -> LeafSystem`` (``vehicle``: the plant's
-    ``hapticnav.flight_control.VehicleProperties``: mass, inertia, arm, rotor limits) returning
+    ``hapticnav.control.flight.VehicleProperties``: mass, inertia, arm, rotor limits) returning
     a system with the ports of ``low_level_controller``: inputs ``vehicle_state`` (13),
     ``x_desired``, ``v_desired`` (3 each; also ``a_desired`` with the scripted reference);
     outputs ``rotor_thrusts`` (4, N) and ``F_c`` (3, N, the coupling force on the virtual
@@ -168,7 +168,7 @@ def build_diagram(scenario: Scenario, *, meshcat=None, controller_factory=None) 
 
 def _add_odometry(builder, scenario, quad, vehicle_state, signals) -> OutputPort:
     """IMU, pose source and EKF (scenario ``imu``, ``odometry``; see
-    :func:`hapticnav.odometry_run.add_odometry`); returns the 13-vector port the consumers read."""
+    :func:`hapticnav.diagram.odometry.add_odometry`); returns the 13-vector port the consumers read."""
     handles = add_odometry(builder, scenario, quad, vehicle_state)
     signals += [Signal(*entry) for entry in handles.signals]
     return handles.feedback_state

@@ -1,100 +1,27 @@
-"""The camera and the ``perception`` block in a run: wiring helper and run metrics.
+"""The perception figures of a run: the map at the end of the inspection, scored against the
+ground truth, the target estimate, the per-frame cost and the map's memory.
 
-:func:`add_camera_and_perception` adds the ``camera`` and ``perception`` subsystems of a
-scenario to a builder (``map_source: perception``); the builder connects the perception's
-``vehicle_state`` input and its ``map`` output. :func:`perception_metrics` turns the logs of a
-run and the map snapshot taken at the end of the inspection period (:func:`inspection_end_s`)
-into the figures of ``metrics.json``.
+:func:`perception_metrics` turns the logs of a run and the map snapshot taken at the end of the
+inspection period (:func:`inspection_end_s`, :class:`MapSnapshot`) into the figures of
+``metrics.json``.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
-from hapticnav.evaluation import evaluate_map, target_error_m
-from hapticnav.perception.camera_model import RENDER_DELAY_MARGIN_S, CameraIntrinsics
+from hapticnav.analysis.map import evaluate_map, target_error_m
+from hapticnav.common.rotation import quaternion_matrices
+from hapticnav.diagram.perception import PerceptionHandles
 from hapticnav.perception.occupancy import OccupancyMap
+from hapticnav.plots.map import write_map_plot
 from hapticnav.systems.perception import DIAGNOSTICS_LABELS, TARGET_ESTIMATE_LABELS
 
-#: Name of the SDF frame of the vehicle model that is the camera frame C.
-CAMERA_FRAME = "camera_optical"
 #: The stored (non-FREE) cube states counted in the map's memory (diagnostics ``n_<state>``).
 MAP_STATES = ("occupied", "obstacle", "ignored", "target")
-
-
-@dataclass
-class PerceptionHandles:
-    """What the builder and a run need of the camera + perception pair."""
-
-    camera: object  # the ``camera`` Diagram (output ``color_image``)
-    perception: object  # the ``perception`` LeafSystem
-    intrinsics: CameraIntrinsics
-    X_BC: np.ndarray  # 4x4 pose of the camera frame in the body frame
-
-
-def target_gray_image(scenario) -> np.ndarray | None:
-    """The scenario's target image as uint8 gray, or None if the file is absent.
-
-    Given to the perception block even when the room has no target (``target.enabled``
-    false): the detector then has something to search for and must report none.
-    """
-    path = scenario.path(scenario.target.image)
-    if not path.is_file():
-        if scenario.target.enabled:
-            raise ValueError(f"target.image: got {scenario.target.image!r}; not a file ({path})")
-        return None
-    image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    if image is None:
-        raise ValueError(f"target.image: {path} is not an image OpenCV can read")
-    return image
-
-
-def add_camera_and_perception(builder, scenario, quad) -> PerceptionHandles:
-    """Adds ``camera`` (colour only, at ``scenario.camera``) on the vehicle at its
-    ``camera_optical`` frame and ``perception`` fed by its images.
-
-    Connected here: scene graph -> camera -> perception ``color_image``. Left to the caller:
-    the perception's ``vehicle_state`` input (the pose paired with each image) and its
-    outputs.
-    """
-    from hapticnav.systems.camera import AddCamera
-    from hapticnav.systems.perception import Perception
-
-    plant = quad.plant
-    X_BC = plant.GetFrameByName(CAMERA_FRAME, quad.model_instance).GetFixedPoseInBodyFrame()
-    if builder.HasSubsystemNamed("camera"):  # already added (the odometry's visual odometry)
-        camera = builder.GetMutableSubsystemByName("camera")
-        intrinsics = scenario.camera.intrinsics()
-    else:
-        camera, intrinsics = AddCamera(
-            builder,
-            plant=plant,
-            scene_graph=quad.scene_graph,
-            body=quad.body,
-            X_BC=X_BC,
-            params=scenario.camera,
-        )
-    perception = builder.AddSystem(
-        Perception(
-            intrinsics=intrinsics,
-            X_BC=X_BC,
-            params=scenario.perception,
-            rate_hz=scenario.camera.rate_hz,
-            target_image=target_gray_image(scenario),
-            # The image of t_k is there from t_k + render_delay_s on (0: at once).
-            processing_delay_s=scenario.camera.render_delay_s + RENDER_DELAY_MARGIN_S,
-        )
-    )
-    perception.set_name("perception")
-    builder.Connect(camera.GetOutputPort("color_image"), perception.GetInputPort("color_image"))
-    return PerceptionHandles(
-        camera=camera, perception=perception, intrinsics=intrinsics, X_BC=X_BC.GetAsMatrix4()
-    )
 
 
 def inspection_end_s(scenario) -> float:
@@ -118,25 +45,11 @@ def inspection_end_s(scenario) -> float:
     return float(min(end, scenario.duration_s))
 
 
-def _quaternion_matrices(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices (N, 3, 3) of quaternions (N, 4) w, x, y, z (normalised here)."""
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        axis=1,
-    )
-
-
 def camera_poses(states: np.ndarray, X_BC: np.ndarray) -> np.ndarray:
     """Camera poses ``X_WC = X_WB X_BC`` (N, 4, 4) of vehicle states (N, 13) or (N, 7)."""
     states = np.asarray(states, dtype=float)
     X_WB = np.tile(np.eye(4), (len(states), 1, 1))
-    X_WB[:, :3, :3] = _quaternion_matrices(states[:, :4])
+    X_WB[:, :3, :3] = quaternion_matrices(states[:, :4])
     X_WB[:, :3, 3] = states[:, 4:7]
     return X_WB @ np.asarray(X_BC, dtype=float)
 
@@ -162,7 +75,7 @@ def perception_metrics(
 
     - ``map_precision``, ``map_recall`` (and ``map_recall_all``, the cube counts): the map at
       ``inspection_end_s`` (:func:`inspection_end_s`) scored by
-      :func:`hapticnav.evaluation.evaluate_map` against the camera poses logged until then;
+      :func:`hapticnav.analysis.map.evaluate_map` against the camera poses logged until then;
     - ``inspection_end_s``;
     - ``target_identified``: whether a target estimate was valid at any logged time;
       ``target_error_m``: the final estimate's distance to the true target (NaN without a
@@ -250,8 +163,6 @@ class MapSnapshot:
         """``map.png``: the final map (Fig. 6 style); None without perception."""
         if not self.handles:
             return None
-        from hapticnav.plots_map import write_map_plot
-
         return write_map_plot(out_dir, self._map_output(context), self.scenario)
 
     def write_maps(self, out_dir, context):

@@ -1,31 +1,25 @@
-"""The ``energy`` and ``sweep`` subcommands of ``hapticnav`` (wired in :mod:`hapticnav.cli`).
-
-- ``hapticnav energy RUN_DIR [--no-plots]``: the energy report of a run folder
-  (``energy.json``, ``energy_summary.txt``, ``energy_tank.png``, ``energy_port_powers.png``,
-  ``energy_flows.png``); exit code 0 when every block passes its passivity check, 3 otherwise.
-- ``hapticnav sweep [SCENARIO] --param FIELD=V1,V2,... [--param ...] [--seeds N]
-  [--duration S] [--set FIELD=VALUE ...] [--out DIR] [--scheduler ADDRESS] [--workers N]
-  [--retry-failed]``: a grid of full simulations on Dask (:mod:`hapticnav.sweep`).
-"""
+"""``hapticnav sweep [SCENARIO] --param FIELD=V1,V2,... [--param ...] [--seeds N]
+[--duration S] [--set FIELD=VALUE ...] [--out DIR] [--scheduler ADDRESS] [--workers N]
+[--retry-failed]``: a grid of full simulations on Dask (:mod:`hapticnav.simulation.sweep`)."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
-from hapticnav.errors import ConfigError
+from hapticnav.cli._common import add_scenario_argument, check_duration, default_out
+from hapticnav.common.errors import ConfigError
+from hapticnav.simulation.sweep import (
+    DEFAULT_BASE_OVERRIDES,
+    SweepSpec,
+    main_progress,
+    parse_param,
+    run_sweep,
+)
 
-COMMANDS = ("energy", "sweep")
 
-
-def add_commands(sub) -> None:
-    """Adds the subcommands to ``argparse`` subparsers ``sub``."""
-    en = sub.add_parser("energy", help="energy ledger and passivity checks of a run folder")
-    en.add_argument("run_dir", help="a run folder written by 'hapticnav simulate'")
-    en.add_argument("--no-plots", action="store_true", help="only energy.json and the summary")
-
+def add_parser(sub) -> None:
     sw = sub.add_parser("sweep", help="a grid of simulations on Dask, tabulated and plotted")
-    sw.add_argument("scenario", nargs="?", help="scenario YAML (default: scenarios/default.yaml)")
+    add_scenario_argument(sw)
     sw.add_argument(
         "--param",
         action="append",
@@ -49,47 +43,14 @@ def add_commands(sub) -> None:
 
 
 def run_command(args) -> int:
-    if args.command == "energy":
-        return _energy(args)
-    return _sweep(args)
-
-
-def _energy(args) -> int:
-    from hapticnav.energy import run_energy_report, summary_text
-
-    run_dir = Path(args.run_dir)
-    if not (run_dir / "logs.npz").is_file() or not (run_dir / "scenario.yaml").is_file():
-        raise ConfigError(
-            f"RUN_DIR: got {str(run_dir)!r}; allowed: a run folder with logs.npz and scenario.yaml"
-        )
-    report = run_energy_report(run_dir, plots=not args.no_plots)
-    print(summary_text(report), end="")
-    print(f"wrote {run_dir / 'energy.json'}")
-    return 0 if report["all_passive"] else 3
-
-
-def _sweep(args) -> int:
-    from hapticnav.sweep import (
-        DEFAULT_BASE_OVERRIDES,
-        SweepSpec,
-        main_progress,
-        parse_param,
-        run_sweep,
-    )
-
     params = [parse_param(p) for p in args.param]
     base = list(DEFAULT_BASE_OVERRIDES) + list(args.set)
+    check_duration(args.duration)
     if args.duration is not None:
-        if not args.duration > 0:
-            raise ConfigError(f"--duration: got {args.duration!r}; allowed: a number > 0")
         base.append(f"duration_s={args.duration!r}")
     if args.workers is not None and args.workers < 1:
         raise ConfigError(f"--workers: got {args.workers!r}; allowed: an integer >= 1")
-    if args.out:
-        out = Path(args.out)
-    else:
-        stem = Path(args.scenario).stem if args.scenario else "default"
-        out = Path("runs") / f"sweep-{stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+    out = Path(args.out) if args.out else default_out(args, "sweep-")
     spec = SweepSpec(
         scenario=args.scenario,
         params=params,

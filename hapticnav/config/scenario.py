@@ -23,7 +23,7 @@ from pathlib import Path
 
 import yaml
 
-from hapticnav.errors import (
+from hapticnav.common.errors import (
     ConfigError,
     check_choice,
     check_finite,
@@ -211,7 +211,7 @@ class ScriptedReferenceParams:
     transit_s: float = 3.0
     # The path: "loop" (take-off, the elliptic loop, landing) or "spiral" (take-off straight
     # up, the closed spiral of the paper's Fig. 2 from the hover point back to it, hover;
-    # hapticnav.trajectory.ScriptedSpiral). The spiral uses wait_s, takeoff_s, altitude_m and
+    # hapticnav.control.trajectory.ScriptedSpiral). The spiral uses wait_s, takeoff_s, altitude_m and
     # the spiral_* fields.
     path: str = "loop"
     # Length of the closed path from the start pose back to it, m (paper, Fig. 2: 11.3 m):
@@ -340,6 +340,14 @@ class Scenario:
         self.perception.validate("perception")
         self.imu.validate("imu")
         self.odometry.validate("odometry")
+        vo_latency = self.odometry.visual_odometry.latency_s
+        render_delay = self.camera.render_delay_s
+        if self.odometry.pose_source == "visual_odometry" and vo_latency <= render_delay:
+            raise ConfigError(
+                f"odometry.visual_odometry.latency_s: got {vo_latency!r}; allowed: a value > "
+                f"camera.render_delay_s ({render_delay!r} s: the image of a capture is not "
+                "there before)"
+            )
 
         room = self.room
         check_vector("room.size_m", room.size_m, 3)

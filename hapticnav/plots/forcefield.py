@@ -116,7 +116,7 @@ def write_forcefield_plot(out_dir, logs: dict, scenario, occupancy=None) -> Path
     altitude, the OBSTACLE cubes within one cube of the slice, the target, the obstacles'
     outlines and the flown trajectory. ``occupancy``: the run's map (default: the scenario's
     ground-truth map). Returns the path, or None without a vehicle log."""
-    from hapticnav.plots import _outline_room
+    from hapticnav.plots.run import _outline_room
 
     state = logs.get("plant.vehicle_state")
     if state is None or len(state) == 0:

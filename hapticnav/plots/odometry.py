@@ -15,7 +15,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from hapticnav.odometry_run import ESTIMATE_LOG, TRUTH_LOG, odometry_metrics  # noqa: E402
+from hapticnav.analysis.odometry import (
+    ESTIMATE_LOG,
+    TRUTH_LOG,
+    odometry_metrics,  # noqa: E402
+)
 
 
 def write_odometry_plot(out_dir: Path, logs: dict, title: str = "") -> Path | None:

@@ -19,21 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hapticnav.common.rotation import quat_to_rotation
+
 GRAVITY_M_PER_S2 = 9.81
 E3 = np.array([0.0, 0.0, 1.0])
-
-
-def quaternion_to_rotation(q: np.ndarray) -> np.ndarray:
-    """R_WB from a (not necessarily unit) quaternion [w, x, y, z]."""
-    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    w, x, y, z = q[0] / n, q[1] / n, q[2] / n, q[3] / n
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -132,7 +121,7 @@ class CascadedFlightController:
         p = state[4:7]
         w_W = state[7:10]
         v = state[10:13]
-        R = quaternion_to_rotation(q)
+        R = quat_to_rotation(q)
         f = self.desired_force(p, v, p_d, v_d, a_d)
         thrust = float(f @ R[:, 2])
 

@@ -16,8 +16,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
-from hapticnav.evaluation import obstacle_pose  # noqa: E402
 from hapticnav.perception.occupancy import CubeState, OccupancyMap  # noqa: E402
+from hapticnav.world.geometry import obstacle_pose  # noqa: E402
 
 #: Face colour (RGBA) per cube state; FREE cubes are not stored and not drawn.
 STATE_COLORS = {
@@ -78,7 +78,7 @@ def _obstacle_outline(ax, obstacle) -> None:
 
 def _target_outline(ax, target) -> None:
     """The target plate's outline (its local y-z square) and a star at its centre."""
-    from hapticnav.evaluation import rotation_rpy_deg
+    from hapticnav.world.geometry import rotation_rpy_deg
 
     R = rotation_rpy_deg(target.rpy_deg)
     half_w, half_h = 0.5 * np.asarray(target.size_m, dtype=float)

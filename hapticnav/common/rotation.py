@@ -1,4 +1,6 @@
-"""Quaternion and SO(3) helpers for the odometry (plain numpy, no Drake).
+"""Quaternion and SO(3) helpers for the Drake-free packages (plain numpy).
+
+Where Drake is imported anyway, use its ``RotationMatrix``, ``Quaternion`` and ``RollPitchYaw``.
 
 Quaternions are ``[w, x, y, z]`` (Drake's and the plant state's order) and represent
 ``R_WB`` (body to world). Rotation vectors are axis * angle in rad. ``exp`` / ``log`` are the
@@ -57,14 +59,30 @@ def quat_to_rotvec(q) -> np.ndarray:
 
 
 def quat_to_rotation(q) -> np.ndarray:
-    """R (3x3) of a unit quaternion [w, x, y, z]."""
-    w, x, y, z = q
+    """R (3x3) of a quaternion [w, x, y, z] (normalised here; scalar maths, ~2 us a call)."""
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    w, x, y, z = q[0] / n, q[1] / n, q[2] / n, q[3] / n
     return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
             [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
             [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
         ]
+    )
+
+
+def quaternion_matrices(q) -> np.ndarray:
+    """Rotation matrices (N, 3, 3) of quaternions (N, 4) [w, x, y, z] (normalised here)."""
+    q = np.asarray(q, dtype=float)
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=1,
     )
 
 
@@ -101,17 +119,6 @@ def is_unit_quaternion(q, tolerance: float = ROTATION_TOLERANCE) -> bool:
         q.shape == (4,)
         and bool(np.all(np.isfinite(q)))
         and abs(np.linalg.norm(q) - 1.0) <= (tolerance)
-    )
-
-
-def is_rotation(R, tolerance: float = ROTATION_TOLERANCE) -> bool:
-    """True if ``R`` is a finite 3x3 matrix with R^T R = I and det R = +1 (within tolerance)."""
-    R = np.asarray(R, dtype=float)
-    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
-        return False
-    return bool(
-        np.max(np.abs(R.T @ R - np.eye(3))) <= tolerance
-        and abs(np.linalg.det(R) - 1.0) <= tolerance
     )
 
 

@@ -12,7 +12,7 @@ The run folder holds:
 - ``*.png``: plots (``forcefield.png``: the paper's Fig. 8; ``map.png``: Fig. 6, the
   perception's map);
 - ``map.npz`` (``map_source: perception``): the final map and the map at the end of the
-  inspection period (:class:`hapticnav.perception_run.MapSnapshot`);
+  inspection period (:class:`hapticnav.analysis.perception.MapSnapshot`);
 - ``meshcat.html``: the Meshcat recording as one standalone page (``viewer.record``).
 
 A run that fails midway (an exception or a NaN in the vehicle state) writes what it logged so far,
@@ -32,9 +32,9 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import EventStatus
 
-from hapticnav.builder import BuiltDiagram, build_diagram
-from hapticnav.perception_run import MapSnapshot
-from hapticnav.scenario import Scenario, dump_scenario
+from hapticnav.analysis.perception import MapSnapshot
+from hapticnav.config.scenario import Scenario, dump_scenario
+from hapticnav.diagram.builder import BuiltDiagram, build_diagram
 from hapticnav.viz.recording import RunViewer
 
 
@@ -216,7 +216,7 @@ def run(
     write_logs(out, built, logs)
     metrics = compute_metrics(logs, duration_s=reached, wall_time_s=wall, scenario=scenario)
     # Odometry: TUM trajectories (truth, estimate), ATE and final error, VO (re)initialisations.
-    from hapticnav.odometry_run import odometry_metrics, write_tum_trajectories
+    from hapticnav.analysis.odometry import odometry_metrics, write_tum_trajectories
 
     write_tum_trajectories(out, logs)
     metrics.update(odometry_metrics(logs))
@@ -230,12 +230,12 @@ def run(
         metrics["error"] = error
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
     if scenario.logging.plots:
-        from hapticnav.plots import write_plots, write_teleoperation_plots
-        from hapticnav.viz.forcefield_plot import map_of_run, write_forcefield_plot
+        from hapticnav.plots.forcefield import map_of_run, write_forcefield_plot
+        from hapticnav.plots.run import write_plots, write_teleoperation_plots
 
         write_plots(out, logs, scenario)
         write_teleoperation_plots(out, logs)
-        from hapticnav.odometry_plots import write_odometry_plot
+        from hapticnav.plots.odometry import write_odometry_plot
 
         write_odometry_plot(out, logs)  # Fig. 2 style: path, x/y/z vs time, error
         snapshot.write_plot(out, context)

@@ -2,7 +2,7 @@
 
 ``hapticnav sweep SCENARIO --param channel.delay_s=0,0.1,0.5 --param passivity.enabled=true,false``
 runs every combination of the values (times ``--seeds N`` seeds), each a complete
-:func:`hapticnav.run.run` in its own run folder, and tabulates per grid point:
+:func:`hapticnav.simulation.run.run` in its own run folder, and tabulates per grid point:
 
 - stability: ``stable`` = the run completed, no collision, the largest kinetic energy of the
   virtual slave + vehicle stayed below ``energy_bound_J``, the largest vehicle-to-slave
@@ -51,7 +51,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from hapticnav.errors import ConfigError
+from hapticnav.common.errors import ConfigError
 
 #: Settings every sweep run gets unless the caller overrides them (no Meshcat recording, no
 #: per-run plots: the sweep's cost is the simulations).
@@ -247,9 +247,9 @@ def run_point(
     row = {"key": key, "overrides": overrides, "base_overrides": base_overrides,
            "scenario_sha": scenario_sha}  # fmt: skip
     try:
+        from hapticnav.config.scenario import load_scenario
         from hapticnav.energy import run_energy_report
-        from hapticnav.run import RunFailed, run
-        from hapticnav.scenario import load_scenario
+        from hapticnav.simulation.run import RunFailed, run
 
         sc = load_scenario(scenario, overrides=list(base_overrides) + list(overrides))
         try:
@@ -405,13 +405,13 @@ def run_sweep(
         progress: called with one line per event (``print`` by default; None: silent).
         point_fn: what runs one grid point (default :func:`run_point`, same signature).
     """
-    from hapticnav.scenario import load_scenario
+    from hapticnav.config.scenario import load_scenario
 
     say = progress or (lambda *_: None)
     points = expand_grid(spec.params, spec.seeds)
     import hashlib
 
-    from hapticnav.scenario import dump_scenario
+    from hapticnav.config.scenario import dump_scenario
 
     base_scenario = load_scenario(spec.scenario, overrides=list(spec.base_overrides))
     spec.scenario_sha = hashlib.sha256(dump_scenario(base_scenario).encode()).hexdigest()

@@ -1,4 +1,4 @@
-"""The IMU, the pose source and the ``odometry`` EKF in a run: wiring helper, TUM files, metrics.
+"""The IMU, the pose source and the ``odometry`` EKF in a diagram: the wiring helper.
 
 :func:`add_odometry` adds (scenario ``imu`` and ``odometry``):
 
@@ -11,26 +11,24 @@
   (:class:`~hapticnav.systems.odometry.Odometry`). With ``odometry.feedback: estimate`` the
   EKF's 13-vector is returned for the consumers, else the plant's state (the EKF still runs
   and is logged).
-
-:func:`write_tum_trajectories` writes ``trajectory_truth.tum`` / ``trajectory_estimate.tum``
-(``timestamp tx ty tz qx qy qz qw``, readable by ``evo``) and :func:`odometry_metrics` the
-figures of ``metrics.json``.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 
-import numpy as np
-
-from hapticnav.errors import ConfigError
-
-#: The log of the plant's state and of the estimate (names of ``logs.npz``).
-TRUTH_LOG = "plant.vehicle_state"
-ESTIMATE_LOG = "odometry.vehicle_state_estimate"
-VO_DIAGNOSTICS_LOG = "visual_odometry.diagnostics"
+from hapticnav.analysis.odometry import ESTIMATE_LOG, VO_DIAGNOSTICS_LOG
+from hapticnav.systems.camera import AddCamera
+from hapticnav.systems.imu import BIAS_LABELS, IMU_LABELS, AddImu
+from hapticnav.systems.odometry import (
+    ODOMETRY_DIAGNOSTICS_LABELS,
+    POSE_MEASUREMENT_LABELS,
+    SIGMA_LABELS,
+    Odometry,
+)
+from hapticnav.systems.pose_source import TruthPoseSource
+from hapticnav.systems.visual_odometry import VO_DIAGNOSTICS_LABELS, VisualOdometry
 
 
 @dataclass
@@ -49,8 +47,6 @@ class OdometryHandles:
 def add_camera(builder, scenario, quad):
     """The ``camera`` subsystem on the vehicle's ``camera_optical`` frame (shared by the VO and
     the perception): returns ``(camera, intrinsics, X_BC)``; reused if the builder has one."""
-    from hapticnav.systems.camera import AddCamera
-
     X_BC = quad.plant.GetFrameByName(
         "camera_optical", quad.model_instance
     ).GetFixedPoseInBodyFrame()
@@ -69,15 +65,6 @@ def add_camera(builder, scenario, quad):
 
 def add_odometry(builder, scenario, quad, vehicle_state) -> OdometryHandles:
     """Adds the IMU, the pose source and the EKF of ``scenario`` (see the module docstring)."""
-    from hapticnav.systems.imu import BIAS_LABELS, IMU_LABELS, AddImu
-    from hapticnav.systems.odometry import (
-        ODOMETRY_DIAGNOSTICS_LABELS,
-        POSE_MEASUREMENT_LABELS,
-        SIGMA_LABELS,
-        Odometry,
-    )
-    from hapticnav.systems.pose_source import TruthPoseSource
-
     params = scenario.odometry
     if params.pose_source == "ground_truth":
         return OdometryHandles(feedback_state=vehicle_state, estimate_state=vehicle_state)
@@ -119,15 +106,6 @@ def add_odometry(builder, scenario, quad, vehicle_state) -> OdometryHandles:
         )
         builder.Connect(vehicle_state, source.GetInputPort("vehicle_state"))
     else:
-        from hapticnav.systems.visual_odometry import VO_DIAGNOSTICS_LABELS, VisualOdometry
-
-        render_delay = scenario.camera.render_delay_s
-        if params.visual_odometry.latency_s <= render_delay:
-            raise ConfigError(
-                f"odometry.visual_odometry.latency_s: got {params.visual_odometry.latency_s!r}; "
-                f"allowed: a value > camera.render_delay_s ({render_delay!r} s: the image of "
-                "a capture is not there before)"
-            )
         camera, intrinsics, X_BC = add_camera(builder, scenario, quad)
         source = builder.AddSystem(
             VisualOdometry(
@@ -175,82 +153,3 @@ def add_odometry(builder, scenario, quad, vehicle_state) -> OdometryHandles:
         ),
     ]
     return handles
-
-
-# ---------------------------------------------------------------------------------- outputs
-
-
-def _estimate(logs: dict):
-    """(times, 13-vectors) of the estimate: the EKF's, or the truth without an EKF."""
-    key = ESTIMATE_LOG if ESTIMATE_LOG in logs else TRUTH_LOG
-    return logs.get(key + ".time"), logs.get(key)
-
-
-def write_tum(path: Path, times, states) -> None:
-    """Writes ``timestamp tx ty tz qx qy qz qw`` lines (TUM RGB-D format) of 13-vectors."""
-    states = np.asarray(states)
-    rows = np.column_stack([np.asarray(times), states[:, 4:7], states[:, 1:4], states[:, 0:1]])
-    np.savetxt(path, rows, fmt="%.6f", header="timestamp tx ty tz qx qy qz qw", comments="# ")
-
-
-def read_tum(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(times (N,), rows (N, 7) [tx ty tz qx qy qz qw]) of a TUM file."""
-    data = np.loadtxt(path, comments="#", ndmin=2)
-    return data[:, 0], data[:, 1:8]
-
-
-def write_tum_trajectories(out_dir: Path, logs: dict) -> list[Path]:
-    """``trajectory_truth.tum`` and ``trajectory_estimate.tum`` in ``out_dir`` (if logged)."""
-    written = []
-    truth = logs.get(TRUTH_LOG)
-    t_est, est = _estimate(logs)
-    if truth is None or est is None or not len(truth) or not len(est):
-        return written
-    for name, times, states in (
-        ("trajectory_truth.tum", logs[TRUTH_LOG + ".time"], truth),
-        ("trajectory_estimate.tum", t_est, est),
-    ):
-        path = Path(out_dir) / name
-        write_tum(path, times, states)
-        written.append(path)
-    return written
-
-
-def position_errors(logs: dict) -> tuple[np.ndarray, np.ndarray]:
-    """(times, |p_est - p_true|) at the logged samples (same logger rate)."""
-    truth = logs.get(TRUTH_LOG)
-    t_est, est = _estimate(logs)
-    n = min(len(truth), len(est))
-    return np.asarray(t_est[:n]), np.linalg.norm(est[:n, 4:7] - truth[:n, 4:7], axis=1)
-
-
-def odometry_metrics(logs: dict) -> dict:
-    """``odometry_ate_m`` (RMS position error, no alignment: the start pose is known),
-    ``odometry_final_error_m``, ``odometry_max_error_m``; with an EKF the pose counts;
-    with the VO its (re)initialisations and lost-tracking frames."""
-    metrics = {}
-    truth = logs.get(TRUTH_LOG)
-    _, est = _estimate(logs)
-    if truth is None or est is None or not len(truth) or not len(est):
-        return metrics
-    _, err = position_errors(logs)
-    metrics["odometry_ate_m"] = float(np.sqrt(np.mean(err**2)))
-    metrics["odometry_final_error_m"] = float(err[-1])
-    metrics["odometry_max_error_m"] = float(err.max())
-    diag = logs.get("odometry.diagnostics")
-    if diag is not None and len(diag):
-        metrics["odometry_poses_accepted"] = int(diag[-1, 0])
-        metrics["odometry_poses_rejected"] = int(diag[-1, 1])
-        metrics["odometry_imu_refused"] = int(diag[-1, 2])
-    vo = logs.get(VO_DIAGNOSTICS_LOG)
-    if vo is not None and len(vo):
-        from hapticnav.systems.visual_odometry import VO_DIAGNOSTICS_LABELS
-
-        col = {name: i for i, name in enumerate(VO_DIAGNOSTICS_LABELS)}
-        metrics["vo_initialisations"] = int(vo[-1, col["n_initialisations"]])
-        metrics["vo_reinitialisations"] = max(0, int(vo[-1, col["n_initialisations"]]) - 1)
-        metrics["vo_tracking_lost"] = int(vo[-1, col["n_lost"]])
-        metrics["vo_relocalisations"] = int(vo[-1, col["n_relocalised"]])
-        metrics["vo_keyframes"] = int(vo[-1, col["n_keyframes"]])
-        metrics["vo_landmarks"] = int(vo[-1, col["n_landmarks"]])
-    return metrics

@@ -1,0 +1,47 @@
+"""The hapticnav command line.
+
+One module per subcommand, each with ``add_parser(sub)`` and ``run_command(args) -> int``:
+
+- ``hapticnav simulate``: run a scenario, write a run folder (:mod:`hapticnav.cli.simulate`).
+- ``hapticnav diagram``: the graphviz drawing of the built Diagram (:mod:`hapticnav.cli.diagram`).
+- ``hapticnav energy RUN_DIR``: the energy ledger and passivity checks
+  (:mod:`hapticnav.cli.energy`).
+- ``hapticnav sweep``: a grid of simulations on Dask (:mod:`hapticnav.cli.sweep`).
+
+Bad input (scenario file, ``--set``, arguments) prints one line naming the field, the value and
+what is allowed, and exits with code 2; a simulation that fails midway exits with code 1 after
+writing what it logged.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from hapticnav.cli import diagram, energy, simulate, sweep
+from hapticnav.cli._common import Parser
+from hapticnav.common.errors import ConfigError
+
+#: The subcommands, by name.
+COMMANDS = {"simulate": simulate, "diagram": diagram, "energy": energy, "sweep": sweep}
+
+
+def _parser() -> Parser:
+    p = Parser(prog="hapticnav", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    for module in COMMANDS.values():
+        module.add_parser(sub)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``hapticnav`` console script."""
+    args = _parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command].run_command(args)
+    except ConfigError as e:
+        print(f"hapticnav: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,54 @@
+"""What every ``hapticnav`` subcommand shares: the one-line argparse errors, the scenario
+arguments and their loading."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from hapticnav.common.errors import ConfigError
+from hapticnav.config.scenario import load_scenario
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with its own errors as one line and exit code 2."""
+
+    def error(self, message):
+        self.exit(2, f"hapticnav: error: {message}\n")
+
+
+def add_scenario_argument(parser) -> None:
+    """The optional positional SCENARIO (default: the packaged ``default.yaml``)."""
+    parser.add_argument(
+        "scenario", nargs="?", help="scenario YAML (default: the packaged scenarios/default.yaml)"
+    )
+
+
+def add_set_argument(parser, help_text: str = "override any scenario field") -> None:
+    """``--set FIELD=VALUE`` (repeatable)."""
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help=help_text)
+
+
+def check_duration(duration) -> None:
+    """``--duration``: a positive number of seconds, or None."""
+    if duration is not None and not duration > 0:
+        raise ConfigError(f"--duration: got {duration!r}; allowed: a number > 0")
+
+
+def load(args):
+    """The scenario of ``args`` (``scenario``, ``--set``, ``--duration``, ``--no-record``)."""
+    overrides = list(args.set)
+    if getattr(args, "no_record", False):
+        overrides.append("viewer.record=false")
+    duration = getattr(args, "duration", None)
+    check_duration(duration)
+    if duration is not None:
+        overrides.append(f"duration_s={duration!r}")
+    return load_scenario(args.scenario, overrides=overrides)
+
+
+def default_out(args, prefix: str = "") -> Path:
+    """``runs/<prefix><scenario stem>-<date-time>`` in the current folder."""
+    stem = Path(args.scenario).stem if args.scenario else "default"
+    return Path("runs") / f"{prefix}{stem}-{time.strftime('%Y%m%d-%H%M%S')}"

@@ -1,0 +1,59 @@
+"""``hapticnav simulate [SCENARIO] [--out DIR] [--duration S] [--set FIELD=VALUE ...]
+[--meshcat] [--realtime] [--no-record] [--quiet]``: run a scenario and write a run folder."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from hapticnav.cli._common import add_scenario_argument, add_set_argument, default_out, load
+from hapticnav.simulation.run import RunFailed, run
+from hapticnav.viz.recording import new_meshcat
+
+
+def add_parser(sub) -> None:
+    sim = sub.add_parser("simulate", help="run a scenario and write a run folder")
+    add_scenario_argument(sim)
+    sim.add_argument("--out", help="run folder (default: runs/<scenario>-<date-time>)")
+    sim.add_argument("--duration", type=float, help="override duration_s, s")
+    add_set_argument(
+        sim, "override any scenario field, e.g. --set low_level_controller.rate_hz=250"
+    )
+    sim.add_argument("--quiet", action="store_true", help="no progress bar")
+    sim.add_argument(
+        "--meshcat", action="store_true", help="serve the Meshcat scene live (URL printed)"
+    )
+    sim.add_argument("--realtime", action="store_true", help="pace the simulation to real time")
+    sim.add_argument(
+        "--no-record",
+        action="store_true",
+        help="do not record meshcat.html (same as --set viewer.record=false)",
+    )
+
+
+def run_command(args) -> int:
+    scenario = load(args)
+    out = Path(args.out) if args.out else default_out(args)
+    meshcat = None
+    if args.meshcat:
+        meshcat = new_meshcat()
+        print(f"meshcat: {meshcat.web_url()}", flush=True)
+    try:
+        result = run(
+            scenario,
+            out_dir=out,
+            progress=not args.quiet,
+            meshcat=meshcat,
+            realtime_rate=1.0 if args.realtime else 0.0,
+        )
+    except RunFailed as e:
+        print(f"hapticnav: {e}", file=sys.stderr)
+        return 1
+    m = result.metrics
+    print(f"run folder: {result.out_dir}")
+    for key in ("duration_s", "real_time_factor", "min_clearance_m", "collisions"):
+        if key in m:
+            print(f"  {key}: {m[key]:.4g}" if isinstance(m[key], float) else f"  {key}: {m[key]}")
+    if meshcat is not None and sys.stdin.isatty():
+        input(f"meshcat: {meshcat.web_url()} holds the scene (and its replay); Enter to exit ")
+    return 0

@@ -1,0 +1,88 @@
+"""The camera and the ``perception`` block in a diagram: the wiring helper.
+
+:func:`add_camera_and_perception` adds the ``camera`` and ``perception`` subsystems of a
+scenario to a builder (``map_source: perception``); the builder connects the perception's
+``vehicle_state`` input and its ``map`` output. The run's perception figures are
+:mod:`hapticnav.analysis.perception`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from hapticnav.perception.camera_model import RENDER_DELAY_MARGIN_S, CameraIntrinsics
+from hapticnav.systems.camera import AddCamera
+from hapticnav.systems.perception import Perception
+
+#: Name of the SDF frame of the vehicle model that is the camera frame C.
+CAMERA_FRAME = "camera_optical"
+
+
+@dataclass
+class PerceptionHandles:
+    """What the builder and a run need of the camera + perception pair."""
+
+    camera: object  # the ``camera`` Diagram (output ``color_image``)
+    perception: object  # the ``perception`` LeafSystem
+    intrinsics: CameraIntrinsics
+    X_BC: np.ndarray  # 4x4 pose of the camera frame in the body frame
+
+
+def target_gray_image(scenario) -> np.ndarray | None:
+    """The scenario's target image as uint8 gray, or None if the file is absent.
+
+    Given to the perception block even when the room has no target (``target.enabled``
+    false): the detector then has something to search for and must report none.
+    """
+    path = scenario.path(scenario.target.image)
+    if not path.is_file():
+        if scenario.target.enabled:
+            raise ValueError(f"target.image: got {scenario.target.image!r}; not a file ({path})")
+        return None
+    image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if image is None:
+        raise ValueError(f"target.image: {path} is not an image OpenCV can read")
+    return image
+
+
+def add_camera_and_perception(builder, scenario, quad) -> PerceptionHandles:
+    """Adds ``camera`` (colour only, at ``scenario.camera``) on the vehicle at its
+    ``camera_optical`` frame and ``perception`` fed by its images.
+
+    Connected here: scene graph -> camera -> perception ``color_image``. Left to the caller:
+    the perception's ``vehicle_state`` input (the pose paired with each image) and its
+    outputs.
+    """
+    plant = quad.plant
+    X_BC = plant.GetFrameByName(CAMERA_FRAME, quad.model_instance).GetFixedPoseInBodyFrame()
+    if builder.HasSubsystemNamed("camera"):  # already added (the odometry's visual odometry)
+        camera = builder.GetMutableSubsystemByName("camera")
+        intrinsics = scenario.camera.intrinsics()
+    else:
+        camera, intrinsics = AddCamera(
+            builder,
+            plant=plant,
+            scene_graph=quad.scene_graph,
+            body=quad.body,
+            X_BC=X_BC,
+            params=scenario.camera,
+        )
+    perception = builder.AddSystem(
+        Perception(
+            intrinsics=intrinsics,
+            X_BC=X_BC,
+            params=scenario.perception,
+            rate_hz=scenario.camera.rate_hz,
+            target_image=target_gray_image(scenario),
+            # The image of t_k is there from t_k + render_delay_s on (0: at once).
+            processing_delay_s=scenario.camera.render_delay_s + RENDER_DELAY_MARGIN_S,
+        )
+    )
+    perception.set_name("perception")
+    builder.Connect(camera.GetOutputPort("color_image"), perception.GetInputPort("color_image"))
+    return PerceptionHandles(
+        camera=camera, perception=perception, intrinsics=intrinsics, X_BC=X_BC.GetAsMatrix4()
+    )

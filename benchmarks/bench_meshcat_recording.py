@@ -1,6 +1,7 @@
 """Cost of recording a run in Meshcat (meshcat.html): the default run with and without it.
 
-Runs ``hapticnav.simulation.run.run`` on the default scenario (``--duration`` s, default the full 50 s)
+Runs ``hapticnav.simulation.run.run`` on the default scenario (``--duration`` s, default the
+full 50 s)
 with ``viewer.record`` false, then true at ``--rates`` Hz (default 10 and 20), interleaved for
 ``--runs`` rounds, and prints per variant the median wall time of the simulation, the real-time
 factor, the extra wall time over the run without recording (the scene's and MeshcatVisualizer's

@@ -17,7 +17,8 @@ import json
 import time
 from pathlib import Path
 
-from hapticnav.config.scenario import PACKAGE_ROOT, load_scenario
+from hapticnav.config.resources import SCENARIOS_DIR
+from hapticnav.config.scenario import load_scenario
 from hapticnav.simulation.run import run
 
 PAPER_FINAL_ERROR_M = 0.028
@@ -30,7 +31,7 @@ def main():
     parser.add_argument("--mocap", action="store_true", help="also run with the mocap source")
     parser.add_argument("--set", dest="overrides", action="append", default=[])
     args = parser.parse_args()
-    scenario_file = PACKAGE_ROOT / "scenarios" / "spiral.yaml"
+    scenario_file = SCENARIOS_DIR / "spiral.yaml"
     rows = []
     sources = ["visual_odometry"] + (["mocap"] if args.mocap else [])
     for source in sources:

@@ -20,7 +20,8 @@ import tempfile
 import numpy as np
 
 from hapticnav.analysis.perception import MAP_STATES
-from hapticnav.config.scenario import PACKAGE_ROOT, load_scenario
+from hapticnav.config.resources import SCENARIOS_DIR
+from hapticnav.config.scenario import load_scenario
 from hapticnav.simulation.run import run
 from hapticnav.systems.perception import DIAGNOSTICS_LABELS
 
@@ -34,7 +35,7 @@ def cube_counts(logs) -> tuple[np.ndarray, np.ndarray]:
 
 def one_run(duration: float, overrides: list[str]):
     scenario = load_scenario(
-        PACKAGE_ROOT / "scenarios" / "outdoor.yaml",
+        SCENARIOS_DIR / "outdoor.yaml",
         overrides=[f"duration_s={duration}", "logging.plots=false", *overrides],
     )
     with tempfile.TemporaryDirectory() as out:

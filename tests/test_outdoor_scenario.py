@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from hapticnav.analysis.perception import MAP_STATES
-from hapticnav.config.scenario import PACKAGE_ROOT, load_scenario
+from hapticnav.config.resources import SCENARIOS_DIR
+from hapticnav.config.scenario import load_scenario
 from hapticnav.simulation.run import run
 from hapticnav.systems.perception import DIAGNOSTICS_LABELS
 
@@ -18,7 +19,7 @@ from hapticnav.systems.perception import DIAGNOSTICS_LABELS
 @pytest.fixture(scope="module")
 def outdoor_run(tmp_path_factory):
     scenario = load_scenario(
-        PACKAGE_ROOT / "scenarios" / "outdoor.yaml",
+        SCENARIOS_DIR / "outdoor.yaml",
         overrides=[
             "duration_s=36",
             "vehicle.initial_position_m=[-3.0, -31.0, 0.1]",

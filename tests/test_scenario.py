@@ -6,7 +6,8 @@ import sys
 import pytest
 
 from hapticnav.common.errors import ConfigError
-from hapticnav.config.scenario import DEFAULT_SCENARIO, Scenario, dump_scenario, load_scenario
+from hapticnav.config.resources import DEFAULT_SCENARIO
+from hapticnav.config.scenario import Scenario, dump_scenario, load_scenario
 
 
 def test_default_scenario_is_the_paper_room():

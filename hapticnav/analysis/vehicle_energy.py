@@ -12,6 +12,9 @@ power of :func:`hapticnav.energy.powers.rotor_power` needs.
 from __future__ import annotations
 
 import numpy as np
+from pydrake.systems.framework import DiagramBuilder
+
+from hapticnav.systems.quadrotor import ROTOR_SPIN_SIGNS, AddQuadrotorPlant
 
 
 def vehicle_energies(scenario, vehicle_states: np.ndarray):
@@ -21,10 +24,6 @@ def vehicle_energies(scenario, vehicle_states: np.ndarray):
         scenario: the run's scenario (``load_scenario(run_dir / "scenario.yaml")``).
         vehicle_states: (N, 13) logged ``plant.vehicle_state`` rows ``[q_wxyz, p, w, v]``.
     """
-    from pydrake.systems.framework import DiagramBuilder
-
-    from hapticnav.systems.quadrotor import ROTOR_SPIN_SIGNS, AddQuadrotorPlant
-
     builder = DiagramBuilder()
     handles = AddQuadrotorPlant(builder, scenario)
     plant, instance = handles.plant, handles.model_instance

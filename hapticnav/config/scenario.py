@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
+from pydrake.common.yaml import yaml_dump, yaml_dump_typed, yaml_load_typed
 
 from hapticnav.common.errors import (
     ConfigError,
@@ -32,6 +33,7 @@ from hapticnav.common.errors import (
     check_range,
     check_vector,
 )
+from hapticnav.config.resources import DEFAULT_SCENARIO, resolve_path
 from hapticnav.odometry.params import ImuParams, OdometryParams
 from hapticnav.perception.camera_model import CameraParams
 from hapticnav.perception.pipeline import PerceptionParams
@@ -42,25 +44,6 @@ from hapticnav.teleop.operator_model import OperatorParams
 from hapticnav.teleop.tank import PassivityParams
 from hapticnav.teleop.virtual_slave import VirtualSlaveParams
 from hapticnav.viz.params import ViewerParams
-
-#: The repository root: ``package://hapticnav/`` points here (models/, scenarios/).
-PACKAGE_ROOT = Path(__file__).resolve().parent.parent
-#: The default scenario, run by ``hapticnav simulate`` without arguments.
-DEFAULT_SCENARIO = PACKAGE_ROOT / "scenarios" / "default.yaml"
-
-
-def resolve_path(path: str, base_dir: Path | None = None) -> Path:
-    """Resolves ``package://hapticnav/<rel>`` or a path relative to ``base_dir``."""
-    prefix = "package://hapticnav/"
-    if path.startswith(prefix):
-        return PACKAGE_ROOT / path[len(prefix) :]
-    if path.startswith("package://"):
-        raise ConfigError(f"path {path!r}: unknown package; allowed: package://hapticnav/...")
-    p = Path(path).expanduser()
-    if not p.is_absolute() and base_dir is not None:
-        p = base_dir / p
-    return p
-
 
 # --------------------------------------------------------------------------------------------
 # The world: room, obstacles, target.
@@ -211,7 +194,8 @@ class ScriptedReferenceParams:
     transit_s: float = 3.0
     # The path: "loop" (take-off, the elliptic loop, landing) or "spiral" (take-off straight
     # up, the closed spiral of the paper's Fig. 2 from the hover point back to it, hover;
-    # hapticnav.control.trajectory.ScriptedSpiral). The spiral uses wait_s, takeoff_s, altitude_m and
+    # hapticnav.control.trajectory.ScriptedSpiral). The spiral uses wait_s, takeoff_s,
+    # altitude_m and
     # the spiral_* fields.
     path: str = "loop"
     # Length of the closed path from the start pose back to it, m (paper, Fig. 2: 11.3 m):
@@ -604,8 +588,6 @@ def parse_overrides(overrides: list[str]) -> list[tuple[str, object]]:
 
 
 def _defaults_as_data() -> dict:
-    from pydrake.common.yaml import yaml_dump_typed
-
     return yaml.safe_load(yaml_dump_typed(Scenario()))
 
 
@@ -625,8 +607,6 @@ def load_scenario(
     Raises:
         ConfigError: on an unknown field, a wrong type or a bad value (message names it).
     """
-    from pydrake.common.yaml import yaml_dump, yaml_load_typed
-
     base_dir = Path.cwd()
     if data is None:
         path = Path(filename) if filename is not None else DEFAULT_SCENARIO
@@ -671,6 +651,4 @@ def _deep_merge(base: dict, update: dict) -> None:
 
 def dump_scenario(scenario: Scenario) -> str:
     """The resolved scenario as YAML (Drake's ``yaml_dump_typed``)."""
-    from pydrake.common.yaml import yaml_dump_typed
-
     return yaml_dump_typed(scenario)

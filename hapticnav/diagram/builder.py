@@ -1,8 +1,9 @@
 """The diagram builder: the paper's Fig. 9 as one Drake Diagram.
 
 :func:`build_diagram` reads like the block diagram: add, name, connect — no logic. Subsystem
-names are those of DESIGN.md, so ``diagram.GetSubsystemByName("low_level_controller")``, the
-logs and the drawing in ``diagrams/`` use the same names.
+names are those of the block table in ``docs/design.md``, so
+``diagram.GetSubsystemByName("low_level_controller")``, the logs and the drawing in
+``diagrams/`` use the same names.
 """
 
 from __future__ import annotations
@@ -12,12 +13,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
-from pydrake.systems.primitives import LogVectorOutput, MatrixGain, VectorLogSink
+from pydrake.systems.primitives import LogVectorOutput, MatrixGain
 
+from hapticnav.common.errors import ConfigError
 from hapticnav.config.scenario import Scenario
 from hapticnav.control.trajectory import ScriptedLoop, ScriptedSpiral
 from hapticnav.diagram.odometry import add_odometry
 from hapticnav.diagram.perception import PerceptionHandles, add_camera_and_perception
+from hapticnav.diagram.signals import STATE_LABELS, XYZ, Signal
 from hapticnav.systems.channel import Channel
 from hapticnav.systems.clearance import ClearanceMonitor
 from hapticnav.systems.haptic_device import HapticDevice
@@ -27,39 +30,12 @@ from hapticnav.systems.master import MasterController
 from hapticnav.systems.master_passivity import MasterSupervisor
 from hapticnav.systems.operator import Operator
 from hapticnav.systems.passivity import MakePassivitySupervisor
+from hapticnav.systems.perception import DIAGNOSTICS_LABELS, TARGET_ESTIMATE_LABELS
 from hapticnav.systems.quadrotor import AddQuadrotorPlant, QuadrotorHandles
 from hapticnav.systems.reference import ScriptedReference
 from hapticnav.systems.virtual_slave import VirtualSlave
 from hapticnav.systems.vision_force import VisionForce
-
-#: Column labels of the vehicle's 13-vector state.
-STATE_LABELS = [
-    "qw",
-    "qx",
-    "qy",
-    "qz",
-    "x",
-    "y",
-    "z",
-    "wx",
-    "wy",
-    "wz",
-    "vx",
-    "vy",
-    "vz",
-]
-XYZ = ["x", "y", "z"]
-
-
-@dataclass
-class Signal:
-    """A logged signal: ``name`` is ``subsystem.port``; one column label per element."""
-
-    name: str
-    port: OutputPort
-    labels: list[str]
-    unit: str
-    logger: VectorLogSink | None = None
+from hapticnav.viz.meshcat_scene import AddMeshcatScene
 
 
 @dataclass
@@ -75,7 +51,9 @@ class BuiltDiagram:
     perception: PerceptionHandles | None = None
 
 
-def build_diagram(scenario: Scenario, *, meshcat=None, controller_factory=None) -> BuiltDiagram:
+def build_diagram(
+    scenario: Scenario, *, meshcat=None, controller_factory=None, master_device_factory=None
+) -> BuiltDiagram:
     """Builds the Diagram of ``scenario`` (validated), optionally visualised in ``meshcat``.
 
     ``controller_factory`` (optional) replaces our low-level controller: a callable
@@ -110,7 +88,7 @@ def build_diagram(scenario: Scenario, *, meshcat=None, controller_factory=None) 
     else:
         reference = None
         perception = _add_teleoperation(
-            builder, scenario, quad, controller, feedback_state, signals
+            builder, scenario, quad, controller, feedback_state, signals, master_device_factory
         )
 
     clearance = builder.AddSystem(
@@ -127,8 +105,6 @@ def build_diagram(scenario: Scenario, *, meshcat=None, controller_factory=None) 
     if meshcat is not None:
         # Drake's MeshcatVisualizer (room, vehicle) + our scene (map, ghost, forces, frustum,
         # target estimate, trajectories), wired from the subsystems' names.
-        from hapticnav.viz.meshcat_scene import AddMeshcatScene
-
         AddMeshcatScene(builder, meshcat, scenario=scenario, vehicle_state=vehicle_state)
 
     signals += [
@@ -168,7 +144,8 @@ def build_diagram(scenario: Scenario, *, meshcat=None, controller_factory=None) 
 
 def _add_odometry(builder, scenario, quad, vehicle_state, signals) -> OutputPort:
     """IMU, pose source and EKF (scenario ``imu``, ``odometry``; see
-    :func:`hapticnav.diagram.odometry.add_odometry`); returns the 13-vector port the consumers read."""
+    :func:`hapticnav.diagram.odometry.add_odometry`); returns the 13-vector port the consumers
+    read."""
     handles = add_odometry(builder, scenario, quad, vehicle_state)
     signals += [Signal(*entry) for entry in handles.signals]
     return handles.feedback_state
@@ -221,13 +198,49 @@ def _add_scripted_reference(builder, scenario, controller, signals) -> ScriptedR
     return reference
 
 
+def _add_master_supervisor(builder, scenario, master, device, operator, signals):
+    """The master-side tank between the master controller and the device when
+    ``scenario.passivity.master_side``; returns ``(feedback_port, packet_port)``: what to
+    connect to ``haptic_device.f_f`` and ``channel.energy_packet_in`` (the master
+    controller's own ports without the block)."""
+    if not scenario.passivity.master_side:
+        return master.GetOutputPort("f_f"), master.GetOutputPort("energy_packet")
+    sup = builder.AddSystem(
+        MasterSupervisor(params=scenario.passivity, device_params=scenario.haptic_device)
+    )
+    c = builder.Connect
+    c(master.GetOutputPort("f_f"), sup.GetInputPort("f_f"))
+    c(master.GetOutputPort("energy_packet"), sup.GetInputPort("energy_metered"))
+    c(device.GetOutputPort("v_m"), sup.GetInputPort("v_m"))
+    c(operator.GetOutputPort("f_h"), sup.GetInputPort("f_h"))
+    c(operator.GetOutputPort("haptic_on"), sup.GetInputPort("haptic_on"))
+    for port, labels, unit in (
+        ("tank_energy", ["T"], "J"),
+        ("energy_packet", ["sent"], "J"),
+        ("scaling", ["s"], "1"),
+        ("feedback_work_power", ["P"], "W"),
+    ):
+        signals.append(Signal(f"{sup.get_name()}.{port}", sup.GetOutputPort(port), labels, unit))
+    return sup.GetOutputPort("f_f_out"), sup.GetOutputPort("energy_packet")
+
+
 def _add_teleoperation(
-    builder, scenario, quad, controller, vehicle_state, signals
+    builder, scenario, quad, controller, vehicle_state, signals, master_device_factory=None
 ) -> PerceptionHandles | None:
     """The paper's Fig. 9: operator, master, channel, virtual slave, supervisor, vision force;
     the map from ``map_source`` or from ``camera`` + ``perception`` (returned, else None)."""
-    operator = builder.AddSystem(Operator(params=scenario.operator))
-    device = builder.AddSystem(HapticDevice(params=scenario.haptic_device))
+    if master_device_factory is None:
+        operator = builder.AddSystem(Operator(params=scenario.operator))
+        device = builder.AddSystem(HapticDevice(params=scenario.haptic_device))
+    else:
+        if scenario.passivity.master_side:
+            raise ConfigError(
+                "passivity.master_side: got True; allowed: false with a live master device "
+                "(the master-side tank meters the simulated hand's force f_h)"
+            )
+        operator = device = builder.AddSystem(master_device_factory(scenario))
+        if not device.get_name() or device.get_name().startswith("_"):
+            device.set_name("master_device")
     master = builder.AddSystem(MasterController(params=scenario.master))
     channel = builder.AddSystem(Channel(params=scenario.channel))
     slave_params = dataclasses.replace(
@@ -255,22 +268,19 @@ def _add_teleoperation(
     select_position.set_name("vehicle_position")
 
     c = builder.Connect
-    # Operator <-> haptic device.
-    c(device.GetOutputPort("p_m"), operator.GetInputPort("p_m"))
-    c(device.GetOutputPort("v_m"), operator.GetInputPort("v_m"))
-    c(operator.GetOutputPort("f_h"), device.GetInputPort("f_h"))
-    c(operator.GetOutputPort("haptic_on"), device.GetInputPort("haptic_on"))
-    c(operator.GetOutputPort("clutch"), device.GetInputPort("clutch"))
+    if master_device_factory is None:  # Operator <-> haptic device.
+        c(device.GetOutputPort("p_m"), operator.GetInputPort("p_m"))
+        c(device.GetOutputPort("v_m"), operator.GetInputPort("v_m"))
+        c(operator.GetOutputPort("f_h"), device.GetInputPort("f_h"))
+        c(operator.GetOutputPort("haptic_on"), device.GetInputPort("haptic_on"))
+        c(operator.GetOutputPort("clutch"), device.GetInputPort("clutch"))
     # Haptic device <-> master controller.
     c(device.GetOutputPort("p_m"), master.GetInputPort("p_m"))
     c(device.GetOutputPort("v_m"), master.GetInputPort("v_m"))
     c(device.GetOutputPort("clutch_engaged"), master.GetInputPort("clutch_engaged"))
     c(operator.GetOutputPort("haptic_on"), master.GetInputPort("haptic_on"))
     # The feedback and the energy packets pass the master-side tank if passivity.master_side.
-    feedback, packets = MasterSupervisor.AddToBuilder(
-        builder, scenario, master=master, device=device, operator=operator, signals=signals,
-        signal_type=Signal,
-    )  # fmt: skip
+    feedback, packets = _add_master_supervisor(builder, scenario, master, device, operator, signals)
     c(feedback, device.GetInputPort("f_f"))
     # Master -> channel -> virtual slave, and back.
     c(master.GetOutputPort("v_star"), channel.GetInputPort("v_star_in"))
@@ -301,12 +311,13 @@ def _add_teleoperation(
             Signal(f"{system.get_name()}.{port}", system.GetOutputPort(port), labels, unit)
         )
 
-    sig(operator, "f_h", XYZ, "N")
+    if master_device_factory is None:
+        sig(operator, "f_h", XYZ, "N")
+        sig(device, "kinetic_energy", ["E"], "J")
+        sig(device, "port_powers", ["operator", "feedback"], "W")
+        sig(device, "dissipated_power", ["P"], "W")
     sig(operator, "haptic_on", ["on"], "1")
     sig(device, "p_m", XYZ, "m")
-    sig(device, "kinetic_energy", ["E"], "J")
-    sig(device, "port_powers", ["operator", "feedback"], "W")
-    sig(device, "dissipated_power", ["P"], "W")
     sig(master, "v_star", XYZ, "m/s")
     sig(master, "f_f", XYZ, "N")
     sig(master, "energy_packet", ["sent"], "J")
@@ -328,8 +339,6 @@ def _add_teleoperation(
     sig(vision, "F_attractive", XYZ, "N")
     sig(vision, "n_obstacles_acting", ["n"], "1")
     if perception is not None:
-        from hapticnav.systems.perception import DIAGNOSTICS_LABELS, TARGET_ESTIMATE_LABELS
-
         sig(map_system, "target_estimate", TARGET_ESTIMATE_LABELS, "m, m, m, 1, count")
         sig(map_system, "diagnostics", DIAGNOSTICS_LABELS, "s, count, m, ms (see labels)")
     return perception

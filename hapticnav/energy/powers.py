@@ -1,6 +1,7 @@
 """Port powers the blocks do not publish, computed from logged signals (numpy only).
 
-Every power is ``force . velocity`` in W (``docs/design.md``, "Frames, units and signs"), positive *into* the block named.
+Every power is ``force . velocity`` in W, positive *into* the block named (``docs/design.md``,
+"Frames, units and signs").
 All functions are vectorised over samples: arrays have a leading time axis ``N``.
 """
 

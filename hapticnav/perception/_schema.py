@@ -6,7 +6,8 @@ perception modules) that is a *string*, which Drake's YAML machinery rejects (an
 ``AssertionError``). :func:`yaml_schema` replaces the strings by the resolved types.
 
 :func:`validate_dataclass` turns the ``__post_init__`` checks of a parameter dataclass (which
-raise ``ValueError`` at construction) into a :class:`~hapticnav.common.errors.ConfigError` naming the
+raise ``ValueError`` at construction) into a
+:class:`~hapticnav.common.errors.ConfigError` naming the
 dotted scenario field: values loaded by ``yaml_load_typed`` are assigned after construction, so
 ``__post_init__`` never sees them.
 """

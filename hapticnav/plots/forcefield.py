@@ -19,10 +19,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from hapticnav.perception.occupancy import CubeState  # noqa: E402
+from hapticnav.plots.run import outline_room  # noqa: E402
 from hapticnav.teleop.forcefield import ForceField, sigmoid  # noqa: E402
+from hapticnav.world.oracle import ground_truth_map  # noqa: E402
 
-_OBSTACLE = 2  # CubeState.OBSTACLE
-_TARGET = 4  # CubeState.TARGET
 #: Grid points per block of the vectorised evaluation (block x cubes x 3 doubles in memory).
 _BLOCK = 512
 
@@ -104,8 +105,8 @@ def slice_field(field: ForceField, occupancy, scenario, altitude_m: float, step_
     obstacles = np.zeros((0, 3))
     target = None
     if occupancy is not None:
-        obstacles = np.asarray(occupancy.centers(_OBSTACLE), float).reshape(-1, 3)
-        targets = np.asarray(occupancy.centers(_TARGET), float).reshape(-1, 3)
+        obstacles = np.asarray(occupancy.centers(CubeState.OBSTACLE), float).reshape(-1, 3)
+        targets = np.asarray(occupancy.centers(CubeState.TARGET), float).reshape(-1, 3)
         target = targets.mean(axis=0) if len(targets) else None
     F, _, _ = field_on_points(field, points, obstacles, target)
     return xs, ys, F.reshape(len(ys), len(xs), 3)
@@ -116,14 +117,11 @@ def write_forcefield_plot(out_dir, logs: dict, scenario, occupancy=None) -> Path
     altitude, the OBSTACLE cubes within one cube of the slice, the target, the obstacles'
     outlines and the flown trajectory. ``occupancy``: the run's map (default: the scenario's
     ground-truth map). Returns the path, or None without a vehicle log."""
-    from hapticnav.plots.run import _outline_room
 
     state = logs.get("plant.vehicle_state")
     if state is None or len(state) == 0:
         return None
     if occupancy is None:
-        from hapticnav.systems.map_source import ground_truth_map
-
         occupancy = ground_truth_map(scenario, scenario.perception.occupancy)
     field = ForceField(scenario.vision_force)
     altitude = flight_altitude_m(state)
@@ -143,8 +141,8 @@ def write_forcefield_plot(out_dir, logs: dict, scenario, occupancy=None) -> Path
         ux = np.where(horizontal > 1e-3, Fx / horizontal, 0.0)
         uy = np.where(horizontal > 1e-3, Fy / horizontal, 0.0)
     ax.quiver(xs[::k], ys[::k], ux, uy, color="0.15", scale=60, width=0.0022, alpha=0.8)
-    _outline_room(ax, scenario)
-    cubes = np.asarray(occupancy.centers(_OBSTACLE), float).reshape(-1, 3)
+    outline_room(ax, scenario)
+    cubes = np.asarray(occupancy.centers(CubeState.OBSTACLE), float).reshape(-1, 3)
     in_slice = cubes[np.abs(cubes[:, 2] - altitude) <= occupancy.cube_size]
     if len(in_slice):
         ax.scatter(in_slice[:, 0], in_slice[:, 1], s=4, marker="s", color="red", label="OBSTACLE")

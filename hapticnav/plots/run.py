@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 
-def _outline_room(ax, scenario) -> None:
+def outline_room(ax, scenario) -> None:
     sx, sy, _ = scenario.room.size_m
     ax.plot(
         [-sx / 2, sx / 2, sx / 2, -sx / 2, -sx / 2],
@@ -45,7 +45,7 @@ def write_plots(out_dir: Path, logs: dict[str, np.ndarray], scenario) -> list[Pa
         return written
 
     fig, ax = plt.subplots(figsize=(7, 5.5))
-    _outline_room(ax, scenario)
+    outline_room(ax, scenario)
     if ref is not None and len(ref):
         ax.plot(ref[:, 0], ref[:, 1], "--", color="tab:red", label="reference")
     ax.plot(state[:, 4], state[:, 5], color="tab:blue", label="vehicle")

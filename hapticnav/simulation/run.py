@@ -32,9 +32,13 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import EventStatus
 
+from hapticnav.analysis.odometry import odometry_metrics, write_tum_trajectories
 from hapticnav.analysis.perception import MapSnapshot
 from hapticnav.config.scenario import Scenario, dump_scenario
 from hapticnav.diagram.builder import BuiltDiagram, build_diagram
+from hapticnav.plots.forcefield import map_of_run, write_forcefield_plot
+from hapticnav.plots.odometry import write_odometry_plot
+from hapticnav.plots.run import write_plots, write_teleoperation_plots
 from hapticnav.viz.recording import RunViewer
 
 
@@ -216,8 +220,6 @@ def run(
     write_logs(out, built, logs)
     metrics = compute_metrics(logs, duration_s=reached, wall_time_s=wall, scenario=scenario)
     # Odometry: TUM trajectories (truth, estimate), ATE and final error, VO (re)initialisations.
-    from hapticnav.analysis.odometry import odometry_metrics, write_tum_trajectories
-
     write_tum_trajectories(out, logs)
     metrics.update(odometry_metrics(logs))
     metrics.update(snapshot.metrics(logs, context))
@@ -230,13 +232,8 @@ def run(
         metrics["error"] = error
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
     if scenario.logging.plots:
-        from hapticnav.plots.forcefield import map_of_run, write_forcefield_plot
-        from hapticnav.plots.run import write_plots, write_teleoperation_plots
-
         write_plots(out, logs, scenario)
         write_teleoperation_plots(out, logs)
-        from hapticnav.plots.odometry import write_odometry_plot
-
         write_odometry_plot(out, logs)  # Fig. 2 style: path, x/y/z vs time, error
         snapshot.write_plot(out, context)
         write_forcefield_plot(out, logs, scenario, map_of_run(built, context))  # Fig. 8

@@ -37,6 +37,7 @@ see the same paths).
 from __future__ import annotations
 
 import csv
+import hashlib
 import itertools
 import json
 import math
@@ -52,6 +53,9 @@ import numpy as np
 import yaml
 
 from hapticnav.common.errors import ConfigError
+from hapticnav.config.scenario import dump_scenario, load_scenario
+from hapticnav.energy import run_energy_report
+from hapticnav.simulation.run import RunFailed, run
 
 #: Settings every sweep run gets unless the caller overrides them (no Meshcat recording, no
 #: per-run plots: the sweep's cost is the simulations).
@@ -247,10 +251,6 @@ def run_point(
     row = {"key": key, "overrides": overrides, "base_overrides": base_overrides,
            "scenario_sha": scenario_sha}  # fmt: skip
     try:
-        from hapticnav.config.scenario import load_scenario
-        from hapticnav.energy import run_energy_report
-        from hapticnav.simulation.run import RunFailed, run
-
         sc = load_scenario(scenario, overrides=list(base_overrides) + list(overrides))
         try:
             result = run(sc, out_dir=out, progress=False)
@@ -405,14 +405,8 @@ def run_sweep(
         progress: called with one line per event (``print`` by default; None: silent).
         point_fn: what runs one grid point (default :func:`run_point`, same signature).
     """
-    from hapticnav.config.scenario import load_scenario
-
     say = progress or (lambda *_: None)
     points = expand_grid(spec.params, spec.seeds)
-    import hashlib
-
-    from hapticnav.config.scenario import dump_scenario
-
     base_scenario = load_scenario(spec.scenario, overrides=list(spec.base_overrides))
     spec.scenario_sha = hashlib.sha256(dump_scenario(base_scenario).encode()).hexdigest()
     # Validate every point's overrides before starting anything (one clear error, no cluster).

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-from pydrake.geometry import GeometryId
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import GeometryId, QueryObject
 from pydrake.systems.framework import LeafSystem
 
 
@@ -70,7 +71,4 @@ class ClearanceMonitor(LeafSystem):
 
 
 def _query_model():
-    from pydrake.common.value import AbstractValue
-    from pydrake.geometry import QueryObject
-
     return AbstractValue.Make(QueryObject())

@@ -120,32 +120,3 @@ class MasterSupervisor(LeafSystem):
         discrete_state.get_mutable_vector(self._sent)[0] += sent
         discrete_state.get_mutable_vector(self._s)[0] = s
         discrete_state.get_mutable_vector(self._paid)[0] = paid / tank.h
-
-    @staticmethod
-    def AddToBuilder(builder, scenario, *, master, device, operator, signals, signal_type):
-        """Adds the block when ``scenario.passivity.master_side`` and wires its inputs.
-
-        Returns ``(feedback_port, packet_port)``: what to connect to ``haptic_device.f_f`` and
-        ``channel.energy_packet_in`` — the master controller's own ports without the block.
-        """
-        if not scenario.passivity.master_side:
-            return master.GetOutputPort("f_f"), master.GetOutputPort("energy_packet")
-        sup = builder.AddSystem(
-            MasterSupervisor(params=scenario.passivity, device_params=scenario.haptic_device)
-        )
-        c = builder.Connect
-        c(master.GetOutputPort("f_f"), sup.GetInputPort("f_f"))
-        c(master.GetOutputPort("energy_packet"), sup.GetInputPort("energy_metered"))
-        c(device.GetOutputPort("v_m"), sup.GetInputPort("v_m"))
-        c(operator.GetOutputPort("f_h"), sup.GetInputPort("f_h"))
-        c(operator.GetOutputPort("haptic_on"), sup.GetInputPort("haptic_on"))
-        for port, labels, unit in (
-            ("tank_energy", ["T"], "J"),
-            ("energy_packet", ["sent"], "J"),
-            ("scaling", ["s"], "1"),
-            ("feedback_work_power", ["P"], "W"),
-        ):
-            signals.append(
-                signal_type(f"master_supervisor.{port}", sup.GetOutputPort(port), labels, unit)
-            )
-        return sup.GetOutputPort("f_f_out"), sup.GetOutputPort("energy_packet")

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from pydrake.systems.framework import BasicVector
 
-from hapticnav.systems.passivity import _SlaveSupervisor
+from hapticnav.systems.slave_supervisor import SlaveSupervisor
 from hapticnav.teleop.tdpa import TimeDomainPassivity
 from hapticnav.teleop.virtual_slave import VirtualSlaveDynamics
 
 
-class TimeDomainPassivitySupervisor(_SlaveSupervisor):
+class TimeDomainPassivitySupervisor(SlaveSupervisor):
     """Windowed Hannaford-Ryu passivity observer + controller on the virtual slave's ports.
 
     .. pydrake_system::

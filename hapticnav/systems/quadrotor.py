@@ -50,7 +50,8 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Saturation
 
 from hapticnav.common.errors import ConfigError
-from hapticnav.config.scenario import PACKAGE_ROOT, Scenario
+from hapticnav.config.resources import PACKAGE_ROOT
+from hapticnav.config.scenario import Scenario
 from hapticnav.control.flight import GRAVITY_M_PER_S2, VehicleProperties
 
 #: Sign of each rotor's drag moment (Drake QuadrotorPlant: uM0 - uM1 + uM2 - uM3).

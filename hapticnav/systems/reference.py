@@ -18,7 +18,8 @@ class ScriptedReference(LeafSystem):
         - v_desired
         - a_desired
 
-    The path is :class:`hapticnav.control.trajectory.ScriptedLoop` (take-off, one elliptic loop through
+    The path is :class:`hapticnav.control.trajectory.ScriptedLoop` (take-off, one elliptic loop
+    through
     the room at constant speed, landing). Outputs are discrete state updated at ``rate_hz`` (the
     controller's rate), so the path is evaluated once per controller step.
 

@@ -6,19 +6,13 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
+from hapticnav.perception.occupancy import CubeState, OccupancyMap
 from hapticnav.teleop.forcefield import ForceField, VisionForceParams
-
-_OBSTACLE = 2  # CubeState.OBSTACLE
-_TARGET = 4  # CubeState.TARGET
 
 
 def _map_model_value() -> AbstractValue:
-    """The abstract port's model: an empty ``OccupancyMap`` (or a bare object if the
-    perception package is unavailable; any object with ``centers(state)`` is accepted)."""
-    try:
-        from hapticnav.perception.occupancy import OccupancyMap
-    except ImportError:  # pragma: no cover - the perception package is part of hapticnav
-        return AbstractValue.Make(object())
+    """The abstract port's model: an empty ``OccupancyMap`` (any object with
+    ``centers(state)`` is accepted on the port)."""
     return AbstractValue.Make(OccupancyMap())
 
 
@@ -88,12 +82,12 @@ class VisionForce(LeafSystem):
         size = len(occupancy) if hasattr(occupancy, "__len__") else None
         key = (type(occupancy), getattr(occupancy, "version", None), size)
         if key[1] is None or key != self._key:
-            obstacles = np.asarray(occupancy.centers(_OBSTACLE), float).reshape(-1, 3)
+            obstacles = np.asarray(occupancy.centers(CubeState.OBSTACLE), float).reshape(-1, 3)
             point = occupancy.target_point() if hasattr(occupancy, "target_point") else None
             if point is not None:
                 target = np.asarray(point, float).reshape(3)
             else:
-                targets = np.asarray(occupancy.centers(_TARGET), float).reshape(-1, 3)
+                targets = np.asarray(occupancy.centers(CubeState.TARGET), float).reshape(-1, 3)
                 target = targets.mean(axis=0) if len(targets) else None
             self._key, self._cached = key, (obstacles, target)
         return self._cached

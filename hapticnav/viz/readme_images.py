@@ -18,6 +18,9 @@ import json
 import sys
 from pathlib import Path
 
+from hapticnav.viz.browser import find_chromium, screenshot
+from hapticnav.viz.recording import HTML_NAME
+
 #: Prefix of the written pictures.
 PREFIX = "run_"
 
@@ -39,9 +42,6 @@ def shrink(src: Path, dst: Path, width: int, colours: int = 96) -> Path:
 
 def write_readme_images(run_dir: Path, out_dir: Path, width: int = 640) -> list[Path]:
     """The pictures of ``run_dir`` in ``out_dir``; returns the written paths."""
-    from hapticnav.viz.browser import find_chromium, screenshot
-    from hapticnav.viz.recording import HTML_NAME
-
     run_dir, out_dir = Path(run_dir), Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     written = [

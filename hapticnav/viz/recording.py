@@ -9,9 +9,13 @@ recording, opened offline with any browser.
 
 from __future__ import annotations
 
+import base64
+import re
 import threading
 import time
 from pathlib import Path
+
+from pydrake.geometry import Meshcat
 
 #: File name of the saved recording in a run folder.
 HTML_NAME = "meshcat.html"
@@ -21,8 +25,6 @@ SCENE_ROOT = "/hapticnav"
 
 def new_meshcat():
     """A ``Meshcat`` server on localhost (first free port from 7000)."""
-    from pydrake.geometry import Meshcat
-
     return Meshcat()
 
 
@@ -108,9 +110,6 @@ def embedded_commands(html: str) -> bytes:
     """The Meshcat commands a saved page replays (its base64 ``data:`` payloads, decoded and
     concatenated; msgpack, so object paths appear as plain bytes). Used to check a page holds
     the scene without a browser."""
-    import base64
-    import re
-
     payloads = re.findall(
         r'fetch\("data:application/octet-binary;base64,([A-Za-z0-9+/=]*)"\)', html
     )

@@ -115,7 +115,8 @@ def _keys_on_both_sides(samples, normals, cube_size):
 
 def true_surface_keys(scenario, cube_size: float, *, both_sides: bool = False) -> np.ndarray:
     """Unique integer keys (K, 3) of the cubes (edge ``cube_size`` m) on the obstacles'
-    surfaces of ``scenario`` (``hapticnav.config.scenario.Scenario`` or anything with ``obstacles``).
+    surfaces of ``scenario`` (``hapticnav.config.scenario.Scenario`` or anything with
+    ``obstacles``).
 
     ``both_sides``: a surface lying exactly on a cube boundary gives the cubes on both sides
     (the reference of the precision's one-cube tolerance); else one side, ``floor(p / c)``

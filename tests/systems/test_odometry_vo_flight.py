@@ -14,7 +14,8 @@ from pydrake.systems.analysis import Simulator
 
 from hapticnav.analysis.odometry import odometry_metrics
 from hapticnav.common.rotation import quat_to_rotation, rotation_angle_rad
-from hapticnav.config.scenario import PACKAGE_ROOT, load_scenario
+from hapticnav.config.resources import SCENARIOS_DIR
+from hapticnav.config.scenario import load_scenario
 from hapticnav.diagram.builder import build_diagram
 from hapticnav.odometry.vo import STATUS_CODES
 from hapticnav.simulation.run import collect_logs
@@ -23,7 +24,7 @@ from hapticnav.systems.visual_odometry import VO_DIAGNOSTICS_LABELS
 
 def test_vo_initialises_and_tracks_in_the_loop():
     scenario = load_scenario(
-        PACKAGE_ROOT / "scenarios" / "spiral.yaml",
+        SCENARIOS_DIR / "spiral.yaml",
         overrides=[
             "duration_s=4.5",
             "scripted_reference.wait_s=1.5",

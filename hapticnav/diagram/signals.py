@@ -1,0 +1,37 @@
+"""The record of a logged signal, shared by the builder and every wiring helper."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from pydrake.systems.framework import OutputPort
+from pydrake.systems.primitives import VectorLogSink
+
+#: Column labels of the vehicle's 13-vector state.
+STATE_LABELS = [
+    "qw",
+    "qx",
+    "qy",
+    "qz",
+    "x",
+    "y",
+    "z",
+    "wx",
+    "wy",
+    "wz",
+    "vx",
+    "vy",
+    "vz",
+]
+XYZ = ["x", "y", "z"]
+
+
+@dataclass
+class Signal:
+    """A logged signal: ``name`` is ``subsystem.port``; one column label per element."""
+
+    name: str
+    port: OutputPort
+    labels: list[str]
+    unit: str
+    logger: VectorLogSink | None = None

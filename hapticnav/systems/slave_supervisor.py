@@ -1,0 +1,99 @@
+"""What both ``passivity_supervisor`` strategies share (the energy tank of
+:mod:`hapticnav.systems.passivity` and the time-domain passivity controller of
+:mod:`hapticnav.systems.passivity_tdpa`): the base LeafSystem and the strategy factory."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from hapticnav.common.errors import ConfigError
+from hapticnav.teleop.tank import PassivityParams
+from hapticnav.teleop.virtual_slave import VirtualSlaveParams
+
+
+class SlaveSupervisor(LeafSystem):
+    """What every ``passivity_supervisor`` strategy shares: the checks, the six inputs, the
+    energy and ledger states, the seven outputs and the periodic (and forced) update at the
+    virtual slave's instants. A subclass declares its own extra state in
+    :meth:`_declare_strategy_state` and computes ``scaling`` and the step."""
+
+    _strategy = ""
+    _other = ""
+
+    def __init__(self, *, params: PassivityParams, slave_params: VirtualSlaveParams):
+        super().__init__()
+        self.set_name("passivity_supervisor")
+        params.validate("passivity")
+        if params.strategy != self._strategy:
+            raise ConfigError(
+                f"passivity.strategy: got {params.strategy!r}; allowed: {self._strategy!r} for "
+                f"this system ({self._other})"
+            )
+        if params.rate_hz != slave_params.rate_hz:
+            raise ConfigError(
+                f"passivity.rate_hz: got {params.rate_hz!r}; allowed: equal to "
+                f"virtual_slave.rate_hz = {slave_params.rate_hz!r} (same instants, exact ledger)"
+            )
+        self._v_v = self.DeclareVectorInputPort("v_v", 3)
+        self._v_star = self.DeclareVectorInputPort("v_star", 3)
+        self._F_c = self.DeclareVectorInputPort("F_c", 3)
+        self._F_V = self.DeclareVectorInputPort("F_V", 3)
+        self._packet = self.DeclareVectorInputPort("energy_packet", 1)
+        self._coupling_dissipation = self.DeclareVectorInputPort("coupling_dissipation", 1)
+        self._h = 1.0 / slave_params.rate_hz  # the step, s
+        self._E = self.DeclareDiscreteState([float(params.initial_energy_J)])
+        self._declare_strategy_state(params, slave_params)
+        self._seen = self.DeclareDiscreteState(1)  # cumulative packet energy credited, J
+        self._powers = self.DeclareDiscreteState(3)
+        self._dissipated = self.DeclareDiscreteState(1)
+        self._received = self.DeclareDiscreteState(1)
+        self._injected = self.DeclareDiscreteState(1)
+        self._spilled = self.DeclareDiscreteState(1)
+        self._scaling = self.DeclareVectorOutputPort("scaling", 3, self._calc_scaling)
+        self.DeclareStateOutputPort("tank_energy", self._E)
+        self.DeclareStateOutputPort("port_powers", self._powers)
+        self.DeclareStateOutputPort("dissipated_power", self._dissipated)
+        self.DeclareStateOutputPort("received_power", self._received)
+        self.DeclareStateOutputPort("injected_power", self._injected)
+        self.DeclareStateOutputPort("spilled_power", self._spilled)
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            period_sec=1.0 / params.rate_hz, offset_sec=0.0, update=self._update
+        )
+        # The same step on demand (CalcForcedDiscreteVariableUpdate), e.g. in tests.
+        self.DeclareForcedDiscreteUpdateEvent(self._update)
+        self._zero3 = np.zeros(3)
+
+    def _declare_strategy_state(self, params, slave_params) -> None:
+        raise NotImplementedError
+
+    def _calc_scaling(self, context, output: BasicVector):
+        raise NotImplementedError
+
+    def _update(self, context, discrete_state):
+        raise NotImplementedError
+
+    def _inputs(self, context):
+        """``(E, v_v, v_star, F_c, F_V, D_c, E_r)`` at this tick (unconnected inputs: 0)."""
+        F_c = self._F_c.Eval(context) if self._F_c.HasValue(context) else self._zero3
+        F_V = self._F_V.Eval(context) if self._F_V.HasValue(context) else self._zero3
+        D_c = 0.0
+        if self._coupling_dissipation.HasValue(context):
+            D_c = max(float(self._coupling_dissipation.Eval(context)[0]), 0.0)
+        E_r = 0.0
+        if self._packet.HasValue(context):
+            seen = context.get_discrete_state(self._seen)[0]
+            E_r = max(float(self._packet.Eval(context)[0]) - seen, 0.0)
+        E = context.get_discrete_state(self._E)[0]
+        return E, self._v_v.Eval(context), self._v_star.Eval(context), F_c, F_V, D_c, E_r
+
+    def _write_ledger(self, discrete_state, *, E_next, E_r, powers, D, D_c, injected, spilled_W):
+        """Stores the step's energy and its ledger entries (W, over the step ``h``)."""
+        h = self._h
+        discrete_state.get_mutable_vector(self._E)[0] = E_next
+        discrete_state.get_mutable_vector(self._seen)[0] += E_r
+        discrete_state.get_mutable_vector(self._powers).set_value(powers)
+        discrete_state.get_mutable_vector(self._dissipated)[0] = D + D_c
+        discrete_state.get_mutable_vector(self._received)[0] = E_r / h
+        discrete_state.get_mutable_vector(self._injected)[0] = injected
+        discrete_state.get_mutable_vector(self._spilled)[0] = spilled_W

@@ -1,0 +1,1 @@
+"""The shipped scenarios (package data: ``package://hapticnav/scenarios/...``)."""

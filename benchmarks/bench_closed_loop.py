@@ -1,7 +1,8 @@
 """Cost of the closed loop (the default scenario: camera map, EKF): where the wall time goes.
 
-Issue 6 asks for a whole-run real-time factor >= 1 at the paper's rates and resolution and for
-the cost shares of render, perception and control. This prints, for the first ``--duration``
+The target is a whole-run real-time factor >= 1 at the paper's rates and resolution; this
+measures the cost shares of render, perception and control. This prints, for the first
+``--duration``
 simulated seconds of the default scenario (take-off and inspection: the camera sees both
 obstacles and the target):
 

@@ -43,7 +43,7 @@ from hapticnav.perception import (
 )
 from hapticnav.perception.synthetic import TexturedPlane, random_logo, render_planes, wall_plane
 
-TARGET_MS = 10.0  # issue 4: perception under 10 ms per frame at 752 x 480 (median)
+TARGET_MS = 10.0  # target: perception under 10 ms per frame at 752 x 480 (median)
 
 
 def _stats(samples_ms) -> tuple[float, float]:

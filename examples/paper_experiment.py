@@ -5,7 +5,7 @@ What ``hapticnav simulate`` does, step by step with the public API (the README's
 1. ``load_scenario()`` reads ``scenarios/default.yaml`` (the paper's room and its four-period
    operator schedule) into typed dataclasses, with ``--set``-style overrides;
 2. ``build_diagram(scenario, meshcat=...)`` returns the Diagram of the paper's Fig. 9, its
-   subsystems named as in DESIGN.md (``diagram.GetSubsystemByName("vision_force")``);
+   subsystems named as in docs/design.md (``diagram.GetSubsystemByName("vision_force")``);
 3. Drake's ``Simulator`` advances it; ``Meshcat`` records it;
 4. the logged signals, the metrics and the figures (Figs. 8 and 10-12) go to a folder.
 

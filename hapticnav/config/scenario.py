@@ -150,7 +150,7 @@ class PlantParams:
 class LowLevelControllerParams:
     """Position loop -> attitude + collective thrust -> rotor thrusts (as the AscTec autopilot)."""
 
-    # Update rate in Hz (DESIGN.md: 500 Hz).
+    # Update rate in Hz (default 500 Hz).
     rate_hz: float = 500.0
     # Position-loop natural frequency in rad/s (per axis).
     position_natural_frequency_rad_per_s: float = 2.5
@@ -169,7 +169,8 @@ class LowLevelControllerParams:
 
 
 # --------------------------------------------------------------------------------------------
-# The scripted reference (a placeholder for the teleoperation loop).
+# The scripted reference (reference_source: scripted): flights with no operator, the controller
+# benchmark loop and the Fig. 2 spiral of the visual odometry.
 
 
 @dataclass

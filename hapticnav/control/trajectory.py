@@ -1,6 +1,7 @@
 """The scripted reference: take-off, an elliptic loop at constant speed, landing (no Drake).
 
-A placeholder for the teleoperation loop (and a benchmark path for the controller): position is
+Flights with no operator (``reference_source: scripted``): the controller's benchmark loop and
+the visual odometry's Fig. 2 spiral. Position is
 analytic in time; velocity and acceleration are central differences of it (step 1e-4 s), exact
 enough for a feed-forward.
 """

@@ -7,7 +7,8 @@ the paper's Fig. 9 — ``haptic_device``, ``master_controller``, ``channel``, ``
 and two composites, ``master_side`` (device + master controller) and ``supervised_slave``
 (virtual slave + supervisor, the element the supervisor makes passive).
 
-Conventions (DESIGN.md section 2): a flow is the cumulative energy *into* the block through one
+Conventions (``docs/design.md`` section 2): a flow is the cumulative energy *into* the block
+through one
 port, J (negative when the port gives energy out); dissipation flows are negative (energy turned
 into heat). Each block has a stored energy ``E(t)`` and a set of *supply* flows; it is passive
 over the run when, for every sample time t::

@@ -8,7 +8,8 @@ model of the EuRoC MAV data set's ADIS16448 on an AscTec Firefly (Burri et al., 
 ``sensor.yaml`` of every EuRoC sequence): accelerometer noise density 2.0e-3 m/s^2/sqrt(Hz),
 accelerometer bias random walk 3.0e-3 m/s^3/sqrt(Hz), gyroscope noise density 1.6968e-4
 rad/s/sqrt(Hz), gyroscope bias random walk 1.9393e-5 rad/s^2/sqrt(Hz), at 200 Hz there (500 Hz
-here, DESIGN.md). The discrete white noise of a sample is ``density * sqrt(rate_hz)``; the bias
+here, ``docs/design.md``). The discrete white noise of a sample is ``density * sqrt(rate_hz)``; the
+bias
 advances per sample by ``random_walk / sqrt(rate_hz)`` times a unit normal.
 """
 
@@ -34,7 +35,7 @@ FEEDBACK_CHOICES = ("ground_truth", "estimate")
 class ImuParams:
     """The IMU on the vehicle body: Drake's Accelerometer and Gyroscope plus our noise model."""
 
-    # Sample rate in Hz (DESIGN.md: 500 Hz).
+    # Sample rate in Hz (default 500 Hz).
     rate_hz: float = 500.0
     # Accelerometer white-noise density, m/s^2/sqrt(Hz) (EuRoC ADIS16448: 2.0e-3).
     accel_noise_density: float = 2.0e-3
@@ -72,7 +73,7 @@ class MocapParams:
 
     # Measurement rate in Hz.
     rate_hz: float = 100.0
-    # White noise of each position coordinate, m (issue 5: 0.5 mm).
+    # White noise of each position coordinate, m (the external tracker's, 0.5 mm).
     position_noise_m: float = 0.0005
     # White noise of each attitude axis, deg (a marker constellation of ~0.3 m: ~0.1 deg).
     attitude_noise_deg: float = 0.1

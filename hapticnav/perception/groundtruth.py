@@ -4,7 +4,7 @@ The sampled surfaces voxelised at the map's cube size give the "true surface cub
 ground-truth map source of the simulation also sets them OBSTACLE directly with
 :meth:`OccupancyMap.set_state`.
 
-Metric definitions (DESIGN.md section 5, issue 4):
+Metric definitions (``docs/design.md`` section 6):
 
 * precision: fraction of the map's OBSTACLE cubes within one cube (Chebyshev distance <= 1 in
   key space, i.e. one of the 27 cubes around) of a true surface cube;

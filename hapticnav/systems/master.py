@@ -25,12 +25,12 @@ class MasterController(LeafSystem):
         - f_f
         - energy_packet
 
-    Paper, The Master System, with ``alpha = v_max / p_max`` (DESIGN.md)::
+    Paper, The Master System, with ``alpha = v_max / p_max`` (``docs/design.md`` section 3)::
 
         v* = alpha p_m   (0 while the clutch is released)
         f_f = sat_{f_max}( k_f (v_v / alpha - p_m) )
 
-    and the master side's energy meter for the slave's tank (DESIGN.md section 1)::
+    and the master side's energy meter for the slave's tank (``docs/design.md`` section 3)::
 
         E_sent += h ( max(-f_f,displayed . v_m, 0) + P_budget engaged )
 

@@ -32,7 +32,7 @@ class PassivitySupervisor(SlaveSupervisor):
         - injected_power
         - spilled_power
 
-    The maths is :mod:`hapticnav.teleop.tank` (DESIGN.md section 1)::
+    The maths is :mod:`hapticnav.teleop.tank` (``docs/design.md`` section 3)::
 
         T+ = min( T + h (D + D_c) + E_r - h sum_i max(P_i, 0), T_max ),   T >= epsilon
 

@@ -111,7 +111,8 @@ class Perception(LeafSystem):
       ``cv2.cvtColor``.
     - ``vehicle_state`` (13): ``[q_WB (w, x, y, z), p_WB, w_WB, v_WB]`` — the layout of the
       plant's state output for the vehicle and of the ``low_level_controller``'s input; only
-      the pose is used. Ground truth now; the odometry estimate replaces it on the same port.
+      the pose is used. The builder connects the odometry's estimate (or the plant's state
+      with ``odometry.pose_source: ground_truth``).
       The camera pose is ``X_WC = X_WB X_BC`` with the constant ``X_BC`` given here.
     - ``map`` (abstract ``OccupancyMap``): a copy of the pipeline's map, renewed when it
       changes (same ``version`` number as the pipeline's map; consumers cache on it).

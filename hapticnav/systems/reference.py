@@ -1,4 +1,4 @@
-"""The ``reference``: a scripted reference trajectory (placeholder for the teleoperation loop)."""
+"""The ``reference``: a scripted reference trajectory (``reference_source: scripted``)."""
 
 from __future__ import annotations
 

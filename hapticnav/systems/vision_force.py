@@ -31,7 +31,7 @@ class VisionForce(LeafSystem):
         - F_attractive
         - n_obstacles_acting
 
-    Eq. (1) as :mod:`hapticnav.teleop.forcefield` reads it (DESIGN.md)::
+    Eq. (1) as :mod:`hapticnav.teleop.forcefield` reads it (``docs/design.md`` section 3)::
 
         F_V = (1/n) sum_{|r_ro,i| < d_t} f_o(p_r, p_o,i) + f_T(p_r, p_T)
 

@@ -1,6 +1,7 @@
 """The teleoperation maths of the paper's Fig. 9, as plain numpy with no Drake import.
 
-One module per block of ``DESIGN.md`` section 1; the LeafSystems in ``hapticnav.systems`` are
+One module per block of the block table (``docs/design.md`` section 1); the LeafSystems in
+``hapticnav.systems`` are
 thin wrappers over them:
 
 - :mod:`~hapticnav.teleop.operator_model`: the scripted passive human impedance (``operator``).

@@ -49,7 +49,7 @@ from hapticnav.teleop import dotted
 class ChannelParams:
     """The master <-> slave link (block ``channel``)."""
 
-    # Sampling rate of the link, Hz (DESIGN.md: 1 kHz).
+    # Sampling rate of the link, Hz (default 1 kHz).
     rate_hz: float = 1000.0
     # Constant one-way delay, s, each direction (rounded to a multiple of 1 / rate_hz; 0 = none).
     delay_s: float = 0.0

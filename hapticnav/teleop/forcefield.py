@@ -14,7 +14,8 @@ attracts with two sigmoid branches split at ``t_z`` and nothing inside the safet
 
     F_V = (1/n) sum_{i=1..n} f_o,i + f_T                                              (1)
 
-DESIGN.md's reading: ``n`` counts the OBSTACLE cubes that act (within ``d_t``), so the repulsion
+The reading of ``docs/design.md`` section 3: ``n`` counts the OBSTACLE cubes that act (within
+``d_t``), so the repulsion
 is a mean over the cubes near the vehicle (its size does not grow with a wall's extent); with
 ``n = 0`` the repulsive term is zero. The paper uses ``k_r`` in both; we keep a separate ``k_a``
 (default equal). Several TARGET cubes: their mean centre is the target. A cube whose centre
@@ -31,8 +32,8 @@ is pushed by the master damper ``b_v (v* - v_v)``, up to ``b_v v_max = 3 N``:
   0.7 m, 0.2 N at 1 m; a 0.2 m-radius cylinder gives 4.9, 3.1, 1.4, 0.3 N at 0.3, 0.5, 0.7,
   1.0 m. So a slave commanded at v_max stops about 0.4-0.5 m from a wall surface (the vehicle's
   0.25 m half-width plus a margin) and a slower command stops it farther away;
-- attraction ``k_a = 2.5 N`` (NOT equal to k_r, a deliberate departure from DESIGN.md's "default
-  equal"): the target is one cube (one point) and is not averaged, so k_a = 15 N would drive
+- attraction ``k_a = 2.5 N`` (NOT equal to k_r, a deliberate departure from "equal gains",
+  ``docs/design.md`` section 8): the target is one cube (one point) and is not averaged, so k_a = 15 N would drive
   the slave at ``k_a / b_v = 5 m/s``; 2.5 N gives 0.83 m/s, enough to cover the ~4 m of the
   hands-off period (9.5 s) with the detour around the cylinder. With the paper's safety distance
   ``t_s = 0.5 m`` and ``t_z = 3.5 m``: ``b = (1, -10 /m, -8)`` rises from 8 % at 0.55 m through
@@ -59,7 +60,7 @@ _EXP_MAX = 700.0
 class VisionForceParams:
     """The virtual force field of eq. (1) (block ``vision_force``)."""
 
-    # Update rate, Hz (DESIGN.md: 100 Hz).
+    # Update rate, Hz (default 100 Hz).
     rate_hz: float = 100.0
     # Repulsive gain k_r, N (the largest force of one cube).
     repulsive_gain_N: float = 15.0

@@ -26,10 +26,11 @@ Master law (block ``master_controller``; paper, The Master System)::
     v* = alpha p_m              (zero when the clutch / dead-man is released)
     f_f = sat_{f_max}( k_f (v_v / alpha - p_m) )
 
-with ``alpha = v_max / p_max`` in 1/s (DESIGN.md: the paper prints v_max / f_max, which is not
+with ``alpha = v_max / p_max`` in 1/s (``docs/design.md`` section 3: the paper prints v_max /
+f_max, which is not
 dimensionally a speed per metre; we use the maximum speed over the workspace radius).
 
-The master side also meters the energy it sends to the slave's tank (DESIGN.md section 1):
+The master side also meters the energy it sends to the slave's tank (``docs/design.md`` section 3):
 cumulatively, ``E_sent += h (max(-f_f,displayed . v_m, 0) + P_budget engaged)`` — the mechanical
 work the operator does against the feedback (the energy absorbed by the master controller's
 port) plus an optional bounded power budget while the hand holds the handle.
@@ -56,7 +57,7 @@ class HapticDeviceParams:
     # Viscous damping of the handle b_h, N s/m (the device's own friction plus the local
     # controller's damping; assumed).
     damping_N_s_per_m: float = 2.0
-    # Radius of the ball-shaped workspace W_H about the centre, m (DESIGN.md: about +-80 mm).
+    # Radius of the ball-shaped workspace W_H about the centre, m (the Omega.6's, about +-80 mm).
     workspace_radius_m: float = 0.08
     # Force limit on the displayed feedback f_f, N (Omega.6: ~12 N continuous).
     max_force_N: float = 12.0

@@ -1,6 +1,7 @@
 """The passivity supervisor of the virtual slave: an energy tank (no Drake import).
 
-DESIGN.md section 1 (after Franken et al. T-RO 2011, Ferraguti et al. T-RO 2015; the paper's
+``docs/design.md`` section 3 (after Franken et al. T-RO 2011, Ferraguti et al. T-RO 2015; the
+paper's
 "passivity-enforcing supervisor" of [28]). The tank holds ``T = x_t^2 / 2`` (J). Over one step
 of the virtual slave (period h, see :mod:`hapticnav.teleop.virtual_slave` for the scheme and
 ``v_mid``)::
@@ -58,7 +59,7 @@ _RESERVED = ()
 class PassivityParams:
     """The energy-tank passivity supervisor (block ``passivity_supervisor``)."""
 
-    # Update rate, Hz; must equal the virtual slave's (DESIGN.md: 1 kHz), both update at the
+    # Update rate, Hz; must equal the virtual slave's (default 1 kHz), both update at the
     # same instants from the same values so that the accounting is exact.
     rate_hz: float = 1000.0
     # True: scale the injecting forces to keep T >= min_energy_J; false: forces pass unscaled,

@@ -42,7 +42,7 @@ PORT_NAMES = ("master", "coupling", "vision")
 class VirtualSlaveParams:
     """The point-mass virtual slave (block ``virtual_slave``)."""
 
-    # Update rate, Hz (DESIGN.md: 1 kHz).
+    # Update rate, Hz (default 1 kHz).
     rate_hz: float = 1000.0
     # Mass m_v, kg (the paper gives none; the vehicle's 0.75 kg, so that the slave's dynamics
     # are a reference the real vehicle can follow).

@@ -73,7 +73,7 @@ def test_wired_perception_maps_the_box_and_localises_the_target(flight):
     assert m["n_obstacle_cubes"] >= 60, m
     assert m["map_precision"] >= 0.9, m
     assert m["map_recall"] >= 0.5, m
-    # The target: identified and localised within 5 cm (issue 4's bound).
+    # The target: identified and localised within 5 cm (the perception's documented bound).
     assert m["target_identified"] is True
     assert m["target_error_m"] <= 0.05, m
     # One processed frame per camera period (30 Hz from t = 0), each timed.

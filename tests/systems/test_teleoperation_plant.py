@@ -10,7 +10,7 @@ import pytest
 
 from hapticnav.simulation.run import run
 
-#: Documented clearance margin of the experiment (issue 6's target): the vehicle's box stays at
+#: Documented clearance margin of the experiment (the documented target): the vehicle's box stays at
 #: least this far from every obstacle and wall (ground truth, SceneGraph signed distance).
 CLEARANCE_MARGIN_M = 0.10
 

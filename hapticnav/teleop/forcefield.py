@@ -33,15 +33,15 @@ is pushed by the master damper ``b_v (v* - v_v)``, up to ``b_v v_max = 3 N``:
   1.0 m. So a slave commanded at v_max stops about 0.4-0.5 m from a wall surface (the vehicle's
   0.25 m half-width plus a margin) and a slower command stops it farther away;
 - attraction ``k_a = 2.5 N`` (NOT equal to k_r, a deliberate departure from "equal gains",
-  ``docs/design.md`` section 8): the target is one cube (one point) and is not averaged, so
-  k_a = 15 N would drive the slave at ``k_a / b_v = 5 m/s``; 2.5 N gives 0.83 m/s, enough to
-  cover the ~4 m of the hands-off period (9.5 s) with the detour around the cylinder. With the paper's safety distance
-  ``t_s = 0.5 m`` and ``t_z = 3.5 m``: ``b = (1, -10 /m, -8)`` rises from 8 % at 0.55 m through
-  half at 0.8 m to 88 % at 1.0 m and is flat (the paper's "almost constant" pull) out to t_z, so
-  the slave slows down before t_s and creeps to 0.5 m instead of coasting in (its damper stops
-  it in ``m_v v / b_v``, 1 cm at 0.04 m/s; the low-level controller's acceleration feed-forward
-  keeps the coupling force from pushing it on); ``c = (1, 8 /m, 32)`` is 98 % at t_z
-  (continuous with the b-branch), half at 4.0 m and 2 % at 4.5 m: the target's attractive
+  ``docs/design.md`` section 8): the target is one cube (one point) and is not averaged, so k_a
+  = 15 N would drive the slave at ``k_a / b_v = 5 m/s``; 2.5 N gives 0.83 m/s, enough to cover
+  the ~4 m of the hands-off period (9.5 s) with the detour around the cylinder. With the paper's
+  safety distance ``t_s = 0.5 m`` and ``t_z = 3.5 m``: ``b = (1, -10 /m, -8)`` rises from 8 % at
+  0.55 m through half at 0.8 m to 88 % at 1.0 m and is flat (the paper's "almost constant" pull)
+  out to t_z, so the slave slows down before t_s and creeps to 0.5 m instead of coasting in (its
+  damper stops it in ``m_v v / b_v``, 1 cm at 0.04 m/s; the low-level controller's acceleration
+  feed-forward keeps the coupling force from pushing it on); ``c = (1, 8 /m, 32)`` is 98 % at
+  t_z (continuous with the b-branch), half at 4.0 m and 2 % at 4.5 m: the target's attractive
   area is a ball of about 4 m around it, so a vehicle hovering farther away is not pulled.
 """
 

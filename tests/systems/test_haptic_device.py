@@ -5,13 +5,7 @@ from hapticnav.systems.haptic_device import HapticDevice
 from hapticnav.teleop.haptic import HapticDeviceParams
 
 
-def _step(system, context):
-    ds = system.AllocateDiscreteVariables()
-    system.CalcForcedDiscreteVariableUpdate(context, ds)
-    context.get_mutable_discrete_state().SetFrom(ds)
-
-
-def test_step_energy_and_optional_ports():
+def test_step_energy_and_optional_ports(step):
     params = HapticDeviceParams()
     dev = HapticDevice(params=params)
     assert dev.get_name() == "haptic_device"
@@ -19,7 +13,7 @@ def test_step_energy_and_optional_ports():
     dev.GetInputPort("f_h").FixValue(c, [1.0, 0.0, 0.0])
     dev.GetInputPort("f_f").FixValue(c, [0.0, 20.0, 0.0])  # saturated to 12 N
     h, m, b = 1 / 2500, 0.2, 2.0
-    _step(dev, c)
+    step(dev, c)
     v_expected = h * np.array([1.0, 12.0, 0.0]) / (m + h * b / 2)
     np.testing.assert_allclose(dev.GetOutputPort("v_m").Eval(c), v_expected, rtol=1e-13)
     np.testing.assert_allclose(dev.GetOutputPort("p_m").Eval(c), h * v_expected, rtol=1e-13)
@@ -33,7 +27,7 @@ def test_step_energy_and_optional_ports():
     dev.GetInputPort("haptic_on").FixValue(c, [0.0])
     dev.GetInputPort("clutch").FixValue(c, [0.0])
     v0 = dev.GetOutputPort("v_m").Eval(c).copy()
-    _step(dev, c)
+    step(dev, c)
     v1 = dev.GetOutputPort("v_m").Eval(c)
     np.testing.assert_allclose(
         v1, ((m - h * b / 2) * v0 + h * np.array([1.0, 0, 0])) / (m + h * b / 2), rtol=1e-13
@@ -41,12 +35,12 @@ def test_step_energy_and_optional_ports():
     assert dev.GetOutputPort("clutch_engaged").Eval(c)[0] == 0.0
 
 
-def test_workspace_is_never_left():
+def test_workspace_is_never_left(step):
     dev = HapticDevice(params=HapticDeviceParams())
     c = dev.CreateDefaultContext()
     dev.GetInputPort("f_h").FixValue(c, [20.0, 0.0, 0.0])
     dev.GetInputPort("f_f").FixValue(c, [0.0, 0.0, 0.0])
     for _ in range(2500):
-        _step(dev, c)
+        step(dev, c)
     assert np.linalg.norm(dev.GetOutputPort("p_m").Eval(c)) <= 0.08 * (1 + 1e-15)
     assert abs(dev.GetOutputPort("v_m").Eval(c)[0]) < 1e-12  # pinned at the wall

@@ -5,13 +5,7 @@ from hapticnav.systems.operator import Operator
 from hapticnav.teleop.operator_model import OperatorParams, OperatorSegment
 
 
-def _step(system, context):
-    ds = system.AllocateDiscreteVariables()
-    system.CalcForcedDiscreteVariableUpdate(context, ds)
-    context.get_mutable_discrete_state().SetFrom(ds)
-
-
-def test_ports_and_impedance():
+def test_ports_and_impedance(step):
     params = OperatorParams(
         stiffness_N_per_m=200.0,
         damping_N_s_per_m=8.0,
@@ -27,12 +21,12 @@ def test_ports_and_impedance():
     op.GetInputPort("p_m").FixValue(c, [0.01, 0.0, 0.0])
     op.GetInputPort("v_m").FixValue(c, [0.05, 0.0, 0.0])
     c.SetTime(1.0)  # p_des = 0.02
-    _step(op, c)
+    step(op, c)
     np.testing.assert_allclose(op.GetOutputPort("f_h").Eval(c), [200 * 0.01 - 8 * 0.05, 0, 0])
     assert op.GetOutputPort("haptic_on").Eval(c)[0] == 1.0
     assert op.GetOutputPort("clutch").Eval(c)[0] == 1.0
     c.SetTime(2.5)  # hands off, feedback off
-    _step(op, c)
+    step(op, c)
     assert np.all(op.GetOutputPort("f_h").Eval(c) == 0.0)
     assert op.GetOutputPort("haptic_on").Eval(c)[0] == 0.0
     assert op.GetOutputPort("clutch").Eval(c)[0] == 0.0

@@ -5,13 +5,7 @@ from hapticnav.systems.virtual_slave import VirtualSlave
 from hapticnav.teleop.virtual_slave import VirtualSlaveParams
 
 
-def _step(system, context):
-    ds = system.AllocateDiscreteVariables()
-    system.CalcForcedDiscreteVariableUpdate(context, ds)
-    context.get_mutable_discrete_state().SetFrom(ds)
-
-
-def test_step_hand_computed_and_port_powers():
+def test_step_hand_computed_and_port_powers(step):
     slave = VirtualSlave(params=VirtualSlaveParams(initial_position_m=[1.0, 2.0, 3.0]))
     assert slave.get_name() == "virtual_slave"
     c = slave.CreateDefaultContext()
@@ -22,7 +16,7 @@ def test_step_hand_computed_and_port_powers():
     slave.GetInputPort("scaling").FixValue(c, [1.0, 0.5, 1.0])
     ke0 = slave.GetOutputPort("kinetic_energy").Eval(c)[0]
     assert ke0 == pytest.approx(0.5 * 0.75 * 0.04)
-    _step(slave, c)
+    step(slave, c)
     h, m, b = 1e-3, 0.75, 3.0
     v0 = np.array([0.2, 0, 0])
     F_a = np.array([b * 1.0, 0.25, -0.2])
@@ -41,12 +35,12 @@ def test_step_hand_computed_and_port_powers():
     np.testing.assert_allclose(a_v, (F_a - b * v_mid) / m, rtol=1e-9)
 
 
-def test_optional_ports_default_to_free_unscaled_slave():
+def test_optional_ports_default_to_free_unscaled_slave(step):
     slave = VirtualSlave(params=VirtualSlaveParams())
     c = slave.CreateDefaultContext()
     slave.GetInputPort("v_star").FixValue(c, [0.4, 0.0, 0.0])
     for _ in range(3000):
-        _step(slave, c)
+        step(slave, c)
     np.testing.assert_allclose(slave.GetOutputPort("v_v").Eval(c), [0.4, 0, 0], rtol=1e-5)
     # No feedthrough: the outputs are state, so the slave closes loops without algebraic loops.
     assert not slave.HasAnyDirectFeedthrough()

@@ -20,14 +20,8 @@ class DuckMap:
         return self._c.get(int(state), np.zeros((0, 3)))
 
 
-def _step(system, context):
-    ds = system.AllocateDiscreteVariables()
-    system.CalcForcedDiscreteVariableUpdate(context, ds)
-    context.get_mutable_discrete_state().SetFrom(ds)
-
-
 @pytest.mark.parametrize("kind", ["occupancy", "duck"])
-def test_field_from_map(kind):
+def test_field_from_map(kind, step):
     params = VisionForceParams()
     vf = VisionForce(params=params)
     assert vf.get_name() == "vision_force"
@@ -43,7 +37,7 @@ def test_field_from_map(kind):
     vf.GetInputPort("map").FixValue(c, AbstractValue.Make(m))
     p = obstacle + [0.0, 0.6, 0.0]  # 0.6 m from the obstacle, 3.05 m from the target
     vf.GetInputPort("p_WR").FixValue(c, p)
-    _step(vf, c)
+    step(vf, c)
     F_rep = vf.GetOutputPort("F_repulsive").Eval(c)
     np.testing.assert_allclose(F_rep, [0, sigmoid(0.6, 15.0, params.repulsive_shape), 0])
     r = p - target
@@ -56,7 +50,7 @@ def test_field_from_map(kind):
     assert vf.GetOutputPort("n_obstacles_acting").Eval(c)[0] == 1.0
 
 
-def test_attracts_to_the_localised_target_point_not_the_cube_centre():
+def test_attracts_to_the_localised_target_point_not_the_cube_centre(step):
     params = VisionForceParams()
     vf = VisionForce(params=params)
     c = vf.CreateDefaultContext()
@@ -67,7 +61,7 @@ def test_attracts_to_the_localised_target_point_not_the_cube_centre():
     vf.GetInputPort("map").FixValue(c, AbstractValue.Make(m))
     p = target + [-2.0, 0.0, 0.0]
     vf.GetInputPort("p_WR").FixValue(c, p)
-    _step(vf, c)
+    step(vf, c)
     F_att = vf.GetOutputPort("F_attractive").Eval(c)
     # Exactly along +x, towards the point (the cube centre would tilt it by ~2 deg).
     expected = sigmoid(2.0, params.attractive_gain_N, params.near_attractive_shape)
@@ -78,25 +72,25 @@ def test_attracts_to_the_localised_target_point_not_the_cube_centre():
     assert m.target_point() is None
 
 
-def test_unconnected_map_is_empty():
+def test_unconnected_map_is_empty(step):
     vf = VisionForce(params=VisionForceParams())
     c = vf.CreateDefaultContext()
     vf.GetInputPort("p_WR").FixValue(c, [0.0, 0.0, 0.0])
-    _step(vf, c)
+    step(vf, c)
     assert np.all(vf.GetOutputPort("F_V").Eval(c) == 0.0)
 
 
-def test_map_changes_are_seen():
+def test_map_changes_are_seen(step):
     vf = VisionForce(params=VisionForceParams())
     c = vf.CreateDefaultContext()
     m = OccupancyMap()
     m.set_state(np.array([[0.05, 0.05, 0.05]]), CubeState.OBSTACLE)
     vf.GetInputPort("map").FixValue(c, AbstractValue.Make(m))
     vf.GetInputPort("p_WR").FixValue(c, [0.05, 0.55, 0.05])
-    _step(vf, c)
+    step(vf, c)
     assert vf.GetOutputPort("n_obstacles_acting").Eval(c)[0] == 1.0
     m.set_state(np.array([[0.05, 1.05, 0.05]]), CubeState.OBSTACLE)  # version moves
     vf.GetInputPort("map").FixValue(c, AbstractValue.Make(m))
-    _step(vf, c)
+    step(vf, c)
     assert vf.GetOutputPort("n_obstacles_acting").Eval(c)[0] == 2.0
     assert abs(vf.GetOutputPort("F_repulsive").Eval(c)[1]) < 1e-12  # symmetric: cancels

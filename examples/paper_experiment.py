@@ -5,7 +5,7 @@ What ``hapticnav simulate`` does, step by step with the public API (the README's
 1. ``load_scenario()`` reads ``scenarios/default.yaml`` (the paper's room and its four-period
    operator schedule) into typed dataclasses, with ``--set``-style overrides;
 2. ``build_diagram(scenario, meshcat=...)`` returns the Diagram of the paper's Fig. 9, its
-   subsystems named as in DESIGN.md (``diagram.GetSubsystemByName("vision_force")``);
+   subsystems named as in docs/design.md (``diagram.GetSubsystemByName("vision_force")``);
 3. Drake's ``Simulator`` advances it; ``Meshcat`` records it;
 4. the logged signals, the metrics and the figures (Figs. 8 and 10-12) go to a folder.
 
@@ -21,11 +21,11 @@ from pathlib import Path
 from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
 
-from hapticnav.builder import build_diagram
-from hapticnav.plots import write_plots, write_teleoperation_plots
-from hapticnav.run import collect_logs, compute_metrics, write_logs
-from hapticnav.scenario import load_scenario
-from hapticnav.viz.forcefield_plot import map_of_run, write_forcefield_plot
+from hapticnav.config.scenario import load_scenario
+from hapticnav.diagram.builder import build_diagram
+from hapticnav.plots.forcefield import map_of_run, write_forcefield_plot
+from hapticnav.plots.run import write_plots, write_teleoperation_plots
+from hapticnav.simulation.run import collect_logs, compute_metrics, write_logs
 
 
 def main(argv=None) -> dict:

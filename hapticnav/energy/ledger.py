@@ -7,7 +7,8 @@ the paper's Fig. 9 — ``haptic_device``, ``master_controller``, ``channel``, ``
 and two composites, ``master_side`` (device + master controller) and ``supervised_slave``
 (virtual slave + supervisor, the element the supervisor makes passive).
 
-Conventions (DESIGN.md section 2): a flow is the cumulative energy *into* the block through one
+Conventions (``docs/design.md`` section 2): a flow is the cumulative energy *into* the block
+through one
 port, J (negative when the port gives energy out); dissipation flows are negative (energy turned
 into heat). Each block has a stored energy ``E(t)`` and a set of *supply* flows; it is passive
 over the run when, for every sample time t::
@@ -66,7 +67,7 @@ class LedgerParams:
 
     @classmethod
     def from_scenario(cls, scenario, rotor_positions_B=None, moment_ratios_m=None):
-        """From a :class:`hapticnav.scenario.Scenario` (duck-typed; no Drake needed)."""
+        """From a :class:`hapticnav.config.scenario.Scenario` (duck-typed; no Drake needed)."""
         llc = scenario.low_level_controller
         return cls(
             coupling_stiffness_N_per_m=float(llc.coupling_stiffness_N_per_m),
@@ -205,7 +206,7 @@ def build_ledgers(
         params: :class:`LedgerParams`.
         vehicle_energy: ``(kinetic, potential)`` of the vehicle (J, on the time grid of
             ``plant.vehicle_state``), from Drake's ``MultibodyPlant`` (see
-            :mod:`hapticnav.vehicle_energy`); None skips the vehicle.
+            :mod:`hapticnav.analysis.vehicle_energy`); None skips the vehicle.
     """
     L = _Logs(logs)
     t = L.t

@@ -22,8 +22,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
+from pydrake.common.yaml import yaml_dump, yaml_dump_typed, yaml_load_typed
 
-from hapticnav.errors import (
+from hapticnav.common.errors import (
     ConfigError,
     check_choice,
     check_finite,
@@ -32,6 +33,7 @@ from hapticnav.errors import (
     check_range,
     check_vector,
 )
+from hapticnav.config.resources import DEFAULT_SCENARIO, resolve_path
 from hapticnav.odometry.params import ImuParams, OdometryParams
 from hapticnav.perception.camera_model import CameraParams
 from hapticnav.perception.pipeline import PerceptionParams
@@ -42,25 +44,6 @@ from hapticnav.teleop.operator_model import OperatorParams
 from hapticnav.teleop.tank import PassivityParams
 from hapticnav.teleop.virtual_slave import VirtualSlaveParams
 from hapticnav.viz.params import ViewerParams
-
-#: The repository root: ``package://hapticnav/`` points here (models/, scenarios/).
-PACKAGE_ROOT = Path(__file__).resolve().parent.parent
-#: The default scenario, run by ``hapticnav simulate`` without arguments.
-DEFAULT_SCENARIO = PACKAGE_ROOT / "scenarios" / "default.yaml"
-
-
-def resolve_path(path: str, base_dir: Path | None = None) -> Path:
-    """Resolves ``package://hapticnav/<rel>`` or a path relative to ``base_dir``."""
-    prefix = "package://hapticnav/"
-    if path.startswith(prefix):
-        return PACKAGE_ROOT / path[len(prefix) :]
-    if path.startswith("package://"):
-        raise ConfigError(f"path {path!r}: unknown package; allowed: package://hapticnav/...")
-    p = Path(path).expanduser()
-    if not p.is_absolute() and base_dir is not None:
-        p = base_dir / p
-    return p
-
 
 # --------------------------------------------------------------------------------------------
 # The world: room, obstacles, target.
@@ -167,7 +150,7 @@ class PlantParams:
 class LowLevelControllerParams:
     """Position loop -> attitude + collective thrust -> rotor thrusts (as the AscTec autopilot)."""
 
-    # Update rate in Hz (DESIGN.md: 500 Hz).
+    # Update rate in Hz (default 500 Hz).
     rate_hz: float = 500.0
     # Position-loop natural frequency in rad/s (per axis).
     position_natural_frequency_rad_per_s: float = 2.5
@@ -186,7 +169,8 @@ class LowLevelControllerParams:
 
 
 # --------------------------------------------------------------------------------------------
-# The scripted reference (a placeholder for the teleoperation loop).
+# The scripted reference (reference_source: scripted): flights with no operator, the controller
+# benchmark loop and the Fig. 2 spiral of the visual odometry.
 
 
 @dataclass
@@ -211,7 +195,8 @@ class ScriptedReferenceParams:
     transit_s: float = 3.0
     # The path: "loop" (take-off, the elliptic loop, landing) or "spiral" (take-off straight
     # up, the closed spiral of the paper's Fig. 2 from the hover point back to it, hover;
-    # hapticnav.trajectory.ScriptedSpiral). The spiral uses wait_s, takeoff_s, altitude_m and
+    # hapticnav.control.trajectory.ScriptedSpiral). The spiral uses wait_s, takeoff_s,
+    # altitude_m and
     # the spiral_* fields.
     path: str = "loop"
     # Length of the closed path from the start pose back to it, m (paper, Fig. 2: 11.3 m):
@@ -340,6 +325,14 @@ class Scenario:
         self.perception.validate("perception")
         self.imu.validate("imu")
         self.odometry.validate("odometry")
+        vo_latency = self.odometry.visual_odometry.latency_s
+        render_delay = self.camera.render_delay_s
+        if self.odometry.pose_source == "visual_odometry" and vo_latency <= render_delay:
+            raise ConfigError(
+                f"odometry.visual_odometry.latency_s: got {vo_latency!r}; allowed: a value > "
+                f"camera.render_delay_s ({render_delay!r} s: the image of a capture is not "
+                "there before)"
+            )
 
         room = self.room
         check_vector("room.size_m", room.size_m, 3)
@@ -596,8 +589,6 @@ def parse_overrides(overrides: list[str]) -> list[tuple[str, object]]:
 
 
 def _defaults_as_data() -> dict:
-    from pydrake.common.yaml import yaml_dump_typed
-
     return yaml.safe_load(yaml_dump_typed(Scenario()))
 
 
@@ -617,8 +608,6 @@ def load_scenario(
     Raises:
         ConfigError: on an unknown field, a wrong type or a bad value (message names it).
     """
-    from pydrake.common.yaml import yaml_dump, yaml_load_typed
-
     base_dir = Path.cwd()
     if data is None:
         path = Path(filename) if filename is not None else DEFAULT_SCENARIO
@@ -663,6 +652,4 @@ def _deep_merge(base: dict, update: dict) -> None:
 
 def dump_scenario(scenario: Scenario) -> str:
     """The resolved scenario as YAML (Drake's ``yaml_dump_typed``)."""
-    from pydrake.common.yaml import yaml_dump_typed
-
     return yaml_dump_typed(scenario)

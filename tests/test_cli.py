@@ -111,7 +111,7 @@ def test_the_nan_monitor_fails_on_a_non_finite_vehicle_state(make_scenario):
     from hapticnav.diagram.builder import build_diagram
 
     built = build_diagram(make_scenario("duration_s=1"))
-    monitor = run_module._nan_monitor(built)
+    monitor = run_module.nan_monitor(built)
     context = built.diagram.CreateDefaultContext()
     assert monitor(context).severity() == EventStatus.Severity.kDidNothing
     plant = built.quadrotor.plant

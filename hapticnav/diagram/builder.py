@@ -52,7 +52,12 @@ class BuiltDiagram:
 
 
 def build_diagram(
-    scenario: Scenario, *, meshcat=None, controller_factory=None, master_device_factory=None
+    scenario: Scenario,
+    *,
+    meshcat=None,
+    controller_factory=None,
+    master_device_factory=None,
+    extend=None,
 ) -> BuiltDiagram:
     """Builds the Diagram of ``scenario`` (validated), optionally visualised in ``meshcat``.
 
@@ -64,6 +69,16 @@ def build_diagram(
     outputs ``rotor_thrusts`` (4, N) and ``F_c`` (3, N, the coupling force on the virtual
     slave). It is named ``low_level_controller`` and wired in its place
     (``examples/swap_controller.py``).
+
+    ``master_device_factory`` (optional, teleoperation only) replaces the scripted
+    ``operator`` and the simulated ``haptic_device`` by one system (e.g. a person at a real
+    device or in the browser, :mod:`hapticnav.live`): a callable ``(scenario) -> System`` with
+    the input ``f_f`` (3, N) and the outputs ``p_m``, ``v_m`` (3 each), ``clutch_engaged`` and
+    ``haptic_on`` (1 each).
+
+    ``extend`` (optional): a callable ``(builder, signals)`` called once every block is added
+    and wired, before the loggers: it may add and wire more systems (found by name) and append
+    :class:`~hapticnav.diagram.signals.Signal` s to log.
     """
     builder = DiagramBuilder()
     quad = AddQuadrotorPlant(builder, scenario)
@@ -106,6 +121,9 @@ def build_diagram(
         # Drake's MeshcatVisualizer (room, vehicle) + our scene (map, ghost, forces, frustum,
         # target estimate, trajectories), wired from the subsystems' names.
         AddMeshcatScene(builder, meshcat, scenario=scenario, vehicle_state=vehicle_state)
+
+    if extend is not None:
+        extend(builder, signals)
 
     signals += [
         Signal(

@@ -10,7 +10,7 @@ import time
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
-from hapticnav.errors import ConfigError
+from hapticnav.common.errors import ConfigError
 from hapticnav.live.protocol import (
     LINK_STATUS_LABELS,
     PACKET_SIZE,

@@ -11,7 +11,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from hapticnav.errors import ConfigError, check_positive, check_range
+from hapticnav.common.errors import ConfigError, check_positive, check_range
 
 #: Keyboard map of the handle axes: axis -> (decrement key, increment key), JavaScript codes.
 #: x forward (W) / back (S), y left (A) / right (D), z up (R) / down (F).

@@ -173,7 +173,7 @@ class LinkParams:
 
     def validate(self, prefix: str = "link") -> None:
         """Raises ``ConfigError`` naming ``prefix.<field>`` for the first bad field."""
-        from hapticnav.errors import check_nonnegative, check_positive
+        from hapticnav.common.errors import check_nonnegative, check_positive
 
         check_positive(f"{prefix}.workspace_radius_m", self.workspace_radius_m)
         check_nonnegative(f"{prefix}.workspace_tolerance_m", self.workspace_tolerance_m)

@@ -93,6 +93,11 @@ def write_teleoperation_plots(out_dir: Path, logs: dict[str, np.ndarray]) -> lis
     t_state = logs["plant.vehicle_state.time"]
     state = logs["plant.vehicle_state"]
     t_v = logs["virtual_slave.x_v.time"]
+    # The haptic state of the scripted operator, or of the block standing for it (a live
+    # session's master device).
+    haptic = "operator.haptic_on" if "operator.haptic_on" in logs else None
+    if haptic is None:
+        haptic = next((k for k in logs if k.endswith(".haptic_on")), None)
     for axis, name in enumerate("xyz"):
         fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
         axes[0].plot(
@@ -105,12 +110,8 @@ def write_teleoperation_plots(out_dir: Path, logs: dict[str, np.ndarray]) -> lis
         axes[1].plot(t_state, state[:, 10 + axis], color="tab:blue")
         axes[1].set_ylabel(f"v_{name} [m/s]")
         ax = axes[2]
-        ax.plot(
-            logs["operator.haptic_on.time"],
-            logs["operator.haptic_on"][:, 0],
-            color="red",
-            label="haptic on",
-        )
+        if haptic is not None:
+            ax.plot(logs[haptic + ".time"], logs[haptic][:, 0], color="red", label="haptic on")
         ax.plot(
             logs["vision_force.F_attractive.time"],
             logs["vision_force.F_attractive"][:, axis],

@@ -149,7 +149,8 @@ class _Progress:
             sys.stderr.write("\n")
 
 
-def _nan_monitor(built: BuiltDiagram):
+def nan_monitor(built: BuiltDiagram):
+    """A ``Simulator`` monitor that fails the run when the vehicle's state is not finite."""
     plant = built.quadrotor.plant
     diagram = built.diagram
 
@@ -193,7 +194,7 @@ def run(
     viewer = RunViewer(scenario.viewer, meshcat=meshcat)
     built = build_diagram(scenario, meshcat=viewer.meshcat)
     simulator = Simulator(built.diagram)
-    simulator.set_monitor(_nan_monitor(built))
+    simulator.set_monitor(nan_monitor(built))
     simulator.set_target_realtime_rate(realtime_rate)
     viewer.start()
     simulator.Initialize()
@@ -215,17 +216,45 @@ def run(
         bar.close()
     wall = time.perf_counter() - start
     reached = context.get_time()
+    result = write_run_folder(
+        out, built, context, wall_time_s=wall, error=error, viewer=viewer, snapshot=snapshot
+    )
+    if error is not None:
+        raise RunFailed(f"simulation stopped at t = {reached:.3f} s: {error}; logs in {out}")
+    return result
 
+
+def write_run_folder(
+    out: Path,
+    built: BuiltDiagram,
+    context,
+    *,
+    wall_time_s: float,
+    error: str | None = None,
+    viewer: RunViewer | None = None,
+    snapshot: MapSnapshot | None = None,
+    extra: dict | None = None,
+) -> RunResult:
+    """Writes the run folder of a simulation that reached ``context`` (logs, metrics, TUM
+    trajectories, maps, recording, plots; ``scenario.yaml`` is written before simulating).
+
+    ``error``: why it stopped early (``status: failed``), None when it completed; ``extra``:
+    more figures for ``metrics.json`` (e.g. a live session's real-time lag).
+    """
+    scenario = built.scenario
+    snapshot = snapshot if snapshot is not None else MapSnapshot(built)
+    reached = context.get_time()
     logs = collect_logs(built, context)
     write_logs(out, built, logs)
-    metrics = compute_metrics(logs, duration_s=reached, wall_time_s=wall, scenario=scenario)
+    metrics = compute_metrics(logs, duration_s=reached, wall_time_s=wall_time_s, scenario=scenario)
     # Odometry: TUM trajectories (truth, estimate), ATE and final error, VO (re)initialisations.
     write_tum_trajectories(out, logs)
     metrics.update(odometry_metrics(logs))
     metrics.update(snapshot.metrics(logs, context))
     snapshot.write_maps(out, context)  # map.npz: the final and the inspection-end maps
-    if viewer.save(out) is not None:
+    if viewer is not None and viewer.save(out) is not None:
         metrics["meshcat_html_write_s"] = viewer.seconds
+    metrics.update(extra or {})
     metrics["status"] = "completed" if error is None else "failed"
     if error is not None:
         metrics["stopped_at_s"] = reached
@@ -237,6 +266,4 @@ def run(
         write_odometry_plot(out, logs)  # Fig. 2 style: path, x/y/z vs time, error
         snapshot.write_plot(out, context)
         write_forcefield_plot(out, logs, scenario, map_of_run(built, context))  # Fig. 8
-    if error is not None:
-        raise RunFailed(f"simulation stopped at t = {reached:.3f} s: {error}; logs in {out}")
     return RunResult(out_dir=out, metrics=metrics, logs=logs)

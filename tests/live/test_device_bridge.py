@@ -10,7 +10,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from hapticnav.errors import ConfigError
+from hapticnav.common.errors import ConfigError
 from hapticnav.live import protocol as P
 from hapticnav.live.device_bridge import DeviceBridge
 

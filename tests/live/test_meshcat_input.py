@@ -12,7 +12,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from hapticnav.errors import ConfigError
+from hapticnav.common.errors import ConfigError
 from hapticnav.live import hand_input as H
 from hapticnav.live import meshcat_operator as MO
 from hapticnav.live import meshcat_panel as MP

@@ -6,7 +6,7 @@ import struct
 import numpy as np
 import pytest
 
-from hapticnav.errors import ConfigError
+from hapticnav.common.errors import ConfigError
 from hapticnav.live import protocol as P
 
 R = 0.08

@@ -1,0 +1,92 @@
+"""``hapticnav teleop [SCENARIO] [--input keyboard|gamepad|udp:PORT] [--bind ADDR]
+[--duration S] [--out DIR] [--set FIELD=VALUE ...]``: fly the scenario yourself, in real time."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from hapticnav.cli._common import add_scenario_argument, add_set_argument, default_out, load
+from hapticnav.live.hand_input import AXIS_KEYS, CENTRE_KEY, HAND_KEY
+from hapticnav.live.session import INPUT_HELP, parse_input, run_live
+from hapticnav.simulation.run import RunFailed
+from hapticnav.viz.recording import new_meshcat
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "teleop",
+        help="fly a scenario yourself in real time (browser keys, gamepad or a haptic device)",
+    )
+    add_scenario_argument(p)
+    p.add_argument(
+        "--input", default="keyboard", metavar="keyboard|gamepad|udp:PORT", help=INPUT_HELP
+    )
+    p.add_argument(
+        "--bind",
+        default="127.0.0.1",
+        metavar="ADDR",
+        help="address the device bridge listens on (default 127.0.0.1; 0.0.0.0: all)",
+    )
+    p.add_argument("--duration", type=float, help="stop after S s (default: run until Ctrl-C)")
+    p.add_argument("--out", help="run folder (default: runs/teleop-<scenario>-<date-time>)")
+    add_set_argument(p, "override any scenario field, e.g. --set map_source=ground_truth")
+
+
+def _keys_help(kind: str) -> str:
+    if kind == "keyboard":
+        keys = ", ".join(f"{axis} {inc[-1]}/{dec[-1]}" for axis, (dec, inc) in AXIS_KEYS.items())
+        return (
+            f"keys (click the page first): {keys}; {HAND_KEY} hand on/off (dead-man); "
+            f"{CENTRE_KEY[-1]} centre"
+        )
+    if kind == "gamepad":
+        return (
+            "gamepad: left stick x/y, right stick z; hold the right shoulder button (dead-man); "
+            "press a button on the page once so the browser sees the gamepad"
+        )
+    return ""
+
+
+def run_command(args) -> int:
+    live = parse_input(args.input)  # ConfigError: one line, exit code 2
+    scenario = load(args)
+    out = Path(args.out) if args.out else default_out(args, prefix="teleop-")
+    meshcat = new_meshcat()
+    print(f"meshcat: {meshcat.web_url()}", flush=True)
+    if live.kind != "udp":
+        print(_keys_help(live.kind), flush=True)
+
+    def on_ready(built) -> None:
+        if live.kind == "udp":
+            host, port = built.diagram.GetSubsystemByName("device_bridge").address
+            print(f"device bridge: listening on udp {host}:{port} (docs/device-bridge.md)")
+        until = f"for {args.duration:g} s" if args.duration else "until Ctrl-C"
+        print(f"running in real time {until}; run folder {out}", flush=True)
+
+    try:
+        result = run_live(
+            scenario,
+            out_dir=out,
+            live=live,
+            meshcat=meshcat,
+            bind=args.bind,
+            duration_s=args.duration,
+            on_ready=on_ready,
+        )
+    except RunFailed as e:
+        print(f"hapticnav: {e}", file=sys.stderr)
+        return 1
+    m = result.metrics
+    print(f"run folder: {result.out_dir}")
+    for key in (
+        "duration_s",
+        "real_time_factor",
+        "realtime_lag_max_s",
+        "watchdog_trips",
+        "min_clearance_m",
+        "collisions",
+    ):
+        if key in m:
+            print(f"  {key}: {m[key]:.4g}" if isinstance(m[key], float) else f"  {key}: {m[key]}")
+    return 0

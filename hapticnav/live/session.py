@@ -1,0 +1,297 @@
+"""A live session: the scenario's diagram with a person in the loop, paced to real time.
+
+:func:`run_live` builds the scenario's diagram with the live master in place of the scripted
+``operator`` and ``haptic_device`` (the diagram builder's ``master_device_factory``), adds the
+page's numbers (:class:`~hapticnav.live.meshcat_panel.LivePanel`), simulates at real time
+until the duration or Ctrl-C, and writes the same run folder as ``hapticnav simulate`` plus
+the session's own figures in ``metrics.json``:
+
+- ``realtime_lag_max_s``: how far the simulation fell behind the wall clock at worst, s;
+- ``realtime_warnings``, ``paced_real_time_factor`` (simulated s per wall s while paced);
+- ``input``: ``keyboard``, ``gamepad`` or ``udp:PORT``;
+- with a device: ``watchdog_trips`` and the link's counters as ``link_<counter>`` (see
+  :data:`~hapticnav.live.protocol.LINK_STATUS_LABELS`); the round trip itself is measured by
+  the device from the echoed sequence numbers (``docs/device-bridge.md``).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import EventStatus
+
+from hapticnav.analysis.perception import MapSnapshot
+from hapticnav.common.errors import ConfigError
+from hapticnav.config.scenario import Scenario, dump_scenario
+from hapticnav.diagram.builder import build_diagram
+from hapticnav.diagram.signals import XYZ, Signal
+from hapticnav.live.browser_master import MakeBrowserMaster
+from hapticnav.live.device_bridge import DeviceBridge
+from hapticnav.live.hand_input import HandInputParams
+from hapticnav.live.meshcat_panel import LivePanel
+from hapticnav.live.protocol import LINK_STATUS_LABELS, LinkParams
+from hapticnav.live.realtime import RealtimeMonitor, StopRequest
+from hapticnav.simulation.run import RunFailed, RunResult, nan_monitor, write_run_folder
+from hapticnav.viz.recording import RunViewer
+
+#: ``--input`` values.
+INPUT_HELP = "keyboard, gamepad or udp:PORT (PORT an integer 0..65535; 0: any free port)"
+
+
+@dataclass
+class LiveInput:
+    """Who holds the master: ``kind`` ``keyboard``/``gamepad`` (the Meshcat page) or ``udp``
+    (a device client on ``port``)."""
+
+    kind: str = "keyboard"
+    port: int | None = None
+
+    def __str__(self) -> str:
+        return f"udp:{self.port}" if self.kind == "udp" else self.kind
+
+
+def parse_input(text: str) -> LiveInput:
+    """``--input`` as a :class:`LiveInput`; ``ConfigError`` (one line) when it is not one of
+    ``keyboard``, ``gamepad``, ``udp:PORT``."""
+    if text in ("keyboard", "gamepad"):
+        return LiveInput(kind=text)
+    match = re.fullmatch(r"udp:(\d{1,5})", text or "")
+    if match and int(match.group(1)) <= 65535:
+        return LiveInput(kind="udp", port=int(match.group(1)))
+    raise ConfigError(f"--input: got {text!r}; allowed: {INPUT_HELP}")
+
+
+def master_device_factory(live: LiveInput, *, meshcat, bind: str = "127.0.0.1"):
+    """The builder's ``master_device_factory`` for ``live``: a ``(scenario) -> System``
+    returning the ``device_bridge`` (udp) or the ``browser_master`` (keyboard, gamepad)."""
+
+    def make(scenario: Scenario):
+        device = scenario.haptic_device
+        if live.kind == "udp":
+            params = LinkParams(
+                workspace_radius_m=device.workspace_radius_m, max_force_N=device.max_force_N
+            )
+            return DeviceBridge(
+                rate_hz=scenario.master.rate_hz, port=live.port, bind=bind, params=params
+            )
+        if meshcat is None:
+            raise ConfigError(f"--input {live.kind}: needs the Meshcat page (no meshcat given)")
+        hand = HandInputParams(input=live.kind, range_m=device.workspace_radius_m)
+        return MakeBrowserMaster(
+            meshcat=meshcat, operator=scenario.operator, device=device, hand=hand
+        )
+
+    return make
+
+
+def _port(builder, system_name: str, port_name: str):
+    if not builder.HasSubsystemNamed(system_name):
+        return None
+    system = builder.GetSubsystemByName(system_name)
+    return system.GetOutputPort(port_name) if system.HasOutputPort(port_name) else None
+
+
+def _extend(meshcat, scenario: Scenario):
+    """The builder's ``extend`` hook: the page's panel and the live blocks' signals."""
+
+    def extend(builder, signals) -> None:
+        if meshcat is not None:
+            panel = builder.AddSystem(
+                LivePanel(
+                    meshcat=meshcat,
+                    max_force_N=scenario.master.max_force_N,
+                    max_tank_energy_J=max(
+                        scenario.passivity.initial_energy_J, scenario.passivity.min_energy_J
+                    )
+                    * 4.0,
+                )
+            )
+            for input_name, (system, port) in {
+                "f_f": ("master_controller", "f_f"),
+                "tank_energy": ("passivity_supervisor", "tank_energy"),
+                "period": ("browser_master", "period"),
+                "link_status": ("device_bridge", "link_status"),
+            }.items():
+                source = _port(builder, system, port)
+                if source is not None:
+                    builder.Connect(source, panel.GetInputPort(input_name))
+        for system, port, labels, unit in (
+            ("device_bridge", "link_status", LINK_STATUS_LABELS, "count, 0/1, s (see labels)"),
+            ("device_bridge", "v_m", XYZ, "m/s"),
+            ("browser_master", "p_des", XYZ, "m"),
+            ("browser_master", "period", ["period"], "1"),
+        ):
+            source = _port(builder, system, port)
+            if source is not None:
+                signals.append(Signal(f"{system}.{port}", source, list(labels), unit))
+        # The browser's simulated hand and device, logged under their own (inner) names as
+        # in a scripted run, so the energy ledger checks the device's balance.
+        for inner, port, labels, unit in (
+            ("operator", "f_h", XYZ, "N"),
+            ("haptic_device", "kinetic_energy", ["E"], "J"),
+            ("haptic_device", "port_powers", ["operator", "feedback"], "W"),
+            ("haptic_device", "dissipated_power", ["P"], "W"),
+        ):
+            source = _port(builder, "browser_master", port)
+            if source is not None:
+                signals.append(Signal(f"{inner}.{port}", source, list(labels), unit))
+
+    return extend
+
+
+def run_live(
+    scenario: Scenario,
+    *,
+    out_dir: str | Path,
+    live: LiveInput,
+    meshcat=None,
+    bind: str = "127.0.0.1",
+    duration_s: float | None = None,
+    chunk_s: float = 0.05,
+    status_period_s: float = 2.0,
+    warn_lag_s: float = 0.1,
+    out=sys.stdout,
+    on_ready=None,
+) -> RunResult:
+    """Runs ``scenario`` live until ``duration_s`` (None: until Ctrl-C or SIGTERM) and writes
+    ``out_dir``. ``meshcat`` serves the page (required for keyboard and gamepad input).
+    ``on_ready(built)`` (optional) is called once the diagram is built and initialised (e.g.
+    to print the bridge's port). Console lines go to ``out``; the lag warnings to stderr.
+
+    Raises:
+        ConfigError: a bad input or bind (e.g. the port is in use), before simulating.
+        RunFailed: the simulation stopped on an error; ``out_dir`` holds what was logged.
+    """
+    if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
+        raise ConfigError(f"--duration: got {duration_s!r}; allowed: a number > 0")
+    viewer = RunViewer(scenario.viewer, meshcat=meshcat)
+    built = build_diagram(
+        scenario,
+        meshcat=viewer.meshcat,
+        master_device_factory=master_device_factory(live, meshcat=meshcat, bind=bind),
+        extend=_extend(meshcat, scenario),
+    )
+    output = Path(out_dir)
+    output.mkdir(parents=True, exist_ok=True)
+    (output / "scenario.yaml").write_text(dump_scenario(scenario))
+    diagram = built.diagram
+    bridge = (
+        diagram.GetSubsystemByName("device_bridge")
+        if diagram.HasSubsystemNamed("device_bridge")
+        else None
+    )
+    simulator = Simulator(diagram)
+    context = simulator.get_context()
+    hint = (
+        "the camera's render is the largest cost: try scenarios/live.yaml (the oracle map) "
+        "or a smaller camera"
+        if scenario.map_source == "perception"
+        else "the machine is busy or slow for this scenario: close other programs"
+    )
+    realtime = RealtimeMonitor(warn_lag_s=warn_lag_s, hint=hint)
+    check_state = nan_monitor(built)
+    error = None
+    stop = StopRequest()
+
+    def monitor(root_context):
+        status = check_state(root_context)
+        if status.severity() == EventStatus.Severity.kFailed:
+            return status
+        realtime.update(root_context.get_time())
+        if stop.requested:
+            return EventStatus.ReachedTermination(diagram, f"stopped by {stop.signal_name}")
+        return EventStatus.DidNothing()
+
+    simulator.set_monitor(monitor)
+    simulator.set_target_realtime_rate(1.0)
+    try:
+        with stop:
+            viewer.start()
+            simulator.Initialize()
+            if on_ready is not None:
+                on_ready(built)
+            simulator.ResetStatistics()  # the pacing starts now, not at construction
+            realtime.start(context.get_time())
+            start = time.perf_counter()
+            next_status = start + status_period_s
+            end = duration_s if duration_s is not None else math.inf
+            t = context.get_time()
+            snapshot = MapSnapshot(built)  # perception: the map at the end of the inspection
+            try:
+                while t < end - 1e-12 and not stop.requested:
+                    simulator.AdvanceTo(snapshot.clip(t, min(t + chunk_s, end)))
+                    t = context.get_time()
+                    snapshot.take(context)
+                    if time.perf_counter() >= next_status:
+                        next_status += status_period_s
+                        out.write(_status_line(diagram, context, realtime, bridge) + "\n")
+                        out.flush()
+            except Exception as e:  # noqa: BLE001 - any failure is reported with where it stopped
+                error = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+            wall = time.perf_counter() - start
+    finally:
+        if bridge is not None:
+            bridge.close()  # the run-ended datagram to the device
+    extra = {"input": str(live), **realtime.metrics()}
+    if stop.requested:
+        extra["stopped_by"] = stop.signal_name
+    if bridge is not None:
+        status = bridge.link.status
+        for i, name in enumerate(LINK_STATUS_LABELS):
+            extra[f"link_{name}"] = float(status[i])
+        extra["watchdog_trips"] = int(bridge.link.count("watchdog_trips"))
+    result = write_run_folder(
+        output,
+        built,
+        context,
+        wall_time_s=wall,
+        error=error,
+        viewer=viewer,
+        snapshot=snapshot,
+        extra=extra,
+    )
+    metrics = result.metrics
+    out.write(
+        f"real-time factor {metrics['real_time_factor']:.3f} over {metrics['duration_s']:.2f} s "
+        f"(largest lag behind real time {metrics['realtime_lag_max_s']:.3f} s)\n"
+    )
+    out.flush()
+    if error is not None:
+        reached = context.get_time()
+        raise RunFailed(f"simulation stopped at t = {reached:.3f} s: {error}; logs in {output}")
+    return result
+
+
+def _status_line(diagram, context, realtime: RealtimeMonitor, bridge) -> str:
+    """One console line: time, real-time factor and lag, feedback, tank, link."""
+    parts = [
+        f"t {context.get_time():7.2f} s",
+        f"real-time factor {realtime.recent_factor():.2f} (lag {realtime.lag_s:.3f} s)",
+    ]
+    for name, port, label, unit in (
+        ("master_controller", "f_f", "|f_f|", "N"),
+        ("passivity_supervisor", "tank_energy", "tank", "J"),
+    ):
+        if diagram.HasSubsystemNamed(name):
+            system = diagram.GetSubsystemByName(name)
+            value = system.GetOutputPort(port).Eval(system.GetMyContextFromRoot(context))
+            parts.append(f"{label} {float(np.linalg.norm(value)):.2f} {unit}")
+    if bridge is not None:
+        link = bridge.link
+        state = "live" if link.connected else ("WATCHDOG" if link.tripped else "waiting")
+        dropped = sum(
+            link.count(k)
+            for k in LINK_STATUS_LABELS[1:7]  # size, magic, non-finite, workspace, stale, foreign
+        )
+        parts.append(
+            f"device {state}: {link.count('packets_ok')} ok, {dropped} dropped, "
+            f"{link.count('watchdog_trips')} watchdog trips"
+        )
+    return "  ".join(parts)

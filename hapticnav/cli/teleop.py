@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from hapticnav.cli._common import add_scenario_argument, add_set_argument, default_out, load
+from hapticnav.live.device_bridge import open_udp_socket
 from hapticnav.live.hand_input import AXIS_KEYS, CENTRE_KEY, HAND_KEY
 from hapticnav.live.session import INPUT_HELP, parse_input, run_live
 from hapticnav.simulation.run import RunFailed
@@ -51,6 +52,8 @@ def _keys_help(kind: str) -> str:
 def run_command(args) -> int:
     live = parse_input(args.input)  # ConfigError: one line, exit code 2
     scenario = load(args)
+    # A busy port or a bad address is refused before anything else starts.
+    udp_socket = open_udp_socket(args.bind, live.port) if live.kind == "udp" else None
     out = Path(args.out) if args.out else default_out(args, prefix="teleop-")
     meshcat = new_meshcat()
     print(f"meshcat: {meshcat.web_url()}", flush=True)
@@ -73,6 +76,7 @@ def run_command(args) -> int:
             bind=args.bind,
             duration_s=args.duration,
             on_ready=on_ready,
+            udp_socket=udp_socket,
         )
     except RunFailed as e:
         print(f"hapticnav: {e}", file=sys.stderr)

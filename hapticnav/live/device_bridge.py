@@ -102,6 +102,9 @@ class DeviceBridge(LeafSystem):
         params: workspace, force limit, watchdog, velocity filter
             (:class:`~hapticnav.live.protocol.LinkParams`).
         clock: wall clock in s (default ``time.monotonic``).
+        udp_socket: an already bound socket (:func:`open_udp_socket`) to use instead of
+            binding ``bind:port`` here (so a command can refuse a busy port before anything
+            else starts); the bridge owns it from then on.
     """
 
     def __init__(
@@ -112,6 +115,7 @@ class DeviceBridge(LeafSystem):
         bind: str = "127.0.0.1",
         params: LinkParams | None = None,
         clock=time.monotonic,
+        udp_socket: socket.socket | None = None,
     ):
         super().__init__()
         self.set_name("device_bridge")
@@ -119,7 +123,10 @@ class DeviceBridge(LeafSystem):
             raise ConfigError(f"device bridge rate_hz: got {rate_hz!r}; allowed: a number > 0")
         self._link = DeviceLink(params)
         self._clock = clock
-        self._socket = open_udp_socket(bind, port)
+        if udp_socket is None:
+            udp_socket = open_udp_socket(bind, port)
+        udp_socket.setblocking(False)
+        self._socket = udp_socket
         self._buffer = bytearray(PACKET_SIZE + 1)  # one more: a too long datagram is seen
         self._view = memoryview(self._buffer)
         self._f_f = self.DeclareVectorInputPort("f_f", 3)

@@ -37,8 +37,8 @@ class RealtimeMonitor:
     monitor, every step).
 
     Args:
-        warn_lag_s: warn when the lag first exceeds this, then each time it has grown by as
-            much again (at most one line every ``min_warning_interval_s``).
+        warn_lag_s: warn when the lag first exceeds this, then each time it has doubled (at
+            most one line every ``min_warning_interval_s``).
         window_s: the warning's recent real-time factor is over this much wall time.
         warn: where the warnings go (default: one line on stderr).
         clock: the wall clock in s (default ``time.monotonic``).
@@ -104,7 +104,7 @@ class RealtimeMonitor:
         if lag >= self._next_warn_lag and wall - self._last_warning_wall >= self._interval:
             self.warnings += 1
             self._last_warning_wall = wall
-            self._next_warn_lag = lag + self._warn_lag
+            self._next_warn_lag = max(lag + self._warn_lag, 2.0 * lag)
             self._warn(
                 f"hapticnav teleop: warning: {lag:.2f} s behind real time at t = {t:.2f} s "
                 f"(real-time factor {self.recent_factor():.2f} over the last "

@@ -68,9 +68,10 @@ def parse_input(text: str) -> LiveInput:
     raise ConfigError(f"--input: got {text!r}; allowed: {INPUT_HELP}")
 
 
-def master_device_factory(live: LiveInput, *, meshcat, bind: str = "127.0.0.1"):
+def master_device_factory(live: LiveInput, *, meshcat, bind: str = "127.0.0.1", udp_socket=None):
     """The builder's ``master_device_factory`` for ``live``: a ``(scenario) -> System``
-    returning the ``device_bridge`` (udp) or the ``browser_master`` (keyboard, gamepad)."""
+    returning the ``device_bridge`` (udp; on ``udp_socket`` if given, else bound to
+    ``bind:live.port``) or the ``browser_master`` (keyboard, gamepad)."""
 
     def make(scenario: Scenario):
         device = scenario.haptic_device
@@ -79,7 +80,11 @@ def master_device_factory(live: LiveInput, *, meshcat, bind: str = "127.0.0.1"):
                 workspace_radius_m=device.workspace_radius_m, max_force_N=device.max_force_N
             )
             return DeviceBridge(
-                rate_hz=scenario.master.rate_hz, port=live.port, bind=bind, params=params
+                rate_hz=scenario.master.rate_hz,
+                port=live.port,
+                bind=bind,
+                params=params,
+                udp_socket=udp_socket,
             )
         if meshcat is None:
             raise ConfigError(f"--input {live.kind}: needs the Meshcat page (no meshcat given)")
@@ -159,11 +164,13 @@ def run_live(
     warn_lag_s: float = 0.1,
     out=sys.stdout,
     on_ready=None,
+    udp_socket=None,
 ) -> RunResult:
     """Runs ``scenario`` live until ``duration_s`` (None: until Ctrl-C or SIGTERM) and writes
     ``out_dir``. ``meshcat`` serves the page (required for keyboard and gamepad input).
     ``on_ready(built)`` (optional) is called once the diagram is built and initialised (e.g.
     to print the bridge's port). Console lines go to ``out``; the lag warnings to stderr.
+    ``udp_socket``: the bound socket of a ``udp`` input (default: bound here).
 
     Raises:
         ConfigError: a bad input or bind (e.g. the port is in use), before simulating.
@@ -175,7 +182,9 @@ def run_live(
     built = build_diagram(
         scenario,
         meshcat=viewer.meshcat,
-        master_device_factory=master_device_factory(live, meshcat=meshcat, bind=bind),
+        master_device_factory=master_device_factory(
+            live, meshcat=meshcat, bind=bind, udp_socket=udp_socket
+        ),
         extend=_extend(meshcat, scenario),
     )
     output = Path(out_dir)

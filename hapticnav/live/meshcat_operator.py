@@ -20,7 +20,7 @@ from hapticnav.teleop.operator_model import OperatorModel, OperatorParams
 
 #: Labels of the Meshcat controls (the page's control panel).
 SLIDER_NAMES = {
-    axis: f"handle {axis} [m] ({keys[0][-1]}/{keys[1][-1]})" for axis, keys in AXIS_KEYS.items()
+    axis: f"{axis} [m] ({keys[1][-1]}+ {keys[0][-1]}-)" for axis, keys in AXIS_KEYS.items()
 }
 HAND_BUTTON = "hand on/off (Space)"
 CENTRE_BUTTON = "centre (C)"
@@ -46,7 +46,7 @@ class MeshcatOperator(LeafSystem):
 
     Controls (``params.input``):
 
-    - ``keyboard``: sliders ``handle x/y/z`` in ``[-range_m, range_m]``, each key press one
+    - ``keyboard``: sliders ``x/y/z [m]`` (the handle target) in ``[-range_m, range_m]``, each key press one
       ``step_m``: W/S x forward/back, A/D y left/right, R/F z up/down; the button ``hand on/off``
       (Space) toggles the dead-man; ``centre`` (C) puts the sliders back to 0.
     - ``gamepad`` (``Meshcat.GetGamepad()``, standard mapping): left stick up/left = +x/+y,

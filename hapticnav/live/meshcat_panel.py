@@ -13,10 +13,10 @@ from hapticnav.live.protocol import LINK_STATUS_LABELS
 _AGE = LINK_STATUS_LABELS.index("age_s")
 
 #: Labels of the read-only displays (Meshcat sliders set by the simulation).
-FORCE_DISPLAY = "feedback |f_f| [N] (display)"
-TANK_DISPLAY = "tank energy [J] (display)"
-PERIOD_DISPLAY = "period: odd hand on, even off (display)"
-LINK_DISPLAY = "device packet age [s] (display)"
+FORCE_DISPLAY = "|f_f| [N]"
+TANK_DISPLAY = "tank [J]"
+PERIOD_DISPLAY = "period (odd: on)"
+LINK_DISPLAY = "device age [s]"
 
 
 class LivePanel(LeafSystem):

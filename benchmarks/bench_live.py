@@ -1,0 +1,105 @@
+"""How much real time a live session has to spare: the live diagram simulated unpaced.
+
+``hapticnav teleop`` paces the simulation to real time; whether it can keep up is the
+unpaced real-time factor of the same diagram (above 1: it keeps up, with that much margin).
+Configurations, each simulated ``--duration`` s unpaced, side by side in one run:
+
+1. ``simulate`` on ``scenarios/live.yaml`` (the scripted operator and device; no Meshcat);
+2. the live diagram with the device bridge (no client: hands off), no Meshcat;
+3. the same with the Meshcat page drawn live and recorded (what ``teleop`` serves);
+4. the browser master (keyboard input: MeshcatOperator + simulated device) with Meshcat;
+5. (``--camera``) configuration 3 with the camera's map at 376 x 240 instead of the oracle.
+
+Usage: ``python benchmarks/bench_live.py [--duration 5] [--runs 3] [--camera]``. Prints the
+median wall time per simulated second and the real-time factor, with the machine's load.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+
+from pydrake.systems.analysis import Simulator
+
+from hapticnav.config.resources import scenario_file
+from hapticnav.config.scenario import load_scenario
+from hapticnav.diagram.builder import build_diagram
+from hapticnav.live.session import LiveInput, _extend, master_device_factory
+from hapticnav.viz.recording import RunViewer, new_meshcat
+
+_MESHCAT = []
+
+
+def _meshcat():
+    if not _MESHCAT:
+        _MESHCAT.append(new_meshcat())
+    return _MESHCAT[0]
+
+
+def once(kind: str, duration: float, *, meshcat: bool, overrides=()) -> float:
+    scenario = load_scenario(scenario_file("live"), overrides=list(overrides))
+    m = _meshcat() if meshcat else None
+    viewer = RunViewer(scenario.viewer, meshcat=m) if meshcat else None
+    if kind == "scripted":
+        built = build_diagram(scenario, meshcat=m)
+    else:
+        live = LiveInput(kind="udp", port=0) if kind == "udp" else LiveInput(kind="keyboard")
+        built = build_diagram(
+            scenario,
+            meshcat=m,
+            master_device_factory=master_device_factory(live, meshcat=m),
+            extend=_extend(m, scenario),
+        )
+    simulator = Simulator(built.diagram)
+    if viewer is not None:
+        viewer.start()
+    simulator.Initialize()
+    start = time.perf_counter()
+    simulator.AdvanceTo(duration)
+    wall = time.perf_counter() - start
+    if viewer is not None:
+        m.StopRecording()
+        m.DeleteRecording()
+    if built.diagram.HasSubsystemNamed("device_bridge"):
+        built.diagram.GetSubsystemByName("device_bridge").close()
+    return wall
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--duration", type=float, default=5.0)
+    parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument("--camera", action="store_true")
+    args = parser.parse_args()
+    configs = {
+        "simulate (scripted, no Meshcat)": ("scripted", False, ()),
+        "teleop udp, no Meshcat": ("udp", False, ()),
+        "teleop udp, Meshcat live + recorded": ("udp", True, ()),
+        "teleop keyboard, Meshcat live + recorded": ("keyboard", True, ()),
+    }
+    if args.camera:
+        configs["teleop udp, Meshcat, camera 376x240"] = (
+            "udp",
+            True,
+            ("map_source=perception", "camera.width_px=376", "camera.height_px=240"),
+        )
+    walls = {name: [] for name in configs}
+    loads = []
+    for _ in range(args.runs):  # interleaved, so the load drifts alike for all
+        for name, (kind, meshcat, overrides) in configs.items():
+            walls[name].append(once(kind, args.duration, meshcat=meshcat, overrides=overrides))
+            loads.append(os.getloadavg()[0])
+    print(
+        f"load average {min(loads):.1f}-{max(loads):.1f} (1 min) on {os.cpu_count()} cores; "
+        f"{args.runs} runs of {args.duration:g} s each, unpaced"
+    )
+    print(f"{'configuration':44s} {'wall s per sim s':>17s} {'real-time factor':>17s}")
+    for name, w in walls.items():
+        median = statistics.median(w) / args.duration
+        print(f"{name:44s} {median:17.3f} {1.0 / median:17.2f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -46,9 +46,10 @@ class MeshcatOperator(LeafSystem):
 
     Controls (``params.input``):
 
-    - ``keyboard``: sliders ``x/y/z [m]`` (the handle target) in ``[-range_m, range_m]``, each key press one
-      ``step_m``: W/S x forward/back, A/D y left/right, R/F z up/down; the button ``hand on/off``
-      (Space) toggles the dead-man; ``centre`` (C) puts the sliders back to 0.
+    - ``keyboard``: sliders ``x/y/z [m]`` (the handle target) in ``[-range_m, range_m]``,
+      each key press one ``step_m``: W/S x forward/back, A/D y left/right, R/F z up/down; the
+      button ``hand on/off`` (Space) toggles the dead-man; ``centre`` (C) puts the sliders
+      back to 0.
     - ``gamepad`` (``Meshcat.GetGamepad()``, standard mapping): left stick up/left = +x/+y,
       right stick up = +z, full deflection = ``range_m``; the dead-man is held on the button
       ``gamepad_deadman_button``. The sliders mirror the sticks. No gamepad seen yet = hands off.

@@ -74,7 +74,8 @@ def build_diagram(
     ``operator`` and the simulated ``haptic_device`` by one system (e.g. a person at a real
     device or in the browser, :mod:`hapticnav.live`): a callable ``(scenario) -> System`` with
     the input ``f_f`` (3, N) and the outputs ``p_m``, ``v_m`` (3 each), ``clutch_engaged`` and
-    ``haptic_on`` (1 each).
+    ``haptic_on`` (1 each); with ``passivity.master_side`` also ``f_h`` (3, N, the hand's
+    force, which a real device does not measure).
 
     ``extend`` (optional): a callable ``(builder, signals)`` called once every block is added
     and wired, before the loggers: it may add and wire more systems (found by name) and append
@@ -251,12 +252,12 @@ def _add_teleoperation(
         operator = builder.AddSystem(Operator(params=scenario.operator))
         device = builder.AddSystem(HapticDevice(params=scenario.haptic_device))
     else:
-        if scenario.passivity.master_side:
-            raise ConfigError(
-                "passivity.master_side: got True; allowed: false with a live master device "
-                "(the master-side tank meters the simulated hand's force f_h)"
-            )
         operator = device = builder.AddSystem(master_device_factory(scenario))
+        if scenario.passivity.master_side and not device.HasOutputPort("f_h"):
+            raise ConfigError(
+                "passivity.master_side: got True; allowed: false with a master device that "
+                "does not output the hand's force f_h (the master-side tank meters it)"
+            )
         if not device.get_name() or device.get_name().startswith("_"):
             device.set_name("master_device")
     master = builder.AddSystem(MasterController(params=scenario.master))

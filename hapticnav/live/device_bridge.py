@@ -69,7 +69,6 @@ class DeviceBridge(LeafSystem):
         - clutch_engaged
         - clutch
         - haptic_on
-        - f_h
         - link_status
 
     At every tick (period ``1 / rate_hz``, the master's rate) it reads the datagrams waiting on
@@ -87,13 +86,13 @@ class DeviceBridge(LeafSystem):
       master commands no velocity and the vehicle holds, the field alone acts).
     - ``haptic_on`` (1): the feedback is displayed: the same as ``clutch`` (the force is
       rendered only while a hand holds the handle).
-    - ``f_h`` (3): zero (a real device does not measure the hand's force; the hand is outside
-      the simulation).
     - ``link_status`` (16): counters and timing, see
       :data:`~hapticnav.live.protocol.LINK_STATUS_LABELS` (counts, 0/1 flags, s).
 
     All outputs are state (updated at the tick), so ``f_f`` may depend on them with no
-    algebraic loop. The socket is I/O outside the Context: one bridge serves one simulation.
+    algebraic loop. There is no ``f_h``: a real device does not measure the hand's force (so
+    the master-side tank, which meters it, is not available with a device). The socket is I/O
+    outside the Context: one bridge serves one simulation.
 
     Args:
         rate_hz: tick rate, Hz (the master controller's).
@@ -133,14 +132,12 @@ class DeviceBridge(LeafSystem):
         self._p = self.DeclareDiscreteState(3)
         self._v = self.DeclareDiscreteState(3)
         self._hand = self.DeclareDiscreteState(1)
-        self._f_h = self.DeclareDiscreteState(3)
         self._status = self.DeclareDiscreteState(len(LINK_STATUS_LABELS))
         self.DeclareStateOutputPort("p_m", self._p)
         self.DeclareStateOutputPort("v_m", self._v)
         self.DeclareStateOutputPort("clutch_engaged", self._hand)
         self.DeclareStateOutputPort("clutch", self._hand)
         self.DeclareStateOutputPort("haptic_on", self._hand)
-        self.DeclareStateOutputPort("f_h", self._f_h)
         self.DeclareStateOutputPort("link_status", self._status)
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=1.0 / rate_hz, offset_sec=0.0, update=self._update

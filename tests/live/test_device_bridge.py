@@ -106,7 +106,6 @@ def test_a_client_drives_the_outputs_and_gets_the_force_back(rig_factory):
     np.testing.assert_allclose(rig.output("v_m"), velocity, rtol=1e-6)
     for port in ("clutch", "clutch_engaged", "haptic_on"):
         assert rig.output(port)[0] == 1.0
-    np.testing.assert_array_equal(rig.output("f_h"), 0.0)
     status = rig.status()
     assert status["packets_ok"] == 100 and status["replies_sent"] == 100
     assert status["connected"] == 1.0 and status["watchdog_trips"] == 0

@@ -6,7 +6,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from hapticnav.cli._common import add_scenario_argument, add_set_argument, default_out, load
+from hapticnav.cli._common import add_set_argument, default_out, load
+from hapticnav.config.resources import scenario_file
 from hapticnav.live.device_bridge import open_udp_socket
 from hapticnav.live.hand_input import AXIS_KEYS, CENTRE_KEY, HAND_KEY
 from hapticnav.live.session import INPUT_HELP, parse_input, run_live
@@ -19,7 +20,12 @@ def add_parser(sub) -> None:
         "teleop",
         help="fly a scenario yourself in real time (browser keys, gamepad or a haptic device)",
     )
-    add_scenario_argument(p)
+    p.add_argument(
+        "scenario",
+        nargs="?",
+        help="scenario YAML (default: the packaged scenarios/live.yaml: the paper's room with "
+        "the oracle map, no script)",
+    )
     p.add_argument(
         "--input", default="keyboard", metavar="keyboard|gamepad|udp:PORT", help=INPUT_HELP
     )
@@ -29,8 +35,12 @@ def add_parser(sub) -> None:
         metavar="ADDR",
         help="address the device bridge listens on (default 127.0.0.1; 0.0.0.0: all)",
     )
-    p.add_argument("--duration", type=float, help="stop after S s (default: run until Ctrl-C)")
-    p.add_argument("--out", help="run folder (default: runs/teleop-<scenario>-<date-time>)")
+    p.add_argument(
+        "--duration", type=float, metavar="S", help="stop after S s (default: until Ctrl-C)"
+    )
+    p.add_argument(
+        "--out", metavar="DIR", help="run folder (default: runs/teleop-<scenario>-<date-time>)"
+    )
     add_set_argument(p, "override any scenario field, e.g. --set map_source=ground_truth")
 
 
@@ -38,8 +48,8 @@ def _keys_help(kind: str) -> str:
     if kind == "keyboard":
         keys = ", ".join(f"{axis} {inc[-1]}/{dec[-1]}" for axis, (dec, inc) in AXIS_KEYS.items())
         return (
-            f"keys (click the page first): {keys}; {HAND_KEY} hand on/off (dead-man); "
-            f"{CENTRE_KEY[-1]} centre"
+            f"keys (click the page first; 'Open Controls' shows the sliders): {keys}; "
+            f"{HAND_KEY} hand on/off (dead-man); {CENTRE_KEY[-1]} centre"
         )
     if kind == "gamepad":
         return (
@@ -51,6 +61,8 @@ def _keys_help(kind: str) -> str:
 
 def run_command(args) -> int:
     live = parse_input(args.input)  # ConfigError: one line, exit code 2
+    if args.scenario is None:
+        args.scenario = str(scenario_file("live"))
     scenario = load(args)
     # A busy port or a bad address is refused before anything else starts.
     udp_socket = open_udp_socket(args.bind, live.port) if live.kind == "udp" else None

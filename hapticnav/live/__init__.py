@@ -1,10 +1,18 @@
 """Live teleoperation: a person in the loop, from the Meshcat page or a real haptic device.
 
-- :mod:`hapticnav.live.protocol`: the device bridge's UDP wire format and link logic (no Drake).
-- :mod:`hapticnav.live.hand_input`: the browser controls' maths (no Drake).
+Pure (no Drake):
+
+- :mod:`hapticnav.live.protocol`: the device bridge's UDP wire format and link logic.
+- :mod:`hapticnav.live.hand_input`: the browser controls' maths (sticks, dead-man, periods).
+- :mod:`hapticnav.live.realtime`: the real-time lag monitor and the clean stop on Ctrl-C.
+
+Blocks and the session:
+
 - :mod:`hapticnav.live.device_bridge`: ``DeviceBridge``, a device over UDP in place of the
   ``operator`` and ``haptic_device``.
 - :mod:`hapticnav.live.meshcat_operator`: ``MeshcatOperator``, the browser's hand in place of
-  the ``operator``.
+  the ``operator``; :mod:`hapticnav.live.browser_master`: it and the simulated device as one.
 - :mod:`hapticnav.live.meshcat_panel`: ``LivePanel``, the numbers shown on the page.
+- :mod:`hapticnav.live.session`: ``run_live``, the real-time session behind ``hapticnav
+  teleop``.
 """

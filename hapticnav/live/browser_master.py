@@ -20,6 +20,7 @@ _OUTPUTS = [
     ("f_h", "operator", "f_h"),
     ("p_des", "operator", "p_des"),
     ("period", "operator", "period"),
+    ("watchdog_trips", "operator", "watchdog_trips"),
     ("kinetic_energy", "haptic_device", "kinetic_energy"),
     ("port_powers", "haptic_device", "port_powers"),
     ("dissipated_power", "haptic_device", "dissipated_power"),
@@ -51,13 +52,15 @@ def MakeBrowserMaster(
         - f_h
         - p_des
         - period
+        - watchdog_trips
         - kinetic_energy
         - port_powers
         - dissipated_power
 
     ``f_f`` is the device's feedback input (N); the outputs are the device's (handle state,
     clutch, energy) and the operator's (``haptic_on``, the hand's force ``f_h``, the page's
-    target ``p_des`` and the ``period`` number); see the two blocks for their meaning.
+    target ``p_des``, the ``period`` number and the page's ``watchdog_trips``); see the two
+    blocks for their meaning.
 
     Args:
         meshcat: the page's ``Meshcat`` (the controls are added to it).

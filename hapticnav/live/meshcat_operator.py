@@ -43,6 +43,7 @@ class MeshcatOperator(LeafSystem):
         - clutch
         - p_des
         - period
+        - watchdog_trips
 
     Controls (``params.input``):
 
@@ -67,6 +68,9 @@ class MeshcatOperator(LeafSystem):
     - ``p_des`` (3): the handle target read from the page, m.
     - ``period`` (1): 0 before the hand first holds the handle, then odd while held, even
       while off (the paper's periods 1-4 and on).
+    - ``watchdog_trips`` (1): how many times the hand was let go because no page was
+      connected any more (a closed tab cannot leave the dead-man held); the page must be
+      open to hold the handle.
 
     Args:
         meshcat: the ``Meshcat`` whose page holds the controls (added here; existing
@@ -108,12 +112,14 @@ class MeshcatOperator(LeafSystem):
         self._period = self.DeclareDiscreteState(1)
         # Clicks of the hand and centre buttons already acted upon.
         self._seen = self.DeclareDiscreteState(2)
+        self._trips = self.DeclareDiscreteState(1)
         self._f_h = self.DeclareDiscreteState(3)
         self.DeclareStateOutputPort("f_h", self._f_h)
         self.DeclareStateOutputPort("haptic_on", self._hand)
         self.DeclareStateOutputPort("clutch", self._hand)
         self.DeclareStateOutputPort("p_des", self._p_des)
         self.DeclareStateOutputPort("period", self._period)
+        self.DeclareStateOutputPort("watchdog_trips", self._trips)
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=1.0 / params.poll_rate_hz, offset_sec=0.0, update=self._poll
         )
@@ -178,6 +184,13 @@ class MeshcatOperator(LeafSystem):
             seen_out = discrete_state.get_mutable_vector(self._seen)
             seen_out[0] = hand_clicks
             seen_out[1] = centre_clicks
+        # The page's watchdog: with no browser connected (tab closed, network gone) nobody
+        # holds the handle, whatever the dead-man's last state: hands off, counted.
+        was_held = context.get_discrete_state(self._hand)[0] > 0.5
+        if hand and m.GetNumActiveConnections() == 0:
+            hand = False
+        if was_held and not hand and m.GetNumActiveConnections() == 0:
+            discrete_state.get_mutable_vector(self._trips)[0] += 1.0
         period = int(context.get_discrete_state(self._period)[0])
         discrete_state.get_mutable_vector(self._p_des).set_value(target)
         discrete_state.get_mutable_vector(self._hand)[0] = 1.0 if hand else 0.0

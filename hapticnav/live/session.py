@@ -9,7 +9,9 @@ the session's own figures in ``metrics.json``:
 - ``realtime_lag_max_s``: how far the simulation fell behind the wall clock at worst, s;
 - ``realtime_warnings``, ``paced_real_time_factor`` (simulated s per wall s while paced);
 - ``input``: ``keyboard``, ``gamepad`` or ``udp:PORT``;
-- with a device: ``watchdog_trips`` and the link's counters as ``link_<counter>`` (see
+- ``watchdog_trips``: hands off because the device fell silent for 0.5 s, or because no page
+  was connected any more (browser input);
+- with a device: the link's counters as ``link_<counter>`` (see
   :data:`~hapticnav.live.protocol.LINK_STATUS_LABELS`); the round trip itself is measured by
   the device from the echoed sequence numbers (``docs/device-bridge.md``).
 """
@@ -251,6 +253,10 @@ def run_live(
     extra = {"input": str(live), **realtime.metrics()}
     if stop.requested:
         extra["stopped_by"] = stop.signal_name
+    if diagram.HasSubsystemNamed("browser_master"):
+        master = diagram.GetSubsystemByName("browser_master")
+        trips = master.GetOutputPort("watchdog_trips").Eval(master.GetMyContextFromRoot(context))
+        extra["watchdog_trips"] = int(trips[0])
     if bridge is not None:
         status = bridge.link.status
         for i, name in enumerate(LINK_STATUS_LABELS):

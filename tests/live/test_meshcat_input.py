@@ -253,3 +253,21 @@ def test_browser_master_stands_for_the_operator_and_device(meshcat, page):
     assert master.GetOutputPort("clutch_engaged").Eval(context)[0] == 1.0
     assert master.GetOutputPort("haptic_on").Eval(context)[0] == 1.0
     assert master.GetOutputPort("period").Eval(context)[0] == 1.0
+
+
+def test_closing_the_page_lets_go_of_the_handle(meshcat):
+    """The dead-man is a toggle: a closed tab must not leave it held."""
+    rig = OpenLoop(meshcat, [0, 0, 0], [0, 0, 0])
+    page = MeshcatPageClient(meshcat.port())
+    page.click(MO.HAND_BUTTON)
+    wait_for(lambda: meshcat.GetButtonClicks(MO.HAND_BUTTON) == 1)
+    meshcat.SetSliderValue(MO.SLIDER_NAMES["x"], 0.02)
+    rig.advance()
+    assert rig.out("clutch")[0] == 1.0 and rig.out("watchdog_trips")[0] == 0.0
+    page.close()
+    wait_for(lambda: meshcat.GetNumActiveConnections() == 0)
+    rig.advance()
+    assert rig.out("clutch")[0] == 0.0 and rig.out("watchdog_trips")[0] == 1.0
+    np.testing.assert_array_equal(rig.out("f_h"), 0.0)
+    rig.advance()
+    assert rig.out("watchdog_trips")[0] == 1.0  # counted once

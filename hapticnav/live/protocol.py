@@ -183,6 +183,11 @@ class LinkParams:
         check_positive(f"{prefix}.velocity_max_gap_s", self.velocity_max_gap_s)
 
 
+def _host(address):
+    """The host part of a socket address ``(host, port, ...)``; other addresses as they are."""
+    return address[0] if isinstance(address, tuple) else address
+
+
 class DeviceLink:
     """The sim side of one device link: validation, sequence, velocity, watchdog, replies.
 
@@ -249,7 +254,9 @@ class DeviceLink:
 
         Returns what happened: ``"ok"`` (accepted: position, buttons and velocity updated),
         ``"refused"`` (well formed but non-finite or outside the workspace: nothing used, to be
-        answered), ``"stale"``, ``"foreign"`` (another sender while a session is live),
+        answered), ``"stale"``, ``"foreign"`` (another host while a session is live; the
+        peer is its host, so a client that changes its port, e.g. a new socket per datagram,
+        stays the same device and is answered at its latest address),
         ``"size"`` or ``"magic"`` (dropped, not answered). Each non-ok outcome is counted.
         """
         try:
@@ -261,7 +268,7 @@ class DeviceLink:
             self._bump("dropped_size" if error.reason == "size" else "dropped_magic")
             return error.reason
         live = self.connected
-        if live and sender != self.peer:
+        if live and _host(sender) != _host(self.peer):
             self._bump("dropped_foreign")
             return "foreign"
         if live and not sequence_is_newer(packet.sequence, self.last_sequence):
@@ -281,7 +288,7 @@ class DeviceLink:
         return "ok"
 
     def _is_peer(self, sender) -> bool:
-        return not self.connected or sender == self.peer
+        return not self.connected or _host(sender) == _host(self.peer)
 
     def _accept(self, packet: Packet, p: np.ndarray, t_wall: float, sender, new_session: bool):
         status = self.status

@@ -92,7 +92,7 @@ def test_every_rejection_is_counted_and_nothing_propagates():
         link.receive(device(11, p=(0.2, 0, 0)), 0.005, sender),  # far outside the workspace
         link.receive(device(10, 0.006, (0.0, 0.0, 0.0)), 0.006, sender),  # repeat
         link.receive(device(9, 0.007, (0.0, 0.0, 0.0)), 0.007, sender),  # out of order
-        link.receive(device(12, 0.008), 0.008, ("127.0.0.1", 5001)),  # another sender
+        link.receive(device(12, 0.008), 0.008, ("10.0.0.7", 5000)),  # another host
     ]
     assert outcomes == [
         "size",
@@ -228,3 +228,12 @@ def test_bad_link_params_name_the_field():
         P.DeviceLink(P.LinkParams(watchdog_s=0.0))
     with pytest.raises(ConfigError, match=r"link.max_force_N: got nan"):
         P.DeviceLink(P.LinkParams(max_force_N=math.nan))
+
+
+def test_the_peer_is_a_host_and_its_latest_port_is_answered():
+    link = make_link()
+    assert link.receive(device(1), 0.0, ("127.0.0.1", 5000)) == "ok"
+    # A client that opens a new socket (a new port) for each datagram is the same device.
+    assert link.receive(device(2, 0.001), 0.001, ("127.0.0.1", 5002)) == "ok"
+    assert link.peer == ("127.0.0.1", 5002)
+    assert link.receive(device(3, 0.002), 0.002, ("192.168.1.9", 5002)) == "foreign"

@@ -253,15 +253,18 @@ def build_ledgers(
             {"device": cum(-pp[:, 1]), "channel": -(sent - sent[0])},
         )
         if "haptic_device" in out:
+            # Device + master controller: the feedback port is internal, so the stored energy
+            # is everything the two hold (the handle's KE and, with the tank, T_m).
             dev = out["haptic_device"]
             flows = {"operator": dev.flows["operator"], "channel": -(sent - sent[0])}
             if "damping" in dev.flows:
                 flows["damping"] = dev.flows["damping"]
             out["master_side"] = BlockLedger(
                 "master_side",
-                "haptic device + master controller: KE of the handle; operator in, packets out",
+                "haptic device + master controller: KE of the handle (+ T_m); operator in, "
+                "packets out",
                 t,
-                dev.stored,
+                dev.stored + stored,
                 flows,
                 supply=["operator", "channel"],
             )

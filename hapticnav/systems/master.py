@@ -35,7 +35,11 @@ class MasterController(LeafSystem):
         E_sent += h ( max(-f_f,displayed . v_m, 0) + P_budget engaged )
 
     i.e. the work the operator does against the displayed feedback (the energy entering the
-    master controller through the device) plus an optional bounded power budget.
+    master controller through the device) plus an optional bounded power budget. The law
+    alone is not passive: when ``f_f`` pushes the handle along its motion it gives the handle
+    energy nothing paid for. The master-side tank (``master_supervisor``,
+    ``passivity.master_side``, the default) sits between ``f_f`` and the device, meters that
+    port exactly and sends the packets instead; ``energy_packet`` is then only logged.
 
     - ``p_m``, ``v_m`` (3 each): the device's handle position (m) and velocity (m/s).
     - ``v_v`` (3): the virtual slave's velocity as received over the channel, m/s.

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from hapticnav.teleop.haptic import HapticDeviceParams
+from hapticnav.teleop.haptic import HapticDeviceParams, MasterParams
 from hapticnav.teleop.master_tank import MasterTank
 from hapticnav.teleop.tank import PassivityParams
 
 
 class MasterSupervisor(LeafSystem):
-    """Meters and limits the master controller's feedback work on the handle (two-layer tank).
+    """The master's local passivity layer: meters and limits the feedback's work on the handle.
 
     .. pydrake_system::
 
@@ -21,7 +21,7 @@ class MasterSupervisor(LeafSystem):
         - v_m
         - f_h
         - haptic_on (optional)
-        - energy_metered (optional)
+        - clutch_engaged (optional)
         output_ports:
         - f_f_out
         - energy_packet
@@ -29,9 +29,10 @@ class MasterSupervisor(LeafSystem):
         - scaling
         - feedback_work_power
 
-    The maths is :mod:`hapticnav.teleop.master_tank`::
+    The maths is :mod:`hapticnav.teleop.master_tank`, with ``W = h s f_f . v_mid`` the
+    displayed feedback's work on the handle over the step (positive: into the handle)::
 
-        T_m+ = T_m + dE_metered - h max(s f_f . v_mid, 0) - sent,   T_m >= epsilon_m
+        T_m+ = T_m - W + h P_budget - sent,   T_m >= epsilon_m
 
     It runs at the haptic device's rate and instants (DESIGN.md: 2.5 kHz) and replicates the
     device's step midpoint, so the work it pays is exactly the work the device receives.
@@ -44,8 +45,8 @@ class MasterSupervisor(LeafSystem):
     - ``f_h`` (3): the operator's force (its state output), N.
     - ``haptic_on`` (1, optional): below 0.5 nothing is displayed (nothing to pay); unconnected
       = on.
-    - ``energy_metered`` (1, optional): the master controller's cumulative metered energy
-      (``master_controller.energy_packet``), J; its increment fills the tank.
+    - ``clutch_engaged`` (1, optional): at or above 0.5 the budget ``P_budget`` (scenario
+      ``master.energy_budget_power_W``, 0 by default) fills the tank; unconnected = engaged.
     - ``f_f_out`` (3): ``s sat(f_f)``, N (to ``haptic_device.f_f``).
     - ``energy_packet`` (1): cumulative energy sent to the slave side, J (to the channel).
     - ``tank_energy`` (1): T_m, J. ``scaling`` (1): s of the last step.
@@ -54,19 +55,29 @@ class MasterSupervisor(LeafSystem):
     Args:
         params: scenario ``passivity`` (``master_*`` fields, ``enabled``).
         device_params: scenario ``haptic_device`` (mass, damping, rate, force limit).
+        master_params: scenario ``master`` (``meter_operator_work``, ``energy_budget_power_W``);
+            None: its defaults.
     """
 
-    def __init__(self, *, params: PassivityParams, device_params: HapticDeviceParams):
+    def __init__(
+        self,
+        *,
+        params: PassivityParams,
+        device_params: HapticDeviceParams,
+        master_params: MasterParams | None = None,
+    ):
         super().__init__()
         self.set_name("master_supervisor")
-        self._tank = MasterTank(params, device_params)
+        master_params = MasterParams() if master_params is None else master_params
+        master_params.validate("master")
+        self._tank = MasterTank(params, device_params, meter_work=master_params.meter_operator_work)
+        self._budget_J = float(master_params.energy_budget_power_W) * self._tank.h
         self._f_f = self.DeclareVectorInputPort("f_f", 3)
         self._v_m = self.DeclareVectorInputPort("v_m", 3)
         self._f_h = self.DeclareVectorInputPort("f_h", 3)
         self._haptic_on = self.DeclareVectorInputPort("haptic_on", 1)
-        self._metered = self.DeclareVectorInputPort("energy_metered", 1)
+        self._clutch = self.DeclareVectorInputPort("clutch_engaged", 1)
         self._T = self.DeclareDiscreteState([self._tank.initial])
-        self._seen = self.DeclareDiscreteState(1)
         self._sent = self.DeclareDiscreteState(1)
         self._s = self.DeclareDiscreteState([1.0])
         self._paid = self.DeclareDiscreteState(1)
@@ -90,10 +101,9 @@ class MasterSupervisor(LeafSystem):
         display = True
         if self._haptic_on.HasValue(context):
             display = self._haptic_on.Eval(context)[0] >= 0.5
-        E_in = 0.0
-        if self._metered.HasValue(context):
-            seen = context.get_discrete_state(self._seen)[0]
-            E_in = max(float(self._metered.Eval(context)[0]) - seen, 0.0)
+        E_in = self._budget_J
+        if E_in > 0.0 and self._clutch.HasValue(context):
+            E_in = E_in if self._clutch.Eval(context)[0] >= 0.5 else 0.0
         T = context.get_discrete_state(self._T)[0]
         return T, E_in, self._v_m.Eval(context), self._f_h.Eval(context), display
 
@@ -116,7 +126,6 @@ class MasterSupervisor(LeafSystem):
         work = tank.work(s, f, v_m, f_h)
         T_next, paid, sent = tank.step(T, E_in, work)
         discrete_state.get_mutable_vector(self._T)[0] = T_next
-        discrete_state.get_mutable_vector(self._seen)[0] += E_in
         discrete_state.get_mutable_vector(self._sent)[0] += sent
         discrete_state.get_mutable_vector(self._s)[0] = s
         discrete_state.get_mutable_vector(self._paid)[0] = paid / tank.h
@@ -131,11 +140,15 @@ class MasterSupervisor(LeafSystem):
         if not scenario.passivity.master_side:
             return master.GetOutputPort("f_f"), master.GetOutputPort("energy_packet")
         sup = builder.AddSystem(
-            MasterSupervisor(params=scenario.passivity, device_params=scenario.haptic_device)
+            MasterSupervisor(
+                params=scenario.passivity,
+                device_params=scenario.haptic_device,
+                master_params=scenario.master,
+            )
         )
         c = builder.Connect
         c(master.GetOutputPort("f_f"), sup.GetInputPort("f_f"))
-        c(master.GetOutputPort("energy_packet"), sup.GetInputPort("energy_metered"))
+        c(device.GetOutputPort("clutch_engaged"), sup.GetInputPort("clutch_engaged"))
         c(device.GetOutputPort("v_m"), sup.GetInputPort("v_m"))
         c(operator.GetOutputPort("f_h"), sup.GetInputPort("f_h"))
         c(operator.GetOutputPort("haptic_on"), sup.GetInputPort("haptic_on"))

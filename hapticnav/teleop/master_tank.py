@@ -2,27 +2,42 @@
 
 Franken et al. (T-RO 2011) guard *both* ends of a delayed bilateral link with a tank. The
 slave-side one is :mod:`hapticnav.teleop.tank`; this is the master side's (block
-``master_supervisor``, scenario ``passivity.master_side: true``). It sits between the master
-controller's feedback ``f_f`` and the haptic device:
+``master_supervisor``, scenario ``passivity.master_side``, on by default): the local passivity
+layer that makes the master controller passive at the device's own rate. It sits between the
+master controller's feedback ``f_f`` and the haptic device, and it is the only path by which
+the master side exchanges energy with the handle. Over one device step (period h)::
 
-- inflow: the energy the master side meters (``master_controller.energy_packet``, cumulative:
-  the operator's work against the displayed feedback plus the optional budget); the increment
-  since the last tick enters the tank instead of going straight to the channel;
-- outflow: the displayed feedback's *positive* work on the handle, ``h max(s f_f . v_mid, 0)``,
-  with ``v_mid`` the device's step midpoint (:mod:`hapticnav.teleop.haptic`: the same
-  arithmetic, replicated here exactly, so the tank pays exactly what the device receives);
-- floor ``epsilon_m``: the feedback is scaled by ``s in [0, 1]``, the largest value for which
-  ``T_m+ >= epsilon_m``. With ``v_mid(s) = w0 + c s f_f`` the work ``h s f_f . v_mid(s)`` is a
-  quadratic in s, solved in closed form (then verified);
-- surplus: above ``send_threshold`` the energy leaves the tank as packets to the slave side
+    W = h s f . v_mid(s)          the displayed feedback's work on the handle, J (either sign)
+
+with ``f = sat(f_f)``, ``s in [0, 1]`` the scale of this step and ``v_mid`` the device's step
+midpoint (:mod:`hapticnav.teleop.haptic`: the same arithmetic, replicated exactly, so ``W`` is
+exactly what the device receives through its feedback port). Power convention: ``W > 0`` is
+energy *out of* the master side into the handle, ``W < 0`` energy the operator pushes *into*
+the master side against the feedback. The tank is that port's ledger::
+
+    T_m+ = T_m - W + E_budget - sent,      T_m >= epsilon_m
+
+- inflow: the work absorbed from the handle (``-W`` when ``W < 0``, with
+  ``master.meter_operator_work``) and the optional power budget ``E_budget = h P_budget``
+  while the clutch is engaged (a non-passive source by design; 0 by default);
+- outflow: the feedback's positive work on the handle (``W > 0``);
+- floor ``epsilon_m``: the feedback is scaled by the largest ``s`` for which
+  ``T_m+ >= epsilon_m``. ``W(s)`` is a quadratic in ``s`` (``v_mid(s) = w0 + c s f``), solved
+  in closed form, then verified;
+- surplus: above ``send_threshold`` the energy leaves as packets to the slave side
   (cumulative output ``energy_packet``, connected to the channel in place of the master's).
 
-So the energy the master side gives the handle never exceeds what it absorbed (plus its
-initial budget), and the slave side gets what the master side does not need::
+So the master side (controller + tank) is passive with storage ``T_m`` (lossless up to the
+floor's scaling), exactly as computed::
 
-    T_m(t) - T_m(0) = E_metered(t) - W_feedback+(t) - E_sent(t),   T_m >= epsilon_m
+    T_m(t) - T_m(0) = -sum W + E_budget(t) - E_sent(t)
 
-With ``enabled = false`` the feedback passes unscaled and every metered joule is sent on (the
+and the energy it gives the handle never exceeds what the handle gave it plus ``T_m(0) -
+epsilon_m``. Without the tank (``passivity.master_side: false``) the feedback's positive work
+on the handle comes from nowhere: ``hapticnav energy`` then reports ``master_controller`` as
+not passive.
+
+With ``enabled = false`` the feedback passes unscaled and every absorbed joule is sent on (the
 tank is a ledger of the master side's net creation; it may go negative).
 """
 
@@ -40,12 +55,15 @@ class MasterTank:
     Args:
         params: scenario ``passivity`` (``master_*`` fields, ``enabled``).
         device: the haptic device's parameters (mass, damping, rate) for the exact midpoint.
+        meter_work: credit the work absorbed from the handle (scenario
+            ``master.meter_operator_work``); false: only the budget fills the tank.
     """
 
-    def __init__(self, params: PassivityParams, device: HapticDeviceParams):
+    def __init__(self, params: PassivityParams, device: HapticDeviceParams, *, meter_work=True):
         params.validate("passivity")
         device.validate("haptic_device")
         self.enabled = params.enabled
+        self.meter_work = bool(meter_work)
         self.eps = float(params.master_min_energy_J)
         self.threshold = float(params.master_send_threshold_J)
         self.initial = float(params.master_initial_energy_J)
@@ -80,7 +98,9 @@ class MasterTank:
         return self.h * s * (float(f @ w0) + self.c * s * float(f @ f))
 
     def decide(self, T: float, E_in: float, v_m, f_h, f_f, display: bool) -> float:
-        """Scale factor of the feedback for the step starting now."""
+        """Scale factor of the feedback for the step starting now (``E_in``: the budget
+        energy of this step, J): the largest ``s`` in [0, 1] with ``T - W(s) + E_in >=
+        epsilon_m`` (absorbing feedback, ``W <= 0``, is never scaled)."""
         if not self.enabled:
             return 1.0
         f = self.displayed(f_f, display)
@@ -103,10 +123,13 @@ class MasterTank:
         return 0.0
 
     def step(self, T: float, E_in: float, work: float) -> tuple[float, float, float]:
-        """``(T+, paid J, sent J)`` for the step: inflow ``E_in``, the feedback's ``work``."""
+        """``(T+, paid J, sent J)`` for the step: the budget energy ``E_in`` and the displayed
+        feedback's work ``work`` on the handle (``W``; negative: absorbed, credited when
+        ``meter_work``)."""
         paid = max(work, 0.0)
-        T_raw = T + E_in - paid
+        absorbed = max(-work, 0.0) if self.meter_work else 0.0
         if not self.enabled:
-            return T - paid, paid, E_in
+            return T - paid, paid, E_in + absorbed
+        T_raw = T + E_in + absorbed - paid
         sent = max(T_raw - self.threshold, 0.0)
         return T_raw - sent, paid, sent

@@ -74,12 +74,15 @@ class PassivityParams:
     min_energy_J: float = 0.01
     # Cap T_max, J: energy above it is spilled (bounds what an active port can be given).
     max_energy_J: float = 2.0
-    # Two-layer operation (Franken et al. 2011): also guard the master side with a master-side
-    # tank (block master_supervisor, hapticnav/teleop/master_tank.py) that pays the feedback
-    # force's positive work on the handle and forwards only its surplus to the slave side. The
-    # slave-side supervisor alone cannot stop a delay-induced oscillation created by the
-    # master's feedback (see the README, "Passivity and energy").
-    master_side: bool = False
+    # Two-layer operation (Franken et al. 2011), on by default: the master is made passive by
+    # its local controller (paper, Passivity) through a master-side tank (block
+    # master_supervisor, hapticnav/teleop/master_tank.py) at the device's rate, which pays the
+    # feedback force's positive work on the handle from the work the handle did against it
+    # and forwards only its surplus to the slave side. Without it the master controller is
+    # not passive (its feedback gives the handle energy from nowhere) and the slave-side
+    # supervisor alone cannot stop a delay-induced oscillation created there (see the README,
+    # "Passivity and energy"). false: the paper's slave-side supervisor only.
+    master_side: bool = True
     # Master-side tank: initial energy, floor and the level above which its energy is sent to
     # the slave side as packets, J.
     master_initial_energy_J: float = 0.05

@@ -12,10 +12,11 @@ from hapticnav.run import run
 from hapticnav.scenario import load_scenario
 
 SHORT = ["duration_s=3.0", "viewer.record=false", "logging.plots=false"]
-#: Blocks passive by construction (the master controller is not: its feedback does work on the
-#: handle that no master-side tank meters; the report shows by how much).
+#: Blocks passive by construction (the master controller through its master-side tank).
 PASSIVE_BY_DESIGN = [
     "haptic_device",
+    "master_controller",
+    "master_side",
     "channel",
     "virtual_slave",
     "passivity_supervisor",
@@ -35,7 +36,7 @@ def default_run(tmp_path_factory):
 
 def test_unmodified_loop_passes(default_run):
     code = main(["energy", str(default_run)])
-    assert code in (0, 3)  # 3 only if a block that is not passive by design fails
+    assert code == 0
     report = json.loads((default_run / "energy.json").read_text())
     blocks = report["blocks"]
     for name in PASSIVE_BY_DESIGN:

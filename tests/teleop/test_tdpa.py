@@ -148,11 +148,11 @@ def test_master_tank_floor_scales_the_feedback():
     T_next, paid, sent = tank.step(T, 0.0, work)
     assert T_next >= 0.001 - 1e-15 and T_next == pytest.approx(0.001, abs=1e-12)
     assert sent == 0.0 and paid == pytest.approx(work)
-    # Absorbing feedback (against the motion) is never scaled; surplus above the threshold
-    # is sent to the slave side.
+    # Absorbing feedback (against the motion) is never scaled; the work the handle does
+    # against it is credited, and the surplus above the threshold is sent to the slave side.
     assert tank.decide(T, 0.0, v, f_h, -f_f, True) == 1.0
-    T_next, paid, sent = tank.step(0.09, 0.05, -0.01)
-    assert paid == 0.0 and sent == pytest.approx(0.04) and T_next == pytest.approx(0.1)
+    T_next, paid, sent = tank.step(0.09, 0.0, -0.03)
+    assert paid == 0.0 and sent == pytest.approx(0.02) and T_next == pytest.approx(0.1)
     # Disabled: unscaled, everything metered is sent on, the tank is a ledger.
     off = MasterTank(PassivityParams(master_side=True, enabled=False), dev)
     assert off.decide(T, 0.0, v, f_h, f_f, True) == 1.0

@@ -2,7 +2,8 @@
 
 - ``hapticnav energy RUN_DIR [--no-plots]``: the energy report of a run folder
   (``energy.json``, ``energy_summary.txt``, ``energy_tank.png``, ``energy_port_powers.png``,
-  ``energy_flows.png``); exit code 0 when every block passes its passivity check, 3 otherwise.
+  ``energy_flows.png``); exit codes (:mod:`hapticnav.energy.command`): 0 every block passive,
+  1 the run did not complete, 2 a folder that cannot be analysed, 3 some block not passive.
 - ``hapticnav sweep [SCENARIO] --param FIELD=V1,V2,... [--param ...] [--seeds N]
   [--duration S] [--set FIELD=VALUE ...] [--out DIR] [--scheduler ADDRESS] [--workers N]
   [--retry-failed]``: a grid of full simulations on Dask (:mod:`hapticnav.sweep`).
@@ -55,17 +56,9 @@ def run_command(args) -> int:
 
 
 def _energy(args) -> int:
-    from hapticnav.energy import run_energy_report, summary_text
+    from hapticnav.energy.command import energy_command
 
-    run_dir = Path(args.run_dir)
-    if not (run_dir / "logs.npz").is_file() or not (run_dir / "scenario.yaml").is_file():
-        raise ConfigError(
-            f"RUN_DIR: got {str(run_dir)!r}; allowed: a run folder with logs.npz and scenario.yaml"
-        )
-    report = run_energy_report(run_dir, plots=not args.no_plots)
-    print(summary_text(report), end="")
-    print(f"wrote {run_dir / 'energy.json'}")
-    return 0 if report["all_passive"] else 3
+    return energy_command(args.run_dir, plots=not args.no_plots)
 
 
 def _sweep(args) -> int:

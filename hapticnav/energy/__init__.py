@@ -8,8 +8,6 @@ kinetic and potential energy with Drake (:mod:`hapticnav.vehicle_energy`).
 
 from pathlib import Path
 
-import numpy as np
-
 from hapticnav.energy.ledger import (
     BlockLedger,
     LedgerParams,
@@ -18,25 +16,34 @@ from hapticnav.energy.ledger import (
     channel_balance,
     check_passivity,
 )
-from hapticnav.energy.report import energy_report, summary_text, write_energy_report
+from hapticnav.energy.report import (
+    energy_report,
+    exit_code,
+    summary_text,
+    write_energy_report,
+)
+from hapticnav.energy.run_folder import (
+    RunFolderError,
+    block_signals,
+    check_block_signals,
+    first_non_finite,
+    load_logs,
+    read_labels,
+    read_status,
+    truncate_logs,
+)
 
 
-def load_logs(run_dir) -> dict[str, np.ndarray]:
-    """The run folder's ``logs.npz`` as a dict."""
-    path = Path(run_dir) / "logs.npz"
-    if not path.is_file():
-        from hapticnav.errors import ConfigError
-
-        raise ConfigError(f"RUN_DIR: got {str(run_dir)!r}; allowed: a run folder with logs.npz")
-    with np.load(path) as data:
-        return {k: data[k] for k in data.files}
-
-
-def run_energy_report(run_dir, *, plots: bool = True, scenario=None) -> dict:
+def run_energy_report(run_dir, *, plots: bool = True, scenario=None, status=None) -> dict:
     """Builds the energy report of ``run_dir`` and writes it there; returns the report.
 
     The vehicle's energies come from Drake (the plant rebuilt from ``scenario.yaml``, or from
-    ``scenario`` when given).
+    ``scenario`` when given). The folder is checked first (:mod:`hapticnav.energy.run_folder`):
+    an unreadable ``logs.npz``, a block of the scenario without its signals, or non-finite
+    values in the logs of a run that says it completed raise :class:`RunFolderError` (one
+    line). ``status``: the run's :func:`read_status` (default: read from ``metrics.json``;
+    ``unknown`` without one). A run that did not complete is analysed up to its first
+    non-finite sample; ``report["run"]`` says what was analysed and why.
     """
     from hapticnav.scenario import load_scenario
     from hapticnav.vehicle_energy import vehicle_energies
@@ -45,13 +52,40 @@ def run_energy_report(run_dir, *, plots: bool = True, scenario=None) -> dict:
     logs = load_logs(run_dir)
     if scenario is None:
         scenario = load_scenario(run_dir / "scenario.yaml")
+    if status is None:
+        status = read_status(run_dir) if (run_dir / "metrics.json").is_file() else None
+    if status is None:
+        status = {"status": "unknown", "completed": False, "stopped_at_s": None, "error": None}
+    blocks = block_signals(scenario)
+    check_block_signals(logs, blocks)
+    run = {**status, "analysed_until_s": None, "invalid_data": None}
+    bad = first_non_finite(logs, {n for names in blocks.values() for n in names},
+                           read_labels(run_dir))  # fmt: skip
+    if bad is not None:
+        t_bad, what, value = bad
+        message = f"logs.npz: invalid data: {what} is {value} at t = {t_bad:.4f} s"
+        if status["completed"]:
+            raise RunFolderError(
+                message + f"; allowed: finite values (metrics.json says the run {status['status']})"
+            )
+        logs = truncate_logs(logs, t_bad)
+        try:
+            check_block_signals(logs, blocks)
+        except RunFolderError as e:
+            raise RunFolderError(f"{message}: nothing finite to analyse before it ({e})") from None
+        run.update(analysed_until_s=t_bad, invalid_data=message)
     vehicle = None
     rotors = ratios = None
-    if "plant.vehicle_state" in logs and len(logs["plant.vehicle_state"]):
+    if "vehicle" in blocks:
         ke, pe, rotors, ratios = vehicle_energies(scenario, logs["plant.vehicle_state"])
         vehicle = (ke, pe)
     params = LedgerParams.from_scenario(scenario, rotors, ratios)
     report, ledgers = energy_report(logs, params, vehicle)
+    left_out = [b for b in blocks if b not in report["blocks"]]
+    if left_out:
+        raise RunFolderError(f"logs.npz: no ledger for block {left_out[0]}; allowed: every "
+                             "block the run's scenario builds")  # fmt: skip
+    report["run"] = run
     report["run_dir"] = str(run_dir)
     if plots:
         write_energy_report(run_dir, report, ledgers, logs)
@@ -67,11 +101,14 @@ __all__ = [
     "BlockLedger",
     "LedgerParams",
     "PassivityCheck",
+    "RunFolderError",
     "build_ledgers",
     "channel_balance",
     "check_passivity",
     "energy_report",
+    "exit_code",
     "load_logs",
+    "read_status",
     "run_energy_report",
     "summary_text",
     "write_energy_report",

@@ -86,16 +86,57 @@ def energy_report(logs, params: LedgerParams, vehicle_energy=None) -> tuple[dict
     return report, ledgers
 
 
+#: Exit codes of ``hapticnav energy`` (:func:`exit_code`; 2 is a run folder that cannot be
+#: analysed, :class:`hapticnav.energy.run_folder.RunFolderError`).
+EXIT_PASSIVE = 0
+EXIT_RUN_DID_NOT_COMPLETE = 1
+EXIT_NOT_PASSIVE = 3
+
+
+def exit_code(report: dict) -> int:
+    """0: the run completed and every block is passive; 1: the run did not complete (its
+    ``metrics.json`` status is not ``completed``), whatever the ledgers say; 3: the run
+    completed and some block is not passive."""
+    run = report.get("run")
+    if run is not None and not run.get("completed", False):
+        return EXIT_RUN_DID_NOT_COMPLETE
+    return EXIT_PASSIVE if report["all_passive"] else EXIT_NOT_PASSIVE
+
+
+def _run_lines(run: dict | None) -> list[str]:
+    """The run's status, when it did not complete (empty otherwise)."""
+    if run is None or run.get("completed", False):
+        return []
+    where = ""
+    if run.get("stopped_at_s") is not None:
+        where = f", stopped at t = {float(run['stopped_at_s']):.3f} s"
+    error = f": {run['error']}" if run.get("error") else ""
+    lines = [f"RUN DID NOT COMPLETE (metrics.json status {run['status']!r}{where}){error}"]
+    if run.get("invalid_data"):
+        lines.append(
+            f"{run['invalid_data']}: the ledgers cover the samples before it "
+            f"(t < {float(run['analysed_until_s']):.4f} s)"
+        )
+    else:
+        lines.append("the ledgers cover what was logged")
+    return lines
+
+
 def summary_text(report: dict) -> str:
     """A short human-readable summary of ``report``."""
-    lines = [
-        "Energy report (J; margin = supplied - stored change, >= -tolerance means passive)",
-        f"tolerance: rtol {report['tolerance']['rtol']} of the energies involved + "
-        f"{report['tolerance']['atol_J']} J",
-        "",
-        f"{'block':<22}{'passive':>8}{'worst margin':>14}{'at t (s)':>10}{'tolerance':>12}"
-        f"{'final margin':>14}{'stored end':>12}",
-    ]
+    run_lines = _run_lines(report.get("run"))
+    lines = (
+        run_lines
+        + ([""] if run_lines else [])
+        + [
+            "Energy report (J; margin = supplied - stored change, >= -tolerance means passive)",
+            f"tolerance: rtol {report['tolerance']['rtol']} of the energies involved + "
+            f"{report['tolerance']['atol_J']} J",
+            "",
+            f"{'block':<22}{'passive':>8}{'worst margin':>14}{'at t (s)':>10}{'tolerance':>12}"
+            f"{'final margin':>14}{'stored end':>12}",
+        ]
+    )
     for name, b in report["blocks"].items():
         p = b["passivity"]
         lines.append(
@@ -114,6 +155,8 @@ def summary_text(report: dict) -> str:
         ]
     bad = report["non_passive_blocks"]
     lines += ["", "all blocks passive" if not bad else "NOT passive: " + ", ".join(bad)]
+    if run_lines:
+        lines.append(f"the run did not complete ({report['run']['status']}): not a valid run")
     return "\n".join(lines) + "\n"
 
 
@@ -238,8 +281,12 @@ def write_energy_plots(out: Path, ledgers: dict[str, BlockLedger], logs) -> list
 __all__ = [
     "ATOL_J",
     "BLOCK_ORDER",
+    "EXIT_NOT_PASSIVE",
+    "EXIT_PASSIVE",
+    "EXIT_RUN_DID_NOT_COMPLETE",
     "RTOL",
     "energy_report",
+    "exit_code",
     "summary_text",
     "write_energy_report",
     "write_energy_plots",

@@ -79,7 +79,9 @@ def compute_metrics(
       the logged samples (x_desired: the scripted reference or the virtual slave's x_v).
     - teleoperation runs: ``final_target_distance_m`` (vehicle centre to the target plate's
       centre at the end), ``tank_min_J`` / ``tank_floor_J`` (the supervisor's tank energy minimum
-      and its floor epsilon), ``max_repulsive_force_N``, ``max_feedback_force_N``.
+      and its floor epsilon), ``max_repulsive_force_N``, ``max_feedback_force_N``; the
+      supervisor's ``min_tank_energy_J``, ``energy_balance_error_J`` and
+      ``supervisor_active_fraction`` (:func:`hapticnav.energy.metrics.supervisor_metrics`).
     """
     metrics = {
         "duration_s": float(duration_s),
@@ -106,6 +108,10 @@ def compute_metrics(
         metrics["tank_min_J"] = float(tank.min())
         if scenario is not None:
             metrics["tank_floor_J"] = float(scenario.passivity.min_energy_J)
+    # min_tank_energy_J, energy_balance_error_J, supervisor_active_fraction (+ master tank).
+    from hapticnav.energy.metrics import supervisor_metrics
+
+    metrics.update(supervisor_metrics(logs, scenario.passivity if scenario is not None else None))
     for key, name in (
         ("vision_force.F_repulsive", "max_repulsive_force_N"),
         ("master_controller.f_f", "max_feedback_force_N"),

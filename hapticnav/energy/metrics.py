@@ -1,0 +1,131 @@
+"""The passivity supervisor's figures of a run, from its logs (numpy only).
+
+:func:`supervisor_metrics` is what ``metrics.json`` carries about the slave-side supervisor
+(block ``passivity_supervisor``) and, when present, the master-side tank
+(``master_supervisor``). Every figure is computed from the logged signals alone, so it can be
+recomputed from any run folder's ``logs.npz``.
+
+Sampling. The supervisor runs at ``passivity.rate_hz`` (1 kHz) and its power outputs are held
+per-step values: the sample logged at ``t_j`` is the rate over the step that ended at ``t_j``
+(a logger's publish sees the state before the update at its own instant), and the tank level
+logged at ``t_j`` includes that step. With the logger at the supervisor's rate every step is
+seen once and the ledger below closes to rounding; at the default ``logging.rate_hz`` (100 Hz)
+one step in ten is sampled and the residual also holds the error of that sampling.
+"""
+
+import numpy as np
+
+#: Scale factors below ``1 - SCALED_BELOW`` count as the supervisor acting (rounding aside).
+SCALED_BELOW = 1e-12
+
+
+def _column(logs, name: str) -> np.ndarray | None:
+    if name not in logs:
+        return None
+    data = np.asarray(logs[name], float)
+    if data.ndim == 2:
+        data = data[:, 0]
+    return data if len(data) else None
+
+
+def right_riemann(t: np.ndarray, rate: np.ndarray) -> np.ndarray:
+    """Cumulative ``sum_{i <= j} rate_i (t_i - t_{i-1})``, 0 at ``t_0``, J.
+
+    The integral of a held per-step rate whose sample at ``t_i`` describes ``(t_{i-1}, t_i]``
+    (exact when the samples are the steps themselves)."""
+    out = np.zeros(len(t))
+    if len(t) > 1:
+        out[1:] = np.cumsum(np.asarray(rate, float)[1:] * np.diff(np.asarray(t, float)))
+    return out
+
+
+def tank_balance_error(logs, initial_energy_J: float | None = None) -> float | None:
+    """``max_t |T(t) - T_pred(t)|`` of the slave-side tank, J (None without its signals).
+
+    ``T_pred(t) = T_init + C(t) + R(t) - I(t) - S(t)``: the initial level ``T_init``
+    (``initial_energy_J``, the configured ``passivity.initial_energy_J``; None: the first logged
+    level), plus the dissipation credited ``C`` (``dissipated_power``), the energy received
+    from the channel ``R`` (the channel's exact cumulative counter ``channel.energy_packet_out``
+    when logged, else ``received_power``), minus the energy paid to injecting ports ``I``
+    (``injected_power``) and spilled above the cap ``S`` (``spilled_power``); rates integrated
+    with :func:`right_riemann` on the logged grid. See the module docstring for the sampling.
+    """
+    T = _column(logs, "passivity_supervisor.tank_energy")
+    credit = _column(logs, "passivity_supervisor.dissipated_power")
+    injected = _column(logs, "passivity_supervisor.injected_power")
+    if T is None or credit is None or injected is None:
+        return None
+    t = np.asarray(logs["passivity_supervisor.tank_energy.time"], float)
+    predicted = np.full(len(t), T[0] if initial_energy_J is None else float(initial_energy_J))
+    predicted += right_riemann(t, credit) - right_riemann(t, injected)
+    spilled = _column(logs, "passivity_supervisor.spilled_power")
+    if spilled is not None:
+        predicted -= right_riemann(t, spilled)
+    delivered = _column(logs, "channel.energy_packet_out")
+    if delivered is not None:
+        t_d = np.asarray(logs["channel.energy_packet_out.time"], float)
+        delivered = delivered if np.array_equal(t_d, t) else np.interp(t, t_d, delivered)
+        predicted += delivered - delivered[0]
+    else:
+        received = _column(logs, "passivity_supervisor.received_power")
+        if received is not None:
+            predicted += right_riemann(t, received)
+    return float(np.max(np.abs(T - predicted)))
+
+
+def active_fraction(logs, prefix: str = "passivity_supervisor") -> float | None:
+    """The fraction of the run in which a supervisor acted (None without its scaling log).
+
+    Precisely: the fraction of the logged instants ``t_j`` (uniform at ``logging.rate_hz``
+    over the run) at which the supervisor's ``scaling`` output has a factor below 1, i.e. it
+    scales at least one port in its step starting at ``t_j``. It estimates the fraction of
+    the supervisor's steps in which it scaled (exactly that fraction when logged at its rate).
+    """
+    scaling = logs.get(prefix + ".scaling")
+    if scaling is None or len(scaling) == 0:
+        return None
+    s = np.asarray(scaling, float)
+    s = s.reshape(len(s), -1)
+    return float(np.mean(np.any(s < 1.0 - SCALED_BELOW, axis=1)))
+
+
+def supervisor_metrics(logs, passivity=None) -> dict:
+    """The supervisor's figures for ``metrics.json`` (empty without its logs).
+
+    - ``min_tank_energy_J``: the slave-side tank's lowest logged level, J (TDPA: the
+      observer's energy); ``tank_min_J`` is the same number under its older name.
+    - ``energy_balance_error_J``: :func:`tank_balance_error` with the configured initial level
+      (strategy ``tank`` only: the TDPA observer forgets energy older than its window, so it
+      has no such ledger).
+    - ``supervisor_active_fraction``: :func:`active_fraction` of ``passivity_supervisor``.
+    - ``master_tank_min_J`` and ``master_supervisor_active_fraction``: the same for the
+      master-side tank when it runs (``passivity.master_side``).
+
+    Args:
+        logs: a run's logs (``logs.npz`` as a dict).
+        passivity: the scenario's ``passivity`` (``initial_energy_J``, ``strategy``); None:
+            strategy ``tank`` and the first logged level as the initial one.
+    """
+    out = {}
+    T = _column(logs, "passivity_supervisor.tank_energy")
+    if T is not None:
+        out["min_tank_energy_J"] = float(T.min())
+    strategy = "tank" if passivity is None else passivity.strategy
+    if strategy == "tank":
+        initial = None if passivity is None else passivity.initial_energy_J
+        error = tank_balance_error(logs, initial)
+        if error is not None:
+            out["energy_balance_error_J"] = error
+    fraction = active_fraction(logs, "passivity_supervisor")
+    if fraction is not None:
+        out["supervisor_active_fraction"] = fraction
+    T_m = _column(logs, "master_supervisor.tank_energy")
+    if T_m is not None:
+        out["master_tank_min_J"] = float(T_m.min())
+    fraction = active_fraction(logs, "master_supervisor")
+    if fraction is not None:
+        out["master_supervisor_active_fraction"] = fraction
+    return out
+
+
+__all__ = ["active_fraction", "right_riemann", "supervisor_metrics", "tank_balance_error"]

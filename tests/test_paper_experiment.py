@@ -44,3 +44,15 @@ def test_map_and_target_estimate(experiment):
     assert m["target_error_m"] <= 0.10
     # The vehicle flew on the EKF's estimate, not on ground truth.
     assert 0.0 < m["odometry_ate_m"] < 0.005
+
+
+def test_every_block_passes_its_passivity_check(experiment):
+    """The paper's argument on its own experiment: every block passive, the master through its
+    local controller (the master-side tank), exactly what `hapticnav energy` checks (exit 0)."""
+    from hapticnav.energy import exit_code, run_energy_report
+
+    scenario, result = experiment
+    assert scenario.passivity.master_side
+    report = run_energy_report(result.out_dir, plots=False, scenario=scenario)
+    assert report["non_passive_blocks"] == []
+    assert exit_code(report) == 0

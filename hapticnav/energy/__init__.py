@@ -3,7 +3,10 @@
 The ledger and the checks (:mod:`hapticnav.energy.ledger`, :mod:`hapticnav.energy.powers`) are
 plain numpy and work on any ``logs.npz``-like dict. :func:`run_energy_report` is what
 ``hapticnav energy RUN_DIR`` does: it also rebuilds the run's plant to evaluate the vehicle's
-kinetic and potential energy with Drake (:mod:`hapticnav.vehicle_energy`).
+kinetic and potential energy with Drake (:mod:`hapticnav.vehicle_energy`), after checking the
+folder (:mod:`hapticnav.energy.run_folder`: unreadable logs, missing block signals, non-finite
+data, a run that did not complete); :mod:`hapticnav.energy.command` is the command and its exit
+codes. :mod:`hapticnav.energy.metrics` gives the supervisor's figures in ``metrics.json``.
 """
 
 from pathlib import Path

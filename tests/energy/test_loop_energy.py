@@ -29,7 +29,10 @@ PASSIVE_BY_DESIGN = [
 @pytest.fixture(scope="module")
 def default_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("energy_default")
-    scenario = load_scenario(overrides=SHORT + ["channel.delay_s=0.1"])
+    # The master-side tank forwards what it holds above 2 mJ (default 0.1 J, which the first
+    # 3 s do not reach): packets flow through the delayed channel.
+    tank = ["passivity.master_initial_energy_J=0.002", "passivity.master_send_threshold_J=0.002"]
+    scenario = load_scenario(overrides=SHORT + ["channel.delay_s=0.1"] + tank)
     run(scenario, out_dir=out, progress=False)
     return out
 

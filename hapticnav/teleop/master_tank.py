@@ -27,8 +27,8 @@ the master side against the feedback. The tank is that port's ledger::
 - surplus: above ``send_threshold`` the energy leaves as packets to the slave side
   (cumulative output ``energy_packet``, connected to the channel in place of the master's).
 
-So the master side (controller + tank) is passive with storage ``T_m`` (lossless up to the
-floor's scaling), exactly as computed::
+So the master side (controller + tank) is passive, lossless with storage ``T_m``, exactly as
+computed::
 
     T_m(t) - T_m(0) = -sum W + E_budget(t) - E_sent(t)
 

@@ -34,8 +34,9 @@ class MasterSupervisor(LeafSystem):
 
         T_m+ = T_m - W + h P_budget - sent,   T_m >= epsilon_m
 
-    It runs at the haptic device's rate and instants (paper, Experiments: 2.5 kHz) and replicates the
-    device's step midpoint, so the work it pays is exactly the work the device receives.
+    It runs at the haptic device's rate and instants (paper, Experiments: 2.5 kHz) and
+    replicates the device's step midpoint, so the work it meters is exactly the work the device
+    receives.
     ``f_f_out`` is direct feedthrough (the scaled, saturated feedback for the step starting
     now, computed from the master's, device's and operator's state outputs: no algebraic
     loop); the other outputs are state.

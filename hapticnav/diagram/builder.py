@@ -206,11 +206,15 @@ def _add_master_supervisor(builder, scenario, master, device, operator, signals)
     if not scenario.passivity.master_side:
         return master.GetOutputPort("f_f"), master.GetOutputPort("energy_packet")
     sup = builder.AddSystem(
-        MasterSupervisor(params=scenario.passivity, device_params=scenario.haptic_device)
+        MasterSupervisor(
+            params=scenario.passivity,
+            device_params=scenario.haptic_device,
+            master_params=scenario.master,
+        )
     )
     c = builder.Connect
     c(master.GetOutputPort("f_f"), sup.GetInputPort("f_f"))
-    c(master.GetOutputPort("energy_packet"), sup.GetInputPort("energy_metered"))
+    c(device.GetOutputPort("clutch_engaged"), sup.GetInputPort("clutch_engaged"))
     c(device.GetOutputPort("v_m"), sup.GetInputPort("v_m"))
     c(operator.GetOutputPort("f_h"), sup.GetInputPort("f_h"))
     c(operator.GetOutputPort("haptic_on"), sup.GetInputPort("haptic_on"))

@@ -12,10 +12,11 @@ from hapticnav.energy import run_energy_report
 from hapticnav.simulation.run import run
 
 SHORT = ["duration_s=3.0", "viewer.record=false", "logging.plots=false"]
-#: Blocks passive by construction (the master controller is not: its feedback does work on the
-#: handle that no master-side tank meters; the report shows by how much).
+#: Blocks passive by construction (the master controller through its master-side tank).
 PASSIVE_BY_DESIGN = [
     "haptic_device",
+    "master_controller",
+    "master_side",
     "channel",
     "virtual_slave",
     "passivity_supervisor",
@@ -28,14 +29,17 @@ PASSIVE_BY_DESIGN = [
 @pytest.fixture(scope="module")
 def default_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("energy_default")
-    scenario = load_scenario(overrides=SHORT + ["channel.delay_s=0.1"])
+    # The master-side tank forwards what it holds above 2 mJ (default 0.1 J, which the first
+    # 3 s do not reach): packets flow through the delayed channel.
+    tank = ["passivity.master_initial_energy_J=0.002", "passivity.master_send_threshold_J=0.002"]
+    scenario = load_scenario(overrides=SHORT + ["channel.delay_s=0.1"] + tank)
     run(scenario, out_dir=out, progress=False)
     return out
 
 
 def test_unmodified_loop_passes(default_run):
     code = main(["energy", str(default_run)])
-    assert code in (0, 3)  # 3 only if a block that is not passive by design fails
+    assert code == 0
     report = json.loads((default_run / "energy.json").read_text())
     blocks = report["blocks"]
     for name in PASSIVE_BY_DESIGN:

@@ -9,6 +9,9 @@ the session's own figures in ``metrics.json``:
 - ``realtime_lag_max_s``: how far the simulation fell behind the wall clock at worst, s;
 - ``realtime_warnings``, ``paced_real_time_factor`` (simulated s per wall s while paced);
 - ``input``: ``keyboard``, ``gamepad`` or ``udp:PORT``;
+- with a device, ``passivity.master_side`` is turned off (said on the console, and
+  ``scenario.yaml`` holds the scenario as run): the master-side tank needs the simulated
+  handle's dynamics and the hand's force;
 - ``watchdog_trips``: hands off because the device fell silent for 0.5 s, or because no page
   was connected any more (browser input);
 - with a device: the link's counters as ``link_<counter>`` (see
@@ -18,6 +21,7 @@ the session's own figures in ``metrics.json``:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import sys
@@ -180,6 +184,16 @@ def run_live(
     """
     if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
         raise ConfigError(f"--duration: got {duration_s!r}; allowed: a number > 0")
+    if live.kind == "udp" and scenario.passivity.master_side:
+        # The master-side tank replicates the simulated handle's step with the hand's force;
+        # a real device gives neither, so its metering would not be exact. Said, not silent.
+        passivity = dataclasses.replace(scenario.passivity, master_side=False)
+        scenario = dataclasses.replace(scenario, passivity=passivity)
+        out.write(
+            "teleop: passivity.master_side off with a device (the master-side tank meters the "
+            "feedback's work through the simulated handle and the hand's force, which a real "
+            "device does not give); the slave-side supervisor still acts\n"
+        )
     viewer = RunViewer(scenario.viewer, meshcat=meshcat)
     built = build_diagram(
         scenario,

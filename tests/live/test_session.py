@@ -59,7 +59,7 @@ def test_the_browser_master_takes_the_operators_place_with_the_master_side_tank(
 
 
 def test_the_device_bridge_takes_both_places(meshcat):
-    built = build(LiveInput("udp", 0), meshcat)
+    built = build(LiveInput("udp", 0), meshcat, "passivity.master_side=false")
     diagram = built.diagram
     assert diagram.HasSubsystemNamed("device_bridge") and diagram.HasSubsystemNamed("live_panel")
     assert not diagram.HasSubsystemNamed("operator")

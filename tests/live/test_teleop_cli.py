@@ -191,6 +191,9 @@ def test_ctrl_c_ends_the_session_cleanly_with_everything_saved(tmp_path):
     for name in ("logs.npz", "signals.json", "scenario.yaml", "trajectory.png"):
         assert (out / name).is_file(), name
     assert "realtime_lag_max_s" in metrics and metrics["watchdog_trips"] == 0
+    # A device cannot feed the master-side tank: it is turned off, said, and recorded.
+    assert "passivity.master_side off with a device" in output
+    assert "master_side: false" in (out / "scenario.yaml").read_text()
 
 
 @pytest.mark.parametrize(

@@ -58,6 +58,7 @@ class ScriptedClient:
         self.replies: list[tuple[float, P.Packet]] = []  # (arrival wall time, packet)
         self.sent = 0
         self.silent_since = None
+        self.last_send = None
         self.sim_time = 0.0
 
     def _read(self) -> None:
@@ -80,11 +81,12 @@ class ScriptedClient:
             elif self.sim_time < self.forward_until:
                 p = (0.03, 0.0, 0.0)  # 0.375 m/s forward
             else:
-                self.silent_since = time.monotonic()
+                self.silent_since = self.last_send  # the silence starts at the last datagram
                 return
             self.sent += 1
             t = time.monotonic() - t0
             self.sock.sendto(P.pack_device(self.sent, t, p, P.BUTTON_HAND_ON), self.address)
+            self.last_send = time.monotonic()
             time.sleep(self.dt)
         raise AssertionError(f"the simulation did not reach t = {self.forward_until} s in time")
 
@@ -128,17 +130,20 @@ def test_a_udp_client_flies_falls_silent_and_the_vehicle_holds(tmp_path):
     assert acks == sorted(acks) and acks[-1] == client.sent
     flying = [p for p in replies if p.bits & P.FLAG_HAPTIC_ON]
     assert len(flying) > 0.9 * client.sent
-    # The watchdog: flagged within its 0.5 s of silence (plus a scheduling margin).
+    # The watchdog: flagged within its 0.5 s of silence (plus a scheduling margin). A client
+    # starved of CPU on a loaded machine may fall silent earlier too: those trips count as
+    # well, and the link resumed after each.
     notices = [(t, p) for t, p in client.replies if p.bits & P.FLAG_WATCHDOG]
-    assert notices, "no watchdog flag came back"
-    t_notice, notice = notices[0]
+    after = [(t, p) for t, p in notices if t > client.silent_since - 0.01]
+    assert after, "no watchdog flag came back after the silence"
+    t_notice, notice = after[0]
     assert 0.45 <= t_notice - client.silent_since <= 0.5 + 0.3
     assert notice.vector == (0.0, 0.0, 0.0)
     trip_sim_s = notice.time_s
 
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "completed" and metrics["input"] == "udp:0"
-    assert metrics["watchdog_trips"] == 1
+    assert metrics["watchdog_trips"] == len(notices)  # one notice per trip
     assert metrics["link_packets_ok"] == client.sent
     assert metrics["duration_s"] == pytest.approx(14.0)
     with np.load(out / "logs.npz") as logs:

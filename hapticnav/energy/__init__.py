@@ -60,7 +60,7 @@ def run_energy_report(run_dir, *, plots: bool = True, scenario=None, status=None
         status = read_status(run_dir) if (run_dir / "metrics.json").is_file() else None
     if status is None:
         status = {"status": "unknown", "completed": False, "stopped_at_s": None, "error": None}
-    blocks = block_signals(scenario)
+    blocks = block_signals(scenario, real_device=bool(status.get("real_device")))
     check_block_signals(logs, blocks)
     run = {**status, "analysed_until_s": None, "invalid_data": None}
     bad = first_non_finite(logs, {n for names in blocks.values() for n in names},

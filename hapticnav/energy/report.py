@@ -104,9 +104,15 @@ def exit_code(report: dict) -> int:
 
 
 def _run_lines(run: dict | None) -> list[str]:
-    """The run's status, when it did not complete (empty otherwise)."""
+    """The run's status, when it did not complete, and a live device (empty otherwise)."""
+    device = []
+    if run is not None and run.get("real_device"):
+        device = [
+            "a live session with a real device over UDP: haptic_device, master_controller and "
+            "master_side are outside the simulation (no ledger)"
+        ]
     if run is None or run.get("completed", False):
-        return []
+        return device
     where = ""
     if run.get("stopped_at_s") is not None:
         where = f", stopped at t = {float(run['stopped_at_s']):.3f} s"
@@ -119,7 +125,7 @@ def _run_lines(run: dict | None) -> list[str]:
         )
     else:
         lines.append("the ledgers cover what was logged")
-    return lines
+    return device + lines
 
 
 def summary_text(report: dict) -> str:

@@ -55,7 +55,9 @@ def load_logs(run_dir) -> dict[str, np.ndarray]:
 
 
 def read_status(run_dir) -> dict:
-    """``{status, stopped_at_s, error, completed}`` from the run's ``metrics.json``.
+    """``{status, stopped_at_s, error, completed, real_device}`` from the run's
+    ``metrics.json`` (``real_device``: a live session with a device over UDP, ``input:
+    udp:PORT``, so no simulated haptic device).
 
     :class:`RunFolderError` if the file is missing or is not a JSON object with a ``status``.
     """
@@ -81,15 +83,19 @@ def read_status(run_dir) -> dict:
         "stopped_at_s": metrics.get("stopped_at_s"),
         "error": metrics.get("error"),
         "duration_s": metrics.get("duration_s"),
+        "real_device": str(metrics.get("input", "")).startswith("udp:"),
     }
 
 
-def block_signals(scenario) -> dict[str, tuple[str, ...]]:
+def block_signals(scenario, *, real_device: bool = False) -> dict[str, tuple[str, ...]]:
     """The signals each block's ledger reads, for the blocks ``scenario`` builds.
 
     Every run has the ``vehicle`` (plant + low-level controller); a teleoperation run also has
     the haptic loop's blocks, and with ``passivity.master_side`` the master controller's
-    ledger includes the master-side tank (``master_supervisor``).
+    ledger includes the master-side tank (``master_supervisor``). ``real_device``: a live
+    session's device over UDP stands for the operator and the haptic device, outside the
+    simulation: the blocks whose ledgers need the simulated handle (``haptic_device``,
+    ``master_controller``, ``master_side``) are not built.
     """
     blocks = {"vehicle": ("plant.vehicle_state", "low_level_controller.rotor_thrusts")}
     if getattr(scenario, "reference_source", "teleoperation") == "scripted":
@@ -132,6 +138,9 @@ def block_signals(scenario) -> dict[str, tuple[str, ...]]:
             "virtual_slave.v_v",
         ),
     }
+    if real_device:
+        for name in ("haptic_device", "master_controller", "master_side"):
+            del teleop[name]
     return {**teleop, **blocks}
 
 

@@ -199,6 +199,16 @@ def test_ctrl_c_ends_the_session_cleanly_with_everything_saved(tmp_path):
     # A device cannot feed the master-side tank: it is turned off, said, and recorded.
     assert "passivity.master_side off with a device" in output
     assert "master_side: false" in (out / "scenario.yaml").read_text()
+    # The energy report works on a live session; the real device's blocks are said to be
+    # outside the simulation.
+    energy = subprocess.run(
+        [sys.executable, "-m", "hapticnav.cli", "energy", str(out), "--no-plots"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert energy.returncode == 0, energy.stdout + energy.stderr
+    assert "outside the simulation" in energy.stdout and "all blocks passive" in energy.stdout
 
 
 @pytest.mark.parametrize(

@@ -26,7 +26,7 @@ from pydrake.systems.analysis import Simulator
 from hapticnav.config.resources import scenario_file
 from hapticnav.config.scenario import load_scenario
 from hapticnav.diagram.builder import build_diagram
-from hapticnav.live.session import LiveInput, _extend, master_device_factory
+from hapticnav.live.session import LiveInput, _extend, master_device_factory, scenario_for_input
 from hapticnav.viz.recording import RunViewer, new_meshcat
 
 _MESHCAT = []
@@ -46,6 +46,7 @@ def once(kind: str, duration: float, *, meshcat: bool, overrides=()) -> float:
         built = build_diagram(scenario, meshcat=m)
     else:
         live = LiveInput(kind="udp", port=0) if kind == "udp" else LiveInput(kind="keyboard")
+        scenario, _ = scenario_for_input(scenario, live)  # as hapticnav teleop runs it
         built = build_diagram(
             scenario,
             meshcat=m,

@@ -102,6 +102,22 @@ def master_device_factory(live: LiveInput, *, meshcat, bind: str = "127.0.0.1", 
     return make
 
 
+def scenario_for_input(scenario: Scenario, live: LiveInput) -> tuple[Scenario, str | None]:
+    """``scenario`` as a session with ``live`` runs it, and the note saying what changed (None
+    when nothing did): with a device, ``passivity.master_side`` is turned off, since the
+    master-side tank replicates the simulated handle's step with the hand's force and a real
+    device gives neither."""
+    if live.kind != "udp" or not scenario.passivity.master_side:
+        return scenario, None
+    passivity = dataclasses.replace(scenario.passivity, master_side=False)
+    note = (
+        "teleop: passivity.master_side off with a device (the master-side tank meters the "
+        "feedback's work through the simulated handle and the hand's force, which a real "
+        "device does not give); the slave-side supervisor still acts"
+    )
+    return dataclasses.replace(scenario, passivity=passivity), note
+
+
 def _port(builder, system_name: str, port_name: str):
     if not builder.HasSubsystemNamed(system_name):
         return None
@@ -184,16 +200,9 @@ def run_live(
     """
     if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
         raise ConfigError(f"--duration: got {duration_s!r}; allowed: a number > 0")
-    if live.kind == "udp" and scenario.passivity.master_side:
-        # The master-side tank replicates the simulated handle's step with the hand's force;
-        # a real device gives neither, so its metering would not be exact. Said, not silent.
-        passivity = dataclasses.replace(scenario.passivity, master_side=False)
-        scenario = dataclasses.replace(scenario, passivity=passivity)
-        out.write(
-            "teleop: passivity.master_side off with a device (the master-side tank meters the "
-            "feedback's work through the simulated handle and the hand's force, which a real "
-            "device does not give); the slave-side supervisor still acts\n"
-        )
+    scenario, note = scenario_for_input(scenario, live)
+    if note:
+        out.write(note + "\n")
     viewer = RunViewer(scenario.viewer, meshcat=meshcat)
     built = build_diagram(
         scenario,

@@ -19,6 +19,7 @@ Too few points never raise: the result is simply empty (``ok`` False) with the r
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import cv2
@@ -32,7 +33,18 @@ from hapticnav.perception._validation import (
     positive_or_inf,
 )
 from hapticnav.perception.camera_model import CameraIntrinsics, relative_pose
+from hapticnav.perception.epipolar_search import (
+    epipolar_segments,
+    lk_levels_for_residual,
+    pyramid_level,
+    search_segments,
+)
 from hapticnav.perception.keyframes import Keyframe
+from hapticnav.perception.triangulation import TriangulationFilter
+
+#: Nearest depth searched when the triangulation filter's minimum depth is 0, m (the segment
+#: is clipped to the image anyway, so any small value searches the same pixels).
+MIN_SEARCH_DEPTH_M = 1e-3
 
 #: ``ransac_method`` names accepted by :class:`MatchParams` and the OpenCV flag of each.
 RANSAC_METHODS = {
@@ -42,6 +54,9 @@ RANSAC_METHODS = {
     "ransac": cv2.RANSAC,
     "none": None,
 }
+
+#: ``lk_initial_guess`` values accepted by :class:`MatchParams`.
+LK_INITIAL_GUESSES = ("epipolar_search", "depth_prior", "none")
 
 
 @yaml_schema
@@ -54,6 +69,13 @@ class MatchParams:
     # small residual motion to find. Replayed default-scenario flight: 15 -> 11 px halves the
     # LK time for precision 0.998 -> 0.994, recall 0.81 -> 0.79).
     lk_window_px: int = 11
+    # After LK, a second pass at full resolution only, from LK's result, with this smaller
+    # window, px (0 = off). A corner on an object's outline has its window straddling the
+    # object and what lies behind it, which moves differently; the larger window's match
+    # drifts towards the dominant side by a pixel or two, the smaller one much less.
+    # (Measured on a real stereo pair: 11 px alone 90 % within 1 px of the true disparity;
+    # 11 then 7: see docs/perception.md.)
+    lk_refine_window_px: int = 7
     # Number of pyramid levels used by LK (3 = levels 0..2, i.e. cv2 maxLevel=2); each level
     # doubles the trackable motion (~window/2 * 2^(levels-1) ~ 30 px here).
     lk_levels: int = 3
@@ -64,17 +86,43 @@ class MatchParams:
     # LK tracks whose minimum eigenvalue of the spatial gradient matrix is below this are
     # dropped (cv2 minEigThreshold, normalised by the window area; OpenCV default 1e-4).
     lk_min_eigen_threshold: float = 1e-4
-    # Start LK at the position predicted by the known relative pose and a depth prior, so
-    # rotational image motion and most of the disparity do not consume the pyramid's range.
-    lk_predict_motion: bool = True
-    # Depth assumed for the LK starting guess when no per-corner prior is given, m: the guess
-    # is the corner back-projected at this depth in camera 1 and projected into camera 2, so
-    # only the disparity error f * b * |1/z - 1/z_prior| is left to the pyramid (inf = the
-    # rotation-only prediction). Used only with lk_predict_motion.
+    # LK's starting guess in the second image, from the known relative pose:
+    # "epipolar_search" (default): a corner with a per-corner depth estimate starts where that
+    # depth puts it; every other corner is searched along its epipolar segment for the depth
+    # interval (the triangulation filter's [min_depth_m, max_range_m] in the pipeline and in
+    # match_and_triangulate), clipped to the image, on a coarse pyramid level (see
+    # hapticnav.perception.epipolar_search); the backward track of the forward-backward check
+    # is searched the same way, independently. "depth_prior": every corner without a
+    # per-corner depth starts where ``depth_prior_m`` puts it (one depth for all: only for
+    # scenes of known depth). "none": zero-motion start (the pyramid alone must reach the
+    # whole motion).
+    lk_initial_guess: str = "epipolar_search"
+    # Depth of the "depth_prior" starting guess, m (inf = rotation-only prediction); also
+    # the fallback depth of the pipeline's target search window.
     depth_prior_m: float = 2.0
+    # Pyramid level of the epipolar search (0 = full resolution; 2 = a quarter, where a
+    # 741 px wide image is 185 px: the search costs 1/16 of full resolution and its guess is
+    # within about 4 px, which LK's pyramid recovers; see lk_levels_for_residual).
+    search_level: int = 2
+    # Side of the patch compared along the segment at that level, px (odd; 7 at level 2 =
+    # 28 px at full resolution).
+    search_patch_px: int = 7
+    # Spacing of the patches sampled along the segment at that level, px.
+    search_step_px: float = 1.0
+    # A corner whose best normalised cross-correlation along its segment is below this is not
+    # tracked (no part of its segment looks like it: occluded, or outside the depth interval).
+    search_min_ncc: float = 0.5
+    # Distinctiveness of the best match along the segment: it must beat the best score
+    # farther than a patch from it by this share of what that runner-up lacks to a perfect
+    # score, ``best - second >= margin * (1 - second)`` (0 = off): a repeated pattern along
+    # the segment is ambiguous and is not tracked.
+    search_min_margin: float = 0.1
     # Forward-backward check: a track is kept if tracking it back lands within this many
-    # pixels of where it started.
+    # pixels of where it started, for an image of ``fb_reference_diagonal_px``; the threshold
+    # scales with the image's diagonal (the same fraction of the image at any resolution).
     fb_max_error_px: float = 1.0
+    # Image diagonal at which ``fb_max_error_px`` applies, px (the paper's 752 x 480 camera).
+    fb_reference_diagonal_px: float = 892.2
     # Epipolar RANSAC variant: "magsac" (USAC MAGSAC++), "fast" (USAC_FAST), "accurate",
     # "ransac" (plain, slow with many outliers, see MEASURED.md) or "none" (skip the step and
     # rely on the known-pose gate only).
@@ -100,14 +148,49 @@ class MatchParams:
         self.lk_window_px = positive_int(self.lk_window_px, "lk_window_px")
         if self.lk_window_px < 3:
             raise ValueError(f"lk_window_px must be >= 3; got {self.lk_window_px}")
+        refine = self.lk_refine_window_px
+        if isinstance(refine, bool) or not isinstance(refine, int | np.integer):
+            raise ValueError(f"lk_refine_window_px must be 0 or an integer >= 3; got {refine!r}")
+        if refine != 0 and refine < 3:
+            raise ValueError(f"lk_refine_window_px must be 0 or an integer >= 3; got {refine!r}")
+        self.lk_refine_window_px = int(refine)
         self.lk_levels = positive_int(self.lk_levels, "lk_levels")
         self.lk_max_iterations = positive_int(self.lk_max_iterations, "lk_max_iterations")
         self.lk_epsilon_px = positive(self.lk_epsilon_px, "lk_epsilon_px")
         self.lk_min_eigen_threshold = positive(
             self.lk_min_eigen_threshold, "lk_min_eigen_threshold"
         )
+        if self.lk_initial_guess not in LK_INITIAL_GUESSES:
+            raise ValueError(
+                f"lk_initial_guess must be one of {list(LK_INITIAL_GUESSES)}; "
+                f"got {self.lk_initial_guess!r}"
+            )
         self.depth_prior_m = positive_or_inf(self.depth_prior_m, "depth_prior_m")
+        if isinstance(self.search_level, bool) or not isinstance(
+            self.search_level, int | np.integer
+        ):
+            raise ValueError(f"search_level must be an integer >= 0; got {self.search_level!r}")
+        if not 0 <= self.search_level <= 6:
+            raise ValueError(f"search_level must be an integer in 0..6; got {self.search_level!r}")
+        self.search_level = int(self.search_level)
+        self.search_patch_px = positive_int(self.search_patch_px, "search_patch_px")
+        if self.search_patch_px < 3 or self.search_patch_px % 2 == 0:
+            raise ValueError(
+                f"search_patch_px must be an odd integer >= 3; got {self.search_patch_px!r}"
+            )
+        self.search_step_px = positive(self.search_step_px, "search_step_px")
+        ncc = float(self.search_min_ncc)
+        if not -1.0 <= ncc < 1.0:
+            raise ValueError(f"search_min_ncc must be in [-1, 1); got {self.search_min_ncc!r}")
+        self.search_min_ncc = ncc
+        margin = float(self.search_min_margin)
+        if not 0.0 <= margin < 1.0:
+            raise ValueError(f"search_min_margin must be in [0, 1); got {self.search_min_margin!r}")
+        self.search_min_margin = margin
         self.fb_max_error_px = positive(self.fb_max_error_px, "fb_max_error_px")
+        self.fb_reference_diagonal_px = positive(
+            self.fb_reference_diagonal_px, "fb_reference_diagonal_px"
+        )
         if self.ransac_method not in RANSAC_METHODS:
             raise ValueError(
                 f"ransac_method must be one of {sorted(RANSAC_METHODS)}; got {self.ransac_method!r}"
@@ -270,10 +353,11 @@ def _predict(
     return mapped.reshape(-1, 1, 2).astype(np.float32)
 
 
-def _lk(image_from, image_to, points, params: MatchParams, initial=None):
+def _lk(image_from, image_to, points, params: MatchParams, initial=None, levels=None):
     """Track ``points`` (N,1,2 float32) from ``image_from`` into ``image_to``: (points, ok).
 
-    ``initial`` (N,1,2 float32), if given, is the starting guess in ``image_to``.
+    ``initial`` (N,1,2 float32), if given, is the starting guess in ``image_to``; ``levels``
+    the pyramid levels (default ``params.lk_levels``).
     """
     criteria = (
         cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT,
@@ -287,12 +371,68 @@ def _lk(image_from, image_to, points, params: MatchParams, initial=None):
         points,
         None if initial is None else initial.copy(),
         winSize=(params.lk_window_px, params.lk_window_px),
-        maxLevel=params.lk_levels - 1,
+        maxLevel=(levels or params.lk_levels) - 1,
         criteria=criteria,
         minEigThreshold=params.lk_min_eigen_threshold,
         flags=flags,
     )
-    return tracked, status.reshape(-1).astype(bool)
+    ok = status.reshape(-1).astype(bool)
+    refine = params.lk_refine_window_px
+    if refine and refine < params.lk_window_px and len(points):
+        # Only where the small window lies inside both images (at the border LK's samples
+        # outside the image bias the small window more than the large one).
+        half = refine // 2 + 1
+        h, w = image_from.shape
+        inside = np.ones(len(points), bool)
+        for uv in (points.reshape(-1, 2), tracked.reshape(-1, 2)):
+            inside &= (uv[:, 0] >= half) & (uv[:, 0] <= w - 1 - half)
+            inside &= (uv[:, 1] >= half) & (uv[:, 1] <= h - 1 - half)
+        index = np.flatnonzero(inside & ok)
+        if len(index):
+            refined, status, _ = cv2.calcOpticalFlowPyrLK(
+                image_from,
+                image_to,
+                np.ascontiguousarray(points[index]),
+                np.ascontiguousarray(tracked[index]),
+                winSize=(refine, refine),
+                maxLevel=0,
+                criteria=criteria,
+                minEigThreshold=params.lk_min_eigen_threshold,
+                flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+            )
+            tracked[index] = refined
+            ok[index] &= status.reshape(-1).astype(bool)
+    return tracked, ok
+
+
+def fb_threshold_px(params: MatchParams, intrinsics: CameraIntrinsics) -> float:
+    """The forward-backward threshold for this image size, px: ``fb_max_error_px`` scaled by
+    the image diagonal over ``fb_reference_diagonal_px``."""
+    diagonal = math.hypot(intrinsics.width, intrinsics.height)
+    return params.fb_max_error_px * diagonal / params.fb_reference_diagonal_px
+
+
+def _search_residual_px(params: MatchParams) -> float:
+    """Largest distance (full-resolution px) between a search's guess and the true match: half
+    a step plus one coarse pixel of patch misalignment, at the search level's scale."""
+    return (0.5 * params.search_step_px + 1.0) * 2**params.search_level
+
+
+def _search(level_from, level_to, points, intrinsics, X_WC_from, X_WC_to, depth_range, params):
+    """Epipolar search of ``points`` (M,1,2) from one image into the other."""
+    uv = points.reshape(-1, 2).astype(np.float64)
+    segments = epipolar_segments(intrinsics, X_WC_from, X_WC_to, uv, depth_range)
+    return search_segments(
+        level_from,
+        level_to,
+        params.search_level,
+        uv,
+        segments,
+        patch_px=params.search_patch_px,
+        step_px=params.search_step_px,
+        min_ncc=params.search_min_ncc,
+        min_margin=params.search_min_margin,
+    )
 
 
 def match_keyframes(
@@ -302,6 +442,7 @@ def match_keyframes(
     params: MatchParams | None = None,
     *,
     corner_depths_m=None,
+    depth_range_m: tuple[float, float] | None = None,
 ) -> MatchResult:
     """Match ``kf1``'s corners into ``kf2`` (LK + forward-backward + USAC + known-pose gate).
 
@@ -310,8 +451,13 @@ def match_keyframes(
         kf2: second keyframe; its image must have the same size as ``kf1``'s.
         intrinsics: the camera intrinsics (same camera for both keyframes).
         params: matching parameters (defaults: :class:`MatchParams`).
-        corner_depths_m: optional (N,) depth prior (camera-1 z, m; inf allowed) of each of
-            ``kf1``'s corners for the LK starting guess (default ``params.depth_prior_m``).
+        corner_depths_m: optional (N,) depth estimate (camera-1 z, m; inf allowed, NaN =
+            unknown) of each of ``kf1``'s corners for the LK starting guess; corners without
+            one are found as ``params.lk_initial_guess`` says (default: searched along their
+            epipolar segment).
+        depth_range_m: ``(near, far)`` depth interval of the scene, m, whose epipolar
+            segments are searched (default: the :class:`TriangulationFilter` defaults
+            ``(min_depth_m, max_range_m)``; points outside it would be filtered anyway).
 
     Returns:
         A :class:`MatchResult`; empty with ``diagnostics.failure`` set (never raises) when
@@ -339,18 +485,59 @@ def match_keyframes(
         return result
 
     p0 = corners.reshape(-1, 1, 2).astype(np.float32)
-    predict = params.lk_predict_motion
     if corner_depths_m is None:
-        depths_1 = np.full(len(p0), params.depth_prior_m)
+        depths_1 = np.full(len(p0), np.nan)
     else:
         depths_1 = np.asarray(corner_depths_m, dtype=np.float64).reshape(-1)
-        if depths_1.shape != (len(p0),) or np.any(np.isnan(depths_1)) or np.any(depths_1 <= 0):
+        if depths_1.shape != (len(p0),) or np.any(depths_1 <= 0):
             raise ValueError(
-                f"corner_depths_m must hold one positive depth (m, inf allowed) per corner "
-                f"({len(p0)}); got shape {depths_1.shape}"
+                f"corner_depths_m must hold one depth per corner ({len(p0)}): > 0 m, inf "
+                f"allowed, NaN = unknown; got shape {depths_1.shape}"
             )
-    initial = _predict(p0, intrinsics, kf1.X_WC, kf2.X_WC, depths_1) if predict else None
-    p1, ok_forward = _lk(kf1.gray, kf2.gray, p0, params, initial)
+    if depth_range_m is None:
+        defaults = TriangulationFilter()
+        depth_range_m = (max(defaults.min_depth_m, MIN_SEARCH_DEPTH_M), defaults.max_range_m)
+    near, far = depth_range_m
+    near = positive(near, "depth_range_m[0] (near)")
+    far = positive_or_inf(far, "depth_range_m[1] (far)")
+    if far <= near:
+        raise ValueError(f"depth_range_m must have near < far; got ({near}, {far})")
+    guess = params.lk_initial_guess
+    unknown = np.isnan(depths_1)
+    if guess == "depth_prior":
+        depths_1[unknown] = params.depth_prior_m
+        unknown[:] = False
+    searched = unknown if guess == "epipolar_search" else np.zeros(len(p0), bool)
+    levels = params.lk_levels
+    if guess == "none":
+        initial = None
+    else:
+        initial = _predict(p0, intrinsics, kf1.X_WC, kf2.X_WC, np.where(searched, np.inf, depths_1))
+    pyramid_1 = pyramid_2 = None
+    if np.any(searched):
+        pyramid_1 = pyramid_level(kf1.gray, params.search_level)
+        pyramid_2 = pyramid_level(kf2.gray, params.search_level)
+        found = _search(
+            pyramid_1,
+            pyramid_2,
+            p0[searched],
+            intrinsics,
+            kf1.X_WC,
+            kf2.X_WC,
+            (near, far),
+            params,
+        )
+        initial[searched, 0] = np.where(
+            found.found[:, None], found.uv, initial[searched, 0]
+        ).astype(np.float32)
+        not_found = np.flatnonzero(searched)[~found.found]
+        levels = max(
+            levels, lk_levels_for_residual(_search_residual_px(params), params.lk_window_px)
+        )
+    else:
+        not_found = np.zeros(0, np.int64)
+    p1, ok_forward = _lk(kf1.gray, kf2.gray, p0, params, initial, levels)
+    ok_forward[not_found] = False
     inside = intrinsics.in_image(p1.reshape(-1, 2))
     ok_forward &= inside
     diag.n_tracked = int(np.count_nonzero(ok_forward))
@@ -359,14 +546,34 @@ def match_keyframes(
         return result
 
     p0, p1 = p0[ok_forward], p1[ok_forward]
-    # Backward guess: the forward track's disparity undone at the same prior depth (its
-    # depth in camera 2 is approximated by the prior depth in camera 1).
-    initial = (
-        _predict(p1, intrinsics, kf2.X_WC, kf1.X_WC, depths_1[ok_forward]) if predict else None
-    )
-    p0_back, ok_backward = _lk(kf2.gray, kf1.gray, p1, params, initial)
+    searched, depths_1 = searched[ok_forward], depths_1[ok_forward]
+    # Backward guess: for a corner with a depth estimate, the forward track's motion undone
+    # at that depth (its depth in camera 2 is approximated by its depth in camera 1); for a
+    # searched corner, an independent search of the tracked point's own epipolar segment in
+    # the first image (so a wrong forward match does not return to its start by design).
+    if guess == "none":
+        initial = None
+    else:
+        initial = _predict(p1, intrinsics, kf2.X_WC, kf1.X_WC, np.where(searched, np.inf, depths_1))
+    ok_search_back = np.ones(len(p1), bool)
+    if np.any(searched):
+        found = _search(
+            pyramid_2,
+            pyramid_1,
+            p1[searched],
+            intrinsics,
+            kf2.X_WC,
+            kf1.X_WC,
+            (near, far),
+            params,
+        )
+        initial[searched, 0] = np.where(
+            found.found[:, None], found.uv, initial[searched, 0]
+        ).astype(np.float32)
+        ok_search_back[np.flatnonzero(searched)[~found.found]] = False
+    p0_back, ok_backward = _lk(kf2.gray, kf1.gray, p1, params, initial, levels)
     fb_error = np.linalg.norm((p0_back - p0).reshape(-1, 2), axis=1)
-    keep = ok_backward & (fb_error < params.fb_max_error_px)
+    keep = ok_backward & ok_search_back & (fb_error < fb_threshold_px(params, intrinsics))
     diag.n_fb_ok = int(np.count_nonzero(keep))
     if diag.n_fb_ok < params.min_matches:
         diag.failure = f"too few forward-backward tracks ({diag.n_fb_ok} < {params.min_matches})"

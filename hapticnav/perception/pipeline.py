@@ -19,9 +19,11 @@ baselines, an obstacle at 1 m moves ~80-100 px between the two keyframes, beyond
 LK reliably recovers from a zero-motion start on repetitive texture. Each corner's LK search
 therefore starts where the known relative pose puts it at a prior depth: the mean inverse depth,
 in its 32-px image cell, of the last frame's triangulated points and of the map's OBSTACLE cubes
-(else the median of them, else ``MatchParams.depth_prior_m``). When no such point is in view,
-a *bootstrap* pair with a short baseline (~5 cm, small disparity) is matched first; its points
-only seed the prior and are not inserted into the map.
+(else the median of them). When no such point is in view, a *bootstrap* pair with a short
+baseline (~5 cm, small disparity) is matched first; its points only seed the prior and are not
+inserted into the map. Corners without any prior (nothing triangulated in view yet) are searched
+along their epipolar segments for the triangulation filter's depth interval
+``[min_depth_m, max_range_m]`` (see :mod:`hapticnav.perception.epipolar_search`).
 
 This is the public API for real images with real poses; the Drake ``perception`` LeafSystem
 wraps it.
@@ -48,6 +50,7 @@ from hapticnav.perception._validation import (
 from hapticnav.perception.camera_model import CameraIntrinsics, pixel_rays_W
 from hapticnav.perception.keyframes import Keyframe, KeyframeBuffer, detect_corners
 from hapticnav.perception.matching import (
+    MIN_SEARCH_DEPTH_M,
     MatchParams,
     MatchResult,
     match_keyframes,
@@ -451,15 +454,18 @@ class PerceptionPipeline:
         return u0, v0, u1, v1
 
     def _depth_prior(self, keyframe: Keyframe) -> tuple[np.ndarray, int]:
-        """Per-corner LK depth prior (m) from seeds and OBSTACLE cubes; and how many had data."""
+        """Per-corner LK depth prior (m; NaN = unknown) from seeds and OBSTACLE cubes; and how
+        many corners had data in their own cell (the others get the median of those in view)."""
         corners = keyframe.corners
-        default = self.params.matching.depth_prior_m
+        # No triangulated point in view: every corner's depth is unknown (NaN), and the
+        # matcher's ``lk_initial_guess`` decides (default: search its epipolar segment).
+        unknown = np.nan
         points = self._seed_points_W
         obstacles = self.map.centers(CubeState.OBSTACLE)
         if len(obstacles):
             points = np.concatenate((points, obstacles))
         if len(points) == 0 or len(corners) == 0:
-            return np.full(len(corners), default), 0
+            return np.full(len(corners), unknown), 0
         X = keyframe.X_WC
         p_C = (points - X[:3, 3]) @ X[:3, :3]
         p_C = p_C[p_C[:, 2] > 0.05]
@@ -467,7 +473,7 @@ class PerceptionPipeline:
         inside = self.intrinsics.in_image(uv)
         uv, inverse_depth = uv[inside], 1.0 / p_C[inside, 2]
         if len(uv) == 0:
-            return np.full(len(corners), default), 0
+            return np.full(len(corners), unknown), 0
         cell = self.params.depth_prior_cell_px
         n_cols = -(-self.intrinsics.width // cell)
         n_rows = -(-self.intrinsics.height // cell)
@@ -499,7 +505,13 @@ class PerceptionPipeline:
         if len(eligible) == 0:
             return
         partner = older[eligible[np.argmin(np.abs(distances[eligible] - target))]]
-        match = match_keyframes(newest, partner, self.intrinsics, self.params.matching)
+        match = match_keyframes(
+            newest,
+            partner,
+            self.intrinsics,
+            self.params.matching,
+            depth_range_m=search_depth_range_m(self.params.triangulation),
+        )
         if not match.ok:
             return
         triangulation = triangulate_rays(
@@ -533,7 +545,12 @@ class PerceptionPipeline:
         for first, second in pairs:
             diag.n_pairs_tried += 1
             match = match_keyframes(
-                first, second, self.intrinsics, self.params.matching, corner_depths_m=depths
+                first,
+                second,
+                self.intrinsics,
+                self.params.matching,
+                corner_depths_m=depths,
+                depth_range_m=search_depth_range_m(self.params.triangulation),
             )
             self.last_match = match
             d = match.diagnostics
@@ -614,6 +631,13 @@ class PerceptionPipeline:
         self._seed_points_W = np.zeros((0, 3))
 
 
+def search_depth_range_m(filter_params: TriangulationFilter) -> tuple[float, float]:
+    """The depth interval whose epipolar segments LK's starting guesses are searched on, m:
+    the triangulation filter's ``(min_depth_m, max_range_m)`` (a point outside it is rejected
+    anyway; a range bounds the depth)."""
+    return (max(filter_params.min_depth_m, MIN_SEARCH_DEPTH_M), filter_params.max_range_m)
+
+
 @dataclass
 class TwoViewResult:
     """Result of :func:`match_and_triangulate`.
@@ -642,7 +666,10 @@ def match_and_triangulate(image_1, image_2, K, X_WC1, X_WC2, **options) -> TwoVi
         X_WC2: 4x4 world-from-camera pose of image 2.
         **options: any field of :class:`CornerParams`, :class:`MatchParams` or
             :class:`TriangulationFilter` (e.g. ``max_corners=500``, ``ransac_method="fast"``,
-            ``max_range_m=8.0``, ``z_floor_min_m=-inf``).
+            ``max_range_m=8.0``, ``z_floor_min_m=-inf``). Unlike the pipeline, corners are
+            detected at full resolution (``downscale=1``) unless ``downscale`` is given.
+            Corners are searched along their epipolar segments for depths in
+            ``[min_depth_m, max_range_m]``: a point outside that interval is not found.
 
     Returns:
         A :class:`TwoViewResult` (empty arrays when nothing matches).
@@ -665,6 +692,12 @@ def match_and_triangulate(image_1, image_2, K, X_WC1, X_WC2, **options) -> TwoVi
         else:
             allowed = sorted(f.name for cls in groups for f in fields(cls))
             raise ValueError(f"unknown option {name!r}; allowed: {allowed}")
+    # Full-resolution corners unless asked otherwise: the pipeline detects on a half-size
+    # image for its 30 Hz budget, but a corner found there can sit a pixel off the
+    # full-resolution corner, on an edge along which LK's match slides (on a real stereo pair
+    # this halved the share of matches within 1 px of the true disparity's errors; see
+    # docs/perception.md).
+    groups[CornerParams].setdefault("downscale", 1)
     corner_params = CornerParams(**groups[CornerParams])
     match_params = MatchParams(**groups[MatchParams])
     filter_params = TriangulationFilter(**groups[TriangulationFilter])
@@ -677,7 +710,9 @@ def match_and_triangulate(image_1, image_2, K, X_WC1, X_WC2, **options) -> TwoVi
     )
     kf1 = Keyframe(time_s=0.0, gray=image_1, X_WC=X_WC1, corners=corners)
     kf2 = Keyframe(time_s=0.0, gray=image_2, X_WC=X_WC2)
-    match = match_keyframes(kf1, kf2, intrinsics, match_params)
+    match = match_keyframes(
+        kf1, kf2, intrinsics, match_params, depth_range_m=search_depth_range_m(filter_params)
+    )
     if not match.ok:
         empty = np.zeros((0, 2))
         return TwoViewResult(p_W=np.zeros((0, 3)), uv_1=empty, uv_2=empty.copy(), match=match)

@@ -189,7 +189,9 @@ def test_a_matched_pair_whose_points_all_fail_the_filters_ends_the_step(sequence
     results = {}
     for retry in (False, True):
         params = PerceptionParams()
-        params.triangulation.max_range_m = 1.0  # the wall is ~2.5 m away: every point fails
+        # The wall spans heights 0-2.5 m: every point is "near the floor" and fails. (Not the
+        # range: the matcher searches only the depths within it, so nothing would match.)
+        params.triangulation.z_floor_min_m = 2.6
         params.keyframes.retry_after_filter_failure = retry
         pipeline = PerceptionPipeline(intrinsics, params)
         results[retry] = [pipeline.process(t, image, X_WC) for t, image, X_WC in frames[:40]]

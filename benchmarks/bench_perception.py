@@ -35,6 +35,7 @@ from hapticnav.perception import (
     CameraIntrinsics,
     CubeState,
     KeyframeParams,
+    MatchParams,
     OccupancyMap,
     PerceptionParams,
     PerceptionPipeline,
@@ -93,8 +94,18 @@ VARIANTS = (
     ),
     ("every 3rd, window (default)", True, PerceptionParams()),
     ("every 3rd, window, thread", True, PerceptionParams(parallel_target=True)),
+    (
+        "every 3rd, window, one-depth LK",
+        True,
+        PerceptionParams(
+            matching=MatchParams(lk_initial_guess="depth_prior", lk_refine_window_px=0)
+        ),
+    ),
 )
 BEFORE, DEFAULT = 2, 3  # indices into VARIANTS
+#: The matcher before the epipolar search and the small-window refinement: corners without a
+#: depth prior started at ``depth_prior_m`` (2 m), one LK pass.
+PREVIOUS_MATCHER = 5
 
 
 def bench_pipeline(frames_n: int) -> list[dict]:
@@ -231,7 +242,7 @@ def main() -> None:
 
     print(f"Per-frame pipeline cost (ms; target: median < {TARGET_MS} ms at 752x480)")
     header = (
-        f"{'image':>8} {'variant':<31} {'median':>7} {'p95':>7} {'mean':>6} {'cpu':>5} "
+        f"{'image':>8} {'variant':<33} {'median':>7} {'p95':>7} {'mean':>6} {'cpu':>5} "
         f"{'cpu mean':>8} {'corners':>7} {'match':>6} {'target':>6} {'srch/win':>8} "
         f"{'found':>5} {'inliers':>7} {'OBSTACLE':>8} {'tgt err cm':>10}"
     )
@@ -239,7 +250,7 @@ def main() -> None:
     rows = bench_pipeline(args.frames)
     for r in rows:
         print(
-            f"{r['image']:>8} {r['label']:<31} {r['median']:7.2f} {r['p95']:7.2f} "
+            f"{r['image']:>8} {r['label']:<33} {r['median']:7.2f} {r['p95']:7.2f} "
             f"{r['mean']:6.2f} {r['cpu']:5.1f} {r['cpu_mean']:8.1f} {r['corners']:7.2f} "
             f"{r['match']:6.2f} {r['target']:6.2f} {r['searches']:>8} {r['found']:5d} "
             f"{r['inliers']:7.0f} {r['obstacle']:8d} {r['error_cm']:10.2f}"
@@ -257,6 +268,15 @@ def main() -> None:
             f"{before['median'] / after['median']:.2f}x, p95 {before['p95'] / after['p95']:.2f}x, "
             f"mean {before['mean'] / after['mean']:.2f}x, cpu mean "
             f"{before['cpu_mean'] / after['cpu_mean']:.2f}x"
+        )
+    for block in range(0, len(rows), n):
+        before, after = rows[block + PREVIOUS_MATCHER], rows[block + DEFAULT]
+        print(
+            f"{after['image']} matcher: default (epipolar search where no prior, refinement) "
+            f"median {after['median']:.2f} ms, cpu mean {after['cpu_mean']:.1f} ms, "
+            f"{after['obstacle']} OBSTACLE cubes; one-depth LK (before) median "
+            f"{before['median']:.2f} ms, cpu mean {before['cpu_mean']:.1f} ms, "
+            f"{before['obstacle']} OBSTACLE cubes"
         )
     print("\nMap insertion into a map of ~15k cubes (ms)")
     print(f"{'points':>8} {'median':>8} {'p95':>8} {'cubes':>8}")

@@ -34,8 +34,8 @@ from hapticnav.perception.camera_model import CameraIntrinsics, relative_pose
 #: ``z_2 / z_1`` exceeds this (dimensionless); closer to zero its projection diverges.
 MIN_DEPTH_RATIO = 1e-3
 
-#: Corners x samples x patch pixels gathered at once (bounds the memory: an int64 index and a
-#: float32 value per entry, ~24 MB).
+#: Corners x samples x patch pixels gathered at once (bounds the memory: an int32 index and a
+#: float32 value per entry, ~16 MB).
 MAX_SAMPLES_PER_CHUNK = 2_000_000
 
 #: Row length of the sample maps given to ``cv2.remap`` (which needs < 2^15 rows and columns).
@@ -262,7 +262,7 @@ def search_segments(
     offsets = np.stack(np.meshgrid(grid, grid), axis=-1).reshape(-1, 2)
     n_pixels = len(offsets)
     rows_to, cols_to = level_to.shape
-    flat_offsets = (offsets[:, 1] * cols_to + offsets[:, 0]).astype(np.int64)
+    flat_offsets = (offsets[:, 1] * cols_to + offsets[:, 0]).astype(np.int32)
     flat_to = level_to.reshape(-1)
     if norms_to is None:
         norms_to = patch_norms(level_to, patch_px)
@@ -295,11 +295,11 @@ def search_segments(
         frac = np.where(np.isfinite(frac), frac, 0.0)
         centres = start[chunk, None, :] + frac[:, :, None] * (end - start)[chunk, None, :]
         # Integer centres whose whole patch lies inside the image.
-        cu = np.clip(np.rint(centres[..., 0]), h, cols_to - 1 - h).astype(np.int64)
-        cv = np.clip(np.rint(centres[..., 1]), h, rows_to - 1 - h).astype(np.int64)
-        flat = cv * cols_to + cu  # (C, S)
-        patches = flat_to[flat[..., None] + flat_offsets]  # (C, S, P)
-        dots = np.einsum("csp,cp->cs", patches, templates[chunk])
+        cu = np.clip(np.rint(centres[..., 0]), h, cols_to - 1 - h).astype(np.int32)
+        cv = np.clip(np.rint(centres[..., 1]), h, rows_to - 1 - h).astype(np.int32)
+        flat = cv * np.int32(cols_to) + cu  # (C, S)
+        patches = np.take(flat_to, flat[..., None] + flat_offsets)  # (C, S, P)
+        dots = np.matmul(patches, templates[chunk][:, :, None])[..., 0]
         sample_norms = norms_flat[flat]
         scores = np.where(sample_norms >= min_norm, dots / np.maximum(sample_norms, 1e-6), -np.inf)
         scores[k[None, :] >= n_samples[chunk, None]] = -np.inf

@@ -50,7 +50,8 @@ class StereoPair:
         K: 3x3 intrinsics of both images, px.
         baseline_m: distance between the two camera centres, m (the right camera is at
             ``+baseline`` along the left camera's x).
-        depth_known: False when the metric depth is not known (only the disparity is).
+        depth_known: False when the metric depth is not known (only the disparity is): it
+            is then matched with an unbounded depth interval and checked on its matches.
     """
 
     name: str
@@ -136,8 +137,8 @@ def motorcycle(*, single_camera: bool = True) -> StereoPair:
         )
         disparity = disparity + doffs
     K = np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
-    name = "motorcycle" if single_camera else "motorcycle (doffs ignored)"
-    return StereoPair(name, left, right, disparity, K, baseline, depth_known=single_camera)
+    name = "motorcycle" if single_camera else "motorcycle, doffs ignored"
+    return StereoPair(name, left, right, disparity, K, baseline)
 
 
 def _opencv_doc(name: str) -> str:

@@ -71,28 +71,35 @@ def stereo(repeats: int) -> None:
         "| wall ms | CPU ms |"
     )
     print("|---|---|---|---|---|---|---|---|")
-    loaders = (
-        (real_data.motorcycle, {}),
-        (real_data.motorcycle, {"single_camera": False}),
-        (real_data.aloe, {}),
+    cases = (
+        (real_data.motorcycle, "K and K_2 (each camera's own)", True),
+        (real_data.motorcycle, "K for both (doffs ignored)", False),
+        (real_data.aloe, "", False),
     )
-    for loader, kwargs in loaders:
+    for loader, label, own_intrinsics in cases:
         try:
-            pair = loader(**kwargs)
+            pair = loader()
         except real_data.DataUnavailable as error:
             print(f"| {loader.__name__} | skipped: {error} | | | | | | |")
             continue
         for variant, options in (("default", {}), ("previous", PREVIOUS)):
             if pair.depth_known:
+                extra = {"K_2": pair.K_right} if own_intrinsics else {}
 
-                def run(options=options, pair=pair):
+                def run(options=options, pair=pair, extra=extra):
                     return match_and_triangulate(
-                        pair.left, pair.right, pair.K, pair.X_WC_left, pair.X_WC_right, **options
+                        pair.left,
+                        pair.right,
+                        pair.K,
+                        pair.X_WC_left,
+                        pair.X_WC_right,
+                        **extra,
+                        **options,
                     )
 
                 result, ms = _timed(run, repeats)
                 errors = pair.disparity_errors_px(result.uv_1, result.uv_2)
-                _row(pair.name, variant, len(result.p_W), errors, ms)
+                _row(f"{pair.name}, {label}", variant, len(result.p_W), errors, ms)
             else:
                 intrinsics = CameraIntrinsics.from_matrix(
                     pair.K, pair.left.shape[1], pair.left.shape[0]

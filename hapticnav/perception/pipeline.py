@@ -36,6 +36,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, fields
 
+import cv2
 import numpy as np
 
 from hapticnav.errors import ConfigError
@@ -655,15 +656,21 @@ class TwoViewResult:
     match: MatchResult
 
 
-def match_and_triangulate(image_1, image_2, K, X_WC1, X_WC2, **options) -> TwoViewResult:
+def match_and_triangulate(
+    image_1, image_2, K, X_WC1, X_WC2, *, K_2=None, **options
+) -> TwoViewResult:
     """Match two posed grayscale images and triangulate the inlier matches.
 
     Args:
         image_1: uint8 grayscale image (H, W) seen from ``X_WC1``; its corners are tracked.
         image_2: uint8 grayscale image of the same size seen from ``X_WC2``.
-        K: 3x3 intrinsic matrix (px) of the camera.
+        K: 3x3 intrinsic matrix (px) of the camera (of image 1 when ``K_2`` is given).
         X_WC1: 4x4 world-from-camera pose of image 1 (camera: x right, y down, z forward).
         X_WC2: 4x4 world-from-camera pose of image 2.
+        K_2: optional 3x3 intrinsic matrix of image 2 when its camera differs from image 1's
+            (e.g. a stereo rig whose principal points differ); image 2 is then resampled into
+            ``K``'s pixel grid (the same rays: ``K K_2^-1`` is affine) before matching, and
+            ``uv_2`` is returned in image 2's own pixels.
         **options: any field of :class:`CornerParams`, :class:`MatchParams` or
             :class:`TriangulationFilter` (e.g. ``max_corners=500``, ``ransac_method="fast"``,
             ``max_range_m=8.0``, ``z_floor_min_m=-inf``). Unlike the pipeline, corners are
@@ -683,6 +690,19 @@ def match_and_triangulate(image_1, image_2, K, X_WC1, X_WC2, **options) -> TwoVi
     X_WC1 = as_pose(X_WC1, "X_WC1")
     X_WC2 = as_pose(X_WC2, "X_WC2")
     intrinsics = CameraIntrinsics.from_matrix(K, image_1.shape[1], image_1.shape[0])
+    to_own_2 = None  # image-1-grid pixels -> image 2's own pixels (2x3 affine)
+    if K_2 is not None:
+        intrinsics_2 = CameraIntrinsics.from_matrix(K_2, image_2.shape[1], image_2.shape[0])
+        if intrinsics_2 != intrinsics:
+            to_grid = intrinsics.K @ np.linalg.inv(intrinsics_2.K)
+            image_2 = cv2.warpAffine(
+                image_2,
+                to_grid[:2],
+                (image_2.shape[1], image_2.shape[0]),
+                flags=cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_REPLICATE,
+            )
+            to_own_2 = (intrinsics_2.K @ np.linalg.inv(intrinsics.K))[:2]
     groups = {CornerParams: {}, MatchParams: {}, TriangulationFilter: {}}
     for name, value in options.items():
         for cls, values in groups.items():
@@ -721,6 +741,7 @@ def match_and_triangulate(image_1, image_2, K, X_WC1, X_WC2, **options) -> TwoVi
         kf1.X_WC, kf2.X_WC, intrinsics.normalize(uv_1), intrinsics.normalize(uv_2)
     )
     keep = filter_points(triangulation, filter_params, focal_px=intrinsics.focal_mean_px)
-    return TwoViewResult(
-        p_W=triangulation.points_W[keep], uv_1=uv_1[keep], uv_2=uv_2[keep], match=match
-    )
+    uv_2 = uv_2[keep]
+    if to_own_2 is not None:
+        uv_2 = uv_2 @ to_own_2[:, :2].T + to_own_2[:, 2]
+    return TwoViewResult(p_W=triangulation.points_W[keep], uv_1=uv_1[keep], uv_2=uv_2, match=match)

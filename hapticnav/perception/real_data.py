@@ -5,7 +5,8 @@ The perception is tested and benchmarked on them, not only on our renders:
 * :func:`motorcycle` — Middlebury 2014 "Motorcycle" rectified stereo pair with ground-truth
   disparity, shipped inside the scikit-image wheel (``skimage/data/motorcycle_*``; a test
   dependency). Quarter resolution 741 x 500 px, f = 994.978 px, baseline 193.001 mm, the right
-  camera's principal point 31.086 px to the right of the left one's (``doffs``).
+  camera's principal point 31.086 px to the right of the left one's (``doffs``, in
+  ``K_right``).
 * :func:`aloe` — Middlebury 2006 "Aloe" rectified stereo pair with ground-truth disparity
   (integer, full size 1282 x 1110 px), shipped by Debian's ``opencv-doc`` package
   (``examples/data/aloe{L,R,GT}``). Its focal length (3740 px) and baseline (160 mm) are
@@ -43,13 +44,13 @@ class StereoPair:
     Attributes:
         name: data set name.
         left: uint8 grey left image (H, W).
-        right: uint8 grey right image (H, W), expressed with the left camera's intrinsics
-            (see :func:`motorcycle`).
+        right: uint8 grey right image (H, W).
         disparity_px: (H, W) float64 ground-truth disparity of the left image's pixels, px
-            (``u_right = u_left - d``; NaN where unknown), for ``left``/``right`` as given.
-        K: 3x3 intrinsics of both images, px.
+            (``u_right = u_left - d`` in each image's own pixels; NaN where unknown).
+        K: 3x3 intrinsics of the left image, px.
         baseline_m: distance between the two camera centres, m (the right camera is at
             ``+baseline`` along the left camera's x).
+        K_right: 3x3 intrinsics of the right image, px (None = ``K``).
         depth_known: False when the metric depth is not known (only the disparity is): it
             is then matched with an unbounded depth interval and checked on its matches.
     """
@@ -60,6 +61,7 @@ class StereoPair:
     disparity_px: np.ndarray
     K: np.ndarray
     baseline_m: float
+    K_right: np.ndarray | None = None
     depth_known: bool = True
 
     @property
@@ -103,17 +105,14 @@ def _skimage_data():
     return skimage.data
 
 
-def motorcycle(*, single_camera: bool = True) -> StereoPair:
+def motorcycle() -> StereoPair:
     """Middlebury 2014 Motorcycle (quarter size) from scikit-image's wheel.
 
     The two cameras share f = 994.978 px and the principal point's row (254.877 px), but the
-    right camera's principal point is 31.086 px (``doffs``) to the right. With
-    ``single_camera`` (default) the right image is shifted left by ``doffs`` (bilinear), so
-    that one intrinsic matrix, the left camera's, describes both images exactly (the true
-    disparity becomes ``d + doffs``, and the depth ``f b / (d + doffs)`` that of the
-    scene, 0.7-5 m). Without it the right image is left as it is and one matrix is only
-    approximate: the depth it implies, ``f b / d``, is too large (points at 5 m true depth
-    appear beyond 25 m).
+    right camera's principal point is 31.086 px (``doffs``) to the right of the left one's:
+    ``K_right`` differs from ``K``, and the scene's depth is ``f b / (d + doffs)`` (0.7-5 m).
+    Given only ``K`` for both images, a matcher sees depths ``f b / d``, too large (a point at
+    5 m appears beyond 25 m).
     """
     data = _skimage_data()
     try:
@@ -123,22 +122,12 @@ def motorcycle(*, single_camera: bool = True) -> StereoPair:
             f"scikit-image's stereo_motorcycle is not available: {error}"
         ) from error
     f, cx, cy, doffs, baseline = 994.978, 311.193, 254.877, 31.086, 0.193001
-    left, right = _gray(left), _gray(right)
     disparity = np.asarray(disparity, dtype=np.float64)
     disparity[~np.isfinite(disparity)] = np.nan
-    if single_camera:
-        shift = np.float32([[1.0, 0.0, -doffs], [0.0, 1.0, 0.0]])
-        right = cv2.warpAffine(
-            right,
-            shift,
-            (right.shape[1], right.shape[0]),
-            flags=cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_REPLICATE,
-        )
-        disparity = disparity + doffs
     K = np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
-    name = "motorcycle" if single_camera else "motorcycle, doffs ignored"
-    return StereoPair(name, left, right, disparity, K, baseline)
+    K_right = K.copy()
+    K_right[0, 2] += doffs
+    return StereoPair("motorcycle", _gray(left), _gray(right), disparity, K, baseline, K_right)
 
 
 def _opencv_doc(name: str) -> str:

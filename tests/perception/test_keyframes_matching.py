@@ -1,5 +1,6 @@
 """Keyframe buffer pair selection, corners, and LK + RANSAC + gate on a rendered plane pair."""
 
+import cv2
 import numpy as np
 import pytest
 
@@ -150,6 +151,27 @@ def test_match_and_triangulate_public_api(wall, intrinsics):
         match_and_triangulate(image_1, image_2.astype(float), intrinsics.K, X1, X2)
     with pytest.raises(ValueError, match="X_WC1"):
         match_and_triangulate(image_1, image_2, intrinsics.K, np.ones((4, 4)), X2)
+
+
+def test_match_and_triangulate_with_a_second_camera_matrix(wall, intrinsics):
+    # Image 2 from a camera whose principal point is 12.5 px right and 4 px down of image 1's
+    # (same rays: the image shifted), described by its own K_2.
+    X1, X2, image_1, image_2, _ = _pair(wall, intrinsics)
+    shift = np.float32([[1.0, 0.0, 12.5], [0.0, 1.0, 4.0]])
+    shifted = cv2.warpAffine(image_2, shift, image_2.shape[::-1], flags=cv2.INTER_LINEAR)
+    K_2 = intrinsics.K.copy()
+    K_2[0, 2] += 12.5
+    K_2[1, 2] += 4.0
+    result = match_and_triangulate(image_1, shifted, intrinsics.K, X1, X2, K_2=K_2)
+    assert len(result.p_W) > 150
+    assert np.median(np.abs(result.p_W[:, 0] - 2.5)) < 0.003
+    # uv_2 is in image 2's own pixels: the plane's homography into image 2, then the shift.
+    H = wall.homography(intrinsics, X2) @ np.linalg.inv(wall.homography(intrinsics, X1))
+    truth = np.column_stack((result.uv_1, np.ones(len(result.uv_1)))) @ H.T
+    truth = truth[:, :2] / truth[:, 2:] + [12.5, 4.0]
+    assert np.median(np.linalg.norm(result.uv_2 - truth, axis=1)) < 0.2
+    with pytest.raises(ValueError, match="K must be a finite 3x3 matrix"):
+        match_and_triangulate(image_1, shifted, intrinsics.K, X1, X2, K_2=np.eye(2))
 
 
 def test_predicted_pixels_behind_the_other_camera_keep_their_position(intrinsics):

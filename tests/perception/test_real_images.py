@@ -24,24 +24,27 @@ def _load(loader, **kwargs):
         pytest.skip(str(error))
 
 
-def _two_view(pair):
-    result = match_and_triangulate(pair.left, pair.right, pair.K, pair.X_WC_left, pair.X_WC_right)
+def _two_view(pair, **kwargs):
+    result = match_and_triangulate(
+        pair.left, pair.right, pair.K, pair.X_WC_left, pair.X_WC_right, **kwargs
+    )
     errors = pair.disparity_errors_px(result.uv_1, result.uv_2)
     return result, errors[np.isfinite(errors)]
 
 
 def test_motorcycle_at_its_own_intrinsics_meets_the_bound():
     pair = _load(real_data.motorcycle)
-    result, errors = _two_view(pair)
+    result, errors = _two_view(pair, K_2=pair.K_right)  # each camera's own intrinsics
     assert len(result.p_W) >= 150, result.match.diagnostics
     assert len(errors) >= 120  # most points have a ground truth
     assert np.mean(errors < 1.0) >= 0.90
     assert np.median(errors) < 0.3
-    # Depths are the scene's: the ground truth's depth f b / d at the same pixels.
+    # Depths are the scene's: the ground truth's depth f b / (d + doffs) at the same pixels.
     f = pair.K[0, 0]
     cols = np.rint(result.uv_1[:, 0]).astype(int)
     rows = np.rint(result.uv_1[:, 1]).astype(int)
-    true_depth = f * pair.baseline_m / pair.disparity_px[rows, cols]
+    doffs = pair.K_right[0, 2] - pair.K[0, 2]
+    true_depth = f * pair.baseline_m / (pair.disparity_px[rows, cols] + doffs)
     known = np.isfinite(true_depth)
     relative = np.abs(result.p_W[known, 2] - true_depth[known]) / true_depth[known]
     assert np.median(relative) < 0.01
@@ -53,7 +56,7 @@ def test_motorcycle_with_the_principal_point_offset_ignored():
     # One intrinsic matrix for both cameras although their principal points differ by 31 px:
     # the implied depths are too large, so fewer points fall within 5 m; those that do are
     # still matched to within 1 px.
-    pair = _load(real_data.motorcycle, single_camera=False)
+    pair = _load(real_data.motorcycle)
     result, errors = _two_view(pair)
     assert len(result.p_W) >= 100
     assert np.mean(errors < 1.0) >= 0.88

@@ -4,6 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
+from hapticnav.errors import ConfigError
 from hapticnav.perception.camera_model import CameraIntrinsics, look_at
 from hapticnav.perception.epipolar_search import (
     epipolar_segments,
@@ -18,6 +19,7 @@ from hapticnav.perception.matching import (
     match_keyframes,
     predict_pixels,
 )
+from hapticnav.perception.pipeline import PerceptionParams
 from hapticnav.perception.synthetic import render_planes
 
 
@@ -149,3 +151,18 @@ def test_depth_range_and_corner_depths_are_validated(wall, intrinsics):
         match_keyframes(kf1, kf2, intrinsics, depth_range_m=(0.0, 1.0))
     with pytest.raises(ValueError, match="corner_depths_m must hold one depth per corner"):
         match_keyframes(kf1, kf2, intrinsics, corner_depths_m=np.full(3, 1.0))
+
+
+def test_new_fields_give_one_line_scenario_errors():
+    params = PerceptionParams()
+    params.matching.lk_initial_guess = "guess"  # as yaml_load_typed assigns it
+    with pytest.raises(ConfigError) as error:
+        params.validate()
+    message = str(error.value)
+    assert "\n" not in message
+    assert message.startswith("perception.matching.lk_initial_guess: got 'guess'; allowed:")
+    assert "epipolar_search" in message
+    params = PerceptionParams()
+    params.matching.search_min_ncc = float("nan")
+    with pytest.raises(ConfigError, match=r"perception.matching.search_min_ncc: got nan"):
+        params.validate()

@@ -72,9 +72,10 @@ class MatchParams:
     # After LK, a second pass at full resolution only, from LK's result, with this smaller
     # window, px (0 = off). A corner on an object's outline has its window straddling the
     # object and what lies behind it, which moves differently; the larger window's match
-    # drifts towards the dominant side by a pixel or two, the smaller one much less.
-    # (Measured on a real stereo pair: 11 px alone 90 % within 1 px of the true disparity;
-    # 11 then 7: see docs/perception.md.)
+    # drifts towards the dominant side by a pixel or two, the smaller one much less
+    # (Middlebury Motorcycle, full-resolution corners: 11 px alone 89.9 % of the points within
+    # 1 px of the true disparity, 11 then 7 px 93.1 %). Skipped where the small window leaves
+    # either image.
     lk_refine_window_px: int = 7
     # Number of pyramid levels used by LK (3 = levels 0..2, i.e. cv2 maxLevel=2); each level
     # doubles the trackable motion (~window/2 * 2^(levels-1) ~ 30 px here).
@@ -179,11 +180,17 @@ class MatchParams:
                 f"search_patch_px must be an odd integer >= 3; got {self.search_patch_px!r}"
             )
         self.search_step_px = positive(self.search_step_px, "search_step_px")
-        ncc = float(self.search_min_ncc)
+        try:
+            ncc = float(self.search_min_ncc)
+        except (TypeError, ValueError):
+            ncc = math.nan
         if not -1.0 <= ncc < 1.0:
             raise ValueError(f"search_min_ncc must be in [-1, 1); got {self.search_min_ncc!r}")
         self.search_min_ncc = ncc
-        margin = float(self.search_min_margin)
+        try:
+            margin = float(self.search_min_margin)
+        except (TypeError, ValueError):
+            margin = math.nan
         if not 0.0 <= margin < 1.0:
             raise ValueError(f"search_min_margin must be in [0, 1); got {self.search_min_margin!r}")
         self.search_min_margin = margin

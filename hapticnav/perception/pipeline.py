@@ -700,7 +700,7 @@ def match_and_triangulate(
                 to_grid[:2],
                 (image_2.shape[1], image_2.shape[0]),
                 flags=cv2.INTER_LINEAR,
-                borderMode=cv2.BORDER_REPLICATE,
+                borderMode=cv2.BORDER_CONSTANT,  # no made-up texture where image 2 ends
             )
             to_own_2 = (intrinsics_2.K @ np.linalg.inv(intrinsics.K))[:2]
     groups = {CornerParams: {}, MatchParams: {}, TriangulationFilter: {}}
@@ -714,9 +714,9 @@ def match_and_triangulate(
             raise ValueError(f"unknown option {name!r}; allowed: {allowed}")
     # Full-resolution corners unless asked otherwise: the pipeline detects on a half-size
     # image for its 30 Hz budget, but a corner found there can sit a pixel off the
-    # full-resolution corner, on an edge along which LK's match slides (on a real stereo pair
-    # this halved the share of matches within 1 px of the true disparity's errors; see
-    # docs/perception.md).
+    # full-resolution corner, on an edge along which LK's match slides (Middlebury Motorcycle:
+    # 84 % of the points within 1 px of the true disparity with half-size corners, 93 % with
+    # full-size ones; see docs/perception.md).
     groups[CornerParams].setdefault("downscale", 1)
     corner_params = CornerParams(**groups[CornerParams])
     match_params = MatchParams(**groups[MatchParams])

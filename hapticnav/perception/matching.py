@@ -119,8 +119,10 @@ class MatchParams:
     # the segment is ambiguous and is not tracked.
     search_min_margin: float = 0.1
     # Forward-backward check: a track is kept if tracking it back lands within this many
-    # pixels of where it started, for an image of ``fb_reference_diagonal_px``; the threshold
-    # scales with the image's diagonal (the same fraction of the image at any resolution).
+    # pixels of where it started, for an image of ``fb_reference_diagonal_px``; on a larger
+    # image the threshold grows with the diagonal (the same fraction of the image: its blur
+    # and its motions are as many pixels larger), on a smaller one it stays (LK's sub-pixel
+    # noise does not shrink with the image).
     fb_max_error_px: float = 1.0
     # Image diagonal at which ``fb_max_error_px`` applies, px (the paper's 752 x 480 camera).
     fb_reference_diagonal_px: float = 892.2
@@ -414,9 +416,10 @@ def _lk(image_from, image_to, points, params: MatchParams, initial=None, levels=
 
 def fb_threshold_px(params: MatchParams, intrinsics: CameraIntrinsics) -> float:
     """The forward-backward threshold for this image size, px: ``fb_max_error_px`` scaled by
-    the image diagonal over ``fb_reference_diagonal_px``."""
+    the image diagonal over ``fb_reference_diagonal_px``, never below ``fb_max_error_px``
+    (LK's sub-pixel noise does not shrink with a smaller image)."""
     diagonal = math.hypot(intrinsics.width, intrinsics.height)
-    return params.fb_max_error_px * diagonal / params.fb_reference_diagonal_px
+    return params.fb_max_error_px * max(1.0, diagonal / params.fb_reference_diagonal_px)
 
 
 def _search_residual_px(params: MatchParams) -> float:

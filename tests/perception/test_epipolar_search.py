@@ -116,8 +116,10 @@ def test_forward_backward_threshold_scales_with_the_image():
     params = MatchParams()
     paper = CameraIntrinsics.from_fov()
     double = CameraIntrinsics.from_fov(1504, 960)
+    half = CameraIntrinsics.from_fov(376, 240)
     assert fb_threshold_px(params, paper) == pytest.approx(1.0, abs=1e-3)
     assert fb_threshold_px(params, double) == pytest.approx(2.0, abs=2e-3)
+    assert fb_threshold_px(params, half) == 1.0  # the floor
 
 
 @pytest.mark.parametrize(

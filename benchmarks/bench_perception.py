@@ -97,14 +97,12 @@ VARIANTS = (
     (
         "every 3rd, window, one-depth LK",
         True,
-        PerceptionParams(
-            matching=MatchParams(lk_initial_guess="depth_prior", lk_refine_window_px=0)
-        ),
+        PerceptionParams(matching=MatchParams(lk_initial_guess="depth_prior")),
     ),
 )
 BEFORE, DEFAULT = 2, 3  # indices into VARIANTS
-#: The matcher before the epipolar search and the small-window refinement: corners without a
-#: depth prior started at ``depth_prior_m`` (2 m), one LK pass.
+#: The matcher before the epipolar search: corners without a depth prior started at
+#: ``depth_prior_m`` (2 m).
 PREVIOUS_MATCHER = 5
 
 
@@ -272,7 +270,7 @@ def main() -> None:
     for block in range(0, len(rows), n):
         before, after = rows[block + PREVIOUS_MATCHER], rows[block + DEFAULT]
         print(
-            f"{after['image']} matcher: default (epipolar search where no prior, refinement) "
+            f"{after['image']} matcher: default (epipolar search where no prior) "
             f"median {after['median']:.2f} ms, cpu mean {after['cpu_mean']:.1f} ms, "
             f"{after['obstacle']} OBSTACLE cubes; one-depth LK (before) median "
             f"{before['median']:.2f} ms, cpu mean {before['cpu_mean']:.1f} ms, "

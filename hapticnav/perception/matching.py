@@ -75,8 +75,10 @@ class MatchParams:
     # drifts towards the dominant side by a pixel or two, the smaller one much less
     # (Middlebury Motorcycle, full-resolution corners: 11 px alone 89.9 % of the points within
     # 1 px of the true disparity, 11 then 7 px 93.1 %). Skipped where the small window leaves
-    # either image.
-    lk_refine_window_px: int = 7
+    # either image. Off here (the pipeline: with its half-resolution corners it gained little,
+    # 83 -> 84 %, for one more LK call a frame, and it changes the default flight's map);
+    # match_and_triangulate, which detects full-resolution corners, turns it on (7 px).
+    lk_refine_window_px: int = 0
     # Number of pyramid levels used by LK (3 = levels 0..2, i.e. cv2 maxLevel=2); each level
     # doubles the trackable motion (~window/2 * 2^(levels-1) ~ 30 px here).
     lk_levels: int = 3

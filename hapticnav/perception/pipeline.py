@@ -72,6 +72,10 @@ from hapticnav.perception.triangulation import (
     triangulate_rays,
 )
 
+#: LK refinement window of :func:`match_and_triangulate`, px (see
+#: ``MatchParams.lk_refine_window_px``; off in the pipeline).
+TWO_VIEW_REFINE_WINDOW_PX = 7
+
 #: Smallest padding of the target search window around the predicted outline, px (one ORB
 #: border: keypoints closer than 31 px to a window edge are not extracted).
 TARGET_ROI_MIN_PAD_PX = 32
@@ -674,7 +678,8 @@ def match_and_triangulate(
         **options: any field of :class:`CornerParams`, :class:`MatchParams` or
             :class:`TriangulationFilter` (e.g. ``max_corners=500``, ``ransac_method="fast"``,
             ``max_range_m=8.0``, ``z_floor_min_m=-inf``). Unlike the pipeline, corners are
-            detected at full resolution (``downscale=1``) unless ``downscale`` is given.
+            detected at full resolution (``downscale=1``) and LK's matches refined with a
+            7 px window (``lk_refine_window_px=7``) unless these options are given.
             Corners are searched along their epipolar segments for depths in
             ``[min_depth_m, max_range_m]``: a point outside that interval is not found.
 
@@ -718,6 +723,8 @@ def match_and_triangulate(
     # 84 % of the points within 1 px of the true disparity with half-size corners, 93 % with
     # full-size ones; see docs/perception.md).
     groups[CornerParams].setdefault("downscale", 1)
+    # ... and, for them, the small-window LK refinement (``MatchParams.lk_refine_window_px``).
+    groups[MatchParams].setdefault("lk_refine_window_px", TWO_VIEW_REFINE_WINDOW_PX)
     corner_params = CornerParams(**groups[CornerParams])
     match_params = MatchParams(**groups[MatchParams])
     filter_params = TriangulationFilter(**groups[TriangulationFilter])

@@ -19,9 +19,11 @@ baselines, an obstacle at 1 m moves ~80-100 px between the two keyframes, beyond
 LK reliably recovers from a zero-motion start on repetitive texture. Each corner's LK search
 therefore starts where the known relative pose puts it at a prior depth: the mean inverse depth,
 in its 32-px image cell, of the last frame's triangulated points and of the map's OBSTACLE cubes
-(else the median of them, else ``MatchParams.depth_prior_m``). When no such point is in view,
-a *bootstrap* pair with a short baseline (~5 cm, small disparity) is matched first; its points
-only seed the prior and are not inserted into the map.
+(else the median of them). When no such point is in view, a *bootstrap* pair with a short
+baseline (~5 cm, small disparity) is matched first; its points only seed the prior and are not
+inserted into the map. Corners without any prior (nothing triangulated in view yet) are searched
+along their epipolar segments for the triangulation filter's depth interval
+``[min_depth_m, max_range_m]`` (see :mod:`hapticnav.perception.epipolar_search`).
 
 This is the public API for real images with real poses; the Drake ``perception`` LeafSystem
 wraps it.
@@ -34,6 +36,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, fields
 
+import cv2
 import numpy as np
 
 from hapticnav.common.errors import ConfigError
@@ -48,6 +51,7 @@ from hapticnav.perception._validation import (
 from hapticnav.perception.camera_model import CameraIntrinsics, pixel_rays_W
 from hapticnav.perception.keyframes import Keyframe, KeyframeBuffer, detect_corners
 from hapticnav.perception.matching import (
+    MIN_SEARCH_DEPTH_M,
     MatchParams,
     MatchResult,
     match_keyframes,
@@ -67,6 +71,10 @@ from hapticnav.perception.triangulation import (
     filter_points,
     triangulate_rays,
 )
+
+#: LK refinement window of :func:`match_and_triangulate`, px (see
+#: ``MatchParams.lk_refine_window_px``; off in the pipeline).
+TWO_VIEW_REFINE_WINDOW_PX = 7
 
 #: Smallest padding of the target search window around the predicted outline, px (one ORB
 #: border: keypoints closer than 31 px to a window edge are not extracted).
@@ -451,15 +459,18 @@ class PerceptionPipeline:
         return u0, v0, u1, v1
 
     def _depth_prior(self, keyframe: Keyframe) -> tuple[np.ndarray, int]:
-        """Per-corner LK depth prior (m) from seeds and OBSTACLE cubes; and how many had data."""
+        """Per-corner LK depth prior (m; NaN = unknown) from seeds and OBSTACLE cubes; and how
+        many corners had data in their own cell (the others get the median of those in view)."""
         corners = keyframe.corners
-        default = self.params.matching.depth_prior_m
+        # No triangulated point in view: every corner's depth is unknown (NaN), and the
+        # matcher's ``lk_initial_guess`` decides (default: search its epipolar segment).
+        unknown = np.nan
         points = self._seed_points_W
         obstacles = self.map.centers(CubeState.OBSTACLE)
         if len(obstacles):
             points = np.concatenate((points, obstacles))
         if len(points) == 0 or len(corners) == 0:
-            return np.full(len(corners), default), 0
+            return np.full(len(corners), unknown), 0
         X = keyframe.X_WC
         p_C = (points - X[:3, 3]) @ X[:3, :3]
         p_C = p_C[p_C[:, 2] > 0.05]
@@ -467,7 +478,7 @@ class PerceptionPipeline:
         inside = self.intrinsics.in_image(uv)
         uv, inverse_depth = uv[inside], 1.0 / p_C[inside, 2]
         if len(uv) == 0:
-            return np.full(len(corners), default), 0
+            return np.full(len(corners), unknown), 0
         cell = self.params.depth_prior_cell_px
         n_cols = -(-self.intrinsics.width // cell)
         n_rows = -(-self.intrinsics.height // cell)
@@ -499,7 +510,13 @@ class PerceptionPipeline:
         if len(eligible) == 0:
             return
         partner = older[eligible[np.argmin(np.abs(distances[eligible] - target))]]
-        match = match_keyframes(newest, partner, self.intrinsics, self.params.matching)
+        match = match_keyframes(
+            newest,
+            partner,
+            self.intrinsics,
+            self.params.matching,
+            depth_range_m=search_depth_range_m(self.params.triangulation),
+        )
         if not match.ok:
             return
         triangulation = triangulate_rays(
@@ -533,7 +550,12 @@ class PerceptionPipeline:
         for first, second in pairs:
             diag.n_pairs_tried += 1
             match = match_keyframes(
-                first, second, self.intrinsics, self.params.matching, corner_depths_m=depths
+                first,
+                second,
+                self.intrinsics,
+                self.params.matching,
+                corner_depths_m=depths,
+                depth_range_m=search_depth_range_m(self.params.triangulation),
             )
             self.last_match = match
             d = match.diagnostics
@@ -614,6 +636,13 @@ class PerceptionPipeline:
         self._seed_points_W = np.zeros((0, 3))
 
 
+def search_depth_range_m(filter_params: TriangulationFilter) -> tuple[float, float]:
+    """The depth interval whose epipolar segments LK's starting guesses are searched on, m:
+    the triangulation filter's ``(min_depth_m, max_range_m)`` (a point outside it is rejected
+    anyway; a range bounds the depth)."""
+    return (max(filter_params.min_depth_m, MIN_SEARCH_DEPTH_M), filter_params.max_range_m)
+
+
 @dataclass
 class TwoViewResult:
     """Result of :func:`match_and_triangulate`.
@@ -631,18 +660,28 @@ class TwoViewResult:
     match: MatchResult
 
 
-def match_and_triangulate(image_1, image_2, K, X_WC1, X_WC2, **options) -> TwoViewResult:
+def match_and_triangulate(
+    image_1, image_2, K, X_WC1, X_WC2, *, K_2=None, **options
+) -> TwoViewResult:
     """Match two posed grayscale images and triangulate the inlier matches.
 
     Args:
         image_1: uint8 grayscale image (H, W) seen from ``X_WC1``; its corners are tracked.
         image_2: uint8 grayscale image of the same size seen from ``X_WC2``.
-        K: 3x3 intrinsic matrix (px) of the camera.
+        K: 3x3 intrinsic matrix (px) of the camera (of image 1 when ``K_2`` is given).
         X_WC1: 4x4 world-from-camera pose of image 1 (camera: x right, y down, z forward).
         X_WC2: 4x4 world-from-camera pose of image 2.
+        K_2: optional 3x3 intrinsic matrix of image 2 when its camera differs from image 1's
+            (e.g. a stereo rig whose principal points differ); image 2 is then resampled into
+            ``K``'s pixel grid (the same rays: ``K K_2^-1`` is affine) before matching, and
+            ``uv_2`` is returned in image 2's own pixels.
         **options: any field of :class:`CornerParams`, :class:`MatchParams` or
             :class:`TriangulationFilter` (e.g. ``max_corners=500``, ``ransac_method="fast"``,
-            ``max_range_m=8.0``, ``z_floor_min_m=-inf``).
+            ``max_range_m=8.0``, ``z_floor_min_m=-inf``). Unlike the pipeline, corners are
+            detected at full resolution (``downscale=1``) and LK's matches refined with a
+            7 px window (``lk_refine_window_px=7``) unless these options are given.
+            Corners are searched along their epipolar segments for depths in
+            ``[min_depth_m, max_range_m]``: a point outside that interval is not found.
 
     Returns:
         A :class:`TwoViewResult` (empty arrays when nothing matches).
@@ -656,6 +695,19 @@ def match_and_triangulate(image_1, image_2, K, X_WC1, X_WC2, **options) -> TwoVi
     X_WC1 = as_pose(X_WC1, "X_WC1")
     X_WC2 = as_pose(X_WC2, "X_WC2")
     intrinsics = CameraIntrinsics.from_matrix(K, image_1.shape[1], image_1.shape[0])
+    to_own_2 = None  # image-1-grid pixels -> image 2's own pixels (2x3 affine)
+    if K_2 is not None:
+        intrinsics_2 = CameraIntrinsics.from_matrix(K_2, image_2.shape[1], image_2.shape[0])
+        if intrinsics_2 != intrinsics:
+            to_grid = intrinsics.K @ np.linalg.inv(intrinsics_2.K)
+            image_2 = cv2.warpAffine(
+                image_2,
+                to_grid[:2],
+                (image_2.shape[1], image_2.shape[0]),
+                flags=cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_CONSTANT,  # no made-up texture where image 2 ends
+            )
+            to_own_2 = (intrinsics_2.K @ np.linalg.inv(intrinsics.K))[:2]
     groups = {CornerParams: {}, MatchParams: {}, TriangulationFilter: {}}
     for name, value in options.items():
         for cls, values in groups.items():
@@ -665,6 +717,14 @@ def match_and_triangulate(image_1, image_2, K, X_WC1, X_WC2, **options) -> TwoVi
         else:
             allowed = sorted(f.name for cls in groups for f in fields(cls))
             raise ValueError(f"unknown option {name!r}; allowed: {allowed}")
+    # Full-resolution corners unless asked otherwise: the pipeline detects on a half-size
+    # image for its 30 Hz budget, but a corner found there can sit a pixel off the
+    # full-resolution corner, on an edge along which LK's match slides (Middlebury Motorcycle:
+    # 84 % of the points within 1 px of the true disparity with half-size corners, 93 % with
+    # full-size ones; see docs/perception.md).
+    groups[CornerParams].setdefault("downscale", 1)
+    # ... and, for them, the small-window LK refinement (``MatchParams.lk_refine_window_px``).
+    groups[MatchParams].setdefault("lk_refine_window_px", TWO_VIEW_REFINE_WINDOW_PX)
     corner_params = CornerParams(**groups[CornerParams])
     match_params = MatchParams(**groups[MatchParams])
     filter_params = TriangulationFilter(**groups[TriangulationFilter])
@@ -677,7 +737,9 @@ def match_and_triangulate(image_1, image_2, K, X_WC1, X_WC2, **options) -> TwoVi
     )
     kf1 = Keyframe(time_s=0.0, gray=image_1, X_WC=X_WC1, corners=corners)
     kf2 = Keyframe(time_s=0.0, gray=image_2, X_WC=X_WC2)
-    match = match_keyframes(kf1, kf2, intrinsics, match_params)
+    match = match_keyframes(
+        kf1, kf2, intrinsics, match_params, depth_range_m=search_depth_range_m(filter_params)
+    )
     if not match.ok:
         empty = np.zeros((0, 2))
         return TwoViewResult(p_W=np.zeros((0, 3)), uv_1=empty, uv_2=empty.copy(), match=match)
@@ -686,6 +748,7 @@ def match_and_triangulate(image_1, image_2, K, X_WC1, X_WC2, **options) -> TwoVi
         kf1.X_WC, kf2.X_WC, intrinsics.normalize(uv_1), intrinsics.normalize(uv_2)
     )
     keep = filter_points(triangulation, filter_params, focal_px=intrinsics.focal_mean_px)
-    return TwoViewResult(
-        p_W=triangulation.points_W[keep], uv_1=uv_1[keep], uv_2=uv_2[keep], match=match
-    )
+    uv_2 = uv_2[keep]
+    if to_own_2 is not None:
+        uv_2 = uv_2 @ to_own_2[:, :2].T + to_own_2[:, 2]
+    return TwoViewResult(p_W=triangulation.points_W[keep], uv_1=uv_1[keep], uv_2=uv_2, match=match)

@@ -21,19 +21,24 @@ def test_every_source_package_is_listed():
         ".".join(p.parent.relative_to(ROOT).parts)
         for p in (ROOT / "hapticnav").rglob("__init__.py")
     }
-    found |= {"hapticnav.models", "hapticnav.scenarios"}
+    found |= {"hapticnav.scenarios"} | {
+        ".".join(("hapticnav", *d.relative_to(ROOT).parts))
+        for d in [ROOT / "models", *(ROOT / "models").iterdir()]
+        if d.is_dir() and d.name != "__pycache__"
+    }
     assert set(PYPROJECT["packages"]) == found
 
 
 def test_every_data_file_is_package_data():
     for package, folder in (("hapticnav.models", "models"), ("hapticnav.scenarios", "scenarios")):
         assert PYPROJECT["package-dir"][package] == folder
-        globs = PYPROJECT["package-data"][package]
         for path in (ROOT / folder).rglob("*"):
             if path.is_dir() or path.suffix == ".py" or "__pycache__" in path.parts:
                 continue
-            rel = path.relative_to(ROOT / folder).as_posix()
-            assert any(fnmatch.fnmatch(rel, g) for g in globs), f"{folder}/{rel} not shipped"
+            rel = path.relative_to(ROOT / folder)
+            owner = ".".join((package, *rel.parent.parts))
+            globs = PYPROJECT["package-data"].get(owner, [])
+            assert any(fnmatch.fnmatch(rel.name, g) for g in globs), f"{folder}/{rel} not shipped"
 
 
 def test_package_urls_resolve_from_any_folder(tmp_path):

@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from hapticnav.errors import ConfigError
+from hapticnav.common.errors import ConfigError
 from hapticnav.perception.camera_model import CameraIntrinsics, look_at
 from hapticnav.perception.epipolar_search import (
     epipolar_segments,

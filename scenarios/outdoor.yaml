@@ -52,9 +52,12 @@ operator:
        p_des_start_m: [0.0, 0.04, 0.0], p_des_end_m: [0.0, 0.04, 0.0]}
 camera:
   rate_hz: 30.0
-  # Rendered on a background thread while the simulation goes on; each image is output
-  # 25 ms after its capture (the perception processes it then). 0: render in the sim thread.
-  render_delay_s: 0.025
+  # Rendered in the simulation's thread at each capture instant (0). A delay > 0 renders on
+  # Drake's background thread (RgbdSensorAsync, VTK only): opt-in, since VTK's EGL context is
+  # not reliable there (in some rooms every frame fails with "Unable to eglMakeCurrent").
+  render_delay_s: 0.0
+  # Render engine: vtk (Drake's RenderEngineVtk, the reference) or gl (hapticnav.render).
+  renderer: vtk
   width_px: 752
   height_px: 480
 perception:

@@ -61,9 +61,12 @@ vehicle:
 # The paper's camera (752 x 480 px, 71 x 49 deg) at 30 Hz.
 camera:
   rate_hz: 30.0
-  # Rendered on a background thread while the simulation goes on; each image is output
-  # 25 ms after its capture (the perception processes it then). 0: render in the sim thread.
-  render_delay_s: 0.025
+  # Rendered in the simulation's thread at each capture instant (0). A delay > 0 renders on
+  # Drake's background thread (RgbdSensorAsync, VTK only): opt-in, since VTK's EGL context is
+  # not reliable there (in some rooms every frame fails with "Unable to eglMakeCurrent").
+  render_delay_s: 0.0
+  # Render engine: vtk (Drake's RenderEngineVtk, the reference) or gl (hapticnav.render).
+  renderer: vtk
 imu:
   rate_hz: 500.0
 odometry:

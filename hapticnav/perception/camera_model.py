@@ -229,6 +229,10 @@ def pixel_rays_W(intrinsics: CameraIntrinsics, X_WC, pixels) -> tuple[np.ndarray
 MAX_CAMERA_RATE_HZ = 87.0
 
 
+#: Render engines of the camera (``CameraParams.renderer``).
+RENDERERS = ("vtk", "gl")
+
+
 #: Time left, within one camera period, between an image's appearance and the next capture
 #: (the perception processes the image this long after it appears), s.
 RENDER_DELAY_MARGIN_S = 1e-3
@@ -271,6 +275,11 @@ class CameraParams:
     # t_k + render_delay_s (the perception processes it then). The images are the same; the
     # render overlaps the control loop instead of stopping it. 0 <= value < 1 / rate_hz - 1 ms.
     render_delay_s: float = 0.0
+    # Render engine: "vtk" (Drake's RenderEngineVtk, the reference) or "gl" (the lean OpenGL
+    # engine of hapticnav.render: boxes and cylinders, diffuse colours and textures,
+    # directional lights; several times cheaper per frame, benchmarks/bench_render.py). "gl"
+    # renders in the simulation's thread only, so it needs render_delay_s: 0.
+    renderer: str = "vtk"
 
     def intrinsics(self) -> CameraIntrinsics:
         """The ideal pinhole intrinsics (:meth:`CameraIntrinsics.from_fov`) of this camera."""
@@ -317,6 +326,15 @@ class CameraParams:
                 self.render_delay_s,
                 f"0 <= value < {max_delay:.4f} s (one camera period at rate_hz "
                 f"{self.rate_hz} less {1e3 * RENDER_DELAY_MARGIN_S:.0f} ms for the processing)",
+            )
+        if self.renderer not in RENDERERS:
+            fail("renderer", self.renderer, f"one of {list(RENDERERS)}")
+        if self.renderer == "gl" and self.render_delay_s != 0.0:
+            raise ConfigError(
+                f"{prefix}.renderer: got 'gl' with {prefix}.render_delay_s "
+                f"{self.render_delay_s!r}; allowed: {prefix}.render_delay_s: 0 with the gl "
+                "renderer (it draws in the simulation's thread; the background-thread camera "
+                f"needs {prefix}.renderer: vtk)"
             )
         if not self.depth_min_m < number("depth_max_m") <= self.clip_far_m:
             fail(

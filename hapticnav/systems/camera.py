@@ -80,10 +80,13 @@ from pydrake.systems.sensors import (
     RgbdSensorAsync,
 )
 
+from hapticnav.errors import ConfigError
 from hapticnav.perception.camera_model import CameraIntrinsics, CameraParams
 
-#: Name of the render engine registered in SceneGraph for the camera.
-RENDERER_NAME = "camera_vtk"
+#: Name of the render engine registered in SceneGraph for the camera, by ``params.renderer``.
+RENDERER_NAMES = {"vtk": "camera_vtk", "gl": "camera_gl"}
+#: The VTK engine's name (the reference renderer).
+RENDERER_NAME = RENDERER_NAMES["vtk"]
 
 
 def _light(direction, intensity: float, frame: str = "world") -> LightParameter:
@@ -131,9 +134,32 @@ def camera_info(params: CameraParams) -> tuple[CameraInfo, CameraIntrinsics]:
     return info, intrinsics
 
 
-def AddCameraRenderer(scene_graph: SceneGraph, name: str = RENDERER_NAME) -> str:
-    """Adds the headless VTK render engine with :data:`LIGHTS` to ``scene_graph`` (once)."""
-    if not scene_graph.HasRenderer(name):
+def AddCameraRenderer(scene_graph: SceneGraph, renderer: str = "vtk") -> str:
+    """Adds the camera's render engine with :data:`LIGHTS` and a black background to
+    ``scene_graph`` (once per kind) and returns its name (:data:`RENDERER_NAMES`).
+
+    ``renderer``: "vtk" (Drake's headless ``RenderEngineVtk``) or "gl"
+    (:class:`hapticnav.render.engine.GlRenderEngine`; raises ``UnsupportedGeometryError``
+    naming the first perception geometry it cannot draw).
+    """
+    if renderer not in RENDERER_NAMES:
+        raise ConfigError(
+            f"camera.renderer: got {renderer!r}; allowed: one of {list(RENDERER_NAMES)}"
+        )
+    name = RENDERER_NAMES[renderer]
+    if scene_graph.HasRenderer(name):
+        return name
+    if renderer == "gl":
+        from hapticnav.render.engine import AddGlRenderer, GlRenderEngine
+
+        engine = GlRenderEngine(lights=LIGHTS, clear_rgb=(0.0, 0.0, 0.0))
+        AddGlRenderer(scene_graph, name, engine)
+    else:
+        if scene_graph.HasRenderer(RENDERER_NAMES["gl"]):
+            raise ConfigError(
+                "camera.renderer: got 'vtk' in a scene whose perception geometry the gl "
+                "renderer has taken; allowed: one renderer kind per scene graph"
+            )
         scene_graph.AddRenderer(
             name,
             MakeRenderEngineVtk(
@@ -181,12 +207,12 @@ def AddCamera(
         ConfigError: on a bad ``params`` field.
     """
     info, intrinsics = camera_info(params)
-    renderer = AddCameraRenderer(scene_graph)
     if hide_body:
         inspector = scene_graph.model_inspector()
         for geometry_id in plant.GetVisualGeometriesForBody(body):
             if inspector.GetPerceptionProperties(geometry_id) is not None:
                 scene_graph.RemoveRole(plant.get_source_id(), geometry_id, Role.kPerception)
+    renderer = AddCameraRenderer(scene_graph, params.renderer)
     core = RenderCameraCore(
         renderer, info, ClippingRange(params.clip_near_m, params.clip_far_m), RigidTransform()
     )

@@ -1,0 +1,280 @@
+"""``GlRenderEngine``: the lean renderer behind Drake's own ``RenderEngine`` interface.
+
+A Python subclass of ``pydrake.geometry.RenderEngine`` over :class:`hapticnav.render.gl.
+GlRenderer`, so that ``SceneGraph``, ``RgbdSensor``, the camera's ports and every consumer are
+unchanged: add it with ``scene_graph.AddRenderer(name, GlRenderEngine(...))`` and name it in a
+``RenderCameraCore``.
+
+What it draws (perception role): ``Box`` and ``Cylinder`` shapes with ``phong/diffuse``
+(RGBA, opaque) and ``phong/diffuse_map`` (an image file), lit by directional lights; colour,
+depth and label images. Anything else (another shape, a transparent colour, a texture scale,
+an unreadable texture, a point or spot light) is refused when it is registered, with an
+error naming the geometry, so an unsupported scene never renders silently wrong.
+
+Clones (SceneGraph clones its engines into every context) share the GL context and the
+meshes and textures built at registration; each keeps its own geometry poses.
+
+Add it with :func:`AddGlRenderer`, not ``SceneGraph.AddRenderer`` alone: pydrake 1.51 cannot
+pass a ``Shape`` from C++ to a Python engine's ``DoRegisterVisual`` (pybind11 refuses to copy
+the abstract ``Shape``: "return_value_policy = copy, but type is non-copyable"), so
+SceneGraph's own registration of a geometry fails. :func:`AddGlRenderer` registers every
+perception geometry from Python instead (a Python-owned copy of its shape passes) and then
+removes the geometries' perception role, so that SceneGraph does not try again; the engine
+therefore has to be the scene's only renderer. A perception geometry registered *after* the
+engine was added makes SceneGraph call the engine and fail with the error above (loudly, never
+a silently missing object).
+
+Single-threaded: the GL context is current in the thread that created it, and a render from
+another thread raises. Never give it to ``RgbdSensorAsync`` (which renders on a C++ worker
+thread); ``hapticnav.systems.camera.AddCamera`` refuses that combination.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+from pydrake.geometry import (
+    Box,
+    Cylinder,
+    LightParameter,
+    PerceptionProperties,
+    RenderEngine,
+    RenderLabel,
+    Rgba,
+    Role,
+    SceneGraph,
+)
+from pydrake.math import RigidTransform
+
+from hapticnav.render.gl import DirectionalLight, DrawItem, GlRenderer, PinholeView
+from hapticnav.render.meshes import box_mesh, cylinder_mesh
+
+
+class UnsupportedGeometryError(ValueError):
+    """A geometry (or light) the lean renderer cannot draw faithfully."""
+
+
+def directional_lights(lights: list[LightParameter]) -> list[DirectionalLight]:
+    """Drake ``LightParameter`` list -> :class:`DirectionalLight` list (directional only)."""
+    out = []
+    for k, light in enumerate(lights):
+        if light.type != "directional":
+            raise UnsupportedGeometryError(
+                f"lights[{k}].type: got {light.type!r}; allowed: 'directional' (the gl renderer "
+                "has no point or spot lights)"
+            )
+        rgb = np.asarray(light.color.rgba[:3], dtype=float) * float(light.intensity)
+        out.append(DirectionalLight(tuple(light.direction), tuple(rgb), light.frame))
+    return out
+
+
+class _Shared:
+    """GL state shared by an engine and its clones (built once, in one thread)."""
+
+    def __init__(self, lights, clear_rgb):
+        self.lights = list(lights)
+        self.clear_rgb = tuple(clear_rgb)
+        self._renderer = None
+
+    @property
+    def renderer(self) -> GlRenderer:
+        if self._renderer is None:
+            self._renderer = GlRenderer(
+                lights=self.lights,
+                clear_rgb=self.clear_rgb,
+                empty_label=float(int(RenderLabel.kEmpty)),
+            )
+        return self._renderer
+
+
+class GlRenderEngine(RenderEngine):
+    """Drake ``RenderEngine`` drawing with :class:`GlRenderer` (see the module).
+
+    Args:
+        lights: Drake ``LightParameter`` list (directional only; world or camera frame).
+        clear_rgb: background colour, each in [0, 1].
+    """
+
+    def __init__(self, lights=(), clear_rgb=(0.0, 0.0, 0.0), *, _shared: _Shared | None = None):
+        super().__init__()
+        self._shared = _shared or _Shared(directional_lights(list(lights)), clear_rgb)
+        self._pending_name = None
+        self._items: dict = {}  # GeometryId -> DrawItem
+        # GeometryId -> (shape, properties, needs_updates, name), Python-owned, for clones.
+        self._registrations: dict = {}
+        self._X_WC = np.eye(4)
+
+    # -- RenderEngine interface -------------------------------------------------------------
+
+    def UpdateViewpoint(self, X_WC):
+        self._X_WC = X_WC.GetAsMatrix4()
+
+    def DoRegisterVisual(self, id, shape, properties, X_WG):
+        name = self._pending_name
+        return self._register(id, shape, properties, X_WG, repr(name) if name else f"{id}")
+
+    def RegisterNamedVisual(self, id, shape, properties, X_WG, needs_updates, name):
+        """``RegisterVisual`` from Python, with the geometry's ``name`` for the errors; the
+        shape and properties must be Python-owned (see the module)."""
+        self._pending_name = name
+        try:
+            accepted = self.RegisterVisual(id, shape, properties, X_WG, needs_updates)
+        finally:
+            self._pending_name = None
+        self._registrations[id] = (shape, properties, needs_updates, name)
+        return accepted
+
+    def DoUpdateVisualPose(self, id, X_WG):
+        self._items[id].set_pose(X_WG.GetAsMatrix4())
+
+    def DoRemoveGeometry(self, id):
+        self._registrations.pop(id, None)
+        return self._items.pop(id, None) is not None
+
+    def DoClone(self):
+        clone = GlRenderEngine(_shared=self._shared)
+        # Registered again from Python (cache hits: no GL work) so that the clone's C++ base
+        # knows which geometries take pose updates; then the current poses are copied.
+        for gid, (shape, properties, needs_updates, name) in self._registrations.items():
+            X_WG = RigidTransform(self._items[gid].model.T.astype(float))
+            clone.RegisterNamedVisual(gid, shape, properties, X_WG, needs_updates, name)
+        clone._X_WC = self._X_WC.copy()
+        return clone
+
+    def DoGetParameterYaml(self):
+        lights = [
+            {"direction": list(lt.direction), "color": list(lt.color), "frame": lt.frame}
+            for lt in self._shared.lights
+        ]
+        return f"GlRenderEngine: {{clear_rgb: {list(self._shared.clear_rgb)}, lights: {lights}}}"
+
+    def DoRenderColorImage(self, camera, color_image_out):
+        self._shared.renderer.render_color(
+            self._drawn(), _view(camera.core()), self._X_WC, color_image_out.mutable_data
+        )
+
+    def DoRenderDepthImage(self, camera, depth_image_out):
+        depth_range = camera.depth_range()
+        self._shared.renderer.render_depth(
+            self._drawn(),
+            _view(camera.core()),
+            self._X_WC,
+            depth_range.min_depth(),
+            depth_range.max_depth(),
+            depth_image_out.mutable_data,
+        )
+
+    def DoRenderLabelImage(self, camera, label_image_out):
+        items = [item for item in self._drawn() if item.label != _DO_NOT_RENDER]
+        self._shared.renderer.render_label(
+            items, _view(camera.core()), self._X_WC, label_image_out.mutable_data
+        )
+
+    # -- registration -----------------------------------------------------------------------
+
+    def _drawn(self):
+        return self._items.values()
+
+    def _register(self, gid, shape, properties: PerceptionProperties, X_WG: RigidTransform, name):
+        renderer = self._shared.renderer
+        if isinstance(shape, Box):
+            key = ("box", shape.width(), shape.depth(), shape.height())
+            mesh = renderer.mesh(
+                key, lambda: box_mesh(shape.width(), shape.depth(), shape.height())
+            )
+        elif isinstance(shape, Cylinder):
+            key = ("cylinder", shape.radius(), shape.length())
+            mesh = renderer.mesh(key, lambda: cylinder_mesh(shape.radius(), shape.length()))
+        else:
+            raise UnsupportedGeometryError(
+                f"geometry {name}: shape {type(shape).__name__} is not supported by the gl "
+                "renderer (allowed: Box, Cylinder); use camera.renderer: vtk"
+            )
+        texture_path = None
+        if properties.HasProperty("phong", "diffuse_map"):
+            texture_path = properties.GetProperty("phong", "diffuse_map")
+            if not isinstance(texture_path, str) or not texture_path:
+                raise UnsupportedGeometryError(
+                    f"geometry {name}: phong/diffuse_map {texture_path!r} is not an image file path"
+                )
+        if properties.HasProperty("phong", "diffuse_scale"):
+            scale = np.asarray(properties.GetProperty("phong", "diffuse_scale"), dtype=float)
+            if not np.allclose(scale, 1.0):
+                raise UnsupportedGeometryError(
+                    f"geometry {name}: phong/diffuse_scale {scale.tolist()} is not supported by "
+                    "the gl renderer (allowed: [1, 1])"
+                )
+        default = Rgba(1.0, 1.0, 1.0, 1.0) if texture_path else Rgba(0.9, 0.45, 0.1, 1.0)
+        diffuse = np.asarray(
+            properties.GetPropertyOrDefault("phong", "diffuse", default).rgba, dtype=np.float32
+        )
+        if diffuse[3] < 1.0:
+            raise UnsupportedGeometryError(
+                f"geometry {name}: phong/diffuse alpha {float(diffuse[3])} < 1 (transparency) is "
+                "not supported by the gl renderer"
+            )
+        try:
+            texture = renderer.texture(texture_path)
+        except ValueError as error:
+            raise UnsupportedGeometryError(f"geometry {name}: phong/diffuse_map: {error}") from None
+        label = int(self.GetRenderLabelOrThrow(properties))
+        item = DrawItem(mesh, texture, diffuse, float(label))
+        item.set_pose(X_WG.GetAsMatrix4())
+        self._items[gid] = item
+        return True
+
+
+def AddGlRenderer(scene_graph: SceneGraph, name: str, engine: GlRenderEngine) -> None:
+    """Hands every perception geometry of ``scene_graph`` to ``engine`` and adds it as the
+    renderer ``name`` (see the module for why this is not ``AddRenderer`` alone).
+
+    Each perception geometry is registered with ``engine`` from Python (a copy of its shape
+    and properties; anchored geometry at its world pose, the rest updated by SceneGraph each
+    render), then its perception role is removed, so that SceneGraph never passes a shape to
+    the engine itself. The engine must therefore be the only renderer: this raises if
+    ``scene_graph`` has one already, and :func:`hapticnav.systems.camera.AddCameraRenderer`
+    refuses to add another after it.
+
+    Raises:
+        UnsupportedGeometryError: naming the first geometry the engine cannot draw.
+        ValueError: if ``scene_graph`` already has a renderer.
+    """
+    if scene_graph.RendererCount() > 0:
+        raise ValueError(
+            f"cannot add the gl renderer {name!r}: the scene graph already has "
+            f"{scene_graph.RendererCount()} renderer(s), and the gl renderer takes over the "
+            "perception geometry (it must be the only one)"
+        )
+    inspector = scene_graph.model_inspector()
+    world = inspector.world_frame_id()
+    sources = {inspector.GetName(sid): sid for sid in inspector.GetAllSourceIds()}
+    taken = []
+    for gid in inspector.GetAllGeometryIds(Role.kPerception):
+        shape = copy.copy(inspector.GetShape(gid))
+        properties = PerceptionProperties(inspector.GetPerceptionProperties(gid))
+        dynamic = inspector.GetFrameId(gid) != world
+        engine.RegisterNamedVisual(
+            gid, shape, properties, inspector.GetPoseInFrame(gid), dynamic, inspector.GetName(gid)
+        )
+        taken.append((sources[inspector.GetOwningSourceName(gid)], gid))
+    for source_id, gid in taken:
+        scene_graph.RemoveRole(source_id, gid, Role.kPerception)
+    scene_graph.AddRenderer(name, engine)
+
+
+_DO_NOT_RENDER = float(int(RenderLabel.kDoNotRender))
+
+
+def _view(core) -> PinholeView:
+    info, clipping = core.intrinsics(), core.clipping()
+    return PinholeView(
+        info.width(),
+        info.height(),
+        info.focal_x(),
+        info.focal_y(),
+        info.center_x(),
+        info.center_y(),
+        clipping.near(),
+        clipping.far(),
+    )

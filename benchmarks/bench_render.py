@@ -1,17 +1,29 @@
-"""Benchmark of the camera's render cost per frame (headless RenderEngineVtk, Mesa on the CPU).
+"""Benchmark of the camera's render cost per frame: the floor, VTK and the gl engine side by side.
 
-Renders the default room from a moving vehicle pose (so nothing is cached) and prints the
-median and 95th percentile (ms) per frame for 752 x 480 and 376 x 240, colour only and colour
-+ depth (both outputs of the continuous RgbdSensor evaluated per frame, as the camera's holds
-do). Also the process CPU time per frame (all threads: Mesa renders on every core) and the
-bound it puts on the real-time factor of a 30 Hz camera: cores / (30 x CPU s per frame), the
-rate at which this machine could render even with nothing else to do.
-Run: python benchmarks/bench_render.py [--frames N]. The machine is shared: +-30 %.
+Renders the default room from a moving vehicle pose (1 cm per frame along the box obstacle, so
+nothing is cached) and prints, per 752 x 480 colour frame, the median wall time and the median
+process CPU time (all threads: Mesa renders on every core) of
+
+- ``floor``: the minimal moderngl program of ``benchmarks/render_floor.py`` (same room, same
+  textures, same lights; no engine);
+- ``vtk``: the camera as configured with ``camera.renderer: vtk`` (Drake's RenderEngineVtk),
+  through SceneGraph and RgbdSensor (the colour output evaluated, as the camera's hold does);
+- ``gl``: the camera with ``camera.renderer: gl`` (``hapticnav.render``), the same way.
+
+The three are interleaved frame by frame (one frame of each, then the next pose), so a change
+of load hits all of them alike. Then, for each engine, colour and colour + depth at 752 x 480
+and 376 x 240, and the bound each puts on the real-time factor of a 30 Hz camera:
+cores / (30 x CPU s per frame), the rate at which this machine could render with nothing else
+to do.
+Run: python benchmarks/bench_render.py [--frames N]. The machine is shared: +-30 %; the load
+is printed.
 """
 
 import argparse
 import os
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from pydrake.math import RigidTransform
@@ -22,61 +34,115 @@ from hapticnav.scenario import load_scenario
 from hapticnav.systems.camera import AddCamera
 from hapticnav.systems.quadrotor import AddQuadrotorPlant
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from render_floor import FloorRenderer  # noqa: E402
 
-def _bench(width, height, depth, frames):
-    scenario = load_scenario()
-    builder = DiagramBuilder()
-    quad = AddQuadrotorPlant(builder, scenario)
-    frame = quad.plant.GetFrameByName("camera_optical", quad.model_instance)
-    params = CameraParams(width_px=width, height_px=height, depth=depth)
-    camera, _ = AddCamera(
-        builder,
-        plant=quad.plant,
-        scene_graph=quad.scene_graph,
-        body=quad.body,
-        X_BC=frame.GetFixedPoseInBodyFrame(),
-        params=params,
-    )
-    diagram = builder.Build()
-    context = diagram.CreateDefaultContext()
-    plant_context = quad.plant.GetMyMutableContextFromRoot(context)
-    sensor = camera.GetSubsystemByName("rgbd_sensor")
-    sensor_context = sensor.GetMyContextFromRoot(context)
-    samples, cpu = [], []
-    for i in range(frames + 3):
-        # Along the box obstacle at 1.2 m, 1 cm per frame.
-        quad.plant.SetFreeBodyPose(
-            plant_context, quad.body, RigidTransform([-1.6, -2.3 + 0.01 * i, 1.0])
+
+def _p_WB(i):
+    # Along the box obstacle at 1.2 m, 1 cm per frame.
+    return [-1.6, -2.3 + 0.01 * i, 1.0]
+
+
+class _Camera:
+    """The camera (synchronous RgbdSensor) in the default room with ``renderer``."""
+
+    def __init__(self, renderer, width=752, height=480, depth=False):
+        builder = DiagramBuilder()
+        self.quad = AddQuadrotorPlant(builder, load_scenario())
+        frame = self.quad.plant.GetFrameByName("camera_optical", self.quad.model_instance)
+        self.X_BC = frame.GetFixedPoseInBodyFrame()
+        params = CameraParams(width_px=width, height_px=height, depth=depth, renderer=renderer)
+        camera, _ = AddCamera(
+            builder,
+            plant=self.quad.plant,
+            scene_graph=self.quad.scene_graph,
+            body=self.quad.body,
+            X_BC=self.X_BC,
+            params=params,
         )
-        start, start_cpu = time.perf_counter(), time.process_time()
-        sensor.color_image_output_port().Eval(sensor_context)
-        if depth:
-            sensor.depth_image_32F_output_port().Eval(sensor_context)
-        if i >= 3:  # the first renders load textures
-            samples.append(1e3 * (time.perf_counter() - start))
-            cpu.append(1e3 * (time.process_time() - start_cpu))
-    return float(np.median(samples)), float(np.percentile(samples, 95)), float(np.median(cpu))
+        self.depth = depth
+        self.diagram = builder.Build()
+        self.context = self.diagram.CreateDefaultContext()
+        self.plant_context = self.quad.plant.GetMyMutableContextFromRoot(self.context)
+        self.sensor = camera.GetSubsystemByName("rgbd_sensor")
+        self.sensor_context = self.sensor.GetMyContextFromRoot(self.context)
+
+    def render(self, i):
+        X_WB = RigidTransform(_p_WB(i))
+        self.quad.plant.SetFreeBodyPose(self.plant_context, self.quad.body, X_WB)
+        self.sensor.color_image_output_port().Eval(self.sensor_context)
+        if self.depth:
+            self.sensor.depth_image_32F_output_port().Eval(self.sensor_context)
+
+
+class _Floor:
+    def __init__(self, X_BC):
+        self.floor = FloorRenderer(752, 480)
+        self.X_BC = X_BC.GetAsMatrix4()
+
+    def render(self, i):
+        X_WB = np.eye(4)
+        X_WB[:3, 3] = _p_WB(i)
+        self.floor.render(X_WB @ self.X_BC)
+
+
+def _timed(render, i):
+    start, start_cpu = time.perf_counter(), time.process_time()
+    render(i)
+    return 1e3 * (time.perf_counter() - start), 1e3 * (time.process_time() - start_cpu)
+
+
+def side_by_side(frames):
+    cameras = {"vtk": _Camera("vtk"), "gl": _Camera("gl")}
+    runners = {"floor": _Floor(cameras["gl"].X_BC), **cameras}
+    samples = {name: [] for name in runners}
+    for i in range(frames + 3):
+        for name, runner in runners.items():
+            wall, cpu = _timed(runner.render, i)
+            if i >= 3:  # the first renders load textures
+                samples[name].append((wall, cpu))
+    floor_cpu = np.median([c for _, c in samples["floor"]])
+    print(f"752 x 480 colour, {frames} frames each, interleaved")
+    print(f"{'renderer':>9} {'wall ms':>8} {'p95 ms':>7} {'cpu ms':>7} {'cpu / floor':>12}")
+    for name, rows in samples.items():
+        wall, cpu = np.array(rows).T
+        print(
+            f"{name:>9} {np.median(wall):>8.1f} {np.percentile(wall, 95):>7.1f} "
+            f"{np.median(cpu):>7.1f} {np.median(cpu) / floor_cpu:>12.2f}"
+        )
+
+
+def per_size(frames):
+    cores = os.cpu_count() or 1
+    print(
+        f"\n{'engine':>6} {'image':>10} {'output':>13} {'median ms':>10} {'cpu ms':>7} "
+        f"{'cpu s/sim s @30Hz':>18} {'RTF bound':>10}"
+    )
+    for renderer in ("vtk", "gl"):
+        for width, height in ((752, 480), (376, 240)):
+            for depth in (False, True):
+                camera = _Camera(renderer, width, height, depth)
+                rows = [_timed(camera.render, i) for i in range(frames + 3)][3:]
+                wall, cpu = np.median(np.array(rows), axis=0)
+                label = "colour+depth" if depth else "colour"
+                # With every core rendering, no schedule runs faster than cpu / cores.
+                bound = cores / (30 * cpu / 1e3)
+                print(
+                    f"{renderer:>6} {width:>4} x {height:<3} {label:>13} {wall:>10.1f} "
+                    f"{cpu:>7.1f} {30 * cpu / 1e3:>18.2f} {bound:>10.2f}"
+                )
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description="camera render cost per frame")
     parser.add_argument("--frames", type=int, default=40)
+    parser.add_argument("--no-sizes", action="store_true", help="only the side-by-side table")
     args = parser.parse_args(argv)
-    cores = os.cpu_count() or 1
-    print(
-        f"{'image':>10} {'output':>14} {'median ms':>10} {'p95 ms':>8} {'cpu ms':>7} "
-        f"{'wall s/sim s @30Hz':>19} {'cpu s/sim s @30Hz':>18} {'RTF bound':>10}"
-    )
-    for width, height in ((752, 480), (376, 240)):
-        for depth in (False, True):
-            median, p95, cpu = _bench(width, height, depth, args.frames)
-            label = "colour+depth" if depth else "colour"
-            # With every core rendering, no schedule runs faster than cpu / cores.
-            bound = cores / (30 * cpu / 1e3)
-            print(
-                f"{width:>4} x {height:<3} {label:>14} {median:>10.1f} {p95:>8.1f} {cpu:>7.1f} "
-                f"{30 * median / 1e3:>19.2f} {30 * cpu / 1e3:>18.2f} {bound:>10.2f}"
-            )
+    print(f"load average: {os.getloadavg()[0]:.2f} (1 min), {os.cpu_count()} cores")
+    side_by_side(args.frames)
+    if not args.no_sizes:
+        per_size(args.frames)
+    print(f"load average: {os.getloadavg()[0]:.2f} (1 min)")
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """A lean OpenGL 3.3 renderer of textured, lit triangle meshes (moderngl; numpy; no Drake).
 
 :class:`GlRenderer` owns what is built once (the GL context, three shader programs, one vertex
-array per mesh and program, one mipmapped texture per image file, one framebuffer per image
+array per mesh and program, one texture per image file, one framebuffer per image
 size) and draws a list of :class:`DrawItem` from a pinhole camera into a caller's array:
 
 - colour: ``rgb = clamp(diffuse * texture(uv) * sum_l I_l max(0, n . -d_l))`` per fragment, with
@@ -9,7 +9,8 @@ size) and draws a list of :class:`DrawItem` from a pinhole camera into a caller'
   camera frame) and colour times intensity ``I_l``; no ambient, no specular, no multisampling.
   That is the Phong model Drake's ``RenderEngineVtk`` applies to a diffuse material (VTK's
   defaults: ambient 0, specular 0), so the two engines shade a face alike. Textures are sampled
-  trilinearly from mipmaps and clamped at the edges. Back faces are not drawn.
+  bilinearly (or trilinearly from mipmaps) and clamped at the edges; a fast approximate
+  anti-aliasing pass smooths polygon edges, as VTK's does. Back faces are not drawn.
 - depth: the camera-frame z of the nearest surface, m; 0 closer than the depth range, +inf
   beyond it or where nothing is seen (Drake's depth-image encoding).
 - label: the item's integer label, ``empty_label`` where nothing is seen.
@@ -33,6 +34,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from hapticnav.render.egl import EglContext
 from hapticnav.render.meshes import TriangleMesh
 
 #: Most lights the colour shader takes.
@@ -73,6 +75,61 @@ void main() {{
     vec3 albedo = diffuse.rgb * texture(diffuse_map, uv).rgb;
     color = vec4(clamp(albedo * irradiance, 0.0, 1.0), 1.0);
 }}
+"""
+
+# Post-process anti-aliasing of the colour image (fast approximate anti-aliasing, the idea of
+# NVIDIA's FXAA, which VTK applies to every Drake colour image): where the luminance changes
+# across a pixel's diagonal neighbours, blend along the edge direction (at most _SPAN px),
+# unless the blend leaves the neighbours' luminance range; pixels of low local contrast are
+# left as they are.
+_SCREEN_VS = """
+#version 330
+out vec2 uv;
+void main() {
+    vec2 p = vec2(float((gl_VertexID << 1) & 2), float(gl_VertexID & 2));
+    uv = p;
+    gl_Position = vec4(2.0 * p - 1.0, 0.0, 1.0);
+}
+"""
+
+_FXAA_FS = """
+#version 330
+uniform sampler2D image;
+uniform vec2 texel;
+in vec2 uv;
+out vec4 color;
+const vec3 LUMA = vec3(0.299, 0.587, 0.114);
+const float SPAN = 8.0;
+const float REDUCE_MIN = 1.0 / 128.0;
+const float REDUCE_MUL = 1.0 / 8.0;
+const float EDGE_MIN = 1.0 / 16.0;
+const float EDGE_RELATIVE = 1.0 / 8.0;
+void main() {
+    ivec2 p = ivec2(gl_FragCoord.xy);
+    vec3 m = texelFetch(image, p, 0).rgb;
+    float l_nw = dot(texelFetch(image, p + ivec2(-1, -1), 0).rgb, LUMA);
+    float l_ne = dot(texelFetch(image, p + ivec2(1, -1), 0).rgb, LUMA);
+    float l_sw = dot(texelFetch(image, p + ivec2(-1, 1), 0).rgb, LUMA);
+    float l_se = dot(texelFetch(image, p + ivec2(1, 1), 0).rgb, LUMA);
+    float l_m = dot(m, LUMA);
+    float l_min = min(l_m, min(min(l_nw, l_ne), min(l_sw, l_se)));
+    float l_max = max(l_m, max(max(l_nw, l_ne), max(l_sw, l_se)));
+    // Low local contrast (most pixels): no edge to smooth (VTK's FXAA thresholds).
+    if (l_max - l_min < max(EDGE_MIN, l_max * EDGE_RELATIVE)) {
+        color = vec4(m, 1.0);
+        return;
+    }
+    vec2 dir = vec2(-((l_nw + l_ne) - (l_sw + l_se)), (l_nw + l_sw) - (l_ne + l_se));
+    float reduce = max((l_nw + l_ne + l_sw + l_se) * 0.25 * REDUCE_MUL, REDUCE_MIN);
+    float scale = 1.0 / (min(abs(dir.x), abs(dir.y)) + reduce);
+    dir = clamp(dir * scale, vec2(-SPAN), vec2(SPAN)) * texel;
+    vec3 a = 0.5 * (texture(image, uv + dir * (1.0 / 3.0 - 0.5)).rgb
+                    + texture(image, uv + dir * (2.0 / 3.0 - 0.5)).rgb);
+    vec3 b = 0.5 * a + 0.25 * (texture(image, uv - 0.5 * dir).rgb
+                               + texture(image, uv + 0.5 * dir).rgb);
+    float l_b = dot(b, LUMA);
+    color = vec4((l_b < l_min || l_b > l_max) ? a : b, 1.0);
+}
 """
 
 _POSITION_VS = """
@@ -226,8 +283,15 @@ class GlRenderer:
         lights: up to :data:`MAX_LIGHTS` directional lights.
         clear_rgb: background colour, each in [0, 1].
         empty_label: label value where no item is seen.
-        backend: moderngl's standalone-context backend ("egl": headless, Mesa on the CPU or a
-            GPU's driver).
+        antialiasing: smooth the colour image's edges with a fast approximate anti-aliasing
+            pass (as VTK does); without it, polygon edges are staircases.
+        mipmaps: sample textures trilinearly from mipmaps (no aliasing of distant, minified
+            textures, but softer texture detail and fewer corners) instead of bilinearly from
+            the full image, which is what VTK does with Drake's diffuse maps (the default, so
+            that both engines give the perception the same texture detail).
+
+    The GL context is :class:`hapticnav.render.egl.EglContext` (headless, its own EGL display:
+    Mesa on the CPU, or a GPU's driver).
     """
 
     def __init__(
@@ -236,7 +300,8 @@ class GlRenderer:
         lights: list[DirectionalLight],
         clear_rgb=(0.0, 0.0, 0.0),
         empty_label: float = 32766.0,
-        backend: str = "egl",
+        antialiasing: bool = True,
+        mipmaps: bool = False,
     ):
         import moderngl
 
@@ -247,7 +312,11 @@ class GlRenderer:
             raise ValueError(f"clear_rgb must be 3 numbers in [0, 1]; got {clear_rgb!r}")
         self._moderngl = moderngl
         self._thread = threading.get_ident()
-        self.ctx = moderngl.create_standalone_context(backend=backend, require=330)
+        self._egl = EglContext()
+        try:
+            self.ctx = moderngl.create_context(require=330, context=self._egl)
+        finally:
+            self._egl.__exit__()
         self._clear = tuple(float(c) for c in clear)
         self._empty_label = float(empty_label)
         with self.ctx:
@@ -255,6 +324,10 @@ class GlRenderer:
             self._depth = self.ctx.program(vertex_shader=_POSITION_VS, fragment_shader=_DEPTH_FS)
             self._label = self.ctx.program(vertex_shader=_POSITION_VS, fragment_shader=_LABEL_FS)
             self._white = self.ctx.texture((1, 1), 3, b"\xff\xff\xff")
+            self._fxaa = self.ctx.program(vertex_shader=_SCREEN_VS, fragment_shader=_FXAA_FS)
+            self._screen = self.ctx.vertex_array(self._fxaa, [])
+        self._antialiasing = bool(antialiasing)
+        self._mipmaps = bool(mipmaps)
         self._world_lights = [lt for lt in lights if lt.frame == "world"]
         self._camera_lights = [lt for lt in lights if lt.frame == "camera"]
         # Light directions: world lights fixed, camera lights rotated with the camera per frame.
@@ -295,7 +368,7 @@ class GlRenderer:
         return self._meshes[key]
 
     def texture(self, path: str | None) -> object:
-        """The mipmapped GL texture of the image file ``path`` (loaded once); white for None."""
+        """The GL texture of the image file ``path`` (loaded once); white for None."""
         self._check_thread()
         if path is None:
             return self._white
@@ -306,8 +379,11 @@ class GlRenderer:
             with self.ctx:
                 tex = self.ctx.texture((rgb.shape[1], rgb.shape[0]), 3, rgb.tobytes(), alignment=1)
                 tex.repeat_x = tex.repeat_y = False
-                tex.build_mipmaps()
-                tex.filter = (mgl.LINEAR_MIPMAP_LINEAR, mgl.LINEAR)
+                if self._mipmaps:
+                    tex.build_mipmaps()
+                    tex.filter = (mgl.LINEAR_MIPMAP_LINEAR, mgl.LINEAR)
+                else:
+                    tex.filter = (mgl.LINEAR, mgl.LINEAR)
             self._textures[key] = tex
         return self._textures[key]
 
@@ -318,6 +394,9 @@ class GlRenderer:
             size = (width, height)
             if kind == "color":
                 attachment = self.ctx.renderbuffer(size, 4)
+            elif kind == "color_aa":  # drawn into a texture, then anti-aliased into "color"
+                attachment = self.ctx.texture(size, 4)
+                attachment.repeat_x = attachment.repeat_y = False
             else:
                 attachment = self.ctx.renderbuffer(size, 1, dtype="f4")
             fbo = self.ctx.framebuffer(
@@ -351,7 +430,8 @@ class GlRenderer:
         """Draws ``items`` seen from ``X_WC`` (4x4, camera C in W) into ``out`` ((H, W, 4)
         uint8, C-contiguous, row 0 the top; alpha 255 everywhere)."""
         with self.ctx:
-            fbo, R_WC = self._begin("color", view, X_WC)
+            kind = "color_aa" if self._antialiasing else "color"
+            fbo, R_WC = self._begin(kind, view, X_WC)
             fbo.clear(*self._clear, 1.0, depth=1.0)
             prog = self._color
             prog["view_proj"].write(self._view_proj)
@@ -364,6 +444,13 @@ class GlRenderer:
                 diffuse.write(item.diffuse)
                 item.texture.use(0)
                 item.mesh.color.render()
+            if self._antialiasing:
+                fbo = self._framebuffer("color", view.width, view.height)
+                fbo.use()
+                self.ctx.disable(self._moderngl.DEPTH_TEST | self._moderngl.CULL_FACE)
+                self._fxaa["texel"].value = (1.0 / view.width, 1.0 / view.height)
+                self._framebuffer("color_aa", view.width, view.height).color_attachments[0].use(0)
+                self._screen.render(self._moderngl.TRIANGLES, vertices=3)
             fbo.read_into(out, components=4, alignment=1)
 
     def render_depth(

@@ -71,9 +71,20 @@ class Flight:
         return cv2.cvtColor(image.data, cv2.COLOR_RGBA2GRAY)
 
 
-def fly(scenario, start, end, duration_s, *, hold_s=0.0, params=None, target_image=None):
+def fly(
+    scenario,
+    start,
+    end,
+    duration_s,
+    *,
+    hold_s=0.0,
+    params=None,
+    target_image=None,
+    camera_params=None,
+):
     """Build and run the flight from ``start`` to ``end`` (scenario's initial position must be
-    ``start``); returns a :class:`Flight` after ``duration_s + hold_s`` simulated seconds."""
+    ``start``); returns a :class:`Flight` after ``duration_s + hold_s`` simulated seconds.
+    ``camera_params``: the camera (default ``CameraParams()``: synchronous, VTK)."""
     builder = DiagramBuilder()
     quad = AddQuadrotorPlant(builder, scenario)
     plant = quad.plant
@@ -94,7 +105,7 @@ def fly(scenario, start, end, duration_s, *, hold_s=0.0, params=None, target_ima
     for port in ("x_desired", "v_desired", "a_desired"):
         builder.Connect(reference.GetOutputPort(port), controller.GetInputPort(port))
     X_BC = plant.GetFrameByName("camera_optical", quad.model_instance).GetFixedPoseInBodyFrame()
-    camera_params = CameraParams()
+    camera_params = camera_params or CameraParams()
     camera, intrinsics = AddCamera(
         builder,
         plant=plant,

@@ -10,7 +10,8 @@ size) and draws a list of :class:`DrawItem` from a pinhole camera into a caller'
   That is the Phong model Drake's ``RenderEngineVtk`` applies to a diffuse material (VTK's
   defaults: ambient 0, specular 0), so the two engines shade a face alike. Textures are sampled
   bilinearly (or trilinearly from mipmaps) and clamped at the edges; a fast approximate
-  anti-aliasing pass smooths polygon edges, as VTK's does. Back faces are not drawn.
+  anti-aliasing pass smooths polygon edges, as VTK's does. Back faces are not drawn (VTK
+  draws them: only a camera inside a closed shape sees the difference).
 - depth: the camera-frame z of the nearest surface, m; 0 closer than the depth range, +inf
   beyond it or where nothing is seen (Drake's depth-image encoding).
 - label: the item's integer label, ``empty_label`` where nothing is seen.
@@ -421,8 +422,10 @@ class GlRenderer:
         _gl_matrix(X_CW, self._view)
         fbo = self._framebuffer(kind, view.width, view.height)
         fbo.use()
+        # Back faces are culled (a third of the room's fragments, measured): unlike VTK, a
+        # camera inside a closed shape does not see its inner faces. The y flip of the
+        # projection mirrors the winding on screen, so front faces are clockwise.
         self.ctx.enable(self._moderngl.DEPTH_TEST | self._moderngl.CULL_FACE)
-        # The y flip of the projection mirrors the winding: front faces are clockwise on screen.
         self.ctx.front_face = "cw"
         return fbo, R_WC
 

@@ -22,7 +22,7 @@ from hapticnav.systems.quadrotor import OBSTACLE_LABEL_BASE, AddQuadrotorPlant
 class Rig:
     """The default room, the vehicle (rotors off) and the camera; renders on demand."""
 
-    def __init__(self, params=None):
+    def __init__(self, params=None, hide_body=True):
         self.scenario = load_scenario()
         builder = DiagramBuilder()
         self.quad = AddQuadrotorPlant(builder, self.scenario)
@@ -39,6 +39,7 @@ class Rig:
             body=self.quad.body,
             X_BC=self.X_BC,
             params=self.params,
+            hide_body=hide_body,
         )
         self.diagram = builder.Build()
         self.context = self.diagram.CreateDefaultContext()

@@ -1,10 +1,17 @@
-"""The ``camera``: the vehicle's forward monocular camera (Drake ``RgbdSensor`` or
-``RgbdSensorAsync``, headless VTK).
+"""The ``camera``: the vehicle's forward monocular camera (Drake ``RgbdSensor``, or
+``RgbdSensorAsync`` as an opt-in).
 
-Paper, "Camera Model" / "Experiments": 752 x 480 px, 71 x 49 deg field of view, up to 87 fps;
-here rendered by Drake's ``RenderEngineVtk`` (headless, Mesa EGL on the CPU: the lit, textured
-room costs ~40 ms of wall time and ~73 ms of CPU time per 752 x 480 colour frame on 2 cores,
-``benchmarks/bench_render.py``).
+Paper, "Camera Model" / "Experiments": 752 x 480 px, 71 x 49 deg field of view, up to 87 fps.
+The render engine is ``params.renderer``:
+
+- ``"vtk"``: Drake's ``RenderEngineVtk`` (headless, Mesa EGL on the CPU), the reference;
+- ``"gl"``: :class:`hapticnav.render.engine.GlRenderEngine`, a lean OpenGL 3.3 engine behind
+  the same Drake ``RenderEngine`` interface (boxes and cylinders, diffuse colours and
+  textures, the same directional lights and anti-aliasing), cheaper per frame.
+
+Both give the perception the same images to within the tolerances of
+``tests/render/test_gl_engine.py``; ``benchmarks/bench_render.py`` measures both next to a
+minimal OpenGL program drawing the same room (the floor of the render cost).
 
 With ``params.render_delay_s == 0`` :func:`AddCamera` adds one subsystem named ``camera``: a
 small Diagram holding
@@ -20,16 +27,19 @@ Why not ``RgbdSensorDiscrete``: it always holds (and so renders) the depth image
 costs render time the perception does not use. This diagram is ``RgbdSensorDiscrete`` with only
 the holds that are asked for.
 
-With ``params.render_delay_s > 0`` the ``camera`` is instead Drake's ``RgbdSensorAsync`` (same
-port names): it captures the scene at ``t_k`` and renders it on a background C++ thread, so the
-render (no Python, no GIL) overlaps the control loop's Python blocks; the image of ``t_k`` is
-output from ``t_k + render_delay_s`` on (before the first one: an empty, zero-sized image).
-Drake marks the class experimental and documents it for its glTF client engine; with this VTK
-engine (EGL) it renders the same images as the synchronous camera
-(``tests/systems/test_camera.py`` compares them; ``benchmarks/bench_closed_loop.py`` measures
-what the overlap gains). VTK prints one ``eglMakeCurrent`` warning when the worker thread first
-takes over the engine's context. It also has the outputs ``body_pose_in_world`` and
-``image_time`` (the capture time of the image on ``color_image``).
+With ``params.render_delay_s > 0`` (an opt-in, VTK only) the ``camera`` is instead Drake's
+``RgbdSensorAsync`` (same port names): it captures the scene at ``t_k`` and renders it on a
+background C++ thread, so the render overlaps the control loop's Python blocks; the image of
+``t_k`` is output from ``t_k + render_delay_s`` on (before the first one: an empty, zero-sized
+image). Drake marks the class experimental and documents it for its glTF client engine; with
+the VTK engine on EGL it is not reliable: in the default room it renders the synchronous
+camera's images (``tests/systems/test_camera.py`` compares them), but in other rooms VTK
+fails to make its context current on the worker thread ("Unable to eglMakeCurrent") and the
+frames come out empty. The shipped scenarios therefore use ``render_delay_s: 0``. The gl
+engine renders in the simulation's thread only (its Python code would run on Drake's worker
+thread): ``CameraParams.validate`` refuses it with ``render_delay_s > 0``. The async camera
+also has the outputs ``body_pose_in_world`` and ``image_time`` (the capture time of the image
+on ``color_image``).
 
 Exported ports of ``camera``:
 
@@ -185,8 +195,9 @@ def AddCamera(
     Args:
         builder: the builder that holds ``plant`` and ``scene_graph``.
         plant: the (finalised or not) plant; ``body`` must be registered with ``scene_graph``.
-        scene_graph: the scene graph; a VTK render engine named :data:`RENDERER_NAME` is added
-            if it has none of that name.
+        scene_graph: the scene graph; the render engine of ``params.renderer`` is added
+            (:func:`AddCameraRenderer`) if it has none of that name. The gl engine takes the
+            scene's perception geometry over, so it must be the only renderer.
         body: the vehicle body B the camera is fixed to.
         X_BC: pose of the camera frame C (x right, y down, z forward) in B; for the Pelican
             model ``X_BC = RigidTransform(RollPitchYaw(-pi/2, 0, -pi/2), [0.15, 0, 0])``
@@ -204,7 +215,10 @@ def AddCamera(
         describe its images exactly.
 
     Raises:
-        ConfigError: on a bad ``params`` field.
+        ConfigError: on a bad ``params`` field (among them the gl renderer with
+            ``render_delay_s > 0``).
+        UnsupportedGeometryError: with the gl renderer, naming a perception geometry it cannot
+            draw.
     """
     info, intrinsics = camera_info(params)
     if hide_body:

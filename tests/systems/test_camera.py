@@ -205,3 +205,38 @@ def test_bad_camera_parameters_are_named():
         camera_info(CameraParams(render_delay_s=0.04))  # longer than the 33 ms period
     with pytest.raises(ConfigError, match=r"camera\.render_delay_s"):
         camera_info(CameraParams(render_delay_s=-0.01))
+
+
+@pytest.mark.parametrize("name", ["default", "outdoor", "spiral"])
+def test_shipped_scenarios_render_in_the_simulation_thread(name):
+    """Every shipped scenario uses the synchronous camera (Drake's background-thread camera
+    with VTK on EGL renders nothing in some rooms: every frame fails to make the GL context
+    current), and its first image, from the start pose, is a lit, textured scene."""
+    from hapticnav.scenario import PACKAGE_ROOT
+
+    scenario = load_scenario(PACKAGE_ROOT / "scenarios" / f"{name}.yaml")
+    assert scenario.camera.render_delay_s == 0.0
+    builder = DiagramBuilder()
+    quad = AddQuadrotorPlant(builder, scenario)
+    frame = quad.plant.GetFrameByName("camera_optical", quad.model_instance)
+    camera, _ = AddCamera(
+        builder,
+        plant=quad.plant,
+        scene_graph=quad.scene_graph,
+        body=quad.body,
+        X_BC=frame.GetFixedPoseInBodyFrame(),
+        params=scenario.camera,
+    )
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    # The vehicle at its start, lifted to 1 m so the camera sees the room, not the floor only.
+    p_WB = list(scenario.vehicle.initial_position_m[:2]) + [1.0]
+    quad.plant.SetFreeBodyPose(
+        quad.plant.GetMyMutableContextFromRoot(context), quad.body, RigidTransform(p_WB)
+    )
+    sensor = camera.GetSubsystemByName("rgbd_sensor")
+    gray = cv2.cvtColor(
+        sensor.color_image_output_port().Eval(sensor.GetMyContextFromRoot(context)).data,
+        cv2.COLOR_RGBA2GRAY,
+    )
+    assert gray.mean() > 20 and gray.std() > 10, (gray.mean(), gray.std())

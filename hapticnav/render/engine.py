@@ -72,9 +72,10 @@ def directional_lights(lights: list[LightParameter]) -> list[DirectionalLight]:
 class _Shared:
     """GL state shared by an engine and its clones (built once, in one thread)."""
 
-    def __init__(self, lights, clear_rgb):
+    def __init__(self, lights, clear_rgb, antialiasing, mipmaps):
         self.lights = list(lights)
         self.clear_rgb = tuple(clear_rgb)
+        self.antialiasing, self.mipmaps = bool(antialiasing), bool(mipmaps)
         self._renderer = None
 
     @property
@@ -84,6 +85,8 @@ class _Shared:
                 lights=self.lights,
                 clear_rgb=self.clear_rgb,
                 empty_label=float(int(RenderLabel.kEmpty)),
+                antialiasing=self.antialiasing,
+                mipmaps=self.mipmaps,
             )
         return self._renderer
 
@@ -94,11 +97,23 @@ class GlRenderEngine(RenderEngine):
     Args:
         lights: Drake ``LightParameter`` list (directional only; world or camera frame).
         clear_rgb: background colour, each in [0, 1].
+        antialiasing, mipmaps: see :class:`hapticnav.render.gl.GlRenderer` (the defaults make
+            the images VTK's).
     """
 
-    def __init__(self, lights=(), clear_rgb=(0.0, 0.0, 0.0), *, _shared: _Shared | None = None):
+    def __init__(
+        self,
+        lights=(),
+        clear_rgb=(0.0, 0.0, 0.0),
+        *,
+        antialiasing: bool = True,
+        mipmaps: bool = False,
+        _shared: _Shared | None = None,
+    ):
         super().__init__()
-        self._shared = _shared or _Shared(directional_lights(list(lights)), clear_rgb)
+        self._shared = _shared or _Shared(
+            directional_lights(list(lights)), clear_rgb, antialiasing, mipmaps
+        )
         self._pending_name = None
         self._items: dict = {}  # GeometryId -> DrawItem
         # GeometryId -> (shape, properties, needs_updates, name), Python-owned, for clones.
@@ -147,7 +162,11 @@ class GlRenderEngine(RenderEngine):
             {"direction": list(lt.direction), "color": list(lt.color), "frame": lt.frame}
             for lt in self._shared.lights
         ]
-        return f"GlRenderEngine: {{clear_rgb: {list(self._shared.clear_rgb)}, lights: {lights}}}"
+        sh = self._shared
+        return (
+            f"GlRenderEngine: {{clear_rgb: {list(sh.clear_rgb)}, antialiasing: "
+            f"{sh.antialiasing}, mipmaps: {sh.mipmaps}, lights: {lights}}}"
+        )
 
     def DoRenderColorImage(self, camera, color_image_out):
         self._shared.renderer.render_color(

@@ -57,20 +57,22 @@ void main() {
 }
 """
 
-_COLOR_FS = f"""
+# The light count is a compile-time constant (a loop of fixed length compiles to straight code
+# on Mesa's llvmpipe; a uniform bound costs measurably more per fragment).
+_COLOR_FS = """
 #version 330
+#define LIGHTS {lights}
 uniform sampler2D diffuse_map;
 uniform vec4 diffuse;
-uniform int light_count;
-uniform vec3 light_direction_W[{MAX_LIGHTS}];
-uniform vec3 light_color[{MAX_LIGHTS}];
+uniform vec3 light_direction_W[LIGHTS];
+uniform vec3 light_color[LIGHTS];
 in vec3 normal_W;
 in vec2 uv;
 out vec4 color;
 void main() {{
     vec3 n = normalize(normal_W);
     vec3 irradiance = vec3(0.0);
-    for (int l = 0; l < light_count; ++l) {{
+    for (int l = 0; l < LIGHTS; ++l) {{
         irradiance += light_color[l] * max(0.0, -dot(n, light_direction_W[l]));
     }}
     vec3 albedo = diffuse.rgb * texture(diffuse_map, uv).rgb;
@@ -80,9 +82,9 @@ void main() {{
 
 # Post-process anti-aliasing of the colour image (fast approximate anti-aliasing, the idea of
 # NVIDIA's FXAA, which VTK applies to every Drake colour image): where the luminance changes
-# across a pixel's diagonal neighbours, blend along the edge direction (at most _SPAN px),
-# unless the blend leaves the neighbours' luminance range; pixels of low local contrast are
-# left as they are.
+# across a pixel's diagonal neighbours, blend along the edge direction (at most SPAN px)
+# unless the wider blend leaves the neighbours' luminance range (then the narrow one); pixels
+# of low local contrast are left as they are.
 _SCREEN_VS = """
 #version 330
 out vec2 uv;
@@ -321,7 +323,11 @@ class GlRenderer:
         self._clear = tuple(float(c) for c in clear)
         self._empty_label = float(empty_label)
         with self.ctx:
-            self._color = self.ctx.program(vertex_shader=_COLOR_VS, fragment_shader=_COLOR_FS)
+            # With no light, one black light (the shader needs an array of length >= 1).
+            self._color = self.ctx.program(
+                vertex_shader=_COLOR_VS,
+                fragment_shader=_COLOR_FS.format(lights=max(1, len(lights))),
+            )
             self._depth = self.ctx.program(vertex_shader=_POSITION_VS, fragment_shader=_DEPTH_FS)
             self._label = self.ctx.program(vertex_shader=_POSITION_VS, fragment_shader=_LABEL_FS)
             self._white = self.ctx.texture((1, 1), 3, b"\xff\xff\xff")
@@ -332,18 +338,17 @@ class GlRenderer:
         self._world_lights = [lt for lt in lights if lt.frame == "world"]
         self._camera_lights = [lt for lt in lights if lt.frame == "camera"]
         # Light directions: world lights fixed, camera lights rotated with the camera per frame.
-        self._light_dirs = np.zeros((MAX_LIGHTS, 3), dtype=np.float32)
-        self._light_colors = np.zeros((MAX_LIGHTS, 3), dtype=np.float32)
+        self._light_dirs = np.zeros((max(1, len(lights)), 3), dtype=np.float32)
+        self._light_dirs[:, 2] = -1.0
+        self._light_colors = np.zeros((max(1, len(lights)), 3), dtype=np.float32)
         for k, light in enumerate(self._camera_lights + self._world_lights):
             d = np.asarray(light.direction, dtype=float)
             self._light_dirs[k] = d / np.linalg.norm(d)
             self._light_colors[k] = light.color
         self._d_C = self._light_dirs[: len(self._camera_lights)].astype(float).copy()
         with self.ctx:  # GL calls only with the context current (restored on exit)
-            self._color["light_count"].value = len(lights)
-            if lights:
-                self._color["light_color"].write(self._light_colors.tobytes())
-                self._color["light_direction_W"].write(self._light_dirs.tobytes())
+            self._color["light_color"].write(self._light_colors.tobytes())
+            self._color["light_direction_W"].write(self._light_dirs.tobytes())
         self._meshes: dict = {}
         self._textures: dict = {}
         self._framebuffers: dict = {}

@@ -8,13 +8,14 @@ obstacles and the target):
 1. one row per configuration, uninstrumented: wall s per simulated s, process CPU s per
    simulated s (all threads: Mesa renders on both cores), real-time factor, and the ratio to the
    synchronous camera:
-   - ``camera sync``: ``camera.render_delay_s: 0`` (render at the capture instant, in the
-     simulation's thread);
-   - ``camera async``: ``camera.render_delay_s`` > 0, as the default scenario (Drake
-     ``RgbdSensorAsync``: the render runs on a background thread while the loop goes on);
+   - ``sync vtk`` / ``sync gl``: ``camera.render_delay_s: 0`` (render at the capture instant,
+     in the simulation's thread) with ``camera.renderer`` vtk or gl;
+   - ``async vtk``: ``camera.render_delay_s`` > 0 (an opt-in: Drake ``RgbdSensorAsync``, the
+     VTK render runs on a background thread while the loop goes on);
    - ``no camera``: ``map_source: ground_truth`` (the control loop and plant alone);
-2. the cost shares of one instrumented synchronous run: the render (timed around the camera's
-   hold, which is where the image is rendered), each Python block's callbacks (outermost call
+2. the cost shares of one instrumented synchronous run (the scenario's renderer): the render
+   (timed around the camera's hold, which is where the image is rendered), each Python
+   block's callbacks (outermost call
    only, so a block that evaluates another's output port carries that cost), and the rest
    (plant, Drake's framework, C++ blocks, logging);
 3. the render alone: its CPU seconds per simulated second, which bound the real-time factor of
@@ -144,11 +145,12 @@ def main(argv=None) -> None:
     cores = os.cpu_count() or 1
     print(f"default scenario, first {d:g} s; {cores} cores; load {os.getloadavg()[0]:.1f}")
     rows = [
-        ("camera sync", ["camera.render_delay_s=0"]),
-        ("camera async", [f"camera.render_delay_s={args.render_delay}"]),
+        ("sync vtk", ["camera.render_delay_s=0", "camera.renderer=vtk"]),
+        ("sync gl", ["camera.render_delay_s=0", "camera.renderer=gl"]),
+        ("async vtk", [f"camera.render_delay_s={args.render_delay}", "camera.renderer=vtk"]),
         ("no camera", ["map_source=ground_truth"]),
     ]
-    print(f"{'configuration':>14} {'wall s/s':>9} {'cpu s/s':>8} {'RTF':>6} {'vs sync':>8}")
+    print(f"{'configuration':>14} {'wall s/s':>9} {'cpu s/s':>8} {'RTF':>6} {'vs vtk':>8}")
     base = None
     for label, extra in rows:
         r = _timed_run(d, extra)

@@ -15,9 +15,8 @@ obstacles and the target):
    - ``no camera``: ``map_source: ground_truth`` (the control loop and plant alone);
 2. the cost shares of one instrumented synchronous run (the scenario's renderer): the render
    (timed around the camera's hold, which is where the image is rendered), each Python
-   block's callbacks (outermost call
-   only, so a block that evaluates another's output port carries that cost), and the rest
-   (plant, Drake's framework, C++ blocks, logging);
+   block's callbacks (outermost call only, so a block that evaluates another's output port
+   carries that cost), and the rest (plant, Drake's framework, C++ blocks, logging);
 3. the render alone: its CPU seconds per simulated second, which bound the real-time factor of
    any schedule on this machine (CPU available: ``os.cpu_count()`` core-seconds per second).
 

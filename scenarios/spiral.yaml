@@ -62,11 +62,13 @@ vehicle:
 camera:
   rate_hz: 30.0
   # Rendered in the simulation's thread at each capture instant (0). A delay > 0 renders on
-  # Drake's background thread (RgbdSensorAsync, VTK only): opt-in, since VTK's EGL context is
-  # not reliable there (in some rooms every frame fails with "Unable to eglMakeCurrent").
+  # Drake's background thread (RgbdSensorAsync, with renderer: vtk only): opt-in, since VTK's
+  # EGL context is not reliable there (in some rooms every frame fails, "Unable to
+  # eglMakeCurrent").
   render_delay_s: 0.0
-  # Render engine: vtk (Drake's RenderEngineVtk, the reference) or gl (hapticnav.render).
-  renderer: vtk
+  # Render engine: gl (hapticnav.render, the lean OpenGL engine) or vtk (Drake's
+  # RenderEngineVtk, the reference; the same images within tests/render's tolerances).
+  renderer: gl
 imu:
   rate_hz: 500.0
 odometry:

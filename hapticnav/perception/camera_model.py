@@ -275,11 +275,12 @@ class CameraParams:
     # t_k + render_delay_s (the perception processes it then). The images are the same; the
     # render overlaps the control loop instead of stopping it. 0 <= value < 1 / rate_hz - 1 ms.
     render_delay_s: float = 0.0
-    # Render engine: "vtk" (Drake's RenderEngineVtk, the reference) or "gl" (the lean OpenGL
-    # engine of hapticnav.render: boxes and cylinders, diffuse colours and textures,
-    # directional lights; several times cheaper per frame, benchmarks/bench_render.py). "gl"
-    # renders in the simulation's thread only, so it needs render_delay_s: 0.
-    renderer: str = "vtk"
+    # Render engine: "gl" (the lean OpenGL engine of hapticnav.render: boxes and cylinders,
+    # diffuse colours and textures, directional lights; cheaper per frame,
+    # benchmarks/bench_render.py) or "vtk" (Drake's RenderEngineVtk, the reference, which
+    # draws every Drake shape). "gl" renders in the simulation's thread only, so it needs
+    # render_delay_s: 0.
+    renderer: str = "gl"
 
     def intrinsics(self) -> CameraIntrinsics:
         """The ideal pinhole intrinsics (:meth:`CameraIntrinsics.from_fov`) of this camera."""

@@ -84,7 +84,7 @@ def fly(
 ):
     """Build and run the flight from ``start`` to ``end`` (scenario's initial position must be
     ``start``); returns a :class:`Flight` after ``duration_s + hold_s`` simulated seconds.
-    ``camera_params``: the camera (default ``CameraParams()``: synchronous, VTK)."""
+    ``camera_params``: the camera (default ``CameraParams()``: synchronous, gl)."""
     builder = DiagramBuilder()
     quad = AddQuadrotorPlant(builder, scenario)
     plant = quad.plant

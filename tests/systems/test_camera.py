@@ -169,11 +169,11 @@ def test_async_camera_outputs_the_same_image_after_its_render_delay():
     the capture instant t_k, output from t_k + render_delay_s on, is the synchronous camera's."""
     box = obstacle_pose(load_scenario().obstacles[0])
     p_WB = [-2.0, float(box[1, 3]), 1.0]
-    sync = Rig()
+    sync = Rig(CameraParams(renderer="vtk"))
     sync.place(p_WB)
     expected = sync.gray()
     delay = 0.02
-    rig = Rig(CameraParams(render_delay_s=delay))
+    rig = Rig(CameraParams(render_delay_s=delay, renderer="vtk"))
     assert not rig.camera.HasOutputPort("depth_image_32f")
     rig.place(p_WB)
     simulator = Simulator(rig.diagram, rig.context)

@@ -118,6 +118,7 @@ class GlRenderEngine(RenderEngine):
         self._items: dict = {}  # GeometryId -> DrawItem
         # GeometryId -> (shape, properties, needs_updates, name), Python-owned, for clones.
         self._registrations: dict = {}
+        self._poses: dict = {}  # GeometryId -> RigidTransform X_WG (the latest)
         self._X_WC = np.eye(4)
 
     # -- RenderEngine interface -------------------------------------------------------------
@@ -142,9 +143,11 @@ class GlRenderEngine(RenderEngine):
 
     def DoUpdateVisualPose(self, id, X_WG):
         self._items[id].set_pose(X_WG.GetAsMatrix4())
+        self._poses[id] = X_WG
 
     def DoRemoveGeometry(self, id):
         self._registrations.pop(id, None)
+        self._poses.pop(id, None)
         return self._items.pop(id, None) is not None
 
     def DoClone(self):
@@ -152,8 +155,7 @@ class GlRenderEngine(RenderEngine):
         # Registered again from Python (cache hits: no GL work) so that the clone's C++ base
         # knows which geometries take pose updates; then the current poses are copied.
         for gid, (shape, properties, needs_updates, name) in self._registrations.items():
-            X_WG = RigidTransform(self._items[gid].model.T.astype(float))
-            clone.RegisterNamedVisual(gid, shape, properties, X_WG, needs_updates, name)
+            clone.RegisterNamedVisual(gid, shape, properties, self._poses[gid], needs_updates, name)
         clone._X_WC = self._X_WC.copy()
         return clone
 
@@ -241,6 +243,7 @@ class GlRenderEngine(RenderEngine):
         item = DrawItem(mesh, texture, diffuse, float(label))
         item.set_pose(X_WG.GetAsMatrix4())
         self._items[gid] = item
+        self._poses[gid] = RigidTransform(X_WG)
         return True
 
 

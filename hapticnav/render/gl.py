@@ -356,6 +356,17 @@ class GlRenderer:
         self._view = np.empty((4, 4), dtype=np.float32)
         self._projections: dict = {}
 
+    def release(self) -> None:
+        """Frees every GL object of this renderer (its EGL context and all it holds); the
+        renderer is unusable afterwards. Called when it is garbage-collected."""
+        egl = getattr(self, "_egl", None)
+        if egl is not None:
+            self._egl = None
+            egl.release()
+
+    def __del__(self):
+        self.release()
+
     # -- resources, built once ----------------------------------------------------------------
 
     def _check_thread(self) -> None:

@@ -130,3 +130,24 @@ def test_bad_lights_and_missing_textures_are_named(renderer, tmp_path):
     bad.write_bytes(b"not a png")
     with pytest.raises(ValueError, match="bad.png"):
         renderer.texture(bad)
+
+
+def test_a_render_from_another_thread_raises(renderer):
+    """The GL context is current in its creator's thread only: a render from Drake's
+    background camera thread (or any other) must fail loudly, not draw nothing."""
+    import threading
+
+    view = PinholeView(64, 48, 50.0, 50.0, 31.5, 23.5, 0.1, 10.0)
+    out = np.zeros((48, 64, 4), np.uint8)
+    errors = []
+
+    def render():
+        try:
+            renderer.render_color([], view, np.eye(4), out)
+        except RuntimeError as error:
+            errors.append(str(error))
+
+    thread = threading.Thread(target=render)
+    thread.start()
+    thread.join()
+    assert len(errors) == 1 and "thread" in errors[0]

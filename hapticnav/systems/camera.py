@@ -1,10 +1,17 @@
-"""The ``camera``: the vehicle's forward monocular camera (Drake ``RgbdSensor`` or
-``RgbdSensorAsync``, headless VTK).
+"""The ``camera``: the vehicle's forward monocular camera (Drake ``RgbdSensor``, or
+``RgbdSensorAsync`` as an opt-in).
 
-Paper, "Camera Model" / "Experiments": 752 x 480 px, 71 x 49 deg field of view, up to 87 fps;
-here rendered by Drake's ``RenderEngineVtk`` (headless, Mesa EGL on the CPU: the lit, textured
-room costs ~40 ms of wall time and ~73 ms of CPU time per 752 x 480 colour frame on 2 cores,
-``benchmarks/bench_render.py``).
+Paper, "Camera Model" / "Experiments": 752 x 480 px, 71 x 49 deg field of view, up to 87 fps.
+The render engine is ``params.renderer``:
+
+- ``"vtk"``: Drake's ``RenderEngineVtk`` (headless, Mesa EGL on the CPU), the reference;
+- ``"gl"``: :class:`hapticnav.render.engine.GlRenderEngine`, a lean OpenGL 3.3 engine behind
+  the same Drake ``RenderEngine`` interface (boxes and cylinders, diffuse colours and
+  textures, the same directional lights and anti-aliasing), cheaper per frame.
+
+Both give the perception the same images to within the tolerances of
+``tests/render/test_gl_engine.py``; ``benchmarks/bench_render.py`` measures both next to a
+minimal OpenGL program drawing the same room (the floor of the render cost).
 
 With ``params.render_delay_s == 0`` :func:`AddCamera` adds one subsystem named ``camera``: a
 small Diagram holding
@@ -20,16 +27,19 @@ Why not ``RgbdSensorDiscrete``: it always holds (and so renders) the depth image
 costs render time the perception does not use. This diagram is ``RgbdSensorDiscrete`` with only
 the holds that are asked for.
 
-With ``params.render_delay_s > 0`` the ``camera`` is instead Drake's ``RgbdSensorAsync`` (same
-port names): it captures the scene at ``t_k`` and renders it on a background C++ thread, so the
-render (no Python, no GIL) overlaps the control loop's Python blocks; the image of ``t_k`` is
-output from ``t_k + render_delay_s`` on (before the first one: an empty, zero-sized image).
-Drake marks the class experimental and documents it for its glTF client engine; with this VTK
-engine (EGL) it renders the same images as the synchronous camera
-(``tests/systems/test_camera.py`` compares them; ``benchmarks/bench_closed_loop.py`` measures
-what the overlap gains). VTK prints one ``eglMakeCurrent`` warning when the worker thread first
-takes over the engine's context. It also has the outputs ``body_pose_in_world`` and
-``image_time`` (the capture time of the image on ``color_image``).
+With ``params.render_delay_s > 0`` (an opt-in, VTK only) the ``camera`` is instead Drake's
+``RgbdSensorAsync`` (same port names): it captures the scene at ``t_k`` and renders it on a
+background C++ thread, so the render overlaps the control loop's Python blocks; the image of
+``t_k`` is output from ``t_k + render_delay_s`` on (before the first one: an empty, zero-sized
+image). Drake marks the class experimental and documents it for its glTF client engine; with
+the VTK engine on EGL it is not reliable: in the default room it renders the synchronous
+camera's images (``tests/systems/test_camera.py`` compares them), but in other rooms VTK
+fails to make its context current on the worker thread ("Unable to eglMakeCurrent") and the
+frames come out empty. The shipped scenarios therefore use ``render_delay_s: 0``. The gl
+engine renders in the simulation's thread only (its Python code would run on Drake's worker
+thread): ``CameraParams.validate`` refuses it with ``render_delay_s > 0``. The async camera
+also has the outputs ``body_pose_in_world`` and ``image_time`` (the capture time of the image
+on ``color_image``).
 
 Exported ports of ``camera``:
 
@@ -80,10 +90,13 @@ from pydrake.systems.sensors import (
     RgbdSensorAsync,
 )
 
+from hapticnav.common.errors import ConfigError
 from hapticnav.perception.camera_model import CameraIntrinsics, CameraParams
 
-#: Name of the render engine registered in SceneGraph for the camera.
-RENDERER_NAME = "camera_vtk"
+#: Name of the render engine registered in SceneGraph for the camera, by ``params.renderer``.
+RENDERER_NAMES = {"vtk": "camera_vtk", "gl": "camera_gl"}
+#: The VTK engine's name (the reference renderer).
+RENDERER_NAME = RENDERER_NAMES["vtk"]
 
 
 def _light(direction, intensity: float, frame: str = "world") -> LightParameter:
@@ -131,9 +144,32 @@ def camera_info(params: CameraParams) -> tuple[CameraInfo, CameraIntrinsics]:
     return info, intrinsics
 
 
-def AddCameraRenderer(scene_graph: SceneGraph, name: str = RENDERER_NAME) -> str:
-    """Adds the headless VTK render engine with :data:`LIGHTS` to ``scene_graph`` (once)."""
-    if not scene_graph.HasRenderer(name):
+def AddCameraRenderer(scene_graph: SceneGraph, renderer: str = "vtk") -> str:
+    """Adds the camera's render engine with :data:`LIGHTS` and a black background to
+    ``scene_graph`` (once per kind) and returns its name (:data:`RENDERER_NAMES`).
+
+    ``renderer``: "vtk" (Drake's headless ``RenderEngineVtk``) or "gl"
+    (:class:`hapticnav.render.engine.GlRenderEngine`; raises ``UnsupportedGeometryError``
+    naming the first perception geometry it cannot draw).
+    """
+    if renderer not in RENDERER_NAMES:
+        raise ConfigError(
+            f"camera.renderer: got {renderer!r}; allowed: one of {list(RENDERER_NAMES)}"
+        )
+    name = RENDERER_NAMES[renderer]
+    if scene_graph.HasRenderer(name):
+        return name
+    if renderer == "gl":
+        from hapticnav.render.engine import AddGlRenderer, GlRenderEngine
+
+        engine = GlRenderEngine(lights=LIGHTS, clear_rgb=(0.0, 0.0, 0.0))
+        AddGlRenderer(scene_graph, name, engine)
+    else:
+        if scene_graph.HasRenderer(RENDERER_NAMES["gl"]):
+            raise ConfigError(
+                "camera.renderer: got 'vtk' in a scene whose perception geometry the gl "
+                "renderer has taken; allowed: one renderer kind per scene graph"
+            )
         scene_graph.AddRenderer(
             name,
             MakeRenderEngineVtk(
@@ -159,8 +195,9 @@ def AddCamera(
     Args:
         builder: the builder that holds ``plant`` and ``scene_graph``.
         plant: the (finalised or not) plant; ``body`` must be registered with ``scene_graph``.
-        scene_graph: the scene graph; a VTK render engine named :data:`RENDERER_NAME` is added
-            if it has none of that name.
+        scene_graph: the scene graph; the render engine of ``params.renderer`` is added
+            (:func:`AddCameraRenderer`) if it has none of that name. The gl engine takes the
+            scene's perception geometry over, so it must be the only renderer.
         body: the vehicle body B the camera is fixed to.
         X_BC: pose of the camera frame C (x right, y down, z forward) in B; for the Pelican
             model ``X_BC = RigidTransform(RollPitchYaw(-pi/2, 0, -pi/2), [0.15, 0, 0])``
@@ -178,15 +215,18 @@ def AddCamera(
         describe its images exactly.
 
     Raises:
-        ConfigError: on a bad ``params`` field.
+        ConfigError: on a bad ``params`` field (among them the gl renderer with
+            ``render_delay_s > 0``).
+        UnsupportedGeometryError: with the gl renderer, naming a perception geometry it cannot
+            draw.
     """
     info, intrinsics = camera_info(params)
-    renderer = AddCameraRenderer(scene_graph)
     if hide_body:
         inspector = scene_graph.model_inspector()
         for geometry_id in plant.GetVisualGeometriesForBody(body):
             if inspector.GetPerceptionProperties(geometry_id) is not None:
                 scene_graph.RemoveRole(plant.get_source_id(), geometry_id, Role.kPerception)
+    renderer = AddCameraRenderer(scene_graph, params.renderer)
     core = RenderCameraCore(
         renderer, info, ClippingRange(params.clip_near_m, params.clip_far_m), RigidTransform()
     )

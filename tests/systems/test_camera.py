@@ -12,6 +12,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
 from hapticnav.common.errors import ConfigError
+from hapticnav.config.resources import scenario_file
 from hapticnav.config.scenario import load_scenario
 from hapticnav.perception.camera_model import CameraParams
 from hapticnav.systems.camera import AddCamera, camera_info
@@ -22,7 +23,7 @@ from hapticnav.world.geometry import obstacle_pose
 class Rig:
     """The default room, the vehicle (rotors off) and the camera; renders on demand."""
 
-    def __init__(self, params=None):
+    def __init__(self, params=None, hide_body=True):
         self.scenario = load_scenario()
         builder = DiagramBuilder()
         self.quad = AddQuadrotorPlant(builder, self.scenario)
@@ -39,6 +40,7 @@ class Rig:
             body=self.quad.body,
             X_BC=self.X_BC,
             params=self.params,
+            hide_body=hide_body,
         )
         self.diagram = builder.Build()
         self.context = self.diagram.CreateDefaultContext()
@@ -168,11 +170,11 @@ def test_async_camera_outputs_the_same_image_after_its_render_delay():
     the capture instant t_k, output from t_k + render_delay_s on, is the synchronous camera's."""
     box = obstacle_pose(load_scenario().obstacles[0])
     p_WB = [-2.0, float(box[1, 3]), 1.0]
-    sync = Rig()
+    sync = Rig(CameraParams(renderer="vtk"))
     sync.place(p_WB)
     expected = sync.gray()
     delay = 0.02
-    rig = Rig(CameraParams(render_delay_s=delay))
+    rig = Rig(CameraParams(render_delay_s=delay, renderer="vtk"))
     assert not rig.camera.HasOutputPort("depth_image_32f")
     rig.place(p_WB)
     simulator = Simulator(rig.diagram, rig.context)
@@ -204,3 +206,36 @@ def test_bad_camera_parameters_are_named():
         camera_info(CameraParams(render_delay_s=0.04))  # longer than the 33 ms period
     with pytest.raises(ConfigError, match=r"camera\.render_delay_s"):
         camera_info(CameraParams(render_delay_s=-0.01))
+
+
+@pytest.mark.parametrize("name", ["default", "outdoor", "spiral"])
+def test_shipped_scenarios_render_in_the_simulation_thread(name):
+    """Every shipped scenario uses the synchronous camera (Drake's background-thread camera
+    with VTK on EGL renders nothing in some rooms: every frame fails to make the GL context
+    current), and its first image, from the start pose, is a lit, textured scene."""
+    scenario = load_scenario(scenario_file(name))
+    assert scenario.camera.render_delay_s == 0.0
+    builder = DiagramBuilder()
+    quad = AddQuadrotorPlant(builder, scenario)
+    frame = quad.plant.GetFrameByName("camera_optical", quad.model_instance)
+    camera, _ = AddCamera(
+        builder,
+        plant=quad.plant,
+        scene_graph=quad.scene_graph,
+        body=quad.body,
+        X_BC=frame.GetFixedPoseInBodyFrame(),
+        params=scenario.camera,
+    )
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    # The vehicle at its start, lifted to 1 m so the camera sees the room, not the floor only.
+    p_WB = list(scenario.vehicle.initial_position_m[:2]) + [1.0]
+    quad.plant.SetFreeBodyPose(
+        quad.plant.GetMyMutableContextFromRoot(context), quad.body, RigidTransform(p_WB)
+    )
+    sensor = camera.GetSubsystemByName("rgbd_sensor")
+    gray = cv2.cvtColor(
+        sensor.color_image_output_port().Eval(sensor.GetMyContextFromRoot(context)).data,
+        cv2.COLOR_RGBA2GRAY,
+    )
+    assert gray.mean() > 20 and gray.std() > 10, (gray.mean(), gray.std())

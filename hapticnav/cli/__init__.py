@@ -10,11 +10,12 @@ One module per subcommand, each with ``add_parser(sub)`` and ``run_command(args)
 
 Bad input (scenario file, ``--set``, arguments) prints one line naming the field, the value and
 what is allowed, and exits with code 2; a simulation that fails midway exits with code 1 after
-writing what it logged.
+writing what it logged; Ctrl-C (SIGINT) or SIGTERM exits with 130 / 143 and no traceback.
 """
 
 from __future__ import annotations
 
+import signal
 import sys
 
 from hapticnav.cli import diagram, energy, simulate, sweep
@@ -41,6 +42,9 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         print(f"hapticnav: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C outside a simulation (loading, writing): no traceback
+        print("hapticnav: interrupted", file=sys.stderr)
+        return 128 + signal.SIGINT
 
 
 if __name__ == "__main__":

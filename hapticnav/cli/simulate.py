@@ -1,5 +1,10 @@
-"""``hapticnav simulate [SCENARIO] [--out DIR] [--duration S] [--set FIELD=VALUE ...]
-[--meshcat] [--realtime] [--no-record] [--quiet]``: run a scenario and write a run folder."""
+"""``hapticnav simulate [SCENARIO] [--out DIR] [--overwrite] [--duration S]
+[--set FIELD=VALUE ...] [--meshcat] [--realtime] [--no-record] [--quiet]``: run a scenario and
+write a run folder.
+
+Exit codes: 0 completed; 1 failed or diverged (a health monitor or an error: the cause is
+printed in one line, the logs are kept); 2 bad input (one line); 130 / 143 interrupted by
+SIGINT / SIGTERM (the logs and ``metrics.json`` are kept)."""
 
 from __future__ import annotations
 
@@ -7,14 +12,17 @@ import sys
 from pathlib import Path
 
 from hapticnav.cli._common import add_scenario_argument, add_set_argument, default_out, load
-from hapticnav.simulation.run import RunFailed, run
+from hapticnav.simulation.run import RunFailed, RunInterrupted, run
 from hapticnav.viz.recording import new_meshcat
 
 
 def add_parser(sub) -> None:
     sim = sub.add_parser("simulate", help="run a scenario and write a run folder")
     add_scenario_argument(sim)
-    sim.add_argument("--out", help="run folder (default: runs/<scenario>-<date-time>)")
+    sim.add_argument(
+        "--out", help="run folder, new or empty (default: runs/<scenario>-<date-time>)"
+    )
+    sim.add_argument("--overwrite", action="store_true", help="empty a used --out folder first")
     sim.add_argument("--duration", type=float, help="override duration_s, s")
     add_set_argument(
         sim, "override any scenario field, e.g. --set low_level_controller.rate_hz=250"
@@ -45,10 +53,14 @@ def run_command(args) -> int:
             progress=not args.quiet,
             meshcat=meshcat,
             realtime_rate=1.0 if args.realtime else 0.0,
+            overwrite=args.overwrite,
         )
     except RunFailed as e:
         print(f"hapticnav: {e}", file=sys.stderr)
         return 1
+    except RunInterrupted as e:
+        print(f"hapticnav: {e}", file=sys.stderr)
+        return 128 + e.signum
     m = result.metrics
     print(f"run folder: {result.out_dir}")
     for key in ("duration_s", "real_time_factor", "min_clearance_m", "collisions"):

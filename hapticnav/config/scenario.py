@@ -16,8 +16,10 @@ Paths (``package://hapticnav/...`` or relative to the scenario file) are resolve
 import copy
 import dataclasses
 import math
+import re
 import types
 import typing
+import xml.etree.ElementTree as ElementTree
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -34,13 +36,14 @@ from hapticnav.common.errors import (
     check_vector,
 )
 from hapticnav.config.resources import DEFAULT_SCENARIO, resolve_path
+from hapticnav.health.params import Fault, HealthParams, validate_faults
 from hapticnav.odometry.params import ImuParams, OdometryParams
 from hapticnav.perception.camera_model import CameraParams
 from hapticnav.perception.pipeline import PerceptionParams
 from hapticnav.teleop.channel import ChannelParams
 from hapticnav.teleop.forcefield import VisionForceParams
 from hapticnav.teleop.haptic import HapticDeviceParams, MasterParams
-from hapticnav.teleop.operator_model import OperatorParams
+from hapticnav.teleop.operator_model import OperatorParams, OperatorSegment
 from hapticnav.teleop.tank import PassivityParams
 from hapticnav.teleop.virtual_slave import VirtualSlaveParams
 from hapticnav.viz.params import ViewerParams
@@ -231,6 +234,55 @@ class LoggingParams:
     plots: bool = True
 
 
+def paper_obstacles() -> list[Obstacle]:
+    """The default room's obstacles (the paper's experiment): a textured box and a cylinder."""
+    return [
+        Obstacle(
+            name="box_obstacle",
+            shape="box",
+            size_m=[0.8, 0.8, 2.0],
+            position_m=[0.0, -1.5, 1.0],
+            texture="package://hapticnav/models/textures/box_obstacle.png",
+            color_rgba=[0.85, 0.45, 0.15, 1.0],
+        ),
+        Obstacle(
+            name="cylinder",
+            shape="cylinder",
+            radius_m=0.3,
+            length_m=2.4,
+            position_m=[2.0, 0.25, 1.2],
+            texture="package://hapticnav/models/textures/cylinder_obstacle.png",
+            color_rgba=[0.2, 0.55, 0.85, 1.0],
+        ),
+    ]
+
+
+def paper_operator_segments() -> list[OperatorSegment]:
+    """The paper's four periods in the default room (``scenarios/default.yaml`` explains each):
+    take-off, the shared inspection, hands off, piloted towards the target; the field alone
+    after 40.5 s."""
+
+    def seg(t0, t1, p_des, hand_on=True):
+        return OperatorSegment(
+            t_start_s=t0,
+            t_end_s=t1,
+            hand_on=hand_on,
+            haptic_on=hand_on,
+            p_des_start_m=list(p_des),
+            p_des_end_m=list(p_des),
+        )
+
+    return [
+        seg(0.5, 4.0, [0.0, 0.0, 0.026]),
+        seg(4.0, 9.0, [0.0, -0.024, 0.0]),
+        seg(9.0, 15.0, [0.024, 0.0, 0.0]),
+        seg(15.0, 25.0, [0.0, 0.028, 0.0]),
+        seg(25.0, 29.5, [0.012, 0.0, 0.0]),
+        seg(29.5, 33.0, [0.0, 0.0, 0.0], hand_on=False),
+        seg(33.0, 40.5, [0.0168, -0.0157, 0.0]),
+    ]
+
+
 @dataclass
 class Scenario:
     """Everything a run needs. Defaults reproduce the paper where the paper gives a number."""
@@ -245,13 +297,15 @@ class Scenario:
     # The map the vision force reads: "ground_truth" (the scenario's obstacles voxelised into
     # OBSTACLE cubes and the target cube; the oracle for tests and ablations) or "perception"
     # (the onboard camera's images through the perception block: the paper's system).
-    map_source: str = "ground_truth"
+    map_source: str = "perception"
     # The room.
     room: Room = field(default_factory=Room)
-    # Obstacles welded to the world.
-    obstacles: list[Obstacle] = field(default_factory=list)
-    # The target image on a wall.
-    target: Target = field(default_factory=Target)
+    # Obstacles welded to the world (default: the paper room's box and cylinder).
+    obstacles: list[Obstacle] = field(default_factory=lambda: paper_obstacles())
+    # The target image on a wall (default: on the +x wall, 1 m square).
+    target: Target = field(
+        default_factory=lambda: Target(position_m=[4.49, 0.7, 1.2], size_m=[1.0, 1.0])
+    )
     # The vehicle.
     vehicle: Vehicle = field(default_factory=Vehicle)
     # The discrete MultibodyPlant.
@@ -260,8 +314,11 @@ class Scenario:
     low_level_controller: LowLevelControllerParams = field(default_factory=LowLevelControllerParams)
     # The scripted reference (reference_source: scripted).
     scripted_reference: ScriptedReferenceParams = field(default_factory=ScriptedReferenceParams)
-    # The scripted human operator (reference_source: teleoperation).
-    operator: OperatorParams = field(default_factory=OperatorParams)
+    # The scripted human operator (reference_source: teleoperation); default: the paper's four
+    # periods in the default room (paper_operator_segments).
+    operator: OperatorParams = field(
+        default_factory=lambda: OperatorParams(segments=paper_operator_segments())
+    )
     # The haptic master device (Omega.6-like).
     haptic_device: HapticDeviceParams = field(default_factory=HapticDeviceParams)
     # The master controller: v* = alpha p_m, f_f = k_f (v_v / alpha - p_m).
@@ -274,8 +331,9 @@ class Scenario:
     passivity: PassivityParams = field(default_factory=PassivityParams)
     # The virtual force field, eq. (1).
     vision_force: VisionForceParams = field(default_factory=VisionForceParams)
-    # The vehicle's forward camera (map_source: perception; paper: 752 x 480 px, 71 x 49 deg).
-    camera: CameraParams = field(default_factory=CameraParams)
+    # The vehicle's forward camera (map_source: perception; paper: 752 x 480 px, 71 x 49 deg);
+    # default: as scenarios/default.yaml.
+    camera: CameraParams = field(default_factory=lambda: CameraParams(render_delay_s=0.025))
     # The perception pipeline: keyframes, matching, triangulation, the occupancy map (its
     # cube size is also the ground-truth map's) and the target. Its rate is camera.rate_hz.
     perception: PerceptionParams = field(default_factory=PerceptionParams)
@@ -288,6 +346,13 @@ class Scenario:
     logging: LoggingParams = field(default_factory=LoggingParams)
     # The Meshcat scene and its recording (meshcat.html in the run folder).
     viewer: ViewerParams = field(default_factory=ViewerParams)
+    # The health monitors' thresholds: a run that goes wrong stops with a named cause
+    # (hapticnav.health.params; docs/faults.md).
+    health: HealthParams = field(default_factory=HealthParams)
+    # Injected faults, each {kind, t_start_s, t_end_s, ...} (hapticnav.health.params.Fault;
+    # docs/faults.md): camera_blackout, camera_freeze, pose_dropout, imu_bias_step,
+    # channel_blackout, delay_spike (extra_delay_s), operator_release. Default: none.
+    faults: list[Fault] = field(default_factory=list)
 
     # Directory the relative paths are resolved against (set by load_scenario; not a YAML field
     # in practice, but harmless if given).
@@ -305,6 +370,8 @@ class Scenario:
             raise ConfigError(f"random_seed: got {self.random_seed!r}; allowed: an integer >= 0")
         check_choice("reference_source", self.reference_source, REFERENCE_SOURCES)
         check_choice("map_source", self.map_source, MAP_SOURCES)
+        self.health.validate("health")
+        validate_faults(self.faults, "faults")
         for name in (
             "operator",
             "haptic_device",
@@ -339,8 +406,8 @@ class Scenario:
         for i, s in enumerate(room.size_m):
             check_positive(f"room.size_m[{i}]", s)
         check_positive("room.wall_thickness_m", room.wall_thickness_m)
-        self._check_file("room.wall_texture", room.wall_texture)
-        self._check_file("room.floor_texture", room.floor_texture)
+        self._check_png("room.wall_texture", room.wall_texture)
+        self._check_png("room.floor_texture", room.floor_texture)
 
         names = set()
         for i, ob in enumerate(self.obstacles):
@@ -361,7 +428,7 @@ class Scenario:
             else:
                 check_positive(f"{p}.radius_m", ob.radius_m)
                 check_positive(f"{p}.length_m", ob.length_m)
-            self._check_file(f"{p}.texture", ob.texture)
+            self._check_png(f"{p}.texture", ob.texture)
             self._check_inside_room(p, ob)
 
         t = self.target
@@ -371,7 +438,7 @@ class Scenario:
         for j, s in enumerate(t.size_m):
             check_positive(f"target.size_m[{j}]", s)
         if t.enabled:
-            self._check_file("target.image", t.image)
+            self._check_png("target.image", t.image)
             half = [0.5 * s for s in room.size_m]
             for j in range(2):
                 if abs(t.position_m[j]) > half[j] + 1e-9:
@@ -381,7 +448,7 @@ class Scenario:
                     )
 
         v = self.vehicle
-        self._check_file("vehicle.model", v.model)
+        self._check_sdf("vehicle.model", v.model)
         check_range("vehicle.mass_kg", v.mass_kg, 1e-3, 100.0)
         check_vector("vehicle.inertia_kg_m2", v.inertia_kg_m2, 3)
         for j, inertia in enumerate(v.inertia_kg_m2):
@@ -403,6 +470,14 @@ class Scenario:
                     f"vehicle.initial_position_m[{j}]: got {v.initial_position_m[j]!r}; "
                     f"allowed: inside the room, |value| <= {limit}"
                 )
+        # On the floor or above it (the centre of mass is half the box height above the
+        # floor on the ground) and under the ceiling.
+        z, top = v.initial_position_m[2], room.size_m[2] - 0.1
+        if not 0.0 <= z <= top:
+            raise ConfigError(
+                f"vehicle.initial_position_m[2]: got {z!r}; allowed: inside the room, "
+                f"0 <= value <= {top:g} (floor to ceiling minus half the vehicle's height)"
+            )
 
         check_positive("plant.rate_hz", self.plant.rate_hz)
         check_positive("plant.contact_stiffness_N_per_m", self.plant.contact_stiffness_N_per_m)
@@ -412,6 +487,19 @@ class Scenario:
 
         c = self.low_level_controller
         check_positive("low_level_controller.rate_hz", c.rate_hz)
+        # The plant is stepped at least as often as the fastest discrete block that drives or
+        # samples it (the low-level controller's rotor commands, the IMU's samples): a slower
+        # plant would hold its state across several controller updates.
+        drivers = {"low_level_controller.rate_hz": c.rate_hz}
+        if self.odometry.pose_source != "ground_truth":
+            drivers["imu.rate_hz"] = self.imu.rate_hz
+        fastest = max(drivers, key=drivers.get)
+        if self.plant.rate_hz < drivers[fastest] - 1e-9:
+            raise ConfigError(
+                f"plant.rate_hz: got {self.plant.rate_hz!r}; allowed: >= {fastest} "
+                f"({drivers[fastest]!r}: the plant must be at least as fast as the fastest "
+                "discrete block that drives or samples it)"
+            )
         check_positive(
             "low_level_controller.position_natural_frequency_rad_per_s",
             c.position_natural_frequency_rad_per_s,
@@ -462,6 +550,39 @@ class Scenario:
         if not p.is_file():
             raise ConfigError(f"{field_name}: got {value!r} ({p}); allowed: an existing file")
 
+    def _check_png(self, field_name: str, value: str) -> None:
+        """An existing, readable PNG file (the renderer reads PNG textures only)."""
+        self._check_file(field_name, value)
+        p = self.path(value)
+        try:
+            with open(p, "rb") as f:
+                head = f.read(24)
+        except OSError as e:
+            raise ConfigError(f"{field_name}: got {value!r}; not readable ({e})") from None
+        ok = head[:8] == _PNG_MAGIC and len(head) == 24 and head[12:16] == b"IHDR"
+        width, height = int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+        if not ok or width == 0 or height == 0:
+            raise ConfigError(
+                f"{field_name}: got {value!r} ({p}); allowed: a PNG image (this file is not one)"
+            )
+
+    def _check_sdf(self, field_name: str, value: str) -> None:
+        """An existing SDFormat file: XML whose root element is <sdf> holding a <model>."""
+        self._check_file(field_name, value)
+        p = self.path(value)
+        try:
+            root = ElementTree.parse(p).getroot()
+        except (ElementTree.ParseError, OSError, UnicodeDecodeError) as e:
+            first = str(e).splitlines()[0] if str(e) else type(e).__name__
+            raise ConfigError(
+                f"{field_name}: got {value!r}; allowed: an SDFormat (.sdf) XML file ({first})"
+            ) from None
+        if root.tag != "sdf" or root.find("model") is None:
+            raise ConfigError(
+                f"{field_name}: got {value!r}; allowed: an SDFormat file (root <sdf> with a "
+                f"<model>; this one's root is <{root.tag}>)"
+            )
+
     def _check_inside_room(self, prefix: str, ob: Obstacle) -> None:
         # Conservative: the bounding sphere of the obstacle's extent must fit in x, y; the
         # obstacle's footprint may touch the floor.
@@ -489,6 +610,8 @@ class Scenario:
             )
 
 
+_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
 #: Allowed values of Scenario.reference_source.
 REFERENCE_SOURCES = ("teleoperation", "scripted")
 #: Allowed values of Scenario.map_source.
@@ -497,6 +620,52 @@ MAP_SOURCES = ("ground_truth", "perception")
 
 # --------------------------------------------------------------------------------------------
 # Loading.
+
+
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader with YAML 1.2 numbers (``1e-3`` is a float, as in YAML 1.2 and
+    Drake's own reader) and refusing a key written twice in one mapping."""
+
+
+# YAML 1.1 (PyYAML) wants a dot in a float ("1.0e-3"); YAML 1.2 does not ("1e-3").
+_Loader.yaml_implicit_resolvers = {
+    k: [(tag, rx) for tag, rx in v if tag != "tag:yaml.org,2002:float"]
+    for k, v in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(
+        r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+        |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+        |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+        |[-+]?\.(?:inf|Inf|INF)
+        |\.(?:nan|NaN|NAN))$""",
+        re.X,
+    ),
+    list("-+0123456789."),
+)
+
+
+def _construct_mapping(loader, node, deep=False):
+    seen = {}
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in seen:
+            line = key_node.start_mark.line + 1
+            raise ConfigError(
+                f"scenario: key {key!r} written twice in one mapping (line {seen[key]} and "
+                f"line {line}); allowed: each key once"
+            )
+        seen[key] = key_node.start_mark.line + 1
+    return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
+
+
+_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+def yaml_load(text: str):
+    """YAML text as Python data (:class:`_Loader`: YAML 1.2 numbers, no duplicate keys)."""
+    return yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
 
 
 def _type_name(tp) -> str:
@@ -581,7 +750,7 @@ def parse_overrides(overrides: list[str]) -> list[tuple[str, object]]:
             raise ConfigError(f"--set {item!r}: allowed form: dotted.field=VALUE")
         key, raw = item.split("=", 1)
         try:
-            value = yaml.safe_load(raw) if raw.strip() else ""
+            value = yaml_load(raw) if raw.strip() else ""
         except yaml.YAMLError as e:
             raise ConfigError(f"--set {key}: value {raw!r} is not valid YAML ({e})") from None
         result.append((key.strip(), value))
@@ -589,7 +758,7 @@ def parse_overrides(overrides: list[str]) -> list[tuple[str, object]]:
 
 
 def _defaults_as_data() -> dict:
-    return yaml.safe_load(yaml_dump_typed(Scenario()))
+    return yaml_load(yaml_dump_typed(Scenario()))
 
 
 def load_scenario(
@@ -613,12 +782,23 @@ def load_scenario(
         path = Path(filename) if filename is not None else DEFAULT_SCENARIO
         if not path.is_file():
             raise ConfigError(f"scenario: got {str(path)!r}; allowed: an existing YAML file")
-        text = path.read_text()
+        try:
+            text = path.read_text()
+        except UnicodeDecodeError:
+            raise ConfigError(
+                f"scenario: got {str(path)!r}; allowed: a YAML text file (this one is binary)"
+            ) from None
+        except OSError as e:
+            raise ConfigError(f"scenario: got {str(path)!r}; not readable ({e.strerror})") from None
+        if "\x00" in text:
+            raise ConfigError(
+                f"scenario: got {str(path)!r}; allowed: a YAML text file (this one is binary)"
+            )
         base_dir = path.resolve().parent
     else:
         text = data
     try:
-        raw = yaml.safe_load(text)
+        raw = yaml_load(text)
     except yaml.YAMLError as e:
         first = str(e).splitlines()[0] if str(e) else "syntax error"
         raise ConfigError(f"scenario: not valid YAML ({first})") from None

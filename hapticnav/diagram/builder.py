@@ -18,6 +18,7 @@ from pydrake.systems.primitives import LogVectorOutput, MatrixGain
 from hapticnav.common.errors import ConfigError
 from hapticnav.config.scenario import Scenario
 from hapticnav.control.trajectory import ScriptedLoop, ScriptedSpiral
+from hapticnav.diagram.health import add_health_monitors, add_signal_fault, channel_fault_spans
 from hapticnav.diagram.odometry import add_odometry
 from hapticnav.diagram.perception import PerceptionHandles, add_camera_and_perception
 from hapticnav.diagram.signals import STATE_LABELS, XYZ, Signal
@@ -49,6 +50,8 @@ class BuiltDiagram:
     reference: ScriptedReference | None = None
     # The camera + perception pair (map_source: perception), else None.
     perception: PerceptionHandles | None = None
+    # The health monitors, {subsystem name: what a failure makes of the run}.
+    health: dict[str, str] = field(default_factory=dict)
 
 
 def build_diagram(
@@ -107,6 +110,9 @@ def build_diagram(
         # target estimate, trajectories), wired from the subsystems' names.
         AddMeshcatScene(builder, meshcat, scenario=scenario, vehicle_state=vehicle_state)
 
+    # The health monitors watch what the diagram has (camera, VO, EKF; divergence always).
+    health = add_health_monitors(builder, scenario, vehicle_state)
+
     signals += [
         Signal(
             "plant.vehicle_state", vehicle_state, STATE_LABELS, "SI (quaternion, m, rad/s, m/s)"
@@ -139,6 +145,7 @@ def build_diagram(
         signals=signals,
         reference=reference,
         perception=perception,
+        health=health,
     )
 
 
@@ -198,7 +205,7 @@ def _add_scripted_reference(builder, scenario, controller, signals) -> ScriptedR
     return reference
 
 
-def _add_master_supervisor(builder, scenario, master, device, operator, signals):
+def _add_master_supervisor(builder, scenario, master, device, operator, signals, f_h=None):
     """The master-side tank between the master controller and the device when
     ``scenario.passivity.master_side``; returns ``(feedback_port, packet_port)``: what to
     connect to ``haptic_device.f_f`` and ``channel.energy_packet_in`` (the master
@@ -212,7 +219,7 @@ def _add_master_supervisor(builder, scenario, master, device, operator, signals)
     c(master.GetOutputPort("f_f"), sup.GetInputPort("f_f"))
     c(master.GetOutputPort("energy_packet"), sup.GetInputPort("energy_metered"))
     c(device.GetOutputPort("v_m"), sup.GetInputPort("v_m"))
-    c(operator.GetOutputPort("f_h"), sup.GetInputPort("f_h"))
+    c(f_h if f_h is not None else operator.GetOutputPort("f_h"), sup.GetInputPort("f_h"))
     c(operator.GetOutputPort("haptic_on"), sup.GetInputPort("haptic_on"))
     for port, labels, unit in (
         ("tank_energy", ["T"], "J"),
@@ -242,7 +249,7 @@ def _add_teleoperation(
         if not device.get_name() or device.get_name().startswith("_"):
             device.set_name("master_device")
     master = builder.AddSystem(MasterController(params=scenario.master))
-    channel = builder.AddSystem(Channel(params=scenario.channel))
+    channel = builder.AddSystem(Channel(params=scenario.channel, **channel_fault_spans(scenario)))
     slave_params = dataclasses.replace(
         scenario.virtual_slave, initial_position_m=list(scenario.vehicle.initial_position_m)
     )
@@ -271,16 +278,36 @@ def _add_teleoperation(
     if master_device_factory is None:  # Operator <-> haptic device.
         c(device.GetOutputPort("p_m"), operator.GetInputPort("p_m"))
         c(device.GetOutputPort("v_m"), operator.GetInputPort("v_m"))
-        c(operator.GetOutputPort("f_h"), device.GetInputPort("f_h"))
+        # An injected operator_release zeroes the hand's force (operator_fault).
+        f_h = add_signal_fault(
+            builder, scenario, operator.GetOutputPort("f_h"), "operator_release", "operator_fault"
+        )
+        c(f_h, device.GetInputPort("f_h"))
         c(operator.GetOutputPort("haptic_on"), device.GetInputPort("haptic_on"))
-        c(operator.GetOutputPort("clutch"), device.GetInputPort("clutch"))
+        # ... and releases the dead-man clutch (operator_clutch_fault): the master sends v* = 0.
+        clutch = add_signal_fault(
+            builder,
+            scenario,
+            operator.GetOutputPort("clutch"),
+            "operator_release",
+            "operator_clutch_fault",
+        )
+        c(clutch, device.GetInputPort("clutch"))
     # Haptic device <-> master controller.
     c(device.GetOutputPort("p_m"), master.GetInputPort("p_m"))
     c(device.GetOutputPort("v_m"), master.GetInputPort("v_m"))
     c(device.GetOutputPort("clutch_engaged"), master.GetInputPort("clutch_engaged"))
     c(operator.GetOutputPort("haptic_on"), master.GetInputPort("haptic_on"))
     # The feedback and the energy packets pass the master-side tank if passivity.master_side.
-    feedback, packets = _add_master_supervisor(builder, scenario, master, device, operator, signals)
+    feedback, packets = _add_master_supervisor(
+        builder,
+        scenario,
+        master,
+        device,
+        operator,
+        signals,
+        f_h if master_device_factory is None else None,
+    )
     c(feedback, device.GetInputPort("f_f"))
     # Master -> channel -> virtual slave, and back.
     c(master.GetOutputPort("v_star"), channel.GetInputPort("v_star_in"))

@@ -19,6 +19,7 @@ import math
 from dataclasses import dataclass, field
 
 from hapticnav.analysis.odometry import ESTIMATE_LOG, VO_DIAGNOSTICS_LOG
+from hapticnav.diagram.health import add_signal_fault, camera_image_port
 from hapticnav.systems.camera import AddCamera
 from hapticnav.systems.imu import BIAS_LABELS, IMU_LABELS, AddImu
 from hapticnav.systems.odometry import (
@@ -80,7 +81,11 @@ def add_odometry(builder, scenario, quad, vehicle_state) -> OdometryHandles:
         )
     )
     odometry.set_name("odometry")
-    builder.Connect(imu.GetOutputPort("imu_measurement"), odometry.GetInputPort("imu_measurement"))
+    # An injected imu_bias_step acts between the IMU and the EKF (imu_fault).
+    imu_port = add_signal_fault(
+        builder, scenario, imu.GetOutputPort("imu_measurement"), "imu_bias_step", "imu_fault"
+    )
+    builder.Connect(imu_port, odometry.GetInputPort("imu_measurement"))
     estimate = odometry.GetOutputPort("vehicle_state_estimate")
     handles = OdometryHandles(
         feedback_state=estimate if params.feedback == "estimate" else vehicle_state,
@@ -116,15 +121,18 @@ def add_odometry(builder, scenario, quad, vehicle_state) -> OdometryHandles:
                 prior_period_s=1.0 / scenario.imu.rate_hz,
             )
         )
-        builder.Connect(camera.GetOutputPort("color_image"), source.GetInputPort("color_image"))
+        image = camera_image_port(builder, scenario, camera)
+        builder.Connect(image, source.GetInputPort("color_image"))
         builder.Connect(estimate, source.GetInputPort("vehicle_state_prior"))
         handles.camera = camera
         handles.signals.append(
             (VO_DIAGNOSTICS_LOG, source.GetOutputPort("diagnostics"), VO_DIAGNOSTICS_LABELS, "1")
         )
-    builder.Connect(
-        source.GetOutputPort("pose_measurement"), odometry.GetInputPort("pose_measurement")
+    # An injected pose_dropout acts between the pose source and the EKF (pose_fault).
+    pose_port = add_signal_fault(
+        builder, scenario, source.GetOutputPort("pose_measurement"), "pose_dropout", "pose_fault"
     )
+    builder.Connect(pose_port, odometry.GetInputPort("pose_measurement"))
     handles.pose_source = source
     name = source.get_name()
     state_labels = ["qw", "qx", "qy", "qz", "x", "y", "z", "wx", "wy", "wz", "vx", "vy", "vz"]

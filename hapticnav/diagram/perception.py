@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from hapticnav.diagram.health import camera_image_port
 from hapticnav.perception.camera_model import RENDER_DELAY_MARGIN_S, CameraIntrinsics
 from hapticnav.systems.camera import AddCamera
 from hapticnav.systems.perception import Perception
@@ -82,7 +83,8 @@ def add_camera_and_perception(builder, scenario, quad) -> PerceptionHandles:
         )
     )
     perception.set_name("perception")
-    builder.Connect(camera.GetOutputPort("color_image"), perception.GetInputPort("color_image"))
+    image = camera_image_port(builder, scenario, camera)  # through camera_fault if injected
+    builder.Connect(image, perception.GetInputPort("color_image"))
     return PerceptionHandles(
         camera=camera, perception=perception, intrinsics=intrinsics, X_BC=X_BC.GetAsMatrix4()
     )

@@ -7,33 +7,42 @@ The run folder holds:
   (``subsystem.port``), ``name`` is a ``(N, size)`` array and ``name.time`` its ``(N,)`` sample
   times in s;
 - ``signals.json``: for each signal its column labels and unit;
-- ``metrics.json``: the run's figures (see :func:`compute_metrics`), with ``status``
-  ("completed" or "failed") and, after a failure, ``stopped_at_s`` and ``error``;
+- ``metrics.json``: the run's figures (see :func:`compute_metrics`), with ``status``:
+  "completed"; "failed" (an exception, or a health monitor: camera, visual odometry, EKF);
+  "diverged" (the divergence monitor: a non-finite value, the vehicle or its reference outside
+  the room, a tracking error beyond its bound); "interrupted" (SIGINT or SIGTERM). Unless
+  completed, ``stopped_at_s``, ``error`` (the cause in one line) and, after a monitor,
+  ``monitor`` (its name). ``faults``: the injected faults with their times;
 - ``*.png``: plots (``forcefield.png``: the paper's Fig. 8; ``map.png``: Fig. 6, the
   perception's map);
 - ``map.npz`` (``map_source: perception``): the final map and the map at the end of the
   inspection period (:class:`hapticnav.analysis.perception.MapSnapshot`);
 - ``meshcat.html``: the Meshcat recording as one standalone page (``viewer.record``).
 
-A run that fails midway (an exception or a NaN in the vehicle state) writes what it logged so far,
-marks ``metrics.json`` as failed and re-raises :class:`RunFailed` naming the time it stopped at.
+A run that stops early (an exception, a health monitor, a signal) writes what it logged so far
+and its ``metrics.json``, then raises :class:`RunFailed` (failed or diverged) or
+:class:`RunInterrupted`, naming the time it stopped at. The run folder must be empty or absent
+(``overwrite=True`` empties it first): a run never mixes its files with another's.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import shutil
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import EventStatus
+from pydrake.systems.analysis import Simulator, SimulatorStatus
 
 from hapticnav.analysis.odometry import odometry_metrics, write_tum_trajectories
 from hapticnav.analysis.perception import MapSnapshot
+from hapticnav.common.errors import ConfigError
 from hapticnav.config.scenario import Scenario, dump_scenario
 from hapticnav.diagram.builder import BuiltDiagram, build_diagram
 from hapticnav.plots.forcefield import map_of_run, write_forcefield_plot
@@ -43,7 +52,84 @@ from hapticnav.viz.recording import RunViewer
 
 
 class RunFailed(RuntimeError):
-    """A simulation stopped before its end; what it had logged is written."""
+    """A simulation stopped before its end (failed or diverged); what it had logged is
+    written. ``status``: "failed" or "diverged"."""
+
+    def __init__(self, message: str, status: str = "failed"):
+        super().__init__(message)
+        self.status = status
+
+
+class RunInterrupted(RuntimeError):
+    """SIGINT or SIGTERM stopped the run; what it had logged is written. ``signum``: the
+    signal (the CLI exits with ``128 + signum``: 130, 143)."""
+
+    def __init__(self, message: str, signum: int):
+        super().__init__(message)
+        self.signum = signum
+
+
+def prepare_run_folder(out_dir: str | Path, *, overwrite: bool = False) -> Path:
+    """Creates ``out_dir`` (an absent or empty folder); ``overwrite`` empties a used one.
+
+    Raises:
+        ConfigError: ``out_dir`` is a file, is under a file, cannot be created, or holds files
+            (without ``overwrite``).
+    """
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out: got {str(out)!r}; allowed: a folder (this is a file)")
+    if out.is_dir() and any(out.iterdir()):
+        if not overwrite:
+            raise ConfigError(
+                f"--out: got {str(out)!r}; allowed: an empty or new folder (this one holds "
+                "files of another run; --overwrite empties it first)"
+            )
+        for child in out.iterdir():
+            if child.is_dir() and not child.is_symlink():
+                shutil.rmtree(child)
+            else:
+                child.unlink()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".hapticnav-write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as e:
+        reason = e.strerror or type(e).__name__
+        raise ConfigError(
+            f"--out: got {str(out)!r}; allowed: a folder that can be created and written ({reason})"
+        ) from None
+    return out
+
+
+class _Signals:
+    """While a run simulates: SIGINT and SIGTERM set a flag (the loop stops at the next
+    step of the simulation; nothing is raised inside the simulator), the handlers before it
+    are restored after."""
+
+    def __init__(self):
+        self.signum: int | None = None
+        self._old = {}
+
+    def __enter__(self):
+        if threading_is_main():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum, frame):
+        self.signum = signum
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        return False
+
+
+def threading_is_main() -> bool:
+    """Signal handlers can only be set from the main thread (not on a Dask worker thread)."""
+    return threading.current_thread() is threading.main_thread()
 
 
 @dataclass
@@ -149,23 +235,8 @@ class _Progress:
             sys.stderr.write("\n")
 
 
-def _nan_monitor(built: BuiltDiagram):
-    plant = built.quadrotor.plant
-    diagram = built.diagram
-
-    cache = [None, None]  # the simulator's root context and the plant's (called every step)
-
-    def monitor(root_context):
-        if cache[0] is not root_context:
-            cache[:] = [root_context, plant.GetMyContextFromRoot(root_context)]
-        plant_context = cache[1]
-        # The sum of the state is finite if and only if every entry is (any NaN or inf
-        # propagates; finite entries this large do not occur in a vehicle's state).
-        if not math.isfinite(plant.GetPositionsAndVelocities(plant_context).sum()):
-            return EventStatus.Failed(diagram, "vehicle state is not finite (NaN or inf)")
-        return EventStatus.DidNothing()
-
-    return monitor
+#: Longest stretch of simulated time between two looks at a pending SIGINT / SIGTERM, s.
+SIGNAL_CHECK_S = 0.1
 
 
 def run(
@@ -176,43 +247,73 @@ def run(
     chunk_s: float = 1.0,
     meshcat=None,
     realtime_rate: float = 0.0,
+    overwrite: bool = False,
 ) -> RunResult:
     """Builds and simulates ``scenario`` for ``scenario.duration_s``, writing ``out_dir``.
 
     ``meshcat``: a ``pydrake.geometry.Meshcat`` to draw in live (else one is created when
     ``scenario.viewer.record``: the run is recorded into ``meshcat.html``). ``realtime_rate``:
     the simulator's target real-time rate (0: as fast as possible; 1: real time).
+    ``out_dir`` must be absent or empty unless ``overwrite`` (which empties it first).
+
+    SIGINT and SIGTERM (from the main thread) stop the simulation within
+    :data:`SIGNAL_CHECK_S` of simulated time; the run then writes what it logged and raises
+    :class:`RunInterrupted`.
 
     Raises:
-        RunFailed: the simulation stopped early; ``out_dir`` holds what was logged until then.
+        ConfigError: ``out_dir`` is unusable or used (see :func:`prepare_run_folder`).
+        RunFailed: the simulation stopped early (an exception: "failed"; a health monitor:
+            its kind); ``out_dir`` holds what was logged until then.
+        RunInterrupted: a signal stopped it; ``out_dir`` holds what was logged until then.
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = prepare_run_folder(out_dir, overwrite=overwrite)
     (out / "scenario.yaml").write_text(dump_scenario(scenario))
+    with _Signals() as signals:
+        return _run(scenario, out, progress, chunk_s, meshcat, realtime_rate, signals)
 
+
+def _run(scenario, out, progress, chunk_s, meshcat, realtime_rate, signals) -> RunResult:
     viewer = RunViewer(scenario.viewer, meshcat=meshcat)
     built = build_diagram(scenario, meshcat=viewer.meshcat)
     simulator = Simulator(built.diagram)
-    simulator.set_monitor(_nan_monitor(built))
     simulator.set_target_realtime_rate(realtime_rate)
     viewer.start()
-    simulator.Initialize()
     context = simulator.get_context()
     bar = _Progress(scenario.duration_s, progress)
-    snapshot = MapSnapshot(built)  # map_source perception: the map at the end of inspection
     start = time.perf_counter()
-    error = None
-    t = 0.0
+    status, error, monitor = "completed", None, None
+    snapshot = None
     try:
-        while t < scenario.duration_s - 1e-12:
-            t = snapshot.clip(t, min(t + chunk_s, scenario.duration_s))
-            simulator.AdvanceTo(t)
+        simulator.Initialize()
+        snapshot = MapSnapshot(built)  # map_source perception: the map at the end of inspection
+        t = 0.0
+        step = min(chunk_s, SIGNAL_CHECK_S)
+        next_bar = 0.0
+        while t < scenario.duration_s - 1e-12 and signals.signum is None:
+            t = snapshot.clip(t, min(t + step, scenario.duration_s))
+            result = simulator.AdvanceTo(t)
             snapshot.take(context)
-            bar.update(context.get_time())
+            if context.get_time() >= next_bar:
+                bar.update(context.get_time())
+                next_bar = context.get_time() + chunk_s
+            reason = result.reason()
+            if reason == SimulatorStatus.ReturnReason.kReachedTerminationCondition:
+                name = result.system().get_name() if result.system() is not None else ""
+                status = built.health.get(name, "failed")
+                monitor = name
+                error = result.message() or f"{name} ended the run"
+                break
+            t = context.get_time()
     except Exception as e:  # noqa: BLE001 - any failure is reported with where it stopped
+        status = "failed"
         error = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
     finally:
         bar.close()
+    if signals.signum is not None and status == "completed":
+        status = "interrupted"
+        error = f"interrupted by {signal.Signals(signals.signum).name}"
+    if snapshot is None:
+        snapshot = MapSnapshot(built)
     wall = time.perf_counter() - start
     reached = context.get_time()
 
@@ -224,19 +325,35 @@ def run(
     metrics.update(odometry_metrics(logs))
     metrics.update(snapshot.metrics(logs, context))
     snapshot.write_maps(out, context)  # map.npz: the final and the inspection-end maps
-    if viewer.save(out) is not None:
-        metrics["meshcat_html_write_s"] = viewer.seconds
-    metrics["status"] = "completed" if error is None else "failed"
-    if error is not None:
+    metrics["faults"] = [f.as_dict() for f in scenario.faults]
+    metrics["status"] = status
+    if status != "completed":
         metrics["stopped_at_s"] = reached
         metrics["error"] = error
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
-    if scenario.logging.plots:
-        write_plots(out, logs, scenario)
-        write_teleoperation_plots(out, logs)
-        write_odometry_plot(out, logs)  # Fig. 2 style: path, x/y/z vs time, error
-        snapshot.write_plot(out, context)
-        write_forcefield_plot(out, logs, scenario, map_of_run(built, context))  # Fig. 8
-    if error is not None:
-        raise RunFailed(f"simulation stopped at t = {reached:.3f} s: {error}; logs in {out}")
+        if monitor:
+            metrics["monitor"] = monitor
+    # metrics.json first (the run's verdict is on disk even if a plot or the recording fails).
+    _write_metrics(out, metrics)
+    if status != "interrupted":
+        if viewer.save(out) is not None:
+            metrics["meshcat_html_write_s"] = viewer.seconds
+            _write_metrics(out, metrics)
+        if scenario.logging.plots:
+            write_plots(out, logs, scenario)
+            write_teleoperation_plots(out, logs)
+            write_odometry_plot(out, logs)  # Fig. 2 style: path, x/y/z vs time, error
+            snapshot.write_plot(out, context)
+            write_forcefield_plot(out, logs, scenario, map_of_run(built, context))  # Fig. 8
+    where = f"simulation stopped at t = {reached:.3f} s"
+    if status == "interrupted":
+        raise RunInterrupted(f"{where}: {error}; logs in {out}", signals.signum)
+    if status != "completed":
+        raise RunFailed(f"{where}: {status}: {error}; logs in {out}", status)
     return RunResult(out_dir=out, metrics=metrics, logs=logs)
+
+
+def _write_metrics(out: Path, metrics: dict) -> None:
+    text = json.dumps(metrics, indent=2, sort_keys=True, default=float) + "\n"
+    tmp = out / "metrics.json.tmp"
+    tmp.write_text(text)
+    tmp.replace(out / "metrics.json")

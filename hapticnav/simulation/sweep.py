@@ -37,6 +37,7 @@ see the same paths).
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -167,6 +168,8 @@ class GridPoint:
 
     values: dict
     seed: int | None = None
+    # SHA-256 of the point's resolved scenario (every setting; set by run_sweep).
+    settings_sha: str = ""
 
     def overrides(self) -> list[str]:
         out = [f"{k}={_yaml_text(v)}" for k, v in self.values.items()]
@@ -185,7 +188,10 @@ class GridPoint:
 
     @property
     def slug(self) -> str:
-        return re.sub(r"[^A-Za-z0-9._=+-]+", "_", self.key.replace(",", "__"))[:180] or "point"
+        """The point's folder name: its values, then the first 10 digits of
+        :attr:`settings_sha` (when set)."""
+        base = re.sub(r"[^A-Za-z0-9._=+-]+", "_", self.key.replace(",", "__"))[:170] or "point"
+        return f"{base}-{self.settings_sha[:10]}" if self.settings_sha else base
 
 
 def expand_grid(params: list[SweepParam], seeds: int | None = None) -> list[GridPoint]:
@@ -252,12 +258,14 @@ def run_point(
            "scenario_sha": scenario_sha}  # fmt: skip
     try:
         sc = load_scenario(scenario, overrides=list(base_overrides) + list(overrides))
+        settings = dump_scenario(dataclasses.replace(sc, base_dir=""))
+        row["settings_sha"] = hashlib.sha256(settings.encode()).hexdigest()
         try:
-            result = run(sc, out_dir=out, progress=False)
+            result = run(sc, out_dir=out, progress=False, overwrite=True)
             metrics, status, error = result.metrics, "completed", ""
         except RunFailed as e:
             metrics = json.loads((out / "metrics.json").read_text())
-            status, error = "failed", str(e)
+            status, error = e.status, str(e)
         row.update(status=status, error=error)
         bounds = (energy_bound_J, error_bound_m, haptic_power_bound_W)
         row.update(_point_metrics(out, sc, metrics, bounds, status))
@@ -380,6 +388,8 @@ def _finished(path: Path, point: GridPoint, spec: SweepSpec) -> dict | None:
         return None
     if row.get("scenario_sha") != spec.scenario_sha:  # the scenario file changed since
         return None
+    if row.get("settings_sha", "") != point.settings_sha:  # another setting of this point
+        return None
     if row.get("status") == "failed" and spec.retry_failed:
         return None
     return row
@@ -409,9 +419,14 @@ def run_sweep(
     points = expand_grid(spec.params, spec.seeds)
     base_scenario = load_scenario(spec.scenario, overrides=list(spec.base_overrides))
     spec.scenario_sha = hashlib.sha256(dump_scenario(base_scenario).encode()).hexdigest()
-    # Validate every point's overrides before starting anything (one clear error, no cluster).
+    # Validate every point's overrides before starting anything (one clear error, no cluster),
+    # and key each point on every setting of its resolved scenario (duration included): its
+    # folder is points/<values>-<hash of the settings>, so a sweep re-run with another
+    # setting runs new points beside the earlier ones instead of overwriting them.
     for p in points:
-        load_scenario(spec.scenario, overrides=list(spec.base_overrides) + p.overrides())
+        sc = load_scenario(spec.scenario, overrides=list(spec.base_overrides) + p.overrides())
+        sc.base_dir = ""
+        p.settings_sha = hashlib.sha256(dump_scenario(sc).encode()).hexdigest()
     out = Path(spec.out_dir)
     (out / "points").mkdir(parents=True, exist_ok=True)
     (out / "sweep.json").write_text(

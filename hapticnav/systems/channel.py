@@ -45,12 +45,15 @@ class Channel(LeafSystem):
 
     Args:
         params: rate, delay, jitter, loss, seed (scenario ``channel``).
+        outages_s: injected ``channel_blackout`` spans ``(t0, t1)``, s: every packet sent
+            in one is lost, both directions.
+        delay_spikes_s: injected ``delay_spike`` spans ``(t0, t1, extra_s)``.
     """
 
-    def __init__(self, *, params: ChannelParams):
+    def __init__(self, *, params: ChannelParams, outages_s=(), delay_spikes_s=()):
         super().__init__()
         self.set_name("channel")
-        self._model = ChannelModel(params)
+        self._model = ChannelModel(params, outages_s=outages_s, delay_spikes_s=delay_spikes_s)
         self._v_star_in = self.DeclareVectorInputPort("v_star_in", 3)
         self._v_v_in = self.DeclareVectorInputPort("v_v_in", 3)
         self._energy_in = self.DeclareVectorInputPort("energy_packet_in", 1)

@@ -9,17 +9,23 @@ Timing. At tick ``n`` (time ``n h``) the channel samples its inputs into packet 
 direction. Packet ``n`` arrives at tick ``n + k + j_n`` where ``k = round(delay_s / h)`` (the
 constant delay is rounded to the nearest multiple of the period) and ``j_n`` is a jitter drawn
 uniformly from ``{0, ..., J}``, ``J = round(jitter_s / h)`` (jitter only ever adds latency); the
-packet is lost with probability ``loss_probability``. With ``k = J = 0`` and no loss the output
+packet is lost with probability ``loss_probability``. Injected faults (scenario ``faults``) act
+on the packets too: every packet sent inside an *outage* ``[t0, t1)`` is lost, each direction
+(``channel_blackout``), and a packet sent inside a *delay spike* ``[t0, t1)`` arrives
+``round(extra_s / h)`` ticks later (``delay_spike``). With ``k = J = 0`` and no loss the output
 after tick ``n`` is the input sampled at tick ``n`` (a zero-order hold). The draws are a
 stateless hash of ``(seed, direction, n)``: runs are reproducible and independent of how the
 simulation is stepped.
 
 Signals (``v*``, ``v_v``) are held: the output is the newest packet (by send index) that has
 arrived; a late packet older than the one shown is dropped; a lost packet leaves the last value
-in place. A packet with a non-finite value counts as lost, so the output is never NaN. Before
-the first packet arrives, the output is the first sample (tick 0), sent with the connection
-handshake (no jump from zero when the signal does not start at zero; signals that start at zero
-are unaffected).
+in place, but not for ever: when the newest packet shown is older than the link's latency
+(``delay_s + jitter_s``) plus ``watchdog_s``, the output drops to zero (the slave side then
+commands ``v* = 0``: the virtual slave brakes; the master side shows ``v_v = 0``: the operator
+feels the handle pulled to the centre) until a packet arrives again. A packet with a
+non-finite value counts as lost, so the output is never NaN. Before the first packet arrives,
+the output is the first sample (tick 0), sent with the connection handshake (no jump from zero
+when the signal does not start at zero; signals that start at zero are unaffected).
 
 Energy is never held and never duplicated. The master's ``energy_packet`` input is its
 *cumulative* metered energy ``E_sent(t)`` (J, non-decreasing); the payload of packet ``n`` is the
@@ -59,6 +65,9 @@ class ChannelParams:
     loss_probability: float = 0.0
     # Seed of the jitter and loss draws.
     seed: int = 0
+    # Link watchdog, s: a signal whose newest packet is older than the latency plus this drops
+    # to zero (0: hold the last value for ever). At 1 kHz, 0.1 s is 100 packets in a row.
+    watchdog_s: float = 0.1
 
     def validate(self, prefix: str) -> None:
         """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""
@@ -66,6 +75,7 @@ class ChannelParams:
         check_nonnegative(dotted(prefix, "delay_s"), self.delay_s)
         check_nonnegative(dotted(prefix, "jitter_s"), self.jitter_s)
         check_range(dotted(prefix, "loss_probability"), self.loss_probability, 0.0, 0.999)
+        check_nonnegative(dotted(prefix, "watchdog_s"), self.watchdog_s)
         if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
             raise ConfigError(
                 f"{dotted(prefix, 'seed')}: got {self.seed!r}; allowed: an integer >= 0"
@@ -109,9 +119,12 @@ class ChannelModel:
 
     Args:
         params: :class:`ChannelParams`.
+        outages_s: ``(t0, t1)`` spans, s, in which every packet sent is lost.
+        delay_spikes_s: ``(t0, t1, extra_s)``: packets sent in ``[t0, t1)`` arrive ``extra_s``
+            later.
     """
 
-    def __init__(self, params: ChannelParams):
+    def __init__(self, params: ChannelParams, outages_s=(), delay_spikes_s=()):
         params.validate("channel")
         self.params = params
         self.h = 1.0 / params.rate_hz
@@ -119,8 +132,21 @@ class ChannelModel:
         self.J = int(round(params.jitter_s * params.rate_hz))
         self.p_loss = float(params.loss_probability)
         self.seed = int(params.seed)
-        self.random = self.J > 0 or self.p_loss > 0.0
-        N = self.N = self.k + self.J + 1
+        # Faults as tick spans: [first, last) tick of each, and a spike's extra ticks.
+        rate = params.rate_hz
+        self.outages = [
+            (math.ceil(a * rate - 1e-9), math.ceil(b * rate - 1e-9)) for a, b in outages_s
+        ]
+        self.spikes = [
+            (math.ceil(a * rate - 1e-9), math.ceil(b * rate - 1e-9), int(round(e * rate)))
+            for a, b, e in delay_spikes_s
+        ]
+        extra = max((e for _, _, e in self.spikes), default=0)
+        # Watchdog: the oldest a shown packet may be, ticks (None: off).
+        w = params.watchdog_s
+        self.max_age = self.k + self.J + int(round(w * rate)) if w > 0 else None
+        self.random = self.J > 0 or self.p_loss > 0.0 or bool(self.outages or self.spikes)
+        N = self.N = self.k + self.J + extra + 1
         offset = 0
         self._views = []
         for width in (4, 3):
@@ -166,12 +192,19 @@ class ChannelModel:
         """Arrival tick of packet ``index`` of ``direction``, or -1 if it is lost."""
         if not self.random:
             return index + self.k
+        for first, last in self.outages:
+            if first <= index < last:
+                return -1
+        extra = 0
+        for first, last, ticks in self.spikes:
+            if first <= index < last:
+                extra = ticks
         if self.p_loss > 0.0 and _unit_draw(self.seed, direction, index, 1) < self.p_loss:
             return -1
         jitter = 0
         if self.J > 0:
             jitter = min(int(_unit_draw(self.seed, direction, index, 2) * (self.J + 1)), self.J)
-        return index + self.k + jitter
+        return index + self.k + jitter + extra
 
     def step(self, x: np.ndarray, v_star, v_v, energy_cumulative: float) -> None:
         """One tick, in place on ``x``: sample the inputs, deliver what arrives now."""
@@ -219,6 +252,8 @@ class ChannelModel:
             if newest > latest[0]:
                 latest[0] = newest
                 out[:] = payload[newest_slot, :3]
+            elif self.max_age is not None and latest[0] >= 0 and n - latest[0] > self.max_age:
+                out[:] = 0.0  # the watchdog: no fresh packet for too long
         x[s] = n + 1
 
     # ------------------------------------------------------------------ read-outs

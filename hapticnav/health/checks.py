@@ -1,0 +1,255 @@
+"""The health monitors' logic (no Drake import).
+
+Each check is fed, at the monitor's rate, what its block reads, and returns ``None`` while the
+run is healthy, else the cause in one line (what, the value, the tolerance, since when). A
+condition must hold for longer than its tolerance before it is a failure, so a short designed
+fault (``docs/faults.md``) is survived and a lasting one is named.
+
+Checks keep a little memory (since when a condition holds); they are small objects held in the
+monitor block's abstract state.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from hapticnav.health.params import HealthParams
+
+#: What a monitor's verdict makes of the run: the camera, VO and EKF monitors fail it, the
+#: divergence monitor says it diverged.
+FAILED = "failed"
+DIVERGED = "diverged"
+
+#: Every STRIDE-th pixel (each axis) is what the camera check looks at: cheap, and a black,
+#: empty or frozen image is so on every pixel.
+STRIDE = 8
+
+#: Numeric code of the visual odometry's "lost" status (hapticnav.odometry.vo.STATUS_CODES).
+VO_LOST = 5
+
+
+class _Since:
+    """When a condition started to hold (None while it does not)."""
+
+    def __init__(self):
+        self.t0: float | None = None
+
+    def hold(self, t: float, condition: bool) -> float:
+        """Records ``condition`` at ``t``; returns for how long it has held (0 when not)."""
+        if not condition:
+            self.t0 = None
+            return 0.0
+        if self.t0 is None:
+            self.t0 = t
+        return t - self.t0
+
+
+def _fmt_vec(v) -> str:
+    return "[" + ", ".join(f"{x:.3g}" for x in v) + "]"
+
+
+class CameraCheck:
+    """An empty, black, frozen or late image (``health.camera_*``).
+
+    *Frozen* is the same image while the camera moved (the vehicle's position by more than
+    :attr:`MOVED_M` or its attitude by more than :attr:`MOVED_RAD` since that image was first
+    seen): a still vehicle in a still room renders the same image, which is no failure.
+    *Late* applies only to a camera that reports its images' capture times (the background
+    render).
+
+    Args:
+        params: the thresholds.
+    """
+
+    MOVED_M = 0.02
+    MOVED_RAD = math.radians(1.0)
+
+    def __init__(self, params: HealthParams):
+        self.p = params
+        self._empty = _Since()
+        self._black = _Since()
+        self._frozen = _Since()
+        self._previous: np.ndarray | None = None
+        self._pose_at_change: np.ndarray | None = None
+        self._moved = False
+
+    def update(self, t: float, rgba: np.ndarray, pose: np.ndarray, image_time_s=None):
+        """``rgba``: the image (H x W x 4 uint8, or an empty array); ``pose``: the vehicle's
+        ``[qw, qx, qy, qz, x, y, z]`` (ground truth) at ``t``; ``image_time_s``: the capture
+        time of ``rgba`` if the camera reports one."""
+        p = self.p
+        if t < p.camera_startup_s:
+            return None
+        empty = rgba.size == 0
+        held = self._empty.hold(t, empty)
+        if empty:
+            if held > p.camera_empty_s:
+                return (
+                    f"camera: no image (empty) for {held:.2f} s since t = {self._empty.t0:.2f} s "
+                    f"(tolerance {p.camera_empty_s} s): the render failed"
+                )
+            return None
+        sample = rgba[::STRIDE, ::STRIDE, :3]
+        # Black: 99 % of the sampled values at or under the level (a failed render leaves a
+        # few stray bright pixels on a black frame; a lit scene has far more than 1 %).
+        flat = sample.reshape(-1)
+        level = int(np.partition(flat, int(0.99 * (flat.size - 1)))[int(0.99 * (flat.size - 1))])
+        held = self._black.hold(t, level <= p.camera_black_level)
+        if held > p.camera_black_s:
+            return (
+                f"camera: black image (99th percentile of the pixel levels {level} <= "
+                f"{p.camera_black_level:g}) for {held:.2f} s since t = {self._black.t0:.2f} s "
+                f"(tolerance {p.camera_black_s} s)"
+            )
+        same = self._previous is not None and np.array_equal(sample, self._previous)
+        if not same:
+            self._previous = sample.copy()
+            self._pose_at_change = np.array(pose[:7], dtype=float)
+            self._moved = False
+        elif not self._moved:
+            self._moved = _moved(self._pose_at_change, pose, self.MOVED_M, self.MOVED_RAD)
+        held = self._frozen.hold(t, same and self._moved)
+        if held > p.camera_frozen_s:
+            return (
+                f"camera: the same image for {held:.2f} s since t = {self._frozen.t0:.2f} s while "
+                f"the vehicle moved (tolerance {p.camera_frozen_s} s): frozen"
+            )
+        if image_time_s is not None and math.isfinite(image_time_s):
+            age = t - float(image_time_s)
+            if age > p.camera_late_s:
+                return (
+                    f"camera: the newest image was captured at {image_time_s:.3f} s, {age:.2f} s "
+                    f"before now (tolerance {p.camera_late_s} s): the render is late"
+                )
+        return None
+
+
+def _moved(pose0: np.ndarray, pose: np.ndarray, dist_m: float, angle_rad: float) -> bool:
+    if np.linalg.norm(np.asarray(pose[4:7]) - pose0[4:7]) > dist_m:
+        return True
+    dot = abs(float(np.dot(pose0[:4], np.asarray(pose[:4]))))
+    return 2.0 * math.acos(min(dot, 1.0)) > angle_rad
+
+
+class VisualOdometryCheck:
+    """Not initialised after ``health.vo_init_timeout_s``; lost for longer than
+    ``health.vo_lost_s``.
+
+    Args:
+        params: the thresholds.
+    """
+
+    def __init__(self, params: HealthParams):
+        self.p = params
+        self._lost = _Since()
+
+    def update(self, t: float, status_code: float, n_initialisations: float):
+        p = self.p
+        if not (math.isfinite(status_code) and math.isfinite(n_initialisations)):
+            return f"visual odometry: non-finite diagnostics (status {status_code})"
+        if n_initialisations < 1 and t > p.vo_init_timeout_s:
+            return (
+                f"visual odometry: not initialised after {t:.2f} s (tolerance "
+                f"{p.vo_init_timeout_s} s; status code {int(status_code)})"
+            )
+        held = self._lost.hold(t, int(status_code) == VO_LOST)
+        if held > p.vo_lost_s:
+            return (
+                f"visual odometry: lost for {held:.2f} s since t = {self._lost.t0:.2f} s "
+                f"(tolerance {p.vo_lost_s} s)"
+            )
+        return None
+
+
+class EkfCheck:
+    """The filter's covariance or innovation blew up: a non-finite or too large position
+    standard deviation, or every pose rejected for longer than ``health.ekf_rejection_s``.
+
+    Args:
+        params: the thresholds.
+    """
+
+    def __init__(self, params: HealthParams):
+        self.p = params
+        self._accepted = -1.0
+        self._rejected_at_accept = 0.0
+        self._t_accept = 0.0
+
+    def update(self, t: float, sigma: np.ndarray, n_accepted: float, n_rejected: float, chi2):
+        p = self.p
+        if not np.all(np.isfinite(sigma)):
+            return f"EKF: non-finite covariance (standard deviations {_fmt_vec(sigma)})"
+        sigma_p = float(np.linalg.norm(sigma[0:3]))
+        if sigma_p > p.ekf_max_position_sigma_m:
+            return (
+                f"EKF: position standard deviation {sigma_p:.3f} m > "
+                f"{p.ekf_max_position_sigma_m} m (covariance blow-up)"
+            )
+        if n_accepted != self._accepted:
+            self._accepted = n_accepted
+            self._rejected_at_accept = n_rejected
+            self._t_accept = t
+        rejected = n_rejected - self._rejected_at_accept
+        since = t - self._t_accept
+        if rejected > 0 and since > p.ekf_rejection_s:
+            return (
+                f"EKF: {int(rejected)} poses rejected and none accepted for {since:.2f} s "
+                f"(tolerance {p.ekf_rejection_s} s; last chi2 {chi2:.3g}): innovation blow-up"
+            )
+        return None
+
+
+class DivergenceCheck:
+    """Any non-finite value; the vehicle or its reference outside the room (plus
+    ``health.room_margin_m``); ``|vehicle - reference|`` above ``health.max_tracking_error_m``.
+
+    Args:
+        params: the thresholds.
+        room_size_m: the room's inner size ``[x, y, z]`` (centred in x and y, floor at z = 0).
+        reference_name: what the reference is, for the message ("virtual slave", ...).
+    """
+
+    def __init__(self, params: HealthParams, room_size_m, reference_name: str = "reference"):
+        self.p = params
+        half = 0.5 * np.asarray(room_size_m, dtype=float)
+        m = params.room_margin_m
+        self.low = np.array([-half[0] - m, -half[1] - m, -m])
+        self.high = np.array([half[0] + m, half[1] + m, room_size_m[2] + m])
+        self.reference_name = reference_name
+
+    def update(self, t: float, vehicle_state: np.ndarray, reference, others: dict):
+        """``vehicle_state``: the plant's 13-vector; ``reference``: the position the vehicle
+        is asked to be at (3) or None; ``others``: ``{name: vector}`` that must be finite."""
+        if not np.all(np.isfinite(vehicle_state)):
+            return f"vehicle state not finite (NaN or inf) at t = {t:.3f} s"
+        for name, value in others.items():
+            if not np.all(np.isfinite(value)):
+                return f"{name} not finite (NaN or inf) at t = {t:.3f} s"
+        p_WB = vehicle_state[4:7]
+        cause = self._outside("vehicle", p_WB)
+        if cause:
+            return cause
+        if reference is None:
+            return None
+        if not np.all(np.isfinite(reference)):
+            return f"{self.reference_name} not finite (NaN or inf) at t = {t:.3f} s"
+        cause = self._outside(self.reference_name, reference)
+        if cause:
+            return cause
+        err = float(np.linalg.norm(p_WB - reference))
+        if err > self.p.max_tracking_error_m:
+            return (
+                f"tracking error {err:.3f} m > {self.p.max_tracking_error_m} m "
+                f"(vehicle {_fmt_vec(p_WB)} m, {self.reference_name} {_fmt_vec(reference)} m)"
+            )
+        return None
+
+    def _outside(self, what: str, p) -> str | None:
+        if np.all(p >= self.low) and np.all(p <= self.high):
+            return None
+        return (
+            f"{what} at {_fmt_vec(p)} m, outside the room (allowed "
+            f"{_fmt_vec(self.low)} to {_fmt_vec(self.high)} m, margin {self.p.room_margin_m} m)"
+        )

@@ -1,0 +1,171 @@
+"""The scenario's ``health:`` thresholds and ``faults:`` list (no Drake import).
+
+A health monitor ends the run when what it watches stays bad for longer than its tolerance; the
+tolerances below are what a run of any room must meet, not tuned to ours: a camera that sends
+no image, a black image or the same image for a second, a visual odometry that never starts or
+stays lost, a filter whose position uncertainty exceeds half a metre, a vehicle or a reference
+outside the room. ``docs/faults.md`` says what each fault does and which monitor it meets.
+"""
+
+from dataclasses import dataclass, field
+
+from hapticnav.common.errors import (
+    ConfigError,
+    check_choice,
+    check_finite,
+    check_nonnegative,
+    check_positive,
+    check_range,
+    check_vector,
+)
+from hapticnav.teleop import dotted
+
+
+@dataclass
+class HealthParams:
+    """Thresholds of the health monitors (blocks ``health_*``)."""
+
+    # Run the monitors at all (false: no monitor block; a bad run then completes silently).
+    enabled: bool = True
+    # Rate of every monitor, Hz (a modest rate: the checks cost nothing at the control rates).
+    rate_hz: float = 20.0
+    # Camera: no judgement before this time, s (the first image may not be rendered yet).
+    camera_startup_s: float = 0.5
+    # Camera: an empty (zero-sized) image for longer than this ends the run, s.
+    camera_empty_s: float = 0.5
+    # Camera: a black image (99 % of the sampled pixel levels at or under camera_black_level)
+    # for longer than this ends the run, s.
+    camera_black_s: float = 1.0
+    # Camera: a pixel level (0-255) at or under which a pixel counts as black.
+    camera_black_level: float = 10.0
+    # Camera: the same image (every sampled pixel equal) for longer than this ends the run, s.
+    camera_frozen_s: float = 1.0
+    # Camera (background-thread render only): an image captured more than this before now
+    # ends the run, s (a stalled render).
+    camera_late_s: float = 0.5
+    # Visual odometry: not initialised this long after the start ends the run, s.
+    vo_init_timeout_s: float = 15.0
+    # Visual odometry: lost for longer than this ends the run, s.
+    vo_lost_s: float = 2.0
+    # EKF: a position standard deviation above this ends the run, m.
+    ekf_max_position_sigma_m: float = 0.5
+    # EKF: every pose rejected (none accepted) for longer than this ends the run, s.
+    ekf_rejection_s: float = 2.0
+    # Divergence: the vehicle or the reference farther than this outside the room, m.
+    room_margin_m: float = 0.5
+    # Divergence: |vehicle position - reference| above this ends the run, m.
+    max_tracking_error_m: float = 2.0
+
+    def validate(self, prefix: str) -> None:
+        """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""
+        if not isinstance(self.enabled, bool):
+            raise ConfigError(
+                f"{dotted(prefix, 'enabled')}: got {self.enabled!r}; allowed: true or false"
+            )
+        check_positive(dotted(prefix, "rate_hz"), self.rate_hz)
+        for name in (
+            "camera_startup_s",
+            "camera_empty_s",
+            "camera_black_s",
+            "camera_frozen_s",
+            "camera_late_s",
+            "vo_init_timeout_s",
+            "vo_lost_s",
+            "ekf_rejection_s",
+            "room_margin_m",
+        ):
+            check_nonnegative(dotted(prefix, name), getattr(self, name))
+        check_range(dotted(prefix, "camera_black_level"), self.camera_black_level, 0.0, 254.0)
+        check_positive(dotted(prefix, "ekf_max_position_sigma_m"), self.ekf_max_position_sigma_m)
+        check_positive(dotted(prefix, "max_tracking_error_m"), self.max_tracking_error_m)
+
+
+#: The fault kinds and the extra fields each takes (every kind has t_start_s and t_end_s).
+FAULT_KINDS = {
+    "camera_blackout": (),
+    "camera_freeze": (),
+    "pose_dropout": (),
+    "imu_bias_step": ("accel_bias_m_per_s2", "gyro_bias_rad_per_s"),
+    "channel_blackout": (),
+    "delay_spike": ("extra_delay_s",),
+    "operator_release": (),
+}
+#: The fault kinds that act on the camera's images.
+CAMERA_FAULTS = ("camera_blackout", "camera_freeze")
+
+
+@dataclass
+class Fault:
+    """One injected fault over ``[t_start_s, t_end_s)`` (see ``docs/faults.md``)."""
+
+    # One of FAULT_KINDS: camera_blackout, camera_freeze, pose_dropout, imu_bias_step,
+    # channel_blackout, delay_spike, operator_release.
+    kind: str = "camera_blackout"
+    # Start of the fault, s of simulated time.
+    t_start_s: float = 0.0
+    # End of the fault (exclusive), s; after it the block behaves normally again.
+    t_end_s: float = 1.0
+    # delay_spike: latency added to each direction of the channel during the fault, s.
+    extra_delay_s: float = 0.0
+    # imu_bias_step: accelerometer bias added during the fault, m/s^2 (body frame).
+    accel_bias_m_per_s2: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    # imu_bias_step: gyroscope bias added during the fault, rad/s (body frame).
+    gyro_bias_rad_per_s: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+    def validate(self, prefix: str) -> None:
+        """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""
+        check_choice(dotted(prefix, "kind"), self.kind, list(FAULT_KINDS))
+        check_nonnegative(dotted(prefix, "t_start_s"), self.t_start_s)
+        check_finite(dotted(prefix, "t_end_s"), self.t_end_s)
+        if not self.t_end_s > self.t_start_s:
+            raise ConfigError(
+                f"{dotted(prefix, 't_end_s')}: got {self.t_end_s!r}; allowed: a time > "
+                f"t_start_s ({self.t_start_s!r})"
+            )
+        check_nonnegative(dotted(prefix, "extra_delay_s"), self.extra_delay_s)
+        check_vector(dotted(prefix, "accel_bias_m_per_s2"), self.accel_bias_m_per_s2, 3)
+        check_vector(dotted(prefix, "gyro_bias_rad_per_s"), self.gyro_bias_rad_per_s, 3)
+        if self.kind == "delay_spike" and not self.extra_delay_s > 0:
+            raise ConfigError(
+                f"{dotted(prefix, 'extra_delay_s')}: got {self.extra_delay_s!r}; allowed: a "
+                "number > 0 for a delay_spike"
+            )
+        if self.kind == "imu_bias_step" and not any(
+            v != 0 for v in [*self.accel_bias_m_per_s2, *self.gyro_bias_rad_per_s]
+        ):
+            raise ConfigError(
+                f"{dotted(prefix, 'accel_bias_m_per_s2')}: got {self.accel_bias_m_per_s2!r} "
+                f"(gyro {self.gyro_bias_rad_per_s!r}); allowed: a non-zero bias for an "
+                "imu_bias_step"
+            )
+
+    def as_dict(self) -> dict:
+        """What ``metrics.json`` lists under ``faults``: the kind, its times and its fields."""
+        out = {"kind": self.kind, "t_start_s": self.t_start_s, "t_end_s": self.t_end_s}
+        for name in FAULT_KINDS[self.kind]:
+            out[name] = getattr(self, name)
+        return out
+
+
+def validate_faults(faults: list[Fault], prefix: str = "faults") -> None:
+    """Each fault valid; two faults of one kind do not overlap."""
+    for i, f in enumerate(faults):
+        f.validate(f"{prefix}[{i}]")
+    for i, f in enumerate(faults):
+        for j in range(i):
+            g = faults[j]
+            if f.kind == g.kind and f.t_start_s < g.t_end_s and g.t_start_s < f.t_end_s:
+                raise ConfigError(
+                    f"{prefix}[{i}].t_start_s: got {f.t_start_s!r}; allowed: a {f.kind} that "
+                    f"does not overlap {prefix}[{j}] ({g.t_start_s}-{g.t_end_s} s)"
+                )
+
+
+def windows(faults: list[Fault], kind: str) -> list[tuple[float, float]]:
+    """The ``(t_start_s, t_end_s)`` of the faults of ``kind``, sorted."""
+    return sorted((f.t_start_s, f.t_end_s) for f in faults if f.kind == kind)
+
+
+def active(spans: list[tuple[float, float]], t: float) -> bool:
+    """Whether ``t`` is inside one of the ``[start, end)`` spans."""
+    return any(a <= t < b for a, b in spans)

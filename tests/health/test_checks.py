@@ -1,0 +1,148 @@
+"""The health monitors' logic on hand-made inputs: each failure is named after its tolerance,
+and a condition shorter than its tolerance (a designed short fault) is no failure."""
+
+import math
+
+import numpy as np
+import pytest
+
+from hapticnav.health.checks import (
+    VO_LOST,
+    CameraCheck,
+    DivergenceCheck,
+    EkfCheck,
+    VisualOdometryCheck,
+)
+from hapticnav.health.params import HealthParams
+
+RATE_HZ = 20.0
+POSE0 = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+
+
+def _textured(seed=0):
+    return np.random.default_rng(seed).integers(0, 255, size=(48, 64, 4), dtype=np.uint8)
+
+
+def _feed(check, images, poses=None, t0=1.0):
+    """Feeds images at 20 Hz from t0; returns (time, cause) of the first cause, else None."""
+    for i, image in enumerate(images):
+        t = t0 + i / RATE_HZ
+        pose = POSE0 if poses is None else poses[i]
+        cause = check.update(t, image, pose)
+        if cause:
+            return t, cause
+    return None
+
+
+def test_a_healthy_camera_passes():
+    images = [_textured(i) for i in range(100)]
+    assert _feed(CameraCheck(HealthParams()), images) is None
+
+
+def test_an_empty_image_fails_after_its_tolerance():
+    p = HealthParams()
+    empty = np.zeros((0, 0, 4), np.uint8)
+    t, cause = _feed(CameraCheck(p), [_textured()] + [empty] * 40)
+    assert "empty" in cause and "render failed" in cause
+    assert t - (1.0 + 1 / RATE_HZ) == pytest.approx(p.camera_empty_s, abs=1.5 / RATE_HZ)
+
+
+def test_a_failed_render_with_stray_pixels_counts_as_black():
+    # What the background-thread render gave in the spiral: black but for a few bright pixels.
+    blind = np.zeros((480, 752, 4), np.uint8)
+    blind[::97, ::89, :3] = 232
+    t, cause = _feed(CameraCheck(HealthParams()), [blind] * 40)
+    assert "black image" in cause
+    assert t == pytest.approx(1.0 + HealthParams().camera_black_s, abs=1.5 / RATE_HZ)
+
+
+def test_a_blackout_shorter_than_its_tolerance_is_survived():
+    black = np.zeros((48, 64, 4), np.uint8)
+    images = [_textured(i) for i in range(10)] + [black] * 15 + [_textured(i) for i in range(30)]
+    assert _feed(CameraCheck(HealthParams()), images) is None
+
+
+def test_a_frozen_image_fails_only_while_the_vehicle_moves():
+    frozen = [_textured()] * 60
+    still = [POSE0] * 60
+    assert _feed(CameraCheck(HealthParams()), frozen, still) is None  # a still scene
+    moving = [POSE0 + np.r_[0, 0, 0, 0, 0.01 * i, 0, 0] for i in range(60)]
+    t, cause = _feed(CameraCheck(HealthParams()), frozen, moving)
+    assert "frozen" in cause
+
+
+def test_a_late_image_fails():
+    check = CameraCheck(HealthParams())
+    image = _textured()
+    assert check.update(1.0, image, POSE0, image_time_s=0.95) is None
+    cause = check.update(2.0, image, POSE0, image_time_s=1.0)
+    assert "late" in cause and "1.000" in cause
+
+
+def test_no_judgement_during_the_camera_start_up():
+    empty = np.zeros((0, 0, 4), np.uint8)
+    check = CameraCheck(HealthParams())
+    assert all(check.update(i * 0.05, empty, POSE0) is None for i in range(10))
+
+
+def test_visual_odometry_not_initialised_and_lost():
+    p = HealthParams(vo_init_timeout_s=5.0, vo_lost_s=1.0)
+    check = VisualOdometryCheck(p)
+    assert check.update(4.9, 1.0, 0.0) is None
+    assert "not initialised after 5.00 s" in check.update(5.0001, 1.0, 0.0)
+    check = VisualOdometryCheck(p)
+    causes = [check.update(t, float(VO_LOST), 1.0) for t in np.arange(2.0, 3.5, 0.05)]
+    first = next(i for i, c in enumerate(causes) if c)
+    assert "lost for" in causes[first]
+    assert 2.0 + first * 0.05 == pytest.approx(3.0, abs=0.06)
+    # Lost, then tracking again within the tolerance: no failure.
+    check = VisualOdometryCheck(p)
+    for t in np.arange(2.0, 2.8, 0.05):
+        assert check.update(t, float(VO_LOST), 1.0) is None
+    assert check.update(2.8, 4.0, 1.0) is None
+    assert check.update(3.5, float(VO_LOST), 1.0) is None
+
+
+def test_ekf_covariance_blow_up_and_innovation_blow_up():
+    p = HealthParams()
+    sigma = np.full(15, 0.01)
+    check = EkfCheck(p)
+    assert check.update(1.0, sigma, 10, 0, 1.0) is None
+    big = sigma.copy()
+    big[0:3] = 0.4  # |(0.4, 0.4, 0.4)| = 0.69 m
+    assert "covariance blow-up" in check.update(1.1, big, 10, 0, 1.0)
+    nan = sigma.copy()
+    nan[4] = math.nan
+    assert "non-finite covariance" in EkfCheck(p).update(1.0, nan, 10, 0, 1.0)
+    # Every pose rejected for longer than the tolerance.
+    check = EkfCheck(p)
+    assert check.update(1.0, sigma, 10, 0, 1.0) is None
+    assert check.update(2.0, sigma, 10, 50, 900.0) is None
+    cause = check.update(3.1, sigma, 10, 100, 900.0)
+    assert "100 poses rejected" in cause and "innovation" in cause
+    # No pose at all (a dropout) is not an innovation failure.
+    check = EkfCheck(p)
+    assert check.update(1.0, sigma, 10, 0, 1.0) is None
+    assert check.update(9.0, sigma, 10, 0, 1.0) is None
+
+
+def test_divergence_outside_the_room_tracking_and_non_finite():
+    p = HealthParams()
+    check = DivergenceCheck(p, [9.0, 7.0, 3.0], "virtual slave")
+    x = np.zeros(13)
+    x[0] = 1.0
+    x[4:7] = [0.0, 0.0, 1.0]
+    assert check.update(1.0, x, np.array([0.1, 0.0, 1.0]), {}) is None
+    cause = check.update(1.0, x, np.array([0.0, 0.0, -30.0]), {})
+    assert "virtual slave" in cause and "outside the room" in cause
+    far = x.copy()
+    far[4] = 5.2  # the wall is at 4.5 m, the margin 0.5 m
+    assert "vehicle" in check.update(1.0, far, far[4:7], {})
+    cause = check.update(1.0, x, np.array([2.5, 0.0, 1.0]), {})
+    assert "tracking error 2.500 m" in cause
+    bad = x.copy()
+    bad[10] = math.inf
+    assert "vehicle state not finite" in check.update(1.0, bad, x[4:7], {})
+    assert "tank energy not finite" in check.update(
+        1.0, x, x[4:7], {"tank energy": np.array([math.nan])}
+    )

@@ -372,6 +372,7 @@ class Scenario:
         check_choice("map_source", self.map_source, MAP_SOURCES)
         self.health.validate("health")
         validate_faults(self.faults, "faults")
+        self._check_faults_apply()
         for name in (
             "operator",
             "haptic_device",
@@ -549,6 +550,34 @@ class Scenario:
         p = self.path(value)
         if not p.is_file():
             raise ConfigError(f"{field_name}: got {value!r} ({p}); allowed: an existing file")
+
+    def _check_faults_apply(self) -> None:
+        """Each fault acts on a block this scenario has (no fault is silently ignored)."""
+        has_camera = self.map_source == "perception" or (
+            self.odometry.pose_source == "visual_odometry"
+        )
+        needs = {
+            "camera_blackout": (has_camera, "a camera (map_source: perception or "
+                                "odometry.pose_source: visual_odometry)"),
+            "camera_freeze": (has_camera, "a camera (map_source: perception or "
+                              "odometry.pose_source: visual_odometry)"),
+            "pose_dropout": (self.odometry.pose_source != "ground_truth",
+                             "the EKF (odometry.pose_source other than ground_truth)"),
+            "imu_bias_step": (self.odometry.pose_source != "ground_truth",
+                              "the EKF (odometry.pose_source other than ground_truth)"),
+            "channel_blackout": (self.reference_source == "teleoperation",
+                                 "the channel (reference_source: teleoperation)"),
+            "delay_spike": (self.reference_source == "teleoperation",
+                            "the channel (reference_source: teleoperation)"),
+            "operator_release": (self.reference_source == "teleoperation",
+                                 "the operator (reference_source: teleoperation)"),
+        }  # fmt: skip
+        for i, f in enumerate(self.faults):
+            ok, what = needs[f.kind]
+            if not ok:
+                raise ConfigError(
+                    f"faults[{i}].kind: got {f.kind!r}; allowed: only in a scenario with {what}"
+                )
 
     def _check_png(self, field_name: str, value: str) -> None:
         """An existing, readable PNG file (the renderer reads PNG textures only)."""

@@ -12,7 +12,8 @@ The run folder holds:
   "diverged" (the divergence monitor: a non-finite value, the vehicle or its reference outside
   the room, a tracking error beyond its bound); "interrupted" (SIGINT or SIGTERM). Unless
   completed, ``stopped_at_s``, ``error`` (the cause in one line) and, after a monitor,
-  ``monitor`` (its name). ``faults``: the injected faults with their times;
+  ``monitor`` (its name). ``faults``: the injected faults with their times; ``monitors``: the
+  health monitors that watched the run;
 - ``*.png``: plots (``forcefield.png``: the paper's Fig. 8; ``map.png``: Fig. 6, the
   perception's map);
 - ``map.npz`` (``map_source: perception``): the final map and the map at the end of the
@@ -326,6 +327,7 @@ def _run(scenario, out, progress, chunk_s, meshcat, realtime_rate, signals) -> R
     metrics.update(snapshot.metrics(logs, context))
     snapshot.write_maps(out, context)  # map.npz: the final and the inspection-end maps
     metrics["faults"] = [f.as_dict() for f in scenario.faults]
+    metrics["monitors"] = sorted(built.health)  # the health monitors that watched the run
     metrics["status"] = status
     if status != "completed":
         metrics["stopped_at_s"] = reached

@@ -1,0 +1,142 @@
+"""The fault matrix, kept cheap: each injected fault acts in the diagram (what its consumer
+reads changes), and the run stays safe: no collision, the tank never under its floor, the run
+completes or stops with a named cause, nothing lost (logs up to the stop, the channel's energy
+ledger closed). The full matrix at a harder moment, on both maps: benchmarks/bench_faults.py.
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from hapticnav.analysis.faults import fault_outcome
+from hapticnav.config.scenario import load_scenario
+from hapticnav.simulation.run import RunFailed, run
+
+QUIET = ["logging.plots=false", "viewer.record=false"]
+
+#: The oracle map's first 9.5 s (take-off, the approach along -y, the turn towards the box) with
+#: the five faults that do not need a camera, one after the other.
+WINDOWS = {
+    "pose_dropout": (4.5, 5.3),
+    "channel_blackout": (5.5, 6.3),
+    "delay_spike": (6.5, 7.3),
+    "operator_release": (7.5, 8.3),
+    "imu_bias_step": (8.5, 9.3),
+}
+EXTRA = {
+    "delay_spike": ", extra_delay_s: 0.2",
+    "imu_bias_step": ", accel_bias_m_per_s2: [0.5, 0.0, 0.0], gyro_bias_rad_per_s: [0, 0, 0]",
+}
+
+
+def _faults(windows, extra):
+    items = [
+        f"{{kind: {k}, t_start_s: {a}, t_end_s: {b}{extra.get(k, '')}}}"
+        for k, (a, b) in windows.items()
+    ]
+    return "faults=[" + ", ".join(items) + "]"
+
+
+def _window(logs, name, a, b):
+    t = logs[name + ".time"]
+    return logs[name][(t >= a) & (t < b)]
+
+
+def _assert_safe(outcome):
+    assert outcome["collisions"] == 0
+    assert outcome["tank_above_floor"] in (True, None)
+    assert outcome["named_cause"]
+    assert outcome["logs_complete"]
+    residual = outcome["channel_ledger_residual_J"]
+    assert residual is None or residual < 5e-3  # one packet's worth between two ticks
+
+
+@pytest.fixture(scope="module")
+def oracle_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("faults_oracle")
+    scenario = load_scenario(
+        overrides=QUIET + ["map_source=ground_truth", "duration_s=9.5", _faults(WINDOWS, EXTRA)]
+    )
+    result = run(scenario, out_dir=out, progress=False)
+    return result, out
+
+
+def test_the_oracle_run_with_five_faults_completes_safely(oracle_run):
+    result, out = oracle_run
+    outcome = fault_outcome(result.metrics, result.logs)
+    assert outcome["status"] == "completed"
+    _assert_safe(outcome)
+    listed = json.loads((out / "metrics.json").read_text())["faults"]
+    assert [(f["kind"], f["t_start_s"], f["t_end_s"]) for f in listed] == [
+        (k, a, b) for k, (a, b) in WINDOWS.items()
+    ]
+    assert listed[2]["extra_delay_s"] == 0.2
+
+
+def test_a_pose_dropout_gives_the_ekf_no_pose(oracle_run):
+    logs = oracle_run[0].logs
+    a, b = WINDOWS["pose_dropout"]
+    accepted = _window(logs, "odometry.diagnostics", a + 0.02, b)[:, 0]
+    assert accepted.max() == accepted.min()  # no pose applied in the window
+    after = _window(logs, "odometry.diagnostics", b + 0.1, b + 0.3)[:, 0]
+    assert after.min() > accepted.max()  # applied again after it
+    sigma = _window(logs, "odometry.diagnostics", a, b + 0.01)[:, 4]
+    assert sigma[-1] > 3 * sigma[0]  # the filter knows it is dead-reckoning
+
+
+def test_a_channel_blackout_loses_the_packets_and_the_watchdog_stops_the_slave(oracle_run):
+    logs = oracle_run[0].logs
+    a, b = WINDOWS["channel_blackout"]
+    lost = logs["channel.energy_lost"][:, 0]
+    t = logs["channel.energy_lost.time"]
+    assert lost[t < a].max() == 0.0 and lost[t >= b].min() > 0.0  # packets lost, energy kept
+    # After the watchdog (0.1 s) the slave is commanded v* = 0: it brakes.
+    speed = np.linalg.norm(_window(logs, "virtual_slave.v_v", a + 0.15, b), axis=1)
+    before = np.linalg.norm(_window(logs, "virtual_slave.v_v", a - 0.1, a), axis=1)
+    assert speed[-1] < 0.5 * before.mean()
+
+
+def test_a_released_handle_commands_no_velocity(oracle_run):
+    logs = oracle_run[0].logs
+    a, b = WINDOWS["operator_release"]
+    v_star = _window(logs, "master_controller.v_star", a + 0.01, b)
+    assert np.abs(v_star).max() == 0.0  # the dead-man clutch is released
+    assert np.abs(_window(logs, "master_controller.v_star", b + 0.2, b + 0.4)).max() > 0.0
+
+
+def test_an_imu_bias_step_is_learnt_by_the_filter(oracle_run):
+    logs = oracle_run[0].logs
+    a, b = WINDOWS["imu_bias_step"]
+    bax = logs["odometry.diagnostics"][:, 5]
+    t = logs["odometry.diagnostics.time"]
+    before = bax[(t > a - 0.2) & (t < a)].mean()
+    end = bax[(t > b - 0.05) & (t < b)].mean()
+    assert end - before > 0.1  # the estimate moves towards the +0.5 m/s^2 step
+
+
+def test_camera_faults_on_the_camera_map(tmp_path):
+    # A short blackout is survived; a freeze longer than the monitor's tolerance stops the run
+    # with the cause named. Half-resolution camera (the same camera path, a quarter of the
+    # render cost).
+    windows = {"camera_blackout": (1.5, 2.1), "camera_freeze": (2.6, 4.5)}
+    scenario = load_scenario(
+        overrides=QUIET
+        + ["duration_s=5", "camera.width_px=376", "camera.height_px=240", _faults(windows, {})]
+    )
+    with pytest.raises(RunFailed, match="camera: the same image .* frozen"):
+        run(scenario, out_dir=tmp_path, progress=False)
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    with np.load(tmp_path / "logs.npz") as f:
+        logs = {k: f[k] for k in f.files}
+    outcome = fault_outcome(metrics, logs)
+    assert outcome["status"] == "failed" and outcome["monitor"] == "health_camera"
+    _assert_safe(outcome)
+    freeze = windows["camera_freeze"][0] + scenario.health.camera_frozen_s
+    assert freeze < metrics["stopped_at_s"] < freeze + 0.2
+    # The perception saw the black images (no corner) and real ones again after them.
+    diag = logs["perception.diagnostics"]
+    t = logs["perception.diagnostics.time"]
+    a, b = windows["camera_blackout"]
+    assert diag[(t > a + 0.1) & (t < b), 2].max() == 0
+    assert diag[(t > b + 0.1) & (t < windows["camera_freeze"][0]), 2].min() > 20

@@ -1,0 +1,111 @@
+"""A run tells the truth: a diverged run says so, a signal keeps what was logged, a used run
+folder is refused or emptied, and the health monitors do not fire on the paper's experiment."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from hapticnav.cli import main
+from hapticnav.config.scenario import load_scenario
+from hapticnav.diagram.builder import build_diagram
+from hapticnav.simulation.run import RunFailed, run
+
+ORACLE = ["map_source=ground_truth", "logging.plots=false", "viewer.record=false"]
+
+
+def test_a_diverging_virtual_slave_ends_diverged_with_its_logs(tmp_path):
+    # A massless virtual slave: its reference used to fly to 11 km and the run "completed".
+    scenario = load_scenario(
+        overrides=ORACLE + ["virtual_slave.mass_kg=0.000000001", "duration_s=3"]
+    )
+    with pytest.raises(RunFailed, match="diverged: virtual slave at .* outside the room") as info:
+        run(scenario, out_dir=tmp_path, progress=False)
+    assert info.value.status == "diverged"
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["status"] == "diverged"
+    assert metrics["monitor"] == "health_divergence"
+    assert 0.0 < metrics["stopped_at_s"] < 1.0
+    assert "outside the room" in metrics["error"]
+    with np.load(tmp_path / "logs.npz") as logs:
+        t = logs["virtual_slave.x_v.time"]
+        assert t[-1] == pytest.approx(metrics["stopped_at_s"], abs=0.011)
+        # Stopped before the reference was far: within a room's size of the walls.
+        assert np.abs(logs["virtual_slave.x_v"]).max() < 100.0
+
+
+def _start(out, *extra):
+    """``hapticnav simulate`` in a child that takes SIGINT (a background job of a
+    non-interactive shell ignores it: restore the default before exec)."""
+
+    def default_sigint():
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+    argv = [sys.executable, "-m", "hapticnav.cli", "simulate", "--quiet", "--out", str(out)]
+    for s in ORACLE:
+        argv += ["--set", s]
+    return subprocess.Popen(
+        argv + ["--duration", "60", *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=default_sigint,
+    )
+
+
+def _wait_until_simulating(proc, out, timeout_s=240.0):
+    """Until the run folder has its scenario (the simulation starts right after) plus 2 s."""
+    start = time.monotonic()
+    while not (out / "scenario.yaml").is_file():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() - start < timeout_s
+        time.sleep(0.2)
+    time.sleep(2.0)
+
+
+@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_keeps_the_logs_and_says_where_the_run_stopped(tmp_path, signum, code):
+    out = tmp_path / "run"
+    proc = _start(out)
+    _wait_until_simulating(proc, out)
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=240)
+    assert proc.returncode == code, err
+    assert "Traceback" not in err
+    assert "interrupted" in err and "stopped at t =" in err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "interrupted"
+    assert metrics["error"] == f"interrupted by {signal.Signals(signum).name}"
+    assert 0.0 < metrics["stopped_at_s"] < 60.0
+    with np.load(out / "logs.npz") as logs:
+        assert logs["plant.vehicle_state.time"][-1] == pytest.approx(
+            metrics["stopped_at_s"], abs=0.011
+        )
+    assert (out / "signals.json").is_file()
+
+
+def test_overwrite_empties_a_used_run_folder(tmp_path, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "energy.json").write_text("{}")  # left by an earlier run
+    (out / "old").mkdir()
+    argv = ["simulate", "--quiet", "--out", str(out), "--duration", "0.2", "--overwrite"]
+    for s in ORACLE:
+        argv += ["--set", s]
+    assert main(argv) == 0, capsys.readouterr().err
+    assert not (out / "energy.json").exists() and not (out / "old").exists()
+    assert json.loads((out / "metrics.json").read_text())["status"] == "completed"
+
+
+def test_the_monitors_are_in_the_diagram_and_quiet_on_the_paper_flight(tmp_path):
+    # The oracle map's first 6 s: take-off and the approach to the box, every monitor on.
+    scenario = load_scenario(overrides=ORACLE + ["duration_s=6"])
+    result = run(scenario, out_dir=tmp_path, progress=False)
+    assert result.metrics["status"] == "completed"
+    assert result.metrics["faults"] == []
+    built = build_diagram(scenario)
+    assert set(built.health) == {"health_ekf", "health_divergence"}

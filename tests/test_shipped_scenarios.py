@@ -1,0 +1,61 @@
+"""Every shipped scenario end to end, cut short: the run completes with every health monitor
+on, its camera's images are real (non-empty, not black: the perception finds corners in them)
+and, in the visual-odometry flight, the VO initialises. Same camera path as the scenario
+(synchronous or background-thread render, as it says); half the resolution and a few seconds
+keep it cheap. The full runs and the README table: benchmarks/bench_scenarios.py.
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from hapticnav.config.resources import SCENARIOS_DIR
+from hapticnav.config.scenario import load_scenario
+from hapticnav.simulation.run import RunFailed, run
+
+SCENARIOS = sorted(p.stem for p in SCENARIOS_DIR.glob("*.yaml"))
+#: Simulated seconds per scenario: past the take-off, and past the VO's initialisation in the
+#: spiral (about 3.4 s: it needs the take-off's parallax).
+DURATION_S = {"spiral": 5.0}
+CHEAP = ["camera.width_px=376", "camera.height_px=240", "logging.plots=false"]
+
+
+def _xfail_blind_background_render(name):
+    """The background-thread render (RgbdSensorAsync on VTK) is blind in the spiral's room:
+    its camera monitor stops the run. Expected to fail until that scenario renders in the
+    simulation's thread (camera.render_delay_s: 0)."""
+    sc = load_scenario(SCENARIOS_DIR / f"{name}.yaml")
+    blind = name == "spiral" and sc.camera.render_delay_s > 0
+    return pytest.mark.xfail(blind, reason=_xfail_blind_background_render.__doc__, strict=True)
+
+
+def test_every_shipped_scenario_is_covered():
+    assert {"default", "spiral", "outdoor"} <= set(SCENARIOS)
+
+
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=_xfail_blind_background_render(n)) for n in SCENARIOS]
+)
+def test_a_shipped_scenario_runs_with_real_images(tmp_path, name):
+    duration = DURATION_S.get(name, 2.5)
+    scenario = load_scenario(
+        SCENARIOS_DIR / f"{name}.yaml",
+        overrides=CHEAP + [f"duration_s={duration}", "viewer.record=false"],
+    )
+    try:
+        result = run(scenario, out_dir=tmp_path, progress=False)
+    except RunFailed as e:
+        metrics = json.loads((tmp_path / "metrics.json").read_text())
+        pytest.fail(f"{name}: {metrics['status']}: {e}")
+    assert result.metrics["status"] == "completed"
+    assert "health_camera" in result.metrics["monitors"]
+    logs = result.logs
+    assert result.metrics["collisions"] == 0
+    if "perception.diagnostics" in logs:
+        t = logs["perception.diagnostics.time"]
+        corners = logs["perception.diagnostics"][t > 1.0, 2]
+        assert corners.min() > 20, f"{name}: images without corners (blind camera?)"
+    if "visual_odometry.diagnostics" in logs:
+        assert logs["visual_odometry.diagnostics"][-1, 8] >= 1, f"{name}: VO never initialised"
+        assert np.isfinite(result.metrics["odometry_final_error_m"])

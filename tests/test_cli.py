@@ -6,7 +6,6 @@ import sys
 
 import numpy as np
 import pytest
-from pydrake.systems.framework import EventStatus
 
 import hapticnav.simulation.run as run_module
 from hapticnav.config.scenario import load_scenario
@@ -79,7 +78,7 @@ def test_a_run_that_fails_midway_keeps_its_logs(tmp_path, monkeypatch, make_scen
         assert logs["plant.vehicle_state.time"][-1] == pytest.approx(0.5)
 
 
-def test_a_nan_in_the_vehicle_state_stops_the_run_at_that_step(
+def test_a_nan_in_the_vehicle_state_stops_the_run_within_a_monitor_period(
     tmp_path, monkeypatch, make_scenario
 ):
     class PoisoningSimulator(run_module.Simulator):
@@ -98,25 +97,12 @@ def test_a_nan_in_the_vehicle_state_stops_the_run_at_that_step(
 
     monkeypatch.setattr(run_module, "Simulator", PoisoningSimulator)
     scenario = make_scenario("duration_s=2", "logging.plots=false")
-    # Whichever sees it first names it: the run's monitor or SceneGraph's pose check.
-    with pytest.raises(RunFailed, match=r"stopped at t = 0\.5\d* s: .*(not finite|non-finite)"):
+    # Whichever sees it first names it: the divergence monitor (20 Hz) or SceneGraph's pose
+    # check.
+    with pytest.raises(RunFailed, match=r"stopped at t = 0\.[56]\d* s: .*(not finite|non-finite)"):
         run(scenario, out_dir=tmp_path, progress=False, chunk_s=0.5)
     metrics = json.loads((tmp_path / "metrics.json").read_text())
-    assert metrics["status"] == "failed"
-    # Stopped by the monitor within a few steps of the poisoning, not at the chunk's end.
-    assert 0.5 <= metrics["stopped_at_s"] < 0.51
-
-
-def test_the_nan_monitor_fails_on_a_non_finite_vehicle_state(make_scenario):
-    from hapticnav.diagram.builder import build_diagram
-
-    built = build_diagram(make_scenario("duration_s=1"))
-    monitor = run_module._nan_monitor(built)
-    context = built.diagram.CreateDefaultContext()
-    assert monitor(context).severity() == EventStatus.Severity.kDidNothing
-    plant = built.quadrotor.plant
-    x = plant.GetMyMutableContextFromRoot(context).get_mutable_discrete_state(0)
-    x.get_mutable_value()[2] = np.inf
-    status = monitor(context)
-    assert status.severity() == EventStatus.Severity.kFailed
-    assert "not finite" in status.message()
+    assert metrics["status"] in ("diverged", "failed")
+    # Stopped within one monitor period of the poisoning, not at the chunk's end.
+    period = 1.0 / scenario.health.rate_hz
+    assert 0.5 <= metrics["stopped_at_s"] <= 0.5 + period + 1e-9

@@ -2,6 +2,8 @@
 folder is refused or emptied, and the health monitors do not fire on the paper's experiment."""
 
 import json
+import os
+import re
 import signal
 import subprocess
 import sys
@@ -45,42 +47,47 @@ def _start(out, *extra):
     def default_sigint():
         signal.signal(signal.SIGINT, signal.SIG_DFL)
 
-    argv = [sys.executable, "-m", "hapticnav.cli", "simulate", "--quiet", "--out", str(out)]
+    argv = [sys.executable, "-m", "hapticnav.cli", "simulate", "--out", str(out)]
     for s in ORACLE:
         argv += ["--set", s]
     return subprocess.Popen(
         argv + ["--duration", "60", *extra],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
-        text=True,
         preexec_fn=default_sigint,
     )
 
 
-def _wait_until_simulating(proc, out, timeout_s=240.0):
-    """Until the run folder has its scenario (the simulation starts right after) plus 2 s."""
+def _wait_until_simulating(proc, timeout_s=300.0) -> bytes:
+    """Until the progress bar on stderr has passed 1 s of simulated time; returns what the
+    child wrote to stderr so far."""
+    os.set_blocking(proc.stderr.fileno(), False)
+    err = b""
     start = time.monotonic()
-    while not (out / "scenario.yaml").is_file():
-        assert proc.poll() is None, proc.communicate()
-        assert time.monotonic() - start < timeout_s
+    while not re.search(rb"\]\s+([1-9]\d*)\.\d\d/", err):
+        assert proc.poll() is None, err.decode(errors="replace")
+        assert time.monotonic() - start < timeout_s, err.decode(errors="replace")
         time.sleep(0.2)
-    time.sleep(2.0)
+        err += proc.stderr.read() or b""
+    os.set_blocking(proc.stderr.fileno(), True)
+    return err
 
 
 @pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_a_signal_keeps_the_logs_and_says_where_the_run_stopped(tmp_path, signum, code):
     out = tmp_path / "run"
     proc = _start(out)
-    _wait_until_simulating(proc, out)
+    err = _wait_until_simulating(proc)
     proc.send_signal(signum)
-    _, err = proc.communicate(timeout=240)
+    _, rest = proc.communicate(timeout=300)
+    err = (err + rest).decode(errors="replace")
     assert proc.returncode == code, err
     assert "Traceback" not in err
     assert "interrupted" in err and "stopped at t =" in err
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "interrupted"
     assert metrics["error"] == f"interrupted by {signal.Signals(signum).name}"
-    assert 0.0 < metrics["stopped_at_s"] < 60.0
+    assert 1.0 <= metrics["stopped_at_s"] < 60.0
     with np.load(out / "logs.npz") as logs:
         assert logs["plant.vehicle_state.time"][-1] == pytest.approx(
             metrics["stopped_at_s"], abs=0.011

@@ -37,7 +37,6 @@ see the same paths).
 from __future__ import annotations
 
 import csv
-import dataclasses
 import hashlib
 import itertools
 import json
@@ -54,7 +53,7 @@ import numpy as np
 import yaml
 
 from hapticnav.common.errors import ConfigError
-from hapticnav.config.scenario import dump_scenario, load_scenario
+from hapticnav.config.scenario import dump_scenario, load_scenario, yaml_load
 from hapticnav.energy import run_energy_report
 from hapticnav.simulation.run import RunFailed, run
 
@@ -143,7 +142,7 @@ def parse_param(text: str) -> SweepParam:
         if item == "":
             raise ConfigError(f"--param {name}: empty value in {raw!r}")
         try:
-            values.append(yaml.safe_load(item))
+            values.append(yaml_load(item))
         except yaml.YAMLError:
             raise ConfigError(f"--param {name}: value {item!r} is not valid YAML") from None
     param = SweepParam(name, values)
@@ -258,8 +257,6 @@ def run_point(
            "scenario_sha": scenario_sha}  # fmt: skip
     try:
         sc = load_scenario(scenario, overrides=list(base_overrides) + list(overrides))
-        settings = dump_scenario(dataclasses.replace(sc, base_dir=""))
-        row["settings_sha"] = hashlib.sha256(settings.encode()).hexdigest()
         try:
             result = run(sc, out_dir=out, progress=False, overwrite=True)
             metrics, status, error = result.metrics, "completed", ""
@@ -509,6 +506,11 @@ def _run_on_dask(spec, points, todo, rows, out, scheduler, workers, processes, s
                 path = out / "points" / p.slug
                 path.mkdir(parents=True, exist_ok=True)
                 (path / "result.json").write_text(json.dumps(_jsonable(row), indent=1) + "\n")
+            # Keyed on every setting of the point (its folder's name carries the same hash).
+            row["settings_sha"] = p.settings_sha
+            path = out / "points" / p.slug
+            path.mkdir(parents=True, exist_ok=True)
+            (path / "result.json").write_text(json.dumps(_jsonable(row), indent=1) + "\n")
             rows[p.key] = row
             ordered = [rows[q.key] for q in points if q.key in rows]
             write_tables(out, spec, points, ordered, plots=False)
@@ -596,7 +598,7 @@ def markdown_table(spec: SweepSpec, rows: list[dict]) -> str:
 
 def _as_number(text):
     try:
-        return float(yaml.safe_load(text))
+        return float(yaml_load(text))
     except (TypeError, ValueError, yaml.YAMLError):
         return None
 

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import copy
-
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
@@ -53,7 +51,8 @@ class CameraFault(LeafSystem):
     def _update(self, context, state):
         if camera_mode(self._faults, context.get_time()) != FROZEN:
             image = self._image.Eval(context)
-            state.get_mutable_abstract_state(self._held).set_value(copy.copy(image))
+            # set_value copies the image into the state (the camera's output is not aliased).
+            state.get_mutable_abstract_state(self._held).set_value(image)
 
     def _calc(self, context, output):
         mode = camera_mode(self._faults, context.get_time())

@@ -109,6 +109,15 @@ def test_failed_runs_are_recorded_and_sweeps_resume(tmp_path, threads_cluster):
     CALLS.clear()
     run_sweep(spec, **kw)
     assert len(CALLS) == 4
+    # ... and keep them: each point's folder is keyed on every setting, duration included, so
+    # going back to 1.0 s resumes the earlier points instead of running them again (all but
+    # the failed one: retry_failed is still on).
+    assert len(list((tmp_path / "points").iterdir())) == 8
+    spec.base_overrides = ["duration_s=1.0"]
+    CALLS.clear()
+    run_sweep(spec, **kw)
+    assert CALLS == ["channel.delay_s=0.2"]
+    spec.base_overrides = ["duration_s=2.0"]
     scenario = tmp_path / "scenario.yaml"
     scenario.write_text("duration_s: 5.0\n")
     spec.scenario = str(scenario)

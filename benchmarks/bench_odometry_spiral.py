@@ -40,7 +40,7 @@ def main():
             scenario = load_scenario(scenario_file, overrides=overrides)
             out = Path(args.out) / f"{source}_seed{seed}"
             start = time.perf_counter()
-            result = run(scenario, out_dir=out, progress=False)
+            result = run(scenario, out_dir=out, progress=False, overwrite=True)
             m = result.metrics
             row = {
                 "source": source,

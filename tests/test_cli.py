@@ -69,7 +69,7 @@ def test_a_run_that_fails_midway_keeps_its_logs(tmp_path, monkeypatch, make_scen
 
     monkeypatch.setattr(run_module, "Simulator", FailingSimulator)
     scenario = make_scenario("duration_s=2", "logging.plots=false")
-    with pytest.raises(RunFailed, match=r"stopped at t = 0\.500 s: RuntimeError: injected"):
+    with pytest.raises(RunFailed, match=r"stopped at t = 0\.500 s: failed: RuntimeError: injected"):
         run(scenario, out_dir=tmp_path, progress=False, chunk_s=0.5)
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["status"] == "failed"

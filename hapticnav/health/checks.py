@@ -96,7 +96,8 @@ class CameraCheck:
         # few stray bright pixels on a black frame; a lit scene has far more than 1 %).
         flat = sample.reshape(-1)
         level = int(np.partition(flat, int(0.99 * (flat.size - 1)))[int(0.99 * (flat.size - 1))])
-        held = self._black.hold(t, level <= p.camera_black_level)
+        black = level <= p.camera_black_level
+        held = self._black.hold(t, black)
         if held > p.camera_black_s:
             return (
                 f"camera: black image (99th percentile of the pixel levels {level} <= "
@@ -110,7 +111,8 @@ class CameraCheck:
             self._moved = False
         elif not self._moved:
             self._moved = _moved(self._pose_at_change, pose, self.MOVED_M, self.MOVED_RAD)
-        held = self._frozen.hold(t, same and self._moved)
+        # A black image is the black check's (a blackout is not also a freeze).
+        held = self._frozen.hold(t, same and self._moved and not black)
         if held > p.camera_frozen_s:
             return (
                 f"camera: the same image for {held:.2f} s since t = {self._frozen.t0:.2f} s while "

@@ -291,7 +291,9 @@ def _run(scenario, out, progress, chunk_s, meshcat, realtime_rate, signals) -> R
         step = min(chunk_s, SIGNAL_CHECK_S)
         next_bar = 0.0
         while t < scenario.duration_s - 1e-12 and signals.signum is None:
-            t = snapshot.clip(t, min(t + step, scenario.duration_s))
+            # The next whole multiple of the step (no drift of summed steps), or the end.
+            k = math.floor(t / step + 1e-9) + 1
+            t = snapshot.clip(t, min(k * step, scenario.duration_s))
             result = simulator.AdvanceTo(t)
             snapshot.take(context)
             if context.get_time() >= next_bar:

@@ -87,8 +87,11 @@ class HealthMonitor(LeafSystem):
             else:
                 values[port_name] = port.Eval(context)
         cause = self._evaluate(holder.check, context.get_time(), values)
+        holder.cause = cause
+        # Write the (mutated) holder into the new state: the update's output state is what the
+        # simulator keeps, so a change only made to the context's copy would be lost.
+        state.get_mutable_abstract_state(self._holder).set_value(holder)
         if cause:
-            holder.cause = cause
             return EventStatus.ReachedTermination(self, cause)
         return EventStatus.DidNothing()
 

@@ -146,3 +146,10 @@ def test_divergence_outside_the_room_tracking_and_non_finite():
     assert "tank energy not finite" in check.update(
         1.0, x, x[4:7], {"tank energy": np.array([math.nan])}
     )
+
+
+def test_a_black_image_is_not_also_frozen():
+    black = np.zeros((48, 64, 4), np.uint8)
+    moving = [POSE0 + np.r_[0, 0, 0, 0, 0.01 * i, 0, 0] for i in range(60)]
+    p = HealthParams(camera_black_s=10.0)  # only the freeze could fire
+    assert _feed(CameraCheck(p), [black] * 60, moving) is None

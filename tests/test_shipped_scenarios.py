@@ -59,3 +59,26 @@ def test_a_shipped_scenario_runs_with_real_images(tmp_path, name):
     if "visual_odometry.diagnostics" in logs:
         assert logs["visual_odometry.diagnostics"][-1, 8] >= 1, f"{name}: VO never initialised"
         assert np.isfinite(result.metrics["odometry_final_error_m"])
+
+
+def test_a_blind_camera_never_completes(tmp_path):
+    # The spiral with the background-thread render at the paper's resolution: on this VTK /
+    # EGL stack it rendered nothing (black frames with a few stray pixels) and the flight used
+    # to complete with a 459 m odometry error. Whatever the render does, the run must not be
+    # a blind "completed": either its images are real (the VO tracks features) or the camera
+    # monitor stops it with the cause.
+    scenario = load_scenario(
+        SCENARIOS_DIR / "spiral.yaml",
+        overrides=["camera.render_delay_s=0.025", "duration_s=2.5", "logging.plots=false",
+                   "viewer.record=false"],
+    )  # fmt: skip
+    try:
+        result = run(scenario, out_dir=tmp_path, progress=False)
+    except RunFailed:
+        metrics = json.loads((tmp_path / "metrics.json").read_text())
+        assert metrics["status"] == "failed" and metrics["monitor"] == "health_camera"
+        assert "camera:" in metrics["error"]
+        assert metrics["stopped_at_s"] < 2.0  # start-up 0.5 s + the black tolerance 1 s
+        return
+    tracked = result.logs["visual_odometry.diagnostics"][:, 2]
+    assert tracked.max() > 20, "a completed run whose images had no features"

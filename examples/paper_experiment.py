@@ -19,7 +19,7 @@ import json
 from pathlib import Path
 
 from pydrake.geometry import Meshcat
-from pydrake.systems.analysis import Simulator
+from pydrake.systems.analysis import Simulator, SimulatorStatus
 
 from hapticnav.config.scenario import load_scenario
 from hapticnav.diagram.builder import build_diagram
@@ -51,7 +51,9 @@ def main(argv=None) -> dict:
     simulator = Simulator(diagram)
     meshcat.StartRecording(frames_per_second=scenario.viewer.rate_hz)
     simulator.Initialize()
-    simulator.AdvanceTo(scenario.duration_s)
+    # A health monitor (camera, EKF, divergence ...) may end the run early: say so.
+    status = simulator.AdvanceTo(scenario.duration_s)
+    stopped = status.reason() == SimulatorStatus.ReturnReason.kReachedTerminationCondition
     meshcat.StopRecording()
     meshcat.PublishRecording()
     context = simulator.get_context()
@@ -63,6 +65,11 @@ def main(argv=None) -> dict:
     write_logs(out, built, logs)
     metrics = compute_metrics(logs, duration_s=context.get_time(), wall_time_s=0.0)
     metrics = {k: v for k, v in metrics.items() if k not in ("wall_time_s", "real_time_factor")}
+    metrics["status"] = "completed"
+    if stopped:
+        kind = built.health.get(status.system().get_name(), "failed")
+        metrics.update(status=kind, stopped_at_s=context.get_time(), error=status.message())
+        print(f"{kind} at t = {context.get_time():.3f} s: {status.message()}")
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     write_plots(out, logs, scenario)
     write_teleoperation_plots(out, logs)

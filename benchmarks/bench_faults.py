@@ -103,6 +103,12 @@ def main() -> None:
     parser.add_argument("--width", type=float, default=1.0)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--write-readme", action="store_true", help="write the README's table")
+    parser.add_argument(
+        "--camera-faults-only-on-camera-map",
+        action="store_true",
+        help="on the camera's map run only the camera faults (the others: oracle map only)",
+    )
+    parser.add_argument("--rows", type=Path, help="also write each row as JSON to this folder")
     args = parser.parse_args()
     # No camera on the oracle map (the pose is the mocap's): the camera faults run on the
     # camera's map only (a scenario refuses a fault on a block it does not have).
@@ -111,6 +117,11 @@ def main() -> None:
         for m in args.maps
         for k in args.faults
         if not (m == "ground_truth" and k.startswith("camera_"))
+        and not (
+            args.camera_faults_only_on_camera_map
+            and m == "perception"
+            and not k.startswith("camera_")
+        )
     ]
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         futures = [pool.submit(run_case, k, m, args.t0, args.width) for k, m in cases]
@@ -118,6 +129,10 @@ def main() -> None:
         for f in futures:
             rows.append(f.result())
             r = rows[-1]
+            if args.rows:
+                args.rows.mkdir(parents=True, exist_ok=True)
+                name = f"{r['map_source']}-{r['kind']}.json"
+                (args.rows / name).write_text(json.dumps(r, indent=1, default=str))
             print(
                 f"{r['kind']:>17} {r['map_source']:>12}: {r['status']} "
                 f"{r['cause']} collisions={r['collisions']} tank_min={r['tank_min_J']}",

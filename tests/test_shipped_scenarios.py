@@ -3,7 +3,8 @@ on (so its camera's images were never empty, black, frozen or late), the percept
 corners in them and, in the visual-odometry flight, the VO initialises. The camera exactly as
 the scenario has it (synchronous or background-thread render, the same resolution: the
 background render's blind frames were seen at full resolution, in some processes, not in
-others); a few seconds keep it cheap. The full runs and the README table: benchmarks/bench_scenarios.py.
+others); a few seconds keep it cheap. The full runs and the README table:
+benchmarks/bench_scenarios.py.
 """
 
 import json

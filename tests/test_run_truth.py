@@ -108,11 +108,12 @@ def test_overwrite_empties_a_used_run_folder(tmp_path, capsys):
     assert json.loads((out / "metrics.json").read_text())["status"] == "completed"
 
 
-def test_the_monitors_are_in_the_diagram_and_quiet_on_the_paper_flight(tmp_path):
-    # The oracle map's first 6 s: take-off and the approach to the box, every monitor on.
-    scenario = load_scenario(overrides=ORACLE + ["duration_s=6"])
-    result = run(scenario, out_dir=tmp_path, progress=False)
-    assert result.metrics["status"] == "completed"
-    assert result.metrics["faults"] == []
-    built = build_diagram(scenario)
+def test_the_monitors_are_in_the_diagram():
+    # Those the diagram has something for (the oracle map with the mocap pose: no camera, no
+    # VO). That they stay quiet on a healthy flight: tests/test_faults.py runs the oracle map's
+    # first 9.5 s with every monitor on.
+    built = build_diagram(load_scenario(overrides=ORACLE + ["duration_s=6"]))
     assert set(built.health) == {"health_ekf", "health_divergence"}
+    assert built.health["health_divergence"] == "diverged"
+    camera = build_diagram(load_scenario(overrides=["viewer.record=false"]))
+    assert "health_camera" in camera.health

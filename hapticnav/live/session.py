@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pydrake.systems.analysis import Simulator
+from pydrake.systems.analysis import Simulator, SimulatorStatus
 from pydrake.systems.framework import EventStatus
 
 from hapticnav.analysis.perception import MapSnapshot
@@ -231,7 +231,7 @@ def run_live(
     )
     realtime = RealtimeMonitor(warn_lag_s=warn_lag_s, hint=hint)
     check_state = nan_monitor(built)
-    error = None
+    error = status = stopped_by_monitor = None
     stop = StopRequest()
 
     def monitor(root_context):
@@ -260,9 +260,18 @@ def run_live(
             snapshot = MapSnapshot(built)  # perception: the map at the end of the inspection
             try:
                 while t < end - 1e-12 and not stop.requested:
-                    simulator.AdvanceTo(snapshot.clip(t, min(t + chunk_s, end)))
+                    result = simulator.AdvanceTo(snapshot.clip(t, min(t + chunk_s, end)))
                     t = context.get_time()
                     snapshot.take(context)
+                    reason = result.reason()
+                    name = result.system().get_name() if result.system() is not None else ""
+                    if (
+                        reason == SimulatorStatus.ReturnReason.kReachedTerminationCondition
+                        and name in built.health
+                    ):  # a health monitor ended the session (diverged, blind camera, ...)
+                        status, stopped_by_monitor = built.health[name], name
+                        error = result.message() or f"{name} ended the run"
+                        break
                     if time.perf_counter() >= next_status:
                         next_status += status_period_s
                         out.write(_status_line(diagram, context, realtime, bridge) + "\n")
@@ -290,7 +299,9 @@ def run_live(
         built,
         context,
         wall_time_s=wall,
+        status=status,
         error=error,
+        monitor=stopped_by_monitor,
         viewer=viewer,
         snapshot=snapshot,
         extra=extra,

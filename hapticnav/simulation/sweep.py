@@ -53,7 +53,7 @@ import numpy as np
 import yaml
 
 from hapticnav.common.errors import ConfigError
-from hapticnav.config.scenario import dump_scenario, load_scenario
+from hapticnav.config.scenario import dump_scenario, load_scenario, yaml_load
 from hapticnav.energy import run_energy_report
 from hapticnav.simulation.run import RunFailed, run
 
@@ -142,7 +142,7 @@ def parse_param(text: str) -> SweepParam:
         if item == "":
             raise ConfigError(f"--param {name}: empty value in {raw!r}")
         try:
-            values.append(yaml.safe_load(item))
+            values.append(yaml_load(item))
         except yaml.YAMLError:
             raise ConfigError(f"--param {name}: value {item!r} is not valid YAML") from None
     param = SweepParam(name, values)
@@ -167,6 +167,8 @@ class GridPoint:
 
     values: dict
     seed: int | None = None
+    # SHA-256 of the point's resolved scenario (every setting; set by run_sweep).
+    settings_sha: str = ""
 
     def overrides(self) -> list[str]:
         out = [f"{k}={_yaml_text(v)}" for k, v in self.values.items()]
@@ -185,7 +187,10 @@ class GridPoint:
 
     @property
     def slug(self) -> str:
-        return re.sub(r"[^A-Za-z0-9._=+-]+", "_", self.key.replace(",", "__"))[:180] or "point"
+        """The point's folder name: its values, then the first 10 digits of
+        :attr:`settings_sha` (when set)."""
+        base = re.sub(r"[^A-Za-z0-9._=+-]+", "_", self.key.replace(",", "__"))[:170] or "point"
+        return f"{base}-{self.settings_sha[:10]}" if self.settings_sha else base
 
 
 def expand_grid(params: list[SweepParam], seeds: int | None = None) -> list[GridPoint]:
@@ -253,11 +258,11 @@ def run_point(
     try:
         sc = load_scenario(scenario, overrides=list(base_overrides) + list(overrides))
         try:
-            result = run(sc, out_dir=out, progress=False)
+            result = run(sc, out_dir=out, progress=False, overwrite=True)
             metrics, status, error = result.metrics, "completed", ""
         except RunFailed as e:
             metrics = json.loads((out / "metrics.json").read_text())
-            status, error = "failed", str(e)
+            status, error = e.status, str(e)
         row.update(status=status, error=error)
         bounds = (energy_bound_J, error_bound_m, haptic_power_bound_W)
         row.update(_point_metrics(out, sc, metrics, bounds, status))
@@ -380,6 +385,8 @@ def _finished(path: Path, point: GridPoint, spec: SweepSpec) -> dict | None:
         return None
     if row.get("scenario_sha") != spec.scenario_sha:  # the scenario file changed since
         return None
+    if row.get("settings_sha", "") != point.settings_sha:  # another setting of this point
+        return None
     if row.get("status") == "failed" and spec.retry_failed:
         return None
     return row
@@ -409,9 +416,14 @@ def run_sweep(
     points = expand_grid(spec.params, spec.seeds)
     base_scenario = load_scenario(spec.scenario, overrides=list(spec.base_overrides))
     spec.scenario_sha = hashlib.sha256(dump_scenario(base_scenario).encode()).hexdigest()
-    # Validate every point's overrides before starting anything (one clear error, no cluster).
+    # Validate every point's overrides before starting anything (one clear error, no cluster),
+    # and key each point on every setting of its resolved scenario (duration included): its
+    # folder is points/<values>-<hash of the settings>, so a sweep re-run with another
+    # setting runs new points beside the earlier ones instead of overwriting them.
     for p in points:
-        load_scenario(spec.scenario, overrides=list(spec.base_overrides) + p.overrides())
+        sc = load_scenario(spec.scenario, overrides=list(spec.base_overrides) + p.overrides())
+        sc.base_dir = ""
+        p.settings_sha = hashlib.sha256(dump_scenario(sc).encode()).hexdigest()
     out = Path(spec.out_dir)
     (out / "points").mkdir(parents=True, exist_ok=True)
     (out / "sweep.json").write_text(
@@ -494,6 +506,11 @@ def _run_on_dask(spec, points, todo, rows, out, scheduler, workers, processes, s
                 path = out / "points" / p.slug
                 path.mkdir(parents=True, exist_ok=True)
                 (path / "result.json").write_text(json.dumps(_jsonable(row), indent=1) + "\n")
+            # Keyed on every setting of the point (its folder's name carries the same hash).
+            row["settings_sha"] = p.settings_sha
+            path = out / "points" / p.slug
+            path.mkdir(parents=True, exist_ok=True)
+            (path / "result.json").write_text(json.dumps(_jsonable(row), indent=1) + "\n")
             rows[p.key] = row
             ordered = [rows[q.key] for q in points if q.key in rows]
             write_tables(out, spec, points, ordered, plots=False)
@@ -581,7 +598,7 @@ def markdown_table(spec: SweepSpec, rows: list[dict]) -> str:
 
 def _as_number(text):
     try:
-        return float(yaml.safe_load(text))
+        return float(yaml_load(text))
     except (TypeError, ValueError, yaml.YAMLError):
         return None
 

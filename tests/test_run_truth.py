@@ -1,0 +1,119 @@
+"""A run tells the truth: a diverged run says so, a signal keeps what was logged, a used run
+folder is refused or emptied, and the health monitors do not fire on the paper's experiment."""
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from hapticnav.cli import main
+from hapticnav.config.scenario import load_scenario
+from hapticnav.diagram.builder import build_diagram
+from hapticnav.simulation.run import RunFailed, run
+
+ORACLE = ["map_source=ground_truth", "logging.plots=false", "viewer.record=false"]
+
+
+def test_a_diverging_virtual_slave_ends_diverged_with_its_logs(tmp_path):
+    # A massless virtual slave: its reference used to fly to 11 km and the run "completed".
+    scenario = load_scenario(
+        overrides=ORACLE + ["virtual_slave.mass_kg=0.000000001", "duration_s=3"]
+    )
+    with pytest.raises(RunFailed, match="diverged: virtual slave at .* outside the room") as info:
+        run(scenario, out_dir=tmp_path, progress=False)
+    assert info.value.status == "diverged"
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["status"] == "diverged"
+    assert metrics["monitor"] == "health_divergence"
+    assert 0.0 < metrics["stopped_at_s"] < 1.0
+    assert "outside the room" in metrics["error"]
+    with np.load(tmp_path / "logs.npz") as logs:
+        t = logs["virtual_slave.x_v.time"]
+        assert t[-1] == pytest.approx(metrics["stopped_at_s"], abs=0.011)
+        # Stopped before the reference was far: within a room's size of the walls.
+        assert np.abs(logs["virtual_slave.x_v"]).max() < 100.0
+
+
+def _start(out, *extra):
+    """``hapticnav simulate`` in a child that takes SIGINT (a background job of a
+    non-interactive shell ignores it: restore the default before exec)."""
+
+    def default_sigint():
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+    argv = [sys.executable, "-m", "hapticnav.cli", "simulate", "--out", str(out)]
+    for s in ORACLE:
+        argv += ["--set", s]
+    return subprocess.Popen(
+        argv + ["--duration", "60", *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        preexec_fn=default_sigint,
+    )
+
+
+def _wait_until_simulating(proc, timeout_s=300.0) -> bytes:
+    """Until the progress bar on stderr has passed 1 s of simulated time; returns what the
+    child wrote to stderr so far."""
+    os.set_blocking(proc.stderr.fileno(), False)
+    err = b""
+    start = time.monotonic()
+    while not re.search(rb"\]\s+([1-9]\d*)\.\d\d/", err):
+        assert proc.poll() is None, err.decode(errors="replace")
+        assert time.monotonic() - start < timeout_s, err.decode(errors="replace")
+        time.sleep(0.2)
+        err += proc.stderr.read() or b""
+    os.set_blocking(proc.stderr.fileno(), True)
+    return err
+
+
+@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_keeps_the_logs_and_says_where_the_run_stopped(tmp_path, signum, code):
+    out = tmp_path / "run"
+    proc = _start(out)
+    err = _wait_until_simulating(proc)
+    proc.send_signal(signum)
+    _, rest = proc.communicate(timeout=300)
+    err = (err + rest).decode(errors="replace")
+    assert proc.returncode == code, err
+    assert "Traceback" not in err
+    assert "interrupted" in err and "stopped at t =" in err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "interrupted"
+    assert metrics["error"] == f"interrupted by {signal.Signals(signum).name}"
+    assert 1.0 <= metrics["stopped_at_s"] < 60.0
+    with np.load(out / "logs.npz") as logs:
+        assert logs["plant.vehicle_state.time"][-1] == pytest.approx(
+            metrics["stopped_at_s"], abs=0.011
+        )
+    assert (out / "signals.json").is_file()
+
+
+def test_overwrite_empties_a_used_run_folder(tmp_path, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "energy.json").write_text("{}")  # left by an earlier run
+    (out / "old").mkdir()
+    argv = ["simulate", "--quiet", "--out", str(out), "--duration", "0.2", "--overwrite"]
+    for s in ORACLE:
+        argv += ["--set", s]
+    assert main(argv) == 0, capsys.readouterr().err
+    assert not (out / "energy.json").exists() and not (out / "old").exists()
+    assert json.loads((out / "metrics.json").read_text())["status"] == "completed"
+
+
+def test_the_monitors_are_in_the_diagram():
+    # Those the diagram has something for (the oracle map with the mocap pose: no camera, no
+    # VO). That they stay quiet on a healthy flight: tests/test_faults.py runs the oracle map's
+    # first 9.5 s with every monitor on.
+    built = build_diagram(load_scenario(overrides=ORACLE + ["duration_s=6"]))
+    assert set(built.health) == {"health_ekf", "health_divergence"}
+    assert built.health["health_divergence"] == "diverged"
+    camera = build_diagram(load_scenario(overrides=["viewer.record=false"]))
+    assert "health_camera" in camera.health

@@ -46,7 +46,10 @@ def test_a_shipped_scenario_runs_with_real_images(tmp_path, name):
             pytest.xfail(f"{name}: background-thread render blind: {metrics['error']}")
         pytest.fail(f"{name}: {metrics['status']}: {e}")
     assert result.metrics["status"] == "completed"
-    assert "health_camera" in result.metrics["monitors"]
+    has_camera = (
+        scenario.map_source == "perception" or scenario.odometry.pose_source == "visual_odometry"
+    )
+    assert ("health_camera" in result.metrics["monitors"]) == has_camera
     logs = result.logs
     assert result.metrics["collisions"] == 0
     if "perception.diagnostics" in logs:
@@ -60,15 +63,16 @@ def test_a_shipped_scenario_runs_with_real_images(tmp_path, name):
 
 
 def test_a_blind_camera_never_completes(tmp_path):
-    # The spiral with the background-thread render at the paper's resolution: on this VTK /
+    # The spiral with the background-thread render (VTK's, the only engine it may use) at the
+    # paper's resolution: on this VTK /
     # EGL stack it rendered nothing (black frames with a few stray pixels) and the flight used
     # to complete with a 459 m odometry error. Whatever the render does, the run must not be
     # a blind "completed": either its images are real (the VO tracks features) or the camera
     # monitor stops it with the cause.
     scenario = load_scenario(
         SCENARIOS_DIR / "spiral.yaml",
-        overrides=["camera.render_delay_s=0.025", "duration_s=2.5", "logging.plots=false",
-                   "viewer.record=false"],
+        overrides=["camera.renderer=vtk", "camera.render_delay_s=0.025", "duration_s=2.5",
+                   "logging.plots=false", "viewer.record=false"],
     )  # fmt: skip
     try:
         result = run(scenario, out_dir=tmp_path, progress=False)

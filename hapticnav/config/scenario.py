@@ -333,7 +333,7 @@ class Scenario:
     vision_force: VisionForceParams = field(default_factory=VisionForceParams)
     # The vehicle's forward camera (map_source: perception; paper: 752 x 480 px, 71 x 49 deg);
     # default: as scenarios/default.yaml.
-    camera: CameraParams = field(default_factory=lambda: CameraParams(render_delay_s=0.025))
+    camera: CameraParams = field(default_factory=CameraParams)
     # The perception pipeline: keyframes, matching, triangulation, the occupancy map (its
     # cube size is also the ground-truth map's) and the target. Its rate is camera.rate_hz.
     perception: PerceptionParams = field(default_factory=PerceptionParams)

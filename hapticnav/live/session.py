@@ -231,7 +231,7 @@ def run_live(
     )
     realtime = RealtimeMonitor(warn_lag_s=warn_lag_s, hint=hint)
     check_state = nan_monitor(built)
-    error = status = stopped_by_monitor = None
+    error = run_status = stopped_by_monitor = None
     stop = StopRequest()
 
     def monitor(root_context):
@@ -269,7 +269,7 @@ def run_live(
                         reason == SimulatorStatus.ReturnReason.kReachedTerminationCondition
                         and name in built.health
                     ):  # a health monitor ended the session (diverged, blind camera, ...)
-                        status, stopped_by_monitor = built.health[name], name
+                        run_status, stopped_by_monitor = built.health[name], name
                         error = result.message() or f"{name} ended the run"
                         break
                     if time.perf_counter() >= next_status:
@@ -299,7 +299,7 @@ def run_live(
         built,
         context,
         wall_time_s=wall,
-        status=status,
+        status=run_status,
         error=error,
         monitor=stopped_by_monitor,
         viewer=viewer,

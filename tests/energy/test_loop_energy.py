@@ -73,6 +73,9 @@ def test_negative_coupling_damper_is_flagged(tmp_path):
     the coupling's injection)."""
     scenario = load_scenario(overrides=SHORT)
     scenario.low_level_controller.coupling_damping_N_s_per_m = -10.0
+    # The active coupling throws the virtual slave out of the room within a second, which the
+    # divergence monitor rightly stops; this test is about the energy check, so it lets it run.
+    scenario.health.enabled = False
     run(scenario, out_dir=tmp_path, progress=False)
     report = run_energy_report(tmp_path, plots=False, scenario=scenario)
     coupling = report["blocks"]["coupling"]["passivity"]

@@ -41,7 +41,8 @@ def test_metrics_json_has_the_three_figures(small_tank):
     metrics = json.loads((out / "metrics.json").read_text())
     for name in ("min_tank_energy_J", "energy_balance_error_J", "supervisor_active_fraction"):
         assert name in metrics and np.isfinite(metrics[name]), name
-    assert metrics == pytest.approx({**metrics, **supervisor_metrics(logs, scenario.passivity)})
+    expected = supervisor_metrics(logs, scenario.passivity)
+    assert {k: metrics[k] for k in expected} == pytest.approx(expected)
 
 
 def test_min_tank_energy_is_the_floor_the_supervisor_holds(small_tank):

@@ -7,6 +7,8 @@ One module per subcommand, each with ``add_parser(sub)`` and ``run_command(args)
 - ``hapticnav energy RUN_DIR``: the energy ledger and passivity checks
   (:mod:`hapticnav.cli.energy`).
 - ``hapticnav sweep``: a grid of simulations on Dask (:mod:`hapticnav.cli.sweep`).
+- ``hapticnav scenario generate``: a procedural room as a scenario file
+  (:mod:`hapticnav.cli.scenario`).
 
 Bad input (scenario file, ``--set``, arguments) prints one line naming the field, the value and
 what is allowed, and exits with code 2; a simulation that fails midway exits with code 1 after
@@ -17,12 +19,18 @@ from __future__ import annotations
 
 import sys
 
-from hapticnav.cli import diagram, energy, simulate, sweep
+from hapticnav.cli import diagram, energy, scenario, simulate, sweep
 from hapticnav.cli._common import Parser
 from hapticnav.common.errors import ConfigError
 
 #: The subcommands, by name.
-COMMANDS = {"simulate": simulate, "diagram": diagram, "energy": energy, "sweep": sweep}
+COMMANDS = {
+    "simulate": simulate,
+    "diagram": diagram,
+    "energy": energy,
+    "sweep": sweep,
+    "scenario": scenario,
+}
 
 
 def _parser() -> Parser:

@@ -41,6 +41,7 @@ from hapticnav.teleop.channel import ChannelParams
 from hapticnav.teleop.forcefield import VisionForceParams
 from hapticnav.teleop.haptic import HapticDeviceParams, MasterParams
 from hapticnav.teleop.operator_model import OperatorParams
+from hapticnav.teleop.safety import SafetyParams
 from hapticnav.teleop.tank import PassivityParams
 from hapticnav.teleop.virtual_slave import VirtualSlaveParams
 from hapticnav.viz.params import ViewerParams
@@ -274,6 +275,10 @@ class Scenario:
     passivity: PassivityParams = field(default_factory=PassivityParams)
     # The virtual force field, eq. (1).
     vision_force: VisionForceParams = field(default_factory=VisionForceParams)
+    # The safety layer: a passive velocity limit of the virtual slave towards the nearest
+    # mapped obstacles and the room's walls (geofence); enabled: false is the paper's pure
+    # eq. (1).
+    safety: SafetyParams = field(default_factory=SafetyParams)
     # The vehicle's forward camera (map_source: perception; paper: 752 x 480 px, 71 x 49 deg).
     camera: CameraParams = field(default_factory=CameraParams)
     # The perception pipeline: keyframes, matching, triangulation, the occupancy map (its
@@ -313,6 +318,7 @@ class Scenario:
             "virtual_slave",
             "passivity",
             "vision_force",
+            "safety",
             "viewer",
         ):
             getattr(self, name).validate(name)

@@ -33,6 +33,7 @@ from hapticnav.systems.passivity import MakePassivitySupervisor
 from hapticnav.systems.perception import DIAGNOSTICS_LABELS, TARGET_ESTIMATE_LABELS
 from hapticnav.systems.quadrotor import AddQuadrotorPlant, QuadrotorHandles
 from hapticnav.systems.reference import ScriptedReference
+from hapticnav.systems.safety_filter import SafetyFilter
 from hapticnav.systems.virtual_slave import VirtualSlave
 from hapticnav.systems.vision_force import VisionForce
 from hapticnav.viz.meshcat_scene import AddMeshcatScene
@@ -224,6 +225,29 @@ def _add_master_supervisor(builder, scenario, master, device, operator, signals)
     return sup.GetOutputPort("f_f_out"), sup.GetOutputPort("energy_packet")
 
 
+def _add_safety_filter(builder, scenario, map_system, slave, supervisor, signals):
+    """The ``safety_filter`` (``scenario.safety.enabled``) reading the map and the slave's
+    position, feeding the same limits to the virtual slave and the supervisor; None when
+    disabled (the paper's eq. (1) alone)."""
+    params = scenario.safety
+    if not params.enabled:
+        return None
+    safety = builder.AddSystem(
+        SafetyFilter(
+            params=params,
+            room_size_m=scenario.room.size_m,
+            cube_size_m=scenario.perception.occupancy.cube_size_m,
+            yaw_rad=float(np.radians(scenario.vehicle.initial_yaw_deg)),
+        )
+    )
+    c = builder.Connect
+    c(map_system.GetOutputPort("map"), safety.GetInputPort("map"))
+    c(slave.GetOutputPort("x_v"), safety.GetInputPort("x_v"))
+    c(safety.GetOutputPort("safety_limits"), slave.GetInputPort("safety_limits"))
+    c(safety.GetOutputPort("safety_limits"), supervisor.GetInputPort("safety_limits"))
+    return safety
+
+
 def _add_teleoperation(
     builder, scenario, quad, controller, vehicle_state, signals, master_device_factory=None
 ) -> PerceptionHandles | None:
@@ -297,6 +321,9 @@ def _add_teleoperation(
     c(vision.GetOutputPort("F_V"), supervisor.GetInputPort("F_V"))
     c(channel.GetOutputPort("energy_packet_out"), supervisor.GetInputPort("energy_packet"))
     c(supervisor.GetOutputPort("scaling"), slave.GetInputPort("scaling"))
+    # The safety layer (scenario safety): its limits act in the slave's step and the
+    # supervisor's copy of it.
+    safety = _add_safety_filter(builder, scenario, map_system, slave, supervisor, signals)
     # Vision force from the map and the vehicle's position.
     c(map_system.GetOutputPort("map"), vision.GetInputPort("map"))
     c(vehicle_state, select_position.get_input_port())
@@ -328,6 +355,9 @@ def _add_teleoperation(
     sig(slave, "v_v", XYZ, "m/s")
     sig(slave, "kinetic_energy", ["E"], "J")
     sig(slave, "port_powers", ["master", "coupling", "vision"], "W")
+    if safety is not None:
+        sig(slave, "safety_force", XYZ, "N")
+        sig(safety, "min_barrier", ["h"], "m")
     sig(supervisor, "tank_energy", ["T"], "J")
     sig(supervisor, "scaling", ["master", "coupling", "vision"], "1")
     sig(supervisor, "dissipated_power", ["P"], "W")

@@ -161,6 +161,11 @@ def _yaml_text(value) -> str:
     return text[:-4].strip() if text.endswith("...") else text
 
 
+#: The pseudo-field of ``--param`` whose values are scenario files: each grid point runs its own
+#: file (e.g. generated rooms), with the other fields and the base overrides on top.
+SCENARIO_FIELD = "scenario"
+
+
 @dataclass
 class GridPoint:
     """One combination of the swept values (and a seed)."""
@@ -168,8 +173,14 @@ class GridPoint:
     values: dict
     seed: int | None = None
 
+    @property
+    def scenario_file(self) -> str | None:
+        """The point's scenario file (the pseudo-field ``scenario``), else None."""
+        value = self.values.get(SCENARIO_FIELD)
+        return None if value is None else str(value)
+
     def overrides(self) -> list[str]:
-        out = [f"{k}={_yaml_text(v)}" for k, v in self.values.items()]
+        out = [f"{k}={_yaml_text(v)}" for k, v in self.values.items() if k != SCENARIO_FIELD]
         if self.seed is not None:
             out.append(f"random_seed={self.seed}")
             if "channel.seed" not in self.values:
@@ -223,6 +234,12 @@ class SweepSpec:
     scenario_sha: str = ""
     # Re-run grid points whose earlier run failed (default: a failure is a finished point).
     retry_failed: bool = False
+    # SHA-256 of each resolved scenario file of a ``scenario`` sweep, by point key.
+    point_shas: dict = field(default_factory=dict)
+
+    def sha_of(self, point) -> str:
+        """The scenario hash a point's result must carry to be resumed."""
+        return self.point_shas.get(point.key, self.scenario_sha)
 
 
 # ------------------------------------------------------------------------------------------
@@ -249,7 +266,7 @@ def run_point(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     row = {"key": key, "overrides": overrides, "base_overrides": base_overrides,
-           "scenario_sha": scenario_sha}  # fmt: skip
+           "scenario_sha": scenario_sha, "scenario": scenario}  # fmt: skip
     try:
         sc = load_scenario(scenario, overrides=list(base_overrides) + list(overrides))
         try:
@@ -378,7 +395,7 @@ def _finished(path: Path, point: GridPoint, spec: SweepSpec) -> dict | None:
         return None
     if row.get("key") != point.key or row.get("base_overrides") != list(spec.base_overrides):
         return None
-    if row.get("scenario_sha") != spec.scenario_sha:  # the scenario file changed since
+    if row.get("scenario_sha") != spec.sha_of(point):  # the scenario file changed since
         return None
     if row.get("status") == "failed" and spec.retry_failed:
         return None
@@ -411,7 +428,11 @@ def run_sweep(
     spec.scenario_sha = hashlib.sha256(dump_scenario(base_scenario).encode()).hexdigest()
     # Validate every point's overrides before starting anything (one clear error, no cluster).
     for p in points:
-        load_scenario(spec.scenario, overrides=list(spec.base_overrides) + p.overrides())
+        sc = load_scenario(
+            p.scenario_file or spec.scenario, overrides=list(spec.base_overrides) + p.overrides()
+        )
+        if p.scenario_file is not None:
+            spec.point_shas[p.key] = hashlib.sha256(dump_scenario(sc).encode()).hexdigest()
     out = Path(spec.out_dir)
     (out / "points").mkdir(parents=True, exist_ok=True)
     (out / "sweep.json").write_text(
@@ -468,7 +489,7 @@ def _run_on_dask(spec, points, todo, rows, out, scheduler, workers, processes, s
         for p in todo:
             fut = client.submit(
                 fn,
-                spec.scenario,
+                p.scenario_file or spec.scenario,
                 p.overrides(),
                 str((out / "points" / p.slug).resolve()),
                 p.key,
@@ -476,7 +497,7 @@ def _run_on_dask(spec, points, todo, rows, out, scheduler, workers, processes, s
                 spec.energy_bound_J,
                 spec.error_bound_m,
                 spec.haptic_power_bound_W,
-                spec.scenario_sha,
+                spec.sha_of(p),
                 key=f"hapticnav-sweep-{p.slug}-{time.time_ns()}",
                 pure=False,
             )
@@ -489,7 +510,7 @@ def _run_on_dask(spec, points, todo, rows, out, scheduler, workers, processes, s
             except Exception as e:  # noqa: BLE001 - a lost worker etc.: recorded, not fatal
                 row = {"key": p.key, "overrides": p.overrides(), "status": "failed",
                        "stable": False, "base_overrides": list(spec.base_overrides),
-                       "scenario_sha": spec.scenario_sha,
+                       "scenario_sha": spec.sha_of(p),
                        "error": f"{type(e).__name__}: {e}"}  # fmt: skip
                 path = out / "points" / p.slug
                 path.mkdir(parents=True, exist_ok=True)
@@ -513,6 +534,8 @@ def _run_on_dask(spec, points, todo, rows, out, scheduler, workers, processes, s
 
 def _row_values(row: dict, spec: SweepSpec) -> dict:
     point = {}
+    if row.get("scenario") is not None:
+        point[SCENARIO_FIELD] = str(row["scenario"])
     for item in row.get("overrides", []):
         k, v = item.split("=", 1)
         point[k] = v

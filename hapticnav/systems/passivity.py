@@ -23,6 +23,7 @@ class PassivitySupervisor(SlaveSupervisor):
         - F_V (optional)
         - energy_packet (optional)
         - coupling_dissipation (optional)
+        - safety_limits (optional)
         output_ports:
         - scaling
         - tank_energy
@@ -50,6 +51,9 @@ class PassivitySupervisor(SlaveSupervisor):
       increase since the last tick is the received energy ``E_r``; unconnected = none.
     - ``coupling_dissipation`` (1, optional): the coupling damper's dissipation
       ``B_c |v_r - v_v|^2`` (W, negative values are clipped to 0); unconnected = 0.
+    - ``safety_limits`` (optional): the same safety-filter rows the virtual slave receives
+      (connect them if and only if the slave's are); the filter's dissipation is credited
+      with the damper's (``dissipated_power``).
     - ``scaling`` (3): ``(s_master, s_coupling, s_vision)`` in [0, 1] for the current step.
     - ``tank_energy`` (1): T, J.
     - ``port_powers`` (3): the active ports' powers ``s_i F_i . v_mid`` over the last step, W
@@ -68,6 +72,7 @@ class PassivitySupervisor(SlaveSupervisor):
 
     def _declare_strategy_state(self, params, slave_params) -> None:
         self._tank = EnergyTank(params, VirtualSlaveDynamics(slave_params))
+        self._slave_dynamics = self._tank.dynamics
 
     @property
     def tank(self) -> EnergyTank:

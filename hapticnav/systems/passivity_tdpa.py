@@ -56,6 +56,7 @@ class TimeDomainPassivitySupervisor(SlaveSupervisor):
 
     def _declare_strategy_state(self, params, slave_params) -> None:
         self._pc = TimeDomainPassivity(params, VirtualSlaveDynamics(slave_params))
+        self._slave_dynamics = self._pc.dynamics
         self._ring = self.DeclareDiscreteState(self._pc.initial_ring())
         self._index = self.DeclareDiscreteState(1)
 

@@ -8,6 +8,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from hapticnav.common.errors import ConfigError
+from hapticnav.teleop.safety import MAX_PLANES
 from hapticnav.teleop.tank import PassivityParams
 from hapticnav.teleop.virtual_slave import VirtualSlaveParams
 
@@ -41,6 +42,9 @@ class SlaveSupervisor(LeafSystem):
         self._F_V = self.DeclareVectorInputPort("F_V", 3)
         self._packet = self.DeclareVectorInputPort("energy_packet", 1)
         self._coupling_dissipation = self.DeclareVectorInputPort("coupling_dissipation", 1)
+        # The safety filter's limits, as the virtual slave receives them: the supervisor's copy
+        # of the slave's step projects the same way, so its powers stay exact.
+        self._limits = self.DeclareVectorInputPort("safety_limits", 4 * MAX_PLANES)
         self._h = 1.0 / slave_params.rate_hz  # the step, s
         self._E = self.DeclareDiscreteState([float(params.initial_energy_J)])
         self._declare_strategy_state(params, slave_params)
@@ -65,6 +69,8 @@ class SlaveSupervisor(LeafSystem):
         self._zero3 = np.zeros(3)
 
     def _declare_strategy_state(self, params, slave_params) -> None:
+        """Declares the strategy's state and sets ``self._slave_dynamics`` (its copy of the
+        slave's step)."""
         raise NotImplementedError
 
     def _calc_scaling(self, context, output: BasicVector):
@@ -77,6 +83,8 @@ class SlaveSupervisor(LeafSystem):
         """``(E, v_v, v_star, F_c, F_V, D_c, E_r)`` at this tick (unconnected inputs: 0)."""
         F_c = self._F_c.Eval(context) if self._F_c.HasValue(context) else self._zero3
         F_V = self._F_V.Eval(context) if self._F_V.HasValue(context) else self._zero3
+        if self._limits.HasValue(context):
+            self._slave_dynamics.set_safety_limits(self._limits.Eval(context))
         D_c = 0.0
         if self._coupling_dissipation.HasValue(context):
             D_c = max(float(self._coupling_dissipation.Eval(context)[0]), 0.0)

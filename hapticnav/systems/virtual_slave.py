@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
+from hapticnav.teleop.safety import MAX_PLANES
 from hapticnav.teleop.virtual_slave import VirtualSlaveDynamics, VirtualSlaveParams
 
 
@@ -19,12 +20,14 @@ class VirtualSlave(LeafSystem):
         - F_c (optional)
         - F_V (optional)
         - scaling (optional)
+        - safety_limits (optional)
         output_ports:
         - x_v
         - v_v
         - a_v
         - kinetic_energy
         - port_powers
+        - safety_force
 
     Paper, The Virtual Slave::
 
@@ -42,6 +45,9 @@ class VirtualSlave(LeafSystem):
     - ``F_V`` (3, optional): the vision force of eq. (1), N; unconnected = 0.
     - ``scaling`` (3, optional): the passivity supervisor's factors in [0, 1] for (master,
       coupling, vision); unconnected = 1 (no supervisor).
+    - ``safety_limits`` (``4 MAX_PLANES``, optional): the ``safety_filter``'s rows
+      ``[n_x, n_y, n_z, c]`` (:mod:`hapticnav.teleop.safety`): the new velocity is projected on
+      ``n_i . v+ <= c_i``; unconnected = no filter (the paper's eq. (2) alone).
     - ``x_v``, ``v_v`` (3 each): position (m) and velocity (m/s) in W, the vehicle's reference.
     - ``a_v`` (3): the acceleration of the last step, ``(v+ - v) / h``, m/s^2: the reference's
       acceleration feed-forward for the low-level controller (without it the vehicle lags while
@@ -50,7 +56,10 @@ class VirtualSlave(LeafSystem):
     - ``kinetic_energy`` (1): ``m_v |v_v|^2 / 2``, J.
     - ``port_powers`` (3): over the last step, W, positive into the slave:
       ``[f_v^m . v_mid, s_c F_c . v_mid, s_V F_V . v_mid]`` with
-      ``f_v^m = s_m b_v v* - b_v v_mid`` (the master port including its damper).
+      ``f_v^m = s_m b_v v* - b_v v_mid`` (the master port including its damper; the safety
+      filter's dissipation is counted with the damper: ``- D_s``).
+    - ``safety_force`` (3): the safety filter's force ``F_s`` over the last step, N (zero when
+      it does not limit); it only ever takes kinetic energy out of the slave.
 
     Wire it with the ``passivity_supervisor`` (same rate, same instants): the supervisor's
     ``scaling`` output (computed from this block's state and the same inputs) feeds ``scaling``
@@ -68,17 +77,20 @@ class VirtualSlave(LeafSystem):
         self._F_c = self.DeclareVectorInputPort("F_c", 3)
         self._F_V = self.DeclareVectorInputPort("F_V", 3)
         self._scaling = self.DeclareVectorInputPort("scaling", 3)
+        self._limits = self.DeclareVectorInputPort("safety_limits", 4 * MAX_PLANES)
         v0 = np.asarray(params.initial_velocity_m_per_s, float)
         self._x = self.DeclareDiscreteState(np.asarray(params.initial_position_m, float))
         self._v = self.DeclareDiscreteState(v0)
         self._a = self.DeclareDiscreteState(3)
         self._ke = self.DeclareDiscreteState([self._dyn.kinetic_energy(v0)])
         self._powers = self.DeclareDiscreteState(3)
+        self._F_s = self.DeclareDiscreteState(3)
         self.DeclareStateOutputPort("x_v", self._x)
         self.DeclareStateOutputPort("v_v", self._v)
         self.DeclareStateOutputPort("a_v", self._a)
         self.DeclareStateOutputPort("kinetic_energy", self._ke)
         self.DeclareStateOutputPort("port_powers", self._powers)
+        self.DeclareStateOutputPort("safety_force", self._F_s)
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=1.0 / params.rate_hz, offset_sec=0.0, update=self._update
         )
@@ -109,6 +121,8 @@ class VirtualSlave(LeafSystem):
         F_c = self._F_c.Eval(context) if self._F_c.HasValue(context) else self._zero3
         F_V = self._F_V.Eval(context) if self._F_V.HasValue(context) else self._zero3
         s = self._scaling.Eval(context) if self._scaling.HasValue(context) else self._ones3
+        if self._limits.HasValue(context):
+            dyn.set_safety_limits(self._limits.Eval(context))
         forces = dyn.scaled_forces(self._v_star.Eval(context), F_c, F_V, s)
         x = context.get_discrete_state(self._x).get_value()
         v = context.get_discrete_state(self._v).get_value()
@@ -123,3 +137,4 @@ class VirtualSlave(LeafSystem):
         discrete_state.get_mutable_vector(self._a).set_value(self._a_next)
         discrete_state.get_mutable_vector(self._ke)[0] = dyn.kinetic_energy(self._v_next)
         discrete_state.get_mutable_vector(self._powers).set_value(pp)
+        discrete_state.get_mutable_vector(self._F_s).set_value(dyn.safety.force)

@@ -8,7 +8,8 @@ of the virtual slave (period h, see :mod:`hapticnav.teleop.virtual_slave` for th
 
     T+ = min( T + h (D + D_c) + E_r - h sum_i max(P_i, 0),  T_max )
 
-- ``D = b_v |v_mid|^2``: the slave's damper b_v (always >= 0);
+- ``D = b_v |v_mid|^2 + D_s``: the slave's damper b_v and, when the safety filter acts, its
+  dissipation ``D_s`` (:mod:`hapticnav.teleop.safety`; both always >= 0);
 - ``D_c >= 0``: the coupling damper's dissipation ``B_c |v_r - v_v|^2`` if the low-level side
   provides it (optional input; zero otherwise);
 - ``E_r``: energy received from the master side in packets over the channel this step;
@@ -172,7 +173,7 @@ class EnergyTank:
         forces = dyn.scaled_forces(v_star, F_c, F_V, scaling)
         v_mid = dyn.midpoint(v, forces)
         powers = np.dot(forces, v_mid, out=dyn.powers)
-        D = dyn.damping * float(v_mid @ v_mid)
+        D = dyn.damping * float(v_mid @ v_mid) + dyn.safety_dissipation
         injected = float(np.maximum(powers, 0.0).sum())
         T_raw = T + self.h * (D + D_c) + E_r - self.h * injected
         return T_raw, D, injected

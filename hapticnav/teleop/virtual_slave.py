@@ -25,6 +25,12 @@ is exact to rounding (``m_v (v+ - v) = h (F_a - b_v v_mid)``)::
 The slave's *port* powers (what its ``port_powers`` output shows) are the physical ones: the
 master port carries ``f_v^m = s_m u_m - b_v v_mid`` so ``P_master = f_v^m . v_mid = P_m - D``,
 and ``KE+ - KE = h (P_master + P_c + P_V)``.
+
+Safety filter (optional, :mod:`hapticnav.teleop.safety`): given the step's limits
+``n_i . v+ <= c_i`` (:meth:`VirtualSlaveDynamics.set_safety_limits`), the new velocity is
+projected on them, ``v+ = v_u + c2 F_s``, so ``v_mid`` gains ``c F_s``. ``F_s`` is dissipative
+(``D_s = -F_s . v_mid >= 0``) and is counted with the damper: ``D`` below means ``b_v |v_mid|^2
++ D_s``, the master port's power is ``P_m - D`` and the balance above is unchanged.
 """
 
 from dataclasses import dataclass, field
@@ -33,6 +39,7 @@ import numpy as np
 
 from hapticnav.common.errors import check_nonnegative, check_positive, check_vector
 from hapticnav.teleop import DampedMassStep, dotted
+from hapticnav.teleop.safety import VelocityFilter
 
 #: Order of the active ports in every per-port vector (scaling, powers).
 PORT_NAMES = ("master", "coupling", "vision")
@@ -88,6 +95,15 @@ class VirtualSlaveDynamics:
         self.F_a = np.zeros(3)
         self.v_mid = np.zeros(3)
         self.powers = np.zeros(3)
+        self.safety = VelocityFilter(self.c2)
+        self._v_u = np.zeros(3)
+        #: ``D_s = -F_s . v_mid`` (>= 0) of the last :meth:`midpoint`, W.
+        self.safety_dissipation = 0.0
+
+    def set_safety_limits(self, rows) -> None:
+        """The safety filter's rows ``[n_x, n_y, n_z, c]`` for the next steps (rows with a zero
+        normal are unused; an empty array switches the filter off)."""
+        self.safety.set_limits(rows)
 
     def scaled_forces(self, v_star, F_c, F_V, scaling) -> np.ndarray:
         """Fills ``self.forces`` with ``s_m b_v v*``, ``s_c F_c``, ``s_V F_V``; returns it."""
@@ -102,13 +118,23 @@ class VirtualSlaveDynamics:
         np.sum(forces, axis=0, out=self.F_a)
         np.multiply(v, self.a_mid, out=self.v_mid)
         self.v_mid += self.c * self.F_a
+        self.safety_dissipation = 0.0
+        if self.safety.c.size:
+            v_u = self._v_u
+            np.multiply(self.v_mid, 2.0, out=v_u)
+            v_u -= v
+            F_s = self.safety.project(v, v_u)
+            if self.safety.active:
+                self.v_mid += self.c * F_s
+                self.safety_dissipation = -float(F_s @ self.v_mid)
         return self.v_mid
 
     def step(self, x, v, forces: np.ndarray, x_out, v_out) -> float:
         """Advances one period with the active forces ``forces`` (rows as in ``scaled_forces``).
 
         Writes ``x+``, ``v+``; leaves ``v_mid`` in ``self.v_mid`` and the active powers
-        ``F_i . v_mid`` in ``self.powers``; returns the damper's dissipation ``D = b_v |v_mid|^2``.
+        ``F_i . v_mid`` in ``self.powers``; returns the dissipation ``D = b_v |v_mid|^2 + D_s``
+        (damper and safety filter; the filter's force is in ``self.safety.force``).
         """
         v_mid = self.midpoint(v, forces)
         np.multiply(v_mid, 2.0, out=v_out)
@@ -116,7 +142,7 @@ class VirtualSlaveDynamics:
         np.multiply(v_out, self.h, out=x_out)
         x_out += x
         np.dot(forces, v_mid, out=self.powers)
-        return self.damping * float(v_mid @ v_mid)
+        return self.damping * float(v_mid @ v_mid) + self.safety_dissipation
 
     def kinetic_energy(self, v) -> float:
         """``0.5 m_v |v|^2``, J."""

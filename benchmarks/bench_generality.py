@@ -1,0 +1,212 @@
+"""Generality benchmark: the paper's experiment in procedural rooms, on both maps.
+
+Generates ``--seeds`` rooms (``hapticnav scenario generate --seed N``: room size, K boxes and
+cylinders with real-photograph textures, a photograph as the target on the +x wall, an operator
+schedule of the paper's four periods derived from the layout) and runs them as one
+``hapticnav sweep`` on Dask over ``--param scenario=<the files>`` and
+``--param map_source=<--maps>``, every scenario default unchanged. Then tabulates, per room and
+map, success (zero collisions, minimum clearance >= 0.10 m, final distance 0.50 +- 0.05 m),
+the map's precision and recall, the target error and the stop distance (the distance to the
+target when the vehicle came to rest for good in the hands-off period), and lists the
+failures with their seeds.
+
+The sweep resumes: re-running with the same ``--out`` skips finished points, so the oracle map
+can be run first (``--maps ground_truth``) and the camera's map added later.
+
+    python benchmarks/bench_generality.py --seeds 20 --maps ground_truth --out runs/generality
+    python benchmarks/bench_generality.py --seeds 20 --maps ground_truth,perception \
+        --out runs/generality --workers 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from hapticnav.cli.scenario import write_generated
+from hapticnav.simulation.sweep import DEFAULT_BASE_OVERRIDES, SweepParam, SweepSpec, run_sweep
+
+#: Success criteria (the README's outcome targets).
+MIN_CLEARANCE_M = 0.10
+FINAL_DISTANCE_M = 0.50
+FINAL_TOLERANCE_M = 0.05
+#: The vehicle is at rest below this speed, m/s.
+REST_SPEED_M_PER_S = 0.05
+
+
+def stop_distance(run_dir: Path, scenario_target, hands_off_from_s: float) -> float:
+    """Distance to the target where the vehicle came to rest for good after
+    ``hands_off_from_s`` (nan if it never did)."""
+    with np.load(run_dir / "logs.npz") as logs:
+        t = logs["plant.vehicle_state.time"]
+        x = logs["plant.vehicle_state"]
+    speed = np.linalg.norm(x[:, 10:13], axis=1)
+    after = t >= hands_off_from_s
+    moving = np.flatnonzero(after & (speed >= REST_SPEED_M_PER_S))
+    i = moving[-1] + 1 if len(moving) else int(np.argmax(after))
+    if i >= len(t):
+        return math.nan
+    return float(np.linalg.norm(x[i, 4:7] - np.asarray(scenario_target)))
+
+
+def _row(seed, map_source, point_dir: Path, scenario) -> dict:
+    metrics_path = point_dir / "metrics.json"
+    row = {"seed": seed, "map": map_source, "status": "missing"}
+    if not metrics_path.is_file():
+        return row
+    m = json.loads(metrics_path.read_text())
+    last_hands_on = max((s["t_end_s"] for s in scenario["operator"]["segments"] if s["hand_on"]))
+    row.update(
+        status=m.get("status", "?"),
+        collisions=int(m.get("collisions", -1)),
+        min_clearance_m=float(m.get("min_clearance_m", math.nan)),
+        final_distance_m=float(m.get("final_target_distance_m", math.nan)),
+        map_precision=m.get("map_precision"),
+        map_recall=m.get("map_recall"),
+        target_error_m=m.get("target_error_m"),
+    )
+    try:
+        row["stop_distance_m"] = stop_distance(
+            point_dir, scenario["target"]["position_m"], last_hands_on
+        )
+    except (OSError, KeyError):
+        row["stop_distance_m"] = math.nan
+    reasons = []
+    if row["status"] != "completed":
+        reasons.append(row["status"])
+    if row["collisions"] != 0:
+        reasons.append(f"{row['collisions']} contact samples")
+    if not row["min_clearance_m"] >= MIN_CLEARANCE_M:
+        reasons.append(f"clearance {row['min_clearance_m']:.3f} m")
+    if not abs(row["final_distance_m"] - FINAL_DISTANCE_M) <= FINAL_TOLERANCE_M:
+        reasons.append(f"final distance {row['final_distance_m']:.3f} m")
+    row["success"] = not reasons
+    row["why"] = ", ".join(reasons)
+    return row
+
+
+def _fmt(v, digits=3):
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "**no**"
+    if isinstance(v, float):
+        return "-" if not math.isfinite(v) else f"{v:.{digits}f}"
+    return str(v)
+
+
+def tabulate(rows: list[dict], out: Path) -> str:
+    lines = [
+        "| seed | map | success | collisions | min clearance m | final distance m | stop "
+        "distance m | map precision | map recall | target error m |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        if r["status"] == "missing":
+            continue
+        lines.append(
+            f"| {r['seed']} | {r['map']} | {_fmt(r['success'])} | {r['collisions']} | "
+            f"{_fmt(r['min_clearance_m'])} | {_fmt(r['final_distance_m'])} | "
+            f"{_fmt(r['stop_distance_m'])} | {_fmt(r.get('map_precision'))} | "
+            f"{_fmt(r.get('map_recall'))} | {_fmt(r.get('target_error_m'))} |"
+        )
+    summary = ["", "| map | runs | success | rate |", "|---|---|---|---|"]
+    for map_source in sorted({r["map"] for r in rows}):
+        done = [r for r in rows if r["map"] == map_source and r["status"] != "missing"]
+        ok = sum(r["success"] for r in done)
+        rate = f"{100.0 * ok / len(done):.0f} %" if done else "-"
+        summary.append(f"| {map_source} | {len(done)} | {ok} | {rate} |")
+    failures = [r for r in rows if r["status"] != "missing" and not r["success"]]
+    fail_lines = ["", "Failures:" if failures else "Failures: none."]
+    fail_lines += [f"- seed {r['seed']} ({r['map']}): {r['why']}" for r in failures]
+    text = "\n".join(summary + [""] + lines + fail_lines) + "\n"
+    (out / "generality.md").write_text(text)
+    (out / "generality.json").write_text(json.dumps(rows, indent=1, default=str) + "\n")
+    return text
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    markers = {"ground_truth": ("o", "tab:blue", "oracle map"),
+               "perception": ("s", "tab:orange", "camera map")}  # fmt: skip
+    for map_source, (marker, color, label) in markers.items():
+        done = [r for r in rows if r["map"] == map_source and r["status"] != "missing"]
+        if not done:
+            continue
+        seeds = [r["seed"] for r in done]
+        axes[0].scatter(seeds, [r["final_distance_m"] for r in done], marker=marker,
+                        color=color, label=label)  # fmt: skip
+        axes[1].scatter(seeds, [r["min_clearance_m"] for r in done], marker=marker,
+                        color=color, label=label)  # fmt: skip
+    axes[0].axhspan(FINAL_DISTANCE_M - FINAL_TOLERANCE_M, FINAL_DISTANCE_M + FINAL_TOLERANCE_M,
+                    color="0.85", label="0.50 +- 0.05 m")  # fmt: skip
+    axes[0].set(xlabel="room seed", ylabel="final distance to the target (m)")
+    axes[1].axhline(MIN_CLEARANCE_M, color="k", ls="--", label="0.10 m")
+    axes[1].set(xlabel="room seed", ylabel="minimum clearance (m)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("Procedural rooms: the four periods with the defaults")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", type=int, default=20, help="rooms 0..N-1 (default 20)")
+    p.add_argument("--first-seed", type=int, default=0)
+    p.add_argument("--obstacles", type=int, default=3)
+    p.add_argument("--maps", default="ground_truth,perception",
+                   help="comma-separated map sources (default both)")  # fmt: skip
+    p.add_argument("--out", default="runs/generality")
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--textures", help="folder of photographs (default: scikit-image's)")
+    p.add_argument("--table-only", action="store_true", help="tabulate what has finished")
+    args = p.parse_args()
+    out = Path(args.out)
+    rooms = out / "rooms"
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+    files = []
+    for seed in seeds:
+        f = rooms / f"seed{seed}.yaml"
+        if not f.is_file():
+            write_generated(seed, args.obstacles, f, args.textures)
+        files.append(str(f.resolve()))
+    maps = [m.strip() for m in args.maps.split(",") if m.strip()]
+    spec = SweepSpec(
+        scenario=None,
+        params=[SweepParam("scenario", files), SweepParam("map_source", maps)],
+        out_dir=out / "sweep",
+        base_overrides=list(DEFAULT_BASE_OVERRIDES),
+    )
+    if not args.table_only:
+        run_sweep(spec, workers=args.workers)
+    import yaml
+
+    from hapticnav.simulation.sweep import expand_grid
+
+    rows = []
+    for point in expand_grid(spec.params):
+        seed = int(Path(point.values["scenario"]).stem.removeprefix("seed"))
+        scenario = yaml.safe_load(Path(point.values["scenario"]).read_text())
+        rows.append(
+            _row(seed, point.values["map_source"], out / "sweep" / "points" / point.slug, scenario)
+        )
+    print(tabulate(rows, out))
+    plot(rows, out / "generality.png")
+    print(f"-> {out / 'generality.md'}, {out / 'generality.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

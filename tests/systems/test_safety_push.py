@@ -1,0 +1,106 @@
+"""An operator who pushes the handle to its limit straight at an obstacle or a wall, on the real
+plant: with the safety layer (the default) the vehicle does not touch it.
+
+Each case starts the vehicle hovering 2.2 m from the surface, holds the hand at full deflection
+(beyond the 80 mm workspace: the master commands its 1 m/s maximum) towards it for 7 s, from
+three approach angles, haptic feedback on. Ground truth: SceneGraph's signed distance between
+the vehicle's box and every obstacle and wall. The ablation (``safety.enabled=false``, the
+paper's eq. (1) alone) does hit the cylinder.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from hapticnav.config.scenario import load_scenario
+from hapticnav.energy import run_energy_report
+from hapticnav.simulation.run import run
+
+#: Blocks of the energy report the safety layer touches (the slave side). The master side is
+#: not changed by it.
+SLAVE_SIDE_BLOCKS = ("virtual_slave", "passivity_supervisor", "supervised_slave", "coupling")
+#: Hand target beyond the device's 80 mm workspace: the handle sits at its limit.
+FULL_DEFLECTION_M = 0.12
+PUSH_S = 7.0
+ALTITUDE_M = 1.2
+
+
+def _push_scenario(aim, approach_deg, *extra):
+    """Hover 2.2 m from the surface point ``aim`` (2, on the surface, the outward normal
+    along -x... given by ``normal``) and push at it."""
+    point, normal = aim
+    angle = math.radians(approach_deg)
+    c, s = math.cos(angle), math.sin(angle)
+    # The approach direction: -normal rotated by the angle about z.
+    d = -np.array([c * normal[0] - s * normal[1], s * normal[0] + c * normal[1]])
+    start = np.asarray(point) - 2.2 * d
+    hand = FULL_DEFLECTION_M * d
+    segment = (
+        f"{{t_start_s: 0.5, t_end_s: {0.5 + PUSH_S}, hand_on: true, haptic_on: true, "
+        f"p_des_start_m: [{hand[0]}, {hand[1]}, 0.0], p_des_end_m: [{hand[0]}, {hand[1]}, 0.0]}}"
+    )
+    return load_scenario(
+        overrides=[
+            "map_source=ground_truth",
+            "target.enabled=false",
+            f"duration_s={PUSH_S + 1.5}",
+            f"vehicle.initial_position_m=[{start[0]}, {start[1]}, {ALTITUDE_M}]",
+            f"operator.segments=[{segment}]",
+            "logging.plots=false",
+            "viewer.record=false",
+            *extra,
+        ]
+    )
+
+
+#: Surfaces of the default room: (point on the surface (x, y), its outward normal).
+SURFACES = {
+    # The box (0.8 x 0.8 m at (0, -1.5)): its -x face.
+    "box": ((-0.4, -1.5), (-1.0, 0.0)),
+    # The cylinder (r = 0.3 m at (2.0, 0.25)): its -x side.
+    "cylinder": ((1.7, 0.25), (-1.0, 0.0)),
+    # The +x wall (the target's wall, x = 4.5 m), beside the target plate.
+    "target_wall": ((4.5, -1.5), (-1.0, 0.0)),
+}
+
+
+@pytest.mark.parametrize("approach_deg", [0.0, 30.0, -45.0])
+@pytest.mark.parametrize("surface", sorted(SURFACES))
+def test_full_deflection_at_a_surface_never_touches_it(surface, approach_deg, tmp_path):
+    scenario = _push_scenario(SURFACES[surface], approach_deg)
+    result = run(scenario, out_dir=tmp_path, progress=False)
+    m = result.metrics
+    assert m["status"] == "completed"
+    assert m["collisions"] == 0
+    d_safe = scenario.safety.safe_distance_m
+    assert m["min_clearance_m"] >= d_safe, (surface, approach_deg, m["min_clearance_m"])
+    logs = result.logs
+    # The filter acted (it stopped the push) and the operator felt it: the feedback force at
+    # the end of the push is large (the handle at the limit, the slave stopped).
+    assert np.max(np.linalg.norm(logs["virtual_slave.safety_force"], axis=1)) > 1.0
+    t = logs["master_controller.f_f.time"]
+    f_f = logs["master_controller.f_f"][np.searchsorted(t, PUSH_S)]
+    assert np.linalg.norm(f_f) > 5.0
+    # The slave side stays passive and its ledger exact.
+    report = run_energy_report(tmp_path, plots=False, scenario=scenario)
+    for block in SLAVE_SIDE_BLOCKS:
+        assert report["blocks"][block]["passivity"]["passive"], block
+
+
+def test_motion_along_the_obstacle_stays_free(tmp_path):
+    """At 45 degrees to the box's face the vehicle slides along it instead of stopping: the
+    filter removes only the normal component."""
+    scenario = _push_scenario(SURFACES["box"], 45.0)
+    result = run(scenario, out_dir=tmp_path, progress=False)
+    x = result.logs["plant.vehicle_state"]
+    v = x[-int(0.5 * scenario.logging.rate_hz) - 150, 10:13]
+    # The tangential speed (along y, the face's direction) is still most of the command's.
+    assert abs(v[1]) > 0.4
+
+
+def test_without_the_safety_layer_the_push_goes_through(tmp_path):
+    """The ablation: the paper's eq. (1) alone cannot hold a full deflection."""
+    scenario = _push_scenario(SURFACES["cylinder"], 0.0, "safety.enabled=false")
+    m = run(scenario, out_dir=tmp_path, progress=False).metrics
+    assert m["collisions"] > 0 or m["min_clearance_m"] < 0.05

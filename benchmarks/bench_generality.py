@@ -59,7 +59,7 @@ def _row(seed, map_source, point_dir: Path, scenario) -> dict:
     if not metrics_path.is_file():
         return row
     m = json.loads(metrics_path.read_text())
-    last_hands_on = max((s["t_end_s"] for s in scenario["operator"]["segments"] if s["hand_on"]))
+    last_hands_on = max(s["t_end_s"] for s in scenario["operator"]["segments"] if s["hand_on"])
     row.update(
         status=m.get("status", "?"),
         collisions=int(m.get("collisions", -1)),

@@ -150,6 +150,13 @@ class SafetyPlanes:
                 n = np.asarray(n)
                 walls.append([*n, face - self.support(n) - self.d_safe])
             self.walls = np.asarray(walls, float)
+        reach = (
+            self.activation
+            + self.d_safe
+            + float(np.linalg.norm(self._half))
+            + math.sqrt(3.0) * self.half_cube
+        )
+        self._reach2 = reach * reach
         self.planes = np.zeros((MAX_PLANES, 4))  # rows [n, b]; n = 0: unused
         self.rows = np.zeros((MAX_PLANES, 4))  # rows [n, c] for the current position
 
@@ -174,7 +181,12 @@ class SafetyPlanes:
         obstacles = np.asarray(obstacles, float).reshape(-1, 3)
         if len(obstacles):
             r = obstacles - x
-            dist = np.sqrt(np.einsum("ij,ij->i", r, r))
+            d2 = np.einsum("ij,ij->i", r, r)
+            # Only cubes that can be within the activation distance (box and cube supports
+            # are below their half diagonals).
+            near = d2 < self._reach2
+            r, d2 = r[near], d2[near]
+            dist = np.sqrt(d2)
             ok = dist > 1e-9
             if np.any(ok):
                 r, dist = r[ok], dist[ok]
@@ -238,11 +250,14 @@ class VelocityFilter:
         self.active = 0  # constraints active in the last projection
 
     def set_limits(self, rows) -> None:
-        """Uses the rows ``[n_x, n_y, n_z, c]`` with a non-zero normal (others are ignored)."""
+        """Uses the rows ``[n_x, n_y, n_z, c]`` (a row with a zero normal never limits:
+        ``0 <= max(c, 0)``). Copies into preallocated arrays."""
         rows = np.asarray(rows, float).reshape(-1, 4)
-        used = np.any(rows[:, :3] != 0.0, axis=1)
-        self.n = rows[used, :3].copy()
-        self.c = rows[used, 3].copy()
+        if self.n.shape[0] != rows.shape[0]:
+            self.n = np.zeros((rows.shape[0], 3))
+            self.c = np.zeros(rows.shape[0])
+        np.copyto(self.n, rows[:, :3])
+        np.copyto(self.c, rows[:, 3])
         self.force[:] = 0.0
         self.active = 0
 
@@ -254,10 +269,10 @@ class VelocityFilter:
         if len(self.c) == 0:
             return self.force
         N = self.n
-        bound = np.maximum(self.c, -(N @ v))
-        excess = N @ v_u - bound
-        if not np.any(excess > 1e-12):
+        # Fast path: within every c_i (bound_i >= c_i), nothing to do.
+        if np.all(N @ v_u <= self.c + 1e-12):
             return self.force
+        bound = np.maximum(self.c, -(N @ v))
         # Active set on the dual: minimise |v+ - v_u|^2 s.t. N v+ <= bound.
         active: list[int] = []
         target = v_u.copy()

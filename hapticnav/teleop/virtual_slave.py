@@ -119,7 +119,7 @@ class VirtualSlaveDynamics:
         np.multiply(v, self.a_mid, out=self.v_mid)
         self.v_mid += self.c * self.F_a
         self.safety_dissipation = 0.0
-        if self.safety.c.size:
+        if self.safety.n.size:
             v_u = self._v_u
             np.multiply(self.v_mid, 2.0, out=v_u)
             v_u -= v

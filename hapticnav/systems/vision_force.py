@@ -48,6 +48,9 @@ class VisionForce(LeafSystem):
       its two terms. ``n_obstacles_acting`` (1): n, the OBSTACLE cubes within d_t. All held
       between ticks.
 
+    Walls and unmapped surfaces are not in eq. (1): the ``safety_filter`` (the geofence and a
+    velocity limit towards the nearest OBSTACLE cubes) acts on the virtual slave beside it.
+
     Args:
         params: gains, distances and sigmoid shapes (scenario ``vision_force``).
     """

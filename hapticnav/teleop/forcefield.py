@@ -43,6 +43,12 @@ is pushed by the master damper ``b_v (v* - v_v)``, up to ``b_v v_max = 3 N``:
   feed-forward keeps the coupling force from pushing it on); ``c = (1, 8 /m, 32)`` is 98 % at
   t_z (continuous with the b-branch), half at 4.0 m and 2 % at 4.5 m: the target's attractive
   area is a ball of about 4 m around it, so a vehicle hovering farther away is not pulled.
+
+Eq. (1) sees only the mapped (textured, triangulated) obstacles and its repulsion is bounded, so
+it cannot stop an operator who pushes at an obstacle with the master's full ``b_v v_max``, nor
+keep the vehicle off the walls. The safety layer does both: :mod:`hapticnav.teleop.safety`, a
+passive velocity limit of the virtual slave towards the nearest OBSTACLE cubes and the room's
+walls and ceiling (the geofence), metered by the same supervisor (``docs/design.md``, section 3).
 """
 
 from dataclasses import dataclass, field

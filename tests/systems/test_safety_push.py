@@ -1,8 +1,8 @@
 """An operator who pushes the handle to its limit straight at an obstacle or a wall, on the real
 plant: with the safety layer (the default) the vehicle does not touch it.
 
-Each case starts the vehicle hovering 2.2 m from the surface, holds the hand at full deflection
-(beyond the 80 mm workspace: the master commands its 1 m/s maximum) towards it for 7 s, from
+Each case starts the vehicle hovering 1.6 m from the surface, holds the hand at full deflection
+(beyond the 80 mm workspace: the master commands its 1 m/s maximum) towards it for 4.5 s, from
 three approach angles, haptic feedback on. Ground truth: SceneGraph's signed distance between
 the vehicle's box and every obstacle and wall. The ablation (``safety.enabled=false``, the
 paper's eq. (1) alone) does hit the cylinder.
@@ -22,19 +22,19 @@ from hapticnav.simulation.run import run
 SLAVE_SIDE_BLOCKS = ("virtual_slave", "passivity_supervisor", "supervised_slave", "coupling")
 #: Hand target beyond the device's 80 mm workspace: the handle sits at its limit.
 FULL_DEFLECTION_M = 0.12
-PUSH_S = 7.0
+PUSH_S = 4.5
 ALTITUDE_M = 1.2
 
 
 def _push_scenario(aim, approach_deg, *extra):
-    """Hover 2.2 m from the surface point ``aim`` (2, on the surface, the outward normal
-    along -x... given by ``normal``) and push at it."""
+    """Hover 1.6 m from the surface point ``aim = (point (x, y), outward normal (x, y))``
+    and push at it, ``approach_deg`` off the normal."""
     point, normal = aim
     angle = math.radians(approach_deg)
     c, s = math.cos(angle), math.sin(angle)
     # The approach direction: -normal rotated by the angle about z.
     d = -np.array([c * normal[0] - s * normal[1], s * normal[0] + c * normal[1]])
-    start = np.asarray(point) - 2.2 * d
+    start = np.asarray(point) - 1.6 * d
     hand = FULL_DEFLECTION_M * d
     segment = (
         f"{{t_start_s: 0.5, t_end_s: {0.5 + PUSH_S}, hand_on: true, haptic_on: true, "

@@ -26,7 +26,8 @@ def add_parser(sub) -> None:
         default=[],
         required=True,
         metavar="FIELD=V1,V2,...",
-        help="a swept scenario field and its values, e.g. channel.delay_s=0,0.1,0.5 (repeat)",
+        help="a swept scenario field and its values, e.g. channel.delay_s=0,0.1,0.5 (repeat); "
+        "scenario=A.yaml,B.yaml sweeps scenario files",
     )
     sw.add_argument("--seeds", type=int, help="run each grid point with seeds 0..N-1")
     sw.add_argument("--duration", type=float, help="override duration_s of every run, s")

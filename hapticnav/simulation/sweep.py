@@ -1,7 +1,8 @@
 """Parameter sweeps: a grid of full simulations on Dask, tabulated and plotted.
 
 ``hapticnav sweep SCENARIO --param channel.delay_s=0,0.1,0.5 --param passivity.enabled=true,false``
-runs every combination of the values (times ``--seeds N`` seeds), each a complete
+runs every combination of the values (times ``--seeds N`` seeds; the pseudo-field ``scenario``
+sweeps scenario files, e.g. generated rooms), each a complete
 :func:`hapticnav.simulation.run.run` in its own run folder, and tabulates per grid point:
 
 - stability: ``stable`` = the run completed, no collision, the largest kinetic energy of the

@@ -150,3 +150,50 @@ def test_example_two_point_sweep_on_local_cluster(tmp_path):
     assert "stable" in (out / "delay_table.md").read_text()
     again = runpy.run_path(str(EXAMPLE))["main"](argv)
     assert [r["wall_time_s"] for r in again] == [r["wall_time_s"] for r in rows]
+
+
+SCENARIOS_SEEN = []
+
+
+def scenario_point(scenario, overrides, out_dir, key, base, *bounds_and_sha):
+    SCENARIOS_SEEN.append((scenario, tuple(overrides)))
+    row = {"key": key, "overrides": overrides, "base_overrides": base, "status": "completed",
+           "stable": True, "scenario_sha": bounds_and_sha[-1], "scenario": scenario}  # fmt: skip
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    (Path(out_dir) / "result.json").write_text(json.dumps(row))
+    return row
+
+
+def test_a_sweep_over_scenario_files(tmp_path, threads_cluster):
+    """``--param scenario=A,B``: each point runs its own file with the other fields on top;
+    a changed file is re-run, an unchanged one resumed."""
+    a, b = tmp_path / "a.yaml", tmp_path / "b.yaml"
+    a.write_text("duration_s: 3.0\n")
+    b.write_text("duration_s: 4.0\n")
+    spec = SweepSpec(
+        scenario=None,
+        params=[parse_param(f"scenario={a},{b}"), parse_param("map_source=ground_truth")],
+        out_dir=tmp_path / "sweep",
+        base_overrides=["viewer.record=false"],
+    )
+    kw = dict(scheduler=threads_cluster, progress=None, point_fn=scenario_point)
+    SCENARIOS_SEEN.clear()
+    rows = run_sweep(spec, **kw)
+    assert sorted(SCENARIOS_SEEN) == [
+        (str(a), ("map_source=ground_truth",)),
+        (str(b), ("map_source=ground_truth",)),
+    ]
+    assert [r["status"] for r in rows] == ["completed", "completed"]
+    with open(tmp_path / "sweep" / "sweep.csv") as f:
+        table = list(csv.DictReader(f))
+    assert [r["scenario"] for r in table] == [str(a), str(b)]
+    SCENARIOS_SEEN.clear()
+    run_sweep(spec, **kw)
+    assert SCENARIOS_SEEN == []
+    b.write_text("duration_s: 5.0\n")
+    run_sweep(spec, **kw)
+    assert SCENARIOS_SEEN == [(str(b), ("map_source=ground_truth",))]
+    # A bad file is refused before anything runs.
+    spec.params[0] = parse_param(f"scenario={a},{tmp_path / 'missing.yaml'}")
+    with pytest.raises(ConfigError, match="scenario: got"):
+        run_sweep(spec, **kw)

@@ -104,3 +104,44 @@ def test_without_the_safety_layer_the_push_goes_through(tmp_path):
     scenario = _push_scenario(SURFACES["cylinder"], 0.0, "safety.enabled=false")
     m = run(scenario, out_dir=tmp_path, progress=False).metrics
     assert m["collisions"] > 0 or m["min_clearance_m"] < 0.05
+
+
+def test_full_deflection_on_the_camera_map_after_a_short_inspection(tmp_path):
+    """The camera's map instead of the oracle: a 7.5 s sideways inspection in front of the
+    cylinder (parallax for the map), then the handle at full deflection straight at it."""
+    v_pass = 0.26 / 12.5  # hand target for 0.26 m/s
+    pushes = [
+        (0.5, 5.5, [0.0, v_pass, 0.0]),
+        (5.5, 8.0, [0.0, -v_pass, 0.0]),
+        (8.0, 8.0 + PUSH_S, [FULL_DEFLECTION_M, 0.0, 0.0]),
+    ]
+    segments = ", ".join(
+        f"{{t_start_s: {t0}, t_end_s: {t1}, hand_on: true, haptic_on: true, "
+        f"p_des_start_m: {p}, p_des_end_m: {p}}}"
+        for t0, t1, p in pushes
+    )
+    scenario = load_scenario(
+        overrides=[
+            "map_source=perception",
+            "target.enabled=false",
+            f"duration_s={8.0 + PUSH_S + 1.0}",
+            f"vehicle.initial_position_m=[0.6, -0.4, {ALTITUDE_M}]",
+            f"operator.segments=[{segments}]",
+            "logging.plots=false",
+            "viewer.record=false",
+        ]
+    )
+    result = run(scenario, out_dir=tmp_path, progress=False)
+    m = result.metrics
+    assert m["status"] == "completed"
+    assert m["collisions"] == 0
+    assert m["min_clearance_m"] >= scenario.safety.safe_distance_m, m["min_clearance_m"]
+    logs = result.logs
+    # The cylinder was mapped and the filter stopped the push there (not at a wall: the +x
+    # wall is 2.5 m behind the cylinder).
+    x_final = logs["plant.vehicle_state"][-1, 4]
+    assert x_final < 1.7 - 0.25
+    assert np.max(np.linalg.norm(logs["virtual_slave.safety_force"], axis=1)) > 1.0
+    report = run_energy_report(tmp_path, plots=False, scenario=scenario)
+    for block in SLAVE_SIDE_BLOCKS:
+        assert report["blocks"][block]["passivity"]["passive"], block

@@ -96,10 +96,18 @@ def test_motion_along_the_obstacle_stays_free(tmp_path):
     filter removes only the normal component."""
     scenario = _push_scenario(SURFACES["box"], 45.0)
     result = run(scenario, out_dir=tmp_path, progress=False)
-    x = result.logs["plant.vehicle_state"]
-    v = x[-int(0.5 * scenario.logging.rate_hz) - 150, 10:13]
-    # The tangential speed (along y, the face's direction) is still most of the command's.
-    assert abs(v[1]) > 0.4
+    logs = result.logs
+    F_s = np.linalg.norm(logs["virtual_slave.safety_force"], axis=1)
+    v_v = logs["virtual_slave.v_v"]
+    n = min(len(F_s), len(v_v))
+    limited = F_s[:n] > 0.5
+    assert limited.sum() > 10
+    # While the filter holds the slave off the face (normal -x), the velocity along the face
+    # (+y) stays the command's tangential part (1 m/s x sin 45 deg), and the normal part is
+    # cut to the barrier's small limit.
+    assert np.mean(v_v[:n][limited, 1]) > 0.6
+    assert np.mean(v_v[:n][limited, 0]) < 0.3
+    assert result.metrics["collisions"] == 0
 
 
 def test_without_the_safety_layer_the_push_goes_through(tmp_path):

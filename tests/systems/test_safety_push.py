@@ -76,12 +76,12 @@ def test_full_deflection_at_a_surface_never_touches_it(surface, approach_deg, tm
     d_safe = scenario.safety.safe_distance_m
     assert m["min_clearance_m"] >= d_safe, (surface, approach_deg, m["min_clearance_m"])
     logs = result.logs
-    # The filter acted. Straight at the surface it stopped the push and the operator felt it:
-    # the feedback at the end of the push is large (the handle at its limit, the slave at
-    # rest). At an angle the vehicle may slide along the surface and off its edge (motion
-    # along a surface is free), so there the feedback can be small.
-    assert np.max(np.linalg.norm(logs["virtual_slave.safety_force"], axis=1)) > 1.0
+    # Straight at the surface the filter stopped the push and the operator felt it: the
+    # feedback at the end of the push is large (the handle at its limit, the slave at rest).
+    # At an angle the vehicle may glance off (eq. (1)'s repulsion) or slide along the surface
+    # and off its edge (motion along a surface is free): there only the clearance counts.
     if approach_deg == 0.0:
+        assert np.max(np.linalg.norm(logs["virtual_slave.safety_force"], axis=1)) > 1.0
         t = logs["master_controller.f_f.time"]
         f_f = logs["master_controller.f_f"][np.searchsorted(t, PUSH_S)]
         assert np.linalg.norm(f_f) > 5.0

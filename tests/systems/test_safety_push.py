@@ -26,7 +26,7 @@ PUSH_S = 4.5
 ALTITUDE_M = 1.2
 
 
-def _push_scenario(aim, approach_deg, *extra):
+def _push_scenario(aim, approach_deg, *extra, push_s=PUSH_S):
     """Hover 1.6 m from the surface point ``aim = (point (x, y), outward normal (x, y))``
     and push at it, ``approach_deg`` off the normal."""
     point, normal = aim
@@ -37,14 +37,14 @@ def _push_scenario(aim, approach_deg, *extra):
     start = np.asarray(point) - 1.6 * d
     hand = FULL_DEFLECTION_M * d
     segment = (
-        f"{{t_start_s: 0.5, t_end_s: {0.5 + PUSH_S}, hand_on: true, haptic_on: true, "
+        f"{{t_start_s: 0.5, t_end_s: {0.5 + push_s}, hand_on: true, haptic_on: true, "
         f"p_des_start_m: [{hand[0]}, {hand[1]}, 0.0], p_des_end_m: [{hand[0]}, {hand[1]}, 0.0]}}"
     )
     return load_scenario(
         overrides=[
             "map_source=ground_truth",
             "target.enabled=false",
-            f"duration_s={PUSH_S + 1.5}",
+            f"duration_s={push_s + 1.5}",
             f"vehicle.initial_position_m=[{start[0]}, {start[1]}, {ALTITUDE_M}]",
             f"operator.segments=[{segment}]",
             "logging.plots=false",
@@ -111,8 +111,9 @@ def test_motion_along_the_obstacle_stays_free(tmp_path):
 
 
 def test_without_the_safety_layer_the_push_goes_through(tmp_path):
-    """The ablation: the paper's eq. (1) alone cannot hold a full deflection."""
-    scenario = _push_scenario(SURFACES["cylinder"], 0.0, "safety.enabled=false")
+    """The ablation: the paper's eq. (1) alone cannot hold a full deflection (its repulsion is
+    bounded below the master's push: the vehicle creeps in; 10 s of pushing)."""
+    scenario = _push_scenario(SURFACES["cylinder"], 0.0, "safety.enabled=false", push_s=10.0)
     m = run(scenario, out_dir=tmp_path, progress=False).metrics
     assert m["collisions"] > 0 or m["min_clearance_m"] < 0.05
 

@@ -144,11 +144,11 @@ def plot(rows: list[dict], path: Path) -> None:
             continue
         seeds = [r["seed"] for r in done]
         axes[0].scatter(seeds, [r["final_distance_m"] for r in done], marker=marker,
-                        color=color, label=label)  # fmt: skip
+                        color=color, label=label, zorder=3)  # fmt: skip
         axes[1].scatter(seeds, [r["min_clearance_m"] for r in done], marker=marker,
                         color=color, label=label)  # fmt: skip
     axes[0].axhspan(FINAL_DISTANCE_M - FINAL_TOLERANCE_M, FINAL_DISTANCE_M + FINAL_TOLERANCE_M,
-                    color="0.85", label="0.50 +- 0.05 m")  # fmt: skip
+                    color="0.85", label="0.50 +- 0.05 m", zorder=0)  # fmt: skip
     axes[0].set(xlabel="room seed", ylabel="final distance to the target (m)")
     axes[1].axhline(MIN_CLEARANCE_M, color="k", ls="--", label="0.10 m")
     axes[1].set(xlabel="room seed", ylabel="minimum clearance (m)")

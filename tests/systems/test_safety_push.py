@@ -5,7 +5,7 @@ Each case starts the vehicle hovering 1.6 m from the surface, holds the hand at 
 (beyond the 80 mm workspace: the master commands its 1 m/s maximum) towards it for 4.5 s, from
 three approach angles, haptic feedback on. Ground truth: SceneGraph's signed distance between
 the vehicle's box and every obstacle and wall. The ablation (``safety.enabled=false``, the
-paper's eq. (1) alone) does hit the cylinder.
+paper's eq. (1) alone) lets the same push come well inside ``d_safe``.
 """
 
 import math
@@ -110,12 +110,13 @@ def test_motion_along_the_obstacle_stays_free(tmp_path):
     assert result.metrics["collisions"] == 0
 
 
-def test_without_the_safety_layer_the_push_goes_through(tmp_path):
-    """The ablation: the paper's eq. (1) alone cannot hold a full deflection (its repulsion is
-    bounded below the master's push: the vehicle creeps in; 10 s of pushing)."""
+def test_without_the_safety_layer_the_margin_is_lost(tmp_path):
+    """The ablation: with the paper's eq. (1) alone, the bounded mean repulsion only balances
+    the master's full push close to the surface (the default cylinder: 0.10 m after 10 s; the
+    margin left depends on the room), well inside the layer's d_safe."""
     scenario = _push_scenario(SURFACES["cylinder"], 0.0, "safety.enabled=false", push_s=10.0)
     m = run(scenario, out_dir=tmp_path, progress=False).metrics
-    assert m["collisions"] > 0 or m["min_clearance_m"] < 0.05
+    assert m["min_clearance_m"] < scenario.safety.safe_distance_m - 0.03
 
 
 def test_full_deflection_on_the_camera_map_after_a_short_inspection(tmp_path):

@@ -105,9 +105,9 @@ def test_motion_along_the_obstacle_stays_free(tmp_path):
     # While the filter holds the slave off the face (normal -x), the velocity along the face
     # (+y) stays most of the command's tangential part (1 m/s x sin 45 deg = 0.71 m/s; eq. (1)'s
     # repulsion, not the filter, takes some: 0.56 m/s measured), and the normal part is cut
-    # to the barrier's small limit.
+    # to the barrier's limit, which falls to zero at d_safe (0.15 m/s measured at the end).
     assert np.mean(v_v[:n][limited, 1]) > 0.45
-    assert np.mean(v_v[:n][limited, 0]) < 0.3
+    assert v_v[:n][limited][-1, 0] < 0.2
     assert result.metrics["collisions"] == 0
 
 

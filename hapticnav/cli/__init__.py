@@ -9,6 +9,8 @@ One module per subcommand, each with ``add_parser(sub)`` and ``run_command(args)
 - ``hapticnav sweep``: a grid of simulations on Dask (:mod:`hapticnav.cli.sweep`).
 - ``hapticnav teleop``: fly a scenario yourself, in real time, from the browser or a haptic
   device (:mod:`hapticnav.cli.teleop`).
+- ``hapticnav scenario generate``: a procedural room as a scenario file
+  (:mod:`hapticnav.cli.scenario`).
 
 Bad input (scenario file, ``--set``, arguments) prints one line naming the field, the value and
 what is allowed, and exits with code 2; a simulation that fails midway exits with code 1 after
@@ -20,7 +22,7 @@ from __future__ import annotations
 import signal
 import sys
 
-from hapticnav.cli import diagram, energy, simulate, sweep, teleop
+from hapticnav.cli import diagram, energy, scenario, simulate, sweep, teleop
 from hapticnav.cli._common import Parser
 from hapticnav.common.errors import ConfigError
 
@@ -31,6 +33,7 @@ COMMANDS = {
     "energy": energy,
     "sweep": sweep,
     "teleop": teleop,
+    "scenario": scenario,
 }
 
 

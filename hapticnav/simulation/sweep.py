@@ -1,7 +1,8 @@
 """Parameter sweeps: a grid of full simulations on Dask, tabulated and plotted.
 
 ``hapticnav sweep SCENARIO --param channel.delay_s=0,0.1,0.5 --param passivity.enabled=true,false``
-runs every combination of the values (times ``--seeds N`` seeds), each a complete
+runs every combination of the values (times ``--seeds N`` seeds; the pseudo-field ``scenario``
+sweeps scenario files, e.g. generated rooms), each a complete
 :func:`hapticnav.simulation.run.run` in its own run folder, and tabulates per grid point:
 
 - stability: ``stable`` = the run completed, no collision, the largest kinetic energy of the
@@ -161,6 +162,11 @@ def _yaml_text(value) -> str:
     return text[:-4].strip() if text.endswith("...") else text
 
 
+#: The pseudo-field of ``--param`` whose values are scenario files: each grid point runs its own
+#: file (e.g. generated rooms), with the other fields and the base overrides on top.
+SCENARIO_FIELD = "scenario"
+
+
 @dataclass
 class GridPoint:
     """One combination of the swept values (and a seed)."""
@@ -170,8 +176,14 @@ class GridPoint:
     # SHA-256 of the point's resolved scenario (every setting; set by run_sweep).
     settings_sha: str = ""
 
+    @property
+    def scenario_file(self) -> str | None:
+        """The point's scenario file (the pseudo-field ``scenario``), else None."""
+        value = self.values.get(SCENARIO_FIELD)
+        return None if value is None else str(value)
+
     def overrides(self) -> list[str]:
-        out = [f"{k}={_yaml_text(v)}" for k, v in self.values.items()]
+        out = [f"{k}={_yaml_text(v)}" for k, v in self.values.items() if k != SCENARIO_FIELD]
         if self.seed is not None:
             out.append(f"random_seed={self.seed}")
             if "channel.seed" not in self.values:
@@ -228,6 +240,12 @@ class SweepSpec:
     scenario_sha: str = ""
     # Re-run grid points whose earlier run failed (default: a failure is a finished point).
     retry_failed: bool = False
+    # SHA-256 of each resolved scenario file of a ``scenario`` sweep, by point key.
+    point_shas: dict = field(default_factory=dict)
+
+    def sha_of(self, point) -> str:
+        """The scenario hash a point's result must carry to be resumed."""
+        return self.point_shas.get(point.key, self.scenario_sha)
 
 
 # ------------------------------------------------------------------------------------------
@@ -254,7 +272,7 @@ def run_point(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     row = {"key": key, "overrides": overrides, "base_overrides": base_overrides,
-           "scenario_sha": scenario_sha}  # fmt: skip
+           "scenario_sha": scenario_sha, "scenario": scenario}  # fmt: skip
     try:
         sc = load_scenario(scenario, overrides=list(base_overrides) + list(overrides))
         try:
@@ -383,7 +401,7 @@ def _finished(path: Path, point: GridPoint, spec: SweepSpec) -> dict | None:
         return None
     if row.get("key") != point.key or row.get("base_overrides") != list(spec.base_overrides):
         return None
-    if row.get("scenario_sha") != spec.scenario_sha:  # the scenario file changed since
+    if row.get("scenario_sha") != spec.sha_of(point):  # the scenario file changed since
         return None
     if row.get("settings_sha", "") != point.settings_sha:  # another setting of this point
         return None
@@ -421,7 +439,11 @@ def run_sweep(
     # folder is points/<values>-<hash of the settings>, so a sweep re-run with another
     # setting runs new points beside the earlier ones instead of overwriting them.
     for p in points:
-        sc = load_scenario(spec.scenario, overrides=list(spec.base_overrides) + p.overrides())
+        sc = load_scenario(
+            p.scenario_file or spec.scenario, overrides=list(spec.base_overrides) + p.overrides()
+        )
+        if p.scenario_file is not None:
+            spec.point_shas[p.key] = hashlib.sha256(dump_scenario(sc).encode()).hexdigest()
         sc.base_dir = ""
         p.settings_sha = hashlib.sha256(dump_scenario(sc).encode()).hexdigest()
     out = Path(spec.out_dir)
@@ -480,7 +502,7 @@ def _run_on_dask(spec, points, todo, rows, out, scheduler, workers, processes, s
         for p in todo:
             fut = client.submit(
                 fn,
-                spec.scenario,
+                p.scenario_file or spec.scenario,
                 p.overrides(),
                 str((out / "points" / p.slug).resolve()),
                 p.key,
@@ -488,7 +510,7 @@ def _run_on_dask(spec, points, todo, rows, out, scheduler, workers, processes, s
                 spec.energy_bound_J,
                 spec.error_bound_m,
                 spec.haptic_power_bound_W,
-                spec.scenario_sha,
+                spec.sha_of(p),
                 key=f"hapticnav-sweep-{p.slug}-{time.time_ns()}",
                 pure=False,
             )
@@ -501,7 +523,7 @@ def _run_on_dask(spec, points, todo, rows, out, scheduler, workers, processes, s
             except Exception as e:  # noqa: BLE001 - a lost worker etc.: recorded, not fatal
                 row = {"key": p.key, "overrides": p.overrides(), "status": "failed",
                        "stable": False, "base_overrides": list(spec.base_overrides),
-                       "scenario_sha": spec.scenario_sha,
+                       "scenario_sha": spec.sha_of(p),
                        "error": f"{type(e).__name__}: {e}"}  # fmt: skip
                 path = out / "points" / p.slug
                 path.mkdir(parents=True, exist_ok=True)
@@ -530,6 +552,8 @@ def _run_on_dask(spec, points, todo, rows, out, scheduler, workers, processes, s
 
 def _row_values(row: dict, spec: SweepSpec) -> dict:
     point = {}
+    if row.get("scenario") is not None:
+        point[SCENARIO_FIELD] = str(row["scenario"])
     for item in row.get("overrides", []):
         k, v = item.split("=", 1)
         point[k] = v

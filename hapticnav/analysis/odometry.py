@@ -11,12 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hapticnav.diagram.signals import ESTIMATE_LOG, TRUTH_LOG, VO_DIAGNOSTICS_LOG
 from hapticnav.systems.visual_odometry import VO_DIAGNOSTICS_LABELS
-
-#: The log of the plant's state and of the estimate (names of ``logs.npz``).
-TRUTH_LOG = "plant.vehicle_state"
-ESTIMATE_LOG = "odometry.vehicle_state_estimate"
-VO_DIAGNOSTICS_LOG = "visual_odometry.diagnostics"
 
 
 def _estimate(logs: dict):

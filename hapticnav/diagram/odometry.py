@@ -18,8 +18,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from hapticnav.analysis.odometry import ESTIMATE_LOG, VO_DIAGNOSTICS_LOG
 from hapticnav.diagram.health import add_signal_fault, camera_image_port
+from hapticnav.diagram.signals import ESTIMATE_LOG, VO_DIAGNOSTICS_LOG
 from hapticnav.systems.camera import AddCamera
 from hapticnav.systems.imu import BIAS_LABELS, IMU_LABELS, AddImu
 from hapticnav.systems.odometry import (

@@ -25,6 +25,11 @@ STATE_LABELS = [
 ]
 XYZ = ["x", "y", "z"]
 
+#: The log of the plant's state and of the estimate (names of ``logs.npz``).
+TRUTH_LOG = "plant.vehicle_state"
+ESTIMATE_LOG = "odometry.vehicle_state_estimate"
+VO_DIAGNOSTICS_LOG = "visual_odometry.diagnostics"
+
 
 @dataclass
 class Signal:

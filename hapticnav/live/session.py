@@ -33,7 +33,6 @@ import numpy as np
 from pydrake.systems.analysis import Simulator, SimulatorStatus
 from pydrake.systems.framework import EventStatus
 
-from hapticnav.analysis.perception import MapSnapshot
 from hapticnav.common.errors import ConfigError
 from hapticnav.config.scenario import Scenario, dump_scenario
 from hapticnav.diagram.builder import build_diagram
@@ -45,6 +44,7 @@ from hapticnav.live.meshcat_panel import LivePanel
 from hapticnav.live.protocol import LINK_STATUS_LABELS, LinkParams
 from hapticnav.live.realtime import RealtimeMonitor, StopRequest
 from hapticnav.simulation.run import RunFailed, RunResult, nan_monitor, write_run_folder
+from hapticnav.simulation.snapshot import MapSnapshot
 from hapticnav.viz.recording import RunViewer
 
 #: ``--input`` values.

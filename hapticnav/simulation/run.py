@@ -17,7 +17,7 @@ The run folder holds:
 - ``*.png``: plots (``forcefield.png``: the paper's Fig. 8; ``map.png``: Fig. 6, the
   perception's map);
 - ``map.npz`` (``map_source: perception``): the final map and the map at the end of the
-  inspection period (:class:`hapticnav.analysis.perception.MapSnapshot`);
+  inspection period (:class:`hapticnav.simulation.snapshot.MapSnapshot`);
 - ``meshcat.html``: the Meshcat recording as one standalone page (``viewer.record``).
 
 A run that stops early (an exception, a health monitor, a signal) writes what it logged so far
@@ -43,13 +43,13 @@ from pydrake.systems.analysis import Simulator, SimulatorStatus
 from pydrake.systems.framework import EventStatus
 
 from hapticnav.analysis.odometry import odometry_metrics, write_tum_trajectories
-from hapticnav.analysis.perception import MapSnapshot
 from hapticnav.common.errors import ConfigError
 from hapticnav.config.scenario import Scenario, dump_scenario
 from hapticnav.diagram.builder import BuiltDiagram, build_diagram
 from hapticnav.plots.forcefield import map_of_run, write_forcefield_plot
 from hapticnav.plots.odometry import write_odometry_plot
 from hapticnav.plots.run import write_plots, write_teleoperation_plots
+from hapticnav.simulation.snapshot import MapSnapshot
 from hapticnav.viz.recording import RunViewer
 
 

@@ -167,6 +167,13 @@ class ErrorStateEkf:
         x0.q = x0.q / np.linalg.norm(x0.q)
         self.x = x0
         self.P = np.diag(sigma0**2)
+        self._F = np.eye(15)  # the transition matrix, its constant entries set once
+        n = self.noise
+        self._q_rate = np.zeros(15)  # diagonal process noise per second
+        self._q_rate[3:6] = n.accel_noise_density**2
+        self._q_rate[6:9] = n.gyro_noise_density**2
+        self._q_rate[9:12] = n.accel_bias_random_walk**2
+        self._q_rate[12:15] = n.gyro_bias_random_walk**2
         self._f = None  # last good IMU sample
         self._w = None
         self._buffer: deque[_Step] = deque()
@@ -182,35 +189,35 @@ class ErrorStateEkf:
         """One step of length ``dt`` with the (bias-uncorrected) sample ``f``, ``w``."""
         if dt <= 0.0:
             return x, P
-        R = quat_to_rotation(x.q)
-        f_c = f - x.b_a
-        w_c = w - x.b_g
+        qw, qx, qy, qz = x.q.tolist()
+        fx, fy, fz = (f - x.b_a).tolist()
+        wx, wy, wz = (w - x.b_g).tolist()
+        R = _rotation(qw, qx, qy, qz)
         # Specific force rotated with the mid-step attitude (second order in w dt).
-        a_W = quat_to_rotation(quat_multiply(x.q, quat_from_rotvec(0.5 * dt * w_c))) @ f_c + self.g
+        h = 0.5 * dt
+        a_W = _rotation(*_times_rotvec(qw, qx, qy, qz, h * wx, h * wy, h * wz)) @ (fx, fy, fz)
+        a_W += self.g
+        q_next = np.array(_times_rotvec(qw, qx, qy, qz, dt * wx, dt * wy, dt * wz))
+        q_next /= math.sqrt(float(q_next @ q_next))
         xn = NominalState(
             x.p + x.v * dt + 0.5 * a_W * dt * dt,
             x.v + a_W * dt,
-            quat_multiply(x.q, quat_from_rotvec(w_c * dt)),
+            q_next,
             x.b_a.copy(),
             x.b_g.copy(),
         )
-        xn.q /= np.linalg.norm(xn.q)
-        F = np.eye(15)
-        F[0:3, 3:6] = np.eye(3) * dt
-        F[3:6, 6:9] = -R @ skew(f_c) * dt
-        F[3:6, 9:12] = -R * dt
-        F[6:9, 6:9] = quat_to_rotation(quat_from_rotvec(w_c * dt)).T
-        F[6:9, 12:15] = -np.eye(3) * dt
-        n = self.noise
-        q = np.empty(15)
-        q[0:3] = 0.0
-        q[3:6] = n.accel_noise_density**2 * dt
-        q[6:9] = n.gyro_noise_density**2 * dt
-        q[9:12] = n.accel_bias_random_walk**2 * dt
-        q[12:15] = n.gyro_bias_random_walk**2 * dt
+        F = self._F
+        F[0, 3] = F[1, 4] = F[2, 5] = dt
+        # -R [f_c]x dt, column by column: R [f]x = [R e_i x ...]
+        F[3:6, 6:9] = R @ ((0.0, fz, -fy), (-fz, 0.0, fx), (fy, -fx, 0.0))
+        F[3:6, 6:9] *= dt
+        np.multiply(R, -dt, out=F[3:6, 9:12])
+        F[6:9, 6:9] = _rotation(*_times_rotvec(1.0, 0.0, 0.0, 0.0, dt * wx, dt * wy, dt * wz)).T
+        F[6, 12] = F[7, 13] = F[8, 14] = -dt
         Pn = F @ P @ F.T
-        Pn[np.diag_indices(15)] += q
-        Pn = 0.5 * (Pn + Pn.T)
+        Pn.flat[::16] += self._q_rate * dt
+        Pn += Pn.T
+        Pn *= 0.5
         return xn, Pn
 
     def predict(self, t_s: float, f_B, w_B) -> bool:
@@ -393,3 +400,32 @@ class ErrorStateEkf:
 
 def _conj(q) -> np.ndarray:
     return np.array([q[0], -q[1], -q[2], -q[3]])
+
+
+def _rotation(w: float, x: float, y: float, z: float) -> np.ndarray:
+    """R (3x3) of the quaternion ``(w, x, y, z)`` given as floats (normalised here)."""
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return np.array(
+        (
+            (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+            (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+            (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
+        )
+    )
+
+
+def _times_rotvec(aw, ax, ay, az, px, py, pz) -> tuple[float, float, float, float]:
+    """``a ⊗ exp(phi)`` in floats: the quaternion ``a`` times that of the rotation vector."""
+    angle = math.sqrt(px * px + py * py + pz * pz)
+    if angle < 1e-12:
+        bw, bx, by, bz = 1.0, 0.5 * px, 0.5 * py, 0.5 * pz
+    else:
+        s = math.sin(0.5 * angle) / angle
+        bw, bx, by, bz = math.cos(0.5 * angle), s * px, s * py, s * pz
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    )

@@ -79,6 +79,8 @@ class HapticDevice(LeafSystem):
         self._p_next = np.zeros(3)
         self._v_next = np.zeros(3)
         self._pp = np.zeros(2)
+        self._ke_diss = np.zeros(2)
+        self._engaged_value = np.ones(1)
 
     @property
     def model(self) -> HapticDeviceModel:
@@ -92,12 +94,11 @@ class HapticDevice(LeafSystem):
         engaged = 1.0
         if self._clutch.HasValue(context):
             engaged = 1.0 if self._clutch.Eval(context)[0] >= 0.5 else 0.0
-        p = context.get_discrete_state(self._p).get_value()
-        v = context.get_discrete_state(self._v).get_value()
+        xd = context.get_discrete_state()
         model = self._model
         p_op, p_fb, p_diss = model.step(
-            p,
-            v,
+            xd.get_value(self._p),
+            xd.get_value(self._v),
             self._f_h.Eval(context),
             self._f_f.Eval(context),
             display,
@@ -106,11 +107,13 @@ class HapticDevice(LeafSystem):
         )
         self._pp[0] = p_op
         self._pp[1] = p_fb
-        discrete_state.get_mutable_vector(self._p).set_value(self._p_next)
-        discrete_state.get_mutable_vector(self._v).set_value(self._v_next)
-        discrete_state.get_mutable_vector(self._engaged)[0] = engaged
-        discrete_state.get_mutable_vector(self._ke)[0] = (
-            0.5 * model.mass * float(self._v_next @ self._v_next)
-        )
-        discrete_state.get_mutable_vector(self._powers).set_value(self._pp)
-        discrete_state.get_mutable_vector(self._dissipated)[0] = p_diss
+        v = self._v_next
+        self._ke_diss[0] = 0.5 * model.mass * float(v @ v)
+        self._ke_diss[1] = p_diss
+        self._engaged_value[0] = engaged
+        discrete_state.set_value(self._p, self._p_next)
+        discrete_state.set_value(self._v, v)
+        discrete_state.set_value(self._engaged, self._engaged_value)
+        discrete_state.set_value(self._ke, self._ke_diss[0:1])
+        discrete_state.set_value(self._powers, self._pp)
+        discrete_state.set_value(self._dissipated, self._ke_diss[1:2])

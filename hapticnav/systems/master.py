@@ -77,6 +77,7 @@ class MasterController(LeafSystem):
         self.DeclareForcedDiscreteUpdateEvent(self._update)
         self._vs = np.zeros(3)
         self._ff = np.zeros(3)
+        self._e = np.zeros(1)
 
     @property
     def law(self) -> MasterLaw:
@@ -92,14 +93,15 @@ class MasterController(LeafSystem):
             displayed = self._haptic_on.Eval(context)[0] >= 0.5
         p_m = self._p_m.Eval(context)
         law = self._law
+        xd = context.get_discrete_state()
         energy = 0.0
         if displayed:
-            f_f_now = context.get_discrete_state(self._f_f).get_value()
-            energy = law.metered_energy(f_f_now, self._v_m.Eval(context), engaged)
+            energy = law.metered_energy(xd.get_value(self._f_f), self._v_m.Eval(context), engaged)
         elif engaged:
             energy = law.budget * law.h
         law.velocity_command(p_m, engaged, self._vs)
         law.feedback_force(p_m, self._v_v.Eval(context), self._ff)
-        discrete_state.get_mutable_vector(self._v_star).set_value(self._vs)
-        discrete_state.get_mutable_vector(self._f_f).set_value(self._ff)
-        discrete_state.get_mutable_vector(self._energy)[0] += energy
+        self._e[0] = xd.get_value(self._energy)[0] + energy
+        discrete_state.set_value(self._v_star, self._vs)
+        discrete_state.set_value(self._f_f, self._ff)
+        discrete_state.set_value(self._energy, self._e)

@@ -92,6 +92,7 @@ class MasterSupervisor(LeafSystem):
         )
         self.DeclareForcedDiscreteUpdateEvent(self._update)
         self._force = np.zeros(3)
+        self._scalars = np.zeros(4)
 
     @property
     def tank(self) -> MasterTank:
@@ -105,28 +106,33 @@ class MasterSupervisor(LeafSystem):
         E_in = self._budget_J
         if E_in > 0.0 and self._clutch.HasValue(context):
             E_in = E_in if self._clutch.Eval(context)[0] >= 0.5 else 0.0
-        T = context.get_discrete_state(self._T)[0]
+        T = context.get_discrete_state().get_value(self._T)[0]
         return T, E_in, self._v_m.Eval(context), self._f_h.Eval(context), display
 
     def _decide(self, context):
         T, E_in, v_m, f_h, display = self._inputs(context)
         f_f = self._f_f.Eval(context)
         s = self._tank.decide(T, E_in, v_m, f_h, f_f, display)
-        return s, T, E_in, v_m, f_h, display
+        return s, T, E_in, v_m, f_h, f_f, display
 
     def _calc_force(self, context, output: BasicVector):
-        s, *_ = self._decide(context)
-        f_f = self._f_f.Eval(context)
-        np.multiply(self._tank.displayed(f_f, True), s, out=self._force)
+        s, *_, f_f, _ = self._decide(context)
+        x, y, z = self._tank.displayed_xyz(f_f, True)
+        self._force[:] = (x * s, y * s, z * s)
         output.SetFromVector(self._force)
 
     def _update(self, context, discrete_state):
-        s, T, E_in, v_m, f_h, display = self._decide(context)
+        s, T, E_in, v_m, f_h, f_f, display = self._decide(context)
         tank = self._tank
-        f = tank.displayed(self._f_f.Eval(context), display)
-        work = tank.work(s, f, v_m, f_h)
+        work = tank.work(s, tank.displayed_xyz(f_f, display), v_m, f_h)
         T_next, paid, sent = tank.step(T, E_in, work)
-        discrete_state.get_mutable_vector(self._T)[0] = T_next
-        discrete_state.get_mutable_vector(self._sent)[0] += sent
-        discrete_state.get_mutable_vector(self._s)[0] = s
-        discrete_state.get_mutable_vector(self._paid)[0] = paid / tank.h
+        xd = context.get_discrete_state()
+        out = self._scalars
+        out[0] = T_next
+        out[1] = xd.get_value(self._sent)[0] + sent
+        out[2] = s
+        out[3] = paid / tank.h
+        discrete_state.set_value(self._T, out[0:1])
+        discrete_state.set_value(self._sent, out[1:2])
+        discrete_state.set_value(self._s, out[2:3])
+        discrete_state.set_value(self._paid, out[3:4])

@@ -59,6 +59,7 @@ class Operator(LeafSystem):
         # The same step on demand (CalcForcedDiscreteVariableUpdate), e.g. in tests.
         self.DeclareForcedDiscreteUpdateEvent(self._update)
         self._f = np.zeros(3)
+        self._flags = np.zeros(2)
 
     @property
     def model(self) -> OperatorModel:
@@ -68,6 +69,9 @@ class Operator(LeafSystem):
     def _update(self, context, discrete_state):
         p_des, haptic = self._model.schedule(context.get_time())
         self._model.force(p_des, self._p_m.Eval(context), self._v_m.Eval(context), self._f)
-        discrete_state.get_mutable_vector(self._f_h_state).set_value(self._f)
-        discrete_state.get_mutable_vector(self._haptic_state)[0] = 1.0 if haptic else 0.0
-        discrete_state.get_mutable_vector(self._clutch_state)[0] = 0.0 if p_des is None else 1.0
+        flags = self._flags
+        flags[0] = 1.0 if haptic else 0.0
+        flags[1] = 0.0 if p_des is None else 1.0
+        discrete_state.set_value(self._f_h_state, self._f)
+        discrete_state.set_value(self._haptic_state, flags[0:1])
+        discrete_state.set_value(self._clutch_state, flags[1:2])

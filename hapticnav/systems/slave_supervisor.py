@@ -67,6 +67,7 @@ class SlaveSupervisor(LeafSystem):
         # The same step on demand (CalcForcedDiscreteVariableUpdate), e.g. in tests.
         self.DeclareForcedDiscreteUpdateEvent(self._update)
         self._zero3 = np.zeros(3)
+        self._ledger = np.zeros(6)
 
     def _declare_strategy_state(self, params, slave_params) -> None:
         """Declares the strategy's state and sets ``self._slave_dynamics`` (its copy of the
@@ -88,20 +89,28 @@ class SlaveSupervisor(LeafSystem):
         D_c = 0.0
         if self._coupling_dissipation.HasValue(context):
             D_c = max(float(self._coupling_dissipation.Eval(context)[0]), 0.0)
+        xd = context.get_discrete_state()
         E_r = 0.0
         if self._packet.HasValue(context):
-            seen = context.get_discrete_state(self._seen)[0]
+            seen = xd.get_value(self._seen)[0]
             E_r = max(float(self._packet.Eval(context)[0]) - seen, 0.0)
-        E = context.get_discrete_state(self._E)[0]
+        E = xd.get_value(self._E)[0]
         return E, self._v_v.Eval(context), self._v_star.Eval(context), F_c, F_V, D_c, E_r
 
     def _write_ledger(self, discrete_state, *, E_next, E_r, powers, D, D_c, injected, spilled_W):
         """Stores the step's energy and its ledger entries (W, over the step ``h``)."""
         h = self._h
-        discrete_state.get_mutable_vector(self._E)[0] = E_next
-        discrete_state.get_mutable_vector(self._seen)[0] += E_r
-        discrete_state.get_mutable_vector(self._powers).set_value(powers)
-        discrete_state.get_mutable_vector(self._dissipated)[0] = D + D_c
-        discrete_state.get_mutable_vector(self._received)[0] = E_r / h
-        discrete_state.get_mutable_vector(self._injected)[0] = injected
-        discrete_state.get_mutable_vector(self._spilled)[0] = spilled_W
+        out = self._ledger
+        out[0] = E_next
+        out[1] = discrete_state.get_value(self._seen)[0] + E_r
+        out[2] = D + D_c
+        out[3] = E_r / h
+        out[4] = injected
+        out[5] = spilled_W
+        discrete_state.set_value(self._E, out[0:1])
+        discrete_state.set_value(self._seen, out[1:2])
+        discrete_state.set_value(self._powers, powers)
+        discrete_state.set_value(self._dissipated, out[2:3])
+        discrete_state.set_value(self._received, out[3:4])
+        discrete_state.set_value(self._injected, out[4:5])
+        discrete_state.set_value(self._spilled, out[5:6])

@@ -103,6 +103,7 @@ class VirtualSlave(LeafSystem):
         self._a_next = np.zeros(3)
         self._rate = 1.0 / self._dyn.h
         self._pp = np.zeros(3)
+        self._ke_next = np.zeros(1)
 
     @property
     def dynamics(self) -> VirtualSlaveDynamics:
@@ -124,17 +125,19 @@ class VirtualSlave(LeafSystem):
         if self._limits.HasValue(context):
             dyn.set_safety_limits(self._limits.Eval(context))
         forces = dyn.scaled_forces(self._v_star.Eval(context), F_c, F_V, s)
-        x = context.get_discrete_state(self._x).get_value()
-        v = context.get_discrete_state(self._v).get_value()
-        D = dyn.step(x, v, forces, self._x_next, self._v_next)
+        xd = context.get_discrete_state()
+        v = xd.get_value(self._v)
+        D = dyn.step(xd.get_value(self._x), v, forces, self._x_next, self._v_next)
         pp = self._pp
         pp[:] = dyn.powers
         pp[0] -= D
-        discrete_state.get_mutable_vector(self._x).set_value(self._x_next)
-        discrete_state.get_mutable_vector(self._v).set_value(self._v_next)
-        np.subtract(self._v_next, v, out=self._a_next)
+        vn = self._v_next
+        np.subtract(vn, v, out=self._a_next)
         self._a_next *= self._rate
-        discrete_state.get_mutable_vector(self._a).set_value(self._a_next)
-        discrete_state.get_mutable_vector(self._ke)[0] = dyn.kinetic_energy(self._v_next)
-        discrete_state.get_mutable_vector(self._powers).set_value(pp)
-        discrete_state.get_mutable_vector(self._F_s).set_value(dyn.safety.force)
+        self._ke_next[0] = dyn.kinetic_energy(vn)
+        discrete_state.set_value(self._x, self._x_next)
+        discrete_state.set_value(self._v, vn)
+        discrete_state.set_value(self._a, self._a_next)
+        discrete_state.set_value(self._ke, self._ke_next)
+        discrete_state.set_value(self._powers, pp)
+        discrete_state.set_value(self._F_s, dyn.safety.force)

@@ -19,6 +19,8 @@ Units are SI; forces and velocities are in the world frame W (z up); every power
 for the device's own ports).
 """
 
+import numpy as np
+
 
 def dotted(prefix: str, name: str) -> str:
     """``prefix.name`` (or ``name`` when ``prefix`` is empty): the field path in errors."""
@@ -42,3 +44,15 @@ class DampedMassStep:
         self.mass, self.damping, self.h = m, b, h
         self.a = (m - 0.5 * h * b) / (m + 0.5 * h * b)
         self.c2 = h / (m + 0.5 * h * b)
+
+
+def xyz(vector) -> list[float]:
+    """The three components of a 3-vector (numpy array or sequence) as Python floats.
+
+    The blocks at 1-2.5 kHz do their 3-vector maths on floats: for three elements numpy's
+    per-call cost is several times the arithmetic (``benchmarks/bench_closed_loop.py``).
+    """
+    if type(vector) is np.ndarray:
+        return vector.tolist()
+    x, y, z = vector
+    return [float(x), float(y), float(z)]

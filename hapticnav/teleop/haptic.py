@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hapticnav.common.errors import ConfigError, check_nonnegative, check_positive, check_vector
-from hapticnav.teleop import DampedMassStep, dotted
+from hapticnav.teleop import DampedMassStep, dotted, xyz
 
 
 @dataclass
@@ -164,35 +164,44 @@ class HapticDeviceModel:
         ``KE+ - KE = h (P_operator + P_feedback - P_dissipated)`` to rounding. The displayed
         (saturated, possibly zeroed) feedback is left in ``self.f_displayed``.
         """
-        fd = self.f_displayed
+        # Scalar maths on 3-vectors: at the device's rate numpy's per-call cost dominates.
+        hx, hy, hz = xyz(f_h)
         if display:
-            fd[:] = f_f
-            saturate(fd, self.max_force)
+            fx, fy, fz = xyz(f_f)
+            norm = math.sqrt(fx * fx + fy * fy + fz * fz)
+            if norm > self.max_force:
+                k = self.max_force / norm
+                fx, fy, fz = fx * k, fy * k, fz * k
         else:
-            fd[:] = 0.0
-        f = self._f
-        np.add(f_h, fd, out=f)
-        # v+ = a v + c f
-        np.multiply(v, self._a, out=v_out)
-        v_out += self._c * f
-        vm = self.v_mid
-        np.add(v, v_out, out=vm)
-        vm *= 0.5
-        p_op = float(np.dot(f_h, vm))
-        p_fb = float(np.dot(fd, vm))
-        p_diss = self.damping * float(vm @ vm)
-        ke_before_clamp = 0.5 * self.mass * float(v_out @ v_out)
-        np.multiply(v_out, self.h, out=p_out)
-        p_out += p
-        r = math.sqrt(float(p_out @ p_out))
+            fx = fy = fz = 0.0
+        self.f_displayed[:] = (fx, fy, fz)
+        vx, vy, vz = xyz(v)
+        a, c = self._a, self._c
+        # v+ = a v + c (f_h + f_displayed)
+        nx = a * vx + c * (hx + fx)
+        ny = a * vy + c * (hy + fy)
+        nz = a * vz + c * (hz + fz)
+        mx, my, mz = 0.5 * (vx + nx), 0.5 * (vy + ny), 0.5 * (vz + nz)
+        self.v_mid[:] = (mx, my, mz)
+        p_op = hx * mx + hy * my + hz * mz
+        p_fb = fx * mx + fy * my + fz * mz
+        p_diss = self.damping * (mx * mx + my * my + mz * mz)
+        h = self.h
+        qx, qy, qz = xyz(p)
+        qx, qy, qz = qx + h * nx, qy + h * ny, qz + h * nz
+        r = math.sqrt(qx * qx + qy * qy + qz * qz)
         if r > self.radius:
-            p_out *= self.radius / r
-            n = p_out / self.radius
-            radial = float(v_out @ n)
+            ke_before_clamp = 0.5 * self.mass * (nx * nx + ny * ny + nz * nz)
+            k = self.radius / r
+            qx, qy, qz = qx * k, qy * k, qz * k
+            ux, uy, uz = qx / self.radius, qy / self.radius, qz / self.radius
+            radial = nx * ux + ny * uy + nz * uz
             if radial > 0.0:
-                v_out -= radial * n
-                ke_after = 0.5 * self.mass * float(v_out @ v_out)
-                p_diss += (ke_before_clamp - ke_after) / self.h
+                nx, ny, nz = nx - radial * ux, ny - radial * uy, nz - radial * uz
+                ke_after = 0.5 * self.mass * (nx * nx + ny * ny + nz * nz)
+                p_diss += (ke_before_clamp - ke_after) / h
+        p_out[:] = (qx, qy, qz)
+        v_out[:] = (nx, ny, nz)
         return p_op, p_fb, p_diss
 
 
@@ -217,24 +226,33 @@ class MasterLaw:
     def velocity_command(self, p_m, engaged: bool, out: np.ndarray) -> np.ndarray:
         """``v* = alpha p_m`` (zero when the clutch is released), into ``out``."""
         if engaged:
-            np.multiply(p_m, self.alpha, out=out)
+            x, y, z = xyz(p_m)
+            alpha = self.alpha
+            out[:] = (x * alpha, y * alpha, z * alpha)
         else:
             out[:] = 0.0
         return out
 
     def feedback_force(self, p_m, v_v, out: np.ndarray) -> np.ndarray:
         """``f_f = sat(k_f (v_v / alpha - p_m))``, into ``out``."""
-        np.multiply(v_v, 1.0 / self.alpha, out=out)
-        out -= p_m
-        out *= self.k_f
-        saturate(out, self.max_force)
+        px, py, pz = xyz(p_m)
+        vx, vy, vz = xyz(v_v)
+        g, k = 1.0 / self.alpha, self.k_f
+        fx, fy, fz = (vx * g - px) * k, (vy * g - py) * k, (vz * g - pz) * k
+        norm = math.sqrt(fx * fx + fy * fy + fz * fz)
+        if norm > self.max_force:
+            r = self.max_force / norm
+            fx, fy, fz = fx * r, fy * r, fz * r
+        out[:] = (fx, fy, fz)
         return out
 
     def metered_energy(self, f_f_displayed, v_m, engaged: bool) -> float:
         """Energy (J, >= 0) the master side puts into the packets over one period."""
         energy = 0.0
         if self.meter:
-            energy = max(-float(np.dot(f_f_displayed, v_m)), 0.0) * self.h
+            fx, fy, fz = xyz(f_f_displayed)
+            vx, vy, vz = xyz(v_m)
+            energy = max(-(fx * vx + fy * vy + fz * vz), 0.0) * self.h
         if engaged:
             energy += self.budget * self.h
         return energy

@@ -45,6 +45,7 @@ import math
 
 import numpy as np
 
+from hapticnav.teleop import xyz
 from hapticnav.teleop.haptic import HapticDeviceParams
 from hapticnav.teleop.tank import PassivityParams
 
@@ -74,28 +75,38 @@ class MasterTank:
         self.a_mid = 0.5 * (1.0 + a)
         self.c = 0.5 * c2
         self.max_force = float(device.max_force_N)
-        self._w0 = np.zeros(3)
         self._f = np.zeros(3)
         self.scale_events = 0
 
     def displayed(self, f_f, display: bool) -> np.ndarray:
         """The force the device would display unscaled: ``f_f`` saturated (zero if off)."""
-        f = self._f
-        if not display:
-            f[:] = 0.0
-            return f
-        f[:] = f_f
-        norm = math.sqrt(float(f @ f))
-        if norm > self.max_force:
-            f *= self.max_force / norm
-        return f
+        self._f[:] = self.displayed_xyz(f_f, display)
+        return self._f
 
-    def work(self, s: float, f: np.ndarray, v_m, f_h) -> float:
+    def displayed_xyz(self, f_f, display: bool) -> tuple[float, float, float]:
+        """:meth:`displayed` as three floats."""
+        if not display:
+            return 0.0, 0.0, 0.0
+        x, y, z = xyz(f_f)
+        norm = math.sqrt(x * x + y * y + z * z)
+        if norm > self.max_force:
+            k = self.max_force / norm
+            return x * k, y * k, z * k
+        return x, y, z
+
+    def work(self, s: float, f, v_m, f_h) -> float:
         """The displayed feedback's work on the handle over the step, ``h s f . v_mid(s)``, J."""
-        w0 = self._w0
-        np.multiply(v_m, self.a_mid, out=w0)
-        w0 += self.c * np.asarray(f_h, float)
-        return self.h * s * (float(f @ w0) + self.c * s * float(f @ f))
+        fx, fy, fz = xyz(f)
+        vx, vy, vz = xyz(v_m)
+        hx, hy, hz = xyz(f_h)
+        return self._work(s, fx, fy, fz, vx, vy, vz, hx, hy, hz)[0]
+
+    def _work(self, s, fx, fy, fz, vx, vy, vz, hx, hy, hz) -> tuple[float, float, float]:
+        """``(W(s), f . w0, |f|^2)`` with ``w0 = a_mid v_m + c f_h`` (scalar maths)."""
+        a, c = self.a_mid, self.c
+        fw0 = fx * (a * vx + c * hx) + fy * (a * vy + c * hy) + fz * (a * vz + c * hz)
+        ff = fx * fx + fy * fy + fz * fz
+        return self.h * s * (fw0 + c * s * ff), fw0, ff
 
     def decide(self, T: float, E_in: float, v_m, f_h, f_f, display: bool) -> float:
         """Scale factor of the feedback for the step starting now (``E_in``: the budget
@@ -103,21 +114,22 @@ class MasterTank:
         epsilon_m`` (absorbing feedback, ``W <= 0``, is never scaled)."""
         if not self.enabled:
             return 1.0
-        f = self.displayed(f_f, display)
+        f = self.displayed_xyz(f_f, display)
+        args = (*f, *xyz(v_m), *xyz(f_h))
         budget = T + E_in - self.eps
-        if self.work(1.0, f, v_m, f_h) <= max(budget, 0.0):
+        W, p, ff = self._work(1.0, *args)
+        if W <= max(budget, 0.0):
             return 1.0
         self.scale_events += 1
         if budget <= 0.0:
             return 0.0
         # h (q s^2 + p s) <= budget with q = c |f|^2 > 0, p = f . w0.
-        q = self.c * float(f @ f)
-        p = float(f @ self._w0)
+        q = self.c * ff
         B = budget / self.h
         s = (-p + math.sqrt(p * p + 4.0 * q * B)) / (2.0 * q) if q > 0.0 else 1.0
         s = min(max(s, 0.0), 1.0)
         for _ in range(4):
-            if self.work(s, f, v_m, f_h) <= budget:
+            if self._work(s, *args)[0] <= budget:
                 return s
             s *= 1.0 - 1e-9
         return 0.0

@@ -26,7 +26,7 @@ from hapticnav.common.errors import (
     check_positive,
     check_vector,
 )
-from hapticnav.teleop import dotted
+from hapticnav.teleop import dotted, xyz
 
 
 @dataclass
@@ -166,8 +166,8 @@ class OperatorModel:
         self._ends = [s.t_end_s for s in segments]
         self._hand = [s.hand_on for s in segments]
         self._haptic = [s.haptic_on for s in segments]
-        self._p0 = [np.asarray(s.p_des_start_m, float) for s in segments]
-        self._p1 = [np.asarray(s.p_des_end_m, float) for s in segments]
+        self._p0 = [[float(v) for v in s.p_des_start_m] for s in segments]
+        self._p1 = [[float(v) for v in s.p_des_end_m] for s in segments]
         self._K = float(params.stiffness_N_per_m)
         self._B = float(params.damping_N_s_per_m)
         self._fmax = float(params.max_force_N)
@@ -184,8 +184,8 @@ class OperatorModel:
         if not self._hand[i]:
             return None, self._haptic[i]
         u = (t - self._starts[i]) / (self._ends[i] - self._starts[i])
-        np.multiply(self._p1[i] - self._p0[i], u, out=self._p_des)
-        self._p_des += self._p0[i]
+        (ax, ay, az), (bx, by, bz) = self._p0[i], self._p1[i]
+        self._p_des[:] = ((bx - ax) * u + ax, (by - ay) * u + ay, (bz - az) * u + az)
         return self._p_des, self._haptic[i]
 
     def force(self, p_des: np.ndarray | None, p_m, v_m, out: np.ndarray) -> np.ndarray:
@@ -193,6 +193,17 @@ class OperatorModel:
         if p_des is None:
             out[:] = 0.0
             return out
+        dx, dy, dz = xyz(p_des)
+        px, py, pz = xyz(p_m)
+        vx, vy, vz = xyz(v_m)
+        K, B = self._K, self._B
+        fx, fy, fz = (dx - px) * K - B * vx, (dy - py) * K - B * vy, (dz - pz) * K - B * vz
+        norm = math.sqrt(fx * fx + fy * fy + fz * fz)
+        if norm > self._fmax:
+            k = self._fmax / norm
+            fx, fy, fz = fx * k, fy * k, fz * k
+        out[:] = (fx, fy, fz)
+        return out
         np.subtract(p_des, p_m, out=out)
         out *= self._K
         out -= self._B * np.asarray(v_m)

@@ -173,11 +173,10 @@ class EnergyTank:
         (before the cap); the active powers are left in ``self.dynamics.powers``.
         """
         dyn = self.dynamics
-        forces = dyn.scaled_forces(v_star, F_c, F_V, scaling)
-        v_mid = dyn.midpoint(v, forces)
-        powers = np.dot(forces, v_mid, out=dyn.powers)
-        D = dyn.damping * float(v_mid @ v_mid) + dyn.safety_dissipation
-        injected = float(np.maximum(powers, 0.0).sum())
+        dyn.midpoint(v, dyn.scaled_forces(v_star, F_c, F_V, scaling))
+        p0, p1, p2 = dyn.active_powers()
+        D = dyn.dissipation()
+        injected = max(p0, 0.0) + max(p1, 0.0) + max(p2, 0.0)
         T_raw = T + self.h * (D + D_c) + E_r - self.h * injected
         return T_raw, D, injected
 

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hapticnav.common.errors import check_nonnegative, check_positive, check_vector
-from hapticnav.teleop import DampedMassStep, dotted
+from hapticnav.teleop import DampedMassStep, dotted, xyz
 from hapticnav.teleop.safety import VelocityFilter
 
 #: Order of the active ports in every per-port vector (scaling, powers).
@@ -97,6 +97,8 @@ class VirtualSlaveDynamics:
         self.powers = np.zeros(3)
         self.safety = VelocityFilter(self.c2)
         self._v_u = np.zeros(3)
+        self._rows = ((0.0,) * 3,) * 3
+        self._mid = self._v = (0.0, 0.0, 0.0)
         #: ``D_s = -F_s . v_mid`` (>= 0) of the last :meth:`midpoint`, W.
         self.safety_dissipation = 0.0
 
@@ -107,27 +109,53 @@ class VirtualSlaveDynamics:
 
     def scaled_forces(self, v_star, F_c, F_V, scaling) -> np.ndarray:
         """Fills ``self.forces`` with ``s_m b_v v*``, ``s_c F_c``, ``s_V F_V``; returns it."""
-        forces = self.forces
-        np.multiply(v_star, self.damping * scaling[0], out=forces[0])
-        np.multiply(F_c, scaling[1], out=forces[1])
-        np.multiply(F_V, scaling[2], out=forces[2])
-        return forces
+        s_m, s_c, s_V = xyz(scaling)
+        b = self.damping * s_m
+        ax, ay, az = xyz(v_star)
+        cx, cy, cz = xyz(F_c)
+        vx, vy, vz = xyz(F_V)
+        rows = (
+            (ax * b, ay * b, az * b),
+            (cx * s_c, cy * s_c, cz * s_c),
+            (vx * s_V, vy * s_V, vz * s_V),
+        )
+        self.forces[:] = rows
+        return self.forces
 
     def midpoint(self, v, forces: np.ndarray) -> np.ndarray:
         """``v_mid`` for the given active forces (3 x 3 rows), into ``self.v_mid``."""
-        np.sum(forces, axis=0, out=self.F_a)
-        np.multiply(v, self.a_mid, out=self.v_mid)
-        self.v_mid += self.c * self.F_a
+        # Scalar maths on 3-vectors (see hapticnav.teleop.xyz).
+        rows = forces.tolist()
+        (ax, ay, az), (bx, by, bz), (cx, cy, cz) = rows
+        Fx, Fy, Fz = ax + bx + cx, ay + by + cy, az + bz + cz
+        self.F_a[:] = (Fx, Fy, Fz)
+        vx, vy, vz = xyz(v)
+        a, c = self.a_mid, self.c
+        mx, my, mz = vx * a + c * Fx, vy * a + c * Fy, vz * a + c * Fz
         self.safety_dissipation = 0.0
         if self.safety.n.size:
             v_u = self._v_u
-            np.multiply(self.v_mid, 2.0, out=v_u)
-            v_u -= v
+            v_u[:] = (mx * 2.0 - vx, my * 2.0 - vy, mz * 2.0 - vz)
             F_s = self.safety.project(v, v_u)
             if self.safety.active:
-                self.v_mid += self.c * F_s
-                self.safety_dissipation = -float(F_s @ self.v_mid)
+                sx, sy, sz = F_s.tolist()
+                mx, my, mz = mx + c * sx, my + c * sy, mz + c * sz
+                self.safety_dissipation = -(sx * mx + sy * my + sz * mz)
+        self.v_mid[:] = (mx, my, mz)
+        self._rows, self._mid, self._v = rows, (mx, my, mz), (vx, vy, vz)
         return self.v_mid
+
+    def active_powers(self) -> tuple[float, float, float]:
+        """``F_i . v_mid`` of the last :meth:`midpoint` (also left in ``self.powers``), W."""
+        mx, my, mz = self._mid
+        p = tuple(fx * mx + fy * my + fz * mz for fx, fy, fz in self._rows)
+        self.powers[:] = p
+        return p
+
+    def dissipation(self) -> float:
+        """``D = b_v |v_mid|^2 + D_s`` of the last :meth:`midpoint` (damper, safety filter), W."""
+        mx, my, mz = self._mid
+        return self.damping * (mx * mx + my * my + mz * mz) + self.safety_dissipation
 
     def step(self, x, v, forces: np.ndarray, x_out, v_out) -> float:
         """Advances one period with the active forces ``forces`` (rows as in ``scaled_forces``).
@@ -136,13 +164,15 @@ class VirtualSlaveDynamics:
         ``F_i . v_mid`` in ``self.powers``; returns the dissipation ``D = b_v |v_mid|^2 + D_s``
         (damper and safety filter; the filter's force is in ``self.safety.force``).
         """
-        v_mid = self.midpoint(v, forces)
-        np.multiply(v_mid, 2.0, out=v_out)
-        v_out -= v
-        np.multiply(v_out, self.h, out=x_out)
-        x_out += x
-        np.dot(forces, v_mid, out=self.powers)
-        return self.damping * float(v_mid @ v_mid) + self.safety_dissipation
+        self.midpoint(v, forces)
+        (mx, my, mz), (vx, vy, vz) = self._mid, self._v
+        nx, ny, nz = mx * 2.0 - vx, my * 2.0 - vy, mz * 2.0 - vz
+        v_out[:] = (nx, ny, nz)
+        px, py, pz = xyz(x)
+        h = self.h
+        x_out[:] = (nx * h + px, ny * h + py, nz * h + pz)
+        self.active_powers()
+        return self.dissipation()
 
     def kinetic_energy(self, v) -> float:
         """``0.5 m_v |v|^2``, J."""

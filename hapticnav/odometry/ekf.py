@@ -49,6 +49,10 @@ from hapticnav.common.rotation import (
     skew,
 )
 
+#: The rows of the error state a pose measures (dp, dtheta) and their 6 x 6 block of P.
+_POSE_ROWS = np.r_[0:3, 6:9]
+_POSE_BLOCK = np.ix_(_POSE_ROWS, _POSE_ROWS)
+
 #: Gravity in W, m/s^2 (Drake's default and ``hapticnav.control.flight``'s).
 GRAVITY_W = np.array([0.0, 0.0, -9.81])
 
@@ -257,11 +261,10 @@ class ErrorStateEkf:
         residual[0:3] = p_m - x.p
         residual[3:6] = quat_to_rotvec(quat_multiply(_conj(x.q), q_m))
         # H selects dp and dth.
-        S = np.empty((6, 6))
-        idx = np.r_[0:3, 6:9]
-        S[:, :] = P[np.ix_(idx, idx)]
-        R_meas = np.r_[np.full(3, sigma_p**2), np.full(3, sigma_th**2)]
-        S[np.diag_indices(6)] += R_meas
+        idx = _POSE_ROWS
+        S = P[_POSE_BLOCK]
+        R_meas = np.array((sigma_p**2,) * 3 + (sigma_th**2,) * 3)
+        S.flat[::7] += R_meas
         S_inv = np.linalg.inv(S)
         chi2 = float(residual @ S_inv @ residual)
         PHt = P[:, idx]
@@ -395,7 +398,7 @@ class ErrorStateEkf:
 
     def position_sigma_m(self) -> float:
         """Largest position std (sqrt of the largest eigenvalue of the position block), m."""
-        return float(math.sqrt(max(np.linalg.eigvalsh(self.P[0:3, 0:3]).max(), 0.0)))
+        return math.sqrt(max(_largest_eigenvalue_sym3(self.P[0:3, 0:3].tolist()), 0.0))
 
 
 def _conj(q) -> np.ndarray:
@@ -429,3 +432,21 @@ def _times_rotvec(aw, ax, ay, az, px, py, pz) -> tuple[float, float, float, floa
         aw * by - ax * bz + ay * bw + az * bx,
         aw * bz + ax * by - ay * bx + az * bw,
     )
+
+
+def _largest_eigenvalue_sym3(A) -> float:
+    """The largest eigenvalue of a symmetric 3 x 3 matrix (nested lists), in closed form
+    (the trigonometric solution of the characteristic cubic)."""
+    (a, b, c), (_, d, e), (_, _, f) = A
+    off = b * b + c * c + e * e
+    q = (a + d + f) / 3.0
+    if off <= 1e-300:
+        return max(a, d, f)
+    p2 = (a - q) ** 2 + (d - q) ** 2 + (f - q) ** 2 + 2.0 * off
+    p = math.sqrt(p2 / 6.0)
+    # det((A - q I) / p) / 2, clipped to [-1, 1] against rounding.
+    a_, d_, f_ = (a - q) / p, (d - q) / p, (f - q) / p
+    b_, c_, e_ = b / p, c / p, e / p
+    r = 0.5 * (a_ * (d_ * f_ - e_ * e_) - b_ * (b_ * f_ - e_ * c_) + c_ * (b_ * e_ - d_ * c_))
+    phi = math.acos(min(max(r, -1.0), 1.0)) / 3.0
+    return q + 2.0 * p * math.cos(phi)

@@ -8,7 +8,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from hapticnav.perception.occupancy import CubeState, OccupancyMap
-from hapticnav.teleop.safety import MAX_PLANES, SafetyParams, SafetyPlanes
+from hapticnav.teleop.safety import MAX_PLANES, SafetyParams, SafetyPlanes, limits_from_planes
 
 
 class SafetyFilter(LeafSystem):
@@ -93,8 +93,9 @@ class SafetyFilter(LeafSystem):
         discrete_state.get_mutable_vector(self._state).set_value(planes.reshape(-1))
 
     def _calc_limits(self, context, output: BasicVector):
-        self._load(context)
-        output.SetFromVector(self._planes.limits(self._x.Eval(context), self._rows).reshape(-1))
+        planes = context.get_discrete_state().get_value(self._state).reshape(-1, 4)
+        rows = limits_from_planes(planes, self._x.Eval(context), self._planes.gamma, self._rows)
+        output.SetFromVector(rows.reshape(-1))
 
     def _calc_min_barrier(self, context, output: BasicVector):
         self._load(context)

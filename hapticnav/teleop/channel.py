@@ -281,4 +281,4 @@ class ChannelModel:
         """Energy in packets sent but not yet arrived, J."""
         arrival = self._get(x, MASTER_TO_SLAVE, "arrival")
         payload = self._get(x, MASTER_TO_SLAVE, "payload")
-        return float(payload[arrival >= 0.0, 3].sum())
+        return float(np.dot(payload[:, 3], arrival >= 0.0))

@@ -223,13 +223,18 @@ class SafetyPlanes:
     def limits(self, x, out=None) -> np.ndarray:
         """The rows ``[n_i, c_i]`` at slave position ``x``: ``c_i = gamma max(h_i(x), 0)``
         (unused rows are zero and never limit)."""
-        out = self.rows if out is None else out
-        planes = self.planes
-        out[:, :3] = planes[:, :3]
-        h = planes[:, 3] - planes[:, :3] @ np.asarray(x, float)
-        np.maximum(h, 0.0, out=h)
-        out[:, 3] = self.gamma * h
-        return out
+        return limits_from_planes(self.planes, x, self.gamma, self.rows if out is None else out)
+
+
+def limits_from_planes(planes: np.ndarray, x, gamma: float, out: np.ndarray) -> np.ndarray:
+    """:meth:`SafetyPlanes.limits` of the plane rows ``planes`` (``MAX_PLANES`` x 4), into
+    ``out``."""
+    normals = planes[:, :3]
+    out[:, :3] = normals
+    h = planes[:, 3] - normals @ np.asarray(x, float)
+    np.maximum(h, 0.0, out=h)
+    np.multiply(h, gamma, out=out[:, 3])
+    return out
 
 
 class VelocityFilter:

@@ -199,3 +199,16 @@ def test_bad_imu_and_pose_input_is_refused_and_never_propagated():
     assert np.linalg.norm(ekf.x.p - x_before.p) < 1e-6
     with pytest.raises(ValueError, match="unit quaternion"):
         make_ekf(q0=(1, 1, 0, 0))
+
+
+def test_position_sigma_is_the_largest_eigenvalue_of_the_position_block():
+    """The closed-form eigenvalue behind ``position_sigma_m`` against numpy's eigvalsh, over
+    random covariances of 10 decades of scale and diagonal (decoupled) ones."""
+    from hapticnav.odometry.ekf import _largest_eigenvalue_sym3
+
+    rng = np.random.default_rng(7)
+    for i in range(2000):
+        M = rng.normal(size=(3, 3)) * 10 ** rng.uniform(-8, 2)
+        A = M @ M.T if i % 4 else np.diag(np.abs(rng.normal(size=3)))
+        expected = np.linalg.eigvalsh(A).max()
+        assert _largest_eigenvalue_sym3(A.tolist()) == pytest.approx(expected, rel=1e-12)

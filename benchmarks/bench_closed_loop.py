@@ -14,6 +14,10 @@ obstacles and the target):
    - ``async vtk``: ``camera.render_delay_s`` > 0 (an opt-in: Drake ``RgbdSensorAsync``, the
      VTK render runs on a background thread while the loop goes on);
    - ``no camera``: ``map_source: ground_truth`` (the control loop and plant alone);
+   - ``floor``: the same diagram with the body of every periodic update of the Python blocks
+     skipped (same events, ports, plant, C++ blocks and logs; the call into Python remains):
+     what the framework costs at the paper's rates, i.e. the ceiling any speed-up of the
+     Python blocks' maths can reach (run in a child process: it patches the classes);
 2. the cost shares of one instrumented synchronous run (the scenario's renderer): the render
    (timed around the camera's hold, which is where the image is rendered), each Python
    block's callbacks (outermost call only, so a block that evaluates another's output port
@@ -31,11 +35,13 @@ import argparse
 import functools
 import importlib
 import inspect
+import multiprocessing
 import os
 import pkgutil
 import tempfile
 import time
 from collections import defaultdict
+from concurrent.futures import ProcessPoolExecutor
 
 from pydrake.systems.framework import LeafSystem
 
@@ -126,6 +132,20 @@ class _TimedHold(LeafSystem):
         state.get_mutable_abstract_state(self._x).set_value(value)
 
 
+def _floor_run(duration: float) -> dict:
+    """The ``no camera`` row with every ``_update`` of a ``hapticnav.systems`` LeafSystem
+    returning at once (in a child process: the patch is global)."""
+    for info in pkgutil.iter_modules(hapticnav.systems.__path__):
+        module = importlib.import_module(f"hapticnav.systems.{info.name}")
+        for _, cls in inspect.getmembers(module, inspect.isclass):
+            if cls.__module__ == module.__name__ and issubclass(cls, LeafSystem):
+                if "_update" in vars(cls):
+                    cls._update = lambda self, *args: None
+    result = _timed_run(duration, ["map_source=ground_truth"])
+    result.pop("metrics")
+    return result
+
+
 def _instrumented(duration: float) -> tuple[float, dict, dict]:
     _instrument_blocks()
     camera_module.ZeroOrderHold = _TimedHold
@@ -160,6 +180,14 @@ def main(argv=None) -> None:
             f"{base / r['wall_per_s']:>7.2f}x",
             flush=True,
         )
+
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        r = pool.submit(_floor_run, d).result()
+    print(
+        f"{'floor':>14} {r['wall_per_s']:>9.2f} {r['cpu_per_s']:>8.2f} {r['rtf']:>6.2f} "
+        f"{base / r['wall_per_s']:>7.2f}x   (no camera, Python update bodies skipped)",
+        flush=True,
+    )
 
     wall, seconds, calls = _instrumented(d)
     print(f"\ncost shares, instrumented sync run ({wall / d:.2f} wall s per simulated s)")

@@ -212,9 +212,8 @@ class ErrorStateEkf:
         )
         F = self._F
         F[0, 3] = F[1, 4] = F[2, 5] = dt
-        # -R [f_c]x dt, column by column: R [f]x = [R e_i x ...]
-        F[3:6, 6:9] = R @ ((0.0, fz, -fy), (-fz, 0.0, fx), (fy, -fx, 0.0))
-        F[3:6, 6:9] *= dt
+        # -R [f_c]x dt = R [-f_c dt]x
+        F[3:6, 6:9] = R @ _skew(-fx * dt, -fy * dt, -fz * dt)
         np.multiply(R, -dt, out=F[3:6, 9:12])
         F[6:9, 6:9] = _rotation(*_times_rotvec(1.0, 0.0, 0.0, 0.0, dt * wx, dt * wy, dt * wz)).T
         F[6, 12] = F[7, 13] = F[8, 14] = -dt
@@ -231,8 +230,8 @@ class ErrorStateEkf:
         """
         f = np.asarray(f_B, dtype=float).reshape(-1)
         w = np.asarray(w_B, dtype=float).reshape(-1)
-        good = f.shape == (3,) and w.shape == (3,) and np.all(np.isfinite(f))
-        good = good and bool(np.all(np.isfinite(w)))
+        good = f.shape == (3,) and w.shape == (3,) and bool(np.isfinite(f).all())
+        good = good and bool(np.isfinite(w).all())
         if not good:
             self.n_bad_imu += 1
             if self._f is None:
@@ -390,7 +389,7 @@ class ErrorStateEkf:
         """Bias-corrected angular velocity of B in W, expressed in W, rad/s."""
         if self._w is None:
             return np.zeros(3)
-        return self.x.R @ (self._w - self.x.b_g)
+        return _rotation(*self.x.q.tolist()) @ (self._w - self.x.b_g)
 
     def vehicle_state(self) -> np.ndarray:
         """The estimate as the plant's 13-vector ``[q_wxyz, p_WB, w_WB_W, v_WB_W]``."""
@@ -416,6 +415,11 @@ def _rotation(w: float, x: float, y: float, z: float) -> np.ndarray:
             (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
         )
     )
+
+
+def _skew(x: float, y: float, z: float) -> np.ndarray:
+    """``[v]x`` of the vector given as floats."""
+    return np.array(((0.0, -z, y), (z, 0.0, -x), (-y, x, 0.0)))
 
 
 def _times_rotvec(aw, ax, ay, az, px, py, pz) -> tuple[float, float, float, float]:

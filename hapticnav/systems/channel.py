@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 from pydrake.systems.framework import LeafSystem
 
 from hapticnav.teleop.channel import ChannelModel, ChannelParams
@@ -73,6 +74,7 @@ class Channel(LeafSystem):
         )
         # The same step on demand (CalcForcedDiscreteVariableUpdate), e.g. in tests.
         self.DeclareForcedDiscreteUpdateEvent(self._update)
+        self._scalars = np.zeros(3)
 
     @property
     def model(self) -> ChannelModel:
@@ -88,8 +90,12 @@ class Channel(LeafSystem):
         else:
             energy = model.energy_sent(x)
         model.step(x, self._v_star_in.Eval(context), self._v_v_in.Eval(context), energy)
-        discrete_state.get_mutable_vector(self._v_star_out).set_value(model.v_star_out(x))
-        discrete_state.get_mutable_vector(self._v_v_out).set_value(model.v_v_out(x))
-        discrete_state.get_mutable_vector(self._delivered)[0] = model.energy_delivered(x)
-        discrete_state.get_mutable_vector(self._transit)[0] = model.energy_in_transit(x)
-        discrete_state.get_mutable_vector(self._lost)[0] = model.energy_lost(x)
+        scalars = self._scalars
+        scalars[0] = model.energy_delivered(x)
+        scalars[1] = model.energy_in_transit(x)
+        scalars[2] = model.energy_lost(x)
+        discrete_state.set_value(self._v_star_out, model.v_star_out(x))
+        discrete_state.set_value(self._v_v_out, model.v_v_out(x))
+        discrete_state.set_value(self._delivered, scalars[0:1])
+        discrete_state.set_value(self._transit, scalars[1:2])
+        discrete_state.set_value(self._lost, scalars[2:3])

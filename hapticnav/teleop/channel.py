@@ -226,7 +226,7 @@ class ChannelModel:
             # The packet in this slot was sent N ticks ago: it has arrived or is lost.
             row = payload[slot]
             row[:3] = sample
-            finite = bool(np.all(np.isfinite(row[:3])))
+            finite = bool(np.isfinite(row[:3]).all())
             if d == MASTER_TO_SLAVE:
                 row[3] = increment
             arrive = self.fate(d, n) if finite else -1

@@ -253,6 +253,7 @@ class VelocityFilter:
         self.c = np.zeros(0)
         self.force = np.zeros(3)
         self.active = 0  # constraints active in the last projection
+        self._c_tol = self.c
 
     def set_limits(self, rows) -> None:
         """Uses the rows ``[n_x, n_y, n_z, c]`` (a row with a zero normal never limits:
@@ -263,6 +264,7 @@ class VelocityFilter:
             self.c = np.zeros(rows.shape[0])
         np.copyto(self.n, rows[:, :3])
         np.copyto(self.c, rows[:, 3])
+        self._c_tol = self.c + 1e-12
         self.force[:] = 0.0
         self.active = 0
 
@@ -275,7 +277,7 @@ class VelocityFilter:
             return self.force
         N = self.n
         # Fast path: within every c_i (bound_i >= c_i), nothing to do.
-        if np.all(N @ v_u <= self.c + 1e-12):
+        if (N @ v_u <= self._c_tol).all():
             return self.force
         bound = np.maximum(self.c, -(N @ v))
         # Active set on the dual: minimise |v+ - v_u|^2 s.t. N v+ <= bound.

@@ -8,7 +8,8 @@ Configurations, each simulated ``--duration`` s unpaced, side by side in one run
 2. the live diagram with the device bridge (no client: hands off), no Meshcat;
 3. the same with the Meshcat page drawn live and recorded (what ``teleop`` serves);
 4. the browser master (keyboard input: MeshcatOperator + simulated device) with Meshcat;
-5. (``--camera``) configuration 3 with the camera's map at 376 x 240 instead of the oracle.
+5. (``--camera``) configuration 3 with the camera's map at 376 x 240, at 30 and 15 Hz,
+   instead of the oracle.
 
 Usage: ``python benchmarks/bench_live.py [--duration 5] [--runs 3] [--camera]``. Prints the
 median wall time per simulated second and the real-time factor, with the machine's load.
@@ -81,11 +82,17 @@ def main() -> None:
         "teleop keyboard, Meshcat live + recorded": ("keyboard", True, ()),
     }
     if args.camera:
-        configs["teleop udp, Meshcat, camera 376x240"] = (
-            "udp",
-            True,
-            ("map_source=perception", "camera.width_px=376", "camera.height_px=240"),
-        )
+        for rate in (30, 15):
+            configs[f"teleop udp, Meshcat, camera 376x240 {rate} Hz"] = (
+                "udp",
+                True,
+                (
+                    "map_source=perception",
+                    "camera.width_px=376",
+                    "camera.height_px=240",
+                    f"camera.rate_hz={rate}",
+                ),
+            )
     walls = {name: [] for name in configs}
     loads = []
     for _ in range(args.runs):  # interleaved, so the load drifts alike for all

@@ -19,6 +19,8 @@ Units are SI; forces and velocities are in the world frame W (z up); every power
 for the device's own ports).
 """
 
+import math
+
 import numpy as np
 
 
@@ -56,3 +58,12 @@ def xyz(vector) -> list[float]:
         return vector.tolist()
     x, y, z = vector
     return [float(x), float(y), float(z)]
+
+
+def saturated(x: float, y: float, z: float, limit: float) -> tuple[float, float, float]:
+    """``(x, y, z)`` scaled to a norm of at most ``limit`` (direction kept)."""
+    norm = math.sqrt(x * x + y * y + z * z)
+    if norm > limit:
+        k = limit / norm
+        return x * k, y * k, z * k
+    return x, y, z

@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hapticnav.common.errors import ConfigError, check_nonnegative, check_positive, check_vector
-from hapticnav.teleop import DampedMassStep, dotted, xyz
+from hapticnav.teleop import DampedMassStep, dotted, saturated, xyz
 
 
 @dataclass
@@ -167,11 +167,7 @@ class HapticDeviceModel:
         # Scalar maths on 3-vectors: at the device's rate numpy's per-call cost dominates.
         hx, hy, hz = xyz(f_h)
         if display:
-            fx, fy, fz = xyz(f_f)
-            norm = math.sqrt(fx * fx + fy * fy + fz * fz)
-            if norm > self.max_force:
-                k = self.max_force / norm
-                fx, fy, fz = fx * k, fy * k, fz * k
+            fx, fy, fz = saturated(*xyz(f_f), self.max_force)
         else:
             fx = fy = fz = 0.0
         self.f_displayed[:] = (fx, fy, fz)
@@ -238,12 +234,7 @@ class MasterLaw:
         px, py, pz = xyz(p_m)
         vx, vy, vz = xyz(v_v)
         g, k = 1.0 / self.alpha, self.k_f
-        fx, fy, fz = (vx * g - px) * k, (vy * g - py) * k, (vz * g - pz) * k
-        norm = math.sqrt(fx * fx + fy * fy + fz * fz)
-        if norm > self.max_force:
-            r = self.max_force / norm
-            fx, fy, fz = fx * r, fy * r, fz * r
-        out[:] = (fx, fy, fz)
+        out[:] = saturated((vx * g - px) * k, (vy * g - py) * k, (vz * g - pz) * k, self.max_force)
         return out
 
     def metered_energy(self, f_f_displayed, v_m, engaged: bool) -> float:

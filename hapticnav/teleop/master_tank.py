@@ -45,7 +45,7 @@ import math
 
 import numpy as np
 
-from hapticnav.teleop import xyz
+from hapticnav.teleop import saturated, xyz
 from hapticnav.teleop.haptic import HapticDeviceParams
 from hapticnav.teleop.tank import PassivityParams
 
@@ -87,12 +87,7 @@ class MasterTank:
         """:meth:`displayed` as three floats."""
         if not display:
             return 0.0, 0.0, 0.0
-        x, y, z = xyz(f_f)
-        norm = math.sqrt(x * x + y * y + z * z)
-        if norm > self.max_force:
-            k = self.max_force / norm
-            return x * k, y * k, z * k
-        return x, y, z
+        return saturated(*xyz(f_f), self.max_force)
 
     def work(self, s: float, f, v_m, f_h) -> float:
         """The displayed feedback's work on the handle over the step, ``h s f . v_mid(s)``, J."""

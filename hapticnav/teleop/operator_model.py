@@ -26,7 +26,7 @@ from hapticnav.common.errors import (
     check_positive,
     check_vector,
 )
-from hapticnav.teleop import dotted, xyz
+from hapticnav.teleop import dotted, saturated, xyz
 
 
 @dataclass
@@ -198,16 +198,5 @@ class OperatorModel:
         vx, vy, vz = xyz(v_m)
         K, B = self._K, self._B
         fx, fy, fz = (dx - px) * K - B * vx, (dy - py) * K - B * vy, (dz - pz) * K - B * vz
-        norm = math.sqrt(fx * fx + fy * fy + fz * fz)
-        if norm > self._fmax:
-            k = self._fmax / norm
-            fx, fy, fz = fx * k, fy * k, fz * k
-        out[:] = (fx, fy, fz)
-        return out
-        np.subtract(p_des, p_m, out=out)
-        out *= self._K
-        out -= self._B * np.asarray(v_m)
-        norm = math.sqrt(float(out @ out))
-        if norm > self._fmax:
-            out *= self._fmax / norm
+        out[:] = saturated(fx, fy, fz, self._fmax)
         return out

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
+from hapticnav.systems.held import declare_held_outputs, declare_periodic_update
 from hapticnav.teleop.channel import ChannelModel, ChannelParams
 
 
@@ -59,21 +60,17 @@ class Channel(LeafSystem):
         self._v_v_in = self.DeclareVectorInputPort("v_v_in", 3)
         self._energy_in = self.DeclareVectorInputPort("energy_packet_in", 1)
         self._buffer = self.DeclareDiscreteState(self._model.initial_state())
-        self._v_star_out = self.DeclareDiscreteState(3)
-        self._v_v_out = self.DeclareDiscreteState(3)
-        self._delivered = self.DeclareDiscreteState(1)
-        self._transit = self.DeclareDiscreteState(1)
-        self._lost = self.DeclareDiscreteState(1)
-        self.DeclareStateOutputPort("v_star_out", self._v_star_out)
-        self.DeclareStateOutputPort("v_v_out", self._v_v_out)
-        self.DeclareStateOutputPort("energy_packet_out", self._delivered)
-        self.DeclareStateOutputPort("energy_in_transit", self._transit)
-        self.DeclareStateOutputPort("energy_lost", self._lost)
-        self.DeclarePeriodicDiscreteUpdateEvent(
-            period_sec=1.0 / params.rate_hz, offset_sec=0.0, update=self._update
+        (self._v_star_out, self._v_v_out, self._delivered, self._transit, self._lost) = (
+            declare_held_outputs(
+                self,
+                v_star_out=3,
+                v_v_out=3,
+                energy_packet_out=1,
+                energy_in_transit=1,
+                energy_lost=1,
+            )
         )
-        # The same step on demand (CalcForcedDiscreteVariableUpdate), e.g. in tests.
-        self.DeclareForcedDiscreteUpdateEvent(self._update)
+        declare_periodic_update(self, params.rate_hz, self._update)
         self._scalars = np.zeros(3)
 
     @property

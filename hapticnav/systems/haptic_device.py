@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
+from hapticnav.systems.held import declare_held_outputs, declare_periodic_update
 from hapticnav.teleop.haptic import HapticDeviceModel, HapticDeviceParams
 
 
@@ -59,23 +60,18 @@ class HapticDevice(LeafSystem):
         self._f_f = self.DeclareVectorInputPort("f_f", 3)
         self._haptic_on = self.DeclareVectorInputPort("haptic_on", 1)
         self._clutch = self.DeclareVectorInputPort("clutch", 1)
-        self._p = self.DeclareDiscreteState(np.asarray(params.initial_position_m, float))
-        self._v = self.DeclareDiscreteState(3)
-        self._engaged = self.DeclareDiscreteState([1.0])
-        self._ke = self.DeclareDiscreteState(1)
-        self._powers = self.DeclareDiscreteState(2)
-        self._dissipated = self.DeclareDiscreteState(1)
-        self.DeclareStateOutputPort("p_m", self._p)
-        self.DeclareStateOutputPort("v_m", self._v)
-        self.DeclareStateOutputPort("clutch_engaged", self._engaged)
-        self.DeclareStateOutputPort("kinetic_energy", self._ke)
-        self.DeclareStateOutputPort("port_powers", self._powers)
-        self.DeclareStateOutputPort("dissipated_power", self._dissipated)
-        self.DeclarePeriodicDiscreteUpdateEvent(
-            period_sec=1.0 / params.rate_hz, offset_sec=0.0, update=self._update
+        (self._p, self._v, self._engaged, self._ke, self._powers, self._dissipated) = (
+            declare_held_outputs(
+                self,
+                p_m=params.initial_position_m,
+                v_m=3,
+                clutch_engaged=[1.0],
+                kinetic_energy=1,
+                port_powers=2,
+                dissipated_power=1,
+            )
         )
-        # The same step on demand (CalcForcedDiscreteVariableUpdate), e.g. in tests.
-        self.DeclareForcedDiscreteUpdateEvent(self._update)
+        declare_periodic_update(self, params.rate_hz, self._update)
         self._p_next = np.zeros(3)
         self._v_next = np.zeros(3)
         self._pp = np.zeros(2)

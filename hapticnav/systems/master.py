@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
+from hapticnav.systems.held import declare_held_outputs, declare_periodic_update
 from hapticnav.teleop.haptic import MasterLaw, MasterParams
 
 
@@ -64,17 +65,10 @@ class MasterController(LeafSystem):
         self._v_v = self.DeclareVectorInputPort("v_v", 3)
         self._clutch = self.DeclareVectorInputPort("clutch_engaged", 1)
         self._haptic_on = self.DeclareVectorInputPort("haptic_on", 1)
-        self._v_star = self.DeclareDiscreteState(3)
-        self._f_f = self.DeclareDiscreteState(3)
-        self._energy = self.DeclareDiscreteState(1)
-        self.DeclareStateOutputPort("v_star", self._v_star)
-        self.DeclareStateOutputPort("f_f", self._f_f)
-        self.DeclareStateOutputPort("energy_packet", self._energy)
-        self.DeclarePeriodicDiscreteUpdateEvent(
-            period_sec=1.0 / params.rate_hz, offset_sec=0.0, update=self._update
+        self._v_star, self._f_f, self._energy = declare_held_outputs(
+            self, v_star=3, f_f=3, energy_packet=1
         )
-        # The same step on demand (CalcForcedDiscreteVariableUpdate), e.g. in tests.
-        self.DeclareForcedDiscreteUpdateEvent(self._update)
+        declare_periodic_update(self, params.rate_hz, self._update)
         self._vs = np.zeros(3)
         self._ff = np.zeros(3)
         self._e = np.zeros(1)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from hapticnav.systems.held import declare_periodic_update
 from hapticnav.teleop.haptic import HapticDeviceParams, MasterParams
 from hapticnav.teleop.master_tank import MasterTank
 from hapticnav.teleop.tank import PassivityParams
@@ -87,10 +88,7 @@ class MasterSupervisor(LeafSystem):
         self.DeclareStateOutputPort("tank_energy", self._T)
         self.DeclareStateOutputPort("scaling", self._s)
         self.DeclareStateOutputPort("feedback_work_power", self._paid)
-        self.DeclarePeriodicDiscreteUpdateEvent(
-            period_sec=1.0 / device_params.rate_hz, offset_sec=0.0, update=self._update
-        )
-        self.DeclareForcedDiscreteUpdateEvent(self._update)
+        declare_periodic_update(self, device_params.rate_hz, self._update)
         self._force = np.zeros(3)
         self._scalars = np.zeros(4)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
+from hapticnav.systems.held import declare_held_outputs, declare_periodic_update
 from hapticnav.teleop.operator_model import OperatorModel, OperatorParams
 
 
@@ -47,17 +48,13 @@ class Operator(LeafSystem):
         self._p_m = self.DeclareVectorInputPort("p_m", 3)
         self._v_m = self.DeclareVectorInputPort("v_m", 3)
         p_des, haptic = self._model.schedule(0.0)
-        self._f_h_state = self.DeclareDiscreteState(3)
-        self._haptic_state = self.DeclareDiscreteState([1.0 if haptic else 0.0])
-        self._clutch_state = self.DeclareDiscreteState([0.0 if p_des is None else 1.0])
-        self.DeclareStateOutputPort("f_h", self._f_h_state)
-        self.DeclareStateOutputPort("haptic_on", self._haptic_state)
-        self.DeclareStateOutputPort("clutch", self._clutch_state)
-        self.DeclarePeriodicDiscreteUpdateEvent(
-            period_sec=1.0 / params.rate_hz, offset_sec=0.0, update=self._update
+        self._f_h_state, self._haptic_state, self._clutch_state = declare_held_outputs(
+            self,
+            f_h=3,
+            haptic_on=[1.0 if haptic else 0.0],
+            clutch=[0.0 if p_des is None else 1.0],
         )
-        # The same step on demand (CalcForcedDiscreteVariableUpdate), e.g. in tests.
-        self.DeclareForcedDiscreteUpdateEvent(self._update)
+        declare_periodic_update(self, params.rate_hz, self._update)
         self._f = np.zeros(3)
         self._flags = np.zeros(2)
 

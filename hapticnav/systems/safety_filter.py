@@ -8,6 +8,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from hapticnav.perception.occupancy import CubeState, OccupancyMap
+from hapticnav.systems.held import declare_periodic_update
 from hapticnav.teleop.safety import MAX_PLANES, SafetyParams, SafetyPlanes, limits_from_planes
 
 
@@ -57,10 +58,7 @@ class SafetyFilter(LeafSystem):
         self._state = self.DeclareDiscreteState(4 * MAX_PLANES)
         self.DeclareVectorOutputPort("safety_limits", 4 * MAX_PLANES, self._calc_limits)
         self.DeclareVectorOutputPort("min_barrier", 1, self._calc_min_barrier)
-        self.DeclarePeriodicDiscreteUpdateEvent(
-            period_sec=1.0 / params.rate_hz, offset_sec=0.0, update=self._update
-        )
-        self.DeclareForcedDiscreteUpdateEvent(self._update)
+        declare_periodic_update(self, params.rate_hz, self._update)
         self._empty = np.zeros((0, 3))
         self._key = None
         self._obstacles = self._empty

@@ -8,6 +8,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from hapticnav.common.errors import ConfigError
+from hapticnav.systems.held import declare_held_outputs, declare_periodic_update
 from hapticnav.teleop.safety import MAX_PLANES
 from hapticnav.teleop.tank import PassivityParams
 from hapticnav.teleop.virtual_slave import VirtualSlaveParams
@@ -46,26 +47,21 @@ class SlaveSupervisor(LeafSystem):
         # of the slave's step projects the same way, so its powers stay exact.
         self._limits = self.DeclareVectorInputPort("safety_limits", 4 * MAX_PLANES)
         self._h = 1.0 / slave_params.rate_hz  # the step, s
-        self._E = self.DeclareDiscreteState([float(params.initial_energy_J)])
+        self._scaling = self.DeclareVectorOutputPort("scaling", 3, self._calc_scaling)
+        (self._E,) = declare_held_outputs(self, tank_energy=[float(params.initial_energy_J)])
         self._declare_strategy_state(params, slave_params)
         self._seen = self.DeclareDiscreteState(1)  # cumulative packet energy credited, J
-        self._powers = self.DeclareDiscreteState(3)
-        self._dissipated = self.DeclareDiscreteState(1)
-        self._received = self.DeclareDiscreteState(1)
-        self._injected = self.DeclareDiscreteState(1)
-        self._spilled = self.DeclareDiscreteState(1)
-        self._scaling = self.DeclareVectorOutputPort("scaling", 3, self._calc_scaling)
-        self.DeclareStateOutputPort("tank_energy", self._E)
-        self.DeclareStateOutputPort("port_powers", self._powers)
-        self.DeclareStateOutputPort("dissipated_power", self._dissipated)
-        self.DeclareStateOutputPort("received_power", self._received)
-        self.DeclareStateOutputPort("injected_power", self._injected)
-        self.DeclareStateOutputPort("spilled_power", self._spilled)
-        self.DeclarePeriodicDiscreteUpdateEvent(
-            period_sec=1.0 / params.rate_hz, offset_sec=0.0, update=self._update
+        (self._powers, self._dissipated, self._received, self._injected, self._spilled) = (
+            declare_held_outputs(
+                self,
+                port_powers=3,
+                dissipated_power=1,
+                received_power=1,
+                injected_power=1,
+                spilled_power=1,
+            )
         )
-        # The same step on demand (CalcForcedDiscreteVariableUpdate), e.g. in tests.
-        self.DeclareForcedDiscreteUpdateEvent(self._update)
+        declare_periodic_update(self, params.rate_hz, self._update)
         self._zero3 = np.zeros(3)
         self._ledger = np.zeros(6)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
+from hapticnav.systems.held import declare_held_outputs, declare_periodic_update
 from hapticnav.teleop.safety import MAX_PLANES
 from hapticnav.teleop.virtual_slave import VirtualSlaveDynamics, VirtualSlaveParams
 
@@ -79,23 +80,16 @@ class VirtualSlave(LeafSystem):
         self._scaling = self.DeclareVectorInputPort("scaling", 3)
         self._limits = self.DeclareVectorInputPort("safety_limits", 4 * MAX_PLANES)
         v0 = np.asarray(params.initial_velocity_m_per_s, float)
-        self._x = self.DeclareDiscreteState(np.asarray(params.initial_position_m, float))
-        self._v = self.DeclareDiscreteState(v0)
-        self._a = self.DeclareDiscreteState(3)
-        self._ke = self.DeclareDiscreteState([self._dyn.kinetic_energy(v0)])
-        self._powers = self.DeclareDiscreteState(3)
-        self._F_s = self.DeclareDiscreteState(3)
-        self.DeclareStateOutputPort("x_v", self._x)
-        self.DeclareStateOutputPort("v_v", self._v)
-        self.DeclareStateOutputPort("a_v", self._a)
-        self.DeclareStateOutputPort("kinetic_energy", self._ke)
-        self.DeclareStateOutputPort("port_powers", self._powers)
-        self.DeclareStateOutputPort("safety_force", self._F_s)
-        self.DeclarePeriodicDiscreteUpdateEvent(
-            period_sec=1.0 / params.rate_hz, offset_sec=0.0, update=self._update
+        (self._x, self._v, self._a, self._ke, self._powers, self._F_s) = declare_held_outputs(
+            self,
+            x_v=params.initial_position_m,
+            v_v=v0,
+            a_v=3,
+            kinetic_energy=[self._dyn.kinetic_energy(v0)],
+            port_powers=3,
+            safety_force=3,
         )
-        # The same step on demand (CalcForcedDiscreteVariableUpdate), e.g. in tests.
-        self.DeclareForcedDiscreteUpdateEvent(self._update)
+        declare_periodic_update(self, params.rate_hz, self._update)
         self._zero3 = np.zeros(3)
         self._ones3 = np.ones(3)
         self._x_next = np.zeros(3)

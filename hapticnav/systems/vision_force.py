@@ -7,6 +7,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
 from hapticnav.perception.occupancy import CubeState, OccupancyMap
+from hapticnav.systems.held import declare_held_outputs, declare_periodic_update
 from hapticnav.teleop.forcefield import ForceField, VisionForceParams
 
 
@@ -61,19 +62,10 @@ class VisionForce(LeafSystem):
         self._field = ForceField(params)
         self._map = self.DeclareAbstractInputPort("map", _map_model_value())
         self._p = self.DeclareVectorInputPort("p_WR", 3)
-        self._F = self.DeclareDiscreteState(3)
-        self._F_rep = self.DeclareDiscreteState(3)
-        self._F_att = self.DeclareDiscreteState(3)
-        self._n = self.DeclareDiscreteState(1)
-        self.DeclareStateOutputPort("F_V", self._F)
-        self.DeclareStateOutputPort("F_repulsive", self._F_rep)
-        self.DeclareStateOutputPort("F_attractive", self._F_att)
-        self.DeclareStateOutputPort("n_obstacles_acting", self._n)
-        self.DeclarePeriodicDiscreteUpdateEvent(
-            period_sec=1.0 / params.rate_hz, offset_sec=0.0, update=self._update
+        self._F, self._F_rep, self._F_att, self._n = declare_held_outputs(
+            self, F_V=3, F_repulsive=3, F_attractive=3, n_obstacles_acting=1
         )
-        # The same step on demand (CalcForcedDiscreteVariableUpdate), e.g. in tests.
-        self.DeclareForcedDiscreteUpdateEvent(self._update)
+        declare_periodic_update(self, params.rate_hz, self._update)
         self._empty = np.zeros((0, 3))
         self._key = None
         self._cached = (self._empty, None)

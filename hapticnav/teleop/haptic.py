@@ -125,16 +125,6 @@ class MasterParams:
         return self.max_speed_m_per_s / self.max_position_m
 
 
-def saturate(force: np.ndarray, limit: float) -> float:
-    """Scales ``force`` in place to ``|force| <= limit`` (direction kept); returns the factor."""
-    norm = math.sqrt(float(force @ force))
-    if norm > limit:
-        factor = limit / norm
-        force *= factor
-        return factor
-    return 1.0
-
-
 class HapticDeviceModel:
     """One step of the device dynamics (see the module docstring for the scheme).
 

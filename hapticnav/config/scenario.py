@@ -28,12 +28,20 @@ from pydrake.common.yaml import yaml_dump, yaml_dump_typed, yaml_load_typed
 
 from hapticnav.common.errors import (
     ConfigError,
+    check,
+    check_bool,
     check_choice,
+    check_fields,
     check_finite,
+    check_int,
+    check_interval,
     check_nonnegative,
     check_positive,
+    check_positive_vector,
     check_range,
     check_vector,
+    dotted,
+    fail,
 )
 from hapticnav.config.resources import DEFAULT_SCENARIO, resolve_path
 from hapticnav.health.params import Fault, HealthParams, validate_faults
@@ -68,6 +76,12 @@ class Room:
     # Whether to build the ceiling (the forward camera rarely sees it).
     ceiling: bool = True
 
+    def validate(self, prefix: str = "room") -> None:
+        """Checks every value; raises ConfigError naming ``prefix.field``."""
+        check_positive_vector(dotted(prefix, "size_m"), self.size_m, 3)
+        check_positive(dotted(prefix, "wall_thickness_m"), self.wall_thickness_m)
+        check_bool(dotted(prefix, "ceiling"), self.ceiling)
+
 
 @dataclass
 class Obstacle:
@@ -92,6 +106,19 @@ class Obstacle:
     # Diffuse colour for the illustration (Meshcat) role, RGBA in [0, 1].
     color_rgba: list[float] = field(default_factory=lambda: [0.8, 0.5, 0.2, 1.0])
 
+    def validate(self, prefix: str) -> None:
+        """Checks every value; raises ConfigError naming ``prefix.field``."""
+        check_choice(dotted(prefix, "shape"), self.shape, ("box", "cylinder"))
+        check_vector(dotted(prefix, "position_m"), self.position_m, 3)
+        check_vector(dotted(prefix, "rpy_deg"), self.rpy_deg, 3)
+        check_vector(dotted(prefix, "color_rgba"), self.color_rgba, 4)
+        for j, c in enumerate(self.color_rgba):
+            check_range(f"{dotted(prefix, 'color_rgba')}[{j}]", c, 0.0, 1.0)
+        if self.shape == "box":
+            check_positive_vector(dotted(prefix, "size_m"), self.size_m, 3)
+        else:
+            check_fields(check_positive, prefix, self, ("radius_m", "length_m"))
+
 
 @dataclass
 class Target:
@@ -108,6 +135,13 @@ class Target:
     rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 180.0])
     # Plate width and height in m.
     size_m: list[float] = field(default_factory=lambda: [0.6, 0.6])
+
+    def validate(self, prefix: str = "target") -> None:
+        """Checks every value; raises ConfigError naming ``prefix.field``."""
+        check_bool(dotted(prefix, "enabled"), self.enabled)
+        check_vector(dotted(prefix, "position_m"), self.position_m, 3)
+        check_vector(dotted(prefix, "rpy_deg"), self.rpy_deg, 3)
+        check_positive_vector(dotted(prefix, "size_m"), self.size_m, 2)
 
 
 # --------------------------------------------------------------------------------------------
@@ -137,6 +171,22 @@ class Vehicle:
     # Initial (and held) yaw in degrees.
     initial_yaw_deg: float = 0.0
 
+    def validate(self, prefix: str = "vehicle") -> None:
+        """Checks every value; raises ConfigError naming ``prefix.field``."""
+        check_range(dotted(prefix, "mass_kg"), self.mass_kg, 1e-3, 100.0)
+        check_positive_vector(dotted(prefix, "inertia_kg_m2"), self.inertia_kg_m2, 3)
+        a, b, c = self.inertia_kg_m2
+        check(
+            a + b >= c and b + c >= a and a + c >= b,
+            dotted(prefix, "inertia_kg_m2"),
+            self.inertia_kg_m2,
+            "principal moments that satisfy the triangle inequality (Ixx + Iyy >= Izz, ...)",
+        )
+        check_nonnegative(dotted(prefix, "moment_ratio_m"), self.moment_ratio_m)
+        check_range(dotted(prefix, "thrust_to_weight"), self.thrust_to_weight, 1.05, 10.0)
+        check_vector(dotted(prefix, "initial_position_m"), self.initial_position_m, 3)
+        check_finite(dotted(prefix, "initial_yaw_deg"), self.initial_yaw_deg)
+
 
 @dataclass
 class PlantParams:
@@ -148,6 +198,13 @@ class PlantParams:
     contact_stiffness_N_per_m: float = 2.0e4
     # Hunt-Crossley dissipation in s/m.
     contact_dissipation_s_per_m: float = 1.0
+
+    def validate(self, prefix: str = "plant") -> None:
+        """Checks every value; raises ConfigError naming ``prefix.field``."""
+        check_positive(dotted(prefix, "rate_hz"), self.rate_hz)
+        check_positive(dotted(prefix, "contact_stiffness_N_per_m"), self.contact_stiffness_N_per_m)
+        dissipation = self.contact_dissipation_s_per_m
+        check_nonnegative(dotted(prefix, "contact_dissipation_s_per_m"), dissipation)
 
 
 @dataclass
@@ -170,6 +227,20 @@ class LowLevelControllerParams:
     coupling_stiffness_N_per_m: float = 5.0
     # Coupling damping B_c in N s/m.
     coupling_damping_N_s_per_m: float = 2.0
+
+    def validate(self, prefix: str = "low_level_controller") -> None:
+        """Checks every value; raises ConfigError naming ``prefix.field``."""
+        check_positive(dotted(prefix, "rate_hz"), self.rate_hz)
+        names = (
+            "position_natural_frequency_rad_per_s",
+            "position_damping_ratio",
+            "attitude_natural_frequency_rad_per_s",
+            "attitude_damping_ratio",
+        )
+        check_fields(check_positive, prefix, self, names)
+        check_range(dotted(prefix, "max_tilt_deg"), self.max_tilt_deg, 1.0, 80.0)
+        names = ("coupling_stiffness_N_per_m", "coupling_damping_N_s_per_m")
+        check_fields(check_nonnegative, prefix, self, names)
 
 
 # --------------------------------------------------------------------------------------------
@@ -216,6 +287,22 @@ class ScriptedReferenceParams:
     # Duration of the spiral (minimum-jerk timing), s.
     spiral_duration_s: float = 45.0
 
+    def validate(self, prefix: str = "scripted_reference") -> None:
+        """Checks every value that needs no other section; raises ConfigError naming
+        ``prefix.field``."""
+        check_nonnegative(dotted(prefix, "wait_s"), self.wait_s)
+        check_fields(check_positive, prefix, self, ("takeoff_s", "transit_s"))
+        check_finite(dotted(prefix, "altitude_m"), self.altitude_m)
+        check_vector(dotted(prefix, "loop_center_m"), self.loop_center_m, 2)
+        check_positive_vector(dotted(prefix, "loop_semi_axes_m"), self.loop_semi_axes_m, 2)
+        check_positive(dotted(prefix, "loop_speed_m_per_s"), self.loop_speed_m_per_s)
+        check_range(dotted(prefix, "loop_ramp_fraction"), self.loop_ramp_fraction, 0.0, 0.5)
+        check_choice(dotted(prefix, "path"), self.path, ("loop", "spiral"))
+        check_bool(dotted(prefix, "spiral_land"), self.spiral_land)
+        check_positive(dotted(prefix, "spiral_turns"), self.spiral_turns)
+        check_nonnegative(dotted(prefix, "spiral_height_m"), self.spiral_height_m)
+        check_positive(dotted(prefix, "spiral_duration_s"), self.spiral_duration_s)
+
 
 # --------------------------------------------------------------------------------------------
 # Outputs.
@@ -233,6 +320,12 @@ class LoggingParams:
     clearance_max_distance_m: float = 3.0
     # Write PNG plots.
     plots: bool = True
+
+    def validate(self, prefix: str = "logging") -> None:
+        """Checks every value; raises ConfigError naming ``prefix.field``."""
+        names = ("rate_hz", "clearance_rate_hz", "clearance_max_distance_m")
+        check_fields(check_positive, prefix, self, names)
+        check_bool(dotted(prefix, "plots"), self.plots)
 
 
 def paper_obstacles() -> list[Obstacle]:
@@ -368,188 +461,110 @@ class Scenario:
         return resolve_path(value, Path(self.base_dir) if self.base_dir else None)
 
     def validate(self) -> None:
-        """Checks every value; raises ConfigError naming the first bad field."""
+        """Checks every value; raises ConfigError naming the first bad field.
+
+        Each section checks its own fields (its ``validate(prefix)``); what follows them here
+        are the constraints between sections and the files the scenario names.
+        """
         check_positive("duration_s", self.duration_s)
-        if not isinstance(self.random_seed, int) or self.random_seed < 0:
-            raise ConfigError(f"random_seed: got {self.random_seed!r}; allowed: an integer >= 0")
+        check_int("random_seed", self.random_seed, 0)
         check_choice("reference_source", self.reference_source, REFERENCE_SOURCES)
         check_choice("map_source", self.map_source, MAP_SOURCES)
         self.health.validate("health")
         validate_faults(self.faults, "faults")
         self._check_faults_apply()
-        for name in (
-            "operator",
-            "haptic_device",
-            "master",
-            "channel",
-            "virtual_slave",
-            "passivity",
-            "vision_force",
-            "safety",
-            "viewer",
-        ):
+        for name in _SECTIONS:
             getattr(self, name).validate(name)
         if self.passivity.rate_hz != self.virtual_slave.rate_hz:
-            raise ConfigError(
-                f"passivity.rate_hz: got {self.passivity.rate_hz!r}; allowed: equal to "
-                f"virtual_slave.rate_hz = {self.virtual_slave.rate_hz!r}"
+            fail(
+                "passivity.rate_hz",
+                self.passivity.rate_hz,
+                f"equal to virtual_slave.rate_hz = {self.virtual_slave.rate_hz!r}",
             )
-        self.camera.validate("camera")
-        self.perception.validate("perception")
-        self.imu.validate("imu")
-        self.odometry.validate("odometry")
         vo_latency = self.odometry.visual_odometry.latency_s
         render_delay = self.camera.render_delay_s
-        if self.odometry.pose_source == "visual_odometry" and vo_latency <= render_delay:
-            raise ConfigError(
-                f"odometry.visual_odometry.latency_s: got {vo_latency!r}; allowed: a value > "
-                f"camera.render_delay_s ({render_delay!r} s: the image of a capture is not "
-                "there before)"
-            )
-
+        check(
+            self.odometry.pose_source != "visual_odometry" or vo_latency > render_delay,
+            "odometry.visual_odometry.latency_s",
+            vo_latency,
+            f"a value > camera.render_delay_s ({render_delay!r} s: the image of a capture is "
+            "not there before)",
+        )
         room = self.room
-        check_vector("room.size_m", room.size_m, 3)
-        for i, s in enumerate(room.size_m):
-            check_positive(f"room.size_m[{i}]", s)
-        check_positive("room.wall_thickness_m", room.wall_thickness_m)
         self._check_png("room.wall_texture", room.wall_texture)
         self._check_png("room.floor_texture", room.floor_texture)
-
         names = set()
         for i, ob in enumerate(self.obstacles):
             p = f"obstacles[{i}]"
-            if ob.name in names:
-                raise ConfigError(f"{p}.name: got {ob.name!r}; allowed: a name not used before")
+            check(ob.name not in names, f"{p}.name", ob.name, "a name not used before")
             names.add(ob.name)
-            check_choice(f"{p}.shape", ob.shape, ("box", "cylinder"))
-            check_vector(f"{p}.position_m", ob.position_m, 3)
-            check_vector(f"{p}.rpy_deg", ob.rpy_deg, 3)
-            check_vector(f"{p}.color_rgba", ob.color_rgba, 4)
-            for j, c in enumerate(ob.color_rgba):
-                check_range(f"{p}.color_rgba[{j}]", c, 0.0, 1.0)
-            if ob.shape == "box":
-                check_vector(f"{p}.size_m", ob.size_m, 3)
-                for j, s in enumerate(ob.size_m):
-                    check_positive(f"{p}.size_m[{j}]", s)
-            else:
-                check_positive(f"{p}.radius_m", ob.radius_m)
-                check_positive(f"{p}.length_m", ob.length_m)
+            ob.validate(p)
             self._check_png(f"{p}.texture", ob.texture)
             self._check_inside_room(p, ob)
-
         t = self.target
-        check_vector("target.position_m", t.position_m, 3)
-        check_vector("target.rpy_deg", t.rpy_deg, 3)
-        check_vector("target.size_m", t.size_m, 2)
-        for j, s in enumerate(t.size_m):
-            check_positive(f"target.size_m[{j}]", s)
         if t.enabled:
             self._check_png("target.image", t.image)
             half = [0.5 * s for s in room.size_m]
             for j in range(2):
-                if abs(t.position_m[j]) > half[j] + 1e-9:
-                    raise ConfigError(
-                        f"target.position_m[{j}]: got {t.position_m[j]!r}; allowed: "
-                        f"inside the room, |value| <= {half[j]}"
-                    )
-
-        v = self.vehicle
-        self._check_sdf("vehicle.model", v.model)
-        check_range("vehicle.mass_kg", v.mass_kg, 1e-3, 100.0)
-        check_vector("vehicle.inertia_kg_m2", v.inertia_kg_m2, 3)
-        for j, inertia in enumerate(v.inertia_kg_m2):
-            check_positive(f"vehicle.inertia_kg_m2[{j}]", inertia)
-        a, b, c = v.inertia_kg_m2
-        if a + b < c or b + c < a or a + c < b:
-            raise ConfigError(
-                f"vehicle.inertia_kg_m2: got {v.inertia_kg_m2!r}; allowed: principal moments "
-                "that satisfy the triangle inequality (Ixx + Iyy >= Izz, ...)"
-            )
-        check_nonnegative("vehicle.moment_ratio_m", v.moment_ratio_m)
-        check_range("vehicle.thrust_to_weight", v.thrust_to_weight, 1.05, 10.0)
-        check_vector("vehicle.initial_position_m", v.initial_position_m, 3)
-        check_finite("vehicle.initial_yaw_deg", v.initial_yaw_deg)
-        for j in range(2):
-            limit = 0.5 * room.size_m[j] - 0.25
-            if abs(v.initial_position_m[j]) > limit:
-                raise ConfigError(
-                    f"vehicle.initial_position_m[{j}]: got {v.initial_position_m[j]!r}; "
-                    f"allowed: inside the room, |value| <= {limit}"
+                check(
+                    abs(t.position_m[j]) <= half[j] + 1e-9,
+                    f"target.position_m[{j}]",
+                    t.position_m[j],
+                    f"inside the room, |value| <= {half[j]}",
                 )
+        self._check_sdf("vehicle.model", self.vehicle.model)
+        self._check_vehicle_in_room()
+        self._check_plant_rate()
+        self._check_scripted_reference()
+
+    def _check_vehicle_in_room(self) -> None:
+        p, size = self.vehicle.initial_position_m, self.room.size_m
+        for j in range(2):
+            limit = 0.5 * size[j] - 0.25
+            check(
+                abs(p[j]) <= limit,
+                f"vehicle.initial_position_m[{j}]",
+                p[j],
+                f"inside the room, |value| <= {limit}",
+            )
         # On the floor or above it (the centre of mass is half the box height above the
         # floor on the ground) and under the ceiling.
-        z, top = v.initial_position_m[2], room.size_m[2] - 0.1
-        if not 0.0 <= z <= top:
-            raise ConfigError(
-                f"vehicle.initial_position_m[2]: got {z!r}; allowed: inside the room, "
-                f"0 <= value <= {top:g} (floor to ceiling minus half the vehicle's height)"
-            )
-
-        check_positive("plant.rate_hz", self.plant.rate_hz)
-        check_positive("plant.contact_stiffness_N_per_m", self.plant.contact_stiffness_N_per_m)
-        check_nonnegative(
-            "plant.contact_dissipation_s_per_m", self.plant.contact_dissipation_s_per_m
+        top = size[2] - 0.1
+        check(
+            0.0 <= p[2] <= top,
+            "vehicle.initial_position_m[2]",
+            p[2],
+            f"inside the room, 0 <= value <= {top:g} (floor to ceiling minus half the "
+            "vehicle's height)",
         )
 
-        c = self.low_level_controller
-        check_positive("low_level_controller.rate_hz", c.rate_hz)
-        # The plant is stepped at least as often as the fastest discrete block that drives or
-        # samples it (the low-level controller's rotor commands, the IMU's samples): a slower
-        # plant would hold its state across several controller updates.
-        drivers = {"low_level_controller.rate_hz": c.rate_hz}
+    def _check_plant_rate(self) -> None:
+        """The plant is stepped at least as often as the fastest discrete block that drives or
+        samples it (the low-level controller's rotor commands, the IMU's samples): a slower
+        plant would hold its state across several controller updates."""
+        drivers = {"low_level_controller.rate_hz": self.low_level_controller.rate_hz}
         if self.odometry.pose_source != "ground_truth":
             drivers["imu.rate_hz"] = self.imu.rate_hz
         fastest = max(drivers, key=drivers.get)
-        if self.plant.rate_hz < drivers[fastest] - 1e-9:
-            raise ConfigError(
-                f"plant.rate_hz: got {self.plant.rate_hz!r}; allowed: >= {fastest} "
-                f"({drivers[fastest]!r}: the plant must be at least as fast as the fastest "
-                "discrete block that drives or samples it)"
-            )
-        check_positive(
-            "low_level_controller.position_natural_frequency_rad_per_s",
-            c.position_natural_frequency_rad_per_s,
-        )
-        check_positive("low_level_controller.position_damping_ratio", c.position_damping_ratio)
-        check_positive(
-            "low_level_controller.attitude_natural_frequency_rad_per_s",
-            c.attitude_natural_frequency_rad_per_s,
-        )
-        check_positive("low_level_controller.attitude_damping_ratio", c.attitude_damping_ratio)
-        check_range("low_level_controller.max_tilt_deg", c.max_tilt_deg, 1.0, 80.0)
-        check_nonnegative(
-            "low_level_controller.coupling_stiffness_N_per_m", c.coupling_stiffness_N_per_m
-        )
-        check_nonnegative(
-            "low_level_controller.coupling_damping_N_s_per_m", c.coupling_damping_N_s_per_m
+        check(
+            self.plant.rate_hz >= drivers[fastest] - 1e-9,
+            "plant.rate_hz",
+            self.plant.rate_hz,
+            f">= {fastest} ({drivers[fastest]!r}: the plant must be at least as fast as the "
+            "fastest discrete block that drives or samples it)",
         )
 
+    def _check_scripted_reference(self) -> None:
         r = self.scripted_reference
-        check_nonnegative("scripted_reference.wait_s", r.wait_s)
-        check_positive("scripted_reference.takeoff_s", r.takeoff_s)
-        check_positive("scripted_reference.transit_s", r.transit_s)
-        check_range("scripted_reference.altitude_m", r.altitude_m, 0.2, room.size_m[2] - 0.2)
-        check_vector("scripted_reference.loop_center_m", r.loop_center_m, 2)
-        check_vector("scripted_reference.loop_semi_axes_m", r.loop_semi_axes_m, 2)
-        for j in range(2):
-            check_positive(f"scripted_reference.loop_semi_axes_m[{j}]", r.loop_semi_axes_m[j])
-        check_positive("scripted_reference.loop_speed_m_per_s", r.loop_speed_m_per_s)
-        check_range("scripted_reference.loop_ramp_fraction", r.loop_ramp_fraction, 0.0, 0.5)
-        check_choice("scripted_reference.path", r.path, ("loop", "spiral"))
+        high = self.room.size_m[2] - 0.2
+        check_range("scripted_reference.altitude_m", r.altitude_m, 0.2, high)
         climb = abs(r.altitude_m - self.vehicle.initial_position_m[2]) if r.spiral_land else 0.0
-        if not r.spiral_length_m > 2.0 * climb:
-            raise ConfigError(
-                f"scripted_reference.spiral_length_m: got {r.spiral_length_m!r}; allowed: a "
-                f"length > take-off + landing ({2.0 * climb:.3f} m)"
-            )
-        check_positive("scripted_reference.spiral_turns", r.spiral_turns)
-        check_nonnegative("scripted_reference.spiral_height_m", r.spiral_height_m)
-        check_positive("scripted_reference.spiral_duration_s", r.spiral_duration_s)
-
-        lg = self.logging
-        check_positive("logging.rate_hz", lg.rate_hz)
-        check_positive("logging.clearance_rate_hz", lg.clearance_rate_hz)
-        check_positive("logging.clearance_max_distance_m", lg.clearance_max_distance_m)
+        check(
+            r.spiral_length_m > 2.0 * climb,
+            "scripted_reference.spiral_length_m",
+            r.spiral_length_m,
+            f"a length > take-off + landing ({2.0 * climb:.3f} m)",
+        )
 
     def _check_file(self, field_name: str, value: str) -> None:
         p = self.path(value)
@@ -632,16 +647,19 @@ class Scenario:
             reach = [half_extent, half_extent]
         half_room = [0.5 * s for s in self.room.size_m]
         for j in range(2):
-            if abs(ob.position_m[j]) + reach[j] > half_room[j] + 1e-9:
-                raise ConfigError(
-                    f"{prefix}.position_m[{j}]: got {ob.position_m[j]!r}; allowed: the obstacle "
-                    f"inside the room, |value| <= {half_room[j] - reach[j]:.3f}"
-                )
-        if ob.position_m[2] < 0.0 or ob.position_m[2] > self.room.size_m[2]:
-            raise ConfigError(
-                f"{prefix}.position_m[2]: got {ob.position_m[2]!r}; allowed: "
-                f"0 <= value <= {self.room.size_m[2]} (inside the room)"
+            check(
+                abs(ob.position_m[j]) + reach[j] <= half_room[j] + 1e-9,
+                f"{prefix}.position_m[{j}]",
+                ob.position_m[j],
+                f"the obstacle inside the room, |value| <= {half_room[j] - reach[j]:.3f}",
             )
+        check_interval(
+            f"{prefix}.position_m[2]",
+            ob.position_m[2],
+            at_least=0.0,
+            at_most=self.room.size_m[2],
+            note="inside the room",
+        )
 
 
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -650,6 +668,29 @@ _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 REFERENCE_SOURCES = ("teleoperation", "scripted")
 #: Allowed values of Scenario.map_source.
 MAP_SOURCES = ("ground_truth", "perception")
+#: The sections of Scenario that check their own fields (``validate(prefix)``), in order.
+_SECTIONS = (
+    "operator",
+    "haptic_device",
+    "master",
+    "channel",
+    "virtual_slave",
+    "passivity",
+    "vision_force",
+    "safety",
+    "viewer",
+    "camera",
+    "perception",
+    "imu",
+    "odometry",
+    "room",
+    "target",
+    "vehicle",
+    "plant",
+    "low_level_controller",
+    "scripted_reference",
+    "logging",
+)
 
 
 # --------------------------------------------------------------------------------------------

@@ -11,14 +11,17 @@ from dataclasses import dataclass, field
 
 from hapticnav.common.errors import (
     ConfigError,
+    check,
+    check_bool,
     check_choice,
-    check_finite,
+    check_fields,
+    check_interval,
     check_nonnegative,
     check_positive,
     check_range,
     check_vector,
+    dotted,
 )
-from hapticnav.teleop import dotted
 
 
 @dataclass
@@ -58,12 +61,9 @@ class HealthParams:
 
     def validate(self, prefix: str) -> None:
         """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""
-        if not isinstance(self.enabled, bool):
-            raise ConfigError(
-                f"{dotted(prefix, 'enabled')}: got {self.enabled!r}; allowed: true or false"
-            )
+        check_bool(dotted(prefix, "enabled"), self.enabled)
         check_positive(dotted(prefix, "rate_hz"), self.rate_hz)
-        for name in (
+        names = (
             "camera_startup_s",
             "camera_empty_s",
             "camera_black_s",
@@ -73,11 +73,11 @@ class HealthParams:
             "vo_lost_s",
             "ekf_rejection_s",
             "room_margin_m",
-        ):
-            check_nonnegative(dotted(prefix, name), getattr(self, name))
+        )
+        check_fields(check_nonnegative, prefix, self, names)
         check_range(dotted(prefix, "camera_black_level"), self.camera_black_level, 0.0, 254.0)
-        check_positive(dotted(prefix, "ekf_max_position_sigma_m"), self.ekf_max_position_sigma_m)
-        check_positive(dotted(prefix, "max_tracking_error_m"), self.max_tracking_error_m)
+        names = ("ekf_max_position_sigma_m", "max_tracking_error_m")
+        check_fields(check_positive, prefix, self, names)
 
 
 #: The fault kinds and the extra fields each takes (every kind has t_start_s and t_end_s).
@@ -116,23 +116,18 @@ class Fault:
         """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""
         check_choice(dotted(prefix, "kind"), self.kind, list(FAULT_KINDS))
         check_nonnegative(dotted(prefix, "t_start_s"), self.t_start_s)
-        check_finite(dotted(prefix, "t_end_s"), self.t_end_s)
-        if not self.t_end_s > self.t_start_s:
-            raise ConfigError(
-                f"{dotted(prefix, 't_end_s')}: got {self.t_end_s!r}; allowed: a time > "
-                f"t_start_s ({self.t_start_s!r})"
-            )
+        check_interval(dotted(prefix, "t_end_s"), self.t_end_s, above=("t_start_s", self.t_start_s))
         check_nonnegative(dotted(prefix, "extra_delay_s"), self.extra_delay_s)
-        check_vector(dotted(prefix, "accel_bias_m_per_s2"), self.accel_bias_m_per_s2, 3)
-        check_vector(dotted(prefix, "gyro_bias_rad_per_s"), self.gyro_bias_rad_per_s, 3)
-        if self.kind == "delay_spike" and not self.extra_delay_s > 0:
-            raise ConfigError(
-                f"{dotted(prefix, 'extra_delay_s')}: got {self.extra_delay_s!r}; allowed: a "
-                "number > 0 for a delay_spike"
-            )
-        if self.kind == "imu_bias_step" and not any(
-            v != 0 for v in [*self.accel_bias_m_per_s2, *self.gyro_bias_rad_per_s]
-        ):
+        names = ("accel_bias_m_per_s2", "gyro_bias_rad_per_s")
+        check_fields(check_vector, prefix, self, names, 3)
+        check(
+            self.kind != "delay_spike" or self.extra_delay_s > 0,
+            dotted(prefix, "extra_delay_s"),
+            self.extra_delay_s,
+            "a number > 0 for a delay_spike",
+        )
+        biases = [*self.accel_bias_m_per_s2, *self.gyro_bias_rad_per_s]
+        if self.kind == "imu_bias_step" and not any(v != 0 for v in biases):
             raise ConfigError(
                 f"{dotted(prefix, 'accel_bias_m_per_s2')}: got {self.accel_bias_m_per_s2!r} "
                 f"(gyro {self.gyro_bias_rad_per_s!r}); allowed: a non-zero bias for an "

@@ -11,7 +11,14 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from hapticnav.common.errors import ConfigError, check_positive, check_range
+from hapticnav.common.errors import (
+    check_choice,
+    check_int,
+    check_interval,
+    check_positive,
+    check_range,
+    dotted,
+)
 
 #: Keyboard map of the handle axes: axis -> (decrement key, increment key), JavaScript codes.
 #: x forward (W) / back (S), y left (A) / right (D), z up (R) / down (F).
@@ -41,23 +48,14 @@ class HandInputParams:
 
     def validate(self, prefix: str = "live") -> None:
         """Raises ``ConfigError`` naming ``prefix.<field>`` for the first bad field."""
-        if self.input not in ("keyboard", "gamepad"):
-            raise ConfigError(
-                f"{prefix}.input: got {self.input!r}; allowed: one of ['keyboard', 'gamepad']"
-            )
-        check_positive(f"{prefix}.range_m", self.range_m)
-        check_positive(f"{prefix}.step_m", self.step_m)
-        if self.step_m > self.range_m:
-            raise ConfigError(
-                f"{prefix}.step_m: got {self.step_m!r}; allowed: <= range_m = {self.range_m!r}"
-            )
-        check_positive(f"{prefix}.poll_rate_hz", self.poll_rate_hz)
-        button = self.gamepad_deadman_button
-        if not isinstance(button, int) or isinstance(button, bool) or not 0 <= button <= 31:
-            raise ConfigError(
-                f"{prefix}.gamepad_deadman_button: got {button!r}; allowed: an integer 0..31"
-            )
-        check_range(f"{prefix}.gamepad_deadzone", self.gamepad_deadzone, 0.0, 0.9)
+        check_choice(dotted(prefix, "input"), self.input, ("keyboard", "gamepad"))
+        check_positive(dotted(prefix, "range_m"), self.range_m)
+        check_interval(
+            dotted(prefix, "step_m"), self.step_m, above=0, at_most=("range_m", self.range_m)
+        )
+        check_positive(dotted(prefix, "poll_rate_hz"), self.poll_rate_hz)
+        check_int(dotted(prefix, "gamepad_deadman_button"), self.gamepad_deadman_button, 0, 31)
+        check_range(dotted(prefix, "gamepad_deadzone"), self.gamepad_deadzone, 0.0, 0.9)
 
 
 def stick(value: float, deadzone: float) -> float:

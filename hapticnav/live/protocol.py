@@ -31,6 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hapticnav.common.errors import check_fields, check_nonnegative, check_positive, dotted
+
 #: The datagram layout (both directions).
 PACKET = struct.Struct("<4sId3dB")
 #: Size of one datagram, bytes (41).
@@ -173,14 +175,9 @@ class LinkParams:
 
     def validate(self, prefix: str = "link") -> None:
         """Raises ``ConfigError`` naming ``prefix.<field>`` for the first bad field."""
-        from hapticnav.common.errors import check_nonnegative, check_positive
-
-        check_positive(f"{prefix}.workspace_radius_m", self.workspace_radius_m)
-        check_nonnegative(f"{prefix}.workspace_tolerance_m", self.workspace_tolerance_m)
-        check_positive(f"{prefix}.max_force_N", self.max_force_N)
-        check_positive(f"{prefix}.watchdog_s", self.watchdog_s)
-        check_positive(f"{prefix}.velocity_cutoff_hz", self.velocity_cutoff_hz)
-        check_positive(f"{prefix}.velocity_max_gap_s", self.velocity_max_gap_s)
+        names = ("workspace_radius_m", "max_force_N", "watchdog_s", "velocity_cutoff_hz")
+        check_fields(check_positive, prefix, self, (*names, "velocity_max_gap_s"))
+        check_nonnegative(dotted(prefix, "workspace_tolerance_m"), self.workspace_tolerance_m)
 
 
 def _host(address):

@@ -17,12 +17,16 @@ import math
 from dataclasses import dataclass, field
 
 from hapticnav.common.errors import (
-    ConfigError,
+    check,
+    check_bool,
     check_choice,
+    check_fields,
+    check_int,
     check_nonnegative,
     check_positive,
     check_range,
     check_vector,
+    dotted,
 )
 
 #: Allowed values of ``odometry.pose_source``.
@@ -55,16 +59,16 @@ class ImuParams:
 
     def validate(self, prefix: str = "imu") -> None:
         """Checks every value; raises ConfigError naming ``prefix.field``."""
-        check_range(f"{prefix}.rate_hz", self.rate_hz, 1.0, 10000.0)
-        for name in (
+        check_range(dotted(prefix, "rate_hz"), self.rate_hz, 1.0, 10000.0)
+        names = (
             "accel_noise_density",
             "accel_bias_random_walk",
             "gyro_noise_density",
             "gyro_bias_random_walk",
-        ):
-            check_nonnegative(f"{prefix}.{name}", getattr(self, name))
-        check_vector(f"{prefix}.accel_initial_bias_m_per_s2", self.accel_initial_bias_m_per_s2, 3)
-        check_vector(f"{prefix}.gyro_initial_bias_rad_per_s", self.gyro_initial_bias_rad_per_s, 3)
+        )
+        check_fields(check_nonnegative, prefix, self, names)
+        names = ("accel_initial_bias_m_per_s2", "gyro_initial_bias_rad_per_s")
+        check_fields(check_vector, prefix, self, names, 3)
 
 
 @dataclass
@@ -110,17 +114,14 @@ class NoisyTruthParams:
     def validate(self, prefix: str) -> None:
         """Checks every value; raises ConfigError naming ``prefix.field``."""
         _check_source(prefix, self)
-        check_nonnegative(f"{prefix}.position_drift_m_per_sqrt_s", self.position_drift_m_per_sqrt_s)
-        check_nonnegative(
-            f"{prefix}.attitude_drift_deg_per_sqrt_s", self.attitude_drift_deg_per_sqrt_s
-        )
+        names = ("position_drift_m_per_sqrt_s", "attitude_drift_deg_per_sqrt_s")
+        check_fields(check_nonnegative, prefix, self, names)
 
 
 def _check_source(prefix: str, p) -> None:
-    check_range(f"{prefix}.rate_hz", p.rate_hz, 0.1, 1000.0)
-    check_nonnegative(f"{prefix}.position_noise_m", p.position_noise_m)
-    check_nonnegative(f"{prefix}.attitude_noise_deg", p.attitude_noise_deg)
-    check_range(f"{prefix}.latency_s", p.latency_s, 0.0, 0.4)
+    check_range(dotted(prefix, "rate_hz"), p.rate_hz, 0.1, 1000.0)
+    check_fields(check_nonnegative, prefix, p, ("position_noise_m", "attitude_noise_deg"))
+    check_range(dotted(prefix, "latency_s"), p.latency_s, 0.0, 0.4)
 
 
 @dataclass
@@ -176,16 +177,11 @@ class VisualOdometryParams:
 
     def validate(self, prefix: str) -> None:
         """Checks every value; raises ConfigError naming ``prefix.field``."""
-        for name in ("max_corners", "lk_window_px", "lk_levels", "keyframe_min_tracked"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ConfigError(f"{prefix}.{name}: got {value!r}; allowed: an integer >= 1")
-        if self.min_inliers < 6:
-            raise ConfigError(
-                f"{prefix}.min_inliers: got {self.min_inliers!r}; allowed: an integer >= 6"
-            )
-        check_range(f"{prefix}.corner_quality", self.corner_quality, 1e-4, 1.0)
-        for name in (
+        names = ("max_corners", "lk_window_px", "lk_levels", "keyframe_min_tracked")
+        check_fields(check_int, prefix, self, names, 1)
+        check_int(dotted(prefix, "min_inliers"), self.min_inliers, 6)
+        check_range(dotted(prefix, "corner_quality"), self.corner_quality, 1e-4, 1.0)
+        names = (
             "corner_min_distance_px",
             "fb_max_error_px",
             "init_baseline_m",
@@ -198,9 +194,9 @@ class VisualOdometryParams:
             "attitude_sigma_deg",
             "static_position_sigma_m",
             "static_attitude_sigma_deg",
-        ):
-            check_positive(f"{prefix}.{name}", getattr(self, name))
-        check_range(f"{prefix}.latency_s", self.latency_s, 0.0, 0.4)
+        )
+        check_fields(check_positive, prefix, self, names)
+        check_range(dotted(prefix, "latency_s"), self.latency_s, 0.0, 0.4)
 
 
 @dataclass
@@ -247,46 +243,35 @@ class OdometryParams:
 
     def validate(self, prefix: str = "odometry") -> None:
         """Checks every value; raises ConfigError naming ``prefix.field``."""
-        check_choice(f"{prefix}.pose_source", self.pose_source, POSE_SOURCES)
-        check_choice(f"{prefix}.feedback", self.feedback, FEEDBACK_CHOICES)
-        if not isinstance(self.latency_compensation, bool):
-            raise ConfigError(
-                f"{prefix}.latency_compensation: got {self.latency_compensation!r}; "
-                "allowed: true or false"
-            )
-        check_range(f"{prefix}.history_s", self.history_s, 0.01, 5.0)
-        for name in (
+        check_choice(dotted(prefix, "pose_source"), self.pose_source, POSE_SOURCES)
+        check_choice(dotted(prefix, "feedback"), self.feedback, FEEDBACK_CHOICES)
+        check_bool(dotted(prefix, "latency_compensation"), self.latency_compensation)
+        check_range(dotted(prefix, "history_s"), self.history_s, 0.01, 5.0)
+        names = (
             "initial_position_sigma_m",
             "initial_velocity_sigma_m_per_s",
             "initial_attitude_sigma_deg",
             "initial_accel_bias_sigma_m_per_s2",
             "initial_gyro_bias_sigma_rad_per_s",
             "max_correction_age_s",
-        ):
-            check_positive(f"{prefix}.{name}", getattr(self, name))
-        check_nonnegative(f"{prefix}.outlier_chi2", self.outlier_chi2)
-        if (
-            isinstance(self.max_consecutive_rejections, bool)
-            or not isinstance(self.max_consecutive_rejections, int)
-            or self.max_consecutive_rejections < 1
-        ):
-            raise ConfigError(
-                f"{prefix}.max_consecutive_rejections: got {self.max_consecutive_rejections!r}; "
-                "allowed: an integer >= 1"
-            )
-        self.mocap.validate(f"{prefix}.mocap")
-        self.noisy_truth.validate(f"{prefix}.noisy_truth")
-        self.visual_odometry.validate(f"{prefix}.visual_odometry")
+        )
+        check_fields(check_positive, prefix, self, names)
+        check_nonnegative(dotted(prefix, "outlier_chi2"), self.outlier_chi2)
+        rejections = self.max_consecutive_rejections
+        check_int(dotted(prefix, "max_consecutive_rejections"), rejections, 1)
+        for name in ("mocap", "noisy_truth", "visual_odometry"):
+            getattr(self, name).validate(dotted(prefix, name))
         latency = {
             "mocap": self.mocap.latency_s,
             "noisy_truth": self.noisy_truth.latency_s,
             "visual_odometry": self.visual_odometry.latency_s,
         }.get(self.pose_source, 0.0)
-        if latency >= self.history_s:
-            raise ConfigError(
-                f"{prefix}.history_s: got {self.history_s!r}; allowed: longer than the pose "
-                f"source's latency_s ({latency!r})"
-            )
+        check(
+            latency < self.history_s,
+            dotted(prefix, "history_s"),
+            self.history_s,
+            f"longer than the pose source's latency_s ({latency!r})",
+        )
 
 
 def imu_white_noise_std(density: float, rate_hz: float) -> float:

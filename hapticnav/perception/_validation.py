@@ -1,7 +1,9 @@
 """Argument checks shared by the perception modules.
 
 Every check raises ``ValueError`` naming the argument, the offending value (or its shape/dtype)
-and what is allowed, as the project's bad-input convention requires.
+and what is allowed, as the project's bad-input convention requires. The scalar checks return
+the value converted (``float``/``int``) and raise the project's one-line
+:class:`~hapticnav.common.errors.ConfigError` (a ``ValueError``) of ``hapticnav.common.errors``.
 """
 
 from __future__ import annotations
@@ -9,6 +11,15 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from hapticnav.common.errors import (
+    check_finite,
+    check_int,
+    check_interval,
+    check_nonnegative,
+    check_positive,
+    fail,
+)
 
 #: Tolerance on ``R^T R - I`` and ``det(R) - 1`` when a 4x4 matrix is checked to be a rigid
 #: transform (dimensionless; odometry poses in float64 are orthonormal to ~1e-12).
@@ -118,52 +129,42 @@ def as_gray_image(value, name: str) -> np.ndarray:
     return np.ascontiguousarray(value)
 
 
-def positive(value, name: str) -> float:
-    """Return ``value`` as a float if it is finite and > 0; raise ValueError otherwise."""
+def _as_float(value, name: str, allowed: str) -> float:
     try:
-        number = float(value)
-    except (TypeError, ValueError) as error:
-        raise ValueError(f"{name} must be a positive number; got {value!r}") from error
-    if not np.isfinite(number) or number <= 0.0:
-        raise ValueError(f"{name} must be a finite number > 0; got {value!r}")
+        return float(value)
+    except (TypeError, ValueError):
+        fail(name, value, allowed)
+
+
+def positive(value, name: str) -> float:
+    """Return ``value`` as a float if it is finite and > 0; raise ConfigError otherwise."""
+    number = _as_float(value, name, "a number > 0")
+    check_positive(name, number)
     return number
 
 
 def positive_or_inf(value, name: str) -> float:
-    """Return ``value`` as a float if it is > 0 (``inf`` allowed); raise ValueError otherwise."""
-    try:
-        number = float(value)
-    except (TypeError, ValueError) as error:
-        raise ValueError(f"{name} must be a positive number or inf; got {value!r}") from error
-    if np.isnan(number) or number <= 0.0:
-        raise ValueError(f"{name} must be > 0 (inf allowed); got {value!r}")
+    """Return ``value`` as a float if it is > 0 (``inf`` allowed); raise ConfigError otherwise."""
+    number = _as_float(value, name, "value > 0 (inf allowed)")
+    check_interval(name, number, above=0, inf=True)
     return number
 
 
 def non_negative(value, name: str) -> float:
-    """Return ``value`` as a float if it is finite and >= 0; raise ValueError otherwise."""
-    try:
-        number = float(value)
-    except (TypeError, ValueError) as error:
-        raise ValueError(f"{name} must be a number >= 0; got {value!r}") from error
-    if not np.isfinite(number) or number < 0.0:
-        raise ValueError(f"{name} must be a finite number >= 0; got {value!r}")
+    """Return ``value`` as a float if it is finite and >= 0; raise ConfigError otherwise."""
+    number = _as_float(value, name, "a number >= 0")
+    check_nonnegative(name, number)
     return number
 
 
 def positive_int(value, name: str) -> int:
-    """Return ``value`` as an int if it is an integer >= 1; raise ValueError otherwise."""
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-        raise ValueError(f"{name} must be an integer >= 1; got {value!r}")
+    """Return ``value`` as an int if it is an integer >= 1; raise ConfigError otherwise."""
+    check_int(name, value, 1)
     return int(value)
 
 
 def finite(value, name: str) -> float:
-    """Return ``value`` as a finite float; raise ValueError otherwise."""
-    try:
-        number = float(value)
-    except (TypeError, ValueError) as error:
-        raise ValueError(f"{name} must be a finite number; got {value!r}") from error
-    if not np.isfinite(number):
-        raise ValueError(f"{name} must be a finite number; got {value!r}")
+    """Return ``value`` as a finite float; raise ConfigError otherwise."""
+    number = _as_float(value, name, "a finite number")
+    check_finite(name, number)
     return number

@@ -17,8 +17,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hapticnav.common.errors import (
+    ConfigError,
+    check_bool,
+    check_choice,
+    check_fields,
+    check_int,
+    check_interval,
+    check_positive,
+    dotted,
+)
 from hapticnav.perception._schema import yaml_schema
-from hapticnav.perception._validation import as_points, as_pose, positive, positive_int
+from hapticnav.perception._validation import as_points, as_pose, finite, positive, positive_int
 
 #: Paper camera (section "System Overview"/"Experiments"): 752 x 480 px, 71 x 49 deg FOV.
 PAPER_WIDTH_PX = 752
@@ -52,12 +62,8 @@ class CameraIntrinsics:
         positive_int(self.height, "height")
         positive(self.fx, "fx")
         positive(self.fy, "fy")
-        for name in ("cx", "cy"):
-            value = getattr(self, name)
-            if not isinstance(value, int | float | np.floating | np.integer) or not math.isfinite(
-                value
-            ):
-                raise ValueError(f"{name} must be a finite number of pixels; got {value!r}")
+        finite(self.cx, "cx")
+        finite(self.cy, "cy")
 
     @classmethod
     def from_fov(
@@ -75,11 +81,8 @@ class CameraIntrinsics:
         """
         positive_int(width_px, "width_px")
         positive_int(height_px, "height_px")
-        for name, fov in (("fov_x_deg", fov_x_deg), ("fov_y_deg", fov_y_deg)):
-            if not isinstance(fov, int | float | np.floating | np.integer) or not (
-                0.0 < float(fov) < 180.0
-            ):
-                raise ValueError(f"{name} must be in (0, 180) degrees; got {fov!r}")
+        check_interval("fov_x_deg", fov_x_deg, above=0, below=180, note="degrees")
+        check_interval("fov_y_deg", fov_y_deg, above=0, below=180, note="degrees")
         fx = 0.5 * width_px / math.tan(math.radians(fov_x_deg) / 2.0)
         fy = 0.5 * height_px / math.tan(math.radians(fov_y_deg) / 2.0)
         return cls(
@@ -290,46 +293,33 @@ class CameraParams:
 
     def validate(self, prefix: str = "camera") -> None:
         """Check every value; raises ConfigError naming ``prefix.field``, value and range."""
-        from hapticnav.common.errors import ConfigError
-
-        def fail(name, value, allowed):
-            raise ConfigError(f"{prefix}.{name}: got {value!r}; allowed: {allowed}")
-
-        def number(name):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                fail(name, value, "a number")
-            if not math.isfinite(value):
-                fail(name, value, "a finite number")
-            return float(value)
-
-        if not 0.0 < number("rate_hz") <= MAX_CAMERA_RATE_HZ:
-            fail("rate_hz", self.rate_hz, f"0 < value <= {MAX_CAMERA_RATE_HZ} (paper: 87 fps)")
-        for name in ("width_px", "height_px"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or not 8 <= value <= 8192:
-                fail(name, value, "an integer, 8 <= value <= 8192")
+        check_interval(
+            dotted(prefix, "rate_hz"),
+            self.rate_hz,
+            above=0,
+            at_most=MAX_CAMERA_RATE_HZ,
+            note="paper: 87 fps",
+        )
+        check_fields(check_int, prefix, self, ("width_px", "height_px"), 8, 8192)
         for name in ("fov_x_deg", "fov_y_deg"):
-            if not 0.0 < number(name) < 180.0:
-                fail(name, getattr(self, name), "0 < value < 180 (degrees)")
-        if not isinstance(self.depth, bool):
-            fail("depth", self.depth, "true or false")
-        if not number("clip_near_m") > 0.0:
-            fail("clip_near_m", self.clip_near_m, "a number > 0")
-        if not number("clip_far_m") > self.clip_near_m:
-            fail("clip_far_m", self.clip_far_m, f"a number > clip_near_m ({self.clip_near_m})")
-        if not number("depth_min_m") >= self.clip_near_m:
-            fail("depth_min_m", self.depth_min_m, f"a number >= clip_near_m ({self.clip_near_m})")
-        max_delay = 1.0 / self.rate_hz - RENDER_DELAY_MARGIN_S
-        if not 0.0 <= number("render_delay_s") < max_delay:
-            fail(
-                "render_delay_s",
-                self.render_delay_s,
-                f"0 <= value < {max_delay:.4f} s (one camera period at rate_hz "
-                f"{self.rate_hz} less {1e3 * RENDER_DELAY_MARGIN_S:.0f} ms for the processing)",
+            check_interval(
+                dotted(prefix, name), getattr(self, name), above=0, below=180, note="degrees"
             )
-        if self.renderer not in RENDERERS:
-            fail("renderer", self.renderer, f"one of {list(RENDERERS)}")
+        check_bool(dotted(prefix, "depth"), self.depth)
+        near = ("clip_near_m", self.clip_near_m)
+        check_positive(dotted(prefix, "clip_near_m"), self.clip_near_m)
+        check_interval(dotted(prefix, "clip_far_m"), self.clip_far_m, above=near)
+        check_interval(dotted(prefix, "depth_min_m"), self.depth_min_m, at_least=near)
+        max_delay = 1.0 / self.rate_hz - RENDER_DELAY_MARGIN_S
+        check_interval(
+            dotted(prefix, "render_delay_s"),
+            self.render_delay_s,
+            at_least=0,
+            below=max_delay,
+            note=f"s: one camera period at rate_hz {self.rate_hz} "
+            f"less {1e3 * RENDER_DELAY_MARGIN_S:.0f} ms for the processing",
+        )
+        check_choice(dotted(prefix, "renderer"), self.renderer, RENDERERS)
         if self.renderer == "gl" and self.render_delay_s != 0.0:
             raise ConfigError(
                 f"{prefix}.renderer: got 'gl' with {prefix}.render_delay_s "
@@ -337,9 +327,9 @@ class CameraParams:
                 "renderer (it draws in the simulation's thread; the background-thread camera "
                 f"needs {prefix}.renderer: vtk)"
             )
-        if not self.depth_min_m < number("depth_max_m") <= self.clip_far_m:
-            fail(
-                "depth_max_m",
-                self.depth_max_m,
-                f"depth_min_m ({self.depth_min_m}) < value <= clip_far_m ({self.clip_far_m})",
-            )
+        check_interval(
+            dotted(prefix, "depth_max_m"),
+            self.depth_max_m,
+            above=("depth_min_m", self.depth_min_m),
+            at_most=("clip_far_m", self.clip_far_m),
+        )

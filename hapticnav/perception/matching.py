@@ -25,14 +25,19 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from hapticnav.common.errors import (
+    check,
+    check_choice,
+    check_fields,
+    check_int,
+    check_interval,
+    check_nonnegative,
+    check_positive,
+    dotted,
+)
 from hapticnav.common.rotation import skew
 from hapticnav.perception._schema import yaml_schema
-from hapticnav.perception._validation import (
-    non_negative,
-    positive,
-    positive_int,
-    positive_or_inf,
-)
+from hapticnav.perception._validation import positive, positive_or_inf
 from hapticnav.perception.camera_model import CameraIntrinsics, relative_pose
 from hapticnav.perception.epipolar_search import (
     epipolar_segments,
@@ -151,75 +156,40 @@ class MatchParams:
     min_matches: int = 8
 
     def __post_init__(self):
-        self.lk_window_px = positive_int(self.lk_window_px, "lk_window_px")
-        if self.lk_window_px < 3:
-            raise ValueError(f"lk_window_px must be >= 3; got {self.lk_window_px}")
+        self.validate(type(self).__name__)
+
+    def validate(self, prefix: str = "matching") -> None:
+        """Check every value; raises ConfigError naming ``prefix.field``, value and range."""
+        check_int(dotted(prefix, "lk_window_px"), self.lk_window_px, 3)
         refine = self.lk_refine_window_px
-        if isinstance(refine, bool) or not isinstance(refine, int | np.integer):
-            raise ValueError(f"lk_refine_window_px must be 0 or an integer >= 3; got {refine!r}")
-        if refine != 0 and refine < 3:
-            raise ValueError(f"lk_refine_window_px must be 0 or an integer >= 3; got {refine!r}")
-        self.lk_refine_window_px = int(refine)
-        self.lk_levels = positive_int(self.lk_levels, "lk_levels")
-        self.lk_max_iterations = positive_int(self.lk_max_iterations, "lk_max_iterations")
-        self.lk_epsilon_px = positive(self.lk_epsilon_px, "lk_epsilon_px")
-        self.lk_min_eigen_threshold = positive(
-            self.lk_min_eigen_threshold, "lk_min_eigen_threshold"
+        check_int(dotted(prefix, "lk_refine_window_px"), refine, 0)
+        check(
+            refine == 0 or refine >= 3,
+            dotted(prefix, "lk_refine_window_px"),
+            refine,
+            "0 (off) or an integer >= 3",
         )
-        if self.lk_initial_guess not in LK_INITIAL_GUESSES:
-            raise ValueError(
-                f"lk_initial_guess must be one of {list(LK_INITIAL_GUESSES)}; "
-                f"got {self.lk_initial_guess!r}"
-            )
-        self.depth_prior_m = positive_or_inf(self.depth_prior_m, "depth_prior_m")
-        if isinstance(self.search_level, bool) or not isinstance(
-            self.search_level, int | np.integer
-        ):
-            raise ValueError(f"search_level must be an integer >= 0; got {self.search_level!r}")
-        if not 0 <= self.search_level <= 6:
-            raise ValueError(f"search_level must be an integer in 0..6; got {self.search_level!r}")
-        self.search_level = int(self.search_level)
-        self.search_patch_px = positive_int(self.search_patch_px, "search_patch_px")
-        if self.search_patch_px < 3 or self.search_patch_px % 2 == 0:
-            raise ValueError(
-                f"search_patch_px must be an odd integer >= 3; got {self.search_patch_px!r}"
-            )
-        self.search_step_px = positive(self.search_step_px, "search_step_px")
-        try:
-            ncc = float(self.search_min_ncc)
-        except (TypeError, ValueError):
-            ncc = math.nan
-        if not -1.0 <= ncc < 1.0:
-            raise ValueError(f"search_min_ncc must be in [-1, 1); got {self.search_min_ncc!r}")
-        self.search_min_ncc = ncc
-        try:
-            margin = float(self.search_min_margin)
-        except (TypeError, ValueError):
-            margin = math.nan
-        if not 0.0 <= margin < 1.0:
-            raise ValueError(f"search_min_margin must be in [0, 1); got {self.search_min_margin!r}")
-        self.search_min_margin = margin
-        self.fb_max_error_px = positive(self.fb_max_error_px, "fb_max_error_px")
-        self.fb_reference_diagonal_px = positive(
-            self.fb_reference_diagonal_px, "fb_reference_diagonal_px"
-        )
-        if self.ransac_method not in RANSAC_METHODS:
-            raise ValueError(
-                f"ransac_method must be one of {sorted(RANSAC_METHODS)}; got {self.ransac_method!r}"
-            )
-        self.ransac_threshold_px = positive(self.ransac_threshold_px, "ransac_threshold_px")
-        if not (0.0 < float(self.ransac_confidence) < 1.0):
-            raise ValueError(f"ransac_confidence must be in (0, 1); got {self.ransac_confidence}")
-        self.ransac_max_iterations = positive_int(
-            self.ransac_max_iterations, "ransac_max_iterations"
-        )
-        self.known_pose_gate_px = non_negative(self.known_pose_gate_px, "known_pose_gate_px")
-        self.known_pose_min_baseline_m = non_negative(
-            self.known_pose_min_baseline_m, "known_pose_min_baseline_m"
-        )
-        self.min_matches = positive_int(self.min_matches, "min_matches")
-        if self.min_matches < 5:
-            raise ValueError(f"min_matches must be >= 5 (5-point solver); got {self.min_matches}")
+        check_fields(check_int, prefix, self, ("lk_levels", "lk_max_iterations"), 1)
+        check_fields(check_positive, prefix, self, ("lk_epsilon_px", "lk_min_eigen_threshold"))
+        check_choice(dotted(prefix, "lk_initial_guess"), self.lk_initial_guess, LK_INITIAL_GUESSES)
+        check_interval(dotted(prefix, "depth_prior_m"), self.depth_prior_m, above=0, inf=True)
+        check_int(dotted(prefix, "search_level"), self.search_level, 0, 6)
+        patch = self.search_patch_px
+        check_int(dotted(prefix, "search_patch_px"), patch, 3)
+        check(patch % 2 == 1, dotted(prefix, "search_patch_px"), patch, "an odd integer >= 3")
+        check_positive(dotted(prefix, "search_step_px"), self.search_step_px)
+        check_interval(dotted(prefix, "search_min_ncc"), self.search_min_ncc, at_least=-1, below=1)
+        margin = self.search_min_margin
+        check_interval(dotted(prefix, "search_min_margin"), margin, at_least=0, below=1)
+        check_fields(check_positive, prefix, self, ("fb_max_error_px", "fb_reference_diagonal_px"))
+        check_choice(dotted(prefix, "ransac_method"), self.ransac_method, list(RANSAC_METHODS))
+        check_positive(dotted(prefix, "ransac_threshold_px"), self.ransac_threshold_px)
+        confidence = self.ransac_confidence
+        check_interval(dotted(prefix, "ransac_confidence"), confidence, above=0, below=1)
+        check_int(dotted(prefix, "ransac_max_iterations"), self.ransac_max_iterations, 1)
+        names = ("known_pose_gate_px", "known_pose_min_baseline_m")
+        check_fields(check_nonnegative, prefix, self, names)
+        check_int(dotted(prefix, "min_matches"), self.min_matches, 5)
 
 
 @dataclass

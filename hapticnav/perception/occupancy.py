@@ -30,15 +30,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hapticnav.common.errors import (
+    check_fields,
+    check_int,
+    check_interval,
+    check_nonnegative,
+    check_positive,
+    dotted,
+)
 from hapticnav.perception._schema import yaml_schema
 from hapticnav.perception._validation import (
     as_points,
     as_vector,
     finite,
-    non_negative,
-    positive,
-    positive_int,
-    positive_or_inf,
 )
 
 
@@ -83,14 +87,16 @@ class OccupancyParams:
     target_clear_radius_m: float = 0.75
 
     def __post_init__(self):
-        self.cube_size_m = positive(self.cube_size_m, "cube_size_m")
-        self.obstacle_threshold = positive_int(self.obstacle_threshold, "obstacle_threshold")
-        self.same_viewpoint_m = non_negative(self.same_viewpoint_m, "same_viewpoint_m")
-        self.vanish_distance_m = positive_or_inf(self.vanish_distance_m, "vanish_distance_m")
-        self.vanish_age_s = positive_or_inf(self.vanish_age_s, "vanish_age_s")
-        self.target_clear_radius_m = non_negative(
-            self.target_clear_radius_m, "target_clear_radius_m"
-        )
+        self.validate(type(self).__name__)
+
+    def validate(self, prefix: str = "occupancy") -> None:
+        """Check every value; raises ConfigError naming ``prefix.field``, value and range."""
+        check_positive(dotted(prefix, "cube_size_m"), self.cube_size_m)
+        check_int(dotted(prefix, "obstacle_threshold"), self.obstacle_threshold, 1)
+        names = ("same_viewpoint_m", "target_clear_radius_m")
+        check_fields(check_nonnegative, prefix, self, names)
+        for name in ("vanish_distance_m", "vanish_age_s"):
+            check_interval(dotted(prefix, name), getattr(self, name), above=0, inf=True)
 
 
 _BITS = 21

@@ -39,14 +39,20 @@ from dataclasses import dataclass, field, fields
 import cv2
 import numpy as np
 
-from hapticnav.common.errors import ConfigError
-from hapticnav.perception._schema import validate_dataclass, yaml_schema
+from hapticnav.common.errors import (
+    check_bool,
+    check_choice,
+    check_fields,
+    check_int,
+    check_interval,
+    check_positive,
+    dotted,
+)
+from hapticnav.perception._schema import yaml_schema
 from hapticnav.perception._validation import (
     as_gray_image,
     as_pose,
     finite,
-    positive,
-    positive_int,
 )
 from hapticnav.perception.camera_model import CameraIntrinsics, pixel_rays_W
 from hapticnav.perception.keyframes import Keyframe, KeyframeBuffer, detect_corners
@@ -99,9 +105,13 @@ class CornerParams:
     downscale: int = 2
 
     def __post_init__(self):
-        self.max_corners = positive_int(self.max_corners, "max_corners")
-        self.min_distance_px = positive(self.min_distance_px, "min_distance_px")
-        self.downscale = positive_int(self.downscale, "downscale")
+        self.validate(type(self).__name__)
+
+    def validate(self, prefix: str = "corners") -> None:
+        """Check every value; raises ConfigError naming ``prefix.field``, value and range."""
+        check_fields(check_int, prefix, self, ("max_corners", "downscale"), 1)
+        check_interval(dotted(prefix, "quality"), self.quality, above=0, at_most=1)
+        check_positive(dotted(prefix, "min_distance_px"), self.min_distance_px)
 
 
 @yaml_schema
@@ -130,6 +140,28 @@ class KeyframeParams:
     # Baseline of the bootstrap pair that seeds the LK depth prior when no triangulated point
     # is in view, m (small, so that the disparity stays within the LK pyramid's range).
     bootstrap_baseline_m: float = 0.05
+
+    def __post_init__(self):
+        self.validate(type(self).__name__)
+
+    def validate(self, prefix: str = "keyframes") -> None:
+        """Check every value; raises ConfigError naming ``prefix.field``, value and range."""
+        check_int(dotted(prefix, "capacity"), self.capacity, 2)
+        check_positive(dotted(prefix, "baseline_min_m"), self.baseline_min_m)
+        check_interval(
+            dotted(prefix, "baseline_max_m"),
+            self.baseline_max_m,
+            above=("baseline_min_m", self.baseline_min_m),
+            inf=True,
+        )
+        check_int(dotted(prefix, "max_candidates"), self.max_candidates, 1)
+        check_bool(dotted(prefix, "retry_after_filter_failure"), self.retry_after_filter_failure)
+        check_interval(
+            dotted(prefix, "bootstrap_baseline_m"),
+            self.bootstrap_baseline_m,
+            above=0,
+            below=("baseline_min_m", self.baseline_min_m),
+        )
 
 
 @yaml_schema
@@ -186,60 +218,29 @@ class PerceptionParams:
     depth_prior_cell_px: int = 32
 
     def __post_init__(self):
-        self.target_every_n_frames = positive_int(
-            self.target_every_n_frames, "target_every_n_frames"
-        )
-        self.depth_prior_cell_px = positive_int(self.depth_prior_cell_px, "depth_prior_cell_px")
-        margin = float(self.target_view_margin)
-        if math.isnan(margin) or margin < 0:
-            raise ValueError(f"target_view_margin must be >= 0 (inf allowed); got {margin!r}")
-        self.target_view_margin = margin
-        roi_margin = float(self.target_roi_margin)
-        if math.isnan(roi_margin) or roi_margin < 0:
-            raise ValueError(
-                f"target_roi_margin must be >= 0 (inf = full frame); got {roi_margin!r}"
-            )
-        self.target_roi_margin = roi_margin
-        if self.target_ray_pixel not in ("center", "centroid"):
-            raise ValueError(
-                f"target_ray_pixel must be 'center' or 'centroid'; got {self.target_ray_pixel!r}"
-            )
+        self.validate(type(self).__name__)
 
     def validate(self, prefix: str = "perception") -> None:
-        """Check every value (e.g. after ``yaml_load_typed``, which bypasses ``__post_init__``).
+        """Check every value (also after ``yaml_load_typed``, which assigns the fields after
+        construction).
 
         Raises:
             ConfigError: naming the dotted field (``prefix`` + field path), the value and what
                 is allowed, e.g. ``perception.occupancy.cube_size_m: got -0.1; allowed: a
-                finite number > 0``.
+                number > 0``.
         """
-        validate_dataclass(self, prefix)
-        k = self.keyframes
-        checks = (
-            (
-                "capacity",
-                k.capacity,
-                k.capacity >= 2 and not isinstance(k.capacity, bool),
-                "an integer >= 2",
-            ),
-            ("baseline_min_m", k.baseline_min_m, k.baseline_min_m > 0, "a number > 0"),
-            (
-                "baseline_max_m",
-                k.baseline_max_m,
-                k.baseline_max_m > k.baseline_min_m,
-                f"a number > baseline_min_m ({k.baseline_min_m}), inf allowed",
-            ),
-            ("max_candidates", k.max_candidates, k.max_candidates >= 1, "an integer >= 1"),
-            (
-                "bootstrap_baseline_m",
-                k.bootstrap_baseline_m,
-                0 < k.bootstrap_baseline_m < k.baseline_min_m,
-                f"0 < value < baseline_min_m ({k.baseline_min_m})",
-            ),
+        for f in fields(self):
+            section = getattr(self, f.name)
+            if hasattr(section, "validate"):
+                section.validate(dotted(prefix, f.name))
+        names = ("target_every_n_frames", "depth_prior_cell_px")
+        check_fields(check_int, prefix, self, names, 1)
+        for name in ("target_view_margin", "target_roi_margin"):
+            check_interval(dotted(prefix, name), getattr(self, name), at_least=0, inf=True)
+        check_choice(
+            dotted(prefix, "target_ray_pixel"), self.target_ray_pixel, ("center", "centroid")
         )
-        for name, value, ok, allowed in checks:
-            if not ok or math.isnan(value) or (name != "baseline_max_m" and math.isinf(value)):
-                raise ConfigError(f"{prefix}.keyframes.{name}: got {value!r}; allowed: {allowed}")
+        check_fields(check_bool, prefix, self, ("vanish", "parallel_target"))
 
 
 @dataclass

@@ -21,14 +21,22 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from hapticnav.common.errors import (
+    check,
+    check_choice,
+    check_fields,
+    check_int,
+    check_interval,
+    check_nonnegative,
+    check_positive,
+    check_range,
+    dotted,
+)
 from hapticnav.perception._schema import yaml_schema
 from hapticnav.perception._validation import (
     as_gray_image,
     as_vector,
     finite,
-    non_negative,
-    positive,
-    positive_int,
 )
 
 
@@ -75,36 +83,31 @@ class TargetParams:
     # target to a convex quadrilateral.
 
     def __post_init__(self):
-        if self.feature not in ("orb", "sift"):
-            raise ValueError(f"feature must be 'orb' or 'sift'; got {self.feature!r}")
-        self.target_features = positive_int(self.target_features, "target_features")
-        self.scene_features = positive_int(self.scene_features, "scene_features")
-        self.orb_levels = positive_int(self.orb_levels, "orb_levels")
-        if not float(self.orb_scale_factor) > 1.0:
-            raise ValueError(f"orb_scale_factor must be > 1; got {self.orb_scale_factor}")
-        self.orb_fast_threshold = positive_int(self.orb_fast_threshold, "orb_fast_threshold")
-        self.target_scales = [float(x) for x in self.target_scales]
-        if not self.target_scales or any(not (0.0 < x <= 1.0) for x in self.target_scales):
-            raise ValueError(f"target_scales must be values in (0, 1]; got {self.target_scales}")
-        if not (0.0 < float(self.ratio) <= 1.0):
-            raise ValueError(f"ratio must be in (0, 1]; got {self.ratio}")
-        self.ransac_reprojection_px = positive(
-            self.ransac_reprojection_px, "ransac_reprojection_px"
+        self.validate(type(self).__name__)
+
+    def validate(self, prefix: str = "target") -> None:
+        """Check every value; raises ConfigError naming ``prefix.field``, value and range."""
+        check_choice(dotted(prefix, "feature"), self.feature, ("orb", "sift"))
+        names = ("target_features", "scene_features", "orb_levels", "orb_fast_threshold")
+        check_fields(check_int, prefix, self, names, 1)
+        check_interval(dotted(prefix, "orb_scale_factor"), self.orb_scale_factor, above=1)
+        scales = self.target_scales
+        check(bool(scales), dotted(prefix, "target_scales"), scales, "a non-empty list")
+        for i, scale in enumerate(scales):
+            check_interval(f"{dotted(prefix, 'target_scales')}[{i}]", scale, above=0, at_most=1)
+        check_interval(dotted(prefix, "ratio"), self.ratio, above=0, at_most=1)
+        check_positive(dotted(prefix, "ransac_reprojection_px"), self.ransac_reprojection_px)
+        check_int(dotted(prefix, "min_inliers"), self.min_inliers, 0)
+        check(
+            self.min_inliers == 0 or self.min_inliers >= 4,
+            dotted(prefix, "min_inliers"),
+            self.min_inliers,
+            "0 (automatic) or an integer >= 4 (homography)",
         )
-        if isinstance(self.min_inliers, bool) or not isinstance(self.min_inliers, int):
-            raise ValueError(f"min_inliers must be 0 (automatic) or >= 4; got {self.min_inliers!r}")
-        if self.min_inliers != 0 and self.min_inliers < 4:
-            raise ValueError(
-                f"min_inliers must be 0 (automatic) or >= 4 (homography); got {self.min_inliers}"
-            )
-        if not (0.0 <= float(self.min_inlier_fraction) <= 1.0):
-            raise ValueError(
-                f"min_inlier_fraction must be in [0, 1]; got {self.min_inlier_fraction}"
-            )
-        self.min_inliers_floor = positive_int(self.min_inliers_floor, "min_inliers_floor")
-        if self.min_inliers_floor < 4:
-            raise ValueError(f"min_inliers_floor must be >= 4; got {self.min_inliers_floor}")
-        self.min_area_px2 = non_negative(self.min_area_px2, "min_area_px2")
+        fraction = self.min_inlier_fraction
+        check_range(dotted(prefix, "min_inlier_fraction"), fraction, 0.0, 1.0)
+        check_int(dotted(prefix, "min_inliers_floor"), self.min_inliers_floor, 4)
+        check_nonnegative(dotted(prefix, "min_area_px2"), self.min_area_px2)
 
 
 @dataclass
@@ -345,17 +348,15 @@ class LocalizerParams:
     min_ray_spacing_m: float = 0.02
 
     def __post_init__(self):
-        self.min_rays = positive_int(self.min_rays, "min_rays")
-        if self.min_rays < 2:
-            raise ValueError(f"min_rays must be >= 2; got {self.min_rays}")
-        self.min_spread_deg = non_negative(self.min_spread_deg, "min_spread_deg")
-        self.min_baseline_m = non_negative(self.min_baseline_m, "min_baseline_m")
-        self.reject_sigma = positive(self.reject_sigma, "reject_sigma")
-        self.reject_floor_m = non_negative(self.reject_floor_m, "reject_floor_m")
-        self.max_rays = positive_int(self.max_rays, "max_rays")
-        self.min_ray_spacing_m = non_negative(self.min_ray_spacing_m, "min_ray_spacing_m")
-        if self.max_rays < self.min_rays:
-            raise ValueError(f"max_rays must be >= min_rays {self.min_rays}; got {self.max_rays}")
+        self.validate(type(self).__name__)
+
+    def validate(self, prefix: str = "localizer") -> None:
+        """Check every value; raises ConfigError naming ``prefix.field``, value and range."""
+        check_int(dotted(prefix, "min_rays"), self.min_rays, 2)
+        check_int(dotted(prefix, "max_rays"), self.max_rays, self.min_rays)
+        names = ("min_spread_deg", "min_baseline_m", "reject_floor_m", "min_ray_spacing_m")
+        check_fields(check_nonnegative, prefix, self, names)
+        check_positive(dotted(prefix, "reject_sigma"), self.reject_sigma)
 
 
 def nearest_point_to_rays(origins: np.ndarray, dirs_unit: np.ndarray) -> np.ndarray:

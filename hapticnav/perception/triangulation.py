@@ -11,17 +11,22 @@ filter.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from hapticnav.common.errors import (
+    check_fields,
+    check_interval,
+    check_nonnegative,
+    check_positive,
+    dotted,
+)
 from hapticnav.perception._schema import yaml_schema
 from hapticnav.perception._validation import (
     as_points,
     as_pose,
-    non_negative,
-    positive,
-    positive_or_inf,
 )
 
 
@@ -86,16 +91,23 @@ class TriangulationFilter:
     angular_noise_px: float = 0.5
 
     def __post_init__(self):
-        self.min_depth_m = non_negative(self.min_depth_m, "min_depth_m")
-        self.min_parallax_deg = non_negative(self.min_parallax_deg, "min_parallax_deg")
-        self.max_range_m = positive(self.max_range_m, "max_range_m")
-        z = float(self.z_floor_min_m)
-        if np.isnan(z) or z == np.inf:
-            raise ValueError(f"z_floor_min_m must be a number or -inf; got {self.z_floor_min_m}")
-        self.z_floor_min_m = z
-        self.max_ray_gap_per_depth = positive(self.max_ray_gap_per_depth, "max_ray_gap_per_depth")
-        self.max_range_error_m = positive_or_inf(self.max_range_error_m, "max_range_error_m")
-        self.angular_noise_px = positive(self.angular_noise_px, "angular_noise_px")
+        self.validate(type(self).__name__)
+
+    def validate(self, prefix: str = "triangulation") -> None:
+        """Check every value; raises ConfigError naming ``prefix.field``, value and range."""
+        check_fields(check_nonnegative, prefix, self, ("min_depth_m", "min_parallax_deg"))
+        names = ("max_range_m", "max_ray_gap_per_depth", "angular_noise_px")
+        check_fields(check_positive, prefix, self, names)
+        check_interval(
+            dotted(prefix, "z_floor_min_m"),
+            self.z_floor_min_m,
+            below=math.inf,
+            inf=True,
+            note="-inf keeps every height",
+        )
+        check_interval(
+            dotted(prefix, "max_range_error_m"), self.max_range_error_m, above=0, inf=True
+        )
 
 
 def triangulate_rays(X_WC1, X_WC2, xn1, xn2) -> Triangulation:

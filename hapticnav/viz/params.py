@@ -3,8 +3,16 @@ the dataclass is nested in ``Scenario`` and loaded by Drake's ``yaml_load_typed`
 
 from dataclasses import dataclass, field
 
-from hapticnav.common.errors import ConfigError, check_positive, check_vector
-from hapticnav.teleop import dotted
+from hapticnav.common.errors import (
+    check,
+    check_bool,
+    check_fields,
+    check_int,
+    check_interval,
+    check_positive,
+    check_vector,
+    dotted,
+)
 
 
 @dataclass
@@ -40,32 +48,16 @@ class ViewerParams:
 
     def validate(self, prefix: str = "viewer") -> None:
         """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""
-        if not isinstance(self.record, bool):
-            raise ConfigError(
-                f"{dotted(prefix, 'record')}: got {self.record!r}; allowed: true or false"
-            )
-        check_positive(dotted(prefix, "rate_hz"), self.rate_hz)
-        if self.rate_hz > 100.0:
-            raise ConfigError(
-                f"{dotted(prefix, 'rate_hz')}: got {self.rate_hz!r}; allowed: 0 < value <= 100"
-            )
-        check_positive(dotted(prefix, "force_scale_m_per_N"), self.force_scale_m_per_N)
-        check_positive(dotted(prefix, "frustum_depth_m"), self.frustum_depth_m)
-        check_positive(dotted(prefix, "map_snapshot_period_s"), self.map_snapshot_period_s)
-        if (
-            not isinstance(self.trail_max_points, int)
-            or isinstance(self.trail_max_points, bool)
-            or self.trail_max_points < 2
-        ):
-            raise ConfigError(
-                f"{dotted(prefix, 'trail_max_points')}: got {self.trail_max_points!r}; "
-                "allowed: an integer >= 2"
-            )
+        check_bool(dotted(prefix, "record"), self.record)
+        check_interval(dotted(prefix, "rate_hz"), self.rate_hz, above=0, at_most=100)
+        names = ("force_scale_m_per_N", "frustum_depth_m", "map_snapshot_period_s")
+        check_fields(check_positive, prefix, self, names)
+        check_int(dotted(prefix, "trail_max_points"), self.trail_max_points, 2)
         check_positive(dotted(prefix, "trail_chunk_s"), self.trail_chunk_s)
-        check_vector(dotted(prefix, "camera_position_m"), self.camera_position_m, 3)
-        check_vector(dotted(prefix, "camera_target_m"), self.camera_target_m, 3)
-        if list(self.camera_position_m) == list(self.camera_target_m):
-            raise ConfigError(
-                f"{dotted(prefix, 'camera_target_m')}: got {self.camera_target_m!r}; allowed: "
-                "a point other than camera_position_m"
-            )
+        check_fields(check_vector, prefix, self, ("camera_position_m", "camera_target_m"), 3)
+        check(
+            list(self.camera_position_m) != list(self.camera_target_m),
+            dotted(prefix, "camera_target_m"),
+            self.camera_target_m,
+            "a point other than camera_position_m",
+        )

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hapticnav.common.errors import ConfigError, check_positive, check_range
+from hapticnav.common.errors import ConfigError, check_positive, check_range, check_vector, dotted
 
 #: Image suffixes a texture folder may hold.
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
@@ -95,6 +95,8 @@ class RoomRanges:
     stop_distance_m: float = 0.5
 
     def validate(self, prefix: str = "generate") -> None:
+        """Each range is ``[low, high]`` with ``0 < low <= high``; raises ConfigError naming
+        ``prefix.field[i]``."""
         for name in (
             "length_m",
             "width_m",
@@ -105,9 +107,10 @@ class RoomRanges:
             "cylinder_length_m",
             "approach_distance_m",
         ):
+            check_vector(dotted(prefix, name), getattr(self, name), 2)
             low, high = getattr(self, name)
-            check_positive(f"{prefix}.{name}[0]", low)
-            check_range(f"{prefix}.{name}[1]", high, low, 1e3)
+            check_positive(f"{dotted(prefix, name)}[0]", low)
+            check_range(f"{dotted(prefix, name)}[1]", high, low, 1e3)
 
 
 def photographs(folder: str | Path | None = None) -> list[Path]:

@@ -216,7 +216,7 @@ def test_pure_input_maths():
     "kwargs, pattern",
     [
         ({"input": "joystick"}, r"live.input: got 'joystick'; allowed: one of"),
-        ({"step_m": 0.2}, r"live.step_m: got 0.2; allowed: <= range_m"),
+        ({"step_m": 0.2}, r"live.step_m: got 0.2; allowed: 0 < value <= range_m \(0.08\)"),
         ({"gamepad_deadman_button": -1}, r"gamepad_deadman_button: got -1"),
         ({"gamepad_deadzone": 1.0}, r"gamepad_deadzone: got 1.0"),
     ],

@@ -125,15 +125,15 @@ def test_forward_backward_threshold_scales_with_the_image():
 @pytest.mark.parametrize(
     "field, value, message",
     [
-        ("lk_initial_guess", "prior", "lk_initial_guess must be one of"),
-        ("search_level", -1, "search_level must be an integer in 0..6"),
-        ("search_level", 1.5, "search_level must be an integer >= 0"),
-        ("search_patch_px", 6, "search_patch_px must be an odd integer >= 3"),
-        ("search_step_px", 0.0, "search_step_px must be a finite number > 0"),
-        ("search_min_ncc", 1.0, r"search_min_ncc must be in \[-1, 1\)"),
-        ("search_min_margin", -0.1, r"search_min_margin must be in \[0, 1\)"),
-        ("lk_refine_window_px", 2, "lk_refine_window_px must be 0 or an integer >= 3"),
-        ("fb_reference_diagonal_px", float("nan"), "fb_reference_diagonal_px must be"),
+        ("lk_initial_guess", "prior", r"lk_initial_guess: got 'prior'; allowed: one of"),
+        ("search_level", -1, r"search_level: got -1; allowed: an integer, 0 <= value <= 6"),
+        ("search_level", 1.5, r"search_level: got 1.5; allowed: an integer, 0 <= value <= 6"),
+        ("search_patch_px", 6, r"search_patch_px: got 6; allowed: an odd integer >= 3"),
+        ("search_step_px", 0.0, r"search_step_px: got 0.0; allowed: a number > 0"),
+        ("search_min_ncc", 1.0, r"search_min_ncc: got 1.0; allowed: -1 <= value < 1"),
+        ("search_min_margin", -0.1, r"search_min_margin: got -0.1; allowed: 0 <= value < 1"),
+        ("lk_refine_window_px", 2, r"lk_refine_window_px: got 2; allowed: 0 \(off\) or an"),
+        ("fb_reference_diagonal_px", float("nan"), r"fb_reference_diagonal_px: got nan"),
     ],
 )
 def test_new_match_params_are_validated(field, value, message):

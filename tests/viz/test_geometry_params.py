@@ -58,7 +58,7 @@ def test_quaternion_matrices_match_drake():
 @pytest.mark.parametrize(
     "field, value, message",
     [
-        ("rate_hz", 0.0, "viewer.rate_hz: got 0.0; allowed: a number > 0"),
+        ("rate_hz", 0.0, "viewer.rate_hz: got 0.0; allowed: 0 < value <= 100"),
         ("rate_hz", 500.0, "viewer.rate_hz: got 500.0; allowed: 0 < value <= 100"),
         ("force_scale_m_per_N", -1.0, "viewer.force_scale_m_per_N: got -1.0"),
         ("trail_max_points", 1, "viewer.trail_max_points: got 1; allowed: an integer >= 2"),

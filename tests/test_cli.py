@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 
 import hapticnav.simulation.run as run_module
+from hapticnav.analysis.logs import LabelledLogs
 from hapticnav.config.scenario import load_scenario
+from hapticnav.diagram.signals import TRUTH_LOG, XYZ
 from hapticnav.simulation.run import RunFailed, run
 
 
@@ -43,6 +45,13 @@ def test_simulate_writes_the_run_folder(tmp_path):
             data, t = logs[name], logs[name + ".time"]
             assert data.shape == (len(t), len(meta["labels"]))
         assert logs["plant.vehicle_state.time"][-1] == pytest.approx(1.0)
+        # Read by label: the vehicle took off from the scenario's start (unit quaternion).
+        run_logs = LabelledLogs.of(logs, out)
+        xyz = run_logs.columns(TRUTH_LOG, *XYZ)
+        start = load_scenario().vehicle.initial_position_m
+        np.testing.assert_allclose(xyz[0], start, atol=1e-6)
+        q = run_logs.columns(TRUTH_LOG, "qw", "qx", "qy", "qz")
+        np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-9)
     # The resolved scenario reloads to the same run.
     again = load_scenario(out / "scenario.yaml")
     assert again.duration_s == 1.0

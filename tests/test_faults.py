@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 
 from hapticnav.analysis.faults import fault_outcome
+from hapticnav.analysis.logs import columns
 from hapticnav.config.scenario import load_scenario
 from hapticnav.simulation.run import RunFailed, run
+from hapticnav.systems.odometry import ODOMETRY_DIAGNOSTICS_LABELS
 
 QUIET = ["logging.plots=false", "viewer.record=false"]
 
@@ -77,18 +79,27 @@ def test_the_oracle_run_with_five_faults_completes_safely(oracle_run):
 def test_a_pose_dropout_gives_the_ekf_no_pose(oracle_run):
     logs = oracle_run[0].logs
     a, b = WINDOWS["pose_dropout"]
-    accepted = _window(logs, "odometry.diagnostics", a + 0.02, b)[:, 0]
+    accepted = columns(
+        _window(logs, "odometry.diagnostics", a + 0.02, b),
+        ODOMETRY_DIAGNOSTICS_LABELS,
+        "n_accepted",
+    )
     assert accepted.max() == accepted.min()  # no pose applied in the window
-    after = _window(logs, "odometry.diagnostics", b + 0.1, b + 0.3)[:, 0]
+    after = columns(
+        _window(logs, "odometry.diagnostics", b + 0.1, b + 0.3),
+        ODOMETRY_DIAGNOSTICS_LABELS,
+        "n_accepted",
+    )
     assert after.min() > accepted.max()  # applied again after it
-    sigma = _window(logs, "odometry.diagnostics", a, b + 0.01)[:, 4]
+    diagnostics = _window(logs, "odometry.diagnostics", a, b + 0.01)
+    sigma = columns(diagnostics, ODOMETRY_DIAGNOSTICS_LABELS, "sigma_position_m")
     assert sigma[-1] > 3 * sigma[0]  # the filter knows it is dead-reckoning
 
 
 def test_a_channel_blackout_loses_the_packets_and_the_watchdog_stops_the_slave(oracle_run):
     logs = oracle_run[0].logs
     a, b = WINDOWS["channel_blackout"]
-    lost = logs["channel.energy_lost"][:, 0]
+    lost = np.ravel(logs["channel.energy_lost"])  # one column
     t = logs["channel.energy_lost.time"]
     assert lost[t < a].max() == 0.0 and lost[t >= b].min() > 0.0  # packets lost, energy kept
     # After the watchdog (0.1 s) the slave is commanded v* = 0: it brakes.
@@ -108,7 +119,7 @@ def test_a_released_handle_commands_no_velocity(oracle_run):
 def test_an_imu_bias_step_is_learnt_by_the_filter(oracle_run):
     logs = oracle_run[0].logs
     a, b = WINDOWS["imu_bias_step"]
-    bax = logs["odometry.diagnostics"][:, 5]
+    bax = oracle_run[0].columns("odometry.diagnostics", "bax")
     t = logs["odometry.diagnostics.time"]
     before = bax[(t > a - 0.2) & (t < a)].mean()
     end = bax[(t > b - 0.05) & (t < b)].mean()

@@ -12,8 +12,8 @@ import pytest
 from hapticnav.analysis.perception import MAP_STATES
 from hapticnav.config.resources import SCENARIOS_DIR
 from hapticnav.config.scenario import load_scenario
+from hapticnav.diagram.signals import TRUTH_LOG
 from hapticnav.simulation.run import run
-from hapticnav.systems.perception import DIAGNOSTICS_LABELS
 
 
 @pytest.fixture(scope="module")
@@ -40,10 +40,10 @@ def test_map_memory_is_bounded_by_vanishing(outdoor_run):
     assert m["status"] == "completed"
     assert m["collisions"] == 0
     assert m["target_identified"] is False  # the field has no target: nothing may attract
-    columns = [DIAGNOSTICS_LABELS.index(f"n_{s}") for s in MAP_STATES]
-    cubes = logs["perception.diagnostics"][:, columns].sum(axis=1)
+    counts = result.columns("perception.diagnostics", *(f"n_{s}" for s in MAP_STATES))
+    cubes = counts.sum(axis=1)
     t = logs["perception.diagnostics.time"]
-    y = logs["plant.vehicle_state"][:, 5]  # the flight is along +y
+    y = result.columns(TRUTH_LOG, "y")  # the flight is along +y
     y_t = logs["plant.vehicle_state.time"]
     crate = scenario.obstacles[0]
     vanish = scenario.perception.occupancy.vanish_distance_m

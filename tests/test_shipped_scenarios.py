@@ -54,11 +54,12 @@ def test_a_shipped_scenario_runs_with_real_images(tmp_path, name):
     assert result.metrics["collisions"] == 0
     if "perception.diagnostics" in logs:
         t = logs["perception.diagnostics.time"]
-        corners = logs["perception.diagnostics"][t > 1.0, 2]
+        corners = result.columns("perception.diagnostics", "n_corners")[t > 1.0]
         # (At the outdoor start the camera sees mostly the plain ground: a few corners.)
         assert corners.max() > 0, f"{name}: images without a corner (blind camera?)"
     if "visual_odometry.diagnostics" in logs:
-        assert logs["visual_odometry.diagnostics"][-1, 8] >= 1, f"{name}: VO never initialised"
+        initialised = result.columns("visual_odometry.diagnostics", "n_initialisations")[-1]
+        assert initialised >= 1, f"{name}: VO never initialised"
         assert np.isfinite(result.metrics["odometry_final_error_m"])
 
 
@@ -82,5 +83,5 @@ def test_a_blind_camera_never_completes(tmp_path):
         assert "camera:" in metrics["error"]
         assert metrics["stopped_at_s"] < 2.0  # start-up 0.5 s + the black tolerance 1 s
         return
-    tracked = result.logs["visual_odometry.diagnostics"][:, 2]
+    tracked = result.columns("visual_odometry.diagnostics", "n_tracked")
     assert tracked.max() > 20, "a completed run whose images had no features"

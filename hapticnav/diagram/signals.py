@@ -23,7 +23,11 @@ STATE_LABELS = [
     "vy",
     "vz",
 ]
+#: The labels of the state's position, attitude quaternion, angular and linear velocity.
 XYZ = ["x", "y", "z"]
+QUATERNION = ["qw", "qx", "qy", "qz"]
+ANGULAR_VELOCITY = ["wx", "wy", "wz"]
+VELOCITY = ["vx", "vy", "vz"]
 
 #: The log of the plant's state and of the estimate (names of ``logs.npz``).
 TRUTH_LOG = "plant.vehicle_state"

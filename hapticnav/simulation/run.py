@@ -35,13 +35,14 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from pydrake.systems.analysis import Simulator, SimulatorStatus
 from pydrake.systems.framework import EventStatus
 
+from hapticnav.analysis.logs import LabelledLogs, signal_labels
 from hapticnav.analysis.odometry import odometry_metrics, write_tum_trajectories
 from hapticnav.common.errors import ConfigError
 from hapticnav.config.scenario import Scenario, dump_scenario
@@ -141,6 +142,12 @@ class RunResult:
     out_dir: Path
     metrics: dict
     logs: dict[str, np.ndarray]
+    # Column labels of each logged signal (as in the run's signals.json).
+    labels: dict[str, list[str]] = field(default_factory=dict)
+
+    def columns(self, signal_name: str, *names: str) -> np.ndarray:
+        """The columns ``names`` of the logged ``signal_name`` (by label, not by number)."""
+        return LabelledLogs(self.logs, self.labels).columns(signal_name, *names)
 
 
 def collect_logs(built: BuiltDiagram, root_context) -> dict[str, np.ndarray]:
@@ -420,7 +427,7 @@ def write_run_folder(
             write_odometry_plot(out, logs)  # Fig. 2 style: path, x/y/z vs time, error
             snapshot.write_plot(out, context)
             write_forcefield_plot(out, logs, scenario, map_of_run(built, context))  # Fig. 8
-    return RunResult(out_dir=out, metrics=metrics, logs=logs)
+    return RunResult(out_dir=out, metrics=metrics, logs=logs, labels=signal_labels(built.signals))
 
 
 def _write_metrics(out: Path, metrics: dict) -> None:

@@ -3,6 +3,8 @@
 import numpy as np
 import pytest
 
+from hapticnav.analysis.logs import column_index
+from hapticnav.diagram.signals import STATE_LABELS, VELOCITY, XYZ
 from hapticnav.energy import LedgerParams, build_ledgers, channel_balance, check_passivity
 from hapticnav.energy.powers import coupling_powers, cumulative, rotor_power
 
@@ -46,10 +48,10 @@ def test_vehicle_climb_with_constant_thrust():
     a = 4 * T / m - g
     t = _t(1.0)
     z, vz = 0.5 * a * t**2, a * t
-    state = np.zeros((len(t), 13))
-    state[:, 0] = 1.0
-    state[:, 6] = z
-    state[:, 12] = vz
+    state = np.zeros((len(t), len(STATE_LABELS)))
+    state[:, column_index(STATE_LABELS, "qw")] = 1.0
+    state[:, column_index(STATE_LABELS, "z")] = z
+    state[:, column_index(STATE_LABELS, "vz")] = vz
     logs = {}
     _put(logs, "plant.vehicle_state", t, state)
     _put(logs, "low_level_controller.rotor_thrusts", t, np.full((len(t), 4), T))
@@ -66,9 +68,9 @@ def test_vehicle_climb_with_constant_thrust():
 def test_rotor_power_of_a_spinning_hovering_vehicle():
     """Hovering in place while yawing at w: only the drag moments do work, sum c_i T_i w."""
     T = np.array([[1.0, 2.0, 3.0, 4.0]])
-    state = np.zeros((1, 13))
-    state[0, 0] = 1.0
-    state[0, 9] = 0.5  # w_z
+    state = np.zeros((1, len(STATE_LABELS)))
+    state[0, column_index(STATE_LABELS, "qw")] = 1.0
+    state[0, column_index(STATE_LABELS, "wz")] = 0.5
     r = np.array([[0.2, 0, 0], [0, 0.2, 0], [-0.2, 0, 0], [0, -0.2, 0]])
     c = np.array([0.016, -0.016, 0.016, -0.016])
     assert rotor_power(state, T, r, c)[0] == pytest.approx(0.5 * (c * T[0]).sum(), abs=1e-15)
@@ -80,10 +82,10 @@ def _coupling_logs(B_c, K_c=5.0, duration=4.0):
     w, A = 3.0, 0.2
     x_r = np.column_stack([A * np.sin(w * t), 0 * t, 0 * t])
     v_r = np.column_stack([A * w * np.cos(w * t), 0 * t, 0 * t])
-    state = np.zeros((len(t), 13))
-    state[:, 0] = 1.0
-    state[:, 4:7] = x_r
-    state[:, 10:13] = v_r
+    state = np.zeros((len(t), len(STATE_LABELS)))
+    state[:, column_index(STATE_LABELS, "qw")] = 1.0
+    state[:, column_index(STATE_LABELS, *XYZ)] = x_r
+    state[:, column_index(STATE_LABELS, *VELOCITY)] = v_r
     zeros = np.zeros((len(t), 3))
     logs = {}
     _put(logs, "plant.vehicle_state", t, state)

@@ -17,6 +17,7 @@ import json
 import numpy as np
 import pytest
 
+from hapticnav.analysis.logs import LabelledLogs
 from hapticnav.cli import main
 from hapticnav.energy import LedgerParams, build_ledgers, check_passivity
 from hapticnav.energy.powers import cumulative
@@ -101,16 +102,16 @@ def test_default_loop_master_side_is_passive(release_run):
     for name in ("master_controller", "master_side", "haptic_device", "supervised_slave"):
         assert blocks[name]["passivity"]["passive"], (name, blocks[name]["passivity"])
     # The feedback did give the handle energy after the release (the tank paid it) ...
-    logs = np.load(out / "logs.npz")
-    t = logs["haptic_device.port_powers.time"]
-    p_fb = logs["haptic_device.port_powers"][:, 1]
+    logs = LabelledLogs.of(np.load(out / "logs.npz"), out)
+    t = logs.time("haptic_device.port_powers")
+    p_fb = logs.columns("haptic_device.port_powers", "feedback")
     after = t >= 2.5
     assert cumulative(t[after], np.maximum(p_fb[after], 0.0))[-1] > 5e-3
     # ... and the master's ledger closes: T_m(t) - T_m(0) = integral(-P_fb) - sent, to the
     # trapezoid's error on the 100 Hz log (2 % of the energy through the port).
     mc = blocks["master_controller"]
     assert mc["balance_residual_J"] <= 0.02 * mc["passivity"]["scale_J"]
-    T_m = logs["master_supervisor.tank_energy"][:, 0]
+    T_m = np.ravel(logs["master_supervisor.tank_energy"])  # one column
     assert T_m.min() >= scenario.passivity.master_min_energy_J - 1e-12
 
 
@@ -124,8 +125,9 @@ def test_without_the_master_tank_the_check_sees_the_energy_created(release_run_s
     report = json.loads((out / "energy.json").read_text())
     assert "master_controller" in report["non_passive_blocks"]
     check = report["blocks"]["master_controller"]["passivity"]
-    logs = np.load(out / "logs.npz")
-    t = logs["haptic_device.port_powers.time"]
-    created = cumulative(t, np.maximum(logs["haptic_device.port_powers"][:, 1], 0.0))[-1]
+    logs = LabelledLogs.of(np.load(out / "logs.npz"), out)
+    t = logs.time("haptic_device.port_powers")
+    p_fb = logs.columns("haptic_device.port_powers", "feedback")
+    created = cumulative(t, np.maximum(p_fb, 0.0))[-1]
     assert check["worst_margin_J"] < -3 * check["tolerance_J"]
     assert check["final_margin_J"] == pytest.approx(-created, rel=0.2)

@@ -8,7 +8,9 @@ import shutil
 import numpy as np
 import pytest
 
+from hapticnav.analysis.logs import column_index
 from hapticnav.cli import main
+from hapticnav.diagram.signals import STATE_LABELS, XYZ
 from hapticnav.energy import RunFolderError, run_energy_report
 
 
@@ -138,7 +140,7 @@ def test_a_failed_run_ending_in_nan_is_analysed_up_to_the_nan(folder, capsys):
 
     def poison(logs):
         t = logs["plant.vehicle_state.time"]
-        logs["plant.vehicle_state"][t >= 3.0, 4:7] = np.nan
+        logs["plant.vehicle_state"][np.ix_(t >= 3.0, column_index(STATE_LABELS, *XYZ))] = np.nan
 
     _rewrite_logs(folder, poison)
     code, out, _ = _energy(folder, capsys)

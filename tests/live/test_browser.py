@@ -20,6 +20,8 @@ import numpy as np
 import pytest
 from meshcat_client import DevTools
 
+from hapticnav.analysis.logs import columns
+from hapticnav.diagram.signals import STATE_LABELS, XYZ
 from hapticnav.live.meshcat_operator import SLIDER_NAMES
 from hapticnav.viz.browser import find_chromium
 
@@ -197,14 +199,16 @@ def test_keys_in_the_page_move_the_sliders_and_the_vehicle_follows(tmp_path):
         period = logs["browser_master.period"][:, 0]
         state, t = logs["plant.vehicle_state"], logs["plant.vehicle_state.time"]
     # The sliders moved with the keys: 4 mm a press (R x5 then x5 more = 4 cm, W x5 = 2 cm).
-    assert p_des[:, 2].max() == pytest.approx(0.04, abs=1e-9)
-    assert p_des[:, 0].max() == pytest.approx(0.02, abs=1e-9)
+    p_forward, p_up = columns(p_des, XYZ, "x"), columns(p_des, XYZ, "z")
+    assert p_up.max() == pytest.approx(0.04, abs=1e-9)
+    assert p_forward.max() == pytest.approx(0.02, abs=1e-9)
     # The dead-man went on (period 1) and off again (period 2).
     assert period.max() == 2.0
     # The vehicle followed: it rose, then moved forward while the hand was on.
     held = t_des[period == 1.0]
     during = (t >= held[0]) & (t <= held[-1])
-    assert state[during, 6].max() > state[0, 6] + 0.5
-    forward_from = t_des[np.argmax(p_des[:, 0] > 0.0)]
+    x, z = columns(state, STATE_LABELS, "x", "z").T
+    assert z[during].max() > z[0] + 0.5
+    forward_from = t_des[np.argmax(p_forward > 0.0)]
     i0, i1 = np.searchsorted(t, [forward_from, held[-1]])
-    assert state[i1, 4] - state[i0, 4] > 0.3
+    assert x[i1] - x[i0] > 0.3

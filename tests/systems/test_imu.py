@@ -7,12 +7,14 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
+from hapticnav.analysis.logs import columns
 from hapticnav.common.rotation import quat_to_rotation
 from hapticnav.config.scenario import load_scenario
 from hapticnav.diagram.builder import build_diagram
+from hapticnav.diagram.signals import ANGULAR_VELOCITY, QUATERNION, STATE_LABELS, VELOCITY
 from hapticnav.odometry.params import ImuParams
 from hapticnav.simulation.run import collect_logs
-from hapticnav.systems.imu import ImuNoise
+from hapticnav.systems.imu import IMU_LABELS, ImuNoise
 
 
 def test_noise_model_has_the_documented_white_noise_and_bias_random_walk():
@@ -80,13 +82,18 @@ def test_ideal_sensors_measure_the_flying_vehicles_specific_force_and_rate():
     ideal = meas - bias  # plus white noise only
     # Specific force from the plant's velocity (central differences), in B.
     dt = np.diff(t).mean()
-    a_W = (x[2:, 10:13] - x[:-2, 10:13]) / (2 * dt)
+    q_WB = columns(x, STATE_LABELS, *QUATERNION)
+    v_W = columns(x, STATE_LABELS, *VELOCITY)
+    a_W = (v_W[2:] - v_W[:-2]) / (2 * dt)
     f_B = np.array(
-        [quat_to_rotation(q).T @ (a + [0, 0, 9.81]) for q, a in zip(x[1:-1, 0:4], a_W, strict=True)]
+        [quat_to_rotation(q).T @ (a + [0, 0, 9.81]) for q, a in zip(q_WB[1:-1], a_W, strict=True)]
     )
     flying = (t[1:-1] > 0.8) & (t[1:-1] < 3.8)
-    err = ideal[1:-1][flying, :3] - f_B[flying]
+    f_ideal = columns(ideal, IMU_LABELS, "fx", "fy", "fz")
+    err = f_ideal[1:-1][flying] - f_B[flying]
     assert np.sqrt(np.mean(err**2)) < 0.15  # m/s^2; white noise alone is 0.045
-    assert abs(np.mean(ideal[1:-1][flying, 2]) - 9.81) < 0.3  # climbing: near 1 g
-    w_B = np.array([quat_to_rotation(q).T @ w for q, w in zip(x[:, 0:4], x[:, 7:10], strict=True)])
-    assert np.sqrt(np.mean((ideal[:, 3:] - w_B) ** 2)) < 0.01  # rad/s; white noise is 0.004
+    assert abs(np.mean(f_ideal[1:-1][flying, 2]) - 9.81) < 0.3  # climbing: near 1 g
+    w_W = columns(x, STATE_LABELS, *ANGULAR_VELOCITY)
+    w_B = np.array([quat_to_rotation(q).T @ w for q, w in zip(q_WB, w_W, strict=True)])
+    w_ideal = columns(ideal, IMU_LABELS, "wx", "wy", "wz")
+    assert np.sqrt(np.mean((w_ideal - w_B) ** 2)) < 0.01  # rad/s; white noise is 0.004

@@ -6,7 +6,9 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
+from hapticnav.analysis.logs import columns
 from hapticnav.control.flight import GRAVITY_M_PER_S2
+from hapticnav.diagram.signals import STATE_LABELS, TRUTH_LOG, XYZ
 from hapticnav.simulation.run import run
 from hapticnav.systems.low_level import LowLevelController
 from hapticnav.systems.quadrotor import AddQuadrotorPlant
@@ -45,7 +47,7 @@ def test_hover_each_rotor_carries_a_quarter_of_the_weight(make_scenario):
     expected = quad.vehicle.mass_kg * GRAVITY_M_PER_S2 / 4.0
     np.testing.assert_allclose(thrusts, expected, rtol=0.01)
     state = state_log.FindLog(ctx).data()[:, -1]
-    np.testing.assert_allclose(state[4:7], p0, atol=1e-3)
+    np.testing.assert_allclose(columns(state, STATE_LABELS, *XYZ), p0, atol=1e-3)
 
 
 def test_one_metre_step_settles_with_bounded_overshoot(make_scenario):
@@ -56,14 +58,15 @@ def test_one_metre_step_settles_with_bounded_overshoot(make_scenario):
     sim = Simulator(diagram)
     sim.AdvanceTo(6.0)
     log = state_log.FindLog(sim.get_context())
-    t, x = log.sample_times(), log.data()
-    err = np.linalg.norm(x[4:7].T - target, axis=1)
+    t, x = log.sample_times(), log.data().T
+    p = columns(x, STATE_LABELS, *XYZ)
+    err = np.linalg.norm(p - target, axis=1)
     settled = t[np.flatnonzero(err >= 0.02)[-1] + 1]
     assert settled < 3.0, f"settling time {settled:.2f} s"
-    overshoot = x[4].max() - target[0]
+    overshoot = p[:, 0].max() - target[0]
     assert overshoot < 0.10, f"overshoot {overshoot:.3f} m"
     # Altitude barely moves during a horizontal step.
-    assert np.abs(x[6] - 1.0).max() < 0.05
+    assert np.abs(p[:, 2] - 1.0).max() < 0.05
 
 
 @pytest.mark.slow
@@ -77,8 +80,8 @@ def test_scripted_loop_tracking(make_scenario, tmp_path):
     assert m["tracking_max_m"] < 0.15, m
     assert m["collisions"] == 0
     assert m["min_clearance_m"] > 0.3
-    state = result.logs["plant.vehicle_state"]
+    p = result.columns(TRUTH_LOG, *XYZ)
     # It took off, flew the loop (x spanned most of the ellipse) and landed near its start.
-    assert state[:, 6].max() > 0.95
-    assert np.ptp(state[:, 4]) > 5.0
-    np.testing.assert_allclose(state[-1, 4:7], scenario.vehicle.initial_position_m, atol=0.05)
+    assert p[:, 2].max() > 0.95
+    assert np.ptp(p[:, 0]) > 5.0
+    np.testing.assert_allclose(p[-1], scenario.vehicle.initial_position_m, atol=0.05)

@@ -6,12 +6,19 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
+from hapticnav.analysis.logs import columns
 from hapticnav.analysis.odometry import odometry_metrics, read_tum, write_tum_trajectories
 from hapticnav.config.scenario import load_scenario
 from hapticnav.diagram.builder import build_diagram
+from hapticnav.diagram.signals import ESTIMATE_LOG, STATE_LABELS, TRUTH_LOG, XYZ
 from hapticnav.odometry.params import ImuParams, OdometryParams
 from hapticnav.simulation.run import collect_logs
-from hapticnav.systems.odometry import ODOMETRY_DIAGNOSTICS_LABELS, Odometry
+from hapticnav.systems.imu import BIAS_LABELS
+from hapticnav.systems.odometry import (
+    ODOMETRY_DIAGNOSTICS_LABELS,
+    POSE_MEASUREMENT_LABELS,
+    Odometry,
+)
 
 SHORT_FLIGHT = [
     "reference_source=scripted",
@@ -45,39 +52,39 @@ def test_mocap_ekf_in_the_loop_keeps_the_ate_under_5_mm(mocap_flight, tmp_path):
     assert m["odometry_poses_accepted"] > 800
     assert m["odometry_imu_refused"] == 0
     # The vehicle flew (climbed to 1 m) on the estimate.
-    assert logs["plant.vehicle_state"][:, 6].max() > 0.9
+    assert columns(logs[TRUTH_LOG], STATE_LABELS, "z").max() > 0.9
     # The estimated gyro bias approaches the true one (~0.1 deg/s).
-    diag = logs["odometry.diagnostics"][-1]
-    b_g = diag[
-        ODOMETRY_DIAGNOSTICS_LABELS.index("bgx") : ODOMETRY_DIAGNOSTICS_LABELS.index("bgz") + 1
-    ]
-    assert np.linalg.norm(b_g - logs["imu.bias"][-1, 3:]) < 1e-3
+    gyro_bias = ("bgx", "bgy", "bgz")
+    b_g = columns(logs["odometry.diagnostics"][-1], ODOMETRY_DIAGNOSTICS_LABELS, *gyro_bias)
+    assert np.linalg.norm(b_g - columns(logs["imu.bias"][-1], BIAS_LABELS, *gyro_bias)) < 1e-3
     assert logs["odometry.valid"][-1, 0] == 1.0
     # TUM files: timestamp tx ty tz qx qy qz qw, truth and estimate.
     paths = write_tum_trajectories(tmp_path, logs)
     assert [p.name for p in paths] == ["trajectory_truth.tum", "trajectory_estimate.tum"]
     t, rows = read_tum(tmp_path / "trajectory_estimate.tum")
     assert rows.shape[1] == 7 and np.allclose(np.linalg.norm(rows[:, 3:7], axis=1), 1, atol=1e-5)
-    est = logs["odometry.vehicle_state_estimate"]
-    assert np.allclose(rows[:, 0:3], est[:, 4:7], atol=2e-6)
-    assert np.allclose(rows[:, 6], est[:, 0], atol=2e-6)  # qw last
+    est = logs[ESTIMATE_LOG]
+    assert np.allclose(rows[:, 0:3], columns(est, STATE_LABELS, *XYZ), atol=2e-6)
+    assert np.allclose(rows[:, 6], columns(est, STATE_LABELS, "qw"), atol=2e-6)  # qw last
 
 
 def test_mocap_measurements_are_delivered_late_with_their_capture_time(mocap_flight):
     built, logs = mocap_flight
     z = logs["mocap.pose_measurement"]
     t = logs["mocap.pose_measurement.time"]
-    fresh = z[:, 10] > 0.5
-    age = t[fresh] - z[fresh, 0]
+    fresh = columns(z, POSE_MEASUREMENT_LABELS, "valid") > 0.5
+    t_capture = columns(z[fresh], POSE_MEASUREMENT_LABELS, "t_capture")
+    age = t[fresh] - t_capture
     latency = built.scenario.odometry.mocap.latency_s
     # The log (100 Hz) sees each pose 0 .. 10 ms after release; release = capture + latency.
     assert age.min() >= latency - 1e-9
     # The capture-time pose is the truth at the capture instant (+ 0.5 mm noise).
-    truth_t = logs["plant.vehicle_state.time"]
-    truth = logs["plant.vehicle_state"]
-    idx = np.searchsorted(truth_t, z[fresh, 0] - 1e-9)
-    ok = np.abs(truth_t[np.minimum(idx, len(truth_t) - 1)] - z[fresh, 0]) < 1e-9
-    err = np.linalg.norm(z[fresh][ok, 5:8] - truth[idx[ok], 4:7], axis=1)
+    truth_t = logs[TRUTH_LOG + ".time"]
+    p_truth = columns(logs[TRUTH_LOG], STATE_LABELS, *XYZ)
+    idx = np.searchsorted(truth_t, t_capture - 1e-9)
+    ok = np.abs(truth_t[np.minimum(idx, len(truth_t) - 1)] - t_capture) < 1e-9
+    p_measured = columns(z[fresh][ok], POSE_MEASUREMENT_LABELS, *XYZ)
+    err = np.linalg.norm(p_measured - p_truth[idx[ok]], axis=1)
     assert np.sqrt(np.mean(err**2)) < 3 * 0.0005 * math.sqrt(3)
 
 
@@ -114,7 +121,9 @@ def test_bad_pose_input_is_refused_and_never_propagated():
     assert diag[ODOMETRY_DIAGNOSTICS_LABELS.index("n_rejected")] == 3
     assert diag[ODOMETRY_DIAGNOSTICS_LABELS.index("n_accepted")] == 0
     x = system.GetOutputPort("vehicle_state_estimate").Eval(context)
-    assert np.all(np.isfinite(x)) and np.allclose(x[4:7], [0, 0, 1], atol=1e-4)
+    assert np.all(np.isfinite(x)) and np.allclose(
+        columns(x, STATE_LABELS, *XYZ), [0, 0, 1], atol=1e-4
+    )
     assert system.GetOutputPort("valid").Eval(context)[0] == 0.0
     # A NaN IMU sample is refused too (counted), the state stays finite.
     system.GetInputPort("imu_measurement").FixValue(context, np.full(6, np.nan))
@@ -172,8 +181,10 @@ def test_noisy_truth_source_has_its_documented_noise_drift_and_latency():
             simulator.AdvanceTo(k / 30.0 + 0.04)
             z = source.GetOutputPort("pose_measurement").Eval(context)
             # Released 33 ms after its capture, stamped with the capture time.
-            assert simulator.get_context().get_time() - z[0] >= 0.033 - 1e-9
-            seen[int(z[11])] = z[5:8] - truth[4:7]
+            t_capture, seq = columns(z, POSE_MEASUREMENT_LABELS, "t_capture", "seq")
+            assert simulator.get_context().get_time() - t_capture >= 0.033 - 1e-9
+            p_measured = columns(z, POSE_MEASUREMENT_LABELS, *XYZ)
+            seen[int(seq)] = p_measured - columns(truth, STATE_LABELS, *XYZ)
         errors.append(np.array([seen[i] for i in sorted(seen)]))
     e = np.array([err[: min(len(x) for x in errors)] for err in errors])  # (seeds, N, 3)
     # Early on: white noise dominates (std 5 mm per axis).

@@ -12,13 +12,16 @@ import math
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
+from hapticnav.analysis.logs import columns
 from hapticnav.analysis.odometry import odometry_metrics
 from hapticnav.common.rotation import quat_to_rotation, rotation_angle_rad
 from hapticnav.config.resources import SCENARIOS_DIR
 from hapticnav.config.scenario import load_scenario
 from hapticnav.diagram.builder import build_diagram
+from hapticnav.diagram.signals import QUATERNION, STATE_LABELS, TRUTH_LOG, XYZ
 from hapticnav.odometry.vo import STATUS_CODES
 from hapticnav.simulation.run import collect_logs
+from hapticnav.systems.odometry import POSE_MEASUREMENT_LABELS
 from hapticnav.systems.visual_odometry import VO_DIAGNOSTICS_LABELS
 
 
@@ -49,19 +52,21 @@ def test_vo_initialises_and_tracks_in_the_loop():
     assert status[-1] == STATUS_CODES["tracking"]
     # The VO's body poses against the truth at their capture instants.
     z = logs["visual_odometry.pose_measurement"]
-    fresh = (z[:, 10] > 0.5) & np.r_[True, np.diff(z[:, 11]) > 0]
-    truth_t = logs["plant.vehicle_state.time"]
-    truth = logs["plant.vehicle_state"]
+    valid, seq = columns(z, POSE_MEASUREMENT_LABELS, "valid", "seq").T
+    fresh = (valid > 0.5) & np.r_[True, np.diff(seq) > 0]
+    truth_t = logs[TRUTH_LOG + ".time"]
+    truth = logs[TRUTH_LOG]
     errors = []
     for row in z[fresh]:
-        i = int(np.argmin(np.abs(truth_t - row[0])))
-        if abs(truth_t[i] - row[0]) < 1e-6:
-            errors.append(
-                (
-                    np.linalg.norm(row[5:8] - truth[i, 4:7]),
-                    rotation_angle_rad(quat_to_rotation(row[1:5]), quat_to_rotation(truth[i, 0:4])),
-                )
+        t_capture = columns(row, POSE_MEASUREMENT_LABELS, "t_capture")
+        i = int(np.argmin(np.abs(truth_t - t_capture)))
+        if abs(truth_t[i] - t_capture) < 1e-6:
+            p_error = columns(row, POSE_MEASUREMENT_LABELS, *XYZ) - columns(
+                truth[i], STATE_LABELS, *XYZ
             )
+            R_measured = quat_to_rotation(columns(row, POSE_MEASUREMENT_LABELS, *QUATERNION))
+            R_truth = quat_to_rotation(columns(truth[i], STATE_LABELS, *QUATERNION))
+            errors.append((np.linalg.norm(p_error), rotation_angle_rad(R_measured, R_truth)))
     errors = np.array(errors)
     assert len(errors) > 10
     assert errors[:, 0].max() < 0.03, errors[:, 0].max()
@@ -70,4 +75,4 @@ def test_vo_initialises_and_tracks_in_the_loop():
     assert m["odometry_max_error_m"] < 0.03, m
     assert m["vo_reinitialisations"] == 0
     # The vehicle did take off (on the estimate).
-    assert truth[-1, 6] > 0.5
+    assert columns(truth[-1], STATE_LABELS, "z") > 0.5

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from hapticnav.config.scenario import load_scenario
+from hapticnav.diagram.signals import TRUTH_LOG
 from hapticnav.energy import run_energy_report
 from hapticnav.simulation.run import run
 
@@ -106,8 +107,10 @@ def test_motion_along_the_obstacle_stays_free(tmp_path):
     # (+y) stays most of the command's tangential part (1 m/s x sin 45 deg = 0.71 m/s; eq. (1)'s
     # repulsion, not the filter, takes some: 0.56 m/s measured), and the normal part is cut
     # to the barrier's limit, which falls to zero at d_safe (0.15 m/s measured at the end).
-    assert np.mean(v_v[:n][limited, 1]) > 0.45
-    assert v_v[:n][limited][-1, 0] < 0.2
+    v_along = result.columns("virtual_slave.v_v", "y")[:n]
+    v_normal = result.columns("virtual_slave.v_v", "x")[:n]
+    assert np.mean(v_along[limited]) > 0.45
+    assert v_normal[limited][-1] < 0.2
     assert result.metrics["collisions"] == 0
 
 
@@ -153,7 +156,7 @@ def test_full_deflection_on_the_camera_map_after_a_short_inspection(tmp_path):
     logs = result.logs
     # The cylinder was mapped and the filter stopped the push there (not at a wall: the +x
     # wall is 2.5 m behind the cylinder).
-    x_final = logs["plant.vehicle_state"][-1, 4]
+    x_final = result.columns(TRUTH_LOG, "x")[-1]
     assert x_final < 1.7 - 0.25
     assert np.max(np.linalg.norm(logs["virtual_slave.safety_force"], axis=1)) > 1.0
     report = run_energy_report(tmp_path, plots=False, scenario=scenario)

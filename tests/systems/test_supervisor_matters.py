@@ -44,7 +44,7 @@ def _feedback_work(result):
     """(times, cumulative work of the displayed feedback on the handle, J)."""
     logs = result.logs
     t = logs["haptic_device.port_powers.time"]
-    p = logs["haptic_device.port_powers"][:, 1]
+    p = result.columns("haptic_device.port_powers", "feedback")
     return t, np.concatenate(([0.0], np.cumsum(0.5 * (p[1:] + p[:-1]) * np.diff(t))))
 
 

@@ -8,6 +8,8 @@ the cylinder to the target and stops it at the safety distance.
 import numpy as np
 import pytest
 
+from hapticnav.analysis.logs import columns
+from hapticnav.diagram.signals import STATE_LABELS, TRUTH_LOG, VELOCITY, XYZ
 from hapticnav.simulation.run import run
 
 #: Documented clearance margin of the experiment (the documented target): the vehicle's box stays at
@@ -44,10 +46,10 @@ def test_vehicle_follows_the_commanded_velocity(short_run):
     assert v_star[1] == pytest.approx(alpha * segment.p_des_start_m[1], rel=0.1)
     # In free space the vehicle reaches the steady speed alpha p_m within 2 %.
     v_command = alpha * _at(logs, "haptic_device.p_m", 8.8)
-    v_vehicle = _at(logs, "plant.vehicle_state", 8.8)[10:13]
+    v_vehicle = columns(_at(logs, TRUTH_LOG, 8.8), STATE_LABELS, *VELOCITY)
     assert np.linalg.norm(v_vehicle - v_command) < 0.02 * np.linalg.norm(v_command)
     # It took off to about 1 m first.
-    assert _at(logs, "plant.vehicle_state", 4.0)[6] > 0.6
+    assert columns(_at(logs, TRUTH_LOG, 4.0), STATE_LABELS, "z") > 0.6
 
 
 def test_vehicle_tracks_the_virtual_slave_and_the_tank_holds(short_run):
@@ -73,15 +75,15 @@ def test_hands_off_the_field_brings_the_vehicle_to_the_target(short_run):
     assert np.all(logs["operator.f_h"][t_h > hands_off_s + 0.01] == 0.0)
     # At the start of the hands-off period the vehicle is in the target's attractive area and
     # the cylinder's repulsion threshold, but far from both.
-    state = logs["plant.vehicle_state"]
-    t = logs["plant.vehicle_state.time"]
-    p0 = _at(logs, "plant.vehicle_state", hands_off_s)[4:7]
+    p = result.columns(TRUTH_LOG, *XYZ)
+    t = logs[TRUTH_LOG + ".time"]
+    p0 = columns(_at(logs, TRUTH_LOG, hands_off_s), STATE_LABELS, *XYZ)
     assert (
         3.0 < np.linalg.norm(p0 - target) < scenario.vision_force.attraction_split_distance_m + 0.5
     )
     # It ends at the commanded distance, at rest, never having collided.
     assert m["final_target_distance_m"] == pytest.approx(t_s, abs=0.05)
-    assert np.linalg.norm(state[-1, 10:13]) < 0.02
+    assert np.linalg.norm(result.columns(TRUTH_LOG, *VELOCITY)[-1]) < 0.02
     assert m["collisions"] == 0
     assert m["min_clearance_m"] >= CLEARANCE_MARGIN_M
     # The field alone did it: the repulsion acted (the cylinder deflected it) and the attraction
@@ -91,6 +93,6 @@ def test_hands_off_the_field_brings_the_vehicle_to_the_target(short_run):
     np.testing.assert_allclose(logs["vision_force.F_attractive"][-1], 0.0)
     # The detour: y grows while the vehicle passes the cylinder (paper: about 43 s).
     cylinder = next(o for o in scenario.obstacles if o.shape == "cylinder")
-    passing = (t > hands_off_s) & (np.abs(state[:, 4] - cylinder.position_m[0]) < 0.3)
+    passing = (t > hands_off_s) & (np.abs(p[:, 0] - cylinder.position_m[0]) < 0.3)
     assert passing.any()
-    assert np.min(state[passing, 5]) > cylinder.position_m[1] + cylinder.radius_m + 0.25
+    assert np.min(p[passing, 1]) > cylinder.position_m[1] + cylinder.radius_m + 0.25

@@ -3,6 +3,8 @@
 import numpy as np
 import pytest
 
+from hapticnav.analysis.logs import column_index
+from hapticnav.diagram.signals import STATE_LABELS, XYZ
 from hapticnav.plots.forcefield import (
     field_on_points,
     flight_altitude_m,
@@ -59,8 +61,8 @@ def test_slice_field_pushes_away_from_the_box_and_pulls_to_the_target(make_scena
 
 
 def test_flight_altitude_is_the_airborne_median():
-    state = np.zeros((10, 13))
-    state[:, 6] = [0.1, 0.1, 1.0, 1.1, 1.2, 1.0, 1.0, 0.9, 0.1, 0.1]
+    state = np.zeros((10, len(STATE_LABELS)))
+    state[:, column_index(STATE_LABELS, "z")] = [0.1, 0.1, 1.0, 1.1, 1.2, 1.0, 1.0, 0.9, 0.1, 0.1]
     assert flight_altitude_m(state) == pytest.approx(1.0)
     assert flight_altitude_m(np.zeros((3, 13)), default=1.3) == 1.3
 
@@ -68,9 +70,10 @@ def test_flight_altitude_is_the_airborne_median():
 def test_forcefield_png_is_written_and_not_blank(tmp_path, make_scenario):
     scenario = make_scenario("map_source=ground_truth")
     t = np.linspace(0, 10, 200)
-    state = np.zeros((200, 13))
-    state[:, 0] = 1.0
-    state[:, 4:7] = np.column_stack([-3 + 0.5 * t, 0.1 * t, np.full(200, 1.0)])
+    state = np.zeros((200, len(STATE_LABELS)))
+    state[:, column_index(STATE_LABELS, "qw")] = 1.0
+    xyz = np.column_stack([-3 + 0.5 * t, 0.1 * t, np.full(200, 1.0)])
+    state[:, column_index(STATE_LABELS, *XYZ)] = xyz
     path = write_forcefield_plot(tmp_path, {"plant.vehicle_state": state}, scenario)
     image = read_rgb(path).astype(float)
     assert image.shape[0] > 300 and image.shape[1] > 400

@@ -26,6 +26,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
+from hapticnav.diagram.hand import ConnectHandToDevice
 from hapticnav.live import protocol as P
 from hapticnav.live.device_bridge import DeviceBridge
 from hapticnav.systems.haptic_device import HapticDevice
@@ -44,13 +45,8 @@ def scripted_pair(duration: float) -> float:
     op = builder.AddSystem(Operator(params=OperatorParams(segments=[segment])))
     dev = builder.AddSystem(HapticDevice(params=HapticDeviceParams()))
     f_f = builder.AddSystem(ConstantVectorSource(np.zeros(3)))
-    c = builder.Connect
-    c(dev.GetOutputPort("p_m"), op.GetInputPort("p_m"))
-    c(dev.GetOutputPort("v_m"), op.GetInputPort("v_m"))
-    c(op.GetOutputPort("f_h"), dev.GetInputPort("f_h"))
-    c(op.GetOutputPort("haptic_on"), dev.GetInputPort("haptic_on"))
-    c(op.GetOutputPort("clutch"), dev.GetInputPort("clutch"))
-    c(f_f.get_output_port(), dev.GetInputPort("f_f"))
+    ConnectHandToDevice(builder, op, dev)
+    builder.Connect(f_f.get_output_port(), dev.GetInputPort("f_f"))
     return _time(Simulator(builder.Build()), duration)
 
 

@@ -232,6 +232,13 @@ def _target_window(intrinsics, X_WC) -> tuple[int, int, int, int]:
     )
 
 
+def _beside_default(rows, variant: int):
+    """``(row of variant, row of the default)`` for each image of :func:`bench_pipeline`'s
+    rows (one block of ``len(VARIANTS)`` rows per image)."""
+    for block in range(0, len(rows), len(VARIANTS)):
+        yield rows[block + variant], rows[block + DEFAULT]
+
+
 def main() -> None:
     """Run every benchmark and print the tables."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -257,9 +264,7 @@ def main() -> None:
         "(target: median ms of the searches; srch/win: searches / of them in a window; "
         "found: searches that identified the target)"
     )
-    n = len(VARIANTS)
-    for block in range(0, len(rows), n):
-        before, after = rows[block + BEFORE], rows[block + DEFAULT]
+    for before, after in _beside_default(rows, BEFORE):
         print(
             f"{after['image']} default: median {after['median']:.2f} ms, p95 {after['p95']:.2f} "
             f"ms (before: {before['median']:.2f}, {before['p95']:.2f}); before/after: median "
@@ -267,8 +272,7 @@ def main() -> None:
             f"mean {before['mean'] / after['mean']:.2f}x, cpu mean "
             f"{before['cpu_mean'] / after['cpu_mean']:.2f}x"
         )
-    for block in range(0, len(rows), n):
-        before, after = rows[block + PREVIOUS_MATCHER], rows[block + DEFAULT]
+    for before, after in _beside_default(rows, PREVIOUS_MATCHER):
         print(
             f"{after['image']} matcher: default (epipolar search where no prior) "
             f"median {after['median']:.2f} ms, cpu mean {after['cpu_mean']:.1f} ms, "

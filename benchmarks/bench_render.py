@@ -31,7 +31,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from hapticnav.config.scenario import load_scenario
 from hapticnav.perception.camera_model import CameraParams
-from hapticnav.systems.camera import AddCamera
+from hapticnav.systems.camera import AddVehicleCamera
 from hapticnav.systems.quadrotor import AddQuadrotorPlant
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -49,17 +49,8 @@ class _Camera:
     def __init__(self, renderer, width=752, height=480, depth=False):
         builder = DiagramBuilder()
         self.quad = AddQuadrotorPlant(builder, load_scenario())
-        frame = self.quad.plant.GetFrameByName("camera_optical", self.quad.model_instance)
-        self.X_BC = frame.GetFixedPoseInBodyFrame()
         params = CameraParams(width_px=width, height_px=height, depth=depth, renderer=renderer)
-        camera, _ = AddCamera(
-            builder,
-            plant=self.quad.plant,
-            scene_graph=self.quad.scene_graph,
-            body=self.quad.body,
-            X_BC=self.X_BC,
-            params=params,
-        )
+        camera, _, self.X_BC = AddVehicleCamera(builder, self.quad, params)
         self.depth = depth
         self.diagram = builder.Build()
         self.context = self.diagram.CreateDefaultContext()

@@ -62,14 +62,19 @@ def _room_map() -> OccupancyMap:
     return m
 
 
-def _run(loop, occupancy_map, duration: float) -> float:
+def _wall_s(loop, occupancy_map, duration: float) -> float:
+    """Wall time of ``duration`` simulated seconds of the loop, the operator holding 4 cm."""
     params = loop.LoopParams(operator=loop.hold([0.04, 0.0, 0.0]))
     diagram, _, _ = loop.build_teleop_loop(params, log_period=0.0, occupancy_map=occupancy_map)
     simulator = Simulator(diagram)
     simulator.Initialize()
     start = time.perf_counter()
     simulator.AdvanceTo(duration)
-    return duration / (time.perf_counter() - start)
+    return time.perf_counter() - start
+
+
+def _run(loop, occupancy_map, duration: float) -> float:
+    return duration / _wall_s(loop, occupancy_map, duration)
 
 
 _TIMED = {
@@ -103,13 +108,7 @@ def _instrumented(loop, occupancy_map, duration: float):
 
         setattr(cls, attr, timed)
     try:
-        params = loop.LoopParams(operator=loop.hold([0.04, 0.0, 0.0]))
-        diagram, _, _ = loop.build_teleop_loop(params, log_period=0.0, occupancy_map=occupancy_map)
-        simulator = Simulator(diagram)
-        simulator.Initialize()
-        start = time.perf_counter()
-        simulator.AdvanceTo(duration)
-        wall = time.perf_counter() - start
+        wall = _wall_s(loop, occupancy_map, duration)
     finally:
         for cls, attr, original in originals:
             setattr(cls, attr, original)

@@ -1,6 +1,6 @@
 """Prep step of ``perception_on_images.py``: render two posed views of the default room.
 
-Renders, with the simulation's camera (``hapticnav.systems.camera.AddCamera``: 752 x 480 px,
+Renders, with the simulation's camera (``hapticnav.systems.camera.AddVehicleCamera``: 752 x 480 px,
 71 x 49 deg), two grayscale views of the textured box obstacle 2 m away from camera positions
 18 cm apart, and writes ``examples/data/view_1.png``, ``view_2.png`` and ``poses.json`` (the
 3x3 intrinsic matrix and the two 4x4 world-from-camera poses, Drake camera convention: x
@@ -20,7 +20,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from hapticnav.config.scenario import load_scenario
 from hapticnav.perception.camera_model import CameraParams
-from hapticnav.systems.camera import AddCamera
+from hapticnav.systems.camera import AddVehicleCamera
 from hapticnav.systems.quadrotor import AddQuadrotorPlant
 
 OUT = Path(__file__).resolve().parent / "data"
@@ -32,16 +32,7 @@ def main():
     scenario = load_scenario()
     builder = DiagramBuilder()
     quad = AddQuadrotorPlant(builder, scenario)
-    frame = quad.plant.GetFrameByName("camera_optical", quad.model_instance)
-    X_BC = frame.GetFixedPoseInBodyFrame()
-    camera, intrinsics = AddCamera(
-        builder,
-        plant=quad.plant,
-        scene_graph=quad.scene_graph,
-        body=quad.body,
-        X_BC=X_BC,
-        params=CameraParams(),
-    )
+    camera, intrinsics, X_BC = AddVehicleCamera(builder, quad, CameraParams())
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     plant_context = quad.plant.GetMyMutableContextFromRoot(context)

@@ -69,6 +69,16 @@ def test_diagram_writes_dot_with_the_named_blocks(tmp_path):
         assert name in dot, name
 
 
+def _fail_a_run(simulator_class, match, tmp_path, monkeypatch, make_scenario):
+    """Runs 2 s of the default scenario on ``simulator_class`` (a Simulator that breaks the
+    run at 0.5 s), expects RunFailed matching ``match``; returns (scenario, metrics.json)."""
+    monkeypatch.setattr(run_module, "Simulator", simulator_class)
+    scenario = make_scenario("duration_s=2", "logging.plots=false")
+    with pytest.raises(RunFailed, match=match):
+        run(scenario, out_dir=tmp_path, progress=False, chunk_s=0.5)
+    return scenario, json.loads((tmp_path / "metrics.json").read_text())
+
+
 def test_a_run_that_fails_midway_keeps_its_logs(tmp_path, monkeypatch, make_scenario):
     class FailingSimulator(run_module.Simulator):
         def AdvanceTo(self, t):
@@ -76,11 +86,8 @@ def test_a_run_that_fails_midway_keeps_its_logs(tmp_path, monkeypatch, make_scen
                 raise RuntimeError("injected failure")
             return super().AdvanceTo(t)
 
-    monkeypatch.setattr(run_module, "Simulator", FailingSimulator)
-    scenario = make_scenario("duration_s=2", "logging.plots=false")
-    with pytest.raises(RunFailed, match=r"stopped at t = 0\.500 s: failed: RuntimeError: injected"):
-        run(scenario, out_dir=tmp_path, progress=False, chunk_s=0.5)
-    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    match = r"stopped at t = 0\.500 s: failed: RuntimeError: injected"
+    _, metrics = _fail_a_run(FailingSimulator, match, tmp_path, monkeypatch, make_scenario)
     assert metrics["status"] == "failed"
     assert metrics["stopped_at_s"] == pytest.approx(0.5)
     with np.load(tmp_path / "logs.npz") as logs:
@@ -104,13 +111,10 @@ def test_a_nan_in_the_vehicle_state_stops_the_run_within_a_monitor_period(
                 x[plant.num_positions()] = np.nan
             return super().AdvanceTo(t)
 
-    monkeypatch.setattr(run_module, "Simulator", PoisoningSimulator)
-    scenario = make_scenario("duration_s=2", "logging.plots=false")
     # Whichever sees it first names it: the divergence monitor (20 Hz) or SceneGraph's pose
     # check.
-    with pytest.raises(RunFailed, match=r"stopped at t = 0\.[56]\d* s: .*(not finite|non-finite)"):
-        run(scenario, out_dir=tmp_path, progress=False, chunk_s=0.5)
-    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    match = r"stopped at t = 0\.[56]\d* s: .*(not finite|non-finite)"
+    scenario, metrics = _fail_a_run(PoisoningSimulator, match, tmp_path, monkeypatch, make_scenario)
     assert metrics["status"] in ("diverged", "failed")
     # Stopped within one monitor period of the poisoning, not at the chunk's end.
     period = 1.0 / scenario.health.rate_hz

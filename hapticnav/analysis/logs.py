@@ -17,33 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
+from hapticnav.common.labels import column_index, columns
 
-def column_index(labels: Sequence[str], *names: str) -> int | list[int]:
-    """The index of each label in ``names`` within ``labels``: an int for one name, else a
-    list (usable as ``array[:, index]``).
-
-    Raises:
-        KeyError: naming the label that is missing and the labels there are.
-    """
-    if not names:
-        raise ValueError(f"column_index: no label given; allowed: one or more of {list(labels)}")
-    where = {label: i for i, label in enumerate(labels)}
-    missing = [n for n in names if n not in where]
-    if missing:
-        raise KeyError(f"label {missing[0]!r} not in the signal's labels {list(labels)}")
-    index = [where[n] for n in names]
-    return index[0] if len(names) == 1 else index
-
-
-def columns(data, labels: Sequence[str], *names: str) -> np.ndarray:
-    """The columns of ``data`` (``(N, k)`` samples, or one ``(k,)`` sample) named ``names``:
-    ``(N,)`` (or a scalar) for one name, ``(N, len(names))`` for several."""
-    data = np.asarray(data)
-    if data.shape[-1] != len(labels):
-        raise ValueError(
-            f"columns: data has {data.shape[-1]} columns but {len(labels)} labels {list(labels)}"
-        )
-    return data[..., column_index(labels, *names)]
+__all__ = ["LabelledLogs", "column_index", "columns", "signal_labels"]
 
 
 def signal_labels(source) -> dict[str, list[str]]:

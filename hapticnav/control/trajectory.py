@@ -9,6 +9,7 @@ enough for a feed-forward.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -30,25 +31,42 @@ def _blend(a: np.ndarray, b: np.ndarray, u: float) -> np.ndarray:
     return a + _min_jerk(u) * (b - a)
 
 
-class _ScriptedPath:
-    """What the scripted paths share: phase end times ``times`` (the first two: on the ground
-    until ``times[0]``, take-off to the air point until ``times[1]``) and the finite-difference
-    velocity and acceleration of :meth:`position`."""
+@dataclass(frozen=True)
+class TakeOff:
+    """The start every scripted path shares: on the ground at ``start_m`` (the vehicle's
+    initial position, (3,), m) for ``wait_s``, then straight up to ``altitude_m`` in
+    ``takeoff_s`` (minimum jerk) to the air point above the start."""
 
-    start: np.ndarray
-    times: list[float]
+    start_m: tuple[float, float, float] | list[float]
+    wait_s: float
     takeoff_s: float
+    altitude_m: float
+
+
+class _ScriptedPath:
+    """What the scripted paths share: the start and the air point above it (:class:`TakeOff`),
+    phase end times ``times`` (the first two: on the ground until ``times[0]``, take-off to the
+    air point until ``times[1]``) and the finite-difference velocity and acceleration of
+    :meth:`position`."""
+
+    times: list[float]
+
+    def __init__(self, takeoff: TakeOff):
+        self.start = np.asarray(takeoff.start_m, dtype=float)
+        self.air = np.array([self.start[0], self.start[1], takeoff.altitude_m])
+        self.wait_s, self.takeoff_s = takeoff.wait_s, takeoff.takeoff_s
 
     def position(self, t: float) -> np.ndarray:
-        raise NotImplementedError
-
-    def _on_ground_or_taking_off(self, t: float, air: np.ndarray) -> np.ndarray | None:
-        """The position during the first two phases; None after the take-off."""
+        """Reference position at time t, m: on the ground, taking off, then the path's own."""
         if t <= self.times[0]:
             return self.start.copy()
         if t <= self.times[1]:
-            return _blend(self.start, air, (t - self.times[0]) / self.takeoff_s)
-        return None
+            return _blend(self.start, self.air, (t - self.times[0]) / self.takeoff_s)
+        return self._after_takeoff(t)
+
+    def _after_takeoff(self, t: float) -> np.ndarray:
+        """The position after the take-off (``t > times[1]``), m."""
+        raise NotImplementedError
 
     @property
     def end_time_s(self) -> float:
@@ -67,10 +85,7 @@ class ScriptedLoop(_ScriptedPath):
     """Take-off from ``start`` to ``altitude``, transit to the loop, one loop, back, land.
 
     Args:
-        start_m: the vehicle's initial position (3,).
-        wait_s: time on the ground before take-off.
-        takeoff_s: take-off (and landing) duration.
-        altitude_m: flight altitude.
+        takeoff: the start, the wait and the take-off (its duration is also the landing's).
         center_m: loop centre [x, y].
         semi_axes_m: loop semi-axes [a, b]; the loop starts and ends at centre - [a, 0].
         speed_m_per_s: cruise speed on the loop.
@@ -80,20 +95,17 @@ class ScriptedLoop(_ScriptedPath):
 
     def __init__(
         self,
+        takeoff: TakeOff,
         *,
-        start_m,
-        wait_s: float,
-        takeoff_s: float,
-        altitude_m: float,
         center_m,
         semi_axes_m,
         speed_m_per_s: float,
         ramp_fraction: float,
         transit_s: float,
     ):
-        self.start = np.asarray(start_m, dtype=float)
-        self.air = np.array([self.start[0], self.start[1], altitude_m])
-        self.center = np.array([center_m[0], center_m[1], altitude_m])
+        super().__init__(takeoff)
+        wait_s, takeoff_s = takeoff.wait_s, takeoff.takeoff_s
+        self.center = np.array([center_m[0], center_m[1], takeoff.altitude_m])
         self.a, self.b = float(semi_axes_m[0]), float(semi_axes_m[1])
         self.loop_start = self.center - np.array([self.a, 0.0, 0.0])
         self.r = float(ramp_fraction)
@@ -107,7 +119,7 @@ class ScriptedLoop(_ScriptedPath):
         t.append(t[-1] + transit_s)
         t.append(t[-1] + takeoff_s)
         self.times = t  # end of each phase
-        self.wait_s, self.takeoff_s, self.transit_s = wait_s, takeoff_s, transit_s
+        self.transit_s = transit_s
 
     def _loop_phase(self, u: float) -> float:
         """Fraction of the loop angle covered at time fraction u, with smooth-step ramps."""
@@ -127,11 +139,7 @@ class ScriptedLoop(_ScriptedPath):
             area = 0.5 * r + (u - r)
         return area / (1.0 - r)
 
-    def position(self, t: float) -> np.ndarray:
-        """Reference position at time t, m."""
-        p = self._on_ground_or_taking_off(t, self.air)
-        if p is not None:
-            return p
+    def _after_takeoff(self, t: float) -> np.ndarray:
         T = self.times
         if t <= T[2]:
             return _blend(self.air, self.loop_start, (t - T[1]) / self.transit_s)
@@ -162,10 +170,7 @@ class ScriptedSpiral(_ScriptedPath):
     looking along +x.
 
     Args:
-        start_m: the vehicle's initial position (3,).
-        wait_s: time on the ground before take-off, s.
-        takeoff_s: take-off duration, s.
-        altitude_m: altitude of A, m.
+        takeoff: the start, the wait and the take-off to A (its altitude).
         length_m: length of the closed path, m (see above).
         land: land back on ``start`` after the spiral (the start pose is the end pose).
         turns: number of turns.
@@ -175,21 +180,19 @@ class ScriptedSpiral(_ScriptedPath):
 
     def __init__(
         self,
+        takeoff: TakeOff,
         *,
-        start_m,
-        wait_s: float,
-        takeoff_s: float,
-        altitude_m: float,
-        length_m: float = 11.3,
-        turns: float = 2.0,
-        height_m: float = 0.4,
-        duration_s: float = 40.0,
-        land: bool = True,
+        length_m: float,
+        turns: float,
+        height_m: float,
+        duration_s: float,
+        land: bool,
     ):
-        self.start = np.asarray(start_m, dtype=float)
-        self.A = np.array([self.start[0], self.start[1], altitude_m])
+        super().__init__(takeoff)
+        wait_s, takeoff_s = takeoff.wait_s, takeoff.takeoff_s
+        self.A = self.air  # the hover point A
         self.turns, self.height = float(turns), float(height_m)
-        self.wait_s, self.takeoff_s, self.duration_s = wait_s, takeoff_s, duration_s
+        self.duration_s = duration_s
         self.land = bool(land)
         self.times = [wait_s, wait_s + takeoff_s, wait_s + takeoff_s + duration_s]
         if self.land:
@@ -224,11 +227,7 @@ class ScriptedSpiral(_ScriptedPath):
         p = self._spiral(np.linspace(0.0, 1.0, n), radius)
         return float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)))
 
-    def position(self, t: float) -> np.ndarray:
-        """Reference position at time t, m."""
-        p = self._on_ground_or_taking_off(t, self.A)
-        if p is not None:
-            return p
+    def _after_takeoff(self, t: float) -> np.ndarray:
         T = self.times
         if t <= T[2]:
             s = _min_jerk((t - T[1]) / self.duration_s)

@@ -16,8 +16,10 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
 from pydrake.systems.primitives import LogVectorOutput, MatrixGain
 
 from hapticnav.common.errors import ConfigError
+from hapticnav.common.labels import column_index
 from hapticnav.config.scenario import Scenario
-from hapticnav.control.trajectory import ScriptedLoop, ScriptedSpiral
+from hapticnav.control.trajectory import ScriptedLoop, ScriptedSpiral, TakeOff
+from hapticnav.diagram.hand import ConnectHandToDevice
 from hapticnav.diagram.health import add_health_monitors, add_signal_fault, channel_fault_spans
 from hapticnav.diagram.odometry import add_odometry
 from hapticnav.diagram.perception import PerceptionHandles, add_camera_and_perception
@@ -188,12 +190,11 @@ def _default_controller(scenario: Scenario, vehicle) -> LowLevelController:
 
 def _add_scripted_reference(builder, scenario, controller, signals) -> ScriptedReference:
     r = scenario.scripted_reference
+    # Both paths start on the ground, wait, take off and fly at one altitude.
+    takeoff = TakeOff(scenario.vehicle.initial_position_m, r.wait_s, r.takeoff_s, r.altitude_m)
     if r.path == "spiral":
         path = ScriptedSpiral(
-            start_m=scenario.vehicle.initial_position_m,
-            wait_s=r.wait_s,
-            takeoff_s=r.takeoff_s,
-            altitude_m=r.altitude_m,
+            takeoff,
             length_m=r.spiral_length_m,
             turns=r.spiral_turns,
             height_m=r.spiral_height_m,
@@ -202,10 +203,7 @@ def _add_scripted_reference(builder, scenario, controller, signals) -> ScriptedR
         )
     else:
         path = ScriptedLoop(
-            start_m=scenario.vehicle.initial_position_m,
-            wait_s=r.wait_s,
-            takeoff_s=r.takeoff_s,
-            altitude_m=r.altitude_m,
+            takeoff,
             center_m=r.loop_center_m,
             semi_axes_m=r.loop_semi_axes_m,
             speed_m_per_s=r.loop_speed_m_per_s,
@@ -318,19 +316,16 @@ def _add_teleoperation(
         map_system = builder.AddSystem(
             GroundTruthMapSource(scenario=scenario, params=scenario.perception.occupancy)
         )
-    select_position = builder.AddSystem(MatrixGain(np.eye(13)[4:7]))
+    position_rows = np.eye(len(STATE_LABELS))[column_index(STATE_LABELS, *XYZ)]
+    select_position = builder.AddSystem(MatrixGain(position_rows))
     select_position.set_name("vehicle_position")
 
     c = builder.Connect
     if master_device_factory is None:  # Operator <-> haptic device.
-        c(device.GetOutputPort("p_m"), operator.GetInputPort("p_m"))
-        c(device.GetOutputPort("v_m"), operator.GetInputPort("v_m"))
-        # An injected operator_release zeroes the hand's force (operator_fault).
+        # An injected operator_release zeroes the hand's force (operator_fault) ...
         f_h = add_signal_fault(
             builder, scenario, operator.GetOutputPort("f_h"), "operator_release", "operator_fault"
         )
-        c(f_h, device.GetInputPort("f_h"))
-        c(operator.GetOutputPort("haptic_on"), device.GetInputPort("haptic_on"))
         # ... and releases the dead-man clutch (operator_clutch_fault): the master sends v* = 0.
         clutch = add_signal_fault(
             builder,
@@ -339,7 +334,7 @@ def _add_teleoperation(
             "operator_release",
             "operator_clutch_fault",
         )
-        c(clutch, device.GetInputPort("clutch"))
+        ConnectHandToDevice(builder, operator, device, f_h=f_h, clutch=clutch)
     # Haptic device <-> master controller.
     c(device.GetOutputPort("p_m"), master.GetInputPort("p_m"))
     c(device.GetOutputPort("v_m"), master.GetInputPort("v_m"))

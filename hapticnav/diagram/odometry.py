@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 from hapticnav.diagram.health import add_signal_fault, camera_image_port
 from hapticnav.diagram.signals import ESTIMATE_LOG, VO_DIAGNOSTICS_LOG
-from hapticnav.systems.camera import AddCamera
+from hapticnav.systems.camera import AddVehicleCamera
 from hapticnav.systems.imu import BIAS_LABELS, IMU_LABELS, AddImu
 from hapticnav.systems.odometry import (
     ODOMETRY_DIAGNOSTICS_LABELS,
@@ -43,25 +43,6 @@ class OdometryHandles:
     odometry: object = None
     camera: object = None
     signals: list = field(default_factory=list)  # (name, port, labels, unit)
-
-
-def add_camera(builder, scenario, quad):
-    """The ``camera`` subsystem on the vehicle's ``camera_optical`` frame (shared by the VO and
-    the perception): returns ``(camera, intrinsics, X_BC)``; reused if the builder has one."""
-    X_BC = quad.plant.GetFrameByName(
-        "camera_optical", quad.model_instance
-    ).GetFixedPoseInBodyFrame()
-    if builder.HasSubsystemNamed("camera"):
-        return builder.GetMutableSubsystemByName("camera"), scenario.camera.intrinsics(), X_BC
-    camera, intrinsics = AddCamera(
-        builder,
-        plant=quad.plant,
-        scene_graph=quad.scene_graph,
-        body=quad.body,
-        X_BC=X_BC,
-        params=scenario.camera,
-    )
-    return camera, intrinsics, X_BC
 
 
 def add_odometry(builder, scenario, quad, vehicle_state) -> OdometryHandles:
@@ -111,7 +92,7 @@ def add_odometry(builder, scenario, quad, vehicle_state) -> OdometryHandles:
         )
         builder.Connect(vehicle_state, source.GetInputPort("vehicle_state"))
     else:
-        camera, intrinsics, X_BC = add_camera(builder, scenario, quad)
+        camera, intrinsics, X_BC = AddVehicleCamera(builder, quad, scenario.camera)
         source = builder.AddSystem(
             VisualOdometry(
                 intrinsics=intrinsics,

@@ -15,11 +15,8 @@ import numpy as np
 
 from hapticnav.diagram.health import camera_image_port
 from hapticnav.perception.camera_model import RENDER_DELAY_MARGIN_S, CameraIntrinsics
-from hapticnav.systems.camera import AddCamera
+from hapticnav.systems.camera import AddVehicleCamera
 from hapticnav.systems.perception import Perception
-
-#: Name of the SDF frame of the vehicle model that is the camera frame C.
-CAMERA_FRAME = "camera_optical"
 
 
 @dataclass
@@ -57,20 +54,7 @@ def add_camera_and_perception(builder, scenario, quad) -> PerceptionHandles:
     the perception's ``vehicle_state`` input (the pose paired with each image) and its
     outputs.
     """
-    plant = quad.plant
-    X_BC = plant.GetFrameByName(CAMERA_FRAME, quad.model_instance).GetFixedPoseInBodyFrame()
-    if builder.HasSubsystemNamed("camera"):  # already added (the odometry's visual odometry)
-        camera = builder.GetMutableSubsystemByName("camera")
-        intrinsics = scenario.camera.intrinsics()
-    else:
-        camera, intrinsics = AddCamera(
-            builder,
-            plant=plant,
-            scene_graph=quad.scene_graph,
-            body=quad.body,
-            X_BC=X_BC,
-            params=scenario.camera,
-        )
+    camera, intrinsics, X_BC = AddVehicleCamera(builder, quad, scenario.camera)
     perception = builder.AddSystem(
         Perception(
             intrinsics=intrinsics,

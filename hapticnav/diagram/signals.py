@@ -7,27 +7,14 @@ from dataclasses import dataclass
 from pydrake.systems.framework import OutputPort
 from pydrake.systems.primitives import VectorLogSink
 
-#: Column labels of the vehicle's 13-vector state.
-STATE_LABELS = [
-    "qw",
-    "qx",
-    "qy",
-    "qz",
-    "x",
-    "y",
-    "z",
-    "wx",
-    "wy",
-    "wz",
-    "vx",
-    "vy",
-    "vz",
-]
 #: The labels of the state's position, attitude quaternion, angular and linear velocity.
 XYZ = ["x", "y", "z"]
 QUATERNION = ["qw", "qx", "qy", "qz"]
 ANGULAR_VELOCITY = ["wx", "wy", "wz"]
 VELOCITY = ["vx", "vy", "vz"]
+#: Column labels of the vehicle's 13-vector state (the MultibodyPlant's free-body state:
+#: quaternion, position, angular velocity, velocity).
+STATE_LABELS = [*QUATERNION, *XYZ, *ANGULAR_VELOCITY, *VELOCITY]
 
 #: The log of the plant's state and of the estimate (names of ``logs.npz``).
 TRUTH_LOG = "plant.vehicle_state"

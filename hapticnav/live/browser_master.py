@@ -5,6 +5,7 @@ from __future__ import annotations
 from pydrake.geometry import Meshcat
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
+from hapticnav.diagram.hand import ConnectHandToDevice
 from hapticnav.live.hand_input import HandInputParams
 from hapticnav.live.meshcat_operator import MeshcatOperator
 from hapticnav.systems.haptic_device import HapticDevice
@@ -74,12 +75,7 @@ def MakeBrowserMaster(
     builder = DiagramBuilder()
     op = builder.AddSystem(MeshcatOperator(meshcat=meshcat, operator=operator, params=hand))
     dev = builder.AddSystem(HapticDevice(params=device))
-    c = builder.Connect
-    c(dev.GetOutputPort("p_m"), op.GetInputPort("p_m"))
-    c(dev.GetOutputPort("v_m"), op.GetInputPort("v_m"))
-    c(op.GetOutputPort("f_h"), dev.GetInputPort("f_h"))
-    c(op.GetOutputPort("haptic_on"), dev.GetInputPort("haptic_on"))
-    c(op.GetOutputPort("clutch"), dev.GetInputPort("clutch"))
+    ConnectHandToDevice(builder, op, dev)
     builder.ExportInput(dev.GetInputPort("f_f"), "f_f")
     systems = {"operator": op, "haptic_device": dev}
     for name, system, port in _OUTPUTS:

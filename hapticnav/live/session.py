@@ -43,7 +43,13 @@ from hapticnav.live.hand_input import HandInputParams
 from hapticnav.live.meshcat_panel import LivePanel
 from hapticnav.live.protocol import LINK_STATUS_LABELS, LinkParams
 from hapticnav.live.realtime import RealtimeMonitor, StopRequest
-from hapticnav.simulation.run import RunFailed, RunResult, nan_monitor, write_run_folder
+from hapticnav.simulation.run import (
+    RunFailed,
+    RunOutcome,
+    RunResult,
+    nan_monitor,
+    write_run_folder,
+)
 from hapticnav.simulation.snapshot import MapSnapshot
 from hapticnav.viz.recording import RunViewer
 
@@ -231,7 +237,7 @@ def run_live(
     )
     realtime = RealtimeMonitor(warn_lag_s=warn_lag_s, hint=hint)
     check_state = nan_monitor(built)
-    error = run_status = stopped_by_monitor = None
+    outcome = RunOutcome()
     stop = StopRequest()
 
     def monitor(root_context):
@@ -269,15 +275,14 @@ def run_live(
                         reason == SimulatorStatus.ReturnReason.kReachedTerminationCondition
                         and name in built.health
                     ):  # a health monitor ended the session (diverged, blind camera, ...)
-                        run_status, stopped_by_monitor = built.health[name], name
-                        error = result.message() or f"{name} ended the run"
+                        outcome = RunOutcome.stopped_by(built, result)
                         break
                     if time.perf_counter() >= next_status:
                         next_status += status_period_s
                         out.write(_status_line(diagram, context, realtime, bridge) + "\n")
                         out.flush()
             except Exception as e:  # noqa: BLE001 - any failure is reported with where it stopped
-                error = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+                outcome = RunOutcome.raised(e)
             wall = time.perf_counter() - start
     finally:
         if bridge is not None:
@@ -299,9 +304,7 @@ def run_live(
         built,
         context,
         wall_time_s=wall,
-        status=run_status,
-        error=error,
-        monitor=stopped_by_monitor,
+        outcome=outcome,
         viewer=viewer,
         snapshot=snapshot,
         extra=extra,
@@ -312,9 +315,11 @@ def run_live(
         f"(largest lag behind real time {metrics['realtime_lag_max_s']:.3f} s)\n"
     )
     out.flush()
-    if error is not None:
+    if outcome.error is not None:
         reached = context.get_time()
-        raise RunFailed(f"simulation stopped at t = {reached:.3f} s: {error}; logs in {output}")
+        raise RunFailed(
+            f"simulation stopped at t = {reached:.3f} s: {outcome.error}; logs in {output}"
+        )
     return result
 
 

@@ -9,6 +9,7 @@ the value converted (``float``/``int``) and raise the project's one-line
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import numpy as np
 
@@ -36,14 +37,17 @@ def _describe(value) -> str:
     return text if len(text) <= 80 else text[:77] + "..."
 
 
+def _float_array(value, name: str, what: str) -> np.ndarray:
+    """``value`` as a float64 array; ValueError ``{name} must be {what}`` if it is not numeric."""
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{name} must be {what}; got {_describe(value)}") from error
+
+
 def as_points(value, name: str, dim: int = 3, allow_empty: bool = True) -> np.ndarray:
     """Return ``value`` as a finite float64 array of shape (N, dim); raise ValueError otherwise."""
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as error:
-        raise ValueError(
-            f"{name} must be a numeric array of shape (N, {dim}); got {_describe(value)}"
-        ) from error
+    array = _float_array(value, name, f"a numeric array of shape (N, {dim})")
     if array.ndim == 1 and array.size == 0:
         array = array.reshape(0, dim)
     if array.ndim != 2 or array.shape[1] != dim:
@@ -58,12 +62,7 @@ def as_points(value, name: str, dim: int = 3, allow_empty: bool = True) -> np.nd
 
 def as_vector(value, name: str, size: int = 3) -> np.ndarray:
     """Return ``value`` as a finite float64 vector of shape (size,); raise ValueError otherwise."""
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as error:
-        raise ValueError(
-            f"{name} must be a numeric vector of shape ({size},); got {_describe(value)}"
-        ) from error
+    array = _float_array(value, name, f"a numeric vector of shape ({size},)")
     if array.shape != (size,):
         raise ValueError(f"{name} must have shape ({size},); got shape {array.shape}")
     if not np.all(np.isfinite(array)):
@@ -77,12 +76,7 @@ def as_pose(value, name: str) -> np.ndarray:
     A rigid transform has a rotation block with ``R^T R = I`` and ``det R = +1`` (within
     :data:`RIGID_TOLERANCE`), a finite translation and a last row ``[0, 0, 0, 1]``.
     """
-    try:
-        X = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as error:
-        raise ValueError(
-            f"{name} must be a 4x4 homogeneous rigid transform; got {_describe(value)}"
-        ) from error
+    X = _float_array(value, name, "a 4x4 homogeneous rigid transform")
     if X.shape != (4, 4):
         raise ValueError(f"{name} must be a 4x4 homogeneous rigid transform; got shape {X.shape}")
     # Pure-Python arithmetic on the 16 entries: ~5x faster than numpy calls on a 4x4 (this
@@ -129,42 +123,24 @@ def as_gray_image(value, name: str) -> np.ndarray:
     return np.ascontiguousarray(value)
 
 
-def _as_float(value, name: str, allowed: str) -> float:
+def _checked_float(value, name: str, check) -> float:
+    """``value`` as a float after ``check(name, number)``; ConfigError if it is not a number."""
     try:
-        return float(value)
+        number = float(value)
     except (TypeError, ValueError):
-        fail(name, value, allowed)
-
-
-def positive(value, name: str) -> float:
-    """Return ``value`` as a float if it is finite and > 0; raise ConfigError otherwise."""
-    number = _as_float(value, name, "a number > 0")
-    check_positive(name, number)
+        fail(name, value, "a number")
+    check(name, number)
     return number
 
 
-def positive_or_inf(value, name: str) -> float:
-    """Return ``value`` as a float if it is > 0 (``inf`` allowed); raise ConfigError otherwise."""
-    number = _as_float(value, name, "value > 0 (inf allowed)")
-    check_interval(name, number, above=0, inf=True)
-    return number
-
-
-def non_negative(value, name: str) -> float:
-    """Return ``value`` as a float if it is finite and >= 0; raise ConfigError otherwise."""
-    number = _as_float(value, name, "a number >= 0")
-    check_nonnegative(name, number)
-    return number
+#: ``positive(value, name)`` etc.: ``value`` as a float, checked (a ConfigError otherwise).
+positive = partial(_checked_float, check=check_positive)
+positive_or_inf = partial(_checked_float, check=partial(check_interval, above=0, inf=True))
+non_negative = partial(_checked_float, check=check_nonnegative)
+finite = partial(_checked_float, check=check_finite)
 
 
 def positive_int(value, name: str) -> int:
     """Return ``value`` as an int if it is an integer >= 1; raise ConfigError otherwise."""
     check_int(name, value, 1)
     return int(value)
-
-
-def finite(value, name: str) -> float:
-    """Return ``value`` as a finite float; raise ConfigError otherwise."""
-    number = _as_float(value, name, "a finite number")
-    check_finite(name, number)
-    return number

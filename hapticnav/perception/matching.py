@@ -46,7 +46,7 @@ from hapticnav.perception.epipolar_search import (
     search_segments,
 )
 from hapticnav.perception.keyframes import Keyframe
-from hapticnav.perception.triangulation import TriangulationFilter
+from hapticnav.perception.triangulation import Triangulation, TriangulationFilter, triangulate_rays
 
 #: Nearest depth searched when the triangulation filter's minimum depth is 0, m (the segment
 #: is clipped to the image anyway, so any small value searches the same pixels).
@@ -389,6 +389,27 @@ def _search_residual_px(params: MatchParams) -> float:
     return (0.5 * params.search_step_px + 1.0) * 2**params.search_level
 
 
+def _search_into(initial, searched, pyramids, points, intrinsics, keyframes, depth_range, params):
+    """The epipolar search (:func:`_search`) of ``points[searched]`` from the first of
+    ``keyframes`` (and ``pyramids``) into the second: each pixel found becomes LK's starting
+    guess in ``initial`` (N, 1, 2, in place). Returns the found mask of the searched points."""
+    (pyramid_a, pyramid_b), (kf_a, kf_b) = pyramids, keyframes
+    found = _search(
+        pyramid_a,
+        pyramid_b,
+        points[searched],
+        intrinsics,
+        kf_a.X_WC,
+        kf_b.X_WC,
+        depth_range,
+        params,
+    )
+    initial[searched, 0] = np.where(found.found[:, None], found.uv, initial[searched, 0]).astype(
+        np.float32
+    )
+    return found.found
+
+
 def _search(level_from, level_to, points, intrinsics, X_WC_from, X_WC_to, depth_range, params):
     """Epipolar search of ``points`` (M,1,2) from one image into the other."""
     uv = points.reshape(-1, 2).astype(np.float64)
@@ -488,20 +509,17 @@ def match_keyframes(
     if np.any(searched):
         pyramid_1 = pyramid_level(kf1.gray, params.search_level)
         pyramid_2 = pyramid_level(kf2.gray, params.search_level)
-        found = _search(
-            pyramid_1,
-            pyramid_2,
-            p0[searched],
+        found = _search_into(
+            initial,
+            searched,
+            (pyramid_1, pyramid_2),
+            p0,
             intrinsics,
-            kf1.X_WC,
-            kf2.X_WC,
+            (kf1, kf2),
             (near, far),
             params,
         )
-        initial[searched, 0] = np.where(
-            found.found[:, None], found.uv, initial[searched, 0]
-        ).astype(np.float32)
-        not_found = np.flatnonzero(searched)[~found.found]
+        not_found = np.flatnonzero(searched)[~found]
         levels = max(
             levels, lk_levels_for_residual(_search_residual_px(params), params.lk_window_px)
         )
@@ -528,20 +546,17 @@ def match_keyframes(
         initial = _predict(p1, intrinsics, kf2.X_WC, kf1.X_WC, np.where(searched, np.inf, depths_1))
     ok_search_back = np.ones(len(p1), bool)
     if np.any(searched):
-        found = _search(
-            pyramid_2,
-            pyramid_1,
-            p1[searched],
+        found = _search_into(
+            initial,
+            searched,
+            (pyramid_2, pyramid_1),
+            p1,
             intrinsics,
-            kf2.X_WC,
-            kf1.X_WC,
+            (kf2, kf1),
             (near, far),
             params,
         )
-        initial[searched, 0] = np.where(
-            found.found[:, None], found.uv, initial[searched, 0]
-        ).astype(np.float32)
-        ok_search_back[np.flatnonzero(searched)[~found.found]] = False
+        ok_search_back[np.flatnonzero(searched)[~found]] = False
     p0_back, ok_backward = _lk(kf2.gray, kf1.gray, p1, params, initial, levels)
     fb_error = np.linalg.norm((p0_back - p0).reshape(-1, 2), axis=1)
     keep = ok_backward & ok_search_back & (fb_error < fb_threshold_px(params, intrinsics))
@@ -586,3 +601,14 @@ def match_keyframes(
         diag.failure = f"too few inliers ({diag.n_gate_inliers} < {params.min_matches})"
         result.inliers = np.zeros(len(pts1), bool)
     return result
+
+
+def triangulate_match(
+    kf1: Keyframe, kf2: Keyframe, match: MatchResult, intrinsics
+) -> Triangulation:
+    """The midpoint triangulation (:func:`triangulate_rays`) of the matches ``match`` between
+    keyframes ``kf1`` and ``kf2`` (pixels normalised with the camera's ``intrinsics``): a
+    :class:`Triangulation`."""
+    return triangulate_rays(
+        kf1.X_WC, kf2.X_WC, intrinsics.normalize(match.uv_1), intrinsics.normalize(match.uv_2)
+    )

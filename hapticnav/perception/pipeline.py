@@ -62,6 +62,7 @@ from hapticnav.perception.matching import (
     MatchResult,
     match_keyframes,
     predict_pixels,
+    triangulate_match,
 )
 from hapticnav.perception.occupancy import CubeState, OccupancyMap, OccupancyParams
 from hapticnav.perception.target import (
@@ -75,7 +76,6 @@ from hapticnav.perception.target import (
 from hapticnav.perception.triangulation import (
     TriangulationFilter,
     filter_points,
-    triangulate_rays,
 )
 
 #: LK refinement window of :func:`match_and_triangulate`, px (see
@@ -106,6 +106,16 @@ class CornerParams:
 
     def __post_init__(self):
         self.validate(type(self).__name__)
+
+    def detect(self, gray: np.ndarray) -> np.ndarray:
+        """Shi-Tomasi corners (N, 2) px of the grayscale ``gray`` (:func:`detect_corners`)."""
+        return detect_corners(
+            gray,
+            max_corners=self.max_corners,
+            quality=self.quality,
+            min_distance_px=self.min_distance_px,
+            downscale=self.downscale,
+        )
 
     def validate(self, prefix: str = "corners") -> None:
         """Check every value; raises ConfigError naming ``prefix.field``, value and range."""
@@ -366,13 +376,7 @@ class PerceptionPipeline:
         cp = self.params.corners
         self.last_points_W = np.zeros((0, 3))
 
-        corners = detect_corners(
-            gray,
-            max_corners=cp.max_corners,
-            quality=cp.quality,
-            min_distance_px=cp.min_distance_px,
-            downscale=cp.downscale,
-        )
+        corners = cp.detect(gray)
         diag.n_corners = len(corners)
         keyframe = Keyframe(time_s=time_s, gray=gray, X_WC=X_WC, corners=corners)
         self.keyframes.add(keyframe)
@@ -520,12 +524,7 @@ class PerceptionPipeline:
         )
         if not match.ok:
             return
-        triangulation = triangulate_rays(
-            newest.X_WC,
-            partner.X_WC,
-            self.intrinsics.normalize(match.uv_1),
-            self.intrinsics.normalize(match.uv_2),
-        )
+        triangulation = triangulate_match(newest, partner, match, self.intrinsics)
         seed_filter = TriangulationFilter(
             **{
                 **self.params.triangulation.__dict__,
@@ -565,12 +564,7 @@ class PerceptionPipeline:
             if not match.ok:
                 diag.failure = d.failure
                 continue
-            triangulation = triangulate_rays(
-                first.X_WC,
-                second.X_WC,
-                self.intrinsics.normalize(match.uv_1),
-                self.intrinsics.normalize(match.uv_2),
-            )
+            triangulation = triangulate_match(first, second, match, self.intrinsics)
             keep = filter_points(
                 triangulation,
                 self.params.triangulation,
@@ -729,13 +723,7 @@ def match_and_triangulate(
     corner_params = CornerParams(**groups[CornerParams])
     match_params = MatchParams(**groups[MatchParams])
     filter_params = TriangulationFilter(**groups[TriangulationFilter])
-    corners = detect_corners(
-        image_1,
-        max_corners=corner_params.max_corners,
-        quality=corner_params.quality,
-        min_distance_px=corner_params.min_distance_px,
-        downscale=corner_params.downscale,
-    )
+    corners = corner_params.detect(image_1)
     kf1 = Keyframe(time_s=0.0, gray=image_1, X_WC=X_WC1, corners=corners)
     kf2 = Keyframe(time_s=0.0, gray=image_2, X_WC=X_WC2)
     match = match_keyframes(
@@ -745,9 +733,7 @@ def match_and_triangulate(
         empty = np.zeros((0, 2))
         return TwoViewResult(p_W=np.zeros((0, 3)), uv_1=empty, uv_2=empty.copy(), match=match)
     uv_1, uv_2 = match.uv_1, match.uv_2
-    triangulation = triangulate_rays(
-        kf1.X_WC, kf2.X_WC, intrinsics.normalize(uv_1), intrinsics.normalize(uv_2)
-    )
+    triangulation = triangulate_match(kf1, kf2, match, intrinsics)
     keep = filter_points(triangulation, filter_params, focal_px=intrinsics.focal_mean_px)
     uv_2 = uv_2[keep]
     if to_own_2 is not None:

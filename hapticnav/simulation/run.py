@@ -136,6 +136,32 @@ def threading_is_main() -> bool:
 
 
 @dataclass
+class RunOutcome:
+    """How a simulation ended (``metrics.json``'s ``status``, ``error`` and ``monitor``)."""
+
+    # "completed", "failed", "diverged" or "interrupted".
+    status: str = "completed"
+    # Why it stopped early, in one line.
+    error: str | None = None
+    # The health monitor that stopped it.
+    monitor: str | None = None
+
+    @classmethod
+    def stopped_by(cls, built: BuiltDiagram, result) -> RunOutcome:
+        """A termination ``result`` (a ``SimulatorStatus``): the kind of the health monitor
+        that asked for it (``built.health``), else "failed"."""
+        name = result.system().get_name() if result.system() is not None else ""
+        error = result.message() or f"{name} ended the run"
+        return cls(built.health.get(name, "failed"), error, name)
+
+    @classmethod
+    def raised(cls, error: Exception) -> RunOutcome:
+        """An exception that stopped the simulation: "failed", with its first line."""
+        text = str(error).splitlines()[0] if str(error) else ""
+        return cls("failed", f"{type(error).__name__}: {text}")
+
+
+@dataclass
 class RunResult:
     """What :func:`run` returns."""
 
@@ -158,6 +184,17 @@ def collect_logs(built: BuiltDiagram, root_context) -> dict[str, np.ndarray]:
         logs[s.name] = np.asarray(log.data()).T.copy()
         logs[s.name + ".time"] = np.asarray(log.sample_times()).copy()
     return logs
+
+
+def simulate_logs(scenario: Scenario) -> tuple[BuiltDiagram, dict[str, np.ndarray]]:
+    """Builds ``scenario``'s diagram, simulates its ``duration_s`` and returns ``(built,
+    logs)`` (:func:`collect_logs`): the bare simulation, with no run folder, metrics or stop
+    handling (:func:`run` does those)."""
+    built = build_diagram(scenario)
+    simulator = Simulator(built.diagram)
+    simulator.Initialize()
+    simulator.AdvanceTo(scenario.duration_s)
+    return built, collect_logs(built, simulator.get_context())
 
 
 def compute_metrics(
@@ -316,7 +353,7 @@ def _run(scenario, out, progress, chunk_s, meshcat, realtime_rate, signals) -> R
     context = simulator.get_context()
     bar = _Progress(scenario.duration_s, progress)
     start = time.perf_counter()
-    status, error, monitor = "completed", None, None
+    outcome = RunOutcome()
     snapshot = None
     try:
         simulator.Initialize()
@@ -335,40 +372,29 @@ def _run(scenario, out, progress, chunk_s, meshcat, realtime_rate, signals) -> R
                 next_bar = context.get_time() + chunk_s
             reason = result.reason()
             if reason == SimulatorStatus.ReturnReason.kReachedTerminationCondition:
-                name = result.system().get_name() if result.system() is not None else ""
-                status = built.health.get(name, "failed")
-                monitor = name
-                error = result.message() or f"{name} ended the run"
+                outcome = RunOutcome.stopped_by(built, result)
                 break
             t = context.get_time()
     except Exception as e:  # noqa: BLE001 - any failure is reported with where it stopped
-        status = "failed"
-        error = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+        outcome = RunOutcome.raised(e)
     finally:
         bar.close()
-    if signals.signum is not None and status == "completed":
-        status = "interrupted"
-        error = f"interrupted by {signal.Signals(signals.signum).name}"
+    if signals.signum is not None and outcome.status == "completed":
+        outcome = RunOutcome("interrupted", f"interrupted by {signal.Signals(signals.signum).name}")
     if snapshot is None:
         snapshot = MapSnapshot(built)
     wall = time.perf_counter() - start
     reached = context.get_time()
     result = write_run_folder(
-        out,
-        built,
-        context,
-        wall_time_s=wall,
-        status=status,
-        error=error,
-        monitor=monitor,
-        viewer=viewer,
-        snapshot=snapshot,
+        out, built, context, wall_time_s=wall, outcome=outcome, viewer=viewer, snapshot=snapshot
     )
     where = f"simulation stopped at t = {reached:.3f} s"
-    if status == "interrupted":
-        raise RunInterrupted(f"{where}: {error}; logs in {out}", signals.signum)
-    if status != "completed":
-        raise RunFailed(f"{where}: {status}: {error}; logs in {out}", status)
+    if outcome.status == "interrupted":
+        raise RunInterrupted(f"{where}: {outcome.error}; logs in {out}", signals.signum)
+    if outcome.status != "completed":
+        raise RunFailed(
+            f"{where}: {outcome.status}: {outcome.error}; logs in {out}", outcome.status
+        )
     return result
 
 
@@ -378,9 +404,7 @@ def write_run_folder(
     context,
     *,
     wall_time_s: float,
-    status: str | None = None,
-    error: str | None = None,
-    monitor: str | None = None,
+    outcome: RunOutcome | None = None,
     viewer: RunViewer | None = None,
     snapshot: MapSnapshot | None = None,
     extra: dict | None = None,
@@ -388,14 +412,13 @@ def write_run_folder(
     """Writes the run folder of a simulation that reached ``context`` (logs, metrics, TUM
     trajectories, maps, recording, plots; ``scenario.yaml`` is written before simulating).
 
-    ``status``: "completed", "failed", "diverged" or "interrupted" (default: "completed"
-    without an ``error``, else "failed"); ``error``: why it stopped early; ``monitor``: the
-    health monitor that stopped it; ``extra``: more figures for ``metrics.json`` (e.g. a live
-    session's real-time lag). ``metrics.json`` is written first, so the verdict is on disk even
-    if a plot or the recording fails; an interrupted run writes no plots or recording.
+    ``outcome``: how it ended (default: completed); ``extra``: more figures for
+    ``metrics.json`` (e.g. a live session's real-time lag). ``metrics.json`` is written first,
+    so the verdict is on disk even if a plot or the recording fails; an interrupted run writes
+    no plots or recording.
     """
-    if status is None:
-        status = "completed" if error is None else "failed"
+    outcome = outcome or RunOutcome()
+    status = outcome.status
     scenario = built.scenario
     snapshot = snapshot if snapshot is not None else MapSnapshot(built)
     reached = context.get_time()
@@ -413,9 +436,9 @@ def write_run_folder(
     metrics["status"] = status
     if status != "completed":
         metrics["stopped_at_s"] = reached
-        metrics["error"] = error
-        if monitor:
-            metrics["monitor"] = monitor
+        metrics["error"] = outcome.error
+        if outcome.monitor:
+            metrics["monitor"] = outcome.monitor
     _write_metrics(out, metrics)
     if status != "interrupted":
         if viewer is not None and viewer.save(out) is not None:

@@ -144,6 +144,10 @@ def camera_info(params: CameraParams) -> tuple[CameraInfo, CameraIntrinsics]:
     return info, intrinsics
 
 
+#: The vehicle model's frame of the camera (x right, y down, z forward).
+CAMERA_FRAME = "camera_optical"
+
+
 def AddCameraRenderer(scene_graph: SceneGraph, renderer: str = "vtk") -> str:
     """Adds the camera's render engine with :data:`LIGHTS` and a black background to
     ``scene_graph`` (once per kind) and returns its name (:data:`RENDERER_NAMES`).
@@ -274,3 +278,33 @@ def AddCamera(
     camera.set_name(name)
     builder.Connect(scene_graph.get_query_output_port(), camera.GetInputPort("geometry_query"))
     return camera, intrinsics
+
+
+def AddVehicleCamera(
+    builder: DiagramBuilder, quad, params: CameraParams
+) -> tuple[Diagram, CameraIntrinsics, RigidTransform]:
+    """The ``camera`` subsystem (:func:`AddCamera`) on the vehicle's :data:`CAMERA_FRAME`
+    frame, or the one ``builder`` already has (the visual odometry and the perception share
+    it).
+
+    Args:
+        quad: the vehicle's handles (``hapticnav.systems.quadrotor.AddQuadrotorPlant``).
+        params: the camera (``scenario.camera``).
+
+    Returns:
+        ``(camera, intrinsics, X_BC)``: as :func:`AddCamera`, and the camera frame's pose in
+        the vehicle body.
+    """
+    frame = quad.plant.GetFrameByName(CAMERA_FRAME, quad.model_instance)
+    X_BC = frame.GetFixedPoseInBodyFrame()
+    if builder.HasSubsystemNamed("camera"):
+        return builder.GetMutableSubsystemByName("camera"), params.intrinsics(), X_BC
+    camera, intrinsics = AddCamera(
+        builder,
+        plant=quad.plant,
+        scene_graph=quad.scene_graph,
+        body=quad.body,
+        X_BC=X_BC,
+        params=params,
+    )
+    return camera, intrinsics, X_BC

@@ -2,34 +2,23 @@
 
 import numpy as np
 import pytest
+from synthetic_logs import put, sample_times
 
 from hapticnav.analysis.logs import column_index
 from hapticnav.diagram.signals import STATE_LABELS, VELOCITY, XYZ
 from hapticnav.energy import LedgerParams, build_ledgers, channel_balance, check_passivity
 from hapticnav.energy.powers import coupling_powers, cumulative, rotor_power
 
-RATE = 100.0
-
-
-def _t(duration=2.0):
-    return np.arange(0.0, duration + 1e-9, 1.0 / RATE)
-
-
-def _put(logs, name, t, data):
-    data = np.asarray(data, float)
-    logs[name] = data[:, None] if data.ndim == 1 else data
-    logs[name + ".time"] = t
-
 
 def test_constant_force_on_known_mass_matches_closed_form():
     """F = 2 N on the virtual slave's coupling port, m = 0.75 kg, from rest, no damper:
     KE(t) = F^2 t^2 / (2 m) and the port's work is the same (trapezoid exact: P is linear)."""
     m, F = 0.75, 2.0
-    t = _t()
+    t = sample_times()
     v = F * t / m
     logs = {}
-    _put(logs, "virtual_slave.kinetic_energy", t, 0.5 * m * v**2)
-    _put(logs, "virtual_slave.port_powers", t, np.column_stack([0 * t, F * v, 0 * t]))
+    put(logs, "virtual_slave.kinetic_energy", t, 0.5 * m * v**2)
+    put(logs, "virtual_slave.port_powers", t, np.column_stack([0 * t, F * v, 0 * t]))
     ledgers = build_ledgers(logs, LedgerParams())
     slave = ledgers["virtual_slave"]
     closed = F**2 * t**2 / (2 * m)
@@ -46,15 +35,15 @@ def test_vehicle_climb_with_constant_thrust():
     4 T z(t) equals KE + PE gained, and the ledger's losses are zero."""
     m, g, T = 0.75, 9.81, 2.5
     a = 4 * T / m - g
-    t = _t(1.0)
+    t = sample_times(1.0)
     z, vz = 0.5 * a * t**2, a * t
     state = np.zeros((len(t), len(STATE_LABELS)))
     state[:, column_index(STATE_LABELS, "qw")] = 1.0
     state[:, column_index(STATE_LABELS, "z")] = z
     state[:, column_index(STATE_LABELS, "vz")] = vz
     logs = {}
-    _put(logs, "plant.vehicle_state", t, state)
-    _put(logs, "low_level_controller.rotor_thrusts", t, np.full((len(t), 4), T))
+    put(logs, "plant.vehicle_state", t, state)
+    put(logs, "low_level_controller.rotor_thrusts", t, np.full((len(t), 4), T))
     rotors = np.array([[0.2, 0, 0], [0, 0.2, 0], [-0.2, 0, 0], [0, -0.2, 0]])
     params = LedgerParams(rotor_positions_B=rotors, moment_ratios_m=np.array([1, -1, 1, -1.0]))
     ke, pe = 0.5 * m * vz**2, m * g * z
@@ -78,7 +67,7 @@ def test_rotor_power_of_a_spinning_hovering_vehicle():
 
 def _coupling_logs(B_c, K_c=5.0, duration=4.0):
     """The vehicle oscillates about a virtual slave held at rest; F_c from the coupling law."""
-    t = _t(duration)
+    t = sample_times(duration)
     w, A = 3.0, 0.2
     x_r = np.column_stack([A * np.sin(w * t), 0 * t, 0 * t])
     v_r = np.column_stack([A * w * np.cos(w * t), 0 * t, 0 * t])
@@ -88,10 +77,10 @@ def _coupling_logs(B_c, K_c=5.0, duration=4.0):
     state[:, column_index(STATE_LABELS, *VELOCITY)] = v_r
     zeros = np.zeros((len(t), 3))
     logs = {}
-    _put(logs, "plant.vehicle_state", t, state)
-    _put(logs, "virtual_slave.x_v", t, zeros)
-    _put(logs, "virtual_slave.v_v", t, zeros)
-    _put(logs, "low_level_controller.F_c", t, K_c * x_r + B_c * v_r)
+    put(logs, "plant.vehicle_state", t, state)
+    put(logs, "virtual_slave.x_v", t, zeros)
+    put(logs, "virtual_slave.v_v", t, zeros)
+    put(logs, "low_level_controller.F_c", t, K_c * x_r + B_c * v_r)
     params = LedgerParams(coupling_stiffness_N_per_m=K_c, coupling_damping_N_s_per_m=B_c)
     return logs, params, t
 
@@ -133,15 +122,15 @@ def test_small_active_element_is_flagged_relative_to_the_energies_involved():
 
 def test_supervised_slave_flags_energy_beyond_received_plus_budget():
     """The supervised slave may give out at most the channel's energy plus T(0) - epsilon."""
-    t = _t(2.0)
+    t = sample_times(2.0)
     ke = np.zeros(len(t))
     # The slave pushes the vehicle with a constant 1 W through the coupling (energy out).
     logs = {}
-    _put(logs, "virtual_slave.kinetic_energy", t, ke)
-    _put(logs, "virtual_slave.port_powers", t, np.column_stack([0 * t, -1.0 + 0 * t, 0 * t]))
-    _put(logs, "passivity_supervisor.tank_energy", t, 1.0 - t)
-    _put(logs, "passivity_supervisor.dissipated_power", t, 0 * t)
-    _put(logs, "channel.energy_packet_out", t, 0.25 * t)  # 0.5 J delivered over 2 s
+    put(logs, "virtual_slave.kinetic_energy", t, ke)
+    put(logs, "virtual_slave.port_powers", t, np.column_stack([0 * t, -1.0 + 0 * t, 0 * t]))
+    put(logs, "passivity_supervisor.tank_energy", t, 1.0 - t)
+    put(logs, "passivity_supervisor.dissipated_power", t, 0 * t)
+    put(logs, "channel.energy_packet_out", t, 0.25 * t)  # 0.5 J delivered over 2 s
     params = LedgerParams(tank_initial_J=1.0, tank_floor_J=0.01)
     check = check_passivity(build_ledgers(logs, params)["supervised_slave"])
     # Given out 2 J > 0.5 J received + 0.99 J budget: fails by 0.51 J at the end.
@@ -152,15 +141,15 @@ def test_supervised_slave_flags_energy_beyond_received_plus_budget():
 
 def test_channel_balance_under_delay():
     """Packets sent at 1 kHz arrive k ticks later: delivered(t) = sent(t - d)."""
-    t = _t(3.0)
+    t = sample_times(3.0)
     d = 0.5
     sent = 0.1 * t**2
     delivered = np.where(t >= d, 0.1 * (t - d) ** 2, 0.0)
     logs = {}
-    _put(logs, "master_controller.energy_packet", t, sent)
-    _put(logs, "channel.energy_packet_out", t, delivered)
-    _put(logs, "channel.energy_in_transit", t, sent - delivered)
-    _put(logs, "channel.energy_lost", t, 0 * t)
+    put(logs, "master_controller.energy_packet", t, sent)
+    put(logs, "channel.energy_packet_out", t, delivered)
+    put(logs, "channel.energy_in_transit", t, sent - delivered)
+    put(logs, "channel.energy_lost", t, 0 * t)
     params = LedgerParams(channel_delay_s=d)
     cb = channel_balance(logs, params)
     assert cb["closure_error_J"] < 1e-12

@@ -9,21 +9,12 @@ import pytest
 from hapticnav.cli import main
 from hapticnav.config.scenario import load_scenario
 from hapticnav.energy import run_energy_report
+from hapticnav.energy.report import BLOCK_ORDER
 from hapticnav.simulation.run import run
 
 SHORT = ["duration_s=3.0", "viewer.record=false", "logging.plots=false"]
 #: Blocks passive by construction (the master controller through its master-side tank).
-PASSIVE_BY_DESIGN = [
-    "haptic_device",
-    "master_controller",
-    "master_side",
-    "channel",
-    "virtual_slave",
-    "passivity_supervisor",
-    "supervised_slave",
-    "coupling",
-    "vehicle",
-]
+PASSIVE_BY_DESIGN = list(BLOCK_ORDER)  # every block of the loop
 
 
 @pytest.fixture(scope="module")

@@ -16,6 +16,7 @@ import json
 
 import numpy as np
 import pytest
+from synthetic_logs import put, sample_times
 
 from hapticnav.analysis.logs import LabelledLogs
 from hapticnav.cli import main
@@ -61,28 +62,18 @@ def test_master_tank_is_the_exact_ledger_of_the_feedback_port():
     assert given <= taken + tank.initial - params.master_min_energy_J + 1e-12
 
 
-def _t(duration=2.0, rate=100.0):
-    return np.arange(0.0, duration + 1e-9, 1.0 / rate)
-
-
-def _put(logs, name, t, data):
-    data = np.asarray(data, float)
-    logs[name] = data[:, None] if data.ndim == 1 else data
-    logs[name + ".time"] = t
-
-
 def test_master_side_ledger_counts_the_tank_as_storage():
     """The tank pays 20 mW of feedback into a handle held at constant speed by the hand, which
     absorbs it (operator port -20 mW): device + master together hold 40 mJ less after 2 s,
     exactly what left through the operator's port, so the composite is lossless (margin 0),
     not an energy creator."""
-    t = _t()
+    t = sample_times()
     logs = {}
-    _put(logs, "haptic_device.kinetic_energy", t, 0.01 + 0 * t)
-    _put(logs, "haptic_device.port_powers", t, np.column_stack([-0.02 + 0 * t, 0.02 + 0 * t]))
-    _put(logs, "haptic_device.dissipated_power", t, 0 * t)
-    _put(logs, "master_supervisor.tank_energy", t, 0.05 - 0.02 * t)
-    _put(logs, "master_supervisor.energy_packet", t, 0 * t)
+    put(logs, "haptic_device.kinetic_energy", t, 0.01 + 0 * t)
+    put(logs, "haptic_device.port_powers", t, np.column_stack([-0.02 + 0 * t, 0.02 + 0 * t]))
+    put(logs, "haptic_device.dissipated_power", t, 0 * t)
+    put(logs, "master_supervisor.tank_energy", t, 0.05 - 0.02 * t)
+    put(logs, "master_supervisor.energy_packet", t, 0 * t)
     ledgers = build_ledgers(logs, LedgerParams())
     for name in ("master_controller", "master_side"):
         check = check_passivity(ledgers[name])

@@ -13,6 +13,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
 from hapticnav.common.errors import ConfigError
+from hapticnav.diagram.hand import ConnectHandToDevice
 from hapticnav.live import hand_input as H
 from hapticnav.live import meshcat_operator as MO
 from hapticnav.live import meshcat_panel as MP
@@ -158,13 +159,8 @@ def test_the_handle_follows_the_slider_on_the_simulated_device(meshcat, page):
     )
     device = builder.AddSystem(HapticDevice(params=HapticDeviceParams()))
     zero = builder.AddSystem(ConstantVectorSource(np.zeros(3)))
-    c = builder.Connect
-    c(device.GetOutputPort("p_m"), op.GetInputPort("p_m"))
-    c(device.GetOutputPort("v_m"), op.GetInputPort("v_m"))
-    c(op.GetOutputPort("f_h"), device.GetInputPort("f_h"))
-    c(op.GetOutputPort("clutch"), device.GetInputPort("clutch"))
-    c(op.GetOutputPort("haptic_on"), device.GetInputPort("haptic_on"))
-    c(zero.get_output_port(), device.GetInputPort("f_f"))
+    ConnectHandToDevice(builder, op, device)
+    builder.Connect(zero.get_output_port(), device.GetInputPort("f_f"))
     simulator = Simulator(builder.Build())
     simulator.Initialize()
     meshcat.SetSliderValue(MO.SLIDER_NAMES["x"], 0.04)

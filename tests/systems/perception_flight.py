@@ -15,7 +15,7 @@ from pydrake.systems.primitives import LogVectorOutput
 
 from hapticnav.perception.camera_model import CameraParams
 from hapticnav.perception.pipeline import PerceptionParams
-from hapticnav.systems.camera import AddCamera
+from hapticnav.systems.camera import AddVehicleCamera
 from hapticnav.systems.low_level import LowLevelController
 from hapticnav.systems.perception import Perception
 from hapticnav.systems.quadrotor import AddQuadrotorPlant
@@ -104,16 +104,7 @@ def fly(
     )
     for port in ("x_desired", "v_desired", "a_desired"):
         builder.Connect(reference.GetOutputPort(port), controller.GetInputPort(port))
-    X_BC = plant.GetFrameByName("camera_optical", quad.model_instance).GetFixedPoseInBodyFrame()
-    camera_params = camera_params or CameraParams()
-    camera, intrinsics = AddCamera(
-        builder,
-        plant=plant,
-        scene_graph=quad.scene_graph,
-        body=quad.body,
-        X_BC=X_BC,
-        params=camera_params,
-    )
+    camera, intrinsics, X_BC = AddVehicleCamera(builder, quad, camera_params or CameraParams())
     perception = builder.AddSystem(
         Perception(
             intrinsics=intrinsics,

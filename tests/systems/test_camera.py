@@ -15,7 +15,7 @@ from hapticnav.common.errors import ConfigError
 from hapticnav.config.resources import scenario_file
 from hapticnav.config.scenario import load_scenario
 from hapticnav.perception.camera_model import CameraParams
-from hapticnav.systems.camera import AddCamera, camera_info
+from hapticnav.systems.camera import AddCamera, AddVehicleCamera, camera_info
 from hapticnav.systems.quadrotor import OBSTACLE_LABEL_BASE, AddQuadrotorPlant
 from hapticnav.world.geometry import obstacle_pose
 
@@ -217,15 +217,7 @@ def test_shipped_scenarios_render_in_the_simulation_thread(name):
     assert scenario.camera.render_delay_s == 0.0
     builder = DiagramBuilder()
     quad = AddQuadrotorPlant(builder, scenario)
-    frame = quad.plant.GetFrameByName("camera_optical", quad.model_instance)
-    camera, _ = AddCamera(
-        builder,
-        plant=quad.plant,
-        scene_graph=quad.scene_graph,
-        body=quad.body,
-        X_BC=frame.GetFixedPoseInBodyFrame(),
-        params=scenario.camera,
-    )
+    camera, _, _ = AddVehicleCamera(builder, quad, scenario.camera)
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     # The vehicle at its start, lifted to 1 m so the camera sees the room, not the floor only.

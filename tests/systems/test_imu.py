@@ -10,10 +10,9 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 from hapticnav.analysis.logs import columns
 from hapticnav.common.rotation import quat_to_rotation
 from hapticnav.config.scenario import load_scenario
-from hapticnav.diagram.builder import build_diagram
 from hapticnav.diagram.signals import ANGULAR_VELOCITY, QUATERNION, STATE_LABELS, VELOCITY
 from hapticnav.odometry.params import ImuParams
-from hapticnav.simulation.run import collect_logs
+from hapticnav.simulation.run import simulate_logs
 from hapticnav.systems.imu import IMU_LABELS, ImuNoise
 
 
@@ -70,11 +69,7 @@ def test_ideal_sensors_measure_the_flying_vehicles_specific_force_and_rate():
             "odometry.feedback=ground_truth",
         ]
     )
-    built = build_diagram(scenario)
-    simulator = Simulator(built.diagram)
-    simulator.Initialize()
-    simulator.AdvanceTo(scenario.duration_s)
-    logs = collect_logs(built, simulator.get_context())
+    _, logs = simulate_logs(scenario)
     x = logs["plant.vehicle_state"]
     t = logs["plant.vehicle_state.time"]
     meas = logs["imu.imu_measurement"]

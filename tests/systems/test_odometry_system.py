@@ -9,10 +9,9 @@ from pydrake.systems.analysis import Simulator
 from hapticnav.analysis.logs import columns
 from hapticnav.analysis.odometry import odometry_metrics, read_tum, write_tum_trajectories
 from hapticnav.config.scenario import load_scenario
-from hapticnav.diagram.builder import build_diagram
 from hapticnav.diagram.signals import ESTIMATE_LOG, STATE_LABELS, TRUTH_LOG, XYZ
 from hapticnav.odometry.params import ImuParams, OdometryParams
-from hapticnav.simulation.run import collect_logs
+from hapticnav.simulation.run import simulate_logs
 from hapticnav.systems.imu import BIAS_LABELS
 from hapticnav.systems.odometry import (
     ODOMETRY_DIAGNOSTICS_LABELS,
@@ -30,12 +29,7 @@ SHORT_FLIGHT = [
 
 
 def simulate(overrides):
-    scenario = load_scenario(overrides=overrides)
-    built = build_diagram(scenario)
-    simulator = Simulator(built.diagram)
-    simulator.Initialize()
-    simulator.AdvanceTo(scenario.duration_s)
-    return built, collect_logs(built, simulator.get_context())
+    return simulate_logs(load_scenario(overrides=overrides))
 
 
 @pytest.fixture(scope="module")

@@ -10,17 +10,15 @@ and 1 deg of the truth at their capture instants.
 import math
 
 import numpy as np
-from pydrake.systems.analysis import Simulator
 
 from hapticnav.analysis.logs import columns
 from hapticnav.analysis.odometry import odometry_metrics
 from hapticnav.common.rotation import quat_to_rotation, rotation_angle_rad
 from hapticnav.config.resources import SCENARIOS_DIR
 from hapticnav.config.scenario import load_scenario
-from hapticnav.diagram.builder import build_diagram
 from hapticnav.diagram.signals import QUATERNION, STATE_LABELS, TRUTH_LOG, XYZ
 from hapticnav.odometry.vo import STATUS_CODES
-from hapticnav.simulation.run import collect_logs
+from hapticnav.simulation.run import simulate_logs
 from hapticnav.systems.odometry import POSE_MEASUREMENT_LABELS
 from hapticnav.systems.visual_odometry import VO_DIAGNOSTICS_LABELS
 
@@ -36,11 +34,7 @@ def test_vo_initialises_and_tracks_in_the_loop():
             "logging.rate_hz=100",
         ],
     )
-    built = build_diagram(scenario)
-    simulator = Simulator(built.diagram)
-    simulator.Initialize()
-    simulator.AdvanceTo(scenario.duration_s)
-    logs = collect_logs(built, simulator.get_context())
+    _, logs = simulate_logs(scenario)
     col = {name: i for i, name in enumerate(VO_DIAGNOSTICS_LABELS)}
     diag = logs["visual_odometry.diagnostics"]
     frames = diag[np.r_[True, np.diff(diag[:, col["frames"]]) > 0]]

@@ -15,6 +15,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantValueSource, LogVectorOutput
 
+from hapticnav.diagram.hand import ConnectHandToDevice
 from hapticnav.systems.channel import Channel
 from hapticnav.systems.haptic_device import HapticDevice
 from hapticnav.systems.master import MasterController
@@ -100,12 +101,8 @@ def build_teleop_loop(params: LoopParams, *, log_period: float = 1e-3, occupancy
     )
     vehicle = b.AddSystem(StandInVehicle(wn=params.vehicle_wn, K_c=params.K_c, B_c=params.B_c))
     c = b.Connect
-    c(op.GetOutputPort("f_h"), dev.GetInputPort("f_h"))
-    c(op.GetOutputPort("haptic_on"), dev.GetInputPort("haptic_on"))
+    ConnectHandToDevice(b, op, dev)
     c(op.GetOutputPort("haptic_on"), master.GetInputPort("haptic_on"))
-    c(op.GetOutputPort("clutch"), dev.GetInputPort("clutch"))
-    c(dev.GetOutputPort("p_m"), op.GetInputPort("p_m"))
-    c(dev.GetOutputPort("v_m"), op.GetInputPort("v_m"))
     c(dev.GetOutputPort("p_m"), master.GetInputPort("p_m"))
     c(dev.GetOutputPort("v_m"), master.GetInputPort("v_m"))
     c(dev.GetOutputPort("clutch_engaged"), master.GetInputPort("clutch_engaged"))

@@ -1,7 +1,7 @@
 # hapticnav default scenario: the paper's indoor room (Carloni et al. 2013, "Experiments").
 # A 9 x 7 m capture area (3 m high), two textured obstacles (a box and a vertical cylinder) and
 # the target image on the +x wall. Every field not written here takes its default from
-# hapticnav/scenario.py (the paper's numbers where the paper gives them).
+# hapticnav/config/scenario.py (the paper's numbers where the paper gives them).
 duration_s: 50.0
 random_seed: 0
 # The paper's Fig. 9 loop: the scripted operator steers the virtual slave through the haptic
@@ -14,14 +14,14 @@ map_source: perception
 room:
   size_m: [9.0, 7.0, 3.0]
 obstacles:
-  - name: box_obstacle
-    shape: box
+  - !Box
+    name: box_obstacle
     size_m: [0.8, 0.8, 2.0]
     position_m: [0.0, -1.5, 1.0]
     texture: package://hapticnav/models/textures/box_obstacle.png
     color_rgba: [0.85, 0.45, 0.15, 1.0]
-  - name: cylinder
-    shape: cylinder
+  - !Cylinder
+    name: cylinder
     radius_m: 0.3
     length_m: 2.4
     position_m: [2.0, 0.25, 1.2]

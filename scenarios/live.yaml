@@ -17,14 +17,14 @@ map_source: ground_truth
 room:
   size_m: [9.0, 7.0, 3.0]
 obstacles:
-  - name: box_obstacle
-    shape: box
+  - !Box
+    name: box_obstacle
     size_m: [0.8, 0.8, 2.0]
     position_m: [0.0, -1.5, 1.0]
     texture: package://hapticnav/models/textures/box_obstacle.png
     color_rgba: [0.85, 0.45, 0.15, 1.0]
-  - name: cylinder
-    shape: cylinder
+  - !Cylinder
+    name: cylinder
     radius_m: 0.3
     length_m: 2.4
     position_m: [2.0, 0.25, 1.2]

@@ -18,21 +18,21 @@ room:
   size_m: [16.0, 90.0, 8.0]
   ceiling: false
 obstacles:
-  - name: crate
-    shape: box
+  - !Box
+    name: crate
     size_m: [1.2, 1.2, 2.5]
     position_m: [0.6, -25.0, 1.25]
     texture: package://hapticnav/models/textures/box_obstacle.png
     color_rgba: [0.85, 0.45, 0.15, 1.0]
-  - name: pillar
-    shape: cylinder
+  - !Cylinder
+    name: pillar
     radius_m: 0.5
     length_m: 3.0
     position_m: [0.5, 0.0, 1.5]
     texture: package://hapticnav/models/textures/cylinder_obstacle.png
     color_rgba: [0.2, 0.55, 0.85, 1.0]
-  - name: container
-    shape: box
+  - !Box
+    name: container
     size_m: [1.2, 2.0, 2.5]
     position_m: [0.6, 25.0, 1.25]
     texture: package://hapticnav/models/textures/box_obstacle.png

@@ -25,27 +25,27 @@ room:
 # The default room's two obstacles plus two textured crates, all in front of the forward camera
 # (which keeps looking along +x: the yaw is held).
 obstacles:
-  - name: box_obstacle
-    shape: box
+  - !Box
+    name: box_obstacle
     size_m: [0.8, 0.8, 2.0]
     position_m: [0.0, -1.5, 1.0]
     texture: package://hapticnav/models/textures/box_obstacle.png
     color_rgba: [0.85, 0.45, 0.15, 1.0]
-  - name: cylinder
-    shape: cylinder
+  - !Cylinder
+    name: cylinder
     radius_m: 0.3
     length_m: 2.4
     position_m: [1.8, 0.6, 1.2]
     texture: package://hapticnav/models/textures/cylinder_obstacle.png
     color_rgba: [0.2, 0.55, 0.85, 1.0]
-  - name: crate_left
-    shape: box
+  - !Box
+    name: crate_left
     size_m: [0.8, 0.8, 2.2]
     position_m: [0.8, 1.7, 1.1]
     texture: package://hapticnav/models/textures/box_obstacle.png
     color_rgba: [0.6, 0.6, 0.2, 1.0]
-  - name: crate_far
-    shape: box
+  - !Box
+    name: crate_far
     size_m: [0.6, 1.2, 2.2]
     position_m: [3.0, -0.7, 1.1]
     texture: package://hapticnav/models/textures/box_obstacle.png

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from hapticnav.analysis.map import evaluate_map, seen_surface_keys, target_error_m
-from hapticnav.config.scenario import Obstacle, Scenario, Target
+from hapticnav.config.scenario import Box, Cylinder, Scenario, Target
 from hapticnav.perception.camera_model import CameraIntrinsics, look_at
 from hapticnav.perception.occupancy import CubeState, OccupancyMap
 from hapticnav.world.geometry import rotation_rpy_deg, true_surface_keys
@@ -18,7 +18,7 @@ def _room(*obstacles, target=None):
     return Scenario(obstacles=list(obstacles), target=target or Target(enabled=False))
 
 
-BOX = Obstacle(name="box", shape="box", size_m=[0.8, 0.8, 2.0], position_m=[0.0, 0.0, 1.0])
+BOX = Box(name="box", size_m=[0.8, 0.8, 2.0], position_m=[0.0, 0.0, 1.0])
 
 
 def _centers(keys, cube=0.1):
@@ -44,7 +44,7 @@ def test_true_surface_keys_are_the_shell_of_a_box():
     # No interior cube.
     assert not np.any(np.all(np.abs(centers - [0, 0, 1.0]) < half - 0.1, axis=1))
     # Cylinders: cubes at the radius.
-    cylinder = Obstacle(shape="cylinder", radius_m=0.3, length_m=1.0, position_m=[2, 0, 1])
+    cylinder = Cylinder(radius_m=0.3, length_m=1.0, position_m=[2, 0, 1])
     c = _centers(true_surface_keys(_room(cylinder), 0.1)) - [2, 0, 1]
     radial = np.linalg.norm(c[:, :2], axis=1)
     side = np.abs(c[:, 2]) < 0.4
@@ -79,9 +79,7 @@ def test_the_camera_sees_only_the_facing_side_within_range():
 
 
 def test_another_obstacle_hides_what_is_behind_it():
-    pillar = Obstacle(
-        name="pillar", shape="cylinder", radius_m=0.2, length_m=2.0, position_m=[-1.2, 0, 1.0]
-    )
+    pillar = Cylinder(name="pillar", radius_m=0.2, length_m=2.0, position_m=[-1.2, 0, 1.0])
     X_WC = look_at([-2.5, 0.0, 1.0], [0.0, 0.0, 1.0])
     alone = _centers(seen_surface_keys(_room(BOX), [X_WC], K, 0.1))
     hidden = _centers(seen_surface_keys(_room(BOX, pillar), [X_WC], K, 0.1))

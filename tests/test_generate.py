@@ -37,8 +37,8 @@ def _footprint_gap(a, b):
     as_dict = {
         "shape": b.shape,
         "position_m": b.position_m,
-        "radius_m": b.radius_m,
-        "size_m": b.size_m,
+        "radius_m": getattr(b, "radius_m", 0.0),
+        "size_m": getattr(b, "size_m", [0.0, 0.0, 0.0]),
     }
     return min(_footprint_distance(p, as_dict) for p in outline)
 

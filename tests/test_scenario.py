@@ -7,7 +7,7 @@ import pytest
 
 from hapticnav.common.errors import ConfigError
 from hapticnav.config.resources import DEFAULT_SCENARIO
-from hapticnav.config.scenario import Scenario, dump_scenario, load_scenario
+from hapticnav.config.scenario import Box, Cylinder, Scenario, dump_scenario, load_scenario
 
 
 def test_default_scenario_is_the_paper_room():
@@ -60,11 +60,8 @@ def test_overrides_accept_yaml_values():
             "obstacles[0].position_m[0]",
             "inside the room",
         ),
-        (
-            "obstacles: [{name: a, shape: cone}]",
-            "obstacles[0].shape",
-            "one of",
-        ),
+        ("obstacles: [!Cone {name: a}]", "obstacles[0]", "one of ['!Box', '!Cylinder']"),
+        ("obstacles: [!Box {name: a, radius_m: 1}]", "obstacles[0].radius_m", "unknown field"),
         ("reference_source: joystick", "reference_source", "one of"),
     ],
 )
@@ -75,6 +72,32 @@ def test_bad_input_names_field_value_and_allowed(yaml_text, field, allowed):
     assert message.startswith(field + ":"), message
     assert allowed in message, message
     assert "\n" not in message
+
+
+def test_obstacles_are_a_box_or_a_cylinder_by_their_tag():
+    s = load_scenario(
+        data="obstacles:\n"
+        "  - !Cylinder {name: post, radius_m: 0.2, length_m: 2.0, position_m: [1, 1, 1]}\n"
+        "  - {name: crate, size_m: [0.5, 0.5, 1.0], position_m: [-1, 1, 0.5]}\n"
+        "  - !Box {name: wall, size_m: [0.2, 2.0, 2.0], position_m: [2, -1, 1]}\n",
+        overrides=["obstacles[0].radius_m=0.25"],
+    )
+    assert [(type(o), o.shape, o.name) for o in s.obstacles] == [
+        (Cylinder, "cylinder", "post"),
+        (Box, "box", "crate"),  # untagged: the first variant, a box
+        (Box, "box", "wall"),
+    ]
+    assert s.obstacles[0].radius_m == 0.25
+    # The resolved scenario writes the tags back and reloads to the same obstacles.
+    assert load_scenario(data=dump_scenario(s)).obstacles == s.obstacles
+
+
+def test_an_old_style_shape_field_says_how_to_write_it_now():
+    with pytest.raises(ConfigError) as info:
+        load_scenario(data="obstacles: [{name: a, shape: cylinder, radius_m: 0.3}]")
+    message = str(info.value)
+    assert message.startswith("obstacles[0].shape: got 'cylinder'; allowed: no shape field")
+    assert "- !Box {" in message and "- !Cylinder {" in message and "\n" not in message
 
 
 def test_bad_override_is_refused():

@@ -12,10 +12,9 @@ import json
 from pathlib import Path
 
 import cv2
-import yaml
 
 from hapticnav.common.errors import ConfigError
-from hapticnav.config.scenario import load_scenario
+from hapticnav.config.scenario import load_scenario, scenario_yaml
 from hapticnav.teleop.haptic import MasterParams
 from hapticnav.world.generate import generate_room, photographs
 
@@ -74,7 +73,7 @@ def write_generated(seed: int, obstacles: int, out: Path, textures: str | None =
         f"--obstacles {obstacles}\n# layout: {json.dumps(summary, default=float)}\n"
     )
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(header + yaml.safe_dump(data, sort_keys=False, default_flow_style=None))
+    out.write_text(header + scenario_yaml(data))
     load_scenario(out)  # the file must be a valid scenario
     return summary
 

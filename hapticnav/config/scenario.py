@@ -13,7 +13,6 @@ Paths (``package://hapticnav/...`` or relative to the scenario file) are resolve
 :func:`resolve_path`.
 """
 
-import copy
 import dataclasses
 import math
 import re
@@ -22,9 +21,10 @@ import typing
 import xml.etree.ElementTree as ElementTree
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import yaml
-from pydrake.common.yaml import yaml_dump, yaml_dump_typed, yaml_load_typed
+from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
 from hapticnav.common.errors import (
     ConfigError,
@@ -43,6 +43,7 @@ from hapticnav.common.errors import (
     dotted,
     fail,
 )
+from hapticnav.common.tagged import Tagged
 from hapticnav.config.resources import DEFAULT_SCENARIO, resolve_path
 from hapticnav.health.params import Fault, HealthParams, validate_faults
 from hapticnav.odometry.params import ImuParams, OdometryParams
@@ -84,19 +85,15 @@ class Room:
 
 
 @dataclass
-class Obstacle:
-    """A textured obstacle welded to the world (collision + visual + perception geometry)."""
+class ObstacleBase:
+    """What every obstacle has: a textured solid welded to the world (collision + visual +
+    perception geometry). The shapes are :class:`Box` and :class:`Cylinder`; in YAML the shape
+    is the obstacle's tag (``- !Box {...}``, ``- !Cylinder {...}``)."""
 
+    # The shape's name ("box", "cylinder"); set by the class, not a YAML field.
+    shape: ClassVar[str] = ""
     # Unique name (used for geometry names and metrics).
     name: str = "obstacle"
-    # "box" (size_m is [x, y, z]) or "cylinder" (radius_m, length_m; axis along local z).
-    shape: str = "box"
-    # Box size [x, y, z] in m.
-    size_m: list[float] = field(default_factory=lambda: [0.8, 0.8, 2.0])
-    # Cylinder radius in m.
-    radius_m: float = 0.3
-    # Cylinder length in m.
-    length_m: float = 2.4
     # Position of the obstacle's centre in W, m.
     position_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 1.0])
     # Orientation as roll, pitch, yaw in degrees (Drake's RollPitchYaw).
@@ -108,16 +105,46 @@ class Obstacle:
 
     def validate(self, prefix: str) -> None:
         """Checks every value; raises ConfigError naming ``prefix.field``."""
-        check_choice(dotted(prefix, "shape"), self.shape, ("box", "cylinder"))
         check_vector(dotted(prefix, "position_m"), self.position_m, 3)
         check_vector(dotted(prefix, "rpy_deg"), self.rpy_deg, 3)
         check_vector(dotted(prefix, "color_rgba"), self.color_rgba, 4)
         for j, c in enumerate(self.color_rgba):
             check_range(f"{dotted(prefix, 'color_rgba')}[{j}]", c, 0.0, 1.0)
-        if self.shape == "box":
-            check_positive_vector(dotted(prefix, "size_m"), self.size_m, 3)
-        else:
-            check_fields(check_positive, prefix, self, ("radius_m", "length_m"))
+
+
+@dataclass
+class Box(ObstacleBase):
+    """A box obstacle (YAML ``- !Box {name, size_m, position_m, ...}``; the untagged default)."""
+
+    shape: ClassVar[str] = "box"
+    # Size [x, y, z] in m, in the obstacle's frame.
+    size_m: list[float] = field(default_factory=lambda: [0.8, 0.8, 2.0])
+
+    def validate(self, prefix: str) -> None:
+        """Checks every value; raises ConfigError naming ``prefix.field``."""
+        super().validate(prefix)
+        check_positive_vector(dotted(prefix, "size_m"), self.size_m, 3)
+
+
+@dataclass
+class Cylinder(ObstacleBase):
+    """A cylinder obstacle, its axis along its local z (YAML ``- !Cylinder {name, radius_m,
+    length_m, position_m, ...}``)."""
+
+    shape: ClassVar[str] = "cylinder"
+    # Radius in m.
+    radius_m: float = 0.3
+    # Length along the axis in m.
+    length_m: float = 2.4
+
+    def validate(self, prefix: str) -> None:
+        """Checks every value; raises ConfigError naming ``prefix.field``."""
+        super().validate(prefix)
+        check_fields(check_positive, prefix, self, ("radius_m", "length_m"))
+
+
+#: An obstacle of the scenario: a :class:`Box` or a :class:`Cylinder`.
+Obstacle = Box | Cylinder
 
 
 @dataclass
@@ -331,17 +358,15 @@ class LoggingParams:
 def paper_obstacles() -> list[Obstacle]:
     """The default room's obstacles (the paper's experiment): a textured box and a cylinder."""
     return [
-        Obstacle(
+        Box(
             name="box_obstacle",
-            shape="box",
             size_m=[0.8, 0.8, 2.0],
             position_m=[0.0, -1.5, 1.0],
             texture="package://hapticnav/models/textures/box_obstacle.png",
             color_rgba=[0.85, 0.45, 0.15, 1.0],
         ),
-        Obstacle(
+        Cylinder(
             name="cylinder",
-            shape="cylinder",
             radius_m=0.3,
             length_m=2.4,
             position_m=[2.0, 0.25, 1.2],
@@ -394,8 +419,9 @@ class Scenario:
     map_source: str = "perception"
     # The room.
     room: Room = field(default_factory=Room)
-    # Obstacles welded to the world (default: the paper room's box and cylinder).
-    obstacles: list[Obstacle] = field(default_factory=lambda: paper_obstacles())
+    # Obstacles welded to the world, each a !Box or a !Cylinder (default: the paper room's box
+    # and cylinder).
+    obstacles: list[Box | Cylinder] = field(default_factory=lambda: paper_obstacles())
     # The target image on a wall (default: on the +x wall, 1 m square).
     target: Target = field(
         default_factory=lambda: Target(position_m=[4.49, 0.7, 1.2], size_m=[1.0, 1.0])
@@ -735,31 +761,80 @@ def _construct_mapping(loader, node, deep=False):
     return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
 
 
+def _construct_tagged(loader, tag_suffix, node):
+    """``!Name {...}``: the mapping of a union field's variant ``Name`` (:class:`Tagged`)."""
+    if not isinstance(node, yaml.MappingNode):
+        raise ConfigError(
+            f"scenario: tag !{tag_suffix} (line {node.start_mark.line + 1}); allowed: a tag on "
+            "a mapping (- !Box {name: ..., size_m: [...]})"
+        )
+    return Tagged(tag_suffix, _construct_mapping(loader, node, deep=True))
+
+
 _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+_Loader.add_multi_constructor("!", _construct_tagged)
+
+
+class _Dumper(yaml.SafeDumper):
+    """PyYAML's safe dumper that writes :class:`Tagged` mappings with their ``!tag``."""
+
+
+_Dumper.add_representer(
+    Tagged, lambda dumper, data: dumper.represent_mapping(f"!{data.tag}", dict(data))
+)
 
 
 def yaml_load(text: str):
-    """YAML text as Python data (:class:`_Loader`: YAML 1.2 numbers, no duplicate keys)."""
+    """YAML text as Python data (:class:`_Loader`: YAML 1.2 numbers, no duplicate keys, a
+    ``!Tag`` mapping as :class:`Tagged`)."""
     return yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
+
+
+def scenario_yaml(data) -> str:
+    """Scenario data (dicts, lists, :class:`Tagged` variants) as YAML text, tags included."""
+    return yaml.dump(data, Dumper=_Dumper, sort_keys=False, default_flow_style=None)
 
 
 def _type_name(tp) -> str:
     return getattr(tp, "__name__", str(tp))
 
 
+def _variant(data, tp, label: str):
+    """The member of the union ``tp`` that ``data`` (a mapping, maybe :class:`Tagged`) is."""
+    members = typing.get_args(tp)
+    tags = [f"!{_type_name(m)}" for m in members]
+    if isinstance(data, Tagged):
+        for member in members:
+            if _type_name(member) == data.tag:
+                return member
+        raise ConfigError(f"{label}: got tag !{data.tag}; allowed: one of {tags}")
+    if isinstance(data, dict) and "shape" in data and members and hasattr(members[0], "shape"):
+        # The former obstacle layout: `- {shape: box, ...}`.
+        raise ConfigError(
+            f"{label}.shape: got {data['shape']!r}; allowed: no shape field, the shape is the "
+            f"obstacle's tag: - !Box {{name: ..., size_m: [x, y, z], position_m: [...]}} or "
+            f"- !Cylinder {{name: ..., radius_m: ..., length_m: ..., position_m: [...]}}"
+        )
+    return members[0]  # an untagged mapping is the first variant (Drake's rule)
+
+
 def _check_schema(data, tp, where: str) -> None:
-    """Checks raw YAML data against a dataclass schema, with dotted field names in errors."""
+    """Names the field of raw YAML data that does not fit the schema ``tp``: raises the
+    ConfigError ``dotted.field: got ...; allowed: ...`` (Drake's reader says what is wrong but
+    not where)."""
     origin = typing.get_origin(tp)
     label = where or "<scenario>"
+    if origin in (typing.Union, types.UnionType):
+        tp = _variant(data, tp, label)
     if dataclasses.is_dataclass(tp):
         if not isinstance(data, dict):
             raise ConfigError(f"{label}: got {data!r}; allowed: a mapping of {_type_name(tp)}")
         hints = typing.get_type_hints(tp)
+        names = [f.name for f in dataclasses.fields(tp)]
         for key, value in data.items():
             sub = f"{where}.{key}" if where else str(key)
-            if key not in hints:
-                allowed = ", ".join(hints)
-                raise ConfigError(f"{sub}: unknown field; allowed: {allowed}")
+            if key not in names:
+                raise ConfigError(f"{sub}: unknown field; allowed: {', '.join(names)}")
             _check_schema(value, hints[key], sub)
         return
     if origin is list:
@@ -769,8 +844,6 @@ def _check_schema(data, tp, where: str) -> None:
         for i, item in enumerate(data):
             _check_schema(item, item_tp, f"{where}[{i}]")
         return
-    if origin in (typing.Union, types.UnionType):
-        raise ConfigError(f"{label}: union fields are not supported")
     if tp is float:
         ok = isinstance(data, (int, float)) and not isinstance(data, bool)
         allowed = "a number"
@@ -789,12 +862,12 @@ def _check_schema(data, tp, where: str) -> None:
         raise ConfigError(f"{label}: got {data!r}; allowed: {allowed}")
 
 
-def _set_dotted(data: dict, dotted: str, value) -> None:
+def _set_dotted(data: dict, path: str, value) -> None:
     """Sets ``a.b[2].c`` (or ``a.b.2.c``) in nested dicts/lists, creating mappings as needed."""
     parts: list[str | int] = []
-    for token in dotted.replace("]", "").replace("[", ".").split("."):
+    for token in path.replace("]", "").replace("[", ".").split("."):
         if token == "":
-            raise ConfigError(f"--set {dotted}: empty field name")
+            raise ConfigError(f"--set {path}: empty field name")
         parts.append(int(token) if token.isdigit() else token)
     node = data
     for i, part in enumerate(parts):
@@ -804,11 +877,11 @@ def _set_dotted(data: dict, dotted: str, value) -> None:
             if not isinstance(node, list) or part >= len(node):
                 size = len(node) if isinstance(node, list) else 0
                 raise ConfigError(
-                    f"--set {dotted}: index {part} at {here!r} is out of range; allowed: "
+                    f"--set {path}: index {part} at {here!r} is out of range; allowed: "
                     f"0 <= index < {size}"
                 )
         elif not isinstance(node, dict):
-            raise ConfigError(f"--set {dotted}: {here!r} is not a mapping")
+            raise ConfigError(f"--set {path}: {here!r} is not a mapping")
         if last:
             node[part] = value
         else:
@@ -832,8 +905,53 @@ def parse_overrides(overrides: list[str]) -> list[tuple[str, object]]:
     return result
 
 
-def _defaults_as_data() -> dict:
-    return yaml_load(yaml_dump_typed(Scenario()))
+def _override_layer(scenario: Scenario, path: str, value) -> dict:
+    """The YAML layer that sets ``path`` (``a.b.c``, ``obstacles[0].size_m``) to ``value`` on
+    top of ``scenario``: nested mappings (Drake merges them into the scenario), or, below a
+    list index, the scenario's whole list with the one entry changed (a YAML list replaces)."""
+    top = path.replace("[", ".").split(".")[0]
+    layer: dict = {}
+    if "[" in path or any(t.isdigit() for t in path.split(".")):
+        resolved = yaml_load(yaml_dump_typed(scenario))
+        if top in resolved:
+            layer[top] = resolved[top]
+    _set_dotted(layer, path, value)
+    return layer
+
+
+def _load_layer(layer, defaults: Scenario) -> Scenario:
+    """``layer`` (YAML data) loaded by Drake's ``yaml_load_typed`` on top of ``defaults`` (as
+    Drake's ``hardware_sim`` layers a scenario's text over its defaults)."""
+    if layer is None:
+        layer = {}
+    if not isinstance(layer, dict):
+        raise ConfigError(f"scenario: got {type(layer).__name__}; allowed: a YAML mapping")
+    # Drake's reader says what is wrong but not where, and takes some shapes it should not (a
+    # mapping for a list): the walk names the field first.
+    _check_schema(layer, Scenario, "")
+    try:
+        return yaml_load_typed(schema=Scenario, data=scenario_yaml(layer), defaults=defaults)
+    except (RuntimeError, ValueError, TypeError) as e:
+        raise ConfigError(f"scenario: {str(e).splitlines()[0]}") from None
+
+
+def _read_scenario_text(filename) -> tuple[str, Path]:
+    path = Path(filename) if filename is not None else DEFAULT_SCENARIO
+    if not path.is_file():
+        raise ConfigError(f"scenario: got {str(path)!r}; allowed: an existing YAML file")
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise ConfigError(
+            f"scenario: got {str(path)!r}; allowed: a YAML text file (this one is binary)"
+        ) from None
+    except OSError as e:
+        raise ConfigError(f"scenario: got {str(path)!r}; not readable ({e.strerror})") from None
+    if "\x00" in text:
+        raise ConfigError(
+            f"scenario: got {str(path)!r}; allowed: a YAML text file (this one is binary)"
+        )
+    return text, path.resolve().parent
 
 
 def load_scenario(
@@ -844,6 +962,11 @@ def load_scenario(
 ) -> Scenario:
     """Loads, overrides and validates a scenario.
 
+    The layers, each read by Drake's ``yaml_load_typed`` on top of the one before: the
+    defaults (:class:`Scenario`), the file (or ``data``), each override. Each layer is walked
+    against the schema first (:func:`_check_schema`), so that a wrong field or type is an
+    error naming its dotted path; then every value is validated (:meth:`Scenario.validate`).
+
     Args:
         filename: a YAML file (default: ``scenarios/default.yaml``) unless ``data`` is given.
         data: YAML text instead of a file (relative paths then resolve against the cwd).
@@ -852,57 +975,22 @@ def load_scenario(
     Raises:
         ConfigError: on an unknown field, a wrong type or a bad value (message names it).
     """
-    base_dir = Path.cwd()
     if data is None:
-        path = Path(filename) if filename is not None else DEFAULT_SCENARIO
-        if not path.is_file():
-            raise ConfigError(f"scenario: got {str(path)!r}; allowed: an existing YAML file")
-        try:
-            text = path.read_text()
-        except UnicodeDecodeError:
-            raise ConfigError(
-                f"scenario: got {str(path)!r}; allowed: a YAML text file (this one is binary)"
-            ) from None
-        except OSError as e:
-            raise ConfigError(f"scenario: got {str(path)!r}; not readable ({e.strerror})") from None
-        if "\x00" in text:
-            raise ConfigError(
-                f"scenario: got {str(path)!r}; allowed: a YAML text file (this one is binary)"
-            )
-        base_dir = path.resolve().parent
+        text, base_dir = _read_scenario_text(filename)
     else:
-        text = data
+        text, base_dir = data, Path.cwd()
     try:
         raw = yaml_load(text)
     except yaml.YAMLError as e:
         first = str(e).splitlines()[0] if str(e) else "syntax error"
         raise ConfigError(f"scenario: not valid YAML ({first})") from None
-    if raw is None:
-        raw = {}
-    if not isinstance(raw, dict):
-        raise ConfigError(f"scenario: got {type(raw).__name__}; allowed: a YAML mapping")
-    _check_schema(raw, Scenario, "")
-
-    merged = _defaults_as_data()
-    _deep_merge(merged, raw)
+    scenario = _load_layer(raw, Scenario())
     for key, value in parse_overrides(overrides or []):
-        _set_dotted(merged, key, value)
-    _check_schema(merged, Scenario, "")
-    merged["base_dir"] = str(base_dir) if not raw.get("base_dir") else raw["base_dir"]
-    try:
-        scenario = yaml_load_typed(schema=Scenario, data=yaml_dump(merged), defaults=Scenario())
-    except (RuntimeError, ValueError) as e:
-        raise ConfigError(f"scenario: {str(e).splitlines()[0]}") from None
+        scenario = _load_layer(_override_layer(scenario, key, value), scenario)
+    if not (raw or {}).get("base_dir"):
+        scenario.base_dir = str(base_dir)
     scenario.validate()
     return scenario
-
-
-def _deep_merge(base: dict, update: dict) -> None:
-    for key, value in update.items():
-        if isinstance(value, dict) and isinstance(base.get(key), dict):
-            _deep_merge(base[key], value)
-        else:
-            base[key] = copy.deepcopy(value)
 
 
 def dump_scenario(scenario: Scenario) -> str:

@@ -23,8 +23,10 @@ operator schedule of the paper's four periods, as scenario data.
   of every obstacle; then hands off (the field alone finishes).
 
 A layout whose schedule cannot be made clear is redrawn (a finite number of attempts, then a
-``ValueError`` naming the seed). The result is a plain ``dict`` in the scenario's YAML layout
-(:func:`hapticnav.config.scenario.load_scenario` validates it).
+``ValueError`` naming the seed). The result is a plain ``dict`` in the scenario's YAML layout,
+each obstacle a :class:`~hapticnav.common.tagged.Tagged` mapping whose tag is its shape
+(``!Box``, ``!Cylinder``); ``hapticnav.config.scenario.scenario_yaml`` writes it and
+:func:`hapticnav.config.scenario.load_scenario` validates it.
 """
 
 import math
@@ -34,7 +36,10 @@ from pathlib import Path
 import numpy as np
 
 from hapticnav.common.errors import ConfigError, check_positive, check_range, check_vector, dotted
+from hapticnav.common.tagged import Tagged
 
+#: The YAML tag of each obstacle shape (the scenario's Box | Cylinder variants).
+OBSTACLE_TAGS = {"box": "Box", "cylinder": "Cylinder"}
 #: Image suffixes a texture folder may hold.
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 #: The colour photographs of real scenes inside scikit-image's wheel (``skimage/data``; no
@@ -370,7 +375,10 @@ def generate_room(
     colors = rng.uniform(0.2, 0.9, size=(max(obstacles, 1), 3))
     obstacle_data = []
     for i, (ob, texture) in enumerate(zip(placed, textures, strict=True)):
-        entry = {"name": f"{ob['shape']}_{i}", **ob, "texture": str(texture)}
+        # The shape is the obstacle's YAML tag (!Box, !Cylinder), not a field.
+        fields = {k: v for k, v in ob.items() if k != "shape"}
+        entry = Tagged(OBSTACLE_TAGS[ob["shape"]], name=f"{ob['shape']}_{i}", **fields)
+        entry["texture"] = str(texture)
         entry["color_rgba"] = [round(float(c), 3) for c in colors[i]] + [1.0]
         obstacle_data.append(entry)
     data = {

@@ -22,8 +22,8 @@ duration_s: 11.0
 reference_source: teleoperation
 map_source: perception
 obstacles:
-  - name: box_obstacle
-    shape: box
+  - !Box
+    name: box_obstacle
     size_m: [0.8, 0.8, 2.0]
     position_m: [1.5, -0.6, 1.0]
     texture: package://hapticnav/models/textures/box_obstacle.png

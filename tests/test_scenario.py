@@ -4,6 +4,9 @@ import subprocess
 import sys
 
 import pytest
+from pydrake.systems.analysis import ExtractSimulatorConfig, Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
 
 from hapticnav.common.errors import ConfigError
 from hapticnav.config.resources import DEFAULT_SCENARIO
@@ -133,3 +136,18 @@ def test_cli_bad_input_exits_2_without_traceback(tmp_path):
 
 def test_scenario_defaults_dataclass_validates():
     Scenario(base_dir=str(DEFAULT_SCENARIO.parent)).validate()
+
+
+def test_the_simulator_section_is_drakes_simulator_config_with_its_defaults():
+    """The default scenario's simulator section is what Drake's Simulator does by itself (so
+    applying it changes nothing); a field of it is checked and named like any other."""
+    builder = DiagramBuilder()
+    builder.AddSystem(ConstantVectorSource([0.0]))
+    drake_default = ExtractSimulatorConfig(Simulator(builder.Build()))
+    assert repr(Scenario().simulator) == repr(drake_default)
+    s = load_scenario(overrides=["simulator.target_realtime_rate=0.5"])
+    assert s.simulator.target_realtime_rate == 0.5
+    with pytest.raises(ConfigError, match=r"^simulator\.integration_scheme: got 'rk9'; allowed"):
+        load_scenario(overrides=["simulator.integration_scheme=rk9"])
+    with pytest.raises(ConfigError, match=r"^simulator\.max_step: unknown field"):
+        load_scenario(overrides=["simulator.max_step=0.1"])

@@ -52,7 +52,7 @@ def run_command(args) -> int:
             out_dir=out,
             progress=not args.quiet,
             meshcat=meshcat,
-            realtime_rate=1.0 if args.realtime else 0.0,
+            realtime_rate=1.0 if args.realtime else None,
             overwrite=args.overwrite,
         )
     except RunFailed as e:

@@ -25,6 +25,7 @@ from typing import ClassVar
 
 import yaml
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
 from hapticnav.common.errors import (
     ConfigError,
@@ -355,6 +356,19 @@ class LoggingParams:
         check_bool(dotted(prefix, "plots"), self.plots)
 
 
+def validate_simulator_config(config: SimulatorConfig, prefix: str = "simulator") -> None:
+    """Checks Drake's ``SimulatorConfig`` (a Drake class, so it cannot own ``validate``);
+    raises ConfigError naming ``prefix.field``."""
+    schemes = GetIntegrationSchemes()
+    check_choice(dotted(prefix, "integration_scheme"), config.integration_scheme, schemes)
+    check_fields(check_positive, prefix, config, ("max_step_size", "accuracy"))
+    start = config.start_time
+    check(start == 0.0, dotted(prefix, "start_time"), start, "0 (a run starts at t = 0)")
+    check_nonnegative(dotted(prefix, "target_realtime_rate"), config.target_realtime_rate)
+    names = ("use_error_control", "publish_every_time_step")
+    check_fields(check_bool, prefix, config, names)
+
+
 def paper_obstacles() -> list[Obstacle]:
     """The default room's obstacles (the paper's experiment): a textured box and a cylinder."""
     return [
@@ -465,6 +479,10 @@ class Scenario:
     # The odometry: the EKF fusing the IMU with a pose source (mocap, noisy truth, visual
     # odometry) and what the controller, vision force and perception read (feedback).
     odometry: OdometryParams = field(default_factory=OdometryParams)
+    # The simulator: Drake's SimulatorConfig (integrator, step, accuracy, target real-time
+    # rate; ApplySimulatorConfig). Its defaults are Drake's Simulator's own; --realtime and a
+    # live session set the real-time rate on top of it.
+    simulator: SimulatorConfig = field(default_factory=SimulatorConfig)
     # Logging and outputs.
     logging: LoggingParams = field(default_factory=LoggingParams)
     # The Meshcat scene and its recording (meshcat.html in the run folder).
@@ -497,6 +515,7 @@ class Scenario:
         check_choice("reference_source", self.reference_source, REFERENCE_SOURCES)
         check_choice("map_source", self.map_source, MAP_SOURCES)
         self.health.validate("health")
+        validate_simulator_config(self.simulator, "simulator")
         validate_faults(self.faults, "faults")
         self._check_faults_apply()
         for name in _SECTIONS:
@@ -826,11 +845,15 @@ def _check_schema(data, tp, where: str) -> None:
     label = where or "<scenario>"
     if origin in (typing.Union, types.UnionType):
         tp = _variant(data, tp, label)
-    if dataclasses.is_dataclass(tp):
+    if dataclasses.is_dataclass(tp) or hasattr(tp, "__fields__"):  # ours, or a Drake config
         if not isinstance(data, dict):
             raise ConfigError(f"{label}: got {data!r}; allowed: a mapping of {_type_name(tp)}")
-        hints = typing.get_type_hints(tp)
-        names = [f.name for f in dataclasses.fields(tp)]
+        if dataclasses.is_dataclass(tp):
+            hints = typing.get_type_hints(tp)
+            names = [f.name for f in dataclasses.fields(tp)]
+        else:
+            hints = {f.name: f.type for f in tp.__fields__}
+            names = list(hints)
         for key, value in data.items():
             sub = f"{where}.{key}" if where else str(key)
             if key not in names:

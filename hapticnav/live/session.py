@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pydrake.systems.analysis import Simulator, SimulatorStatus
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorStatus
 from pydrake.systems.framework import EventStatus
 
 from hapticnav.common.errors import ConfigError
@@ -250,7 +250,8 @@ def run_live(
         return EventStatus.DidNothing()
 
     simulator.set_monitor(monitor)
-    simulator.set_target_realtime_rate(1.0)
+    ApplySimulatorConfig(scenario.simulator, simulator)
+    simulator.set_target_realtime_rate(1.0)  # a person is in the loop
     try:
         with stop:
             viewer.start()

@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from pydrake.systems.analysis import Simulator, SimulatorStatus
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorStatus
 from pydrake.systems.framework import EventStatus
 
 from hapticnav.analysis.logs import LabelledLogs, signal_labels
@@ -192,6 +192,7 @@ def simulate_logs(scenario: Scenario) -> tuple[BuiltDiagram, dict[str, np.ndarra
     handling (:func:`run` does those)."""
     built = build_diagram(scenario)
     simulator = Simulator(built.diagram)
+    ApplySimulatorConfig(scenario.simulator, simulator)
     simulator.Initialize()
     simulator.AdvanceTo(scenario.duration_s)
     return built, collect_logs(built, simulator.get_context())
@@ -318,14 +319,16 @@ def run(
     progress: bool = True,
     chunk_s: float = 1.0,
     meshcat=None,
-    realtime_rate: float = 0.0,
+    realtime_rate: float | None = None,
     overwrite: bool = False,
 ) -> RunResult:
     """Builds and simulates ``scenario`` for ``scenario.duration_s``, writing ``out_dir``.
 
     ``meshcat``: a ``pydrake.geometry.Meshcat`` to draw in live (else one is created when
     ``scenario.viewer.record``: the run is recorded into ``meshcat.html``). ``realtime_rate``:
-    the simulator's target real-time rate (0: as fast as possible; 1: real time).
+    the simulator's target real-time rate (0: as fast as possible; 1: real time; default:
+    ``scenario.simulator.target_realtime_rate``). The simulator is configured by
+    ``scenario.simulator`` (Drake's ``SimulatorConfig``, ``ApplySimulatorConfig``).
     ``out_dir`` must be absent or empty unless ``overwrite`` (which empties it first).
 
     SIGINT and SIGTERM (from the main thread) stop the simulation within
@@ -348,7 +351,9 @@ def _run(scenario, out, progress, chunk_s, meshcat, realtime_rate, signals) -> R
     viewer = RunViewer(scenario.viewer, meshcat=meshcat)
     built = build_diagram(scenario, meshcat=viewer.meshcat)
     simulator = Simulator(built.diagram)
-    simulator.set_target_realtime_rate(realtime_rate)
+    ApplySimulatorConfig(scenario.simulator, simulator)
+    if realtime_rate is not None:
+        simulator.set_target_realtime_rate(realtime_rate)
     viewer.start()
     context = simulator.get_context()
     bar = _Progress(scenario.duration_s, progress)

@@ -11,7 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
+from hapticnav.common.labels import STATE_LABELS, XYZ, column_index
 from hapticnav.diagram.signals import ESTIMATE_LOG, TRUTH_LOG, VO_DIAGNOSTICS_LOG
+from hapticnav.systems.odometry import ODOMETRY_DIAGNOSTICS_LABELS
 from hapticnav.systems.visual_odometry import VO_DIAGNOSTICS_LABELS
 
 
@@ -24,7 +26,10 @@ def _estimate(logs: dict):
 def write_tum(path: Path, times, states) -> None:
     """Writes ``timestamp tx ty tz qx qy qz qw`` lines (TUM RGB-D format) of 13-vectors."""
     states = np.asarray(states)
-    rows = np.column_stack([np.asarray(times), states[:, 4:7], states[:, 1:4], states[:, 0:1]])
+    p = states[:, column_index(STATE_LABELS, *XYZ)]
+    q_xyz = states[:, column_index(STATE_LABELS, "qx", "qy", "qz")]
+    q_w = states[:, column_index(STATE_LABELS, "qw")]
+    rows = np.column_stack([np.asarray(times), p, q_xyz, q_w])
     np.savetxt(path, rows, fmt="%.6f", header="timestamp tx ty tz qx qy qz qw", comments="# ")
 
 
@@ -56,7 +61,8 @@ def position_errors(logs: dict) -> tuple[np.ndarray, np.ndarray]:
     truth = logs.get(TRUTH_LOG)
     t_est, est = _estimate(logs)
     n = min(len(truth), len(est))
-    return np.asarray(t_est[:n]), np.linalg.norm(est[:n, 4:7] - truth[:n, 4:7], axis=1)
+    position = column_index(STATE_LABELS, *XYZ)
+    return np.asarray(t_est[:n]), np.linalg.norm(est[:n, position] - truth[:n, position], axis=1)
 
 
 def odometry_metrics(logs: dict) -> dict:
@@ -74,16 +80,17 @@ def odometry_metrics(logs: dict) -> dict:
     metrics["odometry_max_error_m"] = float(err.max())
     diag = logs.get("odometry.diagnostics")
     if diag is not None and len(diag):
-        metrics["odometry_poses_accepted"] = int(diag[-1, 0])
-        metrics["odometry_poses_rejected"] = int(diag[-1, 1])
-        metrics["odometry_imu_refused"] = int(diag[-1, 2])
+        last = dict(zip(ODOMETRY_DIAGNOSTICS_LABELS, diag[-1], strict=True))
+        metrics["odometry_poses_accepted"] = int(last["n_accepted"])
+        metrics["odometry_poses_rejected"] = int(last["n_rejected"])
+        metrics["odometry_imu_refused"] = int(last["n_bad_imu"])
     vo = logs.get(VO_DIAGNOSTICS_LOG)
     if vo is not None and len(vo):
-        col = {name: i for i, name in enumerate(VO_DIAGNOSTICS_LABELS)}
-        metrics["vo_initialisations"] = int(vo[-1, col["n_initialisations"]])
-        metrics["vo_reinitialisations"] = max(0, int(vo[-1, col["n_initialisations"]]) - 1)
-        metrics["vo_tracking_lost"] = int(vo[-1, col["n_lost"]])
-        metrics["vo_relocalisations"] = int(vo[-1, col["n_relocalised"]])
-        metrics["vo_keyframes"] = int(vo[-1, col["n_keyframes"]])
-        metrics["vo_landmarks"] = int(vo[-1, col["n_landmarks"]])
+        last = dict(zip(VO_DIAGNOSTICS_LABELS, vo[-1], strict=True))
+        metrics["vo_initialisations"] = int(last["n_initialisations"])
+        metrics["vo_reinitialisations"] = max(0, int(last["n_initialisations"]) - 1)
+        metrics["vo_tracking_lost"] = int(last["n_lost"])
+        metrics["vo_relocalisations"] = int(last["n_relocalised"])
+        metrics["vo_keyframes"] = int(last["n_keyframes"])
+        metrics["vo_landmarks"] = int(last["n_landmarks"])
     return metrics

@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 from hapticnav.analysis.map import evaluate_map, target_error_m
+from hapticnav.common.labels import QUATERNION, STATE_LABELS, XYZ, column_index
 from hapticnav.common.rotation import quaternion_matrices
 from hapticnav.diagram.perception import PerceptionHandles
 from hapticnav.perception.occupancy import OccupancyMap
@@ -47,8 +48,8 @@ def camera_poses(states: np.ndarray, X_BC: np.ndarray) -> np.ndarray:
     """Camera poses ``X_WC = X_WB X_BC`` (N, 4, 4) of vehicle states (N, 13) or (N, 7)."""
     states = np.asarray(states, dtype=float)
     X_WB = np.tile(np.eye(4), (len(states), 1, 1))
-    X_WB[:, :3, :3] = quaternion_matrices(states[:, :4])
-    X_WB[:, :3, 3] = states[:, 4:7]
+    X_WB[:, :3, :3] = quaternion_matrices(states[:, column_index(STATE_LABELS, *QUATERNION)])
+    X_WB[:, :3, 3] = states[:, column_index(STATE_LABELS, *XYZ)]
     return X_WB @ np.asarray(X_BC, dtype=float)
 
 

@@ -12,6 +12,15 @@ from collections.abc import Sequence
 
 import numpy as np
 
+#: The labels of the vehicle state's position, attitude quaternion, angular and linear velocity.
+XYZ = ["x", "y", "z"]
+QUATERNION = ["qw", "qx", "qy", "qz"]
+ANGULAR_VELOCITY = ["wx", "wy", "wz"]
+VELOCITY = ["vx", "vy", "vz"]
+#: Column labels of the vehicle's 13-vector state (the MultibodyPlant's free-body state:
+#: quaternion, position, angular velocity, velocity).
+STATE_LABELS = [*QUATERNION, *XYZ, *ANGULAR_VELOCITY, *VELOCITY]
+
 
 def column_index(labels: Sequence[str], *names: str) -> int | list[int]:
     """The index of each label in ``names`` within ``labels``: an int for one name, else a

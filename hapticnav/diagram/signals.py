@@ -7,14 +7,25 @@ from dataclasses import dataclass
 from pydrake.systems.framework import OutputPort
 from pydrake.systems.primitives import VectorLogSink
 
-#: The labels of the state's position, attitude quaternion, angular and linear velocity.
-XYZ = ["x", "y", "z"]
-QUATERNION = ["qw", "qx", "qy", "qz"]
-ANGULAR_VELOCITY = ["wx", "wy", "wz"]
-VELOCITY = ["vx", "vy", "vz"]
-#: Column labels of the vehicle's 13-vector state (the MultibodyPlant's free-body state:
-#: quaternion, position, angular velocity, velocity).
-STATE_LABELS = [*QUATERNION, *XYZ, *ANGULAR_VELOCITY, *VELOCITY]
+from hapticnav.common.labels import (  # the state's labels, re-exported for the wiring
+    ANGULAR_VELOCITY,
+    QUATERNION,
+    STATE_LABELS,
+    VELOCITY,
+    XYZ,
+)
+
+__all__ = [
+    "ANGULAR_VELOCITY",
+    "ESTIMATE_LOG",
+    "QUATERNION",
+    "STATE_LABELS",
+    "TRUTH_LOG",
+    "VELOCITY",
+    "VO_DIAGNOSTICS_LOG",
+    "XYZ",
+    "Signal",
+]
 
 #: The log of the plant's state and of the estimate (names of ``logs.npz``).
 TRUTH_LOG = "plant.vehicle_state"

@@ -19,6 +19,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from hapticnav.common.labels import STATE_LABELS, columns
 from hapticnav.perception.occupancy import CubeState  # noqa: E402
 from hapticnav.plots.run import outline_room  # noqa: E402
 from hapticnav.teleop.forcefield import ForceField, sigmoid  # noqa: E402
@@ -78,7 +79,7 @@ def flight_altitude_m(state: np.ndarray | None, default: float = 1.0) -> float:
     """Median height of the vehicle's samples above 0.3 m (airborne), else ``default``, m."""
     if state is None or len(state) == 0:
         return default
-    z = np.asarray(state)[:, 6]
+    z = columns(state, STATE_LABELS, "z")
     airborne = z[z > 0.3]
     return float(np.median(airborne)) if len(airborne) else default
 
@@ -146,7 +147,8 @@ def write_forcefield_plot(out_dir, logs: dict, scenario, occupancy=None) -> Path
     in_slice = cubes[np.abs(cubes[:, 2] - altitude) <= occupancy.cube_size]
     if len(in_slice):
         ax.scatter(in_slice[:, 0], in_slice[:, 1], s=4, marker="s", color="red", label="OBSTACLE")
-    ax.plot(state[:, 4], state[:, 5], color="tab:blue", lw=2, label="vehicle")
+    x, y = columns(state, STATE_LABELS, "x", "y").T
+    ax.plot(x, y, color="tab:blue", lw=2, label="vehicle")
     if "virtual_slave.x_v" in logs:
         x_v = logs["virtual_slave.x_v"]
         ax.plot(x_v[:, 0], x_v[:, 1], "--", color="tab:red", lw=1, label="virtual slave")

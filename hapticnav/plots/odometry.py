@@ -20,6 +20,7 @@ from hapticnav.analysis.odometry import (
     TRUTH_LOG,
     odometry_metrics,  # noqa: E402
 )
+from hapticnav.common.labels import STATE_LABELS, XYZ, columns
 
 
 def write_odometry_plot(out_dir: Path, logs: dict, title: str = "") -> Path | None:
@@ -27,8 +28,8 @@ def write_odometry_plot(out_dir: Path, logs: dict, title: str = "") -> Path | No
     if TRUTH_LOG not in logs or ESTIMATE_LOG not in logs or not len(logs[ESTIMATE_LOG]):
         return None
     t = logs[ESTIMATE_LOG + ".time"]
-    est = logs[ESTIMATE_LOG][:, 4:7]
-    truth = logs[TRUTH_LOG][:, 4:7]
+    est = columns(logs[ESTIMATE_LOG], STATE_LABELS, *XYZ)
+    truth = columns(logs[TRUTH_LOG], STATE_LABELS, *XYZ)
     n = min(len(est), len(truth))
     t, est, truth = t[:n], est[:n], truth[:n]
     m = odometry_metrics(logs)

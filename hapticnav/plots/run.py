@@ -10,6 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from hapticnav.common.labels import STATE_LABELS, columns  # noqa: E402
+
 
 def outline_room(ax, scenario) -> None:
     sx, sy, _ = scenario.room.size_m
@@ -48,7 +50,8 @@ def write_plots(out_dir: Path, logs: dict[str, np.ndarray], scenario) -> list[Pa
     outline_room(ax, scenario)
     if ref is not None and len(ref):
         ax.plot(ref[:, 0], ref[:, 1], "--", color="tab:red", label="reference")
-    ax.plot(state[:, 4], state[:, 5], color="tab:blue", label="vehicle")
+    x, y = columns(state, STATE_LABELS, "x", "y").T
+    ax.plot(x, y, color="tab:blue", label="vehicle")
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")

@@ -45,6 +45,7 @@ from pydrake.systems.framework import EventStatus
 from hapticnav.analysis.logs import LabelledLogs, signal_labels
 from hapticnav.analysis.odometry import odometry_metrics, write_tum_trajectories
 from hapticnav.common.errors import ConfigError
+from hapticnav.common.labels import STATE_LABELS, XYZ, column_index
 from hapticnav.config.scenario import Scenario, dump_scenario
 from hapticnav.diagram.builder import BuiltDiagram, build_diagram
 from hapticnav.plots.forcefield import map_of_run, write_forcefield_plot
@@ -233,13 +234,14 @@ def compute_metrics(
     ref = logs.get("reference.x_desired", logs.get("virtual_slave.x_v"))
     if state is not None and ref is not None and len(state) and len(ref):
         n = min(len(state), len(ref))
-        err = np.linalg.norm(state[:n, 4:7] - ref[:n], axis=1)
+        err = np.linalg.norm(state[:n, column_index(STATE_LABELS, *XYZ)] - ref[:n], axis=1)
         metrics["tracking_rms_m"] = float(np.sqrt(np.mean(err**2)))
         metrics["tracking_max_m"] = float(err.max())
     if scenario is not None and state is not None and len(state) and scenario.target.enabled:
         if "virtual_slave.x_v" in logs:
             target = np.asarray(scenario.target.position_m)
-            metrics["final_target_distance_m"] = float(np.linalg.norm(state[-1, 4:7] - target))
+            p_end = state[-1, column_index(STATE_LABELS, *XYZ)]
+            metrics["final_target_distance_m"] = float(np.linalg.norm(p_end - target))
     tank = logs.get("passivity_supervisor.tank_energy")
     if tank is not None and len(tank):
         metrics["tank_min_J"] = float(tank.min())

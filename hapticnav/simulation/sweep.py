@@ -54,6 +54,7 @@ import numpy as np
 import yaml
 
 from hapticnav.common.errors import ConfigError
+from hapticnav.common.labels import ANGULAR_VELOCITY, STATE_LABELS, VELOCITY, XYZ, columns
 from hapticnav.config.scenario import dump_scenario, load_scenario, yaml_load
 from hapticnav.energy import run_energy_report
 from hapticnav.simulation.run import RunFailed, run
@@ -326,18 +327,16 @@ def _point_metrics(out: Path, scenario, metrics: dict, bounds, status) -> dict:
         J = np.asarray(scenario.vehicle.inertia_kg_m2, float)
         # Vehicle KE here only bounds the run (translational + body-rate approximation); the
         # energy report takes it from Drake.
-        ke_vehicle = 0.5 * m * np.sum(x[:, 10:13] ** 2, axis=1) + 0.5 * np.max(J) * np.sum(
-            x[:, 7:10] ** 2, axis=1
-        )
+        v, w = columns(x, STATE_LABELS, *VELOCITY), columns(x, STATE_LABELS, *ANGULAR_VELOCITY)
+        ke_vehicle = 0.5 * m * np.sum(v**2, axis=1) + 0.5 * np.max(J) * np.sum(w**2, axis=1)
         n = min(len(ke_vehicle), len(logs["virtual_slave.kinetic_energy"]))
         ke = ke_vehicle[:n] + logs["virtual_slave.kinetic_energy"][:n, 0]
     row["max_energy_J"] = float(np.max(ke)) if len(ke) and np.all(np.isfinite(ke)) else math.inf
     err = math.inf
     if "virtual_slave.x_v" in logs and "plant.vehicle_state" in logs:
         n = min(len(logs["virtual_slave.x_v"]), len(logs["plant.vehicle_state"]))
-        e = np.linalg.norm(
-            logs["plant.vehicle_state"][:n, 4:7] - logs["virtual_slave.x_v"][:n], axis=1
-        )
+        p = columns(logs["plant.vehicle_state"][:n], STATE_LABELS, *XYZ)
+        e = np.linalg.norm(p - logs["virtual_slave.x_v"][:n], axis=1)
         err = float(np.max(e)) if n and np.all(np.isfinite(e)) else math.inf
     row["max_position_error_m"] = err
     haptic = 0.0

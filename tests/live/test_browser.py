@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from meshcat_client import DevTools
 
-from hapticnav.analysis.logs import columns
+from hapticnav.analysis.logs import LabelledLogs, columns
 from hapticnav.diagram.signals import STATE_LABELS, XYZ
 from hapticnav.live.meshcat_operator import SLIDER_NAMES
 from hapticnav.viz.browser import find_chromium
@@ -196,7 +196,7 @@ def test_keys_in_the_page_move_the_sliders_and_the_vehicle_follows(tmp_path):
     assert metrics["status"] == "completed" and metrics["input"] == "keyboard"
     with np.load(out / "logs.npz") as logs:
         p_des, t_des = logs["browser_master.p_des"], logs["browser_master.p_des.time"]
-        period = logs["browser_master.period"][:, 0]
+        period = LabelledLogs.of(logs, out).columns("browser_master.period", "period")
         state, t = logs["plant.vehicle_state"], logs["plant.vehicle_state.time"]
     # The sliders moved with the keys: 4 mm a press (R x5 then x5 more = 4 cm, W x5 = 2 cm).
     p_forward, p_up = columns(p_des, XYZ, "x"), columns(p_des, XYZ, "z")

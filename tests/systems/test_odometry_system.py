@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from hapticnav.analysis.logs import columns
+from hapticnav.analysis.logs import LabelledLogs, columns
 from hapticnav.analysis.odometry import odometry_metrics, read_tum, write_tum_trajectories
 from hapticnav.config.scenario import load_scenario
 from hapticnav.diagram.signals import ESTIMATE_LOG, STATE_LABELS, TRUTH_LOG, XYZ
@@ -51,7 +51,7 @@ def test_mocap_ekf_in_the_loop_keeps_the_ate_under_5_mm(mocap_flight, tmp_path):
     gyro_bias = ("bgx", "bgy", "bgz")
     b_g = columns(logs["odometry.diagnostics"][-1], ODOMETRY_DIAGNOSTICS_LABELS, *gyro_bias)
     assert np.linalg.norm(b_g - columns(logs["imu.bias"][-1], BIAS_LABELS, *gyro_bias)) < 1e-3
-    assert logs["odometry.valid"][-1, 0] == 1.0
+    assert LabelledLogs.of(logs, built.signals).columns("odometry.valid", "valid")[-1] == 1.0
     # TUM files: timestamp tx ty tz qx qy qz qw, truth and estimate.
     paths = write_tum_trajectories(tmp_path, logs)
     assert [p.name for p in paths] == ["trajectory_truth.tum", "trajectory_estimate.tum"]

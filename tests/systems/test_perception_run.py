@@ -104,7 +104,7 @@ def test_the_vision_force_reads_the_perception_map(flight):
     # The perception's OBSTACLE cubes are the only ones the force field knows: none before
     # the take-off, then the mapped box face (1.1 m in front of the path, within d_t = 1.2 m)
     # acts, and only while the map has OBSTACLE cubes.
-    acting = result.logs["vision_force.n_obstacles_acting"][:, 0]
+    acting = result.columns("vision_force.n_obstacles_acting", "n")
     times = result.logs["vision_force.n_obstacles_acting.time"]
     assert acting[times < 1.0].max() == 0
     assert acting.max() > 0

@@ -639,10 +639,7 @@ class Scenario:
         }  # fmt: skip
         for i, f in enumerate(self.faults):
             ok, what = needs[f.kind]
-            if not ok:
-                raise ConfigError(
-                    f"faults[{i}].kind: got {f.kind!r}; allowed: only in a scenario with {what}"
-                )
+            check(ok, f"faults[{i}].kind", f.kind, f"only in a scenario with {what}")
 
     def _check_png(self, field_name: str, value: str) -> None:
         """An existing, readable PNG file (the renderer reads PNG textures only)."""

@@ -149,11 +149,13 @@ def validate_faults(faults: list[Fault], prefix: str = "faults") -> None:
     for i, f in enumerate(faults):
         for j in range(i):
             g = faults[j]
-            if f.kind == g.kind and f.t_start_s < g.t_end_s and g.t_start_s < f.t_end_s:
-                raise ConfigError(
-                    f"{prefix}[{i}].t_start_s: got {f.t_start_s!r}; allowed: a {f.kind} that "
-                    f"does not overlap {prefix}[{j}] ({g.t_start_s}-{g.t_end_s} s)"
-                )
+            overlap = f.kind == g.kind and f.t_start_s < g.t_end_s and g.t_start_s < f.t_end_s
+            check(
+                not overlap,
+                f"{prefix}[{i}].t_start_s",
+                f.t_start_s,
+                f"a {f.kind} that does not overlap {prefix}[{j}] ({g.t_start_s}-{g.t_end_s} s)",
+            )
 
 
 def windows(faults: list[Fault], kind: str) -> list[tuple[float, float]]:

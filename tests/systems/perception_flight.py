@@ -104,7 +104,8 @@ def fly(
     )
     for port in ("x_desired", "v_desired", "a_desired"):
         builder.Connect(reference.GetOutputPort(port), controller.GetInputPort(port))
-    camera, intrinsics, X_BC = AddVehicleCamera(builder, quad, camera_params or CameraParams())
+    camera_params = camera_params or CameraParams()
+    camera, intrinsics, X_BC = AddVehicleCamera(builder, quad, camera_params)
     perception = builder.AddSystem(
         Perception(
             intrinsics=intrinsics,

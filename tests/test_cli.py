@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 
 import hapticnav.simulation.run as run_module
+from hapticnav.analysis.logs import LabelledLogs
 from hapticnav.config.scenario import load_scenario
+from hapticnav.diagram.signals import TRUTH_LOG, XYZ
 from hapticnav.simulation.run import RunFailed, run
 
 
@@ -43,6 +45,13 @@ def test_simulate_writes_the_run_folder(tmp_path):
             data, t = logs[name], logs[name + ".time"]
             assert data.shape == (len(t), len(meta["labels"]))
         assert logs["plant.vehicle_state.time"][-1] == pytest.approx(1.0)
+        # Read by label: the vehicle took off from the scenario's start (unit quaternion).
+        run_logs = LabelledLogs.of(logs, out)
+        xyz = run_logs.columns(TRUTH_LOG, *XYZ)
+        start = load_scenario().vehicle.initial_position_m
+        np.testing.assert_allclose(xyz[0], start, atol=1e-6)
+        q = run_logs.columns(TRUTH_LOG, "qw", "qx", "qy", "qz")
+        np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-9)
     # The resolved scenario reloads to the same run.
     again = load_scenario(out / "scenario.yaml")
     assert again.duration_s == 1.0
@@ -60,6 +69,16 @@ def test_diagram_writes_dot_with_the_named_blocks(tmp_path):
         assert name in dot, name
 
 
+def _fail_a_run(simulator_class, match, tmp_path, monkeypatch, make_scenario):
+    """Runs 2 s of the default scenario on ``simulator_class`` (a Simulator that breaks the
+    run at 0.5 s), expects RunFailed matching ``match``; returns (scenario, metrics.json)."""
+    monkeypatch.setattr(run_module, "Simulator", simulator_class)
+    scenario = make_scenario("duration_s=2", "logging.plots=false")
+    with pytest.raises(RunFailed, match=match):
+        run(scenario, out_dir=tmp_path, progress=False, chunk_s=0.5)
+    return scenario, json.loads((tmp_path / "metrics.json").read_text())
+
+
 def test_a_run_that_fails_midway_keeps_its_logs(tmp_path, monkeypatch, make_scenario):
     class FailingSimulator(run_module.Simulator):
         def AdvanceTo(self, t):
@@ -67,11 +86,8 @@ def test_a_run_that_fails_midway_keeps_its_logs(tmp_path, monkeypatch, make_scen
                 raise RuntimeError("injected failure")
             return super().AdvanceTo(t)
 
-    monkeypatch.setattr(run_module, "Simulator", FailingSimulator)
-    scenario = make_scenario("duration_s=2", "logging.plots=false")
-    with pytest.raises(RunFailed, match=r"stopped at t = 0\.500 s: failed: RuntimeError: injected"):
-        run(scenario, out_dir=tmp_path, progress=False, chunk_s=0.5)
-    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    match = r"stopped at t = 0\.500 s: failed: RuntimeError: injected"
+    _, metrics = _fail_a_run(FailingSimulator, match, tmp_path, monkeypatch, make_scenario)
     assert metrics["status"] == "failed"
     assert metrics["stopped_at_s"] == pytest.approx(0.5)
     with np.load(tmp_path / "logs.npz") as logs:
@@ -95,13 +111,10 @@ def test_a_nan_in_the_vehicle_state_stops_the_run_within_a_monitor_period(
                 x[plant.num_positions()] = np.nan
             return super().AdvanceTo(t)
 
-    monkeypatch.setattr(run_module, "Simulator", PoisoningSimulator)
-    scenario = make_scenario("duration_s=2", "logging.plots=false")
     # Whichever sees it first names it: the divergence monitor (20 Hz) or SceneGraph's pose
     # check.
-    with pytest.raises(RunFailed, match=r"stopped at t = 0\.[56]\d* s: .*(not finite|non-finite)"):
-        run(scenario, out_dir=tmp_path, progress=False, chunk_s=0.5)
-    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    match = r"stopped at t = 0\.[56]\d* s: .*(not finite|non-finite)"
+    scenario, metrics = _fail_a_run(PoisoningSimulator, match, tmp_path, monkeypatch, make_scenario)
     assert metrics["status"] in ("diverged", "failed")
     # Stopped within one monitor period of the poisoning, not at the chunk's end.
     period = 1.0 / scenario.health.rate_hz

@@ -13,7 +13,6 @@ Paths (``package://hapticnav/...`` or relative to the scenario file) are resolve
 :func:`resolve_path`.
 """
 
-import copy
 import dataclasses
 import math
 import re
@@ -22,19 +21,30 @@ import typing
 import xml.etree.ElementTree as ElementTree
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import yaml
-from pydrake.common.yaml import yaml_dump, yaml_dump_typed, yaml_load_typed
+from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
 from hapticnav.common.errors import (
     ConfigError,
+    check,
+    check_bool,
     check_choice,
+    check_fields,
     check_finite,
+    check_int,
+    check_interval,
     check_nonnegative,
     check_positive,
+    check_positive_vector,
     check_range,
     check_vector,
+    dotted,
+    fail,
 )
+from hapticnav.common.tagged import Tagged
 from hapticnav.config.resources import DEFAULT_SCENARIO, resolve_path
 from hapticnav.health.params import Fault, HealthParams, validate_faults
 from hapticnav.odometry.params import ImuParams, OdometryParams
@@ -68,21 +78,23 @@ class Room:
     # Whether to build the ceiling (the forward camera rarely sees it).
     ceiling: bool = True
 
+    def validate(self, prefix: str = "room") -> None:
+        """Checks every value; raises ConfigError naming ``prefix.field``."""
+        check_positive_vector(dotted(prefix, "size_m"), self.size_m, 3)
+        check_positive(dotted(prefix, "wall_thickness_m"), self.wall_thickness_m)
+        check_bool(dotted(prefix, "ceiling"), self.ceiling)
+
 
 @dataclass
-class Obstacle:
-    """A textured obstacle welded to the world (collision + visual + perception geometry)."""
+class ObstacleBase:
+    """What every obstacle has: a textured solid welded to the world (collision + visual +
+    perception geometry). The shapes are :class:`Box` and :class:`Cylinder`; in YAML the shape
+    is the obstacle's tag (``- !Box {...}``, ``- !Cylinder {...}``)."""
 
+    # The shape's name ("box", "cylinder"); set by the class, not a YAML field.
+    shape: ClassVar[str] = ""
     # Unique name (used for geometry names and metrics).
     name: str = "obstacle"
-    # "box" (size_m is [x, y, z]) or "cylinder" (radius_m, length_m; axis along local z).
-    shape: str = "box"
-    # Box size [x, y, z] in m.
-    size_m: list[float] = field(default_factory=lambda: [0.8, 0.8, 2.0])
-    # Cylinder radius in m.
-    radius_m: float = 0.3
-    # Cylinder length in m.
-    length_m: float = 2.4
     # Position of the obstacle's centre in W, m.
     position_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 1.0])
     # Orientation as roll, pitch, yaw in degrees (Drake's RollPitchYaw).
@@ -91,6 +103,49 @@ class Obstacle:
     texture: str = "package://hapticnav/models/textures/box_obstacle.png"
     # Diffuse colour for the illustration (Meshcat) role, RGBA in [0, 1].
     color_rgba: list[float] = field(default_factory=lambda: [0.8, 0.5, 0.2, 1.0])
+
+    def validate(self, prefix: str) -> None:
+        """Checks every value; raises ConfigError naming ``prefix.field``."""
+        check_vector(dotted(prefix, "position_m"), self.position_m, 3)
+        check_vector(dotted(prefix, "rpy_deg"), self.rpy_deg, 3)
+        check_vector(dotted(prefix, "color_rgba"), self.color_rgba, 4)
+        for j, c in enumerate(self.color_rgba):
+            check_range(f"{dotted(prefix, 'color_rgba')}[{j}]", c, 0.0, 1.0)
+
+
+@dataclass
+class Box(ObstacleBase):
+    """A box obstacle (YAML ``- !Box {name, size_m, position_m, ...}``; the untagged default)."""
+
+    shape: ClassVar[str] = "box"
+    # Size [x, y, z] in m, in the obstacle's frame.
+    size_m: list[float] = field(default_factory=lambda: [0.8, 0.8, 2.0])
+
+    def validate(self, prefix: str) -> None:
+        """Checks every value; raises ConfigError naming ``prefix.field``."""
+        super().validate(prefix)
+        check_positive_vector(dotted(prefix, "size_m"), self.size_m, 3)
+
+
+@dataclass
+class Cylinder(ObstacleBase):
+    """A cylinder obstacle, its axis along its local z (YAML ``- !Cylinder {name, radius_m,
+    length_m, position_m, ...}``)."""
+
+    shape: ClassVar[str] = "cylinder"
+    # Radius in m.
+    radius_m: float = 0.3
+    # Length along the axis in m.
+    length_m: float = 2.4
+
+    def validate(self, prefix: str) -> None:
+        """Checks every value; raises ConfigError naming ``prefix.field``."""
+        super().validate(prefix)
+        check_fields(check_positive, prefix, self, ("radius_m", "length_m"))
+
+
+#: An obstacle of the scenario: a :class:`Box` or a :class:`Cylinder`.
+Obstacle = Box | Cylinder
 
 
 @dataclass
@@ -108,6 +163,13 @@ class Target:
     rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 180.0])
     # Plate width and height in m.
     size_m: list[float] = field(default_factory=lambda: [0.6, 0.6])
+
+    def validate(self, prefix: str = "target") -> None:
+        """Checks every value; raises ConfigError naming ``prefix.field``."""
+        check_bool(dotted(prefix, "enabled"), self.enabled)
+        check_vector(dotted(prefix, "position_m"), self.position_m, 3)
+        check_vector(dotted(prefix, "rpy_deg"), self.rpy_deg, 3)
+        check_positive_vector(dotted(prefix, "size_m"), self.size_m, 2)
 
 
 # --------------------------------------------------------------------------------------------
@@ -137,6 +199,22 @@ class Vehicle:
     # Initial (and held) yaw in degrees.
     initial_yaw_deg: float = 0.0
 
+    def validate(self, prefix: str = "vehicle") -> None:
+        """Checks every value; raises ConfigError naming ``prefix.field``."""
+        check_range(dotted(prefix, "mass_kg"), self.mass_kg, 1e-3, 100.0)
+        check_positive_vector(dotted(prefix, "inertia_kg_m2"), self.inertia_kg_m2, 3)
+        a, b, c = self.inertia_kg_m2
+        check(
+            a + b >= c and b + c >= a and a + c >= b,
+            dotted(prefix, "inertia_kg_m2"),
+            self.inertia_kg_m2,
+            "principal moments that satisfy the triangle inequality (Ixx + Iyy >= Izz, ...)",
+        )
+        check_nonnegative(dotted(prefix, "moment_ratio_m"), self.moment_ratio_m)
+        check_range(dotted(prefix, "thrust_to_weight"), self.thrust_to_weight, 1.05, 10.0)
+        check_vector(dotted(prefix, "initial_position_m"), self.initial_position_m, 3)
+        check_finite(dotted(prefix, "initial_yaw_deg"), self.initial_yaw_deg)
+
 
 @dataclass
 class PlantParams:
@@ -148,6 +226,13 @@ class PlantParams:
     contact_stiffness_N_per_m: float = 2.0e4
     # Hunt-Crossley dissipation in s/m.
     contact_dissipation_s_per_m: float = 1.0
+
+    def validate(self, prefix: str = "plant") -> None:
+        """Checks every value; raises ConfigError naming ``prefix.field``."""
+        check_positive(dotted(prefix, "rate_hz"), self.rate_hz)
+        check_positive(dotted(prefix, "contact_stiffness_N_per_m"), self.contact_stiffness_N_per_m)
+        dissipation = self.contact_dissipation_s_per_m
+        check_nonnegative(dotted(prefix, "contact_dissipation_s_per_m"), dissipation)
 
 
 @dataclass
@@ -170,6 +255,20 @@ class LowLevelControllerParams:
     coupling_stiffness_N_per_m: float = 5.0
     # Coupling damping B_c in N s/m.
     coupling_damping_N_s_per_m: float = 2.0
+
+    def validate(self, prefix: str = "low_level_controller") -> None:
+        """Checks every value; raises ConfigError naming ``prefix.field``."""
+        check_positive(dotted(prefix, "rate_hz"), self.rate_hz)
+        names = (
+            "position_natural_frequency_rad_per_s",
+            "position_damping_ratio",
+            "attitude_natural_frequency_rad_per_s",
+            "attitude_damping_ratio",
+        )
+        check_fields(check_positive, prefix, self, names)
+        check_range(dotted(prefix, "max_tilt_deg"), self.max_tilt_deg, 1.0, 80.0)
+        names = ("coupling_stiffness_N_per_m", "coupling_damping_N_s_per_m")
+        check_fields(check_nonnegative, prefix, self, names)
 
 
 # --------------------------------------------------------------------------------------------
@@ -216,6 +315,22 @@ class ScriptedReferenceParams:
     # Duration of the spiral (minimum-jerk timing), s.
     spiral_duration_s: float = 45.0
 
+    def validate(self, prefix: str = "scripted_reference") -> None:
+        """Checks every value that needs no other section; raises ConfigError naming
+        ``prefix.field``."""
+        check_nonnegative(dotted(prefix, "wait_s"), self.wait_s)
+        check_fields(check_positive, prefix, self, ("takeoff_s", "transit_s"))
+        check_finite(dotted(prefix, "altitude_m"), self.altitude_m)
+        check_vector(dotted(prefix, "loop_center_m"), self.loop_center_m, 2)
+        check_positive_vector(dotted(prefix, "loop_semi_axes_m"), self.loop_semi_axes_m, 2)
+        check_positive(dotted(prefix, "loop_speed_m_per_s"), self.loop_speed_m_per_s)
+        check_range(dotted(prefix, "loop_ramp_fraction"), self.loop_ramp_fraction, 0.0, 0.5)
+        check_choice(dotted(prefix, "path"), self.path, ("loop", "spiral"))
+        check_bool(dotted(prefix, "spiral_land"), self.spiral_land)
+        check_positive(dotted(prefix, "spiral_turns"), self.spiral_turns)
+        check_nonnegative(dotted(prefix, "spiral_height_m"), self.spiral_height_m)
+        check_positive(dotted(prefix, "spiral_duration_s"), self.spiral_duration_s)
+
 
 # --------------------------------------------------------------------------------------------
 # Outputs.
@@ -234,21 +349,38 @@ class LoggingParams:
     # Write PNG plots.
     plots: bool = True
 
+    def validate(self, prefix: str = "logging") -> None:
+        """Checks every value; raises ConfigError naming ``prefix.field``."""
+        names = ("rate_hz", "clearance_rate_hz", "clearance_max_distance_m")
+        check_fields(check_positive, prefix, self, names)
+        check_bool(dotted(prefix, "plots"), self.plots)
+
+
+def validate_simulator_config(config: SimulatorConfig, prefix: str = "simulator") -> None:
+    """Checks Drake's ``SimulatorConfig`` (a Drake class, so it cannot own ``validate``);
+    raises ConfigError naming ``prefix.field``."""
+    schemes = GetIntegrationSchemes()
+    check_choice(dotted(prefix, "integration_scheme"), config.integration_scheme, schemes)
+    check_fields(check_positive, prefix, config, ("max_step_size", "accuracy"))
+    start = config.start_time
+    check(start == 0.0, dotted(prefix, "start_time"), start, "0 (a run starts at t = 0)")
+    check_nonnegative(dotted(prefix, "target_realtime_rate"), config.target_realtime_rate)
+    names = ("use_error_control", "publish_every_time_step")
+    check_fields(check_bool, prefix, config, names)
+
 
 def paper_obstacles() -> list[Obstacle]:
     """The default room's obstacles (the paper's experiment): a textured box and a cylinder."""
     return [
-        Obstacle(
+        Box(
             name="box_obstacle",
-            shape="box",
             size_m=[0.8, 0.8, 2.0],
             position_m=[0.0, -1.5, 1.0],
             texture="package://hapticnav/models/textures/box_obstacle.png",
             color_rgba=[0.85, 0.45, 0.15, 1.0],
         ),
-        Obstacle(
+        Cylinder(
             name="cylinder",
-            shape="cylinder",
             radius_m=0.3,
             length_m=2.4,
             position_m=[2.0, 0.25, 1.2],
@@ -301,8 +433,9 @@ class Scenario:
     map_source: str = "perception"
     # The room.
     room: Room = field(default_factory=Room)
-    # Obstacles welded to the world (default: the paper room's box and cylinder).
-    obstacles: list[Obstacle] = field(default_factory=lambda: paper_obstacles())
+    # Obstacles welded to the world, each a !Box or a !Cylinder (default: the paper room's box
+    # and cylinder).
+    obstacles: list[Box | Cylinder] = field(default_factory=lambda: paper_obstacles())
     # The target image on a wall (default: on the +x wall, 1 m square).
     target: Target = field(
         default_factory=lambda: Target(position_m=[4.49, 0.7, 1.2], size_m=[1.0, 1.0])
@@ -346,6 +479,10 @@ class Scenario:
     # The odometry: the EKF fusing the IMU with a pose source (mocap, noisy truth, visual
     # odometry) and what the controller, vision force and perception read (feedback).
     odometry: OdometryParams = field(default_factory=OdometryParams)
+    # The simulator: Drake's SimulatorConfig (integrator, step, accuracy, target real-time
+    # rate; ApplySimulatorConfig). Its defaults are Drake's Simulator's own; --realtime and a
+    # live session set the real-time rate on top of it.
+    simulator: SimulatorConfig = field(default_factory=SimulatorConfig)
     # Logging and outputs.
     logging: LoggingParams = field(default_factory=LoggingParams)
     # The Meshcat scene and its recording (meshcat.html in the run folder).
@@ -368,188 +505,111 @@ class Scenario:
         return resolve_path(value, Path(self.base_dir) if self.base_dir else None)
 
     def validate(self) -> None:
-        """Checks every value; raises ConfigError naming the first bad field."""
+        """Checks every value; raises ConfigError naming the first bad field.
+
+        Each section checks its own fields (its ``validate(prefix)``); what follows them here
+        are the constraints between sections and the files the scenario names.
+        """
         check_positive("duration_s", self.duration_s)
-        if not isinstance(self.random_seed, int) or self.random_seed < 0:
-            raise ConfigError(f"random_seed: got {self.random_seed!r}; allowed: an integer >= 0")
+        check_int("random_seed", self.random_seed, 0)
         check_choice("reference_source", self.reference_source, REFERENCE_SOURCES)
         check_choice("map_source", self.map_source, MAP_SOURCES)
         self.health.validate("health")
+        validate_simulator_config(self.simulator, "simulator")
         validate_faults(self.faults, "faults")
         self._check_faults_apply()
-        for name in (
-            "operator",
-            "haptic_device",
-            "master",
-            "channel",
-            "virtual_slave",
-            "passivity",
-            "vision_force",
-            "safety",
-            "viewer",
-        ):
+        for name in _SECTIONS:
             getattr(self, name).validate(name)
         if self.passivity.rate_hz != self.virtual_slave.rate_hz:
-            raise ConfigError(
-                f"passivity.rate_hz: got {self.passivity.rate_hz!r}; allowed: equal to "
-                f"virtual_slave.rate_hz = {self.virtual_slave.rate_hz!r}"
+            fail(
+                "passivity.rate_hz",
+                self.passivity.rate_hz,
+                f"equal to virtual_slave.rate_hz = {self.virtual_slave.rate_hz!r}",
             )
-        self.camera.validate("camera")
-        self.perception.validate("perception")
-        self.imu.validate("imu")
-        self.odometry.validate("odometry")
         vo_latency = self.odometry.visual_odometry.latency_s
         render_delay = self.camera.render_delay_s
-        if self.odometry.pose_source == "visual_odometry" and vo_latency <= render_delay:
-            raise ConfigError(
-                f"odometry.visual_odometry.latency_s: got {vo_latency!r}; allowed: a value > "
-                f"camera.render_delay_s ({render_delay!r} s: the image of a capture is not "
-                "there before)"
-            )
-
+        check(
+            self.odometry.pose_source != "visual_odometry" or vo_latency > render_delay,
+            "odometry.visual_odometry.latency_s",
+            vo_latency,
+            f"a value > camera.render_delay_s ({render_delay!r} s: the image of a capture is "
+            "not there before)",
+        )
         room = self.room
-        check_vector("room.size_m", room.size_m, 3)
-        for i, s in enumerate(room.size_m):
-            check_positive(f"room.size_m[{i}]", s)
-        check_positive("room.wall_thickness_m", room.wall_thickness_m)
         self._check_png("room.wall_texture", room.wall_texture)
         self._check_png("room.floor_texture", room.floor_texture)
-
         names = set()
         for i, ob in enumerate(self.obstacles):
             p = f"obstacles[{i}]"
-            if ob.name in names:
-                raise ConfigError(f"{p}.name: got {ob.name!r}; allowed: a name not used before")
+            check(ob.name not in names, f"{p}.name", ob.name, "a name not used before")
             names.add(ob.name)
-            check_choice(f"{p}.shape", ob.shape, ("box", "cylinder"))
-            check_vector(f"{p}.position_m", ob.position_m, 3)
-            check_vector(f"{p}.rpy_deg", ob.rpy_deg, 3)
-            check_vector(f"{p}.color_rgba", ob.color_rgba, 4)
-            for j, c in enumerate(ob.color_rgba):
-                check_range(f"{p}.color_rgba[{j}]", c, 0.0, 1.0)
-            if ob.shape == "box":
-                check_vector(f"{p}.size_m", ob.size_m, 3)
-                for j, s in enumerate(ob.size_m):
-                    check_positive(f"{p}.size_m[{j}]", s)
-            else:
-                check_positive(f"{p}.radius_m", ob.radius_m)
-                check_positive(f"{p}.length_m", ob.length_m)
+            ob.validate(p)
             self._check_png(f"{p}.texture", ob.texture)
             self._check_inside_room(p, ob)
-
         t = self.target
-        check_vector("target.position_m", t.position_m, 3)
-        check_vector("target.rpy_deg", t.rpy_deg, 3)
-        check_vector("target.size_m", t.size_m, 2)
-        for j, s in enumerate(t.size_m):
-            check_positive(f"target.size_m[{j}]", s)
         if t.enabled:
             self._check_png("target.image", t.image)
             half = [0.5 * s for s in room.size_m]
             for j in range(2):
-                if abs(t.position_m[j]) > half[j] + 1e-9:
-                    raise ConfigError(
-                        f"target.position_m[{j}]: got {t.position_m[j]!r}; allowed: "
-                        f"inside the room, |value| <= {half[j]}"
-                    )
-
-        v = self.vehicle
-        self._check_sdf("vehicle.model", v.model)
-        check_range("vehicle.mass_kg", v.mass_kg, 1e-3, 100.0)
-        check_vector("vehicle.inertia_kg_m2", v.inertia_kg_m2, 3)
-        for j, inertia in enumerate(v.inertia_kg_m2):
-            check_positive(f"vehicle.inertia_kg_m2[{j}]", inertia)
-        a, b, c = v.inertia_kg_m2
-        if a + b < c or b + c < a or a + c < b:
-            raise ConfigError(
-                f"vehicle.inertia_kg_m2: got {v.inertia_kg_m2!r}; allowed: principal moments "
-                "that satisfy the triangle inequality (Ixx + Iyy >= Izz, ...)"
-            )
-        check_nonnegative("vehicle.moment_ratio_m", v.moment_ratio_m)
-        check_range("vehicle.thrust_to_weight", v.thrust_to_weight, 1.05, 10.0)
-        check_vector("vehicle.initial_position_m", v.initial_position_m, 3)
-        check_finite("vehicle.initial_yaw_deg", v.initial_yaw_deg)
-        for j in range(2):
-            limit = 0.5 * room.size_m[j] - 0.25
-            if abs(v.initial_position_m[j]) > limit:
-                raise ConfigError(
-                    f"vehicle.initial_position_m[{j}]: got {v.initial_position_m[j]!r}; "
-                    f"allowed: inside the room, |value| <= {limit}"
+                check(
+                    abs(t.position_m[j]) <= half[j] + 1e-9,
+                    f"target.position_m[{j}]",
+                    t.position_m[j],
+                    f"inside the room, |value| <= {half[j]}",
                 )
+        self._check_sdf("vehicle.model", self.vehicle.model)
+        self._check_vehicle_in_room()
+        self._check_plant_rate()
+        self._check_scripted_reference()
+
+    def _check_vehicle_in_room(self) -> None:
+        p, size = self.vehicle.initial_position_m, self.room.size_m
+        for j in range(2):
+            limit = 0.5 * size[j] - 0.25
+            check(
+                abs(p[j]) <= limit,
+                f"vehicle.initial_position_m[{j}]",
+                p[j],
+                f"inside the room, |value| <= {limit}",
+            )
         # On the floor or above it (the centre of mass is half the box height above the
         # floor on the ground) and under the ceiling.
-        z, top = v.initial_position_m[2], room.size_m[2] - 0.1
-        if not 0.0 <= z <= top:
-            raise ConfigError(
-                f"vehicle.initial_position_m[2]: got {z!r}; allowed: inside the room, "
-                f"0 <= value <= {top:g} (floor to ceiling minus half the vehicle's height)"
-            )
-
-        check_positive("plant.rate_hz", self.plant.rate_hz)
-        check_positive("plant.contact_stiffness_N_per_m", self.plant.contact_stiffness_N_per_m)
-        check_nonnegative(
-            "plant.contact_dissipation_s_per_m", self.plant.contact_dissipation_s_per_m
+        top = size[2] - 0.1
+        check(
+            0.0 <= p[2] <= top,
+            "vehicle.initial_position_m[2]",
+            p[2],
+            f"inside the room, 0 <= value <= {top:g} (floor to ceiling minus half the "
+            "vehicle's height)",
         )
 
-        c = self.low_level_controller
-        check_positive("low_level_controller.rate_hz", c.rate_hz)
-        # The plant is stepped at least as often as the fastest discrete block that drives or
-        # samples it (the low-level controller's rotor commands, the IMU's samples): a slower
-        # plant would hold its state across several controller updates.
-        drivers = {"low_level_controller.rate_hz": c.rate_hz}
+    def _check_plant_rate(self) -> None:
+        """The plant is stepped at least as often as the fastest discrete block that drives or
+        samples it (the low-level controller's rotor commands, the IMU's samples): a slower
+        plant would hold its state across several controller updates."""
+        drivers = {"low_level_controller.rate_hz": self.low_level_controller.rate_hz}
         if self.odometry.pose_source != "ground_truth":
             drivers["imu.rate_hz"] = self.imu.rate_hz
         fastest = max(drivers, key=drivers.get)
-        if self.plant.rate_hz < drivers[fastest] - 1e-9:
-            raise ConfigError(
-                f"plant.rate_hz: got {self.plant.rate_hz!r}; allowed: >= {fastest} "
-                f"({drivers[fastest]!r}: the plant must be at least as fast as the fastest "
-                "discrete block that drives or samples it)"
-            )
-        check_positive(
-            "low_level_controller.position_natural_frequency_rad_per_s",
-            c.position_natural_frequency_rad_per_s,
-        )
-        check_positive("low_level_controller.position_damping_ratio", c.position_damping_ratio)
-        check_positive(
-            "low_level_controller.attitude_natural_frequency_rad_per_s",
-            c.attitude_natural_frequency_rad_per_s,
-        )
-        check_positive("low_level_controller.attitude_damping_ratio", c.attitude_damping_ratio)
-        check_range("low_level_controller.max_tilt_deg", c.max_tilt_deg, 1.0, 80.0)
-        check_nonnegative(
-            "low_level_controller.coupling_stiffness_N_per_m", c.coupling_stiffness_N_per_m
-        )
-        check_nonnegative(
-            "low_level_controller.coupling_damping_N_s_per_m", c.coupling_damping_N_s_per_m
+        check(
+            self.plant.rate_hz >= drivers[fastest] - 1e-9,
+            "plant.rate_hz",
+            self.plant.rate_hz,
+            f">= {fastest} ({drivers[fastest]!r}: the plant must be at least as fast as the "
+            "fastest discrete block that drives or samples it)",
         )
 
+    def _check_scripted_reference(self) -> None:
         r = self.scripted_reference
-        check_nonnegative("scripted_reference.wait_s", r.wait_s)
-        check_positive("scripted_reference.takeoff_s", r.takeoff_s)
-        check_positive("scripted_reference.transit_s", r.transit_s)
-        check_range("scripted_reference.altitude_m", r.altitude_m, 0.2, room.size_m[2] - 0.2)
-        check_vector("scripted_reference.loop_center_m", r.loop_center_m, 2)
-        check_vector("scripted_reference.loop_semi_axes_m", r.loop_semi_axes_m, 2)
-        for j in range(2):
-            check_positive(f"scripted_reference.loop_semi_axes_m[{j}]", r.loop_semi_axes_m[j])
-        check_positive("scripted_reference.loop_speed_m_per_s", r.loop_speed_m_per_s)
-        check_range("scripted_reference.loop_ramp_fraction", r.loop_ramp_fraction, 0.0, 0.5)
-        check_choice("scripted_reference.path", r.path, ("loop", "spiral"))
+        high = self.room.size_m[2] - 0.2
+        check_range("scripted_reference.altitude_m", r.altitude_m, 0.2, high)
         climb = abs(r.altitude_m - self.vehicle.initial_position_m[2]) if r.spiral_land else 0.0
-        if not r.spiral_length_m > 2.0 * climb:
-            raise ConfigError(
-                f"scripted_reference.spiral_length_m: got {r.spiral_length_m!r}; allowed: a "
-                f"length > take-off + landing ({2.0 * climb:.3f} m)"
-            )
-        check_positive("scripted_reference.spiral_turns", r.spiral_turns)
-        check_nonnegative("scripted_reference.spiral_height_m", r.spiral_height_m)
-        check_positive("scripted_reference.spiral_duration_s", r.spiral_duration_s)
-
-        lg = self.logging
-        check_positive("logging.rate_hz", lg.rate_hz)
-        check_positive("logging.clearance_rate_hz", lg.clearance_rate_hz)
-        check_positive("logging.clearance_max_distance_m", lg.clearance_max_distance_m)
+        check(
+            r.spiral_length_m > 2.0 * climb,
+            "scripted_reference.spiral_length_m",
+            r.spiral_length_m,
+            f"a length > take-off + landing ({2.0 * climb:.3f} m)",
+        )
 
     def _check_file(self, field_name: str, value: str) -> None:
         p = self.path(value)
@@ -579,10 +639,7 @@ class Scenario:
         }  # fmt: skip
         for i, f in enumerate(self.faults):
             ok, what = needs[f.kind]
-            if not ok:
-                raise ConfigError(
-                    f"faults[{i}].kind: got {f.kind!r}; allowed: only in a scenario with {what}"
-                )
+            check(ok, f"faults[{i}].kind", f.kind, f"only in a scenario with {what}")
 
     def _check_png(self, field_name: str, value: str) -> None:
         """An existing, readable PNG file (the renderer reads PNG textures only)."""
@@ -632,16 +689,19 @@ class Scenario:
             reach = [half_extent, half_extent]
         half_room = [0.5 * s for s in self.room.size_m]
         for j in range(2):
-            if abs(ob.position_m[j]) + reach[j] > half_room[j] + 1e-9:
-                raise ConfigError(
-                    f"{prefix}.position_m[{j}]: got {ob.position_m[j]!r}; allowed: the obstacle "
-                    f"inside the room, |value| <= {half_room[j] - reach[j]:.3f}"
-                )
-        if ob.position_m[2] < 0.0 or ob.position_m[2] > self.room.size_m[2]:
-            raise ConfigError(
-                f"{prefix}.position_m[2]: got {ob.position_m[2]!r}; allowed: "
-                f"0 <= value <= {self.room.size_m[2]} (inside the room)"
+            check(
+                abs(ob.position_m[j]) + reach[j] <= half_room[j] + 1e-9,
+                f"{prefix}.position_m[{j}]",
+                ob.position_m[j],
+                f"the obstacle inside the room, |value| <= {half_room[j] - reach[j]:.3f}",
             )
+        check_interval(
+            f"{prefix}.position_m[2]",
+            ob.position_m[2],
+            at_least=0.0,
+            at_most=self.room.size_m[2],
+            note="inside the room",
+        )
 
 
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -650,6 +710,29 @@ _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 REFERENCE_SOURCES = ("teleoperation", "scripted")
 #: Allowed values of Scenario.map_source.
 MAP_SOURCES = ("ground_truth", "perception")
+#: The sections of Scenario that check their own fields (``validate(prefix)``), in order.
+_SECTIONS = (
+    "operator",
+    "haptic_device",
+    "master",
+    "channel",
+    "virtual_slave",
+    "passivity",
+    "vision_force",
+    "safety",
+    "viewer",
+    "camera",
+    "perception",
+    "imu",
+    "odometry",
+    "room",
+    "target",
+    "vehicle",
+    "plant",
+    "low_level_controller",
+    "scripted_reference",
+    "logging",
+)
 
 
 # --------------------------------------------------------------------------------------------
@@ -694,31 +777,84 @@ def _construct_mapping(loader, node, deep=False):
     return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
 
 
+def _construct_tagged(loader, tag_suffix, node):
+    """``!Name {...}``: the mapping of a union field's variant ``Name`` (:class:`Tagged`)."""
+    if not isinstance(node, yaml.MappingNode):
+        raise ConfigError(
+            f"scenario: tag !{tag_suffix} (line {node.start_mark.line + 1}); allowed: a tag on "
+            "a mapping (- !Box {name: ..., size_m: [...]})"
+        )
+    return Tagged(tag_suffix, _construct_mapping(loader, node, deep=True))
+
+
 _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+_Loader.add_multi_constructor("!", _construct_tagged)
+
+
+class _Dumper(yaml.SafeDumper):
+    """PyYAML's safe dumper that writes :class:`Tagged` mappings with their ``!tag``."""
+
+
+_Dumper.add_representer(
+    Tagged, lambda dumper, data: dumper.represent_mapping(f"!{data.tag}", dict(data))
+)
 
 
 def yaml_load(text: str):
-    """YAML text as Python data (:class:`_Loader`: YAML 1.2 numbers, no duplicate keys)."""
+    """YAML text as Python data (:class:`_Loader`: YAML 1.2 numbers, no duplicate keys, a
+    ``!Tag`` mapping as :class:`Tagged`)."""
     return yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
+
+
+def scenario_yaml(data) -> str:
+    """Scenario data (dicts, lists, :class:`Tagged` variants) as YAML text, tags included."""
+    return yaml.dump(data, Dumper=_Dumper, sort_keys=False, default_flow_style=None)
 
 
 def _type_name(tp) -> str:
     return getattr(tp, "__name__", str(tp))
 
 
+def _variant(data, tp, label: str):
+    """The member of the union ``tp`` that ``data`` (a mapping, maybe :class:`Tagged`) is."""
+    members = typing.get_args(tp)
+    tags = [f"!{_type_name(m)}" for m in members]
+    if isinstance(data, Tagged):
+        for member in members:
+            if _type_name(member) == data.tag:
+                return member
+        raise ConfigError(f"{label}: got tag !{data.tag}; allowed: one of {tags}")
+    if isinstance(data, dict) and "shape" in data and members and hasattr(members[0], "shape"):
+        # The former obstacle layout: `- {shape: box, ...}`.
+        raise ConfigError(
+            f"{label}.shape: got {data['shape']!r}; allowed: no shape field, the shape is the "
+            f"obstacle's tag: - !Box {{name: ..., size_m: [x, y, z], position_m: [...]}} or "
+            f"- !Cylinder {{name: ..., radius_m: ..., length_m: ..., position_m: [...]}}"
+        )
+    return members[0]  # an untagged mapping is the first variant (Drake's rule)
+
+
 def _check_schema(data, tp, where: str) -> None:
-    """Checks raw YAML data against a dataclass schema, with dotted field names in errors."""
+    """Names the field of raw YAML data that does not fit the schema ``tp``: raises the
+    ConfigError ``dotted.field: got ...; allowed: ...`` (Drake's reader says what is wrong but
+    not where)."""
     origin = typing.get_origin(tp)
     label = where or "<scenario>"
-    if dataclasses.is_dataclass(tp):
+    if origin in (typing.Union, types.UnionType):
+        tp = _variant(data, tp, label)
+    if dataclasses.is_dataclass(tp) or hasattr(tp, "__fields__"):  # ours, or a Drake config
         if not isinstance(data, dict):
             raise ConfigError(f"{label}: got {data!r}; allowed: a mapping of {_type_name(tp)}")
-        hints = typing.get_type_hints(tp)
+        if dataclasses.is_dataclass(tp):
+            hints = typing.get_type_hints(tp)
+            names = [f.name for f in dataclasses.fields(tp)]
+        else:
+            hints = {f.name: f.type for f in tp.__fields__}
+            names = list(hints)
         for key, value in data.items():
             sub = f"{where}.{key}" if where else str(key)
-            if key not in hints:
-                allowed = ", ".join(hints)
-                raise ConfigError(f"{sub}: unknown field; allowed: {allowed}")
+            if key not in names:
+                raise ConfigError(f"{sub}: unknown field; allowed: {', '.join(names)}")
             _check_schema(value, hints[key], sub)
         return
     if origin is list:
@@ -728,8 +864,6 @@ def _check_schema(data, tp, where: str) -> None:
         for i, item in enumerate(data):
             _check_schema(item, item_tp, f"{where}[{i}]")
         return
-    if origin in (typing.Union, types.UnionType):
-        raise ConfigError(f"{label}: union fields are not supported")
     if tp is float:
         ok = isinstance(data, (int, float)) and not isinstance(data, bool)
         allowed = "a number"
@@ -748,12 +882,12 @@ def _check_schema(data, tp, where: str) -> None:
         raise ConfigError(f"{label}: got {data!r}; allowed: {allowed}")
 
 
-def _set_dotted(data: dict, dotted: str, value) -> None:
+def _set_dotted(data: dict, path: str, value) -> None:
     """Sets ``a.b[2].c`` (or ``a.b.2.c``) in nested dicts/lists, creating mappings as needed."""
     parts: list[str | int] = []
-    for token in dotted.replace("]", "").replace("[", ".").split("."):
+    for token in path.replace("]", "").replace("[", ".").split("."):
         if token == "":
-            raise ConfigError(f"--set {dotted}: empty field name")
+            raise ConfigError(f"--set {path}: empty field name")
         parts.append(int(token) if token.isdigit() else token)
     node = data
     for i, part in enumerate(parts):
@@ -763,11 +897,11 @@ def _set_dotted(data: dict, dotted: str, value) -> None:
             if not isinstance(node, list) or part >= len(node):
                 size = len(node) if isinstance(node, list) else 0
                 raise ConfigError(
-                    f"--set {dotted}: index {part} at {here!r} is out of range; allowed: "
+                    f"--set {path}: index {part} at {here!r} is out of range; allowed: "
                     f"0 <= index < {size}"
                 )
         elif not isinstance(node, dict):
-            raise ConfigError(f"--set {dotted}: {here!r} is not a mapping")
+            raise ConfigError(f"--set {path}: {here!r} is not a mapping")
         if last:
             node[part] = value
         else:
@@ -791,8 +925,53 @@ def parse_overrides(overrides: list[str]) -> list[tuple[str, object]]:
     return result
 
 
-def _defaults_as_data() -> dict:
-    return yaml_load(yaml_dump_typed(Scenario()))
+def _override_layer(scenario: Scenario, path: str, value) -> dict:
+    """The YAML layer that sets ``path`` (``a.b.c``, ``obstacles[0].size_m``) to ``value`` on
+    top of ``scenario``: nested mappings (Drake merges them into the scenario), or, below a
+    list index, the scenario's whole list with the one entry changed (a YAML list replaces)."""
+    top = path.replace("[", ".").split(".")[0]
+    layer: dict = {}
+    if "[" in path or any(t.isdigit() for t in path.split(".")):
+        resolved = yaml_load(yaml_dump_typed(scenario))
+        if top in resolved:
+            layer[top] = resolved[top]
+    _set_dotted(layer, path, value)
+    return layer
+
+
+def _load_layer(layer, defaults: Scenario) -> Scenario:
+    """``layer`` (YAML data) loaded by Drake's ``yaml_load_typed`` on top of ``defaults`` (as
+    Drake's ``hardware_sim`` layers a scenario's text over its defaults)."""
+    if layer is None:
+        layer = {}
+    if not isinstance(layer, dict):
+        raise ConfigError(f"scenario: got {type(layer).__name__}; allowed: a YAML mapping")
+    # Drake's reader says what is wrong but not where, and takes some shapes it should not (a
+    # mapping for a list): the walk names the field first.
+    _check_schema(layer, Scenario, "")
+    try:
+        return yaml_load_typed(schema=Scenario, data=scenario_yaml(layer), defaults=defaults)
+    except (RuntimeError, ValueError, TypeError) as e:
+        raise ConfigError(f"scenario: {str(e).splitlines()[0]}") from None
+
+
+def _read_scenario_text(filename) -> tuple[str, Path]:
+    path = Path(filename) if filename is not None else DEFAULT_SCENARIO
+    if not path.is_file():
+        raise ConfigError(f"scenario: got {str(path)!r}; allowed: an existing YAML file")
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise ConfigError(
+            f"scenario: got {str(path)!r}; allowed: a YAML text file (this one is binary)"
+        ) from None
+    except OSError as e:
+        raise ConfigError(f"scenario: got {str(path)!r}; not readable ({e.strerror})") from None
+    if "\x00" in text:
+        raise ConfigError(
+            f"scenario: got {str(path)!r}; allowed: a YAML text file (this one is binary)"
+        )
+    return text, path.resolve().parent
 
 
 def load_scenario(
@@ -803,6 +982,11 @@ def load_scenario(
 ) -> Scenario:
     """Loads, overrides and validates a scenario.
 
+    The layers, each read by Drake's ``yaml_load_typed`` on top of the one before: the
+    defaults (:class:`Scenario`), the file (or ``data``), each override. Each layer is walked
+    against the schema first (:func:`_check_schema`), so that a wrong field or type is an
+    error naming its dotted path; then every value is validated (:meth:`Scenario.validate`).
+
     Args:
         filename: a YAML file (default: ``scenarios/default.yaml``) unless ``data`` is given.
         data: YAML text instead of a file (relative paths then resolve against the cwd).
@@ -811,57 +995,22 @@ def load_scenario(
     Raises:
         ConfigError: on an unknown field, a wrong type or a bad value (message names it).
     """
-    base_dir = Path.cwd()
     if data is None:
-        path = Path(filename) if filename is not None else DEFAULT_SCENARIO
-        if not path.is_file():
-            raise ConfigError(f"scenario: got {str(path)!r}; allowed: an existing YAML file")
-        try:
-            text = path.read_text()
-        except UnicodeDecodeError:
-            raise ConfigError(
-                f"scenario: got {str(path)!r}; allowed: a YAML text file (this one is binary)"
-            ) from None
-        except OSError as e:
-            raise ConfigError(f"scenario: got {str(path)!r}; not readable ({e.strerror})") from None
-        if "\x00" in text:
-            raise ConfigError(
-                f"scenario: got {str(path)!r}; allowed: a YAML text file (this one is binary)"
-            )
-        base_dir = path.resolve().parent
+        text, base_dir = _read_scenario_text(filename)
     else:
-        text = data
+        text, base_dir = data, Path.cwd()
     try:
         raw = yaml_load(text)
     except yaml.YAMLError as e:
         first = str(e).splitlines()[0] if str(e) else "syntax error"
         raise ConfigError(f"scenario: not valid YAML ({first})") from None
-    if raw is None:
-        raw = {}
-    if not isinstance(raw, dict):
-        raise ConfigError(f"scenario: got {type(raw).__name__}; allowed: a YAML mapping")
-    _check_schema(raw, Scenario, "")
-
-    merged = _defaults_as_data()
-    _deep_merge(merged, raw)
+    scenario = _load_layer(raw, Scenario())
     for key, value in parse_overrides(overrides or []):
-        _set_dotted(merged, key, value)
-    _check_schema(merged, Scenario, "")
-    merged["base_dir"] = str(base_dir) if not raw.get("base_dir") else raw["base_dir"]
-    try:
-        scenario = yaml_load_typed(schema=Scenario, data=yaml_dump(merged), defaults=Scenario())
-    except (RuntimeError, ValueError) as e:
-        raise ConfigError(f"scenario: {str(e).splitlines()[0]}") from None
+        scenario = _load_layer(_override_layer(scenario, key, value), scenario)
+    if not (raw or {}).get("base_dir"):
+        scenario.base_dir = str(base_dir)
     scenario.validate()
     return scenario
-
-
-def _deep_merge(base: dict, update: dict) -> None:
-    for key, value in update.items():
-        if isinstance(value, dict) and isinstance(base.get(key), dict):
-            _deep_merge(base[key], value)
-        else:
-            base[key] = copy.deepcopy(value)
 
 
 def dump_scenario(scenario: Scenario) -> str:

@@ -7,23 +7,25 @@ from dataclasses import dataclass
 from pydrake.systems.framework import OutputPort
 from pydrake.systems.primitives import VectorLogSink
 
-#: Column labels of the vehicle's 13-vector state.
-STATE_LABELS = [
-    "qw",
-    "qx",
-    "qy",
-    "qz",
-    "x",
-    "y",
-    "z",
-    "wx",
-    "wy",
-    "wz",
-    "vx",
-    "vy",
-    "vz",
+from hapticnav.common.labels import (  # the state's labels, re-exported for the wiring
+    ANGULAR_VELOCITY,
+    QUATERNION,
+    STATE_LABELS,
+    VELOCITY,
+    XYZ,
+)
+
+__all__ = [
+    "ANGULAR_VELOCITY",
+    "ESTIMATE_LOG",
+    "QUATERNION",
+    "STATE_LABELS",
+    "TRUTH_LOG",
+    "VELOCITY",
+    "VO_DIAGNOSTICS_LOG",
+    "XYZ",
+    "Signal",
 ]
-XYZ = ["x", "y", "z"]
 
 #: The log of the plant's state and of the estimate (names of ``logs.npz``).
 TRUTH_LOG = "plant.vehicle_state"

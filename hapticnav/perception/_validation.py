@@ -1,14 +1,26 @@
 """Argument checks shared by the perception modules.
 
 Every check raises ``ValueError`` naming the argument, the offending value (or its shape/dtype)
-and what is allowed, as the project's bad-input convention requires.
+and what is allowed, as the project's bad-input convention requires. The scalar checks return
+the value converted (``float``/``int``) and raise the project's one-line
+:class:`~hapticnav.common.errors.ConfigError` (a ``ValueError``) of ``hapticnav.common.errors``.
 """
 
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import numpy as np
+
+from hapticnav.common.errors import (
+    check_finite,
+    check_int,
+    check_interval,
+    check_nonnegative,
+    check_positive,
+    fail,
+)
 
 #: Tolerance on ``R^T R - I`` and ``det(R) - 1`` when a 4x4 matrix is checked to be a rigid
 #: transform (dimensionless; odometry poses in float64 are orthonormal to ~1e-12).
@@ -25,14 +37,17 @@ def _describe(value) -> str:
     return text if len(text) <= 80 else text[:77] + "..."
 
 
+def _float_array(value, name: str, what: str) -> np.ndarray:
+    """``value`` as a float64 array; ValueError ``{name} must be {what}`` if it is not numeric."""
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{name} must be {what}; got {_describe(value)}") from error
+
+
 def as_points(value, name: str, dim: int = 3, allow_empty: bool = True) -> np.ndarray:
     """Return ``value`` as a finite float64 array of shape (N, dim); raise ValueError otherwise."""
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as error:
-        raise ValueError(
-            f"{name} must be a numeric array of shape (N, {dim}); got {_describe(value)}"
-        ) from error
+    array = _float_array(value, name, f"a numeric array of shape (N, {dim})")
     if array.ndim == 1 and array.size == 0:
         array = array.reshape(0, dim)
     if array.ndim != 2 or array.shape[1] != dim:
@@ -47,12 +62,7 @@ def as_points(value, name: str, dim: int = 3, allow_empty: bool = True) -> np.nd
 
 def as_vector(value, name: str, size: int = 3) -> np.ndarray:
     """Return ``value`` as a finite float64 vector of shape (size,); raise ValueError otherwise."""
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as error:
-        raise ValueError(
-            f"{name} must be a numeric vector of shape ({size},); got {_describe(value)}"
-        ) from error
+    array = _float_array(value, name, f"a numeric vector of shape ({size},)")
     if array.shape != (size,):
         raise ValueError(f"{name} must have shape ({size},); got shape {array.shape}")
     if not np.all(np.isfinite(array)):
@@ -66,12 +76,7 @@ def as_pose(value, name: str) -> np.ndarray:
     A rigid transform has a rotation block with ``R^T R = I`` and ``det R = +1`` (within
     :data:`RIGID_TOLERANCE`), a finite translation and a last row ``[0, 0, 0, 1]``.
     """
-    try:
-        X = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as error:
-        raise ValueError(
-            f"{name} must be a 4x4 homogeneous rigid transform; got {_describe(value)}"
-        ) from error
+    X = _float_array(value, name, "a 4x4 homogeneous rigid transform")
     if X.shape != (4, 4):
         raise ValueError(f"{name} must be a 4x4 homogeneous rigid transform; got shape {X.shape}")
     # Pure-Python arithmetic on the 16 entries: ~5x faster than numpy calls on a 4x4 (this
@@ -118,52 +123,24 @@ def as_gray_image(value, name: str) -> np.ndarray:
     return np.ascontiguousarray(value)
 
 
-def positive(value, name: str) -> float:
-    """Return ``value`` as a float if it is finite and > 0; raise ValueError otherwise."""
+def _checked_float(value, name: str, check) -> float:
+    """``value`` as a float after ``check(name, number)``; ConfigError if it is not a number."""
     try:
         number = float(value)
-    except (TypeError, ValueError) as error:
-        raise ValueError(f"{name} must be a positive number; got {value!r}") from error
-    if not np.isfinite(number) or number <= 0.0:
-        raise ValueError(f"{name} must be a finite number > 0; got {value!r}")
+    except (TypeError, ValueError):
+        fail(name, value, "a number")
+    check(name, number)
     return number
 
 
-def positive_or_inf(value, name: str) -> float:
-    """Return ``value`` as a float if it is > 0 (``inf`` allowed); raise ValueError otherwise."""
-    try:
-        number = float(value)
-    except (TypeError, ValueError) as error:
-        raise ValueError(f"{name} must be a positive number or inf; got {value!r}") from error
-    if np.isnan(number) or number <= 0.0:
-        raise ValueError(f"{name} must be > 0 (inf allowed); got {value!r}")
-    return number
-
-
-def non_negative(value, name: str) -> float:
-    """Return ``value`` as a float if it is finite and >= 0; raise ValueError otherwise."""
-    try:
-        number = float(value)
-    except (TypeError, ValueError) as error:
-        raise ValueError(f"{name} must be a number >= 0; got {value!r}") from error
-    if not np.isfinite(number) or number < 0.0:
-        raise ValueError(f"{name} must be a finite number >= 0; got {value!r}")
-    return number
+#: ``positive(value, name)`` etc.: ``value`` as a float, checked (a ConfigError otherwise).
+positive = partial(_checked_float, check=check_positive)
+positive_or_inf = partial(_checked_float, check=partial(check_interval, above=0, inf=True))
+non_negative = partial(_checked_float, check=check_nonnegative)
+finite = partial(_checked_float, check=check_finite)
 
 
 def positive_int(value, name: str) -> int:
-    """Return ``value`` as an int if it is an integer >= 1; raise ValueError otherwise."""
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-        raise ValueError(f"{name} must be an integer >= 1; got {value!r}")
+    """Return ``value`` as an int if it is an integer >= 1; raise ConfigError otherwise."""
+    check_int(name, value, 1)
     return int(value)
-
-
-def finite(value, name: str) -> float:
-    """Return ``value`` as a finite float; raise ValueError otherwise."""
-    try:
-        number = float(value)
-    except (TypeError, ValueError) as error:
-        raise ValueError(f"{name} must be a finite number; got {value!r}") from error
-    if not np.isfinite(number):
-        raise ValueError(f"{name} must be a finite number; got {value!r}")
-    return number

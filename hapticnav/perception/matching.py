@@ -25,14 +25,19 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from hapticnav.common.errors import (
+    check,
+    check_choice,
+    check_fields,
+    check_int,
+    check_interval,
+    check_nonnegative,
+    check_positive,
+    dotted,
+)
 from hapticnav.common.rotation import skew
 from hapticnav.perception._schema import yaml_schema
-from hapticnav.perception._validation import (
-    non_negative,
-    positive,
-    positive_int,
-    positive_or_inf,
-)
+from hapticnav.perception._validation import positive, positive_or_inf
 from hapticnav.perception.camera_model import CameraIntrinsics, relative_pose
 from hapticnav.perception.epipolar_search import (
     epipolar_segments,
@@ -41,7 +46,7 @@ from hapticnav.perception.epipolar_search import (
     search_segments,
 )
 from hapticnav.perception.keyframes import Keyframe
-from hapticnav.perception.triangulation import TriangulationFilter
+from hapticnav.perception.triangulation import Triangulation, TriangulationFilter, triangulate_rays
 
 #: Nearest depth searched when the triangulation filter's minimum depth is 0, m (the segment
 #: is clipped to the image anyway, so any small value searches the same pixels).
@@ -151,75 +156,40 @@ class MatchParams:
     min_matches: int = 8
 
     def __post_init__(self):
-        self.lk_window_px = positive_int(self.lk_window_px, "lk_window_px")
-        if self.lk_window_px < 3:
-            raise ValueError(f"lk_window_px must be >= 3; got {self.lk_window_px}")
+        self.validate(type(self).__name__)
+
+    def validate(self, prefix: str = "matching") -> None:
+        """Check every value; raises ConfigError naming ``prefix.field``, value and range."""
+        check_int(dotted(prefix, "lk_window_px"), self.lk_window_px, 3)
         refine = self.lk_refine_window_px
-        if isinstance(refine, bool) or not isinstance(refine, int | np.integer):
-            raise ValueError(f"lk_refine_window_px must be 0 or an integer >= 3; got {refine!r}")
-        if refine != 0 and refine < 3:
-            raise ValueError(f"lk_refine_window_px must be 0 or an integer >= 3; got {refine!r}")
-        self.lk_refine_window_px = int(refine)
-        self.lk_levels = positive_int(self.lk_levels, "lk_levels")
-        self.lk_max_iterations = positive_int(self.lk_max_iterations, "lk_max_iterations")
-        self.lk_epsilon_px = positive(self.lk_epsilon_px, "lk_epsilon_px")
-        self.lk_min_eigen_threshold = positive(
-            self.lk_min_eigen_threshold, "lk_min_eigen_threshold"
+        check_int(dotted(prefix, "lk_refine_window_px"), refine, 0)
+        check(
+            refine == 0 or refine >= 3,
+            dotted(prefix, "lk_refine_window_px"),
+            refine,
+            "0 (off) or an integer >= 3",
         )
-        if self.lk_initial_guess not in LK_INITIAL_GUESSES:
-            raise ValueError(
-                f"lk_initial_guess must be one of {list(LK_INITIAL_GUESSES)}; "
-                f"got {self.lk_initial_guess!r}"
-            )
-        self.depth_prior_m = positive_or_inf(self.depth_prior_m, "depth_prior_m")
-        if isinstance(self.search_level, bool) or not isinstance(
-            self.search_level, int | np.integer
-        ):
-            raise ValueError(f"search_level must be an integer >= 0; got {self.search_level!r}")
-        if not 0 <= self.search_level <= 6:
-            raise ValueError(f"search_level must be an integer in 0..6; got {self.search_level!r}")
-        self.search_level = int(self.search_level)
-        self.search_patch_px = positive_int(self.search_patch_px, "search_patch_px")
-        if self.search_patch_px < 3 or self.search_patch_px % 2 == 0:
-            raise ValueError(
-                f"search_patch_px must be an odd integer >= 3; got {self.search_patch_px!r}"
-            )
-        self.search_step_px = positive(self.search_step_px, "search_step_px")
-        try:
-            ncc = float(self.search_min_ncc)
-        except (TypeError, ValueError):
-            ncc = math.nan
-        if not -1.0 <= ncc < 1.0:
-            raise ValueError(f"search_min_ncc must be in [-1, 1); got {self.search_min_ncc!r}")
-        self.search_min_ncc = ncc
-        try:
-            margin = float(self.search_min_margin)
-        except (TypeError, ValueError):
-            margin = math.nan
-        if not 0.0 <= margin < 1.0:
-            raise ValueError(f"search_min_margin must be in [0, 1); got {self.search_min_margin!r}")
-        self.search_min_margin = margin
-        self.fb_max_error_px = positive(self.fb_max_error_px, "fb_max_error_px")
-        self.fb_reference_diagonal_px = positive(
-            self.fb_reference_diagonal_px, "fb_reference_diagonal_px"
-        )
-        if self.ransac_method not in RANSAC_METHODS:
-            raise ValueError(
-                f"ransac_method must be one of {sorted(RANSAC_METHODS)}; got {self.ransac_method!r}"
-            )
-        self.ransac_threshold_px = positive(self.ransac_threshold_px, "ransac_threshold_px")
-        if not (0.0 < float(self.ransac_confidence) < 1.0):
-            raise ValueError(f"ransac_confidence must be in (0, 1); got {self.ransac_confidence}")
-        self.ransac_max_iterations = positive_int(
-            self.ransac_max_iterations, "ransac_max_iterations"
-        )
-        self.known_pose_gate_px = non_negative(self.known_pose_gate_px, "known_pose_gate_px")
-        self.known_pose_min_baseline_m = non_negative(
-            self.known_pose_min_baseline_m, "known_pose_min_baseline_m"
-        )
-        self.min_matches = positive_int(self.min_matches, "min_matches")
-        if self.min_matches < 5:
-            raise ValueError(f"min_matches must be >= 5 (5-point solver); got {self.min_matches}")
+        check_fields(check_int, prefix, self, ("lk_levels", "lk_max_iterations"), 1)
+        check_fields(check_positive, prefix, self, ("lk_epsilon_px", "lk_min_eigen_threshold"))
+        check_choice(dotted(prefix, "lk_initial_guess"), self.lk_initial_guess, LK_INITIAL_GUESSES)
+        check_interval(dotted(prefix, "depth_prior_m"), self.depth_prior_m, above=0, inf=True)
+        check_int(dotted(prefix, "search_level"), self.search_level, 0, 6)
+        patch = self.search_patch_px
+        check_int(dotted(prefix, "search_patch_px"), patch, 3)
+        check(patch % 2 == 1, dotted(prefix, "search_patch_px"), patch, "an odd integer >= 3")
+        check_positive(dotted(prefix, "search_step_px"), self.search_step_px)
+        check_interval(dotted(prefix, "search_min_ncc"), self.search_min_ncc, at_least=-1, below=1)
+        margin = self.search_min_margin
+        check_interval(dotted(prefix, "search_min_margin"), margin, at_least=0, below=1)
+        check_fields(check_positive, prefix, self, ("fb_max_error_px", "fb_reference_diagonal_px"))
+        check_choice(dotted(prefix, "ransac_method"), self.ransac_method, list(RANSAC_METHODS))
+        check_positive(dotted(prefix, "ransac_threshold_px"), self.ransac_threshold_px)
+        confidence = self.ransac_confidence
+        check_interval(dotted(prefix, "ransac_confidence"), confidence, above=0, below=1)
+        check_int(dotted(prefix, "ransac_max_iterations"), self.ransac_max_iterations, 1)
+        names = ("known_pose_gate_px", "known_pose_min_baseline_m")
+        check_fields(check_nonnegative, prefix, self, names)
+        check_int(dotted(prefix, "min_matches"), self.min_matches, 5)
 
 
 @dataclass
@@ -419,6 +389,27 @@ def _search_residual_px(params: MatchParams) -> float:
     return (0.5 * params.search_step_px + 1.0) * 2**params.search_level
 
 
+def _search_into(initial, searched, pyramids, points, intrinsics, keyframes, depth_range, params):
+    """The epipolar search (:func:`_search`) of ``points[searched]`` from the first of
+    ``keyframes`` (and ``pyramids``) into the second: each pixel found becomes LK's starting
+    guess in ``initial`` (N, 1, 2, in place). Returns the found mask of the searched points."""
+    (pyramid_a, pyramid_b), (kf_a, kf_b) = pyramids, keyframes
+    found = _search(
+        pyramid_a,
+        pyramid_b,
+        points[searched],
+        intrinsics,
+        kf_a.X_WC,
+        kf_b.X_WC,
+        depth_range,
+        params,
+    )
+    initial[searched, 0] = np.where(found.found[:, None], found.uv, initial[searched, 0]).astype(
+        np.float32
+    )
+    return found.found
+
+
 def _search(level_from, level_to, points, intrinsics, X_WC_from, X_WC_to, depth_range, params):
     """Epipolar search of ``points`` (M,1,2) from one image into the other."""
     uv = points.reshape(-1, 2).astype(np.float64)
@@ -518,20 +509,17 @@ def match_keyframes(
     if np.any(searched):
         pyramid_1 = pyramid_level(kf1.gray, params.search_level)
         pyramid_2 = pyramid_level(kf2.gray, params.search_level)
-        found = _search(
-            pyramid_1,
-            pyramid_2,
-            p0[searched],
+        found = _search_into(
+            initial,
+            searched,
+            (pyramid_1, pyramid_2),
+            p0,
             intrinsics,
-            kf1.X_WC,
-            kf2.X_WC,
+            (kf1, kf2),
             (near, far),
             params,
         )
-        initial[searched, 0] = np.where(
-            found.found[:, None], found.uv, initial[searched, 0]
-        ).astype(np.float32)
-        not_found = np.flatnonzero(searched)[~found.found]
+        not_found = np.flatnonzero(searched)[~found]
         levels = max(
             levels, lk_levels_for_residual(_search_residual_px(params), params.lk_window_px)
         )
@@ -558,20 +546,17 @@ def match_keyframes(
         initial = _predict(p1, intrinsics, kf2.X_WC, kf1.X_WC, np.where(searched, np.inf, depths_1))
     ok_search_back = np.ones(len(p1), bool)
     if np.any(searched):
-        found = _search(
-            pyramid_2,
-            pyramid_1,
-            p1[searched],
+        found = _search_into(
+            initial,
+            searched,
+            (pyramid_2, pyramid_1),
+            p1,
             intrinsics,
-            kf2.X_WC,
-            kf1.X_WC,
+            (kf2, kf1),
             (near, far),
             params,
         )
-        initial[searched, 0] = np.where(
-            found.found[:, None], found.uv, initial[searched, 0]
-        ).astype(np.float32)
-        ok_search_back[np.flatnonzero(searched)[~found.found]] = False
+        ok_search_back[np.flatnonzero(searched)[~found]] = False
     p0_back, ok_backward = _lk(kf2.gray, kf1.gray, p1, params, initial, levels)
     fb_error = np.linalg.norm((p0_back - p0).reshape(-1, 2), axis=1)
     keep = ok_backward & ok_search_back & (fb_error < fb_threshold_px(params, intrinsics))
@@ -616,3 +601,14 @@ def match_keyframes(
         diag.failure = f"too few inliers ({diag.n_gate_inliers} < {params.min_matches})"
         result.inliers = np.zeros(len(pts1), bool)
     return result
+
+
+def triangulate_match(
+    kf1: Keyframe, kf2: Keyframe, match: MatchResult, intrinsics
+) -> Triangulation:
+    """The midpoint triangulation (:func:`triangulate_rays`) of the matches ``match`` between
+    keyframes ``kf1`` and ``kf2`` (pixels normalised with the camera's ``intrinsics``): a
+    :class:`Triangulation`."""
+    return triangulate_rays(
+        kf1.X_WC, kf2.X_WC, intrinsics.normalize(match.uv_1), intrinsics.normalize(match.uv_2)
+    )

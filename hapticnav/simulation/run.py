@@ -35,15 +35,17 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from pydrake.systems.analysis import Simulator, SimulatorStatus
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorStatus
 from pydrake.systems.framework import EventStatus
 
+from hapticnav.analysis.logs import LabelledLogs, signal_labels
 from hapticnav.analysis.odometry import odometry_metrics, write_tum_trajectories
 from hapticnav.common.errors import ConfigError
+from hapticnav.common.labels import STATE_LABELS, XYZ, column_index
 from hapticnav.config.scenario import Scenario, dump_scenario
 from hapticnav.diagram.builder import BuiltDiagram, build_diagram
 from hapticnav.plots.forcefield import map_of_run, write_forcefield_plot
@@ -135,12 +137,44 @@ def threading_is_main() -> bool:
 
 
 @dataclass
+class RunOutcome:
+    """How a simulation ended (``metrics.json``'s ``status``, ``error`` and ``monitor``)."""
+
+    # "completed", "failed", "diverged" or "interrupted".
+    status: str = "completed"
+    # Why it stopped early, in one line.
+    error: str | None = None
+    # The health monitor that stopped it.
+    monitor: str | None = None
+
+    @classmethod
+    def stopped_by(cls, built: BuiltDiagram, result) -> RunOutcome:
+        """A termination ``result`` (a ``SimulatorStatus``): the kind of the health monitor
+        that asked for it (``built.health``), else "failed"."""
+        name = result.system().get_name() if result.system() is not None else ""
+        error = result.message() or f"{name} ended the run"
+        return cls(built.health.get(name, "failed"), error, name)
+
+    @classmethod
+    def raised(cls, error: Exception) -> RunOutcome:
+        """An exception that stopped the simulation: "failed", with its first line."""
+        text = str(error).splitlines()[0] if str(error) else ""
+        return cls("failed", f"{type(error).__name__}: {text}")
+
+
+@dataclass
 class RunResult:
     """What :func:`run` returns."""
 
     out_dir: Path
     metrics: dict
     logs: dict[str, np.ndarray]
+    # Column labels of each logged signal (as in the run's signals.json).
+    labels: dict[str, list[str]] = field(default_factory=dict)
+
+    def columns(self, signal_name: str, *names: str) -> np.ndarray:
+        """The columns ``names`` of the logged ``signal_name`` (by label, not by number)."""
+        return LabelledLogs(self.logs, self.labels).columns(signal_name, *names)
 
 
 def collect_logs(built: BuiltDiagram, root_context) -> dict[str, np.ndarray]:
@@ -151,6 +185,18 @@ def collect_logs(built: BuiltDiagram, root_context) -> dict[str, np.ndarray]:
         logs[s.name] = np.asarray(log.data()).T.copy()
         logs[s.name + ".time"] = np.asarray(log.sample_times()).copy()
     return logs
+
+
+def simulate_logs(scenario: Scenario) -> tuple[BuiltDiagram, dict[str, np.ndarray]]:
+    """Builds ``scenario``'s diagram, simulates its ``duration_s`` and returns ``(built,
+    logs)`` (:func:`collect_logs`): the bare simulation, with no run folder, metrics or stop
+    handling (:func:`run` does those)."""
+    built = build_diagram(scenario)
+    simulator = Simulator(built.diagram)
+    ApplySimulatorConfig(scenario.simulator, simulator)
+    simulator.Initialize()
+    simulator.AdvanceTo(scenario.duration_s)
+    return built, collect_logs(built, simulator.get_context())
 
 
 def compute_metrics(
@@ -188,13 +234,14 @@ def compute_metrics(
     ref = logs.get("reference.x_desired", logs.get("virtual_slave.x_v"))
     if state is not None and ref is not None and len(state) and len(ref):
         n = min(len(state), len(ref))
-        err = np.linalg.norm(state[:n, 4:7] - ref[:n], axis=1)
+        err = np.linalg.norm(state[:n, column_index(STATE_LABELS, *XYZ)] - ref[:n], axis=1)
         metrics["tracking_rms_m"] = float(np.sqrt(np.mean(err**2)))
         metrics["tracking_max_m"] = float(err.max())
     if scenario is not None and state is not None and len(state) and scenario.target.enabled:
         if "virtual_slave.x_v" in logs:
             target = np.asarray(scenario.target.position_m)
-            metrics["final_target_distance_m"] = float(np.linalg.norm(state[-1, 4:7] - target))
+            p_end = state[-1, column_index(STATE_LABELS, *XYZ)]
+            metrics["final_target_distance_m"] = float(np.linalg.norm(p_end - target))
     tank = logs.get("passivity_supervisor.tank_energy")
     if tank is not None and len(tank):
         metrics["tank_min_J"] = float(tank.min())
@@ -274,14 +321,16 @@ def run(
     progress: bool = True,
     chunk_s: float = 1.0,
     meshcat=None,
-    realtime_rate: float = 0.0,
+    realtime_rate: float | None = None,
     overwrite: bool = False,
 ) -> RunResult:
     """Builds and simulates ``scenario`` for ``scenario.duration_s``, writing ``out_dir``.
 
     ``meshcat``: a ``pydrake.geometry.Meshcat`` to draw in live (else one is created when
     ``scenario.viewer.record``: the run is recorded into ``meshcat.html``). ``realtime_rate``:
-    the simulator's target real-time rate (0: as fast as possible; 1: real time).
+    the simulator's target real-time rate (0: as fast as possible; 1: real time; default:
+    ``scenario.simulator.target_realtime_rate``). The simulator is configured by
+    ``scenario.simulator`` (Drake's ``SimulatorConfig``, ``ApplySimulatorConfig``).
     ``out_dir`` must be absent or empty unless ``overwrite`` (which empties it first).
 
     SIGINT and SIGTERM (from the main thread) stop the simulation within
@@ -304,12 +353,14 @@ def _run(scenario, out, progress, chunk_s, meshcat, realtime_rate, signals) -> R
     viewer = RunViewer(scenario.viewer, meshcat=meshcat)
     built = build_diagram(scenario, meshcat=viewer.meshcat)
     simulator = Simulator(built.diagram)
-    simulator.set_target_realtime_rate(realtime_rate)
+    ApplySimulatorConfig(scenario.simulator, simulator)
+    if realtime_rate is not None:
+        simulator.set_target_realtime_rate(realtime_rate)
     viewer.start()
     context = simulator.get_context()
     bar = _Progress(scenario.duration_s, progress)
     start = time.perf_counter()
-    status, error, monitor = "completed", None, None
+    outcome = RunOutcome()
     snapshot = None
     try:
         simulator.Initialize()
@@ -328,40 +379,29 @@ def _run(scenario, out, progress, chunk_s, meshcat, realtime_rate, signals) -> R
                 next_bar = context.get_time() + chunk_s
             reason = result.reason()
             if reason == SimulatorStatus.ReturnReason.kReachedTerminationCondition:
-                name = result.system().get_name() if result.system() is not None else ""
-                status = built.health.get(name, "failed")
-                monitor = name
-                error = result.message() or f"{name} ended the run"
+                outcome = RunOutcome.stopped_by(built, result)
                 break
             t = context.get_time()
     except Exception as e:  # noqa: BLE001 - any failure is reported with where it stopped
-        status = "failed"
-        error = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+        outcome = RunOutcome.raised(e)
     finally:
         bar.close()
-    if signals.signum is not None and status == "completed":
-        status = "interrupted"
-        error = f"interrupted by {signal.Signals(signals.signum).name}"
+    if signals.signum is not None and outcome.status == "completed":
+        outcome = RunOutcome("interrupted", f"interrupted by {signal.Signals(signals.signum).name}")
     if snapshot is None:
         snapshot = MapSnapshot(built)
     wall = time.perf_counter() - start
     reached = context.get_time()
     result = write_run_folder(
-        out,
-        built,
-        context,
-        wall_time_s=wall,
-        status=status,
-        error=error,
-        monitor=monitor,
-        viewer=viewer,
-        snapshot=snapshot,
+        out, built, context, wall_time_s=wall, outcome=outcome, viewer=viewer, snapshot=snapshot
     )
     where = f"simulation stopped at t = {reached:.3f} s"
-    if status == "interrupted":
-        raise RunInterrupted(f"{where}: {error}; logs in {out}", signals.signum)
-    if status != "completed":
-        raise RunFailed(f"{where}: {status}: {error}; logs in {out}", status)
+    if outcome.status == "interrupted":
+        raise RunInterrupted(f"{where}: {outcome.error}; logs in {out}", signals.signum)
+    if outcome.status != "completed":
+        raise RunFailed(
+            f"{where}: {outcome.status}: {outcome.error}; logs in {out}", outcome.status
+        )
     return result
 
 
@@ -371,9 +411,7 @@ def write_run_folder(
     context,
     *,
     wall_time_s: float,
-    status: str | None = None,
-    error: str | None = None,
-    monitor: str | None = None,
+    outcome: RunOutcome | None = None,
     viewer: RunViewer | None = None,
     snapshot: MapSnapshot | None = None,
     extra: dict | None = None,
@@ -381,14 +419,13 @@ def write_run_folder(
     """Writes the run folder of a simulation that reached ``context`` (logs, metrics, TUM
     trajectories, maps, recording, plots; ``scenario.yaml`` is written before simulating).
 
-    ``status``: "completed", "failed", "diverged" or "interrupted" (default: "completed"
-    without an ``error``, else "failed"); ``error``: why it stopped early; ``monitor``: the
-    health monitor that stopped it; ``extra``: more figures for ``metrics.json`` (e.g. a live
-    session's real-time lag). ``metrics.json`` is written first, so the verdict is on disk even
-    if a plot or the recording fails; an interrupted run writes no plots or recording.
+    ``outcome``: how it ended (default: completed); ``extra``: more figures for
+    ``metrics.json`` (e.g. a live session's real-time lag). ``metrics.json`` is written first,
+    so the verdict is on disk even if a plot or the recording fails; an interrupted run writes
+    no plots or recording.
     """
-    if status is None:
-        status = "completed" if error is None else "failed"
+    outcome = outcome or RunOutcome()
+    status = outcome.status
     scenario = built.scenario
     snapshot = snapshot if snapshot is not None else MapSnapshot(built)
     reached = context.get_time()
@@ -406,9 +443,9 @@ def write_run_folder(
     metrics["status"] = status
     if status != "completed":
         metrics["stopped_at_s"] = reached
-        metrics["error"] = error
-        if monitor:
-            metrics["monitor"] = monitor
+        metrics["error"] = outcome.error
+        if outcome.monitor:
+            metrics["monitor"] = outcome.monitor
     _write_metrics(out, metrics)
     if status != "interrupted":
         if viewer is not None and viewer.save(out) is not None:
@@ -420,7 +457,7 @@ def write_run_folder(
             write_odometry_plot(out, logs)  # Fig. 2 style: path, x/y/z vs time, error
             snapshot.write_plot(out, context)
             write_forcefield_plot(out, logs, scenario, map_of_run(built, context))  # Fig. 8
-    return RunResult(out_dir=out, metrics=metrics, logs=logs)
+    return RunResult(out_dir=out, metrics=metrics, logs=logs, labels=signal_labels(built.signals))
 
 
 def _write_metrics(out: Path, metrics: dict) -> None:

@@ -16,7 +16,9 @@ import json
 
 import numpy as np
 import pytest
+from synthetic_logs import put, sample_times
 
+from hapticnav.analysis.logs import LabelledLogs
 from hapticnav.cli import main
 from hapticnav.energy import LedgerParams, build_ledgers, check_passivity
 from hapticnav.energy.powers import cumulative
@@ -60,28 +62,18 @@ def test_master_tank_is_the_exact_ledger_of_the_feedback_port():
     assert given <= taken + tank.initial - params.master_min_energy_J + 1e-12
 
 
-def _t(duration=2.0, rate=100.0):
-    return np.arange(0.0, duration + 1e-9, 1.0 / rate)
-
-
-def _put(logs, name, t, data):
-    data = np.asarray(data, float)
-    logs[name] = data[:, None] if data.ndim == 1 else data
-    logs[name + ".time"] = t
-
-
 def test_master_side_ledger_counts_the_tank_as_storage():
     """The tank pays 20 mW of feedback into a handle held at constant speed by the hand, which
     absorbs it (operator port -20 mW): device + master together hold 40 mJ less after 2 s,
     exactly what left through the operator's port, so the composite is lossless (margin 0),
     not an energy creator."""
-    t = _t()
+    t = sample_times()
     logs = {}
-    _put(logs, "haptic_device.kinetic_energy", t, 0.01 + 0 * t)
-    _put(logs, "haptic_device.port_powers", t, np.column_stack([-0.02 + 0 * t, 0.02 + 0 * t]))
-    _put(logs, "haptic_device.dissipated_power", t, 0 * t)
-    _put(logs, "master_supervisor.tank_energy", t, 0.05 - 0.02 * t)
-    _put(logs, "master_supervisor.energy_packet", t, 0 * t)
+    put(logs, "haptic_device.kinetic_energy", t, 0.01 + 0 * t)
+    put(logs, "haptic_device.port_powers", t, np.column_stack([-0.02 + 0 * t, 0.02 + 0 * t]))
+    put(logs, "haptic_device.dissipated_power", t, 0 * t)
+    put(logs, "master_supervisor.tank_energy", t, 0.05 - 0.02 * t)
+    put(logs, "master_supervisor.energy_packet", t, 0 * t)
     ledgers = build_ledgers(logs, LedgerParams())
     for name in ("master_controller", "master_side"):
         check = check_passivity(ledgers[name])
@@ -101,16 +93,16 @@ def test_default_loop_master_side_is_passive(release_run):
     for name in ("master_controller", "master_side", "haptic_device", "supervised_slave"):
         assert blocks[name]["passivity"]["passive"], (name, blocks[name]["passivity"])
     # The feedback did give the handle energy after the release (the tank paid it) ...
-    logs = np.load(out / "logs.npz")
-    t = logs["haptic_device.port_powers.time"]
-    p_fb = logs["haptic_device.port_powers"][:, 1]
+    logs = LabelledLogs.of(np.load(out / "logs.npz"), out)
+    t = logs.time("haptic_device.port_powers")
+    p_fb = logs.columns("haptic_device.port_powers", "feedback")
     after = t >= 2.5
     assert cumulative(t[after], np.maximum(p_fb[after], 0.0))[-1] > 5e-3
     # ... and the master's ledger closes: T_m(t) - T_m(0) = integral(-P_fb) - sent, to the
     # trapezoid's error on the 100 Hz log (2 % of the energy through the port).
     mc = blocks["master_controller"]
     assert mc["balance_residual_J"] <= 0.02 * mc["passivity"]["scale_J"]
-    T_m = logs["master_supervisor.tank_energy"][:, 0]
+    T_m = np.ravel(logs["master_supervisor.tank_energy"])  # one column
     assert T_m.min() >= scenario.passivity.master_min_energy_J - 1e-12
 
 
@@ -124,8 +116,9 @@ def test_without_the_master_tank_the_check_sees_the_energy_created(release_run_s
     report = json.loads((out / "energy.json").read_text())
     assert "master_controller" in report["non_passive_blocks"]
     check = report["blocks"]["master_controller"]["passivity"]
-    logs = np.load(out / "logs.npz")
-    t = logs["haptic_device.port_powers.time"]
-    created = cumulative(t, np.maximum(logs["haptic_device.port_powers"][:, 1], 0.0))[-1]
+    logs = LabelledLogs.of(np.load(out / "logs.npz"), out)
+    t = logs.time("haptic_device.port_powers")
+    p_fb = logs.columns("haptic_device.port_powers", "feedback")
+    created = cumulative(t, np.maximum(p_fb, 0.0))[-1]
     assert check["worst_margin_J"] < -3 * check["tolerance_J"]
     assert check["final_margin_J"] == pytest.approx(-created, rel=0.2)

@@ -142,15 +142,33 @@ def test_unusable_run_folders_are_refused(tmp_path, capsys):
 def test_a_plant_slower_than_its_controller_is_refused(capsys):
     _refused(
         capsys,
-        ["simulate", "--set", "plant.rate_hz=10"],
-        "plant.rate_hz",
+        ["simulate", "--set", "plant.multibody.time_step=0.1"],
+        "plant.multibody.time_step",
         "low_level_controller.rate_hz",
         "at least as fast",
     )
     # The IMU samples the plant too.
     with pytest.raises(ConfigError, match="imu.rate_hz"):
-        load_scenario(overrides=["plant.rate_hz=600", "imu.rate_hz=1000"])
-    assert load_scenario(overrides=["plant.rate_hz=500"]).plant.rate_hz == 500
+        load_scenario(overrides=["plant.multibody.time_step=0.0016", "imu.rate_hz=1000"])
+    plant = load_scenario(overrides=["plant.multibody.time_step=0.002"]).plant
+    assert plant.rate_hz == pytest.approx(500.0)
+
+
+def test_the_plant_config_is_drakes_and_checked():
+    """``plant.multibody`` is Drake's MultibodyPlantConfig: what AddMultibodyPlant is given;
+    a contact model or solver Drake (or our geometry) does not offer is refused by name."""
+    plant = load_scenario().plant.multibody
+    assert (plant.time_step, plant.contact_model, plant.discrete_contact_approximation) == (
+        0.001,
+        "point",
+        "sap",
+    )
+    with pytest.raises(ConfigError, match=r"^plant\.multibody\.contact_model: got 'hydro'"):
+        load_scenario(overrides=["plant.multibody.contact_model=hydro"])
+    with pytest.raises(ConfigError, match=r"discrete_contact_approximation: got 'fast'"):
+        load_scenario(overrides=["plant.multibody.discrete_contact_approximation=fast"])
+    with pytest.raises(ConfigError, match=r"^plant\.rate_hz: unknown field"):
+        load_scenario(overrides=["plant.rate_hz=500"])
 
 
 @pytest.mark.parametrize(

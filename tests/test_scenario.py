@@ -47,7 +47,7 @@ def test_overrides_accept_yaml_values():
         ("duration_s: abc", "duration_s", "a number"),
         ("target: {enabled: 3}", "target.enabled", "true or false"),
         ("obstacles: {name: a}", "obstacles", "a list"),
-        ("plant: {rate_hz: 0}", "plant.rate_hz", "> 0"),
+        ("plant: {multibody: {time_step: 0}}", "plant.multibody.time_step", "> 0"),
         ("low_level_controller: {rate_hz: -5}", "low_level_controller.rate_hz", "> 0"),
         ("vehicle: {mass_kg: 0}", "vehicle.mass_kg", "<= value <="),
         ("vehicle: {inertia_kg_m2: [0.01, 0.01, 0.5]}", "vehicle.inertia_kg_m2", "triangle"),
@@ -104,8 +104,8 @@ def test_an_old_style_shape_field_says_how_to_write_it_now():
 
 
 def test_bad_override_is_refused():
-    with pytest.raises(ConfigError, match=r"^plant\.rate_hz: got -1"):
-        load_scenario(overrides=["plant.rate_hz=-1"])
+    with pytest.raises(ConfigError, match=r"^plant\.multibody\.time_step: got -1"):
+        load_scenario(overrides=["plant.multibody.time_step=-1"])
     with pytest.raises(ConfigError, match=r"index 7"):
         load_scenario(overrides=["obstacles[7].radius_m=1"])
     with pytest.raises(ConfigError, match="dotted.field=VALUE"):

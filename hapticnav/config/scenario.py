@@ -25,6 +25,7 @@ from typing import ClassVar
 
 import yaml
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
 from hapticnav.common.errors import (
@@ -220,16 +221,35 @@ class Vehicle:
 class PlantParams:
     """The discrete MultibodyPlant."""
 
-    # Plant update rate in Hz (discrete MultibodyPlant time step = 1 / rate_hz).
-    rate_hz: float = 1000.0
+    # Drake's MultibodyPlantConfig (AddMultibodyPlant): the time step (1 ms: the plant at
+    # 1 kHz), the contact model and the discrete solver's approximation. The defaults are
+    # point contact with SAP; the remaining fields are Drake's defaults.
+    multibody: MultibodyPlantConfig = field(
+        default_factory=lambda: MultibodyPlantConfig(
+            time_step=0.001, contact_model="point", discrete_contact_approximation="sap"
+        )
+    )
     # Point-contact stiffness in N/m for vehicle/world contact (penalty of the discrete solver).
     contact_stiffness_N_per_m: float = 2.0e4
     # Hunt-Crossley dissipation in s/m.
     contact_dissipation_s_per_m: float = 1.0
 
+    @property
+    def rate_hz(self) -> float:
+        """The plant's update rate, ``1 / multibody.time_step``, Hz."""
+        return 1.0 / self.multibody.time_step
+
     def validate(self, prefix: str = "plant") -> None:
         """Checks every value; raises ConfigError naming ``prefix.field``."""
-        check_positive(dotted(prefix, "rate_hz"), self.rate_hz)
+        config, where = self.multibody, dotted(prefix, "multibody")
+        check_positive(dotted(where, "time_step"), config.time_step)
+        check_choice(dotted(where, "contact_model"), config.contact_model, CONTACT_MODELS)
+        check_choice(
+            dotted(where, "discrete_contact_approximation"),
+            config.discrete_contact_approximation,
+            DISCRETE_CONTACT_APPROXIMATIONS,
+        )
+        check_fields(check_positive, where, config, ("penetration_allowance", "stiction_tolerance"))
         check_positive(dotted(prefix, "contact_stiffness_N_per_m"), self.contact_stiffness_N_per_m)
         dissipation = self.contact_dissipation_s_per_m
         check_nonnegative(dotted(prefix, "contact_dissipation_s_per_m"), dissipation)
@@ -354,6 +374,13 @@ class LoggingParams:
         names = ("rate_hz", "clearance_rate_hz", "clearance_max_distance_m")
         check_fields(check_positive, prefix, self, names)
         check_bool(dotted(prefix, "plots"), self.plots)
+
+
+#: The plant's contact models: point contact for every pair (the default), or hydroelastic
+#: where both geometries have hydroelastic properties (ours have none, so point).
+CONTACT_MODELS = ("point", "hydroelastic_with_fallback")
+#: Drake's discrete contact solvers (MultibodyPlantConfig.discrete_contact_approximation).
+DISCRETE_CONTACT_APPROXIMATIONS = ("sap", "tamsi", "similar", "lagged")
 
 
 def validate_simulator_config(config: SimulatorConfig, prefix: str = "simulator") -> None:
@@ -591,12 +618,13 @@ class Scenario:
         if self.odometry.pose_source != "ground_truth":
             drivers["imu.rate_hz"] = self.imu.rate_hz
         fastest = max(drivers, key=drivers.get)
+        step = self.plant.multibody.time_step
         check(
-            self.plant.rate_hz >= drivers[fastest] - 1e-9,
-            "plant.rate_hz",
-            self.plant.rate_hz,
-            f">= {fastest} ({drivers[fastest]!r}: the plant must be at least as fast as the "
-            "fastest discrete block that drives or samples it)",
+            step <= 1.0 / drivers[fastest] + 1e-12,
+            "plant.multibody.time_step",
+            step,
+            f"<= 1 / {fastest} = {1.0 / drivers[fastest]:g} s (the plant must be at least as "
+            "fast as the fastest discrete block that drives or samples it)",
         )
 
     def _check_scripted_reference(self) -> None:

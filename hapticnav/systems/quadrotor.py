@@ -19,6 +19,7 @@ state output for the vehicle's model instance (13: quaternion wxyz, p_WB, w_WB, 
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -41,7 +42,6 @@ from pydrake.multibody.plant import (
     AddMultibodyPlant,
     CoulombFriction,
     MultibodyPlant,
-    MultibodyPlantConfig,
     Propeller,
     PropellerInfo,
 )
@@ -227,16 +227,12 @@ def AddQuadrotorPlant(
     Args:
         builder: the builder.
         scenario: a validated scenario.
-        time_step_s: overrides ``1 / scenario.plant.rate_hz``; 0 gives a continuous plant
+        time_step_s: overrides ``scenario.plant.multibody.time_step``; 0 gives a continuous plant
             (used by the cross-check against Drake's QuadrotorPlant).
     """
-    if time_step_s is None:
-        time_step_s = 1.0 / scenario.plant.rate_hz
-    config = MultibodyPlantConfig(
-        time_step=time_step_s,
-        contact_model="point",
-        discrete_contact_approximation="sap",
-    )
+    config = copy.copy(scenario.plant.multibody)
+    if time_step_s is not None:
+        config.time_step = time_step_s
     plant, scene_graph = AddMultibodyPlant(config, builder)
     plant.set_name("plant")
     scene_graph.set_name("scene_graph")

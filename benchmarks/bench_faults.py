@@ -1,15 +1,31 @@
-"""The fault matrix: each injected fault at a hard moment of the paper's experiment, on both maps.
+"""The fault matrix: each injected fault at the hard moments of the experiment, on both maps.
 
-Each run is the default scenario with one fault over ``[T0, T0 + W)`` (default 10.0-11.5 s:
-the vehicle flies +x towards the box, inside the field's repulsion) and simulated until
-``T0 + W + 2.5`` s, on the oracle map (``map_source: ground_truth``) and on the camera's map.
-For each it prints the outcome (completed, or the monitor's named cause), collisions, the
-minimum clearance, the tank's minimum against its floor, the largest tracking error, whether
-every signal was logged up to the stop, and the channel's energy-ledger residual, then the
-Markdown table; ``--write-readme`` puts it between the ``faults-table`` markers of README.md::
+For each map (``map_source: ground_truth``, the oracle map, and ``perception``, the camera's)
+the default scenario first runs without a fault. Its clearance log gives that map's hard moments
+(:func:`hapticnav.analysis.faults.hard_moments`, a rule, not a tuned time):
 
-    python benchmarks/bench_faults.py [--maps ground_truth perception] [--t0 12] [--width 1]
-        [--jobs 2] [--write-readme]
+- ``closest``: a window of ``--width`` s centred on the first instant the vehicle comes within
+  1 cm of its smallest clearance to any obstacle or wall;
+- ``piloted``: the ``--width`` s ending at the instant of the shortest time to contact
+  (clearance / closing speed) while the operator's hand is on: the operator driving the
+  vehicle towards an obstacle.
+
+Then each fault runs alone in each window, to the scenario's end (or 2.5 s past the window if
+that is later). A fault the map's diagram has no block for (a camera fault on the oracle map,
+where the pose is the mocap's and nothing renders) is refused by the scenario's validation; its
+row says so with the validation's message. For each run it prints the outcome (completed, or
+the monitor's named cause), collisions, the minimum clearance over the run and over the window
+plus 2.5 s (beside the fault-free run's over the same span), the final distance to the target,
+the tank's minimum against its floor, the largest tracking error, whether every signal was
+logged up to the stop, and the channel's energy-ledger residual, then the Markdown table with
+the machine's load and the commit; ``--write-readme`` puts it between the ``faults-table``
+markers of README.md::
+
+    python benchmarks/bench_faults.py [--maps ground_truth perception] [--moments closest piloted]
+        [--width 1] [--jobs 2] [--baseline MAP=RUN_DIR ...] [--rows DIR] [--write-readme]
+
+``--baseline`` reuses a fault-free run folder of the default scenario (``hapticnav simulate
+--out DIR [--set map_source=MAP]``) instead of running it again.
 
 What each fault does and what the vehicle and the operator do about it: ``docs/faults.md``.
 """
@@ -19,18 +35,23 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
-from hapticnav.analysis.faults import fault_outcome
+from hapticnav.analysis.faults import fault_outcome, hard_moments
+from hapticnav.common.errors import ConfigError
 from hapticnav.config.scenario import load_scenario
 from hapticnav.simulation.run import RunFailed, run
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 START, END = "<!-- faults-table:start -->", "<!-- faults-table:end -->"
+#: Simulated time after a fault's window at least, s.
+AFTER_S = 2.5
+QUIET = ["logging.plots=false", "viewer.record=false"]
 
 #: The faults of the matrix, with the fields each needs.
 FAULTS = {
@@ -44,29 +65,77 @@ FAULTS = {
 }
 
 
-def run_case(kind: str, map_source: str, t0: float, width: float) -> dict:
-    t1 = t0 + width
-    fault = f"[{{kind: {kind}, t_start_s: {t0}, t_end_s: {t1}{FAULTS[kind]}}}]"
-    scenario = load_scenario(
-        overrides=[
-            f"map_source={map_source}",
-            f"duration_s={t1 + 2.5}",
-            f"faults={fault}",
-            "logging.plots=false",
-            "viewer.record=false",
-        ]
+def _load_run(out: Path) -> tuple[dict, dict]:
+    metrics = json.loads((out / "metrics.json").read_text())
+    with np.load(out / "logs.npz") as f:
+        logs = {k: f[k] for k in f.files}
+    return metrics, logs
+
+
+def _clearance(logs: dict) -> tuple[np.ndarray, np.ndarray]:
+    return (
+        np.asarray(logs["clearance_monitor.clearance.time"]),
+        np.asarray(logs["clearance_monitor.clearance"][:, 0]),
     )
+
+
+def _span_min(clearance: tuple[np.ndarray, np.ndarray], a: float, b: float) -> float | None:
+    t, c = clearance
+    inside = (t >= a) & (t <= b)
+    return float(c[inside].min()) if inside.any() else None
+
+
+def _row(metrics: dict, logs: dict, **extra) -> dict:
+    row = fault_outcome(metrics, logs)
+    row["final_distance_m"] = metrics.get("final_target_distance_m")
+    row.update(extra)
+    return row
+
+
+def fault_free(map_source: str, width: float, baseline: Path | None) -> dict:
+    """The map's fault-free run (or a given run folder), its row and its hard moments."""
+    scenario = load_scenario(overrides=QUIET + [f"map_source={map_source}"])
+    if baseline is not None:
+        metrics, logs = _load_run(baseline)
+        if metrics.get("map_source", map_source) != map_source:
+            raise SystemExit(f"--baseline {baseline}: a run on {metrics['map_source']!r}")
+    else:
+        with tempfile.TemporaryDirectory() as out:
+            result = run(scenario, out_dir=out, progress=False)
+            metrics, logs = result.metrics, result.logs
+    hand_on = [(s.t_start_s, s.t_end_s) for s in scenario.operator.segments if s.hand_on]
+    moments = hard_moments(logs, hand_on, width)
+    row = _row(metrics, logs, kind="none", map_source=map_source, moment="-", window="-")
+    return {"row": row, "moments": moments, "clearance": _clearance(logs)}
+
+
+def fault_scenario(kind: str, map_source: str, t0: float, t1: float):
+    """The default scenario with one fault over ``[t0, t1)`` (ConfigError if it does not apply)."""
+    duration = max(load_scenario().duration_s, t1 + AFTER_S)
+    fault = f"[{{kind: {kind}, t_start_s: {t0}, t_end_s: {t1}{FAULTS[kind]}}}]"
+    return load_scenario(
+        overrides=QUIET
+        + [f"map_source={map_source}", f"duration_s={duration:g}", f"faults={fault}"]
+    )
+
+
+def run_case(kind: str, map_source: str, moment: str, t0: float, t1: float) -> dict:
+    scenario = fault_scenario(kind, map_source, t0, t1)
     with tempfile.TemporaryDirectory() as out:
         try:
             result = run(scenario, out_dir=out, progress=False)
             metrics, logs = result.metrics, result.logs
         except RunFailed:
-            metrics = json.loads((Path(out) / "metrics.json").read_text())
-            with np.load(Path(out) / "logs.npz") as f:
-                logs = {k: f[k] for k in f.files}
-    row = fault_outcome(metrics, logs)
-    row.update(kind=kind, map_source=map_source, window=f"{t0:g}-{t1:g} s")
-    return row
+            metrics, logs = _load_run(Path(out))
+    return _row(
+        metrics,
+        logs,
+        kind=kind,
+        map_source=map_source,
+        moment=moment,
+        window=f"{t0:g}-{t1:g} s",
+        window_clearance_m=_span_min(_clearance(logs), t0, t1 + AFTER_S),
+    )
 
 
 def _fmt(v, spec):
@@ -75,70 +144,132 @@ def _fmt(v, spec):
 
 def table(rows: list[dict]) -> str:
     lines = [
-        "| fault (window) | map | outcome | collisions | min clearance m | tank min J (floor) "
+        "| fault | moment (window) | map | outcome | collisions | min clearance m "
+        "| clearance in window + 2.5 s m (no fault) | final distance m | tank min J (floor) "
         "| max tracking error m | logs complete | channel ledger residual J |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
+        moment = "-" if r["moment"] == "-" else f"{r['moment']} ({r['window']})"
+        if r["status"] == "n/a":
+            lines.append(
+                f"| `{r['kind']}` | {moment} | {r['map_source']} | n/a, the scenario refuses it: "
+                f"{r['cause'].split('allowed: ', 1)[-1]} "
+                "| - | - | - | - | - | - | - | - |"
+            )
+            continue
         outcome = r["status"]
         if r["status"] != "completed":
             outcome = f"{r['status']} at {r['stopped_at_s']:.2f} s: {r['cause']}"
         tank = "-"
         if r["tank_min_J"] is not None:
             tank = f"{r['tank_min_J']:.3f} ({r['tank_floor_J']:g})"
+        window = "-"
+        if r.get("window_clearance_m") is not None:
+            window = (
+                f"{r['window_clearance_m']:.3f} ({_fmt(r.get('window_clearance_ref_m'), '.3f')})"
+            )
+        kind = "none" if r["kind"] == "none" else f"`{r['kind']}`"
         lines.append(
-            f"| `{r['kind']}` ({r['window']}) | {r['map_source']} | {outcome} | "
-            f"{r['collisions']} | {_fmt(r['min_clearance_m'], '.3f')} | {tank} | "
+            f"| {kind} | {moment} | {r['map_source']} | {outcome} | {r['collisions']} | "
+            f"{_fmt(r['min_clearance_m'], '.3f')} | {window} | "
+            f"{_fmt(r['final_distance_m'], '.3f')} | {tank} | "
             f"{_fmt(r['tracking_max_m'], '.3f')} | {'yes' if r['logs_complete'] else 'NO'} | "
             f"{_fmt(r['channel_ledger_residual_J'], '.1e')} |"
         )
     return "\n".join(lines)
 
 
+def _commit() -> str:
+    root = README.parent
+    try:
+        head = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
+            capture_output=True, text=True, check=True,
+        ).stdout.strip()  # fmt: skip
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--", "hapticnav"],
+            capture_output=True, text=True, check=True,
+        ).stdout.strip()  # fmt: skip
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown commit"
+    return f"commit {head}" + (" with uncommitted changes to hapticnav/" if dirty else "")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--maps", nargs="+", default=["ground_truth", "perception"])
-    parser.add_argument("--faults", nargs="+", default=list(FAULTS))
-    parser.add_argument("--t0", type=float, default=12.0)
-    parser.add_argument("--width", type=float, default=1.0)
+    parser.add_argument("--faults", nargs="+", default=list(FAULTS), choices=list(FAULTS))
+    parser.add_argument("--moments", nargs="+", default=["closest", "piloted"],
+                        choices=["closest", "piloted"])  # fmt: skip
+    parser.add_argument("--width", type=float, default=1.0, help="fault window, s")
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--baseline", nargs="*", default=[], metavar="MAP=RUN_DIR",
+                        help="reuse a fault-free run folder of the default scenario")  # fmt: skip
     parser.add_argument("--write-readme", action="store_true", help="write the README's table")
-    parser.add_argument(
-        "--camera-faults-only-on-camera-map",
-        action="store_true",
-        help="on the camera's map run only the camera faults (the others: oracle map only)",
-    )
     parser.add_argument("--rows", type=Path, help="also write each row as JSON to this folder")
     args = parser.parse_args()
-    # No camera on the oracle map (the pose is the mocap's): the camera faults run on the
-    # camera's map only (a scenario refuses a fault on a block it does not have).
-    cases = [
-        (k, m)
-        for m in args.maps
-        for k in args.faults
-        if not (m == "ground_truth" and k.startswith("camera_"))
-        and not (
-            args.camera_faults_only_on_camera_map
-            and m == "perception"
-            and not k.startswith("camera_")
+    if not args.width > 0:
+        parser.error(f"--width: got {args.width}; allowed: > 0")
+    baselines = {}
+    for item in args.baseline:
+        key, sep, folder = item.partition("=")
+        if not sep or key not in args.maps or not (Path(folder) / "logs.npz").is_file():
+            parser.error(f"--baseline: got {item!r}; allowed: MAP=RUN_DIR, MAP one of "
+                         f"{args.maps}, RUN_DIR a run folder with logs.npz")  # fmt: skip
+        baselines[key] = Path(folder)
+    load_start = os.getloadavg()[0]
+
+    def emit(r: dict) -> None:
+        if args.rows:
+            args.rows.mkdir(parents=True, exist_ok=True)
+            name = f"{r['map_source']}-{r['moment']}-{r['kind']}.json".replace("-.", ".")
+            (args.rows / name).write_text(json.dumps(r, indent=1, default=str))
+        print(
+            f"{r['kind']:>17} {r['map_source']:>12} {r['moment']:>8} {r['window']:>14}: "
+            f"{r['status']} {r['cause']} collisions={r['collisions']} "
+            f"clearance={r['min_clearance_m']} window={r.get('window_clearance_m')}",
+            flush=True,
         )
-    ]
+
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        futures = [pool.submit(run_case, k, m, args.t0, args.width) for k, m in cases]
-        rows = []
-        for f in futures:
-            rows.append(f.result())
-            r = rows[-1]
-            if args.rows:
-                args.rows.mkdir(parents=True, exist_ok=True)
-                name = f"{r['map_source']}-{r['kind']}.json"
-                (args.rows / name).write_text(json.dumps(r, indent=1, default=str))
-            print(
-                f"{r['kind']:>17} {r['map_source']:>12}: {r['status']} "
-                f"{r['cause']} collisions={r['collisions']} tank_min={r['tank_min_J']}",
-                flush=True,
-            )
-    text = table(rows) + f"\n\n(load average at the end: {os.getloadavg()[0]:.1f})"
+        free = {m: pool.submit(fault_free, m, args.width, baselines.get(m)) for m in args.maps}
+        free = {m: f.result() for m, f in free.items()}
+        rows, futures = [], []
+        for m in args.maps:
+            rows.append(free[m]["row"])
+            emit(rows[-1])
+            for moment in args.moments:
+                t0, t1 = free[m]["moments"][moment]
+                for kind in args.faults:
+                    try:
+                        fault_scenario(kind, m, t0, t1)
+                    except ConfigError as e:
+                        rows.append(
+                            dict(kind=kind, map_source=m, moment=moment,
+                                 window=f"{t0:g}-{t1:g} s", status="n/a", cause=str(e),
+                                 collisions=None, min_clearance_m=None)
+                        )  # fmt: skip
+                        emit(rows[-1])
+                        continue
+                    rows.append(None)
+                    futures.append((len(rows) - 1, pool.submit(run_case, kind, m, moment, t0, t1)))
+        for i, f in futures:
+            r = f.result()
+            t0, t1 = (float(x) for x in r["window"].removesuffix(" s").split("-"))
+            r["window_clearance_ref_m"] = _span_min(free[r["map_source"]]["clearance"], t0,
+                                                    t1 + AFTER_S)  # fmt: skip
+            rows[i] = r
+            emit(r)
+    reused = ", ".join(f"{m}: {p}" for m, p in baselines.items())
+    text = table(rows) + (
+        f"\n\n(`python benchmarks/bench_faults.py{' ' if args.baseline else ''}"
+        f"{'--baseline ...' if args.baseline else ''}`, {_commit()}; "
+        f"load average {load_start:.1f} at the start and {os.getloadavg()[0]:.1f} at the end "
+        f"on the shared 2-core machine, {args.jobs} runs at a time; all rows from one run"
+        + (f"; fault-free rows reused from the run folders {reused}" if reused else "")
+        + ")"
+    )
     print(text)
     if args.write_readme:
         readme = README.read_text()

@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from hapticnav.analysis.faults import fault_outcome
+from hapticnav.analysis.faults import fault_outcome, hard_moments
 from hapticnav.config.scenario import load_scenario
 from hapticnav.simulation.run import RunFailed, run
 
@@ -140,3 +140,40 @@ def test_camera_faults_on_the_camera_map(tmp_path):
     a, b = windows["camera_blackout"]
     assert diag[(t > a + 0.1) & (t < b), 2].max() == 0
     assert diag[(t > b + 0.1) & (t < windows["camera_freeze"][0]), 2].min() > 20
+
+
+def _clearance_log(t, current):
+    return {
+        "clearance_monitor.clearance": np.column_stack(
+            [current, np.minimum.accumulate(current), np.zeros_like(t)]
+        ),
+        "clearance_monitor.clearance.time": t,
+    }
+
+
+def test_the_hard_moments_are_where_the_vehicle_is_closest_and_closing_fastest():
+    # A flight beside a wall 0.75 m away (not approached) for 10 s with the hand on, then a
+    # piloted approach at 0.5 m/s from 1.5 m to 0.7 m (ending at 11.6 s), then hands off: the
+    # field brakes the vehicle, which creeps to rest 0.2 m from the target's wall.
+    t = np.arange(0.0, 20.0, 0.01)
+    current = np.full_like(t, 0.75)
+    current[t >= 10.0] = 1.5 - 0.5 * (t[t >= 10.0] - 10.0)
+    late = t >= 11.6
+    current[late] = 0.2 + 0.5 * np.exp(-(t[late] - 11.6) / 1.0)
+    moments = hard_moments(_clearance_log(t, current), [(0.0, 11.6)], 1.0)
+    # Closest: the first instant within 1 cm of the 0.2 m minimum (0.5 exp(-s) = 0.01 at
+    # s = ln 50 = 3.91 s after 11.6 s), the window centred on it.
+    t_c = 11.6 + np.log(50.0)
+    assert moments["closest"][0] == pytest.approx(t_c - 0.5, abs=0.02)
+    assert moments["closest"][1] == pytest.approx(t_c + 0.5, abs=0.02)
+    # Piloted: the last second of the approach (the shortest time to contact with the hand
+    # on), not the wall the vehicle merely flew beside (nearer, but never approached).
+    assert moments["piloted"] == pytest.approx((10.59, 11.59), abs=0.02)
+
+
+def test_the_hard_moments_refuse_a_run_without_a_clearance_log():
+    with pytest.raises(ValueError, match="clearance"):
+        hard_moments({}, [(0.0, 1.0)], 1.0)
+    t = np.arange(0.0, 5.0, 0.01)
+    with pytest.raises(ValueError, match="hand_on"):
+        hard_moments(_clearance_log(t, np.ones_like(t)), [(6.0, 7.0)], 1.0)

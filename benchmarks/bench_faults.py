@@ -1,7 +1,8 @@
 """The fault matrix: each injected fault at the hard moments of the experiment, on both maps.
 
 For each map (``map_source: ground_truth``, the oracle map, and ``perception``, the camera's)
-the default scenario first runs without a fault. Its clearance log gives that map's hard moments
+the default scenario first runs without a fault, 3 s past its end (the span the latest window
+is compared over). Its clearance log within the scenario's duration gives that map's hard moments
 (:func:`hapticnav.analysis.faults.hard_moments`, a rule, not a tuned time):
 
 - ``closest``: a window of ``--width`` s centred on the first instant the vehicle comes within
@@ -25,7 +26,9 @@ markers of README.md::
         [--width 1] [--jobs 2] [--baseline MAP=RUN_DIR ...] [--rows DIR] [--write-readme]
 
 ``--baseline`` reuses a fault-free run folder of the default scenario (``hapticnav simulate
---out DIR [--set map_source=MAP]``) instead of running it again.
+--out DIR --set duration_s=53 [--set map_source=MAP]``) instead of running it again; with
+``--rows DIR`` a fault run whose row is already in DIR (same fault, map and window) is not run
+again, so an interrupted matrix resumes.
 
 What each fault does and what the vehicle and the operator do about it: ``docs/faults.md``.
 """
@@ -93,25 +96,55 @@ def _row(metrics: dict, logs: dict, **extra) -> dict:
 
 
 def fault_free(map_source: str, width: float, baseline: Path | None) -> dict:
-    """The map's fault-free run (or a given run folder), its row and its hard moments."""
-    scenario = load_scenario(overrides=QUIET + [f"map_source={map_source}"])
+    """The map's fault-free run (or a given run folder), its row and its hard moments.
+
+    The run goes on :data:`AFTER_S` + ``width`` / 2 past the scenario's end, so that it covers
+    the span every fault run is compared over; the moments are taken within the scenario's
+    duration."""
+    duration = load_scenario().duration_s
+    end = duration + width / 2 + AFTER_S
+    scenario = load_scenario(overrides=QUIET + [f"map_source={map_source}", f"duration_s={end:g}"])
     if baseline is not None:
         metrics, logs = _load_run(baseline)
         if metrics.get("map_source", map_source) != map_source:
             raise SystemExit(f"--baseline {baseline}: a run on {metrics['map_source']!r}")
+        if metrics.get("duration_s", 0.0) < end - 1e-6 or metrics.get("faults"):
+            raise SystemExit(
+                f"--baseline {baseline}: got a run of {metrics.get('duration_s')} s with faults "
+                f"{metrics.get('faults')}; allowed: a fault-free run of at least {end:g} s "
+                f"(--set duration_s={end:g})"
+            )
     else:
         with tempfile.TemporaryDirectory() as out:
             result = run(scenario, out_dir=out, progress=False)
             metrics, logs = result.metrics, result.logs
     hand_on = [(s.t_start_s, s.t_end_s) for s in scenario.operator.segments if s.hand_on]
-    moments = hard_moments(logs, hand_on, width)
+    t = logs["clearance_monitor.clearance.time"]
+    within = {
+        k: logs[k][t <= duration + 1e-9]
+        for k in ("clearance_monitor.clearance", "clearance_monitor.clearance.time")
+    }
+    moments = hard_moments(within, hand_on, width)
     row = _row(metrics, logs, kind="none", map_source=map_source, moment="-", window="-")
-    return {"row": row, "moments": moments, "clearance": _clearance(logs)}
+    row["run_end_s"] = float(metrics["duration_s"])
+    target = np.asarray(scenario.target.position_m)
+    state_t, state = logs["plant.vehicle_state.time"], logs["plant.vehicle_state"]
+    return {
+        "row": row,
+        "moments": moments,
+        "clearance": _clearance(logs),
+        "distance": (state_t, np.linalg.norm(state[:, 4:7] - target, axis=1)),
+    }
+
+
+def run_end(t1: float) -> float:
+    """A fault run's end: the scenario's, or :data:`AFTER_S` past the window if later."""
+    return max(load_scenario().duration_s, t1 + AFTER_S)
 
 
 def fault_scenario(kind: str, map_source: str, t0: float, t1: float):
     """The default scenario with one fault over ``[t0, t1)`` (ConfigError if it does not apply)."""
-    duration = max(load_scenario().duration_s, t1 + AFTER_S)
+    duration = run_end(t1)
     fault = f"[{{kind: {kind}, t_start_s: {t0}, t_end_s: {t1}{FAULTS[kind]}}}]"
     return load_scenario(
         overrides=QUIET
@@ -135,7 +168,17 @@ def run_case(kind: str, map_source: str, moment: str, t0: float, t1: float) -> d
         moment=moment,
         window=f"{t0:g}-{t1:g} s",
         window_clearance_m=_span_min(_clearance(logs), t0, t1 + AFTER_S),
+        run_end_s=float(metrics["duration_s"]),
     )
+
+
+def _saved_row(folder: Path | None, map_source: str, moment: str, kind: str) -> dict | None:
+    """A row an earlier call wrote to ``--rows`` (None if there is none or it is not a run)."""
+    path = None if folder is None else folder / f"{map_source}-{moment}-{kind}.json"
+    if path is None or not path.is_file():
+        return None
+    row = json.loads(path.read_text())
+    return row if row.get("status") not in (None, "n/a") else None
 
 
 def _fmt(v, spec):
@@ -145,19 +188,23 @@ def _fmt(v, spec):
 def table(rows: list[dict]) -> str:
     lines = [
         "| fault | moment (window) | map | outcome | collisions | min clearance m "
-        "| clearance in window + 2.5 s m (no fault) | final distance m | tank min J (floor) "
+        "| clearance in window + 2.5 s m (no fault) | final distance m (no fault) "
+        "| tank min J (floor) "
         "| max tracking error m | logs complete | channel ledger residual J |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        moment = "-" if r["moment"] == "-" else f"{r['moment']} ({r['window']})"
         if r["status"] == "n/a":
             lines.append(
-                f"| `{r['kind']}` | {moment} | {r['map_source']} | n/a, the scenario refuses it: "
-                f"{r['cause'].split('allowed: ', 1)[-1]} "
+                f"| `{r['kind']}` | {r['moment']} ({r['window']}) | {r['map_source']} | n/a, "
+                f"the scenario refuses it: {r['cause'].split('allowed: ', 1)[-1]} "
                 "| - | - | - | - | - | - | - | - |"
             )
             continue
+        if r["moment"] == "-":
+            moment = f"- (run to {r['run_end_s']:g} s)"
+        else:
+            moment = f"{r['moment']} ({r['window']}; run to {r['run_end_s']:g} s)"
         outcome = r["status"]
         if r["status"] != "completed":
             outcome = f"{r['status']} at {r['stopped_at_s']:.2f} s: {r['cause']}"
@@ -169,11 +216,14 @@ def table(rows: list[dict]) -> str:
             window = (
                 f"{r['window_clearance_m']:.3f} ({_fmt(r.get('window_clearance_ref_m'), '.3f')})"
             )
+        final = _fmt(r["final_distance_m"], ".3f")
+        if r.get("final_distance_ref_m") is not None:
+            final += f" ({r['final_distance_ref_m']:.3f})"
         kind = "none" if r["kind"] == "none" else f"`{r['kind']}`"
         lines.append(
             f"| {kind} | {moment} | {r['map_source']} | {outcome} | {r['collisions']} | "
             f"{_fmt(r['min_clearance_m'], '.3f')} | {window} | "
-            f"{_fmt(r['final_distance_m'], '.3f')} | {tank} | "
+            f"{final} | {tank} | "
             f"{_fmt(r['tracking_max_m'], '.3f')} | {'yes' if r['logs_complete'] else 'NO'} | "
             f"{_fmt(r['channel_ledger_residual_J'], '.1e')} |"
         )
@@ -207,7 +257,9 @@ def main() -> None:
     parser.add_argument("--baseline", nargs="*", default=[], metavar="MAP=RUN_DIR",
                         help="reuse a fault-free run folder of the default scenario")  # fmt: skip
     parser.add_argument("--write-readme", action="store_true", help="write the README's table")
-    parser.add_argument("--rows", type=Path, help="also write each row as JSON to this folder")
+    parser.add_argument("--rows", type=Path,
+                        help="write each row as JSON to this folder; a row already there for "
+                             "the same fault, map and window is reused (resume)")  # fmt: skip
     args = parser.parse_args()
     if not args.width > 0:
         parser.error(f"--width: got {args.width}; allowed: > 0")
@@ -232,42 +284,57 @@ def main() -> None:
             flush=True,
         )
 
+    commit = _commit()
+    resumed = 0
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         free = {m: pool.submit(fault_free, m, args.width, baselines.get(m)) for m in args.maps}
         free = {m: f.result() for m, f in free.items()}
         rows, futures = [], []
         for m in args.maps:
-            rows.append(free[m]["row"])
+            rows.append(dict(free[m]["row"], commit=commit))
             emit(rows[-1])
             for moment in args.moments:
                 t0, t1 = free[m]["moments"][moment]
+                window = f"{t0:g}-{t1:g} s"
                 for kind in args.faults:
                     try:
                         fault_scenario(kind, m, t0, t1)
                     except ConfigError as e:
                         rows.append(
-                            dict(kind=kind, map_source=m, moment=moment,
-                                 window=f"{t0:g}-{t1:g} s", status="n/a", cause=str(e),
-                                 collisions=None, min_clearance_m=None)
+                            dict(kind=kind, map_source=m, moment=moment, window=window,
+                                 status="n/a", cause=str(e), collisions=None,
+                                 min_clearance_m=None, commit=commit)
                         )  # fmt: skip
                         emit(rows[-1])
+                        continue
+                    saved = _saved_row(args.rows, m, moment, kind)
+                    if saved is not None and saved.get("window") == window:
+                        rows.append(saved)  # finished by an earlier call (resumed)
+                        resumed += 1
                         continue
                     rows.append(None)
                     futures.append((len(rows) - 1, pool.submit(run_case, kind, m, moment, t0, t1)))
         for i, f in futures:
-            r = f.result()
-            t0, t1 = (float(x) for x in r["window"].removesuffix(" s").split("-"))
-            r["window_clearance_ref_m"] = _span_min(free[r["map_source"]]["clearance"], t0,
-                                                    t1 + AFTER_S)  # fmt: skip
-            rows[i] = r
-            emit(r)
+            rows[i] = dict(f.result(), commit=commit)
+            emit(rows[i])
+    for r in rows:
+        if r["status"] == "n/a" or r["kind"] == "none":
+            continue
+        t0, t1 = (float(x) for x in r["window"].removesuffix(" s").split("-"))
+        r.setdefault("run_end_s", run_end(t1))
+        ref = free[r["map_source"]]
+        r["window_clearance_ref_m"] = _span_min(ref["clearance"], t0, t1 + AFTER_S)
+        t, distance = ref["distance"]
+        r["final_distance_ref_m"] = float(distance[min(np.searchsorted(t, r["run_end_s"] - 1e-9),
+                                                       len(t) - 1)])  # fmt: skip
     reused = ", ".join(f"{m}: {p}" for m, p in baselines.items())
+    commits = sorted({r.get("commit", "unrecorded") for r in rows})
     text = table(rows) + (
-        f"\n\n(`python benchmarks/bench_faults.py{' ' if args.baseline else ''}"
-        f"{'--baseline ...' if args.baseline else ''}`, {_commit()}; "
-        f"load average {load_start:.1f} at the start and {os.getloadavg()[0]:.1f} at the end "
-        f"on the shared 2-core machine, {args.jobs} runs at a time; all rows from one run"
-        + (f"; fault-free rows reused from the run folders {reused}" if reused else "")
+        f"\n\n(`python benchmarks/bench_faults.py`, {'; '.join(commits)}; load average "
+        f"{load_start:.1f} at the start and {os.getloadavg()[0]:.1f} at the end on the shared "
+        f"2-core machine, {args.jobs} runs at a time"
+        + (f"; {resumed} rows resumed from {args.rows}" if resumed else "")
+        + (f"; fault-free runs from the folders {reused}" if reused else "")
         + ")"
     )
     print(text)

@@ -19,21 +19,25 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hapticnav.common.rotation import quat_to_rotation
-
 GRAVITY_M_PER_S2 = 9.81
-E3 = np.array([0.0, 0.0, 1.0])
 
 
-def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b for 3-vectors (np.cross is ~20 us a call; this is ~1 us)."""
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
+def _xyz(a) -> tuple[float, float, float]:
+    x, y, z = a
+    return float(x), float(y), float(z)
 
 
-def _norm3(a: np.ndarray) -> float:
-    return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+def _dot(a, b) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a, b) -> tuple[float, float, float]:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _unit(a) -> tuple[float, float, float]:
+    n = math.sqrt(_dot(a, a))
+    return a[0] / n, a[1] / n, a[2] / n
 
 
 def mixer_matrix(arm_length_m: float, moment_ratio_m: float) -> np.ndarray:
@@ -101,41 +105,57 @@ class CascadedFlightController:
         self.A = mixer_matrix(vehicle.arm_length_m, vehicle.moment_ratio_m)
         self.A_inv = np.linalg.inv(self.A)
         self._b1c = np.array([np.cos(yaw_rad), np.sin(yaw_rad), 0.0])
+        self._b1c_xyz = tuple(self._b1c.tolist())
+        self._J_xyz = tuple(np.broadcast_to(J, 3).tolist())
+        self._kR_xyz = tuple(np.broadcast_to(self.kR, 3).tolist())
+        self._kw_xyz = tuple(np.broadcast_to(self.kw, 3).tolist())
 
     def desired_force(self, p, v, p_d, v_d, a_d) -> np.ndarray:
         """The desired thrust vector in W (N), tilt-limited."""
-        m = self.vehicle.mass_kg
-        a = a_d + self.kp * (p_d - p) + self.kd * (v_d - v)
-        f = m * (a + GRAVITY_M_PER_S2 * E3)
+        return np.array(self._desired_force(_xyz(p), _xyz(v), _xyz(p_d), _xyz(v_d), _xyz(a_d)))
+
+    def _desired_force(self, p, v, p_d, v_d, a_d) -> tuple[float, float, float]:
+        m, kp, kd = self.vehicle.mass_kg, self.kp, self.kd
+        fx, fy, fz = (
+            m * (a_d[i] + kp * (p_d[i] - p[i]) + kd * (v_d[i] - v[i]) + g)
+            for i, g in enumerate((0.0, 0.0, GRAVITY_M_PER_S2))
+        )
         # Keep some upward thrust, and limit the tilt by shrinking the horizontal part.
-        f[2] = max(f[2], 0.2 * m * GRAVITY_M_PER_S2)
-        horizontal = math.hypot(f[0], f[1])
-        limit = self.tan_max_tilt * f[2]
+        fz = max(fz, 0.2 * m * GRAVITY_M_PER_S2)
+        horizontal = math.hypot(fx, fy)
+        limit = self.tan_max_tilt * fz
         if horizontal > limit:
-            f[0:2] *= limit / horizontal
-        return f
+            k = limit / horizontal
+            fx, fy = fx * k, fy * k
+        return fx, fy, fz
 
     def compute(self, state: np.ndarray, p_d, v_d, a_d) -> np.ndarray:
         """Rotor thrusts (4,) in N for the free-body ``state`` (13,) and the reference."""
-        q = state[0:4]
-        p = state[4:7]
-        w_W = state[7:10]
-        v = state[10:13]
-        R = quat_to_rotation(q)
-        f = self.desired_force(p, v, p_d, v_d, a_d)
-        thrust = float(f @ R[:, 2])
-
-        b3d = f / _norm3(f)
-        b2d = cross(b3d, self._b1c)
-        b2d /= _norm3(b2d)
-        b1d = cross(b2d, b3d)
-        Rd = np.column_stack((b1d, b2d, b3d))
-        E = Rd.T @ R - R.T @ Rd
-        e_R = 0.5 * np.array([E[2, 1], E[0, 2], E[1, 0]])
-        w_B = R.T @ w_W
-        moment = -self.kR * e_R - self.kw * w_B + cross(w_B, self.J * w_B)
-
-        thrusts = self.A_inv @ np.array([thrust, moment[0], moment[1], moment[2]])
+        # Scalar maths on 3-vectors (at 500 Hz numpy's per-call cost is most of the time).
+        qw, qx, qy, qz, px, py, pz, wx, wy, wz, vx, vy, vz = np.asarray(state, float).tolist()
+        n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        qw, qx, qy, qz = qw / n, qx / n, qy / n, qz / n
+        # Columns of R_WB.
+        c0 = (1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy + qw * qz), 2 * (qx * qz - qw * qy))
+        c1 = (2 * (qx * qy - qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz + qw * qx))
+        c2 = (2 * (qx * qz + qw * qy), 2 * (qy * qz - qw * qx), 1 - 2 * (qx * qx + qy * qy))
+        f = self._desired_force((px, py, pz), (vx, vy, vz), _xyz(p_d), _xyz(v_d), _xyz(a_d))
+        thrust = _dot(f, c2)
+        b3 = _unit(f)
+        b2 = _unit(_cross(b3, self._b1c_xyz))
+        b1 = _cross(b2, b3)
+        # e_R = vee(Rd^T R - R^T Rd) / 2 with Rd = [b1 b2 b3].
+        e_R = (
+            0.5 * (_dot(b3, c1) - _dot(c2, b2)),
+            0.5 * (_dot(b1, c2) - _dot(c0, b3)),
+            0.5 * (_dot(b2, c0) - _dot(c1, b1)),
+        )
+        w_W = (wx, wy, wz)
+        w_B = (_dot(c0, w_W), _dot(c1, w_W), _dot(c2, w_W))
+        J, kR, kw = self._J_xyz, self._kR_xyz, self._kw_xyz
+        gyro = _cross(w_B, (J[0] * w_B[0], J[1] * w_B[1], J[2] * w_B[2]))
+        moment = [-kR[i] * e_R[i] - kw[i] * w_B[i] + gyro[i] for i in range(3)]
+        thrusts = self.A_inv @ (thrust, moment[0], moment[1], moment[2])
         return np.clip(thrusts, 0.0, self.vehicle.max_rotor_thrust_N)
 
     def hover_thrusts(self) -> np.ndarray:

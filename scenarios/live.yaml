@@ -7,7 +7,8 @@
 #   752 x 480 and 30 Hz costs more CPU time than two cores have in real time (README, "The cost
 #   of the closed loop"). For the camera's map live, add e.g.
 #   --set map_source=perception --set camera.width_px=376 --set camera.height_px=240
-#   and check the real-time factor the command prints.
+#   and check the real-time factor the command prints (at that size the target is identified
+#   only within about 2 m: benchmarks/bench_target_range.py).
 # duration_s only bounds hapticnav simulate on this file; hapticnav teleop runs until Ctrl-C
 # (or --duration).
 duration_s: 60.0

@@ -28,7 +28,14 @@ from pathlib import Path
 import numpy as np
 
 from hapticnav.cli.scenario import write_generated
-from hapticnav.simulation.sweep import DEFAULT_BASE_OVERRIDES, SweepParam, SweepSpec, run_sweep
+from hapticnav.config.scenario import load_scenario
+from hapticnav.simulation.sweep import (
+    DEFAULT_BASE_OVERRIDES,
+    SweepParam,
+    SweepSpec,
+    planned_points,
+    run_sweep,
+)
 
 #: Success criteria (the README's outcome targets).
 MIN_CLEARANCE_M = 0.10
@@ -59,7 +66,7 @@ def _row(seed, map_source, point_dir: Path, scenario) -> dict:
     if not metrics_path.is_file():
         return row
     m = json.loads(metrics_path.read_text())
-    last_hands_on = max(s["t_end_s"] for s in scenario["operator"]["segments"] if s["hand_on"])
+    last_hands_on = max(s.t_end_s for s in scenario.operator.segments if s.hand_on)
     row.update(
         status=m.get("status", "?"),
         collisions=int(m.get("collisions", -1)),
@@ -70,9 +77,7 @@ def _row(seed, map_source, point_dir: Path, scenario) -> dict:
         target_error_m=m.get("target_error_m"),
     )
     try:
-        row["stop_distance_m"] = stop_distance(
-            point_dir, scenario["target"]["position_m"], last_hands_on
-        )
+        row["stop_distance_m"] = stop_distance(point_dir, scenario.target.position_m, last_hands_on)
     except (OSError, KeyError):
         row["stop_distance_m"] = math.nan
     reasons = []
@@ -191,14 +196,10 @@ def main() -> int:
     )
     if not args.table_only:
         run_sweep(spec, workers=args.workers)
-    import yaml
-
-    from hapticnav.simulation.sweep import expand_grid
-
     rows = []
-    for point in expand_grid(spec.params):
+    for point in planned_points(spec):  # the folders run_sweep wrote (keyed on every setting)
         seed = int(Path(point.values["scenario"]).stem.removeprefix("seed"))
-        scenario = yaml.safe_load(Path(point.values["scenario"]).read_text())
+        scenario = load_scenario(point.values["scenario"])
         rows.append(
             _row(seed, point.values["map_source"], out / "sweep" / "points" / point.slug, scenario)
         )

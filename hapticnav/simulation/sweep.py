@@ -409,6 +409,25 @@ def _finished(path: Path, point: GridPoint, spec: SweepSpec) -> dict | None:
     return row
 
 
+def planned_points(spec: SweepSpec) -> list[GridPoint]:
+    """The grid of ``spec``, each point validated and keyed on every setting of its resolved
+    scenario (duration included): its folder is ``points/<values>-<hash of the settings>``, so
+    a sweep re-run with another setting runs new points beside the earlier ones instead of
+    overwriting them. Raises ConfigError (one line) for the first bad point."""
+    points = expand_grid(spec.params, spec.seeds)
+    base_scenario = load_scenario(spec.scenario, overrides=list(spec.base_overrides))
+    spec.scenario_sha = hashlib.sha256(dump_scenario(base_scenario).encode()).hexdigest()
+    for p in points:
+        sc = load_scenario(
+            p.scenario_file or spec.scenario, overrides=list(spec.base_overrides) + p.overrides()
+        )
+        if p.scenario_file is not None:
+            spec.point_shas[p.key] = hashlib.sha256(dump_scenario(sc).encode()).hexdigest()
+        sc.base_dir = ""
+        p.settings_sha = hashlib.sha256(dump_scenario(sc).encode()).hexdigest()
+    return points
+
+
 def run_sweep(
     spec: SweepSpec,
     *,
@@ -430,21 +449,7 @@ def run_sweep(
         point_fn: what runs one grid point (default :func:`run_point`, same signature).
     """
     say = progress or (lambda *_: None)
-    points = expand_grid(spec.params, spec.seeds)
-    base_scenario = load_scenario(spec.scenario, overrides=list(spec.base_overrides))
-    spec.scenario_sha = hashlib.sha256(dump_scenario(base_scenario).encode()).hexdigest()
-    # Validate every point's overrides before starting anything (one clear error, no cluster),
-    # and key each point on every setting of its resolved scenario (duration included): its
-    # folder is points/<values>-<hash of the settings>, so a sweep re-run with another
-    # setting runs new points beside the earlier ones instead of overwriting them.
-    for p in points:
-        sc = load_scenario(
-            p.scenario_file or spec.scenario, overrides=list(spec.base_overrides) + p.overrides()
-        )
-        if p.scenario_file is not None:
-            spec.point_shas[p.key] = hashlib.sha256(dump_scenario(sc).encode()).hexdigest()
-        sc.base_dir = ""
-        p.settings_sha = hashlib.sha256(dump_scenario(sc).encode()).hexdigest()
+    points = planned_points(spec)
     out = Path(spec.out_dir)
     (out / "points").mkdir(parents=True, exist_ok=True)
     (out / "sweep.json").write_text(

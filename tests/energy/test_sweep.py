@@ -9,7 +9,13 @@ from pathlib import Path
 import pytest
 
 from hapticnav.common.errors import ConfigError
-from hapticnav.simulation.sweep import SweepSpec, expand_grid, parse_param, run_sweep
+from hapticnav.simulation.sweep import (
+    SweepSpec,
+    expand_grid,
+    parse_param,
+    planned_points,
+    run_sweep,
+)
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "delay_sweep.py"
 
@@ -206,3 +212,19 @@ def test_a_sweep_over_scenario_files(tmp_path, threads_cluster):
     spec.params[0] = parse_param(f"scenario={a},{tmp_path / 'missing.yaml'}")
     with pytest.raises(ConfigError, match="scenario: got"):
         run_sweep(spec, **kw)
+
+
+def test_planned_points_name_the_folders_the_sweep_wrote(tmp_path, threads_cluster):
+    """What reads a sweep back (e.g. benchmarks/bench_generality.py's table) finds every
+    point's folder through ``planned_points``: the same names ``run_sweep`` wrote, keyed on
+    every setting."""
+    spec = SweepSpec(
+        scenario=None,
+        params=[parse_param("channel.delay_s=0,0.1")],
+        out_dir=tmp_path,
+        base_overrides=["duration_s=1.0"],
+    )
+    run_sweep(spec, scheduler=threads_cluster, progress=None, point_fn=fake_point)
+    written = sorted(p.name for p in (tmp_path / "points").iterdir())
+    planned = sorted(p.slug for p in planned_points(spec))
+    assert planned == written and all(len(name.rsplit("-", 1)[-1]) == 10 for name in planned)

@@ -26,9 +26,17 @@ import math
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from hapticnav.cli.scenario import write_generated
-from hapticnav.simulation.sweep import DEFAULT_BASE_OVERRIDES, SweepParam, SweepSpec, run_sweep
+from hapticnav.simulation.sweep import (
+    DEFAULT_BASE_OVERRIDES,
+    SweepParam,
+    SweepSpec,
+    expand_grid,
+    point_dir,
+    run_sweep,
+)
 
 #: Success criteria (the README's outcome targets).
 MIN_CLEARANCE_M = 0.10
@@ -191,17 +199,15 @@ def main() -> int:
     )
     if not args.table_only:
         run_sweep(spec, workers=args.workers)
-    import yaml
-
-    from hapticnav.simulation.sweep import expand_grid
-
     rows = []
     for point in expand_grid(spec.params):
         seed = int(Path(point.values["scenario"]).stem.removeprefix("seed"))
         scenario = yaml.safe_load(Path(point.values["scenario"]).read_text())
-        rows.append(
-            _row(seed, point.values["map_source"], out / "sweep" / "points" / point.slug, scenario)
-        )
+        # The folder the sweep keyed this point on (its values and every setting's hash).
+        rows.append(_row(seed, point.values["map_source"], point_dir(spec, point), scenario))
+    missing = [f"seed {r['seed']} ({r['map']})" for r in rows if r["status"] == "missing"]
+    if missing:
+        print(f"not finished ({len(missing)} of {len(rows)}): {', '.join(missing)}")
     print(tabulate(rows, out))
     plot(rows, out / "generality.png")
     print(f"-> {out / 'generality.md'}, {out / 'generality.png'}")

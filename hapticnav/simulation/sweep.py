@@ -222,6 +222,24 @@ def expand_grid(params: list[SweepParam], seeds: int | None = None) -> list[Grid
     return points
 
 
+def settings_sha(scenario) -> str:
+    """The hash a grid point is keyed on: every setting of its resolved scenario (the folder it
+    was loaded from excluded). A point's folder is ``points/<values>-<first 10 digits>``."""
+    scenario.base_dir = ""
+    return hashlib.sha256(dump_scenario(scenario).encode()).hexdigest()
+
+
+def point_dir(spec: SweepSpec, point: GridPoint) -> Path:
+    """The folder of ``point`` in the sweep ``spec`` (whether it has run or not), keyed as
+    :func:`run_sweep` keys it."""
+    sc = load_scenario(
+        point.scenario_file or spec.scenario,
+        overrides=list(spec.base_overrides) + point.overrides(),
+    )
+    point.settings_sha = settings_sha(sc)
+    return Path(spec.out_dir) / "points" / point.slug
+
+
 @dataclass
 class SweepSpec:
     """What to sweep and where."""
@@ -444,8 +462,7 @@ def run_sweep(
         )
         if p.scenario_file is not None:
             spec.point_shas[p.key] = hashlib.sha256(dump_scenario(sc).encode()).hexdigest()
-        sc.base_dir = ""
-        p.settings_sha = hashlib.sha256(dump_scenario(sc).encode()).hexdigest()
+        p.settings_sha = settings_sha(sc)
     out = Path(spec.out_dir)
     (out / "points").mkdir(parents=True, exist_ok=True)
     (out / "sweep.json").write_text(

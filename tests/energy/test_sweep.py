@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from hapticnav.common.errors import ConfigError
-from hapticnav.simulation.sweep import SweepSpec, expand_grid, parse_param, run_sweep
+from hapticnav.simulation.sweep import SweepSpec, expand_grid, parse_param, point_dir, run_sweep
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "delay_sweep.py"
 
@@ -113,6 +113,10 @@ def test_failed_runs_are_recorded_and_sweeps_resume(tmp_path, threads_cluster):
     # going back to 1.0 s resumes the earlier points instead of running them again (all but
     # the failed one: retry_failed is still on).
     assert len(list((tmp_path / "points").iterdir())) == 8
+    # A reader of the results (a benchmark's table) finds each point's folder as the sweep
+    # keyed it, without running it.
+    for p in expand_grid(spec.params):
+        assert (point_dir(spec, p) / "result.json").is_file()
     spec.base_overrides = ["duration_s=1.0"]
     CALLS.clear()
     run_sweep(spec, **kw)

@@ -203,6 +203,9 @@ def main() -> int:
         rows.append(
             _row(seed, point.values["map_source"], out / "sweep" / "points" / point.slug, scenario)
         )
+    missing = [f"seed {r['seed']} ({r['map']})" for r in rows if r["status"] == "missing"]
+    if missing:
+        print(f"not finished ({len(missing)} of {len(rows)}): {', '.join(missing)}")
     print(tabulate(rows, out))
     plot(rows, out / "generality.png")
     print(f"-> {out / 'generality.md'}, {out / 'generality.png'}")

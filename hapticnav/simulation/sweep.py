@@ -223,6 +223,13 @@ def expand_grid(params: list[SweepParam], seeds: int | None = None) -> list[Grid
     return points
 
 
+def settings_sha(scenario) -> str:
+    """The hash a grid point is keyed on: every setting of its resolved scenario (the folder it
+    was loaded from excluded). A point's folder is ``points/<values>-<first 10 digits>``."""
+    scenario.base_dir = ""
+    return hashlib.sha256(dump_scenario(scenario).encode()).hexdigest()
+
+
 @dataclass
 class SweepSpec:
     """What to sweep and where."""
@@ -423,8 +430,7 @@ def planned_points(spec: SweepSpec) -> list[GridPoint]:
         )
         if p.scenario_file is not None:
             spec.point_shas[p.key] = hashlib.sha256(dump_scenario(sc).encode()).hexdigest()
-        sc.base_dir = ""
-        p.settings_sha = hashlib.sha256(dump_scenario(sc).encode()).hexdigest()
+        p.settings_sha = settings_sha(sc)
     return points
 
 

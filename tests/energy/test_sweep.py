@@ -119,6 +119,10 @@ def test_failed_runs_are_recorded_and_sweeps_resume(tmp_path, threads_cluster):
     # going back to 1.0 s resumes the earlier points instead of running them again (all but
     # the failed one: retry_failed is still on).
     assert len(list((tmp_path / "points").iterdir())) == 8
+    # A reader of the results (a benchmark's table) finds each point's folder as the sweep
+    # keyed it, without running it.
+    for p in planned_points(spec):
+        assert (tmp_path / "points" / p.slug / "result.json").is_file()
     spec.base_overrides = ["duration_s=1.0"]
     CALLS.clear()
     run_sweep(spec, **kw)

@@ -30,7 +30,13 @@ class PerceptionHandles:
 
 
 def target_gray_image(scenario) -> np.ndarray | None:
-    """The scenario's target image as uint8 gray, or None if the file is absent.
+    """The scenario's target image as uint8 gray, as it appears on its plate, or None if the
+    file is absent.
+
+    The image is drawn stretched over the plate (``target.size_m``), so the detector's template
+    is resampled to the plate's aspect (same pixels per metre across and down; the larger
+    side keeps its pixels): a 4:3 photograph on a square plate looks square in every camera
+    image, and descriptors of the unstretched photograph match it poorly.
 
     Given to the perception block even when the room has no target (``target.enabled``
     false): the detector then has something to search for and must report none.
@@ -43,6 +49,15 @@ def target_gray_image(scenario) -> np.ndarray | None:
     image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if image is None:
         raise ValueError(f"target.image: {path} is not an image OpenCV can read")
+    width_m, height_m = (float(v) for v in scenario.target.size_m)
+    height_px, width_px = image.shape
+    aspect = (width_m / height_m) / (width_px / height_px)
+    if abs(aspect - 1.0) > 0.01:
+        if aspect > 1.0:
+            size = (round(width_px * aspect), height_px)
+        else:
+            size = (width_px, round(height_px / aspect))
+        image = cv2.resize(image, size, interpolation=cv2.INTER_LINEAR)
     return image
 
 
@@ -62,6 +77,7 @@ def add_camera_and_perception(builder, scenario, quad) -> PerceptionHandles:
             params=scenario.perception,
             rate_hz=scenario.camera.rate_hz,
             target_image=target_gray_image(scenario),
+            target_size_m=scenario.target.size_m,
             # The image of t_k is there from t_k + render_delay_s on (0: at once).
             processing_delay_s=scenario.camera.render_delay_s + RENDER_DELAY_MARGIN_S,
         )

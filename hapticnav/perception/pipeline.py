@@ -52,6 +52,7 @@ from hapticnav.perception._schema import yaml_schema
 from hapticnav.perception._validation import (
     as_gray_image,
     as_pose,
+    as_vector,
     finite,
 )
 from hapticnav.perception.camera_model import CameraIntrinsics, pixel_rays_W
@@ -72,6 +73,7 @@ from hapticnav.perception.target import (
     TargetDetector,
     TargetLocalizer,
     TargetParams,
+    plate_range_m,
 )
 from hapticnav.perception.triangulation import (
     TriangulationFilter,
@@ -292,6 +294,10 @@ class PerceptionPipeline:
         params: all parameters (default :class:`PerceptionParams`).
         target_image: optional uint8 grayscale image of the target; without it no target is
             searched.
+        target_size_m: optional (width, height) m of the physical target the image shows:
+            each detection's outline then gives the target's range (:func:`plate_range_m`),
+            which the localiser weighs with the ray (``localizer.range_weight``); without it,
+            rays only (the paper's method).
 
     Attributes:
         map: the :class:`OccupancyMap`.
@@ -311,6 +317,7 @@ class PerceptionPipeline:
         intrinsics: CameraIntrinsics,
         params: PerceptionParams | None = None,
         target_image: np.ndarray | None = None,
+        target_size_m=None,
     ):
         if not isinstance(intrinsics, CameraIntrinsics):
             raise ValueError(f"intrinsics must be CameraIntrinsics; got {type(intrinsics)}")
@@ -328,6 +335,13 @@ class PerceptionPipeline:
             None if target_image is None else TargetDetector(target_image, self.params.target)
         )
         self.localizer = TargetLocalizer(self.params.localizer)
+        self.target_size_m = None
+        if target_size_m is not None:
+            self.target_size_m = as_vector(target_size_m, "target_size_m", 2)
+            if np.any(self.target_size_m <= 0):
+                raise ValueError(
+                    f"target_size_m must be 2 sizes > 0 m; got {self.target_size_m.tolist()}"
+                )
         self.target_estimate: np.ndarray | None = None
         self.n_target_rays = 0
         self.last_match: MatchResult | None = None
@@ -600,7 +614,11 @@ class PerceptionPipeline:
             else (detection.centroid_uv)
         )
         origin, direction = pixel_rays_W(self.intrinsics, X_WC, pixel.reshape(1, 2))
-        if not self.localizer.add_ray(origin, direction[0], time_s):
+        range_m = None
+        if self.target_size_m is not None:
+            # The range to the plate's centre, along the ray through its centre pixel.
+            range_m = plate_range_m(detection.corners_uv, self.target_size_m, self.intrinsics.K)
+        if not self.localizer.add_ray(origin, direction[0], time_s, range_m):
             return  # from (nearly) the viewpoint of the last ray: nothing new
         estimate, n_used = self.localizer.estimate()
         if estimate is None:

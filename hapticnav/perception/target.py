@@ -52,15 +52,21 @@ class TargetParams:
     target_features: int = 500
     # The target image is described at these scales (a "collection of images of the desired
     # target", paper): ORB's own pyramid covers a 1.2^7 ~ 3.6x range per scale, so 0.5 extends
-    # detection to targets seen ~2x farther. Keypoints are mapped back to full-scale pixels.
-    target_scales: list[float] = field(default_factory=lambda: [1.0, 0.5])
+    # detection to targets seen ~2x farther, and 0.7 between them adds descriptors sampled
+    # between the pyramid's levels (on procedural rooms' real photographs at 3.2-3.8 m: 18 of
+    # 20 targets identified against 14 with [1.0, 0.5]). Keypoints are mapped back to
+    # full-scale pixels; a scene keypoint counts once, for its closest template descriptor.
+    target_scales: list[float] = field(default_factory=lambda: [1.0, 0.7, 0.5])
     # Keypoints extracted from each camera image.
     scene_features: int = 1000
     # ORB pyramid levels and scale factor (scale invariance range 1.2^7 ~ 3.6).
     orb_levels: int = 8
     orb_scale_factor: float = 1.2
-    # ORB FAST threshold (intensity difference, grey levels 0..255).
-    orb_fast_threshold: int = 20
+    # ORB FAST threshold (intensity difference, grey levels 0..255). A rendered or photographed
+    # target under room light has a fraction of its photograph's contrast (a dark photograph
+    # such as a night launch pad keeps almost no corner above 20); ORB keeps the
+    # ``scene_features`` strongest corners anyway, so a low threshold only widens the pool.
+    orb_fast_threshold: int = 12
     # Lowe ratio test: best match kept if its distance < ratio * second-best distance.
     ratio: float = 0.8
     # RANSAC homography inlier threshold, px.
@@ -70,13 +76,13 @@ class TargetParams:
     # ceil(min_inlier_fraction * n_target_keypoints)). The paper uses 20 for ~30 target
     # features (2/3), with SURF/BRIEF on a small logo; ORB extracts hundreds of keypoints on a
     # textured target and far fewer survive at a distance, hence a lower fraction with a floor
-    # that chance matches do not reach: on the default flight the true detections have 19-98
-    # inliers (median 47), while the obstacle texture seen close up in the outdoor scenario
-    # gave false ones with 18-21 (a floor of 15 let them localise a phantom target); 25 keeps
-    # three quarters of the true detections and none of the false.
+    # that chance matches do not reach. Counting each scene keypoint once, searches for a
+    # photograph that is not in the image (960 renders of 20 procedural rooms, 10 real
+    # photographs; 120 real-photo scenes with look-alikes) gave at most 6 inliers, and true
+    # targets at 3.2-3.8 m 11-200; 15 is 2.5x the largest chance count.
     min_inliers: int = 0
-    min_inlier_fraction: float = 0.05
-    min_inliers_floor: int = 25
+    min_inlier_fraction: float = 0.03
+    min_inliers_floor: int = 15
     # The projected target outline must cover at least this many pixels (area, px^2) ...
     min_area_px2: float = 100.0
     # ... and the homography must keep orientation (det of its 2x2 block > 0) and map the
@@ -285,14 +291,21 @@ class TargetDetector:
             K=2,
         )
         good = (nearest[:, 0] >= 0) & (distances[:, 0] < self.params.ratio * distances[:, 1])
-        n_matches = int(np.count_nonzero(good))
+        target_index = np.flatnonzero(good)
+        scene_index = nearest[target_index, 0]
+        # One match per scene keypoint (its closest target descriptor): the same physical point
+        # described at several template scales would otherwise count several times as inliers.
+        order = np.lexsort((distances[target_index, 0], scene_index))
+        _, first = np.unique(scene_index[order], return_index=True)
+        target_index, scene_index = target_index[order[first]], scene_index[order[first]]
+        n_matches = len(target_index)
         if n_matches <= self.threshold:
             return None
         scene_points = cv2.KeyPoint_convert(keypoints).astype(np.float32)
         if u0 or v0:
             scene_points += np.float32([u0, v0])
-        source = self._target_points[good]
-        destination = scene_points[nearest[good, 0]]
+        source = self._target_points[target_index]
+        destination = scene_points[scene_index]
         H, mask = cv2.findHomography(
             source, destination, cv2.USAC_MAGSAC, self.params.ransac_reprojection_px
         )
@@ -346,6 +359,15 @@ class LocalizerParams:
     # m (as the map's same-viewpoint guard: hovering in front of the target must not flood
     # the buffer with one viewpoint and squeeze out the spread; 0 = buffer every ray).
     min_ray_spacing_m: float = 0.02
+    # Weight of a ray's range residual against its perpendicular one, when the ray carries a
+    # range (the target of known physical size, its outline's pose: see
+    # :func:`plate_range_m`). A range from the outline's four corners (about 1 px each, on a
+    # plate 100-300 px across) is several times less certain than the position across the
+    # ray from its bearing: (1/4)^2 ~ 0.06. A ranged ray fixes the depth along itself, so
+    # ``min_rays`` ranged rays give an estimate whatever their spread (an approach straight
+    # at the target gives rays of almost one direction, which alone cannot place it).
+    # 0 = rays only, the paper's method.
+    range_weight: float = 0.06
 
     def __post_init__(self):
         self.validate(type(self).__name__)
@@ -356,26 +378,71 @@ class LocalizerParams:
         check_int(dotted(prefix, "max_rays"), self.max_rays, self.min_rays)
         names = ("min_spread_deg", "min_baseline_m", "reject_floor_m", "min_ray_spacing_m")
         check_fields(check_nonnegative, prefix, self, names)
+        check_range(dotted(prefix, "range_weight"), self.range_weight, 0.0, 1.0)
         check_positive(dotted(prefix, "reject_sigma"), self.reject_sigma)
 
 
-def nearest_point_to_rays(origins: np.ndarray, dirs_unit: np.ndarray) -> np.ndarray:
+def nearest_point_to_rays(
+    origins: np.ndarray,
+    dirs_unit: np.ndarray,
+    ranges_m: np.ndarray | None = None,
+    range_weight: float = 0.0,
+) -> np.ndarray:
     """Least-squares point (3,) m minimising the summed squared distances to the rays.
 
     Solves ``sum_i (I - d_i d_i^T) p = sum_i (I - d_i d_i^T) o_i`` (lines, unit ``d_i``).
+    With ``ranges_m`` (N,) (NaN where a ray has none) and ``range_weight`` w > 0, each ranged
+    ray adds ``w (d_i . (p - o_i) - r_i)^2``: its range along itself.
     """
     eye = np.eye(3)
-    projectors = eye[None] - dirs_unit[:, :, None] * dirs_unit[:, None, :]
+    outer = dirs_unit[:, :, None] * dirs_unit[:, None, :]
+    projectors = eye[None] - outer
     A = projectors.sum(axis=0)
     b = np.einsum("nij,nj->i", projectors, origins)
+    if ranges_m is not None and range_weight > 0.0:
+        ranged = np.isfinite(ranges_m)
+        if ranged.any():
+            d, o, r = dirs_unit[ranged], origins[ranged], ranges_m[ranged]
+            A = A + range_weight * outer[ranged].sum(axis=0)
+            b = b + range_weight * (d * (np.einsum("ij,ij->i", d, o) + r)[:, None]).sum(axis=0)
     return np.linalg.solve(A, b)
 
 
-def ray_distances(point: np.ndarray, origins: np.ndarray, dirs_unit: np.ndarray) -> np.ndarray:
-    """Distances (N,) m from ``point`` to the lines through ``origins`` along ``dirs_unit``."""
+def ray_distances(
+    point: np.ndarray,
+    origins: np.ndarray,
+    dirs_unit: np.ndarray,
+    ranges_m: np.ndarray | None = None,
+    range_weight: float = 0.0,
+) -> np.ndarray:
+    """Distances (N,) m from ``point`` to the lines through ``origins`` along ``dirs_unit``;
+    with ranges (as :func:`nearest_point_to_rays`), the weighted residual
+    ``sqrt(perpendicular^2 + w (along - r)^2)`` of each ranged ray."""
     offset = point - origins
     along = np.einsum("ij,ij->i", offset, dirs_unit)
-    return np.linalg.norm(offset - along[:, None] * dirs_unit, axis=1)
+    squared = np.einsum("ij,ij->i", *(2 * [offset - along[:, None] * dirs_unit]))
+    if ranges_m is not None and range_weight > 0.0:
+        squared = squared + range_weight * np.nan_to_num((along - ranges_m) ** 2, nan=0.0)
+    return np.sqrt(squared)
+
+
+def plate_range_m(corners_uv, size_m, camera_matrix) -> float:
+    """Distance (m) from the camera to the centre of a planar rectangle of known size seen
+    with its four corners at ``corners_uv`` (4, 2) px (top-left, top-right, bottom-right,
+    bottom-left of the target image), by the planar pose (``cv2.SOLVEPNP_IPPE``) of the
+    ``size_m`` (width, height) m rectangle; NaN when no pose is found."""
+    w, h = 0.5 * float(size_m[0]), 0.5 * float(size_m[1])
+    plate = np.array([[-w, -h, 0.0], [w, -h, 0.0], [w, h, 0.0], [-w, h, 0.0]])
+    ok, _, tvec = cv2.solvePnP(
+        plate,
+        np.asarray(corners_uv, np.float64).reshape(4, 1, 2),
+        np.asarray(camera_matrix, np.float64),
+        None,
+        flags=cv2.SOLVEPNP_IPPE,
+    )
+    if not ok or not np.all(np.isfinite(tvec)) or float(tvec[2, 0]) <= 0.0:
+        return math.nan
+    return float(np.linalg.norm(tvec))
 
 
 class TargetLocalizer:
@@ -390,6 +457,7 @@ class TargetLocalizer:
         self._origins: deque = deque(maxlen=self.params.max_rays)
         self._dirs: deque = deque(maxlen=self.params.max_rays)
         self._times: deque = deque(maxlen=self.params.max_rays)
+        self._ranges: deque = deque(maxlen=self.params.max_rays)
         self._estimate: np.ndarray | None = None
         self._used = np.zeros(0, bool)
         self._dirty = False
@@ -403,12 +471,14 @@ class TargetLocalizer:
         self._origins.clear()
         self._dirs.clear()
         self._times.clear()
+        self._ranges.clear()
         self._estimate = None
         self._used = np.zeros(0, bool)
         self._dirty = False
 
-    def add_ray(self, origin_W, dir_W, time_s: float) -> bool:
-        """Buffer an observation ray: origin (3,) m (camera position) and direction (3,) in W.
+    def add_ray(self, origin_W, dir_W, time_s: float, range_m: float | None = None) -> bool:
+        """Buffer an observation ray: origin (3,) m (camera position) and direction (3,) in W,
+        and optionally the target's range along it, m (None or NaN: a bearing only).
 
         Returns False (ray not buffered) when its origin is within ``min_ray_spacing_m`` of
         the last buffered ray's origin.
@@ -419,6 +489,14 @@ class TargetLocalizer:
         if norm <= 0.0:
             raise ValueError(f"dir_W must be a non-zero vector; got {direction.tolist()}")
         time_s = finite(time_s, "time_s")
+        if range_m is None:
+            range_m = math.nan
+        elif math.isnan(float(range_m)):
+            range_m = math.nan
+        else:
+            range_m = finite(range_m, "range_m")
+            if range_m <= 0.0:
+                raise ValueError(f"range_m must be > 0 m, None or NaN; got {range_m}")
         spacing = self.params.min_ray_spacing_m
         if spacing > 0 and self._origins:
             if np.linalg.norm(origin - self._origins[-1]) < spacing:
@@ -426,6 +504,7 @@ class TargetLocalizer:
         self._origins.append(origin)
         self._dirs.append(direction / norm)
         self._times.append(time_s)
+        self._ranges.append(float(range_m))
         self._dirty = True
         return True
 
@@ -434,6 +513,10 @@ class TargetLocalizer:
         if not self._origins:
             return np.zeros((0, 3)), np.zeros((0, 3))
         return np.array(self._origins), np.array(self._dirs)
+
+    def ranges(self) -> np.ndarray:
+        """The buffered rays' ranges (N,) m, NaN where a ray has none."""
+        return np.array(self._ranges, float)
 
     def used_rays(self) -> tuple[np.ndarray, np.ndarray]:
         """The rays used by the current estimate (not discarded): origins, unit directions."""
@@ -484,24 +567,27 @@ class TargetLocalizer:
         self._dirty = False
         p = self.params
         origins, dirs = self.rays()
+        ranges = self.ranges() if p.range_weight > 0.0 else np.full(len(origins), np.nan)
+        w = p.range_weight
         n = len(origins)
         self._estimate = None
         self._used = np.zeros(n, bool)
         if n < p.min_rays:
             return None, 0
         angle, baseline = self._spread(origins, dirs)
-        if angle < p.min_spread_deg or baseline < p.min_baseline_m:
+        spread_ok = angle >= p.min_spread_deg and baseline >= p.min_baseline_m
+        if not spread_ok and np.count_nonzero(np.isfinite(ranges)) < p.min_rays:
             return None, 0
-        used = self._robust_initial_inliers(origins, dirs)
+        used = self._robust_initial_inliers(origins, dirs, ranges)
         if np.count_nonzero(used) < p.min_rays:
             used = np.ones(n, bool)
         for _ in range(n):
             index = np.flatnonzero(used)
             try:
-                point = nearest_point_to_rays(origins[index], dirs[index])
+                point = nearest_point_to_rays(origins[index], dirs[index], ranges[index], w)
             except np.linalg.LinAlgError:
                 return None, 0
-            distances = ray_distances(point, origins[index], dirs[index])
+            distances = ray_distances(point, origins[index], dirs[index], ranges[index], w)
             if len(index) <= p.min_rays:
                 break
             worst = int(np.argmax(distances))
@@ -512,16 +598,19 @@ class TargetLocalizer:
             else:
                 break
         index = np.flatnonzero(used)
-        point = nearest_point_to_rays(origins[index], dirs[index])
+        point = nearest_point_to_rays(origins[index], dirs[index], ranges[index], w)
         angle, _ = self._spread(origins[index], dirs[index])
-        if angle < p.min_spread_deg:
+        if angle < p.min_spread_deg and np.count_nonzero(np.isfinite(ranges[index])) < p.min_rays:
             return None, 0
         self._estimate = point
         self._used = used
         return point.copy(), int(used.sum())
 
-    def _robust_initial_inliers(self, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
-        """Rays consistent with a robust first guess (median of pairwise ray midpoints).
+    def _robust_initial_inliers(
+        self, origins: np.ndarray, dirs: np.ndarray, ranges: np.ndarray
+    ) -> np.ndarray:
+        """Rays consistent with a robust first guess (median of pairwise ray midpoints, or of
+        the ranged rays' points when at least ``min_rays`` carry a range).
 
         A least-squares start can be dragged far along the viewing direction by a few gross
         outliers (depth is the poorly constrained direction), after which inliers and outliers
@@ -530,6 +619,11 @@ class TargetLocalizer:
         """
         p = self.params
         n = len(origins)
+        ranged = np.isfinite(ranges)
+        if np.count_nonzero(ranged) >= p.min_rays:
+            points = origins[ranged] + ranges[ranged, None] * dirs[ranged]
+            guess = np.median(points, axis=0)
+            return self._consistent(guess, origins, dirs, ranges)
         rng = np.random.default_rng(0)
         n_pairs = min(256, n * (n - 1) // 2)
         i = rng.integers(0, n, size=4 * n_pairs)
@@ -548,7 +642,12 @@ class TargetLocalizer:
         t = (e - b * d) / denominator
         midpoints = 0.5 * (origins[i] + s[:, None] * d1 + origins[j] + t[:, None] * d2)
         guess = np.median(midpoints, axis=0)
-        distances = ray_distances(guess, origins, dirs)
+        return self._consistent(guess, origins, dirs, ranges)
+
+    def _consistent(self, guess, origins, dirs, ranges) -> np.ndarray:
+        """Rays within ``reject_sigma`` robust standard deviations of ``guess``."""
+        p = self.params
+        distances = ray_distances(guess, origins, dirs, ranges, p.range_weight)
         sigma = 1.4826 * float(np.median(distances))
         return distances <= max(p.reject_sigma * sigma, p.reject_floor_m)
 

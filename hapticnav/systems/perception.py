@@ -149,6 +149,8 @@ class Perception(LeafSystem):
         target_image: uint8 grayscale image of the target to search for, or None (no
             target search). Give it even when the room has no target: the detector then
             reports none.
+        target_size_m: (width, height) m of the physical target, or None: with it each
+            detection also gives the target's range (see ``PerceptionPipeline``).
         capture_offset_s: the camera's first sample time, s.
         processing_delay_s: time from capture to the pipeline update, s, in
             (0, 1 / rate_hz); the map and estimate appear this long after the capture.
@@ -162,6 +164,7 @@ class Perception(LeafSystem):
         params: PerceptionParams | None = None,
         rate_hz: float = 30.0,
         target_image: np.ndarray | None = None,
+        target_size_m=None,
         capture_offset_s: float = 0.0,
         processing_delay_s: float = 1e-3,
     ):
@@ -193,6 +196,7 @@ class Perception(LeafSystem):
         self._intrinsics = intrinsics
         self._params = params
         self._target_image = target_image
+        self._target_size_m = None if target_size_m is None else list(target_size_m)
         self._X_BC = _as_rigid_transform(X_BC, "X_BC")
         self._period = period
 
@@ -241,7 +245,9 @@ class Perception(LeafSystem):
         return context.get_abstract_state(self._holder).get_value().pipeline
 
     def _new_pipeline(self) -> PerceptionPipeline:
-        return PerceptionPipeline(self._intrinsics, self._params, self._target_image)
+        return PerceptionPipeline(
+            self._intrinsics, self._params, self._target_image, self._target_size_m
+        )
 
     # ------------------------------------------------------------------ events
     def _initialize(self, context, state):

@@ -14,7 +14,7 @@ LOGO_CENTRE_W = np.array([WALL_X_M - 0.001, 0.3, 1.3])
 
 
 def _logo_plane(logo):
-    pixel = 0.0015  # 320 x 240 px -> 0.48 x 0.36 m
+    pixel = 0.003  # 320 x 240 px -> 0.96 x 0.72 m
     height, width = logo.shape
     origin = LOGO_CENTRE_W + [0.0, pixel * (width - 1) / 2, pixel * (height - 1) / 2]
     return TexturedPlane(logo, origin, [0.0, -1.0, 0.0], [0.0, 0.0, -1.0], pixel)
@@ -131,13 +131,13 @@ def test_target_search_window_follows_the_target(sequence):
         # Windowed exactly when the previous search found the target ...
         assert diag.target_roi == previous.target_detected
         if window is not None:
-            # ... around where the target is, and much smaller than the image.
+            # ... around where the target is, and smaller than the image.
             u0, v0, u1, v1 = window
             assert u0 < centre[0] < u1 and v0 < centre[1] < v1
-            assert (u1 - u0) * (v1 - v0) < 0.5 * intrinsics.width * intrinsics.height
-    # The target is small here (~100 x 80 px) and its detections marginal (30-50 inliers for a
-    # threshold of 25): a full-frame search finds it in about half the frames, and so does a
-    # window (a window that missed the target would find it in none).
+            assert (u1 - u0) * (v1 - v0) < 0.6 * intrinsics.width * intrinsics.height
+    # The target (~220 x 160 px) has 20-45 inliers for a threshold of 15: the windowed
+    # searches find it about as often as the full frame (a window that missed the target
+    # would find it in none).
     windowed = [d for d, window, _ in searches if window is not None]
     assert len(windowed) >= 8 and sum(d.target_detected for d in windowed) >= 0.4 * len(windowed)
     assert sum(d.target_detected for d, _, _ in searches) > 10

@@ -42,7 +42,6 @@ def _scene(logo, seed=5):
 def test_threshold_is_relative_to_target_features(detector, logo):
     assert detector.n_target_keypoints > 100
     p = TargetParams()
-    assert p.min_inliers_floor == 25
     expected = max(p.min_inliers_floor, int(np.ceil(p.min_inlier_fraction * len_kp(detector))))
     assert detector.threshold == expected
     assert TargetDetector(logo, TargetParams(min_inliers=40)).threshold == 40
@@ -56,6 +55,8 @@ def test_detects_warped_and_partly_occluded_target(detector, logo):
         detection = detector.detect(image)
         assert detection is not None
         assert detection.inliers > detector.threshold
+        # Each scene keypoint counts once, though the template is described at 3 scales.
+        assert len(np.unique(detection.inlier_uv, axis=0)) == detection.inliers
         # The homography-mapped centre is within 3 px of the truth; the keypoint centroid lies
         # inside the target's outline.
         assert np.linalg.norm(detection.center_uv - centre) < 3.0
@@ -142,6 +143,66 @@ def test_localizer_rejects_outlier_rays():
     assert localizer.residual_rms_m() < 0.02
 
 
+def test_ranged_rays_place_a_target_approached_straight_on():
+    """Rays of one direction (an approach straight at the target) cannot place it; with each
+    ray's range (noisy, 2 %) the estimate is within 5 cm; with range_weight 0 (the paper's
+    rays only) there is none."""
+    target = np.array([4.0, -1.0, 1.2])
+    rng = np.random.default_rng(3)
+    start = np.array([-2.0, -1.6, 1.2])
+    rays_only = TargetLocalizer(LocalizerParams(range_weight=0.0))
+    ranged = TargetLocalizer()
+    for i, f in enumerate(np.linspace(0.0, 0.5, 40)):
+        origin = start + f * (target - start) + rng.normal(scale=0.003, size=3)
+        direction = target - origin + rng.normal(scale=0.005, size=3)
+        distance = float(np.linalg.norm(target - origin)) * (1 + rng.normal(scale=0.02))
+        rays_only.add_ray(origin, direction, 0.1 * i)
+        ranged.add_ray(origin, direction, 0.1 * i, range_m=distance)
+    assert rays_only.estimate() == (None, 0)
+    estimate, n_used = ranged.estimate()
+    assert n_used >= 35 and np.linalg.norm(estimate - target) < 0.05
+    assert np.all(np.isfinite(ranged.ranges()))
+
+
+def test_ranged_rays_reject_a_wrong_range_and_mix_with_bearings():
+    target = np.array([3.0, 0.2, 1.4])
+    rng = np.random.default_rng(4)
+    origins, dirs = _rays(rng, target, 30, noise_m=0.005)
+    localizer = TargetLocalizer()
+    for i, (o, d) in enumerate(zip(origins, dirs, strict=True)):
+        true = float(np.linalg.norm(target - o))
+        # every third ray a bearing only; one ray with a range 1 m too long
+        r = None if i % 3 == 0 else (true + 1.0 if i == 10 else true)
+        localizer.add_ray(o, d, float(i), range_m=r)
+    estimate, _ = localizer.estimate()
+    assert np.linalg.norm(estimate - target) < 0.01
+    used, _ = localizer.used_rays()
+    assert not np.any(np.all(np.isclose(used, origins[10]), axis=1))
+
+
+def test_plate_range_from_the_outline_of_a_known_size():
+    from hapticnav.perception.camera_model import CameraIntrinsics, look_at
+    from hapticnav.perception.target import plate_range_m
+
+    intrinsics = CameraIntrinsics.from_fov(752, 480, 70.0)
+    size = (0.8, 0.6)
+    centre = np.array([4.0, 0.5, 1.2])
+    # the plate faces -x (on a +x wall): its image's u runs along -y, v along -z
+    right, down = np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.0, -1.0])
+    for camera in ([0.5, 0.0, 1.2], [1.0, -1.0, 1.0]):
+        X_WC = look_at(np.array(camera), centre)
+        w, h = size[0] / 2, size[1] / 2
+        corners_W = [centre - w * right - h * down, centre + w * right - h * down]
+        corners_W += [centre + w * right + h * down, centre - w * right + h * down]
+        X_CW = np.linalg.inv(X_WC)
+        p_C = np.array([X_CW[:3, :3] @ p + X_CW[:3, 3] for p in corners_W])
+        uv = intrinsics.project(p_C)
+        truth = float(np.linalg.norm(centre - np.array(camera)))
+        assert abs(plate_range_m(uv, size, intrinsics.K) - truth) < 1e-6
+        noisy = uv + np.random.default_rng(0).normal(scale=0.5, size=uv.shape)
+        assert abs(plate_range_m(noisy, size, intrinsics.K) - truth) < 0.02 * truth
+
+
 def test_localizer_bad_inputs():
     localizer = TargetLocalizer()
     with pytest.raises(ValueError, match="dir_W"):
@@ -150,6 +211,12 @@ def test_localizer_bad_inputs():
         localizer.add_ray([np.nan, 0, 0], [1, 0, 0], 0.0)
     with pytest.raises(ValueError, match="min_rays"):
         LocalizerParams(min_rays=1)
+    with pytest.raises(ValueError, match="range_m"):
+        localizer.add_ray([0, 0, 0], [1, 0, 0], 0.0, range_m=-1.0)
+    with pytest.raises(ValueError, match="range_m"):
+        localizer.add_ray([0, 0, 0], [1, 0, 0], 0.0, range_m=np.inf)
+    with pytest.raises(Exception, match="range_weight"):
+        LocalizerParams(range_weight=2.0)
 
 
 def test_detection_in_a_window_matches_the_full_frame(detector, logo):

@@ -33,6 +33,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from hapticnav.common.errors import ConfigError, check_positive, check_range, check_vector, dotted
@@ -90,11 +91,15 @@ class RoomRanges:
     inspection_standoff_m: float = 2.0
     # The piloted leg ends this far from the target, m (the paper's 3-4 m).
     approach_distance_m: list[float] = field(default_factory=lambda: [3.2, 3.8])
+    # The piloted leg ends with the target at most this far off the camera's axis (the
+    # vehicle faces +x; the paper's camera sees 71 deg across): the operator lets go with the
+    # target in view, which the field needs to pull the vehicle to it.
+    approach_bearing_max_deg: float = 25.0
     # A straight leg of the schedule keeps at least this clearance from every footprint, m.
     leg_clearance_m: float = 1.2
     # The hover point is at least this far from the target (its attractive area is ~4.5 m).
     hover_distance_m: float = 4.8
-    # Target plate edge, m.
+    # Target plate's longer edge, m (the other follows the photograph's aspect).
     target_size_m: float = 1.0
     # Stop distance in front of the target (the vision force's safety distance t_s), m.
     stop_distance_m: float = 0.5
@@ -116,6 +121,9 @@ class RoomRanges:
             low, high = getattr(self, name)
             check_positive(f"{dotted(prefix, name)}[0]", low)
             check_range(f"{dotted(prefix, name)}[1]", high, low, 1e3)
+        check_range(
+            dotted(prefix, "approach_bearing_max_deg"), self.approach_bearing_max_deg, 0.0, 80.0
+        )
 
 
 def photographs(folder: str | Path | None = None) -> list[Path]:
@@ -151,6 +159,17 @@ def photographs(folder: str | Path | None = None) -> list[Path]:
             f"{list(SKIMAGE_PHOTOGRAPHS)}; allowed: a folder of photographs instead"
         )
     return images
+
+
+def _plate_size_m(image_path, longer_m: float) -> list[float]:
+    """(width, height) m of a plate showing the photograph undistorted, its longer side
+    ``longer_m``."""
+    image = cv2.imread(str(image_path), cv2.IMREAD_UNCHANGED)
+    if image is None or image.size == 0:
+        raise ConfigError(f"--textures: {str(image_path)!r} is not a readable image")
+    height, width = image.shape[:2]
+    scale = longer_m / max(width, height)
+    return [round(width * scale, 3), round(height * scale, 3)]
 
 
 def _footprint_distance(p, obstacle) -> float:
@@ -275,7 +294,8 @@ def _schedule(rng, room, start, target, obstacles, ranges: RoomRanges, alpha: fl
             continue
         for _ in range(60):
             r = rng.uniform(*ranges.approach_distance_m)
-            angle = rng.uniform(-0.9, 0.9)
+            bearing = math.radians(ranges.approach_bearing_max_deg)
+            angle = rng.uniform(-bearing, bearing)
             p3 = target_xy - r * np.array([math.cos(angle), math.sin(angle)])
             if np.any(np.abs(p3) > half - 0.9):
                 continue
@@ -393,7 +413,7 @@ def generate_room(
             "image": str(target_image),
             "position_m": [round(v, 3) for v in target],
             "rpy_deg": [0.0, 0.0, 180.0],
-            "size_m": [ranges.target_size_m, ranges.target_size_m],
+            "size_m": _plate_size_m(target_image, ranges.target_size_m),
         },
         "vehicle": {"initial_position_m": start},
         "operator": {"segments": segments},

@@ -22,17 +22,19 @@ ORACLE = ["map_source=ground_truth", "logging.plots=false", "viewer.record=false
 
 def test_a_diverging_virtual_slave_ends_diverged_with_its_logs(tmp_path):
     # A massless virtual slave: its reference used to fly to 11 km and the run "completed".
+    # (With the geofence the slave is held inside the room, and the vehicle falls behind it.)
     scenario = load_scenario(
         overrides=ORACLE + ["virtual_slave.mass_kg=0.000000001", "duration_s=3"]
     )
-    with pytest.raises(RunFailed, match="diverged: virtual slave at .* outside the room") as info:
+    pattern = "diverged: (virtual slave at .* outside the room|tracking error .* > 2.0 m)"
+    with pytest.raises(RunFailed, match=pattern) as info:
         run(scenario, out_dir=tmp_path, progress=False)
     assert info.value.status == "diverged"
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["status"] == "diverged"
     assert metrics["monitor"] == "health_divergence"
     assert 0.0 < metrics["stopped_at_s"] < 1.0
-    assert "outside the room" in metrics["error"]
+    assert "outside the room" in metrics["error"] or "tracking error" in metrics["error"]
     with np.load(tmp_path / "logs.npz") as logs:
         t = logs["virtual_slave.x_v.time"]
         assert t[-1] == pytest.approx(metrics["stopped_at_s"], abs=0.011)

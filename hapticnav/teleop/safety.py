@@ -3,8 +3,8 @@
 
 Eq. (1) alone cannot stop an operator who pushes straight at an obstacle: the virtual slave's
 steady speed towards it is ``v* - F_V / b_v``, and the mean of saturated sigmoids keeps ``F_V``
-below the master's ``b_v v*``. Walls, the ceiling and any large plain surface are not in the
-camera's map at all. The safety layer adds, for a few half-spaces ``i`` near the slave (the
+below the master's ``b_v v*``. Walls, the floor, the ceiling and any large plain surface are
+not in the camera's map at all. The safety layer adds, for a few half-spaces ``i`` near the slave (the
 room's known extent, the *geofence*, and the nearest mapped OBSTACLE cubes), a control-barrier
 style velocity limit on the virtual slave::
 
@@ -46,9 +46,9 @@ import numpy as np
 from hapticnav.common.errors import ConfigError, check_positive, check_vector
 from hapticnav.teleop import dotted
 
-#: Half-spaces the filter handles at once: 5 geofence planes (+-x, +-y walls, ceiling) and up
-#: to 2 obstacle planes. Rows of the ``safety_constraints`` port: ``[n_x, n_y, n_z, c]``.
-MAX_PLANES = 7
+#: Half-spaces the filter handles at once: 6 geofence planes (+-x, +-y walls, floor, ceiling)
+#: and up to 2 obstacle planes. Rows of the ``safety_constraints`` port: ``[n_x, n_y, n_z, c]``.
+MAX_PLANES = 8
 #: Cosine of the smallest angle between the two obstacle planes' normals (60 degrees).
 _SECOND_PLANE_COS = 0.5
 
@@ -60,8 +60,9 @@ class SafetyParams:
     # True: the filter acts on the virtual slave (default); false: the paper's pure eq. (1)
     # (the ablation).
     enabled: bool = True
-    # Geofence: the room's known extent (its four walls and the ceiling) limits the slave's
-    # velocity like a mapped obstacle. The floor is not fenced (the vehicle takes off from it).
+    # Geofence: the room's known extent (its four walls, floor and ceiling) limits the slave's
+    # velocity like a mapped obstacle. Standing on the floor (before take-off) the floor's
+    # barrier is negative: the limit is then 0 towards it, and moving up stays free.
     geofence: bool = True
     # Barrier gain gamma, 1/s: the allowed speed towards a surface is gamma (d - d_safe).
     # 2 /s: 1 m/s (the master's full deflection) is allowed up to 0.5 m beyond d_safe.
@@ -145,6 +146,7 @@ class SafetyPlanes:
                 ((-1.0, 0.0, 0.0), 0.5 * sx),
                 ((0.0, 1.0, 0.0), 0.5 * sy),
                 ((0.0, -1.0, 0.0), 0.5 * sy),
+                ((0.0, 0.0, -1.0), 0.0),
                 ((0.0, 0.0, 1.0), sz),
             ):
                 n = np.asarray(n)

@@ -47,12 +47,12 @@ def test_projection_meets_every_limit_and_only_dissipates():
 def test_far_from_everything_and_along_a_surface_nothing_changes():
     planes = SafetyPlanes(SafetyParams(), room_size_m=ROOM)
     filt = VelocityFilter(c2=1e-3)
-    # Room centre, no cubes: only the ceiling is within the activation distance, and its
-    # limit is above the master's 1 m/s.
+    # Room centre, no cubes: only the floor and the ceiling are within the activation
+    # distance, and their limits are above the master's 1 m/s.
     planes.update([0.0, 0.0, 1.2], np.zeros((0, 3)))
     rows = planes.limits([0.0, 0.0, 1.2])
     used = np.any(rows[:, :3] != 0.0, axis=1)
-    np.testing.assert_allclose(rows[used, :3], [[0.0, 0.0, 1.0]])
+    np.testing.assert_allclose(rows[used, :3], [[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]])
     assert np.all(rows[used, 3] > 1.0)
     # 0.3 m from the +x wall's clearance limit: motion along y (tangential) is free, motion
     # towards the wall is cut to gamma * h.
@@ -143,3 +143,22 @@ def test_scenario_field_is_validated(make_scenario):
         make_scenario("safety.gamma_per_s=-2")
     assert make_scenario().safety.enabled
     assert MAX_PLANES >= 7
+
+
+def test_the_floor_is_fenced_and_take_off_stays_free():
+    """On the floor (before take-off) the floor's limit is 0: down is cut, up is free; in
+    flight the allowed descent speed falls to 0 at d_safe above the floor."""
+    params = SafetyParams()
+    planes = SafetyPlanes(params, room_size_m=ROOM)
+    filt = VelocityFilter(c2=1e-3)
+    for z in (0.1, 0.5):
+        x = [0.0, 0.0, z]
+        planes.update(x, np.zeros((0, 3)))
+        filt.set_limits(planes.limits(x))
+        up = np.array([0.2, 0.0, 1.0])
+        filt.project(np.zeros(3), up)
+        np.testing.assert_allclose(up, [0.2, 0.0, 1.0])
+        down = np.array([0.2, 0.0, -1.0])
+        filt.project(np.zeros(3), down)
+        h = z - 0.1 - params.safe_distance_m  # the box's half height is 0.1 m
+        np.testing.assert_allclose(down, [0.2, 0.0, -params.gamma_per_s * max(h, 0.0)], atol=1e-12)

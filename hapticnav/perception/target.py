@@ -355,9 +355,11 @@ class LocalizerParams:
     reject_floor_m: float = 0.01
     # Rays kept in the buffer (the oldest are dropped first).
     max_rays: int = 300
-    # A ray whose origin lies within this of the last buffered ray's origin is not buffered,
-    # m (as the map's same-viewpoint guard: hovering in front of the target must not flood
-    # the buffer with one viewpoint and squeeze out the spread; 0 = buffer every ray).
+    # A ray without a range whose origin lies within this of the last buffered ray's origin
+    # is not buffered, m (as the map's same-viewpoint guard: hovering in front of the target
+    # must not flood the buffer with one viewpoint and squeeze out the spread; 0 = buffer
+    # every ray). A ranged ray is always buffered: from the same viewpoint it still adds an
+    # independent range, and the estimate does not rest on the spread.
     min_ray_spacing_m: float = 0.02
     # Weight of a ray's range residual against its perpendicular one, when the ray carries a
     # range (the target of known physical size, its outline's pose: see
@@ -387,24 +389,29 @@ def nearest_point_to_rays(
     dirs_unit: np.ndarray,
     ranges_m: np.ndarray | None = None,
     range_weight: float = 0.0,
+    weights: np.ndarray | None = None,
 ) -> np.ndarray:
     """Least-squares point (3,) m minimising the summed squared distances to the rays.
 
     Solves ``sum_i (I - d_i d_i^T) p = sum_i (I - d_i d_i^T) o_i`` (lines, unit ``d_i``).
     With ``ranges_m`` (N,) (NaN where a ray has none) and ``range_weight`` w > 0, each ranged
-    ray adds ``w (d_i . (p - o_i) - r_i)^2``: its range along itself.
+    ray adds ``w (d_i . (p - o_i) - r_i)^2``: its range along itself. ``weights`` (N,) scale
+    each ray's terms (default 1).
     """
     eye = np.eye(3)
     outer = dirs_unit[:, :, None] * dirs_unit[:, None, :]
     projectors = eye[None] - outer
+    if weights is not None:
+        projectors = projectors * weights[:, None, None]
     A = projectors.sum(axis=0)
     b = np.einsum("nij,nj->i", projectors, origins)
     if ranges_m is not None and range_weight > 0.0:
         ranged = np.isfinite(ranges_m)
         if ranged.any():
             d, o, r = dirs_unit[ranged], origins[ranged], ranges_m[ranged]
-            A = A + range_weight * outer[ranged].sum(axis=0)
-            b = b + range_weight * (d * (np.einsum("ij,ij->i", d, o) + r)[:, None]).sum(axis=0)
+            k = range_weight * (np.ones(len(d)) if weights is None else weights[ranged])
+            A = A + (k[:, None, None] * outer[ranged]).sum(axis=0)
+            b = b + (k[:, None] * d * (np.einsum("ij,ij->i", d, o) + r)[:, None]).sum(axis=0)
     return np.linalg.solve(A, b)
 
 
@@ -414,15 +421,19 @@ def ray_distances(
     dirs_unit: np.ndarray,
     ranges_m: np.ndarray | None = None,
     range_weight: float = 0.0,
+    weights: np.ndarray | None = None,
 ) -> np.ndarray:
     """Distances (N,) m from ``point`` to the lines through ``origins`` along ``dirs_unit``;
-    with ranges (as :func:`nearest_point_to_rays`), the weighted residual
-    ``sqrt(perpendicular^2 + w (along - r)^2)`` of each ranged ray."""
+    with ranges (as :func:`nearest_point_to_rays`), the residual
+    ``sqrt(perpendicular^2 + w (along - r)^2)`` of each ranged ray; with ``weights``, each
+    residual times ``sqrt(weight)``."""
     offset = point - origins
     along = np.einsum("ij,ij->i", offset, dirs_unit)
     squared = np.einsum("ij,ij->i", *(2 * [offset - along[:, None] * dirs_unit]))
     if ranges_m is not None and range_weight > 0.0:
         squared = squared + range_weight * np.nan_to_num((along - ranges_m) ** 2, nan=0.0)
+    if weights is not None:
+        squared = squared * weights
     return np.sqrt(squared)
 
 
@@ -443,6 +454,19 @@ def plate_range_m(corners_uv, size_m, camera_matrix) -> float:
     if not ok or not np.all(np.isfinite(tvec)) or float(tvec[2, 0]) <= 0.0:
         return math.nan
     return float(np.linalg.norm(tvec))
+
+
+def _weighted_median(points: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Per-coordinate weighted median (3,) of ``points`` (N, 3) with ``weights`` (N,)."""
+    order = np.argsort(points, axis=0)
+    cumulative = np.cumsum(weights[order], axis=0)
+    half = 0.5 * cumulative[-1]
+    rows = np.argmax(cumulative >= half, axis=0)
+    return points[order[rows, np.arange(3)], np.arange(3)]
+
+
+#: Ranges below this weigh as this, m (a ray from 10 cm would otherwise outweigh all others).
+MIN_WEIGHT_RANGE_M = 0.3
 
 
 class TargetLocalizer:
@@ -480,8 +504,8 @@ class TargetLocalizer:
         """Buffer an observation ray: origin (3,) m (camera position) and direction (3,) in W,
         and optionally the target's range along it, m (None or NaN: a bearing only).
 
-        Returns False (ray not buffered) when its origin is within ``min_ray_spacing_m`` of
-        the last buffered ray's origin.
+        Returns False (ray not buffered) when it has no range and its origin is within
+        ``min_ray_spacing_m`` of the last buffered ray's origin.
         """
         origin = as_vector(origin_W, "origin_W")
         direction = as_vector(dir_W, "dir_W")
@@ -498,7 +522,7 @@ class TargetLocalizer:
             if range_m <= 0.0:
                 raise ValueError(f"range_m must be > 0 m, None or NaN; got {range_m}")
         spacing = self.params.min_ray_spacing_m
-        if spacing > 0 and self._origins:
+        if spacing > 0 and self._origins and math.isnan(range_m):
             if np.linalg.norm(origin - self._origins[-1]) < spacing:
                 return False
         self._origins.append(origin)
@@ -578,16 +602,21 @@ class TargetLocalizer:
         spread_ok = angle >= p.min_spread_deg and baseline >= p.min_baseline_m
         if not spread_ok and np.count_nonzero(np.isfinite(ranges)) < p.min_rays:
             return None, 0
-        used = self._robust_initial_inliers(origins, dirs, ranges)
+        weights = self._weights(ranges)
+        used = self._robust_initial_inliers(origins, dirs, ranges, weights)
         if np.count_nonzero(used) < p.min_rays:
             used = np.ones(n, bool)
         for _ in range(n):
             index = np.flatnonzero(used)
             try:
-                point = nearest_point_to_rays(origins[index], dirs[index], ranges[index], w)
+                point = nearest_point_to_rays(
+                    origins[index], dirs[index], ranges[index], w, weights[index]
+                )
             except np.linalg.LinAlgError:
                 return None, 0
-            distances = ray_distances(point, origins[index], dirs[index], ranges[index], w)
+            distances = ray_distances(
+                point, origins[index], dirs[index], ranges[index], w, weights[index]
+            )
             if len(index) <= p.min_rays:
                 break
             worst = int(np.argmax(distances))
@@ -598,7 +627,7 @@ class TargetLocalizer:
             else:
                 break
         index = np.flatnonzero(used)
-        point = nearest_point_to_rays(origins[index], dirs[index], ranges[index], w)
+        point = nearest_point_to_rays(origins[index], dirs[index], ranges[index], w, weights[index])
         angle, _ = self._spread(origins[index], dirs[index])
         if angle < p.min_spread_deg and np.count_nonzero(np.isfinite(ranges[index])) < p.min_rays:
             return None, 0
@@ -606,11 +635,27 @@ class TargetLocalizer:
         self._used = used
         return point.copy(), int(used.sum())
 
+    @staticmethod
+    def _weights(ranges: np.ndarray) -> np.ndarray:
+        """Inverse-variance weights of the rays: a ray's bearing and its range are both
+        uncertain in proportion to the distance (a pixel subtends ``r / f``; the outline's
+        scale error is a share of ``r``), so ``1 / r^2``, with ``r`` a ray's range, or the
+        rays' median range where it has none (all 1 without ranges). Near views, which are
+        far more precise, then dominate far ones."""
+        ranged = np.isfinite(ranges)
+        if not ranged.any():
+            return np.ones(len(ranges))
+        r = np.where(ranged, ranges, np.median(ranges[ranged]))
+        r = np.maximum(r, MIN_WEIGHT_RANGE_M)
+        w = 1.0 / (r * r)
+        return w / w.max()
+
     def _robust_initial_inliers(
-        self, origins: np.ndarray, dirs: np.ndarray, ranges: np.ndarray
+        self, origins: np.ndarray, dirs: np.ndarray, ranges: np.ndarray, weights: np.ndarray
     ) -> np.ndarray:
-        """Rays consistent with a robust first guess (median of pairwise ray midpoints, or of
-        the ranged rays' points when at least ``min_rays`` carry a range).
+        """Rays consistent with a robust first guess (median of pairwise ray midpoints, or
+        the weighted median of the ranged rays' points when at least ``min_rays`` carry a
+        range).
 
         A least-squares start can be dragged far along the viewing direction by a few gross
         outliers (depth is the poorly constrained direction), after which inliers and outliers
@@ -622,8 +667,8 @@ class TargetLocalizer:
         ranged = np.isfinite(ranges)
         if np.count_nonzero(ranged) >= p.min_rays:
             points = origins[ranged] + ranges[ranged, None] * dirs[ranged]
-            guess = np.median(points, axis=0)
-            return self._consistent(guess, origins, dirs, ranges)
+            guess = _weighted_median(points, weights[ranged])
+            return self._consistent(guess, origins, dirs, ranges, weights)
         rng = np.random.default_rng(0)
         n_pairs = min(256, n * (n - 1) // 2)
         i = rng.integers(0, n, size=4 * n_pairs)
@@ -642,12 +687,12 @@ class TargetLocalizer:
         t = (e - b * d) / denominator
         midpoints = 0.5 * (origins[i] + s[:, None] * d1 + origins[j] + t[:, None] * d2)
         guess = np.median(midpoints, axis=0)
-        return self._consistent(guess, origins, dirs, ranges)
+        return self._consistent(guess, origins, dirs, ranges, weights)
 
-    def _consistent(self, guess, origins, dirs, ranges) -> np.ndarray:
+    def _consistent(self, guess, origins, dirs, ranges, weights) -> np.ndarray:
         """Rays within ``reject_sigma`` robust standard deviations of ``guess``."""
         p = self.params
-        distances = ray_distances(guess, origins, dirs, ranges, p.range_weight)
+        distances = ray_distances(guess, origins, dirs, ranges, p.range_weight, weights)
         sigma = 1.4826 * float(np.median(distances))
         return distances <= max(p.reject_sigma * sigma, p.reject_floor_m)
 

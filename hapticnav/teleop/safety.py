@@ -4,9 +4,9 @@
 Eq. (1) alone cannot stop an operator who pushes straight at an obstacle: the virtual slave's
 steady speed towards it is ``v* - F_V / b_v``, and the mean of saturated sigmoids keeps ``F_V``
 below the master's ``b_v v*``. Walls, the floor, the ceiling and any large plain surface are
-not in the camera's map at all. The safety layer adds, for a few half-spaces ``i`` near the slave (the
-room's known extent, the *geofence*, and the nearest mapped OBSTACLE cubes), a control-barrier
-style velocity limit on the virtual slave::
+not in the camera's map at all. The safety layer adds, for a few half-spaces ``i`` near the
+slave (the room's known extent, the *geofence*, and the nearest mapped OBSTACLE cubes), a
+control-barrier style velocity limit on the virtual slave::
 
     n_i . v_v  <=  c_i = gamma max(d_i - d_safe, 0)
 

@@ -180,6 +180,32 @@ def test_ranged_rays_reject_a_wrong_range_and_mix_with_bearings():
     assert not np.any(np.all(np.isclose(used, origins[10]), axis=1))
 
 
+def test_near_ranged_rays_outweigh_far_biased_ones_and_hovering_still_adds_rays():
+    """Far detections have poor outlines (their ranges 10 % short here); the rays weigh as
+    1 / r^2, so hovering near the target corrects the estimate. A ranged ray from the same viewpoint
+    is buffered (it adds a range); a bearing-only one is not."""
+    target = np.array([4.0, 1.0, 1.2])
+    rng = np.random.default_rng(5)
+    localizer = TargetLocalizer()
+    far = target - [4.0, 0.3, 0.0]
+    for i in range(20):
+        origin = far + [0.01 * i, 0.0, 0.0]
+        localizer.add_ray(
+            origin, target - origin, 0.1 * i, range_m=0.9 * np.linalg.norm(target - origin)
+        )
+    biased, _ = localizer.estimate()
+    assert np.linalg.norm(biased - target) > 0.3
+    near = target - [1.0, 0.1, 0.0]
+    for i in range(40):  # hovering 4 s at the search's 10 Hz: the same viewpoint
+        direction = target - near + rng.normal(scale=0.002, size=3)
+        assert localizer.add_ray(
+            near, direction, 10 + 0.1 * i, range_m=1.0 * np.linalg.norm(target - near)
+        )
+    assert not localizer.add_ray(near, target - near, 11.0)  # bearing only: not buffered
+    estimate, _ = localizer.estimate()
+    assert np.linalg.norm(estimate - target) < 0.03
+
+
 def test_plate_range_from_the_outline_of_a_known_size():
     from hapticnav.perception.camera_model import CameraIntrinsics, look_at
     from hapticnav.perception.target import plate_range_m

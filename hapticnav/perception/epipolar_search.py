@@ -183,6 +183,20 @@ def _normalised_patches(image: np.ndarray, centres: np.ndarray, offsets: np.ndar
     return patches, norms
 
 
+def patch_ncc(image_a: np.ndarray, uv_a, image_b: np.ndarray, uv_b, patch_px: int) -> np.ndarray:
+    """Zero-mean normalised cross-correlation (M,) of the ``patch_px`` square patches of
+    ``image_a`` at ``uv_a`` (M, 2) px and ``image_b`` at ``uv_b`` (sub-pixel, bilinear);
+    -1 where either patch is plain (zero-mean RMS below 1 grey level)."""
+    h = patch_px // 2
+    grid = np.arange(-h, h + 1, dtype=np.float64)
+    offsets = np.stack(np.meshgrid(grid, grid), axis=-1).reshape(-1, 2)
+    a, norm_a = _normalised_patches(np.asarray(image_a, np.float32), np.asarray(uv_a), offsets)
+    b, norm_b = _normalised_patches(np.asarray(image_b, np.float32), np.asarray(uv_b), offsets)
+    ncc = np.einsum("ij,ij->i", a, b)
+    plain = np.minimum(norm_a, norm_b) < math.sqrt(len(offsets))
+    return np.where(plain, -1.0, ncc)
+
+
 @dataclass
 class SearchResult:
     """Best match of each corner along its segment.
@@ -338,6 +352,7 @@ __all__ = [
     "SearchResult",
     "epipolar_segments",
     "lk_levels_for_residual",
+    "patch_ncc",
     "pyramid_level",
     "search_segments",
 ]

@@ -40,12 +40,14 @@ import cv2
 import numpy as np
 
 from hapticnav.common.errors import (
+    check,
     check_bool,
     check_choice,
     check_fields,
     check_int,
     check_interval,
     check_positive,
+    check_range,
     dotted,
 )
 from hapticnav.perception._schema import yaml_schema
@@ -56,6 +58,7 @@ from hapticnav.perception._validation import (
     finite,
 )
 from hapticnav.perception.camera_model import CameraIntrinsics, pixel_rays_W
+from hapticnav.perception.epipolar_search import patch_ncc
 from hapticnav.perception.keyframes import Keyframe, KeyframeBuffer, detect_corners
 from hapticnav.perception.matching import (
     MIN_SEARCH_DEPTH_M,
@@ -228,6 +231,18 @@ class PerceptionParams:
     parallel_target: bool = False
     # Side of the image cells over which the LK depth prior is averaged, px.
     depth_prior_cell_px: int = 32
+    # Third-view check of the triangulated points (multi-baseline stereo): each point is
+    # projected into the keyframe nearest to halfway between the pair's two, and kept only if
+    # its patch there looks like the one at its corner in the newest image (zero-mean NCC of
+    # ``third_view_patch_px`` patches at least this; 0 = off). A repeated texture (bricks,
+    # tiles) lets a corner match the next repetition in the other image, consistently with
+    # the epipolar geometry and the forward-backward check, and the map then holds a phantom
+    # surface at the wrong depth, which depth priors from it propagate; at half the
+    # baseline the wrong depth projects half a repetition off, onto a patch that does not
+    # match. Points whose projection leaves the third image are kept.
+    third_view_min_ncc: float = 0.6
+    # Side of the compared patches, px (odd).
+    third_view_patch_px: int = 9
 
     def __post_init__(self):
         self.validate(type(self).__name__)
@@ -253,6 +268,10 @@ class PerceptionParams:
             dotted(prefix, "target_ray_pixel"), self.target_ray_pixel, ("center", "centroid")
         )
         check_fields(check_bool, prefix, self, ("vanish", "parallel_target"))
+        check_range(dotted(prefix, "third_view_min_ncc"), self.third_view_min_ncc, 0.0, 1.0)
+        patch = self.third_view_patch_px
+        check_int(dotted(prefix, "third_view_patch_px"), patch, 3)
+        check(patch % 2 == 1, dotted(prefix, "third_view_patch_px"), patch, "an odd integer >= 3")
 
 
 @dataclass
@@ -516,6 +535,36 @@ class PerceptionPipeline:
         inverse[have] = sums[corner_cells[have]] / counts[corner_cells[have]]
         return 1.0 / inverse, int(np.count_nonzero(have))
 
+    def _third_view_consistent(self, first: Keyframe, second: Keyframe, points_W) -> np.ndarray:
+        """(M,) True for the points whose patch in the keyframe halfway between ``first`` and
+        ``second`` matches their patch in ``first`` (see ``third_view_min_ncc``)."""
+        keep = np.ones(len(points_W), bool)
+        baseline = np.linalg.norm(first.p_WC - second.p_WC)
+        frames = [f for f in self.keyframes if f is not first and f is not second]
+        if not frames or baseline <= 0:
+            return keep
+        distances = np.array([np.linalg.norm(f.p_WC - first.p_WC) for f in frames])
+        i = int(np.argmin(np.abs(distances - 0.5 * baseline)))
+        if not 0.3 * baseline <= distances[i] <= 0.7 * baseline:
+            return keep
+        third = frames[i]
+        uv = []
+        for frame in (first, third):
+            X = frame.X_WC
+            p_C = (points_W - X[:3, 3]) @ X[:3, :3]
+            uv.append(np.where(p_C[:, 2:3] > 0.05, self.intrinsics.project(p_C), np.nan))
+        margin = self.params.third_view_patch_px // 2 + 1
+        inside = np.all(np.isfinite(uv[1]), axis=1) & np.all(np.isfinite(uv[0]), axis=1)
+        inside &= self.intrinsics.in_image(np.nan_to_num(uv[1]), margin)
+        inside &= self.intrinsics.in_image(np.nan_to_num(uv[0]), margin)
+        if not inside.any():
+            return keep
+        ncc = patch_ncc(
+            first.gray, uv[0][inside], third.gray, uv[1][inside], self.params.third_view_patch_px
+        )
+        keep[np.flatnonzero(inside)[ncc < self.params.third_view_min_ncc]] = False
+        return keep
+
     def _bootstrap(self, diag: FrameDiagnostics) -> None:
         """Seed the depth prior from a short-baseline pair (points not inserted in the map)."""
         frames = list(self.keyframes)
@@ -585,6 +634,8 @@ class PerceptionPipeline:
                 focal_px=self.intrinsics.focal_mean_px,
             )
             points = triangulation.points_W[keep]
+            if self.params.third_view_min_ncc > 0 and len(points):
+                points = points[self._third_view_consistent(first, second, points)]
             diag.n_points = len(points)
             if len(points) == 0:
                 diag.failure = "no triangulated point passed the filters"

@@ -203,3 +203,49 @@ def test_a_matched_pair_whose_points_all_fail_the_filters_ends_the_step(sequence
             assert diag.n_inliers > 100 and not diag.map_updated
             assert diag.failure == "no triangulated point passed the filters"
         assert without.n_pairs_tried == 1 and with_retry.n_pairs_tried == 3
+
+
+def _closest_point(o1, d1, o2, d2):
+    """Midpoint of the closest points of two rays."""
+    w, b = o1 - o2, d1 @ d2
+    s = (b * (d2 @ w) - (d1 @ w)) / (1 - b * b)
+    t = ((d2 @ w) - b * (d1 @ w)) / (1 - b * b)
+    return 0.5 * (o1 + s * d1 + o2 + t * d2)
+
+
+def test_third_view_rejects_a_match_to_the_next_repetition_of_a_texture():
+    """A wall of vertical stripes (period 0.1 m) seen from y = 0.2 m (newest) and y = 0 m:
+    a corner matched to the next stripe instead of its own triangulates, consistently with
+    both views, in front of the wall. From the keyframe halfway (y = 0.1 m) the true point
+    lands on the same stripe and the phantom half a period off: the check keeps the first
+    and rejects the second."""
+    from hapticnav.perception.keyframes import Keyframe
+
+    intrinsics = CameraIntrinsics.from_fov()
+    period_px, pixel = 20, 0.005  # 0.1 m
+    u = np.arange(800)
+    rows = np.random.default_rng(0).integers(60, 200, size=(500, 1))
+    stripes = 128 + 100 * np.sin(2 * np.pi * u / period_px)[None, :]
+    texture = np.clip(0.6 * stripes + 0.4 * rows, 0, 255).astype(np.uint8)
+    wall = TexturedPlane(texture, [3.0, 2.0, 2.5], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0], pixel)
+    frames = {}
+    for y in (0.0, 0.1, 0.2):
+        X_WC = look_at([0.0, y, 1.25], [3.0, y, 1.25])
+        image, _ = render_planes([wall], intrinsics, X_WC)
+        frames[y] = Keyframe(time_s=y, gray=image, X_WC=X_WC)
+    pipeline = PerceptionPipeline(intrinsics, PerceptionParams())
+    for y in (0.0, 0.1, 0.2):
+        pipeline.keyframes.add(frames[y])
+    first, second = frames[0.2], frames[0.0]
+    true_points = np.array([[3.0, 0.03, 1.1], [3.0, 0.27, 1.4], [3.0, 0.13, 1.3]])
+    phantoms = []
+    for p in true_points:
+        o1, o2 = first.p_WC, second.p_WC
+        d1 = (p - o1) / np.linalg.norm(p - o1)
+        q = p + [0.0, 0.1, 0.0]  # the next stripe, as seen from the second keyframe
+        d2 = (q - o2) / np.linalg.norm(q - o2)
+        phantoms.append(_closest_point(o1, d1, o2, d2))
+    phantoms = np.array(phantoms)
+    assert np.all(phantoms[:, 0] < 2.5)  # 0.5 m or more in front of the wall
+    keep = pipeline._third_view_consistent(first, second, np.concatenate((true_points, phantoms)))
+    np.testing.assert_array_equal(keep, [True, True, True, False, False, False])

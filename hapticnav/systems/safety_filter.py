@@ -27,8 +27,8 @@ class SafetyFilter(LeafSystem):
 
     The maths is :mod:`hapticnav.teleop.safety`. At ``params.rate_hz`` (default 100 Hz) the
     planes are recomputed from the map's OBSTACLE cubes nearest to the slave and from the
-    geofence (the room's walls and ceiling); between refreshes the limits are evaluated at the
-    slave's current position, so the barrier is exact for a plane at the slave's rate.
+    geofence (the room's walls, floor and ceiling); between refreshes the limits are evaluated
+    at the slave's current position, so the barrier is exact for a plane at the slave's rate.
 
     - ``map`` (abstract, optional): an ``OccupancyMap`` (anything with ``centers(state)``);
       unconnected = the geofence alone.

@@ -48,7 +48,8 @@ Eq. (1) sees only the mapped (textured, triangulated) obstacles and its repulsio
 it cannot stop an operator who pushes at an obstacle with the master's full ``b_v v_max``, nor
 keep the vehicle off the walls. The safety layer does both: :mod:`hapticnav.teleop.safety`, a
 passive velocity limit of the virtual slave towards the nearest OBSTACLE cubes and the room's
-walls and ceiling (the geofence), metered by the same supervisor (``docs/design.md``, section 3).
+walls, floor and ceiling (the geofence), metered by the same supervisor (``docs/design.md``,
+section 3).
 """
 
 from dataclasses import dataclass, field

@@ -3,6 +3,7 @@ layout and operator schedule meet the generator's promises."""
 
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -91,7 +92,16 @@ def test_written_rooms_are_valid_and_keep_their_promises(obstacles, tmp_path):
         for s in segs:
             if s.hand_on:
                 p = p + alpha * np.asarray(s.p_des_start_m[:2]) * (s.t_end_s - s.t_start_s)
-        assert 3.0 <= np.linalg.norm(p - np.asarray(sc.target.position_m[:2])) <= 4.0
+        to_target = np.asarray(sc.target.position_m[:2]) - p
+        assert 3.0 <= np.linalg.norm(to_target) <= 4.0
+        # ... with the target within the bearing limit of the camera's axis (+x) ...
+        bearing = np.degrees(np.arctan2(abs(to_target[1]), to_target[0]))
+        assert bearing <= ranges.approach_bearing_max_deg + 1e-6
+        # ... and the plate keeps the photograph's aspect, 1 m on its longer side.
+        image = cv2.imread(str(sc.path(sc.target.image)))
+        w, h = sc.target.size_m
+        assert max(w, h) == pytest.approx(ranges.target_size_m)
+        assert w / h == pytest.approx(image.shape[1] / image.shape[0], rel=0.01)
         inspection = [s for s in segs if s.hand_on and s.t_end_s <= 29.5 and s.t_start_s >= 4]
         sideways = max(abs(s.p_des_start_m[1]) * (s.t_end_s - s.t_start_s) for s in inspection)
         assert alpha * sideways > 1.0

@@ -249,3 +249,12 @@ def test_third_view_rejects_a_match_to_the_next_repetition_of_a_texture():
     assert np.all(phantoms[:, 0] < 2.5)  # 0.5 m or more in front of the wall
     keep = pipeline._third_view_consistent(first, second, np.concatenate((true_points, phantoms)))
     np.testing.assert_array_equal(keep, [True, True, True, False, False, False])
+
+
+def test_third_view_parameters_are_validated():
+    from hapticnav.common.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"PerceptionParams\.third_view_min_ncc: got 2"):
+        PerceptionParams(third_view_min_ncc=2.0)
+    with pytest.raises(ConfigError, match=r"PerceptionParams\.third_view_patch_px: got 4"):
+        PerceptionParams(third_view_patch_px=4)

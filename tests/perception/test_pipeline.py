@@ -258,3 +258,23 @@ def test_third_view_parameters_are_validated():
         PerceptionParams(third_view_min_ncc=2.0)
     with pytest.raises(ConfigError, match=r"PerceptionParams\.third_view_patch_px: got 4"):
         PerceptionParams(third_view_patch_px=4)
+
+
+def test_the_target_size_gives_ranges_and_the_estimate(sequence):
+    """With the logo's physical size (320 x 240 px at 3 mm: 0.96 x 0.72 m) every ray carries a
+    range from the detection's outline, within 3 % of the true distance, and the estimate is
+    within 2 cm of the logo's centre."""
+    intrinsics, logo, frames = sequence
+    pipeline = PerceptionPipeline(
+        intrinsics, PerceptionParams(), target_image=logo, target_size_m=(0.96, 0.72)
+    )
+    for t, image, X_WC in frames:
+        pipeline.process(t, image, X_WC)
+    origins, _ = pipeline.localizer.rays()
+    ranges = pipeline.localizer.ranges()
+    assert len(ranges) > 10 and np.all(np.isfinite(ranges))
+    truth = np.linalg.norm(LOGO_CENTRE_W - origins, axis=1)
+    assert np.median(np.abs(ranges / truth - 1.0)) < 0.03
+    assert np.linalg.norm(pipeline.target_estimate - LOGO_CENTRE_W) < 0.02
+    with pytest.raises(ValueError, match="target_size_m"):
+        PerceptionPipeline(intrinsics, target_image=logo, target_size_m=(0.96, -1.0))

@@ -231,15 +231,19 @@ class PerceptionParams:
     parallel_target: bool = False
     # Side of the image cells over which the LK depth prior is averaged, px.
     depth_prior_cell_px: int = 32
-    # Third-view check of the triangulated points (multi-baseline stereo): each point is
-    # projected into the keyframe nearest to halfway between the pair's two, and kept only if
-    # its patch there looks like the one at its corner in the newest image (zero-mean NCC of
-    # ``third_view_patch_px`` patches at least this; 0 = off). A repeated texture (bricks,
-    # tiles) lets a corner match the next repetition in the other image, consistently with
-    # the epipolar geometry and the forward-backward check, and the map then holds a phantom
-    # surface at the wrong depth, which depth priors from it propagate; at half the
-    # baseline the wrong depth projects half a repetition off, onto a patch that does not
-    # match. Points whose projection leaves the third image are kept.
+    # Intermediate-view check of the triangulated points (multi-baseline stereo): each point is
+    # projected into the buffered keyframes nearest to these fractions of the way from the
+    # pair's newest keyframe to its older one (each within 0.15 of the baseline of its
+    # fraction), and kept only if its patches there look, on average, like the one at its
+    # corner in the newest image (zero-mean NCC of ``third_view_patch_px`` patches, mean over
+    # the views found, at least ``third_view_min_ncc``; 0 = off). A repeated texture (bricks,
+    # tiles, coins) lets a corner match a repetition k periods away in the other image,
+    # consistently with the epipolar geometry and the forward-backward check, and the map then
+    # holds a phantom surface at the wrong depth, which depth priors from it propagate. At a
+    # fraction f of the baseline the wrong depth projects f * k periods off: at 1/4, 1/2 and
+    # 3/4 only k a multiple of 4 lands on the texture in every view. Points whose projection
+    # leaves every intermediate image are kept.
+    third_view_fractions: list[float] = field(default_factory=lambda: [0.25, 0.5, 0.75])
     third_view_min_ncc: float = 0.6
     # Side of the compared patches, px (odd).
     third_view_patch_px: int = 9
@@ -269,6 +273,12 @@ class PerceptionParams:
         )
         check_fields(check_bool, prefix, self, ("vanish", "parallel_target"))
         check_range(dotted(prefix, "third_view_min_ncc"), self.third_view_min_ncc, 0.0, 1.0)
+        fractions = self.third_view_fractions
+        name = dotted(prefix, "third_view_fractions")
+        check(isinstance(fractions, (list, tuple)) and len(fractions) > 0, name, fractions,
+              "a non-empty list of fractions in (0, 1)")
+        for i, fraction in enumerate(fractions):
+            check_interval(f"{name}[{i}]", fraction, above=0, below=1)
         patch = self.third_view_patch_px
         check_int(dotted(prefix, "third_view_patch_px"), patch, 3)
         check(patch % 2 == 1, dotted(prefix, "third_view_patch_px"), patch, "an odd integer >= 3")
@@ -536,34 +546,48 @@ class PerceptionPipeline:
         return 1.0 / inverse, int(np.count_nonzero(have))
 
     def _third_view_consistent(self, first: Keyframe, second: Keyframe, points_W) -> np.ndarray:
-        """(M,) True for the points whose patch in the keyframe halfway between ``first`` and
-        ``second`` matches their patch in ``first`` (see ``third_view_min_ncc``)."""
+        """(M,) True for the points whose patches in the buffered keyframes between ``first``
+        and ``second`` match, on average, their patch in ``first`` (``third_view_fractions``,
+        ``third_view_min_ncc``)."""
         keep = np.ones(len(points_W), bool)
         baseline = np.linalg.norm(first.p_WC - second.p_WC)
         frames = [f for f in self.keyframes if f is not first and f is not second]
         if not frames or baseline <= 0:
             return keep
         distances = np.array([np.linalg.norm(f.p_WC - first.p_WC) for f in frames])
-        i = int(np.argmin(np.abs(distances - 0.5 * baseline)))
-        if not 0.3 * baseline <= distances[i] <= 0.7 * baseline:
+        chosen: list[int] = []
+        for fraction in self.params.third_view_fractions:
+            i = int(np.argmin(np.abs(distances - fraction * baseline)))
+            if abs(distances[i] - fraction * baseline) <= 0.15 * baseline and i not in chosen:
+                chosen.append(i)
+        if not chosen:
             return keep
-        third = frames[i]
-        uv = []
-        for frame in (first, third):
-            X = frame.X_WC
-            p_C = (points_W - X[:3, 3]) @ X[:3, :3]
-            uv.append(np.where(p_C[:, 2:3] > 0.05, self.intrinsics.project(p_C), np.nan))
-        margin = self.params.third_view_patch_px // 2 + 1
-        inside = np.all(np.isfinite(uv[1]), axis=1) & np.all(np.isfinite(uv[0]), axis=1)
-        inside &= self.intrinsics.in_image(np.nan_to_num(uv[1]), margin)
-        inside &= self.intrinsics.in_image(np.nan_to_num(uv[0]), margin)
-        if not inside.any():
-            return keep
-        ncc = patch_ncc(
-            first.gray, uv[0][inside], third.gray, uv[1][inside], self.params.third_view_patch_px
-        )
-        keep[np.flatnonzero(inside)[ncc < self.params.third_view_min_ncc]] = False
+        patch = self.params.third_view_patch_px
+        margin = patch // 2 + 1
+        uv_first = self._project_inside(first.X_WC, points_W, margin)
+        ncc_sum = np.zeros(len(points_W))
+        n_views = np.zeros(len(points_W), int)
+        for i in chosen:
+            uv = self._project_inside(frames[i].X_WC, points_W, margin)
+            inside = np.all(np.isfinite(uv), axis=1) & np.all(np.isfinite(uv_first), axis=1)
+            if inside.any():
+                ncc_sum[inside] += patch_ncc(
+                    first.gray, uv_first[inside], frames[i].gray, uv[inside], patch
+                )
+                n_views[inside] += 1
+        seen = n_views > 0
+        keep[seen] = ncc_sum[seen] / n_views[seen] >= self.params.third_view_min_ncc
         return keep
+
+    def _project_inside(self, X_WC, points_W, margin_px: int) -> np.ndarray:
+        """(M, 2) pixels of ``points_W`` in the camera ``X_WC``; NaN rows behind the camera or
+        within ``margin_px`` of the image's border."""
+        p_C = (points_W - X_WC[:3, 3]) @ X_WC[:3, :3]
+        uv = np.where(p_C[:, 2:3] > 0.05, self.intrinsics.project(p_C), np.nan)
+        inside = np.all(np.isfinite(uv), axis=1)
+        inside &= self.intrinsics.in_image(np.nan_to_num(uv), margin_px)
+        uv[~inside] = np.nan
+        return uv
 
     def _bootstrap(self, diag: FrameDiagnostics) -> None:
         """Seed the depth prior from a short-baseline pair (points not inserted in the map)."""

@@ -251,6 +251,48 @@ def test_third_view_rejects_a_match_to_the_next_repetition_of_a_texture():
     np.testing.assert_array_equal(keep, [True, True, True, False, False, False])
 
 
+def test_intermediate_views_reject_a_match_two_repetitions_away():
+    """The same stripes, with keyframes every 0.05 m between y = 0 and y = 0.2 m. A corner
+    matched to the stripe two periods away lands exactly one period off from the halfway
+    keyframe, on a stripe again: the halfway view alone keeps that phantom. From the keyframes
+    a quarter and three quarters of the way it lands half a period off, and the mean over the
+    three views rejects it, while the true points stay."""
+    from hapticnav.perception.keyframes import Keyframe
+
+    intrinsics = CameraIntrinsics.from_fov()
+    period_px, pixel = 20, 0.005  # 0.1 m
+    u = np.arange(800)
+    rows = np.random.default_rng(1).integers(60, 200, size=(500, 1))
+    stripes = 128 + 100 * np.sin(2 * np.pi * u / period_px)[None, :]
+    texture = np.clip(0.6 * stripes + 0.4 * rows, 0, 255).astype(np.uint8)
+    wall = TexturedPlane(texture, [3.0, 2.0, 2.5], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0], pixel)
+    ys = (0.0, 0.05, 0.1, 0.15, 0.2)
+    frames = {}
+    for y in ys:
+        X_WC = look_at([0.0, y, 1.25], [3.0, y, 1.25])
+        image, _ = render_planes([wall], intrinsics, X_WC)
+        frames[y] = Keyframe(time_s=y, gray=image, X_WC=X_WC)
+    first, second = frames[0.2], frames[0.0]
+    true_points = np.array([[3.0, 0.03, 1.1], [3.0, 0.27, 1.4], [3.0, 0.13, 1.3]])
+    phantoms = []
+    for p in true_points:
+        o1, o2 = first.p_WC, second.p_WC
+        d1 = (p - o1) / np.linalg.norm(p - o1)
+        q = p + [0.0, 0.2, 0.0]  # two stripes away, as seen from the second keyframe
+        d2 = (q - o2) / np.linalg.norm(q - o2)
+        phantoms.append(_closest_point(o1, d1, o2, d2))
+    points = np.concatenate((true_points, np.array(phantoms)))
+    verdicts = {}
+    for fractions in ([0.5], [0.25, 0.5, 0.75]):
+        pipeline = PerceptionPipeline(intrinsics, PerceptionParams(third_view_fractions=fractions))
+        for y in ys:
+            pipeline.keyframes.add(frames[y])
+        verdicts[len(fractions)] = pipeline._third_view_consistent(first, second, points)
+    np.testing.assert_array_equal(verdicts[1], [True] * 6)
+    np.testing.assert_array_equal(verdicts[3], [True, True, True, False, False, False])
+    assert PerceptionParams().third_view_fractions == [0.25, 0.5, 0.75]
+
+
 def test_third_view_parameters_are_validated():
     from hapticnav.common.errors import ConfigError
 
@@ -258,6 +300,10 @@ def test_third_view_parameters_are_validated():
         PerceptionParams(third_view_min_ncc=2.0)
     with pytest.raises(ConfigError, match=r"PerceptionParams\.third_view_patch_px: got 4"):
         PerceptionParams(third_view_patch_px=4)
+    with pytest.raises(ConfigError, match=r"PerceptionParams\.third_view_fractions\[1\]: got 1"):
+        PerceptionParams(third_view_fractions=[0.5, 1.0])
+    with pytest.raises(ConfigError, match=r"PerceptionParams\.third_view_fractions: got \[\]"):
+        PerceptionParams(third_view_fractions=[])
 
 
 def test_the_target_size_gives_ranges_and_the_estimate(sequence):

@@ -9,7 +9,8 @@ Prints medians and 95th percentiles (ms) of:
     by frame, so a load change on the machine hits them alike. With the search on every 3rd
     frame the median is the ~75th percentile of the frames without a search (the third of the
     frames with one all lie above it): it follows the map update's cost, the search cost
-    shows in the p95 and the mean,
+    shows in the p95 and the mean; a line per image size sets the default intermediate-view
+    check (keyframes at 1/4, 1/2 and 3/4 of the baseline) beside the halfway view alone,
   * map insertion cost against the number of points (100, 1k, 10k) into a populated map,
   * centers() on an unchanged map (the 100 Hz force-field query),
   * target detection cost per frame (full frame, in a window around the target, no target).
@@ -99,11 +100,14 @@ VARIANTS = (
         True,
         PerceptionParams(matching=MatchParams(lk_initial_guess="depth_prior")),
     ),
+    ("every 3rd, window, halfway view only", True, PerceptionParams(third_view_fractions=[0.5])),
 )
 BEFORE, DEFAULT = 2, 3  # indices into VARIANTS
 #: The matcher before the epipolar search: corners without a depth prior started at
 #: ``depth_prior_m`` (2 m).
 PREVIOUS_MATCHER = 5
+#: The intermediate-view check with the halfway keyframe alone (the check's first version).
+HALFWAY_VIEW = 6
 
 
 def bench_pipeline(frames_n: int) -> list[dict]:
@@ -247,7 +251,7 @@ def main() -> None:
 
     print(f"Per-frame pipeline cost (ms; target: median < {TARGET_MS} ms at 752x480)")
     header = (
-        f"{'image':>8} {'variant':<33} {'median':>7} {'p95':>7} {'mean':>6} {'cpu':>5} "
+        f"{'image':>8} {'variant':<37} {'median':>7} {'p95':>7} {'mean':>6} {'cpu':>5} "
         f"{'cpu mean':>8} {'corners':>7} {'match':>6} {'target':>6} {'srch/win':>8} "
         f"{'found':>5} {'inliers':>7} {'OBSTACLE':>8} {'tgt err cm':>10}"
     )
@@ -255,7 +259,7 @@ def main() -> None:
     rows = bench_pipeline(args.frames)
     for r in rows:
         print(
-            f"{r['image']:>8} {r['label']:<33} {r['median']:7.2f} {r['p95']:7.2f} "
+            f"{r['image']:>8} {r['label']:<37} {r['median']:7.2f} {r['p95']:7.2f} "
             f"{r['mean']:6.2f} {r['cpu']:5.1f} {r['cpu_mean']:8.1f} {r['corners']:7.2f} "
             f"{r['match']:6.2f} {r['target']:6.2f} {r['searches']:>8} {r['found']:5d} "
             f"{r['inliers']:7.0f} {r['obstacle']:8d} {r['error_cm']:10.2f}"
@@ -279,6 +283,13 @@ def main() -> None:
             f"{after['obstacle']} OBSTACLE cubes; one-depth LK (before) median "
             f"{before['median']:.2f} ms, cpu mean {before['cpu_mean']:.1f} ms, "
             f"{before['obstacle']} OBSTACLE cubes"
+        )
+    for before, after in _beside_default(rows, HALFWAY_VIEW):
+        print(
+            f"{after['image']} intermediate views: default (1/4, 1/2, 3/4) median "
+            f"{after['median']:.2f} ms, match {after['match']:.2f} ms, cpu mean "
+            f"{after['cpu_mean']:.1f} ms; halfway only median {before['median']:.2f} ms, match "
+            f"{before['match']:.2f} ms, cpu mean {before['cpu_mean']:.1f} ms"
         )
     print("\nMap insertion into a map of ~15k cubes (ms)")
     print(f"{'points':>8} {'median':>8} {'p95':>8} {'cubes':>8}")

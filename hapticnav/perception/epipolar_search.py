@@ -183,18 +183,32 @@ def _normalised_patches(image: np.ndarray, centres: np.ndarray, offsets: np.ndar
     return patches, norms
 
 
+def sample_patches(image: np.ndarray, uv, patch_px: int) -> tuple[np.ndarray, np.ndarray]:
+    """The zero-mean, unit-norm ``patch_px`` square patches (M, patch_px^2) of ``image`` at
+    ``uv`` (M, 2) px (sub-pixel, bilinear) and their zero-mean norms (M,), for
+    :func:`patches_ncc`."""
+    h = patch_px // 2
+    grid = np.arange(-h, h + 1, dtype=np.float64)
+    offsets = np.stack(np.meshgrid(grid, grid), axis=-1).reshape(-1, 2)
+    return _normalised_patches(np.asarray(image, np.float32), np.asarray(uv), offsets)
+
+
+def patches_ncc(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """Zero-mean NCC (M,) of two sets of :func:`sample_patches`; -1 where either patch is
+    plain (zero-mean RMS below 1 grey level)."""
+    (patches_a, norm_a), (patches_b, norm_b) = a, b
+    ncc = np.einsum("ij,ij->i", patches_a, patches_b)
+    plain = np.minimum(norm_a, norm_b) < math.sqrt(patches_a.shape[1])
+    return np.where(plain, -1.0, ncc)
+
+
 def patch_ncc(image_a: np.ndarray, uv_a, image_b: np.ndarray, uv_b, patch_px: int) -> np.ndarray:
     """Zero-mean normalised cross-correlation (M,) of the ``patch_px`` square patches of
     ``image_a`` at ``uv_a`` (M, 2) px and ``image_b`` at ``uv_b`` (sub-pixel, bilinear);
     -1 where either patch is plain (zero-mean RMS below 1 grey level)."""
-    h = patch_px // 2
-    grid = np.arange(-h, h + 1, dtype=np.float64)
-    offsets = np.stack(np.meshgrid(grid, grid), axis=-1).reshape(-1, 2)
-    a, norm_a = _normalised_patches(np.asarray(image_a, np.float32), np.asarray(uv_a), offsets)
-    b, norm_b = _normalised_patches(np.asarray(image_b, np.float32), np.asarray(uv_b), offsets)
-    ncc = np.einsum("ij,ij->i", a, b)
-    plain = np.minimum(norm_a, norm_b) < math.sqrt(len(offsets))
-    return np.where(plain, -1.0, ncc)
+    return patches_ncc(
+        sample_patches(image_a, uv_a, patch_px), sample_patches(image_b, uv_b, patch_px)
+    )
 
 
 @dataclass
@@ -353,6 +367,8 @@ __all__ = [
     "epipolar_segments",
     "lk_levels_for_residual",
     "patch_ncc",
+    "patches_ncc",
+    "sample_patches",
     "pyramid_level",
     "search_segments",
 ]

@@ -58,7 +58,7 @@ from hapticnav.perception._validation import (
     finite,
 )
 from hapticnav.perception.camera_model import CameraIntrinsics, pixel_rays_W
-from hapticnav.perception.epipolar_search import patch_ncc
+from hapticnav.perception.epipolar_search import patches_ncc, sample_patches
 from hapticnav.perception.keyframes import Keyframe, KeyframeBuffer, detect_corners
 from hapticnav.perception.matching import (
     MIN_SEARCH_DEPTH_M,
@@ -565,18 +565,24 @@ class PerceptionPipeline:
         patch = self.params.third_view_patch_px
         margin = patch // 2 + 1
         uv_first = self._project_inside(first.X_WC, points_W, margin)
-        ncc_sum = np.zeros(len(points_W))
-        n_views = np.zeros(len(points_W), int)
+        in_first = np.all(np.isfinite(uv_first), axis=1)
+        if not in_first.any():
+            return keep
+        index = np.flatnonzero(in_first)
+        first_patches = sample_patches(first.gray, uv_first[index], patch)
+        ncc_sum = np.zeros(len(index))
+        n_views = np.zeros(len(index), int)
         for i in chosen:
-            uv = self._project_inside(frames[i].X_WC, points_W, margin)
-            inside = np.all(np.isfinite(uv), axis=1) & np.all(np.isfinite(uv_first), axis=1)
+            uv = self._project_inside(frames[i].X_WC, points_W[index], margin)
+            inside = np.all(np.isfinite(uv), axis=1)
             if inside.any():
-                ncc_sum[inside] += patch_ncc(
-                    first.gray, uv_first[inside], frames[i].gray, uv[inside], patch
+                ncc_sum[inside] += patches_ncc(
+                    (first_patches[0][inside], first_patches[1][inside]),
+                    sample_patches(frames[i].gray, uv[inside], patch),
                 )
                 n_views[inside] += 1
         seen = n_views > 0
-        keep[seen] = ncc_sum[seen] / n_views[seen] >= self.params.third_view_min_ncc
+        keep[index[seen]] = ncc_sum[seen] / n_views[seen] >= self.params.third_view_min_ncc
         return keep
 
     def _project_inside(self, X_WC, points_W, margin_px: int) -> np.ndarray:

@@ -294,7 +294,11 @@ class VelocityFilter:
                 active.append(worst)
             while active:
                 A = N[active]
-                mu = np.linalg.lstsq(A @ A.T, A @ v_u - bound[active], rcond=None)[0]
+                rhs = A @ v_u - bound[active]
+                if len(active) == 1:  # one plane (the usual case): closed form
+                    mu = rhs / (A[0] @ A[0])  # an active row's normal is not zero
+                else:
+                    mu = np.linalg.lstsq(A @ A.T, rhs, rcond=None)[0]
                 if np.all(mu >= -1e-12):
                     target = v_u - A.T @ np.maximum(mu, 0.0)
                     break

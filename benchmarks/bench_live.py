@@ -9,10 +9,16 @@ Configurations, each simulated ``--duration`` s unpaced, side by side in one run
 3. the same with the Meshcat page drawn live and recorded (what ``teleop`` serves);
 4. the browser master (keyboard input: MeshcatOperator + simulated device) with Meshcat;
 5. (``--camera``) configuration 3 with the camera's map at 376 x 240, at 30 and 15 Hz,
-   instead of the oracle.
+   instead of the oracle (the vehicle stands: nobody flies it, so the perception has no pair);
+6. (``--flying``) configuration 1 flown by the default scenario's operator schedule (take-off,
+   inspection, hover, piloted approach), on the oracle map and on the camera's map at
+   752 x 480 / 30 Hz, 376 x 240 at 10 and 5 Hz: what a flight with the camera costs; a
+   ``teleop`` session's factor is about configuration 2's less the difference between the
+   oracle and the camera rows here.
 
-Usage: ``python benchmarks/bench_live.py [--duration 5] [--runs 3] [--camera]``. Prints the
-median wall time per simulated second and the real-time factor, with the machine's load.
+Usage: ``python benchmarks/bench_live.py [--duration 5] [--runs 3] [--camera] [--flying]``
+(with ``--flying`` give ``--duration`` 12 or more: the take-off ends at 4 s). Prints the median
+wall time per simulated second and the real-time factor, with the machine's load.
 """
 
 from __future__ import annotations
@@ -41,6 +47,9 @@ def _meshcat():
 
 def once(kind: str, duration: float, *, meshcat: bool, overrides=()) -> float:
     scenario = load_scenario(scenario_file("live"), overrides=list(overrides))
+    if kind == "flying":
+        scenario.operator.segments = load_scenario().operator.segments
+        kind = "scripted"
     m = _meshcat() if meshcat else None
     viewer = RunViewer(scenario.viewer, meshcat=m) if meshcat else None
     if kind == "scripted":
@@ -74,6 +83,7 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=5.0)
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--camera", action="store_true")
+    parser.add_argument("--flying", action="store_true")
     args = parser.parse_args()
     configs = {
         "simulate (scripted, no Meshcat)": ("scripted", False, ()),
@@ -90,6 +100,19 @@ def main() -> None:
                     "map_source=perception",
                     "camera.width_px=376",
                     "camera.height_px=240",
+                    f"camera.rate_hz={rate}",
+                ),
+            )
+    if args.flying:
+        configs["simulate, flying, oracle map"] = ("flying", False, ())
+        for size, rate in (((752, 480), 30), ((376, 240), 10), ((376, 240), 5)):
+            configs[f"simulate, flying, camera {size[0]}x{size[1]} {rate} Hz"] = (
+                "flying",
+                False,
+                (
+                    "map_source=perception",
+                    f"camera.width_px={size[0]}",
+                    f"camera.height_px={size[1]}",
                     f"camera.rate_hz={rate}",
                 ),
             )

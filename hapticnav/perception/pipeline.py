@@ -275,8 +275,12 @@ class PerceptionParams:
         check_range(dotted(prefix, "third_view_min_ncc"), self.third_view_min_ncc, 0.0, 1.0)
         fractions = self.third_view_fractions
         name = dotted(prefix, "third_view_fractions")
-        check(isinstance(fractions, (list, tuple)) and len(fractions) > 0, name, fractions,
-              "a non-empty list of fractions in (0, 1)")
+        check(
+            isinstance(fractions, (list, tuple)) and len(fractions) > 0,
+            name,
+            fractions,
+            "a non-empty list of fractions in (0, 1)",
+        )
         for i, fraction in enumerate(fractions):
             check_interval(f"{name}[{i}]", fraction, above=0, below=1)
         patch = self.third_view_patch_px

@@ -8,7 +8,8 @@ Configurations, each simulated ``--duration`` s unpaced, side by side in one run
 2. the live diagram with the device bridge (no client: hands off), no Meshcat;
 3. the same with the Meshcat page drawn live and recorded (what ``teleop`` serves);
 4. the browser master (keyboard input: MeshcatOperator + simulated device) with Meshcat;
-5. (``--camera``) configuration 3 with the camera's map at 376 x 240, at 30 and 15 Hz,
+5. (``--camera``) configuration 3 with the camera's map at 376 x 240, at 30 and 15 Hz
+   (``--camera-rates``),
    instead of the oracle (the vehicle stands: nobody flies it, so the perception has no pair);
 6. (``--flying``) configuration 1 flown by the default scenario's operator schedule (take-off,
    inspection, hover, piloted approach), on the oracle map and on the camera's map at
@@ -83,6 +84,9 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=5.0)
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--camera", action="store_true")
+    parser.add_argument(
+        "--camera-rates", default="30,15", help="with --camera: Hz, comma-separated"
+    )
     parser.add_argument("--flying", action="store_true")
     args = parser.parse_args()
     configs = {
@@ -92,15 +96,15 @@ def main() -> None:
         "teleop keyboard, Meshcat live + recorded": ("keyboard", True, ()),
     }
     if args.camera:
-        for rate in (30, 15):
-            configs[f"teleop udp, Meshcat, camera 376x240 {rate} Hz"] = (
+        for rate in (float(r) for r in args.camera_rates.split(",")):
+            configs[f"teleop udp, Meshcat, camera 376x240 {rate:g} Hz"] = (
                 "udp",
                 True,
                 (
                     "map_source=perception",
                     "camera.width_px=376",
                     "camera.height_px=240",
-                    f"camera.rate_hz={rate}",
+                    f"camera.rate_hz={rate:g}",
                 ),
             )
     if args.flying:
@@ -126,10 +130,10 @@ def main() -> None:
         f"load average {min(loads):.1f}-{max(loads):.1f} (1 min) on {os.cpu_count()} cores; "
         f"{args.runs} runs of {args.duration:g} s each, unpaced"
     )
-    print(f"{'configuration':44s} {'wall s per sim s':>17s} {'real-time factor':>17s}")
+    print(f"{'configuration':48s} {'wall s per sim s':>17s} {'real-time factor':>17s}")
     for name, w in walls.items():
         median = statistics.median(w) / args.duration
-        print(f"{name:44s} {median:17.3f} {1.0 / median:17.2f}")
+        print(f"{name:48s} {median:17.3f} {1.0 / median:17.2f}")
 
 
 if __name__ == "__main__":

@@ -213,41 +213,58 @@ def _closest_point(o1, d1, o2, d2):
     return 0.5 * (o1 + s * d1 + o2 + t * d2)
 
 
+#: Points on the striped wall of :func:`_striped_wall_views` (x = 3 m).
+STRIPE_POINTS = np.array([[3.0, 0.03, 1.1], [3.0, 0.27, 1.4], [3.0, 0.13, 1.3]])
+
+
+def _striped_wall_views(ys, seed):
+    """The intrinsics and a keyframe from each ``y`` (m) of a wall of vertical stripes (period
+    0.1 m, a random grey level per row) 3 m ahead, looking along +x."""
+    from hapticnav.perception.keyframes import Keyframe
+
+    intrinsics = CameraIntrinsics.from_fov()
+    period_px, pixel = 20, 0.005  # 0.1 m
+    u = np.arange(800)
+    rows = np.random.default_rng(seed).integers(60, 200, size=(500, 1))
+    stripes = 128 + 100 * np.sin(2 * np.pi * u / period_px)[None, :]
+    texture = np.clip(0.6 * stripes + 0.4 * rows, 0, 255).astype(np.uint8)
+    wall = TexturedPlane(texture, [3.0, 2.0, 2.5], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0], pixel)
+    frames = {}
+    for y in ys:
+        X_WC = look_at([0.0, y, 1.25], [3.0, y, 1.25])
+        image, _ = render_planes([wall], intrinsics, X_WC)
+        frames[y] = Keyframe(time_s=y, gray=image, X_WC=X_WC)
+    return intrinsics, frames
+
+
+def _phantoms(first, second, points, shift_y_m):
+    """Where each of ``points`` triangulates when ``second`` matches it to the point
+    ``shift_y_m`` along the wall instead (a repetition of the texture)."""
+    phantoms = []
+    for p in points:
+        o1, o2 = first.p_WC, second.p_WC
+        d1 = (p - o1) / np.linalg.norm(p - o1)
+        q = p + [0.0, shift_y_m, 0.0]
+        d2 = (q - o2) / np.linalg.norm(q - o2)
+        phantoms.append(_closest_point(o1, d1, o2, d2))
+    return np.array(phantoms)
+
+
 def test_third_view_rejects_a_match_to_the_next_repetition_of_a_texture():
     """A wall of vertical stripes (period 0.1 m) seen from y = 0.2 m (newest) and y = 0 m:
     a corner matched to the next stripe instead of its own triangulates, consistently with
     both views, in front of the wall. From the keyframe halfway (y = 0.1 m) the true point
     lands on the same stripe and the phantom half a period off: the check keeps the first
     and rejects the second."""
-    from hapticnav.perception.keyframes import Keyframe
-
-    intrinsics = CameraIntrinsics.from_fov()
-    period_px, pixel = 20, 0.005  # 0.1 m
-    u = np.arange(800)
-    rows = np.random.default_rng(0).integers(60, 200, size=(500, 1))
-    stripes = 128 + 100 * np.sin(2 * np.pi * u / period_px)[None, :]
-    texture = np.clip(0.6 * stripes + 0.4 * rows, 0, 255).astype(np.uint8)
-    wall = TexturedPlane(texture, [3.0, 2.0, 2.5], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0], pixel)
-    frames = {}
-    for y in (0.0, 0.1, 0.2):
-        X_WC = look_at([0.0, y, 1.25], [3.0, y, 1.25])
-        image, _ = render_planes([wall], intrinsics, X_WC)
-        frames[y] = Keyframe(time_s=y, gray=image, X_WC=X_WC)
+    ys = (0.0, 0.1, 0.2)
+    intrinsics, frames = _striped_wall_views(ys, seed=0)
     pipeline = PerceptionPipeline(intrinsics, PerceptionParams())
-    for y in (0.0, 0.1, 0.2):
+    for y in ys:
         pipeline.keyframes.add(frames[y])
     first, second = frames[0.2], frames[0.0]
-    true_points = np.array([[3.0, 0.03, 1.1], [3.0, 0.27, 1.4], [3.0, 0.13, 1.3]])
-    phantoms = []
-    for p in true_points:
-        o1, o2 = first.p_WC, second.p_WC
-        d1 = (p - o1) / np.linalg.norm(p - o1)
-        q = p + [0.0, 0.1, 0.0]  # the next stripe, as seen from the second keyframe
-        d2 = (q - o2) / np.linalg.norm(q - o2)
-        phantoms.append(_closest_point(o1, d1, o2, d2))
-    phantoms = np.array(phantoms)
+    phantoms = _phantoms(first, second, STRIPE_POINTS, 0.1)  # the next stripe
     assert np.all(phantoms[:, 0] < 2.5)  # 0.5 m or more in front of the wall
-    keep = pipeline._third_view_consistent(first, second, np.concatenate((true_points, phantoms)))
+    keep = pipeline._third_view_consistent(first, second, np.concatenate((STRIPE_POINTS, phantoms)))
     np.testing.assert_array_equal(keep, [True, True, True, False, False, False])
 
 
@@ -257,31 +274,11 @@ def test_intermediate_views_reject_a_match_two_repetitions_away():
     keyframe, on a stripe again: the halfway view alone keeps that phantom. From the keyframes
     a quarter and three quarters of the way it lands half a period off, and the mean over the
     three views rejects it, while the true points stay."""
-    from hapticnav.perception.keyframes import Keyframe
-
-    intrinsics = CameraIntrinsics.from_fov()
-    period_px, pixel = 20, 0.005  # 0.1 m
-    u = np.arange(800)
-    rows = np.random.default_rng(1).integers(60, 200, size=(500, 1))
-    stripes = 128 + 100 * np.sin(2 * np.pi * u / period_px)[None, :]
-    texture = np.clip(0.6 * stripes + 0.4 * rows, 0, 255).astype(np.uint8)
-    wall = TexturedPlane(texture, [3.0, 2.0, 2.5], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0], pixel)
     ys = (0.0, 0.05, 0.1, 0.15, 0.2)
-    frames = {}
-    for y in ys:
-        X_WC = look_at([0.0, y, 1.25], [3.0, y, 1.25])
-        image, _ = render_planes([wall], intrinsics, X_WC)
-        frames[y] = Keyframe(time_s=y, gray=image, X_WC=X_WC)
+    intrinsics, frames = _striped_wall_views(ys, seed=1)
     first, second = frames[0.2], frames[0.0]
-    true_points = np.array([[3.0, 0.03, 1.1], [3.0, 0.27, 1.4], [3.0, 0.13, 1.3]])
-    phantoms = []
-    for p in true_points:
-        o1, o2 = first.p_WC, second.p_WC
-        d1 = (p - o1) / np.linalg.norm(p - o1)
-        q = p + [0.0, 0.2, 0.0]  # two stripes away, as seen from the second keyframe
-        d2 = (q - o2) / np.linalg.norm(q - o2)
-        phantoms.append(_closest_point(o1, d1, o2, d2))
-    points = np.concatenate((true_points, np.array(phantoms)))
+    phantoms = _phantoms(first, second, STRIPE_POINTS, 0.2)  # two stripes away
+    points = np.concatenate((STRIPE_POINTS, phantoms))
     verdicts = {}
     for fractions in ([0.5], [0.25, 0.5, 0.75]):
         pipeline = PerceptionPipeline(intrinsics, PerceptionParams(third_view_fractions=fractions))

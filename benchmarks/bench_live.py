@@ -11,8 +11,8 @@ Configurations, each simulated ``--duration`` s unpaced, side by side in one run
 5. (``--camera``) configuration 3 with the camera's map at 376 x 240, at 30 and 15 Hz
    (``--camera-rates``),
    instead of the oracle (the vehicle stands: nobody flies it, so the perception has no pair);
-6. (``--flying``) configuration 1 flown by the default scenario's operator schedule (take-off,
-   inspection, hover, piloted approach), on the oracle map and on the camera's map at
+6. (``--flying``) configuration 1 flown by the default scenario's operator schedule (from the
+   take-off on, as far as ``--duration`` reaches), on the oracle map and on the camera's map at
    752 x 480 / 30 Hz, 376 x 240 at 10 and 5 Hz: what a flight with the camera costs; a
    ``teleop`` session's factor is about configuration 2's less the difference between the
    oracle and the camera rows here.
@@ -79,6 +79,16 @@ def once(kind: str, duration: float, *, meshcat: bool, overrides=()) -> float:
     return wall
 
 
+def _camera_map(width: int, height: int, rate_hz: float) -> tuple[str, ...]:
+    """Overrides: the camera's map with a camera of this size and rate."""
+    return (
+        "map_source=perception",
+        f"camera.width_px={width}",
+        f"camera.height_px={height}",
+        f"camera.rate_hz={rate_hz:g}",
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--duration", type=float, default=5.0)
@@ -100,25 +110,15 @@ def main() -> None:
             configs[f"teleop udp, Meshcat, camera 376x240 {rate:g} Hz"] = (
                 "udp",
                 True,
-                (
-                    "map_source=perception",
-                    "camera.width_px=376",
-                    "camera.height_px=240",
-                    f"camera.rate_hz={rate:g}",
-                ),
+                _camera_map(376, 240, rate),
             )
     if args.flying:
         configs["simulate, flying, oracle map"] = ("flying", False, ())
-        for size, rate in (((752, 480), 30), ((376, 240), 10), ((376, 240), 5)):
-            configs[f"simulate, flying, camera {size[0]}x{size[1]} {rate} Hz"] = (
+        for (width, height), rate in (((752, 480), 30), ((376, 240), 10), ((376, 240), 5)):
+            configs[f"simulate, flying, camera {width}x{height} {rate} Hz"] = (
                 "flying",
                 False,
-                (
-                    "map_source=perception",
-                    f"camera.width_px={size[0]}",
-                    f"camera.height_px={size[1]}",
-                    f"camera.rate_hz={rate}",
-                ),
+                _camera_map(width, height, rate),
             )
     walls = {name: [] for name in configs}
     loads = []

@@ -78,6 +78,7 @@ def add_camera_and_perception(builder, scenario, quad) -> PerceptionHandles:
             rate_hz=scenario.camera.rate_hz,
             target_image=target_gray_image(scenario),
             target_size_m=scenario.target.size_m,
+            room_size_m=scenario.room.size_m,
             # The image of t_k is there from t_k + render_delay_s on (0: at once).
             processing_delay_s=scenario.camera.render_delay_s + RENDER_DELAY_MARGIN_S,
         )

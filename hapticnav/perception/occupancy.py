@@ -85,6 +85,14 @@ class OccupancyParams:
     # (half-diagonal 0.71 m); set it to your target's size (0 = off). The paper's IGNORED rays
     # keep the way free; this keeps the goal itself free.
     target_clear_radius_m: float = 0.75
+    # Points within this of the room's known walls or ceiling, or beyond them, are not
+    # mapped, m (given the room's size: ``PerceptionPipeline(room_size_m=...)``; inf = keep
+    # every point). The paper discards the points close to the floor, a known surface; the
+    # same holds for the rest of the known workspace, whose walls the safety layer's geofence
+    # keeps the vehicle off: mapped, a textured wall would repel twice, and its cubes beside
+    # the target would push the vehicle back from the goal in front of it. 0.2 m is two
+    # cubes: a wall point's depth error (``triangulation.max_range_error_m``) plus a cube.
+    wall_margin_m: float = 0.2
 
     def __post_init__(self):
         self.validate(type(self).__name__)
@@ -95,6 +103,7 @@ class OccupancyParams:
         check_int(dotted(prefix, "obstacle_threshold"), self.obstacle_threshold, 1)
         names = ("same_viewpoint_m", "target_clear_radius_m")
         check_fields(check_nonnegative, prefix, self, names)
+        check_interval(dotted(prefix, "wall_margin_m"), self.wall_margin_m, at_least=0, inf=True)
         for name in ("vanish_distance_m", "vanish_age_s"):
             check_interval(dotted(prefix, name), getattr(self, name), above=0, inf=True)
 

@@ -331,6 +331,9 @@ class PerceptionPipeline:
             each detection's outline then gives the target's range (:func:`plate_range_m`),
             which the localiser weighs with the ray (``localizer.range_weight``); without it,
             rays only (the paper's method).
+        room_size_m: optional inner size [x, y, z] m of the room (centred in x and y, floor at
+            z = 0): points within ``occupancy.wall_margin_m`` of its walls or ceiling, or beyond
+            them, are not mapped (:func:`inside_room`); without it every point is.
 
     Attributes:
         map: the :class:`OccupancyMap`.
@@ -351,6 +354,8 @@ class PerceptionPipeline:
         params: PerceptionParams | None = None,
         target_image: np.ndarray | None = None,
         target_size_m=None,
+        *,
+        room_size_m=None,
     ):
         if not isinstance(intrinsics, CameraIntrinsics):
             raise ValueError(f"intrinsics must be CameraIntrinsics; got {type(intrinsics)}")
@@ -374,6 +379,13 @@ class PerceptionPipeline:
             if np.any(self.target_size_m <= 0):
                 raise ValueError(
                     f"target_size_m must be 2 sizes > 0 m; got {self.target_size_m.tolist()}"
+                )
+        self.room_size_m = None
+        if room_size_m is not None:
+            self.room_size_m = as_vector(room_size_m, "room_size_m", 3)
+            if np.any(self.room_size_m <= 0):
+                raise ValueError(
+                    f"room_size_m must be 3 sizes > 0 m; got {self.room_size_m.tolist()}"
                 )
         self.target_estimate: np.ndarray | None = None
         self.n_target_rays = 0
@@ -676,8 +688,13 @@ class PerceptionPipeline:
                 if self.params.keyframes.retry_after_filter_failure:
                     continue
                 return
-            diag.n_counted = self.map.insert_points(points, first.X_WC[:3, 3], first.time_s)
+            # Every point seeds the next depth prior; those on the room's known walls and
+            # ceiling are not mapped (``occupancy.wall_margin_m``).
             self._seed_points_W = points
+            if self.room_size_m is not None:
+                margin = self.params.occupancy.wall_margin_m
+                points = points[inside_room(points, self.room_size_m, margin)]
+            diag.n_counted = self.map.insert_points(points, first.X_WC[:3, 3], first.time_s)
             self.last_points_W = points
             self.last_points_origin_W = first.X_WC[:3, 3].copy()
             diag.map_updated = True
@@ -701,8 +718,14 @@ class PerceptionPipeline:
         origin, direction = pixel_rays_W(self.intrinsics, X_WC, pixel.reshape(1, 2))
         range_m = None
         if self.target_size_m is not None:
-            # The range to the plate's centre, along the ray through its centre pixel.
-            range_m = plate_range_m(detection.corners_uv, self.target_size_m, self.intrinsics.K)
+            # The range to the plate's centre, along the ray through its centre pixel, from an
+            # outline (nearly) wholly in the image; otherwise only the bearing.
+            range_m = plate_range_m(
+                detection.corners_uv,
+                self.target_size_m,
+                self.intrinsics.K,
+                image_size_px=(self.intrinsics.width, self.intrinsics.height),
+            )
         if not self.localizer.add_ray(origin, direction[0], time_s, range_m):
             return  # from (nearly) the viewpoint of the last ray: nothing new
         estimate, n_used = self.localizer.estimate()
@@ -732,6 +755,20 @@ class PerceptionPipeline:
         self._target_track = None
         self.last_target_roi = None
         self._seed_points_W = np.zeros((0, 3))
+
+
+def inside_room(points_W, room_size_m, margin_m: float) -> np.ndarray:
+    """Boolean mask (N,) of the points (N, 3) m farther than ``margin_m`` inside the walls and
+    below the ceiling of the room of inner size ``room_size_m`` [x, y, z] (centred in x and y,
+    floor at z = 0; the floor has its own filter, ``triangulation.z_floor_min_m``)."""
+    points = np.asarray(points_W, float).reshape(-1, 3)
+    size = np.asarray(room_size_m, float)
+    if math.isinf(margin_m):
+        return np.ones(len(points), bool)
+    half = 0.5 * size[:2] - margin_m
+    with np.errstate(invalid="ignore"):
+        inside = np.all(np.abs(points[:, :2]) < half, axis=1)
+        return inside & (points[:, 2] < size[2] - margin_m)
 
 
 def search_depth_range_m(filter_params: TriangulationFilter) -> tuple[float, float]:

@@ -437,16 +437,32 @@ def ray_distances(
     return np.sqrt(squared)
 
 
-def plate_range_m(corners_uv, size_m, camera_matrix) -> float:
+#: An outline with a corner farther than this share of the image's larger side beyond the
+#: image gives no range (:func:`plate_range_m`): its corners are extrapolated from keypoints
+#: on the visible part, or the homography is degenerate, and a wrong scale there gives a
+#: range far too short (a plate seen too near to be wholly in view).
+OUTLINE_MAX_OUTSIDE_FRACTION = 0.1
+
+
+def plate_range_m(corners_uv, size_m, camera_matrix, image_size_px=None) -> float:
     """Distance (m) from the camera to the centre of a planar rectangle of known size seen
     with its four corners at ``corners_uv`` (4, 2) px (top-left, top-right, bottom-right,
     bottom-left of the target image), by the planar pose (``cv2.SOLVEPNP_IPPE``) of the
-    ``size_m`` (width, height) m rectangle; NaN when no pose is found."""
+    ``size_m`` (width, height) m rectangle; NaN when no pose is found, or, with
+    ``image_size_px`` (width, height) given, when a corner lies beyond the image by more than
+    ``OUTLINE_MAX_OUTSIDE_FRACTION`` of its larger side."""
+    corners = np.asarray(corners_uv, np.float64).reshape(4, 2)
+    if image_size_px is not None:
+        width, height = float(image_size_px[0]), float(image_size_px[1])
+        slack = OUTLINE_MAX_OUTSIDE_FRACTION * max(width, height)
+        low, high = -0.5 - slack, np.array([width, height]) - 0.5 + slack
+        if not (np.all(corners >= low) and np.all(corners <= high)):
+            return math.nan
     w, h = 0.5 * float(size_m[0]), 0.5 * float(size_m[1])
     plate = np.array([[-w, -h, 0.0], [w, -h, 0.0], [w, h, 0.0], [-w, h, 0.0]])
     ok, _, tvec = cv2.solvePnP(
         plate,
-        np.asarray(corners_uv, np.float64).reshape(4, 1, 2),
+        corners.reshape(4, 1, 2),
         np.asarray(camera_matrix, np.float64),
         None,
         flags=cv2.SOLVEPNP_IPPE,

@@ -151,6 +151,8 @@ class Perception(LeafSystem):
             reports none.
         target_size_m: (width, height) m of the physical target, or None: with it each
             detection also gives the target's range (see ``PerceptionPipeline``).
+        room_size_m: the room's inner size [x, y, z] m, or None: points on its walls and
+            ceiling are not mapped (``occupancy.wall_margin_m``, see ``PerceptionPipeline``).
         capture_offset_s: the camera's first sample time, s.
         processing_delay_s: time from capture to the pipeline update, s, in
             (0, 1 / rate_hz); the map and estimate appear this long after the capture.
@@ -165,6 +167,7 @@ class Perception(LeafSystem):
         rate_hz: float = 30.0,
         target_image: np.ndarray | None = None,
         target_size_m=None,
+        room_size_m=None,
         capture_offset_s: float = 0.0,
         processing_delay_s: float = 1e-3,
     ):
@@ -197,6 +200,7 @@ class Perception(LeafSystem):
         self._params = params
         self._target_image = target_image
         self._target_size_m = None if target_size_m is None else list(target_size_m)
+        self._room_size_m = None if room_size_m is None else list(room_size_m)
         self._X_BC = _as_rigid_transform(X_BC, "X_BC")
         self._period = period
 
@@ -246,7 +250,11 @@ class Perception(LeafSystem):
 
     def _new_pipeline(self) -> PerceptionPipeline:
         return PerceptionPipeline(
-            self._intrinsics, self._params, self._target_image, self._target_size_m
+            self._intrinsics,
+            self._params,
+            self._target_image,
+            self._target_size_m,
+            room_size_m=self._room_size_m,
         )
 
     # ------------------------------------------------------------------ events

@@ -303,6 +303,40 @@ def test_third_view_parameters_are_validated():
         PerceptionParams(third_view_fractions=[])
 
 
+def test_points_on_the_rooms_known_walls_are_not_mapped(sequence):
+    """Given the room, the textured wall the camera maps is the room's +x wall: its points
+    (within ``occupancy.wall_margin_m`` of it) are not mapped, while the target on it is still
+    localised; the same wall standing 1 m inside a larger room is an obstacle and is mapped."""
+    from hapticnav.perception.pipeline import inside_room
+
+    intrinsics, logo, frames = sequence
+    obstacles, estimates = {}, {}
+    for name, size_x in (("wall", 2 * WALL_X_M), ("inside", 2 * WALL_X_M + 2.0)):
+        pipeline = PerceptionPipeline(
+            intrinsics, PerceptionParams(), target_image=logo, room_size_m=[size_x, 10.0, 3.0]
+        )
+        for t, image, X_WC in frames[:45]:
+            pipeline.process(t, image, X_WC)
+        pipeline.close()
+        obstacles[name] = pipeline.map.counts()[CubeState.OBSTACLE]
+        estimates[name] = pipeline.target_estimate
+    assert obstacles["wall"] == 0 and obstacles["inside"] > 150
+    for estimate in estimates.values():
+        assert np.linalg.norm(estimate - LOGO_CENTRE_W) < 0.05
+    points = np.array([[1.0, 0.0, 1.0], [2.35, 0.0, 1.0], [0.0, -4.9, 1.0], [0.0, 0.0, 2.9]])
+    np.testing.assert_array_equal(
+        inside_room(points, [5.0, 10.0, 3.0], 0.2), [True, False, False, False]
+    )
+    assert inside_room(points, [5.0, 10.0, 3.0], np.inf).all()
+    with pytest.raises(ValueError, match="room_size_m"):
+        PerceptionPipeline(intrinsics, room_size_m=[5.0, -1.0, 3.0])
+    from hapticnav.common.errors import ConfigError
+    from hapticnav.perception.occupancy import OccupancyParams
+
+    with pytest.raises(ConfigError, match=r"OccupancyParams\.wall_margin_m: got -0.1"):
+        OccupancyParams(wall_margin_m=-0.1)
+
+
 def test_the_target_size_gives_ranges_and_the_estimate(sequence):
     """With the logo's physical size (320 x 240 px at 3 mm: 0.96 x 0.72 m) every ray carries a
     range from the detection's outline, within 3 % of the true distance, and the estimate is

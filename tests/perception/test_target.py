@@ -229,6 +229,27 @@ def test_plate_range_from_the_outline_of_a_known_size():
         assert abs(plate_range_m(noisy, size, intrinsics.K) - truth) < 0.02 * truth
 
 
+def test_an_outline_reaching_beyond_the_image_gives_no_range():
+    """A plate seen so near that its outline reaches past the image (corners extrapolated
+    from the visible part) gives no range, only the bearing; one inside the image, or past
+    it by less than the slack, keeps its range."""
+    from hapticnav.perception.camera_model import CameraIntrinsics
+    from hapticnav.perception.target import OUTLINE_MAX_OUTSIDE_FRACTION, plate_range_m
+
+    intrinsics = CameraIntrinsics.from_fov(752, 480, 70.0)
+    size, image = (0.8, 0.6), (752, 480)
+    centre = np.array([376.0, 240.0])
+    for half_width, inside in ((200.0, True), (400.0, True), (500.0, False)):
+        half = np.array([half_width, 0.75 * half_width])
+        uv = centre + half * np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]])
+        unlimited = plate_range_m(uv, size, intrinsics.K)
+        limited = plate_range_m(uv, size, intrinsics.K, image_size_px=image)
+        assert np.isfinite(unlimited) and unlimited > 0
+        beyond = max(half_width - 376.0, 0.75 * half_width - 240.0)
+        assert inside == (beyond <= OUTLINE_MAX_OUTSIDE_FRACTION * 752)
+        assert (limited == unlimited) if inside else np.isnan(limited)
+
+
 def test_localizer_bad_inputs():
     localizer = TargetLocalizer()
     with pytest.raises(ValueError, match="dir_W"):

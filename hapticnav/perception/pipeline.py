@@ -392,6 +392,7 @@ class PerceptionPipeline:
         self.last_match: MatchResult | None = None
         self.last_detection: TargetDetection | None = None
         self.last_target_roi: tuple[int, int, int, int] | None = None
+        self._roi_upsample = False
         self.last_points_W = np.zeros((0, 3))
         self.last_points_origin_W = np.zeros(3)
         self._frame_index = 0
@@ -490,12 +491,15 @@ class PerceptionPipeline:
 
     def _timed_detect(self, gray, roi=None):
         start = time.perf_counter()
-        detection = self.detector.detect(gray, roi)
+        upsample = 2 if roi is not None and self._roi_upsample else 1
+        detection = self.detector.detect(gray, roi, upsample)
         return detection, 1e3 * (time.perf_counter() - start)
 
     def _target_roi(self, X_WC) -> tuple[int, int, int, int] | None:
         """Search window ``(u0, v0, u1, v1)`` for this frame's target search, or None for the
-        full frame: see ``PerceptionParams.target_roi_margin``."""
+        full frame: see ``PerceptionParams.target_roi_margin``. Sets ``_roi_upsample``: the
+        predicted outline is smaller than ``target.window_upsample_below_px``."""
+        self._roi_upsample = False
         margin = self.params.target_roi_margin
         track = self._target_track
         if track is None or not math.isfinite(margin):
@@ -512,7 +516,8 @@ class PerceptionPipeline:
         if not np.all(np.isfinite(uv)):
             return None
         low, high = uv.min(axis=0), uv.max(axis=0)
-        pad = max(margin * float(np.max(high - low)), TARGET_ROI_MIN_PAD_PX)
+        size = float(np.max(high - low))
+        pad = max(margin * size, TARGET_ROI_MIN_PAD_PX)
         w, h = self.intrinsics.width, self.intrinsics.height
         u0, v0 = max(0, math.floor(low[0] - pad)), max(0, math.floor(low[1] - pad))
         u1, v1 = min(w, math.ceil(high[0] + pad)), min(h, math.ceil(high[1] + pad))
@@ -520,6 +525,7 @@ class PerceptionPipeline:
             return None  # predicted (almost) outside the image: search it all
         if (u1 - u0) * (v1 - v0) > TARGET_ROI_MAX_SHARE * w * h:
             return None  # hardly cheaper than the full frame
+        self._roi_upsample = size < self.params.target.window_upsample_below_px
         return u0, v0, u1, v1
 
     def _depth_prior(self, keyframe: Keyframe) -> tuple[np.ndarray, int]:

@@ -87,6 +87,12 @@ class TargetParams:
     min_area_px2: float = 100.0
     # ... and the homography must keep orientation (det of its 2x2 block > 0) and map the
     # target to a convex quadrilateral.
+    # A windowed search (``detect(..., roi, upsample=2)``) on a target whose last outline's
+    # larger side is below this many pixels draws the window at twice its size before the
+    # keypoints are extracted, px (0 = never): a far target spans too few pixels for FAST's
+    # corners at the image's own scale (a 1 m plate at 3.6 m is ~150 px wide at 752 px);
+    # the feature budget follows the upsampled area, so the density is a full frame's.
+    window_upsample_below_px: float = 200.0
 
     def __post_init__(self):
         self.validate(type(self).__name__)
@@ -114,6 +120,7 @@ class TargetParams:
         check_range(dotted(prefix, "min_inlier_fraction"), fraction, 0.0, 1.0)
         check_int(dotted(prefix, "min_inliers_floor"), self.min_inliers_floor, 4)
         check_nonnegative(dotted(prefix, "min_area_px2"), self.min_area_px2)
+        check_nonnegative(dotted(prefix, "window_upsample_below_px"), self.window_upsample_below_px)
 
 
 @dataclass
@@ -251,7 +258,7 @@ class TargetDetector:
                 p.min_inliers_floor, math.ceil(p.min_inlier_fraction * self.n_target_keypoints)
             )
 
-    def detect(self, gray: np.ndarray, roi=None) -> TargetDetection | None:
+    def detect(self, gray: np.ndarray, roi=None, upsample: int = 1) -> TargetDetection | None:
         """The target in ``gray`` (uint8 image), or None when it is not identified.
 
         Args:
@@ -263,16 +270,23 @@ class TargetDetector:
                 density of a full-frame search, so the identification threshold keeps its
                 meaning), at a cost roughly proportional to the area. Everything returned is
                 in full-image pixels.
+            upsample: 1, or 2 with a ``roi``: the window is resized to twice its size
+                (bilinear) before the keypoints are extracted, with the feature budget of the
+                resized area (see ``TargetParams.window_upsample_below_px``).
         """
         gray = as_gray_image(gray, "gray")
+        if upsample not in (1, 2) or (upsample == 2 and roi is None):
+            raise ValueError(f"upsample must be 1, or 2 with a roi; got {upsample!r}")
         u0 = v0 = 0
         image = gray
         n_features = self.params.scene_features
         if roi is not None:
             u0, v0, u1, v1 = _check_roi(roi, gray.shape)
             image = gray[v0:v1, u0:u1]
-            share = (u1 - u0) * (v1 - v0) / float(gray.size)
+            share = upsample * upsample * (u1 - u0) * (v1 - v0) / float(gray.size)
             n_features = max(MIN_ROI_FEATURES, math.ceil(share * n_features))
+            if upsample == 2:
+                image = cv2.resize(image, None, fx=2.0, fy=2.0, interpolation=cv2.INTER_LINEAR)
         if self.params.feature == "orb":
             self._scene_extractor.setMaxFeatures(n_features)
         else:
@@ -302,6 +316,9 @@ class TargetDetector:
         if n_matches <= self.threshold:
             return None
         scene_points = cv2.KeyPoint_convert(keypoints).astype(np.float32)
+        if upsample == 2:
+            # Pixel centres: upsampled (x + 0.5) / 2 - 0.5 in the window.
+            scene_points = (scene_points + 0.5) * 0.5 - 0.5
         if u0 or v0:
             scene_points += np.float32([u0, v0])
         source = self._target_points[target_index]

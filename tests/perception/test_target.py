@@ -298,3 +298,35 @@ def test_detection_window_bad_inputs(detector, logo):
     ):
         with pytest.raises(ValueError, match=rf"roi.*{message}"):
             detector.detect(scene, roi=roi)
+
+
+def test_a_window_upsampled_finds_a_small_target_where_the_image_scale_does_not(detector, logo):
+    """The logo warped to ~120 x 90 px (a far target): in a window at the image's scale few
+    of its keypoints survive; the same window drawn at twice its size finds it with more
+    inliers, its centre mapped back to full-image pixels within 2 px of the truth."""
+    background = random_texture(480, 752, seed=7, block_px=10)
+    source = np.float32([[0, 0], [319, 0], [319, 239], [0, 239]])
+    destination = np.float32([[400, 200], [520, 206], [517, 294], [398, 288]])
+    H = cv2.getPerspectiveTransform(source, destination)
+    warped = cv2.warpPerspective(logo, H, (752, 480))
+    mask = cv2.warpPerspective(np.full_like(logo, 255), H, (752, 480))
+    scene = np.where(mask > 0, warped, background).astype(np.uint8)
+    centre = cv2.perspectiveTransform(np.float64([[[159.5, 119.5]]]), H).reshape(2)
+    window = (340, 150, 580, 350)
+    plain = detector.detect(scene, roi=window)
+    upsampled = detector.detect(scene, roi=window, upsample=2)
+    assert upsampled is not None
+    assert upsampled.inliers > (0 if plain is None else plain.inliers)
+    assert np.linalg.norm(upsampled.center_uv - centre) < 2.0
+    u0, v0, u1, v1 = window
+    assert np.all((upsampled.inlier_uv >= [u0, v0]) & (upsampled.inlier_uv < [u1, v1]))
+    # A window of the same size beside the target, upsampled: nothing (no chance detection
+    # from the larger budget).
+    assert detector.detect(scene, roi=(40, 150, 280, 350), upsample=2) is None
+    for bad in (3, 0):
+        with pytest.raises(ValueError, match="upsample"):
+            detector.detect(scene, roi=window, upsample=bad)
+    with pytest.raises(ValueError, match="upsample"):
+        detector.detect(scene, upsample=2)
+    with pytest.raises(Exception, match="window_upsample_below_px"):
+        TargetParams(window_upsample_below_px=-1.0)

@@ -373,20 +373,8 @@ class PerceptionPipeline:
             None if target_image is None else TargetDetector(target_image, self.params.target)
         )
         self.localizer = TargetLocalizer(self.params.localizer)
-        self.target_size_m = None
-        if target_size_m is not None:
-            self.target_size_m = as_vector(target_size_m, "target_size_m", 2)
-            if np.any(self.target_size_m <= 0):
-                raise ValueError(
-                    f"target_size_m must be 2 sizes > 0 m; got {self.target_size_m.tolist()}"
-                )
-        self.room_size_m = None
-        if room_size_m is not None:
-            self.room_size_m = as_vector(room_size_m, "room_size_m", 3)
-            if np.any(self.room_size_m <= 0):
-                raise ValueError(
-                    f"room_size_m must be 3 sizes > 0 m; got {self.room_size_m.tolist()}"
-                )
+        self.target_size_m = _optional_sizes(target_size_m, "target_size_m", 2)
+        self.room_size_m = _optional_sizes(room_size_m, "room_size_m", 3)
         self.target_estimate: np.ndarray | None = None
         self.n_target_rays = 0
         self.last_match: MatchResult | None = None
@@ -761,6 +749,16 @@ class PerceptionPipeline:
         self._target_track = None
         self.last_target_roi = None
         self._seed_points_W = np.zeros((0, 3))
+
+
+def _optional_sizes(value, name: str, n: int) -> np.ndarray | None:
+    """``value`` as ``n`` sizes > 0 m, or None for None; ValueError naming ``name``."""
+    if value is None:
+        return None
+    sizes = as_vector(value, name, n)
+    if np.any(sizes <= 0):
+        raise ValueError(f"{name} must be {n} sizes > 0 m; got {sizes.tolist()}")
+    return sizes
 
 
 def inside_room(points_W, room_size_m, margin_m: float) -> np.ndarray:

@@ -27,10 +27,12 @@ def len_kp(detector):
     return detector.n_target_keypoints
 
 
-def _scene(logo, seed=5):
+def _scene(logo, seed=5, destination=((300, 120), (520, 150), (510, 330), (290, 300))):
+    """The logo warped to the quadrilateral ``destination`` (px) on a random texture: the
+    image, the homography, the logo centre's true pixel and the outline."""
     background = random_texture(480, 752, seed=seed, block_px=10)
     source = np.float32([[0, 0], [319, 0], [319, 239], [0, 239]])
-    destination = np.float32([[300, 120], [520, 150], [510, 330], [290, 300]])
+    destination = np.float32(destination)
     H = cv2.getPerspectiveTransform(source, destination)
     warped = cv2.warpPerspective(logo, H, (752, 480))
     mask = cv2.warpPerspective(np.full_like(logo, 255), H, (752, 480))
@@ -304,14 +306,8 @@ def test_a_window_upsampled_finds_a_small_target_where_the_image_scale_does_not(
     """The logo warped to ~120 x 90 px (a far target): in a window at the image's scale few
     of its keypoints survive; the same window drawn at twice its size finds it with more
     inliers, its centre mapped back to full-image pixels within 2 px of the truth."""
-    background = random_texture(480, 752, seed=7, block_px=10)
-    source = np.float32([[0, 0], [319, 0], [319, 239], [0, 239]])
-    destination = np.float32([[400, 200], [520, 206], [517, 294], [398, 288]])
-    H = cv2.getPerspectiveTransform(source, destination)
-    warped = cv2.warpPerspective(logo, H, (752, 480))
-    mask = cv2.warpPerspective(np.full_like(logo, 255), H, (752, 480))
-    scene = np.where(mask > 0, warped, background).astype(np.uint8)
-    centre = cv2.perspectiveTransform(np.float64([[[159.5, 119.5]]]), H).reshape(2)
+    small = ((400, 200), (520, 206), (517, 294), (398, 288))
+    scene, _, centre, _ = _scene(logo, seed=7, destination=small)
     window = (340, 150, 580, 350)
     plain = detector.detect(scene, roi=window)
     upsampled = detector.detect(scene, roi=window, upsample=2)

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from hapticnav.systems.held import declare_periodic_update
 from hapticnav.teleop.haptic import HapticDeviceParams, MasterParams
@@ -83,7 +84,16 @@ class MasterSupervisor(LeafSystem):
         self._sent = self.DeclareDiscreteState(1)
         self._s = self.DeclareDiscreteState([1.0])
         self._paid = self.DeclareDiscreteState(1)
-        self._out = self.DeclareVectorOutputPort("f_f_out", 3, self._calc_force)
+        # The step's decision [s, T, E_in, display], computed once per step from the inputs and
+        # the state: both the feedthrough output and the update read it.
+        self._decision = self.DeclareCacheEntry(
+            "decision",
+            ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros(4)), calc=self._decide),
+            {self.all_input_ports_ticket(), self.xd_ticket()},
+        )
+        self._out = self.DeclareVectorOutputPort(
+            "f_f_out", 3, self._calc_force, {self._decision.ticket()}
+        )
         self.DeclareStateOutputPort("energy_packet", self._sent)
         self.DeclareStateOutputPort("tank_energy", self._T)
         self.DeclareStateOutputPort("scaling", self._s)
@@ -97,7 +107,7 @@ class MasterSupervisor(LeafSystem):
         """The wrapped maths."""
         return self._tank
 
-    def _inputs(self, context):
+    def _decide(self, context, value):
         display = True
         if self._haptic_on.HasValue(context):
             display = self._haptic_on.Eval(context)[0] >= 0.5
@@ -105,24 +115,27 @@ class MasterSupervisor(LeafSystem):
         if E_in > 0.0 and self._clutch.HasValue(context):
             E_in = E_in if self._clutch.Eval(context)[0] >= 0.5 else 0.0
         T = context.get_discrete_state().get_value(self._T)[0]
-        return T, E_in, self._v_m.Eval(context), self._f_h.Eval(context), display
-
-    def _decide(self, context):
-        T, E_in, v_m, f_h, display = self._inputs(context)
-        f_f = self._f_f.Eval(context)
-        s = self._tank.decide(T, E_in, v_m, f_h, f_f, display)
-        return s, T, E_in, v_m, f_h, f_f, display
+        s = self._tank.decide(
+            T,
+            E_in,
+            self._v_m.Eval(context),
+            self._f_h.Eval(context),
+            self._f_f.Eval(context),
+            display,
+        )
+        value.get_mutable_value()[:] = (s, T, E_in, 1.0 if display else 0.0)
 
     def _calc_force(self, context, output: BasicVector):
-        s, *_, f_f, _ = self._decide(context)
-        x, y, z = self._tank.displayed_xyz(f_f, True)
+        s = self._decision.Eval(context)[0]
+        x, y, z = self._tank.displayed_xyz(self._f_f.Eval(context), True)
         self._force[:] = (x * s, y * s, z * s)
         output.SetFromVector(self._force)
 
     def _update(self, context, discrete_state):
-        s, T, E_in, v_m, f_h, f_f, display = self._decide(context)
+        s, T, E_in, display = self._decision.Eval(context).tolist()
         tank = self._tank
-        work = tank.work(s, tank.displayed_xyz(f_f, display), v_m, f_h)
+        f_f = tank.displayed_xyz(self._f_f.Eval(context), display >= 0.5)
+        work = tank.work(s, f_f, self._v_m.Eval(context), self._f_h.Eval(context))
         T_next, paid, sent = tank.step(T, E_in, work)
         xd = context.get_discrete_state()
         out = self._scalars

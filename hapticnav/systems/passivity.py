@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from pydrake.systems.framework import BasicVector
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, ValueProducer
 
 from hapticnav.systems.passivity_tdpa import TimeDomainPassivitySupervisor
 from hapticnav.systems.slave_supervisor import SlaveSupervisor
@@ -73,26 +75,38 @@ class PassivitySupervisor(SlaveSupervisor):
     def _declare_strategy_state(self, params, slave_params) -> None:
         self._tank = EnergyTank(params, VirtualSlaveDynamics(slave_params))
         self._slave_dynamics = self._tank.dynamics
+        # The step's plan (scaling, T_raw, D, injected, powers), once per step for both the
+        # scaling output and the update.
+        self._plan = self.DeclareCacheEntry(
+            "plan",
+            ValueProducer(allocate=lambda: AbstractValue.Make(()), calc=self._calc_plan),
+            {self._step_inputs.ticket(), self.xd_ticket()},
+        )
+        self._plan_powers = np.zeros(3)
 
     @property
     def tank(self) -> EnergyTank:
         """The wrapped maths."""
         return self._tank
 
+    def _calc_plan(self, context, value):
+        s, T_raw, D, injected = self._tank.plan(*self._inputs(context))
+        value.set_value((s.tolist(), T_raw, D, injected, self._tank.dynamics.powers.tolist()))
+
     def _calc_scaling(self, context, output: BasicVector):
-        output.SetFromVector(self._tank.decide(*self._inputs(context)))
+        output.SetFromVector(self._plan.Eval(context)[0])
 
     def _update(self, context, discrete_state):
-        T, v, v_star, F_c, F_V, D_c, E_r = self._inputs(context)
-        scaling = self._scaling.Eval(context)
+        _, T_raw, D, injected, powers = self._plan.Eval(context)
+        _, _, _, _, _, D_c, E_r = self._inputs(context)
         tank = self._tank
-        T_raw, D, injected = tank.evaluate(T, v, v_star, F_c, F_V, scaling, D_c, E_r)
         T_next, spilled = tank.account(T_raw)
+        self._plan_powers[:] = powers
         self._write_ledger(
             discrete_state,
             E_next=T_next,
             E_r=E_r,
-            powers=tank.dynamics.powers,
+            powers=self._plan_powers,
             D=D,
             D_c=D_c,
             injected=injected,

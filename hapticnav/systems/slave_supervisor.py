@@ -5,7 +5,8 @@
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from hapticnav.common.errors import ConfigError
 from hapticnav.systems.held import declare_held_outputs, declare_periodic_update
@@ -47,6 +48,12 @@ class SlaveSupervisor(LeafSystem):
         # of the slave's step projects the same way, so its powers stay exact.
         self._limits = self.DeclareVectorInputPort("safety_limits", 4 * MAX_PLANES)
         self._h = 1.0 / slave_params.rate_hz  # the step, s
+        # The step's inputs, read once per step by the scaling output and by the update.
+        self._step_inputs = self.DeclareCacheEntry(
+            "step inputs",
+            ValueProducer(allocate=lambda: AbstractValue.Make(()), calc=self._calc_inputs),
+            {self.all_input_ports_ticket(), self.xd_ticket()},
+        )
         self._scaling = self.DeclareVectorOutputPort("scaling", 3, self._calc_scaling)
         (self._E,) = declare_held_outputs(self, tank_energy=[float(params.initial_energy_J)])
         self._declare_strategy_state(params, slave_params)
@@ -62,7 +69,6 @@ class SlaveSupervisor(LeafSystem):
             )
         )
         declare_periodic_update(self, params.rate_hz, self._update)
-        self._zero3 = np.zeros(3)
         self._ledger = np.zeros(6)
 
     def _declare_strategy_state(self, params, slave_params) -> None:
@@ -77,9 +83,14 @@ class SlaveSupervisor(LeafSystem):
         raise NotImplementedError
 
     def _inputs(self, context):
-        """``(E, v_v, v_star, F_c, F_V, D_c, E_r)`` at this tick (unconnected inputs: 0)."""
-        F_c = self._F_c.Eval(context) if self._F_c.HasValue(context) else self._zero3
-        F_V = self._F_V.Eval(context) if self._F_V.HasValue(context) else self._zero3
+        """``(E, v_v, v_star, F_c, F_V, D_c, E_r)`` at this tick (unconnected inputs: 0), the
+        vectors as lists of floats; computed once per step (a cache entry). The safety limits
+        are given to the supervisor's copy of the slave's step when they are computed."""
+        return self._step_inputs.Eval(context)
+
+    def _calc_inputs(self, context, value):
+        F_c = self._F_c.Eval(context).tolist() if self._F_c.HasValue(context) else [0.0] * 3
+        F_V = self._F_V.Eval(context).tolist() if self._F_V.HasValue(context) else [0.0] * 3
         if self._limits.HasValue(context):
             self._slave_dynamics.set_safety_limits(self._limits.Eval(context))
         D_c = 0.0
@@ -90,8 +101,9 @@ class SlaveSupervisor(LeafSystem):
         if self._packet.HasValue(context):
             seen = xd.get_value(self._seen)[0]
             E_r = max(float(self._packet.Eval(context)[0]) - seen, 0.0)
-        E = xd.get_value(self._E)[0]
-        return E, self._v_v.Eval(context), self._v_star.Eval(context), F_c, F_V, D_c, E_r
+        E = float(xd.get_value(self._E)[0])
+        v_v, v_star = self._v_v.Eval(context).tolist(), self._v_star.Eval(context).tolist()
+        value.set_value((E, v_v, v_star, F_c, F_V, D_c, E_r))
 
     def _write_ledger(self, discrete_state, *, E_next, E_r, powers, D, D_c, injected, spilled_W):
         """Stores the step's energy and its ledger entries (W, over the step ``h``)."""

@@ -182,13 +182,24 @@ class EnergyTank:
 
     def decide(self, T, v, v_star, F_c, F_V, D_c=0.0, E_r=0.0) -> np.ndarray:
         """Scale factors (3: master, coupling, vision) for this step (a reused array)."""
+        return self.plan(T, v, v_star, F_c, F_V, D_c, E_r)[0]
+
+    def plan(self, T, v, v_star, F_c, F_V, D_c=0.0, E_r=0.0):
+        """``(scaling, T_raw, D, injected)``: :meth:`decide`'s factors (a reused array) and
+        :meth:`evaluate` at them (the active powers left in ``self.dynamics.powers``), the
+        step evaluated once when nothing is scaled."""
         s = self._s
         s[:] = 1.0
-        if not self.enabled:
-            return s
-        T_raw, _, _ = self.evaluate(T, v, v_star, F_c, F_V, s, D_c, E_r)
-        if T_raw >= self.eps:
-            return s
+        unscaled = self.evaluate(T, v, v_star, F_c, F_V, s, D_c, E_r)
+        if not self.enabled or unscaled[0] >= self.eps:
+            return (s, *unscaled)
+        self._scale(T, v, v_star, F_c, F_V, D_c, E_r)
+        return (s, *self.evaluate(T, v, v_star, F_c, F_V, s, D_c, E_r))
+
+    def _scale(self, T, v, v_star, F_c, F_V, D_c, E_r) -> None:
+        """Sets ``self._s`` to the largest feasible factors, the unscaled step being
+        infeasible (its powers in ``self.dynamics.powers``)."""
+        s = self._s
         self.scale_events += 1
         powers = self.dynamics.powers.copy()
         mask = powers > 0.0
@@ -198,7 +209,6 @@ class EnergyTank:
             lam = self._solve(T, v, v_star, F_c, F_V, D_c, E_r, mask)
         s[:] = 1.0
         s[mask] = 0.0 if lam is None else lam
-        return s
 
     def _slack(self, T, v, v_star, F_c, F_V, D_c, E_r, mask, lam) -> float:
         s = self._work

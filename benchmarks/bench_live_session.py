@@ -1,0 +1,163 @@
+"""Whether a live session keeps real time: the real ``hapticnav teleop``, paced, flown by a client.
+
+``bench_live.py`` measures the live diagram's margin unpaced; this runs the command itself, as a
+person would, and reads what it reports. For each configuration it starts
+``hapticnav teleop scenarios/live.yaml --input udp:PORT --duration D`` in a child process (with
+the configuration's ``--set`` overrides) and flies it from this process with a UDP client that
+speaks only the documented wire format (``docs/device-bridge.md``) at 500 Hz: the handle follows
+the hand targets of the default scenario's operator schedule (take-off, then the inspection
+round the obstacles towards the target), the dead-man held wherever the schedule holds the
+handle. The phases follow the simulation time the replies carry.
+
+Per configuration it prints what the session's ``metrics.json`` says: its status, the paced
+real-time factor, the largest lag behind real time (``realtime_lag_max_s``), how many lag
+warnings it printed, and the flight (the closest the vehicle came to an obstacle, the map's
+OBSTACLE cubes and precision, whether the target was identified and how far the vehicle ended
+from it). A session keeps real time when its lag stays small (the monitor warns past
+0.1 s); the factor alone cannot tell, since pacing never lets it exceed 1.
+
+Usage::
+
+    python benchmarks/bench_live_session.py [--duration 40] [--config NAME ...]
+
+Configurations: ``oracle`` (``scenarios/live.yaml`` as shipped), ``camera-5hz`` / ``camera-3hz``
+(the camera's map at 376 x 240 and that rate), ``paper`` (the camera's map at the paper's
+752 x 480 and 30 Hz). The machine is shared: its load is printed with each row.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from hapticnav.config.scenario import load_scenario
+from hapticnav.live import protocol as P
+from hapticnav.teleop.operator_model import OperatorModel
+
+CONFIGS = {
+    "oracle": [],
+    "camera-5hz": [
+        "map_source=perception", "camera.width_px=376", "camera.height_px=240",
+        "camera.rate_hz=5",
+    ],
+    "camera-3hz": [
+        "map_source=perception", "camera.width_px=376", "camera.height_px=240",
+        "camera.rate_hz=3",
+    ],
+    "paper": ["map_source=perception"],
+}  # fmt: skip
+
+
+class ScheduleClient:
+    """A device whose handle is exactly the default schedule's hand target (no handle dynamics:
+    the simulation's own master law and channel are what is measured)."""
+
+    def __init__(self, port: int, rate_hz: float = 500.0):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.settimeout(0.0)
+        self.address = ("127.0.0.1", port)
+        self.model = OperatorModel(load_scenario().operator)
+        self.dt = 1.0 / rate_hz
+        self.sim_time = 0.0
+        self.replies = 0
+        self.stop = threading.Event()
+
+    def _read(self) -> None:
+        while True:
+            try:
+                data = self.sock.recv(256)
+            except BlockingIOError:
+                return
+            packet = P.unpack_sim(data)
+            self.replies += 1
+            self.sim_time = max(self.sim_time, packet.time_s)
+
+    def run(self) -> None:
+        seq, t0 = 0, time.monotonic()
+        while not self.stop.is_set():
+            self._read()
+            p_des, _ = self.model.schedule(self.sim_time)
+            seq += 1
+            if p_des is None:
+                packet = P.pack_device(seq, time.monotonic() - t0, (0.0, 0.0, 0.0), 0)
+            else:
+                position = tuple(float(v) for v in p_des)
+                packet = P.pack_device(seq, time.monotonic() - t0, position, P.BUTTON_HAND_ON)
+            self.sock.sendto(packet, self.address)
+            time.sleep(self.dt)
+        self.sock.close()
+
+
+def _session(name: str, duration: float) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "run"
+        sets = [a for s in CONFIGS[name] for a in ("--set", s)]
+        cmd = [sys.executable, "-m", "hapticnav.cli", "teleop", "--input", "udp:0",
+               "--duration", f"{duration:g}", "--out", str(out), *sets]  # fmt: skip
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        lines: list[str] = []
+        client = thread = None
+        try:
+            for line in proc.stdout:
+                lines.append(line)
+                match = re.search(r"listening on udp 127\.0\.0\.1:(\d+)", line)
+                if match:
+                    client = ScheduleClient(int(match.group(1)))
+                    thread = threading.Thread(target=client.run, daemon=True)
+                    thread.start()
+                    break
+            lines.extend(proc.stdout)  # until the session ends
+            proc.wait(timeout=duration * 10 + 120)
+        finally:
+            if client is not None:
+                client.stop.set()
+                thread.join(timeout=5)
+            if proc.poll() is None:
+                proc.kill()
+        metrics_file = out / "metrics.json"
+        if not metrics_file.exists():
+            raise RuntimeError(f"{name}: no metrics.json; output:\n{''.join(lines)}")
+        metrics = json.loads(metrics_file.read_text())
+        metrics["_warnings_printed"] = sum("behind real time" in s for s in lines)
+        return metrics
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=40.0, help="simulated s per session")
+    parser.add_argument(
+        "--config", action="append", choices=list(CONFIGS), help="default: all but paper"
+    )
+    args = parser.parse_args(argv)
+    names = args.config or ["oracle", "camera-5hz", "camera-3hz"]
+    print(f"hapticnav teleop scenarios/live.yaml, {args.duration:g} s each, {os.cpu_count()} cores")
+    header = (
+        f"{'configuration':>12} {'status':>10} {'paced RTF':>9} {'max lag s':>9} "
+        f"{'warnings':>8} {'closest m':>9} {'cubes':>6} {'precision':>9} {'target':>6} "
+        f"{'to target m':>11} {'load':>5}"
+    )
+    print(header)
+    for name in names:
+        m = _session(name, args.duration)
+        print(
+            f"{name:>12} {m.get('status', '?'):>10} {m.get('paced_real_time_factor', 0):9.3f} "
+            f"{m.get('realtime_lag_max_s', float('nan')):9.3f} {m.get('realtime_warnings', 0):8d} "
+            f"{m.get('min_clearance_m', float('nan')):9.3f} "
+            f"{m.get('n_obstacle_cubes', 0):6d} {m.get('map_precision', float('nan')):9.3f} "
+            f"{'yes' if m.get('target_identified') else 'no':>6} "
+            f"{m.get('final_target_distance_m', float('nan')):11.3f} {os.getloadavg()[0]:5.1f}",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()

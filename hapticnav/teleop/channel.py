@@ -48,7 +48,7 @@ from hapticnav.common.errors import (
     check_positive,
     check_range,
 )
-from hapticnav.teleop import dotted
+from hapticnav.teleop import dotted, xyz
 
 
 @dataclass
@@ -161,6 +161,11 @@ class ChannelModel:
             offset += 3
             self._views.append(block)
         self._scalars = offset  # tick, E_sampled, E_delivered, E_lost
+        # Per direction: the flat offsets of payload, arrival, latest and out, and the width.
+        self._offsets = [
+            (b["payload"][0], b["arrival"][0], b["latest"][0], b["out"][0], width)
+            for b, width in zip(self._views, (4, 3), strict=True)
+        ]
         self.size = offset + 4
 
     @property
@@ -208,6 +213,55 @@ class ChannelModel:
 
     def step(self, x: np.ndarray, v_star, v_v, energy_cumulative: float) -> None:
         """One tick, in place on ``x``: sample the inputs, deliver what arrives now."""
+        if self.random:
+            self._step_any(x, v_star, v_v, energy_cumulative)
+        else:
+            self._step_fixed(x, v_star, v_v, energy_cumulative)
+
+    def _step_fixed(self, x: np.ndarray, v_star, v_v, energy_cumulative: float) -> None:
+        """:meth:`_step_any` for a constant delay without loss (no jitter, no faults): packet
+        ``n`` arrives at tick ``n + k``, in slot ``(n - k) mod N``; scalar maths on the flat
+        state (the link runs at 1 kHz)."""
+        s = self._scalars
+        n = int(x[s])
+        e_in = float(energy_cumulative)
+        increment = 0.0
+        if math.isfinite(e_in):
+            increment = max(e_in - x[s + 1], 0.0)
+            x[s + 1] = e_in
+        N, k = self.N, self.k
+        slot = n % N
+        hit = (slot - k) % N
+        for d, sample in ((MASTER_TO_SLAVE, v_star), (SLAVE_TO_MASTER, v_v)):
+            payload, arrival, latest, out, width = self._offsets[d]
+            a, b, c = xyz(sample)
+            row = payload + slot * width
+            x[row : row + 3] = (a, b, c)
+            finite = math.isfinite(a) and math.isfinite(b) and math.isfinite(c)
+            if d == MASTER_TO_SLAVE:
+                x[row + 3] = increment
+                if not finite:
+                    x[s + 3] += increment  # a lost packet's energy is lost
+            x[arrival + slot] = n + k if finite else -1.0
+            if n == 0 and finite:
+                x[out : out + 3] = (a, b, c)  # the handshake (see _step_any)
+            newest = -1
+            if x[arrival + hit] == n:
+                newest = n - k
+                arrived = payload + hit * width
+                if d == MASTER_TO_SLAVE:
+                    x[s + 2] += x[arrived + 3]
+                x[arrival + hit] = -1.0
+            shown = x[latest]
+            if newest > shown:
+                x[latest] = newest
+                x[out : out + 3] = x[arrived : arrived + 3]
+            elif self.max_age is not None and shown >= 0 and n - shown > self.max_age:
+                x[out : out + 3] = 0.0  # the watchdog: no fresh packet for too long
+        x[s] = n + 1
+
+    def _step_any(self, x: np.ndarray, v_star, v_v, energy_cumulative: float) -> None:
+        """:meth:`step` for any link: jitter, loss, outages and delay spikes."""
         s = self._scalars
         n = int(x[s])
         first = n == 0

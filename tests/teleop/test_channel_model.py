@@ -80,3 +80,31 @@ def test_validation():
         ChannelParams(loss_probability=1.0).validate("channel")
     with pytest.raises(ConfigError, match=r"channel\.delay_s: got -0.1"):
         ChannelParams(delay_s=-0.1).validate("channel")
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.003, 0.05])
+def test_the_fixed_delay_step_equals_the_general_one(delay_s):
+    """A link without jitter, loss or faults takes a scalar fast path; it must leave the same
+    state as the general step, tick for tick: samples, NaN packets (lost, energy lost), the
+    handshake, the energy ledger and the watchdog after a run of NaN packets."""
+    params = ChannelParams(delay_s=delay_s, watchdog_s=0.01)
+    fast, general = ChannelModel(params), ChannelModel(params)
+    assert not fast.random
+    x_fast, x_general = fast.initial_state(), general.initial_state()
+    rng = np.random.default_rng(3)
+    energy = 0.0
+    for n in range(400):
+        v_star = rng.normal(size=3) + 1.0
+        v_v = rng.normal(size=3)
+        if 100 <= n < 140:  # NaN packets, longer than the watchdog in the slave -> master way
+            v_v[1] = np.nan
+        if n % 37 == 5:
+            v_star[0] = np.inf
+        energy += abs(rng.normal()) * 1e-3
+        fast.step(x_fast, v_star, v_v, energy)
+        general._step_any(x_general, v_star, v_v, energy)
+        np.testing.assert_array_equal(x_fast, x_general, err_msg=f"tick {n}")
+    assert fast.energy_lost(x_fast) > 0.0
+    sent = fast.energy_sent(x_fast)
+    closed = fast.energy_delivered(x_fast) + fast.energy_in_transit(x_fast)
+    assert sent == pytest.approx(closed + fast.energy_lost(x_fast), abs=1e-12)

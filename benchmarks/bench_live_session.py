@@ -20,15 +20,19 @@ Usage::
 
     python benchmarks/bench_live_session.py [--duration 40] [--config NAME ...]
 
-Configurations: ``oracle`` (``scenarios/live.yaml`` as shipped), ``camera-5hz`` / ``camera-3hz``
-(the camera's map at 376 x 240 and that rate), ``paper`` (the camera's map at the paper's
-752 x 480 and 30 Hz). The machine is shared: its load is printed with each row.
+Configurations (``CONFIGS``): ``oracle`` (the oracle map), ``camera-5hz`` (the camera's map at
+376 x 240 and 5 Hz), ``full-5hz`` / ``full-3hz`` (the camera's map at the paper's 752 x 480 and
+that rate), ``gamepad-3hz`` (``full-3hz`` from the browser's gamepad: the simulated device, the
+hand impedance and the master-side tank in the loop), ``paper`` (752 x 480 at 30 Hz). The
+machine is shared: its load is printed with each row.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
+import math
 import os
 import re
 import socket
@@ -41,19 +45,23 @@ from pathlib import Path
 
 from hapticnav.config.scenario import load_scenario
 from hapticnav.live import protocol as P
+from hapticnav.live.hand_input import HandInputParams
 from hapticnav.teleop.operator_model import OperatorModel
 
+_ROOT = Path(__file__).resolve().parent.parent
+
+#: name -> (input, --set overrides). ``udp``: the device bridge; ``gamepad``: the browser's
+#: gamepad (Meshcat's), driving the simulated device through the hand impedance.
 CONFIGS = {
-    "oracle": [],
-    "camera-5hz": [
+    "oracle": ("udp", []),
+    "camera-5hz": ("udp", [
         "map_source=perception", "camera.width_px=376", "camera.height_px=240",
         "camera.rate_hz=5",
-    ],
-    "camera-3hz": [
-        "map_source=perception", "camera.width_px=376", "camera.height_px=240",
-        "camera.rate_hz=3",
-    ],
-    "paper": ["map_source=perception"],
+    ]),
+    "full-5hz": ("udp", ["map_source=perception", "camera.rate_hz=5"]),
+    "full-3hz": ("udp", ["map_source=perception", "camera.rate_hz=3"]),
+    "gamepad-3hz": ("gamepad", ["map_source=perception", "camera.rate_hz=3"]),
+    "paper": ("udp", ["map_source=perception", "camera.rate_hz=30"]),
 }  # fmt: skip
 
 
@@ -97,21 +105,67 @@ class ScheduleClient:
         self.sock.close()
 
 
+class GamepadClient:
+    """The same schedule from a gamepad on the Meshcat page: the sticks deflected to the hand
+    target (the inverse of ``hapticnav.live.hand_input.gamepad_target``, dead zone included),
+    the dead-man button held while the schedule holds the handle; 50 Hz, as a browser polls.
+    The phases follow the wall clock from the moment the session starts pacing."""
+
+    def __init__(self, meshcat_port: int):
+        spec = importlib.util.spec_from_file_location(
+            "meshcat_client", _ROOT / "tests" / "live" / "meshcat_client.py"
+        )
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        self.ws = module.MeshcatPageClient(meshcat_port)
+        self.model = OperatorModel(load_scenario().operator)
+        self.params = HandInputParams()
+        self.t0 = time.monotonic()
+        self.stop = threading.Event()
+
+    def _axis(self, target_m: float) -> float:
+        u = max(-1.0, min(1.0, target_m / self.params.range_m))
+        if u == 0.0:
+            return 0.0
+        dz = self.params.gamepad_deadzone
+        return math.copysign(dz + abs(u) * (1.0 - dz), u)
+
+    def run(self) -> None:
+        buttons = [0.0] * 16
+        while not self.stop.is_set():
+            p_des, _ = self.model.schedule(time.monotonic() - self.t0)
+            x, y, z = (0.0, 0.0, 0.0) if p_des is None else (float(v) for v in p_des)
+            axes = [-self._axis(y), -self._axis(x), 0.0, -self._axis(z)]
+            buttons[self.params.gamepad_deadman_button] = 0.0 if p_des is None else 1.0
+            self.ws.gamepad(axes, buttons)
+            time.sleep(1.0 / self.params.poll_rate_hz)
+        self.ws.close()
+
+
 def _session(name: str, duration: float) -> dict:
+    kind, overrides = CONFIGS[name]
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
-        sets = [a for s in CONFIGS[name] for a in ("--set", s)]
-        cmd = [sys.executable, "-m", "hapticnav.cli", "teleop", "--input", "udp:0",
+        sets = [a for s in overrides for a in ("--set", s)]
+        live = "udp:0" if kind == "udp" else kind
+        cmd = [sys.executable, "-m", "hapticnav.cli", "teleop", "--input", live,
                "--duration", f"{duration:g}", "--out", str(out), *sets]  # fmt: skip
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         lines: list[str] = []
         client = thread = None
+        meshcat_port = None
         try:
             for line in proc.stdout:
                 lines.append(line)
+                match = re.search(r"meshcat: http://[^:]+:(\d+)", line)
+                if match:
+                    meshcat_port = int(match.group(1))
                 match = re.search(r"listening on udp 127\.0\.0\.1:(\d+)", line)
                 if match:
                     client = ScheduleClient(int(match.group(1)))
+                elif kind == "gamepad" and line.startswith("running in real time"):
+                    client = GamepadClient(meshcat_port)
+                if client is not None:
                     thread = threading.Thread(target=client.run, daemon=True)
                     thread.start()
                     break
@@ -127,7 +181,7 @@ def _session(name: str, duration: float) -> dict:
         if not metrics_file.exists():
             raise RuntimeError(f"{name}: no metrics.json; output:\n{''.join(lines)}")
         metrics = json.loads(metrics_file.read_text())
-        metrics["_warnings_printed"] = sum("behind real time" in s for s in lines)
+        metrics["_warnings"] = [s.strip() for s in lines if "behind real time" in s]
         return metrics
 
 
@@ -138,7 +192,7 @@ def main(argv=None) -> None:
         "--config", action="append", choices=list(CONFIGS), help="default: all but paper"
     )
     args = parser.parse_args(argv)
-    names = args.config or ["oracle", "camera-5hz", "camera-3hz"]
+    names = args.config or ["oracle", "full-3hz", "gamepad-3hz"]
     print(f"hapticnav teleop scenarios/live.yaml, {args.duration:g} s each, {os.cpu_count()} cores")
     header = (
         f"{'configuration':>12} {'status':>10} {'paced RTF':>9} {'max lag s':>9} "
@@ -157,6 +211,8 @@ def main(argv=None) -> None:
             f"{m.get('final_target_distance_m', float('nan')):11.3f} {os.getloadavg()[0]:5.1f}",
             flush=True,
         )
+        for line in m["_warnings"]:
+            print(f"{'':>12} {line.split('warning: ')[-1].split(': this machine')[0]}")
 
 
 if __name__ == "__main__":

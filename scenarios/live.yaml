@@ -1,20 +1,22 @@
 # hapticnav live scenario: the paper's indoor room for a person in the loop
 # (hapticnav teleop scenarios/live.yaml [--input keyboard|gamepad|udp:PORT]).
-# The same room, vehicle, master, channel, passivity and odometry as scenarios/default.yaml;
-# what differs is what real time needs on a CPU-only machine:
+# The same room, vehicle, master, channel, passivity, odometry and perception as
+# scenarios/default.yaml; what differs is what real time needs on a CPU-only machine:
 # - no scripted operator: the person at the page (or the device) is the operator;
-# - the oracle map (the obstacles voxelised) instead of the camera's: rendering the lit room at
-#   752 x 480 and 30 Hz costs more CPU time than two cores have in real time (README, "The cost
-#   of the closed loop"). For the camera's map live, add e.g.
-#   --set map_source=perception --set camera.width_px=376 --set camera.height_px=240
-#   and check the real-time factor the command prints (at that size the target is identified
-#   only within about 2 m: benchmarks/bench_target_range.py).
+# - the camera at the paper's 752 x 480 px but 3 Hz, a tenth of its 30 Hz: rendering and
+#   perceiving every frame at 30 Hz costs more CPU time than two cores have in real time
+#   (README, "The cost of the closed loop"); at 3 Hz a flight keeps real time here
+#   (benchmarks/bench_live_session.py; README, "Fly it yourself"). The map is built from the
+#   images, as in the paper, and at the paper's image size the target is identified on the
+#   way to it.
+#   --set map_source=ground_truth flies on the oracle map (the obstacles voxelised, no camera)
+#   with the most real-time margin.
 # duration_s only bounds hapticnav simulate on this file; hapticnav teleop runs until Ctrl-C
 # (or --duration).
 duration_s: 60.0
 random_seed: 0
 reference_source: teleoperation
-map_source: ground_truth
+map_source: perception
 room:
   size_m: [9.0, 7.0, 3.0]
 obstacles:
@@ -42,8 +44,16 @@ vehicle:
 # No schedule: the live operator's controls, or nobody (hands off) under hapticnav simulate.
 operator:
   segments: []
-# The oracle map (map_source: ground_truth) uses the perception's cube size.
+# The forward camera: the paper's image at a tenth of its rate (see the top of this file).
+camera:
+  rate_hz: 3.0
+  renderer: gl
+  width_px: 752
+  height_px: 480
+# The perception pipeline, as in scenarios/default.yaml (the oracle map uses its cube size).
 perception:
+  keyframes:
+    baseline_min_m: 0.15  # paper: pairs 15-20 cm apart
   occupancy:
     cube_size_m: 0.1  # paper: 10 cm cubes
 # The page: recorded and saved as meshcat.html in the run folder, drawn live at 10 Hz.

@@ -23,8 +23,8 @@ def add_parser(sub) -> None:
     p.add_argument(
         "scenario",
         nargs="?",
-        help="scenario YAML (default: the packaged scenarios/live.yaml: the paper's room with "
-        "the oracle map, no script)",
+        help="scenario YAML (default: the packaged scenarios/live.yaml: the paper's room, "
+        "the camera's map at 752 x 480 and 3 Hz, no script)",
     )
     p.add_argument(
         "--input", default="keyboard", metavar="keyboard|gamepad|udp:PORT", help=INPUT_HELP

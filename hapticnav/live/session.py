@@ -230,8 +230,8 @@ def run_live(
     simulator = Simulator(diagram)
     context = simulator.get_context()
     hint = (
-        "the camera's render is the largest cost: try scenarios/live.yaml (the oracle map) "
-        "or a smaller camera"
+        "the camera's render and perception are the largest cost: try a lower camera.rate_hz "
+        "or --set map_source=ground_truth (the oracle map)"
         if scenario.map_source == "perception"
         else "the machine is busy or slow for this scenario: close other programs"
     )

@@ -290,7 +290,8 @@ def search_segments(
     offsets = np.stack(np.meshgrid(grid, grid), axis=-1).reshape(-1, 2)
     n_pixels = len(offsets)
     rows_to, cols_to = level_to.shape
-    flat_offsets = (offsets[:, 1] * cols_to + offsets[:, 0]).astype(np.int32)
+    # Pointer-sized indices: a gather with int32 ones converts them first (~1.6x slower).
+    flat_offsets = (offsets[:, 1] * cols_to + offsets[:, 0]).astype(np.intp)
     flat_to = level_to.reshape(-1)
     if norms_to is None:
         norms_to = patch_norms(level_to, patch_px)
@@ -325,8 +326,8 @@ def search_segments(
         # Integer centres whose whole patch lies inside the image.
         cu = np.clip(np.rint(centres[..., 0]), h, cols_to - 1 - h).astype(np.int32)
         cv = np.clip(np.rint(centres[..., 1]), h, rows_to - 1 - h).astype(np.int32)
-        flat = cv * np.int32(cols_to) + cu  # (C, S)
-        patches = np.take(flat_to, flat[..., None] + flat_offsets)  # (C, S, P)
+        flat = cv.astype(np.intp) * cols_to + cu  # (C, S)
+        patches = flat_to[flat[..., None] + flat_offsets]  # (C, S, P)
         dots = np.matmul(patches, templates[chunk][:, :, None])[..., 0]
         sample_norms = norms_flat[flat]
         scores = np.where(sample_norms >= min_norm, dots / np.maximum(sample_norms, 1e-6), -np.inf)

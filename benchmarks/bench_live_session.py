@@ -20,11 +20,13 @@ Usage::
 
     python benchmarks/bench_live_session.py [--duration 40] [--config NAME ...]
 
-Configurations (``CONFIGS``): ``oracle`` (the oracle map), ``camera-5hz`` (the camera's map at
-376 x 240 and 5 Hz), ``full-5hz`` / ``full-3hz`` (the camera's map at the paper's 752 x 480 and
-that rate), ``gamepad-3hz`` (``full-3hz`` from the browser's gamepad: the simulated device, the
-hand impedance and the master-side tank in the loop), ``paper`` (752 x 480 at 30 Hz). The
-machine is shared: its load is printed with each row.
+Configurations (``CONFIGS``), each on ``scenarios/live.yaml`` with its overrides: ``live`` (as
+shipped: the camera's map at the paper's 752 x 480 and 2 Hz), ``oracle`` (the oracle map, no
+camera), ``full-5hz`` / ``full-3hz`` / ``full-2hz`` (752 x 480 at that rate), ``camera-5hz``
+(376 x 240 at 5 Hz), ``paper`` (752 x 480 at the paper's 30 Hz), and ``gamepad-*`` (the same
+from the browser's gamepad: the simulated device, the hand impedance and the master-side tank
+in the loop). Default: ``oracle live gamepad-oracle gamepad-live full-3hz``. The machine is
+shared: its load is printed with each row.
 """
 
 from __future__ import annotations
@@ -53,14 +55,19 @@ _ROOT = Path(__file__).resolve().parent.parent
 #: name -> (input, --set overrides). ``udp``: the device bridge; ``gamepad``: the browser's
 #: gamepad (Meshcat's), driving the simulated device through the hand impedance.
 CONFIGS = {
-    "oracle": ("udp", []),
+    "oracle": ("udp", ["map_source=ground_truth"]),
+    "live": ("udp", []),
     "camera-5hz": ("udp", [
         "map_source=perception", "camera.width_px=376", "camera.height_px=240",
         "camera.rate_hz=5",
     ]),
     "full-5hz": ("udp", ["map_source=perception", "camera.rate_hz=5"]),
     "full-3hz": ("udp", ["map_source=perception", "camera.rate_hz=3"]),
+    "full-2hz": ("udp", ["map_source=perception", "camera.rate_hz=2"]),
     "gamepad-3hz": ("gamepad", ["map_source=perception", "camera.rate_hz=3"]),
+    "gamepad-2hz": ("gamepad", ["map_source=perception", "camera.rate_hz=2"]),
+    "gamepad-oracle": ("gamepad", ["map_source=ground_truth"]),
+    "gamepad-live": ("gamepad", []),
     "paper": ("udp", ["map_source=perception", "camera.rate_hz=30"]),
 }  # fmt: skip
 
@@ -181,7 +188,7 @@ def _session(name: str, duration: float) -> dict:
         if not metrics_file.exists():
             raise RuntimeError(f"{name}: no metrics.json; output:\n{''.join(lines)}")
         metrics = json.loads(metrics_file.read_text())
-        metrics["_warnings"] = [s.strip() for s in lines if "behind real time" in s]
+        metrics["_warnings"] = [s.strip() for s in lines if "warning:" in s]
         return metrics
 
 
@@ -192,27 +199,30 @@ def main(argv=None) -> None:
         "--config", action="append", choices=list(CONFIGS), help="default: all but paper"
     )
     args = parser.parse_args(argv)
-    names = args.config or ["oracle", "full-3hz", "gamepad-3hz"]
+    names = args.config or ["oracle", "live", "gamepad-oracle", "gamepad-live", "full-3hz"]
     print(f"hapticnav teleop scenarios/live.yaml, {args.duration:g} s each, {os.cpu_count()} cores")
     header = (
-        f"{'configuration':>12} {'status':>10} {'paced RTF':>9} {'max lag s':>9} "
+        f"{'configuration':>14} {'status':>10} {'paced RTF':>9} {'max lag s':>9} "
         f"{'warnings':>8} {'closest m':>9} {'cubes':>6} {'precision':>9} {'target':>6} "
         f"{'to target m':>11} {'load':>5}"
     )
     print(header)
     for name in names:
         m = _session(name, args.duration)
+        camera = "map_precision" in m  # the camera's map (the oracle map has no such figures)
+        target = ("yes" if m.get("target_identified") else "no") if camera else "-"
+        cubes = str(m.get("n_obstacle_cubes", 0)) if camera else "-"
+        precision = f"{m['map_precision']:.3f}" if camera else "-"
         print(
-            f"{name:>12} {m.get('status', '?'):>10} {m.get('paced_real_time_factor', 0):9.3f} "
+            f"{name:>14} {m.get('status', '?'):>10} {m.get('paced_real_time_factor', 0):9.3f} "
             f"{m.get('realtime_lag_max_s', float('nan')):9.3f} {m.get('realtime_warnings', 0):8d} "
             f"{m.get('min_clearance_m', float('nan')):9.3f} "
-            f"{m.get('n_obstacle_cubes', 0):6d} {m.get('map_precision', float('nan')):9.3f} "
-            f"{'yes' if m.get('target_identified') else 'no':>6} "
+            f"{cubes:>6} {precision:>9} {target:>6} "
             f"{m.get('final_target_distance_m', float('nan')):11.3f} {os.getloadavg()[0]:5.1f}",
             flush=True,
         )
         for line in m["_warnings"]:
-            print(f"{'':>12} {line.split('warning: ')[-1].split(': this machine')[0]}")
+            print(f"{'':>14} {line.split('warning: ')[-1].split(': this machine')[0]}")
 
 
 if __name__ == "__main__":

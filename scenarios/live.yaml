@@ -3,9 +3,9 @@
 # The same room, vehicle, master, channel, passivity, odometry and perception as
 # scenarios/default.yaml; what differs is what real time needs on a CPU-only machine:
 # - no scripted operator: the person at the page (or the device) is the operator;
-# - the camera at the paper's 752 x 480 px but 3 Hz, a tenth of its 30 Hz: rendering and
+# - the camera at the paper's 752 x 480 px but 2 Hz, a fifteenth of its 30 Hz: rendering and
 #   perceiving every frame at 30 Hz costs more CPU time than two cores have in real time
-#   (README, "The cost of the closed loop"); at 3 Hz a flight keeps real time here
+#   (README, "The cost of the closed loop"); at 2 Hz a flight keeps real time here
 #   (benchmarks/bench_live_session.py; README, "Fly it yourself"). The map is built from the
 #   images, as in the paper, and at the paper's image size the target is identified on the
 #   way to it.
@@ -46,7 +46,7 @@ operator:
   segments: []
 # The forward camera: the paper's image at a tenth of its rate (see the top of this file).
 camera:
-  rate_hz: 3.0
+  rate_hz: 2.0
   renderer: gl
   width_px: 752
   height_px: 480

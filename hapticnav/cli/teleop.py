@@ -24,7 +24,7 @@ def add_parser(sub) -> None:
         "scenario",
         nargs="?",
         help="scenario YAML (default: the packaged scenarios/live.yaml: the paper's room, "
-        "the camera's map at 752 x 480 and 3 Hz, no script)",
+        "the camera's map at 752 x 480 and 2 Hz, no script)",
     )
     p.add_argument(
         "--input", default="keyboard", metavar="keyboard|gamepad|udp:PORT", help=INPUT_HELP

@@ -2,9 +2,12 @@
 
 ``hapticnav teleop`` paces the simulation to real time; whether it can keep up is the
 unpaced real-time factor of the same diagram (above 1: it keeps up, with that much margin).
-Configurations, each simulated ``--duration`` s unpaced, side by side in one run:
+Configurations, each simulated ``--duration`` s unpaced, side by side in one run, on
+``scenarios/live.yaml`` with the oracle map (``map_source=ground_truth``) unless a row says
+otherwise (``benchmarks/bench_live_session.py`` runs the command itself, paced and flown, on the
+scenario as shipped):
 
-1. ``simulate`` on ``scenarios/live.yaml`` (the scripted operator and device; no Meshcat);
+1. ``simulate`` (the scripted operator and device; no Meshcat);
 2. the live diagram with the device bridge (no client: hands off), no Meshcat;
 3. the same with the Meshcat page drawn live and recorded (what ``teleop`` serves);
 4. the browser master (keyboard input: MeshcatOperator + simulated device) with Meshcat;
@@ -99,11 +102,12 @@ def main() -> None:
     )
     parser.add_argument("--flying", action="store_true")
     args = parser.parse_args()
+    oracle = ("map_source=ground_truth",)
     configs = {
-        "simulate (scripted, no Meshcat)": ("scripted", False, ()),
-        "teleop udp, no Meshcat": ("udp", False, ()),
-        "teleop udp, Meshcat live + recorded": ("udp", True, ()),
-        "teleop keyboard, Meshcat live + recorded": ("keyboard", True, ()),
+        "simulate (scripted, no Meshcat)": ("scripted", False, oracle),
+        "teleop udp, no Meshcat": ("udp", False, oracle),
+        "teleop udp, Meshcat live + recorded": ("udp", True, oracle),
+        "teleop keyboard, Meshcat live + recorded": ("keyboard", True, oracle),
     }
     if args.camera:
         for rate in (float(r) for r in args.camera_rates.split(",")):
@@ -113,7 +117,7 @@ def main() -> None:
                 _camera_map(376, 240, rate),
             )
     if args.flying:
-        configs["simulate, flying, oracle map"] = ("flying", False, ())
+        configs["simulate, flying, oracle map"] = ("flying", False, oracle)
         for (width, height), rate in (((752, 480), 30), ((376, 240), 10), ((376, 240), 5)):
             configs[f"simulate, flying, camera {width}x{height} {rate} Hz"] = (
                 "flying",

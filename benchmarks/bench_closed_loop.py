@@ -11,6 +11,8 @@ obstacles and the target):
    synchronous camera:
    - ``sync vtk`` / ``sync gl``: ``camera.render_delay_s: 0`` (render at the capture instant,
      in the simulation's thread) with ``camera.renderer`` vtk or gl;
+   - ``gl, perc. bg``: ``sync gl`` with ``camera.perception_delay_s: 0.025`` (the perception
+     on its background thread, its results published 25 ms after the capture);
    - ``async vtk``: ``camera.render_delay_s`` > 0 (an opt-in: Drake ``RgbdSensorAsync``, the
      VTK render runs on a background thread while the loop goes on);
    - ``no camera``: ``map_source: ground_truth`` (the control loop and plant alone);
@@ -167,6 +169,10 @@ def main(argv=None) -> None:
     rows = [
         ("sync vtk", ["camera.render_delay_s=0", "camera.renderer=vtk"]),
         ("sync gl", ["camera.render_delay_s=0", "camera.renderer=gl"]),
+        (
+            "gl, perc. bg",
+            ["camera.render_delay_s=0", "camera.renderer=gl", "camera.perception_delay_s=0.025"],
+        ),
         ("async vtk", [f"camera.render_delay_s={args.render_delay}", "camera.renderer=vtk"]),
         ("no camera", ["map_source=ground_truth"]),
     ]

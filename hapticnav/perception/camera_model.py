@@ -278,6 +278,13 @@ class CameraParams:
     # t_k + render_delay_s (the perception processes it then). The images are the same; the
     # render overlaps the control loop instead of stopping it. 0 <= value < 1 / rate_hz - 1 ms.
     render_delay_s: float = 0.0
+    # Perception latency, s. 0: each frame is processed 1 ms after its image is there
+    # (t_k + render_delay_s + 1 ms), in the simulation's thread, and the map and target estimate
+    # include it at once. > 0: the perception starts then on a background thread while the
+    # simulation goes on, and its results are published this much later (the simulation
+    # waits there for a frame not done yet): the same results, later by this much, and the
+    # perception overlaps the control loop. render_delay_s + 1 ms + value < 1 / rate_hz.
+    perception_delay_s: float = 0.0
     # Render engine: "gl" (the lean OpenGL engine of hapticnav.render: boxes and cylinders,
     # diffuse colours and textures, directional lights; cheaper per frame,
     # benchmarks/bench_render.py) or "vtk" (Drake's RenderEngineVtk, the reference, which
@@ -318,6 +325,14 @@ class CameraParams:
             below=max_delay,
             note=f"s: one camera period at rate_hz {self.rate_hz} "
             f"less {1e3 * RENDER_DELAY_MARGIN_S:.0f} ms for the processing",
+        )
+        check_interval(
+            dotted(prefix, "perception_delay_s"),
+            self.perception_delay_s,
+            at_least=0,
+            below=max_delay - self.render_delay_s,
+            note=f"s: one camera period at rate_hz {self.rate_hz} less render_delay_s "
+            f"{self.render_delay_s!r} and {1e3 * RENDER_DELAY_MARGIN_S:.0f} ms",
         )
         check_choice(dotted(prefix, "renderer"), self.renderer, RENDERERS)
         if self.renderer == "gl" and self.render_delay_s != 0.0:

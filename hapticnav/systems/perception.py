@@ -8,6 +8,7 @@ grayscale images at the camera's rate and publishes the map and the target estim
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import cv2
 import numpy as np
@@ -72,6 +73,14 @@ class _PipelineHolder:
 
     def __init__(self, pipeline: PerceptionPipeline | None = None):
         self.pipeline = pipeline
+        # A frame being processed on the background thread (``publish_delay_s`` > 0): the
+        # future of ``(diagnostics, capture time, wall ms, thread CPU ms)``.
+        self.pending = None
+
+    def wait(self):
+        """The pending frame's result (None if there is none); the pipeline is idle after."""
+        pending, self.pending = self.pending, None
+        return None if pending is None else pending.result()
 
     def __deepcopy__(self, memo):
         return self
@@ -132,6 +141,12 @@ class Perception(LeafSystem):
        captured at ``t_k``), pairs it with the sampled pose, and runs the pipeline with
        ``time_s = t_k``. The outputs change at ``t_k + processing_delay_s``.
 
+    3. with ``publish_delay_s`` > 0 the pipeline runs on a background thread instead, from
+       ``t_k + processing_delay_s`` on, while the simulation goes on; its outputs change at
+       ``t_k + processing_delay_s + publish_delay_s`` (the simulation waits there for a frame
+       not done yet). The results are those of the synchronous step, published later: the
+       perception overlaps the control loop (OpenCV releases the GIL).
+
     ``rate_hz`` and ``capture_offset_s`` must be the camera's (the builder passes
     ``scenario.camera.rate_hz``). With the background-thread camera (``camera.render_delay_s``
     > 0: the image of ``t_k`` is output from ``t_k + render_delay_s`` on) the processing delay
@@ -156,6 +171,11 @@ class Perception(LeafSystem):
         capture_offset_s: the camera's first sample time, s.
         processing_delay_s: time from capture to the pipeline update, s, in
             (0, 1 / rate_hz); the map and estimate appear this long after the capture.
+        publish_delay_s: 0 (the default): the pipeline runs in the simulation's thread at
+            ``t_k + processing_delay_s``. > 0: it runs on a background thread from then on
+            and the outputs change this much later (``processing_delay_s + publish_delay_s <
+            1 / rate_hz``); ``diagnostics.cpu_ms_total`` is then the background thread's CPU
+            time (without OpenCV's own worker threads).
     """
 
     def __init__(
@@ -170,6 +190,7 @@ class Perception(LeafSystem):
         room_size_m=None,
         capture_offset_s: float = 0.0,
         processing_delay_s: float = 1e-3,
+        publish_delay_s: float = 0.0,
     ):
         super().__init__()
         if not isinstance(intrinsics, CameraIntrinsics):
@@ -188,6 +209,13 @@ class Perception(LeafSystem):
                 f"processing_delay_s must be in (0, {period}) s (one camera period); "
                 f"got {processing_delay_s!r}"
             )
+        if not (
+            np.isfinite(publish_delay_s) and 0.0 <= publish_delay_s < period - processing_delay_s
+        ):
+            raise ValueError(
+                f"publish_delay_s must be in [0, {period - processing_delay_s}) s (the rest of "
+                f"the camera period after processing_delay_s); got {publish_delay_s!r}"
+            )
         if target_image is not None:
             target_image = np.asarray(target_image)
             if target_image.dtype != np.uint8 or target_image.ndim != 2:
@@ -203,6 +231,8 @@ class Perception(LeafSystem):
         self._room_size_m = None if room_size_m is None else list(room_size_m)
         self._X_BC = _as_rigid_transform(X_BC, "X_BC")
         self._period = period
+        self._publish_delay = float(publish_delay_s)
+        self._executor = None  # the background thread, made at the first background frame
 
         self._image = self.DeclareAbstractInputPort(
             "color_image", AbstractValue.Make(ImageRgba8U(intrinsics.width, intrinsics.height))
@@ -223,11 +253,23 @@ class Perception(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=period, offset_sec=capture_offset_s, update=self._sample_pose
         )
-        self.DeclarePeriodicUnrestrictedUpdateEvent(
-            period_sec=period,
-            offset_sec=capture_offset_s + processing_delay_s,
-            update=self._process,
-        )
+        if self._publish_delay > 0.0:
+            self.DeclarePeriodicUnrestrictedUpdateEvent(
+                period_sec=period,
+                offset_sec=capture_offset_s + processing_delay_s,
+                update=self._start,
+            )
+            self.DeclarePeriodicUnrestrictedUpdateEvent(
+                period_sec=period,
+                offset_sec=capture_offset_s + processing_delay_s + self._publish_delay,
+                update=self._finish,
+            )
+        else:
+            self.DeclarePeriodicUnrestrictedUpdateEvent(
+                period_sec=period,
+                offset_sec=capture_offset_s + processing_delay_s,
+                update=self._process,
+            )
         # The same two steps on demand (CalcForcedDiscreteVariableUpdate samples the pose,
         # CalcForcedUnrestrictedUpdate processes the image), e.g. in tests.
         self.DeclareForcedDiscreteUpdateEvent(self._sample_pose)
@@ -245,8 +287,12 @@ class Perception(LeafSystem):
         return self._intrinsics
 
     def pipeline(self, context) -> PerceptionPipeline | None:
-        """The pipeline of this system's ``context`` (None before the first update)."""
-        return context.get_abstract_state(self._holder).get_value().pipeline
+        """The pipeline of this system's ``context`` (None before the first update); a frame
+        still being processed on the background thread is waited for (not published)."""
+        holder = context.get_abstract_state(self._holder).get_value()
+        if holder.pending is not None:
+            holder.pending.result()
+        return holder.pipeline
 
     def _new_pipeline(self) -> PerceptionPipeline:
         return PerceptionPipeline(
@@ -278,17 +324,16 @@ class Perception(LeafSystem):
         X_WB = RigidTransform(Quaternion(q), x[4:7])
         return (X_WB @ self._X_BC).GetAsMatrix4()
 
-    def _process(self, context, state):
-        start = time.perf_counter()
-        start_cpu = time.process_time()
+    def _frame(self, context, state):
+        """``(pipeline, capture time, gray image, X_WC)`` of the frame captured last, or None
+        before the first capture."""
         capture = context.get_discrete_state(self._capture).get_value()
         if capture[8] < 0.5:
-            return  # no image captured yet
+            return None  # no image captured yet
         holder = state.get_mutable_abstract_state(self._holder).get_value()
         if holder.pipeline is None:  # a context that was not initialised by a Simulator
             holder = _PipelineHolder(self._new_pipeline())
             state.get_mutable_abstract_state(self._holder).set_value(holder)
-        pipeline = holder.pipeline
         image = self._image.Eval(context)
         rgba = image.data
         if rgba.shape[0] != self._intrinsics.height or rgba.shape[1] != self._intrinsics.width:
@@ -297,9 +342,55 @@ class Perception(LeafSystem):
                 f"(the intrinsics); got {rgba.shape[1]} x {rgba.shape[0]}"
             )
         gray = cv2.cvtColor(rgba, cv2.COLOR_RGBA2GRAY)
-        X_WC = self.X_WC_from_state(capture[1:8])
-        diag = pipeline.process(float(capture[0]), gray, X_WC)
+        return holder, float(capture[0]), gray, self.X_WC_from_state(capture[1:8])
 
+    @staticmethod
+    def _run(pipeline: PerceptionPipeline, t: float, gray, X_WC, cpu_clock):
+        start, start_cpu = time.perf_counter(), cpu_clock()
+        diag = pipeline.process(t, gray, X_WC)
+        return diag, t, 1e3 * (time.perf_counter() - start), 1e3 * (cpu_clock() - start_cpu)
+
+    def _process(self, context, state):
+        start, start_cpu = time.perf_counter(), time.process_time()
+        frame = self._frame(context, state)
+        if frame is None:
+            return
+        holder, t, gray, X_WC = frame
+        holder.wait()  # a frame in flight (forced update in background mode): drop it first
+        diag, *_ = self._run(holder.pipeline, t, gray, X_WC, time.process_time)
+        # The whole update: gray conversion + pipeline + map copy.
+        self._publish(context, state, holder.pipeline, diag, t, start, start_cpu)
+
+    def _start(self, context, state):
+        frame = self._frame(context, state)
+        if frame is None:
+            return
+        holder, t, gray, X_WC = frame
+        previous = holder.wait()  # normally published already, at this frame's _finish
+        if previous is not None:
+            self._publish_result(context, state, holder.pipeline, previous)
+        if self._executor is None:
+            self._executor = ThreadPoolExecutor(1, thread_name_prefix="perception")
+        holder.pending = self._executor.submit(
+            self._run, holder.pipeline, t, gray, X_WC, time.thread_time
+        )
+
+    def _finish(self, context, state):
+        holder = state.get_mutable_abstract_state(self._holder).get_value()
+        result = holder.wait()
+        if result is not None:
+            self._publish_result(context, state, holder.pipeline, result)
+
+    def _publish_result(self, context, state, pipeline, result):
+        diag, t, ms_total, cpu_ms = result
+        self._publish(context, state, pipeline, diag, t, ms_total=ms_total, cpu_ms=cpu_ms)
+
+    def _publish(
+        self, context, state, pipeline, diag, t, start=None, start_cpu=None, *, ms_total=None,
+        cpu_ms=None,
+    ):  # fmt: skip
+        """Writes the map (when it changed), the target estimate and the diagnostics of the
+        frame of ``t``; times from ``start`` / ``start_cpu`` up to now, or given."""
         map_state = state.get_mutable_abstract_state(self._map)
         if map_state.get_value().version != pipeline.map.version:
             map_state.set_value(pipeline.map.copy())
@@ -311,20 +402,23 @@ class Perception(LeafSystem):
         estimate[4] = pipeline.n_target_rays
         state.get_mutable_discrete_state(self._estimate).set_value(estimate)
         previous = context.get_discrete_state(self._diagnostics).get_value()
+        if ms_total is None:
+            ms_total = 1e3 * (time.perf_counter() - start)
+            cpu_ms = 1e3 * (time.process_time() - start_cpu)
         state.get_mutable_discrete_state(self._diagnostics).set_value(
             self._diagnostics_vector(
                 diag,
                 pipeline.map,
-                capture[0],
+                t,
                 previous[DIAGNOSTICS_LABELS.index("frames")] + 1,
-                start,
-                start_cpu,
+                ms_total,
+                cpu_ms,
             )
         )
 
     @staticmethod
     def _diagnostics_vector(
-        diag: FrameDiagnostics, occupancy: OccupancyMap, pose_time_s, frames, start, start_cpu
+        diag: FrameDiagnostics, occupancy: OccupancyMap, pose_time_s, frames, ms_total, cpu_ms
     ) -> np.ndarray:
         counts = occupancy.counts()
         values = {
@@ -345,8 +439,8 @@ class Perception(LeafSystem):
             "n_obstacle": counts[CubeState.OBSTACLE],
             "n_ignored": counts[CubeState.IGNORED],
             "n_target": counts[CubeState.TARGET],
-            # The whole update: gray conversion + pipeline + map copy.
-            "ms_total": 1e3 * (time.perf_counter() - start),
+            # The whole update (in background: the pipeline's own time).
+            "ms_total": ms_total,
             "ms_corners": diag.ms_corners,
             "ms_matching": diag.ms_matching,
             "ms_target": diag.ms_target,
@@ -354,7 +448,7 @@ class Perception(LeafSystem):
             # The same in process CPU time (all threads: OpenCV uses several, and it also
             # counts the background render's when camera.render_delay_s > 0): unlike the wall
             # time it barely grows when other processes load the machine.
-            "cpu_ms_total": 1e3 * (time.process_time() - start_cpu),
+            "cpu_ms_total": cpu_ms,
             # The target detector ran on this frame; on a window, not the full frame.
             "target_searched": float(diag.target_searched),
             "target_roi": float(diag.target_roi),

@@ -81,10 +81,12 @@ def fly(
     params=None,
     target_image=None,
     camera_params=None,
+    publish_delay_s=0.0,
 ):
     """Build and run the flight from ``start`` to ``end`` (scenario's initial position must be
     ``start``); returns a :class:`Flight` after ``duration_s + hold_s`` simulated seconds.
-    ``camera_params``: the camera (default ``CameraParams()``: synchronous, gl)."""
+    ``camera_params``: the camera (default ``CameraParams()``: synchronous, gl);
+    ``publish_delay_s``: the perception's (> 0: on its background thread)."""
     builder = DiagramBuilder()
     quad = AddQuadrotorPlant(builder, scenario)
     plant = quad.plant
@@ -113,6 +115,7 @@ def fly(
             params=params or PerceptionParams(),
             rate_hz=camera_params.rate_hz,
             target_image=target_image,
+            publish_delay_s=publish_delay_s,
         )
     )
     builder.Connect(camera.GetOutputPort("color_image"), perception.GetInputPort("color_image"))

@@ -206,6 +206,14 @@ def test_bad_camera_parameters_are_named():
         camera_info(CameraParams(render_delay_s=0.04))  # longer than the 33 ms period
     with pytest.raises(ConfigError, match=r"camera\.render_delay_s"):
         camera_info(CameraParams(render_delay_s=-0.01))
+    # The perception's delay fits in the period with the render's and the 1 ms start.
+    CameraParams(perception_delay_s=0.03).validate()
+    with pytest.raises(ConfigError, match=r"camera\.perception_delay_s: got 0\.033; allowed: 0 <="):
+        CameraParams(perception_delay_s=0.033).validate()
+    with pytest.raises(ConfigError, match=r"camera\.perception_delay_s: got 0\.02; .*render_delay"):
+        CameraParams(renderer="vtk", render_delay_s=0.02, perception_delay_s=0.02).validate()
+    with pytest.raises(ConfigError, match=r"camera\.perception_delay_s"):
+        CameraParams(perception_delay_s=-0.001).validate()
 
 
 @pytest.mark.parametrize("name", ["default", "outdoor", "spiral"])

@@ -129,6 +129,44 @@ def test_target_is_localised_when_flown_in_front_of_it():
     assert detected[new_frame & (windowed > 0)].mean() > 0.8
 
 
+def test_a_background_perception_publishes_the_same_results_later():
+    """``publish_delay_s`` > 0 runs the pipeline on a background thread: every output is the
+    synchronous block's, published that much later (here 20 ms after the 1 ms start)."""
+    from hapticnav.config.scenario import load_scenario
+
+    scenario = load_scenario(overrides=[f"vehicle.initial_position_m={TARGET_START}"])
+    image = target_gray(scenario)
+    flights = [
+        fly(scenario, TARGET_START, TARGET_END, 1.5, target_image=image, publish_delay_s=delay)
+        for delay in (0.0, 0.02)
+    ]
+    frames = DIAGNOSTICS_LABELS.index("frames")
+    capture = 46 / 30.0  # the first capture after the flights' end at 1.5 s
+    counts = []
+    for t in (capture + 0.011, capture + 0.025):  # between the two publish times; after both
+        for flight in flights:
+            flight.simulator.AdvanceTo(t)
+        counts.append([flight.output("diagnostics")[frames] for flight in flights])
+    assert counts[0][1] == counts[0][0] - 1  # the background frame is not published yet
+    assert counts[1][0] == counts[1][1] == counts[0][0]
+    sync, background = flights
+    assert background.output("map").version == sync.output("map").version
+    for state in (CubeState.OBSTACLE, CubeState.TARGET, CubeState.IGNORED):
+        np.testing.assert_array_equal(
+            np.sort(background.output("map").centers(state), axis=0),
+            np.sort(sync.output("map").centers(state), axis=0),
+        )
+    np.testing.assert_array_equal(
+        background.output("target_estimate"), sync.output("target_estimate")
+    )
+    assert sync.output("target_estimate")[TARGET_ESTIMATE_LABELS.index("valid")] == 1.0
+    timings = [DIAGNOSTICS_LABELS.index(k) for k in DIAGNOSTICS_LABELS if "ms_" in k]
+    same = np.setdiff1d(np.arange(len(DIAGNOSTICS_LABELS)), timings)
+    np.testing.assert_array_equal(
+        background.output("diagnostics")[same], sync.output("diagnostics")[same]
+    )
+
+
 def test_ports_and_bad_arguments():
     params = CameraParams()
     intrinsics = params.intrinsics()
@@ -152,6 +190,9 @@ def test_ports_and_bad_arguments():
         system.CalcForcedUnrestrictedUpdate(context, state)
     with pytest.raises(ValueError, match="processing_delay_s"):
         Perception(intrinsics=intrinsics, X_BC=RigidTransform(), processing_delay_s=0.05)
+    for delay in (-0.01, 0.0325, float("nan")):  # the publish must come within the period
+        with pytest.raises(ValueError, match="publish_delay_s must be in"):
+            Perception(intrinsics=intrinsics, X_BC=RigidTransform(), publish_delay_s=delay)
     with pytest.raises(ValueError, match="X_BC"):
         Perception(intrinsics=intrinsics, X_BC=np.ones((4, 4)))
     with pytest.raises(ValueError, match="target_image"):

@@ -48,6 +48,9 @@ operator:
 camera:
   rate_hz: 2.0
   renderer: gl
+  # Perceived on a background thread, published 25 ms after the capture (+ 1 ms), as in
+  # scenarios/default.yaml.
+  perception_delay_s: 0.025
   width_px: 752
   height_px: 480
 # The perception pipeline, as in scenarios/default.yaml (the oracle map uses its cube size).

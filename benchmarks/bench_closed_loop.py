@@ -53,6 +53,9 @@ from hapticnav.config.scenario import load_scenario
 from hapticnav.simulation.run import run
 
 _BASE = ["logging.plots=false", "viewer.record=false"]
+# The perception in the simulation's thread (scenarios/default.yaml puts it on a background
+# thread: only the "gl, perc. bg" row measures that).
+_SYNC_PERCEPTION = ["camera.perception_delay_s=0"]
 
 
 def _scenario(duration: float, extra: list[str]):
@@ -151,7 +154,7 @@ def _floor_run(duration: float) -> dict:
 def _instrumented(duration: float) -> tuple[float, dict, dict]:
     _instrument_blocks()
     camera_module.ZeroOrderHold = _TimedHold
-    result = _timed_run(duration, ["camera.render_delay_s=0"])
+    result = _timed_run(duration, ["camera.render_delay_s=0", *_SYNC_PERCEPTION])
     wall = result["wall_per_s"] * duration
     return wall, dict(ACCOUNTS.seconds), dict(ACCOUNTS.calls)
 
@@ -167,13 +170,20 @@ def main(argv=None) -> None:
     cores = os.cpu_count() or 1
     print(f"default scenario, first {d:g} s; {cores} cores; load {os.getloadavg()[0]:.1f}")
     rows = [
-        ("sync vtk", ["camera.render_delay_s=0", "camera.renderer=vtk"]),
-        ("sync gl", ["camera.render_delay_s=0", "camera.renderer=gl"]),
+        ("sync vtk", ["camera.render_delay_s=0", "camera.renderer=vtk", *_SYNC_PERCEPTION]),
+        ("sync gl", ["camera.render_delay_s=0", "camera.renderer=gl", *_SYNC_PERCEPTION]),
         (
             "gl, perc. bg",
             ["camera.render_delay_s=0", "camera.renderer=gl", "camera.perception_delay_s=0.025"],
         ),
-        ("async vtk", [f"camera.render_delay_s={args.render_delay}", "camera.renderer=vtk"]),
+        (
+            "async vtk",
+            [
+                f"camera.render_delay_s={args.render_delay}",
+                "camera.renderer=vtk",
+                *_SYNC_PERCEPTION,
+            ],
+        ),
         ("no camera", ["map_source=ground_truth"]),
     ]
     print(f"{'configuration':>14} {'wall s/s':>9} {'cpu s/s':>8} {'RTF':>6} {'vs vtk':>8}")

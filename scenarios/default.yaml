@@ -76,10 +76,6 @@ camera:
   # Render engine: gl (hapticnav.render, the lean OpenGL engine) or vtk (Drake's
   # RenderEngineVtk, the reference; the same images within tests/render's tolerances).
   renderer: gl
-  # Each frame's map and target estimate are published 25 ms after its capture (+ 1 ms); the
-  # perception runs meanwhile on a background thread, beside the control loop (0: in the
-  # simulation's thread, published at once; the same results).
-  perception_delay_s: 0.025
   width_px: 752
   height_px: 480
 # The perception pipeline (map_source: perception); every other field: hapticnav/perception/.

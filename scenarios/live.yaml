@@ -48,8 +48,8 @@ operator:
 camera:
   rate_hz: 2.0
   renderer: gl
-  # Perceived on a background thread, published 25 ms after the capture (+ 1 ms), as in
-  # scenarios/default.yaml.
+  # Perceived on a background thread beside the control loop, each frame's results published
+  # 25 ms after its capture (+ 1 ms): the same results as in the simulation's thread (0).
   perception_delay_s: 0.025
   width_px: 752
   height_px: 480

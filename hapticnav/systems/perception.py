@@ -325,8 +325,8 @@ class Perception(LeafSystem):
         return (X_WB @ self._X_BC).GetAsMatrix4()
 
     def _frame(self, context, state):
-        """``(pipeline, capture time, gray image, X_WC)`` of the frame captured last, or None
-        before the first capture."""
+        """``(pipeline holder, capture time, gray image, X_WC)`` of the frame captured last,
+        or None before the first capture."""
         capture = context.get_discrete_state(self._capture).get_value()
         if capture[8] < 0.5:
             return None  # no image captured yet
@@ -356,7 +356,7 @@ class Perception(LeafSystem):
         if frame is None:
             return
         holder, t, gray, X_WC = frame
-        holder.wait()  # a frame in flight (forced update in background mode): drop it first
+        holder.wait()  # a frame in flight (a forced update in background mode): done, unpublished
         diag, *_ = self._run(holder.pipeline, t, gray, X_WC, time.process_time)
         # The whole update: gray conversion + pipeline + map copy.
         self._publish(context, state, holder.pipeline, diag, t, start, start_cpu)

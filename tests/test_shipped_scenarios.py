@@ -38,12 +38,6 @@ def test_a_shipped_scenario_runs_with_real_images(tmp_path, name):
         result = run(scenario, out_dir=tmp_path, progress=False)
     except RunFailed as e:
         metrics = json.loads((tmp_path / "metrics.json").read_text())
-        if scenario.camera.render_delay_s > 0 and metrics.get("monitor") == "health_camera":
-            # The background-thread render (Drake's RgbdSensorAsync, documented for its glTF
-            # engine) on VTK / EGL is blind in some processes (the spiral's room, most often):
-            # a known fault of that camera path, caught here by the camera monitor, never a
-            # blind "completed".
-            pytest.xfail(f"{name}: background-thread render blind: {metrics['error']}")
         pytest.fail(f"{name}: {metrics['status']}: {e}")
     assert result.metrics["status"] == "completed"
     has_camera = (
@@ -64,12 +58,11 @@ def test_a_shipped_scenario_runs_with_real_images(tmp_path, name):
 
 
 def test_a_blind_camera_never_completes(tmp_path):
-    # The spiral with the background-thread render (VTK's, the only engine it may use) at the
-    # paper's resolution: on this VTK /
-    # EGL stack it rendered nothing (black frames with a few stray pixels) and the flight used
-    # to complete with a 459 m odometry error. Whatever the render does, the run must not be
-    # a blind "completed": either its images are real (the VO tracks features) or the camera
-    # monitor stops it with the cause.
+    # The spiral with VTK and an image delay: on Drake's background-thread camera
+    # (RgbdSensorAsync, no longer used) this VTK / EGL stack rendered nothing (black frames
+    # with a few stray pixels) and the flight used to complete with a 459 m odometry error.
+    # Whatever the render does, the run must not be a blind "completed": either its images are
+    # real (the VO tracks features) or the camera monitor stops it with the cause.
     scenario = load_scenario(
         SCENARIOS_DIR / "spiral.yaml",
         overrides=["camera.renderer=vtk", "camera.render_delay_s=0.025", "duration_s=2.5",

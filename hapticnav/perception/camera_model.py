@@ -18,7 +18,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from hapticnav.common.errors import (
-    ConfigError,
     check_bool,
     check_choice,
     check_fields,
@@ -272,11 +271,12 @@ class CameraParams:
     depth_min_m: float = 0.1
     # Farthest valid depth of the depth image, m (farther: inf).
     depth_max_m: float = 10.0
-    # Render latency, s. 0: each image is rendered at its capture instant t_k, in the
-    # simulation's own thread (RgbdSensor + hold). > 0: Drake RgbdSensorAsync renders the scene
-    # of t_k on a background thread while the simulation goes on, and the image appears at
-    # t_k + render_delay_s (the perception processes it then). The images are the same; the
-    # render overlaps the control loop instead of stopping it. 0 <= value < 1 / rate_hz - 1 ms.
+    # Image latency, s: the image captured at t_k is output from t_k + render_delay_s on (the
+    # perception processes it 1 ms later). 0: rendered and output at t_k, in the simulation's
+    # thread. > 0 with renderer gl: rendered on a background thread meanwhile, so the render
+    # overlaps the control loop; with vtk: rendered at t_k in the simulation's thread (VTK
+    # cannot render on another thread here), output later. The images are the same either
+    # way. 0 <= value < 1 / rate_hz - 1 ms.
     render_delay_s: float = 0.0
     # Perception latency, s. 0: each frame is processed 1 ms after its image is there
     # (t_k + render_delay_s + 1 ms), in the simulation's thread, and the map and target estimate
@@ -288,8 +288,7 @@ class CameraParams:
     # Render engine: "gl" (the lean OpenGL engine of hapticnav.render: boxes and cylinders,
     # diffuse colours and textures, directional lights; cheaper per frame,
     # benchmarks/bench_render.py) or "vtk" (Drake's RenderEngineVtk, the reference, which
-    # draws every Drake shape). "gl" renders in the simulation's thread only, so it needs
-    # render_delay_s: 0.
+    # draws every Drake shape).
     renderer: str = "gl"
 
     def intrinsics(self) -> CameraIntrinsics:
@@ -335,13 +334,6 @@ class CameraParams:
             f"{self.render_delay_s!r} and {1e3 * RENDER_DELAY_MARGIN_S:.0f} ms",
         )
         check_choice(dotted(prefix, "renderer"), self.renderer, RENDERERS)
-        if self.renderer == "gl" and self.render_delay_s != 0.0:
-            raise ConfigError(
-                f"{prefix}.renderer: got 'gl' with {prefix}.render_delay_s "
-                f"{self.render_delay_s!r}; allowed: {prefix}.render_delay_s: 0 with the gl "
-                "renderer (it draws in the simulation's thread; the background-thread camera "
-                f"needs {prefix}.renderer: vtk)"
-            )
         check_interval(
             dotted(prefix, "depth_max_m"),
             self.depth_max_m,

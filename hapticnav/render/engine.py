@@ -26,7 +26,9 @@ a silently missing object).
 
 Single-threaded: the GL context is current in the thread that created it, and a render from
 another thread raises. Never give it to ``RgbdSensorAsync`` (which renders on a C++ worker
-thread); ``hapticnav.systems.camera.AddCamera`` refuses that combination.
+thread). To render on a thread of one's own, :meth:`GlRenderEngine.independent_copy` (called
+in that thread) gives an engine with a context of its own there; the background camera
+(``hapticnav.systems.camera.BackgroundGlCamera``) does that.
 """
 
 from __future__ import annotations
@@ -192,6 +194,42 @@ class GlRenderEngine(RenderEngine):
             items, _view(camera.core()), self._X_WC, label_image_out.mutable_data
         )
 
+    # -- drawing from Python, in another thread ---------------------------------------------
+
+    def independent_copy(self) -> GlRenderEngine:
+        """A copy of this engine with a GL context of its own, for another thread.
+
+        Call it in the thread that is to render with the copy: its context is created there
+        (at its first geometry) and it draws there only. It has this engine's geometries at
+        their current poses; unlike :meth:`DoClone`'s clones it shares no GL state with this
+        engine, so the two render in their threads at the same time.
+        """
+        sh = self._shared
+        copy_ = GlRenderEngine(
+            _shared=_Shared(sh.lights, sh.clear_rgb, sh.antialiasing, sh.mipmaps)
+        )
+        for gid, (shape, properties, needs_updates, name) in self._registrations.items():
+            copy_.RegisterNamedVisual(gid, shape, properties, self._poses[gid], needs_updates, name)
+        return copy_
+
+    def dynamic_geometry_ids(self) -> list:
+        """The registered geometries whose poses SceneGraph updates (not anchored)."""
+        return [gid for gid, reg in self._registrations.items() if reg[2]]
+
+    def set_poses(self, poses) -> None:
+        """Sets ``X_WG`` (4x4) of each ``(geometry id, X_WG)`` of ``poses``."""
+        for gid, X_WG in poses:
+            self._items[gid].set_pose(X_WG)
+
+    def draw_color(self, view: PinholeView, X_WC: np.ndarray, out: np.ndarray) -> None:
+        """The colour image from the camera pose ``X_WC`` (4x4) into ``out`` ((H, W, 4)
+        uint8), what ``DoRenderColorImage`` draws."""
+        self._shared.renderer.render_color(self._drawn(), view, X_WC, out)
+
+    def draw_depth(self, view: PinholeView, X_WC, depth_min: float, depth_max: float, out):
+        """The depth image (m) from ``X_WC`` into ``out`` ((H, W, 1) float32)."""
+        self._shared.renderer.render_depth(self._drawn(), view, X_WC, depth_min, depth_max, out)
+
     # -- registration -----------------------------------------------------------------------
 
     def _drawn(self):
@@ -286,6 +324,11 @@ def AddGlRenderer(scene_graph: SceneGraph, name: str, engine: GlRenderEngine) ->
 
 
 _DO_NOT_RENDER = float(int(RenderLabel.kDoNotRender))
+
+
+def pinhole_view(core) -> PinholeView:
+    """The :class:`PinholeView` of a Drake ``RenderCameraCore``."""
+    return _view(core)
 
 
 def _view(core) -> PinholeView:

@@ -24,10 +24,17 @@ read-back rows come out top row first, straight into the caller's buffer (no cop
 
 Everything runs in the thread that created the context; a call from another thread raises
 (an EGL context is current in one thread only, and this class keeps no lock).
+
+While Mesa rasterises (on its own threads, on a CPU) the calling thread waits in ``glFinish``
+called through ``ctypes``, which releases Python's GIL: another Python thread (the simulation,
+when the camera renders on a background thread) runs meanwhile. moderngl's own calls hold the
+GIL, so the two places where Mesa would rasterise inside one of them (sampling the colour pass
+for anti-aliasing, reading the image back) are preceded by that wait.
 """
 
 from __future__ import annotations
 
+import ctypes
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -320,6 +327,9 @@ class GlRenderer:
             self.ctx = moderngl.create_context(require=330, context=self._egl)
         finally:
             self._egl.__exit__()
+        # glFinish through ctypes (see the module): waits for Mesa without holding the GIL.
+        address = self._egl.load_opengl_function("glFinish")
+        self._finish = ctypes.CFUNCTYPE(None)(address) if address else (lambda: None)
         self._clear = tuple(float(c) for c in clear)
         self._empty_label = float(empty_label)
         with self.ctx:
@@ -463,6 +473,7 @@ class GlRenderer:
                 diffuse.write(item.diffuse)
                 item.texture.use(0)
                 item.mesh.color.render()
+            self._finish()  # the colour pass, rasterised without the GIL
             if self._antialiasing:
                 fbo = self._framebuffer("color", view.width, view.height)
                 fbo.use()
@@ -470,6 +481,7 @@ class GlRenderer:
                 self._fxaa["texel"].value = (1.0 / view.width, 1.0 / view.height)
                 self._framebuffer("color_aa", view.width, view.height).color_attachments[0].use(0)
                 self._screen.render(self._moderngl.TRIANGLES, vertices=3)
+                self._finish()
             fbo.read_into(out, components=4, alignment=1)
 
     def render_depth(
@@ -488,6 +500,7 @@ class GlRenderer:
             for item in items:
                 model.write(item.model)
                 item.mesh.depth.render()
+            self._finish()
             fbo.read_into(out, components=1, alignment=1, dtype="f4")
 
     def render_label(self, items, view: PinholeView, X_WC, out) -> None:
@@ -503,5 +516,6 @@ class GlRenderer:
                 model.write(item.model)
                 label.value = item.label
                 item.mesh.label.render()
+            self._finish()
             fbo.read_into(scratch, components=1, alignment=1, dtype="f4")
         np.copyto(out, scratch, casting="unsafe")

@@ -1,5 +1,5 @@
-"""The ``camera``: the vehicle's forward monocular camera (Drake ``RgbdSensor``, or
-``RgbdSensorAsync`` as an opt-in).
+"""The ``camera``: the vehicle's forward monocular camera (Drake ``RgbdSensor`` and holds, or
+:class:`BackgroundGlCamera`).
 
 Paper, "Camera Model" / "Experiments": 752 x 480 px, 71 x 49 deg field of view, up to 87 fps.
 The render engine is ``params.renderer``:
@@ -13,41 +13,38 @@ Both give the perception the same images to within the tolerances of
 ``tests/render/test_gl_engine.py``; ``benchmarks/bench_render.py`` measures both next to a
 minimal OpenGL program drawing the same room (the floor of the render cost).
 
-With ``params.render_delay_s == 0`` :func:`AddCamera` adds one subsystem named ``camera``: a
-small Diagram holding
+Each image is of the scene at a capture instant ``t_k = k / rate_hz`` (the pre-update state at
+``t_k``, as every discrete sampler reads) and is output from ``t_k + params.render_delay_s``
+on, until the next one. :func:`AddCamera` adds one subsystem named ``camera``:
 
-- ``rgbd_sensor``: a continuous Drake ``RgbdSensor`` on the vehicle body at ``X_BC`` (the
-  Drake camera convention: x right, y down, z forward along the optical axis);
-- ``color_hold``: a ``ZeroOrderHold`` of the colour image at ``params.rate_hz`` (offset 0), so
-  that one image is rendered per period, at the sample instant ``t_k = k / rate_hz``, from the
-  scene's pose at ``t_k`` (the pre-update state at ``t_k``, as every discrete sampler reads);
-- ``depth_hold`` (only when ``params.depth``): the same for the float32 depth image.
+- with the gl renderer and ``render_delay_s > 0``: a :class:`BackgroundGlCamera`, which renders
+  on a thread of its own while the simulation goes on (the same images, pixel for pixel);
+- otherwise a small Diagram holding
+
+  - ``rgbd_sensor``: a continuous Drake ``RgbdSensor`` on the vehicle body at ``X_BC`` (the
+    Drake camera convention: x right, y down, z forward along the optical axis);
+  - ``color_hold``: a ``ZeroOrderHold`` of the colour image at ``params.rate_hz`` (offset 0),
+    so that one image is rendered per period, at ``t_k``, in the simulation's thread;
+  - ``color_delay`` (only when ``render_delay_s > 0``): a second hold, offset by the delay,
+    that outputs the image of ``t_k`` from ``t_k + render_delay_s`` on;
+  - ``depth_hold`` and ``depth_delay`` (only when ``params.depth``): the same for the float32
+    depth image.
 
 Why not ``RgbdSensorDiscrete``: it always holds (and so renders) the depth images too, which
-costs render time the perception does not use. This diagram is ``RgbdSensorDiscrete`` with only
-the holds that are asked for.
-
-With ``params.render_delay_s > 0`` (an opt-in, VTK only) the ``camera`` is instead Drake's
-``RgbdSensorAsync`` (same port names): it captures the scene at ``t_k`` and renders it on a
-background C++ thread, so the render overlaps the control loop's Python blocks; the image of
-``t_k`` is output from ``t_k + render_delay_s`` on (before the first one: an empty, zero-sized
-image). Drake marks the class experimental and documents it for its glTF client engine; with
-the VTK engine on EGL it is not reliable: in the default room it renders the synchronous
-camera's images (``tests/systems/test_camera.py`` compares them), but in other rooms VTK
-fails to make its context current on the worker thread ("Unable to eglMakeCurrent") and the
-frames come out empty. The shipped scenarios therefore use ``render_delay_s: 0``. The gl
-engine renders in the simulation's thread only (its Python code would run on Drake's worker
-thread): ``CameraParams.validate`` refuses it with ``render_delay_s > 0``. The async camera
-also has the outputs ``body_pose_in_world`` and ``image_time`` (the capture time of the image
-on ``color_image``).
+costs render time the perception does not use. Why not Drake's ``RgbdSensorAsync`` for VTK
+(it renders on a C++ worker thread): with VTK on EGL it is not reliable here; in some rooms
+VTK cannot make its context current on the worker thread ("Unable to eglMakeCurrent") and
+every frame comes out empty. So VTK always renders in the simulation's thread, and a delay
+only delays its output.
 
 Exported ports of ``camera``:
 
 - input ``geometry_query``: connect ``scene_graph.get_query_output_port()`` (done here).
 - output ``color_image``: ``ImageRgba8U`` (width x height), the image captured at the last
-  sample instant ``t_k <= t`` (async: ``t_k <= t - render_delay_s``). Before the first sample
-  it is a black image (async: an empty one).
+  capture instant ``t_k <= t - render_delay_s``; before the first one a black image.
 - output ``depth_image_32f``: ``ImageDepth32F`` (only with ``params.depth``), m.
+- output ``image_time`` (the background camera only): the capture time of ``color_image``, s
+  (NaN before the first).
 
 Lighting: Drake's default VTK light is a single headlight, which leaves the floor and any face
 seen at a grazing angle nearly black. :data:`LIGHTS` is a dim headlight plus two world
@@ -55,14 +52,19 @@ directional lights falling obliquely from above from two opposite horizontal dia
 every wall, the floor and every side face of an obstacle is lit from at least one of them.
 
 Timing contract for consumers (the ``perception`` system): an image read at time ``t`` was
-captured at ``floor(t * rate_hz) / rate_hz``; a consumer updating at the same instants as the
-hold reads the *previous* image (pre-update values), so it must read the image slightly after
-the sample instant and take the pose it sampled *at* the instant (see
+captured at ``floor((t - render_delay_s) * rate_hz) / rate_hz``; a consumer updating at the
+instants the image changes reads the *previous* image (pre-update values), so it must read the
+image slightly after them and take the pose it sampled *at* the capture instant (see
 ``hapticnav.systems.perception``).
 """
 
 from __future__ import annotations
 
+import math
+import weakref
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import (
     ClippingRange,
@@ -71,6 +73,7 @@ from pydrake.geometry import (
     DepthRenderCamera,
     LightParameter,
     MakeRenderEngineVtk,
+    QueryObject,
     RenderCameraCore,
     RenderEngineVtkParams,
     Rgba,
@@ -80,14 +83,13 @@ from pydrake.geometry import (
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import RigidBody
-from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ZeroOrderHold
 from pydrake.systems.sensors import (
     CameraInfo,
     ImageDepth32F,
     ImageRgba8U,
     RgbdSensor,
-    RgbdSensorAsync,
 )
 
 from hapticnav.common.errors import ConfigError
@@ -97,6 +99,8 @@ from hapticnav.perception.camera_model import CameraIntrinsics, CameraParams
 RENDERER_NAMES = {"vtk": "camera_vtk", "gl": "camera_gl"}
 #: The VTK engine's name (the reference renderer).
 RENDERER_NAME = RENDERER_NAMES["vtk"]
+#: The gl engine of each scene graph that has one (the background camera copies it).
+_GL_ENGINES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def _light(direction, intensity: float, frame: str = "world") -> LightParameter:
@@ -168,6 +172,7 @@ def AddCameraRenderer(scene_graph: SceneGraph, renderer: str = "vtk") -> str:
 
         engine = GlRenderEngine(lights=LIGHTS, clear_rgb=(0.0, 0.0, 0.0))
         AddGlRenderer(scene_graph, name, engine)
+        _GL_ENGINES[scene_graph] = engine
     else:
         if scene_graph.HasRenderer(RENDERER_NAMES["gl"]):
             raise ConfigError(
@@ -214,13 +219,12 @@ def AddCamera(
             would cross the top). Illustration (Meshcat) is unaffected.
 
     Returns:
-        ``(camera, intrinsics)``: the camera Diagram (ports ``geometry_query``,
-        ``color_image`` and, with depth, ``depth_image_32f``) and the pinhole intrinsics that
+        ``(camera, intrinsics)``: the camera (ports ``geometry_query``, ``color_image`` and,
+        with depth, ``depth_image_32f``; see the module) and the pinhole intrinsics that
         describe its images exactly.
 
     Raises:
-        ConfigError: on a bad ``params`` field (among them the gl renderer with
-            ``render_delay_s > 0``).
+        ConfigError: on a bad ``params`` field.
         UnsupportedGeometryError: with the gl renderer, naming a perception geometry it cannot
             draw.
     """
@@ -238,23 +242,13 @@ def AddCamera(
     depth = DepthRenderCamera(core, DepthRange(params.depth_min_m, params.depth_max_m))
     parent_id = plant.GetBodyFrameIdOrThrow(body.index())
     period = 1.0 / params.rate_hz
-    if params.render_delay_s > 0.0:
+    if params.render_delay_s > 0.0 and params.renderer == "gl":
         camera = builder.AddSystem(
-            RgbdSensorAsync(
-                scene_graph,
-                parent_id,
-                X_BC,
-                params.rate_hz,
-                0.0,
-                params.render_delay_s,
-                color,
-                depth if params.depth else None,
-            )
+            BackgroundGlCamera(_GL_ENGINES[scene_graph], parent_id, X_BC, core, params, intrinsics)
         )
         camera.set_name(name)
         builder.Connect(scene_graph.get_query_output_port(), camera.get_input_port())
         return camera, intrinsics
-
     inner = DiagramBuilder()
     sensor = inner.AddSystem(RgbdSensor(parent_id, X_BC, color, depth))
     sensor.set_name("rgbd_sensor")
@@ -264,7 +258,9 @@ def AddCamera(
     )
     color_hold.set_name("color_hold")
     inner.Connect(sensor.color_image_output_port(), color_hold.get_input_port())
-    inner.ExportOutput(color_hold.get_output_port(), "color_image")
+    inner.ExportOutput(
+        _delayed(inner, color_hold, "color", params.render_delay_s, period), "color_image"
+    )
     if params.depth:
         depth_hold = inner.AddSystem(
             ZeroOrderHold(
@@ -273,11 +269,24 @@ def AddCamera(
         )
         depth_hold.set_name("depth_hold")
         inner.Connect(sensor.depth_image_32F_output_port(), depth_hold.get_input_port())
-        inner.ExportOutput(depth_hold.get_output_port(), "depth_image_32f")
+        inner.ExportOutput(
+            _delayed(inner, depth_hold, "depth", params.render_delay_s, period), "depth_image_32f"
+        )
     camera = builder.AddSystem(inner.Build())
     camera.set_name(name)
     builder.Connect(scene_graph.get_query_output_port(), camera.GetInputPort("geometry_query"))
     return camera, intrinsics
+
+
+def _delayed(builder, hold, kind: str, delay: float, period: float):
+    """``hold``'s output, or (``delay`` > 0) a second hold ``{kind}_delay`` that samples it
+    ``delay`` after each capture: the image of ``t_k`` from ``t_k + delay`` on."""
+    if delay <= 0.0:
+        return hold.get_output_port()
+    later = builder.AddSystem(ZeroOrderHold(period, hold.get_output_port().Allocate(), delay))
+    later.set_name(f"{kind}_delay")
+    builder.Connect(hold.get_output_port(), later.get_input_port())
+    return later.get_output_port()
 
 
 def AddVehicleCamera(
@@ -308,3 +317,188 @@ def AddVehicleCamera(
         params=params,
     )
     return camera, intrinsics, X_BC
+
+
+class _RenderJobs:
+    """The background camera's captures in flight, held *by reference* in its abstract state
+    (as ``hapticnav.systems.perception``'s pipeline: pydrake deep-copies Python state values
+    at each unrestricted update; a future cannot be copied)."""
+
+    def __init__(self):
+        self.pending = None  # (capture time, future of the render) or None
+
+    def take(self):
+        """The pending render's capture time once it is done (re-raising its error), or None
+        when there is none."""
+        pending, self.pending = self.pending, None
+        if pending is None:
+            return None
+        t, future = pending
+        future.result()
+        return t
+
+    def __deepcopy__(self, memo):
+        return self
+
+    def __copy__(self):
+        return self
+
+
+class _RenderThread:
+    """One thread that renders with an engine of its own (``independent_copy`` of the scene's
+    gl engine, so its own GL context, made in that thread at its first render)."""
+
+    def __init__(self, engine, view, depth_range):
+        self._source = engine
+        self._view = view
+        self._depth_range = depth_range
+        self._engine = None
+        self._executor = ThreadPoolExecutor(1, thread_name_prefix="camera-render")
+        self._dynamic = engine.dynamic_geometry_ids()
+
+    @property
+    def dynamic_geometry_ids(self) -> list:
+        return self._dynamic
+
+    def submit(self, X_WC, poses, color, depth):
+        return self._executor.submit(self._render, X_WC, poses, color, depth)
+
+    def _render(self, X_WC, poses, color, depth):
+        if self._engine is None:
+            self._engine = self._source.independent_copy()
+        self._engine.set_poses(poses)
+        self._engine.draw_color(self._view, X_WC, color)
+        if depth is not None:
+            self._engine.draw_depth(self._view, X_WC, *self._depth_range, depth)
+
+    def _release(self):
+        engine, self._engine = self._engine, None
+        if engine is not None:
+            engine._shared.renderer.release()
+
+    def close(self) -> None:
+        """Frees the thread's GL context (in its thread) and ends the thread."""
+        try:
+            self._executor.submit(self._release)
+        except RuntimeError:
+            return  # shut down already (interpreter exit)
+        self._executor.shutdown(wait=False)
+
+
+class BackgroundGlCamera(LeafSystem):
+    """The camera with the gl renderer on a background thread (``camera.render_delay_s`` > 0).
+
+    .. pydrake_system::
+
+        name: camera
+        input_ports:
+        - geometry_query
+        output_ports:
+        - color_image
+        - depth_image_32f
+        - image_time
+
+    At each capture instant ``t_k = k / rate_hz`` a discrete update reads the camera's pose
+    ``X_WC = X_WB X_BC`` (and the pose of any moving perception geometry) from
+    ``geometry_query`` -- the pre-update poses at ``t_k``, those the synchronous camera renders
+    from -- and hands them to a render thread with a GL context of its own; the simulation
+    goes on while Mesa draws (its waits release the GIL, ``hapticnav.render.gl``). At
+    ``t_k + render_delay_s`` an unrestricted update takes the image (waiting for it if it is
+    not done) and puts it on ``color_image``; ``image_time`` is then ``t_k``. So the images are
+    the synchronous camera's, each output ``render_delay_s`` later. Before the first one the
+    image is black and ``image_time`` NaN. ``depth_image_32f`` exists only with
+    ``params.depth``. The port names are those of Drake's ``RgbdSensorAsync``, which does the
+    same on a C++ thread (unreliable with VTK here, see the module).
+
+    One simulation at a time per system (its render in flight is held by reference, as the
+    perception's pipeline is); each ``Simulator.Initialize`` drops a capture in flight.
+
+    Args:
+        engine: the scene graph's ``GlRenderEngine`` (copied for the render thread).
+        parent_id: the frame id of the body the camera is fixed to.
+        X_BC: the camera's pose in that body.
+        core: the camera's ``RenderCameraCore`` (intrinsics, clipping).
+        params: the camera (``render_delay_s`` > 0; validated by the caller).
+        intrinsics: the images' size.
+    """
+
+    def __init__(self, engine, parent_id, X_BC: RigidTransform, core, params, intrinsics):
+        super().__init__()
+        from hapticnav.render.engine import pinhole_view
+
+        if not params.render_delay_s > 0.0:
+            raise ConfigError(
+                f"camera.render_delay_s: got {params.render_delay_s!r}; allowed: > 0 for the "
+                "background camera"
+            )
+        self._parent_id = parent_id
+        self._X_BC = X_BC.GetAsMatrix4()
+        self._width, self._height = intrinsics.width, intrinsics.height
+        self._depth = bool(params.depth)
+        self._thread = _RenderThread(
+            engine, pinhole_view(core), (params.depth_min_m, params.depth_max_m)
+        )
+        weakref.finalize(self, self._thread.close)
+        self.DeclareAbstractInputPort("geometry_query", AbstractValue.Make(QueryObject()))
+        self._jobs = self.DeclareAbstractState(AbstractValue.Make(_RenderJobs()))
+        self._color = self.DeclareAbstractState(
+            AbstractValue.Make(ImageRgba8U(self._width, self._height))
+        )
+        self.DeclareStateOutputPort("color_image", self._color)
+        if self._depth:
+            self._depth_state = self.DeclareAbstractState(
+                AbstractValue.Make(ImageDepth32F(self._width, self._height))
+            )
+            self.DeclareStateOutputPort("depth_image_32f", self._depth_state)
+        # [image_time (the capture time of color_image), capture time in flight]
+        self._times = self.DeclareDiscreteState([math.nan, math.nan])
+        self.DeclareVectorOutputPort("image_time", 1, self._calc_image_time)
+        # Rendered into these, then copied into the state at delivery.
+        self._color_buffer = np.zeros((self._height, self._width, 4), dtype=np.uint8)
+        self._depth_buffer = (
+            np.zeros((self._height, self._width, 1), dtype=np.float32) if self._depth else None
+        )
+        period = 1.0 / params.rate_hz
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._capture)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, params.render_delay_s, self._deliver)
+
+    def _initialize(self, context, state):
+        jobs = context.get_abstract_state(int(self._jobs)).get_value()
+        if jobs.pending is not None:
+            try:
+                jobs.take()
+            except Exception:  # the previous simulation's render; it is not delivered
+                pass
+        state.get_mutable_abstract_state(int(self._jobs)).set_value(_RenderJobs())
+
+    def _capture(self, context, discrete_state):
+        query = self.get_input_port().Eval(context)
+        X_WC = query.GetPoseInWorld(self._parent_id).GetAsMatrix4() @ self._X_BC
+        poses = [
+            (gid, query.GetPoseInWorld(gid).GetAsMatrix4())
+            for gid in self._thread.dynamic_geometry_ids
+        ]
+        jobs = context.get_abstract_state(int(self._jobs)).get_value()
+        if jobs.pending is not None:  # not delivered (a forced update): superseded
+            jobs.take()
+        t = context.get_time()
+        future = self._thread.submit(X_WC, poses, self._color_buffer, self._depth_buffer)
+        jobs.pending = (t, future)
+        times = discrete_state.get_mutable_vector(0)
+        times.SetAtIndex(1, t)
+
+    def _deliver(self, context, state):
+        jobs = state.get_mutable_abstract_state(int(self._jobs)).get_value()
+        t = jobs.take()
+        if t is None:
+            return
+        image = state.get_mutable_abstract_state(int(self._color)).get_mutable_value()
+        np.copyto(image.mutable_data, self._color_buffer)
+        if self._depth:
+            depth = state.get_mutable_abstract_state(int(self._depth_state)).get_mutable_value()
+            np.copyto(depth.mutable_data, self._depth_buffer)
+        state.get_mutable_discrete_state(0).SetAtIndex(0, t)
+
+    def _calc_image_time(self, context, output):
+        output.SetAtIndex(0, context.get_discrete_state(0).GetAtIndex(0))

@@ -211,11 +211,8 @@ def test_unsupported_geometry_is_refused_by_name(tmp_path):
         AddCameraRenderer(scene_graph, "vtk")
 
 
-def test_gl_with_the_background_thread_is_refused():
-    with pytest.raises(
-        ConfigError, match=r"camera\.renderer: got 'gl' with camera\.render_delay_s"
-    ):
-        CameraParams(renderer="gl", render_delay_s=0.02).validate()
+def test_renderer_names_are_checked():
     with pytest.raises(ConfigError, match=r"camera\.renderer: got 'opengl'; allowed"):
         CameraParams(renderer="opengl").validate()
     CameraParams(renderer="gl").validate()
+    CameraParams(renderer="gl", render_delay_s=0.02).validate()  # the background camera

@@ -6,7 +6,10 @@ import math
 import cv2
 import numpy as np
 import pytest
-from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.geometry import Box
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+from pydrake.multibody.tree import SpatialInertia
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
@@ -44,8 +47,9 @@ class Rig:
         )
         self.diagram = builder.Build()
         self.context = self.diagram.CreateDefaultContext()
-        # The synchronous camera is a Diagram around an RgbdSensor; the async one a LeafSystem.
-        sync = self.params.render_delay_s == 0.0
+        # The camera in the simulation's thread is a Diagram around an RgbdSensor; the
+        # background gl camera a LeafSystem.
+        sync = self.params.render_delay_s == 0.0 or self.params.renderer == "vtk"
         self.sensor = self.camera.GetSubsystemByName("rgbd_sensor") if sync else None
 
     def place(self, p_WB, yaw_deg=0.0):
@@ -165,9 +169,9 @@ def test_held_outputs_and_depth():
     assert not Rig().camera.HasOutputPort("depth_image_32f")
 
 
-def test_async_camera_outputs_the_same_image_after_its_render_delay():
-    """render_delay_s > 0 (RgbdSensorAsync on a background thread): the image of the scene at
-    the capture instant t_k, output from t_k + render_delay_s on, is the synchronous camera's."""
+def test_vtk_camera_with_a_delay_outputs_its_images_later():
+    """render_delay_s > 0 with VTK: the image of the scene at t_k (rendered then, in the
+    simulation's thread) is output from t_k + render_delay_s on; the synchronous camera's."""
     box = obstacle_pose(load_scenario().obstacles[0])
     p_WB = [-2.0, float(box[1, 3]), 1.0]
     sync = Rig(CameraParams(renderer="vtk"))
@@ -181,18 +185,104 @@ def test_async_camera_outputs_the_same_image_after_its_render_delay():
     camera_context = rig.camera.GetMyContextFromRoot(rig.context)
     port = rig.camera.GetOutputPort("color_image")
     simulator.AdvanceTo(0.5 * delay)
-    assert port.Eval(camera_context).width() == 0  # nothing before the first render is done
+    assert not port.Eval(camera_context).data.any()  # black before the first image is out
     simulator.AdvanceTo(delay + 1e-3)
-    image = port.Eval(camera_context)
-    assert (image.width(), image.height()) == (752, 480)
-    gray = cv2.cvtColor(image.data, cv2.COLOR_RGBA2GRAY)
-    # The same scene through another render engine instance: equal up to rasterisation noise.
-    differs = np.abs(gray.astype(int) - expected.astype(int)) > 2
-    assert differs.mean() < 1e-3
-    # The vehicle (rotors off) falls meanwhile; the next capture (t = 1/30 s) shows it lower.
+    gray = cv2.cvtColor(port.Eval(camera_context).data, cv2.COLOR_RGBA2GRAY)
+    np.testing.assert_array_equal(gray, expected)
+    # The vehicle (rotors off) falls meanwhile; the next capture (t = 1/30 s) shows it lower,
+    # but not before 1/30 s + delay.
+    simulator.AdvanceTo(1.0 / 30.0 + 0.5 * delay)
+    np.testing.assert_array_equal(
+        cv2.cvtColor(port.Eval(camera_context).data, cv2.COLOR_RGBA2GRAY), expected
+    )
     simulator.AdvanceTo(1.0 / 30.0 + delay + 1e-3)
     later = cv2.cvtColor(port.Eval(camera_context).data, cv2.COLOR_RGBA2GRAY)
     assert np.abs(later.astype(int) - expected.astype(int)).mean() > 0.5
+
+
+class FallingBoxRig:
+    """A camera fixed in the world looking at a free box that falls (a moving perception
+    geometry, whose pose the camera must take at each capture)."""
+
+    def __init__(self, params):
+        builder = DiagramBuilder()
+        self.plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 1e-3)
+        body = self.plant.AddRigidBody("box", SpatialInertia.SolidBoxWithMass(1, 1, 1, 1))
+        self.plant.RegisterVisualGeometry(
+            body, RigidTransform(), Box(0.5, 0.5, 0.5), "box", [0.8, 0.4, 0.1, 1.0]
+        )
+        self.plant.Finalize()
+        self.quad = self  # the Rig's interface below
+        # Camera 2 m in front of the box, looking along +x (z_C = x_W, x_C = -y_W, y_C = -z_W).
+        X_WC = RigidTransform(
+            RotationMatrix(np.array([[0, 0, 1], [-1, 0, 0], [0, -1, 0]])), [-2, 0, 0]
+        )
+        self.camera, _ = AddCamera(
+            builder,
+            plant=self.plant,
+            scene_graph=scene_graph,
+            body=self.plant.world_body(),
+            X_BC=X_WC,
+            params=params,
+            hide_body=False,
+        )
+        self.diagram = builder.Build()
+        self.context = self.diagram.CreateDefaultContext()
+        self.sensor = (
+            None if params.render_delay_s else self.camera.GetSubsystemByName("rgbd_sensor")
+        )
+
+    def _sensor_context(self):
+        return self.sensor.GetMyContextFromRoot(self.context)
+
+
+@pytest.mark.parametrize("scene", ["room", "falling box"])
+def test_background_gl_camera_outputs_the_synchronous_images_later(scene):
+    """gl with render_delay_s > 0: the scene at each capture instant t_k, rendered on the
+    camera's own thread, is output from t_k + render_delay_s on, pixel for pixel the
+    synchronous camera's image of that instant; image_time says which instant. In the room
+    the camera moves (on the falling vehicle); in the other scene the seen object does."""
+    delay = 0.012
+    if scene == "room":
+        box = obstacle_pose(load_scenario().obstacles[0])
+        rig = Rig(CameraParams(render_delay_s=delay))
+        sync = Rig(CameraParams())
+        rig.place([-2.0, float(box[1, 3]), 1.0])
+        plant = rig.quad.plant
+    else:
+        small = dict(width_px=160, height_px=120)
+        rig = FallingBoxRig(CameraParams(render_delay_s=delay, **small))
+        sync = FallingBoxRig(CameraParams(**small))
+        plant = rig.plant
+    assert rig.camera.get_name() == "camera" and not rig.camera.HasOutputPort("depth_image_32f")
+    sync_plant = sync.quad.plant.GetMyMutableContextFromRoot(sync.context)
+    simulator = Simulator(rig.diagram, rig.context)
+    simulator.Initialize()
+    camera_context = rig.camera.GetMyContextFromRoot(rig.context)
+    color = rig.camera.GetOutputPort("color_image")
+    image_time = rig.camera.GetOutputPort("image_time")
+    plant_context = plant.GetMyContextFromRoot(rig.context)
+    previous = None
+    for k in range(3):  # the vehicle (rotors off) falls: each capture differs from the last
+        t_k = k / 30.0
+        simulator.AdvanceTo(t_k)  # the state at t_k before its updates: what t_k renders
+        captured = plant.GetPositionsAndVelocities(plant_context)
+        simulator.AdvanceTo(t_k + delay - 1e-4)
+        if k == 0:  # black before the first image
+            assert not color.Eval(camera_context).data.any()
+            assert math.isnan(image_time.Eval(camera_context)[0])
+        else:  # still the previous capture's image
+            assert image_time.Eval(camera_context)[0] == pytest.approx((k - 1) / 30.0)
+            np.testing.assert_array_equal(color.Eval(camera_context).data, previous)
+        simulator.AdvanceTo(t_k + delay + 1e-4)
+        assert image_time.Eval(camera_context)[0] == pytest.approx(t_k)
+        got = color.Eval(camera_context).data.copy()
+        sync.quad.plant.SetPositionsAndVelocities(sync_plant, captured)
+        expected = sync.sensor.color_image_output_port().Eval(sync._sensor_context()).data
+        np.testing.assert_array_equal(got, expected)
+        if previous is not None:
+            assert np.abs(got.astype(int) - previous.astype(int)).mean() > 0.1
+        previous = got
 
 
 def test_bad_camera_parameters_are_named():

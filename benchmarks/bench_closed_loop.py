@@ -8,13 +8,14 @@ obstacles and the target):
 
 1. one row per configuration, uninstrumented: wall s per simulated s, process CPU s per
    simulated s (all threads: Mesa renders on both cores), real-time factor, and the ratio to the
-   synchronous camera:
-   - ``sync vtk`` / ``sync gl``: ``camera.render_delay_s: 0`` (render at the capture instant,
-     in the simulation's thread) with ``camera.renderer`` vtk or gl;
-   - ``gl, perc. bg``: ``sync gl`` with ``camera.perception_delay_s: 0.025`` (the perception
-     on its background thread, its results published 25 ms after the capture);
-   - ``async vtk``: ``camera.render_delay_s`` > 0 (an opt-in: Drake ``RgbdSensorAsync``, the
-     VTK render runs on a background thread while the loop goes on);
+   first row:
+   - ``sync vtk`` / ``sync gl``: ``camera.render_delay_s: 0`` and ``perception_delay_s: 0``
+     (render and perception at the capture instant, in the simulation's thread) with
+     ``camera.renderer`` vtk or gl;
+   - ``gl, perc. bg``: ``sync gl`` with the perception on its background thread
+     (``perception_delay_s: 0.018``);
+   - ``gl, both bg``: the shipped default: the gl render on the camera's thread as well
+     (``render_delay_s: 0.012``), so both overlap the control loop;
    - ``no camera``: ``map_source: ground_truth`` (the control loop and plant alone);
    - ``floor``: the same diagram with the body of every periodic update of the Python blocks
      skipped (same events, ports, plant, C++ blocks and logs; the call into Python remains):
@@ -27,8 +28,8 @@ obstacles and the target):
 3. the render alone: its CPU seconds per simulated second, which bound the real-time factor of
    any schedule on this machine (CPU available: ``os.cpu_count()`` core-seconds per second).
 
-Run: ``python benchmarks/bench_closed_loop.py [--duration 8] [--render-delay 0.025]``. The
-machine is shared: compare the rows of one run, not runs with each other.
+Run: ``python benchmarks/bench_closed_loop.py [--duration 8]``. The machine is shared: compare
+the rows of one run, not runs with each other.
 """
 
 from __future__ import annotations
@@ -53,9 +54,9 @@ from hapticnav.config.scenario import load_scenario
 from hapticnav.simulation.run import run
 
 _BASE = ["logging.plots=false", "viewer.record=false"]
-# The perception in the simulation's thread (scenarios/default.yaml puts it on a background
-# thread: only the "gl, perc. bg" row measures that).
-_SYNC_PERCEPTION = ["camera.perception_delay_s=0"]
+# Render and perception in the simulation's thread (scenarios/default.yaml puts both on
+# background threads: the "gl, both bg" row).
+_SYNC = ["camera.render_delay_s=0", "camera.perception_delay_s=0"]
 
 
 def _scenario(duration: float, extra: list[str]):
@@ -154,7 +155,7 @@ def _floor_run(duration: float) -> dict:
 def _instrumented(duration: float) -> tuple[float, dict, dict]:
     _instrument_blocks()
     camera_module.ZeroOrderHold = _TimedHold
-    result = _timed_run(duration, ["camera.render_delay_s=0", *_SYNC_PERCEPTION])
+    result = _timed_run(duration, _SYNC)
     wall = result["wall_per_s"] * duration
     return wall, dict(ACCOUNTS.seconds), dict(ACCOUNTS.calls)
 
@@ -162,31 +163,18 @@ def _instrumented(duration: float) -> tuple[float, dict, dict]:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=8.0, help="simulated s per run")
-    parser.add_argument(
-        "--render-delay", type=float, default=0.025, help="camera.render_delay_s of the async row"
-    )
     args = parser.parse_args(argv)
     d = args.duration
     cores = os.cpu_count() or 1
     print(f"default scenario, first {d:g} s; {cores} cores; load {os.getloadavg()[0]:.1f}")
     rows = [
-        ("sync vtk", ["camera.render_delay_s=0", "camera.renderer=vtk", *_SYNC_PERCEPTION]),
-        ("sync gl", ["camera.render_delay_s=0", "camera.renderer=gl", *_SYNC_PERCEPTION]),
-        (
-            "gl, perc. bg",
-            ["camera.render_delay_s=0", "camera.renderer=gl", "camera.perception_delay_s=0.025"],
-        ),
-        (
-            "async vtk",
-            [
-                f"camera.render_delay_s={args.render_delay}",
-                "camera.renderer=vtk",
-                *_SYNC_PERCEPTION,
-            ],
-        ),
+        ("sync vtk", [*_SYNC, "camera.renderer=vtk"]),
+        ("sync gl", [*_SYNC, "camera.renderer=gl"]),
+        ("gl, perc. bg", ["camera.render_delay_s=0", "camera.perception_delay_s=0.018"]),
+        ("gl, both bg", ["camera.render_delay_s=0.012", "camera.perception_delay_s=0.018"]),
         ("no camera", ["map_source=ground_truth"]),
     ]
-    print(f"{'configuration':>14} {'wall s/s':>9} {'cpu s/s':>8} {'RTF':>6} {'vs vtk':>8}")
+    print(f"{'configuration':>14} {'wall s/s':>9} {'cpu s/s':>8} {'RTF':>6} {'vs first':>8}")
     base = None
     for label, extra in rows:
         r = _timed_run(d, extra)

@@ -68,11 +68,13 @@ operator:
 # The forward camera (paper, Camera Model / Experiments): 752 x 480 px, 71 x 49 deg, 30 Hz.
 camera:
   rate_hz: 30.0
-  # Rendered in the simulation's thread at each capture instant (0). A delay > 0 renders on
-  # Drake's background thread (RgbdSensorAsync, with renderer: vtk only): opt-in, since VTK's
-  # EGL context is not reliable there (in some rooms every frame fails, "Unable to
-  # eglMakeCurrent").
-  render_delay_s: 0.0
+  # The image of each capture instant t_k is there 12 ms later (gl: rendered meanwhile on a
+  # background thread; 0: at t_k, in the simulation's thread), and the perception's results
+  # 1 ms + 18 ms after that (processed meanwhile on a background thread; 0: at once, in the
+  # simulation's thread). The results are those of the one-thread loop, later; the 31 ms fit
+  # in the period (a faster camera needs shorter delays: the error says how much).
+  render_delay_s: 0.012
+  perception_delay_s: 0.018
   # Render engine: gl (hapticnav.render, the lean OpenGL engine) or vtk (Drake's
   # RenderEngineVtk, the reference; the same images within tests/render's tolerances).
   renderer: gl

@@ -66,6 +66,7 @@ def test_a_blind_camera_never_completes(tmp_path):
     scenario = load_scenario(
         SCENARIOS_DIR / "spiral.yaml",
         overrides=["camera.renderer=vtk", "camera.render_delay_s=0.025", "duration_s=2.5",
+                   "camera.perception_delay_s=0",
                    "logging.plots=false", "viewer.record=false"],
     )  # fmt: skip
     try:

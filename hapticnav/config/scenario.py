@@ -443,6 +443,16 @@ def paper_operator_segments() -> list[OperatorSegment]:
     ]
 
 
+#: A scenario's camera differs from ``CameraParams()`` (whose delays are 0, for systems wired
+#: by hand) in its two delays: the image of each capture instant t_k is output 12 ms later,
+#: rendered meanwhile on the camera's thread, and the perception of it is published 1 + 18 ms
+#: after that, processed meanwhile on the perception's thread. The results are the one-thread
+#: loop's, later; the loop overlaps the render and the perception. The 31 ms fit in the
+#: paper's 30 Hz period; a faster camera needs shorter delays (its validation says how much).
+#: The diagram builder wires the perception to read each image when it is out.
+SCENARIO_CAMERA = {"render_delay_s": 0.012, "perception_delay_s": 0.018}
+
+
 @dataclass
 class Scenario:
     """Everything a run needs. Defaults reproduce the paper where the paper gives a number."""
@@ -496,8 +506,9 @@ class Scenario:
     # mapped obstacles and the room's walls (geofence); enabled: false is the paper's pure
     # eq. (1).
     safety: SafetyParams = field(default_factory=SafetyParams)
-    # The vehicle's forward camera (map_source: perception; paper: 752 x 480 px, 71 x 49 deg).
-    camera: CameraParams = field(default_factory=CameraParams)
+    # The vehicle's forward camera (map_source: perception; paper: 752 x 480 px, 71 x 49 deg),
+    # rendered and perceived on background threads (SCENARIO_CAMERA).
+    camera: CameraParams = field(default_factory=lambda: CameraParams(**SCENARIO_CAMERA))
     # The perception pipeline: keyframes, matching, triangulation, the occupancy map (its
     # cube size is also the ground-truth map's) and the target. Its rate is camera.rate_hz.
     perception: PerceptionParams = field(default_factory=PerceptionParams)

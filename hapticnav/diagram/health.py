@@ -112,7 +112,15 @@ def add_health_monitors(builder, scenario, vehicle_state) -> dict[str, str]:
             image_time = None if u.get("image_time") is None else float(u["image_time"][0])
             return check.update(t, u["color_image"].data, u["vehicle_state"], image_time)
 
-        add("health_camera", FAILED, inputs, lambda: CameraCheck(p), camera_eval, sources)
+        frame_age_s = 1.0 / scenario.camera.rate_hz + scenario.camera.render_delay_s
+        add(
+            "health_camera",
+            FAILED,
+            inputs,
+            lambda: CameraCheck(p, frame_age_s),
+            camera_eval,
+            sources,
+        )
 
     if has("visual_odometry"):
 

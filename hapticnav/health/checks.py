@@ -57,17 +57,20 @@ class CameraCheck:
     :attr:`MOVED_M` or its attitude by more than :attr:`MOVED_RAD` since that image was first
     seen): a still vehicle in a still room renders the same image, which is no failure.
     *Late* applies only to a camera that reports its images' capture times (the background
-    render).
+    render): an image older than ``frame_age_s`` (the oldest a camera on time shows: one period
+    plus its delay) by more than ``camera_late_s``.
 
     Args:
         params: the thresholds.
+        frame_age_s: one camera period plus the render delay, s.
     """
 
     MOVED_M = 0.02
     MOVED_RAD = math.radians(1.0)
 
-    def __init__(self, params: HealthParams):
+    def __init__(self, params: HealthParams, frame_age_s: float = 0.0):
         self.p = params
+        self._frame_age_s = float(frame_age_s)
         self._empty = _Since()
         self._black = _Since()
         self._frozen = _Since()
@@ -120,10 +123,11 @@ class CameraCheck:
             )
         if image_time_s is not None and math.isfinite(image_time_s):
             age = t - float(image_time_s)
-            if age > p.camera_late_s:
+            if age > self._frame_age_s + p.camera_late_s:
                 return (
                     f"camera: the newest image was captured at {image_time_s:.3f} s, {age:.2f} s "
-                    f"before now (tolerance {p.camera_late_s} s): the render is late"
+                    f"before now (a camera on time: at most {self._frame_age_s:.3f} s; "
+                    f"tolerance {p.camera_late_s} s): the render is late"
                 )
         return None
 

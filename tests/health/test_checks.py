@@ -72,10 +72,13 @@ def test_a_frozen_image_fails_only_while_the_vehicle_moves():
 
 
 def test_a_late_image_fails():
-    check = CameraCheck(HealthParams())
+    # A 2 Hz camera with a 12 ms delay shows images up to 0.512 s old when on time.
+    check = CameraCheck(HealthParams(), frame_age_s=0.512)
     image = _textured()
     assert check.update(1.0, image, POSE0, image_time_s=0.95) is None
-    cause = check.update(2.0, image, POSE0, image_time_s=1.0)
+    assert check.update(1.5, image, POSE0, image_time_s=1.0) is None  # on time
+    assert check.update(2.0, image, POSE0, image_time_s=1.0) is None  # within the tolerance
+    cause = check.update(2.1, image, POSE0, image_time_s=1.0)
     assert "late" in cause and "1.000" in cause
 
 

@@ -18,7 +18,7 @@ from hapticnav.common.errors import ConfigError
 from hapticnav.config.resources import scenario_file
 from hapticnav.config.scenario import load_scenario
 from hapticnav.perception.camera_model import CameraParams
-from hapticnav.systems.camera import AddCamera, AddVehicleCamera, camera_info
+from hapticnav.systems.camera import AddCamera, AddVehicleCamera, BackgroundGlCamera, camera_info
 from hapticnav.systems.quadrotor import OBSTACLE_LABEL_BASE, AddQuadrotorPlant
 from hapticnav.world.geometry import obstacle_pose
 
@@ -306,16 +306,18 @@ def test_bad_camera_parameters_are_named():
         CameraParams(perception_delay_s=-0.001).validate()
 
 
-@pytest.mark.parametrize("name", ["default", "outdoor", "spiral"])
-def test_shipped_scenarios_render_in_the_simulation_thread(name):
-    """Every shipped scenario uses the synchronous camera (Drake's background-thread camera
-    with VTK on EGL renders nothing in some rooms: every frame fails to make the GL context
-    current), and its first image, from the start pose, is a lit, textured scene."""
+@pytest.mark.parametrize("name", ["default", "outdoor", "spiral", "live"])
+def test_shipped_scenarios_render_lit_textured_images_on_the_background_thread(name):
+    """Every shipped scenario renders with the gl engine on the camera's own thread, and its
+    first image, from the start pose, is a lit, textured scene, output after the delay."""
     scenario = load_scenario(scenario_file(name))
-    assert scenario.camera.render_delay_s == 0.0
+    assert scenario.camera.renderer == "gl" and scenario.camera.render_delay_s > 0.0
     builder = DiagramBuilder()
     quad = AddQuadrotorPlant(builder, scenario)
     camera, _, _ = AddVehicleCamera(builder, quad, scenario.camera)
+    assert isinstance(camera, BackgroundGlCamera)
+    off = builder.AddSystem(ConstantVectorSource(np.zeros(4)))
+    builder.Connect(off.get_output_port(), quad.rotor_saturation.get_input_port())
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     # The vehicle at its start, lifted to 1 m so the camera sees the room, not the floor only.
@@ -323,9 +325,7 @@ def test_shipped_scenarios_render_in_the_simulation_thread(name):
     quad.plant.SetFreeBodyPose(
         quad.plant.GetMyMutableContextFromRoot(context), quad.body, RigidTransform(p_WB)
     )
-    sensor = camera.GetSubsystemByName("rgbd_sensor")
-    gray = cv2.cvtColor(
-        sensor.color_image_output_port().Eval(sensor.GetMyContextFromRoot(context)).data,
-        cv2.COLOR_RGBA2GRAY,
-    )
+    Simulator(diagram, context).AdvanceTo(scenario.camera.render_delay_s + 1e-4)
+    rgba = camera.GetOutputPort("color_image").Eval(camera.GetMyContextFromRoot(context)).data
+    gray = cv2.cvtColor(rgba, cv2.COLOR_RGBA2GRAY)
     assert gray.mean() > 20 and gray.std() > 10, (gray.mean(), gray.std())

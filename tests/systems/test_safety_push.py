@@ -154,11 +154,17 @@ def test_full_deflection_on_the_camera_map_after_a_short_inspection(tmp_path):
     assert m["collisions"] == 0
     assert m["min_clearance_m"] >= scenario.safety.safe_distance_m, m["min_clearance_m"]
     logs = result.logs
-    # The cylinder was mapped and the filter stopped the push there (not at a wall: the +x
-    # wall is 2.5 m behind the cylinder).
-    x_final = result.columns(TRUTH_LOG, "x")[-1]
-    assert x_final < 1.7 - 0.25
-    assert np.max(np.linalg.norm(logs["virtual_slave.safety_force"], axis=1)) > 1.0
+    # The cylinder was mapped and the filter held the push there (not at a wall: the +x wall
+    # is 2.5 m behind the cylinder): when its force first grew large the vehicle was in front
+    # of the cylinder's face (x = 1.7). Whether it then stops there or slides round the
+    # cylinder (the filter removes only the velocity towards the barrier) depends on
+    # millimetres of the mapped surface; either way the clearance above holds.
+    force = np.linalg.norm(logs["virtual_slave.safety_force"], axis=1)
+    assert np.max(force) > 1.0
+    t_force = logs["virtual_slave.safety_force.time"][np.argmax(force > 1.0)]
+    t_truth = logs[f"{TRUTH_LOG}.time"]
+    x_then = np.interp(t_force, t_truth, result.columns(TRUTH_LOG, "x"))
+    assert x_then < 1.7 - 0.25, x_then
     report = run_energy_report(tmp_path, plots=False, scenario=scenario)
     for block in SLAVE_SIDE_BLOCKS:
         assert report["blocks"][block]["passivity"]["passive"], block

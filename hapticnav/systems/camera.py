@@ -18,7 +18,9 @@ Each image is of the scene at a capture instant ``t_k = k / rate_hz`` (the pre-u
 on, until the next one. :func:`AddCamera` adds one subsystem named ``camera``:
 
 - with the gl renderer and ``render_delay_s > 0``: a :class:`BackgroundGlCamera`, which renders
-  on a thread of its own while the simulation goes on (the same images, pixel for pixel);
+  on a thread of its own while the simulation goes on (the same images, pixel for pixel at
+  the poses of ``tests/systems/test_camera.py``; one frame of the spiral scenario differed in
+  0.14 % of its pixels, a difference not explained yet);
 - otherwise a small Diagram holding
 
   - ``rgbd_sensor``: a continuous Drake ``RgbdSensor`` on the vehicle body at ``X_BC`` (the
@@ -432,7 +434,7 @@ class BackgroundGlCamera(LeafSystem):
                 "background camera"
             )
         self._parent_id = parent_id
-        self._X_BC = X_BC.GetAsMatrix4()
+        self._X_BC = RigidTransform(X_BC)
         self._width, self._height = intrinsics.width, intrinsics.height
         self._depth = bool(params.depth)
         self._thread = _RenderThread(
@@ -474,7 +476,9 @@ class BackgroundGlCamera(LeafSystem):
 
     def _capture(self, context, discrete_state):
         query = self.get_input_port().Eval(context)
-        X_WC = query.GetPoseInWorld(self._parent_id).GetAsMatrix4() @ self._X_BC
+        # Composed as RgbdSensor composes it (RigidTransform products, the same rounding), so
+        # that the images are its images to the last bit.
+        X_WC = (query.GetPoseInWorld(self._parent_id) @ self._X_BC).GetAsMatrix4()
         poses = [
             (gid, query.GetPoseInWorld(gid).GetAsMatrix4())
             for gid in self._thread.dynamic_geometry_ids

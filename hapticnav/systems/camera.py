@@ -18,9 +18,7 @@ Each image is of the scene at a capture instant ``t_k = k / rate_hz`` (the pre-u
 on, until the next one. :func:`AddCamera` adds one subsystem named ``camera``:
 
 - with the gl renderer and ``render_delay_s > 0``: a :class:`BackgroundGlCamera`, which renders
-  on a thread of its own while the simulation goes on (the same images, pixel for pixel at
-  the poses of ``tests/systems/test_camera.py``; one frame of the spiral scenario differed in
-  0.14 % of its pixels, a difference not explained yet);
+  on a thread of its own while the simulation goes on (the same images, pixel for pixel);
 - otherwise a small Diagram holding
 
   - ``rgbd_sensor``: a continuous Drake ``RgbdSensor`` on the vehicle body at ``X_BC`` (the
@@ -400,7 +398,9 @@ class BackgroundGlCamera(LeafSystem):
         - depth_image_32f
         - image_time
 
-    At each capture instant ``t_k = k / rate_hz`` a discrete update reads the camera's pose
+    At each capture instant ``t_k = k / rate_hz`` an unrestricted update (as the synchronous
+    camera's hold is one: at an instant that is also a plant step, both read the state before
+    it) reads the camera's pose
     ``X_WC = X_WB X_BC`` (and the pose of any moving perception geometry) from
     ``geometry_query`` -- the pre-update poses at ``t_k``, those the synchronous camera renders
     from -- and hands them to a render thread with a GL context of its own; the simulation
@@ -462,7 +462,9 @@ class BackgroundGlCamera(LeafSystem):
         )
         period = 1.0 / params.rate_hz
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
-        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._capture)
+        # An unrestricted update, as the synchronous camera's hold samples its image: at a
+        # capture instant that is also one of the plant's steps, both see the state before it.
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._capture)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, params.render_delay_s, self._deliver)
 
     def _initialize(self, context, state):
@@ -474,7 +476,7 @@ class BackgroundGlCamera(LeafSystem):
                 pass
         state.get_mutable_abstract_state(int(self._jobs)).set_value(_RenderJobs())
 
-    def _capture(self, context, discrete_state):
+    def _capture(self, context, state):
         query = self.get_input_port().Eval(context)
         # Composed as RgbdSensor composes it (RigidTransform products, the same rounding), so
         # that the images are its images to the last bit.
@@ -489,8 +491,7 @@ class BackgroundGlCamera(LeafSystem):
         t = context.get_time()
         future = self._thread.submit(X_WC, poses, self._color_buffer, self._depth_buffer)
         jobs.pending = (t, future)
-        times = discrete_state.get_mutable_vector(0)
-        times.SetAtIndex(1, t)
+        state.get_mutable_discrete_state(0).SetAtIndex(1, t)
 
     def _deliver(self, context, state):
         jobs = state.get_mutable_abstract_state(int(self._jobs)).get_value()

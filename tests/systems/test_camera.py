@@ -248,25 +248,25 @@ def test_background_gl_camera_outputs_the_synchronous_images_later(scene):
         rig = Rig(CameraParams(render_delay_s=delay))
         sync = Rig(CameraParams())
         rig.place([-2.0, float(box[1, 3]), 1.0])
-        plant = rig.quad.plant
+        sync.place([-2.0, float(box[1, 3]), 1.0])
     else:
         small = dict(width_px=160, height_px=120)
         rig = FallingBoxRig(CameraParams(render_delay_s=delay, **small))
         sync = FallingBoxRig(CameraParams(**small))
-        plant = rig.plant
     assert rig.camera.get_name() == "camera" and not rig.camera.HasOutputPort("depth_image_32f")
-    sync_plant = sync.quad.plant.GetMyMutableContextFromRoot(sync.context)
+    # The same flight with the synchronous camera, whose hold gives the image of t_k from t_k
+    # on; four captures, the fourth (t = 0.1 s) also an instant of the plant's 1 kHz step.
     simulator = Simulator(rig.diagram, rig.context)
     simulator.Initialize()
+    sync_simulator = Simulator(sync.diagram, sync.context)
+    sync_simulator.Initialize()
     camera_context = rig.camera.GetMyContextFromRoot(rig.context)
+    sync_camera_context = sync.camera.GetMyContextFromRoot(sync.context)
     color = rig.camera.GetOutputPort("color_image")
     image_time = rig.camera.GetOutputPort("image_time")
-    plant_context = plant.GetMyContextFromRoot(rig.context)
     previous = None
-    for k in range(3):  # the vehicle (rotors off) falls: each capture differs from the last
+    for k in range(4):  # the vehicle or the box falls: each capture differs from the last
         t_k = k / 30.0
-        simulator.AdvanceTo(t_k)  # the state at t_k before its updates: what t_k renders
-        captured = plant.GetPositionsAndVelocities(plant_context)
         simulator.AdvanceTo(t_k + delay - 1e-4)
         if k == 0:  # black before the first image
             assert not color.Eval(camera_context).data.any()
@@ -277,8 +277,8 @@ def test_background_gl_camera_outputs_the_synchronous_images_later(scene):
         simulator.AdvanceTo(t_k + delay + 1e-4)
         assert image_time.Eval(camera_context)[0] == pytest.approx(t_k)
         got = color.Eval(camera_context).data.copy()
-        sync.quad.plant.SetPositionsAndVelocities(sync_plant, captured)
-        expected = sync.sensor.color_image_output_port().Eval(sync._sensor_context()).data
+        sync_simulator.AdvanceTo(t_k + 1e-4)
+        expected = sync.camera.GetOutputPort("color_image").Eval(sync_camera_context).data
         np.testing.assert_array_equal(got, expected)
         if previous is not None:
             assert np.abs(got.astype(int) - previous.astype(int)).mean() > 0.1

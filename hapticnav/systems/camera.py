@@ -452,9 +452,9 @@ class BackgroundGlCamera(LeafSystem):
                 AbstractValue.Make(ImageDepth32F(self._width, self._height))
             )
             self.DeclareStateOutputPort("depth_image_32f", self._depth_state)
-        # [image_time (the capture time of color_image), capture time in flight]
-        self._times = self.DeclareDiscreteState([math.nan, math.nan])
-        self.DeclareVectorOutputPort("image_time", 1, self._calc_image_time)
+        # The capture time of the image on color_image (NaN before the first).
+        self._image_time = self.DeclareDiscreteState([math.nan])
+        self.DeclareStateOutputPort("image_time", self._image_time)
         # Rendered into these, then copied into the state at delivery.
         self._color_buffer = np.zeros((self._height, self._width, 4), dtype=np.uint8)
         self._depth_buffer = (
@@ -491,7 +491,6 @@ class BackgroundGlCamera(LeafSystem):
         t = context.get_time()
         future = self._thread.submit(X_WC, poses, self._color_buffer, self._depth_buffer)
         jobs.pending = (t, future)
-        state.get_mutable_discrete_state(0).SetAtIndex(1, t)
 
     def _deliver(self, context, state):
         jobs = state.get_mutable_abstract_state(int(self._jobs)).get_value()
@@ -503,7 +502,4 @@ class BackgroundGlCamera(LeafSystem):
         if self._depth:
             depth = state.get_mutable_abstract_state(int(self._depth_state)).get_mutable_value()
             np.copyto(depth.mutable_data, self._depth_buffer)
-        state.get_mutable_discrete_state(0).SetAtIndex(0, t)
-
-    def _calc_image_time(self, context, output):
-        output.SetAtIndex(0, context.get_discrete_state(0).GetAtIndex(0))
+        state.get_mutable_discrete_state(self._image_time).SetAtIndex(0, t)

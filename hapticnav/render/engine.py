@@ -212,6 +212,11 @@ class GlRenderEngine(RenderEngine):
             copy_.RegisterNamedVisual(gid, shape, properties, self._poses[gid], needs_updates, name)
         return copy_
 
+    def release(self) -> None:
+        """Frees this engine's GL context and all it holds (call it in the engine's thread);
+        for an :meth:`independent_copy`, whose context nobody else shares."""
+        self._shared.renderer.release()
+
     def dynamic_geometry_ids(self) -> list:
         """The registered geometries whose poses SceneGraph updates (not anchored)."""
         return [gid for gid, reg in self._registrations.items() if reg[2]]

@@ -374,7 +374,7 @@ class _RenderThread:
     def _release(self):
         engine, self._engine = self._engine, None
         if engine is not None:
-            engine._shared.renderer.release()
+            engine.release()
 
     def close(self) -> None:
         """Frees the thread's GL context (in its thread) and ends the thread."""
@@ -398,12 +398,11 @@ class BackgroundGlCamera(LeafSystem):
         - depth_image_32f
         - image_time
 
-    At each capture instant ``t_k = k / rate_hz`` an unrestricted update (as the synchronous
-    camera's hold is one: at an instant that is also a plant step, both read the state before
-    it) reads the camera's pose
+    At each capture instant ``t_k = k / rate_hz`` an unrestricted update reads the camera's pose
     ``X_WC = X_WB X_BC`` (and the pose of any moving perception geometry) from
-    ``geometry_query`` -- the pre-update poses at ``t_k``, those the synchronous camera renders
-    from -- and hands them to a render thread with a GL context of its own; the simulation
+    ``geometry_query`` -- the poses the synchronous camera's hold renders from, which is an
+    unrestricted update too (at an instant that is also a plant step, both read the state before
+    that step) -- and hands them to a render thread with a GL context of its own; the simulation
     goes on while Mesa draws (its waits release the GIL, ``hapticnav.render.gl``). At
     ``t_k + render_delay_s`` an unrestricted update takes the image (waiting for it if it is
     not done) and puts it on ``color_image``; ``image_time`` is then ``t_k``. So the images are

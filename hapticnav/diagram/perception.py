@@ -81,7 +81,7 @@ def add_camera_and_perception(builder, scenario, quad) -> PerceptionHandles:
             room_size_m=scenario.room.size_m,
             # The image of t_k is there from t_k + render_delay_s on (0: at once).
             processing_delay_s=scenario.camera.render_delay_s + RENDER_DELAY_MARGIN_S,
-            # > 0: on a background thread, published this much later.
+            # > 0: in a worker process, published this much later.
             publish_delay_s=scenario.camera.perception_delay_s,
         )
     )

@@ -273,14 +273,14 @@ class CameraParams:
     depth_max_m: float = 10.0
     # Image latency, s: the image captured at t_k is output from t_k + render_delay_s on (the
     # perception processes it 1 ms later). 0: rendered and output at t_k, in the simulation's
-    # thread. > 0 with renderer gl: rendered on a background thread meanwhile, so the render
+    # thread. > 0 with renderer gl: rendered in a worker process meanwhile, so the render
     # overlaps the control loop; with vtk: rendered at t_k in the simulation's thread (VTK
     # cannot render on another thread here), output later. The images are the same either
     # way. 0 <= value < 1 / rate_hz - 1 ms.
     render_delay_s: float = 0.0
     # Perception latency, s. 0: each frame is processed 1 ms after its image is there
     # (t_k + render_delay_s + 1 ms), in the simulation's thread, and the map and target estimate
-    # include it at once. > 0: the perception starts then on a background thread while the
+    # include it at once. > 0: the perception starts then in a worker process while the
     # simulation goes on, and its results are published this much later (the simulation
     # waits there for a frame not done yet): the same results, later by this much, and the
     # perception overlaps the control loop. render_delay_s + 1 ms + value < 1 / rate_hz.

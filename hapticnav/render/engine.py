@@ -26,14 +26,16 @@ a silently missing object).
 
 Single-threaded: the GL context is current in the thread that created it, and a render from
 another thread raises. Never give it to ``RgbdSensorAsync`` (which renders on a C++ worker
-thread). To render on a thread of one's own, :meth:`GlRenderEngine.independent_copy` (called
-in that thread) gives an engine with a context of its own there; the background camera
-(``hapticnav.systems.camera.BackgroundGlCamera``) does that.
+thread). To render elsewhere, :meth:`GlRenderEngine.scene_description` gives what it draws as
+plain data, from which :class:`hapticnav.render.worker.RenderWorker` draws the same images in a
+process of its own; the background camera (``hapticnav.systems.camera.BackgroundGlCamera``)
+does that.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 
 import numpy as np
 from pydrake.geometry import (
@@ -49,8 +51,8 @@ from pydrake.geometry import (
 )
 from pydrake.math import RigidTransform
 
-from hapticnav.render.gl import DirectionalLight, DrawItem, GlRenderer, PinholeView
-from hapticnav.render.meshes import box_mesh, cylinder_mesh
+from hapticnav.render.gl import DirectionalLight, GlRenderer, PinholeView
+from hapticnav.render.worker import SceneDescription, SceneItem, draw_item
 
 
 class UnsupportedGeometryError(ValueError):
@@ -80,16 +82,20 @@ class _Shared:
         self.antialiasing, self.mipmaps = bool(antialiasing), bool(mipmaps)
         self._renderer = None
 
+    def description(self, items=()) -> SceneDescription:
+        return SceneDescription(
+            lights=tuple(self.lights),
+            clear_rgb=self.clear_rgb,
+            empty_label=float(int(RenderLabel.kEmpty)),
+            antialiasing=self.antialiasing,
+            mipmaps=self.mipmaps,
+            items=tuple(items),
+        )
+
     @property
     def renderer(self) -> GlRenderer:
         if self._renderer is None:
-            self._renderer = GlRenderer(
-                lights=self.lights,
-                clear_rgb=self.clear_rgb,
-                empty_label=float(int(RenderLabel.kEmpty)),
-                antialiasing=self.antialiasing,
-                mipmaps=self.mipmaps,
-            )
+            self._renderer = self.description().renderer()
         return self._renderer
 
 
@@ -118,6 +124,7 @@ class GlRenderEngine(RenderEngine):
         )
         self._pending_name = None
         self._items: dict = {}  # GeometryId -> DrawItem
+        self._specs: dict = {}  # GeometryId -> SceneItem (as registered)
         # GeometryId -> (shape, properties, needs_updates, name), Python-owned, for clones.
         self._registrations: dict = {}
         self._poses: dict = {}  # GeometryId -> RigidTransform X_WG (the latest)
@@ -149,6 +156,7 @@ class GlRenderEngine(RenderEngine):
 
     def DoRemoveGeometry(self, id):
         self._registrations.pop(id, None)
+        self._specs.pop(id, None)
         self._poses.pop(id, None)
         return self._items.pop(id, None) is not None
 
@@ -194,46 +202,24 @@ class GlRenderEngine(RenderEngine):
             items, _view(camera.core()), self._X_WC, label_image_out.mutable_data
         )
 
-    # -- drawing from Python, in another thread ---------------------------------------------
+    # -- the scene as plain data, for a render elsewhere ------------------------------------
 
-    def independent_copy(self) -> GlRenderEngine:
-        """A copy of this engine with a GL context of its own, for another thread.
-
-        Call it in the thread that is to render with the copy: its context is created there
-        (at its first geometry) and it draws there only. It has this engine's geometries at
-        their current poses; unlike :meth:`DoClone`'s clones it shares no GL state with this
-        engine, so the two render in their threads at the same time.
-        """
-        sh = self._shared
-        copy_ = GlRenderEngine(
-            _shared=_Shared(sh.lights, sh.clear_rgb, sh.antialiasing, sh.mipmaps)
+    def scene_description(self) -> SceneDescription:
+        """What this engine draws, as plain data (each geometry at its current pose, keyed by
+        the integer value of its ``GeometryId``; those SceneGraph moves marked dynamic): a
+        :class:`hapticnav.render.worker.RenderWorker` draws from it what this engine draws."""
+        return self._shared.description(
+            dataclasses.replace(
+                spec,
+                X_WG=self._poses[gid].GetAsMatrix4(),
+                dynamic=bool(self._registrations[gid][2]),
+            )
+            for gid, spec in self._specs.items()
         )
-        for gid, (shape, properties, needs_updates, name) in self._registrations.items():
-            copy_.RegisterNamedVisual(gid, shape, properties, self._poses[gid], needs_updates, name)
-        return copy_
-
-    def release(self) -> None:
-        """Frees this engine's GL context and all it holds (call it in the engine's thread);
-        for an :meth:`independent_copy`, whose context nobody else shares."""
-        self._shared.renderer.release()
 
     def dynamic_geometry_ids(self) -> list:
         """The registered geometries whose poses SceneGraph updates (not anchored)."""
         return [gid for gid, reg in self._registrations.items() if reg[2]]
-
-    def set_poses(self, poses) -> None:
-        """Sets ``X_WG`` (4x4) of each ``(geometry id, X_WG)`` of ``poses``."""
-        for gid, X_WG in poses:
-            self._items[gid].set_pose(X_WG)
-
-    def draw_color(self, view: PinholeView, X_WC: np.ndarray, out: np.ndarray) -> None:
-        """The colour image from the camera pose ``X_WC`` (4x4) into ``out`` ((H, W, 4)
-        uint8), what ``DoRenderColorImage`` draws."""
-        self._shared.renderer.render_color(self._drawn(), view, X_WC, out)
-
-    def draw_depth(self, view: PinholeView, X_WC, depth_min: float, depth_max: float, out):
-        """The depth image (m) from ``X_WC`` into ``out`` ((H, W, 1) float32)."""
-        self._shared.renderer.render_depth(self._drawn(), view, X_WC, depth_min, depth_max, out)
 
     # -- registration -----------------------------------------------------------------------
 
@@ -244,12 +230,8 @@ class GlRenderEngine(RenderEngine):
         renderer = self._shared.renderer
         if isinstance(shape, Box):
             key = ("box", shape.width(), shape.depth(), shape.height())
-            mesh = renderer.mesh(
-                key, lambda: box_mesh(shape.width(), shape.depth(), shape.height())
-            )
         elif isinstance(shape, Cylinder):
             key = ("cylinder", shape.radius(), shape.length())
-            mesh = renderer.mesh(key, lambda: cylinder_mesh(shape.radius(), shape.length()))
         else:
             raise UnsupportedGeometryError(
                 f"geometry {name}: shape {type(shape).__name__} is not supported by the gl "
@@ -279,13 +261,20 @@ class GlRenderEngine(RenderEngine):
                 "not supported by the gl renderer"
             )
         try:
-            texture = renderer.texture(texture_path)
+            renderer.texture(texture_path)  # loaded (and checked) once
         except ValueError as error:
             raise UnsupportedGeometryError(f"geometry {name}: phong/diffuse_map: {error}") from None
-        label = int(self.GetRenderLabelOrThrow(properties))
-        item = DrawItem(mesh, texture, diffuse, float(label))
-        item.set_pose(X_WG.GetAsMatrix4())
-        self._items[gid] = item
+        spec = SceneItem(
+            key=int(gid.get_value()),
+            shape=key,
+            texture_path=texture_path,
+            diffuse=tuple(float(c) for c in diffuse),
+            label=float(int(self.GetRenderLabelOrThrow(properties))),
+            X_WG=X_WG.GetAsMatrix4(),
+            dynamic=False,  # known after registration: see scene_description
+        )
+        self._items[gid] = draw_item(renderer, spec)
+        self._specs[gid] = spec
         self._poses[gid] = RigidTransform(X_WG)
         return True
 

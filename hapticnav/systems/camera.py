@@ -18,7 +18,7 @@ Each image is of the scene at a capture instant ``t_k = k / rate_hz`` (the pre-u
 on, until the next one. :func:`AddCamera` adds one subsystem named ``camera``:
 
 - with the gl renderer and ``render_delay_s > 0``: a :class:`BackgroundGlCamera`, which renders
-  on a thread of its own while the simulation goes on (the same images, pixel for pixel);
+  in a process of its own while the simulation goes on (the same images, pixel for pixel);
 - otherwise a small Diagram holding
 
   - ``rgbd_sensor``: a continuous Drake ``RgbdSensor`` on the vehicle body at ``X_BC`` (the
@@ -62,7 +62,6 @@ from __future__ import annotations
 
 import math
 import weakref
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -320,21 +319,20 @@ def AddVehicleCamera(
 
 
 class _RenderJobs:
-    """The background camera's captures in flight, held *by reference* in its abstract state
+    """The background camera's capture in flight, held *by reference* in its abstract state
     (as ``hapticnav.systems.perception``'s pipeline: pydrake deep-copies Python state values
-    at each unrestricted update; a future cannot be copied)."""
+    at each unrestricted update)."""
 
     def __init__(self):
-        self.pending = None  # (capture time, future of the render) or None
+        self.pending = None  # the capture time of the frame the worker is drawing, or None
 
-    def take(self):
-        """The pending render's capture time once it is done (re-raising its error), or None
-        when there is none."""
-        pending, self.pending = self.pending, None
-        if pending is None:
-            return None
-        t, future = pending
-        future.result()
+    def take(self, worker):
+        """The pending frame's capture time once ``worker`` is done with it (its images then
+        in ``worker.color`` / ``worker.depth``; re-raising its error), or None when there is
+        none."""
+        t, self.pending = self.pending, None
+        if t is not None:
+            worker.wait()
         return t
 
     def __deepcopy__(self, memo):
@@ -344,49 +342,8 @@ class _RenderJobs:
         return self
 
 
-class _RenderThread:
-    """One thread that renders with an engine of its own (``independent_copy`` of the scene's
-    gl engine, so its own GL context, made in that thread at its first render)."""
-
-    def __init__(self, engine, view, depth_range):
-        self._source = engine
-        self._view = view
-        self._depth_range = depth_range
-        self._engine = None
-        self._executor = ThreadPoolExecutor(1, thread_name_prefix="camera-render")
-        self._dynamic = engine.dynamic_geometry_ids()
-
-    @property
-    def dynamic_geometry_ids(self) -> list:
-        return self._dynamic
-
-    def submit(self, X_WC, poses, color, depth):
-        return self._executor.submit(self._render, X_WC, poses, color, depth)
-
-    def _render(self, X_WC, poses, color, depth):
-        if self._engine is None:
-            self._engine = self._source.independent_copy()
-        self._engine.set_poses(poses)
-        self._engine.draw_color(self._view, X_WC, color)
-        if depth is not None:
-            self._engine.draw_depth(self._view, X_WC, *self._depth_range, depth)
-
-    def _release(self):
-        engine, self._engine = self._engine, None
-        if engine is not None:
-            engine.release()
-
-    def close(self) -> None:
-        """Frees the thread's GL context (in its thread) and ends the thread."""
-        try:
-            self._executor.submit(self._release)
-        except RuntimeError:
-            return  # shut down already (interpreter exit)
-        self._executor.shutdown(wait=False)
-
-
 class BackgroundGlCamera(LeafSystem):
-    """The camera with the gl renderer on a background thread (``camera.render_delay_s`` > 0).
+    """The camera with the gl renderer in a worker process (``camera.render_delay_s`` > 0).
 
     .. pydrake_system::
 
@@ -402,8 +359,9 @@ class BackgroundGlCamera(LeafSystem):
     ``X_WC = X_WB X_BC`` (and the pose of any moving perception geometry) from
     ``geometry_query`` -- the poses the synchronous camera's hold renders from, which is an
     unrestricted update too (at an instant that is also a plant step, both read the state before
-    that step) -- and hands them to a render thread with a GL context of its own; the simulation
-    goes on while Mesa draws (its waits release the GIL, ``hapticnav.render.gl``). At
+    that step) -- and hands them to a :class:`hapticnav.render.worker.RenderWorker`, a process
+    with a GL context of its own that draws what the scene's engine draws (its
+    ``scene_description``); the simulation goes on meanwhile. At
     ``t_k + render_delay_s`` an unrestricted update takes the image (waiting for it if it is
     not done) and puts it on ``color_image``; ``image_time`` is then ``t_k``. So the images are
     the synchronous camera's, each output ``render_delay_s`` later. Before the first one the
@@ -415,7 +373,7 @@ class BackgroundGlCamera(LeafSystem):
     perception's pipeline is); each ``Simulator.Initialize`` drops a capture in flight.
 
     Args:
-        engine: the scene graph's ``GlRenderEngine`` (copied for the render thread).
+        engine: the scene graph's ``GlRenderEngine`` (described for the render worker).
         parent_id: the frame id of the body the camera is fixed to.
         X_BC: the camera's pose in that body.
         core: the camera's ``RenderCameraCore`` (intrinsics, clipping).
@@ -436,10 +394,10 @@ class BackgroundGlCamera(LeafSystem):
         self._X_BC = RigidTransform(X_BC)
         self._width, self._height = intrinsics.width, intrinsics.height
         self._depth = bool(params.depth)
-        self._thread = _RenderThread(
-            engine, pinhole_view(core), (params.depth_min_m, params.depth_max_m)
-        )
-        weakref.finalize(self, self._thread.close)
+        self._engine = engine
+        self._view = pinhole_view(core)
+        self._depth_range = (params.depth_min_m, params.depth_max_m) if self._depth else None
+        self._worker = None  # started at the first initialisation (see _initialize)
         self.DeclareAbstractInputPort("geometry_query", AbstractValue.Make(QueryObject()))
         self._jobs = self.DeclareAbstractState(AbstractValue.Make(_RenderJobs()))
         self._color = self.DeclareAbstractState(
@@ -454,11 +412,6 @@ class BackgroundGlCamera(LeafSystem):
         # The capture time of the image on color_image (NaN before the first).
         self._image_time = self.DeclareDiscreteState([math.nan])
         self.DeclareStateOutputPort("image_time", self._image_time)
-        # Rendered into these, then copied into the state at delivery.
-        self._color_buffer = np.zeros((self._height, self._width, 4), dtype=np.uint8)
-        self._depth_buffer = (
-            np.zeros((self._height, self._width, 1), dtype=np.float32) if self._depth else None
-        )
         period = 1.0 / params.rate_hz
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
         # An unrestricted update, as the synchronous camera's hold samples its image: at a
@@ -466,11 +419,26 @@ class BackgroundGlCamera(LeafSystem):
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._capture)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, params.render_delay_s, self._deliver)
 
+    def worker(self):
+        """The render worker (started at the first call; one per system, so one simulation
+        at a time)."""
+        if self._worker is None:
+            from hapticnav.render.worker import RenderWorker
+
+            scene = self._engine.scene_description()
+            self._worker = RenderWorker(scene, self._view, self._depth_range)
+            weakref.finalize(self, self._worker.close)
+            # (key, GeometryId) of the moving geometries, whose poses go with each frame.
+            ids = {int(gid.get_value()): gid for gid in self._engine.dynamic_geometry_ids()}
+            self._dynamic = [(key, ids[key]) for key in self._worker.dynamic_keys]
+        return self._worker
+
     def _initialize(self, context, state):
+        worker = self.worker()
         jobs = context.get_abstract_state(int(self._jobs)).get_value()
         if jobs.pending is not None:
             try:
-                jobs.take()
+                jobs.take(worker)
             except Exception:  # the previous simulation's render; it is not delivered
                 pass
         state.get_mutable_abstract_state(int(self._jobs)).set_value(_RenderJobs())
@@ -480,25 +448,23 @@ class BackgroundGlCamera(LeafSystem):
         # Composed as RgbdSensor composes it (RigidTransform products, the same rounding), so
         # that the images are its images to the last bit.
         X_WC = (query.GetPoseInWorld(self._parent_id) @ self._X_BC).GetAsMatrix4()
-        poses = [
-            (gid, query.GetPoseInWorld(gid).GetAsMatrix4())
-            for gid in self._thread.dynamic_geometry_ids
-        ]
+        worker = self.worker()
+        poses = [(key, query.GetPoseInWorld(gid).GetAsMatrix4()) for key, gid in self._dynamic]
         jobs = context.get_abstract_state(int(self._jobs)).get_value()
         if jobs.pending is not None:  # not delivered (a forced update): superseded
-            jobs.take()
-        t = context.get_time()
-        future = self._thread.submit(X_WC, poses, self._color_buffer, self._depth_buffer)
-        jobs.pending = (t, future)
+            jobs.take(worker)
+        worker.submit(X_WC, poses)
+        jobs.pending = context.get_time()
 
     def _deliver(self, context, state):
         jobs = state.get_mutable_abstract_state(int(self._jobs)).get_value()
-        t = jobs.take()
+        worker = self.worker()
+        t = jobs.take(worker)
         if t is None:
             return
         image = state.get_mutable_abstract_state(int(self._color)).get_mutable_value()
-        np.copyto(image.mutable_data, self._color_buffer)
+        np.copyto(image.mutable_data, worker.color)
         if self._depth:
             depth = state.get_mutable_abstract_state(int(self._depth_state)).get_mutable_value()
-            np.copyto(depth.mutable_data, self._depth_buffer)
+            np.copyto(depth.mutable_data, worker.depth)
         state.get_mutable_discrete_state(self._image_time).SetAtIndex(0, t)

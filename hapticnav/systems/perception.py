@@ -8,7 +8,6 @@ grayscale images at the camera's rate and publishes the map and the target estim
 from __future__ import annotations
 
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 import cv2
 import numpy as np
@@ -21,6 +20,7 @@ from pydrake.systems.sensors import ImageRgba8U
 from hapticnav.perception.camera_model import CameraIntrinsics
 from hapticnav.perception.occupancy import CubeState, OccupancyMap
 from hapticnav.perception.pipeline import FrameDiagnostics, PerceptionParams, PerceptionPipeline
+from hapticnav.perception.worker import PipelineWorker
 
 #: Entries of the ``target_estimate`` output.
 TARGET_ESTIMATE_LABELS = ["x", "y", "z", "valid", "n_rays"]
@@ -71,10 +71,10 @@ class _PipelineHolder:
     context do share it.
     """
 
-    def __init__(self, pipeline: PerceptionPipeline | None = None):
+    def __init__(self, pipeline: PerceptionPipeline | PipelineWorker | None = None):
         self.pipeline = pipeline
-        # A frame being processed on the background thread (``publish_delay_s`` > 0): the
-        # future of ``(diagnostics, capture time, wall ms, thread CPU ms)``.
+        # A frame being processed by the worker process (``publish_delay_s`` > 0): its
+        # PendingFrame, whose result is ``(diagnostics, capture time, wall ms, CPU ms)``.
         self.pending = None
 
     def wait(self):
@@ -141,11 +141,14 @@ class Perception(LeafSystem):
        captured at ``t_k``), pairs it with the sampled pose, and runs the pipeline with
        ``time_s = t_k``. The outputs change at ``t_k + processing_delay_s``.
 
-    3. with ``publish_delay_s`` > 0 the pipeline runs on a background thread instead, from
-       ``t_k + processing_delay_s`` on, while the simulation goes on; its outputs change at
-       ``t_k + processing_delay_s + publish_delay_s`` (the simulation waits there for a frame
-       not done yet). The results are those of the synchronous step, published later: the
-       perception overlaps the control loop (OpenCV releases the GIL).
+    3. with ``publish_delay_s`` > 0 the pipeline runs in a worker process of its own instead
+       (:class:`hapticnav.perception.worker.PipelineWorker`), from ``t_k +
+       processing_delay_s`` on, while the simulation goes on; its outputs change at ``t_k +
+       processing_delay_s + publish_delay_s`` (the simulation waits there for a frame not
+       done yet). The results are those of the synchronous step to the bit, published later:
+       the perception overlaps the control loop. A process, not a thread: a thread would
+       hold the interpreter lock for the pipeline's Python parts, and the control loop's
+       Python callbacks would wait for it (see the worker module).
 
     ``rate_hz`` and ``capture_offset_s`` must be the camera's (the builder passes
     ``scenario.camera.rate_hz``). With the background-thread camera (``camera.render_delay_s``
@@ -153,7 +156,8 @@ class Perception(LeafSystem):
     must be longer than the render delay; the builder passes ``render_delay_s + 1 ms``.
 
     The pipeline's state (keyframes, map, rays) is abstract state held by reference (see
-    ``_PipelineHolder``) and is fresh after each ``Simulator.Initialize``; :meth:`pipeline`
+    ``_PipelineHolder``) and is fresh after each ``Simulator.Initialize`` (in background mode
+    a new worker process; the previous one stops when its holder is dropped); :meth:`pipeline`
     returns it.
 
     Args:
@@ -172,10 +176,10 @@ class Perception(LeafSystem):
         processing_delay_s: time from capture to the pipeline update, s, in
             (0, 1 / rate_hz); the map and estimate appear this long after the capture.
         publish_delay_s: 0 (the default): the pipeline runs in the simulation's thread at
-            ``t_k + processing_delay_s``. > 0: it runs on a background thread from then on
-            and the outputs change this much later (``processing_delay_s + publish_delay_s <
-            1 / rate_hz``); ``diagnostics.cpu_ms_total`` is then the background thread's CPU
-            time (without OpenCV's own worker threads).
+            ``t_k + processing_delay_s``. > 0: it runs in a worker process from then on and
+            the outputs change this much later (``processing_delay_s + publish_delay_s <
+            1 / rate_hz``); ``diagnostics.ms_total`` and ``cpu_ms_total`` are then the
+            worker's own times (its CPU time counting OpenCV's threads).
     """
 
     def __init__(
@@ -232,7 +236,6 @@ class Perception(LeafSystem):
         self._X_BC = _as_rigid_transform(X_BC, "X_BC")
         self._period = period
         self._publish_delay = float(publish_delay_s)
-        self._executor = None  # the background thread, made at the first background frame
 
         self._image = self.DeclareAbstractInputPort(
             "color_image", AbstractValue.Make(ImageRgba8U(intrinsics.width, intrinsics.height))
@@ -286,16 +289,19 @@ class Perception(LeafSystem):
         """The camera intrinsics the pipeline uses."""
         return self._intrinsics
 
-    def pipeline(self, context) -> PerceptionPipeline | None:
-        """The pipeline of this system's ``context`` (None before the first update); a frame
-        still being processed on the background thread is waited for (not published)."""
+    def pipeline(self, context) -> PerceptionPipeline | PipelineWorker | None:
+        """The pipeline of this system's ``context`` (None before the first update). In
+        background mode (``publish_delay_s`` > 0) its worker: the map, target estimate and
+        ray count of the last frame the worker answered; a frame still in flight is waited
+        for (not published)."""
         holder = context.get_abstract_state(self._holder).get_value()
         if holder.pending is not None:
             holder.pending.result()
         return holder.pipeline
 
-    def _new_pipeline(self) -> PerceptionPipeline:
-        return PerceptionPipeline(
+    def _new_pipeline(self) -> PerceptionPipeline | PipelineWorker:
+        kind = PipelineWorker if self._publish_delay > 0.0 else PerceptionPipeline
+        return kind(
             self._intrinsics,
             self._params,
             self._target_image,
@@ -345,10 +351,10 @@ class Perception(LeafSystem):
         return holder, float(capture[0]), gray, self.X_WC_from_state(capture[1:8])
 
     @staticmethod
-    def _run(pipeline: PerceptionPipeline, t: float, gray, X_WC, cpu_clock):
-        start, start_cpu = time.perf_counter(), cpu_clock()
+    def _run(pipeline, t: float, gray, X_WC):
+        start, start_cpu = time.perf_counter(), time.process_time()
         diag = pipeline.process(t, gray, X_WC)
-        return diag, t, 1e3 * (time.perf_counter() - start), 1e3 * (cpu_clock() - start_cpu)
+        return diag, t, 1e3 * (time.perf_counter() - start), 1e3 * (time.process_time() - start_cpu)
 
     def _process(self, context, state):
         start, start_cpu = time.perf_counter(), time.process_time()
@@ -357,7 +363,7 @@ class Perception(LeafSystem):
             return
         holder, t, gray, X_WC = frame
         holder.wait()  # a frame in flight (a forced update in background mode): done, unpublished
-        diag, *_ = self._run(holder.pipeline, t, gray, X_WC, time.process_time)
+        diag, *_ = self._run(holder.pipeline, t, gray, X_WC)
         # The whole update: gray conversion + pipeline + map copy.
         self._publish(context, state, holder.pipeline, diag, t, start, start_cpu)
 
@@ -369,11 +375,7 @@ class Perception(LeafSystem):
         previous = holder.wait()  # normally published already, at this frame's _finish
         if previous is not None:
             self._publish_result(context, state, holder.pipeline, previous)
-        if self._executor is None:
-            self._executor = ThreadPoolExecutor(1, thread_name_prefix="perception")
-        holder.pending = self._executor.submit(
-            self._run, holder.pipeline, t, gray, X_WC, time.thread_time
-        )
+        holder.pending = holder.pipeline.submit(t, gray, X_WC)
 
     def _finish(self, context, state):
         holder = state.get_mutable_abstract_state(self._holder).get_value()

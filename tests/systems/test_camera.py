@@ -2,6 +2,8 @@
 model of ``CameraIntrinsics`` with the vehicle's ``X_BC`` (frame conventions, FOVs)."""
 
 import math
+import os
+import signal
 
 import cv2
 import numpy as np
@@ -238,8 +240,8 @@ class FallingBoxRig:
 
 @pytest.mark.parametrize("scene", ["room", "falling box"])
 def test_background_gl_camera_outputs_the_synchronous_images_later(scene):
-    """gl with render_delay_s > 0: the scene at each capture instant t_k, rendered on the
-    camera's own thread, is output from t_k + render_delay_s on, pixel for pixel the
+    """gl with render_delay_s > 0: the scene at each capture instant t_k, rendered in the
+    camera's worker process, is output from t_k + render_delay_s on, pixel for pixel the
     synchronous camera's image of that instant; image_time says which instant. In the room
     the camera moves (on the falling vehicle); in the other scene the seen object does."""
     delay = 0.012
@@ -285,6 +287,22 @@ def test_background_gl_camera_outputs_the_synchronous_images_later(scene):
         previous = got
 
 
+def test_a_render_worker_that_dies_stops_the_simulation_with_its_exit_code():
+    """The background camera's render worker is a process: if it dies, the next delivery
+    raises an error naming it and its exit code (never a stale or black image)."""
+    from hapticnav.common.worker import WorkerError
+
+    rig = FallingBoxRig(CameraParams(render_delay_s=0.012, width_px=160, height_px=120))
+    simulator = Simulator(rig.diagram, rig.context)
+    simulator.Initialize()
+    simulator.AdvanceTo(0.05)  # two images delivered
+    worker = rig.camera.worker()
+    assert worker.pid != os.getpid()
+    os.kill(worker.pid, signal.SIGKILL)
+    with pytest.raises(WorkerError, match=r"render worker exited \(process \d+, exit code -9\)"):
+        simulator.AdvanceTo(0.1)
+
+
 def test_bad_camera_parameters_are_named():
     with pytest.raises(ConfigError, match=r"camera\.rate_hz: got 120"):
         camera_info(CameraParams(rate_hz=120.0))
@@ -307,8 +325,8 @@ def test_bad_camera_parameters_are_named():
 
 
 @pytest.mark.parametrize("name", ["default", "outdoor", "spiral", "live"])
-def test_shipped_scenarios_render_lit_textured_images_on_the_background_thread(name):
-    """Every shipped scenario renders with the gl engine on the camera's own thread, and its
+def test_shipped_scenarios_render_lit_textured_images_in_the_render_worker(name):
+    """Every shipped scenario renders with the gl engine in the camera's worker process, and its
     first image, from the start pose, is a lit, textured scene, output after the delay."""
     scenario = load_scenario(scenario_file(name))
     assert scenario.camera.renderer == "gl" and scenario.camera.render_delay_s > 0.0

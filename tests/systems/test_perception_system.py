@@ -130,7 +130,7 @@ def test_target_is_localised_when_flown_in_front_of_it():
 
 
 def test_a_background_perception_publishes_the_same_results_later():
-    """``publish_delay_s`` > 0 runs the pipeline on a background thread: every output is the
+    """``publish_delay_s`` > 0 runs the pipeline in a worker process: every output is the
     synchronous block's, published that much later (here 20 ms after the 1 ms start)."""
     from hapticnav.config.scenario import load_scenario
 

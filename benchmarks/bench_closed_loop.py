@@ -6,15 +6,15 @@ measures the cost shares of render, perception and control. This prints, for the
 simulated seconds of the default scenario (take-off and inspection: the camera sees both
 obstacles and the target):
 
-1. one row per configuration, uninstrumented: wall s per simulated s, process CPU s per
-   simulated s (all threads: Mesa renders on both cores), real-time factor, and the ratio to the
-   first row:
+1. one row per configuration, uninstrumented: wall s per simulated s, CPU s per simulated s
+   (every thread of the process and of its worker processes: Mesa renders on both cores),
+   real-time factor, and the ratio to the first row:
    - ``sync vtk`` / ``sync gl``: ``camera.render_delay_s: 0`` and ``perception_delay_s: 0``
      (render and perception at the capture instant, in the simulation's thread) with
      ``camera.renderer`` vtk or gl;
-   - ``gl, perc. bg``: ``sync gl`` with the perception on its background thread
+   - ``gl, perc. bg``: ``sync gl`` with the perception in its worker process
      (``perception_delay_s: 0.018``);
-   - ``gl, both bg``: the shipped default: the gl render on the camera's thread as well
+   - ``gl, both bg``: the shipped default: the gl render in the camera's worker process as well
      (``render_delay_s: 0.012``), so both overlap the control loop;
    - ``no camera``: ``map_source: ground_truth`` (the control loop and plant alone);
    - ``floor``: the same diagram with the body of every periodic update of the Python blocks
@@ -36,11 +36,13 @@ from __future__ import annotations
 
 import argparse
 import functools
+import gc
 import importlib
 import inspect
 import multiprocessing
 import os
 import pkgutil
+import resource
 import tempfile
 import time
 from collections import defaultdict
@@ -54,8 +56,8 @@ from hapticnav.config.scenario import load_scenario
 from hapticnav.simulation.run import run
 
 _BASE = ["logging.plots=false", "viewer.record=false"]
-# Render and perception in the simulation's thread (scenarios/default.yaml puts both on
-# background threads: the "gl, both bg" row).
+# Render and perception in the simulation's thread (scenarios/default.yaml puts both in
+# worker processes: the "gl, both bg" row).
 _SYNC = ["camera.render_delay_s=0", "camera.perception_delay_s=0"]
 
 
@@ -63,12 +65,19 @@ def _scenario(duration: float, extra: list[str]):
     return load_scenario(overrides=[f"duration_s={duration}", *_BASE, *extra])
 
 
+def _children_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
 def _timed_run(duration: float, extra: list[str]) -> dict:
     scenario = _scenario(duration, extra)
     with tempfile.TemporaryDirectory() as out:
-        wall0, cpu0 = time.perf_counter(), time.process_time()
+        wall0, cpu0, children0 = time.perf_counter(), time.process_time(), _children_cpu()
         metrics = run(scenario, out_dir=out, progress=False).metrics
         wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+        gc.collect()  # the run's worker processes end (and are waited for): their CPU counts
+        cpu += _children_cpu() - children0
     # The run's own figure excludes building the diagram; the CPU time includes it.
     return {
         "rtf": metrics["real_time_factor"],

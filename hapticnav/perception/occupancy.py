@@ -162,6 +162,7 @@ class OccupancyMap:
         self._cache_version = -1
         self._cache: dict = {}
         self._target_point: np.ndarray | None = None  # the estimate given to set_target
+        self._read_only = False  # a snapshot (see snapshot())
 
     # ------------------------------------------------------------------ basics
     @property
@@ -173,8 +174,32 @@ class OccupancyMap:
         """Number of stored (non-FREE) cubes."""
         return len(self._codes)
 
+    def snapshot(self) -> OccupancyMap:
+        """A read-only copy (same version number): its mutators raise, and ``copy.deepcopy``
+        returns it as it is (it never changes, so sharing it is safe). The perception block
+        publishes its map as snapshots: Drake copies a system's abstract state at each of its
+        unrestricted updates, and a map of a few thousand cubes costs a deep copy each time."""
+        other = self.copy()
+        other._read_only = True
+        return other
+
+    @property
+    def read_only(self) -> bool:
+        """True for a :meth:`snapshot`."""
+        return self._read_only
+
+    def __deepcopy__(self, memo):
+        return self if self._read_only else self.copy()
+
+    def _check_writable(self, method: str) -> None:
+        if self._read_only:
+            raise ValueError(
+                f"OccupancyMap.{method}: this map is a read-only snapshot (e.g. the perception "
+                "block's map output); change a copy() of it"
+            )
+
     def copy(self) -> OccupancyMap:
-        """Independent deep copy (same version number)."""
+        """Independent deep copy (same version number), writable."""
         other = OccupancyMap(OccupancyParams(**self.params.__dict__))
         other.version = self.version
         other._codes = self._codes.copy()
@@ -246,6 +271,7 @@ class OccupancyMap:
             FREE -> OCCUPIED at the first inlier, -> OBSTACLE when the count reaches
             ``obstacle_threshold``; IGNORED and TARGET cubes are left as they are.
         """
+        self._check_writable("insert_points")
         codes = _encode(self.keys(points_W))
         p_WC = as_vector(p_WC, "p_WC")
         time_s = finite(time_s, "time_s")
@@ -293,6 +319,7 @@ class OccupancyMap:
         FREE removes the cubes. Other states keep the stored count and camera position of
         existing cubes (new cubes get count 0) and set their time to ``time_s`` s.
         """
+        self._check_writable("set_state")
         state = CubeState(state)
         codes = np.unique(_encode(self.keys(points_W)))
         time_s = finite(time_s, "time_s")
@@ -347,6 +374,7 @@ class OccupancyMap:
         free to the target). OCCUPIED and OBSTACLE cubes whose centre lies within
         ``params.target_clear_radius_m`` of the target (its own surface) become IGNORED too.
         """
+        self._check_writable("set_target")
         target = as_vector(p_W_target, "p_W_target")
         origins = as_points(ray_origins_W, "ray_origins_W")
         dirs = as_points(ray_dirs_W, "ray_dirs_W")
@@ -404,6 +432,7 @@ class OccupancyMap:
 
     def clear_target(self) -> None:
         """Remove the TARGET cube (if any)."""
+        self._check_writable("clear_target")
         if self._remove(self._state == CubeState.TARGET):
             self._touch()
 
@@ -418,6 +447,7 @@ class OccupancyMap:
         Returns:
             The number of cubes removed.
         """
+        self._check_writable("vanish")
         p = as_vector(p_W_vehicle, "p_W_vehicle")
         time_s = finite(time_s, "time_s")
         if len(self._codes) == 0:
@@ -435,6 +465,7 @@ class OccupancyMap:
 
     def clear(self) -> None:
         """Remove every cube."""
+        self._check_writable("clear")
         if len(self._codes):
             self._remove(np.ones(len(self._codes), bool))
             self._touch()

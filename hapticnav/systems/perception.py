@@ -123,8 +123,9 @@ class Perception(LeafSystem):
       the pose is used. The builder connects the odometry's estimate (or the plant's state
       with ``odometry.pose_source: ground_truth``).
       The camera pose is ``X_WC = X_WB X_BC`` with the constant ``X_BC`` given here.
-    - ``map`` (abstract ``OccupancyMap``): a copy of the pipeline's map, renewed when it
-      changes (same ``version`` number as the pipeline's map; consumers cache on it).
+    - ``map`` (abstract ``OccupancyMap``): a read-only snapshot of the pipeline's map
+      (``OccupancyMap.snapshot``), renewed when it changes (same ``version`` number as the
+      pipeline's map; consumers cache on it).
     - ``target_estimate`` (5): ``[x, y, z, valid, n_rays]``; position in W, m (zeros while
       ``valid`` is 0), the number of observation rays in the estimate.
     - ``diagnostics`` (:data:`DIAGNOSTICS_LABELS`): per-frame counts and times of the last
@@ -313,7 +314,7 @@ class Perception(LeafSystem):
     def _initialize(self, context, state):
         holder = _PipelineHolder(self._new_pipeline())
         state.get_mutable_abstract_state(self._holder).set_value(holder)
-        state.get_mutable_abstract_state(self._map).set_value(holder.pipeline.map.copy())
+        state.get_mutable_abstract_state(self._map).set_value(holder.pipeline.map.snapshot())
 
     def _sample_pose(self, context, discrete_state):
         x = self._state.Eval(context)
@@ -395,7 +396,7 @@ class Perception(LeafSystem):
         frame of ``t``; times from ``start`` / ``start_cpu`` up to now, or given."""
         map_state = state.get_mutable_abstract_state(self._map)
         if map_state.get_value().version != pipeline.map.version:
-            map_state.set_value(pipeline.map.copy())
+            map_state.set_value(pipeline.map.snapshot())
 
         estimate = np.zeros(len(TARGET_ESTIMATE_LABELS))
         if pipeline.target_estimate is not None:

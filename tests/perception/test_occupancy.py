@@ -243,3 +243,34 @@ def test_bad_params():
         OccupancyParams(obstacle_threshold=0)
     with pytest.raises(ValueError, match="vanish_distance_m"):
         OccupancyParams(vanish_distance_m=-1.0)
+
+
+def test_a_snapshot_is_read_only_and_shared_by_deepcopy():
+    """What the perception block publishes: a copy that cannot change, so Drake's copies of
+    the block's state may share it."""
+    import copy
+
+    occupancy = OccupancyMap(OccupancyParams(obstacle_threshold=1))
+    occupancy.insert_points(np.array([[1.0, 0.0, 1.0]]), np.zeros(3), 0.0)
+    snap = occupancy.snapshot()
+    assert snap.read_only and not occupancy.read_only
+    assert snap.version == occupancy.version
+    np.testing.assert_array_equal(
+        snap.centers(CubeState.OBSTACLE), occupancy.centers(CubeState.OBSTACLE)
+    )
+    assert copy.deepcopy(snap) is snap
+    clone = copy.deepcopy(occupancy)  # a writable map's deep copy is a copy
+    assert clone is not occupancy and clone.version == occupancy.version
+    for call in (
+        lambda m: m.insert_points(np.array([[2.0, 0.0, 1.0]]), np.zeros(3), 1.0),
+        lambda m: m.set_state(np.array([[2.0, 0.0, 1.0]]), CubeState.OBSTACLE),
+        lambda m: m.vanish(np.zeros(3), 1.0),
+        lambda m: m.clear(),
+        lambda m: m.clear_target(),
+    ):
+        with pytest.raises(ValueError, match="read-only snapshot"):
+            call(snap)
+    assert len(snap) == 1  # unchanged
+    writable = snap.copy()
+    writable.clear()
+    assert len(writable) == 0 and len(snap) == 1

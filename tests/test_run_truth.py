@@ -119,3 +119,53 @@ def test_the_monitors_are_in_the_diagram():
     assert built.health["health_divergence"] == "diverged"
     camera = build_diagram(load_scenario(overrides=["viewer.record=false"]))
     assert "health_camera" in camera.health
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = open(f"/proc/{entry}/stat").read()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(entry))
+    return out
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="reads /proc (Linux)")
+def test_a_run_ends_its_worker_processes(tmp_path):
+    """The background render and perception are child processes of the run: they are there
+    while it simulates and gone when it returns, also when it fails midway."""
+    seen = []
+    scenario = load_scenario(
+        overrides=["duration_s=0.3", "logging.plots=false", "viewer.record=false"]
+    )
+    assert scenario.camera.render_delay_s > 0 and scenario.camera.perception_delay_s > 0
+    import hapticnav.simulation.run as run_module
+
+    original = run_module.MapSnapshot.take
+
+    def take(self, context):  # after each simulated chunk: the workers are running
+        seen.append(len(_children(os.getpid())))
+        return original(self, context)
+
+    run_module.MapSnapshot.take = take
+    try:
+        run(scenario, out_dir=tmp_path / "ok", progress=False)
+        assert max(seen) >= 2
+        assert _children(os.getpid()) == []
+        failing = load_scenario(
+            overrides=[
+                "duration_s=0.3",
+                "logging.plots=false",
+                "viewer.record=false",
+                "virtual_slave.mass_kg=0.000000001",
+            ]
+        )
+        with pytest.raises(RunFailed):
+            run(failing, out_dir=tmp_path / "failed", progress=False)
+        assert _children(os.getpid()) == []
+    finally:
+        run_module.MapSnapshot.take = original

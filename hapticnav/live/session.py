@@ -48,6 +48,7 @@ from hapticnav.simulation.run import (
     RunOutcome,
     RunResult,
     nan_monitor,
+    stop_workers,
     write_run_folder,
 )
 from hapticnav.simulation.snapshot import MapSnapshot
@@ -286,6 +287,7 @@ def run_live(
                 outcome = RunOutcome.raised(e)
             wall = time.perf_counter() - start
     finally:
+        stop_workers(diagram, context)
         if bridge is not None:
             bridge.close()  # the run-ended datagram to the device
     extra = {"input": str(live), **realtime.metrics()}

@@ -386,6 +386,7 @@ def _run(scenario, out, progress, chunk_s, meshcat, realtime_rate, signals) -> R
         outcome = RunOutcome.raised(e)
     finally:
         bar.close()
+        stop_workers(built.diagram, context)
     if signals.signum is not None and outcome.status == "completed":
         outcome = RunOutcome("interrupted", f"interrupted by {signal.Signals(signals.signum).name}")
     if snapshot is None:
@@ -403,6 +404,15 @@ def _run(scenario, out, progress, chunk_s, meshcat, realtime_rate, signals) -> R
             f"{where}: {outcome.status}: {outcome.error}; logs in {out}", outcome.status
         )
     return result
+
+
+def stop_workers(diagram, context) -> None:
+    """Ends the worker processes of ``diagram``'s blocks (the background camera's render, the
+    background perception): each top-level system with a ``stop_workers(context)`` method."""
+    for system in diagram.GetSystems():
+        stop = getattr(system, "stop_workers", None)
+        if stop is not None:
+            stop(system.GetMyContextFromRoot(context))
 
 
 def write_run_folder(

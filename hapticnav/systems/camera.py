@@ -433,6 +433,13 @@ class BackgroundGlCamera(LeafSystem):
             self._dynamic = [(key, ids[key]) for key in self._worker.dynamic_keys]
         return self._worker
 
+    def stop_workers(self, context=None) -> None:
+        """Ends the render worker process (a later ``Simulator.Initialize`` starts another);
+        ``context`` is unused (one worker per system). A run calls it when it ends."""
+        worker, self._worker = self._worker, None
+        if worker is not None:
+            worker.close()
+
     def _initialize(self, context, state):
         worker = self.worker()
         jobs = context.get_abstract_state(int(self._jobs)).get_value()

@@ -300,6 +300,15 @@ class Perception(LeafSystem):
             holder.pending.result()
         return holder.pipeline
 
+    def stop_workers(self, context) -> None:
+        """Ends the worker process of this system's ``context`` (background mode; a frame in
+        flight is dropped, unpublished; a later ``Simulator.Initialize`` starts another). A run
+        calls it when it ends."""
+        holder = context.get_abstract_state(self._holder).get_value()
+        holder.pending = None
+        if isinstance(holder.pipeline, PipelineWorker):
+            holder.pipeline.close()
+
     def _new_pipeline(self) -> PerceptionPipeline | PipelineWorker:
         kind = PipelineWorker if self._publish_delay > 0.0 else PerceptionPipeline
         return kind(

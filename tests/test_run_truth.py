@@ -146,16 +146,18 @@ def test_a_run_ends_its_worker_processes(tmp_path):
     import hapticnav.simulation.run as run_module
 
     original = run_module.MapSnapshot.take
+    # Other tests in this process may have children of their own: only the run's count.
+    before = set(_children(os.getpid()))
 
     def take(self, context):  # after each simulated chunk: the workers are running
-        seen.append(len(_children(os.getpid())))
+        seen.append(set(_children(os.getpid())) - before)
         return original(self, context)
 
     run_module.MapSnapshot.take = take
     try:
         run(scenario, out_dir=tmp_path / "ok", progress=False)
-        assert max(seen) >= 2
-        assert _children(os.getpid()) == []
+        assert max(len(new) for new in seen) >= 2
+        assert set(_children(os.getpid())) - before == set()
         failing = load_scenario(
             overrides=[
                 "duration_s=0.3",
@@ -166,6 +168,6 @@ def test_a_run_ends_its_worker_processes(tmp_path):
         )
         with pytest.raises(RunFailed):
             run(failing, out_dir=tmp_path / "failed", progress=False)
-        assert _children(os.getpid()) == []
+        assert set(_children(os.getpid())) - before == set()
     finally:
         run_module.MapSnapshot.take = original

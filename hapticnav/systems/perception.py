@@ -136,8 +136,12 @@ class Perception(LeafSystem):
     Discrete samplers in Drake read pre-update values, so a block updating *at* ``t_k`` would
     read the image of ``t_(k-1)`` with the pose of ``t_k`` (33 ms of motion at 30 Hz). Here:
 
-    1. at ``t_k`` a discrete update samples ``vehicle_state`` into the ``capture`` state — the
-       same pre-update state the camera's hold renders from at ``t_k``;
+    1. at ``t_k`` an unrestricted update samples ``vehicle_state`` into the ``capture`` state —
+       the same pre-update state the camera's hold (an unrestricted update too) renders from at
+       ``t_k``. Not a discrete update: at an instant that is also one of the plant's steps, a
+       discrete update reads the plant's state *after* that step (Drake's discrete
+       ``MultibodyPlant`` with sampled output ports), 1 ms later than the image, on every
+       third frame at 30 Hz against the plant's 1 kHz;
     2. at ``t_k + processing_delay_s`` an unrestricted update reads the image (now the one
        captured at ``t_k``), pairs it with the sampled pose, and runs the pipeline with
        ``time_s = t_k``. The outputs change at ``t_k + processing_delay_s``.
@@ -254,8 +258,9 @@ class Perception(LeafSystem):
         self.DeclareStateOutputPort("diagnostics", self._diagnostics)
 
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
-        self.DeclarePeriodicDiscreteUpdateEvent(
-            period_sec=period, offset_sec=capture_offset_s, update=self._sample_pose
+        # An unrestricted update, as the camera's capture is (see the class docstring).
+        self.DeclarePeriodicUnrestrictedUpdateEvent(
+            period_sec=period, offset_sec=capture_offset_s, update=self._sample_pose_at_capture
         )
         if self._publish_delay > 0.0:
             self.DeclarePeriodicUnrestrictedUpdateEvent(
@@ -325,13 +330,19 @@ class Perception(LeafSystem):
         state.get_mutable_abstract_state(self._holder).set_value(holder)
         state.get_mutable_abstract_state(self._map).set_value(holder.pipeline.map.snapshot())
 
-    def _sample_pose(self, context, discrete_state):
+    def _capture_now(self, context) -> np.ndarray:
         x = self._state.Eval(context)
         capture = np.empty(_CAPTURE_SIZE)
         capture[0] = context.get_time()
         capture[1:8] = x[:7]
         capture[8] = 1.0
-        discrete_state.set_value(self._capture, capture)
+        return capture
+
+    def _sample_pose_at_capture(self, context, state):
+        state.get_mutable_discrete_state(self._capture).set_value(self._capture_now(context))
+
+    def _sample_pose(self, context, discrete_state):  # the forced (on demand) sample
+        discrete_state.set_value(self._capture, self._capture_now(context))
 
     def X_WC_from_state(self, vehicle_state) -> np.ndarray:
         """Camera pose 4x4 ``X_WB X_BC`` from a 13-vector (or 7-vector) ``[q_WB, p_WB, ...]``."""

@@ -60,10 +60,14 @@ def test_flight_past_the_box_maps_its_surface(box_flight):
 
 
 def test_image_and_pose_are_sampled_at_the_same_instant(box_flight):
-    """Each keyframe's image is re-rendered from its pose: identical (same plant step), while
-    the pose of one camera period earlier (the naive pairing) gives a visibly shifted image."""
+    """Each keyframe's image is re-rendered from its pose: identical to the pixel, also for the
+    frames captured at an instant of the plant's 1 kHz step (every third at 30 Hz, where a
+    discrete update would read the state after the step, 1 ms later: checked), while the pose
+    of one camera period earlier (the naive pairing) gives a visibly shifted image."""
     _, flight = box_flight
     keyframes = list(flight.pipeline().keyframes)[-6:]
+    on_step = [abs(k.time_s * 1e3 - round(k.time_s * 1e3)) < 1e-6 for k in keyframes]
+    assert sum(on_step) >= 2
     X_CB = flight.perception.X_BC.inverse()
     log = flight.state_log.FindLog(flight.context)
     times, positions = log.sample_times(), log.data()[4:7].T
@@ -74,7 +78,7 @@ def test_image_and_pose_are_sampled_at_the_same_instant(box_flight):
         X_WB_previous = RigidTransform(previous.X_WC) @ X_CB
         shifted = flight.render_gray(X_WB_previous).astype(float)
         error_previous = np.mean(np.abs(shifted - keyframe.gray))
-        assert error_same < 0.5, error_same
+        assert error_same == 0.0, (keyframe.time_s, error_same)
         assert error_previous > 5.0 * max(error_same, 0.5), (error_same, error_previous)
         # The pose is the plant's at the image time: the logged trajectory (1 kHz; a publish at
         # t logs the post-update state, i.e. the pre-update state of t + 1 ms) passes through

@@ -93,6 +93,7 @@ from pydrake.systems.sensors import (
 
 from hapticnav.common.errors import ConfigError
 from hapticnav.perception.camera_model import CameraIntrinsics, CameraParams
+from hapticnav.systems.held import HeldByReference
 
 #: Name of the render engine registered in SceneGraph for the camera, by ``params.renderer``.
 RENDERER_NAMES = {"vtk": "camera_vtk", "gl": "camera_gl"}
@@ -318,7 +319,7 @@ def AddVehicleCamera(
     return camera, intrinsics, X_BC
 
 
-class _RenderJobs:
+class _RenderJobs(HeldByReference):
     """The background camera's capture in flight, held *by reference* in its abstract state
     (as ``hapticnav.systems.perception``'s pipeline: pydrake deep-copies Python state values
     at each unrestricted update)."""
@@ -334,12 +335,6 @@ class _RenderJobs:
         if t is not None:
             worker.wait()
         return t
-
-    def __deepcopy__(self, memo):
-        return self
-
-    def __copy__(self):
-        return self
 
 
 class BackgroundGlCamera(LeafSystem):

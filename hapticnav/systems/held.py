@@ -34,3 +34,20 @@ def declare_periodic_update(system: LeafSystem, rate_hz: float, update) -> None:
         period_sec=1.0 / rate_hz, offset_sec=0.0, update=update
     )
     system.DeclareForcedDiscreteUpdateEvent(update)
+
+
+class HeldByReference:
+    """Base of a Python value a block keeps in its abstract state *by reference*.
+
+    pydrake deep-copies a Python abstract state value at each unrestricted update of its system
+    (into the scratch state and back). A value that owns what cannot or should not be copied
+    (a worker process, a pipeline with dozens of keyframe images) derives from this: its copies
+    are itself, so the block updates it in place. Give each simulation a fresh one (an
+    initialization event); clones of one initialised context then share it.
+    """
+
+    def __deepcopy__(self, memo):
+        return self
+
+    def __copy__(self):
+        return self

@@ -21,6 +21,7 @@ from hapticnav.perception.camera_model import CameraIntrinsics
 from hapticnav.perception.occupancy import CubeState, OccupancyMap
 from hapticnav.perception.pipeline import FrameDiagnostics, PerceptionParams, PerceptionPipeline
 from hapticnav.perception.worker import PipelineWorker
+from hapticnav.systems.held import HeldByReference
 
 #: Entries of the ``target_estimate`` output.
 TARGET_ESTIMATE_LABELS = ["x", "y", "z", "valid", "n_rays"]
@@ -60,7 +61,7 @@ DIAGNOSTICS_LABELS = [
 _CAPTURE_SIZE = 9
 
 
-class _PipelineHolder:
+class _PipelineHolder(HeldByReference):
     """Holds the mutable pipeline *by reference* in the abstract state.
 
     pydrake deep-copies a Python abstract state value twice per unrestricted update (into the
@@ -81,12 +82,6 @@ class _PipelineHolder:
         """The pending frame's result (None if there is none); the pipeline is idle after."""
         pending, self.pending = self.pending, None
         return None if pending is None else pending.result()
-
-    def __deepcopy__(self, memo):
-        return self
-
-    def __copy__(self):
-        return self
 
 
 def _as_rigid_transform(X, name: str) -> RigidTransform:

@@ -10,7 +10,8 @@ a process. So the camera's render and the perception run in processes of their o
 :class:`WorkerProcess` starts ``python -m <module>`` with the parent's interpreter and talks to
 it over two pipes of its own (the child's standard output and error stay the parent's): each
 message is a pickle framed by its length. The child's module calls :func:`serve`: its first
-message builds the worker's state, and every later one is answered, in order. An exception in
+message builds the worker's state (the child then says it is ready, or why it could not build
+it: :meth:`WorkerProcess.wait_ready`), and every later one is answered, in order. An exception in
 the child is raised again in the parent as :class:`WorkerError` with the child's traceback (an
 exception while building is the answer to every request); a child that exits is reported with
 its exit code. The child ends when the parent closes its end (:meth:`WorkerProcess.close`, or
@@ -115,6 +116,7 @@ class WorkerProcess:
             os.close(from_child_w)
         self._to_child, self._from_child = to_child_w, from_child_r
         self._in_flight = 0
+        self._ready = False
         self._finalizer = weakref.finalize(
             self, _shut_down, self._process, to_child_w, from_child_r
         )
@@ -132,6 +134,19 @@ class WorkerProcess:
         """False once closed."""
         return self._finalizer.alive
 
+    def wait_ready(self) -> None:
+        """Waits until the child has built its state (raises :class:`WorkerError` with its
+        traceback if it could not). Requests work without it: the first answer waits too."""
+        if self._ready:
+            return
+        try:
+            status, payload = _read(self._from_child)
+        except EOFError:
+            raise self._died() from None
+        self._ready = True
+        if status == "error":
+            raise WorkerError(f"{self.name} failed:\n{payload}")
+
     def send(self, message) -> None:
         """Sends a request (answered by the next :meth:`receive`)."""
         if not self._finalizer.alive:
@@ -146,6 +161,11 @@ class WorkerProcess:
         """The answer to the oldest request not answered yet (waits for it)."""
         if self._in_flight == 0:
             raise WorkerError(f"{self.name}: no request to answer")
+        if not self._ready:
+            try:
+                self.wait_ready()
+            except WorkerError:
+                pass  # the build failed: this request's answer, read below, says so too
         try:
             status, payload = _read(self._from_child)
         except EOFError:
@@ -196,8 +216,12 @@ def serve(make, handle, close=None) -> None:
         state = make(_read(from_parent))
     except EOFError:
         return
-    except Exception:  # every request is answered with it
+    except Exception:  # the ready message and every request are answered with it
         init_error = traceback.format_exc()
+    try:
+        _write(to_parent, ("error", init_error) if init_error else ("ready", None))
+    except BrokenPipeError:
+        return
     while True:
         try:
             message = _read(from_parent)

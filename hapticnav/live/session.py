@@ -49,6 +49,7 @@ from hapticnav.simulation.run import (
     RunResult,
     nan_monitor,
     stop_workers,
+    wait_for_workers,
     write_run_folder,
 )
 from hapticnav.simulation.snapshot import MapSnapshot
@@ -257,6 +258,7 @@ def run_live(
         with stop:
             viewer.start()
             simulator.Initialize()
+            wait_for_workers(diagram, context)  # the render and perception workers are built
             if on_ready is not None:
                 on_ready(built)
             simulator.ResetStatistics()  # the pacing starts now, not at construction

@@ -74,6 +74,10 @@ class PipelineWorker:
         """The worker process's id."""
         return self._process.pid
 
+    def wait_ready(self) -> None:
+        """Waits until the worker has built its pipeline (raises its error if it could not)."""
+        self._process.wait_ready()
+
     def submit(self, time_s: float, gray: np.ndarray, X_WC) -> PendingFrame:
         """Sends a frame; a frame still in flight is waited for first."""
         self.wait()

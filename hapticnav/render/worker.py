@@ -140,6 +140,10 @@ class RenderWorker:
         """The worker process's id."""
         return self._process.pid
 
+    def wait_ready(self) -> None:
+        """Waits until the worker has built its renderer (raises its error if it could not)."""
+        self._process.wait_ready()
+
     def submit(self, X_WC: np.ndarray, poses=()) -> None:
         """Starts a frame from camera pose ``X_WC`` (4x4) with ``poses``, ``(key, X_WG 4x4)``
         of the moving items; a frame still in flight is waited for first."""

@@ -364,6 +364,7 @@ def _run(scenario, out, progress, chunk_s, meshcat, realtime_rate, signals) -> R
     snapshot = None
     try:
         simulator.Initialize()
+        wait_for_workers(built.diagram, context)
         snapshot = MapSnapshot(built)  # map_source perception: the map at the end of inspection
         t = 0.0
         step = min(chunk_s, SIGNAL_CHECK_S)
@@ -404,6 +405,16 @@ def _run(scenario, out, progress, chunk_s, meshcat, realtime_rate, signals) -> R
             f"{where}: {outcome.status}: {outcome.error}; logs in {out}", outcome.status
         )
     return result
+
+
+def wait_for_workers(diagram, context) -> None:
+    """Waits until the worker processes of ``diagram``'s blocks are ready (each top-level
+    system with a ``wait_for_workers(context)`` method); call it after ``Simulator.Initialize``,
+    which starts them."""
+    for system in diagram.GetSystems():
+        wait = getattr(system, "wait_for_workers", None)
+        if wait is not None:
+            wait(system.GetMyContextFromRoot(context))
 
 
 def stop_workers(diagram, context) -> None:

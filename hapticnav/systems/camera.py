@@ -428,6 +428,11 @@ class BackgroundGlCamera(LeafSystem):
             self._dynamic = [(key, ids[key]) for key in self._worker.dynamic_keys]
         return self._worker
 
+    def wait_for_workers(self, context=None) -> None:
+        """Waits until the render worker has built its renderer (a run calls it after
+        ``Simulator.Initialize``, so that a paced session's clock starts with it ready)."""
+        self.worker().wait_ready()
+
     def stop_workers(self, context=None) -> None:
         """Ends the render worker process (a later ``Simulator.Initialize`` starts another);
         ``context`` is unused (one worker per system). A run calls it when it ends."""

@@ -300,6 +300,13 @@ class Perception(LeafSystem):
             holder.pending.result()
         return holder.pipeline
 
+    def wait_for_workers(self, context) -> None:
+        """Waits until the worker process of this system's ``context`` has built its pipeline
+        (background mode; a run calls it after ``Simulator.Initialize``)."""
+        pipeline = context.get_abstract_state(self._holder).get_value().pipeline
+        if isinstance(pipeline, PipelineWorker):
+            pipeline.wait_ready()
+
     def stop_workers(self, context) -> None:
         """Ends the worker process of this system's ``context`` (background mode; a frame in
         flight is dropped, unpublished; a later ``Simulator.Initialize`` starts another). A run

@@ -100,3 +100,25 @@ def test_a_worker_that_dies_is_reported_with_its_exit_code(frames):
     worker.close()
     with pytest.raises(WorkerError, match="closed"):
         worker.submit(t, gray, X_WC)
+
+
+def test_wait_ready_says_when_the_pipeline_is_built_or_why_not(frames):
+    intrinsics, sequence = frames
+    worker = PipelineWorker(intrinsics)
+    try:
+        worker.wait_ready()
+        worker.wait_ready()  # once ready, at once
+        t, gray, X_WC = sequence[0]
+        assert worker.process(t, gray, X_WC).n_corners > 0
+    finally:
+        worker.close()
+    broken = PipelineWorker(intrinsics, target_size_m=[1.0, -2.0])
+    try:
+        with pytest.raises(WorkerError, match=r"(?s)perception worker failed.*target_size_m"):
+            broken.wait_ready()
+        t, gray, X_WC = sequence[0]
+        for _ in range(2):  # every frame is answered with the same cause, in order
+            with pytest.raises(WorkerError, match=r"(?s)perception worker failed.*target_size_m"):
+                broken.process(t, gray, X_WC)
+    finally:
+        broken.close()

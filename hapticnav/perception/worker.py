@@ -49,7 +49,8 @@ class PipelineWorker:
     here and builds its pipeline while the caller goes on; the first frame waits for it.
 
     Attributes (the last answered frame's; before any, an empty map):
-        map: the pipeline's :class:`~hapticnav.perception.occupancy.OccupancyMap` (a copy).
+        map: the pipeline's :class:`~hapticnav.perception.occupancy.OccupancyMap` (a
+            read-only snapshot, once a frame changed it).
         target_estimate: (3,) or None; n_target_rays: int.
     """
 
@@ -129,7 +130,7 @@ def _handle(state, message):
     cpu_ms = 1e3 * (time.process_time() - start_cpu)
     new_map = None
     if pipeline.map.version != state["sent_version"]:
-        new_map, state["sent_version"] = pipeline.map.copy(), pipeline.map.version
+        new_map, state["sent_version"] = pipeline.map.snapshot(), pipeline.map.version
     return diag, ms_total, cpu_ms, new_map, pipeline.target_estimate, pipeline.n_target_rays
 
 

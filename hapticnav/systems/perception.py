@@ -418,7 +418,9 @@ class Perception(LeafSystem):
         frame of ``t``; times from ``start`` / ``start_cpu`` up to now, or given."""
         map_state = state.get_mutable_abstract_state(self._map)
         if map_state.get_value().version != pipeline.map.version:
-            map_state.set_value(pipeline.map.snapshot())
+            # A worker's map arrives as a snapshot already: not copied again.
+            occupancy = pipeline.map
+            map_state.set_value(occupancy if occupancy.read_only else occupancy.snapshot())
 
         estimate = np.zeros(len(TARGET_ESTIMATE_LABELS))
         if pipeline.target_estimate is not None:

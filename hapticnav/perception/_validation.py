@@ -82,14 +82,17 @@ def as_pose(value, name: str) -> np.ndarray:
     # Pure-Python arithmetic on the 16 entries: ~5x faster than numpy calls on a 4x4 (this
     # check runs on every pose of the per-frame path).
     rows = X.tolist()
-    if not all(math.isfinite(v) for row in rows for v in row):
+    (a, b, c, x), (d, e, f, y), (g, h, i, z), last = rows
+    if not all(map(math.isfinite, (a, b, c, x, d, e, f, y, g, h, i, z, *last))):
         raise ValueError(f"{name} must be finite; got {rows!r}")
-    (a, b, c, _), (d, e, f, _), (g, h, i, _), last = rows
-    columns = ((a, d, g), (b, e, h), (c, f, i))
+    # |R^T R - I| over the columns (a, d, g), (b, e, h), (c, f, i).
     orthonormal_error = max(
-        abs(sum(p * q for p, q in zip(u, v, strict=True)) - (1.0 if j == k else 0.0))
-        for j, u in enumerate(columns)
-        for k, v in enumerate(columns)
+        abs(a * a + d * d + g * g - 1.0),
+        abs(b * b + e * e + h * h - 1.0),
+        abs(c * c + f * f + i * i - 1.0),
+        abs(a * b + d * e + g * h),
+        abs(a * c + d * f + g * i),
+        abs(b * c + e * f + h * i),
     )
     determinant = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
     last_row_error = max(abs(last[0]), abs(last[1]), abs(last[2]), abs(last[3] - 1.0))

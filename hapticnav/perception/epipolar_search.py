@@ -22,6 +22,7 @@ Pure numpy/OpenCV (one gather per chunk of corners, no Python loop over pixels).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -187,10 +188,17 @@ def sample_patches(image: np.ndarray, uv, patch_px: int) -> tuple[np.ndarray, np
     """The zero-mean, unit-norm ``patch_px`` square patches (M, patch_px^2) of ``image`` at
     ``uv`` (M, 2) px (sub-pixel, bilinear) and their zero-mean norms (M,), for
     :func:`patches_ncc`."""
+    return _normalised_patches(np.asarray(image, np.float32), np.asarray(uv), _offsets(patch_px))
+
+
+@functools.lru_cache(maxsize=8)
+def _offsets(patch_px: int) -> np.ndarray:
+    """(P, 2) pixel offsets of a ``patch_px`` square patch around its centre (read-only)."""
     h = patch_px // 2
     grid = np.arange(-h, h + 1, dtype=np.float64)
     offsets = np.stack(np.meshgrid(grid, grid), axis=-1).reshape(-1, 2)
-    return _normalised_patches(np.asarray(image, np.float32), np.asarray(uv), offsets)
+    offsets.flags.writeable = False
+    return offsets
 
 
 def patches_ncc(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
@@ -286,8 +294,7 @@ def search_segments(
     if n == 0:
         return SearchResult(best_uv, best_ncc, second_ncc, np.zeros(0, bool))
     h = patch_px // 2
-    grid = np.arange(-h, h + 1, dtype=np.float64)
-    offsets = np.stack(np.meshgrid(grid, grid), axis=-1).reshape(-1, 2)
+    offsets = _offsets(patch_px)
     n_pixels = len(offsets)
     rows_to, cols_to = level_to.shape
     # Pointer-sized indices: a gather with int32 ones converts them first (~1.6x slower).

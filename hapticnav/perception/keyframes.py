@@ -105,6 +105,7 @@ class Keyframe:
     corners: np.ndarray | None = None
     #: Free-form slot for data callers attach to a keyframe (e.g. a frame index).
     extra: dict = field(default_factory=dict)
+    _gray_float32: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self):
         self.time_s = finite(self.time_s, "time_s")
@@ -117,6 +118,13 @@ class Keyframe:
     def p_WC(self) -> np.ndarray:
         """Camera position in W (3,), m."""
         return self.X_WC[:3, 3]
+
+    def gray_float32(self) -> np.ndarray:
+        """``gray`` as float32 (H, W), converted on first use and kept (the patch sampler's
+        input: a keyframe's patches are sampled in several frames' checks)."""
+        if self._gray_float32 is None or self._gray_float32.shape != self.gray.shape:
+            self._gray_float32 = self.gray.astype(np.float32)
+        return self._gray_float32
 
     def ensure_corners(self) -> np.ndarray:
         """The keyframe's corners, detecting them with default arguments if missing."""

@@ -564,7 +564,7 @@ class PerceptionPipeline:
         frames = [f for f in self.keyframes if f is not first and f is not second]
         if not frames or baseline <= 0:
             return keep
-        distances = np.array([np.linalg.norm(f.p_WC - first.p_WC) for f in frames])
+        distances = np.linalg.norm(np.array([f.p_WC for f in frames]) - first.p_WC, axis=1)
         chosen: list[int] = []
         for fraction in self.params.third_view_fractions:
             i = int(np.argmin(np.abs(distances - fraction * baseline)))
@@ -579,7 +579,7 @@ class PerceptionPipeline:
         if not in_first.any():
             return keep
         index = np.flatnonzero(in_first)
-        first_patches = sample_patches(first.gray, uv_first[index], patch)
+        first_patches = sample_patches(first.gray_float32(), uv_first[index], patch)
         ncc_sum = np.zeros(len(index))
         n_views = np.zeros(len(index), int)
         for i in chosen:
@@ -588,7 +588,7 @@ class PerceptionPipeline:
             if inside.any():
                 ncc_sum[inside] += patches_ncc(
                     (first_patches[0][inside], first_patches[1][inside]),
-                    sample_patches(frames[i].gray, uv[inside], patch),
+                    sample_patches(frames[i].gray_float32(), uv[inside], patch),
                 )
                 n_views[inside] += 1
         seen = n_views > 0
@@ -599,10 +599,11 @@ class PerceptionPipeline:
         """(M, 2) pixels of ``points_W`` in the camera ``X_WC``; NaN rows behind the camera or
         within ``margin_px`` of the image's border."""
         p_C = (points_W - X_WC[:3, 3]) @ X_WC[:3, :3]
-        uv = np.where(p_C[:, 2:3] > 0.05, self.intrinsics.project(p_C), np.nan)
-        inside = np.all(np.isfinite(uv), axis=1)
-        inside &= self.intrinsics.in_image(np.nan_to_num(uv), margin_px)
-        uv[~inside] = np.nan
+        k, z = self.intrinsics, p_C[:, 2]
+        ahead = z > 0.05
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = np.column_stack((k.fx * p_C[:, 0] / z + k.cx, k.fy * p_C[:, 1] / z + k.cy))
+        uv[~(ahead & k.in_image(uv, margin_px))] = np.nan
         return uv
 
     def _bootstrap(self, diag: FrameDiagnostics) -> None:

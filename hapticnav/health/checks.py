@@ -26,6 +26,12 @@ DIVERGED = "diverged"
 #: empty or frozen image is so on every pixel.
 STRIDE = 8
 
+#: A sampled image whose every channel spans at most this many levels is *plain*: a camera in
+#: front of an untextured surface renders it the same from every nearby pose, so that it stays
+#: the same while the vehicle moves is no sign of a frozen camera (a rendered plain wall is one
+#: colour; the margin covers rounding).
+PLAIN_LEVELS = 2
+
 #: Numeric code of the visual odometry's "lost" status (hapticnav.odometry.vo.STATUS_CODES).
 VO_LOST = 5
 
@@ -46,6 +52,12 @@ class _Since:
         return t - self.t0
 
 
+def _plain(sample: np.ndarray) -> bool:
+    """True when every channel of ``sample`` (H x W x C) spans at most :data:`PLAIN_LEVELS`."""
+    channels = sample.reshape(-1, sample.shape[-1])
+    return int((channels.max(axis=0).astype(np.int16) - channels.min(axis=0)).max()) <= PLAIN_LEVELS
+
+
 def _fmt_vec(v) -> str:
     return "[" + ", ".join(f"{x:.3g}" for x in v) + "]"
 
@@ -55,7 +67,10 @@ class CameraCheck:
 
     *Frozen* is the same image while the camera moved (the vehicle's position by more than
     :attr:`MOVED_M` or its attitude by more than :attr:`MOVED_RAD` since that image was first
-    seen): a still vehicle in a still room renders the same image, which is no failure.
+    seen): a still vehicle in a still room renders the same image, which is no failure. Nor
+    does a *plain* image count (every channel within :data:`PLAIN_LEVELS`: an untextured wall
+    filling the view looks the same from every nearby pose); a camera frozen on a plain image is
+    therefore not named until the image it repeats has some structure.
     *Late* applies only to a camera that reports its images' capture times (the background
     render): an image older than ``frame_age_s`` (the oldest a camera on time shows: one period
     plus its delay) by more than ``camera_late_s``.
@@ -114,8 +129,9 @@ class CameraCheck:
             self._moved = False
         elif not self._moved:
             self._moved = _moved(self._pose_at_change, pose, self.MOVED_M, self.MOVED_RAD)
-        # A black image is the black check's (a blackout is not also a freeze).
-        held = self._frozen.hold(t, same and self._moved and not black)
+        # A black image is the black check's (a blackout is not also a freeze); a plain one
+        # looks the same from anywhere nearby.
+        held = self._frozen.hold(t, same and self._moved and not black and not _plain(sample))
         if held > p.camera_frozen_s:
             return (
                 f"camera: the same image for {held:.2f} s since t = {self._frozen.t0:.2f} s while "

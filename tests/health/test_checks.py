@@ -71,6 +71,23 @@ def test_a_frozen_image_fails_only_while_the_vehicle_moves():
     assert "frozen" in cause
 
 
+def test_a_plain_view_that_stays_the_same_while_the_vehicle_moves_is_not_frozen():
+    # The default room's walls are untextured: 0.4 m from one, the camera's whole image is the
+    # wall's one colour at every nearby pose (seen past the end of a run that detoured).
+    moving = [POSE0 + np.r_[0, 0, 0, 0, 0.01 * i, 0, 0] for i in range(60)]
+    wall = np.empty((48, 64, 4), np.uint8)
+    wall[...] = (182, 170, 151, 255)
+    assert _feed(CameraCheck(HealthParams()), [wall] * 60, moving) is None
+    shaded = wall.copy()
+    shaded[:, 32:, :3] += 2  # two levels of shading: still plain
+    assert _feed(CameraCheck(HealthParams()), [shaded] * 60, moving) is None
+    # The faintest structure (3 levels, a few pixels) is judged: the same image is frozen.
+    marked = wall.copy()
+    marked[8:16, 8:16, 0] += 3
+    t, cause = _feed(CameraCheck(HealthParams()), [marked] * 60, moving)
+    assert "frozen" in cause
+
+
 def test_a_late_image_fails():
     # A 2 Hz camera with a 12 ms delay shows images up to 0.512 s old when on time.
     check = CameraCheck(HealthParams(), frame_age_s=0.512)

@@ -30,6 +30,7 @@ import argparse
 import math
 import time
 
+import cv2
 import numpy as np
 
 from hapticnav.perception import (
@@ -164,6 +165,41 @@ def bench_pipeline(frames_n: int) -> list[dict]:
     return rows
 
 
+def bench_opencv_threads(frames_n: int) -> list[dict]:
+    """The default pipeline at 752 x 480 with OpenCV on one thread (the perception worker's
+    default, ``PipelineWorker(opencv_threads=1)``) and on OpenCV's default count, interleaved
+    frame by frame (``cv2.setNumThreads`` before each frame; it is process-wide)."""
+    logo = random_logo(240, 320, seed=11)
+    intrinsics = CameraIntrinsics.from_fov()
+    frames = _frames(intrinsics, _scene(logo), frames_n)
+    default_threads = cv2.getNumThreads()
+    counts = (1, default_threads)
+    pipelines = [PerceptionPipeline(intrinsics, target_image=logo) for _ in counts]
+    wall = [[] for _ in counts]
+    cpu = [[] for _ in counts]
+    for t, g, X in frames:
+        for k, (threads, pipeline) in enumerate(zip(counts, pipelines, strict=True)):
+            cv2.setNumThreads(threads)
+            start, start_cpu = time.perf_counter(), time.process_time()
+            pipeline.process(t, g, X)
+            wall[k].append(1e3 * (time.perf_counter() - start))
+            cpu[k].append(1e3 * (time.process_time() - start_cpu))
+    cv2.setNumThreads(default_threads)
+    for pipeline in pipelines:
+        pipeline.close()
+    same = np.array_equal(*(p.map.centers(CubeState.OBSTACLE) for p in pipelines))
+    return [
+        {
+            "threads": threads,
+            "median": float(np.median(w[15:])),
+            "mean": float(np.mean(w[15:])),
+            "cpu_mean": float(np.mean(c[15:])),
+            "same_map": same,
+        }
+        for threads, w, c in zip(counts, wall, cpu, strict=True)
+    ]
+
+
 def bench_insertion() -> list[tuple]:
     rng = np.random.default_rng(0)
     rows = []
@@ -291,6 +327,15 @@ def main() -> None:
             f"{after['cpu_mean']:.1f} ms; halfway only median {before['median']:.2f} ms, match "
             f"{before['match']:.2f} ms, cpu mean {before['cpu_mean']:.1f} ms"
         )
+    one, default = bench_opencv_threads(args.frames)
+    print(
+        f"\nOpenCV threads, default pipeline at 752x480 (ms): one thread (the worker's default) "
+        f"median {one['median']:.2f}, mean {one['mean']:.2f}, cpu mean {one['cpu_mean']:.2f}; "
+        f"{default['threads']} threads (OpenCV's default) median {default['median']:.2f}, mean "
+        f"{default['mean']:.2f}, cpu mean {default['cpu_mean']:.2f}; cpu {default['threads']} "
+        f"threads / one: {default['cpu_mean'] / one['cpu_mean']:.2f}x; same map: "
+        f"{one['same_map']}"
+    )
     print("\nMap insertion into a map of ~15k cubes (ms)")
     print(f"{'points':>8} {'median':>8} {'p95':>8} {'cubes':>8}")
     for n, median, p95, cubes in bench_insertion():

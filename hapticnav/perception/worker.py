@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 
+from hapticnav.common.errors import check_int
 from hapticnav.common.worker import WorkerError, WorkerProcess, serve
 
 __all__ = ["PendingFrame", "PipelineWorker", "WorkerError"]
@@ -45,8 +46,15 @@ class PendingFrame:
 class PipelineWorker:
     """A perception pipeline in a child process, with the parent's view of its outputs.
 
-    Args: those of :class:`~hapticnav.perception.pipeline.PerceptionPipeline`. The child starts
-    here and builds its pipeline while the caller goes on; the first frame waits for it.
+    Args: those of :class:`~hapticnav.perception.pipeline.PerceptionPipeline`, and
+    ``opencv_threads``: the child's OpenCV thread count (``cv2.setNumThreads``; None keeps
+    OpenCV's default, one per core). The default 1 costs the least CPU, and in a simulation the
+    worker shares the cores with the control loop and the render: on the default run's 1800
+    frames (2 cores) one thread took 7.8 CPU ms a frame against 11.0 with OpenCV's default
+    (7.8 against 8.1 ms of wall time); on ``benchmarks/bench_perception.py``'s frames, 19.5
+    against 22.9 CPU ms (but 13.6 against 11.5 ms of wall time, alone on the machine). The
+    results are the same to the bit. The child starts here and builds its pipeline while the
+    caller goes on; the first frame waits for it.
 
     Attributes (the last answered frame's; before any, an empty map):
         map: the pipeline's :class:`~hapticnav.perception.occupancy.OccupancyMap` (a
@@ -55,9 +63,12 @@ class PipelineWorker:
     """
 
     def __init__(self, intrinsics, params=None, target_image=None, target_size_m=None, *,
-                 room_size_m=None):  # fmt: skip
+                 room_size_m=None, opencv_threads: int | None = 1):  # fmt: skip
         from hapticnav.perception.occupancy import OccupancyMap
         from hapticnav.perception.pipeline import PerceptionParams
+
+        if opencv_threads is not None:
+            check_int("opencv_threads", opencv_threads, 1)
 
         params = params if params is not None else PerceptionParams()
         self.map = OccupancyMap(params.occupancy)
@@ -67,7 +78,11 @@ class PipelineWorker:
         self._process = WorkerProcess(
             "hapticnav.perception.worker",
             "the perception worker",
-            ((intrinsics, params, target_image, target_size_m), {"room_size_m": room_size_m}),
+            (
+                (intrinsics, params, target_image, target_size_m),
+                {"room_size_m": room_size_m},
+                opencv_threads,
+            ),
         )
 
     @property
@@ -94,6 +109,11 @@ class PipelineWorker:
         """One frame, synchronously: its :class:`FrameDiagnostics`, as the pipeline's."""
         return self.submit(time_s, gray, X_WC).result()[0]
 
+    def opencv_threads(self) -> int:
+        """The child's OpenCV thread count (``cv2.getNumThreads()`` there)."""
+        self.wait()
+        return self._process.request(("opencv_threads",))
+
     def close(self) -> None:
         """Ends the worker process."""
         self._process.close()
@@ -114,14 +134,22 @@ class PipelineWorker:
 
 
 def _make(init):
+    import cv2
+
     from hapticnav.perception.pipeline import PerceptionPipeline
 
-    args, kwargs = init
+    args, kwargs, opencv_threads = init
+    if opencv_threads is not None:
+        cv2.setNumThreads(opencv_threads)
     pipeline = PerceptionPipeline(*args, **kwargs)
     return {"pipeline": pipeline, "sent_version": pipeline.map.version}
 
 
 def _handle(state, message):
+    if message[0] == "opencv_threads":
+        import cv2
+
+        return cv2.getNumThreads()
     _, t, gray, X_WC = message
     pipeline = state["pipeline"]
     start, start_cpu = time.perf_counter(), time.process_time()

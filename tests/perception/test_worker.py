@@ -8,6 +8,7 @@ import signal
 import numpy as np
 import pytest
 
+from hapticnav.common.errors import ConfigError
 from hapticnav.common.worker import WorkerError
 from hapticnav.perception.camera_model import CameraIntrinsics, look_at
 from hapticnav.perception.occupancy import CubeState
@@ -122,3 +123,21 @@ def test_wait_ready_says_when_the_pipeline_is_built_or_why_not(frames):
                 broken.process(t, gray, X_WC)
     finally:
         broken.close()
+
+
+def test_the_worker_runs_opencv_on_the_threads_asked_for(frames):
+    intrinsics, sequence = frames
+    t, gray, X_WC = sequence[0]
+    one = PipelineWorker(intrinsics)  # the default: one thread, the least CPU
+    several = PipelineWorker(intrinsics, opencv_threads=3)
+    try:
+        assert one.opencv_threads() == 1
+        assert several.opencv_threads() == 3
+        one.process(t, gray, X_WC)  # a frame in flight is answered before the question
+        assert one.opencv_threads() == 1
+    finally:
+        one.close()
+        several.close()
+    for bad in (0, 1.5, True):
+        with pytest.raises(ConfigError, match=f"opencv_threads: got {bad!r}"):
+            PipelineWorker(intrinsics, opencv_threads=bad)

@@ -19,7 +19,15 @@ The sample used over ``[t_(k-1), t_k]`` is the mean of the samples at both ends 
 Correction by a pose ``(p_m, q_m)`` with stds ``sigma_p`` (m), ``sigma_th`` (rad): residual
 ``[p_m - p, Log(R^T R_m)]``, Joseph-form update, error injection and the reset Jacobian. A
 measurement whose squared Mahalanobis distance exceeds ``outlier_chi2`` is rejected, unless
-``max_consecutive_rejections`` were rejected in a row.
+``max_consecutive_rejections`` were rejected in a row. Then the filter, not the measurements,
+is taken to be wrong (an unmodelled IMU bias step drifts the estimate while the covariance
+stays small, and the gate goes on rejecting the good poses): the covariance is scaled by
+``chi2 / 6`` before that measurement is applied, so that its residual has the squared
+Mahalanobis distance a consistent filter expects (the 6 degrees of freedom of a pose), and
+the update corrects the estimate (and, through the scaled correlations, the biases) instead
+of nudging it. Without the scaling the forced update barely moves an estimate that thinks
+itself precise, and the gate rejects again: under the fault matrix's IMU bias step the
+estimate stayed 2-3 cm and up to 1.1 degrees off for 2 s while its sigma claimed 0.5 mm.
 
 Latency: the image is taken before its pose is known. Every prediction is stored in a buffer
 (time, IMU sample, state, covariance) of ``history_s``; a pose captured at ``t_c`` is applied
@@ -52,6 +60,8 @@ from hapticnav.common.rotation import (
 #: The rows of the error state a pose measures (dp, dtheta) and their 6 x 6 block of P.
 _POSE_ROWS = np.r_[0:3, 6:9]
 _POSE_BLOCK = np.ix_(_POSE_ROWS, _POSE_ROWS)
+#: Degrees of freedom of a pose residual: the mean of its squared Mahalanobis distance.
+_POSE_DOF = 6
 
 #: Gravity in W, m/s^2 (Drake's default and ``hapticnav.control.flight``'s).
 GRAVITY_W = np.array([0.0, 0.0, -9.81])
@@ -106,6 +116,9 @@ class PoseUpdate:
     residual: np.ndarray | None = None
     # Number of buffered IMU steps re-integrated after the update.
     n_repropagated: int = 0
+    # The factor the covariance was scaled by before the update (1: not scaled; > 1: an
+    # outlier accepted after ``max_consecutive_rejections``, see the module docstring).
+    covariance_scale: float = 1.0
 
     @property
     def accepted(self) -> bool:
@@ -132,7 +145,8 @@ class ErrorStateEkf:
         history_s: length of the state/IMU buffer used for latency compensation, s.
         latency_compensation: re-propagate from the capture time (True) or not.
         outlier_chi2: squared-Mahalanobis gate of pose measurements (0 = no gate).
-        max_consecutive_rejections: accept after this many outliers in a row.
+        max_consecutive_rejections: accept after this many outliers in a row, with the
+            covariance scaled (see the module docstring).
         gravity_W: gravity in W, m/s^2.
     """
 
@@ -186,6 +200,7 @@ class ErrorStateEkf:
         self.n_accepted = 0
         self.n_rejected = 0
         self.consecutive_rejections = 0
+        self.n_inflations = 0  # outliers accepted with the covariance scaled (module doc)
         self.last_accepted_capture_s = -math.inf
 
     # ------------------------------------------------------------------ prediction
@@ -336,14 +351,16 @@ class ErrorStateEkf:
 
     def _finish_update(self, x, P, p_m, q_m, sigma_p, sigma_th, later, t_c=None, base=None):
         xn, Pn, chi2, residual = self._update(x, P, p_m, q_m, sigma_p, sigma_th)
-        if (
-            self.outlier_chi2 > 0
-            and chi2 > self.outlier_chi2
-            and self.consecutive_rejections < self.max_consecutive_rejections
-        ):
-            self.n_rejected += 1
-            self.consecutive_rejections += 1
-            return PoseUpdate(REJECTED_OUTLIER, chi2=chi2, residual=residual)
+        scale = 1.0
+        if self.outlier_chi2 > 0 and chi2 > self.outlier_chi2:
+            if self.consecutive_rejections < self.max_consecutive_rejections:
+                self.n_rejected += 1
+                self.consecutive_rejections += 1
+                return PoseUpdate(REJECTED_OUTLIER, chi2=chi2, residual=residual)
+            # Accepted after a run of rejections: the filter is overconfident (module doc).
+            scale = chi2 / _POSE_DOF
+            xn, Pn, _, _ = self._update(x, P * scale, p_m, q_m, sigma_p, sigma_th)
+            self.n_inflations += 1
         self.consecutive_rejections = 0
         self.n_accepted += 1
         self.last_accepted_capture_s = self.t if t_c is None else t_c
@@ -351,7 +368,7 @@ class ErrorStateEkf:
             self.x, self.P = xn, Pn
             if self._buffer:
                 self._buffer[-1].x, self._buffer[-1].P = xn.copy(), Pn.copy()
-            return PoseUpdate(ACCEPTED, chi2=chi2, residual=residual)
+            return PoseUpdate(ACCEPTED, chi2=chi2, residual=residual, covariance_scale=scale)
         # Re-integrate the buffered samples after the capture time.
         x, P, t_prev = xn, Pn, t_c
         f_prev = base.f
@@ -364,7 +381,7 @@ class ErrorStateEkf:
             # The capture lies after the last IMU step (within 1e-9 s): nothing to replay.
             self.x, self.P = x, P
             self._buffer[-1].x, self._buffer[-1].P = x.copy(), P.copy()
-            return PoseUpdate(ACCEPTED, chi2=chi2, residual=residual)
+            return PoseUpdate(ACCEPTED, chi2=chi2, residual=residual, covariance_scale=scale)
         for step in later:
             x, P = self._propagate(
                 x, P, 0.5 * (f_prev + step.f), 0.5 * (w_prev + step.w), step.t - t_prev
@@ -372,7 +389,13 @@ class ErrorStateEkf:
             step.x, step.P = x.copy(), P.copy()
             t_prev, f_prev, w_prev = step.t, step.f, step.w
         self.x, self.P = x, P
-        return PoseUpdate(ACCEPTED, chi2=chi2, residual=residual, n_repropagated=len(later))
+        return PoseUpdate(
+            ACCEPTED,
+            chi2=chi2,
+            residual=residual,
+            n_repropagated=len(later),
+            covariance_scale=scale,
+        )
 
     # ------------------------------------------------------------------ outputs
     def state_at(self, t_s: float) -> NominalState | None:

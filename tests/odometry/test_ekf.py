@@ -212,3 +212,60 @@ def test_position_sigma_is_the_largest_eigenvalue_of_the_position_block():
         A = M @ M.T if i % 4 else np.diag(np.abs(rng.normal(size=3)))
         expected = np.linalg.eigvalsh(A).max()
         assert _largest_eigenvalue_sym3(A.tolist()) == pytest.approx(expected, rel=1e-12)
+
+
+def _bias_step_run(**ekf_kwargs):
+    """A hovering vehicle whose IMU gets a bias step (0.5 m/s^2 on x, 0.02 rad/s on z, the
+    fault matrix's) over [4, 5) s, with 100 Hz poses of the truth: (times, position errors m,
+    attitude errors rad, the filter, the pose updates)."""
+    rng = np.random.default_rng(3)
+    ekf = make_ekf(**ekf_kwargs)
+    sp, sth = 0.001, math.radians(0.1)
+    b_a, b_g = np.array([0.5, 0.0, 0.0]), np.array([0.0, 0.0, 0.02])
+    times, p_err, th_err, updates = [], [], [], []
+    for k in range(1, int(8 * RATE) + 1):
+        t = k / RATE
+        on = 4.0 <= t < 5.0
+        f, w = imu_sample(np.eye(3), np.zeros(3), np.zeros(3), b_a * on, b_g * on, rng)
+        ekf.predict(t, f, w)
+        if k % 5 == 0:
+            q_m = quat_from_rotvec(rng.normal(0, sth, 3))
+            p_m = np.array([0.0, 0.0, 1.0]) + rng.normal(0, sp, 3)
+            updates.append((t, ekf.correct_pose(t, p_m, q_m, sp, sth)))
+        times.append(t)
+        p_err.append(np.linalg.norm(ekf.x.p - [0.0, 0.0, 1.0]))
+        th_err.append(rotation_angle_rad(quat_to_rotation(ekf.x.q), np.eye(3)))
+    return np.array(times), np.array(p_err), np.array(th_err), ekf, updates
+
+
+def test_a_filter_that_rejects_its_poses_in_a_row_scales_its_covariance_and_reacquires():
+    t, p_err, th_err, ekf, updates = _bias_step_run()
+    # Before the step: consistent, nothing scaled.
+    assert all(u.covariance_scale == 1.0 for tu, u in updates if tu < 4.0)
+    assert p_err[t < 4.0].max() < 2e-3
+    # The unmodelled step drifts the estimate until the gate has rejected 10 poses in a row;
+    # the 11th is accepted with the covariance scaled by chi2 / 6 (a pose's expected chi2),
+    # and the estimate is back within a few mm while the bias is still on (it learns it).
+    scaled = [(tu, u) for tu, u in updates if u.covariance_scale > 1.0]
+    assert scaled and ekf.n_inflations == len(scaled)
+    assert all(u.accepted and u.covariance_scale == pytest.approx(u.chi2 / 6.0) for _, u in scaled)
+    first = scaled[0][0]
+    assert 4.0 < first < 5.0
+    after = (t > first + 0.05) & (t < 5.0)
+    assert p_err[after].max() < 0.006
+    assert ekf.n_rejected <= 15 and ekf.n_inflations == 1
+    # Over the step and the 3 s after it: at most 3 cm and 0.6 degrees off (the drift before
+    # the gate trips); from 1 s after the step ends, within 1 cm and 0.3 degrees.
+    assert p_err[t >= 4.0].max() < 0.03
+    assert math.degrees(th_err[t >= 4.0].max()) < 0.6
+    late = (t > 6.0) & (t < 8.0)
+    assert p_err[late].max() < 0.01 and math.degrees(th_err[late].max()) < 0.3
+
+
+def test_without_the_scaling_the_filter_stays_off_while_it_rejects_good_poses():
+    """What the scaling mends: the same run with the forced update applied to the filter's own
+    (overconfident) covariance, here by never forcing it, rejects every pose for seconds."""
+    t, p_err, _, ekf, _ = _bias_step_run(max_consecutive_rejections=10**9)
+    assert ekf.n_inflations == 0
+    assert ekf.n_rejected > 200  # of the 400 poses of the step and the 3 s after it
+    assert p_err[(t > 5.0) & (t < 6.0)].max() > 0.03

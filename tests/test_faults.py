@@ -28,7 +28,7 @@ WINDOWS = {
 }
 EXTRA = {
     "delay_spike": ", extra_delay_s: 0.2",
-    "imu_bias_step": ", accel_bias_m_per_s2: [0.5, 0.0, 0.0], gyro_bias_rad_per_s: [0, 0, 0]",
+    "imu_bias_step": ", accel_bias_m_per_s2: [0.5, 0.0, 0.0], gyro_bias_rad_per_s: [0, 0, 0.02]",
 }
 
 
@@ -124,6 +124,26 @@ def test_an_imu_bias_step_is_learnt_by_the_filter(oracle_run):
     before = bax[(t > a - 0.2) & (t < a)].mean()
     end = bax[(t > b - 0.05) & (t < b)].mean()
     assert end - before > 0.1  # the estimate moves towards the +0.5 m/s^2 step
+
+
+def test_an_imu_bias_step_does_not_lock_the_filter_out_of_its_poses(oracle_run):
+    """The step drifts the estimate until the innovation gate trips; the filter then scales its
+    covariance and takes the poses again (without that it rejected 150 of 220 poses and
+    drifted 3.4 cm in the fault matrix's oracle run)."""
+    result = oracle_run[0]
+    logs = result.logs
+    a, _ = WINDOWS["imu_bias_step"]
+    t = logs["odometry.diagnostics.time"]
+    rejected = result.columns("odometry.diagnostics", "n_rejected")
+    in_step = (t >= a) & (t <= t[-1])
+    assert rejected[in_step][-1] - rejected[in_step][0] <= 20
+    truth_t, truth = logs["plant.vehicle_state.time"], logs["plant.vehicle_state"]
+    estimate = logs["odometry.vehicle_state_estimate"]
+    i = np.searchsorted(logs["odometry.vehicle_state_estimate.time"], truth_t).clip(
+        0, len(estimate) - 1
+    )
+    error = np.linalg.norm(truth[:, 4:7] - estimate[i, 4:7], axis=1)
+    assert error[truth_t >= a].max() < 0.025
 
 
 def test_camera_faults_on_the_camera_map(tmp_path):

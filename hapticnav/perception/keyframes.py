@@ -105,7 +105,9 @@ class Keyframe:
     corners: np.ndarray | None = None
     #: Free-form slot for data callers attach to a keyframe (e.g. a frame index).
     extra: dict = field(default_factory=dict)
+    # ``gray`` as float32, and the array it was converted from (see gray_float32).
     _gray_float32: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
+    _gray_converted: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self):
         self.time_s = finite(self.time_s, "time_s")
@@ -120,10 +122,12 @@ class Keyframe:
         return self.X_WC[:3, 3]
 
     def gray_float32(self) -> np.ndarray:
-        """``gray`` as float32 (H, W), converted on first use and kept (the patch sampler's
-        input: a keyframe's patches are sampled in several frames' checks)."""
-        if self._gray_float32 is None or self._gray_float32.shape != self.gray.shape:
+        """``gray`` as float32 (H, W), converted on first use and kept until ``gray`` is given
+        another array (the patch sampler's input: a keyframe's patches are sampled in several
+        frames' checks). Like the corners, it assumes ``gray`` is not changed in place."""
+        if self._gray_converted is not self.gray:
             self._gray_float32 = self.gray.astype(np.float32)
+            self._gray_converted = self.gray
         return self._gray_float32
 
     def ensure_corners(self) -> np.ndarray:

@@ -65,6 +65,8 @@ def test_a_keyframe_converts_its_image_to_float32_once():
     assert image.dtype == np.float32
     np.testing.assert_array_equal(image, gray)
     assert keyframe.gray_float32() is image
-    # A keyframe given another image (of another size) converts that one.
+    # A keyframe given another image (of the same size or not) converts that one.
+    keyframe.gray = 255 - gray
+    np.testing.assert_array_equal(keyframe.gray_float32(), 255 - gray)
     keyframe.gray = gray[:24]
     np.testing.assert_array_equal(keyframe.gray_float32(), gray[:24])

@@ -269,3 +269,28 @@ def test_without_the_scaling_the_filter_stays_off_while_it_rejects_good_poses():
     assert ekf.n_inflations == 0
     assert ekf.n_rejected > 200  # of the 400 poses of the step and the 3 s after it
     assert p_err[(t > 5.0) & (t < 6.0)].max() > 0.03
+
+
+def test_a_burst_of_offset_poses_is_followed_then_left_within_a_tenth_of_a_second():
+    """A pose source that jumps 5 cm for 0.5 s and back (a marker swap, a VO jump): after 10
+    rejections the filter takes the offset poses (the gate cannot tell a lasting offset from a
+    drift of its own), and when the poses return it is back within 0.1 s the same way. Without
+    the scaling it followed the offset as well, but then stayed ~7 cm off for 0.5 s more."""
+    rng = np.random.default_rng(3)
+    ekf = make_ekf()
+    sp, sth = 0.001, math.radians(0.1)
+    times, p_err = [], []
+    for k in range(1, int(6 * RATE) + 1):
+        t = k / RATE
+        f, w = imu_sample(np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), rng)
+        ekf.predict(t, f, w)
+        if k % 5 == 0:
+            offset = np.array([0.05, 0.0, 0.0]) if 3.0 <= t < 3.5 else np.zeros(3)
+            p_m = np.array([0.0, 0.0, 1.0]) + offset + rng.normal(0, sp, 3)
+            ekf.correct_pose(t, p_m, quat_from_rotvec(rng.normal(0, sth, 3)), sp, sth)
+        times.append(t)
+        p_err.append(np.linalg.norm(ekf.x.p - [0.0, 0.0, 1.0]))
+    t, p_err = np.array(times), np.array(p_err)
+    assert ekf.n_inflations == 2 and ekf.n_rejected <= 25
+    assert np.abs(p_err[(t > 3.15) & (t < 3.5)] - 0.05).max() < 0.01  # on the offset poses
+    assert p_err[(t > 3.65) & (t < 6.0)].max() < 0.01  # back on the true ones

@@ -16,6 +16,8 @@ obstacles and the target):
      (``perception_delay_s: 0.018``);
    - ``gl, both bg``: the shipped default: the gl render in the camera's worker process as well
      (``render_delay_s: 0.012``), so both overlap the control loop;
+   - ``no AA``: the default with ``camera.antialiasing: false`` (the gl engine without its
+     anti-aliasing pass: a third less render time, staircase edges);
    - ``no camera``: ``map_source: ground_truth`` (the control loop and plant alone);
    - ``floor``: the same diagram with the body of every periodic update of the Python blocks
      skipped (same events, ports, plant, C++ blocks and logs; the call into Python remains):
@@ -181,6 +183,7 @@ def main(argv=None) -> None:
         ("sync gl", [*_SYNC, "camera.renderer=gl"]),
         ("gl, perc. bg", ["camera.render_delay_s=0", "camera.perception_delay_s=0.018"]),
         ("gl, both bg", ["camera.render_delay_s=0.012", "camera.perception_delay_s=0.018"]),
+        ("no AA", ["camera.antialiasing=false"]),
         ("no camera", ["map_source=ground_truth"]),
     ]
     print(f"{'configuration':>14} {'wall s/s':>9} {'cpu s/s':>8} {'RTF':>6} {'vs first':>8}")

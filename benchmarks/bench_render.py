@@ -8,9 +8,10 @@ process CPU time (all threads: Mesa renders on every core) of
   textures, same lights; no engine);
 - ``vtk``: the camera as configured with ``camera.renderer: vtk`` (Drake's RenderEngineVtk),
   through SceneGraph and RgbdSensor (the colour output evaluated, as the camera's hold does);
-- ``gl``: the camera with ``camera.renderer: gl`` (``hapticnav.render``), the same way.
+- ``gl``: the camera with ``camera.renderer: gl`` (``hapticnav.render``), the same way;
+- ``gl, no AA``: the same with ``camera.antialiasing: false`` (no anti-aliasing pass).
 
-The three are interleaved frame by frame (one frame of each, then the next pose), so a change
+The four are interleaved frame by frame (one frame of each, then the next pose), so a change
 of load hits all of them alike. Then, for each engine, colour and colour + depth at 752 x 480
 and 376 x 240, and the bound each puts on the real-time factor of a 30 Hz camera:
 cores / (30 x CPU s per frame), the rate at which this machine could render with nothing else
@@ -46,10 +47,16 @@ def _p_WB(i):
 class _Camera:
     """The camera (synchronous RgbdSensor) in the default room with ``renderer``."""
 
-    def __init__(self, renderer, width=752, height=480, depth=False):
+    def __init__(self, renderer, width=752, height=480, depth=False, antialiasing=True):
         builder = DiagramBuilder()
         self.quad = AddQuadrotorPlant(builder, load_scenario())
-        params = CameraParams(width_px=width, height_px=height, depth=depth, renderer=renderer)
+        params = CameraParams(
+            width_px=width,
+            height_px=height,
+            depth=depth,
+            renderer=renderer,
+            antialiasing=antialiasing,
+        )
         camera, _, self.X_BC = AddVehicleCamera(builder, self.quad, params)
         self.depth = depth
         self.diagram = builder.Build()
@@ -84,7 +91,11 @@ def _timed(render, i):
 
 
 def side_by_side(frames):
-    cameras = {"vtk": _Camera("vtk"), "gl": _Camera("gl")}
+    cameras = {
+        "vtk": _Camera("vtk"),
+        "gl": _Camera("gl"),
+        "gl, no AA": _Camera("gl", antialiasing=False),
+    }
     runners = {"floor": _Floor(cameras["gl"].X_BC), **cameras}
     samples = {name: [] for name in runners}
     for i in range(frames + 3):
@@ -94,11 +105,11 @@ def side_by_side(frames):
                 samples[name].append((wall, cpu))
     floor_cpu = np.median([c for _, c in samples["floor"]])
     print(f"752 x 480 colour, {frames} frames each, interleaved")
-    print(f"{'renderer':>9} {'wall ms':>8} {'p95 ms':>7} {'cpu ms':>7} {'cpu / floor':>12}")
+    print(f"{'renderer':>10} {'wall ms':>8} {'p95 ms':>7} {'cpu ms':>7} {'cpu / floor':>12}")
     for name, rows in samples.items():
         wall, cpu = np.array(rows).T
         print(
-            f"{name:>9} {np.median(wall):>8.1f} {np.percentile(wall, 95):>7.1f} "
+            f"{name:>10} {np.median(wall):>8.1f} {np.percentile(wall, 95):>7.1f} "
             f"{np.median(cpu):>7.1f} {np.median(cpu) / floor_cpu:>12.2f}"
         )
 

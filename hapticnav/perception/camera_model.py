@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hapticnav.common.errors import (
+    ConfigError,
     check_bool,
     check_choice,
     check_fields,
@@ -292,6 +293,11 @@ class CameraParams:
     # benchmarks/bench_render.py) or "vtk" (Drake's RenderEngineVtk, the reference, which
     # draws every Drake shape).
     renderer: str = "gl"
+    # Smooth the colour image's polygon edges with a fast approximate anti-aliasing pass, as
+    # Drake's VTK engine does to every colour image (so the gl engine's images are VTK's).
+    # false (gl only: VTK always applies it): staircase edges, and about a third less render
+    # time (benchmarks/bench_render.py); the perception works on both (tests/render).
+    antialiasing: bool = True
 
     def intrinsics(self) -> CameraIntrinsics:
         """The ideal pinhole intrinsics (:meth:`CameraIntrinsics.from_fov`) of this camera."""
@@ -336,6 +342,13 @@ class CameraParams:
             f"{self.render_delay_s!r} and {1e3 * RENDER_DELAY_MARGIN_S:.0f} ms",
         )
         check_choice(dotted(prefix, "renderer"), self.renderer, RENDERERS)
+        check_bool(dotted(prefix, "antialiasing"), self.antialiasing)
+        if not self.antialiasing and self.renderer == "vtk":
+            raise ConfigError(
+                f"{dotted(prefix, 'antialiasing')}: got False with {dotted(prefix, 'renderer')} "
+                "'vtk'; allowed: true with vtk (Drake's VTK engine anti-aliases every colour "
+                "image), or renderer gl"
+            )
         check_interval(
             dotted(prefix, "depth_max_m"),
             self.depth_max_m,

@@ -130,6 +130,11 @@ class GlRenderEngine(RenderEngine):
         self._poses: dict = {}  # GeometryId -> RigidTransform X_WG (the latest)
         self._X_WC = np.eye(4)
 
+    @property
+    def antialiasing(self) -> bool:
+        """Whether the colour images get the anti-aliasing pass."""
+        return self._shared.antialiasing
+
     # -- RenderEngine interface -------------------------------------------------------------
 
     def UpdateViewpoint(self, X_WC):

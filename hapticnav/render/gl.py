@@ -116,11 +116,14 @@ const float EDGE_MIN = 1.0 / 16.0;
 const float EDGE_RELATIVE = 1.0 / 8.0;
 void main() {
     ivec2 p = ivec2(gl_FragCoord.xy);
+    // Neighbours clamped to the image, as the blend's samples are (a read outside would be
+    // black and darken the border).
+    ivec2 last = textureSize(image, 0) - 1;
     vec3 m = texelFetch(image, p, 0).rgb;
-    float l_nw = dot(texelFetch(image, p + ivec2(-1, -1), 0).rgb, LUMA);
-    float l_ne = dot(texelFetch(image, p + ivec2(1, -1), 0).rgb, LUMA);
-    float l_sw = dot(texelFetch(image, p + ivec2(-1, 1), 0).rgb, LUMA);
-    float l_se = dot(texelFetch(image, p + ivec2(1, 1), 0).rgb, LUMA);
+    float l_nw = dot(texelFetch(image, clamp(p + ivec2(-1, -1), ivec2(0), last), 0).rgb, LUMA);
+    float l_ne = dot(texelFetch(image, clamp(p + ivec2(1, -1), ivec2(0), last), 0).rgb, LUMA);
+    float l_sw = dot(texelFetch(image, clamp(p + ivec2(-1, 1), ivec2(0), last), 0).rgb, LUMA);
+    float l_se = dot(texelFetch(image, clamp(p + ivec2(1, 1), ivec2(0), last), 0).rgb, LUMA);
     float l_m = dot(m, LUMA);
     float l_min = min(l_m, min(min(l_nw, l_ne), min(l_sw, l_se)));
     float l_max = max(l_m, max(max(l_nw, l_ne), max(l_sw, l_se)));

@@ -152,9 +152,15 @@ def camera_info(params: CameraParams) -> tuple[CameraInfo, CameraIntrinsics]:
 CAMERA_FRAME = "camera_optical"
 
 
-def AddCameraRenderer(scene_graph: SceneGraph, renderer: str = "vtk") -> str:
+def AddCameraRenderer(
+    scene_graph: SceneGraph, renderer: str = "vtk", *, antialiasing: bool = True
+) -> str:
     """Adds the camera's render engine with :data:`LIGHTS` and a black background to
     ``scene_graph`` (once per kind) and returns its name (:data:`RENDERER_NAMES`).
+
+    ``antialiasing``: the gl engine's anti-aliasing pass (``CameraParams.antialiasing``; VTK
+    always applies its own); the cameras of one scene graph share its engine, so a second
+    camera that asks for the other setting is refused (``ConfigError``).
 
     ``renderer``: "vtk" (Drake's headless ``RenderEngineVtk``) or "gl"
     (:class:`hapticnav.render.engine.GlRenderEngine`; raises ``UnsupportedGeometryError``
@@ -166,11 +172,20 @@ def AddCameraRenderer(scene_graph: SceneGraph, renderer: str = "vtk") -> str:
         )
     name = RENDERER_NAMES[renderer]
     if scene_graph.HasRenderer(name):
+        engine = _GL_ENGINES.get(scene_graph)
+        if renderer == "gl" and engine is not None and engine.antialiasing != antialiasing:
+            raise ConfigError(
+                f"camera.antialiasing: got {antialiasing!r} for a scene whose gl renderer draws "
+                f"with antialiasing {engine.antialiasing!r}; allowed: the same setting for "
+                "every camera of a scene graph (they share its engine)"
+            )
         return name
     if renderer == "gl":
         from hapticnav.render.engine import AddGlRenderer, GlRenderEngine
 
-        engine = GlRenderEngine(lights=LIGHTS, clear_rgb=(0.0, 0.0, 0.0))
+        engine = GlRenderEngine(
+            lights=LIGHTS, clear_rgb=(0.0, 0.0, 0.0), antialiasing=bool(antialiasing)
+        )
         AddGlRenderer(scene_graph, name, engine)
         _GL_ENGINES[scene_graph] = engine
     else:
@@ -234,7 +249,7 @@ def AddCamera(
         for geometry_id in plant.GetVisualGeometriesForBody(body):
             if inspector.GetPerceptionProperties(geometry_id) is not None:
                 scene_graph.RemoveRole(plant.get_source_id(), geometry_id, Role.kPerception)
-    renderer = AddCameraRenderer(scene_graph, params.renderer)
+    renderer = AddCameraRenderer(scene_graph, params.renderer, antialiasing=params.antialiasing)
     core = RenderCameraCore(
         renderer, info, ClippingRange(params.clip_near_m, params.clip_far_m), RigidTransform()
     )

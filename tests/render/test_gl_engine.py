@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 import pytest
 from pydrake.geometry import (
+    Box,
     GeometryInstance,
     PerceptionProperties,
     RenderLabel,
@@ -151,8 +152,10 @@ def test_moving_geometry_follows_its_body():
     assert np.mean(seen[0] != seen[1]) > 0.001  # it moved in the image
 
 
-def test_flight_map_on_the_gl_engine_is_precise():
-    """The perception's map from a 2.5 s flight past the box, rendered by the gl engine."""
+@pytest.mark.parametrize("antialiasing", [True, False])
+def test_flight_map_on_the_gl_engine_is_precise(antialiasing):
+    """The perception's map from a 2.5 s flight past the box, rendered by the gl engine, with
+    its anti-aliasing pass (VTK's images) and without it (staircase edges)."""
     from perception_flight import fly, target_gray
 
     from hapticnav.config.scenario import load_scenario
@@ -168,12 +171,62 @@ def test_flight_map_on_the_gl_engine_is_precise():
         end,
         2.5,
         target_image=target_gray(scenario),
-        camera_params=CameraParams(renderer="gl"),
+        camera_params=CameraParams(renderer="gl", antialiasing=antialiasing),
     )
     occupancy = flight.output("map")
     assert occupancy.counts()[CubeState.OBSTACLE] >= 80, occupancy.counts()
     precision, _ = map_precision_recall(occupancy, true_surface_keys(scenario, 0.1))
     assert precision >= 0.95
+
+
+# The anti-aliasing pass's test for an edge (hapticnav.render.gl): the luminance range over a
+# pixel and its four diagonal neighbours against max(1/16, max / 8).
+_LUMA = np.array([0.299, 0.587, 0.114])
+
+
+def _may_be_smoothed(rgba, slack=0.9):
+    """Pixels whose luminance range over themselves and their diagonal neighbours reaches
+    ``slack`` times the pass's threshold (the pass leaves every other pixel as it is)."""
+    luma = np.pad(rgba[..., :3] @ _LUMA / 255.0, 1, mode="edge")
+    stack = [luma[1:-1, 1:-1]] + [
+        luma[1 + dy : luma.shape[0] - 1 + dy, 1 + dx : luma.shape[1] - 1 + dx]
+        for dy in (-1, 1)
+        for dx in (-1, 1)
+    ]
+    low, high = np.min(stack, axis=0), np.max(stack, axis=0)
+    return high - low >= slack * np.maximum(1.0 / 16.0, high / 8.0)
+
+
+def test_without_antialiasing_only_edge_pixels_change(rigs):
+    """``camera.antialiasing: false`` leaves out the pass and nothing else: the image is the
+    colour pass's, which differs from the anti-aliased one only at pixels the pass smooths
+    (edges: 6-10 % of these images), with the same mean, and the Canny edges and the corners
+    the perception tracks within the tolerances the gl engine meets against VTK."""
+    aliased = Rig(CameraParams(renderer="gl", antialiasing=False))
+    for p_WB, yaw_deg in POSES[:4]:
+        smooth = _render(rigs["gl"], p_WB, yaw_deg)
+        rough = _render(aliased, p_WB, yaw_deg)
+        changed = np.any(smooth != rough, axis=2)
+        assert 0.002 < changed.mean() < 0.15, changed.mean()
+        assert not np.any(changed & ~_may_be_smoothed(rough))
+        s, r = _stats(smooth), _stats(rough)
+        assert np.all(np.abs(s[0] - r[0]) <= 0.5), (s[0], r[0])
+        assert abs(r[2] - s[2]) <= EDGE_REL_TOL * s[2], (s[2], r[2])
+        assert abs(r[1] - s[1]) <= max(CORNER_REL_TOL * s[1], CORNER_ABS_TOL), (s[1], r[1])
+
+
+def test_antialiasing_is_checked():
+    with pytest.raises(ConfigError, match=r"camera\.antialiasing: got 'yes'; allowed: true or"):
+        CameraParams(antialiasing="yes").validate()
+    with pytest.raises(ConfigError, match=r"camera\.antialiasing: got False with camera\.rend"):
+        CameraParams(renderer="vtk", antialiasing=False).validate()
+    CameraParams(renderer="gl", antialiasing=False).validate()
+    # The cameras of a scene share its engine, so they share its setting.
+    scene_graph = _scene(Box(1, 1, 1), _props())
+    AddCameraRenderer(scene_graph, "gl", antialiasing=False)
+    AddCameraRenderer(scene_graph, "gl", antialiasing=False)
+    with pytest.raises(ConfigError, match=r"camera\.antialiasing: got True for a scene whose"):
+        AddCameraRenderer(scene_graph, "gl", antialiasing=True)
 
 
 def _scene(shape, props):
@@ -196,7 +249,6 @@ def _props(**phong):
 def test_unsupported_geometry_is_refused_by_name(tmp_path):
     with pytest.raises(UnsupportedGeometryError, match=r"'odd_thing'.*Sphere.*Box, Cylinder"):
         AddCameraRenderer(_scene(Sphere(0.5), _props()), "gl")
-    from pydrake.geometry import Box
 
     transparent = _props(diffuse=Rgba(1.0, 1.0, 1.0, 0.5))
     with pytest.raises(UnsupportedGeometryError, match=r"'odd_thing'.*alpha 0.5"):

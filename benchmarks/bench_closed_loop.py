@@ -15,7 +15,8 @@ obstacles and the target):
    - ``gl, perc. bg``: ``sync gl`` with the perception in its worker process
      (``perception_delay_s: 0.018``);
    - ``gl, both bg``: the shipped default: the gl render in the camera's worker process as well
-     (``render_delay_s: 0.012``), so both overlap the control loop;
+     (``render_delay_s: 0.018``, ``perception_delay_s: 0.012``), so both overlap the control
+     loop;
    - ``no AA``: the default with ``camera.antialiasing: false`` (the gl engine without its
      anti-aliasing pass: a third less render time, staircase edges);
    - ``no camera``: ``map_source: ground_truth`` (the control loop and plant alone);
@@ -182,7 +183,7 @@ def main(argv=None) -> None:
         ("sync vtk", [*_SYNC, "camera.renderer=vtk"]),
         ("sync gl", [*_SYNC, "camera.renderer=gl"]),
         ("gl, perc. bg", ["camera.render_delay_s=0", "camera.perception_delay_s=0.018"]),
-        ("gl, both bg", ["camera.render_delay_s=0.012", "camera.perception_delay_s=0.018"]),
+        ("gl, both bg", []),
         ("no AA", ["camera.antialiasing=false"]),
         ("no camera", ["map_source=ground_truth"]),
     ]

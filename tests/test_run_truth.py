@@ -171,3 +171,36 @@ def test_a_run_ends_its_worker_processes(tmp_path):
         assert set(_children(os.getpid())) - before == set()
     finally:
         run_module.MapSnapshot.take = original
+
+
+def test_the_split_of_the_camera_delays_does_not_change_a_run(tmp_path):
+    """What a run computes depends on when the perception's results are published, the sum of
+    the render and perception delays (+ 1 ms), not on how it is split between the two worker
+    processes: every log but the perception's timings is the same to the bit."""
+    from hapticnav.systems.perception import DIAGNOSTICS_LABELS
+
+    logs = []
+    for render, perception in ((0.012, 0.018), (0.018, 0.012)):
+        scenario = load_scenario(
+            overrides=[
+                "duration_s=2.5",
+                "logging.plots=false",
+                "logging.rate_hz=1000",  # a publish 1 ms later shows
+                "viewer.record=false",
+                f"camera.render_delay_s={render}",
+                f"camera.perception_delay_s={perception}",
+            ]
+        )
+        out = tmp_path / f"{render}"
+        run(scenario, out_dir=out, progress=False)
+        with np.load(out / "logs.npz") as z:
+            logs.append({k: z[k] for k in z.files})
+    a, b = logs
+    assert a.keys() == b.keys()
+    timings = [i for i, name in enumerate(DIAGNOSTICS_LABELS) if "ms_" in name]
+    for key in a:
+        x, y = a[key], b[key]
+        if key == "perception.diagnostics":
+            assert np.nanmax(x[:, DIAGNOSTICS_LABELS.index("n_points")]) > 0  # it mapped
+            x, y = np.delete(x, timings, axis=1), np.delete(y, timings, axis=1)
+        np.testing.assert_array_equal(x, y, err_msg=key)

@@ -444,14 +444,16 @@ def paper_operator_segments() -> list[OperatorSegment]:
 
 
 #: A scenario's camera differs from ``CameraParams()`` (whose delays are 0, for systems wired
-#: by hand) in its two delays: the image of each capture instant t_k is output 12 ms later,
+#: by hand) in its two delays: the image of each capture instant t_k is output 18 ms later,
 #: rendered meanwhile in the camera's worker process, and the perception of it is published
-#: 1 + 18 ms after that, processed meanwhile in the perception's worker process. The results
+#: 1 + 12 ms after that, processed meanwhile in the perception's worker process. The results
 #: are the one-process loop's, later; the loop overlaps the render and the perception. The
 #: 31 ms fit in the paper's 30 Hz period; a faster camera needs shorter delays (its validation
-#: says how much).
+#: says how much). Only the sum matters to the results (the publish instant); the split gives
+#: the render the larger share because its wall time is the longer of the two when the loop
+#: loads the cores (measured: the simulation waits least for its workers with 18 / 12 ms).
 #: The diagram builder wires the perception to read each image when it is out.
-SCENARIO_CAMERA = {"render_delay_s": 0.012, "perception_delay_s": 0.018}
+SCENARIO_CAMERA = {"render_delay_s": 0.018, "perception_delay_s": 0.012}
 
 
 @dataclass

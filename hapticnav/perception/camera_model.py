@@ -285,7 +285,7 @@ class CameraParams:
     # simulation goes on, and its results are published this much later (the simulation
     # waits there for a frame not done yet): the same results, later by this much, and the
     # perception overlaps the control loop. render_delay_s + 1 ms + value < 1 / rate_hz.
-    # (Both 0 here, for systems wired by hand; a scenario's camera has 12 ms and 18 ms,
+    # (Both 0 here, for systems wired by hand; a scenario's camera has 18 ms and 12 ms,
     # hapticnav.config.scenario.SCENARIO_CAMERA.)
     perception_delay_s: float = 0.0
     # Render engine: "gl" (the lean OpenGL engine of hapticnav.render: boxes and cylinders,

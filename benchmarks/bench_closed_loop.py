@@ -31,8 +31,9 @@ obstacles and the target):
 3. the render alone: its CPU seconds per simulated second, which bound the real-time factor of
    any schedule on this machine (CPU available: ``os.cpu_count()`` core-seconds per second).
 
-Run: ``python benchmarks/bench_closed_loop.py [--duration 8]``. The machine is shared: compare
-the rows of one run, not runs with each other.
+Run: ``python benchmarks/bench_closed_loop.py [--duration 8] [--rounds 3]``. The machine is
+shared: compare the rows of one run, not runs with each other; single runs of one row spread by
++-15 % here, so ``--rounds`` runs every row that many times, interleaved, and prints medians.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ import multiprocessing
 import os
 import pkgutil
 import resource
+import statistics
 import tempfile
 import time
 from collections import defaultdict
@@ -175,7 +177,16 @@ def _instrumented(duration: float) -> tuple[float, dict, dict]:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=8.0, help="simulated s per run")
+    parser.add_argument(
+        "--rounds",
+        type=int,
+        default=1,
+        help="runs of each configuration, interleaved (round 1 of every row, then round 2, ...): "
+        "the medians are printed, with the real-time factors' range",
+    )
     args = parser.parse_args(argv)
+    if args.rounds < 1:
+        parser.error(f"--rounds: got {args.rounds}; allowed: an integer >= 1")
     d = args.duration
     cores = os.cpu_count() or 1
     print(f"default scenario, first {d:g} s; {cores} cores; load {os.getloadavg()[0]:.1f}")
@@ -187,14 +198,25 @@ def main(argv=None) -> None:
         ("no AA", ["camera.antialiasing=false"]),
         ("no camera", ["map_source=ground_truth"]),
     ]
-    print(f"{'configuration':>14} {'wall s/s':>9} {'cpu s/s':>8} {'RTF':>6} {'vs first':>8}")
+    runs = {label: [] for label, _ in rows}
+    for _ in range(args.rounds):
+        for label, extra in rows:
+            runs[label].append(_timed_run(d, extra))
+    print(
+        f"{'configuration':>14} {'wall s/s':>9} {'cpu s/s':>8} {'RTF':>6} {'vs first':>8}", end=""
+    )
+    print(f" {'RTF range':>12}" if args.rounds > 1 else "")
     base = None
-    for label, extra in rows:
-        r = _timed_run(d, extra)
-        base = base or r["wall_per_s"]
+    for label, _ in rows:
+        wall, cpu, rtf = (
+            statistics.median(r[key] for r in runs[label])
+            for key in ("wall_per_s", "cpu_per_s", "rtf")
+        )
+        base = base or wall
+        spread = [r["rtf"] for r in runs[label]]
         print(
-            f"{label:>14} {r['wall_per_s']:>9.2f} {r['cpu_per_s']:>8.2f} {r['rtf']:>6.2f} "
-            f"{base / r['wall_per_s']:>7.2f}x",
+            f"{label:>14} {wall:>9.2f} {cpu:>8.2f} {rtf:>6.2f} {base / wall:>7.2f}x"
+            + (f" {min(spread):>5.2f}-{max(spread):.2f}" if args.rounds > 1 else ""),
             flush=True,
         )
 

@@ -158,13 +158,13 @@ def AddCameraRenderer(
     """Adds the camera's render engine with :data:`LIGHTS` and a black background to
     ``scene_graph`` (once per kind) and returns its name (:data:`RENDERER_NAMES`).
 
-    ``antialiasing``: the gl engine's anti-aliasing pass (``CameraParams.antialiasing``; VTK
-    always applies its own); the cameras of one scene graph share its engine, so a second
-    camera that asks for the other setting is refused (``ConfigError``).
-
     ``renderer``: "vtk" (Drake's headless ``RenderEngineVtk``) or "gl"
     (:class:`hapticnav.render.engine.GlRenderEngine`; raises ``UnsupportedGeometryError``
     naming the first perception geometry it cannot draw).
+
+    ``antialiasing``: the gl engine's anti-aliasing pass (``CameraParams.antialiasing``; VTK
+    always applies its own); the cameras of one scene graph share its engine, so a second
+    camera that asks for the other setting is refused (``ConfigError``).
     """
     if renderer not in RENDERER_NAMES:
         raise ConfigError(

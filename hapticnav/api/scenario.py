@@ -9,6 +9,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from hapticnav.common.errors import ConfigError
+from hapticnav.common.yaml12 import yaml_dump
 from hapticnav.config import scenario as config
 from hapticnav.config.resources import SCENARIOS_DIR, scenario_file
 from hapticnav.config.scenario import Scenario
@@ -90,7 +91,7 @@ def load_scenario(source=None, overrides=None) -> Scenario:
     if isinstance(source, Scenario):
         return config.load_scenario(data=config.dump_scenario(source), overrides=sets)
     if isinstance(source, Mapping):
-        return config.load_scenario(data=config.scenario_yaml(dict(source)), overrides=sets)
+        return config.load_scenario(data=yaml_dump(dict(source)), overrides=sets)
     if isinstance(source, Path):
         return config.load_scenario(source, overrides=sets)
     if not isinstance(source, str):

@@ -21,7 +21,8 @@ import yaml
 
 from hapticnav.common.errors import ConfigError
 from hapticnav.common.paths import entry_names, writable_folder, write_error
-from hapticnav.config.scenario import load_scenario, scenario_yaml, yaml_load
+from hapticnav.common.yaml12 import yaml_dump, yaml_load
+from hapticnav.config.scenario import load_scenario
 from hapticnav.teleop.haptic import MasterParams
 from hapticnav.world.generate import generate_room, photographs
 
@@ -152,7 +153,7 @@ def write_generated(
         f"--obstacles {obstacles}\n# layout: {json.dumps(summary, default=float)}\n"
     )
     try:
-        out.write_text(header + scenario_yaml(data))
+        out.write_text(header + yaml_dump(data))
     except OSError as e:
         raise write_error("--out", out, e) from None
     load_scenario(out)  # the file must be a valid scenario

@@ -1,18 +1,22 @@
 """The scenario: one YAML file loaded into typed dataclasses.
 
 As Drake's ``examples/hardware_sim``: every field has a comment and a default (the paper's number
-where the paper gives one), the file is read with ``pydrake.common.yaml.yaml_load_typed`` and the
-resolved scenario is written back with ``yaml_dump_typed``.
+where the paper gives one), the file is read into the dataclasses by Drake's typed YAML reader
+(``pydrake.common.yaml``) and the resolved scenario is written back with ``yaml_dump_typed``.
 
-Before anything is built, :func:`load_scenario` checks the raw YAML against the schema (unknown
-keys, wrong types) and then :meth:`Scenario.validate` checks the values (positive rates, masses and
-sizes, files that exist, obstacles inside the room). Every problem is a :class:`ConfigError` whose
-one-line message names the dotted field, the bad value and what is allowed.
+The text is parsed once, by :func:`hapticnav.common.yaml12.yaml_load` (YAML 1.2 numbers, no key
+twice, a ``!Tag`` as Drake's ``_tag`` key), into the plain data Drake's reader takes. Before
+Drake reads it, :func:`load_scenario` walks that data against the schema (unknown keys, wrong
+types, named by their dotted path) and after it :meth:`Scenario.validate` checks the values
+(positive rates, masses and sizes, files that exist, obstacles inside the room). Every problem is
+a :class:`ConfigError` whose one-line message names the dotted field, the bad value and what is
+allowed.
 
 Paths (``package://hapticnav/...`` or relative to the scenario file) are resolved by
 :func:`resolve_path`.
 """
 
+import copy
 import dataclasses
 import math
 import types
@@ -22,8 +26,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
 
+import pydrake.common.yaml as drake_yaml
 import yaml
-from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from pydrake.common.yaml import yaml_dump_typed
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
@@ -44,8 +49,7 @@ from hapticnav.common.errors import (
     dotted,
     fail,
 )
-from hapticnav.common.tagged import Tagged
-from hapticnav.common.yaml12 import yaml_load
+from hapticnav.common.yaml12 import TAG_KEY, yaml_load
 from hapticnav.config.resources import DEFAULT_SCENARIO, resolve_path
 from hapticnav.health.params import Fault, HealthParams, validate_faults
 from hapticnav.odometry.params import ImuParams, OdometryParams
@@ -852,33 +856,46 @@ _SECTIONS = (
 # Loading.
 
 
-class _Dumper(yaml.SafeDumper):
-    """PyYAML's safe dumper that writes :class:`Tagged` mappings with their ``!tag``."""
+def _resolve_field_types(tp, done: set) -> None:
+    """Gives every dataclass of the schema ``tp`` (its fields' types, recursively) the resolved
+    types of its fields. Drake's YAML reads and writes a dataclass by
+    ``dataclasses.fields(cls)[i].type``, which a module under ``from __future__ import
+    annotations`` leaves a string that Drake refuses; the resolved type is what the annotation
+    names (``typing.get_type_hints``)."""
+    for arg in typing.get_args(tp):
+        _resolve_field_types(arg, done)
+    if not dataclasses.is_dataclass(tp) or tp in done:
+        return
+    done.add(tp)
+    hints = typing.get_type_hints(tp)
+    for f in dataclasses.fields(tp):
+        f.type = hints[f.name]
+        _resolve_field_types(f.type, done)
 
 
-_Dumper.add_representer(
-    Tagged, lambda dumper, data: dumper.represent_mapping(f"!{data.tag}", dict(data))
-)
-
-
-def scenario_yaml(data) -> str:
-    """Scenario data (dicts, lists, :class:`Tagged` variants) as YAML text, tags included."""
-    return yaml.dump(data, Dumper=_Dumper, sort_keys=False, default_flow_style=None)
+_resolve_field_types(Scenario, set())
 
 
 def _type_name(tp) -> str:
     return getattr(tp, "__name__", str(tp))
 
 
+def _shown(data) -> str:
+    """``data`` as a message shows it: a tagged mapping with its tag (``!Box {'name': 'a'}``)."""
+    if isinstance(data, dict) and TAG_KEY in data:
+        return f"{data[TAG_KEY]} { ({k: v for k, v in data.items() if k != TAG_KEY})!r}"
+    return repr(data)
+
+
 def _variant(data, tp, label: str):
-    """The member of the union ``tp`` that ``data`` (a mapping, maybe :class:`Tagged`) is."""
+    """The member of the union ``tp`` that ``data`` (a mapping, maybe tagged) is."""
     members = typing.get_args(tp)
     tags = [f"!{_type_name(m)}" for m in members]
-    if isinstance(data, Tagged):
-        for member in members:
-            if _type_name(member) == data.tag:
+    if isinstance(data, dict) and TAG_KEY in data:
+        for member, tag in zip(members, tags, strict=True):
+            if tag == data[TAG_KEY]:
                 return member
-        raise ConfigError(f"{label}: got tag !{data.tag}; allowed: one of {tags}")
+        raise ConfigError(f"{label}: got tag {data[TAG_KEY]}; allowed: one of {tags}")
     if isinstance(data, dict) and "shape" in data and members and hasattr(members[0], "shape"):
         # An obstacle written with a shape field (`- {shape: box, ...}`): name the tag instead.
         raise ConfigError(
@@ -890,32 +907,37 @@ def _variant(data, tp, label: str):
 
 
 def _check_schema(data, tp, where: str) -> None:
-    """Names the field of raw YAML data that does not fit the schema ``tp``: raises the
-    ConfigError ``dotted.field: got ...; allowed: ...`` (Drake's reader says what is wrong but
-    not where)."""
+    """Names the field of plain YAML data (:func:`yaml_load`) that does not fit the schema
+    ``tp``: raises the ConfigError ``dotted.field: got ...; allowed: ...`` (Drake's reader says
+    what is wrong but not where, and takes some shapes it should not: a mapping for a list)."""
     origin = typing.get_origin(tp)
     label = where or "<scenario>"
     if origin in (typing.Union, types.UnionType):
         tp = _variant(data, tp, label)
+        if isinstance(data, dict):
+            data = {k: v for k, v in data.items() if k != TAG_KEY}
     if dataclasses.is_dataclass(tp) or hasattr(tp, "__fields__"):  # ours, or a Drake config
         if not isinstance(data, dict):
-            raise ConfigError(f"{label}: got {data!r}; allowed: a mapping of {_type_name(tp)}")
-        if dataclasses.is_dataclass(tp):
-            hints = typing.get_type_hints(tp)
-            names = [f.name for f in dataclasses.fields(tp)]
-        else:
-            hints = {f.name: f.type for f in tp.__fields__}
-            names = list(hints)
+            raise ConfigError(
+                f"{label}: got {_shown(data)}; allowed: a mapping of {_type_name(tp)}"
+            )
+        if TAG_KEY in data:
+            raise ConfigError(
+                f"{label}: got tag {data[TAG_KEY]}; allowed: no tag (a tag names the variant of "
+                "a union field: an obstacle's !Box or !Cylinder)"
+            )
+        fields = dataclasses.fields(tp) if dataclasses.is_dataclass(tp) else tp.__fields__
+        types_of = {f.name: f.type for f in fields}  # resolved: _resolve_field_types
         for key, value in data.items():
             sub = f"{where}.{key}" if where else str(key)
-            if key not in names:
-                raise ConfigError(f"{sub}: unknown field; allowed: {', '.join(names)}")
-            _check_schema(value, hints[key], sub)
+            if key not in types_of:
+                raise ConfigError(f"{sub}: unknown field; allowed: {', '.join(types_of)}")
+            _check_schema(value, types_of[key], sub)
         return
     if origin is list:
         (item_tp,) = typing.get_args(tp)
         if not isinstance(data, list):
-            raise ConfigError(f"{label}: got {data!r}; allowed: a list")
+            raise ConfigError(f"{label}: got {_shown(data)}; allowed: a list")
         for i, item in enumerate(data):
             _check_schema(item, item_tp, f"{where}[{i}]")
         return
@@ -934,7 +956,28 @@ def _check_schema(data, tp, where: str) -> None:
     else:
         ok, allowed = True, ""
     if not ok:
-        raise ConfigError(f"{label}: got {data!r}; allowed: {allowed}")
+        raise ConfigError(f"{label}: got {_shown(data)}; allowed: {allowed}")
+
+
+#: Drake's typed reader's options, as ``yaml_load_typed`` sets them by default: a field unknown
+#: to the schema is refused, a field the YAML leaves out keeps its value.
+_DRAKE_OPTIONS = drake_yaml._LoadYamlOptions(
+    allow_yaml_with_no_schema=False, allow_schema_with_no_yaml=True, retain_map_defaults=True
+)
+
+
+def _typed(data: dict, defaults: Scenario) -> Scenario:
+    """Plain YAML data read into a copy of ``defaults`` by Drake's typed reader: what
+    ``yaml_load_typed(schema=Scenario, data=<data as text>, defaults=defaults)`` returns,
+    without the text. ``yaml_load_typed`` takes only text (or a file) and parses it with
+    PyYAML's pure-Python loader, then hands the parsed document to the function called here;
+    the data, read once by :func:`yaml_load`, goes to it directly (``tests/test_scenario_yaml.py``
+    checks that both give the same scenarios)."""
+    result = copy.deepcopy(defaults)
+    drake_yaml._merge_yaml_dict_into_target(
+        options=_DRAKE_OPTIONS, yaml_dict=data, target=result, target_schema=Scenario
+    )
+    return result
 
 
 def _set_dotted(data: dict, path: str, value) -> None:
@@ -995,17 +1038,16 @@ def _override_layer(scenario: Scenario, path: str, value) -> dict:
 
 
 def _load_layer(layer, defaults: Scenario) -> Scenario:
-    """``layer`` (YAML data) loaded by Drake's ``yaml_load_typed`` on top of ``defaults`` (as
-    Drake's ``hardware_sim`` layers a scenario's text over its defaults)."""
+    """``layer`` (plain YAML data) read by Drake's typed reader on top of ``defaults`` (as
+    Drake's ``hardware_sim`` layers a scenario over its defaults), after the walk of
+    :func:`_check_schema` has named any field that does not fit."""
     if layer is None:
         layer = {}
     if not isinstance(layer, dict):
         raise ConfigError(f"scenario: got {type(layer).__name__}; allowed: a YAML mapping")
-    # Drake's reader says what is wrong but not where, and takes some shapes it should not (a
-    # mapping for a list): the walk names the field first.
     _check_schema(layer, Scenario, "")
     try:
-        return yaml_load_typed(schema=Scenario, data=scenario_yaml(layer), defaults=defaults)
+        return _typed(layer, defaults)
     except (RuntimeError, ValueError, TypeError) as e:
         raise ConfigError(f"scenario: {str(e).splitlines()[0]}") from None
 
@@ -1064,10 +1106,12 @@ def load_scenario(
 ) -> Scenario:
     """Loads, overrides and validates a scenario.
 
-    The layers, each read by Drake's ``yaml_load_typed`` on top of the one before: the
-    defaults (:class:`Scenario`), the file (or ``data``), each override. Each layer is walked
-    against the schema first (:func:`_check_schema`), so that a wrong field or type is an
-    error naming its dotted path; then every value is validated (:meth:`Scenario.validate`).
+    The layers, each read by Drake's typed reader on top of the one before (as
+    ``yaml_load_typed(..., defaults=...)``: :func:`_typed`): the defaults (:class:`Scenario`),
+    the file (or ``data``), each override. The text is parsed once (:func:`yaml_load`); each
+    layer's data is walked against the schema first (:func:`_check_schema`), so that a wrong
+    field or type is an error naming its dotted path; then every value is validated
+    (:meth:`Scenario.validate`).
 
     Args:
         filename: a YAML file (default: ``scenarios/default.yaml``) unless ``data`` is given.

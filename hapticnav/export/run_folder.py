@@ -5,8 +5,8 @@
 - ``logs.npz`` and ``signals.json`` (required): every logged signal with its sample times,
   column labels and unit (:class:`Signal`);
 - ``metrics.json`` and ``scenario.yaml`` (optional): the run's figures and the resolved
-  scenario, as text and as plain YAML data (``!Cylinder`` obstacles kept as
-  :class:`~hapticnav.common.tagged.Tagged`); without them the export says what it leaves out
+  scenario, as text and as plain YAML data (:func:`~hapticnav.common.yaml12.yaml_load`: a
+  ``!Cylinder`` obstacle's tag as its ``_tag`` key); without them the export says what it leaves out
   (:attr:`RunFolder.notes`);
 - ``map.npz`` (``map_source: perception``): the perception's map at the end of the inspection
   period and at the end of the run, the only maps a run keeps (:class:`MapSnapshot`);
@@ -28,7 +28,7 @@ import yaml
 
 from hapticnav.common.errors import ConfigError
 from hapticnav.common.npz import read_npz
-from hapticnav.common.yaml12 import yaml_load
+from hapticnav.common.yaml12 import TAG_KEY, yaml_load
 from hapticnav.export.images import read_image_times
 
 #: The files a folder needs to be exported.
@@ -256,8 +256,9 @@ def scenario_namespace(scenario: dict):
 
     obstacles = []
     for entry in scenario.get("obstacles") or []:
-        tag = getattr(entry, "tag", "Box")
-        obstacles.append(SimpleNamespace(shape=tag.lower(), **dict(entry)))
+        fields = {k: v for k, v in entry.items() if k != TAG_KEY}
+        shape = entry.get(TAG_KEY, "!Box").removeprefix("!").lower()
+        obstacles.append(SimpleNamespace(shape=shape, **fields))
     target = SimpleNamespace(**(scenario.get("target") or {"enabled": False}))
     room = SimpleNamespace(**(scenario.get("room") or {}))
     reference = scenario.get("reference_source", "teleoperation")

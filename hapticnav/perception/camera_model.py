@@ -27,7 +27,6 @@ from hapticnav.common.errors import (
     check_positive,
     dotted,
 )
-from hapticnav.perception._schema import yaml_schema
 from hapticnav.perception._validation import as_points, as_pose, finite, positive, positive_int
 
 #: Paper camera (section "System Overview"/"Experiments"): 752 x 480 px, 71 x 49 deg FOV.
@@ -241,7 +240,6 @@ RENDERERS = ("vtk", "gl")
 RENDER_DELAY_MARGIN_S = 1e-3
 
 
-@yaml_schema
 @dataclass
 class CameraParams:
     """The forward camera of the vehicle (scenario ``camera``; plain data, no Drake).

@@ -36,7 +36,6 @@ from hapticnav.common.errors import (
     dotted,
 )
 from hapticnav.common.rotation import skew
-from hapticnav.perception._schema import yaml_schema
 from hapticnav.perception._validation import positive, positive_or_inf
 from hapticnav.perception.camera_model import CameraIntrinsics, relative_pose
 from hapticnav.perception.epipolar_search import (
@@ -65,7 +64,6 @@ RANSAC_METHODS = {
 LK_INITIAL_GUESSES = ("epipolar_search", "depth_prior", "none")
 
 
-@yaml_schema
 @dataclass
 class MatchParams:
     """Parameters of :func:`match_keyframes` (all pixel quantities at full resolution)."""

@@ -38,7 +38,6 @@ from hapticnav.common.errors import (
     check_positive,
     dotted,
 )
-from hapticnav.perception._schema import yaml_schema
 from hapticnav.perception._validation import (
     as_points,
     as_vector,
@@ -56,7 +55,6 @@ class CubeState(enum.IntEnum):
     TARGET = 4  # the cube of the localised target: attracts the vehicle
 
 
-@yaml_schema
 @dataclass
 class OccupancyParams:
     """Parameters of :class:`OccupancyMap`."""

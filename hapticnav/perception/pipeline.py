@@ -54,7 +54,6 @@ from hapticnav.common.errors import (
     check_range,
     dotted,
 )
-from hapticnav.perception._schema import yaml_schema
 from hapticnav.perception._validation import (
     as_gray_image,
     as_pose,
@@ -98,7 +97,6 @@ TARGET_ROI_MIN_PAD_PX = 32
 TARGET_ROI_MAX_SHARE = 0.7
 
 
-@yaml_schema
 @dataclass
 class CornerParams:
     """Shi-Tomasi corner extraction of every frame (see :func:`detect_corners`)."""
@@ -133,7 +131,6 @@ class CornerParams:
         check_positive(dotted(prefix, "min_distance_px"), self.min_distance_px)
 
 
-@yaml_schema
 @dataclass
 class KeyframeParams:
     """Keyframe buffer and pair selection (see :class:`KeyframeBuffer`)."""
@@ -181,7 +178,6 @@ class KeyframeParams:
         )
 
 
-@yaml_schema
 @dataclass
 class PerceptionParams:
     """All parameters of :class:`PerceptionPipeline` (every sub-block with paper defaults)."""

@@ -32,7 +32,6 @@ from hapticnav.common.errors import (
     check_range,
     dotted,
 )
-from hapticnav.perception._schema import yaml_schema
 from hapticnav.perception._validation import (
     as_gray_image,
     as_vector,
@@ -40,7 +39,6 @@ from hapticnav.perception._validation import (
 )
 
 
-@yaml_schema
 @dataclass
 class TargetParams:
     """Parameters of :class:`TargetDetector`."""
@@ -352,7 +350,6 @@ class TargetDetector:
         )
 
 
-@yaml_schema
 @dataclass
 class LocalizerParams:
     """Parameters of :class:`TargetLocalizer`."""

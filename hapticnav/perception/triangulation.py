@@ -23,7 +23,6 @@ from hapticnav.common.errors import (
     check_positive,
     dotted,
 )
-from hapticnav.perception._schema import yaml_schema
 from hapticnav.perception._validation import (
     as_points,
     as_pose,
@@ -57,7 +56,6 @@ class Triangulation:
         return len(self.points_W)
 
 
-@yaml_schema
 @dataclass
 class TriangulationFilter:
     """Rejection thresholds of :func:`filter_points`."""

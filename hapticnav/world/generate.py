@@ -27,8 +27,8 @@ seed measured.
 
 A layout whose schedule cannot be made clear is redrawn (a finite number of attempts, then a
 ``ValueError`` naming the seed). The result is a plain ``dict`` in the scenario's YAML layout,
-each obstacle a :class:`~hapticnav.common.tagged.Tagged` mapping whose tag is its shape
-(``!Box``, ``!Cylinder``); ``hapticnav.config.scenario.scenario_yaml`` writes it and
+each obstacle a mapping whose ``_tag`` is its shape (``"!Box"``, ``"!Cylinder"``: Drake's
+plain YAML data of a tagged variant); :func:`hapticnav.common.yaml12.yaml_dump` writes it and
 :func:`hapticnav.config.scenario.load_scenario` validates it.
 """
 
@@ -40,7 +40,7 @@ import cv2
 import numpy as np
 
 from hapticnav.common.errors import ConfigError, check_positive, check_range, check_vector, dotted
-from hapticnav.common.tagged import Tagged
+from hapticnav.common.yaml12 import TAG_KEY
 
 #: The YAML tag of each obstacle shape (the scenario's Box | Cylinder variants).
 OBSTACLE_TAGS = {"box": "Box", "cylinder": "Cylinder"}
@@ -419,7 +419,7 @@ def generate_room(
     for i, (ob, texture) in enumerate(zip(placed, textures, strict=True)):
         # The shape is the obstacle's YAML tag (!Box, !Cylinder), not a field.
         fields = {k: v for k, v in ob.items() if k != "shape"}
-        entry = Tagged(OBSTACLE_TAGS[ob["shape"]], name=f"{ob['shape']}_{i}", **fields)
+        entry = {TAG_KEY: f"!{OBSTACLE_TAGS[ob['shape']]}", "name": f"{ob['shape']}_{i}", **fields}
         entry["texture"] = str(texture)
         entry["color_rgba"] = [round(float(c), 3) for c in colors[i]] + [1.0]
         obstacle_data.append(entry)

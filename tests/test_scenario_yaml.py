@@ -9,6 +9,7 @@ import typing
 import pytest
 from pydrake.common.yaml import yaml_load_data, yaml_load_typed
 
+import hapticnav
 from hapticnav.api import packaged_scenarios
 from hapticnav.common.errors import ConfigError
 from hapticnav.common.yaml12 import yaml_dump, yaml_load
@@ -43,6 +44,10 @@ def test_a_tag_picks_the_obstacle_shape_and_is_refused_where_nothing_has_variant
     s = load_scenario(data=TAGGED)
     assert [(type(o), o.name) for o in s.obstacles] == [(Cylinder, "post"), (Box, "crate")]
     assert s.obstacles[0].radius_m == 0.2 and s.obstacles[1].size_m == [0.5, 0.5, 1.0]
+    # The API's mapping form writes the tag as Drake's plain data does (docs/api.md).
+    post = {"_tag": "!Cylinder", "name": "post", "radius_m": 0.2, "length_m": 2.0}
+    mapped = hapticnav.load_scenario({"obstacles": [{**post, "position_m": [1, 1, 1]}]})
+    assert mapped.obstacles == s.obstacles[:1]
     with pytest.raises(ConfigError, match=r"^room: got tag !Box; allowed: no tag"):
         load_scenario(data="room: !Box {size_m: [9, 7, 3]}")
     with pytest.raises(ConfigError, match=r"^obstacles: got !Box \{'name': 'a'\}; allowed: a list"):

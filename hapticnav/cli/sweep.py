@@ -8,13 +8,8 @@ from pathlib import Path
 
 from hapticnav.cli._common import add_scenario_argument, check_duration, default_out
 from hapticnav.common.errors import ConfigError
-from hapticnav.simulation.sweep import (
-    DEFAULT_BASE_OVERRIDES,
-    SweepSpec,
-    main_progress,
-    parse_param,
-    run_sweep,
-)
+from hapticnav.simulation.sweep import main_progress, run_sweep
+from hapticnav.simulation.sweep_spec import DEFAULT_BASE_OVERRIDES, SweepSpec, parse_param
 
 
 def add_parser(sub) -> None:

@@ -883,7 +883,8 @@ def _type_name(tp) -> str:
 def _shown(data) -> str:
     """``data`` as a message shows it: a tagged mapping with its tag (``!Box {'name': 'a'}``)."""
     if isinstance(data, dict) and TAG_KEY in data:
-        return f"{data[TAG_KEY]} { ({k: v for k, v in data.items() if k != TAG_KEY})!r}"
+        fields = {k: v for k, v in data.items() if k != TAG_KEY}
+        return f"{data[TAG_KEY]} {fields!r}"
     return repr(data)
 
 

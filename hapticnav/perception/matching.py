@@ -37,7 +37,7 @@ from hapticnav.common.errors import (
 )
 from hapticnav.common.rotation import skew
 from hapticnav.perception._schema import yaml_schema
-from hapticnav.perception._validation import positive, positive_or_inf
+from hapticnav.perception._validation import positive, positive_int, positive_or_inf
 from hapticnav.perception.camera_model import CameraIntrinsics, relative_pose
 from hapticnav.perception.epipolar_search import (
     epipolar_segments,
@@ -427,6 +427,28 @@ def _search(level_from, level_to, points, intrinsics, X_WC_from, X_WC_to, depth_
     )
 
 
+def _bound_searched(searched, points, intrinsics, max_searched: int):
+    """``(searched, skipped)``: at most ``max_searched`` of the ``searched`` corners (N,) kept,
+    spread over the image (the first, i.e. strongest, corner of each cell of a grid of about
+    ``max_searched`` cells, then the next ones in order), and the indices of the others."""
+    index = np.flatnonzero(searched)
+    if len(index) <= max_searched:
+        return searched, np.zeros(0, np.int64)
+    cell_px = math.sqrt(intrinsics.width * intrinsics.height / max_searched)
+    uv = points.reshape(-1, 2)[index]
+    n_cols = math.ceil(intrinsics.width / cell_px)
+    cells = np.floor(uv[:, 1] / cell_px).astype(np.int64) * n_cols + np.floor(
+        uv[:, 0] / cell_px
+    ).astype(np.int64)
+    _, first = np.unique(cells, return_index=True)
+    is_first = np.zeros(len(index), bool)
+    is_first[first] = True
+    order = np.concatenate((np.flatnonzero(is_first), np.flatnonzero(~is_first)))
+    bounded = np.zeros_like(searched)
+    bounded[index[order[:max_searched]]] = True
+    return bounded, index[order[max_searched:]]
+
+
 def match_keyframes(
     kf1: Keyframe,
     kf2: Keyframe,
@@ -435,6 +457,7 @@ def match_keyframes(
     *,
     corner_depths_m=None,
     depth_range_m: tuple[float, float] | None = None,
+    max_searched_corners: int | None = None,
 ) -> MatchResult:
     """Match ``kf1``'s corners into ``kf2`` (LK + forward-backward + USAC + known-pose gate).
 
@@ -450,6 +473,11 @@ def match_keyframes(
         depth_range_m: ``(near, far)`` depth interval of the scene, m, whose epipolar
             segments are searched (default: the :class:`TriangulationFilter` defaults
             ``(min_depth_m, max_range_m)``; points outside it would be filtered anyway).
+        max_searched_corners: optional bound on the corners searched along their epipolar
+            segments (the search's cost grows with their number): when more corners need the
+            search, this many are searched, spread over the image (the strongest corner of each
+            cell of a grid of about this many cells first, then the next strongest), and the
+            others are left untracked. None (default) searches every one.
 
     Returns:
         A :class:`MatchResult`; empty with ``diagnostics.failure`` set (never raises) when
@@ -500,6 +528,10 @@ def match_keyframes(
         depths_1[unknown] = params.depth_prior_m
         unknown[:] = False
     searched = unknown if guess == "epipolar_search" else np.zeros(len(p0), bool)
+    skipped = np.zeros(0, np.int64)
+    if max_searched_corners is not None:
+        max_searched_corners = positive_int(max_searched_corners, "max_searched_corners")
+        searched, skipped = _bound_searched(searched, p0, intrinsics, max_searched_corners)
     levels = params.lk_levels
     if guess == "none":
         initial = None
@@ -519,12 +551,12 @@ def match_keyframes(
             (near, far),
             params,
         )
-        not_found = np.flatnonzero(searched)[~found]
+        not_found = np.concatenate((np.flatnonzero(searched)[~found], skipped))
         levels = max(
             levels, lk_levels_for_residual(_search_residual_px(params), params.lk_window_px)
         )
     else:
-        not_found = np.zeros(0, np.int64)
+        not_found = skipped
     p1, ok_forward = _lk(kf1.gray, kf2.gray, p0, params, initial, levels)
     ok_forward[not_found] = False
     inside = intrinsics.in_image(p1.reshape(-1, 2))

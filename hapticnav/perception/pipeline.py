@@ -207,6 +207,29 @@ class PerceptionParams:
     # centimetres apart (``localizer.min_ray_spacing_m``), and the default experiment meets
     # its target and map bounds (tests/test_paper_experiment.py) at 6 as at 3.
     target_every_n_frames: int = 6
+    # A search frame without the target tracked (no detection at the previous search) runs
+    # the full-frame search only on every n-th search frame (1 = on each). A full-frame
+    # search costs several times a windowed one (ORB over the whole image: ~30 ms at
+    # 752 x 480 against ~5 ms) and, before the target is found, would set most of the mean
+    # cost; 2 (2.5 Hz with the default rate) delays a first identification by 0.2 s at most.
+    target_full_frame_every_n_searches: int = 2
+    # Update the map on every n-th frame (1 = every frame; the paper gives no rate). Every
+    # frame still enters the keyframe buffer (a pair's older keyframe and the intermediate
+    # views need not be mapped frames); only a mapped frame has its corners detected and is
+    # matched. 2 (15 Hz at 30 Hz): the map counts a cube at most once per
+    # ``occupancy.same_viewpoint_m`` (5 cm) of camera motion, i.e. every 5th frame at
+    # 0.3 m/s, so the pairs of the frames between add almost no count at the cost of a whole
+    # map update each (benchmarks/bench_perception.py sets 2 beside 1). With a rate above 1,
+    # the target searches fall on the frames between the map updates
+    # (``map_every_n_frames // 2`` frames after one), so no frame pays for both.
+    map_every_n_frames: int = 2
+    # At most this many corners a frame are searched along their epipolar segments (the
+    # corners without a depth prior: the first keyframe pair's, or when nothing triangulated
+    # is in view), spread over the image; the others are left untracked this frame and get a
+    # prior from the points the searched ones triangulate (0 = every corner). The search's
+    # cost grows with the corners; 300 corners' segments over [min_depth_m, max_range_m]
+    # made the first pair's frame a stall of ~0.1 s on a live flight.
+    search_max_corners: int = 60
     # Once the target is localised, the detector runs only when the estimate projects into
     # the image enlarged by this fraction of its size on each side (and lies in front of the
     # camera, within the triangulation range + 1 m); inf = always run it.
@@ -270,8 +293,14 @@ class PerceptionParams:
             section = getattr(self, f.name)
             if hasattr(section, "validate"):
                 section.validate(dotted(prefix, f.name))
-        names = ("target_every_n_frames", "depth_prior_cell_px")
+        names = (
+            "target_every_n_frames",
+            "target_full_frame_every_n_searches",
+            "map_every_n_frames",
+            "depth_prior_cell_px",
+        )
         check_fields(check_int, prefix, self, names, 1)
+        check_int(dotted(prefix, "search_max_corners"), self.search_max_corners, 0)
         for name in ("target_view_margin", "target_roi_margin"):
             check_interval(dotted(prefix, name), getattr(self, name), at_least=0, inf=True)
         check_choice(
@@ -430,26 +459,29 @@ class PerceptionPipeline:
         cp = self.params.corners
         self.last_points_W = np.zeros((0, 3))
 
-        corners = cp.detect(gray)
-        diag.n_corners = len(corners)
+        map_frame = self._frame_index % self.params.map_every_n_frames == 0
+        corners = cp.detect(gray) if map_frame else None
+        diag.n_corners = 0 if corners is None else len(corners)
         keyframe = Keyframe(time_s=time_s, gray=gray, X_WC=X_WC, corners=corners)
         self.keyframes.add(keyframe)
         t_corners = time.perf_counter()
         diag.ms_corners = 1e3 * (t_corners - start)
 
         run_target = (
-            self.detector is not None
-            and self._frame_index % self.params.target_every_n_frames == 0
-            and self._target_may_be_in_view(X_WC)
+            self.detector is not None and self._target_frame() and self._target_may_be_in_view(X_WC)
         )
         future = None
         roi = None
         if run_target:
-            roi = self.last_target_roi = self._target_roi(X_WC)
+            roi = self._target_roi(X_WC)
+            run_target = roi is not None or self._full_frame_search_due()
+        if run_target:
+            self.last_target_roi = roi
             diag.target_searched, diag.target_roi = True, roi is not None
         if run_target and self._executor is not None:
             future = self._executor.submit(self._timed_detect, gray, roi)
-        self._update_map(diag)
+        if map_frame:
+            self._update_map(diag)
         t_map = time.perf_counter()
         diag.ms_matching = 1e3 * (t_map - t_corners)
 
@@ -467,6 +499,19 @@ class PerceptionPipeline:
         self._frame_index += 1
         diag.ms_total = 1e3 * (time.perf_counter() - start)
         return diag
+
+    def _target_frame(self) -> bool:
+        """True on the frames of the target search: every ``target_every_n_frames``-th,
+        ``map_every_n_frames // 2`` frames after a map update (between two of them)."""
+        offset = self.params.map_every_n_frames // 2
+        return (self._frame_index - offset) % self.params.target_every_n_frames == 0
+
+    def _full_frame_search_due(self) -> bool:
+        """True on the search frames that may search the full frame: every
+        ``target_full_frame_every_n_searches``-th one."""
+        offset = self.params.map_every_n_frames // 2
+        search = (self._frame_index - offset) // self.params.target_every_n_frames
+        return search % self.params.target_full_frame_every_n_searches == 0
 
     def _target_may_be_in_view(self, X_WC) -> bool:
         """False only when a target estimate exists and projects outside the image (by more
@@ -631,6 +676,7 @@ class PerceptionPipeline:
             self.intrinsics,
             self.params.matching,
             depth_range_m=search_depth_range_m(self.params.triangulation),
+            max_searched_corners=self.params.search_max_corners or None,
         )
         if not match.ok:
             return
@@ -666,6 +712,7 @@ class PerceptionPipeline:
                 self.params.matching,
                 corner_depths_m=depths,
                 depth_range_m=search_depth_range_m(self.params.triangulation),
+                max_searched_corners=self.params.search_max_corners or None,
             )
             self.last_match = match
             d = match.diagnostics

@@ -112,6 +112,32 @@ def test_matching_without_depth_prior_is_exact_on_a_plane(wall, intrinsics):
     assert wrong.n_inliers < 0.5 * result.n_inliers
 
 
+def test_a_bounded_search_tracks_only_that_many_corners_spread_and_exact(wall, intrinsics):
+    X1 = look_at([0.0, 0.0, 1.2], [2.5, 0.0, 1.15])
+    X2 = look_at([0.02, 0.17, 1.22], [2.5, 0.22, 1.15])
+    image_1, _ = render_planes([wall], intrinsics, X1)
+    image_2, _ = render_planes([wall], intrinsics, X2)
+    kf1 = Keyframe(0.0, image_1, X1, detect_corners(image_1))
+    kf2 = Keyframe(0.5, image_2, X2)
+    H = wall.homography(intrinsics, X2) @ np.linalg.inv(wall.homography(intrinsics, X1))
+    result = match_keyframes(kf1, kf2, intrinsics, max_searched_corners=40)
+    assert result.ok and 30 <= result.diagnostics.n_tracked <= 40, result.diagnostics
+    truth = np.column_stack((result.uv_1, np.ones(result.n_inliers))) @ H.T
+    error = np.linalg.norm(result.uv_2 - truth[:, :2] / truth[:, 2:], axis=1)
+    assert np.max(error) < 1.0 and np.median(error) < 0.1
+    # Spread over the image, not the 40 strongest corners: the tracked corners span most of
+    # the image in both directions (each quarter of the image holds some).
+    quarters = (result.uv_1 // [intrinsics.width / 2, intrinsics.height / 2]).astype(int)
+    assert len({tuple(q) for q in quarters}) == 4
+    # Corners with a depth need no search and are not bounded.
+    depths = np.full(len(kf1.corners), 2.5)
+    depths[:100] = np.nan
+    both = match_keyframes(kf1, kf2, intrinsics, corner_depths_m=depths, max_searched_corners=40)
+    assert both.diagnostics.n_tracked >= 200 - 10
+    with pytest.raises(ValueError, match="max_searched_corners"):
+        match_keyframes(kf1, kf2, intrinsics, max_searched_corners=0)
+
+
 def test_forward_backward_threshold_scales_with_the_image():
     params = MatchParams()
     paper = CameraIntrinsics.from_fov()

@@ -44,7 +44,7 @@ def test_pipeline_maps_the_wall_and_localises_the_target(sequence):
     diagnostics = [pipeline.process(t, image, X_WC) for t, image, X_WC in frames]
     pipeline.close()
     updated = [d for d in diagnostics if d.map_updated]
-    assert len(updated) > 40
+    assert len(updated) > 40 / pipeline.params.map_every_n_frames
     assert np.median([d.n_inliers for d in updated]) > 150
     counts = pipeline.map.counts()
     assert counts[CubeState.OBSTACLE] > 300
@@ -58,11 +58,18 @@ def test_pipeline_maps_the_wall_and_localises_the_target(sequence):
     precision, _ = map_precision_recall(pipeline.map, surface_cubes(wall_points, 0.1))
     assert precision > 0.97
     # The target: identified, localised within 3 cm, its cube TARGET, rays IGNORED.
-    # The detector runs on every n-th frame (target_every_n_frames) and finds the target in
-    # most of them.
-    every = pipeline.params.target_every_n_frames
+    # The detector runs on every n-th frame (target_every_n_frames), between two map updates
+    # (map_every_n_frames), the full frame on every other of them (until the target is
+    # found: target_full_frame_every_n_searches), and finds the target in most of them.
+    params = pipeline.params
+    every, offset = params.target_every_n_frames, params.map_every_n_frames // 2
     tried = [d for d in diagnostics if d.ms_target > 0]
-    assert len(tried) == -(-len(frames) // every)
+    search_frames = [i for i in range(len(frames)) if (i - offset) % every == 0]
+    assert [i for i, d in enumerate(diagnostics) if d.ms_target > 0] == [
+        i for i in search_frames if diagnostics[i].target_searched
+    ]
+    assert len(tried) >= len(search_frames) / params.target_full_frame_every_n_searches
+    assert not any(d.target_searched and d.n_corners for d in diagnostics)
     assert sum(d.target_detected for d in tried) > 0.4 * len(tried)
     assert pipeline.target_estimate is not None
     assert np.linalg.norm(pipeline.target_estimate - LOGO_CENTRE_W) < 0.03
@@ -71,13 +78,33 @@ def test_pipeline_maps_the_wall_and_localises_the_target(sequence):
     assert np.max(np.abs(target_cube - LOGO_CENTRE_W)) < 0.1
 
 
+def test_mapping_every_other_frame_gives_nearly_the_map_of_every_frame(sequence):
+    # The map counts a cube at most once per ``same_viewpoint_m`` of camera motion (here
+    # ~1.4 cm a frame: once in ~4 frames), so the pairs of the frames between two map updates
+    # add almost no count: every 2nd frame keeps nearly all the OBSTACLE cubes, all on the
+    # wall, for half the map updates.
+    intrinsics, _, frames = sequence
+    maps = {}
+    for n in (1, 2):
+        pipeline = PerceptionPipeline(intrinsics, PerceptionParams(map_every_n_frames=n))
+        diagnostics = [pipeline.process(t, image, X_WC) for t, image, X_WC in frames]
+        mapped = [i for i, d in enumerate(diagnostics) if d.n_corners]
+        assert mapped == list(range(0, len(frames), n))
+        assert not any(d.map_updated for i, d in enumerate(diagnostics) if i % n)
+        maps[n] = pipeline.map.centers(CubeState.OBSTACLE)
+    assert len(maps[2]) > 0.85 * len(maps[1])
+    assert np.all(np.abs(maps[2][:, 0] - WALL_X_M) < 0.1 + 1e-9)
+
+
 def test_pipeline_hovering_adds_no_counts_and_handles_textureless(sequence):
     intrinsics, _, frames = sequence
     pipeline = PerceptionPipeline(intrinsics)
-    for t, image, X_WC in frames[:40]:
+    # Up to a mapped frame (map_every_n_frames), whose viewpoint then hovers.
+    last = 39 - 39 % pipeline.params.map_every_n_frames
+    for t, image, X_WC in frames[: last + 1]:
         pipeline.process(t, image, X_WC)
     before = pipeline.map.copy()
-    t_last, image_last, X_last = frames[39]
+    t_last, image_last, X_last = frames[last]
     # Hovering: the same view for 1 s; the buffer still holds older keyframes, but every
     # inlier comes from the same camera position as its cube's last one.
     for k in range(30):
@@ -96,7 +123,7 @@ def test_pipeline_hovering_adds_no_counts_and_handles_textureless(sequence):
 
 def test_target_search_is_skipped_while_the_localised_target_is_out_of_view(sequence):
     intrinsics, logo, frames = sequence
-    params = PerceptionParams(target_every_n_frames=1)
+    params = PerceptionParams(target_every_n_frames=1, target_full_frame_every_n_searches=1)
     pipeline = PerceptionPipeline(intrinsics, params, target_image=logo)
     t, image, X_WC = frames[10]
     p_WC = X_WC[:3, 3]
@@ -110,7 +137,9 @@ def test_target_search_is_skipped_while_the_localised_target_is_out_of_view(sequ
     assert diag.ms_target > 0 and diag.target_detected
     # margin inf: always searched.
     always = PerceptionPipeline(
-        intrinsics, PerceptionParams(target_view_margin=float("inf")), target_image=logo
+        intrinsics,
+        PerceptionParams(target_view_margin=float("inf"), map_every_n_frames=1),
+        target_image=logo,
     )
     always.target_estimate = LOGO_CENTRE_W.copy()
     assert always.process(t, image, away).ms_target > 0
@@ -119,7 +148,7 @@ def test_target_search_is_skipped_while_the_localised_target_is_out_of_view(sequ
 def test_target_search_window_follows_the_target(sequence):
     intrinsics, logo, frames = sequence
     # Searches on every 3rd frame: 25 on the sequence, enough windowed ones to count.
-    params = PerceptionParams(target_every_n_frames=3)
+    params = PerceptionParams(target_every_n_frames=3, target_full_frame_every_n_searches=1)
     pipeline = PerceptionPipeline(intrinsics, params, target_image=logo)
     searches = []  # (diagnostics, window, true centre pixel)
     for t, image, X_WC in frames:
@@ -169,7 +198,11 @@ def test_target_search_window_follows_the_target(sequence):
     # target_roi_margin inf: always the full frame.
     full = PerceptionPipeline(
         intrinsics,
-        PerceptionParams(target_every_n_frames=3, target_roi_margin=float("inf")),
+        PerceptionParams(
+            target_every_n_frames=3,
+            target_full_frame_every_n_searches=1,
+            target_roi_margin=float("inf"),
+        ),
         target_image=logo,
     )
     diagnostics = [full.process(t, image, X_WC) for t, image, X_WC in frames]
@@ -193,7 +226,7 @@ def test_a_matched_pair_whose_points_all_fail_the_filters_ends_the_step(sequence
     intrinsics, _, frames = sequence
     results = {}
     for retry in (False, True):
-        params = PerceptionParams()
+        params = PerceptionParams(map_every_n_frames=1)
         # The wall spans heights 0-2.5 m: every point is "near the floor" and fails. (Not the
         # range: the matcher searches only the depths within it, so nothing would match.)
         params.triangulation.z_floor_min_m = 2.6
@@ -203,9 +236,11 @@ def test_a_matched_pair_whose_points_all_fail_the_filters_ends_the_step(sequence
         assert len(pipeline.map) == 0
     for without, with_retry in zip(results[False][20:], results[True][20:], strict=True):
         # The pair matched (inliers), its points were all rejected: the map is not updated;
-        # without retry only the first candidate is matched, with it all three.
+        # without retry only the first candidate is matched, with it all three. (No point
+        # seeds a depth prior, so every pair searches its corners: at most
+        # ``search_max_corners`` of them.)
         for diag in (without, with_retry):
-            assert diag.n_inliers > 100 and not diag.map_updated
+            assert diag.n_inliers > 0.5 * params.search_max_corners and not diag.map_updated
             assert diag.failure == "no triangulated point passed the filters"
         assert without.n_pairs_tried == 1 and with_retry.n_pairs_tried == 3
 

@@ -10,10 +10,15 @@ Prints medians and 95th percentiles (ms) of:
     frame the median is the ~60th percentile of the frames without a search (the sixth of the
     frames with one all lie above it): it follows the map update's cost, the search cost
     shows in the p95 and the mean; a line per image size sets the default intermediate-view
-    check (keyframes at 1/4, 1/2 and 3/4 of the baseline) beside the halfway view alone, and
-    one the default search rate beside every 3rd frame,
+    check (keyframes at 1/4, 1/2 and 3/4 of the baseline) beside the halfway view alone, one
+    the default search rate beside every 3rd frame, and one the default rates (the map on
+    every 2nd frame, a full-frame search on every 2nd search frame, the epipolar search
+    bounded) beside the map on every frame with a full-frame search at each search frame
+    (``cpu mapped``: the median over the frames with a map update),
   * the map update with its fast paths beside the straightforward code they replace (the same
     map to the bit), with the first keyframe pair's frame,
+  * the first keyframe pair's frame (its corners searched along their epipolar segments)
+    against a mapped frame, with the search bounded (the default) and over every corner,
   * map insertion cost against the number of points (100, 1k, 10k) into a populated map,
   * centers() on an unchanged map (the 100 Hz force-field query),
   * target detection cost per frame (full frame, in a window around the target, no target).
@@ -117,6 +122,13 @@ VARIANTS = (
     ),
     (f"{EVERY}, window, halfway view only", True, PerceptionParams(third_view_fractions=[0.5])),
     ("every 3rd, window", True, PerceptionParams(target_every_n_frames=3)),
+    (
+        "map every frame, full frame each search",
+        True,
+        PerceptionParams(
+            map_every_n_frames=1, target_full_frame_every_n_searches=1, search_max_corners=0
+        ),
+    ),
 )
 BEFORE, DEFAULT = 2, 3  # indices into VARIANTS
 #: The matcher before the epipolar search: corners without a depth prior started at
@@ -126,6 +138,9 @@ PREVIOUS_MATCHER = 5
 HALFWAY_VIEW = 6
 #: The search on every 3rd frame (10 Hz at 30 Hz).
 EVERY_THIRD = 7
+#: The rates before the map's and the full-frame search's: the map updated on every frame, a
+#: full-frame search on every search frame, every corner searched along its segment.
+EVERY_FRAME = 8
 
 
 def bench_pipeline(frames_n: int) -> list[dict]:
@@ -169,6 +184,11 @@ def bench_pipeline(frames_n: int) -> list[dict]:
                     "mean": float(np.mean(total)),
                     "cpu": float(np.median(cpu[15:])),
                     "cpu_mean": float(np.mean(cpu[15:])),
+                    "cpu_p95": float(np.percentile(cpu[15:], 95)),
+                    # Frames with a map update (their corners detected).
+                    "cpu_mapped": float(
+                        np.median([c for c, d in zip(cpu[15:], steady, strict=True) if d.n_corners])
+                    ),
                     "corners": float(np.median([d.ms_corners for d in steady])),
                     "match": float(np.median([d.ms_matching for d in steady])),
                     "target": float(np.median([d.ms_target for d in searched])) if target else 0,
@@ -321,6 +341,48 @@ def bench_fast_paths(frames_n: int) -> dict:
     }
 
 
+def bench_first_pair(frames_n: int) -> list[dict]:
+    """The first keyframe pair's frame (no depth prior yet: its corners are searched along their
+    epipolar segments) against a mapped frame, the default map update at 752 x 480 (no
+    target, OpenCV on one thread), with the search bounded (``search_max_corners``, the
+    default) and with every corner searched: CPU ms of that frame, the median mapped frame
+    after it, and their ratio; the variants interleaved frame by frame."""
+    logo = random_logo(240, 320, seed=11)
+    intrinsics = CameraIntrinsics.from_fov()
+    frames = _frames(intrinsics, _scene(logo), frames_n)
+    variants = (
+        ("bounded (default)", PerceptionParams()),
+        ("every corner", PerceptionParams(search_max_corners=0)),
+    )
+    pipelines = [PerceptionPipeline(intrinsics, params) for _, params in variants]
+    cpu = [[] for _ in variants]
+    diagnostics = [[] for _ in variants]
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        for t, g, X in frames:
+            for k, pipeline in enumerate(pipelines):
+                start = time.thread_time()
+                diagnostics[k].append(pipeline.process(t, g, X))
+                cpu[k].append(1e3 * (time.thread_time() - start))
+    finally:
+        cv2.setNumThreads(threads)
+    rows = []
+    for (label, params), c, diags in zip(variants, cpu, diagnostics, strict=True):
+        first = next(i for i, d in enumerate(diags) if d.bootstrapped)
+        mapped = [x for x, d in zip(c[first + 1 :], diags[first + 1 :], strict=True) if d.n_corners]
+        rows.append(
+            {
+                "label": label,
+                "searched": params.search_max_corners or "all",
+                "first": c[first],
+                "mapped": float(np.median(mapped)),
+                "tracked": diags[first].n_tracked,
+            }
+        )
+    return rows
+
+
 def bench_insertion() -> list[tuple]:
     rng = np.random.default_rng(0)
     rows = []
@@ -407,8 +469,9 @@ def main(argv=None) -> None:
     args, report = _report.parse(parser, __file__, argv)
 
     table = report.table(
-        ["image", ("variant", 37), "median", "p95", "mean", "cpu", "cpu mean", "corners",
-         "match", "target", "srch/win", "found", "inliers", "OBSTACLE", "tgt err cm"],
+        ["image", ("variant", 37), "median", "p95", "mean", "cpu", "cpu mean", "cpu p95",
+         "cpu mapped", "corners", "match", "target", "srch/win", "found", "inliers", "OBSTACLE",
+         "tgt err cm"],
         title=(
             f"Per-frame pipeline cost (ms; targets at 752x480: cpu median <= "
             f"{TARGET_CPU_MEDIAN_MS} ms, cpu mean <= {TARGET_CPU_MEAN_MS} ms)"
@@ -418,8 +481,9 @@ def main(argv=None) -> None:
     for r in rows:
         table.add(
             r["image"], r["label"], f"{r['median']:.2f}", f"{r['p95']:.2f}", f"{r['mean']:.2f}",
-            f"{r['cpu']:.1f}", f"{r['cpu_mean']:.1f}", f"{r['corners']:.2f}",
-            f"{r['match']:.2f}", f"{r['target']:.2f}", r["searches"], r["found"],
+            f"{r['cpu']:.1f}", f"{r['cpu_mean']:.1f}", f"{r['cpu_p95']:.1f}",
+            f"{r['cpu_mapped']:.1f}", f"{r['corners']:.2f}", f"{r['match']:.2f}",
+            f"{r['target']:.2f}", r["searches"], r["found"],
             f"{r['inliers']:.0f}", r["obstacle"], f"{r['error_cm']:.2f}",
         )  # fmt: skip
     report.note(
@@ -449,6 +513,19 @@ def main(argv=None) -> None:
             f"{after['error_cm']:.2f} cm; every 3rd median {third['median']:.2f} ms, cpu "
             f"{third['cpu']:.1f} ms, cpu mean {third['cpu_mean']:.1f} ms, target error "
             f"{third['error_cm']:.2f} cm"
+        )
+    for before, after in _beside_default(rows, EVERY_FRAME):
+        report.note(
+            f"{after['image']} rates: default (map every {PerceptionParams().map_every_n_frames}"
+            f"nd frame, a full-frame search on every "
+            f"{PerceptionParams().target_full_frame_every_n_searches}nd search frame) cpu median "
+            f"{after['cpu']:.1f} ms, mean {after['cpu_mean']:.1f} ms, p95 {after['cpu_p95']:.1f} "
+            f"ms, a mapped frame {after['cpu_mapped']:.1f} ms, {after['obstacle']} OBSTACLE "
+            f"cubes, target error {after['error_cm']:.2f} cm; every frame, full frame at each "
+            f"search (before) cpu median {before['cpu']:.1f} ms, mean {before['cpu_mean']:.1f} "
+            f"ms, p95 {before['cpu_p95']:.1f} ms, {before['obstacle']} OBSTACLE cubes, target "
+            f"error {before['error_cm']:.2f} cm; cpu mean before/after "
+            f"{before['cpu_mean'] / after['cpu_mean']:.2f}x"
         )
     for before, after in _beside_default(rows, HALFWAY_VIEW):
         report.note(
@@ -482,6 +559,16 @@ def main(argv=None) -> None:
         f"every corner's epipolar segment; search: that search alone, {fast['corners']} "
         f"corners, one direction; same map to the bit: {fast['same']})"
     )
+    table = report.table(
+        [("epipolar search", 18), "corners searched", "first pair", "mapped frame", "ratio"],
+        title="The first keyframe pair's frame against a mapped frame, default map update (no "
+        "target) at 752x480, OpenCV on one thread (CPU ms)",
+    )
+    for r in bench_first_pair(args.frames):
+        table.add(
+            r["label"], r["searched"], f"{r['first']:.1f}", f"{r['mapped']:.1f}",
+            f"{r['first'] / r['mapped']:.1f}x",
+        )  # fmt: skip
     table = report.table(
         [("points", 8), ("median", 8), ("p95", 8), ("cubes", 8)],
         title="Map insertion into a map of ~15k cubes (ms)",

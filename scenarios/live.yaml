@@ -54,9 +54,13 @@ camera:
   width_px: 752
   height_px: 480
 # The perception pipeline, as in scenarios/default.yaml (the oracle map uses its cube size), but
-# the target searched on every 3rd frame: at 2 Hz the search's cost is no concern, its rate is.
+# the target searched on every 3rd frame, the full frame at each search, and the map updated
+# on every frame: at 2 Hz the costs are no concern, the rates are (a frame is ~15 cm of flight,
+# more than the map's 5 cm same-viewpoint guard).
 perception:
   target_every_n_frames: 3
+  target_full_frame_every_n_searches: 1
+  map_every_n_frames: 1
   keyframes:
     baseline_min_m: 0.15  # paper: pairs 15-20 cm apart
   occupancy:

@@ -25,8 +25,12 @@ Prints medians and 95th percentiles (ms) of:
 
 Columns: wall-clock median and p95 per frame, ``cpu`` the median process CPU time per frame
 (all threads: OpenCV uses both cores, so on an idle machine the wall time lies between cpu/2
-and cpu; unlike the wall time it hardly moves when other processes load the machine), then
-the medians of the stages (corners, matching + triangulation + insertion, target).
+and cpu; unlike the wall time it hardly moves when other processes load the machine), its
+mean and p95, ``cpu mapped`` its median over the frames with a map update, then the medians of
+the stages over those frames (corners, matching + triangulation + insertion) and over the
+searches (target). With the map on every 2nd frame the median of all frames lies on the edge
+of one of the two halves (the frames between two map updates cost a fraction of a
+millisecond): read ``cpu mapped`` and the mean.
 
 Run: python benchmarks/bench_perception.py [--frames N] [--write-docs]. Timings on a shared
 2-core machine vary by +-30 %; compare the columns of one run, not runs with each other.
@@ -170,6 +174,7 @@ def bench_pipeline(frames_n: int) -> list[dict]:
             steady = diags[15:]  # after the buffer reaches the baseline
             total = [d.ms_total for d in steady]
             searched = [d for d in steady if d.target_searched]
+            mapped = [d for d in steady if d.n_corners]  # the frames with a map update
             error = (
                 np.linalg.norm(pipeline.target_estimate - [2.499, 0.3, 1.3])
                 if pipeline.target_estimate is not None
@@ -189,12 +194,12 @@ def bench_pipeline(frames_n: int) -> list[dict]:
                     "cpu_mapped": float(
                         np.median([c for c, d in zip(cpu[15:], steady, strict=True) if d.n_corners])
                     ),
-                    "corners": float(np.median([d.ms_corners for d in steady])),
-                    "match": float(np.median([d.ms_matching for d in steady])),
+                    "corners": float(np.median([d.ms_corners for d in mapped])),
+                    "match": float(np.median([d.ms_matching for d in mapped])),
                     "target": float(np.median([d.ms_target for d in searched])) if target else 0,
                     "searches": f"{len(searched)}/{sum(d.target_roi for d in searched)}",
                     "found": sum(d.target_detected for d in searched),
-                    "inliers": float(np.median([d.n_inliers for d in steady])),
+                    "inliers": float(np.median([d.n_inliers for d in mapped])),
                     "obstacle": pipeline.map.counts()[CubeState.OBSTACLE],
                     "error_cm": error * 100,
                 }

@@ -318,7 +318,7 @@ def test_the_pipeline_gives_the_straightforward_codes_map_and_target(flight, mon
         reference, reference_diagnostics = run()
     assert fast_diagnostics == reference_diagnostics
     assert any(d.bootstrapped for d in fast_diagnostics)
-    assert sum(d.map_updated for d in fast_diagnostics) > 20
+    assert sum(d.map_updated for d in fast_diagnostics) > 20 // params.map_every_n_frames
     for name in ("_codes", "_count", "_last_camera", "_time", "_state"):
         assert _same(getattr(fast.map, name), getattr(reference.map, name)), name
     assert fast.map.counts()[CubeState.OBSTACLE] > 100

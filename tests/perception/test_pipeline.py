@@ -395,3 +395,21 @@ def test_the_target_size_gives_ranges_and_the_estimate(sequence):
     assert np.linalg.norm(pipeline.target_estimate - LOGO_CENTRE_W) < 0.02
     with pytest.raises(ValueError, match="target_size_m"):
         PerceptionPipeline(intrinsics, target_image=logo, target_size_m=(0.96, -1.0))
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "allowed"),
+    [
+        ("map_every_n_frames", 0, "an integer >= 1"),
+        ("target_full_frame_every_n_searches", 1.5, "an integer >= 1"),
+        ("search_max_corners", -1, "an integer >= 0"),
+    ],
+)
+def test_the_rate_and_search_bound_fields_give_one_line_errors(field, value, allowed):
+    from hapticnav.common.errors import ConfigError
+
+    params = PerceptionParams()
+    setattr(params, field, value)  # as yaml_load_typed assigns it
+    with pytest.raises(ConfigError) as error:
+        params.validate("perception")
+    assert str(error.value) == f"perception.{field}: got {value!r}; allowed: {allowed}"

@@ -207,8 +207,10 @@ class PerceptionParams:
     # centimetres apart (``localizer.min_ray_spacing_m``), and the default experiment meets
     # its target and map bounds (tests/test_paper_experiment.py) at 6 as at 3.
     target_every_n_frames: int = 6
-    # A search frame without the target tracked (no detection at the previous search) runs
-    # the full-frame search only on every n-th search frame (1 = on each). A full-frame
+    # A search frame without the target tracked (no detection at the previous search frame)
+    # runs the full-frame search only on every n-th search frame (1 = on each; a tracked
+    # target whose window is too large for a windowed search is searched in the full frame
+    # at each search frame). A full-frame
     # search costs several times a windowed one (ORB over the whole image: ~30 ms at
     # 752 x 480 against ~5 ms) and, before the target is found, would set most of the mean
     # cost; 2 (2.5 Hz with the default rate) delays a first identification by 0.2 s at most.
@@ -474,7 +476,7 @@ class PerceptionPipeline:
         roi = None
         if run_target:
             roi = self._target_roi(X_WC)
-            run_target = roi is not None or self._full_frame_search_due()
+            run_target = roi is not None or self._tracked() or self._full_frame_search_due()
         if run_target:
             self.last_target_roi = roi
             diag.target_searched, diag.target_roi = True, roi is not None
@@ -505,6 +507,14 @@ class PerceptionPipeline:
         ``map_every_n_frames // 2`` frames after a map update (between two of them)."""
         offset = self.params.map_every_n_frames // 2
         return (self._frame_index - offset) % self.params.target_every_n_frames == 0
+
+    def _tracked(self) -> bool:
+        """True when the previous search frame identified the target (its window may still be
+        too large, or out of the image, for a windowed search)."""
+        track = self._target_track
+        return track is not None and self._frame_index - track[0] <= (
+            self.params.target_every_n_frames
+        )
 
     def _full_frame_search_due(self) -> bool:
         """True on the search frames that may search the full frame: every

@@ -57,7 +57,7 @@ def test_flight_past_the_box_maps_its_surface(box_flight):
     # The output is a copy carrying the pipeline's version number.
     pipeline = flight.pipeline()
     assert occupancy is not pipeline.map and occupancy.version == pipeline.map.version
-    assert _diagnostics(flight, "map_updated").sum() > 30
+    assert _diagnostics(flight, "map_updated").sum() > 30 / scenario.perception.map_every_n_frames
 
 
 def test_image_and_pose_are_sampled_at_the_same_instant(box_flight):
@@ -120,16 +120,21 @@ def test_target_is_localised_when_flown_in_front_of_it():
     occupancy = flight.output("map")
     assert occupancy.counts()[CubeState.TARGET] == 1
     assert occupancy.counts()[CubeState.IGNORED] > 0
-    # The search runs on every n-th frame (perception.target_every_n_frames), on a window
-    # around the target once it was found (target_roi_margin), and finds it there.
+    # The search runs on every n-th frame (perception.target_every_n_frames), the full frame
+    # on every other of them (target_full_frame_every_n_searches), on a window around the
+    # target once it was found (target_roi_margin), and finds it there.
     searched = _diagnostics(flight, "target_searched")
     windowed = _diagnostics(flight, "target_roi")
     detected = _diagnostics(flight, "target_detected")
     frames = _diagnostics(flight, "frames")
     new_frame = np.diff(frames, prepend=0.0) > 0  # the log samples faster than the camera
     n = new_frame.sum()
-    assert abs(searched[new_frame].sum() - n / scenario.perception.target_every_n_frames) <= 2
-    assert windowed[new_frame].sum() >= 3
+    every = scenario.perception.target_every_n_frames
+    full_every = scenario.perception.target_full_frame_every_n_searches
+    assert n / (every * full_every) - 2 <= searched[new_frame].sum() <= n / every + 2
+    # (Two windows: the approach's target outgrows a window, TARGET_ROI_MAX_SHARE of the image,
+    # from the 5th search frame on, and the later searches take the full frame.)
+    assert windowed[new_frame].sum() >= 2
     assert np.all(searched[windowed > 0] == 1.0)
     assert detected[new_frame & (windowed > 0)].mean() > 0.8
 
@@ -141,8 +146,18 @@ def test_a_background_perception_publishes_the_same_results_later():
 
     scenario = load_scenario(overrides=[f"vehicle.initial_position_m={TARGET_START}"])
     image = target_gray(scenario)
+    # A full-frame search at each search frame: enough rays in 1.5 s for a target estimate.
+    params = PerceptionParams(target_full_frame_every_n_searches=1)
     flights = [
-        fly(scenario, TARGET_START, TARGET_END, 1.5, target_image=image, publish_delay_s=delay)
+        fly(
+            scenario,
+            TARGET_START,
+            TARGET_END,
+            1.5,
+            params=params,
+            target_image=image,
+            publish_delay_s=delay,
+        )
         for delay in (0.0, 0.02)
     ]
     frames = PERCEPTION_DIAGNOSTICS_LABELS.index("frames")

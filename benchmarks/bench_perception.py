@@ -24,8 +24,8 @@ Prints medians and 95th percentiles (ms) of:
   * target detection cost per frame (full frame, in a window around the target, no target).
 
 Columns: wall-clock median and p95 per frame, ``cpu`` the median process CPU time per frame
-(all threads: OpenCV uses both cores, so on an idle machine the wall time lies between cpu/2
-and cpu; unlike the wall time it hardly moves when other processes load the machine), its
+(OpenCV on one thread, as in the perception worker; unlike the wall time it hardly moves when
+other processes load the machine), its
 mean and p95, ``cpu mapped`` its median over the frames with a map update, then the medians of
 the stages over those frames (corners, matching + triangulation + insertion) and over the
 searches (target). With the map on every 2nd frame the median of all frames lies on the edge
@@ -149,7 +149,18 @@ EVERY_FRAME = 8
 
 def bench_pipeline(frames_n: int) -> list[dict]:
     """Every variant on the same frames, interleaved frame by frame (a load change on the
-    shared machine then hits every variant alike)."""
+    shared machine then hits every variant alike), OpenCV on one thread as in the perception
+    worker (``PipelineWorker(opencv_threads=1)``: what a run pays; the thread variant's
+    detector thread still overlaps the map update)."""
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        return _bench_pipeline(frames_n)
+    finally:
+        cv2.setNumThreads(threads)
+
+
+def _bench_pipeline(frames_n: int) -> list[dict]:
     logo = random_logo(240, 320, seed=11)
     planes = _scene(logo)
     rows = []

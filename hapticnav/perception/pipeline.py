@@ -210,10 +210,10 @@ class PerceptionParams:
     # A search frame without the target tracked (no detection at the previous search frame)
     # runs the full-frame search only on every n-th search frame (1 = on each; a tracked
     # target whose window is too large for a windowed search is searched in the full frame
-    # at each search frame). A full-frame
-    # search costs several times a windowed one (ORB over the whole image: ~30 ms at
-    # 752 x 480 against ~5 ms) and, before the target is found, would set most of the mean
-    # cost; 2 (2.5 Hz with the default rate) delays a first identification by 0.2 s at most.
+    # at each search frame). A full-frame search costs several times a windowed one (ORB
+    # over the whole image: ~30 ms at 752 x 480 against ~5 ms) and, before the target is
+    # found, would set most of the mean cost; 2 (2.5 Hz with the default rate) delays a
+    # first identification by 0.2 s at most.
     target_full_frame_every_n_searches: int = 2
     # Update the map on every n-th frame (1 = every frame; the paper gives no rate). Every
     # frame still enters the keyframe buffer (a pair's older keyframe and the intermediate

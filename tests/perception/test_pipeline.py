@@ -413,3 +413,27 @@ def test_the_rate_and_search_bound_fields_give_one_line_errors(field, value, all
     with pytest.raises(ConfigError) as error:
         params.validate("perception")
     assert str(error.value) == f"perception.{field}: got {value!r}; allowed: {allowed}"
+
+
+def test_full_frame_searches_run_on_every_other_search_frame_until_the_target_is_found(sequence):
+    intrinsics, logo, frames = sequence
+    params = PerceptionParams()
+    every, offset = params.target_every_n_frames, params.map_every_n_frames // 2
+    search_frames = [i for i in range(len(frames)) if (i - offset) % every == 0]
+    # A target that is not in the images: never tracked, so the full frame is searched on
+    # every target_full_frame_every_n_searches-th search frame only.
+    absent = PerceptionPipeline(intrinsics, params, target_image=random_logo(240, 320, seed=5))
+    searched = [i for i, (t, g, X) in enumerate(frames) if absent.process(t, g, X).target_searched]
+    n = params.target_full_frame_every_n_searches
+    assert searched == search_frames[::n]
+    # The target in view, its window always too large (a margin of 50 outlines): the full
+    # frame is searched on every search frame after one that found it.
+    near = PerceptionPipeline(
+        intrinsics, PerceptionParams(target_roi_margin=50.0), target_image=logo
+    )
+    diagnostics = [near.process(t, g, X) for t, g, X in frames]
+    assert not any(d.target_roi for d in diagnostics)
+    for previous, current in zip(search_frames[:-1], search_frames[1:], strict=True):
+        if diagnostics[previous].target_detected:
+            assert diagnostics[current].target_searched
+    assert sum(diagnostics[i].target_detected for i in search_frames) > 0.5 * len(search_frames)

@@ -192,8 +192,11 @@ class ErrorStateEkf:
         self._q_rate[6:9] = n.gyro_noise_density**2
         self._q_rate[9:12] = n.accel_bias_random_walk**2
         self._q_rate[12:15] = n.gyro_bias_random_walk**2
-        self._f = None  # last good IMU sample
+        self._f = None  # last good IMU sample (arrays, and as floats)
         self._w = None
+        self._fl = self._wl = None
+        self._g = tuple(self.g.tolist())
+        self._a_W = np.empty(3)
         self._buffer: deque[_Step] = deque()
         self.n_predictions = 0
         self.n_bad_imu = 0
@@ -205,35 +208,61 @@ class ErrorStateEkf:
 
     # ------------------------------------------------------------------ prediction
     def _propagate(self, x: NominalState, P: np.ndarray, f, w, dt: float):
-        """One step of length ``dt`` with the (bias-uncorrected) sample ``f``, ``w``."""
+        """One step of length ``dt`` with the (bias-uncorrected) sample ``f``, ``w`` (3 each:
+        arrays or sequences of floats).
+
+        The elementwise maths is on Python floats (for 3-vectors numpy's per-call cost is most
+        of the time); every matrix product is numpy's on the same operands as the textbook
+        form (``R_mid @ f_c``, ``R @ [-f_c dt]x``, ``F @ P @ F.T``), so the result is the same
+        to the bit (``tests/odometry/test_ekf_step.py``).
+        """
         if dt <= 0.0:
             return x, P
         qw, qx, qy, qz = x.q.tolist()
-        fx, fy, fz = (f - x.b_a).tolist()
-        wx, wy, wz = (w - x.b_g).tolist()
-        R = _rotation(qw, qx, qy, qz)
+        b_a, b_g = x.b_a.tolist(), x.b_g.tolist()
+        f0, f1, f2 = _floats3(f)
+        w0, w1, w2 = _floats3(w)
+        fx, fy, fz = f0 - b_a[0], f1 - b_a[1], f2 - b_a[2]
+        wx, wy, wz = w0 - b_g[0], w1 - b_g[1], w2 - b_g[2]
         # Specific force rotated with the mid-step attitude (second order in w dt).
         h = 0.5 * dt
-        a_W = _rotation(*_times_rotvec(qw, qx, qy, qz, h * wx, h * wy, h * wz)) @ (fx, fy, fz)
-        a_W += self.g
-        q_next = np.array(_times_rotvec(qw, qx, qy, qz, dt * wx, dt * wy, dt * wz))
-        q_next /= math.sqrt(float(q_next @ q_next))
+        a = self._a_W
+        np.matmul(
+            _rotation(*_times_rotvec(qw, qx, qy, qz, h * wx, h * wy, h * wz)),
+            (fx, fy, fz),
+            out=a,
+        )
+        gx, gy, gz = self._g
+        ax, ay, az = a.tolist()
+        ax, ay, az = ax + gx, ay + gy, az + gz
+        nw, nx, ny, nz = _times_rotvec(qw, qx, qy, qz, dt * wx, dt * wy, dt * wz)
+        norm = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+        px, py, pz = x.p.tolist()
+        vx, vy, vz = x.v.tolist()
         xn = NominalState(
-            x.p + x.v * dt + 0.5 * a_W * dt * dt,
-            x.v + a_W * dt,
-            q_next,
-            x.b_a.copy(),
-            x.b_g.copy(),
+            np.array(
+                (
+                    px + vx * dt + 0.5 * ax * dt * dt,
+                    py + vy * dt + 0.5 * ay * dt * dt,
+                    pz + vz * dt + 0.5 * az * dt * dt,
+                )
+            ),
+            np.array((vx + ax * dt, vy + ay * dt, vz + az * dt)),
+            np.array((nw / norm, nx / norm, ny / norm, nz / norm)),
+            x.b_a,
+            x.b_g,
         )
         F = self._F
         F[0, 3] = F[1, 4] = F[2, 5] = dt
+        R = _rotation(qw, qx, qy, qz)
         # -R [f_c]x dt = R [-f_c dt]x
         F[3:6, 6:9] = R @ _skew(-fx * dt, -fy * dt, -fz * dt)
         np.multiply(R, -dt, out=F[3:6, 9:12])
         F[6:9, 6:9] = _rotation(*_times_rotvec(1.0, 0.0, 0.0, 0.0, dt * wx, dt * wy, dt * wz)).T
         F[6, 12] = F[7, 13] = F[8, 14] = -dt
         Pn = F @ P @ F.T
-        Pn.flat[::16] += self._q_rate * dt
+        diagonal = Pn.reshape(-1)[::16]
+        diagonal += self._q_rate * dt
         Pn += Pn.T
         Pn *= 0.5
         return xn, Pn
@@ -243,28 +272,37 @@ class ErrorStateEkf:
 
         A refused sample (non-finite, wrong size) is replaced by the last good one.
         """
-        f = np.asarray(f_B, dtype=float).reshape(-1)
-        w = np.asarray(w_B, dtype=float).reshape(-1)
-        good = f.shape == (3,) and w.shape == (3,) and bool(np.isfinite(f).all())
-        good = good and bool(np.isfinite(w).all())
+        f = np.array(f_B, dtype=float).reshape(-1)
+        w = np.array(w_B, dtype=float).reshape(-1)
+        good = f.shape == (3,) and w.shape == (3,)
+        if good:
+            fl, wl = f.tolist(), w.tolist()
+            good = all(map(math.isfinite, fl)) and all(map(math.isfinite, wl))
         if not good:
             self.n_bad_imu += 1
             if self._f is None:
                 f, w = -quat_to_rotation(self.x.q).T @ self.g + self.x.b_a, self.x.b_g.copy()
             else:
                 f, w = self._f, self._w
+            fl, wl = f.tolist(), w.tolist()
         if not math.isfinite(t_s) or t_s < self.t:
             self.n_bad_imu += 1
             return False
         if self._f is None:
-            f_mid, w_mid = f, w
+            f_mid, w_mid = fl, wl
         else:
-            f_mid, w_mid = 0.5 * (self._f + f), 0.5 * (self._w + w)
+            (a0, a1, a2), (b0, b1, b2) = self._fl, self._wl
+            f_mid = (0.5 * (a0 + fl[0]), 0.5 * (a1 + fl[1]), 0.5 * (a2 + fl[2]))
+            w_mid = (0.5 * (b0 + wl[0]), 0.5 * (b1 + wl[1]), 0.5 * (b2 + wl[2]))
         self.x, self.P = self._propagate(self.x, self.P, f_mid, w_mid, t_s - self.t)
         self.t = float(t_s)
-        self._f, self._w = f.copy(), w.copy()
-        self._buffer.append(_Step(self.t, self._f, self._w, self.x.copy(), self.P.copy()))
-        while self._buffer and self._buffer[0].t < self.t - self.history_s:
+        # The stored sample is this method's own array (f, w are fresh copies of the input);
+        # a buffered step shares the nominal state, which is replaced, never changed in place.
+        if f is self._f:
+            f, w = f.copy(), w.copy()
+        self._f, self._w, self._fl, self._wl = f, w, fl, wl
+        self._buffer.append(_Step(self.t, f, w, self.x, self.P.copy()))
+        while self._buffer[0].t < self.t - self.history_s:
             self._buffer.popleft()
         self.n_predictions += 1
         return bool(good)
@@ -416,11 +454,32 @@ class ErrorStateEkf:
 
     def vehicle_state(self) -> np.ndarray:
         """The estimate as the plant's 13-vector ``[q_wxyz, p_WB, w_WB_W, v_WB_W]``."""
-        return np.concatenate([self.x.q, self.x.p, self.angular_velocity_W(), self.x.v])
+        return self.write_vehicle_state(np.empty(13))
+
+    def write_vehicle_state(self, out: np.ndarray) -> np.ndarray:
+        """:meth:`vehicle_state` into ``out`` (13, or the first 13 of a longer vector)."""
+        x = self.x
+        out[0:4] = x.q
+        out[4:7] = x.p
+        if self._w is None:
+            out[7:10] = 0.0
+        else:
+            (w0, w1, w2), (b0, b1, b2) = self._wl, x.b_g.tolist()
+            out[7:10] = _rotation(*x.q.tolist()) @ (w0 - b0, w1 - b1, w2 - b2)
+        out[10:13] = x.v
+        return out
 
     def position_sigma_m(self) -> float:
         """Largest position std (sqrt of the largest eigenvalue of the position block), m."""
         return math.sqrt(max(_largest_eigenvalue_sym3(self.P[0:3, 0:3].tolist()), 0.0))
+
+
+def _floats3(a) -> list[float]:
+    """A 3-vector (array or sequence) as Python floats."""
+    if type(a) is np.ndarray:
+        return a.tolist()
+    x, y, z = a
+    return [float(x), float(y), float(z)]
 
 
 def _conj(q) -> np.ndarray:

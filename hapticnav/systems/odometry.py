@@ -124,6 +124,7 @@ class Odometry(LeafSystem):
             period_sec=1.0 / imu.rate_hz, offset_sec=0.0, update=self._update
         )
         self.DeclareForcedUnrestrictedUpdateEvent(self._update)
+        self._out = np.empty(_SIZE)
 
     # ------------------------------------------------------------------ helpers
     def _sigma0(self) -> np.ndarray:
@@ -191,20 +192,26 @@ class Odometry(LeafSystem):
                 holder.last_seq = float(z[11])
                 result = ekf.correct_pose(float(z[0]), z[5:8], z[1:5], float(z[8]), float(z[9]))
                 holder.last_chi2 = result.chi2
-        x = np.empty(_SIZE)
-        x[0:13] = ekf.vehicle_state()
-        x[13:28] = np.sqrt(np.maximum(np.diag(ekf.P), 0.0))
+        # One buffer for the whole state group (copied by set_value).
+        x = self._out
+        ekf.write_vehicle_state(x)
+        sigma = x[13:28]
+        np.maximum(np.diagonal(ekf.P), 0.0, out=sigma)
+        np.sqrt(sigma, out=sigma)
         age = t - ekf.last_accepted_capture_s
-        x[28] = 1.0 if age <= self._params.max_correction_age_s else 0.0
-        d = x[29:]
-        d[0] = ekf.n_accepted
-        d[1] = ekf.n_rejected
-        d[2] = ekf.n_bad_imu
-        d[3] = holder.last_chi2 if math.isfinite(holder.last_chi2) else -1.0
-        d[4] = ekf.position_sigma_m()
-        d[5:8] = ekf.x.b_a
-        d[8:11] = ekf.x.b_g
-        d[11] = ekf.last_accepted_capture_s if ekf.n_accepted else -1.0
+        chi2 = holder.last_chi2
+        b_a, b_g = ekf.x.b_a.tolist(), ekf.x.b_g.tolist()
+        x[28:] = (
+            1.0 if age <= self._params.max_correction_age_s else 0.0,
+            ekf.n_accepted,
+            ekf.n_rejected,
+            ekf.n_bad_imu,
+            chi2 if math.isfinite(chi2) else -1.0,
+            ekf.position_sigma_m(),
+            *b_a,
+            *b_g,
+            ekf.last_accepted_capture_s if ekf.n_accepted else -1.0,
+        )
         state.get_mutable_discrete_state(self._x).set_value(x)
 
     # ------------------------------------------------------------------ outputs

@@ -1,0 +1,296 @@
+"""The simulation thread's Python blocks, side by side on two checkouts: cost and logs.
+
+The real-time limit of a run is the simulation's one thread: the Python blocks' callbacks at
+the paper's rates. This compares this checkout with another (``--baseline``: the Python of
+another checkout's environment, e.g. ``/work/main/.venv/bin/python``) on the default scenario
+without the camera (``map_source: ground_truth``) and prints:
+
+1. per configuration (this checkout, the baseline, and each one's ``floor``: the same diagram
+   with the body of every periodic update of the Python blocks skipped), the CPU seconds of
+   the simulation (``Simulator.Initialize`` and ``AdvanceTo``, not the diagram's build nor
+   the run folder's writing) per simulated second, and the ratio to the floor;
+2. per block, calls per simulated second, CPU microseconds per call and CPU seconds per
+   simulated second, exclusive (a block's callbacks without the other blocks' callbacks they
+   evaluate through their input ports) of one instrumented run of each checkout;
+3. with ``--compare-logs``: every logged signal of a default run (``--compare-duration``
+   simulated s, ground-truth map; ``--camera`` adds one with the camera's map) of each
+   checkout, compared column by column: identical bit for bit, or the largest difference
+   relative to the signal's scale.
+
+Each measurement runs in its own child process (the instrumentation and the floor patch the
+classes), the configurations interleaved over ``--rounds``; the medians are printed. The
+machine is shared: compare the columns of one run, not runs with each other. CPU time
+(``time.process_time``, ``time.thread_time`` per callback) is what is reported, so other
+processes' load inflates it less than wall time.
+
+Run: ``python benchmarks/bench_sim_thread.py --baseline /work/main/.venv/bin/python
+[--duration 3] [--rounds 3] [--compare-logs [--camera]]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+_BASE = ["logging.plots=false", "viewer.record=false"]
+_NO_CAMERA = ["map_source=ground_truth"]
+#: The columns a run logs whose values are wall-clock figures, not simulated ones.
+_TIMING_SIGNALS = ()
+
+
+# ----------------------------------------------------------------------------- child side
+def _patch_simulator(seconds: list[float]) -> None:
+    """Times ``Initialize`` and ``AdvanceTo`` of the run's simulator (CPU s into ``seconds``)."""
+    import hapticnav.simulation.run as run_module
+
+    base = run_module.Simulator
+
+    class TimedSimulator(base):
+        def Initialize(self, *args, **kwargs):
+            start = time.process_time()
+            try:
+                return super().Initialize(*args, **kwargs)
+            finally:
+                seconds[0] += time.process_time() - start
+
+        def AdvanceTo(self, *args, **kwargs):
+            start = time.process_time()
+            try:
+                return super().AdvanceTo(*args, **kwargs)
+            finally:
+                seconds[0] += time.process_time() - start
+
+    run_module.Simulator = TimedSimulator
+
+
+def _leaf_classes():
+    import importlib
+    import inspect
+    import pkgutil
+
+    from pydrake.systems.framework import LeafSystem
+
+    import hapticnav.systems
+
+    for info in pkgutil.iter_modules(hapticnav.systems.__path__):
+        module = importlib.import_module(f"hapticnav.systems.{info.name}")
+        for _, cls in inspect.getmembers(module, inspect.isclass):
+            if cls.__module__ == module.__name__ and issubclass(cls, LeafSystem):
+                yield info.name, cls
+
+
+def _instrument(seconds: dict, calls: dict) -> None:
+    """Wraps every method of every LeafSystem class of ``hapticnav.systems``: the CPU time of
+    each outermost call of a block's method, less that of the other blocks' methods it calls
+    (an input port's evaluation), goes to that block."""
+    import functools
+    import inspect
+
+    stack = []  # [block, CPU time of nested calls into other blocks]
+
+    def wrap(name, fn):
+        @functools.wraps(fn)
+        def wrapper(*args, **kwargs):
+            if stack and stack[-1][0] == name:  # a block calling itself: its own time
+                return fn(*args, **kwargs)
+            frame = [name, 0.0]
+            stack.append(frame)
+            start = time.thread_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                elapsed = time.thread_time() - start
+                stack.pop()
+                seconds[name] += elapsed - frame[1]
+                calls[name] += 1
+                if stack:
+                    stack[-1][1] += elapsed
+
+        return wrapper
+
+    for module_name, cls in _leaf_classes():
+        for attr, value in list(vars(cls).items()):
+            if inspect.isfunction(value) and not attr.startswith("__"):
+                setattr(cls, attr, wrap(f"{module_name}.{cls.__name__}", value))
+
+
+def _floor() -> None:
+    for _, cls in _leaf_classes():
+        if "_update" in vars(cls):
+            cls._update = lambda self, *args: None
+
+
+def _child(mode: str, duration: float, out_dir: str | None, extra: list[str]) -> dict:
+    from hapticnav.config.scenario import load_scenario
+    from hapticnav.simulation.run import run
+
+    sim_cpu = [0.0]
+    _patch_simulator(sim_cpu)
+    seconds, calls = defaultdict(float), defaultdict(int)
+    if mode == "profile":
+        _instrument(seconds, calls)
+    elif mode == "floor":
+        _floor()
+    scenario = load_scenario(overrides=[f"duration_s={duration}", *_BASE, *extra])
+    with tempfile.TemporaryDirectory() as tmp:
+        metrics = run(scenario, out_dir=out_dir or tmp, progress=False).metrics
+    return {
+        "sim_cpu_per_s": sim_cpu[0] / duration,
+        "status": metrics.get("status"),
+        "seconds": dict(seconds),
+        "calls": dict(calls),
+    }
+
+
+def _spawn(python: str, mode: str, duration: float, out_dir=None, extra=()) -> dict:
+    with tempfile.NamedTemporaryFile("r", suffix=".json") as result:
+        command = [python, __file__, "--child", mode, "--duration", str(duration)]
+        command += ["--child-result", result.name]
+        if out_dir:
+            command += ["--child-out", str(out_dir)]
+        command += [f"--child-set={s}" for s in extra]
+        subprocess.run(command, check=True, cwd=tempfile.gettempdir())
+        return json.loads(Path(result.name).read_text())
+
+
+# ----------------------------------------------------------------------------- logs
+def compare_logs(a: Path, b: Path) -> list[tuple[str, str]]:
+    """Every signal of two run folders' ``logs.npz``: ``(name, verdict)`` with verdict
+    "identical", "max rel diff X" (the largest difference over the signal's largest
+    magnitude), or why they cannot be compared."""
+    import numpy as np
+
+    rows = []
+    with np.load(a / "logs.npz") as la, np.load(b / "logs.npz") as lb:
+        for name in sorted(set(la.files) | set(lb.files)):
+            if name not in la.files or name not in lb.files:
+                rows.append((name, "only in " + ("baseline" if name in la.files else "this")))
+                continue
+            x, y = la[name], lb[name]
+            if x.shape != y.shape:
+                rows.append((name, f"shapes {x.shape} vs {y.shape}"))
+            elif np.array_equal(x, y, equal_nan=True):
+                rows.append((name, "identical"))
+            else:
+                scale = max(float(np.nanmax(np.abs(x))), 1e-300)
+                diff = float(np.nanmax(np.abs(x - y)))
+                rows.append((name, f"max rel diff {diff / scale:.2e}"))
+    return rows
+
+
+# ----------------------------------------------------------------------------- parent side
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=3.0, help="simulated s per run")
+    parser.add_argument("--rounds", type=int, default=1, help="timed runs of each configuration")
+    parser.add_argument(
+        "--baseline", help="the Python of another checkout's environment, compared with this one"
+    )
+    parser.add_argument("--compare-logs", action="store_true", help="compare the logs (3.)")
+    parser.add_argument("--compare-duration", type=float, default=3.0, help="simulated s")
+    parser.add_argument("--camera", action="store_true", help="also compare a camera-map run")
+    parser.add_argument("--no-timing", action="store_true", help="only compare the logs")
+    parser.add_argument("--child", choices=("timed", "profile", "floor"), help=argparse.SUPPRESS)
+    parser.add_argument("--child-result", help=argparse.SUPPRESS)
+    parser.add_argument("--child-out", help=argparse.SUPPRESS)
+    parser.add_argument("--child-set", action="append", default=[], help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.child:
+        result = _child(args.child, args.duration, args.child_out, args.child_set)
+        Path(args.child_result).write_text(json.dumps(result))
+        return
+    if args.rounds < 1:
+        parser.error(f"--rounds: got {args.rounds}; allowed: an integer >= 1")
+    pythons = {"this": sys.executable}
+    if args.baseline:
+        pythons = {"baseline": args.baseline, **pythons}
+    d = args.duration
+    print(f"no camera, first {d:g} s; {os.cpu_count()} cores; load {os.getloadavg()[0]:.2f}")
+    if not args.no_timing:
+        _timing(pythons, d, args.rounds)
+    if args.compare_logs:
+        _logs(pythons, args.compare_duration, args.camera)
+    print(f"load at the end {os.getloadavg()[0]:.2f}")
+
+
+def _timing(pythons: dict, d: float, rounds: int) -> None:
+    runs = defaultdict(list)
+    profiles = {}
+    for k in range(rounds):
+        for label, python in pythons.items():
+            runs[label].append(_spawn(python, "timed", d, extra=_NO_CAMERA)["sim_cpu_per_s"])
+            runs[f"{label} floor"].append(
+                _spawn(python, "floor", d, extra=_NO_CAMERA)["sim_cpu_per_s"]
+            )
+            if k == 0:
+                profiles[label] = _spawn(python, "profile", d, extra=_NO_CAMERA)
+    print(f"\nsimulation CPU s per simulated s ({rounds} round(s), medians)")
+    print(f"{'configuration':<16} {'cpu s/s':>8} {'range':>12} {'vs floor':>9}")
+    for label in pythons:
+        for row in (label, f"{label} floor"):
+            values = runs[row]
+            median = statistics.median(values)
+            floor = statistics.median(runs[f"{label} floor"])
+            spread = f"{min(values):.2f}-{max(values):.2f}"
+            print(f"{row:<16} {median:8.3f} {spread:>12} {median / floor:8.2f}x")
+    print(
+        "\nper block, one instrumented run each: calls per simulated s, CPU us per call, "
+        "CPU s per simulated s (exclusive)"
+    )
+    labels = list(pythons)
+    names = sorted(
+        {n for p in profiles.values() for n in p["seconds"]},
+        key=lambda n: -max(p["seconds"].get(n, 0.0) for p in profiles.values()),
+    )
+    header = f"{'block':<44}" + "".join(
+        f" {label + ' calls/s':>15} {'us/call':>8} {'s/s':>7}" for label in labels
+    )
+    print(header)
+    totals = dict.fromkeys(labels, 0.0)
+    for name in names:
+        cells = ""
+        for label in labels:
+            s = profiles[label]["seconds"].get(name, 0.0)
+            n = profiles[label]["calls"].get(name, 0)
+            totals[label] += s / d
+            per = f"{1e6 * s / n:8.1f}" if n else f"{'-':>8}"
+            cells += f" {n / d:15.0f} {per} {s / d:7.3f}"
+        print(f"{name:<44}{cells}")
+    print(f"{'all blocks':<44}" + "".join(f" {'':>15} {'':>8} {totals[x]:7.3f}" for x in labels))
+    print(
+        f"{'instrumented simulation':<44}"
+        + "".join(f" {'':>15} {'':>8} {profiles[x]['sim_cpu_per_s']:7.3f}" for x in labels)
+    )
+
+
+def _logs(pythons: dict, d: float, camera: bool) -> None:
+    if len(pythons) < 2:
+        print("\n--compare-logs needs --baseline")
+        return
+    cases = [("ground truth map", _NO_CAMERA)]
+    if camera:
+        cases.append(("camera map", []))
+    with tempfile.TemporaryDirectory() as tmp:
+        for case, extra in cases:
+            folders = {}
+            for label, python in pythons.items():
+                folders[label] = Path(tmp) / f"{label}-{len(folders)}-{case.replace(' ', '_')}"
+                _spawn(python, "timed", d, out_dir=folders[label], extra=extra)
+            rows = compare_logs(folders["baseline"], folders["this"])
+            same = sum(verdict == "identical" for _, verdict in rows)
+            print(f"\nlogs of a {d:g} s run, {case}: {same} of {len(rows)} signals identical")
+            for name, verdict in rows:
+                if verdict != "identical":
+                    print(f"  {name}: {verdict}")
+
+
+if __name__ == "__main__":
+    main()

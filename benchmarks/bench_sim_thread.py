@@ -142,7 +142,10 @@ def _child(mode: str, duration: float, out_dir: str | None, extra: list[str]) ->
     scenario = load_scenario(overrides=[f"duration_s={duration}", *_BASE, *extra])
     with tempfile.TemporaryDirectory() as tmp:
         metrics = run(scenario, out_dir=out_dir or tmp, progress=False).metrics
+    import hapticnav
+
     return {
+        "hapticnav": str(Path(hapticnav.__file__).parents[1]),
         "sim_cpu_per_s": sim_cpu[0] / duration,
         "status": metrics.get("status"),
         "seconds": dict(seconds),
@@ -232,6 +235,7 @@ def _timing(pythons: dict, d: float, rounds: int) -> None:
             )
             if k == 0:
                 profiles[label] = _spawn(python, "profile", d, extra=_NO_CAMERA)
+                print(f"{label}: {profiles[label]['hapticnav']}")
     print(f"\nsimulation CPU s per simulated s ({rounds} round(s), medians)")
     print(f"{'configuration':<16} {'cpu s/s':>8} {'range':>12} {'vs floor':>9}")
     for label in pythons:
@@ -283,7 +287,8 @@ def _logs(pythons: dict, d: float, camera: bool) -> None:
             folders = {}
             for label, python in pythons.items():
                 folders[label] = Path(tmp) / f"{label}-{len(folders)}-{case.replace(' ', '_')}"
-                _spawn(python, "timed", d, out_dir=folders[label], extra=extra)
+                where = _spawn(python, "timed", d, out_dir=folders[label], extra=extra)["hapticnav"]
+                print(f"{label}: {where}")
             rows = compare_logs(folders["baseline"], folders["this"])
             same = sum(verdict == "identical" for _, verdict in rows)
             print(f"\nlogs of a {d:g} s run, {case}: {same} of {len(rows)} signals identical")

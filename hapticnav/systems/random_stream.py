@@ -72,6 +72,9 @@ class RandomStream:
         self._bits = np.random.PCG64(0)
         self._rng = np.random.Generator(self._bits)
         self._lock = threading.Lock()
+        # The words the bit generator is at (those the last draw returned): a draw from them,
+        # the usual case of one simulation, skips loading them again.
+        self._at: list[float] | None = None
 
     def seeded(self) -> np.ndarray:
         """The stream's values at its seed (a copy)."""
@@ -86,6 +89,10 @@ class RandomStream:
     ) -> tuple[T, np.ndarray]:
         """``draws(rng)`` on the generator at ``words``: its result and the advanced words."""
         with self._lock:
-            self._bits.state = _state_of(words)
+            at, self._at = self._at, None  # unknown while drawing (a draw may raise)
+            if at is None or at != np.asarray(words).tolist():
+                self._bits.state = _state_of(words)
             result = draws(self._rng)
-            return result, stream_words(self._rng)
+            advanced = stream_words(self._rng)
+            self._at = advanced.tolist()
+            return result, advanced

@@ -90,14 +90,12 @@ class VirtualSlave(LeafSystem):
             safety_force=3,
         )
         declare_periodic_update(self, params.rate_hz, self._update)
-        self._zero3 = np.zeros(3)
-        self._ones3 = np.ones(3)
-        self._x_next = np.zeros(3)
-        self._v_next = np.zeros(3)
-        self._a_next = np.zeros(3)
+        self._zero3 = (0.0, 0.0, 0.0)
+        self._ones3 = (1.0, 1.0, 1.0)
         self._rate = 1.0 / self._dyn.h
-        self._pp = np.zeros(3)
-        self._ke_next = np.zeros(1)
+        # Output buffers (set_value copies them into the state).
+        self._x_next, self._v_next, self._a_next = np.zeros(3), np.zeros(3), np.zeros(3)
+        self._pp, self._ke_next = np.zeros(3), np.zeros(1)
 
     @property
     def dynamics(self) -> VirtualSlaveDynamics:
@@ -118,20 +116,21 @@ class VirtualSlave(LeafSystem):
         s = self._scaling.Eval(context) if self._scaling.HasValue(context) else self._ones3
         if self._limits.HasValue(context):
             dyn.set_safety_limits(self._limits.Eval(context))
-        forces = dyn.scaled_forces(self._v_star.Eval(context), F_c, F_V, s)
-        xd = context.get_discrete_state()
-        v = xd.get_value(self._v)
-        D = dyn.step(xd.get_value(self._x), v, forces, self._x_next, self._v_next)
-        pp = self._pp
-        pp[:] = dyn.powers
-        pp[0] -= D
-        vn = self._v_next
-        np.subtract(vn, v, out=self._a_next)
-        self._a_next *= self._rate
-        self._ke_next[0] = dyn.kinetic_energy(vn)
+        rows = dyn.scaled_rows(self._v_star.Eval(context), F_c, F_V, s)
+        # The update's discrete_state starts as a copy of the context's.
+        v = discrete_state.get_value(self._v).tolist()
+        x_next, v_next, D = dyn.step_rows(discrete_state.get_value(self._x), v, rows)
+        nx, ny, nz = v_next
+        rate = self._rate
+        p0, p1, p2 = dyn.power_values
+        self._x_next[:] = x_next
+        self._v_next[:] = v_next
+        self._a_next[:] = ((nx - v[0]) * rate, (ny - v[1]) * rate, (nz - v[2]) * rate)
+        self._ke_next[0] = 0.5 * dyn.mass * (nx * nx + ny * ny + nz * nz)
+        self._pp[:] = (p0 - D, p1, p2)
         discrete_state.set_value(self._x, self._x_next)
-        discrete_state.set_value(self._v, vn)
+        discrete_state.set_value(self._v, self._v_next)
         discrete_state.set_value(self._a, self._a_next)
         discrete_state.set_value(self._ke, self._ke_next)
-        discrete_state.set_value(self._powers, pp)
+        discrete_state.set_value(self._powers, self._pp)
         discrete_state.set_value(self._F_s, dyn.safety.force)

@@ -170,10 +170,10 @@ class EnergyTank:
         """The step's bookkeeping for a given ``scaling``.
 
         Returns ``(T_raw, D, injected)`` with ``T_raw = T + h (D + D_c) + E_r - h injected``
-        (before the cap); the active powers are left in ``self.dynamics.powers``.
+        (before the cap); the active powers are left in ``self.dynamics.power_values``.
         """
         dyn = self.dynamics
-        dyn.midpoint(v, dyn.scaled_forces(v_star, F_c, F_V, scaling))
+        dyn.midpoint_rows(v, dyn.scaled_rows(v_star, F_c, F_V, scaling))
         p0, p1, p2 = dyn.active_powers()
         D = dyn.dissipation()
         injected = max(p0, 0.0) + max(p1, 0.0) + max(p2, 0.0)

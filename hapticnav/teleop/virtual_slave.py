@@ -91,44 +91,64 @@ class VirtualSlaveDynamics:
         self.a, self.c2 = step.a, step.c2
         self.a_mid = 0.5 * (1.0 + self.a)
         self.c = 0.5 * self.c2
-        self.forces = np.zeros((3, 3))  # rows: scaled master, coupling, vision forces
-        self.F_a = np.zeros(3)
-        self.v_mid = np.zeros(3)
-        self.powers = np.zeros(3)
         self.safety = VelocityFilter(self.c2)
         self._v_u = np.zeros(3)
         self._rows = ((0.0,) * 3,) * 3
-        self._mid = self._v = (0.0, 0.0, 0.0)
+        self._F_a = self._mid = self._v = (0.0, 0.0, 0.0)
+        #: ``F_i . v_mid`` of the last :meth:`midpoint` (master, coupling, vision), W, floats.
+        self.power_values = (0.0, 0.0, 0.0)
         #: ``D_s = -F_s . v_mid`` (>= 0) of the last :meth:`midpoint`, W.
         self.safety_dissipation = 0.0
+
+    # The last step's vectors as arrays (the maths keeps them as floats: at 1 kHz numpy's
+    # per-call cost is most of the time, see hapticnav.teleop.xyz).
+    @property
+    def forces(self) -> np.ndarray:
+        """The active forces of the last step, rows: scaled master, coupling, vision, N."""
+        return np.array(self._rows)
+
+    @property
+    def F_a(self) -> np.ndarray:
+        """Their sum, N."""
+        return np.array(self._F_a)
+
+    @property
+    def v_mid(self) -> np.ndarray:
+        """``v_mid`` of the last :meth:`midpoint`, m/s."""
+        return np.array(self._mid)
+
+    @property
+    def powers(self) -> np.ndarray:
+        """The active powers ``F_i . v_mid`` of the last step, W."""
+        return np.array(self.power_values)
 
     def set_safety_limits(self, rows) -> None:
         """The safety filter's rows ``[n_x, n_y, n_z, c]`` for the next steps (rows with a zero
         normal are unused; an empty array switches the filter off)."""
         self.safety.set_limits(rows)
 
-    def scaled_forces(self, v_star, F_c, F_V, scaling) -> np.ndarray:
-        """Fills ``self.forces`` with ``s_m b_v v*``, ``s_c F_c``, ``s_V F_V``; returns it."""
+    def scaled_rows(self, v_star, F_c, F_V, scaling):
+        """``(s_m b_v v*, s_c F_c, s_V F_V)`` as three 3-tuples of floats, N."""
         s_m, s_c, s_V = xyz(scaling)
         b = self.damping * s_m
         ax, ay, az = xyz(v_star)
         cx, cy, cz = xyz(F_c)
         vx, vy, vz = xyz(F_V)
-        rows = (
+        return (
             (ax * b, ay * b, az * b),
             (cx * s_c, cy * s_c, cz * s_c),
             (vx * s_V, vy * s_V, vz * s_V),
         )
-        self.forces[:] = rows
-        return self.forces
 
-    def midpoint(self, v, forces: np.ndarray) -> np.ndarray:
-        """``v_mid`` for the given active forces (3 x 3 rows), into ``self.v_mid``."""
-        # Scalar maths on 3-vectors (see hapticnav.teleop.xyz).
-        rows = forces.tolist()
+    def scaled_forces(self, v_star, F_c, F_V, scaling) -> np.ndarray:
+        """:meth:`scaled_rows` as a 3 x 3 array (rows: master, coupling, vision)."""
+        return np.array(self.scaled_rows(v_star, F_c, F_V, scaling))
+
+    def midpoint_rows(self, v, rows) -> tuple[float, float, float]:
+        """``v_mid`` for the given active forces (three rows of 3, e.g. :meth:`scaled_rows`),
+        as floats; the safety filter (if it has limits) projects the step."""
         (ax, ay, az), (bx, by, bz), (cx, cy, cz) = rows
         Fx, Fy, Fz = ax + bx + cx, ay + by + cy, az + bz + cz
-        self.F_a[:] = (Fx, Fy, Fz)
         vx, vy, vz = xyz(v)
         a, c = self.a_mid, self.c
         mx, my, mz = vx * a + c * Fx, vy * a + c * Fy, vz * a + c * Fz
@@ -141,15 +161,20 @@ class VirtualSlaveDynamics:
                 sx, sy, sz = F_s.tolist()
                 mx, my, mz = mx + c * sx, my + c * sy, mz + c * sz
                 self.safety_dissipation = -(sx * mx + sy * my + sz * mz)
-        self.v_mid[:] = (mx, my, mz)
-        self._rows, self._mid, self._v = rows, (mx, my, mz), (vx, vy, vz)
-        return self.v_mid
+        self._rows, self._F_a = rows, (Fx, Fy, Fz)
+        self._mid, self._v = (mx, my, mz), (vx, vy, vz)
+        return self._mid
+
+    def midpoint(self, v, forces: np.ndarray) -> np.ndarray:
+        """``v_mid`` for the given active forces (3 x 3 rows), m/s."""
+        rows = forces.tolist() if type(forces) is np.ndarray else forces
+        return np.array(self.midpoint_rows(v, rows))
 
     def active_powers(self) -> tuple[float, float, float]:
-        """``F_i . v_mid`` of the last :meth:`midpoint` (also left in ``self.powers``), W."""
+        """``F_i . v_mid`` of the last :meth:`midpoint` (also left in ``self.power_values``), W."""
         mx, my, mz = self._mid
         p = tuple(fx * mx + fy * my + fz * mz for fx, fy, fz in self._rows)
-        self.powers[:] = p
+        self.power_values = p
         return p
 
     def dissipation(self) -> float:
@@ -157,22 +182,31 @@ class VirtualSlaveDynamics:
         mx, my, mz = self._mid
         return self.damping * (mx * mx + my * my + mz * mz) + self.safety_dissipation
 
+    def step_rows(self, x, v, rows):
+        """One period with the active forces ``rows`` (as :meth:`scaled_rows`): returns
+        ``(x+, v+, D)`` (3-tuples of floats and the dissipation ``D = b_v |v_mid|^2 + D_s``);
+        leaves the active powers in ``self.power_values`` and the safety filter's force in
+        ``self.safety.force``."""
+        mx, my, mz = self.midpoint_rows(v, rows)
+        vx, vy, vz = self._v
+        nx, ny, nz = mx * 2.0 - vx, my * 2.0 - vy, mz * 2.0 - vz
+        px, py, pz = xyz(x)
+        h = self.h
+        self.active_powers()
+        return (nx * h + px, ny * h + py, nz * h + pz), (nx, ny, nz), self.dissipation()
+
     def step(self, x, v, forces: np.ndarray, x_out, v_out) -> float:
         """Advances one period with the active forces ``forces`` (rows as in ``scaled_forces``).
 
-        Writes ``x+``, ``v+``; leaves ``v_mid`` in ``self.v_mid`` and the active powers
-        ``F_i . v_mid`` in ``self.powers``; returns the dissipation ``D = b_v |v_mid|^2 + D_s``
-        (damper and safety filter; the filter's force is in ``self.safety.force``).
+        Writes ``x+``, ``v+``; leaves the active powers ``F_i . v_mid`` in ``self.powers``;
+        returns the dissipation ``D = b_v |v_mid|^2 + D_s`` (damper and safety filter; the
+        filter's force is in ``self.safety.force``).
         """
-        self.midpoint(v, forces)
-        (mx, my, mz), (vx, vy, vz) = self._mid, self._v
-        nx, ny, nz = mx * 2.0 - vx, my * 2.0 - vy, mz * 2.0 - vz
-        v_out[:] = (nx, ny, nz)
-        px, py, pz = xyz(x)
-        h = self.h
-        x_out[:] = (nx * h + px, ny * h + py, nz * h + pz)
-        self.active_powers()
-        return self.dissipation()
+        rows = forces.tolist() if type(forces) is np.ndarray else forces
+        x_next, v_next, D = self.step_rows(x, v, rows)
+        v_out[:] = v_next
+        x_out[:] = x_next
+        return D
 
     def kinetic_energy(self, v) -> float:
         """``0.5 m_v |v|^2``, J."""

@@ -149,3 +149,27 @@ def test_the_imu_draws_numpys_sequence_of_its_seed():
         z = rng.standard_normal(12)
         bias, noise = bias + walk * z[:6], white * z[6:]
     assert np.array_equal(got, np.r_[bias, noise])
+
+
+def test_a_draw_is_a_function_of_the_words_whatever_was_drawn_before():
+    """The stream skips reloading the words it is at; any other words (a clone's, an earlier
+    state's), and the same words after a draw that raised, are loaded again."""
+    from pydrake.systems.framework import LeafSystem
+
+    stream = RandomStream(LeafSystem(), 42)
+    start = stream.seeded()
+    first, after_first = stream.draw(start, lambda rng: rng.standard_normal(3))
+    second, _ = stream.draw(after_first, lambda rng: rng.standard_normal(3))
+    again, _ = stream.draw(start, lambda rng: rng.standard_normal(3))
+    np.testing.assert_array_equal(again, first)
+    reference = np.random.default_rng(42).standard_normal(6)
+    np.testing.assert_array_equal(np.r_[first, second], reference)
+
+    def fails(rng):
+        rng.standard_normal(5)
+        raise RuntimeError("a draw that fails half-way")
+
+    with pytest.raises(RuntimeError):
+        stream.draw(after_first, fails)
+    retried, _ = stream.draw(after_first, lambda rng: rng.standard_normal(3))
+    np.testing.assert_array_equal(retried, second)

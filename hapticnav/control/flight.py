@@ -23,6 +23,8 @@ GRAVITY_M_PER_S2 = 9.81
 
 
 def _xyz(a) -> tuple[float, float, float]:
+    if type(a) is np.ndarray:
+        return a.tolist()
     x, y, z = a
     return float(x), float(y), float(z)
 
@@ -165,4 +167,13 @@ class CascadedFlightController:
 
 def coupling_force(p_r, v_r, p_v, v_v, stiffness: float, damping: float) -> np.ndarray:
     """The viscoelastic coupling F_c = K_c (x_r - x_v) + B_c (v_r - v_v), N, in W."""
-    return stiffness * (np.asarray(p_r) - p_v) + damping * (np.asarray(v_r) - v_v)
+    (ax, ay, az), (bx, by, bz) = _xyz(p_r), _xyz(p_v)
+    (cx, cy, cz), (dx, dy, dz) = _xyz(v_r), _xyz(v_v)
+    k, b = stiffness, damping
+    return np.array(
+        (
+            k * (ax - bx) + b * (cx - dx),
+            k * (ay - by) + b * (cy - dy),
+            k * (az - bz) + b * (cz - dz),
+        )
+    )

@@ -121,18 +121,15 @@ class SlaveSupervisor(LeafSystem):
         step's flows (J) to the cumulative counters."""
         h = self._h
         out = self._ledger
-        out[0] = E_next
-        out[1] = discrete_state.get_value(self._seen)[0] + E_r
-        out[2] = D + D_c
-        out[3] = E_r / h
-        out[4] = injected
-        out[5] = spilled_J / h
+        out[:] = (E_next, 0.0, D + D_c, E_r / h, injected, spilled_J / h)
         step = self._counter_step
         step[:] = (h * (D + D_c), E_r, h * injected, spilled_J)
         step += discrete_state.get_value(self._counters)
         discrete_state.set_value(self._counters, step)
         discrete_state.set_value(self._E, out[0:1])
-        discrete_state.set_value(self._seen, out[1:2])
+        if E_r != 0.0:  # (discrete_state starts as a copy of the context's: seen + 0 = seen)
+            out[1] = discrete_state.get_value(self._seen)[0] + E_r
+            discrete_state.set_value(self._seen, out[1:2])
         discrete_state.set_value(self._powers, powers)
         discrete_state.set_value(self._dissipated, out[2:3])
         discrete_state.set_value(self._received, out[3:4])

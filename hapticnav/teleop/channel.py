@@ -238,7 +238,8 @@ class ChannelModel:
     def _step_fixed(self, x: np.ndarray, v_star, v_v, energy_cumulative: float) -> None:
         """:meth:`_step_any` for a constant delay without loss (no jitter, no faults): packet
         ``n`` arrives at tick ``n + k``, in slot ``(n - k) mod N``; scalar maths on the flat
-        state (the link runs at 1 kHz)."""
+        state, read once into a list and written back once (the link runs at 1 kHz)."""
+        state, x = x, x.tolist()
         s = self._scalars
         n = int(x[s])
         e_in = float(energy_cumulative)
@@ -274,8 +275,9 @@ class ChannelModel:
                 x[latest] = newest
                 x[out : out + 3] = x[arrived : arrived + 3]
             elif self.max_age is not None and shown >= 0 and n - shown > self.max_age:
-                x[out : out + 3] = 0.0  # the watchdog: no fresh packet for too long
+                x[out : out + 3] = (0.0, 0.0, 0.0)  # the watchdog: no fresh packet for too long
         x[s] = n + 1
+        state[:] = x
 
     def _step_any(self, x: np.ndarray, v_star, v_v, energy_cumulative: float) -> None:
         """:meth:`step` for any link: jitter, loss, outages and delay spikes."""
@@ -350,6 +352,9 @@ class ChannelModel:
 
     def energy_in_transit(self, x: np.ndarray) -> float:
         """Energy in packets sent but not yet arrived, J."""
+        if self.N == 1:  # the one slot (no delay, no jitter): its payload or nothing
+            payload, arrival = self._offsets[MASTER_TO_SLAVE][0:2]
+            return float(x[payload + 3]) * (1.0 if x[arrival] >= 0.0 else 0.0)
         arrival = self._get(x, MASTER_TO_SLAVE, "arrival")
         payload = self._get(x, MASTER_TO_SLAVE, "payload")
         return float(np.dot(payload[:, 3], arrival >= 0.0))

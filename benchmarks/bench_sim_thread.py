@@ -160,7 +160,10 @@ def _spawn(python: str, mode: str, duration: float, out_dir=None, extra=()) -> d
         if out_dir:
             command += ["--child-out", str(out_dir)]
         command += [f"--child-set={s}" for s in extra]
-        subprocess.run(command, check=True, cwd=tempfile.gettempdir())
+        env = dict(os.environ)
+        if python != sys.executable:  # another checkout: none of this one's import path
+            env.pop("PYTHONPATH", None)
+        subprocess.run(command, check=True, cwd=tempfile.gettempdir(), env=env)
         return json.loads(Path(result.name).read_text())
 
 

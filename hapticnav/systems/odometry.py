@@ -23,7 +23,8 @@ from hapticnav.systems.held import HeldByReference
 POSE_MEASUREMENT_SIZE = len(POSE_MEASUREMENT_LABELS)
 
 
-# Discrete-state layout: [vehicle_state (13), sigma (15), valid (1), diagnostics (...)]
+# Discrete state: the estimate (13, published by a state output port: no Python call when the
+# controller reads it) and [sigma (15), valid (1), diagnostics (...)].
 _N_DIAG = len(ODOMETRY_DIAGNOSTICS_LABELS)
 _SIZE = 13 + 15 + 1 + _N_DIAG
 
@@ -100,10 +101,10 @@ class Odometry(LeafSystem):
         self._imu = self.DeclareVectorInputPort("imu_measurement", 6)
         self._pose = self.DeclareVectorInputPort("pose_measurement", POSE_MEASUREMENT_SIZE)
         self._holder = self.DeclareAbstractState(AbstractValue.Make(_EkfHolder()))
-        self._x = self.DeclareDiscreteState(self._initial_vector())
-        self.DeclareVectorOutputPort(
-            "vehicle_state_estimate", 13, self._calc_state, {self.xd_ticket()}
-        )
+        initial = self._initial_vector()
+        self._estimate = self.DeclareDiscreteState(initial[:13])
+        self._x = self.DeclareDiscreteState(initial[13:])
+        self.DeclareStateOutputPort("vehicle_state_estimate", self._estimate)
         self.DeclareAbstractOutputPort(
             "X_WB",
             lambda: AbstractValue.Make(RigidTransform()),
@@ -174,7 +175,9 @@ class Odometry(LeafSystem):
         state.get_mutable_abstract_state(self._holder).set_value(
             _EkfHolder(self.new_filter(context.get_time()))
         )
-        state.get_mutable_discrete_state(self._x).set_value(self._initial_vector())
+        initial = self._initial_vector()
+        state.get_mutable_discrete_state(self._estimate).set_value(initial[:13])
+        state.get_mutable_discrete_state(self._x).set_value(initial[13:])
 
     def _update(self, context, state):
         holder = context.get_abstract_state(self._holder).get_value()
@@ -212,24 +215,24 @@ class Odometry(LeafSystem):
             *b_g,
             ekf.last_accepted_capture_s if ekf.n_accepted else -1.0,
         )
-        state.get_mutable_discrete_state(self._x).set_value(x)
+        discrete = state.get_mutable_discrete_state()
+        discrete.set_value(self._estimate, x[:13])
+        discrete.set_value(self._x, x[13:])
 
     # ------------------------------------------------------------------ outputs
     def _xd(self, context) -> np.ndarray:
+        """``[sigma (15), valid (1), diagnostics]``."""
         return context.get_discrete_state(self._x).get_value()
 
-    def _calc_state(self, context, output):
-        output.set_value(self._xd(context)[0:13])
-
     def _calc_X_WB(self, context, output):
-        x = self._xd(context)
+        x = context.get_discrete_state(self._estimate).get_value()
         output.set_value(RigidTransform(Quaternion(x[0:4] / np.linalg.norm(x[0:4])), x[4:7]))
 
     def _calc_v(self, context, output):
-        output.set_value(self._xd(context)[10:13])
+        output.set_value(context.get_discrete_state(self._estimate).get_value()[10:13])
 
     def _calc_sigma(self, context, output):
-        output.set_value(self._xd(context)[13:28])
+        output.set_value(self._xd(context)[0:15])
 
     def _calc_covariance(self, context, output):
         ekf = self.ekf(context)
@@ -237,7 +240,7 @@ class Odometry(LeafSystem):
         output.set_value(P.reshape(-1))
 
     def _calc_valid(self, context, output):
-        output.set_value(self._xd(context)[28:29])
+        output.set_value(self._xd(context)[15:16])
 
     def _calc_diagnostics(self, context, output):
-        output.set_value(self._xd(context)[29:])
+        output.set_value(self._xd(context)[16:])

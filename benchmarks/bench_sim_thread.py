@@ -42,8 +42,6 @@ from pathlib import Path
 
 _BASE = ["logging.plots=false", "viewer.record=false"]
 _NO_CAMERA = ["map_source=ground_truth"]
-#: The columns a run logs whose values are wall-clock figures, not simulated ones.
-_TIMING_SIGNALS = ()
 
 
 # ----------------------------------------------------------------------------- child side
@@ -193,7 +191,25 @@ def compare_logs(a: Path, b: Path) -> list[tuple[str, str]]:
 
 
 # ----------------------------------------------------------------------------- parent side
+def _child_main(argv) -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--child", choices=("timed", "profile", "floor"), required=True)
+    parser.add_argument("--duration", type=float, required=True)
+    parser.add_argument("--child-result", required=True)
+    parser.add_argument("--child-out")
+    parser.add_argument("--child-set", action="append", default=[])
+    args = parser.parse_args(argv)
+    result = _child(args.child, args.duration, args.child_out, args.child_set)
+    Path(args.child_result).write_text(json.dumps(result))
+
+
 def main(argv=None) -> None:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if "--child" in argv:
+        _child_main(argv)
+        return
+    import _report
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=3.0, help="simulated s per run")
     parser.add_argument("--rounds", type=int, default=1, help="timed runs of each configuration")
@@ -204,30 +220,23 @@ def main(argv=None) -> None:
     parser.add_argument("--compare-duration", type=float, default=3.0, help="simulated s")
     parser.add_argument("--camera", action="store_true", help="also compare a camera-map run")
     parser.add_argument("--no-timing", action="store_true", help="only compare the logs")
-    parser.add_argument("--child", choices=("timed", "profile", "floor"), help=argparse.SUPPRESS)
-    parser.add_argument("--child-result", help=argparse.SUPPRESS)
-    parser.add_argument("--child-out", help=argparse.SUPPRESS)
-    parser.add_argument("--child-set", action="append", default=[], help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
-    if args.child:
-        result = _child(args.child, args.duration, args.child_out, args.child_set)
-        Path(args.child_result).write_text(json.dumps(result))
-        return
+    args, report = _report.parse(parser, __file__, argv)
     if args.rounds < 1:
         parser.error(f"--rounds: got {args.rounds}; allowed: an integer >= 1")
     pythons = {"this": sys.executable}
     if args.baseline:
         pythons = {"baseline": args.baseline, **pythons}
     d = args.duration
-    print(f"no camera, first {d:g} s; {os.cpu_count()} cores; load {os.getloadavg()[0]:.2f}")
+    report.note(f"no camera, first {d:g} s; {os.cpu_count()} cores; load {os.getloadavg()[0]:.2f}")
     if not args.no_timing:
-        _timing(pythons, d, args.rounds)
+        _timing(report, pythons, d, args.rounds)
     if args.compare_logs:
-        _logs(pythons, args.compare_duration, args.camera)
-    print(f"load at the end {os.getloadavg()[0]:.2f}")
+        _logs(report, pythons, args.compare_duration, args.camera)
+    report.note(f"load at the end {os.getloadavg()[0]:.2f}")
+    report.finish()
 
 
-def _timing(pythons: dict, d: float, rounds: int) -> None:
+def _timing(report, pythons: dict, d: float, rounds: int) -> None:
     runs = defaultdict(list)
     profiles = {}
     for k in range(rounds):
@@ -238,49 +247,50 @@ def _timing(pythons: dict, d: float, rounds: int) -> None:
             )
             if k == 0:
                 profiles[label] = _spawn(python, "profile", d, extra=_NO_CAMERA)
-                print(f"{label}: {profiles[label]['hapticnav']}")
-    print(f"\nsimulation CPU s per simulated s ({rounds} round(s), medians)")
-    print(f"{'configuration':<16} {'cpu s/s':>8} {'range':>12} {'vs floor':>9}")
+    report.note("code: " + ", ".join(f"{x} {profiles[x]['hapticnav']}" for x in pythons))
+    table = report.table(
+        [("configuration", 16), "cpu s/s", ("range", 12), "vs floor"],
+        title=f"simulation CPU s per simulated s ({rounds} round(s), medians)",
+    )
     for label in pythons:
+        floor = statistics.median(runs[f"{label} floor"])
         for row in (label, f"{label} floor"):
             values = runs[row]
             median = statistics.median(values)
-            floor = statistics.median(runs[f"{label} floor"])
             spread = f"{min(values):.2f}-{max(values):.2f}"
-            print(f"{row:<16} {median:8.3f} {spread:>12} {median / floor:8.2f}x")
-    print(
-        "\nper block, one instrumented run each: calls per simulated s, CPU us per call, "
-        "CPU s per simulated s (exclusive)"
-    )
+            table.add(row, f"{median:.3f}", spread, f"{median / floor:.2f}x")
     labels = list(pythons)
+    columns = [("block", 40)]
+    for label in labels:
+        columns += [f"{label} calls/s", "us/call", "s/s"]
+    table = report.table(
+        columns,
+        title="per block, one instrumented run each: calls per simulated s, CPU us per call, "
+        "CPU s per simulated s (exclusive)",
+    )
     names = sorted(
         {n for p in profiles.values() for n in p["seconds"]},
         key=lambda n: -max(p["seconds"].get(n, 0.0) for p in profiles.values()),
     )
-    header = f"{'block':<44}" + "".join(
-        f" {label + ' calls/s':>15} {'us/call':>8} {'s/s':>7}" for label in labels
-    )
-    print(header)
     totals = dict.fromkeys(labels, 0.0)
     for name in names:
-        cells = ""
+        cells = []
         for label in labels:
             s = profiles[label]["seconds"].get(name, 0.0)
             n = profiles[label]["calls"].get(name, 0)
             totals[label] += s / d
-            per = f"{1e6 * s / n:8.1f}" if n else f"{'-':>8}"
-            cells += f" {n / d:15.0f} {per} {s / d:7.3f}"
-        print(f"{name:<44}{cells}")
-    print(f"{'all blocks':<44}" + "".join(f" {'':>15} {'':>8} {totals[x]:7.3f}" for x in labels))
-    print(
-        f"{'instrumented simulation':<44}"
-        + "".join(f" {'':>15} {'':>8} {profiles[x]['sim_cpu_per_s']:7.3f}" for x in labels)
+            cells += [f"{n / d:.0f}", f"{1e6 * s / n:.1f}" if n else "-", f"{s / d:.3f}"]
+        table.add(name, *cells)
+    table.add("all blocks", *[c for x in labels for c in ("", "", f"{totals[x]:.3f}")])
+    table.add(
+        "instrumented simulation",
+        *[c for x in labels for c in ("", "", f"{profiles[x]['sim_cpu_per_s']:.3f}")],
     )
 
 
-def _logs(pythons: dict, d: float, camera: bool) -> None:
+def _logs(report, pythons: dict, d: float, camera: bool) -> None:
     if len(pythons) < 2:
-        print("\n--compare-logs needs --baseline")
+        report.note("--compare-logs needs --baseline")
         return
     cases = [("ground truth map", _NO_CAMERA)]
     if camera:
@@ -289,15 +299,18 @@ def _logs(pythons: dict, d: float, camera: bool) -> None:
         for case, extra in cases:
             folders = {}
             for label, python in pythons.items():
-                folders[label] = Path(tmp) / f"{label}-{len(folders)}-{case.replace(' ', '_')}"
-                where = _spawn(python, "timed", d, out_dir=folders[label], extra=extra)["hapticnav"]
-                print(f"{label}: {where}")
+                folders[label] = Path(tmp) / f"{label}-{case.replace(' ', '_')}"
+                _spawn(python, "timed", d, out_dir=folders[label], extra=extra)
             rows = compare_logs(folders["baseline"], folders["this"])
             same = sum(verdict == "identical" for _, verdict in rows)
-            print(f"\nlogs of a {d:g} s run, {case}: {same} of {len(rows)} signals identical")
+            table = report.table(
+                [("signal", 44), ("verdict", 24)],
+                title=f"logs of a {d:g} s run, {case}: {same} of {len(rows)} signals identical "
+                "(the others listed)",
+            )
             for name, verdict in rows:
                 if verdict != "identical":
-                    print(f"  {name}: {verdict}")
+                    table.add(name, verdict)
 
 
 if __name__ == "__main__":

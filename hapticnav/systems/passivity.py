@@ -96,7 +96,7 @@ class PassivitySupervisor(SlaveSupervisor):
 
     def _calc_plan(self, context, value):
         s, T_raw, D, injected = self._tank.plan(*self._inputs(context))
-        value.set_value((s.tolist(), T_raw, D, injected, self._tank.dynamics.power_values))
+        value.set_value((s.copy(), T_raw, D, injected, self._tank.dynamics.power_values))
 
     def _calc_scaling(self, context, output: BasicVector):
         output.SetFromVector(self._plan.Eval(context)[0])

@@ -27,7 +27,9 @@ RANDOM_STREAM_SIZE = 2 * _N_WORDS + 2
 
 
 def _split(value: int) -> list[float]:
-    return [float((value >> (32 * i)) & (_WORD - 1)) for i in range(_N_WORDS)]
+    m = _WORD - 1
+    return [float(value & m), float((value >> 32) & m), float((value >> 64) & m),
+            float((value >> 96) & m)]  # fmt: skip
 
 
 def _join(words: np.ndarray) -> int:

@@ -49,6 +49,9 @@ from hapticnav.teleop import dotted
 #: Half-spaces the filter handles at once: 6 geofence planes (+-x, +-y walls, floor, ceiling)
 #: and up to 2 obstacle planes. Rows of the ``safety_constraints`` port: ``[n_x, n_y, n_z, c]``.
 MAX_PLANES = 8
+#: The fast path's margin per unit of ``sum_j |n_j u_j|``: 10 unit roundoffs (see
+#: ``VelocityFilter._within``).
+_DOT_MARGIN = 10.0 * 2.0**-53
 #: Cosine of the smallest angle between the two obstacle planes' normals (60 degrees).
 _SECOND_PLANE_COS = 0.5
 
@@ -251,36 +254,87 @@ class VelocityFilter:
 
     def __init__(self, c2: float):
         self.c2 = float(c2)
-        self.n = np.zeros((0, 3))
-        self.c = np.zeros(0)
         self.force = np.zeros(3)
         self.active = 0  # constraints active in the last projection
-        self._c_tol = self.c
+        self._use(np.zeros((0, 4)))
+
+    def _use(self, rows: np.ndarray) -> None:
+        self._rows = rows  # (m, 4), this filter's own copy
+        self._n = self._c = self._c_tol = None  # the arrays of the projection, made when needed
+        # For the fast path: the rows with a normal, as floats with their bound c + 1e-12, and
+        # whether every row without one is within its bound (0 <= c + 1e-12).
+        self._used = []
+        self._zeros_within = True
+        for a, b, c, d in rows.tolist():
+            if a or b or c:
+                self._used.append((a, b, c, d + 1e-12))
+            elif not 0.0 <= d + 1e-12:
+                self._zeros_within = False
+
+    @property
+    def has_limits(self) -> bool:
+        """Whether the filter has any rows (an empty array switches it off)."""
+        return self._rows.shape[0] > 0
+
+    @property
+    def n(self) -> np.ndarray:
+        """The rows' normals (m, 3)."""
+        if self._n is None:
+            self._n = np.ascontiguousarray(self._rows[:, :3])
+        return self._n
+
+    @property
+    def c(self) -> np.ndarray:
+        """The rows' limits (m,), m/s."""
+        if self._c is None:
+            self._c = np.ascontiguousarray(self._rows[:, 3])
+        return self._c
 
     def set_limits(self, rows) -> None:
         """Uses the rows ``[n_x, n_y, n_z, c]`` (a row with a zero normal never limits:
-        ``0 <= max(c, 0)``). Copies into preallocated arrays."""
-        rows = np.asarray(rows, float).reshape(-1, 4)
-        if self.n.shape[0] != rows.shape[0]:
-            self.n = np.zeros((rows.shape[0], 3))
-            self.c = np.zeros(rows.shape[0])
-        np.copyto(self.n, rows[:, :3])
-        np.copyto(self.c, rows[:, 3])
-        self._c_tol = self.c + 1e-12
+        ``0 <= max(c, 0)``). Keeps a copy."""
+        self._use(np.array(rows, float).reshape(-1, 4))
         self.force[:] = 0.0
         self.active = 0
+
+    def _within(self, v_u: np.ndarray) -> bool:
+        """``(N @ v_u <= c + 1e-12).all()``, decided on floats where the margin is clear.
+
+        A row's dot product on floats and numpy's (any order, with or without fused
+        multiply-adds) differ by at most ``6 u sum_j |n_j u_j|`` (u the unit roundoff); the
+        margin ``e`` below is over ``10 u`` of that sum, so a row whose float product is farther
+        than ``e`` from its bound is on the same side for numpy; a closer one is left to numpy.
+        """
+        ux, uy, uz = v_u.tolist()
+        if not (self._zeros_within and math.isfinite(ux + uy + uz)):
+            return bool((self.n @ v_u <= self._tolerant_c()).all())
+        for a, b, c, bound in self._used:
+            pa, pb, pc = a * ux, b * uy, c * uz
+            d = pa + pb + pc
+            e = _DOT_MARGIN * (abs(pa) + abs(pb) + abs(pc)) + 1e-300
+            if d + e <= bound:
+                continue
+            if d - e > bound:
+                return False
+            return bool((self.n @ v_u <= self._tolerant_c()).all())
+        return True
+
+    def _tolerant_c(self) -> np.ndarray:
+        if self._c_tol is None:
+            self._c_tol = self.c + 1e-12
+        return self._c_tol
 
     def project(self, v, v_u: np.ndarray) -> np.ndarray:
         """Projects ``v_u`` (3) in place on ``n_i . v+ <= max(c_i, -n_i . v)``; sets and
         returns ``self.force`` (``F_s``, N), zero when nothing limits."""
         self.force[:] = 0.0
         self.active = 0
-        if len(self.c) == 0:
+        if self._rows.shape[0] == 0:
+            return self.force
+        # Fast path: within every c_i (bound_i >= c_i), nothing to do.
+        if self._within(v_u):
             return self.force
         N = self.n
-        # Fast path: within every c_i (bound_i >= c_i), nothing to do.
-        if (N @ v_u <= self._c_tol).all():
-            return self.force
         bound = np.maximum(self.c, -(N @ v))
         # Active set on the dual: minimise |v+ - v_u|^2 s.t. N v+ <= bound.
         active: list[int] = []

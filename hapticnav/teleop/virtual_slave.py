@@ -153,7 +153,7 @@ class VirtualSlaveDynamics:
         a, c = self.a_mid, self.c
         mx, my, mz = vx * a + c * Fx, vy * a + c * Fy, vz * a + c * Fz
         self.safety_dissipation = 0.0
-        if self.safety.n.size:
+        if self.safety.has_limits:
             v_u = self._v_u
             v_u[:] = (mx * 2.0 - vx, my * 2.0 - vy, mz * 2.0 - vz)
             F_s = self.safety.project(v, v_u)

@@ -162,3 +162,33 @@ def test_the_floor_is_fenced_and_take_off_stays_free():
         filt.project(np.zeros(3), down)
         h = z - 0.1 - params.safe_distance_m  # the box's half height is 0.1 m
         np.testing.assert_allclose(down, [0.2, 0.0, -params.gamma_per_s * max(h, 0.0)], atol=1e-12)
+
+
+def test_the_fast_path_decides_as_numpy_does_even_at_the_bound():
+    """``project`` skips the projection when ``N @ v_u <= c + 1e-12`` holds for every row; it
+    decides on floats with a margin and leaves the close calls to numpy, so its answer is
+    numpy's, including for a velocity on a limit to the last bit."""
+    rng = np.random.default_rng(11)
+    filt = VelocityFilter(c2=1e-3)
+    decided = 0
+    for k in range(4000):
+        rows = np.zeros((MAX_PLANES, 4))
+        used = rng.integers(0, MAX_PLANES + 1)
+        normals = rng.standard_normal((used, 3))
+        rows[:used, :3] = normals / np.linalg.norm(normals, axis=1)[:, None]
+        rows[:, 3] = rng.uniform(-0.5, 1.0, MAX_PLANES) * (k % 3 != 0)
+        v_u = rng.standard_normal(3)
+        if used and k % 2:
+            # Put v_u on (or a few ulps around) one row's tolerant bound.
+            i = rng.integers(0, used)
+            n = rows[i, :3]
+            v_u += (rows[i, 3] + 1e-12 - n @ v_u) * n
+            v_u *= 1.0 + rng.integers(-3, 4) * 2.0**-52
+        if k % 97 == 0:
+            v_u[rng.integers(0, 3)] = np.nan if k % 2 else np.inf
+        filt.set_limits(rows.reshape(-1))
+        with np.errstate(invalid="ignore"):  # 0 * inf in the non-finite cases
+            want = bool((rows[:, :3] @ v_u <= rows[:, 3] + 1e-12).all())
+            assert filt._within(v_u) == want, (k, rows, v_u)
+        decided += want
+    assert 0 < decided < 4000

@@ -88,6 +88,7 @@ class ImuNoise(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=1.0 / rate, offset_sec=0.0, update=self._update
         )
+        self._y = np.empty(6)
 
     @property
     def rate_hz(self) -> float:
@@ -113,11 +114,14 @@ class ImuNoise(LeafSystem):
         discrete_state.set_value(self._rng.index, words)
 
     def _calc_measurement(self, context, output):
-        x = context.get_discrete_state(self._noise).get_value()
-        y = np.empty(6)
-        y[:3] = self._f.Eval(context)
-        y[3:] = self._w.Eval(context)
-        output.set_value(y + x[:6] + x[6:])
+        b0, b1, b2, b3, b4, b5, n0, n1, n2, n3, n4, n5 = (
+            context.get_discrete_state(self._noise).get_value().tolist()
+        )
+        f0, f1, f2 = self._f.Eval(context).tolist()
+        w0, w1, w2 = self._w.Eval(context).tolist()
+        y = self._y  # ideal + bias + white noise, on floats
+        y[:] = (f0 + b0 + n0, f1 + b1 + n1, f2 + b2 + n2, w0 + b3 + n3, w1 + b4 + n4, w2 + b5 + n5)
+        output.set_value(y)
 
     def _calc_bias(self, context, output):
         output.set_value(context.get_discrete_state(self._noise).get_value()[:6])

@@ -15,7 +15,8 @@ without the camera (``map_source: ground_truth``) and prints:
 3. with ``--compare-logs``: every logged signal of a default run (``--compare-duration``
    simulated s, ground-truth map; ``--camera`` adds one with the camera's map) of each
    checkout, compared column by column: identical bit for bit, or the largest difference
-   relative to the signal's scale.
+   relative to the column's scale, with the columns named; the columns that are the machine's
+   wall or CPU time (the perception's ``ms_*``, ``cpu_ms_*``) are named apart.
 
 Each measurement runs in its own child process (the instrumentation and the floor patch the
 classes), the configurations interleaved over ``--rounds``; the medians are printed. The
@@ -166,12 +167,20 @@ def _spawn(python: str, mode: str, duration: float, out_dir=None, extra=()) -> d
 
 
 # ----------------------------------------------------------------------------- logs
+def _is_timing(label: str) -> bool:
+    """A column whose values are the machine's wall or CPU time (``ms_total``, ``cpu_ms_*``),
+    not a simulated quantity: it differs between any two runs."""
+    return label.startswith(("ms_", "cpu_ms"))
+
+
 def compare_logs(a: Path, b: Path) -> list[tuple[str, str]]:
-    """Every signal of two run folders' ``logs.npz``: ``(name, verdict)`` with verdict
-    "identical", "max rel diff X" (the largest difference over the signal's largest
-    magnitude), or why they cannot be compared."""
+    """Every signal of two run folders' ``logs.npz``, column by column: ``(name, verdict)``
+    with verdict "identical", "identical apart from timing columns ...", "max rel diff X in
+    [columns]" (the largest difference over the column's largest magnitude), or why they
+    cannot be compared."""
     import numpy as np
 
+    labels = json.loads((b / "signals.json").read_text())
     rows = []
     with np.load(a / "logs.npz") as la, np.load(b / "logs.npz") as lb:
         for name in sorted(set(la.files) | set(lb.files)):
@@ -181,12 +190,25 @@ def compare_logs(a: Path, b: Path) -> list[tuple[str, str]]:
             x, y = la[name], lb[name]
             if x.shape != y.shape:
                 rows.append((name, f"shapes {x.shape} vs {y.shape}"))
-            elif np.array_equal(x, y, equal_nan=True):
+                continue
+            if np.array_equal(x, y, equal_nan=True):
                 rows.append((name, "identical"))
-            else:
-                scale = max(float(np.nanmax(np.abs(x))), 1e-300)
-                diff = float(np.nanmax(np.abs(x - y)))
-                rows.append((name, f"max rel diff {diff / scale:.2e}"))
+                continue
+            x, y = x.reshape(len(x), -1), y.reshape(len(y), -1)
+            names = labels.get(name, {}).get("labels") or [str(j) for j in range(x.shape[1])]
+            if len(names) != x.shape[1]:
+                names = [str(j) for j in range(x.shape[1])]
+            differ = [j for j in range(x.shape[1]) if not np.array_equal(x[:, j], y[:, j], True)]
+            timing = [names[j] for j in differ if _is_timing(names[j])]
+            others = [j for j in differ if not _is_timing(names[j])]
+            if not others:
+                rows.append((name, f"identical apart from timing columns {timing}"))
+                continue
+            worst = 0.0
+            for j in others:
+                scale = max(float(np.nanmax(np.abs(x[:, j]))), 1e-300)
+                worst = max(worst, float(np.nanmax(np.abs(x[:, j] - y[:, j]))) / scale)
+            rows.append((name, f"max rel diff {worst:.2e} in {[names[j] for j in others]}"))
     return rows
 
 
@@ -302,15 +324,17 @@ def _logs(report, pythons: dict, d: float, camera: bool) -> None:
                 folders[label] = Path(tmp) / f"{label}-{case.replace(' ', '_')}"
                 _spawn(python, "timed", d, out_dir=folders[label], extra=extra)
             rows = compare_logs(folders["baseline"], folders["this"])
-            same = sum(verdict == "identical" for _, verdict in rows)
+            same = sum(verdict.startswith("identical") for _, verdict in rows)
             table = report.table(
-                [("signal", 44), ("verdict", 24)],
+                [("signal", 36), ("verdict", 40)],
                 title=f"logs of a {d:g} s run, {case}: {same} of {len(rows)} signals identical "
                 "(the others listed)",
             )
             for name, verdict in rows:
                 if verdict != "identical":
                     table.add(name, verdict)
+            if not any(v != "identical" for _, v in rows):
+                table.add("(every signal)", "identical")
 
 
 if __name__ == "__main__":

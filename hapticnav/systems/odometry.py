@@ -23,7 +23,8 @@ from hapticnav.systems.held import HeldByReference
 POSE_MEASUREMENT_SIZE = len(POSE_MEASUREMENT_LABELS)
 
 
-# Discrete-state layout: [vehicle_state (13), sigma (15), valid (1), diagnostics (...)]
+# Discrete state: the estimate (13, published by a state output port: no Python call when the
+# controller reads it) and [sigma (15), valid (1), diagnostics (...)].
 _N_DIAG = len(ODOMETRY_DIAGNOSTICS_LABELS)
 _SIZE = 13 + 15 + 1 + _N_DIAG
 
@@ -100,10 +101,10 @@ class Odometry(LeafSystem):
         self._imu = self.DeclareVectorInputPort("imu_measurement", 6)
         self._pose = self.DeclareVectorInputPort("pose_measurement", POSE_MEASUREMENT_SIZE)
         self._holder = self.DeclareAbstractState(AbstractValue.Make(_EkfHolder()))
-        self._x = self.DeclareDiscreteState(self._initial_vector())
-        self.DeclareVectorOutputPort(
-            "vehicle_state_estimate", 13, self._calc_state, {self.xd_ticket()}
-        )
+        initial = self._initial_vector()
+        self._estimate = self.DeclareDiscreteState(initial[:13])
+        self._x = self.DeclareDiscreteState(initial[13:])
+        self.DeclareStateOutputPort("vehicle_state_estimate", self._estimate)
         self.DeclareAbstractOutputPort(
             "X_WB",
             lambda: AbstractValue.Make(RigidTransform()),
@@ -124,6 +125,7 @@ class Odometry(LeafSystem):
             period_sec=1.0 / imu.rate_hz, offset_sec=0.0, update=self._update
         )
         self.DeclareForcedUnrestrictedUpdateEvent(self._update)
+        self._out = np.empty(_SIZE)
 
     # ------------------------------------------------------------------ helpers
     def _sigma0(self) -> np.ndarray:
@@ -173,7 +175,9 @@ class Odometry(LeafSystem):
         state.get_mutable_abstract_state(self._holder).set_value(
             _EkfHolder(self.new_filter(context.get_time()))
         )
-        state.get_mutable_discrete_state(self._x).set_value(self._initial_vector())
+        initial = self._initial_vector()
+        state.get_mutable_discrete_state(self._estimate).set_value(initial[:13])
+        state.get_mutable_discrete_state(self._x).set_value(initial[13:])
 
     def _update(self, context, state):
         holder = context.get_abstract_state(self._holder).get_value()
@@ -191,38 +195,44 @@ class Odometry(LeafSystem):
                 holder.last_seq = float(z[11])
                 result = ekf.correct_pose(float(z[0]), z[5:8], z[1:5], float(z[8]), float(z[9]))
                 holder.last_chi2 = result.chi2
-        x = np.empty(_SIZE)
-        x[0:13] = ekf.vehicle_state()
-        x[13:28] = np.sqrt(np.maximum(np.diag(ekf.P), 0.0))
+        # One buffer for the whole state group (copied by set_value).
+        x = self._out
+        ekf.write_vehicle_state(x)
+        sigma = x[13:28]
+        np.maximum(np.diagonal(ekf.P), 0.0, out=sigma)
+        np.sqrt(sigma, out=sigma)
         age = t - ekf.last_accepted_capture_s
-        x[28] = 1.0 if age <= self._params.max_correction_age_s else 0.0
-        d = x[29:]
-        d[0] = ekf.n_accepted
-        d[1] = ekf.n_rejected
-        d[2] = ekf.n_bad_imu
-        d[3] = holder.last_chi2 if math.isfinite(holder.last_chi2) else -1.0
-        d[4] = ekf.position_sigma_m()
-        d[5:8] = ekf.x.b_a
-        d[8:11] = ekf.x.b_g
-        d[11] = ekf.last_accepted_capture_s if ekf.n_accepted else -1.0
-        state.get_mutable_discrete_state(self._x).set_value(x)
+        chi2 = holder.last_chi2
+        b_a, b_g = ekf.x.b_a.tolist(), ekf.x.b_g.tolist()
+        x[28:] = (
+            1.0 if age <= self._params.max_correction_age_s else 0.0,
+            ekf.n_accepted,
+            ekf.n_rejected,
+            ekf.n_bad_imu,
+            chi2 if math.isfinite(chi2) else -1.0,
+            ekf.position_sigma_m(),
+            *b_a,
+            *b_g,
+            ekf.last_accepted_capture_s if ekf.n_accepted else -1.0,
+        )
+        discrete = state.get_mutable_discrete_state()
+        discrete.set_value(self._estimate, x[:13])
+        discrete.set_value(self._x, x[13:])
 
     # ------------------------------------------------------------------ outputs
     def _xd(self, context) -> np.ndarray:
+        """``[sigma (15), valid (1), diagnostics]``."""
         return context.get_discrete_state(self._x).get_value()
 
-    def _calc_state(self, context, output):
-        output.set_value(self._xd(context)[0:13])
-
     def _calc_X_WB(self, context, output):
-        x = self._xd(context)
+        x = context.get_discrete_state(self._estimate).get_value()
         output.set_value(RigidTransform(Quaternion(x[0:4] / np.linalg.norm(x[0:4])), x[4:7]))
 
     def _calc_v(self, context, output):
-        output.set_value(self._xd(context)[10:13])
+        output.set_value(context.get_discrete_state(self._estimate).get_value()[10:13])
 
     def _calc_sigma(self, context, output):
-        output.set_value(self._xd(context)[13:28])
+        output.set_value(self._xd(context)[0:15])
 
     def _calc_covariance(self, context, output):
         ekf = self.ekf(context)
@@ -230,7 +240,7 @@ class Odometry(LeafSystem):
         output.set_value(P.reshape(-1))
 
     def _calc_valid(self, context, output):
-        output.set_value(self._xd(context)[28:29])
+        output.set_value(self._xd(context)[15:16])
 
     def _calc_diagnostics(self, context, output):
-        output.set_value(self._xd(context)[29:])
+        output.set_value(self._xd(context)[16:])

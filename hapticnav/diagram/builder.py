@@ -27,7 +27,6 @@ from hapticnav.common.run_schema import (
 )
 from hapticnav.config.scenario import Scenario
 from hapticnav.control.trajectory import ScriptedLoop, ScriptedSpiral, TakeOff
-from hapticnav.diagram.hand import ConnectHandToDevice
 from hapticnav.diagram.health import (
     AddHealthMonitors,
     AddSignalFault,
@@ -41,12 +40,10 @@ from hapticnav.perception.camera_model import RENDER_DELAY_MARGIN_S
 from hapticnav.systems.camera_recorder import CameraRecorder
 from hapticnav.systems.channel import Channel
 from hapticnav.systems.clearance import ClearanceMonitor
-from hapticnav.systems.haptic_device import HapticDevice
 from hapticnav.systems.low_level import LowLevelController
 from hapticnav.systems.map_source import GroundTruthMapSource
-from hapticnav.systems.master import MasterController
-from hapticnav.systems.master_passivity import COUNTER_LABELS as MASTER_COUNTERS
-from hapticnav.systems.master_passivity import MasterSupervisor
+from hapticnav.systems.master import COUNTER_LABELS as MASTER_COUNTERS
+from hapticnav.systems.master import Master
 from hapticnav.systems.operator import Operator
 from hapticnav.systems.passivity import MakePassivitySupervisor
 from hapticnav.systems.quadrotor import AddQuadrotorPlant, QuadrotorHandles
@@ -265,37 +262,6 @@ def _AddScriptedReference(builder, scenario, controller, signals) -> ScriptedRef
     return reference
 
 
-def _AddMasterSupervisor(builder, scenario, master, device, operator, signals, f_h=None):
-    """The master-side tank between the master controller and the device when
-    ``scenario.passivity.master_side``; returns ``(feedback_port, packet_port)``: what to
-    connect to ``haptic_device.f_f`` and ``channel.energy_packet_in`` (the master
-    controller's own ports without the block)."""
-    if not scenario.passivity.master_side:
-        return master.GetOutputPort("f_f"), master.GetOutputPort("energy_packet")
-    sup = builder.AddSystem(
-        MasterSupervisor(
-            params=scenario.passivity,
-            device_params=scenario.haptic_device,
-            master_params=scenario.master,
-        )
-    )
-    c = builder.Connect
-    c(master.GetOutputPort("f_f"), sup.GetInputPort("f_f"))
-    c(device.GetOutputPort("clutch_engaged"), sup.GetInputPort("clutch_engaged"))
-    c(device.GetOutputPort("v_m"), sup.GetInputPort("v_m"))
-    c(f_h if f_h is not None else operator.GetOutputPort("f_h"), sup.GetInputPort("f_h"))
-    c(operator.GetOutputPort("haptic_on"), sup.GetInputPort("haptic_on"))
-    for port, labels, unit in (
-        ("tank_energy", ["T"], "J"),
-        ("energy_packet", ["sent"], "J"),
-        ("scaling", ["s"], "1"),
-        ("feedback_work_power", ["P"], "W"),
-        ("energy_counters", MASTER_COUNTERS, "J"),
-    ):
-        signals.append(Signal(f"{sup.get_name()}.{port}", sup.GetOutputPort(port), labels, unit))
-    return sup.GetOutputPort("f_f_out"), sup.GetOutputPort("energy_packet")
-
-
 def _AddSafetyFilter(builder, scenario, map_system, slave, supervisor, signals):
     """The ``safety_filter`` (``scenario.safety.enabled``) reading the map and the slave's
     position, feeding the same limits to the virtual slave and the supervisor; None when
@@ -319,24 +285,86 @@ def _AddSafetyFilter(builder, scenario, map_system, slave, supervisor, signals):
     return safety
 
 
+def _AddMasterSide(builder, scenario, master_device_factory, signals):
+    """The human's intent (the scripted ``operator``, or the factory's hand or device) and the
+    ``master`` block stepping hand, device, law and tank; returns the ``master``."""
+    intent = device = None
+    if master_device_factory is None:
+        intent = builder.AddSystem(Operator(params=scenario.operator))
+    else:
+        system = builder.AddSystem(master_device_factory(scenario))
+        if not system.get_name() or system.get_name().startswith("_"):
+            system.set_name("master_device")
+        if system.HasOutputPort("p_des"):
+            intent = system  # a hand target from a person: the simulated device is kept
+        else:
+            device = system
+            if scenario.passivity.master_side and not device.HasOutputPort("f_h"):
+                raise ConfigError(
+                    "passivity.master_side: got True; allowed: false with a master device that "
+                    "does not output the hand's force f_h (the master-side tank meters it)"
+                )
+    master = builder.AddSystem(
+        Master(
+            operator=scenario.operator,
+            device=scenario.haptic_device,
+            master=scenario.master,
+            passivity=scenario.passivity,
+            device_input=device is not None,
+        )
+    )
+    c = builder.Connect
+    source = intent if device is None else device
+    if device is None:
+        # An injected operator_release lets go of the handle: no hand force, the dead-man
+        # clutch released (the master commands v* = 0).
+        hand_on = AddSignalFault(
+            builder, scenario, intent.GetOutputPort("hand_on"), "operator_release", "operator_fault"
+        )
+        c(intent.GetOutputPort("p_des"), master.GetInputPort("p_des"))
+        c(hand_on, master.GetInputPort("hand_on"))
+    else:
+        c(device.GetOutputPort("clutch_engaged"), master.GetInputPort("hand_on"))
+        for port in ("p_m", "v_m", "f_h"):
+            if device.HasOutputPort(port):
+                c(device.GetOutputPort(port), master.GetInputPort(port))
+        c(master.GetOutputPort("f_f_out"), device.GetInputPort("f_f"))
+    c(source.GetOutputPort("haptic_on"), master.GetInputPort("haptic_on"))
+
+    def sig(name, system, port, labels, unit):
+        signals.append(Signal(name, system.GetOutputPort(port), labels, unit))
+
+    # The sub-models' signals under their own names (the energy ledgers read them).
+    if device is None:
+        sig("operator.f_h", master, "f_h", XYZ, "N")
+        sig("haptic_device.kinetic_energy", master, "kinetic_energy", ["E"], "J")
+        sig("haptic_device.port_powers", master, "port_powers", ["operator", "feedback"], "W")
+        sig("haptic_device.dissipated_power", master, "dissipated_power", ["P"], "W")
+        sig("haptic_device.p_m", master, "p_m", XYZ, "m")
+    else:
+        sig(f"{device.get_name()}.p_m", device, "p_m", XYZ, "m")
+    sig(f"{source.get_name()}.haptic_on", source, "haptic_on", ["on"], "1")
+    sig("master_controller.v_star", master, "v_star", XYZ, "m/s")
+    sig("master_controller.f_f", master, "f_f", XYZ, "N")
+    sig("master_controller.energy_packet", master, "metered_energy", ["sent"], "J")
+    if scenario.passivity.master_side:
+        for port, labels, unit in (
+            ("tank_energy", ["T"], "J"),
+            ("energy_packet", ["sent"], "J"),
+            ("scaling", ["s"], "1"),
+            ("feedback_work_power", ["P"], "W"),
+            ("energy_counters", MASTER_COUNTERS, "J"),
+        ):
+            sig(f"master_supervisor.{port}", master, port, labels, unit)
+    return master
+
+
 def _AddTeleoperation(
     builder, scenario, quad, controller, vehicle_state, signals, master_device_factory=None
 ) -> PerceptionHandles | None:
     """The paper's Fig. 9: operator, master, channel, virtual slave, supervisor, vision force;
     the map from ``map_source`` or from ``camera`` + ``perception`` (returned, else None)."""
-    if master_device_factory is None:
-        operator = builder.AddSystem(Operator(params=scenario.operator))
-        device = builder.AddSystem(HapticDevice(params=scenario.haptic_device))
-    else:
-        operator = device = builder.AddSystem(master_device_factory(scenario))
-        if scenario.passivity.master_side and not device.HasOutputPort("f_h"):
-            raise ConfigError(
-                "passivity.master_side: got True; allowed: false with a master device that "
-                "does not output the hand's force f_h (the master-side tank meters it)"
-            )
-        if not device.get_name() or device.get_name().startswith("_"):
-            device.set_name("master_device")
-    master = builder.AddSystem(MasterController(params=scenario.master))
+    master = _AddMasterSide(builder, scenario, master_device_factory, signals)
     channel = builder.AddSystem(Channel(params=scenario.channel, **channel_fault_spans(scenario)))
     slave_params = dataclasses.replace(
         scenario.virtual_slave, initial_position_m=list(scenario.vehicle.initial_position_m)
@@ -364,39 +392,9 @@ def _AddTeleoperation(
     select_position.set_name("vehicle_position")
 
     c = builder.Connect
-    if master_device_factory is None:  # Operator <-> haptic device.
-        # An injected operator_release zeroes the hand's force (operator_fault) ...
-        f_h = AddSignalFault(
-            builder, scenario, operator.GetOutputPort("f_h"), "operator_release", "operator_fault"
-        )
-        # ... and releases the dead-man clutch (operator_clutch_fault): the master sends v* = 0.
-        clutch = AddSignalFault(
-            builder,
-            scenario,
-            operator.GetOutputPort("clutch"),
-            "operator_release",
-            "operator_clutch_fault",
-        )
-        ConnectHandToDevice(builder, operator, device, f_h=f_h, clutch=clutch)
-    # Haptic device <-> master controller.
-    c(device.GetOutputPort("p_m"), master.GetInputPort("p_m"))
-    c(device.GetOutputPort("v_m"), master.GetInputPort("v_m"))
-    c(device.GetOutputPort("clutch_engaged"), master.GetInputPort("clutch_engaged"))
-    c(operator.GetOutputPort("haptic_on"), master.GetInputPort("haptic_on"))
-    # The feedback and the energy packets pass the master-side tank if passivity.master_side.
-    feedback, packets = _AddMasterSupervisor(
-        builder,
-        scenario,
-        master,
-        device,
-        operator,
-        signals,
-        f_h if master_device_factory is None else None,
-    )
-    c(feedback, device.GetInputPort("f_f"))
     # Master -> channel -> virtual slave, and back.
     c(master.GetOutputPort("v_star"), channel.GetInputPort("v_star_in"))
-    c(packets, channel.GetInputPort("energy_packet_in"))
+    c(master.GetOutputPort("energy_packet"), channel.GetInputPort("energy_packet_in"))
     c(slave.GetOutputPort("v_v"), channel.GetInputPort("v_v_in"))
     c(channel.GetOutputPort("v_v_out"), master.GetInputPort("v_v"))
     c(channel.GetOutputPort("v_star_out"), slave.GetInputPort("v_star"))
@@ -426,16 +424,6 @@ def _AddTeleoperation(
             Signal(f"{system.get_name()}.{port}", system.GetOutputPort(port), labels, unit)
         )
 
-    if master_device_factory is None:
-        sig(operator, "f_h", XYZ, "N")
-        sig(device, "kinetic_energy", ["E"], "J")
-        sig(device, "port_powers", ["operator", "feedback"], "W")
-        sig(device, "dissipated_power", ["P"], "W")
-    sig(operator, "haptic_on", ["on"], "1")
-    sig(device, "p_m", XYZ, "m")
-    sig(master, "v_star", XYZ, "m/s")
-    sig(master, "f_f", XYZ, "N")
-    sig(master, "energy_packet", ["sent"], "J")
     sig(channel, "energy_in_transit", ["E"], "J")
     sig(channel, "energy_packet_out", ["delivered"], "J")
     sig(channel, "energy_lost", ["E"], "J")

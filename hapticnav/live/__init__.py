@@ -9,9 +9,9 @@ Pure (no Drake):
 Blocks and the session:
 
 - :mod:`hapticnav.live.device_bridge`: ``DeviceBridge``, a device over UDP in place of the
-  ``operator`` and ``haptic_device``.
-- :mod:`hapticnav.live.meshcat_operator`: ``MeshcatOperator``, the browser's hand in place of
-  the ``operator``; :mod:`hapticnav.live.browser_master`: it and the simulated device as one.
+  ``master``'s simulated hand and device (the master law and tank stay).
+- :mod:`hapticnav.live.meshcat_operator`: ``MeshcatOperator`` (``browser_master``), the
+  browser's hand target and dead-man in place of the scripted ``operator``.
 - :mod:`hapticnav.live.meshcat_panel`: ``LivePanel``, the numbers shown on the page.
 - :mod:`hapticnav.live.session`: ``run_live``, the real-time session behind ``hapticnav
   teleop``.

@@ -1,4 +1,4 @@
-"""The live ``operator``: a person's hand from the Meshcat page (keys, sliders or a gamepad)."""
+"""The live ``operator``: a person's intent from the Meshcat page (keys, sliders or a gamepad)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,6 @@ from hapticnav.live.hand_input import (
     next_period,
     toggled,
 )
-from hapticnav.teleop.operator_model import OperatorModel, OperatorParams
 
 #: Labels of the Meshcat controls (the page's control panel).
 SLIDER_NAMES = {
@@ -28,20 +27,18 @@ CENTRE_BUTTON = "centre (C)"
 
 class MeshcatOperator(LeafSystem):
     """A person holding the simulated handle, through the browser: the handle target comes
-    from three Meshcat sliders (stepped by keys) or a gamepad's sticks, and the hand is the
-    same passive impedance as the scripted operator's. It has the ports of ``operator``.
+    from three Meshcat sliders (stepped by keys) or a gamepad's sticks, the dead-man from a
+    button. It has the outputs of the scripted ``operator`` (the intent); the ``master`` block
+    steps the same passive hand impedance towards ``p_des`` on the simulated device.
 
     .. pydrake_system::
 
-        name: operator
-        input_ports:
-        - p_m
-        - v_m
+        name: browser_master
+        input_ports: []
         output_ports:
-        - f_h
-        - haptic_on
-        - clutch
         - p_des
+        - hand_on
+        - haptic_on
         - period
         - watchdog_trips
 
@@ -55,17 +52,14 @@ class MeshcatOperator(LeafSystem):
       right stick up = +z, full deflection = ``range_m``; the dead-man is held on the button
       ``gamepad_deadman_button``. The sliders mirror the sticks. No gamepad seen yet = hands off.
 
-    The controls are read at ``params.poll_rate_hz``; at each operator tick (``rate_hz``)::
+    The controls are read at ``params.poll_rate_hz`` (50 Hz by default); the outputs are held
+    between reads:
 
-        f_h = sat( K_h (p_des - p_m) - B_h v_m )    dead-man held
-        f_h = 0                                     released (hands off)
-
-    - ``p_m``, ``v_m`` (3 each): handle position (m) and velocity (m/s), master frame = W.
-    - ``f_h`` (3): the hand's force on the handle, N.
-    - ``haptic_on``, ``clutch`` (1 each): 1 while the dead-man is held (the feedback is
-      displayed and the master commands a velocity), else 0: releasing it is hands off, the
-      paper's periods 2 and 4 where the field alone acts.
-    - ``p_des`` (3): the handle target read from the page, m.
+    - ``p_des`` (3): the handle target read from the page, m, master frame = W.
+    - ``hand_on``, ``haptic_on`` (1 each): 1 while the dead-man is held (the hand pulls the
+      handle towards ``p_des``, the feedback is displayed and the master commands a velocity),
+      else 0: releasing it is hands off, the paper's periods 2 and 4 where the field alone
+      acts.
     - ``period`` (1): 0 before the hand first holds the handle, then odd while held, even
       while off (the paper's periods 1-4 and on).
     - ``watchdog_trips`` (1): how many times the hand was let go because no page was
@@ -75,8 +69,6 @@ class MeshcatOperator(LeafSystem):
     Args:
         meshcat: the ``Meshcat`` whose page holds the controls (added here; existing
             controls of the same names are replaced).
-        operator: the hand impedance and the tick rate (scenario ``operator``; its schedule
-            is not used).
         params: the controls (:class:`~hapticnav.live.hand_input.HandInputParams`).
     """
 
@@ -84,50 +76,32 @@ class MeshcatOperator(LeafSystem):
         self,
         *,
         meshcat: Meshcat,
-        operator: OperatorParams | None = None,
         params: HandInputParams | None = None,
     ):
         super().__init__()
-        self.set_name("operator")
-        operator = operator if operator is not None else OperatorParams()
+        self.set_name("browser_master")
         params = params if params is not None else HandInputParams()
         params.validate()
         self._meshcat = meshcat
         self._params = params
-        self._model = OperatorModel(
-            OperatorParams(
-                rate_hz=operator.rate_hz,
-                stiffness_N_per_m=operator.stiffness_N_per_m,
-                damping_N_s_per_m=operator.damping_N_s_per_m,
-                max_force_N=operator.max_force_N,
-            )
-        )
         self._gamepad = params.input == "gamepad"
         self._add_controls()
 
-        self._p_m = self.DeclareVectorInputPort("p_m", 3)
-        self._v_m = self.DeclareVectorInputPort("v_m", 3)
         self._p_des = self.DeclareDiscreteState(3)
         self._hand = self.DeclareDiscreteState(1)
         self._period = self.DeclareDiscreteState(1)
         # Clicks of the hand and centre buttons already acted upon.
         self._seen = self.DeclareDiscreteState(2)
         self._trips = self.DeclareDiscreteState(1)
-        self._f_h = self.DeclareDiscreteState(3)
-        self.DeclareStateOutputPort("f_h", self._f_h)
-        self.DeclareStateOutputPort("haptic_on", self._hand)
-        self.DeclareStateOutputPort("clutch", self._hand)
         self.DeclareStateOutputPort("p_des", self._p_des)
+        self.DeclareStateOutputPort("hand_on", self._hand)
+        self.DeclareStateOutputPort("haptic_on", self._hand)
         self.DeclareStateOutputPort("period", self._period)
         self.DeclareStateOutputPort("watchdog_trips", self._trips)
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=1.0 / params.poll_rate_hz, offset_sec=0.0, update=self._poll
         )
-        self.DeclarePeriodicDiscreteUpdateEvent(
-            period_sec=1.0 / operator.rate_hz, offset_sec=0.0, update=self._hand_force
-        )
         self._target = np.zeros(3)
-        self._f = np.zeros(3)
         self._shown = np.zeros(3)
 
     # ------------------------------------------------------------------ controls
@@ -195,9 +169,3 @@ class MeshcatOperator(LeafSystem):
         discrete_state.get_mutable_vector(self._p_des).set_value(target)
         discrete_state.get_mutable_vector(self._hand)[0] = 1.0 if hand else 0.0
         discrete_state.get_mutable_vector(self._period)[0] = next_period(period, hand)
-
-    def _hand_force(self, context, discrete_state):
-        held = context.get_discrete_state(self._hand)[0] > 0.5
-        p_des = context.get_discrete_state(self._p_des).get_value() if held else None
-        self._model.force(p_des, self._p_m.Eval(context), self._v_m.Eval(context), self._f)
-        discrete_state.get_mutable_vector(self._f_h).set_value(self._f)

@@ -1,7 +1,8 @@
 """A live session: the scenario's diagram with a person in the loop, paced to real time.
 
-:func:`run_live` builds the scenario's diagram with the live master in place of the scripted
-``operator`` and ``haptic_device`` (the diagram builder's ``master_device_factory``), adds the
+:func:`run_live` builds the scenario's diagram with the live input in place of the scripted
+``operator`` (the browser) or of the ``master``'s simulated hand and device (a real device), by
+the diagram builder's ``master_device_factory``, adds the
 page's numbers (:class:`~hapticnav.live.meshcat_panel.LivePanel`), simulates at real time
 until the duration or a stop signal (Ctrl-C, SIGTERM, SIGHUP: ``status`` "interrupted", as in
 ``hapticnav simulate``), and writes the same run folder as ``hapticnav simulate`` (the same
@@ -40,9 +41,9 @@ from hapticnav.common.worker import WaitStopped, wait_policy
 from hapticnav.config.scenario import Scenario, dump_scenario
 from hapticnav.diagram.builder import build_diagram
 from hapticnav.diagram.signals import XYZ, Signal
-from hapticnav.live.browser_master import MakeBrowserMaster
 from hapticnav.live.device_bridge import DeviceBridge
 from hapticnav.live.hand_input import HandInputParams
+from hapticnav.live.meshcat_operator import MeshcatOperator
 from hapticnav.live.meshcat_panel import LivePanel
 from hapticnav.live.protocol import LINK_STATUS_LABELS, LinkParams
 from hapticnav.live.realtime import RealtimeMonitor, StopRequest
@@ -108,8 +109,9 @@ def master_device_factory(
 ):
     """The builder's ``master_device_factory`` for ``live``: a ``(scenario) -> System``
     returning the ``device_bridge`` (udp: on ``udp_socket`` if given, else bound to
-    ``bind:live.port``; lcm: on the ``DrakeLcm`` ``lcm`` if given, else on ``live.url``) or
-    the ``browser_master`` (keyboard, gamepad)."""
+    ``bind:live.port``; lcm: on the ``DrakeLcm`` ``lcm`` if given, else on ``live.url``),
+    ticking at the ``master``'s event rate (where the master reads it), or the
+    ``browser_master`` (keyboard, gamepad: the page's hand target and dead-man)."""
 
     def make(scenario: Scenario):
         device = scenario.haptic_device
@@ -120,11 +122,11 @@ def master_device_factory(
             from hapticnav.live.lcm_bridge import LcmDeviceBridge
 
             return LcmDeviceBridge(
-                rate_hz=scenario.master.rate_hz, lcm=lcm, url=live.url, params=params
+                rate_hz=scenario.master.event_rate_hz, lcm=lcm, url=live.url, params=params
             )
         if live.kind == "udp":
             return DeviceBridge(
-                rate_hz=scenario.master.rate_hz,
+                rate_hz=scenario.master.event_rate_hz,
                 port=live.port,
                 bind=bind,
                 params=params,
@@ -133,9 +135,7 @@ def master_device_factory(
         if meshcat is None:
             raise ConfigError(f"--input {live.kind}: needs the Meshcat page (no meshcat given)")
         hand = HandInputParams(input=live.kind, range_m=device.workspace_radius_m)
-        return MakeBrowserMaster(
-            meshcat=meshcat, operator=scenario.operator, device=device, hand=hand
-        )
+        return MeshcatOperator(meshcat=meshcat, params=hand)
 
     return make
 
@@ -179,7 +179,7 @@ def _extend(meshcat, scenario: Scenario):
                 )
             )
             for input_name, (system, port) in {
-                "f_f": ("master_controller", "f_f"),
+                "f_f": ("master", "f_f"),
                 "tank_energy": ("passivity_supervisor", "tank_energy"),
                 "period": ("browser_master", "period"),
                 "link_status": ("device_bridge", "link_status"),
@@ -196,17 +196,6 @@ def _extend(meshcat, scenario: Scenario):
             source = _port(builder, system, port)
             if source is not None:
                 signals.append(Signal(f"{system}.{port}", source, list(labels), unit))
-        # The browser's simulated hand and device, logged under their own (inner) names as
-        # in a scripted run, so the energy ledger checks the device's balance.
-        for inner, port, labels, unit in (
-            ("operator", "f_h", XYZ, "N"),
-            ("haptic_device", "kinetic_energy", ["E"], "J"),
-            ("haptic_device", "port_powers", ["operator", "feedback"], "W"),
-            ("haptic_device", "dissipated_power", ["P"], "W"),
-        ):
-            source = _port(builder, "browser_master", port)
-            if source is not None:
-                signals.append(Signal(f"{inner}.{port}", source, list(labels), unit))
 
     return extend
 

@@ -1,101 +1,338 @@
-"""The ``master_controller``: velocity command, force feedback and the master's energy meter."""
+"""The ``master``: the hand impedance, the haptic device, the master law and the master tank."""
 
 from __future__ import annotations
 
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
+from hapticnav.common.errors import ConfigError
 from hapticnav.systems.held import declare_held_outputs, declare_periodic_update
-from hapticnav.teleop.haptic import MasterLaw, MasterParams
+from hapticnav.teleop.haptic import HapticDeviceModel, HapticDeviceParams, MasterLaw, MasterParams
+from hapticnav.teleop.master_tank import MasterTank
+from hapticnav.teleop.operator_model import OperatorModel, OperatorParams
+from hapticnav.teleop.tank import PassivityParams
+
+#: Columns of the master tank's ``energy_counters`` output, cumulative J.
+COUNTER_LABELS = ["budget", "absorbed", "paid"]
 
 
-class MasterController(LeafSystem):
-    """Position-to-velocity master law with position-error force feedback.
+def check_substep_rates(operator: OperatorParams, device: HapticDeviceParams, master: MasterParams):
+    """Raises ConfigError when the sub-models' rates differ (one substep for all four)."""
+    for field, value in (("operator.rate_hz", operator.rate_hz), ("master.rate_hz", master.rate_hz)):
+        if value != device.rate_hz:
+            raise ConfigError(
+                f"{field}: got {value!r}; allowed: haptic_device.rate_hz = {device.rate_hz!r} "
+                "(the master block steps hand, device, law and tank together)"
+            )
+
+
+class Master(LeafSystem):
+    """The master side of the paper's Fig. 9 in one block: the passive hand impedance, the
+    Omega.6-like device, the master law and the master-side tank, each its own pure model,
+    stepped together at the device's rate (paper, Experiments: "about 2.5 kHz").
 
     .. pydrake_system::
 
-        name: master_controller
+        name: master
         input_ports:
-        - p_m
-        - v_m
+        - p_des
+        - hand_on
+        - haptic_on
         - v_v
-        - clutch_engaged (optional)
-        - haptic_on (optional)
         output_ports:
         - v_star
         - f_f
+        - metered_energy
+        - f_f_out
         - energy_packet
+        - f_h
+        - p_m
+        - v_m
+        - clutch_engaged
+        - kinetic_energy
+        - port_powers
+        - dissipated_power
+        - tank_energy
+        - scaling
+        - feedback_work_power
+        - energy_counters
 
-    Paper, The Master System, with ``alpha = v_max / p_max`` (``docs/design.md`` section 3)::
+    Every event (period ``1 / master.event_rate_hz``, default 500 Hz) runs ``N =
+    master.substeps`` substeps of ``h = 1 / master.rate_hz`` (default 5 of 0.4 ms) with the
+    inputs held, each substep exactly one tick of the four sub-models as separate 2.5 kHz
+    blocks would run it (each reads the others' values of the previous substep):
 
-        v* = alpha p_m   (0 while the clutch is released)
-        f_f = sat_{f_max}( k_f (v_v / alpha - p_m) )
+    - hand (:class:`~hapticnav.teleop.operator_model.OperatorModel`, logged as ``operator``):
+      ``f_h = sat(K_h (p_des - p_m) - B_h v_m)`` while ``hand_on``, else 0; it also latches
+      ``hand_on`` (the clutch) and ``haptic_on`` for the next substep;
+    - device (:class:`~hapticnav.teleop.haptic.HapticDeviceModel`, ``haptic_device``): one
+      step of the handle under ``f_h`` and ``f_f_out`` (displayed if ``haptic_on``);
+    - law (:class:`~hapticnav.teleop.haptic.MasterLaw`, ``master_controller``): ``v* = alpha
+      p_m`` (0 while the clutch is released), ``f_f = sat(k_f (v_v / alpha - p_m))`` and its
+      energy meter;
+    - tank (:class:`~hapticnav.teleop.master_tank.MasterTank`, ``master_supervisor``, with
+      ``passivity.master_side``): the scale ``s`` of the feedback, ``f_f_out = s sat(f_f)``,
+      and its ledger ``T_m+ = T_m - W + h P_budget - sent``. Without it ``f_f_out = f_f``.
 
-    and the master side's energy meter for the slave's tank (``docs/design.md`` section 3)::
+    Inputs (sampled once per event):
 
-        E_sent += h ( max(-f_f,displayed . v_m, 0) + P_budget engaged )
+    - ``p_des`` (3): the hand target, m (the ``operator``'s intent; absent with
+      ``device_input``).
+    - ``hand_on`` (1): at or above 0.5 the hand holds the handle (the dead-man / clutch).
+    - ``haptic_on`` (1): below 0.5 the feedback is not displayed.
+    - ``v_v`` (3): the virtual slave's velocity from the channel, m/s.
+    - with ``device_input``: ``p_m``, ``v_m`` (3 each) the device's handle state and
+      ``f_h`` (3, optional, N; unconnected = 0) the hand's force, from a real device.
 
-    i.e. the work the operator does against the displayed feedback (the energy entering the
-    master controller through the device) plus an optional bounded power budget. The law
-    alone is not passive: when ``f_f`` pushes the handle along its motion it gives the handle
-    energy nothing paid for. The master-side tank (``master_supervisor``,
-    ``passivity.master_side``, the default) sits between ``f_f`` and the device, meters that
-    port exactly and sends the packets instead; ``energy_packet`` is then only logged.
+    Outputs (state, written at the end of each event):
 
-    - ``p_m``, ``v_m`` (3 each): the device's handle position (m) and velocity (m/s).
-    - ``v_v`` (3): the virtual slave's velocity as received over the channel, m/s.
-    - ``clutch_engaged`` (1, optional): below 0.5 the command is zero; unconnected = engaged.
-    - ``haptic_on`` (1, optional): below 0.5 the feedback is not displayed, so no work is
-      metered through it; unconnected = on. (``f_f`` is output either way.)
-    - ``v_star`` (3): the velocity command, m/s (held between ticks).
-    - ``f_f`` (3): the feedback force, N (held between ticks).
-    - ``energy_packet`` (1): cumulative energy sent to the slave side, J (non-decreasing; the
-      channel cuts it into packets, see :mod:`hapticnav.teleop.channel`).
+    - ``v_star``, ``f_f`` (3 each), ``metered_energy`` (1, J cumulative): the law's command,
+      feedback force and energy meter (logged as ``master_controller.v_star``, ``.f_f``,
+      ``.energy_packet``).
+    - ``f_f_out`` (3): the force displayed in the last substep (to a real device with
+      ``device_input``), N.
+    - ``energy_packet`` (1): the cumulative energy sent to the slave side, J (the tank's with
+      ``passivity.master_side``, else ``metered_energy``): to the channel.
+    - hand and device (not with ``device_input``): ``f_h`` (3, N), ``p_m``, ``v_m`` (3 each),
+      ``clutch_engaged`` (1), ``kinetic_energy`` (1, J, at the event's end), ``port_powers``
+      (2: operator, feedback) and ``dissipated_power`` (1), W: the mean of the event's substeps,
+      so ``KE+ - KE = N h (sum(port_powers) - dissipated_power)`` over an event to rounding.
+    - tank (with ``passivity.master_side``): ``tank_energy`` (1, J), ``scaling`` (1, ``s`` of
+      the last substep), ``feedback_work_power`` (1, W, the positive work paid over the event
+      per second), ``energy_counters`` (3, cumulative J, :data:`COUNTER_LABELS`); with
+      ``energy_packet`` they close ``T_m = T_m(0) + budget + absorbed - paid - sent`` exactly.
 
     Args:
-        params: gains, limits, rate (scenario ``master``).
+        operator: the hand impedance (scenario ``operator``; its schedule is the ``operator``
+            block's).
+        device: the simulated device (scenario ``haptic_device``).
+        master: the law, its rate and the event rate (scenario ``master``).
+        passivity: scenario ``passivity``: the tank when ``master_side``; None: no tank.
+        device_input: True: a real device (``p_m``, ``v_m``, ``f_h`` inputs) replaces the
+            simulated hand and device.
     """
 
-    def __init__(self, *, params: MasterParams):
+    def __init__(
+        self,
+        *,
+        operator: OperatorParams,
+        device: HapticDeviceParams,
+        master: MasterParams,
+        passivity: PassivityParams | None = None,
+        device_input: bool = False,
+    ):
         super().__init__()
-        self.set_name("master_controller")
-        self._law = MasterLaw(params)
-        self._p_m = self.DeclareVectorInputPort("p_m", 3)
-        self._v_m = self.DeclareVectorInputPort("v_m", 3)
-        self._v_v = self.DeclareVectorInputPort("v_v", 3)
-        self._clutch = self.DeclareVectorInputPort("clutch_engaged", 1)
-        self._haptic_on = self.DeclareVectorInputPort("haptic_on", 1)
-        self._v_star, self._f_f, self._energy = declare_held_outputs(
-            self, v_star=3, f_f=3, energy_packet=1
+        self.set_name("master")
+        master.validate("master")
+        if not device_input:
+            check_substep_rates(operator, device, master)
+        self._n = master.substeps
+        self._hand = OperatorModel(
+            OperatorParams(
+                rate_hz=operator.rate_hz,
+                stiffness_N_per_m=operator.stiffness_N_per_m,
+                damping_N_s_per_m=operator.damping_N_s_per_m,
+                max_force_N=operator.max_force_N,
+            )
         )
-        declare_periodic_update(self, params.rate_hz, self._update)
+        self._device = HapticDeviceModel(device)
+        self._law = MasterLaw(master)
+        tanked = passivity is not None and passivity.master_side
+        self._tank = (
+            MasterTank(passivity, device, meter_work=master.meter_operator_work) if tanked else None
+        )
+        self._budget_J = float(master.energy_budget_power_W) * self._law.h
+        self._device_input = bool(device_input)
+
+        if not device_input:
+            self._p_des = self.DeclareVectorInputPort("p_des", 3)
+        self._hand_on = self.DeclareVectorInputPort("hand_on", 1)
+        self._haptic_on = self.DeclareVectorInputPort("haptic_on", 1)
+        self._v_v = self.DeclareVectorInputPort("v_v", 3)
+        if device_input:
+            self._p_m_in = self.DeclareVectorInputPort("p_m", 3)
+            self._v_m_in = self.DeclareVectorInputPort("v_m", 3)
+            self._f_h_in = self.DeclareVectorInputPort("f_h", 3)
+        self._law_state = declare_held_outputs(
+            self, v_star=3, f_f=3, metered_energy=1, f_f_out=3, energy_packet=1
+        )
+        # The hand's latched flags [haptic_on, clutch] and the handle state (held for the next
+        # substep; the device and hand outputs publish them without device_input).
+        self._flags = self.DeclareDiscreteState([1.0, 0.0])
+        if device_input:
+            self._handle = [self.DeclareDiscreteState(3) for _ in range(2)]
+            self._handle += [self.DeclareDiscreteState(v) for v in ([1.0], [0.0], [0.0, 0.0])]
+            self._handle += [self.DeclareDiscreteState(1)]
+            self._f_h_state = self.DeclareDiscreteState(3)
+        else:
+            self._f_h_state, *self._handle = declare_held_outputs(
+                self,
+                f_h=3,
+                p_m=device.initial_position_m,
+                v_m=3,
+                clutch_engaged=[1.0],
+                kinetic_energy=1,
+                port_powers=2,
+                dissipated_power=1,
+            )
+        if tanked:
+            self._tank_state = declare_held_outputs(
+                self,
+                tank_energy=[self._tank.initial],
+                scaling=[1.0],
+                feedback_work_power=1,
+                energy_counters=len(COUNTER_LABELS),
+            )
+        declare_periodic_update(self, master.event_rate_hz, self._update)
+        self._p = np.zeros(3)
+        self._v = np.zeros(3)
+        self._f_h = np.zeros(3)
         self._vs = np.zeros(3)
         self._ff = np.zeros(3)
-        self._e = np.zeros(1)
+        self._f_out = np.zeros(3)
+        self._next = (np.zeros(3), np.zeros(3), np.zeros(3))
+        self._pp = np.zeros(2)
+        self._scalars = np.zeros(8)
+        self._counters = np.zeros(len(COUNTER_LABELS))
+
+    @property
+    def hand(self) -> OperatorModel:
+        """The hand impedance's maths."""
+        return self._hand
+
+    @property
+    def device(self) -> HapticDeviceModel:
+        """The device's maths."""
+        return self._device
 
     @property
     def law(self) -> MasterLaw:
-        """The wrapped maths."""
+        """The master law's maths."""
         return self._law
 
+    @property
+    def tank(self) -> MasterTank | None:
+        """The master tank's maths (None without ``passivity.master_side``)."""
+        return self._tank
+
+    @property
+    def substeps(self) -> int:
+        """Substeps per event."""
+        return self._n
+
     def _update(self, context, discrete_state):
-        engaged = True
-        if self._clutch.HasValue(context):
-            engaged = self._clutch.Eval(context)[0] >= 0.5
-        displayed = True
-        if self._haptic_on.HasValue(context):
-            displayed = self._haptic_on.Eval(context)[0] >= 0.5
-        p_m = self._p_m.Eval(context)
-        law = self._law
         xd = context.get_discrete_state()
-        energy = 0.0
-        if displayed:
-            energy = law.metered_energy(xd.get_value(self._f_f), self._v_m.Eval(context), engaged)
-        elif engaged:
-            energy = law.budget * law.h
-        law.velocity_command(p_m, engaged, self._vs)
-        law.feedback_force(p_m, self._v_v.Eval(context), self._ff)
-        self._e[0] = xd.get_value(self._energy)[0] + energy
-        discrete_state.set_value(self._v_star, self._vs)
-        discrete_state.set_value(self._f_f, self._ff)
-        discrete_state.set_value(self._energy, self._e)
+        hand_in = self._hand_on.Eval(context)[0] >= 0.5
+        haptic_in = 1.0 if self._haptic_on.Eval(context)[0] >= 0.5 else 0.0
+        v_v = self._v_v.Eval(context)
+        law, device, tank, hand = self._law, self._device, self._tank, self._hand
+        vs, ff, f_out = self._vs, self._ff, self._f_out
+        p, v, f_h = self._p, self._v, self._f_h
+        i_vs, i_ff, i_meter, i_out, i_sent = self._law_state
+        i_p, i_v, i_engaged, i_ke, i_pp, i_diss = self._handle
+        vs[:] = xd.get_value(i_vs)
+        ff[:] = xd.get_value(i_ff)
+        meter = xd.get_value(i_meter)[0]
+        sent = xd.get_value(i_sent)[0]
+        haptic, clutch = xd.get_value(self._flags).tolist()
+        engaged = xd.get_value(i_engaged)[0]
+        if tank is not None:
+            i_T, i_s, i_paid, i_counters = self._tank_state
+            T = xd.get_value(i_T)[0]
+            s = xd.get_value(i_s)[0]
+            counters = self._counters
+            counters[:] = xd.get_value(i_counters)
+        if self._device_input:
+            p[:] = self._p_m_in.Eval(context)
+            v[:] = self._v_m_in.Eval(context)
+            if self._f_h_in.HasValue(context):
+                f_h[:] = self._f_h_in.Eval(context)
+            else:
+                f_h[:] = 0.0
+            # The device's own clutch and display: no latch between hand and device.
+            haptic = haptic_in
+            clutch = engaged = 1.0 if hand_in else 0.0
+        else:
+            p[:] = xd.get_value(i_p)
+            v[:] = xd.get_value(i_v)
+            f_h[:] = xd.get_value(self._f_h_state)
+            p_des = self._p_des.Eval(context) if hand_in else None
+            p_next, v_next, f_h_next = self._next
+        h = law.h
+        p_op = p_fb = p_diss = paid_sum = 0.0
+        for _ in range(self._n):
+            display = haptic >= 0.5
+            is_engaged = engaged >= 0.5
+            # Tank: the scale of this substep's feedback (from the previous substep's values).
+            if tank is not None:
+                E_in = self._budget_J if is_engaged else 0.0
+                s = tank.decide(T, E_in, v, f_h, ff, display)
+                x, y, z = tank.displayed_xyz(ff, True)
+                f_out[:] = (x * s, y * s, z * s)
+            else:
+                f_out[:] = ff
+            # Law: the energy meter over the substep (through the displayed feedback).
+            if display:
+                meter += law.metered_energy(ff, v, is_engaged)
+            elif is_engaged:
+                meter += law.budget * h
+            if tank is not None:
+                f = tank.displayed_xyz(ff, display)
+                work = tank.work(s, f, v, f_h)
+                T, paid, sent_step = tank.step(T, E_in, work)
+                sent += sent_step
+                paid_sum += paid
+                counters[0] += E_in
+                counters[1] += tank.absorbed(work)
+                counters[2] += paid
+            if not self._device_input:
+                # Hand (at the previous substep's handle state) and device.
+                hand.force(p_des, p, v, f_h_next)
+                a, b, c = device.step(p, v, f_h, f_out, display, p_next, v_next)
+                p_op += a
+                p_fb += b
+                p_diss += c
+                engaged = clutch
+                haptic, clutch = haptic_in, 1.0 if hand_in else 0.0
+            law.velocity_command(p, is_engaged, vs)
+            law.feedback_force(p, v_v, ff)
+            if not self._device_input:
+                p[:] = p_next
+                v[:] = v_next
+                f_h[:] = f_h_next
+        out = self._scalars
+        discrete_state.set_value(i_vs, vs)
+        discrete_state.set_value(i_ff, ff)
+        discrete_state.set_value(i_out, f_out)
+        out[0] = meter
+        out[1] = sent if tank is not None else meter
+        discrete_state.set_value(i_meter, out[0:1])
+        discrete_state.set_value(i_sent, out[1:2])
+        out[2], out[3] = haptic, clutch
+        discrete_state.set_value(self._flags, out[2:4])
+        if self._device_input:
+            discrete_state.set_value(i_p, p)
+            discrete_state.set_value(i_v, v)
+            discrete_state.set_value(self._f_h_state, f_h)
+        else:
+            n = self._n
+            out[4] = engaged
+            out[5] = 0.5 * device.mass * float(v @ v)
+            out[6] = p_diss / n
+            discrete_state.set_value(self._f_h_state, f_h)
+            discrete_state.set_value(i_p, p)
+            discrete_state.set_value(i_v, v)
+            discrete_state.set_value(i_engaged, out[4:5])
+            discrete_state.set_value(i_ke, out[5:6])
+            discrete_state.set_value(i_diss, out[6:7])
+            pp = self._pp
+            pp[0], pp[1] = p_op / n, p_fb / n
+            discrete_state.set_value(i_pp, pp)
+        if tank is not None:
+            out[4] = T
+            out[5] = s
+            out[6] = paid_sum / (self._n * h)
+            discrete_state.set_value(i_T, out[4:5])
+            discrete_state.set_value(i_s, out[5:6])
+            discrete_state.set_value(i_paid, out[6:7])
+            discrete_state.set_value(i_counters, counters)

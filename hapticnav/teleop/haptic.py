@@ -1,6 +1,6 @@
 """The master side: the Omega.6-like haptic device and the master law (no Drake import).
 
-Device (block ``haptic_device``): three actuated translational axes, each a handle mass with
+Device (sub-model ``haptic_device`` of the block ``master``): three actuated translational axes, each a handle mass with
 viscous damping (paper, Experiments: "three of which are translational actuated axes")::
 
     m_h dv_m/dt = f_h + f_f,displayed - b_h v_m,     dp_m/dt = v_m
@@ -21,7 +21,7 @@ the kinetic-energy balance is exact to rounding::
 
     KE+ - KE = h (f_h . v_mid + f_f . v_mid - b_h |v_mid|^2) - E_wall
 
-Master law (block ``master_controller``; paper, The Master System)::
+Master law (sub-model ``master_controller``; paper, The Master System)::
 
     v* = alpha p_m              (zero when the clutch / dead-man is released)
     f_f = sat_{f_max}( k_f (v_v / alpha - p_m) )
@@ -47,7 +47,7 @@ from hapticnav.teleop import DampedMassStep, dotted, saturated, xyz
 
 @dataclass
 class HapticDeviceParams:
-    """The Omega.6-like master device (block ``haptic_device``)."""
+    """The Omega.6-like master device (sub-model ``haptic_device`` of the block ``master``)."""
 
     # Update rate, Hz (paper, Experiments: "The local controller runs ... at about 2.5 kHz").
     rate_hz: float = 2500.0
@@ -82,10 +82,17 @@ class HapticDeviceParams:
 
 @dataclass
 class MasterParams:
-    """The master controller (block ``master_controller``)."""
+    """The master controller (sub-model ``master_controller`` of the block ``master``)."""
 
-    # Update rate, Hz (the device's local loop: paper, Experiments, "about 2.5 kHz").
+    # Update rate, Hz (the device's local loop: paper, Experiments, "about 2.5 kHz"): the
+    # substep of the ``master`` block (hand, device, law, tank), equal to haptic_device.rate_hz
+    # and operator.rate_hz.
     rate_hz: float = 2500.0
+    # Rate of the ``master`` block's event, Hz: each event runs rate_hz / event_rate_hz
+    # substeps of 1 / rate_hz s (an integer >= 1). 500 Hz: 5 substeps, at instants shared with
+    # the 1 kHz channel it reads v_v from and that reads its v* and packets (v_v is held
+    # 2 ms instead of 1 ms); rate_hz gives one substep per event.
+    event_rate_hz: float = 500.0
     # Maximum commanded speed of the virtual slave v_max, m/s (paper: "the maximum velocity
     # imposed by the user"; 1 m/s suits a 7 x 9 m indoor capture area).
     max_speed_m_per_s: float = 1.0
@@ -106,6 +113,13 @@ class MasterParams:
     def validate(self, prefix: str) -> None:
         """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""
         check_positive(dotted(prefix, "rate_hz"), self.rate_hz)
+        check_positive(dotted(prefix, "event_rate_hz"), self.event_rate_hz)
+        ratio = self.rate_hz / self.event_rate_hz
+        if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+            raise ConfigError(
+                f"{dotted(prefix, 'event_rate_hz')}: got {self.event_rate_hz!r}; allowed: "
+                f"rate_hz = {self.rate_hz!r} divided by an integer >= 1 (e.g. 500, 2500)"
+            )
         check_positive(dotted(prefix, "max_speed_m_per_s"), self.max_speed_m_per_s)
         check_positive(dotted(prefix, "max_position_m"), self.max_position_m)
         check_nonnegative(
@@ -123,6 +137,11 @@ class MasterParams:
     def alpha(self) -> float:
         """Velocity scaling alpha = v_max / p_max, 1/s."""
         return self.max_speed_m_per_s / self.max_position_m
+
+    @property
+    def substeps(self) -> int:
+        """Substeps of 1 / rate_hz per event of the ``master`` block (validated params)."""
+        return int(round(self.rate_hz / self.event_rate_hz))
 
 
 class HapticDeviceModel:

@@ -1,13 +1,15 @@
-"""Cost of the device bridge's tick against the scripted operator + haptic device it replaces.
+"""Cost of the device bridge against the simulated hand and device it replaces in ``master``.
 
-Three small diagrams, each simulated unpaced for ``--duration`` s at the default 2.5 kHz, the
-feedback force from a constant source:
+Three small diagrams, each simulated unpaced for ``--duration`` s at the default rates (the
+``master``'s 500 Hz events of 5 substeps of 2.5 kHz; the bridge ticks at the master's event
+rate), the slave's velocity from a constant source:
 
-1. ``operator`` + ``haptic_device`` (the scripted pair, hand on a 4 cm target);
-2. ``device_bridge`` with no client (every tick reads an empty socket);
-3. ``device_bridge`` with a client sending 1 kHz of packets (pre-queued in the socket so the
-   client costs nothing during the timing: ``--packets`` datagrams, one per ms of simulated
-   time, each answered).
+1. ``operator`` + ``master`` (the scripted hand on a 4 cm target, the simulated device);
+2. ``device_bridge`` + ``master`` (device input) with no client (every tick reads an empty
+   socket);
+3. the same with a client sending 1 kHz of packets (pre-queued in the socket so the client
+   costs nothing during the timing: ``--packets`` datagrams, one per ms of simulated time,
+   each answered).
 
 Usage: ``python benchmarks/bench_device_bridge.py [--duration 2] [--runs 5] [--write-docs]``.
 Prints the median wall time per simulated second and per tick, side by side, with the machine's
@@ -28,15 +30,29 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from hapticnav.diagram.hand import ConnectHandToDevice
 from hapticnav.live import protocol as P
 from hapticnav.live.device_bridge import DeviceBridge
-from hapticnav.systems.haptic_device import HapticDevice
+from hapticnav.systems.master import Master
 from hapticnav.systems.operator import Operator
-from hapticnav.teleop.haptic import HapticDeviceParams
+from hapticnav.teleop.haptic import HapticDeviceParams, MasterParams
 from hapticnav.teleop.operator_model import OperatorParams, OperatorSegment
 
-RATE_HZ = 2500.0
+MASTER = MasterParams()
+RATE_HZ = MASTER.event_rate_hz
+
+
+def _master(builder, *, device_input: bool):
+    master = builder.AddSystem(
+        Master(
+            operator=OperatorParams(),
+            device=HapticDeviceParams(),
+            master=MASTER,
+            device_input=device_input,
+        )
+    )
+    v_v = builder.AddSystem(ConstantVectorSource(np.array([0.1, 0.0, 0.0])))
+    builder.Connect(v_v.get_output_port(), master.GetInputPort("v_v"))
+    return master
 
 
 def scripted_pair(duration: float) -> float:
@@ -45,18 +61,20 @@ def scripted_pair(duration: float) -> float:
         t_start_s=0.0, t_end_s=1e6, p_des_start_m=[0.04, 0, 0], p_des_end_m=[0.04, 0, 0]
     )
     op = builder.AddSystem(Operator(params=OperatorParams(segments=[segment])))
-    dev = builder.AddSystem(HapticDevice(params=HapticDeviceParams()))
-    f_f = builder.AddSystem(ConstantVectorSource(np.zeros(3)))
-    ConnectHandToDevice(builder, op, dev)
-    builder.Connect(f_f.get_output_port(), dev.GetInputPort("f_f"))
+    master = _master(builder, device_input=False)
+    for port in ("p_des", "hand_on", "haptic_on"):
+        builder.Connect(op.GetOutputPort(port), master.GetInputPort(port))
     return _time(Simulator(builder.Build()), duration)
 
 
 def bridge(duration: float, packets: int) -> tuple[float, int]:
     builder = DiagramBuilder()
     br = builder.AddSystem(DeviceBridge(rate_hz=RATE_HZ, port=0))
-    f_f = builder.AddSystem(ConstantVectorSource(np.array([1.0, 0.0, 0.0])))
-    builder.Connect(f_f.get_output_port(), br.GetInputPort("f_f"))
+    master = _master(builder, device_input=True)
+    builder.Connect(master.GetOutputPort("f_f_out"), br.GetInputPort("f_f"))
+    builder.Connect(br.GetOutputPort("clutch_engaged"), master.GetInputPort("hand_on"))
+    for port in ("p_m", "v_m", "haptic_on"):
+        builder.Connect(br.GetOutputPort(port), master.GetInputPort(port))
     simulator = Simulator(builder.Build())
     client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     client.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
@@ -85,20 +103,20 @@ def main(argv=None) -> None:
     args, report = _report.parse(parser, __file__, argv)
     packets = int(args.duration * 1000)
     rows = {
-        "operator + haptic_device": [],
-        "device_bridge, no client": [],
-        "device_bridge, 1 kHz client": [],
+        "operator + master": [],
+        "device_bridge + master, no client": [],
+        "device_bridge + master, 1 kHz client": [],
     }
     accepted = 0
     for _ in range(args.runs):  # interleaved, so the load drifts alike for all three
-        rows["operator + haptic_device"].append(scripted_pair(args.duration))
-        rows["device_bridge, no client"].append(bridge(args.duration, 0)[0])
+        rows["operator + master"].append(scripted_pair(args.duration))
+        rows["device_bridge + master, no client"].append(bridge(args.duration, 0)[0])
         wall, accepted = bridge(args.duration, packets)
-        rows["device_bridge, 1 kHz client"].append(wall)
+        rows["device_bridge + master, 1 kHz client"].append(wall)
     ticks = args.duration * RATE_HZ
     print(f"load average {os.getloadavg()[0]:.2f} (1 min)")
     table = report.table(
-        [("configuration", 32), "wall s per sim s", ("us per tick", 12)],
+        [("configuration", 38), "wall s per sim s", ("us per tick", 12)],
         title=f"{args.runs} runs of {args.duration:g} s at {RATE_HZ:g} Hz, interleaved (medians)",
     )
     for name, walls in rows.items():

@@ -1,8 +1,9 @@
 """Real-time factor of the teleoperation loop (no plant, no camera) and each block's share.
 
-The loop is ``tests/systems/test_teleop_loop.py``'s: operator (2.5 kHz) -> haptic_device
-(2.5 kHz) -> master_controller (2.5 kHz) -> channel (1 kHz) -> virtual_slave + passivity_supervisor
-(1 kHz) -> channel -> master, with a stand-in vehicle (500 Hz) yielding F_c, and a
+The loop is ``tests/systems/test_teleop_loop.py``'s: operator (the schedule, read at the
+master's events) -> master (hand, haptic device and master law at 2.5 kHz, in 500 Hz events of
+5 substeps) -> channel (1 kHz) -> virtual_slave + passivity_supervisor (1 kHz) -> channel ->
+master, with a stand-in vehicle (500 Hz) yielding F_c, and a
 ``vision_force`` block (100 Hz) over a ground-truth-like map of ~2400 OBSTACLE cubes (two walls
 and a cylinder) plus a TARGET cube. Default rates, the operator holding a 4 cm offset.
 
@@ -30,8 +31,7 @@ from pydrake.systems.analysis import Simulator
 
 from hapticnav.perception.occupancy import CubeState, OccupancyMap
 from hapticnav.systems.channel import Channel
-from hapticnav.systems.haptic_device import HapticDevice
-from hapticnav.systems.master import MasterController
+from hapticnav.systems.master import Master
 from hapticnav.systems.operator import Operator
 from hapticnav.systems.passivity import PassivitySupervisor
 from hapticnav.systems.virtual_slave import VirtualSlave
@@ -80,9 +80,8 @@ def _run(loop, occupancy_map, duration: float) -> float:
 
 
 _TIMED = {
-    "operator": (Operator, "_update"),
-    "haptic_device": (HapticDevice, "_update"),
-    "master_controller": (MasterController, "_update"),
+    "operator": (Operator, "_calc_p_des"),
+    "master": (Master, "_update"),
     "channel": (Channel, "_update"),
     "virtual_slave": (VirtualSlave, "_update"),
     "passivity_supervisor": (PassivitySupervisor, "_update"),

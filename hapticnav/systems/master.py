@@ -89,8 +89,8 @@ class Master(LeafSystem):
     - ``v_star``, ``f_f`` (3 each), ``metered_energy`` (1, J cumulative): the law's command,
       feedback force and energy meter (logged as ``master_controller.v_star``, ``.f_f``,
       ``.energy_packet``).
-    - ``f_f_out`` (3): the force displayed in the last substep (to a real device with
-      ``device_input``), N.
+    - ``f_f_out`` (3): the feedback for the device (to a real one with ``device_input``), N:
+      ``f_f`` without the tank; with it, the scaled force of the event's last substep.
     - ``energy_packet`` (1): the cumulative energy sent to the slave side, J (the tank's with
       ``passivity.master_side``, else ``metered_energy``): to the channel.
     - hand and device (not with ``device_input``): ``f_h`` (3, N), ``p_m``, ``v_m`` (3 each),
@@ -300,6 +300,8 @@ class Master(LeafSystem):
                 p[:] = p_next
                 v[:] = v_next
                 f_h[:] = f_h_next
+        if tank is None:
+            f_out[:] = ff  # the law's newest force, for the next event
         out = self._scalars
         discrete_state.set_value(i_vs, vs)
         discrete_state.set_value(i_ff, ff)

@@ -13,13 +13,12 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
 from hapticnav.common.errors import ConfigError
-from hapticnav.diagram.hand import ConnectHandToDevice
 from hapticnav.live import hand_input as H
 from hapticnav.live import meshcat_operator as MO
 from hapticnav.live import meshcat_panel as MP
 from hapticnav.live.protocol import LINK_STATUS_LABELS
-from hapticnav.systems.haptic_device import HapticDevice
-from hapticnav.teleop.haptic import HapticDeviceParams
+from hapticnav.systems.master import Master
+from hapticnav.teleop.haptic import HapticDeviceParams, MasterParams
 from hapticnav.teleop.operator_model import OperatorParams
 
 K_H, B_H = 200.0, 8.0
@@ -47,20 +46,13 @@ def wait_for(predicate, timeout_s: float = 3.0) -> None:
 
 
 class OpenLoop:
-    """The operator with the handle state fixed (p_m, v_m given)."""
+    """The browser's operator alone (its intent: target, dead-man, period)."""
 
-    def __init__(self, meshcat, p_m, v_m, **params):
+    def __init__(self, meshcat, **params):
         builder = DiagramBuilder()
         self.op = builder.AddSystem(
-            MO.MeshcatOperator(
-                meshcat=meshcat,
-                operator=OperatorParams(stiffness_N_per_m=K_H, damping_N_s_per_m=B_H),
-                params=H.HandInputParams(**params),
-            )
+            MO.MeshcatOperator(meshcat=meshcat, params=H.HandInputParams(**params))
         )
-        for name, value in (("p_m", p_m), ("v_m", v_m)):
-            source = builder.AddSystem(ConstantVectorSource(np.asarray(value, float)))
-            builder.Connect(source.get_output_port(), self.op.GetInputPort(name))
         self.simulator = Simulator(builder.Build())
         self.simulator.Initialize()
 
@@ -73,9 +65,7 @@ class OpenLoop:
 
 
 def test_keyboard_sliders_and_dead_man(meshcat, page):
-    p_m = np.array([0.004, 0.0, -0.002])
-    v_m = np.array([0.01, 0.0, 0.0])
-    rig = OpenLoop(meshcat, p_m, v_m)
+    rig = OpenLoop(meshcat)
     names = MO.SLIDER_NAMES
     assert set(names.values()) <= set(meshcat.GetSliderNames())
     assert {MO.HAND_BUTTON, MO.CENTRE_BUTTON} <= set(meshcat.GetButtonNames())
@@ -84,25 +74,21 @@ def test_keyboard_sliders_and_dead_man(meshcat, page):
     meshcat.SetSliderValue(names["z"], 0.032)
     rig.advance()
     np.testing.assert_allclose(rig.out("p_des"), [0.02, -0.012, 0.032], atol=1e-12)
-    # The dead-man starts released: hands off, no force, no clutch.
-    assert rig.out("clutch")[0] == 0.0 and rig.out("haptic_on")[0] == 0.0
-    np.testing.assert_array_equal(rig.out("f_h"), 0.0)
+    # The dead-man starts released: hands off, no feedback.
+    assert rig.out("hand_on")[0] == 0.0 and rig.out("haptic_on")[0] == 0.0
     assert rig.out("period")[0] == 0.0
 
     page.click(MO.HAND_BUTTON)
     wait_for(lambda: meshcat.GetButtonClicks(MO.HAND_BUTTON) == 1)
     rig.advance()
-    assert rig.out("clutch")[0] == 1.0 and rig.out("haptic_on")[0] == 1.0
-    expected = K_H * (np.array([0.02, -0.012, 0.032]) - p_m) - B_H * v_m
-    np.testing.assert_allclose(rig.out("f_h"), expected, rtol=1e-12)
+    assert rig.out("hand_on")[0] == 1.0 and rig.out("haptic_on")[0] == 1.0
     assert rig.out("period")[0] == 1.0
 
-    # Released: hands off (period 2), the force is gone.
+    # Released: hands off (period 2).
     page.click(MO.HAND_BUTTON)
     wait_for(lambda: meshcat.GetButtonClicks(MO.HAND_BUTTON) == 2)
     rig.advance()
-    assert rig.out("clutch")[0] == 0.0
-    np.testing.assert_array_equal(rig.out("f_h"), 0.0)
+    assert rig.out("hand_on")[0] == 0.0
     assert rig.out("period")[0] == 2.0
 
     # Centre: the sliders go back to zero.
@@ -115,7 +101,7 @@ def test_keyboard_sliders_and_dead_man(meshcat, page):
 
 
 def test_slider_values_are_kept_inside_the_workspace(meshcat):
-    rig = OpenLoop(meshcat, [0, 0, 0], [0, 0, 0], range_m=0.05, step_m=0.005)
+    rig = OpenLoop(meshcat, range_m=0.05, step_m=0.005)
     meshcat.SetSliderValue(MO.SLIDER_NAMES["x"], 0.3)
     meshcat.SetSliderValue(MO.SLIDER_NAMES["z"], -1.0)
     rig.advance()
@@ -124,7 +110,7 @@ def test_slider_values_are_kept_inside_the_workspace(meshcat):
 
 def test_gamepad_sticks_and_held_dead_man(meshcat, page):
     R = 0.08
-    rig = OpenLoop(meshcat, [0, 0, 0], [0, 0, 0], input="gamepad", range_m=R)
+    rig = OpenLoop(meshcat, input="gamepad", range_m=R)
     assert MO.HAND_BUTTON not in meshcat.GetButtonNames()
     buttons = [0.0] * 16
     buttons[5] = 1.0  # right shoulder held
@@ -135,32 +121,34 @@ def test_gamepad_sticks_and_held_dead_man(meshcat, page):
     d = 0.1
     expected = [R, R * (0.5 - d) / (1 - d), 0.0]
     np.testing.assert_allclose(rig.out("p_des"), expected, rtol=1e-12)
-    assert rig.out("clutch")[0] == 1.0
-    np.testing.assert_allclose(rig.out("f_h"), K_H * np.asarray(expected), rtol=1e-12)
+    assert rig.out("hand_on")[0] == 1.0
     # The sliders mirror the sticks (to their step).
     assert meshcat.GetSliderValue(MO.SLIDER_NAMES["x"]) == pytest.approx(R)
     buttons[5] = 0.0
     page.gamepad([-0.5, -1.0, 0.3, 0.05], buttons)
     wait_for(lambda: meshcat.GetGamepad().button_values[5] == 0.0)
     rig.advance()
-    assert rig.out("clutch")[0] == 0.0
-    np.testing.assert_array_equal(rig.out("f_h"), 0.0)
+    assert rig.out("hand_on")[0] == 0.0
 
 
 def test_the_handle_follows_the_slider_on_the_simulated_device(meshcat, page):
-    """Closed loop with the Omega.6-like device: with no feedback the handle settles where
-    the hand's spring holds it, on the slider's target."""
+    """The browser's target and dead-man drive the ``master``'s simulated hand and device:
+    with the slave at rest (v_v = 0) the handle settles where the hand's spring balances the
+    feedback's, ``p = K_h p_des / (K_h + k_f)``."""
     builder = DiagramBuilder()
-    op = builder.AddSystem(
-        MO.MeshcatOperator(
-            meshcat=meshcat,
+    op = builder.AddSystem(MO.MeshcatOperator(meshcat=meshcat))
+    master_params = MasterParams()
+    master = builder.AddSystem(
+        Master(
             operator=OperatorParams(stiffness_N_per_m=K_H, damping_N_s_per_m=B_H),
+            device=HapticDeviceParams(),
+            master=master_params,
         )
     )
-    device = builder.AddSystem(HapticDevice(params=HapticDeviceParams()))
+    for port in ("p_des", "hand_on", "haptic_on"):
+        builder.Connect(op.GetOutputPort(port), master.GetInputPort(port))
     zero = builder.AddSystem(ConstantVectorSource(np.zeros(3)))
-    ConnectHandToDevice(builder, op, device)
-    builder.Connect(zero.get_output_port(), device.GetInputPort("f_f"))
+    builder.Connect(zero.get_output_port(), master.GetInputPort("v_v"))
     simulator = Simulator(builder.Build())
     simulator.Initialize()
     meshcat.SetSliderValue(MO.SLIDER_NAMES["x"], 0.04)
@@ -168,11 +156,15 @@ def test_the_handle_follows_the_slider_on_the_simulated_device(meshcat, page):
     page.click(MO.HAND_BUTTON)
     wait_for(lambda: meshcat.GetButtonClicks(MO.HAND_BUTTON) == 1)
     simulator.AdvanceTo(2.0)
-    context = device.GetMyContextFromRoot(simulator.get_context())
+    context = master.GetMyContextFromRoot(simulator.get_context())
+    k_f = master_params.feedback_stiffness_N_per_m
     np.testing.assert_allclose(
-        device.GetOutputPort("p_m").Eval(context), [0.04, -0.02, 0.0], atol=1e-4
+        master.GetOutputPort("p_m").Eval(context),
+        K_H / (K_H + k_f) * np.array([0.04, -0.02, 0.0]),
+        atol=1e-4,
     )
-    assert abs(device.GetOutputPort("v_m").Eval(context)).max() < 1e-3
+    assert abs(master.GetOutputPort("v_m").Eval(context)).max() < 1e-3
+    assert op.GetOutputPort("period").Eval(op.GetMyContextFromRoot(simulator.get_context())) == 1
 
 
 def test_panel_shows_the_numbers(meshcat):
@@ -222,48 +214,18 @@ def test_bad_input_params(kwargs, pattern):
         H.HandInputParams(**kwargs).validate()
 
 
-def test_browser_master_stands_for_the_operator_and_device(meshcat, page):
-    """The one-block pair: a slider target with the dead-man held moves the handle there
-    against a feedback force, by the hand's spring: p = p_des + f_f / K_h."""
-    from hapticnav.live.browser_master import MakeBrowserMaster
-
-    builder = DiagramBuilder()
-    master = builder.AddSystem(
-        MakeBrowserMaster(
-            meshcat=meshcat,
-            operator=OperatorParams(stiffness_N_per_m=K_H, damping_N_s_per_m=B_H),
-        )
-    )
-    f_f = np.array([-1.0, 0.0, 0.0])
-    source = builder.AddSystem(ConstantVectorSource(f_f))
-    builder.Connect(source.get_output_port(), master.GetInputPort("f_f"))
-    simulator = Simulator(builder.Build())
-    simulator.Initialize()
-    meshcat.SetSliderValue(MO.SLIDER_NAMES["x"], 0.04)
-    page.click(MO.HAND_BUTTON)
-    wait_for(lambda: meshcat.GetButtonClicks(MO.HAND_BUTTON) == 1)
-    simulator.AdvanceTo(2.0)
-    context = master.GetMyContextFromRoot(simulator.get_context())
-    p_m = master.GetOutputPort("p_m").Eval(context)
-    np.testing.assert_allclose(p_m, [0.04 + f_f[0] / K_H, 0.0, 0.0], atol=1e-4)
-    assert master.GetOutputPort("clutch_engaged").Eval(context)[0] == 1.0
-    assert master.GetOutputPort("haptic_on").Eval(context)[0] == 1.0
-    assert master.GetOutputPort("period").Eval(context)[0] == 1.0
-
-
 def test_closing_the_page_lets_go_of_the_handle(meshcat):
     """The dead-man is a toggle: a closed tab must not leave it held."""
-    rig = OpenLoop(meshcat, [0, 0, 0], [0, 0, 0])
+    rig = OpenLoop(meshcat)
     page = MeshcatPageClient(meshcat.port())
     page.click(MO.HAND_BUTTON)
     wait_for(lambda: meshcat.GetButtonClicks(MO.HAND_BUTTON) == 1)
     meshcat.SetSliderValue(MO.SLIDER_NAMES["x"], 0.02)
     rig.advance()
-    assert rig.out("clutch")[0] == 1.0 and rig.out("watchdog_trips")[0] == 0.0
+    assert rig.out("hand_on")[0] == 1.0 and rig.out("watchdog_trips")[0] == 0.0
     page.close()
     wait_for(lambda: meshcat.GetNumActiveConnections() == 0)
     rig.advance()
-    assert rig.out("clutch")[0] == 0.0 and rig.out("watchdog_trips")[0] == 1.0
-    np.testing.assert_array_equal(rig.out("f_h"), 0.0)
+    assert rig.out("hand_on")[0] == 0.0 and rig.out("watchdog_trips")[0] == 1.0
     rig.advance()
     assert rig.out("watchdog_trips")[0] == 1.0  # counted once

@@ -58,13 +58,15 @@ def build(live, meshcat, *overrides):
 def test_the_browser_master_takes_the_operators_place_with_the_master_side_tank(meshcat):
     built = build(LiveInput("keyboard"), meshcat, "passivity.master_side=true")
     diagram = built.diagram
-    for name in ("browser_master", "master_controller", "master_supervisor", "live_panel"):
+    for name in ("browser_master", "master", "live_panel"):
         assert diagram.HasSubsystemNamed(name), name
-    for name in ("operator", "haptic_device", "device_bridge"):
+    for name in ("operator", "haptic_device", "master_supervisor", "device_bridge"):
         assert not diagram.HasSubsystemNamed(name), name
     logged = {s.name for s in built.signals}
-    # The inner blocks' signals under their own names: the energy ledger checks the device.
+    # The master's sub-models' signals under their own names: the energy ledger checks the
+    # device and the master-side tank.
     assert {"haptic_device.port_powers", "haptic_device.kinetic_energy", "operator.f_h"} <= logged
+    assert {"master_supervisor.tank_energy", "master_supervisor.energy_counters"} <= logged
     assert {"browser_master.p_des", "browser_master.period", "browser_master.haptic_on"} <= logged
 
 

@@ -1,5 +1,5 @@
-"""End to end: operator -> device -> master -> channel -> virtual slave (+ tank) -> channel ->
-master, with a stand-in vehicle that tracks the virtual slave and yields the coupling force F_c.
+"""End to end: operator -> master (hand, device, law) -> channel -> virtual slave (+ tank) ->
+channel -> master, with a stand-in vehicle that tracks the virtual slave and yields the coupling force F_c.
 
 ``build_teleop_loop`` is also used by ``benchmarks/bench_teleop.py``.
 """
@@ -15,10 +15,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantValueSource, LogVectorOutput
 
-from hapticnav.diagram.hand import ConnectHandToDevice
 from hapticnav.systems.channel import Channel
-from hapticnav.systems.haptic_device import HapticDevice
-from hapticnav.systems.master import MasterController
+from hapticnav.systems.master import Master
 from hapticnav.systems.operator import Operator
 from hapticnav.systems.passivity import PassivitySupervisor
 from hapticnav.systems.virtual_slave import VirtualSlave
@@ -92,8 +90,9 @@ def build_teleop_loop(params: LoopParams, *, log_period: float = 1e-3, occupancy
     """
     b = DiagramBuilder()
     op = b.AddSystem(Operator(params=params.operator))
-    dev = b.AddSystem(HapticDevice(params=params.haptic_device))
-    master = b.AddSystem(MasterController(params=params.master))
+    master = b.AddSystem(
+        Master(operator=params.operator, device=params.haptic_device, master=params.master)
+    )
     channel = b.AddSystem(Channel(params=params.channel))
     slave = b.AddSystem(VirtualSlave(params=params.virtual_slave))
     tank = b.AddSystem(
@@ -101,12 +100,8 @@ def build_teleop_loop(params: LoopParams, *, log_period: float = 1e-3, occupancy
     )
     vehicle = b.AddSystem(StandInVehicle(wn=params.vehicle_wn, K_c=params.K_c, B_c=params.B_c))
     c = b.Connect
-    ConnectHandToDevice(b, op, dev)
-    c(op.GetOutputPort("haptic_on"), master.GetInputPort("haptic_on"))
-    c(dev.GetOutputPort("p_m"), master.GetInputPort("p_m"))
-    c(dev.GetOutputPort("v_m"), master.GetInputPort("v_m"))
-    c(dev.GetOutputPort("clutch_engaged"), master.GetInputPort("clutch_engaged"))
-    c(master.GetOutputPort("f_f"), dev.GetInputPort("f_f"))
+    for port in ("p_des", "hand_on", "haptic_on"):
+        c(op.GetOutputPort(port), master.GetInputPort(port))
     c(master.GetOutputPort("v_star"), channel.GetInputPort("v_star_in"))
     c(master.GetOutputPort("energy_packet"), channel.GetInputPort("energy_packet_in"))
     c(channel.GetOutputPort("v_star_out"), slave.GetInputPort("v_star"))
@@ -134,13 +129,13 @@ def build_teleop_loop(params: LoopParams, *, log_period: float = 1e-3, occupancy
         c(vision.GetOutputPort("F_V"), slave.GetInputPort("F_V"))
         c(vision.GetOutputPort("F_V"), tank.GetInputPort("F_V"))
     systems = dict(
-        operator=op, haptic_device=dev, master_controller=master, channel=channel,
+        operator=op, master=master, channel=channel,
         virtual_slave=slave, passivity_supervisor=tank, vehicle=vehicle, vision_force=vision,
     )  # fmt: skip
     logs = {}
     if log_period:
         for name, port in [
-            ("p_m", dev.GetOutputPort("p_m")),
+            ("p_m", master.GetOutputPort("p_m")),
             ("v_star", master.GetOutputPort("v_star")),
             ("f_f", master.GetOutputPort("f_f")),
             ("energy_sent", master.GetOutputPort("energy_packet")),

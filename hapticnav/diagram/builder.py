@@ -359,6 +359,19 @@ def _AddMasterSide(builder, scenario, master_device_factory, signals):
     return master
 
 
+def _AddMapSource(builder, scenario, quad, vehicle_state):
+    """The system whose output port ``map`` the vision force reads, and the camera +
+    perception handles (``map_source: perception``; else the oracle ``map_source`` and None)."""
+    if scenario.map_source != "perception":
+        source = GroundTruthMapSource(scenario=scenario, params=scenario.perception.occupancy)
+        return builder.AddSystem(source), None
+    perception = AddCameraAndPerception(builder, scenario, quad)
+    # The vehicle state paired with each image (only its pose is used): the 13-vector the
+    # consumers read (the odometry's estimate, or the plant's state).
+    builder.Connect(vehicle_state, perception.perception.GetInputPort("vehicle_state"))
+    return perception.perception, perception
+
+
 def _AddTeleoperation(
     builder, scenario, quad, controller, vehicle_state, signals, master_device_factory=None
 ) -> PerceptionHandles | None:
@@ -374,19 +387,7 @@ def _AddTeleoperation(
         MakePassivitySupervisor(params=scenario.passivity, slave_params=slave_params)
     )
     vision = builder.AddSystem(VisionForce(params=scenario.vision_force))
-    # The system whose output port "map" the vision force reads: "perception" or "map_source".
-    perception = None
-    if scenario.map_source == "perception":
-        perception = AddCameraAndPerception(builder, scenario, quad)
-        map_system = perception.perception
-        # The vehicle state paired with each image (only its pose is used): the 13-vector
-        # given to this function (the odometry's estimate, or the plant's state).
-        perception_vehicle_state = vehicle_state
-        builder.Connect(perception_vehicle_state, map_system.GetInputPort("vehicle_state"))
-    else:
-        map_system = builder.AddSystem(
-            GroundTruthMapSource(scenario=scenario, params=scenario.perception.occupancy)
-        )
+    map_system, perception = _AddMapSource(builder, scenario, quad, vehicle_state)
     position_rows = np.eye(len(STATE_LABELS))[column_index(STATE_LABELS, *XYZ)]
     select_position = builder.AddSystem(MatrixGain(position_rows))
     select_position.set_name("vehicle_position")

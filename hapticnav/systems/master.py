@@ -184,16 +184,10 @@ class Master(LeafSystem):
                 energy_counters=len(COUNTER_LABELS),
             )
         declare_periodic_update(self, master.event_rate_hz, self._update)
-        self._p = np.zeros(3)
-        self._v = np.zeros(3)
-        self._f_h = np.zeros(3)
-        self._vs = np.zeros(3)
-        self._ff = np.zeros(3)
-        self._f_out = np.zeros(3)
-        self._next = (np.zeros(3), np.zeros(3), np.zeros(3))
-        self._pp = np.zeros(2)
-        self._scalars = np.zeros(8)
-        self._counters = np.zeros(len(COUNTER_LABELS))
+        # The 3-vector groups' write buffers, by state index, and the scalars'.
+        vectors = [*self._law_state[:2], self._law_state[3], *self._handle[:2], self._f_h_state]
+        self._buffers = {index: np.zeros(3) for index in vectors}
+        self._scalars = np.zeros(15)
 
     @property
     def hand(self) -> OperatorModel:
@@ -221,17 +215,17 @@ class Master(LeafSystem):
         return self._n
 
     def _update(self, context, discrete_state):
+        # The substeps run on Python floats and 3-tuples (see HapticDeviceModel.step_xyz);
+        # the state is read once and written once per event.
         xd = context.get_discrete_state()
         hand_in = self._hand_on.Eval(context)[0] >= 0.5
         haptic_in = 1.0 if self._haptic_on.Eval(context)[0] >= 0.5 else 0.0
-        v_v = self._v_v.Eval(context)
+        v_v = tuple(self._v_v.Eval(context).tolist())
         law, device, tank, hand = self._law, self._device, self._tank, self._hand
-        vs, ff, f_out = self._vs, self._ff, self._f_out
-        p, v, f_h = self._p, self._v, self._f_h
         i_vs, i_ff, i_meter, i_out, i_sent = self._law_state
         i_p, i_v, i_engaged, i_ke, i_pp, i_diss = self._handle
-        vs[:] = xd.get_value(i_vs)
-        ff[:] = xd.get_value(i_ff)
+        vs = tuple(xd.get_value(i_vs).tolist())
+        ff = tuple(xd.get_value(i_ff).tolist())
         meter = xd.get_value(i_meter)[0]
         sent = xd.get_value(i_sent)[0]
         haptic, clutch = xd.get_value(self._flags).tolist()
@@ -240,26 +234,25 @@ class Master(LeafSystem):
             i_T, i_s, i_paid, i_counters = self._tank_state
             T = xd.get_value(i_T)[0]
             s = xd.get_value(i_s)[0]
-            counters = self._counters
-            counters[:] = xd.get_value(i_counters)
-        if self._device_input:
-            p[:] = self._p_m_in.Eval(context)
-            v[:] = self._v_m_in.Eval(context)
+            budget, absorbed, paid_total = xd.get_value(i_counters).tolist()
+        simulated = not self._device_input
+        if simulated:
+            p = tuple(xd.get_value(i_p).tolist())
+            v = tuple(xd.get_value(i_v).tolist())
+            f_h = tuple(xd.get_value(self._f_h_state).tolist())
+            p_des = tuple(self._p_des.Eval(context).tolist()) if hand_in else None
+        else:
+            p = tuple(self._p_m_in.Eval(context).tolist())
+            v = tuple(self._v_m_in.Eval(context).tolist())
+            f_h = (0.0, 0.0, 0.0)
             if self._f_h_in.HasValue(context):
-                f_h[:] = self._f_h_in.Eval(context)
-            else:
-                f_h[:] = 0.0
+                f_h = tuple(self._f_h_in.Eval(context).tolist())
             # The device's own clutch and display: no latch between hand and device.
             haptic = haptic_in
             clutch = engaged = 1.0 if hand_in else 0.0
-        else:
-            p[:] = xd.get_value(i_p)
-            v[:] = xd.get_value(i_v)
-            f_h[:] = xd.get_value(self._f_h_state)
-            p_des = self._p_des.Eval(context) if hand_in else None
-            p_next, v_next, f_h_next = self._next
         h = law.h
         p_op = p_fb = p_diss = paid_sum = 0.0
+        f_out = ff
         for _ in range(self._n):
             display = haptic >= 0.5
             is_engaged = engaged >= 0.5
@@ -267,74 +260,69 @@ class Master(LeafSystem):
             if tank is not None:
                 E_in = self._budget_J if is_engaged else 0.0
                 s = tank.decide(T, E_in, v, f_h, ff, display)
-                x, y, z = tank.displayed_xyz(ff, True)
-                f_out[:] = (x * s, y * s, z * s)
+                saturated_ff = x, y, z = tank.displayed_xyz(ff, True)
+                f_out = (x * s, y * s, z * s)
             else:
-                f_out[:] = ff
+                f_out = ff
             # Law: the energy meter over the substep (through the displayed feedback).
             if display:
                 meter += law.metered_energy(ff, v, is_engaged)
             elif is_engaged:
                 meter += law.budget * h
             if tank is not None:
-                f = tank.displayed_xyz(ff, display)
-                work = tank.work(s, f, v, f_h)
+                work = tank.work(s, saturated_ff if display else (0.0, 0.0, 0.0), v, f_h)
                 T, paid, sent_step = tank.step(T, E_in, work)
                 sent += sent_step
                 paid_sum += paid
-                counters[0] += E_in
-                counters[1] += tank.absorbed(work)
-                counters[2] += paid
-            if not self._device_input:
+                budget += E_in
+                absorbed += tank.absorbed(work)
+                paid_total += paid
+            vs = law.velocity_command_xyz(p, is_engaged)
+            ff_next = law.feedback_force_xyz(p, v_v)
+            if simulated:
                 # Hand (at the previous substep's handle state) and device.
-                hand.force(p_des, p, v, f_h_next)
-                a, b, c = device.step(p, v, f_h, f_out, display, p_next, v_next)
+                f_h_next = hand.force_xyz(p_des, p, v)
+                p, v, a, b, c = device.step_xyz(p, v, f_h, f_out, display)
                 p_op += a
                 p_fb += b
                 p_diss += c
+                f_h = f_h_next
                 engaged = clutch
                 haptic, clutch = haptic_in, 1.0 if hand_in else 0.0
-            law.velocity_command(p, is_engaged, vs)
-            law.feedback_force(p, v_v, ff)
-            if not self._device_input:
-                p[:] = p_next
-                v[:] = v_next
-                f_h[:] = f_h_next
+            ff = ff_next
         if tank is None:
-            f_out[:] = ff  # the law's newest force, for the next event
+            f_out = ff  # the law's newest force, for the next event
+        buffers = self._buffers
+        for index, value in ((i_vs, vs), (i_ff, ff), (i_out, f_out), (i_p, p), (i_v, v)):
+            buffer = buffers[index]
+            buffer[:] = value
+            discrete_state.set_value(index, buffer)
         out = self._scalars
-        discrete_state.set_value(i_vs, vs)
-        discrete_state.set_value(i_ff, ff)
-        discrete_state.set_value(i_out, f_out)
         out[0] = meter
         out[1] = sent if tank is not None else meter
         discrete_state.set_value(i_meter, out[0:1])
         discrete_state.set_value(i_sent, out[1:2])
         out[2], out[3] = haptic, clutch
         discrete_state.set_value(self._flags, out[2:4])
-        if self._device_input:
-            discrete_state.set_value(i_p, p)
-            discrete_state.set_value(i_v, v)
-            discrete_state.set_value(self._f_h_state, f_h)
-        else:
+        if simulated:
             n = self._n
+            buffer = buffers[self._f_h_state]
+            buffer[:] = f_h
+            discrete_state.set_value(self._f_h_state, buffer)
             out[4] = engaged
-            out[5] = 0.5 * device.mass * float(v @ v)
+            out[5] = 0.5 * device.mass * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
             out[6] = p_diss / n
-            discrete_state.set_value(self._f_h_state, f_h)
-            discrete_state.set_value(i_p, p)
-            discrete_state.set_value(i_v, v)
+            out[7], out[8] = p_op / n, p_fb / n
             discrete_state.set_value(i_engaged, out[4:5])
             discrete_state.set_value(i_ke, out[5:6])
             discrete_state.set_value(i_diss, out[6:7])
-            pp = self._pp
-            pp[0], pp[1] = p_op / n, p_fb / n
-            discrete_state.set_value(i_pp, pp)
+            discrete_state.set_value(i_pp, out[7:9])
         if tank is not None:
-            out[4] = T
-            out[5] = s
-            out[6] = paid_sum / (self._n * h)
-            discrete_state.set_value(i_T, out[4:5])
-            discrete_state.set_value(i_s, out[5:6])
-            discrete_state.set_value(i_paid, out[6:7])
-            discrete_state.set_value(i_counters, counters)
+            out[9] = T
+            out[10] = s
+            out[11] = paid_sum / (self._n * h)
+            out[12:15] = (budget, absorbed, paid_total)
+            discrete_state.set_value(i_T, out[9:10])
+            discrete_state.set_value(i_s, out[10:11])
+            discrete_state.set_value(i_paid, out[11:12])
+            discrete_state.set_value(i_counters, out[12:15])

@@ -48,12 +48,15 @@ class DampedMassStep:
         self.c2 = h / (m + 0.5 * h * b)
 
 
-def xyz(vector) -> list[float]:
-    """The three components of a 3-vector (numpy array or sequence) as Python floats.
+def xyz(vector) -> list[float] | tuple[float, float, float]:
+    """The three components of a 3-vector (numpy array or sequence) as Python floats, to
+    unpack (a tuple is taken to hold floats already and returned as it is).
 
     The blocks at 1-2.5 kHz do their 3-vector maths on floats: for three elements numpy's
     per-call cost is several times the arithmetic (``benchmarks/bench_closed_loop.py``).
     """
+    if type(vector) is tuple:
+        return vector
     if type(vector) is np.ndarray:
         return vector.tolist()
     x, y, z = vector

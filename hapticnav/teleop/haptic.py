@@ -161,9 +161,9 @@ class HapticDeviceModel:
         self._a, self._c = step.a, step.c2
         self.radius = params.workspace_radius_m
         self.max_force = params.max_force_N
-        self._f = np.zeros(3)
-        self.v_mid = np.zeros(3)
-        self.f_displayed = np.zeros(3)
+        # The last step's displayed feedback and midpoint velocity, 3-tuples.
+        self.v_mid = (0.0, 0.0, 0.0)
+        self.f_displayed = (0.0, 0.0, 0.0)
 
     def step(self, p, v, f_h, f_f, display: bool, p_out, v_out) -> tuple[float, float, float]:
         """Advances one period; writes p+, v+ into ``p_out``, ``v_out``.
@@ -171,15 +171,25 @@ class HapticDeviceModel:
         Returns ``(P_operator, P_feedback, P_dissipated)`` in W over the step: the operator's
         and the displayed feedback's power ``f . v_mid`` and the damper + wall loss, so that
         ``KE+ - KE = h (P_operator + P_feedback - P_dissipated)`` to rounding. The displayed
-        (saturated, possibly zeroed) feedback is left in ``self.f_displayed``.
+        (saturated, possibly zeroed) feedback is left in ``self.f_displayed``, the step's
+        midpoint velocity in ``self.v_mid``.
         """
-        # Scalar maths on 3-vectors: at the device's rate numpy's per-call cost dominates.
+        p_next, v_next, p_op, p_fb, p_diss = self.step_xyz(p, v, f_h, f_f, display)
+        p_out[:] = p_next
+        v_out[:] = v_next
+        return p_op, p_fb, p_diss
+
+    def step_xyz(self, p, v, f_h, f_f, display: bool):
+        """:meth:`step` on 3-tuples of floats (or arrays): returns ``(p+, v+, P_operator,
+        P_feedback, P_dissipated)`` with ``p+``, ``v+`` tuples, and sets ``f_displayed`` and
+        ``v_mid`` as :meth:`step` does. (The ``master`` block's substeps run on tuples: at
+        2.5 kHz numpy's per-call cost on 3-vectors dominates the arithmetic.)"""
         hx, hy, hz = xyz(f_h)
         if display:
             fx, fy, fz = saturated(*xyz(f_f), self.max_force)
         else:
             fx = fy = fz = 0.0
-        self.f_displayed[:] = (fx, fy, fz)
+        self.f_displayed = (fx, fy, fz)
         vx, vy, vz = xyz(v)
         a, c = self._a, self._c
         # v+ = a v + c (f_h + f_displayed)
@@ -187,7 +197,7 @@ class HapticDeviceModel:
         ny = a * vy + c * (hy + fy)
         nz = a * vz + c * (hz + fz)
         mx, my, mz = 0.5 * (vx + nx), 0.5 * (vy + ny), 0.5 * (vz + nz)
-        self.v_mid[:] = (mx, my, mz)
+        self.v_mid = (mx, my, mz)
         p_op = hx * mx + hy * my + hz * mz
         p_fb = fx * mx + fy * my + fz * mz
         p_diss = self.damping * (mx * mx + my * my + mz * mz)
@@ -205,9 +215,7 @@ class HapticDeviceModel:
                 nx, ny, nz = nx - radial * ux, ny - radial * uy, nz - radial * uz
                 ke_after = 0.5 * self.mass * (nx * nx + ny * ny + nz * nz)
                 p_diss += (ke_before_clamp - ke_after) / h
-        p_out[:] = (qx, qy, qz)
-        v_out[:] = (nx, ny, nz)
-        return p_op, p_fb, p_diss
+        return (qx, qy, qz), (nx, ny, nz), p_op, p_fb, p_diss
 
 
 class MasterLaw:
@@ -230,21 +238,28 @@ class MasterLaw:
 
     def velocity_command(self, p_m, engaged: bool, out: np.ndarray) -> np.ndarray:
         """``v* = alpha p_m`` (zero when the clutch is released), into ``out``."""
-        if engaged:
-            x, y, z = xyz(p_m)
-            alpha = self.alpha
-            out[:] = (x * alpha, y * alpha, z * alpha)
-        else:
-            out[:] = 0.0
+        out[:] = self.velocity_command_xyz(p_m, engaged)
         return out
+
+    def velocity_command_xyz(self, p_m, engaged: bool) -> tuple[float, float, float]:
+        """:meth:`velocity_command` as a 3-tuple."""
+        if not engaged:
+            return 0.0, 0.0, 0.0
+        x, y, z = xyz(p_m)
+        alpha = self.alpha
+        return x * alpha, y * alpha, z * alpha
 
     def feedback_force(self, p_m, v_v, out: np.ndarray) -> np.ndarray:
         """``f_f = sat(k_f (v_v / alpha - p_m))``, into ``out``."""
+        out[:] = self.feedback_force_xyz(p_m, v_v)
+        return out
+
+    def feedback_force_xyz(self, p_m, v_v) -> tuple[float, float, float]:
+        """:meth:`feedback_force` as a 3-tuple."""
         px, py, pz = xyz(p_m)
         vx, vy, vz = xyz(v_v)
         g, k = 1.0 / self.alpha, self.k_f
-        out[:] = saturated((vx * g - px) * k, (vy * g - py) * k, (vz * g - pz) * k, self.max_force)
-        return out
+        return saturated((vx * g - px) * k, (vy * g - py) * k, (vz * g - pz) * k, self.max_force)
 
     def metered_energy(self, f_f_displayed, v_m, engaged: bool) -> float:
         """Energy (J, >= 0) the master side puts into the packets over one period."""

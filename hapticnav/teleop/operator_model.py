@@ -190,13 +190,16 @@ class OperatorModel:
 
     def force(self, p_des: np.ndarray | None, p_m, v_m, out: np.ndarray) -> np.ndarray:
         """Writes ``f_h`` (3) into ``out``: the saturated impedance, or zero when hands off."""
+        out[:] = self.force_xyz(p_des, p_m, v_m)
+        return out
+
+    def force_xyz(self, p_des, p_m, v_m) -> tuple[float, float, float]:
+        """:meth:`force` as a 3-tuple (``p_des`` None: hands off)."""
         if p_des is None:
-            out[:] = 0.0
-            return out
+            return 0.0, 0.0, 0.0
         dx, dy, dz = xyz(p_des)
         px, py, pz = xyz(p_m)
         vx, vy, vz = xyz(v_m)
         K, B = self._K, self._B
         fx, fy, fz = (dx - px) * K - B * vx, (dy - py) * K - B * vy, (dz - pz) * K - B * vz
-        out[:] = saturated(fx, fy, fz, self._fmax)
-        return out
+        return saturated(fx, fy, fz, self._fmax)

@@ -56,14 +56,14 @@ def open_udp_socket(host: str, port: int) -> socket.socket:
 
 class LinkBridge(LeafSystem):
     """A haptic device reached through a transport (UDP: :class:`DeviceBridge`; LCM:
-    :class:`hapticnav.live.lcm_bridge.LcmDeviceBridge`), in place of the ``operator`` and
-    ``haptic_device`` pair. The ports, the state, the tick, the watchdog and the link logic
+    :class:`hapticnav.live.lcm_bridge.LcmDeviceBridge`), in place of the ``operator`` and of
+    the ``master``'s simulated hand and device. The ports, the state, the tick, the watchdog and the link logic
     (:class:`~hapticnav.live.protocol.DeviceLink`: validation, clamps, velocity) are the same
     for every transport; a subclass only receives (:meth:`_receive`) and replies
     (:meth:`_reply`). Its ports are documented in :class:`DeviceBridge`.
 
     Args:
-        rate_hz: tick rate, Hz (the master controller's).
+        rate_hz: tick rate, Hz (the ``master``'s event rate).
         params: workspace, force limit, watchdog, velocity filter.
         clock: wall clock in s (default ``time.monotonic``).
     """
@@ -135,8 +135,8 @@ class LinkBridge(LeafSystem):
 
 class DeviceBridge(LinkBridge):
     """A haptic device on another program (or computer), reached over UDP: it stands for the
-    ``operator`` and ``haptic_device`` pair, so the master controller and the rest of the
-    diagram are unchanged.
+    ``operator`` and the ``master``'s simulated hand and device, so the master law (and tank)
+    and the rest of the diagram are unchanged; the bridge is only the transport.
 
     .. pydrake_system::
 
@@ -151,7 +151,7 @@ class DeviceBridge(LinkBridge):
         - haptic_on
         - link_status
 
-    At every tick (period ``1 / rate_hz``, the master's rate) it reads the datagrams waiting on
+    At every tick (period ``1 / rate_hz``, the ``master``'s event rate) it reads the datagrams waiting on
     its socket (at most ``MAX_DATAGRAMS_PER_TICK``), validates them with
     :class:`~hapticnav.live.protocol.DeviceLink` (size, magic, finite, workspace, sequence),
     answers every accepted or refused one to its sender with the force ``f_f`` (clamped,
@@ -175,7 +175,7 @@ class DeviceBridge(LinkBridge):
     outside the Context: one bridge serves one simulation.
 
     Args:
-        rate_hz: tick rate, Hz (the master controller's).
+        rate_hz: tick rate, Hz (the ``master``'s event rate).
         port: UDP port to bind (0: any free port; read it back from :attr:`address`).
         bind: address to bind, default ``127.0.0.1`` (this machine only).
         params: workspace, force limit, watchdog, velocity filter

@@ -134,7 +134,7 @@ class LcmDeviceBridge(LinkBridge):
     sequence numbers must increase). One bridge serves one simulation.
 
     Args:
-        rate_hz: tick rate, Hz (the master controller's).
+        rate_hz: tick rate, Hz (the ``master``'s event rate).
         lcm: the ``lcm.LCM`` to use (:func:`open_lcm`; the caller's); default:
             ``open_lcm(url)`` (the bridge's).
         url: the LCM URL (of ``lcm`` if given, else opened here; default: :func:`default_url`).

@@ -376,7 +376,7 @@ def _status_line(diagram, context, realtime: RealtimeMonitor, bridge) -> str:
         f"real-time factor {realtime.recent_factor():.2f} (lag {realtime.lag_s:.3f} s)",
     ]
     for name, port, label, unit in (
-        ("master_controller", "f_f", "|f_f|", "N"),
+        ("master", "f_f", "|f_f|", "N"),
         ("passivity_supervisor", "tank_energy", "tank", "J"),
     ):
         if diagram.HasSubsystemNamed(name):

@@ -348,7 +348,7 @@ def AddMeshcatScene(
     - ``map``: of ``perception`` if present, else of ``map_source``;
     - ``x_v``: ``virtual_slave.x_v``, else ``reference.x_desired`` (scripted reference);
     - ``F_V``, ``F_repulsive``, ``F_attractive``: ``vision_force``; ``f_f``:
-      ``master_controller.f_f``;
+      ``master.f_f`` (the master law's, logged as ``master_controller.f_f``);
     - ``target_estimate``: ``perception.target_estimate``.
 
     Missing subsystems leave the matching input unconnected (that drawing is skipped).
@@ -403,7 +403,7 @@ def AddMeshcatScene(
         "F_V": [("vision_force", "F_V")],
         "F_repulsive": [("vision_force", "F_repulsive")],
         "F_attractive": [("vision_force", "F_attractive")],
-        "f_f": [("master_controller", "f_f")],
+        "f_f": [("master", "f_f")],
         "target_estimate": [("perception", "target_estimate")],
     }
     for input_name, candidates in sources.items():

@@ -31,10 +31,16 @@ obstacles and the target):
 3. the render alone: its CPU seconds per simulated second, which bound the real-time factor of
    any schedule on this machine (CPU available: ``os.cpu_count()`` core-seconds per second).
 
-Run: ``python benchmarks/bench_closed_loop.py [--duration 8] [--rounds 3] [--write-docs]``. The
-machine is shared: compare the rows of one run, not runs with each other; single runs of one row
-spread by +-15 % here, so ``--rounds`` runs every row that many times, interleaved, and prints
-medians. ``--write-docs`` puts the tables in this benchmark's section of docs/benchmarks.md.
+The cost table ends with the total of the Python callbacks per simulated second (every
+outermost call from Drake into a ``hapticnav.systems`` block: events and output ports).
+``--no-camera`` runs only the ``no camera`` and ``floor`` rows and instruments the ``no camera``
+configuration (the control loop's cost without the render; a short run of the blocks at the
+paper's rates).
+
+Run: ``python benchmarks/bench_closed_loop.py [--duration 8] [--rounds 3] [--no-camera]
+[--write-docs]``. The machine is shared: compare the rows of one run, not runs with each other;
+single runs of one row spread by +-15 % here, so ``--rounds`` runs every row that many times,
+interleaved, and prints medians. ``--write-docs`` puts the tables in this benchmark's section of docs/benchmarks.md.
 """
 
 from __future__ import annotations
@@ -66,6 +72,7 @@ _BASE = ["logging.plots=false", "viewer.record=false"]
 # Render and perception in the simulation's thread (scenarios/default.yaml puts both in
 # worker processes: the "gl, both bg" row).
 _SYNC = ["camera.render_delay_s=0", "camera.perception_delay_s=0"]
+_NO_CAMERA = ["map_source=ground_truth"]
 
 
 def _scenario(duration: float, extra: list[str]):
@@ -163,15 +170,15 @@ def _floor_run(duration: float) -> dict:
             if cls.__module__ == module.__name__ and issubclass(cls, LeafSystem):
                 if "_update" in vars(cls):
                     cls._update = lambda self, *args: None
-    result = _timed_run(duration, ["map_source=ground_truth"])
+    result = _timed_run(duration, _NO_CAMERA)
     result.pop("metrics")
     return result
 
 
-def _instrumented(duration: float) -> tuple[float, dict, dict]:
+def _instrumented(duration: float, extra: list[str]) -> tuple[float, dict, dict]:
     _instrument_blocks()
     camera_module.ZeroOrderHold = _TimedHold
-    result = _timed_run(duration, _SYNC)
+    result = _timed_run(duration, extra)
     wall = result["wall_per_s"] * duration
     return wall, dict(ACCOUNTS.seconds), dict(ACCOUNTS.calls)
 
@@ -186,9 +193,18 @@ def main(argv=None) -> None:
         help="runs of each configuration, interleaved (round 1 of every row, then round 2, ...): "
         "the medians are printed, with the real-time factors' range",
     )
+    parser.add_argument(
+        "--no-camera",
+        action="store_true",
+        help="only the no camera and floor rows, and the cost shares of the no camera run",
+    )
     args, report = _report.parse(parser, __file__, argv)
     if args.rounds < 1:
         parser.error(f"--rounds: got {args.rounds}; allowed: an integer >= 1")
+    if args.no_camera and args.write_docs:
+        parser.error(
+            "--no-camera: got it with --write-docs; allowed: one of them (the docs hold every row)"
+        )
     d = args.duration
     cores = os.cpu_count() or 1
     print(f"default scenario, first {d:g} s; {cores} cores; load {os.getloadavg()[0]:.1f}")
@@ -198,8 +214,10 @@ def main(argv=None) -> None:
         ("gl, perc. bg", ["camera.render_delay_s=0", "camera.perception_delay_s=0.018"]),
         ("gl, both bg", []),
         ("no AA", ["camera.antialiasing=false"]),
-        ("no camera", ["map_source=ground_truth"]),
+        ("no camera", _NO_CAMERA),
     ]
+    if args.no_camera:
+        rows = rows[-1:]
     runs = {label: [] for label, _ in rows}
     for _ in range(args.rounds):
         for label, extra in rows:
@@ -228,10 +246,11 @@ def main(argv=None) -> None:
               f"{base / r['wall_per_s']:.2f}x", *[""] * len(ranged))  # fmt: skip
     report.note("(floor: no camera, Python update bodies skipped; one run)")
 
-    wall, seconds, calls = _instrumented(d)
+    wall, seconds, calls = _instrumented(d, _NO_CAMERA if args.no_camera else _SYNC)
+    run_name = "no camera" if args.no_camera else "sync"
     table = report.table(
         [("block", 44), ("calls/s", 8), ("us/call", 9), ("s per s", 8), ("share", 6)],
-        title=f"cost shares, instrumented sync run ({wall / d:.2f} wall s per simulated s)",
+        title=f"cost shares, instrumented {run_name} run ({wall / d:.2f} wall s per simulated s)",
     )
     for name, s in sorted(seconds.items(), key=lambda kv: -kv[1]):
         table.add(name, f"{calls[name] / d:.0f}", f"{1e6 * s / calls[name]:.1f}", f"{s / d:.3f}",
@@ -239,6 +258,8 @@ def main(argv=None) -> None:
     rest = wall - sum(seconds.values())
     table.add("rest (plant, framework, C++ blocks, logs)", "", "", f"{rest / d:.3f}",
               f"{rest / wall:.1%}")  # fmt: skip
+    python_calls = sum(n for name, n in calls.items() if name != "render (camera)")
+    table.add("Python callbacks (all blocks)", f"{python_calls / d:.0f}", "", "", "")
     render_s = seconds.get("render (camera)", 0.0) / d
     report.note(
         f"\nrender alone: {render_s:.2f} wall s per simulated s (bench_render.py gives its CPU "

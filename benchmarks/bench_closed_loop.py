@@ -40,7 +40,8 @@ paper's rates).
 Run: ``python benchmarks/bench_closed_loop.py [--duration 8] [--rounds 3] [--no-camera]
 [--write-docs]``. The machine is shared: compare the rows of one run, not runs with each other;
 single runs of one row spread by +-15 % here, so ``--rounds`` runs every row that many times,
-interleaved, and prints medians. ``--write-docs`` puts the tables in this benchmark's section of docs/benchmarks.md.
+interleaved, and prints medians. ``--write-docs`` puts the tables in this benchmark's section of
+docs/benchmarks.md.
 """
 
 from __future__ import annotations

@@ -66,6 +66,9 @@ def test_overrides_accept_yaml_values():
         ("obstacles: [!Cone {name: a}]", "obstacles[0]", "one of ['!Box', '!Cylinder']"),
         ("obstacles: [!Box {name: a, radius_m: 1}]", "obstacles[0].radius_m", "unknown field"),
         ("reference_source: joystick", "reference_source", "one of"),
+        ("operator: {rate_hz: 1000}", "operator.rate_hz", "haptic_device.rate_hz = 2500.0"),
+        ("master: {rate_hz: 1000}", "master.rate_hz", "haptic_device.rate_hz = 2500.0"),
+        ("master: {event_rate_hz: 1000}", "master.event_rate_hz", "divided by an integer"),
     ],
 )
 def test_bad_input_names_field_value_and_allowed(yaml_text, field, allowed):

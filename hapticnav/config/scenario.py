@@ -53,7 +53,7 @@ from hapticnav.perception.camera_model import CameraParams
 from hapticnav.perception.pipeline import PerceptionParams
 from hapticnav.teleop.channel import MAX_LATENCY_PERIODS, ChannelParams
 from hapticnav.teleop.forcefield import VisionForceParams
-from hapticnav.teleop.haptic import HapticDeviceParams, MasterParams
+from hapticnav.teleop.haptic import HapticDeviceParams, MasterParams, check_substep_rates
 from hapticnav.teleop.operator_model import OperatorParams, OperatorSegment
 from hapticnav.teleop.safety import SafetyParams
 from hapticnav.teleop.tank import PassivityParams
@@ -568,6 +568,7 @@ class Scenario:
         self._check_faults_apply()
         for name in _SECTIONS:
             getattr(self, name).validate(name)
+        check_substep_rates(self.operator, self.haptic_device, self.master)
         if self.passivity.rate_hz != self.virtual_slave.rate_hz:
             fail(
                 "passivity.rate_hz",

@@ -5,25 +5,20 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
-from hapticnav.common.errors import ConfigError
 from hapticnav.systems.held import declare_held_outputs, declare_periodic_update
-from hapticnav.teleop.haptic import HapticDeviceModel, HapticDeviceParams, MasterLaw, MasterParams
+from hapticnav.teleop.haptic import (
+    HapticDeviceModel,
+    HapticDeviceParams,
+    MasterLaw,
+    MasterParams,
+    check_substep_rates,
+)
 from hapticnav.teleop.master_tank import MasterTank
 from hapticnav.teleop.operator_model import OperatorModel, OperatorParams
 from hapticnav.teleop.tank import PassivityParams
 
 #: Columns of the master tank's ``energy_counters`` output, cumulative J.
 COUNTER_LABELS = ["budget", "absorbed", "paid"]
-
-
-def check_substep_rates(operator: OperatorParams, device: HapticDeviceParams, master: MasterParams):
-    """Raises ConfigError when the sub-models' rates differ (one substep for all four)."""
-    for field, value in (("operator.rate_hz", operator.rate_hz), ("master.rate_hz", master.rate_hz)):
-        if value != device.rate_hz:
-            raise ConfigError(
-                f"{field}: got {value!r}; allowed: haptic_device.rate_hz = {device.rate_hz!r} "
-                "(the master block steps hand, device, law and tank together)"
-            )
 
 
 class Master(LeafSystem):

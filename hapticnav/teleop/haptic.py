@@ -49,7 +49,8 @@ from hapticnav.teleop import DampedMassStep, dotted, saturated, xyz
 class HapticDeviceParams:
     """The Omega.6-like master device (sub-model ``haptic_device`` of the block ``master``)."""
 
-    # Update rate, Hz (paper, Experiments: "The local controller runs ... at about 2.5 kHz").
+    # Update rate, Hz (paper, Experiments: "The local controller runs ... at about 2.5 kHz"):
+    # the ``master`` block's substep.
     rate_hz: float = 2500.0
     # Effective translational mass of the handle m_h, kg (not in the paper; a delta-type
     # device with gravity compensation, assumed).
@@ -142,6 +143,18 @@ class MasterParams:
     def substeps(self) -> int:
         """Substeps of 1 / rate_hz per event of the ``master`` block (validated params)."""
         return int(round(self.rate_hz / self.event_rate_hz))
+
+
+def check_substep_rates(operator, device: HapticDeviceParams, master: MasterParams) -> None:
+    """Raises ConfigError when ``operator.rate_hz`` or ``master.rate_hz`` differs from
+    ``haptic_device.rate_hz`` (the ``master`` block steps hand, device, law and tank in one
+    substep; ``operator``: an ``OperatorParams``)."""
+    for name, value in (("operator.rate_hz", operator.rate_hz), ("master.rate_hz", master.rate_hz)):
+        if value != device.rate_hz:
+            raise ConfigError(
+                f"{name}: got {value!r}; allowed: haptic_device.rate_hz = {device.rate_hz!r} "
+                "(the master block steps hand, device, law and tank in one substep)"
+            )
 
 
 class HapticDeviceModel:

@@ -69,7 +69,9 @@ class OperatorSegment:
 class OperatorParams:
     """The scripted passive human (block ``operator``)."""
 
-    # Update rate, Hz (paper, Experiments: the device's local loop runs "at about 2.5 kHz").
+    # Rate of the hand impedance, Hz: the ``master`` block's substep, equal to
+    # haptic_device.rate_hz (paper, Experiments: the device's local loop runs "at about
+    # 2.5 kHz"). The schedule itself is read at the master's events (master.event_rate_hz).
     rate_hz: float = 2500.0
     # Hand stiffness K_h, N/m (a relaxed human hand/arm holding a stylus: a few hundred N/m;
     # the paper gives no number).

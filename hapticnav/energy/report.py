@@ -108,8 +108,8 @@ def _run_lines(run: dict | None) -> list[str]:
     device = []
     if run is not None and run.get("real_device"):
         device = [
-            "a live session with a real device (UDP or LCM): haptic_device, master_controller and "
-            "master_side are outside the simulation (no ledger)"
+            "a live session with a real device (UDP or LCM): the handle is outside the "
+            "simulation, so haptic_device, master_controller and master_side have no ledger"
         ]
     if run is None or run.get("completed", False):
         return device

@@ -4,9 +4,13 @@ One module per block of the block table (``docs/design.md`` section 1); the Leaf
 ``hapticnav.systems`` are
 thin wrappers over them:
 
-- :mod:`~hapticnav.teleop.operator_model`: the scripted passive human impedance (``operator``).
+- :mod:`~hapticnav.teleop.operator_model`: the scripted human's schedule (the ``operator``
+  block) and the passive hand impedance (a sub-model of the ``master`` block).
 - :mod:`~hapticnav.teleop.haptic`: the Omega.6-like device (``haptic_device``) and the master
-  law ``v* = alpha p_m``, ``f_f = k_f (v_v / alpha - p_m)`` (``master_controller``).
+  law ``v* = alpha p_m``, ``f_f = k_f (v_v / alpha - p_m)`` (``master_controller``), sub-models
+  of the ``master`` block.
+- :mod:`~hapticnav.teleop.master_tank`: the master-side tank (``master_supervisor``, a
+  sub-model of the ``master`` block).
 - :mod:`~hapticnav.teleop.channel`: the delayed, lossy master-slave link (``channel``).
 - :mod:`~hapticnav.teleop.virtual_slave`: the point-mass virtual slave, eq. (2)
   (``virtual_slave``).

@@ -1,8 +1,9 @@
 """The master-side energy tank of the two-layer approach (no Drake import).
 
 Franken et al. (T-RO 2011) guard *both* ends of a delayed bilateral link with a tank. The
-slave-side one is :mod:`hapticnav.teleop.tank`; this is the master side's (block
-``master_supervisor``, scenario ``passivity.master_side``, on by default): the local passivity
+slave-side one is :mod:`hapticnav.teleop.tank`; this is the master side's (sub-model
+``master_supervisor`` of the block ``master``, scenario ``passivity.master_side``, on by
+default): the local passivity
 layer that makes the master controller passive at the device's own rate. It sits between the
 master controller's feedback ``f_f`` and the haptic device, and it is the only path by which
 the master side exchanges energy with the handle. Over one device step (period h)::

@@ -67,7 +67,8 @@ class OperatorSegment:
 
 @dataclass
 class OperatorParams:
-    """The scripted passive human (block ``operator``)."""
+    """The scripted passive human: its schedule (block ``operator``) and its hand impedance
+    (in the block ``master``)."""
 
     # Rate of the hand impedance, Hz: the ``master`` block's substep, equal to
     # haptic_device.rate_hz (paper, Experiments: the device's local loop runs "at about
@@ -154,7 +155,8 @@ def segments_from_waypoints(
 
 
 class OperatorModel:
-    """Evaluates the schedule and the hand impedance (the maths of the ``operator`` block).
+    """Evaluates the schedule (the ``operator`` block's maths) and the hand impedance (the
+    ``master``'s hand).
 
     Args:
         params: validated :class:`OperatorParams`.

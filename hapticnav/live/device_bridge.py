@@ -57,10 +57,10 @@ def open_udp_socket(host: str, port: int) -> socket.socket:
 class LinkBridge(LeafSystem):
     """A haptic device reached through a transport (UDP: :class:`DeviceBridge`; LCM:
     :class:`hapticnav.live.lcm_bridge.LcmDeviceBridge`), in place of the ``operator`` and of
-    the ``master``'s simulated hand and device. The ports, the state, the tick, the watchdog and the link logic
-    (:class:`~hapticnav.live.protocol.DeviceLink`: validation, clamps, velocity) are the same
-    for every transport; a subclass only receives (:meth:`_receive`) and replies
-    (:meth:`_reply`). Its ports are documented in :class:`DeviceBridge`.
+    the ``master``'s simulated hand and device. The ports, the state, the tick, the watchdog
+    and the link logic (:class:`~hapticnav.live.protocol.DeviceLink`: validation, clamps,
+    velocity) are the same for every transport; a subclass only receives (:meth:`_receive`)
+    and replies (:meth:`_reply`). Its ports are documented in :class:`DeviceBridge`.
 
     Args:
         rate_hz: tick rate, Hz (the ``master``'s event rate).
@@ -151,8 +151,8 @@ class DeviceBridge(LinkBridge):
         - haptic_on
         - link_status
 
-    At every tick (period ``1 / rate_hz``, the ``master``'s event rate) it reads the datagrams waiting on
-    its socket (at most ``MAX_DATAGRAMS_PER_TICK``), validates them with
+    At every tick (period ``1 / rate_hz``, the ``master``'s event rate) it reads the datagrams
+    waiting on its socket (at most ``MAX_DATAGRAMS_PER_TICK``), validates them with
     :class:`~hapticnav.live.protocol.DeviceLink` (size, magic, finite, workspace, sequence),
     answers every accepted or refused one to its sender with the force ``f_f`` (clamped,
     zero unless the feedback is on) and runs the watchdog on the wall clock. The wire format

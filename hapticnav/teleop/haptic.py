@@ -1,7 +1,8 @@
 """The master side: the Omega.6-like haptic device and the master law (no Drake import).
 
-Device (sub-model ``haptic_device`` of the block ``master``): three actuated translational axes, each a handle mass with
-viscous damping (paper, Experiments: "three of which are translational actuated axes")::
+Device (sub-model ``haptic_device`` of the block ``master``): three actuated translational axes,
+each a handle mass with viscous damping (paper, Experiments: "three of which are translational
+actuated axes")::
 
     m_h dv_m/dt = f_h + f_f,displayed - b_h v_m,     dp_m/dt = v_m
 

@@ -196,6 +196,32 @@ def test_a_real_device_replaces_the_simulated_hand_and_device(step):
     assert np.all(block.GetOutputPort("v_star").Eval(c) == 0.0)
 
 
+def test_a_real_device_with_the_hands_force_keeps_the_master_tank(step):
+    """device_input with ``f_h`` and the tank: a handle moving along the feedback takes the
+    feedback's work from the tank, which reaches its floor and scales the force; its ledger
+    closes exactly."""
+    operator, device, master, passivity = _params()
+    block = Master(
+        operator=operator, device=device, master=master, passivity=passivity, device_input=True
+    )
+    c = block.CreateDefaultContext()
+    block.GetInputPort("p_m").FixValue(c, [0.02, 0.0, 0.0])
+    block.GetInputPort("v_m").FixValue(c, [-0.3, 0.0, 0.0])  # along f_f = -3 N: injecting
+    block.GetInputPort("f_h").FixValue(c, [-1.0, 0.0, 0.0])
+    block.GetInputPort("hand_on").FixValue(c, [1.0])
+    block.GetInputPort("haptic_on").FixValue(c, [1.0])
+    block.GetInputPort("v_v").FixValue(c, [0.0, 0.0, 0.0])
+    for _ in range(50):
+        step(block, c)
+    T = block.GetOutputPort("tank_energy").Eval(c)[0]
+    budget, absorbed, paid = block.GetOutputPort("energy_counters").Eval(c)
+    sent = block.GetOutputPort("energy_packet").Eval(c)[0]
+    assert paid > 0.0 and absorbed == 0.0
+    assert T == pytest.approx(passivity.master_initial_energy_J + budget - paid - sent, abs=1e-15)
+    assert T >= passivity.master_min_energy_J - 1e-15
+    assert block.GetOutputPort("scaling").Eval(c)[0] < 1.0
+
+
 def test_the_rates_are_checked():
     with pytest.raises(ConfigError, match=r"master.event_rate_hz: got 1000.0"):
         MasterParams(event_rate_hz=1000.0).validate("master")

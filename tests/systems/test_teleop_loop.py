@@ -1,5 +1,6 @@
 """End to end: operator -> master (hand, device, law) -> channel -> virtual slave (+ tank) ->
-channel -> master, with a stand-in vehicle that tracks the virtual slave and yields the coupling force F_c.
+channel -> master, with a stand-in vehicle that tracks the virtual slave and yields the coupling
+force F_c.
 
 ``build_teleop_loop`` is also used by ``benchmarks/bench_teleop.py``.
 """

@@ -34,6 +34,9 @@ class Master(LeafSystem):
         - hand_on
         - haptic_on
         - v_v
+        - p_m (device_input only)
+        - v_m (device_input only)
+        - f_h (device_input only, optional)
         output_ports:
         - v_star
         - f_f
@@ -68,6 +71,8 @@ class Master(LeafSystem):
     - tank (:class:`~hapticnav.teleop.master_tank.MasterTank`, ``master_supervisor``, with
       ``passivity.master_side``): the scale ``s`` of the feedback, ``f_f_out = s sat(f_f)``,
       and its ledger ``T_m+ = T_m - W + h P_budget - sent``. Without it ``f_f_out = f_f``.
+
+    Before the first event the hand is off and the feedback on (the latch's initial state).
 
     Inputs (sampled once per event):
 

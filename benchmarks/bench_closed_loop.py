@@ -262,6 +262,9 @@ def main(argv=None) -> None:
     python_calls = sum(n for name, n in calls.items() if name != "render (camera)")
     table.add("Python callbacks (all blocks)", f"{python_calls / d:.0f}", "", "", "")
     render_s = seconds.get("render (camera)", 0.0) / d
+    if args.no_camera:  # no render to account for
+        report.finish()
+        return
     report.note(
         f"\nrender alone: {render_s:.2f} wall s per simulated s (bench_render.py gives its CPU "
         f"time: Mesa uses every core, so with {cores} cores the render's CPU s per simulated s "

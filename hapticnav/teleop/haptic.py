@@ -1,7 +1,8 @@
 """The master side: the Omega.6-like haptic device and the master law (no Drake import).
 
-Device (block ``haptic_device``): three actuated translational axes, each a handle mass with
-viscous damping (paper, Experiments: "three of which are translational actuated axes")::
+Device (sub-model ``haptic_device`` of the block ``master``): three actuated translational axes,
+each a handle mass with viscous damping (paper, Experiments: "three of which are translational
+actuated axes")::
 
     m_h dv_m/dt = f_h + f_f,displayed - b_h v_m,     dp_m/dt = v_m
 
@@ -21,7 +22,7 @@ the kinetic-energy balance is exact to rounding::
 
     KE+ - KE = h (f_h . v_mid + f_f . v_mid - b_h |v_mid|^2) - E_wall
 
-Master law (block ``master_controller``; paper, The Master System)::
+Master law (sub-model ``master_controller``; paper, The Master System)::
 
     v* = alpha p_m              (zero when the clutch / dead-man is released)
     f_f = sat_{f_max}( k_f (v_v / alpha - p_m) )
@@ -47,9 +48,10 @@ from hapticnav.teleop import DampedMassStep, dotted, saturated, xyz
 
 @dataclass
 class HapticDeviceParams:
-    """The Omega.6-like master device (block ``haptic_device``)."""
+    """The Omega.6-like master device (sub-model ``haptic_device`` of the block ``master``)."""
 
-    # Update rate, Hz (paper, Experiments: "The local controller runs ... at about 2.5 kHz").
+    # Update rate, Hz (paper, Experiments: "The local controller runs ... at about 2.5 kHz"):
+    # the ``master`` block's substep.
     rate_hz: float = 2500.0
     # Effective translational mass of the handle m_h, kg (not in the paper; a delta-type
     # device with gravity compensation, assumed).
@@ -82,10 +84,17 @@ class HapticDeviceParams:
 
 @dataclass
 class MasterParams:
-    """The master controller (block ``master_controller``)."""
+    """The master controller (sub-model ``master_controller`` of the block ``master``)."""
 
-    # Update rate, Hz (the device's local loop: paper, Experiments, "about 2.5 kHz").
+    # Update rate, Hz (the device's local loop: paper, Experiments, "about 2.5 kHz"): the
+    # substep of the ``master`` block (hand, device, law, tank), equal to haptic_device.rate_hz
+    # and operator.rate_hz.
     rate_hz: float = 2500.0
+    # Rate of the ``master`` block's event, Hz: each event runs rate_hz / event_rate_hz
+    # substeps of 1 / rate_hz s (an integer >= 1). 500 Hz: 5 substeps, at instants shared with
+    # the 1 kHz channel it reads v_v from and that reads its v* and packets (v_v is held
+    # 2 ms instead of 1 ms); rate_hz gives one substep per event.
+    event_rate_hz: float = 500.0
     # Maximum commanded speed of the virtual slave v_max, m/s (paper: "the maximum velocity
     # imposed by the user"; 1 m/s suits a 7 x 9 m indoor capture area).
     max_speed_m_per_s: float = 1.0
@@ -106,6 +115,13 @@ class MasterParams:
     def validate(self, prefix: str) -> None:
         """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""
         check_positive(dotted(prefix, "rate_hz"), self.rate_hz)
+        check_positive(dotted(prefix, "event_rate_hz"), self.event_rate_hz)
+        ratio = self.rate_hz / self.event_rate_hz
+        if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+            raise ConfigError(
+                f"{dotted(prefix, 'event_rate_hz')}: got {self.event_rate_hz!r}; allowed: "
+                f"rate_hz = {self.rate_hz!r} divided by an integer >= 1 (e.g. 500, 2500)"
+            )
         check_positive(dotted(prefix, "max_speed_m_per_s"), self.max_speed_m_per_s)
         check_positive(dotted(prefix, "max_position_m"), self.max_position_m)
         check_nonnegative(
@@ -123,6 +139,23 @@ class MasterParams:
     def alpha(self) -> float:
         """Velocity scaling alpha = v_max / p_max, 1/s."""
         return self.max_speed_m_per_s / self.max_position_m
+
+    @property
+    def substeps(self) -> int:
+        """Substeps of 1 / rate_hz per event of the ``master`` block (validated params)."""
+        return int(round(self.rate_hz / self.event_rate_hz))
+
+
+def check_substep_rates(operator, device: HapticDeviceParams, master: MasterParams) -> None:
+    """Raises ConfigError when ``operator.rate_hz`` or ``master.rate_hz`` differs from
+    ``haptic_device.rate_hz`` (the ``master`` block steps hand, device, law and tank in one
+    substep; ``operator``: an ``OperatorParams``)."""
+    for name, value in (("operator.rate_hz", operator.rate_hz), ("master.rate_hz", master.rate_hz)):
+        if value != device.rate_hz:
+            raise ConfigError(
+                f"{name}: got {value!r}; allowed: haptic_device.rate_hz = {device.rate_hz!r} "
+                "(the master block steps hand, device, law and tank in one substep)"
+            )
 
 
 class HapticDeviceModel:
@@ -142,9 +175,9 @@ class HapticDeviceModel:
         self._a, self._c = step.a, step.c2
         self.radius = params.workspace_radius_m
         self.max_force = params.max_force_N
-        self._f = np.zeros(3)
-        self.v_mid = np.zeros(3)
-        self.f_displayed = np.zeros(3)
+        # The last step's displayed feedback and midpoint velocity, 3-tuples.
+        self.v_mid = (0.0, 0.0, 0.0)
+        self.f_displayed = (0.0, 0.0, 0.0)
 
     def step(self, p, v, f_h, f_f, display: bool, p_out, v_out) -> tuple[float, float, float]:
         """Advances one period; writes p+, v+ into ``p_out``, ``v_out``.
@@ -152,15 +185,25 @@ class HapticDeviceModel:
         Returns ``(P_operator, P_feedback, P_dissipated)`` in W over the step: the operator's
         and the displayed feedback's power ``f . v_mid`` and the damper + wall loss, so that
         ``KE+ - KE = h (P_operator + P_feedback - P_dissipated)`` to rounding. The displayed
-        (saturated, possibly zeroed) feedback is left in ``self.f_displayed``.
+        (saturated, possibly zeroed) feedback is left in ``self.f_displayed``, the step's
+        midpoint velocity in ``self.v_mid``.
         """
-        # Scalar maths on 3-vectors: at the device's rate numpy's per-call cost dominates.
+        p_next, v_next, p_op, p_fb, p_diss = self.step_xyz(p, v, f_h, f_f, display)
+        p_out[:] = p_next
+        v_out[:] = v_next
+        return p_op, p_fb, p_diss
+
+    def step_xyz(self, p, v, f_h, f_f, display: bool):
+        """:meth:`step` on 3-tuples of floats (or arrays): returns ``(p+, v+, P_operator,
+        P_feedback, P_dissipated)`` with ``p+``, ``v+`` tuples, and sets ``f_displayed`` and
+        ``v_mid`` as :meth:`step` does. (The ``master`` block's substeps run on tuples: at
+        2.5 kHz numpy's per-call cost on 3-vectors dominates the arithmetic.)"""
         hx, hy, hz = xyz(f_h)
         if display:
             fx, fy, fz = saturated(*xyz(f_f), self.max_force)
         else:
             fx = fy = fz = 0.0
-        self.f_displayed[:] = (fx, fy, fz)
+        self.f_displayed = (fx, fy, fz)
         vx, vy, vz = xyz(v)
         a, c = self._a, self._c
         # v+ = a v + c (f_h + f_displayed)
@@ -168,7 +211,7 @@ class HapticDeviceModel:
         ny = a * vy + c * (hy + fy)
         nz = a * vz + c * (hz + fz)
         mx, my, mz = 0.5 * (vx + nx), 0.5 * (vy + ny), 0.5 * (vz + nz)
-        self.v_mid[:] = (mx, my, mz)
+        self.v_mid = (mx, my, mz)
         p_op = hx * mx + hy * my + hz * mz
         p_fb = fx * mx + fy * my + fz * mz
         p_diss = self.damping * (mx * mx + my * my + mz * mz)
@@ -186,9 +229,7 @@ class HapticDeviceModel:
                 nx, ny, nz = nx - radial * ux, ny - radial * uy, nz - radial * uz
                 ke_after = 0.5 * self.mass * (nx * nx + ny * ny + nz * nz)
                 p_diss += (ke_before_clamp - ke_after) / h
-        p_out[:] = (qx, qy, qz)
-        v_out[:] = (nx, ny, nz)
-        return p_op, p_fb, p_diss
+        return (qx, qy, qz), (nx, ny, nz), p_op, p_fb, p_diss
 
 
 class MasterLaw:
@@ -211,21 +252,28 @@ class MasterLaw:
 
     def velocity_command(self, p_m, engaged: bool, out: np.ndarray) -> np.ndarray:
         """``v* = alpha p_m`` (zero when the clutch is released), into ``out``."""
-        if engaged:
-            x, y, z = xyz(p_m)
-            alpha = self.alpha
-            out[:] = (x * alpha, y * alpha, z * alpha)
-        else:
-            out[:] = 0.0
+        out[:] = self.velocity_command_xyz(p_m, engaged)
         return out
+
+    def velocity_command_xyz(self, p_m, engaged: bool) -> tuple[float, float, float]:
+        """:meth:`velocity_command` as a 3-tuple."""
+        if not engaged:
+            return 0.0, 0.0, 0.0
+        x, y, z = xyz(p_m)
+        alpha = self.alpha
+        return x * alpha, y * alpha, z * alpha
 
     def feedback_force(self, p_m, v_v, out: np.ndarray) -> np.ndarray:
         """``f_f = sat(k_f (v_v / alpha - p_m))``, into ``out``."""
+        out[:] = self.feedback_force_xyz(p_m, v_v)
+        return out
+
+    def feedback_force_xyz(self, p_m, v_v) -> tuple[float, float, float]:
+        """:meth:`feedback_force` as a 3-tuple."""
         px, py, pz = xyz(p_m)
         vx, vy, vz = xyz(v_v)
         g, k = 1.0 / self.alpha, self.k_f
-        out[:] = saturated((vx * g - px) * k, (vy * g - py) * k, (vz * g - pz) * k, self.max_force)
-        return out
+        return saturated((vx * g - px) * k, (vy * g - py) * k, (vz * g - pz) * k, self.max_force)
 
     def metered_energy(self, f_f_displayed, v_m, engaged: bool) -> float:
         """Energy (J, >= 0) the master side puts into the packets over one period."""

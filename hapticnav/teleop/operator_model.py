@@ -67,9 +67,12 @@ class OperatorSegment:
 
 @dataclass
 class OperatorParams:
-    """The scripted passive human (block ``operator``)."""
+    """The scripted passive human: its schedule (block ``operator``) and its hand impedance
+    (in the block ``master``)."""
 
-    # Update rate, Hz (paper, Experiments: the device's local loop runs "at about 2.5 kHz").
+    # Rate of the hand impedance, Hz: the ``master`` block's substep, equal to
+    # haptic_device.rate_hz (paper, Experiments: the device's local loop runs "at about
+    # 2.5 kHz"). The schedule itself is read at the master's events (master.event_rate_hz).
     rate_hz: float = 2500.0
     # Hand stiffness K_h, N/m (a relaxed human hand/arm holding a stylus: a few hundred N/m;
     # the paper gives no number).
@@ -152,7 +155,8 @@ def segments_from_waypoints(
 
 
 class OperatorModel:
-    """Evaluates the schedule and the hand impedance (the maths of the ``operator`` block).
+    """Evaluates the schedule (the ``operator`` block's maths) and the hand impedance (the
+    ``master``'s hand).
 
     Args:
         params: validated :class:`OperatorParams`.
@@ -190,13 +194,16 @@ class OperatorModel:
 
     def force(self, p_des: np.ndarray | None, p_m, v_m, out: np.ndarray) -> np.ndarray:
         """Writes ``f_h`` (3) into ``out``: the saturated impedance, or zero when hands off."""
+        out[:] = self.force_xyz(p_des, p_m, v_m)
+        return out
+
+    def force_xyz(self, p_des, p_m, v_m) -> tuple[float, float, float]:
+        """:meth:`force` as a 3-tuple (``p_des`` None: hands off)."""
         if p_des is None:
-            out[:] = 0.0
-            return out
+            return 0.0, 0.0, 0.0
         dx, dy, dz = xyz(p_des)
         px, py, pz = xyz(p_m)
         vx, vy, vz = xyz(v_m)
         K, B = self._K, self._B
         fx, fy, fz = (dx - px) * K - B * vx, (dy - py) * K - B * vy, (dz - pz) * K - B * vz
-        out[:] = saturated(fx, fy, fz, self._fmax)
-        return out
+        return saturated(fx, fy, fz, self._fmax)

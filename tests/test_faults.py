@@ -174,7 +174,12 @@ def test_camera_faults_on_the_camera_map(tmp_path):
     t = logs["perception.diagnostics.time"]
     a, b = windows["camera_blackout"]
     assert diag[(t > a + 0.1) & (t < b), 2].max() == 0
-    assert diag[(t > b + 0.1) & (t < windows["camera_freeze"][0]), 2].min() > 20
+    # After it, every mapped frame (the map updates every perception.map_every_n_frames-th
+    # frame; the others detect no corners) finds corners again.
+    after = diag[(t > b + 0.1) & (t < windows["camera_freeze"][0]), 2]
+    mapped = after[after > 0]
+    assert mapped.size >= after.size / (scenario.perception.map_every_n_frames + 1)
+    assert mapped.min() > 20
 
 
 def _clearance_log(t, current):

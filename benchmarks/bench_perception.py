@@ -285,7 +285,7 @@ def bench_fast_paths(frames_n: int) -> dict:
         search_segments,
     )
     from hapticnav.perception.keyframes import detect_corners
-    from hapticnav.perception.pipeline import search_depth_range_m
+    from hapticnav.perception.two_view import search_depth_range_m
 
     logo = random_logo(240, 320, seed=11)
     intrinsics = CameraIntrinsics.from_fov()

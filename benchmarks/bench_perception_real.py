@@ -38,8 +38,8 @@ from hapticnav.perception import real_data
 from hapticnav.perception.camera_model import CameraIntrinsics
 from hapticnav.perception.keyframes import Keyframe, detect_corners
 from hapticnav.perception.matching import MatchParams, match_keyframes
-from hapticnav.perception.pipeline import match_and_triangulate
-from hapticnav.perception.target import TargetDetector
+from hapticnav.perception.target_detector import TargetDetector
+from hapticnav.perception.two_view import match_and_triangulate
 
 #: The matcher's options before the epipolar search (one depth for every corner).
 PREVIOUS = {"lk_initial_guess": "depth_prior", "lk_refine_window_px": 0, "downscale": 2}

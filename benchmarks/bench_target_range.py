@@ -26,7 +26,7 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from hapticnav.config.scenario import load_scenario
 from hapticnav.diagram.builder import build_diagram
 from hapticnav.diagram.perception import target_gray_image
-from hapticnav.perception.target import TargetDetector
+from hapticnav.perception.target_detector import TargetDetector
 
 
 def identification(width: int, height: int, distances: list[float]) -> list[tuple]:

@@ -54,7 +54,7 @@ from hapticnav.config.resources import DEFAULT_SCENARIO, resolve_path
 from hapticnav.health.params import Fault, HealthParams, validate_faults
 from hapticnav.odometry.params import ImuParams, OdometryParams
 from hapticnav.perception.camera_model import CameraParams
-from hapticnav.perception.pipeline import PerceptionParams
+from hapticnav.perception.params import PerceptionParams
 from hapticnav.teleop.channel import MAX_LATENCY_PERIODS, ChannelParams
 from hapticnav.teleop.forcefield import VisionForceParams
 from hapticnav.teleop.haptic import HapticDeviceParams, MasterParams, check_substep_rates

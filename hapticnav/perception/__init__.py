@@ -29,28 +29,17 @@ from hapticnav.perception.matching import (
     sampson_distance_px,
 )
 from hapticnav.perception.occupancy import CubeState, OccupancyMap, OccupancyParams
-from hapticnav.perception.pipeline import (
-    CornerParams,
-    FrameDiagnostics,
-    KeyframeParams,
-    PerceptionParams,
-    PerceptionPipeline,
-    TwoViewResult,
-    match_and_triangulate,
-)
-from hapticnav.perception.target import (
-    LocalizerParams,
-    TargetDetection,
-    TargetDetector,
-    TargetLocalizer,
-    TargetParams,
-)
+from hapticnav.perception.params import CornerParams, KeyframeParams, PerceptionParams
+from hapticnav.perception.pipeline import FrameDiagnostics, PerceptionPipeline
+from hapticnav.perception.target_detector import TargetDetection, TargetDetector, TargetParams
+from hapticnav.perception.target_localizer import LocalizerParams, TargetLocalizer
 from hapticnav.perception.triangulation import (
     Triangulation,
     TriangulationFilter,
     filter_points,
     triangulate_rays,
 )
+from hapticnav.perception.two_view import TwoViewResult, match_and_triangulate
 
 __all__ = [
     "CameraIntrinsics",

@@ -63,7 +63,7 @@ class PipelineWorker:
     def __init__(self, intrinsics, params=None, target_image=None, target_size_m=None, *,
                  room_size_m=None, opencv_threads: int | None = 1):  # fmt: skip
         from hapticnav.perception.occupancy import OccupancyMap
-        from hapticnav.perception.pipeline import PerceptionParams
+        from hapticnav.perception.params import PerceptionParams
 
         if opencv_threads is not None:
             check_int("opencv_threads", opencv_threads, 1)

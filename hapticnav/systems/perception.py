@@ -20,7 +20,8 @@ from pydrake.systems.sensors import ImageRgba8U
 from hapticnav.common.run_schema import PERCEPTION_DIAGNOSTICS_LABELS, TARGET_ESTIMATE_LABELS
 from hapticnav.perception.camera_model import CameraIntrinsics
 from hapticnav.perception.occupancy import CubeState, OccupancyMap
-from hapticnav.perception.pipeline import FrameDiagnostics, PerceptionParams, PerceptionPipeline
+from hapticnav.perception.params import PerceptionParams
+from hapticnav.perception.pipeline import FrameDiagnostics, PerceptionPipeline
 from hapticnav.perception.worker import PipelineWorker
 from hapticnav.systems.held import HeldByReference
 

@@ -19,7 +19,7 @@ from hapticnav.perception.matching import (
     match_keyframes,
     predict_pixels,
 )
-from hapticnav.perception.pipeline import PerceptionParams
+from hapticnav.perception.params import PerceptionParams
 from hapticnav.perception.synthetic import render_planes
 
 

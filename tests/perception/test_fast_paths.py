@@ -27,7 +27,8 @@ from hapticnav.perception.epipolar_search import (
 )
 from hapticnav.perception.keyframes import Keyframe, KeyframeBuffer
 from hapticnav.perception.occupancy import CubeState
-from hapticnav.perception.pipeline import KeyframeParams, PerceptionParams, PerceptionPipeline
+from hapticnav.perception.params import KeyframeParams, PerceptionParams
+from hapticnav.perception.pipeline import PerceptionPipeline
 from hapticnav.perception.synthetic import TexturedPlane, random_logo, render_planes, wall_plane
 
 FIRST_UPDATE_SCRIPT = textwrap.dedent(

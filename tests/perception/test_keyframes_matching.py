@@ -14,9 +14,9 @@ from hapticnav.perception.matching import (
     predict_pixels,
     sampson_distance_px,
 )
-from hapticnav.perception.pipeline import match_and_triangulate
 from hapticnav.perception.synthetic import render_planes
 from hapticnav.perception.triangulation import triangulate_rays
+from hapticnav.perception.two_view import match_and_triangulate
 
 GRAY = np.zeros((48, 64), np.uint8)
 

@@ -6,7 +6,8 @@ import pytest
 from hapticnav.perception.camera_model import CameraIntrinsics, look_at
 from hapticnav.perception.groundtruth import map_precision_recall, surface_cubes
 from hapticnav.perception.occupancy import CubeState
-from hapticnav.perception.pipeline import PerceptionParams, PerceptionPipeline
+from hapticnav.perception.params import PerceptionParams
+from hapticnav.perception.pipeline import PerceptionPipeline
 from hapticnav.perception.synthetic import TexturedPlane, random_logo, render_planes, wall_plane
 
 WALL_X_M = 2.5

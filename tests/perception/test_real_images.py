@@ -13,8 +13,8 @@ from hapticnav.perception import real_data
 from hapticnav.perception.camera_model import CameraIntrinsics
 from hapticnav.perception.keyframes import Keyframe, detect_corners
 from hapticnav.perception.matching import match_keyframes
-from hapticnav.perception.pipeline import match_and_triangulate
-from hapticnav.perception.target import TargetDetector
+from hapticnav.perception.target_detector import TargetDetector
+from hapticnav.perception.two_view import match_and_triangulate
 
 
 def _load(loader, **kwargs):

@@ -5,12 +5,8 @@ import numpy as np
 import pytest
 
 from hapticnav.perception.synthetic import random_logo, random_texture
-from hapticnav.perception.target import (
-    LocalizerParams,
-    TargetDetector,
-    TargetLocalizer,
-    TargetParams,
-)
+from hapticnav.perception.target_detector import TargetDetector, TargetParams
+from hapticnav.perception.target_localizer import LocalizerParams, TargetLocalizer
 
 
 @pytest.fixture(scope="module")
@@ -132,7 +128,7 @@ def test_localizer_rejects_outlier_rays():
     used_origins, _ = localizer.used_rays()
     assert not any(np.any(np.all(np.isclose(used_origins, b), axis=1)) for b in bad_origins)
     # A plain least-squares estimate with the outliers would be far off.
-    from hapticnav.perception.target import nearest_point_to_rays
+    from hapticnav.perception.target_localizer import nearest_point_to_rays
 
     unit = all_dirs / np.linalg.norm(all_dirs, axis=1, keepdims=True)
     assert np.linalg.norm(nearest_point_to_rays(all_origins, unit) - target) > 0.05
@@ -210,7 +206,7 @@ def test_near_ranged_rays_outweigh_far_biased_ones_and_hovering_still_adds_rays(
 
 def test_plate_range_from_the_outline_of_a_known_size():
     from hapticnav.perception.camera_model import CameraIntrinsics, look_at
-    from hapticnav.perception.target import plate_range_m
+    from hapticnav.perception.target_localizer import plate_range_m
 
     intrinsics = CameraIntrinsics.from_fov(752, 480, 70.0)
     size = (0.8, 0.6)
@@ -236,7 +232,7 @@ def test_an_outline_reaching_beyond_the_image_gives_no_range():
     from the visible part) gives no range, only the bearing; one inside the image, or past
     it by less than the slack, keeps its range."""
     from hapticnav.perception.camera_model import CameraIntrinsics
-    from hapticnav.perception.target import OUTLINE_MAX_OUTSIDE_FRACTION, plate_range_m
+    from hapticnav.perception.target_localizer import OUTLINE_MAX_OUTSIDE_FRACTION, plate_range_m
 
     intrinsics = CameraIntrinsics.from_fov(752, 480, 70.0)
     size, image = (0.8, 0.6), (752, 480)

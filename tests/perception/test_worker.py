@@ -12,7 +12,8 @@ from hapticnav.common.errors import ConfigError
 from hapticnav.common.worker import WorkerError
 from hapticnav.perception.camera_model import CameraIntrinsics, look_at
 from hapticnav.perception.occupancy import CubeState
-from hapticnav.perception.pipeline import PerceptionParams, PerceptionPipeline
+from hapticnav.perception.params import PerceptionParams
+from hapticnav.perception.pipeline import PerceptionPipeline
 from hapticnav.perception.synthetic import random_logo, render_planes, wall_plane
 from hapticnav.perception.worker import PipelineWorker
 

@@ -14,7 +14,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
 from hapticnav.perception.camera_model import CameraParams
-from hapticnav.perception.pipeline import PerceptionParams
+from hapticnav.perception.params import PerceptionParams
 from hapticnav.systems.camera import AddVehicleCamera
 from hapticnav.systems.low_level import LowLevelController
 from hapticnav.systems.perception import Perception

@@ -16,7 +16,7 @@ from hapticnav.common.run_schema import PERCEPTION_DIAGNOSTICS_LABELS, TARGET_ES
 from hapticnav.perception.camera_model import CameraParams
 from hapticnav.perception.groundtruth import map_precision_recall
 from hapticnav.perception.occupancy import CubeState, OccupancyMap
-from hapticnav.perception.pipeline import PerceptionParams
+from hapticnav.perception.params import PerceptionParams
 from hapticnav.systems.perception import Perception
 from hapticnav.world.geometry import true_surface_keys
 

@@ -205,6 +205,9 @@ def build_ledgers(
 ) -> dict[str, BlockLedger]:
     """Ledgers of every block whose signals are in ``logs`` (a dict or an ``NpzFile``).
 
+    One builder per block (:data:`LEDGER_BUILDERS`, in this order: a later one may combine the
+    ledgers of earlier ones); each adds its ledger when the run logged the block's signals.
+
     Args:
         logs: ``{name: (N, size), name + '.time': (N,)}`` as in a run folder's ``logs.npz``.
         params: :class:`LedgerParams`.
@@ -213,126 +216,154 @@ def build_ledgers(
             :mod:`hapticnav.analysis.vehicle_energy`); None skips the vehicle.
     """
     L = _Logs(logs)
-    t = L.t
     out: dict[str, BlockLedger] = {}
+    for add_ledger in LEDGER_BUILDERS:
+        add_ledger(L, params, vehicle_energy, out)
+    return out
 
-    def cum(p):
-        return cumulative(t, p)
 
-    # --- haptic device: handle mass with damper; ports operator and feedback.
-    if L.has("haptic_device.kinetic_energy", "haptic_device.port_powers"):
-        pp = L.get("haptic_device.port_powers")
-        flows = {"operator": cum(pp[:, 0]), "feedback": cum(pp[:, 1])}
-        if L.has("haptic_device.dissipated_power"):
-            flows["damping"] = -cum(L.get("haptic_device.dissipated_power")[:, 0])
-        out["haptic_device"] = BlockLedger(
-            "haptic_device",
-            "handle mass m_h: KE; ports f_h . v_m (operator), f_f . v_m (feedback); damper b_h",
-            t,
-            L.get("haptic_device.kinetic_energy")[:, 0],
-            flows,
-            supply=["operator", "feedback"],
-        )
+def _sent_key(L: _Logs) -> str:
+    """The master side's cumulative sent energy: the master-side tank's when it ran."""
+    if L.has("master_supervisor.energy_packet", "master_supervisor.tank_energy"):
+        return "master_supervisor.energy_packet"
+    return "master_controller.energy_packet"
 
-    # --- master controller: memoryless; takes -f_f . v_m from the device, sends packets.
-    # With the master-side tank (passivity.master_side) the block includes that tank: stored
-    # T_m, packets = what the tank forwards to the channel.
-    sent_key = (
-        "master_supervisor.energy_packet"
-        if L.has("master_supervisor.energy_packet", "master_supervisor.tank_energy")
-        else "master_controller.energy_packet"
+
+def _add_haptic_device(L: _Logs, params, vehicle_energy, out) -> None:
+    """Handle mass with damper; ports operator and feedback."""
+    if not L.has("haptic_device.kinetic_energy", "haptic_device.port_powers"):
+        return
+    t = L.t
+    pp = L.get("haptic_device.port_powers")
+    flows = {"operator": cumulative(t, pp[:, 0]), "feedback": cumulative(t, pp[:, 1])}
+    if L.has("haptic_device.dissipated_power"):
+        flows["damping"] = -cumulative(t, L.get("haptic_device.dissipated_power")[:, 0])
+    out["haptic_device"] = BlockLedger(
+        "haptic_device",
+        "handle mass m_h: KE; ports f_h . v_m (operator), f_f . v_m (feedback); damper b_h",
+        t,
+        L.get("haptic_device.kinetic_energy")[:, 0],
+        flows,
+        supply=["operator", "feedback"],
     )
-    if L.has("haptic_device.port_powers", sent_key):
-        pp = L.get("haptic_device.port_powers")
-        sent = L.get(sent_key)[:, 0]
-        stored = np.zeros(len(t))
-        description = "memoryless law; ports -f_f . v_m (device) and the packets sent (channel)"
-        if sent_key.startswith("master_supervisor"):
-            stored = L.get("master_supervisor.tank_energy")[:, 0]
-            description = "master law + master-side tank T_m; ports -f_f . v_m and packets"
-        out["master_controller"] = BlockLedger(
-            "master_controller",
-            description,
-            t,
-            stored,
-            {"device": cum(-pp[:, 1]), "channel": -(sent - sent[0])},
-        )
-        if "haptic_device" in out:
-            # Device + master controller: the feedback port is internal, so the stored energy
-            # is everything the two hold (the handle's KE and, with the tank, T_m).
-            dev = out["haptic_device"]
-            flows = {"operator": dev.flows["operator"], "channel": -(sent - sent[0])}
-            if "damping" in dev.flows:
-                flows["damping"] = dev.flows["damping"]
-            out["master_side"] = BlockLedger(
-                "master_side",
-                "haptic device + master controller: KE of the handle (+ T_m); operator in, "
-                "packets out",
-                t,
-                dev.stored + stored,
-                flows,
-                supply=["operator", "channel"],
-            )
 
-    # --- channel: energy packets in transit.
-    if L.has(sent_key, "channel.energy_in_transit"):
-        sent = L.get(sent_key)[:, 0]
-        flows = {"sent": sent - sent[0]}
-        if L.has("channel.energy_packet_out"):
-            delivered = L.get("channel.energy_packet_out")[:, 0]
-            flows["delivered"] = -(delivered - delivered[0])
-        if L.has("channel.energy_lost"):
-            lost = L.get("channel.energy_lost")[:, 0]
-            flows["lost"] = -(lost - lost[0])
-        out["channel"] = BlockLedger(
-            "channel",
-            "energy packets: stored = in transit; sent in, delivered out, lost dissipated",
+
+def _add_master_controller(L: _Logs, params, vehicle_energy, out) -> None:
+    """Memoryless law; takes -f_f . v_m from the device, sends packets. With the master-side
+    tank (passivity.master_side) the block includes that tank: stored T_m, packets = what the
+    tank forwards to the channel. With the device's ledger, also ``master_side``: both."""
+    sent_key = _sent_key(L)
+    if not L.has("haptic_device.port_powers", sent_key):
+        return
+    t = L.t
+    pp = L.get("haptic_device.port_powers")
+    sent = L.get(sent_key)[:, 0]
+    stored = np.zeros(len(t))
+    description = "memoryless law; ports -f_f . v_m (device) and the packets sent (channel)"
+    if sent_key.startswith("master_supervisor"):
+        stored = L.get("master_supervisor.tank_energy")[:, 0]
+        description = "master law + master-side tank T_m; ports -f_f . v_m and packets"
+    out["master_controller"] = BlockLedger(
+        "master_controller",
+        description,
+        t,
+        stored,
+        {"device": cumulative(t, -pp[:, 1]), "channel": -(sent - sent[0])},
+    )
+    if "haptic_device" in out:
+        # Device + master controller: the feedback port is internal, so the stored energy is
+        # everything the two hold (the handle's KE and, with the tank, T_m).
+        dev = out["haptic_device"]
+        flows = {"operator": dev.flows["operator"], "channel": -(sent - sent[0])}
+        if "damping" in dev.flows:
+            flows["damping"] = dev.flows["damping"]
+        out["master_side"] = BlockLedger(
+            "master_side",
+            "haptic device + master controller: KE of the handle (+ T_m); operator in, packets out",
             t,
-            L.get("channel.energy_in_transit")[:, 0],
+            dev.stored + stored,
             flows,
-            supply=["sent", "delivered"] if "delivered" in flows else ["sent"],
-            exact=True,
+            supply=["operator", "channel"],
         )
 
-    # --- virtual slave: point mass; active ports and the damper b_v.
-    have_slave = L.has("virtual_slave.kinetic_energy", "virtual_slave.port_powers")
-    have_tank = L.has("passivity_supervisor.tank_energy", "passivity_supervisor.dissipated_power")
-    if have_slave:
-        ke = L.get("virtual_slave.kinetic_energy")[:, 0]
-        pp = L.get("virtual_slave.port_powers")
-        D = L.get("passivity_supervisor.dissipated_power")[:, 0] if have_tank else None
-        master_active = pp[:, 0] + (D if D is not None else 0.0)
-        flows = {"master": cum(master_active), "coupling": cum(pp[:, 1]), "vision": cum(pp[:, 2])}
-        if D is not None:
-            flows["damping"] = -cum(D)
-        out["virtual_slave"] = BlockLedger(
-            "virtual_slave",
-            "point mass m_v: KE; ports s_m b_v v*, s_c F_c, s_V F_V (. v_v); damper b_v",
+
+def _add_channel(L: _Logs, params, vehicle_energy, out) -> None:
+    """Energy packets in transit."""
+    sent_key = _sent_key(L)
+    if not L.has(sent_key, "channel.energy_in_transit"):
+        return
+    sent = L.get(sent_key)[:, 0]
+    flows = {"sent": sent - sent[0]}
+    if L.has("channel.energy_packet_out"):
+        delivered = L.get("channel.energy_packet_out")[:, 0]
+        flows["delivered"] = -(delivered - delivered[0])
+    if L.has("channel.energy_lost"):
+        lost = L.get("channel.energy_lost")[:, 0]
+        flows["lost"] = -(lost - lost[0])
+    out["channel"] = BlockLedger(
+        "channel",
+        "energy packets: stored = in transit; sent in, delivered out, lost dissipated",
+        L.t,
+        L.get("channel.energy_in_transit")[:, 0],
+        flows,
+        supply=["sent", "delivered"] if "delivered" in flows else ["sent"],
+        exact=True,
+    )
+
+
+def _has_tank(L: _Logs) -> bool:
+    return L.has("passivity_supervisor.tank_energy", "passivity_supervisor.dissipated_power")
+
+
+def _add_virtual_slave(L: _Logs, params, vehicle_energy, out) -> None:
+    """Point mass; active ports and the damper b_v. With the supervisor, also
+    ``supervised_slave``: only the energy delivered by the channel (and the tank's initial
+    budget above its floor) may leave it or stay in it."""
+    if not L.has("virtual_slave.kinetic_energy", "virtual_slave.port_powers"):
+        return
+    t = L.t
+    have_tank = _has_tank(L)
+    ke = L.get("virtual_slave.kinetic_energy")[:, 0]
+    pp = L.get("virtual_slave.port_powers")
+    D = L.get("passivity_supervisor.dissipated_power")[:, 0] if have_tank else None
+    master_active = pp[:, 0] + (D if D is not None else 0.0)
+    flows = {
+        "master": cumulative(t, master_active),
+        "coupling": cumulative(t, pp[:, 1]),
+        "vision": cumulative(t, pp[:, 2]),
+    }
+    if D is not None:
+        flows["damping"] = -cumulative(t, D)
+    out["virtual_slave"] = BlockLedger(
+        "virtual_slave",
+        "point mass m_v: KE; ports s_m b_v v*, s_c F_c, s_V F_V (. v_v); damper b_v",
+        t,
+        ke,
+        flows,
+        supply=["master", "coupling", "vision"],
+    )
+    if have_tank:
+        active = np.stack([master_active, pp[:, 1], pp[:, 2]], axis=1)
+        given = cumulative(t, np.minimum(active, 0.0).sum(axis=1))
+        out["supervised_slave"] = BlockLedger(
+            "supervised_slave",
+            "virtual slave + supervisor: KE; supply = channel energy (+ T(0) - epsilon); "
+            "out = energy the active ports take from the slave",
             t,
             ke,
-            flows,
-            supply=["master", "coupling", "vision"],
+            {"channel": _received(L, t), "given_out": given},
+            allowance_J=float(params.tank_initial_J - params.tank_floor_J),
         )
-        if have_tank:
-            # The supervised slave: only the energy delivered by the channel (and the tank's
-            # initial budget above its floor) may leave it or stay in it.
-            active = np.stack([master_active, pp[:, 1], pp[:, 2]], axis=1)
-            given = cum(np.minimum(active, 0.0).sum(axis=1))
-            received = _received(L, t)
-            out["supervised_slave"] = BlockLedger(
-                "supervised_slave",
-                "virtual slave + supervisor: KE; supply = channel energy (+ T(0) - epsilon); "
-                "out = energy the active ports take from the slave",
-                t,
-                ke,
-                {"channel": received, "given_out": given},
-                allowance_J=float(params.tank_initial_J - params.tank_floor_J),
-            )
 
-    # --- tank (or the TDPA observer, same ports): from its own cumulative counters when
-    # logged (exact: the residual is rounding at any log rate), else from its sampled rates.
-    if have_tank and L.has(TANK_COUNTERS):
-        T = L.get("passivity_supervisor.tank_energy")[:, 0]
+
+def _add_passivity_supervisor(L: _Logs, params, vehicle_energy, out) -> None:
+    """The tank (or the TDPA observer, same ports): from its own cumulative counters when
+    logged (exact: the residual is rounding at any log rate), else from its sampled rates."""
+    if not _has_tank(L):
+        return
+    t = L.t
+    T = L.get("passivity_supervisor.tank_energy")[:, 0]
+    if L.has(TANK_COUNTERS):
         c = L.get(TANK_COUNTERS)
         flows = {
             "dissipation_credit": c[:, 0] - c[0, 0],
@@ -350,81 +381,100 @@ def build_ledgers(
             supply=["dissipation_credit", "received", "injected"],
             exact=True,
         )
-    elif have_tank:
-        T = L.get("passivity_supervisor.tank_energy")[:, 0]
-        flows = {
-            "dissipation_credit": cum(L.get("passivity_supervisor.dissipated_power")[:, 0]),
-            "received": _received(L, t),
-        }
-        if L.has("passivity_supervisor.injected_power"):
-            flows["injected"] = -cum(L.get("passivity_supervisor.injected_power")[:, 0])
-        if L.has("passivity_supervisor.spilled_power"):
-            flows["spilled"] = -cum(L.get("passivity_supervisor.spilled_power")[:, 0])
-        supply = [n for n in ("dissipation_credit", "received", "injected") if n in flows]
-        out["passivity_supervisor"] = BlockLedger(
-            "passivity_supervisor",
-            "tank T (or TDPA observer): credits dissipation and packets, pays injected power",
-            t,
-            T,
-            flows,
-            supply=supply,
-        )
+        return
+    flows = {
+        "dissipation_credit": cumulative(t, L.get("passivity_supervisor.dissipated_power")[:, 0]),
+        "received": _received(L, t),
+    }
+    if L.has("passivity_supervisor.injected_power"):
+        flows["injected"] = -cumulative(t, L.get("passivity_supervisor.injected_power")[:, 0])
+    if L.has("passivity_supervisor.spilled_power"):
+        flows["spilled"] = -cumulative(t, L.get("passivity_supervisor.spilled_power")[:, 0])
+    supply = [n for n in ("dissipation_credit", "received", "injected") if n in flows]
+    out["passivity_supervisor"] = BlockLedger(
+        "passivity_supervisor",
+        "tank T (or TDPA observer): credits dissipation and packets, pays injected power",
+        t,
+        T,
+        flows,
+        supply=supply,
+    )
 
-    # --- coupling: spring-damper between vehicle and virtual slave.
-    if L.has("low_level_controller.F_c", "plant.vehicle_state", "virtual_slave.x_v"):
-        x = L.get("plant.vehicle_state")
-        p_slave, p_vehicle, stored, dissipation = coupling_powers(
-            L.get("low_level_controller.F_c"),
-            x[:, 4:7],
-            x[:, 10:13],
-            L.get("virtual_slave.x_v"),
-            L.get("virtual_slave.v_v"),
-            params.coupling_stiffness_N_per_m,
-            params.coupling_damping_N_s_per_m,
-        )
-        out["coupling"] = BlockLedger(
-            "coupling",
-            "K_c |x_r - x_v|^2 / 2; ports -F_c . v_v (slave side), F_c . v_r (vehicle side); "
-            "damper B_c",
-            t,
-            stored,
-            {
-                "slave_side": cum(p_slave),
-                "vehicle_side": cum(p_vehicle),
-                "damping": -cum(dissipation),
-            },
-            supply=["slave_side", "vehicle_side"],
-        )
 
-    # --- vehicle with its low-level controller: KE + PE from Drake; rotors supply.
+def _add_coupling(L: _Logs, params, vehicle_energy, out) -> None:
+    """Spring-damper between vehicle and virtual slave."""
+    if not L.has("low_level_controller.F_c", "plant.vehicle_state", "virtual_slave.x_v"):
+        return
+    t = L.t
+    x = L.get("plant.vehicle_state")
+    p_slave, p_vehicle, stored, dissipation = coupling_powers(
+        L.get("low_level_controller.F_c"),
+        x[:, 4:7],
+        x[:, 10:13],
+        L.get("virtual_slave.x_v"),
+        L.get("virtual_slave.v_v"),
+        params.coupling_stiffness_N_per_m,
+        params.coupling_damping_N_s_per_m,
+    )
+    out["coupling"] = BlockLedger(
+        "coupling",
+        "K_c |x_r - x_v|^2 / 2; ports -F_c . v_v (slave side), F_c . v_r (vehicle side); "
+        "damper B_c",
+        t,
+        stored,
+        {
+            "slave_side": cumulative(t, p_slave),
+            "vehicle_side": cumulative(t, p_vehicle),
+            "damping": -cumulative(t, dissipation),
+        },
+        supply=["slave_side", "vehicle_side"],
+    )
+
+
+def _add_vehicle(L: _Logs, params, vehicle_energy, out) -> None:
+    """The vehicle with its low-level controller: KE + PE from Drake; the rotors supply."""
     if (
-        vehicle_energy is not None
-        and params.rotor_positions_B is not None
-        and L.has("plant.vehicle_state", "low_level_controller.rotor_thrusts")
+        vehicle_energy is None
+        or params.rotor_positions_B is None
+        or not L.has("plant.vehicle_state", "low_level_controller.rotor_thrusts")
     ):
-        ke, pe = (np.asarray(a, float) for a in vehicle_energy)
-        tx = np.asarray(logs["plant.vehicle_state.time"], float)
-        ke = np.interp(t, tx, ke) if len(tx) != len(t) else ke
-        pe = np.interp(t, tx, pe) if len(tx) != len(t) else pe
-        P = rotor_power(
-            L.get("plant.vehicle_state"),
-            L.get("low_level_controller.rotor_thrusts"),
-            params.rotor_positions_B,
-            params.moment_ratios_m,
-        )
-        rotors = cum(P)
-        stored = ke + pe
-        out["vehicle"] = BlockLedger(
-            "vehicle",
-            "low-level controller + vehicle: KE + PE (Drake MultibodyPlant); supply = rotors",
-            t,
-            stored,
-            {"rotors": rotors, "losses": (stored - stored[0]) - rotors},
-            supply=["rotors"],
-        )
-        out["vehicle"].kinetic = ke
-        out["vehicle"].potential = pe
-    return out
+        return
+    t = L.t
+    ke, pe = (np.asarray(a, float) for a in vehicle_energy)
+    tx = np.asarray(L.logs["plant.vehicle_state.time"], float)
+    ke = np.interp(t, tx, ke) if len(tx) != len(t) else ke
+    pe = np.interp(t, tx, pe) if len(tx) != len(t) else pe
+    P = rotor_power(
+        L.get("plant.vehicle_state"),
+        L.get("low_level_controller.rotor_thrusts"),
+        params.rotor_positions_B,
+        params.moment_ratios_m,
+    )
+    rotors = cumulative(t, P)
+    stored = ke + pe
+    out["vehicle"] = BlockLedger(
+        "vehicle",
+        "low-level controller + vehicle: KE + PE (Drake MultibodyPlant); supply = rotors",
+        t,
+        stored,
+        {"rotors": rotors, "losses": (stored - stored[0]) - rotors},
+        supply=["rotors"],
+    )
+    out["vehicle"].kinetic = ke
+    out["vehicle"].potential = pe
+
+
+#: The ledger builders of :func:`build_ledgers`, one per block, in order (the master side's
+#: ledger combines the device's; each is ``(logs, params, vehicle_energy, out) -> None``).
+LEDGER_BUILDERS = (
+    _add_haptic_device,
+    _add_master_controller,
+    _add_channel,
+    _add_virtual_slave,
+    _add_passivity_supervisor,
+    _add_coupling,
+    _add_vehicle,
+)
 
 
 def _received(L: _Logs, t) -> np.ndarray:

@@ -258,6 +258,17 @@ def main(argv=None) -> None:
     report.finish()
 
 
+def _checkout(root: str) -> str:
+    """A checkout named by its folder and git revision (with ``+ local changes`` if any)."""
+    import _report  # beside this file (the children run without it)
+
+    state = _report.code_state(root=Path(root))
+    if state["commit"] is None:
+        return f"{root} (not a git checkout)"
+    changed = " + local changes" if state["changed"] else ""
+    return f"{root} (git revision {state['commit']}{changed})"
+
+
 def _timing(report, pythons: dict, d: float, rounds: int) -> None:
     runs = defaultdict(list)
     profiles = {}
@@ -269,7 +280,7 @@ def _timing(report, pythons: dict, d: float, rounds: int) -> None:
             )
             if k == 0:
                 profiles[label] = _spawn(python, "profile", d, extra=_NO_CAMERA)
-    report.note("code: " + ", ".join(f"{x} {profiles[x]['hapticnav']}" for x in pythons))
+    report.note("code: " + ", ".join(f"{x} {_checkout(profiles[x]['hapticnav'])}" for x in pythons))
     table = report.table(
         [("configuration", 16), "cpu s/s", ("range", 12), "vs floor"],
         title=f"simulation CPU s per simulated s ({rounds} round(s), medians)",

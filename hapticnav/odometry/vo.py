@@ -72,13 +72,37 @@ STATUS_CODES = {
 #: Largest jump from the predicted pose a tracked pose may make (else: lost), m and rad.
 MAX_JUMP_M = 0.5
 MAX_JUMP_RAD = math.radians(20.0)
-#: Keyframes searched for map points to re-find, per frame (the nearest ones), and when
-#: few points are tracked (or relocalising).
-REFIND_KEYFRAMES = 3
-REFIND_KEYFRAMES_FEW = 8
-#: Frames after a loss during which the VO tries to relocalise against its map before it
-#: drops the map and re-initialises (0.5 s at 30 Hz).
+#: The map search (each frame): keyframes searched (nearest in position and viewing
+#: direction first), LK pyramid levels (from the pose of the tracks, good to a pixel or two),
+#: the largest distance of a find from its projection, px, and the forward-backward threshold
+#: as a multiple of ``fb_max_error_px`` (an older keyframe's patch is less alike).
+SEARCH_KEYFRAMES = 8
+SEARCH_LEVELS = 2
+SEARCH_RADIUS_PX = 6.0
+SEARCH_FB_FACTOR = 1.5
+#: Map points projecting within this of the image border are not searched, px.
+SEARCH_MARGIN_PX = 8.0
+#: A keyframe's distance score: metres plus this times its optical axis' angle to the
+#: camera's, m/rad.
+KEYFRAME_ANGLE_WEIGHT_M_PER_RAD = 1.0
+#: A map point is searched from a keyframe that saw it from a distance within this factor of
+#: the camera's and a direction within this angle (LK follows a translated patch only).
+MAX_SCALE_CHANGE = 1.35
+MAX_VIEW_CHANGE_RAD = math.radians(30.0)
+#: Without a pose from the tracks (relocalising), the search radius (doubling over
+#: RELOCALISE_FRAMES of loss, as the prior's error grows) and the keyframes searched.
+RELOCALISE_RADIUS_PX = 30.0
+RELOCALISE_KEYFRAMES = 12
+#: Frames after a loss during which the VO only relocalises against its map; after them a
+#: new initialisation starts beside the kept map (0.5 s at 30 Hz).
 RELOCALISE_FRAMES = 15
+#: Map points predicted visible this often but found in fewer than this fraction of those
+#: frames are not searched any more (ORB-SLAM's culling of points that do not repeat).
+CULL_MIN_VISIBLE = 10
+CULL_FOUND_RATIO = 0.25
+#: A new keyframe when fewer points than this fraction of those the newest keyframe observed
+#: are tracked (ORB-SLAM's rule; PTAM's distance rule is ``keyframe_baseline_m``).
+KEYFRAME_TRACKED_FRACTION = 0.6
 #: Depth assumed for LK predictions before the map has points, m.
 DEFAULT_DEPTH_M = 3.0
 #: Mean focal length of the paper's camera (752 x 480 px, 71 x 49 deg), px.
@@ -110,6 +134,8 @@ class VoFrameResult:
     # True for a "static" frame: the pose is the first keyframe's (no image motion), known to
     # within the static threshold (its stds are ``static_sigma_*``).
     static: bool = False
+    # Ids of the map points the pose was computed from (the PnP inliers).
+    inlier_ids: np.ndarray | None = None
 
     @property
     def has_pose(self) -> bool:
@@ -117,10 +143,16 @@ class VoFrameResult:
 
 
 class _Kf:
-    __slots__ = ("time_s", "gray", "X_WC")
+    """A keyframe: its image, pose and the map points it observed (ids and pixels)."""
 
-    def __init__(self, time_s, gray, X_WC):
+    __slots__ = ("time_s", "gray", "X_WC", "obs_ids", "obs_uv")
+
+    def __init__(self, time_s, gray, X_WC, obs_ids=None, obs_uv=None):
         self.time_s, self.gray, self.X_WC = time_s, gray, X_WC
+        self.obs_ids = np.zeros(0, int) if obs_ids is None else np.asarray(obs_ids, int)
+        self.obs_uv = (
+            np.zeros((0, 2), np.float32) if obs_uv is None else np.asarray(obs_uv, np.float32)
+        )
 
 
 class MonocularVO:
@@ -171,15 +203,22 @@ class MonocularVO:
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
         """Drops the map: the next frame starts a new initialisation."""
-        self.state = "uninitialised"
         self.keyframes: list[_Kf] = []
         self.points = np.zeros((0, 3))
         self.anchor_kf = np.zeros(0, dtype=int)
         self.anchor_uv = np.zeros((0, 2), np.float32)
-        self.track_ids = np.zeros(0, dtype=int)
-        self.track_uv = np.zeros((0, 2), np.float32)
+        self.n_visible = np.zeros(0, dtype=int)
+        self.n_found = np.zeros(0, dtype=int)
         self.prev_gray = None
         self.prev_X_WC = None
+        self._restart()
+
+    def _restart(self) -> None:
+        """A new initialisation from the next frame; the map (if any) is kept."""
+        self.state = "uninitialised"
+        self.track_ids = np.zeros(0, dtype=int)
+        self.track_uv = np.zeros((0, 2), np.float32)
+        self._init_kf: _Kf | None = None
         self._init_uv0 = None
         self._init_uv = None
         self._lost_frames = 0
@@ -192,20 +231,26 @@ class MonocularVO:
     def n_keyframes(self) -> int:
         return len(self.keyframes)
 
+    @property
+    def init_keyframe(self) -> _Kf | None:
+        """The first keyframe of the running (or last) initialisation."""
+        return self._init_kf
+
     # ------------------------------------------------------------------ helpers
-    def _track(self, img0, img1, uv0, guess, fb_max):
+    def _track(self, img0, img1, uv0, guess, fb_max, levels=None):
         """LK ``uv0`` (N, 2) from img0 into img1 starting at ``guess``; (uv1, ok)."""
         if len(uv0) == 0:
             return np.zeros((0, 2), np.float32), np.zeros(0, bool)
+        lk = self._lk if levels is None else dict(self._lk, maxLevel=int(levels))
         p0 = uv0.reshape(-1, 1, 2).astype(np.float32)
         g = guess.reshape(-1, 1, 2).astype(np.float32).copy()
         g[..., 0] = np.clip(g[..., 0], 0, self.intrinsics.width - 1)
         g[..., 1] = np.clip(g[..., 1], 0, self.intrinsics.height - 1)
         p1, st, _ = cv2.calcOpticalFlowPyrLK(
-            img0, img1, p0, g, flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **self._lk
+            img0, img1, p0, g, flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk
         )
         p0b, st2, _ = cv2.calcOpticalFlowPyrLK(
-            img1, img0, p1, p0.copy(), flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **self._lk
+            img1, img0, p1, p0.copy(), flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk
         )
         fb = np.linalg.norm((p0b - p0).reshape(-1, 2), axis=1)
         uv1 = p1.reshape(-1, 2)
@@ -243,7 +288,8 @@ class MonocularVO:
             time_s: capture time, s.
             gray: uint8 (H, W) image of the intrinsics' size.
             X_WC_prior: 4x4 camera pose predicted by the EKF at the capture time (used for
-                the LK starting guesses, the initial keyframe's pose and the metric scale).
+                the LK starting guesses and the map's projection, the initial keyframe's pose
+                and the metric scale).
         """
         start = time.perf_counter()
         gray = np.ascontiguousarray(gray)
@@ -256,12 +302,18 @@ class MonocularVO:
         if X_prior.shape != (4, 4) or not np.all(np.isfinite(X_prior)):
             raise ValueError(f"X_WC_prior must be a finite 4x4 pose; got {X_prior!r}")
         self.n_frames += 1
-        if self.state == "uninitialised":
-            result = self._start(time_s, gray, X_prior)
-        elif self.state == "initialising":
-            result = self._initialise(time_s, gray, X_prior)
-        else:
-            result = self._tracking(time_s, gray, X_prior)
+        result = None
+        if self.state in ("uninitialised", "initialising") and self._lost_frames:
+            # Lost for longer than RELOCALISE_FRAMES and re-initialising: the kept map is still
+            # searched at the predicted pose each frame; a success resumes tracking on it.
+            result = self._relocalise(time_s, gray, X_prior)
+        if result is None:
+            if self.state == "uninitialised":
+                result = self._start(time_s, gray, X_prior)
+            elif self.state == "initialising":
+                result = self._initialise(time_s, gray, X_prior)
+            else:
+                result = self._tracking(time_s, gray, X_prior)
         self.prev_gray = gray
         if result.X_WC is not None:
             self.prev_X_WC = result.X_WC
@@ -273,16 +325,22 @@ class MonocularVO:
     def _start(self, t, gray, X_prior) -> VoFrameResult:
         corners = self._detect(gray)
         if len(corners) < 2 * self.params.min_inliers:
-            return VoFrameResult(t, "uninitialised", n_tracked=len(corners))
-        self.keyframes = [_Kf(t, gray, X_prior.copy())]
+            status = "lost" if self._lost_frames else "uninitialised"
+            return VoFrameResult(t, status, n_tracked=len(corners))
+        self._init_kf = _Kf(t, gray, X_prior.copy())
         self._init_uv0 = corners.astype(np.float32)
         self._init_uv = corners.astype(np.float32).copy()
         self.state = "initialising"
+        if self._lost_frames:
+            # Re-initialising after a loss: the prior is the EKF's IMU-propagated pose, not a
+            # known one; no pose until the new initialisation (or a relocalisation) succeeds.
+            return VoFrameResult(t, "lost", n_tracked=len(corners))
         return VoFrameResult(t, "static", X_WC=X_prior.copy(), n_tracked=len(corners), static=True)
 
     def _initialise(self, t, gray, X_prior) -> VoFrameResult:
         p = self.params
-        kf0 = self.keyframes[0]
+        kf0 = self._init_kf
+        waiting = "lost" if self._lost_frames else "initialising"
         guess = predict_pixels(
             self.intrinsics, self.prev_X_WC, X_prior, self._init_uv, DEFAULT_DEPTH_M
         )
@@ -290,17 +348,19 @@ class MonocularVO:
         self._init_uv0, self._init_uv = self._init_uv0[ok], uv[ok].astype(np.float32)
         n = len(self._init_uv)
         if n < 2 * p.min_inliers:
-            self.reset()  # too few corners survived: start again from the next frame
-            return VoFrameResult(t, "initialising", n_tracked=n)
+            lost = self._lost_frames
+            self._restart()  # too few corners survived: start again from the next frame
+            self._lost_frames = lost
+            return VoFrameResult(t, waiting, n_tracked=n)
         R_C1C0, residual = self._rotation_only(self._init_uv0, self._init_uv)
-        if residual < self._static_threshold_px:
+        if residual < self._static_threshold_px and not self._lost_frames:
             # No translation: the camera only rotated (a vehicle rocking on the floor).
             X_WC = kf0.X_WC.copy()
             X_WC[:3, :3] = kf0.X_WC[:3, :3] @ R_C1C0.T
             return VoFrameResult(t, "static", X_WC=X_WC, n_tracked=n, static=True)
         baseline = float(np.linalg.norm(X_prior[:3, 3] - kf0.X_WC[:3, 3]))
         if baseline < p.init_baseline_m:
-            return VoFrameResult(t, "initialising", n_tracked=n)
+            return VoFrameResult(t, waiting, n_tracked=n)
         # Two-view geometry: rotation and translation direction, metric scale from the EKF.
         xn0 = self.intrinsics.normalize(self._init_uv0)
         xn1 = self.intrinsics.normalize(self._init_uv)
@@ -313,7 +373,7 @@ class MonocularVO:
             threshold=1.0 / self.intrinsics.focal_mean_px,
         )
         if E is None or E.shape != (3, 3):
-            return VoFrameResult(t, "initialising", n_tracked=n)
+            return VoFrameResult(t, waiting, n_tracked=n)
         _, R, t_dir, mask = cv2.recoverPose(E, xn0, xn1, np.eye(3), mask=mask)
         inl = mask.reshape(-1).astype(bool)
         X_C1C0 = np.eye(4)
@@ -339,14 +399,15 @@ class MonocularVO:
             good = err < p.pnp_threshold_px
             pts, uv0, uv1 = pts[good], uv0[good], uv1[good]
         if len(pts) < 2 * p.min_inliers:
-            return VoFrameResult(t, "initialising", n_tracked=n)
-        self.keyframes.append(_Kf(t, gray, X_WC1.copy()))
-        self.points = pts.copy()
-        self.anchor_kf = np.zeros(len(pts), dtype=int)
-        self.anchor_uv = uv0.astype(np.float32)
-        self.track_ids = np.arange(len(pts))
+            return VoFrameResult(t, waiting, n_tracked=n)
+        ids = self._add_points(pts, len(self.keyframes), uv0)
+        kf0.obs_ids, kf0.obs_uv = ids, uv0.astype(np.float32)
+        self.keyframes.append(kf0)
+        self.keyframes.append(_Kf(t, gray, X_WC1.copy(), ids, uv1))
+        self.track_ids = ids
         self.track_uv = uv1.astype(np.float32)
         self.state = "tracking"
+        self._lost_frames = 0
         self.n_initialisations += 1
         return VoFrameResult(
             t,
@@ -356,7 +417,18 @@ class MonocularVO:
             n_inliers=len(pts),
             new_keyframe=True,
             n_new_points=len(pts),
+            inlier_ids=ids,
         )
+
+    def _add_points(self, pts, k_anchor, uv) -> np.ndarray:
+        """Appends map points first seen (at ``uv``) in keyframe ``k_anchor``; their ids."""
+        n0 = len(self.points)
+        self.points = np.vstack([self.points, pts])
+        self.anchor_kf = np.concatenate([self.anchor_kf, np.full(len(pts), k_anchor)])
+        self.anchor_uv = np.vstack([self.anchor_uv, np.asarray(uv, np.float32)])
+        self.n_visible = np.concatenate([self.n_visible, np.ones(len(pts), int)])
+        self.n_found = np.concatenate([self.n_found, np.ones(len(pts), int)])
+        return np.arange(n0, n0 + len(pts))
 
     def _rotation_only(self, uv0, uv1):
         """Best pure rotation ``R_C1C0`` between two views of the same corners (Kabsch on
@@ -374,44 +446,39 @@ class MonocularVO:
         return R, float(np.percentile(residual, STATIC_PERCENTILE))
 
     def _lost(self, t, n_tracked=0, n_refound=0, n_inliers=0) -> VoFrameResult:
-        # PTAM-like recovery: keep the map and try to relocalise against it (re-finding map
-        # points from the nearest keyframes at the EKF's predicted pose) for a few frames;
-        # only then drop it and re-initialise.
+        # PTAM-like recovery: the map is kept and searched at the EKF's predicted pose each
+        # frame (relocalisation); after RELOCALISE_FRAMES failed frames a new initialisation
+        # starts beside it (its points join the same map, all in W), while the search of the
+        # kept map goes on.
         if self._lost_frames == 0:
             self.n_lost += 1
         self._lost_frames += 1
         self.track_ids = np.zeros(0, dtype=int)
         self.track_uv = np.zeros((0, 2), np.float32)
-        if self._lost_frames > RELOCALISE_FRAMES:
-            self.reset()
+        if self._lost_frames > RELOCALISE_FRAMES and self.state == "tracking":
+            lost = self._lost_frames
+            self._restart()
+            self._lost_frames = lost
         return VoFrameResult(
             t, "lost", n_tracked=n_tracked, n_refound=n_refound, n_inliers=n_inliers
         )
 
-    def _tracking(self, t, gray, X_prior) -> VoFrameResult:
+    def _jumped(self, X_WC, X_prior) -> bool:
+        jump = np.linalg.norm(X_WC[:3, 3] - X_prior[:3, 3])
+        return jump > MAX_JUMP_M or rotation_angle_rad(X_WC[:3, :3], X_prior[:3, :3]) > MAX_JUMP_RAD
+
+    def _pnp(self, ids, uv, X_guess):
+        """Camera pose from map points ``ids`` seen at ``uv``: RANSAC PnP from ``X_guess``,
+        Levenberg-Marquardt on the inliers; ``(X_WC, inlier mask, rms px)`` or None."""
         p = self.params
-        # 1. Follow the tracked map points from the previous frame.
-        ids = self.track_ids
-        guess, _ = self._project(X_prior, self.points[ids])
-        bad = ~np.all(np.isfinite(guess), axis=1)
-        guess[bad] = self.track_uv[bad]
-        uv, ok = self._track(self.prev_gray, gray, self.track_uv, guess, p.fb_max_error_px)
-        ids, uv = ids[ok], uv[ok]
-        n_tracked = len(ids)
-        # 2. Re-find map points that project into the image but are not tracked.
-        refound_ids, refound_uv = self._refind(gray, X_prior, ids)
-        all_ids = np.concatenate([ids, refound_ids]).astype(int)
-        all_uv = np.concatenate([uv.reshape(-1, 2), refound_uv.reshape(-1, 2)]).astype(np.float64)
-        if len(all_ids) < p.min_inliers:
-            return self._lost(t, n_tracked, len(refound_ids))
-        # 3. Pose by PnP + RANSAC against the 3-D points, from the predicted pose.
-        X_CW0 = invert_pose(X_prior)
+        X_CW0 = invert_pose(X_guess)
         rvec0, _ = cv2.Rodrigues(X_CW0[:3, :3])
         tvec0 = X_CW0[:3, 3].reshape(3, 1).copy()
-        obj = self.points[all_ids].astype(np.float64)
+        obj = self.points[ids].astype(np.float64)
+        img = np.asarray(uv, np.float64).reshape(-1, 2)
         found, rvec, tvec, inliers = cv2.solvePnPRansac(
             obj,
-            all_uv,
+            img,
             self.K,
             None,
             rvec0.copy(),
@@ -423,23 +490,167 @@ class MonocularVO:
             flags=cv2.SOLVEPNP_ITERATIVE,
         )
         if not found or inliers is None or len(inliers) < p.min_inliers:
-            return self._lost(
-                t, n_tracked, len(refound_ids), 0 if inliers is None else len(inliers)
-            )
+            return None
         inl = inliers.reshape(-1)
-        rvec, tvec = cv2.solvePnPRefineLM(obj[inl], all_uv[inl], self.K, None, rvec, tvec)
+        rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], self.K, None, rvec, tvec)
         R_CW, _ = cv2.Rodrigues(rvec)
         X_CW = np.eye(4)
         X_CW[:3, :3] = R_CW
         X_CW[:3, 3] = tvec.reshape(3)
         X_WC = invert_pose(X_CW)
-        jump = np.linalg.norm(X_WC[:3, 3] - X_prior[:3, 3])
-        if jump > MAX_JUMP_M or rotation_angle_rad(X_WC[:3, :3], X_prior[:3, :3]) > MAX_JUMP_RAD:
-            return self._lost(t, n_tracked, len(refound_ids), len(inl))
-        err = reprojection_error_px(obj[inl], X_WC, self.intrinsics, all_uv[inl])
-        rms = float(np.sqrt(np.mean(err**2)))
-        self.track_ids = all_ids[inl]
-        self.track_uv = all_uv[inl].astype(np.float32)
+        # Inliers of the refined pose (the LM pose may take a few RANSAC outliers in).
+        err = reprojection_error_px(obj, X_WC, self.intrinsics, img)
+        mask = err < p.pnp_threshold_px
+        if mask.sum() < p.min_inliers:
+            return None
+        return X_WC, mask, float(np.sqrt(np.mean(err[mask] ** 2)))
+
+    def _follow(self, gray, X_prior):
+        """Stage 1: the map points tracked in the previous frame, followed by LK from it."""
+        ids = self.track_ids
+        if not len(ids):
+            return ids, np.zeros((0, 2), np.float32)
+        guess, _ = self._project(X_prior, self.points[ids])
+        bad = ~np.all(np.isfinite(guess), axis=1)
+        guess[bad] = self.track_uv[bad]
+        uv, ok = self._track(
+            self.prev_gray, gray, self.track_uv, guess, self.params.fb_max_error_px
+        )
+        return ids[ok], uv[ok]
+
+    def _search_map(self, gray, X_WC, exclude_ids, radius_px, levels, n_keyframes):
+        """Stage 2, the map search: every map point (not in ``exclude_ids``, not culled) that
+        should be visible from ``X_WC`` (in the image, in range, seen from a similar distance
+        and direction by a keyframe) is searched by LK from that keyframe's image and pixel,
+        starting at its projection; a find within ``radius_px`` of it is a measurement.
+        Keyframes nearest in position and viewing direction are searched first (each point
+        from the first one that observed it). Returns (ids, uv, ids considered)."""
+        empty = (np.zeros(0, int), np.zeros((0, 2), np.float32), np.zeros(0, int))
+        n = len(self.points)
+        if not n or not self.keyframes:
+            return empty
+        uv, depth = self._project(X_WC, self.points)
+        with np.errstate(invalid="ignore"):
+            candidate = (depth > 0.1) & (depth < self.params.max_depth_m)
+            candidate &= self.intrinsics.in_image(uv, margin_px=SEARCH_MARGIN_PX)
+        candidate &= ~(
+            (self.n_visible >= CULL_MIN_VISIBLE)
+            & (self.n_found < CULL_FOUND_RATIO * self.n_visible)
+        )
+        candidate[exclude_ids] = False
+        if not np.any(candidate):
+            return empty
+        p_now = X_WC[:3, 3]
+        z_now = X_WC[:3, 2]
+        score = [
+            np.linalg.norm(kf.X_WC[:3, 3] - p_now)
+            + KEYFRAME_ANGLE_WEIGHT_M_PER_RAD
+            * math.acos(float(np.clip(kf.X_WC[:3, 2] @ z_now, -1, 1)))
+            for kf in self.keyframes
+        ]
+        tried = np.zeros(n, bool)
+        out_ids, out_uv = [], []
+        for k in np.argsort(score)[:n_keyframes]:
+            kf = self.keyframes[k]
+            if not len(kf.obs_ids):
+                continue
+            sel = candidate[kf.obs_ids] & ~tried[kf.obs_ids]
+            ids, src = kf.obs_ids[sel], kf.obs_uv[sel]
+            if not len(ids):
+                continue
+            # Seen from a similar distance and direction (the patch is then alike).
+            ray_kf = self.points[ids] - kf.X_WC[:3, 3]
+            ray_now = self.points[ids] - p_now
+            d_kf = np.linalg.norm(ray_kf, axis=1)
+            d_now = np.linalg.norm(ray_now, axis=1)
+            ratio = d_now / np.maximum(d_kf, 1e-9)
+            cos = np.sum(ray_kf * ray_now, axis=1) / np.maximum(d_kf * d_now, 1e-12)
+            alike = (ratio > 1.0 / MAX_SCALE_CHANGE) & (ratio < MAX_SCALE_CHANGE)
+            alike &= cos > math.cos(MAX_VIEW_CHANGE_RAD)
+            ids, src = ids[alike], src[alike]
+            if not len(ids):
+                continue
+            tried[ids] = True
+            found, ok = self._track(
+                kf.gray, gray, src, uv[ids], SEARCH_FB_FACTOR * self.params.fb_max_error_px, levels
+            )
+            ok &= np.linalg.norm(found - uv[ids], axis=1) < radius_px
+            out_ids.append(ids[ok])
+            out_uv.append(found[ok])
+        considered = np.nonzero(tried)[0]
+        if not out_ids:
+            return empty[0], empty[1], considered
+        return np.concatenate(out_ids), np.concatenate(out_uv).astype(np.float32), considered
+
+    def _locate(self, gray, X_prior, ids, uv, relocalising):
+        """Pose from stage-1 tracks ``ids``/``uv`` and the map search; (X_WC, ids, uv, n_refound,
+        rms) or None (with n_refound)."""
+        p = self.params
+        X_coarse, coarse = X_prior, False
+        if len(ids) >= p.min_inliers:
+            pose = self._pnp(ids, uv, X_prior)
+            if pose is not None and not self._jumped(pose[0], X_prior):
+                X_coarse, coarse = pose[0], True
+                ids, uv = ids[pose[1]], uv[pose[1]]
+        if coarse:
+            radius, levels, n_kf = SEARCH_RADIUS_PX, SEARCH_LEVELS, SEARCH_KEYFRAMES
+        else:
+            # No pose from the tracks: the prior's error (a few cm, a degree) is searched over.
+            grow = min(self._lost_frames, RELOCALISE_FRAMES) / RELOCALISE_FRAMES
+            radius = RELOCALISE_RADIUS_PX * (1.0 + grow)
+            levels, n_kf = p.lk_levels - 1, RELOCALISE_KEYFRAMES
+            if not relocalising:
+                ids, uv = ids[:0], uv[:0]  # too few to trust on their own
+        s_ids, s_uv, considered = self._search_map(gray, X_coarse, ids, radius, levels, n_kf)
+        all_ids = np.concatenate([ids, s_ids]).astype(int)
+        all_uv = np.concatenate([uv.reshape(-1, 2), s_uv.reshape(-1, 2)]).astype(np.float64)
+        if len(all_ids) < p.min_inliers:
+            return None, len(s_ids)
+        pose = self._pnp(all_ids, all_uv, X_coarse)
+        if pose is None or self._jumped(pose[0], X_prior):
+            return None, len(s_ids)
+        X_WC, mask, rms = pose
+        # The culling counters (only on a frame with a pose: a covered or blurred image says
+        # nothing about the points).
+        self.n_visible[considered] += 1
+        self.n_visible[ids] += 1
+        self.n_found[all_ids[mask]] += 1
+        return (X_WC, all_ids[mask], all_uv[mask], int(np.sum(mask[len(ids) :])), rms), len(s_ids)
+
+    def _relocalise(self, t, gray, X_prior) -> VoFrameResult | None:
+        """The kept map searched at the predicted pose; a "relocalised" result or None."""
+        if not len(self.points):
+            return None
+        none = np.zeros(0, int)
+        found, _ = self._locate(gray, X_prior, none, np.zeros((0, 2)), relocalising=True)
+        if found is None:
+            return None
+        X_WC, ids, uv, n_refound, rms = found
+        self._lost_frames = 0
+        self.n_relocalised += 1
+        self.state = "tracking"
+        self._init_kf = None
+        self.track_ids, self.track_uv = ids, uv.astype(np.float32)
+        return VoFrameResult(
+            t,
+            "relocalised",
+            X_WC=X_WC,
+            n_refound=n_refound,
+            n_inliers=len(ids),
+            reprojection_rms_px=rms,
+            inlier_ids=ids,
+        )
+
+    def _tracking(self, t, gray, X_prior) -> VoFrameResult:
+        p = self.params
+        ids, uv = self._follow(gray, X_prior)
+        n_tracked = len(ids)
+        found, n_searched = self._locate(gray, X_prior, ids, uv, relocalising=self._lost_frames > 0)
+        if found is None:
+            return self._lost(t, n_tracked, n_searched)
+        X_WC, ids, uv, n_refound, rms = found
+        self.track_ids = ids
+        self.track_uv = uv.astype(np.float32)
         status = "tracking"
         if self._lost_frames:
             status = "relocalised"
@@ -450,54 +661,21 @@ class MonocularVO:
             status,
             X_WC=X_WC,
             n_tracked=n_tracked,
-            n_refound=len(refound_ids),
-            n_inliers=len(inl),
+            n_refound=n_refound,
+            n_inliers=len(ids),
             reprojection_rms_px=rms,
+            inlier_ids=ids,
         )
-        # 4. A new keyframe (and new map points) when far from all keyframes or few tracks.
+        # A new keyframe (and new map points): far from every keyframe, or too few points
+        # tracked (PTAM's distance rule; ORB-SLAM's: fewer than a fraction of the points the
+        # newest keyframe observed).
         dist = min(np.linalg.norm(kf.X_WC[:3, 3] - X_WC[:3, 3]) for kf in self.keyframes)
-        few = len(inl) < p.keyframe_min_tracked and dist > MIN_KEYFRAME_SPACING_M
-        if dist > p.keyframe_baseline_m or few:
+        newest = len(self.keyframes[-1].obs_ids)
+        few = len(ids) < max(p.keyframe_min_tracked, KEYFRAME_TRACKED_FRACTION * newest)
+        if dist > p.keyframe_baseline_m or (few and dist > MIN_KEYFRAME_SPACING_M):
             result.new_keyframe = True
             result.n_new_points = self._add_keyframe(t, gray, X_WC)
         return result
-
-    def _refind(self, gray, X_prior, tracked_ids):
-        empty = (np.zeros(0, int), np.zeros((0, 2), np.float32))
-        if not len(self.points):
-            return empty
-        candidate = np.ones(len(self.points), bool)
-        candidate[tracked_ids] = False
-        uv, depth = self._project(X_prior, self.points)
-        with np.errstate(invalid="ignore"):
-            candidate &= (depth > 0.1) & (depth < self.params.max_depth_m)
-            candidate &= self.intrinsics.in_image(uv, margin_px=10.0)
-        if not np.any(candidate):
-            return empty
-        p_now = X_prior[:3, 3]
-        kf_dist = np.array([np.linalg.norm(kf.X_WC[:3, 3] - p_now) for kf in self.keyframes])
-        n_kf = REFIND_KEYFRAMES
-        if len(tracked_ids) < self.params.keyframe_min_tracked:
-            n_kf = REFIND_KEYFRAMES_FEW
-        near = set(np.argsort(kf_dist)[:n_kf].tolist())
-        out_ids, out_uv = [], []
-        for k in near:
-            sel = np.nonzero(candidate & (self.anchor_kf == k))[0]
-            if not len(sel):
-                continue
-            found, ok = self._track(
-                self.keyframes[k].gray,
-                gray,
-                self.anchor_uv[sel],
-                uv[sel],
-                1.5 * self.params.fb_max_error_px,
-            )
-            ok &= np.linalg.norm(found - uv[sel], axis=1) < 40.0
-            out_ids.append(sel[ok])
-            out_uv.append(found[ok])
-        if not out_ids:
-            return empty
-        return np.concatenate(out_ids), np.concatenate(out_uv).astype(np.float32)
 
     def _add_keyframe(self, t, gray, X_WC) -> int:
         p = self.params
@@ -511,7 +689,8 @@ class MonocularVO:
                 break
         if partner is None:
             partner = max(recent, key=lambda kf: np.linalg.norm(kf.X_WC[:3, 3] - X_WC[:3, 3]))
-        self.keyframes.append(_Kf(t, gray, X_WC.copy()))
+        kf_new = _Kf(t, gray, X_WC.copy(), self.track_ids.copy(), self.track_uv.copy())
+        self.keyframes.append(kf_new)
         k_new = len(self.keyframes) - 1
         corners = self._detect(gray, exclude_uv=self.track_uv)
         if len(corners) < self._match.min_matches:
@@ -542,11 +721,12 @@ class MonocularVO:
             reprojection_error_px(pts, partner.X_WC, self.intrinsics, uv2),
         )
         good = err < p.pnp_threshold_px
-        pts, uv1 = pts[good], uv1[good]
-        n0 = len(self.points)
-        self.points = np.vstack([self.points, pts])
-        self.anchor_kf = np.concatenate([self.anchor_kf, np.full(len(pts), k_new)])
-        self.anchor_uv = np.vstack([self.anchor_uv, uv1.astype(np.float32)])
-        self.track_ids = np.concatenate([self.track_ids, np.arange(n0, n0 + len(pts))])
+        pts, uv1, uv2 = pts[good], uv1[good], uv2[good]
+        ids = self._add_points(pts, k_new, uv1)
+        kf_new.obs_ids = np.concatenate([kf_new.obs_ids, ids])
+        kf_new.obs_uv = np.vstack([kf_new.obs_uv, uv1.astype(np.float32)])
+        partner.obs_ids = np.concatenate([partner.obs_ids, ids])
+        partner.obs_uv = np.vstack([partner.obs_uv, uv2.astype(np.float32)])
+        self.track_ids = np.concatenate([self.track_ids, ids])
         self.track_uv = np.vstack([self.track_uv, uv1.astype(np.float32)])
         return len(pts)

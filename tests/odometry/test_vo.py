@@ -99,7 +99,7 @@ def test_vo_poses_match_the_known_poses_within_the_bound(planes):
         if r.status == "static":
             # The first keyframe's position; the camera really is there (within the bound: a
             # translation too small to be told from a rotation may still count as static).
-            assert np.allclose(r.X_WC[:3, 3], vo.keyframes[0].X_WC[:3, 3])
+            assert np.allclose(r.X_WC[:3, 3], vo.init_keyframe.X_WC[:3, 3])
             assert np.linalg.norm(X[:3, 3] - r.X_WC[:3, 3]) < STATIC_BOUND_M
             # The first keyframe's attitude is the prior's (0.35 deg off) and the fitted
             # rotation absorbs the unseen climb (0.3 deg).
@@ -127,10 +127,10 @@ def test_a_rotating_but_not_translating_camera_is_static_with_the_rotation(plane
         gray, _ = render_planes(planes, INTRINSICS, X, background=90)
         r = vo.process(k / 30.0, gray, prior_of(X, k, rng))
         assert r.status == "static"
-        assert np.allclose(r.X_WC[:3, 3], vo.keyframes[0].X_WC[:3, 3])
+        assert np.allclose(r.X_WC[:3, 3], vo.init_keyframe.X_WC[:3, 3])
         # The rotation relative to the first keyframe is the true one (the first keyframe's
         # own attitude is the prior's).
-        R_rel = vo.keyframes[0].X_WC[:3, :3].T @ r.X_WC[:3, :3]
+        R_rel = vo.init_keyframe.X_WC[:3, :3].T @ r.X_WC[:3, :3]
         assert rotation_angle_rad(R_rel, X0[:3, :3].T @ X[:3, :3]) < math.radians(0.02)
 
 
@@ -162,23 +162,63 @@ def test_tracking_loss_is_reported_relocalised_and_reinitialised(planes):
     assert np.linalg.norm(r.X_WC[:3, 3] - X_top[:3, 3]) < POSITION_BOUND_M
     assert vo.n_initialisations == 1
 
-    # 2. Covered for longer than RELOCALISE_FRAMES: the map is dropped, a new first keyframe
-    # at the prior, static frames, then a new initialisation.
-    for _ in range(RELOCALISE_FRAMES + 1):
+    # 2. Covered for longer than RELOCALISE_FRAMES: a new initialisation starts, but the map
+    # is kept (no reset) and searched at the prior each frame: the first image relocalises on
+    # it, with no second initialisation.
+    for _ in range(RELOCALISE_FRAMES + 5):
         r = vo.process(k / 30.0, blank, prior_of(X_top, k, rng))
         k += 1
-        assert r.status == "lost"
-    assert vo.n_lost == 2 and vo.n_landmarks == 0
+        assert r.status == "lost" and r.X_WC is None
+    assert vo.n_lost == 2 and vo.n_landmarks >= n_points
+    gray, _ = render_planes(planes, INTRINSICS, X_top, background=90)
+    r = vo.process(k / 30.0, gray, prior_of(X_top, k, rng))
+    k += 1
+    assert r.status == "relocalised" and vo.n_relocalised == 2
+    assert np.linalg.norm(r.X_WC[:3, 3] - X_top[:3, 3]) < POSITION_BOUND_M
+    assert vo.n_initialisations == 1
+
+    # 3. Elsewhere (no map point in view) it re-initialises beside the kept map: the new
+    # points join it (n_landmarks grows, the old ones stay).
+    n_points = vo.n_landmarks
+    vo.points[:] += [0.0, 0.0, 50.0]  # the map out of sight
     statuses = []
-    for j in range(40):
-        p = X_top[:3, 3] + [0, 0.3 * min(j, 30) / 30.0, 0]
+    for j in range(RELOCALISE_FRAMES + 45):
+        p = X_top[:3, 3] + [0, 0.3 * min(max(j - RELOCALISE_FRAMES, 0), 30) / 30.0, 0]
         X = camera_pose(p)
         gray, _ = render_planes(planes, INTRINSICS, X, background=90)
         statuses.append(vo.process(k / 30.0, gray, prior_of(X, k, rng)).status)
         k += 1
-    assert statuses[0] == "static"
     assert "initialised" in statuses and vo.n_initialisations == 2
-    assert statuses[-1] == "tracking"
+    assert statuses[-1] == "tracking" and vo.n_landmarks > n_points
+
+
+def test_old_landmarks_are_tracked_again_after_a_lateral_leg_and_back(planes):
+    """Map tracking: a 1.5 m sideways leg takes many of the first keyframe's points out of
+    view; back at the start they are found again (searched from the keyframes that saw them), and the pose
+    error stays within the bound."""
+    rng = np.random.default_rng(2)
+    vo = MonocularVO(INTRINSICS, VisualOdometryParams(max_corners=300, corner_min_distance_px=8))
+    top = P0 + [0, 0, 0.3]
+    positions = [P0] * 6 + [P0 + [0, 0, 0.3 * k / 30] for k in range(1, 31)]
+    positions += [top + [0, -1.5 * k / 30, 0] for k in range(1, 31)]
+    positions += [top + [0, -1.5 * (1 - k / 30), 0] for k in range(1, 31)]
+    errors = []
+    for k, p in enumerate(positions):
+        X = camera_pose(p)
+        gray, _ = render_planes(planes, INTRINSICS, X, background=90)
+        r = vo.process(k / 30.0, gray, prior_of(X, k, rng))
+        if r.status in ("initialised", "tracking"):
+            errors.append(np.linalg.norm(r.X_WC[:3, 3] - X[:3, 3]))
+        if k == 36 + 29:  # the far end of the leg
+            away = set(r.inlier_ids[vo.anchor_kf[r.inlier_ids] == 0].tolist())
+    assert vo.n_lost == 0 and vo.n_initialisations == 1
+    back = set(r.inlier_ids[vo.anchor_kf[r.inlier_ids] == 0].tolist())
+    # Back at the start, the first keyframe's points that had left the view (or the tracks)
+    # are measured again: many of them, beside those that stayed in view all along.
+    retracked = back - away
+    assert len(retracked) > 50, (len(back), len(away), len(retracked))
+    assert max(errors) < POSITION_BOUND_M, max(errors)
+    assert errors[-1] < 0.015, errors[-1]
 
 
 def test_vo_rejects_bad_input():

@@ -151,6 +151,10 @@ class VisualOdometryParams:
     # what a vehicle rocking and sliding a millimetre on the floor leaves, below what a few
     # millimetres of climb give.
     static_threshold_px: float = 0.25
+    # ... and only while the EKF's IMU-propagated speed is below this, m/s (a take-off the
+    # image cannot yet tell from rocking is not claimed static: the claim would teach the EKF
+    # the climb's acceleration as an accelerometer bias).
+    static_max_speed_m_per_s: float = 0.015
     # Stds reported with a static frame's pose (a translation the threshold cannot see is a
     # few mm at most in a room with near and far texture), m and deg.
     static_position_sigma_m: float = 0.002
@@ -186,6 +190,7 @@ class VisualOdometryParams:
             "fb_max_error_px",
             "init_baseline_m",
             "static_threshold_px",
+            "static_max_speed_m_per_s",
             "keyframe_baseline_m",
             "pnp_threshold_px",
             "max_depth_m",

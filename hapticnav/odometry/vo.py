@@ -103,6 +103,9 @@ CULL_FOUND_RATIO = 0.25
 #: A new keyframe when fewer points than this fraction of those the newest keyframe observed
 #: are tracked (ORB-SLAM's rule; PTAM's distance rule is ``keyframe_baseline_m``).
 KEYFRAME_TRACKED_FRACTION = 0.6
+#: At a new keyframe a map point it observes is triangulated again (from its first keyframe
+#: and the new one) when that widens its rays' parallax by this factor.
+RETRIANGULATE_PARALLAX_GAIN = 1.25
 #: Depth assumed for LK predictions before the map has points, m.
 DEFAULT_DEPTH_M = 3.0
 #: Mean focal length of the paper's camera (752 x 480 px, 71 x 49 deg), px.
@@ -209,6 +212,7 @@ class MonocularVO:
         self.anchor_uv = np.zeros((0, 2), np.float32)
         self.n_visible = np.zeros(0, dtype=int)
         self.n_found = np.zeros(0, dtype=int)
+        self.parallax_rad = np.zeros(0)
         self.prev_gray = None
         self.prev_X_WC = None
         self._restart()
@@ -281,7 +285,13 @@ class MonocularVO:
         ).reshape(-1, 2)
 
     # ------------------------------------------------------------------ main
-    def process(self, time_s: float, gray: np.ndarray, X_WC_prior: np.ndarray) -> VoFrameResult:
+    def process(
+        self,
+        time_s: float,
+        gray: np.ndarray,
+        X_WC_prior: np.ndarray,
+        v_WC_prior: np.ndarray | None = None,
+    ) -> VoFrameResult:
         """Processes one grayscale frame captured at ``time_s`` with the EKF's pose prior.
 
         Args:
@@ -290,6 +300,9 @@ class MonocularVO:
             X_WC_prior: 4x4 camera pose predicted by the EKF at the capture time (used for
                 the LK starting guesses and the map's projection, the initial keyframe's pose
                 and the metric scale).
+            v_WC_prior: the EKF's velocity of the camera in W, m/s (None: unknown, taken as
+                at rest); a frame is claimed static only below
+                ``static_max_speed_m_per_s``.
         """
         start = time.perf_counter()
         gray = np.ascontiguousarray(gray)
@@ -302,6 +315,12 @@ class MonocularVO:
         if X_prior.shape != (4, 4) or not np.all(np.isfinite(X_prior)):
             raise ValueError(f"X_WC_prior must be a finite 4x4 pose; got {X_prior!r}")
         self.n_frames += 1
+        self._speed = 0.0
+        if v_WC_prior is not None:
+            v = np.asarray(v_WC_prior, dtype=float).reshape(-1)
+            if v.shape != (3,) or not np.all(np.isfinite(v)):
+                raise ValueError(f"v_WC_prior must be a finite 3-vector; got {v_WC_prior!r}")
+            self._speed = float(np.linalg.norm(v))
         result = None
         if self.state in ("uninitialised", "initialising") and self._lost_frames:
             # Lost for longer than RELOCALISE_FRAMES and re-initialising: the kept map is still
@@ -353,7 +372,8 @@ class MonocularVO:
             self._lost_frames = lost
             return VoFrameResult(t, waiting, n_tracked=n)
         R_C1C0, residual = self._rotation_only(self._init_uv0, self._init_uv)
-        if residual < self._static_threshold_px and not self._lost_frames:
+        at_rest = self._speed < p.static_max_speed_m_per_s
+        if residual < self._static_threshold_px and at_rest and not self._lost_frames:
             # No translation: the camera only rotated (a vehicle rocking on the floor).
             X_WC = kf0.X_WC.copy()
             X_WC[:3, :3] = kf0.X_WC[:3, :3] @ R_C1C0.T
@@ -389,7 +409,7 @@ class MonocularVO:
             X_WC1 = X_prior.copy()
         tri = triangulate_rays(kf0.X_WC, X_WC1, xn0[inl], xn1[inl])
         keep = filter_points(tri, self._tri)
-        pts = tri.points_W[keep]
+        pts, par = tri.points_W[keep], tri.parallax_rad[keep]
         uv0, uv1 = self._init_uv0[inl][keep], self._init_uv[inl][keep]
         if len(pts):
             err = np.maximum(
@@ -397,10 +417,10 @@ class MonocularVO:
                 reprojection_error_px(pts, X_WC1, self.intrinsics, uv1),
             )
             good = err < p.pnp_threshold_px
-            pts, uv0, uv1 = pts[good], uv0[good], uv1[good]
+            pts, par, uv0, uv1 = pts[good], par[good], uv0[good], uv1[good]
         if len(pts) < 2 * p.min_inliers:
             return VoFrameResult(t, waiting, n_tracked=n)
-        ids = self._add_points(pts, len(self.keyframes), uv0)
+        ids = self._add_points(pts, len(self.keyframes), uv0, par)
         kf0.obs_ids, kf0.obs_uv = ids, uv0.astype(np.float32)
         self.keyframes.append(kf0)
         self.keyframes.append(_Kf(t, gray, X_WC1.copy(), ids, uv1))
@@ -420,9 +440,11 @@ class MonocularVO:
             inlier_ids=ids,
         )
 
-    def _add_points(self, pts, k_anchor, uv) -> np.ndarray:
-        """Appends map points first seen (at ``uv``) in keyframe ``k_anchor``; their ids."""
+    def _add_points(self, pts, k_anchor, uv, parallax_rad) -> np.ndarray:
+        """Appends map points first seen (at ``uv``) in keyframe ``k_anchor``, triangulated
+        with rays ``parallax_rad`` apart; their ids."""
         n0 = len(self.points)
+        self.parallax_rad = np.concatenate([self.parallax_rad, parallax_rad])
         self.points = np.vstack([self.points, pts])
         self.anchor_kf = np.concatenate([self.anchor_kf, np.full(len(pts), k_anchor)])
         self.anchor_uv = np.vstack([self.anchor_uv, np.asarray(uv, np.float32)])
@@ -677,6 +699,37 @@ class MonocularVO:
             result.n_new_points = self._add_keyframe(t, gray, X_WC)
         return result
 
+    def _retriangulate(self, kf) -> int:
+        """The map points a new keyframe observes, triangulated again from the keyframe they
+        were first seen in and this one where that gives them a wider parallax (a longer
+        baseline: a more accurate depth) and both reprojections fit; how many."""
+        ids, uv = kf.obs_ids, kf.obs_uv
+        n_done = 0
+        for k in np.unique(self.anchor_kf[ids]):
+            anchor = self.keyframes[int(k)]
+            if anchor is kf:
+                continue
+            sel = self.anchor_kf[ids] == k
+            sid = ids[sel]
+            uv_a, uv_k = self.anchor_uv[sid], uv[sel]
+            tri = triangulate_rays(
+                anchor.X_WC,
+                kf.X_WC,
+                self.intrinsics.normalize(uv_a),
+                self.intrinsics.normalize(uv_k),
+            )
+            better = filter_points(tri, self._tri)
+            better &= tri.parallax_rad > RETRIANGULATE_PARALLAX_GAIN * self.parallax_rad[sid]
+            err = np.maximum(
+                reprojection_error_px(tri.points_W, anchor.X_WC, self.intrinsics, uv_a),
+                reprojection_error_px(tri.points_W, kf.X_WC, self.intrinsics, uv_k),
+            )
+            better &= err < self.params.pnp_threshold_px
+            self.points[sid[better]] = tri.points_W[better]
+            self.parallax_rad[sid[better]] = tri.parallax_rad[better]
+            n_done += int(np.sum(better))
+        return n_done
+
     def _add_keyframe(self, t, gray, X_WC) -> int:
         p = self.params
         # Partner: the newest keyframe at least half the keyframe baseline away (enough
@@ -692,6 +745,7 @@ class MonocularVO:
         kf_new = _Kf(t, gray, X_WC.copy(), self.track_ids.copy(), self.track_uv.copy())
         self.keyframes.append(kf_new)
         k_new = len(self.keyframes) - 1
+        self._retriangulate(kf_new)
         corners = self._detect(gray, exclude_uv=self.track_uv)
         if len(corners) < self._match.min_matches:
             return 0
@@ -713,7 +767,7 @@ class MonocularVO:
             X_WC, partner.X_WC, self.intrinsics.normalize(uv1), self.intrinsics.normalize(uv2)
         )
         keep = filter_points(tri, self._tri)
-        pts, uv1, uv2 = tri.points_W[keep], uv1[keep], uv2[keep]
+        pts, par, uv1, uv2 = tri.points_W[keep], tri.parallax_rad[keep], uv1[keep], uv2[keep]
         if not len(pts):
             return 0
         err = np.maximum(
@@ -721,8 +775,8 @@ class MonocularVO:
             reprojection_error_px(pts, partner.X_WC, self.intrinsics, uv2),
         )
         good = err < p.pnp_threshold_px
-        pts, uv1, uv2 = pts[good], uv1[good], uv2[good]
-        ids = self._add_points(pts, k_new, uv1)
+        pts, par, uv1, uv2 = pts[good], par[good], uv1[good], uv2[good]
+        ids = self._add_points(pts, k_new, uv1, par)
         kf_new.obs_ids = np.concatenate([kf_new.obs_ids, ids])
         kf_new.obs_uv = np.vstack([kf_new.obs_uv, uv1.astype(np.float32)])
         partner.obs_ids = np.concatenate([partner.obs_ids, ids])

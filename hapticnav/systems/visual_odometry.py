@@ -44,8 +44,9 @@ class VisualOdometry(LeafSystem):
 
     - ``color_image``: the ``camera``'s held ``ImageRgba8U`` (converted to gray).
     - ``vehicle_state_prior`` (13): the ``odometry``'s estimate (the EKF's IMU-propagated
-      prediction): LK starting guesses, the first keyframe's pose and the metric scale at
-      initialisation (:mod:`hapticnav.odometry.vo`).
+      prediction): LK starting guesses and the map's projection, the first keyframe's pose,
+      the metric scale at initialisation, and its velocity: no frame is claimed static while
+      the IMU says the vehicle moves (:mod:`hapticnav.odometry.vo`).
     - ``pose_measurement`` (:data:`hapticnav.common.run_schema.POSE_MEASUREMENT_LABELS`): the
       body pose ``X_WB = X_WC X_BC^-1`` with its capture time; ``valid`` is 0 on frames without a
       pose (initialising, lost).
@@ -97,7 +98,7 @@ class VisualOdometry(LeafSystem):
             "color_image", AbstractValue.Make(ImageRgba8U(intrinsics.width, intrinsics.height))
         )
         self._prior = self.DeclareVectorInputPort("vehicle_state_prior", 13)
-        self._capture = self.DeclareDiscreteState(9)  # [t, q (4), p (3), valid]
+        self._capture = self.DeclareDiscreteState(12)  # [t, q (4), p (3), valid, v (3)]
         self._out = self.DeclareDiscreteState(POSE_MEASUREMENT_SIZE)
         self._diag = self.DeclareDiscreteState(len(VO_DIAGNOSTICS_LABELS))
         self._holder = self.DeclareAbstractState(AbstractValue.Make(_VoHolder()))
@@ -121,9 +122,10 @@ class VisualOdometry(LeafSystem):
     def _sample_prior(self, context, discrete_state):
         x = self._prior.Eval(context)
         t = context.get_time()
-        capture = np.empty(9)
+        capture = np.empty(12)
         capture[0] = t
         capture[1:8] = x[:7]
+        capture[9:12] = x[10:13]
         if self._prior_period > 0:
             # The EKF's estimate is held from its last update at floor(t / period) * period:
             # extrapolate the position with its velocity to the capture instant.
@@ -146,7 +148,7 @@ class VisualOdometry(LeafSystem):
         X_WB = np.eye(4)
         X_WB[:3, :3] = quat_to_rotation(q)
         X_WB[:3, 3] = capture[5:8]
-        result = vo.process(float(capture[0]), gray, X_WB @ self._X_BC)
+        result = vo.process(float(capture[0]), gray, X_WB @ self._X_BC, capture[9:12])
         if result.X_WC is not None:
             X = result.X_WC @ self._X_CB
             holder.seq += 1

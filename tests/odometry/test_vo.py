@@ -194,8 +194,8 @@ def test_tracking_loss_is_reported_relocalised_and_reinitialised(planes):
 
 def test_old_landmarks_are_tracked_again_after_a_lateral_leg_and_back(planes):
     """Map tracking: a 1.5 m sideways leg takes many of the first keyframe's points out of
-    view; back at the start they are found again (searched from the keyframes that saw them), and the pose
-    error stays within the bound."""
+    view; back at the start they are found again (searched from the keyframes that saw them),
+    and the pose error stays within the bound."""
     rng = np.random.default_rng(2)
     vo = MonocularVO(INTRINSICS, VisualOdometryParams(max_corners=300, corner_min_distance_px=8))
     top = P0 + [0, 0, 0.3]

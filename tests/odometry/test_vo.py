@@ -134,6 +134,27 @@ def test_a_rotating_but_not_translating_camera_is_static_with_the_rotation(plane
         assert rotation_angle_rad(R_rel, X0[:3, :3].T @ X[:3, :3]) < math.radians(0.02)
 
 
+def test_a_camera_the_imu_says_is_moving_is_never_claimed_static(planes):
+    """A slow climb the image cannot tell from rocking (1 mm a frame towards a far wall) is
+    static without a velocity, and not static with the EKF's velocity of it: a claim of rest
+    during a take-off would teach the EKF the climb's acceleration as an accelerometer bias."""
+    rng = np.random.default_rng(6)
+    statuses = {}
+    for v in (None, np.array([0.0, 0.0, 0.03])):
+        vo = MonocularVO(
+            INTRINSICS, VisualOdometryParams(max_corners=300, corner_min_distance_px=8)
+        )
+        out = []
+        for k in range(8):
+            X = camera_pose(P0 + [0.0, 0.0, 0.001 * k])
+            gray, _ = render_planes(planes, INTRINSICS, X, background=90)
+            out.append(vo.process(k / 30.0, gray, prior_of(X, k, rng), v).status)
+        statuses[v is None] = out
+    assert statuses[True] == ["static"] * 8
+    # The first frame is the first keyframe (at the prior); no later frame is a static claim.
+    assert statuses[False][0] == "static" and "static" not in statuses[False][1:]
+
+
 def test_tracking_loss_is_reported_relocalised_and_reinitialised(planes):
     rng = np.random.default_rng(1)
     vo = MonocularVO(INTRINSICS, VisualOdometryParams(max_corners=300, corner_min_distance_px=8))
@@ -227,3 +248,5 @@ def test_vo_rejects_bad_input():
         vo.process(0.0, np.zeros((10, 10), np.uint8), np.eye(4))
     with pytest.raises(ValueError, match="X_WC_prior"):
         vo.process(0.0, np.zeros((240, 376), np.uint8), np.full((4, 4), np.nan))
+    with pytest.raises(ValueError, match="v_WC_prior"):
+        vo.process(0.0, np.zeros((240, 376), np.uint8), np.eye(4), [0.0, math.nan, 0.0])

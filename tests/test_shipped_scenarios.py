@@ -18,13 +18,14 @@ from hapticnav.simulation.run import RunFailed, run
 
 SCENARIOS = sorted(p.stem for p in SCENARIOS_DIR.glob("*.yaml"))
 #: Simulated seconds per scenario: past the take-off, and past the VO's initialisation in the
-#: spiral (about 3.4 s: it needs the take-off's parallax).
-DURATION_S = {"spiral": 5.0}
+#: spiral (about 3.4 s: it needs the take-off's parallax) and in the vision-only experiment (about
+#: 1.8 s).
+DURATION_S = {"spiral": 5.0, "vision_only": 3.0}
 CHEAP = ["logging.plots=false"]
 
 
 def test_every_shipped_scenario_is_covered():
-    assert {"default", "spiral", "outdoor"} <= set(SCENARIOS)
+    assert {"default", "spiral", "outdoor", "vision_only"} <= set(SCENARIOS)
 
 
 @pytest.mark.parametrize("name", SCENARIOS)

@@ -16,26 +16,40 @@ version of that idea with the perception package's building blocks:
   translation; its length is the EKF's displacement (the metric scale). The tracked corners
   are triangulated (:func:`hapticnav.perception.triangulation.triangulate_rays`,
   :func:`~hapticnav.perception.triangulation.filter_points`) into the first map points.
-- **Tracking**. Each frame, the map points tracked in the previous frame are followed by LK,
-  starting at their projection with the EKF's predicted pose; map points not tracked any more
-  but projecting into the image are *re-found* by LK from the keyframe they were created in
-  (so returning to a mapped place re-uses the old points: no drift accumulates there). The
-  pose is ``cv2.solvePnPRansac`` against the 3-D points, refined by Levenberg-Marquardt on the
-  inliers (``cv2.solvePnPRefineLM``).
+- **Tracking the map** (PTAM, ORB-SLAM). Each frame, first the map points tracked in the
+  previous frame are followed by LK, starting at their projection with the EKF's predicted
+  pose, and give a first pose (PnP). Then the whole map is projected with that pose: every
+  point that should be visible (in the image and in range, and seen by a keyframe from a
+  similar distance and direction) is searched by LK from that keyframe's image and pixel,
+  starting at its projection, and kept within a few pixels of it. The keyframes nearest in
+  position and viewing direction are searched first. So a point created at any keyframe is
+  measured again whenever the camera looks at it again, and a return to a mapped place re-uses
+  the old points (no drift accumulates there). The pose is ``cv2.solvePnPRansac`` on all the
+  measured points, refined by Levenberg-Marquardt on the inliers (``cv2.solvePnPRefineLM``).
+  Points predicted visible often but rarely found are culled (ORB-SLAM).
 - **Mapping**. A new keyframe is taken when the camera is ``keyframe_baseline_m`` from every
-  keyframe or fewer than ``keyframe_min_tracked`` points are tracked. New corners (away from
-  the tracked ones) are matched into the previous keyframe with
-  :func:`hapticnav.perception.matching.match_keyframes` (LK + USAC + the known-pose gate) and
-  triangulated with the two VO poses.
-- **Loss, relocalisation and re-initialisation**. Fewer than ``min_inliers`` PnP inliers, or
-  a pose that jumps more than 0.5 m / 20 deg from the prediction, is a loss: the frame reports
-  ``lost`` (no pose). As PTAM does, the VO first tries to relocalise against its map (map
-  points re-found from the nearest keyframes at the EKF's predicted pose; a success reports
-  ``relocalised``); after :data:`RELOCALISE_FRAMES` failed frames it drops the map and
-  re-initialises as above. Counted in :attr:`MonocularVO.n_lost`,
+  keyframe (PTAM), or fewer than ``keyframe_min_tracked`` points, or fewer than
+  :data:`KEYFRAME_TRACKED_FRACTION` of those the newest keyframe observed, are measured
+  (ORB-SLAM). It records the points it observes; new corners (away from them) are matched
+  into a partner keyframe with :func:`hapticnav.perception.matching.match_keyframes` (LK +
+  USAC + the known-pose gate) and triangulated with the two VO poses. The points it observes
+  are triangulated again from the keyframe that first saw them where the longer baseline
+  widens their parallax (a more accurate depth; there is no bundle adjustment).
+- **Static frames and the IMU**. A frame is claimed static only while the EKF's velocity is
+  below ``static_max_speed_m_per_s``: a take-off the image cannot yet tell from rocking would
+  otherwise teach the EKF the climb's acceleration as an accelerometer bias, and the metric
+  scale taken from its displacement would be that much short.
+- **Loss and relocalisation on the kept map**. Fewer than ``min_inliers`` PnP inliers, or a
+  pose that jumps more than 0.5 m / 20 deg from the prediction, is a loss: the frame reports
+  ``lost`` (no pose). The map is kept: each frame it is searched at the EKF's predicted pose
+  (wider radius, all pyramid levels, more keyframes; a success reports ``relocalised``). After
+  :data:`RELOCALISE_FRAMES` failed frames a new initialisation starts beside the kept map (its
+  keyframes and points join it: all are in W, the scale from the EKF), while the search of
+  the kept map goes on. Counted in :attr:`MonocularVO.n_lost`,
   :attr:`MonocularVO.n_relocalised` and :attr:`MonocularVO.n_initialisations`; never silent.
 
-No bundle adjustment (PTAM's mapping thread): the map points keep their triangulated positions.
+No bundle adjustment (PTAM's mapping thread): keyframe poses are those tracked, and the map
+points keep the positions of their widest-parallax two-view triangulation.
 """
 
 from __future__ import annotations

@@ -117,6 +117,11 @@ CULL_FOUND_RATIO = 0.25
 #: A new keyframe when fewer points than this fraction of those the newest keyframe observed
 #: are tracked (ORB-SLAM's rule; PTAM's distance rule is ``keyframe_baseline_m``).
 KEYFRAME_TRACKED_FRACTION = 0.6
+#: Rounds of the map refinement at each new keyframe (:meth:`MonocularVO._refine_map`), and
+#: the smallest ratio of the eigenvalues of a point's normal matrix (its rays' spread) for it
+#: to be triangulated again.
+REFINE_ITERATIONS = 2
+REFINE_MIN_CONDITION = 1e-3
 #: At a new keyframe a map point it observes is triangulated again (from its first keyframe
 #: and the new one) when that widens its rays' parallax by this factor.
 RETRIANGULATE_PARALLAX_GAIN = 1.25
@@ -162,10 +167,12 @@ class VoFrameResult:
 class _Kf:
     """A keyframe: its image, pose and the map points it observed (ids and pixels)."""
 
-    __slots__ = ("time_s", "gray", "X_WC", "obs_ids", "obs_uv")
+    __slots__ = ("time_s", "gray", "X_WC", "obs_ids", "obs_uv", "fixed")
 
-    def __init__(self, time_s, gray, X_WC, obs_ids=None, obs_uv=None):
+    def __init__(self, time_s, gray, X_WC, obs_ids=None, obs_uv=None, fixed=False):
         self.time_s, self.gray, self.X_WC = time_s, gray, X_WC
+        # An initialisation's two keyframes hold the map's gauge (pose and metric scale).
+        self.fixed = fixed
         self.obs_ids = np.zeros(0, int) if obs_ids is None else np.asarray(obs_ids, int)
         self.obs_uv = (
             np.zeros((0, 2), np.float32) if obs_uv is None else np.asarray(obs_uv, np.float32)
@@ -436,8 +443,9 @@ class MonocularVO:
             return VoFrameResult(t, waiting, n_tracked=n)
         ids = self._add_points(pts, len(self.keyframes), uv0, par)
         kf0.obs_ids, kf0.obs_uv = ids, uv0.astype(np.float32)
+        kf0.fixed = True
         self.keyframes.append(kf0)
-        self.keyframes.append(_Kf(t, gray, X_WC1.copy(), ids, uv1))
+        self.keyframes.append(_Kf(t, gray, X_WC1.copy(), ids, uv1, fixed=True))
         self.track_ids = ids
         self.track_uv = uv1.astype(np.float32)
         self.state = "tracking"
@@ -797,4 +805,70 @@ class MonocularVO:
         partner.obs_uv = np.vstack([partner.obs_uv, uv2.astype(np.float32)])
         self.track_ids = np.concatenate([self.track_ids, ids])
         self.track_uv = np.vstack([self.track_uv, uv1.astype(np.float32)])
+        self._refine_map()
         return len(pts)
+
+    def _refine_map(self) -> None:
+        """A poor man's bundle adjustment at each new keyframe, :data:`REFINE_ITERATIONS`
+        rounds of: every map point seen by two keyframes or more triangulated from all its
+        keyframe observations (the midpoint of the rays, weighted by inverse squared range:
+        a least-squares fit of the angular errors); then every keyframe pose but the
+        initialisations' (the gauge: pose and metric scale) refined by Levenberg-Marquardt on
+        its observations. Observations whose reprojection error exceeds
+        ``pnp_threshold_px`` are dropped from their keyframe."""
+        kfs = self.keyframes
+        if len(kfs) < 3 or not len(self.points):
+            return
+        for _ in range(REFINE_ITERATIONS):
+            ids = np.concatenate([kf.obs_ids for kf in kfs])
+            uv = np.vstack([kf.obs_uv for kf in kfs]).astype(np.float64)
+            which = np.concatenate([np.full(len(kf.obs_ids), k) for k, kf in enumerate(kfs)])
+            centres = np.array([kf.X_WC[:3, 3] for kf in kfs])
+            rotations = np.array([kf.X_WC[:3, :3] for kf in kfs])
+            rays_C = np.column_stack((self.intrinsics.normalize(uv), np.ones(len(uv))))
+            d = np.einsum("nij,nj->ni", rotations[which], rays_C)
+            d /= np.linalg.norm(d, axis=1, keepdims=True)
+            c = centres[which]
+            rng = np.linalg.norm(self.points[ids] - c, axis=1)
+            w = 1.0 / np.maximum(rng, 0.1) ** 2
+            P = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
+            A = np.zeros((len(self.points), 3, 3))
+            b = np.zeros((len(self.points), 3))
+            np.add.at(A, ids, w[:, None, None] * P)
+            np.add.at(b, ids, w[:, None] * np.einsum("nij,nj->ni", P, c))
+            count = np.bincount(ids, minlength=len(self.points))
+            solve = count >= 2
+            # Well conditioned only with rays apart (parallax): the smallest eigenvalue of A
+            # relative to the largest.
+            ev = np.linalg.eigvalsh(A[solve])
+            good = ev[:, 0] > REFINE_MIN_CONDITION * ev[:, 2]
+            idx = np.nonzero(solve)[0][good]
+            new = np.linalg.solve(A[idx], b[idx][:, :, None])[:, :, 0]
+            old_points = self.points[idx].copy()
+            self.points[idx] = new
+            # Depth check: every observation in front of its camera, else keep the old point.
+            depth = np.einsum("ni,ni->n", self.points[ids] - c, rotations[which][:, :, 2])
+            behind = np.zeros(len(self.points), bool)
+            behind[ids[depth <= 0.1]] = True
+            back = behind[idx]
+            self.points[idx[back]] = old_points[back]
+            # Motion-only refinement of the keyframes that do not hold the gauge.
+            for kf in kfs:
+                if kf.fixed or len(kf.obs_ids) < self.params.min_inliers:
+                    continue
+                X_CW = invert_pose(kf.X_WC)
+                rvec, _ = cv2.Rodrigues(X_CW[:3, :3])
+                tvec = X_CW[:3, 3].reshape(3, 1).copy()
+                obj = self.points[kf.obs_ids].astype(np.float64)
+                img = kf.obs_uv.astype(np.float64)
+                rvec, tvec = cv2.solvePnPRefineLM(obj, img, self.K, None, rvec, tvec)
+                R_CW, _ = cv2.Rodrigues(rvec)
+                X = np.eye(4)
+                X[:3, :3] = R_CW
+                X[:3, 3] = tvec.reshape(3)
+                X_WC = invert_pose(X)
+                if not self._jumped(X_WC, kf.X_WC):
+                    kf.X_WC = X_WC
+                err = reprojection_error_px(obj, kf.X_WC, self.intrinsics, img)
+                keep = err < self.params.pnp_threshold_px
+                kf.obs_ids, kf.obs_uv = kf.obs_ids[keep], kf.obs_uv[keep]

@@ -155,9 +155,12 @@ class VisualOdometryParams:
     # image cannot yet tell from rocking is not claimed static: the claim would teach the EKF
     # the climb's acceleration as an accelerometer bias).
     static_max_speed_m_per_s: float = 0.015
-    # Stds reported with a static frame's pose (a translation the threshold cannot see is a
-    # few mm at most in a room with near and far texture), m and deg.
-    static_position_sigma_m: float = 0.002
+    # Stds reported with a static frame's pose, m and deg: a frame is static only while both
+    # the image and the IMU say the vehicle rests (a vehicle on the floor does not move), and
+    # the accelerometer bias the EKF learns from these frames sets the error of the metric
+    # scale at initialisation (0.5 mm over the 0.5 s on the floor: about 1 % of the 0.25 m
+    # baseline; 2 mm gave 4 %).
+    static_position_sigma_m: float = 0.0005
     # Attitude std of a static frame, deg.
     static_attitude_sigma_deg: float = 0.06
     # A new keyframe is taken when the camera is this far from the nearest keyframe, m...

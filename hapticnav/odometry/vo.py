@@ -94,6 +94,9 @@ SEARCH_KEYFRAMES = 8
 SEARCH_LEVELS = 2
 SEARCH_RADIUS_PX = 6.0
 SEARCH_FB_FACTOR = 1.5
+#: The tracked points are searched from their keyframes too (their pixel from the keyframe's
+#: patch replaces the frame-to-frame track's).
+SEARCH_TRACKED = True
 #: Map points projecting within this of the image border are not searched, px.
 SEARCH_MARGIN_PX = 8.0
 #: A keyframe's distance score: metres plus this times its optical axis' angle to the
@@ -645,7 +648,13 @@ class MonocularVO:
             levels, n_kf = p.lk_levels - 1, RELOCALISE_KEYFRAMES
             if not relocalising:
                 ids, uv = ids[:0], uv[:0]  # too few to trust on their own
-        s_ids, s_uv, considered = self._search_map(gray, X_coarse, ids, radius, levels, n_kf)
+        # Every visible point is measured from its keyframe, the tracked ones too (a chain of
+        # frame-to-frame LK drifts, a keyframe's patch does not); a tracked point no keyframe
+        # saw alike keeps its tracked pixel.
+        exclude = ids[:0] if coarse and SEARCH_TRACKED else ids
+        s_ids, s_uv, considered = self._search_map(gray, X_coarse, exclude, radius, levels, n_kf)
+        rest = ~np.isin(ids, s_ids)
+        ids, uv = ids[rest], uv[rest]
         all_ids = np.concatenate([ids, s_ids]).astype(int)
         all_uv = np.concatenate([uv.reshape(-1, 2), s_uv.reshape(-1, 2)]).astype(np.float64)
         if len(all_ids) < p.min_inliers:

@@ -61,7 +61,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from hapticnav.common.rotation import rotation_angle_rad
+from hapticnav.common.rotation import rotation_angle_rad, rotation_exp
 from hapticnav.odometry.params import VisualOdometryParams
 from hapticnav.perception.camera_model import CameraIntrinsics, invert_pose
 from hapticnav.perception.keyframes import Keyframe, detect_corners
@@ -120,6 +120,12 @@ CULL_FOUND_RATIO = 0.25
 #: A new keyframe when fewer points than this fraction of those the newest keyframe observed
 #: are tracked (ORB-SLAM's rule; PTAM's distance rule is ``keyframe_baseline_m``).
 KEYFRAME_TRACKED_FRACTION = 0.6
+#: The pose's final refinement: the std of a point's reprojection error (Huber beyond it),
+#: px, the std of the EKF's attitude prediction, rad (0: no attitude prior), and the
+#: Gauss-Newton iterations.
+REPROJECTION_SIGMA_PX = 1.0
+PRIOR_ATTITUDE_SIGMA_RAD = math.radians(0.3)
+PRIOR_ITERATIONS = 4
 #: Rounds of the map refinement at each new keyframe (:meth:`MonocularVO._refine_map`), and
 #: the smallest ratio of the eigenvalues of a point's normal matrix (its rays' spread) for it
 #: to be triangulated again.
@@ -139,6 +145,16 @@ STATIC_PERCENTILE = 50.0
 PARTNER_SEARCH = 12
 #: A keyframe taken for too few tracks needs at least this distance to the nearest one, m.
 MIN_KEYFRAME_SPACING_M = 0.05
+
+
+def _rotation_log(R: np.ndarray) -> np.ndarray:
+    """The rotation vector (axis times angle, rad) of a rotation matrix."""
+    cos = float(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))
+    angle = math.acos(cos)
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if angle < 1e-9:
+        return 0.5 * v
+    return angle / (2.0 * math.sin(angle)) * v
 
 
 @dataclass
@@ -552,6 +568,59 @@ class MonocularVO:
             return None
         return X_WC, mask, float(np.sqrt(np.mean(err[mask] ** 2)))
 
+    def _refine_with_attitude_prior(self, X_WC, points_W, uv, R_WC_prior):
+        """Gauss-Newton on the pose: the reprojection errors (std
+        :data:`REPROJECTION_SIGMA_PX`, Huber beyond it) plus the EKF's attitude (std
+        :data:`PRIOR_ATTITUDE_SIGMA_RAD`, the gyro-propagated prediction). The prior matters
+        only where the points leave the pose ill-determined: with far points alone a sideways
+        translation and a yaw look alike, and the attitude tells them apart."""
+        R = X_WC[:3, :3].copy()
+        c = X_WC[:3, 3].copy()
+        fx, fy = self.intrinsics.fx, self.intrinsics.fy
+        w_prior = 1.0 / PRIOR_ATTITUDE_SIGMA_RAD**2
+        for _ in range(PRIOR_ITERATIONS):
+            p_C = (points_W - c) @ R
+            z = p_C[:, 2]
+            if np.any(z <= 1e-3):
+                return X_WC
+            x, y = p_C[:, 0] / z, p_C[:, 1] / z
+            r = np.column_stack(
+                (fx * x + self.intrinsics.cx - uv[:, 0], fy * y + self.intrinsics.cy - uv[:, 1])
+            )
+            # d(u, v)/d p_C, then p_C(delta) = p_C + [p_C]x d_theta - R^T d_c (R <- R exp(d_theta)).
+            J_proj = np.zeros((len(z), 2, 3))
+            J_proj[:, 0, 0] = fx / z
+            J_proj[:, 0, 2] = -fx * x / z
+            J_proj[:, 1, 1] = fy / z
+            J_proj[:, 1, 2] = -fy * y / z
+            px, py, pz = p_C[:, 0], p_C[:, 1], p_C[:, 2]
+            skew_p = np.zeros((len(z), 3, 3))
+            skew_p[:, 0, 1], skew_p[:, 0, 2] = -pz, py
+            skew_p[:, 1, 0], skew_p[:, 1, 2] = pz, -px
+            skew_p[:, 2, 0], skew_p[:, 2, 1] = -py, px
+            J = np.concatenate((J_proj @ skew_p, -J_proj @ R.T[None]), axis=2).reshape(-1, 6)
+            e = r.reshape(-1)
+            a = np.abs(e) / REPROJECTION_SIGMA_PX
+            w = np.where(a <= 1.0, 1.0, 1.0 / np.maximum(a, 1e-12)) / REPROJECTION_SIGMA_PX**2
+            H = J.T @ (w[:, None] * J)
+            g = J.T @ (w * e)
+            # The attitude prior: residual log(R_prior^T R) + d_theta.
+            phi = _rotation_log(R_WC_prior.T @ R)
+            H[:3, :3] += w_prior * np.eye(3)
+            g[:3] += w_prior * phi
+            try:
+                delta = -np.linalg.solve(H, g)
+            except np.linalg.LinAlgError:
+                return X_WC
+            R = R @ rotation_exp(delta[:3])
+            c = c + delta[3:]
+            if np.linalg.norm(delta) < 1e-7:
+                break
+        out = np.eye(4)
+        out[:3, :3] = R
+        out[:3, 3] = c
+        return out
+
     def _follow(self, gray, X_prior):
         """Stage 1: the map points tracked in the previous frame, followed by LK from it."""
         ids = self.track_ids
@@ -663,6 +732,10 @@ class MonocularVO:
         if pose is None or self._jumped(pose[0], X_prior):
             return None, len(s_ids)
         X_WC, mask, rms = pose
+        if PRIOR_ATTITUDE_SIGMA_RAD > 0:
+            X_WC = self._refine_with_attitude_prior(
+                X_WC, self.points[all_ids[mask]], all_uv[mask], X_prior[:3, :3]
+            )
         # The culling counters (only on a frame with a pose: a covered or blurred image says
         # nothing about the points).
         self.n_visible[considered] += 1

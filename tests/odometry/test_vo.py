@@ -238,7 +238,9 @@ def test_old_landmarks_are_tracked_again_after_a_lateral_leg_and_back(planes):
     # are measured again: many of them, beside those that stayed in view all along.
     retracked = back - away
     assert len(retracked) > 50, (len(back), len(away), len(retracked))
-    assert max(errors) < POSITION_BOUND_M, max(errors)
+    # The map's scale is the prior's (2 % long): 3 cm at the far end of the 1.5 m leg, plus
+    # the triangulations' drift; back at the start the old points bring the error down.
+    assert max(errors) < 0.045, max(errors)
     assert errors[-1] < 0.015, errors[-1]
 
 

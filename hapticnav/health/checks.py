@@ -157,7 +157,7 @@ def _moved(pose0: np.ndarray, pose: np.ndarray, dist_m: float, angle_rad: float)
 
 class VisualOdometryCheck:
     """Not initialised after ``health.vo_init_timeout_s``; lost for longer than
-    ``health.vo_lost_s``.
+    ``health.vo_lost_s`` (the cause says how often the VO re-initialised meanwhile).
 
     Args:
         params: the thresholds.
@@ -178,9 +178,11 @@ class VisualOdometryCheck:
             )
         held = self._lost.hold(t, int(status_code) == VO_LOST)
         if held > p.vo_lost_s:
+            n = int(n_initialisations)
+            again = f"re-initialised {n - 1} times" if n > 1 else "never re-initialised"
             return (
                 f"visual odometry: lost for {held:.2f} s since t = {self._lost.t0:.2f} s "
-                f"(tolerance {p.vo_lost_s} s)"
+                f"(tolerance {p.vo_lost_s} s; {again})"
             )
         return None
 

@@ -113,8 +113,11 @@ def test_visual_odometry_not_initialised_and_lost():
     check = VisualOdometryCheck(p)
     causes = [check.update(t, float(VO_LOST), 1.0) for t in np.arange(2.0, 3.5, 0.05)]
     first = next(i for i, c in enumerate(causes) if c)
-    assert "lost for" in causes[first]
+    assert "lost for" in causes[first] and "never re-initialised" in causes[first]
     assert 2.0 + first * 0.05 == pytest.approx(3.0, abs=0.06)
+    check = VisualOdometryCheck(p)
+    causes = [check.update(t, float(VO_LOST), 3.0) for t in np.arange(2.0, 3.5, 0.05)]
+    assert any(c and "re-initialised 2 times" in c for c in causes)
     # Lost, then tracking again within the tolerance: no failure.
     check = VisualOdometryCheck(p)
     for t in np.arange(2.0, 2.8, 0.05):

@@ -151,9 +151,16 @@ class VisualOdometryParams:
     # what a vehicle rocking and sliding a millimetre on the floor leaves, below what a few
     # millimetres of climb give.
     static_threshold_px: float = 0.25
-    # Stds reported with a static frame's pose (a translation the threshold cannot see is a
-    # few mm at most in a room with near and far texture), m and deg.
-    static_position_sigma_m: float = 0.002
+    # ... and only while the EKF's IMU-propagated speed is below this, m/s (a take-off the
+    # image cannot yet tell from rocking is not claimed static: the claim would teach the EKF
+    # the climb's acceleration as an accelerometer bias).
+    static_max_speed_m_per_s: float = 0.015
+    # Stds reported with a static frame's pose, m and deg: a frame is static only while both
+    # the image and the IMU say the vehicle rests (a vehicle on the floor does not move), and
+    # the accelerometer bias the EKF learns from these frames sets the error of the metric
+    # scale at initialisation (0.5 mm over the 0.5 s on the floor: about 1 % of the 0.25 m
+    # baseline; 2 mm gave 4 %).
+    static_position_sigma_m: float = 0.0005
     # Attitude std of a static frame, deg.
     static_attitude_sigma_deg: float = 0.06
     # A new keyframe is taken when the camera is this far from the nearest keyframe, m...
@@ -186,6 +193,7 @@ class VisualOdometryParams:
             "fb_max_error_px",
             "init_baseline_m",
             "static_threshold_px",
+            "static_max_speed_m_per_s",
             "keyframe_baseline_m",
             "pnp_threshold_px",
             "max_depth_m",

@@ -99,7 +99,7 @@ def test_vo_poses_match_the_known_poses_within_the_bound(planes):
         if r.status == "static":
             # The first keyframe's position; the camera really is there (within the bound: a
             # translation too small to be told from a rotation may still count as static).
-            assert np.allclose(r.X_WC[:3, 3], vo.keyframes[0].X_WC[:3, 3])
+            assert np.allclose(r.X_WC[:3, 3], vo.init_keyframe.X_WC[:3, 3])
             assert np.linalg.norm(X[:3, 3] - r.X_WC[:3, 3]) < STATIC_BOUND_M
             # The first keyframe's attitude is the prior's (0.35 deg off) and the fitted
             # rotation absorbs the unseen climb (0.3 deg).
@@ -127,11 +127,32 @@ def test_a_rotating_but_not_translating_camera_is_static_with_the_rotation(plane
         gray, _ = render_planes(planes, INTRINSICS, X, background=90)
         r = vo.process(k / 30.0, gray, prior_of(X, k, rng))
         assert r.status == "static"
-        assert np.allclose(r.X_WC[:3, 3], vo.keyframes[0].X_WC[:3, 3])
+        assert np.allclose(r.X_WC[:3, 3], vo.init_keyframe.X_WC[:3, 3])
         # The rotation relative to the first keyframe is the true one (the first keyframe's
         # own attitude is the prior's).
-        R_rel = vo.keyframes[0].X_WC[:3, :3].T @ r.X_WC[:3, :3]
+        R_rel = vo.init_keyframe.X_WC[:3, :3].T @ r.X_WC[:3, :3]
         assert rotation_angle_rad(R_rel, X0[:3, :3].T @ X[:3, :3]) < math.radians(0.02)
+
+
+def test_a_camera_the_imu_says_is_moving_is_never_claimed_static(planes):
+    """A slow climb the image cannot tell from rocking (1 mm a frame towards a far wall) is
+    static without a velocity, and not static with the EKF's velocity of it: a claim of rest
+    during a take-off would teach the EKF the climb's acceleration as an accelerometer bias."""
+    rng = np.random.default_rng(6)
+    statuses = {}
+    for v in (None, np.array([0.0, 0.0, 0.03])):
+        vo = MonocularVO(
+            INTRINSICS, VisualOdometryParams(max_corners=300, corner_min_distance_px=8)
+        )
+        out = []
+        for k in range(8):
+            X = camera_pose(P0 + [0.0, 0.0, 0.001 * k])
+            gray, _ = render_planes(planes, INTRINSICS, X, background=90)
+            out.append(vo.process(k / 30.0, gray, prior_of(X, k, rng), v).status)
+        statuses[v is None] = out
+    assert statuses[True] == ["static"] * 8
+    # The first frame is the first keyframe (at the prior); no later frame is a static claim.
+    assert statuses[False][0] == "static" and "static" not in statuses[False][1:]
 
 
 def test_tracking_loss_is_reported_relocalised_and_reinitialised(planes):
@@ -162,23 +183,65 @@ def test_tracking_loss_is_reported_relocalised_and_reinitialised(planes):
     assert np.linalg.norm(r.X_WC[:3, 3] - X_top[:3, 3]) < POSITION_BOUND_M
     assert vo.n_initialisations == 1
 
-    # 2. Covered for longer than RELOCALISE_FRAMES: the map is dropped, a new first keyframe
-    # at the prior, static frames, then a new initialisation.
-    for _ in range(RELOCALISE_FRAMES + 1):
+    # 2. Covered for longer than RELOCALISE_FRAMES: a new initialisation starts, but the map
+    # is kept (no reset) and searched at the prior each frame: the first image relocalises on
+    # it, with no second initialisation.
+    for _ in range(RELOCALISE_FRAMES + 5):
         r = vo.process(k / 30.0, blank, prior_of(X_top, k, rng))
         k += 1
-        assert r.status == "lost"
-    assert vo.n_lost == 2 and vo.n_landmarks == 0
+        assert r.status == "lost" and r.X_WC is None
+    assert vo.n_lost == 2 and vo.n_landmarks >= n_points
+    gray, _ = render_planes(planes, INTRINSICS, X_top, background=90)
+    r = vo.process(k / 30.0, gray, prior_of(X_top, k, rng))
+    k += 1
+    assert r.status == "relocalised" and vo.n_relocalised == 2
+    assert np.linalg.norm(r.X_WC[:3, 3] - X_top[:3, 3]) < POSITION_BOUND_M
+    assert vo.n_initialisations == 1
+
+    # 3. Elsewhere (no map point in view) it re-initialises beside the kept map: the new
+    # points join it (n_landmarks grows, the old ones stay).
+    n_points = vo.n_landmarks
+    vo.points[:] += [0.0, 0.0, 50.0]  # the map out of sight
     statuses = []
-    for j in range(40):
-        p = X_top[:3, 3] + [0, 0.3 * min(j, 30) / 30.0, 0]
+    for j in range(RELOCALISE_FRAMES + 45):
+        p = X_top[:3, 3] + [0, 0.3 * min(max(j - RELOCALISE_FRAMES, 0), 30) / 30.0, 0]
         X = camera_pose(p)
         gray, _ = render_planes(planes, INTRINSICS, X, background=90)
         statuses.append(vo.process(k / 30.0, gray, prior_of(X, k, rng)).status)
         k += 1
-    assert statuses[0] == "static"
     assert "initialised" in statuses and vo.n_initialisations == 2
-    assert statuses[-1] == "tracking"
+    assert statuses[-1] == "tracking" and vo.n_landmarks > n_points
+
+
+def test_old_landmarks_are_tracked_again_after_a_lateral_leg_and_back(planes):
+    """Map tracking: a 1.5 m sideways leg takes many of the first keyframe's points out of
+    view; back at the start they are found again (searched from the keyframes that saw them),
+    and the pose error stays within the bound."""
+    rng = np.random.default_rng(2)
+    vo = MonocularVO(INTRINSICS, VisualOdometryParams(max_corners=300, corner_min_distance_px=8))
+    top = P0 + [0, 0, 0.3]
+    positions = [P0] * 6 + [P0 + [0, 0, 0.3 * k / 30] for k in range(1, 31)]
+    positions += [top + [0, -1.5 * k / 30, 0] for k in range(1, 31)]
+    positions += [top + [0, -1.5 * (1 - k / 30), 0] for k in range(1, 31)]
+    errors = []
+    for k, p in enumerate(positions):
+        X = camera_pose(p)
+        gray, _ = render_planes(planes, INTRINSICS, X, background=90)
+        r = vo.process(k / 30.0, gray, prior_of(X, k, rng))
+        if r.status in ("initialised", "tracking"):
+            errors.append(np.linalg.norm(r.X_WC[:3, 3] - X[:3, 3]))
+        if k == 36 + 29:  # the far end of the leg
+            away = set(r.inlier_ids[vo.anchor_kf[r.inlier_ids] == 0].tolist())
+    assert vo.n_lost == 0 and vo.n_initialisations == 1
+    back = set(r.inlier_ids[vo.anchor_kf[r.inlier_ids] == 0].tolist())
+    # Back at the start, the first keyframe's points that had left the view (or the tracks)
+    # are measured again: many of them, beside those that stayed in view all along.
+    retracked = back - away
+    assert len(retracked) > 50, (len(back), len(away), len(retracked))
+    # The map's scale is the prior's (2 % long): 3 cm at the far end of the 1.5 m leg, plus
+    # the triangulations' drift; back at the start the old points bring the error down.
+    assert max(errors) < 0.045, max(errors)
+    assert errors[-1] < 0.015, errors[-1]
 
 
 def test_vo_rejects_bad_input():
@@ -187,3 +250,5 @@ def test_vo_rejects_bad_input():
         vo.process(0.0, np.zeros((10, 10), np.uint8), np.eye(4))
     with pytest.raises(ValueError, match="X_WC_prior"):
         vo.process(0.0, np.zeros((240, 376), np.uint8), np.full((4, 4), np.nan))
+    with pytest.raises(ValueError, match="v_WC_prior"):
+        vo.process(0.0, np.zeros((240, 376), np.uint8), np.eye(4), [0.0, math.nan, 0.0])

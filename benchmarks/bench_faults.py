@@ -242,8 +242,8 @@ def _commit() -> str:
             capture_output=True, text=True, check=True,
         ).stdout.strip()  # fmt: skip
     except (OSError, subprocess.CalledProcessError):
-        return "unknown commit"
-    return f"commit {head}" + (" with uncommitted changes to hapticnav/" if dirty else "")
+        return "unknown git revision"
+    return f"git revision {head}" + (" with uncommitted changes to hapticnav/" if dirty else "")
 
 
 def main(argv=None) -> None:

@@ -90,7 +90,9 @@ def test_search_finds_a_stereo_shift_across_the_whole_range():
     assert lk_levels_for_residual(100.0, 11) == 6
 
 
-def test_matching_without_depth_prior_is_exact_on_a_plane(wall, intrinsics):
+def _wall_pair(wall, intrinsics):
+    """Two keyframes of the wall 17 cm apart (the first with its corners) and the homography
+    that maps the first's pixels to the second's (the ground truth of a match)."""
     X1 = look_at([0.0, 0.0, 1.2], [2.5, 0.0, 1.15])
     X2 = look_at([0.02, 0.17, 1.22], [2.5, 0.22, 1.15])
     image_1, _ = render_planes([wall], intrinsics, X1)
@@ -98,6 +100,11 @@ def test_matching_without_depth_prior_is_exact_on_a_plane(wall, intrinsics):
     kf1 = Keyframe(0.0, image_1, X1, detect_corners(image_1))
     kf2 = Keyframe(0.5, image_2, X2)
     H = wall.homography(intrinsics, X2) @ np.linalg.inv(wall.homography(intrinsics, X1))
+    return kf1, kf2, H
+
+
+def test_matching_without_depth_prior_is_exact_on_a_plane(wall, intrinsics):
+    kf1, kf2, H = _wall_pair(wall, intrinsics)
     for depths in (None, np.full(300, np.nan)):
         result = match_keyframes(kf1, kf2, intrinsics, corner_depths_m=depths)
         assert result.ok and result.n_inliers >= 200, result.diagnostics
@@ -113,13 +120,7 @@ def test_matching_without_depth_prior_is_exact_on_a_plane(wall, intrinsics):
 
 
 def test_a_bounded_search_tracks_only_that_many_corners_spread_and_exact(wall, intrinsics):
-    X1 = look_at([0.0, 0.0, 1.2], [2.5, 0.0, 1.15])
-    X2 = look_at([0.02, 0.17, 1.22], [2.5, 0.22, 1.15])
-    image_1, _ = render_planes([wall], intrinsics, X1)
-    image_2, _ = render_planes([wall], intrinsics, X2)
-    kf1 = Keyframe(0.0, image_1, X1, detect_corners(image_1))
-    kf2 = Keyframe(0.5, image_2, X2)
-    H = wall.homography(intrinsics, X2) @ np.linalg.inv(wall.homography(intrinsics, X1))
+    kf1, kf2, H = _wall_pair(wall, intrinsics)
     result = match_keyframes(kf1, kf2, intrinsics, max_searched_corners=40)
     assert result.ok and 30 <= result.diagnostics.n_tracked <= 40, result.diagnostics
     truth = np.column_stack((result.uv_1, np.ones(result.n_inliers))) @ H.T

@@ -3,7 +3,11 @@
 Every check names the field (dotted path, as written in the scenario YAML), the bad value and
 what is allowed, so that the CLI can print one line and exit with code 2. Each scenario section
 (a dataclass) owns a ``validate(prefix)`` method built on these checks, ``prefix`` being the
-section's dotted path (:func:`dotted` joins it to a field's name).
+section's dotted path (:func:`dotted` joins it to a field's name). A section's values are
+checked once, where it is built from outside values: by the scenario's load for every section,
+or by whoever builds one in Python (``params.validate()``); what is built from checked params
+does not check them again. A function's scalar arguments are checked with the same helpers;
+its array arguments with :mod:`hapticnav.common.arrays`.
 """
 
 from __future__ import annotations

@@ -569,9 +569,9 @@ class Scenario:
         self.health.validate("health")
         validate_simulator_config(self.simulator, "simulator")
         validate_faults(self.faults, "faults")
-        self._check_faults_apply()
         for name in _SECTIONS:
             getattr(self, name).validate(name)
+        self._check_faults_apply()
         check_substep_rates(self.operator, self.haptic_device, self.master)
         if self.passivity.rate_hz != self.virtual_slave.rate_hz:
             fail(
@@ -707,16 +707,14 @@ class Scenario:
             if f.kind == "delay_spike":
                 # The channel buffers every packet in flight: a spike beyond its buffer would
                 # allocate it (MAX_LATENCY_PERIODS slots in all).
-                channel = self.channel
-                channel.validate("channel")
-                limit = channel.max_extra_delay_s()
+                limit = self.channel.max_extra_delay_s()
                 check(
                     f.extra_delay_s <= limit,
                     f"faults[{i}].extra_delay_s",
                     f.extra_delay_s,
                     f"0 < value <= {limit:g} s (the channel buffers at most MAX_LATENCY_PERIODS "
                     f"= {MAX_LATENCY_PERIODS} periods of latency at channel.rate_hz = "
-                    f"{channel.rate_hz:g} Hz, delay_s and jitter_s included)",
+                    f"{self.channel.rate_hz:g} Hz, delay_s and jitter_s included)",
                 )
 
     def _check_png(self, field_name: str, value: str) -> None:

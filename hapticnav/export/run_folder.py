@@ -244,6 +244,7 @@ def _oracle_map(scenario: dict) -> MapSnapshot:
 
     occupancy = (scenario.get("perception") or {}).get("occupancy") or {}
     params = OccupancyParams(**occupancy)
+    params.validate("perception.occupancy")  # the run folder's file, read back
     occupancy_map = ground_truth_map(scenario_namespace(scenario), params)
     keys, states = occupancy_map.keys_and_states()
     return MapSnapshot("ground_truth", 0.0, keys, states, occupancy_map.cube_size)

@@ -63,7 +63,7 @@ class HealthParams:
     # fails the run, naming it, s of wall time (generous: a start takes ~2 s, an answer ms).
     worker_deadline_s: float = 60.0
 
-    def validate(self, prefix: str) -> None:
+    def validate(self, prefix: str = "health") -> None:
         """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""
         check_bool(dotted(prefix, "enabled"), self.enabled)
         check_positive(dotted(prefix, "rate_hz"), self.rate_hz)

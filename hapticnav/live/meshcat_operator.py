@@ -81,7 +81,6 @@ class MeshcatOperator(LeafSystem):
         super().__init__()
         self.set_name("browser_master")
         params = params if params is not None else HandInputParams()
-        params.validate()
         self._meshcat = meshcat
         self._params = params
         self._gamepad = params.input == "gamepad"

@@ -228,7 +228,6 @@ class DeviceLink:
 
     def __init__(self, params: LinkParams | None = None):
         params = params if params is not None else LinkParams()
-        params.validate()
         self.params = params
         self._R = float(params.workspace_radius_m)
         self._R_refuse = self._R + float(params.workspace_tolerance_m)

@@ -118,6 +118,7 @@ def master_device_factory(
         params = LinkParams(
             workspace_radius_m=device.workspace_radius_m, max_force_N=device.max_force_N
         )
+        params.validate()
         if live.kind == "lcm":
             from hapticnav.live.lcm_bridge import LcmDeviceBridge
 
@@ -135,6 +136,7 @@ def master_device_factory(
         if meshcat is None:
             raise ConfigError(f"--input {live.kind}: needs the Meshcat page (no meshcat given)")
         hand = HandInputParams(input=live.kind, range_m=device.workspace_radius_m)
+        hand.validate()
         return MeshcatOperator(meshcat=meshcat, params=hand)
 
     return make

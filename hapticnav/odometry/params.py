@@ -1,17 +1,15 @@
 """Scenario sections ``imu:`` and ``odometry:`` (plain dataclasses, no Drake import).
 
-No ``from __future__ import annotations`` here: Drake's ``yaml_load_typed`` reads the field
-types of dataclasses nested in ``Scenario`` and rejects string annotations.
-
 IMU defaults are those of a MEMS IMU of the class the paper's vehicle carries: the Kalibr noise
 model of the EuRoC MAV data set's ADIS16448 on an AscTec Firefly (Burri et al., IJRR 2016,
 ``sensor.yaml`` of every EuRoC sequence): accelerometer noise density 2.0e-3 m/s^2/sqrt(Hz),
 accelerometer bias random walk 3.0e-3 m/s^3/sqrt(Hz), gyroscope noise density 1.6968e-4
 rad/s/sqrt(Hz), gyroscope bias random walk 1.9393e-5 rad/s^2/sqrt(Hz), at 200 Hz there (500 Hz
-here, ``docs/design.md``). The discrete white noise of a sample is ``density * sqrt(rate_hz)``; the
-bias
-advances per sample by ``random_walk / sqrt(rate_hz)`` times a unit normal.
+here, ``docs/design.md``). The discrete white noise of a sample is ``density * sqrt(rate_hz)``;
+the bias advances per sample by ``random_walk / sqrt(rate_hz)`` times a unit normal.
 """
+
+from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
@@ -84,7 +82,7 @@ class MocapParams:
     # Time from the capture to the measurement's delivery to the EKF, s.
     latency_s: float = 0.005
 
-    def validate(self, prefix: str) -> None:
+    def validate(self, prefix: str = "odometry.mocap") -> None:
         """Checks every value; raises ConfigError naming ``prefix.field``."""
         _check_source(prefix, self)
 
@@ -111,7 +109,7 @@ class NoisyTruthParams:
     # Time from the image capture to the measurement's delivery, s (one camera period).
     latency_s: float = 0.033
 
-    def validate(self, prefix: str) -> None:
+    def validate(self, prefix: str = "odometry.noisy_truth") -> None:
         """Checks every value; raises ConfigError naming ``prefix.field``."""
         _check_source(prefix, self)
         names = ("position_drift_m_per_sqrt_s", "attitude_drift_deg_per_sqrt_s")
@@ -182,10 +180,12 @@ class VisualOdometryParams:
     # Time from the capture to the pose's delivery to the EKF (the processing latency), s.
     latency_s: float = 0.03
 
-    def validate(self, prefix: str) -> None:
+    def validate(self, prefix: str = "odometry.visual_odometry") -> None:
         """Checks every value; raises ConfigError naming ``prefix.field``."""
-        names = ("max_corners", "lk_window_px", "lk_levels", "keyframe_min_tracked")
+        names = ("max_corners", "lk_levels", "keyframe_min_tracked")
         check_fields(check_int, prefix, self, names, 1)
+        # The VO's LK runs with MatchParams, whose window is at least 3 px.
+        check_int(dotted(prefix, "lk_window_px"), self.lk_window_px, 3)
         check_int(dotted(prefix, "min_inliers"), self.min_inliers, 6)
         check_range(dotted(prefix, "corner_quality"), self.corner_quality, 1e-4, 1.0)
         names = (

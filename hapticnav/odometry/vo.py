@@ -210,7 +210,6 @@ class MonocularVO:
         if not isinstance(intrinsics, CameraIntrinsics):
             raise ValueError(f"intrinsics must be CameraIntrinsics; got {type(intrinsics)}")
         self.params = params if params is not None else VisualOdometryParams()
-        self.params.validate("visual_odometry")
         self.K = intrinsics.K
         self.intrinsics = intrinsics
         p = self.params

@@ -17,17 +17,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hapticnav.common.arrays import as_points, as_pose
 from hapticnav.common.errors import (
     ConfigError,
     check_bool,
     check_choice,
     check_fields,
+    check_finite,
     check_int,
     check_interval,
     check_positive,
     dotted,
 )
-from hapticnav.perception._validation import as_points, as_pose, finite, positive, positive_int
 
 #: Paper camera (section "System Overview"/"Experiments"): 752 x 480 px, 71 x 49 deg FOV.
 PAPER_WIDTH_PX = 752
@@ -57,12 +58,12 @@ class CameraIntrinsics:
     cy: float
 
     def __post_init__(self):
-        positive_int(self.width, "width")
-        positive_int(self.height, "height")
-        positive(self.fx, "fx")
-        positive(self.fy, "fy")
-        finite(self.cx, "cx")
-        finite(self.cy, "cy")
+        check_int("width", self.width, 1)
+        check_int("height", self.height, 1)
+        check_positive("fx", self.fx)
+        check_positive("fy", self.fy)
+        check_finite("cx", self.cx)
+        check_finite("cy", self.cy)
 
     @classmethod
     def from_fov(
@@ -78,8 +79,8 @@ class CameraIntrinsics:
         point at the image centre ``((width - 1) / 2, (height - 1) / 2)`` px (Drake's
         ``CameraInfo`` convention). Defaults are the paper's camera: 752 x 480 px, 71 x 49 deg.
         """
-        positive_int(width_px, "width_px")
-        positive_int(height_px, "height_px")
+        check_int("width_px", width_px, 1)
+        check_int("height_px", height_px, 1)
         check_interval("fov_x_deg", fov_x_deg, above=0, below=180, note="degrees")
         check_interval("fov_y_deg", fov_y_deg, above=0, below=180, note="degrees")
         fx = 0.5 * width_px / math.tan(math.radians(fov_x_deg) / 2.0)
@@ -161,7 +162,8 @@ class CameraIntrinsics:
 
     def scaled(self, factor: float) -> CameraIntrinsics:
         """Intrinsics of the same camera with the image resized by ``factor`` (e.g. 0.5)."""
-        factor = positive(factor, "factor")
+        check_positive("factor", factor)
+        factor = float(factor)
         width = max(1, round(self.width * factor))
         height = max(1, round(self.height * factor))
         return CameraIntrinsics(

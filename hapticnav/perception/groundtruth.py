@@ -18,7 +18,8 @@ import math
 
 import numpy as np
 
-from hapticnav.perception._validation import as_points, as_pose, positive
+from hapticnav.common.arrays import as_points, as_pose
+from hapticnav.common.errors import check_positive
 from hapticnav.perception.occupancy import CubeState, OccupancyMap, _decode, _encode
 
 
@@ -44,7 +45,8 @@ def surface_points_box(size_xyz, X_WO, spacing_m: float = 0.02) -> np.ndarray:
     size = np.asarray(size_xyz, dtype=np.float64).reshape(-1)
     if size.shape != (3,) or not np.all(np.isfinite(size)) or np.any(size <= 0):
         raise ValueError(f"size_xyz must be three positive lengths in m; got {size_xyz!r}")
-    spacing_m = positive(spacing_m, "spacing_m")
+    check_positive("spacing_m", spacing_m)
+    spacing_m = float(spacing_m)
     faces = []
     for axis in range(3):
         others = [a for a in range(3) if a != axis]
@@ -72,9 +74,12 @@ def surface_points_cylinder(
         spacing_m: sample spacing, m.
         caps: also sample the two flat end discs.
     """
-    radius_m = positive(radius_m, "radius_m")
-    length_m = positive(length_m, "length_m")
-    spacing_m = positive(spacing_m, "spacing_m")
+    check_positive("radius_m", radius_m)
+    radius_m = float(radius_m)
+    check_positive("length_m", length_m)
+    length_m = float(length_m)
+    check_positive("spacing_m", spacing_m)
+    spacing_m = float(spacing_m)
     n_angle = max(8, math.ceil(2.0 * math.pi * radius_m / spacing_m))
     angles = np.linspace(0.0, 2.0 * math.pi, n_angle, endpoint=False)
     z = _grid(length_m, spacing_m)
@@ -100,7 +105,8 @@ def surface_points_cylinder(
 def surface_cubes(points_W, cube_size: float) -> np.ndarray:
     """Unique integer cube keys (K, 3) int64 ``floor(p / cube_size)`` of points (N, 3) m."""
     points = as_points(points_W, "points_W")
-    cube_size = positive(cube_size, "cube_size")
+    check_positive("cube_size", cube_size)
+    cube_size = float(cube_size)
     keys = np.floor(points / cube_size).astype(np.int64)
     return _decode(np.unique(_encode(keys)))
 

@@ -16,15 +16,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from hapticnav.perception._validation import (
-    as_gray_image,
-    as_points,
-    as_pose,
-    finite,
-    positive,
-    positive_int,
-    positive_or_inf,
-)
+from hapticnav.common.arrays import as_gray_image, as_points, as_pose
+from hapticnav.common.errors import check_finite, check_int, check_interval, check_positive
 
 
 def detect_corners(
@@ -53,11 +46,14 @@ def detect_corners(
         (N, 2) float32 ``(u, v)`` pixel coordinates; ``(0, 2)`` on a textureless image.
     """
     gray = as_gray_image(gray, "gray")
-    max_corners = positive_int(max_corners, "max_corners")
+    check_int("max_corners", max_corners, 1)
+    max_corners = int(max_corners)
     if not (0.0 < float(quality) < 1.0):
         raise ValueError(f"quality must be in (0, 1); got {quality!r}")
-    min_distance_px = positive(min_distance_px, "min_distance_px")
-    downscale = positive_int(downscale, "downscale")
+    check_positive("min_distance_px", min_distance_px)
+    min_distance_px = float(min_distance_px)
+    check_int("downscale", downscale, 1)
+    downscale = int(downscale)
     if mask is not None:
         mask = as_gray_image(mask, "mask")
         if mask.shape != gray.shape:
@@ -110,7 +106,8 @@ class Keyframe:
     _gray_converted: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        self.time_s = finite(self.time_s, "time_s")
+        check_finite("time_s", self.time_s)
+        self.time_s = float(self.time_s)
         self.gray = as_gray_image(self.gray, "gray")
         self.X_WC = as_pose(self.X_WC, "X_WC")
         if self.corners is not None:
@@ -171,15 +168,19 @@ class KeyframeBuffer:
         max_candidates: int = 3,
         baseline_max_m: float = 0.6,
     ):
-        self.capacity = positive_int(capacity, "capacity")
-        self.baseline_min_m = positive(baseline_min_m, "baseline_min_m")
-        self.baseline_max_m = positive_or_inf(baseline_max_m, "baseline_max_m")
+        check_int("capacity", capacity, 1)
+        check_positive("baseline_min_m", baseline_min_m)
+        check_interval("baseline_max_m", baseline_max_m, above=0, inf=True)
+        self.capacity = int(capacity)
+        self.baseline_min_m = float(baseline_min_m)
+        self.baseline_max_m = float(baseline_max_m)
         if self.baseline_max_m <= self.baseline_min_m:
             raise ValueError(
                 f"baseline_max_m must exceed baseline_min_m = {self.baseline_min_m} m; "
                 f"got {baseline_max_m!r}"
             )
-        self.max_candidates = positive_int(max_candidates, "max_candidates")
+        check_int("max_candidates", max_candidates, 1)
+        self.max_candidates = int(max_candidates)
         self._frames: deque[Keyframe] = deque(maxlen=self.capacity)
 
     def add(self, keyframe: Keyframe) -> None:

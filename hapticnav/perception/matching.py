@@ -36,7 +36,6 @@ from hapticnav.common.errors import (
     dotted,
 )
 from hapticnav.common.rotation import skew
-from hapticnav.perception._validation import positive, positive_int, positive_or_inf
 from hapticnav.perception.camera_model import CameraIntrinsics, relative_pose
 from hapticnav.perception.epipolar_search import (
     epipolar_segments,
@@ -152,9 +151,6 @@ class MatchParams:
     # Fewer surviving matches than this = "no matches": the pair fails (the 5-point solver
     # needs 5; 8 gives a margin).
     min_matches: int = 8
-
-    def __post_init__(self):
-        self.validate(type(self).__name__)
 
     def validate(self, prefix: str = "matching") -> None:
         """Check every value; raises ConfigError naming ``prefix.field``, value and range."""
@@ -516,8 +512,10 @@ def match_keyframes(
         defaults = TriangulationFilter()
         depth_range_m = (max(defaults.min_depth_m, MIN_SEARCH_DEPTH_M), defaults.max_range_m)
     near, far = depth_range_m
-    near = positive(near, "depth_range_m[0] (near)")
-    far = positive_or_inf(far, "depth_range_m[1] (far)")
+    check_positive("depth_range_m[0] (near)", near)
+    near = float(near)
+    check_interval("depth_range_m[1] (far)", far, above=0, inf=True)
+    far = float(far)
     if far <= near:
         raise ValueError(f"depth_range_m must have near < far; got ({near}, {far})")
     guess = params.lk_initial_guess
@@ -528,7 +526,8 @@ def match_keyframes(
     searched = unknown if guess == "epipolar_search" else np.zeros(len(p0), bool)
     skipped = np.zeros(0, np.int64)
     if max_searched_corners is not None:
-        max_searched_corners = positive_int(max_searched_corners, "max_searched_corners")
+        check_int("max_searched_corners", max_searched_corners, 1)
+        max_searched_corners = int(max_searched_corners)
         searched, skipped = _bound_searched(searched, p0, intrinsics, max_searched_corners)
     levels = params.lk_levels
     if guess == "none":

@@ -30,18 +30,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hapticnav.common.arrays import as_points, as_vector
 from hapticnav.common.errors import (
     check_fields,
+    check_finite,
     check_int,
     check_interval,
     check_nonnegative,
     check_positive,
     dotted,
-)
-from hapticnav.perception._validation import (
-    as_points,
-    as_vector,
-    finite,
 )
 
 
@@ -91,9 +88,6 @@ class OccupancyParams:
     # the target would push the vehicle back from the goal in front of it. 0.2 m is two
     # cubes: a wall point's depth error (``triangulation.max_range_error_m``) plus a cube.
     wall_margin_m: float = 0.2
-
-    def __post_init__(self):
-        self.validate(type(self).__name__)
 
     def validate(self, prefix: str = "occupancy") -> None:
         """Check every value; raises ConfigError naming ``prefix.field``, value and range."""
@@ -149,6 +143,7 @@ class OccupancyMap:
         if not isinstance(params, OccupancyParams):
             raise ValueError(f"params must be OccupancyParams; got {type(params)}")
         if cube_size is not None:
+            check_positive("cube_size", cube_size)
             params = OccupancyParams(**{**params.__dict__, "cube_size_m": cube_size})
         self.params = params
         self.version = 0
@@ -272,7 +267,8 @@ class OccupancyMap:
         self._check_writable("insert_points")
         codes = _encode(self.keys(points_W))
         p_WC = as_vector(p_WC, "p_WC")
-        time_s = finite(time_s, "time_s")
+        check_finite("time_s", time_s)
+        time_s = float(time_s)
         if len(codes) == 0:
             return 0
         codes = np.unique(codes)
@@ -320,7 +316,8 @@ class OccupancyMap:
         self._check_writable("set_state")
         state = CubeState(state)
         codes = np.unique(_encode(self.keys(points_W)))
-        time_s = finite(time_s, "time_s")
+        check_finite("time_s", time_s)
+        time_s = float(time_s)
         if len(codes) == 0:
             return
         index, found = self._lookup(codes)
@@ -376,7 +373,8 @@ class OccupancyMap:
         target = as_vector(p_W_target, "p_W_target")
         origins = as_points(ray_origins_W, "ray_origins_W")
         dirs = as_points(ray_dirs_W, "ray_dirs_W")
-        time_s = finite(time_s, "time_s")
+        check_finite("time_s", time_s)
+        time_s = float(time_s)
         if len(origins) != len(dirs):
             raise ValueError(
                 f"ray_origins_W and ray_dirs_W must have the same length; got {len(origins)} "
@@ -447,7 +445,8 @@ class OccupancyMap:
         """
         self._check_writable("vanish")
         p = as_vector(p_W_vehicle, "p_W_vehicle")
-        time_s = finite(time_s, "time_s")
+        check_finite("time_s", time_s)
+        time_s = float(time_s)
         if len(self._codes) == 0:
             return 0
         remove = np.zeros(len(self._codes), bool)

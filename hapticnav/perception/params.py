@@ -43,9 +43,6 @@ class CornerParams:
     # corners at full resolution, so their sub-pixel location does not matter).
     downscale: int = 2
 
-    def __post_init__(self):
-        self.validate(type(self).__name__)
-
     def detect(self, gray: np.ndarray) -> np.ndarray:
         """Shi-Tomasi corners (N, 2) px of the grayscale ``gray`` (:func:`detect_corners`)."""
         return detect_corners(
@@ -86,9 +83,6 @@ class KeyframeParams:
     # Baseline of the bootstrap pair that seeds the LK depth prior when no triangulated point
     # is in view, m (small, so that the disparity stays within the LK pyramid's range).
     bootstrap_baseline_m: float = 0.05
-
-    def __post_init__(self):
-        self.validate(type(self).__name__)
 
     def validate(self, prefix: str = "keyframes") -> None:
         """Check every value; raises ConfigError naming ``prefix.field``, value and range."""
@@ -207,12 +201,8 @@ class PerceptionParams:
     # Side of the compared patches, px (odd).
     third_view_patch_px: int = 9
 
-    def __post_init__(self):
-        self.validate(type(self).__name__)
-
     def validate(self, prefix: str = "perception") -> None:
-        """Check every value (also after ``yaml_load_typed``, which assigns the fields after
-        construction).
+        """Check every value (with its sub-sections').
 
         Raises:
             ConfigError: naming the dotted field (``prefix`` + field path), the value and what

@@ -42,12 +42,8 @@ import numpy as np
 # the first keyframe pair's depth prior, where it would stall a live flight's first map update.
 import numpy.ma  # noqa: F401
 
-from hapticnav.perception._validation import (
-    as_gray_image,
-    as_pose,
-    as_vector,
-    finite,
-)
+from hapticnav.common.arrays import as_gray_image, as_pose, as_vector
+from hapticnav.common.errors import check_finite
 from hapticnav.perception.camera_model import CameraIntrinsics, pixel_rays_W
 from hapticnav.perception.epipolar_search import patches_ncc, sample_patches
 from hapticnav.perception.keyframes import Keyframe, KeyframeBuffer
@@ -198,7 +194,8 @@ class PerceptionPipeline:
         updated in place.
         """
         start = time.perf_counter()
-        time_s = finite(time_s, "time_s")
+        check_finite("time_s", time_s)
+        time_s = float(time_s)
         gray = as_gray_image(gray, "gray")
         X_WC = as_pose(X_WC, "X_WC")
         expected = (self.intrinsics.height, self.intrinsics.width)

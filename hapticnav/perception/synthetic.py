@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from hapticnav.perception._validation import as_gray_image, as_pose, as_vector, positive
+from hapticnav.common.arrays import as_gray_image, as_pose, as_vector
+from hapticnav.common.errors import check_positive
 from hapticnav.perception.camera_model import CameraIntrinsics, invert_pose
 
 
@@ -110,7 +111,8 @@ class TexturedPlane:
         self.origin_W = as_vector(self.origin_W, "origin_W")
         self.axis_u_W = as_vector(self.axis_u_W, "axis_u_W")
         self.axis_v_W = as_vector(self.axis_v_W, "axis_v_W")
-        self.pixel_size_m = positive(self.pixel_size_m, "pixel_size_m")
+        check_positive("pixel_size_m", self.pixel_size_m)
+        self.pixel_size_m = float(self.pixel_size_m)
         for name in ("axis_u_W", "axis_v_W"):
             if abs(np.linalg.norm(getattr(self, name)) - 1.0) > 1e-9:
                 raise ValueError(f"{name} must be a unit vector; got {getattr(self, name)}")

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from hapticnav.common.arrays import as_gray_image
 from hapticnav.common.errors import (
     check,
     check_choice,
@@ -30,7 +31,6 @@ from hapticnav.common.errors import (
     check_range,
     dotted,
 )
-from hapticnav.perception._validation import as_gray_image
 
 
 @dataclass
@@ -85,9 +85,6 @@ class TargetParams:
     # corners at the image's own scale (a 1 m plate at 3.6 m is ~150 px wide at 752 px);
     # the feature budget follows the upsampled area, so the density is a full frame's.
     window_upsample_below_px: float = 200.0
-
-    def __post_init__(self):
-        self.validate(type(self).__name__)
 
     def validate(self, prefix: str = "target") -> None:
         """Check every value; raises ConfigError naming ``prefix.field``, value and range."""

@@ -17,15 +17,16 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from hapticnav.common.arrays import as_vector
 from hapticnav.common.errors import (
     check_fields,
+    check_finite,
     check_int,
     check_nonnegative,
     check_positive,
     check_range,
     dotted,
 )
-from hapticnav.perception._validation import as_vector, finite
 
 
 @dataclass
@@ -62,9 +63,6 @@ class LocalizerParams:
     # at the target gives rays of almost one direction, which alone cannot place it).
     # 0 = rays only, the paper's method.
     range_weight: float = 0.06
-
-    def __post_init__(self):
-        self.validate(type(self).__name__)
 
     def validate(self, prefix: str = "localizer") -> None:
         """Check every value; raises ConfigError naming ``prefix.field``, value and range."""
@@ -220,13 +218,15 @@ class TargetLocalizer:
         norm = np.linalg.norm(direction)
         if norm <= 0.0:
             raise ValueError(f"dir_W must be a non-zero vector; got {direction.tolist()}")
-        time_s = finite(time_s, "time_s")
+        check_finite("time_s", time_s)
+        time_s = float(time_s)
         if range_m is None:
             range_m = math.nan
         elif math.isnan(float(range_m)):
             range_m = math.nan
         else:
-            range_m = finite(range_m, "range_m")
+            check_finite("range_m", range_m)
+            range_m = float(range_m)
             if range_m <= 0.0:
                 raise ValueError(f"range_m must be > 0 m, None or NaN; got {range_m}")
         spacing = self.params.min_ray_spacing_m

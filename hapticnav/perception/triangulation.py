@@ -16,16 +16,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hapticnav.common.arrays import as_points, as_pose
 from hapticnav.common.errors import (
     check_fields,
     check_interval,
     check_nonnegative,
     check_positive,
     dotted,
-)
-from hapticnav.perception._validation import (
-    as_points,
-    as_pose,
 )
 
 
@@ -87,9 +84,6 @@ class TriangulationFilter:
     # Angular error of a match used by ``max_range_error_m``, px (LK's typical accuracy;
     # converted to an angle with the focal length given to :func:`filter_points`).
     angular_noise_px: float = 0.5
-
-    def __post_init__(self):
-        self.validate(type(self).__name__)
 
     def validate(self, prefix: str = "triangulation") -> None:
         """Check every value; raises ConfigError naming ``prefix.field``, value and range."""

@@ -10,7 +10,7 @@ from dataclasses import dataclass, fields
 import cv2
 import numpy as np
 
-from hapticnav.perception._validation import as_gray_image, as_pose
+from hapticnav.common.arrays import as_gray_image, as_pose
 from hapticnav.perception.camera_model import CameraIntrinsics
 from hapticnav.perception.keyframes import Keyframe
 from hapticnav.perception.matching import (
@@ -120,6 +120,8 @@ def match_and_triangulate(
     corner_params = CornerParams(**groups[CornerParams])
     match_params = MatchParams(**groups[MatchParams])
     filter_params = TriangulationFilter(**groups[TriangulationFilter])
+    for params in (corner_params, match_params, filter_params):
+        params.validate("")  # the options as given: each error names the option alone
     corners = corner_params.detect(image_1)
     kf1 = Keyframe(time_s=0.0, gray=image_1, X_WC=X_WC1, corners=corners)
     kf2 = Keyframe(time_s=0.0, gray=image_2, X_WC=X_WC2)

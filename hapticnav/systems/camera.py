@@ -134,7 +134,6 @@ def camera_info(params: CameraParams) -> tuple[CameraInfo, CameraIntrinsics]:
     tan(24.5 deg) = 526.4`` px, so both focal lengths come from their own FOV and the principal
     point is the image centre ``((w - 1) / 2, (h - 1) / 2)`` (:meth:`CameraIntrinsics.from_fov`).
     """
-    params.validate("camera")
     intrinsics = params.intrinsics()
     info = CameraInfo(
         width=intrinsics.width,
@@ -225,7 +224,7 @@ def AddCamera(
         X_BC: pose of the camera frame C (x right, y down, z forward) in B; for the Pelican
             model ``X_BC = RigidTransform(RollPitchYaw(-pi/2, 0, -pi/2), [0.15, 0, 0])``
             (the model's ``camera_optical`` frame).
-        params: rate, size, field of view, depth on/off, clipping (validated here).
+        params: rate, size, field of view, depth on/off, clipping (validated).
         name: the subsystem's name.
         hide_body: remove the perception role from ``body``'s own visual geometry, so the
             camera does not see the vehicle (with the Pelican model the camera sits inside the

@@ -57,7 +57,6 @@ class ImuNoise(LeafSystem):
 
     def __init__(self, *, params: ImuParams, seed: int = 0):
         super().__init__()
-        params.validate("imu")
         self._params = params
         self._seed = int(seed)
         rate = params.rate_hz

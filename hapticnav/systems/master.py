@@ -123,7 +123,6 @@ class Master(LeafSystem):
     ):
         super().__init__()
         self.set_name("master")
-        master.validate("master")
         if not device_input:
             check_substep_rates(operator, device, master)
         self._n = master.substeps

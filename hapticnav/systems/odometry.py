@@ -92,8 +92,6 @@ class Odometry(LeafSystem):
         initial_yaw_rad: float = 0.0,
     ):
         super().__init__()
-        params.validate("odometry")
-        imu.validate("imu")
         self._params = params
         self._imu_params = imu
         self._p0 = np.asarray(initial_position_m, dtype=float).reshape(3)

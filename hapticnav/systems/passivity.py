@@ -123,7 +123,6 @@ def MakePassivitySupervisor(*, params: PassivityParams, slave_params: VirtualSla
     """The ``passivity_supervisor`` of ``params.strategy``: the energy tank
     (:class:`PassivitySupervisor`) or the time-domain passivity observer/controller
     (:class:`hapticnav.systems.passivity_tdpa.TimeDomainPassivitySupervisor`); same ports."""
-    params.validate("passivity")
     if params.strategy == "tdpa":
         return TimeDomainPassivitySupervisor(params=params, slave_params=slave_params)
     return PassivitySupervisor(params=params, slave_params=slave_params)

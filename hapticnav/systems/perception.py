@@ -131,7 +131,7 @@ class Perception(LeafSystem):
     Args:
         intrinsics: the camera's pinhole intrinsics (the ``AddCamera`` return value).
         X_BC: pose of the camera frame in the vehicle body frame (RigidTransform or 4x4).
-        params: the pipeline's parameters (scenario ``perception``; validated here).
+        params: the pipeline's parameters (scenario ``perception``; validated).
         rate_hz: the camera rate, Hz (paper: 30 Hz processed, up to 87 fps).
         target_image: uint8 grayscale image of the target to search for, or None (no
             target search). Give it even when the room has no target: the detector then
@@ -170,7 +170,6 @@ class Perception(LeafSystem):
         params = params if params is not None else PerceptionParams()
         if not isinstance(params, PerceptionParams):
             raise ValueError(f"params must be PerceptionParams; got {type(params)}")
-        params.validate("perception")
         if not (np.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"rate_hz must be a finite number > 0; got {rate_hz!r}")
         period = 1.0 / float(rate_hz)

@@ -33,7 +33,6 @@ class SlaveSupervisor(LeafSystem):
     def __init__(self, *, params: PassivityParams, slave_params: VirtualSlaveParams):
         super().__init__()
         self.set_name("passivity_supervisor")
-        params.validate("passivity")
         if params.strategy != self._strategy:
             raise ConfigError(
                 f"passivity.strategy: got {params.strategy!r}; allowed: {self._strategy!r} for "

@@ -82,7 +82,6 @@ class VisualOdometry(LeafSystem):
         super().__init__()
         self._prior_period = float(prior_period_s)
         params = params if params is not None else VisualOdometryParams()
-        params.validate("odometry.visual_odometry")
         period = 1.0 / float(rate_hz)
         if not 0.0 < params.latency_s < period:
             raise ValueError(

@@ -74,7 +74,7 @@ class ChannelParams:
     # to zero (0: hold the last value for ever). At 1 kHz, 0.1 s is 100 packets in a row.
     watchdog_s: float = 0.1
 
-    def validate(self, prefix: str) -> None:
+    def validate(self, prefix: str = "channel") -> None:
         """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""
         check_positive(dotted(prefix, "rate_hz"), self.rate_hz)
         check_nonnegative(dotted(prefix, "delay_s"), self.delay_s)
@@ -136,7 +136,6 @@ class ChannelModel:
     """
 
     def __init__(self, params: ChannelParams, outages_s=(), delay_spikes_s=()):
-        params.validate("channel")
         self.params = params
         self.h = 1.0 / params.rate_hz
         self.k = int(round(params.delay_s * params.rate_hz))

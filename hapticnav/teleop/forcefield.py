@@ -87,7 +87,7 @@ class VisionForceParams:
     # Far attractive branch shape [c1, c2 (1/m), c3] (|r| >= t_z).
     far_attractive_shape: list[float] = field(default_factory=lambda: [1.0, 8.0, 32.0])
 
-    def validate(self, prefix: str) -> None:
+    def validate(self, prefix: str = "vision_force") -> None:
         """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""
         check_positive(dotted(prefix, "rate_hz"), self.rate_hz)
         check_finite(dotted(prefix, "repulsive_gain_N"), self.repulsive_gain_N)
@@ -127,7 +127,6 @@ class ForceField:
     """
 
     def __init__(self, params: VisionForceParams):
-        params.validate("vision_force")
         self.params = params
         self.k_r = float(params.repulsive_gain_N)
         self.k_a = float(params.attractive_gain_N)

@@ -66,7 +66,7 @@ class HapticDeviceParams:
     # Initial handle position, m (inside the workspace).
     initial_position_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
 
-    def validate(self, prefix: str) -> None:
+    def validate(self, prefix: str = "haptic_device") -> None:
         """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""
         check_positive(dotted(prefix, "rate_hz"), self.rate_hz)
         check_positive(dotted(prefix, "handle_mass_kg"), self.handle_mass_kg)
@@ -112,7 +112,7 @@ class MasterParams:
     # drag needs a budget; keep it small (it bounds the energy growth rate of the slave side).
     energy_budget_power_W: float = 0.0
 
-    def validate(self, prefix: str) -> None:
+    def validate(self, prefix: str = "master") -> None:
         """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""
         check_positive(dotted(prefix, "rate_hz"), self.rate_hz)
         check_positive(dotted(prefix, "event_rate_hz"), self.event_rate_hz)
@@ -167,7 +167,6 @@ class HapticDeviceModel:
     """
 
     def __init__(self, params: HapticDeviceParams, period_s: float | None = None):
-        params.validate("haptic_device")
         self.params = params
         h = 1.0 / params.rate_hz if period_s is None else float(period_s)
         step = DampedMassStep(params.handle_mass_kg, params.damping_N_s_per_m, h)
@@ -241,7 +240,6 @@ class MasterLaw:
     """
 
     def __init__(self, params: MasterParams, period_s: float | None = None):
-        params.validate("master")
         self.params = params
         self.h = 1.0 / params.rate_hz if period_s is None else float(period_s)
         self.alpha = params.alpha

@@ -62,8 +62,6 @@ class MasterTank:
     """
 
     def __init__(self, params: PassivityParams, device: HapticDeviceParams, *, meter_work=True):
-        params.validate("passivity")
-        device.validate("haptic_device")
         self.enabled = params.enabled
         self.meter_work = bool(meter_work)
         self.eps = float(params.master_min_energy_J)

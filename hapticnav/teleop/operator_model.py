@@ -87,7 +87,7 @@ class OperatorParams:
     # The paper's four periods depend on the room layout and are written in the scenario.
     segments: list[OperatorSegment] = field(default_factory=list)
 
-    def validate(self, prefix: str) -> None:
+    def validate(self, prefix: str = "operator") -> None:
         """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""
         check_positive(dotted(prefix, "rate_hz"), self.rate_hz)
         check_nonnegative(dotted(prefix, "stiffness_N_per_m"), self.stiffness_N_per_m)
@@ -163,7 +163,6 @@ class OperatorModel:
     """
 
     def __init__(self, params: OperatorParams):
-        params.validate("operator")
         self.params = params
         segments = params.segments
         self._starts = [s.t_start_s for s in segments]

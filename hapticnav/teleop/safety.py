@@ -84,7 +84,7 @@ class SafetyParams:
     # evaluated at the virtual slave's rate from the held planes).
     rate_hz: float = 100.0
 
-    def validate(self, prefix: str) -> None:
+    def validate(self, prefix: str = "safety") -> None:
         """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""
         for name in ("enabled", "geofence"):
             value = getattr(self, name)
@@ -128,7 +128,6 @@ class SafetyPlanes:
         cube_size_m: float = 0.1,
         yaw_rad: float = 0.0,
     ):
-        params.validate("safety")
         check_positive("perception.occupancy.cube_size_m", cube_size_m)
         self.params = params
         self.gamma = float(params.gamma_per_s)

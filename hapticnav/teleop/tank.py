@@ -98,7 +98,7 @@ class PassivityParams:
     # damper alpha = -E / (h |v|^2) would be unbounded); the debt stays in the observer.
     tdpa_velocity_floor_m_per_s: float = 0.005
 
-    def validate(self, prefix: str) -> None:
+    def validate(self, prefix: str = "passivity") -> None:
         """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""
         check_positive(dotted(prefix, "rate_hz"), self.rate_hz)
         if not isinstance(self.enabled, bool):
@@ -153,7 +153,6 @@ class EnergyTank:
     """
 
     def __init__(self, params: PassivityParams, dynamics: VirtualSlaveDynamics):
-        params.validate("passivity")
         self.params = params
         self.dynamics = dynamics
         self.h = dynamics.h

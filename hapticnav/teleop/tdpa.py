@@ -61,7 +61,6 @@ class TimeDomainPassivity:
     """
 
     def __init__(self, params: PassivityParams, dynamics: VirtualSlaveDynamics):
-        params.validate("passivity")
         self.params = params
         self.enabled = params.enabled
         self.h = dynamics.h

@@ -62,7 +62,7 @@ class VirtualSlaveParams:
     # Initial velocity v_v(0) in W, m/s.
     initial_velocity_m_per_s: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
 
-    def validate(self, prefix: str) -> None:
+    def validate(self, prefix: str = "virtual_slave") -> None:
         """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""
         check_positive(dotted(prefix, "rate_hz"), self.rate_hz)
         check_positive(dotted(prefix, "mass_kg"), self.mass_kg)
@@ -83,7 +83,6 @@ class VirtualSlaveDynamics:
     """
 
     def __init__(self, params: VirtualSlaveParams, period_s: float | None = None):
-        params.validate("virtual_slave")
         self.params = params
         h = 1.0 / params.rate_hz if period_s is None else float(period_s)
         step = DampedMassStep(params.mass_kg, params.damping_N_s_per_m, h)

@@ -121,7 +121,6 @@ class MeshcatScene(LeafSystem):
         super().__init__()
         self.set_name("meshcat_scene")
         params = params if params is not None else ViewerParams()
-        params.validate("viewer")
         self._meshcat = meshcat
         self._params = params
         self._camera = camera if camera is not None else CameraParams()

@@ -165,7 +165,7 @@ def test_forward_backward_threshold_scales_with_the_image():
 )
 def test_new_match_params_are_validated(field, value, message):
     with pytest.raises(ValueError, match=message):
-        MatchParams(**{field: value})
+        MatchParams(**{field: value}).validate()
 
 
 def test_depth_range_and_corner_depths_are_validated(wall, intrinsics):

@@ -238,11 +238,11 @@ def test_bad_inputs(call, match):
 
 def test_bad_params():
     with pytest.raises(ValueError, match="cube_size_m"):
-        OccupancyParams(cube_size_m=0.0)
+        OccupancyParams(cube_size_m=0.0).validate()
     with pytest.raises(ValueError, match="obstacle_threshold"):
-        OccupancyParams(obstacle_threshold=0)
+        OccupancyParams(obstacle_threshold=0).validate()
     with pytest.raises(ValueError, match="vanish_distance_m"):
-        OccupancyParams(vanish_distance_m=-1.0)
+        OccupancyParams(vanish_distance_m=-1.0).validate()
 
 
 def test_a_snapshot_is_read_only_and_shared_by_deepcopy():

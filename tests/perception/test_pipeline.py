@@ -215,12 +215,8 @@ def test_target_roi_margin_is_validated():
     from hapticnav.common.errors import ConfigError
 
     for bad in (-0.1, float("nan")):
-        with pytest.raises(ValueError, match="target_roi_margin"):
-            PerceptionParams(target_roi_margin=bad)
-        params = PerceptionParams()
-        params.target_roi_margin = bad  # as yaml_load_typed assigns it
         with pytest.raises(ConfigError, match=r"perception\.target_roi_margin: got"):
-            params.validate("perception")
+            PerceptionParams(target_roi_margin=bad).validate()
 
 
 def test_a_matched_pair_whose_points_all_fail_the_filters_ends_the_step(sequence):
@@ -334,14 +330,14 @@ def test_intermediate_views_reject_a_match_two_repetitions_away():
 def test_third_view_parameters_are_validated():
     from hapticnav.common.errors import ConfigError
 
-    with pytest.raises(ConfigError, match=r"PerceptionParams\.third_view_min_ncc: got 2"):
-        PerceptionParams(third_view_min_ncc=2.0)
-    with pytest.raises(ConfigError, match=r"PerceptionParams\.third_view_patch_px: got 4"):
-        PerceptionParams(third_view_patch_px=4)
-    with pytest.raises(ConfigError, match=r"PerceptionParams\.third_view_fractions\[1\]: got 1"):
-        PerceptionParams(third_view_fractions=[0.5, 1.0])
-    with pytest.raises(ConfigError, match=r"PerceptionParams\.third_view_fractions: got \[\]"):
-        PerceptionParams(third_view_fractions=[])
+    with pytest.raises(ConfigError, match=r"perception\.third_view_min_ncc: got 2"):
+        PerceptionParams(third_view_min_ncc=2.0).validate()
+    with pytest.raises(ConfigError, match=r"perception\.third_view_patch_px: got 4"):
+        PerceptionParams(third_view_patch_px=4).validate()
+    with pytest.raises(ConfigError, match=r"perception\.third_view_fractions\[1\]: got 1"):
+        PerceptionParams(third_view_fractions=[0.5, 1.0]).validate()
+    with pytest.raises(ConfigError, match=r"perception\.third_view_fractions: got \[\]"):
+        PerceptionParams(third_view_fractions=[]).validate()
 
 
 def test_points_on_the_rooms_known_walls_are_not_mapped(sequence):
@@ -374,8 +370,8 @@ def test_points_on_the_rooms_known_walls_are_not_mapped(sequence):
     from hapticnav.common.errors import ConfigError
     from hapticnav.perception.occupancy import OccupancyParams
 
-    with pytest.raises(ConfigError, match=r"OccupancyParams\.wall_margin_m: got -0.1"):
-        OccupancyParams(wall_margin_m=-0.1)
+    with pytest.raises(ConfigError, match=r"occupancy\.wall_margin_m: got -0.1"):
+        OccupancyParams(wall_margin_m=-0.1).validate()
 
 
 def test_the_target_size_gives_ranges_and_the_estimate(sequence):

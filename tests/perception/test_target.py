@@ -81,7 +81,7 @@ def test_detector_bad_inputs(logo):
     with pytest.raises(ValueError, match="target_gray_image"):
         TargetDetector(logo.astype(np.float32))
     with pytest.raises(ValueError, match="feature"):
-        TargetParams(feature="surf")
+        TargetParams(feature="surf").validate()
     with pytest.raises(ValueError, match="gray"):
         TargetDetector(logo).detect(np.zeros((480, 752, 3), np.uint8))
 
@@ -255,13 +255,13 @@ def test_localizer_bad_inputs():
     with pytest.raises(ValueError, match="origin_W"):
         localizer.add_ray([np.nan, 0, 0], [1, 0, 0], 0.0)
     with pytest.raises(ValueError, match="min_rays"):
-        LocalizerParams(min_rays=1)
+        LocalizerParams(min_rays=1).validate()
     with pytest.raises(ValueError, match="range_m"):
         localizer.add_ray([0, 0, 0], [1, 0, 0], 0.0, range_m=-1.0)
     with pytest.raises(ValueError, match="range_m"):
         localizer.add_ray([0, 0, 0], [1, 0, 0], 0.0, range_m=np.inf)
     with pytest.raises(Exception, match="range_weight"):
-        LocalizerParams(range_weight=2.0)
+        LocalizerParams(range_weight=2.0).validate()
 
 
 def test_detection_in_a_window_matches_the_full_frame(detector, logo):
@@ -321,4 +321,4 @@ def test_a_window_upsampled_finds_a_small_target_where_the_image_scale_does_not(
     with pytest.raises(ValueError, match="upsample"):
         detector.detect(scene, upsample=2)
     with pytest.raises(Exception, match="window_upsample_below_px"):
-        TargetParams(window_upsample_below_px=-1.0)
+        TargetParams(window_upsample_below_px=-1.0).validate()

@@ -146,7 +146,7 @@ def test_range_error_filter_keeps_the_points_it_predicts_accurate():
     off = TriangulationFilter(min_parallax_deg=0.0, z_floor_min_m=-np.inf, max_range_error_m=np.inf)
     assert np.all(filter_points(tri, off)[np.all(np.isfinite(tri.points_W), axis=1)])
     with pytest.raises(ValueError, match="max_range_error_m"):
-        TriangulationFilter(max_range_error_m=-1.0)
+        TriangulationFilter(max_range_error_m=-1.0).validate()
 
 
 def test_bad_inputs():
@@ -158,4 +158,4 @@ def test_bad_inputs():
     with pytest.raises(ValueError, match="X_WC2"):
         triangulate_rays(X1, np.zeros((4, 4)), np.zeros((1, 2)), np.zeros((1, 2)))
     with pytest.raises(ValueError, match="max_range_m"):
-        TriangulationFilter(max_range_m=0.0)
+        TriangulationFilter(max_range_m=0.0).validate()

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from hapticnav.perception._validation import RIGID_TOLERANCE, as_pose
+from hapticnav.common.arrays import RIGID_TOLERANCE, as_pose
 from hapticnav.perception.camera_model import look_at
 from hapticnav.perception.keyframes import Keyframe
 

@@ -1,26 +1,18 @@
-"""Argument checks shared by the perception modules.
+"""Checks of array arguments: the inputs a function is called with (points, vectors, poses,
+images), not configuration (no Drake import).
 
-Every check raises ``ValueError`` naming the argument, the offending value (or its shape/dtype)
-and what is allowed, as the project's bad-input convention requires. The scalar checks return
-the value converted (``float``/``int``) and raise the project's one-line
-:class:`~hapticnav.common.errors.ConfigError` (a ``ValueError``) of ``hapticnav.common.errors``.
+Each ``as_*`` returns the value as the array the caller computes with, or raises ``ValueError``
+naming the argument, the offending value (or its shape/dtype) and what is allowed. A scalar
+argument is checked with the ``check_*`` of :mod:`hapticnav.common.errors`; a scenario section's
+values are checked once, by its ``validate(prefix)``, when the scenario is loaded
+(``docs/design.md``, section 5).
 """
 
 from __future__ import annotations
 
 import math
-from functools import partial
 
 import numpy as np
-
-from hapticnav.common.errors import (
-    check_finite,
-    check_int,
-    check_interval,
-    check_nonnegative,
-    check_positive,
-    fail,
-)
 
 #: Tolerance on ``R^T R - I`` and ``det(R) - 1`` when a 4x4 matrix is checked to be a rigid
 #: transform (dimensionless; odometry poses in float64 are orthonormal to ~1e-12).
@@ -124,26 +116,3 @@ def as_gray_image(value, name: str) -> np.ndarray:
     if value.shape[0] < 1 or value.shape[1] < 1:
         raise ValueError(f"{name} must not be empty; got shape {value.shape}")
     return np.ascontiguousarray(value)
-
-
-def _checked_float(value, name: str, check) -> float:
-    """``value`` as a float after ``check(name, number)``; ConfigError if it is not a number."""
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        fail(name, value, "a number")
-    check(name, number)
-    return number
-
-
-#: ``positive(value, name)`` etc.: ``value`` as a float, checked (a ConfigError otherwise).
-positive = partial(_checked_float, check=check_positive)
-positive_or_inf = partial(_checked_float, check=partial(check_interval, above=0, inf=True))
-non_negative = partial(_checked_float, check=check_nonnegative)
-finite = partial(_checked_float, check=check_finite)
-
-
-def positive_int(value, name: str) -> int:
-    """Return ``value`` as an int if it is an integer >= 1; raise ConfigError otherwise."""
-    check_int(name, value, 1)
-    return int(value)

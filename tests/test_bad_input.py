@@ -518,6 +518,17 @@ def test_a_worker_deadline_that_is_not_a_positive_time_is_refused(capsys, value)
     )
 
 
+def test_a_visual_odometry_lk_window_below_3_px_is_refused_at_load(capsys):
+    """The VO's LK runs with the matching's parameters, whose window is at least 3 px: the
+    value is refused at the load, named by its own field, not later by the block."""
+    _refused(
+        capsys,
+        ["simulate", "--set", "odometry.visual_odometry.lk_window_px=2"],
+        "odometry.visual_odometry.lk_window_px: got 2; allowed: an integer >= 3",
+    )
+    load_scenario(overrides=["odometry.visual_odometry.lk_window_px=3"])
+
+
 # ------------------------------------------------------------------ sizes
 
 

@@ -1,5 +1,6 @@
 """Scenario loading: defaults, overrides, and every bad-input case with its named error."""
 
+import dataclasses
 import subprocess
 import sys
 
@@ -154,3 +155,57 @@ def test_the_simulator_section_is_drakes_simulator_config_with_its_defaults():
         load_scenario(overrides=["simulator.integration_scheme=rk9"])
     with pytest.raises(ConfigError, match=r"^simulator\.max_step: unknown field"):
         load_scenario(overrides=["simulator.max_step=0.1"])
+
+
+def _sections(value, found: set) -> set:
+    """Every class of the scenario's sections (and of their sub-sections, obstacles and faults)
+    whose own ``validate`` may run, from ``value`` down."""
+    items = value if isinstance(value, list) else [value]
+    for item in items:
+        if dataclasses.is_dataclass(item):
+            for cls in type(item).__mro__:
+                if "validate" in vars(cls):
+                    found.add(cls)
+            for f in dataclasses.fields(item):
+                _sections(getattr(item, f.name), found)
+    return found
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        [],  # the camera map: camera, perception, EKF on mocap
+        ["odometry.pose_source=visual_odometry", "passivity.strategy=tdpa"],
+        [
+            "map_source=ground_truth",
+            "faults=[{kind: delay_spike, t_start_s: 1, t_end_s: 2, extra_delay_s: 0.05}]",
+        ],
+    ],
+    ids=["default", "visual_odometry_tdpa", "oracle_delay_spike"],
+)
+def test_each_section_is_validated_once_at_load_and_not_again_when_the_diagram_is_built(
+    monkeypatch, overrides
+):
+    """One validation, at the load: each section's ``validate`` runs once for its dotted path
+    (a bad value is refused there, before anything is built), and the blocks and models built
+    from the validated sections do not check them again."""
+    from hapticnav.diagram.builder import build_diagram
+
+    scenario = load_scenario(overrides=["viewer.record=false", *overrides])
+    calls = []
+    for cls in _sections(scenario, set()):
+        original = vars(cls)["validate"]
+
+        def counted(self, *args, _cls=cls, _original=original, **kwargs):
+            calls.append((_cls.__name__, args[0] if args else kwargs.get("prefix")))
+            return _original(self, *args, **kwargs)
+
+        monkeypatch.setattr(cls, "validate", counted)
+    again = load_scenario(overrides=["viewer.record=false", *overrides])
+    assert calls, "the load validates the sections"
+    assert len(calls) == len(set(calls)), sorted(c for c in calls if calls.count(c) > 1)
+    for name in ("camera", "perception", "perception.occupancy", "odometry", "passivity"):
+        assert any(prefix == name for _, prefix in calls), name
+    calls.clear()
+    build_diagram(again)
+    assert calls == [], calls

@@ -225,9 +225,9 @@ def test_round_trip_meter():
 
 def test_bad_link_params_name_the_field():
     with pytest.raises(ConfigError, match=r"link.watchdog_s: got 0.0"):
-        P.DeviceLink(P.LinkParams(watchdog_s=0.0))
+        P.LinkParams(watchdog_s=0.0).validate()
     with pytest.raises(ConfigError, match=r"link.max_force_N: got nan"):
-        P.DeviceLink(P.LinkParams(max_force_N=math.nan))
+        P.LinkParams(max_force_N=math.nan).validate()
 
 
 def test_the_peer_is_a_host_and_its_latest_port_is_answered():
@@ -287,7 +287,7 @@ def test_a_device_without_a_clock_is_accepted_and_adds_no_delay():
 
 def test_the_device_time_window_is_a_checked_link_param():
     with pytest.raises(ConfigError, match=r"link.device_time_window_s: got 0.0"):
-        P.DeviceLink(P.LinkParams(device_time_window_s=0.0))
+        P.LinkParams(device_time_window_s=0.0).validate()
     link = make_link(device_time_window_s=10.0)
     link.receive(device(1, 0.0), 0.0, "a")
     assert link.receive(device(2, 0.0 + 5.0), 0.01, "a") == "ok"  # inside a 10 s window

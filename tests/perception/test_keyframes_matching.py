@@ -147,6 +147,11 @@ def test_match_and_triangulate_public_api(wall, intrinsics):
     assert np.median(np.abs(result.p_W[:, 0] - 2.5)) < 0.003
     with pytest.raises(ValueError, match="unknown option"):
         match_and_triangulate(image_1, image_2, intrinsics.K, X1, X2, no_such_option=1)
+    # An option's value is checked as the params' validate() checks it, named as given.
+    with pytest.raises(ValueError, match=r"^lk_window_px: got 2; allowed: an integer >= 3$"):
+        match_and_triangulate(image_1, image_2, intrinsics.K, X1, X2, lk_window_px=2)
+    with pytest.raises(ValueError, match=r"^max_range_m: got 0.0; allowed: a number > 0$"):
+        match_and_triangulate(image_1, image_2, intrinsics.K, X1, X2, max_range_m=0.0)
     with pytest.raises(ValueError, match="image_2"):
         match_and_triangulate(image_1, image_2.astype(float), intrinsics.K, X1, X2)
     with pytest.raises(ValueError, match="X_WC1"):

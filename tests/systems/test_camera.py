@@ -305,15 +305,15 @@ def test_a_render_worker_that_dies_stops_the_simulation_with_its_exit_code():
 
 def test_bad_camera_parameters_are_named():
     with pytest.raises(ConfigError, match=r"camera\.rate_hz: got 120"):
-        camera_info(CameraParams(rate_hz=120.0))
+        CameraParams(rate_hz=120.0).validate()
     with pytest.raises(ConfigError, match=r"camera\.fov_y_deg"):
-        camera_info(CameraParams(fov_y_deg=0.0))
+        CameraParams(fov_y_deg=0.0).validate()
     with pytest.raises(ConfigError, match=r"camera\.width_px"):
-        camera_info(CameraParams(width_px=3))
+        CameraParams(width_px=3).validate()
     with pytest.raises(ConfigError, match=r"camera\.render_delay_s: got 0\.04; allowed: 0 <="):
-        camera_info(CameraParams(render_delay_s=0.04))  # longer than the 33 ms period
+        CameraParams(render_delay_s=0.04).validate()  # longer than the 33 ms period
     with pytest.raises(ConfigError, match=r"camera\.render_delay_s"):
-        camera_info(CameraParams(render_delay_s=-0.01))
+        CameraParams(render_delay_s=-0.01).validate()
     # The perception's delay fits in the period with the render's and the 1 ms start.
     CameraParams(perception_delay_s=0.03).validate()
     with pytest.raises(ConfigError, match=r"camera\.perception_delay_s: got 0\.033; allowed: 0 <="):

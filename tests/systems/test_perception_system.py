@@ -219,7 +219,3 @@ def test_ports_and_bad_arguments():
         Perception(intrinsics=intrinsics, X_BC=np.ones((4, 4)))
     with pytest.raises(ValueError, match="target_image"):
         Perception(intrinsics=intrinsics, X_BC=RigidTransform(), target_image=np.zeros((5, 5, 3)))
-    bad = PerceptionParams()
-    bad.occupancy.cube_size_m = -1.0
-    with pytest.raises(ValueError, match=r"perception\.occupancy\.cube_size_m"):
-        Perception(intrinsics=intrinsics, X_BC=RigidTransform(), params=bad)

@@ -168,9 +168,9 @@ def _spawn(python: str, mode: str, duration: float, out_dir=None, extra=()) -> d
 
 # ----------------------------------------------------------------------------- logs
 def _is_timing(label: str) -> bool:
-    """A column whose values are the machine's wall or CPU time (``ms_total``, ``cpu_ms_*``),
-    not a simulated quantity: it differs between any two runs."""
-    return label.startswith(("ms_", "cpu_ms"))
+    """A column whose values are the machine's wall or CPU time (``ms_total``, ``cpu_ms_*``,
+    the visual odometry's ``ms``), not a simulated quantity: it differs between any two runs."""
+    return label == "ms" or label.startswith(("ms_", "cpu_ms"))
 
 
 def compare_logs(a: Path, b: Path) -> list[tuple[str, str]]:

@@ -191,6 +191,17 @@ def test_simulate_refuses_bad_arguments_before_running(tmp_path):
         simulate(overrides=SHORT, duration=0, progress=False)
 
 
+def test_simulate_checks_a_scenario_changed_in_python(tmp_path):
+    """A Scenario object edited after its load is checked at simulate's entry: the bad field
+    is named and nothing is run or written."""
+    scenario = load_scenario(overrides=SHORT)
+    scenario.virtual_slave.mass_kg = -1.0
+    out = tmp_path / "run"
+    with pytest.raises(ConfigError, match=r"virtual_slave\.mass_kg: got -1"):
+        simulate(scenario, out=out, progress=False)
+    assert not out.exists() or not any(out.iterdir())
+
+
 def test_build_diagram_is_the_builders():
     built = build_diagram(load_scenario(overrides=SHORT))
     assert built.diagram.HasSubsystemNamed("vision_force")

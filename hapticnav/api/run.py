@@ -250,6 +250,8 @@ def simulate(
         sets.append(f"duration_s={float(duration)!r}")
     if not isinstance(scenario, Scenario) or sets:
         scenario = load_scenario(scenario, overrides=sets)
+    else:  # a Scenario object may have been changed in Python since it was loaded
+        scenario.validate()
     temporary = out is None
     folder = Path(tempfile.mkdtemp(prefix="hapticnav-run-")) if temporary else Path(out)
     try:

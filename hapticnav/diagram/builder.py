@@ -408,6 +408,7 @@ def _AddTeleoperation(
     c(vision.GetOutputPort("F_V"), supervisor.GetInputPort("F_V"))
     c(channel.GetOutputPort("energy_packet_out"), supervisor.GetInputPort("energy_packet"))
     c(supervisor.GetOutputPort("scaling"), slave.GetInputPort("scaling"))
+    c(supervisor.GetOutputPort("slave_step"), slave.GetInputPort("supervised_step"))
     # The safety layer (scenario safety): its limits act in the slave's step and the
     # supervisor's copy of it.
     safety = _AddSafetyFilter(builder, scenario, map_system, slave, supervisor, signals)

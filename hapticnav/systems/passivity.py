@@ -28,6 +28,7 @@ class PassivitySupervisor(SlaveSupervisor):
         - safety_limits (optional)
         output_ports:
         - scaling
+        - slave_step
         - tank_energy
         - port_powers
         - dissipated_power
@@ -58,6 +59,11 @@ class PassivitySupervisor(SlaveSupervisor):
       (connect them if and only if the slave's are); the filter's dissipation is credited
       with the damper's (``dissipated_power``).
     - ``scaling`` (3): ``(s_master, s_coupling, s_vision)`` in [0, 1] for the current step.
+    - ``slave_step`` (9, ``teleop.virtual_slave.STEP_LABELS``): the step its copy of the slave's
+      dynamics takes at these factors: ``v+`` (3), the slave's port powers (3) and the safety
+      filter's force (3), the numbers the slave's own step would compute from the same inputs
+      (connect it to ``virtual_slave.supervised_step``: the slave then applies it instead of
+      stepping the same maths again).
     - ``tank_energy`` (1): T, J.
     - ``port_powers`` (3): the active ports' powers ``s_i F_i . v_mid`` over the last step, W
       (master = ``s_m b_v v* . v_mid``, without the slave's damper).
@@ -96,13 +102,17 @@ class PassivitySupervisor(SlaveSupervisor):
 
     def _calc_plan(self, context, value):
         s, T_raw, D, injected = self._tank.plan(*self._inputs(context))
-        value.set_value((s.copy(), T_raw, D, injected, self._tank.dynamics.power_values))
+        step = self._step_values(D)
+        value.set_value((s.copy(), T_raw, D, injected, self._tank.dynamics.power_values, step))
 
     def _calc_scaling(self, context, output: BasicVector):
         output.SetFromVector(self._plan.Eval(context)[0])
 
+    def _calc_slave_step(self, context, output: BasicVector):
+        output.SetFromVector(self._plan.Eval(context)[5])
+
     def _update(self, context, discrete_state):
-        _, T_raw, D, injected, powers = self._plan.Eval(context)
+        _, T_raw, D, injected, powers, _ = self._plan.Eval(context)
         _, _, _, _, _, D_c, E_r = self._inputs(context)
         tank = self._tank
         T_next, spilled = tank.account(T_raw)

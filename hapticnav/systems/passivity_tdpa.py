@@ -24,6 +24,7 @@ class TimeDomainPassivitySupervisor(SlaveSupervisor):
         - coupling_dissipation (optional)
         output_ports:
         - scaling
+        - slave_step
         - tank_energy
         - port_powers
         - dissipated_power
@@ -79,6 +80,13 @@ class TimeDomainPassivitySupervisor(SlaveSupervisor):
         output.SetFromVector(
             self._pc.decide(E, self._expiring(context), v, v_star, F_c, F_V, D_c, E_r)
         )
+
+    def _calc_slave_step(self, context, output: BasicVector):
+        E, v, v_star, F_c, F_V, D_c, E_r = self._inputs(context)
+        base = E - self._expiring(context)
+        scaling = self._scaling.Eval(context)
+        _, D, _ = self._pc.evaluate(base, v, v_star, F_c, F_V, scaling, D_c, E_r)
+        output.SetFromVector(self._step_values(D))
 
     def _update(self, context, discrete_state):
         E, v, v_star, F_c, F_V, D_c, E_r = self._inputs(context)

@@ -12,7 +12,7 @@ from hapticnav.common.errors import ConfigError
 from hapticnav.systems.held import declare_held_outputs, declare_periodic_update
 from hapticnav.teleop.safety import MAX_PLANES
 from hapticnav.teleop.tank import PassivityParams
-from hapticnav.teleop.virtual_slave import VirtualSlaveParams
+from hapticnav.teleop.virtual_slave import STEP_LABELS, VirtualSlaveParams
 
 #: Columns of the ``energy_counters`` output, cumulative J: the dissipation credited
 #: (``h (D + D_c)`` per step), the energy received in packets (``E_r``), paid to the injecting
@@ -61,6 +61,10 @@ class SlaveSupervisor(LeafSystem):
             {self.all_input_ports_ticket(), self.xd_ticket()},
         )
         self._scaling = self.DeclareVectorOutputPort("scaling", 3, self._calc_scaling)
+        # The step its copy of the slave's dynamics computed at these factors (the slave's
+        # outputs of the step, STEP_LABELS): the virtual slave takes it instead of stepping
+        # the same maths on the same inputs again.
+        self.DeclareVectorOutputPort("slave_step", len(STEP_LABELS), self._calc_slave_step)
         (self._E,) = declare_held_outputs(self, tank_energy=[float(params.initial_energy_J)])
         self._declare_strategy_state(params, slave_params)
         self._seen = self.DeclareDiscreteState(1)  # cumulative packet energy credited, J
@@ -89,6 +93,17 @@ class SlaveSupervisor(LeafSystem):
 
     def _calc_scaling(self, context, output: BasicVector):
         raise NotImplementedError
+
+    def _calc_slave_step(self, context, output: BasicVector):
+        raise NotImplementedError
+
+    def _step_values(self, D: float) -> np.ndarray:
+        """The ``slave_step`` row of the slave dynamics' last evaluation (``D``: its
+        dissipation), a new array."""
+        dyn = self._slave_dynamics
+        p0, p1, p2 = dyn.power_values
+        fx, fy, fz = dyn.safety.force.tolist()
+        return np.array((*dyn.next_velocity(), p0 - D, p1, p2, fx, fy, fz))
 
     def _update(self, context, discrete_state):
         raise NotImplementedError

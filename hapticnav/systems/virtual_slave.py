@@ -7,7 +7,7 @@ from pydrake.systems.framework import LeafSystem
 
 from hapticnav.systems.held import declare_held_outputs, declare_periodic_update
 from hapticnav.teleop.safety import MAX_PLANES
-from hapticnav.teleop.virtual_slave import VirtualSlaveDynamics, VirtualSlaveParams
+from hapticnav.teleop.virtual_slave import STEP_LABELS, VirtualSlaveDynamics, VirtualSlaveParams
 
 
 class VirtualSlave(LeafSystem):
@@ -22,6 +22,7 @@ class VirtualSlave(LeafSystem):
         - F_V (optional)
         - scaling (optional)
         - safety_limits (optional)
+        - supervised_step (optional)
         output_ports:
         - x_v
         - v_v
@@ -49,6 +50,11 @@ class VirtualSlave(LeafSystem):
     - ``safety_limits`` (``4 MAX_PLANES``, optional): the ``safety_filter``'s rows
       ``[n_x, n_y, n_z, c]`` (:mod:`hapticnav.teleop.safety`): the new velocity is projected on
       ``n_i . v+ <= c_i``; unconnected = no filter (the paper's eq. (2) alone).
+    - ``supervised_step`` (9, optional): the ``passivity_supervisor``'s ``slave_step``, this
+      step as the supervisor's copy of these dynamics computed it from the same inputs and
+      the same state (``v+``, the port powers, the safety force: the numbers the step below
+      gives, to the bit); when connected the slave applies it (``x+ = x + h v+``) and reads
+      none of the other inputs; unconnected = the slave steps its own dynamics.
     - ``x_v``, ``v_v`` (3 each): position (m) and velocity (m/s) in W, the vehicle's reference.
     - ``a_v`` (3): the acceleration of the last step, ``(v+ - v) / h``, m/s^2: the reference's
       acceleration feed-forward for the low-level controller (without it the vehicle lags while
@@ -64,7 +70,9 @@ class VirtualSlave(LeafSystem):
 
     Wire it with the ``passivity_supervisor`` (same rate, same instants): the supervisor's
     ``scaling`` output (computed from this block's state and the same inputs) feeds ``scaling``
-    here; this block's outputs are state, so there is no algebraic loop.
+    here, and its ``slave_step`` feeds ``supervised_step`` (the step is then computed once a
+    tick, in the supervisor's copy); this block's outputs are state, so there is no algebraic
+    loop.
 
     Args:
         params: mass, damper, rate, initial state (scenario ``virtual_slave``).
@@ -79,6 +87,7 @@ class VirtualSlave(LeafSystem):
         self._F_V = self.DeclareVectorInputPort("F_V", 3)
         self._scaling = self.DeclareVectorInputPort("scaling", 3)
         self._limits = self.DeclareVectorInputPort("safety_limits", 4 * MAX_PLANES)
+        self._supervised = self.DeclareVectorInputPort("supervised_step", len(STEP_LABELS))
         v0 = np.asarray(params.initial_velocity_m_per_s, float)
         (self._x, self._v, self._a, self._ke, self._powers, self._F_s) = declare_held_outputs(
             self,
@@ -95,7 +104,7 @@ class VirtualSlave(LeafSystem):
         self._rate = 1.0 / self._dyn.h
         # Output buffers (set_value copies them into the state).
         self._x_next, self._v_next, self._a_next = np.zeros(3), np.zeros(3), np.zeros(3)
-        self._pp, self._ke_next = np.zeros(3), np.zeros(1)
+        self._pp, self._ke_next, self._F_s_next = np.zeros(3), np.zeros(1), np.zeros(3)
 
     @property
     def dynamics(self) -> VirtualSlaveDynamics:
@@ -110,6 +119,9 @@ class VirtualSlave(LeafSystem):
         context.get_mutable_discrete_state(self._ke).SetFromVector([self._dyn.kinetic_energy(v_v)])
 
     def _update(self, context, discrete_state):
+        if self._supervised.HasValue(context):
+            self._apply(self._supervised.Eval(context).tolist(), discrete_state)
+            return
         dyn = self._dyn
         F_c = self._F_c.Eval(context) if self._F_c.HasValue(context) else self._zero3
         F_V = self._F_V.Eval(context) if self._F_V.HasValue(context) else self._zero3
@@ -134,3 +146,24 @@ class VirtualSlave(LeafSystem):
         discrete_state.set_value(self._ke, self._ke_next)
         discrete_state.set_value(self._powers, self._pp)
         discrete_state.set_value(self._F_s, dyn.safety.force)
+
+    def _apply(self, step, discrete_state) -> None:
+        """The step ``[v+, port powers, F_s]`` (floats) computed by the supervisor's copy of
+        the dynamics: the same arithmetic as :meth:`VirtualSlaveDynamics.step_rows` from
+        ``v+`` on."""
+        nx, ny, nz, p0, p1, p2, sx, sy, sz = step
+        vx, vy, vz = discrete_state.get_value(self._v).tolist()
+        px, py, pz = discrete_state.get_value(self._x).tolist()
+        h, rate = self._dyn.h, self._rate
+        self._x_next[:] = (nx * h + px, ny * h + py, nz * h + pz)
+        self._v_next[:] = (nx, ny, nz)
+        self._a_next[:] = ((nx - vx) * rate, (ny - vy) * rate, (nz - vz) * rate)
+        self._ke_next[0] = 0.5 * self._dyn.mass * (nx * nx + ny * ny + nz * nz)
+        self._pp[:] = (p0, p1, p2)
+        self._F_s_next[:] = (sx, sy, sz)
+        discrete_state.set_value(self._x, self._x_next)
+        discrete_state.set_value(self._v, self._v_next)
+        discrete_state.set_value(self._a, self._a_next)
+        discrete_state.set_value(self._ke, self._ke_next)
+        discrete_state.set_value(self._powers, self._pp)
+        discrete_state.set_value(self._F_s, self._F_s_next)

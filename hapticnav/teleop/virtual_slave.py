@@ -43,6 +43,11 @@ from hapticnav.teleop.safety import VelocityFilter
 
 #: Order of the active ports in every per-port vector (scaling, powers).
 PORT_NAMES = ("master", "coupling", "vision")
+#: Columns of one step's results as the ``passivity_supervisor`` hands them to the
+#: ``virtual_slave`` (its ``slave_step`` output): the new velocity ``v+`` (m/s), the slave's
+#: port powers over the step (W, as its ``port_powers``: the master port including the damper
+#: and the safety filter's dissipation) and the safety filter's force ``F_s`` (N).
+STEP_LABELS = ["vx", "vy", "vz", "P_master", "P_coupling", "P_vision", "Fsx", "Fsy", "Fsz"]
 
 
 @dataclass
@@ -177,6 +182,13 @@ class VirtualSlaveDynamics:
         self.power_values = p
         return p
 
+    def next_velocity(self) -> tuple[float, float, float]:
+        """``v+ = 2 v_mid - v`` of the last :meth:`midpoint` (what :meth:`step_rows` returns
+        as the new velocity), m/s, floats."""
+        mx, my, mz = self._mid
+        vx, vy, vz = self._v
+        return mx * 2.0 - vx, my * 2.0 - vy, mz * 2.0 - vz
+
     def dissipation(self) -> float:
         """``D = b_v |v_mid|^2 + D_s`` of the last :meth:`midpoint` (damper, safety filter), W."""
         mx, my, mz = self._mid
@@ -187,9 +199,8 @@ class VirtualSlaveDynamics:
         ``(x+, v+, D)`` (3-tuples of floats and the dissipation ``D = b_v |v_mid|^2 + D_s``);
         leaves the active powers in ``self.power_values`` and the safety filter's force in
         ``self.safety.force``."""
-        mx, my, mz = self.midpoint_rows(v, rows)
-        vx, vy, vz = self._v
-        nx, ny, nz = mx * 2.0 - vx, my * 2.0 - vy, mz * 2.0 - vz
+        self.midpoint_rows(v, rows)
+        nx, ny, nz = self.next_velocity()
         px, py, pz = xyz(x)
         h = self.h
         self.active_powers()

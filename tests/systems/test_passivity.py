@@ -11,7 +11,7 @@ from hapticnav.teleop.tank import PassivityParams
 from hapticnav.teleop.virtual_slave import VirtualSlaveParams
 
 
-def _slave_with_tank(F_V, tank_params, packets=None):
+def _slave_with_tank(F_V, tank_params, packets=None, supervised=True, duration_s=3.0):
     b = DiagramBuilder()
     sp = VirtualSlaveParams()
     slave = b.AddSystem(VirtualSlave(params=sp))
@@ -25,13 +25,17 @@ def _slave_with_tank(F_V, tank_params, packets=None):
         b.Connect(b.AddSystem(packets).get_output_port(0), tank.GetInputPort("energy_packet"))
     b.Connect(slave.GetOutputPort("v_v"), tank.GetInputPort("v_v"))
     b.Connect(tank.GetOutputPort("scaling"), slave.GetInputPort("scaling"))
+    if supervised:
+        b.Connect(tank.GetOutputPort("slave_step"), slave.GetInputPort("supervised_step"))
     names = ["tank_energy", "scaling", "dissipated_power", "received_power", "injected_power",
              "spilled_power", "port_powers"]  # fmt: skip
     logs = {n: LogVectorOutput(tank.GetOutputPort(n), b, publish_period=1e-3) for n in names}
     logs["ke"] = LogVectorOutput(slave.GetOutputPort("kinetic_energy"), b, publish_period=1e-3)
     logs["slave_powers"] = LogVectorOutput(slave.GetOutputPort("port_powers"), b, 1e-3)
+    for port in ("x_v", "v_v", "a_v", "safety_force"):
+        logs[port] = LogVectorOutput(slave.GetOutputPort(port), b, 1e-3)
     sim = Simulator(b.Build())
-    sim.AdvanceTo(3.0)
+    sim.AdvanceTo(duration_s)
     root = sim.get_context()
     return {n: log.FindLog(root).data() for n, log in logs.items()}
 
@@ -57,6 +61,17 @@ def test_constant_push_is_limited_by_the_tank():
     assert np.all(d["ke"][0] + T <= params.initial_energy_J + 1e-12)
     # The tank's active powers and the slave's port powers agree (master port: minus damper).
     np.testing.assert_allclose(d["port_powers"][2], d["slave_powers"][2], atol=1e-15)
+
+
+def test_supervised_step_is_the_slaves_own_step():
+    """The slave applying the supervisor's copy of its step (``slave_step``) moves exactly as
+    it does stepping its own dynamics, also while the tank scales the forces."""
+    params = PassivityParams(initial_energy_J=0.2, min_energy_J=0.01, max_energy_J=1.0)
+    own = _slave_with_tank([5.0, 0.0, 0.0], params, supervised=False, duration_s=1.0)
+    supervised = _slave_with_tank([5.0, 0.0, 0.0], params, supervised=True, duration_s=1.0)
+    assert own["scaling"][2].min() < 1.0  # the tank acts within the run
+    for name, data in own.items():
+        np.testing.assert_array_equal(supervised[name], data, err_msg=name)
 
 
 def test_disabled_passes_unscaled():

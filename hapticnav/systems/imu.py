@@ -21,7 +21,7 @@ from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.sensors import Accelerometer, Gyroscope
 
 from hapticnav.odometry.params import ImuParams, imu_white_noise_std
-from hapticnav.systems.random_stream import RandomStream
+from hapticnav.systems.random_stream import NormalRows
 
 
 class ImuNoise(LeafSystem):
@@ -48,7 +48,9 @@ class ImuNoise(LeafSystem):
     ``n = density * sqrt(rate_hz) * N(0, 1)`` is drawn. The generator is a
     :class:`~hapticnav.systems.random_stream.RandomStream` of the context, seeded with ``seed``
     in a fresh context and again at each ``Simulator.Initialize`` (reproducible runs; clones of
-    a context draw independently).
+    a context draw independently); the samples' twelve numbers are its
+    :class:`~hapticnav.systems.random_stream.NormalRows` (the same sequence, drawn a block of
+    samples at a time).
 
     Args:
         params: scenario ``imu``.
@@ -74,7 +76,8 @@ class ImuNoise(LeafSystem):
         initial = np.r_[params.accel_initial_bias_m_per_s2, params.gyro_initial_bias_rad_per_s]
         # Discrete state: [bias (6), white noise (6)].
         self._noise = self.DeclareDiscreteState(BasicVector(np.r_[initial, np.zeros(6)]))
-        self._rng = RandomStream(self, [self._seed, 0x1A0])
+        # Twelve numbers a sample (bias walk, white noise), drawn a block of samples at a time.
+        self._rng = NormalRows(self, [self._seed, 0x1A0], size=12)
         self.DeclareVectorOutputPort(
             "imu_measurement",
             6,
@@ -95,17 +98,17 @@ class ImuNoise(LeafSystem):
         return self._params.rate_hz
 
     def _initialize(self, context, state):
-        z, words = self._rng.draw(self._rng.seeded(), lambda rng: rng.standard_normal(6))
+        z, words = self._rng.stream.draw(self._rng.seeded(), lambda rng: rng.standard_normal(6))
         noise = np.r_[
             self._params.accel_initial_bias_m_per_s2,
             self._params.gyro_initial_bias_rad_per_s,
             self._white * z,
         ]
         state.get_mutable_discrete_state(self._noise).set_value(noise)
-        state.get_mutable_discrete_state(self._rng.index).set_value(words)
+        state.get_mutable_discrete_state(self._rng.index).set_value(self._rng.starting_at(words))
 
     def _update(self, context, discrete_state):
-        z, words = self._rng.draw(self._rng.words(context), lambda rng: rng.standard_normal(12))
+        z, words = self._rng.draw(self._rng.values(context))
         x = context.get_discrete_state(self._noise).get_value()
         new = np.empty(12)
         new[:6] = x[:6] + self._walk * z[:6]

@@ -173,3 +173,27 @@ def test_a_draw_is_a_function_of_the_words_whatever_was_drawn_before():
         stream.draw(after_first, fails)
     retried, _ = stream.draw(after_first, lambda rng: rng.standard_normal(3))
     np.testing.assert_array_equal(retried, second)
+
+
+def test_normal_rows_are_the_streams_draws_one_row_at_a_time_across_blocks():
+    """Rows drawn a block at a time are numpy's sequence of one ``standard_normal(size)`` a
+    step, across block boundaries, and a draw from earlier values (a clone's) repeats its row."""
+    from pydrake.systems.framework import LeafSystem
+
+    from hapticnav.systems.random_stream import NormalRows
+
+    rows = NormalRows(LeafSystem(), [3, 0x1A0], size=5, rows=4)
+    rng = np.random.default_rng([3, 0x1A0])
+    first, words = rows.stream.draw(rows.seeded(), lambda g: g.standard_normal(6))
+    assert np.array_equal(first, rng.standard_normal(6))
+    values = rows.starting_at(words)
+    history = []
+    for _ in range(10):  # two block boundaries
+        history.append(values)
+        row, values = rows.draw(values)
+        assert np.array_equal(row, rng.standard_normal(5))
+    for k in (1, 4, 9):  # an earlier state, in another block than the kept one
+        again, _ = rows.draw(history[k])
+        want = np.random.default_rng([3, 0x1A0])
+        want.standard_normal(6 + 5 * k)
+        assert np.array_equal(again, want.standard_normal(5))

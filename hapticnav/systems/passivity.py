@@ -46,7 +46,9 @@ class PassivitySupervisor(SlaveSupervisor):
     the step's ``v_mid`` and every power *exactly*. ``scaling`` is the one direct-feedthrough
     output: the factors the slave applies in the step starting now (connect it to
     ``virtual_slave.scaling``; the slave's outputs are state, so there is no algebraic loop).
-    Every other output is state and describes the last completed step.
+    ``slave_step`` is computed with it. Every other output describes the last completed step:
+    a slice of one state group written once a step (the level and its ledger; published by
+    computed ports, read at the loggers' and the health monitors' rates).
 
     - ``v_v`` (3): the virtual slave's velocity (its state output), m/s.
     - ``v_star``, ``F_c``, ``F_V`` (3 each): the same signals the virtual slave receives;

@@ -9,7 +9,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from hapticnav.common.errors import ConfigError
-from hapticnav.systems.held import declare_held_outputs, declare_periodic_update
+from hapticnav.systems.held import declare_periodic_update
 from hapticnav.teleop.safety import MAX_PLANES
 from hapticnav.teleop.tank import PassivityParams
 from hapticnav.teleop.virtual_slave import STEP_LABELS, VirtualSlaveParams
@@ -19,6 +19,19 @@ from hapticnav.teleop.virtual_slave import STEP_LABELS, VirtualSlaveParams
 #: ports (``h sum_i max(P_i, 0)``) and spilled (above ``T_max``; TDPA: the entries that left
 #: the window).
 COUNTER_LABELS = ["credited", "received", "injected", "spilled"]
+#: The ledger state group's output ports and their slices: ``[T, seen, port powers (3),
+#: dissipated, received, injected, spilled, counters (4)]`` (``seen``: the cumulative packet
+#: energy credited, J).
+_LEDGER_PORTS = {
+    "tank_energy": (0, 1),
+    "port_powers": (2, 5),
+    "dissipated_power": (5, 6),
+    "received_power": (6, 7),
+    "injected_power": (7, 8),
+    "spilled_power": (8, 9),
+    "energy_counters": (9, 9 + len(COUNTER_LABELS)),
+}
+_LEDGER_SIZE = 9 + len(COUNTER_LABELS)
 
 
 class SlaveSupervisor(LeafSystem):
@@ -65,26 +78,32 @@ class SlaveSupervisor(LeafSystem):
         # outputs of the step, STEP_LABELS): the virtual slave takes it instead of stepping
         # the same maths on the same inputs again.
         self.DeclareVectorOutputPort("slave_step", len(STEP_LABELS), self._calc_slave_step)
-        (self._E,) = declare_held_outputs(self, tank_energy=[float(params.initial_energy_J)])
-        self._declare_strategy_state(params, slave_params)
-        self._seen = self.DeclareDiscreteState(1)  # cumulative packet energy credited, J
-        (self._powers, self._dissipated, self._received, self._injected, self._spilled) = (
-            declare_held_outputs(
-                self,
-                port_powers=3,
-                dissipated_power=1,
-                received_power=1,
-                injected_power=1,
-                spilled_power=1,
+        # The tank's level and ledger in one state group (one write a step), published by
+        # computed output ports (read at the loggers' and monitors' rates): the level, the
+        # packet energy credited so far, the last step's flows (W) and every flow's cumulative
+        # energy (J, COUNTER_LABELS), updated at each step with the same numbers as the level,
+        # so that E = E(0) + credited + received - injected - spilled to rounding at any log
+        # rate.
+        initial = np.zeros(_LEDGER_SIZE)
+        initial[0] = float(params.initial_energy_J)
+        self._ledger_state = self.DeclareDiscreteState(initial)
+        ledger_ticket = {self.discrete_state_ticket(self._ledger_state)}
+        for name, (start, stop) in _LEDGER_PORTS.items():
+            self.DeclareVectorOutputPort(
+                name, stop - start, self._ledger_output(start, stop), ledger_ticket
             )
-        )
-        # The tank's exact ledger: every flow's cumulative energy, J, updated at each step
-        # with the same numbers as the level (COUNTER_LABELS), so that
-        # E = E(0) + credited + received - injected - spilled to rounding at any log rate.
-        (self._counters,) = declare_held_outputs(self, energy_counters=len(COUNTER_LABELS))
+        self._declare_strategy_state(params, slave_params)
         declare_periodic_update(self, params.rate_hz, self._update)
-        self._ledger = np.zeros(6)
+        self._ledger = np.zeros(_LEDGER_SIZE)
         self._counter_step = np.zeros(len(COUNTER_LABELS))
+
+    def _ledger_output(self, start: int, stop: int):
+        index = self._ledger_state
+
+        def calc(context, output: BasicVector):
+            output.SetFromVector(context.get_discrete_state(index).get_value()[start:stop])
+
+        return calc
 
     def _declare_strategy_state(self, params, slave_params) -> None:
         """Declares the strategy's state and sets ``self._slave_dynamics`` (its copy of the
@@ -122,12 +141,10 @@ class SlaveSupervisor(LeafSystem):
         D_c = 0.0
         if self._coupling_dissipation.HasValue(context):
             D_c = max(float(self._coupling_dissipation.Eval(context)[0]), 0.0)
-        xd = context.get_discrete_state()
+        E, seen = context.get_discrete_state(self._ledger_state).get_value()[0:2].tolist()
         E_r = 0.0
         if self._packet.HasValue(context):
-            seen = xd.get_value(self._seen)[0]
             E_r = max(float(self._packet.Eval(context)[0]) - seen, 0.0)
-        E = float(xd.get_value(self._E)[0])
         v_v, v_star = self._v_v.Eval(context).tolist(), self._v_star.Eval(context).tolist()
         value.set_value((E, v_v, v_star, F_c, F_V, D_c, E_r))
 
@@ -136,17 +153,14 @@ class SlaveSupervisor(LeafSystem):
         step's flows (J) to the cumulative counters."""
         h = self._h
         out = self._ledger
-        out[:] = (E_next, 0.0, D + D_c, E_r / h, injected, spilled_J / h)
+        # (discrete_state starts as a copy of the context's.)
+        previous = discrete_state.get_value(self._ledger_state)
         step = self._counter_step
         step[:] = (h * (D + D_c), E_r, h * injected, spilled_J)
-        step += discrete_state.get_value(self._counters)
-        discrete_state.set_value(self._counters, step)
-        discrete_state.set_value(self._E, out[0:1])
-        if E_r != 0.0:  # (discrete_state starts as a copy of the context's: seen + 0 = seen)
-            out[1] = discrete_state.get_value(self._seen)[0] + E_r
-            discrete_state.set_value(self._seen, out[1:2])
-        discrete_state.set_value(self._powers, powers)
-        discrete_state.set_value(self._dissipated, out[2:3])
-        discrete_state.set_value(self._received, out[3:4])
-        discrete_state.set_value(self._injected, out[4:5])
-        discrete_state.set_value(self._spilled, out[5:6])
+        step += previous[9:]
+        out[9:] = step
+        out[0] = E_next
+        out[1] = previous[1] + E_r if E_r != 0.0 else previous[1]
+        out[2:5] = powers
+        out[5:9] = (D + D_c, E_r / h, injected, spilled_J / h)
+        discrete_state.set_value(self._ledger_state, out)

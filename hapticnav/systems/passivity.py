@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, ValueProducer
 
@@ -88,14 +87,14 @@ class PassivitySupervisor(SlaveSupervisor):
     def _declare_strategy_state(self, params, slave_params) -> None:
         self._tank = EnergyTank(params, VirtualSlaveDynamics(slave_params))
         self._slave_dynamics = self._tank.dynamics
-        # The step's plan (scaling, T_raw, D, injected, powers), once per step for both the
-        # scaling output and the update.
+        # The step's plan (scaling, T_raw, D, injected, powers, slave step, D_c, E_r) from
+        # the step's inputs, once per step for the scaling and slave_step outputs and the
+        # update.
         self._plan = self.DeclareCacheEntry(
             "plan",
             ValueProducer(allocate=lambda: AbstractValue.Make(()), calc=self._calc_plan),
-            {self._step_inputs.ticket(), self.xd_ticket()},
+            {self.all_input_ports_ticket(), self.xd_ticket()},
         )
-        self._plan_powers = np.zeros(3)
 
     @property
     def tank(self) -> EnergyTank:
@@ -103,9 +102,11 @@ class PassivitySupervisor(SlaveSupervisor):
         return self._tank
 
     def _calc_plan(self, context, value):
-        s, T_raw, D, injected = self._tank.plan(*self._inputs(context))
+        inputs = self._read_inputs(context)
+        s, T_raw, D, injected = self._tank.plan(*inputs)
         step = self._step_values(D)
-        value.set_value((s.copy(), T_raw, D, injected, self._tank.dynamics.power_values, step))
+        powers = self._tank.dynamics.power_values
+        value.set_value((s.copy(), T_raw, D, injected, powers, step, inputs[5], inputs[6]))
 
     def _calc_scaling(self, context, output: BasicVector):
         output.SetFromVector(self._plan.Eval(context)[0])
@@ -114,16 +115,13 @@ class PassivitySupervisor(SlaveSupervisor):
         output.SetFromVector(self._plan.Eval(context)[5])
 
     def _update(self, context, discrete_state):
-        _, T_raw, D, injected, powers, _ = self._plan.Eval(context)
-        _, _, _, _, _, D_c, E_r = self._inputs(context)
-        tank = self._tank
-        T_next, spilled = tank.account(T_raw)
-        self._plan_powers[:] = powers
+        _, T_raw, D, injected, powers, _, D_c, E_r = self._plan.Eval(context)
+        T_next, spilled = self._tank.account(T_raw)
         self._write_ledger(
             discrete_state,
             E_next=T_next,
             E_r=E_r,
-            powers=self._plan_powers,
+            powers=powers,
             D=D,
             D_c=D_c,
             injected=injected,

@@ -134,6 +134,10 @@ class SlaveSupervisor(LeafSystem):
         return self._step_inputs.Eval(context)
 
     def _calc_inputs(self, context, value):
+        value.set_value(self._read_inputs(context))
+
+    def _read_inputs(self, context):
+        """:meth:`_inputs` read from the ports and the state."""
         F_c = self._F_c.Eval(context).tolist() if self._F_c.HasValue(context) else [0.0] * 3
         F_V = self._F_V.Eval(context).tolist() if self._F_V.HasValue(context) else [0.0] * 3
         if self._limits.HasValue(context):
@@ -146,7 +150,7 @@ class SlaveSupervisor(LeafSystem):
         if self._packet.HasValue(context):
             E_r = max(float(self._packet.Eval(context)[0]) - seen, 0.0)
         v_v, v_star = self._v_v.Eval(context).tolist(), self._v_star.Eval(context).tolist()
-        value.set_value((E, v_v, v_star, F_c, F_V, D_c, E_r))
+        return E, v_v, v_star, F_c, F_V, D_c, E_r
 
     def _write_ledger(self, discrete_state, *, E_next, E_r, powers, D, D_c, injected, spilled_J):
         """Stores the step's energy, its ledger entries (W, over the step ``h``) and adds the

@@ -60,18 +60,19 @@ class Channel(LeafSystem):
         self._v_v_in = self.DeclareVectorInputPort("v_v_in", 3)
         self._energy_in = self.DeclareVectorInputPort("energy_packet_in", 1)
         self._buffer = self.DeclareDiscreteState(self._model.initial_state())
-        (self._v_star_out, self._v_v_out, self._delivered, self._transit, self._lost) = (
-            declare_held_outputs(
-                self,
-                v_star_out=3,
-                v_v_out=3,
-                energy_packet_out=1,
-                energy_in_transit=1,
-                energy_lost=1,
-            )
+        (self._v_star_out, self._v_v_out, self._delivered) = declare_held_outputs(
+            self, v_star_out=3, v_v_out=3, energy_packet_out=1
+        )
+        # The ledger's other two entries, read by the loggers only: computed from the buffer.
+        buffer_ticket = {self.discrete_state_ticket(self._buffer)}
+        self.DeclareVectorOutputPort(
+            "energy_in_transit", 1, self._calc_in_transit, prerequisites_of_calc=buffer_ticket
+        )
+        self.DeclareVectorOutputPort(
+            "energy_lost", 1, self._calc_lost, prerequisites_of_calc=buffer_ticket
         )
         declare_periodic_update(self, params.rate_hz, self._update)
-        self._scalars = np.zeros(3)
+        self._scalars = np.zeros(1)
 
     @property
     def model(self) -> ChannelModel:
@@ -89,10 +90,15 @@ class Channel(LeafSystem):
         model.step(x, self._v_star_in.Eval(context), self._v_v_in.Eval(context), energy)
         scalars = self._scalars
         scalars[0] = model.energy_delivered(x)
-        scalars[1] = model.energy_in_transit(x)
-        scalars[2] = model.energy_lost(x)
         discrete_state.set_value(self._v_star_out, model.v_star_out(x))
         discrete_state.set_value(self._v_v_out, model.v_v_out(x))
-        discrete_state.set_value(self._delivered, scalars[0:1])
-        discrete_state.set_value(self._transit, scalars[1:2])
-        discrete_state.set_value(self._lost, scalars[2:3])
+        discrete_state.set_value(self._delivered, scalars)
+
+    def _buffer_of(self, context) -> np.ndarray:
+        return context.get_discrete_state(self._buffer).get_value()
+
+    def _calc_in_transit(self, context, output):
+        output.SetAtIndex(0, self._model.energy_in_transit(self._buffer_of(context)))
+
+    def _calc_lost(self, context, output):
+        output.SetAtIndex(0, self._model.energy_lost(self._buffer_of(context)))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
-from hapticnav.systems.held import declare_held_outputs, declare_periodic_update
+from hapticnav.systems.held import declare_periodic_update
 from hapticnav.teleop.haptic import (
     HapticDeviceModel,
     HapticDeviceParams,
@@ -19,6 +19,15 @@ from hapticnav.teleop.tank import PassivityParams
 
 #: Columns of the master tank's ``energy_counters`` output, cumulative J.
 COUNTER_LABELS = ["budget", "absorbed", "paid"]
+
+# The block's state group besides its held outputs: the law's force and meter, the hand's
+# latched flags, the handle (its state and the last event's means) and the tank.
+_F_F, _METER, _FLAGS = slice(0, 3), slice(3, 4), slice(4, 6)
+_F_H, _P_M, _V_M = slice(6, 9), slice(9, 12), slice(12, 15)
+_ENGAGED, _KE = slice(15, 16), slice(16, 17)
+_PORT_POWERS, _DISSIPATED = slice(17, 19), slice(19, 20)
+_TANK = slice(20, 23 + len(COUNTER_LABELS))  # [T, s, feedback work power, counters]
+_SIDE_SIZE = _TANK.stop
 
 
 class Master(LeafSystem):
@@ -84,7 +93,9 @@ class Master(LeafSystem):
     - with ``device_input``: ``p_m``, ``v_m`` (3 each) the device's handle state and
       ``f_h`` (3, optional, N; unconnected = 0) the hand's force, from a real device.
 
-    Outputs (state, written at the end of each event):
+    Outputs (written at the end of each event; ``v_star``, ``f_f_out`` and ``energy_packet``,
+    which other blocks read at their rates, are state output ports, the others computed ports
+    reading the block's one other state group, for the loggers):
 
     - ``v_star``, ``f_f`` (3 each), ``metered_energy`` (1, J cumulative): the law's command,
       feedback force and energy meter (logged as ``master_controller.v_star``, ``.f_f``,
@@ -153,41 +164,61 @@ class Master(LeafSystem):
             self._p_m_in = self.DeclareVectorInputPort("p_m", 3)
             self._v_m_in = self.DeclareVectorInputPort("v_m", 3)
             self._f_h_in = self.DeclareVectorInputPort("f_h", 3)
-        self._law_state = declare_held_outputs(
-            self, v_star=3, f_f=3, metered_energy=1, f_f_out=3, energy_packet=1
-        )
-        # The hand's latched flags [haptic_on, clutch] and the handle state (held for the next
-        # substep; the device and hand outputs publish them without device_input).
-        self._flags = self.DeclareDiscreteState([1.0, 0.0])
-        if device_input:
-            self._handle = [self.DeclareDiscreteState(3) for _ in range(2)]
-            self._handle += [self.DeclareDiscreteState(v) for v in ([1.0], [0.0], [0.0, 0.0])]
-            self._handle += [self.DeclareDiscreteState(1)]
-            self._f_h_state = self.DeclareDiscreteState(3)
-        else:
-            self._f_h_state, *self._handle = declare_held_outputs(
-                self,
-                f_h=3,
-                p_m=device.initial_position_m,
-                v_m=3,
-                clutch_engaged=[1.0],
-                kinetic_energy=1,
-                port_powers=2,
-                dissipated_power=1,
-            )
+        # Held (state output ports): what other blocks read at their rates. Everything else
+        # the block keeps (the law's force and meter, the hand's latched flags, the handle,
+        # the tank) is one state group, written once an event and published by computed ports
+        # (read by the loggers).
+        initial = np.zeros(_SIDE_SIZE)
+        initial[_FLAGS] = (1.0, 0.0)  # [haptic_on, clutch]: off until the first event
+        initial[_ENGAGED] = 1.0
+        if not device_input:
+            initial[_P_M] = device.initial_position_m
         if tanked:
-            self._tank_state = declare_held_outputs(
-                self,
-                tank_energy=[self._tank.initial],
-                scaling=[1.0],
-                feedback_work_power=1,
-                energy_counters=len(COUNTER_LABELS),
-            )
+            initial[_TANK][0:2] = (self._tank.initial, 1.0)
+        self._v_star_state = self._declare_held("v_star", 3)
+        self._side = self.DeclareDiscreteState(initial)
+        self._declare_side_output("f_f", _F_F)
+        self._declare_side_output("metered_energy", _METER)
+        self._f_out_state = self._declare_held("f_f_out", 3)
+        self._sent_state = self._declare_held("energy_packet", 1)
+        if not device_input:
+            for name, where in (
+                ("f_h", _F_H),
+                ("p_m", _P_M),
+                ("v_m", _V_M),
+                ("clutch_engaged", _ENGAGED),
+                ("kinetic_energy", _KE),
+                ("port_powers", _PORT_POWERS),
+                ("dissipated_power", _DISSIPATED),
+            ):
+                self._declare_side_output(name, where)
+        if tanked:
+            for name, where in (
+                ("tank_energy", slice(_TANK.start, _TANK.start + 1)),
+                ("scaling", slice(_TANK.start + 1, _TANK.start + 2)),
+                ("feedback_work_power", slice(_TANK.start + 2, _TANK.start + 3)),
+                ("energy_counters", slice(_TANK.start + 3, _TANK.stop)),
+            ):
+                self._declare_side_output(name, where)
         declare_periodic_update(self, master.event_rate_hz, self._update)
-        # The 3-vector groups' write buffers, by state index, and the scalars'.
-        vectors = [*self._law_state[:2], self._law_state[3], *self._handle[:2], self._f_h_state]
-        self._buffers = {index: np.zeros(3) for index in vectors}
-        self._scalars = np.zeros(15)
+        # Write buffers (set_value copies them into the state).
+        self._v_star_next, self._f_out_next = np.zeros(3), np.zeros(3)
+        self._sent_next, self._side_next = np.zeros(1), np.zeros(_SIDE_SIZE)
+
+    def _declare_held(self, name: str, size: int):
+        index = self.DeclareDiscreteState(size)
+        self.DeclareStateOutputPort(name, index)
+        return index
+
+    def _declare_side_output(self, name: str, where: slice) -> None:
+        index = self._side
+
+        def calc(context, output):
+            output.SetFromVector(context.get_discrete_state(index).get_value()[where])
+
+        self.DeclareVectorOutputPort(
+            name, where.stop - where.start, calc, {self.discrete_state_ticket(index)}
+        )
 
     @property
     def hand(self) -> OperatorModel:
@@ -222,24 +253,18 @@ class Master(LeafSystem):
         haptic_in = 1.0 if self._haptic_on.Eval(context)[0] >= 0.5 else 0.0
         v_v = tuple(self._v_v.Eval(context).tolist())
         law, device, tank, hand = self._law, self._device, self._tank, self._hand
-        i_vs, i_ff, i_meter, i_out, i_sent = self._law_state
-        i_p, i_v, i_engaged, i_ke, i_pp, i_diss = self._handle
-        vs = tuple(xd.get_value(i_vs).tolist())
-        ff = tuple(xd.get_value(i_ff).tolist())
-        meter = xd.get_value(i_meter)[0]
-        sent = xd.get_value(i_sent)[0]
-        haptic, clutch = xd.get_value(self._flags).tolist()
-        engaged = xd.get_value(i_engaged)[0]
+        side = xd.get_value(self._side).tolist()
+        vs = tuple(xd.get_value(self._v_star_state).tolist())
+        sent = xd.get_value(self._sent_state).tolist()[0]
+        ff = tuple(side[_F_F])
+        (meter,) = side[_METER]
+        haptic, clutch = side[_FLAGS]
+        (engaged,) = side[_ENGAGED]
         if tank is not None:
-            i_T, i_s, i_paid, i_counters = self._tank_state
-            T = xd.get_value(i_T)[0]
-            s = xd.get_value(i_s)[0]
-            budget, absorbed, paid_total = xd.get_value(i_counters).tolist()
+            T, s, _, budget, absorbed, paid_total = side[_TANK]
         simulated = not self._device_input
         if simulated:
-            p = tuple(xd.get_value(i_p).tolist())
-            v = tuple(xd.get_value(i_v).tolist())
-            f_h = tuple(xd.get_value(self._f_h_state).tolist())
+            p, v, f_h = tuple(side[_P_M]), tuple(side[_V_M]), tuple(side[_F_H])
             p_des = tuple(self._p_des.Eval(context).tolist()) if hand_in else None
         else:
             p = tuple(self._p_m_in.Eval(context).tolist())
@@ -292,37 +317,26 @@ class Master(LeafSystem):
             ff = ff_next
         if tank is None:
             f_out = ff  # the law's newest force, for the next event
-        buffers = self._buffers
-        for index, value in ((i_vs, vs), (i_ff, ff), (i_out, f_out), (i_p, p), (i_v, v)):
-            buffer = buffers[index]
-            buffer[:] = value
-            discrete_state.set_value(index, buffer)
-        out = self._scalars
-        out[0] = meter
-        out[1] = sent if tank is not None else meter
-        discrete_state.set_value(i_meter, out[0:1])
-        discrete_state.set_value(i_sent, out[1:2])
-        out[2], out[3] = haptic, clutch
-        discrete_state.set_value(self._flags, out[2:4])
+        out = self._side_next
+        out[:] = side  # what this event does not change (the handle's means with a real device)
+        out[_F_F] = ff
+        out[_METER] = meter
+        out[_FLAGS] = haptic, clutch
+        out[_P_M] = p
+        out[_V_M] = v
         if simulated:
             n = self._n
-            buffer = buffers[self._f_h_state]
-            buffer[:] = f_h
-            discrete_state.set_value(self._f_h_state, buffer)
-            out[4] = engaged
-            out[5] = 0.5 * device.mass * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-            out[6] = p_diss / n
-            out[7], out[8] = p_op / n, p_fb / n
-            discrete_state.set_value(i_engaged, out[4:5])
-            discrete_state.set_value(i_ke, out[5:6])
-            discrete_state.set_value(i_diss, out[6:7])
-            discrete_state.set_value(i_pp, out[7:9])
+            out[_F_H] = f_h
+            out[_ENGAGED] = engaged
+            out[_KE] = 0.5 * device.mass * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+            out[_DISSIPATED] = p_diss / n
+            out[_PORT_POWERS] = p_op / n, p_fb / n
         if tank is not None:
-            out[9] = T
-            out[10] = s
-            out[11] = paid_sum / (self._n * h)
-            out[12:15] = (budget, absorbed, paid_total)
-            discrete_state.set_value(i_T, out[9:10])
-            discrete_state.set_value(i_s, out[10:11])
-            discrete_state.set_value(i_paid, out[11:12])
-            discrete_state.set_value(i_counters, out[12:15])
+            out[_TANK] = T, s, paid_sum / (self._n * h), budget, absorbed, paid_total
+        discrete_state.set_value(self._side, out)
+        self._v_star_next[:] = vs
+        discrete_state.set_value(self._v_star_state, self._v_star_next)
+        self._f_out_next[:] = f_out
+        discrete_state.set_value(self._f_out_state, self._f_out_next)
+        self._sent_next[0] = sent if tank is not None else meter
+        discrete_state.set_value(self._sent_state, self._sent_next)

@@ -121,6 +121,9 @@ class Odometry(LeafSystem):
             "diagnostics", _N_DIAG, self._calc_diagnostics, {self.xd_ticket()}
         )
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
+        # Unrestricted (not discrete, although the filter is changed in place): Drake applies
+        # unrestricted updates before the discrete updates of the same instant, so the
+        # controller and the vision force read this instant's estimate, not the last one.
         self.DeclarePeriodicUnrestrictedUpdateEvent(
             period_sec=1.0 / imu.rate_hz, offset_sec=0.0, update=self._update
         )

@@ -8,7 +8,9 @@ without the camera (``map_source: ground_truth``) and prints:
 1. per configuration (this checkout, the baseline, and each one's ``floor``: the same diagram
    with the body of every periodic update of the Python blocks skipped), the CPU seconds of
    the simulation (``Simulator.Initialize`` and ``AdvanceTo``, not the diagram's build nor
-   the run folder's writing) per simulated second, and the ratio to the floor;
+   the run folder's writing) per simulated second, and the ratio to the floor; then each
+   checkout's cost over its floor (the update bodies' share) and this one's over the
+   baseline's;
 2. per block, calls per simulated second, CPU microseconds per call and CPU seconds per
    simulated second, exclusive (a block's callbacks without the other blocks' callbacks they
    evaluate through their input ports) of one instrumented run of each checkout;
@@ -285,13 +287,27 @@ def _timing(report, pythons: dict, d: float, rounds: int) -> None:
         [("configuration", 16), "cpu s/s", ("range", 12), "vs floor"],
         title=f"simulation CPU s per simulated s ({rounds} round(s), medians)",
     )
+    above = {}
     for label in pythons:
         floor = statistics.median(runs[f"{label} floor"])
+        above[label] = (
+            statistics.median(runs[label]) - floor,
+            statistics.median(runs[label]) / floor,
+        )
         for row in (label, f"{label} floor"):
             values = runs[row]
             median = statistics.median(values)
             spread = f"{min(values):.2f}-{max(values):.2f}"
             table.add(row, f"{median:.3f}", spread, f"{median / floor:.2f}x")
+    report.note(
+        "over the floor (what the Python blocks' update bodies cost), CPU s per simulated s: "
+        + ", ".join(f"{x} {a:.3f} ({r:.2f}x the floor)" for x, (a, r) in above.items())
+        + (
+            f"; this / baseline {above['this'][0] / above['baseline'][0]:.2f}"
+            if "baseline" in above and above["baseline"][0] > 0
+            else ""
+        )
+    )
     labels = list(pythons)
     columns = [("block", 40)]
     for label in labels:

@@ -44,7 +44,8 @@ class PassivitySupervisor(SlaveSupervisor):
     (same parameters): from the slave's pre-update velocity and the same held inputs it knows
     the step's ``v_mid`` and every power *exactly*. ``scaling`` is the one direct-feedthrough
     output: the factors the slave applies in the step starting now (connect it to
-    ``virtual_slave.scaling``; the slave's outputs are state, so there is no algebraic loop).
+    ``virtual_slave.scaling``; the slave's outputs depend on its state only, so there is no
+    algebraic loop).
     ``slave_step`` is computed with it. Every other output describes the last completed step:
     a slice of one state group written once a step (the level and its ledger; published by
     computed ports, read at the loggers' and the health monitors' rates).

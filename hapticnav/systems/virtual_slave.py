@@ -71,8 +71,9 @@ class VirtualSlave(LeafSystem):
     Wire it with the ``passivity_supervisor`` (same rate, same instants): the supervisor's
     ``scaling`` output (computed from this block's state and the same inputs) feeds ``scaling``
     here, and its ``slave_step`` feeds ``supervised_step`` (the step is then computed once a
-    tick, in the supervisor's copy); this block's outputs are state, so there is no algebraic
-    loop.
+    tick, in the supervisor's copy); this block's outputs depend on its state only (``x_v``,
+    ``v_v``, ``a_v`` are state output ports; the others, read by the loggers, computed ports
+    of one state group), so there is no algebraic loop.
 
     Args:
         params: mass, damper, rate, initial state (scenario ``virtual_slave``).
@@ -89,22 +90,30 @@ class VirtualSlave(LeafSystem):
         self._limits = self.DeclareVectorInputPort("safety_limits", 4 * MAX_PLANES)
         self._supervised = self.DeclareVectorInputPort("supervised_step", len(STEP_LABELS))
         v0 = np.asarray(params.initial_velocity_m_per_s, float)
-        (self._x, self._v, self._a, self._ke, self._powers, self._F_s) = declare_held_outputs(
-            self,
-            x_v=params.initial_position_m,
-            v_v=v0,
-            a_v=3,
-            kinetic_energy=[self._dyn.kinetic_energy(v0)],
-            port_powers=3,
-            safety_force=3,
+        self._x, self._v, self._a = declare_held_outputs(
+            self, x_v=params.initial_position_m, v_v=v0, a_v=3
         )
+        # What only the loggers read, [kinetic energy, port powers (3), safety force (3)]: one
+        # state group written once a step, published by computed ports.
+        self._energy = self.DeclareDiscreteState(np.r_[self._dyn.kinetic_energy(v0), np.zeros(6)])
+        for name, where in (
+            ("kinetic_energy", slice(0, 1)),
+            ("port_powers", slice(1, 4)),
+            ("safety_force", slice(4, 7)),
+        ):
+            self.DeclareVectorOutputPort(
+                name,
+                where.stop - where.start,
+                lambda context, output, where=where: self._calc_energy(context, output, where),
+                {self.discrete_state_ticket(self._energy)},
+            )
         declare_periodic_update(self, params.rate_hz, self._update)
         self._zero3 = (0.0, 0.0, 0.0)
         self._ones3 = (1.0, 1.0, 1.0)
         self._rate = 1.0 / self._dyn.h
         # Output buffers (set_value copies them into the state).
         self._x_next, self._v_next, self._a_next = np.zeros(3), np.zeros(3), np.zeros(3)
-        self._pp, self._ke_next, self._F_s_next = np.zeros(3), np.zeros(1), np.zeros(3)
+        self._energy_next = np.zeros(7)
 
     @property
     def dynamics(self) -> VirtualSlaveDynamics:
@@ -116,7 +125,8 @@ class VirtualSlave(LeafSystem):
         v_v = np.asarray(v_v, float)
         context.get_mutable_discrete_state(self._x).SetFromVector(np.asarray(x_v, float))
         context.get_mutable_discrete_state(self._v).SetFromVector(v_v)
-        context.get_mutable_discrete_state(self._ke).SetFromVector([self._dyn.kinetic_energy(v_v)])
+        energy = context.get_mutable_discrete_state(self._energy)
+        energy.SetAtIndex(0, self._dyn.kinetic_energy(v_v))
 
     def _update(self, context, discrete_state):
         if self._supervised.HasValue(context):
@@ -138,14 +148,14 @@ class VirtualSlave(LeafSystem):
         self._x_next[:] = x_next
         self._v_next[:] = v_next
         self._a_next[:] = ((nx - v[0]) * rate, (ny - v[1]) * rate, (nz - v[2]) * rate)
-        self._ke_next[0] = 0.5 * dyn.mass * (nx * nx + ny * ny + nz * nz)
-        self._pp[:] = (p0 - D, p1, p2)
+        energy = self._energy_next
+        energy[0] = 0.5 * dyn.mass * (nx * nx + ny * ny + nz * nz)
+        energy[1:4] = (p0 - D, p1, p2)
+        energy[4:7] = dyn.safety.force
         discrete_state.set_value(self._x, self._x_next)
         discrete_state.set_value(self._v, self._v_next)
         discrete_state.set_value(self._a, self._a_next)
-        discrete_state.set_value(self._ke, self._ke_next)
-        discrete_state.set_value(self._powers, self._pp)
-        discrete_state.set_value(self._F_s, dyn.safety.force)
+        discrete_state.set_value(self._energy, energy)
 
     def _apply(self, step, discrete_state) -> None:
         """The step ``[v+, port powers, F_s]`` (floats) computed by the supervisor's copy of
@@ -158,12 +168,19 @@ class VirtualSlave(LeafSystem):
         self._x_next[:] = (nx * h + px, ny * h + py, nz * h + pz)
         self._v_next[:] = (nx, ny, nz)
         self._a_next[:] = ((nx - vx) * rate, (ny - vy) * rate, (nz - vz) * rate)
-        self._ke_next[0] = 0.5 * self._dyn.mass * (nx * nx + ny * ny + nz * nz)
-        self._pp[:] = (p0, p1, p2)
-        self._F_s_next[:] = (sx, sy, sz)
+        self._energy_next[:] = (
+            0.5 * self._dyn.mass * (nx * nx + ny * ny + nz * nz),
+            p0,
+            p1,
+            p2,
+            sx,
+            sy,
+            sz,
+        )
         discrete_state.set_value(self._x, self._x_next)
         discrete_state.set_value(self._v, self._v_next)
         discrete_state.set_value(self._a, self._a_next)
-        discrete_state.set_value(self._ke, self._ke_next)
-        discrete_state.set_value(self._powers, self._pp)
-        discrete_state.set_value(self._F_s, self._F_s_next)
+        discrete_state.set_value(self._energy, self._energy_next)
+
+    def _calc_energy(self, context, output, where: slice) -> None:
+        output.SetFromVector(context.get_discrete_state(self._energy).get_value()[where])

@@ -211,14 +211,15 @@ class Master(LeafSystem):
         return index
 
     def _declare_side_output(self, name: str, where: slice) -> None:
-        index = self._side
-
-        def calc(context, output):
-            output.SetFromVector(context.get_discrete_state(index).get_value()[where])
-
         self.DeclareVectorOutputPort(
-            name, where.stop - where.start, calc, {self.discrete_state_ticket(index)}
+            name,
+            where.stop - where.start,
+            lambda context, output: self._calc_side(context, output, where),
+            {self.discrete_state_ticket(self._side)},
         )
+
+    def _calc_side(self, context, output, where: slice) -> None:
+        output.SetFromVector(context.get_discrete_state(self._side).get_value()[where])
 
     @property
     def hand(self) -> OperatorModel:

@@ -98,12 +98,10 @@ class SlaveSupervisor(LeafSystem):
         self._counter_step = np.zeros(len(COUNTER_LABELS))
 
     def _ledger_output(self, start: int, stop: int):
-        index = self._ledger_state
+        return lambda context, output: self._calc_ledger(context, output, start, stop)
 
-        def calc(context, output: BasicVector):
-            output.SetFromVector(context.get_discrete_state(index).get_value()[start:stop])
-
-        return calc
+    def _calc_ledger(self, context, output: BasicVector, start: int, stop: int) -> None:
+        output.SetFromVector(context.get_discrete_state(self._ledger_state).get_value()[start:stop])
 
     def _declare_strategy_state(self, params, slave_params) -> None:
         """Declares the strategy's state and sets ``self._slave_dynamics`` (its copy of the

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, ValueProducer
 
@@ -28,6 +27,7 @@ class PassivitySupervisor(SlaveSupervisor):
         - safety_limits (optional)
         output_ports:
         - scaling
+        - slave_step
         - tank_energy
         - port_powers
         - dissipated_power
@@ -44,8 +44,11 @@ class PassivitySupervisor(SlaveSupervisor):
     (same parameters): from the slave's pre-update velocity and the same held inputs it knows
     the step's ``v_mid`` and every power *exactly*. ``scaling`` is the one direct-feedthrough
     output: the factors the slave applies in the step starting now (connect it to
-    ``virtual_slave.scaling``; the slave's outputs are state, so there is no algebraic loop).
-    Every other output is state and describes the last completed step.
+    ``virtual_slave.scaling``; the slave's outputs depend on its state only, so there is no
+    algebraic loop).
+    ``slave_step`` is computed with it. Every other output describes the last completed step:
+    a slice of one state group written once a step (the level and its ledger; published by
+    computed ports, read at the loggers' and the health monitors' rates).
 
     - ``v_v`` (3): the virtual slave's velocity (its state output), m/s.
     - ``v_star``, ``F_c``, ``F_V`` (3 each): the same signals the virtual slave receives;
@@ -58,6 +61,11 @@ class PassivitySupervisor(SlaveSupervisor):
       (connect them if and only if the slave's are); the filter's dissipation is credited
       with the damper's (``dissipated_power``).
     - ``scaling`` (3): ``(s_master, s_coupling, s_vision)`` in [0, 1] for the current step.
+    - ``slave_step`` (9, ``teleop.virtual_slave.STEP_LABELS``): the step its copy of the slave's
+      dynamics takes at these factors: ``v+`` (3), the slave's port powers (3) and the safety
+      filter's force (3), the numbers the slave's own step would compute from the same inputs
+      (connect it to ``virtual_slave.supervised_step``: the slave then applies it instead of
+      stepping the same maths again).
     - ``tank_energy`` (1): T, J.
     - ``port_powers`` (3): the active ports' powers ``s_i F_i . v_mid`` over the last step, W
       (master = ``s_m b_v v* . v_mid``, without the slave's damper).
@@ -80,14 +88,14 @@ class PassivitySupervisor(SlaveSupervisor):
     def _declare_strategy_state(self, params, slave_params) -> None:
         self._tank = EnergyTank(params, VirtualSlaveDynamics(slave_params))
         self._slave_dynamics = self._tank.dynamics
-        # The step's plan (scaling, T_raw, D, injected, powers), once per step for both the
-        # scaling output and the update.
+        # The step's plan (scaling, T_raw, D, injected, powers, slave step, D_c, E_r) from
+        # the step's inputs, once per step for the scaling and slave_step outputs and the
+        # update.
         self._plan = self.DeclareCacheEntry(
             "plan",
             ValueProducer(allocate=lambda: AbstractValue.Make(()), calc=self._calc_plan),
-            {self._step_inputs.ticket(), self.xd_ticket()},
+            {self.all_input_ports_ticket(), self.xd_ticket()},
         )
-        self._plan_powers = np.zeros(3)
 
     @property
     def tank(self) -> EnergyTank:
@@ -95,23 +103,26 @@ class PassivitySupervisor(SlaveSupervisor):
         return self._tank
 
     def _calc_plan(self, context, value):
-        s, T_raw, D, injected = self._tank.plan(*self._inputs(context))
-        value.set_value((s.copy(), T_raw, D, injected, self._tank.dynamics.power_values))
+        inputs = self._read_inputs(context)
+        s, T_raw, D, injected = self._tank.plan(*inputs)
+        step = self._step_values(D)
+        powers = self._tank.dynamics.power_values
+        value.set_value((s.copy(), T_raw, D, injected, powers, step, inputs[5], inputs[6]))
 
     def _calc_scaling(self, context, output: BasicVector):
         output.SetFromVector(self._plan.Eval(context)[0])
 
+    def _calc_slave_step(self, context, output: BasicVector):
+        output.SetFromVector(self._plan.Eval(context)[5])
+
     def _update(self, context, discrete_state):
-        _, T_raw, D, injected, powers = self._plan.Eval(context)
-        _, _, _, _, _, D_c, E_r = self._inputs(context)
-        tank = self._tank
-        T_next, spilled = tank.account(T_raw)
-        self._plan_powers[:] = powers
+        _, T_raw, D, injected, powers, _, D_c, E_r = self._plan.Eval(context)
+        T_next, spilled = self._tank.account(T_raw)
         self._write_ledger(
             discrete_state,
             E_next=T_next,
             E_r=E_r,
-            powers=self._plan_powers,
+            powers=powers,
             D=D,
             D_c=D_c,
             injected=injected,

@@ -150,5 +150,8 @@ PERCEPTION_DIAGNOSTICS_LABELS = [
     "cpu_ms_total",
     "target_searched",
     "target_roi",
+    "n_pose_refused",
+    "pose_sigma_position_m",
+    "pose_sigma_attitude_rad",
 ]
 PERCEPTION_DIAGNOSTICS_UNIT = "s, count, m, ms (see labels)"

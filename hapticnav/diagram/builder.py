@@ -369,6 +369,12 @@ def _AddMapSource(builder, scenario, quad, vehicle_state):
     # The vehicle state paired with each image (only its pose is used): the 13-vector the
     # consumers read (the odometry's estimate, or the plant's state).
     builder.Connect(vehicle_state, perception.perception.GetInputPort("vehicle_state"))
+    # ... and, when it is the odometry's estimate, that pose's uncertainty (else it is exact).
+    if builder.HasSubsystemNamed("odometry") and scenario.odometry.feedback == "estimate":
+        builder.Connect(
+            builder.GetSubsystemByName("odometry").GetOutputPort("pose_sigma"),
+            perception.perception.GetInputPort("pose_sigma"),
+        )
     return perception.perception, perception
 
 

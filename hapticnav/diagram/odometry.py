@@ -138,6 +138,12 @@ def AddOdometry(builder, scenario, quad, vehicle_state) -> OdometryHandles:
         ("odometry.sigma", odometry.GetOutputPort("sigma"), SIGMA_LABELS, SIGMA_UNIT),
         ("odometry.valid", odometry.GetOutputPort("valid"), ["valid"], "1"),
         (
+            "odometry.pose_sigma",
+            odometry.GetOutputPort("pose_sigma"),
+            ["position_m", "attitude_rad"],
+            "m, rad",
+        ),
+        (
             ODOMETRY_DIAGNOSTICS_LOG,
             odometry.GetOutputPort("diagnostics"),
             ODOMETRY_DIAGNOSTICS_LABELS,

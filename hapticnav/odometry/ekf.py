@@ -29,6 +29,18 @@ of nudging it. Without the scaling the forced update barely moves an estimate th
 itself precise, and the gate rejects again: under the fault matrix's IMU bias step the
 estimate stayed 2-3 cm and up to 1.1 degrees off for 2 s while its sigma claimed 0.5 mm.
 
+The pose's actual uncertainty (:meth:`ErrorStateEkf.pose_sigma`, what a consumer of the pose
+such as the perception weighs it by). The covariance is the filter's belief, and under an
+unmodelled fault it stays small while the estimate drifts. The innovations say so: for each
+pose (accepted or gated out) the squared residual of each axis of its position and of its
+attitude is averaged over the last :data:`INNOVATION_WINDOW_POSES` poses (an exponential mean),
+beside the variance the filter predicted for it (``H P H^T + R``). A consistent filter's two
+means agree; the excess of the observed over the predicted variance is the part of the
+estimate's error the covariance does not hold (Mehra, "On the identification of variances and
+adaptive Kalman filtering", IEEE TAC 1970). It counts only where it is significant (beyond
+:data:`INNOVATION_EXCESS_SIGMAS` standard deviations of the mean of a consistent filter's
+squared residuals), so a consistent filter's pose sigma is its covariance's.
+
 Latency: the image is taken before its pose is known. Every prediction is stored in a buffer
 (time, IMU sample, state, covariance) of ``history_s``; a pose captured at ``t_c`` is applied
 to the state at ``t_c`` (propagated from the last buffered step before it) and the buffered IMU
@@ -60,8 +72,19 @@ from hapticnav.common.rotation import (
 #: The rows of the error state a pose measures (dp, dtheta) and their 6 x 6 block of P.
 _POSE_ROWS = np.r_[0:3, 6:9]
 _POSE_BLOCK = np.ix_(_POSE_ROWS, _POSE_ROWS)
+#: The flat indices of the diagonal of P's pose block.
+_POSE_DIAGONAL = _POSE_ROWS * 16
 #: Degrees of freedom of a pose residual: the mean of its squared Mahalanobis distance.
 _POSE_DOF = 6
+
+#: Poses the innovation statistics of :meth:`ErrorStateEkf.pose_sigma` average over (the
+#: exponential mean's weight is ``2 / (N + 1)``: 0.2 s of the external tracker's poses at
+#: 100 Hz, 0.67 s of the VO's at 30 Hz).
+INNOVATION_WINDOW_POSES = 20
+#: An excess of the observed over the predicted innovation variance counts beyond this many
+#: standard deviations of a consistent filter's mean (three: an axis about one pose in 150 by
+#: chance).
+INNOVATION_EXCESS_SIGMAS = 3.0
 
 #: Gravity in W, m/s^2 (Drake's default and ``hapticnav.control.flight``'s).
 GRAVITY_W = np.array([0.0, 0.0, -9.81])
@@ -205,6 +228,10 @@ class ErrorStateEkf:
         self.consecutive_rejections = 0
         self.n_inflations = 0  # outliers accepted with the covariance scaled (module doc)
         self.last_accepted_capture_s = -math.inf
+        # Exponential means over the poses of the squared residual per axis [dp, dth] (m^2,
+        # rad^2) and of the variance the filter predicted for it; see pose_sigma.
+        self.innovation_means = (np.zeros(6), np.zeros(6))
+        self.n_innovations = 0
 
     # ------------------------------------------------------------------ prediction
     def _propagate(self, x: NominalState, P: np.ndarray, f, w, dt: float):
@@ -387,8 +414,42 @@ class ErrorStateEkf:
             x, P, p_m, q_m, sigma_p_m, sigma_th_rad, later, t_capture_s, base
         )
 
+    def _record_innovation(self, P, residual, sigma_p, sigma_th) -> None:
+        """Adds a pose's squared residual per axis, and the variance the filter predicted for
+        it (``H P H^T + R``'s diagonal), to the exponential means of :meth:`pose_sigma`."""
+        predicted = P.reshape(-1)[_POSE_DIAGONAL]
+        predicted[:3] += sigma_p * sigma_p
+        predicted[3:] += sigma_th * sigma_th
+        self.n_innovations += 1
+        # The first poses: the plain mean (no bias towards the zero start).
+        w = max(2.0 / (INNOVATION_WINDOW_POSES + 1), 1.0 / self.n_innovations)
+        observed, expected = self.innovation_means
+        observed += w * (residual * residual - observed)
+        expected += w * (predicted - expected)
+
+    def pose_sigma(self) -> tuple[float, float]:
+        """``(position std m, attitude std rad)`` of the estimate: the covariance's (the
+        square root of the largest eigenvalue of its position and attitude blocks), with the
+        largest significant excess of an axis' observed over its predicted innovation variance
+        added (see the module docstring)."""
+        P = self.P
+        var_p = max(_largest_eigenvalue_sym3(P[0:3, 0:3].tolist()), 0.0)
+        var_th = max(_largest_eigenvalue_sym3(P[6:9, 6:9].tolist()), 0.0)
+        if self.n_innovations:
+            observed, expected = self.innovation_means
+            # The mean's own spread for a consistent filter, relative to the predicted s: an
+            # axis' squared residual has variance 2 s^2, and an exponential mean of weight w
+            # of such samples w / (2 - w) of it.
+            w = max(2.0 / (INNOVATION_WINDOW_POSES + 1), 1.0 / self.n_innovations)
+            spread = INNOVATION_EXCESS_SIGMAS * math.sqrt(2.0 * w / (2.0 - w))
+            excess = np.where(observed > expected * (1.0 + spread), observed - expected, 0.0)
+            var_p += float(excess[:3].max())
+            var_th += float(excess[3:].max())
+        return math.sqrt(var_p), math.sqrt(var_th)
+
     def _finish_update(self, x, P, p_m, q_m, sigma_p, sigma_th, later, t_c=None, base=None):
         xn, Pn, chi2, residual = self._update(x, P, p_m, q_m, sigma_p, sigma_th)
+        self._record_innovation(P, residual, sigma_p, sigma_th)
         scale = 1.0
         if self.outlier_chi2 > 0 and chi2 > self.outlier_chi2:
             if self.consecutive_rejections < self.max_consecutive_rejections:

@@ -21,6 +21,7 @@ from hapticnav.perception._validation import (
     as_points,
     as_pose,
     finite,
+    non_negative,
     positive,
     positive_int,
     positive_or_inf,
@@ -97,6 +98,9 @@ class Keyframe:
             from the odometry at the image time.
         corners: (N, 2) float32 Shi-Tomasi corners in pixels; ``None`` means "not detected
             yet" (filled by :func:`detect_corners` with default arguments on first use).
+        sigma_position_m, sigma_attitude_rad: standard deviations of ``X_WC``'s position (m)
+            and attitude (rad) as the odometry gives them (0: exact); the triangulation's
+            filter weighs the pair by them (``TriangulationFilter.pose_uncertainty``).
     """
 
     time_s: float
@@ -105,6 +109,8 @@ class Keyframe:
     corners: np.ndarray | None = None
     #: Free-form slot for data callers attach to a keyframe (e.g. a frame index).
     extra: dict = field(default_factory=dict)
+    sigma_position_m: float = 0.0
+    sigma_attitude_rad: float = 0.0
     # ``gray`` as float32, and the array it was converted from (see gray_float32).
     _gray_float32: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
     _gray_converted: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
@@ -115,6 +121,13 @@ class Keyframe:
         self.X_WC = as_pose(self.X_WC, "X_WC")
         if self.corners is not None:
             self.corners = as_points(self.corners, "corners", dim=2).astype(np.float32)
+        self.sigma_position_m = non_negative(self.sigma_position_m, "sigma_position_m")
+        self.sigma_attitude_rad = non_negative(self.sigma_attitude_rad, "sigma_attitude_rad")
+
+    @property
+    def pose_sigma(self) -> tuple[float, float]:
+        """``(sigma_position_m, sigma_attitude_rad)``."""
+        return self.sigma_position_m, self.sigma_attitude_rad
 
     @property
     def p_WC(self) -> np.ndarray:

@@ -90,6 +90,11 @@ class FrameDiagnostics:
     n_ransac_inliers: int = 0  # ... after RANSAC
     n_inliers: int = 0  # ... after the known-pose gate (final matches)
     n_points: int = 0  # triangulated points passing the filters
+    # ... of the triangulated points, those refused only for their poses' uncertainty (they
+    # pass the filters with exact poses: ``triangulation.pose_uncertainty``)
+    n_pose_refused: int = 0
+    pose_sigma_position_m: float = 0.0  # the frame's pose standard deviations (m, rad)
+    pose_sigma_attitude_rad: float = 0.0
     n_counted: int = 0  # cubes whose inlier count was incremented
     n_vanished: int = 0  # cubes removed by vanishing
     target_searched: bool = False  # the target detector ran on this frame
@@ -191,8 +196,12 @@ class PerceptionPipeline:
         if executor is not None:
             executor.shutdown(wait=False)
 
-    def process(self, time_s: float, gray: np.ndarray, X_WC) -> FrameDiagnostics:
+    def process(self, time_s: float, gray: np.ndarray, X_WC, pose_sigma=None) -> FrameDiagnostics:
         """Process one frame: uint8 grayscale image at ``time_s`` s seen from pose ``X_WC``.
+
+        ``pose_sigma``: ``(position std m, attitude std rad)`` of ``X_WC`` as the odometry
+        gives them (None: an exact pose); a keyframe pair's points are weighed by its two
+        poses' (``triangulation.pose_uncertainty``, :func:`expected_error_m`).
 
         Returns the frame's :class:`FrameDiagnostics`; the map and target estimate are
         updated in place.
@@ -201,19 +210,29 @@ class PerceptionPipeline:
         time_s = finite(time_s, "time_s")
         gray = as_gray_image(gray, "gray")
         X_WC = as_pose(X_WC, "X_WC")
+        sigma_p, sigma_th = (0.0, 0.0) if pose_sigma is None else _pose_sigma(pose_sigma)
         expected = (self.intrinsics.height, self.intrinsics.width)
         if gray.shape != expected:
             raise ValueError(
                 f"gray must have the intrinsics' size {expected} (rows, cols); got {gray.shape}"
             )
-        diag = FrameDiagnostics(time_s=time_s)
+        diag = FrameDiagnostics(
+            time_s=time_s, pose_sigma_position_m=sigma_p, pose_sigma_attitude_rad=sigma_th
+        )
         cp = self.params.corners
         self.last_points_W = np.zeros((0, 3))
 
         map_frame = self._frame_index % self.params.map_every_n_frames == 0
         corners = cp.detect(gray) if map_frame else None
         diag.n_corners = 0 if corners is None else len(corners)
-        keyframe = Keyframe(time_s=time_s, gray=gray, X_WC=X_WC, corners=corners)
+        keyframe = Keyframe(
+            time_s=time_s,
+            gray=gray,
+            X_WC=X_WC,
+            corners=corners,
+            sigma_position_m=sigma_p,
+            sigma_attitude_rad=sigma_th,
+        )
         self.keyframes.add(keyframe)
         t_corners = time.perf_counter()
         diag.ms_corners = 1e3 * (t_corners - start)
@@ -485,13 +504,27 @@ class PerceptionPipeline:
                 triangulation,
                 self.params.triangulation,
                 focal_px=self.intrinsics.focal_mean_px,
+                pose_sigma_1=first.pose_sigma,
+                pose_sigma_2=second.pose_sigma,
             )
+            diag.n_pose_refused = 0
+            if self.params.triangulation.pose_uncertainty and (
+                any(first.pose_sigma) or any(second.pose_sigma)
+            ):
+                exact = filter_points(
+                    triangulation,
+                    self.params.triangulation,
+                    focal_px=self.intrinsics.focal_mean_px,
+                )
+                diag.n_pose_refused = int(np.count_nonzero(exact & ~keep))
             points = triangulation.points_W[keep]
             if self.params.third_view_min_ncc > 0 and len(points):
                 points = points[self._third_view_consistent(first, second, points)]
             diag.n_points = len(points)
             if len(points) == 0:
                 diag.failure = "no triangulated point passed the filters"
+                if diag.n_pose_refused:
+                    diag.failure += f" ({diag.n_pose_refused} refused for the poses' uncertainty)"
                 if self.params.keyframes.retry_after_filter_failure:
                     continue
                 return
@@ -562,6 +595,17 @@ class PerceptionPipeline:
         self._target_track = None
         self.last_target_roi = None
         self._seed_points_W = np.zeros((0, 3))
+
+
+def _pose_sigma(value) -> tuple[float, float]:
+    """``pose_sigma`` as ``(position std m, attitude std rad)``; ValueError naming it."""
+    sigma = np.asarray(value, dtype=float).reshape(-1)
+    if sigma.shape != (2,) or not np.all(np.isfinite(sigma)) or np.any(sigma < 0):
+        raise ValueError(
+            "pose_sigma must be (position std m, attitude std rad), two finite numbers >= 0; "
+            f"got {value!r}"
+        )
+    return float(sigma[0]), float(sigma[1])
 
 
 def _optional_sizes(value, name: str, n: int) -> np.ndarray | None:

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hapticnav.common.errors import (
+    check_bool,
     check_fields,
     check_interval,
     check_nonnegative,
@@ -87,6 +88,15 @@ class TriangulationFilter:
     # Angular error of a match used by ``max_range_error_m``, px (LK's typical accuracy;
     # converted to an angle with the focal length given to :func:`filter_points`).
     angular_noise_px: float = 0.5
+    # Count the two keyframes' pose uncertainty in the error ``max_range_error_m`` bounds
+    # (ours; the paper trusts the odometry's pose): each keyframe carries the standard
+    # deviations of its camera position (m) and attitude (rad), and a point's expected error
+    # (:func:`expected_error_m`) adds, to the match's range error, the range error the pair's
+    # relative pose error makes (``r sigma_rel / sin(parallax)``, the two keyframes' errors
+    # taken as independent) and the newest camera's own error (``sigma_p``, ``r sigma_th``
+    # across the ray). A pair whose pose the odometry is unsure of then maps only its near
+    # points, or none. False: the pose is taken as exact (the paper's method).
+    pose_uncertainty: bool = True
 
     def __post_init__(self):
         self.validate(type(self).__name__)
@@ -106,6 +116,7 @@ class TriangulationFilter:
         check_interval(
             dotted(prefix, "max_range_error_m"), self.max_range_error_m, above=0, inf=True
         )
+        check_bool(dotted(prefix, "pose_uncertainty"), self.pose_uncertainty)
 
 
 def triangulate_rays(X_WC1, X_WC2, xn1, xn2) -> Triangulation:
@@ -160,24 +171,73 @@ def triangulate_rays(X_WC1, X_WC2, xn1, xn2) -> Triangulation:
     )
 
 
+def _pose_sigma(value, name: str) -> tuple[float, float]:
+    """``(sigma_position_m, sigma_attitude_rad)`` from a pair of finite numbers >= 0."""
+    sigma = np.asarray(value, dtype=float).reshape(-1)
+    if sigma.shape != (2,) or not np.all(np.isfinite(sigma)) or np.any(sigma < 0):
+        raise ValueError(
+            f"{name} must be (position std m, attitude std rad), finite and >= 0; got {value!r}"
+        )
+    return float(sigma[0]), float(sigma[1])
+
+
+def expected_error_m(
+    triangulation: Triangulation,
+    *,
+    focal_px: float,
+    angular_noise_px: float,
+    pose_sigma_1=(0.0, 0.0),
+    pose_sigma_2=(0.0, 0.0),
+) -> np.ndarray:
+    """(N,) one-sigma error of each triangulated point, m, from its match and its two poses.
+
+    With ``r`` the point's range from camera 1 and ``g`` the parallax of its two rays, an
+    angle error ``a`` of ray 2 relative to ray 1 moves the intersection along ray 1 by
+    ``r a / sin g``, and a relative displacement ``b`` of camera 2 across ray 2 by
+    ``b / sin g``. The match's angle is ``angular_noise_px / focal_px``; the relative pose
+    error of the two keyframes, their standard deviations ``pose_sigma_k = (sigma_p m,
+    sigma_th rad)`` taken as independent, adds ``sigma_th1^2 + sigma_th2^2`` to the angle
+    variance and ``sigma_p1^2 + sigma_p2^2`` to the displacement's; camera 1's own error moves
+    the point with it (``sigma_p1``, and ``r sigma_th1`` across the ray). The terms add in
+    variance. With both sigmas zero this is the match's range error ``r a / sin g``.
+    """
+    sp1, st1 = _pose_sigma(pose_sigma_1, "pose_sigma_1")
+    sp2, st2 = _pose_sigma(pose_sigma_2, "pose_sigma_2")
+    sigma_rad = angular_noise_px / focal_px
+    ranges = np.linalg.norm(triangulation.points_W - triangulation.p_WC1, axis=1)
+    with np.errstate(invalid="ignore"):
+        sin_parallax = np.maximum(np.sin(triangulation.parallax_rad), 1e-12)
+        if sp1 == st1 == sp2 == st2 == 0.0:
+            return ranges * sigma_rad / sin_parallax
+        angle_var = sigma_rad**2 + st1**2 + st2**2
+        along = (ranges**2 * angle_var + sp1**2 + sp2**2) / sin_parallax**2
+        return np.sqrt(along + sp1**2 + (ranges * st1) ** 2)
+
+
 def filter_points(
     triangulation: Triangulation,
     params: TriangulationFilter | None = None,
     *,
     focal_px: float = 528.0,
+    pose_sigma_1=(0.0, 0.0),
+    pose_sigma_2=(0.0, 0.0),
 ) -> np.ndarray:
     """Boolean mask (N,) of the triangulated points that pass every filter.
 
     A point is rejected when it is behind (or closer than ``min_depth_m`` to) either camera,
     when its parallax is below ``min_parallax_deg``, when it is farther than ``max_range_m``
     from camera 1, when its height is at or below ``z_floor_min_m``, when its two rays miss
-    each other by more than ``max_ray_gap_per_depth`` times its depth, when its range error
-    (``max_range_error_m``, with ``focal_px``: the camera's focal length, px; default the
-    paper's camera, 752 px over 71 deg) is too large, or when it is NaN.
+    each other by more than ``max_ray_gap_per_depth`` times its depth, when its expected error
+    (:func:`expected_error_m`, with ``focal_px``: the camera's focal length, px; default the
+    paper's camera, 752 px over 71 deg; and, with ``params.pose_uncertainty``, the two
+    cameras' pose standard deviations ``pose_sigma_1``, ``pose_sigma_2`` = ``(position m,
+    attitude rad)``) exceeds ``max_range_error_m``, or when it is NaN.
     """
     if not isinstance(triangulation, Triangulation):
         raise ValueError(f"triangulation must be a Triangulation; got {type(triangulation)}")
     params = params or TriangulationFilter()
+    if not params.pose_uncertainty:
+        pose_sigma_1 = pose_sigma_2 = (0.0, 0.0)
     points = triangulation.points_W
     with np.errstate(invalid="ignore"):
         keep = np.all(np.isfinite(points), axis=1)
@@ -190,9 +250,13 @@ def filter_points(
             triangulation.depth_1_m
         )
         if np.isfinite(params.max_range_error_m):
-            sigma_rad = params.angular_noise_px / focal_px
-            ranges = np.linalg.norm(points - triangulation.p_WC1, axis=1)
-            error = ranges * sigma_rad / np.maximum(np.sin(triangulation.parallax_rad), 1e-12)
+            error = expected_error_m(
+                triangulation,
+                focal_px=focal_px,
+                angular_noise_px=params.angular_noise_px,
+                pose_sigma_1=pose_sigma_1,
+                pose_sigma_2=pose_sigma_2,
+            )
             keep &= error <= params.max_range_error_m
     return keep
 
@@ -209,6 +273,7 @@ def reprojection_error_px(points_W, X_WC, intrinsics, pixels) -> np.ndarray:
 __all__ = [
     "Triangulation",
     "TriangulationFilter",
+    "expected_error_m",
     "filter_points",
     "reprojection_error_px",
     "triangulate_rays",

@@ -6,7 +6,8 @@ A pipeline on a background *thread* would hold the interpreter lock for its Pyth
 in a child process and keeps, in the parent, what a consumer reads after each frame: the map,
 the target estimate and its ray count.
 
-Frames go in order, one in flight: :meth:`PipelineWorker.submit` sends ``(t, gray, X_WC)`` and
+Frames go in order, one in flight: :meth:`PipelineWorker.submit` sends ``(t, gray, X_WC,
+pose_sigma)`` and
 returns a :class:`PendingFrame`, whose :meth:`~PendingFrame.result` waits for the answer. The
 child runs the same code on the same frames as a pipeline in the parent would, so the results
 are the same to the bit. The map comes back when its ``version`` changed.
@@ -92,10 +93,11 @@ class PipelineWorker:
         """Waits until the worker has built its pipeline (raises its error if it could not)."""
         self._process.wait_ready()
 
-    def submit(self, time_s: float, gray: np.ndarray, X_WC) -> PendingFrame:
-        """Sends a frame; a frame still in flight is waited for first."""
+    def submit(self, time_s: float, gray: np.ndarray, X_WC, pose_sigma=None) -> PendingFrame:
+        """Sends a frame (``pose_sigma`` as :meth:`PerceptionPipeline.process`'s); a frame
+        still in flight is waited for first."""
         self.wait()
-        self._process.send(("frame", float(time_s), np.ascontiguousarray(gray), X_WC))
+        self._process.send(("frame", float(time_s), np.ascontiguousarray(gray), X_WC, pose_sigma))
         self._pending = PendingFrame(self, float(time_s))
         return self._pending
 
@@ -103,9 +105,9 @@ class PipelineWorker:
         """The result of the frame in flight (None if there is none)."""
         return None if self._pending is None else self._pending.result()
 
-    def process(self, time_s: float, gray: np.ndarray, X_WC):
+    def process(self, time_s: float, gray: np.ndarray, X_WC, pose_sigma=None):
         """One frame, synchronously: its :class:`FrameDiagnostics`, as the pipeline's."""
-        return self.submit(time_s, gray, X_WC).result()[0]
+        return self.submit(time_s, gray, X_WC, pose_sigma).result()[0]
 
     def opencv_threads(self) -> int:
         """The child's OpenCV thread count (``cv2.getNumThreads()`` there)."""
@@ -148,10 +150,10 @@ def _handle(state, message):
         import cv2
 
         return cv2.getNumThreads()
-    _, t, gray, X_WC = message
+    _, t, gray, X_WC, pose_sigma = message
     pipeline = state["pipeline"]
     start, start_cpu = time.perf_counter(), time.process_time()
-    diag = pipeline.process(t, gray, X_WC)
+    diag = pipeline.process(t, gray, X_WC, pose_sigma)
     ms_total = 1e3 * (time.perf_counter() - start)
     cpu_ms = 1e3 * (time.process_time() - start_cpu)
     new_map = None

@@ -24,9 +24,11 @@ POSE_MEASUREMENT_SIZE = len(POSE_MEASUREMENT_LABELS)
 
 
 # Discrete state: the estimate (13, published by a state output port: no Python call when the
-# controller reads it) and [sigma (15), valid (1), diagnostics (...)].
+# controller reads it) and [sigma (15), valid (1), diagnostics (...), pose_sigma (2)].
 _N_DIAG = len(ODOMETRY_DIAGNOSTICS_LABELS)
-_SIZE = 13 + 15 + 1 + _N_DIAG
+_DIAG = slice(29, 29 + _N_DIAG)
+_POSE_SIGMA = slice(29 + _N_DIAG, 31 + _N_DIAG)
+_SIZE = 13 + 15 + 1 + _N_DIAG + 2
 
 
 class _EkfHolder(HeldByReference):
@@ -56,6 +58,7 @@ class Odometry(LeafSystem):
         - covariance
         - valid
         - diagnostics
+        - pose_sigma
 
     - ``imu_measurement`` (6): ``[f_B, w_B]`` from ``imu``, sampled at ``imu.rate_hz`` at the
       IMU's instants (prediction).
@@ -73,6 +76,10 @@ class Odometry(LeafSystem):
     - ``diagnostics`` (``run_schema.ODOMETRY_DIAGNOSTICS_LABELS``): counts of accepted /
       rejected poses and refused IMU samples, the last chi-square, the position std, the bias
       estimates.
+    - ``pose_sigma`` (2): ``[position std m, attitude std rad]`` of the estimate as a consumer
+      should weigh it: the covariance's, with the significant excess of the poses' observed
+      innovations over the filter's prediction (:meth:`ErrorStateEkf.pose_sigma`); the
+      ``perception`` weighs its keyframe pairs by it.
 
     All outputs are discrete state updated at the IMU rate (held between updates).
 
@@ -120,6 +127,7 @@ class Odometry(LeafSystem):
         self.DeclareVectorOutputPort(
             "diagnostics", _N_DIAG, self._calc_diagnostics, {self.xd_ticket()}
         )
+        self.DeclareVectorOutputPort("pose_sigma", 2, self._calc_pose_sigma, {self.xd_ticket()})
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(
             period_sec=1.0 / imu.rate_hz, offset_sec=0.0, update=self._update
@@ -143,6 +151,7 @@ class Odometry(LeafSystem):
         x[0:4] = self._q0
         x[4:7] = self._p0
         x[13:28] = self._sigma0()
+        x[_POSE_SIGMA] = x[13], x[19]
         return x
 
     def new_filter(self, t0_s: float = 0.0) -> ErrorStateEkf:
@@ -204,7 +213,7 @@ class Odometry(LeafSystem):
         age = t - ekf.last_accepted_capture_s
         chi2 = holder.last_chi2
         b_a, b_g = ekf.x.b_a.tolist(), ekf.x.b_g.tolist()
-        x[28:] = (
+        x[28 : _DIAG.stop] = (
             1.0 if age <= self._params.max_correction_age_s else 0.0,
             ekf.n_accepted,
             ekf.n_rejected,
@@ -215,13 +224,14 @@ class Odometry(LeafSystem):
             *b_g,
             ekf.last_accepted_capture_s if ekf.n_accepted else -1.0,
         )
+        x[_POSE_SIGMA] = ekf.pose_sigma()
         discrete = state.get_mutable_discrete_state()
         discrete.set_value(self._estimate, x[:13])
         discrete.set_value(self._x, x[13:])
 
     # ------------------------------------------------------------------ outputs
     def _xd(self, context) -> np.ndarray:
-        """``[sigma (15), valid (1), diagnostics]``."""
+        """``[sigma (15), valid (1), diagnostics, pose_sigma (2)]``."""
         return context.get_discrete_state(self._x).get_value()
 
     def _calc_X_WB(self, context, output):
@@ -243,4 +253,7 @@ class Odometry(LeafSystem):
         output.set_value(self._xd(context)[15:16])
 
     def _calc_diagnostics(self, context, output):
-        output.set_value(self._xd(context)[16:])
+        output.set_value(self._xd(context)[16 : 16 + _N_DIAG])
+
+    def _calc_pose_sigma(self, context, output):
+        output.set_value(self._xd(context)[16 + _N_DIAG :])

@@ -25,8 +25,9 @@ from hapticnav.perception.pipeline import FrameDiagnostics, PerceptionPipeline
 from hapticnav.perception.worker import PipelineWorker
 from hapticnav.systems.held import HeldByReference
 
-# Layout of the discrete "capture" state: [t, qw, qx, qy, qz, x, y, z, valid].
-_CAPTURE_SIZE = 9
+# Layout of the discrete "capture" state: [t, qw, qx, qy, qz, x, y, z, sigma_p, sigma_th,
+# valid].
+_CAPTURE_SIZE = 11
 
 
 class _PipelineHolder(HeldByReference):
@@ -73,6 +74,7 @@ class Perception(LeafSystem):
         input_ports:
         - color_image
         - vehicle_state
+        - pose_sigma (optional)
         output_ports:
         - map
         - target_estimate
@@ -86,6 +88,11 @@ class Perception(LeafSystem):
       the pose is used. The builder connects the odometry's estimate (or the plant's state
       with ``odometry.pose_source: ground_truth``).
       The camera pose is ``X_WC = X_WB X_BC`` with the constant ``X_BC`` given here.
+    - ``pose_sigma`` (2, optional): ``[position std m, attitude std rad]`` of that pose (the
+      ``odometry``'s ``pose_sigma``), sampled with it; each keyframe pair's points are weighed
+      by its two poses' (``perception.triangulation.pose_uncertainty``). Unconnected: the
+      pose is exact (the plant's state, ``odometry.pose_source: ground_truth`` or
+      ``odometry.feedback: truth``).
     - ``map`` (abstract ``OccupancyMap``): a read-only snapshot of the pipeline's map
       (``OccupancyMap.snapshot``), renewed when it changes (same ``version`` number as the
       pipeline's map; consumers cache on it).
@@ -209,6 +216,7 @@ class Perception(LeafSystem):
             "color_image", AbstractValue.Make(ImageRgba8U(intrinsics.width, intrinsics.height))
         )
         self._state = self.DeclareVectorInputPort("vehicle_state", 13)
+        self._pose_sigma = self.DeclareVectorInputPort("pose_sigma", 2)
 
         self._capture = self.DeclareDiscreteState(_CAPTURE_SIZE)
         self._estimate = self.DeclareDiscreteState(len(TARGET_ESTIMATE_LABELS))
@@ -305,7 +313,8 @@ class Perception(LeafSystem):
         capture = np.empty(_CAPTURE_SIZE)
         capture[0] = context.get_time()
         capture[1:8] = x[:7]
-        capture[8] = 1.0
+        capture[8:10] = self._pose_sigma.Eval(context) if self._pose_sigma.HasValue(context) else 0
+        capture[10] = 1.0
         return capture
 
     def _sample_pose_at_capture(self, context, state):
@@ -322,10 +331,10 @@ class Perception(LeafSystem):
         return (X_WB @ self._X_BC).GetAsMatrix4()
 
     def _frame(self, context, state):
-        """``(pipeline holder, capture time, gray image, X_WC)`` of the frame captured last,
-        or None before the first capture."""
+        """``(pipeline holder, capture time, gray image, X_WC, pose sigma)`` of the frame
+        captured last, or None before the first capture."""
         capture = context.get_discrete_state(self._capture).get_value()
-        if capture[8] < 0.5:
+        if capture[10] < 0.5:
             return None  # no image captured yet
         holder = state.get_mutable_abstract_state(self._holder).get_value()
         if holder.pipeline is None:  # a context that was not initialised by a Simulator
@@ -339,12 +348,13 @@ class Perception(LeafSystem):
                 f"(the intrinsics); got {rgba.shape[1]} x {rgba.shape[0]}"
             )
         gray = cv2.cvtColor(rgba, cv2.COLOR_RGBA2GRAY)
-        return holder, float(capture[0]), gray, self.X_WC_from_state(capture[1:8])
+        sigma = (float(capture[8]), float(capture[9]))
+        return holder, float(capture[0]), gray, self.X_WC_from_state(capture[1:8]), sigma
 
     @staticmethod
-    def _run(pipeline, t: float, gray, X_WC):
+    def _run(pipeline, t: float, gray, X_WC, pose_sigma):
         start, start_cpu = time.perf_counter(), time.process_time()
-        diag = pipeline.process(t, gray, X_WC)
+        diag = pipeline.process(t, gray, X_WC, pose_sigma)
         return diag, t, 1e3 * (time.perf_counter() - start), 1e3 * (time.process_time() - start_cpu)
 
     def _process(self, context, state):
@@ -352,9 +362,9 @@ class Perception(LeafSystem):
         frame = self._frame(context, state)
         if frame is None:
             return
-        holder, t, gray, X_WC = frame
+        holder, t, gray, X_WC, sigma = frame
         holder.wait()  # a frame in flight (a forced update in background mode): done, unpublished
-        diag, *_ = self._run(holder.pipeline, t, gray, X_WC)
+        diag, *_ = self._run(holder.pipeline, t, gray, X_WC, sigma)
         # The whole update: gray conversion + pipeline + map copy.
         self._publish(context, state, holder.pipeline, diag, t, start, start_cpu)
 
@@ -362,11 +372,11 @@ class Perception(LeafSystem):
         frame = self._frame(context, state)
         if frame is None:
             return
-        holder, t, gray, X_WC = frame
+        holder, t, gray, X_WC, sigma = frame
         previous = holder.wait()  # normally published already, at this frame's _finish
         if previous is not None:
             self._publish_result(context, state, holder.pipeline, previous)
-        holder.pending = holder.pipeline.submit(t, gray, X_WC)
+        holder.pending = holder.pipeline.submit(t, gray, X_WC, sigma)
 
     def _finish(self, context, state):
         holder = state.get_mutable_abstract_state(self._holder).get_value()
@@ -447,5 +457,10 @@ class Perception(LeafSystem):
             # The target detector ran on this frame; on a window, not the full frame.
             "target_searched": float(diag.target_searched),
             "target_roi": float(diag.target_roi),
+            # Points refused for their poses' uncertainty alone; the newest keyframe's pose
+            # standard deviations.
+            "n_pose_refused": diag.n_pose_refused,
+            "pose_sigma_position_m": diag.pose_sigma_position_m,
+            "pose_sigma_attitude_rad": diag.pose_sigma_attitude_rad,
         }
         return np.array([float(values[label]) for label in PERCEPTION_DIAGNOSTICS_LABELS])

@@ -294,3 +294,50 @@ def test_a_burst_of_offset_poses_is_followed_then_left_within_a_tenth_of_a_secon
     assert ekf.n_inflations == 2 and ekf.n_rejected <= 25
     assert np.abs(p_err[(t > 3.15) & (t < 3.5)] - 0.05).max() < 0.01  # on the offset poses
     assert p_err[(t > 3.65) & (t < 6.0)].max() < 0.01  # back on the true ones
+
+
+def test_pose_sigma_is_the_covariance_s_while_consistent_and_follows_an_unmodelled_fault():
+    """``pose_sigma``: the covariance's standard deviations while the innovations agree with
+    it; under the fault matrix's IMU bias step, which the covariance does not model (it claims
+    0.3 mm and 0.01 degrees while the estimate is centimetres and tenths of a degree off), it
+    grows with the actual error, from the innovations."""
+    from hapticnav.odometry.ekf import _largest_eigenvalue_sym3
+
+    rng = np.random.default_rng(3)
+    ekf = make_ekf()
+    sp, sth = 0.001, math.radians(0.1)
+    b_a, b_g = np.array([0.5, 0.0, 0.0]), np.array([0.0, 0.0, 0.02])
+    rows = []
+    for k in range(1, int(7 * RATE) + 1):
+        t = k / RATE
+        on = 4.0 <= t < 5.0
+        f, w = imu_sample(np.eye(3), np.zeros(3), np.zeros(3), b_a * on, b_g * on, rng)
+        ekf.predict(t, f, w)
+        if k % 5 == 0:
+            q_m = quat_from_rotvec(rng.normal(0, sth, 3))
+            p_m = np.array([0.0, 0.0, 1.0]) + rng.normal(0, sp, 3)
+            ekf.correct_pose(t, p_m, q_m, sp, sth)
+        P = ekf.P.tolist()
+        covariance = [
+            math.sqrt(_largest_eigenvalue_sym3([row[a : a + 3] for row in P[a : a + 3]]))
+            for a in (0, 6)
+        ]
+        error = [
+            np.linalg.norm(ekf.x.p - [0.0, 0.0, 1.0]),
+            rotation_angle_rad(quat_to_rotation(ekf.x.q), np.eye(3)),
+        ]
+        rows.append((t, *covariance, *ekf.pose_sigma(), *error))
+    t, cov_p, cov_th, sigma_p, sigma_th, err_p, err_th = np.array(rows).T
+    before = (t > 1.0) & (t < 4.0)
+    # Before the step: the covariance's, but at the rare chance excess of the innovations
+    # (at most about the poses' own noise).
+    assert np.mean(sigma_p[before] == cov_p[before]) > 0.95
+    assert np.mean(sigma_th[before] == cov_th[before]) > 0.95
+    assert sigma_p[before].max() < sp and sigma_th[before].max() < 1.5 * sth
+    # The fault and 1.5 s after it (the filter learns the step, then unlearns it): the
+    # covariance is an order of magnitude under the error, the pose sigma about the error.
+    fault = (t > 4.2) & (t < 6.5)
+    assert np.median(cov_p[fault] / err_p[fault]) < 0.15
+    assert np.median(cov_th[fault] / err_th[fault]) < 0.15
+    assert 0.6 < np.median(sigma_p[fault] / err_p[fault]) < 2.0
+    assert 0.5 < np.median(sigma_th[fault] / err_th[fault]) < 2.0

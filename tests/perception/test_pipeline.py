@@ -438,3 +438,41 @@ def test_full_frame_searches_run_on_every_other_search_frame_until_the_target_is
         if diagnostics[previous].target_detected:
             assert diagnostics[current].target_searched
     assert sum(diagnostics[i].target_detected for i in search_frames) > 0.5 * len(search_frames)
+
+
+def _yawed(X_WC, angle_rad):
+    out = X_WC.copy()
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    out[:3, :3] = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ X_WC[:3, :3]
+    return out
+
+
+@pytest.mark.parametrize("weigh", [True, False])
+def test_pairs_from_poses_the_odometry_is_unsure_of_map_no_wrong_cubes(sequence, weigh):
+    """The first 30 frames with their true poses and the odometry's confident standard
+    deviations (0.5 mm, 0.01 deg) map the wall; then the pose drifts in yaw (an IMU bias the
+    filter does not model) to 2 deg, with an attitude standard deviation of the drift's size
+    (what the odometry's innovations give, ``ErrorStateEkf.pose_sigma``). Weighed by it, the
+    drifting pairs map no cube off the wall; trusted, they map a phantom wall at the wrong
+    depth."""
+    intrinsics, _, frames = sequence
+    params = PerceptionParams()
+    params.triangulation.pose_uncertainty = weigh
+    pipeline = PerceptionPipeline(intrinsics, params)
+    ys, zs = np.meshgrid(np.arange(-2.5, 2.5, 0.02), np.arange(0.0, 2.5, 0.02))
+    wall_points = np.column_stack((np.full(ys.size, WALL_X_M), ys.ravel(), zs.ravel()))
+    wall = surface_cubes(wall_points, 0.1)
+    start, end = 30, len(frames) - 1
+    refused = 0
+    for i, (t, image, X_WC) in enumerate(frames):
+        error = np.radians(2.0) * max(i - start, 0) / (end - start)
+        sigma = (0.0005, max(np.radians(0.01), error))
+        refused += pipeline.process(t, image, _yawed(X_WC, error), sigma).n_pose_refused
+        if i == start - 1:
+            confident = pipeline.map.counts()[CubeState.OBSTACLE]
+            assert confident > 200 and map_precision_recall(pipeline.map, wall)[0] == 1.0
+    precision, _ = map_precision_recall(pipeline.map, wall)
+    if weigh:
+        assert precision == 1.0 and refused > 1000
+    else:
+        assert precision < 0.7 and refused == 0

@@ -7,6 +7,7 @@ from hapticnav.perception.camera_model import CameraIntrinsics, look_at
 from hapticnav.perception.triangulation import (
     Triangulation,
     TriangulationFilter,
+    expected_error_m,
     filter_points,
     reprojection_error_px,
     triangulate_rays,
@@ -159,3 +160,57 @@ def test_bad_inputs():
         triangulate_rays(X1, np.zeros((4, 4)), np.zeros((1, 2)), np.zeros((1, 2)))
     with pytest.raises(ValueError, match="max_range_m"):
         TriangulationFilter(max_range_m=0.0)
+
+
+def _rotated(X, rotvec):
+    from hapticnav.common.rotation import quat_from_rotvec, quat_to_rotation
+
+    out = X.copy()
+    out[:3, :3] = quat_to_rotation(quat_from_rotvec(rotvec)) @ X[:3, :3]
+    return out
+
+
+@pytest.mark.parametrize("camera", [1, 2])
+def test_expected_error_predicts_the_error_of_an_uncertain_pose(camera):
+    """Exact matches triangulated with one camera's attitude off by a random rotation of
+    ``sigma`` per axis and its position by ``sigma_p``: the error predicted for that pose
+    standard deviation (:func:`expected_error_m`) is a one-sigma figure of the actual error
+    (its 68th percentile over many draws, within a factor of 2 point by point), and the
+    filter with ``pose_uncertainty`` keeps the points it predicts within a cube."""
+    X1, X2, points = _scene(n=300, seed=5)
+    xn1, _ = _project(X1, points)
+    xn2, _ = _project(X2, points)
+    rng = np.random.default_rng(6)
+    sigma_th, sigma_p = np.radians(0.1), 0.002
+    pose = (sigma_p, sigma_th)
+    exact = (0.0, 0.0)
+    sigmas = {"pose_sigma_1": pose if camera == 1 else exact}
+    sigmas["pose_sigma_2"] = pose if camera == 2 else exact
+    errors = []
+    for _ in range(60):
+        X = _rotated(X1 if camera == 1 else X2, rng.normal(0, sigma_th, 3))
+        X[:3, 3] += rng.normal(0, sigma_p, 3)
+        pair = (X, X2) if camera == 1 else (X1, X)
+        tri = triangulate_rays(*pair, xn1, xn2)
+        errors.append(np.linalg.norm(tri.points_W - points, axis=1))
+    actual = np.percentile(np.array(errors), 68, axis=0)
+    exact_tri = triangulate_rays(X1, X2, xn1, xn2)
+    predicted = expected_error_m(exact_tri, focal_px=K.fx, angular_noise_px=1e-9, **sigmas)
+    ratio = predicted / actual
+    assert 0.7 < np.median(ratio) < 1.4
+    assert np.mean((ratio > 0.5) & (ratio < 2.0)) > 0.9
+    # The filter: the predicted error of each point's pose bounds what is kept.
+    loose = TriangulationFilter(min_parallax_deg=0.0, z_floor_min_m=-np.inf)
+    keep = filter_points(exact_tri, loose, focal_px=K.fx, **sigmas)
+    bare = expected_error_m(exact_tri, focal_px=K.fx, angular_noise_px=0.5)
+    with_pose = expected_error_m(exact_tri, focal_px=K.fx, angular_noise_px=0.5, **sigmas)
+    np.testing.assert_array_equal(keep, with_pose <= 0.1)
+    assert np.all(with_pose >= bare) and np.count_nonzero(bare <= 0.1) > np.count_nonzero(keep)
+    # Off: the poses are taken as exact.
+    trusting = TriangulationFilter(min_parallax_deg=0.0, z_floor_min_m=-np.inf,
+                                   pose_uncertainty=False)  # fmt: skip
+    np.testing.assert_array_equal(
+        filter_points(exact_tri, trusting, focal_px=K.fx, **sigmas), bare <= 0.1
+    )
+    with pytest.raises(ValueError, match="pose_sigma_1"):
+        expected_error_m(exact_tri, focal_px=K.fx, angular_noise_px=0.5, pose_sigma_1=(-1, 0))

@@ -126,16 +126,22 @@ def AddHealthMonitors(builder, scenario, vehicle_state) -> dict[str, str]:
 
         def vo_eval(check, t, u):
             d = u["diagnostics"]
-            return check.update(t, float(d[_VO_STATUS]), float(d[_VO_INITIALISATIONS]))
+            scale = u.get("scale_drift")
+            return check.update(t, float(d[_VO_STATUS]), float(d[_VO_INITIALISATIONS]), scale)
 
         vo = get("visual_odometry").GetOutputPort("diagnostics")
+        inputs = [("diagnostics", vo.size(), False)]
+        sources = {"diagnostics": vo}
+        if has("odometry"):  # the VO's scale against the IMU's
+            sources["scale_drift"] = get("odometry").GetOutputPort("scale_drift")
+            inputs.append(("scale_drift", 2, False))
         add(
             "health_visual_odometry",
             FAILED,
-            [("diagnostics", vo.size(), False)],
+            inputs,
             lambda: VisualOdometryCheck(p),
             vo_eval,
-            {"diagnostics": vo},
+            sources,
         )
 
     if has("odometry"):

@@ -65,12 +65,18 @@ def AddOdometry(builder, scenario, quad, vehicle_state) -> OdometryHandles:
     imu = AddImu(
         builder, plant=quad.plant, body=quad.body, params=scenario.imu, seed=scenario.random_seed
     )
+    # With the visual odometry, the EKF also follows its scale against the IMU's (the VO's
+    # health monitor names a drift of it).
+    health = scenario.health
+    vision = params.pose_source == "visual_odometry"
     odometry = builder.AddSystem(
         Odometry(
             params=params,
             imu=scenario.imu,
             initial_position_m=scenario.vehicle.initial_position_m,
             initial_yaw_rad=math.radians(scenario.vehicle.initial_yaw_deg),
+            scale_window_s=health.vo_scale_window_s if vision else 0.0,
+            scale_min_excitation_m=health.vo_scale_min_excitation_m,
         )
     )
     odometry.set_name("odometry")
@@ -124,6 +130,14 @@ def AddOdometry(builder, scenario, quad, vehicle_state) -> OdometryHandles:
                 source.GetOutputPort("diagnostics"),
                 VO_DIAGNOSTICS_LABELS,
                 VO_DIAGNOSTICS_UNIT,
+            )
+        )
+        handles.signals.append(
+            (
+                "odometry.scale_drift",
+                odometry.GetOutputPort("scale_drift"),
+                ["scale", "excitation_m"],
+                "1, m",
             )
         )
     # An injected pose_dropout acts between the pose source and the EKF (pose_fault).

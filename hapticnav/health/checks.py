@@ -157,7 +157,9 @@ def _moved(pose0: np.ndarray, pose: np.ndarray, dist_m: float, angle_rad: float)
 
 class VisualOdometryCheck:
     """Not initialised after ``health.vo_init_timeout_s``; lost for longer than
-    ``health.vo_lost_s`` (the cause says how often the VO re-initialised meanwhile).
+    ``health.vo_lost_s`` (the cause says how often the VO re-initialised meanwhile); its scale
+    drifted (the ratio of its translation to the IMU's, ``odometry.scale_drift``) by more than
+    ``health.vo_scale_drift`` on every observation for longer than ``health.vo_scale_drift_s``.
 
     Args:
         params: the thresholds.
@@ -166,8 +168,11 @@ class VisualOdometryCheck:
     def __init__(self, params: HealthParams):
         self.p = params
         self._lost = _Since()
+        self._drift = _Since()
 
-    def update(self, t: float, status_code: float, n_initialisations: float):
+    def update(self, t: float, status_code: float, n_initialisations: float, scale=None):
+        """``scale``: ``(scale, excitation m)`` of the VO against the IMU (a scale < 0: not
+        observed now), or None without the estimate."""
         p = self.p
         if not (math.isfinite(status_code) and math.isfinite(n_initialisations)):
             return f"visual odometry: non-finite diagnostics (status {status_code})"
@@ -183,6 +188,22 @@ class VisualOdometryCheck:
             return (
                 f"visual odometry: lost for {held:.2f} s since t = {self._lost.t0:.2f} s "
                 f"(tolerance {p.vo_lost_s} s; {again})"
+            )
+        if scale is not None:
+            return self._scale(t, float(scale[0]), float(scale[1]))
+        return None
+
+    def _scale(self, t: float, scale: float, excitation_m: float):
+        p = self.p
+        if not (math.isfinite(scale) and scale > 0):
+            return None  # not observed: the count neither starts nor ends
+        held = self._drift.hold(t, abs(scale - 1.0) > p.vo_scale_drift)
+        if held > p.vo_scale_drift_s:
+            return (
+                f"visual odometry: scale drift: its translation is {scale:.3f} x the IMU's over "
+                f"the last {p.vo_scale_window_s:g} s (allowed 1 +- {p.vo_scale_drift:g}; motion "
+                f"{100 * excitation_m:.1f} cm) for {held:.2f} s since t = {self._drift.t0:.2f} s "
+                f"(tolerance {p.vo_scale_drift_s} s)"
             )
         return None
 

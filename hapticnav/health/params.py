@@ -50,6 +50,22 @@ class HealthParams:
     vo_init_timeout_s: float = 15.0
     # Visual odometry: lost for longer than this ends the run, s.
     vo_lost_s: float = 2.0
+    # Visual odometry: a scale drift of its translation against the IMU's (the ratio over
+    # vo_scale_window_s, hapticnav.odometry.scale_drift) beyond this fraction of 1 ends the run.
+    # 0.125 is the eq. (1) field's reach over the safety layer's margin (d_safe / d_t = 0.15 m
+    # / 1.2 m): with a larger scale error a surface at the field's reach is misplaced by more
+    # than the safety distance the layer keeps.
+    vo_scale_drift: float = 0.125
+    # Visual odometry: the scale drifted on every observation for longer than this, s (an
+    # observation needs motion: the poses of a hover or a glide at constant speed do not show
+    # the scale and neither start nor end the count).
+    vo_scale_drift_s: float = 1.0
+    # Visual odometry: the window of the scale's fit, s (its acceleration changes must show
+    # within it: 2 s covers a teleoperated start or stop).
+    vo_scale_window_s: float = 2.0
+    # Visual odometry: the least RMS motion beyond constant velocity and acceleration in the
+    # window for a scale, m (2 cm: several times a VO's position noise of millimetres).
+    vo_scale_min_excitation_m: float = 0.02
     # EKF: a position standard deviation above this ends the run, m.
     ekf_max_position_sigma_m: float = 0.5
     # EKF: every pose rejected (none accepted) for longer than this ends the run, s.
@@ -80,8 +96,16 @@ class HealthParams:
         )
         check_fields(check_nonnegative, prefix, self, names)
         check_range(dotted(prefix, "camera_black_level"), self.camera_black_level, 0.0, 254.0)
-        names = ("ekf_max_position_sigma_m", "max_tracking_error_m", "worker_deadline_s")
+        names = (
+            "ekf_max_position_sigma_m",
+            "max_tracking_error_m",
+            "worker_deadline_s",
+            "vo_scale_drift",
+            "vo_scale_window_s",
+            "vo_scale_min_excitation_m",
+        )
         check_fields(check_positive, prefix, self, names)
+        check_nonnegative(dotted(prefix, "vo_scale_drift_s"), self.vo_scale_drift_s)
 
 
 #: The fault kinds and the extra fields each takes (every kind has t_start_s and t_end_s).

@@ -232,6 +232,11 @@ class ErrorStateEkf:
         # rad^2) and of the variance the filter predicted for it; see pose_sigma.
         self.innovation_means = (np.zeros(6), np.zeros(6))
         self.n_innovations = 0
+        # The IMU's acceleration in W integrated once (m/s) and twice (m) from the start, on
+        # the IMU samples alone (no pose correction): what a pose source's displacements are
+        # compared with (hapticnav.odometry.scale_drift).
+        self.imu_velocity_W = [0.0, 0.0, 0.0]
+        self.imu_position_W = [0.0, 0.0, 0.0]
 
     # ------------------------------------------------------------------ prediction
     def _propagate(self, x: NominalState, P: np.ndarray, f, w, dt: float):
@@ -321,7 +326,22 @@ class ErrorStateEkf:
             (a0, a1, a2), (b0, b1, b2) = self._fl, self._wl
             f_mid = (0.5 * (a0 + fl[0]), 0.5 * (a1 + fl[1]), 0.5 * (a2 + fl[2]))
             w_mid = (0.5 * (b0 + wl[0]), 0.5 * (b1 + wl[1]), 0.5 * (b2 + wl[2]))
-        self.x, self.P = self._propagate(self.x, self.P, f_mid, w_mid, t_s - self.t)
+        dt = t_s - self.t
+        self.x, self.P = self._propagate(self.x, self.P, f_mid, w_mid, dt)
+        if dt > 0.0:
+            # The IMU's own displacement: its acceleration in W (the step's, rotated with the
+            # estimated attitude and bias) integrated twice.
+            ax, ay, az = self._a_W.tolist()
+            gx, gy, gz = self._g
+            ax, ay, az = ax + gx, ay + gy, az + gz
+            v, p = self.imu_velocity_W, self.imu_position_W
+            h = 0.5 * dt * dt
+            p[0] += v[0] * dt + ax * h
+            p[1] += v[1] * dt + ay * h
+            p[2] += v[2] * dt + az * h
+            v[0] += ax * dt
+            v[1] += ay * dt
+            v[2] += az * dt
         self.t = float(t_s)
         # The stored sample is this method's own array (f, w are fresh copies of the input);
         # a buffered step shares the nominal state, which is replaced, never changed in place.
@@ -497,6 +517,14 @@ class ErrorStateEkf:
         )
 
     # ------------------------------------------------------------------ outputs
+    def imu_displacement_at(self, t_s: float) -> np.ndarray:
+        """The IMU's twice-integrated acceleration in W (:attr:`imu_position_W`) at ``t_s``
+        (at or a little before the filter's time: extrapolated back with
+        :attr:`imu_velocity_W`), m."""
+        v, p = self.imu_velocity_W, self.imu_position_W
+        back = self.t - t_s
+        return np.array((p[0] - v[0] * back, p[1] - v[1] * back, p[2] - v[2] * back))
+
     def state_at(self, t_s: float) -> NominalState | None:
         """The buffered nominal state at the last IMU step at or before ``t_s`` (or None)."""
         best = None

@@ -17,6 +17,7 @@ from hapticnav.common.run_schema import (
 )
 from hapticnav.odometry.ekf import EkfNoise, ErrorStateEkf, NominalState
 from hapticnav.odometry.params import ImuParams, OdometryParams
+from hapticnav.odometry.scale_drift import ScaleDriftEstimator
 from hapticnav.systems.held import HeldByReference
 
 #: Size of a pose measurement (layout: ``run_schema.POSE_MEASUREMENT_LABELS``).
@@ -24,21 +25,25 @@ POSE_MEASUREMENT_SIZE = len(POSE_MEASUREMENT_LABELS)
 
 
 # Discrete state: the estimate (13, published by a state output port: no Python call when the
-# controller reads it) and [sigma (15), valid (1), diagnostics (...), pose_sigma (2)].
+# controller reads it) and [sigma (15), valid (1), diagnostics (...), pose_sigma (2),
+# scale_drift (2)].
 _N_DIAG = len(ODOMETRY_DIAGNOSTICS_LABELS)
 _DIAG = slice(29, 29 + _N_DIAG)
 _POSE_SIGMA = slice(29 + _N_DIAG, 31 + _N_DIAG)
-_SIZE = 13 + 15 + 1 + _N_DIAG + 2
+_SCALE = slice(31 + _N_DIAG, 33 + _N_DIAG)
+_SIZE = 13 + 15 + 1 + _N_DIAG + 2 + 2
 
 
 class _EkfHolder(HeldByReference):
     """The mutable filter, held by reference in the abstract state (a fresh one at each
     ``Simulator.Initialize``)."""
 
-    def __init__(self, ekf: ErrorStateEkf | None = None):
+    def __init__(self, ekf: ErrorStateEkf | None = None, scale=None):
         self.ekf = ekf
+        self.scale = scale  # a ScaleDriftEstimator, or None
         self.last_seq = 0.0
         self.last_chi2 = math.nan
+        self.last_scale = (-1.0, 0.0)
 
 
 class Odometry(LeafSystem):
@@ -59,6 +64,7 @@ class Odometry(LeafSystem):
         - valid
         - diagnostics
         - pose_sigma
+        - scale_drift
 
     - ``imu_measurement`` (6): ``[f_B, w_B]`` from ``imu``, sampled at ``imu.rate_hz`` at the
       IMU's instants (prediction).
@@ -80,6 +86,11 @@ class Odometry(LeafSystem):
       should weigh it: the covariance's, with the significant excess of the poses' observed
       innovations over the filter's prediction (:meth:`ErrorStateEkf.pose_sigma`); the
       ``perception`` weighs its keyframe pairs by it.
+    - ``scale_drift`` (2): ``[scale, excitation m]``: with ``scale_window_s`` > 0, the ratio of
+      the pose source's translation to the IMU's over the last ``scale_window_s``
+      (:class:`hapticnav.odometry.scale_drift.ScaleDriftEstimator`; 1 for a metric source,
+      -1 while the motion does not show it) and the motion's excitation; else ``[-1, 0]``.
+      The visual odometry's health monitor names a drift of it.
 
     All outputs are discrete state updated at the IMU rate (held between updates).
 
@@ -88,6 +99,10 @@ class Odometry(LeafSystem):
         imu: scenario ``imu`` (rate and the noise model of the filter).
         initial_position_m: the known start position of B in W, m.
         initial_yaw_rad: the known start yaw, rad.
+        scale_window_s: the window of the pose source's scale against the IMU's, s (0: not
+            computed; the builder sets ``health.vo_scale_window_s`` with the visual odometry).
+        scale_min_excitation_m: the least excitation for a scale, m
+            (``health.vo_scale_min_excitation_m``).
     """
 
     def __init__(
@@ -97,8 +112,15 @@ class Odometry(LeafSystem):
         imu: ImuParams,
         initial_position_m,
         initial_yaw_rad: float = 0.0,
+        scale_window_s: float = 0.0,
+        scale_min_excitation_m: float = 0.02,
     ):
         super().__init__()
+        if not (math.isfinite(scale_window_s) and scale_window_s >= 0):
+            raise ValueError(f"scale_window_s must be a number >= 0; got {scale_window_s!r}")
+        self._scale_window_s = float(scale_window_s)
+        self._scale_min_excitation_m = float(scale_min_excitation_m)
+        self._new_scale()  # checks the arguments
         params.validate("odometry")
         imu.validate("imu")
         self._params = params
@@ -128,6 +150,7 @@ class Odometry(LeafSystem):
             "diagnostics", _N_DIAG, self._calc_diagnostics, {self.xd_ticket()}
         )
         self.DeclareVectorOutputPort("pose_sigma", 2, self._calc_pose_sigma, {self.xd_ticket()})
+        self.DeclareVectorOutputPort("scale_drift", 2, self._calc_scale, {self.xd_ticket()})
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(
             period_sec=1.0 / imu.rate_hz, offset_sec=0.0, update=self._update
@@ -152,7 +175,13 @@ class Odometry(LeafSystem):
         x[4:7] = self._p0
         x[13:28] = self._sigma0()
         x[_POSE_SIGMA] = x[13], x[19]
+        x[_SCALE] = -1.0, 0.0
         return x
+
+    def _new_scale(self) -> ScaleDriftEstimator | None:
+        if self._scale_window_s == 0.0:
+            return None
+        return ScaleDriftEstimator(self._scale_window_s, self._scale_min_excitation_m)
 
     def new_filter(self, t0_s: float = 0.0) -> ErrorStateEkf:
         """A fresh filter at the known start pose (what each ``Simulator.Initialize`` installs)."""
@@ -182,7 +211,7 @@ class Odometry(LeafSystem):
     # ------------------------------------------------------------------ events
     def _initialize(self, context, state):
         state.get_mutable_abstract_state(self._holder).set_value(
-            _EkfHolder(self.new_filter(context.get_time()))
+            _EkfHolder(self.new_filter(context.get_time()), self._new_scale())
         )
         initial = self._initial_vector()
         state.get_mutable_discrete_state(self._estimate).set_value(initial[:13])
@@ -191,7 +220,7 @@ class Odometry(LeafSystem):
     def _update(self, context, state):
         holder = context.get_abstract_state(self._holder).get_value()
         if holder.ekf is None:
-            holder = _EkfHolder(self.new_filter(context.get_time()))
+            holder = _EkfHolder(self.new_filter(context.get_time()), self._new_scale())
             state.get_mutable_abstract_state(self._holder).set_value(holder)
         ekf = holder.ekf
         t = context.get_time()
@@ -204,6 +233,10 @@ class Odometry(LeafSystem):
                 holder.last_seq = float(z[11])
                 result = ekf.correct_pose(float(z[0]), z[5:8], z[1:5], float(z[8]), float(z[9]))
                 holder.last_chi2 = result.chi2
+                if holder.scale is not None:
+                    holder.scale.add(float(z[0]), z[5:8], ekf.imu_displacement_at(float(z[0])))
+                    scale, excitation = holder.scale.estimate()
+                    holder.last_scale = (scale if math.isfinite(scale) else -1.0, excitation)
         # One buffer for the whole state group (copied by set_value).
         x = self._out
         ekf.write_vehicle_state(x)
@@ -225,13 +258,14 @@ class Odometry(LeafSystem):
             ekf.last_accepted_capture_s if ekf.n_accepted else -1.0,
         )
         x[_POSE_SIGMA] = ekf.pose_sigma()
+        x[_SCALE] = holder.last_scale
         discrete = state.get_mutable_discrete_state()
         discrete.set_value(self._estimate, x[:13])
         discrete.set_value(self._x, x[13:])
 
     # ------------------------------------------------------------------ outputs
     def _xd(self, context) -> np.ndarray:
-        """``[sigma (15), valid (1), diagnostics, pose_sigma (2)]``."""
+        """``[sigma (15), valid (1), diagnostics, pose_sigma (2), scale_drift (2)]``."""
         return context.get_discrete_state(self._x).get_value()
 
     def _calc_X_WB(self, context, output):
@@ -256,4 +290,7 @@ class Odometry(LeafSystem):
         output.set_value(self._xd(context)[16 : 16 + _N_DIAG])
 
     def _calc_pose_sigma(self, context, output):
-        output.set_value(self._xd(context)[16 + _N_DIAG :])
+        output.set_value(self._xd(context)[16 + _N_DIAG : 18 + _N_DIAG])
+
+    def _calc_scale(self, context, output):
+        output.set_value(self._xd(context)[18 + _N_DIAG :])

@@ -176,3 +176,25 @@ def test_a_black_image_is_not_also_frozen():
     moving = [POSE0 + np.r_[0, 0, 0, 0, 0.01 * i, 0, 0] for i in range(60)]
     p = HealthParams(camera_black_s=10.0)  # only the freeze could fire
     assert _feed(CameraCheck(p), [black] * 60, moving) is None
+
+
+def test_visual_odometry_scale_drift_is_named_after_its_tolerance_on_observations_only():
+    """A scale beyond 1 +- vo_scale_drift on every observation for longer than
+    vo_scale_drift_s is named; unobserved samples (scale < 0: no motion to show it) neither
+    start nor end the count; a drift shorter than the tolerance, or within the bound, is none."""
+    p = HealthParams()
+    drifted, unobserved, metric = (1.2, 0.03), (-1.0, 0.005), (1.05, 0.03)
+    check = VisualOdometryCheck(p)
+    times = np.arange(2.0, 4.0, 0.05)
+    causes = [check.update(t, 3.0, 1.0, drifted if i % 3 else unobserved)
+              for i, t in enumerate(times)]  # fmt: skip
+    first = next(i for i, c in enumerate(causes) if c)
+    assert times[first] == pytest.approx(3.05, abs=0.06)
+    assert "scale drift" in causes[first] and "1.200 x the IMU's" in causes[first]
+    assert "allowed 1 +- 0.125" in causes[first]
+    check = VisualOdometryCheck(p)
+    for t in np.arange(2.0, 2.9, 0.05):  # 0.9 s of drift, then metric again
+        assert check.update(t, 3.0, 1.0, drifted) is None
+    assert check.update(2.9, 3.0, 1.0, metric) is None
+    assert all(check.update(t, 3.0, 1.0, metric) is None for t in np.arange(3.0, 6.0, 0.05))
+    assert check.update(6.0, 3.0, 1.0, None) is None  # no estimate (no IMU): nothing judged

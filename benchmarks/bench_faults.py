@@ -18,7 +18,10 @@ row says so with the validation's message. For each run it prints the outcome (c
 the monitor's named cause), collisions, the minimum clearance over the run and over the window
 plus 2.5 s (beside the fault-free run's over the same span), the final distance to the target,
 the tank's minimum against its floor, the largest tracking error, whether every signal was
-logged up to the stop, and the channel's energy-ledger residual, then the Markdown table with
+logged up to the stop, the channel's energy-ledger residual and, on the camera's map, the final
+map's precision with its OBSTACLE cubes off every surface (the fault-free run's at its own end,
+``benchmarks/bench_pose_uncertainty.py`` sets the IMU bias step's map beside the fault-free one
+at the same instants), then the Markdown table with
 the machine's load and the commit; ``--write-docs`` puts it in this benchmark's section of
 docs/benchmarks.md (its markers checked before the runs start)::
 
@@ -49,7 +52,10 @@ import numpy as np
 from hapticnav.analysis.faults import fault_outcome, hard_moments
 from hapticnav.common.errors import ConfigError
 from hapticnav.config.scenario import load_scenario
+from hapticnav.perception.groundtruth import near_surface
+from hapticnav.perception.occupancy import CubeState
 from hapticnav.simulation.run import RunFailed, run
+from hapticnav.world.geometry import true_surface_keys
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Simulated time after a fault's window at least, s.
@@ -88,9 +94,29 @@ def _span_min(clearance: tuple[np.ndarray, np.ndarray], a: float, b: float) -> f
     return float(c[inside].min()) if inside.any() else None
 
 
-def _row(metrics: dict, logs: dict, **extra) -> dict:
+def _map_precision(out: Path, scenario) -> tuple[float, int] | None:
+    """The precision of the run's final map (its ``map.npz``; OBSTACLE cubes within one cube
+    of a true surface) and its OBSTACLE cubes not on any surface; None without a camera map."""
+    path = out / "map.npz"
+    if not path.is_file():
+        return None
+    with np.load(path) as saved:
+        if "final_keys" not in saved.files:
+            return None
+        keys, states = saved["final_keys"], saved["final_states"]
+        cube = float(saved["cube_size_m"])
+    obstacle = keys[states == CubeState.OBSTACLE]
+    if not len(obstacle):
+        return None
+    near = near_surface(obstacle, true_surface_keys(scenario, cube, both_sides=True))
+    return float(near.mean()), int((~near).sum())
+
+
+def _row(metrics: dict, logs: dict, out: Path | None = None, scenario=None, **extra) -> dict:
     row = fault_outcome(metrics, logs)
     row["final_distance_m"] = metrics.get("final_target_distance_m")
+    precision = None if out is None else _map_precision(out, scenario)
+    row["map_precision"], row["map_off_surface"] = precision or (None, None)
     row.update(extra)
     return row
 
@@ -114,10 +140,12 @@ def fault_free(map_source: str, width: float, baseline: Path | None) -> dict:
                 f"{metrics.get('faults')}; allowed: a fault-free run of at least {end:g} s "
                 f"(--set duration_s={end:g})"
             )
+        precision = _map_precision(baseline, scenario)
     else:
         with tempfile.TemporaryDirectory() as out:
             result = run(scenario, out_dir=out, progress=False)
             metrics, logs = result.metrics, result.logs
+            precision = _map_precision(Path(out), scenario)
     hand_on = [(s.t_start_s, s.t_end_s) for s in scenario.operator.segments if s.hand_on]
     t = logs["clearance_monitor.clearance.time"]
     within = {
@@ -126,6 +154,7 @@ def fault_free(map_source: str, width: float, baseline: Path | None) -> dict:
     }
     moments = hard_moments(within, hand_on, width)
     row = _row(metrics, logs, kind="none", map_source=map_source, moment="-", window="-")
+    row["map_precision"], row["map_off_surface"] = precision or (None, None)
     row["run_end_s"] = float(metrics["duration_s"])
     target = np.asarray(scenario.target.position_m)
     state_t, state = logs["plant.vehicle_state.time"], logs["plant.vehicle_state"]
@@ -160,16 +189,18 @@ def run_case(kind: str, map_source: str, moment: str, t0: float, t1: float) -> d
             metrics, logs = result.metrics, result.logs
         except RunFailed:
             metrics, logs = _load_run(Path(out))
-    return _row(
-        metrics,
-        logs,
-        kind=kind,
-        map_source=map_source,
-        moment=moment,
-        window=f"{t0:g}-{t1:g} s",
-        window_clearance_m=_span_min(_clearance(logs), t0, t1 + AFTER_S),
-        run_end_s=float(metrics["duration_s"]),
-    )
+        return _row(
+            metrics,
+            logs,
+            Path(out),
+            scenario,
+            kind=kind,
+            map_source=map_source,
+            moment=moment,
+            window=f"{t0:g}-{t1:g} s",
+            window_clearance_m=_span_min(_clearance(logs), t0, t1 + AFTER_S),
+            run_end_s=float(metrics["duration_s"]),
+        )
 
 
 def _saved_row(folder: Path | None, map_source: str, moment: str, kind: str) -> dict | None:
@@ -185,20 +216,28 @@ def _fmt(v, spec):
     return "-" if v is None else format(v, spec)
 
 
+def _precision(r: dict) -> str:
+    """The camera map's precision at the run's end, with its cubes off every surface."""
+    if r.get("map_precision") is None:
+        return "-"
+    return f"{r['map_precision']:.3f} ({r['map_off_surface']})"
+
+
 def table(rows: list[dict]) -> str:
     lines = [
         "| fault | moment (window) | map | outcome | collisions | min clearance m "
         "| clearance in window + 2.5 s m (no fault) | final distance m (no fault) "
         "| tank min J (floor) "
-        "| max tracking error m | logs complete | channel ledger residual J |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| max tracking error m | logs complete | channel ledger residual J "
+        "| map precision at the end (cubes off every surface) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         if r["status"] == "n/a":
             lines.append(
                 f"| `{r['kind']}` | {r['moment']} ({r['window']}) | {r['map_source']} | n/a, "
                 f"the scenario refuses it: {r['cause'].split('allowed: ', 1)[-1]} "
-                "| - | - | - | - | - | - | - | - |"
+                "| - | - | - | - | - | - | - | - | - |"
             )
             continue
         if r["moment"] == "-":
@@ -225,7 +264,7 @@ def table(rows: list[dict]) -> str:
             f"{_fmt(r['min_clearance_m'], '.3f')} | {window} | "
             f"{final} | {tank} | "
             f"{_fmt(r['tracking_max_m'], '.3f')} | {'yes' if r['logs_complete'] else 'NO'} | "
-            f"{_fmt(r['channel_ledger_residual_J'], '.1e')} |"
+            f"{_fmt(r['channel_ledger_residual_J'], '.1e')} | {_precision(r)} |"
         )
     return "\n".join(lines)
 

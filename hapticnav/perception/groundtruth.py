@@ -114,6 +114,14 @@ def _neighbourhood_codes(keys: np.ndarray) -> np.ndarray:
     return np.unique(_encode(dilated))
 
 
+def near_surface(keys, true_surface_keys) -> np.ndarray:
+    """Boolean mask (N,) of the cube keys (N, 3) within Chebyshev distance 1 of a true surface
+    cube (what :func:`map_precision_recall` counts as precise)."""
+    keys = np.asarray(keys).reshape(-1, 3).astype(np.int64)
+    true_keys = np.asarray(true_surface_keys).reshape(-1, 3).astype(np.int64)
+    return np.isin(_encode(keys), _neighbourhood_codes(true_keys))
+
+
 def map_precision_recall(
     occupancy_map: OccupancyMap, true_surface_keys, seen_keys=None
 ) -> tuple[float, float]:

@@ -461,10 +461,13 @@ class ErrorStateEkf:
             # axis' squared residual has variance 2 s^2, and an exponential mean of weight w
             # of such samples w / (2 - w) of it.
             w = max(2.0 / (INNOVATION_WINDOW_POSES + 1), 1.0 / self.n_innovations)
-            spread = INNOVATION_EXCESS_SIGMAS * math.sqrt(2.0 * w / (2.0 - w))
-            excess = np.where(observed > expected * (1.0 + spread), observed - expected, 0.0)
-            var_p += float(excess[:3].max())
-            var_th += float(excess[3:].max())
+            limit = 1.0 + INNOVATION_EXCESS_SIGMAS * math.sqrt(2.0 * w / (2.0 - w))
+            excess = [
+                o - e if o > e * limit else 0.0
+                for o, e in zip(observed.tolist(), expected.tolist(), strict=True)
+            ]
+            var_p += max(excess[0], excess[1], excess[2])
+            var_th += max(excess[3], excess[4], excess[5])
         return math.sqrt(var_p), math.sqrt(var_th)
 
     def _finish_update(self, x, P, p_m, q_m, sigma_p, sigma_th, later, t_c=None, base=None):

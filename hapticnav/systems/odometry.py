@@ -25,8 +25,8 @@ POSE_MEASUREMENT_SIZE = len(POSE_MEASUREMENT_LABELS)
 
 
 # Discrete state: the estimate (13, published by a state output port: no Python call when the
-# controller reads it) and [sigma (15), valid (1), diagnostics (...), pose_sigma (2),
-# scale_drift (2)].
+# controller reads it) and [sigma (15), valid (1), diagnostics (...), pose_sigma (2: the
+# initial one; the port computes it from the filter when read), scale_drift (2)].
 _N_DIAG = len(ODOMETRY_DIAGNOSTICS_LABELS)
 _DIAG = slice(29, 29 + _N_DIAG)
 _POSE_SIGMA = slice(29 + _N_DIAG, 31 + _N_DIAG)
@@ -149,7 +149,11 @@ class Odometry(LeafSystem):
         self.DeclareVectorOutputPort(
             "diagnostics", _N_DIAG, self._calc_diagnostics, {self.xd_ticket()}
         )
-        self.DeclareVectorOutputPort("pose_sigma", 2, self._calc_pose_sigma, {self.xd_ticket()})
+        # Computed when read (the perception at the camera's rate, the logger), not at each
+        # IMU step: from the filter held in the abstract state.
+        self.DeclareVectorOutputPort(
+            "pose_sigma", 2, self._calc_pose_sigma, {self.all_state_ticket()}
+        )
         self.DeclareVectorOutputPort("scale_drift", 2, self._calc_scale, {self.xd_ticket()})
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(
@@ -257,7 +261,6 @@ class Odometry(LeafSystem):
             *b_g,
             ekf.last_accepted_capture_s if ekf.n_accepted else -1.0,
         )
-        x[_POSE_SIGMA] = ekf.pose_sigma()
         x[_SCALE] = holder.last_scale
         discrete = state.get_mutable_discrete_state()
         discrete.set_value(self._estimate, x[:13])
@@ -290,7 +293,11 @@ class Odometry(LeafSystem):
         output.set_value(self._xd(context)[16 : 16 + _N_DIAG])
 
     def _calc_pose_sigma(self, context, output):
-        output.set_value(self._xd(context)[16 + _N_DIAG : 18 + _N_DIAG])
+        ekf = self.ekf(context)
+        if ekf is None:
+            output.set_value(self._xd(context)[16 + _N_DIAG : 18 + _N_DIAG])  # the initial
+        else:
+            output.set_value(ekf.pose_sigma())
 
     def _calc_scale(self, context, output):
         output.set_value(self._xd(context)[18 + _N_DIAG :])

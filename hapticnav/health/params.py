@@ -60,12 +60,13 @@ class HealthParams:
     # observation needs motion: the poses of a hover or a glide at constant speed do not show
     # the scale and neither start nor end the count).
     vo_scale_drift_s: float = 1.0
-    # Visual odometry: the window of the scale's fit, s (its acceleration changes must show
-    # within it: 2 s covers a teleoperated start or stop).
-    vo_scale_window_s: float = 2.0
+    # Visual odometry: the window of the scale's fit, s (changes of acceleration must show
+    # within it: 4 s covers a teleoperated start and stop at the paper's walking speeds).
+    vo_scale_window_s: float = 4.0
     # Visual odometry: the least RMS motion beyond constant velocity and acceleration in the
-    # window for a scale, m (2 cm: several times a VO's position noise of millimetres).
-    vo_scale_min_excitation_m: float = 0.02
+    # window for a scale, m (1 cm: several times a VO's short-term position noise of a few
+    # millimetres).
+    vo_scale_min_excitation_m: float = 0.01
     # EKF: a position standard deviation above this ends the run, m.
     ekf_max_position_sigma_m: float = 0.5
     # EKF: every pose rejected (none accepted) for longer than this ends the run, s.

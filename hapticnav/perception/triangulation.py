@@ -91,11 +91,12 @@ class TriangulationFilter:
     # Count the two keyframes' pose uncertainty in the error ``max_range_error_m`` bounds
     # (ours; the paper trusts the odometry's pose): each keyframe carries the standard
     # deviations of its camera position (m) and attitude (rad), and a point's expected error
-    # (:func:`expected_error_m`) adds, to the match's range error, the range error the pair's
-    # relative pose error makes (``r sigma_rel / sin(parallax)``, the two keyframes' errors
-    # taken as independent) and the newest camera's own error (``sigma_p``, ``r sigma_th``
-    # across the ray). A pair whose pose the odometry is unsure of then maps only its near
-    # points, or none. False: the pose is taken as exact (the paper's method).
+    # (:func:`expected_error_m`) adds, to the match's range error, the range error the change
+    # of the pose error between the two keyframes makes (``r sigma_rel / sin(parallax)``,
+    # ``sigma_rel^2`` the difference of their variances: a drifting error) and the newest
+    # camera's own error (``sigma_p``, ``r sigma_th`` across the ray). A pair across which
+    # the odometry's uncertainty changed (a drift it noticed, a correction) then maps only its
+    # near points, or none. False: the pose is taken as exact (the paper's method).
     pose_uncertainty: bool = True
 
     def __post_init__(self):
@@ -194,12 +195,16 @@ def expected_error_m(
     With ``r`` the point's range from camera 1 and ``g`` the parallax of its two rays, an
     angle error ``a`` of ray 2 relative to ray 1 moves the intersection along ray 1 by
     ``r a / sin g``, and a relative displacement ``b`` of camera 2 across ray 2 by
-    ``b / sin g``. The match's angle is ``angular_noise_px / focal_px``; the relative pose
-    error of the two keyframes, their standard deviations ``pose_sigma_k = (sigma_p m,
-    sigma_th rad)`` taken as independent, adds ``sigma_th1^2 + sigma_th2^2`` to the angle
-    variance and ``sigma_p1^2 + sigma_p2^2`` to the displacement's; camera 1's own error moves
-    the point with it (``sigma_p1``, and ``r sigma_th1`` across the ray). The terms add in
-    variance. With both sigmas zero this is the match's range error ``r a / sin g``.
+    ``b / sin g``. The match's angle is ``angular_noise_px / focal_px``. The pose error enters
+    through its change between the two keyframes, whose standard deviations are
+    ``pose_sigma_k = (sigma_p m, sigma_th rad)``: the error of an estimate that drifts (dead
+    reckoning, a VO's map, a filter learning an unmodelled bias) is taken to grow by
+    independent increments, so the variance of its change from one keyframe to the other is
+    the difference of their variances, ``|sigma_th1^2 - sigma_th2^2|`` added to the angle's and
+    ``|sigma_p1^2 - sigma_p2^2|`` to the displacement's. An error the two share (a constant
+    offset) moves the whole pair: camera 1's own error moves the point with it
+    (``sigma_p1``, and ``r sigma_th1`` across the ray). The terms add in variance. With both
+    sigmas zero this is the match's range error ``r a / sin g``.
     """
     sp1, st1 = _pose_sigma(pose_sigma_1, "pose_sigma_1")
     sp2, st2 = _pose_sigma(pose_sigma_2, "pose_sigma_2")
@@ -209,8 +214,8 @@ def expected_error_m(
         sin_parallax = np.maximum(np.sin(triangulation.parallax_rad), 1e-12)
         if sp1 == st1 == sp2 == st2 == 0.0:
             return ranges * sigma_rad / sin_parallax
-        angle_var = sigma_rad**2 + st1**2 + st2**2
-        along = (ranges**2 * angle_var + sp1**2 + sp2**2) / sin_parallax**2
+        angle_var = sigma_rad**2 + abs(st1 * st1 - st2 * st2)
+        along = (ranges**2 * angle_var + abs(sp1 * sp1 - sp2 * sp2)) / sin_parallax**2
         return np.sqrt(along + sp1**2 + (ranges * st1) ** 2)
 
 

@@ -41,8 +41,9 @@ def _flight(scale_of_t, duration_s=14.0, seed=2):
     sigma0 = np.r_[np.full(3, 0.005), np.full(3, 0.05), np.full(3, 0.01), np.full(3, 0.05),
                    np.full(3, 0.005)]  # fmt: skip
     ekf = ErrorStateEkf(t0_s=0.0, x0=x0, sigma0=sigma0, noise=EkfNoise())
-    estimator = ScaleDriftEstimator(window_s=2.0, min_excitation_m=0.02)
-    check = VisualOdometryCheck(HealthParams())
+    params = HealthParams()
+    estimator = ScaleDriftEstimator(params.vo_scale_window_s, params.vo_scale_min_excitation_m)
+    check = VisualOdometryCheck(params)
     anchor = _position(0.0)
     sp, sth = 0.01, math.radians(0.5)
     times, scales, cause = [], [], None
@@ -80,18 +81,18 @@ def test_a_vo_whose_scale_drifts_is_named_though_the_ekf_follows_it():
         return 1.0 + 0.05 * max(t - 3.0, 0.0)  # 5 % a second from 3 s on
 
     times, scales, cause = _flight(drift)
-    # The displacements' ratio over the window: the scale and its growth (the map stretches
-    # as the vehicle moves), above the scale itself and rising with it.
+    # The displacements' ratio over the window: the scale half a window ago and its growth
+    # (the map stretches as the vehicle moves), rising with it.
     late = times > 7.0
-    truth = np.array([drift(t) for t in times[late]])
-    assert np.all(scales[late] > truth - 0.05) and np.all(scales[late] < truth + 0.3)
+    lagged = np.array([drift(t - 2.0) for t in times[late]])
+    assert np.all(scales[late] > lagged - 0.05) and np.all(scales[late] < lagged + 0.35)
     assert np.corrcoef(times[late], scales[late])[0, 1] > 0.9
     assert cause is not None
     t, message = cause
     assert "visual odometry: scale drift" in message and "x the IMU's" in message
-    # The drift passes 12.5 % at 5.5 s; the fit's window lags it by about half its length,
-    # and it must hold 1 s.
-    assert 6.0 < t < 8.5
+    # The drift passes 12.5 % at 5.5 s; the fit (over 4 s) passes it about a second later, and
+    # it must hold 1 s.
+    assert 6.5 < t < 9.0
 
 
 def test_the_estimate_needs_motion_and_restarts_after_a_gap():

@@ -36,6 +36,7 @@ from hapticnav.perception.target_localizer import LocalizerParams, TargetLocaliz
 from hapticnav.perception.triangulation import (
     Triangulation,
     TriangulationFilter,
+    expected_error_m,
     filter_points,
     triangulate_rays,
 )
@@ -66,6 +67,7 @@ __all__ = [
     "TwoViewResult",
     "detect_corners",
     "essential_from_poses",
+    "expected_error_m",
     "filter_points",
     "invert_pose",
     "look_at",

@@ -145,6 +145,10 @@ STATIC_PERCENTILE = 50.0
 PARTNER_SEARCH = 12
 #: A keyframe taken for too few tracks needs at least this distance to the nearest one, m.
 MIN_KEYFRAME_SPACING_M = 0.05
+#: Candidate points (VINS, SVO): corners of a keyframe not in the map are followed frame to
+#: frame by LK and triangulated at a later keyframe once their rays are far enough apart; a
+#: candidate not triangulated within this many keyframes of its own is dropped.
+CANDIDATE_MAX_KEYFRAMES = 8
 
 
 def _rotation_log(R: np.ndarray) -> np.ndarray:
@@ -255,7 +259,14 @@ class MonocularVO:
         self.parallax_rad = np.zeros(0)
         self.prev_gray = None
         self.prev_X_WC = None
+        self._clear_candidates()
         self._restart()
+
+    def _clear_candidates(self) -> None:
+        # Candidate points: the keyframe each was detected in, its pixel there and now.
+        self.cand_kf = np.zeros(0, dtype=int)
+        self.cand_uv0 = np.zeros((0, 2), np.float32)
+        self.cand_uv = np.zeros((0, 2), np.float32)
 
     def _restart(self) -> None:
         """A new initialisation from the next frame; the map (if any) is kept."""
@@ -467,6 +478,7 @@ class MonocularVO:
         self.keyframes.append(_Kf(t, gray, X_WC1.copy(), ids, uv1, fixed=True))
         self.track_ids = ids
         self.track_uv = uv1.astype(np.float32)
+        self._seed_candidates(gray, len(self.keyframes) - 1)
         self.state = "tracking"
         self._lost_frames = 0
         self.n_initialisations += 1
@@ -516,6 +528,7 @@ class MonocularVO:
         if self._lost_frames == 0:
             self.n_lost += 1
         self._lost_frames += 1
+        self._clear_candidates()
         self.track_ids = np.zeros(0, dtype=int)
         self.track_uv = np.zeros((0, 2), np.float32)
         if self._lost_frames > RELOCALISE_FRAMES and self.state == "tracking":
@@ -633,6 +646,91 @@ class MonocularVO:
             self.prev_gray, gray, self.track_uv, guess, self.params.fb_max_error_px
         )
         return ids[ok], uv[ok]
+
+    def _follow_candidates(self, gray, X_WC, X_prior) -> None:
+        """The candidate points followed by LK from the previous frame (the guess: their
+        pixel moved by the camera's motion at the depth of the tracked points); a candidate
+        whose track fails is dropped."""
+        if not len(self.cand_kf):
+            return
+        depth = self._median_track_depth(self.prev_X_WC)
+        guess = predict_pixels(self.intrinsics, self.prev_X_WC, X_WC, self.cand_uv, depth)
+        uv, ok = self._track(self.prev_gray, gray, self.cand_uv, guess, self.params.fb_max_error_px)
+        self.cand_kf, self.cand_uv0 = self.cand_kf[ok], self.cand_uv0[ok]
+        self.cand_uv = uv[ok].astype(np.float32)
+
+    def _median_track_depth(self, X_WC) -> float:
+        """Median depth of the tracked map points in camera ``X_WC``, m (a default without)."""
+        if X_WC is None or not len(self.track_ids):
+            return DEFAULT_DEPTH_M
+        _, depth = self._project(X_WC, self.points[self.track_ids])
+        depth = depth[depth > 0.1]
+        return float(np.median(depth)) if len(depth) else DEFAULT_DEPTH_M
+
+    def _triangulate_candidates(self, kf_new, k_new) -> int:
+        """The candidates triangulated between the keyframe they were detected in and the new
+        keyframe where their rays pass the triangulation filter (parallax, ray gap) and both
+        reprojections fit: new map points observed by both keyframes; how many. The others
+        stay candidates (their parallax grows as the camera moves) unless too old."""
+        if len(self.cand_kf) and len(self.track_uv):
+            # Not where a map point is tracked already (the new keyframe's matches).
+            gap = np.linalg.norm(self.cand_uv[:, None] - self.track_uv[None], axis=2).min(axis=1)
+            far = gap > self.params.corner_min_distance_px
+            self.cand_kf, self.cand_uv0, self.cand_uv = (
+                self.cand_kf[far],
+                self.cand_uv0[far],
+                self.cand_uv[far],
+            )
+        if not len(self.cand_kf):
+            return 0
+        done = np.zeros(len(self.cand_kf), bool)
+        n_new = 0
+        for k in np.unique(self.cand_kf):
+            src = self.keyframes[int(k)]
+            sel = np.nonzero(self.cand_kf == k)[0]
+            uv0, uv1 = self.cand_uv0[sel], self.cand_uv[sel]
+            tri = triangulate_rays(
+                src.X_WC,
+                kf_new.X_WC,
+                self.intrinsics.normalize(uv0),
+                self.intrinsics.normalize(uv1),
+            )
+            good = filter_points(tri, self._tri)
+            err = np.maximum(
+                reprojection_error_px(tri.points_W, src.X_WC, self.intrinsics, uv0),
+                reprojection_error_px(tri.points_W, kf_new.X_WC, self.intrinsics, uv1),
+            )
+            good &= err < self.params.pnp_threshold_px
+            if not np.any(good):
+                continue
+            done[sel[good]] = True
+            ids = self._add_points(tri.points_W[good], int(k), uv0[good], tri.parallax_rad[good])
+            src.obs_ids = np.concatenate([src.obs_ids, ids])
+            src.obs_uv = np.vstack([src.obs_uv, uv0[good]])
+            kf_new.obs_ids = np.concatenate([kf_new.obs_ids, ids])
+            kf_new.obs_uv = np.vstack([kf_new.obs_uv, uv1[good]])
+            self.track_ids = np.concatenate([self.track_ids, ids])
+            self.track_uv = np.vstack([self.track_uv, uv1[good]])
+            n_new += int(np.sum(good))
+        keep = ~done & (self.cand_kf > k_new - CANDIDATE_MAX_KEYFRAMES)
+        self.cand_kf, self.cand_uv0, self.cand_uv = (
+            self.cand_kf[keep],
+            self.cand_uv0[keep],
+            self.cand_uv[keep],
+        )
+        return n_new
+
+    def _seed_candidates(self, gray, k_new) -> None:
+        """New candidates: the new keyframe's corners away from the tracked points and the
+        candidates (at most ``max_corners`` candidates in all)."""
+        room = self.params.max_corners - len(self.cand_kf)
+        if room <= 0:
+            return
+        corners = self._detect(gray, exclude_uv=np.vstack([self.track_uv, self.cand_uv]))[:room]
+        corners = corners.astype(np.float32)
+        self.cand_kf = np.concatenate([self.cand_kf, np.full(len(corners), k_new)])
+        self.cand_uv0 = np.vstack([self.cand_uv0, corners])
+        self.cand_uv = np.vstack([self.cand_uv, corners.copy()])
 
     def _search_map(self, gray, X_WC, exclude_ids, radius_px, levels, n_keyframes):
         """Stage 2, the map search: every map point (not in ``exclude_ids``, not culled) that
@@ -775,6 +873,7 @@ class MonocularVO:
         if found is None:
             return self._lost(t, n_tracked, n_searched)
         X_WC, ids, uv, n_refound, rms = found
+        self._follow_candidates(gray, X_WC, X_prior)
         self.track_ids = ids
         self.track_uv = uv.astype(np.float32)
         status = "tracking"
@@ -850,6 +949,18 @@ class MonocularVO:
         self.keyframes.append(kf_new)
         k_new = len(self.keyframes) - 1
         self._retriangulate(kf_new)
+        n_new = self._match_new_points(t, gray, X_WC, kf_new, k_new, partner)
+        if len(self.track_ids) < p.keyframe_min_tracked:
+            n_new += self._triangulate_candidates(kf_new, k_new)
+        self._seed_candidates(gray, k_new)
+        if n_new:
+            self._refine_map()
+        return n_new
+
+    def _match_new_points(self, t, gray, X_WC, kf_new, k_new, partner) -> int:
+        """New map points: the new keyframe's corners (away from the tracked points and the
+        candidates) matched into the partner keyframe and triangulated; how many."""
+        p = self.params
         corners = self._detect(gray, exclude_uv=self.track_uv)
         if len(corners) < self._match.min_matches:
             return 0
@@ -887,7 +998,6 @@ class MonocularVO:
         partner.obs_uv = np.vstack([partner.obs_uv, uv2.astype(np.float32)])
         self.track_ids = np.concatenate([self.track_ids, ids])
         self.track_uv = np.vstack([self.track_uv, uv1.astype(np.float32)])
-        self._refine_map()
         return len(pts)
 
     def _refine_map(self) -> None:

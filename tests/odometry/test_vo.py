@@ -252,3 +252,52 @@ def test_vo_rejects_bad_input():
         vo.process(0.0, np.zeros((240, 376), np.uint8), np.full((4, 4), np.nan))
     with pytest.raises(ValueError, match="v_WC_prior"):
         vo.process(0.0, np.zeros((240, 376), np.uint8), np.eye(4), [0.0, math.nan, 0.0])
+
+
+def test_candidate_points_map_a_turn_where_keyframe_matching_fails(monkeypatch):
+    """New map points from candidates (corners followed frame to frame, triangulated at a
+    later keyframe) where the two-view match of a new keyframe finds nothing (as on a near
+    curved surface seen from keyframes 0.2 m apart): the camera turns 75 deg to the left
+    while moving 1.2 m sideways, so that no point of the first view stays in sight; the VO
+    keeps tracking on the points the candidates add, its poses within the bound and those
+    points on the walls."""
+    import hapticnav.odometry.vo as vo_module
+    from hapticnav.perception.matching import MatchResult
+
+    monkeypatch.setattr(vo_module, "match_keyframes", lambda *a, **k: MatchResult())
+    front = wall_plane(x_m=3.5, y_range_m=(-3.0, 4.0), z_range_m=(0.0, 3.0), seed=3, block_px=6)
+    side = TexturedPlane(
+        texture=random_texture(450, 300, seed=7, block_px=6),
+        origin_W=np.array([-1.0, 4.0, 3.0]),
+        axis_u_W=np.array([1.0, 0.0, 0.0]),
+        axis_v_W=np.array([0.0, 0.0, -1.0]),
+        pixel_size_m=0.01,
+    )
+    planes = [front, side]
+    rng = np.random.default_rng(3)
+    vo = MonocularVO(INTRINSICS, VisualOdometryParams(max_corners=300, corner_min_distance_px=8))
+    top = P0 + [0, 0, 0.3]
+    poses = [camera_pose(P0)] * 6 + [camera_pose(P0 + [0, 0, 0.3 * k / 30]) for k in range(1, 31)]
+    n_turn = 75
+    for k in range(1, n_turn + 1):
+        yaw = math.radians(75.0) * k / n_turn
+        p = top + [0, 1.2 * k / n_turn, 0]
+        poses.append(look_at(p, p + [math.cos(yaw), math.sin(yaw), 0.0]))
+    errors = []
+    for k, X in enumerate(poses):
+        gray, _ = render_planes(planes, INTRINSICS, X, background=90)
+        r = vo.process(k / 30.0, gray, prior_of(X, k, rng))
+        if r.status in ("initialised", "tracking"):
+            errors.append(np.linalg.norm(r.X_WC[:3, 3] - X[:3, 3]))
+    assert vo.n_lost == 0 and vo.n_initialisations == 1 and r.status == "tracking"
+    assert len(errors) > n_turn  # every frame of the turn (and of the climb's end) posed
+    # At the end every tracked point is a candidate's (none of the first view is in sight).
+    assert np.all(vo.anchor_kf[r.inlier_ids] >= 1) and len(r.inlier_ids) >= 40
+    new = np.arange(vo.n_landmarks)[vo.anchor_kf >= 1]
+    off_wall = np.minimum(np.abs(vo.points[new, 0] - 3.5), np.abs(vo.points[new, 1] - 4.0))
+    # Two-view depths at 3-4 m with 2 deg or more of parallax, at half the paper's
+    # resolution: a pixel is about 10 cm of depth at the least parallax.
+    assert len(new) > 100
+    assert np.median(off_wall) < 0.06, np.median(off_wall)
+    assert np.percentile(off_wall, 90) < 0.2, np.percentile(off_wall, 90)
+    assert max(errors) < 0.05, max(errors)

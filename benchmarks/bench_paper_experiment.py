@@ -6,9 +6,11 @@ map precision / recall at the end of the inspection, target error, tank minimum)
 time factor with the perception's share of the wall time::
 
     python benchmarks/bench_paper_experiment.py [--seeds 0 1 2 3 4] [--duration 50] [--write-docs]
+    python benchmarks/bench_paper_experiment.py --set odometry.pose_source=visual_odometry
 
 The seed (``random_seed``) drives the IMU and mocap noise. ``--write-docs`` puts the table in
-this benchmark's section of docs/benchmarks.md.
+this benchmark's section of docs/benchmarks.md. ``--set FIELD=VALUE`` (repeatable) overrides any
+scenario field, as ``hapticnav simulate --set`` does; each row names how the run ended.
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ from hapticnav.config.scenario import load_scenario
 from hapticnav.simulation.run import run
 
 COLUMNS = [
+    ("status", "{}"),
+    ("stopped_at_s", "{:.1f}"),
     ("collisions", "{:d}"),
     ("min_clearance_m", "{:.3f}"),
     ("final_target_distance_m", "{:.3f}"),
@@ -39,6 +43,14 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--duration", type=float, default=50.0)
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a scenario field (repeatable)",
+    )
     args, report = _report.parse(parser, __file__, argv)
     report.note(
         "targets: collisions 0, clearance >= 0.10, final 0.50 +- 0.05, precision >= 0.9, "
@@ -46,7 +58,8 @@ def main(argv=None) -> None:
     )
     table = report.table(
         [("seed", 4)] + [(name, 24) for name, _ in COLUMNS],
-        title=f"default scenario, {args.duration:g} s per seed",
+        title=f"default scenario, {'; '.join(args.overrides) or 'as shipped'}, "
+        f"{args.duration:g} s per seed",
     )
     for seed in args.seeds:
         scenario = load_scenario(
@@ -55,6 +68,7 @@ def main(argv=None) -> None:
                 f"duration_s={args.duration}",
                 "logging.plots=false",
                 "viewer.record=false",
+                *args.overrides,
             ]
         )
         with tempfile.TemporaryDirectory() as out:

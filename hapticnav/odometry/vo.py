@@ -34,7 +34,11 @@ version of that idea with the perception package's building blocks:
   into a partner keyframe with :func:`hapticnav.perception.matching.match_keyframes` (LK +
   USAC + the known-pose gate) and triangulated with the two VO poses. The points it observes
   are triangulated again from the keyframe that first saw them where the longer baseline
-  widens their parallax (a more accurate depth; there is no bundle adjustment).
+  widens their parallax (a more accurate depth; there is no bundle adjustment). Where that
+  match leaves fewer than ``keyframe_min_tracked`` points tracked (a near curved surface
+  seen from keyframes apart: the patches no longer match), candidate points are triangulated
+  too (VINS, SVO): each keyframe's corners away from the map are followed frame to frame by
+  LK and triangulated from that keyframe once their rays pass the triangulation filter.
 - **Static frames and the IMU**. A frame is claimed static only while the EKF's velocity is
   below ``static_max_speed_m_per_s``: a take-off the image cannot yet tell from rocking would
   otherwise teach the EKF the climb's acceleration as an accelerometer bias, and the metric

@@ -3,9 +3,11 @@
 # the IMU in the EKF as the pose source, in place of the external motion-capture tracker (no
 # external tracker at all: the map, the target and the stop come from the camera alone).
 # Run: hapticnav simulate scenarios/vision_only.yaml (docs/odometry.md#vision-only).
-# Known limit: the VO loses itself facing the plain wall of the last approach (about 44-50 s
-# in), and the run stops there, `failed` with that cause named, before the vehicle is in danger
-# (docs/benchmarks.md#bench_scenarios has the figures of each shipped scenario).
+# Known limit: the last approach. Past the cylinder the VO tracks on the target's few corners
+# (20-35 points, new ones triangulated from candidates as the view changes), and its estimate
+# drifts along the approach (seed 0: 6 cm at 47 s, 27 cm at 50 s, estimate ahead of the
+# truth); the vehicle is still 1.8 m from the target at 50 s (docs/odometry.md#vision-only;
+# docs/benchmarks.md#bench_scenarios has the figures of each shipped scenario).
 duration_s: 50.0
 random_seed: 0
 # The paper's Fig. 9 loop: the scripted operator steers the virtual slave through the haptic

@@ -16,12 +16,14 @@ scenario field, as ``hapticnav simulate --set`` does; each row names how the run
 from __future__ import annotations
 
 import argparse
+import json
 import tempfile
+from pathlib import Path
 
 import _report
 
 from hapticnav.config.scenario import load_scenario
-from hapticnav.simulation.run import run
+from hapticnav.simulation.run import RunFailed, run
 
 COLUMNS = [
     ("status", "{}"),
@@ -72,7 +74,14 @@ def main(argv=None) -> None:
             ]
         )
         with tempfile.TemporaryDirectory() as out:
-            m = run(scenario, out_dir=out, progress=False).metrics
+            try:
+                m = run(scenario, out_dir=out, progress=False).metrics
+            except RunFailed:
+                # A run that stopped early is a row too (its figures up to the stop).
+                m = json.loads((Path(out) / "metrics.json").read_text())
+                report.note(
+                    f"seed {seed}: {m['status']} at {m['stopped_at_s']:.2f} s: {m['error']}"
+                )
         cells = []
         for name, fmt in COLUMNS:
             value = m.get(name)

@@ -3,10 +3,10 @@
 # the IMU in the EKF as the pose source, in place of the external motion-capture tracker (no
 # external tracker at all: the map, the target and the stop come from the camera alone).
 # Run: hapticnav simulate scenarios/vision_only.yaml (docs/odometry.md#vision-only).
-# Known limit: the last approach. Past the cylinder the VO tracks on the target's few corners
-# (20-35 points, new ones triangulated from candidates as the view changes), and its estimate
-# drifts along the approach (seed 0: 6 cm at 47 s, 27 cm at 50 s, estimate ahead of the
-# truth); the vehicle is still 1.8 m from the target at 50 s (docs/odometry.md#vision-only;
+# Known limit: the last approach, past the cylinder. Seed 0 completes its 50 s (no collision,
+# no loss) but the VO, tracking the target's few corners, drifts along the approach (27 cm at
+# 50 s) and the vehicle is still 1.8 m from the target; seeds 1 and 2 lose the VO at about 46 s
+# and stop there, `failed` with that cause named (docs/odometry.md#vision-only;
 # docs/benchmarks.md#bench_scenarios has the figures of each shipped scenario).
 duration_s: 50.0
 random_seed: 0

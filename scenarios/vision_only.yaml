@@ -3,9 +3,11 @@
 # the IMU in the EKF as the pose source, in place of the external motion-capture tracker (no
 # external tracker at all: the map, the target and the stop come from the camera alone).
 # Run: hapticnav simulate scenarios/vision_only.yaml (docs/odometry.md#vision-only).
-# Known limit: the VO loses itself facing the plain wall of the last approach (about 44-50 s
-# in), and the run stops there, `failed` with that cause named, before the vehicle is in danger
-# (docs/benchmarks.md#bench_scenarios has the figures of each shipped scenario).
+# Known limit: the last approach, past the cylinder. Seed 0 completes its 50 s (no collision,
+# no loss) but the VO, tracking the target's few corners, drifts along the approach (27 cm at
+# 50 s) and the vehicle is still 1.8 m from the target; seeds 1 and 2 lose the VO at about 46 s
+# and stop there, `failed` with that cause named (docs/odometry.md#vision-only;
+# docs/benchmarks.md#bench_scenarios has the figures of each shipped scenario).
 duration_s: 50.0
 random_seed: 0
 # The paper's Fig. 9 loop: the scripted operator steers the virtual slave through the haptic

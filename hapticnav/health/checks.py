@@ -159,7 +159,8 @@ class VisualOdometryCheck:
     """Not initialised after ``health.vo_init_timeout_s``; lost for longer than
     ``health.vo_lost_s`` (the cause says how often the VO re-initialised meanwhile); its scale
     drifted (the ratio of its translation to the IMU's, ``odometry.scale_drift``) by more than
-    ``health.vo_scale_drift`` on every observation for longer than ``health.vo_scale_drift_s``.
+    ``health.vo_scale_drift`` on every observation for longer than ``health.vo_scale_drift_s``
+    (an unobserved stretch longer than half of that, a hover, starts the count anew).
 
     Args:
         params: the thresholds.
@@ -169,6 +170,7 @@ class VisualOdometryCheck:
         self.p = params
         self._lost = _Since()
         self._drift = _Since()
+        self._observed_t = None  # the last observed scale's time, s
 
     def update(self, t: float, status_code: float, n_initialisations: float, scale=None):
         """``scale``: ``(scale, excitation m)`` of the VO against the IMU (a scale < 0: not
@@ -197,6 +199,11 @@ class VisualOdometryCheck:
         p = self.p
         if not (math.isfinite(scale) and scale > 0):
             return None  # not observed: the count neither starts nor ends
+        # An unobserved stretch longer than half the tolerance (a hover) starts the count anew:
+        # the drift must be seen for the tolerance, not a few poses either side of a hover.
+        last, self._observed_t = self._observed_t, t
+        if last is not None and t - last > 0.5 * p.vo_scale_drift_s:
+            self._drift.hold(t, False)
         held = self._drift.hold(t, abs(scale - 1.0) > p.vo_scale_drift)
         if held > p.vo_scale_drift_s:
             return (

@@ -198,3 +198,9 @@ def test_visual_odometry_scale_drift_is_named_after_its_tolerance_on_observation
     assert check.update(2.9, 3.0, 1.0, metric) is None
     assert all(check.update(t, 3.0, 1.0, metric) is None for t in np.arange(3.0, 6.0, 0.05))
     assert check.update(6.0, 3.0, 1.0, None) is None  # no estimate (no IMU): nothing judged
+    # A few drifted poses either side of a hover (unobserved for longer than half the
+    # tolerance) are two short drifts, not one long one.
+    check = VisualOdometryCheck(p)
+    hover = [(t, unobserved) for t in np.arange(29.3, 30.44, 0.05)]
+    poses = [(29.24, drifted), (29.28, drifted), *hover, (30.44, drifted), (30.48, drifted)]
+    assert all(check.update(t, 3.0, 1.0, scale) is None for t, scale in poses)

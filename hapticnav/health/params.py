@@ -64,9 +64,11 @@ class HealthParams:
     # within it: 4 s covers a teleoperated start and stop at the paper's walking speeds).
     vo_scale_window_s: float = 4.0
     # Visual odometry: the least RMS motion beyond constant velocity and acceleration in the
-    # window for a scale, m (1 cm: several times a VO's short-term position noise of a few
-    # millimetres).
-    vo_scale_min_excitation_m: float = 0.01
+    # window for a scale, m. 3 cm: three times what the IMU's white noise alone integrates to
+    # over the window (accel_noise_density * sqrt(T^3 / 3) = 2.0e-3 * sqrt(4^3 / 3) = 0.9 cm
+    # for the ADIS16448 over 4 s) and three times the VO's 1 cm position sigma; below that the
+    # ratio measures the sensors' noise, not the scale.
+    vo_scale_min_excitation_m: float = 0.03
     # EKF: a position standard deviation above this ends the run, m.
     ekf_max_position_sigma_m: float = 0.5
     # EKF: every pose rejected (none accepted) for longer than this ends the run, s.

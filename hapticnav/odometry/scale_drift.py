@@ -48,7 +48,7 @@ class ScaleDriftEstimator:
         max_gap_s: a longer gap between two poses starts a new window, s.
     """
 
-    def __init__(self, window_s: float = 4.0, min_excitation_m: float = 0.01, max_gap_s=0.25):
+    def __init__(self, window_s: float = 4.0, min_excitation_m: float = 0.03, max_gap_s=0.25):
         check_positive("window_s", window_s)
         check_positive("min_excitation_m", min_excitation_m)
         check_interval("max_gap_s", max_gap_s, above=0, inf=True)

@@ -113,7 +113,7 @@ class Odometry(LeafSystem):
         initial_position_m,
         initial_yaw_rad: float = 0.0,
         scale_window_s: float = 0.0,
-        scale_min_excitation_m: float = 0.01,
+        scale_min_excitation_m: float = 0.03,
     ):
         super().__init__()
         if not (math.isfinite(scale_window_s) and scale_window_s >= 0):

@@ -4,8 +4,8 @@
 # external tracker at all: the map, the target and the stop come from the camera alone).
 # Run: hapticnav simulate scenarios/vision_only.yaml (docs/odometry.md#vision-only).
 # Known limit: the last approach, past the cylinder. Seed 0 completes its 50 s (no collision,
-# no loss) but the VO, tracking the target's few corners, drifts along the approach (27 cm at
-# 50 s) and the vehicle is still 1.8 m from the target; seeds 1 and 2 lose the VO at about 46 s
+# no loss) but the VO, tracking the target's few corners, drifts along the approach (19 cm at
+# 50 s) and the vehicle is still 1.3 m from the target; seeds 1 and 2 lose the VO at about 46 s
 # and stop there, `failed` with that cause named (docs/odometry.md#vision-only;
 # docs/benchmarks.md#bench_scenarios has the figures of each shipped scenario).
 duration_s: 50.0

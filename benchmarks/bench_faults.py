@@ -53,7 +53,7 @@ from hapticnav.analysis.faults import fault_outcome, hard_moments
 from hapticnav.common.errors import ConfigError
 from hapticnav.config.scenario import load_scenario
 from hapticnav.perception.groundtruth import near_surface
-from hapticnav.perception.occupancy import CubeState
+from hapticnav.perception.occupancy import CubeState, read_saved_map
 from hapticnav.simulation.run import RunFailed, run
 from hapticnav.world.geometry import true_surface_keys
 
@@ -97,14 +97,10 @@ def _span_min(clearance: tuple[np.ndarray, np.ndarray], a: float, b: float) -> f
 def _map_precision(out: Path, scenario) -> tuple[float, int] | None:
     """The precision of the run's final map (its ``map.npz``; OBSTACLE cubes within one cube
     of a true surface) and its OBSTACLE cubes not on any surface; None without a camera map."""
-    path = out / "map.npz"
-    if not path.is_file():
+    saved = read_saved_map(out / "map.npz")
+    if saved is None:
         return None
-    with np.load(path) as saved:
-        if "final_keys" not in saved.files:
-            return None
-        keys, states = saved["final_keys"], saved["final_states"]
-        cube = float(saved["cube_size_m"])
+    keys, states, cube = saved
     obstacle = keys[states == CubeState.OBSTACLE]
     if not len(obstacle):
         return None

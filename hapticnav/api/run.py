@@ -160,16 +160,13 @@ class Run:
 
     def _final_map(self):
         """The final map of ``map.npz``, or None (the plots then use the ground truth)."""
-        path = self.folder / "map.npz"
-        if not path.is_file():
-            return None
-        from hapticnav.perception.occupancy import CubeState, OccupancyMap
+        from hapticnav.perception.occupancy import CubeState, OccupancyMap, read_saved_map
 
-        with np.load(path) as saved:
-            if "final_keys" not in saved.files:
-                return None
-            keys, states = saved["final_keys"], saved["final_states"]
-            occupancy = OccupancyMap(cube_size=float(saved["cube_size_m"]))
+        saved = read_saved_map(self.folder / "map.npz")
+        if saved is None:
+            return None
+        keys, states, cube = saved
+        occupancy = OccupancyMap(cube_size=cube)
         for state in np.unique(states):
             occupancy.set_state(occupancy.key_centers(keys[states == state]), CubeState(state))
         return occupancy

@@ -530,3 +530,19 @@ class OccupancyMap:
         record["last_camera_W"][found] = self._last_camera[index[found]]
         record["time_s"][found] = self._time[index[found]]
         return record
+
+
+def read_saved_map(path, label: str = "final"):
+    """The ``label`` map (``final`` or ``inspection``) of a run folder's ``map.npz`` as
+    ``(keys, states, cube_size_m)``: (N, 3) integer cube keys, their (N,) :class:`CubeState`
+    values and the cube's edge, m; None when the file or that map is not there (a run without
+    the camera's map)."""
+    from pathlib import Path
+
+    path = Path(path)
+    if not path.is_file():
+        return None
+    with np.load(path) as saved:
+        if f"{label}_keys" not in saved.files:
+            return None
+        return saved[f"{label}_keys"], saved[f"{label}_states"], float(saved["cube_size_m"])

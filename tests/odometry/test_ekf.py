@@ -214,27 +214,49 @@ def test_position_sigma_is_the_largest_eigenvalue_of_the_position_block():
         assert _largest_eigenvalue_sym3(A.tolist()) == pytest.approx(expected, rel=1e-12)
 
 
-def _bias_step_run(**ekf_kwargs):
+def _bias_step_steps(seconds: float, **ekf_kwargs):
     """A hovering vehicle whose IMU gets a bias step (0.5 m/s^2 on x, 0.02 rad/s on z, the
-    fault matrix's) over [4, 5) s, with 100 Hz poses of the truth: (times, position errors m,
-    attitude errors rad, the filter, the pose updates)."""
+    fault matrix's) over [4, 5) s, with 100 Hz poses of the truth: yields, at each IMU step,
+    ``(t, the filter, the pose update of this step or None)``."""
     rng = np.random.default_rng(3)
     ekf = make_ekf(**ekf_kwargs)
-    sp, sth = 0.001, math.radians(0.1)
     b_a, b_g = np.array([0.5, 0.0, 0.0]), np.array([0.0, 0.0, 0.02])
-    times, p_err, th_err, updates = [], [], [], []
-    for k in range(1, int(8 * RATE) + 1):
+    for k in range(1, int(seconds * RATE) + 1):
         t = k / RATE
         on = 4.0 <= t < 5.0
         f, w = imu_sample(np.eye(3), np.zeros(3), np.zeros(3), b_a * on, b_g * on, rng)
         ekf.predict(t, f, w)
+        update = None
         if k % 5 == 0:
-            q_m = quat_from_rotvec(rng.normal(0, sth, 3))
-            p_m = np.array([0.0, 0.0, 1.0]) + rng.normal(0, sp, 3)
-            updates.append((t, ekf.correct_pose(t, p_m, q_m, sp, sth)))
+            q_m = quat_from_rotvec(rng.normal(0, BIAS_STEP_SIGMA_TH, 3))
+            p_m = np.array([0.0, 0.0, 1.0]) + rng.normal(0, BIAS_STEP_SIGMA_P, 3)
+            update = ekf.correct_pose(t, p_m, q_m, BIAS_STEP_SIGMA_P, BIAS_STEP_SIGMA_TH)
+        yield t, ekf, update
+
+
+#: The pose noise of :func:`_bias_step_steps`'s tracker: position m, attitude rad.
+BIAS_STEP_SIGMA_P, BIAS_STEP_SIGMA_TH = 0.001, math.radians(0.1)
+
+
+def _errors(ekf) -> tuple[float, float]:
+    """The filter's position (m) and attitude (rad) error against the hover at [0, 0, 1]."""
+    return (
+        float(np.linalg.norm(ekf.x.p - [0.0, 0.0, 1.0])),
+        rotation_angle_rad(quat_to_rotation(ekf.x.q), np.eye(3)),
+    )
+
+
+def _bias_step_run(**ekf_kwargs):
+    """:func:`_bias_step_steps` over 8 s: (times, position errors m, attitude errors rad, the
+    filter, the pose updates)."""
+    times, p_err, th_err, updates = [], [], [], []
+    for t, ekf, update in _bias_step_steps(8.0, **ekf_kwargs):
+        if update is not None:
+            updates.append((t, update))
         times.append(t)
-        p_err.append(np.linalg.norm(ekf.x.p - [0.0, 0.0, 1.0]))
-        th_err.append(rotation_angle_rad(quat_to_rotation(ekf.x.q), np.eye(3)))
+        p, th = _errors(ekf)
+        p_err.append(p)
+        th_err.append(th)
     return np.array(times), np.array(p_err), np.array(th_err), ekf, updates
 
 
@@ -303,30 +325,15 @@ def test_pose_sigma_is_the_covariance_s_while_consistent_and_follows_an_unmodell
     grows with the actual error, from the innovations."""
     from hapticnav.odometry.ekf import _largest_eigenvalue_sym3
 
-    rng = np.random.default_rng(3)
-    ekf = make_ekf()
-    sp, sth = 0.001, math.radians(0.1)
-    b_a, b_g = np.array([0.5, 0.0, 0.0]), np.array([0.0, 0.0, 0.02])
+    sp, sth = BIAS_STEP_SIGMA_P, BIAS_STEP_SIGMA_TH
     rows = []
-    for k in range(1, int(7 * RATE) + 1):
-        t = k / RATE
-        on = 4.0 <= t < 5.0
-        f, w = imu_sample(np.eye(3), np.zeros(3), np.zeros(3), b_a * on, b_g * on, rng)
-        ekf.predict(t, f, w)
-        if k % 5 == 0:
-            q_m = quat_from_rotvec(rng.normal(0, sth, 3))
-            p_m = np.array([0.0, 0.0, 1.0]) + rng.normal(0, sp, 3)
-            ekf.correct_pose(t, p_m, q_m, sp, sth)
+    for t, ekf, _ in _bias_step_steps(7.0):
         P = ekf.P.tolist()
         covariance = [
             math.sqrt(_largest_eigenvalue_sym3([row[a : a + 3] for row in P[a : a + 3]]))
             for a in (0, 6)
         ]
-        error = [
-            np.linalg.norm(ekf.x.p - [0.0, 0.0, 1.0]),
-            rotation_angle_rad(quat_to_rotation(ekf.x.q), np.eye(3)),
-        ]
-        rows.append((t, *covariance, *ekf.pose_sigma(), *error))
+        rows.append((t, *covariance, *ekf.pose_sigma(), *_errors(ekf)))
     t, cov_p, cov_th, sigma_p, sigma_th, err_p, err_th = np.array(rows).T
     before = (t > 1.0) & (t < 4.0)
     # Before the step: the covariance's, but at the rare chance excess of the innovations

@@ -5,7 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from hapticnav.perception.occupancy import CubeState, OccupancyMap, OccupancyParams
+from hapticnav.perception.occupancy import (
+    CubeState,
+    OccupancyMap,
+    OccupancyParams,
+    read_saved_map,
+)
 
 P = np.array([[1.03, 2.04, 0.55]])  # inside cube key (10, 20, 5)
 CAMERAS = [np.array([0.0, 0.0, 1.0]) + [0.0, 0.1 * i, 0.0] for i in range(5)]
@@ -274,3 +279,19 @@ def test_a_snapshot_is_read_only_and_shared_by_deepcopy():
     writable = snap.copy()
     writable.clear()
     assert len(writable) == 0 and len(snap) == 1
+
+
+def test_read_saved_map_returns_a_run_folders_map_or_none(tmp_path):
+    """``map.npz`` as the run writes it reads back key for key and state for state; a folder
+    without it, or a file without that map, gives None."""
+    occupancy = OccupancyMap(cube_size=0.1)
+    occupancy.set_state(np.array([[0.05, 0.05, 1.05], [1.25, -0.35, 0.45]]), CubeState.OBSTACLE)
+    keys, states = occupancy.keys_and_states()
+    path = tmp_path / "map.npz"
+    np.savez_compressed(path, cube_size_m=0.1, final_keys=keys, final_states=states)
+    read_keys, read_states, cube = read_saved_map(path)
+    np.testing.assert_array_equal(read_keys, keys)
+    np.testing.assert_array_equal(read_states, states)
+    assert cube == 0.1 and set(read_states) == {CubeState.OBSTACLE}
+    assert read_saved_map(path, "inspection") is None
+    assert read_saved_map(tmp_path / "none.npz") is None

@@ -670,6 +670,15 @@ class MonocularVO:
         depth = depth[depth > 0.1]
         return float(np.median(depth)) if len(depth) else DEFAULT_DEPTH_M
 
+    def _triangulate(self, X_WC_a, X_WC_b, uv_a, uv_b):
+        """The points of pixels ``uv_a`` / ``uv_b`` seen from ``X_WC_a`` / ``X_WC_b``, and
+        which of them pass the triangulation checks: ``(Triangulation, (N,) bool)``."""
+        intrinsics = self.intrinsics
+        tri = triangulate_rays(
+            X_WC_a, X_WC_b, intrinsics.normalize(uv_a), intrinsics.normalize(uv_b)
+        )
+        return tri, filter_points(tri, self._tri)
+
     def _triangulate_candidates(self, kf_new, k_new) -> int:
         """The candidates triangulated between the keyframe they were detected in and the new
         keyframe where their rays pass the triangulation filter (parallax, ray gap) and both
@@ -692,13 +701,7 @@ class MonocularVO:
             src = self.keyframes[int(k)]
             sel = np.nonzero(self.cand_kf == k)[0]
             uv0, uv1 = self.cand_uv0[sel], self.cand_uv[sel]
-            tri = triangulate_rays(
-                src.X_WC,
-                kf_new.X_WC,
-                self.intrinsics.normalize(uv0),
-                self.intrinsics.normalize(uv1),
-            )
-            good = filter_points(tri, self._tri)
+            tri, good = self._triangulate(src.X_WC, kf_new.X_WC, uv0, uv1)
             err = np.maximum(
                 reprojection_error_px(tri.points_W, src.X_WC, self.intrinsics, uv0),
                 reprojection_error_px(tri.points_W, kf_new.X_WC, self.intrinsics, uv1),
@@ -918,13 +921,7 @@ class MonocularVO:
             sel = self.anchor_kf[ids] == k
             sid = ids[sel]
             uv_a, uv_k = self.anchor_uv[sid], uv[sel]
-            tri = triangulate_rays(
-                anchor.X_WC,
-                kf.X_WC,
-                self.intrinsics.normalize(uv_a),
-                self.intrinsics.normalize(uv_k),
-            )
-            better = filter_points(tri, self._tri)
+            tri, better = self._triangulate(anchor.X_WC, kf.X_WC, uv_a, uv_k)
             better &= tri.parallax_rad > RETRIANGULATE_PARALLAX_GAIN * self.parallax_rad[sid]
             err = np.maximum(
                 reprojection_error_px(tri.points_W, anchor.X_WC, self.intrinsics, uv_a),
@@ -981,10 +978,7 @@ class MonocularVO:
         if not match.ok:
             return 0
         uv1, uv2 = match.uv_1, match.uv_2
-        tri = triangulate_rays(
-            X_WC, partner.X_WC, self.intrinsics.normalize(uv1), self.intrinsics.normalize(uv2)
-        )
-        keep = filter_points(tri, self._tri)
+        tri, keep = self._triangulate(X_WC, partner.X_WC, uv1, uv2)
         pts, par, uv1, uv2 = tri.points_W[keep], tri.parallax_rad[keep], uv1[keep], uv2[keep]
         if not len(pts):
             return 0

@@ -13,9 +13,20 @@ failures with their seeds.
 The sweep resumes: re-running with the same ``--out`` skips finished points, so the oracle map
 can be run first (``--maps ground_truth``) and the camera's map added later.
 
+``--textures-source NAME[,NAME...]`` textures the rooms with the photographs a package ships
+(:mod:`hapticnav.world.texture_sources`: scikit-image's default set and its other photographs,
+scikit-learn's, PyWavelets', mahotas'; ``pip install 'hapticnav[bench]'``): the same seeds'
+rooms once per source, and a table of the camera map's precision and recall per source.
+``--map-only`` stops each run at the end of the inspection period (29.5 s, where the map is
+scored), for the map's figures alone at about 60 % of a full run's cost: success and the stop
+distance are then not judged.
+
     python benchmarks/bench_generality.py --seeds 20 --maps ground_truth --out runs/generality
     python benchmarks/bench_generality.py --seeds 20 --maps ground_truth,perception \
         --out runs/generality --workers 2
+    python benchmarks/bench_generality.py --seeds 3 --maps perception --map-only \
+        --textures-source skimage,skimage-unpicked,scikit-learn,pywavelets,mahotas \
+        --out runs/map-recall --workers 2
 
 The tables go to ``--out`` (``generality.md``, ``.json``, ``.png``) and, with ``--write-docs``,
 into this benchmark's section of docs/benchmarks.md.
@@ -31,7 +42,9 @@ from pathlib import Path
 import _report
 import numpy as np
 
+from hapticnav.analysis.perception import inspection_end_s
 from hapticnav.cli.scenario import write_generated
+from hapticnav.common.errors import ConfigError
 from hapticnav.config.scenario import load_scenario
 from hapticnav.simulation.sweep import (
     DEFAULT_BASE_OVERRIDES,
@@ -40,6 +53,7 @@ from hapticnav.simulation.sweep import (
     planned_points,
     run_sweep,
 )
+from hapticnav.world.texture_sources import TEXTURE_SOURCES, collect
 
 #: Success criteria (the paper experiment's outcome targets, tests/test_paper_experiment.py).
 MIN_CLEARANCE_M = 0.10
@@ -64,7 +78,7 @@ def stop_distance(run_dir: Path, scenario_target, hands_off_from_s: float) -> fl
     return float(np.linalg.norm(x[i, 4:7] - np.asarray(scenario_target)))
 
 
-def _row(seed, map_source, point_dir: Path, scenario) -> dict:
+def _row(seed, map_source, point_dir: Path, scenario, map_only: bool = False) -> dict:
     metrics_path = point_dir / "metrics.json"
     row = {"seed": seed, "map": map_source, "status": "missing"}
     if not metrics_path.is_file():
@@ -80,6 +94,9 @@ def _row(seed, map_source, point_dir: Path, scenario) -> dict:
         map_recall=m.get("map_recall"),
         target_error_m=m.get("target_error_m"),
     )
+    if map_only:  # stopped at the end of the inspection: no outcome to judge
+        row.update(stop_distance_m=math.nan, success=None, why="")
+        return row
     try:
         row["stop_distance_m"] = stop_distance(point_dir, scenario.target.position_m, last_hands_on)
     except (OSError, KeyError):
@@ -126,10 +143,10 @@ def tabulate(rows: list[dict], out: Path) -> str:
     summary = ["", "| map | runs | success | rate |", "|---|---|---|---|"]
     for map_source in sorted({r["map"] for r in rows}):
         done = [r for r in rows if r["map"] == map_source and r["status"] != "missing"]
-        ok = sum(r["success"] for r in done)
+        ok = sum(bool(r["success"]) for r in done)
         rate = f"{100.0 * ok / len(done):.0f} %" if done else "-"
         summary.append(f"| {map_source} | {len(done)} | {ok} | {rate} |")
-    failures = [r for r in rows if r["status"] != "missing" and not r["success"]]
+    failures = [r for r in rows if r["status"] != "missing" and r["success"] is False]
     fail_lines = ["", "Failures:" if failures else "Failures: none."]
     fail_lines += [f"- seed {r['seed']} ({r['map']}): {r['why']}" for r in failures]
     text = "\n".join(summary + [""] + lines + fail_lines) + "\n"
@@ -170,6 +187,64 @@ def plot(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+def source_table(rows: list[dict]) -> str:
+    """Precision and recall of the camera's map per texture source: mean, min, max over the
+    rooms (``map_precision``, ``map_recall`` as defined in docs/design.md, "Metrics")."""
+    lines = [
+        "| textures | map | rooms | precision mean | min | recall mean | min | max |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    keys = sorted({(r["textures"], r["map"]) for r in rows if r["status"] != "missing"})
+    for textures, map_source in keys:
+        done = [
+            r for r in rows
+            if r["textures"] == textures and r["map"] == map_source and r["status"] != "missing"
+        ]  # fmt: skip
+        precision = np.array([np.nan if r["map_precision"] is None else r["map_precision"]
+                              for r in done], dtype=float)  # fmt: skip
+        recall = np.array([np.nan if r["map_recall"] is None else r["map_recall"] for r in done],
+                          dtype=float)  # fmt: skip
+        lines.append(
+            f"| {textures} | {map_source} | {len(done)} | {_fmt(float(np.nanmean(precision)))} | "
+            f"{_fmt(float(np.nanmin(precision)))} | {_fmt(float(np.nanmean(recall)))} | "
+            f"{_fmt(float(np.nanmin(recall)))} | {_fmt(float(np.nanmax(recall)))} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _rooms(args, out: Path, seeds: list[int]) -> list[tuple[str, Path]]:
+    """``(textures label, scenario file)`` of every room, generated where missing."""
+    if args.textures_source and args.textures:
+        raise ConfigError(
+            f"--textures-source: got {args.textures_source!r} with --textures "
+            f"{args.textures!r}; allowed: one of the two"
+        )
+    if not args.textures_source:
+        label = Path(args.textures).name if args.textures else "skimage"
+        sources = [(label, args.textures, out / "rooms")]
+    else:
+        names = [n.strip() for n in args.textures_source.split(",") if n.strip()]
+        for name in names:
+            if name not in TEXTURE_SOURCES:
+                raise ConfigError(
+                    f"--textures-source: got {name!r}; allowed: a comma-separated list of "
+                    f"{', '.join(TEXTURE_SOURCES)}"
+                )
+        sources = []
+        for name in names:
+            folder = out / "textures" / name
+            collect(name, folder)
+            sources.append((name, str(folder), out / "rooms" / name))
+    files = []
+    for label, textures, folder in sources:
+        for seed in seeds:
+            f = folder / f"seed{seed}.yaml"
+            if not f.is_file():
+                write_generated(seed, args.obstacles, f, textures)
+            files.append((label, f.resolve()))
+    return files
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=20, help="rooms 0..N-1 (default 20)")
@@ -180,23 +255,33 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="runs/generality")
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--textures", help="folder of photographs (default: scikit-image's)")
+    sources = ", ".join(TEXTURE_SOURCES)
+    p.add_argument("--textures-source", help=f"comma-separated photograph sets ({sources})")
+    p.add_argument("--map-only", action="store_true",
+                   help="stop at the end of the inspection: the map's figures only")  # fmt: skip
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="a scenario override for every run (repeatable)")  # fmt: skip
     p.add_argument("--table-only", action="store_true", help="tabulate what has finished")
     args, report = _report.parse(p, __file__, argv)
     out = Path(args.out)
-    rooms = out / "rooms"
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
-    files = []
-    for seed in seeds:
-        f = rooms / f"seed{seed}.yaml"
-        if not f.is_file():
-            write_generated(seed, args.obstacles, f, args.textures)
-        files.append(str(f.resolve()))
+    try:
+        rooms = _rooms(args, out, seeds)
+    except ConfigError as error:
+        print(f"error: {error}")
+        return 2
+    label_of = {str(f): label for label, f in rooms}
+    files = [str(f) for _, f in rooms]
     maps = [m.strip() for m in args.maps.split(",") if m.strip()]
+    overrides = list(DEFAULT_BASE_OVERRIDES) + list(args.set)
+    if args.map_only:
+        end = max(inspection_end_s(load_scenario(f)) for f in files)
+        overrides.append(f"duration_s={end}")
     spec = SweepSpec(
         scenario=None,
         params=[SweepParam("scenario", files), SweepParam("map_source", maps)],
         out_dir=out / "sweep",
-        base_overrides=list(DEFAULT_BASE_OVERRIDES),
+        base_overrides=overrides,
     )
     if not args.table_only:
         run_sweep(spec, workers=args.workers)
@@ -204,12 +289,18 @@ def main(argv=None) -> int:
     for point in planned_points(spec):  # the folders run_sweep wrote (keyed on every setting)
         seed = int(Path(point.values["scenario"]).stem.removeprefix("seed"))
         scenario = load_scenario(point.values["scenario"])
-        rows.append(
-            _row(seed, point.values["map_source"], out / "sweep" / "points" / point.slug, scenario)
-        )
-    missing = [f"seed {r['seed']} ({r['map']})" for r in rows if r["status"] == "missing"]
+        point_dir = out / "sweep" / "points" / point.slug
+        row = _row(seed, point.values["map_source"], point_dir, scenario, args.map_only)
+        row["textures"] = label_of[point.values["scenario"]]
+        rows.append(row)
+    missing = [
+        f"seed {r['seed']} ({r['textures']}, {r['map']})" for r in rows if r["status"] == "missing"
+    ]
     if missing:
         report.note(f"not finished ({len(missing)} of {len(rows)}): {', '.join(missing)}")
+    if args.set:
+        report.note(f"overrides for every run: {', '.join(args.set)}")
+    report.note(source_table(rows))
     report.note(tabulate(rows, out))
     plot(rows, out / "generality.png")
     print(f"-> {out / 'generality.md'}, {out / 'generality.png'}")

@@ -34,6 +34,8 @@ def detect_corners(
     block_size_px: int = 3,
     downscale: int = 1,
     mask: np.ndarray | None = None,
+    grid: tuple[int, int] | None = None,
+    floor_quality: float = 0.001,
 ) -> np.ndarray:
     """Shi-Tomasi corners (paper ref. [23]) of a grayscale image, (N, 2) float32 pixels.
 
@@ -47,6 +49,13 @@ def detect_corners(
             2 is ~4x cheaper) and scale the corners back to full-resolution pixels. Any image
             point can be tracked by LK, so the exact sub-pixel corner location is not needed.
         mask: optional uint8 mask (H, W), corners only where non-zero.
+        grid: optional ``(columns, rows)``: the corners spread over the image by a grid of
+            cells (:func:`_grid_corners`): those above ``quality`` times their *cell's*
+            strongest response (and ``floor_quality`` times the image's), taken round robin
+            over the cells up to ``max_corners``, so a photograph's smooth regions keep
+            corners that a threshold relative to its sharpest detail refuses.
+            None: OpenCV's ``goodFeaturesToTrack`` over the whole image.
+        floor_quality: the grid's least response relative to the image's strongest (0..1).
 
     Returns:
         (N, 2) float32 ``(u, v)`` pixel coordinates; ``(0, 2)`` on a textureless image.
@@ -72,6 +81,20 @@ def detect_corners(
             mask = cv2.resize(mask, size, interpolation=cv2.INTER_NEAREST)
     if min(image.shape) < block_size_px + 2:
         return np.zeros((0, 2), np.float32)
+    if grid is not None:
+        corners = _grid_corners(
+            image,
+            grid,
+            max_corners,
+            float(quality),
+            float(floor_quality),
+            max(1.0, min_distance_px / downscale),
+            int(block_size_px),
+            mask,
+        )
+        if downscale > 1:
+            corners = (corners + 0.5) * downscale - 0.5
+        return corners
     corners = cv2.goodFeaturesToTrack(
         image,
         maxCorners=max_corners,
@@ -86,6 +109,45 @@ def detect_corners(
     if downscale > 1:
         corners = (corners + 0.5) * downscale - 0.5
     return corners
+
+
+def _grid_corners(image, grid, max_corners, quality, floor_quality, min_distance, block, mask):
+    """Shi-Tomasi corners spread by a ``(columns, rows)`` grid (see :func:`detect_corners`).
+
+    The minimum-eigenvalue response once over the image; its local maxima within
+    ``min_distance`` (a square window) above ``quality`` times their cell's strongest and
+    ``floor_quality`` times the image's strongest; then ``max_corners`` of them taken round
+    robin over the cells (each cell's strongest, then each cell's second, ...), so a cell
+    with few corners leaves its share to the others. Vectorised (no loop over cells or
+    pixels)."""
+    columns, rows = int(grid[0]), int(grid[1])
+    response = cv2.cornerMinEigenVal(image, block, ksize=3)
+    peak = float(response.max())
+    if not peak > 0:
+        return np.zeros((0, 2), np.float32)
+    radius = int(min_distance)
+    kernel = np.ones((2 * radius + 1, 2 * radius + 1), np.uint8)
+    local_max = (response >= cv2.dilate(response, kernel)) & (response > floor_quality * peak)
+    if mask is not None:
+        local_max &= mask > 0
+    v, u = np.nonzero(local_max)
+    if len(v) == 0:
+        return np.zeros((0, 2), np.float32)
+    strength = response[v, u]
+    h, w = image.shape
+    cell = (v * rows // h) * columns + (u * columns // w)
+    cell_peak = np.zeros(columns * rows, np.float32)
+    np.maximum.at(cell_peak, cell, strength)
+    strong = strength >= quality * cell_peak[cell]
+    v, u, strength, cell = v[strong], u[strong], strength[strong], cell[strong]
+    order = np.lexsort((-strength, cell))  # by cell, strongest first within a cell
+    cell_sorted = cell[order]
+    first = np.searchsorted(cell_sorted, cell_sorted)  # index of each cell's first corner
+    rank = np.empty(len(order), np.int64)
+    rank[order] = np.arange(len(order)) - first  # 0 = the strongest of its cell
+    # Round robin over the cells: every cell's strongest, then every cell's second, ...
+    chosen = np.lexsort((-strength, rank))[:max_corners]
+    return np.stack((u[chosen], v[chosen]), axis=1).astype(np.float32)
 
 
 @dataclass
@@ -237,14 +299,18 @@ class KeyframeBuffer:
         """The most recently added keyframe, or None when empty."""
         return self._frames[-1] if self._frames else None
 
-    def candidate_pairs(self) -> list[tuple[Keyframe, Keyframe]]:
+    def candidate_pairs(
+        self, baseline_min_m: float | None = None
+    ) -> list[tuple[Keyframe, Keyframe]]:
         """Keyframe pairs to try, in order (paper's selection); empty if none qualifies.
 
         The first keyframe of every pair is the newest one. The second is, for the first pair,
         the latest keyframe whose camera position is farther than ``baseline_min_m`` from the
         newest one; the following pairs use the next older keyframes that also satisfy the
-        baseline range; at most ``max_candidates`` pairs.
+        baseline range; at most ``max_candidates`` pairs. ``baseline_min_m`` (m, below
+        ``baseline_max_m``) replaces the buffer's own least baseline for this call.
         """
+        least = self.baseline_min_m if baseline_min_m is None else float(baseline_min_m)
         if len(self._frames) < 2:
             return []
         frames = list(self._frames)
@@ -252,7 +318,5 @@ class KeyframeBuffer:
         older = frames[-2::-1]  # newest-first
         positions = np.array([frame.X_WC[:3, 3] for frame in older])
         distances = np.linalg.norm(positions - newest.X_WC[:3, 3], axis=1)
-        eligible = np.flatnonzero(
-            (distances > self.baseline_min_m) & (distances <= self.baseline_max_m)
-        )
+        eligible = np.flatnonzero((distances > least) & (distances <= self.baseline_max_m))
         return [(newest, older[i]) for i in eligible[: self.max_candidates]]

@@ -19,6 +19,7 @@ from hapticnav.common.errors import (
     check_interval,
     check_positive,
     check_range,
+    check_vector,
     dotted,
 )
 from hapticnav.perception.keyframes import detect_corners
@@ -42,6 +43,13 @@ class CornerParams:
     # Detect on the image shrunk by this integer factor (2: ~4x cheaper; LK tracks the
     # corners at full resolution, so their sub-pixel location does not matter).
     downscale: int = 2
+    # Spread the corners by a grid of (columns, rows) cells, each with an equal share of
+    # ``max_corners`` and its own threshold (``quality`` times the cell's strongest response;
+    # ``detect_corners``'s ``grid``); [] = one threshold over the whole image (OpenCV's
+    # goodFeaturesToTrack).
+    grid_cells: list[int] = field(default_factory=lambda: [8, 6])
+    # With the grid: the least response relative to the image's strongest.
+    floor_quality: float = 0.001
 
     def detect(self, gray: np.ndarray) -> np.ndarray:
         """Shi-Tomasi corners (N, 2) px of the grayscale ``gray`` (:func:`detect_corners`)."""
@@ -51,12 +59,19 @@ class CornerParams:
             quality=self.quality,
             min_distance_px=self.min_distance_px,
             downscale=self.downscale,
+            grid=tuple(self.grid_cells) if self.grid_cells else None,
+            floor_quality=self.floor_quality,
         )
 
     def validate(self, prefix: str = "corners") -> None:
         """Check every value; raises ConfigError naming ``prefix.field``, value and range."""
         check_fields(check_int, prefix, self, ("max_corners", "downscale"), 1)
         check_interval(dotted(prefix, "quality"), self.quality, above=0, at_most=1)
+        check_interval(dotted(prefix, "floor_quality"), self.floor_quality, above=0, below=1)
+        if self.grid_cells:
+            check_vector(dotted(prefix, "grid_cells"), self.grid_cells, 2)
+            for i, n in enumerate(self.grid_cells):
+                check_int(f"{dotted(prefix, 'grid_cells')}[{i}]", n, 1, 64)
         check_positive(dotted(prefix, "min_distance_px"), self.min_distance_px)
 
 
@@ -80,6 +95,17 @@ class KeyframeParams:
     # flight (ground-truth poses) it gives the same map at the end of the inspection, for
     # more time per frame (the frames looking at the far end of the room cost 3 pairs, not 1).
     retry_after_filter_failure: bool = False
+    # A map update takes its pair at least this far apart, m (0 = never), when the last
+    # update's pair was a short one that refused, for their expected error alone, at least
+    # ``long_pair_refused_fraction`` of its points (those that passed every other check),
+    # and the buffer holds such a keyframe within ``baseline_max_m`` (else the usual pair);
+    # never two long pairs in a row. Ours, beyond the paper: a point's range error grows as
+    # range^2 / baseline (``triangulation.max_range_error_m``), so the paper's 15-20 cm
+    # pairs map surfaces up to ~4 m only, and an obstacle the inspection sees from 4-5 m
+    # alone stayed out of the map; where the short pairs map everything they see (the
+    # default room) no long pair is taken (benchmarks/bench_map_replay.py).
+    long_baseline_m: float = 0.3
+    long_pair_refused_fraction: float = 0.1
     # Baseline of the bootstrap pair that seeds the LK depth prior when no triangulated point
     # is in view, m (small, so that the disparity stays within the LK pyramid's range).
     bootstrap_baseline_m: float = 0.05
@@ -95,6 +121,20 @@ class KeyframeParams:
             inf=True,
         )
         check_int(dotted(prefix, "max_candidates"), self.max_candidates, 1)
+        check_interval(
+            dotted(prefix, "long_pair_refused_fraction"),
+            self.long_pair_refused_fraction,
+            above=0,
+            at_most=1,
+        )
+        if self.long_baseline_m != 0:
+            check_interval(
+                dotted(prefix, "long_baseline_m"),
+                self.long_baseline_m,
+                above=("baseline_min_m", self.baseline_min_m),
+                below=("baseline_max_m", self.baseline_max_m),
+                note="or 0 (off)",
+            )
         check_bool(dotted(prefix, "retry_after_filter_failure"), self.retry_after_filter_failure)
         check_interval(
             dotted(prefix, "bootstrap_baseline_m"),

@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -81,6 +81,7 @@ class FrameDiagnostics:
     n_depth_prior: int = 0  # corners whose LK depth prior came from triangulated data
     map_updated: bool = False  # a pair succeeded and its points were inserted
     baseline_m: float = float("nan")  # baseline of the successful pair, m
+    long_pair: bool = False  # the pairs tried were long ones (``keyframes.long_baseline_m``)
     n_tracked: int = 0  # LK tracks of the last pair tried
     n_fb_ok: int = 0  # ... after the forward-backward check
     n_ransac_inliers: int = 0  # ... after RANSAC
@@ -171,6 +172,7 @@ class PerceptionPipeline:
         self.last_points_W = np.zeros((0, 3))
         self.last_points_origin_W = np.zeros(3)
         self._frame_index = 0
+        self._long_pair_due = False  # the next map update takes a long pair
         self._target_marked_rays = 0
         # (frame index, X_WC, outline corners (4, 2) px) of the last search's detection.
         self._target_track = None
@@ -469,7 +471,13 @@ class PerceptionPipeline:
             diag.bootstrapped = True
 
     def _update_map(self, diag: FrameDiagnostics) -> None:
-        pairs = self.keyframes.candidate_pairs()
+        kp = self.params.keyframes
+        pairs = []
+        if self._long_pair_due:
+            pairs = self.keyframes.candidate_pairs(kp.long_baseline_m)
+            diag.long_pair = bool(pairs)
+        self._long_pair_due = False
+        pairs = pairs or self.keyframes.candidate_pairs()
         if not pairs:
             diag.failure = "no keyframe beyond the baseline threshold"
             return
@@ -514,6 +522,8 @@ class PerceptionPipeline:
                     focal_px=self.intrinsics.focal_mean_px,
                 )
                 diag.n_pose_refused = int(np.count_nonzero(exact & ~keep))
+            if kp.long_baseline_m > 0 and not diag.long_pair:
+                self._long_pair_due = self._far_refused(triangulation, keep)
             points = triangulation.points_W[keep]
             if self.params.third_view_min_ncc > 0 and len(points):
                 points = points[self._third_view_consistent(first, second, points)]
@@ -538,6 +548,19 @@ class PerceptionPipeline:
             diag.baseline_m = float(np.linalg.norm(first.X_WC[:3, 3] - second.X_WC[:3, 3]))
             diag.failure = ""
             return
+
+    def _far_refused(self, triangulation, keep) -> bool:
+        """True when at least ``keyframes.long_pair_refused_fraction`` of the points that
+        passed every check but the expected error's were refused for it (the pair's baseline
+        too short for their range)."""
+        loose = filter_points(
+            triangulation,
+            replace(self.params.triangulation, max_range_error_m=math.inf),
+            focal_px=self.intrinsics.focal_mean_px,
+        )
+        n_loose = int(np.count_nonzero(loose))
+        refused = int(np.count_nonzero(loose & ~keep))
+        return n_loose > 0 and refused >= self.params.keyframes.long_pair_refused_fraction * n_loose
 
     def _update_target(self, diag, time_s, detection, X_WC) -> None:
         self.last_detection = detection
@@ -588,6 +611,7 @@ class PerceptionPipeline:
         self.target_estimate = None
         self.n_target_rays = 0
         self._frame_index = 0
+        self._long_pair_due = False  # the next map update takes a long pair
         self._target_marked_rays = 0
         self._target_track = None
         self.last_target_roi = None

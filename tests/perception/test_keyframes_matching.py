@@ -190,3 +190,49 @@ def test_predicted_pixels_behind_the_other_camera_keep_their_position(intrinsics
     # 4 m ahead of a is 2 m ahead of b: the offset from the centre doubles (pinhole).
     np.testing.assert_allclose(out[1], [intrinsics.cx + 100.0, intrinsics.cy], atol=1e-9)
     assert np.all(np.isfinite(out))
+
+
+def test_a_long_pair_reaches_farther_back():
+    buffer = KeyframeBuffer(capacity=20, baseline_min_m=0.15, baseline_max_m=0.6)
+    ys = 0.03 * np.arange(20)  # 3 cm a frame
+    for i, y in enumerate(ys):
+        buffer.add(_frame(0.1 * i, y))
+    newest = ys[-1]
+    short = buffer.candidate_pairs()[0][1].X_WC[1, 3]
+    long = buffer.candidate_pairs(0.3)[0][1].X_WC[1, 3]
+    # The latest keyframe beyond each least baseline, within the buffer's most.
+    assert newest - short == pytest.approx(0.18) and newest - long == pytest.approx(0.33)
+    assert buffer.candidate_pairs(0.6) == []  # none beyond the most
+
+
+def _two_contrasts():
+    """Left half: a random texture at full contrast; right half: the same at 5 %."""
+    rng = np.random.default_rng(3)
+    texture = cv2.resize(rng.uniform(0, 255, (60, 94)), (752, 480), interpolation=cv2.INTER_NEAREST)
+    image = np.full((480, 752), 128.0)
+    image[:, :376] = texture[:, :376]
+    image[:, 376:] = 128.0 + 0.05 * (texture[:, 376:] - 128.0)
+    return np.clip(image, 0, 255).astype(np.uint8)
+
+
+def test_grid_corners_spread_over_regions_of_low_contrast():
+    image = _two_contrasts()
+    whole = detect_corners(image, max_corners=200, downscale=2)
+    grid = detect_corners(image, max_corners=200, downscale=2, grid=(8, 6))
+    # One threshold relative to the strongest corner leaves the faint half without corners
+    # (5 % contrast: ~2.5e-3 of the response); per-cell thresholds give it its share.
+    assert np.count_nonzero(whole[:, 0] > 380) == 0
+    right = np.count_nonzero(grid[:, 0] > 380)
+    assert len(grid) == 200 and 80 <= right <= 120
+    # Every cell of the grid that has texture gets corners.
+    cells = np.unique((grid[:, 1] * 6 // 480) * 8 + grid[:, 0] * 8 // 752)
+    assert len(cells) == 48
+    # A corner is a local maximum: the nearest two are at least a pixel apart.
+    d = np.linalg.norm(grid[:, None] - grid[None], axis=2) + 1e9 * np.eye(len(grid))
+    assert d.min() >= 2.0
+    # A flat image still has none; the mask still applies.
+    assert detect_corners(np.full((480, 752), 128, np.uint8), grid=(8, 6)).shape == (0, 2)
+    mask = np.zeros((480, 752), np.uint8)
+    mask[:, :376] = 255
+    masked = detect_corners(image, max_corners=200, downscale=2, grid=(8, 6), mask=mask)
+    assert len(masked) > 0 and masked[:, 0].max() < 380

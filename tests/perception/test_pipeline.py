@@ -472,3 +472,44 @@ def test_pairs_from_poses_the_odometry_is_unsure_of_map_no_wrong_cubes(sequence,
         assert precision == 1.0 and refused > 1000
     else:
         assert precision < 0.7 and refused == 0
+
+
+FAR_WALL_X_M = 4.6
+
+
+@pytest.fixture(scope="module")
+def far_wall_sweep():
+    """A sideways sweep (1 cm a frame) in front of a wall 4.6 m away: beyond the reach of the
+    15-20 cm pairs (a point's expected range error there exceeds a cube)."""
+    intrinsics = CameraIntrinsics.from_fov()
+    wall = wall_plane(
+        x_m=FAR_WALL_X_M, y_range_m=(-3.0, 3.0), z_range_m=(0.0, 2.5), seed=5, pixel_size_m=0.01
+    )
+    frames = []
+    for i in range(60):
+        p_WC = np.array([0.0, -0.3 + 0.01 * i, 1.2])
+        X_WC = look_at(p_WC, [FAR_WALL_X_M, p_WC[1], 1.2])
+        frames.append((i / 30.0, render_planes([wall], intrinsics, X_WC)[0], X_WC))
+    return intrinsics, frames
+
+
+@pytest.mark.parametrize("long_baseline_m", [0.0, 0.3])
+def test_a_far_surface_is_mapped_by_long_pairs(far_wall_sweep, long_baseline_m):
+    intrinsics, frames = far_wall_sweep
+    params = PerceptionParams()
+    params.keyframes.long_baseline_m = long_baseline_m
+    pipeline = PerceptionPipeline(intrinsics, params)
+    diagnostics = [pipeline.process(t, image, X_WC) for t, image, X_WC in frames]
+    obstacles = pipeline.map.centers(CubeState.OBSTACLE)
+    long_pairs = [d for d in diagnostics if d.long_pair]
+    if long_baseline_m == 0:
+        # The short pairs refuse the wall's points for their expected error: no map.
+        assert not long_pairs and len(obstacles) < 10
+        return
+    # The short pairs' refusals bring long pairs (>= 30 cm), which map the wall; never two
+    # long pairs in a row.
+    assert long_pairs and all(d.baseline_m >= 0.3 for d in long_pairs if d.map_updated)
+    updates = [d for d in diagnostics if d.n_pairs_tried]
+    assert not any(a.long_pair and b.long_pair for a, b in zip(updates, updates[1:], strict=False))
+    assert len(obstacles) > 100
+    assert np.mean(np.abs(obstacles[:, 0] - FAR_WALL_X_M) < 0.1 + 1e-9) > 0.95

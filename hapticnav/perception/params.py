@@ -36,8 +36,13 @@ class CornerParams:
 
     # Corners per frame (strongest first); ~300 keeps LK + the check under budget.
     max_corners: int = 300
-    # Minimum corner response relative to the strongest one (OpenCV qualityLevel).
-    quality: float = 0.01
+    # Minimum corner response relative to the strongest one (OpenCV qualityLevel); with the
+    # grid, the strongest of the corner's cell. 0.1 %: the round robin over the cells takes a
+    # cell's weaker corners only after every cell's stronger ones, so a low threshold adds
+    # corners where the image has few and takes none from elsewhere (replayed inspections:
+    # recall +0.01-0.02 over 1 %, precision unchanged; bench_map_replay.py). Without the grid
+    # (``grid_cells: []``) use OpenCV's usual 0.01.
+    quality: float = 0.001
     # Minimum distance between corners, px.
     min_distance_px: float = 7.0
     # Detect on the image shrunk by this integer factor (2: ~4x cheaper; LK tracks the

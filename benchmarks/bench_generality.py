@@ -11,7 +11,10 @@ target when the vehicle came to rest for good in the hands-off period), and list
 failures with their seeds.
 
 The sweep resumes: re-running with the same ``--out`` skips finished points, so the oracle map
-can be run first (``--maps ground_truth``) and the camera's map added later.
+can be run first (``--maps ground_truth``) and the camera's map added later. ``--set
+FIELD=VALUE`` (repeatable) changes a setting of every room, e.g. the vehicle's own odometry
+(``--set odometry.pose_source=visual_odometry``); the table then adds the odometry's ATE and a
+room succeeds only with ATE <= 5 cm.
 
     python benchmarks/bench_generality.py --seeds 20 --maps ground_truth --out runs/generality
     python benchmarks/bench_generality.py --seeds 20 --maps ground_truth,perception \
@@ -32,6 +35,7 @@ import _report
 import numpy as np
 
 from hapticnav.cli.scenario import write_generated
+from hapticnav.common.errors import ConfigError
 from hapticnav.config.scenario import load_scenario
 from hapticnav.simulation.sweep import (
     DEFAULT_BASE_OVERRIDES,
@@ -45,6 +49,8 @@ from hapticnav.simulation.sweep import (
 MIN_CLEARANCE_M = 0.10
 FINAL_DISTANCE_M = 0.50
 FINAL_TOLERANCE_M = 0.05
+#: The odometry's error bound with the vehicle's own odometry (vision-only target), m.
+MAX_ATE_M = 0.05
 #: The vehicle is at rest below this speed, m/s.
 REST_SPEED_M_PER_S = 0.05
 
@@ -79,6 +85,8 @@ def _row(seed, map_source, point_dir: Path, scenario) -> dict:
         map_precision=m.get("map_precision"),
         map_recall=m.get("map_recall"),
         target_error_m=m.get("target_error_m"),
+        ate_m=m.get("odometry_ate_m"),
+        pose_source=scenario.odometry.pose_source,
     )
     try:
         row["stop_distance_m"] = stop_distance(point_dir, scenario.target.position_m, last_hands_on)
@@ -93,6 +101,10 @@ def _row(seed, map_source, point_dir: Path, scenario) -> dict:
         reasons.append(f"clearance {row['min_clearance_m']:.3f} m")
     if not abs(row["final_distance_m"] - FINAL_DISTANCE_M) <= FINAL_TOLERANCE_M:
         reasons.append(f"final distance {row['final_distance_m']:.3f} m")
+    if row["pose_source"] == "visual_odometry" and not (
+        row["ate_m"] is not None and row["ate_m"] <= MAX_ATE_M
+    ):
+        reasons.append(f"ATE {_fmt(row['ate_m'])} m")
     row["success"] = not reasons
     row["why"] = ", ".join(reasons)
     return row
@@ -109,10 +121,11 @@ def _fmt(v, digits=3):
 
 
 def tabulate(rows: list[dict], out: Path) -> str:
+    ate = any(r.get("pose_source") == "visual_odometry" for r in rows)
     lines = [
         "| seed | map | success | collisions | min clearance m | final distance m | stop "
-        "distance m | map precision | map recall | target error m |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "distance m | map precision | map recall | target error m |" + (" ATE m |" if ate else ""),
+        "|---|---|---|---|---|---|---|---|---|---|" + ("---|" if ate else ""),
     ]
     for r in rows:
         if r["status"] == "missing":
@@ -122,6 +135,7 @@ def tabulate(rows: list[dict], out: Path) -> str:
             f"{_fmt(r['min_clearance_m'])} | {_fmt(r['final_distance_m'])} | "
             f"{_fmt(r['stop_distance_m'])} | {_fmt(r.get('map_precision'))} | "
             f"{_fmt(r.get('map_recall'))} | {_fmt(r.get('target_error_m'))} |"
+            + (f" {_fmt(r.get('ate_m'))} |" if ate else "")
         )
     summary = ["", "| map | runs | success | rate |", "|---|---|---|---|"]
     for map_source in sorted({r["map"] for r in rows}):
@@ -181,6 +195,8 @@ def main(argv=None) -> int:
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--textures", help="folder of photographs (default: scikit-image's)")
     p.add_argument("--table-only", action="store_true", help="tabulate what has finished")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
+                   help="a setting of every room (repeatable)")  # fmt: skip
     args, report = _report.parse(p, __file__, argv)
     out = Path(args.out)
     rooms = out / "rooms"
@@ -192,11 +208,15 @@ def main(argv=None) -> int:
             write_generated(seed, args.obstacles, f, args.textures)
         files.append(str(f.resolve()))
     maps = [m.strip() for m in args.maps.split(",") if m.strip()]
+    try:  # a bad --set is named before any run starts
+        load_scenario(files[0], overrides=list(DEFAULT_BASE_OVERRIDES) + list(args.overrides))
+    except ConfigError as exc:
+        p.error(str(exc))
     spec = SweepSpec(
         scenario=None,
         params=[SweepParam("scenario", files), SweepParam("map_source", maps)],
         out_dir=out / "sweep",
-        base_overrides=list(DEFAULT_BASE_OVERRIDES),
+        base_overrides=list(DEFAULT_BASE_OVERRIDES) + list(args.overrides),
     )
     if not args.table_only:
         run_sweep(spec, workers=args.workers)

@@ -1,0 +1,58 @@
+"""benchmarks/bench_generality.py judges a room's run: the outcome targets, and the odometry's
+error bound when the vehicle flies on its own odometry."""
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+from hapticnav.config.scenario import load_scenario
+
+_BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+@pytest.fixture
+def bench(monkeypatch):
+    monkeypatch.syspath_prepend(str(_BENCHMARKS))  # the benchmark imports _report beside it
+    spec = importlib.util.spec_from_file_location(
+        "bench_generality", _BENCHMARKS / "bench_generality.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "bench_generality", module)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _point(tmp_path, ate_m):
+    metrics = {
+        "status": "completed",
+        "collisions": 0,
+        "min_clearance_m": 0.3,
+        "final_target_distance_m": 0.49,
+        "map_precision": 0.99,
+        "map_recall": 0.6,
+        "target_error_m": 0.01,
+        "odometry_ate_m": ate_m,
+    }
+    (tmp_path / "metrics.json").write_text(json.dumps(metrics))
+    return tmp_path  # no logs.npz: the stop distance is nan, which the verdict does not use
+
+
+@pytest.mark.parametrize(
+    ("pose_source", "ate_m", "success"),
+    [
+        ("ground_truth", 0.20, True),  # the tracker's ATE is not judged
+        ("visual_odometry", 0.04, True),
+        ("visual_odometry", 0.06, False),
+        ("visual_odometry", None, False),  # no ATE is not a pass
+    ],
+)
+def test_a_vision_only_room_succeeds_only_within_the_ate_bound(
+    bench, tmp_path, pose_source, ate_m, success
+):
+    scenario = load_scenario(None, overrides=[f"odometry.pose_source={pose_source}"])
+    row = bench._row(0, "perception", _point(tmp_path, ate_m), scenario)
+    assert row["success"] is success
+    assert ("ATE" in row["why"]) is (not success)

@@ -223,7 +223,7 @@ def main(argv=None) -> int:
     rows = []
     for point in planned_points(spec):  # the folders run_sweep wrote (keyed on every setting)
         seed = int(Path(point.values["scenario"]).stem.removeprefix("seed"))
-        scenario = load_scenario(point.values["scenario"])
+        scenario = load_scenario(point.values["scenario"], overrides=list(spec.base_overrides))
         rows.append(
             _row(seed, point.values["map_source"], out / "sweep" / "points" / point.slug, scenario)
         )

@@ -149,12 +149,17 @@ class PoseUpdate:
 
 
 class _Step:
-    """One buffered prediction: state and covariance at ``t`` and the IMU sample at ``t``."""
+    """One buffered prediction: state and covariance at ``t`` and the IMU sample at ``t``.
 
-    __slots__ = ("t", "f", "w", "x", "P")
+    ``P`` is None until it is needed (:meth:`ErrorStateEkf._covariance_at`); ``step`` is what
+    computes it from the previous buffered step's: the prediction's ``(q, f_c, w_c, dt)``
+    (:meth:`ErrorStateEkf._propagate_covariance`).
+    """
 
-    def __init__(self, t, f, w, x, P):
-        self.t, self.f, self.w, self.x, self.P = t, f, w, x, P
+    __slots__ = ("t", "f", "w", "x", "P", "step")
+
+    def __init__(self, t, f, w, x, P, step=None):
+        self.t, self.f, self.w, self.x, self.P, self.step = t, f, w, x, P, step
 
 
 class ErrorStateEkf:
@@ -207,7 +212,7 @@ class ErrorStateEkf:
         x0 = x0.copy()
         x0.q = x0.q / np.linalg.norm(x0.q)
         self.x = x0
-        self.P = np.diag(sigma0**2)
+        self._P0 = np.diag(sigma0**2)  # the covariance while the buffer is empty
         self._F = np.eye(15)  # the transition matrix, its constant entries set once
         n = self.noise
         self._q_rate = np.zeros(15)  # diagonal process noise per second
@@ -241,15 +246,23 @@ class ErrorStateEkf:
     # ------------------------------------------------------------------ prediction
     def _propagate(self, x: NominalState, P: np.ndarray, f, w, dt: float):
         """One step of length ``dt`` with the (bias-uncorrected) sample ``f``, ``w`` (3 each:
-        arrays or sequences of floats).
+        arrays or sequences of floats): :meth:`_propagate_nominal`, then
+        :meth:`_propagate_covariance`."""
+        if dt <= 0.0:
+            return x, P
+        xn, step = self._propagate_nominal(x, f, w, dt)
+        return xn, self._propagate_covariance(P, step)
+
+    def _propagate_nominal(self, x: NominalState, f, w, dt: float):
+        """The nominal state after a step of length ``dt`` > 0, and what the covariance's step
+        needs (``(q, f_c, w_c, dt)`` as floats, for :meth:`_propagate_covariance`); leaves the
+        step's acceleration less gravity in ``self._a_W``.
 
         The elementwise maths is on Python floats (for 3-vectors numpy's per-call cost is most
         of the time); every matrix product is numpy's on the same operands as the textbook
         form (``R_mid @ f_c``, ``R @ [-f_c dt]x``, ``F @ P @ F.T``), so the result is the same
         to the bit (``tests/odometry/test_ekf_step.py``).
         """
-        if dt <= 0.0:
-            return x, P
         qw, qx, qy, qz = x.q.tolist()
         b_a, b_g = x.b_a.tolist(), x.b_g.tolist()
         f0, f1, f2 = _floats3(f)
@@ -284,6 +297,12 @@ class ErrorStateEkf:
             x.b_a,
             x.b_g,
         )
+        return xn, (qw, qx, qy, qz, fx, fy, fz, wx, wy, wz, dt)
+
+    def _propagate_covariance(self, P: np.ndarray, step) -> np.ndarray:
+        """``F P F^T + Q dt`` (symmetrised, a new array) for the step ``(q, f_c, w_c, dt)`` of
+        :meth:`_propagate_nominal` (``F`` at the attitude before the step)."""
+        qw, qx, qy, qz, fx, fy, fz, wx, wy, wz, dt = step
         F = self._F
         F[0, 3] = F[1, 4] = F[2, 5] = dt
         R = _rotation(qw, qx, qy, qz)
@@ -297,7 +316,47 @@ class ErrorStateEkf:
         diagonal += self._q_rate * dt
         Pn += Pn.T
         Pn *= 0.5
-        return xn, Pn
+        return Pn
+
+    # ------------------------------------------------------------------ covariance
+    @property
+    def P(self) -> np.ndarray:
+        """The error-state covariance (15 x 15) at :attr:`t` (do not change it in place).
+
+        The prediction propagates the nominal state at every IMU sample and the covariance
+        only when it is needed (read here, a pose correction at a buffered step, a step leaving
+        the buffer): the same products on the same operands in the same order, so the same
+        numbers to the bit, without the covariance steps a correction's re-integration
+        replaces before anything reads them.
+        """
+        if not self._buffer:
+            return self._P0
+        return self._covariance_at(len(self._buffer) - 1)
+
+    @P.setter
+    def P(self, value: np.ndarray) -> None:
+        if self._buffer:
+            self._buffer[-1].P = value
+        else:
+            self._P0 = value
+
+    def _covariance_at(self, i: int) -> np.ndarray:
+        """The covariance of buffered step ``i``, computing those of the steps before it that
+        are not yet known (the buffer's first step's always is)."""
+        buf = self._buffer
+        j = i
+        while buf[j].P is None:
+            j -= 1
+        P = buf[j].P
+        for k in range(j + 1, i + 1):
+            step = buf[k]
+            P = step.P = self._step_covariance(P, step)
+        return P
+
+    def _step_covariance(self, P: np.ndarray, step: _Step) -> np.ndarray:
+        """The covariance of buffered ``step`` from its predecessor's ``P`` (the same for a
+        step of zero length)."""
+        return P if step.step is None else self._propagate_covariance(P, step.step)
 
     def predict(self, t_s: float, f_B, w_B) -> bool:
         """Advances to ``t_s`` with the IMU sample taken at ``t_s``; False if it was refused.
@@ -327,7 +386,9 @@ class ErrorStateEkf:
             f_mid = (0.5 * (a0 + fl[0]), 0.5 * (a1 + fl[1]), 0.5 * (a2 + fl[2]))
             w_mid = (0.5 * (b0 + wl[0]), 0.5 * (b1 + wl[1]), 0.5 * (b2 + wl[2]))
         dt = t_s - self.t
-        self.x, self.P = self._propagate(self.x, self.P, f_mid, w_mid, dt)
+        step = None
+        if dt > 0.0:
+            self.x, step = self._propagate_nominal(self.x, f_mid, w_mid, dt)
         if dt > 0.0:
             # The IMU's own displacement: its acceleration in W (the step's, rotated with the
             # estimated attitude and bias) integrated twice.
@@ -348,9 +409,15 @@ class ErrorStateEkf:
         if f is self._f:
             f, w = f.copy(), w.copy()
         self._f, self._w, self._fl, self._wl = f, w, fl, wl
-        self._buffer.append(_Step(self.t, f, w, self.x, self.P.copy()))
-        while self._buffer[0].t < self.t - self.history_s:
-            self._buffer.popleft()
+        buf = self._buffer
+        new = _Step(self.t, f, w, self.x, None, step)
+        if not buf:  # the buffer's first step has a known covariance
+            new.P = self._step_covariance(self._P0, new)
+        buf.append(new)
+        while buf[0].t < self.t - self.history_s:
+            if buf[1].P is None:
+                buf[1].P = self._step_covariance(buf[0].P, buf[1])
+            buf.popleft()
         self.n_predictions += 1
         return bool(good)
 
@@ -421,7 +488,7 @@ class ErrorStateEkf:
             i -= 1
         base = buf[i]
         later = [buf[j] for j in range(i + 1, len(buf))]
-        x, P = base.x, base.P
+        x, P = base.x, self._covariance_at(i)
         if later:
             f_mid = base.f + (later[0].f - base.f) * 0.5 * (t_capture_s - base.t) / max(
                 later[0].t - base.t, 1e-12
@@ -487,9 +554,9 @@ class ErrorStateEkf:
         self.n_accepted += 1
         self.last_accepted_capture_s = self.t if t_c is None else t_c
         if t_c is None:
-            self.x, self.P = xn, Pn
+            self.x, self.P = xn, Pn  # (the last buffered step's covariance, if any)
             if self._buffer:
-                self._buffer[-1].x, self._buffer[-1].P = xn.copy(), Pn.copy()
+                self._buffer[-1].x = xn
             return PoseUpdate(ACCEPTED, chi2=chi2, residual=residual, covariance_scale=scale)
         # Re-integrate the buffered samples after the capture time.
         x, P, t_prev = xn, Pn, t_c
@@ -501,16 +568,21 @@ class ErrorStateEkf:
             w_prev = base.w + frac * (later[0].w - base.w)
         else:
             # The capture lies after the last IMU step (within 1e-9 s): nothing to replay.
-            self.x, self.P = x, P
-            self._buffer[-1].x, self._buffer[-1].P = x.copy(), P.copy()
+            self.x, self.P = x, P  # (the last buffered step's)
+            self._buffer[-1].x = x
             return PoseUpdate(ACCEPTED, chi2=chi2, residual=residual, covariance_scale=scale)
-        for step in later:
-            x, P = self._propagate(
-                x, P, 0.5 * (f_prev + step.f), 0.5 * (w_prev + step.w), step.t - t_prev
-            )
-            step.x, step.P = x.copy(), P.copy()
+        # The nominal state of every later step; the covariance of the first (from the
+        # corrected one at t_c), the others' when needed (P).
+        for k, step in enumerate(later):
+            dt = step.t - t_prev
+            transition = None
+            if dt > 0.0:
+                f_mid, w_mid = 0.5 * (f_prev + step.f), 0.5 * (w_prev + step.w)
+                x, transition = self._propagate_nominal(x, f_mid, w_mid, dt)
+            step.x, step.step = x, transition
+            step.P = None if k else self._step_covariance(P, step)
             t_prev, f_prev, w_prev = step.t, step.f, step.w
-        self.x, self.P = x, P
+        self.x = x
         return PoseUpdate(
             ACCEPTED,
             chi2=chi2,

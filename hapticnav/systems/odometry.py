@@ -25,13 +25,16 @@ POSE_MEASUREMENT_SIZE = len(POSE_MEASUREMENT_LABELS)
 
 
 # Discrete state: the estimate (13, published by a state output port: no Python call when the
-# controller reads it) and [sigma (15), valid (1), diagnostics (...), pose_sigma (2: the
-# initial one; the port computes it from the filter when read), scale_drift (2)].
+# controller reads it) and [sigma (15), valid (1), diagnostics (...), pose_sigma (2), scale_drift
+# (2)]; sigma, the diagnostics' position std and pose_sigma stay the initial ones: their ports
+# compute them from the filter when read (the filter's covariance is computed when needed).
 _N_DIAG = len(ODOMETRY_DIAGNOSTICS_LABELS)
 _DIAG = slice(29, 29 + _N_DIAG)
 _POSE_SIGMA = slice(29 + _N_DIAG, 31 + _N_DIAG)
 _SCALE = slice(31 + _N_DIAG, 33 + _N_DIAG)
 _SIZE = 13 + 15 + 1 + _N_DIAG + 2 + 2
+#: Where the diagnostics' position std is in the vector the update writes.
+_SIGMA_POSITION = 29 + ODOMETRY_DIAGNOSTICS_LABELS.index("sigma_position_m")
 
 
 class _EkfHolder(HeldByReference):
@@ -139,13 +142,14 @@ class Odometry(LeafSystem):
             {self.xd_ticket()},
         )
         self.DeclareVectorOutputPort("v_WB", 3, self._calc_v, {self.xd_ticket()})
-        self.DeclareVectorOutputPort("sigma", 15, self._calc_sigma, {self.xd_ticket()})
+        # sigma and diagnostics (its position std) from the filter's covariance when read.
+        self.DeclareVectorOutputPort("sigma", 15, self._calc_sigma, {self.all_state_ticket()})
         self.DeclareVectorOutputPort(
             "covariance", 225, self._calc_covariance, {self.all_state_ticket()}
         )
         self.DeclareVectorOutputPort("valid", 1, self._calc_valid, {self.xd_ticket()})
         self.DeclareVectorOutputPort(
-            "diagnostics", _N_DIAG, self._calc_diagnostics, {self.xd_ticket()}
+            "diagnostics", _N_DIAG, self._calc_diagnostics, {self.all_state_ticket()}
         )
         # Computed when read (the perception at the camera's rate, the logger), not at each
         # IMU step: from the filter held in the abstract state.
@@ -161,7 +165,7 @@ class Odometry(LeafSystem):
             period_sec=1.0 / imu.rate_hz, offset_sec=0.0, update=self._update
         )
         self.DeclareForcedUnrestrictedUpdateEvent(self._update)
-        self._out = np.empty(_SIZE)
+        self._out = self._initial_vector()  # (its sigma and position std stay the initial)
 
     # ------------------------------------------------------------------ helpers
     def _sigma0(self) -> np.ndarray:
@@ -243,23 +247,23 @@ class Odometry(LeafSystem):
                     scale, excitation = holder.scale.estimate()
                     holder.last_scale = (scale if math.isfinite(scale) else -1.0, excitation)
         # One buffer for the whole state group (copied by set_value).
+        # (sigma and the diagnostics' position std are left as they are: their ports compute
+        # them from the filter's covariance when read, so the filter computes its covariance
+        # only then, see ErrorStateEkf.P.)
         x = self._out
         ekf.write_vehicle_state(x)
-        sigma = x[13:28]
-        np.maximum(np.diagonal(ekf.P), 0.0, out=sigma)
-        np.sqrt(sigma, out=sigma)
         age = t - ekf.last_accepted_capture_s
         chi2 = holder.last_chi2
-        b_a, b_g = ekf.x.b_a.tolist(), ekf.x.b_g.tolist()
-        x[28 : _DIAG.stop] = (
+        x[28:_SIGMA_POSITION] = (
             1.0 if age <= self._params.max_correction_age_s else 0.0,
             ekf.n_accepted,
             ekf.n_rejected,
             ekf.n_bad_imu,
             chi2 if math.isfinite(chi2) else -1.0,
-            ekf.position_sigma_m(),
-            *b_a,
-            *b_g,
+        )
+        x[_SIGMA_POSITION + 1 : _DIAG.stop] = (
+            *ekf.x.b_a.tolist(),
+            *ekf.x.b_g.tolist(),
             ekf.last_accepted_capture_s if ekf.n_accepted else -1.0,
         )
         x[_SCALE] = holder.last_scale
@@ -280,7 +284,13 @@ class Odometry(LeafSystem):
         output.set_value(context.get_discrete_state(self._estimate).get_value()[10:13])
 
     def _calc_sigma(self, context, output):
-        output.set_value(self._xd(context)[0:15])
+        ekf = self.ekf(context)
+        if ekf is None:
+            output.set_value(self._xd(context)[0:15])  # the initial
+            return
+        sigma = output.get_mutable_value()
+        np.maximum(np.diagonal(ekf.P), 0.0, out=sigma)
+        np.sqrt(sigma, out=sigma)
 
     def _calc_covariance(self, context, output):
         ekf = self.ekf(context)
@@ -292,6 +302,9 @@ class Odometry(LeafSystem):
 
     def _calc_diagnostics(self, context, output):
         output.set_value(self._xd(context)[16 : 16 + _N_DIAG])
+        ekf = self.ekf(context)
+        if ekf is not None:
+            output.SetAtIndex(_SIGMA_POSITION - 29, ekf.position_sigma_m())
 
     def _calc_pose_sigma(self, context, output):
         ekf = self.ekf(context)

@@ -97,3 +97,67 @@ def test_prediction_leaves_the_given_state_and_buffered_steps_unchanged():
         np.testing.assert_array_equal(getattr(first.x, name), getattr(kept[0], name))
     np.testing.assert_array_equal(first.P, kept[1])
     np.testing.assert_array_equal(ekf._buffer[1].f, [0.1, 0.0, 9.81])
+
+
+def _drive(ekf: ErrorStateEkf, rng, *, read_every_step: bool, history_s: float):
+    """400 IMU steps at 500 Hz with delayed, noisy poses (some offset far enough to be gated
+    out, and a run of them that is then accepted with the covariance scaled), a repeated
+    sample time, and the covariance read after every call (``read_every_step``: what a filter
+    propagating it at every sample holds) or only now and then. Returns what was read."""
+    seen = []
+    for k in range(1, 401):
+        t = 0.002 * k
+        f = np.array([0.3, -0.2, 9.81]) + 0.5 * rng.standard_normal(3)
+        w = np.array([0.1, 0.05, -0.2]) + 0.2 * rng.standard_normal(3)
+        ekf.predict(t, f, w)
+        if k % 97 == 0:
+            ekf.predict(t, f, w)  # a second sample at the same instant: a zero-length step
+        if read_every_step:
+            seen.append(ekf.P)
+        if k % 5 == 3:
+            t_c = t - 0.002 * int(rng.integers(0, int(history_s / 0.002) + 2))
+            offset = 0.5 if 200 <= k < 280 else 0.0
+            p_m = ekf.x.p + offset + 1e-3 * rng.standard_normal(3)
+            ekf.correct_pose(t_c, p_m, ekf.x.q, 1e-3, 1e-3)
+            if read_every_step:
+                seen.append(ekf.P)
+        if k % 50 == 0:
+            seen.append((t, ekf.P, ekf.pose_sigma(), ekf.position_sigma_m()))
+    return seen
+
+
+@pytest.mark.parametrize("history_s", [0.02, 0.5])
+def test_the_covariance_computed_when_read_is_the_per_sample_one_to_the_bit(history_s):
+    """The prediction leaves the covariance's step until something needs it (a read, a pose
+    at a buffered step, a step leaving the buffer); a filter read after every call computes
+    it at every sample, as the textbook filter does. Both hold the same numbers to the bit, at
+    every read and in every buffered step, whatever the latency and the gate did (with
+    ``history_s`` 0.02 s the buffer drops steps whose covariance nobody read, and poses
+    arrive too old)."""
+    rng = np.random.default_rng(3)
+    x0, _ = _random_state(rng)
+    x0.b_a[:] = x0.b_g[:] = 0.0
+    made = [
+        ErrorStateEkf(t0_s=0.0, x0=x0, sigma0=np.full(15, 0.05), history_s=history_s)
+        for _ in range(2)
+    ]
+    every = _drive(made[0], np.random.default_rng(4), read_every_step=True, history_s=history_s)
+    lazy = _drive(made[1], np.random.default_rng(4), read_every_step=False, history_s=history_s)
+    eager, lazy_filter = made
+    # The poses were accepted, gated out, and accepted with the covariance scaled.
+    assert lazy_filter.n_accepted >= 5 and lazy_filter.n_rejected >= 5
+    assert lazy_filter.n_inflations >= 1
+    checkpoints = [row for row in every if type(row) is tuple]
+    assert len(checkpoints) == len(lazy) == 8
+    for (t, P, pose_sigma, sigma_p), (t2, P2, pose_sigma2, sigma_p2) in zip(
+        checkpoints, lazy, strict=True
+    ):
+        assert t == t2 and pose_sigma == pose_sigma2 and sigma_p == sigma_p2
+        np.testing.assert_array_equal(P, P2)
+    for name in ("p", "v", "q", "b_a", "b_g"):
+        np.testing.assert_array_equal(getattr(eager.x, name), getattr(lazy_filter.x, name))
+    assert len(eager._buffer) == len(lazy_filter._buffer)
+    for i in range(len(lazy_filter._buffer)):
+        np.testing.assert_array_equal(
+            eager._covariance_at(i), lazy_filter._covariance_at(i), f"buffered step {i}"
+        )

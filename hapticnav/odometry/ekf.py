@@ -489,7 +489,7 @@ class ErrorStateEkf:
         base = buf[i]
         later = [buf[j] for j in range(i + 1, len(buf))]
         x, P = base.x, self._covariance_at(i)
-        if later:
+        if later and t_capture_s > base.t:  # (a capture at a buffered step needs no step)
             f_mid = base.f + (later[0].f - base.f) * 0.5 * (t_capture_s - base.t) / max(
                 later[0].t - base.t, 1e-12
             )
@@ -563,9 +563,10 @@ class ErrorStateEkf:
         f_prev = base.f
         w_prev = base.w
         if later:
-            frac = (t_c - base.t) / max(later[0].t - base.t, 1e-12)
-            f_prev = base.f + frac * (later[0].f - base.f)
-            w_prev = base.w + frac * (later[0].w - base.w)
+            if t_c > base.t:  # (a capture at a buffered step: its sample)
+                frac = (t_c - base.t) / max(later[0].t - base.t, 1e-12)
+                f_prev = base.f + frac * (later[0].f - base.f)
+                w_prev = base.w + frac * (later[0].w - base.w)
         else:
             # The capture lies after the last IMU step (within 1e-9 s): nothing to replay.
             self.x, self.P = x, P  # (the last buffered step's)

@@ -184,6 +184,7 @@ class Odometry(LeafSystem):
         x[4:7] = self._p0
         x[13:28] = self._sigma0()
         x[_POSE_SIGMA] = x[13], x[19]
+        x[_SIGMA_POSITION] = x[13]  # the initial covariance's largest position std
         x[_SCALE] = -1.0, 0.0
         return x
 

@@ -188,3 +188,34 @@ def test_noisy_truth_source_has_its_documented_noise_drift_and_latency():
     # After ~15 s the drift adds 0.002 * sqrt(15) = 7.7 mm std per axis: total ~9 mm.
     late = e[:, -30:].std()
     assert 0.006 < late < 0.013, late
+
+
+def test_sigma_and_position_std_are_the_filter_covariance_s_whenever_read():
+    """``sigma`` and the diagnostics' ``sigma_position_m`` are computed from the filter's
+    covariance when read (the filter computes it only then): at the start, the initial
+    covariance's (before the first step too), and after each step the covariance's at that
+    step, which the IMU's noise makes grow."""
+    params = OdometryParams()
+    system = Odometry(params=params, imu=ImuParams(), initial_position_m=[0, 0, 1])
+    simulator = Simulator(system)
+    context = simulator.get_mutable_context()
+    system.GetInputPort("imu_measurement").FixValue(context, np.r_[0.1, 0, 9.81, 0, 0, 0.2])
+    index = ODOMETRY_DIAGNOSTICS_LABELS.index("sigma_position_m")
+    fresh = system.CreateDefaultContext()
+    assert system.GetOutputPort("diagnostics").Eval(fresh)[index] == pytest.approx(
+        params.initial_position_sigma_m
+    )
+    simulator.Initialize()
+    diagnostics = system.GetOutputPort("diagnostics").Eval(context)
+    assert diagnostics[index] == pytest.approx(params.initial_position_sigma_m)
+    previous = 0.0
+    for t in (0.02, 0.1, 0.5):
+        simulator.AdvanceTo(t)
+        ekf = system.ekf(context)
+        P = ekf.P
+        sigma = system.GetOutputPort("sigma").Eval(context)
+        np.testing.assert_array_equal(sigma, np.sqrt(np.diagonal(P)))
+        position_std = system.GetOutputPort("diagnostics").Eval(context)[index]
+        assert position_std == pytest.approx(math.sqrt(np.linalg.eigvalsh(P[0:3, 0:3]).max()))
+        assert t - 0.0021 < ekf.t <= t and sigma[0] > previous
+        previous = sigma[0]

@@ -91,15 +91,22 @@ def _leaf_classes():
 def _instrument(seconds: dict, calls: dict) -> None:
     """Wraps every method of every LeafSystem class of ``hapticnav.systems``: the CPU time of
     each outermost call of a block's method, less that of the other blocks' methods it calls
-    (an input port's evaluation), goes to that block."""
+    (an input port's evaluation), goes to that block, named by the class of the system called
+    (a method a class inherits, such as the ``SlaveSupervisor``'s of the
+    ``PassivitySupervisor``, counts as the subclass's: one block, one row)."""
     import functools
     import inspect
 
     stack = []  # [block, CPU time of nested calls into other blocks]
 
-    def wrap(name, fn):
+    def block_name(system) -> str:
+        cls = type(system)
+        return f"{cls.__module__.rsplit('.', 1)[-1]}.{cls.__name__}"
+
+    def wrap(fn):
         @functools.wraps(fn)
         def wrapper(*args, **kwargs):
+            name = block_name(args[0])
             if stack and stack[-1][0] == name:  # a block calling itself: its own time
                 return fn(*args, **kwargs)
             frame = [name, 0.0]
@@ -117,10 +124,10 @@ def _instrument(seconds: dict, calls: dict) -> None:
 
         return wrapper
 
-    for module_name, cls in _leaf_classes():
+    for _, cls in _leaf_classes():
         for attr, value in list(vars(cls).items()):
             if inspect.isfunction(value) and not attr.startswith("__"):
-                setattr(cls, attr, wrap(f"{module_name}.{cls.__name__}", value))
+                setattr(cls, attr, wrap(value))
 
 
 def _floor() -> None:

@@ -11,7 +11,9 @@ Prediction (each IMU sample, measured specific force ``f_m`` and rate ``w_m`` in
     a_W = R_mid (f_m - b_a) + g    p += v dt + a_W dt^2 / 2     v += a_W dt
     q = q ⊗ Exp((w_m - b_g) dt)    P = F P F^T + Q
 
-with ``R_mid`` the attitude half-way through the step.
+with ``R_mid`` the attitude half-way through the step. The nominal state is propagated at
+every sample, the covariance when it is needed (:attr:`ErrorStateEkf.P`): the same products
+on the same operands in the same order, so the same numbers to the bit.
 
 The sample used over ``[t_(k-1), t_k]`` is the mean of the samples at both ends (trapezoid).
 ``Q`` follows from the IMU's noise densities and bias random walks.
@@ -42,10 +44,10 @@ adaptive Kalman filtering", IEEE TAC 1970). It counts only where it is significa
 squared residuals), so a consistent filter's pose sigma is its covariance's.
 
 Latency: the image is taken before its pose is known. Every prediction is stored in a buffer
-(time, IMU sample, state, covariance) of ``history_s``; a pose captured at ``t_c`` is applied
-to the state at ``t_c`` (propagated from the last buffered step before it) and the buffered IMU
-samples after ``t_c`` are re-integrated up to now. Without latency compensation the pose is
-applied to the current state as if it had been captured now.
+(time, IMU sample, state, covariance or what its step needs) of ``history_s``; a pose captured
+at ``t_c`` is applied to the state at ``t_c`` (propagated from the last buffered step before
+it) and the buffered IMU samples after ``t_c`` are re-integrated up to now. Without latency
+compensation the pose is applied to the current state as if it had been captured now.
 
 Bad input is refused and counted, never propagated: a non-finite IMU sample is replaced by the
 last good one (time still advances); a pose with NaN, a non-unit quaternion, a non-positive std,

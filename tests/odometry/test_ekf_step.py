@@ -2,7 +2,9 @@
 
 :meth:`ErrorStateEkf._propagate` does its elementwise maths on Python floats and keeps numpy's
 matrix products on the same operands; this checks it against the plain formulation of the
-module docstring on random states, samples and steps, to the bit.
+module docstring on random states, samples and steps, to the bit; and the covariance the
+filter computes only when it is needed against that of a filter read after every call (a
+per-sample propagation), to the bit.
 """
 
 import math

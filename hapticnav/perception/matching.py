@@ -443,6 +443,40 @@ def _bound_searched(searched, points, intrinsics, max_searched: int):
     return bounded, index[order[max_searched:]]
 
 
+@dataclass
+class ForwardTracks:
+    """The first half of a keyframe match (:func:`track_forward`): the first keyframe's corners
+    tracked into the second image; :func:`complete_match` finishes it (backward tracks, RANSAC,
+    known-pose gate). Splitting the match lets a caller spread it over two frames.
+
+    Attributes:
+        result: the :class:`MatchResult` being built: its ``diagnostics`` hold the corner and
+            forward-track counts, and ``failure`` is already set when too few corners or
+            tracks remain (``complete_match`` then returns it as it is).
+        The others are the state the second half needs (tracked points and their
+        first-image corners, which were searched along their epipolar segments, their depth
+        estimates, the LK levels, the search pyramids and the depth interval).
+    """
+
+    kf1: Keyframe
+    kf2: Keyframe
+    intrinsics: CameraIntrinsics
+    params: MatchParams
+    result: MatchResult
+    p0: np.ndarray | None = None
+    p1: np.ndarray | None = None
+    searched: np.ndarray | None = None
+    depths_1: np.ndarray | None = None
+    levels: int = 0
+    pyramids: tuple | None = None
+    depth_range: tuple[float, float] = (0.0, 0.0)
+
+    @property
+    def ok(self) -> bool:
+        """True while the match can still succeed (enough forward tracks)."""
+        return self.result.ok
+
+
 def match_keyframes(
     kf1: Keyframe,
     kf2: Keyframe,
@@ -476,7 +510,37 @@ def match_keyframes(
     Returns:
         A :class:`MatchResult`; empty with ``diagnostics.failure`` set (never raises) when
         there are too few corners, tracks or inliers (e.g. a textureless image).
+
+    The same as ``complete_match(track_forward(...))`` with these arguments (the two halves
+    of the match, for a caller that spreads them over two frames).
     """
+    return complete_match(
+        track_forward(
+            kf1,
+            kf2,
+            intrinsics,
+            params,
+            corner_depths_m=corner_depths_m,
+            depth_range_m=depth_range_m,
+            max_searched_corners=max_searched_corners,
+        )
+    )
+
+
+def track_forward(
+    kf1: Keyframe,
+    kf2: Keyframe,
+    intrinsics: CameraIntrinsics,
+    params: MatchParams | None = None,
+    *,
+    corner_depths_m=None,
+    depth_range_m: tuple[float, float] | None = None,
+    max_searched_corners: int | None = None,
+) -> ForwardTracks:
+    """The first half of :func:`match_keyframes` (same arguments): the corners' starting
+    guesses (depth estimates, epipolar search) and the forward LK tracks. LK runs only on the
+    corners it is to track (those searched and not found, or skipped by
+    ``max_searched_corners``, are left out: each track is independent of the others)."""
     params = params or MatchParams()
     if not isinstance(kf1, Keyframe) or not isinstance(kf2, Keyframe):
         raise ValueError(f"kf1 and kf2 must be Keyframe; got {type(kf1)}, {type(kf2)}")
@@ -491,12 +555,13 @@ def match_keyframes(
             )
 
     result = MatchResult()
+    tracks = ForwardTracks(kf1, kf2, intrinsics, params, result)
     diag = result.diagnostics
     corners = kf1.ensure_corners()
     diag.n_corners = len(corners)
     if len(corners) < params.min_matches:
         diag.failure = f"too few corners ({len(corners)} < {params.min_matches})"
-        return result
+        return tracks
 
     p0 = corners.reshape(-1, 1, 2).astype(np.float32)
     if corner_depths_m is None:
@@ -554,17 +619,52 @@ def match_keyframes(
         )
     else:
         not_found = skipped
-    p1, ok_forward = _lk(kf1.gray, kf2.gray, p0, params, initial, levels)
-    ok_forward[not_found] = False
+    p1, ok_forward = _lk_subset(kf1.gray, kf2.gray, p0, params, initial, levels, not_found)
     inside = intrinsics.in_image(p1.reshape(-1, 2))
     ok_forward &= inside
     diag.n_tracked = int(np.count_nonzero(ok_forward))
     if diag.n_tracked < params.min_matches:
         diag.failure = f"too few LK tracks ({diag.n_tracked} < {params.min_matches})"
-        return result
+        return tracks
+    tracks.p0, tracks.p1 = p0[ok_forward], p1[ok_forward]
+    tracks.searched, tracks.depths_1 = searched[ok_forward], depths_1[ok_forward]
+    tracks.levels, tracks.pyramids = levels, (pyramid_1, pyramid_2)
+    tracks.depth_range = (near, far)
+    return tracks
 
-    p0, p1 = p0[ok_forward], p1[ok_forward]
-    searched, depths_1 = searched[ok_forward], depths_1[ok_forward]
+
+def _lk_subset(image_from, image_to, points, params, initial, levels, left_out):
+    """:func:`_lk` of ``points`` (N,1,2) except those of index ``left_out``, whose results are
+    (their input points, not OK): the same tracks as LK of every point, for the others."""
+    if len(left_out) == 0:
+        return _lk(image_from, image_to, points, params, initial, levels)
+    track = np.ones(len(points), bool)
+    track[left_out] = False
+    tracked = points.copy()
+    ok = np.zeros(len(points), bool)
+    if np.any(track):
+        tracked[track], ok[track] = _lk(
+            image_from,
+            image_to,
+            np.ascontiguousarray(points[track]),
+            params,
+            None if initial is None else np.ascontiguousarray(initial[track]),
+            levels,
+        )
+    return tracked, ok
+
+
+def complete_match(tracks: ForwardTracks) -> MatchResult:
+    """The second half of :func:`match_keyframes`, from :func:`track_forward`'s tracks: the
+    backward tracks and the forward-backward check, RANSAC and the known-pose gate."""
+    result = tracks.result
+    if not result.ok:
+        return result
+    diag = result.diagnostics
+    kf1, kf2, intrinsics, params = tracks.kf1, tracks.kf2, tracks.intrinsics, tracks.params
+    p0, p1, searched, depths_1 = tracks.p0, tracks.p1, tracks.searched, tracks.depths_1
+    pyramid_1, pyramid_2 = tracks.pyramids
+    guess = params.lk_initial_guess
     # Backward guess: for a corner with a depth estimate, the forward track's motion undone
     # at that depth (its depth in camera 2 is approximated by its depth in camera 1); for a
     # searched corner, an independent search of the tracked point's own epipolar segment in
@@ -582,11 +682,13 @@ def match_keyframes(
             p1,
             intrinsics,
             (kf2, kf1),
-            (near, far),
+            tracks.depth_range,
             params,
         )
         ok_search_back[np.flatnonzero(searched)[~found]] = False
-    p0_back, ok_backward = _lk(kf2.gray, kf1.gray, p1, params, initial, levels)
+    p0_back, ok_backward = _lk_subset(
+        kf2.gray, kf1.gray, p1, params, initial, tracks.levels, np.flatnonzero(~ok_search_back)
+    )
     fb_error = np.linalg.norm((p0_back - p0).reshape(-1, 2), axis=1)
     keep = ok_backward & ok_search_back & (fb_error < fb_threshold_px(params, intrinsics))
     diag.n_fb_ok = int(np.count_nonzero(keep))

@@ -48,9 +48,11 @@ from hapticnav.perception.camera_model import CameraIntrinsics, pixel_rays_W
 from hapticnav.perception.epipolar_search import patches_ncc, sample_patches
 from hapticnav.perception.keyframes import Keyframe, KeyframeBuffer
 from hapticnav.perception.matching import (
+    ForwardTracks,
     MatchResult,
-    match_keyframes,
+    complete_match,
     predict_pixels,
+    track_forward,
     triangulate_match,
 )
 from hapticnav.perception.occupancy import CubeState, OccupancyMap
@@ -104,6 +106,16 @@ class FrameDiagnostics:
     ms_matching: float = 0.0  # matching + triangulation + insertion
     ms_target: float = 0.0
     ms_total: float = 0.0
+
+
+@dataclass
+class _PendingUpdate:
+    """A map update started at one frame, completed at the next (its pair's second half)."""
+
+    tracks: ForwardTracks  # the forward tracks of the first pair
+    pairs: list  # the candidate pairs (Keyframe, Keyframe), the first one started
+    depths: np.ndarray  # the newest keyframe's corners' depth prior, m (NaN = none)
+    bootstrap: bool  # the bootstrap pair (its points seed the depth prior only)
 
 
 class PerceptionPipeline:
@@ -175,6 +187,9 @@ class PerceptionPipeline:
         # (frame index, X_WC, outline corners (4, 2) px) of the last search's detection.
         self._target_track = None
         self._seed_points_W = np.zeros((0, 3))
+        # The map update whose second half runs at the next frame (see _start_map_update).
+        self._pending: _PendingUpdate | None = None
+        self._bootstrap_failed = False
         self._executor = (
             ThreadPoolExecutor(max_workers=1, thread_name_prefix="target")
             if self.detector is not None and self.params.parallel_target
@@ -219,21 +234,6 @@ class PerceptionPipeline:
         cp = self.params.corners
         self.last_points_W = np.zeros((0, 3))
 
-        map_frame = self._frame_index % self.params.map_every_n_frames == 0
-        corners = cp.detect(gray) if map_frame else None
-        diag.n_corners = 0 if corners is None else len(corners)
-        keyframe = Keyframe(
-            time_s=time_s,
-            gray=gray,
-            X_WC=X_WC,
-            corners=corners,
-            sigma_position_m=sigma_p,
-            sigma_attitude_rad=sigma_th,
-        )
-        self.keyframes.add(keyframe)
-        t_corners = time.perf_counter()
-        diag.ms_corners = 1e3 * (t_corners - start)
-
         run_target = (
             self.detector is not None and self._target_frame() and self._target_may_be_in_view(X_WC)
         )
@@ -247,10 +247,32 @@ class PerceptionPipeline:
             diag.target_searched, diag.target_roi = True, roi is not None
         if run_target and self._executor is not None:
             future = self._executor.submit(self._timed_detect, gray, roi)
+
+        # The second half of the map update started at the previous frame, before this frame
+        # enters the keyframe buffer (which is then as that update saw it).
+        t_finish = time.perf_counter()
+        if self._pending is not None:
+            self._complete_map_update(diag)
+        t_finished = time.perf_counter()
+
+        map_frame = self._frame_index % self.params.map_every_n_frames == 0
+        corners = cp.detect(gray) if map_frame else None
+        diag.n_corners = 0 if corners is None else len(corners)
+        keyframe = Keyframe(
+            time_s=time_s,
+            gray=gray,
+            X_WC=X_WC,
+            corners=corners,
+            sigma_position_m=sigma_p,
+            sigma_attitude_rad=sigma_th,
+        )
+        self.keyframes.add(keyframe)
+        t_corners = time.perf_counter()
+        diag.ms_corners = 1e3 * (t_corners - t_finished)
         if map_frame:
-            self._update_map(diag)
+            self._start_map_update(diag)
         t_map = time.perf_counter()
-        diag.ms_matching = 1e3 * (t_map - t_corners)
+        diag.ms_matching = 1e3 * ((t_map - t_corners) + (t_finished - t_finish))
 
         if run_target:
             if future is not None:
@@ -405,7 +427,7 @@ class PerceptionPipeline:
         if not in_first.any():
             return keep
         index = np.flatnonzero(in_first)
-        first_patches = sample_patches(first.gray_float32(), uv_first[index], patch)
+        first_patches = sample_patches(first.gray, uv_first[index], patch)
         ncc_sum = np.zeros(len(index))
         n_views = np.zeros(len(index), int)
         for i in chosen:
@@ -414,7 +436,7 @@ class PerceptionPipeline:
             if inside.any():
                 ncc_sum[inside] += patches_ncc(
                     (first_patches[0][inside], first_patches[1][inside]),
-                    sample_patches(frames[i].gray_float32(), uv[inside], patch),
+                    sample_patches(frames[i].gray, uv[inside], patch),
                 )
                 n_views[inside] += 1
         seen = n_views > 0
@@ -432,112 +454,156 @@ class PerceptionPipeline:
         uv[~(ahead & k.in_image(uv, margin_px))] = np.nan
         return uv
 
-    def _bootstrap(self, diag: FrameDiagnostics) -> None:
-        """Seed the depth prior from a short-baseline pair (points not inserted in the map)."""
+    def _bootstrap_partner(self) -> Keyframe | None:
+        """The keyframe of the bootstrap pair with the newest one: the one nearest to
+        ``keyframes.bootstrap_baseline_m`` from it, at least half of that away; else None."""
         frames = list(self.keyframes)
         newest = frames[-1]
         older = frames[-2::-1]
         if not older:
-            return
+            return None
         distances = np.array([np.linalg.norm(f.X_WC[:3, 3] - newest.X_WC[:3, 3]) for f in older])
         target = self.params.keyframes.bootstrap_baseline_m
         eligible = np.flatnonzero(distances >= 0.5 * target)
         if len(eligible) == 0:
-            return
-        partner = older[eligible[np.argmin(np.abs(distances[eligible] - target))]]
-        match = match_keyframes(
-            newest,
-            partner,
+            return None
+        return older[eligible[np.argmin(np.abs(distances[eligible] - target))]]
+
+    def _track_forward(self, first: Keyframe, second: Keyframe, depths) -> ForwardTracks:
+        return track_forward(
+            first,
+            second,
             self.intrinsics,
             self.params.matching,
+            corner_depths_m=depths,
             depth_range_m=search_depth_range_m(self.params.triangulation),
             max_searched_corners=self.params.search_max_corners or None,
         )
-        if not match.ok:
-            return
-        triangulation = triangulate_match(newest, partner, match, self.intrinsics)
-        seed_filter = TriangulationFilter(
-            **{
-                **self.params.triangulation.__dict__,
-                "min_parallax_deg": 0.2,
-                "max_range_error_m": math.inf,  # seeds only start LK: accuracy is not needed
-            }
-        )
-        keep = filter_points(triangulation, seed_filter, focal_px=self.intrinsics.focal_mean_px)
-        if np.any(keep):
-            self._seed_points_W = triangulation.points_W[keep]
-            diag.bootstrapped = True
 
-    def _update_map(self, diag: FrameDiagnostics) -> None:
+    def _start_map_update(self, diag: FrameDiagnostics) -> None:
+        """The first half of the map update of the newest keyframe: its pairs, its corners'
+        depth prior and the forward tracks of its first pair (:func:`track_forward`); the
+        next frame completes it (:meth:`_complete_map_update`).
+
+        With no triangulated point in view (no depth prior) the update is a *bootstrap*: the
+        pair is the short-baseline one (``keyframes.bootstrap_baseline_m``), whose points only
+        seed the depth prior of the next update; when a bootstrap seeds nothing, the next
+        update without a prior matches its first pair directly, its corners searched along
+        their epipolar segments (``search_max_corners`` of them)."""
         pairs = self.keyframes.candidate_pairs()
         if not pairs:
             diag.failure = "no keyframe beyond the baseline threshold"
             return
         newest = pairs[0][0]
         depths, diag.n_depth_prior = self._depth_prior(newest)
-        if diag.n_depth_prior == 0:
-            self._bootstrap(diag)
-            depths, diag.n_depth_prior = self._depth_prior(newest)
-        for first, second in pairs:
+        partner = None
+        if diag.n_depth_prior == 0 and not self._bootstrap_failed:
+            partner = self._bootstrap_partner()
+        self._bootstrap_failed = False
+        if partner is not None:
+            tracks = self._track_forward(newest, partner, None)
+            self._pending = _PendingUpdate(tracks, [(newest, partner)], depths, bootstrap=True)
+        else:
+            tracks = self._track_forward(*pairs[0], depths)
+            self._pending = _PendingUpdate(tracks, pairs, depths, bootstrap=False)
+
+    def _complete_map_update(self, diag: FrameDiagnostics) -> None:
+        """The second half of the pending map update (:meth:`_start_map_update`): its first
+        pair's match completed (:func:`complete_match`), then, until one succeeds, the next
+        pairs matched whole; the points triangulated, filtered and inserted."""
+        pending, self._pending = self._pending, None
+        if pending.bootstrap:
+            self._complete_bootstrap(diag, pending)
+            return
+        for k, (first, second) in enumerate(pending.pairs):
             diag.n_pairs_tried += 1
-            match = match_keyframes(
-                first,
-                second,
-                self.intrinsics,
-                self.params.matching,
-                corner_depths_m=depths,
-                depth_range_m=search_depth_range_m(self.params.triangulation),
-                max_searched_corners=self.params.search_max_corners or None,
+            if k == 0:
+                match = complete_match(pending.tracks)
+            else:
+                match = complete_match(self._track_forward(first, second, pending.depths))
+            if self._insert_match(diag, first, second, match):
+                return
+
+    def _complete_bootstrap(self, diag: FrameDiagnostics, pending: _PendingUpdate) -> None:
+        """The bootstrap pair's match completed and triangulated: its points seed the depth
+        prior (not inserted in the map)."""
+        newest, partner = pending.pairs[0]
+        match = complete_match(pending.tracks)
+        self.last_match = match
+        self._match_diagnostics(diag, match)
+        diag.n_pairs_tried = 1
+        if match.ok:
+            triangulation = triangulate_match(newest, partner, match, self.intrinsics)
+            seed_filter = TriangulationFilter(
+                **{
+                    **self.params.triangulation.__dict__,
+                    "min_parallax_deg": 0.2,
+                    "max_range_error_m": math.inf,  # seeds only start LK: accuracy is not needed
+                }
             )
-            self.last_match = match
-            d = match.diagnostics
-            diag.n_tracked, diag.n_fb_ok = d.n_tracked, d.n_fb_ok
-            diag.n_ransac_inliers, diag.n_inliers = d.n_ransac_inliers, d.n_gate_inliers
-            if not match.ok:
-                diag.failure = d.failure
-                continue
-            triangulation = triangulate_match(first, second, match, self.intrinsics)
-            keep = filter_points(
+            keep = filter_points(triangulation, seed_filter, focal_px=self.intrinsics.focal_mean_px)
+            if np.any(keep):
+                self._seed_points_W = triangulation.points_W[keep]
+                diag.bootstrapped = True
+                diag.failure = "bootstrap pair (its points seed the depth prior)"
+                return
+        diag.failure = f"bootstrap pair: {match.diagnostics.failure or 'no seed point'}"
+        self._bootstrap_failed = True
+
+    @staticmethod
+    def _match_diagnostics(diag: FrameDiagnostics, match: MatchResult) -> None:
+        d = match.diagnostics
+        diag.n_tracked, diag.n_fb_ok = d.n_tracked, d.n_fb_ok
+        diag.n_ransac_inliers, diag.n_inliers = d.n_ransac_inliers, d.n_gate_inliers
+
+    def _insert_match(self, diag, first: Keyframe, second: Keyframe, match: MatchResult) -> bool:
+        """Triangulate, filter and insert the points of a pair's ``match``; True when the step
+        ends (points inserted, or all refused without ``retry_after_filter_failure``)."""
+        self.last_match = match
+        self._match_diagnostics(diag, match)
+        if not match.ok:
+            diag.failure = match.diagnostics.failure
+            return False
+        triangulation = triangulate_match(first, second, match, self.intrinsics)
+        keep = filter_points(
+            triangulation,
+            self.params.triangulation,
+            focal_px=self.intrinsics.focal_mean_px,
+            pose_sigma_1=first.pose_sigma,
+            pose_sigma_2=second.pose_sigma,
+        )
+        diag.n_pose_refused = 0
+        if self.params.triangulation.pose_uncertainty and (
+            any(first.pose_sigma) or any(second.pose_sigma)
+        ):
+            exact = filter_points(
                 triangulation,
                 self.params.triangulation,
                 focal_px=self.intrinsics.focal_mean_px,
-                pose_sigma_1=first.pose_sigma,
-                pose_sigma_2=second.pose_sigma,
             )
-            diag.n_pose_refused = 0
-            if self.params.triangulation.pose_uncertainty and (
-                any(first.pose_sigma) or any(second.pose_sigma)
-            ):
-                exact = filter_points(
-                    triangulation,
-                    self.params.triangulation,
-                    focal_px=self.intrinsics.focal_mean_px,
-                )
-                diag.n_pose_refused = int(np.count_nonzero(exact & ~keep))
-            points = triangulation.points_W[keep]
-            if self.params.third_view_min_ncc > 0 and len(points):
-                points = points[self._third_view_consistent(first, second, points)]
-            diag.n_points = len(points)
-            if len(points) == 0:
-                diag.failure = "no triangulated point passed the filters"
-                if diag.n_pose_refused:
-                    diag.failure += f" ({diag.n_pose_refused} refused for the poses' uncertainty)"
-                if self.params.keyframes.retry_after_filter_failure:
-                    continue
-                return
-            # Every point seeds the next depth prior; those on the room's known walls and
-            # ceiling are not mapped (``occupancy.wall_margin_m``).
-            self._seed_points_W = points
-            if self.room_size_m is not None:
-                margin = self.params.occupancy.wall_margin_m
-                points = points[inside_room(points, self.room_size_m, margin)]
-            diag.n_counted = self.map.insert_points(points, first.X_WC[:3, 3], first.time_s)
-            self.last_points_W = points
-            self.last_points_origin_W = first.X_WC[:3, 3].copy()
-            diag.map_updated = True
-            diag.baseline_m = float(np.linalg.norm(first.X_WC[:3, 3] - second.X_WC[:3, 3]))
-            diag.failure = ""
-            return
+            diag.n_pose_refused = int(np.count_nonzero(exact & ~keep))
+        points = triangulation.points_W[keep]
+        if self.params.third_view_min_ncc > 0 and len(points):
+            points = points[self._third_view_consistent(first, second, points)]
+        diag.n_points = len(points)
+        if len(points) == 0:
+            diag.failure = "no triangulated point passed the filters"
+            if diag.n_pose_refused:
+                diag.failure += f" ({diag.n_pose_refused} refused for the poses' uncertainty)"
+            return not self.params.keyframes.retry_after_filter_failure
+        # Every point seeds the next depth prior; those on the room's known walls and
+        # ceiling are not mapped (``occupancy.wall_margin_m``).
+        self._seed_points_W = points
+        if self.room_size_m is not None:
+            margin = self.params.occupancy.wall_margin_m
+            points = points[inside_room(points, self.room_size_m, margin)]
+        diag.n_counted = self.map.insert_points(points, first.X_WC[:3, 3], first.time_s)
+        self.last_points_W = points
+        self.last_points_origin_W = first.X_WC[:3, 3].copy()
+        diag.map_updated = True
+        diag.baseline_m = float(np.linalg.norm(first.X_WC[:3, 3] - second.X_WC[:3, 3]))
+        diag.failure = ""
+        return True
 
     def _update_target(self, diag, time_s, detection, X_WC) -> None:
         self.last_detection = detection
@@ -592,6 +658,8 @@ class PerceptionPipeline:
         self._target_track = None
         self.last_target_roi = None
         self._seed_points_W = np.zeros((0, 3))
+        self._pending = None
+        self._bootstrap_failed = False
 
 
 def _pose_sigma(value) -> tuple[float, float]:

@@ -12,6 +12,7 @@ from hapticnav.perception.synthetic import TexturedPlane, random_logo, render_pl
 
 WALL_X_M = 2.5
 LOGO_CENTRE_W = np.array([WALL_X_M - 0.001, 0.3, 1.3])
+NO_PAIR = "no keyframe beyond the baseline threshold"
 
 
 def _logo_plane(logo):
@@ -83,7 +84,8 @@ def test_mapping_every_other_frame_gives_nearly_the_map_of_every_frame(sequence)
     # The map counts a cube at most once per ``same_viewpoint_m`` of camera motion (here
     # ~1.4 cm a frame: once in ~4 frames), so the pairs of the frames between two map updates
     # add almost no count: every 2nd frame keeps nearly all the OBSTACLE cubes, all on the
-    # wall, for half the map updates.
+    # wall, for half the map updates. A mapped frame detects its corners and tracks them
+    # forward; the next frame completes its update (the points enter the map there).
     intrinsics, _, frames = sequence
     maps = {}
     for n in (1, 2):
@@ -91,7 +93,12 @@ def test_mapping_every_other_frame_gives_nearly_the_map_of_every_frame(sequence)
         diagnostics = [pipeline.process(t, image, X_WC) for t, image, X_WC in frames]
         mapped = [i for i, d in enumerate(diagnostics) if d.n_corners]
         assert mapped == list(range(0, len(frames), n))
-        assert not any(d.map_updated for i, d in enumerate(diagnostics) if i % n)
+        started = [i for i in mapped if diagnostics[i].failure != NO_PAIR]
+        assert started and started[0] > 0
+        assert [i for i, d in enumerate(diagnostics) if d.n_pairs_tried] == [
+            i + 1 for i in started if i + 1 < len(frames)
+        ]
+        assert not any(d.map_updated for i, d in enumerate(diagnostics) if (i - 1) % n)
         maps[n] = pipeline.map.centers(CubeState.OBSTACLE)
     assert len(maps[2]) > 0.85 * len(maps[1])
     assert np.all(np.abs(maps[2][:, 0] - WALL_X_M) < 0.1 + 1e-9)
@@ -104,11 +111,13 @@ def test_pipeline_hovering_adds_no_counts_and_handles_textureless(sequence):
     last = 39 - 39 % pipeline.params.map_every_n_frames
     for t, image, X_WC in frames[: last + 1]:
         pipeline.process(t, image, X_WC)
-    before = pipeline.map.copy()
     t_last, image_last, X_last = frames[last]
+    # The next frame completes that frame's map update.
+    assert pipeline.process(t_last + 1 / 30.0, image_last, X_last).map_updated
+    before = pipeline.map.copy()
     # Hovering: the same view for 1 s; the buffer still holds older keyframes, but every
     # inlier comes from the same camera position as its cube's last one.
-    for k in range(30):
+    for k in range(1, 31):
         d = pipeline.process(t_last + (k + 1) / 30.0, image_last, X_last)
         assert d.n_counted == 0
     assert pipeline.map.counts() == before.counts()
@@ -231,15 +240,22 @@ def test_a_matched_pair_whose_points_all_fail_the_filters_ends_the_step(sequence
         pipeline = PerceptionPipeline(intrinsics, params)
         results[retry] = [pipeline.process(t, image, X_WC) for t, image, X_WC in frames[:40]]
         assert len(pipeline.map) == 0
+    n_pairs = 0
     for without, with_retry in zip(results[False][20:], results[True][20:], strict=True):
+        # No point seeds a depth prior: the updates alternate between a bootstrap pair, which
+        # seeds nothing, and the candidate pairs, whose corners are searched along their
+        # epipolar segments (at most ``search_max_corners`` of them).
+        if without.failure.startswith("bootstrap pair"):
+            assert with_retry.failure == without.failure == "bootstrap pair: no seed point"
+            continue
+        n_pairs += 1
         # The pair matched (inliers), its points were all rejected: the map is not updated;
-        # without retry only the first candidate is matched, with it all three. (No point
-        # seeds a depth prior, so every pair searches its corners: at most
-        # ``search_max_corners`` of them.)
+        # without retry only the first candidate is matched, with it all three.
         for diag in (without, with_retry):
             assert diag.n_inliers > 0.5 * params.search_max_corners and not diag.map_updated
             assert diag.failure == "no triangulated point passed the filters"
         assert without.n_pairs_tried == 1 and with_retry.n_pairs_tried == 3
+    assert n_pairs >= 9
 
 
 def _closest_point(o1, d1, o2, d2):

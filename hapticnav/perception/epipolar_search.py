@@ -162,7 +162,8 @@ def _from_level(uv: np.ndarray, level: int) -> np.ndarray:
 
 
 def _normalised_patches(image: np.ndarray, centres: np.ndarray, offsets: np.ndarray):
-    """Zero-mean unit-norm patches (M, P) around ``centres`` (M, 2) and their norms (M,)."""
+    """Zero-mean unit-norm patches (M, P) float32 around ``centres`` (M, 2) of ``image``
+    (float32, or uint8: its samples rounded to grey levels) and their norms (M,)."""
     m, n_pixels = len(centres), len(offsets)
     if 0 < m < REMAP_MAX_SIDE and n_pixels < REMAP_MAX_SIDE:
         # One row of samples per patch.
@@ -188,6 +189,8 @@ def _normalised_patches(image: np.ndarray, centres: np.ndarray, offsets: np.ndar
             borderMode=cv2.BORDER_REPLICATE,
         )
         patches = sampled.reshape(-1)[:total].reshape(m, n_pixels)
+    if patches.dtype != np.float32:
+        patches = patches.astype(np.float32)  # a uint8 image's samples
     patches -= patches.mean(axis=1, keepdims=True)
     norms = np.sqrt(np.einsum("ij,ij->i", patches, patches))
     patches /= np.maximum(norms, 1e-6)[:, None]
@@ -197,8 +200,12 @@ def _normalised_patches(image: np.ndarray, centres: np.ndarray, offsets: np.ndar
 def sample_patches(image: np.ndarray, uv, patch_px: int) -> tuple[np.ndarray, np.ndarray]:
     """The zero-mean, unit-norm ``patch_px`` square patches (M, patch_px^2) of ``image`` at
     ``uv`` (M, 2) px (sub-pixel, bilinear) and their zero-mean norms (M,), for
-    :func:`patches_ncc`."""
-    return _normalised_patches(np.asarray(image, np.float32), np.asarray(uv), _offsets(patch_px))
+    :func:`patches_ncc`. A uint8 image is sampled as it is (each bilinear sample rounded to a
+    grey level): no float copy of the whole image is made for a few patches."""
+    image = np.asarray(image)
+    if image.dtype != np.uint8:
+        image = image.astype(np.float32, copy=False)
+    return _normalised_patches(image, np.asarray(uv), _offsets(patch_px))
 
 
 @functools.lru_cache(maxsize=8)

@@ -210,6 +210,8 @@ class MatchResult:
         E_estimated: the RANSAC essential matrix (3x3, ``x2^T E x1 = 0`` on normalised
             coordinates), or None when RANSAC was skipped or failed.
         diagnostics: counts per stage.
+        track_index: (M,) int, the row of each match among the forward tracks
+            (:attr:`ForwardTracks.p0`) it comes from.
     """
 
     pts1: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
@@ -217,6 +219,7 @@ class MatchResult:
     inliers: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     E_estimated: np.ndarray | None = None
     diagnostics: MatchDiagnostics = field(default_factory=MatchDiagnostics)
+    track_index: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
     @property
     def ok(self) -> bool:
@@ -699,6 +702,7 @@ def complete_match(tracks: ForwardTracks) -> MatchResult:
     pts1 = p0[keep].reshape(-1, 2).astype(np.float64)
     pts2 = p1[keep].reshape(-1, 2).astype(np.float64)
     result.pts1, result.pts2 = pts1, pts2
+    result.track_index = np.flatnonzero(keep)
     inliers = np.ones(len(pts1), bool)
 
     method = RANSAC_METHODS[params.ransac_method]

@@ -62,6 +62,7 @@ from hapticnav.perception.target_localizer import TargetLocalizer, plate_range_m
 from hapticnav.perception.triangulation import (
     TriangulationFilter,
     filter_points,
+    triangulate_rays,
 )
 from hapticnav.perception.two_view import search_depth_range_m
 
@@ -116,6 +117,32 @@ class _PendingUpdate:
     pairs: list  # the candidate pairs (Keyframe, Keyframe), the first one started
     depths: np.ndarray  # the newest keyframe's corners' depth prior, m (NaN = none)
     bootstrap: bool  # the bootstrap pair (its points seed the depth prior only)
+    triangulated: _Triangulated | None = None  # the first pair's forward tracks' points
+
+
+@dataclass
+class _ThirdView:
+    """The first keyframe's part of the intermediate-view check of ``points_W`` (M, 3): the
+    intermediate keyframes chosen, and each point's row among the patches sampled in the
+    first keyframe (``first_patches``; -1: the point projects outside it)."""
+
+    points_W: np.ndarray
+    frames: list
+    row: np.ndarray
+    first_patches: tuple | None
+
+
+@dataclass
+class _Triangulated:
+    """The forward tracks of a started pair triangulated and filtered ahead of its match's
+    completion (each point's triangulation and filters depend on its own track only, so the
+    matches' points are rows of these)."""
+
+    points_W: np.ndarray  # (T, 3) every forward track's point, m
+    keep: np.ndarray  # (T,) passing the filters
+    refused: np.ndarray  # (T,) refused only for the poses' uncertainty
+    view: _ThirdView | None  # the intermediate-view check's first part, of points_W[keep]
+    view_row: np.ndarray  # (T,) each point's index in points_W[keep] (-1: filtered out)
 
 
 class PerceptionPipeline:
@@ -407,11 +434,17 @@ class PerceptionPipeline:
         """(M,) True for the points whose patches in the buffered keyframes between ``first``
         and ``second`` match, on average, their patch in ``first`` (``third_view_fractions``,
         ``third_view_min_ncc``)."""
-        keep = np.ones(len(points_W), bool)
+        return self._third_view_finish(self._third_view_start(first, second, points_W))
+
+    def _third_view_start(self, first: Keyframe, second: Keyframe, points_W) -> _ThirdView:
+        """The first keyframe's part of :meth:`_third_view_consistent`: the intermediate
+        keyframes chosen and the points' patches in ``first``."""
+        points_W = np.asarray(points_W, float).reshape(-1, 3)
+        view = _ThirdView(points_W, [], np.full(len(points_W), -1), None)
         baseline = np.linalg.norm(first.p_WC - second.p_WC)
         frames = [f for f in self.keyframes if f is not first and f is not second]
         if not frames or baseline <= 0:
-            return keep
+            return view
         distances = np.linalg.norm(np.array([f.p_WC for f in frames]) - first.p_WC, axis=1)
         chosen: list[int] = []
         for fraction in self.params.third_view_fractions:
@@ -419,24 +452,38 @@ class PerceptionPipeline:
             if abs(distances[i] - fraction * baseline) <= 0.15 * baseline and i not in chosen:
                 chosen.append(i)
         if not chosen:
+            return view
+        view.frames = [frames[i] for i in chosen]
+        patch = self.params.third_view_patch_px
+        uv_first = self._project_inside(first.X_WC, points_W, patch // 2 + 1)
+        in_first = np.flatnonzero(np.all(np.isfinite(uv_first), axis=1))
+        view.row[in_first] = np.arange(len(in_first))
+        view.first_patches = sample_patches(first.gray, uv_first[in_first], patch)
+        return view
+
+    def _third_view_finish(self, view: _ThirdView, subset=None) -> np.ndarray:
+        """The rest of :meth:`_third_view_consistent` for the points ``subset`` (indices into
+        ``view.points_W``; None: all): (len(subset),) True for those kept."""
+        subset = np.arange(len(view.points_W)) if subset is None else np.asarray(subset, int)
+        keep = np.ones(len(subset), bool)
+        rows = view.row[subset]
+        index = np.flatnonzero(rows >= 0)
+        if not view.frames or len(index) == 0:
             return keep
         patch = self.params.third_view_patch_px
         margin = patch // 2 + 1
-        uv_first = self._project_inside(first.X_WC, points_W, margin)
-        in_first = np.all(np.isfinite(uv_first), axis=1)
-        if not in_first.any():
-            return keep
-        index = np.flatnonzero(in_first)
-        first_patches = sample_patches(first.gray, uv_first[index], patch)
+        points_W = view.points_W[subset[index]]
+        patches, norms = view.first_patches
+        patches, norms = patches[rows[index]], norms[rows[index]]
         ncc_sum = np.zeros(len(index))
         n_views = np.zeros(len(index), int)
-        for i in chosen:
-            uv = self._project_inside(frames[i].X_WC, points_W[index], margin)
+        for frame in view.frames:
+            uv = self._project_inside(frame.X_WC, points_W, margin)
             inside = np.all(np.isfinite(uv), axis=1)
             if inside.any():
                 ncc_sum[inside] += patches_ncc(
-                    (first_patches[0][inside], first_patches[1][inside]),
-                    sample_patches(frames[i].gray, uv[inside], patch),
+                    (patches[inside], norms[inside]),
+                    sample_patches(frame.gray, uv[inside], patch),
                 )
                 n_views[inside] += 1
         seen = n_views > 0
@@ -506,6 +553,49 @@ class PerceptionPipeline:
         else:
             tracks = self._track_forward(*pairs[0], depths)
             self._pending = _PendingUpdate(tracks, pairs, depths, bootstrap=False)
+            if tracks.ok:
+                self._pending.triangulated = self._triangulate_tracks(*pairs[0], tracks)
+
+    def _filter(self, triangulation, first: Keyframe, second: Keyframe):
+        """``(keep, refused)``: the points of ``triangulation`` passing the filters, and those
+        refused only for the two poses' uncertainty (``triangulation.pose_uncertainty``)."""
+        keep = filter_points(
+            triangulation,
+            self.params.triangulation,
+            focal_px=self.intrinsics.focal_mean_px,
+            pose_sigma_1=first.pose_sigma,
+            pose_sigma_2=second.pose_sigma,
+        )
+        refused = np.zeros(len(keep), bool)
+        if self.params.triangulation.pose_uncertainty and (
+            any(first.pose_sigma) or any(second.pose_sigma)
+        ):
+            exact = filter_points(
+                triangulation,
+                self.params.triangulation,
+                focal_px=self.intrinsics.focal_mean_px,
+            )
+            refused = exact & ~keep
+        return keep, refused
+
+    def _triangulate_tracks(self, first, second, tracks: ForwardTracks) -> _Triangulated:
+        """Every forward track of a started pair triangulated and filtered, and the first
+        keyframe's part of the intermediate-view check of those kept: the work of the
+        update's second half that does not wait for the backward tracks."""
+        normalize = self.intrinsics.normalize
+        triangulation = triangulate_rays(
+            first.X_WC,
+            second.X_WC,
+            normalize(tracks.p0.reshape(-1, 2).astype(np.float64)),
+            normalize(tracks.p1.reshape(-1, 2).astype(np.float64)),
+        )
+        keep, refused = self._filter(triangulation, first, second)
+        view_row = np.full(len(keep), -1)
+        view_row[keep] = np.arange(np.count_nonzero(keep))
+        view = None
+        if self.params.third_view_min_ncc > 0:
+            view = self._third_view_start(first, second, triangulation.points_W[keep])
+        return _Triangulated(triangulation.points_W, keep, refused, view, view_row)
 
     def _complete_map_update(self, diag: FrameDiagnostics) -> None:
         """The second half of the pending map update (:meth:`_start_map_update`): its first
@@ -519,9 +609,11 @@ class PerceptionPipeline:
             diag.n_pairs_tried += 1
             if k == 0:
                 match = complete_match(pending.tracks)
+                triangulated = pending.triangulated
             else:
                 match = complete_match(self._track_forward(first, second, pending.depths))
-            if self._insert_match(diag, first, second, match):
+                triangulated = None
+            if self._insert_match(diag, first, second, match, triangulated):
                 return
 
     def _complete_bootstrap(self, diag: FrameDiagnostics, pending: _PendingUpdate) -> None:
@@ -556,35 +648,32 @@ class PerceptionPipeline:
         diag.n_tracked, diag.n_fb_ok = d.n_tracked, d.n_fb_ok
         diag.n_ransac_inliers, diag.n_inliers = d.n_ransac_inliers, d.n_gate_inliers
 
-    def _insert_match(self, diag, first: Keyframe, second: Keyframe, match: MatchResult) -> bool:
-        """Triangulate, filter and insert the points of a pair's ``match``; True when the step
-        ends (points inserted, or all refused without ``retry_after_filter_failure``)."""
+    def _insert_match(
+        self, diag, first: Keyframe, second: Keyframe, match: MatchResult, triangulated=None
+    ) -> bool:
+        """Triangulate, filter and insert the points of a pair's ``match`` (taken from
+        ``triangulated``, its forward tracks' :class:`_Triangulated`, if given); True when the
+        step ends (points inserted, or all refused without ``retry_after_filter_failure``)."""
         self.last_match = match
         self._match_diagnostics(diag, match)
         if not match.ok:
             diag.failure = match.diagnostics.failure
             return False
-        triangulation = triangulate_match(first, second, match, self.intrinsics)
-        keep = filter_points(
-            triangulation,
-            self.params.triangulation,
-            focal_px=self.intrinsics.focal_mean_px,
-            pose_sigma_1=first.pose_sigma,
-            pose_sigma_2=second.pose_sigma,
-        )
-        diag.n_pose_refused = 0
-        if self.params.triangulation.pose_uncertainty and (
-            any(first.pose_sigma) or any(second.pose_sigma)
-        ):
-            exact = filter_points(
-                triangulation,
-                self.params.triangulation,
-                focal_px=self.intrinsics.focal_mean_px,
-            )
-            diag.n_pose_refused = int(np.count_nonzero(exact & ~keep))
-        points = triangulation.points_W[keep]
-        if self.params.third_view_min_ncc > 0 and len(points):
-            points = points[self._third_view_consistent(first, second, points)]
+        check_view = self.params.third_view_min_ncc > 0
+        if triangulated is None:
+            triangulation = triangulate_match(first, second, match, self.intrinsics)
+            keep, refused = self._filter(triangulation, first, second)
+            points = triangulation.points_W[keep]
+            if check_view and len(points):
+                points = points[self._third_view_consistent(first, second, points)]
+        else:
+            rows = match.track_index[match.inliers]
+            keep, refused = triangulated.keep[rows], triangulated.refused[rows]
+            points = triangulated.points_W[rows[keep]]
+            if check_view and len(points):
+                subset = triangulated.view_row[rows[keep]]
+                points = points[self._third_view_finish(triangulated.view, subset)]
+        diag.n_pose_refused = int(np.count_nonzero(refused))
         diag.n_points = len(points)
         if len(points) == 0:
             diag.failure = "no triangulated point passed the filters"

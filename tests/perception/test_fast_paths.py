@@ -80,7 +80,7 @@ def reference_gray_float32(self) -> np.ndarray:
 
 def reference_normalised_patches(image: np.ndarray, centres: np.ndarray, offsets: np.ndarray):
     """The straightforward :func:`_normalised_patches`: every sample in rows of
-    ``REMAP_COLUMNS``, padded."""
+    ``REMAP_COLUMNS``, padded (a uint8 image's samples then made float32)."""
     m, n_pixels = len(centres), len(offsets)
     total = m * n_pixels
     # cv2.remap needs fewer than 2^15 rows and columns: lay the samples out in rows of
@@ -97,7 +97,7 @@ def reference_normalised_patches(image: np.ndarray, centres: np.ndarray, offsets
         interpolation=cv2.INTER_LINEAR,
         borderMode=cv2.BORDER_REPLICATE,
     )
-    patches = sampled.reshape(-1)[:total].reshape(m, n_pixels)
+    patches = sampled.reshape(-1)[:total].reshape(m, n_pixels).astype(np.float32)
     patches -= patches.mean(axis=1, keepdims=True)
     norms = np.sqrt(np.einsum("ij,ij->i", patches, patches))
     patches /= np.maximum(norms, 1e-6)[:, None]
@@ -234,6 +234,7 @@ def test_patches_are_the_straightforward_ones_on_random_and_recorded_images(flig
     rng = np.random.default_rng(0)
     images = [rng.uniform(0, 255, (480, 752)).astype(np.float32)]
     images += [frames[k][1].astype(np.float32) for k in (0, 20, 44)]
+    images += [frames[k][1] for k in (0, 44)]  # uint8, sampled as they are
     for trial in range(120):
         image = images[trial % len(images)]
         offsets = _offsets(int(rng.choice([3, 7, 9])))
@@ -246,6 +247,25 @@ def test_patches_are_the_straightforward_ones_on_random_and_recorded_images(flig
             (reference_normalised_patches(image, centres, offsets)),
         )
         assert _same(fast[0], reference[0]) and _same(fast[1], reference[1])
+
+
+def test_a_uint8_images_patches_are_its_float_copys_within_a_grey_level(flight):
+    """``sample_patches`` of a uint8 image (no float copy of it) rounds each bilinear sample to
+    a grey level: within half a level of the float32 copy's samples (within one level once
+    each patch's mean, shifted by at most as much, is removed), so their NCC is ~1."""
+    from hapticnav.perception.epipolar_search import patches_ncc, sample_patches
+
+    _, _, frames = flight
+    gray = frames[20][1]
+    rng = np.random.default_rng(3)
+    uv = np.column_stack((rng.uniform(5, 746, 400), rng.uniform(5, 474, 400)))
+    exact = sample_patches(gray.astype(np.float32), uv, 9)
+    rounded = sample_patches(gray, uv, 9)
+    samples = [p * n[:, None] for p, n in (exact, rounded)]  # zero-mean grey levels
+    assert np.max(np.abs(samples[0] - samples[1])) <= 1.0 + 1e-3
+    textured = exact[1] > 9 * 5.0  # zero-mean RMS above 5 grey levels
+    assert np.count_nonzero(textured) > 300
+    assert np.min(patches_ncc(exact, rounded)[textured]) > 0.995
 
 
 def test_a_leaving_keyframe_hands_its_float32_image_to_the_new_one():

@@ -14,11 +14,13 @@ Prints medians and 95th percentiles (ms) of:
     the default search rate beside every 3rd frame, and one the default rates (the map on
     every 2nd frame, a full-frame search on every 2nd search frame, the epipolar search
     bounded) beside the map on every frame with a full-frame search at each search frame
-    (``cpu mapped``: the median over the frames with a map update),
+    (``cpu mapped``: the median over the frames with a map update's first half, ``cpu 2nd``
+    over those with its second half, the next frame, and no target search),
   * the map update with its fast paths beside the straightforward code they replace (the same
-    map to the bit), with the first keyframe pair's frame,
-  * the first keyframe pair's frame (its corners searched along their epipolar segments)
-    against a mapped frame, with the search bounded (the default) and over every corner,
+    map to the bit), with the frame completing the first keyframe pair,
+  * the first keyframe pair's two frames (its bootstrap pair's corners searched along their
+    epipolar segments) and the first map update's against the frames of the updates after
+    them, with the search bounded (the default) and over every corner,
   * map insertion cost against the number of points (100, 1k, 10k) into a populated map,
   * centers() on an unchanged map (the 100 Hz force-field query),
   * target detection cost per frame (full frame, in a window around the target, no target).
@@ -26,11 +28,11 @@ Prints medians and 95th percentiles (ms) of:
 Columns: wall-clock median and p95 per frame, ``cpu`` the median process CPU time per frame
 (OpenCV on one thread, as in the perception worker; unlike the wall time it hardly moves when
 other processes load the machine), its
-mean and p95, ``cpu mapped`` its median over the frames with a map update, then the medians of
-the stages over those frames (corners, matching + triangulation + insertion) and over the
-searches (target). With the map on every 2nd frame the median of all frames lies on the edge
-of one of the two halves (the frames between two map updates cost a fraction of a
-millisecond): read ``cpu mapped`` and the mean.
+mean and p95, ``cpu mapped`` its median over the frames with a map update's first half and
+``cpu 2nd`` over those with its second half, then the medians of the stages over the first
+halves (corners, matching + triangulation) and over the searches (target). A map update is
+spread over two frames (the mapped frame and the next), so with the map on every 2nd frame
+every frame carries one half, and a search frame a half and the search.
 
 Run: python benchmarks/bench_perception.py [--frames N] [--write-docs]. Timings on a shared
 2-core machine vary by +-30 %; compare the columns of one run, not runs with each other.
@@ -73,6 +75,10 @@ TARGET_CPU_MEDIAN_MS, TARGET_CPU_MEAN_MS = 5.0, 8.0
 def _stats(samples_ms) -> tuple[float, float]:
     a = np.asarray(samples_ms, dtype=float)
     return float(np.median(a)), float(np.percentile(a, 95))
+
+
+def _median_or_nan(samples) -> float:
+    return float(np.median(samples)) if len(samples) else float("nan")
 
 
 def _scene(logo):
@@ -201,9 +207,17 @@ def _bench_pipeline(frames_n: int) -> list[dict]:
                     "cpu": float(np.median(cpu[15:])),
                     "cpu_mean": float(np.mean(cpu[15:])),
                     "cpu_p95": float(np.percentile(cpu[15:], 95)),
-                    # Frames with a map update (their corners detected).
+                    # Frames with a map update's first half (their corners detected) ...
                     "cpu_mapped": float(
                         np.median([c for c, d in zip(cpu[15:], steady, strict=True) if d.n_corners])
+                    ),
+                    # ... and with its second half (at the next frame), without a target search.
+                    "cpu_completed": _median_or_nan(
+                        [
+                            c
+                            for c, d in zip(cpu[15:], steady, strict=True)
+                            if d.n_pairs_tried and not d.n_corners and not d.target_searched
+                        ]
                     ),
                     "corners": float(np.median([d.ms_corners for d in mapped])),
                     "match": float(np.median([d.ms_matching for d in mapped])),
@@ -358,11 +372,14 @@ def bench_fast_paths(frames_n: int) -> dict:
 
 
 def bench_first_pair(frames_n: int) -> list[dict]:
-    """The first keyframe pair's frame (no depth prior yet: its corners are searched along their
-    epipolar segments) against a mapped frame, the default map update at 752 x 480 (no
-    target, OpenCV on one thread), with the search bounded (``search_max_corners``, the
-    default) and with every corner searched: CPU ms of that frame, the median mapped frame
-    after it, and their ratio; the variants interleaved frame by frame."""
+    """The first keyframe pair (no depth prior yet: a bootstrap pair, its corners searched along
+    their epipolar segments, whose points seed the prior of the next update) against the map
+    updates after it, the default map update at 752 x 480 (no target, OpenCV on one thread),
+    with the search bounded (``search_max_corners``, the default) and with every corner
+    searched: CPU ms of the bootstrap update's two frames (its start, its completion), of the
+    first map update's (the next one, every corner with a prior), and the median frame of the
+    updates after it (either half), with the ratio of the dearest of the first pair's frames to
+    that median; the variants interleaved frame by frame."""
     logo = random_logo(240, 320, seed=11)
     intrinsics = CameraIntrinsics.from_fov()
     frames = _frames(intrinsics, _scene(logo), frames_n)
@@ -385,15 +402,22 @@ def bench_first_pair(frames_n: int) -> list[dict]:
         cv2.setNumThreads(threads)
     rows = []
     for (label, params), c, diags in zip(variants, cpu, diagnostics, strict=True):
-        first = next(i for i, d in enumerate(diags) if d.bootstrapped)
-        mapped = [x for x, d in zip(c[first + 1 :], diags[first + 1 :], strict=True) if d.n_corners]
+        done = next(i for i, d in enumerate(diags) if d.bootstrapped)  # its completion
+        begun = done - 1  # its start (the update's second half runs at the next frame)
+        first_map = next(i for i in range(done + 1, len(diags)) if diags[i].n_corners)
+        later = [
+            x
+            for x, d in zip(c[first_map + 2 :], diags[first_map + 2 :], strict=True)
+            if d.n_corners or d.n_pairs_tried
+        ]
         rows.append(
             {
                 "label": label,
                 "searched": params.search_max_corners or "all",
-                "first": c[first],
-                "mapped": float(np.median(mapped)),
-                "tracked": diags[first].n_tracked,
+                "first": (c[begun], c[done]),
+                "first_map": (c[first_map], c[first_map + 1]),
+                "mapped": float(np.median(later)),
+                "tracked": diags[done].n_tracked,
             }
         )
     return rows
@@ -486,8 +510,8 @@ def main(argv=None) -> None:
 
     table = report.table(
         ["image", ("variant", 37), "median", "p95", "mean", "cpu", "cpu mean", "cpu p95",
-         "cpu mapped", "corners", "match", "target", "srch/win", "found", "inliers", "OBSTACLE",
-         "tgt err cm"],
+         "cpu mapped", "cpu 2nd", "corners", "match", "target", "srch/win", "found", "inliers",
+         "OBSTACLE", "tgt err cm"],
         title=(
             f"Per-frame pipeline cost (ms; targets at 752x480: cpu median <= "
             f"{TARGET_CPU_MEDIAN_MS} ms, cpu mean <= {TARGET_CPU_MEAN_MS} ms)"
@@ -498,13 +522,17 @@ def main(argv=None) -> None:
         table.add(
             r["image"], r["label"], f"{r['median']:.2f}", f"{r['p95']:.2f}", f"{r['mean']:.2f}",
             f"{r['cpu']:.1f}", f"{r['cpu_mean']:.1f}", f"{r['cpu_p95']:.1f}",
-            f"{r['cpu_mapped']:.1f}", f"{r['corners']:.2f}", f"{r['match']:.2f}",
+            f"{r['cpu_mapped']:.1f}", f"{r['cpu_completed']:.1f}", f"{r['corners']:.2f}",
+            f"{r['match']:.2f}",
             f"{r['target']:.2f}", r["searches"], r["found"],
             f"{r['inliers']:.0f}", r["obstacle"], f"{r['error_cm']:.2f}",
         )  # fmt: skip
     report.note(
-        "(target: median ms of the searches; srch/win: searches / of them in a window; "
-        "found: searches that identified the target)"
+        "(cpu mapped: median over the frames with a map update's first half (corners, forward "
+        "tracks, their triangulation); cpu 2nd: over the frames with its second half (the next "
+        "frame: backward tracks, RANSAC, intermediate views, insertion) and no target search; "
+        "with the map on every frame each frame has both; target: median ms of the searches; "
+        "srch/win: searches / of them in a window; found: searches that identified the target)"
     )
     for before, after in _beside_default(rows, BEFORE):
         report.note(
@@ -571,20 +599,28 @@ def main(argv=None) -> None:
             f"{r['search']:.2f}",
         )  # fmt: skip
     report.note(
-        f"(first pair: the frame of the first keyframe pair, its bootstrap pair searched along "
-        f"every corner's epipolar segment; search: that search alone, {fast['corners']} "
-        f"corners, one direction; same map to the bit: {fast['same']})"
+        f"(first pair: the frame completing the first keyframe pair, its bootstrap pair's "
+        f"corners searched along their epipolar segments; search: every corner's search "
+        f"alone, {fast['corners']} corners, one direction; same map to the bit: {fast['same']})"
     )
     table = report.table(
-        [("epipolar search", 18), "corners searched", "first pair", "mapped frame", "ratio"],
-        title="The first keyframe pair's frame against a mapped frame, default map update (no "
-        "target) at 752x480, OpenCV on one thread (CPU ms)",
-    )
+        [("epipolar search", 18), "corners searched", "first pair 1st", "first pair 2nd",
+         "first update 1st", "first update 2nd", "mapped frame", "ratio"],
+        title="The first keyframe pair's frames against the map updates' frames, default map "
+        "update (no target) at 752x480, OpenCV on one thread (CPU ms)",
+    )  # fmt: skip
     for r in bench_first_pair(args.frames):
         table.add(
-            r["label"], r["searched"], f"{r['first']:.1f}", f"{r['mapped']:.1f}",
-            f"{r['first'] / r['mapped']:.1f}x",
+            r["label"], r["searched"], f"{r['first'][0]:.1f}", f"{r['first'][1]:.1f}",
+            f"{r['first_map'][0]:.1f}", f"{r['first_map'][1]:.1f}", f"{r['mapped']:.1f}",
+            f"{max(r['first']) / r['mapped']:.1f}x",
         )  # fmt: skip
+    report.note(
+        "(first pair 1st/2nd: the bootstrap update's frames, its start and its completion; "
+        "first update: the next update's, the first to insert points; mapped frame: the median "
+        "frame of the updates after it, either half; ratio: the dearer first-pair frame / "
+        "mapped frame)"
+    )
     table = report.table(
         [("points", 8), ("median", 8), ("p95", 8), ("cubes", 8)],
         title="Map insertion into a map of ~15k cubes (ms)",

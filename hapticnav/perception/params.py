@@ -140,19 +140,23 @@ class PerceptionParams:
     # Update the map on every n-th frame (1 = every frame; the paper gives no rate). Every
     # frame still enters the keyframe buffer (a pair's older keyframe and the intermediate
     # views need not be mapped frames); only a mapped frame has its corners detected and is
-    # matched. 2 (15 Hz at 30 Hz): the map counts a cube at most once per
+    # matched, over two frames: the mapped frame tracks its corners forward and triangulates
+    # them, the next one completes the match and inserts the points. 2 (15 Hz at 30 Hz): the
+    # map counts a cube at most once per
     # ``occupancy.same_viewpoint_m`` (5 cm) of camera motion, i.e. every 5th frame at
     # 0.3 m/s, so the pairs of the frames between add almost no count at the cost of a whole
     # map update each (benchmarks/bench_perception.py sets 2 beside 1). With a rate above 1,
-    # the target searches fall on the frames between the map updates
-    # (``map_every_n_frames // 2`` frames after one), so no frame pays for both.
+    # the target searches fall on the frames between the mapped frames
+    # (``map_every_n_frames // 2`` frames after one).
     map_every_n_frames: int = 2
     # At most this many corners a frame are searched along their epipolar segments (the
     # corners without a depth prior: the first keyframe pair's, or when nothing triangulated
     # is in view), spread over the image; the others are left untracked this frame and get a
     # prior from the points the searched ones triangulate (0 = every corner). The search's
     # cost grows with the corners: in the default experiment the first pair's frame, every
-    # corner searched, cost 69 ms CPU (a mapped frame 12 ms); 60 corners, 24 ms.
+    # corner searched, cost 69 ms CPU (a mapped frame 12 ms); 60 corners, 24 ms (when the
+    # bootstrap pair was matched in the same frame as the first map pair: it is now an update
+    # of its own, over two frames).
     search_max_corners: int = 60
     # Once the target is localised, the detector runs only when the estimate projects into
     # the image enlarged by this fraction of its size on each side (and lies in front of the

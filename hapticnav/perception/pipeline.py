@@ -8,7 +8,12 @@ For every image with its camera pose ``X_WC`` (from the odometry, synchronised):
    known-pose gate, triangulation, filtering (behind, parallax, > 5 m, floor), insertion into
    the occupancy map with the newest camera position. If every pair fails to match, or the
    matched pair's points all fail the filters (``KeyframeParams.retry_after_filter_failure``),
-   the map is not updated this step.
+   the map is not updated this step. The update is spread over two frames: the mapped frame
+   detects the corners, tracks them forward into the first pair's older keyframe, triangulates
+   and filters those tracks and samples their patches in the newest keyframe; the next frame
+   (before it enters the buffer) tracks them back, runs RANSAC and the known-pose gate, takes
+   the matches' points from those rows, checks them in the intermediate views and inserts
+   them (with ``map_every_n_frames = 1`` each frame completes one update and starts the next).
 3. Target: detection in the image; the observation ray of the detection is buffered; once the
    rays' spread suffices, the least-squares target estimate with outlier rejection; the map's
    target cube becomes TARGET and the cubes along the rays IGNORED.
@@ -19,10 +24,11 @@ baselines, an obstacle at 1 m moves ~80-100 px between the two keyframes, beyond
 LK reliably recovers from a zero-motion start on repetitive texture. Each corner's LK search
 therefore starts where the known relative pose puts it at a prior depth: the mean inverse depth,
 in its 32-px image cell, of the last frame's triangulated points and of the map's OBSTACLE cubes
-(else the median of them). When no such point is in view, a *bootstrap* pair with a short
-baseline (~5 cm, small disparity) is matched first; its points only seed the prior and are not
-inserted into the map. Corners without any prior (nothing triangulated in view yet) are searched
-along their epipolar segments for the triangulation filter's depth interval
+(else the median of them). When no such point is in view, the update is a *bootstrap*: a pair
+with a short baseline (~5 cm, small disparity), whose points only seed the prior of the next
+update and are not inserted into the map (a bootstrap that seeds nothing is followed by an
+update that matches its pair directly). Corners without any prior (nothing triangulated in
+view yet) are searched along their epipolar segments for the triangulation filter's depth interval
 ``[min_depth_m, max_range_m]`` (see :mod:`hapticnav.perception.epipolar_search`).
 
 This is the public API for real images with real poses; the Drake ``perception`` LeafSystem

@@ -85,7 +85,10 @@ class FrameDiagnostics:
 
     time_s: float = 0.0
     n_corners: int = 0  # Shi-Tomasi corners of the frame
-    n_pairs_tried: int = 0  # candidate pairs matched this frame
+    # A map update's figures are those of the frame that completes it (the frame after the
+    # mapped one, see PerceptionPipeline.process); the mapped frame gives its corners and
+    # depth prior.
+    n_pairs_tried: int = 0  # candidate pairs whose match was completed this frame
     bootstrapped: bool = False  # a bootstrap pair seeded the LK depth prior this frame
     n_depth_prior: int = 0  # corners whose LK depth prior came from triangulated data
     map_updated: bool = False  # a pair succeeded and its points were inserted
@@ -110,7 +113,10 @@ class FrameDiagnostics:
     n_target_rays: int = 0  # rays used by the target estimate
     failure: str = ""  # reason the map was not updated, if it was not
     ms_corners: float = 0.0
-    ms_matching: float = 0.0  # matching + triangulation + insertion
+    # the frame's map-update work: the second half of the previous update (backward tracks,
+    # RANSAC, intermediate views, insertion) and the first half of its own (depth prior,
+    # forward tracks, their triangulation)
+    ms_matching: float = 0.0
     ms_target: float = 0.0
     ms_total: float = 0.0
 

@@ -224,7 +224,8 @@ def _bench_pipeline(frames_n: int) -> list[dict]:
                     "target": float(np.median([d.ms_target for d in searched])) if target else 0,
                     "searches": f"{len(searched)}/{sum(d.target_roi for d in searched)}",
                     "found": sum(d.target_detected for d in searched),
-                    "inliers": float(np.median([d.n_inliers for d in mapped])),
+                    # ... reported by the frames completing the updates.
+                    "inliers": _median_or_nan([d.n_inliers for d in steady if d.n_pairs_tried]),
                     "obstacle": pipeline.map.counts()[CubeState.OBSTACLE],
                     "error_cm": error * 100,
                 }

@@ -294,19 +294,31 @@ def predict_pixels(
     behind the other camera keep their input position. Returns (N, 2) float64 pixels.
     """
     uv = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+    if not np.all(np.isfinite(uv)):
+        raise ValueError(f"pixels must be finite; got {np.count_nonzero(~np.isfinite(uv))} NaN/inf")
     depths = np.broadcast_to(np.asarray(depths_m, dtype=np.float64), (len(uv),))
     X_to_from = relative_pose(X_WC_to, X_WC_from)
     R, t = X_to_from[:3, :3], X_to_from[:3, 3]
-    xn = intrinsics.normalize(uv)
-    rays = np.column_stack((xn, np.ones(len(uv))))
+    k = intrinsics
+    # The normalised rays [x_n, y_n, 1] (CameraIntrinsics.normalize), written in place.
+    rays = np.empty((len(uv), 3))
+    np.subtract(uv[:, 0], k.cx, out=rays[:, 0])
+    rays[:, 0] /= k.fx
+    np.subtract(uv[:, 1], k.cy, out=rays[:, 1])
+    rays[:, 1] /= k.fy
+    rays[:, 2] = 1.0
     finite_depth = np.isfinite(depths)
     # p_to = R (z ray) + t; divide by z: R ray + t / z (t / z -> 0 at infinity).
     inverse_depth = np.where(finite_depth, 1.0 / np.where(finite_depth, depths, 1.0), 0.0)
     p = rays @ R.T + inverse_depth[:, None] * t
     mapped = uv.copy()  # points behind the other camera keep their input position
     ahead = p[:, 2] > 1e-9
-    if np.any(ahead):
-        mapped[ahead] = intrinsics.project(p[ahead])
+    # CameraIntrinsics.project of the points ahead.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = k.fx * p[:, 0] / p[:, 2] + k.cx
+        v = k.fy * p[:, 1] / p[:, 2] + k.cy
+    np.copyto(mapped[:, 0], u, where=ahead)
+    np.copyto(mapped[:, 1], v, where=ahead)
     return mapped
 
 

@@ -190,3 +190,26 @@ def test_predicted_pixels_behind_the_other_camera_keep_their_position(intrinsics
     # 4 m ahead of a is 2 m ahead of b: the offset from the centre doubles (pinhole).
     np.testing.assert_allclose(out[1], [intrinsics.cx + 100.0, intrinsics.cy], atol=1e-9)
     assert np.all(np.isfinite(out))
+
+
+def test_lk_of_a_subset_of_the_corners_gives_their_tracks_of_all(wall, intrinsics):
+    # LK tracks each corner on its own: leaving corners out of the call (those the epipolar
+    # search did not find) changes none of the others' tracks, to the bit.
+    from hapticnav.perception.matching import _lk, _lk_subset, predict_pixels
+
+    X1, X2, image_1, image_2, depth_1 = _pair(wall, intrinsics)
+    points = detect_corners(image_1).reshape(-1, 1, 2)
+    uv = points.reshape(-1, 2)
+    depths = depth_1[np.rint(uv[:, 1]).astype(int), np.rint(uv[:, 0]).astype(int)]
+    guess = predict_pixels(intrinsics, X1, X2, uv, depths).astype(np.float32).reshape(-1, 1, 2)
+    params = MatchParams()
+    every, ok_every = _lk(image_1, image_2, points, params, guess, 3)
+    left_out = np.arange(0, len(points), 3)
+    subset, ok_subset = _lk_subset(image_1, image_2, points, params, guess, 3, left_out)
+    tracked = np.ones(len(points), bool)
+    tracked[left_out] = False
+    assert np.count_nonzero(ok_every[tracked]) > 0.8 * np.count_nonzero(tracked)
+    assert np.array_equal(subset[tracked], every[tracked])
+    assert np.array_equal(ok_subset[tracked], ok_every[tracked])
+    assert not ok_subset[left_out].any()
+    assert np.array_equal(subset[left_out], points[left_out])

@@ -488,3 +488,43 @@ def test_pairs_from_poses_the_odometry_is_unsure_of_map_no_wrong_cubes(sequence,
         assert precision == 1.0 and refused > 1000
     else:
         assert precision < 0.7 and refused == 0
+
+
+def test_the_first_pair_is_a_bootstrap_update_and_the_next_one_maps(sequence):
+    # No triangulated point in view: the first update is the short-baseline bootstrap pair,
+    # over its two frames like any update; it inserts nothing, and seeds the next update's
+    # depth prior, which then maps.
+    intrinsics, _, frames = sequence
+    pipeline = PerceptionPipeline(intrinsics)
+    diagnostics = [pipeline.process(t, image, X_WC) for t, image, X_WC in frames[:30]]
+    done = next(i for i, d in enumerate(diagnostics) if d.n_pairs_tried)
+    bootstrap = diagnostics[done]
+    assert bootstrap.bootstrapped and not bootstrap.map_updated and bootstrap.n_counted == 0
+    assert diagnostics[done - 1].n_corners and diagnostics[done - 1].n_depth_prior == 0
+    assert bootstrap.n_inliers >= 0.5 * pipeline.params.search_max_corners
+    start = next(i for i in range(done, len(diagnostics)) if diagnostics[i].n_corners)
+    assert diagnostics[start].n_depth_prior > 0  # the others get the median of those
+    assert diagnostics[start + 1].map_updated and diagnostics[start + 1].n_points > 150
+
+
+def test_the_forward_tracks_triangulated_ahead_give_the_same_map(sequence, monkeypatch):
+    # The mapped frame triangulates and filters every forward track and samples their
+    # patches in the newest keyframe; the next frame takes its matches' points from those
+    # rows. The map is the one of triangulating the matches themselves, to the bit.
+    intrinsics, _, frames = sequence
+
+    def run():
+        pipeline = PerceptionPipeline(intrinsics)
+        diagnostics = [pipeline.process(t, image, X_WC) for t, image, X_WC in frames[:45]]
+        for d in diagnostics:
+            d.ms_corners = d.ms_matching = d.ms_target = d.ms_total = 0.0
+        return pipeline, diagnostics
+
+    ahead, ahead_diagnostics = run()
+    monkeypatch.setattr(PerceptionPipeline, "_triangulate_tracks", lambda *args: None)
+    direct, direct_diagnostics = run()
+    assert ahead_diagnostics == direct_diagnostics
+    assert sum(d.map_updated for d in ahead_diagnostics) > 12
+    assert ahead.map.counts()[CubeState.OBSTACLE] > 100
+    for name in ("_codes", "_count", "_time", "_state"):
+        assert np.array_equal(getattr(ahead.map, name), getattr(direct.map, name)), name

@@ -153,10 +153,8 @@ class PerceptionParams:
     # corners without a depth prior: the first keyframe pair's, or when nothing triangulated
     # is in view), spread over the image; the others are left untracked this frame and get a
     # prior from the points the searched ones triangulate (0 = every corner). The search's
-    # cost grows with the corners: in the default experiment the first pair's frame, every
-    # corner searched, cost 69 ms CPU (a mapped frame 12 ms); 60 corners, 24 ms (when the
-    # bootstrap pair was matched in the same frame as the first map pair: it is now an update
-    # of its own, over two frames).
+    # cost grows with the corners (benchmarks/bench_perception.py sets the first pair's frames
+    # with 60 corners searched beside every corner).
     search_max_corners: int = 60
     # Once the target is localised, the detector runs only when the estimate projects into
     # the image enlarged by this fraction of its size on each side (and lies in front of the

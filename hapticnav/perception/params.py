@@ -171,8 +171,13 @@ class PerceptionParams:
     # search on every 3rd frame, the windowed searches (115 of 500) found the target as often
     # as the full frame did (128 vs 126 detections; estimate error 1.2 vs 1.1 cm); 1.0 gave
     # the same detections but more windows above ``TARGET_ROI_MAX_SHARE`` (89 windowed).
-    # inf = always the full frame.
-    target_roi_margin: float = 0.5
+    # 0.25 (the default) draws a window of about half 0.5's area, so ORB and the descriptor
+    # matching cost about half: in the default 50 s experiment every windowed search found
+    # the target at 0.25 as at 0.5 (74 of 74 against 71 of 71; 77 and 78 rays, estimate error
+    # 4.2 and 4.1 mm), and on bench_perception's frames (752 x 480, 150 frames, searches
+    # interleaved) a windowed search cost 17.7 ms CPU against 25.8 ms, its inliers 110-129
+    # against 119-142 for a threshold of 15. inf = always the full frame.
+    target_roi_margin: float = 0.25
     # Pixel of a detection that defines its observation ray: "center" (the target image's
     # centre through the homography: the same physical point in every view) or "centroid"
     # (the paper's centre of mass of the matched keypoints; varies with which keypoints match).

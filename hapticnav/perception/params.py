@@ -140,19 +140,21 @@ class PerceptionParams:
     # Update the map on every n-th frame (1 = every frame; the paper gives no rate). Every
     # frame still enters the keyframe buffer (a pair's older keyframe and the intermediate
     # views need not be mapped frames); only a mapped frame has its corners detected and is
-    # matched. 2 (15 Hz at 30 Hz): the map counts a cube at most once per
+    # matched, over two frames: the mapped frame tracks its corners forward and triangulates
+    # them, the next one completes the match and inserts the points. 2 (15 Hz at 30 Hz): the
+    # map counts a cube at most once per
     # ``occupancy.same_viewpoint_m`` (5 cm) of camera motion, i.e. every 5th frame at
     # 0.3 m/s, so the pairs of the frames between add almost no count at the cost of a whole
     # map update each (benchmarks/bench_perception.py sets 2 beside 1). With a rate above 1,
-    # the target searches fall on the frames between the map updates
-    # (``map_every_n_frames // 2`` frames after one), so no frame pays for both.
+    # the target searches fall on the frames between the mapped frames
+    # (``map_every_n_frames // 2`` frames after one).
     map_every_n_frames: int = 2
     # At most this many corners a frame are searched along their epipolar segments (the
     # corners without a depth prior: the first keyframe pair's, or when nothing triangulated
     # is in view), spread over the image; the others are left untracked this frame and get a
     # prior from the points the searched ones triangulate (0 = every corner). The search's
-    # cost grows with the corners: in the default experiment the first pair's frame, every
-    # corner searched, cost 69 ms CPU (a mapped frame 12 ms); 60 corners, 24 ms.
+    # cost grows with the corners (benchmarks/bench_perception.py sets the first pair's frames
+    # with 60 corners searched beside every corner).
     search_max_corners: int = 60
     # Once the target is localised, the detector runs only when the estimate projects into
     # the image enlarged by this fraction of its size on each side (and lies in front of the
@@ -169,8 +171,13 @@ class PerceptionParams:
     # search on every 3rd frame, the windowed searches (115 of 500) found the target as often
     # as the full frame did (128 vs 126 detections; estimate error 1.2 vs 1.1 cm); 1.0 gave
     # the same detections but more windows above ``TARGET_ROI_MAX_SHARE`` (89 windowed).
-    # inf = always the full frame.
-    target_roi_margin: float = 0.5
+    # 0.25 (the default) draws a window of about half 0.5's area, so ORB and the descriptor
+    # matching cost about half: in the default 50 s experiment every windowed search found
+    # the target at 0.25 as at 0.5 (74 of 74 against 71 of 71; 77 and 78 rays, estimate error
+    # 4.2 and 4.1 mm), and on bench_perception's frames (752 x 480, 150 frames, searches
+    # interleaved) a windowed search cost 17.7 ms CPU against 25.8 ms, its inliers 110-129
+    # against 119-142 for a threshold of 15. inf = always the full frame.
+    target_roi_margin: float = 0.25
     # Pixel of a detection that defines its observation ray: "center" (the target image's
     # centre through the homography: the same physical point in every view) or "centroid"
     # (the paper's centre of mass of the matched keypoints; varies with which keypoints match).

@@ -8,7 +8,12 @@ For every image with its camera pose ``X_WC`` (from the odometry, synchronised):
    known-pose gate, triangulation, filtering (behind, parallax, > 5 m, floor), insertion into
    the occupancy map with the newest camera position. If every pair fails to match, or the
    matched pair's points all fail the filters (``KeyframeParams.retry_after_filter_failure``),
-   the map is not updated this step.
+   the map is not updated this step. The update is spread over two frames: the mapped frame
+   detects the corners, tracks them forward into the first pair's older keyframe, triangulates
+   and filters those tracks and samples their patches in the newest keyframe; the next frame
+   (before it enters the buffer) tracks them back, runs RANSAC and the known-pose gate, takes
+   the matches' points from those rows, checks them in the intermediate views and inserts
+   them (with ``map_every_n_frames = 1`` each frame completes one update and starts the next).
 3. Target: detection in the image; the observation ray of the detection is buffered; once the
    rays' spread suffices, the least-squares target estimate with outlier rejection; the map's
    target cube becomes TARGET and the cubes along the rays IGNORED.
@@ -19,10 +24,11 @@ baselines, an obstacle at 1 m moves ~80-100 px between the two keyframes, beyond
 LK reliably recovers from a zero-motion start on repetitive texture. Each corner's LK search
 therefore starts where the known relative pose puts it at a prior depth: the mean inverse depth,
 in its 32-px image cell, of the last frame's triangulated points and of the map's OBSTACLE cubes
-(else the median of them). When no such point is in view, a *bootstrap* pair with a short
-baseline (~5 cm, small disparity) is matched first; its points only seed the prior and are not
-inserted into the map. Corners without any prior (nothing triangulated in view yet) are searched
-along their epipolar segments for the triangulation filter's depth interval
+(else the median of them). When no such point is in view, the update is a *bootstrap*: a pair
+with a short baseline (~5 cm, small disparity), whose points only seed the prior of the next
+update and are not inserted into the map (a bootstrap that seeds nothing is followed by an
+update that matches its pair directly). Corners without any prior (nothing triangulated in
+view yet) are searched along their epipolar segments for the triangulation filter's depth interval
 ``[min_depth_m, max_range_m]`` (see :mod:`hapticnav.perception.epipolar_search`).
 
 This is the public API for real images with real poses; the Drake ``perception`` LeafSystem
@@ -48,9 +54,11 @@ from hapticnav.perception.camera_model import CameraIntrinsics, pixel_rays_W
 from hapticnav.perception.epipolar_search import patches_ncc, sample_patches
 from hapticnav.perception.keyframes import Keyframe, KeyframeBuffer
 from hapticnav.perception.matching import (
+    ForwardTracks,
     MatchResult,
-    match_keyframes,
+    complete_match,
     predict_pixels,
+    track_forward,
     triangulate_match,
 )
 from hapticnav.perception.occupancy import CubeState, OccupancyMap
@@ -60,6 +68,7 @@ from hapticnav.perception.target_localizer import TargetLocalizer, plate_range_m
 from hapticnav.perception.triangulation import (
     TriangulationFilter,
     filter_points,
+    triangulate_rays,
 )
 from hapticnav.perception.two_view import search_depth_range_m
 
@@ -76,7 +85,10 @@ class FrameDiagnostics:
 
     time_s: float = 0.0
     n_corners: int = 0  # Shi-Tomasi corners of the frame
-    n_pairs_tried: int = 0  # candidate pairs matched this frame
+    # A map update's figures are those of the frame that completes it (the frame after the
+    # mapped one, see PerceptionPipeline.process); the mapped frame gives its corners and
+    # depth prior.
+    n_pairs_tried: int = 0  # candidate pairs whose match was completed this frame
     bootstrapped: bool = False  # a bootstrap pair seeded the LK depth prior this frame
     n_depth_prior: int = 0  # corners whose LK depth prior came from triangulated data
     map_updated: bool = False  # a pair succeeded and its points were inserted
@@ -101,9 +113,48 @@ class FrameDiagnostics:
     n_target_rays: int = 0  # rays used by the target estimate
     failure: str = ""  # reason the map was not updated, if it was not
     ms_corners: float = 0.0
-    ms_matching: float = 0.0  # matching + triangulation + insertion
+    # the frame's map-update work: the second half of the previous update (backward tracks,
+    # RANSAC, intermediate views, insertion) and the first half of its own (depth prior,
+    # forward tracks, their triangulation)
+    ms_matching: float = 0.0
     ms_target: float = 0.0
     ms_total: float = 0.0
+
+
+@dataclass
+class _PendingUpdate:
+    """A map update started at one frame, completed at the next (its pair's second half)."""
+
+    tracks: ForwardTracks  # the forward tracks of the first pair
+    pairs: list  # the candidate pairs (Keyframe, Keyframe), the first one started
+    depths: np.ndarray  # the newest keyframe's corners' depth prior, m (NaN = none)
+    bootstrap: bool  # the bootstrap pair (its points seed the depth prior only)
+    triangulated: _Triangulated | None = None  # the first pair's forward tracks' points
+
+
+@dataclass
+class _ThirdView:
+    """The first keyframe's part of the intermediate-view check of ``points_W`` (M, 3): the
+    intermediate keyframes chosen, and each point's row among the patches sampled in the
+    first keyframe (``first_patches``; -1: the point projects outside it)."""
+
+    points_W: np.ndarray
+    frames: list
+    row: np.ndarray
+    first_patches: tuple | None
+
+
+@dataclass
+class _Triangulated:
+    """The forward tracks of a started pair triangulated and filtered ahead of its match's
+    completion (each point's triangulation and filters depend on its own track only, so the
+    matches' points are rows of these)."""
+
+    points_W: np.ndarray  # (T, 3) every forward track's point, m
+    keep: np.ndarray  # (T,) passing the filters
+    refused: np.ndarray  # (T,) refused only for the poses' uncertainty
+    view: _ThirdView | None  # the intermediate-view check's first part, of points_W[keep]
+    view_row: np.ndarray  # (T,) each point's index in points_W[keep] (-1: filtered out)
 
 
 class PerceptionPipeline:
@@ -175,6 +226,9 @@ class PerceptionPipeline:
         # (frame index, X_WC, outline corners (4, 2) px) of the last search's detection.
         self._target_track = None
         self._seed_points_W = np.zeros((0, 3))
+        # The map update whose second half runs at the next frame (see _start_map_update).
+        self._pending: _PendingUpdate | None = None
+        self._bootstrap_failed = False
         self._executor = (
             ThreadPoolExecutor(max_workers=1, thread_name_prefix="target")
             if self.detector is not None and self.params.parallel_target
@@ -219,21 +273,6 @@ class PerceptionPipeline:
         cp = self.params.corners
         self.last_points_W = np.zeros((0, 3))
 
-        map_frame = self._frame_index % self.params.map_every_n_frames == 0
-        corners = cp.detect(gray) if map_frame else None
-        diag.n_corners = 0 if corners is None else len(corners)
-        keyframe = Keyframe(
-            time_s=time_s,
-            gray=gray,
-            X_WC=X_WC,
-            corners=corners,
-            sigma_position_m=sigma_p,
-            sigma_attitude_rad=sigma_th,
-        )
-        self.keyframes.add(keyframe)
-        t_corners = time.perf_counter()
-        diag.ms_corners = 1e3 * (t_corners - start)
-
         run_target = (
             self.detector is not None and self._target_frame() and self._target_may_be_in_view(X_WC)
         )
@@ -247,10 +286,32 @@ class PerceptionPipeline:
             diag.target_searched, diag.target_roi = True, roi is not None
         if run_target and self._executor is not None:
             future = self._executor.submit(self._timed_detect, gray, roi)
+
+        # The second half of the map update started at the previous frame, before this frame
+        # enters the keyframe buffer (which is then as that update saw it).
+        t_finish = time.perf_counter()
+        if self._pending is not None:
+            self._complete_map_update(diag)
+        t_finished = time.perf_counter()
+
+        map_frame = self._frame_index % self.params.map_every_n_frames == 0
+        corners = cp.detect(gray) if map_frame else None
+        diag.n_corners = 0 if corners is None else len(corners)
+        keyframe = Keyframe(
+            time_s=time_s,
+            gray=gray,
+            X_WC=X_WC,
+            corners=corners,
+            sigma_position_m=sigma_p,
+            sigma_attitude_rad=sigma_th,
+        )
+        self.keyframes.add(keyframe)
+        t_corners = time.perf_counter()
+        diag.ms_corners = 1e3 * (t_corners - t_finished)
         if map_frame:
-            self._update_map(diag)
+            self._start_map_update(diag)
         t_map = time.perf_counter()
-        diag.ms_matching = 1e3 * (t_map - t_corners)
+        diag.ms_matching = 1e3 * ((t_map - t_corners) + (t_finished - t_finish))
 
         if run_target:
             if future is not None:
@@ -385,11 +446,17 @@ class PerceptionPipeline:
         """(M,) True for the points whose patches in the buffered keyframes between ``first``
         and ``second`` match, on average, their patch in ``first`` (``third_view_fractions``,
         ``third_view_min_ncc``)."""
-        keep = np.ones(len(points_W), bool)
+        return self._third_view_finish(self._third_view_start(first, second, points_W))
+
+    def _third_view_start(self, first: Keyframe, second: Keyframe, points_W) -> _ThirdView:
+        """The first keyframe's part of :meth:`_third_view_consistent`: the intermediate
+        keyframes chosen and the points' patches in ``first``."""
+        points_W = np.asarray(points_W, float).reshape(-1, 3)
+        view = _ThirdView(points_W, [], np.full(len(points_W), -1), None)
         baseline = np.linalg.norm(first.p_WC - second.p_WC)
         frames = [f for f in self.keyframes if f is not first and f is not second]
         if not frames or baseline <= 0:
-            return keep
+            return view
         distances = np.linalg.norm(np.array([f.p_WC for f in frames]) - first.p_WC, axis=1)
         chosen: list[int] = []
         for fraction in self.params.third_view_fractions:
@@ -397,24 +464,38 @@ class PerceptionPipeline:
             if abs(distances[i] - fraction * baseline) <= 0.15 * baseline and i not in chosen:
                 chosen.append(i)
         if not chosen:
+            return view
+        view.frames = [frames[i] for i in chosen]
+        patch = self.params.third_view_patch_px
+        uv_first = self._project_inside(first.X_WC, points_W, patch // 2 + 1)
+        in_first = np.flatnonzero(np.all(np.isfinite(uv_first), axis=1))
+        view.row[in_first] = np.arange(len(in_first))
+        view.first_patches = sample_patches(first.gray, uv_first[in_first], patch)
+        return view
+
+    def _third_view_finish(self, view: _ThirdView, subset=None) -> np.ndarray:
+        """The rest of :meth:`_third_view_consistent` for the points ``subset`` (indices into
+        ``view.points_W``; None: all): (len(subset),) True for those kept."""
+        subset = np.arange(len(view.points_W)) if subset is None else np.asarray(subset, int)
+        keep = np.ones(len(subset), bool)
+        rows = view.row[subset]
+        index = np.flatnonzero(rows >= 0)
+        if not view.frames or len(index) == 0:
             return keep
         patch = self.params.third_view_patch_px
         margin = patch // 2 + 1
-        uv_first = self._project_inside(first.X_WC, points_W, margin)
-        in_first = np.all(np.isfinite(uv_first), axis=1)
-        if not in_first.any():
-            return keep
-        index = np.flatnonzero(in_first)
-        first_patches = sample_patches(first.gray_float32(), uv_first[index], patch)
+        points_W = view.points_W[subset[index]]
+        patches, norms = view.first_patches
+        patches, norms = patches[rows[index]], norms[rows[index]]
         ncc_sum = np.zeros(len(index))
         n_views = np.zeros(len(index), int)
-        for i in chosen:
-            uv = self._project_inside(frames[i].X_WC, points_W[index], margin)
+        for frame in view.frames:
+            uv = self._project_inside(frame.X_WC, points_W, margin)
             inside = np.all(np.isfinite(uv), axis=1)
             if inside.any():
                 ncc_sum[inside] += patches_ncc(
-                    (first_patches[0][inside], first_patches[1][inside]),
-                    sample_patches(frames[i].gray_float32(), uv[inside], patch),
+                    (patches[inside], norms[inside]),
+                    sample_patches(frame.gray, uv[inside], patch),
                 )
                 n_views[inside] += 1
         seen = n_views > 0
@@ -432,112 +513,198 @@ class PerceptionPipeline:
         uv[~(ahead & k.in_image(uv, margin_px))] = np.nan
         return uv
 
-    def _bootstrap(self, diag: FrameDiagnostics) -> None:
-        """Seed the depth prior from a short-baseline pair (points not inserted in the map)."""
+    def _bootstrap_partner(self) -> Keyframe | None:
+        """The keyframe of the bootstrap pair with the newest one: the one nearest to
+        ``keyframes.bootstrap_baseline_m`` from it, at least half of that away; else None."""
         frames = list(self.keyframes)
         newest = frames[-1]
         older = frames[-2::-1]
         if not older:
-            return
+            return None
         distances = np.array([np.linalg.norm(f.X_WC[:3, 3] - newest.X_WC[:3, 3]) for f in older])
         target = self.params.keyframes.bootstrap_baseline_m
         eligible = np.flatnonzero(distances >= 0.5 * target)
         if len(eligible) == 0:
-            return
-        partner = older[eligible[np.argmin(np.abs(distances[eligible] - target))]]
-        match = match_keyframes(
-            newest,
-            partner,
+            return None
+        return older[eligible[np.argmin(np.abs(distances[eligible] - target))]]
+
+    def _track_forward(self, first: Keyframe, second: Keyframe, depths) -> ForwardTracks:
+        return track_forward(
+            first,
+            second,
             self.intrinsics,
             self.params.matching,
+            corner_depths_m=depths,
             depth_range_m=search_depth_range_m(self.params.triangulation),
             max_searched_corners=self.params.search_max_corners or None,
         )
-        if not match.ok:
-            return
-        triangulation = triangulate_match(newest, partner, match, self.intrinsics)
-        seed_filter = TriangulationFilter(
-            **{
-                **self.params.triangulation.__dict__,
-                "min_parallax_deg": 0.2,
-                "max_range_error_m": math.inf,  # seeds only start LK: accuracy is not needed
-            }
-        )
-        keep = filter_points(triangulation, seed_filter, focal_px=self.intrinsics.focal_mean_px)
-        if np.any(keep):
-            self._seed_points_W = triangulation.points_W[keep]
-            diag.bootstrapped = True
 
-    def _update_map(self, diag: FrameDiagnostics) -> None:
+    def _start_map_update(self, diag: FrameDiagnostics) -> None:
+        """The first half of the map update of the newest keyframe: its pairs, its corners'
+        depth prior and the forward tracks of its first pair (:func:`track_forward`); the
+        next frame completes it (:meth:`_complete_map_update`).
+
+        With no triangulated point in view (no depth prior) the update is a *bootstrap*: the
+        pair is the short-baseline one (``keyframes.bootstrap_baseline_m``), whose points only
+        seed the depth prior of the next update; when a bootstrap seeds nothing, the next
+        update without a prior matches its first pair directly, its corners searched along
+        their epipolar segments (``search_max_corners`` of them)."""
         pairs = self.keyframes.candidate_pairs()
         if not pairs:
             diag.failure = "no keyframe beyond the baseline threshold"
             return
         newest = pairs[0][0]
         depths, diag.n_depth_prior = self._depth_prior(newest)
-        if diag.n_depth_prior == 0:
-            self._bootstrap(diag)
-            depths, diag.n_depth_prior = self._depth_prior(newest)
-        for first, second in pairs:
-            diag.n_pairs_tried += 1
-            match = match_keyframes(
-                first,
-                second,
-                self.intrinsics,
-                self.params.matching,
-                corner_depths_m=depths,
-                depth_range_m=search_depth_range_m(self.params.triangulation),
-                max_searched_corners=self.params.search_max_corners or None,
-            )
-            self.last_match = match
-            d = match.diagnostics
-            diag.n_tracked, diag.n_fb_ok = d.n_tracked, d.n_fb_ok
-            diag.n_ransac_inliers, diag.n_inliers = d.n_ransac_inliers, d.n_gate_inliers
-            if not match.ok:
-                diag.failure = d.failure
-                continue
-            triangulation = triangulate_match(first, second, match, self.intrinsics)
-            keep = filter_points(
+        partner = None
+        if diag.n_depth_prior == 0 and not self._bootstrap_failed:
+            partner = self._bootstrap_partner()
+        self._bootstrap_failed = False
+        if partner is not None:
+            tracks = self._track_forward(newest, partner, None)
+            self._pending = _PendingUpdate(tracks, [(newest, partner)], depths, bootstrap=True)
+        else:
+            tracks = self._track_forward(*pairs[0], depths)
+            self._pending = _PendingUpdate(tracks, pairs, depths, bootstrap=False)
+            if tracks.ok:
+                self._pending.triangulated = self._triangulate_tracks(*pairs[0], tracks)
+
+    def _filter(self, triangulation, first: Keyframe, second: Keyframe):
+        """``(keep, refused)``: the points of ``triangulation`` passing the filters, and those
+        refused only for the two poses' uncertainty (``triangulation.pose_uncertainty``)."""
+        keep = filter_points(
+            triangulation,
+            self.params.triangulation,
+            focal_px=self.intrinsics.focal_mean_px,
+            pose_sigma_1=first.pose_sigma,
+            pose_sigma_2=second.pose_sigma,
+        )
+        refused = np.zeros(len(keep), bool)
+        if self.params.triangulation.pose_uncertainty and (
+            any(first.pose_sigma) or any(second.pose_sigma)
+        ):
+            exact = filter_points(
                 triangulation,
                 self.params.triangulation,
                 focal_px=self.intrinsics.focal_mean_px,
-                pose_sigma_1=first.pose_sigma,
-                pose_sigma_2=second.pose_sigma,
             )
-            diag.n_pose_refused = 0
-            if self.params.triangulation.pose_uncertainty and (
-                any(first.pose_sigma) or any(second.pose_sigma)
-            ):
-                exact = filter_points(
-                    triangulation,
-                    self.params.triangulation,
-                    focal_px=self.intrinsics.focal_mean_px,
-                )
-                diag.n_pose_refused = int(np.count_nonzero(exact & ~keep))
-            points = triangulation.points_W[keep]
-            if self.params.third_view_min_ncc > 0 and len(points):
-                points = points[self._third_view_consistent(first, second, points)]
-            diag.n_points = len(points)
-            if len(points) == 0:
-                diag.failure = "no triangulated point passed the filters"
-                if diag.n_pose_refused:
-                    diag.failure += f" ({diag.n_pose_refused} refused for the poses' uncertainty)"
-                if self.params.keyframes.retry_after_filter_failure:
-                    continue
-                return
-            # Every point seeds the next depth prior; those on the room's known walls and
-            # ceiling are not mapped (``occupancy.wall_margin_m``).
-            self._seed_points_W = points
-            if self.room_size_m is not None:
-                margin = self.params.occupancy.wall_margin_m
-                points = points[inside_room(points, self.room_size_m, margin)]
-            diag.n_counted = self.map.insert_points(points, first.X_WC[:3, 3], first.time_s)
-            self.last_points_W = points
-            self.last_points_origin_W = first.X_WC[:3, 3].copy()
-            diag.map_updated = True
-            diag.baseline_m = float(np.linalg.norm(first.X_WC[:3, 3] - second.X_WC[:3, 3]))
-            diag.failure = ""
+            refused = exact & ~keep
+        return keep, refused
+
+    def _triangulate_tracks(self, first, second, tracks: ForwardTracks) -> _Triangulated:
+        """Every forward track of a started pair triangulated and filtered, and the first
+        keyframe's part of the intermediate-view check of those kept: the work of the
+        update's second half that does not wait for the backward tracks."""
+        normalize = self.intrinsics.normalize
+        triangulation = triangulate_rays(
+            first.X_WC,
+            second.X_WC,
+            normalize(tracks.p0.reshape(-1, 2).astype(np.float64)),
+            normalize(tracks.p1.reshape(-1, 2).astype(np.float64)),
+        )
+        keep, refused = self._filter(triangulation, first, second)
+        view_row = np.full(len(keep), -1)
+        view_row[keep] = np.arange(np.count_nonzero(keep))
+        view = None
+        if self.params.third_view_min_ncc > 0:
+            view = self._third_view_start(first, second, triangulation.points_W[keep])
+        return _Triangulated(triangulation.points_W, keep, refused, view, view_row)
+
+    def _complete_map_update(self, diag: FrameDiagnostics) -> None:
+        """The second half of the pending map update (:meth:`_start_map_update`): its first
+        pair's match completed (:func:`complete_match`), then, until one succeeds, the next
+        pairs matched whole; the points triangulated, filtered and inserted."""
+        pending, self._pending = self._pending, None
+        if pending.bootstrap:
+            self._complete_bootstrap(diag, pending)
             return
+        for k, (first, second) in enumerate(pending.pairs):
+            diag.n_pairs_tried += 1
+            if k == 0:
+                match = complete_match(pending.tracks)
+                triangulated = pending.triangulated
+            else:
+                match = complete_match(self._track_forward(first, second, pending.depths))
+                triangulated = None
+            if self._insert_match(diag, first, second, match, triangulated):
+                return
+
+    def _complete_bootstrap(self, diag: FrameDiagnostics, pending: _PendingUpdate) -> None:
+        """The bootstrap pair's match completed and triangulated: its points seed the depth
+        prior (not inserted in the map)."""
+        newest, partner = pending.pairs[0]
+        match = complete_match(pending.tracks)
+        self.last_match = match
+        self._match_diagnostics(diag, match)
+        diag.n_pairs_tried = 1
+        if match.ok:
+            triangulation = triangulate_match(newest, partner, match, self.intrinsics)
+            seed_filter = TriangulationFilter(
+                **{
+                    **self.params.triangulation.__dict__,
+                    "min_parallax_deg": 0.2,
+                    "max_range_error_m": math.inf,  # seeds only start LK: accuracy is not needed
+                }
+            )
+            keep = filter_points(triangulation, seed_filter, focal_px=self.intrinsics.focal_mean_px)
+            if np.any(keep):
+                self._seed_points_W = triangulation.points_W[keep]
+                diag.bootstrapped = True
+                diag.failure = "bootstrap pair (its points seed the depth prior)"
+                return
+        diag.failure = f"bootstrap pair: {match.diagnostics.failure or 'no seed point'}"
+        self._bootstrap_failed = True
+
+    @staticmethod
+    def _match_diagnostics(diag: FrameDiagnostics, match: MatchResult) -> None:
+        d = match.diagnostics
+        diag.n_tracked, diag.n_fb_ok = d.n_tracked, d.n_fb_ok
+        diag.n_ransac_inliers, diag.n_inliers = d.n_ransac_inliers, d.n_gate_inliers
+
+    def _insert_match(
+        self, diag, first: Keyframe, second: Keyframe, match: MatchResult, triangulated=None
+    ) -> bool:
+        """Triangulate, filter and insert the points of a pair's ``match`` (taken from
+        ``triangulated``, its forward tracks' :class:`_Triangulated`, if given); True when the
+        step ends (points inserted, or all refused without ``retry_after_filter_failure``)."""
+        self.last_match = match
+        self._match_diagnostics(diag, match)
+        if not match.ok:
+            diag.failure = match.diagnostics.failure
+            return False
+        check_view = self.params.third_view_min_ncc > 0
+        if triangulated is None:
+            triangulation = triangulate_match(first, second, match, self.intrinsics)
+            keep, refused = self._filter(triangulation, first, second)
+            points = triangulation.points_W[keep]
+            if check_view and len(points):
+                points = points[self._third_view_consistent(first, second, points)]
+        else:
+            rows = match.track_index[match.inliers]
+            keep, refused = triangulated.keep[rows], triangulated.refused[rows]
+            points = triangulated.points_W[rows[keep]]
+            if check_view and len(points):
+                subset = triangulated.view_row[rows[keep]]
+                points = points[self._third_view_finish(triangulated.view, subset)]
+        diag.n_pose_refused = int(np.count_nonzero(refused))
+        diag.n_points = len(points)
+        if len(points) == 0:
+            diag.failure = "no triangulated point passed the filters"
+            if diag.n_pose_refused:
+                diag.failure += f" ({diag.n_pose_refused} refused for the poses' uncertainty)"
+            return not self.params.keyframes.retry_after_filter_failure
+        # Every point seeds the next depth prior; those on the room's known walls and
+        # ceiling are not mapped (``occupancy.wall_margin_m``).
+        self._seed_points_W = points
+        if self.room_size_m is not None:
+            margin = self.params.occupancy.wall_margin_m
+            points = points[inside_room(points, self.room_size_m, margin)]
+        diag.n_counted = self.map.insert_points(points, first.X_WC[:3, 3], first.time_s)
+        self.last_points_W = points
+        self.last_points_origin_W = first.X_WC[:3, 3].copy()
+        diag.map_updated = True
+        diag.baseline_m = float(np.linalg.norm(first.X_WC[:3, 3] - second.X_WC[:3, 3]))
+        diag.failure = ""
+        return True
 
     def _update_target(self, diag, time_s, detection, X_WC) -> None:
         self.last_detection = detection
@@ -592,6 +759,8 @@ class PerceptionPipeline:
         self._target_track = None
         self.last_target_roi = None
         self._seed_points_W = np.zeros((0, 3))
+        self._pending = None
+        self._bootstrap_failed = False
 
 
 def _pose_sigma(value) -> tuple[float, float]:

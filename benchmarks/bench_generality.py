@@ -11,7 +11,10 @@ target when the vehicle came to rest for good in the hands-off period), and list
 failures with their seeds.
 
 The sweep resumes: re-running with the same ``--out`` skips finished points, so the oracle map
-can be run first (``--maps ground_truth``) and the camera's map added later.
+can be run first (``--maps ground_truth``) and the camera's map added later. ``--set
+FIELD=VALUE`` (repeatable) changes a setting of every room, e.g. the vehicle's own odometry
+(``--set odometry.pose_source=visual_odometry``); the table then adds the odometry's ATE and a
+room succeeds only with ATE <= 5 cm.
 
 ``--textures-source NAME[,NAME...]`` textures the rooms with the photographs a package ships
 (:mod:`hapticnav.world.texture_sources`: scikit-image's default set and its other photographs,
@@ -59,6 +62,8 @@ from hapticnav.world.texture_sources import TEXTURE_SOURCES, collect
 MIN_CLEARANCE_M = 0.10
 FINAL_DISTANCE_M = 0.50
 FINAL_TOLERANCE_M = 0.05
+#: The odometry's error bound with the vehicle's own odometry (vision-only target), m.
+MAX_ATE_M = 0.05
 #: The vehicle is at rest below this speed, m/s.
 REST_SPEED_M_PER_S = 0.05
 
@@ -93,6 +98,8 @@ def _row(seed, map_source, point_dir: Path, scenario, map_only: bool = False) ->
         map_precision=m.get("map_precision"),
         map_recall=m.get("map_recall"),
         target_error_m=m.get("target_error_m"),
+        ate_m=m.get("odometry_ate_m"),
+        pose_source=scenario.odometry.pose_source,
     )
     if map_only:  # stopped at the end of the inspection: no outcome to judge
         row.update(stop_distance_m=math.nan, success=None, why="")
@@ -110,6 +117,10 @@ def _row(seed, map_source, point_dir: Path, scenario, map_only: bool = False) ->
         reasons.append(f"clearance {row['min_clearance_m']:.3f} m")
     if not abs(row["final_distance_m"] - FINAL_DISTANCE_M) <= FINAL_TOLERANCE_M:
         reasons.append(f"final distance {row['final_distance_m']:.3f} m")
+    if row["pose_source"] == "visual_odometry" and not (
+        row["ate_m"] is not None and row["ate_m"] <= MAX_ATE_M
+    ):
+        reasons.append(f"ATE {_fmt(row['ate_m'])} m")
     row["success"] = not reasons
     row["why"] = ", ".join(reasons)
     return row
@@ -126,10 +137,11 @@ def _fmt(v, digits=3):
 
 
 def tabulate(rows: list[dict], out: Path) -> str:
+    ate = any(r.get("pose_source") == "visual_odometry" for r in rows)
     lines = [
         "| seed | map | success | collisions | min clearance m | final distance m | stop "
-        "distance m | map precision | map recall | target error m |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "distance m | map precision | map recall | target error m |" + (" ATE m |" if ate else ""),
+        "|---|---|---|---|---|---|---|---|---|---|" + ("---|" if ate else ""),
     ]
     for r in rows:
         if r["status"] == "missing":
@@ -139,6 +151,7 @@ def tabulate(rows: list[dict], out: Path) -> str:
             f"{_fmt(r['min_clearance_m'])} | {_fmt(r['final_distance_m'])} | "
             f"{_fmt(r['stop_distance_m'])} | {_fmt(r.get('map_precision'))} | "
             f"{_fmt(r.get('map_recall'))} | {_fmt(r.get('target_error_m'))} |"
+            + (f" {_fmt(r.get('ate_m'))} |" if ate else "")
         )
     summary = ["", "| map | runs | success | rate |", "|---|---|---|---|"]
     for map_source in sorted({r["map"] for r in rows}):
@@ -259,9 +272,9 @@ def main(argv=None) -> int:
     p.add_argument("--textures-source", help=f"comma-separated photograph sets ({sources})")
     p.add_argument("--map-only", action="store_true",
                    help="stop at the end of the inspection: the map's figures only")  # fmt: skip
-    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                   help="a scenario override for every run (repeatable)")  # fmt: skip
     p.add_argument("--table-only", action="store_true", help="tabulate what has finished")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
+                   help="a setting of every room (repeatable)")  # fmt: skip
     args, report = _report.parse(p, __file__, argv)
     out = Path(args.out)
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
@@ -273,7 +286,11 @@ def main(argv=None) -> int:
     label_of = {str(f): label for label, f in rooms}
     files = [str(f) for _, f in rooms]
     maps = [m.strip() for m in args.maps.split(",") if m.strip()]
-    overrides = list(DEFAULT_BASE_OVERRIDES) + list(args.set)
+    overrides = list(DEFAULT_BASE_OVERRIDES) + list(args.overrides)
+    try:  # a bad --set is named before any run starts
+        load_scenario(files[0], overrides=overrides)
+    except ConfigError as exc:
+        p.error(str(exc))
     if args.map_only:
         end = max(inspection_end_s(load_scenario(f)) for f in files)
         overrides.append(f"duration_s={end}")
@@ -288,7 +305,7 @@ def main(argv=None) -> int:
     rows = []
     for point in planned_points(spec):  # the folders run_sweep wrote (keyed on every setting)
         seed = int(Path(point.values["scenario"]).stem.removeprefix("seed"))
-        scenario = load_scenario(point.values["scenario"])
+        scenario = load_scenario(point.values["scenario"], overrides=list(spec.base_overrides))
         point_dir = out / "sweep" / "points" / point.slug
         row = _row(seed, point.values["map_source"], point_dir, scenario, args.map_only)
         row["textures"] = label_of[point.values["scenario"]]
@@ -298,8 +315,6 @@ def main(argv=None) -> int:
     ]
     if missing:
         report.note(f"not finished ({len(missing)} of {len(rows)}): {', '.join(missing)}")
-    if args.set:
-        report.note(f"overrides for every run: {', '.join(args.set)}")
     report.note(source_table(rows))
     report.note(tabulate(rows, out))
     plot(rows, out / "generality.png")

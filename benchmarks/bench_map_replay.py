@@ -3,8 +3,9 @@
 A run with ``logging.camera_images`` keeps every camera image (``camera/``) and the logs keep
 the poses the perception was given (the odometry's estimate and its ``pose_sigma``). This
 benchmark feeds those images and poses to :class:`~hapticnav.perception.PerceptionPipeline`
-again, once per variant of the perception's parameters (``--variant NAME:FIELD=VALUE,...``;
-``default`` is the run's own parameters), and scores each map at the end of the inspection
+again, once per variant of the perception's parameters (``--variant NAME:FIELD=VALUE;...``,
+fields below ``perception.``; ``run`` is the run's own parameters, as its ``scenario.yaml``
+saved them, ``code`` this checkout's defaults), and scores each map at the end of the inspection
 period against the truth (``map_precision``, ``map_recall``: docs/design.md, "Metrics"), with
 the per-frame CPU time. Every variant sees the same images along the same path, so the table
 compares the perception alone (no closed-loop effect of the map on the flight); the target is
@@ -13,7 +14,7 @@ seconds for a 30 s inspection), a closed-loop run several minutes.
 
     hapticnav simulate ROOM.yaml --duration 29.5 --set logging.camera_images=true --out RUN
     python benchmarks/bench_map_replay.py RUN [RUN ...] \\
-        --variant "top300:corners.grid_cells=[1,1]"
+        --variant "no-grid:corners.grid_cells=[];corners.quality=0.01"
 
 ``--write-docs`` puts the table in this benchmark's section of docs/benchmarks.md.
 """
@@ -35,7 +36,7 @@ from hapticnav.common.yaml12 import yaml_load
 from hapticnav.config.scenario import load_scenario
 from hapticnav.export.images import read_image_times
 from hapticnav.export.run_folder import _camera_pose
-from hapticnav.perception import PerceptionPipeline
+from hapticnav.perception import PerceptionParams, PerceptionPipeline
 
 ESTIMATE_LOG = "odometry.vehicle_state_estimate"
 SIGMA_LOG = "odometry.pose_sigma"
@@ -47,9 +48,22 @@ def _at(times, values, t):
     return values[i]
 
 
-def replay(run_dir: Path, overrides: list[str]) -> dict:
-    """The map of ``run_dir``'s images with the run's scenario and ``overrides``, scored."""
-    scenario = load_scenario(run_dir / "scenario.yaml", overrides=overrides)
+def replay(run_dir: Path, overrides: list[str], code_defaults: bool = False) -> dict:
+    """The map of ``run_dir``'s images with the run's scenario and ``overrides`` (on this
+    checkout's perception defaults with ``code_defaults``), scored."""
+    scenario = load_scenario(run_dir / "scenario.yaml")
+    if code_defaults:
+        scenario.perception = PerceptionParams()
+    for text in overrides:  # perception.a.b=value
+        path, _, value = text.partition("=")
+        *parents, leaf = path.split(".")[1:]
+        target = scenario.perception
+        for name in parents:
+            target = getattr(target, name)
+        if not hasattr(target, leaf):
+            raise SystemExit(f"--variant: no field {path!r}")
+        setattr(target, leaf, yaml_load(value))
+    scenario.perception.validate("perception")
     X_BC = _camera_pose(yaml_load((run_dir / "scenario.yaml").read_text()), run_dir, [])
     intrinsics = scenario.camera.intrinsics()
     end = inspection_end_s(scenario)
@@ -95,14 +109,15 @@ def main(argv=None) -> int:
         action="append",
         default=[],
         metavar="NAME:FIELD=VALUE,...",
-        help="a perception variant (fields below perception.); repeatable",
+        help="a perception variant on this checkout's defaults (fields below perception.); "
+        "repeatable",
     )
     args, report = _report.parse(p, __file__, argv)
-    variants = [("default", [])]
+    variants = [("run", [], False), ("code", [], True)]
     for text in args.variant:
         name, _, fields = text.partition(":")
         sets = [f"perception.{f.strip()}" for f in fields.split(";") if f.strip()]
-        variants.append((name, sets))
+        variants.append((name, sets, True))
     lines = [
         "| run | variant | precision | recall | OBSTACLE | seen | corners | cpu mean ms "
         "| cpu mapped ms |",
@@ -110,8 +125,8 @@ def main(argv=None) -> int:
     ]
     for run in args.runs:
         run_dir = Path(run)
-        for name, sets in variants:
-            r = replay(run_dir, sets)
+        for name, sets, code_defaults in variants:
+            r = replay(run_dir, sets, code_defaults)
             line = (
                 f"| {run_dir.name} | {name} | {r['precision']:.3f} | {r['recall']:.3f} | "
                 f"{r['obstacle']} | {r['seen']} | {r['corners']:.0f} | {r['cpu_mean_ms']:.1f} | "

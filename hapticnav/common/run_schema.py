@@ -110,6 +110,7 @@ VO_DIAGNOSTICS_LABELS = [
     "n_lost",
     "n_relocalised",
     "ms",
+    "n_candidates",
     "frames",
 ]
 VO_DIAGNOSTICS_UNIT = "1"

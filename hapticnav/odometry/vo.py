@@ -130,6 +130,12 @@ KEYFRAME_TRACKED_FRACTION = 0.6
 REPROJECTION_SIGMA_PX = 1.0
 PRIOR_ATTITUDE_SIGMA_RAD = math.radians(0.3)
 PRIOR_ITERATIONS = 4
+#: A pose's standard deviations (:func:`pose_fit_sigmas`) take this error per point, px: the
+#: measured pixel's (LK, about a pixel) plus its map point's (triangulated from tracked
+#: poses: a few pixels), with the attitude prior's std. About 1.5 mm with 150 points spread
+#: over the image at 2-5 m (the fixed ``position_sigma_m`` floor, 1 cm, then applies); 5 cm
+#: with 25 bunched at 3 m (a plain wall's few corners).
+FIT_PIXEL_SIGMA_PX = 3.0
 #: Rounds of the map refinement at each new keyframe (:meth:`MonocularVO._refine_map`), and
 #: the smallest ratio of the eigenvalues of a point's normal matrix (its rays' spread) for it
 #: to be triangulated again.
@@ -153,6 +159,57 @@ MIN_KEYFRAME_SPACING_M = 0.05
 #: frame by LK and triangulated at a later keyframe once their rays are far enough apart; a
 #: candidate not triangulated within this many keyframes of its own is dropped.
 CANDIDATE_MAX_KEYFRAMES = 8
+
+
+def pose_jacobian(p_C: np.ndarray, R_WC: np.ndarray, fx: float, fy: float) -> np.ndarray:
+    """The (2N, 6) Jacobian of the pixels of camera-frame points ``p_C`` (N, 3) with respect to
+    the pose's perturbation ``[d_theta, d_c]`` (``R <- R exp(d_theta)``, ``c <- c + d_c``,
+    ``c`` the camera's centre in W)."""
+    z = p_C[:, 2]
+    x, y = p_C[:, 0] / z, p_C[:, 1] / z
+    # d(u, v)/d p_C, then p_C(delta) = p_C + [p_C]x d_theta - R^T d_c.
+    J_proj = np.zeros((len(z), 2, 3))
+    J_proj[:, 0, 0] = fx / z
+    J_proj[:, 0, 2] = -fx * x / z
+    J_proj[:, 1, 1] = fy / z
+    J_proj[:, 1, 2] = -fy * y / z
+    px, py, pz = p_C[:, 0], p_C[:, 1], p_C[:, 2]
+    skew_p = np.zeros((len(z), 3, 3))
+    skew_p[:, 0, 1], skew_p[:, 0, 2] = -pz, py
+    skew_p[:, 1, 0], skew_p[:, 1, 2] = pz, -px
+    skew_p[:, 2, 0], skew_p[:, 2, 1] = -py, px
+    return np.concatenate((J_proj @ skew_p, -J_proj @ R_WC.T[None]), axis=2).reshape(-1, 6)
+
+
+def pose_fit_sigmas(
+    X_WC: np.ndarray,
+    points_W: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    pixel_sigma_px: float,
+    attitude_prior_sigma_rad: float = 0.0,
+) -> tuple[float, float]:
+    """The standard deviations of a camera pose fitted to map points ``points_W`` (N, 3):
+    ``(position m, attitude rad)``, the square roots of the largest eigenvalue of each block
+    of the fit's covariance ``(J^T J / pixel_sigma^2 + prior)^-1`` (``J``:
+    :func:`pose_jacobian`; the prior: an attitude std, 0 for none). Few points, points
+    bunched in the image or far away give a large covariance; infinite where the fit is
+    degenerate (fewer than three points, all in front of the camera)."""
+    p_C = (np.asarray(points_W, float) - X_WC[:3, 3]) @ X_WC[:3, :3]
+    if len(p_C) < 3 or np.any(p_C[:, 2] <= 1e-3):
+        return math.inf, math.inf
+    J = pose_jacobian(p_C, X_WC[:3, :3], intrinsics.fx, intrinsics.fy)
+    H = J.T @ J / pixel_sigma_px**2
+    if attitude_prior_sigma_rad > 0:
+        H[:3, :3] += np.eye(3) / attitude_prior_sigma_rad**2
+    try:
+        cov = np.linalg.inv(H)
+    except np.linalg.LinAlgError:
+        return math.inf, math.inf
+    ev_th = np.linalg.eigvalsh(0.5 * (cov[:3, :3] + cov[:3, :3].T))
+    ev_p = np.linalg.eigvalsh(0.5 * (cov[3:, 3:] + cov[3:, 3:].T))
+    if ev_th[0] <= 0 or ev_p[0] <= 0:
+        return math.inf, math.inf
+    return math.sqrt(ev_p[-1]), math.sqrt(ev_th[-1])
 
 
 def _rotation_log(R: np.ndarray) -> np.ndarray:
@@ -185,10 +242,28 @@ class VoFrameResult:
     static: bool = False
     # Ids of the map points the pose was computed from (the PnP inliers).
     inlier_ids: np.ndarray | None = None
+    # Standard deviations of the pose from its fit (:func:`pose_fit_sigmas` with
+    # FIT_PIXEL_SIGMA_PX), m and rad; NaN without a fitted pose.
+    fit_position_sigma_m: float = math.nan
+    fit_attitude_sigma_rad: float = math.nan
 
     @property
     def has_pose(self) -> bool:
         return self.X_WC is not None
+
+    def measurement_sigmas(self, params: VisualOdometryParams) -> tuple[float, float]:
+        """The stds reported with the pose, ``(position m, attitude rad)``: a static frame's
+        ``static_*_sigma``; otherwise the fit's (:attr:`fit_position_sigma_m`), at least
+        ``position_sigma_m`` / ``attitude_sigma_deg`` (what the fit's model leaves out: the
+        map's drift)."""
+        if self.static:
+            return params.static_position_sigma_m, math.radians(params.static_attitude_sigma_deg)
+        sigma_p, sigma_th = params.position_sigma_m, math.radians(params.attitude_sigma_deg)
+        if math.isfinite(self.fit_position_sigma_m):
+            sigma_p = max(sigma_p, self.fit_position_sigma_m)
+        if math.isfinite(self.fit_attitude_sigma_rad):
+            sigma_th = max(sigma_th, self.fit_attitude_sigma_rad)
+        return sigma_p, sigma_th
 
 
 class _Kf:
@@ -603,18 +678,7 @@ class MonocularVO:
             r = np.column_stack(
                 (fx * x + self.intrinsics.cx - uv[:, 0], fy * y + self.intrinsics.cy - uv[:, 1])
             )
-            # d(u, v)/d p_C, then p_C(delta) = p_C + [p_C]x d_theta - R^T d_c (R <- R exp(d_theta)).
-            J_proj = np.zeros((len(z), 2, 3))
-            J_proj[:, 0, 0] = fx / z
-            J_proj[:, 0, 2] = -fx * x / z
-            J_proj[:, 1, 1] = fy / z
-            J_proj[:, 1, 2] = -fy * y / z
-            px, py, pz = p_C[:, 0], p_C[:, 1], p_C[:, 2]
-            skew_p = np.zeros((len(z), 3, 3))
-            skew_p[:, 0, 1], skew_p[:, 0, 2] = -pz, py
-            skew_p[:, 1, 0], skew_p[:, 1, 2] = pz, -px
-            skew_p[:, 2, 0], skew_p[:, 2, 1] = -py, px
-            J = np.concatenate((J_proj @ skew_p, -J_proj @ R.T[None]), axis=2).reshape(-1, 6)
+            J = pose_jacobian(p_C, R, fx, fy)
             e = r.reshape(-1)
             a = np.abs(e) / REPROJECTION_SIGMA_PX
             w = np.where(a <= 1.0, 1.0, 1.0 / np.maximum(a, 1e-12)) / REPROJECTION_SIGMA_PX**2
@@ -804,7 +868,7 @@ class MonocularVO:
 
     def _locate(self, gray, X_prior, ids, uv, relocalising):
         """Pose from stage-1 tracks ``ids``/``uv`` and the map search; (X_WC, ids, uv, n_refound,
-        rms) or None (with n_refound)."""
+        rms, (position, attitude) fit stds) or None (with n_refound)."""
         p = self.params
         X_coarse, coarse = X_prior, False
         if len(ids) >= p.min_inliers:
@@ -840,12 +904,19 @@ class MonocularVO:
             X_WC = self._refine_with_attitude_prior(
                 X_WC, self.points[all_ids[mask]], all_uv[mask], X_prior[:3, :3]
             )
+        sigmas = pose_fit_sigmas(
+            X_WC, self.points[all_ids[mask]], self.intrinsics, FIT_PIXEL_SIGMA_PX,
+            PRIOR_ATTITUDE_SIGMA_RAD,
+        )
+        if not math.isfinite(sigmas[0]):
+            return None, len(s_ids)
         # The culling counters (only on a frame with a pose: a covered or blurred image says
         # nothing about the points).
         self.n_visible[considered] += 1
         self.n_visible[ids] += 1
         self.n_found[all_ids[mask]] += 1
-        return (X_WC, all_ids[mask], all_uv[mask], int(np.sum(mask[len(ids) :])), rms), len(s_ids)
+        n_refound = int(np.sum(mask[len(ids) :]))
+        return (X_WC, all_ids[mask], all_uv[mask], n_refound, rms, sigmas), len(s_ids)
 
     def _relocalise(self, t, gray, X_prior) -> VoFrameResult | None:
         """The kept map searched at the predicted pose; a "relocalised" result or None."""
@@ -855,7 +926,7 @@ class MonocularVO:
         found, _ = self._locate(gray, X_prior, none, np.zeros((0, 2)), relocalising=True)
         if found is None:
             return None
-        X_WC, ids, uv, n_refound, rms = found
+        X_WC, ids, uv, n_refound, rms, sigmas = found
         self._lost_frames = 0
         self.n_relocalised += 1
         self.state = "tracking"
@@ -869,6 +940,8 @@ class MonocularVO:
             n_inliers=len(ids),
             reprojection_rms_px=rms,
             inlier_ids=ids,
+            fit_position_sigma_m=sigmas[0],
+            fit_attitude_sigma_rad=sigmas[1],
         )
 
     def _tracking(self, t, gray, X_prior) -> VoFrameResult:
@@ -878,7 +951,7 @@ class MonocularVO:
         found, n_searched = self._locate(gray, X_prior, ids, uv, relocalising=self._lost_frames > 0)
         if found is None:
             return self._lost(t, n_tracked, n_searched)
-        X_WC, ids, uv, n_refound, rms = found
+        X_WC, ids, uv, n_refound, rms, sigmas = found
         self._follow_candidates(gray, X_WC, X_prior)
         self.track_ids = ids
         self.track_uv = uv.astype(np.float32)
@@ -896,6 +969,8 @@ class MonocularVO:
             n_inliers=len(ids),
             reprojection_rms_px=rms,
             inlier_ids=ids,
+            fit_position_sigma_m=sigmas[0],
+            fit_attitude_sigma_rad=sigmas[1],
         )
         # A new keyframe (and new map points): far from every keyframe, or too few points
         # tracked (PTAM's distance rule; ORB-SLAM's: fewer than a fraction of the points the

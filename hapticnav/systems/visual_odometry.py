@@ -155,12 +155,7 @@ class VisualOdometry(LeafSystem):
             out[0] = capture[0]
             out[1:5] = rotation_to_quat(X[:3, :3])
             out[5:8] = X[:3, 3]
-            if result.static:
-                out[8] = self._params.static_position_sigma_m
-                out[9] = math.radians(self._params.static_attitude_sigma_deg)
-            else:
-                out[8] = self._params.position_sigma_m
-                out[9] = math.radians(self._params.attitude_sigma_deg)
+            out[8:10] = result.measurement_sigmas(self._params)
             out[10] = 1.0
             out[11] = holder.seq
             state.get_mutable_discrete_state(self._out).set_value(out)
@@ -183,6 +178,7 @@ class VisualOdometry(LeafSystem):
                 vo.n_lost,
                 vo.n_relocalised,
                 result.ms,
+                len(vo.cand_kf),
                 previous[-1] + 1,
             ],
             dtype=float,

@@ -136,6 +136,12 @@ PRIOR_ITERATIONS = 4
 #: over the image at 2-5 m (the fixed ``position_sigma_m`` floor, 1 cm, then applies); 5 cm
 #: with 25 bunched at 3 m (a plain wall's few corners).
 FIT_PIXEL_SIGMA_PX = 3.0
+#: Thin tracking: while tracking (not relocalising), a pose from fewer than ``min_inliers``
+#: but at least this many inliers is kept when its fit's position std is within
+#: THIN_MAX_SIGMA_M (it goes to the EKF with that std): near a plain wall the map's few
+#: corners carry the pose through until new points are triangulated.
+THIN_MIN_INLIERS = 10
+THIN_MAX_SIGMA_M = 0.05
 #: Rounds of the map refinement at each new keyframe (:meth:`MonocularVO._refine_map`), and
 #: the smallest ratio of the eigenvalues of a point's normal matrix (its rays' spread) for it
 #: to be triangulated again.
@@ -210,6 +216,19 @@ def pose_fit_sigmas(
     if ev_th[0] <= 0 or ev_p[0] <= 0:
         return math.inf, math.inf
     return math.sqrt(ev_p[-1]), math.sqrt(ev_th[-1])
+
+
+def thin_pose_accepted(
+    n_inliers: int, position_sigma_m: float, min_inliers: int, thin_min_inliers: int
+) -> bool:
+    """Whether a fitted pose is kept: ``min_inliers`` inliers or more (and a finite fit), or
+    at least ``thin_min_inliers`` with the fit's position std within
+    :data:`THIN_MAX_SIGMA_M`."""
+    if not math.isfinite(position_sigma_m):
+        return False
+    if n_inliers >= min_inliers:
+        return True
+    return n_inliers >= thin_min_inliers and position_sigma_m <= THIN_MAX_SIGMA_M
 
 
 def _rotation_log(R: np.ndarray) -> np.ndarray:
@@ -621,10 +640,12 @@ class MonocularVO:
         jump = np.linalg.norm(X_WC[:3, 3] - X_prior[:3, 3])
         return jump > MAX_JUMP_M or rotation_angle_rad(X_WC[:3, :3], X_prior[:3, :3]) > MAX_JUMP_RAD
 
-    def _pnp(self, ids, uv, X_guess):
+    def _pnp(self, ids, uv, X_guess, min_inliers=None):
         """Camera pose from map points ``ids`` seen at ``uv``: RANSAC PnP from ``X_guess``,
-        Levenberg-Marquardt on the inliers; ``(X_WC, inlier mask, rms px)`` or None."""
+        Levenberg-Marquardt on the inliers; ``(X_WC, inlier mask, rms px)`` or None (fewer
+        than ``min_inliers`` inliers, by default ``params.min_inliers``)."""
         p = self.params
+        need = p.min_inliers if min_inliers is None else int(min_inliers)
         X_CW0 = invert_pose(X_guess)
         rvec0, _ = cv2.Rodrigues(X_CW0[:3, :3])
         tvec0 = X_CW0[:3, 3].reshape(3, 1).copy()
@@ -643,7 +664,7 @@ class MonocularVO:
             confidence=0.999,
             flags=cv2.SOLVEPNP_ITERATIVE,
         )
-        if not found or inliers is None or len(inliers) < p.min_inliers:
+        if not found or inliers is None or len(inliers) < need:
             return None
         inl = inliers.reshape(-1)
         rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], self.K, None, rvec, tvec)
@@ -655,7 +676,7 @@ class MonocularVO:
         # Inliers of the refined pose (the LM pose may take a few RANSAC outliers in).
         err = reprojection_error_px(obj, X_WC, self.intrinsics, img)
         mask = err < p.pnp_threshold_px
-        if mask.sum() < p.min_inliers:
+        if mask.sum() < need:
             return None
         return X_WC, mask, float(np.sqrt(np.mean(err[mask] ** 2)))
 
@@ -870,9 +891,11 @@ class MonocularVO:
         """Pose from stage-1 tracks ``ids``/``uv`` and the map search; (X_WC, ids, uv, n_refound,
         rms, (position, attitude) fit stds) or None (with n_refound)."""
         p = self.params
+        # Thin tracking (not relocalising): a pose from fewer inliers, if its fit is tight.
+        need = p.min_inliers if relocalising else min(p.min_inliers, THIN_MIN_INLIERS)
         X_coarse, coarse = X_prior, False
-        if len(ids) >= p.min_inliers:
-            pose = self._pnp(ids, uv, X_prior)
+        if len(ids) >= need:
+            pose = self._pnp(ids, uv, X_prior, need)
             if pose is not None and not self._jumped(pose[0], X_prior):
                 X_coarse, coarse = pose[0], True
                 ids, uv = ids[pose[1]], uv[pose[1]]
@@ -894,9 +917,9 @@ class MonocularVO:
         ids, uv = ids[rest], uv[rest]
         all_ids = np.concatenate([ids, s_ids]).astype(int)
         all_uv = np.concatenate([uv.reshape(-1, 2), s_uv.reshape(-1, 2)]).astype(np.float64)
-        if len(all_ids) < p.min_inliers:
+        if len(all_ids) < need:
             return None, len(s_ids)
-        pose = self._pnp(all_ids, all_uv, X_coarse)
+        pose = self._pnp(all_ids, all_uv, X_coarse, need)
         if pose is None or self._jumped(pose[0], X_prior):
             return None, len(s_ids)
         X_WC, mask, rms = pose
@@ -908,7 +931,7 @@ class MonocularVO:
             X_WC, self.points[all_ids[mask]], self.intrinsics, FIT_PIXEL_SIGMA_PX,
             PRIOR_ATTITUDE_SIGMA_RAD,
         )
-        if not math.isfinite(sigmas[0]):
+        if not thin_pose_accepted(int(mask.sum()), sigmas[0], p.min_inliers, need):
             return None, len(s_ids)
         # The culling counters (only on a frame with a pose: a covered or blurred image says
         # nothing about the points).

@@ -928,7 +928,10 @@ class MonocularVO:
                 X_WC, self.points[all_ids[mask]], all_uv[mask], X_prior[:3, :3]
             )
         sigmas = pose_fit_sigmas(
-            X_WC, self.points[all_ids[mask]], self.intrinsics, FIT_PIXEL_SIGMA_PX,
+            X_WC,
+            self.points[all_ids[mask]],
+            self.intrinsics,
+            FIT_PIXEL_SIGMA_PX,
             PRIOR_ATTITUDE_SIGMA_RAD,
         )
         if not thin_pose_accepted(int(mask.sum()), sigmas[0], p.min_inliers, need):

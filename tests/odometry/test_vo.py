@@ -301,3 +301,117 @@ def test_candidate_points_map_a_turn_where_keyframe_matching_fails(monkeypatch):
     assert np.median(off_wall) < 0.06, np.median(off_wall)
     assert np.percentile(off_wall, 90) < 0.2, np.percentile(off_wall, 90)
     assert max(errors) < 0.05, max(errors)
+
+
+def test_a_pose_fits_std_matches_the_scatter_of_pnp_on_noisy_pixels():
+    """:func:`pose_fit_sigmas` is the covariance of the fit: the largest-axis std of the
+    camera centres PnP recovers from pixels with a 1 px noise, and it grows as the points
+    become few or bunched (a plain wall's few corners) rather than many and spread."""
+    import cv2
+
+    from hapticnav.odometry.vo import pose_fit_sigmas
+
+    rng = np.random.default_rng(4)
+    X_WC = camera_pose(P0)
+
+    def points(n, spread):
+        depth = rng.uniform(2.0, 4.0, n)
+        return np.column_stack(
+            (
+                depth,
+                rng.uniform(-spread, spread, n) * depth,
+                rng.uniform(-spread, spread, n) * depth,
+            )
+        )
+
+    spread_pts, bunched_pts = points(120, 0.6), points(15, 0.12)
+    sigmas = {}
+    for name, pts in (("spread", spread_pts), ("bunched", bunched_pts)):
+        p_C = (pts - X_WC[:3, 3]) @ X_WC[:3, :3]
+        uv = INTRINSICS.project(p_C)
+        X_CW = np.linalg.inv(X_WC)
+        rvec0, _ = cv2.Rodrigues(X_CW[:3, :3])
+        centres = []
+        for _ in range(300):
+            noisy = uv + rng.normal(0.0, 1.0, uv.shape)
+            ok, rvec, tvec = cv2.solvePnP(
+                pts, noisy, INTRINSICS.K, None, rvec0.copy(), X_CW[:3, 3:].copy(), True
+            )
+            assert ok
+            R, _ = cv2.Rodrigues(rvec)
+            centres.append(-R.T @ tvec.reshape(3))
+        scatter = math.sqrt(np.linalg.eigvalsh(np.cov(np.array(centres).T))[-1])
+        sigma_p, _ = pose_fit_sigmas(X_WC, pts, INTRINSICS, 1.0)
+        assert 0.8 < sigma_p / scatter < 1.25, (name, sigma_p, scatter)
+        sigmas[name] = sigma_p
+    assert sigmas["bunched"] > 4 * sigmas["spread"], sigmas
+    # An attitude prior only adds information.
+    with_prior, _ = pose_fit_sigmas(X_WC, bunched_pts, INTRINSICS, 1.0, math.radians(0.3))
+    assert with_prior <= sigmas["bunched"]
+    assert pose_fit_sigmas(X_WC, bunched_pts[:2], INTRINSICS, 1.0) == (math.inf, math.inf)
+
+
+def test_a_poses_reported_stds_are_its_fits_above_the_fixed_floor():
+    from hapticnav.odometry.vo import VoFrameResult
+
+    params = VisualOdometryParams()
+    floor = (params.position_sigma_m, math.radians(params.attitude_sigma_deg))
+    tight = VoFrameResult(0.0, "tracking", X_WC=np.eye(4), fit_position_sigma_m=0.002)
+    assert tight.measurement_sigmas(params) == pytest.approx(floor)
+    loose = VoFrameResult(
+        0.0, "tracking", X_WC=np.eye(4), fit_position_sigma_m=0.04, fit_attitude_sigma_rad=0.02
+    )
+    assert loose.measurement_sigmas(params) == pytest.approx((0.04, 0.02))
+    static = VoFrameResult(0.0, "static", X_WC=np.eye(4), static=True)
+    assert static.measurement_sigmas(params)[0] == params.static_position_sigma_m
+
+
+def test_thin_tracking_keeps_posing_on_few_points_with_a_larger_std(planes, monkeypatch):
+    """With only 14 map points left to track (no new ones: a plain wall), the VO keeps
+    posing the camera (below ``min_inliers``, within the thin-tracking rule), each pose
+    reported with its fit's larger std, which covers its error; where the rule is off
+    (``THIN_MIN_INLIERS`` at ``min_inliers``) the same frames are lost."""
+    import hapticnav.odometry.vo as vo_module
+
+    results = {}
+    for thin in (True, False):
+        if not thin:
+            monkeypatch.setattr(vo_module, "THIN_MIN_INLIERS", 20)
+        rng = np.random.default_rng(5)
+        vo = MonocularVO(
+            INTRINSICS, VisualOdometryParams(max_corners=300, corner_min_distance_px=8)
+        )
+        poses = trajectory(n_side=0)
+        for k, X in enumerate(poses):
+            gray, _ = render_planes(planes, INTRINSICS, X, background=90)
+            r = vo.process(k / 30.0, gray, prior_of(X, k, rng))
+        assert vo.state == "tracking"
+        sigma_full = r.measurement_sigmas(vo.params)[0]
+        # Keep 14 tracked points spread over the image; the rest of the map is culled and
+        # no keyframe adds points.
+        order = np.argsort(vo.track_uv[:, 0])
+        keep = order[np.linspace(0, len(order) - 1, 14).astype(int)]
+        vo.track_ids, vo.track_uv = vo.track_ids[keep], vo.track_uv[keep]
+        culled = np.ones(vo.n_landmarks, bool)
+        culled[vo.track_ids] = False
+        vo.n_visible[culled], vo.n_found[culled] = 10**6, 0
+        monkeypatch.setattr(vo, "_add_keyframe", lambda *a: 0)
+        top = poses[-1][:3, 3]
+        out = []
+        for j in range(1, 16):
+            X = camera_pose(top + [0.0, 0.1 * j / 15, 0.0])
+            gray, _ = render_planes(planes, INTRINSICS, X, background=90)
+            r = vo.process((len(poses) + j) / 30.0, gray, prior_of(X, len(poses) + j, rng))
+            out.append((r, X))
+        results[thin] = (out, sigma_full)
+    out, sigma_full = results[True]
+    assert all(r.status == "tracking" for r, _ in out)
+    for r, X in out:
+        assert r.n_inliers < 20
+        # The error (the map's, 2-4 cm here: its scale is the prior's) is within the
+        # reported std's reach, which grew from the full map's (1 cm) as the points thinned.
+        error = np.linalg.norm(r.X_WC[:3, 3] - X[:3, 3])
+        sigma = r.measurement_sigmas(vo.params)[0]
+        assert error < min(2.5 * sigma, 0.05), (error, sigma)
+        assert sigma > 2.0 * sigma_full, (sigma, sigma_full)
+    assert all(r.status == "lost" for r, _ in results[False][0])

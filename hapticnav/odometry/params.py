@@ -173,9 +173,10 @@ class VisualOdometryParams:
     max_depth_m: float = 8.0
     # Minimum parallax of a new landmark's two rays, deg.
     min_parallax_deg: float = 2.0
-    # Position std reported with each VO pose (the EKF's measurement noise), m.
+    # Least position std reported with a VO pose (the EKF's measurement noise), m: each pose
+    # reports its fit's std where larger (few or bunched points; hapticnav.odometry.vo).
     position_sigma_m: float = 0.01
-    # Attitude std reported with each VO pose, deg.
+    # Least attitude std reported with a VO pose, deg.
     attitude_sigma_deg: float = 0.5
     # Time from the capture to the pose's delivery to the EKF (the processing latency), s.
     latency_s: float = 0.03

@@ -43,7 +43,16 @@ version of that idea with the perception package's building blocks:
   below ``static_max_speed_m_per_s``: a take-off the image cannot yet tell from rocking would
   otherwise teach the EKF the climb's acceleration as an accelerometer bias, and the metric
   scale taken from its displacement would be that much short.
-- **Loss and relocalisation on the kept map**. Fewer than ``min_inliers`` PnP inliers, or a
+- **The pose's uncertainty**. Each pose carries the standard deviations of its own fit
+  (:func:`pose_fit_sigmas`: the PnP's covariance with :data:`FIT_PIXEL_SIGMA_PX` per point and
+  the attitude prior), at least the fixed ``position_sigma_m`` / ``attitude_sigma_deg``
+  (:meth:`VoFrameResult.measurement_sigmas`): a pose from few points, bunched in the image or
+  far, goes to the EKF with a larger std and weighs less. While tracking, a pose from fewer
+  than ``min_inliers`` but at least :data:`THIN_MIN_INLIERS` inliers is kept if that std is
+  within :data:`THIN_MAX_SIGMA_M` (:func:`thin_pose_accepted`; near a plain wall the few
+  corners carry the pose until new points are triangulated).
+- **Loss and relocalisation on the kept map**. Fewer than ``min_inliers`` PnP inliers (thin
+  tracking aside), or a
   pose that jumps more than 0.5 m / 20 deg from the prediction, is a loss: the frame reports
   ``lost`` (no pose). The map is kept: each frame it is searched at the EKF's predicted pose
   (wider radius, all pyramid levels, more keyframes; a success reports ``relocalised``). After

@@ -48,10 +48,12 @@ class VisualOdometry(LeafSystem):
       the metric scale at initialisation, and its velocity: no frame is claimed static while
       the IMU says the vehicle moves (:mod:`hapticnav.odometry.vo`).
     - ``pose_measurement`` (:data:`hapticnav.common.run_schema.POSE_MEASUREMENT_LABELS`): the
-      body pose ``X_WB = X_WC X_BC^-1`` with its capture time; ``valid`` is 0 on frames without a
-      pose (initialising, lost).
+      body pose ``X_WB = X_WC X_BC^-1`` with its capture time and its stds
+      (:meth:`hapticnav.odometry.vo.VoFrameResult.measurement_sigmas`: the fit's, at least the
+      fixed ``position_sigma_m`` / ``attitude_sigma_deg``; a static frame's ``static_*``);
+      ``valid`` is 0 on frames without a pose (initialising, lost).
     - ``diagnostics`` (``run_schema.VO_DIAGNOSTICS_LABELS``): status, counts,
-      (re)initialisations, losses, processing time. A loss is never silent: ``n_lost`` counts it
+      (re)initialisations, losses, processing time, candidate points. A loss is never silent: ``n_lost`` counts it
       and the status is 5.
 
     Timing as the ``perception`` block: at each camera instant ``t_k`` the prior is sampled

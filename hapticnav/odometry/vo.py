@@ -149,7 +149,7 @@ FIT_PIXEL_SIGMA_PX = 3.0
 #: but at least this many inliers is kept when its fit's position std is within
 #: THIN_MAX_SIGMA_M (it goes to the EKF with that std): near a plain wall the map's few
 #: corners carry the pose through until new points are triangulated.
-THIN_MIN_INLIERS = 10
+THIN_MIN_INLIERS = 6
 THIN_MAX_SIGMA_M = 0.05
 #: Rounds of the map refinement at each new keyframe (:meth:`MonocularVO._refine_map`), and
 #: the smallest ratio of the eigenvalues of a point's normal matrix (its rays' spread) for it
@@ -196,24 +196,61 @@ def pose_jacobian(p_C: np.ndarray, R_WC: np.ndarray, fx: float, fy: float) -> np
     return np.concatenate((J_proj @ skew_p, -J_proj @ R_WC.T[None]), axis=2).reshape(-1, 6)
 
 
+def point_information(
+    p_C: np.ndarray,
+    R_WC: np.ndarray,
+    fx: float,
+    fy: float,
+    pixel_sigma_px: float,
+    rays_W: np.ndarray | None = None,
+    depth_sigma_m: np.ndarray | None = None,
+) -> np.ndarray:
+    """The (N, 2, 2) information matrices of the pixels of camera-frame points ``p_C``: the
+    inverse of ``pixel_sigma^2 I`` plus each map point's depth error (std ``depth_sigma_m``
+    along the unit ``rays_W`` of the keyframe that triangulated it) as it moves the pixel in
+    this camera (nothing where this camera looks along that ray; most where it sees it from
+    the side)."""
+    n = len(p_C)
+    info = np.broadcast_to(np.eye(2) / pixel_sigma_px**2, (n, 2, 2)).copy()
+    if rays_W is None or depth_sigma_m is None or not n:
+        return info
+    z = p_C[:, 2]
+    r_C = rays_W @ R_WC  # the rays in this camera's frame
+    # d(u, v) / d(point along its ray): the projection's Jacobian times the ray.
+    g = np.empty((n, 2))
+    g[:, 0] = fx * (r_C[:, 0] - p_C[:, 0] / z * r_C[:, 2]) / z
+    g[:, 1] = fy * (r_C[:, 1] - p_C[:, 1] / z * r_C[:, 2]) / z
+    g *= np.asarray(depth_sigma_m, float)[:, None]
+    # (s^2 I + g g^T)^-1 = (I - g g^T / (s^2 + |g|^2)) / s^2 (Sherman-Morrison).
+    s2 = pixel_sigma_px**2
+    info -= g[:, :, None] * g[:, None, :] / (s2 * (s2 + np.sum(g * g, axis=1)))[:, None, None]
+    return info
+
+
 def pose_fit_sigmas(
     X_WC: np.ndarray,
     points_W: np.ndarray,
     intrinsics: CameraIntrinsics,
     pixel_sigma_px: float,
     attitude_prior_sigma_rad: float = 0.0,
+    rays_W: np.ndarray | None = None,
+    depth_sigma_m: np.ndarray | None = None,
 ) -> tuple[float, float]:
     """The standard deviations of a camera pose fitted to map points ``points_W`` (N, 3):
     ``(position m, attitude rad)``, the square roots of the largest eigenvalue of each block
-    of the fit's covariance ``(J^T J / pixel_sigma^2 + prior)^-1`` (``J``:
-    :func:`pose_jacobian`; the prior: an attitude std, 0 for none). Few points, points
-    bunched in the image or far away give a large covariance; infinite where the fit is
-    degenerate (fewer than three points, all in front of the camera)."""
+    of the fit's covariance ``(sum J_i^T W_i J_i + prior)^-1`` (``J``: :func:`pose_jacobian`;
+    ``W_i``: :func:`point_information`, the pixel noise and, given ``rays_W`` and
+    ``depth_sigma_m``, the points' depth errors; the prior: an attitude std, 0 for none). Few
+    points, points bunched in the image, far or poorly triangulated give a large covariance;
+    infinite where the fit is degenerate (fewer than three points, all in front of the
+    camera)."""
     p_C = (np.asarray(points_W, float) - X_WC[:3, 3]) @ X_WC[:3, :3]
     if len(p_C) < 3 or np.any(p_C[:, 2] <= 1e-3):
         return math.inf, math.inf
-    J = pose_jacobian(p_C, X_WC[:3, :3], intrinsics.fx, intrinsics.fy)
-    H = J.T @ J / pixel_sigma_px**2
+    fx, fy = intrinsics.fx, intrinsics.fy
+    J = pose_jacobian(p_C, X_WC[:3, :3], fx, fy).reshape(-1, 2, 6)
+    W = point_information(p_C, X_WC[:3, :3], fx, fy, pixel_sigma_px, rays_W, depth_sigma_m)
+    H = np.einsum("nai,nab,nbj->ij", J, W, J)
     if attitude_prior_sigma_rad > 0:
         H[:3, :3] += np.eye(3) / attitude_prior_sigma_rad**2
     try:
@@ -649,6 +686,18 @@ class MonocularVO:
         jump = np.linalg.norm(X_WC[:3, 3] - X_prior[:3, 3])
         return jump > MAX_JUMP_M or rotation_angle_rad(X_WC[:3, :3], X_prior[:3, :3]) > MAX_JUMP_RAD
 
+    def _depth_sigmas(self, ids):
+        """The unit rays (N, 3) from the keyframe that first saw map points ``ids`` and the
+        std of their depth along them, m: the range times the angle of
+        :data:`REPROJECTION_SIGMA_PX` on each of two rays over their parallax (a point
+        triangulated from rays 2 deg apart at 2 m: 5 cm per pixel)."""
+        centres = np.array([kf.X_WC[:3, 3] for kf in self.keyframes])[self.anchor_kf[ids]]
+        rays = self.points[ids] - centres
+        rng = np.linalg.norm(rays, axis=1)
+        rays /= np.maximum(rng, 1e-9)[:, None]
+        angle = math.sqrt(2.0) * REPROJECTION_SIGMA_PX / self.intrinsics.focal_mean_px
+        return rays, rng * angle / np.maximum(self.parallax_rad[ids], 1e-3)
+
     def _pnp(self, ids, uv, X_guess, min_inliers=None):
         """Camera pose from map points ``ids`` seen at ``uv``: RANSAC PnP from ``X_guess``,
         Levenberg-Marquardt on the inliers; ``(X_WC, inlier mask, rms px)`` or None (fewer
@@ -932,16 +981,20 @@ class MonocularVO:
         if pose is None or self._jumped(pose[0], X_prior):
             return None, len(s_ids)
         X_WC, mask, rms = pose
+        used = all_ids[mask]
+        rays, depth_sigma = self._depth_sigmas(used)
         if PRIOR_ATTITUDE_SIGMA_RAD > 0:
             X_WC = self._refine_with_attitude_prior(
-                X_WC, self.points[all_ids[mask]], all_uv[mask], X_prior[:3, :3]
+                X_WC, self.points[used], all_uv[mask], X_prior[:3, :3]
             )
         sigmas = pose_fit_sigmas(
             X_WC,
-            self.points[all_ids[mask]],
+            self.points[used],
             self.intrinsics,
             FIT_PIXEL_SIGMA_PX,
             PRIOR_ATTITUDE_SIGMA_RAD,
+            rays,
+            depth_sigma,
         )
         if not thin_pose_accepted(int(mask.sum()), sigmas[0], p.min_inliers, need):
             return None, len(s_ids)
@@ -1151,6 +1204,16 @@ class MonocularVO:
             behind[ids[depth <= 0.1]] = True
             back = behind[idx]
             self.points[idx[back]] = old_points[back]
+            # The parallax of the points triangulated from all their rays: twice the widest
+            # angle of a ray from their mean (exact for two rays).
+            mean = np.zeros((len(self.points), 3))
+            np.add.at(mean, ids, d)
+            mean /= np.maximum(np.linalg.norm(mean, axis=1, keepdims=True), 1e-12)
+            dev = np.arccos(np.clip(np.einsum("ni,ni->n", d, mean[ids]), -1.0, 1.0))
+            widest = np.zeros(len(self.points))
+            np.maximum.at(widest, ids, 2.0 * dev)
+            moved = idx[~back]
+            self.parallax_rad[moved] = np.maximum(self.parallax_rad[moved], widest[moved])
             # Motion-only refinement of the keyframes that do not hold the gauge.
             for kf in kfs:
                 if kf.fixed or len(kf.obs_ids) < self.params.min_inliers:

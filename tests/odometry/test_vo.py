@@ -415,3 +415,42 @@ def test_thin_tracking_keeps_posing_on_few_points_with_a_larger_std(planes, monk
         assert error < min(2.5 * sigma, 0.05), (error, sigma)
         assert sigma > 2.0 * sigma_full, (sigma, sigma_full)
     assert all(r.status == "lost" for r, _ in results[False][0])
+
+
+def test_a_map_points_depth_error_weighs_where_the_camera_sees_it_from_the_side():
+    """:func:`point_information`: a point's depth error (along its keyframe's ray) does not
+    move its pixel in a camera on that ray, and moves it by the projection of the error where
+    the camera sees the ray from the side: the information there is the inverse of
+    ``sigma^2 I + g g^T`` (checked by sampling), and a pose fitted to such points is the
+    less certain (:func:`pose_fit_sigmas`)."""
+    from hapticnav.odometry.vo import point_information, pose_fit_sigmas
+
+    X_WC = camera_pose(P0)
+    point = P0 + np.array([2.0, 0.3, -0.2])
+    p_C = (point - X_WC[:3, 3]) @ X_WC[:3, :3]
+    along = (point - P0) / np.linalg.norm(point - P0)
+    info = point_information(p_C[None], X_WC[:3, :3], INTRINSICS.fx, INTRINSICS.fy, 1.0)
+    on_ray = point_information(
+        p_C[None], X_WC[:3, :3], INTRINSICS.fx, INTRINSICS.fy, 1.0, along[None], np.array([0.2])
+    )
+    assert np.allclose(info[0], np.eye(2)) and np.allclose(on_ray[0], np.eye(2), atol=1e-9)
+    # Seen from a keyframe 0.5 m to the side: sample the depth error, project, compare.
+    side = point - (P0 + [0.0, 0.5, 0.0])
+    side /= np.linalg.norm(side)
+    rng = np.random.default_rng(6)
+    # (5 cm: where the projection is linear over the error)
+    samples = point + rng.normal(0.0, 0.05, (20000, 1)) * side
+    uv = INTRINSICS.project((samples - X_WC[:3, 3]) @ X_WC[:3, :3])
+    cov = np.cov(uv.T) + np.eye(2)
+    got = point_information(
+        p_C[None], X_WC[:3, :3], INTRINSICS.fx, INTRINSICS.fy, 1.0, side[None], np.array([0.05])
+    )[0]
+    assert np.allclose(np.linalg.inv(got), cov, rtol=0.05, atol=0.05), (np.linalg.inv(got), cov)
+    pts = P0 + np.column_stack(
+        (rng.uniform(2, 4, 40), rng.uniform(-1.5, 1.5, 40), rng.uniform(-1, 1, 40))
+    )
+    rays = pts - (P0 + [0.0, 0.5, 0.0])
+    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    sure, _ = pose_fit_sigmas(X_WC, pts, INTRINSICS, 1.0)
+    unsure, _ = pose_fit_sigmas(X_WC, pts, INTRINSICS, 1.0, 0.0, rays, np.full(40, 0.2))
+    assert unsure > 2.0 * sure, (sure, unsure)

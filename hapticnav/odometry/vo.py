@@ -140,8 +140,9 @@ REPROJECTION_SIGMA_PX = 1.0
 PRIOR_ATTITUDE_SIGMA_RAD = math.radians(0.3)
 PRIOR_ITERATIONS = 4
 #: A pose's standard deviations (:func:`pose_fit_sigmas`) take this error per point, px: the
-#: measured pixel's (LK, about a pixel) plus its map point's (triangulated from tracked
-#: poses: a few pixels), with the attitude prior's std. About 1.5 mm with 150 points spread
+#: measured pixel's (LK, about a pixel) plus its map point's across its ray (triangulated from
+#: tracked poses: a few pixels), beside its depth error (:meth:`MonocularVO._depth_sigmas`)
+#: and the attitude prior's std. Without the depth term, about 1.5 mm with 150 points spread
 #: over the image at 2-5 m (the fixed ``position_sigma_m`` floor, 1 cm, then applies); 5 cm
 #: with 25 bunched at 3 m (a plain wall's few corners).
 FIT_PIXEL_SIGMA_PX = 3.0

@@ -53,8 +53,8 @@ class VisualOdometry(LeafSystem):
       fixed ``position_sigma_m`` / ``attitude_sigma_deg``; a static frame's ``static_*``);
       ``valid`` is 0 on frames without a pose (initialising, lost).
     - ``diagnostics`` (``run_schema.VO_DIAGNOSTICS_LABELS``): status, counts,
-      (re)initialisations, losses, processing time, candidate points. A loss is never silent: ``n_lost`` counts it
-      and the status is 5.
+      (re)initialisations, losses, processing time, candidate points. A loss is never silent:
+      ``n_lost`` counts it and the status is 5.
 
     Timing as the ``perception`` block: at each camera instant ``t_k`` the prior is sampled
     (the same pre-update state the camera renders from); at ``t_k + latency_s`` the image

@@ -4,10 +4,11 @@
 # external tracker at all: the map, the target and the stop come from the camera alone).
 # Run: hapticnav simulate scenarios/vision_only.yaml (docs/odometry.md#vision-only).
 # Known limit: the last approach, past the cylinder. Seed 0 completes its 50 s (no collision,
-# no loss) but the VO, tracking the target's few corners, drifts along the approach (19 cm at
-# 50 s) and the vehicle is still 1.3 m from the target; seeds 1 and 2 lose the VO at about 46 s
-# and stop there, `failed` with that cause named (docs/odometry.md#vision-only;
-# docs/benchmarks.md#bench_scenarios has the figures of each shipped scenario).
+# no loss) but the VO, tracking the target's few corners, drifts along the approach (15 cm at
+# 50 s) and the vehicle stops 0.6 m from the target; other seeds reach the target and lose the
+# VO there (its few corners), or drift passing the cylinder, and stop, `failed` with that
+# cause named (docs/odometry.md#vision-only; docs/benchmarks.md#bench_scenarios has the
+# figures of each shipped scenario).
 duration_s: 50.0
 random_seed: 0
 # The paper's Fig. 9 loop: the scripted operator steers the virtual slave through the haptic

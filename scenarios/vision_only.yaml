@@ -3,12 +3,12 @@
 # the IMU in the EKF as the pose source, in place of the external motion-capture tracker (no
 # external tracker at all: the map, the target and the stop come from the camera alone).
 # Run: hapticnav simulate scenarios/vision_only.yaml (docs/odometry.md#vision-only).
-# Known limit: the last approach, past the cylinder. Seed 0 completes its 50 s (no collision,
-# no loss) but the VO, tracking the target's few corners, drifts along the approach (15 cm at
-# 50 s) and the vehicle stops 0.6 m from the target; other seeds reach the target and lose the
-# VO there (its few corners), or drift passing the cylinder, and stop, `failed` with that
-# cause named (docs/odometry.md#vision-only; docs/benchmarks.md#bench_scenarios has the
-# figures of each shipped scenario).
+# Known limit: the last approach, past the cylinder. Seeds 0, 2 and 4 complete their 50 s (no
+# collision, no loss), but the VO, tracking the target's few corners, drifts along the approach
+# (up to 15 cm at 50 s) and the vehicle stops 0.49-0.60 m from the target; seed 3 loses the VO
+# near the target and seed 1 drifts passing the cylinder: both stop, `failed` with that cause
+# named (docs/odometry.md#vision-only; docs/benchmarks.md#bench_scenarios has the figures of
+# each shipped scenario).
 duration_s: 50.0
 random_seed: 0
 # The paper's Fig. 9 loop: the scripted operator steers the virtual slave through the haptic

@@ -149,8 +149,11 @@ FIT_PIXEL_SIGMA_PX = 3.0
 #: Thin tracking: while tracking (not relocalising), a pose from fewer than ``min_inliers``
 #: but at least this many inliers is kept when its fit's position std is within
 #: THIN_MAX_SIGMA_M (it goes to the EKF with that std): near a plain wall the map's few
-#: corners carry the pose through until new points are triangulated.
-THIN_MIN_INLIERS = 6
+#: corners carry the pose through until new points are triangulated, and at the paper's
+#: target, 0.5 m away, its 4-15 corners in view hold it. PnP's minimum: with 4 or 5 points
+#: RANSAC cannot outvote a wrong match; the EKF prediction's jump bound (MAX_JUMP_M) and the
+#: EKF's innovation gate are then the checks.
+THIN_MIN_INLIERS = 4
 THIN_MAX_SIGMA_M = 0.05
 #: Rounds of the map refinement at each new keyframe (:meth:`MonocularVO._refine_map`), and
 #: the smallest ratio of the eigenvalues of a point's normal matrix (its rays' spread) for it

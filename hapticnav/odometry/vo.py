@@ -43,7 +43,16 @@ version of that idea with the perception package's building blocks:
   below ``static_max_speed_m_per_s``: a take-off the image cannot yet tell from rocking would
   otherwise teach the EKF the climb's acceleration as an accelerometer bias, and the metric
   scale taken from its displacement would be that much short.
-- **Loss and relocalisation on the kept map**. Fewer than ``min_inliers`` PnP inliers, or a
+- **The pose's uncertainty**. Each pose carries the standard deviations of its own fit
+  (:func:`pose_fit_sigmas`: the PnP's covariance with :data:`FIT_PIXEL_SIGMA_PX` per point and
+  the attitude prior), at least the fixed ``position_sigma_m`` / ``attitude_sigma_deg``
+  (:meth:`VoFrameResult.measurement_sigmas`): a pose from few points, bunched in the image or
+  far, goes to the EKF with a larger std and weighs less. While tracking, a pose from fewer
+  than ``min_inliers`` but at least :data:`THIN_MIN_INLIERS` inliers is kept if that std is
+  within :data:`THIN_MAX_SIGMA_M` (:func:`thin_pose_accepted`; near a plain wall the few
+  corners carry the pose until new points are triangulated).
+- **Loss and relocalisation on the kept map**. Fewer than ``min_inliers`` PnP inliers (thin
+  tracking aside), or a
   pose that jumps more than 0.5 m / 20 deg from the prediction, is a loss: the frame reports
   ``lost`` (no pose). The map is kept: each frame it is searched at the EKF's predicted pose
   (wider radius, all pyramid levels, more keyframes; a success reports ``relocalised``). After
@@ -130,6 +139,22 @@ KEYFRAME_TRACKED_FRACTION = 0.6
 REPROJECTION_SIGMA_PX = 1.0
 PRIOR_ATTITUDE_SIGMA_RAD = math.radians(0.3)
 PRIOR_ITERATIONS = 4
+#: A pose's standard deviations (:func:`pose_fit_sigmas`) take this error per point, px: the
+#: measured pixel's (LK, about a pixel) plus its map point's across its ray (triangulated from
+#: tracked poses: a few pixels), beside its depth error (:meth:`MonocularVO._depth_sigmas`)
+#: and the attitude prior's std. Without the depth term, about 1.5 mm with 150 points spread
+#: over the image at 2-5 m (the fixed ``position_sigma_m`` floor, 1 cm, then applies); 5 cm
+#: with 25 bunched at 3 m (a plain wall's few corners).
+FIT_PIXEL_SIGMA_PX = 3.0
+#: Thin tracking: while tracking (not relocalising), a pose from fewer than ``min_inliers``
+#: but at least this many inliers is kept when its fit's position std is within
+#: THIN_MAX_SIGMA_M (it goes to the EKF with that std): near a plain wall the map's few
+#: corners carry the pose through until new points are triangulated, and at the paper's
+#: target, 0.5 m away, its 4-15 corners in view hold it. PnP's minimum: with 4 or 5 points
+#: RANSAC cannot outvote a wrong match; the EKF prediction's jump bound (MAX_JUMP_M) and the
+#: EKF's innovation gate are then the checks.
+THIN_MIN_INLIERS = 4
+THIN_MAX_SIGMA_M = 0.05
 #: Rounds of the map refinement at each new keyframe (:meth:`MonocularVO._refine_map`), and
 #: the smallest ratio of the eigenvalues of a point's normal matrix (its rays' spread) for it
 #: to be triangulated again.
@@ -153,6 +178,107 @@ MIN_KEYFRAME_SPACING_M = 0.05
 #: frame by LK and triangulated at a later keyframe once their rays are far enough apart; a
 #: candidate not triangulated within this many keyframes of its own is dropped.
 CANDIDATE_MAX_KEYFRAMES = 8
+
+
+def pose_jacobian(p_C: np.ndarray, R_WC: np.ndarray, fx: float, fy: float) -> np.ndarray:
+    """The (2N, 6) Jacobian of the pixels of camera-frame points ``p_C`` (N, 3) with respect to
+    the pose's perturbation ``[d_theta, d_c]`` (``R <- R exp(d_theta)``, ``c <- c + d_c``,
+    ``c`` the camera's centre in W)."""
+    z = p_C[:, 2]
+    x, y = p_C[:, 0] / z, p_C[:, 1] / z
+    # d(u, v)/d p_C, then p_C(delta) = p_C + [p_C]x d_theta - R^T d_c.
+    J_proj = np.zeros((len(z), 2, 3))
+    J_proj[:, 0, 0] = fx / z
+    J_proj[:, 0, 2] = -fx * x / z
+    J_proj[:, 1, 1] = fy / z
+    J_proj[:, 1, 2] = -fy * y / z
+    px, py, pz = p_C[:, 0], p_C[:, 1], p_C[:, 2]
+    skew_p = np.zeros((len(z), 3, 3))
+    skew_p[:, 0, 1], skew_p[:, 0, 2] = -pz, py
+    skew_p[:, 1, 0], skew_p[:, 1, 2] = pz, -px
+    skew_p[:, 2, 0], skew_p[:, 2, 1] = -py, px
+    return np.concatenate((J_proj @ skew_p, -J_proj @ R_WC.T[None]), axis=2).reshape(-1, 6)
+
+
+def point_information(
+    p_C: np.ndarray,
+    R_WC: np.ndarray,
+    fx: float,
+    fy: float,
+    pixel_sigma_px: float,
+    rays_W: np.ndarray | None = None,
+    depth_sigma_m: np.ndarray | None = None,
+) -> np.ndarray:
+    """The (N, 2, 2) information matrices of the pixels of camera-frame points ``p_C``: the
+    inverse of ``pixel_sigma^2 I`` plus each map point's depth error (std ``depth_sigma_m``
+    along the unit ``rays_W`` of the keyframe that triangulated it) as it moves the pixel in
+    this camera (nothing where this camera looks along that ray; most where it sees it from
+    the side)."""
+    n = len(p_C)
+    info = np.broadcast_to(np.eye(2) / pixel_sigma_px**2, (n, 2, 2)).copy()
+    if rays_W is None or depth_sigma_m is None or not n:
+        return info
+    z = p_C[:, 2]
+    r_C = rays_W @ R_WC  # the rays in this camera's frame
+    # d(u, v) / d(point along its ray): the projection's Jacobian times the ray.
+    g = np.empty((n, 2))
+    g[:, 0] = fx * (r_C[:, 0] - p_C[:, 0] / z * r_C[:, 2]) / z
+    g[:, 1] = fy * (r_C[:, 1] - p_C[:, 1] / z * r_C[:, 2]) / z
+    g *= np.asarray(depth_sigma_m, float)[:, None]
+    # (s^2 I + g g^T)^-1 = (I - g g^T / (s^2 + |g|^2)) / s^2 (Sherman-Morrison).
+    s2 = pixel_sigma_px**2
+    info -= g[:, :, None] * g[:, None, :] / (s2 * (s2 + np.sum(g * g, axis=1)))[:, None, None]
+    return info
+
+
+def pose_fit_sigmas(
+    X_WC: np.ndarray,
+    points_W: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    pixel_sigma_px: float,
+    attitude_prior_sigma_rad: float = 0.0,
+    rays_W: np.ndarray | None = None,
+    depth_sigma_m: np.ndarray | None = None,
+) -> tuple[float, float]:
+    """The standard deviations of a camera pose fitted to map points ``points_W`` (N, 3):
+    ``(position m, attitude rad)``, the square roots of the largest eigenvalue of each block
+    of the fit's covariance ``(sum J_i^T W_i J_i + prior)^-1`` (``J``: :func:`pose_jacobian`;
+    ``W_i``: :func:`point_information`, the pixel noise and, given ``rays_W`` and
+    ``depth_sigma_m``, the points' depth errors; the prior: an attitude std, 0 for none). Few
+    points, points bunched in the image, far or poorly triangulated give a large covariance;
+    infinite where the fit is degenerate (fewer than three points, all in front of the
+    camera)."""
+    p_C = (np.asarray(points_W, float) - X_WC[:3, 3]) @ X_WC[:3, :3]
+    if len(p_C) < 3 or np.any(p_C[:, 2] <= 1e-3):
+        return math.inf, math.inf
+    fx, fy = intrinsics.fx, intrinsics.fy
+    J = pose_jacobian(p_C, X_WC[:3, :3], fx, fy).reshape(-1, 2, 6)
+    W = point_information(p_C, X_WC[:3, :3], fx, fy, pixel_sigma_px, rays_W, depth_sigma_m)
+    H = np.einsum("nai,nab,nbj->ij", J, W, J)
+    if attitude_prior_sigma_rad > 0:
+        H[:3, :3] += np.eye(3) / attitude_prior_sigma_rad**2
+    try:
+        cov = np.linalg.inv(H)
+    except np.linalg.LinAlgError:
+        return math.inf, math.inf
+    ev_th = np.linalg.eigvalsh(0.5 * (cov[:3, :3] + cov[:3, :3].T))
+    ev_p = np.linalg.eigvalsh(0.5 * (cov[3:, 3:] + cov[3:, 3:].T))
+    if ev_th[0] <= 0 or ev_p[0] <= 0:
+        return math.inf, math.inf
+    return math.sqrt(ev_p[-1]), math.sqrt(ev_th[-1])
+
+
+def thin_pose_accepted(
+    n_inliers: int, position_sigma_m: float, min_inliers: int, thin_min_inliers: int
+) -> bool:
+    """Whether a fitted pose is kept: ``min_inliers`` inliers or more (and a finite fit), or
+    at least ``thin_min_inliers`` with the fit's position std within
+    :data:`THIN_MAX_SIGMA_M`."""
+    if not math.isfinite(position_sigma_m):
+        return False
+    if n_inliers >= min_inliers:
+        return True
+    return n_inliers >= thin_min_inliers and position_sigma_m <= THIN_MAX_SIGMA_M
 
 
 def _rotation_log(R: np.ndarray) -> np.ndarray:
@@ -185,10 +311,28 @@ class VoFrameResult:
     static: bool = False
     # Ids of the map points the pose was computed from (the PnP inliers).
     inlier_ids: np.ndarray | None = None
+    # Standard deviations of the pose from its fit (:func:`pose_fit_sigmas` with
+    # FIT_PIXEL_SIGMA_PX), m and rad; NaN without a fitted pose.
+    fit_position_sigma_m: float = math.nan
+    fit_attitude_sigma_rad: float = math.nan
 
     @property
     def has_pose(self) -> bool:
         return self.X_WC is not None
+
+    def measurement_sigmas(self, params: VisualOdometryParams) -> tuple[float, float]:
+        """The stds reported with the pose, ``(position m, attitude rad)``: a static frame's
+        ``static_*_sigma``; otherwise the fit's (:attr:`fit_position_sigma_m`), at least
+        ``position_sigma_m`` / ``attitude_sigma_deg`` (what the fit's model leaves out: the
+        map's drift)."""
+        if self.static:
+            return params.static_position_sigma_m, math.radians(params.static_attitude_sigma_deg)
+        sigma_p, sigma_th = params.position_sigma_m, math.radians(params.attitude_sigma_deg)
+        if math.isfinite(self.fit_position_sigma_m):
+            sigma_p = max(sigma_p, self.fit_position_sigma_m)
+        if math.isfinite(self.fit_attitude_sigma_rad):
+            sigma_th = max(sigma_th, self.fit_attitude_sigma_rad)
+        return sigma_p, sigma_th
 
 
 class _Kf:
@@ -546,10 +690,24 @@ class MonocularVO:
         jump = np.linalg.norm(X_WC[:3, 3] - X_prior[:3, 3])
         return jump > MAX_JUMP_M or rotation_angle_rad(X_WC[:3, :3], X_prior[:3, :3]) > MAX_JUMP_RAD
 
-    def _pnp(self, ids, uv, X_guess):
+    def _depth_sigmas(self, ids):
+        """The unit rays (N, 3) from the keyframe that first saw map points ``ids`` and the
+        std of their depth along them, m: the range times the angle of
+        :data:`REPROJECTION_SIGMA_PX` on each of two rays over their parallax (a point
+        triangulated from rays 2 deg apart at 2 m: 5 cm per pixel)."""
+        centres = np.array([kf.X_WC[:3, 3] for kf in self.keyframes])[self.anchor_kf[ids]]
+        rays = self.points[ids] - centres
+        rng = np.linalg.norm(rays, axis=1)
+        rays /= np.maximum(rng, 1e-9)[:, None]
+        angle = math.sqrt(2.0) * REPROJECTION_SIGMA_PX / self.intrinsics.focal_mean_px
+        return rays, rng * angle / np.maximum(self.parallax_rad[ids], 1e-3)
+
+    def _pnp(self, ids, uv, X_guess, min_inliers=None):
         """Camera pose from map points ``ids`` seen at ``uv``: RANSAC PnP from ``X_guess``,
-        Levenberg-Marquardt on the inliers; ``(X_WC, inlier mask, rms px)`` or None."""
+        Levenberg-Marquardt on the inliers; ``(X_WC, inlier mask, rms px)`` or None (fewer
+        than ``min_inliers`` inliers, by default ``params.min_inliers``)."""
         p = self.params
+        need = p.min_inliers if min_inliers is None else int(min_inliers)
         X_CW0 = invert_pose(X_guess)
         rvec0, _ = cv2.Rodrigues(X_CW0[:3, :3])
         tvec0 = X_CW0[:3, 3].reshape(3, 1).copy()
@@ -568,7 +726,7 @@ class MonocularVO:
             confidence=0.999,
             flags=cv2.SOLVEPNP_ITERATIVE,
         )
-        if not found or inliers is None or len(inliers) < p.min_inliers:
+        if not found or inliers is None or len(inliers) < need:
             return None
         inl = inliers.reshape(-1)
         rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], self.K, None, rvec, tvec)
@@ -580,7 +738,7 @@ class MonocularVO:
         # Inliers of the refined pose (the LM pose may take a few RANSAC outliers in).
         err = reprojection_error_px(obj, X_WC, self.intrinsics, img)
         mask = err < p.pnp_threshold_px
-        if mask.sum() < p.min_inliers:
+        if mask.sum() < need:
             return None
         return X_WC, mask, float(np.sqrt(np.mean(err[mask] ** 2)))
 
@@ -603,18 +761,7 @@ class MonocularVO:
             r = np.column_stack(
                 (fx * x + self.intrinsics.cx - uv[:, 0], fy * y + self.intrinsics.cy - uv[:, 1])
             )
-            # d(u, v)/d p_C, then p_C(delta) = p_C + [p_C]x d_theta - R^T d_c (R <- R exp(d_theta)).
-            J_proj = np.zeros((len(z), 2, 3))
-            J_proj[:, 0, 0] = fx / z
-            J_proj[:, 0, 2] = -fx * x / z
-            J_proj[:, 1, 1] = fy / z
-            J_proj[:, 1, 2] = -fy * y / z
-            px, py, pz = p_C[:, 0], p_C[:, 1], p_C[:, 2]
-            skew_p = np.zeros((len(z), 3, 3))
-            skew_p[:, 0, 1], skew_p[:, 0, 2] = -pz, py
-            skew_p[:, 1, 0], skew_p[:, 1, 2] = pz, -px
-            skew_p[:, 2, 0], skew_p[:, 2, 1] = -py, px
-            J = np.concatenate((J_proj @ skew_p, -J_proj @ R.T[None]), axis=2).reshape(-1, 6)
+            J = pose_jacobian(p_C, R, fx, fy)
             e = r.reshape(-1)
             a = np.abs(e) / REPROJECTION_SIGMA_PX
             w = np.where(a <= 1.0, 1.0, 1.0 / np.maximum(a, 1e-12)) / REPROJECTION_SIGMA_PX**2
@@ -804,11 +951,13 @@ class MonocularVO:
 
     def _locate(self, gray, X_prior, ids, uv, relocalising):
         """Pose from stage-1 tracks ``ids``/``uv`` and the map search; (X_WC, ids, uv, n_refound,
-        rms) or None (with n_refound)."""
+        rms, (position, attitude) fit stds) or None (with n_refound)."""
         p = self.params
+        # Thin tracking (not relocalising): a pose from fewer inliers, if its fit is tight.
+        need = p.min_inliers if relocalising else min(p.min_inliers, THIN_MIN_INLIERS)
         X_coarse, coarse = X_prior, False
-        if len(ids) >= p.min_inliers:
-            pose = self._pnp(ids, uv, X_prior)
+        if len(ids) >= need:
+            pose = self._pnp(ids, uv, X_prior, need)
             if pose is not None and not self._jumped(pose[0], X_prior):
                 X_coarse, coarse = pose[0], True
                 ids, uv = ids[pose[1]], uv[pose[1]]
@@ -830,22 +979,36 @@ class MonocularVO:
         ids, uv = ids[rest], uv[rest]
         all_ids = np.concatenate([ids, s_ids]).astype(int)
         all_uv = np.concatenate([uv.reshape(-1, 2), s_uv.reshape(-1, 2)]).astype(np.float64)
-        if len(all_ids) < p.min_inliers:
+        if len(all_ids) < need:
             return None, len(s_ids)
-        pose = self._pnp(all_ids, all_uv, X_coarse)
+        pose = self._pnp(all_ids, all_uv, X_coarse, need)
         if pose is None or self._jumped(pose[0], X_prior):
             return None, len(s_ids)
         X_WC, mask, rms = pose
+        used = all_ids[mask]
+        rays, depth_sigma = self._depth_sigmas(used)
         if PRIOR_ATTITUDE_SIGMA_RAD > 0:
             X_WC = self._refine_with_attitude_prior(
-                X_WC, self.points[all_ids[mask]], all_uv[mask], X_prior[:3, :3]
+                X_WC, self.points[used], all_uv[mask], X_prior[:3, :3]
             )
+        sigmas = pose_fit_sigmas(
+            X_WC,
+            self.points[used],
+            self.intrinsics,
+            FIT_PIXEL_SIGMA_PX,
+            PRIOR_ATTITUDE_SIGMA_RAD,
+            rays,
+            depth_sigma,
+        )
+        if not thin_pose_accepted(int(mask.sum()), sigmas[0], p.min_inliers, need):
+            return None, len(s_ids)
         # The culling counters (only on a frame with a pose: a covered or blurred image says
         # nothing about the points).
         self.n_visible[considered] += 1
         self.n_visible[ids] += 1
         self.n_found[all_ids[mask]] += 1
-        return (X_WC, all_ids[mask], all_uv[mask], int(np.sum(mask[len(ids) :])), rms), len(s_ids)
+        n_refound = int(np.sum(mask[len(ids) :]))
+        return (X_WC, all_ids[mask], all_uv[mask], n_refound, rms, sigmas), len(s_ids)
 
     def _relocalise(self, t, gray, X_prior) -> VoFrameResult | None:
         """The kept map searched at the predicted pose; a "relocalised" result or None."""
@@ -855,7 +1018,7 @@ class MonocularVO:
         found, _ = self._locate(gray, X_prior, none, np.zeros((0, 2)), relocalising=True)
         if found is None:
             return None
-        X_WC, ids, uv, n_refound, rms = found
+        X_WC, ids, uv, n_refound, rms, sigmas = found
         self._lost_frames = 0
         self.n_relocalised += 1
         self.state = "tracking"
@@ -869,6 +1032,8 @@ class MonocularVO:
             n_inliers=len(ids),
             reprojection_rms_px=rms,
             inlier_ids=ids,
+            fit_position_sigma_m=sigmas[0],
+            fit_attitude_sigma_rad=sigmas[1],
         )
 
     def _tracking(self, t, gray, X_prior) -> VoFrameResult:
@@ -878,7 +1043,7 @@ class MonocularVO:
         found, n_searched = self._locate(gray, X_prior, ids, uv, relocalising=self._lost_frames > 0)
         if found is None:
             return self._lost(t, n_tracked, n_searched)
-        X_WC, ids, uv, n_refound, rms = found
+        X_WC, ids, uv, n_refound, rms, sigmas = found
         self._follow_candidates(gray, X_WC, X_prior)
         self.track_ids = ids
         self.track_uv = uv.astype(np.float32)
@@ -896,6 +1061,8 @@ class MonocularVO:
             n_inliers=len(ids),
             reprojection_rms_px=rms,
             inlier_ids=ids,
+            fit_position_sigma_m=sigmas[0],
+            fit_attitude_sigma_rad=sigmas[1],
         )
         # A new keyframe (and new map points): far from every keyframe, or too few points
         # tracked (PTAM's distance rule; ORB-SLAM's: fewer than a fraction of the points the
@@ -1041,6 +1208,16 @@ class MonocularVO:
             behind[ids[depth <= 0.1]] = True
             back = behind[idx]
             self.points[idx[back]] = old_points[back]
+            # The parallax of the points triangulated from all their rays: twice the widest
+            # angle of a ray from their mean (exact for two rays).
+            mean = np.zeros((len(self.points), 3))
+            np.add.at(mean, ids, d)
+            mean /= np.maximum(np.linalg.norm(mean, axis=1, keepdims=True), 1e-12)
+            dev = np.arccos(np.clip(np.einsum("ni,ni->n", d, mean[ids]), -1.0, 1.0))
+            widest = np.zeros(len(self.points))
+            np.maximum.at(widest, ids, 2.0 * dev)
+            moved = idx[~back]
+            self.parallax_rad[moved] = np.maximum(self.parallax_rad[moved], widest[moved])
             # Motion-only refinement of the keyframes that do not hold the gauge.
             for kf in kfs:
                 if kf.fixed or len(kf.obs_ids) < self.params.min_inliers:

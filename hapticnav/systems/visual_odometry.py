@@ -48,11 +48,13 @@ class VisualOdometry(LeafSystem):
       the metric scale at initialisation, and its velocity: no frame is claimed static while
       the IMU says the vehicle moves (:mod:`hapticnav.odometry.vo`).
     - ``pose_measurement`` (:data:`hapticnav.common.run_schema.POSE_MEASUREMENT_LABELS`): the
-      body pose ``X_WB = X_WC X_BC^-1`` with its capture time; ``valid`` is 0 on frames without a
-      pose (initialising, lost).
+      body pose ``X_WB = X_WC X_BC^-1`` with its capture time and its stds
+      (:meth:`hapticnav.odometry.vo.VoFrameResult.measurement_sigmas`: the fit's, at least the
+      fixed ``position_sigma_m`` / ``attitude_sigma_deg``; a static frame's ``static_*``);
+      ``valid`` is 0 on frames without a pose (initialising, lost).
     - ``diagnostics`` (``run_schema.VO_DIAGNOSTICS_LABELS``): status, counts,
-      (re)initialisations, losses, processing time. A loss is never silent: ``n_lost`` counts it
-      and the status is 5.
+      (re)initialisations, losses, processing time, candidate points. A loss is never silent:
+      ``n_lost`` counts it and the status is 5.
 
     Timing as the ``perception`` block: at each camera instant ``t_k`` the prior is sampled
     (the same pre-update state the camera renders from); at ``t_k + latency_s`` the image
@@ -155,12 +157,7 @@ class VisualOdometry(LeafSystem):
             out[0] = capture[0]
             out[1:5] = rotation_to_quat(X[:3, :3])
             out[5:8] = X[:3, 3]
-            if result.static:
-                out[8] = self._params.static_position_sigma_m
-                out[9] = math.radians(self._params.static_attitude_sigma_deg)
-            else:
-                out[8] = self._params.position_sigma_m
-                out[9] = math.radians(self._params.attitude_sigma_deg)
+            out[8:10] = result.measurement_sigmas(self._params)
             out[10] = 1.0
             out[11] = holder.seq
             state.get_mutable_discrete_state(self._out).set_value(out)
@@ -183,6 +180,7 @@ class VisualOdometry(LeafSystem):
                 vo.n_lost,
                 vo.n_relocalised,
                 result.ms,
+                len(vo.cand_kf),
                 previous[-1] + 1,
             ],
             dtype=float,

@@ -301,3 +301,156 @@ def test_candidate_points_map_a_turn_where_keyframe_matching_fails(monkeypatch):
     assert np.median(off_wall) < 0.06, np.median(off_wall)
     assert np.percentile(off_wall, 90) < 0.2, np.percentile(off_wall, 90)
     assert max(errors) < 0.05, max(errors)
+
+
+def test_a_pose_fits_std_matches_the_scatter_of_pnp_on_noisy_pixels():
+    """:func:`pose_fit_sigmas` is the covariance of the fit: the largest-axis std of the
+    camera centres PnP recovers from pixels with a 1 px noise, and it grows as the points
+    become few or bunched (a plain wall's few corners) rather than many and spread."""
+    import cv2
+
+    from hapticnav.odometry.vo import pose_fit_sigmas
+
+    rng = np.random.default_rng(4)
+    X_WC = camera_pose(P0)
+
+    def points(n, spread):
+        depth = rng.uniform(2.0, 4.0, n)
+        return np.column_stack(
+            (
+                depth,
+                rng.uniform(-spread, spread, n) * depth,
+                rng.uniform(-spread, spread, n) * depth,
+            )
+        )
+
+    spread_pts, bunched_pts = points(120, 0.6), points(15, 0.12)
+    sigmas = {}
+    for name, pts in (("spread", spread_pts), ("bunched", bunched_pts)):
+        p_C = (pts - X_WC[:3, 3]) @ X_WC[:3, :3]
+        uv = INTRINSICS.project(p_C)
+        X_CW = np.linalg.inv(X_WC)
+        rvec0, _ = cv2.Rodrigues(X_CW[:3, :3])
+        centres = []
+        for _ in range(300):
+            noisy = uv + rng.normal(0.0, 1.0, uv.shape)
+            ok, rvec, tvec = cv2.solvePnP(
+                pts, noisy, INTRINSICS.K, None, rvec0.copy(), X_CW[:3, 3:].copy(), True
+            )
+            assert ok
+            R, _ = cv2.Rodrigues(rvec)
+            centres.append(-R.T @ tvec.reshape(3))
+        scatter = math.sqrt(np.linalg.eigvalsh(np.cov(np.array(centres).T))[-1])
+        sigma_p, _ = pose_fit_sigmas(X_WC, pts, INTRINSICS, 1.0)
+        assert 0.8 < sigma_p / scatter < 1.25, (name, sigma_p, scatter)
+        sigmas[name] = sigma_p
+    assert sigmas["bunched"] > 4 * sigmas["spread"], sigmas
+    # An attitude prior only adds information.
+    with_prior, _ = pose_fit_sigmas(X_WC, bunched_pts, INTRINSICS, 1.0, math.radians(0.3))
+    assert with_prior <= sigmas["bunched"]
+    assert pose_fit_sigmas(X_WC, bunched_pts[:2], INTRINSICS, 1.0) == (math.inf, math.inf)
+
+
+def test_a_poses_reported_stds_are_its_fits_above_the_fixed_floor():
+    from hapticnav.odometry.vo import VoFrameResult
+
+    params = VisualOdometryParams()
+    floor = (params.position_sigma_m, math.radians(params.attitude_sigma_deg))
+    tight = VoFrameResult(0.0, "tracking", X_WC=np.eye(4), fit_position_sigma_m=0.002)
+    assert tight.measurement_sigmas(params) == pytest.approx(floor)
+    loose = VoFrameResult(
+        0.0, "tracking", X_WC=np.eye(4), fit_position_sigma_m=0.04, fit_attitude_sigma_rad=0.02
+    )
+    assert loose.measurement_sigmas(params) == pytest.approx((0.04, 0.02))
+    static = VoFrameResult(0.0, "static", X_WC=np.eye(4), static=True)
+    assert static.measurement_sigmas(params)[0] == params.static_position_sigma_m
+
+
+def test_thin_tracking_keeps_posing_on_few_points_with_a_larger_std(planes, monkeypatch):
+    """With only 14 map points left to track (no new ones: a plain wall), the VO keeps
+    posing the camera (below ``min_inliers``, within the thin-tracking rule), each pose
+    reported with its fit's larger std, which covers its error; where the rule is off
+    (``THIN_MIN_INLIERS`` at ``min_inliers``) the same frames are lost."""
+    import hapticnav.odometry.vo as vo_module
+
+    results = {}
+    for thin in (True, False):
+        if not thin:
+            monkeypatch.setattr(vo_module, "THIN_MIN_INLIERS", 20)
+        rng = np.random.default_rng(5)
+        vo = MonocularVO(
+            INTRINSICS, VisualOdometryParams(max_corners=300, corner_min_distance_px=8)
+        )
+        poses = trajectory(n_side=0)
+        for k, X in enumerate(poses):
+            gray, _ = render_planes(planes, INTRINSICS, X, background=90)
+            r = vo.process(k / 30.0, gray, prior_of(X, k, rng))
+        assert vo.state == "tracking"
+        sigma_full = r.measurement_sigmas(vo.params)[0]
+        # Keep 14 tracked points spread over the image; the rest of the map is culled and
+        # no keyframe adds points.
+        order = np.argsort(vo.track_uv[:, 0])
+        keep = order[np.linspace(0, len(order) - 1, 14).astype(int)]
+        vo.track_ids, vo.track_uv = vo.track_ids[keep], vo.track_uv[keep]
+        culled = np.ones(vo.n_landmarks, bool)
+        culled[vo.track_ids] = False
+        vo.n_visible[culled], vo.n_found[culled] = 10**6, 0
+        monkeypatch.setattr(vo, "_add_keyframe", lambda *a: 0)
+        top = poses[-1][:3, 3]
+        out = []
+        for j in range(1, 16):
+            X = camera_pose(top + [0.0, 0.1 * j / 15, 0.0])
+            gray, _ = render_planes(planes, INTRINSICS, X, background=90)
+            r = vo.process((len(poses) + j) / 30.0, gray, prior_of(X, len(poses) + j, rng))
+            out.append((r, X))
+        results[thin] = (out, sigma_full)
+    out, sigma_full = results[True]
+    assert all(r.status == "tracking" for r, _ in out)
+    for r, X in out:
+        assert r.n_inliers < 20
+        # The error (the map's, 2-4 cm here: its scale is the prior's) is within the
+        # reported std's reach, which grew from the full map's (1 cm) as the points thinned.
+        error = np.linalg.norm(r.X_WC[:3, 3] - X[:3, 3])
+        sigma = r.measurement_sigmas(vo.params)[0]
+        assert error < min(2.5 * sigma, 0.05), (error, sigma)
+        assert sigma > 2.0 * sigma_full, (sigma, sigma_full)
+    assert all(r.status == "lost" for r, _ in results[False][0])
+
+
+def test_a_map_points_depth_error_weighs_where_the_camera_sees_it_from_the_side():
+    """:func:`point_information`: a point's depth error (along its keyframe's ray) does not
+    move its pixel in a camera on that ray, and moves it by the projection of the error where
+    the camera sees the ray from the side: the information there is the inverse of
+    ``sigma^2 I + g g^T`` (checked by sampling), and a pose fitted to such points is the
+    less certain (:func:`pose_fit_sigmas`)."""
+    from hapticnav.odometry.vo import point_information, pose_fit_sigmas
+
+    X_WC = camera_pose(P0)
+    point = P0 + np.array([2.0, 0.3, -0.2])
+    p_C = (point - X_WC[:3, 3]) @ X_WC[:3, :3]
+    along = (point - P0) / np.linalg.norm(point - P0)
+    info = point_information(p_C[None], X_WC[:3, :3], INTRINSICS.fx, INTRINSICS.fy, 1.0)
+    on_ray = point_information(
+        p_C[None], X_WC[:3, :3], INTRINSICS.fx, INTRINSICS.fy, 1.0, along[None], np.array([0.2])
+    )
+    assert np.allclose(info[0], np.eye(2)) and np.allclose(on_ray[0], np.eye(2), atol=1e-9)
+    # Seen from a keyframe 0.5 m to the side: sample the depth error, project, compare.
+    side = point - (P0 + [0.0, 0.5, 0.0])
+    side /= np.linalg.norm(side)
+    rng = np.random.default_rng(6)
+    # (5 cm: where the projection is linear over the error)
+    samples = point + rng.normal(0.0, 0.05, (20000, 1)) * side
+    uv = INTRINSICS.project((samples - X_WC[:3, 3]) @ X_WC[:3, :3])
+    cov = np.cov(uv.T) + np.eye(2)
+    got = point_information(
+        p_C[None], X_WC[:3, :3], INTRINSICS.fx, INTRINSICS.fy, 1.0, side[None], np.array([0.05])
+    )[0]
+    assert np.allclose(np.linalg.inv(got), cov, rtol=0.05, atol=0.05), (np.linalg.inv(got), cov)
+    pts = P0 + np.column_stack(
+        (rng.uniform(2, 4, 40), rng.uniform(-1.5, 1.5, 40), rng.uniform(-1, 1, 40))
+    )
+    rays = pts - (P0 + [0.0, 0.5, 0.0])
+    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    sure, _ = pose_fit_sigmas(X_WC, pts, INTRINSICS, 1.0)
+    unsure, _ = pose_fit_sigmas(X_WC, pts, INTRINSICS, 1.0, 0.0, rays, np.full(40, 0.2))
+    assert unsure > 2.0 * sure, (sure, unsure)

@@ -2,8 +2,10 @@
 
 For each seed (the IMU's noise and bias walk, the scenario's ``random_seed``) it runs
 ``scenarios/spiral.yaml`` (visual_odometry pose source, the controller flying on the
-estimate, default IMU noise) and prints the final residual position error against the paper's
-2.8 cm, the ATE, the VO's (re)initialisations and losses, and the wall time. Each run folder
+estimate, default IMU noise) and prints its outcome (a run a health monitor stopped is a row
+with the time and, in the notes, the cause; its errors are those up to the stop), the final
+residual position error against the paper's 2.8 cm (met only by a completed path), the ATE,
+the VO's (re)initialisations and losses, and the wall time. Each run folder
 (logs, ``metrics.json``, ``trajectory_*.tum``, the Fig. 2-style ``odometry.png``) is kept under
 ``--out``. Also runs the same path with the mocap pose source for comparison (``--mocap``).
 
@@ -22,9 +24,25 @@ import _report
 
 from hapticnav.config.resources import SCENARIOS_DIR
 from hapticnav.config.scenario import load_scenario
-from hapticnav.simulation.run import run
+from hapticnav.simulation.run import RunFailed, run
 
 PAPER_FINAL_ERROR_M = 0.028
+
+
+def _meets(row: dict) -> bool:
+    """The paper's figure: a completed path whose final error is within 2.8 cm."""
+    final = row["final_error_m"]
+    return row["status"] == "completed" and final is not None and final <= PAPER_FINAL_ERROR_M
+
+
+def _cm(value) -> str:
+    return "-" if value is None else f"{100 * value:.2f}"
+
+
+def _outcome(row: dict) -> str:
+    if row["status"] == "completed":
+        return "completed"
+    return f"{row['status']} at {row['stopped_at_s']:.1f} s"
 
 
 def main(argv=None):
@@ -43,11 +61,20 @@ def main(argv=None):
             scenario = load_scenario(scenario_file, overrides=overrides)
             out = Path(args.out) / f"{source}_seed{seed}"
             start = time.perf_counter()
-            result = run(scenario, out_dir=out, progress=False, overwrite=True)
-            m = result.metrics
+            try:
+                m = run(scenario, out_dir=out, progress=False, overwrite=True).metrics
+            except RunFailed:
+                # A run a health monitor stopped is a row too (its figures up to the stop).
+                m = json.loads((out / "metrics.json").read_text())
+                report.note(
+                    f"{source} seed {seed}: {m['status']} at {m['stopped_at_s']:.2f} s: "
+                    f"{m['error']}"
+                )
             row = {
                 "source": source,
                 "seed": seed,
+                "status": m.get("status", "?"),
+                "stopped_at_s": m.get("stopped_at_s"),
                 "final_error_m": m.get("odometry_final_error_m"),
                 "ate_m": m.get("odometry_ate_m"),
                 "max_error_m": m.get("odometry_max_error_m"),
@@ -58,25 +85,26 @@ def main(argv=None):
                 "out": str(out),
             }
             rows.append(row)
-            verdict = "meets" if row["final_error_m"] <= PAPER_FINAL_ERROR_M else "MISSES"
+            verdict = "meets" if _meets(row) else "MISSES"
             print(
-                f"{source:16s} seed {seed}: final error {100 * row['final_error_m']:.2f} cm "
+                f"{source:16s} seed {seed}: {_outcome(row)}, final error "
+                f"{_cm(row['final_error_m'])} cm "
                 f"(paper 2.8 cm; {verdict}"
-                f"), ATE {100 * row['ate_m']:.2f} cm, max {100 * row['max_error_m']:.2f} cm, "
+                f"), ATE {_cm(row['ate_m'])} cm, max {_cm(row['max_error_m'])} cm, "
                 f"VO inits {row['vo_initialisations']} (re-inits {row['vo_reinitialisations']}, "
                 f"lost {row['vo_tracking_lost']}), wall {row['wall_s']:.0f} s",
                 flush=True,
             )
     table = report.table(
-        [("source", 16), ("seed", 4), ("final [cm]", 10), ("ATE [cm]", 8), ("re-inits", 8),
-         "paper 2.8 cm", "wall s"],
+        [("source", 16), ("seed", 4), ("outcome", 22), ("final [cm]", 10), ("ATE [cm]", 8),
+         ("re-inits", 8), "paper 2.8 cm", "wall s"],
         title=f"scenarios/spiral.yaml, {'; '.join(args.overrides) or 'as shipped'}",
     )  # fmt: skip
     for r in rows:
-        ok = "yes" if r["final_error_m"] <= PAPER_FINAL_ERROR_M else "no"
+        ok = "yes" if _meets(r) else "no"
         table.add(
-            r["source"], r["seed"], f"{100 * r['final_error_m']:.2f}", f"{100 * r['ate_m']:.2f}",
-            r["vo_reinitialisations"], ok, f"{r['wall_s']:.0f}",
+            r["source"], r["seed"], _outcome(r), _cm(r['final_error_m']),
+            _cm(r['ate_m']), r["vo_reinitialisations"], ok, f"{r['wall_s']:.0f}",
         )  # fmt: skip
     Path(args.out).mkdir(parents=True, exist_ok=True)
     (Path(args.out) / "summary.json").write_text(json.dumps(rows, indent=2) + "\n")

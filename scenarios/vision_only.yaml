@@ -3,12 +3,12 @@
 # the IMU in the EKF as the pose source, in place of the external motion-capture tracker (no
 # external tracker at all: the map, the target and the stop come from the camera alone).
 # Run: hapticnav simulate scenarios/vision_only.yaml (docs/odometry.md#vision-only).
-# Known limit: the last approach, past the cylinder. Seeds 0, 2 and 4 complete their 50 s (no
-# collision, no loss), but the VO, tracking the target's few corners, drifts along the approach
-# (up to 15 cm at 50 s) and the vehicle stops 0.49-0.60 m from the target; seed 3 loses the VO
-# near the target and seed 1 drifts passing the cylinder: both stop, `failed` with that cause
-# named (docs/odometry.md#vision-only; docs/benchmarks.md#bench_scenarios has the figures of
-# each shipped scenario).
+# Known limit: the last approach. On the five seeds no run collides and the map and the target
+# are found; seed 0 completes 0.53 m from the target with an ATE of 5.2 cm; seeds 1 and 3 stop,
+# `failed` with the cause named (the VO's scale drift, its loss at the target); with seeds 2
+# and 4 the vehicle stays at the hover point, 4.5-4.6 m from the target
+# (docs/odometry.md#vision-only; docs/benchmarks.md#bench_scenarios has the figures of each
+# shipped scenario).
 duration_s: 50.0
 random_seed: 0
 # The paper's Fig. 9 loop: the scripted operator steers the virtual slave through the haptic

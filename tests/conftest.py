@@ -1,5 +1,9 @@
 """Shared fixtures."""
 
+import importlib.util
+import sys
+from pathlib import Path
+
 import pytest
 
 from hapticnav.config.scenario import load_scenario
@@ -26,3 +30,23 @@ def discrete_step(system, context) -> None:
 def step():
     """:func:`discrete_step`: ``step(system, context)`` advances one forced discrete update."""
     return discrete_step
+
+
+_BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+@pytest.fixture
+def benchmark_module(monkeypatch):
+    """``benchmark_module("bench_NAME")``: that script of ``benchmarks/`` imported as a module
+    (with ``benchmarks/`` on the path for the ``_report`` beside it), for the duration of the
+    test."""
+
+    def load(name: str):
+        monkeypatch.syspath_prepend(str(_BENCHMARKS))
+        spec = importlib.util.spec_from_file_location(name, _BENCHMARKS / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        monkeypatch.setitem(sys.modules, name, module)
+        spec.loader.exec_module(module)
+        return module
+
+    return load

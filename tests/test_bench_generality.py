@@ -1,28 +1,16 @@
 """benchmarks/bench_generality.py judges a room's run: the outcome targets, and the odometry's
 error bound when the vehicle flies on its own odometry."""
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import pytest
 
 from hapticnav.config.scenario import load_scenario
 
-_BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
-
 
 @pytest.fixture
-def bench(monkeypatch):
-    monkeypatch.syspath_prepend(str(_BENCHMARKS))  # the benchmark imports _report beside it
-    spec = importlib.util.spec_from_file_location(
-        "bench_generality", _BENCHMARKS / "bench_generality.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    monkeypatch.setitem(sys.modules, "bench_generality", module)
-    spec.loader.exec_module(module)
-    return module
+def bench(benchmark_module):
+    return benchmark_module("bench_generality")
 
 
 def _point(tmp_path, ate_m):

@@ -37,6 +37,18 @@ def _cross(a, b) -> tuple[float, float, float]:
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
+def _clip(values: list[float], high: float) -> list[float]:
+    """``np.clip(values, 0, high)`` on floats, to the bit (a NaN stays, -0.0 stays -0.0): a
+    quarter of numpy's time for four numbers."""
+    out = []
+    for t in values:
+        if t == t:
+            t = t if t >= 0.0 else 0.0
+            t = t if t <= high else high
+        out.append(t)
+    return out
+
+
 def _unit(a) -> tuple[float, float, float]:
     n = math.sqrt(_dot(a, a))
     return a[0] / n, a[1] / n, a[2] / n
@@ -158,7 +170,7 @@ class CascadedFlightController:
         gyro = _cross(w_B, (J[0] * w_B[0], J[1] * w_B[1], J[2] * w_B[2]))
         moment = [-kR[i] * e_R[i] - kw[i] * w_B[i] + gyro[i] for i in range(3)]
         thrusts = self.A_inv @ (thrust, moment[0], moment[1], moment[2])
-        return np.clip(thrusts, 0.0, self.vehicle.max_rotor_thrust_N)
+        return np.array(_clip(thrusts.tolist(), self.vehicle.max_rotor_thrust_N))
 
     def hover_thrusts(self) -> np.ndarray:
         """Thrust of each rotor at hover, m g / 4."""

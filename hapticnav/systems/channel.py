@@ -81,7 +81,7 @@ class Channel(LeafSystem):
 
     def _update(self, context, discrete_state):
         model = self._model
-        x = discrete_state.get_mutable_vector(self._buffer).get_mutable_value()
+        x = discrete_state.get_mutable_value(self._buffer)
         energy = 0.0
         if self._energy_in.HasValue(context):
             energy = self._energy_in.Eval(context)[0]

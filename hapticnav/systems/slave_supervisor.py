@@ -94,7 +94,6 @@ class SlaveSupervisor(LeafSystem):
         self._declare_strategy_state(params, slave_params)
         declare_periodic_update(self, params.rate_hz, self._update)
         self._ledger = np.zeros(_LEDGER_SIZE)
-        self._counter_step = np.zeros(len(COUNTER_LABELS))
 
     def _ledger_output(self, start: int, stop: int):
         return lambda context, output: self._calc_ledger(context, output, start, stop)
@@ -153,15 +152,27 @@ class SlaveSupervisor(LeafSystem):
         """Stores the step's energy, its ledger entries (W, over the step ``h``) and adds the
         step's flows (J) to the cumulative counters."""
         h = self._h
+        # On floats, the state read and written once (numpy's per-call cost is most of the
+        # time for a dozen numbers at 1 kHz; the same elementwise sums).
+        _, seen, _, _, _, _, _, _, _, credited, received, paid, spilled = (
+            discrete_state.get_value(self._ledger_state).tolist()
+        )  # (discrete_state starts as a copy of the context's)
+        p0, p1, p2 = powers
+        dissipated = D + D_c
         out = self._ledger
-        # (discrete_state starts as a copy of the context's.)
-        previous = discrete_state.get_value(self._ledger_state)
-        step = self._counter_step
-        step[:] = (h * (D + D_c), E_r, h * injected, spilled_J)
-        step += previous[9:]
-        out[9:] = step
-        out[0] = E_next
-        out[1] = previous[1] + E_r if E_r != 0.0 else previous[1]
-        out[2:5] = powers
-        out[5:9] = (D + D_c, E_r / h, injected, spilled_J / h)
+        out[:] = (
+            E_next,
+            seen + E_r if E_r != 0.0 else seen,
+            p0,
+            p1,
+            p2,
+            dissipated,
+            E_r / h,
+            injected,
+            spilled_J / h,
+            h * dissipated + credited,
+            E_r + received,
+            h * injected + paid,
+            spilled_J + spilled,
+        )
         discrete_state.set_value(self._ledger_state, out)

@@ -86,3 +86,16 @@ def test_scripted_loop_tracking(make_scenario, tmp_path):
     assert p[:, 2].max() > 0.95
     assert np.ptp(p[:, 0]) > 5.0
     np.testing.assert_allclose(p[-1], scenario.vehicle.initial_position_m, atol=0.05)
+
+
+def test_thrust_clip_on_floats_is_numpys_to_the_bit():
+    """The controller's clip of the rotor thrusts on floats gives ``np.clip``'s numbers,
+    including a NaN, ``-0.0`` and values on and beyond both bounds."""
+    from hapticnav.control.flight import _clip
+
+    rng = np.random.default_rng(3)
+    high = 4.5
+    values = np.r_[rng.normal(0.0, 6.0, 4000), -0.0, 0.0, np.nan, np.inf, -np.inf, high, -1e-300]
+    ours = np.array(_clip(values.tolist(), high))
+    assert np.array_equal(ours.view(np.int64), np.clip(values, 0.0, high).view(np.int64))
+    assert np.all((ours[~np.isnan(ours)] >= 0.0) & (ours[~np.isnan(ours)] <= high))

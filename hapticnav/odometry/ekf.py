@@ -216,6 +216,7 @@ class ErrorStateEkf:
         self.x = x0
         self._P0 = np.diag(sigma0**2)  # the covariance while the buffer is empty
         self._F = np.eye(15)  # the transition matrix, its constant entries set once
+        self._F_dt = self._q_dt = None  # the step its dt entries (and Q dt) are set for
         n = self.noise
         self._q_rate = np.zeros(15)  # diagonal process noise per second
         self._q_rate[3:6] = n.accel_noise_density**2
@@ -306,16 +307,28 @@ class ErrorStateEkf:
         :meth:`_propagate_nominal` (``F`` at the attitude before the step)."""
         qw, qx, qy, qz, fx, fy, fz, wx, wy, wz, dt = step
         F = self._F
-        F[0, 3] = F[1, 4] = F[2, 5] = dt
-        R = _rotation(qw, qx, qy, qz)
-        # -R [f_c]x dt = R [-f_c dt]x
-        F[3:6, 6:9] = R @ _skew(-fx * dt, -fy * dt, -fz * dt)
-        np.multiply(R, -dt, out=F[3:6, 9:12])
-        F[6:9, 6:9] = _rotation(*_times_rotvec(1.0, 0.0, 0.0, 0.0, dt * wx, dt * wy, dt * wz)).T
-        F[6, 12] = F[7, 13] = F[8, 14] = -dt
+        if dt != self._F_dt:  # (the entries that depend on dt alone: set when it changes)
+            F[0, 3] = F[1, 4] = F[2, 5] = dt
+            F[6, 12] = F[7, 13] = F[8, 14] = -dt
+            self._F_dt, self._q_dt = dt, self._q_rate * dt
+        rows = _rotation_rows(qw, qx, qy, qz)
+        # -R [f_c]x dt = R [-f_c dt]x (numpy's product); -R dt elementwise on the floats.
+        a, b, c = (np.array(rows) @ _skew(-fx * dt, -fy * dt, -fz * dt)).tolist()
+        m = -dt
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rows
+        F[3:6, 6:12] = (
+            (*a, r00 * m, r01 * m, r02 * m),
+            (*b, r10 * m, r11 * m, r12 * m),
+            (*c, r20 * m, r21 * m, r22 * m),
+        )
+        # exp([w dt]x)^T, its entries as _rotation computes them.
+        (e00, e01, e02), (e10, e11, e12), (e20, e21, e22) = _rotation_rows(
+            *_times_rotvec(1.0, 0.0, 0.0, 0.0, dt * wx, dt * wy, dt * wz)
+        )
+        F[6:9, 6:9] = ((e00, e10, e20), (e01, e11, e21), (e02, e12, e22))
         Pn = F @ P @ F.T
         diagonal = Pn.reshape(-1)[::16]
-        diagonal += self._q_rate * dt
+        diagonal += self._q_dt
         Pn += Pn.T
         Pn *= 0.5
         return Pn
@@ -655,14 +668,17 @@ def _conj(q) -> np.ndarray:
 
 def _rotation(w: float, x: float, y: float, z: float) -> np.ndarray:
     """R (3x3) of the quaternion ``(w, x, y, z)`` given as floats (normalised here)."""
+    return np.array(_rotation_rows(w, x, y, z))
+
+
+def _rotation_rows(w: float, x: float, y: float, z: float):
+    """:func:`_rotation`'s rows as tuples of floats."""
     n = math.sqrt(w * w + x * x + y * y + z * z)
     w, x, y, z = w / n, x / n, y / n, z / n
-    return np.array(
-        (
-            (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
-            (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
-            (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
-        )
+    return (
+        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+        (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+        (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
     )
 
 

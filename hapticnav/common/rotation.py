@@ -17,16 +17,25 @@ import numpy as np
 ROTATION_TOLERANCE = 1e-3
 
 
+def _floats(v):
+    """A float64 array's elements as Python floats (the same IEEE arithmetic, to the bit,
+    without numpy's cost per scalar operation: most of the time of these small helpers);
+    anything else (a sequence, another dtype) as it is."""
+    if type(v) is np.ndarray and v.dtype == np.float64:
+        return v.tolist()
+    return v
+
+
 def skew(v) -> np.ndarray:
     """3x3 matrix ``[v]x`` with ``[v]x w = v x w``."""
-    x, y, z = v
+    x, y, z = _floats(v)
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
 def quat_multiply(a, b) -> np.ndarray:
     """Hamilton product ``a ⊗ b`` of two [w, x, y, z] quaternions."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
+    aw, ax, ay, az = _floats(a)
+    bw, bx, by, bz = _floats(b)
     return np.array(
         [
             aw * bw - ax * bx - ay * by - az * bz,
@@ -39,6 +48,7 @@ def quat_multiply(a, b) -> np.ndarray:
 
 def quat_from_rotvec(phi) -> np.ndarray:
     """Unit quaternion of the rotation vector ``phi`` (rad)."""
+    phi = _floats(phi)
     angle = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
     if angle < 1e-12:
         return np.array([1.0, 0.5 * phi[0], 0.5 * phi[1], 0.5 * phi[2]])
@@ -48,18 +58,19 @@ def quat_from_rotvec(phi) -> np.ndarray:
 
 def quat_to_rotvec(q) -> np.ndarray:
     """Rotation vector (rad, angle in [0, pi]) of the unit quaternion ``q``."""
-    q = np.asarray(q, dtype=float)
-    if q[0] < 0.0:
-        q = -q
-    n = math.sqrt(q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    w, x, y, z = np.asarray(q, dtype=float).reshape(4).tolist()
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    n = math.sqrt(x * x + y * y + z * z)
     if n < 1e-12:
-        return 2.0 * q[1:4]
-    angle = 2.0 * math.atan2(n, q[0])
-    return q[1:4] * (angle / n)
+        return np.array((2.0 * x, 2.0 * y, 2.0 * z))
+    k = 2.0 * math.atan2(n, w) / n
+    return np.array((x * k, y * k, z * k))
 
 
 def quat_to_rotation(q) -> np.ndarray:
     """R (3x3) of a quaternion [w, x, y, z] (normalised here; scalar maths, ~2 us a call)."""
+    q = _floats(q)
     n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     w, x, y, z = q[0] / n, q[1] / n, q[2] / n, q[3] / n
     return np.array(

@@ -154,9 +154,10 @@ class SlaveSupervisor(LeafSystem):
         h = self._h
         # On floats, the state read and written once (numpy's per-call cost is most of the
         # time for a dozen numbers at 1 kHz; the same elementwise sums).
-        _, seen, _, _, _, _, _, _, _, credited, received, paid, spilled = (
-            discrete_state.get_value(self._ledger_state).tolist()
-        )  # (discrete_state starts as a copy of the context's)
+        # (discrete_state starts as a copy of the context's.)
+        previous = discrete_state.get_value(self._ledger_state).tolist()
+        seen = previous[1]
+        credited, received, paid, spilled = previous[9:]
         p0, p1, p2 = powers
         dissipated = D + D_c
         out = self._ledger

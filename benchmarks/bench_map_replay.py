@@ -5,16 +5,19 @@ the poses the perception was given (the odometry's estimate and its ``pose_sigma
 benchmark feeds those images and poses to :class:`~hapticnav.perception.PerceptionPipeline`
 again, once per variant of the perception's parameters (``--variant NAME:FIELD=VALUE;...``,
 fields below ``perception.``; ``run`` is the run's own parameters, as its ``scenario.yaml``
-saved them, ``code`` this checkout's defaults), and scores each map at the end of the inspection
-period against the truth (``map_precision``, ``map_recall``: docs/design.md, "Metrics"), with
-the per-frame CPU time. Every variant sees the same images along the same path, so the table
+saved them, ``code`` this checkout's defaults), and scores each map against the truth
+(``map_precision``, ``map_recall``: docs/design.md, "Metrics"), with the per-frame CPU time and
+the map's phantoms: OBSTACLE cubes in free space, more than a cube from any obstacle surface
+(those the precision counts as wrong), at the scoring time and at their most over the replay
+(counted every ``PHANTOM_STEP_S``). The map is scored at the end of the inspection period, or at
+the times ``--at`` gives (s, repeatable; ``end``: the last image), e.g. on the approach after it. Every variant sees the same images along the same path, so the table
 compares the perception alone (no closed-loop effect of the map on the flight); the target is
 not searched (it changes no obstacle cube). One replay costs the perception's CPU alone (tens of
 seconds for a 30 s inspection), a closed-loop run several minutes.
 
     hapticnav simulate ROOM.yaml --duration 29.5 --set logging.camera_images=true --out RUN
     python benchmarks/bench_map_replay.py RUN [RUN ...] \\
-        --variant "no-grid:corners.grid_cells=[];corners.quality=0.01"
+        --variant "no-grid:corners.grid_cells=[];corners.quality=0.01" --at 29.5 --at end
 
 ``--write-docs`` puts the table in this benchmark's section of docs/benchmarks.md.
 """
@@ -22,6 +25,7 @@ seconds for a 30 s inspection), a closed-loop run several minutes.
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from pathlib import Path
 
@@ -37,9 +41,22 @@ from hapticnav.config.scenario import load_scenario
 from hapticnav.export.images import read_image_times
 from hapticnav.export.run_folder import _camera_pose
 from hapticnav.perception import PerceptionParams, PerceptionPipeline
+from hapticnav.perception.groundtruth import near_surface
+from hapticnav.perception.occupancy import CubeState
+from hapticnav.world.geometry import true_surface_keys
 
 ESTIMATE_LOG = "odometry.vehicle_state_estimate"
 SIGMA_LOG = "odometry.pose_sigma"
+#: Interval of the replay's phantom counts (the most over the run), s of recorded time.
+PHANTOM_STEP_S = 0.5
+
+
+def phantom_cubes(occupancy_map, surface_keys) -> int:
+    """OBSTACLE cubes of ``occupancy_map`` more than a cube (Chebyshev) from every true surface
+    cube ``surface_keys`` (K, 3): the cubes :func:`map_precision_recall` counts as wrong."""
+    keys, states = occupancy_map.keys_and_states()
+    obstacle = keys[states == CubeState.OBSTACLE]
+    return int(np.count_nonzero(~near_surface(obstacle, surface_keys)))
 
 
 def _at(times, values, t):
@@ -48,9 +65,12 @@ def _at(times, values, t):
     return values[i]
 
 
-def replay(run_dir: Path, overrides: list[str], code_defaults: bool = False) -> dict:
+def replay(
+    run_dir: Path, overrides: list[str], code_defaults: bool = False, at=("inspection",)
+) -> list[dict]:
     """The map of ``run_dir``'s images with the run's scenario and ``overrides`` (on this
-    checkout's perception defaults with ``code_defaults``), scored."""
+    checkout's perception defaults with ``code_defaults``), scored at each time of ``at`` (s,
+    ``inspection``: the end of the inspection period, ``end``: the last image), in order."""
     scenario = load_scenario(run_dir / "scenario.yaml")
     if code_defaults:
         scenario.perception = PerceptionParams()
@@ -66,18 +86,53 @@ def replay(run_dir: Path, overrides: list[str], code_defaults: bool = False) -> 
     scenario.perception.validate("perception")
     X_BC = _camera_pose(yaml_load((run_dir / "scenario.yaml").read_text()), run_dir, [])
     intrinsics = scenario.camera.intrinsics()
-    end = inspection_end_s(scenario)
+    named = {"inspection": inspection_end_s(scenario)}
     pipeline = PerceptionPipeline(intrinsics, scenario.perception, room_size_m=scenario.room.size_m)
     with np.load(run_dir / "logs.npz") as logs:
         t_est, est = logs[ESTIMATE_LOG + ".time"], logs[ESTIMATE_LOG]
         t_sig, sig = logs[SIGMA_LOG + ".time"], logs[SIGMA_LOG]
         t_true, truth = logs[TRUTH_LOG + ".time"], logs[TRUTH_LOG]
-    images = [(t, p) for t, p in read_image_times(run_dir) if t <= end + 1e-9]
+    images = read_image_times(run_dir)
     if not images:
         raise SystemExit(f"{run_dir}: no camera/ images (run with logging.camera_images=true)")
+    named["end"] = images[-1][0]
+    times = sorted(named[a] if a in named else float(a) for a in at)
+    images = [(t, p) for t, p in images if t <= times[-1] + 1e-9]
+    surface = true_surface_keys(scenario, pipeline.map.cube_size, both_sides=True)
     cpu = []
     corners = []
-    for t, path in images:
+    results = []
+    phantoms_max = 0
+    next_count = 0.0
+    pending = list(times)
+    for t, path in images + [(math.inf, None)]:
+        while pending and pending[0] < t - 1e-9:  # score the map as it was at pending[0]
+            at_s = pending.pop(0)
+            poses = camera_poses(truth[t_true <= at_s + 1e-9], X_BC)
+            scores = evaluate_map(pipeline.map, scenario, poses, intrinsics)
+            phantoms = phantom_cubes(pipeline.map, surface)
+            phantoms_max = max(phantoms_max, phantoms)
+            cpu_ms = np.asarray(cpu)
+            results.append(
+                {
+                    "at_s": at_s,
+                    "precision": scores["map_precision"],
+                    "recall": scores["map_recall"],
+                    "obstacle": scores["n_obstacle_cubes"],
+                    "phantoms": phantoms,
+                    "phantoms_max": phantoms_max,
+                    "seen": scores["n_seen_surface_cubes"],
+                    "cpu_mean_ms": float(cpu_ms.mean()),
+                    "cpu_mapped_ms": float(np.median(cpu_ms[::2])),
+                    "corners": float(np.mean(corners)) if corners else 0.0,
+                    "frames": len(cpu),
+                }
+            )
+        if path is None:
+            break
+        if t >= next_count:
+            phantoms_max = max(phantoms_max, phantom_cubes(pipeline.map, surface))
+            next_count = t + PHANTOM_STEP_S
         gray = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
         X_WC = camera_poses(_at(t_est, est, t)[None], X_BC)[0]
         start = time.process_time()
@@ -85,20 +140,8 @@ def replay(run_dir: Path, overrides: list[str], code_defaults: bool = False) -> 
         cpu.append(1e3 * (time.process_time() - start))
         if diag.n_corners:
             corners.append(diag.n_corners)
-    poses = camera_poses(truth[t_true <= end + 1e-9], X_BC)
-    scores = evaluate_map(pipeline.map, scenario, poses, intrinsics)
     pipeline.close()
-    cpu = np.asarray(cpu)
-    return {
-        "precision": scores["map_precision"],
-        "recall": scores["map_recall"],
-        "obstacle": scores["n_obstacle_cubes"],
-        "seen": scores["n_seen_surface_cubes"],
-        "cpu_mean_ms": float(cpu.mean()),
-        "cpu_mapped_ms": float(np.median(cpu[::2])),
-        "corners": float(np.mean(corners)) if corners else 0.0,
-        "frames": len(images),
-    }
+    return results
 
 
 def main(argv=None) -> int:
@@ -112,28 +155,52 @@ def main(argv=None) -> int:
         help="a perception variant on this checkout's defaults (fields below perception.); "
         "repeatable",
     )
+    p.add_argument(
+        "--at",
+        action="append",
+        default=[],
+        metavar="T",
+        help="score the map at this time, s (repeatable; 'end': the last image; default: the "
+        "end of the inspection period)",
+    )
+    p.add_argument(
+        "--no-run-variant",
+        action="store_true",
+        help="leave out the 'run' variant (the run's own saved parameters)",
+    )
     args, report = _report.parse(p, __file__, argv)
-    variants = [("run", [], False), ("code", [], True)]
+    at = args.at or ["inspection"]
+    for text in at:
+        if text not in ("inspection", "end"):
+            try:
+                ok = math.isfinite(float(text)) and float(text) >= 0
+            except ValueError:
+                ok = False
+            if not ok:
+                p.error(f"--at: {text!r} is not a time >= 0 s, 'inspection' or 'end'")
+    variants = [] if args.no_run_variant else [("run", [], False)]
+    variants.append(("code", [], True))
     for text in args.variant:
         name, _, fields = text.partition(":")
         sets = [f"perception.{f.strip()}" for f in fields.split(";") if f.strip()]
         variants.append((name, sets, True))
     lines = [
-        "| run | variant | precision | recall | OBSTACLE | seen | corners | cpu mean ms "
-        "| cpu mapped ms |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| run | variant | at s | precision | recall | OBSTACLE | phantoms (max) | seen "
+        "| corners | cpu mean ms | cpu mapped ms |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for run in args.runs:
         run_dir = Path(run)
         for name, sets, code_defaults in variants:
-            r = replay(run_dir, sets, code_defaults)
-            line = (
-                f"| {run_dir.name} | {name} | {r['precision']:.3f} | {r['recall']:.3f} | "
-                f"{r['obstacle']} | {r['seen']} | {r['corners']:.0f} | {r['cpu_mean_ms']:.1f} | "
-                f"{r['cpu_mapped_ms']:.1f} |"
-            )
-            print(line, flush=True)
-            lines.append(line)
+            for r in replay(run_dir, sets, code_defaults, at):
+                line = (
+                    f"| {run_dir.name} | {name} | {r['at_s']:.1f} | {r['precision']:.3f} | "
+                    f"{r['recall']:.3f} | {r['obstacle']} | {r['phantoms']} "
+                    f"({r['phantoms_max']}) | {r['seen']} | {r['corners']:.0f} | "
+                    f"{r['cpu_mean_ms']:.1f} | {r['cpu_mapped_ms']:.1f} |"
+                )
+                print(line, flush=True)
+                lines.append(line)
     report.note("\n".join(lines) + "\n")
     report.finish()
     return 0

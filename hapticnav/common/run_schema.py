@@ -154,5 +154,6 @@ PERCEPTION_DIAGNOSTICS_LABELS = [
     "n_pose_refused",
     "pose_sigma_position_m",
     "pose_sigma_attitude_rad",
+    "n_carved",
 ]
 PERCEPTION_DIAGNOSTICS_UNIT = "s, count, m, ms (see labels)"

@@ -20,6 +20,17 @@ position. Each cube hit by the batch counts at most one inlier (the batch comes 
 position, and a second point from that same position is by the paper's rule "from the same
 camera position as the last one"), and none if the cube's last counting camera position is
 within ``same_viewpoint_m`` of the batch's. Any hit (counted or not) refreshes the cube's time.
+
+Free-space evidence (our addition; the paper's map only ever adds evidence, so a cube made from
+points triangulated with a wrong relative pose, too short or too long, stays for good). The ray
+from the batch's camera position to each of its points crosses cubes that are therefore free:
+each stored OCCUPIED or OBSTACLE cube such a ray crosses, up to ``free_space_margin_m`` short of
+its point (the point's depth uncertainty, so a surface is not carved by its own noisy points),
+counts one *miss* per batch, under the same viewpoint guard as the hits (its last missing camera
+position), unless the batch also hits it (a hit overrides a miss, as in OctoMap, Hornung et
+al. 2013). A cube whose misses exceed its inliers by ``free_space_excess`` is removed (FREE):
+later inliers start it afresh. The rays are sampled every cube edge, vectorised over all
+points (no loop over points or cubes), and only stored cubes are looked up.
 """
 
 from __future__ import annotations
@@ -88,14 +99,25 @@ class OccupancyParams:
     # the target would push the vehicle back from the goal in front of it. 0.2 m is two
     # cubes: a wall point's depth error (``triangulation.max_range_error_m``) plus a cube.
     wall_margin_m: float = 0.2
+    # Free-space evidence (ours; the paper's map has none, see the module docstring): an
+    # OCCUPIED or OBSTACLE cube whose misses (rays from distinct viewpoints through it to
+    # points beyond it) exceed its inliers by this many is removed (0 = off: the paper's map).
+    # FREE_SPACE_EXCESS_NOTE
+    free_space_excess: int = 2
+    # Rays carve only up to this short of their point, m: a triangulated point's depth error
+    # (``triangulation.max_range_error_m``, 0.1 m) plus a cube, so a surface seen at a grazing
+    # angle is not carved by the rays to its own noisy points (inf = no ray carves).
+    free_space_margin_m: float = 0.2
 
     def validate(self, prefix: str = "occupancy") -> None:
         """Check every value; raises ConfigError naming ``prefix.field``, value and range."""
         check_positive(dotted(prefix, "cube_size_m"), self.cube_size_m)
         check_int(dotted(prefix, "obstacle_threshold"), self.obstacle_threshold, 1)
+        check_int(dotted(prefix, "free_space_excess"), self.free_space_excess, 0)
         names = ("same_viewpoint_m", "target_clear_radius_m")
         check_fields(check_nonnegative, prefix, self, names)
-        check_interval(dotted(prefix, "wall_margin_m"), self.wall_margin_m, at_least=0, inf=True)
+        for name in ("wall_margin_m", "free_space_margin_m"):
+            check_interval(dotted(prefix, name), getattr(self, name), at_least=0, inf=True)
         for name in ("vanish_distance_m", "vanish_age_s"):
             check_interval(dotted(prefix, name), getattr(self, name), above=0, inf=True)
 
@@ -104,6 +126,17 @@ _BITS = 21
 _OFFSET = 1 << (_BITS - 1)
 _MASK = (1 << _BITS) - 1
 _STATES = tuple(CubeState)
+#: Code differences of a cube's 27-neighbourhood (itself and its 26 neighbours): the codes are
+#: linear in the keys, so ``code + offset`` is the neighbour's code (keys within range).
+_NEIGHBOUR_OFFSETS = np.array(
+    [
+        (dx << (2 * _BITS)) + (dy << _BITS) + dz
+        for dx in (-1, 0, 1)
+        for dy in (-1, 0, 1)
+        for dz in (-1, 0, 1)
+    ],
+    np.int64,
+)
 
 
 def _encode(keys: np.ndarray) -> np.ndarray:
@@ -152,6 +185,9 @@ class OccupancyMap:
         self._last_camera = np.zeros((0, 3))  # last counting camera position, m (NaN: none)
         self._time = np.zeros(0)  # last update time, s
         self._state = np.zeros(0, np.int8)
+        self._miss = np.zeros(0, np.int64)  # misses counted (free-space evidence)
+        self._last_miss_camera = np.zeros((0, 3))  # last missing camera position, m (NaN: none)
+        self.last_carved = 0  # cubes removed by the free-space evidence of the last insert
         self._cache_version = -1
         self._cache: dict = {}
         self._target_point: np.ndarray | None = None  # the estimate given to set_target
@@ -200,6 +236,9 @@ class OccupancyMap:
         other._last_camera = self._last_camera.copy()
         other._time = self._time.copy()
         other._state = self._state.copy()
+        other._miss = self._miss.copy()
+        other._last_miss_camera = self._last_miss_camera.copy()
+        other.last_carved = self.last_carved
         if self._target_point is not None:
             other._target_point = self._target_point.copy()
         return other
@@ -237,6 +276,9 @@ class OccupancyMap:
         self._last_camera = np.concatenate((self._last_camera, last_camera))[order]
         self._time = np.concatenate((self._time, time))[order]
         self._state = np.concatenate((self._state, state))[order]
+        self._miss = np.concatenate((self._miss, np.zeros(len(codes), np.int64)))[order]
+        missing = np.full((len(codes), 3), np.nan)
+        self._last_miss_camera = np.concatenate((self._last_miss_camera, missing))[order]
 
     def _remove(self, remove_mask: np.ndarray) -> int:
         keep = ~remove_mask
@@ -247,6 +289,8 @@ class OccupancyMap:
             self._last_camera = self._last_camera[keep]
             self._time = self._time[keep]
             self._state = self._state[keep]
+            self._miss = self._miss[keep]
+            self._last_miss_camera = self._last_miss_camera[keep]
         return removed
 
     # ------------------------------------------------------------------ updates
@@ -262,16 +306,20 @@ class OccupancyMap:
             The number of counted inliers: cubes whose count was incremented (at most one per
             cube per call; none for cubes last counted from within ``same_viewpoint_m``).
             FREE -> OCCUPIED at the first inlier, -> OBSTACLE when the count reaches
-            ``obstacle_threshold``; IGNORED and TARGET cubes are left as they are.
+            ``obstacle_threshold``; IGNORED and TARGET cubes are left as they are. The rays
+            from ``p_WC`` to the points then count misses (free-space evidence, see the module
+            docstring); ``last_carved`` is the number of cubes they removed.
         """
         self._check_writable("insert_points")
+        points_W = as_points(points_W, "points_W")
         codes = _encode(self.keys(points_W))
         p_WC = as_vector(p_WC, "p_WC")
         check_finite("time_s", time_s)
         time_s = float(time_s)
+        self.last_carved = 0
         if len(codes) == 0:
             return 0
-        codes = np.unique(codes)
+        codes, first = np.unique(codes, return_index=True)
         index, found = self._lookup(codes)
         threshold = self.params.obstacle_threshold
 
@@ -305,7 +353,57 @@ class OccupancyMap:
         n_counted = len(counted) + n_new
         if len(existing) or n_new:
             self._touch()
+        self.last_carved = self._count_misses(points_W[first], p_WC, codes)
         return n_counted
+
+    def _count_misses(self, points_W: np.ndarray, p_WC: np.ndarray, hit_codes) -> int:
+        """Count the misses of the rays from ``p_WC`` to ``points_W`` (one point per hit cube:
+        rays to one cube cross nearly the same cubes; the sorted unique ``hit_codes`` of their
+        cubes are not missed) and remove the cubes they carve."""
+        excess = self.params.free_space_excess
+        margin = self.params.free_space_margin_m
+        if excess <= 0 or not math.isfinite(margin) or len(self._codes) == 0:
+            return 0
+        rays = points_W - p_WC
+        distance = np.linalg.norm(rays, axis=1)
+        lengths = distance - margin
+        carving = lengths > 0.0
+        if not np.any(carving):
+            return 0
+        lengths = lengths[carving]
+        step = self.cube_size
+        unit = rays[carving] / (step * distance[carving, None])  # cube edges per m of ray
+        n_steps = np.ceil(lengths / step).astype(np.int64) + 1  # 0, step, ..., the length
+        ray_index = np.repeat(np.arange(len(lengths)), n_steps)
+        start = np.cumsum(n_steps) - n_steps
+        local = np.arange(int(n_steps.sum())) - np.repeat(start, n_steps)
+        fraction = np.minimum(local * step, lengths[ray_index])
+        samples = p_WC / step + fraction[:, None] * unit[ray_index]  # in cube edges
+        index, found = self._lookup(_encode(np.floor(samples).astype(np.int64)))
+        crossed = np.zeros(len(self._codes), bool)  # a mask: no sort of the samples
+        crossed[index[found]] = True
+        states = self._state
+        crossed &= (states == CubeState.OCCUPIED) | (states == CubeState.OBSTACLE)
+        crossed = np.flatnonzero(crossed)
+        # A hit overrides a miss, in the hit cube and its 26 neighbours.
+        around = (self._codes[crossed, None] + _NEIGHBOUR_OFFSETS).ravel()
+        hit = np.searchsorted(hit_codes, around)
+        hit = hit_codes[np.minimum(hit, len(hit_codes) - 1)] == around
+        crossed = crossed[~hit.reshape(-1, len(_NEIGHBOUR_OFFSETS)).any(axis=1)]
+        offset = self._last_miss_camera[crossed] - p_WC
+        with np.errstate(invalid="ignore"):  # NaN: never missed
+            near = np.einsum("ij,ij->i", offset, offset) <= self.params.same_viewpoint_m**2
+        crossed = crossed[~near]
+        if len(crossed) == 0:
+            return 0
+        self._miss[crossed] += 1
+        self._last_miss_camera[crossed] = p_WC
+        carved = np.zeros(len(self._codes), bool)
+        carved[crossed] = self._miss[crossed] - self._count[crossed] >= excess
+        removed = self._remove(carved)
+        if removed:
+            self._touch()
+        return removed
 
     def set_state(self, points_W, state: CubeState, time_s: float = 0.0) -> None:
         """Set the cubes containing ``points_W`` (N, 3) m to ``state`` (bulk; e.g. ground truth).

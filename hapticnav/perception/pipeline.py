@@ -105,6 +105,7 @@ class FrameDiagnostics:
     pose_sigma_position_m: float = 0.0  # the frame's pose standard deviations (m, rad)
     pose_sigma_attitude_rad: float = 0.0
     n_counted: int = 0  # cubes whose inlier count was incremented
+    n_carved: int = 0  # cubes removed by the inserted points' free-space evidence
     n_vanished: int = 0  # cubes removed by vanishing
     target_searched: bool = False  # the target detector ran on this frame
     target_roi: bool = False  # ... on a window around the predicted target, not the full frame
@@ -737,6 +738,7 @@ class PerceptionPipeline:
             margin = self.params.occupancy.wall_margin_m
             points = points[inside_room(points, self.room_size_m, margin)]
         diag.n_counted = self.map.insert_points(points, first.X_WC[:3, 3], first.time_s)
+        diag.n_carved = self.map.last_carved
         self.last_points_W = points
         self.last_points_origin_W = first.X_WC[:3, 3].copy()
         diag.map_updated = True

@@ -435,6 +435,7 @@ class Perception(LeafSystem):
             "n_inliers": diag.n_inliers,
             "n_points": diag.n_points,
             "n_counted": diag.n_counted,
+            "n_carved": diag.n_carved,
             "map_updated": float(diag.map_updated),
             "baseline_m": 0.0 if np.isnan(diag.baseline_m) else diag.baseline_m,
             "target_detected": float(diag.target_detected),

@@ -27,8 +27,9 @@ from the batch's camera position to each of its points crosses cubes that are th
 each stored OCCUPIED or OBSTACLE cube such a ray crosses, up to ``free_space_margin_m`` short of
 its point (the point's depth uncertainty, so a surface is not carved by its own noisy points),
 counts one *miss* per batch, under the same viewpoint guard as the hits (its last missing camera
-position), unless the batch also hits it (a hit overrides a miss, as in OctoMap, Hornung et
-al. 2013). A cube whose misses exceed its inliers by ``free_space_excess`` is removed (FREE):
+position), unless the batch also hits it or one of its 26 neighbours (a hit overrides a miss, as
+in OctoMap, Hornung et al. 2013; the neighbours, because a ray that grazes a surface on its way
+to a point of it crosses the surface's cubes next to the point's). A cube whose misses exceed its inliers by ``free_space_excess`` is removed (FREE):
 later inliers start it afresh. The rays are sampled every cube edge, vectorised over all
 points (no loop over points or cubes), and only stored cubes are looked up.
 """
@@ -102,11 +103,13 @@ class OccupancyParams:
     # Free-space evidence (ours; the paper's map has none, see the module docstring): an
     # OCCUPIED or OBSTACLE cube whose misses (rays from distinct viewpoints through it to
     # points beyond it) exceed its inliers by this many is removed (0 = off: the paper's map).
-    # FREE_SPACE_EXCESS_NOTE
+    # 2, measured on replayed flights (docs/perception.md): 1 also removes real cubes that a
+    # few rays graze at an obstacle's edge (recall falls), 4 leaves more phantoms.
     free_space_excess: int = 2
     # Rays carve only up to this short of their point, m: a triangulated point's depth error
-    # (``triangulation.max_range_error_m``, 0.1 m) plus a cube, so a surface seen at a grazing
-    # angle is not carved by the rays to its own noisy points (inf = no ray carves).
+    # (``triangulation.max_range_error_m``, 0.1 m) plus a cube, so a surface is not carved by
+    # the rays to its own noisy points (inf = no ray carves). A batch also never misses the
+    # cubes it hits nor their 26 neighbours, which guards a surface seen at a grazing angle.
     free_space_margin_m: float = 0.2
 
     def validate(self, prefix: str = "occupancy") -> None:

@@ -74,9 +74,14 @@ def test_many_points_in_one_cube_count_once_per_viewpoint():
     np.testing.assert_array_equal(m.cube_records(points)["count"], [1, 1, 1, 1])
 
 
-def test_insertion_is_vectorised_and_matches_a_reference():
+@pytest.mark.parametrize(
+    "off", [{"free_space_excess": 0}, {"free_space_margin_m": math.inf}], ids=["excess0", "inf"]
+)
+def test_insertion_is_vectorised_and_matches_a_reference(off):
+    """With the free-space evidence switched off (either way) the map is the paper's exactly:
+    every cube's count and state as a per-point reference computes them, none removed."""
     rng = np.random.default_rng(3)
-    m = OccupancyMap(OccupancyParams(obstacle_threshold=3, same_viewpoint_m=0.05))
+    m = OccupancyMap(OccupancyParams(obstacle_threshold=3, same_viewpoint_m=0.05, **off))
     reference: dict = {}
     for step in range(8):
         camera = np.array([0.0, 0.03 * step, 1.0])  # every other step within 5 cm
@@ -92,11 +97,12 @@ def test_insertion_is_vectorised_and_matches_a_reference():
                 record[0] += 1
                 record[1] = camera
                 expected += 1
-        assert counted == expected
+        assert counted == expected and m.last_carved == 0
     keys, states = m.keys_and_states()
     assert keys.dtype == np.int64 and states.dtype == np.int8 and len(keys) == len(reference)
-    for key, state in zip(map(tuple, keys), states, strict=True):
-        count = reference[key][0]
+    counts = m.cube_records(m.key_centers(keys))["count"]
+    for key, state, count in zip(map(tuple, keys), states, counts, strict=True):
+        assert count == reference[key][0]
         assert state == (CubeState.OBSTACLE if count >= 3 else CubeState.OCCUPIED)
 
 
@@ -295,3 +301,130 @@ def test_read_saved_map_returns_a_run_folders_map_or_none(tmp_path):
     assert cube == 0.1 and set(read_states) == {CubeState.OBSTACLE}
     assert read_saved_map(path, "inspection") is None
     assert read_saved_map(tmp_path / "none.npz") is None
+
+
+# ---------------------------------------------------------------- free-space evidence
+WALL_X = 2.05  # a wall of cubes x key 20, y keys -5..4, z keys 5..14
+
+
+def _wall_points(rng, n):
+    """``n`` points on the wall plane x = WALL_X, 2 cm of noise across it."""
+    return np.column_stack(
+        (
+            WALL_X + rng.normal(0.0, 0.02, n),
+            rng.uniform(-0.5, 0.5, n),
+            rng.uniform(0.5, 1.5, n),
+        )
+    )
+
+
+def _camera(i):
+    """Viewpoints 10 cm apart in front of the wall, 1.8-2.2 m from it."""
+    return np.array([0.0 - 0.1 * (i % 3), 0.1 * i - 0.4, 1.0])
+
+
+def test_a_phantom_in_front_of_a_wall_is_carved_and_the_wall_stays():
+    """A cube made OBSTACLE by three wrong points (1 m in front of the wall) loses it once rays
+    to the wall from distinct viewpoints cross it more often than it was hit by
+    ``free_space_excess``: it is removed, while every wall cube (hit by the same rays' points)
+    stays OBSTACLE, as in the map without the free-space evidence."""
+    phantom = np.array([[1.05, 0.05, 1.05]])
+    maps = {}
+    for excess in (0, 2):
+        rng = np.random.default_rng(0)
+        m = OccupancyMap(OccupancyParams(free_space_excess=excess))
+        for i in range(3):  # the phantom is hit from three viewpoints: OBSTACLE
+            m.insert_points(np.concatenate((_wall_points(rng, 300), phantom)), _camera(i), i)
+        assert m.states_at(phantom)[0] == CubeState.OBSTACLE
+        missed = []
+        for i in range(3, 9):  # then only the wall is seen, through the phantom's cube
+            m.insert_points(_wall_points(rng, 300), _camera(i), i)
+            missed.append(m.cube_records(phantom)["found"][0])
+        maps[excess] = m
+    paper, carving = maps[0], maps[2]
+    assert paper.states_at(phantom)[0] == CubeState.OBSTACLE  # the paper's map keeps it
+    assert carving.states_at(phantom)[0] == CubeState.FREE
+    # Removed at its 3 + 2 = 5th miss: the 5th of the six wall-only batches (each crosses it).
+    assert missed == [True, True, True, True, False, False]
+    wall = paper.centers(CubeState.OBSTACLE)
+    wall = wall[np.abs(wall[:, 0] - WALL_X) < 0.1]
+    assert len(wall) >= 90  # the wall's 100 cubes, nearly all OBSTACLE
+    assert np.all(carving.states_at(wall) == CubeState.OBSTACLE)
+
+
+def _grazing_wall_map(params: OccupancyParams, incidence_deg: float = 20.0) -> OccupancyMap:
+    """A wall y = 0.05 (x 1-3 m) seen from 30 viewpoints at ``incidence_deg`` to its plane,
+    40 points a view (so its cubes are not hit at every view) with 5 cm of depth noise along
+    each ray (clipped to the 0.1 m range error the triangulation filter bounds)."""
+    rng = np.random.default_rng(0)
+    m = OccupancyMap(params)
+    for i in range(30):
+        camera = np.array([0.06 * i, 0.0, 1.0])
+        camera[1] = 0.05 + (2.0 - camera[0]) * math.tan(math.radians(incidence_deg))
+        p = np.column_stack(
+            (rng.uniform(1.0, 3.0, 40), np.full(40, 0.05), rng.uniform(0.6, 1.4, 40))
+        )
+        ray = (p - camera) / np.linalg.norm(p - camera, axis=1)[:, None]
+        p += np.clip(rng.normal(0.0, 0.05, 40), -0.1, 0.1)[:, None] * ray
+        m.insert_points(p, camera, float(i))
+    return m
+
+
+def test_a_wall_seen_at_a_grazing_angle_is_not_carved_by_its_own_points():
+    """At 20 deg to the wall a ray runs within a cube of it for 0.3 m before its point, through
+    wall cubes this view does not hit: a batch does not miss the cubes next to those it hits,
+    and the wall keeps every OBSTACLE cube of the map without free-space evidence."""
+    paper = _grazing_wall_map(OccupancyParams(free_space_excess=0))
+    carving = _grazing_wall_map(OccupancyParams(free_space_excess=2))
+    assert paper.counts()[CubeState.OBSTACLE] > 100
+    np.testing.assert_array_equal(
+        carving.centers(CubeState.OBSTACLE), paper.centers(CubeState.OBSTACLE)
+    )
+
+
+def test_a_ray_stops_the_margin_short_of_its_point():
+    """A surface's point whose depth error puts it 0.33 m past the surface cube's near face
+    (x 2.0 m) does not carve that cube when the margin covers the error (0.4 m) and does with
+    a 0.1 m margin (the cube is not the point's cube's neighbour, so only the margin guards it)."""
+    surface = np.array([[2.05, 0.05, 1.05]])
+    behind = np.array([[2.33, 0.05, 1.05]])  # cube x key 23
+    states = {}
+    for margin in (0.4, 0.1):
+        m = OccupancyMap(OccupancyParams(free_space_excess=1, free_space_margin_m=margin))
+        m.insert_points(surface, [0.0, 0.0, 1.05], 0.0)
+        for i in range(4):
+            m.insert_points(behind, [0.0, 0.05 + 0.1 * i, 1.05], 1.0 + i)
+        states[margin] = m.states_at(surface)[0]
+    assert states[0.4] == CubeState.OCCUPIED and states[0.1] == CubeState.FREE
+
+
+def test_misses_have_the_same_viewpoint_guard_and_a_hit_overrides_a_miss():
+    """Hovering, the rays of many batches through a cube count one miss, like its hits; a
+    batch that hits a cube (or its neighbour) does not miss it."""
+    m = OccupancyMap(OccupancyParams(free_space_excess=1, obstacle_threshold=1))
+    cube = np.array([[1.05, 0.05, 1.05]])
+    camera = np.array([0.0, 0.05, 1.05])
+    m.insert_points(cube, camera + [0.0, 0.3, 0.0], 0.0)  # one hit, from elsewhere
+    wall = np.array([[3.05, 0.05, 1.05]])  # straight behind the cube
+    for i in range(10):  # hovering within 5 cm: one miss, 1 - 1 < 1, the cube stays
+        m.insert_points(wall, camera + [0.0, 0.0, 0.004 * i], 0.1 * (i + 1))
+    record = m.cube_records(cube)
+    assert record["state"][0] == CubeState.OBSTACLE and record["count"][0] == 1
+    # A batch that also hits the cube's neighbour, from a new viewpoint: no miss.
+    m.insert_points(np.concatenate((wall, [[1.15, 0.05, 1.05]])), camera + [0.1, 0, 0], 2.0)
+    assert m.states_at(cube)[0] == CubeState.OBSTACLE
+    # A second distinct viewpoint's miss: misses 2 - hits 1 = excess 1, carved.
+    m.insert_points(wall, camera + [0.2, 0.0, 0.0], 3.0)
+    assert m.states_at(cube)[0] == CubeState.FREE and m.last_carved == 1
+
+
+def test_free_space_evidence_leaves_ignored_and_target_cubes():
+    """The target's cubes (IGNORED rays, TARGET) are not the rays' to carve."""
+    m = OccupancyMap(OccupancyParams(free_space_excess=1))
+    ignored, target = np.array([[1.05, 0.05, 1.05]]), np.array([[1.55, 0.05, 1.05]])
+    m.set_state(ignored, CubeState.IGNORED)
+    m.set_state(target, CubeState.TARGET)
+    for i in range(6):
+        m.insert_points([[3.05, 0.05, 1.05]], [0.0, 0.05 + 0.1 * (i % 2), 1.05 + 0.1 * i], i)
+    assert m.states_at(ignored)[0] == CubeState.IGNORED
+    assert m.states_at(target)[0] == CubeState.TARGET

@@ -10,10 +10,11 @@ saved them, ``code`` this checkout's defaults), and scores each map against the 
 the map's phantoms: OBSTACLE cubes in free space, more than a cube from any obstacle surface
 (those the precision counts as wrong), at the scoring time and at their most over the replay
 (counted every ``PHANTOM_STEP_S``). The map is scored at the end of the inspection period, or at
-the times ``--at`` gives (s, repeatable; ``end``: the last image), e.g. on the approach after it. Every variant sees the same images along the same path, so the table
-compares the perception alone (no closed-loop effect of the map on the flight); the target is
-not searched (it changes no obstacle cube). One replay costs the perception's CPU alone (tens of
-seconds for a 30 s inspection), a closed-loop run several minutes.
+the times ``--at`` gives (s, repeatable; ``end``: the last image), e.g. on the approach after it.
+Every variant sees the same images along the same path, so the table compares the perception
+alone (no closed-loop effect of the map on the flight); the target is not searched (it changes
+no obstacle cube). One replay costs the perception's CPU alone (tens of seconds for a 30 s
+inspection), a closed-loop run several minutes.
 
     hapticnav simulate ROOM.yaml --duration 29.5 --set logging.camera_images=true --out RUN
     python benchmarks/bench_map_replay.py RUN [RUN ...] \\

@@ -29,9 +29,10 @@ its point (the point's depth uncertainty, so a surface is not carved by its own 
 counts one *miss* per batch, under the same viewpoint guard as the hits (its last missing camera
 position), unless the batch also hits it or one of its 26 neighbours (a hit overrides a miss, as
 in OctoMap, Hornung et al. 2013; the neighbours, because a ray that grazes a surface on its way
-to a point of it crosses the surface's cubes next to the point's). A cube whose misses exceed its inliers by ``free_space_excess`` is removed (FREE):
-later inliers start it afresh. The rays are sampled every cube edge, vectorised over all
-points (no loop over points or cubes), and only stored cubes are looked up.
+to a point of it crosses the surface's cubes next to the point's). A cube whose misses exceed
+its inliers by ``free_space_excess`` is removed (FREE): later inliers start it afresh. The rays
+(one per hit cube) are sampled every cube edge, vectorised over all of them (no loop over points
+or cubes), and only stored cubes are looked up.
 """
 
 from __future__ import annotations

@@ -30,7 +30,10 @@ counts one *miss* per batch, under the same viewpoint guard as the hits (its las
 position), unless the batch also hits it or one of its 26 neighbours (a hit overrides a miss, as
 in OctoMap, Hornung et al. 2013; the neighbours, because a ray that grazes a surface on its way
 to a point of it crosses the surface's cubes next to the point's). A cube whose misses exceed
-its inliers by ``free_space_excess`` is removed (FREE): later inliers start it afresh. The rays
+its inliers by ``free_space_excess`` is removed (FREE) once it is OBSTACLE: later inliers start
+it afresh. OCCUPIED cubes gather misses but stay: they do not repel, and a true surface cube
+still OCCUPIED may yet collect its inliers (removing them too lost recall in replayed flights,
+docs/perception.md). The rays
 (one per hit cube) are sampled every cube edge, vectorised over all of them (no loop over points
 or cubes), and only stored cubes are looked up.
 """
@@ -102,8 +105,8 @@ class OccupancyParams:
     # cubes: a wall point's depth error (``triangulation.max_range_error_m``) plus a cube.
     wall_margin_m: float = 0.2
     # Free-space evidence (ours; the paper's map has none, see the module docstring): an
-    # OCCUPIED or OBSTACLE cube whose misses (rays from distinct viewpoints through it to
-    # points beyond it) exceed its inliers by this many is removed (0 = off: the paper's map).
+    # OBSTACLE cube whose misses (rays from distinct viewpoints through it to points beyond
+    # it) exceed its inliers by this many is removed (0 = off: the paper's map).
     # 2, measured on replayed flights (docs/perception.md): 1 also removes real cubes that a
     # few rays graze at an obstacle's edge (recall falls), 4 leaves more phantoms.
     free_space_excess: int = 2
@@ -361,19 +364,33 @@ class OccupancyMap:
         return n_counted
 
     def _count_misses(self, points_W: np.ndarray, p_WC: np.ndarray, hit_codes) -> int:
-        """Count the misses of the rays from ``p_WC`` to ``points_W`` (one point per hit cube:
-        rays to one cube cross nearly the same cubes; the sorted unique ``hit_codes`` of their
-        cubes are not missed) and remove the cubes they carve."""
+        """Count the misses of the rays from ``p_WC`` to ``points_W`` (one point per hit cube,
+        whose sorted unique codes are ``hit_codes``) and remove the OBSTACLE cubes with
+        ``free_space_excess`` more misses than inliers (this batch's new ones too)."""
         excess = self.params.free_space_excess
-        margin = self.params.free_space_margin_m
-        if excess <= 0 or not math.isfinite(margin) or len(self._codes) == 0:
+        if excess <= 0 or not math.isfinite(self.params.free_space_margin_m):
             return 0
+        if not self._add_misses(points_W, p_WC, hit_codes):
+            return 0
+        carved = (self._state == CubeState.OBSTACLE) & (self._miss - self._count >= excess)
+        removed = self._remove(carved)
+        if removed:
+            self._touch()
+        return removed
+
+    def _add_misses(self, points_W: np.ndarray, p_WC: np.ndarray, hit_codes) -> bool:
+        """One miss for each stored OCCUPIED or OBSTACLE cube a ray crosses (rays to one cube
+        cross nearly the same cubes, hence one ray per hit cube), except the cubes hit and
+        their 26 neighbours and those last missed from within ``same_viewpoint_m``; False
+        when there is nothing to miss."""
+        if len(self._codes) == 0:
+            return False
         rays = points_W - p_WC
         distance = np.linalg.norm(rays, axis=1)
-        lengths = distance - margin
+        lengths = distance - self.params.free_space_margin_m
         carving = lengths > 0.0
         if not np.any(carving):
-            return 0
+            return False
         lengths = lengths[carving]
         step = self.cube_size
         unit = rays[carving] / (step * distance[carving, None])  # cube edges per m of ray
@@ -398,16 +415,9 @@ class OccupancyMap:
         with np.errstate(invalid="ignore"):  # NaN: never missed
             near = np.einsum("ij,ij->i", offset, offset) <= self.params.same_viewpoint_m**2
         crossed = crossed[~near]
-        if len(crossed) == 0:
-            return 0
         self._miss[crossed] += 1
         self._last_miss_camera[crossed] = p_WC
-        carved = np.zeros(len(self._codes), bool)
-        carved[crossed] = self._miss[crossed] - self._count[crossed] >= excess
-        removed = self._remove(carved)
-        if removed:
-            self._touch()
-        return removed
+        return True
 
     def set_state(self, points_W, state: CubeState, time_s: float = 0.0) -> None:
         """Set the cubes containing ``points_W`` (N, 3) m to ``state`` (bulk; e.g. ground truth).

@@ -390,12 +390,15 @@ def test_a_ray_stops_the_margin_short_of_its_point():
     behind = np.array([[2.33, 0.05, 1.05]])  # cube x key 23
     states = {}
     for margin in (0.4, 0.1):
-        m = OccupancyMap(OccupancyParams(free_space_excess=1, free_space_margin_m=margin))
+        params = OccupancyParams(
+            free_space_excess=1, free_space_margin_m=margin, obstacle_threshold=1
+        )
+        m = OccupancyMap(params)
         m.insert_points(surface, [0.0, 0.0, 1.05], 0.0)
         for i in range(4):
             m.insert_points(behind, [0.0, 0.05 + 0.1 * i, 1.05], 1.0 + i)
         states[margin] = m.states_at(surface)[0]
-    assert states[0.4] == CubeState.OCCUPIED and states[0.1] == CubeState.FREE
+    assert states[0.4] == CubeState.OBSTACLE and states[0.1] == CubeState.FREE
 
 
 def test_misses_have_the_same_viewpoint_guard_and_a_hit_overrides_a_miss():
@@ -415,6 +418,21 @@ def test_misses_have_the_same_viewpoint_guard_and_a_hit_overrides_a_miss():
     assert m.states_at(cube)[0] == CubeState.OBSTACLE
     # A second distinct viewpoint's miss: misses 2 - hits 1 = excess 1, carved.
     m.insert_points(wall, camera + [0.2, 0.0, 0.0], 3.0)
+    assert m.states_at(cube)[0] == CubeState.FREE and m.last_carved == 1
+
+
+def test_an_occupied_cube_gathers_misses_and_goes_when_it_becomes_obstacle():
+    """OCCUPIED cubes do not repel and may be a surface still collecting inliers: misses do not
+    remove them, but count once they reach OBSTACLE (misses 4 - inliers 3 >= excess 1)."""
+    m = OccupancyMap(OccupancyParams(free_space_excess=1, obstacle_threshold=3))
+    cube = np.array([[1.05, 0.05, 1.05]])
+    m.insert_points(cube, [0.0, 0.35, 1.05], 0.0)
+    for i in range(4):  # four misses from distinct viewpoints, through the cube to a wall
+        m.insert_points([[3.05, 0.05, 1.05]], [-0.1 * i, 0.05, 1.05], 1.0 + i)
+        assert m.states_at(cube)[0] == CubeState.OCCUPIED
+    m.insert_points(cube, [0.0, 0.45, 1.05], 5.0)  # inlier 2: OCCUPIED
+    assert m.states_at(cube)[0] == CubeState.OCCUPIED
+    m.insert_points(cube, [0.0, 0.55, 1.05], 6.0)  # inlier 3: OBSTACLE, at once outweighed
     assert m.states_at(cube)[0] == CubeState.FREE and m.last_carved == 1
 
 

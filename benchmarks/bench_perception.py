@@ -21,7 +21,8 @@ Prints medians and 95th percentiles (ms) of:
   * the first keyframe pair's two frames (its bootstrap pair's corners searched along their
     epipolar segments) and the first map update's against the frames of the updates after
     them, with the search bounded (the default) and over every corner,
-  * map insertion cost against the number of points (100, 1k, 10k) into a populated map,
+  * map insertion cost against the number of points (100, 1k, 10k) into a populated map, with
+    the free-space evidence and without it, side by side,
   * centers() on an unchanged map (the 100 Hz force-field query),
   * target detection cost per frame (full frame, in a window around the target, no target).
 
@@ -57,6 +58,7 @@ from hapticnav.perception import (
     KeyframeParams,
     MatchParams,
     OccupancyMap,
+    OccupancyParams,
     PerceptionParams,
     PerceptionPipeline,
     TargetDetector,
@@ -425,18 +427,24 @@ def bench_first_pair(frames_n: int) -> list[dict]:
 
 
 def bench_insertion() -> list[tuple]:
+    """Insertion of n points into a map of ~15k cubes, with the free-space evidence (the
+    default) and without it (``free_space_excess: 0``, the paper's map), interleaved on the same
+    maps and points: (n, median, p95, median without, its p95, cubes)."""
     rng = np.random.default_rng(0)
     rows = []
     for n in (100, 1_000, 10_000):
-        samples = []
+        samples = {True: [], False: []}
         for repeat in range(30):
-            m = OccupancyMap()
-            m.insert_points(rng.uniform(0, 4, (20_000, 3)), np.zeros(3), 0.0)  # ~15k cubes
+            base = OccupancyMap(OccupancyParams(free_space_excess=0))
+            base.insert_points(rng.uniform(0, 4, (20_000, 3)), np.zeros(3), 0.0)  # ~15k cubes
             points = rng.uniform(0, 4, (n, 3))
-            start = time.perf_counter()
-            m.insert_points(points, np.array([0.1 * (repeat + 1), 0.0, 0.0]), 1.0)
-            samples.append(1e3 * (time.perf_counter() - start))
-        rows.append((n, *_stats(samples), len(m)))
+            for carving in (True, False):
+                m = base.copy()
+                m.params.free_space_excess = OccupancyParams().free_space_excess if carving else 0
+                start = time.perf_counter()
+                m.insert_points(points, np.array([0.1 * (repeat + 1), 0.0, 0.0]), 1.0)
+                samples[carving].append(1e3 * (time.perf_counter() - start))
+        rows.append((n, *_stats(samples[True]), *_stats(samples[False]), len(m)))
     return rows
 
 
@@ -623,11 +631,15 @@ def main(argv=None) -> None:
         "mapped frame)"
     )
     table = report.table(
-        [("points", 8), ("median", 8), ("p95", 8), ("cubes", 8)],
+        [("points", 8), ("median", 8), ("p95", 8), ("no free", 8), ("p95", 8), ("cubes", 8)],
         title="Map insertion into a map of ~15k cubes (ms)",
     )
-    for n, median, p95, cubes in bench_insertion():
-        table.add(n, f"{median:.3f}", f"{p95:.3f}", cubes)
+    for n, median, p95, median_off, p95_off, cubes in bench_insertion():
+        table.add(n, f"{median:.3f}", f"{p95:.3f}", f"{median_off:.3f}", f"{p95_off:.3f}", cubes)
+    report.note(
+        "(points uniform in a 4 m cube, so every ray crosses stored cubes: the free-space "
+        "evidence's worst case; no free: free_space_excess 0, the paper's map)"
+    )
     first_ms, median_us, p95_us = bench_centers()
     report.note(
         f"\ncenters(OBSTACLE) on ~30k cubes: first call {first_ms:.2f} ms, "

@@ -30,10 +30,10 @@ counts one *miss* per batch, under the same viewpoint guard as the hits (its las
 position), unless the batch also hits it or one of its 26 neighbours (a hit overrides a miss, as
 in OctoMap, Hornung et al. 2013; the neighbours, because a ray that grazes a surface on its way
 to a point of it crosses the surface's cubes next to the point's). A cube whose misses exceed
-its inliers by ``free_space_excess`` is removed (FREE) once it is OBSTACLE: later inliers start
-it afresh. OCCUPIED cubes gather misses but stay: they do not repel, and a true surface cube
-still OCCUPIED may yet collect its inliers (removing them too lost recall in replayed flights,
-docs/perception.md). The rays
+its inliers by ``free_space_excess`` when a ray misses it is removed (FREE) if it is OBSTACLE:
+later inliers start it afresh. OCCUPIED cubes gather misses but stay: they do not repel, and a
+true surface cube still OCCUPIED may yet collect its inliers (removing them too lost recall in
+replayed flights, docs/perception.md). The rays
 (one per hit cube) are sampled every cube edge, vectorised over all of them (no loop over points
 or cubes), and only stored cubes are looked up.
 """
@@ -365,32 +365,35 @@ class OccupancyMap:
 
     def _count_misses(self, points_W: np.ndarray, p_WC: np.ndarray, hit_codes) -> int:
         """Count the misses of the rays from ``p_WC`` to ``points_W`` (one point per hit cube,
-        whose sorted unique codes are ``hit_codes``) and remove the OBSTACLE cubes with
-        ``free_space_excess`` more misses than inliers (this batch's new ones too)."""
+        whose sorted unique codes are ``hit_codes``) and remove the OBSTACLE cubes missed now
+        that have ``free_space_excess`` more misses than inliers."""
         excess = self.params.free_space_excess
         if excess <= 0 or not math.isfinite(self.params.free_space_margin_m):
             return 0
-        if not self._add_misses(points_W, p_WC, hit_codes):
-            return 0
-        carved = (self._state == CubeState.OBSTACLE) & (self._miss - self._count >= excess)
+        missed = self._add_misses(points_W, p_WC, hit_codes)
+        carved = np.zeros(len(self._codes), bool)
+        carved[missed] = (self._state[missed] == CubeState.OBSTACLE) & (
+            self._miss[missed] - self._count[missed] >= excess
+        )
         removed = self._remove(carved)
         if removed:
             self._touch()
         return removed
 
-    def _add_misses(self, points_W: np.ndarray, p_WC: np.ndarray, hit_codes) -> bool:
+    def _add_misses(self, points_W: np.ndarray, p_WC: np.ndarray, hit_codes) -> np.ndarray:
         """One miss for each stored OCCUPIED or OBSTACLE cube a ray crosses (rays to one cube
         cross nearly the same cubes, hence one ray per hit cube), except the cubes hit and
-        their 26 neighbours and those last missed from within ``same_viewpoint_m``; False
-        when there is nothing to miss."""
+        their 26 neighbours and those last missed from within ``same_viewpoint_m``; returns
+        the indices of the cubes missed."""
+        none = np.zeros(0, np.int64)
         if len(self._codes) == 0:
-            return False
+            return none
         rays = points_W - p_WC
         distance = np.linalg.norm(rays, axis=1)
         lengths = distance - self.params.free_space_margin_m
         carving = lengths > 0.0
         if not np.any(carving):
-            return False
+            return none
         lengths = lengths[carving]
         step = self.cube_size
         unit = rays[carving] / (step * distance[carving, None])  # cube edges per m of ray
@@ -417,7 +420,7 @@ class OccupancyMap:
         crossed = crossed[~near]
         self._miss[crossed] += 1
         self._last_miss_camera[crossed] = p_WC
-        return True
+        return crossed
 
     def set_state(self, points_W, state: CubeState, time_s: float = 0.0) -> None:
         """Set the cubes containing ``points_W`` (N, 3) m to ``state`` (bulk; e.g. ground truth).

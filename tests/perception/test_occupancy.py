@@ -423,7 +423,7 @@ def test_misses_have_the_same_viewpoint_guard_and_a_hit_overrides_a_miss():
 
 def test_an_occupied_cube_gathers_misses_and_goes_when_it_becomes_obstacle():
     """OCCUPIED cubes do not repel and may be a surface still collecting inliers: misses do not
-    remove them, but count once they reach OBSTACLE (misses 4 - inliers 3 >= excess 1)."""
+    remove them, but count once they reach OBSTACLE, at the next miss (5 - 3 >= excess 1)."""
     m = OccupancyMap(OccupancyParams(free_space_excess=1, obstacle_threshold=3))
     cube = np.array([[1.05, 0.05, 1.05]])
     m.insert_points(cube, [0.0, 0.35, 1.05], 0.0)
@@ -432,7 +432,9 @@ def test_an_occupied_cube_gathers_misses_and_goes_when_it_becomes_obstacle():
         assert m.states_at(cube)[0] == CubeState.OCCUPIED
     m.insert_points(cube, [0.0, 0.45, 1.05], 5.0)  # inlier 2: OCCUPIED
     assert m.states_at(cube)[0] == CubeState.OCCUPIED
-    m.insert_points(cube, [0.0, 0.55, 1.05], 6.0)  # inlier 3: OBSTACLE, at once outweighed
+    m.insert_points(cube, [0.0, 0.55, 1.05], 6.0)  # inlier 3: OBSTACLE
+    assert m.states_at(cube)[0] == CubeState.OBSTACLE
+    m.insert_points([[3.05, 0.05, 1.05]], [-0.5, 0.05, 1.05], 7.0)  # its next miss: 5 - 3 >= 1
     assert m.states_at(cube)[0] == CubeState.FREE and m.last_carved == 1
 
 

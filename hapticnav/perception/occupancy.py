@@ -389,21 +389,24 @@ class OccupancyMap:
         if len(self._codes) == 0:
             return none
         rays = points_W - p_WC
-        distance = np.linalg.norm(rays, axis=1)
+        distance = np.sqrt(np.einsum("ij,ij->i", rays, rays))
         lengths = distance - self.params.free_space_margin_m
         carving = lengths > 0.0
         if not np.any(carving):
             return none
-        lengths = lengths[carving]
         step = self.cube_size
-        unit = rays[carving] / (step * distance[carving, None])  # cube edges per m of ray
-        n_steps = np.ceil(lengths / step).astype(np.int64) + 1  # 0, step, ..., the length
-        ray_index = np.repeat(np.arange(len(lengths)), n_steps)
-        start = np.cumsum(n_steps) - n_steps
-        local = np.arange(int(n_steps.sum())) - np.repeat(start, n_steps)
-        fraction = np.minimum(local * step, lengths[ray_index])
-        samples = p_WC / step + fraction[:, None] * unit[ray_index]  # in cube edges
-        index, found = self._lookup(_encode(np.floor(samples).astype(np.int64)))
+        lengths = lengths[carving] / step  # in cube edges, as the samples below
+        unit = rays[carving] / distance[carving, None]
+        # Samples 0, 1, ... cube edges along each ray and its end (in place: few temporaries).
+        n_steps = np.ceil(lengths).astype(np.int64) + 1
+        fraction = np.arange(int(n_steps.sum()), dtype=np.float64)
+        fraction -= np.repeat(np.cumsum(n_steps) - n_steps, n_steps)
+        np.minimum(fraction, np.repeat(lengths, n_steps), out=fraction)
+        samples = np.repeat(unit, n_steps, axis=0)
+        samples *= fraction[:, None]
+        samples += p_WC / step
+        np.floor(samples, out=samples)
+        index, found = self._lookup(_encode(samples.astype(np.int64)))
         crossed = np.zeros(len(self._codes), bool)  # a mask: no sort of the samples
         crossed[index[found]] = True
         states = self._state

@@ -254,6 +254,10 @@ def test_bad_params():
         OccupancyParams(obstacle_threshold=0).validate()
     with pytest.raises(ValueError, match="vanish_distance_m"):
         OccupancyParams(vanish_distance_m=-1.0).validate()
+    with pytest.raises(ValueError, match=r"free_space_excess: got -1; allowed: an integer >= 0"):
+        OccupancyParams(free_space_excess=-1).validate()
+    with pytest.raises(ValueError, match=r"free_space_margin_m: got -0.1"):
+        OccupancyParams(free_space_margin_m=-0.1).validate()
 
 
 def test_a_snapshot_is_read_only_and_shared_by_deepcopy():

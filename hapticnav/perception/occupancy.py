@@ -33,9 +33,8 @@ to a point of it crosses the surface's cubes next to the point's). A cube whose 
 its inliers by ``free_space_excess`` when a ray misses it is removed (FREE) if it is OBSTACLE:
 later inliers start it afresh. OCCUPIED cubes gather misses but stay: they do not repel, and a
 true surface cube still OCCUPIED may yet collect its inliers (removing them too lost recall in
-replayed flights, docs/perception.md). The rays
-(one per hit cube) are sampled every cube edge, vectorised over all of them (no loop over points
-or cubes), and only stored cubes are looked up.
+replayed flights, docs/perception.md). The rays (one per hit cube) are sampled every cube edge,
+vectorised over all of them (no loop over points or cubes), and only stored cubes are looked up.
 """
 
 from __future__ import annotations

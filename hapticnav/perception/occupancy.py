@@ -20,6 +20,21 @@ position. Each cube hit by the batch counts at most one inlier (the batch comes 
 position, and a second point from that same position is by the paper's rule "from the same
 camera position as the last one"), and none if the cube's last counting camera position is
 within ``same_viewpoint_m`` of the batch's. Any hit (counted or not) refreshes the cube's time.
+
+Free-space evidence (our addition; the paper's map only ever adds evidence, so a cube made from
+points triangulated with a wrong relative pose, too short or too long, stays for good). The ray
+from the batch's camera position to each of its points crosses cubes that are therefore free:
+each stored OCCUPIED or OBSTACLE cube such a ray crosses, up to ``free_space_margin_m`` short of
+its point (the point's depth uncertainty, so a surface is not carved by its own noisy points),
+counts one *miss* per batch, under the same viewpoint guard as the hits (its last missing camera
+position), unless the batch also hits it or one of its 26 neighbours (a hit overrides a miss, as
+in OctoMap, Hornung et al. 2013; the neighbours, because a ray that grazes a surface on its way
+to a point of it crosses the surface's cubes next to the point's). A cube whose misses exceed
+its inliers by ``free_space_excess`` when a ray misses it is removed (FREE) if it is OBSTACLE:
+later inliers start it afresh. OCCUPIED cubes gather misses but stay: they do not repel, and a
+true surface cube still OCCUPIED may yet collect its inliers (removing them too lost recall in
+replayed flights, docs/perception.md). The rays (one per hit cube) are sampled every cube edge,
+vectorised over all of them (no loop over points or cubes), and only stored cubes are looked up.
 """
 
 from __future__ import annotations
@@ -88,14 +103,27 @@ class OccupancyParams:
     # the target would push the vehicle back from the goal in front of it. 0.2 m is two
     # cubes: a wall point's depth error (``triangulation.max_range_error_m``) plus a cube.
     wall_margin_m: float = 0.2
+    # Free-space evidence (ours; the paper's map has none, see the module docstring): an
+    # OBSTACLE cube whose misses (rays from distinct viewpoints through it to points beyond
+    # it) exceed its inliers by this many is removed (0 = off: the paper's map).
+    # 2, measured on replayed flights (docs/perception.md): 1 also removes real cubes that a
+    # few rays graze at an obstacle's edge (recall falls), 4 leaves more phantoms.
+    free_space_excess: int = 2
+    # Rays carve only up to this short of their point, m: a triangulated point's depth error
+    # (``triangulation.max_range_error_m``, 0.1 m) plus a cube, so a surface is not carved by
+    # the rays to its own noisy points (inf = no ray carves). A batch also never misses the
+    # cubes it hits nor their 26 neighbours, which guards a surface seen at a grazing angle.
+    free_space_margin_m: float = 0.2
 
     def validate(self, prefix: str = "occupancy") -> None:
         """Check every value; raises ConfigError naming ``prefix.field``, value and range."""
         check_positive(dotted(prefix, "cube_size_m"), self.cube_size_m)
         check_int(dotted(prefix, "obstacle_threshold"), self.obstacle_threshold, 1)
+        check_int(dotted(prefix, "free_space_excess"), self.free_space_excess, 0)
         names = ("same_viewpoint_m", "target_clear_radius_m")
         check_fields(check_nonnegative, prefix, self, names)
-        check_interval(dotted(prefix, "wall_margin_m"), self.wall_margin_m, at_least=0, inf=True)
+        for name in ("wall_margin_m", "free_space_margin_m"):
+            check_interval(dotted(prefix, name), getattr(self, name), at_least=0, inf=True)
         for name in ("vanish_distance_m", "vanish_age_s"):
             check_interval(dotted(prefix, name), getattr(self, name), above=0, inf=True)
 
@@ -104,6 +132,17 @@ _BITS = 21
 _OFFSET = 1 << (_BITS - 1)
 _MASK = (1 << _BITS) - 1
 _STATES = tuple(CubeState)
+#: Code differences of a cube's 27-neighbourhood (itself and its 26 neighbours): the codes are
+#: linear in the keys, so ``code + offset`` is the neighbour's code (keys within range).
+_NEIGHBOUR_OFFSETS = np.array(
+    [
+        (dx << (2 * _BITS)) + (dy << _BITS) + dz
+        for dx in (-1, 0, 1)
+        for dy in (-1, 0, 1)
+        for dz in (-1, 0, 1)
+    ],
+    np.int64,
+)
 
 
 def _encode(keys: np.ndarray) -> np.ndarray:
@@ -152,6 +191,9 @@ class OccupancyMap:
         self._last_camera = np.zeros((0, 3))  # last counting camera position, m (NaN: none)
         self._time = np.zeros(0)  # last update time, s
         self._state = np.zeros(0, np.int8)
+        self._miss = np.zeros(0, np.int64)  # misses counted (free-space evidence)
+        self._last_miss_camera = np.zeros((0, 3))  # last missing camera position, m (NaN: none)
+        self.last_carved = 0  # cubes removed by the free-space evidence of the last insert
         self._cache_version = -1
         self._cache: dict = {}
         self._target_point: np.ndarray | None = None  # the estimate given to set_target
@@ -200,6 +242,9 @@ class OccupancyMap:
         other._last_camera = self._last_camera.copy()
         other._time = self._time.copy()
         other._state = self._state.copy()
+        other._miss = self._miss.copy()
+        other._last_miss_camera = self._last_miss_camera.copy()
+        other.last_carved = self.last_carved
         if self._target_point is not None:
             other._target_point = self._target_point.copy()
         return other
@@ -237,6 +282,9 @@ class OccupancyMap:
         self._last_camera = np.concatenate((self._last_camera, last_camera))[order]
         self._time = np.concatenate((self._time, time))[order]
         self._state = np.concatenate((self._state, state))[order]
+        self._miss = np.concatenate((self._miss, np.zeros(len(codes), np.int64)))[order]
+        missing = np.full((len(codes), 3), np.nan)
+        self._last_miss_camera = np.concatenate((self._last_miss_camera, missing))[order]
 
     def _remove(self, remove_mask: np.ndarray) -> int:
         keep = ~remove_mask
@@ -247,6 +295,8 @@ class OccupancyMap:
             self._last_camera = self._last_camera[keep]
             self._time = self._time[keep]
             self._state = self._state[keep]
+            self._miss = self._miss[keep]
+            self._last_miss_camera = self._last_miss_camera[keep]
         return removed
 
     # ------------------------------------------------------------------ updates
@@ -262,16 +312,20 @@ class OccupancyMap:
             The number of counted inliers: cubes whose count was incremented (at most one per
             cube per call; none for cubes last counted from within ``same_viewpoint_m``).
             FREE -> OCCUPIED at the first inlier, -> OBSTACLE when the count reaches
-            ``obstacle_threshold``; IGNORED and TARGET cubes are left as they are.
+            ``obstacle_threshold``; IGNORED and TARGET cubes are left as they are. The rays
+            from ``p_WC`` to the points then count misses (free-space evidence, see the module
+            docstring); ``last_carved`` is the number of cubes they removed.
         """
         self._check_writable("insert_points")
+        points_W = as_points(points_W, "points_W")
         codes = _encode(self.keys(points_W))
         p_WC = as_vector(p_WC, "p_WC")
         check_finite("time_s", time_s)
         time_s = float(time_s)
+        self.last_carved = 0
         if len(codes) == 0:
             return 0
-        codes = np.unique(codes)
+        codes, first = np.unique(codes, return_index=True)
         index, found = self._lookup(codes)
         threshold = self.params.obstacle_threshold
 
@@ -305,7 +359,70 @@ class OccupancyMap:
         n_counted = len(counted) + n_new
         if len(existing) or n_new:
             self._touch()
+        self.last_carved = self._count_misses(points_W[first], p_WC, codes)
         return n_counted
+
+    def _count_misses(self, points_W: np.ndarray, p_WC: np.ndarray, hit_codes) -> int:
+        """Count the misses of the rays from ``p_WC`` to ``points_W`` (one point per hit cube,
+        whose sorted unique codes are ``hit_codes``) and remove the OBSTACLE cubes missed now
+        that have ``free_space_excess`` more misses than inliers."""
+        excess = self.params.free_space_excess
+        if excess <= 0 or not math.isfinite(self.params.free_space_margin_m):
+            return 0
+        missed = self._add_misses(points_W, p_WC, hit_codes)
+        carved = np.zeros(len(self._codes), bool)
+        carved[missed] = (self._state[missed] == CubeState.OBSTACLE) & (
+            self._miss[missed] - self._count[missed] >= excess
+        )
+        removed = self._remove(carved)
+        if removed:
+            self._touch()
+        return removed
+
+    def _add_misses(self, points_W: np.ndarray, p_WC: np.ndarray, hit_codes) -> np.ndarray:
+        """One miss for each stored OCCUPIED or OBSTACLE cube a ray crosses (rays to one cube
+        cross nearly the same cubes, hence one ray per hit cube), except the cubes hit and
+        their 26 neighbours and those last missed from within ``same_viewpoint_m``; returns
+        the indices of the cubes missed."""
+        none = np.zeros(0, np.int64)
+        if len(self._codes) == 0:
+            return none
+        rays = points_W - p_WC
+        distance = np.sqrt(np.einsum("ij,ij->i", rays, rays))
+        lengths = distance - self.params.free_space_margin_m
+        carving = lengths > 0.0
+        if not np.any(carving):
+            return none
+        step = self.cube_size
+        lengths = lengths[carving] / step  # in cube edges, as the samples below
+        unit = rays[carving] / distance[carving, None]
+        # Samples 0, 1, ... cube edges along each ray and its end (in place: few temporaries).
+        n_steps = np.ceil(lengths).astype(np.int64) + 1
+        fraction = np.arange(int(n_steps.sum()), dtype=np.float64)
+        fraction -= np.repeat(np.cumsum(n_steps) - n_steps, n_steps)
+        np.minimum(fraction, np.repeat(lengths, n_steps), out=fraction)
+        samples = np.repeat(unit, n_steps, axis=0)
+        samples *= fraction[:, None]
+        samples += p_WC / step
+        np.floor(samples, out=samples)
+        index, found = self._lookup(_encode(samples.astype(np.int64)))
+        crossed = np.zeros(len(self._codes), bool)  # a mask: no sort of the samples
+        crossed[index[found]] = True
+        states = self._state
+        crossed &= (states == CubeState.OCCUPIED) | (states == CubeState.OBSTACLE)
+        crossed = np.flatnonzero(crossed)
+        # A hit overrides a miss, in the hit cube and its 26 neighbours.
+        around = (self._codes[crossed, None] + _NEIGHBOUR_OFFSETS).ravel()
+        hit = np.searchsorted(hit_codes, around)
+        hit = hit_codes[np.minimum(hit, len(hit_codes) - 1)] == around
+        crossed = crossed[~hit.reshape(-1, len(_NEIGHBOUR_OFFSETS)).any(axis=1)]
+        offset = self._last_miss_camera[crossed] - p_WC
+        with np.errstate(invalid="ignore"):  # NaN: never missed
+            near = np.einsum("ij,ij->i", offset, offset) <= self.params.same_viewpoint_m**2
+        crossed = crossed[~near]
+        self._miss[crossed] += 1
+        self._last_miss_camera[crossed] = p_WC
+        return crossed
 
     def set_state(self, points_W, state: CubeState, time_s: float = 0.0) -> None:
         """Set the cubes containing ``points_W`` (N, 3) m to ``state`` (bulk; e.g. ground truth).

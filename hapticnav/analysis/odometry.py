@@ -98,4 +98,6 @@ def odometry_metrics(logs: dict) -> dict:
         metrics["vo_relocalisations"] = int(last["n_relocalised"])
         metrics["vo_keyframes"] = int(last["n_keyframes"])
         metrics["vo_landmarks"] = int(last["n_landmarks"])
+        metrics["vo_scale_corrections"] = int(last["scale_corrections"])
+        metrics["vo_scale_correction"] = float(last["scale_correction"])
     return metrics

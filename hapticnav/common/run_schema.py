@@ -111,6 +111,8 @@ VO_DIAGNOSTICS_LABELS = [
     "n_relocalised",
     "ms",
     "n_candidates",
+    "scale_corrections",
+    "scale_correction",
     "frames",
 ]
 VO_DIAGNOSTICS_UNIT = "1"

@@ -7,7 +7,8 @@
 - otherwise: ``accelerometer``, ``gyroscope``, ``imu`` (:func:`hapticnav.systems.imu.AddImu`),
   the pose source (``mocap`` / ``noisy_truth``: :class:`~hapticnav.systems.pose_source.
   TruthPoseSource` on the plant state; ``visual_odometry``: the ``camera`` and
-  :class:`~hapticnav.systems.visual_odometry.VisualOdometry` on its images) and ``odometry``
+  :class:`~hapticnav.systems.visual_odometry.VisualOdometry` on its images, reading the
+  odometry's ``scale_drift`` for its scale correction) and ``odometry``
   (:class:`~hapticnav.systems.odometry.Odometry`). With ``odometry.feedback: estimate`` the
   EKF's 13-vector is returned for the consumers, else the plant's state (the EKF still runs
   and is logged).
@@ -118,11 +119,15 @@ def AddOdometry(builder, scenario, quad, vehicle_state) -> OdometryHandles:
                 params=params.visual_odometry,
                 rate_hz=scenario.camera.rate_hz,
                 prior_period_s=1.0 / scenario.imu.rate_hz,
+                scale_window_s=health.vo_scale_window_s,
             )
         )
         image = CameraImagePort(builder, scenario, camera)
         builder.Connect(image, source.GetInputPort("color_image"))
         builder.Connect(estimate, source.GetInputPort("vehicle_state_prior"))
+        # The VO's scale against the IMU's, for its scale correction (held in the odometry's
+        # discrete state: no algebraic loop with the poses the odometry reads).
+        builder.Connect(odometry.GetOutputPort("scale_drift"), source.GetInputPort("scale_drift"))
         handles.camera = camera
         handles.signals.append(
             (

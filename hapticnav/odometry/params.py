@@ -20,6 +20,7 @@ from hapticnav.common.errors import (
     check_choice,
     check_fields,
     check_int,
+    check_interval,
     check_nonnegative,
     check_positive,
     check_range,
@@ -180,6 +181,19 @@ class VisualOdometryParams:
     attitude_sigma_deg: float = 0.5
     # Time from the capture to the pose's delivery to the EKF (the processing latency), s.
     latency_s: float = 0.03
+    # Visual-inertial scale correction: the map is rescaled by the inverse of its scale
+    # against the IMU's (the odometry's scale_drift over health.vo_scale_window_s) where that
+    # is defined and off by more than scale_correction_threshold
+    # (hapticnav.odometry.scale_correction); false: the scale stays the initialisation's.
+    scale_correction: bool = True
+    # The least |scale - 1| corrected: above the fit's noise (at the 3 cm least excitation,
+    # about 1 %).
+    scale_correction_threshold: float = 0.03
+    # The fraction of the (log) scale error a correction removes, in (0, 1].
+    scale_correction_gain: float = 0.7
+    # A correction is spread over this time, s (a pose moves by the correction times its
+    # distance from the map's gauge, the first keyframe: a ramp, not a jump, for the EKF).
+    scale_correction_ramp_s: float = 1.0
 
     def validate(self, prefix: str = "odometry.visual_odometry") -> None:
         """Checks every value; raises ConfigError naming ``prefix.field``."""
@@ -206,6 +220,12 @@ class VisualOdometryParams:
         )
         check_fields(check_positive, prefix, self, names)
         check_range(dotted(prefix, "latency_s"), self.latency_s, 0.0, 0.4)
+        check_bool(dotted(prefix, "scale_correction"), self.scale_correction)
+        threshold = self.scale_correction_threshold
+        check_interval(dotted(prefix, "scale_correction_threshold"), threshold, above=0, below=1)
+        gain = self.scale_correction_gain
+        check_interval(dotted(prefix, "scale_correction_gain"), gain, above=0, at_most=1)
+        check_range(dotted(prefix, "scale_correction_ramp_s"), self.scale_correction_ramp_s, 0, 10)
 
 
 @dataclass

@@ -438,6 +438,36 @@ class MonocularVO:
         """The first keyframe of the running (or last) initialisation."""
         return self._init_kf
 
+    @property
+    def gauge_position_W(self) -> np.ndarray | None:
+        """The centre of the first keyframe of the newest initialisation (the map's gauge: the
+        EKF's pose when the map was started), m; None without a map."""
+        fixed = [kf for kf in self.keyframes if kf.fixed]
+        return fixed[-2].X_WC[:3, 3].copy() if len(fixed) >= 2 else None
+
+    def rescale(self, factor: float, about_W) -> None:
+        """Scales the map about the point ``about_W`` (3, m in W): every map point and every
+        keyframe centre (and the last pose, the LK prediction's start) moves to
+        ``about_W + factor (x - about_W)``; rotations are kept. A similarity of the map and
+        its cameras: every pixel each keyframe and the current camera project is unchanged
+        (the camera-frame points scale by ``factor``), and every distance in the map scales by
+        ``factor``. The visual-inertial scale correction calls it with the inverse of the
+        map's scale against the IMU's (:mod:`hapticnav.odometry.scale_correction`)."""
+        factor = float(factor)
+        if not (math.isfinite(factor) and factor > 0):
+            raise ValueError(f"rescale factor must be a number > 0; got {factor!r}")
+        a = np.asarray(about_W, dtype=float).reshape(-1)
+        if a.shape != (3,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"rescale about_W must be a finite 3-vector; got {about_W!r}")
+        if len(self.points):
+            self.points = a + factor * (self.points - a)
+        for kf in self.keyframes:
+            kf.X_WC = kf.X_WC.copy()
+            kf.X_WC[:3, 3] = a + factor * (kf.X_WC[:3, 3] - a)
+        if self.prev_X_WC is not None:
+            self.prev_X_WC = self.prev_X_WC.copy()
+            self.prev_X_WC[:3, 3] = a + factor * (self.prev_X_WC[:3, 3] - a)
+
     # ------------------------------------------------------------------ helpers
     def _track(self, img0, img1, uv0, guess, fb_max, levels=None):
         """LK ``uv0`` (N, 2) from img0 into img1 starting at ``guess``; (uv1, ok)."""

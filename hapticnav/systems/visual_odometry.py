@@ -14,6 +14,7 @@ from pydrake.systems.sensors import ImageRgba8U
 from hapticnav.common.rotation import quat_to_rotation, rotation_to_quat
 from hapticnav.common.run_schema import VO_DIAGNOSTICS_LABELS
 from hapticnav.odometry.params import VisualOdometryParams
+from hapticnav.odometry.scale_correction import ScaleCorrector
 from hapticnav.odometry.vo import STATUS_CODES, MonocularVO
 from hapticnav.perception.camera_model import CameraIntrinsics, invert_pose
 from hapticnav.systems.held import HeldByReference
@@ -24,9 +25,11 @@ class _VoHolder(HeldByReference):
     """The mutable VO, held by reference in the abstract state (a fresh one at each
     ``Simulator.Initialize``)."""
 
-    def __init__(self, vo: MonocularVO | None = None):
+    def __init__(self, vo: MonocularVO | None = None, corrector: ScaleCorrector | None = None):
         self.vo = vo
+        self.corrector = corrector
         self.seq = 0
+        self.n_initialisations = 0
 
 
 class VisualOdometry(LeafSystem):
@@ -38,6 +41,7 @@ class VisualOdometry(LeafSystem):
         input_ports:
         - color_image
         - vehicle_state_prior
+        - scale_drift (optional)
         output_ports:
         - pose_measurement
         - diagnostics
@@ -47,13 +51,21 @@ class VisualOdometry(LeafSystem):
       prediction): LK starting guesses and the map's projection, the first keyframe's pose,
       the metric scale at initialisation, and its velocity: no frame is claimed static while
       the IMU says the vehicle moves (:mod:`hapticnav.odometry.vo`).
+    - ``scale_drift`` (2, optional): the ``odometry``'s ``[scale, excitation m]`` of this
+      VO's translation against the IMU's (a held value: computed from the EKF's state, so no
+      algebraic loop). With ``scale_correction`` the map is rescaled by ``1 / scale``, about
+      its gauge (the newest initialisation's first keyframe), in a ramp, when the scale is
+      defined and off by more than ``scale_correction_threshold``, then not again for
+      ``scale_window_s`` (:mod:`hapticnav.odometry.scale_correction`). Unconnected, or with
+      ``scale_correction`` false: the scale stays the initialisation's.
     - ``pose_measurement`` (:data:`hapticnav.common.run_schema.POSE_MEASUREMENT_LABELS`): the
       body pose ``X_WB = X_WC X_BC^-1`` with its capture time and its stds
       (:meth:`hapticnav.odometry.vo.VoFrameResult.measurement_sigmas`: the fit's, at least the
       fixed ``position_sigma_m`` / ``attitude_sigma_deg``; a static frame's ``static_*``);
       ``valid`` is 0 on frames without a pose (initialising, lost).
     - ``diagnostics`` (``run_schema.VO_DIAGNOSTICS_LABELS``): status, counts,
-      (re)initialisations, losses, processing time, candidate points. A loss is never silent:
+      (re)initialisations, losses, processing time, candidate points, the scale corrections
+      started and the product of the factors applied to the map. A loss is never silent:
       ``n_lost`` counts it and the status is 5.
 
     Timing as the ``perception`` block: at each camera instant ``t_k`` the prior is sampled
@@ -69,6 +81,8 @@ class VisualOdometry(LeafSystem):
         capture_offset_s: the camera's first sample time, s.
         prior_period_s: update period of the prior's source (the EKF's IMU period), s; the
             prior's position is extrapolated over the time it has been held (0: no).
+        scale_window_s: the window of the ``scale_drift`` fit
+            (``health.vo_scale_window_s``): a correction's hold-off, s.
     """
 
     def __init__(
@@ -80,8 +94,11 @@ class VisualOdometry(LeafSystem):
         rate_hz: float = 30.0,
         capture_offset_s: float = 0.0,
         prior_period_s: float = 0.0,
+        scale_window_s: float = 4.0,
     ):
         super().__init__()
+        self._rate_hz = float(rate_hz)
+        self._scale_window_s = float(scale_window_s)
         self._prior_period = float(prior_period_s)
         params = params if params is not None else VisualOdometryParams()
         period = 1.0 / float(rate_hz)
@@ -99,6 +116,8 @@ class VisualOdometry(LeafSystem):
             "color_image", AbstractValue.Make(ImageRgba8U(intrinsics.width, intrinsics.height))
         )
         self._prior = self.DeclareVectorInputPort("vehicle_state_prior", 13)
+        self._scale = self.DeclareVectorInputPort("scale_drift", 2)
+        self._new_corrector()  # checks the arguments
         self._capture = self.DeclareDiscreteState(12)  # [t, q (4), p (3), valid, v (3)]
         self._out = self.DeclareDiscreteState(POSE_MEASUREMENT_SIZE)
         self._diag = self.DeclareDiscreteState(len(VO_DIAGNOSTICS_LABELS))
@@ -115,10 +134,27 @@ class VisualOdometry(LeafSystem):
         """The VO of this system's ``context``."""
         return context.get_abstract_state(self._holder).get_value().vo
 
-    def _initialize(self, context, state):
-        state.get_mutable_abstract_state(self._holder).set_value(
-            _VoHolder(MonocularVO(self._intrinsics, self._params))
+    def _new_corrector(self) -> ScaleCorrector | None:
+        p = self._params
+        if not p.scale_correction:
+            return None
+        return ScaleCorrector(
+            threshold=p.scale_correction_threshold,
+            gain=p.scale_correction_gain,
+            ramp_s=p.scale_correction_ramp_s,
+            holdoff_s=self._scale_window_s,
+            rate_hz=self._rate_hz,
         )
+
+    def _new_holder(self) -> _VoHolder:
+        return _VoHolder(MonocularVO(self._intrinsics, self._params), self._new_corrector())
+
+    def corrector(self, context) -> ScaleCorrector | None:
+        """The scale corrector of this system's ``context`` (None without the correction)."""
+        return context.get_abstract_state(self._holder).get_value().corrector
+
+    def _initialize(self, context, state):
+        state.get_mutable_abstract_state(self._holder).set_value(self._new_holder())
 
     def _sample_prior(self, context, discrete_state):
         x = self._prior.Eval(context)
@@ -141,9 +177,12 @@ class VisualOdometry(LeafSystem):
             return
         holder = context.get_abstract_state(self._holder).get_value()
         if holder.vo is None:
-            holder = _VoHolder(MonocularVO(self._intrinsics, self._params))
+            holder = self._new_holder()
             state.get_mutable_abstract_state(self._holder).set_value(holder)
         vo = holder.vo
+        corrector = holder.corrector
+        if corrector is not None:
+            self._correct_scale(context, holder, float(capture[0]))
         gray = cv2.cvtColor(self._image.Eval(context).data, cv2.COLOR_RGBA2GRAY)
         q = capture[1:5] / np.linalg.norm(capture[1:5])
         X_WB = np.eye(4)
@@ -181,8 +220,27 @@ class VisualOdometry(LeafSystem):
                 vo.n_relocalised,
                 result.ms,
                 len(vo.cand_kf),
+                corrector.n_corrections if corrector is not None else 0,
+                corrector.accumulated if corrector is not None else 1.0,
                 previous[-1] + 1,
             ],
             dtype=float,
         )
         state.get_mutable_discrete_state(self._diag).set_value(diag)
+
+    def _correct_scale(self, context, holder, t: float) -> None:
+        """Before this frame is tracked: the step of the scale correction (the map rescaled
+        about its gauge), from the ``scale_drift`` held at this instant."""
+        vo, corrector = holder.vo, holder.corrector
+        if vo.n_initialisations != holder.n_initialisations:
+            holder.n_initialisations = vo.n_initialisations
+            corrector.restart(t)  # a new map: its scale is the EKF's again
+        if vo.state != "tracking" or not self._scale.HasValue(context):
+            return
+        gauge = vo.gauge_position_W
+        if gauge is None:
+            return
+        scale, excitation = self._scale.Eval(context)
+        factor = corrector.step(t, float(scale), float(excitation))
+        if factor != 1.0:
+            vo.rescale(factor, gauge)

@@ -454,3 +454,67 @@ def test_a_map_points_depth_error_weighs_where_the_camera_sees_it_from_the_side(
     sure, _ = pose_fit_sigmas(X_WC, pts, INTRINSICS, 1.0)
     unsure, _ = pose_fit_sigmas(X_WC, pts, INTRINSICS, 1.0, 0.0, rays, np.full(40, 0.2))
     assert unsure > 2.0 * sure, (sure, unsure)
+
+
+def test_a_rescale_keeps_every_reprojection_and_scales_every_distance():
+    """``MonocularVO.rescale``: a similarity of the map and its cameras about a point."""
+    from hapticnav.odometry.vo import _Kf
+
+    rng = np.random.default_rng(4)
+    vo = MonocularVO(INTRINSICS)
+    vo.points = np.column_stack(
+        (rng.uniform(2.0, 4.0, 60), rng.uniform(-1.0, 1.0, 60), rng.uniform(0.0, 2.0, 60))
+    )
+    centres = [P0, P0 + [0, 0, 0.25], P0 + [0.3, 0.4, 0.3]]
+    vo.keyframes = [_Kf(0.0, None, camera_pose(c), fixed=k < 2) for k, c in enumerate(centres)]
+    vo.prev_X_WC = camera_pose(P0 + [0.1, 0.2, 0.3])
+    cameras = [kf.X_WC for kf in vo.keyframes] + [vo.prev_X_WC]
+    before = [vo._project(X, vo.points)[0] for X in cameras]
+    points = vo.points.copy()
+    gauge = vo.gauge_position_W
+    assert np.allclose(gauge, P0)  # the newest initialisation's first keyframe
+    vo.rescale(1.0 / 0.9, gauge)
+    after_cams = [kf.X_WC for kf in vo.keyframes] + [vo.prev_X_WC]
+    for X0, X1, uv0 in zip(cameras, after_cams, before, strict=True):
+        assert np.allclose(X1[:3, :3], X0[:3, :3])
+        assert np.allclose(vo._project(X1, vo.points)[0], uv0, atol=1e-9)
+    # Distances scale exactly: between points, from a camera, and the gauge stays.
+    d0 = np.linalg.norm(points[:, None] - points[None], axis=2)
+    d1 = np.linalg.norm(vo.points[:, None] - vo.points[None], axis=2)
+    assert np.allclose(d1, d0 / 0.9)
+    assert np.allclose(vo.keyframes[0].X_WC[:3, 3], P0)
+    baseline = np.linalg.norm(vo.keyframes[1].X_WC[:3, 3] - vo.keyframes[0].X_WC[:3, 3])
+    assert baseline == pytest.approx(0.25 / 0.9)
+    with pytest.raises(ValueError, match="factor"):
+        vo.rescale(0.0, gauge)
+    with pytest.raises(ValueError, match="about_W"):
+        vo.rescale(1.1, [0.0, math.nan, 0.0])
+
+
+def test_a_map_rescaled_by_its_scale_error_poses_the_camera_metrically(planes):
+    """The initialisation takes its scale from a prior 10 % short (an EKF that crept on the
+    floor); once the map is rescaled by 1 / 0.9 about its gauge, the following poses are
+    metric, where without the rescale they stay 10 % short of the distance from the start."""
+    rng = np.random.default_rng(1)
+    errors = {}
+    for rescale in (False, True):
+        vo = MonocularVO(
+            INTRINSICS, VisualOdometryParams(max_corners=300, corner_min_distance_px=8)
+        )
+        errs = []
+        for k, X in enumerate(trajectory(n_side=30)):
+            prior = X.copy()
+            prior[:3, 3] = P0 + 0.9 * (X[:3, 3] - P0) + rng.normal(0, 0.002, 3)
+            if vo.state == "tracking" and rescale and k == 40:
+                vo.rescale(1.0 / 0.9, vo.gauge_position_W)
+            if k >= 40:
+                prior = X.copy()  # the EKF follows the metric poses
+                prior[:3, 3] += rng.normal(0, 0.002, 3)
+            r = vo.process(k / 30.0, render_planes(planes, INTRINSICS, X, background=90)[0], prior)
+            if k > 40 and r.X_WC is not None:
+                errs.append(np.linalg.norm(r.X_WC[:3, 3] - X[:3, 3]))
+        assert vo.n_initialisations == 1
+        errors[rescale] = np.array(errs)
+    assert len(errors[True]) > 20
+    assert errors[True].max() < POSITION_BOUND_M, errors[True].max()
+    assert np.median(errors[False]) > 1.5 * np.median(errors[True]), errors

@@ -1,0 +1,111 @@
+"""Visual-inertial scale correction of a monocular VO's map (plain Python, no Drake).
+
+The VO takes its metric scale from the EKF when it initialises; the IMU measures it again in
+flight: :class:`hapticnav.odometry.scale_drift.ScaleDriftEstimator` fits the ratio ``s`` of the
+VO's translation to the IMU's over a sliding window. A map whose ``s`` is off by more than
+the estimate's noise is rescaled by ``1 / s`` (:meth:`hapticnav.odometry.vo.MonocularVO.rescale`),
+so its following poses are metric: the scale refinement of visual-inertial monocular SLAM
+(Nützi et al., J. Intell. Robot. Syst. 2011; VINS-Mono, ORB-SLAM3), here on the map alone.
+
+:class:`ScaleCorrector` decides, frame by frame, the factor by which the VO's map is scaled:
+
+- a correction starts when the window's scale is defined (enough excitation: the estimator
+  returns none otherwise) and ``|s - 1| > threshold``; it scales the map by ``s ** -gain``
+  in all, in equal log steps over ``ramp_s`` (a pose jumps by the step times its distance
+  from the point the map is scaled about: a ramp turns a jump into a short velocity error
+  the EKF follows);
+- then no correction for ``holdoff_s`` after the ramp's end: the estimator's window (its
+  length) must hold only poses of the corrected map before its scale says anything new (the
+  older ones are at the old scale and would call for the same correction again);
+- :meth:`ScaleCorrector.restart` (a new initialisation: a new map whose scale comes from the
+  EKF) drops a correction under way and waits ``holdoff_s`` again.
+
+Every correction is recorded (:attr:`ScaleCorrector.corrections`: start time, measured scale,
+factor), counted and multiplied into :attr:`ScaleCorrector.accumulated` (the product of the
+factors applied so far).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from hapticnav.common.errors import check_interval, check_nonnegative, check_positive
+
+
+@dataclass(frozen=True)
+class ScaleCorrection:
+    """One correction: when it started, the scale that called for it, its total factor."""
+
+    time_s: float
+    scale: float
+    factor: float
+
+
+class ScaleCorrector:
+    """The map's scale factor, frame by frame (see the module docstring).
+
+    Args:
+        threshold: the least ``|s - 1|`` corrected (above the estimate's noise).
+        gain: the fraction of the log scale error corrected, in (0, 1].
+        ramp_s: the time over which a correction is spread, s (0: at once).
+        holdoff_s: the wait after a correction's end (the estimator's window), s.
+        rate_hz: the rate of :meth:`step`'s calls (the camera's), Hz.
+    """
+
+    def __init__(
+        self,
+        *,
+        threshold: float = 0.03,
+        gain: float = 1.0,
+        ramp_s: float = 1.0,
+        holdoff_s: float = 4.0,
+        rate_hz: float = 30.0,
+    ):
+        check_interval("threshold", threshold, above=0.0, below=1.0)
+        check_interval("gain", gain, above=0.0, at_most=1.0)
+        check_nonnegative("ramp_s", ramp_s)
+        check_nonnegative("holdoff_s", holdoff_s)
+        check_positive("rate_hz", rate_hz)
+        self.threshold = float(threshold)
+        self.gain = float(gain)
+        self.holdoff_s = float(holdoff_s)
+        self._ramp_steps = max(1, round(float(ramp_s) * float(rate_hz)))
+        self.corrections: list[ScaleCorrection] = []
+        self.accumulated = 1.0
+        self._step_log = 0.0
+        self._steps_left = 0
+        self._ready_s = -math.inf
+
+    @property
+    def n_corrections(self) -> int:
+        return len(self.corrections)
+
+    @property
+    def correcting(self) -> bool:
+        """Whether a correction's ramp is under way."""
+        return self._steps_left > 0
+
+    def restart(self, t_s: float) -> None:
+        """A new map (a new initialisation): no correction under way, none before
+        ``t_s + holdoff_s``."""
+        self._steps_left = 0
+        self._ready_s = float(t_s) + self.holdoff_s
+
+    def step(self, t_s: float, scale: float, excitation_m: float = 0.0) -> float:
+        """The factor to scale the map by at this frame (1: none), given the estimator's
+        ``(scale, excitation m)`` (a scale <= 0 or NaN: not defined now)."""
+        if self._steps_left == 0:
+            defined = math.isfinite(scale) and scale > 0
+            if not defined or t_s < self._ready_s or abs(scale - 1.0) <= self.threshold:
+                return 1.0
+            total = -self.gain * math.log(scale)
+            self.corrections.append(ScaleCorrection(float(t_s), float(scale), math.exp(total)))
+            self._steps_left = self._ramp_steps
+            self._step_log = total / self._ramp_steps
+        self._steps_left -= 1
+        if self._steps_left == 0:
+            self._ready_s = float(t_s) + self.holdoff_s
+        factor = math.exp(self._step_log)
+        self.accumulated *= factor
+        return factor

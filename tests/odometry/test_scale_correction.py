@@ -1,0 +1,141 @@
+"""The visual-inertial scale correction: a VO map whose scale is 8 % short, fused into the EKF
+and measured against the IMU, is rescaled until its poses are metric (the position error stops
+growing with the distance from the start); a metric map is never corrected; a drift faster
+than the corrections can follow still trips the VO's monitor."""
+
+import math
+
+import numpy as np
+import pytest
+from test_ekf import RATE, imu_sample
+from test_scale_drift import _acceleration, _position, _velocity
+
+from hapticnav.common.errors import ConfigError
+from hapticnav.common.rotation import quat_from_rotvec
+from hapticnav.health.checks import VisualOdometryCheck
+from hapticnav.health.params import HealthParams
+from hapticnav.odometry.ekf import EkfNoise, ErrorStateEkf, NominalState
+from hapticnav.odometry.params import VisualOdometryParams
+from hapticnav.odometry.scale_correction import ScaleCorrector
+from hapticnav.odometry.scale_drift import ScaleDriftEstimator
+
+
+def _closed_loop(map_scale_of_t, correct=True, duration_s=24.0, seed=3):
+    """IMU at 500 Hz into the EKF; VO poses at 30 Hz: the truth scaled about the start (the
+    gauge) by the map's scale (``map_scale_of_t``, the drift of the map itself) times the
+    corrections applied so far (``MonocularVO.rescale`` about the gauge scales every later
+    pose so), 3 mm noise; the estimator, the corrector and the VO monitor as wired in the
+    diagram. Returns (times, VO position errors m, corrector, the monitor's first cause)."""
+    rng = np.random.default_rng(seed)
+    x0 = NominalState(_position(0.0), _velocity(0.0), np.array([1.0, 0, 0, 0]), np.zeros(3),
+                      np.zeros(3))  # fmt: skip
+    sigma0 = np.r_[np.full(3, 0.005), np.full(3, 0.05), np.full(3, 0.01), np.full(3, 0.05),
+                   np.full(3, 0.005)]  # fmt: skip
+    ekf = ErrorStateEkf(t0_s=0.0, x0=x0, sigma0=sigma0, noise=EkfNoise())
+    health = HealthParams()
+    estimator = ScaleDriftEstimator(health.vo_scale_window_s, health.vo_scale_min_excitation_m)
+    p = VisualOdometryParams()
+    corrector = ScaleCorrector(
+        threshold=p.scale_correction_threshold,
+        gain=p.scale_correction_gain,
+        ramp_s=p.scale_correction_ramp_s,
+        holdoff_s=health.vo_scale_window_s,
+        rate_hz=30.0,
+    )
+    check = VisualOdometryCheck(health)
+    gauge = _position(0.0)
+    last = (-1.0, 0.0)
+    times, errors, cause = [], [], None
+    for k in range(1, int(duration_s * RATE) + 1):
+        t = k / RATE
+        f, w = imu_sample(np.eye(3), _acceleration(t), np.zeros(3), np.zeros(3), np.zeros(3), rng)
+        ekf.predict(t, f, w)
+        if k % round(RATE / 30) == 0:
+            if correct:
+                corrector.step(t, *last)
+            scale = map_scale_of_t(t) * corrector.accumulated
+            p_vo = gauge + scale * (_position(t) - gauge) + rng.normal(0, 0.003, 3)
+            ekf.correct_pose(t, p_vo, quat_from_rotvec(rng.normal(0, 0.002, 3)), 0.01, 0.01)
+            estimator.add(t, p_vo, ekf.imu_displacement_at(t))
+            s, excitation = estimator.estimate()
+            last = (s if math.isfinite(s) else -1.0, excitation)
+            times.append(t)
+            errors.append(np.linalg.norm(p_vo - _position(t)))
+        if k % round(RATE / 20) == 0 and cause is None:
+            found = check.update(t, 3.0, 1.0, last)
+            if found:
+                cause = (t, found)
+    return np.array(times), np.array(errors), corrector, cause
+
+
+def test_a_map_8_percent_short_is_rescaled_until_its_poses_are_metric():
+    times, errors, corrector, cause = _closed_loop(lambda t: 0.92)
+    assert cause is None
+    assert 1 <= corrector.n_corrections <= 3
+    first = corrector.corrections[0]
+    # What the IMU measured: short (in the filter's first seconds, before its accelerometer
+    # bias is learnt, the fit reads the error larger: 0.87; the gain, 0.7, and the next
+    # correction take the rest).
+    assert 0.8 < first.scale < 0.97 and first.factor > 1.0
+    # The map's scale is now metric within the threshold, and so are its poses: the error
+    # (8 % of up to 0.5 m from the start: up to 4 cm before) within the noise and 3 %.
+    total = 0.92 * corrector.accumulated
+    assert abs(total - 1.0) < VisualOdometryParams().scale_correction_threshold
+    end = times > corrector.corrections[-1].time_s + 1.5
+    assert errors[times < first.time_s].max() > 0.03
+    assert errors[end].max() < 0.02
+    # Without the correction the error stays.
+    times0, errors0, corrector0, _ = _closed_loop(lambda t: 0.92, correct=False)
+    assert corrector0.n_corrections == 0
+    assert errors0[times0 > 10].max() > 0.03
+
+
+def test_a_metric_map_is_not_corrected():
+    _, errors, corrector, cause = _closed_loop(lambda t: 1.0, duration_s=16.0)
+    assert cause is None
+    assert corrector.n_corrections == 0 and corrector.accumulated == 1.0
+    assert errors.max() < 0.015
+
+
+def test_a_drift_faster_than_the_corrections_still_trips_the_monitor():
+    """5 % a second: more than the correction's hold-off (a window, 4 s) lets it follow."""
+    times, _, corrector, cause = _closed_loop(
+        lambda t: 1.0 + 0.05 * max(0.0, t - 6.0), duration_s=16.0
+    )
+    assert corrector.n_corrections >= 1
+    assert cause is not None and "scale drift" in cause[1]
+
+
+def test_a_correction_is_a_ramp_and_then_waits_a_window():
+    corrector = ScaleCorrector(threshold=0.03, gain=1.0, ramp_s=0.5, holdoff_s=4.0, rate_hz=10)
+    assert corrector.step(0.0, -1.0) == 1.0  # undefined
+    assert corrector.step(0.1, 1.02) == 1.0  # within the threshold
+    factors = [corrector.step(0.2 + 0.1 * k, 0.8) for k in range(5)]
+    assert len(set(np.round(factors, 12))) == 1 and factors[0] > 1.0  # five equal steps
+    assert math.prod(factors) == pytest.approx(1.0 / 0.8)
+    assert corrector.accumulated == pytest.approx(1.0 / 0.8)
+    # The hold-off: the estimator's window still holds poses at the old scale.
+    assert corrector.step(1.0, 0.8) == 1.0 and corrector.step(4.5, 0.8) == 1.0
+    assert corrector.step(4.7, 1.1) != 1.0  # 4 s after the ramp's end
+    assert corrector.n_corrections == 2
+    assert corrector.corrections[0].factor == pytest.approx(1.25)
+    # A new map: nothing under way, a window's wait.
+    corrector.restart(5.0)
+    assert not corrector.correcting and corrector.step(8.9, 0.8) == 1.0
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("scale_correction", "yes"),
+        ("scale_correction_threshold", 0.0),
+        ("scale_correction_threshold", 1.0),
+        ("scale_correction_gain", 0.0),
+        ("scale_correction_gain", 1.5),
+        ("scale_correction_ramp_s", -1.0),
+    ],
+)
+def test_bad_scale_correction_parameters_are_named(field, value):
+    params = VisualOdometryParams(**{field: value})
+    with pytest.raises(ConfigError, match=rf"odometry\.visual_odometry\.{field}.*{value}"):
+        params.validate()

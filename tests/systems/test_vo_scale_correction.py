@@ -1,0 +1,100 @@
+"""The ``visual_odometry`` block's scale correction: wired to the ``odometry``'s scale (a held
+value, so the diagram has no algebraic loop), and a scale read on that port rescales the VO's
+map about its gauge, in a ramp, and is counted in the diagnostics."""
+
+import math
+
+import numpy as np
+import pytest
+
+from hapticnav.common.run_schema import VO_DIAGNOSTICS_LABELS
+from hapticnav.config.resources import SCENARIOS_DIR
+from hapticnav.config.scenario import load_scenario
+from hapticnav.diagram.builder import build_diagram
+from hapticnav.odometry.params import VisualOdometryParams
+from hapticnav.odometry.vo import _Kf
+from hapticnav.perception.camera_model import CameraIntrinsics, look_at
+from hapticnav.systems.visual_odometry import VisualOdometry
+
+
+def _small(overrides=()):
+    return load_scenario(
+        SCENARIOS_DIR / "vision_only.yaml",
+        overrides=["camera.width_px=64", "camera.height_px=48", "viewer.record=false", *overrides],
+    )
+
+
+def test_the_vo_reads_the_odometrys_scale_and_the_diagram_has_no_loop():
+    built = build_diagram(_small())
+    diagram = built.diagram
+    vo = diagram.GetSubsystemByName("visual_odometry")
+    odometry = diagram.GetSubsystemByName("odometry")
+    source = diagram.connection_map()[(vo, vo.GetInputPort("scale_drift").get_index())]
+    assert source == (odometry, odometry.GetOutputPort("scale_drift").get_index())
+    # The odometry's scale is computed from its discrete state alone (no direct feedthrough
+    # from the poses it reads), so the context evaluates without an algebraic loop.
+    port = odometry.GetOutputPort("scale_drift")
+    assert not odometry.HasDirectFeedthrough(
+        odometry.GetInputPort("pose_measurement").get_index(), port.get_index()
+    )
+    context = diagram.CreateDefaultContext()
+    assert list(port.Eval(odometry.GetMyContextFromRoot(context))) == [-1.0, 0.0]
+
+
+def _tracking_vo_system(params):
+    intrinsics = CameraIntrinsics.from_fov(64, 48)
+    system = VisualOdometry(
+        intrinsics=intrinsics, X_BC=np.eye(4), params=params, rate_hz=30.0, scale_window_s=4.0
+    )
+    context = system.CreateDefaultContext()
+    holder = context.get_abstract_state(0).get_value()
+    holder.vo = system._new_holder().vo
+    holder.corrector = system._new_corrector()
+    vo = holder.vo
+    rng = np.random.default_rng(0)
+    vo.points = rng.uniform([2, -1, 0], [4, 1, 2], (40, 3))
+    p0 = np.array([0.0, 0.0, 0.4])
+    vo.keyframes = [
+        _Kf(0.0, None, look_at(p0 + d, p0 + d + [1, 0, 0]), fixed=k < 2)
+        for k, d in enumerate(([0, 0, 0], [0, 0, 0.25], [0.3, 0.4, 0.3]))
+    ]
+    vo.state = "tracking"
+    vo.n_initialisations = 1
+    holder.n_initialisations = 1
+    return system, context, holder, p0
+
+
+def test_a_scale_on_the_port_rescales_the_map_about_its_gauge_in_a_ramp():
+    params = VisualOdometryParams()
+    system, context, holder, p0 = _tracking_vo_system(params)
+    system.GetInputPort("scale_drift").FixValue(context, [0.9, 0.1])
+    vo = holder.vo
+    before = np.linalg.norm(vo.points - p0, axis=1)
+    ramp = round(params.scale_correction_ramp_s * 30.0)
+    for k in range(ramp + 10):
+        system._correct_scale(context, holder, 1.0 + k / 30.0)
+    expected = 0.9 ** (-params.scale_correction_gain)
+    assert holder.corrector.n_corrections == 1  # then the hold-off (a window)
+    assert holder.corrector.accumulated == pytest.approx(expected)
+    assert np.allclose(np.linalg.norm(vo.points - p0, axis=1), before * expected)
+    assert np.allclose(vo.keyframes[0].X_WC[:3, 3], p0)  # the gauge stays
+    labels = VO_DIAGNOSTICS_LABELS
+    assert "scale_corrections" in labels and "scale_correction" in labels
+
+
+@pytest.mark.parametrize("off", ["switched off", "unconnected", "undefined"])
+def test_no_correction_when_switched_off_unconnected_or_undefined(off):
+    params = VisualOdometryParams(scale_correction=off != "switched off")
+    system, context, holder, p0 = _tracking_vo_system(params)
+    if off == "undefined":
+        system.GetInputPort("scale_drift").FixValue(context, [-1.0, 0.01])
+    elif off == "switched off":
+        system.GetInputPort("scale_drift").FixValue(context, [0.9, 0.1])
+        assert system._new_corrector() is None
+        return
+    points = holder.vo.points.copy()
+    for k in range(40):
+        system._correct_scale(context, holder, 1.0 + k / 30.0)
+    assert holder.corrector.n_corrections == 0
+    assert np.array_equal(holder.vo.points, points)
+    assert math.isclose(holder.corrector.accumulated, 1.0)

@@ -189,6 +189,10 @@ class VisualOdometryParams:
     # The least |scale - 1| corrected: above the fit's noise (at the 3 cm least excitation,
     # about 1 %).
     scale_correction_threshold: float = 0.03
+    # The least excitation of the scale's fit (the IMU's displacement beyond constant velocity
+    # and acceleration, RMS) for a correction, m: above the monitor's 3 cm, where the fit's
+    # error is a few % (measured on the spiral: 3-5 cm, 8 % low; 5-8 cm, 1 %).
+    scale_correction_min_excitation_m: float = 0.05
     # The fraction of the (log) scale error a correction removes, in (0, 1].
     scale_correction_gain: float = 0.7
     # A correction is spread over this time, s (a pose moves by the correction times its
@@ -226,6 +230,8 @@ class VisualOdometryParams:
         gain = self.scale_correction_gain
         check_interval(dotted(prefix, "scale_correction_gain"), gain, above=0, at_most=1)
         check_range(dotted(prefix, "scale_correction_ramp_s"), self.scale_correction_ramp_s, 0, 10)
+        excitation = self.scale_correction_min_excitation_m
+        check_nonnegative(dotted(prefix, "scale_correction_min_excitation_m"), excitation)
 
 
 @dataclass

@@ -9,9 +9,10 @@ so its following poses are metric: the scale refinement of visual-inertial monoc
 
 :class:`ScaleCorrector` decides, frame by frame, the factor by which the VO's map is scaled:
 
-- a correction starts when the window's scale is defined (enough excitation: the estimator
-  returns none otherwise) and ``|s - 1| > threshold``; it scales the map by ``s ** -gain``
-  in all, in equal log steps over ``ramp_s`` (a pose jumps by the step times its distance
+- a correction starts when the window's scale has been defined with at least
+  ``min_excitation_m`` of excitation and beyond ``1 +- threshold`` on the same side on every
+  frame for :data:`CONFIRM_S` (a lone reading, the filter's first windows, is not a scale
+  error); it scales the map by ``s ** -gain`` in all, ``s`` the median of those readings, in equal log steps over ``ramp_s`` (a pose jumps by the step times its distance
   from the point the map is scaled about: a ramp turns a jump into a short velocity error
   the EKF follows);
 - then no correction for ``holdoff_s`` after the ramp's end: the estimator's window (its
@@ -30,7 +31,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from hapticnav.common.errors import check_interval, check_nonnegative, check_positive
+
+#: A scale error must be read on every frame for this long before it is corrected, s.
+CONFIRM_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -47,6 +53,7 @@ class ScaleCorrector:
 
     Args:
         threshold: the least ``|s - 1|`` corrected (above the estimate's noise).
+        min_excitation_m: the least excitation of a reading that may start a correction, m.
         gain: the fraction of the log scale error corrected, in (0, 1].
         ramp_s: the time over which a correction is spread, s (0: at once).
         holdoff_s: the wait after a correction's end (the estimator's window), s.
@@ -57,6 +64,7 @@ class ScaleCorrector:
         self,
         *,
         threshold: float = 0.03,
+        min_excitation_m: float = 0.05,
         gain: float = 1.0,
         ramp_s: float = 1.0,
         holdoff_s: float = 4.0,
@@ -64,11 +72,15 @@ class ScaleCorrector:
     ):
         check_interval("threshold", threshold, above=0.0, below=1.0)
         check_interval("gain", gain, above=0.0, at_most=1.0)
+        check_nonnegative("min_excitation_m", min_excitation_m)
         check_nonnegative("ramp_s", ramp_s)
         check_nonnegative("holdoff_s", holdoff_s)
         check_positive("rate_hz", rate_hz)
         self.threshold = float(threshold)
         self.gain = float(gain)
+        self.min_excitation_m = float(min_excitation_m)
+        self._readings: list[float] = []  # the readings beyond the threshold, in a row
+        self._since_s = math.nan
         self.holdoff_s = float(holdoff_s)
         self._ramp_steps = max(1, round(float(ramp_s) * float(rate_hz)))
         self.corrections: list[ScaleCorrection] = []
@@ -91,13 +103,31 @@ class ScaleCorrector:
         ``t_s + holdoff_s``."""
         self._steps_left = 0
         self._ready_s = float(t_s) + self.holdoff_s
+        self._readings.clear()
+
+    def _confirmed(self, t_s: float, scale: float, excitation_m: float) -> float | None:
+        """The median of the readings once one side of the threshold held for CONFIRM_S."""
+        defined = math.isfinite(scale) and scale > 0 and excitation_m >= self.min_excitation_m
+        if not defined or t_s < self._ready_s or abs(scale - 1.0) <= self.threshold:
+            self._readings.clear()
+            return None
+        if self._readings and (self._readings[-1] > 1.0) != (scale > 1.0):
+            self._readings.clear()
+        if not self._readings:
+            self._since_s = float(t_s)
+        self._readings.append(float(scale))
+        if t_s - self._since_s < CONFIRM_S:
+            return None
+        median = float(np.median(self._readings))
+        self._readings.clear()
+        return median
 
     def step(self, t_s: float, scale: float, excitation_m: float = 0.0) -> float:
         """The factor to scale the map by at this frame (1: none), given the estimator's
         ``(scale, excitation m)`` (a scale <= 0 or NaN: not defined now)."""
         if self._steps_left == 0:
-            defined = math.isfinite(scale) and scale > 0
-            if not defined or t_s < self._ready_s or abs(scale - 1.0) <= self.threshold:
+            scale = self._confirmed(t_s, scale, excitation_m)
+            if scale is None:
                 return 1.0
             total = -self.gain * math.log(scale)
             self.corrections.append(ScaleCorrection(float(t_s), float(scale), math.exp(total)))

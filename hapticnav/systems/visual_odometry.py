@@ -140,6 +140,7 @@ class VisualOdometry(LeafSystem):
             return None
         return ScaleCorrector(
             threshold=p.scale_correction_threshold,
+            min_excitation_m=p.scale_correction_min_excitation_m,
             gain=p.scale_correction_gain,
             ramp_s=p.scale_correction_ramp_s,
             holdoff_s=self._scale_window_s,

@@ -37,6 +37,7 @@ def _closed_loop(map_scale_of_t, correct=True, duration_s=24.0, seed=3):
     p = VisualOdometryParams()
     corrector = ScaleCorrector(
         threshold=p.scale_correction_threshold,
+        min_excitation_m=p.scale_correction_min_excitation_m,
         gain=p.scale_correction_gain,
         ramp_s=p.scale_correction_ramp_s,
         holdoff_s=health.vo_scale_window_s,
@@ -73,9 +74,8 @@ def test_a_map_8_percent_short_is_rescaled_until_its_poses_are_metric():
     assert cause is None
     assert 1 <= corrector.n_corrections <= 3
     first = corrector.corrections[0]
-    # What the IMU measured: short (in the filter's first seconds, before its accelerometer
-    # bias is learnt, the fit reads the error larger: 0.87; the gain, 0.7, and the next
-    # correction take the rest).
+    # What the IMU measured: short (the fit reads the error a little larger, 0.90: the EKF
+    # learnt part of it as an accelerometer bias; the gain, 0.7, allows for that).
     assert 0.8 < first.scale < 0.97 and first.factor > 1.0
     # The map's scale is now metric within the threshold, and so are its poses: the error
     # (8 % of up to 0.5 m from the start: up to 4 cm before) within the noise and 3 %.
@@ -106,22 +106,34 @@ def test_a_drift_faster_than_the_corrections_still_trips_the_monitor():
     assert cause is not None and "scale drift" in cause[1]
 
 
-def test_a_correction_is_a_ramp_and_then_waits_a_window():
-    corrector = ScaleCorrector(threshold=0.03, gain=1.0, ramp_s=0.5, holdoff_s=4.0, rate_hz=10)
-    assert corrector.step(0.0, -1.0) == 1.0  # undefined
-    assert corrector.step(0.1, 1.02) == 1.0  # within the threshold
-    factors = [corrector.step(0.2 + 0.1 * k, 0.8) for k in range(5)]
+def test_a_correction_is_confirmed_then_a_ramp_and_then_waits_a_window():
+    corrector = ScaleCorrector(
+        threshold=0.03, min_excitation_m=0.05, gain=1.0, ramp_s=0.5, holdoff_s=4.0, rate_hz=10
+    )
+    assert corrector.step(0.0, -1.0, 0.1) == 1.0  # undefined
+    assert corrector.step(0.1, 1.02, 0.1) == 1.0  # within the threshold
+    assert corrector.step(0.2, 0.8, 0.04) == 1.0  # too little excitation
+    # Beyond the threshold, on one side, for CONFIRM_S (0.5 s): then the median's correction.
+    readings = [0.78, 0.8, 0.82, 0.8, 0.79]
+    assert [corrector.step(0.3 + 0.1 * k, r, 0.1) for k, r in enumerate(readings)] == [1.0] * 5
+    factors = [corrector.step(0.8 + 0.1 * k, 0.8, 0.1) for k in range(5)]
     assert len(set(np.round(factors, 12))) == 1 and factors[0] > 1.0  # five equal steps
     assert math.prod(factors) == pytest.approx(1.0 / 0.8)
     assert corrector.accumulated == pytest.approx(1.0 / 0.8)
+    assert corrector.corrections[0].time_s == pytest.approx(0.8)
     # The hold-off: the estimator's window still holds poses at the old scale.
-    assert corrector.step(1.0, 0.8) == 1.0 and corrector.step(4.5, 0.8) == 1.0
-    assert corrector.step(4.7, 1.1) != 1.0  # 4 s after the ramp's end
+    assert all(corrector.step(1.3 + 0.1 * k, 0.8, 0.1) == 1.0 for k in range(40))
+    assert corrector.n_corrections == 1
+    # A reading that changes side starts the confirmation again.
+    assert corrector.step(5.3, 1.1, 0.1) == 1.0 and corrector.step(5.6, 0.9, 0.1) == 1.0
+    assert all(corrector.step(5.7 + 0.1 * k, 0.9, 0.1) == 1.0 for k in range(4))
+    assert corrector.step(6.1, 0.9, 0.1) != 1.0
     assert corrector.n_corrections == 2
-    assert corrector.corrections[0].factor == pytest.approx(1.25)
+    assert corrector.corrections[1].factor == pytest.approx(1.0 / 0.9)
     # A new map: nothing under way, a window's wait.
-    corrector.restart(5.0)
-    assert not corrector.correcting and corrector.step(8.9, 0.8) == 1.0
+    corrector.restart(7.0)
+    assert not corrector.correcting
+    assert all(corrector.step(7.0 + 0.1 * k, 0.8, 0.1) == 1.0 for k in range(40))
 
 
 @pytest.mark.parametrize(

@@ -71,7 +71,7 @@ def test_a_scale_on_the_port_rescales_the_map_about_its_gauge_in_a_ramp():
     vo = holder.vo
     before = np.linalg.norm(vo.points - p0, axis=1)
     ramp = round(params.scale_correction_ramp_s * 30.0)
-    for k in range(ramp + 10):
+    for k in range(ramp + 30):  # the confirmation (0.5 s), the ramp, then the wait
         system._correct_scale(context, holder, 1.0 + k / 30.0)
     expected = 0.9 ** (-params.scale_correction_gain)
     assert holder.corrector.n_corrections == 1  # then the hold-off (a window)

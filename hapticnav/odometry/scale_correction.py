@@ -12,9 +12,10 @@ so its following poses are metric: the scale refinement of visual-inertial monoc
 - a correction starts when the window's scale has been defined with at least
   ``min_excitation_m`` of excitation and beyond ``1 +- threshold`` on the same side on every
   frame for :data:`CONFIRM_S` (a lone reading, the filter's first windows, is not a scale
-  error); it scales the map by ``s ** -gain`` in all, ``s`` the median of those readings, in equal log steps over ``ramp_s`` (a pose jumps by the step times its distance
-  from the point the map is scaled about: a ramp turns a jump into a short velocity error
-  the EKF follows);
+  error); it scales the map by ``s ** -gain`` in all, ``s`` the median of those readings, in
+  equal log steps over ``ramp_s`` (a pose jumps by the step times its distance from the
+  point the map is scaled about: a ramp turns a jump into a short velocity error the EKF
+  follows);
 - then no correction for ``holdoff_s`` after the ramp's end: the estimator's window (its
   length) must hold only poses of the corrected map before its scale says anything new (the
   older ones are at the old scale and would call for the same correction again);

@@ -20,8 +20,9 @@ because the IMU's displacement is the noisier of the two (its white noise and at
 integrated twice: about a centimetre over the window, against the VO's few millimetres): the
 fit of ``p'`` to ``s D'`` would shrink ``s`` by the IMU's share of the noise,
 ``var(noise of D') / var(D')`` (errors in the regressor; measured 8 % low at 3-5 cm of
-excitation on the spiral), while this one is shrunk by the VO's share only. It is defined only when that motion is large enough
-against the VO's noise: the RMS of ``D'`` (the *excitation*) must reach ``min_excitation_m``; a
+excitation on the spiral), while this one is shrunk by the VO's share only. It is defined
+only when that motion is large enough against the VO's noise: the RMS of ``D'`` (the
+*excitation*) must reach ``min_excitation_m``; a
 hover or a straight glide at constant speed says nothing about the scale. (Visual-inertial
 scale estimation in the manner of Nützi et al., "Fusion of IMU and vision for absolute scale
 estimation in monocular SLAM", J. Intell. Robot. Syst. 2011, on a sliding window.)

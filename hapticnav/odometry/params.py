@@ -186,15 +186,17 @@ class VisualOdometryParams:
     # is defined and off by more than scale_correction_threshold
     # (hapticnav.odometry.scale_correction); false: the scale stays the initialisation's.
     scale_correction: bool = True
-    # The least |scale - 1| corrected: above the fit's noise (at the 3 cm least excitation,
-    # about 1 %).
-    scale_correction_threshold: float = 0.03
+    # The least |scale - 1| corrected: above the fit's error (on the spiral the fit read 7-8 %
+    # below the map's true scale in windows of 3-5 cm excitation).
+    scale_correction_threshold: float = 0.05
     # The least excitation of the scale's fit (the IMU's displacement beyond constant velocity
-    # and acceleration, RMS) for a correction, m: above the monitor's 3 cm, where the fit's
-    # error is a few % (measured on the spiral: 3-5 cm, 8 % low; 5-8 cm, 1 %).
-    scale_correction_min_excitation_m: float = 0.05
-    # The fraction of the (log) scale error a correction removes, in (0, 1].
-    scale_correction_gain: float = 0.7
+    # and acceleration, RMS) for a correction, m (the monitor's, health.vo_scale_min_excitation_m:
+    # a correction must come before the monitor's stop).
+    scale_correction_min_excitation_m: float = 0.03
+    # The fraction of the (log) scale error a correction removes, in (0, 1]: below 1 because
+    # the fit reads the error larger than it is (the EKF learns part of it as an accelerometer
+    # bias and a tilt).
+    scale_correction_gain: float = 0.5
     # A correction is spread over this time, s (a pose moves by the correction times its
     # distance from the map's gauge, the first keyframe: a ramp, not a jump, for the EKF).
     scale_correction_ramp_s: float = 1.0

@@ -64,9 +64,9 @@ class ScaleCorrector:
     def __init__(
         self,
         *,
-        threshold: float = 0.03,
-        min_excitation_m: float = 0.05,
-        gain: float = 1.0,
+        threshold: float = 0.05,
+        min_excitation_m: float = 0.03,
+        gain: float = 0.5,
         ramp_s: float = 1.0,
         holdoff_s: float = 4.0,
         rate_hz: float = 30.0,

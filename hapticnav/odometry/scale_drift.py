@@ -13,16 +13,10 @@ and a constant acceleration (an accelerometer bias the filter has not learnt, a 
     p(t) = s D(t) + c0 + c1 t + c2 t^2     (per axis; s shared)
 
 Over the poses of the last ``window_s``, with every axis of ``p`` and ``D`` made orthogonal to
-``[1, t, t^2]`` (the parts a constant velocity and acceleration explain), the scale is
-``s = sum(p' . p') / sum(D' . p')``: the ratio of the VO's translation to the IMU's over the
-motion the IMU sees change, from the least-squares fit of ``D'`` to ``p' / s``. That way round
-because the IMU's displacement is the noisier of the two (its white noise and attitude errors
-integrated twice: about a centimetre over the window, against the VO's few millimetres): the
-fit of ``p'`` to ``s D'`` would shrink ``s`` by the IMU's share of the noise,
-``var(noise of D') / var(D')`` (errors in the regressor; measured 8 % low at 3-5 cm of
-excitation on the spiral), while this one is shrunk by the VO's share only. It is defined
-only when that motion is large enough against the VO's noise: the RMS of ``D'`` (the
-*excitation*) must reach ``min_excitation_m``; a
+``[1, t, t^2]`` (the parts a constant velocity and acceleration explain), the least-squares
+scale is ``s = sum(D' . p') / sum(D' . D')``: the ratio of the VO's translation to the IMU's
+over the motion the IMU sees change. It is defined only when that motion is large enough
+against the VO's noise: the RMS of ``D'`` (the *excitation*) must reach ``min_excitation_m``; a
 hover or a straight glide at constant speed says nothing about the scale. (Visual-inertial
 scale estimation in the manner of Nützi et al., "Fusion of IMU and vision for absolute scale
 estimation in monocular SLAM", J. Intell. Robot. Syst. 2011, on a sliding window.)
@@ -102,7 +96,4 @@ class ScaleDriftEstimator:
         excitation = math.sqrt(dd / n)
         if not excitation >= self.min_excitation_m:
             return math.nan, excitation
-        dp = float(np.einsum("ij,ij->", d, p))
-        if not dp > 0.0:
-            return math.nan, excitation  # the VO moved against the IMU: no scale
-        return float(np.einsum("ij,ij->", p, p)) / dp, excitation
+        return float(np.einsum("ij,ij->", d, p)) / dd, excitation

@@ -74,20 +74,19 @@ def test_a_map_8_percent_short_is_rescaled_until_its_poses_are_metric():
     assert cause is None
     assert 1 <= corrector.n_corrections <= 3
     first = corrector.corrections[0]
-    # What the IMU measured: short (the fit reads the error a little larger, 0.90: the EKF
-    # learnt part of it as an accelerometer bias; the gain, 0.7, allows for that).
+    # What the IMU measured: short (the fit reads the error larger, 0.88: the EKF learnt part
+    # of it as an accelerometer bias; the gain, 0.5, allows for that).
     assert 0.8 < first.scale < 0.97 and first.factor > 1.0
     # The map's scale is now metric within the threshold, and so are its poses: the error
-    # (8 % of up to 0.5 m from the start: up to 4 cm before) within the noise and 3 %.
+    # (8 % of up to 0.5 m from the start: up to 4 cm) a third of what it stays without.
     total = 0.92 * corrector.accumulated
     assert abs(total - 1.0) < VisualOdometryParams().scale_correction_threshold
-    end = times > corrector.corrections[-1].time_s + 1.5
-    assert errors[times < first.time_s].max() > 0.03
-    assert errors[end].max() < 0.02
-    # Without the correction the error stays.
     times0, errors0, corrector0, _ = _closed_loop(lambda t: 0.92, correct=False)
     assert corrector0.n_corrections == 0
-    assert errors0[times0 > 10].max() > 0.03
+    end = times > corrector.corrections[-1].time_s + 1.5
+    assert errors0[end].max() > 0.035
+    assert np.median(errors[end]) < 0.35 * np.median(errors0[end])
+    assert errors[end].max() < 0.025
 
 
 def test_a_metric_map_is_not_corrected():

@@ -5,7 +5,9 @@ For each seed (the IMU's noise and bias walk, the scenario's ``random_seed``) it
 estimate, default IMU noise) and prints its outcome (a run a health monitor stopped is a row
 with the time and, in the notes, the cause; its errors are those up to the stop), the final
 residual position error against the paper's 2.8 cm (met only by a completed path), the ATE,
-the VO's (re)initialisations and losses, and the wall time. Each run folder
+the VO's (re)initialisations and losses, its visual-inertial scale corrections (how many, and
+the product of their factors: ``odometry.visual_odometry.scale_correction``; ``--set
+odometry.visual_odometry.scale_correction=false`` runs without), and the wall time. Each run folder
 (logs, ``metrics.json``, ``trajectory_*.tum``, the Fig. 2-style ``odometry.png``) is kept under
 ``--out``. Also runs the same path with the mocap pose source for comparison (``--mocap``).
 
@@ -37,6 +39,11 @@ def _meets(row: dict) -> bool:
 
 def _cm(value) -> str:
     return "-" if value is None else f"{100 * value:.2f}"
+
+
+def _corrections(row: dict) -> str:
+    """The VO's scale corrections: how many, and the product of their factors."""
+    return f"{row['vo_scale_corrections']} (x{row['vo_scale_correction']:.3f})"
 
 
 def _outcome(row: dict) -> str:
@@ -81,6 +88,8 @@ def main(argv=None):
                 "vo_initialisations": m.get("vo_initialisations", 0),
                 "vo_reinitialisations": m.get("vo_reinitialisations", 0),
                 "vo_tracking_lost": m.get("vo_tracking_lost", 0),
+                "vo_scale_corrections": m.get("vo_scale_corrections", 0),
+                "vo_scale_correction": m.get("vo_scale_correction", 1.0),
                 "wall_s": time.perf_counter() - start,
                 "out": str(out),
             }
@@ -92,19 +101,21 @@ def main(argv=None):
                 f"(paper 2.8 cm; {verdict}"
                 f"), ATE {_cm(row['ate_m'])} cm, max {_cm(row['max_error_m'])} cm, "
                 f"VO inits {row['vo_initialisations']} (re-inits {row['vo_reinitialisations']}, "
-                f"lost {row['vo_tracking_lost']}), wall {row['wall_s']:.0f} s",
+                f"lost {row['vo_tracking_lost']}), scale corrections "
+                f"{_corrections(row)}, wall {row['wall_s']:.0f} s",
                 flush=True,
             )
     table = report.table(
         [("source", 16), ("seed", 4), ("outcome", 22), ("final [cm]", 10), ("ATE [cm]", 8),
-         ("re-inits", 8), "paper 2.8 cm", "wall s"],
+         ("re-inits", 8), ("scale corr.", 11), "paper 2.8 cm", "wall s"],
         title=f"scenarios/spiral.yaml, {'; '.join(args.overrides) or 'as shipped'}",
     )  # fmt: skip
     for r in rows:
         ok = "yes" if _meets(r) else "no"
         table.add(
             r["source"], r["seed"], _outcome(r), _cm(r['final_error_m']),
-            _cm(r['ate_m']), r["vo_reinitialisations"], ok, f"{r['wall_s']:.0f}",
+            _cm(r['ate_m']), r["vo_reinitialisations"], _corrections(r), ok,
+            f"{r['wall_s']:.0f}",
         )  # fmt: skip
     Path(args.out).mkdir(parents=True, exist_ok=True)
     (Path(args.out) / "summary.json").write_text(json.dumps(rows, indent=2) + "\n")

@@ -529,6 +529,23 @@ def test_a_visual_odometry_lk_window_below_3_px_is_refused_at_load(capsys):
     load_scenario(overrides=["odometry.visual_odometry.lk_window_px=3"])
 
 
+@pytest.mark.parametrize(
+    "field, value, allowed",
+    [
+        ("scale_correction_gain", "1.5", "0 < value <= 1"),
+        ("scale_correction_threshold", "0", "0 < value < 1"),
+        ("scale_correction", "2", "true or false"),
+    ],
+)
+def test_a_bad_vo_scale_correction_is_refused_at_load(capsys, field, value, allowed):
+    _refused(
+        capsys,
+        ["simulate", "--set", f"odometry.visual_odometry.{field}={value}"],
+        f"odometry.visual_odometry.{field}: got {value}",
+        allowed,
+    )
+
+
 # ------------------------------------------------------------------ sizes
 
 

@@ -93,7 +93,9 @@ class Odometry(LeafSystem):
       the pose source's translation to the IMU's over the last ``scale_window_s``
       (:class:`hapticnav.odometry.scale_drift.ScaleDriftEstimator`; 1 for a metric source,
       -1 while the motion does not show it) and the motion's excitation; else ``[-1, 0]``.
-      The visual odometry's health monitor names a drift of it.
+      The ``visual_odometry`` reads it for its scale correction (held: computed from this
+      block's discrete state alone, so no algebraic loop with the poses read here) and its
+      health monitor names a drift of it.
 
     All outputs are discrete state updated at the IMU rate (held between updates).
 

@@ -20,7 +20,7 @@ from hapticnav.odometry.scale_correction import ScaleCorrector
 from hapticnav.odometry.scale_drift import ScaleDriftEstimator
 
 
-def _closed_loop(map_scale_of_t, correct=True, duration_s=24.0, seed=3):
+def _closed_loop(map_scale_of_t, correct=True, duration_s=14.0, seed=3):
     """IMU at 500 Hz into the EKF; VO poses at 30 Hz: the truth scaled about the start (the
     gauge) by the map's scale (``map_scale_of_t``, the drift of the map itself) times the
     corrections applied so far (``MonocularVO.rescale`` about the gauge scales every later

@@ -140,3 +140,18 @@ class ScaleCorrector:
         factor = math.exp(self._step_log)
         self.accumulated *= factor
         return factor
+
+
+def rescale_point(gauge_W, camera_W, factor: float, max_shift_m: float) -> np.ndarray:
+    """The point a map is scaled about by ``factor``: its gauge ``gauge_W`` (where a scale
+    error from the initialisation leaves the map right), unless that moves the camera at
+    ``camera_W`` by more than ``max_shift_m`` (far from the gauge a scale error read now is
+    mostly the map's recent drift, which a large move of the current pose does not undo);
+    then the point on the way from the camera to the gauge that moves it by
+    ``max_shift_m`` (the camera itself for 0). 3-vector, m."""
+    gauge = np.asarray(gauge_W, dtype=float).reshape(3)
+    camera = np.asarray(camera_W, dtype=float).reshape(3)
+    shift = abs(float(factor) - 1.0) * float(np.linalg.norm(camera - gauge))
+    if shift <= max_shift_m:
+        return gauge
+    return camera + (gauge - camera) * (max_shift_m / shift)

@@ -14,7 +14,7 @@ from pydrake.systems.sensors import ImageRgba8U
 from hapticnav.common.rotation import quat_to_rotation, rotation_to_quat
 from hapticnav.common.run_schema import VO_DIAGNOSTICS_LABELS
 from hapticnav.odometry.params import VisualOdometryParams
-from hapticnav.odometry.scale_correction import ScaleCorrector
+from hapticnav.odometry.scale_correction import ScaleCorrector, rescale_point
 from hapticnav.odometry.vo import STATUS_CODES, MonocularVO
 from hapticnav.perception.camera_model import CameraIntrinsics, invert_pose
 from hapticnav.systems.held import HeldByReference
@@ -30,6 +30,7 @@ class _VoHolder(HeldByReference):
         self.corrector = corrector
         self.seq = 0
         self.n_initialisations = 0
+        self.about_W = None  # the point the running correction scales the map about
 
 
 class VisualOdometry(LeafSystem):
@@ -54,7 +55,9 @@ class VisualOdometry(LeafSystem):
     - ``scale_drift`` (2, optional): the ``odometry``'s ``[scale, excitation m]`` of this
       VO's translation against the IMU's (a held value: computed from the EKF's state, so no
       algebraic loop). With ``scale_correction`` the map is rescaled by ``1 / scale``, about
-      its gauge (the newest initialisation's first keyframe), in a ramp, when the scale is
+      its gauge (the newest initialisation's first keyframe; nearer the camera where that
+      would move the pose by more than ``scale_correction_max_shift_m``), in a ramp, when
+      the scale is
       defined and off by more than ``scale_correction_threshold``, then not again for
       ``scale_window_s`` (:mod:`hapticnav.odometry.scale_correction`). Unconnected, or with
       ``scale_correction`` false: the scale stays the initialisation's.
@@ -242,6 +245,13 @@ class VisualOdometry(LeafSystem):
         if gauge is None:
             return
         scale, excitation = self._scale.Eval(context)
+        n = corrector.n_corrections
         factor = corrector.step(t, float(scale), float(excitation))
-        if factor != 1.0:
-            vo.rescale(factor, gauge)
+        if factor == 1.0:
+            return
+        if corrector.n_corrections != n or holder.about_W is None:  # a new correction
+            camera = vo.prev_X_WC[:3, 3] if vo.prev_X_WC is not None else gauge
+            total = corrector.corrections[-1].factor
+            limit = self._params.scale_correction_max_shift_m
+            holder.about_W = rescale_point(gauge, camera, total, limit)
+        vo.rescale(factor, holder.about_W)

@@ -16,7 +16,7 @@ from hapticnav.health.checks import VisualOdometryCheck
 from hapticnav.health.params import HealthParams
 from hapticnav.odometry.ekf import EkfNoise, ErrorStateEkf, NominalState
 from hapticnav.odometry.params import VisualOdometryParams
-from hapticnav.odometry.scale_correction import ScaleCorrector
+from hapticnav.odometry.scale_correction import ScaleCorrector, rescale_point
 from hapticnav.odometry.scale_drift import ScaleDriftEstimator
 
 
@@ -150,3 +150,15 @@ def test_bad_scale_correction_parameters_are_named(field, value):
     params = VisualOdometryParams(**{field: value})
     with pytest.raises(ConfigError, match=rf"odometry\.visual_odometry\.{field}.*{value}"):
         params.validate()
+
+
+def test_the_map_is_scaled_about_its_gauge_unless_that_moves_the_pose_too_far():
+    gauge, camera = np.zeros(3), np.array([4.0, 0.0, 0.0])
+    # 2 % at 4 m: an 8 cm move of the pose, within 10 cm: about the gauge.
+    assert np.array_equal(rescale_point(gauge, camera, 1.02, 0.1), gauge)
+    # 5 % at 4 m would move it 20 cm: about the point that moves it 10 cm.
+    q = rescale_point(gauge, camera, 1.05, 0.1)
+    moved = q + 1.05 * (camera - q) - camera
+    assert np.linalg.norm(moved) == pytest.approx(0.1)
+    assert np.allclose(np.cross(q - gauge, camera - gauge), 0.0)  # on the way to the gauge
+    assert np.allclose(rescale_point(gauge, camera, 0.95, 0.0), camera)  # 0: about the camera

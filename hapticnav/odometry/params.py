@@ -200,11 +200,16 @@ class VisualOdometryParams:
     # A correction is spread over this time, s (a pose moves by the correction times its
     # distance from the map's gauge, the first keyframe: a ramp, not a jump, for the EKF).
     scale_correction_ramp_s: float = 1.0
-    # The largest move of the current pose a correction may make, m: the map is scaled about
-    # its gauge (a scale error from the initialisation), unless that moves the pose more
-    # (far from the gauge the error read is mostly the map's recent drift); then about the
-    # point towards the camera that moves it this much (0: about the camera).
-    scale_correction_max_shift_m: float = 0.1
+    # Within this time of an initialisation a correction scales the map about its gauge (the
+    # initialisation's first keyframe: a scale error from the initialisation is all about
+    # it, and the IMU shows it within the first windows of motion), s; later about the
+    # current camera (a scale error read then is mostly the map's recent drift, which moving
+    # the current pose does not undo): the pose does not move, its next displacements are
+    # metric. 0: always about the camera.
+    scale_correction_gauge_s: float = 12.0
+    # The largest move of the current pose a correction about the gauge may make, m (else
+    # about the point towards the camera that moves it this much).
+    scale_correction_max_shift_m: float = 0.15
 
     def validate(self, prefix: str = "odometry.visual_odometry") -> None:
         """Checks every value; raises ConfigError naming ``prefix.field``."""
@@ -237,6 +242,7 @@ class VisualOdometryParams:
         gain = self.scale_correction_gain
         check_interval(dotted(prefix, "scale_correction_gain"), gain, above=0, at_most=1)
         check_range(dotted(prefix, "scale_correction_ramp_s"), self.scale_correction_ramp_s, 0, 10)
+        check_nonnegative(dotted(prefix, "scale_correction_gauge_s"), self.scale_correction_gauge_s)
         shift = self.scale_correction_max_shift_m
         check_nonnegative(dotted(prefix, "scale_correction_max_shift_m"), shift)
         excitation = self.scale_correction_min_excitation_m

@@ -31,6 +31,7 @@ class _VoHolder(HeldByReference):
         self.seq = 0
         self.n_initialisations = 0
         self.about_W = None  # the point the running correction scales the map about
+        self.initialised_s = 0.0  # when the newest initialisation was seen, s
 
 
 class VisualOdometry(LeafSystem):
@@ -56,8 +57,9 @@ class VisualOdometry(LeafSystem):
       VO's translation against the IMU's (a held value: computed from the EKF's state, so no
       algebraic loop). With ``scale_correction`` the map is rescaled by ``1 / scale``, about
       its gauge (the newest initialisation's first keyframe; nearer the camera where that
-      would move the pose by more than ``scale_correction_max_shift_m``), in a ramp, when
-      the scale is
+      would move the pose by more than ``scale_correction_max_shift_m``) within
+      ``scale_correction_gauge_s`` of the initialisation, later about the camera, in a ramp,
+      when the scale is
       defined and off by more than ``scale_correction_threshold``, then not again for
       ``scale_window_s`` (:mod:`hapticnav.odometry.scale_correction`). Unconnected, or with
       ``scale_correction`` false: the scale stays the initialisation's.
@@ -238,6 +240,7 @@ class VisualOdometry(LeafSystem):
         vo, corrector = holder.vo, holder.corrector
         if vo.n_initialisations != holder.n_initialisations:
             holder.n_initialisations = vo.n_initialisations
+            holder.initialised_s = t
             corrector.restart(t)  # a new map: its scale is the EKF's again
         if vo.state != "tracking" or not self._scale.HasValue(context):
             return
@@ -252,6 +255,7 @@ class VisualOdometry(LeafSystem):
         if corrector.n_corrections != n or holder.about_W is None:  # a new correction
             camera = vo.prev_X_WC[:3, 3] if vo.prev_X_WC is not None else gauge
             total = corrector.corrections[-1].factor
-            limit = self._params.scale_correction_max_shift_m
+            young = t - holder.initialised_s <= self._params.scale_correction_gauge_s
+            limit = self._params.scale_correction_max_shift_m if young else 0.0
             holder.about_W = rescale_point(gauge, camera, total, limit)
         vo.rescale(factor, holder.about_W)

@@ -82,6 +82,25 @@ def test_a_scale_on_the_port_rescales_the_map_about_its_gauge_in_a_ramp():
     assert "scale_corrections" in labels and "scale_correction" in labels
 
 
+def test_long_after_the_initialisation_the_map_is_scaled_about_the_camera():
+    """A scale error read long after the initialisation is the map's recent drift: the pose
+    stays, the distances from it scale."""
+    params = VisualOdometryParams()
+    system, context, holder, p0 = _tracking_vo_system(params)
+    system.GetInputPort("scale_drift").FixValue(context, [0.9, 0.1])
+    vo = holder.vo
+    camera = p0 + np.array([3.0, 1.0, 0.5])
+    vo.prev_X_WC = look_at(camera, camera + [1, 0, 0])
+    t0 = params.scale_correction_gauge_s + 1.0  # the initialisation was seen at 0 s
+    before = np.linalg.norm(vo.points - camera, axis=1)
+    for k in range(80):
+        system._correct_scale(context, holder, t0 + k / 30.0)
+    expected = 0.9 ** (-params.scale_correction_gain)
+    assert holder.corrector.accumulated == pytest.approx(expected)
+    assert np.allclose(vo.prev_X_WC[:3, 3], camera)
+    assert np.allclose(np.linalg.norm(vo.points - camera, axis=1), before * expected)
+
+
 @pytest.mark.parametrize("off", ["switched off", "unconnected", "undefined"])
 def test_no_correction_when_switched_off_unconnected_or_undefined(off):
     params = VisualOdometryParams(scale_correction=off != "switched off")

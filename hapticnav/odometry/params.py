@@ -200,16 +200,18 @@ class VisualOdometryParams:
     # A correction is spread over this time, s (a pose moves by the correction times its
     # distance from the map's gauge, the first keyframe: a ramp, not a jump, for the EKF).
     scale_correction_ramp_s: float = 1.0
-    # Within this time of an initialisation a correction scales the map about its gauge (the
-    # initialisation's first keyframe: a scale error from the initialisation is all about
-    # it, and the IMU shows it within the first windows of motion), s; later about the
-    # current camera (a scale error read then is mostly the map's recent drift, which moving
-    # the current pose does not undo): the pose does not move, its next displacements are
-    # metric. 0: always about the camera.
+    # A correction scales the map about its gauge (the initialisation's first keyframe: a
+    # scale error from the initialisation is all about it) unless that moves the current pose
+    # by more than scale_correction_max_shift_m, m, within scale_correction_gauge_s of the
+    # initialisation (while the IMU first shows the scale), s, and by more than
+    # scale_correction_late_max_shift_m later (a scale error read then is mostly the map's
+    # recent drift, which a large move of the pose does not undo); then about the point
+    # towards the camera that moves it that much (0: about the camera).
     scale_correction_gauge_s: float = 12.0
-    # The largest move of the current pose a correction about the gauge may make, m (else
-    # about the point towards the camera that moves it this much).
+    # The largest move of the pose within scale_correction_gauge_s of the initialisation, m.
     scale_correction_max_shift_m: float = 0.15
+    # The largest move of the pose later, m.
+    scale_correction_late_max_shift_m: float = 0.05
 
     def validate(self, prefix: str = "odometry.visual_odometry") -> None:
         """Checks every value; raises ConfigError naming ``prefix.field``."""
@@ -243,8 +245,8 @@ class VisualOdometryParams:
         check_interval(dotted(prefix, "scale_correction_gain"), gain, above=0, at_most=1)
         check_range(dotted(prefix, "scale_correction_ramp_s"), self.scale_correction_ramp_s, 0, 10)
         check_nonnegative(dotted(prefix, "scale_correction_gauge_s"), self.scale_correction_gauge_s)
-        shift = self.scale_correction_max_shift_m
-        check_nonnegative(dotted(prefix, "scale_correction_max_shift_m"), shift)
+        names = ("scale_correction_max_shift_m", "scale_correction_late_max_shift_m")
+        check_fields(check_nonnegative, prefix, self, names)
         excitation = self.scale_correction_min_excitation_m
         check_nonnegative(dotted(prefix, "scale_correction_min_excitation_m"), excitation)
 

@@ -57,9 +57,9 @@ class VisualOdometry(LeafSystem):
       VO's translation against the IMU's (a held value: computed from the EKF's state, so no
       algebraic loop). With ``scale_correction`` the map is rescaled by ``1 / scale``, about
       its gauge (the newest initialisation's first keyframe; nearer the camera where that
-      would move the pose by more than ``scale_correction_max_shift_m``) within
-      ``scale_correction_gauge_s`` of the initialisation, later about the camera, in a ramp,
-      when the scale is
+      would move the pose by more than ``scale_correction_max_shift_m`` within
+      ``scale_correction_gauge_s`` of the initialisation, ``scale_correction_late_max_shift_m``
+      later), in a ramp, when the scale is
       defined and off by more than ``scale_correction_threshold``, then not again for
       ``scale_window_s`` (:mod:`hapticnav.odometry.scale_correction`). Unconnected, or with
       ``scale_correction`` false: the scale stays the initialisation's.
@@ -256,6 +256,7 @@ class VisualOdometry(LeafSystem):
             camera = vo.prev_X_WC[:3, 3] if vo.prev_X_WC is not None else gauge
             total = corrector.corrections[-1].factor
             young = t - holder.initialised_s <= self._params.scale_correction_gauge_s
-            limit = self._params.scale_correction_max_shift_m if young else 0.0
+            p = self._params
+            limit = p.scale_correction_max_shift_m if young else p.scale_correction_late_max_shift_m
             holder.about_W = rescale_point(gauge, camera, total, limit)
         vo.rescale(factor, holder.about_W)

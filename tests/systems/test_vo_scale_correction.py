@@ -82,10 +82,12 @@ def test_a_scale_on_the_port_rescales_the_map_about_its_gauge_in_a_ramp():
     assert "scale_corrections" in labels and "scale_correction" in labels
 
 
-def test_long_after_the_initialisation_the_map_is_scaled_about_the_camera():
-    """A scale error read long after the initialisation is the map's recent drift: the pose
-    stays, the distances from it scale."""
-    params = VisualOdometryParams()
+@pytest.mark.parametrize("late_shift_m", [0.0, 0.05])
+def test_long_after_the_initialisation_the_pose_moves_by_the_late_bound(late_shift_m):
+    """A scale error read long after the initialisation is mostly the map's recent drift: the
+    pose moves by at most scale_correction_late_max_shift_m (0: it stays, the distances from
+    it scale)."""
+    params = VisualOdometryParams(scale_correction_late_max_shift_m=late_shift_m)
     system, context, holder, p0 = _tracking_vo_system(params)
     system.GetInputPort("scale_drift").FixValue(context, [0.9, 0.1])
     vo = holder.vo
@@ -97,8 +99,10 @@ def test_long_after_the_initialisation_the_map_is_scaled_about_the_camera():
         system._correct_scale(context, holder, t0 + k / 30.0)
     expected = 0.9 ** (-params.scale_correction_gain)
     assert holder.corrector.accumulated == pytest.approx(expected)
-    assert np.allclose(vo.prev_X_WC[:3, 3], camera)
-    assert np.allclose(np.linalg.norm(vo.points - camera, axis=1), before * expected)
+    moved = np.linalg.norm(vo.prev_X_WC[:3, 3] - camera)
+    assert moved == pytest.approx(late_shift_m, abs=1e-9)
+    if late_shift_m == 0.0:
+        assert np.allclose(np.linalg.norm(vo.points - camera, axis=1), before * expected)
 
 
 @pytest.mark.parametrize("off", ["switched off", "unconnected", "undefined"])

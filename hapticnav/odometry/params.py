@@ -211,7 +211,7 @@ class VisualOdometryParams:
     # The largest move of the pose within scale_correction_gauge_s of the initialisation, m.
     scale_correction_max_shift_m: float = 0.15
     # The largest move of the pose later, m.
-    scale_correction_late_max_shift_m: float = 0.05
+    scale_correction_late_max_shift_m: float = 0.0
 
     def validate(self, prefix: str = "odometry.visual_odometry") -> None:
         """Checks every value; raises ConfigError naming ``prefix.field``."""

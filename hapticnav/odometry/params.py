@@ -189,6 +189,11 @@ class VisualOdometryParams:
     # The least |scale - 1| corrected: above the fit's error (on the spiral the fit read 7-8 %
     # below the map's true scale in windows of 3-5 cm excitation).
     scale_correction_threshold: float = 0.05
+    # ... within scale_correction_gauge_s of the initialisation (the initialisation's scale
+    # error, which the IMU shows in the first windows of motion); later this (the map's
+    # recent drift: on the spiral and the vision-only experiment a correction of 3-4 % late
+    # in the flight did more harm than good).
+    scale_correction_late_threshold: float = 0.08
     # The least excitation of the scale's fit (the IMU's displacement beyond constant velocity
     # and acceleration, RMS) for a correction, m (the monitor's, health.vo_scale_min_excitation_m:
     # a correction must come before the monitor's stop).
@@ -241,6 +246,8 @@ class VisualOdometryParams:
         check_bool(dotted(prefix, "scale_correction"), self.scale_correction)
         threshold = self.scale_correction_threshold
         check_interval(dotted(prefix, "scale_correction_threshold"), threshold, above=0, below=1)
+        late = self.scale_correction_late_threshold
+        check_interval(dotted(prefix, "scale_correction_late_threshold"), late, above=0, below=1)
         gain = self.scale_correction_gain
         check_interval(dotted(prefix, "scale_correction_gain"), gain, above=0, at_most=1)
         check_range(dotted(prefix, "scale_correction_ramp_s"), self.scale_correction_ramp_s, 0, 10)

@@ -10,7 +10,10 @@ so its following poses are metric: the scale refinement of visual-inertial monoc
 :class:`ScaleCorrector` decides, frame by frame, the factor by which the VO's map is scaled:
 
 - a correction starts when the window's scale has been defined with at least
-  ``min_excitation_m`` of excitation and beyond ``1 +- threshold`` on the same side on every
+  ``min_excitation_m`` of excitation and beyond ``1 +- threshold`` (within ``early_s`` of
+  the initialisation, ``late_threshold`` later: a map's scale error is its
+  initialisation's, which the IMU shows in the first windows of motion; later readings are
+  mostly the map's recent drift, and noisier) on the same side on every
   frame for :data:`CONFIRM_S` (a lone reading, the filter's first windows, is not a scale
   error); it scales the map by ``s ** -gain`` in all, ``s`` the median of those readings, in
   equal log steps over ``ramp_s`` (a pose jumps by the step times its distance from the
@@ -53,7 +56,10 @@ class ScaleCorrector:
     """The map's scale factor, frame by frame (see the module docstring).
 
     Args:
-        threshold: the least ``|s - 1|`` corrected (above the estimate's noise).
+        threshold: the least ``|s - 1|`` corrected within ``early_s`` of the initialisation
+            (above the estimate's noise).
+        late_threshold: the least ``|s - 1|`` corrected later.
+        early_s: how long after an initialisation ``threshold`` holds, s.
         min_excitation_m: the least excitation of a reading that may start a correction, m.
         gain: the fraction of the log scale error corrected, in (0, 1].
         ramp_s: the time over which a correction is spread, s (0: at once).
@@ -65,6 +71,8 @@ class ScaleCorrector:
         self,
         *,
         threshold: float = 0.05,
+        late_threshold: float = 0.08,
+        early_s: float = 12.0,
         min_excitation_m: float = 0.03,
         gain: float = 0.5,
         ramp_s: float = 1.0,
@@ -73,12 +81,17 @@ class ScaleCorrector:
     ):
         check_interval("threshold", threshold, above=0.0, below=1.0)
         check_interval("gain", gain, above=0.0, at_most=1.0)
+        check_interval("late_threshold", late_threshold, above=0.0, below=1.0)
+        check_nonnegative("early_s", early_s)
         check_nonnegative("min_excitation_m", min_excitation_m)
         check_nonnegative("ramp_s", ramp_s)
         check_nonnegative("holdoff_s", holdoff_s)
         check_positive("rate_hz", rate_hz)
         self.threshold = float(threshold)
         self.gain = float(gain)
+        self.late_threshold = float(late_threshold)
+        self.early_s = float(early_s)
+        self._initialised_s = 0.0
         self.min_excitation_m = float(min_excitation_m)
         self._readings: list[float] = []  # the readings beyond the threshold, in a row
         self._since_s = math.nan
@@ -104,12 +117,18 @@ class ScaleCorrector:
         ``t_s + holdoff_s``."""
         self._steps_left = 0
         self._ready_s = float(t_s) + self.holdoff_s
+        self._initialised_s = float(t_s)
         self._readings.clear()
+
+    def early(self, t_s: float) -> bool:
+        """Whether ``t_s`` is within ``early_s`` of the newest map's start."""
+        return t_s - self._initialised_s <= self.early_s
 
     def _confirmed(self, t_s: float, scale: float, excitation_m: float) -> float | None:
         """The median of the readings once one side of the threshold held for CONFIRM_S."""
         defined = math.isfinite(scale) and scale > 0 and excitation_m >= self.min_excitation_m
-        if not defined or t_s < self._ready_s or abs(scale - 1.0) <= self.threshold:
+        threshold = self.threshold if self.early(t_s) else self.late_threshold
+        if not defined or t_s < self._ready_s or abs(scale - 1.0) <= threshold:
             self._readings.clear()
             return None
         if self._readings and (self._readings[-1] > 1.0) != (scale > 1.0):

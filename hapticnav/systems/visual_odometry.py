@@ -31,7 +31,6 @@ class _VoHolder(HeldByReference):
         self.seq = 0
         self.n_initialisations = 0
         self.about_W = None  # the point the running correction scales the map about
-        self.initialised_s = 0.0  # when the newest initialisation was seen, s
 
 
 class VisualOdometry(LeafSystem):
@@ -60,7 +59,8 @@ class VisualOdometry(LeafSystem):
       would move the pose by more than ``scale_correction_max_shift_m`` within
       ``scale_correction_gauge_s`` of the initialisation, ``scale_correction_late_max_shift_m``
       later), in a ramp, when the scale is
-      defined and off by more than ``scale_correction_threshold``, then not again for
+      defined and off by more than ``scale_correction_threshold`` (later
+      ``scale_correction_late_threshold``), then not again for
       ``scale_window_s`` (:mod:`hapticnav.odometry.scale_correction`). Unconnected, or with
       ``scale_correction`` false: the scale stays the initialisation's.
     - ``pose_measurement`` (:data:`hapticnav.common.run_schema.POSE_MEASUREMENT_LABELS`): the
@@ -145,6 +145,8 @@ class VisualOdometry(LeafSystem):
             return None
         return ScaleCorrector(
             threshold=p.scale_correction_threshold,
+            late_threshold=p.scale_correction_late_threshold,
+            early_s=p.scale_correction_gauge_s,
             min_excitation_m=p.scale_correction_min_excitation_m,
             gain=p.scale_correction_gain,
             ramp_s=p.scale_correction_ramp_s,
@@ -240,7 +242,6 @@ class VisualOdometry(LeafSystem):
         vo, corrector = holder.vo, holder.corrector
         if vo.n_initialisations != holder.n_initialisations:
             holder.n_initialisations = vo.n_initialisations
-            holder.initialised_s = t
             corrector.restart(t)  # a new map: its scale is the EKF's again
         if vo.state != "tracking" or not self._scale.HasValue(context):
             return
@@ -255,7 +256,7 @@ class VisualOdometry(LeafSystem):
         if corrector.n_corrections != n or holder.about_W is None:  # a new correction
             camera = vo.prev_X_WC[:3, 3] if vo.prev_X_WC is not None else gauge
             total = corrector.corrections[-1].factor
-            young = t - holder.initialised_s <= self._params.scale_correction_gauge_s
+            young = corrector.early(t)
             p = self._params
             limit = p.scale_correction_max_shift_m if young else p.scale_correction_late_max_shift_m
             holder.about_W = rescale_point(gauge, camera, total, limit)

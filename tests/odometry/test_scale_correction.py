@@ -162,3 +162,16 @@ def test_the_map_is_scaled_about_its_gauge_unless_that_moves_the_pose_too_far():
     assert np.linalg.norm(moved) == pytest.approx(0.1)
     assert np.allclose(np.cross(q - gauge, camera - gauge), 0.0)  # on the way to the gauge
     assert np.allclose(rescale_point(gauge, camera, 0.95, 0.0), camera)  # 0: about the camera
+
+
+def test_late_in_a_map_only_a_larger_error_is_corrected():
+    corrector = ScaleCorrector(threshold=0.05, late_threshold=0.08, early_s=12.0, rate_hz=10)
+    corrector.restart(0.0)  # a map started at 0 s (then a window's hold-off, 4 s)
+    assert corrector.early(12.0) and not corrector.early(12.1)
+    # 6 % early: corrected.
+    assert any(corrector.step(4.0 + 0.1 * k, 0.94, 0.1) != 1.0 for k in range(8))
+    corrector.restart(0.0)
+    # 6 % late: not; 10 % late: corrected.
+    assert all(corrector.step(13.0 + 0.1 * k, 0.94, 0.1) == 1.0 for k in range(20))
+    assert any(corrector.step(15.0 + 0.1 * k, 0.90, 0.1) != 1.0 for k in range(8))
+    assert corrector.n_corrections == 2

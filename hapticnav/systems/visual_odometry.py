@@ -54,14 +54,14 @@ class VisualOdometry(LeafSystem):
       the IMU says the vehicle moves (:mod:`hapticnav.odometry.vo`).
     - ``scale_drift`` (2, optional): the ``odometry``'s ``[scale, excitation m]`` of this
       VO's translation against the IMU's (a held value: computed from the EKF's state, so no
-      algebraic loop). With ``scale_correction`` the map is rescaled by ``1 / scale``, about
-      its gauge (the newest initialisation's first keyframe; nearer the camera where that
-      would move the pose by more than ``scale_correction_max_shift_m`` within
-      ``scale_correction_gauge_s`` of the initialisation, ``scale_correction_late_max_shift_m``
-      later), in a ramp, when the scale is
-      defined and off by more than ``scale_correction_threshold`` (later
-      ``scale_correction_late_threshold``), then not again for
-      ``scale_window_s`` (:mod:`hapticnav.odometry.scale_correction`). Unconnected, or with
+      algebraic loop). With ``scale_correction``, when the scale is defined and off by more
+      than ``scale_correction_threshold`` (``scale_correction_late_threshold`` later than
+      ``scale_correction_gauge_s`` after the initialisation), the map is rescaled by
+      ``scale ** -scale_correction_gain`` in a ramp, about its gauge (the newest
+      initialisation's first keyframe), or nearer the camera where that would move the pose
+      by more than ``scale_correction_max_shift_m`` (``scale_correction_late_max_shift_m``
+      later), then not again for ``scale_window_s``
+      (:mod:`hapticnav.odometry.scale_correction`). Unconnected, or with
       ``scale_correction`` false: the scale stays the initialisation's.
     - ``pose_measurement`` (:data:`hapticnav.common.run_schema.POSE_MEASUREMENT_LABELS`): the
       body pose ``X_WB = X_WC X_BC^-1`` with its capture time and its stds

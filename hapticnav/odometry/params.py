@@ -182,8 +182,8 @@ class VisualOdometryParams:
     # Time from the capture to the pose's delivery to the EKF (the processing latency), s.
     latency_s: float = 0.03
     # Visual-inertial scale correction: the map is rescaled by (a power of) the inverse of
-    # its scale against the IMU's (the odometry's scale_drift over health.vo_scale_window_s) where that
-    # is defined and off by more than scale_correction_threshold
+    # its scale against the IMU's (the odometry's scale_drift over health.vo_scale_window_s)
+    # where that is defined and off by more than scale_correction_threshold
     # (hapticnav.odometry.scale_correction); false: the scale stays the initialisation's.
     scale_correction: bool = True
     # The least |scale - 1| corrected: above the fit's error (on the spiral the fit read 7-8 %

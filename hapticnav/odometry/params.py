@@ -20,6 +20,7 @@ from hapticnav.common.errors import (
     check_choice,
     check_fields,
     check_int,
+    check_interval,
     check_nonnegative,
     check_positive,
     check_range,
@@ -180,6 +181,42 @@ class VisualOdometryParams:
     attitude_sigma_deg: float = 0.5
     # Time from the capture to the pose's delivery to the EKF (the processing latency), s.
     latency_s: float = 0.03
+    # Visual-inertial scale correction: the map is rescaled by (a power of) the inverse of
+    # its scale against the IMU's (the odometry's scale_drift over health.vo_scale_window_s)
+    # where that is defined and off by more than scale_correction_threshold
+    # (hapticnav.odometry.scale_correction); false: the scale stays the initialisation's.
+    scale_correction: bool = True
+    # The least |scale - 1| corrected: above the fit's error (on the spiral the fit read 7-8 %
+    # below the map's true scale in windows of 3-5 cm excitation).
+    scale_correction_threshold: float = 0.05
+    # ... within scale_correction_gauge_s of the initialisation (the initialisation's scale
+    # error, which the IMU shows in the first windows of motion); later this (the map's
+    # recent drift: on the spiral and the vision-only experiment a correction of 3-4 % late
+    # in the flight did more harm than good).
+    scale_correction_late_threshold: float = 0.08
+    # The least excitation of the scale's fit (the IMU's displacement beyond constant velocity
+    # and acceleration, RMS) for a correction, m (the monitor's, health.vo_scale_min_excitation_m:
+    # a correction must come before the monitor's stop).
+    scale_correction_min_excitation_m: float = 0.03
+    # The fraction of the (log) scale error a correction removes, in (0, 1]: below 1 because
+    # the fit reads the error larger than it is (the EKF learns part of it as an accelerometer
+    # bias and a tilt).
+    scale_correction_gain: float = 0.5
+    # A correction is spread over this time, s (a pose moves by the correction times its
+    # distance from the map's gauge, the first keyframe: a ramp, not a jump, for the EKF).
+    scale_correction_ramp_s: float = 1.0
+    # A correction scales the map about its gauge (the initialisation's first keyframe: a
+    # scale error from the initialisation is all about it) unless that moves the current pose
+    # by more than scale_correction_max_shift_m, m, within scale_correction_gauge_s of the
+    # initialisation (while the IMU first shows the scale), s, and by more than
+    # scale_correction_late_max_shift_m later (a scale error read then is mostly the map's
+    # recent drift, which a large move of the pose does not undo); then about the point
+    # towards the camera that moves it that much (0: about the camera).
+    scale_correction_gauge_s: float = 12.0
+    # The largest move of the pose within scale_correction_gauge_s of the initialisation, m.
+    scale_correction_max_shift_m: float = 0.15
+    # The largest move of the pose later, m.
+    scale_correction_late_max_shift_m: float = 0.0
 
     def validate(self, prefix: str = "odometry.visual_odometry") -> None:
         """Checks every value; raises ConfigError naming ``prefix.field``."""
@@ -206,6 +243,19 @@ class VisualOdometryParams:
         )
         check_fields(check_positive, prefix, self, names)
         check_range(dotted(prefix, "latency_s"), self.latency_s, 0.0, 0.4)
+        check_bool(dotted(prefix, "scale_correction"), self.scale_correction)
+        threshold = self.scale_correction_threshold
+        check_interval(dotted(prefix, "scale_correction_threshold"), threshold, above=0, below=1)
+        late = self.scale_correction_late_threshold
+        check_interval(dotted(prefix, "scale_correction_late_threshold"), late, above=0, below=1)
+        gain = self.scale_correction_gain
+        check_interval(dotted(prefix, "scale_correction_gain"), gain, above=0, at_most=1)
+        check_range(dotted(prefix, "scale_correction_ramp_s"), self.scale_correction_ramp_s, 0, 10)
+        check_nonnegative(dotted(prefix, "scale_correction_gauge_s"), self.scale_correction_gauge_s)
+        names = ("scale_correction_max_shift_m", "scale_correction_late_max_shift_m")
+        check_fields(check_nonnegative, prefix, self, names)
+        excitation = self.scale_correction_min_excitation_m
+        check_nonnegative(dotted(prefix, "scale_correction_min_excitation_m"), excitation)
 
 
 @dataclass

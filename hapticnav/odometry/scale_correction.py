@@ -1,0 +1,176 @@
+"""Visual-inertial scale correction of a monocular VO's map (plain Python, no Drake).
+
+The VO takes its metric scale from the EKF when it initialises; the IMU measures it again in
+flight: :class:`hapticnav.odometry.scale_drift.ScaleDriftEstimator` fits the ratio ``s`` of the
+VO's translation to the IMU's over a sliding window. A map whose ``s`` is off by more than
+the estimate's noise is rescaled by ``1 / s`` (:meth:`hapticnav.odometry.vo.MonocularVO.rescale`),
+so its following poses are metric: the scale refinement of visual-inertial monocular SLAM
+(Nützi et al., J. Intell. Robot. Syst. 2011; VINS-Mono, ORB-SLAM3), here on the map alone.
+
+:class:`ScaleCorrector` decides, frame by frame, the factor by which the VO's map is scaled:
+
+- a correction starts when the window's scale has been defined with at least
+  ``min_excitation_m`` of excitation and beyond ``1 +- threshold`` (within ``early_s`` of
+  the initialisation, ``late_threshold`` later: a map's scale error is its
+  initialisation's, which the IMU shows in the first windows of motion; later readings are
+  mostly the map's recent drift, and noisier) on the same side on every
+  frame for :data:`CONFIRM_S` (a lone reading, the filter's first windows, is not a scale
+  error); it scales the map by ``s ** -gain`` in all, ``s`` the median of those readings, in
+  equal log steps over ``ramp_s`` (a pose jumps by the step times its distance from the
+  point the map is scaled about: a ramp turns a jump into a short velocity error the EKF
+  follows);
+- then no correction for ``holdoff_s`` after the ramp's end: the estimator's window (its
+  length) must hold only poses of the corrected map before its scale says anything new (the
+  older ones are at the old scale and would call for the same correction again);
+- :meth:`ScaleCorrector.restart` (a new initialisation: a new map whose scale comes from the
+  EKF) drops a correction under way and waits ``holdoff_s`` again.
+
+Every correction is recorded (:attr:`ScaleCorrector.corrections`: start time, measured scale,
+factor), counted and multiplied into :attr:`ScaleCorrector.accumulated` (the product of the
+factors applied so far).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from hapticnav.common.errors import check_interval, check_nonnegative, check_positive
+
+#: A scale error must be read on every frame for this long before it is corrected, s.
+CONFIRM_S = 0.5
+
+
+@dataclass(frozen=True)
+class ScaleCorrection:
+    """One correction: when it started, the scale that called for it, its total factor."""
+
+    time_s: float
+    scale: float
+    factor: float
+
+
+class ScaleCorrector:
+    """The map's scale factor, frame by frame (see the module docstring).
+
+    Args:
+        threshold: the least ``|s - 1|`` corrected within ``early_s`` of the initialisation
+            (above the estimate's noise).
+        late_threshold: the least ``|s - 1|`` corrected later.
+        early_s: how long after an initialisation ``threshold`` holds, s.
+        min_excitation_m: the least excitation of a reading that may start a correction, m.
+        gain: the fraction of the log scale error corrected, in (0, 1].
+        ramp_s: the time over which a correction is spread, s (0: at once).
+        holdoff_s: the wait after a correction's end (the estimator's window), s.
+        rate_hz: the rate of :meth:`step`'s calls (the camera's), Hz.
+    """
+
+    def __init__(
+        self,
+        *,
+        threshold: float = 0.05,
+        late_threshold: float = 0.08,
+        early_s: float = 12.0,
+        min_excitation_m: float = 0.03,
+        gain: float = 0.5,
+        ramp_s: float = 1.0,
+        holdoff_s: float = 4.0,
+        rate_hz: float = 30.0,
+    ):
+        check_interval("threshold", threshold, above=0.0, below=1.0)
+        check_interval("gain", gain, above=0.0, at_most=1.0)
+        check_interval("late_threshold", late_threshold, above=0.0, below=1.0)
+        check_nonnegative("early_s", early_s)
+        check_nonnegative("min_excitation_m", min_excitation_m)
+        check_nonnegative("ramp_s", ramp_s)
+        check_nonnegative("holdoff_s", holdoff_s)
+        check_positive("rate_hz", rate_hz)
+        self.threshold = float(threshold)
+        self.gain = float(gain)
+        self.late_threshold = float(late_threshold)
+        self.early_s = float(early_s)
+        self._initialised_s = 0.0
+        self.min_excitation_m = float(min_excitation_m)
+        self._readings: list[float] = []  # the readings beyond the threshold, in a row
+        self._since_s = math.nan
+        self.holdoff_s = float(holdoff_s)
+        self._ramp_steps = max(1, round(float(ramp_s) * float(rate_hz)))
+        self.corrections: list[ScaleCorrection] = []
+        self.accumulated = 1.0
+        self._step_log = 0.0
+        self._steps_left = 0
+        self._ready_s = -math.inf
+
+    @property
+    def n_corrections(self) -> int:
+        return len(self.corrections)
+
+    @property
+    def correcting(self) -> bool:
+        """Whether a correction's ramp is under way."""
+        return self._steps_left > 0
+
+    def restart(self, t_s: float) -> None:
+        """A new map (a new initialisation): no correction under way, none before
+        ``t_s + holdoff_s``."""
+        self._steps_left = 0
+        self._ready_s = float(t_s) + self.holdoff_s
+        self._initialised_s = float(t_s)
+        self._readings.clear()
+
+    def early(self, t_s: float) -> bool:
+        """Whether ``t_s`` is within ``early_s`` of the newest map's start."""
+        return t_s - self._initialised_s <= self.early_s
+
+    def _confirmed(self, t_s: float, scale: float, excitation_m: float) -> float | None:
+        """The median of the readings once one side of the threshold held for CONFIRM_S."""
+        defined = math.isfinite(scale) and scale > 0 and excitation_m >= self.min_excitation_m
+        threshold = self.threshold if self.early(t_s) else self.late_threshold
+        if not defined or t_s < self._ready_s or abs(scale - 1.0) <= threshold:
+            self._readings.clear()
+            return None
+        if self._readings and (self._readings[-1] > 1.0) != (scale > 1.0):
+            self._readings.clear()
+        if not self._readings:
+            self._since_s = float(t_s)
+        self._readings.append(float(scale))
+        if t_s - self._since_s < CONFIRM_S:
+            return None
+        median = float(np.median(self._readings))
+        self._readings.clear()
+        return median
+
+    def step(self, t_s: float, scale: float, excitation_m: float = 0.0) -> float:
+        """The factor to scale the map by at this frame (1: none), given the estimator's
+        ``(scale, excitation m)`` (a scale <= 0 or NaN: not defined now)."""
+        if self._steps_left == 0:
+            scale = self._confirmed(t_s, scale, excitation_m)
+            if scale is None:
+                return 1.0
+            total = -self.gain * math.log(scale)
+            self.corrections.append(ScaleCorrection(float(t_s), float(scale), math.exp(total)))
+            self._steps_left = self._ramp_steps
+            self._step_log = total / self._ramp_steps
+        self._steps_left -= 1
+        if self._steps_left == 0:
+            self._ready_s = float(t_s) + self.holdoff_s
+        factor = math.exp(self._step_log)
+        self.accumulated *= factor
+        return factor
+
+
+def rescale_point(gauge_W, camera_W, factor: float, max_shift_m: float) -> np.ndarray:
+    """The point a map is scaled about by ``factor``: its gauge ``gauge_W`` (where a scale
+    error from the initialisation leaves the map right), unless that moves the camera at
+    ``camera_W`` by more than ``max_shift_m`` (far from the gauge a scale error read now is
+    mostly the map's recent drift, which a large move of the current pose does not undo);
+    then the point on the way from the camera to the gauge that moves it by
+    ``max_shift_m`` (the camera itself for 0). 3-vector, m."""
+    gauge = np.asarray(gauge_W, dtype=float).reshape(3)
+    camera = np.asarray(camera_W, dtype=float).reshape(3)
+    shift = abs(float(factor) - 1.0) * float(np.linalg.norm(camera - gauge))
+    if shift <= max_shift_m:
+        return gauge
+    return camera + (gauge - camera) * (max_shift_m / shift)

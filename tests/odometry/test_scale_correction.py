@@ -8,13 +8,12 @@ import math
 import numpy as np
 import pytest
 from test_ekf import RATE, imu_sample
-from test_scale_drift import _acceleration, _position, _velocity
+from test_scale_drift import _acceleration, _ekf_at_start, _position
 
 from hapticnav.common.errors import ConfigError
 from hapticnav.common.rotation import quat_from_rotvec
 from hapticnav.health.checks import VisualOdometryCheck
 from hapticnav.health.params import HealthParams
-from hapticnav.odometry.ekf import EkfNoise, ErrorStateEkf, NominalState
 from hapticnav.odometry.params import VisualOdometryParams
 from hapticnav.odometry.scale_correction import ScaleCorrector, rescale_point
 from hapticnav.odometry.scale_drift import ScaleDriftEstimator
@@ -27,11 +26,7 @@ def _closed_loop(map_scale_of_t, correct=True, duration_s=14.0, seed=3):
     pose so), 3 mm noise; the estimator, the corrector and the VO monitor as wired in the
     diagram. Returns (times, VO position errors m, corrector, the monitor's first cause)."""
     rng = np.random.default_rng(seed)
-    x0 = NominalState(_position(0.0), _velocity(0.0), np.array([1.0, 0, 0, 0]), np.zeros(3),
-                      np.zeros(3))  # fmt: skip
-    sigma0 = np.r_[np.full(3, 0.005), np.full(3, 0.05), np.full(3, 0.01), np.full(3, 0.05),
-                   np.full(3, 0.005)]  # fmt: skip
-    ekf = ErrorStateEkf(t0_s=0.0, x0=x0, sigma0=sigma0, noise=EkfNoise())
+    ekf = _ekf_at_start()
     health = HealthParams()
     estimator = ScaleDriftEstimator(health.vo_scale_window_s, health.vo_scale_min_excitation_m)
     p = VisualOdometryParams()

@@ -30,17 +30,22 @@ def _acceleration(t):
     return -AMPLITUDE * OMEGA**2 * np.sin(OMEGA * t + PHASE)
 
 
+def _ekf_at_start():
+    """The EKF at the true state of the flight's start, with small initial stds."""
+    x0 = NominalState(_position(0.0), _velocity(0.0), np.array([1.0, 0, 0, 0]), np.zeros(3),
+                      np.zeros(3))  # fmt: skip
+    sigma0 = np.r_[np.full(3, 0.005), np.full(3, 0.05), np.full(3, 0.01), np.full(3, 0.05),
+                   np.full(3, 0.005)]  # fmt: skip
+    return ErrorStateEkf(t0_s=0.0, x0=x0, sigma0=sigma0, noise=EkfNoise())
+
+
 def _flight(scale_of_t, duration_s=14.0, seed=2):
     """IMU at 500 Hz into the EKF, VO poses at 30 Hz (3 mm noise, scaled about the start by
     ``scale_of_t``) fused by it and fed to the estimator with the IMU's displacement; the
     VO monitor at 20 Hz. Returns (times of the estimates, scales, the monitor's first cause
     and its time)."""
     rng = np.random.default_rng(seed)
-    x0 = NominalState(_position(0.0), _velocity(0.0), np.array([1.0, 0, 0, 0]), np.zeros(3),
-                      np.zeros(3))  # fmt: skip
-    sigma0 = np.r_[np.full(3, 0.005), np.full(3, 0.05), np.full(3, 0.01), np.full(3, 0.05),
-                   np.full(3, 0.005)]  # fmt: skip
-    ekf = ErrorStateEkf(t0_s=0.0, x0=x0, sigma0=sigma0, noise=EkfNoise())
+    ekf = _ekf_at_start()
     params = HealthParams()
     estimator = ScaleDriftEstimator(params.vo_scale_window_s, params.vo_scale_min_excitation_m)
     check = VisualOdometryCheck(params)

@@ -3,12 +3,9 @@
 # the IMU in the EKF as the pose source, in place of the external motion-capture tracker (no
 # external tracker at all: the map, the target and the stop come from the camera alone).
 # Run: hapticnav simulate scenarios/vision_only.yaml (docs/odometry.md#vision-only).
-# Known limit: the last approach. On the five seeds no run collides and the map and the target
-# are found; seed 0 completes 0.53 m from the target with an ATE of 5.2 cm; seeds 1 and 3 stop,
-# `failed` with the cause named (the VO's scale drift, its loss at the target); with seeds 2
-# and 4 the vehicle stays at the hover point, 4.5-4.6 m from the target
-# (docs/odometry.md#vision-only; docs/benchmarks.md#bench_scenarios has the figures of each
-# shipped scenario).
+# Known limit: the last approach, along the optical axis onto the plain wall and the target's
+# few corners; how each of five seeds ends (completed, or failed with the VO's cause named) is
+# measured in docs/odometry.md#vision-only and docs/benchmarks.md#bench_scenarios.
 duration_s: 50.0
 random_seed: 0
 # The paper's Fig. 9 loop: the scripted operator steers the virtual slave through the haptic

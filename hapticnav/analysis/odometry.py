@@ -96,6 +96,7 @@ def odometry_metrics(logs: dict) -> dict:
         metrics["vo_reinitialisations"] = max(0, int(last["n_initialisations"]) - 1)
         metrics["vo_tracking_lost"] = int(last["n_lost"])
         metrics["vo_relocalisations"] = int(last["n_relocalised"])
+        metrics["vo_plane_frames"] = int(last["n_plane_frames"])
         metrics["vo_keyframes"] = int(last["n_keyframes"])
         metrics["vo_landmarks"] = int(last["n_landmarks"])
         metrics["vo_scale_corrections"] = int(last["scale_corrections"])

@@ -113,6 +113,7 @@ VO_DIAGNOSTICS_LABELS = [
     "n_candidates",
     "scale_corrections",
     "scale_correction",
+    "n_plane_frames",
     "frames",
 ]
 VO_DIAGNOSTICS_UNIT = "1"

@@ -75,6 +75,7 @@ import cv2
 import numpy as np
 
 from hapticnav.common.rotation import rotation_angle_rad, rotation_exp
+from hapticnav.odometry import plane_tracking
 from hapticnav.odometry.params import VisualOdometryParams
 from hapticnav.perception.camera_model import CameraIntrinsics, invert_pose
 from hapticnav.perception.keyframes import Keyframe, detect_corners
@@ -95,6 +96,7 @@ STATUS_CODES = {
     "tracking": 4,
     "lost": 5,
     "relocalised": 6,
+    "plane": 7,
 }
 #: Largest jump from the predicted pose a tracked pose may make (else: lost), m and rad.
 MAX_JUMP_M = 0.5
@@ -155,6 +157,26 @@ FIT_PIXEL_SIGMA_PX = 3.0
 #: EKF's innovation gate are then the checks.
 THIN_MIN_INLIERS = 4
 THIN_MAX_SIGMA_M = 0.05
+#: Plane tracking (:mod:`hapticnav.odometry.plane_tracking`): where the map's points no
+#: longer give a pose while tracking (a flat picture seen from close by: a few magnified
+#: shapes, too few corners), the image is aligned by a homography with a reference frame (the
+#: last one posed on the map) over the plane fitted to the map points that frame's pose was
+#: fitted to, and the pose solved from it. The plane needs PLANE_MIN_POINTS points, and at
+#: least PLANE_MIN_FRACTION of them within PLANE_TOLERANCE of their median depth of it; the
+#: alignment needs a correlation coefficient of PLANE_MIN_CORRELATION over the image and in
+#: each of its textured blocks (:func:`plane_tracking.block_correlations`: one plane in view,
+#: nothing off it moved by parallax); the pose a position std
+#: (:meth:`MonocularVO._track_plane`) of at most THIN_MAX_SIGMA_M. The reference moves to the
+#: current frame when less than PLANE_REANCHOR_OVERLAP of the image still shows the
+#: reference's view, or the distance to the plane changed by a factor beyond
+#: PLANE_REANCHOR_SCALE (ECC aligns small changes of scale).
+PLANE_TRACKING = True
+PLANE_MIN_POINTS = 5
+PLANE_MIN_FRACTION = 0.7
+PLANE_TOLERANCE = 0.05
+PLANE_MIN_CORRELATION = 0.9
+PLANE_REANCHOR_OVERLAP = 0.8
+PLANE_REANCHOR_SCALE = 1.15
 #: Rounds of the map refinement at each new keyframe (:meth:`MonocularVO._refine_map`), and
 #: the smallest ratio of the eigenvalues of a point's normal matrix (its rays' spread) for it
 #: to be triangulated again.
@@ -281,6 +303,14 @@ def thin_pose_accepted(
     return n_inliers >= thin_min_inliers and position_sigma_m <= THIN_MAX_SIGMA_M
 
 
+def pose_from_rt(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The 4x4 pose of rotation ``R`` and translation ``t``."""
+    X = np.eye(4)
+    X[:3, :3] = R
+    X[:3, 3] = t
+    return X
+
+
 def _rotation_log(R: np.ndarray) -> np.ndarray:
     """The rotation vector (axis times angle, rad) of a rotation matrix."""
     cos = float(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))
@@ -350,6 +380,17 @@ class _Kf:
         )
 
 
+class _PlaneReference:
+    """Plane tracking's reference: a posed frame, the plane (``n_W . p = d_W``) it sees, the
+    plane's distance std, the frame's position std and its grid of textured pixels."""
+
+    __slots__ = ("gray", "X_WC", "n_W", "d_W", "d_sigma_m", "sigma_m", "grid")
+
+    def __init__(self, gray, X_WC, n_W, d_W, d_sigma_m, sigma_m, grid):
+        self.gray, self.X_WC, self.n_W, self.d_W = gray, X_WC, n_W, d_W
+        self.d_sigma_m, self.sigma_m, self.grid = d_sigma_m, sigma_m, grid
+
+
 class MonocularVO:
     """The visual odometry (see the module docstring).
 
@@ -391,6 +432,7 @@ class MonocularVO:
         self.n_initialisations = 0
         self.n_lost = 0
         self.n_relocalised = 0
+        self.n_plane_frames = 0
         self.n_frames = 0
         self.reset()
 
@@ -406,6 +448,7 @@ class MonocularVO:
         self.parallax_rad = np.zeros(0)
         self.prev_gray = None
         self.prev_X_WC = None
+        self._prev_prior = None
         self._clear_candidates()
         self._restart()
 
@@ -424,6 +467,11 @@ class MonocularVO:
         self._init_uv0 = None
         self._init_uv = None
         self._lost_frames = 0
+        # Plane tracking: its reference (None: not plane tracking) and the last frame posed on
+        # the map (gray, X_WC, position std m, ids of the points it was fitted to), from which
+        # a reference is made.
+        self._plane: _PlaneReference | None = None
+        self._last_posed = None
 
     @property
     def n_landmarks(self) -> int:
@@ -467,6 +515,17 @@ class MonocularVO:
         if self.prev_X_WC is not None:
             self.prev_X_WC = self.prev_X_WC.copy()
             self.prev_X_WC[:3, 3] = a + factor * (self.prev_X_WC[:3, 3] - a)
+        if self._last_posed is not None:
+            gray, X, sigma, ids = self._last_posed
+            X = X.copy()
+            X[:3, 3] = a + factor * (X[:3, 3] - a)
+            self._last_posed = (gray, X, sigma, ids)
+        if self._plane is not None:
+            pr = self._plane
+            pr.X_WC = pr.X_WC.copy()
+            pr.X_WC[:3, 3] = a + factor * (pr.X_WC[:3, 3] - a)
+            pr.d_W = float(pr.n_W @ a + factor * (pr.d_W - pr.n_W @ a))
+            pr.d_sigma_m *= factor
 
     # ------------------------------------------------------------------ helpers
     def _track(self, img0, img1, uv0, guess, fb_max, levels=None):
@@ -562,6 +621,7 @@ class MonocularVO:
             else:
                 result = self._tracking(time_s, gray, X_prior)
         self.prev_gray = gray
+        self._prev_prior = X_prior
         if result.X_WC is not None:
             self.prev_X_WC = result.X_WC
         else:
@@ -1053,6 +1113,7 @@ class MonocularVO:
         self.n_relocalised += 1
         self.state = "tracking"
         self._init_kf = None
+        self._last_posed = (gray, X_WC, sigmas[0], ids)
         self.track_ids, self.track_uv = ids, uv.astype(np.float32)
         return VoFrameResult(
             t,
@@ -1070,10 +1131,23 @@ class MonocularVO:
         p = self.params
         ids, uv = self._follow(gray, X_prior)
         n_tracked = len(ids)
-        found, n_searched = self._locate(gray, X_prior, ids, uv, relocalising=self._lost_frames > 0)
+        # While plane tracking the map comes back as from a loss (min_inliers, the wide search).
+        relocalising = self._lost_frames > 0 or self._plane is not None
+        found, n_searched = self._locate(gray, X_prior, ids, uv, relocalising=relocalising)
         if found is None:
+            if PLANE_TRACKING and (not self._lost_frames or self._plane is not None):
+                plane = self._track_plane(t, gray, X_prior, n_tracked)
+                if plane is not None:
+                    self._lost_frames = 0
+                    # The map's tracks end here (the next frame searches the map afresh).
+                    self._clear_candidates()
+                    self.track_ids = np.zeros(0, dtype=int)
+                    self.track_uv = np.zeros((0, 2), np.float32)
+                    return plane
             return self._lost(t, n_tracked, n_searched)
         X_WC, ids, uv, n_refound, rms, sigmas = found
+        self._plane = None
+        self._last_posed = (gray, X_WC, sigmas[0], ids)
         self._follow_candidates(gray, X_WC, X_prior)
         self.track_ids = ids
         self.track_uv = uv.astype(np.float32)
@@ -1104,6 +1178,120 @@ class MonocularVO:
             result.new_keyframe = True
             result.n_new_points = self._add_keyframe(t, gray, X_WC)
         return result
+
+    def _view_plane(self, X_WC, ids):
+        """The plane of the map points ``ids`` (those a pose of camera ``X_WC`` was fitted
+        to): ``(n_W, d_W, distance std m)``, or None where fewer than
+        :data:`PLANE_MIN_POINTS` or than :data:`PLANE_MIN_FRACTION` of them lie within
+        :data:`PLANE_TOLERANCE` of their median depth of one plane, or it is seen edge-on
+        (more than 60 deg from the optical axis). The distance's std is the larger of the
+        points' RMS distance to the plane and their median depth std
+        (:meth:`_depth_sigmas`): their errors are those of one map, not independent."""
+        ids = np.asarray(ids, int)
+        if len(ids) < PLANE_MIN_POINTS:
+            return None
+        _, depth = self._project(X_WC, self.points[ids])
+        tolerance = PLANE_TOLERANCE * float(np.median(depth))
+        fit = plane_tracking.fit_plane(self.points[ids], tolerance)
+        if fit is None:
+            return None
+        n_W, d_W, inl, rms = fit
+        if inl.sum() < max(PLANE_MIN_POINTS, PLANE_MIN_FRACTION * len(ids)):
+            return None
+        if abs(float(n_W @ X_WC[:3, 2])) < 0.5:
+            return None
+        _, depth_sigma = self._depth_sigmas(ids[inl])
+        return n_W, d_W, max(rms, float(np.median(depth_sigma)))
+
+    def _track_plane(self, t, gray, X_prior, n_tracked) -> VoFrameResult | None:
+        """The pose from the image of a plane (:data:`PLANE_TRACKING`): the homography of the
+        reference frame's view of the plane into this image, predicted from ``X_prior`` and
+        refined by ECC (:func:`plane_tracking.align_homography`), then PnP on the reference's
+        grid of textured pixels put on the plane and carried by the homography, refined with
+        the attitude prior. Its position std combines the fit's (:func:`pose_fit_sigmas`, each
+        grid point to ``FIT_PIXEL_SIGMA_PX``), the reference's and the plane distance's
+        relative error times the distance moved from the reference (the homography's
+        translation is known relative to that distance). A "plane" result, or None."""
+        if self._plane is None:
+            if self._last_posed is None:
+                return None
+            ref_gray, X_ref, sigma_ref, ref_ids = self._last_posed
+            plane = self._view_plane(X_ref, ref_ids)
+            grid = plane_tracking.texture_grid(ref_gray)
+            if plane is None or grid is None:
+                return None
+            self._plane = _PlaneReference(ref_gray, X_ref, *plane, sigma_ref, grid)
+        pr = self._plane
+        # The prediction: the last pose moved as the prior moved since the last frame (the EKF
+        # follows these poses; where it is off them, its motion is still the IMU's).
+        X_pred = X_prior
+        if self.prev_X_WC is not None and self._prev_prior is not None:
+            X_pred = self.prev_X_WC @ invert_pose(self._prev_prior) @ X_prior
+        H0 = plane_tracking.plane_homography(self.K, pr.X_WC, X_pred, pr.n_W, pr.d_W)
+        aligned = plane_tracking.align_homography(pr.gray, gray, H0)
+        if aligned is None or aligned[1] < PLANE_MIN_CORRELATION:
+            return None
+        H, _ = aligned
+        # One plane in view: every textured block of the image is explained by the homography
+        # (an object off the plane, moved by parallax, is not).
+        blocks = plane_tracking.block_correlations(pr.gray, gray, H)
+        if np.isfinite(blocks).sum() < 2 or np.nanmin(blocks) < PLANE_MIN_CORRELATION:
+            return None
+        uv = plane_tracking.apply_homography(H, pr.grid)
+        pts = plane_tracking.points_on_plane(self.intrinsics, pr.X_WC, pr.grid, pr.n_W, pr.d_W)
+        inside = np.all(np.isfinite(uv), axis=1) & self.intrinsics.in_image(uv)
+        inside &= np.all(np.isfinite(pts), axis=1)
+        if inside.sum() < 4:
+            return None
+        pts, uv = pts[inside], uv[inside]
+        X_CW0 = invert_pose(X_pred)
+        rvec, _ = cv2.Rodrigues(X_CW0[:3, :3])
+        tvec = X_CW0[:3, 3].reshape(3, 1).copy()
+        ok, rvec, tvec = cv2.solvePnP(
+            pts, uv, self.K, None, rvec, tvec, useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE
+        )
+        if not ok:
+            return None
+        R_CW, _ = cv2.Rodrigues(rvec)
+        X_WC = invert_pose(pose_from_rt(R_CW, tvec.reshape(3)))
+        if PRIOR_ATTITUDE_SIGMA_RAD > 0:
+            X_WC = self._refine_with_attitude_prior(X_WC, pts, uv, X_pred[:3, :3])
+        if self._jumped(X_WC, X_pred):
+            return None
+        fit_p, fit_th = pose_fit_sigmas(
+            X_WC, pts, self.intrinsics, FIT_PIXEL_SIGMA_PX, PRIOR_ATTITUDE_SIGMA_RAD
+        )
+        _, d_ref = plane_tracking.plane_in_camera(pr.X_WC, pr.n_W, pr.d_W)
+        moved = float(np.linalg.norm(X_WC[:3, 3] - pr.X_WC[:3, 3]))
+        sigma_p = math.sqrt(fit_p**2 + pr.sigma_m**2 + (pr.d_sigma_m / d_ref * moved) ** 2)
+        if not sigma_p <= THIN_MAX_SIGMA_M:
+            return None
+        _, d_now = plane_tracking.plane_in_camera(X_WC, pr.n_W, pr.d_W)
+        ratio = d_now / max(d_ref, 1e-9)
+        overlap = self.intrinsics.in_image(
+            plane_tracking.apply_homography(
+                np.linalg.inv(H), plane_tracking.image_grid(self.intrinsics)
+            )
+        ).mean()
+        if (
+            overlap < PLANE_REANCHOR_OVERLAP
+            or not 1.0 / PLANE_REANCHOR_SCALE < ratio < PLANE_REANCHOR_SCALE
+        ):
+            grid = plane_tracking.texture_grid(gray)
+            if grid is not None:
+                self._plane = _PlaneReference(
+                    gray, X_WC, pr.n_W, pr.d_W, pr.d_sigma_m, sigma_p, grid
+                )
+        self.n_plane_frames += 1
+        return VoFrameResult(
+            t,
+            "plane",
+            X_WC=X_WC,
+            n_tracked=n_tracked,
+            n_inliers=int(inside.sum()),
+            fit_position_sigma_m=sigma_p,
+            fit_attitude_sigma_rad=fit_th,
+        )
 
     def _retriangulate(self, kf) -> int:
         """The map points a new keyframe observes, triangulated again from the keyframe they

@@ -230,6 +230,7 @@ class VisualOdometry(LeafSystem):
                 len(vo.cand_kf),
                 corrector.n_corrections if corrector is not None else 0,
                 corrector.accumulated if corrector is not None else 1.0,
+                vo.n_plane_frames,
                 previous[-1] + 1,
             ],
             dtype=float,

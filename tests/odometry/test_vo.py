@@ -18,6 +18,7 @@ import math
 import numpy as np
 import pytest
 
+import hapticnav.odometry.vo as vo_module
 from hapticnav.common.rotation import rotation_angle_rad, rotation_exp
 from hapticnav.odometry.params import VisualOdometryParams
 from hapticnav.odometry.vo import RELOCALISE_FRAMES, MonocularVO
@@ -155,7 +156,7 @@ def test_a_camera_the_imu_says_is_moving_is_never_claimed_static(planes):
     assert statuses[False][0] == "static" and "static" not in statuses[False][1:]
 
 
-def test_tracking_loss_is_reported_relocalised_and_reinitialised(planes):
+def test_tracking_loss_is_reported_relocalised_and_reinitialised(planes, monkeypatch):
     rng = np.random.default_rng(1)
     vo = MonocularVO(INTRINSICS, VisualOdometryParams(max_corners=300, corner_min_distance_px=8))
     poses = trajectory(n_side=0)
@@ -202,6 +203,9 @@ def test_tracking_loss_is_reported_relocalised_and_reinitialised(planes):
     # points join it (n_landmarks grows, the old ones stay).
     n_points = vo.n_landmarks
     vo.points[:] += [0.0, 0.0, 50.0]  # the map out of sight
+    # (The image is still the one the last pose saw, and plane tracking would pose it on the
+    # moved points' plane, the same wall: off here, this checks the re-initialisation.)
+    monkeypatch.setattr(vo_module, "PLANE_TRACKING", False)
     statuses = []
     for j in range(RELOCALISE_FRAMES + 45):
         p = X_top[:3, 3] + [0, 0.3 * min(max(j - RELOCALISE_FRAMES, 0), 30) / 30.0, 0]
@@ -261,7 +265,6 @@ def test_candidate_points_map_a_turn_where_keyframe_matching_fails(monkeypatch):
     while moving 1.2 m sideways, so that no point of the first view stays in sight; the VO
     keeps tracking on the points the candidates add, its poses within the bound and those
     points on the walls."""
-    import hapticnav.odometry.vo as vo_module
     from hapticnav.perception.matching import MatchResult
 
     monkeypatch.setattr(vo_module, "match_keyframes", lambda *a, **k: MatchResult())
@@ -370,9 +373,9 @@ def test_thin_tracking_keeps_posing_on_few_points_with_a_larger_std(planes, monk
     """With only 14 map points left to track (no new ones: a plain wall), the VO keeps
     posing the camera (below ``min_inliers``, within the thin-tracking rule), each pose
     reported with its fit's larger std, which covers its error; where the rule is off
-    (``THIN_MIN_INLIERS`` at ``min_inliers``) the same frames are lost."""
-    import hapticnav.odometry.vo as vo_module
-
+    (``THIN_MIN_INLIERS`` at ``min_inliers``) the same frames are lost (plane tracking off:
+    it would pose the first few, test_plane_tracking.py)."""
+    monkeypatch.setattr(vo_module, "PLANE_TRACKING", False)
     results = {}
     for thin in (True, False):
         if not thin:

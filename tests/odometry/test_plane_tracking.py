@@ -1,0 +1,133 @@
+"""Plane tracking (hapticnav.odometry.plane_tracking) and the VO's use of it: a camera posed
+from the image of a flat picture where its map gives no pose (a forward approach to a
+picture of a few flat shapes, as at the paper's target).
+
+Scene: a picture of flat shapes (``random_logo``) on a wall 1.6 m ahead, rendered exactly by
+homographies at 376 x 240 px; the VO initialises on a 0.3 m climb, then the camera flies
+1.1 m towards the wall (to 0.5 m from it) and sideways, with the map's tracking disabled for
+the approach. The prior is the truth corrupted as an EKF's prediction (a few mm, 0.2 deg).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+import hapticnav.odometry.vo as vo_module
+from hapticnav.odometry import plane_tracking
+from hapticnav.odometry.params import VisualOdometryParams
+from hapticnav.odometry.vo import MonocularVO
+from hapticnav.perception.camera_model import CameraIntrinsics, look_at
+from hapticnav.perception.synthetic import TexturedPlane, random_logo, render_planes
+
+INTRINSICS = CameraIntrinsics.from_fov(376, 240)
+P0 = np.array([0.0, 0.0, 0.4])
+WALL_X_M = 1.6
+
+
+@pytest.fixture(scope="module")
+def picture():
+    return [
+        TexturedPlane(
+            texture=random_logo(500, 700, seed=2, n_shapes=40),
+            origin_W=np.array([WALL_X_M, 1.75, 2.0]),
+            axis_u_W=np.array([0.0, -1.0, 0.0]),
+            axis_v_W=np.array([0.0, 0.0, -1.0]),
+            pixel_size_m=0.005,
+        )
+    ]
+
+
+def camera_pose(p):
+    return look_at(p, np.asarray(p) + [1.0, 0.0, 0.0])
+
+
+def prior_of(X_true, rng):
+    X = X_true.copy()
+    X[:3, 3] = X_true[:3, 3] + rng.normal(0, 0.002, 3)
+    X[:3, :3] = X_true[:3, :3] @ vo_module.rotation_exp(rng.normal(0, math.radians(0.2), 3))
+    return X
+
+
+def test_the_plane_homography_carries_a_planes_pixels_between_two_cameras():
+    """``plane_homography`` is the plane's image in one camera mapped into the other's:
+    points of the plane projected in both agree to 1e-6 px; ``points_on_plane`` inverts the
+    projection."""
+    n_W = np.array([-0.9, 0.3, 0.1])
+    n_W /= np.linalg.norm(n_W)
+    d_W = -1.4
+    X_a = camera_pose([0.0, 0.0, 1.0])
+    X_b = camera_pose([0.4, -0.2, 1.1])
+    rng = np.random.default_rng(0)
+    pixels_a = rng.uniform([50, 40], [320, 200], size=(20, 2))
+    points = plane_tracking.points_on_plane(INTRINSICS, X_a, pixels_a, n_W, d_W)
+    assert np.allclose(points @ n_W, d_W)
+    p_a = (points - X_a[:3, 3]) @ X_a[:3, :3]
+    assert np.allclose(INTRINSICS.project(p_a), pixels_a, atol=1e-6)
+    p_b = (points - X_b[:3, 3]) @ X_b[:3, :3]
+    H = plane_tracking.plane_homography(INTRINSICS.K, X_a, X_b, n_W, d_W)
+    assert np.allclose(plane_tracking.apply_homography(H, pixels_a), INTRINSICS.project(p_b))
+
+
+def test_fit_plane_finds_the_plane_among_off_plane_points():
+    rng = np.random.default_rng(1)
+    n = np.array([1.0, 0.2, -0.1])
+    n /= np.linalg.norm(n)
+    u = np.cross(n, [0.0, 0.0, 1.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    on = 2.0 * n + rng.uniform(-0.5, 0.5, (12, 1)) * u + rng.uniform(-0.5, 0.5, (12, 1)) * v
+    on += rng.normal(0, 0.002, on.shape) * n
+    off = on[:4] + rng.uniform(0.1, 0.3, (4, 1)) * n
+    n_fit, d_fit, inliers, rms = plane_tracking.fit_plane(np.vstack([on, off]), 0.01)
+    if n_fit @ n < 0:
+        n_fit, d_fit = -n_fit, -d_fit
+    assert inliers[:12].all() and not inliers[12:].any()
+    assert math.degrees(math.acos(min(1.0, n_fit @ n))) < 1.0 and abs(d_fit - 2.0) < 0.005
+    assert rms < 0.004
+
+
+def _approach(picture, monkeypatch, plane_on: bool):
+    """The VO initialised on the climb, then the approach with the map's tracking off:
+    [(result, true pose)] of the approach's frames."""
+    monkeypatch.setattr(vo_module, "PLANE_TRACKING", plane_on)
+    rng = np.random.default_rng(3)
+    vo = MonocularVO(INTRINSICS, VisualOdometryParams(max_corners=300, corner_min_distance_px=8))
+    poses = [camera_pose(P0)] * 6 + [camera_pose(P0 + [0, 0, 0.3 * k / 30]) for k in range(31)]
+    k = 0
+    for X in poses:
+        gray, _ = render_planes(picture, INTRINSICS, X, background=90)
+        r = vo.process(k / 30.0, gray, prior_of(X, rng))
+        k += 1
+    assert vo.state == "tracking" and r.status == "tracking"
+    # From here the map gives no pose (as in front of the paper's target, where too few of
+    # its points are found): only plane tracking can pose the camera.
+    monkeypatch.setattr(vo, "_locate", lambda *a, **kw: (None, 0))
+    top = poses[-1][:3, 3]
+    out = []
+    for j in range(1, 41):
+        s = j / 40
+        X = camera_pose(top + [1.1 * s, 0.15 * s, -0.05 * s])
+        gray, _ = render_planes(picture, INTRINSICS, X, background=90)
+        out.append((vo.process(k / 30.0, gray, prior_of(X, rng)), X))
+        k += 1
+    return vo, out
+
+
+def test_plane_tracking_poses_a_forward_approach_the_map_cannot(picture, monkeypatch):
+    """Over the 1.1 m approach to 0.5 m from the picture every frame is posed by plane
+    tracking, within 3 cm of the truth (the plane is fitted to map points triangulated on
+    the climb; the error grows with the distance flown times the plane's distance error),
+    with its reported std covering the error; the frames are counted. Without plane
+    tracking the same frames are lost."""
+    vo, out = _approach(picture, monkeypatch, plane_on=True)
+    assert all(r.status == "plane" for r, _ in out), [r.status for r, _ in out]
+    assert vo.n_plane_frames == len(out) and vo.n_lost == 0
+    errors = np.array([np.linalg.norm(r.X_WC[:3, 3] - X[:3, 3]) for r, X in out])
+    sigmas = np.array([r.measurement_sigmas(vo.params)[0] for r, _ in out])
+    assert errors.max() < 0.03, errors
+    assert np.all(errors < 3.0 * sigmas), (errors, sigmas)
+    angle = max(vo_module.rotation_angle_rad(r.X_WC[:3, :3], X[:3, :3]) for r, X in out)
+    assert angle < math.radians(1.0)
+    _, lost = _approach(picture, monkeypatch, plane_on=False)
+    assert all(r.status == "lost" for r, _ in lost)

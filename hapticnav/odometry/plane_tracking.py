@@ -34,7 +34,11 @@ TEXTURE_GRADIENT = 40.0
 #: within this fraction of the image's size from its borders.
 GRID_SIDE = 4
 GRID_MARGIN = 0.1
+#: A block of the planarity check needs this std of gray levels (else it is plain: noise).
 BLOCK_MIN_STD = 12.0
+#: The plane's region of the reference image: the hull of its points, widened by this
+#: fraction of the image's width (the texture around the corners is the plane's too).
+REGION_MARGIN = 0.08
 
 
 def plane_in_camera(X_WC: np.ndarray, n_W: np.ndarray, d_W: float) -> tuple[np.ndarray, float]:
@@ -101,19 +105,23 @@ def _scaled(H, factor):
     return S @ H @ np.linalg.inv(S)
 
 
-def align_homography(ref_gray, cur_gray, H0) -> tuple[np.ndarray, float] | None:
+def align_homography(ref_gray, cur_gray, H0, mask=None) -> tuple[np.ndarray, float] | None:
     """The homography from ``ref_gray`` to ``cur_gray`` (uint8, same size) refined from
-    ``H0`` by ECC over :data:`ALIGN_SCALES`; ``(H, correlation coefficient at the finest
-    level)`` or None (ECC did not converge, or a degenerate result)."""
+    ``H0`` by ECC over :data:`ALIGN_SCALES` on the reference's pixels where ``mask`` (uint8,
+    None: all) is non-zero; ``(H, correlation coefficient at the finest level)`` or None (ECC
+    did not converge, or a degenerate result)."""
     H = np.asarray(H0, float)
     corr = math.nan
     criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, ALIGN_ITERATIONS, ALIGN_EPS)
     for factor in ALIGN_SCALES:
         ref, cur = _downscale(ref_gray, factor), _downscale(cur_gray, factor)
         W = _scaled(H, factor).astype(np.float32)
+        m = None
+        if mask is not None:
+            m = cv2.resize(mask, (ref.shape[1], ref.shape[0]), interpolation=cv2.INTER_NEAREST)
         try:
             corr, W = cv2.findTransformECC(
-                ref, cur, W, cv2.MOTION_HOMOGRAPHY, criteria, None, ALIGN_BLUR_PX
+                ref, cur, W, cv2.MOTION_HOMOGRAPHY, criteria, m, ALIGN_BLUR_PX
             )
         except cv2.error:
             return None
@@ -124,15 +132,21 @@ def align_homography(ref_gray, cur_gray, H0) -> tuple[np.ndarray, float] | None:
     return H, float(corr)
 
 
-def texture_grid(gray: np.ndarray, side: int = GRID_SIDE) -> np.ndarray | None:
+def texture_grid(gray: np.ndarray, mask=None, side: int = GRID_SIDE) -> np.ndarray | None:
     """Pixels (side^2, 2) on a grid spanning the textured part of ``gray`` (where the
-    gradient exceeds :data:`TEXTURE_GRADIENT`: 5th to 95th percentile of those pixels in each
-    axis), or None without texture. A plain image region tells the alignment nothing, so the
-    pose's points (and the spread its uncertainty is computed from) are where the edges are."""
+    gradient exceeds :data:`TEXTURE_GRADIENT` and ``mask``, uint8, None: everywhere, is
+    non-zero: 5th to 95th percentile of those pixels in each axis, within
+    :data:`GRID_MARGIN` of the image's size from its borders), or None without texture. A
+    plain image region tells the alignment nothing, so the pose's points (and the spread its
+    uncertainty is computed from) are where the edges are."""
     small = _downscale(gray, ALIGN_SCALES[0]).astype(np.float32)
     gx = cv2.Sobel(small, cv2.CV_32F, 1, 0, ksize=3) / 8.0
     gy = cv2.Sobel(small, cv2.CV_32F, 0, 1, ksize=3) / 8.0
-    v, u = np.nonzero(np.hypot(gx, gy) > TEXTURE_GRADIENT / 4.0)
+    textured = np.hypot(gx, gy) > TEXTURE_GRADIENT / 4.0
+    if mask is not None:
+        small_mask = cv2.resize(mask, (small.shape[1], small.shape[0]), cv2.INTER_NEAREST)
+        textured &= small_mask > 0
+    v, u = np.nonzero(textured)
     if len(u) < 20:
         return None
     f = ALIGN_SCALES[0]
@@ -165,20 +179,26 @@ def apply_homography(H: np.ndarray, pixels: np.ndarray) -> np.ndarray:
 
 
 def image_grid(intrinsics: CameraIntrinsics, side: int = 5) -> np.ndarray:
-    """Pixels (side^2, 2) on a grid spanning the whole image (the overlap of two views is the
-    fraction of one's grid the homography puts in the other)."""
+    """Pixels (side^2, 2) on a grid spanning the image within :data:`GRID_MARGIN` of its size
+    from its borders (the overlap of two views is the fraction of one's grid the homography
+    puts in the other)."""
+    w, h = intrinsics.width, intrinsics.height
     uu, vv = np.meshgrid(
-        np.linspace(0, intrinsics.width - 1, side), np.linspace(0, intrinsics.height - 1, side)
+        np.linspace(GRID_MARGIN * w, (1 - GRID_MARGIN) * w, side),
+        np.linspace(GRID_MARGIN * h, (1 - GRID_MARGIN) * h, side),
     )
     return np.column_stack((uu.ravel(), vv.ravel()))
 
 
-def block_correlations(ref_gray, cur_gray, H, blocks: int = 4, factor: int = 2) -> np.ndarray:
+def block_correlations(
+    ref_gray, cur_gray, H, mask=None, blocks: int = 4, factor: int = 2
+) -> np.ndarray:
     """The normalised cross-correlation of ``ref_gray`` and ``cur_gray`` mapped onto it by
     ``H`` (ref to cur) in each of ``blocks`` x ``blocks`` blocks of the reference, at
-    ``1 / factor`` resolution; NaN where a block is plain (its std under 4 gray levels) or not
-    seen in ``cur_gray``. One homography explains the image of one plane: an object off the
-    plane, moved by parallax, shows as a block that does not correlate."""
+    ``1 / factor`` resolution, over the pixels seen in ``cur_gray`` and in ``mask`` (uint8,
+    None: all); NaN where a block has under a quarter of its pixels there or is plain (a std
+    under :data:`BLOCK_MIN_STD` gray levels). One homography explains the image of one plane:
+    an object off the plane, moved by parallax, shows as a block that does not correlate."""
     ref = _downscale(ref_gray, factor).astype(np.float32)
     cur = _downscale(cur_gray, factor)
     Hs = _scaled(H, factor)
@@ -187,6 +207,8 @@ def block_correlations(ref_gray, cur_gray, H, blocks: int = 4, factor: int = 2) 
     warped = cv2.warpPerspective(cur, Hs, (w, h), flags=flags).astype(np.float32)
     seen = cv2.warpPerspective(np.full(cur.shape, 255, np.uint8), Hs, (w, h), flags=flags)
     seen = cv2.erode(seen, np.ones((5, 5), np.uint8)) == 255  # off the border's interpolation
+    if mask is not None:
+        seen &= cv2.resize(mask, (w, h), interpolation=cv2.INTER_NEAREST) > 0
     out = np.full((blocks, blocks), np.nan)
     for i in range(blocks):
         for j in range(blocks):
@@ -195,7 +217,7 @@ def block_correlations(ref_gray, cur_gray, H, blocks: int = 4, factor: int = 2) 
                 slice(j * w // blocks, (j + 1) * w // blocks),
             )
             m = seen[sl]
-            if m.mean() < 0.5:
+            if m.mean() < 0.25:
                 continue
             a, b = ref[sl][m], warped[sl][m]
             if a.std() < BLOCK_MIN_STD or b.std() < BLOCK_MIN_STD:
@@ -203,3 +225,14 @@ def block_correlations(ref_gray, cur_gray, H, blocks: int = 4, factor: int = 2) 
             a, b = a - a.mean(), b - b.mean()
             out[i, j] = float(a @ b / math.sqrt(float(a @ a) * float(b @ b)))
     return out
+
+
+def region_mask(shape, pixels: np.ndarray, margin: float = REGION_MARGIN) -> np.ndarray:
+    """A uint8 mask (``shape``: rows, columns) of the convex hull of ``pixels`` (N, 2),
+    widened by ``margin`` times the image's width: the image region of a plane's points."""
+    h, w = shape
+    mask = np.zeros((h, w), np.uint8)
+    hull = cv2.convexHull(np.round(np.asarray(pixels, np.float32)).astype(np.int32))
+    cv2.fillConvexPoly(mask, hull, 255)
+    r = max(1, int(round(margin * w)))
+    return cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))

@@ -382,13 +382,14 @@ class _Kf:
 
 class _PlaneReference:
     """Plane tracking's reference: a posed frame, the plane (``n_W . p = d_W``) it sees, the
-    plane's distance std, the frame's position std and its grid of textured pixels."""
+    plane's distance std, the frame's position std, the plane's region of its image (a uint8
+    mask) and its grid of textured pixels there."""
 
-    __slots__ = ("gray", "X_WC", "n_W", "d_W", "d_sigma_m", "sigma_m", "grid")
+    __slots__ = ("gray", "X_WC", "n_W", "d_W", "d_sigma_m", "sigma_m", "mask", "grid")
 
-    def __init__(self, gray, X_WC, n_W, d_W, d_sigma_m, sigma_m, grid):
+    def __init__(self, gray, X_WC, n_W, d_W, d_sigma_m, sigma_m, mask, grid):
         self.gray, self.X_WC, self.n_W, self.d_W = gray, X_WC, n_W, d_W
-        self.d_sigma_m, self.sigma_m, self.grid = d_sigma_m, sigma_m, grid
+        self.d_sigma_m, self.sigma_m, self.mask, self.grid = d_sigma_m, sigma_m, mask, grid
 
 
 class MonocularVO:
@@ -468,8 +469,8 @@ class MonocularVO:
         self._init_uv = None
         self._lost_frames = 0
         # Plane tracking: its reference (None: not plane tracking) and the last frame posed on
-        # the map (gray, X_WC, position std m, ids of the points it was fitted to), from which
-        # a reference is made.
+        # the map (gray, X_WC, position std m, ids and pixels of the points it was fitted to),
+        # from which a reference is made.
         self._plane: _PlaneReference | None = None
         self._last_posed = None
 
@@ -516,10 +517,10 @@ class MonocularVO:
             self.prev_X_WC = self.prev_X_WC.copy()
             self.prev_X_WC[:3, 3] = a + factor * (self.prev_X_WC[:3, 3] - a)
         if self._last_posed is not None:
-            gray, X, sigma, ids = self._last_posed
+            gray, X, sigma, ids, uv = self._last_posed
             X = X.copy()
             X[:3, 3] = a + factor * (X[:3, 3] - a)
-            self._last_posed = (gray, X, sigma, ids)
+            self._last_posed = (gray, X, sigma, ids, uv)
         if self._plane is not None:
             pr = self._plane
             pr.X_WC = pr.X_WC.copy()
@@ -1113,7 +1114,7 @@ class MonocularVO:
         self.n_relocalised += 1
         self.state = "tracking"
         self._init_kf = None
-        self._last_posed = (gray, X_WC, sigmas[0], ids)
+        self._last_posed = (gray, X_WC, sigmas[0], ids, uv)
         self.track_ids, self.track_uv = ids, uv.astype(np.float32)
         return VoFrameResult(
             t,
@@ -1147,7 +1148,7 @@ class MonocularVO:
             return self._lost(t, n_tracked, n_searched)
         X_WC, ids, uv, n_refound, rms, sigmas = found
         self._plane = None
-        self._last_posed = (gray, X_WC, sigmas[0], ids)
+        self._last_posed = (gray, X_WC, sigmas[0], ids, uv)
         self._follow_candidates(gray, X_WC, X_prior)
         self.track_ids = ids
         self.track_uv = uv.astype(np.float32)
@@ -1181,10 +1182,11 @@ class MonocularVO:
 
     def _view_plane(self, X_WC, ids):
         """The plane of the map points ``ids`` (those a pose of camera ``X_WC`` was fitted
-        to): ``(n_W, d_W, distance std m)``, or None where fewer than
+        to): ``(n_W, d_W, distance std m, (N,) bool)``, or None where fewer than
         :data:`PLANE_MIN_POINTS` or than :data:`PLANE_MIN_FRACTION` of them lie within
         :data:`PLANE_TOLERANCE` of their median depth of one plane, or it is seen edge-on
-        (more than 60 deg from the optical axis). The distance's std is the larger of the
+        (more than 60 deg from the optical axis); the last item says which points lie on it.
+        The distance's std is the larger of the
         points' RMS distance to the plane and their median depth std
         (:meth:`_depth_sigmas`): their errors are those of one map, not independent."""
         ids = np.asarray(ids, int)
@@ -1201,7 +1203,7 @@ class MonocularVO:
         if abs(float(n_W @ X_WC[:3, 2])) < 0.5:
             return None
         _, depth_sigma = self._depth_sigmas(ids[inl])
-        return n_W, d_W, max(rms, float(np.median(depth_sigma)))
+        return n_W, d_W, max(rms, float(np.median(depth_sigma))), inl
 
     def _track_plane(self, t, gray, X_prior, n_tracked) -> VoFrameResult | None:
         """The pose from the image of a plane (:data:`PLANE_TRACKING`): the homography of the
@@ -1215,12 +1217,16 @@ class MonocularVO:
         if self._plane is None:
             if self._last_posed is None:
                 return None
-            ref_gray, X_ref, sigma_ref, ref_ids = self._last_posed
+            ref_gray, X_ref, sigma_ref, ref_ids, ref_uv = self._last_posed
             plane = self._view_plane(X_ref, ref_ids)
-            grid = plane_tracking.texture_grid(ref_gray)
-            if plane is None or grid is None:
+            if plane is None:
                 return None
-            self._plane = _PlaneReference(ref_gray, X_ref, *plane, sigma_ref, grid)
+            n_W, d_W, d_sigma, on_plane = plane
+            mask = plane_tracking.region_mask(ref_gray.shape, ref_uv[on_plane])
+            grid = plane_tracking.texture_grid(ref_gray, mask)
+            if grid is None:
+                return None
+            self._plane = _PlaneReference(ref_gray, X_ref, n_W, d_W, d_sigma, sigma_ref, mask, grid)
         pr = self._plane
         # The prediction: the last pose moved as the prior moved since the last frame (the EKF
         # follows these poses; where it is off them, its motion is still the IMU's).
@@ -1228,13 +1234,13 @@ class MonocularVO:
         if self.prev_X_WC is not None and self._prev_prior is not None:
             X_pred = self.prev_X_WC @ invert_pose(self._prev_prior) @ X_prior
         H0 = plane_tracking.plane_homography(self.K, pr.X_WC, X_pred, pr.n_W, pr.d_W)
-        aligned = plane_tracking.align_homography(pr.gray, gray, H0)
+        aligned = plane_tracking.align_homography(pr.gray, gray, H0, pr.mask)
         if aligned is None or aligned[1] < PLANE_MIN_CORRELATION:
             return None
         H, _ = aligned
         # One plane in view: every textured block of the image is explained by the homography
         # (an object off the plane, moved by parallax, is not).
-        blocks = plane_tracking.block_correlations(pr.gray, gray, H)
+        blocks = plane_tracking.block_correlations(pr.gray, gray, H, pr.mask)
         if np.isfinite(blocks).sum() < 2 or np.nanmin(blocks) < PLANE_MIN_CORRELATION:
             return None
         uv = plane_tracking.apply_homography(H, pr.grid)
@@ -1277,10 +1283,13 @@ class MonocularVO:
             overlap < PLANE_REANCHOR_OVERLAP
             or not 1.0 / PLANE_REANCHOR_SCALE < ratio < PLANE_REANCHOR_SCALE
         ):
-            grid = plane_tracking.texture_grid(gray)
+            # The plane's region carried into this image.
+            h, w = gray.shape
+            mask = cv2.warpPerspective(pr.mask, H, (w, h), flags=cv2.INTER_NEAREST)
+            grid = plane_tracking.texture_grid(gray, mask)
             if grid is not None:
                 self._plane = _PlaneReference(
-                    gray, X_WC, pr.n_W, pr.d_W, pr.d_sigma_m, sigma_p, grid
+                    gray, X_WC, pr.n_W, pr.d_W, pr.d_sigma_m, sigma_p, mask, grid
                 )
         self.n_plane_frames += 1
         return VoFrameResult(

@@ -131,3 +131,64 @@ def test_plane_tracking_poses_a_forward_approach_the_map_cannot(picture, monkeyp
     assert angle < math.radians(1.0)
     _, lost = _approach(picture, monkeypatch, plane_on=False)
     assert all(r.status == "lost" for r, _ in lost)
+
+
+def _sideways_past_a_panel(monkeypatch, block_check: bool):
+    """The picture with a textured panel 0.6 m in front of it, on the image's left; after the
+    climb the camera moves 0.3 m to the right with the map's tracking off: [(result, pose)]."""
+    from hapticnav.perception.synthetic import random_texture
+
+    scene = [
+        TexturedPlane(
+            texture=random_logo(500, 700, seed=2, n_shapes=40),
+            origin_W=np.array([WALL_X_M, 1.75, 2.0]),
+            axis_u_W=np.array([0.0, -1.0, 0.0]),
+            axis_v_W=np.array([0.0, 0.0, -1.0]),
+            pixel_size_m=0.005,
+        ),
+        TexturedPlane(
+            texture=random_texture(120, 80, seed=7, block_px=5),
+            origin_W=np.array([WALL_X_M - 0.6, 0.45, 0.9]),
+            axis_u_W=np.array([0.0, -1.0, 0.0]),
+            axis_v_W=np.array([0.0, 0.0, -1.0]),
+            pixel_size_m=0.005,
+        ),
+    ]
+    if not block_check:
+        monkeypatch.setattr(plane_tracking, "block_correlations", lambda *a, **kw: np.ones((4, 4)))
+    rng = np.random.default_rng(4)
+    vo = MonocularVO(INTRINSICS, VisualOdometryParams(max_corners=300, corner_min_distance_px=8))
+    poses = [camera_pose(P0)] * 6 + [camera_pose(P0 + [0, 0, 0.3 * k / 30]) for k in range(31)]
+    k = 0
+    for X in poses:
+        gray, _ = render_planes(scene, INTRINSICS, X, background=90)
+        vo.process(k / 30.0, gray, prior_of(X, rng))
+        k += 1
+    assert vo.state == "tracking"
+    monkeypatch.setattr(vo, "_locate", lambda *a, **kw: (None, 0))
+    top = poses[-1][:3, 3]
+    out = []
+    for j in range(1, 31):
+        X = camera_pose(top + [0.0, -0.3 * j / 30, 0.0])
+        gray, _ = render_planes(scene, INTRINSICS, X, background=90)
+        out.append((vo.process(k / 30.0, gray, prior_of(X, rng)), X))
+        k += 1
+    return vo, out
+
+
+def test_plane_tracking_stops_where_parallax_shows_something_off_the_plane(monkeypatch):
+    """Most map points lie on a textured panel 0.6 m in front of the picture: the plane is
+    the panel's and its region of the image (the hull of its points, widened) takes in some
+    of the picture behind. Moving sideways, the picture's part of the region moves by
+    parallax (2.6 px per cm at full resolution); every textured block must correlate after
+    the alignment, so plane tracking stops within 10 cm (at about 7 cm), its poses until then
+    within 1 cm and 3 stds of the truth. Without the block check it goes on for 15 cm."""
+    vo, out = _sideways_past_a_panel(monkeypatch, block_check=True)
+    statuses = [r.status for r, _ in out]
+    first_lost = statuses.index("lost")
+    assert first_lost <= 10 and set(statuses[:first_lost]) == {"plane"}, statuses
+    for r, X in out[:first_lost]:
+        error = np.linalg.norm(r.X_WC[:3, 3] - X[:3, 3])
+        assert error < min(0.01, 3.0 * r.measurement_sigmas(vo.params)[0]), error
+    _, unchecked = _sideways_past_a_panel(monkeypatch, block_check=False)
+    assert [r.status for r, _ in unchecked[:15]] == ["plane"] * 15

@@ -51,6 +51,13 @@ version of that idea with the perception package's building blocks:
   than ``min_inliers`` but at least :data:`THIN_MIN_INLIERS` inliers is kept if that std is
   within :data:`THIN_MAX_SIGMA_M` (:func:`thin_pose_accepted`; near a plain wall the few
   corners carry the pose until new points are triangulated).
+- **Plane tracking** (:mod:`hapticnav.odometry.plane_tracking`). Where the map gives no pose
+  while tracking (close to a flat picture: a few magnified shapes, too few corners), the pose
+  comes from the homography of the plane's region of the last posed frame into the current
+  image (the plane fitted to the map points that frame's pose was fitted to; ECC alignment),
+  with a std that grows with the distance moved from that frame; refused where anything in
+  the region moves off the homography (parallax: not one plane). Status ``plane``, counted
+  in :attr:`MonocularVO.n_plane_frames`; the map is searched meanwhile and taken up again.
 - **Loss and relocalisation on the kept map**. Fewer than ``min_inliers`` PnP inliers (thin
   tracking aside), or a
   pose that jumps more than 0.5 m / 20 deg from the prediction, is a loss: the frame reports

@@ -70,7 +70,8 @@ class VisualOdometry(LeafSystem):
       ``valid`` is 0 on frames without a pose (initialising, lost).
     - ``diagnostics`` (``run_schema.VO_DIAGNOSTICS_LABELS``): status, counts,
       (re)initialisations, losses, processing time, candidate points, the scale corrections
-      started and the product of the factors applied to the map. A loss is never silent:
+      started and the product of the factors applied to the map, the frames posed by plane
+      tracking (status 7: :mod:`hapticnav.odometry.plane_tracking`). A loss is never silent:
       ``n_lost`` counts it and the status is 5.
 
     Timing as the ``perception`` block: at each camera instant ``t_k`` the prior is sampled

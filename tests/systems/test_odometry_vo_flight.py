@@ -67,5 +67,7 @@ def test_vo_initialises_and_tracks_in_the_loop():
     m = odometry_metrics(logs)
     assert m["odometry_max_error_m"] < 0.03, m
     assert m["vo_reinitialisations"] == 0
+    # Tracked on the map throughout: no frame needed plane tracking (counted in both).
+    assert m["vo_plane_frames"] == 0 and frames[-1, col["n_plane_frames"]] == 0
     # The vehicle did take off (on the estimate).
     assert columns(truth[-1], STATE_LABELS, "z") > 0.5

@@ -24,8 +24,8 @@ from hapticnav.perception.camera_model import CameraIntrinsics
 #: Downscale factors of the alignment's pyramid, coarse first (1/4, then 1/2 resolution).
 ALIGN_SCALES = (4, 2)
 #: ECC iterations and convergence threshold per pyramid level.
-ALIGN_ITERATIONS = 30
-ALIGN_EPS = 1e-4
+ALIGN_ITERATIONS = 15
+ALIGN_EPS = 1e-3
 #: Gaussian smoothing of both images inside ECC (kernel size, px at each level).
 ALIGN_BLUR_PX = 3
 #: A pixel is texture where its gradient (Sobel, at 1/4 resolution) exceeds this, gray levels.

@@ -476,8 +476,8 @@ class MonocularVO:
         self._init_uv = None
         self._lost_frames = 0
         # Plane tracking: its reference (None: not plane tracking) and the last frame posed on
-        # the map (gray, X_WC, position std m, ids and pixels of the points it was fitted to),
-        # from which a reference is made.
+        # the map (gray, X_WC, the position std reported with it m, ids and pixels of the
+        # points it was fitted to), from which a reference is made.
         self._plane: _PlaneReference | None = None
         self._last_posed = None
 
@@ -1121,7 +1121,8 @@ class MonocularVO:
         self.n_relocalised += 1
         self.state = "tracking"
         self._init_kf = None
-        self._last_posed = (gray, X_WC, sigmas[0], ids, uv)
+        sigma = max(sigmas[0], self.params.position_sigma_m)
+        self._last_posed = (gray, X_WC, sigma, ids, uv)
         self.track_ids, self.track_uv = ids, uv.astype(np.float32)
         return VoFrameResult(
             t,
@@ -1155,7 +1156,7 @@ class MonocularVO:
             return self._lost(t, n_tracked, n_searched)
         X_WC, ids, uv, n_refound, rms, sigmas = found
         self._plane = None
-        self._last_posed = (gray, X_WC, sigmas[0], ids, uv)
+        self._last_posed = (gray, X_WC, max(sigmas[0], p.position_sigma_m), ids, uv)
         self._follow_candidates(gray, X_WC, X_prior)
         self.track_ids = ids
         self.track_uv = uv.astype(np.float32)
@@ -1193,9 +1194,9 @@ class MonocularVO:
         :data:`PLANE_MIN_POINTS` or than :data:`PLANE_MIN_FRACTION` of them lie within
         :data:`PLANE_TOLERANCE` of their median depth of one plane, or it is seen edge-on
         (more than 60 deg from the optical axis); the last item says which points lie on it.
-        The distance's std is the larger of the
-        points' RMS distance to the plane and their median depth std
-        (:meth:`_depth_sigmas`): their errors are those of one map, not independent."""
+        The distance's std is the larger of the points' RMS distance to the plane and their
+        median depth std (:meth:`_depth_sigmas`): their errors are those of one map, not
+        independent."""
         ids = np.asarray(ids, int)
         if len(ids) < PLANE_MIN_POINTS:
             return None
@@ -1214,13 +1215,15 @@ class MonocularVO:
 
     def _track_plane(self, t, gray, X_prior, n_tracked) -> VoFrameResult | None:
         """The pose from the image of a plane (:data:`PLANE_TRACKING`): the homography of the
-        reference frame's view of the plane into this image, predicted from ``X_prior`` and
-        refined by ECC (:func:`plane_tracking.align_homography`), then PnP on the reference's
-        grid of textured pixels put on the plane and carried by the homography, refined with
-        the attitude prior. Its position std combines the fit's (:func:`pose_fit_sigmas`, each
-        grid point to ``FIT_PIXEL_SIGMA_PX``), the reference's and the plane distance's
-        relative error times the distance moved from the reference (the homography's
-        translation is known relative to that distance). A "plane" result, or None."""
+        plane's region of the reference frame into this image, predicted from the last pose
+        moved as ``X_prior`` moved since the last frame and refined by ECC
+        (:func:`plane_tracking.align_homography`), then PnP on the reference's grid of textured
+        pixels put on the plane and carried by the homography, refined with the attitude
+        prior. Its position std combines the fit's (:func:`pose_fit_sigmas`, each grid point
+        to ``FIT_PIXEL_SIGMA_PX``), the reference's (as reported with it: at least
+        ``position_sigma_m``) and the plane distance's relative error times the distance moved
+        from the reference (the homography's translation is known relative to that distance).
+        A "plane" result, or None."""
         if self._plane is None:
             if self._last_posed is None:
                 return None

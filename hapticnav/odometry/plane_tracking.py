@@ -36,8 +36,8 @@ GRID_SIDE = 4
 GRID_MARGIN = 0.1
 #: A block of the planarity check needs this std of gray levels (else it is plain: noise).
 BLOCK_MIN_STD = 12.0
-#: The plane's region of the reference image: the hull of its points, widened by this
-#: fraction of the image's width (the texture around the corners is the plane's too).
+#: The plane's region of the reference image excludes discs of this radius (a fraction of the
+#: image's width) around the map points off the plane.
 REGION_MARGIN = 0.08
 
 
@@ -191,12 +191,12 @@ def image_grid(intrinsics: CameraIntrinsics, side: int = 5) -> np.ndarray:
 
 
 def block_correlations(
-    ref_gray, cur_gray, H, mask=None, blocks: int = 4, factor: int = 2
+    ref_gray, cur_gray, H, mask=None, blocks: int = 4, factor: int = 4
 ) -> np.ndarray:
     """The normalised cross-correlation of ``ref_gray`` and ``cur_gray`` mapped onto it by
     ``H`` (ref to cur) in each of ``blocks`` x ``blocks`` blocks of the reference, at
     ``1 / factor`` resolution, over the pixels seen in ``cur_gray`` and in ``mask`` (uint8,
-    None: all); NaN where a block has under a quarter of its pixels there or is plain (a std
+    None: all); NaN where a block has under half of its pixels there or is plain (a std
     under :data:`BLOCK_MIN_STD` gray levels). One homography explains the image of one plane:
     an object off the plane, moved by parallax, shows as a block that does not correlate."""
     ref = _downscale(ref_gray, factor).astype(np.float32)
@@ -217,7 +217,7 @@ def block_correlations(
                 slice(j * w // blocks, (j + 1) * w // blocks),
             )
             m = seen[sl]
-            if m.mean() < 0.25:
+            if m.mean() < 0.5:
                 continue
             a, b = ref[sl][m], warped[sl][m]
             if a.std() < BLOCK_MIN_STD or b.std() < BLOCK_MIN_STD:
@@ -227,12 +227,13 @@ def block_correlations(
     return out
 
 
-def region_mask(shape, pixels: np.ndarray, margin: float = REGION_MARGIN) -> np.ndarray:
-    """A uint8 mask (``shape``: rows, columns) of the convex hull of ``pixels`` (N, 2),
-    widened by ``margin`` times the image's width: the image region of a plane's points."""
+def region_mask(shape, off_plane_pixels: np.ndarray, margin: float = REGION_MARGIN) -> np.ndarray:
+    """A uint8 mask (``shape``: rows, columns) of the plane's region of an image: all of it but
+    the discs of radius ``margin`` times the image's width around ``off_plane_pixels`` (N, 2),
+    the pixels of the map points seen there that are not on the plane."""
     h, w = shape
-    mask = np.zeros((h, w), np.uint8)
-    hull = cv2.convexHull(np.round(np.asarray(pixels, np.float32)).astype(np.int32))
-    cv2.fillConvexPoly(mask, hull, 255)
+    mask = np.full((h, w), 255, np.uint8)
     r = max(1, int(round(margin * w)))
-    return cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+    for u, v in np.round(np.asarray(off_plane_pixels, float)).astype(int).reshape(-1, 2):
+        cv2.circle(mask, (int(u), int(v)), r, 0, -1)
+    return mask

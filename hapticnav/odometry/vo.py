@@ -479,6 +479,7 @@ class MonocularVO:
         # the map (gray, X_WC, the position std reported with it m, ids and pixels of the
         # points it was fitted to), from which a reference is made.
         self._plane: _PlaneReference | None = None
+        self._plane_last = None  # the last plane pose and the prior at its frame
         self._last_posed = None
 
     @property
@@ -534,6 +535,10 @@ class MonocularVO:
             pr.X_WC[:3, 3] = a + factor * (pr.X_WC[:3, 3] - a)
             pr.d_W = float(pr.n_W @ a + factor * (pr.d_W - pr.n_W @ a))
             pr.d_sigma_m *= factor
+        if self._plane_last is not None:
+            X = self._plane_last[0].copy()
+            X[:3, 3] = a + factor * (X[:3, 3] - a)
+            self._plane_last = (X, self._plane_last[1])
 
     # ------------------------------------------------------------------ helpers
     def _track(self, img0, img1, uv0, guess, fb_max, levels=None):
@@ -1121,6 +1126,7 @@ class MonocularVO:
         self.n_relocalised += 1
         self.state = "tracking"
         self._init_kf = None
+        self._plane = self._plane_last = None
         sigma = max(sigmas[0], self.params.position_sigma_m)
         self._last_posed = (gray, X_WC, sigma, ids, uv)
         self.track_ids, self.track_uv = ids, uv.astype(np.float32)
@@ -1155,7 +1161,7 @@ class MonocularVO:
                     return plane
             return self._lost(t, n_tracked, n_searched)
         X_WC, ids, uv, n_refound, rms, sigmas = found
-        self._plane = None
+        self._plane = self._plane_last = None
         self._last_posed = (gray, X_WC, max(sigmas[0], p.position_sigma_m), ids, uv)
         self._follow_candidates(gray, X_WC, X_prior)
         self.track_ids = ids
@@ -1232,17 +1238,23 @@ class MonocularVO:
             if plane is None:
                 return None
             n_W, d_W, d_sigma, on_plane = plane
-            mask = plane_tracking.region_mask(ref_gray.shape, ref_uv[on_plane])
+            mask = plane_tracking.region_mask(ref_gray.shape, ref_uv[~on_plane])
             grid = plane_tracking.texture_grid(ref_gray, mask)
             if grid is None:
                 return None
             self._plane = _PlaneReference(ref_gray, X_ref, n_W, d_W, d_sigma, sigma_ref, mask, grid)
         pr = self._plane
-        # The prediction: the last pose moved as the prior moved since the last frame (the EKF
-        # follows these poses; where it is off them, its motion is still the IMU's).
-        X_pred = X_prior
-        if self.prev_X_WC is not None and self._prev_prior is not None:
-            X_pred = self.prev_X_WC @ invert_pose(self._prev_prior) @ X_prior
+        # The prediction: the prior's attitude (the gyro's and gravity's, absolute: it holds the
+        # attitude the homography alone lets drift), and the last position moved as the prior
+        # moved since (the EKF follows these poses; where it is off them, its motion is still
+        # the IMU's). The last plane pose if any (a frame it failed in has only the prior),
+        # else the last tracked frame's.
+        last = self._plane_last
+        if last is None and self.prev_X_WC is not None and self._prev_prior is not None:
+            last = (self.prev_X_WC, self._prev_prior)
+        X_pred = X_prior.copy()
+        if last is not None:
+            X_pred[:3, 3] = last[0][:3, 3] + X_prior[:3, 3] - last[1][:3, 3]
         H0 = plane_tracking.plane_homography(self.K, pr.X_WC, X_pred, pr.n_W, pr.d_W)
         aligned = plane_tracking.align_homography(pr.gray, gray, H0, pr.mask)
         if aligned is None or aligned[1] < PLANE_MIN_CORRELATION:
@@ -1293,14 +1305,17 @@ class MonocularVO:
             overlap < PLANE_REANCHOR_OVERLAP
             or not 1.0 / PLANE_REANCHOR_SCALE < ratio < PLANE_REANCHOR_SCALE
         ):
-            # The plane's region carried into this image.
+            # The plane's region carried into this image: what it excludes (around the points
+            # off the plane) is carried; what the reference did not see is the plane's.
             h, w = gray.shape
-            mask = cv2.warpPerspective(pr.mask, H, (w, h), flags=cv2.INTER_NEAREST)
+            excluded = cv2.warpPerspective(255 - pr.mask, H, (w, h), flags=cv2.INTER_NEAREST)
+            mask = 255 - excluded
             grid = plane_tracking.texture_grid(gray, mask)
             if grid is not None:
                 self._plane = _PlaneReference(
                     gray, X_WC, pr.n_W, pr.d_W, pr.d_sigma_m, sigma_p, mask, grid
                 )
+        self._plane_last = (X_WC, X_prior)
         self.n_plane_frames += 1
         return VoFrameResult(
             t,

@@ -178,17 +178,24 @@ def _sideways_past_a_panel(monkeypatch, block_check: bool):
 
 def test_plane_tracking_stops_where_parallax_shows_something_off_the_plane(monkeypatch):
     """Most map points lie on a textured panel 0.6 m in front of the picture: the plane is
-    the panel's and its region of the image (the hull of its points, widened) takes in some
-    of the picture behind. Moving sideways, the picture's part of the region moves by
-    parallax (2.6 px per cm at full resolution); every textured block must correlate after
-    the alignment, so plane tracking stops within 10 cm (at about 7 cm), its poses until then
-    within 1 cm and 3 stds of the truth. Without the block check it goes on for 15 cm."""
+    the panel's, and the picture behind, around it, is in the plane's region of the image
+    (all of it but the neighbourhoods of the points off the plane). Moving sideways, the
+    picture moves by parallax against the panel (2.6 px per cm at full resolution); every
+    textured block must correlate after the alignment, so plane tracking stops within 10 cm
+    (at 6 cm), its poses until then within 1.5 cm and 3 stds of the truth. Without the block
+    check it goes on for 13 frames, into errors of more than 2.5 stds (3.4 cm)."""
     vo, out = _sideways_past_a_panel(monkeypatch, block_check=True)
     statuses = [r.status for r, _ in out]
     first_lost = statuses.index("lost")
     assert first_lost <= 10 and set(statuses[:first_lost]) == {"plane"}, statuses
     for r, X in out[:first_lost]:
         error = np.linalg.norm(r.X_WC[:3, 3] - X[:3, 3])
-        assert error < min(0.01, 3.0 * r.measurement_sigmas(vo.params)[0]), error
-    _, unchecked = _sideways_past_a_panel(monkeypatch, block_check=False)
-    assert [r.status for r, _ in unchecked[:15]] == ["plane"] * 15
+        assert error < min(0.015, 3.0 * r.measurement_sigmas(vo.params)[0]), error
+    vo, unchecked = _sideways_past_a_panel(monkeypatch, block_check=False)
+    posed = [(r, X) for r, X in unchecked if r.status == "plane"]
+    assert len(posed) >= 12
+    ratio = max(
+        np.linalg.norm(r.X_WC[:3, 3] - X[:3, 3]) / r.measurement_sigmas(vo.params)[0]
+        for r, X in posed
+    )
+    assert ratio > 2.5, ratio

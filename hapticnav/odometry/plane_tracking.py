@@ -5,11 +5,13 @@ too few for PnP on map points, but their edges fill the image. The image of a pl
 cameras is related by a homography (Hartley & Zisserman, Multiple View Geometry, 13.1): for a
 plane ``n_r . x_r = d_r`` in the reference camera's frame, a reference pixel ``u_r`` is seen
 at ``u_c ~ K (R_cr + t_cr n_r^T / d_r) K^-1 u_r``. With the plane known (fitted to the VO's
-map points) the homography is predicted from the EKF's pose, refined by direct alignment of
-the two images (Evangelidis & Psarakis' ECC, ``cv2.findTransformECC``, on a two-level image
-pyramid, every pixel weighing: edges, not corners, carry it), and the current pose solved by
-PnP on reference pixels spread over the image's texture, put on the plane and carried into the
-current image by the homography.
+map points) the homography is predicted from the EKF's attitude and motion, refined by direct
+alignment of the plane's region of the two images (Evangelidis & Psarakis' ECC,
+``cv2.findTransformECC``, on a two-level image pyramid, every pixel weighing: edges, not
+corners, carry it), checked block by block (one homography explains one plane: what is off it
+moves by parallax), and the current pose solved by PnP on reference pixels spread over the
+region's texture, put on the plane and carried into the current image by the homography. The
+VO's use of it: :meth:`hapticnav.odometry.vo.MonocularVO._track_plane`.
 """
 
 from __future__ import annotations

@@ -45,6 +45,7 @@ from pathlib import Path
 import _report
 import numpy as np
 
+from hapticnav.analysis.outcome import MIN_CLEARANCE_M, STOP_TOLERANCE_M, missed_targets
 from hapticnav.analysis.perception import inspection_end_s
 from hapticnav.cli.scenario import write_generated
 from hapticnav.common.errors import ConfigError
@@ -56,14 +57,11 @@ from hapticnav.simulation.sweep import (
     planned_points,
     run_sweep,
 )
+from hapticnav.teleop.forcefield import VisionForceParams
 from hapticnav.world.texture_sources import TEXTURE_SOURCES, collect
 
-#: Success criteria (the paper experiment's outcome targets, tests/test_paper_experiment.py).
-MIN_CLEARANCE_M = 0.10
-FINAL_DISTANCE_M = 0.50
-FINAL_TOLERANCE_M = 0.05
-#: The odometry's error bound with the vehicle's own odometry (vision-only target), m.
-MAX_ATE_M = 0.05
+#: Success: the paper experiment's outcome targets (hapticnav.analysis.outcome) but the map's,
+#: which a room's table shows beside them.
 #: The vehicle is at rest below this speed, m/s.
 REST_SPEED_M_PER_S = 0.05
 
@@ -108,19 +106,12 @@ def _row(seed, map_source, point_dir: Path, scenario, map_only: bool = False) ->
         row["stop_distance_m"] = stop_distance(point_dir, scenario.target.position_m, last_hands_on)
     except (OSError, KeyError):
         row["stop_distance_m"] = math.nan
-    reasons = []
-    if row["status"] != "completed":
-        reasons.append(row["status"])
-    if row["collisions"] != 0:
-        reasons.append(f"{row['collisions']} contact samples")
-    if not row["min_clearance_m"] >= MIN_CLEARANCE_M:
-        reasons.append(f"clearance {row['min_clearance_m']:.3f} m")
-    if not abs(row["final_distance_m"] - FINAL_DISTANCE_M) <= FINAL_TOLERANCE_M:
-        reasons.append(f"final distance {row['final_distance_m']:.3f} m")
-    if row["pose_source"] == "visual_odometry" and not (
-        row["ate_m"] is not None and row["ate_m"] <= MAX_ATE_M
-    ):
-        reasons.append(f"ATE {_fmt(row['ate_m'])} m")
+    reasons = missed_targets(
+        m,
+        safety_distance_m=scenario.vision_force.safety_distance_m,
+        judge_ate=row["pose_source"] == "visual_odometry",
+        judge_map=False,
+    )
     row["success"] = not reasons
     row["why"] = ", ".join(reasons)
     return row
@@ -186,10 +177,11 @@ def plot(rows: list[dict], path: Path) -> None:
                         color=color, label=label, zorder=3)  # fmt: skip
         axes[1].scatter(seeds, [r["min_clearance_m"] for r in done], marker=marker,
                         color=color, label=label)  # fmt: skip
-    axes[0].axhspan(FINAL_DISTANCE_M - FINAL_TOLERANCE_M, FINAL_DISTANCE_M + FINAL_TOLERANCE_M,
-                    color="0.85", label="0.50 +- 0.05 m", zorder=0)  # fmt: skip
+    stop = VisionForceParams().safety_distance_m
+    axes[0].axhspan(stop - STOP_TOLERANCE_M, stop + STOP_TOLERANCE_M, color="0.85",
+                    label=f"{stop:.2f} +- {STOP_TOLERANCE_M:.2f} m", zorder=0)  # fmt: skip
     axes[0].set(xlabel="room seed", ylabel="final distance to the target (m)")
-    axes[1].axhline(MIN_CLEARANCE_M, color="k", ls="--", label="0.10 m")
+    axes[1].axhline(MIN_CLEARANCE_M, color="k", ls="--", label=f"{MIN_CLEARANCE_M:.2f} m")
     axes[1].set(xlabel="room seed", ylabel="minimum clearance (m)")
     for ax in axes:
         ax.grid(alpha=0.3)

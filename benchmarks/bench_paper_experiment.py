@@ -10,7 +10,9 @@ time factor with the perception's share of the wall time::
 
 The seed (``random_seed``) drives the IMU and mocap noise. ``--write-docs`` puts the table in
 this benchmark's section of docs/benchmarks.md. ``--set FIELD=VALUE`` (repeatable) overrides any
-scenario field, as ``hapticnav simulate --set`` does; each row names how the run ended.
+scenario field, as ``hapticnav simulate --set`` does; each row names how the run ended and
+whether it met the targets (``hapticnav.analysis.outcome.missed_targets``: a run that completed
+far from the target, or with the ATE over 5 cm on the vehicle's own odometry, does not).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from pathlib import Path
 
 import _report
 
+from hapticnav.analysis.outcome import missed_targets
 from hapticnav.config.scenario import load_scenario
 from hapticnav.simulation.run import RunFailed, run
 
@@ -59,7 +62,7 @@ def main(argv=None) -> None:
         "recall >= 0.5, target error <= 0.10, tank >= 0.01, RTF >= 1"
     )
     table = report.table(
-        [("seed", 4)] + [(name, 24) for name, _ in COLUMNS],
+        [("seed", 4), ("meets targets", 24)] + [(name, 24) for name, _ in COLUMNS],
         title=f"default scenario, {'; '.join(args.overrides) or 'as shipped'}, "
         f"{args.duration:g} s per seed",
     )
@@ -86,7 +89,13 @@ def main(argv=None) -> None:
         for name, fmt in COLUMNS:
             value = m.get(name)
             cells.append("-" if value is None else fmt.format(value))
-        table.add(seed, *cells)
+        # A completed run may have failed its task (e.g. stopped metres from the target).
+        missed = missed_targets(
+            m,
+            safety_distance_m=scenario.vision_force.safety_distance_m,
+            judge_ate=scenario.odometry.pose_source == "visual_odometry",
+        )
+        table.add(seed, "yes" if not missed else "no: " + ", ".join(missed), *cells)
     report.finish()
 
 

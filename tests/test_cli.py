@@ -45,6 +45,11 @@ def test_simulate_writes_the_run_folder(tmp_path):
         assert key in metrics, key
     assert metrics["status"] == "completed"
     assert metrics["duration_s"] == pytest.approx(1.0)
+    # Completed is not the task done: after 1 s the vehicle is metres from the target, and the
+    # summary says so with the distance.
+    assert metrics["final_target_distance_m"] > 7.0
+    assert metrics["target_reached"] is False
+    assert "(target NOT reached: the stop is 0.5 +- 0.05 m)" in proc.stdout
     # The logs are readable with numpy alone, with the documented layout.
     signals = json.loads((out / "signals.json").read_text())
     with np.load(out / "logs.npz") as logs:

@@ -5,14 +5,16 @@ run a scenario and write a run folder.
 Exit codes: 0 completed; 1 failed or diverged (a health monitor or an error: the cause is
 printed in one line, the logs are kept); 2 bad input (one line); 130 / 143 / 129 interrupted
 by SIGINT / SIGTERM / SIGHUP (the run folder is written with what was logged). The summary of a
-completed run names every injected fault that never acted (scheduled at or after the run's
-end)."""
+completed run gives its final distance to the target and whether the target was reached (the
+stop at the vision force's safety distance; a completed run may end metres away) and names
+every injected fault that never acted (scheduled at or after the run's end)."""
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
 
+from hapticnav.analysis.outcome import STOP_TOLERANCE_M
 from hapticnav.cli._common import (
     add_foxglove_argument,
     add_scenario_argument,
@@ -81,6 +83,12 @@ def run_command(args) -> int:
     for key in ("duration_s", "real_time_factor", "min_clearance_m", "collisions"):
         if key in m:
             say(f"  {key}: {m[key]:.4g}" if isinstance(m[key], float) else f"  {key}: {m[key]}")
+    if "target_reached" in m:  # a completed run is not a done task: say where it stopped
+        verdict = "reached" if m["target_reached"] else "NOT reached"
+        say(
+            f"  final_target_distance_m: {m['final_target_distance_m']:.3f} (target {verdict}: "
+            f"the stop is {scenario.vision_force.safety_distance_m:g} +- {STOP_TOLERANCE_M:g} m)"
+        )
     for line in faults_not_acted(m):
         say(f"  {line}")
     if meshcat is not None and sys.stdin.isatty():

@@ -50,6 +50,7 @@ from pydrake.systems.framework import EventStatus
 
 from hapticnav.analysis.logs import LabelledLogs, signal_labels
 from hapticnav.analysis.odometry import odometry_metrics, write_tum_trajectories
+from hapticnav.analysis.outcome import target_reached
 from hapticnav.common.labels import STATE_LABELS, XYZ, column_index
 from hapticnav.common.worker import wait_policy
 from hapticnav.config.scenario import Scenario, dump_scenario
@@ -195,8 +196,11 @@ def compute_metrics(
     - ``tracking_rms_m`` / ``tracking_max_m``: RMS and maximum of ``|p_WB - x_desired|`` over
       the logged samples (x_desired: the scripted reference or the virtual slave's x_v).
     - teleoperation runs: ``final_target_distance_m`` (vehicle centre to the target plate's
-      centre at the end), ``tank_min_J`` / ``tank_floor_J`` (the supervisor's tank energy minimum
-      and its floor epsilon), ``max_repulsive_force_N``, ``max_feedback_force_N``; the
+      centre at the end), ``target_reached`` (that distance within
+      :data:`~hapticnav.analysis.outcome.STOP_TOLERANCE_M` of the vision force's safety
+      distance: the task done, which a ``completed`` status does not say), ``tank_min_J`` /
+      ``tank_floor_J`` (the supervisor's tank energy minimum and its floor epsilon),
+      ``max_repulsive_force_N``, ``max_feedback_force_N``; the
       supervisor's ``min_tank_energy_J``, ``energy_balance_error_J`` and
       ``supervisor_active_fraction`` (:func:`hapticnav.energy.metrics.supervisor_metrics`).
     """
@@ -221,6 +225,9 @@ def compute_metrics(
             target = np.asarray(scenario.target.position_m)
             p_end = state[-1, column_index(STATE_LABELS, *XYZ)]
             metrics["final_target_distance_m"] = float(np.linalg.norm(p_end - target))
+            metrics["target_reached"] = target_reached(
+                metrics["final_target_distance_m"], scenario.vision_force.safety_distance_m
+            )
     tank = logs.get("passivity_supervisor.tank_energy")
     if tank is not None and len(tank):
         metrics["tank_min_J"] = float(tank.min())

@@ -84,6 +84,7 @@ def test_hands_off_the_field_brings_the_vehicle_to_the_target(short_run):
     )
     # It ends at the commanded distance, at rest, never having collided.
     assert m["final_target_distance_m"] == pytest.approx(t_s, abs=0.05)
+    assert m["target_reached"] is True
     assert np.linalg.norm(result.columns(TRUTH_LOG, *VELOCITY)[-1]) < 0.02
     assert m["collisions"] == 0
     assert m["min_clearance_m"] >= CLEARANCE_MARGIN_M

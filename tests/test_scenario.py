@@ -50,6 +50,16 @@ def test_overrides_accept_yaml_values():
         ("obstacles: {name: a}", "obstacles", "a list"),
         ("plant: {multibody: {time_step: 0}}", "plant.multibody.time_step", "> 0"),
         ("low_level_controller: {rate_hz: -5}", "low_level_controller.rate_hz", "> 0"),
+        (
+            "low_level_controller: {position_integral_time_s: 0.1}",
+            "low_level_controller.position_integral_time_s",
+            "a number > 0.222 s",
+        ),
+        (
+            "low_level_controller: {position_integral_band_m: -1}",
+            "low_level_controller.position_integral_band_m",
+            ">= 0",
+        ),
         ("vehicle: {mass_kg: 0}", "vehicle.mass_kg", "<= value <="),
         ("vehicle: {inertia_kg_m2: [0.01, 0.01, 0.5]}", "vehicle.inertia_kg_m2", "triangle"),
         ("room: {size_m: [9, 7]}", "room.size_m", "3 numbers"),

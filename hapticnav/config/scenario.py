@@ -275,6 +275,17 @@ class LowLevelControllerParams:
     attitude_damping_ratio: float = 0.9
     # Maximum tilt of the thrust direction from vertical, degrees.
     max_tilt_deg: float = 30.0
+    # Integral time T_i of the position loop, s: the integral k_p / T_i int (x_v - x_r) dt
+    # learns a steady force the PD loop leaves an error to (a tilt error of the attitude
+    # estimate misdirects the thrust), which the coupling would feel as a pull on the virtual
+    # slave (hapticnav.control.flight.PositionIntegral). .inf: a PD loop.
+    position_integral_time_s: float = 2.0
+    # A component of the position error is integrated only while within this band, m: a
+    # steady force's error is centimetres (a 1 deg tilt error: 2.7 cm), a transient's larger.
+    position_integral_band_m: float = 0.1
+    # Each component of the integral term is clamped to this, m/s^2 (no wind-up; 1 m/s^2 is
+    # a 6 deg tilt).
+    position_integral_max_m_per_s2: float = 1.0
     # Coupling stiffness K_c in N/m of F_c = K_c (x_r - x_v) + B_c (v_r - v_v).
     coupling_stiffness_N_per_m: float = 5.0
     # Coupling damping B_c in N s/m.
@@ -291,7 +302,23 @@ class LowLevelControllerParams:
         )
         check_fields(check_positive, prefix, self, names)
         check_range(dotted(prefix, "max_tilt_deg"), self.max_tilt_deg, 1.0, 80.0)
-        names = ("coupling_stiffness_N_per_m", "coupling_damping_N_s_per_m")
+        # The error's cubic s^3 + k_d s^2 + k_p s + k_p / T_i is stable for T_i > 1 / k_d.
+        wn, zeta = self.position_natural_frequency_rad_per_s, self.position_damping_ratio
+        least = 1.0 / (2.0 * zeta * wn)
+        if not (isinstance(self.position_integral_time_s, (int, float))
+                and self.position_integral_time_s > least):  # fmt: skip
+            raise ConfigError(
+                f"{dotted(prefix, 'position_integral_time_s')}: got "
+                f"{self.position_integral_time_s!r}; allowed: a number > {least:.3g} s "
+                "(1 / (2 position_damping_ratio position_natural_frequency_rad_per_s): a stable "
+                "loop), or .inf for none"
+            )
+        names = (
+            "position_integral_band_m",
+            "position_integral_max_m_per_s2",
+            "coupling_stiffness_N_per_m",
+            "coupling_damping_N_s_per_m",
+        )
         check_fields(check_nonnegative, prefix, self, names)
 
 

@@ -143,10 +143,15 @@ class CascadedFlightController:
             fx, fy = fx * k, fy * k
         return fx, fy, fz
 
-    def compute(self, state: np.ndarray, p_d, v_d, a_d) -> np.ndarray:
-        """Rotor thrusts (4,) in N for the free-body ``state`` (13,) and the reference."""
+    def compute(self, state: np.ndarray, p_d, v_d, a_d, a_i=None) -> np.ndarray:
+        """Rotor thrusts (4,) in N for the free-body ``state`` (13,) and the reference;
+        ``a_i`` (3, m/s^2, optional): the position loop's integral term
+        (:class:`PositionIntegral`), added to the feed-forward ``a_d``."""
         # Scalar maths on 3-vectors (at 500 Hz numpy's per-call cost is most of the time).
         qw, qx, qy, qz, px, py, pz, wx, wy, wz, vx, vy, vz = np.asarray(state, float).tolist()
+        if a_i is not None:
+            (ax, ay, az), (ix, iy, iz) = _xyz(a_d), _xyz(a_i)
+            a_d = (ax + ix, ay + iy, az + iz)
         n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         qw, qx, qy, qz = qw / n, qx / n, qy / n, qz / n
         # Columns of R_WB.
@@ -175,6 +180,64 @@ class CascadedFlightController:
     def hover_thrusts(self) -> np.ndarray:
         """Thrust of each rotor at hover, m g / 4."""
         return np.full(4, self.vehicle.mass_kg * GRAVITY_M_PER_S2 / 4.0)
+
+
+class PositionIntegral:
+    """The integral term of the position loop: ``a_i = (k_p / T_i) int (p_d - p) dt``, m/s^2,
+    each component integrated only while its error is within ``+- band`` and clamped to
+    ``+- max_accel`` (no wind-up).
+
+    The PD loop leaves a steady position error wherever a steady force it does not model
+    acts: ``k_p e = a`` (``k_p = w_n^2``). A tilt error ``d`` of the attitude estimate is such
+    a force: the thrust ``m g`` leans ``d`` away from where the controller believes it points,
+    ``a = g d`` sideways (0.4 deg: 7 cm/s^2, 1.1 cm of error at ``w_n = 2.5 rad/s``). The
+    vehicle then trails the virtual slave, and the coupling ``F_c = K_c (x_r - x_v)`` pulls the
+    slave, and through the master the operator's hand, back by ``K_c e`` for as long as the tilt
+    error lasts. The integral learns the force and returns ``e`` to zero; with
+    ``T_i = 2 s`` and the default ``w_n = 2.5 rad/s``, ``zeta = 0.9`` the error's poles are
+    ``-2.5`` and ``-1 +- 0.5j`` rad/s (``s^3 + k_d s^2 + k_p s + k_p / T_i``). A transient's
+    error (a step of the reference, a push) is not a steady force: outside the band the term
+    holds, so a 1 m step settles as the PD loop's (overshoot about 1 cm with a 0.1 m band,
+    against 14 cm integrating the whole error).
+
+    Args:
+        position_wn: the position loop's natural frequency, rad/s (``k_p = position_wn^2``).
+        integral_time_s: ``T_i``, s; ``math.inf`` for no integral action (``a_i = 0``).
+        band: the error within which a component is integrated, m.
+        max_accel: the clamp of each component, m/s^2.
+        dt: the controller's period, s.
+    """
+
+    def __init__(
+        self,
+        *,
+        position_wn: float,
+        integral_time_s: float,
+        band: float,
+        max_accel: float,
+        dt: float,
+    ):
+        self.ki = position_wn**2 / integral_time_s if math.isfinite(integral_time_s) else 0.0
+        self.band = float(band)
+        self.max_accel = float(max_accel)
+        self._gain = self.ki * dt
+
+    @property
+    def active(self) -> bool:
+        """Whether there is integral action at all."""
+        return self.ki > 0.0 and self.max_accel > 0.0 and self.band > 0.0
+
+    def step(self, a_i, p_d, p) -> tuple[float, float, float]:
+        """The next ``a_i`` after one period with the position error ``p_d - p`` (m)."""
+        (ax, ay, az), (dx, dy, dz), (x, y, z) = _xyz(a_i), _xyz(p_d), _xyz(p)
+        g, band, hi = self._gain, self.band, self.max_accel
+        out = []
+        for a, e in ((ax, dx - x), (ay, dy - y), (az, dz - z)):
+            if -band < e < band:
+                a += g * e
+                a = hi if a > hi else (-hi if a < -hi else a)
+            out.append(a)
+        return out[0], out[1], out[2]
 
 
 def coupling_force(p_r, v_r, p_v, v_v, stiffness: float, damping: float) -> np.ndarray:

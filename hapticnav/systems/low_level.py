@@ -6,7 +6,12 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from hapticnav.config.scenario import LowLevelControllerParams
-from hapticnav.control.flight import CascadedFlightController, VehicleProperties, coupling_force
+from hapticnav.control.flight import (
+    CascadedFlightController,
+    PositionIntegral,
+    VehicleProperties,
+    coupling_force,
+)
 
 
 class LowLevelController(LeafSystem):
@@ -25,7 +30,9 @@ class LowLevelController(LeafSystem):
         - F_c
 
     The maths is :class:`hapticnav.control.flight.CascadedFlightController` (a geometric
-    attitude loop on SO(3) under a PD position loop, yaw held at ``yaw_rad``): like the AscTec
+    attitude loop on SO(3) under a PID position loop, yaw held at ``yaw_rad``; the integral
+    term :class:`~hapticnav.control.flight.PositionIntegral` is discrete state, clamped, and
+    absent with ``position_integral_time_s: .inf``): like the AscTec
     autopilot of the paper's vehicle it regulates attitude and total thrust, and here also the
     position (paper, Low-Level Control: "track the desired state of the virtual slave").
 
@@ -69,6 +76,13 @@ class LowLevelController(LeafSystem):
             max_tilt_rad=np.radians(params.max_tilt_deg),
             yaw_rad=yaw_rad,
         )
+        self._integral = PositionIntegral(
+            position_wn=params.position_natural_frequency_rad_per_s,
+            integral_time_s=params.position_integral_time_s,
+            band=params.position_integral_band_m,
+            max_accel=params.position_integral_max_m_per_s2,
+            dt=1.0 / params.rate_hz,
+        )
         self._K_c = params.coupling_stiffness_N_per_m
         self._B_c = params.coupling_damping_N_s_per_m
         self._state = self.DeclareVectorInputPort("vehicle_state", 13)
@@ -78,6 +92,8 @@ class LowLevelController(LeafSystem):
         initial = np.concatenate([self._control.hover_thrusts(), np.zeros(3)])
         self._thrusts = self.DeclareDiscreteState(BasicVector(initial[:4]))
         self._F_c = self.DeclareDiscreteState(3)
+        # The position loop's integral term a_i (m/s^2), when it has one.
+        self._a_i = self.DeclareDiscreteState(3) if self._integral.active else None
         self.DeclareStateOutputPort("rotor_thrusts", self._thrusts)
         self.DeclareStateOutputPort("F_c", self._F_c)
         self.DeclarePeriodicDiscreteUpdateEvent(
@@ -95,7 +111,12 @@ class LowLevelController(LeafSystem):
         x_d = self._x_d.Eval(context)
         v_d = self._v_d.Eval(context)
         a_d = self._a_d.Eval(context) if self._a_d.HasValue(context) else self._zero3
-        thrusts = self._control.compute(state, x_d, v_d, a_d)
+        if self._a_i is None:
+            thrusts = self._control.compute(state, x_d, v_d, a_d)
+        else:
+            a_i = context.get_discrete_state(self._a_i).get_value()
+            thrusts = self._control.compute(state, x_d, v_d, a_d, a_i)
+            discrete_state.set_value(self._a_i, self._integral.step(a_i, x_d, state[4:7]))
         discrete_state.set_value(self._thrusts, thrusts)
         discrete_state.set_value(
             self._F_c, coupling_force(state[4:7], state[10:13], x_d, v_d, self._K_c, self._B_c)

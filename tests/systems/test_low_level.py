@@ -2,8 +2,10 @@
 
 import numpy as np
 import pytest
+from pydrake.common.eigen_geometry import Quaternion
+from pydrake.math import RotationMatrix
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from hapticnav.analysis.logs import columns
@@ -99,3 +101,93 @@ def test_thrust_clip_on_floats_is_numpys_to_the_bit():
     ours = np.array(_clip(values.tolist(), high))
     assert np.array_equal(ours.view(np.int64), np.clip(values, 0.0, high).view(np.int64))
     assert np.all((ours[~np.isnan(ours)] >= 0.0) & (ours[~np.isnan(ours)] <= high))
+
+
+class _TiltedEstimate(LeafSystem):
+    """The plant's state with its attitude tilted by ``tilt_rad`` about W's y axis: an
+    estimate whose tilt is wrong, as a visual odometry's can be by a few tenths of a degree."""
+
+    def __init__(self, tilt_rad: float):
+        super().__init__()
+        self._q = RotationMatrix.MakeYRotation(tilt_rad)
+        self._in = self.DeclareVectorInputPort("state", 13)
+        self.DeclareVectorOutputPort("estimate", 13, self._calc)
+
+    def _calc(self, context, output):
+        x = np.array(self._in.Eval(context))
+        R = self._q @ RotationMatrix(Quaternion(x[:4] / np.linalg.norm(x[:4])))
+        x[:4] = R.ToQuaternion().wxyz()
+        output.SetFromVector(x)
+
+
+def _hover_on_a_tilted_estimate(scenario, tilt_rad, duration_s):
+    builder = DiagramBuilder()
+    quad = AddQuadrotorPlant(builder, scenario)
+    ctrl = builder.AddSystem(
+        LowLevelController(params=scenario.low_level_controller, vehicle=quad.vehicle)
+    )
+    tilted = builder.AddSystem(_TiltedEstimate(tilt_rad))
+    builder.Connect(quad.plant.get_state_output_port(quad.model_instance), tilted.get_input_port())
+    builder.Connect(tilted.get_output_port(), ctrl.GetInputPort("vehicle_state"))
+    builder.Connect(ctrl.GetOutputPort("rotor_thrusts"), quad.rotor_saturation.get_input_port())
+    p0 = np.asarray(scenario.vehicle.initial_position_m, dtype=float)
+    src = builder.AddSystem(ConstantVectorSource(p0))
+    zero = builder.AddSystem(ConstantVectorSource(np.zeros(3)))
+    builder.Connect(src.get_output_port(), ctrl.GetInputPort("x_desired"))
+    builder.Connect(zero.get_output_port(), ctrl.GetInputPort("v_desired"))
+    state_log = LogVectorOutput(
+        quad.plant.get_state_output_port(quad.model_instance), builder, publish_period=0.01
+    )
+    coupling_log = LogVectorOutput(ctrl.GetOutputPort("F_c"), builder, publish_period=0.01)
+    sim = Simulator(builder.Build())
+    sim.AdvanceTo(duration_s)
+    ctx = sim.get_context()
+    p = columns(state_log.FindLog(ctx).data()[:, -1], STATE_LABELS, *XYZ)
+    return p - p0, coupling_log.FindLog(ctx).data()[:, -1]
+
+
+@pytest.mark.parametrize("integral", [True, False])
+def test_a_tilt_error_of_the_estimate_leaves_no_steady_error_or_coupling_pull(
+    make_scenario, integral
+):
+    """A 0.5 deg tilt error of the estimate misdirects the thrust by g sin(0.5 deg) = 8.6 cm/s^2
+    sideways. The PD loop holds the vehicle off its reference by that over k_p (1.4 cm) and the
+    coupling pulls the virtual slave by K_c times it; the integral learns the force, and both
+    go to zero (the vehicle hovers where it was asked to)."""
+    tilt = np.radians(0.5)
+    overrides = ["vehicle.initial_position_m=[-2.0, 0.0, 1.0]"]
+    if not integral:
+        overrides.append("low_level_controller.position_integral_time_s=.inf")
+    scenario = make_scenario(*overrides)
+    llc = scenario.low_level_controller
+    offset, F_c = _hover_on_a_tilted_estimate(scenario, tilt, 8.0)
+    # The tilt about +y leans the thrust towards +x: the PD loop's steady error in x.
+    steady = GRAVITY_M_PER_S2 * np.sin(tilt) / llc.position_natural_frequency_rad_per_s**2
+    assert steady == pytest.approx(0.0137, abs=5e-4)
+    if integral:
+        assert np.abs(offset).max() < 0.05 * steady
+        assert np.abs(F_c).max() < 0.05 * llc.coupling_stiffness_N_per_m * steady
+    else:
+        assert abs(offset[0]) == pytest.approx(steady, rel=0.1)
+        assert abs(F_c[0]) == pytest.approx(llc.coupling_stiffness_N_per_m * steady, rel=0.1)
+
+
+def test_the_integral_holds_outside_its_band_and_is_clamped():
+    from hapticnav.control.flight import PositionIntegral
+
+    dt = 0.002
+    integral = PositionIntegral(
+        position_wn=2.5, integral_time_s=2.0, band=0.1, max_accel=1.0, dt=dt
+    )
+    assert integral.active
+    a = integral.step((0.0, 0.0, 0.0), (0.05, 0.5, -0.05), (0.0, 0.0, 0.0))
+    # Within the band: k_p / T_i * e * dt; beyond it (y: a 0.5 m transient) it holds.
+    np.testing.assert_allclose(a, (6.25 / 2.0 * 0.05 * dt, 0.0, -6.25 / 2.0 * 0.05 * dt))
+    a = (0.999, 0.0, -0.999)
+    for _ in range(1000):
+        a = integral.step(a, (0.05, 0.0, -0.05), (0.0, 0.0, 0.0))
+    assert a == (1.0, 0.0, -1.0)
+    none = PositionIntegral(
+        position_wn=2.5, integral_time_s=float("inf"), band=0.1, max_accel=1.0, dt=dt
+    )
+    assert not none.active

@@ -31,6 +31,7 @@ COLUMNS = [
     ("collisions", "collisions", "{:d}"),
     ("min_clearance_m", "min clearance m", "{:.3f}"),
     ("final_target_distance_m", "final distance to target m", "{:.3f}"),
+    ("target_reached", "target reached", "{}"),
     ("map_precision", "map precision", "{:.3f}"),
     ("map_recall", "map recall", "{:.3f}"),
     ("target_error_m", "target error m", "{:.3f}"),
@@ -59,6 +60,8 @@ def _cell(metrics: dict, key: str, fmt: str) -> str:
         return "-"
     if key == "status" and value != "completed":
         return f"{value} at {metrics['stopped_at_s']:.2f} s: {metrics.get('error', '')}"
+    if isinstance(value, bool):  # a completed run may have missed its target
+        return "yes" if value else "**no**"
     return fmt.format(value)
 
 

@@ -31,22 +31,14 @@ from hapticnav.common.rotation import rotation_exp
 from hapticnav.odometry.params import VisualOdometryParams
 from hapticnav.odometry.vo import MonocularVO
 from hapticnav.perception.camera_model import CameraIntrinsics, look_at
-from hapticnav.perception.synthetic import TexturedPlane, random_logo, render_planes
+from hapticnav.perception.synthetic import picture_plane, render_planes
 
 WALL_X_M = 1.6
 P0 = np.array([0.0, 0.0, 0.4])
 
 
 def _scene():
-    return [
-        TexturedPlane(
-            texture=random_logo(500, 700, seed=2, n_shapes=40),
-            origin_W=np.array([WALL_X_M, 1.75, 2.0]),
-            axis_u_W=np.array([0.0, -1.0, 0.0]),
-            axis_v_W=np.array([0.0, 0.0, -1.0]),
-            pixel_size_m=0.005,
-        )
-    ]
+    return [picture_plane(WALL_X_M)]
 
 
 def _pose(p):

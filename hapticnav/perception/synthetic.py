@@ -207,3 +207,23 @@ def wall_plane(
         axis_v_W=np.array([0.0, 0.0, -1.0]),
         pixel_size_m=pixel_size_m,
     )
+
+
+def picture_plane(
+    x_m: float = 1.6,
+    top_left_yz_m: tuple[float, float] = (1.75, 2.0),
+    size_px: tuple[int, int] = (500, 700),
+    pixel_size_m: float = 0.005,
+    seed: int = 2,
+    n_shapes: int = 40,
+) -> TexturedPlane:
+    """A picture of flat-colour shapes (:func:`random_logo`, ``size_px`` = (height, width)) in
+    the plane ``x = x_m`` facing -x, its top-left corner at ``(y, z) = top_left_yz_m``: few
+    corners, large uniform regions, like the paper's target image."""
+    return TexturedPlane(
+        texture=random_logo(size_px[0], size_px[1], seed=seed, n_shapes=n_shapes),
+        origin_W=np.array([x_m, top_left_yz_m[0], top_left_yz_m[1]]),
+        axis_u_W=np.array([0.0, -1.0, 0.0]),
+        axis_v_W=np.array([0.0, 0.0, -1.0]),
+        pixel_size_m=pixel_size_m,
+    )

@@ -18,7 +18,7 @@ from hapticnav.odometry import plane_tracking
 from hapticnav.odometry.params import VisualOdometryParams
 from hapticnav.odometry.vo import MonocularVO
 from hapticnav.perception.camera_model import CameraIntrinsics, look_at
-from hapticnav.perception.synthetic import TexturedPlane, random_logo, render_planes
+from hapticnav.perception.synthetic import TexturedPlane, picture_plane, render_planes
 
 INTRINSICS = CameraIntrinsics.from_fov(376, 240)
 P0 = np.array([0.0, 0.0, 0.4])
@@ -27,15 +27,7 @@ WALL_X_M = 1.6
 
 @pytest.fixture(scope="module")
 def picture():
-    return [
-        TexturedPlane(
-            texture=random_logo(500, 700, seed=2, n_shapes=40),
-            origin_W=np.array([WALL_X_M, 1.75, 2.0]),
-            axis_u_W=np.array([0.0, -1.0, 0.0]),
-            axis_v_W=np.array([0.0, 0.0, -1.0]),
-            pixel_size_m=0.005,
-        )
-    ]
+    return [picture_plane(WALL_X_M)]
 
 
 def camera_pose(p):
@@ -139,13 +131,7 @@ def _sideways_past_a_panel(monkeypatch, block_check: bool):
     from hapticnav.perception.synthetic import random_texture
 
     scene = [
-        TexturedPlane(
-            texture=random_logo(500, 700, seed=2, n_shapes=40),
-            origin_W=np.array([WALL_X_M, 1.75, 2.0]),
-            axis_u_W=np.array([0.0, -1.0, 0.0]),
-            axis_v_W=np.array([0.0, 0.0, -1.0]),
-            pixel_size_m=0.005,
-        ),
+        picture_plane(WALL_X_M),
         TexturedPlane(
             texture=random_texture(120, 80, seed=7, block_px=5),
             origin_W=np.array([WALL_X_M - 0.6, 0.45, 0.9]),

@@ -268,6 +268,8 @@ def defaults_errors(text: str, scenarios: dict[str, object]) -> tuple[list[str],
 def _same(stated, actual) -> bool:
     if isinstance(stated, bool) or isinstance(actual, bool):
         return stated is actual
+    if isinstance(stated, str) and isinstance(actual, float) and stated == ".inf":
+        return math.isinf(actual) and actual > 0  # YAML's infinity, as a scenario writes it
     if isinstance(stated, str) or isinstance(actual, str):
         return stated == actual
     return math.isclose(float(stated), float(actual), rel_tol=1e-9, abs_tol=1e-12)

@@ -79,23 +79,29 @@ def test_fit_plane_finds_the_plane_among_off_plane_points():
     assert rms < 0.004
 
 
+def _initialised_on_the_climb(scene, rng):
+    """A VO initialised on a 0.3 m climb in front of ``scene`` (priors from ``rng``): the VO,
+    the frames it saw and the last frame's result."""
+    vo = MonocularVO(INTRINSICS, VisualOdometryParams(max_corners=300, corner_min_distance_px=8))
+    poses = [camera_pose(P0)] * 6 + [camera_pose(P0 + [0, 0, 0.3 * k / 30]) for k in range(31)]
+    result = None
+    for k, X in enumerate(poses):
+        gray, _ = render_planes(scene, INTRINSICS, X, background=90)
+        result = vo.process(k / 30.0, gray, prior_of(X, rng))
+    return vo, len(poses), result
+
+
 def _approach(picture, monkeypatch, plane_on: bool):
     """The VO initialised on the climb, then the approach with the map's tracking off:
     [(result, true pose)] of the approach's frames."""
     monkeypatch.setattr(vo_module, "PLANE_TRACKING", plane_on)
     rng = np.random.default_rng(3)
-    vo = MonocularVO(INTRINSICS, VisualOdometryParams(max_corners=300, corner_min_distance_px=8))
-    poses = [camera_pose(P0)] * 6 + [camera_pose(P0 + [0, 0, 0.3 * k / 30]) for k in range(31)]
-    k = 0
-    for X in poses:
-        gray, _ = render_planes(picture, INTRINSICS, X, background=90)
-        r = vo.process(k / 30.0, gray, prior_of(X, rng))
-        k += 1
+    vo, k, r = _initialised_on_the_climb(picture, rng)
     assert vo.state == "tracking" and r.status == "tracking"
     # From here the map gives no pose (as in front of the paper's target, where too few of
     # its points are found): only plane tracking can pose the camera.
     monkeypatch.setattr(vo, "_locate", lambda *a, **kw: (None, 0))
-    top = poses[-1][:3, 3]
+    top = P0 + [0.0, 0.0, 0.3]  # where the climb ended
     out = []
     for j in range(1, 41):
         s = j / 40
@@ -143,16 +149,10 @@ def _sideways_past_a_panel(monkeypatch, block_check: bool):
     if not block_check:
         monkeypatch.setattr(plane_tracking, "block_correlations", lambda *a, **kw: np.ones((4, 4)))
     rng = np.random.default_rng(4)
-    vo = MonocularVO(INTRINSICS, VisualOdometryParams(max_corners=300, corner_min_distance_px=8))
-    poses = [camera_pose(P0)] * 6 + [camera_pose(P0 + [0, 0, 0.3 * k / 30]) for k in range(31)]
-    k = 0
-    for X in poses:
-        gray, _ = render_planes(scene, INTRINSICS, X, background=90)
-        vo.process(k / 30.0, gray, prior_of(X, rng))
-        k += 1
+    vo, k, _ = _initialised_on_the_climb(scene, rng)
     assert vo.state == "tracking"
     monkeypatch.setattr(vo, "_locate", lambda *a, **kw: (None, 0))
-    top = poses[-1][:3, 3]
+    top = P0 + [0.0, 0.0, 0.3]  # where the climb ended
     out = []
     for j in range(1, 31):
         X = camera_pose(top + [0.0, -0.3 * j / 30, 0.0])

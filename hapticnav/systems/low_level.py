@@ -30,9 +30,9 @@ class LowLevelController(LeafSystem):
         - F_c
 
     The maths is :class:`hapticnav.control.flight.CascadedFlightController` (a geometric
-    attitude loop on SO(3) under a PID position loop, yaw held at ``yaw_rad``; the integral
-    term :class:`~hapticnav.control.flight.PositionIntegral` is discrete state, clamped, and
-    absent with ``position_integral_time_s: .inf``): like the AscTec
+    attitude loop on SO(3) under a PD position loop, yaw held at ``yaw_rad``; a PID with a
+    finite ``position_integral_time_s``, whose integral term
+    :class:`~hapticnav.control.flight.PositionIntegral` is discrete state, clamped): like the AscTec
     autopilot of the paper's vehicle it regulates attitude and total thrust, and here also the
     position (paper, Low-Level Control: "track the desired state of the virtual slave").
 

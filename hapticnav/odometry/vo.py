@@ -84,7 +84,11 @@ import numpy as np
 from hapticnav.common.rotation import rotation_angle_rad, rotation_exp
 from hapticnav.odometry import plane_tracking
 from hapticnav.odometry.params import VisualOdometryParams
-from hapticnav.perception.camera_model import CameraIntrinsics, invert_pose
+from hapticnav.perception.camera_model import (
+    CameraIntrinsics,
+    invert_pose,
+    pose_from_rotation_translation,
+)
 from hapticnav.perception.keyframes import Keyframe, detect_corners
 from hapticnav.perception.matching import MatchParams, match_keyframes, predict_pixels
 from hapticnav.perception.triangulation import (
@@ -308,14 +312,6 @@ def thin_pose_accepted(
     if n_inliers >= min_inliers:
         return True
     return n_inliers >= thin_min_inliers and position_sigma_m <= THIN_MAX_SIGMA_M
-
-
-def pose_from_rt(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """The 4x4 pose of rotation ``R`` and translation ``t``."""
-    X = np.eye(4)
-    X[:3, :3] = R
-    X[:3, 3] = t
-    return X
 
 
 def _rotation_log(R: np.ndarray) -> np.ndarray:
@@ -1278,10 +1274,10 @@ class MonocularVO:
         ok, rvec, tvec = cv2.solvePnP(
             pts, uv, self.K, None, rvec, tvec, useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE
         )
-        if not ok:
+        if not (ok and np.isfinite(rvec).all() and np.isfinite(tvec).all()):
             return None
         R_CW, _ = cv2.Rodrigues(rvec)
-        X_WC = invert_pose(pose_from_rt(R_CW, tvec.reshape(3)))
+        X_WC = invert_pose(pose_from_rotation_translation(R_CW, tvec.reshape(3)))
         if PRIOR_ATTITUDE_SIGMA_RAD > 0:
             X_WC = self._refine_with_attitude_prior(X_WC, pts, uv, X_pred[:3, :3])
         if self._jumped(X_WC, X_pred):

@@ -59,9 +59,12 @@ operator:
     - {t_start_s: 29.5, t_end_s: 33.0, hand_on: false, haptic_on: false,
        p_des_start_m: [0.0, 0.0, 0.0], p_des_end_m: [0.0, 0.0, 0.0]}
     # Period 3 (33-40.5 s): piloted towards the cylinder (within the repulsion threshold at the
-    # end) and into the target's attractive area (about 3.7 m from the target at 40.5 s).
+    # end) and into the target's attractive area (about 4 m from the target at 40.5 s): the
+    # operator goes on piloting while the target's pull is under 0.5 N (a fifth of its gain),
+    # for at most 3 s more.
     - {t_start_s: 33.0, t_end_s: 40.5, hand_on: true, haptic_on: true,
-       p_des_start_m: [0.0168, -0.0157, 0.0], p_des_end_m: [0.0168, -0.0157, 0.0]}
+       p_des_start_m: [0.0168, -0.0157, 0.0], p_des_end_m: [0.0168, -0.0157, 0.0],
+       until_pull_N: 0.5, max_extension_s: 3.0}
     # Period 4 (40.5-50 s): no human input (no segment): the field alone brings the vehicle to
     # the target, around the cylinder (x stops growing and y grows at about 42-43 s), and stops
     # it at the safety distance (0.5 m).

@@ -58,7 +58,12 @@ from hapticnav.perception.params import PerceptionParams
 from hapticnav.teleop.channel import MAX_LATENCY_PERIODS, ChannelParams
 from hapticnav.teleop.forcefield import VisionForceParams
 from hapticnav.teleop.haptic import HapticDeviceParams, MasterParams, check_substep_rates
-from hapticnav.teleop.operator_model import OperatorParams, OperatorSegment
+from hapticnav.teleop.operator_model import (
+    PILOTED_MAX_EXTENSION_S,
+    PILOTED_UNTIL_PULL_N,
+    OperatorParams,
+    OperatorSegment,
+)
 from hapticnav.teleop.safety import SafetyParams
 from hapticnav.teleop.tank import PassivityParams
 from hapticnav.teleop.virtual_slave import VirtualSlaveParams
@@ -456,10 +461,11 @@ def paper_obstacles() -> list[Obstacle]:
 
 def paper_operator_segments() -> list[OperatorSegment]:
     """The paper's four periods in the default room (``scenarios/default.yaml`` explains each):
-    take-off, the shared inspection, hands off, piloted towards the target; the field alone
-    after 40.5 s."""
+    take-off, the shared inspection, hands off, piloted towards the target (from 40.5 s on for
+    as long as the target's pull is under :data:`PILOTED_UNTIL_PULL_N`, at most
+    :data:`PILOTED_MAX_EXTENSION_S`); the field alone after that."""
 
-    def seg(t0, t1, p_des, hand_on=True):
+    def seg(t0, t1, p_des, hand_on=True, **goal):
         return OperatorSegment(
             t_start_s=t0,
             t_end_s=t1,
@@ -467,6 +473,7 @@ def paper_operator_segments() -> list[OperatorSegment]:
             haptic_on=hand_on,
             p_des_start_m=list(p_des),
             p_des_end_m=list(p_des),
+            **goal,
         )
 
     return [
@@ -476,7 +483,13 @@ def paper_operator_segments() -> list[OperatorSegment]:
         seg(15.0, 25.0, [0.0, 0.028, 0.0]),
         seg(25.0, 29.5, [0.012, 0.0, 0.0]),
         seg(29.5, 33.0, [0.0, 0.0, 0.0], hand_on=False),
-        seg(33.0, 40.5, [0.0168, -0.0157, 0.0]),
+        seg(
+            33.0,
+            40.5,
+            [0.0168, -0.0157, 0.0],
+            until_pull_N=PILOTED_UNTIL_PULL_N,
+            max_extension_s=PILOTED_MAX_EXTENSION_S,
+        ),
     ]
 
 

@@ -420,6 +420,12 @@ def _AddTeleoperation(
     safety = _AddSafetyFilter(builder, scenario, map_system, slave, supervisor, signals)
     # Vision force from the map and the vehicle's position.
     c(map_system.GetOutputPort("map"), vision.GetInputPort("map"))
+    # A goal-directed operator feels the target's pull (its schedule's until_pull_N).
+    intent = (
+        builder.GetSubsystemByName("operator") if builder.HasSubsystemNamed("operator") else None
+    )
+    if intent is not None and intent.HasInputPort("pull"):
+        c(vision.GetOutputPort("F_attractive"), intent.GetInputPort("pull"))
     c(vehicle_state, select_position.get_input_port())
     c(select_position.get_output_port(), vision.GetInputPort("p_WR"))
     # The virtual slave is the low-level controller's reference.

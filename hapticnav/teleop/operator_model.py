@@ -28,6 +28,13 @@ from hapticnav.common.errors import (
 )
 from hapticnav.teleop import dotted, saturated, xyz
 
+#: The piloted leg's goal (the paper's third period: piloted until the vehicle is inside the
+#: target's attractive area): the operator goes on while the target's pull is under this, N (a
+#: fifth of the attraction's 2.5 N gain: on its far branch about 4.2 m from the target) ...
+PILOTED_UNTIL_PULL_N = 0.5
+#: ... for at most this long past the leg's planned end, s.
+PILOTED_MAX_EXTENSION_S = 3.0
+
 
 @dataclass
 class OperatorSegment:
@@ -47,6 +54,15 @@ class OperatorSegment:
     p_des_start_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     # Hand target at t_end_s, m (linear interpolation in between).
     p_des_end_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    # A goal instead of a clock at the end (the paper's third period: the vehicle is piloted
+    # until it is "inside the attractive area" of the target). With a pull > 0, N, the hand
+    # keeps holding the segment's end target past t_end_s for as long as the target's
+    # attraction on the vehicle (the vision force's attractive part) is weaker than it, for
+    # at most max_extension_s; the operator decides every OperatorParams.reaction_time_s,
+    # from one reaction time before t_end_s. 0: the segment ends at t_end_s.
+    until_pull_N: float = 0.0
+    # The longest extension past t_end_s, s (with until_pull_N > 0: > 0).
+    max_extension_s: float = 0.0
 
     def validate(self, prefix: str) -> None:
         """Raises ConfigError naming ``prefix.<field>`` for the first bad field."""
@@ -63,6 +79,23 @@ class OperatorSegment:
                 raise ConfigError(f"{dotted(prefix, name)}: got {value!r}; allowed: true or false")
         check_vector(dotted(prefix, "p_des_start_m"), self.p_des_start_m, 3)
         check_vector(dotted(prefix, "p_des_end_m"), self.p_des_end_m, 3)
+        check_nonnegative(dotted(prefix, "until_pull_N"), self.until_pull_N)
+        check_nonnegative(dotted(prefix, "max_extension_s"), self.max_extension_s)
+        if self.until_pull_N > 0 and not self.hand_on:
+            raise ConfigError(
+                f"{dotted(prefix, 'until_pull_N')}: got {self.until_pull_N!r}; allowed: 0 on a "
+                "hands-off segment (only a hand on the handle can go on piloting)"
+            )
+        if self.until_pull_N > 0 and not self.max_extension_s > 0:
+            raise ConfigError(
+                f"{dotted(prefix, 'max_extension_s')}: got {self.max_extension_s!r}; allowed: a "
+                f"number > 0 with until_pull_N = {self.until_pull_N!r} (the longest extension)"
+            )
+
+    @property
+    def extends(self) -> bool:
+        """Whether the segment may go on past ``t_end_s`` (``until_pull_N`` > 0)."""
+        return self.until_pull_N > 0
 
 
 @dataclass
@@ -83,6 +116,9 @@ class OperatorParams:
     max_force_N: float = 20.0
     # Feedback displayed outside every segment (the hand is always off there).
     default_haptic_on: bool = True
+    # How often the operator decides whether a goal-directed segment (until_pull_N) goes on,
+    # s: a person's reaction time (0.1-0.2 s).
+    reaction_time_s: float = 0.1
     # The schedule, sorted by time and not overlapping. Empty: hands off for the whole run.
     # The paper's four periods depend on the room layout and are written in the scenario.
     segments: list[OperatorSegment] = field(default_factory=list)
@@ -93,6 +129,7 @@ class OperatorParams:
         check_nonnegative(dotted(prefix, "stiffness_N_per_m"), self.stiffness_N_per_m)
         check_nonnegative(dotted(prefix, "damping_N_s_per_m"), self.damping_N_s_per_m)
         check_positive(dotted(prefix, "max_force_N"), self.max_force_N)
+        check_positive(dotted(prefix, "reaction_time_s"), self.reaction_time_s)
         if not isinstance(self.default_haptic_on, bool):
             raise ConfigError(
                 f"{dotted(prefix, 'default_haptic_on')}: got {self.default_haptic_on!r}; "
@@ -109,7 +146,7 @@ class OperatorParams:
                     f"{where}.t_start_s: got {segment.t_start_s!r}; allowed: >= the previous "
                     f"segment's t_end_s = {previous_end!r} (sorted, not overlapping)"
                 )
-            previous_end = segment.t_end_s
+            previous_end = segment.t_end_s + (segment.max_extension_s if segment.extends else 0.0)
 
 
 def segments_from_waypoints(
@@ -175,12 +212,47 @@ class OperatorModel:
         self._B = float(params.damping_N_s_per_m)
         self._fmax = float(params.max_force_N)
         self._p_des = np.zeros(3)
+        self._pull = [float(s.until_pull_N) for s in segments]
+        self._extension = [float(s.max_extension_s) if s.extends else 0.0 for s in segments]
+        self.goal_directed = [i for i, s in enumerate(segments) if s.extends]
 
-    def schedule(self, t: float) -> tuple[np.ndarray | None, bool]:
+    def extension_window(self, t: float) -> int:
+        """The goal-directed segment whose extension ``[t_end_s, t_end_s + max_extension_s)``
+        holds ``t``, or -1."""
+        for i in self.goal_directed:
+            if self._ends[i] <= t < self._ends[i] + self._extension[i]:
+                return i
+        return -1
+
+    def deciding(self, t: float) -> list[int]:
+        """The goal-directed segments the operator decides about at ``t``: from one reaction
+        time before ``t_end_s`` to the end of the extension (a pull felt then ends the segment
+        at ``t_end_s``)."""
+        reaction = self.params.reaction_time_s
+        return [
+            i
+            for i in self.goal_directed
+            if self._ends[i] - reaction - 1e-9 <= t < self._ends[i] + self._extension[i]
+        ]
+
+    def pulled(self, i: int, pull_xyz) -> bool:
+        """Whether a pull ``pull_xyz`` (N, 3) reaches segment ``i``'s ``until_pull_N``."""
+        px, py, pz = xyz(pull_xyz)
+        return math.sqrt(px * px + py * py + pz * pz) >= self._pull[i]
+
+    def schedule(self, t: float, released=None) -> tuple[np.ndarray | None, bool]:
         """Returns ``(p_des, haptic_on)`` at time ``t`` s; ``p_des`` is None when hands off.
 
-        The returned array is reused by the next call (copy it to keep it).
+        ``released``: per segment, whether the operator felt its pull (a goal-directed segment
+        not released holds its end target through its extension window); None: every
+        segment ends at its ``t_end_s``. The returned array is reused by the next call (copy
+        it to keep it).
         """
+        if released is not None and self.goal_directed:
+            k = self.extension_window(t)
+            if k >= 0 and not released[k]:
+                self._p_des[:] = self._p1[k]
+                return self._p_des, self._haptic[k]
         i = bisect.bisect_right(self._starts, t) - 1
         if i < 0 or t >= self._ends[i]:
             return None, self.params.default_haptic_on

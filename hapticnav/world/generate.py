@@ -20,7 +20,8 @@ operator schedule of the paper's four periods, as scenario data.
   the camera looks along +x, so sideways motion gives the map its parallax); a hover with
   hands off outside the target's attractive area; a piloted leg to a point
   ``approach_distance_m`` from the target (3-4 m) chosen so that the straight legs keep clear
-  of every obstacle; then hands off (the field alone finishes).
+  of every obstacle, flown on (as the default scenario's) while the target's pull is not yet
+  felt; then hands off (the field alone finishes).
 
 ``K`` is at most :data:`MAX_GENERATED_OBSTACLES` (5): what the default ranges place for every
 seed measured.
@@ -41,6 +42,7 @@ import numpy as np
 
 from hapticnav.common.errors import ConfigError, check_positive, check_range, check_vector, dotted
 from hapticnav.common.yaml12 import TAG_KEY
+from hapticnav.teleop.operator_model import PILOTED_MAX_EXTENSION_S, PILOTED_UNTIL_PULL_N
 
 #: The YAML tag of each obstacle shape (the scenario's Box | Cylinder variants).
 OBSTACLE_TAGS = {"box": "Box", "cylinder": "Cylinder"}
@@ -274,8 +276,11 @@ def _footprint_gap(a, b) -> float:
     return math.hypot(max(gx, 0.0), max(gy, 0.0)) if gx > 0 or gy > 0 else max(gx, gy)
 
 
-def _segments(waypoints):
-    """Operator segments from ``(t0, t1, hand_on, haptic_on, p_des)`` tuples."""
+def _segments(waypoints, goal_directed_last: bool = False):
+    """Operator segments from ``(t0, t1, hand_on, haptic_on, p_des)`` tuples; with
+    ``goal_directed_last`` the last one (the piloted leg) goes on until the target's pull is
+    felt, as the default scenario's
+    (:data:`hapticnav.teleop.operator_model.PILOTED_UNTIL_PULL_N`)."""
     out = []
     for t0, t1, hand_on, haptic_on, p in waypoints:
         p = [round(float(v), 5) for v in p]
@@ -289,6 +294,9 @@ def _segments(waypoints):
                 "p_des_end_m": p,
             }
         )
+    if goal_directed_last and out:
+        out[-1]["until_pull_N"] = PILOTED_UNTIL_PULL_N
+        out[-1]["max_extension_s"] = PILOTED_MAX_EXTENSION_S
     return out
 
 
@@ -348,7 +356,7 @@ def _schedule(rng, room, start, target, obstacles, ranges: RoomRanges, alpha: fl
     if np.linalg.norm(v3) > 0.6:
         return None
     legs.append((33.0, 40.5, True, True, [*(v3 / alpha), 0.0]))
-    segments = _segments([(0.5, 4.0, True, True, [0.0, 0.0, z_hand])] + legs)
+    segments = _segments([(0.5, 4.0, True, True, [0.0, 0.0, z_hand])] + legs, True)
     return segments, {"inspection_x_m": x_insp, "pass_y_m": [y_a, y_b], "approach_end_m": p3}
 
 

@@ -250,3 +250,48 @@ def test_the_operator_outputs_the_schedule_at_the_time_read():
     assert op.GetOutputPort("hand_on").Eval(c)[0] == op.GetOutputPort("haptic_on").Eval(c)[0] == 0
     c.SetTime(3.5)  # outside the schedule: hands off, default_haptic_on
     assert op.GetOutputPort("haptic_on").Eval(c)[0] == 1.0
+
+
+@pytest.mark.parametrize("pull_from_s, released_at_s", [(0.0, None), (3.65, 3.7), (99.0, 5.0)])
+def test_a_goal_directed_operator_pilots_on_until_it_feels_the_pull(pull_from_s, released_at_s):
+    """The piloted segment (ends at 3 s) goes on while the pull is under until_pull_N: felt
+    from the start, it ends at 3 s exactly as without the goal; felt from 3.65 s, the hand lets
+    go at the next decision (3.7 s); never felt, at the longest extension (5 s)."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder, LeafSystem
+    from pydrake.systems.primitives import VectorLog, VectorLogSink
+
+    class Pull(LeafSystem):
+        def __init__(self):
+            super().__init__()
+            self.DeclareVectorOutputPort(
+                "pull",
+                3,
+                lambda c, o: o.SetFromVector([0.0, 0.6 * (c.get_time() >= pull_from_s), 0.0]),
+            )
+
+    params = OperatorParams(
+        segments=[
+            OperatorSegment(
+                t_start_s=1.0,
+                t_end_s=3.0,
+                p_des_end_m=[0.04, 0, 0],
+                until_pull_N=0.5,
+                max_extension_s=2.0,
+            ),
+        ],
+    )
+    b = DiagramBuilder()
+    op = b.AddSystem(Operator(params=params))
+    pull = b.AddSystem(Pull())
+    b.Connect(pull.get_output_port(), op.GetInputPort("pull"))
+    log = b.AddSystem(VectorLogSink(1, publish_period=0.01))
+    b.Connect(op.GetOutputPort("hand_on"), log.get_input_port())
+    diagram = b.Build()
+    sim = Simulator(diagram)
+    sim.AdvanceTo(6.0)
+    data: VectorLog = log.FindLog(sim.get_context())
+    t, on = data.sample_times(), data.data()[0]
+    last_on = t[on > 0.5].max()
+    expected = 3.0 if released_at_s is None else released_at_s
+    assert expected - 0.011 < last_on <= expected + 1e-9, (last_on, expected)

@@ -66,3 +66,57 @@ def test_validation_names_the_field():
     bad.segments[0].p_des_end_m = [0.0, 1.0]
     with pytest.raises(ConfigError, match=r"segments\[0\]\.p_des_end_m"):
         bad.validate("operator")
+
+
+def _goal_directed(**kw):
+    segments = [
+        OperatorSegment(
+            t_start_s=1.0,
+            t_end_s=3.0,
+            p_des_start_m=[0, 0, 0],
+            p_des_end_m=[0.04, 0, 0],
+            until_pull_N=0.5,
+            max_extension_s=2.0,
+        ),
+    ]
+    return OperatorParams(segments=segments, **kw)
+
+
+def test_a_goal_directed_segment_holds_its_end_target_until_released():
+    model = OperatorModel(_goal_directed())
+    # Not released: the end target is held through the extension window [3, 5).
+    p, haptic = model.schedule(4.0, released=[False])
+    np.testing.assert_array_equal(p, [0.04, 0.0, 0.0])
+    assert haptic
+    assert model.schedule(5.0, released=[False])[0] is None  # the longest extension is over
+    # Released (the pull was felt), or no state given: the segment ends at t_end_s.
+    assert model.schedule(4.0, released=[True])[0] is None
+    assert model.schedule(3.0)[0] is None
+    # The decisions: from one reaction time before t_end_s to the end of the extension.
+    assert model.deciding(2.85) == []
+    assert model.deciding(2.9) == [0]
+    assert model.deciding(4.99) == [0]
+    assert model.deciding(5.0) == []
+    assert model.pulled(0, [0.3, 0.4, 0.0])  # |F| = 0.5 N
+    assert not model.pulled(0, [0.3, 0.39, 0.0])
+
+
+@pytest.mark.parametrize(
+    "segment, message",
+    [
+        (dict(hand_on=False, until_pull_N=0.5, max_extension_s=1.0), "until_pull_N.*hands-off"),
+        (dict(until_pull_N=0.5, max_extension_s=0.0), "max_extension_s.*> 0"),
+        (dict(until_pull_N=-1.0), "until_pull_N"),
+    ],
+)
+def test_goal_directed_segment_validation(segment, message):
+    params = OperatorParams(segments=[OperatorSegment(t_start_s=0.0, t_end_s=1.0, **segment)])
+    with pytest.raises(ConfigError, match=message):
+        params.validate()
+
+
+def test_an_extension_may_not_overlap_the_next_segment():
+    params = _goal_directed()
+    params.segments.append(OperatorSegment(t_start_s=4.0, t_end_s=6.0, hand_on=False))
+    with pytest.raises(ConfigError, match=r"segments\[1\].t_start_s.*5.0"):
+        params.validate()

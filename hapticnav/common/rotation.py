@@ -123,6 +123,16 @@ def rotation_exp(phi) -> np.ndarray:
     return quat_to_rotation(quat_from_rotvec(phi))
 
 
+def rotation_log(R: np.ndarray) -> np.ndarray:
+    """The rotation vector (axis times angle, rad) of a rotation matrix."""
+    cos = float(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))
+    angle = math.acos(cos)
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if angle < 1e-9:
+        return 0.5 * v
+    return angle / (2.0 * math.sin(angle)) * v
+
+
 def is_unit_quaternion(q, tolerance: float = ROTATION_TOLERANCE) -> bool:
     """True if ``q`` is 4 finite numbers with | |q| - 1 | <= tolerance."""
     q = np.asarray(q, dtype=float)

@@ -34,7 +34,7 @@ version of that idea with the perception package's building blocks:
   into a partner keyframe with :func:`hapticnav.perception.matching.match_keyframes` (LK +
   USAC + the known-pose gate) and triangulated with the two VO poses. The points it observes
   are triangulated again from the keyframe that first saw them where the longer baseline
-  widens their parallax (a more accurate depth; there is no bundle adjustment). Where that
+  widens their parallax (a more accurate depth). Where that
   match leaves fewer than ``keyframe_min_tracked`` points tracked (a near curved surface
   seen from keyframes apart: the patches no longer match), candidate points are triangulated
   too (VINS, SVO): each keyframe's corners away from the map are followed frame to frame by
@@ -68,8 +68,11 @@ version of that idea with the perception package's building blocks:
   the kept map goes on. Counted in :attr:`MonocularVO.n_lost`,
   :attr:`MonocularVO.n_relocalised` and :attr:`MonocularVO.n_initialisations`; never silent.
 
-No bundle adjustment (PTAM's mapping thread): keyframe poses are those tracked, and the map
-points keep the positions of their widest-parallax two-view triangulation.
+- **Local bundle adjustment** (PTAM's mapping thread, ORB-SLAM's local BA;
+  :mod:`hapticnav.odometry.bundle_adjustment`). At each keyframe that adds points, the newest
+  :data:`BA_WINDOW_KEYFRAMES` keyframes and the points they observe are refined jointly on
+  their reprojection errors, the other keyframes that observe those points held fixed (the
+  gauge), each free keyframe's rotation tied to the EKF's attitude when it was taken.
 """
 
 from __future__ import annotations
@@ -81,8 +84,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from hapticnav.common.rotation import rotation_angle_rad, rotation_exp
+from hapticnav.common.rotation import rotation_angle_rad, rotation_exp, rotation_log
 from hapticnav.odometry import plane_tracking
+from hapticnav.odometry.bundle_adjustment import bundle_adjust
 from hapticnav.odometry.params import VisualOdometryParams
 from hapticnav.perception.camera_model import (
     CameraIntrinsics,
@@ -193,6 +197,20 @@ PLANE_REANCHOR_SCALE = 1.15
 #: to be triangulated again.
 REFINE_ITERATIONS = 2
 REFINE_MIN_CONDITION = 1e-3
+#: The map refinement at each new keyframe: a local bundle adjustment
+#: (:mod:`hapticnav.odometry.bundle_adjustment`, PTAM's and ORB-SLAM's) of the newest
+#: BA_WINDOW_KEYFRAMES keyframes (those not holding the gauge) and the points they observe,
+#: every other keyframe observing those points held fixed; at most BA_ITERATIONS LM
+#: iterations, observations with BA_SIGMA_PX (LK's pixel) and a Huber threshold of
+#: BA_HUBER_PX. Where fewer than BA_MIN_FIXED_OBSERVATIONS observations of the window's points
+#: come from fixed keyframes (the gauge would float), the window's two oldest are held fixed
+#: too. False: the alternating refinement (:meth:`MonocularVO._refine_map`).
+BUNDLE_ADJUSTMENT = True
+BA_WINDOW_KEYFRAMES = 6
+BA_ITERATIONS = 8
+BA_SIGMA_PX = 1.0
+BA_HUBER_PX = 2.0
+BA_MIN_FIXED_OBSERVATIONS = 30
 #: At a new keyframe a map point it observes is triangulated again (from its first keyframe
 #: and the new one) when that widens its rays' parallax by this factor.
 RETRIANGULATE_PARALLAX_GAIN = 1.25
@@ -314,16 +332,6 @@ def thin_pose_accepted(
     return n_inliers >= thin_min_inliers and position_sigma_m <= THIN_MAX_SIGMA_M
 
 
-def _rotation_log(R: np.ndarray) -> np.ndarray:
-    """The rotation vector (axis times angle, rad) of a rotation matrix."""
-    cos = float(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))
-    angle = math.acos(cos)
-    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if angle < 1e-9:
-        return 0.5 * v
-    return angle / (2.0 * math.sin(angle)) * v
-
-
 @dataclass
 class VoFrameResult:
     """What :meth:`MonocularVO.process` found in one frame."""
@@ -371,10 +379,12 @@ class VoFrameResult:
 class _Kf:
     """A keyframe: its image, pose and the map points it observed (ids and pixels)."""
 
-    __slots__ = ("time_s", "gray", "X_WC", "obs_ids", "obs_uv", "fixed")
+    __slots__ = ("time_s", "gray", "X_WC", "obs_ids", "obs_uv", "fixed", "R_prior")
 
-    def __init__(self, time_s, gray, X_WC, obs_ids=None, obs_uv=None, fixed=False):
+    def __init__(self, time_s, gray, X_WC, obs_ids=None, obs_uv=None, fixed=False, R_prior=None):
         self.time_s, self.gray, self.X_WC = time_s, gray, X_WC
+        # The EKF's attitude when it was taken (the bundle adjustment's rotation prior).
+        self.R_prior = X_WC[:3, :3].copy() if R_prior is None else np.asarray(R_prior, float)
         # An initialisation's two keyframes hold the map's gauge (pose and metric scale).
         self.fixed = fixed
         self.obs_ids = np.zeros(0, int) if obs_ids is None else np.asarray(obs_ids, int)
@@ -867,7 +877,7 @@ class MonocularVO:
             H = J.T @ (w[:, None] * J)
             g = J.T @ (w * e)
             # The attitude prior: residual log(R_prior^T R) + d_theta.
-            phi = _rotation_log(R_WC_prior.T @ R)
+            phi = rotation_log(R_WC_prior.T @ R)
             H[:3, :3] += w_prior * np.eye(3)
             g[:3] += w_prior * phi
             try:
@@ -1187,7 +1197,7 @@ class MonocularVO:
         few = len(ids) < max(p.keyframe_min_tracked, KEYFRAME_TRACKED_FRACTION * newest)
         if dist > p.keyframe_baseline_m or (few and dist > MIN_KEYFRAME_SPACING_M):
             result.new_keyframe = True
-            result.n_new_points = self._add_keyframe(t, gray, X_WC)
+            result.n_new_points = self._add_keyframe(t, gray, X_WC, X_prior[:3, :3])
         return result
 
     def _view_plane(self, X_WC, ids):
@@ -1348,7 +1358,7 @@ class MonocularVO:
             n_done += int(np.sum(better))
         return n_done
 
-    def _add_keyframe(self, t, gray, X_WC) -> int:
+    def _add_keyframe(self, t, gray, X_WC, R_prior=None) -> int:
         p = self.params
         # Partner: the newest keyframe at least half the keyframe baseline away (enough
         # parallax to triangulate), else the farthest of the last few.
@@ -1360,7 +1370,9 @@ class MonocularVO:
                 break
         if partner is None:
             partner = max(recent, key=lambda kf: np.linalg.norm(kf.X_WC[:3, 3] - X_WC[:3, 3]))
-        kf_new = _Kf(t, gray, X_WC.copy(), self.track_ids.copy(), self.track_uv.copy())
+        kf_new = _Kf(
+            t, gray, X_WC.copy(), self.track_ids.copy(), self.track_uv.copy(), R_prior=R_prior
+        )
         self.keyframes.append(kf_new)
         k_new = len(self.keyframes) - 1
         self._retriangulate(kf_new)
@@ -1369,8 +1381,120 @@ class MonocularVO:
             n_new += self._triangulate_candidates(kf_new, k_new)
         self._seed_candidates(gray, k_new)
         if n_new:
-            self._refine_map()
+            if BUNDLE_ADJUSTMENT:
+                self._bundle_adjust()
+            else:
+                self._refine_map()
         return n_new
+
+    def _bundle_adjust(self) -> None:
+        """The local bundle adjustment at a new keyframe (:data:`BUNDLE_ADJUSTMENT`): the
+        window's keyframes and their points refined jointly; observations whose reprojection
+        error then exceeds ``pnp_threshold_px`` are dropped from their keyframe, and the
+        points' parallax is updated from all their rays. Not applied where it would move a
+        keyframe by more than the tracking's jump bound."""
+        kfs = self.keyframes
+        if len(kfs) < 3 or not len(self.points):
+            return
+        free_k = [k for k in range(len(kfs)) if not kfs[k].fixed][-BA_WINDOW_KEYFRAMES:]
+        if not free_k:
+            return
+        free_kf = np.zeros(len(kfs), bool)
+        free_kf[free_k] = True
+        free_pt = np.zeros(len(self.points), bool)
+        for k in free_k:
+            free_pt[kfs[k].obs_ids] = True
+        obs_kf = np.concatenate([np.full(len(kf.obs_ids), k) for k, kf in enumerate(kfs)])
+        obs_pt = np.concatenate([kf.obs_ids for kf in kfs])
+        obs_uv = np.vstack([kf.obs_uv for kf in kfs]).astype(np.float64)
+        sel = free_pt[obs_pt]
+        obs_kf, obs_pt, obs_uv = obs_kf[sel], obs_pt[sel], obs_uv[sel]
+        # Only points whose rays are apart (parallax) are refined: along a ray the depth of a
+        # point seen from nearly one direction is free, and would go where the noise takes it.
+        free_pt &= self._well_conditioned(obs_kf, obs_pt, obs_uv)
+        sel = free_pt[obs_pt]
+        obs_kf, obs_pt, obs_uv = obs_kf[sel], obs_pt[sel], obs_uv[sel]
+        if np.sum(~free_kf[obs_kf]) < BA_MIN_FIXED_OBSERVATIONS:
+            free_kf[free_k[:2]] = False
+            if not np.any(free_kf):
+                return
+        R_WC = np.array([kf.X_WC[:3, :3] for kf in kfs])
+        c_W = np.array([kf.X_WC[:3, 3] for kf in kfs])
+        res = bundle_adjust(
+            R_WC,
+            c_W,
+            self.points,
+            obs_kf,
+            obs_pt,
+            obs_uv,
+            free_kf,
+            free_pt,
+            self.K,
+            sigma_px=BA_SIGMA_PX,
+            huber_px=BA_HUBER_PX,
+            iterations=BA_ITERATIONS,
+            R_WC_prior=np.array([kf.R_prior for kf in kfs]),
+            rotation_prior_sigma_rad=PRIOR_ATTITUDE_SIGMA_RAD,
+        )
+        if not res.iterations:
+            return
+        new_X = [pose_from_rotation_translation(res.R_WC[k], res.c_W[k]) for k in range(len(kfs))]
+        if any(self._jumped(new_X[k], kfs[k].X_WC) for k in np.nonzero(free_kf)[0]):
+            return
+        for k in np.nonzero(free_kf)[0]:
+            kfs[k].X_WC = new_X[k]
+        self.points = res.points_W
+        # Observations the refined map does not explain are dropped; the parallax of the
+        # refined points is that of all their rays (twice the widest from their mean).
+        for kf in kfs:
+            if not len(kf.obs_ids):
+                continue
+            err = reprojection_error_px(
+                self.points[kf.obs_ids], kf.X_WC, self.intrinsics, kf.obs_uv
+            )
+            keep = err < self.params.pnp_threshold_px
+            kf.obs_ids, kf.obs_uv = kf.obs_ids[keep], kf.obs_uv[keep]
+        self._update_parallax(np.nonzero(free_pt)[0])
+
+    def _well_conditioned(self, obs_kf, obs_pt, obs_uv) -> np.ndarray:
+        """(N,) bool: the map points whose observations' rays are apart, the smallest
+        eigenvalue of the sum of their projectors ``I - d d^T`` above
+        :data:`REFINE_MIN_CONDITION` times the largest."""
+        kfs = self.keyframes
+        R = np.array([kf.X_WC[:3, :3] for kf in kfs])[obs_kf]
+        rays_C = np.column_stack((self.intrinsics.normalize(obs_uv), np.ones(len(obs_uv))))
+        d = np.einsum("nij,nj->ni", R, rays_C)
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        A = np.zeros((len(self.points), 3, 3))
+        np.add.at(A, obs_pt, np.eye(3)[None] - d[:, :, None] * d[:, None, :])
+        ok = np.zeros(len(self.points), bool)
+        idx = np.unique(obs_pt)
+        ev = np.linalg.eigvalsh(A[idx])
+        ok[idx] = ev[:, 0] > REFINE_MIN_CONDITION * ev[:, 2]
+        return ok
+
+    def _update_parallax(self, idx) -> None:
+        """The parallax of map points ``idx``: at least twice the widest angle of a keyframe
+        ray observing them from their rays' mean direction (exact for two rays)."""
+        kfs = self.keyframes
+        ids = np.concatenate([kf.obs_ids for kf in kfs])
+        which = np.concatenate([np.full(len(kf.obs_ids), k) for k, kf in enumerate(kfs)])
+        on = np.zeros(len(self.points), bool)
+        on[idx] = True
+        sel = on[ids]
+        ids, which = ids[sel], which[sel]
+        if not len(ids):
+            return
+        centres = np.array([kf.X_WC[:3, 3] for kf in kfs])
+        d = self.points[ids] - centres[which]
+        d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+        mean = np.zeros((len(self.points), 3))
+        np.add.at(mean, ids, d)
+        mean /= np.maximum(np.linalg.norm(mean, axis=1, keepdims=True), 1e-12)
+        dev = np.arccos(np.clip(np.einsum("ni,ni->n", d, mean[ids]), -1.0, 1.0))
+        widest = np.zeros(len(self.points))
+        np.maximum.at(widest, ids, 2.0 * dev)
+        self.parallax_rad[idx] = np.maximum(self.parallax_rad[idx], widest[idx])
 
     def _match_new_points(self, t, gray, X_WC, kf_new, k_new, partner) -> int:
         """New map points: the new keyframe's corners (away from the tracked points and the

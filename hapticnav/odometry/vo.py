@@ -332,6 +332,19 @@ def thin_pose_accepted(
     return n_inliers >= thin_min_inliers and position_sigma_m <= THIN_MAX_SIGMA_M
 
 
+def _widest_parallax(d: np.ndarray, ids: np.ndarray, n_points: int) -> np.ndarray:
+    """(n_points,) the parallax of each point from its observations' unit rays ``d`` (M, 3)
+    (point ``ids``, M): twice the widest angle of a ray from their mean (exact for two rays;
+    0 for a point without observations)."""
+    mean = np.zeros((n_points, 3))
+    np.add.at(mean, ids, d)
+    mean /= np.maximum(np.linalg.norm(mean, axis=1, keepdims=True), 1e-12)
+    dev = np.arccos(np.clip(np.einsum("ni,ni->n", d, mean[ids]), -1.0, 1.0))
+    widest = np.zeros(n_points)
+    np.maximum.at(widest, ids, 2.0 * dev)
+    return widest
+
+
 @dataclass
 class VoFrameResult:
     """What :meth:`MonocularVO.process` found in one frame."""
@@ -1488,12 +1501,7 @@ class MonocularVO:
         centres = np.array([kf.X_WC[:3, 3] for kf in kfs])
         d = self.points[ids] - centres[which]
         d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
-        mean = np.zeros((len(self.points), 3))
-        np.add.at(mean, ids, d)
-        mean /= np.maximum(np.linalg.norm(mean, axis=1, keepdims=True), 1e-12)
-        dev = np.arccos(np.clip(np.einsum("ni,ni->n", d, mean[ids]), -1.0, 1.0))
-        widest = np.zeros(len(self.points))
-        np.maximum.at(widest, ids, 2.0 * dev)
+        widest = _widest_parallax(d, ids, len(self.points))
         self.parallax_rad[idx] = np.maximum(self.parallax_rad[idx], widest[idx])
 
     def _match_new_points(self, t, gray, X_WC, kf_new, k_new, partner) -> int:
@@ -1582,12 +1590,7 @@ class MonocularVO:
             self.points[idx[back]] = old_points[back]
             # The parallax of the points triangulated from all their rays: twice the widest
             # angle of a ray from their mean (exact for two rays).
-            mean = np.zeros((len(self.points), 3))
-            np.add.at(mean, ids, d)
-            mean /= np.maximum(np.linalg.norm(mean, axis=1, keepdims=True), 1e-12)
-            dev = np.arccos(np.clip(np.einsum("ni,ni->n", d, mean[ids]), -1.0, 1.0))
-            widest = np.zeros(len(self.points))
-            np.maximum.at(widest, ids, 2.0 * dev)
+            widest = _widest_parallax(d, ids, len(self.points))
             moved = idx[~back]
             self.parallax_rad[moved] = np.maximum(self.parallax_rad[moved], widest[moved])
             # Motion-only refinement of the keyframes that do not hold the gauge.

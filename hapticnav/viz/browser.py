@@ -55,7 +55,10 @@ def screenshot(
         url = Path(url).resolve().as_uri()
     out = Path(out_png).resolve()
     out.unlink(missing_ok=True)
-    with tempfile.TemporaryDirectory(prefix="hapticnav-chromium-") as profile:
+    # Chromium's helper processes may still be writing the profile as it is removed.
+    with tempfile.TemporaryDirectory(
+        prefix="hapticnav-chromium-", ignore_cleanup_errors=True
+    ) as profile:
         command = [
             exe,
             "--headless",

@@ -7,11 +7,11 @@ Skipped with the reason when no Chromium is installed (Debian: ``apt-get install
 
 import base64
 import json
+import os
 import re
 import signal
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 import urllib.request
@@ -108,6 +108,7 @@ def open_page(url: str, profile: str):
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
+        start_new_session=True,  # its own process group: killed with its helpers
     )
     deadline = time.monotonic() + 60.0
     port = None
@@ -153,42 +154,45 @@ def test_keys_in_the_page_move_the_sliders_and_the_vehicle_follows(tmp_path):
     out = tmp_path / "run"
     session = Session(out)
     chromium = None
+    # Chromium's profile lives under pytest's tmp_path, and the browser is killed and reaped
+    # before anything is removed: a profile deleted under a running browser races its writes.
+    profile = tmp_path / "chromium-profile"
+    profile.mkdir()
     try:
         url = session.wait_line(r"meshcat: (http://\S+)", 120.0).group(1)
         session.wait_line(r"running in real time", 120.0)
-        with tempfile.TemporaryDirectory(prefix="hapticnav-chromium-") as profile:
-            chromium, devtools = open_page(url, profile)
-            deadline = time.monotonic() + 60.0
-            while not page_has_controls(devtools):
-                assert time.monotonic() < deadline, "the page never showed the controls"
-                time.sleep(0.25)
+        chromium, devtools = open_page(url, str(profile))
+        deadline = time.monotonic() + 60.0
+        while not page_has_controls(devtools):
+            assert time.monotonic() < deadline, "the page never showed the controls"
+            time.sleep(0.25)
 
-            def press(code: str, times: int = 1) -> None:
-                for _ in range(times):
-                    devtools.press(code, *KEYS[code])
+        def press(code: str, times: int = 1) -> None:
+            for _ in range(times):
+                devtools.press(code, *KEYS[code])
 
-            t0 = session.sim_time
-            press("Space")  # the dead-man: hand on
-            press("KeyR", 5)  # handle 5 steps (2 cm) up: take off at 0.25 m/s
-            session.wait_sim(t0 + 4.0, 300.0)
-            press("KeyR", 5)
-            press("KeyW", 5)  # 2 cm forward
-            session.wait_sim(t0 + 8.0, 300.0)
-            # The page's own sliders show the keys' steps.
-            assert slider_text(devtools, SLIDER_NAMES["z"]) == pytest.approx(0.04)
-            assert slider_text(devtools, SLIDER_NAMES["x"]) == pytest.approx(0.02)
-            devtools.call(
-                "Runtime.evaluate", expression="document.querySelector('.close-button').click()"
-            )
-            time.sleep(1.0)
-            shot = devtools.call("Page.captureScreenshot", format="png")
-            (tmp_path / "live-page.png").write_bytes(base64.b64decode(shot["data"]))
-            press("Space")  # released: hands off
-            session.wait_sim(t0 + 11.0, 300.0)
-            devtools.close()
+        t0 = session.sim_time
+        press("Space")  # the dead-man: hand on
+        press("KeyR", 5)  # handle 5 steps (2 cm) up: take off at 0.25 m/s
+        session.wait_sim(t0 + 4.0, 300.0)
+        press("KeyR", 5)
+        press("KeyW", 5)  # 2 cm forward
+        session.wait_sim(t0 + 8.0, 300.0)
+        # The page's own sliders show the keys' steps.
+        assert slider_text(devtools, SLIDER_NAMES["z"]) == pytest.approx(0.04)
+        assert slider_text(devtools, SLIDER_NAMES["x"]) == pytest.approx(0.02)
+        devtools.call(
+            "Runtime.evaluate", expression="document.querySelector('.close-button').click()"
+        )
+        time.sleep(1.0)
+        shot = devtools.call("Page.captureScreenshot", format="png")
+        (tmp_path / "live-page.png").write_bytes(base64.b64decode(shot["data"]))
+        press("Space")  # released: hands off
+        session.wait_sim(t0 + 11.0, 300.0)
+        devtools.close()
     finally:
         if chromium is not None:
-            chromium.kill()
+            os.killpg(chromium.pid, signal.SIGKILL)
             chromium.wait(timeout=30)
         output = session.stop() if session.proc.poll() is None else "".join(session.lines)
     assert session.proc.returncode == 130, output  # ended by Ctrl-C

@@ -20,6 +20,12 @@ inspection), a closed-loop run several minutes.
     python benchmarks/bench_map_replay.py RUN [RUN ...] \\
         --variant "no-grid:corners.grid_cells=[];corners.quality=0.01" --at 29.5 --at end
 
+``--poses`` replays the same images on poses with part of the estimate's error taken out
+(``truth``: the true pose, as a run with ``odometry.feedback: truth`` gives the perception, no
+pose sigma; ``true-position``: the estimate's attitude on the true position; ``true-attitude``:
+the estimate's position with the true attitude; those two keep the logged pose sigma): which
+part of the odometry's error makes a map's phantoms. Each is a row per variant.
+
 ``--write-docs`` puts the table in this benchmark's section of docs/benchmarks.md.
 """
 
@@ -47,6 +53,8 @@ from hapticnav.perception.occupancy import CubeState
 from hapticnav.world.geometry import true_surface_keys
 
 ESTIMATE_LOG = "odometry.vehicle_state_estimate"
+#: The poses ``--poses`` names: what of the logged estimate the replay gives the perception.
+POSES = ("estimate", "truth", "true-position", "true-attitude")
 SIGMA_LOG = "odometry.pose_sigma"
 #: Interval of the replay's phantom counts (the most over the run), s of recorded time.
 PHANTOM_STEP_S = 0.5
@@ -66,12 +74,37 @@ def _at(times, values, t):
     return values[i]
 
 
+def replay_poses(estimate: np.ndarray, truth: np.ndarray, sigma, poses: str):
+    """The state (13,) and pose sigma the replay gives the perception for ``poses`` (one of
+    :data:`POSES`), from the logged ``estimate`` and ``truth`` states at one time (quaternion
+    w, x, y, z then position, as the plant's state) and the logged ``sigma``."""
+    if poses == "estimate":
+        return estimate, sigma
+    if poses == "truth":
+        return truth, (0.0, 0.0)
+    state = np.array(estimate, dtype=float)
+    if poses == "true-position":
+        state[4:7] = truth[4:7]
+    elif poses == "true-attitude":
+        state[0:4] = truth[0:4]
+    else:
+        raise ValueError(f"poses must be one of {', '.join(POSES)}; got {poses!r}")
+    return state, sigma
+
+
 def replay(
-    run_dir: Path, overrides: list[str], code_defaults: bool = False, at=("inspection",)
+    run_dir: Path,
+    overrides: list[str],
+    code_defaults: bool = False,
+    at=("inspection",),
+    poses: str = "estimate",
 ) -> list[dict]:
     """The map of ``run_dir``'s images with the run's scenario and ``overrides`` (on this
     checkout's perception defaults with ``code_defaults``), scored at each time of ``at`` (s,
-    ``inspection``: the end of the inspection period, ``end``: the last image), in order."""
+    ``inspection``: the end of the inspection period, ``end``: the last image), in order, on
+    the poses ``poses`` names (:func:`replay_poses`)."""
+    if poses not in POSES:
+        raise ValueError(f"poses must be one of {', '.join(POSES)}; got {poses!r}")
     scenario = load_scenario(run_dir / "scenario.yaml")
     if code_defaults:
         scenario.perception = PerceptionParams()
@@ -135,9 +168,12 @@ def replay(
             phantoms_max = max(phantoms_max, phantom_cubes(pipeline.map, surface))
             next_count = t + PHANTOM_STEP_S
         gray = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-        X_WC = camera_poses(_at(t_est, est, t)[None], X_BC)[0]
+        state, sigma = replay_poses(
+            _at(t_est, est, t), _at(t_true, truth, t), _at(t_sig, sig, t), poses
+        )
+        X_WC = camera_poses(state[None], X_BC)[0]
         start = time.process_time()
-        diag = pipeline.process(t, gray, X_WC, _at(t_sig, sig, t))
+        diag = pipeline.process(t, gray, X_WC, sigma)
         cpu.append(1e3 * (time.process_time() - start))
         if diag.n_corners:
             corners.append(diag.n_corners)
@@ -165,6 +201,14 @@ def main(argv=None) -> int:
         "end of the inspection period)",
     )
     p.add_argument(
+        "--poses",
+        action="append",
+        default=[],
+        choices=POSES,
+        help="the poses the perception is given: the logged estimate (default), the truth, or "
+        "one of the two with the other's error taken out (repeatable: a row each)",
+    )
+    p.add_argument(
         "--no-run-variant",
         action="store_true",
         help="leave out the 'run' variant (the run's own saved parameters)",
@@ -186,22 +230,24 @@ def main(argv=None) -> int:
         sets = [f"perception.{f.strip()}" for f in fields.split(";") if f.strip()]
         variants.append((name, sets, True))
     lines = [
-        "| run | variant | at s | precision | recall | OBSTACLE | phantoms (max) | seen "
-        "| corners | cpu mean ms | cpu mapped ms |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| run | variant | poses | at s | precision | recall | OBSTACLE | phantoms (max) "
+        "| seen | corners | cpu mean ms | cpu mapped ms |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for run in args.runs:
         run_dir = Path(run)
         for name, sets, code_defaults in variants:
-            for r in replay(run_dir, sets, code_defaults, at):
-                line = (
-                    f"| {run_dir.name} | {name} | {r['at_s']:.1f} | {r['precision']:.3f} | "
-                    f"{r['recall']:.3f} | {r['obstacle']} | {r['phantoms']} "
-                    f"({r['phantoms_max']}) | {r['seen']} | {r['corners']:.0f} | "
-                    f"{r['cpu_mean_ms']:.1f} | {r['cpu_mapped_ms']:.1f} |"
-                )
-                print(line, flush=True)
-                lines.append(line)
+            for poses in args.poses or ["estimate"]:
+                for r in replay(run_dir, sets, code_defaults, at, poses):
+                    line = (
+                        f"| {run_dir.name} | {name} | {poses} | {r['at_s']:.1f} | "
+                        f"{r['precision']:.3f} | {r['recall']:.3f} | {r['obstacle']} | "
+                        f"{r['phantoms']} ({r['phantoms_max']}) | {r['seen']} | "
+                        f"{r['corners']:.0f} | {r['cpu_mean_ms']:.1f} | "
+                        f"{r['cpu_mapped_ms']:.1f} |"
+                    )
+                    print(line, flush=True)
+                    lines.append(line)
     report.note("\n".join(lines) + "\n")
     report.finish()
     return 0

@@ -2,6 +2,7 @@
 space) against the scenario's true surfaces."""
 
 import numpy as np
+import pytest
 
 from hapticnav.config.scenario import Scenario
 from hapticnav.perception.occupancy import CubeState
@@ -31,3 +32,23 @@ def test_phantoms_are_the_obstacle_cubes_more_than_a_cube_from_every_surface(ben
     assert module.phantom_cubes(occupancy, surface) == 3
     occupancy.set_state(far[1:], CubeState.OCCUPIED)  # OCCUPIED cubes do not repel: not counted
     assert module.phantom_cubes(occupancy, surface) == 1
+
+
+def test_replay_poses_take_out_one_part_of_the_estimates_error(benchmark_module):
+    module = benchmark_module("bench_map_replay")
+    truth = np.array([1.0, 0, 0, 0, 1.0, 2.0, 3.0] + [0.0] * 6)
+    half = np.sqrt(0.5)
+    estimate = np.array([half, 0, 0, half, 1.1, 2.2, 3.3] + [0.5] * 6)
+    sigma = (0.01, 0.002)
+    state, s = module.replay_poses(estimate, truth, sigma, "estimate")
+    assert np.array_equal(state, estimate) and s == sigma
+    state, s = module.replay_poses(estimate, truth, sigma, "truth")
+    assert np.array_equal(state, truth) and s == (0.0, 0.0)  # an exact pose: no sigma
+    state, s = module.replay_poses(estimate, truth, sigma, "true-position")
+    assert np.array_equal(state[4:7], truth[4:7]) and np.array_equal(state[:4], estimate[:4])
+    assert s == sigma
+    state, s = module.replay_poses(estimate, truth, sigma, "true-attitude")
+    assert np.array_equal(state[:4], truth[:4]) and np.array_equal(state[4:7], estimate[4:7])
+    assert np.array_equal(estimate[:4], [half, 0, 0, half])  # the logged rows are not touched
+    with pytest.raises(ValueError, match="true-position"):
+        module.replay_poses(estimate, truth, sigma, "mocap")

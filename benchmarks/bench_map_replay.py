@@ -142,8 +142,8 @@ def replay(
     for t, path in images + [(math.inf, None)]:
         while pending and pending[0] < t - 1e-9:  # score the map as it was at pending[0]
             at_s = pending.pop(0)
-            poses = camera_poses(truth[t_true <= at_s + 1e-9], X_BC)
-            scores = evaluate_map(pipeline.map, scenario, poses, intrinsics)
+            true_poses = camera_poses(truth[t_true <= at_s + 1e-9], X_BC)
+            scores = evaluate_map(pipeline.map, scenario, true_poses, intrinsics)
             phantoms = phantom_cubes(pipeline.map, surface)
             phantoms_max = max(phantoms_max, phantoms)
             cpu_ms = np.asarray(cpu)

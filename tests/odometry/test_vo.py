@@ -363,10 +363,11 @@ def test_a_poses_reported_stds_are_its_fits_above_the_fixed_floor():
     floor = (params.position_sigma_m, math.radians(params.attitude_sigma_deg))
     tight = VoFrameResult(0.0, "tracking", X_WC=np.eye(4), fit_position_sigma_m=0.002)
     assert tight.measurement_sigmas(params) == pytest.approx(floor)
+    loose_th = 2.0 * floor[1]
     loose = VoFrameResult(
-        0.0, "tracking", X_WC=np.eye(4), fit_position_sigma_m=0.04, fit_attitude_sigma_rad=0.02
+        0.0, "tracking", X_WC=np.eye(4), fit_position_sigma_m=0.04, fit_attitude_sigma_rad=loose_th
     )
-    assert loose.measurement_sigmas(params) == pytest.approx((0.04, 0.02))
+    assert loose.measurement_sigmas(params) == pytest.approx((0.04, loose_th))
     static = VoFrameResult(0.0, "static", X_WC=np.eye(4), static=True)
     assert static.measurement_sigmas(params)[0] == params.static_position_sigma_m
 

@@ -348,3 +348,49 @@ def test_pose_sigma_is_the_covariance_s_while_consistent_and_follows_an_unmodell
     assert np.median(cov_th[fault] / err_th[fault]) < 0.15
     assert 0.6 < np.median(sigma_p[fault] / err_p[fault]) < 2.0
     assert 0.5 < np.median(sigma_th[fault] / err_th[fault]) < 2.0
+
+
+def _hover_on_correlated_attitude_poses(attitude_floor_rad: float, seconds: float = 40.0):
+    """A hover fused with 30 Hz poses whose attitude error is one slowly drifting map's (a
+    first-order Gauss-Markov process per axis, 0.3 deg, correlation time 2 s), reported with
+    ``attitude_floor_rad``: the filter's attitude error and its std (the covariance's largest
+    attitude axis) at each pose after the first 10 s."""
+    rng = np.random.default_rng(7)
+    b_g = np.array([0.0015, -0.001, 0.0017])  # ~0.1 deg/s, learnt from the poses
+    ekf = make_ekf()
+    error_std, tau, dt_pose = math.radians(0.3), 2.0, 17 / RATE
+    decay = math.exp(-dt_pose / tau)
+    drift = rng.normal(0, error_std, 3)
+    errors, stds = [], []
+    for k in range(1, int(seconds * RATE) + 1):
+        t = k / RATE
+        f, w = imu_sample(np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3), b_g, rng)
+        ekf.predict(t, f, w)
+        if k % 17:
+            continue
+        drift = decay * drift + rng.normal(0, error_std * math.sqrt(1 - decay**2), 3)
+        p_m = np.array([0, 0, 1.0]) + rng.normal(0, 0.002, 3)
+        ekf.correct_pose(t, p_m, quat_from_rotvec(drift), 0.01, attitude_floor_rad)
+        if t > 10.0:
+            errors.append(rotation_angle_rad(quat_to_rotation(ekf.x.q), np.eye(3)))
+            stds.append(math.sqrt(np.linalg.eigvalsh(ekf.P[6:9, 6:9])[-1]))
+    return np.array(errors), np.array(stds)
+
+
+def test_the_vo_attitude_floor_keeps_the_filter_s_std_about_a_correlated_error():
+    """The attitude errors of successive VO poses are one map's, correlated over seconds; the
+    EKF takes them as independent. With the VO's default floor the filter's attitude std holds
+    its error and the gyroscope carries the attitude between poses; with a floor about the
+    per-pose error (0.5 deg) the std is a few hundredths of a degree while the error follows
+    the map's drift."""
+    from hapticnav.odometry.params import VisualOdometryParams
+
+    floor = math.radians(VisualOdometryParams().attitude_sigma_deg)
+    errors, stds = _hover_on_correlated_attitude_poses(floor)
+    tight_errors, tight_stds = _hover_on_correlated_attitude_poses(math.radians(0.5))
+    # Within 3 std's of the filter (three axes: the angle's 3-sigma is about 3.4 sigma).
+    assert np.mean(errors < 3.4 * stds) > 0.95
+    assert np.mean(tight_errors < 3.4 * tight_stds) < 0.5
+    assert np.median(tight_stds) < math.radians(0.06)
+    # The error is of the same size either way: the floor is about the std's honesty.
+    assert np.sqrt(np.mean(errors**2)) < 1.5 * np.sqrt(np.mean(tight_errors**2))

@@ -177,14 +177,10 @@ class VisualOdometryParams:
     # Least position std reported with a VO pose (the EKF's measurement noise), m: each pose
     # reports its fit's std where larger (few or bunched points; hapticnav.odometry.vo).
     position_sigma_m: float = 0.01
-    # Least attitude std reported with a VO pose, deg. The EKF takes the poses as independent,
-    # but the attitude errors of successive poses are one map's, correlated over seconds: a
-    # per-pose 0.3 deg fused 30 times a second as independent would hold the filter's attitude
-    # std at a few hundredths of a degree while the map's yaw drifts by a degree. The floor is
-    # that error times about sqrt(2 x rate x correlation time) (0.3 deg, 30 Hz, ~2 s), so the
-    # gyroscope carries the attitude between poses and the EKF's std holds its error
-    # (docs/odometry.md, "Vision only").
-    attitude_sigma_deg: float = 3.0
+    # Least attitude std reported with a VO pose, deg (about a pose's own error; the errors of
+    # successive poses are one map's, correlated, which the EKF's white-noise model does not
+    # hold: docs/odometry.md, "Vision only").
+    attitude_sigma_deg: float = 0.5
     # Time from the capture to the pose's delivery to the EKF (the processing latency), s.
     latency_s: float = 0.03
     # Visual-inertial scale correction: the map is rescaled by (a power of) the inverse of

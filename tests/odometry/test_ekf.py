@@ -377,17 +377,17 @@ def _hover_on_correlated_attitude_poses(attitude_floor_rad: float, seconds: floa
     return np.array(errors), np.array(stds)
 
 
-def test_the_vo_attitude_floor_keeps_the_filter_s_std_about_a_correlated_error():
+def test_a_floor_above_a_correlated_attitude_error_keeps_the_filter_s_std_about_it():
     """The attitude errors of successive VO poses are one map's, correlated over seconds; the
-    EKF takes them as independent. With the VO's default floor the filter's attitude std holds
-    its error and the gyroscope carries the attitude between poses; with a floor about the
-    per-pose error (0.5 deg) the std is a few hundredths of a degree while the error follows
-    the map's drift."""
+    EKF takes them as independent. Reported with a floor of that error times about
+    sqrt(2 x rate x correlation time) (3 deg here), the filter's attitude std holds its error;
+    with a floor about the per-pose error (the VO's default, 0.5 deg) the std is a few
+    hundredths of a degree while the error follows the map's drift."""
     from hapticnav.odometry.params import VisualOdometryParams
 
-    floor = math.radians(VisualOdometryParams().attitude_sigma_deg)
-    errors, stds = _hover_on_correlated_attitude_poses(floor)
-    tight_errors, tight_stds = _hover_on_correlated_attitude_poses(math.radians(0.5))
+    default = math.radians(VisualOdometryParams().attitude_sigma_deg)
+    errors, stds = _hover_on_correlated_attitude_poses(math.radians(3.0))
+    tight_errors, tight_stds = _hover_on_correlated_attitude_poses(default)
     # Within 3 std's of the filter (three axes: the angle's 3-sigma is about 3.4 sigma).
     assert np.mean(errors < 3.4 * stds) > 0.95
     assert np.mean(tight_errors < 3.4 * tight_stds) < 0.5

@@ -5,9 +5,9 @@
 # Run: hapticnav simulate scenarios/vision_only.yaml (docs/odometry.md#vision-only).
 # Known limits: phantom obstacle cubes in front of the cylinder, triangulated with the VO's
 # scale 2-4 % short on the inspection's sideways glide (which the IMU cannot see at constant
-# velocity), that hold back the piloted leg, and the VO's loss in front of the target's picture;
-# how each of five seeds ends (completed, or failed with the VO's cause named) is measured in
-# docs/odometry.md#vision-only and docs/benchmarks.md#bench_scenarios.
+# velocity), that hold back the piloted leg, and the VO's scale drift on the last approach along
+# the optical axis; how each of five seeds ends (completed, or failed with the VO's cause named)
+# is measured in docs/odometry.md#vision-only and docs/benchmarks.md#bench_scenarios.
 duration_s: 50.0
 random_seed: 0
 # The paper's Fig. 9 loop: the scripted operator steers the virtual slave through the haptic

@@ -110,21 +110,32 @@ def open_page(url: str, profile: str):
         text=True,
         start_new_session=True,  # its own process group: killed with its helpers
     )
-    deadline = time.monotonic() + 60.0
-    port = None
-    while time.monotonic() < deadline and port is None:
-        line = chromium.stderr.readline()
-        match = re.search(r"DevTools listening on ws://127\.0\.0\.1:(\d+)/", line)
-        if match:
-            port = int(match.group(1))
-    assert port is not None, "chromium did not open its DevTools port"
-    threading.Thread(target=chromium.stderr.read, daemon=True).start()  # keep the pipe empty
-    pages = []
-    while time.monotonic() < deadline and not pages:
-        with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=10) as r:
-            pages = [p for p in json.load(r) if p["type"] == "page"]
-        time.sleep(0.2)
-    return chromium, DevTools(pages[0]["webSocketDebuggerUrl"])
+    try:
+        deadline = time.monotonic() + 60.0
+        port = None
+        while time.monotonic() < deadline and port is None:
+            line = chromium.stderr.readline()
+            match = re.search(r"DevTools listening on ws://127\.0\.0\.1:(\d+)/", line)
+            if match:
+                port = int(match.group(1))
+        assert port is not None, "chromium did not open its DevTools port"
+        threading.Thread(target=chromium.stderr.read, daemon=True).start()  # keep it empty
+        pages = []
+        while time.monotonic() < deadline and not pages:
+            with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=10) as r:
+                pages = [p for p in json.load(r) if p["type"] == "page"]
+            time.sleep(0.2)
+        assert pages, "chromium opened no page"
+        return chromium, DevTools(pages[0]["webSocketDebuggerUrl"])
+    except BaseException:
+        close_browser(chromium)
+        raise
+
+
+def close_browser(chromium) -> None:
+    """Kills Chromium with its helper processes (its own process group) and reaps it."""
+    os.killpg(chromium.pid, signal.SIGKILL)
+    chromium.wait(timeout=30)
 
 
 def page_has_controls(devtools: DevTools) -> bool:
@@ -192,8 +203,7 @@ def test_keys_in_the_page_move_the_sliders_and_the_vehicle_follows(tmp_path):
         devtools.close()
     finally:
         if chromium is not None:
-            os.killpg(chromium.pid, signal.SIGKILL)
-            chromium.wait(timeout=30)
+            close_browser(chromium)
         output = session.stop() if session.proc.poll() is None else "".join(session.lines)
     assert session.proc.returncode == 130, output  # ended by Ctrl-C
     metrics = json.loads((out / "metrics.json").read_text())

@@ -152,9 +152,13 @@ CULL_FOUND_RATIO = 0.25
 KEYFRAME_TRACKED_FRACTION = 0.6
 #: The pose's final refinement: the std of a point's reprojection error (Huber beyond it),
 #: px, the std of the EKF's attitude prediction, rad (0: no attitude prior), and the
-#: Gauss-Newton iterations.
+#: Gauss-Newton iterations. The prediction is the filter's attitude carried by the gyro from
+#: the last pose: its error is an offset that drifts slowly, not white noise, and it is smaller
+#: than a pose's own (on the vision-only experiment the VO's attitudes scatter 0.3 deg RMS
+#: about the filter's, which is the nearer to the truth). The same std weighs the rotation
+#: prior of the bundle adjustment's keyframes (also the EKF's attitude at each keyframe).
 REPROJECTION_SIGMA_PX = 1.0
-PRIOR_ATTITUDE_SIGMA_RAD = math.radians(0.3)
+PRIOR_ATTITUDE_SIGMA_RAD = math.radians(0.1)
 PRIOR_ITERATIONS = 4
 #: A pose's standard deviations (:func:`pose_fit_sigmas`) take this error per point, px: the
 #: measured pixel's (LK, about a pixel) plus its map point's across its ray (triangulated from

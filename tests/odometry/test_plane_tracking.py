@@ -35,9 +35,13 @@ def camera_pose(p):
 
 
 def prior_of(X_true, rng):
+    """An EKF-like prediction: the truth with 2 mm of noise and a 0.2 deg rotation, the same
+    at every frame (the gyro carries the filter's attitude between two poses: its error is an
+    offset, not white)."""
     X = X_true.copy()
     X[:3, 3] = X_true[:3, 3] + rng.normal(0, 0.002, 3)
-    X[:3, :3] = X_true[:3, :3] @ vo_module.rotation_exp(rng.normal(0, math.radians(0.2), 3))
+    rng.normal(0, 1.0, 3)  # (the draws of the other priors stay the same)
+    X[:3, :3] = X_true[:3, :3] @ vo_module.rotation_exp(math.radians(0.2) * np.ones(3) / 3**0.5)
     return X
 
 
@@ -168,8 +172,9 @@ def test_plane_tracking_stops_where_parallax_shows_something_off_the_plane(monke
     (all of it but the neighbourhoods of the points off the plane). Moving sideways, the
     picture moves by parallax against the panel (2.6 px per cm at full resolution); every
     textured block must correlate after the alignment, so plane tracking stops within 10 cm
-    (at 6 cm), its poses until then within 1.5 cm and 3 stds of the truth. Without the block
-    check it goes on for 13 frames, into errors of more than 2.5 stds (3.4 cm)."""
+    (at 6 cm), its poses until then within 1.5 cm and 3 stds of the truth (0.8 cm at most).
+    Without the block check it goes on for 13 frames, into errors of 2 stds and more (2.5 cm,
+    three times the checked tracking's largest)."""
     vo, out = _sideways_past_a_panel(monkeypatch, block_check=True)
     statuses = [r.status for r, _ in out]
     first_lost = statuses.index("lost")
@@ -184,4 +189,7 @@ def test_plane_tracking_stops_where_parallax_shows_something_off_the_plane(monke
         np.linalg.norm(r.X_WC[:3, 3] - X[:3, 3]) / r.measurement_sigmas(vo.params)[0]
         for r, X in posed
     )
-    assert ratio > 2.5, ratio
+    checked = max(np.linalg.norm(r.X_WC[:3, 3] - X[:3, 3]) for r, X in out[:first_lost])
+    unchecked_error = max(np.linalg.norm(r.X_WC[:3, 3] - X[:3, 3]) for r, X in posed)
+    assert ratio > 2.0, ratio
+    assert unchecked_error > 2.0 * checked, (unchecked_error, checked)

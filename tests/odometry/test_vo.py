@@ -74,10 +74,16 @@ def trajectory(n_static=6, n_rise=30, n_side=45):
 
 
 def prior_of(X_true, k, rng):
-    """An EKF-like prediction: the truth scaled by 2 % about the start plus a small rotation."""
+    """An EKF-like prediction: the truth scaled by 2 % about the start plus a small rotation,
+    0.35 deg, that drifts by 0.15 deg over the 80 frames (the gyro carries the filter's
+    attitude between two poses: its error is not white but an offset that drifts)."""
     X = X_true.copy()
     X[:3, 3] = P0 + 1.02 * (X_true[:3, 3] - P0) + rng.normal(0, 0.002, 3)
-    X[:3, :3] = X_true[:3, :3] @ rotation_exp(rng.normal(0, math.radians(0.2), 3))
+    rng.normal(0, 1.0, 3)  # (the draws of the other tests' priors stay the same)
+    error = math.radians(0.2) * np.array([1.0, 1.0, 0.8]) + math.radians(0.1) * k / 80 * np.array(
+        [1.0, -1.0, 0.5]
+    )
+    X[:3, :3] = X_true[:3, :3] @ rotation_exp(error)
     return X
 
 
@@ -502,12 +508,12 @@ def test_a_map_rescaled_by_its_scale_error_poses_the_camera_metrically(planes):
     floor); once the map is rescaled by 1 / 0.9 about its gauge, the following poses are
     metric, where without the rescale they stay 10 % short of the distance from the start."""
     rng = np.random.default_rng(1)
-    errors = {}
+    errors, ratios = {}, {}
     for rescale in (False, True):
         vo = MonocularVO(
             INTRINSICS, VisualOdometryParams(max_corners=300, corner_min_distance_px=8)
         )
-        errs = []
+        errs, ratio = [], []
         for k, X in enumerate(trajectory(n_side=30)):
             prior = X.copy()
             prior[:3, 3] = P0 + 0.9 * (X[:3, 3] - P0) + rng.normal(0, 0.002, 3)
@@ -519,8 +525,14 @@ def test_a_map_rescaled_by_its_scale_error_poses_the_camera_metrically(planes):
             r = vo.process(k / 30.0, render_planes(planes, INTRINSICS, X, background=90)[0], prior)
             if k > 40 and r.X_WC is not None:
                 errs.append(np.linalg.norm(r.X_WC[:3, 3] - X[:3, 3]))
+                d = X[:3, 3] - P0  # the displacement from the start, estimated over true
+                ratio.append((r.X_WC[:3, 3] - P0) @ d / (d @ d))
         assert vo.n_initialisations == 1
-        errors[rescale] = np.array(errs)
+        errors[rescale], ratios[rescale] = np.array(errs), np.median(ratio)
     assert len(errors[True]) > 20
     assert errors[True].max() < POSITION_BOUND_M, errors[True].max()
-    assert np.median(errors[False]) > 1.5 * np.median(errors[True]), errors
+    # Unrescaled, the displacements stay short (0.93 here: the initialisation's own fit
+    # leaves the map a little longer than the prior's 0.9); rescaled, every later
+    # displacement is the rescale's factor longer.
+    assert ratios[False] < 0.95, ratios
+    assert ratios[True] / ratios[False] == pytest.approx(1.0 / 0.9, rel=0.02), ratios

@@ -3,11 +3,10 @@
 # the IMU in the EKF as the pose source, in place of the external motion-capture tracker (no
 # external tracker at all: the map, the target and the stop come from the camera alone).
 # Run: hapticnav simulate scenarios/vision_only.yaml (docs/odometry.md#vision-only).
-# Known limits: phantom obstacle cubes in front of the cylinder, triangulated with the VO's
-# scale 2-4 % short on the inspection's sideways glide (which the IMU cannot see at constant
-# velocity), that hold back the piloted leg, and the VO's scale drift on the last approach along
-# the optical axis; how each of five seeds ends (completed, or failed with the VO's cause named)
-# is measured in docs/odometry.md#vision-only and docs/benchmarks.md#bench_scenarios.
+# Known limits: the map's scale error from the initialisation (the accelerometer bias the
+# EKF has not learnt over the take-off, 2-3 %) and its drift along the optical axis on the last
+# approach; how each of five seeds ends (three meet every target) is measured in
+# docs/odometry.md#vision-only and docs/benchmarks.md#bench_scenarios.
 duration_s: 50.0
 random_seed: 0
 # The paper's Fig. 9 loop: the scripted operator steers the virtual slave through the haptic

@@ -506,7 +506,8 @@ def test_a_rescale_keeps_every_reprojection_and_scales_every_distance():
 def test_a_map_rescaled_by_its_scale_error_poses_the_camera_metrically(planes):
     """The initialisation takes its scale from a prior 10 % short (an EKF that crept on the
     floor); once the map is rescaled by 1 / 0.9 about its gauge, the following poses are
-    metric, where without the rescale they stay 10 % short of the distance from the start."""
+    within 3 cm of the truth, where without the rescale they stay 7-10 % short of the distance
+    from the start."""
     rng = np.random.default_rng(1)
     errors, ratios = {}, {}
     for rescale in (False, True):

@@ -99,8 +99,12 @@ def _row(seed, map_source, point_dir: Path, scenario, map_only: bool = False) ->
         ate_m=m.get("odometry_ate_m"),
         pose_source=scenario.odometry.pose_source,
     )
-    if map_only:  # stopped at the end of the inspection: no outcome to judge
-        row.update(stop_distance_m=math.nan, success=None, why="")
+    if map_only:  # stopped at the end of the inspection: no outcome to judge, but the run's
+        if row["status"] != "completed":  # a run that did not get there is a failure
+            error = m.get("error") or m.get("monitor") or "no cause recorded"
+            row.update(stop_distance_m=math.nan, success=False, why=f"{row['status']}: {error}")
+        else:
+            row.update(stop_distance_m=math.nan, success=None, why="")
         return row
     try:
         row["stop_distance_m"] = stop_distance(point_dir, scenario.target.position_m, last_hands_on)
@@ -129,16 +133,21 @@ def _fmt(v, digits=3):
 
 def tabulate(rows: list[dict], out: Path) -> str:
     ate = any(r.get("pose_source") == "visual_odometry" for r in rows)
+    sources = len({r.get("textures") for r in rows}) > 1
     lines = [
-        "| seed | map | success | collisions | min clearance m | final distance m | stop "
-        "distance m | map precision | map recall | target error m |" + (" ATE m |" if ate else ""),
-        "|---|---|---|---|---|---|---|---|---|---|" + ("---|" if ate else ""),
-    ]
+        "| seed |" + (" textures |" if sources else "") + " map | success | collisions | min "
+        "clearance m | final distance m | stop distance m | map precision | map recall | target "
+        "error m |" + (" ATE m |" if ate else ""),
+        "|---|---|---|---|---|---|---|---|---|---|" + ("---|" if sources else "")
+        + ("---|" if ate else ""),
+    ]  # fmt: skip
     for r in rows:
         if r["status"] == "missing":
             continue
         lines.append(
-            f"| {r['seed']} | {r['map']} | {_fmt(r['success'])} | {r['collisions']} | "
+            f"| {r['seed']} |"
+            + (f" {r.get('textures')} |" if sources else "")
+            + f" {r['map']} | {_fmt(r['success'])} | {r['collisions']} | "
             f"{_fmt(r['min_clearance_m'])} | {_fmt(r['final_distance_m'])} | "
             f"{_fmt(r['stop_distance_m'])} | {_fmt(r.get('map_precision'))} | "
             f"{_fmt(r.get('map_recall'))} | {_fmt(r.get('target_error_m'))} |"
@@ -147,12 +156,16 @@ def tabulate(rows: list[dict], out: Path) -> str:
     summary = ["", "| map | runs | success | rate |", "|---|---|---|---|"]
     for map_source in sorted({r["map"] for r in rows}):
         done = [r for r in rows if r["map"] == map_source and r["status"] != "missing"]
-        ok = sum(bool(r["success"]) for r in done)
-        rate = f"{100.0 * ok / len(done):.0f} %" if done else "-"
-        summary.append(f"| {map_source} | {len(done)} | {ok} | {rate} |")
+        judged = [r for r in done if r["success"] is not None]  # --map-only: completed runs
+        ok = sum(bool(r["success"]) for r in judged)  # are not judged
+        rate = f"{100.0 * ok / len(judged):.0f} %" if judged else "-"
+        summary.append(f"| {map_source} | {len(done)} | {ok if judged else '-'} | {rate} |")
     failures = [r for r in rows if r["status"] != "missing" and r["success"] is False]
     fail_lines = ["", "Failures:" if failures else "Failures: none."]
-    fail_lines += [f"- seed {r['seed']} ({r['map']}): {r['why']}" for r in failures]
+    fail_lines += [
+        f"- seed {r['seed']} ({r.get('textures') + ', ' if sources else ''}{r['map']}): {r['why']}"
+        for r in failures
+    ]
     text = "\n".join(summary + [""] + lines + fail_lines) + "\n"
     (out / "generality.md").write_text(text)
     (out / "generality.json").write_text(json.dumps(rows, indent=1, default=str) + "\n")

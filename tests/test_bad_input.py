@@ -1,10 +1,13 @@
 """Small cases of input, each refused in one line with exit code 2 (or accepted when valid):
 YAML 1.2 numbers, duplicate keys, starts outside the room, unreadable files, a binary scenario,
-unusable run folders, a plant slower than its controller; an empty scenario is the default."""
+unusable run folders, a target picture without texture, a plant slower than its controller; an
+empty scenario is the default."""
 
 import argparse
 import os
 
+import cv2
+import numpy as np
 import pytest
 
 from hapticnav.cli import main
@@ -113,6 +116,23 @@ def test_a_non_image_target_is_refused(tmp_path, capsys):
     bad = tmp_path / "target.png"
     bad.write_bytes(b"\x89PNG\r\n\x1a\n" + b"\x00" * 4)  # a PNG signature and nothing else
     _refused(capsys, ["simulate", "--set", f"target.image={bad}"], "target.image", "PNG")
+
+
+def test_a_target_picture_without_texture_is_refused_before_the_run(tmp_path, capsys):
+    # A smooth picture (a gradient: no corner anywhere) gives the target detector nothing to
+    # identify it by; the run is refused with the field, not failed at its first frame.
+    plain = tmp_path / "plain.png"
+    gradient = np.tile(np.linspace(60, 200, 256).astype(np.uint8), (256, 1))
+    cv2.imwrite(str(plain), cv2.merge([gradient] * 3))
+    out = tmp_path / "run"
+    line = _refused(
+        capsys,
+        ["simulate", "--set", f"target.image={plain}", "--out", str(out), "--no-record"],
+        "target.image",
+        "keypoints",
+    )
+    assert "0 keypoints found" in line
+    assert not (out / "metrics.json").exists()  # refused before the simulation started
 
 
 @pytest.mark.parametrize(

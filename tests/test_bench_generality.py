@@ -44,3 +44,27 @@ def test_a_vision_only_room_succeeds_only_within_the_ate_bound(
     row = bench._row(0, "perception", _point(tmp_path, ate_m), scenario)
     assert row["success"] is success
     assert ("ATE" in row["why"]) is (not success)
+
+
+def test_a_map_only_run_that_failed_is_a_failure_in_the_tables(bench, tmp_path):
+    # --map-only does not judge a completed run's outcome, but a run that stopped (here: a
+    # target picture the detector refused) is listed with its cause, not dropped.
+    scenario = load_scenario(None)
+    done, failed = tmp_path / "done", tmp_path / "failed"
+    done.mkdir()
+    failed.mkdir()
+    _point(done, None)
+    error = "ConfigError: target.image: got 'x.png'; allowed: ..."
+    (failed / "metrics.json").write_text(
+        json.dumps({"status": "failed", "error": error, "collisions": 0})
+    )
+    rows = []
+    for seed, folder, textures in ((300, done, "skimage"), (301, failed, "mahotas")):
+        row = bench._row(seed, "perception", folder, scenario, map_only=True)
+        row["textures"] = textures
+        rows.append(row)
+    assert rows[0]["success"] is None and rows[1]["success"] is False
+    text = bench.tabulate(rows, tmp_path)
+    assert "| perception | 2 | 0 | 0 % |" in text  # one judged run, failed
+    assert f"- seed 301 (mahotas, perception): failed: {error}" in text
+    assert "| 300 | skimage | perception | - |" in text  # the textures column, not judged

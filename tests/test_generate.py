@@ -140,6 +140,26 @@ def test_bad_arguments_are_one_line_errors(argv, message, capsys, tmp_path, monk
     assert message in err and "\n" not in err
 
 
+def test_the_target_is_a_photograph_the_detector_can_identify(tmp_path, images):
+    # Smooth pictures (gradients: no keypoint) mixed with the photographs: every seed's target
+    # is one the detector finds keypoints in, and a set of smooth pictures alone is refused.
+    plain = []
+    for i in range(3):
+        path = tmp_path / f"plain{i}.png"
+        gradient = np.tile(np.linspace(40 + 20 * i, 220, 320).astype(np.uint8), (240, 1))
+        cv2.imwrite(str(path), cv2.merge([gradient] * 3))
+        plain.append(path)
+    mixed = plain + list(images[:2])
+    targets = {generate_room(seed, images=mixed)[0]["target"]["image"] for seed in SEEDS}
+    assert targets and targets <= {str(p) for p in images[:2]}
+    textures = {
+        ob["texture"] for seed in SEEDS for ob in generate_room(seed, images=mixed)[0]["obstacles"]
+    }
+    assert textures & {str(p) for p in plain}  # smooth pictures still texture obstacles
+    with pytest.raises(ConfigError, match="--textures.*none of which the target detector"):
+        generate_room(0, images=plain)
+
+
 def test_too_few_photographs(tmp_path, images):
     folder = tmp_path / "one"
     folder.mkdir()

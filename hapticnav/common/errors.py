@@ -21,6 +21,23 @@ class ConfigError(ValueError):
     """Bad configuration: a scenario field, a CLI argument or a parameter out of range."""
 
 
+def one_line(error: BaseException) -> str:
+    """``Type: message`` of ``error`` in one line, with its cause: a message of several lines
+    (a worker's failure carries the traceback of the exception in the worker, e.g.
+    ``the perception worker failed:`` then the traceback, then ``ValueError: ...``) keeps its
+    first line and, after a traceback, the exception's own lines (from the first line after
+    the traceback's indented frames on)."""
+    lines = [line.rstrip() for line in str(error).splitlines() if line.strip()]
+    text = lines[0] if lines else ""
+    marker = "Traceback (most recent call last):"
+    if marker in lines:
+        start = lines.index(marker) + 1
+        while start < len(lines) and lines[start].startswith(" "):
+            start += 1
+        text = " ".join([text, *(line.strip() for line in lines[start:])])
+    return f"{type(error).__name__}: {text}" if text else type(error).__name__
+
+
 def dotted(prefix: str, name: str) -> str:
     """The dotted path of field ``name`` in the section at ``prefix`` (``name`` alone at top)."""
     return f"{prefix}.{name}" if prefix else name

@@ -13,8 +13,14 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from hapticnav.common.errors import ConfigError
 from hapticnav.diagram.health import CameraImagePort
 from hapticnav.perception.camera_model import RENDER_DELAY_MARGIN_S, CameraIntrinsics
+from hapticnav.perception.target_detector import (
+    MIN_TARGET_KEYPOINTS,
+    TargetDetector,
+    TargetTextureError,
+)
 from hapticnav.systems.camera import AddVehicleCamera
 from hapticnav.systems.perception import Perception
 
@@ -40,6 +46,11 @@ def target_gray_image(scenario) -> np.ndarray | None:
 
     Given to the perception block even when the room has no target (``target.enabled``
     false): the detector then has something to search for and must report none.
+
+    Raises:
+        ConfigError: ``target.image`` has too little texture for the detector (fewer than
+            ``MIN_TARGET_KEYPOINTS`` keypoints), named here rather than by the perception at
+            its first frame.
     """
     path = scenario.path(scenario.target.image)
     if not path.is_file():
@@ -58,6 +69,14 @@ def target_gray_image(scenario) -> np.ndarray | None:
         else:
             size = (width_px, round(height_px / aspect))
         image = cv2.resize(image, size, interpolation=cv2.INTER_LINEAR)
+    try:  # here, not at the first frame in the perception's worker
+        TargetDetector(image, scenario.perception.target)
+    except TargetTextureError as e:
+        raise ConfigError(
+            f"target.image: got {scenario.target.image!r}; allowed: a picture in which the "
+            f"target detector (perception.target) finds at least {MIN_TARGET_KEYPOINTS} "
+            f"keypoints ({e})"
+        ) from None
     return image
 
 

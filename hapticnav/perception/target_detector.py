@@ -171,6 +171,15 @@ def _is_convex_quad(corners: np.ndarray) -> bool:
     return bool(np.all(cross > 0) or np.all(cross < 0))
 
 
+#: Keypoints the target image needs at its largest scale (a homography needs 4 matches).
+MIN_TARGET_KEYPOINTS = 4
+
+
+class TargetTextureError(ValueError):
+    """A target image with fewer than :data:`MIN_TARGET_KEYPOINTS` keypoints at its largest
+    scale: nothing to identify it by (a plain or very smooth picture)."""
+
+
 class TargetDetector:
     """Identifies a known planar target image in camera images.
 
@@ -225,10 +234,10 @@ class TargetDetector:
             descriptor_sets.append(descriptors)
             if scale == max(p.target_scales):
                 n_full_scale = len(keypoints)
-        if n_full_scale < 4:
-            raise ValueError(
+        if n_full_scale < MIN_TARGET_KEYPOINTS:
+            raise TargetTextureError(
                 f"target_gray_image has too little texture: {n_full_scale} keypoints "
-                f"found, at least 4 needed"
+                f"found, at least {MIN_TARGET_KEYPOINTS} needed"
             )
         self._target_points = np.concatenate(points)
         self._target_descriptors = np.concatenate(descriptor_sets)

@@ -51,6 +51,7 @@ from pydrake.systems.framework import EventStatus
 from hapticnav.analysis.logs import LabelledLogs, signal_labels
 from hapticnav.analysis.odometry import odometry_metrics, write_tum_trajectories
 from hapticnav.analysis.outcome import target_reached
+from hapticnav.common.errors import one_line
 from hapticnav.common.labels import STATE_LABELS, XYZ, column_index
 from hapticnav.common.worker import wait_policy
 from hapticnav.config.scenario import Scenario, dump_scenario
@@ -137,9 +138,9 @@ class RunOutcome:
 
     @classmethod
     def raised(cls, error: Exception) -> RunOutcome:
-        """An exception that stopped the simulation: "failed", with its first line."""
-        text = str(error).splitlines()[0] if str(error) else ""
-        return cls("failed", f"{type(error).__name__}: {text}")
+        """An exception that stopped the simulation: "failed", with its message in one line
+        and its cause (a worker's failure: the exception raised in the worker)."""
+        return cls("failed", one_line(error))
 
 
 @dataclass

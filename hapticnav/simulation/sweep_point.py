@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hapticnav.common.errors import one_line
 from hapticnav.common.labels import ANGULAR_VELOCITY, STATE_LABELS, VELOCITY, XYZ, columns
 from hapticnav.config.scenario import load_scenario
 from hapticnav.energy import run_energy_report
@@ -74,7 +75,7 @@ def run_point(
         row.update(_passivity_metrics(report))
     except Exception as e:  # noqa: BLE001 - any failure becomes a row
         row["status"] = "failed"
-        row["error"] = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+        row["error"] = one_line(e)
         row["traceback"] = traceback.format_exc(limit=5)
         row.setdefault("stable", False)
     row["wall_time_s"] = time.perf_counter() - start

@@ -9,7 +9,8 @@ operator schedule of the paper's four periods, as scenario data.
   ``min_gap_m`` from each other and from the walls, stay ``start_clearance_m`` ahead of the
   start, and stay ``target_clearance_m`` from the point where the vehicle stops in front of the
   target;
-- textures: one photograph per obstacle and a different one as the target, from the given
+- textures: one photograph per obstacle and a different one as the target (one the target
+  detector can identify: enough keypoints), from the given
   image list (:func:`photographs` finds the real photographs shipped inside scikit-image's
   wheel, or any folder's);
 - the target plate on the ``+x`` wall;
@@ -42,6 +43,11 @@ import numpy as np
 
 from hapticnav.common.errors import ConfigError, check_positive, check_range, check_vector, dotted
 from hapticnav.common.yaml12 import TAG_KEY
+from hapticnav.perception.target_detector import (
+    MIN_TARGET_KEYPOINTS,
+    TargetDetector,
+    TargetTextureError,
+)
 from hapticnav.teleop.operator_model import PILOTED_MAX_EXTENSION_S, PILOTED_UNTIL_PULL_N
 
 #: The YAML tag of each obstacle shape (the scenario's Box | Cylinder variants).
@@ -169,6 +175,19 @@ def photographs(folder: str | Path | None = None) -> list[Path]:
             f"{list(SKIMAGE_PHOTOGRAPHS)}; allowed: a folder of photographs instead"
         )
     return images
+
+
+def _identifiable(image_path) -> bool:
+    """Whether the target detector (default settings) finds enough keypoints in the
+    photograph to identify it as the target."""
+    gray = cv2.imread(str(image_path), cv2.IMREAD_GRAYSCALE)
+    if gray is None:
+        return False
+    try:
+        TargetDetector(gray)
+    except TargetTextureError:
+        return False
+    return True
 
 
 def _plate_size_m(image_path, longer_m: float) -> list[float]:
@@ -419,9 +438,19 @@ def generate_room(
         break
     else:
         raise ValueError(f"generate_room: no valid layout for seed {seed} in {attempts} attempts")
-    order = rng.permutation(len(images))
-    target_image = images[order[0]]
-    textures = [images[order[1 + (i % (len(images) - 1))]] for i in range(obstacles)]
+    order = list(rng.permutation(len(images)))
+    # The target: the first photograph of the draw the target detector can identify (a plain
+    # or very smooth picture has nothing to find it by); the obstacles take the others in turn.
+    usable = [k for k in order if _identifiable(images[k])]
+    if not usable:
+        raise ConfigError(
+            f"--textures: got {len(images)} image(s), none of which the target detector can "
+            f"identify; allowed: at least one photograph with {MIN_TARGET_KEYPOINTS} or more "
+            "keypoints (perception.target's defaults)"
+        )
+    target_image = images[usable[0]]
+    others = [k for k in order if k != usable[0]]
+    textures = [images[others[i % len(others)]] for i in range(obstacles)]
     colors = rng.uniform(0.2, 0.9, size=(max(obstacles, 1), 3))
     obstacle_data = []
     for i, (ob, texture) in enumerate(zip(placed, textures, strict=True)):

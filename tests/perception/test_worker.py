@@ -3,12 +3,13 @@ errors and its exit reported in this process."""
 
 import dataclasses
 import os
+import re
 import signal
 
 import numpy as np
 import pytest
 
-from hapticnav.common.errors import ConfigError
+from hapticnav.common.errors import ConfigError, one_line
 from hapticnav.common.worker import WorkerError
 from hapticnav.perception.camera_model import CameraIntrinsics, look_at
 from hapticnav.perception.occupancy import CubeState
@@ -70,8 +71,12 @@ def test_an_error_in_the_worker_is_raised_here_with_its_traceback(frames):
         t, gray, X_WC = sequence[0]
         with pytest.raises(
             WorkerError, match=r"(?s)perception worker failed.*ValueError.*t = 0\.5"
-        ):
+        ) as raised:
             worker.process(0.5, gray[:100], X_WC)  # the wrong image size
+        # In one line (a run's metrics.json "error"), the cause is kept: the worker's exception.
+        line = one_line(raised.value)
+        assert "\n" not in line
+        assert re.fullmatch(r"WorkerError: .*worker failed: ValueError: .*t = 0\.5.*", line), line
         assert worker.process(t, gray, X_WC).n_corners > 0  # it goes on with the next frame
     finally:
         worker.close()

@@ -259,13 +259,16 @@ def _git(root: Path, *args: str) -> str | None:
 
 
 def code_state(exclude: Sequence[Path] = (), root: Path = ROOT) -> dict:
-    """The versions of hapticnav and drake, the commit of the checkout ``root`` and its
-    uncommitted changes to tracked files (``exclude``: files not counted, e.g. the docs file
-    written). Untracked files are not counted: the code imports none that no tracked file
-    names."""
+    """The versions of hapticnav, drake, numpy and OpenCV (a closed-loop flight on the camera
+    can end otherwise on another numerical library: the same code, other last bits), the
+    commit of the checkout ``root`` and its uncommitted changes to tracked files
+    (``exclude``: files not counted, e.g. the docs file written). Untracked files are not
+    counted: the code imports none that no tracked file names."""
     state = {
         "hapticnav": _version("hapticnav"),
         "drake": _version("drake"),
+        "numpy": _version("numpy"),
+        "opencv": _version("opencv-python-headless"),
         "commit": None,
         "changed": [],
     }
@@ -324,7 +327,8 @@ def provenance(
             f"- date: {started:%Y-%m-%d %H:%M} UTC (took {_duration(wall_s)})",
             f"- machine: {cpu}, {cores} cores; load average (1 / 5 / 15 min) "
             f"{_load(load_start)} at the start, {_load(load_end)} at the end",
-            f"- code: hapticnav {code['hapticnav']}, drake {code['drake']}; {commit}",
+            f"- code: hapticnav {code['hapticnav']}, drake {code['drake']}, numpy "
+            f"{code.get('numpy', '?')}, opencv-python-headless {code.get('opencv', '?')}; {commit}",
         ]
     )
 

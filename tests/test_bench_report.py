@@ -123,6 +123,7 @@ def test_the_machine_block_has_its_fields(tmp_path):
     assert R.cpu_model(tmp_path / "missing")  # the platform's name, never empty
     code = R.code_state()
     assert code["hapticnav"] != "not installed" and code["drake"] != "not installed"
+    assert code["numpy"] != "not installed" and code["opencv"] != "not installed"
     assert re.fullmatch(r"[0-9a-f]{4,40}", code["commit"])
     lines = R.provenance(
         "python benchmarks/bench_x.py --n 3",
@@ -140,7 +141,10 @@ def test_the_machine_block_has_its_fields(tmp_path):
         "- machine: Test CPU 9000, 2 cores; load average (1 / 5 / 15 min) 1.00 / 2.00 / 3.00 "
         "at the start, 4.00 / 5.00 / 6.00 at the end"
     )
-    assert lines[3].startswith(f"- code: hapticnav {code['hapticnav']}, drake {code['drake']}; ")
+    assert lines[3].startswith(
+        f"- code: hapticnav {code['hapticnav']}, drake {code['drake']}, numpy {code['numpy']}, "
+        f"opencv-python-headless {code['opencv']}; "
+    )
     assert lines[3].endswith(f"git revision {code['commit']}, local changes to `hapticnav/x.py`")
 
 

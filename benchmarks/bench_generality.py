@@ -19,7 +19,9 @@ room succeeds only with ATE <= 5 cm.
 ``--textures-source NAME[,NAME...]`` textures the rooms with the photographs a package ships
 (:mod:`hapticnav.world.texture_sources`: scikit-image's default set and its other photographs,
 scikit-learn's, PyWavelets', mahotas'; ``pip install 'hapticnav[bench]'``): the same seeds'
-rooms once per source, and a table of the camera map's precision and recall per source.
+rooms once per source, and a table of the camera map's precision and recall per source (and
+the recall over the surface cubes seen within 75 deg of square-on: the sides of obstacles seen
+edge-on are in the recall but rarely mappable).
 ``--map-only`` stops each run at the end of the inspection period (29.5 s, where the map is
 scored), for the map's figures alone at about 60 % of a full run's cost: success and the stop
 distance are then not judged.
@@ -45,11 +47,16 @@ from pathlib import Path
 import _report
 import numpy as np
 
+from hapticnav.analysis.map import evaluate_map
 from hapticnav.analysis.outcome import MIN_CLEARANCE_M, STOP_TOLERANCE_M, missed_targets
-from hapticnav.analysis.perception import inspection_end_s
+from hapticnav.analysis.perception import camera_poses, inspection_end_s
 from hapticnav.cli.scenario import write_generated
 from hapticnav.common.errors import ConfigError
+from hapticnav.common.run_schema import TRUTH_LOG
+from hapticnav.common.yaml12 import yaml_load
 from hapticnav.config.scenario import load_scenario
+from hapticnav.export.run_folder import _camera_pose
+from hapticnav.perception.occupancy import CubeState, OccupancyMap, read_saved_map
 from hapticnav.simulation.sweep import (
     DEFAULT_BASE_OVERRIDES,
     SweepParam,
@@ -99,6 +106,11 @@ def _row(seed, map_source, point_dir: Path, scenario, map_only: bool = False) ->
         ate_m=m.get("odometry_ate_m"),
         pose_source=scenario.odometry.pose_source,
     )
+    if map_source == "perception":
+        try:
+            row["map_recall_square_on"] = recall_seen_within(point_dir, scenario, SQUARE_ON_DEG)
+        except (OSError, KeyError, ValueError):
+            row["map_recall_square_on"] = math.nan
     if map_only:  # stopped at the end of the inspection: no outcome to judge, but the run's
         if row["status"] != "completed":  # a run that did not get there is a failure
             error = m.get("error") or m.get("monitor") or "no cause recorded"
@@ -119,6 +131,36 @@ def _row(seed, map_source, point_dir: Path, scenario, map_only: bool = False) ->
     row["success"] = not reasons
     row["why"] = ", ".join(reasons)
     return row
+
+
+#: The source table's second recall: of the surface cubes seen at most this far from square-on
+#: (the recall counts a cube seen at any angle up to 90 deg; the sides of a cylinder or a box
+#: seen edge-on, on which LK and triangulation rarely succeed, weigh in the first).
+SQUARE_ON_DEG = 75.0
+
+
+def recall_seen_within(point_dir: Path, scenario, max_incidence_deg: float) -> float:
+    """The map recall of a finished run at the end of its inspection over the surface cubes
+    the camera saw at most ``max_incidence_deg`` from their normal (NaN without a map)."""
+    saved = read_saved_map(point_dir / "map.npz", "inspection")
+    if saved is None:
+        return math.nan
+    keys, states, cube = saved
+    occupancy = OccupancyMap(cube_size=cube)
+    for state in np.unique(states):
+        occupancy.set_state(occupancy.key_centers(keys[states == state]), CubeState(state))
+    X_BC = _camera_pose(yaml_load((point_dir / "scenario.yaml").read_text()), point_dir, [])
+    with np.load(point_dir / "logs.npz") as logs:
+        t, x = logs[TRUTH_LOG + ".time"], logs[TRUTH_LOG]
+    poses = camera_poses(x[t <= inspection_end_s(scenario) + 1e-9], X_BC)
+    scores = evaluate_map(
+        occupancy,
+        scenario,
+        poses,
+        scenario.camera.intrinsics(),
+        max_incidence_deg=max_incidence_deg,
+    )
+    return float(scores["map_recall"])
 
 
 def _fmt(v, digits=3):
@@ -205,12 +247,19 @@ def plot(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+def _nan_stat(stat, values: np.ndarray) -> float:
+    """``stat`` (np.nanmean, ...) of ``values``; NaN when none is a number (no warning)."""
+    return float(stat(values)) if np.isfinite(values).any() else math.nan
+
+
 def source_table(rows: list[dict]) -> str:
     """Precision and recall of the camera's map per texture source: mean, min, max over the
-    rooms (``map_precision``, ``map_recall`` as defined in docs/design.md, "Metrics")."""
+    rooms (``map_precision``, ``map_recall`` as defined in docs/design.md, "Metrics"), and the
+    recall over the surface cubes seen within :data:`SQUARE_ON_DEG` of square-on."""
     lines = [
-        "| textures | map | rooms | precision mean | min | recall mean | min | max |",
-        "|---|---|---|---|---|---|---|---|",
+        "| textures | map | rooms | precision mean | min | recall mean | min | max | recall "
+        f"(seen <= {SQUARE_ON_DEG:g} deg) mean | min |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     keys = sorted({(r["textures"], r["map"]) for r in rows if r["status"] != "missing"})
     for textures, map_source in keys:
@@ -222,11 +271,17 @@ def source_table(rows: list[dict]) -> str:
                               for r in done], dtype=float)  # fmt: skip
         recall = np.array([np.nan if r["map_recall"] is None else r["map_recall"] for r in done],
                           dtype=float)  # fmt: skip
+        square_on = np.array([r.get("map_recall_square_on", np.nan) for r in done], dtype=float)
+        cells = [
+            _nan_stat(np.nanmean, precision), _nan_stat(np.nanmin, precision),
+            _nan_stat(np.nanmean, recall), _nan_stat(np.nanmin, recall),
+            _nan_stat(np.nanmax, recall),
+            _nan_stat(np.nanmean, square_on), _nan_stat(np.nanmin, square_on),
+        ]  # fmt: skip
         lines.append(
-            f"| {textures} | {map_source} | {len(done)} | {_fmt(float(np.nanmean(precision)))} | "
-            f"{_fmt(float(np.nanmin(precision)))} | {_fmt(float(np.nanmean(recall)))} | "
-            f"{_fmt(float(np.nanmin(recall)))} | {_fmt(float(np.nanmax(recall)))} |"
-        )
+            f"| {textures} | {map_source} | {len(done)} | "
+            + " | ".join(_fmt(c) for c in cells) + " |"
+        )  # fmt: skip
     return "\n".join(lines) + "\n"
 
 

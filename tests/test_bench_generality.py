@@ -68,3 +68,18 @@ def test_a_map_only_run_that_failed_is_a_failure_in_the_tables(bench, tmp_path):
     assert "| perception | 2 | 0 | 0 % |" in text  # one judged run, failed
     assert f"- seed 301 (mahotas, perception): failed: {error}" in text
     assert "| 300 | skimage | perception | - |" in text  # the textures column, not judged
+
+
+def test_the_source_table_gives_the_recall_of_the_surfaces_seen_square_on(bench):
+    rows = [
+        {"textures": "a", "map": "perception", "status": "completed", "map_precision": 1.0,
+         "map_recall": 0.3, "map_recall_square_on": 0.5},
+        {"textures": "a", "map": "perception", "status": "completed", "map_precision": 0.9,
+         "map_recall": 0.4, "map_recall_square_on": 0.7},
+        {"textures": "b", "map": "perception", "status": "failed", "map_precision": None,
+         "map_recall": None},  # no map: no number, not a zero
+    ]  # fmt: skip
+    text = bench.source_table(rows)
+    assert f"recall (seen <= {bench.SQUARE_ON_DEG:g} deg) mean" in text
+    assert "| a | perception | 2 | 0.950 | 0.900 | 0.350 | 0.300 | 0.400 | 0.600 | 0.500 |" in text
+    assert "| b | perception | 1 | - | - | - | - | - | - | - |" in text

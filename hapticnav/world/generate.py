@@ -441,15 +441,15 @@ def generate_room(
     order = list(rng.permutation(len(images)))
     # The target: the first photograph of the draw the target detector can identify (a plain
     # or very smooth picture has nothing to find it by); the obstacles take the others in turn.
-    usable = [k for k in order if _identifiable(images[k])]
-    if not usable:
+    first = next((k for k in order if _identifiable(images[k])), None)
+    if first is None:
         raise ConfigError(
             f"--textures: got {len(images)} image(s), none of which the target detector can "
             f"identify; allowed: at least one photograph with {MIN_TARGET_KEYPOINTS} or more "
             "keypoints (perception.target's defaults)"
         )
-    target_image = images[usable[0]]
-    others = [k for k in order if k != usable[0]]
+    target_image = images[first]
+    others = [k for k in order if k != first]
     textures = [images[others[i % len(others)]] for i in range(obstacles)]
     colors = rng.uniform(0.2, 0.9, size=(max(obstacles, 1), 3))
     obstacle_data = []

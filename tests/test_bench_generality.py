@@ -3,6 +3,7 @@ error bound when the vehicle flies on its own odometry."""
 
 import json
 
+import numpy as np
 import pytest
 
 from hapticnav.config.scenario import load_scenario
@@ -83,3 +84,47 @@ def test_the_source_table_gives_the_recall_of_the_surfaces_seen_square_on(bench)
     assert f"recall (seen <= {bench.SQUARE_ON_DEG:g} deg) mean" in text
     assert "| a | perception | 2 | 0.950 | 0.900 | 0.350 | 0.300 | 0.400 | 0.600 | 0.500 |" in text
     assert "| b | perception | 1 | - | - | - | - | - | - | - |" in text
+
+
+def test_the_square_on_recall_is_read_from_a_run_folder(bench, tmp_path):
+    # A run folder made by hand: the default room, the camera hovering at the start until the
+    # end of the inspection, a map holding every other cube the camera saw. The recall over
+    # every seen cube is then a half; the square-on one counts only the cubes seen within
+    # SQUARE_ON_DEG, found here independently of the benchmark's reading of the folder.
+    from hapticnav.analysis.map import seen_surface_keys
+    from hapticnav.analysis.perception import camera_poses, inspection_end_s
+    from hapticnav.common.run_schema import TRUTH_LOG
+    from hapticnav.common.yaml12 import yaml_load
+    from hapticnav.config.scenario import dump_scenario
+    from hapticnav.export.run_folder import _camera_pose
+    from hapticnav.perception.occupancy import CubeState, OccupancyMap
+
+    scenario = load_scenario(None)
+    (tmp_path / "scenario.yaml").write_text(dump_scenario(scenario))
+    end = inspection_end_s(scenario)
+    t = np.linspace(0.0, end + 5.0, 50)
+    state = np.zeros((len(t), 13))
+    state[:, 0] = 1.0  # identity attitude: the camera looks along +x
+    state[:, 4:7] = [-3.0, 0.0, 1.2]
+    np.savez(tmp_path / "logs.npz", **{TRUTH_LOG: state, TRUTH_LOG + ".time": t})
+    X_BC = _camera_pose(yaml_load((tmp_path / "scenario.yaml").read_text()), tmp_path, [])
+    poses = camera_poses(state[:1], X_BC)
+    cube = scenario.perception.occupancy.cube_size_m
+    intrinsics = scenario.camera.intrinsics()
+    seen = seen_surface_keys(scenario, poses, intrinsics, cube)
+    square_on = seen_surface_keys(
+        scenario, poses, intrinsics, cube, max_incidence_deg=bench.SQUARE_ON_DEG
+    )
+    assert len(square_on) < len(seen)  # the room's cylinder is partly seen edge-on
+    mapped = seen[::2]
+    occupancy = OccupancyMap(cube_size=cube)
+    occupancy.set_state(occupancy.key_centers(mapped), CubeState.OBSTACLE)
+    keys, states = occupancy.keys_and_states()
+    np.savez(tmp_path / "map.npz", cube_size_m=cube, inspection_keys=keys,
+             inspection_states=states)  # fmt: skip
+    expected = len({tuple(k) for k in mapped} & {tuple(k) for k in square_on}) / len(square_on)
+    assert bench.recall_seen_within(tmp_path, scenario, 90.0) == pytest.approx(
+        len(mapped) / len(seen)
+    )
+    got = bench.recall_seen_within(tmp_path, scenario, bench.SQUARE_ON_DEG)
+    assert got == pytest.approx(expected)

@@ -56,7 +56,7 @@ from hapticnav.common.run_schema import TRUTH_LOG
 from hapticnav.common.yaml12 import yaml_load
 from hapticnav.config.scenario import load_scenario
 from hapticnav.export.run_folder import _camera_pose
-from hapticnav.perception.occupancy import CubeState, OccupancyMap, read_saved_map
+from hapticnav.perception.occupancy import load_saved_map
 from hapticnav.simulation.sweep import (
     DEFAULT_BASE_OVERRIDES,
     SweepParam,
@@ -142,13 +142,9 @@ SQUARE_ON_DEG = 75.0
 def recall_seen_within(point_dir: Path, scenario, max_incidence_deg: float) -> float:
     """The map recall of a finished run at the end of its inspection over the surface cubes
     the camera saw at most ``max_incidence_deg`` from their normal (NaN without a map)."""
-    saved = read_saved_map(point_dir / "map.npz", "inspection")
-    if saved is None:
+    occupancy = load_saved_map(point_dir / "map.npz", "inspection")
+    if occupancy is None:
         return math.nan
-    keys, states, cube = saved
-    occupancy = OccupancyMap(cube_size=cube)
-    for state in np.unique(states):
-        occupancy.set_state(occupancy.key_centers(keys[states == state]), CubeState(state))
     X_BC = _camera_pose(yaml_load((point_dir / "scenario.yaml").read_text()), point_dir, [])
     with np.load(point_dir / "logs.npz") as logs:
         t, x = logs[TRUTH_LOG + ".time"], logs[TRUTH_LOG]

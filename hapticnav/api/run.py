@@ -160,16 +160,9 @@ class Run:
 
     def _final_map(self):
         """The final map of ``map.npz``, or None (the plots then use the ground truth)."""
-        from hapticnav.perception.occupancy import CubeState, OccupancyMap, read_saved_map
+        from hapticnav.perception.occupancy import load_saved_map
 
-        saved = read_saved_map(self.folder / "map.npz")
-        if saved is None:
-            return None
-        keys, states, cube = saved
-        occupancy = OccupancyMap(cube_size=cube)
-        for state in np.unique(states):
-            occupancy.set_state(occupancy.key_centers(keys[states == state]), CubeState(state))
-        return occupancy
+        return load_saved_map(self.folder / "map.npz")
 
     def export(self, out: str | Path, format: str = "mcap", **options):
         """Exports the run folder to ``out`` in ``format`` (``hapticnav export``:

@@ -663,3 +663,16 @@ def read_saved_map(path, label: str = "final"):
         if f"{label}_keys" not in saved.files:
             return None
         return saved[f"{label}_keys"], saved[f"{label}_states"], float(saved["cube_size_m"])
+
+
+def load_saved_map(path, label: str = "final") -> OccupancyMap | None:
+    """The ``label`` map of a run folder's ``map.npz`` (:func:`read_saved_map`) as an
+    :class:`OccupancyMap`; None when the file or that map is not there."""
+    saved = read_saved_map(path, label)
+    if saved is None:
+        return None
+    keys, states, cube = saved
+    occupancy = OccupancyMap(cube_size=cube)
+    for state in np.unique(states):
+        occupancy.set_state(occupancy.key_centers(keys[states == state]), CubeState(state))
+    return occupancy

@@ -23,8 +23,9 @@ Depth prior for LK (our addition; the paper is silent on it). With the paper's 1
 baselines, an obstacle at 1 m moves ~80-100 px between the two keyframes, beyond what pyramidal
 LK reliably recovers from a zero-motion start on repetitive texture. Each corner's LK search
 therefore starts where the known relative pose puts it at a prior depth: the mean inverse depth,
-in its 32-px image cell, of the last frame's triangulated points and of the map's OBSTACLE cubes
-(else the median of them). When no such point is in view, the update is a *bootstrap*: a pair
+in its 32-px image cell, of the last frame's triangulated points (with those refused only as too
+uncertain for the map: a far surface's) and of the map's OBSTACLE cubes (else the median of
+them). When no such point is in view, the update is a *bootstrap*: a pair
 with a short baseline (~5 cm, small disparity), whose points only seed the prior of the next
 update and are not inserted into the map (a bootstrap that seeds nothing is followed by an
 update that matches its pair directly). Corners without any prior (nothing triangulated in
@@ -710,6 +711,7 @@ class PerceptionPipeline:
             triangulation = triangulate_match(first, second, match, self.intrinsics)
             keep, refused, far = self._filter(triangulation, first, second)
             points = triangulation.points_W[keep]
+            far_points = triangulation.points_W[far]
             if check_view and len(points):
                 points = points[self._third_view_consistent(first, second, points)]
         else:
@@ -717,6 +719,7 @@ class PerceptionPipeline:
             keep, refused = triangulated.keep[rows], triangulated.refused[rows]
             far = triangulated.far[rows]
             points = triangulated.points_W[rows[keep]]
+            far_points = triangulated.points_W[rows[far]]
             if check_view and len(points):
                 subset = triangulated.view_row[rows[keep]]
                 points = points[self._third_view_finish(triangulated.view, subset)]
@@ -726,14 +729,19 @@ class PerceptionPipeline:
             fraction = self.params.keyframes.long_pair_refused_fraction
             self._long_pair_due = n_far > 0 and n_far >= fraction * (n_far + np.count_nonzero(keep))
         diag.n_points = len(points)
+        # Every point seeds the next depth prior, and so do those refused only for their
+        # expected error: too uncertain for the map, they still start LK near a far surface,
+        # where the next (long) pair finds them; the median depth of the nearer points would
+        # start it tens of pixels off.
+        if len(points) or len(far_points):
+            self._seed_points_W = np.concatenate((points, far_points))
         if len(points) == 0:
             diag.failure = "no triangulated point passed the filters"
             if diag.n_pose_refused:
                 diag.failure += f" ({diag.n_pose_refused} refused for the poses' uncertainty)"
             return not self.params.keyframes.retry_after_filter_failure
-        # Every point seeds the next depth prior; those on the room's known walls and
-        # ceiling are not mapped (``occupancy.wall_margin_m``).
-        self._seed_points_W = points
+        # Points on the room's known walls and ceiling are not mapped
+        # (``occupancy.wall_margin_m``).
         if self.room_size_m is not None:
             margin = self.params.occupancy.wall_margin_m
             points = points[inside_room(points, self.room_size_m, margin)]

@@ -34,8 +34,10 @@ from hapticnav.perception.triangulation import TriangulationFilter
 class CornerParams:
     """Shi-Tomasi corner extraction of every frame (see :func:`detect_corners`)."""
 
-    # Corners per frame (strongest first); ~300 keeps LK + the check under budget.
-    max_corners: int = 300
+    # Corners per frame (strongest first), at most; the grid's thresholds and
+    # ``min_distance_px`` give fewer on most images (270-500 a frame in the replayed
+    # inspections of docs/perception.md).
+    max_corners: int = 600
     # Minimum corner response relative to the strongest one (OpenCV qualityLevel); with the
     # grid, the strongest of the corner's cell. 0.1 %: the round robin over the cells takes a
     # cell's weaker corners only after every cell's stronger ones, so a low threshold adds
@@ -43,8 +45,13 @@ class CornerParams:
     # recall +0.01-0.02 over 1 %, precision unchanged; bench_map_replay.py). Without the grid
     # (``grid_cells: []``) use OpenCV's usual 0.01.
     quality: float = 0.001
-    # Minimum distance between corners, px.
-    min_distance_px: float = 7.0
+    # Minimum distance between corners, px at full resolution (with the grid, a corner is the
+    # maximum of a square window of 2 floor(min_distance_px / downscale) + 1 px at the
+    # detection's size). 5 (5 x 5 at downscale 2): more corners on weak texture; replayed
+    # inspections, recall +0.03-0.09 over 7 (a 7 x 7 window), precision unchanged on
+    # the external tracker's poses (docs/perception.md); 3 let weak corners mismatch
+    # (precision 0.94).
+    min_distance_px: float = 5.0
     # Detect on the image shrunk by this integer factor (2: ~4x cheaper; LK tracks the
     # corners at full resolution, so their sub-pixel location does not matter).
     downscale: int = 2

@@ -5,7 +5,7 @@
 # Run: hapticnav simulate scenarios/vision_only.yaml (docs/odometry.md#vision-only).
 # Known limits: the map's scale error from the initialisation (the accelerometer bias the
 # EKF has not learnt over the take-off, 2-3 %) and its drift along the optical axis on the last
-# approach; how each of five seeds ends (three meet every target) is measured in
+# approach; how each of five seeds ends (four meet every target) is measured in
 # docs/odometry.md#vision-only and docs/benchmarks.md#bench_scenarios.
 duration_s: 50.0
 random_seed: 0

@@ -36,7 +36,8 @@ class CornerParams:
 
     # Corners per frame (strongest first), at most; the grid's thresholds and
     # ``min_distance_px`` give fewer on most images (270-500 a frame in the replayed
-    # inspections of docs/perception.md).
+    # inspections of docs/perception.md). An image textured at every pixel reaches it, at
+    # about 1.6x the frame cost of 300 (benchmarks/bench_perception.py).
     max_corners: int = 600
     # Minimum corner response relative to the strongest one (OpenCV qualityLevel); with the
     # grid, the strongest of the corner's cell. 0.1 %: the round robin over the cells takes a

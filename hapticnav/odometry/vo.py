@@ -855,7 +855,13 @@ class MonocularVO:
         if not found or inliers is None or len(inliers) < need:
             return None
         inl = inliers.reshape(-1)
-        rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], self.K, None, rvec, tvec)
+        refined = cv2.solvePnPRefineLM(obj[inl], img[inl], self.K, None, rvec.copy(), tvec.copy())
+        # On a degenerate inlier set the LM can diverge to NaN: keep RANSAC's pose then, and
+        # refuse a pose that is not finite at all.
+        if np.isfinite(refined[0]).all() and np.isfinite(refined[1]).all():
+            rvec, tvec = refined
+        elif not (np.isfinite(rvec).all() and np.isfinite(tvec).all()):
+            return None
         R_CW, _ = cv2.Rodrigues(rvec)
         X_CW = np.eye(4)
         X_CW[:3, :3] = R_CW

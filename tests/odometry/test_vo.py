@@ -537,3 +537,36 @@ def test_a_map_rescaled_by_its_scale_error_poses_the_camera_metrically(planes):
     # displacement is the rescale's factor longer.
     assert ratios[False] < 0.95, ratios
     assert ratios[True] / ratios[False] == pytest.approx(1.0 / 0.9, rel=0.02), ratios
+
+
+@pytest.mark.parametrize("ransac_finite", [True, False])
+def test_a_pnp_refinement_that_diverges_to_nan_is_not_taken(monkeypatch, ransac_finite):
+    """OpenCV's LM refinement can return NaN on a degenerate inlier set: the pose is then
+    RANSAC's (finite, near the truth), or none at all, never a non-finite one."""
+    import cv2
+
+    rng = np.random.default_rng(7)
+    X_WC = camera_pose(P0)
+    depth = rng.uniform(2.0, 4.0, 60)
+    pts = np.column_stack(
+        (depth, rng.uniform(-0.5, 0.5, 60) * depth, rng.uniform(-0.3, 0.3, 60) * depth)
+    )
+    uv = INTRINSICS.project((pts - X_WC[:3, 3]) @ X_WC[:3, :3])
+    vo = MonocularVO(INTRINSICS)
+    vo.points = pts
+    nan = np.full((3, 1), np.nan)
+    monkeypatch.setattr(cv2, "solvePnPRefineLM", lambda *args: (nan, nan))
+    if not ransac_finite:
+        ransac = cv2.solvePnPRansac
+        monkeypatch.setattr(
+            cv2,
+            "solvePnPRansac",
+            lambda *a, **k: (lambda r: (r[0], nan, nan, r[3]))(ransac(*a, **k)),
+        )
+    result = vo._pnp(np.arange(60), uv, X_WC)
+    if not ransac_finite:
+        assert result is None
+        return
+    X_found, mask, _ = result
+    assert np.isfinite(X_found).all() and mask.sum() >= 50
+    assert np.linalg.norm(X_found[:3, 3] - X_WC[:3, 3]) < 0.01

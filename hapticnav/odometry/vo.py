@@ -1613,6 +1613,8 @@ class MonocularVO:
                 obj = self.points[kf.obs_ids].astype(np.float64)
                 img = kf.obs_uv.astype(np.float64)
                 rvec, tvec = cv2.solvePnPRefineLM(obj, img, self.K, None, rvec, tvec)
+                if not (np.isfinite(rvec).all() and np.isfinite(tvec).all()):
+                    continue  # diverged (as in _pnp): the keyframe keeps its pose
                 R_CW, _ = cv2.Rodrigues(rvec)
                 X = np.eye(4)
                 X[:3, :3] = R_CW

@@ -159,9 +159,9 @@ def test_a_nan_in_the_vehicle_state_stops_the_run_within_a_monitor_period(
                 x[plant.num_positions()] = np.nan
             return super().AdvanceTo(t)
 
-    # Whichever sees it first names it: the divergence monitor (20 Hz) or SceneGraph's pose
-    # check.
-    match = r"stopped at t = 0\.[56]\d* s: .*(not finite|non-finite)"
+    # Whichever sees it first names it: the divergence monitor (20 Hz), SceneGraph's pose
+    # check or the plant's contact solver (the vehicle stands on the floor at 0.5 s).
+    match = r"stopped at t = 0\.[56]\d* s: .*(not finite|non-finite|is NaN)"
     scenario, metrics = _fail_a_run(PoisoningSimulator, match, tmp_path, monkeypatch, make_scenario)
     assert metrics["status"] in ("diverged", "failed")
     # Stopped within one monitor period of the poisoning, not at the chunk's end.

@@ -292,6 +292,16 @@ class LowLevelControllerParams:
     # Each component of the integral term is clamped to this, m/s^2 (no wind-up; 1 m/s^2 is
     # a 6 deg tilt).
     position_integral_max_m_per_s2: float = 1.0
+    # While the reference and the estimate rest on the floor (both at most
+    # hapticnav.control.flight.GROUND_MARGIN_M above the vehicle's resting height), the
+    # rotors all idle at this fraction of their hover thrust: the floor carries the rest of the
+    # weight and holds the attitude, as a flight stack idles its rotors on the ground. A
+    # vehicle hovering at its contact point instead follows its estimate's errors, which the
+    # camera cannot see there (a few mm of climb look like a pitch), and the EKF learns that
+    # creep as an accelerometer bias.
+    # Below 1 the contact's compliance takes the load (0.8 mm at 0.9 with the default
+    # plant); 1 hovers on the floor.
+    ground_idle_thrust_fraction: float = 0.9
     # Coupling stiffness K_c in N/m of F_c = K_c (x_r - x_v) + B_c (v_r - v_v).
     coupling_stiffness_N_per_m: float = 5.0
     # Coupling damping B_c in N s/m.
@@ -308,6 +318,8 @@ class LowLevelControllerParams:
         )
         check_fields(check_positive, prefix, self, names)
         check_range(dotted(prefix, "max_tilt_deg"), self.max_tilt_deg, 1.0, 80.0)
+        fraction = self.ground_idle_thrust_fraction
+        check_range(dotted(prefix, "ground_idle_thrust_fraction"), fraction, 0.0, 1.0)
         # The error's cubic s^3 + k_d s^2 + k_p s + k_p / T_i is stable for T_i > 1 / k_d.
         wn, zeta = self.position_natural_frequency_rad_per_s, self.position_damping_ratio
         least = 1.0 / (2.0 * zeta * wn)

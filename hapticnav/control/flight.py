@@ -81,6 +81,9 @@ class VehicleProperties:
     moment_ratio_m: float
     # Saturation of each rotor's thrust, N.
     max_rotor_thrust_N: float
+    # Height of the centre of mass above a level floor the vehicle stands on, m (its collision
+    # geometry's lowest point below the body origin).
+    rest_height_m: float = 0.1
 
 
 class CascadedFlightController:
@@ -238,6 +241,26 @@ class PositionIntegral:
                 a = hi if a > hi else (-hi if a < -hi else a)
             out.append(a)
         return out[0], out[1], out[2]
+
+
+#: The reference and the estimate are on the floor within this of the resting height, m.
+GROUND_MARGIN_M = 0.005
+
+
+def on_the_ground(z_desired: float, z_estimate: float, rest_height_m: float) -> bool:
+    """Whether the reference and the estimated altitude both rest on the floor: at most
+    :data:`GROUND_MARGIN_M` above ``rest_height_m`` (a reference below the floor is on it)."""
+    top = rest_height_m + GROUND_MARGIN_M
+    return z_desired <= top and z_estimate <= top
+
+
+def ground_idle(hover_thrusts, fraction: float) -> np.ndarray:
+    """The rotor thrusts at ground idle, N: every rotor at ``fraction`` of its hover thrust.
+
+    The rotors spin alike, so that they exert no moment: the floor holds the attitude (a
+    moment would pivot the vehicle on a contact point it only lightly presses).
+    """
+    return fraction * np.asarray(hover_thrusts, dtype=float)
 
 
 def coupling_force(p_r, v_r, p_v, v_v, stiffness: float, damping: float) -> np.ndarray:

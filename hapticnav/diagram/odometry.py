@@ -4,7 +4,7 @@
 
 - ``pose_source: ground_truth``: nothing; the plant's state is what the consumers read (the
   ablation without any estimator).
-- otherwise: ``accelerometer``, ``gyroscope``, ``imu`` (:func:`hapticnav.systems.imu.AddImu`),
+- otherwise: ``imu_sensors``, ``imu`` (:func:`hapticnav.systems.imu.AddImu`),
   the pose source (``mocap`` / ``noisy_truth``: :class:`~hapticnav.systems.pose_source.
   TruthPoseSource` on the plant state; ``visual_odometry``: the ``camera`` and
   :class:`~hapticnav.systems.visual_odometry.VisualOdometry` on its images, reading the

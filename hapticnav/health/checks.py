@@ -65,12 +65,13 @@ def _fmt_vec(v) -> str:
 class CameraCheck:
     """An empty, black, frozen or late image (``health.camera_*``).
 
-    *Frozen* is the same image while the camera moved (the vehicle's position by more than
-    :attr:`MOVED_M` or its attitude by more than :attr:`MOVED_RAD` since that image was first
-    seen): a still vehicle in a still room renders the same image, which is no failure. Nor
-    does a *plain* image count (every channel within :data:`PLAIN_LEVELS`: an untextured wall
-    filling the view looks the same from every nearby pose); a camera frozen on a plain image is
-    therefore not named until the image it repeats has some structure.
+    *Frozen* is the same image (every pixel: a sample of every :data:`STRIDE`-th is compared
+    each time, the whole image once that repeats) while the camera moved (the vehicle's position
+    by more than :attr:`MOVED_M` or its attitude by more than :attr:`MOVED_RAD` since that image
+    was first seen): a still vehicle in a still room renders the same image, which is no
+    failure. Nor does a *plain* image count (every channel within :data:`PLAIN_LEVELS`: an
+    untextured wall filling the view looks the same from every nearby pose); a camera frozen on
+    a plain image is therefore not named until the image it repeats has some structure.
     *Late* applies only to a camera that reports its images' capture times (the background
     render): an image older than ``frame_age_s`` (the oldest a camera on time shows: one period
     plus its delay) by more than ``camera_late_s``.
@@ -90,6 +91,7 @@ class CameraCheck:
         self._black = _Since()
         self._frozen = _Since()
         self._previous: np.ndarray | None = None
+        self._full: np.ndarray | None = None  # the whole image at the sample's first repeat
         self._pose_at_change: np.ndarray | None = None
         self._moved = False
 
@@ -123,7 +125,17 @@ class CameraCheck:
                 f"(tolerance {p.camera_black_s} s)"
             )
         same = self._previous is not None and np.array_equal(sample, self._previous)
+        if same:
+            # The sample repeats; a frozen camera repeats the whole image. A moving camera can
+            # keep the sample: sideways past a view of horizontal edges (a far wall's and the
+            # floor's seams) only pixels between the sampled ones change. The first repeat
+            # keeps the whole image, and each next one is compared with it.
+            if self._full is None:
+                self._full = rgba[..., :3].copy()
+            elif not np.array_equal(rgba[..., :3], self._full):
+                same = False
         if not same:
+            self._full = None
             self._previous = sample.copy()
             self._pose_at_change = np.array(pose[:7], dtype=float)
             self._moved = False

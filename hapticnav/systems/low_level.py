@@ -11,6 +11,8 @@ from hapticnav.control.flight import (
     PositionIntegral,
     VehicleProperties,
     coupling_force,
+    ground_idle,
+    on_the_ground,
 )
 
 
@@ -42,6 +44,14 @@ class LowLevelController(LeafSystem):
 
     with x_r, v_r the vehicle's position and velocity and x_v, v_v the desired ones (the virtual
     slave's state).
+
+    On the floor (the reference and the estimated altitude both within
+    :data:`~hapticnav.control.flight.GROUND_MARGIN_M` of the vehicle's resting height,
+    :func:`~hapticnav.control.flight.on_the_ground`) the collective thrust is at most
+    ``params.ground_idle_thrust_fraction`` of the weight
+    (:func:`~hapticnav.control.flight.ground_idle`) and the integral term holds: the floor
+    carries the rest, as a flight stack idles its rotors on the ground, so that a vehicle
+    waiting for its take-off stands still whatever its estimate's errors.
 
     Both outputs are discrete state updated at ``params.rate_hz`` (default 500 Hz), so they are
     held between updates and never recomputed at plant steps.
@@ -83,6 +93,12 @@ class LowLevelController(LeafSystem):
             max_accel=params.position_integral_max_m_per_s2,
             dt=1.0 / params.rate_hz,
         )
+        fraction = params.ground_idle_thrust_fraction
+        self._rest_height = vehicle.rest_height_m
+        # The rotor thrusts on the floor, N (None: no ground idle).
+        self._idle = (
+            ground_idle(self._control.hover_thrusts(), fraction) if fraction < 1.0 else None
+        )
         self._K_c = params.coupling_stiffness_N_per_m
         self._B_c = params.coupling_damping_N_s_per_m
         self._state = self.DeclareVectorInputPort("vehicle_state", 13)
@@ -111,12 +127,18 @@ class LowLevelController(LeafSystem):
         x_d = self._x_d.Eval(context)
         v_d = self._v_d.Eval(context)
         a_d = self._a_d.Eval(context) if self._a_d.HasValue(context) else self._zero3
+        grounded = self._idle is not None and on_the_ground(
+            float(x_d[2]), float(state[6]), self._rest_height
+        )
         if self._a_i is None:
             thrusts = self._control.compute(state, x_d, v_d, a_d)
         else:
             a_i = context.get_discrete_state(self._a_i).get_value()
             thrusts = self._control.compute(state, x_d, v_d, a_d, a_i)
-            discrete_state.set_value(self._a_i, self._integral.step(a_i, x_d, state[4:7]))
+            if not grounded:
+                discrete_state.set_value(self._a_i, self._integral.step(a_i, x_d, state[4:7]))
+        if grounded:
+            thrusts = self._idle
         discrete_state.set_value(self._thrusts, thrusts)
         discrete_state.set_value(
             self._F_c, coupling_force(state[4:7], state[10:13], x_d, v_d, self._K_c, self._B_c)

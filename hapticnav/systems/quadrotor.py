@@ -35,6 +35,7 @@ from pydrake.geometry import (
     RenderLabel,
     Rgba,
     SceneGraph,
+    Sphere,
 )
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.parsing import Parser
@@ -219,6 +220,35 @@ def _vehicle_sdf(scenario: Scenario) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
+def _rest_height(scene_graph: SceneGraph, geometry_ids) -> float:
+    """Height of the body origin above a level floor the body stands on, m: the depth of its
+    collision geometries' lowest point below the origin (boxes, cylinders, spheres)."""
+    inspector = scene_graph.model_inspector()
+    lowest = np.inf
+    for gid in geometry_ids:
+        shape, X_BG = inspector.GetShape(gid), inspector.GetPoseInFrame(gid)
+        R, p = X_BG.rotation().matrix(), X_BG.translation()
+        if isinstance(shape, Box):
+            corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+            z = float(np.min((corners * (0.5 * shape.size())) @ R[2])) + p[2]
+        elif isinstance(shape, Sphere):
+            z = p[2] - shape.radius()
+        elif isinstance(shape, Cylinder):
+            az = abs(R[2, 2])  # the axis' vertical component
+            reach = 0.5 * shape.length() * az + shape.radius() * np.sqrt(max(0.0, 1 - az * az))
+            z = p[2] - reach
+        else:
+            raise ConfigError(
+                f"vehicle collision geometry {inspector.GetName(gid)!r}: got a "
+                f"{type(shape).__name__}; allowed: Box, Cylinder or Sphere (the resting height "
+                "is computed from them)"
+            )
+        lowest = min(lowest, z)
+    if not np.isfinite(lowest):
+        raise ConfigError("vehicle: no collision geometry (the resting height needs one)")
+    return float(-lowest)
+
+
 def AddQuadrotorPlant(
     builder: DiagramBuilder, scenario: Scenario, *, time_step_s: float | None = None
 ) -> QuadrotorHandles:
@@ -282,6 +312,7 @@ def AddQuadrotorPlant(
         arm_length_m=float(np.mean(arm_lengths)),
         moment_ratio_m=scenario.vehicle.moment_ratio_m,
         max_rotor_thrust_N=float(max_rotor_thrust),
+        rest_height_m=_rest_height(scene_graph, handles.vehicle_geometry_ids),
     )
 
     propellers = builder.AddSystem(Propeller(infos))

@@ -88,6 +88,22 @@ def test_a_plain_view_that_stays_the_same_while_the_vehicle_moves_is_not_frozen(
     assert "frozen" in cause
 
 
+def test_a_view_whose_sample_repeats_while_pixels_between_change_is_not_frozen():
+    # Moving sideways past a far wall's and the floor's horizontal seams (the outdoor scenario),
+    # only pixels between the sampled ones change from frame to frame.
+    moving = [POSE0 + np.r_[0, 0, 0, 0, 0, 0.02 * i, 0] for i in range(60)]
+    stripes = np.full((48, 64, 4), 120, np.uint8)
+    stripes[::5, :, :3] = 90
+    views = []
+    for i in range(60):
+        view = stripes.copy()
+        view[3, 1 + i % 7, 0] += 1  # never on the sampled grid (every 8th row and column)
+        views.append(view)
+    assert _feed(CameraCheck(HealthParams()), views, moving) is None
+    t, cause = _feed(CameraCheck(HealthParams()), [stripes] * 60, moving)
+    assert "frozen" in cause
+
+
 def test_a_late_image_fails():
     # A 2 Hz camera with a 12 ms delay shows images up to 0.512 s old when on time.
     check = CameraCheck(HealthParams(), frame_age_s=0.512)

@@ -1,4 +1,4 @@
-"""The IMU: Drake's ideal sensors on the flying vehicle, and our noise model's statistics."""
+"""The IMU: the sensors' period means on the flying vehicle, and the noise model's statistics."""
 
 import math
 
@@ -8,8 +8,8 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from hapticnav.analysis.logs import columns
-from hapticnav.common.labels import ANGULAR_VELOCITY, QUATERNION, STATE_LABELS, VELOCITY
-from hapticnav.common.rotation import quat_to_rotation
+from hapticnav.common.labels import QUATERNION, STATE_LABELS, VELOCITY
+from hapticnav.common.rotation import quat_to_rotation, rotation_log
 from hapticnav.common.run_schema import IMU_LABELS
 from hapticnav.config.scenario import load_scenario
 from hapticnav.odometry.params import ImuParams
@@ -59,7 +59,7 @@ def test_noise_model_has_the_documented_white_noise_and_bias_random_walk():
     assert np.allclose(y2, y[: len(y2)])
 
 
-def test_ideal_sensors_measure_the_flying_vehicles_specific_force_and_rate():
+def test_sensors_measure_the_flying_vehicles_mean_specific_force_and_rate_over_each_period():
     scenario = load_scenario(
         overrides=[
             "reference_source=scripted",
@@ -73,23 +73,23 @@ def test_ideal_sensors_measure_the_flying_vehicles_specific_force_and_rate():
     _, logs = simulate_logs(scenario)
     x = logs["plant.vehicle_state"]
     t = logs["plant.vehicle_state.time"]
-    meas = logs["imu.imu_measurement"]
-    bias = logs["imu.bias"]
-    ideal = meas - bias  # plus white noise only
-    # Specific force from the plant's velocity (central differences), in B.
-    dt = np.diff(t).mean()
+    assert np.allclose(np.diff(t), 1.0 / scenario.imu.rate_hz)  # logged at the IMU's instants
+    ideal = logs["imu.imu_measurement"] - logs["imu.bias"]  # plus white noise only
+    # The mean specific force over each period [t_(k-1), t_k], from the plant's velocities at
+    # its ends, in B (the two ends' rotations averaged).
+    dt = np.diff(t)[:, None]
     q_WB = columns(x, STATE_LABELS, *QUATERNION)
-    v_W = columns(x, STATE_LABELS, *VELOCITY)
-    a_W = (v_W[2:] - v_W[:-2]) / (2 * dt)
-    f_B = np.array(
-        [quat_to_rotation(q).T @ (a + [0, 0, 9.81]) for q, a in zip(q_WB[1:-1], a_W, strict=True)]
-    )
-    flying = (t[1:-1] > 0.8) & (t[1:-1] < 3.8)
-    f_ideal = columns(ideal, IMU_LABELS, "fx", "fy", "fz")
-    err = f_ideal[1:-1][flying] - f_B[flying]
-    assert np.sqrt(np.mean(err**2)) < 0.15  # m/s^2; white noise alone is 0.045
-    assert abs(np.mean(f_ideal[1:-1][flying, 2]) - 9.81) < 0.3  # climbing: near 1 g
-    w_W = columns(x, STATE_LABELS, *ANGULAR_VELOCITY)
-    w_B = np.array([quat_to_rotation(q).T @ w for q, w in zip(q_WB, w_W, strict=True)])
-    w_ideal = columns(ideal, IMU_LABELS, "wx", "wy", "wz")
-    assert np.sqrt(np.mean((w_ideal - w_B) ** 2)) < 0.01  # rad/s; white noise is 0.004
+    R = np.array([quat_to_rotation(q) for q in q_WB])
+    f_W = np.diff(columns(x, STATE_LABELS, *VELOCITY), axis=0) / dt + [0.0, 0.0, 9.81]
+    f_B = np.einsum("nji,nj->ni", 0.5 * (R[:-1] + R[1:]), f_W)
+    flying = (t[1:] > 0.8) & (t[1:] < 3.8)
+    f_ideal = columns(ideal, IMU_LABELS, "fx", "fy", "fz")[1:]
+    white = scenario.imu.accel_noise_density * math.sqrt(scenario.imu.rate_hz)
+    err = f_ideal[flying] - f_B[flying]
+    assert np.sqrt(np.mean(err**2)) < 1.2 * white  # the white noise alone, m/s^2
+    assert abs(np.mean(f_ideal[flying, 2]) - 9.81) < 0.3  # climbing: near 1 g
+    # The mean angular rate: each period's rotation increment R_(k-1)^T R_k over the period.
+    w_B = np.array([rotation_log(a.T @ b) for a, b in zip(R[:-1], R[1:], strict=True)]) / dt
+    w_ideal = columns(ideal, IMU_LABELS, "wx", "wy", "wz")[1:]
+    white = scenario.imu.gyro_noise_density * math.sqrt(scenario.imu.rate_hz)
+    assert np.sqrt(np.mean((w_ideal - w_B) ** 2)) < 1.2 * white

@@ -11,7 +11,12 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 from hapticnav.analysis.logs import columns
 from hapticnav.common.labels import STATE_LABELS, XYZ
 from hapticnav.common.run_schema import TRUTH_LOG
-from hapticnav.control.flight import GRAVITY_M_PER_S2
+from hapticnav.control.flight import (
+    GRAVITY_M_PER_S2,
+    GROUND_MARGIN_M,
+    ground_idle,
+    on_the_ground,
+)
 from hapticnav.simulation.run import run
 from hapticnav.systems.low_level import LowLevelController
 from hapticnav.systems.quadrotor import AddQuadrotorPlant
@@ -51,6 +56,44 @@ def test_hover_each_rotor_carries_a_quarter_of_the_weight(make_scenario):
     np.testing.assert_allclose(thrusts, expected, rtol=0.01)
     state = state_log.FindLog(ctx).data()[:, -1]
     np.testing.assert_allclose(columns(state, STATE_LABELS, *XYZ), p0, atol=1e-3)
+
+
+def test_on_the_floor_the_rotors_idle_and_the_vehicle_takes_off_when_the_reference_leaves_it(
+    make_scenario,
+):
+    scenario = make_scenario()  # the default start: standing on the floor
+    p0 = np.array(scenario.vehicle.initial_position_m)
+    diagram, quad, state_log, thrust_log = _closed_loop(scenario, p0)
+    assert quad.vehicle.rest_height_m == pytest.approx(0.1)  # the collision box's half height
+    sim = Simulator(diagram)
+    sim.AdvanceTo(2.0)
+    ctx = sim.get_context()
+    hover = quad.vehicle.mass_kg * GRAVITY_M_PER_S2 / 4.0
+    fraction = scenario.low_level_controller.ground_idle_thrust_fraction
+    thrusts = thrust_log.FindLog(ctx).data()[:, 1:]
+    np.testing.assert_allclose(thrusts, fraction * hover, rtol=1e-12)  # alike: no moments
+    xyz = columns(state_log.FindLog(ctx).data().T, STATE_LABELS, *XYZ)
+    # The floor carries the rest of the weight: the vehicle settles into the contact's
+    # compliance (a tenth of the weight) and does not move sideways.
+    assert np.all(np.abs(xyz[:, :2] - p0[:2]) < 1e-5)
+    assert np.all((xyz[:, 2] <= p0[2] + 1e-6) & (xyz[:, 2] > p0[2] - 2e-3))
+    # A reference above the floor: the PD loop flies it.
+    diagram, _, state_log, thrust_log = _closed_loop(scenario, p0 + [0.0, 0.0, 0.5])
+    sim = Simulator(diagram)
+    sim.AdvanceTo(3.0)
+    ctx = sim.get_context()
+    assert thrust_log.FindLog(ctx).data()[:, 1].mean() > hover  # climbing
+    z = columns(state_log.FindLog(ctx).data()[:, -1], STATE_LABELS, "z")
+    assert z == pytest.approx(p0[2] + 0.5, abs=0.02)
+
+
+def test_the_ground_idle_rule_and_thrusts():
+    top = 0.1 + GROUND_MARGIN_M
+    assert on_the_ground(0.1, 0.1, 0.1) and on_the_ground(-1.0, top, 0.1)
+    assert not on_the_ground(top + 1e-6, 0.1, 0.1)  # the reference left the floor
+    assert not on_the_ground(0.1, top + 1e-6, 0.1)  # the estimate says it is up
+    assert not on_the_ground(float("nan"), 0.1, 0.1)  # a NaN reference is no ground
+    np.testing.assert_allclose(ground_idle([1.0, 1.0, 1.0, 1.0], 0.9), 0.9)
 
 
 def test_one_metre_step_settles_with_bounded_overshoot(make_scenario):

@@ -22,7 +22,7 @@ from hapticnav.odometry.vo import STATUS_CODES
 from hapticnav.simulation.run import simulate_logs
 
 
-def test_vo_initialises_and_tracks_in_the_loop():
+def _spiral_start(*overrides):
     scenario = load_scenario(
         SCENARIOS_DIR / "spiral.yaml",
         overrides=[
@@ -31,9 +31,39 @@ def test_vo_initialises_and_tracks_in_the_loop():
             "camera.width_px=376",
             "camera.height_px=240",
             "logging.rate_hz=100",
+            *overrides,
         ],
     )
-    _, logs = simulate_logs(scenario)
+    return simulate_logs(scenario)[1]
+
+
+def _creep(logs, since_s, until_s):
+    """The truth's displacement from ``since_s`` to ``until_s`` (3,), m."""
+    t, truth = logs[TRUTH_LOG + ".time"], logs[TRUTH_LOG]
+    xyz = columns(truth, STATE_LABELS, *XYZ)
+    return xyz[np.searchsorted(t, until_s)] - xyz[np.searchsorted(t, since_s)]
+
+
+def test_the_vehicle_stands_still_on_the_floor_until_it_takes_off():
+    """At ground idle the floor holds the vehicle, so the VO's static frames (the start pose
+    while the image shows no translation) are true. Hovering at its contact point, the vehicle
+    follows its estimate's errors, which the static frames hide: it creeps up unseen, and the
+    EKF learns the climb as an accelerometer bias (the spiral's seed 1: 5.5 mm in 2 s, the map
+    9 % short)."""
+    idle = _spiral_start("random_seed=1", "duration_s=1.5")
+    t, truth = idle[TRUTH_LOG + ".time"], idle[TRUTH_LOG]
+    xyz = columns(truth[t <= 1.4], STATE_LABELS, *XYZ)
+    assert np.all(np.abs(xyz[:, :2] - xyz[0, :2]) < 1e-5)  # no slide
+    assert np.all(np.abs(xyz[:, 2] - xyz[0, 2]) < 1.5e-3)  # the contact's compliance
+    assert np.all(np.abs(_creep(idle, 0.6, 1.4)) < 5e-5)  # settled: no creep
+    hovering = _spiral_start(
+        "random_seed=1", "duration_s=1.5", "low_level_controller.ground_idle_thrust_fraction=1"
+    )
+    assert _creep(hovering, 0.6, 1.4)[2] > 1e-3
+
+
+def test_vo_initialises_and_tracks_in_the_loop():
+    logs = _spiral_start()
     col = {name: i for i, name in enumerate(VO_DIAGNOSTICS_LABELS)}
     diag = logs["visual_odometry.diagnostics"]
     frames = diag[np.r_[True, np.diff(diag[:, col["frames"]]) > 0]]

@@ -577,7 +577,7 @@ class Scenario:
     # The perception pipeline: keyframes, matching, triangulation, the occupancy map (its
     # cube size is also the ground-truth map's) and the target. Its rate is camera.rate_hz.
     perception: PerceptionParams = field(default_factory=PerceptionParams)
-    # The IMU on the vehicle body (Drake Accelerometer + Gyroscope + noise; MEMS-class).
+    # The IMU on the vehicle body (period means of the specific force and rate + noise; MEMS).
     imu: ImuParams = field(default_factory=ImuParams)
     # The odometry: the EKF fusing the IMU with a pose source (mocap, noisy truth, visual
     # odometry) and what the controller, vision force and perception read (feedback).

@@ -36,7 +36,8 @@ FEEDBACK_CHOICES = ("ground_truth", "estimate")
 
 @dataclass
 class ImuParams:
-    """The IMU on the vehicle body: Drake's Accelerometer and Gyroscope plus our noise model."""
+    """The IMU on the vehicle body: the period means of its specific force and angular rate
+    (``hapticnav.systems.imu.ImuSensors``) plus our noise model."""
 
     # Sample rate in Hz (default 500 Hz).
     rate_hz: float = 500.0

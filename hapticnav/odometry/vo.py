@@ -54,7 +54,8 @@ version of that idea with the perception package's building blocks:
 - **Plane tracking** (:mod:`hapticnav.odometry.plane_tracking`). Where the map gives no pose
   while tracking (close to a flat picture: a few magnified shapes, too few corners), the pose
   comes from the homography of the plane's region of the last posed frame into the current
-  image (the plane fitted to the map points that frame's pose was fitted to; ECC alignment),
+  image (the plane fitted to the map points that frame's pose was fitted to, or an earlier
+  frame's where they are too few; ECC alignment),
   with a std that grows with the distance moved from that frame; refused where anything in
   the region moves off the homography (parallax: not one plane). Status ``plane``, counted
   in :attr:`MonocularVO.n_plane_frames`; the map is searched meanwhile and taken up again.
@@ -79,6 +80,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from dataclasses import dataclass
 
 import cv2
@@ -196,6 +198,10 @@ PLANE_TOLERANCE = 0.05
 PLANE_MIN_CORRELATION = 0.9
 PLANE_REANCHOR_OVERLAP = 0.8
 PLANE_REANCHOR_SCALE = 1.15
+#: A plane tracking's reference is the last frame posed on the map, or where its points give
+#: no plane (a thin pose on the last few corners: fewer than PLANE_MIN_POINTS), the newest of
+#: the PLANE_REFERENCE_FRAMES posed before it (a third of a second at 30 Hz) whose points do.
+PLANE_REFERENCE_FRAMES = 10
 #: Rounds of the map refinement at each new keyframe (:meth:`MonocularVO._refine_map`), and
 #: the smallest ratio of the eigenvalues of a point's normal matrix (its rays' spread) for it
 #: to be triangulated again.
@@ -504,6 +510,8 @@ class MonocularVO:
         self._plane: _PlaneReference | None = None
         self._plane_last = None  # the last plane pose and the prior at its frame
         self._last_posed = None
+        # The frames posed before it, newest last (PLANE_REFERENCE_FRAMES, same tuples).
+        self._posed_before: deque = deque(maxlen=PLANE_REFERENCE_FRAMES)
 
     @property
     def n_landmarks(self) -> int:
@@ -547,11 +555,16 @@ class MonocularVO:
         if self.prev_X_WC is not None:
             self.prev_X_WC = self.prev_X_WC.copy()
             self.prev_X_WC[:3, 3] = a + factor * (self.prev_X_WC[:3, 3] - a)
-        if self._last_posed is not None:
-            gray, X, sigma, ids, uv = self._last_posed
+
+        def scaled(posed):
+            gray, X, sigma, ids, uv = posed
             X = X.copy()
             X[:3, 3] = a + factor * (X[:3, 3] - a)
-            self._last_posed = (gray, X, sigma, ids, uv)
+            return gray, X, sigma, ids, uv
+
+        if self._last_posed is not None:
+            self._last_posed = scaled(self._last_posed)
+        self._posed_before = deque(map(scaled, self._posed_before), maxlen=PLANE_REFERENCE_FRAMES)
         if self._plane is not None:
             pr = self._plane
             pr.X_WC = pr.X_WC.copy()
@@ -1157,7 +1170,7 @@ class MonocularVO:
         self._init_kf = None
         self._plane = self._plane_last = None
         sigma = max(sigmas[0], self.params.position_sigma_m)
-        self._last_posed = (gray, X_WC, sigma, ids, uv)
+        self._set_posed((gray, X_WC, sigma, ids, uv))
         self.track_ids, self.track_uv = ids, uv.astype(np.float32)
         return VoFrameResult(
             t,
@@ -1191,7 +1204,7 @@ class MonocularVO:
             return self._lost(t, n_tracked, n_searched)
         X_WC, ids, uv, n_refound, rms, sigmas = found
         self._plane = self._plane_last = None
-        self._last_posed = (gray, X_WC, max(sigmas[0], p.position_sigma_m), ids, uv)
+        self._set_posed((gray, X_WC, max(sigmas[0], p.position_sigma_m), ids, uv))
         self._follow_candidates(gray, X_WC, X_prior)
         self.track_ids = ids
         self.track_uv = uv.astype(np.float32)
@@ -1222,6 +1235,24 @@ class MonocularVO:
             result.new_keyframe = True
             result.n_new_points = self._add_keyframe(t, gray, X_WC, X_prior[:3, :3])
         return result
+
+    def _set_posed(self, posed) -> None:
+        """Records a frame posed on the map (see ``_last_posed``)."""
+        if self._last_posed is not None:
+            self._posed_before.append(self._last_posed)
+        self._last_posed = posed
+
+    def _plane_reference(self):
+        """The frame a plane tracking starts from and its plane (:meth:`_view_plane`): the
+        last posed frame, else the newest of those before it (:data:`PLANE_REFERENCE_FRAMES`)
+        whose points give a plane; ``(posed, plane)`` or None."""
+        if self._last_posed is None:
+            return None
+        for posed in (self._last_posed, *reversed(self._posed_before)):
+            plane = self._view_plane(posed[1], posed[3])
+            if plane is not None:
+                return posed, plane
+        return None
 
     def _view_plane(self, X_WC, ids):
         """The plane of the map points ``ids`` (those a pose of camera ``X_WC`` was fitted
@@ -1260,12 +1291,10 @@ class MonocularVO:
         from the reference (the homography's translation is known relative to that distance).
         A "plane" result, or None."""
         if self._plane is None:
-            if self._last_posed is None:
+            reference = self._plane_reference()
+            if reference is None:
                 return None
-            ref_gray, X_ref, sigma_ref, ref_ids, ref_uv = self._last_posed
-            plane = self._view_plane(X_ref, ref_ids)
-            if plane is None:
-                return None
+            (ref_gray, X_ref, sigma_ref, ref_ids, ref_uv), plane = reference
             n_W, d_W, d_sigma, on_plane = plane
             mask = plane_tracking.region_mask(ref_gray.shape, ref_uv[~on_plane])
             grid = plane_tracking.texture_grid(ref_gray, mask)

@@ -95,13 +95,17 @@ def _initialised_on_the_climb(scene, rng):
     return vo, len(poses), result
 
 
-def _approach(picture, monkeypatch, plane_on: bool):
+def _approach(picture, monkeypatch, plane_on: bool, last_pose_points: int | None = None):
     """The VO initialised on the climb, then the approach with the map's tracking off:
-    [(result, true pose)] of the approach's frames."""
+    [(result, true pose)] of the approach's frames. ``last_pose_points``: the climb's last
+    pose is taken as fitted to only this many points (a thin pose on the last corners)."""
     monkeypatch.setattr(vo_module, "PLANE_TRACKING", plane_on)
     rng = np.random.default_rng(3)
     vo, k, r = _initialised_on_the_climb(picture, rng)
     assert vo.state == "tracking" and r.status == "tracking"
+    if last_pose_points is not None:
+        gray, X, sigma, ids, uv = vo._last_posed
+        vo._last_posed = (gray, X, sigma, ids[:last_pose_points], uv[:last_pose_points])
     # From here the map gives no pose (as in front of the paper's target, where too few of
     # its points are found): only plane tracking can pose the camera.
     monkeypatch.setattr(vo, "_locate", lambda *a, **kw: (None, 0))
@@ -133,6 +137,23 @@ def test_plane_tracking_poses_a_forward_approach_the_map_cannot(picture, monkeyp
     assert angle < math.radians(1.0)
     _, lost = _approach(picture, monkeypatch, plane_on=False)
     assert all(r.status == "lost" for r, _ in lost)
+
+
+def test_plane_tracking_starts_from_an_earlier_frame_where_the_last_pose_had_too_few_points(
+    picture, monkeypatch
+):
+    """Near a picture the map's poses thin out to a few corners before they end (the
+    vision-only experiment's seed 2: 4 inliers, then none, 0.55 m from the target's wall):
+    the last pose's points are too few for a plane, and an earlier frame's give it."""
+    few = vo_module.PLANE_MIN_POINTS - 1
+    vo, out = _approach(picture, monkeypatch, plane_on=True, last_pose_points=few)
+    assert all(r.status == "plane" for r, _ in out), [r.status for r, _ in out]
+    errors = np.array([np.linalg.norm(r.X_WC[:3, 3] - X[:3, 3]) for r, X in out])
+    assert errors.max() < 0.03, errors
+    # Without the earlier frames there is no reference: lost.
+    monkeypatch.setattr(vo_module, "PLANE_REFERENCE_FRAMES", 0)
+    vo, out = _approach(picture, monkeypatch, plane_on=True, last_pose_points=few)
+    assert out[0][0].status == "lost"
 
 
 def _sideways_past_a_panel(monkeypatch, block_check: bool):

@@ -3,10 +3,10 @@
 # the IMU in the EKF as the pose source, in place of the external motion-capture tracker (no
 # external tracker at all: the map, the target and the stop come from the camera alone).
 # Run: hapticnav simulate scenarios/vision_only.yaml (docs/odometry.md#vision-only).
-# Known limits: the map's scale error from the initialisation (the accelerometer bias the
-# EKF has not learnt over the take-off, 2-3 %) and its drift along the optical axis on the last
-# approach; how each of five seeds ends (four meet every target) is measured in
-# docs/odometry.md#vision-only and docs/benchmarks.md#bench_scenarios.
+# Known limits: the map's scale error from the initialisation (about 1.5 % over the shipped
+# seed's climb) and its drift along the optical axis on the last approach; how each of five
+# seeds ends (three meet every target) is measured in docs/odometry.md#vision-only and
+# docs/benchmarks.md#bench_scenarios.
 duration_s: 50.0
 random_seed: 0
 # The paper's Fig. 9 loop: the scripted operator steers the virtual slave through the haptic

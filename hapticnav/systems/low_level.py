@@ -47,11 +47,12 @@ class LowLevelController(LeafSystem):
 
     On the floor (the reference and the estimated altitude both within
     :data:`~hapticnav.control.flight.GROUND_MARGIN_M` of the vehicle's resting height,
-    :func:`~hapticnav.control.flight.on_the_ground`) the collective thrust is at most
-    ``params.ground_idle_thrust_fraction`` of the weight
-    (:func:`~hapticnav.control.flight.ground_idle`) and the integral term holds: the floor
-    carries the rest, as a flight stack idles its rotors on the ground, so that a vehicle
-    waiting for its take-off stands still whatever its estimate's errors.
+    :func:`~hapticnav.control.flight.on_the_ground`) every rotor idles at
+    ``params.ground_idle_thrust_fraction`` of its hover thrust
+    (:func:`~hapticnav.control.flight.ground_idle`; no moments) and the integral term holds:
+    the floor carries the rest of the weight and holds the attitude, as a flight stack idles
+    its rotors on the ground, so that a vehicle waiting for its take-off stands still whatever
+    its estimate's errors.
 
     Both outputs are discrete state updated at ``params.rate_hz`` (default 500 Hz), so they are
     held between updates and never recomputed at plant steps.
@@ -130,15 +131,14 @@ class LowLevelController(LeafSystem):
         grounded = self._idle is not None and on_the_ground(
             float(x_d[2]), float(state[6]), self._rest_height
         )
-        if self._a_i is None:
+        if grounded:
+            thrusts = self._idle  # and the integral term holds
+        elif self._a_i is None:
             thrusts = self._control.compute(state, x_d, v_d, a_d)
         else:
             a_i = context.get_discrete_state(self._a_i).get_value()
             thrusts = self._control.compute(state, x_d, v_d, a_d, a_i)
-            if not grounded:
-                discrete_state.set_value(self._a_i, self._integral.step(a_i, x_d, state[4:7]))
-        if grounded:
-            thrusts = self._idle
+            discrete_state.set_value(self._a_i, self._integral.step(a_i, x_d, state[4:7]))
         discrete_state.set_value(self._thrusts, thrusts)
         discrete_state.set_value(
             self._F_c, coupling_force(state[4:7], state[10:13], x_d, v_d, self._K_c, self._B_c)

@@ -23,11 +23,10 @@ velocity ``dv`` costs it ``dv`` times half a period of position (1 mm per m/s).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 
+from hapticnav.common.rotation import quat_multiply, quat_to_rotvec
 from hapticnav.odometry.params import ImuParams, imu_white_noise_std
 from hapticnav.systems.random_stream import NormalRows
 
@@ -222,18 +221,10 @@ class ImuSensors(LeafSystem):
         f_W = ((v0 - u0) / dt - gx, (v1 - u1) / dt - gy, (v2 - u2) / dt - gz)
         a, b = _rotate_inverse(q0, f_W), _rotate_inverse(q1, f_W)
         f = (0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1]), 0.5 * (a[2] + b[2]))
-        # q_rel = conj(q0) q1: B(t_k) -> B(t), as a rotation vector.
+        # conj(q0) q1: the rotation from B(t_k) to B(t), as a rotation vector over the period.
         aw, ax, ay, az = q0
-        bw, bx, by, bz = q1
-        rw = aw * bw + ax * bx + ay * by + az * bz
-        rx = aw * bx - ax * bw - ay * bz + az * by
-        ry = aw * by + ax * bz - ay * bw - az * bx
-        rz = aw * bz - ax * by + ay * bx - az * bw
-        if rw < 0.0:
-            rw, rx, ry, rz = -rw, -rx, -ry, -rz
-        n = math.sqrt(rx * rx + ry * ry + rz * rz)
-        k = (2.0 * math.atan2(n, rw) / n if n > 1e-12 else 2.0) / dt
-        return f, (k * rx, k * ry, k * rz)
+        rx, ry, rz = (quat_to_rotvec(quat_multiply((aw, -ax, -ay, -az), q1)) / dt).tolist()
+        return f, (rx, ry, rz)
 
     def _update(self, context, state):
         f, w = self._means(context)

@@ -283,9 +283,9 @@ class LowLevelControllerParams:
     # Integral time T_i of the position loop, s: the integral k_p / T_i int (x_v - x_r) dt
     # learns a steady force the PD loop leaves an error to (a tilt error of the attitude
     # estimate misdirects the thrust), which the coupling would feel as a pull on the virtual
-    # slave (hapticnav.control.flight.PositionIntegral). .inf (the default): a PD loop; with
-    # 2 s the vision-only experiment's five seeds did worse (docs/vehicle.md).
-    position_integral_time_s: float = math.inf
+    # slave and, inside the target's safety distance where no field holds the slave, moves it
+    # on (hapticnav.control.flight.PositionIntegral; docs/vehicle.md). .inf: a PD loop.
+    position_integral_time_s: float = 2.0
     # A component of the position error is integrated only while within this band, m: a
     # steady force's error is centimetres (a 1 deg tilt error: 2.7 cm), a transient's larger.
     position_integral_band_m: float = 0.1

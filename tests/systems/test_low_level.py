@@ -199,8 +199,8 @@ def test_a_tilt_error_of_the_estimate_leaves_no_steady_error_or_coupling_pull(
     go to zero (the vehicle hovers where it was asked to)."""
     tilt = np.radians(0.5)
     overrides = ["vehicle.initial_position_m=[-2.0, 0.0, 1.0]"]
-    if integral:
-        overrides.append("low_level_controller.position_integral_time_s=2.0")
+    if not integral:
+        overrides.append("low_level_controller.position_integral_time_s=.inf")
     scenario = make_scenario(*overrides)
     llc = scenario.low_level_controller
     offset, F_c = _hover_on_a_tilted_estimate(scenario, tilt, 8.0)

@@ -197,6 +197,13 @@ class VisualOdometryParams:
     # recent drift: on the spiral and the vision-only experiment a correction of 3-4 % late
     # in the flight did more harm than good).
     scale_correction_late_threshold: float = 0.08
+    # A persistent error may be corrected too, at any time: the excitation-weighted mean of
+    # log(scale) over every reading since the map's start (or the last correction) beyond
+    # this and three standard errors, once the readings span a window, about the gauge
+    # (hapticnav.odometry.scale_correction; docs/odometry.md#scale-correction). .inf (the
+    # default): none. 0.03 is above the fit's bias (its readings within 1.7 % of the maps'
+    # true scale on the spiral and the procedural rooms).
+    scale_correction_persistent_threshold: float = math.inf
     # The least excitation of the scale's fit (the IMU's displacement beyond constant velocity
     # and acceleration, RMS) for a correction, m (the monitor's, health.vo_scale_min_excitation_m:
     # a correction must come before the monitor's stop).
@@ -251,6 +258,9 @@ class VisualOdometryParams:
         check_interval(dotted(prefix, "scale_correction_threshold"), threshold, above=0, below=1)
         late = self.scale_correction_late_threshold
         check_interval(dotted(prefix, "scale_correction_late_threshold"), late, above=0, below=1)
+        persistent = self.scale_correction_persistent_threshold
+        field = dotted(prefix, "scale_correction_persistent_threshold")
+        check_interval(field, persistent, above=0, inf=True)
         gain = self.scale_correction_gain
         check_interval(dotted(prefix, "scale_correction_gain"), gain, above=0, at_most=1)
         check_range(dotted(prefix, "scale_correction_ramp_s"), self.scale_correction_ramp_s, 0, 10)

@@ -22,6 +22,15 @@ so its following poses are metric: the scale refinement of visual-inertial monoc
 - then no correction for ``holdoff_s`` after the ramp's end: the estimator's window (its
   length) must hold only poses of the corrected map before its scale says anything new (the
   older ones are at the old scale and would call for the same correction again);
+- a *persistent* error starts one too: every defined reading since the map's start or the last
+  correction's hold-off enters a mean of ``log s`` weighted by its excitation squared (a
+  reading's information); once the readings span at least :data:`PERSISTENT_MIN_WINDOWS`
+  estimator windows (successive readings share most of their window, so a window's worth of
+  frames counts as one independent reading), a mean beyond ``persistent_threshold`` and
+  :data:`PERSISTENT_SIGMAS` standard errors (the readings' scatter over the square root of
+  the windows they span) is corrected like the others, by ``exp(mean) ** -gain``. A map 3-4 %
+  short since its initialisation reads so window after window, below both thresholds;
+  the drift of a map that is metric on the whole scatters about 1;
 - :meth:`ScaleCorrector.restart` (a new initialisation: a new map whose scale comes from the
   EKF) drops a correction under way and waits ``holdoff_s`` again.
 
@@ -41,6 +50,10 @@ from hapticnav.common.errors import check_interval, check_nonnegative, check_pos
 
 #: A scale error must be read on every frame for this long before it is corrected, s.
 CONFIRM_S = 0.5
+#: A persistent error: the readings must span this many estimator windows, and their mean
+#: must be this many standard errors from 1 (see the module docstring).
+PERSISTENT_MIN_WINDOWS = 1.0
+PERSISTENT_SIGMAS = 3.0
 
 
 @dataclass(frozen=True)
@@ -50,6 +63,8 @@ class ScaleCorrection:
     time_s: float
     scale: float
     factor: float
+    #: ``"confirmed"`` (one side of the threshold for CONFIRM_S) or ``"persistent"``.
+    rule: str = "confirmed"
 
 
 class ScaleCorrector:
@@ -65,6 +80,9 @@ class ScaleCorrector:
         ramp_s: the time over which a correction is spread, s (0: at once).
         holdoff_s: the wait after a correction's end (the estimator's window), s.
         rate_hz: the rate of :meth:`step`'s calls (the camera's), Hz.
+        persistent_threshold: the least ``|log s|`` of the readings' mean a persistent
+            correction needs (``inf``: none).
+        window_s: the estimator's window, s (how many frames make an independent reading).
     """
 
     def __init__(
@@ -78,6 +96,8 @@ class ScaleCorrector:
         ramp_s: float = 1.0,
         holdoff_s: float = 4.0,
         rate_hz: float = 30.0,
+        persistent_threshold: float = math.inf,
+        window_s: float = 4.0,
     ):
         check_interval("threshold", threshold, above=0.0, below=1.0)
         check_interval("gain", gain, above=0.0, at_most=1.0)
@@ -87,6 +107,11 @@ class ScaleCorrector:
         check_nonnegative("ramp_s", ramp_s)
         check_nonnegative("holdoff_s", holdoff_s)
         check_positive("rate_hz", rate_hz)
+        check_interval("persistent_threshold", persistent_threshold, above=0.0, inf=True)
+        check_positive("window_s", window_s)
+        self.persistent_threshold = float(persistent_threshold)
+        self._window_frames = float(window_s) * float(rate_hz)
+        self._sums = [0.0, 0.0, 0.0, 0]  # sum w, sum w log s, sum w log^2 s, frames
         self.threshold = float(threshold)
         self.gain = float(gain)
         self.late_threshold = float(late_threshold)
@@ -119,6 +144,7 @@ class ScaleCorrector:
         self._ready_s = float(t_s) + self.holdoff_s
         self._initialised_s = float(t_s)
         self._readings.clear()
+        self._sums = [0.0, 0.0, 0.0, 0]
 
     def early(self, t_s: float) -> bool:
         """Whether ``t_s`` is within ``early_s`` of the newest map's start."""
@@ -142,15 +168,46 @@ class ScaleCorrector:
         self._readings.clear()
         return median
 
+    def _persistent(self, t_s: float, scale: float, excitation_m: float) -> float | None:
+        """The readings' weighted mean scale once it is a persistent error (see the module
+        docstring), else None; readings count from ``holdoff_s`` after the map's start or the
+        last correction."""
+        defined = math.isfinite(scale) and scale > 0 and excitation_m >= self.min_excitation_m
+        if not defined or t_s < self._ready_s or not math.isfinite(self.persistent_threshold):
+            return None
+        sums = self._sums
+        w, log_s = excitation_m * excitation_m, math.log(scale)
+        sums[0] += w
+        sums[1] += w * log_s
+        sums[2] += w * log_s * log_s
+        sums[3] += 1
+        windows = sums[3] / self._window_frames
+        if windows < PERSISTENT_MIN_WINDOWS:
+            return None
+        mean = sums[1] / sums[0]
+        spread = math.sqrt(max(sums[2] / sums[0] - mean * mean, 0.0))
+        if abs(mean) < self.persistent_threshold:
+            return None
+        if abs(mean) < PERSISTENT_SIGMAS * spread / math.sqrt(windows):
+            return None
+        return math.exp(mean)
+
     def step(self, t_s: float, scale: float, excitation_m: float = 0.0) -> float:
         """The factor to scale the map by at this frame (1: none), given the estimator's
         ``(scale, excitation m)`` (a scale <= 0 or NaN: not defined now)."""
         if self._steps_left == 0:
-            scale = self._confirmed(t_s, scale, excitation_m)
+            reading = scale
+            scale, rule = self._confirmed(t_s, reading, excitation_m), "confirmed"
+            persistent = self._persistent(t_s, reading, excitation_m)
+            if scale is None and persistent is not None:
+                scale, rule = persistent, "persistent"
             if scale is None:
                 return 1.0
+            self._sums = [0.0, 0.0, 0.0, 0]
             total = -self.gain * math.log(scale)
-            self.corrections.append(ScaleCorrection(float(t_s), float(scale), math.exp(total)))
+            self.corrections.append(
+                ScaleCorrection(float(t_s), float(scale), math.exp(total), rule)
+            )
             self._steps_left = self._ramp_steps
             self._step_log = total / self._ramp_steps
         self._steps_left -= 1

@@ -57,7 +57,9 @@ class VisualOdometry(LeafSystem):
       algebraic loop). With ``scale_correction``, when the scale is defined and off by more
       than ``scale_correction_threshold`` (``scale_correction_late_threshold`` later than
       ``scale_correction_gauge_s`` after the initialisation), the map is rescaled by
-      ``scale ** -scale_correction_gain`` in a ramp, about its gauge (the newest
+      ``scale ** -scale_correction_gain`` in a ramp (likewise when the readings since the
+      map's start read a persistent error beyond ``scale_correction_persistent_threshold``),
+      about its gauge (the newest
       initialisation's first keyframe), or nearer the camera where that would move the pose
       by more than ``scale_correction_max_shift_m`` (``scale_correction_late_max_shift_m``
       later), then not again for ``scale_window_s``
@@ -153,6 +155,8 @@ class VisualOdometry(LeafSystem):
             ramp_s=p.scale_correction_ramp_s,
             holdoff_s=self._scale_window_s,
             rate_hz=self._rate_hz,
+            persistent_threshold=p.scale_correction_persistent_threshold,
+            window_s=self._scale_window_s,
         )
 
     def _new_holder(self) -> _VoHolder:
@@ -258,7 +262,8 @@ class VisualOdometry(LeafSystem):
         if corrector.n_corrections != n or holder.about_W is None:  # a new correction
             camera = vo.prev_X_WC[:3, 3] if vo.prev_X_WC is not None else gauge
             total = corrector.corrections[-1].factor
-            young = corrector.early(t)
+            # A persistent error is the map's since its start: about the gauge, as early on.
+            young = corrector.early(t) or corrector.corrections[-1].rule == "persistent"
             p = self._params
             limit = p.scale_correction_max_shift_m if young else p.scale_correction_late_max_shift_m
             holder.about_W = rescale_point(gauge, camera, total, limit)

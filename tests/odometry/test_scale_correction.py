@@ -19,7 +19,9 @@ from hapticnav.odometry.scale_correction import ScaleCorrector, rescale_point
 from hapticnav.odometry.scale_drift import ScaleDriftEstimator
 
 
-def _closed_loop(map_scale_of_t, correct=True, duration_s=14.0, seed=3):
+def _closed_loop(
+    map_scale_of_t, correct=True, duration_s=14.0, seed=3, persistent=math.inf, threshold=None
+):
     """IMU at 500 Hz into the EKF; VO poses at 30 Hz: the truth scaled about the start (the
     gauge) by the map's scale (``map_scale_of_t``, the drift of the map itself) times the
     corrections applied so far (``MonocularVO.rescale`` about the gauge scales every later
@@ -31,12 +33,14 @@ def _closed_loop(map_scale_of_t, correct=True, duration_s=14.0, seed=3):
     estimator = ScaleDriftEstimator(health.vo_scale_window_s, health.vo_scale_min_excitation_m)
     p = VisualOdometryParams()
     corrector = ScaleCorrector(
-        threshold=p.scale_correction_threshold,
+        threshold=p.scale_correction_threshold if threshold is None else threshold,
         min_excitation_m=p.scale_correction_min_excitation_m,
         gain=p.scale_correction_gain,
         ramp_s=p.scale_correction_ramp_s,
         holdoff_s=health.vo_scale_window_s,
         rate_hz=30.0,
+        persistent_threshold=persistent,
+        window_s=health.vo_scale_window_s,
     )
     check = VisualOdometryCheck(health)
     gauge = _position(0.0)
@@ -139,6 +143,7 @@ def test_a_correction_is_confirmed_then_a_ramp_and_then_waits_a_window():
         ("scale_correction_gain", 0.0),
         ("scale_correction_gain", 1.5),
         ("scale_correction_ramp_s", -1.0),
+        ("scale_correction_persistent_threshold", 0.0),
     ],
 )
 def test_bad_scale_correction_parameters_are_named(field, value):
@@ -170,3 +175,49 @@ def test_late_in_a_map_only_a_larger_error_is_corrected():
     assert all(corrector.step(13.0 + 0.1 * k, 0.94, 0.1) == 1.0 for k in range(20))
     assert any(corrector.step(15.0 + 0.1 * k, 0.90, 0.1) != 1.0 for k in range(8))
     assert corrector.n_corrections == 2
+
+
+def test_a_persistent_error_below_the_thresholds_is_corrected_and_scatter_about_one_is_not():
+    """3.5 % short on every reading: neither threshold (5 %, 8 %) sees it, the persistent rule
+    does once the readings span a window (120 frames at 30 Hz over a 4 s window), by half its
+    log error; readings scattered 3 % about 1, or 2 % off, are never corrected."""
+
+    def corrector():
+        c = ScaleCorrector(rate_hz=30.0, persistent_threshold=0.03, window_s=4.0)
+        c.restart(0.0)  # then a window's hold-off
+        return c
+
+    c = corrector()
+    factors = [c.step(4.0 + k / 30.0, 0.965, 0.05) for k in range(200)]
+    first = next(k for k, f in enumerate(factors) if f != 1.0)
+    assert first == 119  # the 120th reading completes a window
+    assert c.n_corrections == 1 and c.corrections[0].rule == "persistent"
+    assert c.corrections[0].factor == pytest.approx(0.965**-0.5)
+    rng = np.random.default_rng(0)
+    for readings in (1.0 + 0.03 * rng.standard_normal(1200), np.full(1200, 0.98)):
+        c = corrector()
+        assert all(c.step(4.0 + k / 30.0, r, 0.05) == 1.0 for k, r in enumerate(readings))
+    # Undefined readings (too little excitation) do not count.
+    c = corrector()
+    assert all(c.step(4.0 + k / 30.0, 0.965, 0.01) == 1.0 for k in range(600))
+
+
+def test_a_map_3_5_percent_short_is_corrected_by_the_persistent_rule():
+    """In the closed loop (EKF, estimator, corrector; the fit reads this loop's error about
+    twice as large, 7 %): with the confirmation's threshold at 8 %, a map 3.5 % short from its
+    start keeps its error growing with the distance without the persistent rule, and is made
+    nearer metric with it (by half its log error, as the gain asks: this loop reads it doubled);
+    a metric map is left alone either way."""
+    times, without, corrector, _ = _closed_loop(lambda t: 0.965, duration_s=20.0, threshold=0.08)
+    assert corrector.n_corrections == 0
+    times, with_rule, corrector, cause = _closed_loop(
+        lambda t: 0.965, duration_s=20.0, persistent=0.03, threshold=0.08
+    )
+    assert cause is None
+    assert corrector.n_corrections >= 1
+    assert all(c.rule == "persistent" for c in corrector.corrections)
+    assert 1.015 < corrector.accumulated < 1 / 0.965 + 0.01
+    late = times > 16.0
+    assert with_rule[late].max() < 0.7 * without[late].max()
+    _, errors, corrector, _ = _closed_loop(lambda t: 1.0, duration_s=20.0, persistent=0.03)
+    assert corrector.n_corrections == 0 and errors.max() < 0.015

@@ -121,3 +121,31 @@ def test_no_correction_when_switched_off_unconnected_or_undefined(off):
     assert holder.corrector.n_corrections == 0
     assert np.array_equal(holder.vo.points, points)
     assert math.isclose(holder.corrector.accumulated, 1.0)
+
+
+def test_a_persistent_error_late_in_the_map_is_corrected_about_its_gauge():
+    """Readings of 0.965 late in the map: below the late threshold (8 %), so only the
+    persistent rule corrects them, once they span a window (4 s at 30 Hz), and about the
+    gauge (within scale_correction_max_shift_m of the pose): the map's error since its start
+    goes with it. Without the rule (.inf, the default) nothing is corrected."""
+    for threshold in (0.03, math.inf):
+        params = VisualOdometryParams(scale_correction_persistent_threshold=threshold)
+        system, context, holder, p0 = _tracking_vo_system(params)
+        system.GetInputPort("scale_drift").FixValue(context, [0.965, 0.05])
+        vo = holder.vo
+        camera = p0 + np.array([1.0, 0.5, 0.3])  # 1.2 m from the gauge: a 2 cm move
+        vo.prev_X_WC = look_at(camera, camera + [1, 0, 0])
+        before = np.linalg.norm(vo.points - p0, axis=1)
+        t0 = params.scale_correction_gauge_s + 1.0
+        for k in range(200):
+            system._correct_scale(context, holder, t0 + k / 30.0)
+        if math.isinf(threshold):
+            assert holder.corrector.n_corrections == 0
+            continue
+        (correction,) = holder.corrector.corrections
+        assert correction.rule == "persistent"
+        assert correction.time_s == pytest.approx(t0 + 119 / 30.0)
+        expected = 0.965 ** (-params.scale_correction_gain)
+        assert holder.corrector.accumulated == pytest.approx(expected)
+        assert np.allclose(np.linalg.norm(vo.points - p0, axis=1), before * expected)
+        assert np.allclose(vo.keyframes[0].X_WC[:3, 3], p0)  # about the gauge

@@ -4,8 +4,8 @@
 # external tracker at all: the map, the target and the stop come from the camera alone).
 # Run: hapticnav simulate scenarios/vision_only.yaml (docs/odometry.md#vision-only).
 # Known limits: the map's scale error from the initialisation (about 1.5 % over the shipped
-# seed's climb) and its drift along the optical axis on the last approach; how each of five
-# seeds ends (three meet every target) is measured in docs/odometry.md#vision-only and
+# seed's climb) and its drift along the optical axis over the flight; how each of five
+# seeds ends (four meet every target) is measured in docs/odometry.md#vision-only and
 # docs/benchmarks.md#bench_scenarios.
 duration_s: 50.0
 random_seed: 0

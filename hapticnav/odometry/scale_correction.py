@@ -150,11 +150,18 @@ class ScaleCorrector:
         """Whether ``t_s`` is within ``early_s`` of the newest map's start."""
         return t_s - self._initialised_s <= self.early_s
 
+    def _defined(self, scale: float, excitation_m: float) -> bool:
+        """Whether a reading says anything: a positive scale with enough excitation."""
+        return math.isfinite(scale) and scale > 0 and excitation_m >= self.min_excitation_m
+
     def _confirmed(self, t_s: float, scale: float, excitation_m: float) -> float | None:
         """The median of the readings once one side of the threshold held for CONFIRM_S."""
-        defined = math.isfinite(scale) and scale > 0 and excitation_m >= self.min_excitation_m
         threshold = self.threshold if self.early(t_s) else self.late_threshold
-        if not defined or t_s < self._ready_s or abs(scale - 1.0) <= threshold:
+        if (
+            not self._defined(scale, excitation_m)
+            or t_s < self._ready_s
+            or abs(scale - 1.0) <= threshold
+        ):
             self._readings.clear()
             return None
         if self._readings and (self._readings[-1] > 1.0) != (scale > 1.0):
@@ -172,8 +179,9 @@ class ScaleCorrector:
         """The readings' weighted mean scale once it is a persistent error (see the module
         docstring), else None; readings count from ``holdoff_s`` after the map's start or the
         last correction."""
-        defined = math.isfinite(scale) and scale > 0 and excitation_m >= self.min_excitation_m
-        if not defined or t_s < self._ready_s or not math.isfinite(self.persistent_threshold):
+        if not math.isfinite(self.persistent_threshold):
+            return None
+        if not self._defined(scale, excitation_m) or t_s < self._ready_s:
             return None
         sums = self._sums
         w, log_s = excitation_m * excitation_m, math.log(scale)

@@ -300,13 +300,17 @@ class OccupancyMap:
         return removed
 
     # ------------------------------------------------------------------ updates
-    def insert_points(self, points_W, p_WC, time_s: float) -> int:
+    def insert_points(self, points_W, p_WC, time_s: float, fill_W=None) -> int:
         """Insert triangulated inlier points seen from camera position ``p_WC``.
 
         Args:
             points_W: (N, 3) world points, m.
             p_WC: (3,) camera position (the newest keyframe's), m.
             time_s: time of the observation, s.
+            fill_W: optional (M, 3) world points on the surfaces between them
+                (:func:`~hapticnav.perception.surface_fill.surface_samples`): their cubes are
+                counted like the points' (once per call with them), but no ray is cast to
+                them, so an interpolated surface carves no free space.
 
         Returns:
             The number of counted inliers: cubes whose count was incremented (at most one per
@@ -318,14 +322,18 @@ class OccupancyMap:
         """
         self._check_writable("insert_points")
         points_W = as_points(points_W, "points_W")
-        codes = _encode(self.keys(points_W))
+        point_codes = _encode(self.keys(points_W))
+        codes = point_codes
+        if fill_W is not None:
+            fill_codes = _encode(self.keys(as_points(fill_W, "fill_W")))
+            codes = np.concatenate((point_codes, fill_codes))
         p_WC = as_vector(p_WC, "p_WC")
         check_finite("time_s", time_s)
         time_s = float(time_s)
         self.last_carved = 0
         if len(codes) == 0:
             return 0
-        codes, first = np.unique(codes, return_index=True)
+        codes = np.unique(codes)
         index, found = self._lookup(codes)
         threshold = self.params.obstacle_threshold
 
@@ -359,7 +367,9 @@ class OccupancyMap:
         n_counted = len(counted) + n_new
         if len(existing) or n_new:
             self._touch()
-        self.last_carved = self._count_misses(points_W[first], p_WC, codes)
+        if len(point_codes):
+            _, first = np.unique(point_codes, return_index=True)
+            self.last_carved = self._count_misses(points_W[first], p_WC, codes)
         return n_counted
 
     def _count_misses(self, points_W: np.ndarray, p_WC: np.ndarray, hit_codes) -> int:

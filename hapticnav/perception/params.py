@@ -260,6 +260,20 @@ class PerceptionParams:
     third_view_min_ncc: float = 0.6
     # Side of the compared patches, px (odd).
     third_view_patch_px: int = 9
+    # Surfaces between the points of a map update (ours; the paper maps points only): the
+    # points are meshed in their newest image (2-D Delaunay, ``surface_fill.py``) and each
+    # triangle whose three edges are at most this long, m, counts as surface in every cube it
+    # crosses (sampled every ``fill_spacing_m``), without free-space rays to it. A triangle
+    # across a depth step (a near and a far obstacle's points) has a long edge and is left
+    # out. 0 = points only.
+    fill_max_edge_m: float = 0.0
+    # Largest distance between a triangle's samples, m (under half a cube: every cube the
+    # triangle crosses holds a sample).
+    fill_spacing_m: float = 0.04
+    # A triangle seen at more than this from square-on (its normal against the ray to it),
+    # deg, is left out: a point at a wrong depth among its neighbours spans triangles along
+    # the line of sight.
+    fill_max_incidence_deg: float = 90.0
 
     def validate(self, prefix: str = "perception") -> None:
         """Check every value (with its sub-sections').
@@ -281,6 +295,14 @@ class PerceptionParams:
         )
         check_fields(check_int, prefix, self, names, 1)
         check_int(dotted(prefix, "search_max_corners"), self.search_max_corners, 0)
+        check_interval(dotted(prefix, "fill_max_edge_m"), self.fill_max_edge_m, at_least=0)
+        check_interval(dotted(prefix, "fill_spacing_m"), self.fill_spacing_m, above=0)
+        check_interval(
+            dotted(prefix, "fill_max_incidence_deg"),
+            self.fill_max_incidence_deg,
+            above=0,
+            at_most=90,
+        )
         for name in ("target_view_margin", "target_roi_margin"):
             check_interval(dotted(prefix, name), getattr(self, name), at_least=0, inf=True)
         check_choice(

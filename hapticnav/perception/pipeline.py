@@ -64,6 +64,7 @@ from hapticnav.perception.matching import (
 )
 from hapticnav.perception.occupancy import CubeState, OccupancyMap
 from hapticnav.perception.params import PerceptionParams
+from hapticnav.perception.surface_fill import surface_samples
 from hapticnav.perception.target_detector import MIN_ROI_PX, TargetDetection, TargetDetector
 from hapticnav.perception.target_localizer import TargetLocalizer, plate_range_m
 from hapticnav.perception.triangulation import (
@@ -745,7 +746,17 @@ class PerceptionPipeline:
         if self.room_size_m is not None:
             margin = self.params.occupancy.wall_margin_m
             points = points[inside_room(points, self.room_size_m, margin)]
-        diag.n_counted = self.map.insert_points(points, first.X_WC[:3, 3], first.time_s)
+        fill = None
+        if self.params.fill_max_edge_m > 0:
+            fill = surface_samples(
+                points,
+                first.X_WC,
+                self.intrinsics,
+                self.params.fill_max_edge_m,
+                self.params.fill_spacing_m,
+                self.params.fill_max_incidence_deg,
+            )
+        diag.n_counted = self.map.insert_points(points, first.X_WC[:3, 3], first.time_s, fill)
         diag.n_carved = self.map.last_carved
         self.last_points_W = points
         self.last_points_origin_W = first.X_WC[:3, 3].copy()

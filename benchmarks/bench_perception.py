@@ -141,6 +141,7 @@ VARIANTS = (
             map_every_n_frames=1, target_full_frame_every_n_searches=1, search_max_corners=0
         ),
     ),
+    (f"{EVERY}, window, points only (no mesh)", True, PerceptionParams(fill_max_edge_m=0.0)),
 )
 BEFORE, DEFAULT = 2, 3  # indices into VARIANTS
 #: The matcher before the epipolar search: corners without a depth prior started at
@@ -153,6 +154,8 @@ EVERY_THIRD = 7
 #: The rates before the map's and the full-frame search's: the map updated on every frame, a
 #: full-frame search on every search frame, every corner searched along its segment.
 EVERY_FRAME = 8
+#: The map of the points alone, without the mesh between them (``fill_max_edge_m: 0``).
+POINTS_ONLY = 9
 
 
 def bench_pipeline(frames_n: int) -> list[dict]:
@@ -586,6 +589,16 @@ def main(argv=None) -> None:
             f"{after['median']:.2f} ms, match {after['match']:.2f} ms, cpu mean "
             f"{after['cpu_mean']:.1f} ms; halfway only median {before['median']:.2f} ms, match "
             f"{before['match']:.2f} ms, cpu mean {before['cpu_mean']:.1f} ms"
+        )
+    for before, after in _beside_default(rows, POINTS_ONLY):
+        report.note(
+            f"{after['image']} mesh: default (fill_max_edge_m "
+            f"{PerceptionParams().fill_max_edge_m} m) cpu median {after['cpu']:.1f} ms, mean "
+            f"{after['cpu_mean']:.1f} ms, cpu 2nd {after['cpu_completed']:.1f} ms, "
+            f"{after['obstacle']} OBSTACLE cubes; points only cpu median {before['cpu']:.1f} ms, "
+            f"mean {before['cpu_mean']:.1f} ms, cpu 2nd {before['cpu_completed']:.1f} ms, "
+            f"{before['obstacle']} OBSTACLE cubes; cpu mean default/points only "
+            f"{after['cpu_mean'] / before['cpu_mean']:.2f}x"
         )
     one, default = bench_opencv_threads(args.frames)
     report.note(

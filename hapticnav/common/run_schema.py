@@ -158,5 +158,6 @@ PERCEPTION_DIAGNOSTICS_LABELS = [
     "pose_sigma_position_m",
     "pose_sigma_attitude_rad",
     "n_carved",
+    "n_mesh_triangles",
 ]
 PERCEPTION_DIAGNOSTICS_UNIT = "s, count, m, ms (see labels)"

@@ -266,7 +266,7 @@ class PerceptionParams:
     # crosses (sampled every ``fill_spacing_m``), without free-space rays to it. A triangle
     # across a depth step (a near and a far obstacle's points) has a long edge and is left
     # out. 0 = points only.
-    fill_max_edge_m: float = 0.0
+    fill_max_edge_m: float = 0.4
     # Largest distance between a triangle's samples, m (under half a cube: every cube the
     # triangle crosses holds a sample).
     fill_spacing_m: float = 0.04

@@ -64,7 +64,7 @@ from hapticnav.perception.matching import (
 )
 from hapticnav.perception.occupancy import CubeState, OccupancyMap
 from hapticnav.perception.params import PerceptionParams
-from hapticnav.perception.surface_fill import surface_samples
+from hapticnav.perception.surface_fill import sample_triangles, surface_triangles
 from hapticnav.perception.target_detector import MIN_ROI_PX, TargetDetection, TargetDetector
 from hapticnav.perception.target_localizer import TargetLocalizer, plate_range_m
 from hapticnav.perception.triangulation import (
@@ -108,6 +108,7 @@ class FrameDiagnostics:
     pose_sigma_attitude_rad: float = 0.0
     n_counted: int = 0  # cubes whose inlier count was incremented
     n_carved: int = 0  # cubes removed by the inserted points' free-space evidence
+    n_mesh_triangles: int = 0  # triangles of the mesh between the points counted as surface
     n_vanished: int = 0  # cubes removed by vanishing
     target_searched: bool = False  # the target detector ran on this frame
     target_roi: bool = False  # ... on a window around the predicted target, not the full frame
@@ -748,13 +749,16 @@ class PerceptionPipeline:
             points = points[inside_room(points, self.room_size_m, margin)]
         fill = None
         if self.params.fill_max_edge_m > 0:
-            fill = surface_samples(
+            triangles = surface_triangles(
                 points,
                 first.X_WC,
                 self.intrinsics,
                 self.params.fill_max_edge_m,
-                self.params.fill_spacing_m,
                 self.params.fill_max_incidence_deg,
+            )
+            diag.n_mesh_triangles = len(triangles)
+            fill = sample_triangles(
+                triangles, self.params.fill_spacing_m, self.params.fill_max_edge_m
             )
         diag.n_counted = self.map.insert_points(points, first.X_WC[:3, 3], first.time_s, fill)
         diag.n_carved = self.map.last_carved

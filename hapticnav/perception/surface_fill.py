@@ -63,36 +63,36 @@ def image_triangles(pixels) -> np.ndarray:
     return triangles.astype(np.int64)
 
 
-def surface_samples(
+def surface_triangles(
     points_W,
     X_WC,
     intrinsics: CameraIntrinsics,
     max_edge_m: float,
-    spacing_m: float,
     max_incidence_deg: float = 90.0,
 ) -> np.ndarray:
-    """Points (M, 3) m on the mesh of ``points_W`` (N, 3) seen from camera pose ``X_WC``.
+    """Corners (T, 3, 3) m of the surface triangles of ``points_W`` (N, 3) seen from ``X_WC``.
 
     The points in front of the camera are triangulated in its image (:func:`image_triangles`);
-    a triangle whose three edges in space are at most ``max_edge_m`` long is sampled on a
-    barycentric grid with at most ``spacing_m`` between neighbouring samples (its vertices
-    included). ``max_edge_m`` 0 gives no sample.
+    a triangle is kept when its three edges in space are at most ``max_edge_m`` long and it is
+    seen within ``max_incidence_deg`` of square-on (its normal against the ray from the camera
+    to its centroid; 90 keeps every angle). ``max_edge_m`` 0 keeps none.
     """
     points = as_points(points_W, "points_W")
     X = as_pose(X_WC, "X_WC")
     if not (math.isfinite(max_edge_m) and max_edge_m >= 0.0):
         raise ValueError(f"max_edge_m must be a finite length >= 0 m; got {max_edge_m!r}")
-    check_positive("spacing_m", spacing_m)
-    empty = np.zeros((0, 3))
+    if not (0.0 < max_incidence_deg <= 90.0):
+        raise ValueError(f"max_incidence_deg must be in (0, 90] deg; got {max_incidence_deg!r}")
+    none = np.zeros((0, 3, 3))
     if max_edge_m == 0.0 or len(points) < 3:
-        return empty
+        return none
     p_C = (points - X[:3, 3]) @ X[:3, :3]
     front = p_C[:, 2] > 0.0
     points, p_C = points[front], p_C[front]
     triangles = image_triangles(intrinsics.project(p_C))
     if len(triangles) == 0:
-        return empty
-    corners = points[triangles]  # (T, 3, 3)
+        return none
+    corners = points[triangles]
     edges = corners - np.roll(corners, 1, axis=1)
     longest = np.sqrt(np.einsum("tkd,tkd->tk", edges, edges)).max(axis=1)
     keep = longest <= max_edge_m
@@ -102,8 +102,29 @@ def surface_samples(
         cosine = np.abs(np.einsum("td,td->t", normal, ray))
         cosine /= np.linalg.norm(normal, axis=1) * np.linalg.norm(ray, axis=1) + 1e-300
         keep &= cosine >= math.cos(math.radians(max_incidence_deg))
-    corners = corners[keep]
-    if len(corners) == 0:
-        return empty
+    return corners[keep]
+
+
+def sample_triangles(corners, spacing_m: float, max_edge_m: float) -> np.ndarray:
+    """Points (T * S, 3) m on triangles ``corners`` (T, 3, 3) m whose edges are at most
+    ``max_edge_m``: a barycentric grid with at most ``spacing_m`` between neighbouring samples,
+    the corners included."""
+    corners = np.asarray(corners, dtype=np.float64).reshape(-1, 3, 3)
+    check_positive("spacing_m", spacing_m)
     weights = _barycentric_grid(max(1, math.ceil(max_edge_m / spacing_m)))
     return np.einsum("sk,tkd->tsd", weights, corners).reshape(-1, 3)
+
+
+def surface_samples(
+    points_W,
+    X_WC,
+    intrinsics: CameraIntrinsics,
+    max_edge_m: float,
+    spacing_m: float,
+    max_incidence_deg: float = 90.0,
+) -> np.ndarray:
+    """Points (M, 3) m on the surface triangles of ``points_W`` (N, 3) seen from ``X_WC``
+    (:func:`surface_triangles`), at most ``spacing_m`` apart (:func:`sample_triangles`)."""
+    check_positive("spacing_m", spacing_m)
+    corners = surface_triangles(points_W, X_WC, intrinsics, max_edge_m, max_incidence_deg)
+    return sample_triangles(corners, spacing_m, max_edge_m)

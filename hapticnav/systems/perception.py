@@ -436,6 +436,7 @@ class Perception(LeafSystem):
             "n_points": diag.n_points,
             "n_counted": diag.n_counted,
             "n_carved": diag.n_carved,
+            "n_mesh_triangles": diag.n_mesh_triangles,
             "map_updated": float(diag.map_updated),
             "baseline_m": 0.0 if np.isnan(diag.baseline_m) else diag.baseline_m,
             "target_detected": float(diag.target_detected),

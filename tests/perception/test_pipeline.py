@@ -8,7 +8,13 @@ from hapticnav.perception.groundtruth import map_precision_recall, surface_cubes
 from hapticnav.perception.occupancy import CubeState
 from hapticnav.perception.params import PerceptionParams
 from hapticnav.perception.pipeline import PerceptionPipeline
-from hapticnav.perception.synthetic import TexturedPlane, random_logo, render_planes, wall_plane
+from hapticnav.perception.synthetic import (
+    TexturedPlane,
+    picture_plane,
+    random_logo,
+    render_planes,
+    wall_plane,
+)
 
 WALL_X_M = 2.5
 LOGO_CENTRE_W = np.array([WALL_X_M - 0.001, 0.3, 1.3])
@@ -416,6 +422,9 @@ def test_the_target_size_gives_ranges_and_the_estimate(sequence):
         ("map_every_n_frames", 0, "an integer >= 1"),
         ("target_full_frame_every_n_searches", 1.5, "an integer >= 1"),
         ("search_max_corners", -1, "an integer >= 0"),
+        ("fill_max_edge_m", -0.1, "0 <= value"),
+        ("fill_spacing_m", 0.0, "0 < value"),
+        ("fill_max_incidence_deg", 95.0, "0 < value <= 90"),
     ],
 )
 def test_the_rate_and_search_bound_fields_give_one_line_errors(field, value, allowed):
@@ -595,3 +604,60 @@ def test_the_forward_tracks_triangulated_ahead_give_the_same_map(sequence, monke
     assert ahead.map.counts()[CubeState.OBSTACLE] > 100
     for name in ("_codes", "_count", "_time", "_state"):
         assert np.array_equal(getattr(ahead.map, name), getattr(direct.map, name)), name
+
+
+@pytest.fixture(scope="module")
+def sparse_wall_sweep():
+    """A sideways sweep in front of a wall 2.5 m away painted with a few flat-colour shapes:
+    corners only where shapes meet, tens of pixels apart."""
+    intrinsics = CameraIntrinsics.from_fov()
+    wall = picture_plane(
+        x_m=WALL_X_M, top_left_yz_m=(2.0, 2.4), size_px=(480, 800), seed=4, n_shapes=25
+    )
+    frames = []
+    for i in range(60):
+        p_WC = np.array([0.0, -0.3 + 0.01 * i, 1.2])
+        X_WC = look_at(p_WC, [WALL_X_M, p_WC[1], 1.2])
+        frames.append((i / 30.0, render_planes([wall], intrinsics, X_WC)[0], X_WC))
+    return intrinsics, frames
+
+
+def _wall_map(frames, intrinsics, fill_max_edge_m):
+    params = PerceptionParams()
+    params.fill_max_edge_m = fill_max_edge_m
+    pipeline = PerceptionPipeline(intrinsics, params)
+    triangles = sum(pipeline.process(t, image, X_WC).n_mesh_triangles for t, image, X_WC in frames)
+    pipeline.close()
+    return pipeline.map.centers(CubeState.OBSTACLE), triangles
+
+
+def test_the_mesh_fills_a_sparsely_textured_wall_and_nothing_off_it(sparse_wall_sweep):
+    intrinsics, frames = sparse_wall_sweep
+    points_only, no_triangle = _wall_map(frames, intrinsics, 0.0)
+    meshed, triangles = _wall_map(frames, intrinsics, 0.4)
+    for obstacles in (points_only, meshed):
+        assert np.all(np.abs(obstacles[:, 0] - WALL_X_M) <= 0.1 + 1e-9)
+    assert len(points_only) > 20 and len(meshed) > 2 * len(points_only)
+    assert no_triangle == 0 and triangles > 100
+
+
+def test_the_mesh_spans_no_depth_step():
+    # The near and the far wall of test_a_far_surface_behind_a_near_one_is_mapped, meshed: the
+    # triangles from near points to far ones are 2.6 m long and left out.
+    intrinsics = CameraIntrinsics.from_fov()
+    far = wall_plane(
+        x_m=FAR_WALL_X_M, y_range_m=(-3.0, 3.0), z_range_m=(0.0, 2.5), seed=5, pixel_size_m=0.01
+    )
+    near = wall_plane(x_m=NEAR_WALL_X_M, y_range_m=(0.3, 2.0), z_range_m=(0.0, 2.5), seed=7)
+    params = PerceptionParams()
+    params.fill_max_edge_m = 0.4
+    pipeline = PerceptionPipeline(intrinsics, params)
+    for i in range(60):
+        p_WC = np.array([0.0, -0.3 + 0.01 * i, 1.2])
+        X_WC = look_at(p_WC, [FAR_WALL_X_M, p_WC[1], 1.2])
+        pipeline.process(i / 30.0, render_planes([far, near], intrinsics, X_WC)[0], X_WC)
+    obstacles = pipeline.map.centers(CubeState.OBSTACLE)
+    on_near = np.abs(obstacles[:, 0] - NEAR_WALL_X_M) <= 0.1 + 1e-9
+    on_far = np.abs(obstacles[:, 0] - FAR_WALL_X_M) <= 0.1 + 1e-9
+    assert np.count_nonzero(on_near) > 100 and np.count_nonzero(on_far) > 40
+    assert np.all(on_near | on_far)

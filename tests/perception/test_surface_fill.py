@@ -114,6 +114,8 @@ def test_points_behind_the_camera_and_a_zero_edge_give_nothing():
         surface_samples(points, CAMERA, INTRINSICS, math.nan, 0.04)
     with pytest.raises(ValueError, match="spacing_m"):
         surface_samples(points, CAMERA, INTRINSICS, 0.3, 0.0)
+    with pytest.raises(ValueError, match="max_incidence_deg"):
+        surface_samples(points, CAMERA, INTRINSICS, 0.3, 0.04, max_incidence_deg=120.0)
 
 
 def _obstacle_and_fill_behind_it(fill_rays: bool):

@@ -543,17 +543,21 @@ def test_a_far_surface_is_mapped_by_long_pairs(far_wall_sweep, long_baseline_m):
 NEAR_WALL_X_M = 2.0
 
 
-def test_a_far_surface_behind_a_near_one_is_mapped():
+@pytest.mark.parametrize("fill_max_edge_m", [0.0, 0.4])
+def test_a_far_surface_behind_a_near_one_is_mapped(fill_max_edge_m):
     # A near wall fills part of the view; the far wall's points are refused by the short
     # pairs as too uncertain. They still seed the depth prior, so the long pair's LK starts
     # on the far wall (the near points' median depth would start it ~45 px off at 0.3 m) and
-    # maps it; without them no far cube was mapped.
+    # maps it; without them no far cube was mapped. Meshed (0.4 m, the default), the
+    # triangles from near points to far ones are 2.6 m long and left out: nothing between.
     intrinsics = CameraIntrinsics.from_fov()
     far = wall_plane(
         x_m=FAR_WALL_X_M, y_range_m=(-3.0, 3.0), z_range_m=(0.0, 2.5), seed=5, pixel_size_m=0.01
     )
     near = wall_plane(x_m=NEAR_WALL_X_M, y_range_m=(0.3, 2.0), z_range_m=(0.0, 2.5), seed=7)
-    pipeline = PerceptionPipeline(intrinsics)
+    params = PerceptionParams()
+    params.fill_max_edge_m = fill_max_edge_m
+    pipeline = PerceptionPipeline(intrinsics, params)
     for i in range(60):
         p_WC = np.array([0.0, -0.3 + 0.01 * i, 1.2])
         X_WC = look_at(p_WC, [FAR_WALL_X_M, p_WC[1], 1.2])
@@ -639,25 +643,3 @@ def test_the_mesh_fills_a_sparsely_textured_wall_and_nothing_off_it(sparse_wall_
         assert np.all(np.abs(obstacles[:, 0] - WALL_X_M) <= 0.1 + 1e-9)
     assert len(points_only) > 20 and len(meshed) > 2 * len(points_only)
     assert no_triangle == 0 and triangles > 100
-
-
-def test_the_mesh_spans_no_depth_step():
-    # The near and the far wall of test_a_far_surface_behind_a_near_one_is_mapped, meshed: the
-    # triangles from near points to far ones are 2.6 m long and left out.
-    intrinsics = CameraIntrinsics.from_fov()
-    far = wall_plane(
-        x_m=FAR_WALL_X_M, y_range_m=(-3.0, 3.0), z_range_m=(0.0, 2.5), seed=5, pixel_size_m=0.01
-    )
-    near = wall_plane(x_m=NEAR_WALL_X_M, y_range_m=(0.3, 2.0), z_range_m=(0.0, 2.5), seed=7)
-    params = PerceptionParams()
-    params.fill_max_edge_m = 0.4
-    pipeline = PerceptionPipeline(intrinsics, params)
-    for i in range(60):
-        p_WC = np.array([0.0, -0.3 + 0.01 * i, 1.2])
-        X_WC = look_at(p_WC, [FAR_WALL_X_M, p_WC[1], 1.2])
-        pipeline.process(i / 30.0, render_planes([far, near], intrinsics, X_WC)[0], X_WC)
-    obstacles = pipeline.map.centers(CubeState.OBSTACLE)
-    on_near = np.abs(obstacles[:, 0] - NEAR_WALL_X_M) <= 0.1 + 1e-9
-    on_far = np.abs(obstacles[:, 0] - FAR_WALL_X_M) <= 0.1 + 1e-9
-    assert np.count_nonzero(on_near) > 100 and np.count_nonzero(on_far) > 40
-    assert np.all(on_near | on_far)

@@ -757,9 +757,7 @@ class PerceptionPipeline:
                 self.params.fill_max_incidence_deg,
             )
             diag.n_mesh_triangles = len(triangles)
-            fill = sample_triangles(
-                triangles, self.params.fill_spacing_m, self.params.fill_max_edge_m
-            )
+            fill = sample_triangles(triangles, self.params.fill_spacing_m)
         diag.n_counted = self.map.insert_points(points, first.X_WC[:3, 3], first.time_s, fill)
         diag.n_carved = self.map.last_carved
         self.last_points_W = points

@@ -16,6 +16,7 @@ hits (``fill_W``) but casts no free-space ray to them.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import cv2
@@ -26,12 +27,15 @@ from hapticnav.common.errors import check_positive
 from hapticnav.perception.camera_model import CameraIntrinsics
 
 
+@functools.lru_cache(maxsize=64)
 def _barycentric_grid(n: int) -> np.ndarray:
     """Weights (S, 3) of the points ``(i, j, n - i - j) / n`` of a triangle, ``i + j <= n``."""
     i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
     inside = (i + j) <= n
     i, j = i[inside], j[inside]
-    return np.column_stack((i, j, n - i - j)).astype(np.float64) / n
+    weights = np.column_stack((i, j, n - i - j)).astype(np.float64) / n
+    weights.flags.writeable = False  # cached: shared by every call
+    return weights
 
 
 def image_triangles(pixels) -> np.ndarray:
@@ -105,14 +109,26 @@ def surface_triangles(
     return corners[keep]
 
 
-def sample_triangles(corners, spacing_m: float, max_edge_m: float) -> np.ndarray:
-    """Points (T * S, 3) m on triangles ``corners`` (T, 3, 3) m whose edges are at most
-    ``max_edge_m``: a barycentric grid with at most ``spacing_m`` between neighbouring samples,
-    the corners included."""
+def sample_triangles(corners, spacing_m: float) -> np.ndarray:
+    """Points (M, 3) m on triangles ``corners`` (T, 3, 3) m, at most ``spacing_m`` apart.
+
+    Each triangle is sampled on a barycentric grid of ``n`` steps along each edge, its corners
+    included, with ``n = ceil(longest edge / spacing_m)``: a small triangle takes few samples
+    (one ``einsum`` per distinct ``n``, no loop over triangles).
+    """
     corners = np.asarray(corners, dtype=np.float64).reshape(-1, 3, 3)
     check_positive("spacing_m", spacing_m)
-    weights = _barycentric_grid(max(1, math.ceil(max_edge_m / spacing_m)))
-    return np.einsum("sk,tkd->tsd", weights, corners).reshape(-1, 3)
+    if len(corners) == 0:
+        return np.zeros((0, 3))
+    edges = corners - np.roll(corners, 1, axis=1)
+    longest = np.sqrt(np.einsum("tkd,tkd->tk", edges, edges)).max(axis=1)
+    steps = np.maximum(1, np.ceil(longest / spacing_m - 1e-9)).astype(np.int64)
+    parts = []
+    for n in np.unique(steps):
+        parts.append(
+            np.einsum("sk,tkd->tsd", _barycentric_grid(int(n)), corners[steps == n]).reshape(-1, 3)
+        )
+    return np.concatenate(parts)
 
 
 def surface_samples(
@@ -127,4 +143,4 @@ def surface_samples(
     (:func:`surface_triangles`), at most ``spacing_m`` apart (:func:`sample_triangles`)."""
     check_positive("spacing_m", spacing_m)
     corners = surface_triangles(points_W, X_WC, intrinsics, max_edge_m, max_incidence_deg)
-    return sample_triangles(corners, spacing_m, max_edge_m)
+    return sample_triangles(corners, spacing_m)

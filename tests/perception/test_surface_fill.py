@@ -9,7 +9,7 @@ import pytest
 from hapticnav.perception.camera_model import CameraIntrinsics, look_at
 from hapticnav.perception.groundtruth import surface_cubes
 from hapticnav.perception.occupancy import CubeState, OccupancyMap
-from hapticnav.perception.surface_fill import image_triangles, surface_samples
+from hapticnav.perception.surface_fill import image_triangles, sample_triangles, surface_samples
 
 INTRINSICS = CameraIntrinsics.from_fov()
 CAMERA = look_at([0.0, 0.0, 1.2], [3.0, 0.0, 1.2])
@@ -143,3 +143,24 @@ def test_filled_cubes_are_counted_but_cast_no_free_space_ray():
     # The same cubes as points carve the obstacle in front (what the fill must not do).
     obstacle, filled = _obstacle_and_fill_behind_it(fill_rays=True)
     assert obstacle == CubeState.FREE and filled == CubeState.OBSTACLE
+
+
+def test_each_triangle_is_sampled_no_coarser_than_the_spacing_and_small_ones_sparsely():
+    big = np.array([[[3.0, 0.0, 1.0], [3.0, 0.4, 1.0], [3.0, 0.0, 1.4]]])
+    small = np.array([[[3.0, 1.0, 1.0], [3.0, 1.02, 1.0], [3.0, 1.0, 1.02]]])
+    samples = sample_triangles(np.concatenate((big, small)), 0.04)
+    on_small = samples[:, 1] >= 1.0 - 1e-12
+    # The small triangle (edges under the spacing) is its three corners; the big one a grid
+    # of 15 steps along its longest edge (0.57 m / 0.04 -> 15), every point of it within a
+    # spacing of a sample.
+    assert np.count_nonzero(on_small) == 3
+    grid = samples[~on_small]
+    assert len(grid) == (15 + 1) * (15 + 2) // 2
+    rng = np.random.default_rng(6)
+    a, b = rng.uniform(0, 1, (2, 500))
+    flip = a + b > 1
+    a[flip], b[flip] = 1 - a[flip], 1 - b[flip]
+    inside = big[0, 0] + a[:, None] * (big[0, 1] - big[0, 0]) + b[:, None] * (big[0, 2] - big[0, 0])
+    nearest = np.linalg.norm(inside[:, None] - grid[None], axis=2).min(axis=1)
+    assert nearest.max() <= 0.04
+    assert len(sample_triangles(np.zeros((0, 3, 3)), 0.04)) == 0

@@ -267,8 +267,8 @@ class PerceptionParams:
     # across a depth step (a near and a far obstacle's points) has a long edge and is left
     # out. 0 = points only.
     fill_max_edge_m: float = 0.4
-    # Largest distance between a triangle's samples, m (under half a cube: every cube the
-    # triangle crosses holds a sample).
+    # Largest distance between a triangle's samples, m (under half a cube: a cube the
+    # triangle crosses by more than a sliver holds a sample).
     fill_spacing_m: float = 0.04
     # A triangle seen at more than this from square-on (its normal against the ray to it),
     # deg, is left out: a point at a wrong depth among its neighbours spans triangles along

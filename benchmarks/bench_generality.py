@@ -5,7 +5,8 @@ cylinders with real-photograph textures, a photograph as the target on the +x wa
 schedule of the paper's four periods derived from the layout) and runs them as one
 ``hapticnav sweep`` on Dask over ``--param scenario=<the files>`` and
 ``--param map_source=<--maps>``, every scenario default unchanged. Then tabulates, per room and
-map, success (zero collisions, minimum clearance >= 0.10 m, final distance 0.50 +- 0.05 m),
+map, success (zero collisions, minimum clearance >= 0.10 m, final distance 0.50 +- 0.05 m,
+on the camera's map the target within 0.10 m, on the vehicle's own odometry its ATE <= 5 cm),
 the map's precision and recall, the target error and the stop distance (the distance to the
 target when the vehicle came to rest for good in the hands-off period), and lists the
 failures with their seeds.
@@ -127,6 +128,7 @@ def _row(seed, map_source, point_dir: Path, scenario, map_only: bool = False) ->
         safety_distance_m=scenario.vision_force.safety_distance_m,
         judge_ate=row["pose_source"] == "visual_odometry",
         judge_map=False,
+        judge_target=map_source == "perception",
     )
     row["success"] = not reasons
     row["why"] = ", ".join(reasons)

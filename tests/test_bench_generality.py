@@ -14,7 +14,7 @@ def bench(benchmark_module):
     return benchmark_module("bench_generality")
 
 
-def _point(tmp_path, ate_m):
+def _point(tmp_path, ate_m, target_error_m=0.01):
     metrics = {
         "status": "completed",
         "collisions": 0,
@@ -22,7 +22,7 @@ def _point(tmp_path, ate_m):
         "final_target_distance_m": 0.49,
         "map_precision": 0.99,
         "map_recall": 0.6,
-        "target_error_m": 0.01,
+        "target_error_m": target_error_m,
         "odometry_ate_m": ate_m,
     }
     (tmp_path / "metrics.json").write_text(json.dumps(metrics))
@@ -45,6 +45,24 @@ def test_a_vision_only_room_succeeds_only_within_the_ate_bound(
     row = bench._row(0, "perception", _point(tmp_path, ate_m), scenario)
     assert row["success"] is success
     assert ("ATE" in row["why"]) is (not success)
+
+
+@pytest.mark.parametrize(
+    ("map_source", "target_error_m", "success"),
+    [
+        ("perception", 0.08, True),
+        ("perception", 0.14, False),  # the camera's target is judged, as in the experiment
+        ("perception", None, False),  # a target never localised is not a pass
+        ("ground_truth", None, True),  # the oracle map localises no target
+    ],
+)
+def test_a_room_on_the_cameras_map_succeeds_only_within_the_target_bound(
+    bench, tmp_path, map_source, target_error_m, success
+):
+    scenario = load_scenario(None)
+    row = bench._row(0, map_source, _point(tmp_path, None, target_error_m), scenario)
+    assert row["success"] is success
+    assert ("target error" in row["why"]) is (not success)
 
 
 def test_a_map_only_run_that_failed_is_a_failure_in_the_tables(bench, tmp_path):

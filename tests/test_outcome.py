@@ -17,6 +17,7 @@ def _metrics(**changes):
         "map_precision": 0.95,
         "map_recall": 0.7,
         "odometry_ate_m": 0.03,
+        "target_error_m": 0.02,
     }
     m.update(changes)
     return m
@@ -55,6 +56,9 @@ def test_a_completed_run_far_from_the_target_is_not_a_success():
         ({"final_target_distance_m": None}, "final distance - m"),
         ({"odometry_ate_m": 0.06}, "ATE 0.060 m"),
         ({"odometry_ate_m": None}, "ATE - m"),
+        ({"target_error_m": 0.141}, "target error 0.141 m"),
+        ({"target_error_m": float("nan")}, "target error nan m"),
+        ({"target_error_m": None}, "target error - m"),
     ],
 )
 def test_each_missed_target_is_named(changes, phrase):
@@ -62,5 +66,9 @@ def test_each_missed_target_is_named(changes, phrase):
 
 
 def test_the_ate_and_the_map_are_judged_only_when_asked():
-    m = _metrics(odometry_ate_m=0.2, map_precision=None, map_recall=None)
+    m = _metrics(odometry_ate_m=0.2, map_precision=None, map_recall=None, target_error_m=None)
     assert missed_targets(m, safety_distance_m=T_S, judge_map=False) == []
+    # The target follows the map unless asked on its own (a room's map is not judged, the
+    # camera's target is).
+    missed = missed_targets(m, safety_distance_m=T_S, judge_map=False, judge_target=True)
+    assert missed == ["target error - m"]

@@ -21,6 +21,8 @@ MIN_MAP_PRECISION = 0.9
 MIN_MAP_RECALL = 0.5
 #: The odometry's ATE bound when the vehicle flies on its own odometry (vision only), m.
 MAX_ATE_M = 0.05
+#: The target's localisation error bound, m (a target never localised misses it).
+MAX_TARGET_ERROR_M = 0.10
 
 
 def target_reached(final_distance_m: float, safety_distance_m: float) -> bool:
@@ -33,7 +35,12 @@ def _fmt(value) -> str:
 
 
 def missed_targets(
-    metrics: dict, *, safety_distance_m: float, judge_ate: bool = False, judge_map: bool = True
+    metrics: dict,
+    *,
+    safety_distance_m: float,
+    judge_ate: bool = False,
+    judge_map: bool = True,
+    judge_target: bool | None = None,
 ) -> list[str]:
     """One short phrase per outcome target ``metrics`` (a run's ``metrics.json``) misses; an
     empty list for a run that met them all. A figure that is absent misses its target.
@@ -41,8 +48,12 @@ def missed_targets(
     The targets: status ``completed``, no collision, clearance >= :data:`MIN_CLEARANCE_M`, the
     final distance within :data:`STOP_TOLERANCE_M` of ``safety_distance_m``; with
     ``judge_map`` the map's precision and recall (a run on the oracle map has neither); with
-    ``judge_ate`` (the vehicle's own odometry) the ATE <= :data:`MAX_ATE_M`.
+    ``judge_target`` (default: as ``judge_map``; the camera's localisation of the target) the
+    target error <= :data:`MAX_TARGET_ERROR_M`; with ``judge_ate`` (the vehicle's own
+    odometry) the ATE <= :data:`MAX_ATE_M`.
     """
+    if judge_target is None:
+        judge_target = judge_map
     missed = []
     status = metrics.get("status")
     if status != "completed":
@@ -64,6 +75,10 @@ def missed_targets(
             missed.append(f"precision {_fmt(precision)}")
         if not (recall is not None and recall >= MIN_MAP_RECALL):
             missed.append(f"recall {_fmt(recall)}")
+    if judge_target:
+        error = metrics.get("target_error_m")
+        if not (error is not None and math.isfinite(error) and error <= MAX_TARGET_ERROR_M):
+            missed.append(f"target error {_fmt(error)} m")
     if judge_ate:
         ate = metrics.get("odometry_ate_m")
         if not (ate is not None and ate <= MAX_ATE_M):

@@ -141,6 +141,5 @@ def surface_samples(
 ) -> np.ndarray:
     """Points (M, 3) m on the surface triangles of ``points_W`` (N, 3) seen from ``X_WC``
     (:func:`surface_triangles`), at most ``spacing_m`` apart (:func:`sample_triangles`)."""
-    check_positive("spacing_m", spacing_m)
     corners = surface_triangles(points_W, X_WC, intrinsics, max_edge_m, max_incidence_deg)
     return sample_triangles(corners, spacing_m)

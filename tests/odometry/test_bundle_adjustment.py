@@ -155,3 +155,125 @@ def test_bad_input_is_refused():
         bundle_adjust(R, c, X, ok[:-1], op, ou, free_kf, np.ones(len(X), bool), K)
     with pytest.raises(ValueError, match="sigma_px"):
         bundle_adjust(R, c, X, ok, op, ou, free_kf, np.ones(len(X), bool), K, sigma_px=0)
+
+
+# ------------------------------------------------------------------ inertial factors
+#: The body origin in the camera frame of the inertial scenes, m.
+BODY_ORIGIN_C = np.array([0.0, 0.05, -0.1])
+
+
+def _body_motion(t):
+    """An accelerating body path (position, velocity, W) at times ``t`` (N,): forward with a
+    surge and a weave, so the IMU's accelerations change over the window."""
+    w = 2.0
+    p = np.column_stack(
+        (0.4 * t + 0.15 * np.sin(w * t), 0.1 * np.sin(1.5 * t), 1.0 + 0.05 * np.sin(t))
+    )
+    v = np.column_stack((0.4 + 0.15 * w * np.cos(w * t), 0.15 * np.cos(1.5 * t), 0.05 * np.cos(t)))
+    return p, v
+
+
+def inertial_scene(rng, n_kf=12, dt=0.25, n_pts=300, noise_px=0.5, imu_noise=(2e-4, 1e-3)):
+    """Keyframes on :func:`_body_motion` with their IMU chain (exact up to ``imu_noise``:
+    stds of dp m and dv m/s, an accelerometer's white noise over ``dt``) and observations;
+    ``(R, c, X, obs, chain_args, v_true)``."""
+    t = dt * np.arange(n_kf)
+    p, v = _body_motion(t)
+    R = np.array([R_LOOK @ rotation_exp(rng.normal(0, 0.02, 3)) for _ in range(n_kf)])
+    c = p - np.einsum("kij,j->ki", R, BODY_ORIGIN_C)
+    X = np.column_stack(
+        [rng.uniform(3, 6, n_pts), rng.uniform(-2, 2, n_pts), rng.uniform(0, 2.5, n_pts)]
+    )
+    ok, op, ou = [], [], []
+    for k in range(n_kf):
+        p_C = (X - c[k]) @ R[k]
+        uv = p_C[:, :2] / p_C[:, 2:] * K[0, 0] + K[:2, 2]
+        idx = np.nonzero((p_C[:, 2] > 0.1) & np.all((uv > 0) & (uv < [752, 480]), axis=1))[0]
+        ok += [k] * len(idx)
+        op += list(idx)
+        ou += list(uv[idx] + rng.normal(0, noise_px, (len(idx), 2)))
+    sp, sv = imu_noise
+    dts = np.diff(t)
+    chain = dict(
+        nodes=np.arange(n_kf),
+        dp_W=p[1:] - p[:-1] - v[:-1] * dts[:, None] + rng.normal(0, sp, (n_kf - 1, 3)),
+        dv_W=v[1:] - v[:-1] + rng.normal(0, sv, (n_kf - 1, 3)),
+        dt_s=dts,
+        sigma_p_m=np.full(n_kf - 1, sp),
+        sigma_v_m_per_s=np.full(n_kf - 1, sv),
+        body_origin_C=BODY_ORIGIN_C,
+        accel_offset_sigma=0.05,
+    )
+    return R, c, X, (np.array(ok), np.array(op), np.array(ou)), chain, v
+
+
+def test_the_inertial_chain_makes_a_map_of_the_wrong_scale_metric():
+    """One keyframe fixed leaves the map's scale free to the images: a window started 10 %
+    short stays so on its reprojections alone, and comes out metric (within 1 %) with the
+    IMU's factors, its velocities within 2 cm/s of the truth."""
+    from hapticnav.odometry.bundle_adjustment import InertialChain
+
+    rng = np.random.default_rng(3)
+    R, c, X, (ok, op, ou), chain, v_true = inertial_scene(rng)
+    s = 0.9
+    c_short, X_short = c[0] + s * (c - c[0]), c[0] + s * (X - c[0])
+    free_kf = np.arange(len(R)) >= 1
+    free_pt = np.ones(len(X), bool)
+    args = (R, c_short, X_short, ok, op, ou, free_kf, free_pt, K)
+    vision = bundle_adjust(*args, sigma_px=0.5, iterations=20)
+    ic = InertialChain(v_W=s * v_true, **chain)
+    both = bundle_adjust(*args, sigma_px=0.5, iterations=20, inertial=ic)
+
+    def scale(c_W):
+        return np.linalg.norm(c_W[-1] - c_W[0]) / np.linalg.norm(c[-1] - c[0])
+
+    assert abs(scale(vision.c_W) - s) < 0.01
+    assert abs(scale(both.c_W) - 1.0) < 0.01
+    assert np.max(np.linalg.norm(both.c_W - c, axis=1)) < 0.01
+    assert np.max(np.linalg.norm(both.v_W - v_true, axis=1)) < 0.02
+    assert np.linalg.norm(both.accel_offset_W) < 0.05
+    # The residuals are the noise's: chi-square about two per observation, six per interval.
+    assert both.cost_final < 1.2 * (2 * len(ok) + 6 * (len(R) - 1) + 3)
+
+
+def test_an_acceleration_offset_is_learnt_not_taken_for_scale():
+    """The IMU's integration carries a constant error (a bias, a tilt: 0.03 m/s^2 here): the
+    chain's shared offset (the acceleration the integration missed) takes it up and the map
+    stays metric."""
+    from hapticnav.odometry.bundle_adjustment import InertialChain
+
+    rng = np.random.default_rng(4)
+    R, c, X, (ok, op, ou), chain, v_true = inertial_scene(rng)
+    a_err = np.array([0.03, -0.02, 0.0])
+    dt = chain["dt_s"][:, None]
+    chain["dp_W"] = chain["dp_W"] + 0.5 * a_err * dt**2
+    chain["dv_W"] = chain["dv_W"] + a_err * dt
+    free_kf = np.arange(len(R)) >= 1
+    res = bundle_adjust(
+        R,
+        c,
+        X,
+        ok,
+        op,
+        ou,
+        free_kf,
+        np.ones(len(X), bool),
+        K,
+        sigma_px=0.5,
+        iterations=20,
+        inertial=InertialChain(v_W=v_true, **chain),
+    )
+    np.testing.assert_allclose(res.accel_offset_W, -a_err, atol=0.01)
+    assert np.max(np.linalg.norm(res.c_W - c, axis=1)) < 0.01
+
+
+def test_an_inertial_chain_of_bad_shape_is_refused():
+    from hapticnav.odometry.bundle_adjustment import InertialChain
+
+    rng = np.random.default_rng(5)
+    *_, chain, v_true = inertial_scene(rng, n_kf=4)
+    with pytest.raises(ValueError, match="v_W"):
+        InertialChain(v_W=v_true[:2], **chain)
+    chain["dt_s"] = -chain["dt_s"]
+    with pytest.raises(ValueError, match="> 0"):
+        InertialChain(v_W=v_true, **chain)

@@ -8,7 +8,8 @@
   the pose source (``mocap`` / ``noisy_truth``: :class:`~hapticnav.systems.pose_source.
   TruthPoseSource` on the plant state; ``visual_odometry``: the ``camera`` and
   :class:`~hapticnav.systems.visual_odometry.VisualOdometry` on its images, reading the
-  odometry's ``scale_drift`` for its scale correction) and ``odometry``
+  odometry's ``scale_drift`` for its scale correction and its ``imu_integral`` for the
+  inertial bundle adjustment) and ``odometry``
   (:class:`~hapticnav.systems.odometry.Odometry`). With ``odometry.feedback: estimate`` the
   EKF's 13-vector is returned for the consumers, else the plant's state (the EKF still runs
   and is logged).
@@ -128,6 +129,9 @@ def AddOdometry(builder, scenario, quad, vehicle_state) -> OdometryHandles:
         # The VO's scale against the IMU's, for its scale correction (held in the odometry's
         # discrete state: no algebraic loop with the poses the odometry reads).
         builder.Connect(odometry.GetOutputPort("scale_drift"), source.GetInputPort("scale_drift"))
+        # The IMU's integral, for the inertial bundle adjustment (computed from the filter:
+        # sampled by the VO at the camera's instants, no algebraic loop either).
+        builder.Connect(odometry.GetOutputPort("imu_integral"), source.GetInputPort("imu_integral"))
         handles.camera = camera
         handles.signals.append(
             (

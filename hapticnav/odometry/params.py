@@ -227,6 +227,11 @@ class VisualOdometryParams:
     scale_correction_max_shift_m: float = 0.15
     # The largest move of the pose later, m.
     scale_correction_late_max_shift_m: float = 0.0
+    # Visual-inertial local bundle adjustment: the IMU's integrated acceleration between
+    # consecutive keyframes of the last few seconds ties their positions and velocities in the
+    # keyframe's bundle adjustment (hapticnav.odometry.bundle_adjustment.InertialChain); needs
+    # the odometry's imu_integral, else (or false) the bundle adjustment is visual only.
+    inertial_bundle_adjustment: bool = False
 
     def validate(self, prefix: str = "odometry.visual_odometry") -> None:
         """Checks every value; raises ConfigError naming ``prefix.field``."""
@@ -254,6 +259,7 @@ class VisualOdometryParams:
         check_fields(check_positive, prefix, self, names)
         check_range(dotted(prefix, "latency_s"), self.latency_s, 0.0, 0.4)
         check_bool(dotted(prefix, "scale_correction"), self.scale_correction)
+        check_bool(dotted(prefix, "inertial_bundle_adjustment"), self.inertial_bundle_adjustment)
         threshold = self.scale_correction_threshold
         check_interval(dotted(prefix, "scale_correction_threshold"), threshold, above=0, below=1)
         late = self.scale_correction_late_threshold

@@ -88,7 +88,7 @@ import numpy as np
 
 from hapticnav.common.rotation import rotation_angle_rad, rotation_exp, rotation_log
 from hapticnav.odometry import plane_tracking
-from hapticnav.odometry.bundle_adjustment import bundle_adjust
+from hapticnav.odometry.bundle_adjustment import InertialChain, bundle_adjust
 from hapticnav.odometry.params import VisualOdometryParams
 from hapticnav.perception.camera_model import (
     CameraIntrinsics,
@@ -221,6 +221,20 @@ BA_ITERATIONS = 8
 BA_SIGMA_PX = 1.0
 BA_HUBER_PX = 2.0
 BA_MIN_FIXED_OBSERVATIONS = 30
+#: The inertial bundle adjustment (``inertial_bundle_adjustment``): the keyframes of the last
+#: INERTIAL_WINDOW_S (the scale fit's window) in a chain of intervals of at most
+#: INERTIAL_MAX_INTERVAL_S. Each interval's factor has the std of an acceleration error of
+#: INERTIAL_ACCEL_SIGMA beyond the chain's shared offset (the filter's bias random walk and
+#: its tilt's change over seconds) and floors of INERTIAL_POSITION_SIGMA_M and
+#: INERTIAL_VELOCITY_SIGMA_M_PER_S (a keyframe's integral is taken at the camera's instant,
+#: between the IMU's samples); the shared offset's prior std is INERTIAL_OFFSET_SIGMA (the
+#: EKF's initial accelerometer bias std is 0.1).
+INERTIAL_WINDOW_S = 4.0
+INERTIAL_MAX_INTERVAL_S = 2.0
+INERTIAL_ACCEL_SIGMA = 0.02
+INERTIAL_POSITION_SIGMA_M = 0.002
+INERTIAL_VELOCITY_SIGMA_M_PER_S = 0.005
+INERTIAL_OFFSET_SIGMA = 0.05
 #: At a new keyframe a map point it observes is triangulated again (from its first keyframe
 #: and the new one) when that widens its rays' parallax by this factor.
 RETRIANGULATE_PARALLAX_GAIN = 1.25
@@ -402,10 +416,14 @@ class VoFrameResult:
 class _Kf:
     """A keyframe: its image, pose and the map points it observed (ids and pixels)."""
 
-    __slots__ = ("time_s", "gray", "X_WC", "obs_ids", "obs_uv", "fixed", "R_prior")
+    __slots__ = ("time_s", "gray", "X_WC", "obs_ids", "obs_uv", "fixed", "R_prior", "imu_W", "v_W")
 
     def __init__(self, time_s, gray, X_WC, obs_ids=None, obs_uv=None, fixed=False, R_prior=None):
         self.time_s, self.gray, self.X_WC = time_s, gray, X_WC
+        # The odometry's IMU integral ``[v (3), p (3)]`` at its capture (None: unknown) and the
+        # body's velocity there (the EKF's, then the inertial bundle adjustment's), in W.
+        self.imu_W: np.ndarray | None = None
+        self.v_W: np.ndarray | None = None
         # The EKF's attitude when it was taken (the bundle adjustment's rotation prior).
         self.R_prior = X_WC[:3, :3].copy() if R_prior is None else np.asarray(R_prior, float)
         # An initialisation's two keyframes hold the map's gauge (pose and metric scale).
@@ -436,10 +454,22 @@ class MonocularVO:
         params: scenario ``odometry.visual_odometry``.
     """
 
-    def __init__(self, intrinsics: CameraIntrinsics, params: VisualOdometryParams | None = None):
+    def __init__(
+        self,
+        intrinsics: CameraIntrinsics,
+        params: VisualOdometryParams | None = None,
+        body_origin_C=None,
+    ):
         if not isinstance(intrinsics, CameraIntrinsics):
             raise ValueError(f"intrinsics must be CameraIntrinsics; got {type(intrinsics)}")
         self.params = params if params is not None else VisualOdometryParams()
+        o = np.zeros(3) if body_origin_C is None else np.asarray(body_origin_C, float).reshape(-1)
+        if o.shape != (3,) or not np.all(np.isfinite(o)):
+            raise ValueError(f"body_origin_C must be a finite 3-vector; got {body_origin_C!r}")
+        self.body_origin_C = o
+        # This frame's IMU integral and body velocity (process' arguments): a new keyframe's.
+        self._imu_now: np.ndarray | None = None
+        self._v_now: np.ndarray | None = None
         self.K = intrinsics.K
         self.intrinsics = intrinsics
         p = self.params
@@ -552,6 +582,8 @@ class MonocularVO:
         for kf in self.keyframes:
             kf.X_WC = kf.X_WC.copy()
             kf.X_WC[:3, 3] = a + factor * (kf.X_WC[:3, 3] - a)
+            if kf.v_W is not None:
+                kf.v_W = factor * kf.v_W
         if self.prev_X_WC is not None:
             self.prev_X_WC = self.prev_X_WC.copy()
             self.prev_X_WC[:3, 3] = a + factor * (self.prev_X_WC[:3, 3] - a)
@@ -627,6 +659,7 @@ class MonocularVO:
         gray: np.ndarray,
         X_WC_prior: np.ndarray,
         v_WC_prior: np.ndarray | None = None,
+        imu_integral_W: np.ndarray | None = None,
     ) -> VoFrameResult:
         """Processes one grayscale frame captured at ``time_s`` with the EKF's pose prior.
 
@@ -639,6 +672,11 @@ class MonocularVO:
             v_WC_prior: the EKF's velocity of the camera in W, m/s (None: unknown, taken as
                 at rest); a frame is claimed static only below
                 ``static_max_speed_m_per_s``.
+            imu_integral_W: the odometry's IMU integral at the capture, ``[v (3), p (3)]``:
+                the IMU's acceleration in W (gravity removed) integrated once and twice, m/s
+                and m (None: unknown). With ``inertial_bundle_adjustment`` and
+                ``v_WC_prior``, the keyframes' differences of it tie them in the bundle
+                adjustment.
         """
         start = time.perf_counter()
         gray = np.ascontiguousarray(gray)
@@ -657,6 +695,12 @@ class MonocularVO:
             if v.shape != (3,) or not np.all(np.isfinite(v)):
                 raise ValueError(f"v_WC_prior must be a finite 3-vector; got {v_WC_prior!r}")
             self._speed = float(np.linalg.norm(v))
+        self._imu_now = self._v_now = None
+        if imu_integral_W is not None and v_WC_prior is not None:
+            m = np.asarray(imu_integral_W, dtype=float).reshape(-1)
+            if m.shape != (6,) or not np.all(np.isfinite(m)):
+                raise ValueError(f"imu_integral_W must be a finite 6-vector; got {m!r}")
+            self._imu_now, self._v_now = m.copy(), v.copy()
         result = None
         if self.state in ("uninitialised", "initialising") and self._lost_frames:
             # Lost for longer than RELOCALISE_FRAMES and re-initialising: the kept map is still
@@ -683,7 +727,7 @@ class MonocularVO:
         if len(corners) < 2 * self.params.min_inliers:
             status = "lost" if self._lost_frames else "uninitialised"
             return VoFrameResult(t, status, n_tracked=len(corners))
-        self._init_kf = _Kf(t, gray, X_prior.copy())
+        self._init_kf = self._stamped(_Kf(t, gray, X_prior.copy()))
         self._init_uv0 = corners.astype(np.float32)
         self._init_uv = corners.astype(np.float32).copy()
         self.state = "initialising"
@@ -761,7 +805,7 @@ class MonocularVO:
         kf0.obs_ids, kf0.obs_uv = ids, uv0.astype(np.float32)
         kf0.fixed = True
         self.keyframes.append(kf0)
-        self.keyframes.append(_Kf(t, gray, X_WC1.copy(), ids, uv1, fixed=True))
+        self.keyframes.append(self._stamped(_Kf(t, gray, X_WC1.copy(), ids, uv1, fixed=True)))
         self.track_ids = ids
         self.track_uv = uv1.astype(np.float32)
         self._seed_candidates(gray, len(self.keyframes) - 1)
@@ -1422,8 +1466,8 @@ class MonocularVO:
                 break
         if partner is None:
             partner = max(recent, key=lambda kf: np.linalg.norm(kf.X_WC[:3, 3] - X_WC[:3, 3]))
-        kf_new = _Kf(
-            t, gray, X_WC.copy(), self.track_ids.copy(), self.track_uv.copy(), R_prior=R_prior
+        kf_new = self._stamped(
+            _Kf(t, gray, X_WC.copy(), self.track_ids.copy(), self.track_uv.copy(), R_prior=R_prior)
         )
         self.keyframes.append(kf_new)
         k_new = len(self.keyframes) - 1
@@ -1438,6 +1482,44 @@ class MonocularVO:
             else:
                 self._refine_map()
         return n_new
+
+    def _stamped(self, kf: _Kf) -> _Kf:
+        """``kf`` with this frame's IMU integral and velocity (the inertial factors')."""
+        if self._imu_now is not None:
+            kf.imu_W, kf.v_W = self._imu_now.copy(), self._v_now.copy()
+        return kf
+
+    def _inertial_chain(self, free_kf: np.ndarray) -> InertialChain | None:
+        """The IMU's factors between the newest keyframes (:data:`INERTIAL_WINDOW_S`; an
+        interval longer than :data:`INERTIAL_MAX_INTERVAL_S`, or a keyframe without the IMU's
+        integral, ends the chain), or None where fewer than three or none free."""
+        kfs = self.keyframes
+        nodes: list[int] = []
+        for k in range(len(kfs) - 1, -1, -1):
+            kf = kfs[k]
+            if kf.imu_W is None or kfs[-1].time_s - kf.time_s > INERTIAL_WINDOW_S:
+                break
+            if nodes and not 0.0 < kfs[nodes[-1]].time_s - kf.time_s <= INERTIAL_MAX_INTERVAL_S:
+                break
+            nodes.append(k)
+        nodes.reverse()
+        if len(nodes) < 3 or not np.any(free_kf[nodes]):
+            return None
+        m = np.array([kfs[k].imu_W for k in nodes])
+        dt = np.diff([kfs[k].time_s for k in nodes])
+        v_imu, p_imu = m[:, :3], m[:, 3:]
+        q = INERTIAL_ACCEL_SIGMA
+        return InertialChain(
+            nodes=np.array(nodes),
+            dp_W=p_imu[1:] - p_imu[:-1] - v_imu[:-1] * dt[:, None],
+            dv_W=v_imu[1:] - v_imu[:-1],
+            dt_s=dt,
+            sigma_p_m=np.hypot(0.5 * q * dt**2, INERTIAL_POSITION_SIGMA_M),
+            sigma_v_m_per_s=np.hypot(q * dt, INERTIAL_VELOCITY_SIGMA_M_PER_S),
+            v_W=np.array([kfs[k].v_W for k in nodes]),
+            body_origin_C=self.body_origin_C,
+            accel_offset_sigma=INERTIAL_OFFSET_SIGMA,
+        )
 
     def _bundle_adjust(self) -> None:
         """The local bundle adjustment at a new keyframe (:data:`BUNDLE_ADJUSTMENT`): the
@@ -1472,6 +1554,7 @@ class MonocularVO:
                 return
         R_WC = np.array([kf.X_WC[:3, :3] for kf in kfs])
         c_W = np.array([kf.X_WC[:3, 3] for kf in kfs])
+        chain = self._inertial_chain(free_kf) if self.params.inertial_bundle_adjustment else None
         res = bundle_adjust(
             R_WC,
             c_W,
@@ -1487,6 +1570,7 @@ class MonocularVO:
             iterations=BA_ITERATIONS,
             R_WC_prior=np.array([kf.R_prior for kf in kfs]),
             rotation_prior_sigma_rad=PRIOR_ATTITUDE_SIGMA_RAD,
+            inertial=chain,
         )
         if not res.iterations:
             return
@@ -1495,6 +1579,9 @@ class MonocularVO:
             return
         for k in np.nonzero(free_kf)[0]:
             kfs[k].X_WC = new_X[k]
+        if chain is not None:
+            for k, v in zip(chain.nodes, res.v_W, strict=True):
+                kfs[k].v_W = v
         self.points = res.points_W
         # Observations the refined map does not explain are dropped; the parallax of the
         # refined points is that of all their rays (twice the widest from their mean).

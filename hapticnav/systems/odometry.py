@@ -68,6 +68,7 @@ class Odometry(LeafSystem):
         - diagnostics
         - pose_sigma
         - scale_drift
+        - imu_integral
 
     - ``imu_measurement`` (6): ``[f_B, w_B]`` from ``imu``, sampled at ``imu.rate_hz`` at the
       IMU's instants (prediction).
@@ -96,6 +97,12 @@ class Odometry(LeafSystem):
       The ``visual_odometry`` reads it for its scale correction (held: computed from this
       block's discrete state alone, so no algebraic loop with the poses read here) and its
       health monitor names a drift of it.
+    - ``imu_integral`` (6): ``[v (3), p (3)]``, the IMU's own acceleration in W (the filter's
+      attitude and bias, gravity removed) integrated once and twice since the start, at the
+      filter's time (:attr:`ErrorStateEkf.imu_velocity_W`, :attr:`ErrorStateEkf.imu_position_W`;
+      the scale fit's). Its differences between two instants are the IMU's displacement and
+      velocity change: the ``visual_odometry``'s inertial bundle adjustment reads it (computed
+      from the filter when read).
 
     All outputs are discrete state updated at the IMU rate (held between updates).
 
@@ -159,6 +166,9 @@ class Odometry(LeafSystem):
             "pose_sigma", 2, self._calc_pose_sigma, {self.all_state_ticket()}
         )
         self.DeclareVectorOutputPort("scale_drift", 2, self._calc_scale, {self.xd_ticket()})
+        self.DeclareVectorOutputPort(
+            "imu_integral", 6, self._calc_imu_integral, {self.all_state_ticket()}
+        )
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
         # Unrestricted (not discrete, although the filter is changed in place): Drake applies
         # unrestricted updates before the discrete updates of the same instant, so the
@@ -315,6 +325,13 @@ class Odometry(LeafSystem):
             output.set_value(self._xd(context)[16 + _N_DIAG : 18 + _N_DIAG])  # the initial
         else:
             output.set_value(ekf.pose_sigma())
+
+    def _calc_imu_integral(self, context, output):
+        ekf = self.ekf(context)
+        if ekf is None:
+            output.set_value(np.zeros(6))
+            return
+        output.set_value(np.r_[ekf.imu_velocity_W, ekf.imu_position_W])
 
     def _calc_scale(self, context, output):
         output.set_value(self._xd(context)[18 + _N_DIAG :])

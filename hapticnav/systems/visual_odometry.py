@@ -43,6 +43,7 @@ class VisualOdometry(LeafSystem):
         - color_image
         - vehicle_state_prior
         - scale_drift (optional)
+        - imu_integral (optional)
         output_ports:
         - pose_measurement
         - diagnostics
@@ -65,6 +66,11 @@ class VisualOdometry(LeafSystem):
       later), then not again for ``scale_window_s``
       (:mod:`hapticnav.odometry.scale_correction`). Unconnected, or with
       ``scale_correction`` false: the scale stays the initialisation's.
+    - ``imu_integral`` (6, optional): the ``odometry``'s IMU integral ``[v, p]`` in W,
+      sampled with the prior (its position extrapolated likewise): with
+      ``inertial_bundle_adjustment``, each keyframe keeps it, and their differences tie the
+      keyframes' positions and velocities in the bundle adjustment
+      (:class:`hapticnav.odometry.bundle_adjustment.InertialChain`). Unconnected: visual only.
     - ``pose_measurement`` (:data:`hapticnav.common.run_schema.POSE_MEASUREMENT_LABELS`): the
       body pose ``X_WB = X_WC X_BC^-1`` with its capture time and its stds
       (:meth:`hapticnav.odometry.vo.VoFrameResult.measurement_sigmas`: the fit's, at least the
@@ -125,8 +131,10 @@ class VisualOdometry(LeafSystem):
         )
         self._prior = self.DeclareVectorInputPort("vehicle_state_prior", 13)
         self._scale = self.DeclareVectorInputPort("scale_drift", 2)
+        self._imu = self.DeclareVectorInputPort("imu_integral", 6)
         self._new_corrector()  # checks the arguments
-        self._capture = self.DeclareDiscreteState(12)  # [t, q (4), p (3), valid, v (3)]
+        # [t, q (4), p (3), valid, v (3), imu integral (6), its valid]
+        self._capture = self.DeclareDiscreteState(19)
         self._out = self.DeclareDiscreteState(POSE_MEASUREMENT_SIZE)
         self._diag = self.DeclareDiscreteState(len(VO_DIAGNOSTICS_LABELS))
         self._holder = self.DeclareAbstractState(AbstractValue.Make(_VoHolder()))
@@ -160,7 +168,8 @@ class VisualOdometry(LeafSystem):
         )
 
     def _new_holder(self) -> _VoHolder:
-        return _VoHolder(MonocularVO(self._intrinsics, self._params), self._new_corrector())
+        vo = MonocularVO(self._intrinsics, self._params, body_origin_C=self._X_CB[:3, 3])
+        return _VoHolder(vo, self._new_corrector())
 
     def corrector(self, context) -> ScaleCorrector | None:
         """The scale corrector of this system's ``context`` (None without the correction)."""
@@ -172,16 +181,22 @@ class VisualOdometry(LeafSystem):
     def _sample_prior(self, context, discrete_state):
         x = self._prior.Eval(context)
         t = context.get_time()
-        capture = np.empty(12)
+        capture = np.zeros(19)
         capture[0] = t
         capture[1:8] = x[:7]
         capture[9:12] = x[10:13]
+        held = 0.0
         if self._prior_period > 0:
             # The EKF's estimate is held from its last update at floor(t / period) * period:
             # extrapolate the position with its velocity to the capture instant.
             held = t - math.floor(t / self._prior_period + 1e-9) * self._prior_period
             capture[5:8] += x[10:13] * held
         capture[8] = 1.0
+        if self._params.inertial_bundle_adjustment and self._imu.HasValue(context):
+            m = self._imu.Eval(context)
+            capture[12:18] = m
+            capture[15:18] += m[:3] * held
+            capture[18] = 1.0
         discrete_state.set_value(self._capture, capture)
 
     def _process(self, context, state):
@@ -201,7 +216,8 @@ class VisualOdometry(LeafSystem):
         X_WB = np.eye(4)
         X_WB[:3, :3] = quat_to_rotation(q)
         X_WB[:3, 3] = capture[5:8]
-        result = vo.process(float(capture[0]), gray, X_WB @ self._X_BC, capture[9:12])
+        imu = capture[12:18] if capture[18] > 0.5 else None
+        result = vo.process(float(capture[0]), gray, X_WB @ self._X_BC, capture[9:12], imu)
         if result.X_WC is not None:
             X = result.X_WC @ self._X_CB
             holder.seq += 1

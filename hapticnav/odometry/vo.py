@@ -416,7 +416,18 @@ class VoFrameResult:
 class _Kf:
     """A keyframe: its image, pose and the map points it observed (ids and pixels)."""
 
-    __slots__ = ("time_s", "gray", "X_WC", "obs_ids", "obs_uv", "fixed", "R_prior", "imu_W", "v_W")
+    __slots__ = (
+        "time_s",
+        "gray",
+        "X_WC",
+        "obs_ids",
+        "obs_uv",
+        "fixed",
+        "R_prior",
+        "imu_W",
+        "v_W",
+        "scale_gauge",
+    )
 
     def __init__(self, time_s, gray, X_WC, obs_ids=None, obs_uv=None, fixed=False, R_prior=None):
         self.time_s, self.gray, self.X_WC = time_s, gray, X_WC
@@ -426,8 +437,11 @@ class _Kf:
         self.v_W: np.ndarray | None = None
         # The EKF's attitude when it was taken (the bundle adjustment's rotation prior).
         self.R_prior = X_WC[:3, :3].copy() if R_prior is None else np.asarray(R_prior, float)
-        # An initialisation's two keyframes hold the map's gauge (pose and metric scale).
+        # An initialisation's two keyframes hold the map's gauge (pose and metric scale); the
+        # second one's is the scale (``scale_gauge``), which the inertial bundle adjustment's
+        # IMU factors hold instead.
         self.fixed = fixed
+        self.scale_gauge = False
         self.obs_ids = np.zeros(0, int) if obs_ids is None else np.asarray(obs_ids, int)
         self.obs_uv = (
             np.zeros((0, 2), np.float32) if obs_uv is None else np.asarray(obs_uv, np.float32)
@@ -805,7 +819,9 @@ class MonocularVO:
         kf0.obs_ids, kf0.obs_uv = ids, uv0.astype(np.float32)
         kf0.fixed = True
         self.keyframes.append(kf0)
-        self.keyframes.append(self._stamped(_Kf(t, gray, X_WC1.copy(), ids, uv1, fixed=True)))
+        kf1 = self._stamped(_Kf(t, gray, X_WC1.copy(), ids, uv1, fixed=True))
+        kf1.scale_gauge = True
+        self.keyframes.append(kf1)
         self.track_ids = ids
         self.track_uv = uv1.astype(np.float32)
         self._seed_candidates(gray, len(self.keyframes) - 1)
@@ -1521,6 +1537,16 @@ class MonocularVO:
             accel_offset_sigma=INERTIAL_OFFSET_SIGMA,
         )
 
+    def _window(self, scale_free: bool) -> np.ndarray:
+        """(K,) bool: the bundle adjustment's free keyframes, the newest
+        :data:`BA_WINDOW_KEYFRAMES` of those not holding the gauge (with ``scale_free``, an
+        initialisation's second keyframe, which holds the scale only, among them)."""
+        kfs = self.keyframes
+        free = [k for k, kf in enumerate(kfs) if not kf.fixed or (scale_free and kf.scale_gauge)]
+        free_kf = np.zeros(len(kfs), bool)
+        free_kf[free[-BA_WINDOW_KEYFRAMES:]] = True
+        return free_kf
+
     def _bundle_adjust(self) -> None:
         """The local bundle adjustment at a new keyframe (:data:`BUNDLE_ADJUSTMENT`): the
         window's keyframes and their points refined jointly; observations whose reprojection
@@ -1530,11 +1556,15 @@ class MonocularVO:
         kfs = self.keyframes
         if len(kfs) < 3 or not len(self.points):
             return
-        free_k = [k for k in range(len(kfs)) if not kfs[k].fixed][-BA_WINDOW_KEYFRAMES:]
+        free_kf = self._window(scale_free=self.params.inertial_bundle_adjustment)
+        chain = None
+        if self.params.inertial_bundle_adjustment:
+            chain = self._inertial_chain(free_kf)
+            if chain is None:  # the scale is the images' again: both keyframes hold it
+                free_kf = self._window(scale_free=False)
+        free_k = list(np.nonzero(free_kf)[0])
         if not free_k:
             return
-        free_kf = np.zeros(len(kfs), bool)
-        free_kf[free_k] = True
         free_pt = np.zeros(len(self.points), bool)
         for k in free_k:
             free_pt[kfs[k].obs_ids] = True
@@ -1554,7 +1584,6 @@ class MonocularVO:
                 return
         R_WC = np.array([kf.X_WC[:3, :3] for kf in kfs])
         c_W = np.array([kf.X_WC[:3, 3] for kf in kfs])
-        chain = self._inertial_chain(free_kf) if self.params.inertial_bundle_adjustment else None
         res = bundle_adjust(
             R_WC,
             c_W,

@@ -59,6 +59,8 @@ class InertialChain:
         v_W: (N, 3) the keyframes' velocities to start from, m/s.
         body_origin_C: (3,) the body frame's origin in the camera frame, m.
         accel_offset_sigma: the prior std of the shared acceleration offset, m/s^2.
+        v_prior_W: (N, 3) a prior on each keyframe's velocity, m/s (None: none) ...
+        v_prior_sigma: (N,) ... with these stds, m/s (inf: none for that keyframe).
     """
 
     nodes: np.ndarray
@@ -70,6 +72,8 @@ class InertialChain:
     v_W: np.ndarray
     body_origin_C: np.ndarray
     accel_offset_sigma: float
+    v_prior_W: np.ndarray | None = None
+    v_prior_sigma: np.ndarray | None = None
 
     def __post_init__(self):
         n = len(self.nodes)
@@ -91,6 +95,17 @@ class InertialChain:
         positive = (self.dt_s, self.sigma_p_m, self.sigma_v_m_per_s, [self.accel_offset_sigma])
         if not all(np.all(np.asarray(a, float) > 0) for a in positive):
             raise ValueError("InertialChain's intervals and stds must be > 0")
+        if (self.v_prior_W is None) != (self.v_prior_sigma is None):
+            raise ValueError("InertialChain.v_prior_W and v_prior_sigma go together")
+        if self.v_prior_W is not None:
+            a = np.asarray(self.v_prior_W, float)
+            sig = np.asarray(self.v_prior_sigma, float)
+            if a.shape != (n, 3) or not np.all(np.isfinite(a)) or sig.shape != (n,):
+                raise ValueError(
+                    "InertialChain.v_prior_W must be finite (N, 3), v_prior_sigma (N,)"
+                )
+            if not np.all(sig > 0):
+                raise ValueError("InertialChain.v_prior_sigma must be > 0 (inf: none)")
 
 
 @dataclass(frozen=True)
@@ -192,7 +207,10 @@ def _inertial_terms(chain, R_WC, c_W, v, a0, kf_slot, n_f):
     sv = chain.sigma_v_m_per_s[:, None]
     r_p = (p[1:] - p[:-1] - v[:-1] * dt - 0.5 * a0 * dt * dt - chain.dp_W) / sp
     r_v = (v[1:] - v[:-1] - a0 * dt - chain.dv_W) / sv
-    r = np.concatenate((np.column_stack((r_p, r_v)).reshape(-1), a0 / chain.accel_offset_sigma))
+    parts = [np.column_stack((r_p, r_v)).reshape(-1), a0 / chain.accel_offset_sigma]
+    if chain.v_prior_W is not None:
+        parts.append(((v - chain.v_prior_W) / chain.v_prior_sigma[:, None]).reshape(-1))
+    r = np.concatenate(parts)
     n_pose = 6 * n_f
     J = np.zeros((len(r), n_pose + 3 * n + 3))
     eye = np.eye(3)
@@ -212,7 +230,12 @@ def _inertial_terms(chain, R_WC, c_W, v, a0, kf_slot, n_f):
         J[rows_v, vb : vb + 3] = eye / sv[e]
         J[rows_p, -3:] = -0.5 * dt[e] ** 2 * eye / sp[e]
         J[rows_v, -3:] = -dt[e] * eye / sv[e]
-    J[-3:, -3:] = eye / chain.accel_offset_sigma
+    row = 6 * (n - 1)
+    J[row : row + 3, -3:] = eye / chain.accel_offset_sigma
+    if chain.v_prior_W is not None:
+        for k in range(n):
+            rows = slice(row + 3 + 3 * k, row + 6 + 3 * k)
+            J[rows, n_pose + 3 * k : n_pose + 3 * k + 3] = eye / chain.v_prior_sigma[k]
     return r, J
 
 

@@ -235,6 +235,12 @@ INERTIAL_ACCEL_SIGMA = 0.02
 INERTIAL_POSITION_SIGMA_M = 0.002
 INERTIAL_VELOCITY_SIGMA_M_PER_S = 0.005
 INERTIAL_OFFSET_SIGMA = 0.05
+#: Each chained keyframe's velocity has a prior at the EKF's when it was taken, whose error is
+#: the map's scale error times the speed (INERTIAL_VELOCITY_PRIOR_FRACTION) beside a floor
+#: (INERTIAL_VELOCITY_PRIOR_SIGMA_M_PER_S): a keyframe taken at rest or hovering is known to
+#: be still whatever the map's scale, and the IMU's velocity changes from it are metric.
+INERTIAL_VELOCITY_PRIOR_SIGMA_M_PER_S = 0.01
+INERTIAL_VELOCITY_PRIOR_FRACTION = 0.1
 #: At a new keyframe a map point it observes is triangulated again (from its first keyframe
 #: and the new one) when that widens its rays' parallax by this factor.
 RETRIANGULATE_PARALLAX_GAIN = 1.25
@@ -426,6 +432,7 @@ class _Kf:
         "R_prior",
         "imu_W",
         "v_W",
+        "v_prior",
         "scale_gauge",
     )
 
@@ -435,6 +442,7 @@ class _Kf:
         # body's velocity there (the EKF's, then the inertial bundle adjustment's), in W.
         self.imu_W: np.ndarray | None = None
         self.v_W: np.ndarray | None = None
+        self.v_prior: np.ndarray | None = None  # the EKF's velocity (v_W's prior)
         # The EKF's attitude when it was taken (the bundle adjustment's rotation prior).
         self.R_prior = X_WC[:3, :3].copy() if R_prior is None else np.asarray(R_prior, float)
         # An initialisation's two keyframes hold the map's gauge (pose and metric scale); the
@@ -1502,7 +1510,7 @@ class MonocularVO:
     def _stamped(self, kf: _Kf) -> _Kf:
         """``kf`` with this frame's IMU integral and velocity (the inertial factors')."""
         if self._imu_now is not None:
-            kf.imu_W, kf.v_W = self._imu_now.copy(), self._v_now.copy()
+            kf.imu_W, kf.v_W, kf.v_prior = self._imu_now.copy(), self._v_now.copy(), self._v_now
         return kf
 
     def _inertial_chain(self, free_kf: np.ndarray) -> InertialChain | None:
@@ -1525,6 +1533,8 @@ class MonocularVO:
         dt = np.diff([kfs[k].time_s for k in nodes])
         v_imu, p_imu = m[:, :3], m[:, 3:]
         q = INERTIAL_ACCEL_SIGMA
+        v_prior = np.array([kfs[k].v_prior for k in nodes])
+        speed = np.linalg.norm(v_prior, axis=1)
         return InertialChain(
             nodes=np.array(nodes),
             dp_W=p_imu[1:] - p_imu[:-1] - v_imu[:-1] * dt[:, None],
@@ -1535,6 +1545,10 @@ class MonocularVO:
             v_W=np.array([kfs[k].v_W for k in nodes]),
             body_origin_C=self.body_origin_C,
             accel_offset_sigma=INERTIAL_OFFSET_SIGMA,
+            v_prior_W=v_prior,
+            v_prior_sigma=np.hypot(
+                INERTIAL_VELOCITY_PRIOR_SIGMA_M_PER_S, INERTIAL_VELOCITY_PRIOR_FRACTION * speed
+            ),
         )
 
     def _window(self, scale_free: bool) -> np.ndarray:

@@ -570,3 +570,51 @@ def test_a_pnp_refinement_that_diverges_to_nan_is_not_taken(monkeypatch, ransac_
     X_found, mask, _ = result
     assert np.isfinite(X_found).all() and mask.sum() >= 50
     assert np.linalg.norm(X_found[:3, 3] - X_WC[:3, 3]) < 0.01
+
+
+def _smooth_path(t):
+    """Camera positions at times ``t`` (N,): at rest for 0.2 s, a 0.3 m rise over 1 s (a
+    cosine profile: the IMU sees its acceleration), then a sideways weave."""
+    t = np.asarray(t, float)
+    p = np.tile(P0, (t.size, 1))
+    rise = np.clip((t - 0.2) / 1.0, 0.0, 1.0)
+    p[:, 2] += 0.3 * (1.0 - np.cos(math.pi * rise)) / 2.0
+    w = np.clip(t - 1.2, 0.0, None)
+    a = 2.0 * math.pi * w / 1.5
+    ramp = np.clip(w / 0.3, 0.0, 1.0) ** 2
+    p[:, 0] += 0.15 * (1.0 - np.cos(a)) * ramp
+    p[:, 1] += 0.3 * np.sin(a) * ramp
+    return p
+
+
+@pytest.mark.parametrize("inertial", [False, True])
+def test_the_imu_factors_make_a_map_initialised_short_metric(planes, inertial):
+    """The EKF's prior is 10 % short (its displacement and velocity: a filter that learnt a
+    wrong bias), so the initialisation's map is too. Without the IMU's factors the poses stay
+    about 12 % short of the distance from the start; with them (the IMU's integral, metric, at
+    each keyframe) the bundle adjustment makes the map metric: within 2 % and 2 cm."""
+    rng = np.random.default_rng(1)
+    params = VisualOdometryParams(
+        max_corners=300, corner_min_distance_px=8, inertial_bundle_adjustment=inertial
+    )
+    vo = MonocularVO(INTRINSICS, params)
+    ratio, errors = [], []
+    for k in range(111):
+        t = k / 30.0
+        p = _smooth_path([t])[0]
+        v = (_smooth_path([t + 1e-4])[0] - _smooth_path([t - 1e-4])[0]) / 2e-4
+        X = camera_pose(p)
+        prior = X.copy()
+        prior[:3, 3] = P0 + 0.9 * (p - P0) + rng.normal(0, 0.002, 3)
+        gray = render_planes(planes, INTRINSICS, X, background=90)[0]
+        r = vo.process(t, gray, prior, 0.9 * v, np.r_[v, p - P0])
+        if k > 60 and r.X_WC is not None:
+            d = p - P0
+            ratio.append((r.X_WC[:3, 3] - P0) @ d / (d @ d))
+            errors.append(np.linalg.norm(r.X_WC[:3, 3] - p))
+    assert vo.n_initialisations == 1 and len(ratio) > 40
+    if inertial:
+        assert abs(np.median(ratio) - 1.0) < 0.02, np.median(ratio)
+        assert max(errors) < 0.02, max(errors)
+    else:
+        assert np.median(ratio) < 0.9, np.median(ratio)

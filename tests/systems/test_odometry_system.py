@@ -130,6 +130,24 @@ def test_bad_pose_input_is_refused_and_never_propagated():
     assert np.all(np.isfinite(system.GetOutputPort("vehicle_state_estimate").Eval(context)))
 
 
+def test_the_imu_integral_is_the_imus_acceleration_integrated_once_and_twice():
+    """A level body accelerating up at 1 m/s^2 for 1 s (no pose: dead reckoning): the
+    ``imu_integral`` port reads the IMU's velocity change and displacement in W, gravity
+    removed (the VO's inertial bundle adjustment takes their differences)."""
+    system = Odometry(params=OdometryParams(), imu=ImuParams(), initial_position_m=[0, 0, 1])
+    context = system.CreateDefaultContext()
+    system.GetInputPort("imu_measurement").FixValue(context, np.r_[0, 0, 9.81 + 1.0, 0, 0, 0])
+    simulator = Simulator(system, context)
+    simulator.AdvanceTo(1.0)
+    m = system.GetOutputPort("imu_integral").Eval(context)
+    # From the first sample on (one IMU period after the start): v = a T, p = a T^2 / 2.
+    T = 1.0 - 1.0 / ImuParams().rate_hz
+    np.testing.assert_allclose(m, [0, 0, T, 0, 0, 0.5 * T * T], atol=1e-9)
+    # The estimate integrated the same acceleration.
+    x = system.GetOutputPort("vehicle_state_estimate").Eval(context)
+    np.testing.assert_allclose(columns(x, STATE_LABELS, *XYZ), [0, 0, 1 + 0.5 * T * T], atol=1e-9)
+
+
 def test_scenario_rejects_bad_odometry_fields():
     from hapticnav.common.errors import ConfigError
 

@@ -244,6 +244,13 @@ INERTIAL_VELOCITY_PRIOR_FRACTION = 0.1
 #: At a new keyframe a map point it observes is triangulated again (from its first keyframe
 #: and the new one) when that widens its rays' parallax by this factor.
 RETRIANGULATE_PARALLAX_GAIN = 1.25
+#: The initialisation's relative rotation: the EKF's (True: the gyro's, which the static
+#: frames on the floor taught its bias; its translation direction then from the images given
+#: that rotation, :func:`translation_given_rotation`) or the essential matrix's (False). On
+#: far points a small rotation and the baseline look alike: the essential matrix's rotation
+#: was 0.16 deg off on a 0.3 m climb in front of a wall 3.5 m away (synthetic images), and
+#: that tilt of every ray pair put the wall's points 3.3 % too far, the map's scale with them.
+INIT_GYRO_ROTATION = True
 #: Depth assumed for LK predictions before the map has points, m.
 DEFAULT_DEPTH_M = 3.0
 #: Mean focal length of the paper's camera (752 x 480 px, 71 x 49 deg), px.
@@ -310,6 +317,25 @@ def point_information(
     s2 = pixel_sigma_px**2
     info -= g[:, :, None] * g[:, None, :] / (s2 * (s2 + np.sum(g * g, axis=1)))[:, None, None]
     return info
+
+
+def translation_given_rotation(R_C1C0, xn0, xn1, t_hint) -> np.ndarray | None:
+    """The unit translation ``t`` of camera 1 from camera 0 (``p_C1 = R p_C0 + t``) given
+    their rotation, from normalised image points ``xn0``, ``xn1`` (N, 2): the epipolar
+    constraint ``x1 . (t x R x0) = 0`` is linear in ``t``, ``t . (R x0 x x1) = 0``, solved by
+    the smallest right singular vector (Kneip et al., "Robust real-time visual odometry with a
+    single camera and an IMU", BMVC 2011), its sign that of ``t_hint``; None with fewer than
+    eight points or a degenerate system."""
+    if len(xn0) < 8:
+        return None
+    x0 = np.column_stack((xn0, np.ones(len(xn0)))) @ np.asarray(R_C1C0, float).T
+    x1 = np.column_stack((xn1, np.ones(len(xn1))))
+    A = np.cross(x0, x1)
+    _, sv, vt = np.linalg.svd(A, full_matrices=False)
+    if not np.all(np.isfinite(sv)) or sv[-2] <= 10.0 * sv[-1]:
+        return None
+    t = vt[-1]
+    return -t if float(t @ np.asarray(t_hint, float)) < 0 else t
 
 
 def pose_fit_sigmas(
@@ -433,7 +459,6 @@ class _Kf:
         "imu_W",
         "v_W",
         "v_prior",
-        "scale_gauge",
     )
 
     def __init__(self, time_s, gray, X_WC, obs_ids=None, obs_uv=None, fixed=False, R_prior=None):
@@ -445,11 +470,8 @@ class _Kf:
         self.v_prior: np.ndarray | None = None  # the EKF's velocity (v_W's prior)
         # The EKF's attitude when it was taken (the bundle adjustment's rotation prior).
         self.R_prior = X_WC[:3, :3].copy() if R_prior is None else np.asarray(R_prior, float)
-        # An initialisation's two keyframes hold the map's gauge (pose and metric scale); the
-        # second one's is the scale (``scale_gauge``), which the inertial bundle adjustment's
-        # IMU factors hold instead.
+        # An initialisation's two keyframes hold the map's gauge (pose and metric scale).
         self.fixed = fixed
-        self.scale_gauge = False
         self.obs_ids = np.zeros(0, int) if obs_ids is None else np.asarray(obs_ids, int)
         self.obs_uv = (
             np.zeros((0, 2), np.float32) if obs_uv is None else np.asarray(obs_uv, np.float32)
@@ -802,6 +824,17 @@ class MonocularVO:
         X_C1C0 = np.eye(4)
         X_C1C0[:3, :3] = R
         X_C1C0[:3, 3] = t_dir.reshape(3) * baseline
+        if INIT_GYRO_ROTATION:
+            # The relative rotation is the EKF's (the gyro's, to a few hundredths of a degree
+            # over the baseline), the direction the images' given it: with far points a small
+            # rotation and the baseline look alike, and the essential matrix's rotation error
+            # (0.1-0.2 deg on a 0.25 m climb) tilts every ray pair's parallax alike, biasing
+            # every depth, hence the map's scale, by a few per cent.
+            R = X_prior[:3, :3].T @ kf0.X_WC[:3, :3]
+            t_known = translation_given_rotation(R, xn0[inl], xn1[inl], t_dir.reshape(3))
+            if t_known is not None:
+                X_C1C0[:3, :3] = R
+                X_C1C0[:3, 3] = t_known * baseline
         X_WC1 = kf0.X_WC @ invert_pose(X_C1C0)
         # Cross-check the direction against the EKF's displacement (a wrong decomposition or a
         # degenerate scene): fall back to the EKF's pose if they disagree by more than 15 deg.
@@ -827,9 +860,7 @@ class MonocularVO:
         kf0.obs_ids, kf0.obs_uv = ids, uv0.astype(np.float32)
         kf0.fixed = True
         self.keyframes.append(kf0)
-        kf1 = self._stamped(_Kf(t, gray, X_WC1.copy(), ids, uv1, fixed=True))
-        kf1.scale_gauge = True
-        self.keyframes.append(kf1)
+        self.keyframes.append(self._stamped(_Kf(t, gray, X_WC1.copy(), ids, uv1, fixed=True)))
         self.track_ids = ids
         self.track_uv = uv1.astype(np.float32)
         self._seed_candidates(gray, len(self.keyframes) - 1)
@@ -1551,16 +1582,6 @@ class MonocularVO:
             ),
         )
 
-    def _window(self, scale_free: bool) -> np.ndarray:
-        """(K,) bool: the bundle adjustment's free keyframes, the newest
-        :data:`BA_WINDOW_KEYFRAMES` of those not holding the gauge (with ``scale_free``, an
-        initialisation's second keyframe, which holds the scale only, among them)."""
-        kfs = self.keyframes
-        free = [k for k, kf in enumerate(kfs) if not kf.fixed or (scale_free and kf.scale_gauge)]
-        free_kf = np.zeros(len(kfs), bool)
-        free_kf[free[-BA_WINDOW_KEYFRAMES:]] = True
-        return free_kf
-
     def _bundle_adjust(self) -> None:
         """The local bundle adjustment at a new keyframe (:data:`BUNDLE_ADJUSTMENT`): the
         window's keyframes and their points refined jointly; observations whose reprojection
@@ -1570,15 +1591,14 @@ class MonocularVO:
         kfs = self.keyframes
         if len(kfs) < 3 or not len(self.points):
             return
-        free_kf = self._window(scale_free=self.params.inertial_bundle_adjustment)
+        free_k = [k for k in range(len(kfs)) if not kfs[k].fixed][-BA_WINDOW_KEYFRAMES:]
+        if not free_k:
+            return
+        free_kf = np.zeros(len(kfs), bool)
+        free_kf[free_k] = True
         chain = None
         if self.params.inertial_bundle_adjustment:
             chain = self._inertial_chain(free_kf)
-            if chain is None:  # the scale is the images' again: both keyframes hold it
-                free_kf = self._window(scale_free=False)
-        free_k = list(np.nonzero(free_kf)[0])
-        if not free_k:
-            return
         free_pt = np.zeros(len(self.points), bool)
         for k in free_k:
             free_pt[kfs[k].obs_ids] = True

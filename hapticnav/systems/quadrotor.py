@@ -249,6 +249,63 @@ def _rest_height(scene_graph: SceneGraph, geometry_ids) -> float:
     return float(-lowest)
 
 
+#: The settling of :func:`contact_sag_m`: its duration, s, and the height change below which
+#: the vehicle counts as resting on its contact, m.
+SETTLE_S = 2.0
+SETTLE_REST_M = 1e-4
+
+
+def contact_sag_m(scenario: Scenario) -> float:
+    """How far the vehicle sinks into its contact with the floor at the controller's ground
+    idle thrust (``low_level_controller.ground_idle_thrust_fraction`` of its weight), m: the
+    plant and the room alone, that thrust applied at the centre of mass, simulated for
+    :data:`SETTLE_S` from the start pose. 0 when the start is not on the floor (higher than
+    the body's resting height by more than :data:`SETTLE_REST_M`) or the thrust carries the
+    weight. The plant starts there: released at its resting height, the discrete contact
+    takes 0.5 s to settle (0.85 mm at 0.9 of the weight), an acceleration the IMU measures
+    while the image shows no motion, so an estimator fed static frames would learn it as an
+    accelerometer bias. Cached per plant, vehicle and idle thrust."""
+    key = repr(
+        (
+            scenario.plant,
+            scenario.vehicle,
+            scenario.room,
+            scenario.low_level_controller.ground_idle_thrust_fraction,
+        )
+    )
+    if key not in _SAG_CACHE:
+        _SAG_CACHE[key] = _simulate_sag(scenario)
+    return _SAG_CACHE[key]
+
+
+_SAG_CACHE: dict[str, float] = {}
+
+
+def _simulate_sag(scenario: Scenario) -> float:
+    from pydrake.systems.analysis import Simulator
+
+    fraction = scenario.low_level_controller.ground_idle_thrust_fraction
+    if fraction >= 1.0:
+        return 0.0
+    builder = DiagramBuilder()
+    handles = AddQuadrotorPlant(builder, scenario, time_step_s=scenario.plant.multibody.time_step)
+    plant, body = handles.plant, handles.body
+    z0 = float(scenario.vehicle.initial_position_m[2])
+    if z0 > handles.vehicle.rest_height_m + SETTLE_REST_M:
+        return 0.0
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    weight = handles.vehicle.mass_kg * GRAVITY_M_PER_S2
+    saturation = handles.rotor_saturation
+    saturation.get_input_port().FixValue(
+        saturation.GetMyContextFromRoot(context), np.full(4, 0.25 * fraction * weight)
+    )
+    Simulator(diagram, context).AdvanceTo(SETTLE_S)
+    plant_context = plant.GetMyContextFromRoot(context)
+    z = float(plant.EvalBodyPoseInWorld(plant_context, body).translation()[2])
+    return max(0.0, z0 - z)
+
+
 def AddQuadrotorPlant(
     builder: DiagramBuilder, scenario: Scenario, *, time_step_s: float | None = None
 ) -> QuadrotorHandles:
@@ -288,6 +345,12 @@ def AddQuadrotorPlant(
         scenario.vehicle.initial_position_m,
     )
     plant.SetDefaultFloatingBaseBodyPose(body, X_WB0)
+    if time_step_s is None:
+        # A vehicle waiting on the floor has settled on its contact: start it there.
+        sag = contact_sag_m(scenario)
+        if sag:
+            p0 = np.asarray(scenario.vehicle.initial_position_m, float) - [0.0, 0.0, sag]
+            plant.SetDefaultFloatingBaseBodyPose(body, RigidTransform(X_WB0.rotation(), p0))
 
     mass = body.default_mass()
     inertia = body.default_rotational_inertia().get_moments()

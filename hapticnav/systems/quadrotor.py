@@ -249,6 +249,14 @@ def _rest_height(scene_graph: SceneGraph, geometry_ids) -> float:
     return float(-lowest)
 
 
+#: Start the plant settled on its floor contact (:func:`contact_sag_m`; False, the default:
+#: at its resting height, from which the discrete contact settles over the first 0.5 s). The
+#: settling is an acceleration the IMU measures while the camera sees no motion: the VO's
+#: static frames teach it to the EKF as an accelerometer bias (+7 to +13 mm/s^2 on the
+#: vision-only experiment), and the take-off's displacement comes out 1-5 % short. Started
+#: settled, the bias is learnt within 3-6 mm/s^2 and the displacement within 1 %; the VO's
+#: outcomes then differ (docs/odometry.md, "Vision only"), not the default yet.
+START_SETTLED = False
 #: The settling of :func:`contact_sag_m`: its duration, s, and the height change below which
 #: the vehicle counts as resting on its contact, m.
 SETTLE_S = 2.0
@@ -345,7 +353,7 @@ def AddQuadrotorPlant(
         scenario.vehicle.initial_position_m,
     )
     plant.SetDefaultFloatingBaseBodyPose(body, X_WB0)
-    if time_step_s is None:
+    if START_SETTLED and time_step_s is None:
         # A vehicle waiting on the floor has settled on its contact: start it there.
         sag = contact_sag_m(scenario)
         if sag:

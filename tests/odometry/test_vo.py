@@ -73,23 +73,14 @@ def trajectory(n_static=6, n_rise=30, n_side=45):
     return [camera_pose(p) for p in poses]
 
 
-#: The frame from which :func:`prior_of`'s attitude error drifts (the climbs' end, after the
-#: initialisation): before the VO's first poses the filter's attitude is the gyro's alone,
-#: whose bias the static frames on the floor taught it (in flight its relative error over
-#: the initialisation's baseline is a few thousandths of a degree).
-PRIOR_DRIFT_FROM_FRAME = 36
-
-
 def prior_of(X_true, k, rng):
     """An EKF-like prediction: the truth scaled by 2 % about the start plus a small rotation,
-    0.35 deg, that drifts by 0.15 deg over the 80 frames after the initialisation (VO poses
-    then move the filter's attitude, and the gyro carries it between two poses: its error is
-    not white but an offset that drifts)."""
+    0.35 deg, that drifts by 0.15 deg over the 80 frames (the gyro carries the filter's
+    attitude between two poses: its error is not white but an offset that drifts)."""
     X = X_true.copy()
     X[:3, 3] = P0 + 1.02 * (X_true[:3, 3] - P0) + rng.normal(0, 0.002, 3)
     rng.normal(0, 1.0, 3)  # (the draws of the other tests' priors stay the same)
-    drift = max(k - PRIOR_DRIFT_FROM_FRAME, 0) / 80
-    error = math.radians(0.2) * np.array([1.0, 1.0, 0.8]) + math.radians(0.1) * drift * np.array(
+    error = math.radians(0.2) * np.array([1.0, 1.0, 0.8]) + math.radians(0.1) * k / 80 * np.array(
         [1.0, -1.0, 0.5]
     )
     X[:3, :3] = X_true[:3, :3] @ rotation_exp(error)
@@ -318,7 +309,7 @@ def test_candidate_points_map_a_turn_where_keyframe_matching_fails(monkeypatch):
     # Two-view depths at 3-4 m with 2 deg or more of parallax, at half the paper's
     # resolution: a pixel is about 10 cm of depth at the least parallax.
     assert len(new) > 100
-    assert np.median(off_wall) < 0.07, np.median(off_wall)
+    assert np.median(off_wall) < 0.06, np.median(off_wall)
     assert np.percentile(off_wall, 90) < 0.2, np.percentile(off_wall, 90)
     assert max(errors) < 0.05, max(errors)
 
@@ -626,3 +617,29 @@ def test_the_inertial_bundle_adjustment_estimates_the_keyframes_velocities(plane
     prior_error = [np.linalg.norm(kf.v_prior - truth[round(kf.time_s, 6)]) for kf in refined]
     assert max(v_error) < 0.02, v_error
     assert max(prior_error) > 0.2, prior_error
+
+
+@pytest.mark.parametrize("gyro", [False, True])
+def test_the_initialisations_depths_with_the_essential_matrixs_or_the_gyros_rotation(
+    planes, monkeypatch, gyro
+):
+    """A 0.3 m climb in front of the wall 3.5 m away, the prior exact but for 2 mm of
+    position noise: with the essential matrix's relative rotation (0.16 deg off here: a small
+    pitch and the vertical baseline look alike on far points) the wall's points come out 3 %
+    too far; with the gyro's (the prior's), within 1 % (``INIT_GYRO_ROTATION``)."""
+    monkeypatch.setattr(vo_module, "INIT_GYRO_ROTATION", gyro)
+    rng = np.random.default_rng(2)
+    vo = MonocularVO(INTRINSICS, VisualOdometryParams(max_corners=300, corner_min_distance_px=8))
+    for k, p in enumerate([P0] * 6 + [P0 + [0, 0, 0.3 * k / 30] for k in range(1, 31)]):
+        X = camera_pose(p)
+        prior = X.copy()
+        prior[:3, 3] += rng.normal(0, 0.002, 3)
+        vo.process(k / 30.0, render_planes(planes, INTRINSICS, X, background=90)[0], prior)
+    assert vo.n_initialisations == 1
+    wall = vo.points[np.abs(vo.points[:, 0] - 3.5) < 0.4]
+    assert len(wall) > 100
+    depth_ratio = np.median(wall[:, 0]) / 3.5  # the camera is at x = 0
+    if gyro:
+        assert abs(depth_ratio - 1.0) < 0.01, depth_ratio
+    else:
+        assert depth_ratio > 1.02, depth_ratio

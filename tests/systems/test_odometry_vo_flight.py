@@ -10,6 +10,7 @@ and 1 deg of the truth at their capture instants.
 import math
 
 import numpy as np
+import pytest
 
 from hapticnav.analysis.logs import columns
 from hapticnav.analysis.odometry import odometry_metrics
@@ -60,6 +61,29 @@ def test_the_vehicle_stands_still_on_the_floor_until_it_takes_off():
         "random_seed=1", "duration_s=1.5", "low_level_controller.ground_idle_thrust_fraction=1"
     )
     assert _creep(hovering, 0.6, 1.4)[2] > 1e-3
+
+
+@pytest.mark.parametrize("settled", [False, True])
+def test_a_vehicle_started_settled_on_its_contact_does_not_sink(monkeypatch, settled):
+    """Released at its resting height, the vehicle sinks into the discrete contact at ground
+    idle (0.86 mm over 0.5 s: an acceleration the IMU measures and the image does not show);
+    started where it settles (``START_SETTLED``, :func:`contact_sag_m`), it stays within
+    0.03 mm."""
+    from hapticnav.systems import quadrotor
+
+    monkeypatch.setattr(quadrotor, "START_SETTLED", settled)
+    scenario = load_scenario(overrides=["duration_s=0.6", "logging.rate_hz=100"])
+    sag = quadrotor.contact_sag_m(scenario)
+    assert 5e-4 < sag < 1.5e-3, sag
+    logs = simulate_logs(scenario)[1]
+    z = columns(logs[TRUTH_LOG], STATE_LABELS, "z")
+    z0 = scenario.vehicle.initial_position_m[2]
+    if settled:
+        assert z[0] == pytest.approx(z0 - sag, abs=1e-9)
+        assert np.ptp(z) < 3e-5, np.ptp(z)
+    else:
+        assert z[0] == pytest.approx(z0, abs=1e-9)
+        assert z[0] - z[-1] > 0.8 * sag, (z[0] - z[-1], sag)
 
 
 def test_vo_initialises_and_tracks_in_the_loop():

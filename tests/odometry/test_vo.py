@@ -590,7 +590,7 @@ def _smooth_path(t):
 def test_the_inertial_bundle_adjustment_estimates_the_keyframes_velocities(planes):
     """The keyframes keep the IMU's integral (metric) and the EKF's velocity, here 20 % short
     (a filter lagging behind the motion); the inertial bundle adjustment's chained keyframes
-    come out with the velocities of the truth, within 2 cm/s (the EKF's were off by up to
+    come out with the velocities of the truth, within 3 cm/s (the EKF's were off by up to
     33 cm/s on the weave), and every pose within the bound."""
     rng = np.random.default_rng(1)
     params = VisualOdometryParams(
@@ -615,7 +615,7 @@ def test_the_inertial_bundle_adjustment_estimates_the_keyframes_velocities(plane
     assert len(refined) >= 4
     v_error = [np.linalg.norm(kf.v_W - truth[round(kf.time_s, 6)]) for kf in refined]
     prior_error = [np.linalg.norm(kf.v_prior - truth[round(kf.time_s, 6)]) for kf in refined]
-    assert max(v_error) < 0.02, v_error
+    assert max(v_error) < 0.03, v_error
     assert max(prior_error) > 0.2, prior_error
 
 

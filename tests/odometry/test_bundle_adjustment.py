@@ -19,11 +19,17 @@ def scene(rng, n_kf=8, n_pts=400, noise_px=0.5):
     observations: ``R (K,3,3), c (K,3), X (N,3), obs_kf, obs_pt, obs_uv``."""
     c = np.array([[0.15 * k, 0.05 * math.sin(k), 1.0 + 0.02 * k] for k in range(n_kf)])
     R = np.array([R_LOOK @ rotation_exp(rng.normal(0, 0.02, 3)) for _ in range(n_kf)])
+    return (R, c, *_points_and_observations(rng, R, c, n_pts, noise_px))
+
+
+def _points_and_observations(rng, R, c, n_pts, noise_px):
+    """Points 3-6 m in front of the keyframes ``R, c`` and their noisy pixels in each that
+    sees them: ``X (N,3), obs_kf, obs_pt, obs_uv``."""
     X = np.column_stack(
         [rng.uniform(3, 6, n_pts), rng.uniform(-2, 2, n_pts), rng.uniform(0, 2.5, n_pts)]
     )
     ok, op, ou = [], [], []
-    for k in range(n_kf):
+    for k in range(len(R)):
         p_C = (X - c[k]) @ R[k]
         uv = p_C[:, :2] / p_C[:, 2:] * K[0, 0] + K[:2, 2]
         vis = (p_C[:, 2] > 0.1) & np.all((uv > 0) & (uv < [752, 480]), axis=1)
@@ -31,7 +37,7 @@ def scene(rng, n_kf=8, n_pts=400, noise_px=0.5):
         ok += [k] * len(idx)
         op += list(idx)
         ou += list(uv[idx] + rng.normal(0, noise_px, (len(idx), 2)))
-    return R, c, X, np.array(ok), np.array(op), np.array(ou)
+    return X, np.array(ok), np.array(op), np.array(ou)
 
 
 def perturbed(rng, R, c, X, fixed=2):
@@ -181,17 +187,7 @@ def inertial_scene(rng, n_kf=12, dt=0.25, n_pts=300, noise_px=0.5, imu_noise=(2e
     p, v = _body_motion(t)
     R = np.array([R_LOOK @ rotation_exp(rng.normal(0, 0.02, 3)) for _ in range(n_kf)])
     c = p - np.einsum("kij,j->ki", R, BODY_ORIGIN_C)
-    X = np.column_stack(
-        [rng.uniform(3, 6, n_pts), rng.uniform(-2, 2, n_pts), rng.uniform(0, 2.5, n_pts)]
-    )
-    ok, op, ou = [], [], []
-    for k in range(n_kf):
-        p_C = (X - c[k]) @ R[k]
-        uv = p_C[:, :2] / p_C[:, 2:] * K[0, 0] + K[:2, 2]
-        idx = np.nonzero((p_C[:, 2] > 0.1) & np.all((uv > 0) & (uv < [752, 480]), axis=1))[0]
-        ok += [k] * len(idx)
-        op += list(idx)
-        ou += list(uv[idx] + rng.normal(0, noise_px, (len(idx), 2)))
+    X, ok, op, ou = _points_and_observations(rng, R, c, n_pts, noise_px)
     sp, sv = imu_noise
     dts = np.diff(t)
     chain = dict(
@@ -204,7 +200,7 @@ def inertial_scene(rng, n_kf=12, dt=0.25, n_pts=300, noise_px=0.5, imu_noise=(2e
         body_origin_C=BODY_ORIGIN_C,
         accel_offset_sigma=0.05,
     )
-    return R, c, X, (np.array(ok), np.array(op), np.array(ou)), chain, v
+    return R, c, X, (ok, op, ou), chain, v
 
 
 def test_the_inertial_chain_makes_a_map_of_the_wrong_scale_metric():

@@ -252,8 +252,8 @@ def _rest_height(scene_graph: SceneGraph, geometry_ids) -> float:
 #: Start the plant settled on its floor contact (:func:`contact_sag_m`; False, the default:
 #: at its resting height, from which the discrete contact settles over the first 0.5 s). The
 #: settling is an acceleration the IMU measures while the camera sees no motion: the VO's
-#: static frames teach it to the EKF as an accelerometer bias (+7 to +13 mm/s^2 on the
-#: vision-only experiment), and the take-off's displacement comes out 1-5 % short. Started
+#: static frames teach it to the EKF as an accelerometer bias (+6 to +13 mm/s^2 on the
+#: vision-only experiment), and the take-off's displacement comes out 0.3-5 % short. Started
 #: settled, the bias is learnt within 3-6 mm/s^2 and the displacement within 1 %; the VO's
 #: outcomes then differ (docs/odometry.md, "Vision only"), not the default yet.
 START_SETTLED = False

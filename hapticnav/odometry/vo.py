@@ -1545,7 +1545,8 @@ class MonocularVO:
     def _stamped(self, kf: _Kf) -> _Kf:
         """``kf`` with this frame's IMU integral and velocity (the inertial factors')."""
         if self._imu_now is not None:
-            kf.imu_W, kf.v_W, kf.v_prior = self._imu_now.copy(), self._v_now.copy(), self._v_now
+            # This frame's own arrays (process copies them); v_W is replaced, never changed.
+            kf.imu_W, kf.v_W, kf.v_prior = self._imu_now, self._v_now, self._v_now
         return kf
 
     def _inertial_chain(self, free_kf: np.ndarray) -> InertialChain | None:

@@ -266,11 +266,12 @@ SETTLE_REST_M = 1e-4
 def contact_sag_m(scenario: Scenario) -> float:
     """How far the vehicle sinks into its contact with the floor at the controller's ground
     idle thrust (``low_level_controller.ground_idle_thrust_fraction`` of its weight), m: the
-    plant and the room alone, that thrust applied at the centre of mass, simulated for
-    :data:`SETTLE_S` from the start pose. 0 when the start is not on the floor (higher than
+    plant and the room alone, that thrust shared by the four rotors (the propellers' command,
+    as the controller gives it on the floor), simulated for :data:`SETTLE_S` from the start
+    pose. 0 when the start is not on the floor (higher than
     the body's resting height by more than :data:`SETTLE_REST_M`) or the thrust carries the
     weight. The plant starts there: released at its resting height, the discrete contact
-    takes 0.5 s to settle (0.85 mm at 0.9 of the weight), an acceleration the IMU measures
+    takes 0.5 s to settle (0.86 mm at 0.9 of the weight), an acceleration the IMU measures
     while the image shows no motion, so an estimator fed static frames would learn it as an
     accelerometer bias. Cached per plant, vehicle and idle thrust."""
     key = repr(

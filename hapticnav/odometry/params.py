@@ -227,6 +227,13 @@ class VisualOdometryParams:
     scale_correction_max_shift_m: float = 0.15
     # The largest move of the pose later, m.
     scale_correction_late_max_shift_m: float = 0.0
+    # The take-off's scale: over this long after the last static frame of the first map (the
+    # vehicle at rest at its known start), the map's scale is fitted against the IMU's
+    # acceleration with the accelerometer bias frozen at its value at rest
+    # (hapticnav.odometry.scale_drift.TakeoffScaleFit; needs the odometry's imu_integral) and
+    # corrected in full about the gauge, once, with scale_correction (the same ramp and
+    # shift bound), s; 0: no such fit.
+    takeoff_scale_s: float = 5.0
     # Visual-inertial local bundle adjustment: the IMU's integrated acceleration between
     # consecutive keyframes of the last few seconds ties their positions and velocities in the
     # keyframe's bundle adjustment (hapticnav.odometry.bundle_adjustment.InertialChain); needs
@@ -270,6 +277,7 @@ class VisualOdometryParams:
         gain = self.scale_correction_gain
         check_interval(dotted(prefix, "scale_correction_gain"), gain, above=0, at_most=1)
         check_range(dotted(prefix, "scale_correction_ramp_s"), self.scale_correction_ramp_s, 0, 10)
+        check_range(dotted(prefix, "takeoff_scale_s"), self.takeoff_scale_s, 0, 60)
         check_nonnegative(dotted(prefix, "scale_correction_gauge_s"), self.scale_correction_gauge_s)
         names = ("scale_correction_max_shift_m", "scale_correction_late_max_shift_m")
         check_fields(check_nonnegative, prefix, self, names)

@@ -63,7 +63,8 @@ class ScaleCorrection:
     time_s: float
     scale: float
     factor: float
-    #: ``"confirmed"`` (one side of the threshold for CONFIRM_S) or ``"persistent"``.
+    #: ``"confirmed"`` (one side of the threshold for CONFIRM_S), ``"persistent"`` or
+    #: ``"takeoff"`` (:meth:`ScaleCorrector.takeoff`).
     rule: str = "confirmed"
 
 
@@ -200,6 +201,26 @@ class ScaleCorrector:
             return None
         return math.exp(mean)
 
+    def takeoff(self, t_s: float, scale: float) -> bool:
+        """Starts a correction by ``1 / scale`` in full (``rule: "takeoff"``), the map's scale
+        measured from its start at rest (:class:`hapticnav.odometry.scale_drift.TakeoffScaleFit`:
+        the bias frozen at rest, so no gain below 1); it runs through :meth:`step`'s ramp.
+        False (nothing started) while a correction's ramp is under way or for a scale that
+        is not a number > 0."""
+        if self._steps_left or not (math.isfinite(scale) and scale > 0):
+            return False
+        self._readings.clear()
+        self._start(t_s, scale, -math.log(scale), "takeoff")
+        return True
+
+    def _start(self, t_s: float, scale: float, total_log: float, rule: str) -> None:
+        self._sums = [0.0, 0.0, 0.0, 0]
+        self.corrections.append(
+            ScaleCorrection(float(t_s), float(scale), math.exp(total_log), rule)
+        )
+        self._steps_left = self._ramp_steps
+        self._step_log = total_log / self._ramp_steps
+
     def step(self, t_s: float, scale: float, excitation_m: float = 0.0) -> float:
         """The factor to scale the map by at this frame (1: none), given the estimator's
         ``(scale, excitation m)`` (a scale <= 0 or NaN: not defined now)."""
@@ -211,13 +232,7 @@ class ScaleCorrector:
                 scale, rule = persistent, "persistent"
             if scale is None:
                 return 1.0
-            self._sums = [0.0, 0.0, 0.0, 0]
-            total = -self.gain * math.log(scale)
-            self.corrections.append(
-                ScaleCorrection(float(t_s), float(scale), math.exp(total), rule)
-            )
-            self._steps_left = self._ramp_steps
-            self._step_log = total / self._ramp_steps
+            self._start(t_s, scale, -self.gain * math.log(scale), rule)
         self._steps_left -= 1
         if self._steps_left == 0:
             self._ready_s = float(t_s) + self.holdoff_s

@@ -97,3 +97,130 @@ class ScaleDriftEstimator:
         if not excitation >= self.min_excitation_m:
             return math.nan, excitation
         return float(np.einsum("ij,ij->", d, p)) / dd, excitation
+
+
+class TakeoffScaleFit:
+    """The map's scale over its first seconds of flight from rest, against the IMU.
+
+    An inertial-only initialisation (Campos et al., "Inertial-only optimization for
+    visual-inertial initialization", ICRA 2020), here with the start known: the vehicle rests
+    at the map's first keyframe, where the EKF learnt the accelerometer's bias from the
+    static frames. From the last static frame (:meth:`start`, time ``t0``: camera centre
+    ``c0``, the EKF's velocity ``v0``) the IMU's acceleration in W with the bias *frozen* at
+    its value then, integrated twice from ``v0``, is a metric displacement ``D(t)`` that the
+    VO's camera positions ``c(t)`` follow up to the map's scale ``s`` and the bias' error
+    ``db`` (constant over the fit)::
+
+        c(t) - c0 = s (D(t) + (R(t) - R0) p_BC) - 0.5 (s db) (t - t0)^2
+
+    (``p_BC`` the camera's position in the body: a rotation moves it). Over the poses of
+    ``horizon_s`` (a take-off and the start of the first leg) the least squares give ``s``.
+    The bias is frozen: the EKF fusing a map of the wrong scale learns part of that error as
+    a bias change (the VO's accelerations are the map's), which an integral with the EKF's
+    running bias would follow. Its running integral ``imu_p`` (with the running bias ``b``)
+    is corrected by the double integral of ``R (b - b0)``, sampled per frame: ``b`` changes
+    only at the EKF's pose corrections.
+
+    The fit says nothing without a take-off: it is defined once the poses span ``horizon_s``
+    and the IMU's displacement reached ``min_displacement_m``. A bias random walk of the
+    ADIS16448's 3e-3 m/s^3/sqrt(Hz) leaves about 1 % (docs/odometry.md, "Scale correction").
+
+    Args:
+        horizon_s: the fit's length from the last static frame, s.
+        min_displacement_m: the least IMU displacement of the fit, m.
+        p_BC: the camera's position in the body frame, m.
+    """
+
+    def __init__(self, horizon_s: float = 5.0, min_displacement_m: float = 0.3, p_BC=None):
+        check_positive("horizon_s", horizon_s)
+        check_positive("min_displacement_m", min_displacement_m)
+        lever = np.zeros(3) if p_BC is None else np.asarray(p_BC, dtype=float).reshape(-1)
+        if lever.shape != (3,) or not np.all(np.isfinite(lever)):
+            raise ValueError(f"p_BC must be a finite 3-vector; got {p_BC!r}")
+        self.horizon_s = float(horizon_s)
+        self.min_displacement_m = float(min_displacement_m)
+        self.p_BC = lever
+        self.t0_s = math.nan
+        self._N = np.zeros((4, 4))
+        self._r = np.zeros(4)
+        self._yy = 0.0
+        self.n_poses = 0
+        self.largest_displacement_m = 0.0
+        self.last_s = math.nan
+
+    @property
+    def started(self) -> bool:
+        return math.isfinite(self.t0_s)
+
+    def start(self, t_s, c_W, v_W, R_WB, imu_v_W, imu_p_W, b_a_B) -> None:
+        """The fit starts (again) at this static frame: camera centre ``c_W``, the EKF's
+        velocity ``v_W`` and attitude ``R_WB``, its running IMU integral ``imu_v_W`` /
+        ``imu_p_W`` and accelerometer bias ``b_a_B``."""
+        self.t0_s = float(t_s)
+        self._c0 = np.array(c_W, dtype=float).reshape(3)
+        self._v0 = np.array(v_W, dtype=float).reshape(3)
+        self._R0 = np.array(R_WB, dtype=float).reshape(3, 3)
+        self._V0 = np.array(imu_v_W, dtype=float).reshape(3)
+        self._P0 = np.array(imu_p_W, dtype=float).reshape(3)
+        self._b0 = np.array(b_a_B, dtype=float).reshape(3)
+        # The frozen bias' correction, integrated once and twice, and its last integrand.
+        self._cv = np.zeros(3)
+        self._cp = np.zeros(3)
+        self._k = np.zeros(3)
+        self._t = self.t0_s
+        self._N[:] = 0.0
+        self._r[:] = 0.0
+        self._yy = 0.0
+        self.n_poses = 0
+        self.largest_displacement_m = 0.0
+        self.last_s = self.t0_s
+
+    def add(self, t_s, c_W, R_WB, imu_v_W, imu_p_W, b_a_B) -> None:
+        """A posed frame after the start (same quantities as :meth:`start`, the EKF's)."""
+        if not self.started or not t_s > self._t:
+            return
+        t = float(t_s)
+        R = np.asarray(R_WB, dtype=float).reshape(3, 3)
+        k = R @ (np.asarray(b_a_B, dtype=float).reshape(3) - self._b0)
+        dt = t - self._t
+        cv_new = self._cv + 0.5 * (self._k + k) * dt
+        self._cp += 0.5 * (self._cv + cv_new) * dt
+        self._cv, self._k, self._t = cv_new, k, t
+        tau = t - self.t0_s
+        D = (
+            np.asarray(imu_p_W, dtype=float).reshape(3)
+            - self._P0
+            + (self._v0 - self._V0) * tau
+            + self._cp
+            + (R - self._R0) @ self.p_BC
+        )
+        y = np.asarray(c_W, dtype=float).reshape(3) - self._c0
+        A = np.zeros((3, 4))
+        A[:, 0] = D
+        A[:, 1:] = np.eye(3) * (-0.5 * tau * tau)
+        self._N += A.T @ A
+        self._r += A.T @ y
+        self._yy += float(y @ y)
+        self.n_poses += 1
+        self.largest_displacement_m = max(self.largest_displacement_m, float(np.linalg.norm(D)))
+        self.last_s = t
+
+    @property
+    def ready(self) -> bool:
+        """Whether the poses span ``horizon_s`` from the start."""
+        return self.started and self.last_s - self.t0_s >= self.horizon_s
+
+    def estimate(self) -> tuple[float, float]:
+        """``(s, sigma)``: the map's scale against the IMU and its std from the residuals (the
+        poses' errors are correlated: a lower bound), NaN while not :attr:`ready` or without a
+        take-off (``min_displacement_m``)."""
+        if not self.ready or self.largest_displacement_m < self.min_displacement_m:
+            return math.nan, math.nan
+        try:
+            x = np.linalg.solve(self._N, self._r)
+            cov = np.linalg.inv(self._N)
+        except np.linalg.LinAlgError:
+            return math.nan, math.nan
+        rss = max(self._yy - 2.0 * float(x @ self._r) + float(x @ self._N @ x), 0.0)
+        dof = max(3 * self.n_poses - 4, 1)
+        return float(x[0]), math.sqrt(rss / dof * cov[0, 0])

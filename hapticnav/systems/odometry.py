@@ -97,12 +97,13 @@ class Odometry(LeafSystem):
       The ``visual_odometry`` reads it for its scale correction (held: computed from this
       block's discrete state alone, so no algebraic loop with the poses read here) and its
       health monitor names a drift of it.
-    - ``imu_integral`` (6): ``[v (3), p (3)]``, the IMU's own acceleration in W (the filter's
-      attitude and bias, gravity removed) integrated once and twice since the start, at the
-      filter's time (:attr:`ErrorStateEkf.imu_velocity_W`, :attr:`ErrorStateEkf.imu_position_W`;
-      the scale fit's). Its differences between two instants are the IMU's displacement and
-      velocity change: the ``visual_odometry``'s inertial bundle adjustment reads it (computed
-      from the filter when read).
+    - ``imu_integral`` (9): ``[v (3), p (3), b_a (3)]``, the IMU's own acceleration in W (the
+      filter's attitude and bias, gravity removed) integrated once and twice since the start,
+      at the filter's time (:attr:`ErrorStateEkf.imu_velocity_W`,
+      :attr:`ErrorStateEkf.imu_position_W`; the scale fit's), and the filter's accelerometer
+      bias (body frame, m/s^2) it is integrated with. Its differences between two instants are
+      the IMU's displacement and velocity change: the ``visual_odometry``'s inertial bundle
+      adjustment and its take-off scale fit read it (computed from the filter when read).
 
     All outputs are discrete state updated at the IMU rate (held between updates).
 
@@ -167,7 +168,7 @@ class Odometry(LeafSystem):
         )
         self.DeclareVectorOutputPort("scale_drift", 2, self._calc_scale, {self.xd_ticket()})
         self.DeclareVectorOutputPort(
-            "imu_integral", 6, self._calc_imu_integral, {self.all_state_ticket()}
+            "imu_integral", 9, self._calc_imu_integral, {self.all_state_ticket()}
         )
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
         # Unrestricted (not discrete, although the filter is changed in place): Drake applies
@@ -329,9 +330,9 @@ class Odometry(LeafSystem):
     def _calc_imu_integral(self, context, output):
         ekf = self.ekf(context)
         if ekf is None:
-            output.set_value(np.zeros(6))
+            output.set_value(np.zeros(9))
             return
-        output.set_value(np.r_[ekf.imu_velocity_W, ekf.imu_position_W])
+        output.set_value(np.r_[ekf.imu_velocity_W, ekf.imu_position_W, ekf.x.b_a])
 
     def _calc_scale(self, context, output):
         output.set_value(self._xd(context)[18 + _N_DIAG :])

@@ -15,10 +15,16 @@ from hapticnav.common.rotation import quat_to_rotation, rotation_to_quat
 from hapticnav.common.run_schema import VO_DIAGNOSTICS_LABELS
 from hapticnav.odometry.params import VisualOdometryParams
 from hapticnav.odometry.scale_correction import ScaleCorrector, rescale_point
+from hapticnav.odometry.scale_drift import TakeoffScaleFit
 from hapticnav.odometry.vo import STATUS_CODES, MonocularVO
 from hapticnav.perception.camera_model import CameraIntrinsics, invert_pose
 from hapticnav.systems.held import HeldByReference
 from hapticnav.systems.odometry import POSE_MEASUREMENT_SIZE
+
+
+#: A take-off scale fit beyond this |log s| is not applied (a 0.25 m initialisation from
+#: the EKF is within a few per cent; the scale-drift monitor names larger errors).
+TAKEOFF_MAX_LOG_SCALE = math.log(1.2)
 
 
 class _VoHolder(HeldByReference):
@@ -31,6 +37,9 @@ class _VoHolder(HeldByReference):
         self.seq = 0
         self.n_initialisations = 0
         self.about_W = None  # the point the running correction scales the map about
+        # The take-off's scale fit (None: done, abandoned or off) and its result to apply.
+        self.takeoff: TakeoffScaleFit | None = None
+        self.takeoff_scale = math.nan
 
 
 class VisualOdometry(LeafSystem):
@@ -66,11 +75,15 @@ class VisualOdometry(LeafSystem):
       later), then not again for ``scale_window_s``
       (:mod:`hapticnav.odometry.scale_correction`). Unconnected, or with
       ``scale_correction`` false: the scale stays the initialisation's.
-    - ``imu_integral`` (6, optional): the ``odometry``'s IMU integral ``[v, p]`` in W,
-      sampled with the prior (its position extrapolated likewise): with
-      ``inertial_bundle_adjustment``, each keyframe keeps it, and their differences tie the
-      keyframes' positions and velocities in the bundle adjustment
-      (:class:`hapticnav.odometry.bundle_adjustment.InertialChain`). Unconnected: visual only.
+    - ``imu_integral`` (9, optional): the ``odometry``'s IMU integral ``[v, p]`` in W and the
+      bias it is integrated with, sampled with the prior (its position extrapolated
+      likewise). With ``takeoff_scale_s`` > 0 and ``scale_correction``, the first map's scale
+      is fitted against it from the last static frame at rest for ``takeoff_scale_s``
+      (:class:`hapticnav.odometry.scale_drift.TakeoffScaleFit`) and corrected once, in full,
+      about the gauge (rule ``"takeoff"``); a loss or a new initialisation before the fit's
+      end abandons it. With ``inertial_bundle_adjustment``, each keyframe keeps it, and
+      their differences tie the keyframes' positions and velocities in the bundle adjustment
+      (:class:`hapticnav.odometry.bundle_adjustment.InertialChain`). Unconnected: neither.
     - ``pose_measurement`` (:data:`hapticnav.common.run_schema.POSE_MEASUREMENT_LABELS`): the
       body pose ``X_WB = X_WC X_BC^-1`` with its capture time and its stds
       (:meth:`hapticnav.odometry.vo.VoFrameResult.measurement_sigmas`: the fit's, at least the
@@ -131,10 +144,10 @@ class VisualOdometry(LeafSystem):
         )
         self._prior = self.DeclareVectorInputPort("vehicle_state_prior", 13)
         self._scale = self.DeclareVectorInputPort("scale_drift", 2)
-        self._imu = self.DeclareVectorInputPort("imu_integral", 6)
+        self._imu = self.DeclareVectorInputPort("imu_integral", 9)
         self._new_corrector()  # checks the arguments
-        # [t, q (4), p (3), valid, v (3), imu integral (6), its valid]
-        self._capture = self.DeclareDiscreteState(19)
+        # [t, q (4), p (3), valid, v (3), imu integral (9), its valid]
+        self._capture = self.DeclareDiscreteState(22)
         self._out = self.DeclareDiscreteState(POSE_MEASUREMENT_SIZE)
         self._diag = self.DeclareDiscreteState(len(VO_DIAGNOSTICS_LABELS))
         self._holder = self.DeclareAbstractState(AbstractValue.Make(_VoHolder()))
@@ -169,7 +182,10 @@ class VisualOdometry(LeafSystem):
 
     def _new_holder(self) -> _VoHolder:
         vo = MonocularVO(self._intrinsics, self._params, body_origin_C=self._X_CB[:3, 3])
-        return _VoHolder(vo, self._new_corrector())
+        holder = _VoHolder(vo, self._new_corrector())
+        if holder.corrector is not None and self._params.takeoff_scale_s > 0:
+            holder.takeoff = TakeoffScaleFit(self._params.takeoff_scale_s, p_BC=self._X_BC[:3, 3])
+        return holder
 
     def corrector(self, context) -> ScaleCorrector | None:
         """The scale corrector of this system's ``context`` (None without the correction)."""
@@ -181,7 +197,7 @@ class VisualOdometry(LeafSystem):
     def _sample_prior(self, context, discrete_state):
         x = self._prior.Eval(context)
         t = context.get_time()
-        capture = np.zeros(19)
+        capture = np.zeros(22)
         capture[0] = t
         capture[1:8] = x[:7]
         capture[9:12] = x[10:13]
@@ -192,11 +208,13 @@ class VisualOdometry(LeafSystem):
             held = t - math.floor(t / self._prior_period + 1e-9) * self._prior_period
             capture[5:8] += x[10:13] * held
         capture[8] = 1.0
-        if self._params.inertial_bundle_adjustment and self._imu.HasValue(context):
+        p = self._params
+        wanted = p.inertial_bundle_adjustment or (p.scale_correction and p.takeoff_scale_s > 0)
+        if wanted and self._imu.HasValue(context):
             m = self._imu.Eval(context)
-            capture[12:18] = m
+            capture[12:21] = m
             capture[15:18] += m[:3] * held
-            capture[18] = 1.0
+            capture[21] = 1.0
         discrete_state.set_value(self._capture, capture)
 
     def _process(self, context, state):
@@ -216,8 +234,11 @@ class VisualOdometry(LeafSystem):
         X_WB = np.eye(4)
         X_WB[:3, :3] = quat_to_rotation(q)
         X_WB[:3, 3] = capture[5:8]
-        imu = capture[12:18] if capture[18] > 0.5 else None
-        result = vo.process(float(capture[0]), gray, X_WB @ self._X_BC, capture[9:12], imu)
+        imu = capture[12:21] if capture[21] > 0.5 else None
+        imu_vo = imu[:6] if imu is not None and self._params.inertial_bundle_adjustment else None
+        result = vo.process(float(capture[0]), gray, X_WB @ self._X_BC, capture[9:12], imu_vo)
+        if holder.takeoff is not None:
+            self._fit_takeoff(holder, capture, X_WB[:3, :3], imu, result)
         if result.X_WC is not None:
             X = result.X_WC @ self._X_CB
             holder.seq += 1
@@ -258,6 +279,26 @@ class VisualOdometry(LeafSystem):
         )
         state.get_mutable_discrete_state(self._diag).set_value(diag)
 
+    def _fit_takeoff(self, holder, capture, R_WB, imu, result) -> None:
+        """The take-off's scale fit on this frame: (re)started at each static frame of the
+        first map, fed each posed frame after them; at its horizon its scale is kept for
+        :meth:`_correct_scale` and the fit ends. Abandoned without the IMU integral, on a
+        loss or a new initialisation."""
+        vo, fit = holder.vo, holder.takeoff
+        if imu is None or vo.n_lost or vo.n_initialisations > 1:
+            holder.takeoff = None
+            return
+        if result.X_WC is None:
+            return
+        t, c = float(capture[0]), result.X_WC[:3, 3]
+        if result.static:
+            fit.start(t, c, capture[9:12], R_WB, imu[0:3], imu[3:6], imu[6:9])
+        elif fit.started:
+            fit.add(t, c, R_WB, imu[0:3], imu[3:6], imu[6:9])
+            if fit.ready:
+                holder.takeoff_scale, _ = fit.estimate()
+                holder.takeoff = None
+
     def _correct_scale(self, context, holder, t: float) -> None:
         """Before this frame is tracked: the step of the scale correction (the map rescaled
         about its gauge), from the ``scale_drift`` held at this instant."""
@@ -265,6 +306,8 @@ class VisualOdometry(LeafSystem):
         if vo.n_initialisations != holder.n_initialisations:
             holder.n_initialisations = vo.n_initialisations
             corrector.restart(t)  # a new map: its scale is the EKF's again
+            if vo.n_initialisations > 1:
+                holder.takeoff_scale = math.nan  # the take-off's scale was the first map's
         if vo.state != "tracking" or not self._scale.HasValue(context):
             return
         gauge = vo.gauge_position_W
@@ -272,6 +315,12 @@ class VisualOdometry(LeafSystem):
             return
         scale, excitation = self._scale.Eval(context)
         n = corrector.n_corrections
+        s = holder.takeoff_scale
+        if math.isfinite(s) and abs(math.log(s)) <= TAKEOFF_MAX_LOG_SCALE:
+            if corrector.takeoff(t, s):
+                holder.takeoff_scale = math.nan
+        elif math.isfinite(s):
+            holder.takeoff_scale = math.nan  # beyond any take-off's error: not the scale
         factor = corrector.step(t, float(scale), float(excitation))
         if factor == 1.0:
             return

@@ -221,3 +221,18 @@ def test_a_map_3_5_percent_short_is_corrected_by_the_persistent_rule():
     assert with_rule[late].max() < 0.7 * without[late].max()
     _, errors, corrector, _ = _closed_loop(lambda t: 1.0, duration_s=20.0, persistent=0.03)
     assert corrector.n_corrections == 0 and errors.max() < 0.015
+
+
+def test_a_takeoff_scale_is_corrected_in_full_through_the_ramp_and_then_waits_a_window():
+    # gain 0.5 applies to the windowed fit's readings, not to the take-off's frozen-bias fit.
+    corrector = ScaleCorrector(gain=0.5, ramp_s=0.5, holdoff_s=4.0, rate_hz=10)
+    assert not corrector.takeoff(0.0, math.nan) and not corrector.takeoff(0.0, -1.0)
+    assert corrector.takeoff(1.0, 0.97)
+    assert not corrector.takeoff(1.0, 0.97)  # one at a time
+    factors = [corrector.step(1.0 + 0.1 * k, 1.0, 0.1) for k in range(5)]
+    assert math.prod(factors) == pytest.approx(1.0 / 0.97)
+    (correction,) = corrector.corrections
+    assert (correction.rule, correction.scale) == ("takeoff", 0.97)
+    assert correction.factor == pytest.approx(1.0 / 0.97)
+    # Then the window's wait, as after any correction.
+    assert all(corrector.step(1.5 + 0.1 * k, 0.8, 0.1) == 1.0 for k in range(35))

@@ -11,7 +11,7 @@ from hapticnav.common.rotation import quat_from_rotvec
 from hapticnav.health.checks import VisualOdometryCheck
 from hapticnav.health.params import HealthParams
 from hapticnav.odometry.ekf import EkfNoise, ErrorStateEkf, NominalState
-from hapticnav.odometry.scale_drift import ScaleDriftEstimator
+from hapticnav.odometry.scale_drift import ScaleDriftEstimator, TakeoffScaleFit
 
 OMEGA = np.array([2 * math.pi / 4, 2 * math.pi / 6, 2 * math.pi / 5])  # rad/s, per axis
 AMPLITUDE = np.array([0.4, 0.3, 0.05])  # m: teleoperated legs back and forth
@@ -115,3 +115,109 @@ def test_the_estimate_needs_motion_and_restarts_after_a_gap():
     assert len(estimator) == 1 and math.isnan(estimator.estimate()[0])
     with pytest.raises(ValueError, match="window_s"):
         ScaleDriftEstimator(window_s=0.0)
+
+
+# ---------------------------------------------------------------- the take-off's scale
+def _smooth_step(t, t0, duration, distance):
+    """A minimum-jerk move of ``distance`` from ``t0`` over ``duration``: position, velocity
+    and acceleration (scalars)."""
+    u = np.clip((t - t0) / duration, 0.0, 1.0)
+    p = distance * (10 * u**3 - 15 * u**4 + 6 * u**5)
+    v = distance * (30 * u**2 - 60 * u**3 + 30 * u**4) / duration
+    a = distance * (60 * u - 180 * u**2 + 120 * u**3) / duration**2
+    inside = (t > t0) & (t < t0 + duration)
+    return p, np.where(inside, v, 0.0), np.where(inside, a, 0.0)
+
+
+def _takeoff_flight(t):
+    """A climb of 1.15 m over 3 s from rest at t = 0, then a sideways leg of 0.6 m: (position
+    relative to the start, velocity, acceleration), each (len(t), 3)."""
+    z = _smooth_step(t, 0.0, 3.0, 1.15)
+    y = _smooth_step(t, 3.5, 2.0, -0.6)
+    zero = np.zeros_like(t)
+    return tuple(np.column_stack((zero, y[i], z[i])) for i in range(3))
+
+
+def _fly_takeoff_fit(scale, bias_error, running_bias_drift, noise_m, horizon_s=5.0, seed=0):
+    """A TakeoffScaleFit fed as the VO system feeds it: the VO's camera positions scaled by
+    ``scale`` about the start (plus white noise), the EKF's running IMU integral at 500 Hz
+    with its running bias (the bias frozen at the start is off by ``bias_error``, and the
+    running one drifts from it at ``running_bias_drift`` m/s^2 per s, as an EKF fusing a
+    short map learns), level attitude; frames at 30 Hz from the start at rest."""
+    rng = np.random.default_rng(seed)
+    dt = 1.0 / 500.0
+    t_imu = np.arange(0.0, 6.0 + dt / 2, dt)
+    _, _, a_true = _takeoff_flight(t_imu)
+    b_run = bias_error + np.outer(t_imu, running_bias_drift)  # the EKF's bias error per step
+    a_meas = a_true + b_run  # the EKF's acceleration: the truth plus its bias error
+    v_imu = np.vstack([np.zeros(3), np.cumsum(0.5 * (a_meas[1:] + a_meas[:-1]) * dt, axis=0)])
+    p_imu = np.vstack([np.zeros(3), np.cumsum(0.5 * (v_imu[1:] + v_imu[:-1]) * dt, axis=0)])
+    c0 = np.array([-3.35, 0.0, 0.1])
+    fit = TakeoffScaleFit(horizon_s=horizon_s, p_BC=[0.15, 0.0, 0.0])
+    b_true = np.array([0.03, -0.02, 0.05])  # the bias; the EKF's is this minus its error
+    R = np.eye(3)
+    for t in np.arange(0.0, 6.0, 1.0 / 30.0):
+        i = int(round(t / dt))
+        b_ekf = b_true - b_run[i]
+        p_rel, _, _ = _takeoff_flight(np.array([t]))
+        c = c0 + scale * p_rel[0] + noise_m * rng.standard_normal(3)
+        if t == 0.0:
+            fit.start(t, c0, np.zeros(3), R, v_imu[i], p_imu[i], b_ekf)
+        else:
+            fit.add(t, c, R, v_imu[i], p_imu[i], b_ekf)
+    return fit
+
+
+@pytest.mark.parametrize("scale", [0.97, 1.0, 1.03])
+def test_the_takeoff_fit_measures_the_maps_scale_through_a_bias_error_and_its_drift(scale):
+    # The frozen bias is 8 mm/s^2 off (0.5 s of static frames leave about that) and the
+    # EKF's running bias drifts by 5 mm/s^2 per second as it fuses the map: the fit's
+    # constant term takes the first, the frozen-bias correction the second.
+    fit = _fly_takeoff_fit(scale, np.array([0.004, -0.003, 0.008]), np.array([0.0, 0.002, 0.005]),
+                           noise_m=0.002)  # fmt: skip
+    s, sigma = fit.estimate()
+    assert s == pytest.approx(scale, rel=0.002)
+    assert 0 < sigma < 0.002
+    assert fit.largest_displacement_m > 1.0
+
+
+def test_the_takeoff_fit_with_the_running_bias_would_read_the_drift():
+    # The same flight fed a constant (frozen) bias but the running integral: the 5 mm/s^2/s
+    # drift of the running bias is then a scale error of several per cent. The correction of
+    # the running integral is what keeps the fit metric.
+    dt = 1.0 / 500.0
+    drift = np.array([0.0, 0.0, 0.005])
+    fit = _fly_takeoff_fit(1.0, np.zeros(3), drift, noise_m=0.0)
+    assert fit.estimate()[0] == pytest.approx(1.0, abs=1e-3)
+    t_imu = np.arange(0.0, 6.0 + dt / 2, dt)
+    _, _, a_true = _takeoff_flight(t_imu)
+    a_meas = a_true + np.outer(t_imu, drift)
+    v_imu = np.vstack([np.zeros(3), np.cumsum(0.5 * (a_meas[1:] + a_meas[:-1]) * dt, axis=0)])
+    p_imu = np.vstack([np.zeros(3), np.cumsum(0.5 * (v_imu[1:] + v_imu[:-1]) * dt, axis=0)])
+    blind = TakeoffScaleFit(horizon_s=5.0)
+    c0 = np.zeros(3)
+    for t in np.arange(0.0, 6.0, 1.0 / 30.0):
+        i = int(round(t / dt))
+        p_rel, _, _ = _takeoff_flight(np.array([t]))
+        if t == 0.0:
+            blind.start(t, c0, np.zeros(3), np.eye(3), v_imu[i], p_imu[i], np.zeros(3))
+        else:
+            blind.add(t, c0 + p_rel[0], np.eye(3), v_imu[i], p_imu[i], np.zeros(3))
+    assert abs(blind.estimate()[0] - 1.0) > 0.01
+
+
+def test_the_takeoff_fit_says_nothing_before_its_horizon_or_without_a_takeoff():
+    fit = _fly_takeoff_fit(1.0, np.zeros(3), np.zeros(3), noise_m=0.001, horizon_s=7.0)
+    assert not fit.ready and math.isnan(fit.estimate()[0])
+    hover = TakeoffScaleFit(horizon_s=1.0)
+    hover.start(0.0, np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3))
+    for t in np.arange(1 / 30, 2.0, 1 / 30):
+        hover.add(t, np.full(3, 1e-4), np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3))
+    assert hover.ready and math.isnan(hover.estimate()[0])  # no take-off: no scale
+
+
+def test_the_takeoff_fit_refuses_bad_arguments():
+    with pytest.raises(ValueError, match="horizon_s"):
+        TakeoffScaleFit(horizon_s=0.0)
+    with pytest.raises(ValueError, match="p_BC"):
+        TakeoffScaleFit(p_BC=[0.0, math.nan, 0.0])

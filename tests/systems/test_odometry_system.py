@@ -142,7 +142,9 @@ def test_the_imu_integral_is_the_imus_acceleration_integrated_once_and_twice():
     m = system.GetOutputPort("imu_integral").Eval(context)
     # From the first sample on (one IMU period after the start): v = a T, p = a T^2 / 2.
     T = 1.0 - 1.0 / ImuParams().rate_hz
-    np.testing.assert_allclose(m, [0, 0, T, 0, 0, 0.5 * T * T], atol=1e-9)
+    np.testing.assert_allclose(m[:6], [0, 0, T, 0, 0, 0.5 * T * T], atol=1e-9)
+    # ... and the filter's accelerometer bias it was integrated with (the start's, 0).
+    np.testing.assert_array_equal(m[6:], system.ekf(context).x.b_a)
     # The estimate integrated the same acceleration.
     x = system.GetOutputPort("vehicle_state_estimate").Eval(context)
     np.testing.assert_allclose(columns(x, STATE_LABELS, *XYZ), [0, 0, 1 + 0.5 * T * T], atol=1e-9)

@@ -21,7 +21,6 @@ from hapticnav.perception.camera_model import CameraIntrinsics, invert_pose
 from hapticnav.systems.held import HeldByReference
 from hapticnav.systems.odometry import POSE_MEASUREMENT_SIZE
 
-
 #: A take-off scale fit beyond this |log s| is not applied (a 0.25 m initialisation from
 #: the EKF is within a few per cent; the scale-drift monitor names larger errors).
 TAKEOFF_MAX_LOG_SCALE = math.log(1.2)

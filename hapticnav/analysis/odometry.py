@@ -16,6 +16,7 @@ from hapticnav.common.run_schema import (
     ESTIMATE_LOG,
     ODOMETRY_DIAGNOSTICS_LABELS,
     ODOMETRY_DIAGNOSTICS_LOG,
+    POSE_MEASUREMENT_LABELS,
     TRUTH_LOG,
     VO_DIAGNOSTICS_LABELS,
     VO_DIAGNOSTICS_LOG,
@@ -101,4 +102,41 @@ def odometry_metrics(logs: dict) -> dict:
         metrics["vo_landmarks"] = int(last["n_landmarks"])
         metrics["vo_scale_corrections"] = int(last["scale_corrections"])
         metrics["vo_scale_correction"] = float(last["scale_correction"])
+        scale = vo_map_scale(logs)
+        if np.isfinite(scale):
+            metrics["vo_map_scale"] = scale
     return metrics
+
+
+#: The VO's pose measurements in the logs (the ``visual_odometry`` block's output).
+VO_POSE_LOG = "visual_odometry.pose_measurement"
+
+
+def vo_map_scale(logs: dict) -> float:
+    """The scale of the VO's map against the truth over a run: the least-squares ratio of the
+    VO's body displacements from its first pose after the first initialisation to the
+    truth's at the same capture times (1 for a metric map; a map short by 3 % reads 0.97),
+    NaN without the VO's poses or with under 0.5 m of motion. Its error times the distance
+    from the start is the position error a map of the wrong scale leaves (docs/odometry.md)."""
+    pose, diag = logs.get(VO_POSE_LOG), logs.get(VO_DIAGNOSTICS_LOG)
+    truth, t_truth = logs.get(TRUTH_LOG), logs.get(TRUTH_LOG + ".time")
+    if pose is None or diag is None or truth is None or not len(pose) or not len(diag):
+        return float("nan")
+    n_init = diag[:, VO_DIAGNOSTICS_LABELS.index("n_initialisations")]
+    if not np.any(n_init >= 1):
+        return float("nan")
+    t_init = diag[np.argmax(n_init >= 1), VO_DIAGNOSTICS_LABELS.index("capture_s")]
+    labels = POSE_MEASUREMENT_LABELS
+    seq, valid = pose[:, labels.index("seq")], pose[:, labels.index("valid")]
+    t_c = pose[:, labels.index("t_capture")]
+    new = np.r_[True, np.diff(seq) != 0] & (valid > 0.5) & (t_c >= t_init)
+    if np.count_nonzero(new) < 2:
+        return float("nan")
+    t_c = t_c[new]
+    p_vo = pose[new][:, [labels.index(a) for a in XYZ]]
+    position = column_index(STATE_LABELS, *XYZ)
+    p_true = np.column_stack([np.interp(t_c, t_truth, truth[:, j]) for j in position])
+    d_vo, d_true = p_vo - p_vo[0], p_true - p_true[0]
+    if np.max(np.linalg.norm(d_true, axis=1)) < 0.5:
+        return float("nan")
+    return float(np.sum(d_vo * d_true) / np.sum(d_true * d_true))

@@ -39,6 +39,7 @@ COLUMNS = [
     ("target_error_m", "{:.3f}"),
     ("tank_min_J", "{:.3f}"),
     ("odometry_ate_m", "{:.4f}"),
+    ("vo_map_scale", "{:.3f}"),
     ("real_time_factor", "{:.2f}"),
     ("perception_ms_per_frame", "{:.1f}"),
 ]

@@ -105,6 +105,7 @@ def _row(seed, map_source, point_dir: Path, scenario, map_only: bool = False) ->
         map_recall=m.get("map_recall"),
         target_error_m=m.get("target_error_m"),
         ate_m=m.get("odometry_ate_m"),
+        vo_map_scale=m.get("vo_map_scale"),
         pose_source=scenario.odometry.pose_source,
     )
     if map_source == "perception":
@@ -177,9 +178,9 @@ def tabulate(rows: list[dict], out: Path) -> str:
     lines = [
         "| seed |" + (" textures |" if sources else "") + " map | success | collisions | min "
         "clearance m | final distance m | stop distance m | map precision | map recall | target "
-        "error m |" + (" ATE m |" if ate else ""),
+        "error m |" + (" ATE m | map scale |" if ate else ""),
         "|---|---|---|---|---|---|---|---|---|---|" + ("---|" if sources else "")
-        + ("---|" if ate else ""),
+        + ("---|---|" if ate else ""),
     ]  # fmt: skip
     for r in rows:
         if r["status"] == "missing":
@@ -191,7 +192,7 @@ def tabulate(rows: list[dict], out: Path) -> str:
             f"{_fmt(r['min_clearance_m'])} | {_fmt(r['final_distance_m'])} | "
             f"{_fmt(r['stop_distance_m'])} | {_fmt(r.get('map_precision'))} | "
             f"{_fmt(r.get('map_recall'))} | {_fmt(r.get('target_error_m'))} |"
-            + (f" {_fmt(r.get('ate_m'))} |" if ate else "")
+            + (f" {_fmt(r.get('ate_m'))} | {_fmt(r.get('vo_map_scale'))} |" if ate else "")
         )
     summary = ["", "| map | runs | success | rate |", "|---|---|---|---|"]
     for map_source in sorted({r["map"] for r in rows}):

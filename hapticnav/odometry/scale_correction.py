@@ -205,10 +205,14 @@ class ScaleCorrector:
         """Starts a correction by ``1 / scale`` in full (``rule: "takeoff"``), the map's scale
         measured from its start at rest (:class:`hapticnav.odometry.scale_drift.TakeoffScaleFit`:
         the bias frozen at rest, so no gain below 1); it runs through :meth:`step`'s ramp.
+        The initialisation's error is then measured: the map is no longer :meth:`early`, and
+        the windowed readings need ``late_threshold`` (near their excitation floor they read
+        several per cent off, which the early threshold would correct about the gauge).
         False (nothing started) while a correction's ramp is under way or for a scale that
         is not a number > 0."""
         if self._steps_left or not (math.isfinite(scale) and scale > 0):
             return False
+        self._initialised_s = -math.inf
         self._readings.clear()
         self._start(t_s, scale, -math.log(scale), "takeoff")
         return True

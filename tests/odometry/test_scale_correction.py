@@ -236,3 +236,8 @@ def test_a_takeoff_scale_is_corrected_in_full_through_the_ramp_and_then_waits_a_
     assert correction.factor == pytest.approx(1.0 / 0.97)
     # Then the window's wait, as after any correction.
     assert all(corrector.step(1.5 + 0.1 * k, 0.8, 0.1) == 1.0 for k in range(35))
+    # The initialisation's error measured, readings need the late threshold (8 %): 6 % is
+    # left alone though the map is 5 s old.
+    assert not corrector.early(5.0)
+    assert all(corrector.step(5.0 + 0.1 * k, 0.94, 0.1) == 1.0 for k in range(20))
+    assert corrector.n_corrections == 1

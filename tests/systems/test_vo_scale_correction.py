@@ -149,3 +149,56 @@ def test_a_persistent_error_late_in_the_map_is_corrected_about_its_gauge():
         assert holder.corrector.accumulated == pytest.approx(expected)
         assert np.allclose(np.linalg.norm(vo.points - p0, axis=1), before * expected)
         assert np.allclose(vo.keyframes[0].X_WC[:3, 3], p0)  # about the gauge
+
+
+def _fly_takeoff(system, context, holder, p0, scale, lose_at_s=None):
+    """Frames at 30 Hz: static at the gauge until 0.5 s, then a climb of 1 m over 3 s that
+    the VO poses with its map ``scale`` times the truth about the gauge; the IMU's integral
+    is the truth's (bias 0). Each frame runs the take-off fit, then the scale correction."""
+    from hapticnav.odometry.vo import VoFrameResult
+
+    for k in range(int(7.0 * 30)):
+        t = k / 30.0
+        u = min(max((t - 0.5) / 3.0, 0.0), 1.0)
+        z = 10 * u**3 - 15 * u**4 + 6 * u**5
+        vz = (30 * u**2 - 60 * u**3 + 30 * u**4) / 3.0 if 0 < u < 1 else 0.0
+        if lose_at_s is not None and t >= lose_at_s:
+            holder.vo.n_lost = 1
+        capture = np.zeros(22)
+        capture[0], capture[11], capture[21] = t, vz, 1.0
+        imu = np.r_[0.0, 0.0, vz, 0.0, 0.0, z, 0.0, 0.0, 0.0]
+        X = holder.vo.keyframes[0].X_WC.copy()
+        if t < 0.5:
+            result = VoFrameResult(t, "static", X_WC=X, static=True)
+        else:
+            X[2, 3] = p0[2] + scale * z
+            result = VoFrameResult(t, "tracking", X_WC=X)
+        if holder.takeoff is not None:  # as _process calls it
+            system._fit_takeoff(holder, capture, np.eye(3), imu, result)
+        system._correct_scale(context, holder, t)
+
+
+@pytest.mark.parametrize("lost", [False, True])
+def test_the_takeoffs_scale_rescales_the_first_map_once_about_its_gauge(lost):
+    """A map 4 % short over its take-off: the fit (from the last static frame, for
+    takeoff_scale_s) measures it and the map is rescaled by its inverse in full about the
+    gauge, rule "takeoff"; a loss before the fit's end abandons it."""
+    params = VisualOdometryParams()
+    system, context, holder, p0 = _tracking_vo_system(params)
+    system.GetInputPort("scale_drift").FixValue(context, [-1.0, 0.0])
+    holder.takeoff = system._new_holder().takeoff
+    vo = holder.vo
+    vo.keyframes[0].X_WC = look_at(p0, p0 + [1, 0, 0])
+    before = np.linalg.norm(vo.points - p0, axis=1)
+    _fly_takeoff(system, context, holder, p0, 0.96, lose_at_s=3.0 if lost else None)
+    corrector = holder.corrector
+    if lost:
+        assert holder.takeoff is None and corrector.n_corrections == 0
+        assert np.allclose(np.linalg.norm(vo.points - p0, axis=1), before)
+        return
+    (correction,) = corrector.corrections
+    assert correction.rule == "takeoff"
+    assert correction.scale == pytest.approx(0.96, rel=1e-3)
+    assert corrector.accumulated == pytest.approx(1 / 0.96, rel=1e-3)
+    assert np.allclose(np.linalg.norm(vo.points - p0, axis=1), before / 0.96, rtol=1e-3)
+    assert np.allclose(vo.keyframes[0].X_WC[:3, 3], p0)  # the gauge stays

@@ -3,10 +3,10 @@
 # the IMU in the EKF as the pose source, in place of the external motion-capture tracker (no
 # external tracker at all: the map, the target and the stop come from the camera alone).
 # Run: hapticnav simulate scenarios/vision_only.yaml (docs/odometry.md#vision-only).
-# Known limits: the map's scale error from the initialisation (about 1.5 % over the shipped
-# seed's climb) and its drift along the optical axis over the flight; how each of five
-# seeds ends (four meet every target) is measured in docs/odometry.md#vision-only and
-# docs/benchmarks.md#bench_scenarios.
+# Known limits: the map's scale error left by the take-off's fit against the IMU (within
+# 1.5 % on five seeds) and the map's drift over the flight; how each of five seeds ends (two
+# meet every target, three miss the 5 cm ATE bound alone) is measured in
+# docs/odometry.md#vision-only and docs/benchmarks.md#bench_scenarios.
 duration_s: 50.0
 random_seed: 0
 # The paper's Fig. 9 loop: the scripted operator steers the virtual slave through the haptic

@@ -122,8 +122,9 @@ class TakeoffScaleFit:
     only at the EKF's pose corrections.
 
     The fit says nothing without a take-off: it is defined once the poses span ``horizon_s``
-    and the IMU's displacement reached ``min_displacement_m``. A bias random walk of the
-    ADIS16448's 3e-3 m/s^3/sqrt(Hz) leaves about 1 % (docs/odometry.md, "Scale correction").
+    and the IMU's displacement reached ``min_displacement_m``. The bias' random walk over the
+    fit (EuRoC's ADIS16448 calibration: 3e-3 m/s^3/sqrt(Hz)) is what it cannot take out: about
+    1 % on the vision-only experiment's seeds (docs/odometry.md, "The take-off's scale").
 
     Args:
         horizon_s: the fit's length from the last static frame, s.

@@ -315,11 +315,11 @@ class VisualOdometry(LeafSystem):
         scale, excitation = self._scale.Eval(context)
         n = corrector.n_corrections
         s = holder.takeoff_scale
-        if math.isfinite(s) and abs(math.log(s)) <= TAKEOFF_MAX_LOG_SCALE:
+        if math.isfinite(s) and s > 0 and abs(math.log(s)) <= TAKEOFF_MAX_LOG_SCALE:
             if corrector.takeoff(t, s):
                 holder.takeoff_scale = math.nan
         elif math.isfinite(s):
-            holder.takeoff_scale = math.nan  # beyond any take-off's error: not the scale
+            holder.takeoff_scale = math.nan  # beyond any take-off's error (or <= 0): not the scale
         factor = corrector.step(t, float(scale), float(excitation))
         if factor == 1.0:
             return

@@ -202,3 +202,17 @@ def test_the_takeoffs_scale_rescales_the_first_map_once_about_its_gauge(lost):
     assert corrector.accumulated == pytest.approx(1 / 0.96, rel=1e-3)
     assert np.allclose(np.linalg.norm(vo.points - p0, axis=1), before / 0.96, rtol=1e-3)
     assert np.allclose(vo.keyframes[0].X_WC[:3, 3], p0)  # the gauge stays
+
+
+@pytest.mark.parametrize("scale", [-0.5, 0.0, 0.7, 1.3])
+def test_a_takeoff_fit_beyond_any_takeoffs_error_is_not_applied(scale):
+    """A fit of 0.7 or 1.3 (beyond 20 %) or not positive is not the map's scale: dropped, the
+    map left as it is (the scale-drift monitor names such errors)."""
+    system, context, holder, p0 = _tracking_vo_system(VisualOdometryParams())
+    system.GetInputPort("scale_drift").FixValue(context, [-1.0, 0.0])
+    holder.takeoff_scale = scale
+    points = holder.vo.points.copy()
+    for k in range(40):
+        system._correct_scale(context, holder, 1.0 + k / 30.0)
+    assert holder.corrector.n_corrections == 0 and math.isnan(holder.takeoff_scale)
+    assert np.array_equal(holder.vo.points, points)

@@ -326,8 +326,10 @@ class VisualOdometry(LeafSystem):
         if corrector.n_corrections != n or holder.about_W is None:  # a new correction
             camera = vo.prev_X_WC[:3, 3] if vo.prev_X_WC is not None else gauge
             total = corrector.corrections[-1].factor
-            # A persistent error is the map's over all its readings: about the gauge, as early.
-            young = corrector.early(t) or corrector.corrections[-1].rule == "persistent"
+            # A persistent error is the map's over all its readings, the take-off's the
+            # initialisation's: about the gauge, as early.
+            rule = corrector.corrections[-1].rule
+            young = corrector.early(t) or rule in ("persistent", "takeoff")
             p = self._params
             limit = p.scale_correction_max_shift_m if young else p.scale_correction_late_max_shift_m
             holder.about_W = rescale_point(gauge, camera, total, limit)

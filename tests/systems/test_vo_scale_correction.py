@@ -175,6 +175,7 @@ def _fly_takeoff(system, context, holder, p0, scale, lose_at_s=None):
             result = VoFrameResult(t, "tracking", X_WC=X)
         if holder.takeoff is not None:  # as _process calls it
             system._fit_takeoff(holder, capture, np.eye(3), imu, result)
+        holder.vo.prev_X_WC = X
         system._correct_scale(context, holder, t)
 
 
@@ -202,6 +203,9 @@ def test_the_takeoffs_scale_rescales_the_first_map_once_about_its_gauge(lost):
     assert corrector.accumulated == pytest.approx(1 / 0.96, rel=1e-3)
     assert np.allclose(np.linalg.norm(vo.points - p0, axis=1), before / 0.96, rtol=1e-3)
     assert np.allclose(vo.keyframes[0].X_WC[:3, 3], p0)  # the gauge stays
+    # About the gauge, not the camera 1 m above it: the pose moves with the map (4 cm), and
+    # the error the map's scale left since the start goes with it.
+    assert np.allclose(holder.about_W, p0)
 
 
 @pytest.mark.parametrize("scale", [-0.5, 0.0, 0.7, 1.3])

@@ -4,8 +4,8 @@
 # external tracker at all: the map, the target and the stop come from the camera alone).
 # Run: hapticnav simulate scenarios/vision_only.yaml (docs/odometry.md#vision-only).
 # Known limits: the map's scale error left by the take-off's fit against the IMU (within
-# 1.5 % on five seeds) and the map's drift over the flight; how each of five seeds ends (two
-# meet every target, three miss the 5 cm ATE bound alone) is measured in
+# 1.7 % on five seeds) and the map's drift over the flight; how each of five seeds ends (four
+# meet every target, the shipped seed misses the 5 cm ATE bound alone) is measured in
 # docs/odometry.md#vision-only and docs/benchmarks.md#bench_scenarios.
 duration_s: 50.0
 random_seed: 0

@@ -1,11 +1,12 @@
-"""metrics.json's ``vo_map_scale``: the VO map's scale against the truth over a run."""
+"""metrics.json's ``vo_map_scale`` (the VO map's scale against the truth over a run) and
+``vo_takeoff_scale`` (the take-off's scale fit, from the VO's diagnostics)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from hapticnav.analysis.odometry import VO_POSE_LOG, vo_map_scale
+from hapticnav.analysis.odometry import VO_POSE_LOG, odometry_metrics, vo_map_scale
 from hapticnav.common.labels import STATE_LABELS, XYZ, column_index
 from hapticnav.common.run_schema import (
     POSE_MEASUREMENT_LABELS,
@@ -58,3 +59,18 @@ def test_the_map_scale_needs_the_vo_initialised_and_half_a_metre_of_motion():
     assert math.isnan(vo_map_scale(_logs(0.97, initialised_at_s=20.0)))
     assert math.isnan(vo_map_scale(_logs(0.97, distance_m=0.4)))
     assert math.isnan(vo_map_scale({}))
+
+
+@pytest.mark.parametrize("reading", [0.978, 1.3, math.nan])
+def test_the_takeoffs_fit_is_reported_applied_or_refused_and_absent_before_it(reading):
+    """The fit's reading is in metrics.json as the VO's diagnostics hold it at the end of the
+    run, a refused one (beyond 20 %) too; a run whose fit was never made has no entry."""
+    logs = _logs(0.978)
+    logs[VO_DIAGNOSTICS_LOG][:, VO_DIAGNOSTICS_LABELS.index("takeoff_scale")] = math.nan
+    logs[VO_DIAGNOSTICS_LOG][500:, VO_DIAGNOSTICS_LABELS.index("takeoff_scale")] = reading
+    metrics = odometry_metrics(logs)
+    assert metrics["vo_map_scale"] == pytest.approx(0.978, rel=1e-9)
+    if math.isnan(reading):
+        assert "vo_takeoff_scale" not in metrics
+    else:
+        assert metrics["vo_takeoff_scale"] == reading

@@ -102,6 +102,8 @@ def odometry_metrics(logs: dict) -> dict:
         metrics["vo_landmarks"] = int(last["n_landmarks"])
         metrics["vo_scale_corrections"] = int(last["scale_corrections"])
         metrics["vo_scale_correction"] = float(last["scale_correction"])
+        if np.isfinite(last["takeoff_scale"]):
+            metrics["vo_takeoff_scale"] = float(last["takeoff_scale"])
         scale = vo_map_scale(logs)
         if np.isfinite(scale):
             metrics["vo_map_scale"] = scale

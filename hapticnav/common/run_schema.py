@@ -95,7 +95,8 @@ IMU_LABELS = ["fx", "fy", "fz", "wx", "wy", "wz"]
 BIAS_LABELS = ["bax", "bay", "baz", "bgx", "bgy", "bgz"]
 IMU_UNIT = "m/s^2, rad/s"
 
-#: Entries of ``visual_odometry.diagnostics`` (status code: see ``odometry.vo.STATUS_CODES``).
+#: Entries of ``visual_odometry.diagnostics`` (status code: see ``odometry.vo.STATUS_CODES``;
+#: ``takeoff_scale`` is the take-off's scale fit, applied or refused, NaN until it is made).
 VO_DIAGNOSTICS_LOG = "visual_odometry.diagnostics"
 VO_DIAGNOSTICS_LABELS = [
     "capture_s",
@@ -114,6 +115,7 @@ VO_DIAGNOSTICS_LABELS = [
     "scale_corrections",
     "scale_correction",
     "n_plane_frames",
+    "takeoff_scale",
     "frames",
 ]
 VO_DIAGNOSTICS_UNIT = "1"

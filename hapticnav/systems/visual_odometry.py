@@ -39,6 +39,7 @@ class _VoHolder(HeldByReference):
         # The take-off's scale fit (None: done, abandoned or off) and its result to apply.
         self.takeoff: TakeoffScaleFit | None = None
         self.takeoff_scale = math.nan
+        self.takeoff_reading = math.nan  # the fit's scale, applied or refused (diagnostics)
 
 
 class VisualOdometry(LeafSystem):
@@ -91,7 +92,8 @@ class VisualOdometry(LeafSystem):
     - ``diagnostics`` (``run_schema.VO_DIAGNOSTICS_LABELS``): status, counts,
       (re)initialisations, losses, processing time, candidate points, the scale corrections
       started and the product of the factors applied to the map, the frames posed by plane
-      tracking (status 7: :mod:`hapticnav.odometry.plane_tracking`). A loss is never silent:
+      tracking (status 7: :mod:`hapticnav.odometry.plane_tracking`), the take-off's scale fit
+      (``takeoff_scale``: its reading once made, applied or refused; NaN before). A loss is never silent:
       ``n_lost`` counts it and the status is 5.
 
     Timing as the ``perception`` block: at each camera instant ``t_k`` the prior is sampled
@@ -148,7 +150,9 @@ class VisualOdometry(LeafSystem):
         # [t, q (4), p (3), valid, v (3), imu integral (9), its valid]
         self._capture = self.DeclareDiscreteState(22)
         self._out = self.DeclareDiscreteState(POSE_MEASUREMENT_SIZE)
-        self._diag = self.DeclareDiscreteState(len(VO_DIAGNOSTICS_LABELS))
+        diag0 = np.zeros(len(VO_DIAGNOSTICS_LABELS))
+        diag0[VO_DIAGNOSTICS_LABELS.index("takeoff_scale")] = math.nan
+        self._diag = self.DeclareDiscreteState(diag0)
         self._holder = self.DeclareAbstractState(AbstractValue.Make(_VoHolder()))
         self.DeclareStateOutputPort("pose_measurement", self._out)
         self.DeclareStateOutputPort("diagnostics", self._diag)
@@ -272,6 +276,7 @@ class VisualOdometry(LeafSystem):
                 corrector.n_corrections if corrector is not None else 0,
                 corrector.accumulated if corrector is not None else 1.0,
                 vo.n_plane_frames,
+                holder.takeoff_reading,
                 previous[-1] + 1,
             ],
             dtype=float,
@@ -296,6 +301,7 @@ class VisualOdometry(LeafSystem):
             fit.add(t, c, R_WB, imu[0:3], imu[3:6], imu[6:9])
             if fit.ready:
                 holder.takeoff_scale, _ = fit.estimate()
+                holder.takeoff_reading = holder.takeoff_scale
                 holder.takeoff = None
 
     def _correct_scale(self, context, holder, t: float) -> None:

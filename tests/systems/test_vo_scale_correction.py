@@ -196,7 +196,9 @@ def test_the_takeoffs_scale_rescales_the_first_map_once_about_its_gauge(lost):
     if lost:
         assert holder.takeoff is None and corrector.n_corrections == 0
         assert np.allclose(np.linalg.norm(vo.points - p0, axis=1), before)
+        assert math.isnan(holder.takeoff_reading)  # no fit was made
         return
+    assert holder.takeoff_reading == pytest.approx(0.96, rel=1e-3)  # the diagnostics' reading
     (correction,) = corrector.corrections
     assert correction.rule == "takeoff"
     assert correction.scale == pytest.approx(0.96, rel=1e-3)

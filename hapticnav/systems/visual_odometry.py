@@ -93,8 +93,8 @@ class VisualOdometry(LeafSystem):
       (re)initialisations, losses, processing time, candidate points, the scale corrections
       started and the product of the factors applied to the map, the frames posed by plane
       tracking (status 7: :mod:`hapticnav.odometry.plane_tracking`), the take-off's scale fit
-      (``takeoff_scale``: its reading once made, applied or refused; NaN before). A loss is never silent:
-      ``n_lost`` counts it and the status is 5.
+      (``takeoff_scale``: its reading once made, applied or refused; NaN before). A loss is
+      never silent: ``n_lost`` counts it and the status is 5.
 
     Timing as the ``perception`` block: at each camera instant ``t_k`` the prior is sampled
     (the same pre-update state the camera renders from); at ``t_k + latency_s`` the image

@@ -557,9 +557,11 @@ def test_a_visual_odometry_lk_window_below_3_px_is_refused_at_load(capsys):
         ("scale_correction", "2", "true or false"),
         ("scale_correction_max_shift_m", "-0.1", ">= 0"),
         ("scale_correction_late_threshold", "1.2", "0 < value < 1"),
+        ("takeoff_scale_s", "-1", "0 <= value <= 60"),
+        ("init_rotation", "'imu'", "one of ['essential_matrix', 'gyro']"),
     ],
 )
-def test_a_bad_vo_scale_correction_is_refused_at_load(capsys, field, value, allowed):
+def test_a_bad_vo_setting_is_refused_at_load(capsys, field, value, allowed):
     _refused(
         capsys,
         ["simulate", "--set", f"odometry.visual_odometry.{field}={value}"],

@@ -30,6 +30,8 @@ from hapticnav.common.errors import (
 
 #: Allowed values of ``odometry.pose_source``.
 POSE_SOURCES = ("ground_truth", "mocap", "noisy_truth", "visual_odometry")
+#: Allowed values of ``odometry.visual_odometry.init_rotation``.
+INIT_ROTATIONS = ("essential_matrix", "gyro")
 #: Allowed values of ``odometry.feedback``.
 FEEDBACK_CHOICES = ("ground_truth", "estimate")
 
@@ -144,6 +146,12 @@ class VisualOdometryParams:
     # moved this far from the first one, m (sets the metric scale of the map: a longer
     # baseline dilutes the EKF's error, a shorter one gives it less time to grow).
     init_baseline_m: float = 0.25
+    # The initialisation's relative rotation between its two keyframes: "essential_matrix"
+    # (the images') or "gyro" (the EKF's attitudes, the direction of the baseline then solved
+    # from the images given it). On far points a small rotation and the baseline look alike,
+    # and the essential matrix's rotation error biases every depth, hence the map's scale
+    # against the later keyframes' (docs/odometry.md, "Visual odometry").
+    init_rotation: str = "essential_matrix"
     # Before the map exists, a median image motion of the tracked corners below this, once
     # the best pure rotation is taken out, means the camera has not translated: the first
     # keyframe's position (with that rotation) is reported as the measurement, px at the
@@ -265,6 +273,7 @@ class VisualOdometryParams:
         )
         check_fields(check_positive, prefix, self, names)
         check_range(dotted(prefix, "latency_s"), self.latency_s, 0.0, 0.4)
+        check_choice(dotted(prefix, "init_rotation"), self.init_rotation, INIT_ROTATIONS)
         check_bool(dotted(prefix, "scale_correction"), self.scale_correction)
         check_bool(dotted(prefix, "inertial_bundle_adjustment"), self.inertial_bundle_adjustment)
         threshold = self.scale_correction_threshold

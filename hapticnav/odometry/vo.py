@@ -244,17 +244,6 @@ INERTIAL_VELOCITY_PRIOR_FRACTION = 0.1
 #: At a new keyframe a map point it observes is triangulated again (from its first keyframe
 #: and the new one) when that widens its rays' parallax by this factor.
 RETRIANGULATE_PARALLAX_GAIN = 1.25
-#: The initialisation's relative rotation: the essential matrix's (False, the default) or the
-#: EKF's (True: the gyro's, whose bias the static frames on the floor taught it; the
-#: translation's direction then from the images given that rotation,
-#: :func:`translation_given_rotation`). On far points a small rotation and the baseline look
-#: alike: on synthetic images of a 0.3 m climb in front of a wall 3.5 m away the essential
-#: matrix's rotation was 0.16 deg off, and the wall's points came out 3.3 % too far (the map's
-#: scale with them), within 0.6 % on the gyro's. In flight the gyro's relative rotation is the
-#: nearer (0.02-0.05 deg against the essential matrix's 0.07-0.08 deg) but it leaves the
-#: take-off's scale to the EKF's displacement alone, whose error the essential matrix's
-#: partly offset (docs/odometry.md, "Vision only"): not the default.
-INIT_GYRO_ROTATION = False
 #: Depth assumed for LK predictions before the map has points, m.
 DEFAULT_DEPTH_M = 3.0
 #: Mean focal length of the paper's camera (752 x 480 px, 71 x 49 deg), px.
@@ -828,7 +817,7 @@ class MonocularVO:
         X_C1C0 = np.eye(4)
         X_C1C0[:3, :3] = R
         X_C1C0[:3, 3] = t_dir.reshape(3) * baseline
-        if INIT_GYRO_ROTATION:
+        if self.params.init_rotation == "gyro":
             # The relative rotation is the EKF's (the gyro's, to a few hundredths of a degree
             # over the baseline), the direction the images' given it: with far points a small
             # rotation and the baseline look alike, and the essential matrix's rotation error

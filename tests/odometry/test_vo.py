@@ -620,16 +620,18 @@ def test_the_inertial_bundle_adjustment_estimates_the_keyframes_velocities(plane
 
 
 @pytest.mark.parametrize("gyro", [False, True])
-def test_the_initialisations_depths_with_the_essential_matrixs_or_the_gyros_rotation(
-    planes, monkeypatch, gyro
-):
+def test_the_initialisations_depths_with_the_essential_matrixs_or_the_gyros_rotation(planes, gyro):
     """A 0.3 m climb in front of the wall 3.5 m away, the prior exact but for 2 mm of
     position noise: with the essential matrix's relative rotation (0.16 deg off here: a small
     pitch and the vertical baseline look alike on far points) the wall's points come out 3 %
-    too far; with the gyro's (the prior's), within 1 % (``INIT_GYRO_ROTATION``)."""
-    monkeypatch.setattr(vo_module, "INIT_GYRO_ROTATION", gyro)
+    too far; with the gyro's (the prior's), within 1 % (``init_rotation``)."""
     rng = np.random.default_rng(2)
-    vo = MonocularVO(INTRINSICS, VisualOdometryParams(max_corners=300, corner_min_distance_px=8))
+    params = VisualOdometryParams(
+        max_corners=300,
+        corner_min_distance_px=8,
+        init_rotation="gyro" if gyro else "essential_matrix",
+    )
+    vo = MonocularVO(INTRINSICS, params)
     for k, p in enumerate([P0] * 6 + [P0 + [0, 0, 0.3 * k / 30] for k in range(1, 31)]):
         X = camera_pose(p)
         prior = X.copy()

@@ -151,7 +151,7 @@ class VisualOdometryParams:
     # from the images given it). On far points a small rotation and the baseline look alike,
     # and the essential matrix's rotation error biases every depth, hence the map's scale
     # against the later keyframes' (docs/odometry.md, "Visual odometry").
-    init_rotation: str = "essential_matrix"
+    init_rotation: str = "gyro"
     # Before the map exists, a median image motion of the tracked corners below this, once
     # the best pure rotation is taken out, means the camera has not translated: the first
     # keyframe's position (with that rotation) is reported as the measurement, px at the

@@ -12,8 +12,11 @@ version of that idea with the perception package's building blocks:
   bearing vectors), the camera has not translated: keyframe 0's position with that rotation
   is the measurement ("static"; a vehicle rocking on the floor only rotates). Once the EKF's
   IMU-propagated position moved ``init_baseline_m`` from keyframe 0, the essential matrix
-  (USAC MAGSAC++) and ``cv2.recoverPose`` give the rotation and the direction of the
-  translation; its length is the EKF's displacement (the metric scale). The tracked corners
+  (USAC MAGSAC++) and ``cv2.recoverPose`` give the inliers and the direction of the
+  translation; with ``init_rotation`` "gyro" (the default) the relative rotation is the EKF's
+  and the direction is solved again given it (:func:`translation_given_rotation`), with
+  "essential_matrix" both are the essential matrix's; its length is the EKF's displacement
+  (the metric scale). The tracked corners
   are triangulated (:func:`hapticnav.perception.triangulation.triangulate_rays`,
   :func:`~hapticnav.perception.triangulation.filter_points`) into the first map points.
 - **Tracking the map** (PTAM, ORB-SLAM). Each frame, first the map points tracked in the

@@ -305,7 +305,10 @@ def test_candidate_points_map_a_turn_where_keyframe_matching_fails(monkeypatch):
     # At the end every tracked point is a candidate's (none of the first view is in sight).
     assert np.all(vo.anchor_kf[r.inlier_ids] >= 1) and len(r.inlier_ids) >= 40
     new = np.arange(vo.n_landmarks)[vo.anchor_kf >= 1]
-    off_wall = np.minimum(np.abs(vo.points[new, 0] - 3.5), np.abs(vo.points[new, 1] - 4.0))
+    # The map's scale is the prior's (2 % long about the start, where the initialisation's
+    # first keyframe is): its points are compared with the walls in that scale.
+    points = P0 + (vo.points[new] - P0) / 1.02
+    off_wall = np.minimum(np.abs(points[:, 0] - 3.5), np.abs(points[:, 1] - 4.0))
     # Two-view depths at 3-4 m with 2 deg or more of parallax, at half the paper's
     # resolution: a pixel is about 10 cm of depth at the least parallax.
     assert len(new) > 100

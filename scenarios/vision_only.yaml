@@ -4,9 +4,9 @@
 # external tracker at all: the map, the target and the stop come from the camera alone).
 # Run: hapticnav simulate scenarios/vision_only.yaml (docs/odometry.md#vision-only).
 # Known limits: the map's scale error left by the take-off's fit against the IMU (within
-# 1.7 % on five seeds) and the map's drift over the flight; how each of five seeds ends (four
-# meet every target, the shipped seed misses the 5 cm ATE bound alone) is measured in
-# docs/odometry.md#vision-only and docs/benchmarks.md#bench_scenarios.
+# 0.8 % on five seeds) and the map's drift over the flight; how each of five seeds ends (four,
+# the shipped one among them, meet every target; the fifth stops 4 mm inside the stop's
+# bound) is measured in docs/odometry.md#vision-only and docs/benchmarks.md#bench_scenarios.
 duration_s: 50.0
 random_seed: 0
 # The paper's Fig. 9 loop: the scripted operator steers the virtual slave through the haptic

@@ -40,6 +40,7 @@ COLUMNS = [
     ("tank_min_J", "{:.3f}"),
     ("odometry_ate_m", "{:.4f}"),
     ("vo_map_scale", "{:.3f}"),
+    ("vo_takeoff_scale", "{:.3f}"),
     ("real_time_factor", "{:.2f}"),
     ("perception_ms_per_frame", "{:.1f}"),
 ]

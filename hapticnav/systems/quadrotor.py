@@ -249,14 +249,6 @@ def _rest_height(scene_graph: SceneGraph, geometry_ids) -> float:
     return float(-lowest)
 
 
-#: Start the plant settled on its floor contact (:func:`contact_sag_m`; False, the default:
-#: at its resting height, from which the discrete contact settles over the first 0.5 s). The
-#: settling is an acceleration the IMU measures while the camera sees no motion: the VO's
-#: static frames teach it to the EKF as an accelerometer bias (+6 to +13 mm/s^2 on the
-#: vision-only experiment), and the take-off's displacement comes out 0.3-5 % short. Started
-#: settled, the bias is learnt within 3-6 mm/s^2 and the displacement within 1 %; the VO's
-#: outcomes then differ (docs/odometry.md, "Vision only"), not the default yet.
-START_SETTLED = False
 #: The settling of :func:`contact_sag_m`: its duration, s, and the height change below which
 #: the vehicle counts as resting on its contact, m.
 SETTLE_S = 2.0
@@ -270,10 +262,11 @@ def contact_sag_m(scenario: Scenario) -> float:
     as the controller gives it on the floor), simulated for :data:`SETTLE_S` from the start
     pose. 0 when the start is not on the floor (higher than
     the body's resting height by more than :data:`SETTLE_REST_M`) or the thrust carries the
-    weight. The plant starts there: released at its resting height, the discrete contact
-    takes 0.5 s to settle (0.86 mm at 0.9 of the weight), an acceleration the IMU measures
-    while the image shows no motion, so an estimator fed static frames would learn it as an
-    accelerometer bias. Cached per plant, vehicle and idle thrust."""
+    weight. With ``plant.start_settled`` (the default) the plant starts there. Released at its
+    resting height instead, the discrete contact takes 0.5 s to settle (0.86 mm at 0.9 of the
+    weight), an acceleration the IMU measures while the image shows no motion: an estimator
+    fed static frames learns it as an accelerometer bias. Cached per plant, vehicle and idle
+    thrust."""
     key = repr(
         (
             scenario.plant,
@@ -354,8 +347,9 @@ def AddQuadrotorPlant(
         scenario.vehicle.initial_position_m,
     )
     plant.SetDefaultFloatingBaseBodyPose(body, X_WB0)
-    if START_SETTLED and time_step_s is None:
-        # A vehicle waiting on the floor has settled on its contact: start it there.
+    if scenario.plant.start_settled and time_step_s is None:
+        # A vehicle waiting on the floor has settled on its contact: start it there (not the
+        # sag's own simulation, time_step_s given).
         sag = contact_sag_m(scenario)
         if sag:
             p0 = np.asarray(scenario.vehicle.initial_position_m, float) - [0.0, 0.0, sag]

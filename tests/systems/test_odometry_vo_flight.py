@@ -64,15 +64,17 @@ def test_the_vehicle_stands_still_on_the_floor_until_it_takes_off():
 
 
 @pytest.mark.parametrize("settled", [False, True])
-def test_a_vehicle_started_settled_on_its_contact_does_not_sink(monkeypatch, settled):
-    """Released at its resting height, the vehicle sinks into the discrete contact at ground
-    idle (0.86 mm over 0.5 s: an acceleration the IMU measures and the image does not show);
-    started where it settles (``START_SETTLED``, :func:`contact_sag_m`), it stays within
-    0.03 mm."""
+def test_a_vehicle_started_settled_on_its_contact_does_not_sink(settled):
+    """Released at its resting height (``plant.start_settled=false``), the vehicle sinks into
+    the discrete contact at ground idle (0.86 mm over 0.5 s: an acceleration the IMU measures
+    and the image does not show); started where it settles (the default,
+    :func:`contact_sag_m`), it stays within 0.03 mm."""
     from hapticnav.systems import quadrotor
 
-    monkeypatch.setattr(quadrotor, "START_SETTLED", settled)
-    scenario = load_scenario(overrides=["duration_s=0.6", "logging.rate_hz=100"])
+    scenario = load_scenario(
+        overrides=["duration_s=0.6", "logging.rate_hz=100", f"plant.start_settled={settled}"]
+    )
+    assert scenario.plant.start_settled is settled
     sag = quadrotor.contact_sag_m(scenario)
     assert 5e-4 < sag < 1.5e-3, sag
     logs = simulate_logs(scenario)[1]

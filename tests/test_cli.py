@@ -14,6 +14,7 @@ from hapticnav.common.labels import XYZ
 from hapticnav.common.run_schema import TRUTH_LOG
 from hapticnav.config.scenario import load_scenario
 from hapticnav.simulation.run import RunFailed, run
+from hapticnav.systems.quadrotor import contact_sag_m
 
 
 def test_simulate_writes_the_run_folder(tmp_path):
@@ -57,10 +58,13 @@ def test_simulate_writes_the_run_folder(tmp_path):
             data, t = logs[name], logs[name + ".time"]
             assert data.shape == (len(t), len(meta["labels"]))
         assert logs["plant.vehicle_state.time"][-1] == pytest.approx(1.0)
-        # Read by label: the vehicle took off from the scenario's start (unit quaternion).
+        # Read by label: the vehicle took off from the scenario's start, settled on its
+        # contact (plant.start_settled: below it by the contact's sag; unit quaternion).
         run_logs = LabelledLogs.of(logs, out)
         xyz = run_logs.columns(TRUTH_LOG, *XYZ)
-        start = load_scenario().vehicle.initial_position_m
+        scenario = load_scenario()
+        start = np.asarray(scenario.vehicle.initial_position_m) - [0, 0, contact_sag_m(scenario)]
+        assert 5e-4 < contact_sag_m(scenario) < 1.5e-3
         np.testing.assert_allclose(xyz[0], start, atol=1e-6)
         q = run_logs.columns(TRUTH_LOG, "qw", "qx", "qy", "qz")
         np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-9)

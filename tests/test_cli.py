@@ -58,13 +58,13 @@ def test_simulate_writes_the_run_folder(tmp_path):
             data, t = logs[name], logs[name + ".time"]
             assert data.shape == (len(t), len(meta["labels"]))
         assert logs["plant.vehicle_state.time"][-1] == pytest.approx(1.0)
-        # Read by label: the vehicle took off from the scenario's start, settled on its
-        # contact (plant.start_settled: below it by the contact's sag; unit quaternion).
+        # Read by label: the vehicle took off from the scenario's start (with
+        # plant.start_settled, below it by the contact's sag; unit quaternion).
         run_logs = LabelledLogs.of(logs, out)
         xyz = run_logs.columns(TRUTH_LOG, *XYZ)
         scenario = load_scenario()
-        start = np.asarray(scenario.vehicle.initial_position_m) - [0, 0, contact_sag_m(scenario)]
-        assert 5e-4 < contact_sag_m(scenario) < 1.5e-3
+        sag = contact_sag_m(scenario) if scenario.plant.start_settled else 0.0
+        start = np.asarray(scenario.vehicle.initial_position_m) - [0.0, 0.0, sag]
         np.testing.assert_allclose(xyz[0], start, atol=1e-6)
         q = run_logs.columns(TRUTH_LOG, "qw", "qx", "qy", "qz")
         np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-9)

@@ -242,11 +242,12 @@ class PlantParams:
     contact_stiffness_N_per_m: float = 2.0e4
     # Hunt-Crossley dissipation in s/m.
     contact_dissipation_s_per_m: float = 1.0
-    # Start a vehicle that waits on the floor where it rests on its contact at the ground idle
-    # thrust (hapticnav.systems.quadrotor.contact_sag_m), as a vehicle standing on its legs
-    # does; false: at its resting height, from which the discrete contact settles over the
-    # first 0.5 s (0.86 mm), an acceleration the IMU measures and the camera does not see.
-    start_settled: bool = True
+    # true: a vehicle that waits on the floor starts where it rests on its contact at the
+    # ground idle thrust (hapticnav.systems.quadrotor.contact_sag_m), as one standing on its
+    # legs does. false (the default): at its resting height, from which the discrete contact
+    # settles over the first 0.5 s (0.86 mm), an acceleration the IMU measures and the camera
+    # does not see (docs/vehicle.md, "The flight controller": why it is not the default).
+    start_settled: bool = False
 
     @property
     def rate_hz(self) -> float:

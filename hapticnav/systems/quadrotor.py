@@ -262,8 +262,8 @@ def contact_sag_m(scenario: Scenario) -> float:
     as the controller gives it on the floor), simulated for :data:`SETTLE_S` from the start
     pose. 0 when the start is not on the floor (higher than
     the body's resting height by more than :data:`SETTLE_REST_M`) or the thrust carries the
-    weight. With ``plant.start_settled`` (the default) the plant starts there. Released at its
-    resting height instead, the discrete contact takes 0.5 s to settle (0.86 mm at 0.9 of the
+    weight. With ``plant.start_settled`` the plant starts there. Released at its resting
+    height (the default), the discrete contact takes 0.5 s to settle (0.86 mm at 0.9 of the
     weight), an acceleration the IMU measures while the image shows no motion: an estimator
     fed static frames learns it as an accelerometer bias. Cached per plant, vehicle and idle
     thrust."""

@@ -570,6 +570,17 @@ def test_a_bad_vo_setting_is_refused_at_load(capsys, field, value, allowed):
     )
 
 
+def test_a_bad_settled_start_is_refused_at_load(capsys):
+    """``plant.start_settled`` is a boolean: anything else is refused at the load, named."""
+    _refused(
+        capsys,
+        ["simulate", "--set", "plant.start_settled=maybe"],
+        "plant.start_settled: got 'maybe'",
+        "true or false",
+    )
+    assert load_scenario(overrides=["plant.start_settled=true"]).plant.start_settled is True
+
+
 # ------------------------------------------------------------------ sizes
 
 
